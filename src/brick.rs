@@ -1,0 +1,1 @@
+//! Typed brick operations over any link (placeholder, see issue 4).

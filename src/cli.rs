@@ -1,0 +1,140 @@
+//! The command line: clap derive structs (doc comments are the help text), logging set-up,
+//! dispatch to one `run` per subcommand in [`crate::cmd`], and the single place where an error
+//! chain is printed and turned into an exit code.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use crate::cmd;
+
+/// Teach a LEGO Mindstorms NXT robot to wander and avoid obstacles by Q-learning.
+///
+/// Without a subcommand nxt-learn learns: `nxt-learn --task wander3 --port usb` drives the brick
+/// every 250 ms, learns a Q-table and writes a run directory. `--port sim` uses the built-in
+/// virtual brick, so you can try everything without a robot:
+///
+///   nxt-learn --task wander1 --port sim --speed max --steps 2000
+///
+/// Exit codes: 0 success, 1 a check failed (doctor found a problem, replay diverged),
+/// 2 error (bad arguments, bad config, link failure).
+#[derive(Debug, Parser)]
+#[command(name = "nxt-learn", version, args_conflicts_with_subcommands = true)]
+pub struct Cli {
+    /// Options shared by every subcommand.
+    #[command(flatten)]
+    pub global: Global,
+    /// What to do (default: learn).
+    #[command(subcommand)]
+    pub command: Option<Command>,
+    /// Options of the default `learn` command.
+    #[command(flatten)]
+    pub learn: cmd::learn::Args,
+}
+
+/// Options shared by every subcommand.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Global {
+    /// More log output (-v info, -vv debug, -vvv trace); RUST_LOG overrides.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Learn on a robot (the default when no subcommand is given).
+    Learn(cmd::learn::Args),
+    /// Run a learned policy without learning.
+    Exploit(cmd::exploit::Args),
+    /// Render a run directory's plots to SVG.
+    Report(cmd::report::Args),
+    /// Offline simulation study over (alpha, gamma) cells, in parallel.
+    Sweep(cmd::sweep::Args),
+    /// Collect random-action transition counts on any link (thesis appendix C.5).
+    Collect(cmd::collect::Args),
+    /// Build and inspect offline transition models.
+    Model(cmd::model::Args),
+    /// Re-learn from a recorded trace with other parameters or rewards.
+    Relearn(cmd::relearn::Args),
+    /// Check a link and a brick: versions, battery, latency; says what to fix.
+    Doctor(cmd::doctor::Args),
+    /// List the bricks this machine can see.
+    List(cmd::list::Args),
+    /// Serve the virtual brick on a pseudo-terminal for any NXT client.
+    VirtualBrick(cmd::virtual_brick::Args),
+    /// Virtual-world tools (render an arena and a trajectory to SVG).
+    Sim(cmd::sim::Args),
+    /// Measure speed and print tables.
+    Bench(cmd::bench::Args),
+}
+
+fn init_logging(verbose: u8) {
+    use tracing_subscriber::EnvFilter;
+    let default = match verbose {
+        0 => "warn",
+        1 => "info",
+        2 => "debug",
+        _ => "trace",
+    };
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
+/// Parse, dispatch, report. The binary's `main` is just this.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging(cli.global.verbose);
+    match dispatch(cli) {
+        Ok(code) => code,
+        Err(err) => {
+            if is_broken_pipe(&err) {
+                return ExitCode::SUCCESS;
+            }
+            eprintln!("error: {err:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn is_broken_pipe(err: &anyhow::Error) -> bool {
+    err.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
+/// Run one parsed command line.
+pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
+    let g = &cli.global;
+    match cli.command {
+        None => cmd::learn::run(cli.learn, g),
+        Some(Command::Learn(a)) => cmd::learn::run(a, g),
+        Some(Command::Exploit(a)) => cmd::exploit::run(a, g),
+        Some(Command::Report(a)) => cmd::report::run(a, g),
+        Some(Command::Sweep(a)) => cmd::sweep::run(a, g),
+        Some(Command::Collect(a)) => cmd::collect::run(a, g),
+        Some(Command::Model(a)) => cmd::model::run(a, g),
+        Some(Command::Relearn(a)) => cmd::relearn::run(a, g),
+        Some(Command::Doctor(a)) => cmd::doctor::run(a, g),
+        Some(Command::List(a)) => cmd::list::run(a, g),
+        Some(Command::VirtualBrick(a)) => cmd::virtual_brick::run(a, g),
+        Some(Command::Sim(a)) => cmd::sim::run(a, g),
+        Some(Command::Bench(a)) => cmd::bench::run(a, g),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn cli_definition_is_consistent() {
+        Cli::command().debug_assert();
+    }
+}

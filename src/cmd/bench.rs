@@ -1,0 +1,59 @@
+//! `nxt-learn bench`: measure speed and memory and print a table (never asserted in tests).
+
+use std::process::ExitCode;
+
+/// Which measurement to run.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum Which {
+    /// Observation wall time and round trips per link model (batched vs one sensor at a time).
+    Observe,
+    /// Offline sweep throughput over the 36-cell thesis grid.
+    Sweep,
+    /// Replay throughput of a long recording.
+    Replay,
+    /// The real-time loop on the virtual brick under the bluetooth link model.
+    Realtime,
+    /// All of the above.
+    All,
+}
+
+/// Options of `nxt-learn bench`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// What to measure.
+    #[arg(value_enum, default_value = "all")]
+    pub which: Which,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Make the run shorter (for a quick look; numbers are noisier).
+    #[arg(long)]
+    pub quick: bool,
+}
+
+/// Run the chosen benchmarks and print their tables.
+pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+    use crate::bench;
+    let all = matches!(args.which, Which::All);
+    let mut tables = Vec::new();
+    if all || matches!(args.which, Which::Observe) {
+        tables.push(bench::observe::run(args.quick)?);
+    }
+    if all || matches!(args.which, Which::Sweep) {
+        tables.push(bench::sweep::run(args.quick)?);
+    }
+    if all || matches!(args.which, Which::Replay) {
+        tables.push(bench::replay::run(args.quick)?);
+    }
+    if all || matches!(args.which, Which::Realtime) {
+        tables.push(bench::realtime::run(args.quick)?);
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&tables)?);
+    } else {
+        for t in &tables {
+            println!("{t}");
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

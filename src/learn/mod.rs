@@ -1,0 +1,1 @@
+//! The Q-learning agent (placeholder, see issue 5).

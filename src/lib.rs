@@ -1,0 +1,29 @@
+//! nxt-learn: teach a LEGO Mindstorms NXT robot to wander and avoid obstacles by tabular
+//! Q-learning, run on the PC and driven through the NXT direct-command protocol.
+//!
+//! Data flows one way and a lower layer never reaches up:
+//! [`link`] (bytes) → [`brick`] (typed sensor/motor operations) → [`task`] (state, action,
+//! reward) → [`learn`] (the agent) → [`run`] (the 250 ms loop, recording, controls).
+//! [`sim`] is the virtual brick and its 2D world, reachable as a link; [`trace`] is the
+//! recording format and the replay link's source; [`model`] and [`sweep`] learn offline.
+//! The byte-level protocol is the sans-IO crate [`nxt_protocol`].
+
+pub mod bench;
+pub mod brick;
+pub mod cli;
+pub mod clock;
+pub mod cmd;
+pub mod configs;
+pub mod learn;
+pub mod link;
+pub mod model;
+pub mod report;
+pub mod robot;
+pub mod run;
+pub mod sim;
+pub mod sweep;
+pub mod task;
+pub mod trace;
+
+/// The version recorded in outputs (`q.json`, trace headers).
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");

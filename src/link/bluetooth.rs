@@ -1,0 +1,1 @@
+//! Bluetooth/serial link via serialport (placeholder, see issue 4).

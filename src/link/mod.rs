@@ -1,0 +1,160 @@
+//! Links move telegrams between the host and a brick: one [`Link`] trait, a [`LinkSelector`]
+//! parsed from the `--port` string, and one back-end per kind (`usb`, `bluetooth`, `sim`,
+//! `replay`). A link knows bytes and timing only; typed operations live in [`crate::brick`].
+//!
+//! Telegrams are passed *without* the Bluetooth length prefix: back-ends that need framing
+//! (Bluetooth/serial, the pty server) add and strip it themselves.
+
+pub mod bluetooth;
+pub mod selector;
+pub mod sim;
+pub mod usb;
+
+pub use selector::LinkSelector;
+
+use std::time::Duration;
+
+/// What kind of transport a link is; decides READ IO MAP clamps and pipelining defaults.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LinkKind {
+    /// USB bulk transfers, 64-byte packets, no length prefix.
+    Usb,
+    /// Bluetooth SPP / serial device file with the 2-byte length prefix.
+    Bluetooth,
+    /// The in-process virtual brick.
+    Sim,
+    /// A recorded trace played back.
+    Replay,
+}
+
+impl LinkKind {
+    /// Largest READ IO MAP payload the brick returns on this transport (55 on USB, 119 on BT).
+    pub fn max_iomap_read(self) -> u16 {
+        match self {
+            LinkKind::Usb => 55,
+            _ => 119,
+        }
+    }
+}
+
+/// Why a link could not move a telegram. Messages are for people: they say what to try.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    /// Nothing matching the selector was found.
+    #[error("{0}")]
+    NotFound(String),
+    /// The device exists but the OS refused access.
+    #[error("{0}")]
+    PermissionDenied(String),
+    /// The device is held by someone else.
+    #[error("{0}")]
+    Busy(String),
+    /// No (complete) reply within the timeout.
+    #[error("no reply within {timeout:?} ({what})")]
+    Timeout {
+        /// How long we waited.
+        timeout: Duration,
+        /// What we were waiting for.
+        what: String,
+    },
+    /// The link went away (unplugged, pty closed, injected disconnect).
+    #[error("link lost: {0}")]
+    Disconnected(String),
+    /// The bytes received could not be framed or did not form a telegram.
+    #[error("garbled stream: {0}")]
+    Garbled(String),
+    /// A replay link saw the program send something other than the recording.
+    #[error("{0}")]
+    ReplayDiverged(String),
+    /// The recording has no more exchanges.
+    #[error("replay ended: {0}")]
+    ReplayEnded(String),
+    /// libusb failed in a way not covered above.
+    #[error("usb: {0}")]
+    Usb(String),
+    /// Any other I/O error, with what we were doing.
+    #[error("{what}: {source}")]
+    Io {
+        /// What we were doing.
+        what: String,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+impl LinkError {
+    /// True when reconnecting (with backoff) could help.
+    pub fn is_transient(&self) -> bool {
+        matches!(
+            self,
+            LinkError::Timeout { .. } | LinkError::Disconnected(_) | LinkError::Garbled(_)
+        )
+    }
+}
+
+/// Moves whole telegrams to a brick and back.
+///
+/// `exchange` sends one telegram (type byte first). If the type asks for a reply (bit 7 clear)
+/// it waits for the reply telegram and returns it; for `0x80`/`0x81` telegrams it returns
+/// `Ok(None)` as soon as the bytes are out.
+pub trait Link: Send {
+    /// Send one telegram, and read its reply if it asks for one.
+    fn exchange(&mut self, telegram: &[u8]) -> Result<Option<Vec<u8>>, LinkError>;
+
+    /// Send several telegrams before reading any reply, then read the replies in order
+    /// (Part II §7 of the protocol reference). Back-ends that cannot pipeline keep this default,
+    /// which exchanges one at a time.
+    fn exchange_pipelined(
+        &mut self,
+        telegrams: &[Vec<u8>],
+    ) -> Result<Vec<Option<Vec<u8>>>, LinkError> {
+        telegrams.iter().map(|t| self.exchange(t)).collect()
+    }
+
+    /// True when `exchange_pipelined` really overlaps the telegrams.
+    fn can_pipeline(&self) -> bool {
+        false
+    }
+
+    /// The transport kind.
+    fn kind(&self) -> LinkKind;
+
+    /// A short human description ("usb 00:16:53:0a:0b:0c", "bt /dev/rfcomm0", "sim scenario-a").
+    fn describe(&self) -> String;
+
+    /// The virtual brick behind this link, when there is one (tests, trajectory, fault injection).
+    fn virtual_brick(&mut self) -> Option<&mut crate::sim::VirtualBrick> {
+        None
+    }
+}
+
+impl<L: Link + ?Sized> Link for Box<L> {
+    fn exchange(&mut self, telegram: &[u8]) -> Result<Option<Vec<u8>>, LinkError> {
+        (**self).exchange(telegram)
+    }
+    fn exchange_pipelined(
+        &mut self,
+        telegrams: &[Vec<u8>],
+    ) -> Result<Vec<Option<Vec<u8>>>, LinkError> {
+        (**self).exchange_pipelined(telegrams)
+    }
+    fn can_pipeline(&self) -> bool {
+        (**self).can_pipeline()
+    }
+    fn kind(&self) -> LinkKind {
+        (**self).kind()
+    }
+    fn describe(&self) -> String {
+        (**self).describe()
+    }
+    fn virtual_brick(&mut self) -> Option<&mut crate::sim::VirtualBrick> {
+        (**self).virtual_brick()
+    }
+}
+
+/// True when a telegram's type byte asks for a reply (bit 7 clear, type 0x00 or 0x01).
+pub fn expects_reply(telegram: &[u8]) -> bool {
+    matches!(telegram.first(), Some(0x00) | Some(0x01))
+}

@@ -1,0 +1,1 @@
+//! The in-process virtual brick as a link (placeholder, see issue 3).

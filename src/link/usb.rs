@@ -1,0 +1,1 @@
+//! USB link via rusb (placeholder, see issue 4).

@@ -1,0 +1,1 @@
+//! Offline transition models (placeholder, see issue 5).

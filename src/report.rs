@@ -1,0 +1,1 @@
+//! SVG reports of a run directory (placeholder, see issue 6).

@@ -1,0 +1,1 @@
+//! The learning run loop (placeholder, see issue 6).

@@ -1,0 +1,1 @@
+//! Latency and fault model (placeholder, see issue 3).

@@ -1,0 +1,1 @@
+//! Pseudo-terminal server (placeholder, see issue 3).

@@ -1,0 +1,1 @@
+//! SVG rendering of arenas and trajectories (placeholder, see issue 3).

@@ -1,0 +1,1 @@
+//! The offline simulation study (placeholder, see issue 5).

@@ -1,0 +1,1 @@
+//! Tasks as data (placeholder, see issue 5).

@@ -1,0 +1,1 @@
+//! The trace.jsonl recording format (placeholder, see issue 7).
