@@ -1,1 +1,10 @@
-//! Bluetooth/serial link via serialport (placeholder, see issue 4).
+//! The bluetooth link (placeholder).
+
+use super::{Link, LinkError, OpenOptions};
+
+/// Open the bluetooth link (placeholder).
+pub fn open(_path: &std::path::Path, _opts: &OpenOptions) -> Result<Box<dyn Link>, LinkError> {
+    Err(LinkError::NotFound(
+        "the bluetooth link is not implemented yet".into(),
+    ))
+}

@@ -6,6 +6,7 @@
 //! (Bluetooth/serial, the pty server) add and strip it themselves.
 
 pub mod bluetooth;
+pub mod replay;
 pub mod selector;
 pub mod sim;
 pub mod usb;
@@ -13,6 +14,9 @@ pub mod usb;
 pub use selector::LinkSelector;
 
 use std::time::Duration;
+
+use crate::clock::SharedClock;
+use crate::sim::link_model::{Fault, LinkModelKind};
 
 /// What kind of transport a link is; decides READ IO MAP clamps and pipelining defaults.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -157,4 +161,47 @@ impl<L: Link + ?Sized> Link for Box<L> {
 /// True when a telegram's type byte asks for a reply (bit 7 clear, type 0x00 or 0x01).
 pub fn expects_reply(telegram: &[u8]) -> bool {
     matches!(telegram.first(), Some(0x00) | Some(0x01))
+}
+
+/// Everything opening a link may need beyond the selector. Real links use `timeout`; the sim
+/// link uses the clock, seed, link model and faults; the replay link uses the clock.
+#[derive(Debug, Clone)]
+pub struct OpenOptions {
+    /// The clock the link (and the virtual brick behind a sim link) reads.
+    pub clock: SharedClock,
+    /// Seed for everything random behind the link (world noise, link jitter).
+    pub seed: u64,
+    /// Timing imitated by the sim link.
+    pub link_model: LinkModelKind,
+    /// Faults injected by the sim link.
+    pub faults: Vec<Fault>,
+    /// How long a real link waits for a reply.
+    pub timeout: Duration,
+    /// Pipeline requests where the link can (see [`Link::exchange_pipelined`]); `None` = the
+    /// link's default (on for sim, off for usb/bt where it is unverified on hardware).
+    pub pipeline: Option<bool>,
+}
+
+impl OpenOptions {
+    /// Defaults around a clock: seed 0, no link model, no faults, 1 s timeout.
+    pub fn new(clock: SharedClock) -> Self {
+        Self {
+            clock,
+            seed: 0,
+            link_model: LinkModelKind::None,
+            faults: Vec::new(),
+            timeout: Duration::from_secs(1),
+            pipeline: None,
+        }
+    }
+}
+
+/// Open the link a selector names.
+pub fn open(selector: &LinkSelector, opts: &OpenOptions) -> Result<Box<dyn Link>, LinkError> {
+    match selector {
+        LinkSelector::Usb { serial } => usb::open(serial.as_deref(), opts),
+        LinkSelector::Bluetooth { path } => bluetooth::open(path, opts),
+        LinkSelector::Sim { world } => sim::open(world.as_deref(), opts),
+        LinkSelector::Replay { file } => replay::open(file, opts),
+    }
 }
