@@ -1,10 +1,295 @@
-//! The replay link (placeholder).
+//! The replay link: a recorded `trace.jsonl` standing in for the brick. Each telegram the
+//! program sends is compared with the next recorded exchange and answered with the recorded
+//! reply (or the recorded link error); the first mismatch fails with
+//! [`LinkError::ReplayDiverged`], running past the recording with [`LinkError::ReplayEnded`].
+//!
+//! It owns the matching and the clock positioning only; reading the file is
+//! [`crate::trace::read_trace`]'s job. Key type: [`ReplayLink`].
+//!
+//! Why the clock is moved: after each exchange the link does `clock.sleep_until(t_us)` with
+//! the recorded completion time. On the virtual clock (`--speed max`) that puts simulated time
+//! exactly where the recording had it, so timing-dependent code (step periods, timeouts) takes
+//! the same decisions; on a wall clock it replays at the recorded pace.
 
-use super::{Link, LinkError, OpenOptions};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
 
-/// Open the replay link (placeholder).
-pub fn open(_file: &std::path::Path, _opts: &OpenOptions) -> Result<Box<dyn Link>, LinkError> {
-    Err(LinkError::NotFound(
-        "the replay link is not implemented yet".into(),
-    ))
+use super::{Link, LinkError, LinkKind, OpenOptions};
+use crate::clock::SharedClock;
+use crate::trace::{hex_spaced, read_trace, ExchangeRecord, Record, TraceError, TraceHeader};
+
+/// How many bytes of a telegram a divergence message shows.
+const SHOW_BYTES: usize = 16;
+
+/// Open `file` as a link.
+pub fn open(file: &Path, opts: &OpenOptions) -> Result<Box<dyn Link>, LinkError> {
+    Ok(Box::new(ReplayLink::open(file, opts.clock.clone())?))
+}
+
+/// A recording played back as a link.
+#[derive(Debug)]
+pub struct ReplayLink {
+    path: PathBuf,
+    header: TraceHeader,
+    exchanges: Vec<ExchangeRecord>,
+    /// For each exchange, how many step records came before it.
+    steps_before: Vec<u64>,
+    next: usize,
+    clock: SharedClock,
+    pipelined: bool,
+}
+
+impl ReplayLink {
+    /// Read `file` and get ready to answer from its first exchange.
+    pub fn open(file: &Path, clock: SharedClock) -> Result<Self, LinkError> {
+        let trace = read_trace(file).map_err(|e| trace_error(file, e))?;
+        let mut exchanges = Vec::new();
+        let mut steps_before = Vec::new();
+        let mut steps = 0u64;
+        for rec in trace.records {
+            match rec {
+                Record::Exchange(x) => {
+                    exchanges.push(x);
+                    steps_before.push(steps);
+                }
+                Record::Step(_) => steps += 1,
+                _ => {}
+            }
+        }
+        let pipelined = exchanges.iter().any(|x| x.pipelined);
+        tracing::info!(
+            "replaying {}: {} exchanges, {steps} steps, recorded on {}",
+            file.display(),
+            exchanges.len(),
+            trace.header.link
+        );
+        Ok(Self {
+            path: file.to_path_buf(),
+            header: trace.header,
+            exchanges,
+            steps_before,
+            next: 0,
+            clock,
+            pipelined,
+        })
+    }
+
+    /// The recording's header (task, seed, config, the link it was recorded on).
+    pub fn header(&self) -> &TraceHeader {
+        &self.header
+    }
+
+    /// Exchanges answered so far.
+    pub fn position(&self) -> usize {
+        self.next
+    }
+
+    /// Exchanges in the recording.
+    pub fn len(&self) -> usize {
+        self.exchanges.len()
+    }
+
+    /// True when the recording holds no exchange at all.
+    pub fn is_empty(&self) -> bool {
+        self.exchanges.is_empty()
+    }
+
+    /// Check `telegram` against the next recorded exchange and move past it.
+    fn take(&mut self, telegram: &[u8]) -> Result<usize, LinkError> {
+        let i = self.next;
+        let Some(rec) = self.exchanges.get(i) else {
+            let steps = self.steps_before.last().copied().unwrap_or(0);
+            return Err(LinkError::ReplayEnded(format!(
+                "all {} recorded exchanges of {} were used (through step {steps}) and the program sent another: {}; replay fewer steps (--steps) or record a longer run",
+                self.exchanges.len(),
+                self.path.display(),
+                hex_spaced(telegram, SHOW_BYTES)
+            )));
+        };
+        if rec.sent != telegram {
+            let at = rec
+                .sent
+                .iter()
+                .zip(telegram)
+                .position(|(a, b)| a != b)
+                .unwrap_or(rec.sent.len().min(telegram.len()));
+            return Err(LinkError::ReplayDiverged(format!(
+                "replay diverged at exchange {} (step {}): expected {}, sent {} (first difference at byte {at}); the program is not doing what the recording did: same --task, --seed and config as the recording ({}, seed {})?",
+                i + 1,
+                self.steps_before[i],
+                hex_spaced(&rec.sent, SHOW_BYTES),
+                hex_spaced(telegram, SHOW_BYTES),
+                self.header.task,
+                self.header.seed,
+            )));
+        }
+        self.next += 1;
+        Ok(i)
+    }
+
+    /// The recorded outcome of exchange `i`, with the clock moved to its completion time.
+    fn answer(&self, i: usize) -> Result<Option<Vec<u8>>, LinkError> {
+        let rec = &self.exchanges[i];
+        self.clock.sleep_until(Duration::from_micros(rec.t_us));
+        match &rec.error {
+            Some(e) => Err(e.to_link_error()),
+            None => Ok(rec.recv.clone()),
+        }
+    }
+}
+
+fn trace_error(file: &Path, e: TraceError) -> LinkError {
+    match e {
+        TraceError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            LinkError::NotFound(format!(
+                "no recording at {}: give the path of a trace.jsonl (a run directory holds one)",
+                file.display()
+            ))
+        }
+        other => LinkError::Io {
+            what: "cannot replay".to_string(),
+            source: other.into_io(),
+        },
+    }
+}
+
+impl Link for ReplayLink {
+    fn exchange(&mut self, telegram: &[u8]) -> Result<Option<Vec<u8>>, LinkError> {
+        let i = self.take(telegram)?;
+        self.answer(i)
+    }
+
+    fn exchange_pipelined(
+        &mut self,
+        telegrams: &[Vec<u8>],
+    ) -> Result<Vec<Option<Vec<u8>>>, LinkError> {
+        // Match the whole batch first: a recorded batch failure is recorded on every telegram
+        // of the batch, so the batch fails as one, as it did when recorded.
+        let taken: Vec<usize> = telegrams
+            .iter()
+            .map(|t| self.take(t))
+            .collect::<Result<_, _>>()?;
+        taken.into_iter().map(|i| self.answer(i)).collect()
+    }
+
+    fn can_pipeline(&self) -> bool {
+        self.pipelined
+    }
+
+    fn kind(&self) -> LinkKind {
+        LinkKind::Replay
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "replay {} (recorded on {})",
+            self.path.display(),
+            self.header.link
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::VirtualClock;
+    use crate::trace::{ExchangeRecord, RecordedError, StepRecord, TraceWriter};
+
+    fn step(n: u64) -> StepRecord {
+        StepRecord {
+            step: n,
+            t_us: n * 250_000,
+            left_bumper: false,
+            right_bumper: false,
+            sonar_cm: 255,
+            left_tacho: 0,
+            right_tacho: 0,
+            left_delta: 0,
+            right_delta: 0,
+            state: 0,
+            action: 0,
+            reward: 0.0,
+            config_version: 0,
+            period_us: 250_000,
+            observe_us: 0,
+            pose: None,
+        }
+    }
+
+    fn sample(dir: &Path) -> PathBuf {
+        let p = dir.join("trace.jsonl");
+        let h = TraceHeader::new("wander1", "", "sim", LinkKind::Sim, 5);
+        let w = TraceWriter::create(&p, &h).unwrap();
+        w.exchange(1_000, &[0x00, 0x07, 0x00], Some(&[0x02, 0x07, 0x00, 0x01]))
+            .unwrap();
+        w.step(&step(0)).unwrap();
+        w.exchange(251_000, &[0x80, 0x04, 0x02, 0x32], None)
+            .unwrap();
+        w.exchange_record(&ExchangeRecord {
+            t_us: 260_000,
+            dur_us: 9_000,
+            sent: vec![0x00, 0x07, 0x00],
+            recv: None,
+            pipelined: false,
+            error: Some(RecordedError::from_link_error(&LinkError::Timeout {
+                timeout: Duration::from_millis(9),
+                what: "GETINPUTVALUES".into(),
+            })),
+        })
+        .unwrap();
+        w.step(&step(1)).unwrap();
+        p
+    }
+
+    #[test]
+    fn answers_from_the_recording_and_moves_the_clock() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = sample(dir.path());
+        let clock = VirtualClock::shared();
+        let mut link = ReplayLink::open(&p, clock.clone()).unwrap();
+        assert_eq!(link.kind(), LinkKind::Replay);
+        assert_eq!(link.header().seed, 5);
+        assert_eq!(
+            link.exchange(&[0x00, 0x07, 0x00]).unwrap(),
+            Some(vec![0x02, 0x07, 0x00, 0x01])
+        );
+        assert_eq!(clock.now(), Duration::from_millis(1));
+        assert_eq!(link.exchange(&[0x80, 0x04, 0x02, 0x32]).unwrap(), None);
+        let e = link.exchange(&[0x00, 0x07, 0x00]).unwrap_err();
+        assert!(matches!(e, LinkError::Timeout { .. }), "{e}");
+        assert_eq!(clock.now(), Duration::from_millis(260));
+        let e = link.exchange(&[0x00, 0x07, 0x00]).unwrap_err();
+        assert!(matches!(e, LinkError::ReplayEnded(_)), "{e}");
+        assert!(e.to_string().contains("all 3 recorded exchanges"), "{e}");
+    }
+
+    #[test]
+    fn a_different_telegram_diverges_with_position_and_bytes() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = sample(dir.path());
+        let mut link = ReplayLink::open(&p, VirtualClock::shared()).unwrap();
+        link.exchange(&[0x00, 0x07, 0x00]).unwrap();
+        let e = link.exchange(&[0x80, 0x04, 0x02, 0xce]).unwrap_err();
+        let LinkError::ReplayDiverged(msg) = e else {
+            panic!("expected a divergence, got {e}")
+        };
+        assert!(
+            msg.starts_with(
+                "replay diverged at exchange 2 (step 1): expected 80 04 02 32, sent 80 04 02 CE"
+            ),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn missing_and_bad_files_are_link_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let clock = VirtualClock::shared();
+        let e = ReplayLink::open(&dir.path().join("none.jsonl"), clock.clone()).unwrap_err();
+        assert!(matches!(e, LinkError::NotFound(_)), "{e}");
+        let bad = dir.path().join("bad.jsonl");
+        std::fs::write(&bad, "nope\n").unwrap();
+        let e = ReplayLink::open(&bad, clock).unwrap_err().to_string();
+        assert!(e.contains("bad.jsonl:1: not a JSON object"), "{e}");
+    }
 }

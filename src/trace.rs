@@ -1,1 +1,0 @@
-//! The trace.jsonl recording format (placeholder, see issue 7).

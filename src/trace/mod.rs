@@ -1,0 +1,517 @@
+//! The `trace.jsonl` recording: what a learning run saw and did, one JSON object per line, so a
+//! run can be replayed byte for byte ([`crate::link::replay`]), re-learned with other parameters
+//! (`nxt-learn relearn`) or turned into a transition model (`nxt-learn model from-trace`).
+//!
+//! This module owns the format (the [`Record`] kinds and their fields), the writer
+//! ([`TraceWriter`], shared by the run loop and [`RecordingLink`]) and the reader
+//! ([`read_trace`]). It does not decide *what* a step is (the run loop fills [`StepRecord`]) and
+//! it never talks to a brick itself: [`RecordingLink`] wraps any [`crate::link::Link`] and writes
+//! down each exchange as it passes through.
+//!
+//! Writes are buffered and flushed at least once per step record (and on config changes, events,
+//! [`TraceWriter::flush`] and drop), so a crash loses at most the step in progress. The reader
+//! tolerates an unterminated, unparsable last line (the writer was killed mid-line) with a
+//! warning; any other bad line is an error naming the file and the line number. No file content
+//! can make the reader panic.
+//!
+//! # Format, version 1 ([`FORMAT_VERSION`])
+//!
+//! UTF-8 JSON Lines. Every line is one object with a `"kind"` tag. The first line is the header;
+//! the others come in the order they happened. Unknown fields are ignored on reading, so
+//! readers of version 1 accept files written by later minor additions; a new *kind* or a changed
+//! meaning bumps `format`. Blank lines are skipped.
+//!
+//! `kind: "header"` — first line, exactly once.
+//!
+//! | field | type | meaning |
+//! |---|---|---|
+//! | `format` | u32 | format version of this file (1) |
+//! | `nxt_learn` | string | nxt-learn version that wrote it |
+//! | `task` | string | task name (`wander1`, …) |
+//! | `config` | string | the full task/learning config, TOML text |
+//! | `link` | string | the `--port` selector (`sim`, `usb`, `bt:/dev/rfcomm0`, …) |
+//! | `link_kind` | string | `usb`, `bluetooth`, `sim` or `replay` |
+//! | `seed` | u64 | the run's seed |
+//! | `link_model` | string or null | sim link model (`none`, `usb`, `bluetooth`), null on hardware |
+//! | `started_utc` | string or null | RFC 3339 start time; null in deterministic recordings |
+//!
+//! `kind: "exchange"` — one telegram sent to the brick and what came back.
+//!
+//! | field | type | meaning |
+//! |---|---|---|
+//! | `t_us` | u64 | clock time (µs since the run's clock started) when the exchange completed |
+//! | `dur_us` | u64 | how long the exchange took (absent = 0) |
+//! | `sent` | hex string | the telegram sent, type byte first, no Bluetooth length prefix |
+//! | `recv` | hex string or null | the reply telegram; null for a no-reply (`0x80`/`0x81`) telegram or a failed exchange |
+//! | `pipelined` | bool | part of a pipelined batch (absent = false) |
+//! | `error` | object or absent | the link error instead of a reply: `type` (`timeout`, `disconnected`, `garbled`, …), `message`, `timeout_us` (timeouts only) |
+//!
+//! `kind: "step"` — one 250 ms control step, written after its exchanges.
+//!
+//! | field | type | meaning |
+//! |---|---|---|
+//! | `step` | u64 | step number, from 0 |
+//! | `t_us` | u64 | clock time of the step's start (µs) |
+//! | `left_bumper`, `right_bumper` | bool | touch sensors pressed |
+//! | `sonar_cm` | u8 | ultrasonic distance (255 = nothing seen / no reading) |
+//! | `left_tacho`, `right_tacho` | i32 | wheel tacho counts (degrees) |
+//! | `left_delta`, `right_delta` | i32 | tacho change since the previous step |
+//! | `state` | usize | state index the task computed from the observation |
+//! | `action` | usize | action index the agent chose |
+//! | `reward` | f64 | reward for the previous action, computed from this observation |
+//! | `config_version` | u32 | version of the live config in force (0 = as started) |
+//! | `period_us` | u64 | time since the previous step's start |
+//! | `observe_us` | u64 | how long reading the sensors took |
+//! | `pose` | `[x_cm, y_cm, heading_rad]` or absent | true robot pose, virtual brick only |
+//!
+//! `kind: "config"` — the live config changed.
+//!
+//! | field | type | meaning |
+//! |---|---|---|
+//! | `step` | u64 | first step run under the new config |
+//! | `version` | u32 | new config version |
+//! | `changes` | string array | human-readable changes (`alpha 0.02 -> 0.05`) |
+//! | `text` | string | the complete new config, TOML text |
+//!
+//! `kind: "event"` — anything else worth knowing (reconnect, overrun, pause, stop).
+//!
+//! | field | type | meaning |
+//! |---|---|---|
+//! | `step` | u64 | step during which it happened |
+//! | `event` | string | what happened (`reconnect`, `overrun`, `stop`, …) |
+//! | `detail` | string | free text |
+//!
+//! Example (abridged):
+//!
+//! ```text
+//! {"kind":"header","format":1,"nxt_learn":"0.1.0","task":"wander1","config":"…","link":"sim","link_kind":"sim","seed":7,"link_model":"none","started_utc":null}
+//! {"kind":"exchange","t_us":1000,"dur_us":1000,"sent":"0005010405a0","recv":null}
+//! {"kind":"step","step":0,"t_us":0,"left_bumper":false,…,"state":0,"action":3,"reward":0.0,…}
+//! ```
+
+mod reader;
+mod recording;
+mod writer;
+
+pub use reader::{read_header, read_trace, Trace};
+pub use recording::RecordingLink;
+pub use writer::TraceWriter;
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::link::{LinkError, LinkKind};
+
+/// The trace format version this build writes and the newest it reads.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// First line of a trace: what was run, where, with which seed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TraceHeader {
+    /// Format version of the file ([`FORMAT_VERSION`] when written by this build).
+    pub format: u32,
+    /// The nxt-learn version that wrote it.
+    pub nxt_learn: String,
+    /// Task name.
+    pub task: String,
+    /// The complete config in force at the start, TOML text.
+    pub config: String,
+    /// The `--port` selector string.
+    pub link: String,
+    /// The transport kind that was recorded.
+    pub link_kind: LinkKind,
+    /// The run's seed.
+    pub seed: u64,
+    /// Sim link model name, when recorded on the virtual brick.
+    #[serde(default)]
+    pub link_model: Option<String>,
+    /// RFC 3339 start time; `None` keeps recordings byte-identical across runs.
+    #[serde(default)]
+    pub started_utc: Option<String>,
+}
+
+impl TraceHeader {
+    /// A header with this build's format and version filled in.
+    pub fn new(
+        task: impl Into<String>,
+        config: impl Into<String>,
+        link: impl Into<String>,
+        link_kind: LinkKind,
+        seed: u64,
+    ) -> Self {
+        Self {
+            format: FORMAT_VERSION,
+            nxt_learn: crate::VERSION.to_string(),
+            task: task.into(),
+            config: config.into(),
+            link: link.into(),
+            link_kind,
+            seed,
+            link_model: None,
+            started_utc: None,
+        }
+    }
+}
+
+/// One control step: the observation, the state and action, the reward and the timing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    /// Step number, from 0.
+    pub step: u64,
+    /// Clock time of the step's start, µs.
+    pub t_us: u64,
+    /// Left touch sensor pressed.
+    pub left_bumper: bool,
+    /// Right touch sensor pressed.
+    pub right_bumper: bool,
+    /// Ultrasonic distance in cm (255: nothing seen or no reading).
+    pub sonar_cm: u8,
+    /// Left wheel tacho count, degrees.
+    pub left_tacho: i32,
+    /// Right wheel tacho count, degrees.
+    pub right_tacho: i32,
+    /// Left tacho change since the previous step.
+    pub left_delta: i32,
+    /// Right tacho change since the previous step.
+    pub right_delta: i32,
+    /// State index computed from this observation.
+    pub state: usize,
+    /// Action index chosen in this state.
+    pub action: usize,
+    /// Reward for the previous action, computed from this observation.
+    pub reward: f64,
+    /// Live config version in force.
+    pub config_version: u32,
+    /// Time since the previous step's start, µs.
+    pub period_us: u64,
+    /// Time spent reading the sensors, µs.
+    pub observe_us: u64,
+    /// True pose `[x_cm, y_cm, heading_rad]`, virtual brick only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pose: Option<[f64; 3]>,
+}
+
+/// One telegram exchange as recorded.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ExchangeRecord {
+    /// Clock time when the exchange completed, µs.
+    pub t_us: u64,
+    /// How long the exchange took, µs.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub dur_us: u64,
+    /// The telegram sent (type byte first, no length prefix).
+    #[serde(with = "hex_bytes")]
+    pub sent: Vec<u8>,
+    /// The reply, or `None` for a no-reply telegram or a failed exchange.
+    #[serde(with = "opt_hex_bytes")]
+    pub recv: Option<Vec<u8>>,
+    /// Sent as part of a pipelined batch.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub pipelined: bool,
+    /// The link error returned instead of a reply.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<RecordedError>,
+}
+
+/// A link error written into the trace, so a replay fails (or retries) the same way.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RecordedError {
+    /// Which [`LinkError`] variant: `timeout`, `disconnected`, `garbled`, `not_found`,
+    /// `permission_denied`, `busy`, `usb`, `io`, `replay_diverged`, `replay_ended`.
+    #[serde(rename = "type")]
+    pub kind: String,
+    /// The variant's text (for `timeout` the `what`, for `io` the `what: source`).
+    pub message: String,
+    /// The timeout, for `timeout` only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timeout_us: Option<u64>,
+}
+
+impl RecordedError {
+    /// Capture a link error.
+    pub fn from_link_error(e: &LinkError) -> Self {
+        let (kind, message, timeout_us) = match e {
+            LinkError::NotFound(m) => ("not_found", m.clone(), None),
+            LinkError::PermissionDenied(m) => ("permission_denied", m.clone(), None),
+            LinkError::Busy(m) => ("busy", m.clone(), None),
+            LinkError::Timeout { timeout, what } => {
+                ("timeout", what.clone(), Some(timeout.as_micros() as u64))
+            }
+            LinkError::Disconnected(m) => ("disconnected", m.clone(), None),
+            LinkError::Garbled(m) => ("garbled", m.clone(), None),
+            LinkError::ReplayDiverged(m) => ("replay_diverged", m.clone(), None),
+            LinkError::ReplayEnded(m) => ("replay_ended", m.clone(), None),
+            LinkError::Usb(m) => ("usb", m.clone(), None),
+            LinkError::Io { what, source } => ("io", format!("{what}: {source}"), None),
+        };
+        Self {
+            kind: kind.to_string(),
+            message,
+            timeout_us,
+        }
+    }
+
+    /// The link error to return on replay. An unknown `type` (a newer writer) becomes `Garbled`,
+    /// which callers already treat as a transient failure.
+    pub fn to_link_error(&self) -> LinkError {
+        let m = self.message.clone();
+        match self.kind.as_str() {
+            "not_found" => LinkError::NotFound(m),
+            "permission_denied" => LinkError::PermissionDenied(m),
+            "busy" => LinkError::Busy(m),
+            "timeout" => LinkError::Timeout {
+                timeout: std::time::Duration::from_micros(self.timeout_us.unwrap_or(0)),
+                what: m,
+            },
+            "disconnected" => LinkError::Disconnected(m),
+            "replay_diverged" => LinkError::ReplayDiverged(m),
+            "replay_ended" => LinkError::ReplayEnded(m),
+            "usb" => LinkError::Usb(m),
+            "io" => match m.split_once(": ") {
+                Some((what, source)) => LinkError::Io {
+                    what: what.to_string(),
+                    source: std::io::Error::other(source.to_string()),
+                },
+                None => LinkError::Io {
+                    what: "recorded i/o error".to_string(),
+                    source: std::io::Error::other(m),
+                },
+            },
+            _ => LinkError::Garbled(m),
+        }
+    }
+}
+
+/// The live config changed at a step.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ConfigRecord {
+    /// First step run under the new config.
+    pub step: u64,
+    /// The new config version.
+    pub version: u32,
+    /// Human-readable list of what changed.
+    pub changes: Vec<String>,
+    /// The complete new config, TOML text.
+    pub text: String,
+}
+
+/// Something that happened during a step (reconnect, overrun, stop, …).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EventRecord {
+    /// The step during which it happened.
+    pub step: u64,
+    /// What happened; written as `"event"` because `"kind"` is the record tag.
+    #[serde(rename = "event")]
+    pub kind: String,
+    /// Free text.
+    pub detail: String,
+}
+
+/// One line of a trace.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum Record {
+    /// The first line.
+    Header(TraceHeader),
+    /// A telegram and its reply.
+    Exchange(ExchangeRecord),
+    /// A control step.
+    Step(StepRecord),
+    /// A live config change.
+    Config(ConfigRecord),
+    /// Anything else.
+    Event(EventRecord),
+}
+
+/// Why a trace could not be written or read. Every message names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum TraceError {
+    /// Opening, reading or writing the file failed.
+    #[error("{action} {path}: {source}")]
+    Io {
+        /// `cannot create`, `cannot read`, `cannot write to`.
+        action: &'static str,
+        /// The trace file.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A line is not a valid record.
+    #[error("{path}:{line}: {message}")]
+    BadLine {
+        /// The trace file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong and what was expected.
+        message: String,
+    },
+    /// The file has no header line.
+    #[error("{path}: empty trace (no header line): record it again or pick another file")]
+    Empty {
+        /// The trace file.
+        path: PathBuf,
+    },
+    /// The file was written by a newer nxt-learn.
+    #[error("{path}: trace format {found} is newer than this nxt-learn reads ({FORMAT_VERSION}): upgrade nxt-learn")]
+    NewerFormat {
+        /// The trace file.
+        path: PathBuf,
+        /// The format version found in the header.
+        found: u32,
+    },
+}
+
+impl TraceError {
+    /// This error as an `std::io::Error`, for APIs (like [`LinkError::Io`]) that carry one.
+    pub fn into_io(self) -> std::io::Error {
+        match self {
+            TraceError::Io { source, .. } if source.kind() != std::io::ErrorKind::Other => {
+                std::io::Error::new(source.kind(), source.to_string())
+            }
+            other => std::io::Error::new(std::io::ErrorKind::InvalidData, other.to_string()),
+        }
+    }
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
+}
+
+/// Bytes as one lowercase hex string.
+mod hex_bytes {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(bytes: &[u8], s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&hex::encode(bytes))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<u8>, D::Error> {
+        let text = std::borrow::Cow::<str>::deserialize(d)?;
+        hex::decode(text.as_ref())
+            .map_err(|e| serde::de::Error::custom(format!("bad hex {text:?}: {e}")))
+    }
+}
+
+/// Optional bytes as a hex string or null.
+mod opt_hex_bytes {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(bytes: &Option<Vec<u8>>, s: S) -> Result<S::Ok, S::Error> {
+        match bytes {
+            Some(b) => s.serialize_str(&hex::encode(b)),
+            None => s.serialize_none(),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<u8>>, D::Error> {
+        let text = Option::<std::borrow::Cow<str>>::deserialize(d)?;
+        text.map(|t| {
+            hex::decode(t.as_ref())
+                .map_err(|e| serde::de::Error::custom(format!("bad hex {t:?}: {e}")))
+        })
+        .transpose()
+    }
+}
+
+/// Bytes as spaced uppercase hex for messages, cut after `max` bytes with `…`.
+pub fn hex_spaced(bytes: &[u8], max: usize) -> String {
+    let mut s: Vec<String> = bytes.iter().take(max).map(|b| format!("{b:02X}")).collect();
+    if bytes.len() > max {
+        s.push("…".to_string());
+    }
+    if s.is_empty() {
+        "(nothing)".to_string()
+    } else {
+        s.join(" ")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn records_round_trip_through_json() {
+        let recs = vec![
+            Record::Header(TraceHeader::new(
+                "wander1",
+                "a = 1\n",
+                "sim",
+                LinkKind::Sim,
+                7,
+            )),
+            Record::Exchange(ExchangeRecord {
+                t_us: 12,
+                dur_us: 3,
+                sent: vec![0x00, 0x07, 0x01],
+                recv: Some(vec![0x02, 0x07, 0x00]),
+                pipelined: true,
+                error: None,
+            }),
+            Record::Exchange(ExchangeRecord {
+                t_us: 13,
+                dur_us: 0,
+                sent: vec![0x80, 0x04],
+                recv: None,
+                pipelined: false,
+                error: Some(RecordedError::from_link_error(&LinkError::Timeout {
+                    timeout: std::time::Duration::from_millis(250),
+                    what: "reply to GETINPUTVALUES".into(),
+                })),
+            }),
+            Record::Event(EventRecord {
+                step: 3,
+                kind: "reconnect".into(),
+                detail: "after 2 timeouts".into(),
+            }),
+        ];
+        for r in recs {
+            let line = serde_json::to_string(&r).unwrap();
+            let back: Record = serde_json::from_str(&line).unwrap();
+            assert_eq!(back, r, "{line}");
+        }
+    }
+
+    #[test]
+    fn event_kind_does_not_clash_with_the_tag() {
+        let r = Record::Event(EventRecord {
+            step: 1,
+            kind: "stop".into(),
+            detail: String::new(),
+        });
+        let v: serde_json::Value = serde_json::to_value(&r).unwrap();
+        assert_eq!(v["kind"], "event");
+        assert_eq!(v["event"], "stop");
+    }
+
+    #[test]
+    fn recorded_errors_come_back_with_the_same_message() {
+        let errors = [
+            LinkError::Timeout {
+                timeout: std::time::Duration::from_millis(100),
+                what: "reply".into(),
+            },
+            LinkError::Disconnected("pty closed".into()),
+            LinkError::Garbled("bad length 0".into()),
+            LinkError::Io {
+                what: "writing /dev/rfcomm0".into(),
+                source: std::io::Error::other("broken"),
+            },
+        ];
+        for e in errors {
+            let back = RecordedError::from_link_error(&e).to_link_error();
+            assert_eq!(back.to_string(), e.to_string());
+            assert_eq!(back.is_transient(), e.is_transient());
+        }
+    }
+
+    #[test]
+    fn hex_spaced_cuts_long_telegrams() {
+        assert_eq!(hex_spaced(&[0x80, 0x04, 0xce], 8), "80 04 CE");
+        assert_eq!(hex_spaced(&[1, 2, 3], 2), "01 02 …");
+        assert_eq!(hex_spaced(&[], 2), "(nothing)");
+    }
+}

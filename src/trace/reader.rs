@@ -1,0 +1,362 @@
+//! [`read_trace`]: load a whole `trace.jsonl` into a [`Trace`], checking every line.
+
+use std::fs::File;
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+
+use super::{ExchangeRecord, Record, StepRecord, TraceError, TraceHeader, FORMAT_VERSION};
+
+/// A trace read back: the header and every later record in file order.
+#[derive(Debug, Clone)]
+pub struct Trace {
+    /// The file it came from.
+    pub path: PathBuf,
+    /// The first line.
+    pub header: TraceHeader,
+    /// Everything after the header, in the order written.
+    pub records: Vec<Record>,
+    /// 1-based number of an unterminated last line that could not be parsed and was skipped.
+    pub truncated_line: Option<usize>,
+}
+
+impl Trace {
+    /// The step records, in order.
+    pub fn steps(&self) -> impl Iterator<Item = &StepRecord> {
+        self.records.iter().filter_map(|r| match r {
+            Record::Step(s) => Some(s),
+            _ => None,
+        })
+    }
+
+    /// The exchange records, in order.
+    pub fn exchanges(&self) -> impl Iterator<Item = &ExchangeRecord> {
+        self.records.iter().filter_map(|r| match r {
+            Record::Exchange(e) => Some(e),
+            _ => None,
+        })
+    }
+}
+
+/// Read and check a whole trace.
+///
+/// An unterminated last line that does not parse is what a killed writer leaves behind: it is
+/// skipped with a warning (and noted in [`Trace::truncated_line`]). Any other line that is not a
+/// record, a missing or repeated header, or a newer format is an error naming file and line.
+pub fn read_trace(path: &Path) -> Result<Trace, TraceError> {
+    let mut lines = Lines::open(path)?;
+    let header = read_header_line(&mut lines)?;
+    let mut records = Vec::new();
+    let mut truncated_line = None;
+    while let Some(line) = lines.next_line()? {
+        if line.text.trim_ascii().is_empty() {
+            continue;
+        }
+        match parse_record(path, &line) {
+            Ok(Record::Header(_)) => {
+                return Err(lines.bad(line.number, "a second header record: traces cannot be concatenated, split the file at this line".into()));
+            }
+            Ok(rec) => records.push(rec),
+            Err(e) if !line.terminated => {
+                tracing::warn!(
+                    "{}:{}: ignoring the unfinished last line (the recording was cut off): {e}",
+                    path.display(),
+                    line.number
+                );
+                truncated_line = Some(line.number);
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(Trace {
+        path: path.to_path_buf(),
+        header,
+        records,
+        truncated_line,
+    })
+}
+
+/// Read only the header line (cheap: stops after line 1).
+pub fn read_header(path: &Path) -> Result<TraceHeader, TraceError> {
+    let mut lines = Lines::open(path)?;
+    read_header_line(&mut lines)
+}
+
+fn read_header_line(lines: &mut Lines) -> Result<TraceHeader, TraceError> {
+    let path = lines.path.clone();
+    let first = loop {
+        match lines.next_line()? {
+            None => return Err(TraceError::Empty { path }),
+            Some(l) if l.text.trim_ascii().is_empty() => continue,
+            Some(l) => break l,
+        }
+    };
+    // Check the version before the fields, so a newer file says "upgrade" rather than
+    // complaining about a field it does not know.
+    if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&first.text) {
+        if let Some(found) = v.get("format").and_then(serde_json::Value::as_u64) {
+            if found > u64::from(FORMAT_VERSION) {
+                return Err(TraceError::NewerFormat {
+                    path,
+                    found: u32::try_from(found).unwrap_or(u32::MAX),
+                });
+            }
+        }
+    }
+    match parse_record(&path, &first)? {
+        Record::Header(h) => Ok(h),
+        _ => Err(lines.bad(
+            first.number,
+            "the first record must be the header (\"kind\":\"header\"): is this a trace.jsonl?"
+                .into(),
+        )),
+    }
+}
+
+fn parse_record(path: &Path, line: &Line) -> Result<Record, TraceError> {
+    let bad = |message: String| TraceError::BadLine {
+        path: path.to_path_buf(),
+        line: line.number,
+        message,
+    };
+    let text = std::str::from_utf8(&line.text).map_err(|e| bad(format!("not UTF-8 text ({e})")))?;
+    serde_json::from_str::<Record>(text).map_err(|e| {
+        if e.is_syntax() || e.is_eof() {
+            bad(format!("not a JSON object ({e}): {}", excerpt(text)))
+        } else {
+            bad(format!("not a trace record ({e}): {}", excerpt(text)))
+        }
+    })
+}
+
+/// The start of a bad line, for the error message.
+fn excerpt(text: &str) -> String {
+    let cut: String = text.chars().take(60).collect();
+    if cut.len() < text.len() {
+        format!("{cut:?}…")
+    } else {
+        format!("{cut:?}")
+    }
+}
+
+struct Line {
+    number: usize,
+    text: Vec<u8>,
+    terminated: bool,
+}
+
+/// Byte lines (not `String`s: a damaged file may hold invalid UTF-8 and must not panic).
+struct Lines {
+    path: PathBuf,
+    reader: BufReader<File>,
+    number: usize,
+}
+
+impl Lines {
+    fn open(path: &Path) -> Result<Self, TraceError> {
+        let file = File::open(path).map_err(|source| TraceError::Io {
+            action: "cannot read",
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            reader: BufReader::with_capacity(256 * 1024, file),
+            number: 0,
+        })
+    }
+
+    fn next_line(&mut self) -> Result<Option<Line>, TraceError> {
+        let mut text = Vec::new();
+        // A single line longer than this is not something the writer produces; refuse it rather
+        // than reading an arbitrary file into memory.
+        const MAX_LINE: u64 = 64 * 1024 * 1024;
+        let n = (&mut self.reader)
+            .take(MAX_LINE)
+            .read_until(b'\n', &mut text)
+            .map_err(|source| TraceError::Io {
+                action: "cannot read",
+                path: self.path.clone(),
+                source,
+            })?;
+        if n == 0 {
+            return Ok(None);
+        }
+        self.number += 1;
+        let terminated = text.last() == Some(&b'\n');
+        if terminated {
+            text.pop();
+            if text.last() == Some(&b'\r') {
+                text.pop();
+            }
+        } else if n as u64 == MAX_LINE {
+            return Err(self.bad(self.number, format!("line longer than {MAX_LINE} bytes")));
+        }
+        Ok(Some(Line {
+            number: self.number,
+            text,
+            terminated,
+        }))
+    }
+
+    fn bad(&self, line: usize, message: String) -> TraceError {
+        TraceError::BadLine {
+            path: self.path.clone(),
+            line,
+            message,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::LinkKind;
+    use crate::trace::{TraceHeader, TraceWriter};
+
+    fn step(n: u64) -> StepRecord {
+        StepRecord {
+            step: n,
+            t_us: n * 250_000,
+            left_bumper: n % 3 == 0,
+            right_bumper: false,
+            sonar_cm: 42,
+            left_tacho: 10 * n as i32,
+            right_tacho: -3,
+            left_delta: 10,
+            right_delta: 0,
+            state: (n % 4) as usize,
+            action: 3,
+            reward: 0.1 * n as f64,
+            config_version: 0,
+            period_us: 250_000,
+            observe_us: 1_200,
+            pose: Some([35.0, 35.5, 1.25]),
+        }
+    }
+
+    fn write_sample(path: &Path) {
+        let h = TraceHeader::new("wander1", "x = 1\n", "sim", LinkKind::Sim, 3);
+        let w = TraceWriter::create(path, &h).unwrap();
+        for n in 0..3 {
+            w.exchange(n * 10, &[0x00, 0x07, n as u8], Some(&[0x02, 0x07, 0x00]))
+                .unwrap();
+            w.exchange(n * 10 + 1, &[0x80, 0x04, 0x02], None).unwrap();
+            w.step(&step(n)).unwrap();
+        }
+        w.config_change(2, 1, &["alpha 0.1 -> 0.2".into()], "alpha = 0.2\n")
+            .unwrap();
+        w.event(2, "stop", "ctrl-c").unwrap();
+    }
+
+    #[test]
+    fn what_is_written_is_read_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        write_sample(&p);
+        let t = read_trace(&p).unwrap();
+        assert_eq!(t.header.task, "wander1");
+        assert_eq!(t.header.format, FORMAT_VERSION);
+        assert_eq!(t.steps().count(), 3);
+        assert_eq!(t.exchanges().count(), 6);
+        assert_eq!(t.steps().nth(2), Some(&step(2)));
+        assert_eq!(t.exchanges().nth(1).unwrap().recv, None);
+        assert!(matches!(t.records.last(), Some(Record::Event(e)) if e.kind == "stop"));
+        assert_eq!(t.truncated_line, None);
+        assert_eq!(read_header(&p).unwrap(), t.header);
+    }
+
+    #[test]
+    fn step_is_on_disk_before_the_writer_is_dropped() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        let h = TraceHeader::new("wander1", "", "sim", LinkKind::Sim, 3);
+        let w = TraceWriter::create(&p, &h).unwrap();
+        w.exchange(1, &[0x00, 0x0b], Some(&[0x02, 0x0b, 0x00, 0x40, 0x1f]))
+            .unwrap();
+        w.step(&step(0)).unwrap();
+        // The writer is still alive: what a crash right now would leave behind.
+        let t = read_trace(&p).unwrap();
+        assert_eq!(t.steps().count(), 1);
+        assert_eq!(t.exchanges().count(), 1);
+        drop(w);
+    }
+
+    #[test]
+    fn a_cut_off_last_line_is_tolerated() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        write_sample(&p);
+        let full = std::fs::read(&p).unwrap();
+        // Cut in the middle of the last line.
+        let cut = full.len() - 10;
+        std::fs::write(&p, &full[..cut]).unwrap();
+        let t = read_trace(&p).unwrap();
+        let lines = full.iter().filter(|&&b| b == b'\n').count();
+        assert_eq!(t.truncated_line, Some(lines));
+        assert!(!matches!(t.records.last(), Some(Record::Event(_))));
+    }
+
+    #[test]
+    fn a_garbage_line_names_its_line_number() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        write_sample(&p);
+        let text = std::fs::read_to_string(&p).unwrap();
+        let mut lines: Vec<&str> = text.lines().collect();
+        lines.insert(4, "this is not json");
+        std::fs::write(&p, lines.join("\n") + "\n").unwrap();
+        let e = read_trace(&p).unwrap_err().to_string();
+        assert!(e.contains("trace.jsonl:5: not a JSON object"), "{e}");
+    }
+
+    #[test]
+    fn a_garbage_last_line_with_newline_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        write_sample(&p);
+        let mut bytes = std::fs::read(&p).unwrap();
+        bytes.extend_from_slice(b"{\"kind\":\"step\"}\n");
+        std::fs::write(&p, &bytes).unwrap();
+        let e = read_trace(&p).unwrap_err().to_string();
+        assert!(e.contains("not a trace record"), "{e}");
+        assert!(e.contains("missing field"), "{e}");
+    }
+
+    #[test]
+    fn header_problems_are_clear() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.jsonl");
+        std::fs::write(&p, "").unwrap();
+        assert!(matches!(read_trace(&p), Err(TraceError::Empty { .. })));
+        std::fs::write(
+            &p,
+            "{\"kind\":\"event\",\"step\":0,\"event\":\"x\",\"detail\":\"\"}\n",
+        )
+        .unwrap();
+        let e = read_trace(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("t.jsonl:1: the first record must be the header"),
+            "{e}"
+        );
+        std::fs::write(&p, "{\"kind\":\"header\",\"format\":9}\n").unwrap();
+        let e = read_trace(&p).unwrap_err().to_string();
+        assert!(e.contains("trace format 9 is newer"), "{e}");
+        std::fs::write(&p, [0xff, 0xfe, b'\n']).unwrap();
+        let e = read_trace(&p).unwrap_err().to_string();
+        assert!(e.contains("t.jsonl:1: not UTF-8"), "{e}");
+        let missing = dir.path().join("nope.jsonl");
+        let e = read_trace(&missing).unwrap_err().to_string();
+        assert!(e.starts_with("cannot read "), "{e}");
+    }
+
+    #[test]
+    fn a_second_header_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.jsonl");
+        write_sample(&p);
+        let once = std::fs::read_to_string(&p).unwrap();
+        std::fs::write(&p, once.clone() + &once).unwrap();
+        let e = read_trace(&p).unwrap_err().to_string();
+        assert!(e.contains("a second header"), "{e}");
+    }
+}

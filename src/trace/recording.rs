@@ -1,0 +1,206 @@
+//! [`RecordingLink`]: a [`Link`] wrapper that writes every exchange into the trace and then hands
+//! the reply (or the error) on unchanged.
+
+use std::time::Duration;
+
+use super::{ExchangeRecord, RecordedError, TraceWriter};
+use crate::clock::SharedClock;
+use crate::link::{Link, LinkError, LinkKind};
+
+/// Records each exchange of the link it wraps.
+///
+/// The time written is the clock's `now` when the exchange completed, with the exchange's
+/// duration, so a replay can put the clock where the recording had it. Errors from the inner
+/// link are recorded too (a replay then fails the same way at the same point) and passed on.
+/// A failure to *write* the trace is returned as [`LinkError::Io`]: a run that cannot record
+/// should stop rather than silently lose its recording.
+pub struct RecordingLink<L: Link> {
+    inner: L,
+    writer: TraceWriter,
+    clock: SharedClock,
+}
+
+impl<L: Link> RecordingLink<L> {
+    /// Wrap `inner`; exchanges go to `writer`, timed by `clock`.
+    pub fn new(inner: L, writer: TraceWriter, clock: SharedClock) -> Self {
+        Self {
+            inner,
+            writer,
+            clock,
+        }
+    }
+
+    /// The wrapped link.
+    pub fn inner(&self) -> &L {
+        &self.inner
+    }
+
+    /// The wrapped link, mutably (exchanges made through it are not recorded).
+    pub fn inner_mut(&mut self) -> &mut L {
+        &mut self.inner
+    }
+
+    /// The writer this link records into.
+    pub fn writer(&self) -> &TraceWriter {
+        &self.writer
+    }
+
+    /// Unwrap.
+    pub fn into_inner(self) -> L {
+        self.inner
+    }
+
+    fn record(
+        &self,
+        start: Duration,
+        sent: &[u8],
+        result: Result<Option<&[u8]>, &LinkError>,
+        pipelined: bool,
+    ) -> Result<(), LinkError> {
+        let end = self.clock.now();
+        let (recv, error) = match result {
+            Ok(r) => (r.map(<[u8]>::to_vec), None),
+            Err(e) => (None, Some(RecordedError::from_link_error(e))),
+        };
+        let rec = ExchangeRecord {
+            t_us: end.as_micros() as u64,
+            dur_us: end.saturating_sub(start).as_micros() as u64,
+            sent: sent.to_vec(),
+            recv,
+            pipelined,
+            error,
+        };
+        self.writer
+            .exchange_record(&rec)
+            .map_err(|e| LinkError::Io {
+                what: "recording the trace".to_string(),
+                source: e.into_io(),
+            })
+    }
+}
+
+impl<L: Link> Link for RecordingLink<L> {
+    fn exchange(&mut self, telegram: &[u8]) -> Result<Option<Vec<u8>>, LinkError> {
+        let start = self.clock.now();
+        let result = self.inner.exchange(telegram);
+        match &result {
+            Ok(reply) => self.record(start, telegram, Ok(reply.as_deref()), false)?,
+            Err(e) => self.record(start, telegram, Err(e), false)?,
+        }
+        result
+    }
+
+    fn exchange_pipelined(
+        &mut self,
+        telegrams: &[Vec<u8>],
+    ) -> Result<Vec<Option<Vec<u8>>>, LinkError> {
+        let start = self.clock.now();
+        let result = self.inner.exchange_pipelined(telegrams);
+        match &result {
+            Ok(replies) => {
+                for (i, t) in telegrams.iter().enumerate() {
+                    let reply = replies.get(i).and_then(|r| r.as_deref());
+                    self.record(start, t, Ok(reply), true)?;
+                }
+            }
+            // Which telegram failed is not known from outside; every one of the batch carries
+            // the error, and the replay link fails the whole batch the same way.
+            Err(e) => {
+                for t in telegrams {
+                    self.record(start, t, Err(e), true)?;
+                }
+            }
+        }
+        result
+    }
+
+    fn can_pipeline(&self) -> bool {
+        self.inner.can_pipeline()
+    }
+
+    fn kind(&self) -> LinkKind {
+        self.inner.kind()
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "{} (recording to {})",
+            self.inner.describe(),
+            self.writer.path().display()
+        )
+    }
+
+    fn virtual_brick(&mut self) -> Option<&mut crate::sim::VirtualBrick> {
+        self.inner.virtual_brick()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::{Clock, VirtualClock};
+    use crate::trace::{read_trace, TraceHeader};
+    use std::sync::Arc;
+
+    /// Answers a reply-telegram with its opcode echoed and takes 2 ms per exchange.
+    struct Echo {
+        clock: Arc<VirtualClock>,
+        fail_on: Option<u8>,
+    }
+
+    impl Link for Echo {
+        fn exchange(&mut self, t: &[u8]) -> Result<Option<Vec<u8>>, LinkError> {
+            self.clock.advance(Duration::from_millis(2));
+            if t.get(1).copied() == self.fail_on {
+                return Err(LinkError::Timeout {
+                    timeout: Duration::from_millis(100),
+                    what: "echo".into(),
+                });
+            }
+            Ok(crate::link::expects_reply(t).then(|| vec![0x02, t[1], 0x00]))
+        }
+        fn kind(&self) -> LinkKind {
+            LinkKind::Sim
+        }
+        fn describe(&self) -> String {
+            "echo".into()
+        }
+    }
+
+    #[test]
+    fn exchanges_and_errors_are_recorded_and_passed_on() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        let clock = Arc::new(VirtualClock::new());
+        let shared: SharedClock = clock.clone();
+        let h = TraceHeader::new("wander1", "", "sim", LinkKind::Sim, 1);
+        let w = TraceWriter::create(&p, &h).unwrap();
+        let inner = Echo {
+            clock: clock.clone(),
+            fail_on: Some(0x0b),
+        };
+        let mut link = RecordingLink::new(inner, w, shared);
+        assert_eq!(
+            link.exchange(&[0x00, 0x07]).unwrap(),
+            Some(vec![0x02, 0x07, 0x00])
+        );
+        assert_eq!(link.exchange(&[0x80, 0x04, 0x00]).unwrap(), None);
+        let e = link.exchange(&[0x00, 0x0b]).unwrap_err();
+        assert!(matches!(e, LinkError::Timeout { .. }));
+        let r = link
+            .exchange_pipelined(&[vec![0x00, 0x07], vec![0x00, 0x09]])
+            .unwrap();
+        assert_eq!(r.len(), 2);
+        drop(link);
+        let t = read_trace(&p).unwrap();
+        let ex: Vec<_> = t.exchanges().collect();
+        assert_eq!(ex.len(), 5);
+        assert_eq!(ex[0].t_us, 2_000);
+        assert_eq!(ex[0].dur_us, 2_000);
+        assert_eq!(ex[1].recv, None);
+        assert_eq!(ex[2].error.as_ref().unwrap().kind, "timeout");
+        assert!(ex[3].pipelined && ex[4].pipelined);
+        assert_eq!(ex[4].recv, Some(vec![0x02, 0x09, 0x00]));
+        assert_eq!(ex[4].t_us, clock.now().as_micros() as u64);
+    }
+}
