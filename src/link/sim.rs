@@ -1,10 +1,257 @@
-//! The sim link (placeholder).
+//! The sim link: the in-process virtual brick behind the [`Link`] trait, with the link model's
+//! timing applied on the caller's clock.
+//!
+//! Owns the lazy catch-up between the host's clock and the brick's passes: between exchanges
+//! nothing runs; an exchange first runs the brick up to `clock.now()`, delivers the telegram
+//! at now + the one-way delay, runs passes until the reply exists and then
+//! `clock.sleep_until(reply time + return delay)`. A virtual clock jumps there, a wall clock
+//! really waits, so the same code serves `--speed max`, tests and real time. No-reply
+//! telegrams cost the send time only and are applied when the brick next runs.
+//!
+//! The interface the brick sees is Bluetooth when the link model is `bluetooth` and USB
+//! otherwise, and the interface decides the READ IO MAP clamp: 119 bytes with bluetooth timing,
+//! 55 with `none`/`usb` timing (like the real transports).
+//!
+//! Faults come from [`OpenOptions::faults`]: a dropped (or too-late) reply waits the timeout and
+//! fails with [`LinkError::Timeout`]; after a disconnect every exchange fails with
+//! [`LinkError::Disconnected`]. Key type: [`SimLink`].
 
-use super::{Link, LinkError, OpenOptions};
+use std::time::Duration;
 
-/// Open the sim link (placeholder).
-pub fn open(_world: Option<&str>, _opts: &OpenOptions) -> Result<Box<dyn Link>, LinkError> {
-    Err(LinkError::NotFound(
-        "the sim link is not implemented yet".into(),
-    ))
+use super::{expects_reply, Link, LinkError, LinkKind, OpenOptions};
+use crate::clock::SharedClock;
+use crate::robot::RobotConfig;
+use crate::sim::firmware::{Interface, SimError, SimOptions, VirtualBrick};
+use crate::sim::link_model::{FaultPlan, LinkModel, LinkModelKind, ReplyFate};
+
+/// The world used when `--port sim` names none.
+pub const DEFAULT_WORLD: &str = "scenario-a";
+
+/// Open the sim link on a world (default `scenario-a`) with the robot of `configs/robot.toml`.
+pub fn open(world: Option<&str>, opts: &OpenOptions) -> Result<Box<dyn Link>, LinkError> {
+    let robot = RobotConfig::load("robot")
+        .map_err(|e| LinkError::NotFound(format!("sim link: cannot load the robot: {e}")))?;
+    let sim = SimOptions {
+        world: world.unwrap_or(DEFAULT_WORLD).to_string(),
+        robot,
+        seed: opts.seed,
+        ..SimOptions::default()
+    };
+    let link = SimLink::new(sim, opts).map_err(|e| {
+        LinkError::NotFound(format!(
+            "sim link: {e} (try --port sim:scenario-a, sim:scenario-b, sim:scenario-c or sim:open)"
+        ))
+    })?;
+    Ok(Box::new(link))
+}
+
+/// A virtual brick reached through the link model on a shared clock.
+#[derive(Debug)]
+pub struct SimLink {
+    brick: VirtualBrick,
+    clock: SharedClock,
+    model: LinkModel,
+    faults: FaultPlan,
+    iface: Interface,
+    timeout: Duration,
+    pipeline: bool,
+    /// Clock time when the link opened: brick time 0.
+    opened_at: Duration,
+    exchanges: u64,
+    disconnected: bool,
+    world: String,
+}
+
+impl SimLink {
+    /// Build a brick from `opts` and put it behind the link options' clock, model and faults.
+    pub fn new(opts: SimOptions, link_opts: &OpenOptions) -> Result<Self, SimError> {
+        let world = opts.world.clone();
+        let brick = VirtualBrick::new(opts)?;
+        Ok(Self::with_brick(brick, &world, link_opts))
+    }
+
+    /// Put an existing brick (e.g. one whose robot a test placed) behind a link.
+    pub fn with_brick(brick: VirtualBrick, world: &str, link_opts: &OpenOptions) -> Self {
+        let iface = match link_opts.link_model {
+            LinkModelKind::Bluetooth => Interface::Bluetooth,
+            _ => Interface::Usb,
+        };
+        Self {
+            brick,
+            clock: link_opts.clock.clone(),
+            model: LinkModel::new(link_opts.link_model, link_opts.seed),
+            faults: FaultPlan::new(&link_opts.faults),
+            iface,
+            timeout: link_opts.timeout,
+            pipeline: link_opts.pipeline.unwrap_or(true),
+            opened_at: link_opts.clock.now(),
+            exchanges: 0,
+            disconnected: false,
+            world: world.to_string(),
+        }
+    }
+
+    /// The interface the brick sees telegrams on (decides the READ IO MAP clamp).
+    pub fn interface(&self) -> Interface {
+        self.iface
+    }
+
+    /// The brick behind the link.
+    pub fn brick(&self) -> &VirtualBrick {
+        &self.brick
+    }
+
+    /// Brick time now (clock time since the link opened).
+    fn brick_now(&self) -> Duration {
+        self.clock.now().saturating_sub(self.opened_at)
+    }
+
+    fn sleep_until_brick(&self, t: Duration) {
+        self.clock.sleep_until(self.opened_at + t);
+    }
+
+    /// Count the exchange, fail if the link is gone, and simulate up to now.
+    fn begin(&mut self) -> Result<(u64, Duration), LinkError> {
+        self.exchanges += 1;
+        let now = self.brick_now();
+        if self.disconnected || self.faults.disconnected(now) {
+            self.disconnected = true;
+            return Err(LinkError::Disconnected(format!(
+                "sim link to {} disconnected (injected fault); reopen the link",
+                self.world
+            )));
+        }
+        // Lazy catch-up: the world is simulated only when someone looks.
+        if now >= self.brick.now() {
+            self.brick.run_until(now);
+        }
+        Ok((self.exchanges, now))
+    }
+
+    /// Run passes until every queued telegram has been served; collect the replies.
+    fn serve_queue(&mut self) -> Vec<(Duration, Vec<u8>)> {
+        while self.brick.pending(self.iface) > 0 {
+            self.brick.run_pass();
+        }
+        let mut out = Vec::new();
+        while let Some((t, _, r)) = self.brick.poll_reply() {
+            out.push((t, r));
+        }
+        out
+    }
+
+    fn timeout_error(&self, start: Duration, telegram: &[u8]) -> LinkError {
+        self.sleep_until_brick(start + self.timeout);
+        LinkError::Timeout {
+            timeout: self.timeout,
+            what: format!(
+                "reply to opcode {:#04x} from the sim brick",
+                telegram.get(1).copied().unwrap_or(0)
+            ),
+        }
+    }
+
+    /// Apply the fault plan and the return delay to one reply; `None` when it never arrives
+    /// within the timeout (dropped, or delayed past it: a late reply is discarded).
+    fn deliver(
+        &mut self,
+        n: u64,
+        start: Duration,
+        produced: Duration,
+        mut reply: Vec<u8>,
+    ) -> Option<(Duration, Vec<u8>)> {
+        match self.faults.on_reply(n, &mut reply) {
+            ReplyFate::Drop => None,
+            ReplyFate::Deliver { extra } => {
+                // The reply leaves at the end of the pass that produced it.
+                let at = produced + Duration::from_millis(1) + self.model.reply_delay() + extra;
+                (at <= start + self.timeout).then_some((at, reply))
+            }
+        }
+    }
+}
+
+impl Link for SimLink {
+    fn exchange(&mut self, telegram: &[u8]) -> Result<Option<Vec<u8>>, LinkError> {
+        let (n, start) = self.begin()?;
+        let sent = self.model.send_start(start);
+        let arrive = sent + self.model.request_delay();
+        self.brick.receive(arrive, self.iface, telegram.to_vec());
+        if !expects_reply(telegram) {
+            let cost = self.model.send_cost();
+            self.sleep_until_brick(sent + cost);
+            return Ok(None);
+        }
+        let mut replies = self.serve_queue();
+        // One reply-required telegram in flight: the only reply is ours. None means the brick
+        // ignored the telegram (too short, asleep).
+        let Some((produced, reply)) = replies.pop() else {
+            return Err(self.timeout_error(start, telegram));
+        };
+        match self.deliver(n, start, produced, reply) {
+            Some((at, reply)) => {
+                self.sleep_until_brick(at);
+                Ok(Some(reply))
+            }
+            None => Err(self.timeout_error(start, telegram)),
+        }
+    }
+
+    /// All telegrams go out back to back and arrive together; the brick serves one per pass,
+    /// so the cost is about one round trip plus (k − 1) ms.
+    fn exchange_pipelined(
+        &mut self,
+        telegrams: &[Vec<u8>],
+    ) -> Result<Vec<Option<Vec<u8>>>, LinkError> {
+        if !self.pipeline {
+            return telegrams.iter().map(|t| self.exchange(t)).collect();
+        }
+        if telegrams.is_empty() {
+            return Ok(Vec::new());
+        }
+        let (n0, start) = self.begin()?;
+        self.exchanges += telegrams.len() as u64 - 1;
+        let sent = self.model.send_start(start);
+        let arrive = sent + self.model.request_delay();
+        for t in telegrams {
+            self.brick.receive(arrive, self.iface, t.clone());
+        }
+        let mut replies = self.serve_queue().into_iter();
+        let mut out = Vec::with_capacity(telegrams.len());
+        let mut last = sent + self.model.send_cost();
+        for (i, t) in telegrams.iter().enumerate() {
+            if !expects_reply(t) {
+                out.push(None);
+                continue;
+            }
+            let Some((produced, reply)) = replies.next() else {
+                return Err(self.timeout_error(start, t));
+            };
+            match self.deliver(n0 + i as u64, start, produced, reply) {
+                Some((at, reply)) => {
+                    last = last.max(at);
+                    out.push(Some(reply));
+                }
+                None => return Err(self.timeout_error(start, t)),
+            }
+        }
+        self.sleep_until_brick(last);
+        Ok(out)
+    }
+
+    fn can_pipeline(&self) -> bool {
+        self.pipeline
+    }
+
+    fn kind(&self) -> LinkKind {
+        LinkKind::Sim
+    }
+
+    fn describe(&self) -> String {
+        format!("sim {} ({} timing)", self.world, self.model.kind())
+    }
+
+    fn virtual_brick(&mut self) -> Option<&mut VirtualBrick> {
+        Some(&mut self.brick)
+    }
 }

@@ -2,6 +2,9 @@
 //! `bluetooth`, after Part II §7 of the protocol reference) and which faults to inject
 //! (drop a reply, delay one, corrupt a byte, disconnect at a time). Applied the same way on the
 //! in-process sim link and on the pty server. Pure: times in, times out.
+//!
+//! Key types: [`LinkModel`] (delays with seeded jitter) and [`FaultPlan`] (which reply is
+//! dropped, delayed or corrupted, and when the link disconnects).
 
 use std::fmt;
 use std::str::FromStr;
@@ -125,6 +128,130 @@ impl fmt::Display for Fault {
     }
 }
 
+/// The timing of one simulated transport, with seeded jitter (Part II §7's model table).
+///
+/// USB: 0.5–1 ms each way (RTT ≈ 1–3 ms with the 1 ms pass). Bluetooth: 10–20 ms request →
+/// brick, 15–30 ms reply → host (RTT ≈ 30–60 ms), no-reply telegrams cost 5–7 ms of send time
+/// and consecutive sends are spaced ≥ 5 ms.
+#[derive(Debug, Clone)]
+pub struct LinkModel {
+    kind: LinkModelKind,
+    rng: rand_chacha::ChaCha8Rng,
+    last_send: Option<Duration>,
+}
+
+impl LinkModel {
+    /// A model of `kind` whose jitter comes from `seed`.
+    pub fn new(kind: LinkModelKind, seed: u64) -> Self {
+        use rand::SeedableRng;
+        Self {
+            kind,
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x4c49_4e4b),
+            last_send: None,
+        }
+    }
+
+    /// Which transport this imitates.
+    pub fn kind(&self) -> LinkModelKind {
+        self.kind
+    }
+
+    fn uniform_us(&mut self, lo_us: u64, hi_us: u64) -> Duration {
+        use rand::Rng;
+        Duration::from_micros(self.rng.gen_range(lo_us..=hi_us))
+    }
+
+    /// When a telegram written at `now` may start going out: Bluetooth keeps ≥ 5 ms between
+    /// consecutive sends; the others send at once.
+    pub fn send_start(&mut self, now: Duration) -> Duration {
+        let start = match (self.kind, self.last_send) {
+            (LinkModelKind::Bluetooth, Some(last)) => now.max(last + Duration::from_millis(5)),
+            _ => now,
+        };
+        self.last_send = Some(start);
+        start
+    }
+
+    /// Time from the host writing a telegram to the brick having it.
+    pub fn request_delay(&mut self) -> Duration {
+        match self.kind {
+            LinkModelKind::None => Duration::ZERO,
+            LinkModelKind::Usb => self.uniform_us(500, 1000),
+            LinkModelKind::Bluetooth => self.uniform_us(10_000, 20_000),
+        }
+    }
+
+    /// Time from the brick writing a reply to the host having it.
+    pub fn reply_delay(&mut self) -> Duration {
+        match self.kind {
+            LinkModelKind::None => Duration::ZERO,
+            LinkModelKind::Usb => self.uniform_us(500, 1000),
+            LinkModelKind::Bluetooth => self.uniform_us(15_000, 30_000),
+        }
+    }
+
+    /// What sending a no-reply telegram costs the host.
+    pub fn send_cost(&mut self) -> Duration {
+        match self.kind {
+            LinkModelKind::None => Duration::ZERO,
+            LinkModelKind::Usb => self.uniform_us(200, 500),
+            LinkModelKind::Bluetooth => self.uniform_us(5_000, 7_000),
+        }
+    }
+}
+
+/// What happens to one reply under the fault plan.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ReplyFate {
+    /// Deliver it, this much later than the model says.
+    Deliver {
+        /// Extra delay (zero when no delay fault applies).
+        extra: Duration,
+    },
+    /// It never arrives.
+    Drop,
+}
+
+/// The faults of one link, looked up by exchange number (1-based) and time since opening.
+#[derive(Debug, Clone, Default)]
+pub struct FaultPlan {
+    faults: Vec<Fault>,
+}
+
+impl FaultPlan {
+    /// A plan from the command-line faults.
+    pub fn new(faults: &[Fault]) -> Self {
+        Self {
+            faults: faults.to_vec(),
+        }
+    }
+
+    /// True when the link is gone at `since_open`.
+    pub fn disconnected(&self, since_open: Duration) -> bool {
+        self.faults
+            .iter()
+            .any(|f| matches!(f, Fault::DisconnectAt { at } if since_open >= *at))
+    }
+
+    /// Apply the faults for exchange `n` to its reply (corrupting bytes in place).
+    pub fn on_reply(&self, n: u64, reply: &mut [u8]) -> ReplyFate {
+        let mut extra = Duration::ZERO;
+        for f in &self.faults {
+            match f {
+                Fault::DropReply { exchange } if *exchange == n => return ReplyFate::Drop,
+                Fault::Delay { exchange, by } if *exchange == n => extra += *by,
+                Fault::Corrupt { exchange, byte } if *exchange == n => {
+                    if let Some(b) = reply.get_mut(*byte) {
+                        *b ^= 0xFF;
+                    }
+                }
+                _ => {}
+            }
+        }
+        ReplyFate::Deliver { extra }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -142,5 +269,46 @@ mod tests {
         }
         assert!("explode@1".parse::<Fault>().is_err());
         assert!("delay@3".parse::<Fault>().is_err());
+    }
+
+    #[test]
+    fn bluetooth_round_trips_stay_in_the_model_band() {
+        let mut m = LinkModel::new(LinkModelKind::Bluetooth, 7);
+        for _ in 0..200 {
+            let rtt = m.request_delay() + m.reply_delay();
+            assert!(rtt >= Duration::from_millis(25) && rtt <= Duration::from_millis(50));
+        }
+        let t0 = m.send_start(Duration::ZERO);
+        let t1 = m.send_start(Duration::ZERO);
+        assert_eq!(t1 - t0, Duration::from_millis(5));
+    }
+
+    #[test]
+    fn usb_is_fast_and_none_is_instant() {
+        let mut u = LinkModel::new(LinkModelKind::Usb, 1);
+        assert!(u.request_delay() <= Duration::from_millis(1));
+        let mut n = LinkModel::new(LinkModelKind::None, 1);
+        assert_eq!(n.request_delay() + n.reply_delay(), Duration::ZERO);
+    }
+
+    #[test]
+    fn faults_apply_to_their_exchange_only() {
+        let plan = FaultPlan::new(&[
+            "drop-reply@2".parse().unwrap(),
+            "corrupt@3:1".parse().unwrap(),
+            "delay@4:250".parse().unwrap(),
+            "disconnect@5000".parse().unwrap(),
+        ]);
+        let mut r = vec![0x02, 0x0B, 0x00];
+        assert_eq!(plan.on_reply(1, &mut r), ReplyFate::Deliver { extra: Duration::ZERO });
+        assert_eq!(plan.on_reply(2, &mut r), ReplyFate::Drop);
+        plan.on_reply(3, &mut r);
+        assert_eq!(r, vec![0x02, 0xF4, 0x00]);
+        assert_eq!(
+            plan.on_reply(4, &mut r),
+            ReplyFate::Deliver { extra: Duration::from_millis(250) }
+        );
+        assert!(!plan.disconnected(Duration::from_millis(4999)));
+        assert!(plan.disconnected(Duration::from_millis(5000)));
     }
 }

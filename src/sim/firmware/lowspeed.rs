@@ -1,0 +1,489 @@
+//! The LowSpeed (I²C) module (FW `c_lowspeed.c`, `d_lowspeed.r`, `c_cmd.c` `cCmdLS*`) and the
+//! emulated LEGO ultrasonic sensor at address 0x02 behind it.
+//!
+//! Owns the per-port channel state machine (IDLE → INIT → LOAD_BUFFER → COMMUNICATING → DONE
+//! → IDLE, sticky ERROR), the 16-byte circular receive buffers that LSREAD drains, the bus
+//! timing (≈42.6 µs per bit-bang tick) and the status mapping of Part II §5. Distances come from
+//! the world through a callback. Key types: [`LowSpeed`], [`Ultrasonic`].
+
+use std::time::Duration;
+
+use super::input::{Input, LOWSPEED, LOWSPEED_9V};
+
+/// Size of the LowSpeed IO map.
+pub const IOMAP_SIZE: usize = 167;
+/// Size of one I²C buffer.
+const BUF: usize = 16;
+/// One bit-bang interrupt tick (48.05 MHz / 64 / 32).
+const TICK_NS: u64 = 42_622;
+/// Attempts before a NACK becomes a TX error (1 + `MAX_RETRY_TX_COUNT`).
+const TX_ATTEMPTS: u64 = 4;
+
+/// Channel state IDLE.
+pub const IDLE: u8 = 0;
+/// Channel state INIT.
+pub const INIT: u8 = 1;
+/// Channel state LOAD_BUFFER.
+pub const LOAD_BUFFER: u8 = 2;
+/// Channel state COMMUNICATING.
+pub const COMMUNICATING: u8 = 3;
+/// Channel state ERROR (sticky until the next LSWRITE).
+pub const ERROR: u8 = 4;
+/// Channel state DONE.
+pub const DONE: u8 = 5;
+
+/// Error type: channel not ready.
+const ERR_NOT_READY: u8 = 1;
+/// Error type: TX error (NACK).
+const ERR_TX: u8 = 2;
+
+/// A circular buffer as laid out in the IO map.
+#[derive(Debug, Clone, Default)]
+pub struct LsBuf {
+    /// Data.
+    pub buf: [u8; BUF],
+    /// Write index.
+    pub in_ptr: u8,
+    /// Read index.
+    pub out_ptr: u8,
+    /// Bytes to receive.
+    pub bytes_to_rx: u8,
+}
+
+impl LsBuf {
+    fn to_bytes(&self, r: &mut [u8]) {
+        r[..BUF].copy_from_slice(&self.buf);
+        r[16] = self.in_ptr;
+        r[17] = self.out_ptr;
+        r[18] = self.bytes_to_rx;
+    }
+    fn from_bytes(&mut self, r: &[u8]) {
+        self.buf.copy_from_slice(&r[..BUF]);
+        self.in_ptr = r[16];
+        self.out_ptr = r[17];
+        self.bytes_to_rx = r[18];
+    }
+    /// Bytes between the read and write index (what LSGETSTATUS calls "bytes ready").
+    pub fn ready(&self) -> u8 {
+        self.in_ptr.wrapping_sub(self.out_ptr) % BUF as u8
+    }
+    fn push(&mut self, b: u8) {
+        let i = usize::from(self.in_ptr) % BUF;
+        self.buf[i] = b;
+        self.in_ptr = ((usize::from(self.in_ptr) + 1) % BUF) as u8;
+    }
+    fn pop(&mut self) -> u8 {
+        let i = usize::from(self.out_ptr) % BUF;
+        self.out_ptr = ((usize::from(self.out_ptr) + 1) % BUF) as u8;
+        self.buf[i]
+    }
+}
+
+/// What the ultrasonic sensor is doing (register 0x41).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SonarMode {
+    /// 0x00: no measurements.
+    Off,
+    /// 0x01: one ping, results after 50 ms, then nothing.
+    SingleShot,
+    /// 0x02: a ping about every 30 ms (the power-up default).
+    Continuous,
+    /// 0x03: listen only; treated like continuous.
+    EventCapture,
+}
+
+/// The emulated LEGO ultrasonic sensor on one port.
+#[derive(Debug, Clone)]
+pub struct Ultrasonic {
+    /// Register 0x41.
+    pub mode: SonarMode,
+    /// Measurement bytes 0–7 (registers 0x42–0x49); 255 = no echo.
+    pub measurements: [u8; 8],
+    /// Register 0x40.
+    pub interval: u8,
+    /// Registers 0x50–0x52.
+    pub actual: [u8; 3],
+    /// The register pointer the next read starts from.
+    pointer: u8,
+    /// When the next measurement lands (ms since brick start).
+    next_ping_ms: Option<u64>,
+}
+
+impl Ultrasonic {
+    fn power_up(now_ms: u64) -> Self {
+        Self {
+            mode: SonarMode::Continuous,
+            measurements: [0; 8],
+            interval: 1,
+            actual: [0, 1, 14],
+            pointer: 0,
+            next_ping_ms: Some(now_ms + CONTINUOUS_MS),
+        }
+    }
+
+    /// Read `n` bytes from the register pointer. Only a field start gives data: anything else
+    /// reads 0xFF (pybricks/support#8).
+    fn read(&self, n: usize) -> Vec<u8> {
+        let field: &[u8] = match self.pointer {
+            0x00 => b"V1.0\0\0\0\0",
+            0x08 => b"LEGO\0\0\0\0",
+            0x10 => b"Sonar\0\0\0",
+            0x11 => &[0],
+            0x12 => &[1],
+            0x13 => &[14],
+            0x14 => b"10E-2m\0",
+            0x40 => std::slice::from_ref(&self.interval),
+            0x42..=0x49 => &self.measurements[usize::from(self.pointer - 0x42)..],
+            0x50..=0x52 => &self.actual[usize::from(self.pointer - 0x50)..],
+            _ => return vec![0xFF; n],
+        };
+        let mode_byte = [self.mode_byte()];
+        let field = if self.pointer == 0x41 {
+            &mode_byte[..]
+        } else {
+            field
+        };
+        (0..n).map(|i| field.get(i).copied().unwrap_or(0)).collect()
+    }
+
+    fn mode_byte(&self) -> u8 {
+        match self.mode {
+            SonarMode::Off => 0,
+            SonarMode::SingleShot => 1,
+            SonarMode::Continuous => 2,
+            SonarMode::EventCapture => 3,
+        }
+    }
+
+    /// A write: the first byte sets the register pointer, the rest are register data.
+    fn write(&mut self, data: &[u8], now_ms: u64) {
+        let Some((&reg, rest)) = data.split_first() else {
+            return;
+        };
+        self.pointer = reg;
+        let Some(&v) = rest.first() else {
+            return;
+        };
+        match reg {
+            0x40 => self.interval = v,
+            0x41 => match v {
+                0 => {
+                    self.mode = SonarMode::Off;
+                    self.next_ping_ms = None;
+                }
+                1 => {
+                    self.mode = SonarMode::SingleShot;
+                    self.next_ping_ms = Some(now_ms + SINGLE_SHOT_MS);
+                }
+                2 | 3 => {
+                    self.mode = if v == 2 {
+                        SonarMode::Continuous
+                    } else {
+                        SonarMode::EventCapture
+                    };
+                    self.next_ping_ms = Some(now_ms + CONTINUOUS_MS);
+                }
+                4 => *self = Self::power_up(now_ms),
+                _ => {}
+            },
+            0x50..=0x52 => {
+                for (i, b) in rest.iter().enumerate() {
+                    if let Some(slot) = self.actual.get_mut(usize::from(reg - 0x50) + i) {
+                        *slot = *b;
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn tick(&mut self, now_ms: u64, ping: &mut dyn FnMut() -> Option<u8>) {
+        let Some(at) = self.next_ping_ms else {
+            return;
+        };
+        if now_ms < at {
+            return;
+        }
+        let d = ping().unwrap_or(255);
+        match self.mode {
+            SonarMode::SingleShot => {
+                // One echo in a world of walls: the other seven slots say "no echo".
+                self.measurements = [255; 8];
+                self.measurements[0] = d;
+                self.next_ping_ms = None;
+            }
+            _ => {
+                self.measurements[0] = d;
+                self.next_ping_ms = Some(at + CONTINUOUS_MS);
+            }
+        }
+    }
+}
+
+/// Continuous-mode measurement period.
+const CONTINUOUS_MS: u64 = 30;
+/// Single-shot: results this long after the command.
+const SINGLE_SHOT_MS: u64 = 50;
+
+/// One port's channel.
+#[derive(Debug, Clone, Default)]
+pub struct Channel {
+    /// Receive buffer (what LSREAD drains).
+    pub inbuf: LsBuf,
+    /// Transmit buffer.
+    pub outbuf: LsBuf,
+    /// IO map Mode: 1 transmitting, 2 receiving, 3 data received.
+    pub mode: u8,
+    /// IO map ChannelState.
+    pub state: u8,
+    /// IO map ErrorType.
+    pub error_type: u8,
+    /// Bytes to send, kept apart from the circular out buffer.
+    tx: Vec<u8>,
+    /// When the running bus transfer ends (ns since brick start).
+    busy_until_ns: u64,
+    /// Whether the running transfer was acknowledged.
+    acked: bool,
+}
+
+/// What LSWRITE is asked to do.
+#[derive(Debug, Clone)]
+pub struct LsWrite<'a> {
+    /// Port 0–3.
+    pub port: usize,
+    /// Bytes to send (address first).
+    pub tx: &'a [u8],
+    /// Bytes to read back.
+    pub rx: u8,
+}
+
+/// The four LowSpeed channels and the sensors on them.
+#[derive(Debug, Clone, Default)]
+pub struct LowSpeed {
+    /// Ports 1–4.
+    pub channels: [Channel; 4],
+    /// The ultrasonic sensor per port, present while its 9 V supply is on.
+    pub sonars: [Option<Ultrasonic>; 4],
+    /// IO map State byte (bit p = channel active).
+    pub state_bits: u8,
+    /// IO map Speed and Spare1.
+    pub speed_spare: [u8; 2],
+    /// Probability that an otherwise good transaction is NACKed (link-model fault).
+    pub nack_probability: f64,
+}
+
+/// Firmware status codes used here.
+pub mod status {
+    /// Success.
+    pub const OK: u8 = 0x00;
+    /// Transaction in progress.
+    pub const PENDING: u8 = 0x20;
+    /// Bus error (NACK).
+    pub const BUS_ERR: u8 = 0xDD;
+    /// Channel not configured or busy.
+    pub const NOT_READY: u8 = 0xE0;
+    /// Size over 16.
+    pub const INVALID_SIZE: u8 = 0xED;
+}
+
+impl LowSpeed {
+    /// `MapLStoVMStat`: the status LSGETSTATUS and LSREAD report.
+    pub fn status(&self, port: usize, input: &Input) -> u8 {
+        let p = &input.ports[port];
+        if !matches!(p.sensor_type, LOWSPEED | LOWSPEED_9V) || p.invalid_data & 1 != 0 {
+            return status::NOT_READY;
+        }
+        match self.channels[port].state {
+            IDLE => status::OK,
+            ERROR => status::BUS_ERR,
+            _ => status::PENDING,
+        }
+    }
+
+    /// Bytes ready on a port.
+    pub fn bytes_ready(&self, port: usize) -> u8 {
+        self.channels[port].inbuf.ready()
+    }
+
+    /// LSWRITE (`cCmdLSWrite`): returns the status byte.
+    pub fn write(&mut self, w: &LsWrite<'_>, input: &Input) -> u8 {
+        if w.tx.len() > BUF || usize::from(w.rx) > BUF {
+            return status::INVALID_SIZE;
+        }
+        let p = &input.ports[w.port];
+        let ch = &mut self.channels[w.port];
+        let configured = matches!(p.sensor_type, LOWSPEED | LOWSPEED_9V) && p.invalid_data & 1 == 0;
+        // The firmware's precedence quirk: a channel in ERROR accepts a write even when the
+        // port is not configured (and then fails to ERROR again).
+        if (configured && ch.state == IDLE) || ch.state == ERROR {
+            ch.tx = w.tx.to_vec();
+            ch.outbuf.bytes_to_rx = 0;
+            for &b in w.tx {
+                ch.outbuf.push(b);
+            }
+            ch.inbuf.bytes_to_rx = w.rx;
+            ch.state = INIT;
+            ch.error_type = 0;
+            self.state_bits |= 1 << w.port;
+            status::OK
+        } else {
+            status::NOT_READY
+        }
+    }
+
+    /// LSREAD (`cCmdLSRead`): status, count and the data bytes copied (empty on error).
+    pub fn read(&mut self, port: usize, input: &Input) -> (u8, u8, Vec<u8>) {
+        let mut st = self.status(port, input);
+        let ch = &mut self.channels[port];
+        let count = ch.inbuf.ready();
+        if st == status::PENDING && count > 0 {
+            st = status::OK;
+        }
+        if st != status::OK {
+            return (st, count, Vec::new());
+        }
+        let data = (0..count).map(|_| ch.inbuf.pop()).collect();
+        (st, count, data)
+    }
+
+    /// One pass of `cLowSpeedCtrl`, plus the sensors' own clocks. `ping` asks the world for a
+    /// distance on a port; `chance` returns a uniform number in [0, 1) for the NACK fault.
+    pub fn update(
+        &mut self,
+        now: Duration,
+        input: &Input,
+        ping: &mut dyn FnMut(u8) -> Option<u8>,
+        chance: &mut dyn FnMut() -> f64,
+    ) {
+        let now_ms = now.as_millis() as u64;
+        let now_ns = now.as_nanos() as u64;
+        for port in 0..4 {
+            self.power_sensor(port, input, now_ms);
+            if let Some(s) = self.sonars[port].as_mut() {
+                s.tick(now_ms, &mut || ping(port as u8));
+            }
+            self.step_channel(port, input, now_ms, now_ns, chance);
+        }
+    }
+
+    /// The sensor lives while its port's 9 V supply is on; a fresh supply means a fresh
+    /// sensor in continuous mode.
+    fn power_sensor(&mut self, port: usize, input: &Input, now_ms: u64) {
+        let powered = input.has_9v(port);
+        match (&self.sonars[port], powered) {
+            (None, true) => self.sonars[port] = Some(Ultrasonic::power_up(now_ms)),
+            (Some(_), false) => self.sonars[port] = None,
+            _ => {}
+        }
+    }
+
+    fn step_channel(
+        &mut self,
+        port: usize,
+        input: &Input,
+        now_ms: u64,
+        now_ns: u64,
+        chance: &mut dyn FnMut() -> f64,
+    ) {
+        let p = &input.ports[port];
+        let typed = matches!(p.sensor_type, LOWSPEED | LOWSPEED_9V);
+        let nack_p = self.nack_probability;
+        let ch = &mut self.channels[port];
+        match ch.state {
+            INIT => {
+                if typed {
+                    ch.state = LOAD_BUFFER;
+                } else {
+                    ch.state = ERROR;
+                    ch.error_type = ERR_NOT_READY;
+                }
+            }
+            LOAD_BUFFER => {
+                let addressed = ch.tx.first().is_some_and(|a| a & 0xFE == 0x02);
+                let present = self.sonars[port].is_some();
+                let faulted = nack_p > 0.0 && chance() < nack_p;
+                ch.acked = addressed && present && !faulted;
+                ch.busy_until_ns = now_ns + bus_ticks(&ch.tx, ch.inbuf.bytes_to_rx, ch.acked) * TICK_NS;
+                ch.state = COMMUNICATING;
+                ch.mode = 1;
+            }
+            COMMUNICATING if now_ns >= ch.busy_until_ns => {
+                // Consume the transmitted bytes from the out buffer.
+                while ch.outbuf.ready() > 0 {
+                    ch.outbuf.pop();
+                }
+                if !ch.acked {
+                    ch.state = ERROR;
+                    ch.error_type = ERR_TX;
+                    ch.mode = 0;
+                    return;
+                }
+                if let Some(s) = self.sonars[port].as_mut() {
+                    s.write(ch.tx.get(1..).unwrap_or(&[]), now_ms);
+                    let n = usize::from(ch.inbuf.bytes_to_rx);
+                    if n > 0 {
+                        for b in s.read(n) {
+                            ch.inbuf.push(b);
+                        }
+                        ch.mode = 3;
+                    }
+                }
+                ch.inbuf.bytes_to_rx = 0;
+                ch.state = DONE;
+            }
+            DONE => {
+                ch.state = IDLE;
+                ch.mode = 0;
+                self.state_bits &= !(1 << port);
+            }
+            _ => {}
+        }
+    }
+
+    /// The IO map bytes (Part II §2.3).
+    pub fn to_bytes(&self) -> [u8; IOMAP_SIZE] {
+        let mut b = [0u8; IOMAP_SIZE];
+        for (p, ch) in self.channels.iter().enumerate() {
+            ch.inbuf.to_bytes(&mut b[19 * p..19 * p + 19]);
+            ch.outbuf.to_bytes(&mut b[76 + 19 * p..76 + 19 * p + 19]);
+            b[152 + p] = ch.mode;
+            b[156 + p] = ch.state;
+            b[160 + p] = ch.error_type;
+        }
+        b[164] = self.state_bits;
+        b[165..167].copy_from_slice(&self.speed_spare);
+        b
+    }
+
+    /// Take a written IO map back (every field is the module's state).
+    pub fn apply_bytes(&mut self, b: &[u8; IOMAP_SIZE]) {
+        for (p, ch) in self.channels.iter_mut().enumerate() {
+            ch.inbuf.from_bytes(&b[19 * p..19 * p + 19]);
+            ch.outbuf.from_bytes(&b[76 + 19 * p..76 + 19 * p + 19]);
+            ch.mode = b[152 + p];
+            let new_state = b[156 + p];
+            if new_state == INIT && ch.state != INIT {
+                // A program-style start through the IO map: send what the out buffer holds.
+                let mut ob = ch.outbuf.clone();
+                ch.tx = (0..ob.ready()).map(|_| ob.pop()).collect();
+            }
+            ch.state = if new_state > DONE { ERROR } else { new_state };
+            ch.error_type = b[160 + p];
+        }
+        self.state_bits = b[164];
+        self.speed_spare = [b[165], b[166]];
+    }
+}
+
+/// Bus ticks of one transaction: ≈20 per byte, 7 for the restart, 6 before reading; a NACK
+/// costs the address byte on each of the attempts.
+fn bus_ticks(tx: &[u8], rx: u8, acked: bool) -> u64 {
+    if !acked {
+        return TX_ATTEMPTS * (20 + 23);
+    }
+    let mut t = 20 * tx.len() as u64;
+    if rx > 0 {
+        t += 7 + 20 + 6 + 20 * u64::from(rx);
+    }
+    t
+}

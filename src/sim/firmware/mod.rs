@@ -1,0 +1,351 @@
+//! Firmware emulation: a virtual NXT brick that answers direct-command and system-command
+//! telegrams like the LEGO firmware 1.31, driving and sensing a 2D world.
+//!
+//! Execution model (protocol reference Part II §0): the brick runs 1 ms passes. In each pass
+//! Comm runs first and takes at most one queued telegram per interface (USB, Bluetooth), which
+//! is answered from the state the previous pass left; then Input, LowSpeed, Output (which steps
+//! the world one millisecond) and Ui. Time is passed in ([`VirtualBrick::receive`],
+//! [`VirtualBrick::run_until`]); nothing here reads a clock or sleeps, so the same brick serves
+//! virtual-clock tests, `--speed max` and the real-time pty server.
+//!
+//! Owns the module state machines ([`output`], [`input`], [`lowspeed`], [`ui`]), the IO maps
+//! ([`iomap`]) and the interpreter ([`comm`]). Leaves physics and sensing to
+//! [`crate::sim::world::World`] (seen through [`Plant`]) and transport timing to
+//! [`crate::sim::link_model`]. Key type: [`VirtualBrick`].
+
+pub mod comm;
+pub mod input;
+pub mod iomap;
+pub mod lowspeed;
+pub mod output;
+pub mod ui;
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::robot::RobotConfig;
+use crate::sim::world::{World, WorldError};
+
+pub use output::MotorSnapshot;
+
+/// What the firmware needs from the world, one millisecond at a time.
+pub trait Plant {
+    /// Advance `dt_s` seconds with these PWMs and brake bits; returns the degrees each output
+    /// shaft turned.
+    fn step(&mut self, dt_s: f64, pwm: [i8; 3], brake: [bool; 3], battery_mv: u16) -> [f64; 3];
+    /// The A/D value (0–1023) on a sensor port (0-based).
+    fn analog_raw(&self, port: u8) -> u16;
+    /// One ultrasonic ping on a port: the distance in cm (255 = no echo), or `None` when no
+    /// echo came back.
+    fn sonar_ping(&mut self, port: u8) -> Option<u8>;
+}
+
+impl Plant for World {
+    fn step(&mut self, dt_s: f64, pwm: [i8; 3], brake: [bool; 3], battery_mv: u16) -> [f64; 3] {
+        World::step(self, dt_s, pwm, brake, battery_mv)
+    }
+    fn analog_raw(&self, port: u8) -> u16 {
+        World::analog_raw(self, port)
+    }
+    fn sonar_ping(&mut self, port: u8) -> Option<u8> {
+        World::sonar_ping(self, port)
+    }
+}
+
+/// Which interface a telegram came in on. It decides the receive-buffer size and the READ IO
+/// MAP clamp (55 bytes on USB, 119 on Bluetooth).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Interface {
+    /// USB bulk endpoint: 64-byte buffer.
+    Usb,
+    /// Bluetooth UART: 128-byte buffer.
+    Bluetooth,
+}
+
+impl Interface {
+    /// The firmware's receive buffer for this interface.
+    pub fn buffer_len(self) -> usize {
+        match self {
+            Interface::Usb => 64,
+            Interface::Bluetooth => 128,
+        }
+    }
+
+    /// Largest READ IO MAP payload on this interface.
+    pub fn max_iomap_read(self) -> usize {
+        self.buffer_len() - 9
+    }
+
+    fn index(self) -> usize {
+        match self {
+            Interface::Usb => 0,
+            Interface::Bluetooth => 1,
+        }
+    }
+}
+
+/// How to build a virtual brick.
+#[derive(Debug, Clone)]
+pub struct SimOptions {
+    /// World name (`configs/worlds/<name>.toml`) or path.
+    pub world: String,
+    /// The robot in the world.
+    pub robot: RobotConfig,
+    /// Seed for everything random (world noise, sensor faults, the Bluetooth address).
+    pub seed: u64,
+    /// Minutes without KEEPALIVE before the brick powers off (0 = never).
+    pub sleep_timeout_min: u8,
+    /// Battery voltage at power-on, in mV.
+    pub battery_mv: u16,
+    /// Probability that an I²C transaction is NACKed (0 = a healthy sensor).
+    pub i2c_nack_probability: f64,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        Self {
+            world: "scenario-a".to_string(),
+            robot: RobotConfig::default_thesis(),
+            seed: 0,
+            sleep_timeout_min: 10,
+            battery_mv: 8400,
+            i2c_nack_probability: 0.0,
+        }
+    }
+}
+
+/// Why a virtual brick could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The world did not load.
+    #[error(transparent)]
+    World(#[from] WorldError),
+    /// An option is out of range.
+    #[error("{0}")]
+    BadOption(String),
+}
+
+/// The firmware's modules without the world: state machines and the interpreter.
+#[derive(Debug, Clone)]
+pub struct Firmware {
+    /// Passes run so far; the next pass runs at `pass` ms.
+    pub pass: u64,
+    /// Output module and motor driver.
+    pub output: output::Output,
+    /// Input module.
+    pub input: input::Input,
+    /// LowSpeed module and the sensors on it.
+    pub lowspeed: lowspeed::LowSpeed,
+    /// Battery and sleep.
+    pub ui: ui::Ui,
+    /// Brick name (GETDEVICEINFO / SETBRICKNAME).
+    pub name: Vec<u8>,
+    /// Bluetooth address.
+    pub bt_address: [u8; 6],
+    /// Open FIND FIRST/NEXT MODULE search: pattern and next table index.
+    search: Option<(String, usize)>,
+    rng: ChaCha8Rng,
+}
+
+impl Firmware {
+    /// A freshly powered-on brick.
+    pub fn new(seed: u64, battery_mv: u16, sleep_timeout_min: u8, nack_probability: f64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x4e58_545f_4649_524d);
+        let tail: [u8; 3] = rng.gen();
+        let lowspeed = lowspeed::LowSpeed {
+            nack_probability,
+            ..Default::default()
+        };
+        Self {
+            pass: 0,
+            output: output::Output::default(),
+            input: input::Input::default(),
+            lowspeed,
+            ui: ui::Ui::new(battery_mv, sleep_timeout_min),
+            name: b"NXT".to_vec(),
+            bt_address: [0x00, 0x16, 0x53, tail[0], tail[1], tail[2]],
+            search: None,
+            rng,
+        }
+    }
+
+    /// True once the sleep timer has powered the brick off.
+    pub fn is_off(&self) -> bool {
+        self.ui.off
+    }
+
+    /// One 1 ms pass. `telegrams` are the ones Comm takes this pass (at most one per
+    /// interface); the replies come back in the same order.
+    pub fn pass(
+        &mut self,
+        telegrams: &[(Interface, Vec<u8>)],
+        plant: &mut dyn Plant,
+    ) -> Vec<(Interface, Vec<u8>)> {
+        let now = Duration::from_millis(self.pass);
+        let mut replies = Vec::new();
+        if !self.ui.off {
+            for (iface, t) in telegrams {
+                if let Some(r) = self.interpret(*iface, t) {
+                    replies.push((*iface, r));
+                }
+            }
+        }
+        let pass = self.pass;
+        self.input.update(pass, |p| plant.analog_raw(p));
+        let rng = &mut self.rng;
+        self.lowspeed.update(
+            now,
+            &self.input,
+            &mut |p| plant.sonar_ping(p),
+            &mut || rng.gen::<f64>(),
+        );
+        if self.ui.off {
+            self.output.power_off();
+        }
+        let (pwm, brake) = self.output.control();
+        let degrees = plant.step(0.001, pwm, brake, self.ui.battery_mv);
+        self.output.count(degrees);
+        self.ui.update(pass, pwm);
+        if self.ui.off {
+            self.output.power_off();
+        }
+        self.pass += 1;
+        replies
+    }
+}
+
+/// The virtual brick: the firmware, the world it drives, and the queues between them and the
+/// host. Telegrams wait in a per-interface queue until their pass; replies wait until polled.
+#[derive(Debug)]
+pub struct VirtualBrick {
+    fw: Firmware,
+    world: World,
+    queues: [VecDeque<(Duration, Vec<u8>)>; 2],
+    replies: VecDeque<(Duration, Interface, Vec<u8>)>,
+}
+
+impl VirtualBrick {
+    /// Power on a brick in a freshly loaded world.
+    pub fn new(opts: SimOptions) -> Result<Self, SimError> {
+        if !(0.0..=1.0).contains(&opts.i2c_nack_probability) {
+            return Err(SimError::BadOption(format!(
+                "i2c NACK probability {} is not in 0..=1",
+                opts.i2c_nack_probability
+            )));
+        }
+        let world = World::load(&opts.world, opts.robot.clone(), opts.seed)?;
+        Ok(Self::with_world(world, &opts))
+    }
+
+    /// Power on a brick in a world built elsewhere (tests place the robot first).
+    pub fn with_world(world: World, opts: &SimOptions) -> Self {
+        Self {
+            fw: Firmware::new(
+                opts.seed,
+                opts.battery_mv,
+                opts.sleep_timeout_min,
+                opts.i2c_nack_probability.clamp(0.0, 1.0),
+            ),
+            world,
+            queues: [VecDeque::new(), VecDeque::new()],
+            replies: VecDeque::new(),
+        }
+    }
+
+    /// A telegram (no length prefix) arriving over `iface` at `at` (time since brick start);
+    /// it is served in the first pass at or after `at`, after earlier queued ones. A sleeping
+    /// brick drops it.
+    pub fn receive(&mut self, at: Duration, iface: Interface, telegram: Vec<u8>) {
+        if self.fw.is_off() {
+            return;
+        }
+        let q = &mut self.queues[iface.index()];
+        // Keep arrival order even if a caller's delays are out of order.
+        let pos = q.iter().rposition(|(t, _)| *t <= at).map_or(0, |i| i + 1);
+        q.insert(pos, (at, telegram));
+    }
+
+    /// Run 1 ms passes up to and including `until`.
+    pub fn run_until(&mut self, until: Duration) {
+        let last = until.as_millis() as u64;
+        while self.fw.pass <= last {
+            self.run_pass();
+        }
+    }
+
+    /// Run exactly one pass.
+    pub fn run_pass(&mut self) {
+        let now = Duration::from_millis(self.fw.pass);
+        let mut taken = Vec::with_capacity(2);
+        for iface in [Interface::Usb, Interface::Bluetooth] {
+            let q = &mut self.queues[iface.index()];
+            if q.front().is_some_and(|(at, _)| *at <= now) {
+                if let Some((_, t)) = q.pop_front() {
+                    taken.push((iface, t));
+                }
+            }
+        }
+        for (iface, reply) in self.fw.pass(&taken, &mut self.world) {
+            self.replies.push_back((now, iface, reply));
+        }
+        if self.fw.is_off() {
+            for q in &mut self.queues {
+                q.clear();
+            }
+        }
+    }
+
+    /// Replies produced so far, with the pass time that produced them, in order.
+    pub fn poll_reply(&mut self) -> Option<(Duration, Interface, Vec<u8>)> {
+        self.replies.pop_front()
+    }
+
+    /// Telegrams still waiting for their pass on an interface.
+    pub fn pending(&self, iface: Interface) -> usize {
+        self.queues[iface.index()].len()
+    }
+
+    /// The time of the next pass to run (everything before it has been simulated).
+    pub fn now(&self) -> Duration {
+        Duration::from_millis(self.fw.pass)
+    }
+
+    /// True once the sleep timer has powered the brick off (it answers nothing from then on).
+    pub fn is_asleep(&self) -> bool {
+        self.fw.is_off()
+    }
+
+    /// The world the brick drives.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The world, to place the robot or move obstacles.
+    pub fn world_mut(&mut self) -> &mut World {
+        &mut self.world
+    }
+
+    /// One motor's state; ports past C read as a stopped motor.
+    pub fn motor_state(&self, port: u8) -> MotorSnapshot {
+        self.fw.output.snapshot(port).unwrap_or(MotorSnapshot {
+            power: 0,
+            mode: 0,
+            run_state: 0,
+            actual_pwm: 0,
+            braking: false,
+            tacho_count: 0,
+            block_count: 0,
+            rotation_count: 0,
+            target: 0,
+            run_forever: false,
+        })
+    }
+
+    /// The firmware state, for tests and diagnostics.
+    pub fn firmware(&self) -> &Firmware {
+        &self.fw
+    }
+}

@@ -1,0 +1,529 @@
+//! The Output module and motor driver (FW `c_output.c`, `d_output.c`): the three `OUTPUT`
+//! IO-map records, the update flags processed once per pass in the firmware's order, the
+//! tacho-limit target, idle coasting with the 1-per-ms PWM decay, ramps, speed regulation every
+//! 100 passes and an approximate sync mode. It leaves the physics (how far a PWM turns a wheel)
+//! to the world through [`super::Plant`]. Key type: [`Output`].
+
+/// Mode bit: the motor is driven.
+pub const MOTORON: u8 = 0x01;
+/// Mode bit: brake (short the windings) in the PWM off-phase instead of floating.
+pub const BRAKE: u8 = 0x02;
+/// Mode bit: apply the regulation chosen by RegMode.
+pub const REGULATED: u8 = 0x04;
+
+/// Run state IDLE.
+pub const RUN_IDLE: u8 = 0x00;
+/// Run state RAMPUP.
+pub const RUN_RAMPUP: u8 = 0x10;
+/// Run state RUNNING.
+pub const RUN_RUNNING: u8 = 0x20;
+/// Run state RAMPDOWN.
+pub const RUN_RAMPDOWN: u8 = 0x40;
+
+/// Regulation mode: none.
+pub const REG_IDLE: u8 = 0;
+/// Regulation mode: motor speed.
+pub const REG_SPEED: u8 = 1;
+/// Regulation mode: two motors in sync.
+pub const REG_SYNC: u8 = 2;
+
+/// Update flag: (re)apply Mode.
+pub const UPDATE_MODE: u8 = 0x01;
+/// Update flag: (re)start the driver with RunState/Speed/TurnRatio.
+pub const UPDATE_SPEED: u8 = 0x02;
+/// Update flag: apply TachoLimit to the target.
+pub const UPDATE_TACHO_LIMIT: u8 = 0x04;
+/// Update flag: TachoCount and the target to 0.
+pub const UPDATE_RESET_COUNT: u8 = 0x08;
+/// Update flag: copy RegP/I/D into the driver.
+pub const UPDATE_PID_VALUES: u8 = 0x10;
+/// Update flag: BlockTachoCount to 0.
+pub const UPDATE_RESET_BLOCK_COUNT: u8 = 0x20;
+/// Update flag: RotationCount to 0.
+pub const UPDATE_RESET_ROTATION_COUNT: u8 = 0x40;
+/// Update flag: while set, RunState is not copied back from the driver.
+pub const PENDING_UPDATES: u8 = 0x80;
+
+/// Size of the Output IO map.
+pub const IOMAP_SIZE: usize = 100;
+/// Passes between two regulation runs (`REGULATION_TIME`).
+const REGULATION_TIME: u32 = 100;
+/// Lowest power a ramp uses (`MIN_MOVEMENT_POWER`).
+const MIN_MOVEMENT_POWER: i32 = 10;
+/// TachoCount wraps to 0 past this while running forever (`MAX_COUNT_TO_RUN`).
+const MAX_COUNT_TO_RUN: i32 = 10_000_000;
+
+/// One output's IO-map record plus the driver state behind it.
+#[derive(Debug, Clone)]
+pub struct Motor {
+    /// IO map: the count TachoLimit works against.
+    pub tacho_count: i32,
+    /// IO map: reset by RESETMOTORPOSITION relative.
+    pub block_count: i32,
+    /// IO map: reset by RESETMOTORPOSITION absolute.
+    pub rotation_count: i32,
+    /// IO map: the limit given with the last command (0 = forever).
+    pub tacho_limit: u32,
+    /// IO map: pending update flags.
+    pub flags: u8,
+    /// IO map: MOTORON/BRAKE/REGULATED.
+    pub mode: u8,
+    /// IO map: the commanded power.
+    pub speed: i8,
+    /// IO map: the PWM applied.
+    pub actual_speed: i8,
+    /// IO map: PID parameters (÷32 inside).
+    pub reg_pid: [u8; 3],
+    /// IO map: the run state (driver's, copied back).
+    pub run_state: u8,
+    /// IO map: the regulation mode asked for.
+    pub reg_mode: u8,
+    /// IO map: 1 when the regulator saturates.
+    pub overloaded: u8,
+    /// IO map: turn ratio for sync.
+    pub sync_turn: i8,
+    /// IO map: spare bytes (kept so writes read back).
+    pub spare: [u8; 3],
+    drv: Driver,
+}
+
+/// The driver's own state (`MOTORDATA` in d_output.c).
+#[derive(Debug, Clone, Default)]
+struct Driver {
+    run_state: u8,
+    set_speed: i8,
+    actual: i8,
+    turn: i8,
+    target: i32,
+    run_forever: bool,
+    regulation: u8,
+    brake: bool,
+    pid: [u8; 3],
+    reg_timer: u32,
+    count_at_reg: i32,
+    pos_err: i32,
+    old_pos_err: i32,
+    ramp_from_count: i32,
+    ramp_from_power: i32,
+    /// Set by a (re)start so regulation begins from the open-loop power, not from 0.
+    fresh: bool,
+    frac: f64,
+    count: i32,
+    block: i32,
+    rotation: i32,
+}
+
+impl Default for Motor {
+    fn default() -> Self {
+        Self {
+            tacho_count: 0,
+            block_count: 0,
+            rotation_count: 0,
+            tacho_limit: 0,
+            flags: 0,
+            mode: 0,
+            speed: 0,
+            actual_speed: 0,
+            reg_pid: [96, 32, 32],
+            run_state: RUN_IDLE,
+            reg_mode: REG_IDLE,
+            overloaded: 0,
+            sync_turn: 0,
+            spare: [0; 3],
+            drv: Driver {
+                run_forever: false,
+                pid: [96, 32, 32],
+                ..Driver::default()
+            },
+        }
+    }
+}
+
+/// A copy of one motor's state for tests and tools.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotorSnapshot {
+    /// Commanded power (IO map Speed).
+    pub power: i8,
+    /// Mode bits.
+    pub mode: u8,
+    /// The driver's run state.
+    pub run_state: u8,
+    /// The PWM the driver applies now.
+    pub actual_pwm: i8,
+    /// True when the off-phase brakes (false: floats).
+    pub braking: bool,
+    /// TachoCount.
+    pub tacho_count: i32,
+    /// BlockTachoCount.
+    pub block_count: i32,
+    /// RotationCount.
+    pub rotation_count: i32,
+    /// The absolute tacho target the limit works against.
+    pub target: i32,
+    /// True when no limit is set.
+    pub run_forever: bool,
+}
+
+/// The three outputs A, B, C and the module's trailing byte.
+#[derive(Debug, Clone, Default)]
+pub struct Output {
+    /// Outputs A, B, C.
+    pub motors: [Motor; 3],
+    /// IO map byte 96 (PwnFreq, unused by the firmware).
+    pub pwn_freq: u8,
+}
+
+impl Output {
+    /// The state tests and tools look at.
+    pub fn snapshot(&self, port: u8) -> Option<MotorSnapshot> {
+        let m = self.motors.get(port as usize)?;
+        Some(MotorSnapshot {
+            power: m.speed,
+            mode: m.mode,
+            run_state: m.drv.run_state,
+            actual_pwm: m.drv.actual,
+            braking: m.drv.brake && m.drv.run_state != RUN_IDLE,
+            tacho_count: m.drv.count,
+            block_count: m.drv.block,
+            rotation_count: m.drv.rotation,
+            target: m.drv.target,
+            run_forever: m.drv.run_forever,
+        })
+    }
+
+    /// Phase one of the pass: apply the update flags, then decide each PWM. Returns the PWM and
+    /// brake bits the world sees for this millisecond.
+    pub fn control(&mut self) -> ([i8; 3], [bool; 3]) {
+        for m in &mut self.motors {
+            m.apply_flags();
+        }
+        self.regulate_sync_pairs();
+        let mut pwm = [0i8; 3];
+        let mut brake = [false; 3];
+        for (i, m) in self.motors.iter_mut().enumerate() {
+            m.drive();
+            pwm[i] = m.drv.actual;
+            brake[i] = m.drv.brake && m.drv.run_state != RUN_IDLE;
+        }
+        self.stop_sync_pairs_together();
+        (pwm, brake)
+    }
+
+    /// Phase two: count the degrees each output turned and copy the driver back to the IO map.
+    pub fn count(&mut self, degrees: [f64; 3]) {
+        for (m, d) in self.motors.iter_mut().zip(degrees) {
+            m.add_degrees(d);
+            m.copy_back();
+        }
+    }
+
+    /// Sleep or power-off: every motor coasts, nothing is pending.
+    pub fn power_off(&mut self) {
+        for m in &mut self.motors {
+            m.drv.run_state = RUN_IDLE;
+            m.drv.set_speed = 0;
+            m.drv.actual = 0;
+            m.drv.brake = false;
+            m.drv.regulation = REG_IDLE;
+            m.run_state = RUN_IDLE;
+        }
+    }
+
+    /// The IO map bytes (Part II §2.1).
+    pub fn to_bytes(&self) -> [u8; IOMAP_SIZE] {
+        let mut b = [0u8; IOMAP_SIZE];
+        for (i, m) in self.motors.iter().enumerate() {
+            let r = &mut b[i * 32..i * 32 + 32];
+            r[0..4].copy_from_slice(&m.tacho_count.to_le_bytes());
+            r[4..8].copy_from_slice(&m.block_count.to_le_bytes());
+            r[8..12].copy_from_slice(&m.rotation_count.to_le_bytes());
+            r[12..16].copy_from_slice(&m.tacho_limit.to_le_bytes());
+            // 16..18: MotorRPM, never written by the firmware.
+            r[18] = m.flags;
+            r[19] = m.mode;
+            r[20] = m.speed as u8;
+            r[21] = m.actual_speed as u8;
+            r[22..25].copy_from_slice(&m.reg_pid);
+            r[25] = m.run_state;
+            r[26] = m.reg_mode;
+            r[27] = m.overloaded;
+            r[28] = m.sync_turn as u8;
+            r[29..32].copy_from_slice(&m.spare);
+        }
+        b[96] = self.pwn_freq;
+        b
+    }
+
+    /// Take a written IO map back. Counters, ActualSpeed and Overloaded are the driver's and are
+    /// overwritten every pass, so only the read-write fields are kept.
+    pub fn apply_bytes(&mut self, b: &[u8; IOMAP_SIZE]) {
+        for (i, m) in self.motors.iter_mut().enumerate() {
+            let r = &b[i * 32..i * 32 + 32];
+            m.tacho_limit = u32::from_le_bytes([r[12], r[13], r[14], r[15]]);
+            m.flags = r[18];
+            m.mode = r[19];
+            m.speed = r[20] as i8;
+            m.reg_pid = [r[22], r[23], r[24]];
+            m.run_state = r[25];
+            m.reg_mode = r[26];
+            m.sync_turn = r[28] as i8;
+            m.spare = [r[29], r[30], r[31]];
+        }
+        self.pwn_freq = b[96];
+    }
+
+    /// Sync pairs: motors in sync regulation steer their PWM on the difference of their block
+    /// counts (scaled by the turn ratio), approximately like `dOutputSyncMotorPosition`.
+    fn regulate_sync_pairs(&mut self) {
+        let synced: Vec<usize> = (0..3)
+            .filter(|&i| self.motors[i].drv.regulation == REG_SYNC && self.motors[i].is_driving())
+            .collect();
+        if synced.len() < 2 {
+            return;
+        }
+        let (a, b) = (synced[0], synced[1]);
+        if self.motors[a].drv.reg_timer + 1 < REGULATION_TIME {
+            return;
+        }
+        let turn = i32::from(self.motors[a].drv.turn);
+        // How far b should have moved for each degree of a (turn 50 → 0, 100 → -1).
+        let (fa, fb) = if turn >= 0 {
+            (100, 100 - 2 * turn)
+        } else {
+            (100 + 2 * turn, 100)
+        };
+        let da = self.motors[a].drv.block;
+        let db = self.motors[b].drv.block;
+        let err = (da * fb - db * fa) / 100;
+        let corr = (err / 2).clamp(-30, 30);
+        self.motors[a].drv.pos_err -= corr;
+        self.motors[b].drv.pos_err += corr;
+    }
+
+    /// At a limit both motors of a sync pair stop together (`dOutputMotorReachedTachoLimit`).
+    fn stop_sync_pairs_together(&mut self) {
+        let any_stopped = self.motors.iter().any(|m| {
+            m.drv.regulation == REG_SYNC && m.drv.run_state == RUN_IDLE && m.drv.actual != 0
+        });
+        let any_running = self
+            .motors
+            .iter()
+            .any(|m| m.drv.regulation == REG_SYNC && m.is_driving());
+        if any_stopped && any_running {
+            for m in &mut self.motors {
+                if m.drv.regulation == REG_SYNC {
+                    m.stop_at_limit();
+                }
+            }
+        }
+    }
+}
+
+impl Motor {
+    fn is_driving(&self) -> bool {
+        matches!(
+            self.drv.run_state,
+            RUN_RUNNING | RUN_RAMPUP | RUN_RAMPDOWN
+        )
+    }
+
+    /// The update flags, each cleared as handled, in the firmware's order (Part II §3.1).
+    fn apply_flags(&mut self) {
+        if self.flags & UPDATE_RESET_ROTATION_COUNT != 0 {
+            self.flags &= !UPDATE_RESET_ROTATION_COUNT;
+            self.drv.rotation = 0;
+        }
+        if self.flags & UPDATE_RESET_COUNT != 0 {
+            self.flags &= !UPDATE_RESET_COUNT;
+            self.drv.count = 0;
+            self.drv.target = 0;
+            self.drv.run_forever = false;
+        }
+        if self.flags & UPDATE_RESET_BLOCK_COUNT != 0 {
+            self.flags &= !UPDATE_RESET_BLOCK_COUNT;
+            self.drv.block = 0;
+        }
+        if self.flags & UPDATE_SPEED != 0 {
+            self.flags &= !UPDATE_SPEED;
+            if self.mode & MOTORON != 0 {
+                self.set_speed(self.run_state, self.speed, self.sync_turn);
+            }
+        }
+        if self.flags & UPDATE_TACHO_LIMIT != 0 {
+            self.flags &= !UPDATE_TACHO_LIMIT;
+            self.set_tacho_limit(self.tacho_limit);
+        }
+        if self.flags & UPDATE_MODE != 0 {
+            self.flags &= !UPDATE_MODE;
+            self.drv.brake = self.mode & BRAKE != 0;
+            if self.mode & MOTORON != 0 {
+                self.drv.regulation = if self.mode & REGULATED != 0 {
+                    self.reg_mode
+                } else {
+                    REG_IDLE
+                };
+            } else {
+                self.set_speed(RUN_IDLE, 0, 0);
+                self.drv.regulation = REG_IDLE;
+            }
+        }
+        if self.flags & UPDATE_PID_VALUES != 0 {
+            self.flags &= !UPDATE_PID_VALUES;
+            self.drv.pid = self.reg_pid;
+        }
+    }
+
+    /// `dOutputSetSpeed`: (re)start the driver.
+    fn set_speed(&mut self, run_state: u8, speed: i8, turn: i8) {
+        let d = &mut self.drv;
+        d.run_state = run_state;
+        d.set_speed = speed.clamp(-100, 100);
+        d.turn = turn.clamp(-100, 100);
+        d.ramp_from_count = d.count;
+        d.ramp_from_power = i32::from(d.actual);
+        d.reg_timer = 0;
+        d.count_at_reg = d.count;
+        d.pos_err = 0;
+        d.old_pos_err = 0;
+        d.fresh = true;
+    }
+
+    /// `dOutputSetTachoLimit`: the new limit is added to the previous target.
+    fn set_tacho_limit(&mut self, limit: u32) {
+        let d = &mut self.drv;
+        if limit == 0 {
+            d.run_forever = true;
+            return;
+        }
+        d.run_forever = false;
+        let l = i32::try_from(limit).unwrap_or(i32::MAX);
+        d.target = if d.set_speed < 0 {
+            d.target.saturating_sub(l)
+        } else {
+            d.target.saturating_add(l)
+        };
+        d.ramp_from_count = d.count;
+    }
+
+    fn reached_target(&self) -> bool {
+        let d = &self.drv;
+        !d.run_forever
+            && ((d.set_speed > 0 && d.count >= d.target) || (d.set_speed < 0 && d.count <= d.target))
+    }
+
+    /// At the target the driver goes IDLE with regulation off; the PWM then decays (coast).
+    fn stop_at_limit(&mut self) {
+        self.drv.run_state = RUN_IDLE;
+        self.drv.regulation = REG_IDLE;
+        if self.drv.set_speed == 0 {
+            self.drv.actual = 0;
+        }
+    }
+
+    /// One millisecond of the driver state machine.
+    fn drive(&mut self) {
+        self.drv.reg_timer += 1;
+        match self.drv.run_state {
+            RUN_RUNNING | RUN_RAMPUP | RUN_RAMPDOWN => {
+                if self.drv.run_forever {
+                    if self.drv.set_speed != 0 {
+                        self.drv.target = self.drv.count;
+                    }
+                } else if self.reached_target() {
+                    self.stop_at_limit();
+                    self.idle_decay();
+                    return;
+                }
+                let base = self.open_loop_power();
+                if self.drv.regulation == REG_IDLE || self.drv.fresh {
+                    self.drv.fresh = false;
+                    self.drv.actual = base as i8;
+                } else if self.drv.reg_timer >= REGULATION_TIME {
+                    self.regulate(base);
+                }
+            }
+            _ => self.idle_decay(),
+        }
+    }
+
+    /// `dOutputMotorIdleControl`: IDLE floats and steps the PWM toward 0 by 1 per ms.
+    fn idle_decay(&mut self) {
+        let a = self.drv.actual;
+        self.drv.actual = a - a.signum();
+    }
+
+    /// The power before regulation: the set power, or the ramp's interpolation.
+    fn open_loop_power(&self) -> i32 {
+        let d = &self.drv;
+        let set = i32::from(d.set_speed);
+        let sign = set.signum();
+        let span = (d.target - d.ramp_from_count).abs().max(1);
+        let done = (d.count - d.ramp_from_count).abs().min(span);
+        match d.run_state {
+            RUN_RAMPUP if !d.run_forever => {
+                let p = MIN_MOVEMENT_POWER + (set.abs() - MIN_MOVEMENT_POWER).max(0) * done / span;
+                sign * p.min(set.abs())
+            }
+            RUN_RAMPDOWN if !d.run_forever => {
+                let from = d.ramp_from_power.abs().max(set.abs());
+                let p = from - (from - MIN_MOVEMENT_POWER).max(0) * done / span;
+                let s = if sign == 0 {
+                    d.ramp_from_power.signum()
+                } else {
+                    sign
+                };
+                s * p.max(MIN_MOVEMENT_POWER)
+            }
+            _ => set,
+        }
+    }
+
+    /// Speed regulation, run every `REGULATION_TIME` passes: power P means P counts per 100 ms.
+    /// The position error is carried over between periods, as in `dOutputCalculateMotorPosition`.
+    fn regulate(&mut self, base: i32) {
+        let d = &mut self.drv;
+        let elapsed = i32::try_from(d.reg_timer).unwrap_or(i32::MAX).max(1);
+        let wanted = base * elapsed / 100;
+        let moved = d.count - d.count_at_reg;
+        d.reg_timer = 0;
+        d.count_at_reg = d.count;
+        d.old_pos_err = d.pos_err;
+        d.pos_err = (d.pos_err + wanted - moved).clamp(-200, 200);
+        let kp = i32::from(d.pid[0]);
+        let kd = i32::from(d.pid[2]);
+        let p = d.pos_err * kp / 32;
+        let dd = (d.pos_err - d.old_pos_err) * kd / 32;
+        let out = base + (p + dd) / 2;
+        self.overloaded = u8::from(out.abs() > 100);
+        d.actual = out.clamp(-100, 100) as i8;
+    }
+
+    fn add_degrees(&mut self, deg: f64) {
+        let d = &mut self.drv;
+        if !deg.is_finite() {
+            return;
+        }
+        d.frac += deg;
+        let whole = d.frac.trunc();
+        d.frac -= whole;
+        let n = whole.clamp(-1e6, 1e6) as i32;
+        d.count = d.count.wrapping_add(n);
+        d.block = d.block.wrapping_add(n);
+        d.rotation = d.rotation.wrapping_add(n);
+        if d.run_forever && d.count.abs() > MAX_COUNT_TO_RUN {
+            d.count = 0;
+            d.target = 0;
+        }
+    }
+
+    /// `cOutputUpdateIomap`: the driver's numbers go back to the IO map every pass.
+    fn copy_back(&mut self) {
+        self.tacho_count = self.drv.count;
+        self.block_count = self.drv.block;
+        self.rotation_count = self.drv.rotation;
+        self.actual_speed = self.drv.actual;
+        if self.flags & PENDING_UPDATES == 0 {
+            self.run_state = self.drv.run_state;
+        }
+    }
+}
