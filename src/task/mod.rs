@@ -1,1 +1,409 @@
-//! Tasks as data (placeholder, see issue 5).
+//! Tasks as data: what a state, an action and a reward are, read from a config file
+//! (`configs/wander1.toml`, `wander2`, `wander3`, or any path).
+//!
+//! A [`Task`] maps the sensors read after a step ([`Sensors`]) to a state index, an action
+//! index to a pair of wheel powers, and the step's wheel rotation plus bumpers to a reward
+//! (thesis Table 4.3 / Fig 4.3). It also carries the learning parameters, the step time, the
+//! default simulated world and, for wander-1/2, the known optimal policies (Tables 3.3, 5.2).
+//! It does not talk to the brick (that is [`crate::brick`]) and does not learn
+//! ([`crate::learn`]). State and action numbers in config files are 1-based as in the thesis;
+//! the API is 0-based.
+//!
+//! Sonar "no echo" (255) is not special-cased, as in the thesis's NXC `observeState()`: 255 is
+//! above every threshold, so it lands in the farthest range ("obstacle far" in wander-2,
+//! range 3 in wander-3). That matches the sensor's behaviour beyond ~147 cm (thesis §5.1).
+
+mod config;
+pub mod params;
+
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+
+pub use params::LearningParams;
+
+use crate::configs::{self, ConfigKind, ConfigSource, FindError};
+
+/// What the sensors said after a step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Sensors {
+    /// Left front bumper pressed.
+    pub left_bumper: bool,
+    /// Right front bumper pressed.
+    pub right_bumper: bool,
+    /// Ultrasonic range in cm; 255 = no echo.
+    pub sonar_cm: u8,
+}
+
+/// Why a task file could not be used. Displays as `file:line:column: message`.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// No such task name or file.
+    #[error(transparent)]
+    Find(#[from] FindError),
+    /// Not valid TOML, or a missing, unknown or mistyped key.
+    #[error("{origin}:{line}:{column}: {message}")]
+    Syntax {
+        /// The file (or `<embedded>/…`).
+        origin: String,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// What toml said.
+        message: String,
+    },
+    /// Well-formed but out of range or inconsistent.
+    #[error("{origin}:{line}:{column}: {message}")]
+    Invalid {
+        /// The file (or `<embedded>/…`).
+        origin: String,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// What is wrong and what is allowed.
+        message: String,
+    },
+}
+
+/// The set of optimal policies: for each state, the actions that are optimal there.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct OptimalSet {
+    allowed: Vec<Vec<usize>>,
+}
+
+impl OptimalSet {
+    /// From per-state lists of optimal (0-based) actions.
+    pub fn new(allowed: Vec<Vec<usize>>) -> Self {
+        Self { allowed }
+    }
+
+    /// True when every state's action is one of its optimal actions.
+    pub fn contains(&self, policy: &[usize]) -> bool {
+        policy.len() == self.allowed.len()
+            && policy
+                .iter()
+                .zip(&self.allowed)
+                .all(|(a, ok)| ok.contains(a))
+    }
+
+    /// The optimal actions per state.
+    pub fn allowed(&self) -> &[Vec<usize>] {
+        &self.allowed
+    }
+}
+
+/// How sensor readings become a state.
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct StateSpec {
+    /// Inclusive upper bounds of the sonar ranges (NXC `<=`); empty = no sonar.
+    sonar_cm: Vec<u8>,
+    /// `map[range][bumpers]` → state (0-based); bumpers = left + 2·right.
+    map: Vec<[usize; 4]>,
+    names: Vec<String>,
+}
+
+/// One action: a name and the two wheel powers.
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct Action {
+    name: String,
+    left: i8,
+    right: i8,
+}
+
+/// The robot's reward (thesis Table 4.3).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RewardSpec {
+    threshold_deg: i32,
+    forward: f64,
+    turn: f64,
+    still: f64,
+    one_bumper: f64,
+    both_bumpers: f64,
+}
+
+/// A loaded, validated task.
+#[derive(Debug, Clone)]
+pub struct Task {
+    source: ConfigSource,
+    name: String,
+    description: String,
+    step_ms: u64,
+    steps: u64,
+    world: String,
+    states: StateSpec,
+    actions: Vec<Action>,
+    reward: RewardSpec,
+    learning: LearningParams,
+    optimal: Option<OptimalSet>,
+}
+
+/// One difference between two versions of a task, e.g. `reward.forward 1 → 1.5`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfigChange {
+    /// Dotted key.
+    pub key: String,
+    /// Value before.
+    pub old: String,
+    /// Value after.
+    pub new: String,
+}
+
+impl fmt::Display for ConfigChange {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} {} → {}", self.key, self.old, self.new)
+    }
+}
+
+/// A live edit changed what the Q-table's rows or columns mean; restart to use it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "the task's {what} changed; the Q-table no longer fits: restart the run to use the new file"
+)]
+pub struct LayoutChanged {
+    /// Which part changed (`states`, `actions`).
+    pub what: String,
+}
+
+impl Task {
+    /// Load a task by name (`wander1`) or path, via [`configs::find`].
+    pub fn load(name_or_path: &str) -> Result<Task, ConfigError> {
+        let src = configs::find(ConfigKind::Top, name_or_path)?;
+        Self::from_source(&src)
+    }
+
+    /// Parse and validate a task from text.
+    pub fn from_source(src: &ConfigSource) -> Result<Task, ConfigError> {
+        let p = config::parse(src)?;
+        Ok(Task {
+            source: src.clone(),
+            name: p.name,
+            description: p.description,
+            step_ms: p.step_ms,
+            steps: p.steps,
+            world: p.world,
+            states: p.states,
+            actions: p.actions,
+            reward: p.reward,
+            learning: p.learning,
+            optimal: p.optimal,
+        })
+    }
+
+    /// The task's name (`wander1`).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// One-line description.
+    pub fn description(&self) -> &str {
+        &self.description
+    }
+
+    /// The file text as read (copied into run directories as `config.toml`).
+    pub fn source_text(&self) -> &str {
+        &self.source.text
+    }
+
+    /// Where the task came from.
+    pub fn source(&self) -> &ConfigSource {
+        &self.source
+    }
+
+    /// Number of states.
+    pub fn n_states(&self) -> usize {
+        self.states.names.len()
+    }
+
+    /// Number of actions.
+    pub fn n_actions(&self) -> usize {
+        self.actions.len()
+    }
+
+    /// A state's name (`"left bumper"`); `"?"` when out of range.
+    pub fn state_name(&self, s: usize) -> &str {
+        self.states.names.get(s).map_or("?", String::as_str)
+    }
+
+    /// An action's name (`"forward"`); `"?"` when out of range.
+    pub fn action_name(&self, a: usize) -> &str {
+        self.actions.get(a).map_or("?", |x| x.name.as_str())
+    }
+
+    /// True when the state depends on the ultrasonic sensor (wander-2/3).
+    pub fn uses_sonar(&self) -> bool {
+        !self.states.sonar_cm.is_empty()
+    }
+
+    /// The sonar range index of a reading (0 = nearest); 255 falls in the farthest range.
+    pub fn sonar_range(&self, sonar_cm: u8) -> usize {
+        self.states
+            .sonar_cm
+            .iter()
+            .position(|t| sonar_cm <= *t)
+            .unwrap_or(self.states.sonar_cm.len())
+    }
+
+    /// The state (0-based) for these sensor readings.
+    pub fn state(&self, sensors: &Sensors) -> usize {
+        let bumpers = usize::from(sensors.left_bumper) + 2 * usize::from(sensors.right_bumper);
+        let range = self.sonar_range(sensors.sonar_cm);
+        self.states.map[range][bumpers]
+    }
+
+    /// The reward of a step from the wheels' rotation during it (degrees, forward positive)
+    /// and the bumpers after it, as the robot computes it (thesis Fig 4.3): both wheels past
+    /// the threshold → `forward`, one → `turn`, none → `still`; a pressed bumper overrides
+    /// with `one_bumper`, both with `both_bumpers`.
+    pub fn reward(&self, sensors: &Sensors, left_delta_deg: i32, right_delta_deg: i32) -> f64 {
+        let r = &self.reward;
+        let l = left_delta_deg > r.threshold_deg;
+        let rt = right_delta_deg > r.threshold_deg;
+        match (sensors.left_bumper, sensors.right_bumper) {
+            (true, true) => r.both_bumpers,
+            (true, false) | (false, true) => r.one_bumper,
+            (false, false) => match (l, rt) {
+                (true, true) => r.forward,
+                (true, false) | (false, true) => r.turn,
+                (false, false) => r.still,
+            },
+        }
+    }
+
+    /// Wheel powers (left, right) of an action, −100..=100; (0, 0) when out of range.
+    pub fn action_powers(&self, a: usize) -> (i8, i8) {
+        self.actions.get(a).map_or((0, 0), |x| (x.left, x.right))
+    }
+
+    /// The learning parameters.
+    pub fn learning(&self) -> &LearningParams {
+        &self.learning
+    }
+
+    /// Step time in ms (250 in the thesis).
+    pub fn step_ms(&self) -> u64 {
+        self.step_ms
+    }
+
+    /// Steps of a run unless told otherwise.
+    pub fn default_steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// The simulated world used with `--port sim` unless told otherwise.
+    pub fn default_world(&self) -> &str {
+        &self.world
+    }
+
+    /// The known optimal policies, when the task has them (wander-1/2).
+    pub fn optimal(&self) -> Option<&OptimalSet> {
+        self.optimal.as_ref()
+    }
+
+    /// Whether `policy` is optimal; `None` when the task has no optimal set.
+    pub fn is_optimal(&self, policy: &[usize]) -> Option<bool> {
+        self.optimal.as_ref().map(|o| o.contains(policy))
+    }
+
+    /// Live tuning: what changed between two versions; `Err` if the state/action layout did.
+    pub fn diff(&self, newer: &Task) -> Result<Vec<ConfigChange>, LayoutChanged> {
+        if self.states.names != newer.states.names || self.states.map != newer.states.map {
+            return Err(LayoutChanged {
+                what: "states".into(),
+            });
+        }
+        let names = |t: &Task| t.actions.iter().map(|a| a.name.clone()).collect::<Vec<_>>();
+        if names(self) != names(newer) {
+            return Err(LayoutChanged {
+                what: "actions".into(),
+            });
+        }
+        let mut out = Vec::new();
+        let mut cmp = |key: &str, old: String, new: String| {
+            if old != new {
+                out.push(ConfigChange {
+                    key: key.to_string(),
+                    old,
+                    new,
+                });
+            }
+        };
+        cmp("name", self.name.clone(), newer.name.clone());
+        cmp(
+            "step_ms",
+            self.step_ms.to_string(),
+            newer.step_ms.to_string(),
+        );
+        cmp("steps", self.steps.to_string(), newer.steps.to_string());
+        cmp("world", self.world.clone(), newer.world.clone());
+        cmp(
+            "states.sonar_cm",
+            format!("{:?}", self.states.sonar_cm),
+            format!("{:?}", newer.states.sonar_cm),
+        );
+        for (a, b) in self.actions.iter().zip(&newer.actions) {
+            cmp(
+                &format!("actions.{}.left", a.name),
+                a.left.to_string(),
+                b.left.to_string(),
+            );
+            cmp(
+                &format!("actions.{}.right", a.name),
+                a.right.to_string(),
+                b.right.to_string(),
+            );
+        }
+        let (r, n) = (&self.reward, &newer.reward);
+        cmp(
+            "reward.threshold_deg",
+            r.threshold_deg.to_string(),
+            n.threshold_deg.to_string(),
+        );
+        cmp(
+            "reward.forward",
+            r.forward.to_string(),
+            n.forward.to_string(),
+        );
+        cmp("reward.turn", r.turn.to_string(), n.turn.to_string());
+        cmp("reward.still", r.still.to_string(), n.still.to_string());
+        cmp(
+            "reward.one_bumper",
+            r.one_bumper.to_string(),
+            n.one_bumper.to_string(),
+        );
+        cmp(
+            "reward.both_bumpers",
+            r.both_bumpers.to_string(),
+            n.both_bumpers.to_string(),
+        );
+        let (l, m) = (&self.learning, &newer.learning);
+        cmp("learning.alpha", l.alpha.to_string(), m.alpha.to_string());
+        cmp("learning.gamma", l.gamma.to_string(), m.gamma.to_string());
+        cmp(
+            "learning.exploration",
+            l.exploration.to_string(),
+            m.exploration.to_string(),
+        );
+        cmp("learning.rule", l.rule.to_string(), m.rule.to_string());
+        cmp(
+            "learning.arithmetic",
+            l.arithmetic.to_string(),
+            m.arithmetic.to_string(),
+        );
+        cmp(
+            "learning.convergence_window",
+            l.convergence_window.to_string(),
+            m.convergence_window.to_string(),
+        );
+        cmp(
+            "optimal.policy",
+            format!("{:?}", self.optimal.as_ref().map(|o| o.allowed())),
+            format!("{:?}", newer.optimal.as_ref().map(|o| o.allowed())),
+        );
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests;

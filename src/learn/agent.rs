@@ -1,0 +1,642 @@
+//! The tabular agent: Q, V, greedy policy, visit and transition counts, a seeded RNG and the
+//! convergence tracker, all in one serialisable value so a run can checkpoint and resume bit
+//! for bit.
+//!
+//! The update and the policy rule follow thesis Fig 3.8 exactly: after updating Q(s,a), V(s)
+//! and Policy(s) are recomputed for the visited state only, scanning actions in index order and
+//! replacing the incumbent only on a strictly greater value, so the lowest index wins ties and
+//! the initial policy (all zeros, "stop") persists until some action beats it.
+
+use std::collections::VecDeque;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::{exact, fixed};
+use crate::task::params::{Arithmetic, Exploration, LearningParams, UpdateRule};
+use crate::task::OptimalSet;
+
+/// The Q-table in the chosen arithmetic.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+enum Table {
+    F64 {
+        #[serde(with = "exact::mat")]
+        q: Vec<Vec<f64>>,
+        #[serde(with = "exact::vec")]
+        v: Vec<f64>,
+    },
+    Fixed {
+        fp: i32,
+        q: Vec<Vec<i32>>,
+        v: Vec<i32>,
+    },
+}
+
+impl Table {
+    fn zeros(n_states: usize, n_actions: usize, arithmetic: Arithmetic) -> Self {
+        match arithmetic {
+            Arithmetic::F64 => Table::F64 {
+                q: vec![vec![0.0; n_actions]; n_states],
+                v: vec![0.0; n_states],
+            },
+            Arithmetic::Fixed { fp } => Table::Fixed {
+                fp,
+                q: vec![vec![0; n_actions]; n_states],
+                v: vec![0; n_states],
+            },
+        }
+    }
+
+    fn q_f64(&self) -> Vec<Vec<f64>> {
+        match self {
+            Table::F64 { q, .. } => q.clone(),
+            Table::Fixed { fp, q, .. } => q
+                .iter()
+                .map(|row| row.iter().map(|x| fixed::from_fixed(*x, *fp)).collect())
+                .collect(),
+        }
+    }
+
+    fn q_row_f64(&self, s: usize) -> Vec<f64> {
+        match self {
+            Table::F64 { q, .. } => q[s].clone(),
+            Table::Fixed { fp, q, .. } => q[s].iter().map(|x| fixed::from_fixed(*x, *fp)).collect(),
+        }
+    }
+
+    fn v_f64(&self) -> Vec<f64> {
+        match self {
+            Table::F64 { v, .. } => v.clone(),
+            Table::Fixed { fp, v, .. } => v.iter().map(|x| fixed::from_fixed(*x, *fp)).collect(),
+        }
+    }
+
+    /// Re-express the same values in another arithmetic (live tuning of `arithmetic`).
+    fn converted(&self, arithmetic: Arithmetic) -> Self {
+        let q = self.q_f64();
+        let v = self.v_f64();
+        match arithmetic {
+            Arithmetic::F64 => Table::F64 { q, v },
+            Arithmetic::Fixed { fp } => Table::Fixed {
+                fp,
+                q: q.iter()
+                    .map(|r| r.iter().map(|x| fixed::to_fixed(*x, fp)).collect())
+                    .collect(),
+                v: v.iter().map(|x| fixed::to_fixed(*x, fp)).collect(),
+            },
+        }
+    }
+}
+
+/// An update waiting for SARSA's next action.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Pending {
+    s: usize,
+    a: usize,
+    #[serde(with = "exact::one")]
+    reward: f64,
+    s_next: usize,
+    step: u64,
+}
+
+/// How far learning has settled; see [`Agent::convergence`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Convergence {
+    /// Updates applied so far.
+    pub steps: u64,
+    /// Updates since some state's greedy action last changed.
+    pub steps_since_policy_change: u64,
+    /// Largest |ΔQ| among the last `window` updates (0 before the first).
+    pub max_abs_delta_q: f64,
+    /// The window length, in updates.
+    pub window: u64,
+    /// The step at which the policy last became optimal and has stayed so since, when an
+    /// optimal set is known ([`Agent::set_optimal`]) and the policy is optimal now.
+    pub step_learned: Option<u64>,
+}
+
+/// The convergence tracker's state (part of the checkpoint).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Tracker {
+    last_policy_change: u64,
+    #[serde(with = "exact::deque")]
+    recent_abs_dq: VecDeque<f64>,
+    step_learned: Option<u64>,
+}
+
+/// A tabular Q-learning (or SARSA) agent. Clone it to branch, serialise it to checkpoint.
+///
+/// Calling order in a loop: `a = select_action(s)`, act, observe `s′` and `r`,
+/// `learn(s, a, r, s′)`, `s = s′`. With [`UpdateRule::Sarsa`] the update of `learn` is deferred
+/// until the next `select_action(s′)` supplies a′ (or until [`Agent::flush`], or the next
+/// `learn`, which complete it with the greedy a′), so the same loop works for both rules.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Agent {
+    n_states: usize,
+    n_actions: usize,
+    #[serde(with = "exact::params")]
+    params: LearningParams,
+    table: Table,
+    policy: Vec<usize>,
+    visits: Vec<Vec<u64>>,
+    transitions: Vec<Vec<Vec<u64>>>,
+    rng: ChaCha8Rng,
+    step: u64,
+    overflows: u64,
+    pending: Option<Pending>,
+    tracker: Tracker,
+    optimal: Option<OptimalSet>,
+}
+
+impl Agent {
+    /// A fresh agent: Q = V = 0, policy = action 0 everywhere, counts 0, RNG from `seed`.
+    /// Sizes of 0 are bumped to 1 so indexing stays total; tasks always have both.
+    pub fn new(n_states: usize, n_actions: usize, params: &LearningParams, seed: u64) -> Self {
+        let n_states = n_states.max(1);
+        let n_actions = n_actions.max(1);
+        Self {
+            n_states,
+            n_actions,
+            params: params.clone(),
+            table: Table::zeros(n_states, n_actions, params.arithmetic),
+            policy: vec![0; n_states],
+            visits: vec![vec![0; n_actions]; n_states],
+            transitions: vec![vec![vec![0; n_states]; n_actions]; n_states],
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            step: 0,
+            overflows: 0,
+            pending: None,
+            tracker: Tracker {
+                last_policy_change: 0,
+                recent_abs_dq: VecDeque::new(),
+                step_learned: None,
+            },
+            optimal: None,
+        }
+    }
+
+    /// Track "step learned" against this optimal set (from [`crate::task::Task::optimal`]).
+    pub fn set_optimal(&mut self, optimal: Option<OptimalSet>) {
+        self.optimal = optimal;
+        self.tracker.step_learned = match &self.optimal {
+            Some(set) if set.contains(&self.policy) => Some(self.step),
+            _ => None,
+        };
+    }
+
+    /// Number of states.
+    pub fn n_states(&self) -> usize {
+        self.n_states
+    }
+
+    /// Number of actions.
+    pub fn n_actions(&self) -> usize {
+        self.n_actions
+    }
+
+    /// The parameters in force.
+    pub fn params(&self) -> &LearningParams {
+        &self.params
+    }
+
+    /// Pick the action to take in `state`, exploring per the parameters. Out-of-range states
+    /// are clamped (the task never produces them). With SARSA this completes a pending update.
+    pub fn select_action(&mut self, state: usize) -> usize {
+        let s = state.min(self.n_states - 1);
+        let a = self.explore(s);
+        if let Some(p) = self.pending.take() {
+            let a_next = if p.s_next == s {
+                a
+            } else {
+                self.policy[p.s_next]
+            };
+            self.apply(p, Some(a_next));
+        }
+        a
+    }
+
+    fn explore(&mut self, s: usize) -> usize {
+        let n = self.n_actions;
+        match self.params.exploration {
+            Exploration::Greedy => self.policy[s],
+            Exploration::EpsilonGreedy { epsilon } => {
+                if self.rng.gen::<f64>() < epsilon.at(self.step) {
+                    self.rng.gen_range(0..n)
+                } else {
+                    self.policy[s]
+                }
+            }
+            Exploration::LeastExplored { epsilon, least } => {
+                if self.rng.gen::<f64>() >= epsilon.at(self.step) {
+                    self.policy[s]
+                } else if self.rng.gen::<f64>() < least {
+                    least_visited(&self.visits[s])
+                } else {
+                    self.rng.gen_range(0..n)
+                }
+            }
+            Exploration::Softmax { temperature } => {
+                let t = temperature.at(self.step).max(1e-9);
+                let q = self.table.q_row_f64(s);
+                let top = q.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let w: Vec<f64> = q.iter().map(|x| ((x - top) / t).exp()).collect();
+                let total: f64 = w.iter().sum();
+                let mut u = self.rng.gen::<f64>() * total;
+                for (i, wi) in w.iter().enumerate() {
+                    if u < *wi {
+                        return i;
+                    }
+                    u -= wi;
+                }
+                n - 1
+            }
+        }
+    }
+
+    /// The current policy's action for `state` (no exploration, no RNG use).
+    pub fn greedy_action(&self, state: usize) -> usize {
+        self.policy[state.min(self.n_states - 1)]
+    }
+
+    /// Record the transition (s, a) → s′ with `reward` and update Q (Q-learning at once;
+    /// SARSA when the next action is known, see the type's doc). Out-of-range indices are
+    /// clamped.
+    pub fn learn(&mut self, s: usize, a: usize, reward: f64, s_next: usize) {
+        let s = s.min(self.n_states - 1);
+        let a = a.min(self.n_actions - 1);
+        let s_next = s_next.min(self.n_states - 1);
+        if let Some(p) = self.pending.take() {
+            let greedy = self.policy[p.s_next];
+            self.apply(p, Some(greedy));
+        }
+        self.step += 1;
+        self.visits[s][a] += 1;
+        self.transitions[s][a][s_next] += 1;
+        let p = Pending {
+            s,
+            a,
+            reward,
+            s_next,
+            step: self.step,
+        };
+        match self.params.rule {
+            UpdateRule::QLearning => self.apply(p, None),
+            UpdateRule::Sarsa => self.pending = Some(p),
+        }
+    }
+
+    /// Complete a deferred SARSA update with the greedy next action (call at the end of a run).
+    pub fn flush(&mut self) {
+        if let Some(p) = self.pending.take() {
+            let greedy = self.policy[p.s_next];
+            self.apply(p, Some(greedy));
+        }
+    }
+
+    /// Apply one update: `a_next` is SARSA's a′, `None` for Q-learning's V(s′).
+    fn apply(&mut self, p: Pending, a_next: Option<usize>) {
+        let alpha = self.params.alpha.at(p.step - 1);
+        let gamma = self.params.gamma;
+        let (s, a) = (p.s, p.a);
+        let dq = match &mut self.table {
+            Table::F64 { q, v } => {
+                let target = match a_next {
+                    Some(an) => q[p.s_next][an],
+                    None => v[p.s_next],
+                };
+                let old = q[s][a];
+                q[s][a] = (1.0 - alpha) * q[s][a] + alpha * (p.reward + gamma * target);
+                (q[s][a] - old).abs()
+            }
+            Table::Fixed { fp, q, v } => {
+                let fp = *fp;
+                let target = match a_next {
+                    Some(an) => q[p.s_next][an],
+                    None => v[p.s_next],
+                };
+                let old = q[s][a];
+                q[s][a] = fixed::update(
+                    old,
+                    fixed::to_fixed(alpha, fp),
+                    fixed::to_fixed(gamma, fp),
+                    fixed::to_fixed(p.reward, fp),
+                    target,
+                    fp,
+                    &mut self.overflows,
+                );
+                (fixed::from_fixed(q[s][a], fp) - fixed::from_fixed(old, fp)).abs()
+            }
+        };
+        let before = self.policy[s];
+        self.policy[s] = self.refresh_state(s);
+        if self.policy[s] != before {
+            self.tracker.last_policy_change = p.step;
+        }
+        self.track(p.step, dq);
+    }
+
+    /// V(s) and Policy(s) from Q(s,·), thesis Fig 3.8: strict `>` so the lowest index wins ties.
+    fn refresh_state(&mut self, s: usize) -> usize {
+        match &mut self.table {
+            Table::F64 { q, v } => {
+                let (best, value) = argmax_first(&q[s]);
+                v[s] = value;
+                best
+            }
+            Table::Fixed { q, v, .. } => {
+                let (best, value) = argmax_first(&q[s]);
+                v[s] = value;
+                best
+            }
+        }
+    }
+
+    fn track(&mut self, step: u64, dq: f64) {
+        let window = self.params.convergence_window.max(1) as usize;
+        let recent = &mut self.tracker.recent_abs_dq;
+        recent.push_back(dq);
+        while recent.len() > window {
+            recent.pop_front();
+        }
+        if let Some(set) = &self.optimal {
+            if set.contains(&self.policy) {
+                if self.tracker.step_learned.is_none() {
+                    self.tracker.step_learned = Some(step);
+                }
+            } else {
+                self.tracker.step_learned = None;
+            }
+        }
+    }
+
+    /// Change the parameters mid-run (live tuning). Q, counts, RNG and step are kept; a change
+    /// of arithmetic re-expresses the table in the new representation.
+    pub fn set_params(&mut self, params: &LearningParams) {
+        if params.arithmetic != self.params.arithmetic {
+            self.table = self.table.converted(params.arithmetic);
+        }
+        self.params = params.clone();
+    }
+
+    /// Q as real numbers, `[state][action]`.
+    pub fn q(&self) -> Vec<Vec<f64>> {
+        self.table.q_f64()
+    }
+
+    /// V(s) = max_a Q(s, a) for every state, as last computed on a visit.
+    pub fn v(&self) -> Vec<f64> {
+        self.table.v_f64()
+    }
+
+    /// The raw fixed-point table, when the arithmetic is fixed point (values scaled by FP).
+    pub fn q_fixed(&self) -> Option<&[Vec<i32>]> {
+        match &self.table {
+            Table::Fixed { q, .. } => Some(q),
+            Table::F64 { .. } => None,
+        }
+    }
+
+    /// The greedy action per state.
+    pub fn policy(&self) -> &[usize] {
+        &self.policy
+    }
+
+    /// Exploration matrix: how often each (s, a) was taken.
+    pub fn visits(&self) -> &[Vec<u64>] {
+        &self.visits
+    }
+
+    /// How often (s, a) led to s′, `[s][a][s′]`.
+    pub fn transitions(&self) -> &[Vec<Vec<u64>>] {
+        &self.transitions
+    }
+
+    /// Transitions recorded so far (= `learn` calls).
+    pub fn steps(&self) -> u64 {
+        self.step
+    }
+
+    /// The convergence signal.
+    pub fn convergence(&self) -> Convergence {
+        let applied = if self.pending.is_some() {
+            self.step.saturating_sub(1)
+        } else {
+            self.step
+        };
+        Convergence {
+            steps: applied,
+            steps_since_policy_change: applied.saturating_sub(self.tracker.last_policy_change),
+            max_abs_delta_q: self
+                .tracker
+                .recent_abs_dq
+                .iter()
+                .copied()
+                .fold(0.0, f64::max),
+            window: self.params.convergence_window,
+            step_learned: self.tracker.step_learned,
+        }
+    }
+
+    /// 32-bit overflows met by the fixed-point arithmetic (0 with f64).
+    pub fn overflows(&self) -> u64 {
+        self.overflows
+    }
+}
+
+/// Index and value of the first maximum (strictly greater replaces).
+fn argmax_first<T: PartialOrd + Copy>(row: &[T]) -> (usize, T) {
+    let mut best = 0;
+    let mut value = row[0];
+    for (i, x) in row.iter().enumerate().skip(1) {
+        if *x > value {
+            value = *x;
+            best = i;
+        }
+    }
+    (best, value)
+}
+
+/// The least visited action, lowest index on ties (thesis Fig 5.8's strict `<`).
+fn least_visited(visits: &[u64]) -> usize {
+    let mut best = 0;
+    for (i, v) in visits.iter().enumerate().skip(1) {
+        if *v < visits[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::task::params::Schedule;
+
+    fn params() -> LearningParams {
+        LearningParams::thesis()
+    }
+
+    #[test]
+    fn update_follows_the_thesis_formula() {
+        let mut a = Agent::new(2, 2, &params(), 1);
+        a.learn(0, 1, 1.0, 1);
+        assert_eq!(a.q()[0][1], 0.02);
+        assert_eq!(a.policy(), &[1, 0]);
+        a.learn(1, 0, 1.0, 0);
+        // (1-0.02)*0 + 0.02*(1 + 0.9*0.02)
+        assert_eq!(a.q()[1][0], 0.02 * (1.0 + 0.9 * 0.02));
+        assert_eq!(a.v()[1], a.q()[1][0]);
+        assert_eq!(a.visits()[0][1], 1);
+        assert_eq!(a.transitions()[0][1][1], 1);
+        assert_eq!(a.steps(), 2);
+    }
+
+    #[test]
+    fn lowest_index_wins_ties_and_negative_values_keep_stop() {
+        let mut a = Agent::new(1, 3, &params(), 1);
+        a.learn(0, 2, -0.2, 0);
+        assert_eq!(a.policy(), &[0]);
+        a.learn(0, 1, 0.5, 0);
+        a.learn(0, 2, 0.0, 0);
+        assert_eq!(a.policy(), &[1]);
+    }
+
+    #[test]
+    fn same_seed_same_run_and_checkpoint_resumes_bit_exactly() {
+        let p = params();
+        let run = |agent: &mut Agent, mut s: usize, from: usize, to: usize| -> usize {
+            for i in from..to {
+                let a = agent.select_action(s);
+                let sp = (s + a + i) % 4;
+                agent.learn(s, a, if a == 3 { 1.0 } else { -0.2 }, sp);
+                s = sp;
+            }
+            s
+        };
+        let mut a = Agent::new(4, 4, &p, 42);
+        let mut b = Agent::new(4, 4, &p, 42);
+        run(&mut a, 0, 0, 500);
+        let s = run(&mut b, 0, 0, 250);
+        let json = serde_json::to_string(&b).unwrap();
+        let mut c: Agent = serde_json::from_str(&json).unwrap();
+        assert_eq!(b, c, "a checkpoint restores every field exactly");
+        run(&mut c, s, 250, 500);
+        assert_eq!(a, c);
+        assert_eq!(a.q(), c.q());
+    }
+
+    #[test]
+    fn every_parameter_kind_survives_a_checkpoint() {
+        let p = LearningParams {
+            alpha: Schedule::Exponential {
+                start: 0.3,
+                factor: 0.999,
+                min: 0.02,
+            },
+            exploration: Exploration::Softmax {
+                temperature: Schedule::Harmonic {
+                    start: 1.0,
+                    half_life: 50.0,
+                    min: 0.05,
+                },
+            },
+            rule: UpdateRule::Sarsa,
+            arithmetic: Arithmetic::Fixed { fp: 10000 },
+            ..params()
+        };
+        let mut a = Agent::new(3, 3, &p, 7);
+        for i in 0..50 {
+            let act = a.select_action(i % 3);
+            a.learn(i % 3, act, 0.1 * i as f64, (i + 1) % 3);
+        }
+        let back: Agent = serde_json::from_str(&serde_json::to_string(&a).unwrap()).unwrap();
+        assert_eq!(a, back);
+    }
+
+    #[test]
+    fn least_explored_picks_the_rarest_action() {
+        let p = LearningParams {
+            exploration: Exploration::LeastExplored {
+                epsilon: Schedule::Constant(1.0),
+                least: 1.0,
+            },
+            ..params()
+        };
+        let mut a = Agent::new(1, 3, &p, 3);
+        a.learn(0, 0, 0.0, 0);
+        a.learn(0, 2, 0.0, 0);
+        assert_eq!(a.select_action(0), 1);
+        a.learn(0, 1, 0.0, 0);
+        assert_eq!(a.select_action(0), 0);
+    }
+
+    #[test]
+    fn sarsa_defers_until_the_next_action_is_known() {
+        let p = LearningParams {
+            rule: UpdateRule::Sarsa,
+            exploration: Exploration::Greedy,
+            ..params()
+        };
+        let mut a = Agent::new(2, 2, &p, 3);
+        a.learn(0, 1, 1.0, 1);
+        assert_eq!(a.q()[0][1], 0.0, "deferred");
+        assert_eq!(a.select_action(1), 0);
+        assert_eq!(a.q()[0][1], 0.02);
+        a.learn(1, 0, 1.0, 0);
+        a.flush();
+        // target Q(0, policy(0) = 1) = 0.02
+        assert_eq!(a.q()[1][0], 0.02 * (1.0 + 0.9 * 0.02));
+    }
+
+    #[test]
+    fn softmax_prefers_high_values_at_low_temperature() {
+        let p = LearningParams {
+            exploration: Exploration::Softmax {
+                temperature: Schedule::Constant(0.002),
+            },
+            ..params()
+        };
+        let mut a = Agent::new(1, 3, &p, 9);
+        a.learn(0, 2, 1.0, 0);
+        let picks = (0..200).filter(|_| a.select_action(0) == 2).count();
+        assert!(picks > 190, "{picks}");
+    }
+
+    #[test]
+    fn convergence_and_step_learned_track_the_policy() {
+        let mut a = Agent::new(1, 2, &params(), 1);
+        a.set_optimal(Some(OptimalSet::new(vec![vec![1]])));
+        a.learn(0, 0, 0.0, 0);
+        assert_eq!(a.convergence().step_learned, None);
+        a.learn(0, 1, 1.0, 0);
+        assert_eq!(a.convergence().step_learned, Some(2));
+        a.learn(0, 1, 1.0, 0);
+        let c = a.convergence();
+        assert_eq!(c.step_learned, Some(2));
+        assert_eq!(c.steps_since_policy_change, 1);
+        assert!(c.max_abs_delta_q > 0.0);
+    }
+
+    #[test]
+    fn fixed_point_agent_tracks_f64_closely() {
+        let mut f = Agent::new(2, 2, &params(), 1);
+        let fixed = LearningParams {
+            arithmetic: Arithmetic::Fixed { fp: 10000 },
+            ..params()
+        };
+        let mut x = Agent::new(2, 2, &fixed, 1);
+        for i in 0..300 {
+            let (s, a, sp) = (i % 2, (i / 2) % 2, (i + 1) % 2);
+            f.learn(s, a, 1.0, sp);
+            x.learn(s, a, 1.0, sp);
+        }
+        let (qf, qx) = (f.q(), x.q());
+        for s in 0..2 {
+            for a in 0..2 {
+                assert!((qf[s][a] - qx[s][a]).abs() < 0.01);
+            }
+        }
+        assert_eq!(x.overflows(), 0);
+    }
+}

@@ -1,0 +1,363 @@
+//! The task file format (`configs/wander1.toml` …) and its validation. Every error carries
+//! `file:line:column` from toml's spans, so a typo in a tuned file points at itself.
+//!
+//! This module only turns text into checked values; [`super::Task`] interprets them.
+
+use std::ops::Range;
+
+use serde::Deserialize;
+use toml::Spanned;
+
+use super::params::{Arithmetic, Exploration, LearningParams, Schedule, UpdateRule};
+use super::{Action, ConfigError, OptimalSet, RewardSpec, StateSpec};
+use crate::configs::{line_col, ConfigSource};
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTask {
+    name: Spanned<String>,
+    #[serde(default)]
+    description: String,
+    step_ms: Spanned<u64>,
+    steps: Spanned<u64>,
+    world: String,
+    states: RawStates,
+    actions: Spanned<Vec<RawAction>>,
+    reward: RawReward,
+    learning: RawLearning,
+    optimal: Option<RawOptimal>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawStates {
+    #[serde(default)]
+    sonar_cm: Option<Spanned<Vec<Spanned<i64>>>>,
+    map: Spanned<Vec<Spanned<Vec<Spanned<i64>>>>>,
+    names: Spanned<Vec<String>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAction {
+    name: String,
+    left: Spanned<i64>,
+    right: Spanned<i64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawReward {
+    threshold_deg: Spanned<i64>,
+    forward: Spanned<f64>,
+    turn: Spanned<f64>,
+    #[serde(default)]
+    still: Option<Spanned<f64>>,
+    one_bumper: Spanned<f64>,
+    both_bumpers: Spanned<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLearning {
+    alpha: Spanned<Schedule>,
+    gamma: Spanned<f64>,
+    exploration: Spanned<Exploration>,
+    #[serde(default)]
+    rule: UpdateRule,
+    #[serde(default)]
+    arithmetic: Option<Spanned<String>>,
+    #[serde(default)]
+    convergence_window: Option<Spanned<u64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawOptimal {
+    policy: Spanned<Vec<Spanned<Vec<Spanned<i64>>>>>,
+}
+
+/// Everything a task file says, checked.
+#[derive(Debug, Clone)]
+pub(super) struct Parsed {
+    pub name: String,
+    pub description: String,
+    pub step_ms: u64,
+    pub steps: u64,
+    pub world: String,
+    pub states: StateSpec,
+    pub actions: Vec<Action>,
+    pub reward: RewardSpec,
+    pub learning: LearningParams,
+    pub optimal: Option<OptimalSet>,
+}
+
+struct Ctx<'a> {
+    src: &'a ConfigSource,
+}
+
+impl Ctx<'_> {
+    fn err(&self, span: Range<usize>, message: impl Into<String>) -> ConfigError {
+        let (line, column) = line_col(&self.src.text, span.start);
+        ConfigError::Invalid {
+            origin: self.src.origin.clone(),
+            line,
+            column,
+            message: message.into(),
+        }
+    }
+}
+
+/// Parse and validate a task file.
+pub(super) fn parse(src: &ConfigSource) -> Result<Parsed, ConfigError> {
+    let cx = Ctx { src };
+    let raw: RawTask = toml::from_str(&src.text).map_err(|e| {
+        let (line, column) = line_col(&src.text, e.span().map_or(0, |s| s.start));
+        ConfigError::Syntax {
+            origin: src.origin.clone(),
+            line,
+            column,
+            message: e.message().trim().to_string(),
+        }
+    })?;
+    if raw.name.get_ref().trim().is_empty() {
+        return Err(cx.err(raw.name.span(), "name must not be empty"));
+    }
+    if *raw.step_ms.get_ref() == 0 {
+        return Err(cx.err(
+            raw.step_ms.span(),
+            "step_ms must be at least 1 (the thesis uses 250)",
+        ));
+    }
+    if *raw.steps.get_ref() == 0 {
+        return Err(cx.err(
+            raw.steps.span(),
+            "steps must be at least 1 (the thesis uses 2000)",
+        ));
+    }
+    let states = states(&cx, &raw.states)?;
+    let actions = actions(&cx, &raw.actions)?;
+    let reward = reward(&cx, &raw.reward)?;
+    let learning = learning(&cx, &raw.learning)?;
+    let optimal = match &raw.optimal {
+        Some(o) => Some(optimal(&cx, o, states.names.len(), actions.len())?),
+        None => None,
+    };
+    Ok(Parsed {
+        name: raw.name.into_inner(),
+        description: raw.description,
+        step_ms: raw.step_ms.into_inner(),
+        steps: raw.steps.into_inner(),
+        world: raw.world,
+        states,
+        actions,
+        reward,
+        learning,
+        optimal,
+    })
+}
+
+fn states(cx: &Ctx<'_>, raw: &RawStates) -> Result<StateSpec, ConfigError> {
+    let mut sonar = Vec::new();
+    for t in raw.sonar_cm.iter().flat_map(|v| v.get_ref()) {
+        let v = *t.get_ref();
+        if !(1..=254).contains(&v) {
+            return Err(cx.err(
+                t.span(),
+                format!("sonar threshold must be 1..=254 cm, got {v}"),
+            ));
+        }
+        if sonar.last().is_some_and(|prev| v <= i64::from(*prev)) {
+            return Err(cx.err(
+                t.span(),
+                format!(
+                    "sonar thresholds must be ascending, got {v} after {}",
+                    sonar.last().copied().unwrap_or(0)
+                ),
+            ));
+        }
+        sonar.push(v as u8);
+    }
+    let n_states = raw.names.get_ref().len();
+    if n_states == 0 {
+        return Err(cx.err(raw.names.span(), "names must list at least one state"));
+    }
+    let rows = raw.map.get_ref();
+    if rows.len() != sonar.len() + 1 {
+        return Err(cx.err(
+            raw.map.span(),
+            format!(
+                "map needs one row per sonar range ({} thresholds → {} rows), got {}",
+                sonar.len(),
+                sonar.len() + 1,
+                rows.len()
+            ),
+        ));
+    }
+    let mut map = Vec::new();
+    let mut used = vec![false; n_states];
+    for row in rows {
+        if row.get_ref().len() != 4 {
+            return Err(cx.err(
+                row.span(),
+                format!(
+                    "each map row needs 4 state numbers (none, left, right, both bumpers), got {}",
+                    row.get_ref().len()
+                ),
+            ));
+        }
+        let mut out = [0usize; 4];
+        for (i, cell) in row.get_ref().iter().enumerate() {
+            let v = *cell.get_ref();
+            if v < 1 || v as usize > n_states {
+                return Err(cx.err(
+                    cell.span(),
+                    format!("state number must be 1..={n_states}, got {v}"),
+                ));
+            }
+            out[i] = v as usize - 1;
+            used[out[i]] = true;
+        }
+        map.push(out);
+    }
+    if let Some(unused) = used.iter().position(|u| !u) {
+        return Err(cx.err(
+            raw.map.span(),
+            format!(
+                "state {} ({:?}) is never reached by the map",
+                unused + 1,
+                raw.names.get_ref()[unused]
+            ),
+        ));
+    }
+    Ok(StateSpec {
+        sonar_cm: sonar,
+        map,
+        names: raw.names.get_ref().clone(),
+    })
+}
+
+fn power(cx: &Ctx<'_>, p: &Spanned<i64>) -> Result<i8, ConfigError> {
+    let v = *p.get_ref();
+    if !(-100..=100).contains(&v) {
+        return Err(cx.err(p.span(), format!("motor power must be -100..=100, got {v}")));
+    }
+    Ok(v as i8)
+}
+
+fn actions(cx: &Ctx<'_>, raw: &Spanned<Vec<RawAction>>) -> Result<Vec<Action>, ConfigError> {
+    if raw.get_ref().is_empty() {
+        return Err(cx.err(raw.span(), "a task needs at least one [[actions]] entry"));
+    }
+    raw.get_ref()
+        .iter()
+        .map(|a| {
+            Ok(Action {
+                name: a.name.clone(),
+                left: power(cx, &a.left)?,
+                right: power(cx, &a.right)?,
+            })
+        })
+        .collect()
+}
+
+fn finite(cx: &Ctx<'_>, v: &Spanned<f64>, what: &str) -> Result<f64, ConfigError> {
+    let x = *v.get_ref();
+    if !x.is_finite() || x.abs() > 1000.0 {
+        return Err(cx.err(
+            v.span(),
+            format!("reward.{what} must be a finite number within ±1000, got {x}"),
+        ));
+    }
+    Ok(x)
+}
+
+fn reward(cx: &Ctx<'_>, raw: &RawReward) -> Result<RewardSpec, ConfigError> {
+    let t = *raw.threshold_deg.get_ref();
+    if !(0..=10_000).contains(&t) {
+        return Err(cx.err(
+            raw.threshold_deg.span(),
+            format!("threshold_deg must be 0..=10000, got {t}"),
+        ));
+    }
+    Ok(RewardSpec {
+        threshold_deg: t as i32,
+        forward: finite(cx, &raw.forward, "forward")?,
+        turn: finite(cx, &raw.turn, "turn")?,
+        still: match &raw.still {
+            Some(v) => finite(cx, v, "still")?,
+            None => 0.0,
+        },
+        one_bumper: finite(cx, &raw.one_bumper, "one_bumper")?,
+        both_bumpers: finite(cx, &raw.both_bumpers, "both_bumpers")?,
+    })
+}
+
+fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigError> {
+    let arithmetic = match &raw.arithmetic {
+        Some(a) => a
+            .get_ref()
+            .parse::<Arithmetic>()
+            .map_err(|e| cx.err(a.span(), e.to_string()))?,
+        None => Arithmetic::F64,
+    };
+    let params = LearningParams {
+        alpha: *raw.alpha.get_ref(),
+        gamma: *raw.gamma.get_ref(),
+        exploration: *raw.exploration.get_ref(),
+        rule: raw.rule,
+        arithmetic,
+        convergence_window: raw
+            .convergence_window
+            .as_ref()
+            .map_or(100, |w| *w.get_ref()),
+    };
+    params.validate().map_err(|(field, msg)| {
+        let span = match field {
+            "alpha" => raw.alpha.span(),
+            "gamma" => raw.gamma.span(),
+            "convergence_window" => raw.convergence_window.as_ref().map_or(0..0, |w| w.span()),
+            "arithmetic" => raw.arithmetic.as_ref().map_or(0..0, |a| a.span()),
+            _ => raw.exploration.span(),
+        };
+        cx.err(span, format!("learning.{field} {msg}"))
+    })?;
+    Ok(params)
+}
+
+fn optimal(
+    cx: &Ctx<'_>,
+    raw: &RawOptimal,
+    n_states: usize,
+    n_actions: usize,
+) -> Result<OptimalSet, ConfigError> {
+    let rows = raw.policy.get_ref();
+    if rows.len() != n_states {
+        return Err(cx.err(
+            raw.policy.span(),
+            format!(
+                "optimal.policy needs one entry per state ({n_states}), got {}",
+                rows.len()
+            ),
+        ));
+    }
+    let mut allowed = Vec::new();
+    for row in rows {
+        if row.get_ref().is_empty() {
+            return Err(cx.err(row.span(), "each state needs at least one optimal action"));
+        }
+        let mut acts = Vec::new();
+        for a in row.get_ref() {
+            let v = *a.get_ref();
+            if v < 1 || v as usize > n_actions {
+                return Err(cx.err(
+                    a.span(),
+                    format!("action number must be 1..={n_actions}, got {v}"),
+                ));
+            }
+            acts.push(v as usize - 1);
+        }
+        allowed.push(acts);
+    }
+    Ok(OptimalSet::new(allowed))
+}

@@ -1,0 +1,345 @@
+//! Learning parameters as a task config states them: learning rate and discount, exploration
+//! strategy, update rule and arithmetic. Plain data with parsing and validation; the agent in
+//! [`crate::learn`] interprets them. They live here (and are re-exported by `learn`) because a
+//! task file carries them and a lower layer never reaches up into the agent.
+//!
+//! Key type: [`LearningParams`].
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+/// A value that may change with the step number: α, ε or a softmax temperature.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Schedule {
+    /// The same value at every step (the thesis uses constant α and ε).
+    Constant(f64),
+    /// `max(min, start · factor^step)`.
+    Exponential {
+        /// Value at step 0.
+        start: f64,
+        /// Multiplier per step, in (0, 1].
+        factor: f64,
+        /// Floor.
+        min: f64,
+    },
+    /// `max(min, start / (1 + step / half_life))`: the 1/k profile of thesis §3.4.3, softened.
+    Harmonic {
+        /// Value at step 0.
+        start: f64,
+        /// Steps until the value has halved.
+        half_life: f64,
+        /// Floor.
+        min: f64,
+    },
+}
+
+impl Schedule {
+    /// The value at `step` (0-based count of updates done so far).
+    pub fn at(&self, step: u64) -> f64 {
+        match *self {
+            Schedule::Constant(v) => v,
+            Schedule::Exponential { start, factor, min } => {
+                (start * factor.powf(step as f64)).max(min)
+            }
+            Schedule::Harmonic {
+                start,
+                half_life,
+                min,
+            } => (start / (1.0 + step as f64 / half_life.max(f64::MIN_POSITIVE))).max(min),
+        }
+    }
+
+    /// The largest and smallest values the schedule can take, for validation.
+    pub fn bounds(&self) -> (f64, f64) {
+        match *self {
+            Schedule::Constant(v) => (v, v),
+            Schedule::Exponential { start, min, .. } | Schedule::Harmonic { start, min, .. } => {
+                (start.min(min), start.max(min))
+            }
+        }
+    }
+
+    /// Check that every value lies in `[lo, hi]` and the decay parameters make sense.
+    pub fn check(&self, lo: f64, hi: f64) -> Result<(), String> {
+        let (a, b) = self.bounds();
+        if !(a.is_finite() && b.is_finite()) || a < lo || b > hi {
+            return Err(format!("must stay within [{lo}, {hi}], got {self}"));
+        }
+        match *self {
+            Schedule::Exponential { factor, .. } if !(factor > 0.0 && factor <= 1.0) => {
+                Err(format!("decay factor must be in (0, 1], got {factor}"))
+            }
+            Schedule::Harmonic { half_life, .. } if !(half_life > 0.0) => {
+                Err(format!("half_life must be positive, got {half_life}"))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+impl fmt::Display for Schedule {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Schedule::Constant(v) => write!(f, "{v}"),
+            Schedule::Exponential { start, factor, min } => {
+                write!(f, "exponential(start {start}, factor {factor}, min {min})")
+            }
+            Schedule::Harmonic {
+                start,
+                half_life,
+                min,
+            } => write!(
+                f,
+                "harmonic(start {start}, half_life {half_life}, min {min})"
+            ),
+        }
+    }
+}
+
+/// How the agent picks an action while learning.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "strategy", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Exploration {
+    /// Always the current policy (no exploration).
+    Greedy,
+    /// With probability ε a uniformly random action, else the policy (wander-1/2: ε = 0.3).
+    EpsilonGreedy {
+        /// Exploration probability.
+        epsilon: Schedule,
+    },
+    /// Thesis Fig 5.8 (wander-3): with probability ε explore; when exploring, with probability
+    /// `least` take the least visited action of the state (lowest index on ties), else uniform.
+    LeastExplored {
+        /// Exploration probability (0.3 in the thesis).
+        epsilon: Schedule,
+        /// Share of explorations that pick the least visited action (0.6 in the thesis).
+        least: f64,
+    },
+    /// Boltzmann: P(a) ∝ exp(Q(s,a) / T).
+    Softmax {
+        /// Temperature T (> 0).
+        temperature: Schedule,
+    },
+}
+
+impl fmt::Display for Exploration {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Exploration::Greedy => write!(f, "greedy"),
+            Exploration::EpsilonGreedy { epsilon } => write!(f, "epsilon-greedy(ε {epsilon})"),
+            Exploration::LeastExplored { epsilon, least } => {
+                write!(f, "least-explored(ε {epsilon}, least {least})")
+            }
+            Exploration::Softmax { temperature } => write!(f, "softmax(T {temperature})"),
+        }
+    }
+}
+
+/// Which update target the agent uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum UpdateRule {
+    /// Off-policy: target R + γ·V(s′) (thesis eq. 2.19).
+    #[default]
+    QLearning,
+    /// On-policy: target R + γ·Q(s′, a′) with a′ the next selected action.
+    Sarsa,
+}
+
+impl fmt::Display for UpdateRule {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            UpdateRule::QLearning => "q-learning",
+            UpdateRule::Sarsa => "sarsa",
+        })
+    }
+}
+
+/// Number representation of Q and V.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum Arithmetic {
+    /// 64-bit floating point (the Octave simulations).
+    #[default]
+    F64,
+    /// NXT fixed point: i32 scaled by `fp` (a power of ten in the thesis), 32-bit wrapping.
+    Fixed {
+        /// The scale factor FP (10000 on the robot).
+        fp: i32,
+    },
+}
+
+/// A bad `--arithmetic` / `arithmetic =` value.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("bad arithmetic {0:?}: expected `f64` or `fixed:FP` with FP a positive integer (e.g. fixed:10000)")]
+pub struct ArithmeticParseError(pub String);
+
+impl FromStr for Arithmetic {
+    type Err = ArithmeticParseError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let t = s.trim();
+        if t == "f64" {
+            return Ok(Arithmetic::F64);
+        }
+        let fp = t
+            .strip_prefix("fixed:")
+            .and_then(|n| n.trim().parse::<i32>().ok())
+            .filter(|fp| *fp > 0)
+            .ok_or_else(|| ArithmeticParseError(s.to_string()))?;
+        Ok(Arithmetic::Fixed { fp })
+    }
+}
+
+impl fmt::Display for Arithmetic {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Arithmetic::F64 => f.write_str("f64"),
+            Arithmetic::Fixed { fp } => write!(f, "fixed:{fp}"),
+        }
+    }
+}
+
+impl TryFrom<String> for Arithmetic {
+    type Error = ArithmeticParseError;
+    fn try_from(s: String) -> Result<Self, Self::Error> {
+        s.parse()
+    }
+}
+
+impl From<Arithmetic> for String {
+    fn from(a: Arithmetic) -> String {
+        a.to_string()
+    }
+}
+
+fn default_window() -> u64 {
+    100
+}
+
+/// Everything the agent needs besides the table sizes and the seed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearningParams {
+    /// Learning rate α (0.02 in the thesis).
+    pub alpha: Schedule,
+    /// Discount rate γ in [0, 1) (0.9 in the thesis).
+    pub gamma: f64,
+    /// Action selection while learning.
+    pub exploration: Exploration,
+    /// Q-learning or SARSA.
+    #[serde(default)]
+    pub rule: UpdateRule,
+    /// f64 or NXT fixed point.
+    #[serde(default)]
+    pub arithmetic: Arithmetic,
+    /// Steps over which the convergence signal's max |ΔQ| is taken.
+    #[serde(default = "default_window")]
+    pub convergence_window: u64,
+}
+
+impl LearningParams {
+    /// The thesis's wander-1 parameters (Table 3.4): α 0.02, γ 0.9, ε-greedy 30 %, f64.
+    pub fn thesis() -> Self {
+        Self {
+            alpha: Schedule::Constant(0.02),
+            gamma: 0.9,
+            exploration: Exploration::EpsilonGreedy {
+                epsilon: Schedule::Constant(0.3),
+            },
+            rule: UpdateRule::QLearning,
+            arithmetic: Arithmetic::F64,
+            convergence_window: default_window(),
+        }
+    }
+
+    /// Check ranges: α in [0,1], γ in [0,1), ε and `least` in [0,1], T > 0, FP > 0.
+    /// The error names the field and the bad value.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        self.alpha.check(0.0, 1.0).map_err(|e| ("alpha", e))?;
+        if !(0.0..1.0).contains(&self.gamma) {
+            return Err((
+                "gamma",
+                format!(
+                    "must be in [0, 1), got {} (the thesis uses 0.9)",
+                    self.gamma
+                ),
+            ));
+        }
+        match &self.exploration {
+            Exploration::Greedy => {}
+            Exploration::EpsilonGreedy { epsilon } => {
+                epsilon.check(0.0, 1.0).map_err(|e| ("epsilon", e))?;
+            }
+            Exploration::LeastExplored { epsilon, least } => {
+                epsilon.check(0.0, 1.0).map_err(|e| ("epsilon", e))?;
+                if !(0.0..=1.0).contains(least) {
+                    return Err(("least", format!("must be in [0, 1], got {least}")));
+                }
+            }
+            Exploration::Softmax { temperature } => {
+                temperature
+                    .check(f64::MIN_POSITIVE, f64::MAX)
+                    .map_err(|e| ("temperature", e))?;
+            }
+        }
+        if let Arithmetic::Fixed { fp } = self.arithmetic {
+            if fp <= 0 {
+                return Err(("arithmetic", format!("FP must be positive, got {fp}")));
+            }
+        }
+        if self.convergence_window == 0 {
+            return Err(("convergence_window", "must be at least 1".to_string()));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arithmetic_parses_and_round_trips() {
+        assert_eq!("f64".parse::<Arithmetic>().unwrap(), Arithmetic::F64);
+        let a: Arithmetic = "fixed:10000".parse().unwrap();
+        assert_eq!(a, Arithmetic::Fixed { fp: 10000 });
+        assert_eq!(a.to_string(), "fixed:10000");
+        assert!("fixed:0".parse::<Arithmetic>().is_err());
+        assert!("fixed:abc".parse::<Arithmetic>().is_err());
+        assert!("f32".parse::<Arithmetic>().is_err());
+    }
+
+    #[test]
+    fn schedules_decay_to_their_floor() {
+        let e = Schedule::Exponential {
+            start: 0.5,
+            factor: 0.5,
+            min: 0.1,
+        };
+        assert_eq!(e.at(0), 0.5);
+        assert_eq!(e.at(1), 0.25);
+        assert_eq!(e.at(10), 0.1);
+        let h = Schedule::Harmonic {
+            start: 1.0,
+            half_life: 10.0,
+            min: 0.0,
+        };
+        assert_eq!(h.at(10), 0.5);
+        assert_eq!(Schedule::Constant(0.3).at(99), 0.3);
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        let mut p = LearningParams::thesis();
+        assert!(p.validate().is_ok());
+        p.gamma = 1.0;
+        assert_eq!(p.validate().unwrap_err().0, "gamma");
+        p.gamma = 0.9;
+        p.alpha = Schedule::Constant(1.5);
+        assert_eq!(p.validate().unwrap_err().0, "alpha");
+    }
+}

@@ -1,0 +1,145 @@
+//! Unit tests of task loading, states, rewards and diffs.
+
+use super::*;
+
+fn src(text: &str) -> ConfigSource {
+    ConfigSource {
+        origin: "test.toml".into(),
+        path: None,
+        text: text.into(),
+    }
+}
+
+fn wander1_text() -> String {
+    configs::find(ConfigKind::Top, "wander1").unwrap().text
+}
+
+fn sensors(l: bool, r: bool, cm: u8) -> Sensors {
+    Sensors {
+        left_bumper: l,
+        right_bumper: r,
+        sonar_cm: cm,
+    }
+}
+
+#[test]
+fn shipped_tasks_load_with_thesis_sizes() {
+    for (name, s, a, sonar) in [
+        ("wander1", 4, 4, false),
+        ("wander2", 5, 4, true),
+        ("wander3", 16, 9, true),
+    ] {
+        let t = Task::load(name).unwrap();
+        assert_eq!(
+            (t.n_states(), t.n_actions(), t.uses_sonar()),
+            (s, a, sonar),
+            "{name}"
+        );
+        assert_eq!(t.step_ms(), 250);
+        assert_eq!(t.learning().gamma, 0.9);
+    }
+    assert_eq!(Task::load("wander1").unwrap().action_powers(1), (-80, 80));
+    assert_eq!(Task::load("wander3").unwrap().action_powers(8), (-50, -50));
+    assert_eq!(Task::load("wander3").unwrap().default_world(), "scenario-c");
+}
+
+#[test]
+fn states_follow_thesis_numbering() {
+    let w1 = Task::load("wander1").unwrap();
+    assert_eq!(w1.state(&sensors(false, false, 10)), 0);
+    assert_eq!(w1.state(&sensors(true, false, 10)), 1);
+    assert_eq!(w1.state(&sensors(false, true, 10)), 2);
+    assert_eq!(w1.state(&sensors(true, true, 255)), 3);
+    let w2 = Task::load("wander2").unwrap();
+    assert_eq!(w2.state(&sensors(false, false, 25)), 0);
+    assert_eq!(w2.state(&sensors(false, false, 26)), 4);
+    assert_eq!(
+        w2.state(&sensors(false, false, 255)),
+        4,
+        "no echo counts as far"
+    );
+    assert_eq!(w2.state(&sensors(true, false, 200)), 1);
+    let w3 = Task::load("wander3").unwrap();
+    assert_eq!(w3.state(&sensors(false, false, 25)), 0);
+    assert_eq!(w3.state(&sensors(true, false, 50)), 5);
+    assert_eq!(w3.state(&sensors(false, true, 75)), 10);
+    assert_eq!(w3.state(&sensors(true, true, 76)), 15);
+    assert_eq!(w3.state(&sensors(false, false, 255)), 12);
+}
+
+#[test]
+fn reward_matches_table_4_3() {
+    let t = Task::load("wander1").unwrap();
+    let free = sensors(false, false, 100);
+    assert_eq!(t.reward(&free, 31, 31), 1.0);
+    assert_eq!(t.reward(&free, 30, 31), 0.1);
+    assert_eq!(t.reward(&free, 31, -40), 0.1);
+    assert_eq!(t.reward(&free, 0, 0), 0.0);
+    assert_eq!(t.reward(&sensors(true, false, 0), 90, 90), -0.2);
+    assert_eq!(t.reward(&sensors(true, true, 0), 90, 90), -0.7);
+}
+
+#[test]
+fn optimal_sets_match_tables_3_3_and_5_2() {
+    let w1 = Task::load("wander1").unwrap();
+    assert_eq!(w1.is_optimal(&[3, 2, 1, 1]), Some(true));
+    assert_eq!(w1.is_optimal(&[3, 2, 1, 2]), Some(true));
+    assert_eq!(w1.is_optimal(&[3, 2, 1, 0]), Some(false));
+    let w2 = Task::load("wander2").unwrap();
+    assert_eq!(w2.is_optimal(&[2, 2, 1, 1, 3]), Some(true));
+    assert_eq!(Task::load("wander3").unwrap().is_optimal(&[0; 16]), None);
+}
+
+#[test]
+fn syntax_error_has_line_and_column() {
+    let text = wander1_text().replace("gamma = 0.9", "gamma = = 0.9");
+    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let line = text.lines().position(|l| l.starts_with("gamma")).unwrap() + 1;
+    assert!(e.starts_with(&format!("test.toml:{line}:")), "{e}");
+}
+
+#[test]
+fn bad_values_point_at_themselves() {
+    let text = wander1_text().replace("gamma = 0.9", "gamma = 1.5");
+    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let line = text.lines().position(|l| l.starts_with("gamma")).unwrap() + 1;
+    assert_eq!(
+        e,
+        format!(
+            "test.toml:{line}:9: learning.gamma must be in [0, 1), got 1.5 (the thesis uses 0.9)"
+        )
+    );
+
+    let text = wander1_text().replace("left = 80\nright = 80", "left = 80\nright = 180");
+    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    assert!(e.contains("motor power must be -100..=100, got 180"), "{e}");
+
+    let text = wander1_text().replace("epsilon = 0.3", "epsilon = 1.3");
+    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    assert!(
+        e.contains("learning.epsilon must stay within [0, 1]"),
+        "{e}"
+    );
+
+    let w3 = configs::find(ConfigKind::Top, "wander3").unwrap().text;
+    let text = w3.replace("[25, 50, 75]", "[25, 75, 50]");
+    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    assert!(e.contains("ascending, got 50 after 75"), "{e}");
+
+    let text = wander1_text().replace("alpha = 0.02", "alpha = 0.02\nalhpa = 3");
+    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    assert!(e.contains("alhpa"), "{e}");
+}
+
+#[test]
+fn diff_lists_tunable_changes_and_refuses_layout_changes() {
+    let a = Task::load("wander1").unwrap();
+    let text = wander1_text().replace("forward = 1.0", "forward = 1.5");
+    let b = Task::from_source(&src(&text)).unwrap();
+    let changes = a.diff(&b).unwrap();
+    assert_eq!(changes.len(), 1);
+    assert_eq!(changes[0].to_string(), "reward.forward 1 → 1.5");
+    let c = Task::load("wander2").unwrap();
+    assert!(a.diff(&c).is_err());
+    assert!(a.diff(&a).unwrap().is_empty());
+}
