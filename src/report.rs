@@ -1,1 +1,382 @@
-//! SVG reports of a run directory (placeholder, see issue 6).
+//! SVG reports of a run directory (`nxt-learn report RUN_DIR`): moving-average reward, the
+//! greedy policy over time, the visit-count heatmap, the step-timing histogram and, for runs
+//! on the virtual brick, the trajectory in the arena.
+//!
+//! Reads only the files the run loop wrote (`steps.csv`, `policy.csv`, `q.json`,
+//! `trace.jsonl`); the arena drawing is the world's own renderer
+//! ([`crate::sim::render`]). Plots are drawn with plotters' SVG backend. Key function:
+//! [`render`].
+
+use std::path::{Path, PathBuf};
+
+use plotters::prelude::*;
+
+use crate::run::outputs::{self, QFile, StepRow};
+
+/// Why a report could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// A run file is missing or unreadable.
+    #[error("{path}: {message} (is this a run directory made by `nxt-learn learn`?)")]
+    Input {
+        /// The file.
+        path: String,
+        /// What was wrong.
+        message: String,
+    },
+    /// Drawing or writing an SVG failed.
+    #[error("cannot draw {path}: {message}")]
+    Draw {
+        /// The SVG being written.
+        path: String,
+        /// The plotters error.
+        message: String,
+    },
+}
+
+fn draw_err(path: &Path) -> impl Fn(String) -> ReportError + '_ {
+    move |message| ReportError::Draw {
+        path: path.display().to_string(),
+        message,
+    }
+}
+
+/// What [`render`] wrote.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Rendered {
+    /// SVG files written.
+    pub files: Vec<PathBuf>,
+    /// Plots skipped and why (e.g. no trajectory on a real robot).
+    pub skipped: Vec<String>,
+}
+
+/// Render every plot of `run_dir` into `out_dir` (created if needed).
+pub fn render(run_dir: &Path, out_dir: &Path) -> Result<Rendered, ReportError> {
+    std::fs::create_dir_all(out_dir).map_err(|e| ReportError::Draw {
+        path: out_dir.display().to_string(),
+        message: e.to_string(),
+    })?;
+    let steps_path = run_dir.join("steps.csv");
+    let (rows, bad) = outputs::read_steps(&steps_path).map_err(|e| ReportError::Input {
+        path: steps_path.display().to_string(),
+        message: e.source.to_string(),
+    })?;
+    if bad > 0 {
+        tracing::warn!("{}: skipped {bad} unreadable lines", steps_path.display());
+    }
+    let mut out = Rendered::default();
+    let reward = out_dir.join("reward.svg");
+    reward_plot(&rows, &reward)?;
+    out.files.push(reward);
+    let timing = out_dir.join("timing.svg");
+    timing_plot(&rows, &timing)?;
+    out.files.push(timing);
+
+    let q_path = run_dir.join("q.json");
+    let q: Option<QFile> = std::fs::read(&q_path)
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok());
+    match &q {
+        Some(q) => {
+            let visits = out_dir.join("visits.svg");
+            visits_plot(q, &visits)?;
+            out.files.push(visits);
+        }
+        None => out
+            .skipped
+            .push(format!("visits.svg: no readable {}", q_path.display())),
+    }
+    let policy_path = run_dir.join("policy.csv");
+    match outputs::read_policy_log(&policy_path) {
+        Ok(changes) if !changes.is_empty() => {
+            let n_actions = q.as_ref().map_or(0, |q| q.actions.len());
+            let last = rows.last().map_or(0, |r| r.step + 1);
+            let policy = out_dir.join("policy.svg");
+            policy_plot(&changes, n_actions, last, &policy)?;
+            out.files.push(policy);
+        }
+        _ => out
+            .skipped
+            .push(format!("policy.svg: no readable {}", policy_path.display())),
+    }
+    match trajectory(run_dir, out_dir) {
+        Ok(path) => out.files.push(path),
+        Err(why) => out.skipped.push(format!("trajectory.svg: {why}")),
+    }
+    Ok(out)
+}
+
+/// Moving average of the reward (100 steps), plus the per-step reward faintly.
+fn reward_plot(rows: &[StepRow], path: &Path) -> Result<(), ReportError> {
+    let e = draw_err(path);
+    let mut avg = crate::run::status::MovingAverage::new(100);
+    let pts: Vec<(f64, f64)> = rows
+        .iter()
+        .map(|r| (r.step as f64, avg.push(r.reward)))
+        .collect();
+    let x_max = rows.last().map_or(1.0, |r| r.step as f64 + 1.0);
+    let (lo, hi) = rows.iter().fold((0.0f64, 0.0f64), |(lo, hi), r| {
+        (lo.min(r.reward), hi.max(r.reward))
+    });
+    let root = SVGBackend::new(path, (900, 450)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("reward (moving average of 100 steps)", ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0f64..x_max, (lo - 0.1)..(hi + 0.1))
+        .map_err(|x| e(x.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc("step")
+        .y_desc("reward")
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    chart
+        .draw_series(rows.iter().map(|r| {
+            Circle::new(
+                (r.step as f64, r.reward),
+                1,
+                RGBColor(200, 200, 200).filled(),
+            )
+        }))
+        .map_err(|x| e(x.to_string()))?;
+    chart
+        .draw_series(LineSeries::new(pts, BLUE.stroke_width(2)))
+        .map_err(|x| e(x.to_string()))?;
+    root.present().map_err(|x| e(x.to_string()))?;
+    Ok(())
+}
+
+/// Histogram of step periods (blue) and observation times (orange), 2 ms bins.
+fn timing_plot(rows: &[StepRow], path: &Path) -> Result<(), ReportError> {
+    let e = draw_err(path);
+    let bin = 2.0;
+    let max_ms = rows
+        .iter()
+        .map(|r| r.period_ms.max(r.observe_ms))
+        .fold(0.0f64, f64::max)
+        .max(bin);
+    let n_bins = ((max_ms / bin).ceil() as usize + 1).min(2000);
+    let count = |f: &dyn Fn(&StepRow) -> f64| {
+        let mut h = vec![0u32; n_bins];
+        for r in rows {
+            let i = ((f(r) / bin) as usize).min(n_bins - 1);
+            h[i] += 1;
+        }
+        h
+    };
+    let periods = count(&|r| r.period_ms);
+    let observes = count(&|r| r.observe_ms);
+    let y_max = periods
+        .iter()
+        .chain(&observes)
+        .copied()
+        .max()
+        .unwrap_or(1)
+        .max(1);
+    let root = SVGBackend::new(path, (900, 450)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "step timing: period (blue), observation (orange)",
+            ("sans-serif", 20),
+        )
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0f64..(n_bins as f64 * bin), 0u32..(y_max + y_max / 10 + 1))
+        .map_err(|x| e(x.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc("ms")
+        .y_desc("steps")
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    for (h, color) in [
+        (&periods, BLUE.mix(0.6)),
+        (&observes, RGBColor(230, 120, 0).mix(0.6)),
+    ] {
+        chart
+            .draw_series(h.iter().enumerate().filter(|(_, c)| **c > 0).map(|(i, c)| {
+                let x0 = i as f64 * bin;
+                Rectangle::new([(x0, 0), (x0 + bin, *c)], color.filled())
+            }))
+            .map_err(|x| e(x.to_string()))?;
+    }
+    root.present().map_err(|x| e(x.to_string()))?;
+    Ok(())
+}
+
+/// A colour for a count on a white-to-dark-blue scale.
+fn heat(frac: f64) -> RGBColor {
+    let f = frac.clamp(0.0, 1.0);
+    let c = |lo: f64, hi: f64| (lo + (hi - lo) * f) as u8;
+    RGBColor(c(255.0, 8.0), c(255.0, 48.0), c(255.0, 107.0))
+}
+
+/// Visits per (state, action), with the counts written in the cells.
+fn visits_plot(q: &QFile, path: &Path) -> Result<(), ReportError> {
+    let e = draw_err(path);
+    let n_s = q.visits.len().max(1) as i32;
+    let n_a = q.visits.first().map_or(1, |r| r.len().max(1)) as i32;
+    let max = q.visits.iter().flatten().copied().max().unwrap_or(1).max(1) as f64;
+    let height = (120 + 28 * n_s) as u32;
+    let root = SVGBackend::new(path, (160 + 70 * n_a as u32, height)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("visits per state and action", ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0..n_a, 0..n_s)
+        .map_err(|x| e(x.to_string()))?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("action (1-based)")
+        .y_desc("state (1-based)")
+        .x_label_formatter(&|a| format!("a{}", a + 1))
+        .y_label_formatter(&|s| format!("s{}", s + 1))
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    let cells = q.visits.iter().enumerate().flat_map(|(s, row)| {
+        row.iter()
+            .enumerate()
+            .map(move |(a, c)| (a as i32, s as i32, *c))
+    });
+    chart
+        .draw_series(cells.clone().map(|(a, s, c)| {
+            Rectangle::new([(a, s), (a + 1, s + 1)], heat(c as f64 / max).filled())
+        }))
+        .map_err(|x| e(x.to_string()))?;
+    chart
+        .draw_series(cells.map(|(a, s, c)| {
+            let color = if (c as f64) / max > 0.5 { WHITE } else { BLACK };
+            Text::new(
+                c.to_string(),
+                (a, s + 1),
+                ("sans-serif", 12).into_font().color(&color),
+            )
+        }))
+        .map_err(|x| e(x.to_string()))?;
+    root.present().map_err(|x| e(x.to_string()))?;
+    Ok(())
+}
+
+/// Colours for actions (up to nine distinct, then repeating).
+const ACTION_COLORS: [RGBColor; 9] = [
+    RGBColor(150, 150, 150),
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+
+/// The greedy action of every state over time: one band per state, coloured by action.
+fn policy_plot(
+    changes: &[(u64, Vec<usize>)],
+    n_actions: usize,
+    last_step: u64,
+    path: &Path,
+) -> Result<(), ReportError> {
+    let e = draw_err(path);
+    let n_s = changes
+        .iter()
+        .map(|(_, p)| p.len())
+        .max()
+        .unwrap_or(1)
+        .max(1) as i32;
+    let n_a = n_actions.max(
+        changes
+            .iter()
+            .flat_map(|(_, p)| p.iter().map(|a| a + 1))
+            .max()
+            .unwrap_or(1),
+    );
+    let x_max = last_step.max(changes.last().map_or(0, |c| c.0) + 1) as f64;
+    let root = SVGBackend::new(path, (900, (140 + 26 * n_s) as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let title = format!(
+        "greedy policy over time (colour = action; {})",
+        (0..n_a.min(9))
+            .map(|a| format!("a{}", a + 1))
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..x_max, 0..n_s)
+        .map_err(|x| e(x.to_string()))?;
+    chart
+        .configure_mesh()
+        .disable_y_mesh()
+        .x_desc("step")
+        .y_desc("state (1-based)")
+        .y_label_formatter(&|s| format!("s{}", s + 1))
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    let mut bands = Vec::new();
+    for (i, (from, policy)) in changes.iter().enumerate() {
+        let to = changes.get(i + 1).map_or(x_max, |n| n.0 as f64);
+        for (s, a) in policy.iter().enumerate() {
+            bands.push((*from as f64, to, s as i32, *a));
+        }
+    }
+    chart
+        .draw_series(bands.into_iter().map(|(x0, x1, s, a)| {
+            Rectangle::new(
+                [(x0, s), (x1, s + 1)],
+                ACTION_COLORS[a % ACTION_COLORS.len()].filled(),
+            )
+        }))
+        .map_err(|x| e(x.to_string()))?;
+    root.present().map_err(|x| e(x.to_string()))?;
+    Ok(())
+}
+
+/// The trajectory of a sim run, drawn by the world's renderer.
+fn trajectory(run_dir: &Path, out_dir: &Path) -> Result<PathBuf, String> {
+    let trace_path = run_dir.join("trace.jsonl");
+    let trace = crate::trace::read_trace(&trace_path).map_err(|e| e.to_string())?;
+    let poses: Vec<crate::sim::world::Pose> = trace
+        .steps()
+        .filter_map(|s| s.pose)
+        .map(|[x, y, h]| crate::sim::world::Pose {
+            x_cm: x,
+            y_cm: y,
+            heading_rad: h,
+        })
+        .collect();
+    if poses.is_empty() {
+        return Err("no poses in the trace (recorded on a real robot, or --no-record)".into());
+    }
+    let world = match trace.header.link.parse() {
+        Ok(crate::link::LinkSelector::Sim { world: Some(w) }) => w,
+        Ok(crate::link::LinkSelector::Sim { world: None }) => {
+            let text = &trace.header.config;
+            let src = crate::configs::ConfigSource {
+                origin: format!("{} header", trace_path.display()),
+                path: None,
+                text: text.clone(),
+            };
+            crate::task::Task::from_source(&src)
+                .map(|t| t.default_world().to_string())
+                .map_err(|e| e.to_string())?
+        }
+        _ => return Err("not recorded on the virtual brick".into()),
+    };
+    let arena = crate::sim::world::Arena::load(&world).map_err(|e| e.to_string())?;
+    let out = out_dir.join("trajectory.svg");
+    // TODO(integration): call crate::sim::render::render_svg once the world engineer lands it.
+    let _ = (arena, poses, out);
+    Err("the arena renderer is not in this build yet".into())
+}

@@ -1,12 +1,224 @@
 //! `nxt-learn learn`: learn on a (real or virtual) robot in real time; the default command.
+//!
+//! Turns the flags into a [`crate::run::RunConfig`] and calls [`crate::run::learn`] (or
+//! [`crate::run::resume`]); prints where the run went and how it ended. The option groups here
+//! ([`LinkArgs`], [`OutputArgs`]) are reused by `exploit`.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Duration;
 
-/// Options of `nxt-learn learn`.
-#[derive(Debug, clap::Args)]
-pub struct Args {}
+use anyhow::Context;
+
+use crate::link::LinkSelector;
+use crate::run::{
+    self, ExitReason, Hooks, Reconnect, RunConfig, RunSummary, Speed, StatusMode, Watch,
+};
+use crate::sim::link_model::{Fault, LinkModelKind};
+
+/// Which brick, and how to talk to it.
+#[derive(Debug, Clone, clap::Args)]
+pub struct LinkArgs {
+    /// The brick: usb, usb:SERIAL, bt:PATH (or a device path such as /dev/rfcomm0, COM5),
+    /// sim (the virtual brick in the task's default world), sim:WORLD, replay:FILE.
+    /// Default: sim (with --resume: the port the run used).
+    #[arg(long, value_name = "PORT")]
+    pub port: Option<LinkSelector>,
+    /// How fast time runs: realtime (one step every 250 ms) or max (simulated time as fast as
+    /// the machine goes; sim and replay only).
+    #[arg(long, value_enum, default_value = "realtime")]
+    pub speed: Speed,
+    /// Timing the sim link imitates: none, usb or bluetooth (sim only).
+    #[arg(long, default_value = "none", value_name = "MODEL")]
+    pub link_model: LinkModelKind,
+    /// Inject a fault on the sim link (repeatable): drop-reply@N, delay@N:MS, corrupt@N:BYTE,
+    /// disconnect@MS (ms after the link opened).
+    #[arg(long = "fault", value_name = "FAULT")]
+    pub faults: Vec<Fault>,
+    /// Reconnection attempts when the link is lost (0 = stop at once; the run is saved).
+    #[arg(long, default_value_t = 3, value_name = "N")]
+    pub reconnect_tries: u32,
+    /// Wait before the first reconnection attempt, doubled after each failure (e.g. 500ms, 2s).
+    #[arg(long, default_value = "500ms", value_parser = humantime::parse_duration, value_name = "DURATION")]
+    pub reconnect_backoff: Duration,
+    /// How long to wait for a reply from the brick (e.g. 1s).
+    #[arg(long, default_value = "1s", value_parser = humantime::parse_duration, value_name = "DURATION")]
+    pub timeout: Duration,
+}
+
+/// Where results go and what is shown while running.
+#[derive(Debug, Clone, clap::Args)]
+pub struct OutputArgs {
+    /// Output directory (default: runs/<UTC timestamp>-<task>/).
+    #[arg(long, value_name = "DIR")]
+    pub run_dir: Option<PathBuf>,
+    /// No live status line.
+    #[arg(long, conflicts_with = "json")]
+    pub quiet: bool,
+    /// One JSON object per step on stdout (see --json-every) and a final summary object.
+    #[arg(long)]
+    pub json: bool,
+    /// With --json, print only every K-th step.
+    #[arg(long, default_value_t = 1, value_name = "K")]
+    pub json_every: u64,
+    /// Do not write trace.jsonl (the recording that replay and relearn read).
+    #[arg(long)]
+    pub no_record: bool,
+    /// Ignore the keyboard (space/e/s/q); Ctrl-C still stops and saves.
+    #[arg(long)]
+    pub no_keys: bool,
+}
+
+impl OutputArgs {
+    fn status(&self) -> StatusMode {
+        if self.json {
+            StatusMode::Json {
+                every: self.json_every.max(1),
+            }
+        } else if self.quiet {
+            StatusMode::Quiet
+        } else {
+            StatusMode::Line
+        }
+    }
+}
+
+/// Options of `nxt-learn learn` (also accepted without the subcommand).
+///
+/// Keys while running on a terminal: space pause/resume (motors off), e exploit-only on/off,
+/// s save and stop, q or Ctrl-C stop. Edits to the config file are applied at the next step
+/// boundary (a broken edit is rejected and the run goes on). The run directory gets
+/// config.toml (and config.vN.toml per edit), q.json, steps.csv, policy.csv, trace.jsonl,
+/// datalog.m, checkpoint.json and summary.json.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Task name (wander1, wander2, wander3) or path of a task TOML.
+    #[arg(long, default_value = "wander1", value_name = "NAME|PATH")]
+    pub task: String,
+    /// Task config file to load and watch for live tuning (default: configs/<task>.toml).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Steps to run (default: the task's, e.g. 2000 for wander1).
+    #[arg(long, value_name = "N")]
+    pub steps: Option<u64>,
+    /// Seed for the agent's exploration and the virtual world.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub seed: u64,
+    /// Continue the run saved in RUN_DIR from its checkpoint.json.
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["task", "config", "seed", "run_dir"])]
+    pub resume: Option<PathBuf>,
+    /// Beep on policy changes and when the optimal policy is reached.
+    #[arg(long)]
+    pub sound: bool,
+    /// Write checkpoint.json every N steps (0: only at exit).
+    #[arg(long, default_value_t = 10, value_name = "N")]
+    pub checkpoint_every: u64,
+    /// The link.
+    #[command(flatten)]
+    pub link: LinkArgs,
+    /// Outputs.
+    #[command(flatten)]
+    pub out: OutputArgs,
+}
+
+/// Build the run configuration the flags describe (no I/O).
+pub fn run_config(args: &Args) -> RunConfig {
+    let mut cfg = RunConfig::new(args.task.clone(), LinkSelector::Sim { world: None });
+    cfg.config = args.config.clone();
+    cfg.steps = args.steps;
+    cfg.seed = args.seed;
+    cfg.sound = args.sound;
+    cfg.checkpoint_every = args.checkpoint_every;
+    apply_link(&mut cfg, &args.link);
+    apply_output(&mut cfg, &args.out);
+    cfg.watch = if args.link.speed == Speed::Max {
+        Watch::Poll
+    } else {
+        Watch::Notify
+    };
+    cfg
+}
+
+/// Copy the link flags into a run config.
+pub fn apply_link(cfg: &mut RunConfig, link: &LinkArgs) {
+    if let Some(p) = &link.port {
+        cfg.port = p.clone();
+    }
+    cfg.speed = link.speed;
+    cfg.link_model = link.link_model;
+    cfg.faults = link.faults.clone();
+    cfg.reconnect = Reconnect {
+        tries: link.reconnect_tries,
+        backoff: link.reconnect_backoff,
+    };
+    cfg.timeout = link.timeout;
+}
+
+/// Copy the output flags into a run config.
+pub fn apply_output(cfg: &mut RunConfig, out: &OutputArgs) {
+    cfg.run_dir = out.run_dir.clone();
+    cfg.status = out.status();
+    cfg.record = !out.no_record;
+    cfg.controls = !out.no_keys;
+}
 
 /// Run `nxt-learn learn`.
-pub fn run(_args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`nxt-learn learn` is not implemented yet")
+pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+    let mut cfg = run_config(&args);
+    let json = args.out.json;
+    let summary = match &args.resume {
+        Some(dir) => {
+            if args.link.port.is_none() {
+                cfg.port = run::checkpoint_port(dir)
+                    .with_context(|| format!("cannot resume {}", dir.display()))?;
+            }
+            run::resume(dir, cfg, Hooks::default())
+                .with_context(|| format!("cannot resume {}", dir.display()))?
+        }
+        None => {
+            let port = cfg.port.to_string();
+            run::learn(cfg, Hooks::default())
+                .with_context(|| format!("learning {} on {port}", args.task))?
+        }
+    };
+    Ok(report_end(&summary, json))
+}
+
+/// Tell the person how the run ended; the exit code follows from it.
+pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
+    let dir = s.run_dir.display();
+    let optimal = match s.optimal {
+        Some(true) => " (optimal)",
+        Some(false) => " (not optimal)",
+        None => "",
+    };
+    let learned = s
+        .step_learned
+        .map(|n| format!(", learned at step {n}"))
+        .unwrap_or_default();
+    if !json {
+        eprintln!(
+            "{} steps of {}: policy [{}]{optimal}{learned}; avg reward {:.3}; {} overruns; saved in {dir}",
+            s.steps, s.task, s.policy_thesis, s.avg_reward, s.timing.overruns
+        );
+    }
+    match &s.exit {
+        ExitReason::Completed | ExitReason::SaveAndStop => ExitCode::SUCCESS,
+        ExitReason::Stopped => {
+            if !json {
+                eprintln!(
+                    "stopped at step {}; continue with: nxt-learn --resume {dir}",
+                    s.steps
+                );
+            }
+            ExitCode::SUCCESS
+        }
+        ExitReason::LinkLost(why) => {
+            eprintln!(
+                "error: link lost at step {}: {why}\nthe run is saved; continue with: nxt-learn --resume {dir} --port {}",
+                s.steps, s.port
+            );
+            ExitCode::from(2)
+        }
+    }
 }

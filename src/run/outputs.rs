@@ -1,0 +1,512 @@
+//! The run directory and the files in it: `config.toml` (and `config.vN.toml` for each live
+//! edit), `steps.csv`, `policy.csv`, `q.json`, `datalog.m` (thesis appendix A.2) and
+//! `summary.json`. The trace (`trace.jsonl`) and `checkpoint.json` are written by
+//! [`crate::trace`] and [`super::checkpoint`].
+//!
+//! Everything here takes plain data (numbers, vectors, strings) so it does not depend on the
+//! agent or the task types; the run loop fills the structs. `q.json` carries no timestamps so
+//! that the same seed twice gives byte-identical files; `summary.json` may. Key types:
+//! [`RunDir`], [`StepsCsv`], [`QFile`].
+
+use std::fmt::Write as _;
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::checkpoint::write_atomic;
+
+/// Why an output file could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write {path}: {source}")]
+pub struct OutputError {
+    /// The file or directory.
+    pub path: String,
+    /// The OS error.
+    #[source]
+    pub source: std::io::Error,
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
+    move |source| OutputError {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// A run directory (`runs/<UTC timestamp>-<task>/` by default).
+#[derive(Debug, Clone)]
+pub struct RunDir {
+    path: PathBuf,
+}
+
+impl RunDir {
+    /// Create the directory (and its parents) if needed.
+    pub fn create(path: &Path) -> Result<Self, OutputError> {
+        std::fs::create_dir_all(path).map_err(io_err(path))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// The default directory for a new run: `runs/<YYYYMMDDTHHMMSSZ>-<task>`, with `-2`, `-3`…
+    /// appended when two runs start in the same second.
+    pub fn default_path(task: &str) -> PathBuf {
+        let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now())
+            .to_string()
+            .replace(['-', ':'], "");
+        let task = sanitize(task);
+        let base = PathBuf::from("runs").join(format!("{stamp}-{task}"));
+        if !base.exists() {
+            return base;
+        }
+        (2..)
+            .map(|n| PathBuf::from("runs").join(format!("{stamp}-{task}-{n}")))
+            .find(|p| !p.exists())
+            .unwrap_or(base)
+    }
+
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// A file inside the directory.
+    pub fn file(&self, name: &str) -> PathBuf {
+        self.path.join(name)
+    }
+
+    /// Save a config version: version 1 is `config.toml`, later ones `config.vN.toml`.
+    pub fn write_config(&self, version: u32, text: &str) -> Result<PathBuf, OutputError> {
+        let name = config_file_name(version);
+        let path = self.file(&name);
+        write_atomic(&path, text.as_bytes()).map_err(io_err(&path))?;
+        Ok(path)
+    }
+
+    /// Write a JSON document atomically (pretty, newline-terminated).
+    pub fn write_json<T: Serialize>(&self, name: &str, value: &T) -> Result<(), OutputError> {
+        let path = self.file(name);
+        let mut text = serde_json::to_string_pretty(value)
+            .map_err(|e| io_err(&path)(std::io::Error::other(e)))?;
+        text.push('\n');
+        write_atomic(&path, text.as_bytes()).map_err(io_err(&path))
+    }
+
+    /// Write a text file atomically.
+    pub fn write_text(&self, name: &str, text: &str) -> Result<(), OutputError> {
+        let path = self.file(name);
+        write_atomic(&path, text.as_bytes()).map_err(io_err(&path))
+    }
+}
+
+/// `config.toml` for version 1, `config.vN.toml` after that.
+pub fn config_file_name(version: u32) -> String {
+    if version <= 1 {
+        "config.toml".to_string()
+    } else {
+        format!("config.v{version}.toml")
+    }
+}
+
+/// Task names may be paths (`--task my/task.toml`); keep only a file-name-safe stem.
+fn sanitize(task: &str) -> String {
+    let stem = Path::new(task)
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("run");
+    stem.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+/// One row of `steps.csv`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepRow {
+    /// Step index (0-based).
+    pub step: u64,
+    /// Time of the step's end since the run started, in milliseconds.
+    pub t_ms: f64,
+    /// State before the action.
+    pub state: usize,
+    /// Action taken (0-based).
+    pub action: usize,
+    /// Reward received.
+    pub reward: f64,
+    /// State after the action.
+    pub next_state: usize,
+    /// Left bumper pressed at the step's end.
+    pub left_bumper: bool,
+    /// Right bumper pressed at the step's end.
+    pub right_bumper: bool,
+    /// Sonar distance in cm (255 = no echo).
+    pub sonar_cm: u8,
+    /// Left wheel rotation during the step, degrees.
+    pub left_delta: i32,
+    /// Right wheel rotation during the step, degrees.
+    pub right_delta: i32,
+    /// Time since the previous step's end, milliseconds.
+    pub period_ms: f64,
+    /// Time the observation took, milliseconds.
+    pub observe_ms: f64,
+    /// Config version in force.
+    pub config_version: u32,
+    /// True when the step only exploited (no learning update).
+    pub exploit: bool,
+}
+
+/// The `steps.csv` header, in [`StepRow`] field order.
+pub const STEPS_HEADER: &str = "step,t_ms,state,action,reward,next_state,left_bumper,right_bumper,sonar_cm,left_delta,right_delta,period_ms,observe_ms,config_version,exploit";
+
+impl StepRow {
+    /// The CSV line (no newline). Booleans are 0/1 so Octave reads the file with `csvread`.
+    pub fn to_csv(&self) -> String {
+        format!(
+            "{},{:.3},{},{},{},{},{},{},{},{},{},{:.3},{:.3},{},{}",
+            self.step,
+            self.t_ms,
+            self.state,
+            self.action,
+            self.reward,
+            self.next_state,
+            u8::from(self.left_bumper),
+            u8::from(self.right_bumper),
+            self.sonar_cm,
+            self.left_delta,
+            self.right_delta,
+            self.period_ms,
+            self.observe_ms,
+            self.config_version,
+            u8::from(self.exploit),
+        )
+    }
+
+    /// Parse one CSV line written by [`StepRow::to_csv`]; `None` for anything else.
+    pub fn from_csv(line: &str) -> Option<Self> {
+        let f: Vec<&str> = line.trim_end().split(',').collect();
+        if f.len() != 15 {
+            return None;
+        }
+        let b = |s: &str| match s {
+            "0" => Some(false),
+            "1" => Some(true),
+            _ => None,
+        };
+        Some(Self {
+            step: f[0].parse().ok()?,
+            t_ms: f[1].parse().ok()?,
+            state: f[2].parse().ok()?,
+            action: f[3].parse().ok()?,
+            reward: f[4].parse().ok()?,
+            next_state: f[5].parse().ok()?,
+            left_bumper: b(f[6])?,
+            right_bumper: b(f[7])?,
+            sonar_cm: f[8].parse().ok()?,
+            left_delta: f[9].parse().ok()?,
+            right_delta: f[10].parse().ok()?,
+            period_ms: f[11].parse().ok()?,
+            observe_ms: f[12].parse().ok()?,
+            config_version: f[13].parse().ok()?,
+            exploit: b(f[14])?,
+        })
+    }
+}
+
+/// Appends rows to `steps.csv` (buffered; flushed by [`StepsCsv::flush`] at checkpoints and
+/// exit). A resumed run appends to the existing file.
+#[derive(Debug)]
+pub struct StepsCsv {
+    path: PathBuf,
+    out: BufWriter<File>,
+}
+
+impl StepsCsv {
+    /// Open `path` for appending, writing the header when the file is new or empty.
+    pub fn open(path: &Path) -> Result<Self, OutputError> {
+        let file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(io_err(path))?;
+        let empty = file.metadata().map(|m| m.len() == 0).unwrap_or(true);
+        let mut out = BufWriter::new(file);
+        if empty {
+            writeln!(out, "{STEPS_HEADER}").map_err(io_err(path))?;
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            out,
+        })
+    }
+
+    /// Append one row.
+    pub fn push(&mut self, row: &StepRow) -> Result<(), OutputError> {
+        writeln!(self.out, "{}", row.to_csv()).map_err(io_err(&self.path))
+    }
+
+    /// Push buffered rows to the file.
+    pub fn flush(&mut self) -> Result<(), OutputError> {
+        self.out.flush().map_err(io_err(&self.path))
+    }
+}
+
+/// Read `steps.csv`; lines that do not parse (a line cut by a kill) are skipped and counted.
+pub fn read_steps(path: &Path) -> Result<(Vec<StepRow>, usize), OutputError> {
+    let text = std::fs::read_to_string(path).map_err(|source| OutputError {
+        path: path.display().to_string(),
+        source,
+    })?;
+    let mut rows = Vec::new();
+    let mut bad = 0;
+    for line in text.lines().filter(|l| !l.is_empty() && *l != STEPS_HEADER) {
+        match StepRow::from_csv(line) {
+            Some(r) => rows.push(r),
+            None => bad += 1,
+        }
+    }
+    Ok((rows, bad))
+}
+
+/// Appends `step,policy` lines to `policy.csv` whenever the greedy policy changes (policy as
+/// 0-based action indices separated by spaces), for the report's policy-over-time plot.
+#[derive(Debug)]
+pub struct PolicyLog {
+    path: PathBuf,
+    out: BufWriter<File>,
+    last: Vec<usize>,
+}
+
+impl PolicyLog {
+    /// Open `path` for appending.
+    pub fn open(path: &Path) -> Result<Self, OutputError> {
+        let file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(io_err(path))?;
+        let empty = file.metadata().map(|m| m.len() == 0).unwrap_or(true);
+        let mut out = BufWriter::new(file);
+        if empty {
+            writeln!(out, "step,policy").map_err(io_err(path))?;
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            out,
+            last: Vec::new(),
+        })
+    }
+
+    /// Record `policy` at `step` if it differs from the last one recorded; true if it did.
+    pub fn observe(&mut self, step: u64, policy: &[usize]) -> Result<bool, OutputError> {
+        if policy == self.last.as_slice() {
+            return Ok(false);
+        }
+        let first = self.last.is_empty();
+        self.last = policy.to_vec();
+        let p: Vec<String> = policy.iter().map(|a| a.to_string()).collect();
+        writeln!(self.out, "{step},{}", p.join(" ")).map_err(io_err(&self.path))?;
+        Ok(!first)
+    }
+
+    /// Push buffered lines to the file.
+    pub fn flush(&mut self) -> Result<(), OutputError> {
+        self.out.flush().map_err(io_err(&self.path))
+    }
+}
+
+/// Read `policy.csv` into (step, policy) pairs; unreadable lines are skipped.
+pub fn read_policy_log(path: &Path) -> Result<Vec<(u64, Vec<usize>)>, OutputError> {
+    let text = std::fs::read_to_string(path).map_err(|source| OutputError {
+        path: path.display().to_string(),
+        source,
+    })?;
+    Ok(text
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let (step, pol) = l.split_once(',')?;
+            let pol: Option<Vec<usize>> = pol.split(' ').map(|a| a.parse().ok()).collect();
+            Some((step.parse().ok()?, pol?))
+        })
+        .collect())
+}
+
+/// The content of `q.json`: the learned table and what produced it. No timestamps, so equal
+/// runs give equal bytes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct QFile {
+    /// nxt-learn version ([`crate::VERSION`]).
+    pub nxt_learn: String,
+    /// Task name.
+    pub task: String,
+    /// The run's seed.
+    pub seed: u64,
+    /// Learning updates made.
+    pub steps: u64,
+    /// State names, index = state.
+    pub states: Vec<String>,
+    /// Action names, index = action.
+    pub actions: Vec<String>,
+    /// Q[s][a].
+    pub q: Vec<Vec<f64>>,
+    /// V[s] = max_a Q[s][a].
+    pub v: Vec<f64>,
+    /// Greedy policy, 0-based action per state.
+    pub policy: Vec<usize>,
+    /// Visits per (s, a) (the thesis's exploration matrix).
+    pub visits: Vec<Vec<u64>>,
+    /// Transition counts per (s, a, s').
+    pub transitions: Vec<Vec<Vec<u64>>>,
+    /// Step at which the policy became optimal and stayed so (tasks with a known optimum).
+    pub step_learned: Option<u64>,
+    /// Whether the final policy is in the task's optimal set (`None`: no known optimum).
+    pub optimal: Option<bool>,
+    /// The agent's convergence signal, as the learning layer serialises it.
+    pub convergence: serde_json::Value,
+    /// Learning parameters in force at the end, as the learning layer serialises them.
+    pub params: serde_json::Value,
+    /// Fixed-point overflows counted (0 in f64 arithmetic).
+    pub overflows: u64,
+}
+
+/// `datalog.m` in the layout of the thesis's `NXTsaveData` (appendix A.2, Fig. A.2): task and
+/// step count, policy (1-based as in NXC/Octave), V, Q and the exploration matrix, and the step
+/// at which the optimal policy was learned. Values are written as on the brick: fixed point
+/// scaled by `scale` (the thesis's 10000) and rounded, so old Octave scripts read them as is.
+pub fn datalog_m(title: &str, q: &QFile, scale: f64) -> String {
+    let fx = |x: f64| format!("{}", (x * scale).round() as i64);
+    let mut s = String::new();
+    let _ = writeln!(s, "% {title}");
+    let _ = writeln!(
+        s,
+        "% Written by nxt-learn {} (values x{scale}, actions 1-based)",
+        q.nxt_learn
+    );
+    let _ = writeln!(s, "NXTNumberOfSteps={};", q.steps);
+    let pol: Vec<String> = q.policy.iter().map(|a| (a + 1).to_string()).collect();
+    let _ = writeln!(s, "Policy = [{} ];", pol.join(" "));
+    let v: Vec<String> = q.v.iter().map(|x| fx(*x)).collect();
+    let _ = writeln!(s, "V = [{} ];", v.join(" "));
+    let _ = writeln!(s, "Q = [");
+    for row in &q.q {
+        let r: Vec<String> = row.iter().map(|x| fx(*x)).collect();
+        let _ = writeln!(s, "{}", r.join(" "));
+    }
+    let _ = writeln!(s, "];");
+    let _ = writeln!(s, "exploration = [");
+    for row in &q.visits {
+        let r: Vec<String> = row.iter().map(|x| x.to_string()).collect();
+        let _ = writeln!(s, "{}", r.join(" "));
+    }
+    let _ = writeln!(s, "];");
+    match q.step_learned {
+        Some(step) => {
+            let _ = writeln!(s, "% Optimal Policy learned in step: {step}");
+        }
+        None => {
+            let _ = writeln!(s, "% Optimal Policy learned in step: none");
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(step: u64) -> StepRow {
+        StepRow {
+            step,
+            t_ms: 250.0 * (step + 1) as f64,
+            state: 1,
+            action: 3,
+            reward: -0.2,
+            next_state: 0,
+            left_bumper: true,
+            right_bumper: false,
+            sonar_cm: 255,
+            left_delta: 170,
+            right_delta: -12,
+            period_ms: 250.0,
+            observe_ms: 3.5,
+            config_version: 2,
+            exploit: false,
+        }
+    }
+
+    #[test]
+    fn csv_rows_round_trip_and_resume_appends_without_second_header() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("steps.csv");
+        let mut w = StepsCsv::open(&path).unwrap();
+        w.push(&row(0)).unwrap();
+        w.flush().unwrap();
+        drop(w);
+        let mut w = StepsCsv::open(&path).unwrap();
+        w.push(&row(1)).unwrap();
+        w.flush().unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text.matches("step,t_ms").count(), 1);
+        let (rows, bad) = read_steps(&path).unwrap();
+        assert_eq!((rows, bad), (vec![row(0), row(1)], 0));
+        assert_eq!(STEPS_HEADER.split(',').count(), 15);
+    }
+
+    #[test]
+    fn datalog_matches_thesis_layout() {
+        let q = QFile {
+            nxt_learn: "0.1.0".into(),
+            task: "wander1".into(),
+            seed: 1,
+            steps: 2001,
+            states: vec!["s1".into(), "s2".into()],
+            actions: vec!["a1".into(), "a2".into()],
+            q: vec![vec![0.131, 2.5758], vec![-0.0448, 0.0166]],
+            v: vec![2.5758, 0.0166],
+            policy: vec![1, 1],
+            visits: vec![vec![14, 26], vec![9, 157]],
+            transitions: vec![],
+            step_learned: Some(495),
+            optimal: Some(true),
+            convergence: serde_json::Value::Null,
+            params: serde_json::Value::Null,
+            overflows: 0,
+        };
+        let m = datalog_m("2 States Task", &q, 10000.0);
+        assert!(m.starts_with("% 2 States Task\n"));
+        assert!(m.contains("NXTNumberOfSteps=2001;\n"));
+        assert!(m.contains("Policy = [2 2 ];\n"));
+        assert!(m.contains("V = [25758 166 ];\n"));
+        assert!(m.contains("Q = [\n1310 25758\n-448 166\n];\n"));
+        assert!(m.contains("exploration = [\n14 26\n9 157\n];\n"));
+        assert!(m.ends_with("% Optimal Policy learned in step: 495\n"));
+    }
+
+    #[test]
+    fn policy_log_records_changes_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("policy.csv");
+        let mut p = PolicyLog::open(&path).unwrap();
+        p.observe(0, &[0, 0]).unwrap();
+        p.observe(1, &[0, 0]).unwrap();
+        p.observe(5, &[3, 0]).unwrap();
+        p.flush().unwrap();
+        let back = read_policy_log(&path).unwrap();
+        assert_eq!(back, vec![(0, vec![0, 0]), (5, vec![3, 0])]);
+    }
+
+    #[test]
+    fn default_path_is_timestamped_and_safe() {
+        let p = RunDir::default_path("configs/my task.toml");
+        let name = p.file_name().unwrap().to_str().unwrap().to_string();
+        assert!(name.ends_with("Z-my_task"), "{name}");
+        assert!(!name.contains(':'));
+    }
+}

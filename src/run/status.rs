@@ -1,0 +1,346 @@
+//! What a person (or a script) sees while a run goes: a one-line status redrawn in place on a
+//! terminal (stderr), one JSON object per step (or every k steps) on stdout with `--json`, or
+//! nothing with `--quiet`. Also the step-timing statistics (period, observation time, slack,
+//! overruns) the summary and the benchmark report. Key types: [`StatusOutput`], [`Timing`].
+
+use std::collections::VecDeque;
+use std::io::{IsTerminal, Write};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+/// Where live status goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StatusMode {
+    /// Nothing.
+    Quiet,
+    /// The in-place line on stderr (only when stderr is a terminal; otherwise nothing).
+    Line,
+    /// One JSON object per `every` steps on stdout, plus the final summary object.
+    Json {
+        /// Emit every k-th step (1 = every step).
+        every: u64,
+    },
+}
+
+/// A moving average over the last `n` values.
+#[derive(Debug, Clone)]
+pub struct MovingAverage {
+    window: VecDeque<f64>,
+    n: usize,
+    sum: f64,
+}
+
+impl MovingAverage {
+    /// An empty average over `n` values (at least 1).
+    pub fn new(n: usize) -> Self {
+        Self {
+            window: VecDeque::with_capacity(n.max(1)),
+            n: n.max(1),
+            sum: 0.0,
+        }
+    }
+
+    /// Add a value; returns the new average.
+    pub fn push(&mut self, x: f64) -> f64 {
+        if self.window.len() == self.n {
+            if let Some(old) = self.window.pop_front() {
+                self.sum -= old;
+            }
+        }
+        self.window.push_back(x);
+        self.sum += x;
+        self.mean()
+    }
+
+    /// The current average (0 when empty). Recomputed from the window so rounding errors of
+    /// the running sum never accumulate.
+    pub fn mean(&self) -> f64 {
+        if self.window.is_empty() {
+            0.0
+        } else {
+            self.window.iter().sum::<f64>() / self.window.len() as f64
+        }
+    }
+}
+
+/// One step as shown in the live status.
+#[derive(Debug, Clone, Serialize)]
+pub struct StepStatus {
+    /// Step index.
+    pub step: u64,
+    /// Total steps of the run.
+    pub total: u64,
+    /// State before the action.
+    pub state: usize,
+    /// Action taken.
+    pub action: usize,
+    /// Reward received.
+    pub reward: f64,
+    /// Moving-average reward (last 100 steps).
+    pub avg_reward: f64,
+    /// The greedy policy, 1-based as in the thesis ("4 2 3 4").
+    pub policy: String,
+    /// This step's period, ms.
+    pub period_ms: f64,
+    /// This step's observation time, ms.
+    pub observe_ms: f64,
+    /// Overruns so far.
+    pub overruns: u64,
+    /// "learn", "exploit" or "paused".
+    pub mode: &'static str,
+    /// Config version in force.
+    pub config_version: u32,
+}
+
+/// Format a policy 1-based, space-separated, like the thesis's datalogs.
+pub fn policy_string(policy: &[usize]) -> String {
+    policy
+        .iter()
+        .map(|a| (a + 1).to_string())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+impl StepStatus {
+    /// The human status line (no newline).
+    pub fn line(&self) -> String {
+        format!(
+            "step {}/{} [{}] s{} a{} r{:+.2} avg{:+.3} policy [{}] {:.0}ms obs {:.1}ms overruns {} cfg v{}",
+            self.step + 1,
+            self.total,
+            self.mode,
+            self.state + 1,
+            self.action + 1,
+            self.reward,
+            self.avg_reward,
+            self.policy,
+            self.period_ms,
+            self.observe_ms,
+            self.overruns,
+            self.config_version,
+        )
+    }
+}
+
+/// Writes the live status in the chosen mode.
+#[derive(Debug)]
+pub struct StatusOutput {
+    mode: StatusMode,
+    terminal: bool,
+    last_draw: Option<Instant>,
+    drawn: bool,
+}
+
+impl StatusOutput {
+    /// A status output; the line mode draws only when stderr is a terminal.
+    pub fn new(mode: StatusMode) -> Self {
+        Self {
+            mode,
+            terminal: std::io::stderr().is_terminal(),
+            last_draw: None,
+            drawn: false,
+        }
+    }
+
+    /// Show one step. The line is redrawn at most ten times a second (wall time), so
+    /// `--speed max` is not slowed down by the terminal.
+    pub fn step(&mut self, st: &StepStatus) -> std::io::Result<()> {
+        match self.mode {
+            StatusMode::Quiet => Ok(()),
+            StatusMode::Json { every } => {
+                if every <= 1 || st.step % every == 0 || st.step + 1 == st.total {
+                    let mut out = std::io::stdout().lock();
+                    let mut v = serde_json::to_value(st).map_err(std::io::Error::other)?;
+                    if let Some(o) = v.as_object_mut() {
+                        o.insert("kind".into(), "step".into());
+                    }
+                    writeln!(out, "{v}")?;
+                }
+                Ok(())
+            }
+            StatusMode::Line if self.terminal => {
+                let due = self
+                    .last_draw
+                    .map_or(true, |t| t.elapsed() >= Duration::from_millis(100));
+                if due || st.step + 1 == st.total {
+                    self.last_draw = Some(Instant::now());
+                    self.drawn = true;
+                    let mut err = std::io::stderr().lock();
+                    write!(err, "\r\x1b[2K{}", st.line())?;
+                    err.flush()?;
+                }
+                Ok(())
+            }
+            StatusMode::Line => Ok(()),
+        }
+    }
+
+    /// Print a message on its own line without garbling the status line.
+    pub fn message(&mut self, text: &str) {
+        if self.mode == StatusMode::Quiet {
+            return;
+        }
+        let mut err = std::io::stderr().lock();
+        if self.drawn {
+            let _ = write!(err, "\r\x1b[2K");
+        }
+        let _ = writeln!(err, "{text}");
+        self.last_draw = None;
+    }
+
+    /// End the status line (newline after the last redraw).
+    pub fn finish(&mut self) {
+        if self.drawn {
+            let _ = writeln!(std::io::stderr());
+            self.drawn = false;
+        }
+    }
+
+    /// Print the final summary object with `--json`.
+    pub fn summary<T: Serialize>(&mut self, summary: &T) -> std::io::Result<()> {
+        if let StatusMode::Json { .. } = self.mode {
+            let mut v = serde_json::to_value(summary).map_err(std::io::Error::other)?;
+            if let Some(o) = v.as_object_mut() {
+                o.insert("kind".into(), "summary".into());
+            }
+            writeln!(std::io::stdout().lock(), "{v}")?;
+        }
+        Ok(())
+    }
+}
+
+/// Step-timing statistics of a run.
+#[derive(Debug, Clone, Default)]
+pub struct Timing {
+    periods: Vec<Duration>,
+    observes: Vec<Duration>,
+    slacks: Vec<Duration>,
+    /// Steps whose end came later than their deadline (plus a 10 % tolerance).
+    pub overruns: u64,
+}
+
+/// Percentiles of one timing series, in milliseconds.
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
+pub struct Percentiles {
+    /// Median.
+    pub p50_ms: f64,
+    /// 99th percentile.
+    pub p99_ms: f64,
+    /// Largest.
+    pub max_ms: f64,
+}
+
+/// The timing part of the summary.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct TimingSummary {
+    /// Period between step ends.
+    pub period: Percentiles,
+    /// Observation time.
+    pub observe: Percentiles,
+    /// Time left before the deadline when the step's work was done (p50 and the smallest as
+    /// `max_ms` means "worst": see `slack_min_ms`).
+    pub slack_p50_ms: f64,
+    /// The smallest slack seen.
+    pub slack_min_ms: f64,
+    /// Overruns counted.
+    pub overruns: u64,
+    /// Steps measured.
+    pub steps: u64,
+}
+
+impl Timing {
+    /// Record one step.
+    pub fn push(&mut self, period: Duration, observe: Duration, slack: Duration, overrun: bool) {
+        self.periods.push(period);
+        self.observes.push(observe);
+        self.slacks.push(slack);
+        self.overruns += u64::from(overrun);
+    }
+
+    /// The median observation time of the last `n` steps (to schedule the next observation).
+    pub fn recent_observe(&self, n: usize) -> Option<Duration> {
+        let start = self.observes.len().saturating_sub(n);
+        let mut v = self.observes[start..].to_vec();
+        v.sort();
+        v.get(v.len() / 2).copied()
+    }
+
+    /// Percentiles over everything recorded.
+    pub fn summary(&self) -> TimingSummary {
+        let pct = |v: &[Duration]| {
+            let mut s = v.to_vec();
+            s.sort();
+            let ms = |d: Option<Duration>| d.map_or(0.0, |d| d.as_secs_f64() * 1e3);
+            Percentiles {
+                p50_ms: ms(crate::bench::percentile(&s, 50.0)),
+                p99_ms: ms(crate::bench::percentile(&s, 99.0)),
+                max_ms: ms(s.last().copied()),
+            }
+        };
+        let mut slack = self.slacks.clone();
+        slack.sort();
+        TimingSummary {
+            period: pct(&self.periods),
+            observe: pct(&self.observes),
+            slack_p50_ms: crate::bench::percentile(&slack, 50.0)
+                .map_or(0.0, |d| d.as_secs_f64() * 1e3),
+            slack_min_ms: slack.first().map_or(0.0, |d| d.as_secs_f64() * 1e3),
+            overruns: self.overruns,
+            steps: self.periods.len() as u64,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn moving_average_forgets_old_values() {
+        let mut m = MovingAverage::new(3);
+        assert_eq!(m.push(1.0), 1.0);
+        m.push(2.0);
+        assert_eq!(m.push(3.0), 2.0);
+        assert_eq!(m.push(6.0), 11.0 / 3.0);
+    }
+
+    #[test]
+    fn status_line_is_one_based_like_the_thesis() {
+        let st = StepStatus {
+            step: 9,
+            total: 2000,
+            state: 0,
+            action: 3,
+            reward: 1.0,
+            avg_reward: 0.5,
+            policy: policy_string(&[3, 1, 2, 3]),
+            period_ms: 250.0,
+            observe_ms: 2.0,
+            overruns: 0,
+            mode: "learn",
+            config_version: 1,
+        };
+        let line = st.line();
+        assert!(
+            line.starts_with("step 10/2000 [learn] s1 a4 r+1.00"),
+            "{line}"
+        );
+        assert!(line.contains("policy [4 2 3 4]"), "{line}");
+    }
+
+    #[test]
+    fn timing_percentiles() {
+        let mut t = Timing::default();
+        for i in 1..=100u64 {
+            let d = Duration::from_millis(i);
+            t.push(d, d / 10, Duration::from_millis(100 - i), i > 98);
+        }
+        let s = t.summary();
+        assert_eq!(s.period.p50_ms, 50.0);
+        assert_eq!(s.period.p99_ms, 99.0);
+        assert_eq!(s.overruns, 2);
+        assert_eq!(s.slack_min_ms, 0.0);
+        assert_eq!(t.recent_observe(10), Some(Duration::from_micros(9600)));
+    }
+}

@@ -1,0 +1,131 @@
+//! Watching the task config file for live tuning.
+//!
+//! Two sources of "the file may have changed", both checked only at step boundaries by the run
+//! loop so a change is always applied between two steps:
+//! - a `notify` watcher (on the file's directory, so editors that replace the file by rename
+//!   are seen) that sets a flag from its own thread;
+//! - a cheap poll of the file's (modification time, length) at every boundary, which is what
+//!   makes tests on the virtual clock deterministic (they write the file at a chosen step and
+//!   the very next boundary sees it) and covers file systems where notify is silent.
+//!
+//! The watcher only reports new text; parsing and validating it is the run loop's job (it
+//! knows the task). Key type: [`ConfigWatcher`].
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::SystemTime;
+
+/// Reports new contents of one file.
+pub struct ConfigWatcher {
+    path: PathBuf,
+    last_text: String,
+    last_stamp: Option<(SystemTime, u64)>,
+    dirty: Arc<AtomicBool>,
+    // Held only to keep the notify thread alive.
+    _notify: Option<notify::RecommendedWatcher>,
+}
+
+impl std::fmt::Debug for ConfigWatcher {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ConfigWatcher")
+            .field("path", &self.path)
+            .field("notify", &self._notify.is_some())
+            .finish()
+    }
+}
+
+fn stamp(path: &Path) -> Option<(SystemTime, u64)> {
+    let m = std::fs::metadata(path).ok()?;
+    Some((m.modified().ok()?, m.len()))
+}
+
+impl ConfigWatcher {
+    /// Watch `path`, whose current content is `current_text` (changes are reported relative to
+    /// it). `use_notify` false gives the poll alone (tests, virtual clock).
+    pub fn new(path: &Path, current_text: &str, use_notify: bool) -> Self {
+        let dirty = Arc::new(AtomicBool::new(false));
+        let notify = if use_notify {
+            start_notify(path, dirty.clone())
+        } else {
+            None
+        };
+        Self {
+            path: path.to_path_buf(),
+            last_text: current_text.to_string(),
+            last_stamp: stamp(path),
+            dirty,
+            _notify: notify,
+        }
+    }
+
+    /// The watched file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The new text if the file changed since the last call (or since `new`); `None` when it
+    /// did not, or when it cannot be read right now (an editor mid-save: try again next step).
+    pub fn poll(&mut self) -> Option<String> {
+        let notified = self.dirty.swap(false, Ordering::SeqCst);
+        let now = stamp(&self.path);
+        if !notified && now == self.last_stamp {
+            return None;
+        }
+        let text = std::fs::read_to_string(&self.path).ok()?;
+        self.last_stamp = now;
+        if text == self.last_text {
+            return None;
+        }
+        self.last_text = text.clone();
+        Some(text)
+    }
+}
+
+fn start_notify(path: &Path, dirty: Arc<AtomicBool>) -> Option<notify::RecommendedWatcher> {
+    use notify::Watcher;
+    let name = path.file_name()?.to_os_string();
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let mut w = notify::recommended_watcher(move |res: notify::Result<notify::Event>| {
+        if let Ok(ev) = res {
+            if ev
+                .paths
+                .iter()
+                .any(|p| p.file_name() == Some(name.as_os_str()))
+            {
+                dirty.store(true, Ordering::SeqCst);
+            }
+        }
+    })
+    .map_err(|e| tracing::debug!("config watch unavailable ({e}); polling at step boundaries"))
+    .ok()?;
+    w.watch(&dir, notify::RecursiveMode::NonRecursive)
+        .map_err(|e| tracing::debug!("cannot watch {}: {e}; polling instead", dir.display()))
+        .ok()?;
+    Some(w)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn poll_reports_each_new_content_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("task.toml");
+        std::fs::write(&p, "a = 1\n").unwrap();
+        let mut w = ConfigWatcher::new(&p, "a = 1\n", false);
+        assert_eq!(w.poll(), None);
+        std::fs::write(&p, "a = 22\n").unwrap();
+        assert_eq!(w.poll().as_deref(), Some("a = 22\n"));
+        assert_eq!(w.poll(), None);
+        // Same text written again: no change to report.
+        std::fs::write(&p, "a = 22\n").unwrap();
+        assert_eq!(w.poll(), None);
+        std::fs::remove_file(&p).unwrap();
+        assert_eq!(w.poll(), None);
+    }
+}

@@ -1,0 +1,207 @@
+#![allow(clippy::unwrap_used)]
+//! The run loop driven as a library on the virtual clock: byte-identical outputs for the same
+//! seed, live tuning at step boundaries (accepted and rejected edits), and a lost link that
+//! leaves the motors commanded off, a recent checkpoint and a resumable run.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use nxt_learn::link::LinkSelector;
+use nxt_learn::run::{self, ExitReason, Hooks, RunConfig, Speed, StatusMode, Watch};
+use nxt_learn::sim::link_model::Fault;
+
+fn config(task: &str, dir: &Path, steps: u64, seed: u64) -> RunConfig {
+    let mut cfg = RunConfig::new(task, LinkSelector::Sim { world: None });
+    cfg.steps = Some(steps);
+    cfg.seed = seed;
+    cfg.speed = Speed::Max;
+    cfg.run_dir = Some(dir.to_path_buf());
+    cfg.status = StatusMode::Quiet;
+    cfg.watch = Watch::Off;
+    cfg
+}
+
+fn shipped_config(task: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("configs")
+        .join(format!("{task}.toml"))
+}
+
+#[test]
+fn same_seed_gives_byte_identical_q_json() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let sa = run::learn(config("wander1", &a, 300, 5), Hooks::default()).unwrap();
+    let sb = run::learn(config("wander1", &b, 300, 5), Hooks::default()).unwrap();
+    assert_eq!(sa.exit, ExitReason::Completed);
+    assert_eq!(sa.steps, 300);
+    let qa = std::fs::read(a.join("q.json")).unwrap();
+    assert_eq!(qa, std::fs::read(b.join("q.json")).unwrap());
+    assert_eq!(
+        std::fs::read(a.join("steps.csv")).unwrap(),
+        std::fs::read(b.join("steps.csv")).unwrap()
+    );
+    for f in [
+        "config.toml",
+        "steps.csv",
+        "policy.csv",
+        "trace.jsonl",
+        "datalog.m",
+        "summary.json",
+        "checkpoint.json",
+    ] {
+        assert!(a.join(f).is_file(), "{f} missing");
+    }
+    let csv = std::fs::read_to_string(a.join("steps.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 301);
+    // A different seed explores differently.
+    let c = tmp.path().join("c");
+    run::learn(config("wander1", &c, 300, 6), Hooks::default()).unwrap();
+    assert_ne!(qa, std::fs::read(c.join("q.json")).unwrap());
+    // Simulated time: 300 steps of 250 ms.
+    assert!(sa.clock_s >= 75.0, "clock {}", sa.clock_s);
+}
+
+#[test]
+fn config_edits_apply_at_a_step_boundary_and_bad_ones_are_rejected() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let cfg_path = tmp.path().join("wander1.toml");
+    let original = std::fs::read_to_string(shipped_config("wander1")).unwrap();
+    std::fs::write(&cfg_path, &original).unwrap();
+    let mut cfg = config("wander1", &dir, 200, 2);
+    cfg.config = Some(cfg_path.clone());
+    cfg.watch = Watch::Poll;
+    let edited = original.replace("forward = 1.0 ", "forward = 1.5 ");
+    assert_ne!(edited, original, "the test's edit must change the file");
+    let p = cfg_path.clone();
+    let hooks = Hooks {
+        after_step: Some(Box::new(move |step, _link| {
+            match step {
+                49 => std::fs::write(&p, &edited).unwrap(),
+                99 => std::fs::write(&p, "this is [not toml").unwrap(),
+                129 => std::fs::write(&p, edited.replace("alpha = 0.02", "alpha = 2.0")).unwrap(),
+                159 => std::fs::write(
+                    &p,
+                    edited.replace("[[actions]]\nname = \"stop\"\nleft = 0\nright = 0\n\n", ""),
+                )
+                .unwrap(),
+                _ => {}
+            }
+            true
+        })),
+        at_exit: None,
+    };
+    let s = run::learn(cfg, hooks).unwrap();
+    assert_eq!(s.exit, ExitReason::Completed);
+    assert_eq!(s.config_version, 2);
+    assert_eq!(s.config_rejected, 3);
+    let v2 = std::fs::read_to_string(dir.join("config.v2.toml")).unwrap();
+    assert!(v2.contains("forward = 1.5"));
+    let trace = nxt_learn::trace::read_trace(&dir.join("trace.jsonl")).unwrap();
+    let mut config_steps = Vec::new();
+    let mut rejected = Vec::new();
+    for r in &trace.records {
+        match r {
+            nxt_learn::trace::Record::Config(c) => {
+                config_steps.push(c.step);
+                assert!(
+                    c.changes.iter().any(|ch| ch.contains("reward.forward")),
+                    "{:?}",
+                    c.changes
+                );
+            }
+            nxt_learn::trace::Record::Event(e) if e.kind == "config-rejected" => {
+                rejected.push((e.step, e.detail.clone()))
+            }
+            _ => {}
+        }
+    }
+    // Written after step 49 → applied from step 50, the next boundary.
+    assert_eq!(config_steps, vec![50]);
+    assert_eq!(rejected.len(), 3);
+    assert_eq!(rejected[0].0, 100);
+    // Errors point into the file.
+    assert!(
+        rejected[0].1.contains("wander1.toml:1:"),
+        "{}",
+        rejected[0].1
+    );
+    // Steps from 50 on carry config version 2.
+    let versions: Vec<(u64, u32)> = trace.steps().map(|s| (s.step, s.config_version)).collect();
+    assert!(versions
+        .iter()
+        .all(|(st, v)| *v == if *st >= 50 { 2 } else { 1 }));
+}
+
+#[test]
+fn lost_link_stops_motors_saves_and_resumes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let mut cfg = config("wander1", &dir, 300, 4);
+    cfg.faults = vec![Fault::DisconnectAt {
+        at: Duration::from_millis(30_000),
+    }];
+    cfg.reconnect.tries = 0;
+    cfg.checkpoint_every = 10;
+    let motors_idle = std::sync::Arc::new(std::sync::Mutex::new(None));
+    let seen = motors_idle.clone();
+    let hooks = Hooks {
+        after_step: None,
+        at_exit: Some(Box::new(move |link| {
+            // The host went silent: within a second the brick's safety tacho limit must have
+            // stopped both wheels.
+            let vb = link.virtual_brick().unwrap();
+            let t = vb.now() + Duration::from_millis(1500);
+            vb.run_until(t);
+            let (b, c) = (vb.motor_state(1), vb.motor_state(2));
+            *seen.lock().unwrap() = Some((b.actual_pwm, c.actual_pwm));
+        })),
+    };
+    let s = run::learn(cfg, hooks).unwrap();
+    let ExitReason::LinkLost(why) = &s.exit else {
+        panic!("expected a lost link, got {:?}", s.exit)
+    };
+    assert!(why.contains("reconnecting is off"), "{why}");
+    assert!(s.steps < 300 && s.steps > 50, "stopped at {}", s.steps);
+    assert_eq!(*motors_idle.lock().unwrap(), Some((0, 0)));
+    // The trace says the motors were commanded off (and that it could not reach the brick).
+    let trace = nxt_learn::trace::read_trace(&dir.join("trace.jsonl")).unwrap();
+    assert!(trace
+        .records
+        .iter()
+        .any(|r| matches!(r, nxt_learn::trace::Record::Event(e) if e.kind == "stop")));
+    let cp: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("checkpoint.json")).unwrap()).unwrap();
+    let cp_step = cp["step"].as_u64().unwrap();
+    assert!(
+        s.steps - cp_step <= 10,
+        "checkpoint at {cp_step}, stopped at {}",
+        s.steps
+    );
+
+    // Resume twice from copies of the same checkpoint: both complete identically.
+    let copy = tmp.path().join("copy");
+    std::fs::create_dir_all(&copy).unwrap();
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), copy.join(e.file_name())).unwrap();
+    }
+    let mut rcfg = config("wander1", &dir, 300, 4);
+    rcfg.steps = None;
+    let r1 = run::resume(&dir, rcfg.clone(), Hooks::default()).unwrap();
+    assert_eq!(r1.exit, ExitReason::Completed);
+    assert_eq!(r1.steps, 300);
+    assert_eq!(r1.started_at_step, cp_step);
+    let r2 = run::resume(&copy, rcfg.clone(), Hooks::default()).unwrap();
+    assert_eq!(r2.steps, 300);
+    assert_eq!(
+        std::fs::read(dir.join("q.json")).unwrap(),
+        std::fs::read(copy.join("q.json")).unwrap()
+    );
+    let q: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("q.json")).unwrap()).unwrap();
+    assert_eq!(q["steps"].as_u64().unwrap(), 300);
+    // A finished run does not resume again without more steps.
+    assert!(run::resume(&dir, rcfg, Hooks::default()).is_err());
+}
