@@ -1,12 +1,437 @@
-//! `nxt-learn doctor`: connect to a brick and report what works and what to fix.
+//! `nxt-learn doctor`: connect to a brick, report what works and say what to fix.
+//!
+//! Steps, each reported as a check: open the link, read the firmware/protocol version, the
+//! device info (name, Bluetooth address), the battery (warning under
+//! [`LOW_BATTERY_MV`]), the sleep timeout, the latency of N reply round trips
+//! (GETBATTERYLEVEL) and of a few full observations after configuring the sensors. The first
+//! failing step ends the run with a hint (udev rule, pairing, `rfcomm bind`, wrong path,
+//! `--port sim`) and exit code 1; bad arguments exit 2 (clap). The hints live here, not in the
+//! library (probe-rs' setup_hints habit).
 
 use std::process::ExitCode;
+use std::time::Duration;
+
+use crate::bench::percentile;
+use crate::brick::{Brick, BrickError, BrickOptions, Observation};
+use crate::clock::{SharedClock, WallClock};
+use crate::link::{self, LinkError, LinkKind, LinkSelector, OpenOptions};
+use crate::sim::link_model::LinkModelKind;
+
+/// Battery below this (mV) gets a warning: motors weaken and the drift grows (thesis §5).
+pub const LOW_BATTERY_MV: u16 = 6500;
 
 /// Options of `nxt-learn doctor`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// The brick: usb, usb:SERIAL, bt:PATH (or a device path such as /dev/rfcomm0, COM5),
+    /// sim, sim:WORLD.
+    #[arg(long, default_value = "sim", value_name = "PORT")]
+    pub port: LinkSelector,
+    /// Timing the sim link imitates: none, usb or bluetooth (sim only).
+    #[arg(long, default_value = "none", value_name = "MODEL")]
+    pub link_model: LinkModelKind,
+    /// Seed of the sim link (world noise, latency jitter).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// How many reply round trips to time.
+    #[arg(long, default_value_t = 20, value_name = "N")]
+    pub rounds: u32,
+    /// How many full observations to time.
+    #[arg(long, default_value_t = 5, value_name = "N")]
+    pub observations: u32,
+    /// How long to wait for each reply (e.g. 1s, 500ms).
+    #[arg(long, default_value = "1s", value_parser = humantime::parse_duration, value_name = "DURATION")]
+    pub timeout: Duration,
+    /// Print one JSON object instead of the report.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The outcome of one step.
+#[derive(Debug, Clone, serde::Serialize)]
+struct Check {
+    name: &'static str,
+    /// "ok", "warn" or "fail".
+    status: &'static str,
+    detail: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    hint: Option<String>,
+}
+
+/// Latency summary of a sample.
+#[derive(Debug, Clone, serde::Serialize)]
+struct Latency {
+    n: usize,
+    p50_ms: f64,
+    p95_ms: f64,
+    max_ms: f64,
+    /// Count per bucket: upper bound in ms → count.
+    histogram: Vec<(f64, usize)>,
+}
+
+impl Latency {
+    fn of(mut sample: Vec<Duration>) -> Option<Self> {
+        sample.sort();
+        let f = |d: Option<Duration>| d.map(|d| d.as_secs_f64() * 1e3).unwrap_or(0.0);
+        let p50 = f(percentile(&sample, 50.0));
+        let max = f(sample.last().copied());
+        if sample.is_empty() {
+            return None;
+        }
+        let bounds = [
+            1.0,
+            2.0,
+            5.0,
+            10.0,
+            20.0,
+            50.0,
+            100.0,
+            200.0,
+            500.0,
+            f64::INFINITY,
+        ];
+        let mut histogram: Vec<(f64, usize)> = bounds.iter().map(|&b| (b, 0)).collect();
+        for d in &sample {
+            let v = d.as_secs_f64() * 1e3;
+            if let Some(slot) = histogram.iter_mut().find(|(b, _)| v <= *b) {
+                slot.1 += 1;
+            }
+        }
+        histogram.retain(|(_, n)| *n > 0);
+        Some(Self {
+            n: sample.len(),
+            p50_ms: p50,
+            p95_ms: f(percentile(&sample, 95.0)),
+            max_ms: max,
+            histogram,
+        })
+    }
+}
+
+impl std::fmt::Display for Latency {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "p50 {:.2} ms, p95 {:.2} ms, max {:.2} ms over {}",
+            self.p50_ms, self.p95_ms, self.max_ms, self.n
+        )
+    }
+}
+
+/// Everything doctor found.
+#[derive(Debug, Default, serde::Serialize)]
+struct Report {
+    port: String,
+    ok: bool,
+    checks: Vec<Check>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    round_trip: Option<Latency>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    observation: Option<Latency>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    last_observation: Option<Observation>,
+}
+
+impl Report {
+    fn ok(&mut self, name: &'static str, detail: impl Into<String>) {
+        self.checks.push(Check {
+            name,
+            status: "ok",
+            detail: detail.into(),
+            hint: None,
+        });
+    }
+
+    fn warn(&mut self, name: &'static str, detail: impl Into<String>, hint: impl Into<String>) {
+        self.checks.push(Check {
+            name,
+            status: "warn",
+            detail: detail.into(),
+            hint: Some(hint.into()),
+        });
+    }
+
+    fn fail(&mut self, name: &'static str, detail: impl Into<String>, hint: Option<String>) {
+        self.checks.push(Check {
+            name,
+            status: "fail",
+            detail: detail.into(),
+            hint,
+        });
+    }
+
+    fn failed(&self) -> bool {
+        self.checks.iter().any(|c| c.status == "fail")
+    }
+}
+
+/// What to try for a link error, given which kind of link failed.
+fn link_hint(kind: LinkKind, err: &LinkError) -> Option<String> {
+    let hint = match (kind, err) {
+        (LinkKind::Usb, LinkError::PermissionDenied(_)) => {
+            "install the udev rule: scripts/install-udev-rule (then re-plug the brick)"
+        }
+        (LinkKind::Usb, LinkError::NotFound(_)) => {
+            "switch the brick on and plug it in; `nxt-learn list` shows what is visible; --port sim runs without a robot"
+        }
+        (LinkKind::Usb, LinkError::Usb(_)) => {
+            "libusb cannot run here (no /dev/bus/usb in a container?); use bt:PATH or --port sim"
+        }
+        (LinkKind::Usb, LinkError::Busy(_)) => "close other programs using the brick (NXT-G, nxt-python, BricxCC)",
+        (LinkKind::Bluetooth, LinkError::NotFound(_)) => {
+            "pair the brick, then `sudo rfcomm bind 0 <address>` (Linux) or use its COM port (Windows); check the path with `nxt-learn list`"
+        }
+        (LinkKind::Bluetooth, LinkError::Busy(_)) => {
+            "close other programs using the port; check that the brick is paired and Bluetooth is on (BT menu on the brick)"
+        }
+        (LinkKind::Bluetooth, LinkError::PermissionDenied(_)) => {
+            "add yourself to the dialout group: sudo usermod -aG dialout $USER, then log in again"
+        }
+        (_, LinkError::Timeout { .. }) => {
+            "the brick did not answer: is it on, awake and in range? for a pty, is `nxt-learn virtual-brick --pty` running?"
+        }
+        (_, LinkError::Disconnected(_)) => "the link went away: re-plug or re-pair and try again",
+        (LinkKind::Sim, _) => "check the world name (`sim:scenario-a`, `sim:configs/worlds/open.toml`)",
+        _ => return None,
+    };
+    Some(hint.to_string())
+}
+
+fn brick_hint(kind: LinkKind, err: &BrickError) -> Option<String> {
+    match err {
+        BrickError::Link(e) => link_hint(kind, e),
+        BrickError::Protocol { .. } => Some(
+            "the replies are garbled: is this really an NXT (and the right serial port)?".into(),
+        ),
+        BrickError::Ports(_) => Some("fix `ports` in configs/robot.toml".into()),
+        _ => None,
+    }
+}
 
 /// Run `nxt-learn doctor`.
-pub fn run(_args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`nxt-learn doctor` is not implemented yet")
+pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+    let report = examine(&args);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", render(&report));
+    }
+    Ok(if report.failed() {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// Run every check; stops at the first failure.
+fn examine(args: &Args) -> Report {
+    let mut report = Report {
+        port: args.port.to_string(),
+        ..Report::default()
+    };
+    let kind = args.port.kind();
+    // Doctor measures real latency, so even the sim link runs on the wall clock.
+    let clock: SharedClock = WallClock::shared();
+    let mut opts = OpenOptions::new(clock.clone());
+    opts.seed = args.seed;
+    opts.link_model = args.link_model;
+    opts.timeout = args.timeout;
+    let link = match link::open(&args.port, &opts) {
+        Ok(l) => {
+            report.ok("open link", l.describe());
+            l
+        }
+        Err(e) => {
+            report.fail("open link", e.to_string(), link_hint(kind, &e));
+            return report;
+        }
+    };
+    let ports = match crate::robot::RobotConfig::load("robot") {
+        Ok(r) => r.ports,
+        Err(e) => {
+            report.fail(
+                "robot config",
+                e.to_string(),
+                Some("fix configs/robot.toml".into()),
+            );
+            return report;
+        }
+    };
+    let mut brick = Brick::new(link, clock, ports, BrickOptions::default());
+    if let Err((step, e)) = checks(&mut brick, args, &mut report) {
+        report.fail(step, e.to_string(), brick_hint(kind, &e));
+    }
+    let _ = brick.stop();
+    report.ok = !report.failed();
+    report
+}
+
+type StepResult<T> = Result<T, (&'static str, BrickError)>;
+
+fn step<T>(name: &'static str, r: Result<T, BrickError>) -> StepResult<T> {
+    r.map_err(|e| (name, e))
+}
+
+fn checks(brick: &mut Brick, args: &Args, report: &mut Report) -> StepResult<()> {
+    let fw = step("firmware", brick.firmware())?;
+    report.ok("firmware", fw.to_string());
+    let dev = step("device info", brick.device_info())?;
+    report.ok(
+        "device info",
+        format!(
+            "name {:?}, bluetooth {}, {} bytes free flash",
+            dev.name, dev.bt_address, dev.free_flash
+        ),
+    );
+    let mv = step("battery", brick.battery_mv())?;
+    if mv < LOW_BATTERY_MV {
+        report.warn(
+            "battery",
+            format!("{mv} mV"),
+            format!("below {LOW_BATTERY_MV} mV: charge or replace the batteries (weak motors drift more)"),
+        );
+    } else {
+        report.ok("battery", format!("{mv} mV"));
+    }
+    let sleep = step("sleep timeout", brick.sleep_timeout())?;
+    if sleep.is_zero() {
+        report.ok("sleep timeout", "never sleeps");
+    } else {
+        report.ok(
+            "sleep timeout",
+            format!(
+                "{} min (nxt-learn sends keep-alives well inside it)",
+                sleep.as_secs() / 60
+            ),
+        );
+    }
+    let mut rtts = Vec::new();
+    for _ in 0..args.rounds {
+        let t0 = std::time::Instant::now();
+        step("round trips", brick.battery_mv())?;
+        rtts.push(t0.elapsed());
+    }
+    if let Some(l) = Latency::of(rtts) {
+        report.ok("round trips", format!("GETBATTERYLEVEL {l}"));
+        report.round_trip = Some(l);
+    }
+    let info = step("sensor setup", brick.setup())?;
+    report.ok(
+        "sensor setup",
+        format!(
+            "touch on inputs {} and {}, sonar on {}, wheels on {} and {}{}",
+            brick.ports().left_bumper + 1,
+            brick.ports().right_bumper + 1,
+            brick.ports().sonar + 1,
+            (b'A' + brick.ports().left_wheel) as char,
+            (b'A' + brick.ports().right_wheel) as char,
+            if info.counts_reset {
+                ""
+            } else {
+                " (tacho counts could not be reset)"
+            }
+        ),
+    );
+    let mut times = Vec::new();
+    let mut last = None;
+    for _ in 0..args.observations {
+        let t0 = std::time::Instant::now();
+        let o = step("observation", brick.observe())?;
+        times.push(t0.elapsed());
+        last = Some(o);
+    }
+    if let (Some(l), Some(o)) = (Latency::of(times), last) {
+        report.ok(
+            "observation",
+            format!(
+                "{l}; {} round trips, {} telegrams; bumpers L {} R {}, sonar {} cm{}, tacho L {} R {}",
+                o.round_trips,
+                o.exchanges,
+                o.left_bumper as u8,
+                o.right_bumper as u8,
+                o.sonar_cm,
+                if o.sonar_ok { "" } else { " (read failed)" },
+                o.left_tacho,
+                o.right_tacho
+            ),
+        );
+        if !o.sonar_ok {
+            report.warn(
+                "sonar",
+                "the ultrasonic sensor did not answer",
+                format!(
+                    "plug it into input {} (cable seated?)",
+                    brick.ports().sonar + 1
+                ),
+            );
+        }
+        report.observation = Some(l);
+        report.last_observation = Some(o);
+    }
+    Ok(())
+}
+
+fn render(report: &Report) -> String {
+    let mut out = format!("nxt-learn doctor: {}\n", report.port);
+    for c in &report.checks {
+        let mark = match c.status {
+            "ok" => "ok  ",
+            "warn" => "WARN",
+            _ => "FAIL",
+        };
+        out.push_str(&format!("  [{mark}] {:<14} {}\n", c.name, c.detail));
+        if let Some(h) = &c.hint {
+            out.push_str(&format!("         {:<14} → {h}\n", ""));
+        }
+    }
+    if let Some(l) = &report.round_trip {
+        out.push_str(&histogram("round trip", l));
+    }
+    if let Some(l) = &report.observation {
+        out.push_str(&histogram("observation", l));
+    }
+    out.push_str(if report.failed() {
+        "result: a check failed (see the hint above)\n"
+    } else {
+        "result: ready\n"
+    });
+    out
+}
+
+fn histogram(title: &str, l: &Latency) -> String {
+    let mut out = format!("  {title} latency (ms):\n");
+    let widest = l.histogram.iter().map(|h| h.1).max().unwrap_or(1).max(1);
+    for (bound, n) in &l.histogram {
+        let label = if bound.is_infinite() {
+            "> 500".to_string()
+        } else {
+            format!("≤ {bound}")
+        };
+        let bar = "#".repeat((n * 30).div_ceil(widest));
+        out.push_str(&format!("    {label:>6}  {n:>4}  {bar}\n"));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latency_summary_and_histogram() {
+        let l = Latency::of((1..=20).map(Duration::from_millis).collect()).unwrap();
+        assert_eq!(l.n, 20);
+        assert!((l.p50_ms - 10.0).abs() < 1e-9);
+        assert!((l.max_ms - 20.0).abs() < 1e-9);
+        assert_eq!(l.histogram.iter().map(|h| h.1).sum::<usize>(), 20);
+        assert!(Latency::of(Vec::new()).is_none());
+    }
+
+    #[test]
+    fn hints_name_the_fix() {
+        let h = link_hint(LinkKind::Usb, &LinkError::PermissionDenied("x".into())).unwrap();
+        assert!(h.contains("scripts/install-udev-rule"));
+        let h = link_hint(LinkKind::Bluetooth, &LinkError::NotFound("x".into())).unwrap();
+        assert!(h.contains("rfcomm bind"));
+    }
 }

@@ -1,10 +1,315 @@
-//! The bluetooth link (placeholder).
+//! The Bluetooth link: a paired NXT reached through a serial device file (`/dev/rfcomm0` after
+//! `rfcomm bind`, a Windows COM port, `/dev/tty.NXT-DevB-1` on macOS) or any tty speaking the
+//! same framing, such as the virtual brick's pty (`nxt-learn virtual-brick --pty`).
+//!
+//! Owns the byte stream: every telegram goes out behind its 2-byte little-endian length in one
+//! `write_all`; replies are reassembled from however the OS chunks them (a short read is
+//! normal) with `nxt_protocol`'s framing `Reassembler`, which also resynchronises after
+//! garbage. A frame that is not the reply we wait for (wrong opcode: a late reply to an earlier
+//! request) is skipped with a warning. The whole read has one deadline (`OpenOptions::timeout`)
+//! after which the exchange fails with [`LinkError::Timeout`]. Typed operations are
+//! [`crate::brick`]'s.
+//!
+//! Pipelining ([`Link::exchange_pipelined`]: several telegrams out before any reply is read) is
+//! implemented but **off unless `OpenOptions::pipeline` is `Some(true)`**: the firmware queues
+//! telegrams in order (reference Part II §7), but whether the BlueCore/RFCOMM path keeps the
+//! replies is unverified on hardware. At most [`MAX_OUTSTANDING`] replies are outstanding.
+//!
+//! Blocking: reads block the calling thread for up to the timeout. nxt-learn's loop runs on its
+//! own thread with no async runtime, so nothing else stalls. Key type: [`BluetoothLink`].
 
-use super::{Link, LinkError, OpenOptions};
+use std::io::{ErrorKind, Read, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
-/// Open the bluetooth link (placeholder).
-pub fn open(_path: &std::path::Path, _opts: &OpenOptions) -> Result<Box<dyn Link>, LinkError> {
-    Err(LinkError::NotFound(
-        "the bluetooth link is not implemented yet".into(),
-    ))
+use nxt_protocol::framing::{self, Reassembler};
+
+use super::{expects_reply, Link, LinkError, LinkKind, OpenOptions};
+
+/// The baud rate asked for; a virtual SPP port ignores it.
+const BAUD: u32 = 115_200;
+/// Longest telegram we accept from the brick: a Bluetooth READ IO MAP reply (9 + 119 bytes).
+const MAX_REPLY: u16 = framing::BT_MAX_LEN;
+/// The brick has two reply slots; a third outstanding reply may be dropped (Part II §7).
+pub const MAX_OUTSTANDING: usize = 2;
+/// How long one `read` call may block before we check the deadline again.
+const POLL: Duration = Duration::from_millis(20);
+
+/// A serial device carrying length-prefixed NXT telegrams.
+pub struct BluetoothLink {
+    port: Box<dyn serialport::SerialPort>,
+    path: PathBuf,
+    timeout: Duration,
+    pipeline: bool,
+    reassembler: Reassembler,
+    frame_buf: Vec<u8>,
+}
+
+impl std::fmt::Debug for BluetoothLink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("BluetoothLink")
+            .field("path", &self.path)
+            .field("timeout", &self.timeout)
+            .field("pipeline", &self.pipeline)
+            .finish()
+    }
+}
+
+/// The hint for a path that does not exist.
+pub fn not_found_hint(path: &Path) -> String {
+    format!(
+        "no serial device {}: pair the brick first, then on Linux `sudo rfcomm bind 0 00:16:53:xx:xx:xx` \
+         gives /dev/rfcomm0; on Windows use the paired brick's outgoing COM port (COM5); on macOS \
+         /dev/tty.NXT-DevB-1 (run `nxt-learn list`, or try --port sim to run without a robot)",
+        path.display()
+    )
+}
+
+/// Map an error from opening the serial device.
+fn open_error(e: serialport::Error, path: &Path) -> LinkError {
+    match e.kind() {
+        serialport::ErrorKind::NoDevice => LinkError::Busy(format!(
+            "port busy or brick not paired (tried {}): close other programs using it and check the pairing",
+            path.display()
+        )),
+        serialport::ErrorKind::Io(ErrorKind::NotFound) => LinkError::NotFound(not_found_hint(path)),
+        serialport::ErrorKind::Io(ErrorKind::PermissionDenied) => {
+            LinkError::PermissionDenied(format!(
+                "permission denied opening {}: add yourself to the dialout group (sudo usermod -aG dialout $USER, then log in again)",
+                path.display()
+            ))
+        }
+        _ => LinkError::Io {
+            what: format!(
+                "opening {} (is the brick on, paired and in range?)",
+                path.display()
+            ),
+            source: std::io::Error::other(e.description),
+        },
+    }
+}
+
+/// Open the serial device at `path`.
+pub fn open(path: &Path, opts: &OpenOptions) -> Result<Box<dyn Link>, LinkError> {
+    Ok(Box::new(BluetoothLink::open(path, opts)?))
+}
+
+impl BluetoothLink {
+    /// Open and configure the serial device at `path` (8N1, no flow control, raw).
+    pub fn open(path: &Path, opts: &OpenOptions) -> Result<Self, LinkError> {
+        // serialport reports a missing file as an opaque error on some systems; say it plainly.
+        if !path.exists() && !looks_like_com_port(path) {
+            return Err(LinkError::NotFound(not_found_hint(path)));
+        }
+        let port = serialport::new(path.to_string_lossy(), BAUD)
+            .timeout(POLL)
+            .open()
+            .map_err(|e| open_error(e, path))?;
+        let _ = port.clear(serialport::ClearBuffer::All);
+        tracing::info!(path = %path.display(), "opened bluetooth/serial link");
+        Ok(Self {
+            port,
+            path: path.to_path_buf(),
+            timeout: opts.timeout,
+            pipeline: opts.pipeline.unwrap_or(false),
+            reassembler: Reassembler::with_max_len(MAX_REPLY),
+            frame_buf: Vec::with_capacity(MAX_REPLY as usize + 2),
+        })
+    }
+
+    fn io_error(&self, what: &str, e: std::io::Error) -> LinkError {
+        match e.kind() {
+            ErrorKind::BrokenPipe
+            | ErrorKind::ConnectionReset
+            | ErrorKind::ConnectionAborted
+            | ErrorKind::NotConnected
+            | ErrorKind::UnexpectedEof => {
+                LinkError::Disconnected(format!("{} ({what}): {e}", self.path.display()))
+            }
+            // EIO is what a tty gives when the other end (rfcomm, pty master) went away.
+            _ if e.raw_os_error() == Some(5) => {
+                LinkError::Disconnected(format!("{} ({what}): {e}", self.path.display()))
+            }
+            _ => LinkError::Io {
+                what: format!("{what} on {}", self.path.display()),
+                source: e,
+            },
+        }
+    }
+
+    fn send(&mut self, telegram: &[u8]) -> Result<(), LinkError> {
+        self.frame_buf.clear();
+        framing::frame(telegram, &mut self.frame_buf)
+            .map_err(|e| LinkError::Garbled(e.to_string()))?;
+        let bytes = std::mem::take(&mut self.frame_buf);
+        let res = self
+            .port
+            .write_all(&bytes)
+            .and_then(|()| self.port.flush())
+            .map_err(|e| self.io_error("sending", e));
+        self.frame_buf = bytes;
+        res
+    }
+
+    /// Wait until the reply to `opcode` is reassembled or `deadline` passes.
+    fn receive(&mut self, opcode: u8, deadline: Instant) -> Result<Vec<u8>, LinkError> {
+        let mut buf = [0u8; 256];
+        loop {
+            while let Some(frame) = self.reassembler.poll_telegram() {
+                match frame {
+                    Ok(t) if t.len() >= 3 && t[0] == 0x02 && t[1] == opcode => return Ok(t),
+                    Ok(t) => tracing::warn!(
+                        path = %self.path.display(),
+                        got = %hex::encode(&t),
+                        "skipping a frame that is not the reply to opcode 0x{opcode:02X}"
+                    ),
+                    Err(e) => tracing::warn!(
+                        path = %self.path.display(),
+                        "resynchronising the serial stream: {e}"
+                    ),
+                }
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Err(LinkError::Timeout {
+                    timeout: self.timeout,
+                    what: format!("reply to opcode 0x{opcode:02X} on {}", self.path.display()),
+                });
+            }
+            let _ = self.port.set_timeout(left.min(POLL));
+            match self.port.read(&mut buf) {
+                Ok(0) => {}
+                Ok(n) => self.reassembler.handle_bytes(&buf[..n]),
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
+                    ) => {}
+                Err(e) => return Err(self.io_error("reading", e)),
+            }
+        }
+    }
+
+    /// Drop whatever a timed-out exchange left behind, so its late reply is not taken for the
+    /// next one.
+    fn discard_stale(&mut self) {
+        let _ = self.port.clear(serialport::ClearBuffer::Input);
+        self.reassembler = Reassembler::with_max_len(MAX_REPLY);
+    }
+}
+
+fn looks_like_com_port(path: &Path) -> bool {
+    let s = path.to_string_lossy().to_ascii_uppercase();
+    s.starts_with("COM") || s.starts_with(r"\\.\COM")
+}
+
+impl Link for BluetoothLink {
+    fn exchange(&mut self, telegram: &[u8]) -> Result<Option<Vec<u8>>, LinkError> {
+        if !expects_reply(telegram) {
+            self.send(telegram)?;
+            return Ok(None);
+        }
+        self.discard_stale();
+        self.send(telegram)?;
+        let opcode = telegram.get(1).copied().unwrap_or(0);
+        let deadline = Instant::now() + self.timeout;
+        self.receive(opcode, deadline).map(Some)
+    }
+
+    fn exchange_pipelined(
+        &mut self,
+        telegrams: &[Vec<u8>],
+    ) -> Result<Vec<Option<Vec<u8>>>, LinkError> {
+        if !self.pipeline {
+            return telegrams.iter().map(|t| self.exchange(t)).collect();
+        }
+        self.discard_stale();
+        let mut replies = Vec::with_capacity(telegrams.len());
+        // Send in groups holding at most MAX_OUTSTANDING reply-required telegrams, then read
+        // that group's replies in order.
+        let mut rest = telegrams;
+        while !rest.is_empty() {
+            let mut take = 0;
+            let mut waiting = 0;
+            while take < rest.len() && (waiting < MAX_OUTSTANDING || !expects_reply(&rest[take])) {
+                if expects_reply(&rest[take]) {
+                    waiting += 1;
+                }
+                take += 1;
+            }
+            let (group, tail) = rest.split_at(take);
+            for t in group {
+                self.send(t)?;
+            }
+            let deadline = Instant::now() + self.timeout;
+            for t in group {
+                if expects_reply(t) {
+                    let opcode = t.get(1).copied().unwrap_or(0);
+                    replies.push(Some(self.receive(opcode, deadline)?));
+                } else {
+                    replies.push(None);
+                }
+            }
+            rest = tail;
+        }
+        Ok(replies)
+    }
+
+    fn can_pipeline(&self) -> bool {
+        self.pipeline
+    }
+
+    fn kind(&self) -> LinkKind {
+        LinkKind::Bluetooth
+    }
+
+    fn describe(&self) -> String {
+        format!("bt {}", self.path.display())
+    }
+}
+
+/// Serial devices that may be a paired NXT: `/dev/rfcomm*` (Linux), `/dev/tty.NXT*` and
+/// `/dev/*-DevB*` (macOS). Windows COM ports cannot be told apart here and are not listed.
+pub fn candidates() -> Vec<PathBuf> {
+    let Ok(dir) = std::fs::read_dir("/dev") else {
+        return Vec::new();
+    };
+    let mut found: Vec<PathBuf> = dir
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| {
+                n.starts_with("rfcomm") || n.starts_with("tty.NXT") || n.contains("-DevB")
+            })
+        })
+        .collect();
+    found.sort();
+    found
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn missing_path_says_how_to_pair() {
+        let opts = OpenOptions::new(crate::clock::WallClock::shared());
+        let e = BluetoothLink::open(Path::new("/dev/nxt-learn-no-such-port"), &opts).unwrap_err();
+        let msg = e.to_string();
+        assert!(matches!(e, LinkError::NotFound(_)), "{e:?}");
+        assert!(msg.contains("/dev/nxt-learn-no-such-port"), "{msg}");
+        assert!(msg.contains("rfcomm bind"), "{msg}");
+        assert!(msg.contains("COM"), "{msg}");
+    }
+
+    #[test]
+    fn busy_port_names_the_path() {
+        let e = open_error(
+            serialport::Error::new(serialport::ErrorKind::NoDevice, "busy"),
+            Path::new("/dev/rfcomm0"),
+        );
+        assert!(e
+            .to_string()
+            .contains("port busy or brick not paired (tried /dev/rfcomm0)"));
+    }
 }

@@ -39,7 +39,8 @@ const PACKET: usize = 64;
 pub const NOT_FOUND_HINT: &str =
     "no NXT on USB (is it on and plugged in? try --port sim to run without a robot)";
 /// The message for "the OS refused to open the brick".
-pub const PERMISSION_HINT: &str = "permission denied — install the udev rule: scripts/install-udev-rule";
+pub const PERMISSION_HINT: &str =
+    "permission denied — install the udev rule: scripts/install-udev-rule";
 
 /// Whether an NXT seen on the bus can be opened by this user.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
@@ -187,9 +188,7 @@ pub fn open(serial: Option<&str>, opts: &OpenOptions) -> Result<Box<dyn Link>, L
         };
         let found = serial_of(&handle);
         if let Some(want) = serial {
-            let matches = found
-                .as_deref()
-                .is_some_and(|f| same_serial(f, want));
+            let matches = found.as_deref().is_some_and(|f| same_serial(f, want));
             if !matches {
                 seen.push(found.unwrap_or_else(|| "?".into()));
                 continue;
@@ -262,12 +261,9 @@ impl UsbLink {
                     what: format!("usb reply to opcode 0x{opcode:02X}"),
                 });
             }
-            let n = self
-                .handle
-                .read_bulk(EP_IN, &mut buf, left)
-                .map_err(|e| {
-                    transfer_error(e, self.timeout, &format!("reply to opcode 0x{opcode:02X}"))
-                })?;
+            let n = self.handle.read_bulk(EP_IN, &mut buf, left).map_err(|e| {
+                transfer_error(e, self.timeout, &format!("reply to opcode 0x{opcode:02X}"))
+            })?;
             let reply = &buf[..n];
             if reply.len() >= 2 && reply[0] == 0x02 && reply[1] == opcode {
                 return Ok(reply.to_vec());

@@ -1,1 +1,0 @@
-//! Typed brick operations over any link (placeholder, see issue 4).

@@ -1,0 +1,361 @@
+//! The few telegrams the Brick API sends, built and decoded with `nxt_protocol`, plus the
+//! outcome types the brick's policy branches on (LSREAD data / pending / failed). Keeps the
+//! policy code in `mod.rs` free of byte handling.
+
+use nxt_protocol::{
+    decode_reply, ultrasonic, OutputMode, RegulationMode, Reply, Request, RunState, SensorMode,
+    SensorType, Status,
+};
+
+use ultrasonic::{command, reg};
+
+pub use nxt_protocol::{ReplyError, RequestError};
+
+use super::plan::Module;
+use super::{BrickError, DeviceInfo, FirmwareVersion};
+
+/// SWITCH (touch) sensor type.
+pub const SENSOR_SWITCH: SensorType = SensorType::SWITCH;
+/// LOWSPEED_9V (ultrasonic) sensor type.
+pub const SENSOR_LOWSPEED_9V: SensorType = SensorType::LOWSPEED_9V;
+/// BOOLEAN sensor mode.
+pub const MODE_BOOLEAN: SensorMode = SensorMode::BOOLEANMODE;
+/// RAW sensor mode.
+pub const MODE_RAW: SensorMode = SensorMode::RAWMODE;
+/// Output mode 0: coast.
+pub const MODE_COAST: OutputMode = OutputMode(0);
+/// MOTORON | BRAKE: power with braking in the PWM off-phase (NXC's OnFwd).
+pub const MODE_ON_BRAKE: OutputMode = OutputMode(0x03);
+/// Run state IDLE.
+pub const RUN_IDLE: RunState = RunState::IDLE;
+/// Run state RUNNING.
+pub const RUN_RUNNING: RunState = RunState::RUNNING;
+/// LSWRITE payload: read measurement byte 0 (`[0x02, 0x42]`).
+pub const SONAR_READ_DISTANCE: [u8; 2] = [ultrasonic::ADDRESS, reg::MEASUREMENT_0];
+/// LSWRITE payload: continuous measurement (`[0x02, 0x41, 0x02]`).
+pub const SONAR_SET_CONTINUOUS: [u8; 3] = [ultrasonic::ADDRESS, reg::COMMAND, command::CONTINUOUS];
+
+fn bytes(req: Request, reply: bool) -> Result<Vec<u8>, RequestError> {
+    req.to_bytes(reply)
+}
+
+/// SETOUTPUTSTATE, unregulated, turn ratio 0.
+pub fn set_output_state(
+    port: u8,
+    power: i8,
+    mode: OutputMode,
+    run_state: RunState,
+    tacho_limit: u32,
+    reply: bool,
+) -> Result<Vec<u8>, RequestError> {
+    bytes(
+        Request::SetOutputState {
+            port,
+            power,
+            mode,
+            regulation: RegulationMode::IDLE,
+            turn_ratio: 0,
+            run_state,
+            tacho_limit,
+        },
+        reply,
+    )
+}
+
+/// SETINPUTMODE.
+pub fn set_input_mode(
+    port: u8,
+    sensor_type: SensorType,
+    sensor_mode: SensorMode,
+    reply: bool,
+) -> Result<Vec<u8>, RequestError> {
+    bytes(
+        Request::SetInputMode {
+            port,
+            sensor_type,
+            sensor_mode,
+        },
+        reply,
+    )
+}
+
+/// UPDATERESETCOUNT (0x21).
+pub fn update_reset_count(port: u8, reply: bool) -> Result<Vec<u8>, RequestError> {
+    bytes(Request::UpdateResetCount { port }, reply)
+}
+
+/// GETOUTPUTSTATE.
+pub fn get_output_state(port: u8) -> Result<Vec<u8>, RequestError> {
+    bytes(Request::GetOutputState { port }, true)
+}
+
+/// GETINPUTVALUES.
+pub fn get_input_values(port: u8) -> Result<Vec<u8>, RequestError> {
+    bytes(Request::GetInputValues { port }, true)
+}
+
+/// LSWRITE.
+pub fn ls_write(port: u8, tx: &[u8], rx_len: u8, reply: bool) -> Result<Vec<u8>, RequestError> {
+    bytes(
+        Request::LsWrite {
+            port,
+            tx: tx.to_vec(),
+            rx_len,
+        },
+        reply,
+    )
+}
+
+/// LSREAD.
+pub fn ls_read(port: u8) -> Result<Vec<u8>, RequestError> {
+    bytes(Request::LsRead { port }, true)
+}
+
+/// LSGETSTATUS.
+pub fn ls_get_status(port: u8) -> Result<Vec<u8>, RequestError> {
+    bytes(Request::LsGetStatus { port }, true)
+}
+
+/// READ IO MAP of the Output or Input module.
+pub fn read_io_map(module: Module, offset: u16, count: u16) -> Result<Vec<u8>, RequestError> {
+    let module = match module {
+        Module::Output => super::plan::OUTPUT_MODULE,
+        Module::Input => super::plan::INPUT_MODULE,
+    };
+    bytes(
+        Request::ReadIoMap {
+            module,
+            offset,
+            count,
+        },
+        true,
+    )
+}
+
+/// KEEPALIVE.
+pub fn keep_alive(reply: bool) -> Vec<u8> {
+    // KEEPALIVE has no fields; encoding cannot fail.
+    bytes(Request::KeepAlive, reply).unwrap_or_else(|_| vec![if reply { 0x00 } else { 0x80 }, 0x0D])
+}
+
+/// GETBATTERYLEVEL.
+pub fn get_battery_level() -> Vec<u8> {
+    bytes(Request::GetBatteryLevel, true).unwrap_or_else(|_| vec![0x00, 0x0B])
+}
+
+/// PLAYTONE.
+pub fn play_tone(frequency_hz: u16, duration_ms: u16, reply: bool) -> Vec<u8> {
+    let req = Request::PlayTone {
+        frequency_hz,
+        duration_ms,
+    };
+    bytes(req, reply).unwrap_or_default()
+}
+
+/// GETFIRMWAREVERSION.
+pub fn get_firmware_version() -> Vec<u8> {
+    bytes(Request::GetFirmwareVersion, true).unwrap_or_else(|_| vec![0x01, 0x88])
+}
+
+/// GETDEVICEINFO.
+pub fn get_device_info() -> Vec<u8> {
+    bytes(Request::GetDeviceInfo, true).unwrap_or_else(|_| vec![0x01, 0x9B])
+}
+
+/// Decode `reply` as the answer to `telegram` (which we built, so it decodes).
+fn decode(op: &'static str, telegram_req: &Request, reply: &[u8]) -> Result<Reply, BrickError> {
+    decode_reply(telegram_req, reply).map_err(|e| match e {
+        ReplyError::Brick { status } => BrickError::Status { op, status },
+        source => BrickError::Protocol { op, source },
+    })
+}
+
+/// Status-only replies: Ok or the brick's status.
+pub fn check_status(op: &'static str, reply: &[u8]) -> Result<(), BrickError> {
+    let opcode = reply.get(1).copied().unwrap_or(0);
+    let status = reply.get(2).copied().map(Status);
+    match (reply.first(), status) {
+        (Some(0x02), Some(Status(0))) => Ok(()),
+        (Some(0x02), Some(status)) => Err(BrickError::Status { op, status }),
+        _ => Err(BrickError::Protocol {
+            op,
+            source: ReplyError::NotAReply {
+                type_byte: reply.first().copied().unwrap_or(0),
+            },
+        }),
+    }
+    .map_err(|e| {
+        tracing::trace!(opcode, "status reply: {e}");
+        e
+    })
+}
+
+/// The counters of GETOUTPUTSTATE we use.
+#[derive(Debug, Clone, Copy)]
+pub struct OutputState {
+    /// TachoCount.
+    pub tacho_count: i32,
+}
+
+/// Decode a GETOUTPUTSTATE reply.
+pub fn decode_output_state(reply: &[u8]) -> Result<OutputState, BrickError> {
+    let port = reply.get(3).copied().unwrap_or(0);
+    match decode("get output state", &Request::GetOutputState { port }, reply)? {
+        Reply::OutputState { tacho_count, .. } => Ok(OutputState { tacho_count }),
+        other => Err(unexpected("get output state", other)),
+    }
+}
+
+/// The values of GETINPUTVALUES we use.
+#[derive(Debug, Clone, Copy)]
+pub struct InputValues {
+    /// Scaled value (1 = pressed in BOOLEAN mode).
+    pub scaled: i16,
+}
+
+/// Decode a GETINPUTVALUES reply.
+pub fn decode_input_values(reply: &[u8]) -> Result<InputValues, BrickError> {
+    let port = reply.get(3).copied().unwrap_or(0);
+    match decode("get input values", &Request::GetInputValues { port }, reply)? {
+        Reply::InputValues { scaled, .. } => Ok(InputValues { scaled }),
+        other => Err(unexpected("get input values", other)),
+    }
+}
+
+/// Decode a READ IO MAP reply into its data bytes.
+pub fn decode_io_map(reply: &[u8]) -> Result<Vec<u8>, BrickError> {
+    // The request only matters for the count bound; ask with the maximum.
+    let req = Request::ReadIoMap {
+        module: u32::from_le_bytes([
+            reply.get(3).copied().unwrap_or(0),
+            reply.get(4).copied().unwrap_or(0),
+            reply.get(5).copied().unwrap_or(0),
+            reply.get(6).copied().unwrap_or(0),
+        ]),
+        offset: 0,
+        count: u16::MAX,
+    };
+    match decode("read io map", &req, reply)? {
+        Reply::IoMapRead { data, .. } => Ok(data),
+        other => Err(unexpected("read io map", other)),
+    }
+}
+
+/// What an LSREAD found.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum LsRead {
+    /// Status 0: the bytes that were ready (possibly none).
+    Data(Vec<u8>),
+    /// 0x20: the transfer is still running.
+    Pending,
+    /// 0xDD (bus error) / 0xE0 (not ready) or another status: restart the transaction.
+    Failed(Status),
+}
+
+/// Decode an LSREAD reply.
+pub fn decode_ls_read(reply: &[u8]) -> Result<LsRead, BrickError> {
+    match decode("sonar lsread", &Request::LsRead { port: 0 }, reply) {
+        Ok(Reply::LsRead { data }) => Ok(LsRead::Data(data)),
+        Ok(other) => Err(unexpected("sonar lsread", other)),
+        Err(BrickError::Status { status, .. }) if status == Status::PENDING_COMMUNICATION => {
+            Ok(LsRead::Pending)
+        }
+        Err(BrickError::Status { status, .. }) => Ok(LsRead::Failed(status)),
+        Err(e) => Err(e),
+    }
+}
+
+/// What an LSGETSTATUS found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LsStatus {
+    /// Status 0 and this many bytes ready.
+    Ready(u8),
+    /// 0x20.
+    Pending,
+    /// Any other status.
+    Failed(Status),
+}
+
+/// Decode an LSGETSTATUS reply.
+pub fn decode_ls_status(reply: &[u8]) -> Result<LsStatus, BrickError> {
+    match decode(
+        "sonar lsgetstatus",
+        &Request::LsGetStatus { port: 0 },
+        reply,
+    ) {
+        Ok(Reply::LsStatus { bytes_ready }) => Ok(LsStatus::Ready(bytes_ready)),
+        Ok(other) => Err(unexpected("sonar lsgetstatus", other)),
+        Err(BrickError::Status { status, .. }) if status == Status::PENDING_COMMUNICATION => {
+            Ok(LsStatus::Pending)
+        }
+        Err(BrickError::Status { status, .. }) => Ok(LsStatus::Failed(status)),
+        Err(e) => Err(e),
+    }
+}
+
+/// Decode a GETBATTERYLEVEL reply.
+pub fn decode_battery(reply: &[u8]) -> Result<u16, BrickError> {
+    match decode("battery", &Request::GetBatteryLevel, reply)? {
+        Reply::Battery { mv } => Ok(mv),
+        other => Err(unexpected("battery", other)),
+    }
+}
+
+/// Decode a KEEPALIVE reply: the sleep timeout in ms.
+pub fn decode_keep_alive(reply: &[u8]) -> Result<u32, BrickError> {
+    match decode("keep alive", &Request::KeepAlive, reply)? {
+        Reply::KeepAlive { sleep_ms } => Ok(sleep_ms),
+        other => Err(unexpected("keep alive", other)),
+    }
+}
+
+/// Decode a GETFIRMWAREVERSION reply.
+pub fn decode_firmware(reply: &[u8]) -> Result<FirmwareVersion, BrickError> {
+    match decode("firmware version", &Request::GetFirmwareVersion, reply)? {
+        Reply::FirmwareVersion { protocol, firmware } => Ok(FirmwareVersion {
+            protocol: (protocol.major, protocol.minor),
+            firmware: (firmware.major, firmware.minor),
+        }),
+        other => Err(unexpected("firmware version", other)),
+    }
+}
+
+/// Decode a GETDEVICEINFO reply.
+pub fn decode_device_info(reply: &[u8]) -> Result<DeviceInfo, BrickError> {
+    match decode("device info", &Request::GetDeviceInfo, reply)? {
+        Reply::DeviceInfo {
+            name,
+            bt_address,
+            free_flash,
+            ..
+        } => Ok(DeviceInfo {
+            name: name.to_string(),
+            bt_address: bt_address
+                .iter()
+                .map(|b| format!("{b:02X}"))
+                .collect::<Vec<_>>()
+                .join(":"),
+            free_flash,
+        }),
+        other => Err(unexpected("device info", other)),
+    }
+}
+
+fn unexpected(op: &'static str, reply: Reply) -> BrickError {
+    // decode_reply picks the variant from the request's opcode, so this means a protocol bug.
+    BrickError::Protocol {
+        op,
+        source: ReplyError::WrongOpcode {
+            expected: 0,
+            got: 0,
+        },
+    }
+    .logged(&reply)
+}
+
+impl BrickError {
+    fn logged(self, reply: &Reply) -> Self {
+        tracing::error!("{self}: unexpected reply variant {reply:?}");
+        self
+    }
+}
