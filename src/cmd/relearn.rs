@@ -1,12 +1,410 @@
-//! `nxt-learn relearn`: feed a recorded sensor trace through the agent with other parameters.
+//! `nxt-learn relearn`: feed a recorded run's observations and actions through a fresh agent,
+//! possibly with other learning parameters, rewards, state thresholds or arithmetic, and write
+//! a new `q.json` (the thesis's precision study, §4.2.2, did this with `history_a` and
+//! `history_sp`).
+//!
+//! Owns the walk over the step records ([`relearn`]); states and rewards are recomputed by
+//! [`crate::task::Task`] from the recorded sensors and wheel deltas, updates are
+//! [`crate::learn::Agent`]'s, and the output is the run loop's [`QFile`] shape. Actions are the
+//! recorded ones: the agent's own exploration is never consulted, so its seed does not matter.
+//!
+//! Replaying the recorded config (no `--config`) follows the live config changes recorded in
+//! the trace at the step they happened and skips learning between `exploit-on` and
+//! `exploit-off` events, so relearning a run with its own config gives the run's `q.json`.
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+
+use anyhow::Context;
+
+use crate::configs::ConfigSource;
+use crate::learn::Agent;
+use crate::run::outputs::QFile;
+use crate::task::params::Arithmetic;
+use crate::task::{Sensors, Task};
+use crate::trace::{read_trace, Record, StepRecord, Trace};
 
 /// Options of `nxt-learn relearn`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// The recording to learn from (a run directory's trace.jsonl).
+    #[arg(long, value_name = "FILE")]
+    pub trace: PathBuf,
+    /// Learn with this task config (name or path) instead of the one recorded in the trace;
+    /// it must have the same actions. Its states and rewards are recomputed from the recorded
+    /// sensors. Live config changes recorded in the trace are then ignored.
+    #[arg(long, value_name = "CONFIG")]
+    pub config: Option<String>,
+    /// Number representation of Q: f64, or fixed:FP for the brick's fixed point scaled by FP
+    /// (fixed:10000 on the robot). Default: the config's.
+    #[arg(long, value_name = "ARITH")]
+    pub arithmetic: Option<Arithmetic>,
+    /// Where to write the new q.json (default: q.relearn.json next to the trace).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// Print a JSON summary on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Why a trace could not be relearned.
+#[derive(Debug, thiserror::Error)]
+pub enum RelearnError {
+    /// The config in the trace (header or a live change) does not load.
+    #[error("the config recorded in {origin} does not load: {message}")]
+    RecordedConfig {
+        /// Where in the trace.
+        origin: String,
+        /// The task loader's message.
+        message: String,
+    },
+    /// A recorded action does not exist in the task used for relearning.
+    #[error("step {step}: the recording took action {action} but task {task} has {n} actions; relearn needs a config with the same actions as the recording")]
+    ActionOutOfRange {
+        /// The step.
+        step: u64,
+        /// The recorded action (0-based).
+        action: usize,
+        /// The task's name.
+        task: String,
+        /// How many actions it has.
+        n: usize,
+    },
+    /// The trace has no step records.
+    #[error("{0} has no step records: nothing to learn from")]
+    NoSteps(String),
+}
+
+/// What [`relearn`] produced.
+#[derive(Debug, Clone)]
+pub struct Relearned {
+    /// The agent after the last step.
+    pub agent: Agent,
+    /// The task in force at the end.
+    pub task: Task,
+    /// Step records read.
+    pub steps: u64,
+    /// Live config changes applied (0 with an explicit config).
+    pub config_changes: usize,
+}
+
+/// Re-learn from `trace`. `config` replaces the recorded config (and its live changes);
+/// `arithmetic` overrides the number representation.
+pub fn relearn(
+    trace: &Trace,
+    config: Option<Task>,
+    arithmetic: Option<Arithmetic>,
+) -> Result<Relearned, RelearnError> {
+    let follow_changes = config.is_none();
+    let mut task = match config {
+        Some(t) => t,
+        None => recorded_task(
+            &format!("{} (header)", trace.path.display()),
+            &trace.header.config,
+        )?,
+    };
+    let params = |t: &Task| {
+        let mut p = t.learning().clone();
+        if let Some(a) = arithmetic {
+            p.arithmetic = a;
+        }
+        p
+    };
+    let mut agent = Agent::new(
+        task.n_states(),
+        task.n_actions(),
+        &params(&task),
+        trace.header.seed,
+    );
+    agent.set_optimal(task.optimal().cloned());
+
+    let mut steps = 0u64;
+    let mut config_changes = 0usize;
+    let mut exploiting = false;
+    // The state the next action was chosen in, when it follows from the previous step's
+    // sensors; `None` at the start and after a re-observation (pause, reconnect).
+    let mut chained: Option<usize> = None;
+    for rec in &trace.records {
+        match rec {
+            Record::Step(s) => {
+                check_action(s, &task)?;
+                let state =
+                    chained.unwrap_or_else(|| s.state.min(task.n_states().saturating_sub(1)));
+                let sensors = sensors_of(s);
+                let next = task.state(&sensors);
+                let reward = task.reward(&sensors, s.left_delta, s.right_delta);
+                if !exploiting {
+                    agent.learn(state, s.action, reward, next);
+                }
+                chained = Some(next);
+                steps += 1;
+            }
+            Record::Event(e) => match e.kind.as_str() {
+                "exploit-on" => exploiting = true,
+                "exploit-off" => exploiting = false,
+                "resume" | "reconnect" => chained = None,
+                _ => {}
+            },
+            Record::Config(c) if follow_changes => {
+                let origin = format!(
+                    "{} (config v{} at step {})",
+                    trace.path.display(),
+                    c.version,
+                    c.step
+                );
+                task = recorded_task(&origin, &c.text)?;
+                agent.set_params(&params(&task));
+                config_changes += 1;
+            }
+            Record::Config(_) | Record::Exchange(_) | Record::Header(_) => {}
+        }
+    }
+    if steps == 0 {
+        return Err(RelearnError::NoSteps(trace.path.display().to_string()));
+    }
+    agent.flush();
+    Ok(Relearned {
+        agent,
+        task,
+        steps,
+        config_changes,
+    })
+}
+
+fn recorded_task(origin: &str, text: &str) -> Result<Task, RelearnError> {
+    let src = ConfigSource {
+        origin: origin.to_string(),
+        path: None,
+        text: text.to_string(),
+    };
+    Task::from_source(&src).map_err(|e| RelearnError::RecordedConfig {
+        origin: origin.to_string(),
+        message: e.to_string(),
+    })
+}
+
+fn check_action(s: &StepRecord, task: &Task) -> Result<(), RelearnError> {
+    if s.action < task.n_actions() {
+        Ok(())
+    } else {
+        Err(RelearnError::ActionOutOfRange {
+            step: s.step,
+            action: s.action,
+            task: task.name().to_string(),
+            n: task.n_actions(),
+        })
+    }
+}
+
+fn sensors_of(s: &StepRecord) -> Sensors {
+    Sensors {
+        left_bumper: s.left_bumper,
+        right_bumper: s.right_bumper,
+        sonar_cm: s.sonar_cm,
+    }
+}
+
+/// The run loop's `q.json` for a relearned agent.
+pub fn q_file(r: &Relearned, seed: u64) -> QFile {
+    let (agent, task) = (&r.agent, &r.task);
+    let policy = agent.policy().to_vec();
+    QFile {
+        nxt_learn: crate::VERSION.to_string(),
+        task: task.name().to_string(),
+        seed,
+        steps: agent.steps(),
+        states: (0..task.n_states())
+            .map(|s| task.state_name(s).to_string())
+            .collect(),
+        actions: (0..task.n_actions())
+            .map(|a| task.action_name(a).to_string())
+            .collect(),
+        q: agent.q(),
+        v: agent.v(),
+        optimal: task.is_optimal(&policy),
+        policy,
+        visits: agent.visits().to_vec(),
+        transitions: agent.transitions().to_vec(),
+        step_learned: agent.convergence().step_learned,
+        convergence: serde_json::to_value(agent.convergence()).unwrap_or(serde_json::Value::Null),
+        params: serde_json::to_value(agent.params()).unwrap_or(serde_json::Value::Null),
+        overflows: agent.overflows(),
+    }
+}
+
+fn default_out(trace: &Path) -> PathBuf {
+    trace.with_file_name("q.relearn.json")
+}
 
 /// Run `nxt-learn relearn`.
-pub fn run(_args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`nxt-learn relearn` is not implemented yet")
+pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+    let trace = read_trace(&args.trace).context("cannot relearn")?;
+    let config = args
+        .config
+        .as_deref()
+        .map(|c| Task::load(c).with_context(|| format!("cannot load config {c:?}")))
+        .transpose()?;
+    let origin = args
+        .config
+        .clone()
+        .unwrap_or_else(|| "the recorded config".to_string());
+    let result = relearn(&trace, config, args.arithmetic)
+        .with_context(|| format!("cannot relearn from {}", args.trace.display()))?;
+    let q = q_file(&result, trace.header.seed);
+    let out = args.out.clone().unwrap_or_else(|| default_out(&args.trace));
+    let mut text = serde_json::to_string_pretty(&q).context("cannot encode q.json")?;
+    text.push('\n');
+    crate::run::checkpoint::write_atomic(&out, text.as_bytes())
+        .with_context(|| format!("cannot write {}", out.display()))?;
+    if args.json {
+        let summary = serde_json::json!({
+            "trace": args.trace,
+            "out": out,
+            "config": origin,
+            "arithmetic": q.params.get("arithmetic"),
+            "steps": result.steps,
+            "updates": q.steps,
+            "config_changes": result.config_changes,
+            "policy": q.policy,
+            "optimal": q.optimal,
+            "step_learned": q.step_learned,
+            "overflows": q.overflows,
+        });
+        println!("{summary}");
+    } else {
+        let policy: Vec<&str> = q
+            .policy
+            .iter()
+            .map(|a| result.task.action_name(*a))
+            .collect();
+        println!(
+            "relearned {} steps ({} updates) of {} with {origin} -> {}",
+            result.steps,
+            q.steps,
+            args.trace.display(),
+            out.display()
+        );
+        println!("policy: {}", policy.join(", "));
+        match (q.optimal, q.step_learned) {
+            (Some(true), Some(s)) => println!("optimal: yes, learned at step {s}"),
+            (Some(true), None) => println!("optimal: yes"),
+            (Some(false), _) => println!("optimal: no"),
+            (None, _) => {}
+        }
+        if q.overflows > 0 {
+            println!("fixed-point overflows: {}", q.overflows);
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::LinkKind;
+    use crate::trace::{TraceHeader, TraceWriter};
+
+    fn step(n: u64, left: bool, dl: i32, action: usize) -> StepRecord {
+        StepRecord {
+            step: n,
+            t_us: n * 250_000,
+            left_bumper: left,
+            right_bumper: false,
+            sonar_cm: 255,
+            left_tacho: 0,
+            right_tacho: 0,
+            left_delta: dl,
+            right_delta: dl,
+            state: 0,
+            action,
+            reward: 0.0,
+            config_version: 1,
+            period_us: 250_000,
+            observe_us: 0,
+            pose: None,
+        }
+    }
+
+    fn wander1() -> Task {
+        Task::load("wander1").unwrap()
+    }
+
+    fn write(dir: &Path, steps: &[StepRecord], exploit_at: Option<u64>) -> Trace {
+        let p = dir.join("trace.jsonl");
+        let t = wander1();
+        let h = TraceHeader::new("wander1", t.source_text(), "sim", LinkKind::Sim, 4);
+        let w = TraceWriter::create(&p, &h).unwrap();
+        for s in steps {
+            if exploit_at == Some(s.step) {
+                w.event(s.step, "exploit-on", "").unwrap();
+            }
+            w.step(s).unwrap();
+        }
+        drop(w);
+        read_trace(&p).unwrap()
+    }
+
+    #[test]
+    fn follows_recorded_actions_with_recomputed_states_and_rewards() {
+        let dir = tempfile::tempdir().unwrap();
+        let steps: Vec<StepRecord> = (0..40)
+            .map(|n| {
+                step(
+                    n,
+                    n % 5 == 4,
+                    if n % 3 == 0 { 0 } else { 200 },
+                    (n % 4) as usize,
+                )
+            })
+            .collect();
+        let trace = write(dir.path(), &steps, None);
+        let got = relearn(&trace, None, None).unwrap();
+
+        let task = wander1();
+        let mut want = Agent::new(task.n_states(), task.n_actions(), task.learning(), 4);
+        want.set_optimal(task.optimal().cloned());
+        let mut s = 0;
+        for r in &steps {
+            let sens = sensors_of(r);
+            let next = task.state(&sens);
+            want.learn(
+                s,
+                r.action,
+                task.reward(&sens, r.left_delta, r.right_delta),
+                next,
+            );
+            s = next;
+        }
+        want.flush();
+        assert_eq!(got.steps, 40);
+        assert_eq!(got.agent.q(), want.q());
+        assert_eq!(got.agent.visits(), want.visits());
+    }
+
+    #[test]
+    fn exploit_steps_are_not_learned_and_bad_actions_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let steps: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        let trace = write(dir.path(), &steps, Some(6));
+        let got = relearn(&trace, None, None).unwrap();
+        assert_eq!(got.steps, 10);
+        assert_eq!(got.agent.steps(), 6);
+
+        let bad: Vec<StepRecord> = vec![step(0, false, 0, 9)];
+        let trace = write(dir.path(), &bad, None);
+        let e = relearn(&trace, None, None).unwrap_err().to_string();
+        assert!(e.contains("step 0: the recording took action 9"), "{e}");
+    }
+
+    #[test]
+    fn fixed_point_arithmetic_can_be_chosen() {
+        let dir = tempfile::tempdir().unwrap();
+        let steps: Vec<StepRecord> = (0..20).map(|n| step(n, false, 200, 3)).collect();
+        let trace = write(dir.path(), &steps, None);
+        let got = relearn(&trace, None, Some(Arithmetic::Fixed { fp: 10_000 })).unwrap();
+        assert!(got.agent.q_fixed().is_some());
+        let q = q_file(&got, 4);
+        assert_eq!(q.steps, 20);
+        assert_eq!(q.policy.len(), wander1().n_states());
+    }
 }

@@ -46,23 +46,28 @@
 //! | `pipelined` | bool | part of a pipelined batch (absent = false) |
 //! | `error` | object or absent | the link error instead of a reply: `type` (`timeout`, `disconnected`, `garbled`, …), `message`, `timeout_us` (timeouts only) |
 //!
-//! `kind: "step"` — one 250 ms control step, written after its exchanges.
+//! `kind: "step"` — one control step, written after its exchanges: the action taken in
+//! `state`, and what the sensors said when the step ended.
 //!
 //! | field | type | meaning |
 //! |---|---|---|
 //! | `step` | u64 | step number, from 0 |
 //! | `t_us` | u64 | clock time of the step's start (µs) |
-//! | `left_bumper`, `right_bumper` | bool | touch sensors pressed |
-//! | `sonar_cm` | u8 | ultrasonic distance (255 = nothing seen / no reading) |
-//! | `left_tacho`, `right_tacho` | i32 | wheel tacho counts (degrees) |
-//! | `left_delta`, `right_delta` | i32 | tacho change since the previous step |
-//! | `state` | usize | state index the task computed from the observation |
-//! | `action` | usize | action index the agent chose |
-//! | `reward` | f64 | reward for the previous action, computed from this observation |
-//! | `config_version` | u32 | version of the live config in force (0 = as started) |
-//! | `period_us` | u64 | time since the previous step's start |
+//! | `left_bumper`, `right_bumper` | bool | touch sensors pressed at the step's end |
+//! | `sonar_cm` | u8 | ultrasonic distance at the step's end (255 = no echo) |
+//! | `left_tacho`, `right_tacho` | i32 | wheel tacho counts at the step's end (degrees) |
+//! | `left_delta`, `right_delta` | i32 | tacho change during the step |
+//! | `state` | usize | state the action was chosen in (the previous step's end, or the first observation) |
+//! | `action` | usize | action index taken during the step |
+//! | `reward` | f64 | reward of this step's action, from the sensors and deltas above |
+//! | `config_version` | u32 | version of the live config in force (1 = as started) |
+//! | `period_us` | u64 | measured step length (end to end) |
 //! | `observe_us` | u64 | how long reading the sensors took |
-//! | `pose` | `[x_cm, y_cm, heading_rad]` or absent | true robot pose, virtual brick only |
+//! | `pose` | `[x_cm, y_cm, heading_rad]` or absent | true robot pose at the step's end, virtual brick only |
+//!
+//! The next state is not stored: it is the task's state of this step's sensors, and the
+//! next step's `state` unless the run re-observed in between (after a pause or a reconnect,
+//! marked by an `event` record).
 //!
 //! `kind: "config"` — the live config changed.
 //!
@@ -154,16 +159,17 @@ impl TraceHeader {
     }
 }
 
-/// One control step: the observation, the state and action, the reward and the timing.
+/// One control step: the state and the action taken in it, the observation at the step's end,
+/// the reward of the action and the timing (see the format table in the module doc).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StepRecord {
     /// Step number, from 0.
     pub step: u64,
     /// Clock time of the step's start, µs.
     pub t_us: u64,
-    /// Left touch sensor pressed.
+    /// Left touch sensor pressed at the step's end.
     pub left_bumper: bool,
-    /// Right touch sensor pressed.
+    /// Right touch sensor pressed at the step's end.
     pub right_bumper: bool,
     /// Ultrasonic distance in cm (255: nothing seen or no reading).
     pub sonar_cm: u8,
@@ -171,19 +177,19 @@ pub struct StepRecord {
     pub left_tacho: i32,
     /// Right wheel tacho count, degrees.
     pub right_tacho: i32,
-    /// Left tacho change since the previous step.
+    /// Left tacho change during the step.
     pub left_delta: i32,
-    /// Right tacho change since the previous step.
+    /// Right tacho change during the step.
     pub right_delta: i32,
-    /// State index computed from this observation.
+    /// State the action was chosen in.
     pub state: usize,
-    /// Action index chosen in this state.
+    /// Action index taken during the step.
     pub action: usize,
-    /// Reward for the previous action, computed from this observation.
+    /// Reward of this step's action, computed from the observation at the step's end.
     pub reward: f64,
     /// Live config version in force.
     pub config_version: u32,
-    /// Time since the previous step's start, µs.
+    /// Measured step length, µs.
     pub period_us: u64,
     /// Time spent reading the sensors, µs.
     pub observe_us: u64,
