@@ -1,12 +1,235 @@
 //! `nxt-learn model`: build and inspect offline transition models.
+//!
+//! `from-trace` counts the transitions (s, a, s′) of a recorded run into the shipped counts
+//! JSON shape ([`crate::model::TransitionCounts`], like `configs/models/wander1-counts.json`),
+//! which `sweep`/offline learning can then sample from. `show` prints a counts file with its
+//! probabilities. Counting and the file format belong to [`crate::model`]; this module only
+//! walks the trace ([`transitions`]).
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+
+use anyhow::Context;
+
+use crate::configs::ConfigSource;
+use crate::model::TransitionCounts;
+use crate::task::Task;
+use crate::trace::{read_trace, Record, Trace};
 
 /// Options of `nxt-learn model`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: ModelCommand,
+}
+
+/// The `model` subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum ModelCommand {
+    /// Count the transitions (s, a, s') of a recorded run into a counts JSON file.
+    ///
+    /// s and a come from one step record, s' from the next one's state (pairs across a pause
+    /// or a reconnection are skipped: the robot was re-observed in between). State and action
+    /// names come from the config recorded in the trace.
+    FromTrace(FromTraceArgs),
+    /// Print a counts file (name such as wander1-counts, or a path) with P(s' | s, a).
+    Show(ShowArgs),
+}
+
+/// Options of `nxt-learn model from-trace`.
+#[derive(Debug, clap::Args)]
+pub struct FromTraceArgs {
+    /// The recording (a run directory's trace.jsonl).
+    #[arg(value_name = "FILE")]
+    pub trace: PathBuf,
+    /// Where to write the counts (default: counts.json next to the trace).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// Print a JSON summary on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Options of `nxt-learn model show`.
+#[derive(Debug, clap::Args)]
+pub struct ShowArgs {
+    /// A counts file name (wander1-counts) or path.
+    #[arg(value_name = "COUNTS")]
+    pub counts: String,
+    /// Print the counts as JSON (the file format) instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The (s, a, s′) transitions of a trace, from consecutive step records; a pair separated by
+/// a `resume` or `reconnect` event is left out.
+pub fn transitions(trace: &Trace) -> Vec<(usize, usize, usize)> {
+    let mut out = Vec::new();
+    let mut prev: Option<(usize, usize)> = None;
+    for rec in &trace.records {
+        match rec {
+            Record::Step(s) => {
+                if let Some((ps, pa)) = prev {
+                    out.push((ps, pa, s.state));
+                }
+                prev = Some((s.state, s.action));
+            }
+            Record::Event(e) if matches!(e.kind.as_str(), "resume" | "reconnect") => prev = None,
+            _ => {}
+        }
+    }
+    out
+}
 
 /// Run `nxt-learn model`.
-pub fn run(_args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`nxt-learn model` is not implemented yet")
+pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+    match args.command {
+        ModelCommand::FromTrace(a) => from_trace(a),
+        ModelCommand::Show(a) => show(a),
+    }
+}
+
+fn from_trace(args: FromTraceArgs) -> anyhow::Result<ExitCode> {
+    let trace = read_trace(&args.trace).context("cannot build a model")?;
+    let src = ConfigSource {
+        origin: format!("{} (header)", args.trace.display()),
+        path: None,
+        text: trace.header.config.clone(),
+    };
+    let task = Task::from_source(&src).context("the config recorded in the trace does not load")?;
+    let states = (0..task.n_states())
+        .map(|s| task.state_name(s).to_string())
+        .collect();
+    let actions = (0..task.n_actions())
+        .map(|a| task.action_name(a).to_string())
+        .collect();
+    let pairs = transitions(&trace);
+    let (mut counts, skipped) =
+        TransitionCounts::from_transitions(states, actions, pairs.iter().copied());
+    if skipped > 0 {
+        tracing::warn!(
+            "{skipped} transitions had a state or action outside task {} and were left out",
+            task.name()
+        );
+    }
+    counts.source = source_text(&args.trace, &trace, pairs.len() - skipped);
+    let out = args.out.clone().unwrap_or_else(|| default_out(&args.trace));
+    counts
+        .write_json(&out)
+        .with_context(|| format!("cannot save the model from {}", args.trace.display()))?;
+    if args.json {
+        let summary = serde_json::json!({
+            "trace": args.trace,
+            "out": out,
+            "task": task.name(),
+            "transitions": counts.total(),
+            "skipped": skipped,
+        });
+        println!("{summary}");
+    } else {
+        println!(
+            "counted {} transitions of {} ({}) -> {}",
+            counts.total(),
+            args.trace.display(),
+            task.name(),
+            out.display()
+        );
+        if skipped > 0 {
+            println!("{skipped} transitions left out (state or action outside the task)");
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn source_text(path: &Path, trace: &Trace, n: usize) -> String {
+    format!(
+        "nxt-learn {} model from-trace {}: {n} transitions of task {} recorded on {} (seed {})",
+        crate::VERSION,
+        path.display(),
+        trace.header.task,
+        trace.header.link,
+        trace.header.seed
+    )
+}
+
+fn default_out(trace: &Path) -> PathBuf {
+    trace.with_file_name("counts.json")
+}
+
+fn show(args: ShowArgs) -> anyhow::Result<ExitCode> {
+    let c = TransitionCounts::load(&args.counts)
+        .with_context(|| format!("cannot show counts {:?}", args.counts))?;
+    if args.json {
+        print!("{}", c.to_json());
+        return Ok(ExitCode::SUCCESS);
+    }
+    if !c.source.is_empty() {
+        println!("{}", c.source);
+    }
+    println!(
+        "{} transitions, {} states, {} actions",
+        c.total(),
+        c.n_states(),
+        c.n_actions()
+    );
+    let p = c.probabilities();
+    for (s, block) in c.counts.iter().enumerate() {
+        println!("\nfrom {:?}:", c.states[s]);
+        for (a, row) in block.iter().enumerate() {
+            let cells: Vec<String> = row
+                .iter()
+                .zip(&p[s][a])
+                .map(|(n, pr)| format!("{n:>5} ({pr:.2})"))
+                .collect();
+            println!("  {:<14} {}", c.actions[a], cells.join(" "));
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::LinkKind;
+    use crate::trace::{StepRecord, TraceHeader, TraceWriter};
+
+    fn step(n: u64, state: usize, action: usize) -> StepRecord {
+        StepRecord {
+            step: n,
+            t_us: 0,
+            left_bumper: false,
+            right_bumper: false,
+            sonar_cm: 255,
+            left_tacho: 0,
+            right_tacho: 0,
+            left_delta: 0,
+            right_delta: 0,
+            state,
+            action,
+            reward: 0.0,
+            config_version: 1,
+            period_us: 0,
+            observe_us: 0,
+            pose: None,
+        }
+    }
+
+    #[test]
+    fn consecutive_steps_make_transitions_except_across_a_resume() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        let h = TraceHeader::new("wander1", "", "sim", LinkKind::Sim, 1);
+        let w = TraceWriter::create(&p, &h).unwrap();
+        w.step(&step(0, 0, 3)).unwrap();
+        w.step(&step(1, 1, 2)).unwrap();
+        w.step(&step(2, 0, 3)).unwrap();
+        w.event(3, "pause", "").unwrap();
+        w.event(3, "resume", "").unwrap();
+        w.step(&step(3, 2, 1)).unwrap();
+        w.step(&step(4, 0, 0)).unwrap();
+        drop(w);
+        let t = read_trace(&p).unwrap();
+        assert_eq!(transitions(&t), vec![(0, 3, 1), (1, 2, 0), (2, 1, 0)]);
+    }
 }
