@@ -101,7 +101,7 @@ pub enum Reply {
     },
     /// GETCURRENTPROGRAMNAME (23 bytes).
     ProgramName {
-        /// The running program's file name.
+        /// The running program's file name (up to 20 bytes: the field need not hold a NUL).
         name: Name,
     },
     /// MESSAGEREAD (64 bytes): the `size` bytes as sent (a text message keeps its NUL).
@@ -147,7 +147,7 @@ pub enum Reply {
     ModuleFound {
         /// Search handle (always 0 on the LEGO firmware).
         handle: u8,
-        /// Module name such as `"Output.mod"`, at most 19 bytes.
+        /// Module name such as `"Output.mod"`, up to 20 bytes.
         name: Name,
         /// Module ID.
         module_id: u32,
@@ -519,13 +519,13 @@ pub fn encode_reply(
 fn check_reply(reply: &Reply) -> Result<(), ReplyEncodeError> {
     match reply {
         Reply::LsRead { data } => check_len("lsread data", data.len(), 16),
-        Reply::ProgramName { name } => check_len("program name", name.len(), 19),
+        Reply::ProgramName { name } => check_len("program name", name.len(), 20),
         Reply::MessageRead { data, .. } => check_len("message", data.len(), 59),
         Reply::DeviceInfo { name, .. } => check_len("brick name", name.len(), 15),
         Reply::IoMapRead { data, .. } => {
             check_len("io map data", data.len(), usize::from(u16::MAX))
         }
-        Reply::ModuleFound { name, .. } => check_len("module name", name.len(), 19),
+        Reply::ModuleFound { name, .. } => check_len("module name", name.len(), 20),
         _ => Ok(()),
     }
 }
