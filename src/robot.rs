@@ -1,1 +1,451 @@
-//! Robot geometry and port assignment from configs/robot.toml (placeholder, see issue 3).
+//! The robot as configured in `configs/robot.toml`: which brick port each sensor and wheel uses,
+//! the body and bumper geometry, the motor model and the sonar model.
+//!
+//! This module owns the description only. The 2D world ([`crate::sim::world`]) turns it into
+//! motion and sensor readings; the host-side brick API reads [`RobotConfig::ports`] to know
+//! where to look. The defaults reproduce the thesis robot (Martínez-Tenor 2013, §3.1 and §5.1):
+//! an NXT 9797 differential drive with 56 mm wheels 11 cm apart, a two-contact front bumper on
+//! inputs 2 and 3, an ultrasonic sensor on input 4 mounted 13 cm behind the bumper front, the
+//! right wheel on output B and the left on C.
+//!
+//! Port numbers are 0-based everywhere in code: input 1..=4 is 0..=3, output A, B, C is 0, 1, 2.
+//!
+//! Key type: [`RobotConfig`], loaded with [`RobotConfig::load`] or [`RobotConfig::default_thesis`].
+
+use serde::{Deserialize, Deserializer, Serialize};
+
+use crate::configs::{self, ConfigKind, FindError};
+
+/// Everything the simulator and the brick API need to know about the robot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// A label shown in summaries.
+    #[serde(default = "default_name")]
+    pub name: String,
+    /// Which brick port each sensor and wheel is plugged into (0-based).
+    pub ports: Ports,
+    /// Body, wheels, bumper and sonar placement.
+    pub geometry: Geometry,
+    /// How a wheel's speed follows the applied power.
+    pub motor: MotorModel,
+    /// How the ultrasonic sensor sees (and misses) walls.
+    pub sonar: SonarModel,
+    /// Raw A/D values the touch sensors produce.
+    #[serde(default)]
+    pub touch: TouchModel,
+}
+
+fn default_name() -> String {
+    "robot".to_string()
+}
+
+/// Port assignment, 0-based: input 1..=4 → 0..=3, output A, B, C → 0, 1, 2.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, try_from = "RawPorts")]
+pub struct Ports {
+    /// Input port of the right bumper contact (thesis: input 2 → 1).
+    pub right_bumper: u8,
+    /// Input port of the left bumper contact (thesis: input 3 → 2).
+    pub left_bumper: u8,
+    /// Input port of the ultrasonic sensor (thesis: input 4 → 3).
+    pub sonar: u8,
+    /// Output port of the right wheel motor (thesis: B → 1).
+    pub right_wheel: u8,
+    /// Output port of the left wheel motor (thesis: C → 2).
+    pub left_wheel: u8,
+}
+
+/// The unchecked form of [`Ports`], so that a bad assignment is reported at its TOML position.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPorts {
+    right_bumper: u8,
+    left_bumper: u8,
+    sonar: u8,
+    right_wheel: u8,
+    left_wheel: u8,
+}
+
+impl TryFrom<RawPorts> for Ports {
+    type Error = String;
+
+    fn try_from(r: RawPorts) -> Result<Self, Self::Error> {
+        for (name, p) in [
+            ("right_bumper", r.right_bumper),
+            ("left_bumper", r.left_bumper),
+            ("sonar", r.sonar),
+        ] {
+            if p > 3 {
+                return Err(format!(
+                    "ports.{name} = {p} is not an input port; use 0..=3 (input 1..4)"
+                ));
+            }
+        }
+        for (name, p) in [("right_wheel", r.right_wheel), ("left_wheel", r.left_wheel)] {
+            if p > 2 {
+                return Err(format!(
+                    "ports.{name} = {p} is not an output port; use 0..=2 (A, B, C)"
+                ));
+            }
+        }
+        if r.right_bumper == r.left_bumper || r.right_bumper == r.sonar || r.left_bumper == r.sonar
+        {
+            return Err(format!(
+                "input ports must differ: right_bumper {}, left_bumper {}, sonar {}",
+                r.right_bumper, r.left_bumper, r.sonar
+            ));
+        }
+        if r.right_wheel == r.left_wheel {
+            return Err(format!(
+                "right_wheel and left_wheel both use output {}; give each wheel its own port",
+                r.right_wheel
+            ));
+        }
+        Ok(Ports {
+            right_bumper: r.right_bumper,
+            left_bumper: r.left_bumper,
+            sonar: r.sonar,
+            right_wheel: r.right_wheel,
+            left_wheel: r.left_wheel,
+        })
+    }
+}
+
+/// Body geometry in the robot frame: origin at the middle of the wheel axle, x forward, y left.
+/// All lengths in centimetres.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Geometry {
+    /// Wheel diameter (NXT 9797 wheel: 5.6 cm).
+    #[serde(deserialize_with = "positive")]
+    pub wheel_diameter_cm: f64,
+    /// Distance between the two wheel contact points (thesis: 11 cm).
+    #[serde(deserialize_with = "positive")]
+    pub track_cm: f64,
+    /// From the axle back to the rear edge of the body (caster end).
+    #[serde(deserialize_with = "positive")]
+    pub body_rear_cm: f64,
+    /// Full width of the body including the wheels.
+    #[serde(deserialize_with = "positive")]
+    pub body_width_cm: f64,
+    /// From the axle forward to the front face of the bumper.
+    #[serde(deserialize_with = "positive")]
+    pub bumper_front_cm: f64,
+    /// Width of the bumper's front face; at most `body_width_cm`. The corners between the
+    /// bumper and the body sides are cut at 45°.
+    #[serde(deserialize_with = "positive")]
+    pub bumper_width_cm: f64,
+    /// Dead zone in the middle of the bumper face between the two contacts.
+    #[serde(deserialize_with = "non_negative")]
+    pub bumper_gap_cm: f64,
+    /// How close a wall must be to a contact's face to press it.
+    #[serde(deserialize_with = "positive")]
+    pub press_tolerance_cm: f64,
+    /// From the axle forward to the sonar's transducers (thesis: 13 cm behind the bumper front).
+    pub sonar_forward_cm: f64,
+    /// Friction coefficient between the body and a wall: pushed into a wall at an angle
+    /// steeper than atan(this) from its normal, the body sticks instead of sliding along it.
+    #[serde(default = "default_friction", deserialize_with = "non_negative")]
+    pub wall_friction: f64,
+}
+
+fn default_friction() -> f64 {
+    0.5
+}
+
+/// First-order motor model of one NXT servo driving a wheel directly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotorModel {
+    /// Shaft speed at power 100 on a battery at `nominal_battery_mv` (thesis: about 700°/s).
+    #[serde(deserialize_with = "positive")]
+    pub max_speed_deg_s: f64,
+    /// The battery voltage at which `max_speed_deg_s` holds; speed scales with voltage / this.
+    #[serde(deserialize_with = "positive")]
+    pub nominal_battery_mv: f64,
+    /// Time constant of speeding up (and of slowing down while power is applied).
+    #[serde(deserialize_with = "positive")]
+    pub time_constant_s: f64,
+    /// Time constant of slowing down when the off phase brakes (fast stop).
+    #[serde(deserialize_with = "positive")]
+    pub brake_time_constant_s: f64,
+    /// Time constant of slowing down when the off phase floats (slow coast-down).
+    #[serde(deserialize_with = "positive")]
+    pub float_time_constant_s: f64,
+    /// Fraction by which the right wheel is slower than the left at the nominal battery, so
+    /// that "forward" curves to the right (thesis §5.2). It grows as the battery runs down.
+    #[serde(deserialize_with = "fraction")]
+    pub drift_bias: f64,
+    /// Wheel speed factor while the body is pushed against a wall and the wheels slip.
+    #[serde(deserialize_with = "fraction")]
+    pub blocked_speed_factor: f64,
+}
+
+/// The ultrasonic sensor as seen in the thesis (§5.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SonarModel {
+    /// Half the opening angle of the sound cone (default 12.5°, a 25° cone).
+    #[serde(deserialize_with = "non_negative")]
+    pub half_angle_deg: f64,
+    /// How many rays sample the cone (at least 1; 1 is a single ray along the axis).
+    #[serde(deserialize_with = "at_least_one")]
+    pub rays: u32,
+    /// Farthest distance ever measured (thesis: about 147 cm); beyond it the answer is 255.
+    #[serde(deserialize_with = "positive")]
+    pub max_range_cm: f64,
+    /// Beyond this distance echoes are often lost (thesis: frequently above 142 cm).
+    #[serde(deserialize_with = "positive")]
+    pub unreliable_from_cm: f64,
+    /// Probability of losing an echo beyond `unreliable_from_cm`.
+    #[serde(deserialize_with = "fraction")]
+    pub unreliable_dropout_probability: f64,
+    /// Smallest angle between the sonar axis and a wall that still returns an echo
+    /// (thesis: about 42°); a more grazing wall reflects the sound away.
+    #[serde(deserialize_with = "non_negative")]
+    pub min_incidence_deg: f64,
+    /// Uniform measurement noise, ± this many centimetres.
+    #[serde(deserialize_with = "non_negative")]
+    pub noise_cm: f64,
+    /// Probability that any measurement is lost (255).
+    #[serde(deserialize_with = "fraction")]
+    pub dropout_probability: f64,
+}
+
+/// Raw A/D readings of a touch sensor (protocol reference Part I §3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TouchModel {
+    /// Raw value while pressed (about 183; the firmware says "pressed" at ≤ 460).
+    pub pressed_raw: u16,
+    /// Raw value while released (1023).
+    pub released_raw: u16,
+}
+
+impl Default for TouchModel {
+    fn default() -> Self {
+        TouchModel {
+            pressed_raw: 183,
+            released_raw: 1023,
+        }
+    }
+}
+
+/// Why a robot config could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The name or path did not lead to a file.
+    #[error(transparent)]
+    Find(#[from] FindError),
+    /// The file is not valid TOML or a value is out of range.
+    #[error("{origin}:{line}:{column}: {message}")]
+    At {
+        /// The file (or `<embedded>/…`).
+        origin: String,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// What is wrong and what to try.
+        message: String,
+    },
+    /// A value is wrong in a way that has no single position (relations between fields).
+    #[error("{origin}: {message}")]
+    Invalid {
+        /// The file (or `<embedded>/…`).
+        origin: String,
+        /// What is wrong and what to try.
+        message: String,
+    },
+}
+
+/// The embedded thesis robot; it is checked by a unit test, so parsing it cannot fail at run time.
+const THESIS_TOML: &str = include_str!("../configs/robot.toml");
+
+impl RobotConfig {
+    /// Load a robot by name (`robot` → `./configs/robot.toml`, then the embedded copy) or path.
+    pub fn load(name_or_path: &str) -> Result<Self, ConfigError> {
+        let src = configs::find(ConfigKind::Top, name_or_path)?;
+        Self::from_toml(&src.text, &src.origin)
+    }
+
+    /// Parse and check a robot config; `origin` names the file in error messages.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let cfg: RobotConfig = toml::from_str(text).map_err(|e| {
+            let (line, column) = e
+                .span()
+                .map_or((1, 1), |s| configs::line_col(text, s.start));
+            ConfigError::At {
+                origin: origin.to_string(),
+                line,
+                column,
+                message: e.message().to_string(),
+            }
+        })?;
+        cfg.check().map_err(|message| ConfigError::Invalid {
+            origin: origin.to_string(),
+            message,
+        })?;
+        Ok(cfg)
+    }
+
+    /// The thesis robot, i.e. the embedded `configs/robot.toml`.
+    pub fn default_thesis() -> Self {
+        match Self::from_toml(THESIS_TOML, "<embedded>/configs/robot.toml") {
+            Ok(cfg) => cfg,
+            // Only reachable if the shipped file is broken, which `embedded_robot_parses` catches.
+            Err(e) => panic!("embedded robot.toml is invalid: {e}"),
+        }
+    }
+
+    /// Checks that relate several fields.
+    fn check(&self) -> Result<(), String> {
+        let g = &self.geometry;
+        if g.bumper_width_cm > g.body_width_cm {
+            return Err(format!(
+                "geometry.bumper_width_cm {} is wider than body_width_cm {}; make the bumper at most as wide as the body",
+                g.bumper_width_cm, g.body_width_cm
+            ));
+        }
+        if g.bumper_gap_cm >= g.bumper_width_cm {
+            return Err(format!(
+                "geometry.bumper_gap_cm {} leaves no contact on a {} cm bumper",
+                g.bumper_gap_cm, g.bumper_width_cm
+            ));
+        }
+        let chamfer = (g.body_width_cm - g.bumper_width_cm) / 2.0;
+        if chamfer >= g.bumper_front_cm + g.body_rear_cm {
+            return Err(format!(
+                "geometry: the bumper corners ({chamfer} cm) do not fit on a body {} cm long",
+                g.bumper_front_cm + g.body_rear_cm
+            ));
+        }
+        if !g.sonar_forward_cm.is_finite()
+            || g.sonar_forward_cm > g.bumper_front_cm
+            || g.sonar_forward_cm < -g.body_rear_cm
+        {
+            return Err(format!(
+                "geometry.sonar_forward_cm {} puts the sonar outside the body ({} .. {} cm)",
+                g.sonar_forward_cm, -g.body_rear_cm, g.bumper_front_cm
+            ));
+        }
+        if self.sonar.unreliable_from_cm > self.sonar.max_range_cm {
+            return Err(format!(
+                "sonar.unreliable_from_cm {} is beyond max_range_cm {}",
+                self.sonar.unreliable_from_cm, self.sonar.max_range_cm
+            ));
+        }
+        if self.sonar.half_angle_deg >= 90.0 || self.sonar.min_incidence_deg > 90.0 {
+            return Err(format!(
+                "sonar angles out of range: half_angle_deg {} (< 90), min_incidence_deg {} (≤ 90)",
+                self.sonar.half_angle_deg, self.sonar.min_incidence_deg
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn finite<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    let v = f64::deserialize(d)?;
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(serde::de::Error::custom(format!(
+            "{v} is not a finite number"
+        )))
+    }
+}
+
+fn positive<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    let v = finite(d)?;
+    if v > 0.0 {
+        Ok(v)
+    } else {
+        Err(serde::de::Error::custom(format!(
+            "{v} must be greater than 0"
+        )))
+    }
+}
+
+fn non_negative<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    let v = finite(d)?;
+    if v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(serde::de::Error::custom(format!(
+            "{v} must not be negative"
+        )))
+    }
+}
+
+fn fraction<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    let v = finite(d)?;
+    if (0.0..=1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(serde::de::Error::custom(format!(
+            "{v} must be between 0 and 1"
+        )))
+    }
+}
+
+fn at_least_one<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
+    let v = u32::deserialize(d)?;
+    if (1..=64).contains(&v) {
+        Ok(v)
+    } else {
+        Err(serde::de::Error::custom(format!("{v} rays: use 1..=64")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_robot_parses() {
+        let r = RobotConfig::from_toml(THESIS_TOML, "robot.toml").unwrap();
+        assert_eq!(r.ports.right_bumper, 1);
+        assert_eq!(r.ports.left_bumper, 2);
+        assert_eq!(r.ports.sonar, 3);
+        assert_eq!(r.ports.right_wheel, 1);
+        assert_eq!(r.ports.left_wheel, 2);
+        assert!((r.geometry.bumper_front_cm - r.geometry.sonar_forward_cm - 13.0).abs() < 1e-9);
+        assert_eq!(r, RobotConfig::default_thesis());
+    }
+
+    #[test]
+    fn out_of_range_value_names_line_and_column() {
+        let text = THESIS_TOML.replace("track_cm = 11.0", "track_cm = -3.0");
+        let err = RobotConfig::from_toml(&text, "r.toml")
+            .unwrap_err()
+            .to_string();
+        let line = text
+            .lines()
+            .position(|l| l.starts_with("track_cm"))
+            .unwrap()
+            + 1;
+        assert!(err.starts_with(&format!("r.toml:{line}:")), "{err}");
+        assert!(err.contains("greater than 0"), "{err}");
+    }
+
+    #[test]
+    fn clashing_ports_are_rejected() {
+        let text = THESIS_TOML.replace("left_bumper = 2", "left_bumper = 1");
+        let err = RobotConfig::from_toml(&text, "r.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("input ports must differ"), "{err}");
+        assert!(err.starts_with("r.toml:"), "{err}");
+    }
+
+    #[test]
+    fn unknown_key_is_an_error() {
+        let text = THESIS_TOML.replace("[motor]", "[motor]\nturbo = true");
+        let err = RobotConfig::from_toml(&text, "r.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("turbo"), "{err}");
+    }
+}

@@ -1,1 +1,0 @@
-//! The 2D world (placeholder, see issue 3).

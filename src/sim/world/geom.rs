@@ -1,0 +1,272 @@
+//! Plane geometry for the world: vectors, wall segments, and the three queries the physics
+//! needs (convex polygon against segment overlap, segment-to-segment distance, ray casting).
+//! Everything is plain `f64` arithmetic with no allocation, so it is cheap enough to run a
+//! thousand times per simulated second.
+
+/// A point or direction in the plane (centimetres).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Vec2 {
+    /// x (east).
+    pub x: f64,
+    /// y (north).
+    pub y: f64,
+}
+
+impl Vec2 {
+    /// A vector from its coordinates.
+    pub const fn new(x: f64, y: f64) -> Self {
+        Vec2 { x, y }
+    }
+    /// Sum.
+    pub fn plus(self, o: Vec2) -> Vec2 {
+        Vec2::new(self.x + o.x, self.y + o.y)
+    }
+    /// Difference.
+    pub fn minus(self, o: Vec2) -> Vec2 {
+        Vec2::new(self.x - o.x, self.y - o.y)
+    }
+    /// Scaled by `k`.
+    pub fn scale(self, k: f64) -> Vec2 {
+        Vec2::new(self.x * k, self.y * k)
+    }
+    /// Dot product.
+    pub fn dot(self, o: Vec2) -> f64 {
+        self.x * o.x + self.y * o.y
+    }
+    /// z of the cross product.
+    pub fn cross(self, o: Vec2) -> f64 {
+        self.x * o.y - self.y * o.x
+    }
+    /// Length.
+    pub fn len(self) -> f64 {
+        self.x.hypot(self.y)
+    }
+    /// Rotated counter-clockwise by the angle whose cosine and sine are given.
+    pub fn rotate(self, cos: f64, sin: f64) -> Vec2 {
+        Vec2::new(self.x * cos - self.y * sin, self.x * sin + self.y * cos)
+    }
+    /// Perpendicular (rotated +90°).
+    pub fn perp(self) -> Vec2 {
+        Vec2::new(-self.y, self.x)
+    }
+}
+
+/// A wall piece from `a` to `b`, with its direction and normal precomputed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segment {
+    /// One end.
+    pub a: Vec2,
+    /// The other end.
+    pub b: Vec2,
+    /// Unit direction a → b.
+    pub dir: Vec2,
+    /// Unit normal (left of a → b).
+    pub normal: Vec2,
+    /// Length.
+    pub len: f64,
+}
+
+impl Segment {
+    /// A segment between two points; `None` for a degenerate (zero-length or non-finite) one.
+    pub fn new(a: Vec2, b: Vec2) -> Option<Segment> {
+        let d = b.minus(a);
+        let len = d.len();
+        if !(len > 1e-9 && len.is_finite()) {
+            return None;
+        }
+        let dir = d.scale(1.0 / len);
+        Some(Segment {
+            a,
+            b,
+            dir,
+            normal: dir.perp(),
+            len,
+        })
+    }
+
+    /// The point of the segment nearest to `p`.
+    pub fn closest(&self, p: Vec2) -> Vec2 {
+        let t = p.minus(self.a).dot(self.dir).clamp(0.0, self.len);
+        self.a.plus(self.dir.scale(t))
+    }
+
+    /// Distance from `p` to the segment.
+    pub fn distance(&self, p: Vec2) -> f64 {
+        p.minus(self.closest(p)).len()
+    }
+}
+
+/// Shortest distance between two segments.
+pub fn segment_distance(s: &Segment, t: &Segment) -> f64 {
+    if segments_cross(s, t) {
+        return 0.0;
+    }
+    s.distance(t.a)
+        .min(s.distance(t.b))
+        .min(t.distance(s.a))
+        .min(t.distance(s.b))
+}
+
+fn segments_cross(s: &Segment, t: &Segment) -> bool {
+    let d1 = s.dir.cross(t.a.minus(s.a));
+    let d2 = s.dir.cross(t.b.minus(s.a));
+    let d3 = t.dir.cross(s.a.minus(t.a));
+    let d4 = t.dir.cross(s.b.minus(t.a));
+    d1 * d2 < 0.0 && d3 * d4 < 0.0
+}
+
+/// How far along the ray `origin + t·dir` (unit `dir`) it hits `seg`, if it does.
+pub fn ray_hit(origin: Vec2, dir: Vec2, seg: &Segment) -> Option<f64> {
+    let e = seg.b.minus(seg.a);
+    let denom = dir.cross(e);
+    if denom.abs() < 1e-12 {
+        return None; // parallel: a ray sliding along a wall returns no echo anyway
+    }
+    let w = seg.a.minus(origin);
+    let t = w.cross(e) / denom;
+    let u = w.cross(dir) / denom;
+    (t >= 0.0 && (0.0..=1.0).contains(&u)).then_some(t)
+}
+
+/// Where a convex polygon overlaps a segment and how to get it out.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Overlap {
+    /// The smallest translation of the polygon that separates the two.
+    pub push: Vec2,
+    /// The deepest point of the overlap: a polygon corner inside the wall's line, or a wall
+    /// end poking into the polygon. Contact forces act here.
+    pub point: Vec2,
+}
+
+/// If the convex polygon `poly` (any winding) overlaps `seg`, the smallest translation that
+/// separates them and the contact point (separating-axis test). Touching is not overlapping.
+pub fn polygon_segment_overlap(poly: &[Vec2], seg: &Segment) -> Option<Overlap> {
+    let mut best_depth = f64::INFINITY;
+    let mut best_axis = Vec2::default();
+    let mut best_is_wall_normal = false;
+    let n = poly.len();
+    for i in 0..=n {
+        // Axes: every polygon edge normal, then the segment's normal.
+        let axis = if i < n {
+            let e = poly[(i + 1) % n].minus(poly[i]);
+            let l = e.len();
+            if l < 1e-12 {
+                continue;
+            }
+            e.perp().scale(1.0 / l)
+        } else {
+            seg.normal
+        };
+        let (pmin, pmax) = project(poly, axis);
+        let (sa, sb) = (seg.a.dot(axis), seg.b.dot(axis));
+        let (smin, smax) = (sa.min(sb), sa.max(sb));
+        let depth = (pmax - smin).min(smax - pmin);
+        if depth <= 1e-9 {
+            return None;
+        }
+        if depth < best_depth {
+            best_depth = depth;
+            best_axis = axis;
+            best_is_wall_normal = i == n;
+        }
+    }
+    // Push the polygon away from the segment along the chosen axis.
+    let (pmin, pmax) = project(poly, best_axis);
+    let (sa, sb) = (seg.a.dot(best_axis), seg.b.dot(best_axis));
+    let (smin, smax) = (sa.min(sb), sa.max(sb));
+    let up = smax - pmin; // move along +axis
+    let down = pmax - smin; // move along -axis
+    let (push, dir) = if up < down {
+        (best_axis.scale(up), best_axis)
+    } else {
+        (best_axis.scale(-down), best_axis.scale(-1.0))
+    };
+    let point = if best_is_wall_normal {
+        // A polygon corner went through the wall's line: the one farthest against `dir`.
+        poly.iter()
+            .copied()
+            .min_by(|a, b| a.dot(dir).total_cmp(&b.dot(dir)))
+            .unwrap_or(seg.a)
+    } else if seg.a.dot(dir) > seg.b.dot(dir) {
+        seg.a
+    } else {
+        seg.b
+    };
+    Some(Overlap { push, point })
+}
+
+fn project(poly: &[Vec2], axis: Vec2) -> (f64, f64) {
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    for p in poly {
+        let d = p.dot(axis);
+        lo = lo.min(d);
+        hi = hi.max(d);
+    }
+    (lo, hi)
+}
+
+/// Whether `p` lies inside the closed polygon `poly` (even-odd rule).
+pub fn point_in_polygon(p: Vec2, poly: &[Vec2]) -> bool {
+    let mut inside = false;
+    let n = poly.len();
+    for i in 0..n {
+        let (a, b) = (poly[i], poly[(i + 1) % n]);
+        if (a.y > p.y) != (b.y > p.y) {
+            let x = a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x);
+            if p.x < x {
+                inside = !inside;
+            }
+        }
+    }
+    inside
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn seg(ax: f64, ay: f64, bx: f64, by: f64) -> Segment {
+        Segment::new(Vec2::new(ax, ay), Vec2::new(bx, by)).unwrap()
+    }
+
+    #[test]
+    fn square_overlapping_wall_is_pushed_out() {
+        let sq = [
+            Vec2::new(0.0, 0.0),
+            Vec2::new(2.0, 0.0),
+            Vec2::new(2.0, 2.0),
+            Vec2::new(0.0, 2.0),
+        ];
+        let wall = seg(1.5, -5.0, 1.5, 5.0);
+        let push = polygon_segment_overlap(&sq, &wall).unwrap().push;
+        assert!(
+            (push.x + 0.5).abs() < 1e-9 && push.y.abs() < 1e-9,
+            "{push:?}"
+        );
+        let far = seg(3.0, -5.0, 3.0, 5.0);
+        assert!(polygon_segment_overlap(&sq, &far).is_none());
+    }
+
+    #[test]
+    fn ray_and_distances() {
+        let wall = seg(10.0, -1.0, 10.0, 1.0);
+        let t = ray_hit(Vec2::default(), Vec2::new(1.0, 0.0), &wall).unwrap();
+        assert!((t - 10.0).abs() < 1e-9);
+        assert!(ray_hit(Vec2::default(), Vec2::new(-1.0, 0.0), &wall).is_none());
+        assert!((segment_distance(&wall, &seg(8.0, 0.0, 9.0, 0.0)) - 1.0).abs() < 1e-9);
+        assert_eq!(segment_distance(&wall, &seg(9.0, 0.0, 11.0, 0.0)), 0.0);
+    }
+
+    #[test]
+    fn point_in_square() {
+        let sq = [
+            Vec2::new(0.0, 0.0),
+            Vec2::new(2.0, 0.0),
+            Vec2::new(2.0, 2.0),
+            Vec2::new(0.0, 2.0),
+        ];
+        assert!(point_in_polygon(Vec2::new(1.0, 1.0), &sq));
+        assert!(!point_in_polygon(Vec2::new(3.0, 1.0), &sq));
+    }
+}

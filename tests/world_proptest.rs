@@ -1,0 +1,42 @@
+#![allow(clippy::unwrap_used)]
+//! Property: whatever the motors do, the robot stays inside the arena, never overlaps a wall and
+//! its pose stays finite.
+
+use nxt_learn::robot::RobotConfig;
+use nxt_learn::sim::world::World;
+use proptest::prelude::*;
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    #[test]
+    fn random_driving_stays_inside(
+        world in prop::sample::select(vec!["scenario-a", "scenario-b", "scenario-c", "open"]),
+        seed in any::<u64>(),
+        plan in prop::collection::vec((any::<i8>(), any::<i8>(), any::<bool>(), 1u32..400), 1..12),
+    ) {
+        let mut w = World::load(world, RobotConfig::default_thesis(), seed).unwrap();
+        let outline: Vec<[f64; 2]> = w.arena().boundary.clone();
+        for (right, left, brake, ms) in plan {
+            for _ in 0..ms {
+                w.step(0.001, [0, right, left], [brake; 3], 8000);
+            }
+            let p = w.pose();
+            prop_assert!(p.is_finite());
+            prop_assert!(!w.body_overlaps_wall(), "overlap at {:?}", p);
+            prop_assert!(inside(&outline, p.x_cm, p.y_cm), "escaped to {:?}", p);
+            let _ = w.sonar_ping(w.robot().ports.sonar);
+        }
+    }
+}
+
+fn inside(poly: &[[f64; 2]], x: f64, y: f64) -> bool {
+    let mut inside = false;
+    for i in 0..poly.len() {
+        let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+        if (a[1] > y) != (b[1] > y) && x < a[0] + (y - a[1]) / (b[1] - a[1]) * (b[0] - a[0]) {
+            inside = !inside;
+        }
+    }
+    inside
+}
