@@ -37,6 +37,9 @@ pub struct ReplayLink {
     next: usize,
     clock: SharedClock,
     pipelined: bool,
+    /// The divergence or end met; every later exchange fails with it again, so a clean-up
+    /// telegram (motors off) after the failure does not report a second, different mismatch.
+    stopped: Option<LinkError>,
 }
 
 impl ReplayLink {
@@ -71,6 +74,7 @@ impl ReplayLink {
             next: 0,
             clock,
             pipelined,
+            stopped: None,
         })
     }
 
@@ -96,6 +100,17 @@ impl ReplayLink {
 
     /// Check `telegram` against the next recorded exchange and move past it.
     fn take(&mut self, telegram: &[u8]) -> Result<usize, LinkError> {
+        if let Some(e) = &self.stopped {
+            return Err(same_error(e));
+        }
+        let result = self.matching(telegram);
+        if let Err(e) = &result {
+            self.stopped = Some(same_error(e));
+        }
+        result
+    }
+
+    fn matching(&mut self, telegram: &[u8]) -> Result<usize, LinkError> {
         let i = self.next;
         let Some(rec) = self.exchanges.get(i) else {
             let steps = self.steps_before.last().copied().unwrap_or(0);
@@ -138,6 +153,19 @@ impl ReplayLink {
     }
 }
 
+/// A copy of a divergence or end error (`LinkError` is not `Clone`).
+fn same_error(e: &LinkError) -> LinkError {
+    match e {
+        LinkError::ReplayEnded(m) => LinkError::ReplayEnded(m.clone()),
+        other => LinkError::ReplayDiverged(match other {
+            LinkError::ReplayDiverged(m) => m.clone(),
+            _ => other.to_string(),
+        }),
+    }
+}
+
+/// An unusable recording is reported as `NotFound` (no usable brick behind the selector):
+/// it is not transient, so the run loop does not retry it, and its message is ours alone.
 fn trace_error(file: &Path, e: TraceError) -> LinkError {
     match e {
         TraceError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
@@ -146,10 +174,7 @@ fn trace_error(file: &Path, e: TraceError) -> LinkError {
                 file.display()
             ))
         }
-        other => LinkError::Io {
-            what: "cannot replay".to_string(),
-            source: other.into_io(),
-        },
+        other => LinkError::NotFound(format!("cannot replay {other}")),
     }
 }
 
@@ -273,6 +298,9 @@ mod tests {
         let LinkError::ReplayDiverged(msg) = e else {
             panic!("expected a divergence, got {e}")
         };
+        // Later telegrams (a clean-up "motors off") get the same error, not a new mismatch.
+        let again = link.exchange(&[0x00, 0x04, 0x02]).unwrap_err();
+        assert_eq!(again.to_string(), msg);
         assert!(
             msg.starts_with(
                 "replay diverged at exchange 2 (step 1): expected 80 04 02 32, sent 80 04 02 CE"
@@ -289,7 +317,10 @@ mod tests {
         assert!(matches!(e, LinkError::NotFound(_)), "{e}");
         let bad = dir.path().join("bad.jsonl");
         std::fs::write(&bad, "nope\n").unwrap();
-        let e = ReplayLink::open(&bad, clock).unwrap_err().to_string();
+        let e = ReplayLink::open(&bad, clock).unwrap_err();
+        assert!(!e.is_transient());
+        let e = e.to_string();
+        assert!(e.starts_with("cannot replay "), "{e}");
         assert!(e.contains("bad.jsonl:1: not a JSON object"), "{e}");
     }
 }

@@ -56,9 +56,9 @@ pub fn read_trace(path: &Path) -> Result<Trace, TraceError> {
                 return Err(lines.bad(line.number, "a second header record: traces cannot be concatenated, split the file at this line".into()));
             }
             Ok(rec) => records.push(rec),
-            Err(e) if !line.terminated => {
+            Err(TraceError::BadLine { message, .. }) if !line.terminated => {
                 tracing::warn!(
-                    "{}:{}: ignoring the unfinished last line (the recording was cut off): {e}",
+                    "{}:{}: ignoring the unfinished last line (the recording was cut off): {message}",
                     path.display(),
                     line.number
                 );
@@ -120,11 +120,22 @@ fn parse_record(path: &Path, line: &Line) -> Result<Record, TraceError> {
     };
     let text = std::str::from_utf8(&line.text).map_err(|e| bad(format!("not UTF-8 text ({e})")))?;
     serde_json::from_str::<Record>(text).map_err(|e| {
-        if e.is_syntax() || e.is_eof() {
-            bad(format!("not a JSON object ({e}): {}", excerpt(text)))
+        // serde_json says "at line 1 column N" of the single line it saw; keep the column only.
+        let what = e.to_string();
+        let what = what
+            .rsplit_once(" at line ")
+            .map_or(what.as_str(), |(w, _)| w)
+            .to_string();
+        let kind = if e.is_syntax() || e.is_eof() {
+            "not a JSON object"
         } else {
-            bad(format!("not a trace record ({e}): {}", excerpt(text)))
-        }
+            "not a trace record"
+        };
+        bad(format!(
+            "{kind} (column {}: {what}): {}",
+            e.column(),
+            excerpt(text)
+        ))
     })
 }
 
