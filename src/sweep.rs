@@ -1,1 +1,0 @@
-//! The offline simulation study (placeholder, see issue 5).

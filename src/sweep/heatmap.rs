@@ -1,0 +1,146 @@
+//! SVG heatmaps of a sweep over the (α, γ) grid, one value per cell with its number printed
+//! in it, like thesis Figs 3.9–3.12. Empty cells (no success, not run) are grey.
+
+use std::path::{Path, PathBuf};
+
+use plotters::coord::ranged1d::SegmentValue;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+
+use super::output::OutputError;
+use super::SweepResult;
+
+/// One heatmap: file name, title, value per cell, number format, and whether low is good.
+struct Map<'a> {
+    file: &'a str,
+    title: String,
+    values: Vec<Option<f64>>,
+    digits: usize,
+    low_is_good: bool,
+}
+
+/// Draw every heatmap of `r` into `dir`.
+pub fn write_all(r: &SweepResult, dir: &Path) -> Result<Vec<PathBuf>, OutputError> {
+    let grid = |f: &dyn Fn(&super::CellResult) -> Option<f64>| -> Vec<Option<f64>> {
+        r.spec
+            .cells()
+            .iter()
+            .map(|(c, _, _)| r.cells.iter().find(|x| x.cell == *c).and_then(f))
+            .collect()
+    };
+    let what = format!(
+        "{} on the {} model, {} experiments x {} steps, {}",
+        r.spec.task, r.spec.model, r.spec.experiments, r.spec.steps, r.spec.arithmetic
+    );
+    let maps = [
+        Map {
+            file: "heatmap-step-learned.svg",
+            title: format!("Mean step learned (successes) - {what}"),
+            values: grid(&|c| c.mean_step),
+            digits: 0,
+            low_is_good: true,
+        },
+        Map {
+            file: "heatmap-q-estimator.svg",
+            title: format!("Mean Q-estimator of s1 - {what}"),
+            values: grid(&|c| c.mean_estimator),
+            digits: 2,
+            low_is_good: false,
+        },
+        Map {
+            file: "heatmap-success.svg",
+            title: format!("Success rate - {what}"),
+            values: grid(&|c| Some(f64::from(c.successes) / f64::from(c.experiments.max(1)))),
+            digits: 2,
+            low_is_good: false,
+        },
+    ];
+    let mut out = Vec::new();
+    for m in &maps {
+        let path = dir.join(m.file);
+        draw(r, m, &path).map_err(|message| OutputError::Plot {
+            path: path.display().to_string(),
+            message,
+        })?;
+        out.push(path);
+    }
+    Ok(out)
+}
+
+/// Colour from good (green) through yellow to bad (red).
+fn colour(t: f64) -> RGBColor {
+    let t = t.clamp(0.0, 1.0);
+    let (r, g) = if t < 0.5 {
+        (2.0 * t, 1.0)
+    } else {
+        (1.0, 2.0 * (1.0 - t))
+    };
+    RGBColor((55.0 + 200.0 * r) as u8, (55.0 + 180.0 * g) as u8, 80)
+}
+
+fn draw(r: &SweepResult, m: &Map<'_>, path: &Path) -> Result<(), String> {
+    let (na, ng) = (r.spec.alphas.len(), r.spec.gammas.len());
+    let root = SVGBackend::new(path, (760, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(&m.title, ("sans-serif", 15))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(55)
+        .build_cartesian_2d((0..na).into_segmented(), (0..ng).into_segmented())
+        .map_err(|e| e.to_string())?;
+    let alphas = r.spec.alphas.clone();
+    let gammas = r.spec.gammas.clone();
+    let label = |v: &SegmentValue<usize>, axis: &[f64]| match v {
+        SegmentValue::CenterOf(i) => axis.get(*i).map_or(String::new(), |x| x.to_string()),
+        _ => String::new(),
+    };
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("learning rate alpha")
+        .y_desc("discount rate gamma")
+        .x_labels(na + 1)
+        .y_labels(ng + 1)
+        .x_label_formatter(&|v| label(v, &alphas))
+        .y_label_formatter(&|v| label(v, &gammas))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    let present: Vec<f64> = m.values.iter().flatten().copied().collect();
+    let lo = present.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = present.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    let mut rects = Vec::new();
+    let mut texts = Vec::new();
+    let style =
+        TextStyle::from(("sans-serif", 14).into_font()).pos(Pos::new(HPos::Center, VPos::Center));
+    for ai in 0..na {
+        for gi in 0..ng {
+            let v = m.values[ai * ng + gi];
+            let fill = match v {
+                Some(x) => {
+                    let t = (x - lo) / span;
+                    colour(if m.low_is_good { t } else { 1.0 - t })
+                }
+                None => RGBColor(200, 200, 200),
+            };
+            rects.push(Rectangle::new(
+                [
+                    (SegmentValue::Exact(ai), SegmentValue::Exact(gi)),
+                    (SegmentValue::Exact(ai + 1), SegmentValue::Exact(gi + 1)),
+                ],
+                fill.filled(),
+            ));
+            let text = v.map_or("-".to_string(), |x| format!("{x:.prec$}", prec = m.digits));
+            texts.push(Text::new(
+                text,
+                (SegmentValue::CenterOf(ai), SegmentValue::CenterOf(gi)),
+                style.clone(),
+            ));
+        }
+    }
+    chart.draw_series(rects).map_err(|e| e.to_string())?;
+    chart.draw_series(texts).map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())?;
+    Ok(())
+}
