@@ -340,6 +340,73 @@ pub mod ui {
     pub const FORCE_OFF: u16 = 39;
 }
 
+/// Button IOMap (36 bytes): four 8-byte counter blocks, then State\[4\] at 32.
+/// Index 0 = exit, 1 = right, 2 = left, 3 = enter.
+pub mod button {
+    /// Size of the whole map.
+    pub const SIZE: u16 = 36;
+    /// Size of one button's counter block.
+    pub const COUNTER_SIZE: u16 = 8;
+    /// Within a counter block: PressedCnt.
+    pub const PRESSED_COUNT: u16 = 0;
+    /// Within a counter block: LongPressCnt.
+    pub const LONG_PRESS_COUNT: u16 = 1;
+    /// Within a counter block: ShortRelCnt.
+    pub const SHORT_RELEASE_COUNT: u16 = 2;
+    /// Within a counter block: LongRelCnt.
+    pub const LONG_RELEASE_COUNT: u16 = 3;
+    /// Within a counter block: RelCnt.
+    pub const RELEASE_COUNT: u16 = 4;
+    /// State\[b\] at 32 + b; bit 0x80 = pressed now.
+    pub const STATE: u16 = 32;
+    /// The "pressed now" bit of a State byte.
+    pub const PRESSED_NOW: u8 = 0x80;
+}
+
+/// Sound IOMap (30 bytes).
+pub mod sound {
+    /// Size of the whole map.
+    pub const SIZE: u16 = 30;
+    /// u16 Freq.
+    pub const FREQ: u16 = 0;
+    /// u16 Duration.
+    pub const DURATION: u16 = 2;
+    /// u16 SampleRate.
+    pub const SAMPLE_RATE: u16 = 4;
+    /// SoundFilename\[20\].
+    pub const FILENAME: u16 = 6;
+    /// u8 Flags (1 update, 2 running).
+    pub const FLAGS: u16 = 26;
+    /// u8 State (0 idle, 2 file, 3 tone, 4 stop).
+    pub const STATE: u16 = 27;
+    /// u8 Mode (0 once, 1 loop, 2 tone).
+    pub const MODE: u16 = 28;
+    /// u8 Volume 0–4.
+    pub const VOLUME: u16 = 29;
+}
+
+/// Command IOMap (32828 bytes): only the fields a host or simulator reads.
+pub mod command {
+    /// Size of the whole map.
+    pub const SIZE: u16 = 32828;
+    /// FormatString\[16\].
+    pub const FORMAT_STRING: u16 = 0;
+    /// u32 Tick: milliseconds since power-on.
+    pub const TICK: u16 = 20;
+    /// u8 ProgStatus.
+    pub const PROG_STATUS: u16 = 28;
+    /// u8 Awake.
+    pub const AWAKE: u16 = 29;
+    /// FileName\[20\] of the running program.
+    pub const FILE_NAME: u16 = 32;
+    /// MemoryPool\[32768\].
+    pub const MEMORY_POOL: u16 = 52;
+    /// u32 SyncTime.
+    pub const SYNC_TIME: u16 = 32820;
+    /// u32 SyncTick.
+    pub const SYNC_TICK: u16 = 32824;
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -360,5 +427,18 @@ mod tests {
         assert_eq!(lowspeed::out_buf(3) + lowspeed::BUF_SIZE, lowspeed::MODE);
         assert_eq!(module(LOWSPEED).map(|m| m.name), Some("Low Speed.mod"));
         assert_eq!(OUTPUT.to_le_bytes(), [0x01, 0x00, 0x02, 0x00]);
+        for m in MODULES {
+            let size = match m.id {
+                OUTPUT => output::SIZE,
+                INPUT => input::SIZE,
+                LOWSPEED => lowspeed::SIZE,
+                UI => ui::SIZE,
+                BUTTON => button::SIZE,
+                SOUND => sound::SIZE,
+                COMMAND => command::SIZE,
+                _ => continue,
+            };
+            assert_eq!(m.iomap_size, size, "{}", m.name);
+        }
     }
 }

@@ -19,6 +19,31 @@
 //!
 //! Field enumerations are in [`enums`], IOMap layouts in [`iomap`], the ultrasonic sensor's
 //! I²C registers in [`ultrasonic`], opcodes and type bytes in [`opcode`].
+//!
+//! ```
+//! use nxt_protocol::{decode_reply, decode_request, InputPort, Reply, Request, Status};
+//!
+//! // Host: encode a request into the caller's buffer.
+//! let req = Request::GetInputValues { port: InputPort::S1.into() };
+//! let mut buf = Vec::new();
+//! let sent = req.encode(true, &mut buf)?;
+//! assert_eq!((buf.as_slice(), sent.expects_reply), (&[0x00, 0x07, 0x00][..], true));
+//!
+//! // Brick: decode it and answer.
+//! let got = decode_request(&buf)?;
+//! assert_eq!(got.request, req);
+//! let answer = Reply::InputValues {
+//!     port: 0, valid: true, calibrated: false,
+//!     sensor_type: nxt_protocol::SensorType::SWITCH,
+//!     sensor_mode: nxt_protocol::SensorMode::BOOLEANMODE,
+//!     raw: 183, normalized: 183, scaled: 1, calibrated_value: 183,
+//! };
+//! let reply = answer.to_bytes(req.opcode(), Status::SUCCESS)?;
+//!
+//! // Host: decode the reply against the request it answers.
+//! assert_eq!(decode_reply(&req, &reply)?, answer);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 #![warn(missing_docs)]
 
@@ -39,8 +64,8 @@ pub use enums::{
 pub use framing::{frame, framed, FramingError, Reassembler};
 pub use name::Name;
 pub use reply::{
-    decode_reply, encode_reply, error_reply, error_reply_for, Reply, ReplyEncodeError, ReplyError,
-    Version,
+    decode_reply, encode_reply, error_reply, error_reply_for, ls_read_error_reply, Reply,
+    ReplyEncodeError, ReplyError, Version,
 };
 pub use request::{
     decode_request, DecodedRequest, Encoded, Request, RequestDecodeError, RequestError,

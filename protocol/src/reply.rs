@@ -670,6 +670,17 @@ pub fn error_reply(opcode: u8, status: Status, requested_len_hint: usize) -> Vec
     v
 }
 
+/// The firmware's LSREAD reply with an error status (0xDD bus error, 0xE0 not ready, or
+/// 0x20 pending with nothing to read): no data is copied, but the count byte still shows
+/// `bytes_ready` and only `16 − bytes_ready` zeros follow, so the reply is short when
+/// bytes are waiting (reference Part II §5). A host decodes it as [`ReplyError::Brick`].
+pub fn ls_read_error_reply(status: Status, bytes_ready: u8) -> Vec<u8> {
+    let pad = 16usize.saturating_sub(usize::from(bytes_ready));
+    let mut v = vec![op::REPLY, op::LS_READ, status.0, bytes_ready];
+    v.resize(4 + pad, 0);
+    v
+}
+
 /// Like [`error_reply`], sized and echoed from the request: READ IO MAP gets 9 + count
 /// zero bytes after the echoed module ID (n = 0), WRITE IO MAP echoes the module ID
 /// (written = 0), MESSAGEREAD echoes the local inbox. `max_iomap_read` is the brick's clamp

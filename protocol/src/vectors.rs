@@ -434,6 +434,44 @@ fn part2_read_io_map_recipes() {
         35
     );
 
+    // The other recipes of Part II §2.5.
+    let enc = |module, offset, count| {
+        Request::ReadIoMap {
+            module,
+            offset,
+            count,
+        }
+        .to_bytes(true)
+        .unwrap()
+    };
+    assert_eq!(
+        enc(iomap::OUTPUT, 32, 58),
+        h("01 94 01 00 02 00 20 00 3A 00")
+    );
+    assert_eq!(
+        enc(iomap::OUTPUT, 36, 54),
+        h("01 94 01 00 02 00 24 00 36 00")
+    );
+    assert_eq!(
+        enc(iomap::INPUT, 20, 40),
+        h("01 94 01 00 03 00 14 00 28 00")
+    );
+    assert_eq!(
+        enc(iomap::OUTPUT, 0, 100),
+        h("01 94 01 00 02 00 00 00 64 00")
+    );
+    // One WRITE IO MAP to Output offset 44, n 49 sets B and C together (fits USB's 54).
+    let both = Request::WriteIoMap {
+        module: iomap::OUTPUT,
+        offset: 44,
+        data: vec![0; 49],
+    };
+    let wire = both.to_bytes(true).unwrap();
+    assert_eq!(
+        (&wire[..10], wire.len()),
+        (&h("01 95 01 00 02 00 2C 00 31 00")[..], 59)
+    );
+
     // The brick may clamp: a shorter n is fine, a longer one is not.
     let big = Request::ReadIoMap {
         module: iomap::OUTPUT,
@@ -654,6 +692,18 @@ fn firmware_error_replies_have_the_firmware_sizes_and_decode() {
     assert_eq!(m[3], 7);
     assert_eq!(error_reply(0x06, Status::OUT_OF_RANGE, 0)[3..], [0u8; 22]);
     assert_eq!(error_reply(0x77, Status::UNKNOWN_COMMAND, 9), h("02 77 BE"));
+    // LSREAD with an error status: count shown, padding only 16 - count (short reply).
+    let ls = ls_read_error_reply(Status::BUS_ERROR, 3);
+    assert_eq!(ls.len(), 4 + 13);
+    assert_eq!(&ls[..4], &h("02 10 DD 03"));
+    assert_eq!(ls_read_error_reply(Status::CHANNEL_NOT_READY, 0).len(), 20);
+    assert_eq!(ls_read_error_reply(Status::BUS_ERROR, 200).len(), 4);
+    assert_eq!(
+        decode_reply(&Request::LsRead { port: 0 }, &ls),
+        Err(ReplyError::Brick {
+            status: Status::BUS_ERROR
+        })
+    );
 }
 
 #[test]
