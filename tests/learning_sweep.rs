@@ -1,0 +1,169 @@
+#![allow(clippy::unwrap_used)]
+//! `nxt-learn sweep` end to end: sharded runs merged give exactly the unsharded result, the
+//! files are written, and bad options or task files fail with a clear message.
+
+use assert_cmd::Command;
+use predicates::prelude::*;
+
+fn nxt() -> Command {
+    let mut c = Command::cargo_bin("nxt-learn").unwrap();
+    c.env_remove("RUST_LOG");
+    c
+}
+
+const GRID: [&str; 10] = [
+    "--alphas",
+    "0.02,0.1",
+    "--gammas",
+    "0.6,0.9",
+    "--experiments",
+    "12",
+    "--steps",
+    "1500",
+    "--seed",
+    "99",
+];
+
+fn read_json(dir: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("sweep.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn merged_shards_equal_one_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let whole = tmp.path().join("whole");
+    nxt()
+        .arg("sweep")
+        .args(GRID)
+        .arg("--out")
+        .arg(&whole)
+        .assert()
+        .success();
+    let mut shards = Vec::new();
+    for i in 1..=3 {
+        let d = tmp.path().join(format!("shard{i}"));
+        nxt()
+            .arg("sweep")
+            .args(GRID)
+            .args(["--shard", &format!("{i}/3"), "--json", "--out"])
+            .arg(&d)
+            .assert()
+            .success()
+            .stdout(predicate::str::contains("\"cells\""));
+        shards.push(d);
+    }
+    let merged = tmp.path().join("merged");
+    nxt()
+        .args(["sweep", "merge"])
+        .args(&shards)
+        .arg("--out")
+        .arg(&merged)
+        .assert()
+        .success();
+    assert_eq!(
+        std::fs::read_to_string(whole.join("sweep.csv")).unwrap(),
+        std::fs::read_to_string(merged.join("sweep.csv")).unwrap()
+    );
+    let (a, b) = (read_json(&whole), read_json(&merged));
+    assert_eq!(a["cells"].as_array().unwrap().len(), 4);
+    for (x, y) in a["cells"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(b["cells"].as_array().unwrap())
+    {
+        assert_eq!(x["steps_learned"], y["steps_learned"]);
+        assert_eq!(x["successes"], y["successes"]);
+    }
+    for f in [
+        "heatmap-step-learned.svg",
+        "heatmap-q-estimator.svg",
+        "heatmap-success.svg",
+    ] {
+        let svg = std::fs::read_to_string(merged.join(f)).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("alpha"), "{f}");
+    }
+}
+
+#[test]
+fn merge_refuses_shards_of_different_sweeps() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("a");
+    let b = tmp.path().join("b");
+    nxt()
+        .arg("sweep")
+        .args(GRID)
+        .args(["--shard", "1/2", "--out"])
+        .arg(&a)
+        .assert()
+        .success();
+    nxt()
+        .arg("sweep")
+        .args(&GRID[..8])
+        .args(["--shard", "2/2", "--seed", "5", "--out"])
+        .arg(&b)
+        .assert()
+        .success();
+    nxt()
+        .args(["sweep", "merge"])
+        .arg(&a)
+        .arg(&b)
+        .arg("--out")
+        .arg(tmp.path().join("m"))
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("seed differs"));
+}
+
+#[test]
+fn fixed_point_sweep_runs_and_reports_no_overflow() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = nxt()
+        .arg("sweep")
+        .args(GRID)
+        .args(["--arithmetic", "fixed:10000", "--json", "--out"])
+        .arg(tmp.path())
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    assert_eq!(v["spec"]["arithmetic"], "fixed:10000");
+    for c in v["cells"].as_array().unwrap() {
+        assert_eq!(c["overflows"], 0);
+    }
+}
+
+#[test]
+fn bad_options_and_task_files_say_what_is_wrong() {
+    let tmp = tempfile::tempdir().unwrap();
+    nxt()
+        .args(["sweep", "--arithmetic", "fixed:x", "--out"])
+        .arg(tmp.path())
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("expected `f64` or `fixed:FP`"));
+    nxt()
+        .args(["sweep", "--task", "wander3", "--out"])
+        .arg(tmp.path())
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("no [optimal] policy set"));
+    let bad = tmp.path().join("bad.toml");
+    let text = std::fs::read_to_string("configs/wander1.toml")
+        .unwrap()
+        .replace("alpha = 0.02", "alpha = 1.7");
+    std::fs::write(&bad, &text).unwrap();
+    let line = text.lines().position(|l| l.starts_with("alpha")).unwrap() + 1;
+    nxt()
+        .args(["sweep", "--task"])
+        .arg(&bad)
+        .arg("--out")
+        .arg(tmp.path())
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains(format!(
+            "bad.toml:{line}:9: learning.alpha must stay within [0, 1]"
+        )));
+}
