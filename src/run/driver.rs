@@ -709,6 +709,7 @@ impl Runner<'_> {
             brick.drive(left, right)?;
             brick.begin_observation()?;
         }
+        let drive_time = self.clock.now().saturating_sub(step_start);
         let end = self.boundary + period;
         let lead = self
             .timing
@@ -719,7 +720,8 @@ impl Runner<'_> {
         let obs = self.motors.get()?.finish_observation()?;
         let done = self.clock.now();
         let overrun = done > end + period / 10;
-        let slack = end.saturating_sub(done);
+        // Headroom: the part of the period not spent talking to the brick.
+        let slack = period.saturating_sub(drive_time + obs.elapsed);
         self.clock.sleep_until(end);
         let now = self.clock.now();
         let measured = now.saturating_sub(self.last_end);
@@ -1017,14 +1019,14 @@ impl Runner<'_> {
     /// Reopen the link with backoff. The failed step is not counted; the agent keeps its state.
     fn reconnect(&mut self, err: &BrickError) -> Result<(), String> {
         let tries = self.cfg.reconnect.tries;
-        // The old brick (and the link inside it) is gone; do not let its Drop block on it.
         if let Some(b) = self.motors.brick.as_mut() {
             let _ = b.stop();
         }
-        self.motors.brick = None;
         if tries == 0 {
+            // Keep the dead link: the exit path still tries the motors-off command on it.
             return Err(format!("{err} (reconnecting is off: --reconnect-tries 0)"));
         }
+        self.motors.brick = None;
         let mut wait = self.cfg.reconnect.backoff;
         let mut last = err.to_string();
         for attempt in 1..=tries {

@@ -238,8 +238,7 @@ pub struct TimingSummary {
     pub period: Percentiles,
     /// Observation time.
     pub observe: Percentiles,
-    /// Time left before the deadline when the step's work was done (p50 and the smallest as
-    /// `max_ms` means "worst": see `slack_min_ms`).
+    /// Headroom per step: the period minus the time spent exchanging with the brick (median).
     pub slack_p50_ms: f64,
     /// The smallest slack seen.
     pub slack_min_ms: f64,
