@@ -69,10 +69,12 @@ impl Schedule {
             return Err(format!("must stay within [{lo}, {hi}], got {self}"));
         }
         match *self {
-            Schedule::Exponential { factor, .. } if !(factor > 0.0 && factor <= 1.0) => {
+            Schedule::Exponential { factor, .. }
+                if factor.is_nan() || factor <= 0.0 || factor > 1.0 =>
+            {
                 Err(format!("decay factor must be in (0, 1], got {factor}"))
             }
-            Schedule::Harmonic { half_life, .. } if !(half_life > 0.0) => {
+            Schedule::Harmonic { half_life, .. } if half_life.is_nan() || half_life <= 0.0 => {
                 Err(format!("half_life must be positive, got {half_life}"))
             }
             _ => Ok(()),
