@@ -62,14 +62,20 @@ fn set_output(port: u8, power: i8, mode: u8, reg: u8, run: u8, limit: u32) -> Ve
 #[test]
 fn versions_battery_device_info_and_keepalive() {
     let mut r = Rig::new();
-    assert_eq!(r.ask(&[0x01, 0x88]).unwrap(), vec![0x02, 0x88, 0x00, 0x7C, 0x01, 0x1F, 0x01]);
+    assert_eq!(
+        r.ask(&[0x01, 0x88]).unwrap(),
+        vec![0x02, 0x88, 0x00, 0x7C, 0x01, 0x1F, 0x01]
+    );
     let bat = r.ask(&[0x00, 0x0B]).unwrap();
     assert_eq!(&bat[..3], &[0x02, 0x0B, 0x00]);
     let mv = u16::from_le_bytes([bat[3], bat[4]]);
     assert!((8300..=8400).contains(&mv), "battery {mv} mV");
     // Readings are whole 13.848 mV steps.
     let steps = f64::from(mv) / 13.848;
-    assert!((steps - steps.round()).abs() * 13.848 < 1.0, "{mv} is not on a step");
+    assert!(
+        (steps - steps.round()).abs() * 13.848 < 1.0,
+        "{mv} is not on a step"
+    );
     let info = r.ask(&[0x01, 0x9B]).unwrap();
     assert_eq!(info.len(), 33);
     assert_eq!(&info[3..7], b"NXT\0");
@@ -91,7 +97,10 @@ fn program_commands_unknown_opcodes_and_type_bytes() {
     assert_eq!(name[2], 0xEC);
     let msg = r.ask(&[0x00, 0x13, 0x00, 0x00, 0x01]).unwrap();
     assert_eq!((msg.len(), msg[2]), (64, 0xEC));
-    assert_eq!(r.ask(&[0x00, 0x09, 0x03, 0x02, 0x41, 0x00]).unwrap()[2], 0xEC);
+    assert_eq!(
+        r.ask(&[0x00, 0x09, 0x03, 0x02, 0x41, 0x00]).unwrap()[2],
+        0xEC
+    );
     assert_eq!(r.ask(&[0x00, 0x12]).unwrap(), vec![0x02, 0x12, 0xBE]);
     assert_eq!(r.ask(&[0x00, 0x77]).unwrap(), vec![0x02, 0x77, 0xBE]);
     // No reply for 0x80/0x81, even on error; other type bytes are ignored.
@@ -114,8 +123,14 @@ fn bad_ports_get_illegal_value_with_the_firmware_sizes() {
     assert_eq!((inp.len(), inp[2]), (16, 0xC0));
     assert_eq!(r.ask(&[0x00, 0x0E, 0x04]).unwrap(), vec![0x02, 0x0E, 0xC0]);
     assert_eq!(r.ask(&[0x00, 0x10, 0x04]).unwrap(), vec![0x02, 0x10, 0xC0]);
-    assert_eq!(r.ask(&[0x00, 0x0A, 0xFF, 0x01]).unwrap(), vec![0x02, 0x0A, 0xC0]);
-    assert_eq!(r.ask(&[0x00, 0x05, 0x04, 0x01, 0x20]).unwrap(), vec![0x02, 0x05, 0xC0]);
+    assert_eq!(
+        r.ask(&[0x00, 0x0A, 0xFF, 0x01]).unwrap(),
+        vec![0x02, 0x0A, 0xC0]
+    );
+    assert_eq!(
+        r.ask(&[0x00, 0x05, 0x04, 0x01, 0x20]).unwrap(),
+        vec![0x02, 0x05, 0xC0]
+    );
     let mut all = set_output(0xFF, 0, 0, 0, 0, 0);
     all[0] = 0x00;
     assert_eq!(r.ask(&all).unwrap(), vec![0x02, 0x04, 0x00]);
@@ -130,7 +145,11 @@ fn touch_valid_after_type_change_and_at_once_after_mode_change() {
     r.send(&[0x80, 0x05, 0x01, 0x01, 0x20]);
     let v = r.ask(&[0x00, 0x07, 0x01]).unwrap();
     assert_eq!(v.len(), 16);
-    assert_eq!((v[3], v[4], v[6], v[7]), (1, 0, 0x01, 0x20), "invalid right after a type change");
+    assert_eq!(
+        (v[3], v[4], v[6], v[7]),
+        (1, 0, 0x01, 0x20),
+        "invalid right after a type change"
+    );
     r.wait(25 * MS);
     let v = r.ask(&[0x00, 0x07, 0x01]).unwrap();
     assert_eq!(v[4], 1, "valid after ~20 ms");
@@ -155,14 +174,20 @@ fn ls_write(r: &mut Rig, port: u8, tx: &[u8], rx: u8) -> u8 {
 fn ultrasonic_i2c_sequence_with_pending_and_not_ready() {
     let mut r = Rig::new();
     let s = 3u8; // sonar on input 4
-    // Not an I²C port yet.
+                 // Not an I²C port yet.
     assert_eq!(ls_write(&mut r, s, &[0x02, 0x42], 1), 0xE0);
-    assert_eq!(r.ask(&[0x00, 0x0E, s]).unwrap(), vec![0x02, 0x0E, 0xE0, 0x00]);
+    assert_eq!(
+        r.ask(&[0x00, 0x0E, s]).unwrap(),
+        vec![0x02, 0x0E, 0xE0, 0x00]
+    );
     r.send(&[0x80, 0x05, s, 0x0B, 0x00]);
     // Still invalid for ~20 ms after the type change.
     assert_eq!(ls_write(&mut r, s, &[0x02, 0x42], 1), 0xE0);
     r.wait(100 * MS);
-    assert_eq!(r.ask(&[0x00, 0x0E, s]).unwrap(), vec![0x02, 0x0E, 0x00, 0x00]);
+    assert_eq!(
+        r.ask(&[0x00, 0x0E, s]).unwrap(),
+        vec![0x02, 0x0E, 0x00, 0x00]
+    );
     // Version string.
     assert_eq!(ls_write(&mut r, s, &[0x02, 0x00], 8), 0x00);
     // Busy: a second write is refused with 0xE0 (not 0x20).
@@ -191,7 +216,10 @@ fn ultrasonic_i2c_sequence_with_pending_and_not_ready() {
     r.wait(50 * MS);
     assert_eq!(ls_write(&mut r, s, &[0x02, 0x42], 1), 0x00);
     r.wait(10 * MS);
-    assert_eq!(r.ask(&[0x00, 0x0E, s]).unwrap(), vec![0x02, 0x0E, 0x00, 0x01]);
+    assert_eq!(
+        r.ask(&[0x00, 0x0E, s]).unwrap(),
+        vec![0x02, 0x0E, 0x00, 0x01]
+    );
     let rd = r.ask(&[0x00, 0x10, s]).unwrap();
     assert_eq!((rd[2], rd[3]), (0x00, 1));
     assert!(rd[4] > 0, "distance {}", rd[4]);
@@ -206,14 +234,21 @@ fn ultrasonic_i2c_sequence_with_pending_and_not_ready() {
     // Wrong address: NACK → 0xDD, sticky until the next write.
     assert_eq!(ls_write(&mut r, s, &[0x04, 0x42], 1), 0x00);
     r.wait(15 * MS);
-    assert_eq!(r.ask(&[0x00, 0x0E, s]).unwrap(), vec![0x02, 0x0E, 0xDD, 0x00]);
+    assert_eq!(
+        r.ask(&[0x00, 0x0E, s]).unwrap(),
+        vec![0x02, 0x0E, 0xDD, 0x00]
+    );
     r.wait(15 * MS);
     assert_eq!(r.ask(&[0x00, 0x10, s]).unwrap(), {
         let mut v = vec![0x02, 0x10, 0xDD, 0x00];
         v.resize(20, 0);
         v
     });
-    assert_eq!(ls_write(&mut r, s, &[0x02, 0x42], 1), 0x00, "a write in ERROR is accepted");
+    assert_eq!(
+        ls_write(&mut r, s, &[0x02, 0x42], 1),
+        0x00,
+        "a write in ERROR is accepted"
+    );
     // Too long.
     assert_eq!(ls_write(&mut r, s, &[0x02; 17], 1), 0xED);
     assert_eq!(ls_write(&mut r, s, &[0x02, 0x42], 17), 0xED);
@@ -279,13 +314,19 @@ fn counter_resets_relative_absolute_and_update_reset_count() {
     let n = i32_at(&s, 13);
     assert!(n > 100, "moved {n}");
     // Relative: BlockTachoCount only.
-    assert_eq!(r.ask(&[0x00, 0x0A, c, 0x01]).unwrap(), vec![0x02, 0x0A, 0x00]);
+    assert_eq!(
+        r.ask(&[0x00, 0x0A, c, 0x01]).unwrap(),
+        vec![0x02, 0x0A, 0x00]
+    );
     let s = r.output_state(c);
     assert!(i32_at(&s, 13) >= n);
     assert!(i32_at(&s, 17).abs() < 5, "block {}", i32_at(&s, 17));
     assert!(i32_at(&s, 21) >= n);
     // Absolute: RotationCount only.
-    assert_eq!(r.ask(&[0x00, 0x0A, c, 0x00]).unwrap(), vec![0x02, 0x0A, 0x00]);
+    assert_eq!(
+        r.ask(&[0x00, 0x0A, c, 0x00]).unwrap(),
+        vec![0x02, 0x0A, 0x00]
+    );
     let s = r.output_state(c);
     assert!(i32_at(&s, 13) >= n);
     assert!(i32_at(&s, 21).abs() < 5);
@@ -308,7 +349,10 @@ fn regulated_speed_tracks_ten_degrees_per_second_per_power() {
     r.wait(1000 * MS);
     let z = i32_at(&r.output_state(b), 13);
     let rate = z - a;
-    assert!((240..=360).contains(&rate), "regulated power 30 gave {rate} °/s");
+    assert!(
+        (240..=360).contains(&rate),
+        "regulated power 30 gave {rate} °/s"
+    );
 }
 
 #[test]
@@ -325,10 +369,16 @@ fn host_silent_motors_stop_by_their_tacho_limit() {
     }
     // Coasting (float) decays exponentially in the world: nearly still after 2 s, still after 3 s.
     let speeds = r.b.world().shaft_speeds_deg_s();
-    assert!(speeds.iter().all(|s| s.abs() < 20.0), "wheels still turning: {speeds:?}");
+    assert!(
+        speeds.iter().all(|s| s.abs() < 20.0),
+        "wheels still turning: {speeds:?}"
+    );
     r.b.run_until(t + Duration::from_secs(3));
     let speeds = r.b.world().shaft_speeds_deg_s();
-    assert!(speeds.iter().all(|s| s.abs() < 1.0), "wheels still turning: {speeds:?}");
+    assert!(
+        speeds.iter().all(|s| s.abs() < 1.0),
+        "wheels still turning: {speeds:?}"
+    );
 }
 
 fn read_iomap(r: &mut Rig, iface: Interface, module: u32, off: u16, n: u16) -> Vec<u8> {
@@ -377,8 +427,13 @@ fn iomap_write_takes_effect_through_the_flags() {
     r.wait(300 * MS);
     assert!(i32_at(&r.output_state(1), 13) > 50);
     // Reset TachoCount of B: Flags (offset 50) = UPDATE_RESET_COUNT.
-    let w = [0x01, 0x95, 0x01, 0x00, 0x02, 0x00, 0x32, 0x00, 0x01, 0x00, 0x08];
-    assert_eq!(r.ask(&w).unwrap(), vec![0x02, 0x95, 0x00, 0x01, 0x00, 0x02, 0x00, 0x01, 0x00]);
+    let w = [
+        0x01, 0x95, 0x01, 0x00, 0x02, 0x00, 0x32, 0x00, 0x01, 0x00, 0x08,
+    ];
+    assert_eq!(
+        r.ask(&w).unwrap(),
+        vec![0x02, 0x95, 0x00, 0x01, 0x00, 0x02, 0x00, 0x01, 0x00]
+    );
     let s = r.output_state(1);
     assert!(i32_at(&s, 13).abs() < 10);
     let mut bad = w.to_vec();
@@ -404,7 +459,10 @@ fn find_modules_in_table_order() {
     assert_eq!(names.len(), 11);
     assert_eq!(names[0], "Comm.mod");
     assert!(names.contains(&"Low Speed.mod".to_string()));
-    assert_eq!(r.ask(&[0x01, 0x92, 0x07]).unwrap(), vec![0x02, 0x92, 0x00, 0x00]);
+    assert_eq!(
+        r.ask(&[0x01, 0x92, 0x07]).unwrap(),
+        vec![0x02, 0x92, 0x00, 0x00]
+    );
     let mut out = vec![0x01, 0x90];
     out.extend_from_slice(b"Output.mod\0\0\0\0\0\0\0\0\0\0");
     let rep = r.ask(&out).unwrap();
@@ -418,17 +476,31 @@ fn sleeps_after_the_timeout_and_only_keepalive_resets_it() {
         sleep_timeout_min: 2,
         ..SimOptions::default()
     });
-    assert_eq!(r.ask(&[0x00, 0x0D]).unwrap()[3..7], 120_000u32.to_le_bytes());
+    assert_eq!(
+        r.ask(&[0x00, 0x0D]).unwrap()[3..7],
+        120_000u32.to_le_bytes()
+    );
     r.send(&set_output(1, 50, 0x01, 0, 0x20, 0));
     // Other commands do not keep it awake; a no-reply KEEPALIVE does.
     r.wait(Duration::from_secs(100));
     assert!(r.ask(&[0x00, 0x0B]).is_some());
     r.send(&[0x80, 0x0D]);
     r.wait(Duration::from_secs(100));
-    assert!(!r.b.is_asleep(), "KEEPALIVE at 100 s resets the 2 min timer");
+    assert!(
+        !r.b.is_asleep(),
+        "KEEPALIVE at 100 s resets the 2 min timer"
+    );
     r.wait(Duration::from_secs(30));
     assert!(r.b.is_asleep());
-    assert_eq!(r.ask(&[0x00, 0x0B]), None, "a sleeping brick answers nothing");
+    assert_eq!(
+        r.ask(&[0x00, 0x0B]),
+        None,
+        "a sleeping brick answers nothing"
+    );
     let m = r.b.motor_state(1);
-    assert_eq!((m.run_state, m.actual_pwm, m.braking), (0, 0, false), "motors coast");
+    assert_eq!(
+        (m.run_state, m.actual_pwm, m.braking),
+        (0, 0, false),
+        "motors coast"
+    );
 }

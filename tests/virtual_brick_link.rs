@@ -28,7 +28,10 @@ fn i32_at(r: &[u8], i: usize) -> i32 {
 
 /// Sonar distance over I²C the nxt-python way: LSWRITE, poll LSGETSTATUS, LSREAD.
 fn sonar_cm(l: &mut SimLink, port: u8) -> u8 {
-    let w = l.exchange(&[0x00, 0x0F, port, 0x02, 0x01, 0x02, 0x42]).unwrap().unwrap();
+    let w = l
+        .exchange(&[0x00, 0x0F, port, 0x02, 0x01, 0x02, 0x42])
+        .unwrap()
+        .unwrap();
     assert_eq!(w, vec![0x02, 0x0F, 0x00]);
     for _ in 0..30 {
         let st = l.exchange(&[0x00, 0x0E, port]).unwrap().unwrap();
@@ -54,15 +57,22 @@ fn facing_a_wall_sonar_then_bumpers_then_wheels_slip() {
     let robot = SimOptions::default().robot;
     let (p, w) = (robot.ports, l.virtual_brick().unwrap());
     // Scenario A is a 70 × 70 cm box: face the top wall from 30 cm below it.
-    w.world_mut().set_pose(Pose::new(35.0, 40.0, std::f64::consts::FRAC_PI_2));
+    w.world_mut()
+        .set_pose(Pose::new(35.0, 40.0, std::f64::consts::FRAC_PI_2));
     let truth = w.world().sonar_true_cm().unwrap();
     for port in [p.right_bumper, p.left_bumper] {
         assert_eq!(l.exchange(&[0x80, 0x05, port, 0x01, 0x20]).unwrap(), None);
     }
-    assert_eq!(l.exchange(&[0x80, 0x05, p.sonar, 0x0B, 0x00]).unwrap(), None);
+    assert_eq!(
+        l.exchange(&[0x80, 0x05, p.sonar, 0x0B, 0x00]).unwrap(),
+        None
+    );
     clock.sleep_until(clock.now() + Duration::from_millis(100));
     let d = sonar_cm(&mut l, p.sonar);
-    assert!((f64::from(d) - truth).abs() <= 3.0, "sonar {d} cm, geometry {truth:.1} cm");
+    assert!(
+        (f64::from(d) - truth).abs() <= 3.0,
+        "sonar {d} cm, geometry {truth:.1} cm"
+    );
     assert!((10..=40).contains(&d), "sonar {d} cm");
     assert!(!touch(&mut l, p.right_bumper) && !touch(&mut l, p.left_bumper));
 
@@ -85,7 +95,12 @@ fn facing_a_wall_sonar_then_bumpers_then_wheels_slip() {
     assert!(near < d, "sonar {near} cm at the wall, {d} cm before");
 
     // Pushing against the wall: the body stays put while the tacho keeps counting.
-    let tacho = |l: &mut SimLink| i32_at(&l.exchange(&[0x00, 0x06, p.right_wheel]).unwrap().unwrap(), 13);
+    let tacho = |l: &mut SimLink| {
+        i32_at(
+            &l.exchange(&[0x00, 0x06, p.right_wheel]).unwrap().unwrap(),
+            13,
+        )
+    };
     clock.sleep_until(clock.now() + Duration::from_millis(300));
     let y0 = l.virtual_brick().unwrap().world().pose().y_cm;
     let c0 = tacho(&mut l);
@@ -136,7 +151,10 @@ fn no_reply_telegrams_cost_only_the_send_and_apply_later() {
     let set = [0x80, 0x04, 0x01, 50, 0x01, 0x00, 0x00, 0x20, 0, 0, 0, 0];
     assert_eq!(l.exchange(&set).unwrap(), None);
     let cost = clock.now() - t0;
-    assert!(cost >= Duration::from_millis(5) && cost <= Duration::from_millis(8), "{cost:?}");
+    assert!(
+        cost >= Duration::from_millis(5) && cost <= Duration::from_millis(8),
+        "{cost:?}"
+    );
     clock.sleep_until(clock.now() + Duration::from_millis(500));
     let r = l.exchange(&[0x00, 0x06, 0x01]).unwrap().unwrap();
     assert!(i32_at(&r, 13) > 50, "motor ran meanwhile");
@@ -146,13 +164,21 @@ fn no_reply_telegrams_cost_only_the_send_and_apply_later() {
 fn faults_drop_corrupt_delay_and_disconnect() {
     let (mut l, clock) = link(
         LinkModelKind::Usb,
-        &["drop-reply@2", "corrupt@3:2", "delay@4:200", "disconnect@5000"],
+        &[
+            "drop-reply@2",
+            "corrupt@3:2",
+            "delay@4:200",
+            "disconnect@5000",
+        ],
     );
     assert!(l.exchange(&[0x00, 0x0B]).unwrap().is_some());
     let t0 = clock.now();
     let e = l.exchange(&[0x00, 0x0B]).unwrap_err();
     assert!(matches!(e, LinkError::Timeout { .. }), "{e}");
-    assert!(clock.now() - t0 >= Duration::from_secs(1), "waited the timeout");
+    assert!(
+        clock.now() - t0 >= Duration::from_secs(1),
+        "waited the timeout"
+    );
     let r = l.exchange(&[0x00, 0x0B]).unwrap().unwrap();
     assert_eq!(r[2], 0xFF, "status byte flipped");
     let t0 = clock.now();
@@ -172,9 +198,15 @@ fn sim_open_by_selector_answers_common_commands() {
     let mut l = nxt_learn::link::sim::open(None, &o).unwrap();
     assert_eq!(l.kind(), nxt_learn::link::LinkKind::Sim);
     assert!(l.describe().contains("scenario-a"));
-    assert_eq!(l.exchange(&[0x01, 0x88]).unwrap().unwrap()[3..], [0x7C, 0x01, 0x1F, 0x01]);
+    assert_eq!(
+        l.exchange(&[0x01, 0x88]).unwrap().unwrap()[3..],
+        [0x7C, 0x01, 0x1F, 0x01]
+    );
     assert!(l.virtual_brick().is_some());
-    let bad = nxt_learn::link::sim::open(Some("no-such-world"), &OpenOptions::new(VirtualClock::shared()));
+    let bad = nxt_learn::link::sim::open(
+        Some("no-such-world"),
+        &OpenOptions::new(VirtualClock::shared()),
+    );
     let msg = bad.err().unwrap().to_string();
     assert!(msg.contains("no-such-world"), "{msg}");
 }

@@ -175,7 +175,7 @@ impl Link for SimLink {
     fn exchange(&mut self, telegram: &[u8]) -> Result<Option<Vec<u8>>, LinkError> {
         let (n, start) = self.begin()?;
         let sent = self.model.send_start(start);
-        let arrive = sent + self.model.request_delay();
+        let arrive = self.model.arrival(sent);
         self.brick.receive(arrive, self.iface, telegram.to_vec());
         if !expects_reply(telegram) {
             let cost = self.model.send_cost();
@@ -212,7 +212,7 @@ impl Link for SimLink {
         let (n0, start) = self.begin()?;
         self.exchanges += telegrams.len() as u64 - 1;
         let sent = self.model.send_start(start);
-        let arrive = sent + self.model.request_delay();
+        let arrive = self.model.arrival(sent);
         for t in telegrams {
             self.brick.receive(arrive, self.iface, t.clone());
         }

@@ -138,6 +138,7 @@ pub struct LinkModel {
     kind: LinkModelKind,
     rng: rand_chacha::ChaCha8Rng,
     last_send: Option<Duration>,
+    last_arrival: Duration,
 }
 
 impl LinkModel {
@@ -148,6 +149,7 @@ impl LinkModel {
             kind,
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x4c49_4e4b),
             last_send: None,
+            last_arrival: Duration::ZERO,
         }
     }
 
@@ -179,6 +181,14 @@ impl LinkModel {
             LinkModelKind::Usb => self.uniform_us(500, 1000),
             LinkModelKind::Bluetooth => self.uniform_us(10_000, 20_000),
         }
+    }
+
+    /// When a telegram sent at `sent` reaches the brick: `sent` + the request delay, but never
+    /// before the telegram sent ahead of it (a byte stream keeps its order whatever the jitter).
+    pub fn arrival(&mut self, sent: Duration) -> Duration {
+        let at = (sent + self.request_delay()).max(self.last_arrival);
+        self.last_arrival = at;
+        at
     }
 
     /// Time from the brick writing a reply to the host having it.
@@ -278,6 +288,8 @@ mod tests {
             let rtt = m.request_delay() + m.reply_delay();
             assert!(rtt >= Duration::from_millis(25) && rtt <= Duration::from_millis(50));
         }
+        let a = m.arrival(Duration::from_millis(10));
+        assert!(m.arrival(Duration::ZERO) >= a, "arrivals keep their order");
         let t0 = m.send_start(Duration::ZERO);
         let t1 = m.send_start(Duration::ZERO);
         assert_eq!(t1 - t0, Duration::from_millis(5));
@@ -300,13 +312,20 @@ mod tests {
             "disconnect@5000".parse().unwrap(),
         ]);
         let mut r = vec![0x02, 0x0B, 0x00];
-        assert_eq!(plan.on_reply(1, &mut r), ReplyFate::Deliver { extra: Duration::ZERO });
+        assert_eq!(
+            plan.on_reply(1, &mut r),
+            ReplyFate::Deliver {
+                extra: Duration::ZERO
+            }
+        );
         assert_eq!(plan.on_reply(2, &mut r), ReplyFate::Drop);
         plan.on_reply(3, &mut r);
         assert_eq!(r, vec![0x02, 0xF4, 0x00]);
         assert_eq!(
             plan.on_reply(4, &mut r),
-            ReplyFate::Deliver { extra: Duration::from_millis(250) }
+            ReplyFate::Deliver {
+                extra: Duration::from_millis(250)
+            }
         );
         assert!(!plan.disconnected(Duration::from_millis(4999)));
         assert!(plan.disconnected(Duration::from_millis(5000)));

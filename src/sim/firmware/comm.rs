@@ -71,7 +71,11 @@ impl Firmware {
             0x01 => (st::NO_PROG, vec![]),
             0x03 => {
                 let (freq, ms) = (u16_at(b, 2), u16_at(b, 4));
-                tracing::info!(freq_hz = freq.clamp(220, 14080), duration_ms = ms, "play tone");
+                tracing::info!(
+                    freq_hz = freq.clamp(220, 14080),
+                    duration_ms = ms,
+                    "play tone"
+                );
                 (st::OK, vec![])
             }
             0x04 => self.set_output_state(b),
@@ -156,7 +160,14 @@ impl Firmware {
         let Some(m) = self.output.motors.get(usize::from(port)) else {
             return (st::ILLEGAL_VAL, vec![0; 22]);
         };
-        let mut v = vec![port, m.speed as u8, m.mode, m.reg_mode, m.sync_turn as u8, m.run_state];
+        let mut v = vec![
+            port,
+            m.speed as u8,
+            m.mode,
+            m.reg_mode,
+            m.sync_turn as u8,
+            m.run_state,
+        ];
         v.extend_from_slice(&m.tacho_limit.to_le_bytes());
         v.extend_from_slice(&m.tacho_count.to_le_bytes());
         v.extend_from_slice(&m.block_count.to_le_bytes());

@@ -30,17 +30,61 @@ pub const COMMAND: u32 = 0x0001_0001;
 
 /// The module table in scheduler order.
 pub const MODULES: &[Module] = &[
-    Module { id: 0x0005_0001, name: "Comm.mod", size: 1896 },
-    Module { id: INPUT, name: "Input.mod", size: 416 },
-    Module { id: 0x0004_0001, name: "Button.mod", size: 36 },
-    Module { id: 0x000A_0001, name: "Display.mod", size: 1720 },
-    Module { id: 0x0009_0001, name: "Loader.mod", size: 8 },
-    Module { id: LOWSPEED, name: "Low Speed.mod", size: 167 },
-    Module { id: OUTPUT, name: "Output.mod", size: 100 },
-    Module { id: 0x0008_0001, name: "Sound.mod", size: 30 },
-    Module { id: 0x0006_0001, name: "IOCtrl.mod", size: 2 },
-    Module { id: COMMAND, name: "Command.mod", size: 32828 },
-    Module { id: UI, name: "Ui.mod", size: 40 },
+    Module {
+        id: 0x0005_0001,
+        name: "Comm.mod",
+        size: 1896,
+    },
+    Module {
+        id: INPUT,
+        name: "Input.mod",
+        size: 416,
+    },
+    Module {
+        id: 0x0004_0001,
+        name: "Button.mod",
+        size: 36,
+    },
+    Module {
+        id: 0x000A_0001,
+        name: "Display.mod",
+        size: 1720,
+    },
+    Module {
+        id: 0x0009_0001,
+        name: "Loader.mod",
+        size: 8,
+    },
+    Module {
+        id: LOWSPEED,
+        name: "Low Speed.mod",
+        size: 167,
+    },
+    Module {
+        id: OUTPUT,
+        name: "Output.mod",
+        size: 100,
+    },
+    Module {
+        id: 0x0008_0001,
+        name: "Sound.mod",
+        size: 30,
+    },
+    Module {
+        id: 0x0006_0001,
+        name: "IOCtrl.mod",
+        size: 2,
+    },
+    Module {
+        id: COMMAND,
+        name: "Command.mod",
+        size: 32828,
+    },
+    Module {
+        id: UI,
+        name: "Ui.mod",
+        size: 40,
+    },
 ];
 
 /// Look a module up by ID.

@@ -403,7 +403,8 @@ impl LowSpeed {
                 let present = self.sonars[port].is_some();
                 let faulted = nack_p > 0.0 && chance() < nack_p;
                 ch.acked = addressed && present && !faulted;
-                ch.busy_until_ns = now_ns + bus_ticks(&ch.tx, ch.inbuf.bytes_to_rx, ch.acked) * TICK_NS;
+                ch.busy_until_ns =
+                    now_ns + bus_ticks(&ch.tx, ch.inbuf.bytes_to_rx, ch.acked) * TICK_NS;
                 ch.state = COMMUNICATING;
                 ch.mode = 1;
             }

@@ -196,12 +196,10 @@ impl Firmware {
         let pass = self.pass;
         self.input.update(pass, |p| plant.analog_raw(p));
         let rng = &mut self.rng;
-        self.lowspeed.update(
-            now,
-            &self.input,
-            &mut |p| plant.sonar_ping(p),
-            &mut || rng.gen::<f64>(),
-        );
+        self.lowspeed
+            .update(now, &self.input, &mut |p| plant.sonar_ping(p), &mut || {
+                rng.gen::<f64>()
+            });
         if self.ui.off {
             self.output.power_off();
         }

@@ -321,10 +321,7 @@ impl Output {
 
 impl Motor {
     fn is_driving(&self) -> bool {
-        matches!(
-            self.drv.run_state,
-            RUN_RUNNING | RUN_RAMPUP | RUN_RAMPDOWN
-        )
+        matches!(self.drv.run_state, RUN_RUNNING | RUN_RAMPUP | RUN_RAMPDOWN)
     }
 
     /// The update flags, each cleared as handled, in the firmware's order (Part II §3.1).
@@ -408,7 +405,8 @@ impl Motor {
     fn reached_target(&self) -> bool {
         let d = &self.drv;
         !d.run_forever
-            && ((d.set_speed > 0 && d.count >= d.target) || (d.set_speed < 0 && d.count <= d.target))
+            && ((d.set_speed > 0 && d.count >= d.target)
+                || (d.set_speed < 0 && d.count <= d.target))
     }
 
     /// At the target the driver goes IDLE with regulation off; the PWM then decays (coast).

@@ -1,0 +1,196 @@
+#![allow(clippy::unwrap_used)]
+//! The pty server under `cargo test`: spawn `nxt-learn virtual-brick --pty --link <tmp>`, open
+//! the pty like a serial client, and exchange length-prefixed telegrams: common commands, a
+//! prefix split from its body, garbage before a frame, a reply body in one read, a client that
+//! closes and reopens, and the symlink cleaned up on SIGTERM.
+
+use std::fs::{File, OpenOptions};
+use std::io::{BufRead, BufReader, Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+struct Server {
+    child: Child,
+    link: PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+impl Server {
+    fn start(extra: &[&str]) -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        let link = dir.path().join("nxt");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+            .args(["virtual-brick", "--pty", "--link"])
+            .arg(&link)
+            // A safety net: the server goes away even if a test hangs.
+            .args(["--exit-after", "60"])
+            .args(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert!(
+            line.trim().starts_with("/dev/"),
+            "first line is the pty path: {line:?}"
+        );
+        assert_eq!(std::fs::read_link(&link).unwrap(), Path::new(line.trim()));
+        Self {
+            child,
+            link,
+            _dir: dir,
+        }
+    }
+
+    fn open(&self) -> File {
+        OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(&self.link)
+            .unwrap()
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn framed(t: &[u8]) -> Vec<u8> {
+    let mut v = (t.len() as u16).to_le_bytes().to_vec();
+    v.extend_from_slice(t);
+    v
+}
+
+/// Read one reply the way nxt-python does: `read(2)`, then a single `read(len)`.
+fn read_reply(f: &mut File) -> Vec<u8> {
+    let mut len = [0u8; 2];
+    f.read_exact(&mut len).unwrap();
+    let n = usize::from(u16::from_le_bytes(len));
+    let mut body = vec![0u8; n];
+    let got = f.read(&mut body).unwrap();
+    assert_eq!(got, n, "the reply body arrived in one read");
+    body
+}
+
+fn ask(f: &mut File, t: &[u8]) -> Vec<u8> {
+    f.write_all(&framed(t)).unwrap();
+    read_reply(f)
+}
+
+#[test]
+fn answers_common_commands_over_the_pty() {
+    let s = Server::start(&[]);
+    let mut f = s.open();
+    let t0 = Instant::now();
+    let bat = ask(&mut f, &[0x00, 0x0B]);
+    assert_eq!(&bat[..3], &[0x02, 0x0B, 0x00]);
+    assert!(u16::from_le_bytes([bat[3], bat[4]]) > 8000);
+    // Bluetooth timing: a round trip takes tens of milliseconds.
+    assert!(t0.elapsed() >= Duration::from_millis(20));
+    let info = ask(&mut f, &[0x01, 0x9B]);
+    assert_eq!(info.len(), 33);
+    assert_eq!(&info[3..6], b"NXT");
+    assert_eq!(&info[18..21], &[0x00, 0x16, 0x53]);
+    assert_eq!(
+        ask(&mut f, &[0x01, 0x88]),
+        vec![0x02, 0x88, 0x00, 0x7C, 0x01, 0x1F, 0x01]
+    );
+    // A no-reply telegram gets nothing: the next reply is the next question's.
+    f.write_all(&framed(&[0x80, 0x03, 0xB8, 0x01, 0x64, 0x00]))
+        .unwrap();
+    assert_eq!(
+        ask(&mut f, &[0x00, 0x0D]),
+        vec![0x02, 0x0D, 0x00, 0xC0, 0x27, 0x09, 0x00]
+    );
+    // READ IO MAP over Bluetooth is clamped at 119, not 55.
+    let rd = ask(
+        &mut f,
+        &[0x01, 0x94, 0x01, 0x00, 0x02, 0x00, 0x00, 0x00, 0x64, 0x00],
+    );
+    assert_eq!((rd.len(), rd[2]), (109, 0x00));
+}
+
+#[test]
+fn split_prefix_and_garbage_before_a_frame() {
+    let s = Server::start(&["--latency", "usb"]);
+    let mut f = s.open();
+    // The prefix alone, then the body a little later.
+    f.write_all(&[0x02, 0x00]).unwrap();
+    f.flush().unwrap();
+    std::thread::sleep(Duration::from_millis(30));
+    f.write_all(&[0x00, 0x0B]).unwrap();
+    assert_eq!(&read_reply(&mut f)[..3], &[0x02, 0x0B, 0x00]);
+    // Garbage (implausible lengths), then a good frame: the server resynchronises.
+    let mut bytes = vec![0xFF, 0xFF, 0x13];
+    bytes.extend_from_slice(&framed(&[0x01, 0x88]));
+    f.write_all(&bytes).unwrap();
+    assert_eq!(
+        read_reply(&mut f),
+        vec![0x02, 0x88, 0x00, 0x7C, 0x01, 0x1F, 0x01]
+    );
+    // Two frames in one write: two replies, in order.
+    let mut two = framed(&[0x00, 0x06, 0x01]);
+    two.extend_from_slice(&framed(&[0x00, 0x07, 0x02]));
+    f.write_all(&two).unwrap();
+    let a = read_reply(&mut f);
+    let b = read_reply(&mut f);
+    assert_eq!((a[1], a.len(), b[1], b.len()), (0x06, 25, 0x07, 16));
+}
+
+#[test]
+fn keeps_serving_when_the_client_reopens_and_cleans_up_on_sigterm() {
+    let mut s = Server::start(&["--latency", "usb"]);
+    {
+        let mut f = s.open();
+        assert_eq!(&ask(&mut f, &[0x00, 0x0B])[..3], &[0x02, 0x0B, 0x00]);
+    }
+    std::thread::sleep(Duration::from_millis(50));
+    {
+        let mut f = s.open();
+        assert_eq!(&ask(&mut f, &[0x00, 0x0B])[..3], &[0x02, 0x0B, 0x00]);
+    }
+    let killed = Command::new("kill")
+        .args(["-TERM", &s.child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let status = s.child.wait().unwrap();
+    assert!(status.success(), "clean exit on SIGTERM: {status:?}");
+    assert!(s.link.symlink_metadata().is_err(), "symlink removed");
+}
+
+#[test]
+fn exit_after_stops_the_server() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("nxt");
+    let t0 = Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        .args(["virtual-brick", "--pty", "--exit-after", "0.3", "--link"])
+        .arg(&link)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    assert!(t0.elapsed() < Duration::from_secs(20));
+    assert!(String::from_utf8_lossy(&out.stdout).starts_with("/dev/"));
+    assert!(link.symlink_metadata().is_err());
+    let bad = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        .args([
+            "virtual-brick",
+            "--pty",
+            "--world",
+            "no-such-world",
+            "--exit-after",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("no-such-world"));
+}
