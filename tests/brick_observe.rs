@@ -1,0 +1,163 @@
+#![allow(clippy::unwrap_used)]
+//! The batched observation against the virtual brick (virtual clock, seeded): at most three
+//! reply round trips under the bluetooth link model, one when pipelined, and the same values
+//! as the one-sensor-at-a-time reference path — in free space and pressed against a wall.
+//! The sonar's measurement noise is switched off so that two reads of a robot standing still
+//! must agree; everything else is the thesis robot in scenario A.
+
+use std::time::Duration;
+
+use nxt_learn::brick::{Brick, BrickOptions, Observation};
+use nxt_learn::clock::{SharedClock, VirtualClock};
+use nxt_learn::link::sim::SimLink;
+use nxt_learn::link::OpenOptions;
+use nxt_learn::robot::RobotConfig;
+use nxt_learn::sim::firmware::SimOptions;
+use nxt_learn::sim::link_model::LinkModelKind;
+
+fn brick(model: LinkModelKind, pipeline: bool, seed: u64) -> (Brick, SharedClock) {
+    brick_with(model, pipeline, seed, 0.0)
+}
+
+fn brick_with(model: LinkModelKind, pipeline: bool, seed: u64, nack: f64) -> (Brick, SharedClock) {
+    let clock = VirtualClock::shared();
+    let mut opts = OpenOptions::new(clock.clone());
+    opts.seed = seed;
+    opts.link_model = model;
+    opts.pipeline = Some(pipeline);
+    let mut robot = RobotConfig::load("robot").unwrap();
+    robot.sonar.noise_cm = 0.0;
+    robot.sonar.dropout_probability = 0.0;
+    let ports = robot.ports;
+    let sim = SimOptions {
+        robot,
+        seed,
+        i2c_nack_probability: nack,
+        ..SimOptions::default()
+    };
+    let link = Box::new(SimLink::new(sim, &opts).unwrap());
+    let bopts = BrickOptions {
+        pipeline,
+        ..BrickOptions::default()
+    };
+    (Brick::new(link, clock.clone(), ports, bopts), clock)
+}
+
+fn same_values(a: &Observation, b: &Observation) {
+    assert_eq!(a.left_bumper, b.left_bumper, "left bumper: {a:?} vs {b:?}");
+    assert_eq!(
+        a.right_bumper, b.right_bumper,
+        "right bumper: {a:?} vs {b:?}"
+    );
+    assert_eq!(a.sonar_cm, b.sonar_cm, "sonar: {a:?} vs {b:?}");
+    assert_eq!(a.sonar_ok, b.sonar_ok, "sonar ok: {a:?} vs {b:?}");
+    assert_eq!(a.left_tacho, b.left_tacho, "left tacho: {a:?} vs {b:?}");
+    assert_eq!(a.right_tacho, b.right_tacho, "right tacho: {a:?} vs {b:?}");
+}
+
+fn wait(clock: &SharedClock, d: Duration) {
+    clock.sleep_until(clock.now() + d);
+}
+
+#[test]
+fn bluetooth_observation_takes_at_most_three_round_trips_and_matches_one_by_one() {
+    let (mut b, clock) = brick(LinkModelKind::Bluetooth, false, 7);
+    b.setup().unwrap();
+    for _ in 0..5 {
+        let batched = b.observe().unwrap();
+        assert!(batched.round_trips <= 3, "{batched:?}");
+        assert!(batched.sonar_ok, "{batched:?}");
+        let reference = b.observe_one_by_one().unwrap();
+        assert!(reference.round_trips >= 7, "{reference:?}");
+        same_values(&batched, &reference);
+        wait(&clock, Duration::from_millis(250));
+    }
+}
+
+#[test]
+fn values_match_when_pressed_against_a_wall() {
+    let (mut b, clock) = brick(LinkModelKind::Bluetooth, false, 3);
+    b.setup().unwrap();
+    let mut pressed = None;
+    for _ in 0..400 {
+        b.drive(60, 60).unwrap();
+        b.begin_observation().unwrap();
+        wait(&clock, Duration::from_millis(250));
+        let o = b.finish_observation().unwrap();
+        assert!(o.round_trips <= 3, "{o:?}");
+        if o.left_bumper || o.right_bumper {
+            pressed = Some(o);
+            break;
+        }
+    }
+    let pressed = pressed.expect("the robot never reached a wall in scenario A");
+    assert!(
+        pressed.left_tacho > 0 && pressed.right_tacho > 0,
+        "{pressed:?}"
+    );
+    b.brake().unwrap();
+    wait(&clock, Duration::from_secs(1));
+    let batched = b.observe().unwrap();
+    let reference = b.observe_one_by_one().unwrap();
+    same_values(&batched, &reference);
+    assert!(batched.left_bumper || batched.right_bumper, "{batched:?}");
+}
+
+#[test]
+fn pipelined_observation_is_one_round_trip_with_the_same_values() {
+    let (mut b, clock) = brick(LinkModelKind::Bluetooth, true, 11);
+    b.setup().unwrap();
+    wait(&clock, Duration::from_millis(100));
+    let piped = b.observe().unwrap();
+    assert_eq!(piped.round_trips, 1, "{piped:?}");
+    let reference = b.observe_one_by_one().unwrap();
+    same_values(&piped, &reference);
+}
+
+#[test]
+fn usb_timing_polls_the_pending_sonar_and_still_matches() {
+    let (mut b, _clock) = brick(LinkModelKind::Usb, false, 5);
+    b.setup().unwrap();
+    let batched = b.observe().unwrap();
+    assert!(batched.sonar_ok, "{batched:?}");
+    let reference = b.observe_one_by_one().unwrap();
+    same_values(&batched, &reference);
+}
+
+#[test]
+fn counters_add_up() {
+    let (mut b, _clock) = brick(LinkModelKind::None, false, 1);
+    b.setup().unwrap();
+    let before = b.stats();
+    let o = b.observe().unwrap();
+    let after = b.stats();
+    assert_eq!(after.exchanges - before.exchanges, o.exchanges as u64);
+    assert_eq!(after.round_trips - before.round_trips, o.round_trips as u64);
+    // The LSWRITE that starts the sonar transaction has no reply.
+    assert_eq!(o.exchanges, o.round_trips + 1, "{o:?}");
+}
+
+#[test]
+fn a_flaky_i2c_bus_is_retried_not_fatal() {
+    let (mut b, clock) = brick_with(LinkModelKind::Bluetooth, false, 9, 0.3);
+    b.setup().unwrap();
+    let mut ok = 0;
+    let mut restarted = 0;
+    for _ in 0..40 {
+        let o = b.observe().unwrap();
+        restarted += (o.round_trips > 3) as u32;
+        if o.sonar_ok {
+            ok += 1;
+            assert_ne!(o.sonar_cm, 0, "{o:?}");
+        } else {
+            assert_eq!(o.sonar_cm, 255, "{o:?}");
+        }
+        wait(&clock, Duration::from_millis(250));
+    }
+    // With 30 % NACKs and 3 restarts, nearly every read should get through.
+    assert!(ok >= 35, "only {ok} of 40 sonar reads succeeded");
+    assert!(
+        restarted > 0,
+        "no transaction was ever restarted: is the bus really flaky?"
+    );
+}
