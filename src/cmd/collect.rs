@@ -1,12 +1,209 @@
-//! `nxt-learn collect`: the random-action data collector (thesis appendix C.5).
+//! `nxt-learn collect`: the random-action data collector of thesis appendix C.5 on any link.
+//!
+//! Every step it picks an action uniformly at random, drives the wheels for one step time,
+//! observes the new state and counts the transition (s, a, s′). The counts file it writes is
+//! the shape of `configs/models/wander1-counts.json`, so `nxt-learn sweep --model FILE` can
+//! learn offline on it. Ctrl-C stops early and still saves, like the NXT program's right
+//! button. The brick layer ([`crate::brick`]) does the talking; this module only loops.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{bail, Context};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::brick::{Brick, BrickOptions, Observation};
+use crate::clock::{SharedClock, VirtualClock, WallClock};
+use crate::link::{self, LinkSelector, OpenOptions};
+use crate::model::TransitionCounts;
+use crate::robot::RobotConfig;
+use crate::run::Speed;
+use crate::task::{Sensors, Task};
 
 /// Options of `nxt-learn collect`.
+///
+/// Drives random actions and counts where each (state, action) led, for an offline
+/// frequentist model (thesis appendix C.5: 7200 steps = 30 minutes at 250 ms). Example on the
+/// virtual brick at full speed:
+///
+///   nxt-learn collect --task wander1 --port sim --speed max --steps 7200 --out counts.json
+///   nxt-learn sweep --model counts.json --out sweep-mine
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Task whose states and actions are counted (name or path).
+    #[arg(long, default_value = "wander1")]
+    pub task: String,
+    /// The brick: usb, usb:SERIAL, bt:PATH, sim (the task's default world), sim:WORLD.
+    #[arg(long, default_value = "sim", value_name = "PORT")]
+    pub port: LinkSelector,
+    /// Steps to collect (the thesis collected 7200, 30 minutes).
+    #[arg(long, default_value_t = 7200)]
+    pub steps: u64,
+    /// Where to write the counts JSON.
+    #[arg(long, default_value = "counts.json")]
+    pub out: PathBuf,
+    /// Seed of the random actions (and of the virtual world with --port sim).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// realtime (one step per step time) or max (simulated time; sim only).
+    #[arg(long, value_enum, default_value = "realtime")]
+    pub speed: Speed,
+    /// How long to wait for a reply from the brick (e.g. 1s).
+    #[arg(long, default_value = "1s", value_parser = humantime::parse_duration, value_name = "DURATION")]
+    pub timeout: Duration,
+    /// Print a JSON summary on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn sensors(o: &Observation) -> Sensors {
+    Sensors {
+        left_bumper: o.left_bumper,
+        right_bumper: o.right_bumper,
+        sonar_cm: o.sonar_cm,
+    }
+}
 
 /// Run `nxt-learn collect`.
-pub fn run(_args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`nxt-learn collect` is not implemented yet")
+pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+    let task =
+        Task::load(&args.task).with_context(|| format!("cannot load task {:?}", args.task))?;
+    let sel = match &args.port {
+        LinkSelector::Sim { world: None } => LinkSelector::Sim {
+            world: Some(task.default_world().to_string()),
+        },
+        LinkSelector::Replay { .. } => {
+            bail!("collect drives random actions, which a replay cannot follow; use --port sim, usb or bt:PATH")
+        }
+        p => p.clone(),
+    };
+    let clock: SharedClock = match (args.speed, &sel) {
+        (Speed::Max, LinkSelector::Sim { .. }) => VirtualClock::shared(),
+        (Speed::Max, p) => {
+            bail!("--speed max needs --port sim, not {p}: real bricks run in real time")
+        }
+        (Speed::Realtime, _) => WallClock::shared(),
+    };
+    let mut opts = OpenOptions::new(clock.clone());
+    opts.seed = args.seed;
+    opts.timeout = args.timeout;
+    let link = link::open(&sel, &opts)
+        .with_context(|| format!("cannot open {sel}; try `nxt-learn list`, or --port sim"))?;
+    let ports = RobotConfig::load("robot")
+        .context("cannot load the robot config")?
+        .ports;
+    let mut brick = Brick::new(link, clock.clone(), ports, BrickOptions::default());
+    brick
+        .setup()
+        .with_context(|| format!("cannot set up the brick on {sel}"))?;
+
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        // Without the handler Ctrl-C still stops the process; we only lose the early save.
+        if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
+            tracing::warn!("cannot catch signal {sig}: {e}; Ctrl-C will not save the counts");
+        }
+    }
+    let names = |n: usize, f: &dyn Fn(usize) -> String| (0..n).map(f).collect::<Vec<_>>();
+    let mut counts = TransitionCounts::zeros(
+        names(task.n_states(), &|s| task.state_name(s).to_string()),
+        names(task.n_actions(), &|a| task.action_name(a).to_string()),
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let step = Duration::from_millis(task.step_ms());
+    let result = collect(
+        &mut brick,
+        &clock,
+        &task,
+        &mut counts,
+        &mut rng,
+        step,
+        args.steps,
+        &stop,
+    );
+    // Stop the wheels whatever happened; a failure here must not hide the collect error.
+    if let Err(e) = brick.stop() {
+        tracing::warn!("cannot stop the motors: {e}");
+    }
+    let done = match result {
+        Ok(n) => n,
+        Err(e) if counts.total() > 0 => {
+            tracing::error!("collect stopped early: {e:#}; saving what was counted");
+            counts.total()
+        }
+        Err(e) => return Err(e),
+    };
+    counts.source = format!(
+        "nxt-learn {} collect: task {}, port {}, motor powers per task, {} ms steps, {} random-action steps (seed {})",
+        crate::VERSION,
+        task.name(),
+        sel,
+        task.step_ms(),
+        done,
+        args.seed
+    );
+    counts
+        .write_json(&args.out)
+        .with_context(|| format!("cannot save the counts to {}", args.out.display()))?;
+    if args.json {
+        let v = serde_json::json!({
+            "task": task.name(),
+            "port": sel.to_string(),
+            "steps": done,
+            "out": args.out,
+            "counts": counts.counts,
+        });
+        println!("{v}");
+    } else {
+        println!(
+            "collected {done} transitions on {sel}; wrote {}",
+            args.out.display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The C.5 loop; returns the number of transitions counted.
+#[allow(clippy::too_many_arguments)]
+fn collect(
+    brick: &mut Brick,
+    clock: &SharedClock,
+    task: &Task,
+    counts: &mut TransitionCounts,
+    rng: &mut ChaCha8Rng,
+    step: Duration,
+    steps: u64,
+    stop: &AtomicBool,
+) -> anyhow::Result<u64> {
+    let mut s = task.state(&sensors(
+        &brick.observe().context("first observation failed")?,
+    ));
+    let start = clock.now();
+    for k in 1..=steps {
+        if stop.load(Ordering::Relaxed) {
+            tracing::info!("stopped by signal after {} steps", k - 1);
+            return Ok(k - 1);
+        }
+        let a = rng.gen_range(0..task.n_actions());
+        let (l, r) = task.action_powers(a);
+        brick
+            .drive(l, r)
+            .with_context(|| format!("step {k}: drive failed"))?;
+        let step_u32 = u32::try_from(k).unwrap_or(u32::MAX);
+        clock.sleep_until(start + step.saturating_mul(step_u32));
+        let obs = brick
+            .observe()
+            .with_context(|| format!("step {k}: observation failed"))?;
+        let sp = task.state(&sensors(&obs));
+        counts.add(s, a, sp);
+        s = sp;
+        brick
+            .keep_alive_if_due()
+            .with_context(|| format!("step {k}: keep-alive failed"))?;
+    }
+    Ok(steps)
 }

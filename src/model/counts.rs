@@ -36,7 +36,7 @@ pub enum ModelError {
         message: String,
     },
     /// Writing the file failed.
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}")]
     Write {
         /// The file.
         path: String,

@@ -11,7 +11,7 @@ use super::{heatmap, SweepResult};
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
     /// File system error.
-    #[error("cannot {action} {path}: {source}")]
+    #[error("cannot {action} {path}")]
     Io {
         /// "create", "write" or "read".
         action: &'static str,
