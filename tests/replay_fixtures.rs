@@ -1,0 +1,193 @@
+#![allow(clippy::unwrap_used)]
+//! The recorded fixtures in `tests/fixtures/` (see its README.md) replayed through the real
+//! binary: each good recording reproduces its `q.json` byte for byte, through the replay link
+//! and through `relearn`; each damaged copy fails with its clear error, never a panic.
+
+use std::path::{Path, PathBuf};
+
+use assert_cmd::Command;
+use nxt_learn::trace::read_trace;
+use predicates::prelude::*;
+
+const GOOD: &[&str] = &["wander1", "wander2", "wander3-bluetooth"];
+
+fn fixture(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(rel)
+}
+
+fn nxt_learn() -> Command {
+    let mut c = Command::cargo_bin("nxt-learn").unwrap();
+    c.env_remove("RUST_LOG").env("NO_COLOR", "1");
+    c
+}
+
+/// `nxt-learn --port replay:FILE` with the task, seed and step count the recording has.
+fn replay(trace: &Path, run_dir: &Path) -> Command {
+    let t = read_trace(trace).unwrap();
+    let steps = t.steps().count();
+    let mut c = nxt_learn();
+    c.args(["--task", &t.header.task])
+        .args(["--seed", &t.header.seed.to_string()])
+        .args(["--steps", &steps.to_string()])
+        .arg(format!("--port=replay:{}", trace.display()))
+        .args(["--speed", "max", "--quiet", "--no-keys"])
+        .arg("--run-dir")
+        .arg(run_dir);
+    c
+}
+
+#[test]
+fn every_fixture_replays_to_its_recorded_q_json() {
+    for name in GOOD {
+        let dir = tempfile::tempdir().unwrap();
+        let run = dir.path().join("run");
+        let trace = fixture(&format!("{name}/trace.jsonl"));
+        replay(&trace, &run).assert().success();
+        let want = std::fs::read_to_string(fixture(&format!("{name}/q.json"))).unwrap();
+        let got = std::fs::read_to_string(run.join("q.json")).unwrap();
+        assert_eq!(
+            got, want,
+            "{name}: replayed q.json differs from the recorded one"
+        );
+    }
+}
+
+#[test]
+fn relearning_a_fixture_with_its_own_config_gives_its_q_json() {
+    for name in GOOD {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("q.json");
+        nxt_learn()
+            .args(["relearn", "--trace"])
+            .arg(fixture(&format!("{name}/trace.jsonl")))
+            .arg("--out")
+            .arg(&out)
+            .assert()
+            .success()
+            .stdout(predicate::str::contains("relearned 300 steps"));
+        let want = std::fs::read_to_string(fixture(&format!("{name}/q.json"))).unwrap();
+        assert_eq!(std::fs::read_to_string(&out).unwrap(), want, "{name}");
+    }
+}
+
+#[test]
+fn relearning_with_other_parameters_changes_the_table_not_the_counts() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("q.json");
+    nxt_learn()
+        .args(["relearn", "--arithmetic", "fixed:100", "--json", "--trace"])
+        .arg(fixture("wander1/trace.jsonl"))
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("\"arithmetic\":\"fixed:100\""));
+    let got: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let want: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fixture("wander1/q.json")).unwrap()).unwrap();
+    assert_eq!(got["visits"], want["visits"]);
+    assert_eq!(got["transitions"], want["transitions"]);
+    assert_ne!(
+        got["q"], want["q"],
+        "two-decimal fixed point must round Q differently"
+    );
+}
+
+#[test]
+fn model_from_trace_counts_every_consecutive_pair() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("counts.json");
+    nxt_learn()
+        .args(["model", "from-trace"])
+        .arg(fixture("wander2/trace.jsonl"))
+        .arg("--out")
+        .arg(&out)
+        .arg("--json")
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("\"transitions\":299"));
+    let c = nxt_learn_counts(&out);
+    assert_eq!(c.total(), 299);
+    assert_eq!(c.n_states(), read_q_states("wander2"));
+}
+
+fn nxt_learn_counts(p: &Path) -> nxt_learn::model::TransitionCounts {
+    nxt_learn::model::TransitionCounts::load(p.to_str().unwrap()).unwrap()
+}
+
+fn read_q_states(name: &str) -> usize {
+    let q: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fixture(&format!("{name}/q.json"))).unwrap())
+            .unwrap();
+    q["states"].as_array().unwrap().len()
+}
+
+#[test]
+fn a_changed_telegram_diverges_with_its_position() {
+    let dir = tempfile::tempdir().unwrap();
+    replay(&fixture("damaged/diverged.jsonl"), &dir.path().join("run"))
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains("replay diverged at exchange"))
+        .stderr(predicate::str::contains("(step 101): expected 80 04 02 AF"))
+        .stderr(predicate::str::contains(", sent 80 04 02 50"))
+        .stderr(predicate::str::contains("panicked").not());
+}
+
+#[test]
+fn a_cut_off_recording_is_read_then_ends() {
+    let dir = tempfile::tempdir().unwrap();
+    let trace = fixture("damaged/truncated.jsonl");
+    let mut c = nxt_learn();
+    c.args(["--task", "wander1", "--seed", "1", "--steps", "300"])
+        .arg(format!("--port=replay:{}", trace.display()))
+        .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
+        .arg(dir.path().join("run"));
+    c.assert()
+        .failure()
+        .stderr(predicate::str::contains(
+            "truncated.jsonl:1000: ignoring the unfinished last line",
+        ))
+        .stderr(predicate::str::contains("replay ended: all"))
+        .stderr(predicate::str::contains("panicked").not());
+}
+
+#[test]
+fn a_line_that_is_not_json_is_named_by_number() {
+    let dir = tempfile::tempdir().unwrap();
+    let trace = fixture("damaged/garbage-line.jsonl");
+    let mut c = nxt_learn();
+    c.args(["--task", "wander1", "--seed", "1", "--steps", "300"])
+        .arg(format!("--port=replay:{}", trace.display()))
+        .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
+        .arg(dir.path().join("run"));
+    c.assert()
+        .code(2)
+        .stderr(predicate::str::contains(
+            "garbage-line.jsonl:100: not a JSON object",
+        ))
+        .stderr(predicate::str::contains("panicked").not());
+    nxt_learn()
+        .args(["relearn", "--trace"])
+        .arg(&trace)
+        .arg("--out")
+        .arg(dir.path().join("q.json"))
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains(
+            "garbage-line.jsonl:100: not a JSON object",
+        ));
+}
+
+#[test]
+fn fixtures_stay_small() {
+    for name in GOOD {
+        let len = std::fs::metadata(fixture(&format!("{name}/trace.jsonl")))
+            .unwrap()
+            .len();
+        assert!(len < 2_000_000, "{name}: {len} bytes");
+    }
+}

@@ -1,0 +1,71 @@
+#![allow(clippy::unwrap_used)]
+//! Record on the virtual brick, replay the recording, get the same run: the replayed `q.json`
+//! is byte-identical and the replay's own trace repeats every exchange and step (only the
+//! header and the sim-only poses differ). Made fresh on each run, so it does not depend on the
+//! stored fixtures.
+
+use std::path::Path;
+
+use assert_cmd::Command;
+use nxt_learn::trace::{read_trace, Record};
+
+fn nxt_learn() -> Command {
+    let mut c = Command::cargo_bin("nxt-learn").unwrap();
+    c.env_remove("RUST_LOG");
+    c
+}
+
+fn learn(port: &str, run_dir: &Path, extra: &[&str]) {
+    nxt_learn()
+        .args(["--task", "wander2", "--seed", "11", "--steps", "150"])
+        .arg(format!("--port={port}"))
+        .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
+        .arg(run_dir)
+        .args(extra)
+        .assert()
+        .success();
+}
+
+/// Exchanges and steps with the pose removed (a replay has no world to ask).
+fn comparable(path: &Path) -> Vec<Record> {
+    read_trace(path)
+        .unwrap()
+        .records
+        .into_iter()
+        .filter_map(|r| match r {
+            Record::Step(mut s) => {
+                s.pose = None;
+                Some(Record::Step(s))
+            }
+            Record::Exchange(x) => Some(Record::Exchange(x)),
+            _ => None,
+        })
+        .collect()
+}
+
+fn round_trip(extra: &[&str]) {
+    let dir = tempfile::tempdir().unwrap();
+    let (rec, rep) = (dir.path().join("recorded"), dir.path().join("replayed"));
+    learn("sim", &rec, extra);
+    let trace = rec.join("trace.jsonl");
+    learn(&format!("replay:{}", trace.display()), &rep, &[]);
+    assert_eq!(
+        std::fs::read_to_string(rep.join("q.json")).unwrap(),
+        std::fs::read_to_string(rec.join("q.json")).unwrap()
+    );
+    let (a, b) = (comparable(&trace), comparable(&rep.join("trace.jsonl")));
+    assert!(a.len() > 300, "a 150-step run makes more than 300 records");
+    assert_eq!(a, b);
+    let header = read_trace(&rep.join("trace.jsonl")).unwrap().header;
+    assert!(header.link.starts_with("replay:"), "{}", header.link);
+}
+
+#[test]
+fn a_sim_run_replays_identically() {
+    round_trip(&[]);
+}
+
+#[test]
+fn a_bluetooth_timed_sim_run_replays_identically() {
+    round_trip(&["--link-model", "bluetooth"]);
+}
