@@ -78,20 +78,24 @@
 //! | `changes` | string array | human-readable changes (`alpha 0.02 -> 0.05`) |
 //! | `text` | string | the complete new config, TOML text |
 //!
-//! `kind: "event"` — anything else worth knowing (reconnect, overrun, pause, stop).
+//! `kind: "event"` — anything else worth knowing. The run loop writes `pause`, `resume`
+//! (the state is then re-observed), `reconnect` (likewise), `exploit-on`/`exploit-off`
+//! (steps between them are not learned), `config-rejected` and `stop`.
 //!
 //! | field | type | meaning |
 //! |---|---|---|
 //! | `step` | u64 | step during which it happened |
-//! | `event` | string | what happened (`reconnect`, `overrun`, `stop`, …) |
+//! | `event` | string | what happened (`resume`, `reconnect`, `exploit-on`, `stop`, …) |
 //! | `detail` | string | free text |
 //!
-//! Example (abridged):
+//! Example (from `tests/fixtures/wander1/trace.jsonl`, the header's config abridged):
 //!
 //! ```text
-//! {"kind":"header","format":1,"nxt_learn":"0.1.0","task":"wander1","config":"…","link":"sim","link_kind":"sim","seed":7,"link_model":"none","started_utc":null}
-//! {"kind":"exchange","t_us":1000,"dur_us":1000,"sent":"0005010405a0","recv":null}
-//! {"kind":"step","step":0,"t_us":0,"left_bumper":false,…,"state":0,"action":3,"reward":0.0,…}
+//! {"kind":"header","format":1,"nxt_learn":"0.1.0","task":"wander1","config":"# wander-1 …","link":"sim","link_kind":"sim","seed":1,"link_model":"none","started_utc":null}
+//! {"kind":"exchange","t_us":2000,"dur_us":2000,"sent":"0188","recv":"0288007c011f01"}
+//! {"kind":"exchange","t_us":134000,"sent":"800f0302010242","recv":null}
+//! {"kind":"step","step":0,"t_us":144000,"left_bumper":false,"right_bumper":false,"sonar_cm":39,"left_tacho":0,"right_tacho":0,"left_delta":0,"right_delta":0,"state":0,"action":0,"reward":0.0,"config_version":1,"period_us":256000,"observe_us":6000,"pose":[35.0,30.0,1.5707963267948966]}
+//! {"kind":"event","step":300,"event":"stop","detail":"Completed; motors commanded off"}
 //! ```
 
 mod reader;
