@@ -282,7 +282,7 @@ impl Output {
             return;
         }
         let (a, b) = (synced[0], synced[1]);
-        if self.motors[a].drv.reg_timer + 1 < REGULATION_TIME {
+        if self.motors[a].drv.reg_timer.saturating_add(1) < REGULATION_TIME {
             return;
         }
         let turn = i32::from(self.motors[a].drv.turn);
@@ -292,10 +292,10 @@ impl Output {
         } else {
             (100 + 2 * turn, 100)
         };
-        let da = self.motors[a].drv.block;
-        let db = self.motors[b].drv.block;
-        let err = (da * fb - db * fa) / 100;
-        let corr = (err / 2).clamp(-30, 30);
+        let da = i64::from(self.motors[a].drv.block);
+        let db = i64::from(self.motors[b].drv.block);
+        let err = (da * i64::from(fb) - db * i64::from(fa)) / 100;
+        let corr = (err / 2).clamp(-30, 30) as i32;
         self.motors[a].drv.pos_err -= corr;
         self.motors[b].drv.pos_err += corr;
     }
@@ -420,7 +420,7 @@ impl Motor {
 
     /// One millisecond of the driver state machine.
     fn drive(&mut self) {
-        self.drv.reg_timer += 1;
+        self.drv.reg_timer = self.drv.reg_timer.saturating_add(1);
         match self.drv.run_state {
             RUN_RUNNING | RUN_RAMPUP | RUN_RAMPDOWN => {
                 if self.drv.run_forever {
@@ -455,16 +455,22 @@ impl Motor {
         let d = &self.drv;
         let set = i32::from(d.set_speed);
         let sign = set.signum();
-        let span = (d.target - d.ramp_from_count).abs().max(1);
-        let done = (d.count - d.ramp_from_count).abs().min(span);
+        // i64: targets can sit near the i32 limits after huge tacho limits.
+        let span = (i64::from(d.target) - i64::from(d.ramp_from_count))
+            .abs()
+            .max(1);
+        let done = (i64::from(d.count) - i64::from(d.ramp_from_count))
+            .abs()
+            .min(span);
+        let frac = |range: i32| (i64::from(range) * done / span) as i32;
         match d.run_state {
             RUN_RAMPUP if !d.run_forever => {
-                let p = MIN_MOVEMENT_POWER + (set.abs() - MIN_MOVEMENT_POWER).max(0) * done / span;
+                let p = MIN_MOVEMENT_POWER + frac((set.abs() - MIN_MOVEMENT_POWER).max(0));
                 sign * p.min(set.abs())
             }
             RUN_RAMPDOWN if !d.run_forever => {
                 let from = d.ramp_from_power.abs().max(set.abs());
-                let p = from - (from - MIN_MOVEMENT_POWER).max(0) * done / span;
+                let p = from - frac((from - MIN_MOVEMENT_POWER).max(0));
                 let s = if sign == 0 {
                     d.ramp_from_power.signum()
                 } else {
@@ -481,12 +487,12 @@ impl Motor {
     fn regulate(&mut self, base: i32) {
         let d = &mut self.drv;
         let elapsed = i32::try_from(d.reg_timer).unwrap_or(i32::MAX).max(1);
-        let wanted = base * elapsed / 100;
-        let moved = d.count - d.count_at_reg;
+        let wanted = base.saturating_mul(elapsed) / 100;
+        let moved = d.count.wrapping_sub(d.count_at_reg);
         d.reg_timer = 0;
         d.count_at_reg = d.count;
         d.old_pos_err = d.pos_err;
-        d.pos_err = (d.pos_err + wanted - moved).clamp(-200, 200);
+        d.pos_err = (d.pos_err.saturating_add(wanted).saturating_sub(moved)).clamp(-200, 200);
         let kp = i32::from(d.pid[0]);
         let kd = i32::from(d.pid[2]);
         let p = d.pos_err * kp / 32;
