@@ -33,6 +33,9 @@ use crate::task::{Sensors, Task};
 ///   nxt-learn collect --task wander1 --port sim --speed max --steps 7200 --out counts.json
 ///   nxt-learn sweep --model counts.json --out sweep-mine
 #[derive(Debug, clap::Args)]
+#[command(
+    after_help = "Examples:\n  nxt-learn collect --port sim --speed max --steps 7200 --out counts.json\n  nxt-learn collect --port usb --out counts.json      # 30 minutes on a robot; Ctrl-C saves early\n  nxt-learn sweep --model counts.json --out sweep-mine"
+)]
 pub struct Args {
     /// Task whose states and actions are counted (name or path).
     #[arg(long, default_value = "wander1")]

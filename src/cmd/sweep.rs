@@ -24,7 +24,11 @@ use crate::task::Task;
 ///
 /// Writes DIR/sweep.csv, DIR/sweep.json and heatmaps DIR/heatmap-*.svg.
 #[derive(Debug, clap::Args)]
-#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+#[command(
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true,
+    after_help = "Examples:\n  nxt-learn sweep --out sweep-freq                  # thesis Figs 3.11/3.12 (frequentist model)\n  nxt-learn sweep --model conceptual --out sweep-c  # Figs 3.9/3.10\n  nxt-learn sweep --arithmetic fixed:10000 --experiments 1000 --alphas 0.02 --gammas 0.9 --out t35\n  nxt-learn sweep --shard 1/2 --out s1 && nxt-learn sweep --shard 2/2 --out s2 && nxt-learn sweep merge s1 s2 --out all\n\nWrites DIR/sweep.csv, DIR/sweep.json and DIR/heatmap-{step-learned,q-estimator,success}.svg."
+)]
 pub struct Args {
     /// `merge` joins shard directories.
     #[command(subcommand)]
@@ -126,6 +130,9 @@ fn run_sweep(a: RunArgs) -> anyhow::Result<ExitCode> {
     check_grid("gammas", &a.gammas, 0.0, true)?;
     if a.experiments == 0 {
         bail!("--experiments must be at least 1");
+    }
+    if a.steps == Some(0) {
+        bail!("--steps must be at least 1 (the thesis uses 2000)");
     }
     let task = Task::load(&a.task).with_context(|| format!("cannot load task {:?}", a.task))?;
     let Some(optimal) = task.optimal() else {
