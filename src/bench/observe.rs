@@ -1,6 +1,123 @@
-//! Benchmark: observe.
+//! Benchmark: how long one observation (both bumpers, sonar, both wheel counts) takes and how
+//! many reply round trips it needs, for the `usb` and `bluetooth` link models of the virtual
+//! brick, comparing the batched path (READ IO MAP + early sonar LSWRITE + straight LSREAD) as
+//! the run loop uses it (sonar begun right after the drive command, read at the next step), the
+//! same pipelined (unverified on hardware), the batched path begun and finished at once
+//! (`observe()`: the sonar may still be busy) and the one-sensor-at-a-time reference.
+//! Times are the observation's own exchanges (not the wait between begin and finish).
+//!
+//! The sim link runs on the **wall clock** here so the link model's delays are really waited
+//! for: the numbers are wall time of the simulated transport, not of a real brick. Printed,
+//! never asserted.
 
-/// Run the observe benchmark.
-pub fn run(_quick: bool) -> anyhow::Result<super::Table> {
-    anyhow::bail!("bench observe is not implemented yet")
+use std::time::Duration;
+
+use anyhow::Context;
+
+use super::{ms, percentile, Table};
+use crate::brick::{Brick, BrickOptions, Observation};
+use crate::clock::WallClock;
+use crate::link::{self, LinkSelector, OpenOptions};
+use crate::robot::RobotConfig;
+use crate::sim::link_model::LinkModelKind;
+
+/// Time between beginning and finishing an early-begun observation.
+const STEP_REST: Duration = Duration::from_millis(50);
+
+/// The ways to observe that are compared.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Method {
+    Early,
+    EarlyPipelined,
+    Immediate,
+    OneByOne,
+}
+
+impl Method {
+    fn label(self) -> &'static str {
+        match self {
+            Method::Early => "batched, sonar begun a step early",
+            Method::EarlyPipelined => "batched + pipelined (unverified on hardware)",
+            Method::Immediate => "batched, begun and finished at once",
+            Method::OneByOne => "one sensor at a time",
+        }
+    }
+}
+
+/// Time `n` observations with `method` on a fresh sim link with `model` timing.
+fn measure(model: LinkModelKind, method: Method, n: usize) -> anyhow::Result<Vec<Observation>> {
+    let clock = WallClock::shared();
+    let mut opts = OpenOptions::new(clock.clone());
+    opts.seed = 1;
+    opts.link_model = model;
+    opts.pipeline = Some(method == Method::EarlyPipelined);
+    let selector: LinkSelector = "sim".parse().context("the sim selector")?;
+    let link = link::open(&selector, &opts).context("opening the sim link")?;
+    let ports = RobotConfig::load("robot")
+        .context("loading the robot")?
+        .ports;
+    let bopts = BrickOptions {
+        pipeline: method == Method::EarlyPipelined,
+        ..BrickOptions::default()
+    };
+    let mut brick = Brick::new(link, clock, ports, bopts);
+    brick.setup().context("setting up the virtual brick")?;
+    let mut out = Vec::with_capacity(n);
+    for _ in 0..n {
+        let o = match method {
+            Method::OneByOne => brick.observe_one_by_one(),
+            Method::Immediate => brick.observe(),
+            Method::Early | Method::EarlyPipelined => {
+                brick.begin_observation().context("beginning")?;
+                // Stands in for the rest of the step: the I²C transfer finishes meanwhile.
+                std::thread::sleep(STEP_REST);
+                brick.finish_observation()
+            }
+        }
+        .context("observing")?;
+        out.push(o);
+    }
+    Ok(out)
+}
+
+/// Run the observe benchmark: one row per link model and method.
+pub fn run(quick: bool) -> anyhow::Result<Table> {
+    let n = if quick { 8 } else { 40 };
+    let mut table = Table::new(
+        format!(
+            "observation on the virtual brick, wall clock, {n} observations per row (sim link timing, not a real brick)"
+        ),
+        &[
+            "link model",
+            "method",
+            "median ms",
+            "p95 ms",
+            "round trips",
+            "telegrams",
+        ],
+    );
+    for model in [LinkModelKind::Usb, LinkModelKind::Bluetooth] {
+        for method in [
+            Method::Early,
+            Method::EarlyPipelined,
+            Method::Immediate,
+            Method::OneByOne,
+        ] {
+            let obs = measure(model, method, n)?;
+            let mut times: Vec<Duration> = obs.iter().map(|o| o.elapsed).collect();
+            times.sort();
+            let mean = |f: fn(&Observation) -> u32| {
+                obs.iter().map(|o| f(o) as f64).sum::<f64>() / obs.len().max(1) as f64
+            };
+            table.row(vec![
+                model.to_string(),
+                method.label().to_string(),
+                percentile(&times, 50.0).map(ms).unwrap_or_default(),
+                percentile(&times, 95.0).map(ms).unwrap_or_default(),
+                format!("{:.1}", mean(|o| o.round_trips)),
+                format!("{:.1}", mean(|o| o.exchanges)),
+            ]);
+        }
+    }
+    Ok(table)
 }
