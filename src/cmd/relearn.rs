@@ -20,7 +20,7 @@ use anyhow::Context;
 use crate::configs::ConfigSource;
 use crate::learn::Agent;
 use crate::run::outputs::QFile;
-use crate::task::params::Arithmetic;
+use crate::task::params::{Arithmetic, UpdateRule};
 use crate::task::{Sensors, Task};
 use crate::trace::{read_trace, Record, StepRecord, Trace};
 
@@ -86,10 +86,18 @@ pub struct Relearned {
     pub steps: u64,
     /// Live config changes applied (0 with an explicit config).
     pub config_changes: usize,
+    /// Steps not learned because their start state cannot be recomputed under another config
+    /// (the first step, and the first after a pause or reconnection).
+    pub unknown_start: u64,
 }
 
 /// Re-learn from `trace`. `config` replaces the recorded config (and its live changes);
 /// `arithmetic` overrides the number representation.
+///
+/// Step k's transition is (state, recorded action, reward and next state recomputed from
+/// step k's sensors); its state is the previous step's next state, or at the start and after
+/// a pause or reconnection the recorded state (recorded config only: under another config
+/// that step is not learned, see [`Relearned::unknown_start`]).
 pub fn relearn(
     trace: &Trace,
     config: Option<Task>,
@@ -120,6 +128,7 @@ pub fn relearn(
 
     let mut steps = 0u64;
     let mut config_changes = 0usize;
+    let mut unknown_start = 0u64;
     let mut exploiting = false;
     // The state the next action was chosen in, when it follows from the previous step's
     // sensors; `None` at the start and after a re-observation (pause, reconnect).
@@ -128,13 +137,17 @@ pub fn relearn(
         match rec {
             Record::Step(s) => {
                 check_action(s, &task)?;
+                // At a chain break the start state was observed outside the step records; the
+                // recorded index is only meaningful under the recorded config.
                 let state =
-                    chained.unwrap_or_else(|| s.state.min(task.n_states().saturating_sub(1)));
+                    chained.or((follow_changes && s.state < task.n_states()).then_some(s.state));
                 let sensors = sensors_of(s);
                 let next = task.state(&sensors);
                 let reward = task.reward(&sensors, s.left_delta, s.right_delta);
-                if !exploiting {
-                    agent.learn(state, s.action, reward, next);
+                match state {
+                    Some(state) if !exploiting => agent.learn(state, s.action, reward, next),
+                    Some(_) => {}
+                    None => unknown_start += 1,
                 }
                 chained = Some(next);
                 steps += 1;
@@ -168,6 +181,7 @@ pub fn relearn(
         task,
         steps,
         config_changes,
+        unknown_start,
     })
 }
 
@@ -250,6 +264,11 @@ pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode>
         .unwrap_or_else(|| "the recorded config".to_string());
     let result = relearn(&trace, config, args.arithmetic)
         .with_context(|| format!("cannot relearn from {}", args.trace.display()))?;
+    if result.agent.params().rule == UpdateRule::Sarsa {
+        tracing::warn!(
+            "sarsa: relearn completes each update with the greedy next action, not the recorded one (the agent takes no a' from outside), so the table differs from the run's"
+        );
+    }
     let q = q_file(&result, trace.header.seed);
     let out = args.out.clone().unwrap_or_else(|| default_out(&args.trace));
     let mut text = serde_json::to_string_pretty(&q).context("cannot encode q.json")?;
@@ -265,6 +284,7 @@ pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode>
             "steps": result.steps,
             "updates": q.steps,
             "config_changes": result.config_changes,
+            "not_learned_unknown_start": result.unknown_start,
             "policy": q.policy,
             "optimal": q.optimal,
             "step_learned": q.step_learned,
@@ -293,6 +313,12 @@ pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode>
         }
         if q.overflows > 0 {
             println!("fixed-point overflows: {}", q.overflows);
+        }
+        if result.unknown_start > 0 {
+            println!(
+                "{} steps not learned: their start state was observed outside the recorded steps (first step, after a pause or reconnection) and cannot be recomputed under {origin}",
+                result.unknown_start
+            );
         }
     }
     Ok(ExitCode::SUCCESS)
@@ -394,6 +420,19 @@ mod tests {
         let trace = write(dir.path(), &bad, None);
         let e = relearn(&trace, None, None).unwrap_err().to_string();
         assert!(e.contains("step 0: the recording took action 9"), "{e}");
+    }
+
+    #[test]
+    fn another_config_skips_steps_whose_start_state_is_unknown() {
+        let dir = tempfile::tempdir().unwrap();
+        let steps: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        let trace = write(dir.path(), &steps, None);
+        let got = relearn(&trace, Some(wander1()), None).unwrap();
+        assert_eq!(got.unknown_start, 1);
+        assert_eq!(got.agent.steps(), 9);
+        let same = relearn(&trace, None, None).unwrap();
+        assert_eq!(same.unknown_start, 0);
+        assert_eq!(same.agent.steps(), 10);
     }
 
     #[test]
