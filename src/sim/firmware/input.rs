@@ -265,9 +265,7 @@ impl Port {
             }
         } else if raw > 1023 - slope {
             0
-        } else if raw < slope {
-            1
-        } else if self.last_raw > raw && self.last_raw - raw > slope {
+        } else if raw < slope || (self.last_raw > raw && self.last_raw - raw > slope) {
             1
         } else if raw > self.last_raw && raw - self.last_raw > slope {
             0

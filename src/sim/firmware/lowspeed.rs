@@ -51,13 +51,13 @@ pub struct LsBuf {
 }
 
 impl LsBuf {
-    fn to_bytes(&self, r: &mut [u8]) {
+    fn store(&self, r: &mut [u8]) {
         r[..BUF].copy_from_slice(&self.buf);
         r[16] = self.in_ptr;
         r[17] = self.out_ptr;
         r[18] = self.bytes_to_rx;
     }
-    fn from_bytes(&mut self, r: &[u8]) {
+    fn load(&mut self, r: &[u8]) {
         self.buf.copy_from_slice(&r[..BUF]);
         self.in_ptr = r[16];
         self.out_ptr = r[17];
@@ -445,8 +445,8 @@ impl LowSpeed {
     pub fn to_bytes(&self) -> [u8; IOMAP_SIZE] {
         let mut b = [0u8; IOMAP_SIZE];
         for (p, ch) in self.channels.iter().enumerate() {
-            ch.inbuf.to_bytes(&mut b[19 * p..19 * p + 19]);
-            ch.outbuf.to_bytes(&mut b[76 + 19 * p..76 + 19 * p + 19]);
+            ch.inbuf.store(&mut b[19 * p..19 * p + 19]);
+            ch.outbuf.store(&mut b[76 + 19 * p..76 + 19 * p + 19]);
             b[152 + p] = ch.mode;
             b[156 + p] = ch.state;
             b[160 + p] = ch.error_type;
@@ -459,8 +459,8 @@ impl LowSpeed {
     /// Take a written IO map back (every field is the module's state).
     pub fn apply_bytes(&mut self, b: &[u8; IOMAP_SIZE]) {
         for (p, ch) in self.channels.iter_mut().enumerate() {
-            ch.inbuf.from_bytes(&b[19 * p..19 * p + 19]);
-            ch.outbuf.from_bytes(&b[76 + 19 * p..76 + 19 * p + 19]);
+            ch.inbuf.load(&b[19 * p..19 * p + 19]);
+            ch.outbuf.load(&b[76 + 19 * p..76 + 19 * p + 19]);
             ch.mode = b[152 + p];
             let new_state = b[156 + p];
             if new_state == INIT && ch.state != INIT {
