@@ -39,7 +39,8 @@ impl Vec2 {
     }
     /// Length.
     pub fn len(self) -> f64 {
-        self.x.hypot(self.y)
+        // Not `hypot`: its overflow care costs more than the rest of a physics step.
+        (self.x * self.x + self.y * self.y).sqrt()
     }
     /// Rotated counter-clockwise by the angle whose cosine and sine are given.
     pub fn rotate(self, cos: f64, sin: f64) -> Vec2 {
@@ -64,6 +65,10 @@ pub struct Segment {
     pub normal: Vec2,
     /// Length.
     pub len: f64,
+    /// Bounding box corner with the smallest coordinates.
+    pub lo: Vec2,
+    /// Bounding box corner with the largest coordinates.
+    pub hi: Vec2,
 }
 
 impl Segment {
@@ -81,7 +86,20 @@ impl Segment {
             dir,
             normal: dir.perp(),
             len,
+            lo: Vec2::new(a.x.min(b.x), a.y.min(b.y)),
+            hi: Vec2::new(a.x.max(b.x), a.y.max(b.y)),
         })
+    }
+
+    /// Whether `p` is within `r` of the segment (a bounding-box test first, as most walls are
+    /// far from the robot).
+    pub fn within(&self, p: Vec2, r: f64) -> bool {
+        if p.x < self.lo.x - r || p.x > self.hi.x + r || p.y < self.lo.y - r || p.y > self.hi.y + r
+        {
+            return false;
+        }
+        let d = p.minus(self.closest(p));
+        d.dot(d) <= r * r
     }
 
     /// The point of the segment nearest to `p`.
@@ -146,16 +164,17 @@ pub fn polygon_segment_overlap(poly: &[Vec2], seg: &Segment) -> Option<Overlap> 
     let mut best_is_wall_normal = false;
     let n = poly.len();
     for i in 0..=n {
-        // Axes: every polygon edge normal, then the segment's normal.
-        let axis = if i < n {
-            let e = poly[(i + 1) % n].minus(poly[i]);
+        // Axes: the segment's normal first (it separates in most near misses, so testing it
+        // first is cheapest), then every polygon edge normal.
+        let axis = if i == 0 {
+            seg.normal
+        } else {
+            let e = poly[i % n].minus(poly[i - 1]);
             let l = e.len();
             if l < 1e-12 {
                 continue;
             }
             e.perp().scale(1.0 / l)
-        } else {
-            seg.normal
         };
         let (pmin, pmax) = project(poly, axis);
         let (sa, sb) = (seg.a.dot(axis), seg.b.dot(axis));
@@ -167,7 +186,7 @@ pub fn polygon_segment_overlap(poly: &[Vec2], seg: &Segment) -> Option<Overlap> 
         if depth < best_depth {
             best_depth = depth;
             best_axis = axis;
-            best_is_wall_normal = i == n;
+            best_is_wall_normal = i == 0;
         }
     }
     // Push the polygon away from the segment along the chosen axis.

@@ -368,7 +368,7 @@ impl World {
             let mut pushed = false;
             let mut poly = self.outline_at(pose);
             for seg in &self.segments {
-                if seg.distance(pose.position()) > self.body.reach + 0.01 {
+                if !seg.within(pose.position(), self.body.reach + 0.01) {
                     continue;
                 }
                 if let Some(o) = polygon_segment_overlap(&poly, seg) {
@@ -446,7 +446,7 @@ impl World {
     fn near(&self, pose: Pose) -> impl Iterator<Item = &Segment> {
         let c = pose.position();
         let r = self.body.reach + 0.5;
-        self.segments.iter().filter(move |s| s.distance(c) <= r)
+        self.segments.iter().filter(move |s| s.within(c, r))
     }
 
     fn to_world(&self, pose: Pose, local: Vec2) -> Vec2 {
@@ -460,7 +460,9 @@ impl World {
     }
 
     fn outline_at(&self, pose: Pose) -> [Vec2; 6] {
-        self.body.outline.map(|p| self.to_world(pose, p))
+        let (s, c) = pose.heading_rad.sin_cos();
+        let at = pose.position();
+        self.body.outline.map(|p| at.plus(p.rotate(c, s)))
     }
 
     fn update_contacts(&mut self) {
