@@ -89,10 +89,10 @@ pub fn render(run_dir: &Path, out_dir: &Path) -> Result<Rendered, ReportError> {
     let policy_path = run_dir.join("policy.csv");
     match outputs::read_policy_log(&policy_path) {
         Ok(changes) if !changes.is_empty() => {
-            let n_actions = q.as_ref().map_or(0, |q| q.actions.len());
+            let names = q.as_ref().map(|q| q.actions.clone()).unwrap_or_default();
             let last = rows.last().map_or(0, |r| r.step + 1);
             let policy = out_dir.join("policy.svg");
-            policy_plot(&changes, n_actions, last, &policy)?;
+            policy_plot(&changes, &names, last, &policy)?;
             out.files.push(policy);
         }
         _ => out
@@ -230,15 +230,17 @@ fn visits_plot(q: &QFile, path: &Path) -> Result<(), ReportError> {
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(60)
-        .build_cartesian_2d(0..n_a, 0..n_s)
+        .build_cartesian_2d((0..n_a - 1).into_segmented(), (0..n_s - 1).into_segmented())
         .map_err(|x| e(x.to_string()))?;
     chart
         .configure_mesh()
         .disable_mesh()
-        .x_desc("action (1-based)")
-        .y_desc("state (1-based)")
-        .x_label_formatter(&|a| format!("a{}", a + 1))
-        .y_label_formatter(&|s| format!("s{}", s + 1))
+        .x_desc("action")
+        .y_desc("state")
+        .x_labels(n_a as usize)
+        .y_labels(n_s as usize)
+        .x_label_formatter(&|v| segment_label("a", v))
+        .y_label_formatter(&|v| segment_label("s", v))
         .draw()
         .map_err(|x| e(x.to_string()))?;
     let cells = q.visits.iter().enumerate().flat_map(|(s, row)| {
@@ -248,7 +250,13 @@ fn visits_plot(q: &QFile, path: &Path) -> Result<(), ReportError> {
     });
     chart
         .draw_series(cells.clone().map(|(a, s, c)| {
-            Rectangle::new([(a, s), (a + 1, s + 1)], heat(c as f64 / max).filled())
+            Rectangle::new(
+                [
+                    (SegmentValue::Exact(a), SegmentValue::Exact(s)),
+                    (SegmentValue::Exact(a + 1), SegmentValue::Exact(s + 1)),
+                ],
+                heat(c as f64 / max).filled(),
+            )
         }))
         .map_err(|x| e(x.to_string()))?;
     chart
@@ -256,13 +264,21 @@ fn visits_plot(q: &QFile, path: &Path) -> Result<(), ReportError> {
             let color = if (c as f64) / max > 0.5 { WHITE } else { BLACK };
             Text::new(
                 c.to_string(),
-                (a, s + 1),
+                (SegmentValue::CenterOf(a), SegmentValue::CenterOf(s)),
                 ("sans-serif", 12).into_font().color(&color),
             )
         }))
         .map_err(|x| e(x.to_string()))?;
     root.present().map_err(|x| e(x.to_string()))?;
     Ok(())
+}
+
+/// "s3" for the centre of segment 2 (1-based names as in the thesis), nothing elsewhere.
+fn segment_label(prefix: &str, v: &SegmentValue<i32>) -> String {
+    match v {
+        SegmentValue::CenterOf(i) => format!("{prefix}{}", i + 1),
+        _ => String::new(),
+    }
 }
 
 /// Colours for actions (up to nine distinct, then repeating).
@@ -281,7 +297,7 @@ const ACTION_COLORS: [RGBColor; 9] = [
 /// The greedy action of every state over time: one band per state, coloured by action.
 fn policy_plot(
     changes: &[(u64, Vec<usize>)],
-    n_actions: usize,
+    action_names: &[String],
     last_step: u64,
     path: &Path,
 ) -> Result<(), ReportError> {
@@ -292,7 +308,7 @@ fn policy_plot(
         .max()
         .unwrap_or(1)
         .max(1) as i32;
-    let n_a = n_actions.max(
+    let n_a = action_names.len().max(
         changes
             .iter()
             .flat_map(|(_, p)| p.iter().map(|a| a + 1))
@@ -300,28 +316,25 @@ fn policy_plot(
             .unwrap_or(1),
     );
     let x_max = last_step.max(changes.last().map_or(0, |c| c.0) + 1) as f64;
-    let root = SVGBackend::new(path, (900, (140 + 26 * n_s) as u32)).into_drawing_area();
+    let root =
+        SVGBackend::new(path, (1000, (140 + 26 * n_s.max(n_a as i32)) as u32)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
-    let title = format!(
-        "greedy policy over time (colour = action; {})",
-        (0..n_a.min(9))
-            .map(|a| format!("a{}", a + 1))
-            .collect::<Vec<_>>()
-            .join(" ")
-    );
+    let title = "greedy policy over time (colour = action)";
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 18))
         .margin(10)
+        .margin_right(180)
         .x_label_area_size(35)
         .y_label_area_size(60)
-        .build_cartesian_2d(0f64..x_max, 0..n_s)
+        .build_cartesian_2d(0f64..x_max, (0..n_s - 1).into_segmented())
         .map_err(|x| e(x.to_string()))?;
     chart
         .configure_mesh()
         .disable_y_mesh()
         .x_desc("step")
-        .y_desc("state (1-based)")
-        .y_label_formatter(&|s| format!("s{}", s + 1))
+        .y_desc("state")
+        .y_labels(n_s as usize)
+        .y_label_formatter(&|v| segment_label("s", v))
         .draw()
         .map_err(|x| e(x.to_string()))?;
     let mut bands = Vec::new();
@@ -334,49 +347,68 @@ fn policy_plot(
     chart
         .draw_series(bands.into_iter().map(|(x0, x1, s, a)| {
             Rectangle::new(
-                [(x0, s), (x1, s + 1)],
+                [
+                    (x0, SegmentValue::Exact(s)),
+                    (x1, SegmentValue::Exact(s + 1)),
+                ],
                 ACTION_COLORS[a % ACTION_COLORS.len()].filled(),
             )
         }))
+        .map_err(|x| e(x.to_string()))?;
+    for a in 0..n_a {
+        let color = ACTION_COLORS[a % ACTION_COLORS.len()];
+        let name = action_names.get(a).map_or("", String::as_str);
+        chart
+            .draw_series(std::iter::empty::<Rectangle<(f64, SegmentValue<i32>)>>())
+            .map_err(|x| e(x.to_string()))?
+            .label(format!("a{} {name}", a + 1))
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], color.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .margin(5)
+        .border_style(BLACK)
+        .background_style(WHITE)
+        .draw()
         .map_err(|x| e(x.to_string()))?;
     root.present().map_err(|x| e(x.to_string()))?;
     Ok(())
 }
 
-/// The trajectory of a sim run, drawn by the world's renderer.
+/// The trajectory of a sim run, drawn by the world's renderer (contacts highlighted).
 fn trajectory(run_dir: &Path, out_dir: &Path) -> Result<PathBuf, String> {
     let trace_path = run_dir.join("trace.jsonl");
-    let trace = crate::trace::read_trace(&trace_path).map_err(|e| e.to_string())?;
-    let poses: Vec<crate::sim::world::Pose> = trace
-        .steps()
-        .filter_map(|s| s.pose)
-        .map(|[x, y, h]| crate::sim::world::Pose {
-            x_cm: x,
-            y_cm: y,
-            heading_rad: h,
-        })
-        .collect();
-    if poses.is_empty() {
+    let (track, _) = crate::sim::render::read_track(&trace_path).map_err(|e| e.to_string())?;
+    if track.is_empty() {
         return Err("no poses in the trace (recorded on a real robot, or --no-record)".into());
     }
-    let world = match trace.header.link.parse() {
+    let header = crate::trace::read_header(&trace_path).map_err(|e| e.to_string())?;
+    // A bare `sim` ran in the task's default world (the run loop records `sim:WORLD` now).
+    let world = match header.link.parse() {
         Ok(crate::link::LinkSelector::Sim { world: Some(w) }) => w,
-        Ok(crate::link::LinkSelector::Sim { world: None }) => {
-            let text = &trace.header.config;
-            let src = crate::configs::ConfigSource {
-                origin: format!("{} header", trace_path.display()),
-                path: None,
-                text: text.clone(),
-            };
-            crate::task::Task::from_source(&src)
-                .map(|t| t.default_world().to_string())
-                .map_err(|e| e.to_string())?
+        Ok(crate::link::LinkSelector::Sim { world: None }) => default_world(header.config)?,
+        _ => {
+            return Err(format!(
+                "recorded on {}, not the virtual brick",
+                header.link
+            ))
         }
-        _ => return Err("not recorded on the virtual brick".into()),
     };
     let arena = crate::sim::world::Arena::load(&world).map_err(|e| e.to_string())?;
     let out = out_dir.join("trajectory.svg");
-    // TODO(integration): call crate::sim::render::render_svg once the world engineer lands it.
-    let _ = (arena, poses, out);
-    Err("the arena renderer is not in this build yet".into())
+    crate::sim::render::render_track_svg(&arena, &track, &out).map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
+/// The default world of the task whose config a trace header carries.
+fn default_world(config: String) -> Result<String, String> {
+    let src = crate::configs::ConfigSource {
+        origin: "trace header".into(),
+        path: None,
+        text: config,
+    };
+    crate::task::Task::from_source(&src)
+        .map(|t| t.default_world().to_string())
+        .map_err(|e| e.to_string())
 }

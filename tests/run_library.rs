@@ -205,3 +205,30 @@ fn lost_link_stops_motors_saves_and_resumes() {
     // A finished run does not resume again without more steps.
     assert!(run::resume(&dir, rcfg, Hooks::default()).is_err());
 }
+
+#[test]
+fn lost_link_is_reopened_and_the_run_goes_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let mut cfg = config("wander1", &dir, 200, 8);
+    // Every link opened dies 20 s (80 steps) later: two reconnections in 50 s.
+    cfg.faults = vec![Fault::DisconnectAt {
+        at: Duration::from_millis(20_000),
+    }];
+    cfg.reconnect.tries = 2;
+    cfg.reconnect.backoff = Duration::from_millis(200);
+    let s = run::learn(cfg, Hooks::default()).unwrap();
+    assert_eq!(s.exit, ExitReason::Completed);
+    assert_eq!(s.steps, 200);
+    assert_eq!(s.reconnects, 2);
+    let trace = nxt_learn::trace::read_trace(&dir.join("trace.jsonl")).unwrap();
+    let reconnects = trace
+        .records
+        .iter()
+        .filter(|r| matches!(r, nxt_learn::trace::Record::Event(e) if e.kind == "reconnect"))
+        .count();
+    assert_eq!(reconnects, 2);
+    // Steps are numbered without gaps across the reconnections.
+    let steps: Vec<u64> = trace.steps().map(|s| s.step).collect();
+    assert_eq!(steps, (0..200).collect::<Vec<_>>());
+}

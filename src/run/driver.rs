@@ -532,10 +532,11 @@ fn start<'h>(
         } else {
             format!("trace.resume-{start_step}.jsonl")
         };
+        // The effective port (`sim:scenario-b`, not `sim`) so readers know the world.
         let mut header = TraceHeader::new(
             task.name(),
             task.source_text(),
-            cfg.port.to_string(),
+            effective_port(&cfg.port, &task).to_string(),
             cfg.port.kind(),
             cfg.seed,
         );

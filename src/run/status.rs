@@ -185,7 +185,9 @@ impl StatusOutput {
         if self.drawn {
             let _ = write!(err, "\r\x1b[2K");
         }
-        let _ = writeln!(err, "{text}");
+        // "\r\n": the terminal may be in raw mode (keyboard controls), where "\n" alone
+        // does not return the carriage.
+        let _ = write!(err, "{text}\r\n");
         self.last_draw = None;
     }
 
