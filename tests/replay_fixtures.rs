@@ -191,3 +191,45 @@ fn fixtures_stay_small() {
         assert!(len < 2_000_000, "{name}: {len} bytes");
     }
 }
+
+#[test]
+fn relearning_with_another_reward_recomputes_the_rewards() {
+    let dir = tempfile::tempdir().unwrap();
+    let base =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/wander1.toml"))
+            .unwrap();
+    assert!(
+        base.contains("forward = 1.0"),
+        "wander1.toml changed: update this test"
+    );
+    let config = dir.path().join("double-forward.toml");
+    std::fs::write(&config, base.replacen("forward = 1.0", "forward = 2.0", 1)).unwrap();
+    let out = dir.path().join("q.json");
+    nxt_learn()
+        .args(["relearn", "--trace"])
+        .arg(fixture("wander1/trace.jsonl"))
+        .arg("--config")
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains(
+            "relearned 300 steps (299 updates)",
+        ))
+        .stdout(predicate::str::contains("1 steps not learned"));
+    let got: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let want: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fixture("wander1/q.json")).unwrap()).unwrap();
+    // The largest Q value comes from driving forward; doubling its reward raises it.
+    let max = |v: &serde_json::Value| {
+        v["q"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()))
+            .fold(f64::MIN, f64::max)
+    };
+    assert!(max(&got) > max(&want), "{} vs {}", max(&got), max(&want));
+}
