@@ -125,28 +125,122 @@ struct Tracker {
     step_learned: Option<u64>,
 }
 
-/// A tabular Q-learning (or SARSA) agent. Clone it to branch, serialise it to checkpoint.
-///
-/// Calling order in a loop: `a = select_action(s)`, act, observe `s′` and `r`,
-/// `learn(s, a, r, s′)`, `s = s′`. With [`UpdateRule::Sarsa`] the update of `learn` is deferred
-/// until the next `select_action(s′)` supplies a′ (or until [`Agent::flush`], or the next
-/// `learn`, which complete it with the greedy a′), so the same loop works for both rules.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Agent {
-    n_states: usize,
-    n_actions: usize,
-    #[serde(with = "exact::params")]
-    params: LearningParams,
-    table: Table,
-    policy: Vec<usize>,
-    visits: Vec<Vec<u64>>,
-    transitions: Vec<Vec<Vec<u64>>>,
-    rng: ChaCha8Rng,
-    step: u64,
-    overflows: u64,
-    pending: Option<Pending>,
-    tracker: Tracker,
-    optimal: Option<OptimalSet>,
+/// Declares the agent's fields once for two structs: [`Agent`] and the unchecked shape a
+/// checkpoint is first read into, so a damaged checkpoint is refused instead of panicking later.
+macro_rules! agent_fields {
+    ($(#[$meta:meta])* $vis:vis struct $name:ident) => {
+        $(#[$meta])*
+        $vis struct $name {
+            n_states: usize,
+            n_actions: usize,
+            #[serde(with = "exact::params")]
+            params: LearningParams,
+            table: Table,
+            policy: Vec<usize>,
+            visits: Vec<Vec<u64>>,
+            transitions: Vec<Vec<Vec<u64>>>,
+            rng: ChaCha8Rng,
+            step: u64,
+            overflows: u64,
+            pending: Option<Pending>,
+            tracker: Tracker,
+            optimal: Option<OptimalSet>,
+        }
+    };
+}
+
+agent_fields! {
+    /// A tabular Q-learning (or SARSA) agent. Clone it to branch, serialise it to checkpoint;
+    /// deserialising checks that every table fits the sizes (see [`AgentStateError`]).
+    ///
+    /// Calling order in a loop: `a = select_action(s)`, act, observe `s′` and `r`,
+    /// `learn(s, a, r, s′)`, `s = s′`. With [`UpdateRule::Sarsa`] the update of `learn` is
+    /// deferred until the next `select_action(s′)` supplies a′ (or until [`Agent::flush`], or
+    /// the next `learn`, which complete it with the greedy a′), so the same loop works for both.
+    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+    #[serde(try_from = "Unchecked")]
+    pub struct Agent
+}
+
+agent_fields! {
+    #[derive(Deserialize)]
+    struct Unchecked
+}
+
+/// A deserialised agent whose parts do not fit together (a damaged or hand-edited checkpoint).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("inconsistent agent state: {0}; the checkpoint is damaged, start a new run")]
+pub struct AgentStateError(pub String);
+
+impl TryFrom<Unchecked> for Agent {
+    type Error = AgentStateError;
+
+    fn try_from(u: Unchecked) -> Result<Self, Self::Error> {
+        let (ns, na) = (u.n_states, u.n_actions);
+        let bad = |what: String| Err(AgentStateError(what));
+        if ns == 0 || na == 0 {
+            return bad(format!("{ns} states x {na} actions"));
+        }
+        let table_ok = match &u.table {
+            Table::F64 { q, v } => dims_ok(q, ns, na) && v.len() == ns,
+            Table::Fixed { fp, q, v } => *fp > 0 && dims_ok(q, ns, na) && v.len() == ns,
+        };
+        if !table_ok {
+            return bad(format!("Q or V is not {ns} x {na}"));
+        }
+        let arithmetic_ok = match (&u.table, u.params.arithmetic) {
+            (Table::F64 { .. }, Arithmetic::F64) => true,
+            (Table::Fixed { fp, .. }, Arithmetic::Fixed { fp: p }) => *fp == p,
+            _ => false,
+        };
+        if !arithmetic_ok {
+            return bad(format!(
+                "the table is not in {} arithmetic",
+                u.params.arithmetic
+            ));
+        }
+        if let Err((field, msg)) = u.params.validate() {
+            return bad(format!("{field} {msg}"));
+        }
+        if u.policy.len() != ns || u.policy.iter().any(|a| *a >= na) {
+            return bad(format!("policy must be {ns} actions below {na}"));
+        }
+        if !dims_ok(&u.visits, ns, na) {
+            return bad(format!("visits is not {ns} x {na}"));
+        }
+        let tr_ok = u.transitions.len() == ns
+            && u.transitions
+                .iter()
+                .all(|r| r.len() == na && r.iter().all(|c| c.len() == ns));
+        if !tr_ok {
+            return bad(format!("transitions is not {ns} x {na} x {ns}"));
+        }
+        if let Some(p) = &u.pending {
+            if p.s >= ns || p.a >= na || p.s_next >= ns || p.step == 0 {
+                return bad("the pending SARSA update is out of range".into());
+            }
+        }
+        if let Some(o) = &u.optimal {
+            if o.allowed().len() != ns || o.allowed().iter().flatten().any(|a| *a >= na) {
+                return bad(format!("the optimal set does not fit {ns} x {na}"));
+            }
+        }
+        Ok(Agent {
+            n_states: ns,
+            n_actions: na,
+            params: u.params,
+            table: u.table,
+            policy: u.policy,
+            visits: u.visits,
+            transitions: u.transitions,
+            rng: u.rng,
+            step: u.step,
+            overflows: u.overflows,
+            pending: u.pending,
+            tracker: u.tracker,
+            optimal: u.optimal,
+        })
+    }
 }
 
 impl Agent {
@@ -444,6 +538,11 @@ impl Agent {
     }
 }
 
+/// True when `m` has `rows` rows of `cols` entries.
+fn dims_ok<T>(m: &[Vec<T>], rows: usize, cols: usize) -> bool {
+    m.len() == rows && m.iter().all(|r| r.len() == cols)
+}
+
 /// Index and value of the first maximum (strictly greater replaces).
 fn argmax_first<T: PartialOrd + Copy>(row: &[T]) -> (usize, T) {
     let mut best = 0;
@@ -552,6 +651,21 @@ mod tests {
         }
         let back: Agent = serde_json::from_str(&serde_json::to_string(&a).unwrap()).unwrap();
         assert_eq!(a, back);
+    }
+
+    #[test]
+    fn damaged_checkpoints_are_refused() {
+        let a = Agent::new(2, 3, &params(), 1);
+        let mut v = serde_json::to_value(&a).unwrap();
+        v["policy"] = serde_json::json!([0, 7]);
+        let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
+        assert!(e.contains("policy must be 2 actions below 3"), "{e}");
+        let mut v = serde_json::to_value(&a).unwrap();
+        v["table"]["F64"]["q"] = serde_json::json!([["0", "0", "0"]]);
+        assert!(serde_json::from_value::<Agent>(v).is_err());
+        let mut v = serde_json::to_value(&a).unwrap();
+        v["visits"] = serde_json::json!([[1, 2, 3]]);
+        assert!(serde_json::from_value::<Agent>(v).is_err());
     }
 
     #[test]

@@ -13,4 +13,4 @@ pub use crate::task::params::{
     Arithmetic, ArithmeticParseError, Exploration, LearningParams, Schedule, UpdateRule,
 };
 pub use crate::task::OptimalSet;
-pub use agent::{Agent, Convergence};
+pub use agent::{Agent, AgentStateError, Convergence};
