@@ -1,0 +1,247 @@
+#![allow(clippy::unwrap_used)]
+//! The Bluetooth/serial link over a pseudo-terminal.
+//!
+//! First against a scripted brick on our own pty (the test writes the brick's bytes exactly as
+//! it likes): replies split into pieces with pauses, garbage before a frame, a stale reply to
+//! another opcode, silence → timeout. Then end to end against `nxt-learn virtual-brick --pty`:
+//! typed operations, an injected dropped reply → timeout error, and a wrong path.
+
+use std::fs::File;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::fd::OwnedFd;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::thread;
+use std::time::Duration;
+
+use nxt_learn::brick::{Brick, BrickOptions};
+use nxt_learn::clock::WallClock;
+use nxt_learn::link::bluetooth::BluetoothLink;
+use nxt_learn::link::{Link, LinkError, OpenOptions};
+use nxt_learn::robot::RobotConfig;
+
+/// A pty whose master side the test drives; the link opens the slave path.
+struct ScriptedBrick {
+    master: File,
+    _slave: OwnedFd,
+    path: PathBuf,
+}
+
+fn scripted() -> ScriptedBrick {
+    let pty = nix::pty::openpty(None, None).unwrap();
+    let path = nix::unistd::ttyname(&pty.slave).unwrap();
+    ScriptedBrick {
+        master: File::from(pty.master),
+        _slave: pty.slave,
+        path,
+    }
+}
+
+fn opts(timeout_ms: u64) -> OpenOptions {
+    let mut o = OpenOptions::new(WallClock::shared());
+    o.timeout = Duration::from_millis(timeout_ms);
+    o
+}
+
+/// Read one length-prefixed request from the master side.
+fn read_request(master: &mut File) -> Vec<u8> {
+    let mut len = [0u8; 2];
+    master.read_exact(&mut len).unwrap();
+    let mut body = vec![0u8; u16::from_le_bytes(len) as usize];
+    master.read_exact(&mut body).unwrap();
+    body
+}
+
+/// Serve one request by writing `pieces` with a pause between them.
+fn serve(mut master: File, pieces: Vec<Vec<u8>>) -> thread::JoinHandle<Vec<u8>> {
+    thread::spawn(move || {
+        let req = read_request(&mut master);
+        for p in pieces {
+            master.write_all(&p).unwrap();
+            master.flush().unwrap();
+            thread::sleep(Duration::from_millis(15));
+        }
+        req
+    })
+}
+
+const BATTERY_REPLY: [u8; 7] = [0x05, 0x00, 0x02, 0x0B, 0x00, 0x28, 0x23]; // 9000 mV
+
+#[test]
+fn a_reply_split_into_pieces_is_reassembled() {
+    let b = scripted();
+    let mut link = BluetoothLink::open(&b.path, &opts(1000)).unwrap();
+    let pieces = vec![
+        vec![0x05],
+        vec![0x00, 0x02],
+        vec![0x0B, 0x00, 0x28],
+        vec![0x23],
+    ];
+    let brick = serve(b.master.try_clone().unwrap(), pieces);
+    let reply = link.exchange(&[0x00, 0x0B]).unwrap().unwrap();
+    assert_eq!(reply, BATTERY_REPLY[2..]);
+    assert_eq!(brick.join().unwrap(), vec![0x00, 0x0B]);
+}
+
+#[test]
+fn garbage_and_a_stale_reply_before_the_frame_are_skipped() {
+    let b = scripted();
+    let mut link = BluetoothLink::open(&b.path, &opts(1000)).unwrap();
+    // Garbage with no plausible frame header in it (no length 1..=128 followed by a telegram
+    // type byte): the reassembler must skip it. Garbage that happens to look like a header
+    // costs that exchange a timeout instead (the protocol crate's resynchronisation rule).
+    let mut noise = vec![0xFF, 0x13, 0x37, 0x42, 0x99, 0xAB];
+    // A well-formed reply to another opcode (KEEPALIVE), as a late reply would be.
+    noise.extend_from_slice(&[0x07, 0x00, 0x02, 0x0D, 0x00, 0xC0, 0x27, 0x09, 0x00]);
+    let brick = serve(
+        b.master.try_clone().unwrap(),
+        vec![noise, BATTERY_REPLY.to_vec()],
+    );
+    let reply = link.exchange(&[0x00, 0x0B]).unwrap().unwrap();
+    assert_eq!(reply, BATTERY_REPLY[2..]);
+    brick.join().unwrap();
+}
+
+#[test]
+fn silence_is_a_timeout_not_a_hang() {
+    let b = scripted();
+    let mut link = BluetoothLink::open(&b.path, &opts(150)).unwrap();
+    let brick = serve(b.master.try_clone().unwrap(), Vec::new());
+    let t0 = std::time::Instant::now();
+    let err = link.exchange(&[0x00, 0x0B]).unwrap_err();
+    assert!(matches!(err, LinkError::Timeout { .. }), "{err:?}");
+    assert!(err.is_transient());
+    assert!(t0.elapsed() < Duration::from_secs(5));
+    brick.join().unwrap();
+}
+
+#[test]
+fn no_reply_telegrams_do_not_wait() {
+    let mut b = scripted();
+    let mut link = BluetoothLink::open(&b.path, &opts(1000)).unwrap();
+    assert_eq!(
+        link.exchange(&[0x80, 0x03, 0xB8, 0x01, 0xE8, 0x03])
+            .unwrap(),
+        None
+    );
+    assert_eq!(
+        read_request(&mut b.master),
+        vec![0x80, 0x03, 0xB8, 0x01, 0xE8, 0x03]
+    );
+}
+
+#[test]
+fn a_missing_path_says_how_to_pair() {
+    let err =
+        BluetoothLink::open(Path::new("/dev/nxt-learn-test-missing"), &opts(100)).unwrap_err();
+    let msg = err.to_string();
+    assert!(matches!(err, LinkError::NotFound(_)), "{err:?}");
+    for want in [
+        "/dev/nxt-learn-test-missing",
+        "rfcomm bind",
+        "COM",
+        "--port sim",
+    ] {
+        assert!(msg.contains(want), "{msg}");
+    }
+}
+
+/// `nxt-learn virtual-brick --pty` in the background; killed on drop.
+struct VirtualBrickProcess {
+    child: Child,
+    path: PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+impl Drop for VirtualBrickProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn virtual_brick(extra: &[&str]) -> VirtualBrickProcess {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("nxt");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        .args(["virtual-brick", "--pty", "--exit-after", "60", "--link"])
+        .arg(&link)
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    assert!(
+        !line.trim().is_empty(),
+        "the virtual brick printed no pty path"
+    );
+    VirtualBrickProcess {
+        child,
+        path: link,
+        _dir: dir,
+    }
+}
+
+#[test]
+fn typed_operations_work_over_the_virtual_brick_pty() {
+    let vb = virtual_brick(&["--latency", "bluetooth", "--seed", "3"]);
+    let clock = WallClock::shared();
+    let mut o = OpenOptions::new(clock.clone());
+    o.timeout = Duration::from_secs(2);
+    let link = BluetoothLink::open(&vb.path, &o).unwrap();
+    let ports = RobotConfig::load("robot").unwrap().ports;
+    let mut brick = Brick::new(Box::new(link), clock, ports, BrickOptions::default());
+    let info = brick.setup().unwrap();
+    assert_eq!(info.firmware.protocol, (1, 124));
+    assert!(info.battery_mv > 6000, "{info:?}");
+    let obs = brick.observe().unwrap();
+    assert!(obs.round_trips <= 3, "{obs:?}");
+    assert!(obs.sonar_ok, "{obs:?}");
+    brick.drive(40, 40).unwrap();
+    brick.stop().unwrap();
+}
+
+#[test]
+fn a_dropped_reply_is_a_timeout_error_and_the_link_recovers() {
+    let vb = virtual_brick(&["--latency", "none", "--fault", "drop-reply@2"]);
+    let mut link = BluetoothLink::open(&vb.path, &opts(300)).unwrap();
+    assert!(link.exchange(&[0x00, 0x0B]).unwrap().is_some());
+    let err = link.exchange(&[0x00, 0x0B]).unwrap_err();
+    assert!(matches!(err, LinkError::Timeout { .. }), "{err:?}");
+    // The next exchange is answered normally.
+    let reply = link.exchange(&[0x00, 0x0B]).unwrap().unwrap();
+    assert_eq!(&reply[..3], &[0x02, 0x0B, 0x00]);
+}
+
+#[test]
+fn pipelined_exchanges_come_back_in_order() {
+    let vb = virtual_brick(&["--latency", "bluetooth"]);
+    let mut o = opts(2000);
+    o.pipeline = Some(true);
+    let mut link = BluetoothLink::open(&vb.path, &o).unwrap();
+    assert!(link.can_pipeline());
+    let batch = vec![
+        vec![0x00, 0x0B],       // GETBATTERYLEVEL
+        vec![0x80, 0x0D],       // KEEPALIVE, no reply
+        vec![0x01, 0x88],       // GETFIRMWAREVERSION
+        vec![0x00, 0x0D],       // KEEPALIVE
+        vec![0x00, 0x07, 0x01], // GETINPUTVALUES S2
+    ];
+    let replies = link.exchange_pipelined(&batch).unwrap();
+    let opcodes: Vec<Option<u8>> = replies.iter().map(|r| r.as_ref().map(|r| r[1])).collect();
+    assert_eq!(
+        opcodes,
+        vec![Some(0x0B), None, Some(0x88), Some(0x0D), Some(0x07)]
+    );
+}
+
+#[test]
+fn pipelining_is_off_unless_asked_for() {
+    let b = scripted();
+    let link = BluetoothLink::open(&b.path, &opts(100)).unwrap();
+    assert!(!link.can_pipeline());
+}
