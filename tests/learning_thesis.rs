@@ -82,7 +82,7 @@ fn precision_fixed_10000_matches_f64_on_one_history() {
     let opt = task.optimal().unwrap();
     let mut history = Vec::new();
     let reference = run_episode(&model, &p, Some(opt), 2000, 298, Some(&mut history));
-    let f = replay_history(4, 4, &history, ModelReward::Wander1, &p, Some(opt));
+    let f = replay_history(4, 4, &history, &ModelReward::Wander1, &p, Some(opt));
     assert_eq!(
         f, reference,
         "replaying the history in f64 reproduces the run"
@@ -91,7 +91,7 @@ fn precision_fixed_10000_matches_f64_on_one_history() {
         arithmetic: Arithmetic::Fixed { fp: 10000 },
         ..p
     };
-    let x = replay_history(4, 4, &history, ModelReward::Wander1, &fixed, Some(opt));
+    let x = replay_history(4, 4, &history, &ModelReward::Wander1, &fixed, Some(opt));
     let max_diff =
         f.q.iter()
             .flatten()

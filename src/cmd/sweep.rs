@@ -10,7 +10,7 @@ use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use crate::learn::Arithmetic;
-use crate::model::{ModelKind, OfflineModel};
+use crate::model::{ModelKind, ModelReward, OfflineModel};
 use crate::sweep::{self, output, Shard, SweepResult, SweepSpec};
 use crate::task::Task;
 
@@ -144,6 +144,8 @@ fn run_sweep(a: RunArgs) -> anyhow::Result<ExitCode> {
     let kind: ModelKind = a.model.parse().unwrap_or(ModelKind::Frequentist);
     let model =
         OfflineModel::load(&kind).with_context(|| format!("cannot load model {:?}", a.model))?;
+    // The task's own offline reward (Fig 3.4 for wander-1), so counts of other tasks work too.
+    let model = model.with_reward(ModelReward::for_task(&task));
     if (model.n_states(), model.n_actions()) != (task.n_states(), task.n_actions()) {
         bail!(
             "model {} has {} states x {} actions but task {} has {} x {}; pick a model recorded for this task",

@@ -88,7 +88,7 @@ pub fn replay_history(
     n_states: usize,
     n_actions: usize,
     history: &[(usize, usize, usize)],
-    reward: ModelReward,
+    reward: &ModelReward,
     params: &LearningParams,
     optimal: Option<&OptimalSet>,
 ) -> EpisodeResult {

@@ -15,6 +15,8 @@ use std::str::FromStr;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::task::Task;
+
 pub use counts::{ModelError, TransitionCounts};
 pub use episode::{replay_history, run_episode, EpisodeResult};
 
@@ -28,20 +30,37 @@ pub enum Dynamics {
 }
 
 /// The reward an offline model gives.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum ModelReward {
     /// Thesis Fig 3.4: by s′ (and a when s′ = no contact): stop 0, turn 0.1, forward 1;
     /// one bumper −0.2, both −0.7. Meant for the wander-1 layout.
     Wander1,
     /// The same reward every step (thesis Table 4.4's worst case uses R = 1).
     Constant(f64),
+    /// A table `[a][s′]`, e.g. from [`ModelReward::for_task`].
+    Table(Vec<Vec<f64>>),
 }
 
 impl ModelReward {
-    /// The reward of (s, a, s′), 0-based.
+    /// The task's offline reward ([`Task::model_reward`]) as a table; for wander-1 it equals
+    /// [`ModelReward::Wander1`].
+    pub fn for_task(task: &Task) -> Self {
+        ModelReward::Table(
+            (0..task.n_actions())
+                .map(|a| {
+                    (0..task.n_states())
+                        .map(|sp| task.model_reward(a, sp))
+                        .collect()
+                })
+                .collect(),
+        )
+    }
+
+    /// The reward of (s, a, s′), 0-based (0 outside a table).
     pub fn reward(&self, _s: usize, a: usize, sp: usize) -> f64 {
-        match *self {
-            ModelReward::Constant(r) => r,
+        match self {
+            ModelReward::Constant(r) => *r,
+            ModelReward::Table(t) => t.get(a).and_then(|row| row.get(sp)).copied().unwrap_or(0.0),
             ModelReward::Wander1 => match sp {
                 0 => match a {
                     0 => 0.0,
@@ -153,8 +172,8 @@ impl OfflineModel {
     }
 
     /// The reward function.
-    pub fn reward_fn(&self) -> ModelReward {
-        self.reward
+    pub fn reward_fn(&self) -> &ModelReward {
+        &self.reward
     }
 
     /// The reward of (s, a, s′).

@@ -271,6 +271,37 @@ impl Task {
         }
     }
 
+    /// The bumpers (left, right) a state stands for, from the state map; (false, false) when
+    /// the state is out of range.
+    pub fn state_bumpers(&self, s: usize) -> (bool, bool) {
+        self.states
+            .map
+            .iter()
+            .find_map(|row| row.iter().position(|x| *x == s))
+            .map_or((false, false), |b| (b & 1 == 1, b & 2 == 2))
+    }
+
+    /// The reward an offline model gives for reaching `s_next` with action `a`: thesis Fig 3.4
+    /// generalised from the robot's rule, taking a wheel with positive power to have moved
+    /// forward past the threshold. For wander-1 this is exactly Fig 3.4.
+    pub fn model_reward(&self, a: usize, s_next: usize) -> f64 {
+        let (l, r) = self.action_powers(a);
+        let (left_bumper, right_bumper) = self.state_bumpers(s_next);
+        let sensors = Sensors {
+            left_bumper,
+            right_bumper,
+            sonar_cm: 255,
+        };
+        let fwd = |p: i8| {
+            if p > 0 {
+                self.reward.threshold_deg + 1
+            } else {
+                0
+            }
+        };
+        self.reward(&sensors, fwd(l), fwd(r))
+    }
+
     /// Wheel powers (left, right) of an action, −100..=100; (0, 0) when out of range.
     pub fn action_powers(&self, a: usize) -> (i8, i8) {
         self.actions.get(a).map_or((0, 0), |x| (x.left, x.right))

@@ -143,3 +143,25 @@ fn diff_lists_tunable_changes_and_refuses_layout_changes() {
     assert!(a.diff(&c).is_err());
     assert!(a.diff(&a).unwrap().is_empty());
 }
+
+#[test]
+fn model_reward_of_wander1_is_fig_3_4() {
+    let t = Task::load("wander1").unwrap();
+    let fig_3_4 = |a: usize, sp: usize| match sp {
+        0 => [0.0, 0.1, 0.1, 1.0][a],
+        1 | 2 => -0.2,
+        _ => -0.7,
+    };
+    for a in 0..4 {
+        for sp in 0..4 {
+            assert_eq!(t.model_reward(a, sp), fig_3_4(a, sp), "a {a} s' {sp}");
+        }
+    }
+    let w2 = Task::load("wander2").unwrap();
+    assert_eq!(w2.state_bumpers(4), (false, false));
+    assert_eq!(w2.model_reward(3, 4), 1.0, "forward into 'obstacle far'");
+    let w3 = Task::load("wander3").unwrap();
+    assert_eq!(w3.state_bumpers(14), (false, true));
+    assert_eq!(w3.model_reward(4, 12), 0.1, "one wheel forward");
+    assert_eq!(w3.model_reward(8, 12), 0.0, "backward");
+}
