@@ -79,13 +79,21 @@ impl<L: Link> RecordingLink<L> {
     }
 }
 
+/// When the exchange itself failed, its error is the one to return; a failure to record it on
+/// top is logged (the next successful exchange will report the trace problem as an error).
+fn keep_link_error(recorded: Result<(), LinkError>) {
+    if let Err(e) = recorded {
+        tracing::warn!("could not record a failed exchange: {e}");
+    }
+}
+
 impl<L: Link> Link for RecordingLink<L> {
     fn exchange(&mut self, telegram: &[u8]) -> Result<Option<Vec<u8>>, LinkError> {
         let start = self.clock.now();
         let result = self.inner.exchange(telegram);
         match &result {
             Ok(reply) => self.record(start, telegram, Ok(reply.as_deref()), false)?,
-            Err(e) => self.record(start, telegram, Err(e), false)?,
+            Err(e) => keep_link_error(self.record(start, telegram, Err(e), false)),
         }
         result
     }
@@ -107,7 +115,7 @@ impl<L: Link> Link for RecordingLink<L> {
             // the error, and the replay link fails the whole batch the same way.
             Err(e) => {
                 for t in telegrams {
-                    self.record(start, t, Err(e), true)?;
+                    keep_link_error(self.record(start, t, Err(e), true));
                 }
             }
         }
