@@ -271,3 +271,46 @@ fn odd_inputs_never_break_the_world() {
     let p = w.pose();
     assert!(p.x_cm > lo[0] && p.x_cm < hi[0] && p.y_cm > lo[1] && p.y_cm < hi[1]);
 }
+
+#[test]
+fn sonar_sees_the_centre_block_of_scenario_b() {
+    let mut w = world("scenario-b", 8);
+    // Below the block (y 31..39), facing up at it from 20 cm.
+    w.set_pose(Pose::new(52.5, 10.0, 90f64.to_radians()));
+    let d = w.sonar_true_cm().unwrap();
+    let expected = 31.0 - (10.0 + w.robot().geometry.sonar_forward_cm);
+    assert!((d - expected).abs() < 1e-6, "{d} vs {expected}");
+}
+
+#[test]
+fn ports_set_out_of_range_in_code_do_not_panic() {
+    let mut robot = RobotConfig::default_thesis();
+    robot.ports.right_wheel = 9;
+    robot.ports.left_wheel = 200;
+    let mut w = World::load("scenario-a", robot, 0).unwrap();
+    let start = w.pose();
+    assert_eq!(w.step(DT, [100, 100, 100], [true; 3], FULL_MV), [0.0; 3]);
+    assert_eq!(w.pose(), start);
+}
+
+#[test]
+fn a_corner_hit_squares_the_body_against_the_wall() {
+    let mut w = world("scenario-a", 0);
+    // Facing 20° left of the wall's normal, the right front corner is the higher one.
+    w.set_pose(Pose::new(35.0, 40.0, 110f64.to_radians()));
+    let mut first = None;
+    for i in 0..4000 {
+        w.step(DT, drive(60, 60), [true; 3], FULL_MV);
+        if first.is_none() && (w.bumpers().0 || w.bumpers().1) {
+            first = Some((i, w.bumpers()));
+        }
+    }
+    let (_, which) = first.unwrap();
+    assert_eq!(which, (false, true), "right corner first");
+    assert_eq!(w.bumpers(), (true, true), "squared up: {:?}", w.pose());
+    assert!(
+        (w.pose().heading_rad.to_degrees() - 90.0).abs() < 1.0,
+        "{:?}",
+        w.pose()
+    );
+}

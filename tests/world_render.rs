@@ -106,3 +106,21 @@ fn show_prints_a_summary_and_json() {
     assert_eq!(v["arena"]["name"], "scenario-a");
     assert_eq!(v["robot_fits_at_start"], true);
 }
+
+#[test]
+fn a_trace_without_poses_draws_the_arena_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let trace = dir.path().join("real.jsonl");
+    std::fs::write(
+        &trace,
+        "{\"kind\":\"header\",\"link\":\"usb\"}\n{\"kind\":\"step\",\"step\":0,\"left_bumper\":false}\n",
+    )
+    .unwrap();
+    nxt()
+        .args(["sim", "render", "--trace"])
+        .arg(&trace)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("0 poses"));
+    assert!(dir.path().join("real.svg").is_file());
+}
