@@ -1,0 +1,230 @@
+#![allow(clippy::unwrap_used)]
+//! Interoperability with a third-party client: an unmodified nxt-python (3.5.x, GPL, so only
+//! ever run as a separate process) drives `nxt-learn virtual-brick --pty` through its devfile
+//! backend, by way of `scripts/nxt-python-check`, and must not be able to tell the virtual
+//! brick from a real one: every check passes and the values are what a LEGO brick with
+//! firmware 1.31 and the thesis robot's sensors would give.
+//!
+//! Without nxt-python (`python3 -c "import nxt"` fails) the tests print a SKIPPED line on
+//! stderr and return: that is a skip, not a pass. `pip install nxt-python` makes them run.
+
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+/// Longest a whole check run may take; it needs about 7 s on the bluetooth latency model.
+const CHECK_TIMEOUT: Duration = Duration::from_secs(120);
+
+fn nxt_python_available() -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", "import nxt"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        eprintln!("SKIPPED: nxt-python not installed (pip install nxt-python)");
+    }
+    ok
+}
+
+fn check_script() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/nxt-python-check")
+}
+
+/// `nxt-learn virtual-brick --pty` on a symlink in a temporary directory, killed on drop.
+struct VirtualBrick {
+    child: Child,
+    link: PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+impl VirtualBrick {
+    fn start(extra: &[&str]) -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        let link = dir.path().join("nxt");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+            .args(["virtual-brick", "--pty", "--link"])
+            .arg(&link)
+            // A safety net: the server goes away even if the test is killed.
+            .args(["--exit-after", "60"])
+            .args(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert!(
+            line.trim().starts_with("/dev/"),
+            "first line is the pty path: {line:?}"
+        );
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while std::fs::read_link(&link).is_err() {
+            assert!(
+                Instant::now() < deadline,
+                "no symlink at {}",
+                link.display()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Self {
+            child,
+            link,
+            _dir: dir,
+        }
+    }
+}
+
+impl Drop for VirtualBrick {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Run the check script on `path`; its exit status and its JSON report.
+fn run_check(path: &Path, extra: &[&str]) -> (ExitStatus, Value) {
+    let mut child = Command::new("python3")
+        .arg(check_script())
+        .args(extra)
+        .arg(path)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let mut stdout = child.stdout.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut s = String::new();
+        stdout.read_to_string(&mut s).unwrap();
+        s
+    });
+    let deadline = Instant::now() + CHECK_TIMEOUT;
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if Instant::now() >= deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("nxt-python-check took longer than {CHECK_TIMEOUT:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let out = reader.join().unwrap();
+    let line = out.lines().last().unwrap_or_default();
+    let report = serde_json::from_str(line)
+        .unwrap_or_else(|e| panic!("the check's last line is not JSON ({e}): {out:?}"));
+    (status, report)
+}
+
+fn value<'a>(report: &'a Value, check: &str) -> &'a Value {
+    let c = &report["checks"][check];
+    assert_eq!(c["ok"], true, "check {check} failed: {c}");
+    &c["value"]
+}
+
+#[test]
+fn nxt_python_cannot_tell_the_virtual_brick_from_a_real_one() {
+    if !nxt_python_available() {
+        return;
+    }
+    let brick = VirtualBrick::start(&[]);
+    let (status, report) = run_check(&brick.link, &[]);
+    eprintln!("{report}");
+    assert!(status.success(), "nxt-python-check failed: {report}");
+    assert_eq!(report["ok"], true);
+    assert_eq!(report["failed"], serde_json::json!([]));
+    assert_eq!(report["warnings"], serde_json::json!([]));
+    assert!(report["client"]
+        .as_str()
+        .unwrap()
+        .starts_with("nxt-python 3."));
+
+    let fw = value(&report, "firmware");
+    assert_eq!(fw["protocol"], "1.124");
+    assert_eq!(fw["firmware"], "1.31");
+
+    let mv = value(&report, "battery_mv").as_u64().unwrap();
+    assert!((6000..10000).contains(&mv), "battery {mv} mV");
+    // The virtual brick's default --sleep-timeout is 10 minutes.
+    assert_eq!(value(&report, "keep_alive_ms"), 600_000);
+
+    let info = value(&report, "device_info");
+    assert_eq!(info["name"], "NXT");
+    assert!(info["address"].as_str().unwrap().starts_with("00:16:53:"));
+
+    // scenario-a starts the robot clear of the walls.
+    for port in ["touch_2", "touch_3"] {
+        assert_eq!(value(&report, port)["pressed"], false, "{port}");
+    }
+
+    let sonar = value(&report, "ultrasonic_4");
+    assert_eq!(sonar["product_id"], "LEGO");
+    assert_eq!(sonar["sensor_type"], "Sonar");
+    let distances = sonar["distances"].as_array().unwrap();
+    assert_eq!(distances.len(), 5);
+    for d in distances {
+        let d = d.as_u64().unwrap();
+        assert!((1..=255).contains(&d), "distance {d} cm");
+    }
+
+    for m in value(&report, "motors_run_idle")["moved_deg"]
+        .as_array()
+        .unwrap()
+    {
+        assert!(m.as_i64().unwrap() >= 50, "motor moved {m} degrees");
+    }
+    for turn in ["turn_b", "turn_c"] {
+        let t = value(&report, turn)["turned_deg"].as_i64().unwrap();
+        assert!((20..360).contains(&t), "{turn} moved {t} degrees");
+    }
+    let reset = value(&report, "reset_position");
+    assert_eq!(reset["after"][1], 0, "block tacho count after reset");
+    assert_eq!(reset["after"][2], 0, "rotation count after reset");
+    assert_eq!(
+        reset["after"][0], reset["before"][0],
+        "RESETMOTORPOSITION leaves the tacho count"
+    );
+
+    let errors = value(&report, "expected_errors");
+    // The LEGO firmware answers a missing program with 0xC0 (c_cmd.c), not the BDK's 0xBD.
+    assert_eq!(errors["start_program"]["status"], "0xC0");
+    assert_eq!(errors["stop_program"]["status"], "0xEC");
+    assert_eq!(errors["get_current_program_name"]["status"], "0xEC");
+}
+
+/// The check is not a rubber stamp: a sonar whose every I²C transaction is NACKed (status
+/// 0xDD) fails the ultrasonic check, and only that one.
+#[test]
+fn nxt_python_check_fails_on_a_broken_sonar() {
+    if !nxt_python_available() {
+        return;
+    }
+    let brick = VirtualBrick::start(&["--i2c-nack", "1", "--latency", "none"]);
+    let (status, report) = run_check(&brick.link, &[]);
+    assert_eq!(status.code(), Some(1), "{report}");
+    assert_eq!(report["ok"], false);
+    assert_eq!(report["failed"], serde_json::json!(["ultrasonic_4"]));
+}
+
+/// A path that is not a terminal is refused by nxt-python's devfile backend (termios), and
+/// the check says so instead of hanging or passing.
+#[test]
+fn nxt_python_check_fails_without_a_brick() {
+    if !nxt_python_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let not_a_tty = dir.path().join("plain-file");
+    std::fs::write(&not_a_tty, b"").unwrap();
+    let (status, report) = run_check(&not_a_tty, &["--timeout", "5"]);
+    assert_eq!(status.code(), Some(1), "{report}");
+    assert_eq!(report["ok"], false);
+    assert_eq!(report["failed"], serde_json::json!(["connect"]));
+}
