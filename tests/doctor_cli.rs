@@ -1,0 +1,157 @@
+#![allow(clippy::unwrap_used)]
+//! `nxt-learn doctor` and `nxt-learn list` as a user runs them: a sane report against the
+//! virtual brick (in-process and over its pty), a clear failure and exit code 1 for a USB brick
+//! on a machine without USB and for a wrong path, exit code 2 for a bad `--port`.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+
+use assert_cmd::Command as Cmd;
+use predicates::prelude::*;
+
+fn nxt() -> Cmd {
+    let mut c = Cmd::cargo_bin("nxt-learn").unwrap();
+    c.env_remove("RUST_LOG");
+    c
+}
+
+#[test]
+fn doctor_on_the_sim_reports_everything_and_succeeds() {
+    nxt()
+        .args([
+            "doctor",
+            "--port",
+            "sim",
+            "--rounds",
+            "5",
+            "--observations",
+            "2",
+        ])
+        .assert()
+        .success()
+        .stdout(
+            predicate::str::contains("firmware 1.31, protocol 1.124")
+                .and(predicate::str::contains("battery"))
+                .and(predicate::str::contains("sleep timeout"))
+                .and(predicate::str::contains("p50"))
+                .and(predicate::str::contains("round trips"))
+                .and(predicate::str::contains("result: ready")),
+        );
+}
+
+#[test]
+fn doctor_json_is_one_object_with_the_checks() {
+    let out = nxt()
+        .args([
+            "doctor",
+            "--port",
+            "sim",
+            "--json",
+            "--rounds",
+            "3",
+            "--observations",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["ok"], true);
+    assert!(v["checks"].as_array().unwrap().len() >= 7);
+    assert!(v["round_trip"]["p95_ms"].as_f64().is_some());
+    assert!(v["last_observation"]["round_trips"].as_u64().unwrap() <= 4);
+}
+
+#[test]
+fn doctor_on_usb_without_usb_fails_clearly_without_panicking() {
+    let out = nxt().args(["doctor", "--port", "usb"]).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stdout}{stderr}");
+    assert!(
+        stdout.contains("no NXT on USB") || stdout.contains("libusb could not start"),
+        "{stdout}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn doctor_on_a_wrong_path_says_how_to_pair() {
+    nxt()
+        .args(["doctor", "--port", "bt:/dev/nxt-learn-no-such-port"])
+        .assert()
+        .code(1)
+        .stdout(
+            predicate::str::contains("/dev/nxt-learn-no-such-port")
+                .and(predicate::str::contains("rfcomm bind")),
+        );
+}
+
+#[test]
+fn a_bad_port_is_an_argument_error() {
+    nxt()
+        .args(["doctor", "--port", "wifi"])
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("usb, usb:SERIAL, bt:PATH"));
+}
+
+#[test]
+fn doctor_over_the_virtual_brick_pty() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("nxt");
+    let mut vb = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        .args([
+            "virtual-brick",
+            "--pty",
+            "--exit-after",
+            "60",
+            "--latency",
+            "bluetooth",
+            "--link",
+        ])
+        .arg(&link)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(vb.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let port = format!("bt:{}", link.display());
+    let out = nxt()
+        .args([
+            "doctor",
+            "--port",
+            &port,
+            "--rounds",
+            "5",
+            "--observations",
+            "2",
+        ])
+        .output()
+        .unwrap();
+    let _ = vb.kill();
+    let _ = vb.wait();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("firmware 1.31"), "{stdout}");
+    assert!(stdout.contains("result: ready"), "{stdout}");
+}
+
+#[test]
+fn list_never_fails_and_offers_the_sim() {
+    nxt()
+        .arg("list")
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("--port sim"));
+    let out = nxt().args(["list", "--json"]).output().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["usb"].is_array() && v["serial"].is_array());
+}
