@@ -109,7 +109,7 @@ pub enum FindError {
         known: String,
     },
     /// The file exists but could not be read.
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Read {
         /// The file.
         path: String,

@@ -78,7 +78,7 @@ pub enum LinkError {
     #[error("usb: {0}")]
     Usb(String),
     /// Any other I/O error, with what we were doing.
-    #[error("{what}: {source}")]
+    #[error("{what}")]
     Io {
         /// What we were doing.
         what: String,
