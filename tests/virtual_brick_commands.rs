@@ -504,3 +504,57 @@ fn sleeps_after_the_timeout_and_only_keepalive_resets_it() {
         "motors coast"
     );
 }
+
+#[test]
+fn i2c_on_a_port_without_a_sonar_is_nacked() {
+    let mut r = Rig::new();
+    // The thesis robot has its sonar on input 4; input 1 is an empty socket.
+    r.send(&[0x80, 0x05, 0x00, 0x0B, 0x00]);
+    r.wait(100 * MS);
+    assert_eq!(ls_write(&mut r, 0, &[0x02, 0x42], 1), 0x00);
+    r.wait(15 * MS);
+    assert_eq!(r.ask(&[0x00, 0x0E, 0x00]).unwrap()[2], 0xDD);
+}
+
+#[test]
+fn flaky_sensor_option_nacks_some_transactions() {
+    let mut r = Rig::with(SimOptions {
+        i2c_nack_probability: 0.5,
+        seed: 11,
+        ..SimOptions::default()
+    });
+    r.send(&[0x80, 0x05, 0x03, 0x0B, 0x00]);
+    r.wait(100 * MS);
+    let mut codes = Vec::new();
+    for _ in 0..40 {
+        assert_eq!(ls_write(&mut r, 3, &[0x02, 0x42], 1), 0x00);
+        r.wait(15 * MS);
+        codes.push(r.ask(&[0x00, 0x10, 0x03]).unwrap()[2]);
+    }
+    let bad = codes.iter().filter(|&&c| c == 0xDD).count();
+    assert!((8..=32).contains(&bad), "{bad} of 40 NACKed: {codes:02x?}");
+    assert!(codes.iter().all(|&c| c == 0x00 || c == 0xDD));
+}
+
+#[test]
+fn one_iomap_write_starts_two_motors_in_the_same_pass() {
+    let mut r = Rig::new();
+    // Output offset 44..93: B's TachoLimit..C's SyncTurn, Flags = MODE|SPEED|TACHO_LIMIT.
+    let rd = read_iomap(&mut r, Interface::Usb, 0x0002_0001, 44, 49);
+    let mut data = rd[9..].to_vec();
+    for base in [0usize, 32] {
+        data[base..base + 4].copy_from_slice(&720u32.to_le_bytes()); // TachoLimit
+        data[base + 6] = 0x07; // Flags
+        data[base + 7] = 0x01; // Mode MOTORON
+        data[base + 8] = 60; // Speed
+        data[base + 13] = 0x20; // RunState RUNNING
+    }
+    let mut w = vec![0x01, 0x95, 0x01, 0x00, 0x02, 0x00, 44, 0x00, 49, 0x00];
+    w.extend_from_slice(&data);
+    assert_eq!(w.len(), 59);
+    assert_eq!(r.ask(&w).unwrap()[2], 0x00);
+    let (b, c) = (r.b.motor_state(1), r.b.motor_state(2));
+    assert_eq!((b.run_state, c.run_state), (0x20, 0x20));
+    assert_eq!((b.actual_pwm, c.actual_pwm), (60, 60));
+    assert_eq!((b.target, c.target), (720, 720));
+}

@@ -270,6 +270,9 @@ pub struct LowSpeed {
     pub speed_spare: [u8; 2],
     /// Probability that an otherwise good transaction is NACKed (link-model fault).
     pub nack_probability: f64,
+    /// Ports with an ultrasonic sensor plugged in (bit p = port p); an I²C transaction on any
+    /// other port is NACKed, as on an empty socket.
+    pub sonar_ports: u8,
 }
 
 /// Firmware status codes used here.
@@ -369,7 +372,7 @@ impl LowSpeed {
     /// The sensor lives while its port's 9 V supply is on; a fresh supply means a fresh
     /// sensor in continuous mode.
     fn power_sensor(&mut self, port: usize, input: &Input, now_ms: u64) {
-        let powered = input.has_9v(port);
+        let powered = input.has_9v(port) && self.sonar_ports & (1 << port) != 0;
         match (&self.sonars[port], powered) {
             (None, true) => self.sonars[port] = Some(Ultrasonic::power_up(now_ms)),
             (Some(_), false) => self.sonars[port] = None,

@@ -151,12 +151,20 @@ pub struct Firmware {
 }
 
 impl Firmware {
-    /// A freshly powered-on brick.
-    pub fn new(seed: u64, battery_mv: u16, sleep_timeout_min: u8, nack_probability: f64) -> Self {
+    /// A freshly powered-on brick with an ultrasonic sensor on `sonar_port` (0-based; `None`
+    /// for no sonar).
+    pub fn new(
+        seed: u64,
+        battery_mv: u16,
+        sleep_timeout_min: u8,
+        nack_probability: f64,
+        sonar_port: Option<u8>,
+    ) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x4e58_545f_4649_524d);
         let tail: [u8; 3] = rng.gen();
         let lowspeed = lowspeed::LowSpeed {
             nack_probability,
+            sonar_ports: sonar_port.filter(|&p| p < 4).map_or(0, |p| 1 << p),
             ..Default::default()
         };
         Self {
@@ -246,6 +254,7 @@ impl VirtualBrick {
                 opts.battery_mv,
                 opts.sleep_timeout_min,
                 opts.i2c_nack_probability.clamp(0.0, 1.0),
+                Some(opts.robot.ports.sonar),
             ),
             world,
             queues: [VecDeque::new(), VecDeque::new()],
