@@ -10,7 +10,6 @@ use std::process::ExitCode;
 use anyhow::Context;
 use serde::Serialize;
 
-use crate::configs::{self, ConfigKind};
 use crate::robot::RobotConfig;
 use crate::sim::render;
 use crate::sim::world::{Arena, World};
@@ -111,12 +110,8 @@ fn render_cmd(args: RenderArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn load_arena(world: &str) -> anyhow::Result<Arena> {
-    Arena::load(world).with_context(|| {
-        format!(
-            "cannot load world {world:?} (known worlds: {})",
-            configs::names(ConfigKind::World).join(", ")
-        )
-    })
+    // A name that is not found already lists the known worlds.
+    Arena::load(world).with_context(|| format!("cannot load world {world:?}"))
 }
 
 /// The summary `sim show --json` prints.

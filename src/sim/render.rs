@@ -43,13 +43,14 @@ pub struct TrackInfo {
 #[derive(Debug, thiserror::Error)]
 pub enum RenderError {
     /// The trace file could not be opened or read.
-    #[error("cannot read trace {path}: {source}")]
+    // The I/O error is part of the message, not a `source`, so that both `to_string()` (the
+    // report) and an anyhow chain show it exactly once.
+    #[error("cannot read trace {path}: {error}")]
     Read {
         /// The file.
         path: PathBuf,
         /// Why.
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// A line of the trace is not what the format says.
     #[error("{path}:{line}: {message}")]
@@ -65,13 +66,12 @@ pub enum RenderError {
     #[error("drawing failed: {0}")]
     Draw(String),
     /// The SVG could not be written.
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}: {error}")]
     Write {
         /// The file.
         path: PathBuf,
         /// Why.
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
 }
 
@@ -94,9 +94,9 @@ pub fn render_track_svg(
     out: &Path,
 ) -> Result<(), RenderError> {
     let svg = render_track_string(arena, track)?;
-    std::fs::write(out, svg).map_err(|source| RenderError::Write {
+    std::fs::write(out, svg).map_err(|error| RenderError::Write {
         path: out.to_path_buf(),
-        source,
+        error,
     })
 }
 
@@ -292,9 +292,9 @@ fn xml_escape(s: &str) -> String {
 /// An unterminated, unparsable last line is skipped (see [`TrackInfo::truncated`]); any other
 /// bad line is an error naming the line.
 pub fn read_track(path: &Path) -> Result<(Vec<TrackPoint>, TrackInfo), RenderError> {
-    let file = std::fs::File::open(path).map_err(|source| RenderError::Read {
+    let file = std::fs::File::open(path).map_err(|error| RenderError::Read {
         path: path.to_path_buf(),
-        source,
+        error,
     })?;
     let mut reader = std::io::BufReader::new(file);
     let mut track = Vec::new();
@@ -305,9 +305,9 @@ pub fn read_track(path: &Path) -> Result<(Vec<TrackPoint>, TrackInfo), RenderErr
         buf.clear();
         let n = reader
             .read_line(&mut buf)
-            .map_err(|source| RenderError::Read {
+            .map_err(|error| RenderError::Read {
                 path: path.to_path_buf(),
-                source,
+                error,
             })?;
         if n == 0 {
             break;
