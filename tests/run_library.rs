@@ -34,6 +34,7 @@ fn same_seed_gives_byte_identical_q_json() {
     let sa = run::learn(config("wander1", &a, 300, 5), Hooks::default()).unwrap();
     let sb = run::learn(config("wander1", &b, 300, 5), Hooks::default()).unwrap();
     assert_eq!(sa.exit, ExitReason::Completed);
+    assert_eq!(sa.policy, sb.policy);
     assert_eq!(sa.steps, 300);
     let qa = std::fs::read(a.join("q.json")).unwrap();
     assert_eq!(qa, std::fs::read(b.join("q.json")).unwrap());
@@ -231,4 +232,23 @@ fn lost_link_is_reopened_and_the_run_goes_on() {
     // Steps are numbered without gaps across the reconnections.
     let steps: Vec<u64> = trace.steps().map(|s| s.step).collect();
     assert_eq!(steps, (0..200).collect::<Vec<_>>());
+}
+
+#[test]
+fn replaying_a_run_reproduces_its_q_json() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let mut cfg = config("wander2", &a, 200, 9);
+    cfg.link_model = nxt_learn::sim::link_model::LinkModelKind::Bluetooth;
+    run::learn(cfg, Hooks::default()).unwrap();
+    let mut replay = config("wander2", &b, 200, 9);
+    replay.port = LinkSelector::Replay {
+        file: a.join("trace.jsonl"),
+    };
+    let s = run::learn(replay, Hooks::default()).unwrap();
+    assert_eq!(s.exit, ExitReason::Completed);
+    assert_eq!(
+        std::fs::read(a.join("q.json")).unwrap(),
+        std::fs::read(b.join("q.json")).unwrap()
+    );
 }
