@@ -8,14 +8,14 @@
 //! Without nxt-python (`python3 -c "import nxt"` fails) the tests print a SKIPPED line on
 //! stderr and return: that is a skip, not a pass. `pip install nxt-python` makes them run.
 
-use std::io::{BufRead, BufReader, Read};
+use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-/// Longest a whole check run may take; it needs about 7 s on the bluetooth latency model.
+/// Longest a whole check run may take; it needs about 10 s on the bluetooth latency model.
 const CHECK_TIMEOUT: Duration = Duration::from_secs(120);
 
 fn nxt_python_available() -> bool {
@@ -26,7 +26,10 @@ fn nxt_python_available() -> bool {
         .status()
         .is_ok_and(|s| s.success());
     if !ok {
-        eprintln!("SKIPPED: nxt-python not installed (pip install nxt-python)");
+        // Straight to the stderr handle: libtest captures eprintln! of passing tests, and a
+        // skip must be visible in a plain `cargo test`.
+        let _ = std::io::stderr()
+            .write_all(b"SKIPPED: nxt-python not installed (pip install nxt-python)\n");
     }
     ok
 }
@@ -135,7 +138,7 @@ fn nxt_python_cannot_tell_the_virtual_brick_from_a_real_one() {
         return;
     }
     let brick = VirtualBrick::start(&[]);
-    let (status, report) = run_check(&brick.link, &[]);
+    let (status, report) = run_check(&brick.link, &["--drive-into-wall"]);
     eprintln!("{report}");
     assert!(status.success(), "nxt-python-check failed: {report}");
     assert_eq!(report["ok"], true);
@@ -173,6 +176,10 @@ fn nxt_python_cannot_tell_the_virtual_brick_from_a_real_one() {
         let d = d.as_u64().unwrap();
         assert!((1..=255).contains(&d), "distance {d} cm");
     }
+
+    // Driven into scenario-a's wall, a bumper closes like a real touch sensor (raw 183 ≤ 460).
+    let bump = value(&report, "bump");
+    assert!(!bump["pressed"].as_array().unwrap().is_empty(), "{bump}");
 
     for m in value(&report, "motors_run_idle")["moved_deg"]
         .as_array()
