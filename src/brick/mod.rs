@@ -79,6 +79,15 @@ pub enum BrickError {
         #[source]
         source: ReplyError,
     },
+    /// The reply decoded to a different kind of reply than the command has (a bug in
+    /// nxt-protocol or here, not in the brick).
+    #[error("{op}: unexpected reply {got}")]
+    UnexpectedReply {
+        /// The operation.
+        op: &'static str,
+        /// What was decoded.
+        got: String,
+    },
     /// The brick answered with a non-zero status.
     #[error("{op}: the brick answered {status}")]
     Status {
@@ -335,7 +344,7 @@ impl Brick {
         for p in [self.ports.left_bumper, self.ports.right_bumper] {
             let t = wire::set_input_mode(p, wire::SENSOR_SWITCH, wire::MODE_BOOLEAN, true)?;
             let r = self.ask(&t, None)?;
-            wire::check_status("set touch sensor mode", &r)?;
+            wire::check_status("set touch sensor mode", &t, &r)?;
         }
         let t = wire::set_input_mode(
             self.ports.sonar,
@@ -344,7 +353,7 @@ impl Brick {
             true,
         )?;
         let r = self.ask(&t, None)?;
-        wire::check_status("set sonar mode", &r)?;
+        wire::check_status("set sonar mode", &t, &r)?;
         let warm_from = self.clock.now();
         let counts_reset = self.reset_counts()?;
         self.clock.sleep_until(warm_from + self.opts.sonar_warmup);
@@ -369,10 +378,14 @@ impl Brick {
             .into_iter()
             .enumerate()
         {
-            let r = self.ask(&wire::update_reset_count(p, true)?, None)?;
-            let guard = match wire::check_status("reset tacho count", &r) {
+            let t = wire::update_reset_count(p, true)?;
+            let r = self.ask(&t, None)?;
+            let guard = match wire::check_status("reset tacho count", &t, &r) {
                 Ok(()) => TachoGuard::reset(),
-                Err(BrickError::Status { status, .. }) if status == Status(0xBE) => {
+                Err(BrickError::Status {
+                    status: Status(0xBE),
+                    ..
+                }) => {
                     all = false;
                     tracing::warn!(
                         "firmware has no UPDATERESETCOUNT: the safety limit assumes the wheel's target is its current count"
@@ -399,7 +412,7 @@ impl Brick {
         let t = wire::ls_write(self.ports.sonar, &wire::SONAR_SET_CONTINUOUS, 0, true)?;
         for attempt in 0..=self.opts.sonar_retries {
             let r = self.ask(&t, None)?;
-            match wire::check_status("sonar set continuous", &r) {
+            match wire::check_status("sonar set continuous", &t, &r) {
                 Ok(()) => break,
                 Err(BrickError::Status { status, .. }) if attempt < self.opts.sonar_retries => {
                     tracing::debug!(%status, "sonar not ready yet, waiting");
@@ -474,7 +487,7 @@ impl Brick {
         for p in [self.ports.left_wheel, self.ports.right_wheel] {
             let t = wire::set_output_state(p, 0, mode, run_state, 0, true)?;
             let r = self.ask(&t, None)?;
-            wire::check_status(op, &r)?;
+            wire::check_status(op, &t, &r)?;
         }
         Ok(())
     }
@@ -662,11 +675,9 @@ impl Brick {
     fn sonar_with_status(&mut self, tally: &mut Tally) -> Result<(u8, bool), BrickError> {
         let port = self.ports.sonar;
         'attempt: for _ in 0..=self.opts.sonar_retries {
-            let r = self.ask(
-                &wire::ls_write(port, &wire::SONAR_READ_DISTANCE, 1, true)?,
-                Some(tally),
-            )?;
-            if wire::check_status("sonar lswrite", &r).is_err() {
+            let t = wire::ls_write(port, &wire::SONAR_READ_DISTANCE, 1, true)?;
+            let r = self.ask(&t, Some(tally))?;
+            if wire::check_status("sonar lswrite", &t, &r).is_err() {
                 self.wait(Duration::from_millis(5));
                 continue;
             }

@@ -170,24 +170,19 @@ fn decode(op: &'static str, telegram_req: &Request, reply: &[u8]) -> Result<Repl
     })
 }
 
-/// Status-only replies: Ok or the brick's status.
-pub fn check_status(op: &'static str, reply: &[u8]) -> Result<(), BrickError> {
-    let opcode = reply.get(1).copied().unwrap_or(0);
-    let status = reply.get(2).copied().map(Status);
-    match (reply.first(), status) {
-        (Some(0x02), Some(Status(0))) => Ok(()),
-        (Some(0x02), Some(status)) => Err(BrickError::Status { op, status }),
-        _ => Err(BrickError::Protocol {
+/// A status-only reply to `telegram` (which we built): Ok, the brick's status, or what was
+/// malformed (checked with the request's exact reply layout).
+pub fn check_status(op: &'static str, telegram: &[u8], reply: &[u8]) -> Result<(), BrickError> {
+    let req = nxt_protocol::decode_request(telegram)
+        .map_err(|e| BrickError::UnexpectedReply {
             op,
-            source: ReplyError::NotAReply {
-                type_byte: reply.first().copied().unwrap_or(0),
-            },
-        }),
+            got: format!("our own request did not decode: {e}"),
+        })?
+        .request;
+    match decode(op, &req, reply)? {
+        Reply::Ok => Ok(()),
+        other => Err(unexpected(op, other)),
     }
-    .map_err(|e| {
-        tracing::trace!(opcode, "status reply: {e}");
-        e
-    })
 }
 
 /// The counters of GETOUTPUTSTATE we use.
@@ -342,20 +337,9 @@ pub fn decode_device_info(reply: &[u8]) -> Result<DeviceInfo, BrickError> {
 }
 
 fn unexpected(op: &'static str, reply: Reply) -> BrickError {
-    // decode_reply picks the variant from the request's opcode, so this means a protocol bug.
-    BrickError::Protocol {
+    // decode_reply picks the variant from the request's opcode, so this is a protocol bug.
+    BrickError::UnexpectedReply {
         op,
-        source: ReplyError::WrongOpcode {
-            expected: 0,
-            got: 0,
-        },
-    }
-    .logged(&reply)
-}
-
-impl BrickError {
-    fn logged(self, reply: &Reply) -> Self {
-        tracing::error!("{self}: unexpected reply variant {reply:?}");
-        self
+        got: format!("{reply:?}"),
     }
 }
