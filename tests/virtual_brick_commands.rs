@@ -558,3 +558,28 @@ fn one_iomap_write_starts_two_motors_in_the_same_pass() {
     assert_eq!((b.actual_pwm, c.actual_pwm), (60, 60));
     assert_eq!((b.target, c.target), (720, 720));
 }
+
+#[test]
+fn sync_mode_keeps_two_wheels_together() {
+    // B/C difference after 5 s at power 50 with the given mode and regulation.
+    let drift = |mode: u8, reg: u8| {
+        let mut r = Rig::new();
+        for p in [1u8, 2] {
+            r.send(&set_output(p, 50, mode, reg, 0x20, 0));
+        }
+        r.wait(5000 * MS);
+        let (b, c) = (r.b.motor_state(1), r.b.motor_state(2));
+        assert!(b.block_count > 1000, "moved {}", b.block_count);
+        (b.block_count - c.block_count).abs()
+    };
+    let free = drift(0x01, 0x00);
+    let synced = drift(0x05, 0x02);
+    assert!(
+        free > 20,
+        "the world's drift bias should show unregulated: {free}"
+    );
+    assert!(
+        synced <= 10,
+        "sync drifted by {synced} (unregulated {free})"
+    );
+}
