@@ -10,10 +10,11 @@
 //! Physics, kept simple and robust:
 //! * each wheel's shaft speed follows the applied power with a first-order lag
 //!   ([`crate::robot::MotorModel`]); braking stops it fast, floating lets it coast;
-//! * the body moves by differential-drive kinematics; a move that would overlap a wall is
-//!   pushed back out along the wall's normal, so the body never penetrates and may slide or
-//!   turn in place against a wall, while the wheels keep turning (they slip) — the reason the
-//!   thesis penalises bumper contacts;
+//! * the body moves by differential-drive kinematics and never overlaps a wall. Contacts
+//!   have friction: pushed flat into a wall the body stops while the wheels keep turning (they
+//!   slip — the reason the thesis penalises bumper contacts); a corner that hits first swings
+//!   the body square against the wall; turning in place or driving at a shallow angle slides
+//!   it along the wall (see `World::resolve`);
 //! * a bumper contact is pressed while a wall is within `press_tolerance_cm` of its face;
 //! * the sonar casts a few rays over its cone and answers the nearest echo, with the thesis's
 //!   grazing-angle loss, range limit, noise and dropouts.
@@ -148,6 +149,15 @@ impl Body {
 }
 
 /// A robot in an arena: the physics and sensors the virtual brick drives.
+///
+/// Methods come in three families:
+/// * input: [`World::step`] (advance time with the motors' PWM), [`World::set_pose`],
+///   [`World::reset`];
+/// * sensors, as the firmware reads them: [`World::analog_raw`], [`World::sonar_ping`]
+///   (draws from the seeded noise stream);
+/// * getters for tests, traces and drawings: [`World::pose`], [`World::bumpers`],
+///   [`World::body_blocked`], [`World::sonar_true_cm`], [`World::shaft_speeds_deg_s`],
+///   [`World::outline`], [`World::arena`], [`World::robot`].
 #[derive(Debug, Clone)]
 pub struct World {
     arena: Arena,
