@@ -426,6 +426,7 @@ struct Runner<'h> {
     last_end: Duration,
     warned_at: u64,
     was_optimal: bool,
+    recent_observes: std::collections::VecDeque<Duration>,
 }
 
 /// Run a learning (or exploit) session to its end and save it. Returns the summary also when
@@ -605,6 +606,7 @@ fn start<'h>(
         last_end: Duration::ZERO,
         warned_at: 0,
         was_optimal: false,
+        recent_observes: std::collections::VecDeque::new(),
     };
     let battery = r.set_up()?;
     if r.controls.has_keyboard() {
@@ -642,12 +644,21 @@ impl Runner<'_> {
     /// the schedule from now.
     fn observe_fresh(&mut self) -> Result<(), BrickError> {
         let obs = self.motors.get()?.observe()?;
+        self.note_observe(obs.elapsed);
         self.tacho = (obs.left_tacho, obs.right_tacho);
         self.state = self.task.state(&sensors(&obs));
         let now = self.clock.now();
         self.boundary = now;
         self.last_end = now;
         Ok(())
+    }
+
+    /// Remember an observation's duration for scheduling the next ones.
+    fn note_observe(&mut self, d: Duration) {
+        if self.recent_observes.len() == 8 {
+            self.recent_observes.pop_front();
+        }
+        self.recent_observes.push_back(d);
     }
 
     fn event(&self, kind: &str, detail: &str) {
@@ -712,13 +723,15 @@ impl Runner<'_> {
         }
         let drive_time = self.clock.now().saturating_sub(step_start);
         let end = self.boundary + period;
-        let lead = self
-            .timing
-            .recent_observe(8)
-            .unwrap_or(Duration::ZERO)
-            .min(period / 2);
+        // Start finishing the observation early enough for it to end at the boundary: the
+        // slowest of the last few observations plus 10 % (bluetooth replies jitter).
+        let slowest = self.recent_observes.iter().max().copied();
+        let lead = slowest
+            .map_or(Duration::ZERO, |d| d + d / 10)
+            .min(period * 4 / 5);
         self.clock.sleep_until(end.saturating_sub(lead));
         let obs = self.motors.get()?.finish_observation()?;
+        self.note_observe(obs.elapsed);
         let done = self.clock.now();
         let overrun = done > end + period / 10;
         // Headroom: the part of the period not spent talking to the brick.
