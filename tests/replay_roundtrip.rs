@@ -43,7 +43,8 @@ fn comparable(path: &Path) -> Vec<Record> {
         .collect()
 }
 
-fn round_trip(extra: &[&str]) {
+/// Record with `extra` flags, replay, compare; returns the recorded exchanges and steps.
+fn round_trip(extra: &[&str]) -> Vec<Record> {
     let dir = tempfile::tempdir().unwrap();
     let (rec, rep) = (dir.path().join("recorded"), dir.path().join("replayed"));
     learn("sim", &rec, extra);
@@ -58,14 +59,41 @@ fn round_trip(extra: &[&str]) {
     assert_eq!(a, b);
     let header = read_trace(&rep.join("trace.jsonl")).unwrap().header;
     assert!(header.link.starts_with("replay:"), "{}", header.link);
+    a
 }
 
 #[test]
 fn a_sim_run_replays_identically() {
-    round_trip(&[]);
+    let _ = round_trip(&[]);
 }
 
 #[test]
 fn a_bluetooth_timed_sim_run_replays_identically() {
-    round_trip(&["--link-model", "bluetooth"]);
+    let _ = round_trip(&["--link-model", "bluetooth"]);
+}
+
+/// The `error` types of the recorded exchanges.
+fn error_kinds(records: &[Record]) -> Vec<String> {
+    records
+        .iter()
+        .filter_map(|r| match r {
+            Record::Exchange(x) => x.error.as_ref().map(|e| e.kind.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_run_with_a_lost_reply_replays_identically() {
+    // The recorded timeout comes back as the same error at the same exchange.
+    let kinds = error_kinds(&round_trip(&["--fault", "drop-reply@30"]));
+    assert!(kinds.iter().any(|k| k == "timeout"), "{kinds:?}");
+}
+
+#[test]
+fn a_run_with_reconnections_replays_identically() {
+    // Disconnected every ~5 s of simulated time: the replay fails the same exchange, the run
+    // loop reopens the link, and the reopened replay link continues where it stopped.
+    let kinds = error_kinds(&round_trip(&["--fault", "disconnect@5000"]));
+    assert!(kinds.iter().any(|k| k == "disconnected"), "{kinds:?}");
 }

@@ -6,16 +6,23 @@
 //! It owns the matching and the clock positioning only; reading the file is
 //! [`crate::trace::read_trace`]'s job. Key type: [`ReplayLink`].
 //!
+//! Reopening continues: the run loop reconnects after a lost link by opening the link again,
+//! and the recording continues after the recorded failure, so a replay link opened on the same
+//! file with the same clock (the same run) starts where the previous one stopped. A different
+//! clock (another run, another test) starts from the first exchange.
+//!
 //! Why the clock is moved: after each exchange the link does `clock.sleep_until(t_us)` with
 //! the recorded completion time. On the virtual clock (`--speed max`) that puts simulated time
 //! exactly where the recording had it, so timing-dependent code (step periods, timeouts) takes
 //! the same decisions; on a wall clock it replays at the recorded pace.
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, OnceLock, Weak};
 use std::time::Duration;
 
 use super::{Link, LinkError, LinkKind, OpenOptions};
-use crate::clock::SharedClock;
+use crate::clock::{Clock, SharedClock};
 use crate::trace::{hex_spaced, read_trace, ExchangeRecord, Record, TraceError, TraceHeader};
 
 /// How many bytes of a telegram a divergence message shows.
@@ -24,6 +31,44 @@ const SHOW_BYTES: usize = 16;
 /// Open `file` as a link.
 pub fn open(file: &Path, opts: &OpenOptions) -> Result<Box<dyn Link>, LinkError> {
     Ok(Box::new(ReplayLink::open(file, opts.clock.clone())?))
+}
+
+/// Where each run's replay of a file got to, so a reopened link continues (see the module
+/// doc). Keyed by file and clock allocation; the weak clock keeps the address from being
+/// reused by another clock and tells when the run is over.
+struct Cursor {
+    clock: Weak<dyn Clock>,
+    next: usize,
+}
+
+type CursorKey = (PathBuf, usize);
+
+fn cursors() -> &'static Mutex<HashMap<CursorKey, Cursor>> {
+    static CURSORS: OnceLock<Mutex<HashMap<CursorKey, Cursor>>> = OnceLock::new();
+    CURSORS.get_or_init(|| Mutex::new(HashMap::new()))
+}
+
+fn cursor_key(file: &Path, clock: &SharedClock) -> CursorKey {
+    let path = std::fs::canonicalize(file).unwrap_or_else(|_| file.to_path_buf());
+    (path, Arc::as_ptr(clock) as *const () as usize)
+}
+
+/// The position a previous link of the same run reached, forgetting finished runs.
+fn resume_position(key: &CursorKey) -> usize {
+    let mut map = cursors().lock().unwrap_or_else(|p| p.into_inner());
+    map.retain(|_, c| c.clock.strong_count() > 0);
+    map.get(key).map_or(0, |c| c.next)
+}
+
+fn save_position(key: &CursorKey, clock: &SharedClock, next: usize) {
+    let mut map = cursors().lock().unwrap_or_else(|p| p.into_inner());
+    map.insert(
+        key.clone(),
+        Cursor {
+            clock: Arc::downgrade(clock),
+            next,
+        },
+    );
 }
 
 /// A recording played back as a link.
@@ -36,6 +81,7 @@ pub struct ReplayLink {
     steps_before: Vec<u64>,
     next: usize,
     clock: SharedClock,
+    cursor: CursorKey,
     pipelined: bool,
     /// The divergence or end met; every later exchange fails with it again, so a clean-up
     /// telegram (motors off) after the failure does not report a second, different mismatch.
@@ -60,19 +106,31 @@ impl ReplayLink {
             }
         }
         let pipelined = exchanges.iter().any(|x| x.pipelined);
-        tracing::info!(
-            "replaying {}: {} exchanges, {steps} steps, recorded on {}",
-            file.display(),
-            exchanges.len(),
-            trace.header.link
-        );
+        let cursor = cursor_key(file, &clock);
+        let next = resume_position(&cursor).min(exchanges.len());
+        if next > 0 {
+            tracing::info!(
+                "replay of {} reopened: continuing at exchange {} of {}",
+                file.display(),
+                next + 1,
+                exchanges.len()
+            );
+        } else {
+            tracing::info!(
+                "replaying {}: {} exchanges, {steps} steps, recorded on {}",
+                file.display(),
+                exchanges.len(),
+                trace.header.link
+            );
+        }
         Ok(Self {
             path: file.to_path_buf(),
             header: trace.header,
             exchanges,
             steps_before,
-            next: 0,
+            next,
             clock,
+            cursor,
             pipelined,
             stopped: None,
         })
@@ -139,6 +197,7 @@ impl ReplayLink {
             )));
         }
         self.next += 1;
+        save_position(&self.cursor, &self.clock, self.next);
         Ok(i)
     }
 
@@ -307,6 +366,21 @@ mod tests {
             ),
             "{msg}"
         );
+    }
+
+    #[test]
+    fn reopening_in_the_same_run_continues_and_another_run_starts_over() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = sample(dir.path());
+        let clock = VirtualClock::shared();
+        let mut link = ReplayLink::open(&p, clock.clone()).unwrap();
+        link.exchange(&[0x00, 0x07, 0x00]).unwrap();
+        drop(link);
+        let mut again = ReplayLink::open(&p, clock.clone()).unwrap();
+        assert_eq!(again.position(), 1);
+        assert_eq!(again.exchange(&[0x80, 0x04, 0x02, 0x32]).unwrap(), None);
+        let fresh = ReplayLink::open(&p, VirtualClock::shared()).unwrap();
+        assert_eq!(fresh.position(), 0);
     }
 
     #[test]
