@@ -343,14 +343,19 @@ fn counter_resets_relative_absolute_and_update_reset_count() {
 fn regulated_speed_tracks_ten_degrees_per_second_per_power() {
     let mut r = Rig::new();
     let b = 1u8;
-    r.send(&set_output(b, 30, 0x05, 0x01, 0x20, 0));
+    let cmd = set_output(b, 30, 0x05, 0x01, 0x20, 0);
+    r.send(&cmd);
     r.wait(1000 * MS);
     let a = i32_at(&r.output_state(b), 13);
-    r.wait(1000 * MS);
+    // The run loop re-sends the same command every 250 ms: that must not upset the regulator.
+    for _ in 0..4 {
+        r.send(&cmd);
+        r.wait(250 * MS);
+    }
     let z = i32_at(&r.output_state(b), 13);
     let rate = z - a;
     assert!(
-        (240..=360).contains(&rate),
+        (270..=330).contains(&rate),
         "regulated power 30 gave {rate} °/s"
     );
 }

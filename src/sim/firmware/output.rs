@@ -370,19 +370,33 @@ impl Motor {
         }
     }
 
-    /// `dOutputSetSpeed`: (re)start the driver.
+    /// `dOutputSetSpeed`: (re)start the driver. Like the firmware it does nothing when speed,
+    /// run state and turn ratio are unchanged (so re-sending a command does not disturb the
+    /// regulator), and it resets the regulator only from standstill.
     fn set_speed(&mut self, run_state: u8, speed: i8, turn: i8) {
         let d = &mut self.drv;
+        let speed = speed.clamp(-100, 100);
+        let turn = turn.clamp(-100, 100);
+        let changed = d.set_speed != speed
+            || d.run_state != run_state
+            || run_state == RUN_IDLE
+            || d.turn != turn;
+        if !changed {
+            return;
+        }
+        if d.actual == 0 {
+            d.reg_timer = 0;
+            d.count_at_reg = d.count;
+            d.pos_err = 0;
+            d.old_pos_err = 0;
+            d.fresh = true;
+        }
         d.run_state = run_state;
-        d.set_speed = speed.clamp(-100, 100);
-        d.turn = turn.clamp(-100, 100);
+        d.set_speed = speed;
+        d.turn = turn;
         d.ramp_from_count = d.count;
         d.ramp_from_power = i32::from(d.actual);
-        d.reg_timer = 0;
-        d.count_at_reg = d.count;
-        d.pos_err = 0;
-        d.old_pos_err = 0;
-        d.fresh = true;
+        self.overloaded = 0;
     }
 
     /// `dOutputSetTachoLimit`: the new limit is added to the previous target.
