@@ -161,3 +161,43 @@ fn a_flaky_i2c_bus_is_retried_not_fatal() {
         "no transaction was ever restarted: is the bus really flaky?"
     );
 }
+
+#[test]
+fn far_apart_ports_on_a_clamping_link_split_the_reads() {
+    // Wheels on A and C: their counts span 68 bytes, more than USB's 55-byte READ IO MAP.
+    let clock = VirtualClock::shared();
+    let mut opts = OpenOptions::new(clock.clone());
+    opts.link_model = LinkModelKind::Usb;
+    let mut robot = RobotConfig::load("robot").unwrap();
+    robot.sonar.noise_cm = 0.0;
+    robot.sonar.dropout_probability = 0.0;
+    robot.ports.left_wheel = 0;
+    robot.ports.right_wheel = 2;
+    robot.ports.left_bumper = 0;
+    robot.ports.right_bumper = 1;
+    let ports = robot.ports;
+    let sim = SimOptions {
+        robot,
+        ..SimOptions::default()
+    };
+    let link = Box::new(SimLink::new(sim, &opts).unwrap());
+    let mut b = Brick::new(link, clock.clone(), ports, BrickOptions::default());
+    b.setup().unwrap();
+    b.drive(50, 50).unwrap();
+    wait(&clock, Duration::from_millis(500));
+    b.brake().unwrap();
+    wait(&clock, Duration::from_secs(1));
+    let first = b.observe().unwrap();
+    let second = b.observe().unwrap();
+    assert!(
+        second.left_tacho > 100 && second.right_tacho > 100,
+        "{second:?}"
+    );
+    // Two output reads, one input read, one LSREAD (plus pending polls on USB timing).
+    assert!(
+        second.round_trips >= 4 && second.round_trips < first.round_trips,
+        "{first:?} {second:?}"
+    );
+    let reference = b.observe_one_by_one().unwrap();
+    same_values(&second, &reference);
+}

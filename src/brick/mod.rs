@@ -276,13 +276,12 @@ const OP_STOP: &str = "stop";
 impl Brick {
     /// Wrap a link. Nothing is sent until [`Brick::setup`] (or any other operation).
     pub fn new(link: Box<dyn Link>, clock: SharedClock, ports: Ports, opts: BrickOptions) -> Self {
-        let max = link.kind().max_iomap_read();
         let plan = ObservationPlan::new(
             ports.left_wheel.min(2),
             ports.right_wheel.min(2),
             ports.left_bumper.min(3),
             ports.right_bumper.min(3),
-            max,
+            link.kind().max_iomap_read(),
         );
         let now = clock.now();
         Self {
@@ -523,40 +522,16 @@ impl Brick {
             .pending
             .take()
             .unwrap_or((self.clock.now(), Tally::default()));
-        let reads: Vec<Vec<u8>> = self
-            .plan
-            .reads
-            .iter()
-            .map(|r| wire::read_io_map(r.module, r.offset, r.len))
-            .collect::<Result<_, _>>()?;
         let lsread = wire::ls_read(self.ports.sonar)?;
-        let (datas, first_ls) = if self.opts.pipeline && self.link.can_pipeline() {
-            let mut batch = reads.clone();
-            batch.push(lsread.clone());
-            let t0 = self.clock.now();
-            let replies = self.link.exchange_pipelined(&batch)?;
-            let n = batch.len() as u32;
-            self.stats.exchanges += n as u64;
-            self.stats.round_trips += 1;
-            tally.exchanges += n;
-            tally.round_trips += 1;
-            tally.busy += self.clock.now().saturating_sub(t0);
-            let mut replies = replies.into_iter();
-            let mut datas = Vec::new();
-            for _ in &reads {
-                let r = replies.next().flatten().ok_or_else(missing_reply)?;
-                datas.push(wire::decode_io_map(&r)?);
-            }
-            let ls = replies.next().flatten().ok_or_else(missing_reply)?;
-            (datas, Some(ls))
-        } else {
-            let mut datas = Vec::new();
-            for t in &reads {
-                let r = self.ask(t, Some(&mut tally))?;
-                datas.push(wire::decode_io_map(&r)?);
-            }
-            (datas, None)
-        };
+        let pipelined = self.opts.pipeline && self.link.can_pipeline();
+        let (mut datas, first_ls) = self.read_io_maps(pipelined.then_some(&lsread), &mut tally)?;
+        if let Some(n) = self.plan.clamped_to(&datas) {
+            // The link clamps READ IO MAP below what the plan assumed (a sim link with USB
+            // timing, say): split the reads to fit and read again, once.
+            tracing::info!("the link returns at most {n} bytes per io map read; splitting reads");
+            self.plan = self.plan_for(n);
+            datas = self.read_io_maps(None, &mut tally)?.0;
+        }
         let picked = self.plan.pick(&datas)?;
         if picked.bumper_invalid {
             tracing::debug!("a bumper's data is marked invalid (just configured?)");
@@ -575,6 +550,58 @@ impl Brick {
             started,
             elapsed: tally.busy,
         })
+    }
+
+    /// The observation plan for this robot on a link returning at most `max_read` bytes.
+    fn plan_for(&self, max_read: u16) -> ObservationPlan {
+        ObservationPlan::new(
+            self.ports.left_wheel.min(2),
+            self.ports.right_wheel.min(2),
+            self.ports.left_bumper.min(3),
+            self.ports.right_bumper.min(3),
+            max_read,
+        )
+    }
+
+    /// Send the plan's READ IO MAPs and return their data; with `lsread`, pipeline it behind
+    /// them and return its reply too.
+    fn read_io_maps(
+        &mut self,
+        lsread: Option<&Vec<u8>>,
+        tally: &mut Tally,
+    ) -> Result<(Vec<Vec<u8>>, Option<Vec<u8>>), BrickError> {
+        let reads: Vec<Vec<u8>> = self
+            .plan
+            .reads
+            .iter()
+            .map(|r| wire::read_io_map(r.module, r.offset, r.len))
+            .collect::<Result<_, _>>()?;
+        let Some(lsread) = lsread else {
+            let mut datas = Vec::with_capacity(reads.len());
+            for t in &reads {
+                let r = self.ask(t, Some(tally))?;
+                datas.push(wire::decode_io_map(&r)?);
+            }
+            return Ok((datas, None));
+        };
+        let mut batch = reads;
+        batch.push(lsread.clone());
+        let t0 = self.clock.now();
+        let replies = self.link.exchange_pipelined(&batch)?;
+        let n = batch.len() as u32;
+        self.stats.exchanges += n as u64;
+        self.stats.round_trips += 1;
+        tally.exchanges += n;
+        tally.round_trips += 1;
+        tally.busy += self.clock.now().saturating_sub(t0);
+        let mut replies = replies.into_iter();
+        let mut datas = Vec::with_capacity(batch.len() - 1);
+        for _ in 1..batch.len() {
+            let r = replies.next().flatten().ok_or_else(missing_reply)?;
+            datas.push(wire::decode_io_map(&r)?);
+        }
+        let ls = replies.next().flatten().ok_or_else(missing_reply)?;
+        Ok((datas, Some(ls)))
     }
 
     /// Finish the begun sonar transaction: LSREAD straight away, poll while pending, restart

@@ -145,6 +145,18 @@ impl ObservationPlan {
         }
     }
 
+    /// When some read came back shorter than asked (the link clamps READ IO MAP), the length
+    /// it was clamped to; `None` when every read is complete.
+    pub fn clamped_to(&self, data: &[Vec<u8>]) -> Option<u16> {
+        self.reads
+            .iter()
+            .zip(data)
+            .filter(|(r, d)| d.len() < r.len as usize)
+            .map(|(_, d)| d.len() as u16)
+            .min()
+            .map(|n| n.max(4))
+    }
+
     /// Pick the values out of the replies' data, given in the order of [`Self::reads`].
     pub fn pick(&self, data: &[Vec<u8>]) -> Result<Picked, PlanError> {
         for (read, d) in self.reads.iter().zip(data) {
