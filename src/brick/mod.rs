@@ -235,6 +235,9 @@ pub struct LinkStats {
     pub round_trips: u64,
 }
 
+/// The data of the plan's READ IO MAPs, and the pipelined LSREAD reply if there was one.
+type IoMapData = (Vec<Vec<u8>>, Option<Vec<u8>>);
+
 /// Per-observation counters.
 #[derive(Debug, Clone, Copy, Default)]
 struct Tally {
@@ -569,7 +572,7 @@ impl Brick {
         &mut self,
         lsread: Option<&Vec<u8>>,
         tally: &mut Tally,
-    ) -> Result<(Vec<Vec<u8>>, Option<Vec<u8>>), BrickError> {
+    ) -> Result<IoMapData, BrickError> {
         let reads: Vec<Vec<u8>> = self
             .plan
             .reads
