@@ -40,7 +40,7 @@ pub enum ModelCommand {
 /// Options of `nxt-learn model from-trace`.
 #[derive(Debug, clap::Args)]
 pub struct FromTraceArgs {
-    /// The recording (a run directory's trace.jsonl).
+    /// The recording: a trace.jsonl, or the run directory holding one.
     #[arg(value_name = "FILE")]
     pub trace: PathBuf,
     /// Where to write the counts (default: counts.json next to the trace).
@@ -90,7 +90,8 @@ pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode>
     }
 }
 
-fn from_trace(args: FromTraceArgs) -> anyhow::Result<ExitCode> {
+fn from_trace(mut args: FromTraceArgs) -> anyhow::Result<ExitCode> {
+    args.trace = crate::trace::resolve_path(&args.trace);
     let trace = read_trace(&args.trace).context("cannot build a model")?;
     let src = ConfigSource {
         origin: format!("{} (header)", args.trace.display()),

@@ -27,7 +27,7 @@ use crate::trace::{read_trace, Record, StepRecord, Trace};
 /// Options of `nxt-learn relearn`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The recording to learn from (a run directory's trace.jsonl).
+    /// The recording to learn from: a trace.jsonl, or the run directory holding one.
     #[arg(long, value_name = "FILE")]
     pub trace: PathBuf,
     /// Learn with this task config (name or path) instead of the one recorded in the trace;
@@ -251,7 +251,8 @@ fn default_out(trace: &Path) -> PathBuf {
 }
 
 /// Run `nxt-learn relearn`.
-pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+pub fn run(mut args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+    args.trace = crate::trace::resolve_path(&args.trace);
     let trace = read_trace(&args.trace).context("cannot relearn")?;
     let config = args
         .config

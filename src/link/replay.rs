@@ -28,9 +28,10 @@ use crate::trace::{hex_spaced, read_trace, ExchangeRecord, Record, TraceError, T
 /// How many bytes of a telegram a divergence message shows.
 const SHOW_BYTES: usize = 16;
 
-/// Open `file` as a link.
+/// Open `file` (or the `trace.jsonl` in a run directory) as a link.
 pub fn open(file: &Path, opts: &OpenOptions) -> Result<Box<dyn Link>, LinkError> {
-    Ok(Box::new(ReplayLink::open(file, opts.clock.clone())?))
+    let file = crate::trace::resolve_path(file);
+    Ok(Box::new(ReplayLink::open(&file, opts.clock.clone())?))
 }
 
 /// Where each run's replay of a file got to, so a reopened link continues (see the module

@@ -112,6 +112,19 @@ use serde::{Deserialize, Serialize};
 
 use crate::link::{LinkError, LinkKind};
 
+/// The file name the run loop records into, inside a run directory.
+pub const FILE_NAME: &str = "trace.jsonl";
+
+/// A trace file given as itself or as the run directory holding it (`runs/…/` →
+/// `runs/…/trace.jsonl`).
+pub fn resolve_path(path: &std::path::Path) -> PathBuf {
+    if path.is_dir() {
+        path.join(FILE_NAME)
+    } else {
+        path.to_path_buf()
+    }
+}
+
 /// The trace format version this build writes and the newest it reads.
 pub const FORMAT_VERSION: u32 = 1;
 
