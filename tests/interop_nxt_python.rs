@@ -3,7 +3,8 @@
 //! ever run as a separate process) drives `nxt-learn virtual-brick --pty` through its devfile
 //! backend, by way of `scripts/nxt-python-check`, and must not be able to tell the virtual
 //! brick from a real one: every check passes and the values are what a LEGO brick with
-//! firmware 1.31 and the thesis robot's sensors would give.
+//! firmware 1.31 and the thesis robot's sensors would give. nxt-python's own `nxt-test`
+//! command is run against it too, and two broken setups must make the check fail.
 //!
 //! Without nxt-python (`python3 -c "import nxt"` fails) the tests print a SKIPPED line on
 //! stderr and return: that is a skip, not a pass. `pip install nxt-python` makes them run.
@@ -204,6 +205,42 @@ fn nxt_python_cannot_tell_the_virtual_brick_from_a_real_one() {
     assert_eq!(errors["start_program"]["status"], "0xC0");
     assert_eq!(errors["stop_program"]["status"], "0xEC");
     assert_eq!(errors["get_current_program_name"]["status"], "0xEC");
+}
+
+/// nxt-python's own `nxt-test` command (run as `python3 -m nxt.command.test`) finds the brick
+/// and prints its identity, as it would for a LEGO brick.
+#[test]
+fn nxt_test_command_reports_the_virtual_brick() {
+    if !nxt_python_available() {
+        return;
+    }
+    let brick = VirtualBrick::start(&["--latency", "none"]);
+    let out = Command::new("python3")
+        .args([
+            "-m",
+            "nxt.command.test",
+            "--backend",
+            "devfile",
+            "--no-sound",
+        ])
+        .arg("--filename")
+        .arg(&brick.link)
+        .stderr(Stdio::inherit())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "nxt-test failed: {text}");
+    for line in [
+        "NXT brick name: NXT",
+        "Protocol version 1.124",
+        "Firmware version 1.31",
+    ] {
+        assert!(
+            text.contains(line),
+            "no {line:?} in nxt-test's output: {text}"
+        );
+    }
+    assert!(text.contains("Battery level "), "{text}");
 }
 
 /// The check is not a rubber stamp: a sonar whose every I²C transaction is NACKed (status
