@@ -90,7 +90,8 @@ pub struct ReplayLink {
 }
 
 impl ReplayLink {
-    /// Read `file` and get ready to answer from its first exchange.
+    /// Read `file` and get ready to answer from its first exchange (or, reopened by the same
+    /// run, from where the previous link of that run stopped).
     pub fn open(file: &Path, clock: SharedClock) -> Result<Self, LinkError> {
         let trace = read_trace(file).map_err(|e| trace_error(file, e))?;
         let mut exchanges = Vec::new();
