@@ -254,6 +254,13 @@ fn default_out(trace: &Path) -> PathBuf {
 pub fn run(mut args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
     args.trace = crate::trace::resolve_path(&args.trace);
     let trace = read_trace(&args.trace).context("cannot relearn")?;
+    if let Some(first) = trace.steps().next().filter(|s| s.step > 0) {
+        tracing::warn!(
+            "{} starts at step {} (a resumed run): relearning starts from an empty table, the run did not",
+            args.trace.display(),
+            first.step
+        );
+    }
     let config = args
         .config
         .as_deref()
