@@ -442,7 +442,9 @@ pub fn learn(cfg: RunConfig, hooks: Hooks<'_>) -> Result<RunSummary, RunError> {
     let mut agent = Agent::new(task.n_states(), task.n_actions(), task.learning(), cfg.seed);
     agent.set_optimal(task.optimal().cloned());
     dir.write_config(1, task.source_text())?;
-    start(cfg, hooks, task, agent, dir, src.path.clone(), 0, total, 1)
+    // Absolute, so a resume from another directory still watches the same file.
+    let config_path = src.path.map(|p| std::fs::canonicalize(&p).unwrap_or(p));
+    start(cfg, hooks, task, agent, dir, config_path, 0, total, 1)
 }
 
 /// Continue a run from its `checkpoint.json`. `cfg` supplies the port, speed, outputs and
