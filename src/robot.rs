@@ -250,14 +250,6 @@ pub enum ConfigError {
         /// What is wrong and what to try.
         message: String,
     },
-    /// A value is wrong in a way that has no single position (relations between fields).
-    #[error("{origin}: {message}")]
-    Invalid {
-        /// The file (or `<embedded>/…`).
-        origin: String,
-        /// What is wrong and what to try.
-        message: String,
-    },
 }
 
 /// The embedded thesis robot; it is checked by a unit test, so parsing it cannot fail at run time.
@@ -283,9 +275,14 @@ impl RobotConfig {
                 message: e.message().to_string(),
             }
         })?;
-        cfg.check().map_err(|message| ConfigError::Invalid {
-            origin: origin.to_string(),
-            message,
+        cfg.check().map_err(|(key, message)| {
+            let (line, column) = key_position(text, key);
+            ConfigError::At {
+                origin: origin.to_string(),
+                line,
+                column,
+                message,
+            }
         })?;
         Ok(cfg)
     }
@@ -299,51 +296,89 @@ impl RobotConfig {
         }
     }
 
-    /// Checks that relate several fields.
-    fn check(&self) -> Result<(), String> {
+    /// Checks that relate several fields; an error names the key it is reported at.
+    fn check(&self) -> Result<(), (&'static str, String)> {
         let g = &self.geometry;
         if g.bumper_width_cm > g.body_width_cm {
-            return Err(format!(
-                "geometry.bumper_width_cm {} is wider than body_width_cm {}; make the bumper at most as wide as the body",
-                g.bumper_width_cm, g.body_width_cm
+            return Err((
+                "bumper_width_cm",
+                format!(
+                    "geometry.bumper_width_cm {} is wider than body_width_cm {}; make the bumper at most as wide as the body",
+                    g.bumper_width_cm, g.body_width_cm
+                ),
             ));
         }
         if g.bumper_gap_cm >= g.bumper_width_cm {
-            return Err(format!(
-                "geometry.bumper_gap_cm {} leaves no contact on a {} cm bumper",
-                g.bumper_gap_cm, g.bumper_width_cm
+            return Err((
+                "bumper_gap_cm",
+                format!(
+                    "geometry.bumper_gap_cm {} leaves no contact on a {} cm bumper",
+                    g.bumper_gap_cm, g.bumper_width_cm
+                ),
             ));
         }
         let chamfer = (g.body_width_cm - g.bumper_width_cm) / 2.0;
         if chamfer >= g.bumper_front_cm + g.body_rear_cm {
-            return Err(format!(
-                "geometry: the bumper corners ({chamfer} cm) do not fit on a body {} cm long",
-                g.bumper_front_cm + g.body_rear_cm
+            return Err((
+                "bumper_width_cm",
+                format!(
+                    "geometry: the bumper corners ({chamfer} cm) do not fit on a body {} cm long",
+                    g.bumper_front_cm + g.body_rear_cm
+                ),
             ));
         }
         if !g.sonar_forward_cm.is_finite()
             || g.sonar_forward_cm > g.bumper_front_cm
             || g.sonar_forward_cm < -g.body_rear_cm
         {
-            return Err(format!(
-                "geometry.sonar_forward_cm {} puts the sonar outside the body ({} .. {} cm)",
-                g.sonar_forward_cm, -g.body_rear_cm, g.bumper_front_cm
+            return Err((
+                "sonar_forward_cm",
+                format!(
+                    "geometry.sonar_forward_cm {} puts the sonar outside the body ({} .. {} cm)",
+                    g.sonar_forward_cm, -g.body_rear_cm, g.bumper_front_cm
+                ),
             ));
         }
-        if self.sonar.unreliable_from_cm > self.sonar.max_range_cm {
-            return Err(format!(
-                "sonar.unreliable_from_cm {} is beyond max_range_cm {}",
-                self.sonar.unreliable_from_cm, self.sonar.max_range_cm
+        let s = &self.sonar;
+        if s.unreliable_from_cm > s.max_range_cm {
+            return Err((
+                "unreliable_from_cm",
+                format!(
+                    "sonar.unreliable_from_cm {} is beyond max_range_cm {}",
+                    s.unreliable_from_cm, s.max_range_cm
+                ),
             ));
         }
-        if self.sonar.half_angle_deg >= 90.0 || self.sonar.min_incidence_deg > 90.0 {
-            return Err(format!(
-                "sonar angles out of range: half_angle_deg {} (< 90), min_incidence_deg {} (≤ 90)",
-                self.sonar.half_angle_deg, self.sonar.min_incidence_deg
+        if s.half_angle_deg >= 90.0 {
+            return Err((
+                "half_angle_deg",
+                format!("sonar.half_angle_deg {} must be below 90", s.half_angle_deg),
+            ));
+        }
+        if s.min_incidence_deg > 90.0 {
+            return Err((
+                "min_incidence_deg",
+                format!(
+                    "sonar.min_incidence_deg {} must be at most 90",
+                    s.min_incidence_deg
+                ),
             ));
         }
         Ok(())
     }
+}
+
+/// 1-based (line, column) of the first line that assigns `key`, or (1, 1).
+fn key_position(text: &str, key: &str) -> (usize, usize) {
+    text.lines()
+        .enumerate()
+        .find_map(|(i, line)| {
+            let rest = line.trim_start().strip_prefix(key)?;
+            rest.trim_start()
+                .starts_with('=')
+                .then(|| (i + 1, line.len() - line.trim_start().len() + 1))
+        })
+        .unwrap_or((1, 1))
 }
 
 fn finite<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
@@ -438,6 +473,21 @@ mod tests {
             .to_string();
         assert!(err.contains("input ports must differ"), "{err}");
         assert!(err.starts_with("r.toml:"), "{err}");
+    }
+
+    #[test]
+    fn related_fields_are_checked_at_the_key() {
+        let text = THESIS_TOML.replace("bumper_width_cm = 12.0", "bumper_width_cm = 20.0");
+        let err = RobotConfig::from_toml(&text, "r.toml")
+            .unwrap_err()
+            .to_string();
+        let line = text
+            .lines()
+            .position(|l| l.starts_with("bumper_width_cm"))
+            .unwrap()
+            + 1;
+        assert!(err.starts_with(&format!("r.toml:{line}:1: ")), "{err}");
+        assert!(err.contains("wider than body_width_cm"), "{err}");
     }
 
     #[test]
