@@ -252,3 +252,28 @@ fn replaying_a_run_reproduces_its_q_json() {
         std::fs::read(b.join("q.json")).unwrap()
     );
 }
+
+#[test]
+fn steps_keep_their_deadlines_and_a_slow_reply_is_one_overrun() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let mut cfg = config("wander1", &dir, 120, 3);
+    cfg.link_model = nxt_learn::sim::link_model::LinkModelKind::Bluetooth;
+    // One reply 400 ms late, well inside the 1 s timeout, around step 50.
+    cfg.faults = vec!["delay@300:400".parse().unwrap()];
+    let s = run::learn(cfg, Hooks::default()).unwrap();
+    assert_eq!(s.exit, ExitReason::Completed);
+    assert_eq!(s.timing.overruns, 1, "{:?}", s.timing);
+    let (rows, _) = nxt_learn::run::outputs::read_steps(&dir.join("steps.csv")).unwrap();
+    let late: Vec<_> = rows.iter().filter(|r| r.period_ms > 275.0).collect();
+    assert_eq!(late.len(), 1, "one long step");
+    // Every other step lasts one period: no burst of short steps to catch up.
+    let normal = rows
+        .iter()
+        .skip(1)
+        .filter(|r| r.period_ms <= 275.0)
+        .all(|r| (r.period_ms - 250.0).abs() < 1.0);
+    assert!(normal);
+    // The observation under the bluetooth model takes tens of milliseconds.
+    assert!(s.timing.observe.p50_ms > 30.0, "{:?}", s.timing);
+}
