@@ -588,3 +588,26 @@ fn sync_mode_keeps_two_wheels_together() {
         "sync drifted by {synced} (unregulated {free})"
     );
 }
+
+#[test]
+fn a_synced_pair_stops_together_at_the_limit() {
+    let mut r = Rig::new();
+    for p in [1u8, 2] {
+        r.send(&set_output(p, 60, 0x05, 0x02, 0x20, 360));
+    }
+    r.wait(3000 * MS);
+    let (b, c) = (r.b.motor_state(1), r.b.motor_state(2));
+    assert_eq!((b.run_state, c.run_state), (0x00, 0x00));
+    assert!(
+        b.tacho_count >= 350 && c.tacho_count >= 350,
+        "{} {}",
+        b.tacho_count,
+        c.tacho_count
+    );
+    assert!(
+        (b.tacho_count - c.tacho_count).abs() <= 15,
+        "{} {}",
+        b.tacho_count,
+        c.tacho_count
+    );
+}

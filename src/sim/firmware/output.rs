@@ -87,6 +87,17 @@ pub struct Motor {
     drv: Driver,
 }
 
+impl Driver {
+    /// Speed regulation (the REGULATED bit of the regulation state) is on.
+    fn is_speed(&self) -> bool {
+        self.regulation & REG_SPEED != 0
+    }
+    /// Sync regulation is on (and speed regulation is not, which takes precedence).
+    fn is_sync(&self) -> bool {
+        !self.is_speed() && self.regulation & REG_SYNC != 0
+    }
+}
+
 /// The driver's own state (`MOTORDATA` in d_output.c).
 #[derive(Debug, Clone, Default)]
 struct Driver {
@@ -105,8 +116,8 @@ struct Driver {
     old_pos_err: i32,
     ramp_from_count: i32,
     ramp_from_power: i32,
-    /// Set by a (re)start so regulation begins from the open-loop power, not from 0.
-    fresh: bool,
+    /// The regulator's filtered error (`AccError`).
+    acc_err: i32,
     frac: f64,
     count: i32,
     block: i32,
@@ -171,6 +182,15 @@ pub struct Output {
     pub motors: [Motor; 3],
     /// IO map byte 96 (PwnFreq, unused by the firmware).
     pub pwn_freq: u8,
+    sync: SyncData,
+}
+
+/// The sync regulator's state (`SYNCMOTORDATA`), shared by the synchronised pair.
+#[derive(Debug, Clone, Default)]
+struct SyncData {
+    turn_acc: i64,
+    old_err: i64,
+    acc_err: i64,
 }
 
 impl Output {
@@ -195,17 +215,23 @@ impl Output {
     /// brake bits the world sees for this millisecond.
     pub fn control(&mut self) -> ([i8; 3], [bool; 3]) {
         for m in &mut self.motors {
+            let was_sync = m.drv.is_sync();
             m.apply_flags();
+            if m.drv.is_sync() && !was_sync {
+                // `dOutputEnableRegulation`: a new synchronised movement starts clean.
+                self.sync = SyncData::default();
+            }
         }
-        self.regulate_sync_pairs();
+        for m in &mut self.motors {
+            m.drive();
+        }
+        self.sync_pair();
         let mut pwm = [0i8; 3];
         let mut brake = [false; 3];
-        for (i, m) in self.motors.iter_mut().enumerate() {
-            m.drive();
+        for (i, m) in self.motors.iter().enumerate() {
             pwm[i] = m.drv.actual;
             brake[i] = m.drv.brake && m.drv.run_state != RUN_IDLE;
         }
-        self.stop_sync_pairs_together();
         (pwm, brake)
     }
 
@@ -272,49 +298,63 @@ impl Output {
         self.pwn_freq = b[96];
     }
 
-    /// Sync pairs: motors in sync regulation steer their PWM on the difference of their block
-    /// counts (scaled by the turn ratio), approximately like `dOutputSyncMotorPosition`.
-    fn regulate_sync_pairs(&mut self) {
+    /// The synchronised pair (the first two outputs in sync regulation that are driving): a
+    /// common tacho limit (`dOutputSyncTachoLimitControl`, turn 0: either reaching its target
+    /// stops both) and, once per regulation period, a PID on the difference of their block
+    /// counts shifted by the turn ratio, added to one and taken from the other
+    /// (`dOutputSyncMotorPosition`). Approximate for non-zero turn ratios.
+    fn sync_pair(&mut self) {
         let synced: Vec<usize> = (0..3)
-            .filter(|&i| self.motors[i].drv.regulation == REG_SYNC && self.motors[i].is_driving())
+            .filter(|&i| self.motors[i].drv.is_sync() && self.motors[i].is_driving())
             .collect();
-        if synced.len() < 2 {
-            return;
-        }
-        let (a, b) = (synced[0], synced[1]);
-        if self.motors[a].drv.reg_timer.saturating_add(1) < REGULATION_TIME {
-            return;
-        }
-        let turn = i32::from(self.motors[a].drv.turn);
-        // How far b should have moved for each degree of a (turn 50 → 0, 100 → -1).
-        let (fa, fb) = if turn >= 0 {
-            (100, 100 - 2 * turn)
-        } else {
-            (100 + 2 * turn, 100)
+        let [a, b] = match synced[..] {
+            [a, b, ..] => [a, b],
+            _ => return,
         };
-        let da = i64::from(self.motors[a].drv.block);
-        let db = i64::from(self.motors[b].drv.block);
-        let err = (da * i64::from(fb) - db * i64::from(fa)) / 100;
-        let corr = (err / 2).clamp(-30, 30) as i32;
-        self.motors[a].drv.pos_err -= corr;
-        self.motors[b].drv.pos_err += corr;
-    }
-
-    /// At a limit both motors of a sync pair stop together (`dOutputMotorReachedTachoLimit`).
-    fn stop_sync_pairs_together(&mut self) {
-        let any_stopped = self.motors.iter().any(|m| {
-            m.drv.regulation == REG_SYNC && m.drv.run_state == RUN_IDLE && m.drv.actual != 0
-        });
-        let any_running = self
-            .motors
-            .iter()
-            .any(|m| m.drv.regulation == REG_SYNC && m.is_driving());
-        if any_stopped && any_running {
-            for m in &mut self.motors {
-                if m.drv.regulation == REG_SYNC {
-                    m.stop_at_limit();
-                }
+        if self.motors[a].reached_target() || self.motors[b].reached_target() {
+            for i in [a, b] {
+                self.motors[i].stop_at_limit();
             }
+            return;
+        }
+        if self.motors[a].drv.reg_timer <= REGULATION_TIME {
+            return;
+        }
+        let (ma, mb) = (&self.motors[a].drv, &self.motors[b].drv);
+        let turn = i64::from(ma.turn);
+        let speed_a = i64::from(ma.set_speed);
+        let speed_b = i64::from(mb.set_speed);
+        let temp_turn = if turn == 0 {
+            0
+        } else if ma.block != 0 || mb.block != 0 {
+            turn * speed_a.abs() / 100
+        } else {
+            turn
+        };
+        let sy = &mut self.sync;
+        sy.turn_acc = (sy.turn_acc + temp_turn * 2).clamp(-1_000_000, 1_000_000);
+        let dif = (i64::from(ma.block) - i64::from(mb.block) + sy.turn_acc).clamp(-500, 500);
+        let [kp, ki, kd] = ma.pid.map(|g| i64::from(g / 32));
+        let p = dif * kp;
+        let d = (dif - sy.old_err) * kd;
+        sy.old_err = dif;
+        sy.acc_err = (sy.acc_err + dif).clamp(-900, 900);
+        let i = sy.acc_err * ki;
+        let corr = (p + i + d) / 4;
+        let bound = |v: i64, target: i64| {
+            let v = v.clamp(-100, 100);
+            if turn != 0 {
+                v.clamp(-target.abs(), target.abs())
+            } else {
+                v
+            }
+        };
+        let pa = bound(speed_a - corr, speed_a);
+        let pb = bound(speed_b + corr, speed_b);
+        for (i, pwm) in [(a, pa), (b, pb)] {
+            let m = &mut self.motors[i].drv;
+            m.actual = pwm as i8;
+            m.reg_timer = 0;
         }
     }
 }
@@ -389,7 +429,7 @@ impl Motor {
             d.count_at_reg = d.count;
             d.pos_err = 0;
             d.old_pos_err = 0;
-            d.fresh = true;
+            d.acc_err = 0;
         }
         d.run_state = run_state;
         d.set_speed = speed;
@@ -441,17 +481,20 @@ impl Motor {
                     if self.drv.set_speed != 0 {
                         self.drv.target = self.drv.count;
                     }
-                } else if self.reached_target() {
+                } else if !self.drv.is_sync() && self.reached_target() {
                     self.stop_at_limit();
                     self.idle_decay();
                     return;
                 }
                 let base = self.open_loop_power();
-                if self.drv.regulation == REG_IDLE || self.drv.fresh {
-                    self.drv.fresh = false;
+                if self.drv.is_speed() {
+                    if self.drv.reg_timer > REGULATION_TIME {
+                        // The PWM is held between regulation runs; after a start from
+                        // standstill the first run comes ~100 ms later, as on the brick.
+                        self.regulate(base);
+                    }
+                } else if !self.drv.is_sync() {
                     self.drv.actual = base as i8;
-                } else if self.drv.reg_timer >= REGULATION_TIME {
-                    self.regulate(base);
                 }
             }
             _ => self.idle_decay(),
@@ -496,24 +539,32 @@ impl Motor {
         }
     }
 
-    /// Speed regulation, run every `REGULATION_TIME` passes: power P means P counts per 100 ms.
-    /// The position error is carried over between periods, as in `dOutputCalculateMotorPosition`.
+    /// Speed regulation (`dOutputCalculateMotorPosition` + `dOutputPIDRegulation`), run every
+    /// `REGULATION_TIME` passes: power P means P counts per period. The position error is
+    /// carried over between periods; P, I and D are the IO-map gains ÷ 32 (integer, so the
+    /// defaults 96/32/32 give 3/1/1); P and I are bounded at ±100 and the sum is halved.
     fn regulate(&mut self, base: i32) {
         let d = &mut self.drv;
-        let elapsed = i32::try_from(d.reg_timer).unwrap_or(i32::MAX).max(1);
-        let wanted = base.saturating_mul(elapsed) / 100;
         let moved = d.count.wrapping_sub(d.count_at_reg);
         d.reg_timer = 0;
         d.count_at_reg = d.count;
+        let pe = d
+            .pos_err
+            .saturating_sub(moved)
+            .saturating_add(base)
+            .clamp(-32_000, 32_000);
+        let [kp, ki, kd] = d.pid.map(|g| i32::from(g / 32));
+        let p = (pe * kp).clamp(-100, 100);
+        let dd = (pe - d.pos_err) * kd;
         d.old_pos_err = d.pos_err;
-        d.pos_err = (d.pos_err.saturating_add(wanted).saturating_sub(moved)).clamp(-200, 200);
-        let kp = i32::from(d.pid[0]);
-        let kd = i32::from(d.pid[2]);
-        let p = d.pos_err * kp / 32;
-        let dd = (d.pos_err - d.old_pos_err) * kd / 32;
-        let out = base + (p + dd) / 2;
-        self.overloaded = u8::from(out.abs() > 100);
-        d.actual = out.clamp(-100, 100) as i8;
+        d.pos_err = pe;
+        d.acc_err = ((d.acc_err * 3 + pe) / 4).clamp(-800, 800);
+        let i = (d.acc_err * ki).clamp(-100, 100);
+        let total = (p + i + dd) / 2;
+        if total.abs() > 100 {
+            self.overloaded = 1;
+        }
+        d.actual = total.clamp(-100, 100) as i8;
     }
 
     fn add_degrees(&mut self, deg: f64) {
