@@ -314,3 +314,17 @@ fn a_corner_hit_squares_the_body_against_the_wall() {
         w.pose()
     );
 }
+
+#[test]
+fn a_nonsensical_config_built_in_code_stays_finite() {
+    let mut robot = RobotConfig::default_thesis();
+    robot.motor.time_constant_s = -1.0;
+    robot.motor.max_speed_deg_s = f64::MAX;
+    robot.geometry.track_cm = 0.0;
+    let mut w = World::load("scenario-a", robot, 0).unwrap();
+    for _ in 0..100 {
+        let d = w.step(DT, drive(100, -100), [true; 3], u16::MAX);
+        assert!(d.iter().all(|x| x.is_finite()), "{d:?}");
+        assert!(w.pose().is_finite());
+    }
+}

@@ -302,7 +302,9 @@ impl World {
             } else {
                 m.float_time_constant_s
             };
-            let next = target + (*w - target) * (-h / tau).exp();
+            // A config built in code skips the TOML checks; keep even a nonsensical one finite.
+            let next = target + (*w - target) * (-h / tau.max(1e-6)).exp();
+            let next = if next.is_finite() { next } else { 0.0 };
             turned[i] = (*w + next) / 2.0 * h;
             *w = next;
         }
