@@ -137,3 +137,55 @@ fn disconnect_without_reconnect_exits_2_and_resume_completes() {
         serde_json::from_slice(&std::fs::read(run.join("q.json")).unwrap()).unwrap();
     assert_eq!(q["steps"], 200);
 }
+
+#[test]
+fn killed_run_resumes_from_a_recent_checkpoint() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        .args([
+            "--task", "wander3", "--speed", "max", "--steps", "1000000", "--quiet",
+        ])
+        .arg("--run-dir")
+        .arg(&run)
+        .stdin(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Let it pass a few checkpoints, then kill it without warning (SIGKILL: no clean-up).
+    let cp = run.join("checkpoint.json");
+    let t0 = std::time::Instant::now();
+    while !cp.exists() && t0.elapsed() < std::time::Duration::from_secs(60) {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    child.kill().unwrap();
+    child.wait().unwrap();
+
+    let c: serde_json::Value = serde_json::from_slice(&std::fs::read(&cp).unwrap()).unwrap();
+    let cp_step = c["step"].as_u64().unwrap();
+    assert!(cp_step >= 10);
+    let trace = nxt_learn::trace::read_trace(&run.join("trace.jsonl")).unwrap();
+    let recorded = trace.steps().count() as u64;
+    assert!(
+        recorded >= cp_step && recorded - cp_step <= 11,
+        "checkpoint at {cp_step}, {recorded} steps recorded"
+    );
+
+    let target = cp_step + 40;
+    nxt()
+        .arg("--resume")
+        .arg(&run)
+        .args(["--speed", "max", "--quiet", "--steps"])
+        .arg(target.to_string())
+        .assert()
+        .success();
+    let q: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("q.json")).unwrap()).unwrap();
+    assert_eq!(q["steps"].as_u64().unwrap(), target);
+    // steps.csv continues from the checkpoint: no step twice, none missing.
+    let (rows, _) = nxt_learn::run::outputs::read_steps(&run.join("steps.csv")).unwrap();
+    assert_eq!(
+        rows.iter().map(|r| r.step).collect::<Vec<_>>(),
+        (0..target).collect::<Vec<_>>()
+    );
+}

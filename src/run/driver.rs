@@ -478,6 +478,9 @@ pub fn resume(
     cfg.seed = cp.seed;
     let total = cfg.steps.unwrap_or(cp.total_steps);
     let dir = RunDir::create(run_dir)?;
+    // Rows written after the checkpoint belong to steps the agent no longer remembers.
+    outputs::truncate_after(&dir.file("steps.csv"), cp.step)?;
+    outputs::truncate_after(&dir.file("policy.csv"), cp.step)?;
     let mut agent = cp.agent;
     agent.set_params(task.learning());
     start(

@@ -274,6 +274,32 @@ pub fn read_steps(path: &Path) -> Result<(Vec<StepRow>, usize), OutputError> {
     Ok((rows, bad))
 }
 
+/// Drop the lines of a step-indexed CSV (`steps.csv`, `policy.csv`) whose step is `step` or
+/// later, and any cut-off last line, keeping the header; a missing file is left missing.
+/// Used on resume, so the files continue exactly from the checkpoint.
+pub fn truncate_after(path: &Path, step: u64) -> Result<(), OutputError> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(io_err(path)(e)),
+    };
+    let mut kept = String::with_capacity(text.len());
+    for (i, line) in text.split_inclusive('\n').enumerate() {
+        if !line.ends_with('\n') {
+            break;
+        }
+        let before = line
+            .split(',')
+            .next()
+            .and_then(|f| f.trim().parse::<u64>().ok())
+            .is_some_and(|n| n < step);
+        if i == 0 || before {
+            kept.push_str(line);
+        }
+    }
+    write_atomic(path, kept.as_bytes()).map_err(io_err(path))
+}
+
 /// Appends `step,policy` lines to `policy.csv` whenever the greedy policy changes (policy as
 /// 0-based action indices separated by spaces), for the report's policy-over-time plot.
 #[derive(Debug)]
@@ -487,6 +513,30 @@ mod tests {
         assert!(m.contains("Q = [\n1310 25758\n-448 166\n];\n"));
         assert!(m.contains("exploration = [\n14 26\n9 157\n];\n"));
         assert!(m.ends_with("% Optimal Policy learned in step: 495\n"));
+    }
+
+    #[test]
+    fn truncate_keeps_header_and_earlier_steps() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("steps.csv");
+        let mut w = StepsCsv::open(&path).unwrap();
+        for i in 0..5 {
+            w.push(&row(i)).unwrap();
+        }
+        w.flush().unwrap();
+        drop(w);
+        // A kill cut the last line short.
+        let mut t = std::fs::read_to_string(&path).unwrap();
+        t.push_str("5,12");
+        std::fs::write(&path, t).unwrap();
+        truncate_after(&path, 3).unwrap();
+        let (rows, bad) = read_steps(&path).unwrap();
+        assert_eq!(bad, 0);
+        assert_eq!(
+            rows.iter().map(|r| r.step).collect::<Vec<_>>(),
+            vec![0, 1, 2]
+        );
+        truncate_after(&dir.path().join("missing.csv"), 3).unwrap();
     }
 
     #[test]
