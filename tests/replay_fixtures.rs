@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use assert_cmd::Command;
-use nxt_learn::trace::read_trace;
+use nxt_learn::trace::{hex_spaced, read_trace, Record};
 use predicates::prelude::*;
 
 const GOOD: &[&str] = &["wander1", "wander2", "wander3-bluetooth"];
@@ -125,15 +125,40 @@ fn read_q_states(name: &str) -> usize {
     q["states"].as_array().unwrap().len()
 }
 
+/// The message the replay must give for `damaged/diverged.jsonl`, worked out from the two
+/// files: which exchange differs, how many steps came before it, and both telegrams.
+fn expected_divergence() -> String {
+    let good = read_trace(&fixture("wander1/trace.jsonl")).unwrap();
+    let bad = read_trace(&fixture("damaged/diverged.jsonl")).unwrap();
+    let (mut exchanges, mut steps) = (0, 0);
+    for (g, b) in good.records.iter().zip(&bad.records) {
+        match (g, b) {
+            (Record::Step(_), _) => steps += 1,
+            (Record::Exchange(g), Record::Exchange(b)) => {
+                exchanges += 1;
+                if g.sent != b.sent {
+                    return format!(
+                        "replay diverged at exchange {exchanges} (step {steps}): expected {}, sent {}",
+                        hex_spaced(&b.sent, 16),
+                        hex_spaced(&g.sent, 16)
+                    );
+                }
+            }
+            _ => {}
+        }
+    }
+    panic!("diverged.jsonl does not differ from wander1/trace.jsonl in a sent telegram");
+}
+
 #[test]
 fn a_changed_telegram_diverges_with_its_position() {
+    let want = expected_divergence();
+    assert!(want.contains("(step 101)"), "{want}");
     let dir = tempfile::tempdir().unwrap();
     replay(&fixture("damaged/diverged.jsonl"), &dir.path().join("run"))
         .assert()
         .failure()
-        .stderr(predicate::str::contains("replay diverged at exchange"))
-        .stderr(predicate::str::contains("(step 101): expected 80 04 02 AF"))
-        .stderr(predicate::str::contains(", sent 80 04 02 50"))
+        .stderr(predicate::str::contains(want))
         .stderr(predicate::str::contains("panicked").not());
 }
 
