@@ -434,6 +434,13 @@ impl Motor {
         d.run_state = run_state;
         d.set_speed = speed;
         d.turn = turn;
+        if run_state == RUN_RUNNING && speed == 0 {
+            // HOLD, turned back into RUNNING in the same pass: the PWM stops at once and the
+            // regulation period restarts (the carried position error is kept).
+            d.actual = 0;
+            d.reg_timer = 0;
+            d.count_at_reg = d.count;
+        }
         d.ramp_from_count = d.count;
         d.ramp_from_power = i32::from(d.actual);
         self.overloaded = 0;
