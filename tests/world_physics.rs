@@ -328,3 +328,41 @@ fn a_nonsensical_config_built_in_code_stays_finite() {
         assert!(w.pose().is_finite());
     }
 }
+
+#[test]
+fn thesis_sonar_angle_limit_is_48_degrees_off_perpendicular() {
+    // Thesis §5.1: facing a wall squarely, the wall stays visible while the robot turns up to
+    // 90 - 42 = 48° away from the perpendicular, either way.
+    let mut w = world("open", 0);
+    for off in [0.0, 20.0, 40.0, 47.0, -47.0] {
+        w.set_pose(Pose::new(200.0, 350.0, (90.0f64 + off).to_radians()));
+        assert!(
+            w.sonar_true_cm().is_some(),
+            "{off}° off: should see the wall"
+        );
+    }
+    for off in [49.0, -49.0, 70.0] {
+        w.set_pose(Pose::new(200.0, 350.0, (90.0f64 + off).to_radians()));
+        assert_eq!(w.sonar_true_cm(), None, "{off}° off: should miss the wall");
+    }
+}
+
+#[test]
+fn echoes_beyond_142_cm_are_often_lost() {
+    let mut w = world("open", 21);
+    let port = w.robot().ports.sonar;
+    // The top wall 145 cm ahead of the sonar: in range, but in the unreliable band.
+    let y = 400.0 - 145.0 - w.robot().geometry.sonar_forward_cm;
+    w.set_pose(Pose::new(300.0, y, 90f64.to_radians()));
+    assert!((w.sonar_true_cm().unwrap() - 145.0).abs() < 1e-6);
+    let lost = (0..400).filter(|_| w.sonar_ping(port) == Some(255)).count();
+    assert!((120..=280).contains(&lost), "{lost} of 400 lost");
+    // At 100 cm only the general dropouts remain.
+    w.set_pose(Pose::new(
+        300.0,
+        300.0 - w.robot().geometry.sonar_forward_cm,
+        90f64.to_radians(),
+    ));
+    let lost = (0..400).filter(|_| w.sonar_ping(port) == Some(255)).count();
+    assert!(lost < 30, "{lost} of 400 lost at 100 cm");
+}
