@@ -256,7 +256,7 @@ pub enum RunError {
     #[error("{0}")]
     Usage(String),
     /// The link could not be opened.
-    #[error("cannot open {port}: {source}")]
+    #[error("cannot open {port}")]
     Open {
         /// The selector.
         port: String,
@@ -265,7 +265,7 @@ pub enum RunError {
         source: LinkError,
     },
     /// The brick failed during set-up or with a non-transient error.
-    #[error("brick: {0}")]
+    #[error(transparent)]
     Brick(#[from] BrickError),
     /// An output file could not be written.
     #[error(transparent)]
@@ -437,6 +437,7 @@ pub fn learn(cfg: RunConfig, hooks: Hooks<'_>) -> Result<RunSummary, RunError> {
         .run_dir
         .clone()
         .unwrap_or_else(|| RunDir::default_path(task.name()));
+    let created = !dir_path.exists();
     let dir = RunDir::create(&dir_path)?;
     let total = cfg.steps.unwrap_or_else(|| task.default_steps());
     let mut agent = Agent::new(task.n_states(), task.n_actions(), task.learning(), cfg.seed);
@@ -444,7 +445,12 @@ pub fn learn(cfg: RunConfig, hooks: Hooks<'_>) -> Result<RunSummary, RunError> {
     dir.write_config(1, task.source_text())?;
     // Absolute, so a resume from another directory still watches the same file.
     let config_path = src.path.map(|p| std::fs::canonicalize(&p).unwrap_or(p));
-    start(cfg, hooks, task, agent, dir, config_path, 0, total, 1)
+    let result = start(cfg, hooks, task, agent, dir, config_path, 0, total, 1);
+    // A run that never started (no brick, bad port) leaves no empty directory behind.
+    if result.is_err() && created {
+        let _ = std::fs::remove_dir_all(&dir_path);
+    }
+    result
 }
 
 /// Continue a run from its `checkpoint.json`. `cfg` supplies the port, speed, outputs and
