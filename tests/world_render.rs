@@ -124,3 +124,16 @@ fn a_trace_without_poses_draws_the_arena_only() {
         .stdout(predicate::str::contains("0 poses"));
     assert!(dir.path().join("real.svg").is_file());
 }
+
+#[test]
+fn last_keeps_only_the_end_of_the_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let trace = dir.path().join("trace.jsonl");
+    std::fs::write(&trace, TRACE).unwrap();
+    nxt()
+        .args(["sim", "render", "--last", "2", "--trace"])
+        .arg(&trace)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("2 poses, 1 with a bumper pressed"));
+}

@@ -49,6 +49,9 @@ pub struct RenderArgs {
     /// Where to write the SVG. Default: WORLD.svg, or next to the trace as TRACE.svg.
     #[arg(long, value_name = "FILE.svg")]
     pub out: Option<PathBuf>,
+    /// Draw only the last N poses (e.g. the learned policy at the end of a long run).
+    #[arg(long, value_name = "N")]
+    pub last: Option<usize>,
 }
 
 /// Options of `nxt-learn sim show`.
@@ -74,7 +77,7 @@ pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode>
 }
 
 fn render_cmd(args: RenderArgs) -> anyhow::Result<ExitCode> {
-    let (track, info) = match &args.trace {
+    let (mut track, info) = match &args.trace {
         Some(path) => render::read_track(path)
             .with_context(|| format!("cannot use {} as a trajectory", path.display()))?,
         None => (Vec::new(), render::TrackInfo::default()),
@@ -93,6 +96,10 @@ fn render_cmd(args: RenderArgs) -> anyhow::Result<ExitCode> {
                 info.steps_without_pose
             );
         }
+    }
+    if let Some(n) = args.last {
+        let skip = track.len().saturating_sub(n);
+        track.drain(..skip);
     }
     let out = args.out.clone().unwrap_or_else(|| match &args.trace {
         Some(t) => t.with_extension("svg"),
