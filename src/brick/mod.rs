@@ -338,7 +338,8 @@ impl Brick {
 
     /// Configure the sensor ports, stop the wheels and reset their counts, wait for the sonar
     /// to warm up and switch it to continuous mode, and read versions, battery and sleep
-    /// timeout. Call once before driving.
+    /// timeout. Call once before driving, and again after a reconnection (on a fresh `Brick`):
+    /// the counts restart at 0 then, so re-baseline wheel deltas after calling it.
     pub fn setup(&mut self) -> Result<BrickInfo, BrickError> {
         validate_ports(&self.ports)?;
         let firmware = self.firmware()?;

@@ -194,6 +194,11 @@ pub fn open(serial: Option<&str>, opts: &OpenOptions) -> Result<Box<dyn Link>, L
                 continue;
             }
         }
+        // The brick has one configuration; an unconfigured device (seen on some hosts) needs
+        // it set before the interface can be claimed.
+        if handle.active_configuration().ok() == Some(0) {
+            let _ = handle.set_active_configuration(1);
+        }
         handle
             .claim_interface(INTERFACE)
             .map_err(|e| open_error(e, "claiming interface 0"))?;
