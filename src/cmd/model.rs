@@ -39,6 +39,9 @@ pub enum ModelCommand {
 
 /// Options of `nxt-learn model from-trace`.
 #[derive(Debug, clap::Args)]
+#[command(
+    after_help = "Example:\n  nxt-learn model from-trace runs/20261213T061100Z-wander1/ --out my-counts.json\n  nxt-learn model show my-counts.json"
+)]
 pub struct FromTraceArgs {
     /// The recording: a trace.jsonl, or the run directory holding one.
     #[arg(value_name = "FILE")]

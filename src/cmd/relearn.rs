@@ -26,6 +26,15 @@ use crate::trace::{read_trace, Record, StepRecord, Trace};
 
 /// Options of `nxt-learn relearn`.
 #[derive(Debug, clap::Args)]
+#[command(
+    after_help = "The recorded actions are replayed through a fresh agent; states and rewards are recomputed \
+from the recorded sensors and wheel deltas. With the recorded config the result is the run's own q.json.
+
+Examples:
+  nxt-learn relearn --trace runs/20261213T061100Z-wander1/
+  nxt-learn relearn --trace runs/20261213T061100Z-wander1/ --arithmetic fixed:100 --out q.fp100.json
+  nxt-learn relearn --trace trace.jsonl --config my-rewards.toml --json"
+)]
 pub struct Args {
     /// The recording to learn from: a trace.jsonl, or the run directory holding one.
     #[arg(long, value_name = "FILE")]
