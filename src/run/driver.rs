@@ -798,6 +798,7 @@ impl Runner<'_> {
         // At most one warning per 40 steps (10 s real time), with the overrun count.
         if self.timing.overruns == 1 || self.step >= self.warned_at + 40 {
             self.warned_at = self.step;
+            self.status.clear_line();
             tracing::warn!(
                 "step {} ended {:.1} ms late: the link cannot sustain {} ms steps (observation took {:.1} ms; {} overruns so far)",
                 self.step,
@@ -1026,8 +1027,13 @@ impl Runner<'_> {
             }
         }
         let msg = format!("config v{v} at step {}: {}", self.step, changes.join(", "));
-        tracing::info!("{msg}");
-        self.status.message(&msg);
+        // Shown once: as a log line with -v, otherwise as a status message.
+        if tracing::enabled!(tracing::Level::INFO) {
+            self.status.clear_line();
+            tracing::info!("{msg}");
+        } else {
+            self.status.message(&msg);
+        }
     }
 
     fn reject(&mut self, why: &str) {
@@ -1036,8 +1042,8 @@ impl Runner<'_> {
             "config edit rejected at step {} (keeping v{}): {why}",
             self.step, self.config_version
         );
+        self.status.clear_line();
         tracing::warn!("{msg}");
-        self.status.message(&msg);
         self.event("config-rejected", why);
     }
 

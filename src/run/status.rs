@@ -191,6 +191,15 @@ impl StatusOutput {
         self.last_draw = None;
     }
 
+    /// Erase the status line so a log line written next starts at the left margin (the
+    /// line is redrawn at the next step).
+    pub fn clear_line(&mut self) {
+        if self.drawn {
+            let _ = write!(std::io::stderr().lock(), "\r\x1b[2K");
+            self.last_draw = None;
+        }
+    }
+
     /// End the status line (newline after the last redraw).
     pub fn finish(&mut self) {
         if self.drawn {
