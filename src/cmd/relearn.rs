@@ -453,6 +453,56 @@ mod tests {
     }
 
     #[test]
+    fn recorded_config_changes_apply_from_their_step() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        let t = wander1();
+        let h = TraceHeader::new("wander1", t.source_text(), "sim", LinkKind::Sim, 4);
+        let w = TraceWriter::create(&p, &h).unwrap();
+        let faster = t.source_text().replacen("alpha = 0.02", "alpha = 0.5", 1);
+        assert_ne!(
+            faster,
+            t.source_text(),
+            "wander1.toml changed: update this test"
+        );
+        for n in 0..6 {
+            if n == 3 {
+                w.config_change(3, 2, &["learning.alpha 0.02 → 0.5".into()], &faster)
+                    .unwrap();
+            }
+            w.step(&step(n, false, 200, 3)).unwrap();
+        }
+        drop(w);
+        let trace = read_trace(&p).unwrap();
+        let got = relearn(&trace, None, None).unwrap();
+        assert_eq!(got.config_changes, 1);
+        assert_eq!(
+            got.agent.params(),
+            Task::from_source(&ConfigSource {
+                origin: "x".into(),
+                path: None,
+                text: faster,
+            })
+            .unwrap()
+            .learning()
+        );
+        let mut want = Agent::new(t.n_states(), t.n_actions(), t.learning(), 4);
+        for n in 0..6 {
+            if n == 3 {
+                want.set_params(got.agent.params());
+            }
+            let sens = sensors_of(&step(n, false, 200, 3));
+            let next = t.state(&sens);
+            want.learn(next, 3, t.reward(&sens, 200, 200), next);
+        }
+        assert_eq!(got.agent.q(), want.q(), "alpha 0.5 applies from step 3 on");
+        // With an explicit config the recorded change is ignored.
+        let fixed = relearn(&trace, Some(wander1()), None).unwrap();
+        assert_eq!(fixed.config_changes, 0);
+        assert_eq!(fixed.agent.params(), wander1().learning());
+    }
+
+    #[test]
     fn fixed_point_arithmetic_can_be_chosen() {
         let dir = tempfile::tempdir().unwrap();
         let steps: Vec<StepRecord> = (0..20).map(|n| step(n, false, 200, 3)).collect();
