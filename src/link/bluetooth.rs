@@ -30,8 +30,11 @@ use super::{expects_reply, Link, LinkError, LinkKind, OpenOptions};
 const BAUD: u32 = 115_200;
 /// Longest telegram we accept from the brick: a Bluetooth READ IO MAP reply (9 + 119 bytes).
 const MAX_REPLY: u16 = framing::BT_MAX_LEN;
-/// The brick has two reply slots; a third outstanding reply may be dropped (Part II §7).
-pub const MAX_OUTSTANDING: usize = 2;
+/// Most replies outstanding in a pipelined group. The brick has two reply slots and drops a
+/// reply finding both busy (Part II §7), but it makes one reply per 1 ms pass and a reply
+/// drains in under 1 ms at 460.8 kbaud, so three (one batched observation) should be safe
+/// unless the radio holds CTS: another reason pipelining stays off by default.
+pub const MAX_OUTSTANDING: usize = 3;
 /// How long one `read` call may block before we check the deadline again.
 const POLL: Duration = Duration::from_millis(20);
 
