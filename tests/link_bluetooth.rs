@@ -245,3 +245,25 @@ fn pipelining_is_off_unless_asked_for() {
     let link = BluetoothLink::open(&b.path, &opts(100)).unwrap();
     assert!(!link.can_pipeline());
 }
+
+#[test]
+fn a_pipelined_observation_over_the_pty_is_one_round_trip() {
+    let vb = virtual_brick(&["--latency", "bluetooth", "--seed", "5"]);
+    let clock = WallClock::shared();
+    let mut o = OpenOptions::new(clock.clone());
+    o.timeout = Duration::from_secs(2);
+    o.pipeline = Some(true);
+    let link = BluetoothLink::open(&vb.path, &o).unwrap();
+    let ports = RobotConfig::load("robot").unwrap().ports;
+    let opts = BrickOptions {
+        pipeline: true,
+        ..BrickOptions::default()
+    };
+    let mut brick = Brick::new(Box::new(link), clock, ports, opts);
+    brick.setup().unwrap();
+    brick.begin_observation().unwrap();
+    thread::sleep(Duration::from_millis(60));
+    let obs = brick.finish_observation().unwrap();
+    assert_eq!(obs.round_trips, 1, "{obs:?}");
+    assert!(obs.sonar_ok, "{obs:?}");
+}
