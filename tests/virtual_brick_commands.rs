@@ -611,3 +611,32 @@ fn a_synced_pair_stops_together_at_the_limit() {
         c.tacho_count
     );
 }
+
+#[test]
+fn battery_sags_under_load_and_drains_with_use() {
+    let mut r = Rig::new();
+    let mv = |r: &mut Rig| {
+        let b = r.ask(&[0x00, 0x0B]).unwrap();
+        u16::from_le_bytes([b[3], b[4]])
+    };
+    r.wait(500 * MS);
+    let idle = mv(&mut r);
+    for p in [1u8, 2] {
+        r.send(&set_output(p, 100, 0x01, 0, 0x20, 0));
+    }
+    r.wait(Duration::from_secs(60));
+    let loaded = mv(&mut r);
+    assert!(
+        loaded + 100 < idle,
+        "no sag under load: {idle} → {loaded} mV"
+    );
+    for p in [1u8, 2] {
+        r.send(&set_output(p, 0, 0x00, 0, 0x00, 0));
+    }
+    r.wait(Duration::from_secs(1));
+    let rested = mv(&mut r);
+    assert!(
+        rested > loaded && rested < idle,
+        "drained: {idle} → {rested} mV"
+    );
+}
