@@ -437,6 +437,15 @@ pub fn learn(cfg: RunConfig, hooks: Hooks<'_>) -> Result<RunSummary, RunError> {
         .run_dir
         .clone()
         .unwrap_or_else(|| RunDir::default_path(task.name()));
+    if ["checkpoint.json", "steps.csv"]
+        .iter()
+        .any(|f| dir_path.join(f).exists())
+    {
+        return Err(RunError::Usage(format!(
+            "{} already holds a run: continue it with --resume {0}, or pick another --run-dir",
+            dir_path.display()
+        )));
+    }
     let created = !dir_path.exists();
     let dir = RunDir::create(&dir_path)?;
     let total = cfg.steps.unwrap_or_else(|| task.default_steps());
