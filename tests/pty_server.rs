@@ -194,3 +194,25 @@ fn exit_after_stops_the_server() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("no-such-world"));
 }
+
+#[test]
+fn injected_faults_apply_on_the_pty_too() {
+    let s = Server::start(&[
+        "--latency",
+        "none",
+        "--fault",
+        "corrupt@2:2",
+        "--fault",
+        "drop-reply@3",
+    ]);
+    let mut f = s.open();
+    assert_eq!(&ask(&mut f, &[0x00, 0x0B])[..3], &[0x02, 0x0B, 0x00]);
+    // Exchange 2: the status byte is flipped.
+    assert_eq!(&ask(&mut f, &[0x00, 0x0B])[..3], &[0x02, 0x0B, 0xFF]);
+    // Exchange 3 is never answered; exchange 4's reply is the next thing on the wire.
+    f.write_all(&framed(&[0x00, 0x0B])).unwrap();
+    assert_eq!(
+        ask(&mut f, &[0x01, 0x88]),
+        vec![0x02, 0x88, 0x00, 0x7C, 0x01, 0x1F, 0x01]
+    );
+}
