@@ -192,12 +192,21 @@ fn nxt_python_cannot_tell_the_virtual_brick_from_a_real_one() {
         let t = value(&report, turn)["turned_deg"].as_i64().unwrap();
         assert!((20..360).contains(&t), "{turn} moved {t} degrees");
     }
+    // The wheel may still settle by a degree after the preceding turn (it coasts, as on a
+    // real brick), so allow the same ±2° the check script allows.
     let reset = value(&report, "reset_position");
-    assert_eq!(reset["after"][1], 0, "block tacho count after reset");
-    assert_eq!(reset["after"][2], 0, "rotation count after reset");
-    assert_eq!(
-        reset["after"][0], reset["before"][0],
-        "RESETMOTORPOSITION leaves the tacho count"
+    let at = |i: usize, k: &str| reset[k][i].as_i64().unwrap();
+    assert!(
+        at(1, "after").abs() <= 2,
+        "block tacho count after reset: {reset}"
+    );
+    assert!(
+        at(2, "after").abs() <= 2,
+        "rotation count after reset: {reset}"
+    );
+    assert!(
+        (at(0, "after") - at(0, "before")).abs() <= 2,
+        "RESETMOTORPOSITION leaves the tacho count: {reset}"
     );
 
     let errors = value(&report, "expected_errors");
