@@ -213,6 +213,13 @@ pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
             }
             ExitCode::SUCCESS
         }
+        ExitReason::BrickFailed(why) => {
+            eprintln!(
+                "error: the brick failed at step {}: {why}\nthe run is saved; continue with: nxt-learn --resume {dir} --port {}",
+                s.steps, s.port
+            );
+            ExitCode::from(2)
+        }
         ExitReason::LinkLost(why) => {
             eprintln!(
                 "error: link lost at step {}: {why}\nthe run is saved; continue with: nxt-learn --resume {dir} --port {}",

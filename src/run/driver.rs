@@ -193,6 +193,8 @@ pub enum ExitReason {
     Stopped,
     /// The link was lost and could not be reopened: saved, resumable.
     LinkLost(String),
+    /// The brick answered with an error that retrying does not fix: saved, resumable.
+    BrickFailed(String),
 }
 
 /// The result of a run (also `summary.json`, and the last `--json` line).
@@ -702,7 +704,7 @@ impl Runner<'_> {
                     }
                     continue;
                 }
-                Err(e) => return ExitReason::LinkLost(e.to_string()),
+                Err(e) => return ExitReason::BrickFailed(e.to_string()),
             }
             if let Some(h) = self.hooks.after_step.as_mut() {
                 let step = self.step - 1;
