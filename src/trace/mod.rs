@@ -388,14 +388,14 @@ pub enum TraceError {
 }
 
 impl TraceError {
-    /// This error as an `std::io::Error`, for APIs (like [`LinkError::Io`]) that carry one.
+    /// This error as an `std::io::Error` (keeping the OS error kind and the whole message,
+    /// file name included), for APIs such as [`LinkError::Io`] that carry one.
     pub fn into_io(self) -> std::io::Error {
-        match self {
-            TraceError::Io { source, .. } if source.kind() != std::io::ErrorKind::Other => {
-                std::io::Error::new(source.kind(), source.to_string())
-            }
-            other => std::io::Error::new(std::io::ErrorKind::InvalidData, other.to_string()),
-        }
+        let kind = match &self {
+            TraceError::Io { source, .. } => source.kind(),
+            _ => std::io::ErrorKind::InvalidData,
+        };
+        std::io::Error::new(kind, self.to_string())
     }
 }
 

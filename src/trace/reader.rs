@@ -361,6 +361,25 @@ mod tests {
     }
 
     #[test]
+    fn write_failures_name_the_file() {
+        let h = TraceHeader::new("wander1", "", "sim", LinkKind::Sim, 3);
+        let dir = tempfile::tempdir().unwrap();
+        let nowhere = dir.path().join("no-such-dir").join("trace.jsonl");
+        let e = TraceWriter::create(&nowhere, &h).unwrap_err().to_string();
+        assert!(
+            e.starts_with("cannot create ") && e.contains("no-such-dir"),
+            "{e}"
+        );
+        if cfg!(target_os = "linux") {
+            // The header is flushed at once, so a full disk shows up at creation.
+            let e = TraceWriter::create(Path::new("/dev/full"), &h).unwrap_err();
+            assert!(matches!(e, TraceError::Io { .. }), "{e}");
+            let e = e.into_io().to_string();
+            assert!(e.contains("cannot write to /dev/full"), "{e}");
+        }
+    }
+
+    #[test]
     fn a_second_header_is_refused() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("t.jsonl");
