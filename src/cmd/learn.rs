@@ -213,6 +213,13 @@ pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
             }
             ExitCode::SUCCESS
         }
+        ExitReason::OutputFailed(why) => {
+            eprintln!(
+                "error: cannot write the run's files at step {}: {why}",
+                s.steps
+            );
+            ExitCode::from(2)
+        }
         ExitReason::BrickFailed(why) => {
             eprintln!(
                 "error: the brick failed at step {}: {why}\nthe run is saved; continue with: nxt-learn --resume {dir} --port {}",

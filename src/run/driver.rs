@@ -195,6 +195,20 @@ pub enum ExitReason {
     LinkLost(String),
     /// The brick answered with an error that retrying does not fix: saved, resumable.
     BrickFailed(String),
+    /// An output file could not be written (disk full?): stopped, saved as far as possible.
+    OutputFailed(String),
+}
+
+/// Why one step failed: the brick (maybe worth a reconnect) or our own files.
+enum StepError {
+    Brick(BrickError),
+    Output(RunError),
+}
+
+impl From<BrickError> for StepError {
+    fn from(e: BrickError) -> Self {
+        StepError::Brick(e)
+    }
 }
 
 /// The result of a run (also `summary.json`, and the last `--json` line).
@@ -697,14 +711,15 @@ impl Runner<'_> {
         while self.step < self.total {
             match self.one_step() {
                 Ok(()) => {}
-                Err(e) if e.is_transient() => {
+                Err(StepError::Output(e)) => return ExitReason::OutputFailed(e.to_string()),
+                Err(StepError::Brick(e)) if e.is_transient() => {
                     tracing::warn!("link problem at step {}: {e}", self.step);
                     if let Err(why) = self.reconnect(&e) {
                         return ExitReason::LinkLost(why);
                     }
                     continue;
                 }
-                Err(e) => return ExitReason::BrickFailed(e.to_string()),
+                Err(StepError::Brick(e)) => return ExitReason::BrickFailed(e.to_string()),
             }
             if let Some(h) = self.hooks.after_step.as_mut() {
                 let step = self.step - 1;
@@ -732,7 +747,7 @@ impl Runner<'_> {
 
     /// One deadline-based step: drive at the boundary, observe so it completes at the next
     /// boundary, learn, record.
-    fn one_step(&mut self) -> Result<(), BrickError> {
+    fn one_step(&mut self) -> Result<(), StepError> {
         let period = Duration::from_millis(self.task.step_ms());
         let s = self.state;
         let a = self.choose();
@@ -794,12 +809,7 @@ impl Runner<'_> {
             learning,
             avg,
         })
-        .map_err(|e| {
-            BrickError::Link(LinkError::Io {
-                what: "writing the run's outputs".into(),
-                source: std::io::Error::other(e.to_string()),
-            })
-        })?;
+        .map_err(StepError::Output)?;
         self.state = s_next;
         self.step += 1;
         Ok(())
