@@ -238,7 +238,7 @@ impl VirtualBrick {
     pub fn new(opts: SimOptions) -> Result<Self, SimError> {
         if !(0.0..=1.0).contains(&opts.i2c_nack_probability) {
             return Err(SimError::BadOption(format!(
-                "i2c NACK probability {} is not in 0..=1",
+                "i2c NACK probability {} is out of range: give a value from 0 to 1",
                 opts.i2c_nack_probability
             )));
         }
