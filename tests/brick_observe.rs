@@ -193,9 +193,10 @@ fn far_apart_ports_on_a_clamping_link_split_the_reads() {
         second.left_tacho > 100 && second.right_tacho > 100,
         "{second:?}"
     );
-    // Two output reads, one input read, one LSREAD (plus pending polls on USB timing).
+    // Two output reads, one input read, one LSREAD (plus pending polls on USB timing): the
+    // link reports the brick's 55-byte clamp up front, so even the first observation splits.
     assert!(
-        second.round_trips >= 4 && second.round_trips < first.round_trips,
+        first.round_trips >= 4 && second.round_trips >= 4,
         "{first:?} {second:?}"
     );
     let reference = b.observe_one_by_one().unwrap();

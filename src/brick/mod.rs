@@ -284,7 +284,7 @@ impl Brick {
             ports.right_wheel.min(2),
             ports.left_bumper.min(3),
             ports.right_bumper.min(3),
-            link.kind().max_iomap_read(),
+            link.max_iomap_read(),
         );
         let now = clock.now();
         Self {

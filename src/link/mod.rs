@@ -125,6 +125,12 @@ pub trait Link: Send {
     /// The transport kind.
     fn kind(&self) -> LinkKind;
 
+    /// Largest READ IO MAP payload the brick returns over this link. The brick clamps by the
+    /// interface a telegram arrived on, which for sim and replay links is not their kind.
+    fn max_iomap_read(&self) -> u16 {
+        self.kind().max_iomap_read()
+    }
+
     /// A short human description ("usb 00:16:53:0a:0b:0c", "bt /dev/rfcomm0", "sim scenario-a").
     fn describe(&self) -> String;
 
@@ -149,6 +155,9 @@ impl<L: Link + ?Sized> Link for Box<L> {
     }
     fn kind(&self) -> LinkKind {
         (**self).kind()
+    }
+    fn max_iomap_read(&self) -> u16 {
+        (**self).max_iomap_read()
     }
     fn describe(&self) -> String {
         (**self).describe()

@@ -266,12 +266,28 @@ impl Link for ReplayLink {
         LinkKind::Replay
     }
 
+    fn max_iomap_read(&self) -> u16 {
+        recorded_iomap_clamp(&self.header)
+    }
+
     fn describe(&self) -> String {
         format!(
             "replay {} (recorded on {})",
             self.path.display(),
             self.header.link
         )
+    }
+}
+
+/// The READ IO MAP clamp of the link a trace was recorded on, so a replayed run plans its
+/// reads exactly as the recorded one did (a sim brick serves USB unless its model is bluetooth).
+fn recorded_iomap_clamp(header: &TraceHeader) -> u16 {
+    match header.link_kind {
+        LinkKind::Usb => LinkKind::Usb.max_iomap_read(),
+        LinkKind::Sim if header.link_model.as_deref() != Some("bluetooth") => {
+            LinkKind::Usb.max_iomap_read()
+        }
+        _ => LinkKind::Bluetooth.max_iomap_read(),
     }
 }
 

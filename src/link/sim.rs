@@ -247,6 +247,11 @@ impl Link for SimLink {
         LinkKind::Sim
     }
 
+    fn max_iomap_read(&self) -> u16 {
+        // The brick clamps by the interface it serves, which follows the link model.
+        u16::try_from(self.interface().max_iomap_read()).unwrap_or(55)
+    }
+
     fn describe(&self) -> String {
         format!("sim {} ({} timing)", self.world, self.model.kind())
     }

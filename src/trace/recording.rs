@@ -130,6 +130,10 @@ impl<L: Link> Link for RecordingLink<L> {
         self.inner.kind()
     }
 
+    fn max_iomap_read(&self) -> u16 {
+        self.inner.max_iomap_read()
+    }
+
     fn describe(&self) -> String {
         format!(
             "{} (recording to {})",
