@@ -10,16 +10,23 @@ use crate::cmd;
 
 /// Teach a LEGO Mindstorms NXT robot to wander and avoid obstacles by Q-learning.
 ///
-/// Without a subcommand nxt-learn learns: `nxt-learn --task wander3 --port usb` drives the brick
-/// every 250 ms, learns a Q-table and writes a run directory. `--port sim` uses the built-in
-/// virtual brick, so you can try everything without a robot:
+/// Without a subcommand nxt-learn learns: `nxt-learn --task wander3 --port usb` drives the
+/// brick every 250 ms, learns a Q-table and writes a run directory. `--port sim` uses the
+/// built-in virtual brick, so you can try everything without a robot:
 ///
 ///   nxt-learn --task wander1 --port sim --speed max --steps 2000
+///   nxt-learn doctor --port usb            check a real brick and say what to fix
+///   nxt-learn report runs/<run>            plots of a finished run
 ///
-/// Exit codes: 0 success, 1 a check failed (doctor found a problem, replay diverged),
-/// 2 error (bad arguments, bad config, link failure).
+/// Exit codes: 0 success; 1 a check failed (doctor found a problem); 2 an error (bad
+/// arguments, bad config, link lost, replay diverged).
 #[derive(Debug, Parser)]
-#[command(name = "nxt-learn", version, args_conflicts_with_subcommands = true)]
+#[command(
+    name = "nxt-learn",
+    version,
+    args_conflicts_with_subcommands = true,
+    verbatim_doc_comment
+)]
 pub struct Cli {
     /// Options shared by every subcommand.
     #[command(flatten)]
@@ -62,6 +69,14 @@ pub enum Command {
     /// List the bricks this machine can see.
     List(cmd::list::Args),
     /// Serve the virtual brick on a pseudo-terminal for any NXT client.
+    ///
+    /// Prints the pty's path (e.g. /dev/pts/3) on stdout, then answers direct and system
+    /// commands like a LEGO NXT with firmware 1.31, with Bluetooth framing, until killed.
+    /// Example, with nxt-python:
+    ///
+    ///   nxt-learn virtual-brick --pty --link /tmp/nxt &
+    ///   python -c 'import nxt.locator; b = nxt.locator.find(backends=["devfile"], filename="/tmp/nxt"); print(b.get_battery_level())'
+    #[command(verbatim_doc_comment)]
     VirtualBrick(cmd::virtual_brick::Args),
     /// Virtual-world tools (render an arena and a trajectory to SVG).
     Sim(cmd::sim::Args),
@@ -81,6 +96,7 @@ fn init_logging(verbose: u8) {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
         .try_init();
 }

@@ -1,7 +1,7 @@
 //! The `nxt-learn` binary: parse the command line, run it, print any error chain once.
 //!
-//! Exit codes: 0 success, 1 the command ran but its check failed (e.g. `doctor` found a
-//! problem, a replay diverged), 2 an error (bad arguments, bad config, link failure).
+//! Exit codes: 0 success, 1 a check failed (`doctor` found a problem), 2 an error (bad
+//! arguments, bad config, link lost, replay diverged).
 
 fn main() -> std::process::ExitCode {
     nxt_learn::cli::main()
