@@ -1,0 +1,325 @@
+#![allow(clippy::unwrap_used)]
+//! The keyboard controls of a real-time run, through the real binary with its stdin on a
+//! pseudo-terminal: space pauses (motors commanded off, no steps) and resumes, `e` toggles
+//! exploit-only (those steps marked in steps.csv), `s` saves and stops, `q` stops; every way out
+//! exits 0, saves q.json and checkpoint.json and gives the terminal back out of raw mode.
+//!
+//! crossterm reads keys from stdin when stdin is a terminal (else it opens /dev/tty), so the pty
+//! slave as stdin is enough: no controlling terminal, no setsid. stdout and stderr go to files,
+//! so nobody has to drain the pty master. Progress is observed in trace.jsonl, which the run
+//! flushes at every step record (steps.csv is only flushed at checkpoints); every wait polls for
+//! an observable change with a generous timeout and nothing asserts wall-clock speed.
+
+use std::fs::File;
+use std::io::Write;
+use std::os::fd::OwnedFd;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use nix::sys::termios::{tcgetattr, LocalFlags};
+use serde_json::Value;
+
+/// Long enough for a loaded 2-core machine; only reached when something is wrong.
+const TIMEOUT: Duration = Duration::from_secs(60);
+
+/// The child process, killed if the test fails before it exits.
+struct Run {
+    child: Child,
+    keys: File,
+    slave: OwnedFd,
+    dir: PathBuf,
+    stderr: PathBuf,
+    _tmp: tempfile::TempDir,
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+impl Run {
+    /// `nxt-learn` learning wander1 in real time on the sim, stdin on a fresh pty.
+    fn start() -> Run {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("run");
+        let stderr = tmp.path().join("stderr.txt");
+        let pty = nix::pty::openpty(None, None).unwrap();
+        // The terminal starts in cooked mode, so "canonical again after the run" means restored.
+        assert!(canonical(&pty.slave), "a fresh pty is in canonical mode");
+        let child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+            .args(["--task", "wander1", "--port", "sim", "--speed", "realtime"])
+            .args(["--steps", "400", "--seed", "1", "--run-dir"])
+            .arg(&dir)
+            .env_remove("RUST_LOG")
+            .stdin(Stdio::from(pty.slave.try_clone().unwrap()))
+            .stdout(Stdio::from(
+                File::create(tmp.path().join("stdout.txt")).unwrap(),
+            ))
+            .stderr(Stdio::from(File::create(&stderr).unwrap()))
+            .spawn()
+            .unwrap();
+        Run {
+            child,
+            keys: File::from(pty.master),
+            slave: pty.slave,
+            dir,
+            stderr,
+            _tmp: tmp,
+        }
+    }
+
+    fn press(&mut self, key: &[u8]) {
+        self.keys.write_all(key).unwrap();
+        self.keys.flush().unwrap();
+    }
+
+    /// The trace's complete lines so far (a line being written is skipped).
+    fn trace(&self) -> Vec<Value> {
+        read_trace(&self.dir.join("trace.jsonl"))
+    }
+
+    /// Step records in the trace so far.
+    fn steps(&self) -> usize {
+        self.trace().iter().filter(|r| r["kind"] == "step").count()
+    }
+
+    /// Poll until `ok` holds; fail with `what` (and the program's stderr) after [`TIMEOUT`].
+    fn wait_for(&mut self, what: &str, mut ok: impl FnMut(&Run) -> bool) {
+        let start = Instant::now();
+        while !ok(self) {
+            if let Ok(Some(st)) = self.child.try_wait() {
+                panic!("nxt-learn exited ({st}) before {what}\n{}", self.log());
+            }
+            if start.elapsed() > TIMEOUT {
+                panic!("timed out waiting for {what}\n{}", self.log());
+            }
+            std::thread::sleep(Duration::from_millis(25));
+        }
+    }
+
+    /// Wait until `n` more steps than now are in the trace.
+    fn wait_steps(&mut self, n: usize) {
+        let target = self.steps() + n;
+        self.wait_for(&format!("{target} steps"), |r| r.steps() >= target);
+    }
+
+    /// Wait for the trace event `name`.
+    fn wait_event(&mut self, name: &str) {
+        self.wait_for(&format!("the {name} event"), |r| {
+            r.trace()
+                .iter()
+                .any(|e| e["kind"] == "event" && e["event"] == name)
+        });
+    }
+
+    fn wait_exit(&mut self) -> ExitStatus {
+        let start = Instant::now();
+        loop {
+            if let Some(st) = self.child.try_wait().unwrap() {
+                return st;
+            }
+            if start.elapsed() > TIMEOUT {
+                panic!("nxt-learn did not exit\n{}", self.log());
+            }
+            std::thread::sleep(Duration::from_millis(25));
+        }
+    }
+
+    fn log(&self) -> String {
+        let err = std::fs::read_to_string(&self.stderr).unwrap_or_default();
+        format!("--- stderr ---\n{err}")
+    }
+
+    fn json(&self, name: &str) -> Value {
+        let text = std::fs::read_to_string(self.dir.join(name)).unwrap();
+        serde_json::from_str(&text).unwrap()
+    }
+}
+
+fn canonical(fd: &OwnedFd) -> bool {
+    let t = tcgetattr(fd).unwrap();
+    t.local_flags
+        .contains(LocalFlags::ICANON | LocalFlags::ECHO)
+}
+
+fn read_trace(path: &Path) -> Vec<Value> {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let complete = match text.rfind('\n') {
+        Some(end) => &text[..end],
+        None => "",
+    };
+    complete
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+/// Index of the one event `name` in the trace.
+fn event_at(trace: &[Value], name: &str) -> usize {
+    let found: Vec<usize> = (0..trace.len())
+        .filter(|&i| trace[i]["kind"] == "event" && trace[i]["event"] == name)
+        .collect();
+    assert_eq!(found.len(), 1, "exactly one {name} event: {found:?}");
+    found[0]
+}
+
+/// A SETOUTPUTSTATE exchange (either reply type) as (port, power, reply status).
+fn set_output(rec: &Value) -> Option<(u8, i8, Option<u8>)> {
+    if rec["kind"] != "exchange" {
+        return None;
+    }
+    let sent = hex::decode(rec["sent"].as_str()?).ok()?;
+    if sent.len() != 12 || sent[1] != 0x04 || (sent[0] != 0x00 && sent[0] != 0x80) {
+        return None;
+    }
+    let status = rec["recv"]
+        .as_str()
+        .and_then(|r| hex::decode(r).ok())
+        .and_then(|r| r.get(2).copied());
+    Some((sent[2], sent[3] as i8, status))
+}
+
+/// Both wheels were commanded to power 0 (and the brick said OK) within `recs`.
+fn motors_off_in(recs: &[Value]) -> bool {
+    let mut ports: Vec<u8> = recs
+        .iter()
+        .filter_map(set_output)
+        .filter(|&(_, power, status)| power == 0 && status == Some(0))
+        .map(|(port, _, _)| port)
+        .collect();
+    ports.sort_unstable();
+    ports.dedup();
+    ports.len() >= 2
+}
+
+/// steps.csv rows as (step, exploit).
+fn exploit_column(path: &Path) -> Vec<(u64, bool)> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let step = header.iter().position(|&h| h == "step").unwrap();
+    let exploit = header.iter().position(|&h| h == "exploit").unwrap();
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[step].parse().unwrap(), f[exploit] == "1")
+        })
+        .collect()
+}
+
+#[test]
+fn pause_exploit_and_save_and_stop_by_keys() {
+    let mut run = Run::start();
+    run.wait_steps(4);
+    assert!(
+        !canonical(&run.slave),
+        "the terminal is in raw mode while the run reads keys"
+    );
+
+    run.press(b" ");
+    run.wait_event("pause");
+    let paused_at = run.steps();
+    // Several of the pause loop's 50 ms rounds, and more than a step period.
+    std::thread::sleep(Duration::from_millis(1500));
+    assert_eq!(run.steps(), paused_at, "no steps while paused");
+    run.press(b" ");
+    run.wait_event("resume");
+    run.wait_steps(2);
+
+    run.press(b"e");
+    run.wait_event("exploit-on");
+    run.wait_steps(3);
+    run.press(b"e");
+    run.wait_event("exploit-off");
+    run.wait_steps(2);
+
+    run.press(b"s");
+    let status = run.wait_exit();
+    assert!(status.success(), "exit {status}\n{}", run.log());
+    assert!(canonical(&run.slave), "raw mode undone at exit");
+
+    let trace = run.trace();
+    let pause = event_at(&trace, "pause");
+    let resume = event_at(&trace, "resume");
+    let on = event_at(&trace, "exploit-on");
+    let off = event_at(&trace, "exploit-off");
+    let stop = event_at(&trace, "stop");
+    assert!(pause < resume && resume < on && on < off && off < stop);
+    let detail = trace[stop]["detail"].as_str().unwrap();
+    assert!(
+        detail.starts_with("SaveAndStop") && detail.contains("motors commanded off"),
+        "{detail}"
+    );
+
+    // The pause commands the motors off right before its event (after the last step), and
+    // nothing drives them or runs a step until the resume.
+    let last_step = (0..pause)
+        .rev()
+        .find(|&i| trace[i]["kind"] == "step")
+        .unwrap();
+    assert!(
+        motors_off_in(&trace[last_step..pause]),
+        "both wheels commanded to power 0 at the pause"
+    );
+    for rec in &trace[pause..resume] {
+        assert_ne!(rec["kind"], "step", "a step ran while paused: {rec}");
+        if let Some((port, power, _)) = set_output(rec) {
+            assert_eq!(power, 0, "port {port} driven while paused: {rec}");
+        }
+    }
+    let last_step = (0..stop)
+        .rev()
+        .find(|&i| trace[i]["kind"] == "step")
+        .unwrap();
+    assert!(motors_off_in(&trace[last_step..stop]), "motors off at exit");
+
+    // Steps from the exploit-on boundary up to the exploit-off boundary are marked.
+    let from = trace[on]["step"].as_u64().unwrap();
+    let to = trace[off]["step"].as_u64().unwrap();
+    assert!(to >= from + 3, "exploit steps {from}..{to}");
+    let rows = exploit_column(&run.dir.join("steps.csv"));
+    let summary = run.json("summary.json");
+    assert_eq!(rows.len() as u64, summary["steps"].as_u64().unwrap());
+    for (step, exploit) in rows {
+        assert_eq!(exploit, (from..to).contains(&step), "steps.csv step {step}");
+    }
+
+    assert_eq!(summary["exit"]["reason"], "save-and-stop");
+    assert_eq!(run.json("checkpoint.json")["finished"], true);
+    assert!(run.json("q.json").is_object());
+}
+
+#[test]
+fn q_stops_and_saves() {
+    let mut run = Run::start();
+    run.wait_steps(3);
+    run.press(b"q");
+    let status = run.wait_exit();
+    assert!(status.success(), "exit {status}\n{}", run.log());
+    assert!(canonical(&run.slave), "raw mode undone at exit");
+
+    let trace = run.trace();
+    let stop = event_at(&trace, "stop");
+    let detail = trace[stop]["detail"].as_str().unwrap();
+    assert!(
+        detail.starts_with("Stopped") && detail.contains("motors commanded off"),
+        "{detail}"
+    );
+    let summary = run.json("summary.json");
+    assert_eq!(summary["exit"]["reason"], "stopped");
+    let steps = summary["steps"].as_u64().unwrap();
+    assert!((3..400).contains(&steps), "{steps} steps");
+    // Stopped, not finished: the checkpoint is at the last step and can be resumed.
+    let cp = run.json("checkpoint.json");
+    assert_eq!(cp["finished"], false);
+    assert_eq!(cp["step"].as_u64().unwrap(), steps);
+    assert!(run.json("q.json").is_object());
+    let err = std::fs::read_to_string(&run.stderr).unwrap();
+    assert!(err.contains("nxt-learn --resume"), "{err}");
+}
