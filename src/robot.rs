@@ -132,13 +132,18 @@ pub struct Geometry {
     /// From the axle forward to the front face of the bumper.
     #[serde(deserialize_with = "positive")]
     pub bumper_front_cm: f64,
-    /// Width of the bumper's front face; at most `body_width_cm`. The corners between the
-    /// bumper and the body sides are cut at 45°.
-    #[serde(deserialize_with = "positive")]
+    /// Width of the bumper bar's front face. Narrower than the body, the corners between the
+    /// bumper and the body sides are cut at 45°; wider (the thesis robot's bar sticks out past
+    /// the wheels), the bar's ends overhang the sides by half the difference and a wall
+    /// touching an end presses that side's switch, as a wall touching its half of the face does.
     pub bumper_width_cm: f64,
     /// Dead zone in the middle of the bumper face between the two contacts.
     #[serde(deserialize_with = "non_negative")]
     pub bumper_gap_cm: f64,
+    /// Front-to-back depth of the bumper bar, i.e. the length of its overhanging ends (only
+    /// used when the bar is wider than the body).
+    #[serde(default = "default_bumper_depth", deserialize_with = "positive")]
+    pub bumper_depth_cm: f64,
     /// How close a wall must be to a contact's face to press it.
     #[serde(deserialize_with = "positive")]
     pub press_tolerance_cm: f64,
@@ -148,6 +153,10 @@ pub struct Geometry {
     /// steeper than atan(this) from its normal, the body sticks instead of sliding along it.
     #[serde(default = "default_friction", deserialize_with = "non_negative")]
     pub wall_friction: f64,
+}
+
+fn default_bumper_depth() -> f64 {
+    2.0
 }
 
 fn default_friction() -> f64 {
@@ -299,12 +308,24 @@ impl RobotConfig {
     /// Checks that relate several fields; an error names the key it is reported at.
     fn check(&self) -> Result<(), (&'static str, String)> {
         let g = &self.geometry;
-        if g.bumper_width_cm > g.body_width_cm {
+        if g.bumper_width_cm > 2.0 * g.body_width_cm {
             return Err((
                 "bumper_width_cm",
                 format!(
-                    "geometry.bumper_width_cm {} is wider than body_width_cm {}; make the bumper at most as wide as the body",
+                    "geometry.bumper_width_cm {} is more than twice body_width_cm {}; a bar that wide would not stay on the robot",
                     g.bumper_width_cm, g.body_width_cm
+                ),
+            ));
+        }
+        if g.bumper_width_cm > g.body_width_cm
+            && g.bumper_depth_cm >= g.bumper_front_cm + g.body_rear_cm
+        {
+            return Err((
+                "bumper_depth_cm",
+                format!(
+                    "geometry.bumper_depth_cm {} is deeper than the body is long ({} cm)",
+                    g.bumper_depth_cm,
+                    g.bumper_front_cm + g.body_rear_cm
                 ),
             ));
         }
@@ -477,7 +498,7 @@ mod tests {
 
     #[test]
     fn related_fields_are_checked_at_the_key() {
-        let text = THESIS_TOML.replace("bumper_width_cm = 12.0", "bumper_width_cm = 20.0");
+        let text = THESIS_TOML.replace("bumper_width_cm = 17.0", "bumper_width_cm = 40.0");
         let err = RobotConfig::from_toml(&text, "r.toml")
             .unwrap_err()
             .to_string();
@@ -487,7 +508,7 @@ mod tests {
             .unwrap()
             + 1;
         assert!(err.starts_with(&format!("r.toml:{line}:1: ")), "{err}");
-        assert!(err.contains("wider than body_width_cm"), "{err}");
+        assert!(err.contains("more than twice body_width_cm"), "{err}");
     }
 
     #[test]

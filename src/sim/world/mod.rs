@@ -105,12 +105,16 @@ fn wrap_angle(a: f64) -> f64 {
 /// The robot's outline and bumper contacts in its own frame, derived once from the config.
 #[derive(Debug, Clone)]
 struct Body {
-    /// Convex outline: rear corners, side ends, bumper face corners (counter-clockwise).
+    /// Convex outline, counter-clockwise: rear corners, the two points where the sides meet
+    /// the bumper (the 45° cuts of a narrow bumper, or the rear ends of a bar wider than the
+    /// body), bumper face corners.
     outline: [Vec2; 6],
     /// Largest distance of the outline from the axle centre (broad-phase radius).
     reach: f64,
-    left_contact: (Vec2, Vec2),
-    right_contact: (Vec2, Vec2),
+    /// Each switch's contact faces: its half of the bar's front face and, for a bar wider than
+    /// the body, the bar's end on that side (a wall touching either pushes that switch).
+    left_contact: [(Vec2, Vec2); 2],
+    right_contact: [(Vec2, Vec2); 2],
     sonar: Vec2,
     /// Ground contacts of the right and left wheel.
     wheels: [Vec2; 2],
@@ -120,25 +124,39 @@ impl Body {
     fn new(robot: &RobotConfig) -> Body {
         let g = &robot.geometry;
         let hw = g.body_width_cm / 2.0;
-        let hb = g.bumper_width_cm.min(g.body_width_cm) / 2.0;
-        let chamfer = hw - hb;
+        let hb = g.bumper_width_cm / 2.0;
         let front = g.bumper_front_cm;
         let rear = -g.body_rear_cm;
+        // A narrow bumper meets the sides through 45° cuts; a wide bar's ends are its depth
+        // long. The outline is the convex hull either way (what a straight wall can touch).
+        let (side_x, side_y) = if hb <= hw {
+            (front - (hw - hb), hw)
+        } else {
+            (front - g.bumper_depth_cm.min(front - rear), hb)
+        };
         let outline = [
             Vec2::new(rear, -hw),
-            Vec2::new(front - chamfer, -hw),
+            Vec2::new(side_x, -side_y),
             Vec2::new(front, -hb),
             Vec2::new(front, hb),
-            Vec2::new(front - chamfer, hw),
+            Vec2::new(side_x, side_y),
             Vec2::new(rear, hw),
         ];
         let reach = outline.iter().map(|p| p.len()).fold(0.0, f64::max);
         let gap = (g.bumper_gap_cm / 2.0).min(hb);
+        // A narrow bumper's cut corners are body, not bumper: its "end" is the face corner.
+        let end_x = if hb <= hw { front } else { side_x };
         Body {
             outline,
             reach,
-            left_contact: (Vec2::new(front, gap), Vec2::new(front, hb)),
-            right_contact: (Vec2::new(front, -hb), Vec2::new(front, -gap)),
+            left_contact: [
+                (Vec2::new(front, gap), Vec2::new(front, hb)),
+                (Vec2::new(front, hb), Vec2::new(end_x, hb)),
+            ],
+            right_contact: [
+                (Vec2::new(front, -hb), Vec2::new(front, -gap)),
+                (Vec2::new(end_x, -hb), Vec2::new(front, -hb)),
+            ],
             sonar: Vec2::new(g.sonar_forward_cm, 0.0),
             wheels: [
                 Vec2::new(0.0, -g.track_cm / 2.0),
@@ -479,15 +497,17 @@ impl World {
 
     fn update_contacts(&mut self) {
         let tol = self.robot.geometry.press_tolerance_cm;
-        let pressed = |(a, b): (Vec2, Vec2)| {
-            let a = self.to_world(self.pose, a);
-            let b = self.to_world(self.pose, b);
-            match Segment::new(a, b) {
-                Some(face) => self
-                    .near(self.pose)
-                    .any(|s| segment_distance(&face, s) <= tol),
-                None => self.near(self.pose).any(|s| s.distance(a) <= tol),
-            }
+        let pressed = |faces: [(Vec2, Vec2); 2]| {
+            faces.into_iter().any(|(a, b)| {
+                let a = self.to_world(self.pose, a);
+                let b = self.to_world(self.pose, b);
+                match Segment::new(a, b) {
+                    Some(face) => self
+                        .near(self.pose)
+                        .any(|s| segment_distance(&face, s) <= tol),
+                    None => self.near(self.pose).any(|s| s.distance(a) <= tol),
+                }
+            })
         };
         let (left, right) = (
             pressed(self.body.left_contact),
