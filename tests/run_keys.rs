@@ -6,18 +6,23 @@
 //!
 //! crossterm reads keys from stdin when stdin is a terminal (else it opens /dev/tty), so the pty
 //! slave as stdin is enough: no controlling terminal, no setsid. stdout and stderr go to files,
-//! so nobody has to drain the pty master. Progress is observed in trace.jsonl, which the run
+//! so nobody has to drain the pty master, except in the Ctrl-C test, which reads stderr back
+//! from the terminal to check that raw mode leaves output processing on. Progress is observed in trace.jsonl, which the run
 //! flushes at every step record (steps.csv is only flushed at checkpoints); every wait polls for
 //! an observable change with a generous timeout and nothing asserts wall-clock speed.
 
 use std::fs::File;
 use std::io::Write;
-use std::os::fd::OwnedFd;
+use std::os::fd::{AsFd, AsRawFd, OwnedFd};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use nix::sys::termios::{tcgetattr, LocalFlags};
+use nix::poll::{PollFd, PollFlags, PollTimeout};
+use nix::sys::termios::{tcgetattr, LocalFlags, OutputFlags};
 use serde_json::Value;
 
 /// Long enough for a loaded 2-core machine; only reached when something is wrong.
@@ -30,7 +35,64 @@ struct Run {
     slave: OwnedFd,
     dir: PathBuf,
     stderr: PathBuf,
+    /// What the program wrote to the terminal, when its stderr is the pty.
+    screen: Option<Screen>,
     _tmp: tempfile::TempDir,
+}
+
+/// Reads the pty master on a thread so the program never blocks writing to its terminal.
+struct Screen {
+    bytes: Arc<Mutex<Vec<u8>>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Screen {
+    fn start(master: OwnedFd) -> Screen {
+        let bytes = Arc::new(Mutex::new(Vec::new()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (b, st) = (bytes.clone(), stop.clone());
+        let thread = std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            // Poll with a timeout: the test holds the slave open, so EOF never comes. Once told
+            // to stop (the program has exited), read what is left without waiting, then end.
+            loop {
+                let stopping = st.load(Ordering::SeqCst);
+                let wait = if stopping { 0u16 } else { 50 };
+                let mut fds = [PollFd::new(master.as_fd(), PollFlags::POLLIN)];
+                match nix::poll::poll(&mut fds, PollTimeout::from(wait)) {
+                    Ok(0) if stopping => return,
+                    Ok(0) => continue,
+                    Ok(_) => {}
+                    Err(_) => return,
+                }
+                match nix::unistd::read(master.as_raw_fd(), &mut buf) {
+                    Ok(0) | Err(_) => return,
+                    Ok(n) => b.lock().unwrap().extend_from_slice(&buf[..n]),
+                }
+            }
+        });
+        Screen {
+            bytes,
+            stop,
+            thread: Some(thread),
+        }
+    }
+
+    /// Everything the program wrote; call after it exited (its last write is then in the pty).
+    fn finish(&mut self) -> Vec<u8> {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            t.join().unwrap();
+        }
+        self.bytes.lock().unwrap().clone()
+    }
+}
+
+impl Drop for Screen {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+    }
 }
 
 impl Drop for Run {
@@ -43,14 +105,20 @@ impl Drop for Run {
 }
 
 impl Run {
-    /// `nxt-learn` learning wander1 in real time on the sim, stdin on a fresh pty.
-    fn start() -> Run {
+    /// `nxt-learn` learning wander1 in real time on the sim, stdin on a fresh pty (and stderr
+    /// too when `stderr_on_pty`).
+    fn start(stderr_on_pty: bool) -> Run {
         let tmp = tempfile::tempdir().unwrap();
         let dir = tmp.path().join("run");
         let stderr = tmp.path().join("stderr.txt");
         let pty = nix::pty::openpty(None, None).unwrap();
         // The terminal starts in cooked mode, so "canonical again after the run" means restored.
         assert!(canonical(&pty.slave), "a fresh pty is in canonical mode");
+        let err = if stderr_on_pty {
+            Stdio::from(pty.slave.try_clone().unwrap())
+        } else {
+            Stdio::from(File::create(&stderr).unwrap())
+        };
         let child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
             .args(["--task", "wander1", "--port", "sim", "--speed", "realtime"])
             .args(["--steps", "400", "--seed", "1", "--run-dir"])
@@ -60,15 +128,17 @@ impl Run {
             .stdout(Stdio::from(
                 File::create(tmp.path().join("stdout.txt")).unwrap(),
             ))
-            .stderr(Stdio::from(File::create(&stderr).unwrap()))
+            .stderr(err)
             .spawn()
             .unwrap();
+        let screen = stderr_on_pty.then(|| Screen::start(pty.master.try_clone().unwrap()));
         Run {
             child,
             keys: File::from(pty.master),
             slave: pty.slave,
             dir,
             stderr,
+            screen,
             _tmp: tmp,
         }
     }
@@ -131,7 +201,10 @@ impl Run {
     }
 
     fn log(&self) -> String {
-        let err = std::fs::read_to_string(&self.stderr).unwrap_or_default();
+        let err = match &self.screen {
+            Some(s) => String::from_utf8_lossy(&s.bytes.lock().unwrap()).into_owned(),
+            None => std::fs::read_to_string(&self.stderr).unwrap_or_default(),
+        };
         format!("--- stderr ---\n{err}")
     }
 
@@ -145,6 +218,21 @@ fn canonical(fd: &OwnedFd) -> bool {
     let t = tcgetattr(fd).unwrap();
     t.local_flags
         .contains(LocalFlags::ICANON | LocalFlags::ECHO)
+}
+
+/// Raw for keys (no line editing, no echo), but "\n" still becomes "\r\n" on output.
+fn assert_raw_input_cooked_output(fd: &OwnedFd) {
+    let t = tcgetattr(fd).unwrap();
+    assert!(
+        !t.local_flags
+            .intersects(LocalFlags::ICANON | LocalFlags::ECHO),
+        "the terminal is in raw mode while the run reads keys"
+    );
+    assert!(
+        t.output_flags
+            .contains(OutputFlags::OPOST | OutputFlags::ONLCR),
+        "raw mode keeps output processing, so log lines start at the margin"
+    );
 }
 
 fn read_trace(path: &Path) -> Vec<Value> {
@@ -215,12 +303,9 @@ fn exploit_column(path: &Path) -> Vec<(u64, bool)> {
 
 #[test]
 fn pause_exploit_and_save_and_stop_by_keys() {
-    let mut run = Run::start();
+    let mut run = Run::start(false);
     run.wait_steps(4);
-    assert!(
-        !canonical(&run.slave),
-        "the terminal is in raw mode while the run reads keys"
-    );
+    assert_raw_input_cooked_output(&run.slave);
 
     run.press(b" ");
     run.wait_event("pause");
@@ -297,7 +382,7 @@ fn pause_exploit_and_save_and_stop_by_keys() {
 
 #[test]
 fn q_stops_and_saves() {
-    let mut run = Run::start();
+    let mut run = Run::start(false);
     run.wait_steps(3);
     run.press(b"q");
     let status = run.wait_exit();
@@ -322,4 +407,25 @@ fn q_stops_and_saves() {
     assert!(run.json("q.json").is_object());
     let err = std::fs::read_to_string(&run.stderr).unwrap();
     assert!(err.contains("nxt-learn --resume"), "{err}");
+}
+
+#[test]
+fn ctrl_c_key_stops_and_output_keeps_to_the_margin() {
+    let mut run = Run::start(true);
+    run.wait_steps(3);
+    assert_raw_input_cooked_output(&run.slave);
+    // In raw mode Ctrl-C is a key (no SIGINT): byte 0x03.
+    run.press(b"\x03");
+    let status = run.wait_exit();
+    assert!(status.success(), "exit {status}\n{}", run.log());
+    assert!(canonical(&run.slave), "raw mode undone at exit");
+    assert_eq!(run.json("summary.json")["exit"]["reason"], "stopped");
+
+    let screen = run.screen.as_mut().unwrap().finish();
+    let text = String::from_utf8_lossy(&screen);
+    assert!(text.contains("stopped at step"), "{text}");
+    // Every line end reached the terminal as "\r\n": none left the cursor mid-line.
+    let bare =
+        (0..screen.len()).find(|&i| screen[i] == b'\n' && (i == 0 || screen[i - 1] != b'\r'));
+    assert_eq!(bare, None, "a bare line feed on the terminal:\n{text:?}");
 }

@@ -77,6 +77,7 @@ impl Controls {
             match crossterm::terminal::enable_raw_mode() {
                 Ok(()) => {
                     c.raw = true;
+                    keep_output_processing();
                     let (tx, rx) = mpsc::channel();
                     let stop = c.stop_thread.clone();
                     c.thread = std::thread::Builder::new()
@@ -124,6 +125,23 @@ impl Drop for Controls {
         if self.raw {
             let _ = crossterm::terminal::disable_raw_mode();
         }
+    }
+}
+
+/// Raw input, but cooked output: crossterm's raw mode also turns off output processing, so a
+/// bare "\n" (log lines, the status line's end) would not return to the margin on the same
+/// terminal. Restored with the rest when raw mode is undone.
+fn keep_output_processing() {
+    use nix::sys::termios::{tcgetattr, tcsetattr, OutputFlags, SetArg};
+    let stdin = std::io::stdin();
+    match tcgetattr(&stdin) {
+        Ok(mut t) => {
+            t.output_flags |= OutputFlags::OPOST | OutputFlags::ONLCR;
+            if let Err(e) = tcsetattr(&stdin, SetArg::TCSANOW, &t) {
+                tracing::debug!("cannot keep output processing in raw mode: {e}");
+            }
+        }
+        Err(e) => tracing::debug!("cannot read the terminal settings: {e}"),
     }
 }
 
