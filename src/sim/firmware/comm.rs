@@ -5,6 +5,7 @@
 //! would read stale buffer bytes). Key function: [`Firmware::interpret`].
 
 use super::iomap::{self, COMMAND, INPUT, LOWSPEED as LOWSPEED_MOD, MODULES, OUTPUT, UI};
+use super::loader::Loader;
 use super::lowspeed::LsWrite;
 use super::output::{UPDATE_MODE, UPDATE_RESET_BLOCK_COUNT, UPDATE_RESET_COUNT};
 use super::output::{UPDATE_RESET_ROTATION_COUNT, UPDATE_SPEED, UPDATE_TACHO_LIMIT};
@@ -53,7 +54,7 @@ impl Firmware {
         let (status, payload) = if ty & 0x01 == 0 {
             self.direct(op, &p)
         } else {
-            self.system(op, &p, iface)
+            self.system(op, &p, telegram.len(), iface)
         };
         if ty & 0x80 != 0 {
             return None;
@@ -227,7 +228,7 @@ impl Firmware {
         (status, v)
     }
 
-    fn system(&mut self, op: u8, p: &Packet, iface: Interface) -> (u8, Vec<u8>) {
+    fn system(&mut self, op: u8, p: &Packet, len: usize, iface: Interface) -> (u8, Vec<u8>) {
         let b = &p.b;
         match op {
             0x88 => (st::OK, FIRMWARE_VERSION.to_vec()),
@@ -238,7 +239,13 @@ impl Firmware {
                 v.extend_from_slice(&self.bt_address);
                 v.push(0);
                 v.extend_from_slice(&[0; 4]); // link quality
-                v.extend_from_slice(&FREE_FLASH.to_le_bytes());
+                v.extend_from_slice(&Loader::new().free_user_flash().to_le_bytes());
+                (st::OK, v)
+            }
+            0x9A => {
+                // BTGETADR: the 7 address bytes GETDEVICEINFO carries.
+                let mut v = self.bt_address.to_vec();
+                v.push(0);
                 (st::OK, v)
             }
             0x98 => {
@@ -255,6 +262,14 @@ impl Firmware {
             }
             0x94 => self.read_iomap(b, iface),
             0x95 => self.write_iomap(b),
+            // The flash file system. `Firmware` holds no `Loader` yet, so each telegram meets
+            // a freshly erased flash: exact for every command an empty, never-written flash
+            // answers (nothing can be found, opened, read or closed). OPEN WRITE (0x81),
+            // OPEN WRITE LINEAR (0x89) and OPEN WRITE DATA (0x8B) stay unknown commands
+            // rather than answer a success whose file would be lost.
+            op if EMPTY_FLASH_OPS.contains(&op) => Loader::new()
+                .answer(op, b, len, iface)
+                .unwrap_or((st::UNKNOWN_CMD, vec![])),
             _ => (st::UNKNOWN_CMD, vec![]),
         }
     }
@@ -382,5 +397,9 @@ impl Firmware {
     }
 }
 
-/// Free user flash GETDEVICEINFO reports (a brick with a few programs deleted).
-const FREE_FLASH: u32 = 0x0001_6000;
+/// Loader system commands an empty flash answers without state: OPEN READ, READ, WRITE,
+/// CLOSE, DELETE, FIND FIRST, FIND NEXT, OPEN APPEND DATA, DELETE USER FLASH, POLL LENGTH,
+/// POLL.
+const EMPTY_FLASH_OPS: [u8; 11] = [
+    0x80, 0x82, 0x83, 0x84, 0x85, 0x86, 0x87, 0x8C, 0xA0, 0xA1, 0xA2,
+];

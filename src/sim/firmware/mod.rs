@@ -16,6 +16,7 @@
 pub mod comm;
 pub mod input;
 pub mod iomap;
+pub mod loader;
 pub mod lowspeed;
 pub mod output;
 pub mod ui;
