@@ -214,6 +214,11 @@ fn nxt_python_cannot_tell_the_virtual_brick_from_a_real_one() {
     assert_eq!(errors["start_program"]["status"], "0xC0");
     assert_eq!(errors["stop_program"]["status"], "0xEC");
     assert_eq!(errors["get_current_program_name"]["status"], "0xEC");
+
+    // The virtual brick's flash is empty: find_files() ends at FIND FIRST's 0x87.
+    let files = value(&report, "files");
+    assert_eq!(files["files"], serde_json::json!([]));
+    assert_eq!(files["open_missing"], "FileNotFoundError");
 }
 
 /// nxt-python's own `nxt-test` command (run as `python3 -m nxt.command.test`) finds the brick
