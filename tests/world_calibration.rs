@@ -1,0 +1,74 @@
+#![allow(clippy::unwrap_used)]
+//! The contact physics reproduces what matters in the thesis robot's recorded transitions
+//! (appendix B.1, `configs/models/wander1-counts.json`): from a single-bumper state, turning
+//! away from the pressed side frees the bumper clearly more often than turning toward it
+//! (robot: left bumper, right turn 67 % vs left turn 21 %; right bumper, left turn 71 % vs
+//! right turn 33 %). Without that, Q-learning on the sim has no reason to prefer the thesis's
+//! policy. `scripts/calibration` prints the full table and the learning outcome.
+
+use assert_cmd::Command;
+
+/// Random-action transition counts from `nxt-learn collect` on the sim (wander-1, scenario A).
+fn collect(seed: u64, steps: u32) -> serde_json::Value {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("counts.json");
+    Command::cargo_bin("nxt-learn")
+        .unwrap()
+        .args([
+            "collect", "--task", "wander1", "--port", "sim", "--speed", "max",
+        ])
+        .args(["--steps", &steps.to_string(), "--seed", &seed.to_string()])
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap()
+}
+
+/// How often action `a` (0 stop, 1 left turn, 2 right turn, 3 forward) taken in state `s`
+/// ("s2" left bumper, "s3" right bumper) led to "no contact", and out of how many.
+fn freed(counts: &serde_json::Value, s: &str, a: usize) -> (f64, u64) {
+    let row: Vec<u64> = counts["counts"][s][a]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
+    let n: u64 = row.iter().sum();
+    (row[0] as f64 / n.max(1) as f64, n)
+}
+
+#[test]
+fn turning_away_from_the_pressed_bumper_frees_it_more_often_than_turning_toward_it() {
+    let counts = collect(7, 3600);
+    for (state, away, toward) in [("s2", 2, 1), ("s3", 1, 2)] {
+        let (p_away, n_away) = freed(&counts, state, away);
+        let (p_toward, n_toward) = freed(&counts, state, toward);
+        assert!(
+            n_away >= 40 && n_toward >= 40,
+            "{state}: too few samples ({n_away}, {n_toward}) to judge"
+        );
+        assert!(
+            p_away >= 1.5 * p_toward,
+            "{state}: turning away frees {:.0} % of {n_away}, toward {:.0} % of {n_toward}",
+            100.0 * p_away,
+            100.0 * p_toward
+        );
+    }
+}
+
+#[test]
+fn stopping_keeps_a_pressed_bumper_pressed() {
+    // The robot: stop keeps the state (s2 84 %, s3 85 %); a world that lets go of contacts by
+    // itself would make "stop" look like an escape.
+    let counts = collect(8, 2400);
+    for state in ["s2", "s3"] {
+        let (p, n) = freed(&counts, state, 0);
+        assert!(n >= 20, "{state}: too few stops ({n})");
+        assert!(
+            p < 0.25,
+            "{state}: stopping freed the bumper {:.0} % of {n}",
+            100.0 * p
+        );
+    }
+}
