@@ -46,7 +46,8 @@ impl Rig {
     fn device_info(&mut self) -> (String, [u8; 6], u32) {
         let req = Request::GetDeviceInfo;
         let mut buf = Vec::new();
-        req.encode(true, &mut buf).unwrap();
+        let sent = req.encode(true, &mut buf).unwrap();
+        assert!(sent.expects_reply);
         let r = self.ask(&buf);
         match decode_reply(&req, &r).unwrap() {
             Reply::DeviceInfo {

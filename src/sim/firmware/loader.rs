@@ -1083,4 +1083,80 @@ mod tests {
         let r = ask_on(&mut l, Interface::Bluetooth, &[0x01, 0xA2, 0x01, 121]);
         assert_eq!((r.len(), r[2]), (126, 0));
     }
+
+    /// One loader telegram drawn from a small alphabet, so names collide and handles repeat.
+    fn telegram() -> impl proptest::strategy::Strategy<Value = Vec<u8>> {
+        use proptest::prelude::*;
+        const NAMES: [&str; 7] = ["a.txt", "B.TXT", "log.dat", "p.rxe", "*.*", "*.txt", "a.*"];
+        let name = (0..NAMES.len()).prop_map(|i| NAMES[i]);
+        prop_oneof![
+            (
+                prop::sample::select(vec![0x80u8, 0x85, 0x86, 0x8C]),
+                name.clone()
+            )
+                .prop_map(|(op, n)| named(op, n, &[])),
+            (
+                prop::sample::select(vec![0x81u8, 0x89, 0x8B]),
+                name,
+                0u32..300
+            )
+                .prop_map(|(op, n, size)| named(op, n, &size.to_le_bytes())),
+            (0u8..20, prop::collection::vec(any::<u8>(), 0..125)).prop_map(|(h, d)| {
+                let mut t = vec![0x01, 0x83, h];
+                t.extend_from_slice(&d);
+                t
+            }),
+            (0u8..20, 0u16..300).prop_map(|(h, n)| {
+                let [lo, hi] = n.to_le_bytes();
+                vec![0x01, 0x82, h, lo, hi]
+            }),
+            (prop::sample::select(vec![0x84u8, 0x87]), 0u8..20)
+                .prop_map(|(op, h)| vec![0x01, op, h]),
+            Just(vec![0x01, 0xA0]),
+        ]
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig {
+            cases: 256,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(0x10ad),
+            failure_persistence: None,
+            ..proptest::prelude::ProptestConfig::default()
+        })]
+        #[test]
+        fn any_command_sequence_keeps_reply_sizes_and_flash_accounting(
+            seq in proptest::collection::vec((telegram(), proptest::bool::ANY), 1..60)
+        ) {
+            let mut l = Loader::new();
+            let empty = l.free_user_flash();
+            for (t, usb) in seq {
+                let iface = if usb { Interface::Usb } else { Interface::Bluetooth };
+                let r = ask_on(&mut l, iface, &t);
+                let want = match t[1] {
+                    0x80 | 0x8C => 8,
+                    0x81 | 0x84 | 0x89 | 0x8B => 4,
+                    0x82 => {
+                        let n = usize::from(u16::from_le_bytes([t[3], t[4]]));
+                        6 + if usb { n.min(58) } else { n }
+                    }
+                    0x83 => 6,
+                    0x85 => 23,
+                    0x86 | 0x87 => 28,
+                    _ => 3,
+                };
+                proptest::prop_assert_eq!(r.len(), want, "reply {:02X?} to {:02X?}", r, t);
+                proptest::prop_assert!(l.free_user_flash() <= empty);
+                proptest::prop_assert!(l.live_free() <= empty);
+                let sectors: u32 = l.files.iter().map(|f| f.sectors).sum();
+                proptest::prop_assert!(sectors <= USER_SECTORS);
+                for f in &l.files {
+                    proptest::prop_assert!(f.data_size <= f.size);
+                    proptest::prop_assert!(f.data.len() <= f.size as usize);
+                }
+            }
+            ask(&mut l, &[0x01, 0xA0]);
+            proptest::prop_assert_eq!(l.free_user_flash(), empty);
+            proptest::prop_assert!(l.handles.iter().all(|h| matches!(h.what, Use::Free)));
+        }
+    }
 }
