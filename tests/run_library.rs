@@ -277,3 +277,22 @@ fn steps_keep_their_deadlines_and_a_slow_reply_is_one_overrun() {
     // The observation under the bluetooth model takes tens of milliseconds.
     assert!(s.timing.observe.p50_ms > 30.0, "{:?}", s.timing);
 }
+
+#[test]
+fn a_dropped_reply_fires_once_across_reconnections() {
+    // Regression: exchange-numbered faults were counted per link opening, so every reopened
+    // link dropped its own exchange 30 again and the run timed out at nearly every step.
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let mut cfg = config("wander2", &dir, 150, 2);
+    cfg.faults = vec![Fault::DropReply { exchange: 30 }];
+    let s = run::learn(cfg, Hooks::default()).unwrap();
+    assert_eq!(s.exit, ExitReason::Completed);
+    assert_eq!(s.steps, 150);
+    let trace = nxt_learn::trace::read_trace(&dir.join("trace.jsonl")).unwrap();
+    let timeouts = trace
+        .exchanges()
+        .filter(|e| e.error.as_ref().is_some_and(|err| err.kind == "timeout"))
+        .count();
+    assert_eq!(timeouts, 1);
+}

@@ -13,6 +13,8 @@ pub mod usb;
 
 pub use selector::LinkSelector;
 
+use std::sync::atomic::AtomicU64;
+use std::sync::Arc;
 use std::time::Duration;
 
 use crate::clock::SharedClock;
@@ -189,6 +191,10 @@ pub struct OpenOptions {
     /// Pipeline requests where the link can (see [`Link::exchange_pipelined`]); `None` = the
     /// link's default (on for sim, off for usb/bt where it is unverified on hardware).
     pub pipeline: Option<bool>,
+    /// Exchanges made so far by every link opened with these options (clones share it). The
+    /// sim link numbers its exchange-numbered faults with it, so `drop-reply@N` means exchange N
+    /// of the run and fires once, not again on every reopened link.
+    pub exchanges: Arc<AtomicU64>,
 }
 
 impl OpenOptions {
@@ -201,6 +207,7 @@ impl OpenOptions {
             faults: Vec::new(),
             timeout: Duration::from_secs(1),
             pipeline: None,
+            exchanges: Arc::new(AtomicU64::new(0)),
         }
     }
 }

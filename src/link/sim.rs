@@ -16,6 +16,8 @@
 //! fails with [`LinkError::Timeout`]; after a disconnect every exchange fails with
 //! [`LinkError::Disconnected`]. Key type: [`SimLink`].
 
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use super::{expects_reply, Link, LinkError, LinkKind, OpenOptions};
@@ -57,7 +59,8 @@ pub struct SimLink {
     pipeline: bool,
     /// Clock time when the link opened: brick time 0.
     opened_at: Duration,
-    exchanges: u64,
+    /// Shared with every link opened from the same options (see [`OpenOptions::exchanges`]).
+    exchanges: Arc<AtomicU64>,
     disconnected: bool,
     world: String,
 }
@@ -85,7 +88,7 @@ impl SimLink {
             timeout: link_opts.timeout,
             pipeline: link_opts.pipeline.unwrap_or(true),
             opened_at: link_opts.clock.now(),
-            exchanges: 0,
+            exchanges: link_opts.exchanges.clone(),
             disconnected: false,
             world: world.to_string(),
         }
@@ -112,7 +115,7 @@ impl SimLink {
 
     /// Count the exchange, fail if the link is gone, and simulate up to now.
     fn begin(&mut self) -> Result<(u64, Duration), LinkError> {
-        self.exchanges += 1;
+        let n = self.exchanges.fetch_add(1, Ordering::SeqCst) + 1;
         let now = self.brick_now();
         if self.disconnected || self.faults.disconnected(now) {
             self.disconnected = true;
@@ -125,7 +128,7 @@ impl SimLink {
         if now >= self.brick.now() {
             self.brick.run_until(now);
         }
-        Ok((self.exchanges, now))
+        Ok((n, now))
     }
 
     /// Run passes until every queued telegram has been served; collect the replies.
@@ -210,7 +213,8 @@ impl Link for SimLink {
             return Ok(Vec::new());
         }
         let (n0, start) = self.begin()?;
-        self.exchanges += telegrams.len() as u64 - 1;
+        self.exchanges
+            .fetch_add(telegrams.len() as u64 - 1, Ordering::SeqCst);
         let sent = self.model.send_start(start);
         let arrive = self.model.arrival(sent);
         for t in telegrams {

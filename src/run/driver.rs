@@ -24,6 +24,8 @@
 //! equals any other resume from the same checkpoint, not the uninterrupted run.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicU64;
+use std::sync::Arc;
 use std::time::Duration;
 
 use serde::Serialize;
@@ -130,6 +132,9 @@ pub struct RunConfig {
     pub mode: Mode,
     /// Link reply timeout.
     pub timeout: Duration,
+    /// Exchanges made on every link this run opened, so a reopened sim link keeps numbering
+    /// its exchange-numbered faults from where the lost one stopped.
+    pub link_exchanges: Arc<AtomicU64>,
 }
 
 impl RunConfig {
@@ -158,6 +163,7 @@ impl RunConfig {
             watch: Watch::Poll,
             mode: Mode::Learn,
             timeout: Duration::from_secs(1),
+            link_exchanges: Arc::new(AtomicU64::new(0)),
         }
     }
 }
@@ -328,6 +334,7 @@ fn open_link(
     opts.link_model = cfg.link_model;
     opts.faults = cfg.faults.clone();
     opts.timeout = cfg.timeout;
+    opts.exchanges = cfg.link_exchanges.clone();
     let link = link::open(&sel, &opts).map_err(|source| RunError::Open {
         port: sel.to_string(),
         source,
