@@ -222,17 +222,31 @@ pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
         }
         ExitReason::BrickFailed(why) => {
             eprintln!(
-                "error: the brick failed at step {}: {why}\nthe run is saved; continue with: nxt-learn --resume {dir} --port {}",
-                s.steps, s.port
+                "error: the brick failed at step {}: {why}\n{}",
+                s.steps,
+                resume_hint(&dir, &s.port)
             );
             ExitCode::from(2)
         }
         ExitReason::LinkLost(why) => {
             eprintln!(
-                "error: link lost at step {}: {why}\nthe run is saved; continue with: nxt-learn --resume {dir} --port {}",
-                s.steps, s.port
+                "error: link lost at step {}: {why}\n{}",
+                s.steps,
+                resume_hint(&dir, &s.port)
             );
             ExitCode::from(2)
         }
+    }
+}
+
+/// What to do after a failed run. A replay that diverged or ended will fail the same way
+/// again, so resuming it is no advice.
+fn resume_hint(dir: &dyn std::fmt::Display, port: &str) -> String {
+    if port.starts_with("replay:") {
+        "the run is saved; a replay stops where the program and the recording part, so check \
+         that --task, --seed, --steps and the config match the recording"
+            .to_string()
+    } else {
+        format!("the run is saved; continue with: nxt-learn --resume {dir} --port {port}")
     }
 }
