@@ -1,8 +1,14 @@
 //! The Loader module's flash file system (FW `c_loader.c` `cLoaderFileRq`, `d_loader.c`), as
 //! the system commands of `c_comm.c` `cCommInterpreteCmd` see it: OPEN READ/WRITE (plain,
 //! linear, data, append), READ, WRITE, CLOSE, DELETE, FIND FIRST/NEXT, DELETE USER FLASH, plus
-//! the Comm-side POLL LENGTH/POLL (no program runs, so the poll buffers stay empty) and
-//! BTGETADR. Each answer has the firmware's full reply size and loader status codes.
+//! the Comm-side POLL LENGTH/POLL (no program runs, so the poll buffers stay empty). Each
+//! answer has the firmware's full reply size and loader status codes. [`super::comm`] routes
+//! the telegrams here; BTGETADR and GETDEVICEINFO stay there.
+//!
+//! Wiring today: `Firmware` has no `Loader` field, so Comm answers each telegram from a
+//! fresh, empty `Loader` and routes only the commands an empty, never-written flash answers
+//! the same way every time; the OPEN WRITE family stays an unknown command there. With a
+//! field, every path below (writes, data files, free flash going down) serves the brick.
 //!
 //! Semantics kept from the firmware: 16 handles shared by reads, searches and downloads (a
 //! temporary one is taken by every lookup, so its number shows up in error replies); names of
