@@ -14,6 +14,7 @@
 use std::fs::File;
 use std::io::Write;
 use std::os::fd::{AsFd, AsRawFd, OwnedFd};
+use std::os::unix::process::ExitStatusExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -106,8 +107,8 @@ impl Drop for Run {
 
 impl Run {
     /// `nxt-learn` learning wander1 in real time on the sim, stdin on a fresh pty (and stderr
-    /// too when `stderr_on_pty`).
-    fn start(stderr_on_pty: bool) -> Run {
+    /// too when `stderr_on_pty`), with `extra` arguments.
+    fn start(stderr_on_pty: bool, extra: &[String]) -> Run {
         let tmp = tempfile::tempdir().unwrap();
         let dir = tmp.path().join("run");
         let stderr = tmp.path().join("stderr.txt");
@@ -123,6 +124,10 @@ impl Run {
             .args(["--task", "wander1", "--port", "sim", "--speed", "realtime"])
             .args(["--steps", "400", "--seed", "1", "--run-dir"])
             .arg(&dir)
+            .args(extra)
+            // Outside the checkout: the configs built into the binary, not ./configs/ files
+            // someone may be editing.
+            .current_dir(tmp.path())
             .env_remove("RUST_LOG")
             .stdin(Stdio::from(pty.slave.try_clone().unwrap()))
             .stdout(Stdio::from(
@@ -155,7 +160,12 @@ impl Run {
 
     /// Step records in the trace so far.
     fn steps(&self) -> usize {
-        self.trace().iter().filter(|r| r["kind"] == "step").count()
+        self.count("step")
+    }
+
+    /// Trace records of `kind` so far.
+    fn count(&self, kind: &str) -> usize {
+        self.trace().iter().filter(|r| r["kind"] == kind).count()
     }
 
     /// Poll until `ok` holds; fail with `what` (and the program's stderr) after [`TIMEOUT`].
@@ -303,7 +313,7 @@ fn exploit_column(path: &Path) -> Vec<(u64, bool)> {
 
 #[test]
 fn pause_exploit_and_save_and_stop_by_keys() {
-    let mut run = Run::start(false);
+    let mut run = Run::start(false, &[]);
     run.wait_steps(4);
     assert_raw_input_cooked_output(&run.slave);
 
@@ -382,7 +392,7 @@ fn pause_exploit_and_save_and_stop_by_keys() {
 
 #[test]
 fn q_stops_and_saves() {
-    let mut run = Run::start(false);
+    let mut run = Run::start(false, &[]);
     run.wait_steps(3);
     run.press(b"q");
     let status = run.wait_exit();
@@ -411,7 +421,7 @@ fn q_stops_and_saves() {
 
 #[test]
 fn ctrl_c_key_stops_and_output_keeps_to_the_margin() {
-    let mut run = Run::start(true);
+    let mut run = Run::start(true, &[]);
     run.wait_steps(3);
     assert_raw_input_cooked_output(&run.slave);
     // In raw mode Ctrl-C is a key (no SIGINT): byte 0x03.
@@ -428,4 +438,49 @@ fn ctrl_c_key_stops_and_output_keeps_to_the_margin() {
     let bare =
         (0..screen.len()).find(|&i| screen[i] == b'\n' && (i == 0 || screen[i - 1] != b'\r'));
     assert_eq!(bare, None, "a bare line feed on the terminal:\n{text:?}");
+}
+
+#[test]
+fn second_ctrl_c_ends_a_run_stuck_on_the_link() {
+    // From the sim link's exchange 90 (step 11 or so, after the step-10 checkpoint) every reply
+    // comes 100 s late and the timeout is longer: the loop hangs inside one exchange, reading no
+    // keys, as on a link that answers very slowly. Of any four exchanges in a row one expects a
+    // reply.
+    let mut extra = vec!["--timeout".to_string(), "200s".to_string()];
+    for n in 90..94 {
+        extra.push("--fault".into());
+        extra.push(format!("delay@{n}:100000"));
+    }
+    let mut run = Run::start(false, &extra);
+    // Stuck: no exchange recorded for 2 s, where a step records six every 250 ms.
+    let mut last = (0, Instant::now());
+    run.wait_for("the link to hang", |r| {
+        let n = r.count("exchange");
+        if n != last.0 {
+            last = (n, Instant::now());
+        }
+        r.steps() >= 10 && last.1.elapsed() > Duration::from_secs(2)
+    });
+    assert!(run.count("exchange") < 94, "stuck in a delayed exchange");
+
+    // The first Ctrl-C asks for a stop the loop cannot see yet; the second ends the process.
+    run.press(b"\x03");
+    std::thread::sleep(Duration::from_millis(200));
+    run.press(b"\x03");
+    let status = run.wait_exit();
+    assert_eq!(
+        status.signal(),
+        Some(nix::libc::SIGINT),
+        "{status}\n{}",
+        run.log()
+    );
+    assert!(
+        canonical(&run.slave),
+        "terminal given back before the process ended"
+    );
+    // Not saved at exit, but the last checkpoint is there to resume from.
+    let cp = run.json("checkpoint.json");
+    assert_eq!(cp["finished"], false);
+    assert!(cp["step"].as_u64().unwrap() >= 10, "{cp}");
+    assert!(!run.dir.join("summary.json").exists());
 }

@@ -159,7 +159,8 @@ pub fn key_control(code: crossterm::event::KeyCode, ctrl: bool) -> Option<Contro
 }
 
 fn read_keys(tx: mpsc::Sender<Control>, stop: Arc<AtomicBool>) {
-    use crossterm::event::{self, Event, KeyEventKind, KeyModifiers};
+    use crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
+    let mut ctrl_c_before = false;
     while !stop.load(Ordering::SeqCst) {
         // Poll with a timeout so the thread notices `stop` and raw mode can be undone promptly.
         match event::poll(Duration::from_millis(100)) {
@@ -173,11 +174,28 @@ fn read_keys(tx: mpsc::Sender<Control>, stop: Arc<AtomicBool>) {
         if k.kind == KeyEventKind::Release {
             continue;
         }
-        if let Some(c) = key_control(k.code, k.modifiers.contains(KeyModifiers::CONTROL)) {
+        let ctrl = k.modifiers.contains(KeyModifiers::CONTROL);
+        if ctrl && k.code == KeyCode::Char('c') {
+            if ctrl_c_before {
+                second_ctrl_c();
+            }
+            ctrl_c_before = true;
+        }
+        if let Some(c) = key_control(k.code, ctrl) {
             if tx.send(c).is_err() {
                 return;
             }
         }
+    }
+}
+
+/// In raw mode Ctrl-C is a key, not SIGINT, and the loop reads keys only at step boundaries; so
+/// a second Ctrl-C does here what a second SIGINT does (the loop may be stuck in a long link
+/// timeout or reconnection): give the terminal back, then end the process the default way.
+fn second_ctrl_c() {
+    let _ = crossterm::terminal::disable_raw_mode();
+    if let Err(e) = signal_hook::low_level::emulate_default_handler(signal_hook::consts::SIGINT) {
+        tracing::warn!("cannot end the process on the second Ctrl-C: {e}");
     }
 }
 
