@@ -1,15 +1,17 @@
 #![allow(clippy::unwrap_used)]
 //! The keyboard controls of a real-time run, through the real binary with its stdin on a
 //! pseudo-terminal: space pauses (motors commanded off, no steps) and resumes, `e` toggles
-//! exploit-only (those steps marked in steps.csv), `s` saves and stops, `q` stops; every way out
-//! exits 0, saves q.json and checkpoint.json and gives the terminal back out of raw mode.
+//! exploit-only (those steps marked in steps.csv), `s` saves and stops, `q` and the Ctrl-C key
+//! stop; every way out exits 0, saves q.json and checkpoint.json and gives the terminal back out
+//! of raw mode. A second Ctrl-C ends a run stuck inside a slow link exchange.
 //!
 //! crossterm reads keys from stdin when stdin is a terminal (else it opens /dev/tty), so the pty
 //! slave as stdin is enough: no controlling terminal, no setsid. stdout and stderr go to files,
-//! so nobody has to drain the pty master, except in the Ctrl-C test, which reads stderr back
-//! from the terminal to check that raw mode leaves output processing on. Progress is observed in trace.jsonl, which the run
+//! so nobody has to drain the pty master, except in one Ctrl-C test, which reads stderr back from
+//! the terminal to check that raw mode leaves output processing on. The binary runs in a temporary
+//! directory, on the configs built into it. Progress is observed in trace.jsonl, which the run
 //! flushes at every step record (steps.csv is only flushed at checkpoints); every wait polls for
-//! an observable change with a generous timeout and nothing asserts wall-clock speed.
+//! an observable change with a generous timeout, and nothing asserts wall-clock speed.
 
 use std::fs::File;
 use std::io::Write;
