@@ -5,7 +5,6 @@
 //! would read stale buffer bytes). Key function: [`Firmware::interpret`].
 
 use super::iomap::{self, COMMAND, INPUT, LOWSPEED as LOWSPEED_MOD, MODULES, OUTPUT, UI};
-use super::loader::Loader;
 use super::lowspeed::LsWrite;
 use super::output::{UPDATE_MODE, UPDATE_RESET_BLOCK_COUNT, UPDATE_RESET_COUNT};
 use super::output::{UPDATE_RESET_ROTATION_COUNT, UPDATE_SPEED, UPDATE_TACHO_LIMIT};
@@ -239,7 +238,7 @@ impl Firmware {
                 v.extend_from_slice(&self.bt_address);
                 v.push(0);
                 v.extend_from_slice(&[0; 4]); // link quality
-                v.extend_from_slice(&Loader::new().free_user_flash().to_le_bytes());
+                v.extend_from_slice(&self.loader.free_user_flash().to_le_bytes());
                 (st::OK, v)
             }
             0x9A => {
@@ -262,15 +261,10 @@ impl Firmware {
             }
             0x94 => self.read_iomap(b, iface),
             0x95 => self.write_iomap(b),
-            // The flash file system. `Firmware` holds no `Loader` yet, so each telegram meets
-            // a freshly erased flash: exact for every command an empty, never-written flash
-            // answers (nothing can be found, opened, read or closed). OPEN WRITE (0x81),
-            // OPEN WRITE LINEAR (0x89) and OPEN WRITE DATA (0x8B) stay unknown commands
-            // rather than answer a success whose file would be lost.
-            op if EMPTY_FLASH_OPS.contains(&op) => Loader::new()
+            op => self
+                .loader
                 .answer(op, b, len, iface)
                 .unwrap_or((st::UNKNOWN_CMD, vec![])),
-            _ => (st::UNKNOWN_CMD, vec![]),
         }
     }
 
@@ -396,10 +390,3 @@ impl Firmware {
         }
     }
 }
-
-/// Loader system commands an empty flash answers without state: OPEN READ, READ, WRITE,
-/// CLOSE, DELETE, FIND FIRST, FIND NEXT, OPEN APPEND DATA, DELETE USER FLASH, POLL LENGTH,
-/// POLL.
-const EMPTY_FLASH_OPS: [u8; 11] = [
-    0x80, 0x82, 0x83, 0x84, 0x85, 0x86, 0x87, 0x8C, 0xA0, 0xA1, 0xA2,
-];

@@ -148,6 +148,8 @@ pub struct Firmware {
     pub bt_address: [u8; 6],
     /// Open FIND FIRST/NEXT MODULE search: pattern and next table index.
     search: Option<(String, usize)>,
+    /// The flash file system.
+    loader: loader::Loader,
     rng: ChaCha8Rng,
 }
 
@@ -177,6 +179,7 @@ impl Firmware {
             name: b"NXT".to_vec(),
             bt_address: [0x00, 0x16, 0x53, tail[0], tail[1], tail[2]],
             search: None,
+            loader: loader::Loader::new(),
             rng,
         }
     }
