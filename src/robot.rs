@@ -153,6 +153,17 @@ pub struct Geometry {
     /// steeper than atan(this) from its normal, the body sticks instead of sliding along it.
     #[serde(default = "default_friction", deserialize_with = "non_negative")]
     pub wall_friction: f64,
+    /// A wall that pushes the body back within this angle of its heading (or of its
+    /// reverse) rolls it back along its heading, the wheels' motors back-driven, when the
+    /// contact slides (a turn whose leading corner sweeps into a wall it faces backs the
+    /// robot off). Pushed more from the side the tyres hold it: the contact pivots or
+    /// stalls. 0 disables backing off.
+    #[serde(default = "default_back_off", deserialize_with = "non_negative")]
+    pub back_off_max_deg: f64,
+}
+
+fn default_back_off() -> f64 {
+    45.0
 }
 
 fn default_bumper_depth() -> f64 {

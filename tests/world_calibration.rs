@@ -8,15 +8,14 @@
 
 use assert_cmd::Command;
 
-/// Random-action transition counts from `nxt-learn collect` on the sim (wander-1, scenario A).
-fn collect(seed: u64, steps: u32) -> serde_json::Value {
+/// Random-action transition counts from `nxt-learn collect` on the sim: wander-1 runs in
+/// scenario A at power 80, wander-2 in scenario B at power 50.
+fn collect(task: &str, seed: u64, steps: u32) -> serde_json::Value {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("counts.json");
     Command::cargo_bin("nxt-learn")
         .unwrap()
-        .args([
-            "collect", "--task", "wander1", "--port", "sim", "--speed", "max",
-        ])
+        .args(["collect", "--task", task, "--port", "sim", "--speed", "max"])
         .args(["--steps", &steps.to_string(), "--seed", &seed.to_string()])
         .arg("--out")
         .arg(&out)
@@ -26,7 +25,8 @@ fn collect(seed: u64, steps: u32) -> serde_json::Value {
 }
 
 /// How often action `a` (0 stop, 1 left turn, 2 right turn, 3 forward) taken in state `s`
-/// ("s2" left bumper, "s3" right bumper) led to "no contact", and out of how many.
+/// ("s2" left bumper, "s3" right bumper) led to a state without contact (wander-1's s1;
+/// wander-2's s1 and s5, obstacle near or far), and out of how many.
 fn freed(counts: &serde_json::Value, s: &str, a: usize) -> (f64, u64) {
     let row: Vec<u64> = counts["counts"][s][a]
         .as_array()
@@ -35,21 +35,22 @@ fn freed(counts: &serde_json::Value, s: &str, a: usize) -> (f64, u64) {
         .map(|v| v.as_u64().unwrap())
         .collect();
     let n: u64 = row.iter().sum();
-    (row[0] as f64 / n.max(1) as f64, n)
+    let free = row[0] + row.get(4).copied().unwrap_or(0);
+    (free as f64 / n.max(1) as f64, n)
 }
 
-#[test]
-fn turning_away_from_the_pressed_bumper_frees_it_more_often_than_turning_toward_it() {
-    let counts = collect(7, 3600);
+/// Asserts that turning away frees a single pressed bumper at least `ratio` times as often as
+/// turning toward it.
+fn away_beats_toward(counts: &serde_json::Value, ratio: f64) {
     for (state, away, toward) in [("s2", 2, 1), ("s3", 1, 2)] {
-        let (p_away, n_away) = freed(&counts, state, away);
-        let (p_toward, n_toward) = freed(&counts, state, toward);
+        let (p_away, n_away) = freed(counts, state, away);
+        let (p_toward, n_toward) = freed(counts, state, toward);
         assert!(
             n_away >= 40 && n_toward >= 40,
             "{state}: too few samples ({n_away}, {n_toward}) to judge"
         );
         assert!(
-            p_away >= 1.5 * p_toward,
+            p_away >= ratio * p_toward,
             "{state}: turning away frees {:.0} % of {n_away}, toward {:.0} % of {n_toward}",
             100.0 * p_away,
             100.0 * p_toward
@@ -58,10 +59,23 @@ fn turning_away_from_the_pressed_bumper_frees_it_more_often_than_turning_toward_
 }
 
 #[test]
+fn turning_away_from_the_pressed_bumper_frees_it_more_often_than_turning_toward_it() {
+    away_beats_toward(&collect("wander1", 7, 3600), 1.5);
+}
+
+#[test]
+fn in_scenario_b_at_power_50_turning_away_still_frees_more_often() {
+    // Before backing off was modelled, a slow turn away jammed its leading corner against the
+    // wall and turning toward the bumper freed it more often (about 13 % vs 54 %). The margin
+    // here is smaller than in scenario A (seed 7: 87 % vs 59 % and 85 % vs 53 %).
+    away_beats_toward(&collect("wander2", 7, 3600), 1.3);
+}
+
+#[test]
 fn stopping_keeps_a_pressed_bumper_pressed() {
     // The robot: stop keeps the state (s2 84 %, s3 85 %); a world that lets go of contacts by
     // itself would make "stop" look like an escape.
-    let counts = collect(8, 2400);
+    let counts = collect("wander1", 8, 2400);
     for state in ["s2", "s3"] {
         let (p, n) = freed(&counts, state, 0);
         assert!(n >= 20, "{state}: too few stops ({n})");

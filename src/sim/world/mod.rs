@@ -13,9 +13,14 @@
 //! * the body moves by differential-drive kinematics and never overlaps a wall. Contacts
 //!   have friction: pushed flat into a wall the body stops while the wheels keep turning (they
 //!   slip — the reason the thesis penalises bumper contacts); a corner that hits first swings
-//!   the body square against the wall; turning in place or driving at a shallow angle slides
-//!   it along the wall (see `World::resolve`);
-//! * a bumper contact is pressed while a wall is within `press_tolerance_cm` of its face;
+//!   the body square against the wall; driving at a shallow angle slides it along the wall;
+//!   a turn whose leading corner sweeps into a wall the robot faces rolls the robot back
+//!   (its wheels roll, motors back-driven), while one that would have to shove it sideways
+//!   holds the contact and pivots slowly or stalls (see `World::resolve`). This is what makes
+//!   turning away from a pressed bumper free it more often than turning toward it, as the
+//!   thesis robot's recorded transitions show (`tests/world_calibration.rs`);
+//! * the bumper is a bar, wider than the body on the thesis robot: a wall within
+//!   `press_tolerance_cm` of its half of the face or of its end on that side presses a switch;
 //! * the sonar casts a few rays over its cone and answers the nearest echo, with the thesis's
 //!   grazing-angle loss, range limit, noise and dropouts.
 //!
@@ -333,6 +338,9 @@ impl World {
     ///
     /// Contacts have Coulomb friction (`geometry.wall_friction`). Of the moves that respect it,
     /// the one that makes the wheels slip least wins:
+    /// * back off: if the contact slides (below) and the wall pushes within
+    ///   `geometry.back_off_max_deg` of the heading, roll the body back along its heading until
+    ///   it clears — preferred over the rest, as rolling wheels do not skid;
     /// * slide: push the body straight back out of the wall, keeping the motion along it —
     ///   only if the contact point moves along the wall more than friction holds it;
     /// * pivot: turn the body about the contact point as the wheels drive (a corner that hits
@@ -349,7 +357,8 @@ impl World {
         };
         let stuck_in_wall = self.overlaps(self.pose);
         let pivot_at = self.contact_near(hit.point).unwrap_or(hit.point);
-        let slid = if stuck_in_wall || self.slides(wanted, pivot_at, hit.push) {
+        let sliding = self.slides(wanted, pivot_at, hit.push);
+        let slid = if stuck_in_wall || sliding {
             self.push_out(wanted)
         } else {
             None
@@ -357,10 +366,19 @@ impl World {
         let pivoted =
             Some(self.pivot(wanted, pivot_at)).filter(|p| self.inside(*p) && !self.overlaps(*p));
         let stay = (!stuck_in_wall).then_some(self.pose);
-        let best = [slid, pivoted, stay]
-            .into_iter()
-            .flatten()
-            .min_by(|a, b| self.slip(*a, wanted).total_cmp(&self.slip(*b, wanted)));
+        // A sliding contact that the robot can roll back from gives way that way: its wheels
+        // roll (motors back-driven) rather than skid.
+        let backed = if sliding && !stuck_in_wall {
+            self.back_off(wanted)
+        } else {
+            None
+        };
+        let best = backed.or_else(|| {
+            [slid, pivoted, stay]
+                .into_iter()
+                .flatten()
+                .min_by(|a, b| self.slip(*a, wanted).total_cmp(&self.slip(*b, wanted)))
+        });
         match best {
             Some(p) => (p, true),
             // Set into a wall by `set_pose` and wedged: take the move as is rather than freeze.
@@ -415,6 +433,33 @@ impl World {
         None
     }
 
+    /// `pose` rolled back (or forward) along its heading until it clears the walls — what a
+    /// sliding contact does to a robot whose wheels roll but do not skid sideways — if every
+    /// wall on the way pushes within `geometry.back_off_max_deg` of the heading.
+    fn back_off(&self, mut pose: Pose) -> Option<Pose> {
+        let min_cos = self.robot.geometry.back_off_max_deg.to_radians().cos();
+        if self.robot.geometry.back_off_max_deg <= 0.0 {
+            return None;
+        }
+        let (s, c) = pose.heading_rad.sin_cos();
+        let ahead = Vec2::new(c, s);
+        for _ in 0..RESOLVE_PASSES {
+            let Some(hit) = self.deepest_overlap(pose) else {
+                return self.inside(pose).then_some(pose);
+            };
+            let depth = hit.push.len();
+            let along = hit.push.dot(ahead);
+            if depth < 1e-12 || along.abs() < min_cos * depth {
+                return None;
+            }
+            // Rolling by `t` along the heading moves the body `t * along / depth` out.
+            let t = depth * depth / along;
+            pose.x_cm += ahead.x * t * 1.001;
+            pose.y_cm += ahead.y * t * 1.001;
+        }
+        None
+    }
+
     /// The deepest overlap of the body at `pose` with any wall.
     fn deepest_overlap(&self, pose: Pose) -> Option<Overlap> {
         let poly = self.outline_at(pose);
@@ -431,9 +476,10 @@ impl World {
         for wheel in self.body.wheels {
             let from = self.to_world(self.pose, wheel);
             let moved = self.to_world(wanted, wheel).minus(from);
-            let arm = from.minus(contact);
-            num += arm.perp().dot(moved);
-            den += arm.dot(arm);
+            // Turning by `turn` about the contact moves this wheel by `turn * swing`.
+            let swing = from.minus(contact).perp();
+            num += swing.dot(moved);
+            den += swing.dot(swing);
         }
         if den < 1e-12 {
             return self.pose;
