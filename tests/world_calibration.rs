@@ -27,13 +27,13 @@ fn collect(task: &str, seed: u64, steps: u32) -> serde_json::Value {
 /// How often action `a` (0 stop, 1 left turn, 2 right turn, 3 forward) taken in state `s`
 /// ("s2" left bumper, "s3" right bumper) led to a state without contact (wander-1's s1;
 /// wander-2's s1 and s5, obstacle near or far), and out of how many.
-fn freed(counts: &serde_json::Value, s: &str, a: usize) -> (f64, u64) {
-    let row: Vec<u64> = counts["counts"][s][a]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_u64().unwrap())
-        .collect();
+fn freed(counts: &[serde_json::Value], s: &str, a: usize) -> (f64, u64) {
+    let mut row = [0u64; 5];
+    for c in counts {
+        for (sum, v) in row.iter_mut().zip(c["counts"][s][a].as_array().unwrap()) {
+            *sum += v.as_u64().unwrap();
+        }
+    }
     let n: u64 = row.iter().sum();
     let free = row[0] + row.get(4).copied().unwrap_or(0);
     (free as f64 / n.max(1) as f64, n)
@@ -41,7 +41,7 @@ fn freed(counts: &serde_json::Value, s: &str, a: usize) -> (f64, u64) {
 
 /// Asserts that turning away frees a single pressed bumper at least `ratio` times as often as
 /// turning toward it.
-fn away_beats_toward(counts: &serde_json::Value, ratio: f64) {
+fn away_beats_toward(counts: &[serde_json::Value], ratio: f64) {
     for (state, away, toward) in [("s2", 2, 1), ("s3", 1, 2)] {
         let (p_away, n_away) = freed(counts, state, away);
         let (p_toward, n_toward) = freed(counts, state, toward);
@@ -60,22 +60,22 @@ fn away_beats_toward(counts: &serde_json::Value, ratio: f64) {
 
 #[test]
 fn turning_away_from_the_pressed_bumper_frees_it_more_often_than_turning_toward_it() {
-    away_beats_toward(&collect("wander1", 7, 3600), 1.5);
+    away_beats_toward(&[1, 2, 3].map(|seed| collect("wander1", seed, 3600)), 1.5);
 }
 
 #[test]
 fn in_scenario_b_at_power_50_turning_away_still_frees_more_often() {
     // Before backing off was modelled, a slow turn away jammed its leading corner against the
     // wall and turning toward the bumper freed it more often (about 13 % vs 54 %). The margin
-    // here is smaller than in scenario A (seed 7: 87 % vs 59 % and 85 % vs 53 %).
-    away_beats_toward(&collect("wander2", 7, 3600), 1.3);
+    // here is smaller than in scenario A (seeds 1-3: about 85 % vs 55 %).
+    away_beats_toward(&[1, 2, 3].map(|seed| collect("wander2", seed, 3600)), 1.3);
 }
 
 #[test]
 fn stopping_keeps_a_pressed_bumper_pressed() {
     // The robot: stop keeps the state (s2 84 %, s3 85 %); a world that lets go of contacts by
     // itself would make "stop" look like an escape.
-    let counts = collect("wander1", 8, 2400);
+    let counts = [collect("wander1", 8, 2400)];
     for state in ["s2", "s3"] {
         let (p, n) = freed(&counts, state, 0);
         assert!(n >= 20, "{state}: too few stops ({n})");

@@ -224,8 +224,10 @@ fn turning_in_place_at_a_wall_works() {
     // Right wheel back, left wheel forward: turn right (clockwise) in place.
     let mut swept = 0.0;
     let mut last = h0;
+    let mut freed = false;
     for _ in 0..2000 {
         w.step(DT, drive(-50, 50), [true; 3], FULL_MV);
+        freed |= w.bumpers() == (false, false);
         let h = w.pose().heading_rad;
         let mut d = h - last;
         if d > std::f64::consts::PI {
@@ -241,7 +243,8 @@ fn turning_in_place_at_a_wall_works() {
         swept < -std::f64::consts::FRAC_PI_2,
         "turned only {swept} rad"
     );
-    assert_eq!(w.bumpers(), (false, false), "turned away from the wall");
+    // 2 s of spinning is about a full turn, so it may face the wall again at the end.
+    assert!(freed, "never turned away from the wall");
 }
 
 #[test]
