@@ -24,7 +24,7 @@
 //! value the Loader IO map holds, refreshed when a file is created or deleted.
 //!
 //! Left out: flash fragmentation (linear files never fail with 0x89), the Bluetooth extended
-//! (multi-packet) transfer modes (a long Bluetooth READ is answered as one long telegram, a
+//! (multi-packet) transfer modes (a long Bluetooth READ is cut to one telegram, a
 //! WRITE must fit one telegram), OPEN READ LINEAR (the firmware builds no reply for it), the
 //! file version sector and the handle leak of OPEN READ on an empty file. Key type:
 //! [`Loader`].
@@ -552,12 +552,11 @@ impl Loader {
     }
 
     /// READ: `n` bytes asked; the answer always carries `n` in its count field and `n` data
-    /// bytes (zero-padded past the end of the file), except that USB carries at most 58.
+    /// bytes (zero-padded past the end of the file), but no more than one telegram of the
+    /// interface holds: 58 on USB, 122 on Bluetooth (the firmware's multi-packet Bluetooth
+    /// transfer is not modelled, and no reply may outgrow the interface's buffer).
     fn read(&mut self, h: u8, n: u16, iface: Interface) -> Answer {
-        let carried = match iface {
-            Interface::Usb => usize::from(n).min(iface.buffer_len() - 6),
-            Interface::Bluetooth => usize::from(n),
-        };
+        let carried = usize::from(n).min(iface.buffer_len() - 6);
         let mut v = with_u16(h, n);
         let start = v.len();
         v.resize(start + carried, 0);
@@ -909,7 +908,7 @@ mod tests {
     }
 
     #[test]
-    fn usb_reads_carry_at_most_58_bytes_bluetooth_all() {
+    fn reads_carry_at_most_one_telegram_58_bytes_on_usb_122_on_bluetooth() {
         let mut l = Loader::new();
         let data: Vec<u8> = (0..200u8).collect();
         put(&mut l, "big.bin", &data);
@@ -923,8 +922,12 @@ mod tests {
         );
         assert_eq!(&r[6..], &data[..58]);
         let r = ask_on(&mut l, Interface::Bluetooth, &[0x01, 0x82, h, 142, 0]);
-        assert_eq!((r.len(), r[2]), (148, 0x00));
-        assert_eq!(&r[6..], &data[58..]);
+        assert_eq!(
+            (r.len(), r[2]),
+            (128, 0x00),
+            "one Bluetooth telegram at most"
+        );
+        assert_eq!(&r[6..], &data[58..180]);
     }
 
     #[test]
@@ -1143,7 +1146,7 @@ mod tests {
                     0x81 | 0x84 | 0x89 | 0x8B => 4,
                     0x82 => {
                         let n = usize::from(u16::from_le_bytes([t[3], t[4]]));
-                        6 + if usb { n.min(58) } else { n }
+                        6 + if usb { n.min(58) } else { n.min(122) }
                     }
                     0x83 => 6,
                     0x85 => 23,
