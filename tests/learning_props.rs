@@ -6,6 +6,7 @@ use nxt_learn::configs::ConfigSource;
 use nxt_learn::learn::{Agent, Arithmetic, LearningParams};
 use nxt_learn::task::Task;
 use proptest::prelude::*;
+use proptest::test_runner::RngSeed;
 
 fn wander1() -> String {
     nxt_learn::configs::find(nxt_learn::configs::ConfigKind::Top, "wander1")
@@ -14,7 +15,7 @@ fn wander1() -> String {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(200))]
+    #![proptest_config(ProptestConfig { cases: 200, rng_seed: RngSeed::Fixed(0x1ea2), ..ProptestConfig::default() })]
 
     /// Cut the file anywhere and splice in junk: either it still loads or the error names
     /// `origin:line:column`.

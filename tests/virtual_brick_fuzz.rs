@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use nxt_learn::sim::firmware::{Interface, SimOptions, VirtualBrick};
 use proptest::prelude::*;
+use proptest::test_runner::RngSeed;
 
 fn telegram() -> impl Strategy<Value = Vec<u8>> {
     let ty = prop_oneof![
@@ -55,7 +56,7 @@ fn telegram() -> impl Strategy<Value = Vec<u8>> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(256))]
+    #![proptest_config(ProptestConfig { cases: 256, rng_seed: RngSeed::Fixed(0xb71c), ..ProptestConfig::default() })]
 
     #[test]
     fn arbitrary_telegrams_never_panic(

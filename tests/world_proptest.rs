@@ -5,9 +5,10 @@
 use nxt_learn::robot::RobotConfig;
 use nxt_learn::sim::world::World;
 use proptest::prelude::*;
+use proptest::test_runner::RngSeed;
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 24, rng_seed: RngSeed::Fixed(0x3031), ..ProptestConfig::default() })]
 
     #[test]
     fn random_driving_stays_inside(
@@ -31,7 +32,7 @@ proptest! {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 48, rng_seed: RngSeed::Fixed(0x3048), ..ProptestConfig::default() })]
 
     /// Even a robot dropped anywhere, into walls included, stays finite and inside.
     #[test]

@@ -11,6 +11,7 @@ mod common;
 use nxt_protocol::*;
 use proptest::collection::vec;
 use proptest::prelude::*;
+use proptest::test_runner::RngSeed;
 
 const OPCODES: &[u8] = &[
     0x00, 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x07, 0x08, 0x09, 0x0A, 0x0B, 0x0C, 0x0D, 0x0E, 0x0F,
@@ -70,7 +71,7 @@ fn check_reply_decoder(req: &Request, bytes: &[u8]) -> Result<(), TestCaseError>
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 100_000, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 100_000, rng_seed: RngSeed::Fixed(0x0b17), ..ProptestConfig::default() })]
 
     #[test]
     fn decoders_and_reassembler_never_panic(

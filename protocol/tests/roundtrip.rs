@@ -8,6 +8,7 @@ mod common;
 use nxt_protocol::*;
 use proptest::collection::vec;
 use proptest::prelude::*;
+use proptest::test_runner::RngSeed;
 
 /// Splits `bytes` at the given cut points (taken modulo the length).
 fn chunks(bytes: &[u8], cuts: &[usize]) -> Vec<Vec<u8>> {
@@ -33,7 +34,7 @@ fn feed(r: &mut Reassembler, parts: &[Vec<u8>]) -> Vec<Result<Vec<u8>, FramingEr
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 4096, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 4096, rng_seed: RngSeed::Fixed(0x0f0f), ..ProptestConfig::default() })]
 
     #[test]
     fn request_encode_then_brick_decode(req in common::request(), reply_required in any::<bool>()) {
