@@ -221,7 +221,10 @@ fn nxt_python_cannot_tell_the_virtual_brick_from_a_real_one() {
     assert_eq!(files["open_missing"], "FileNotFoundError");
     let trip = value(&report, "file_roundtrip");
     let free = trip["free_flash"].as_array().unwrap();
-    assert_eq!(free[0], free[2], "deleting the file gives its flash back: {trip}");
+    assert_eq!(
+        free[0], free[2],
+        "deleting the file gives its flash back: {trip}"
+    );
 }
 
 /// nxt-python's own `nxt-test` command (run as `python3 -m nxt.command.test`) finds the brick
