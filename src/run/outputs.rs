@@ -219,6 +219,22 @@ impl StepRow {
     }
 }
 
+/// Open a CSV file for appending (a resumed run continues it), writing `header` when the
+/// file is new or empty.
+fn append_with_header(path: &Path, header: &str) -> Result<BufWriter<File>, OutputError> {
+    let file = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(io_err(path))?;
+    let empty = file.metadata().map(|m| m.len() == 0).unwrap_or(true);
+    let mut out = BufWriter::new(file);
+    if empty {
+        writeln!(out, "{header}").map_err(io_err(path))?;
+    }
+    Ok(out)
+}
+
 /// Appends rows to `steps.csv` (buffered; flushed by [`StepsCsv::flush`] at checkpoints and
 /// exit). A resumed run appends to the existing file.
 #[derive(Debug)]
@@ -230,19 +246,9 @@ pub struct StepsCsv {
 impl StepsCsv {
     /// Open `path` for appending, writing the header when the file is new or empty.
     pub fn open(path: &Path) -> Result<Self, OutputError> {
-        let file = OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(path)
-            .map_err(io_err(path))?;
-        let empty = file.metadata().map(|m| m.len() == 0).unwrap_or(true);
-        let mut out = BufWriter::new(file);
-        if empty {
-            writeln!(out, "{STEPS_HEADER}").map_err(io_err(path))?;
-        }
         Ok(Self {
             path: path.to_path_buf(),
-            out,
+            out: append_with_header(path, STEPS_HEADER)?,
         })
     }
 
@@ -312,19 +318,9 @@ pub struct PolicyLog {
 impl PolicyLog {
     /// Open `path` for appending.
     pub fn open(path: &Path) -> Result<Self, OutputError> {
-        let file = OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(path)
-            .map_err(io_err(path))?;
-        let empty = file.metadata().map(|m| m.len() == 0).unwrap_or(true);
-        let mut out = BufWriter::new(file);
-        if empty {
-            writeln!(out, "step,policy").map_err(io_err(path))?;
-        }
         Ok(Self {
             path: path.to_path_buf(),
-            out,
+            out: append_with_header(path, "step,policy")?,
             last: Vec::new(),
         })
     }
