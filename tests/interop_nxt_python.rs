@@ -9,12 +9,15 @@
 //! Without nxt-python (`python3 -c "import nxt"` fails) the tests print a SKIPPED line on
 //! stderr and return: that is a skip, not a pass. `pip install nxt-python` makes them run.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
+
+mod common;
+use common::PtyBrick;
 
 /// Longest a whole check run may take; it needs about 10 s on the bluetooth latency model.
 const CHECK_TIMEOUT: Duration = Duration::from_secs(120);
@@ -37,59 +40,6 @@ fn nxt_python_available() -> bool {
 
 fn check_script() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/nxt-python-check")
-}
-
-/// `nxt-learn virtual-brick --pty` on a symlink in a temporary directory, killed on drop.
-struct VirtualBrick {
-    child: Child,
-    link: PathBuf,
-    _dir: tempfile::TempDir,
-}
-
-impl VirtualBrick {
-    fn start(extra: &[&str]) -> Self {
-        let dir = tempfile::tempdir().unwrap();
-        let link = dir.path().join("nxt");
-        let mut child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
-            .args(["virtual-brick", "--pty", "--link"])
-            .arg(&link)
-            // A safety net: the server goes away even if the test is killed.
-            .args(["--exit-after", "60"])
-            .args(extra)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap();
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        assert!(
-            line.trim().starts_with("/dev/"),
-            "first line is the pty path: {line:?}"
-        );
-        let deadline = Instant::now() + Duration::from_secs(10);
-        while std::fs::read_link(&link).is_err() {
-            assert!(
-                Instant::now() < deadline,
-                "no symlink at {}",
-                link.display()
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        Self {
-            child,
-            link,
-            _dir: dir,
-        }
-    }
-}
-
-impl Drop for VirtualBrick {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
 }
 
 /// Run the check script on `path`; its exit status and its JSON report.
@@ -138,7 +88,7 @@ fn nxt_python_cannot_tell_the_virtual_brick_from_a_real_one() {
     if !nxt_python_available() {
         return;
     }
-    let brick = VirtualBrick::start(&[]);
+    let brick = PtyBrick::start(&[]);
     let (status, report) = run_check(&brick.link, &["--drive-into-wall"]);
     eprintln!("{report}");
     assert!(status.success(), "nxt-python-check failed: {report}");
@@ -234,7 +184,7 @@ fn nxt_test_command_reports_the_virtual_brick() {
     if !nxt_python_available() {
         return;
     }
-    let brick = VirtualBrick::start(&["--latency", "none"]);
+    let brick = PtyBrick::start(&["--latency", "none"]);
     let out = Command::new("python3")
         .args([
             "-m",
@@ -270,7 +220,7 @@ fn nxt_python_check_fails_on_a_broken_sonar() {
     if !nxt_python_available() {
         return;
     }
-    let brick = VirtualBrick::start(&["--i2c-nack", "1", "--latency", "none"]);
+    let brick = PtyBrick::start(&["--i2c-nack", "1", "--latency", "none"]);
     let (status, report) = run_check(&brick.link, &[]);
     assert_eq!(status.code(), Some(1), "{report}");
     assert_eq!(report["ok"], false);

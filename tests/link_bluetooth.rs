@@ -7,10 +7,9 @@
 //! typed operations, an injected dropped reply → timeout error, and a wrong path.
 
 use std::fs::File;
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::os::fd::OwnedFd;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::thread;
 use std::time::Duration;
 
@@ -19,6 +18,9 @@ use nxt_learn::clock::WallClock;
 use nxt_learn::link::bluetooth::BluetoothLink;
 use nxt_learn::link::{Link, LinkError, OpenOptions};
 use nxt_learn::robot::RobotConfig;
+
+mod common;
+use common::PtyBrick;
 
 /// A pty whose master side the test drives; the link opens the slave path.
 struct ScriptedBrick {
@@ -147,52 +149,13 @@ fn a_missing_path_says_how_to_pair() {
 }
 
 /// `nxt-learn virtual-brick --pty` in the background; killed on drop.
-struct VirtualBrickProcess {
-    child: Child,
-    path: PathBuf,
-    _dir: tempfile::TempDir,
-}
-
-impl Drop for VirtualBrickProcess {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn virtual_brick(extra: &[&str]) -> VirtualBrickProcess {
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("nxt");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
-        .args(["virtual-brick", "--pty", "--exit-after", "60", "--link"])
-        .arg(&link)
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    assert!(
-        !line.trim().is_empty(),
-        "the virtual brick printed no pty path"
-    );
-    VirtualBrickProcess {
-        child,
-        path: link,
-        _dir: dir,
-    }
-}
-
 #[test]
 fn typed_operations_work_over_the_virtual_brick_pty() {
-    let vb = virtual_brick(&["--latency", "bluetooth", "--seed", "3"]);
+    let vb = PtyBrick::start(&["--latency", "bluetooth", "--seed", "3"]);
     let clock = WallClock::shared();
     let mut o = OpenOptions::new(clock.clone());
     o.timeout = Duration::from_secs(2);
-    let link = BluetoothLink::open(&vb.path, &o).unwrap();
+    let link = BluetoothLink::open(&vb.link, &o).unwrap();
     let ports = RobotConfig::load("robot").unwrap().ports;
     let mut brick = Brick::new(Box::new(link), clock, ports, BrickOptions::default());
     let info = brick.setup().unwrap();
@@ -207,8 +170,8 @@ fn typed_operations_work_over_the_virtual_brick_pty() {
 
 #[test]
 fn a_dropped_reply_is_a_timeout_error_and_the_link_recovers() {
-    let vb = virtual_brick(&["--latency", "none", "--fault", "drop-reply@2"]);
-    let mut link = BluetoothLink::open(&vb.path, &opts(300)).unwrap();
+    let vb = PtyBrick::start(&["--latency", "none", "--fault", "drop-reply@2"]);
+    let mut link = BluetoothLink::open(&vb.link, &opts(300)).unwrap();
     assert!(link.exchange(&[0x00, 0x0B]).unwrap().is_some());
     let err = link.exchange(&[0x00, 0x0B]).unwrap_err();
     assert!(matches!(err, LinkError::Timeout { .. }), "{err:?}");
@@ -219,10 +182,10 @@ fn a_dropped_reply_is_a_timeout_error_and_the_link_recovers() {
 
 #[test]
 fn pipelined_exchanges_come_back_in_order() {
-    let vb = virtual_brick(&["--latency", "bluetooth"]);
+    let vb = PtyBrick::start(&["--latency", "bluetooth"]);
     let mut o = opts(2000);
     o.pipeline = Some(true);
-    let mut link = BluetoothLink::open(&vb.path, &o).unwrap();
+    let mut link = BluetoothLink::open(&vb.link, &o).unwrap();
     assert!(link.can_pipeline());
     let batch = vec![
         vec![0x00, 0x0B],       // GETBATTERYLEVEL
@@ -248,12 +211,12 @@ fn pipelining_is_off_unless_asked_for() {
 
 #[test]
 fn a_pipelined_observation_over_the_pty_is_one_round_trip() {
-    let vb = virtual_brick(&["--latency", "bluetooth", "--seed", "5"]);
+    let vb = PtyBrick::start(&["--latency", "bluetooth", "--seed", "5"]);
     let clock = WallClock::shared();
     let mut o = OpenOptions::new(clock.clone());
     o.timeout = Duration::from_secs(2);
     o.pipeline = Some(true);
-    let link = BluetoothLink::open(&vb.path, &o).unwrap();
+    let link = BluetoothLink::open(&vb.link, &o).unwrap();
     let ports = RobotConfig::load("robot").unwrap().ports;
     let opts = BrickOptions {
         pipeline: true,

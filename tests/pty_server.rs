@@ -5,61 +5,20 @@
 //! closes and reopens, and the symlink cleaned up on SIGTERM.
 
 use std::fs::{File, OpenOptions};
-use std::io::{BufRead, BufReader, Read, Write};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::io::{Read, Write};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
-struct Server {
-    child: Child,
-    link: PathBuf,
-    _dir: tempfile::TempDir,
-}
+mod common;
+use common::PtyBrick;
 
-impl Server {
-    fn start(extra: &[&str]) -> Self {
-        let dir = tempfile::tempdir().unwrap();
-        let link = dir.path().join("nxt");
-        let mut child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
-            .args(["virtual-brick", "--pty", "--link"])
-            .arg(&link)
-            // A safety net: the server goes away even if a test hangs.
-            .args(["--exit-after", "60"])
-            .args(extra)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap();
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        assert!(
-            line.trim().starts_with("/dev/"),
-            "first line is the pty path: {line:?}"
-        );
-        assert_eq!(std::fs::read_link(&link).unwrap(), Path::new(line.trim()));
-        Self {
-            child,
-            link,
-            _dir: dir,
-        }
-    }
-
-    fn open(&self) -> File {
-        OpenOptions::new()
-            .read(true)
-            .write(true)
-            .open(&self.link)
-            .unwrap()
-    }
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+/// Open the server's pty for reading and writing.
+fn open(s: &PtyBrick) -> File {
+    OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(&s.link)
+        .unwrap()
 }
 
 fn framed(t: &[u8]) -> Vec<u8> {
@@ -86,8 +45,8 @@ fn ask(f: &mut File, t: &[u8]) -> Vec<u8> {
 
 #[test]
 fn answers_common_commands_over_the_pty() {
-    let s = Server::start(&[]);
-    let mut f = s.open();
+    let s = PtyBrick::start(&[]);
+    let mut f = open(&s);
     let t0 = Instant::now();
     let bat = ask(&mut f, &[0x00, 0x0B]);
     assert_eq!(&bat[..3], &[0x02, 0x0B, 0x00]);
@@ -119,8 +78,8 @@ fn answers_common_commands_over_the_pty() {
 
 #[test]
 fn split_prefix_and_garbage_before_a_frame() {
-    let s = Server::start(&["--latency", "usb"]);
-    let mut f = s.open();
+    let s = PtyBrick::start(&["--latency", "usb"]);
+    let mut f = open(&s);
     // The prefix alone, then the body a little later.
     f.write_all(&[0x02, 0x00]).unwrap();
     f.flush().unwrap();
@@ -146,14 +105,14 @@ fn split_prefix_and_garbage_before_a_frame() {
 
 #[test]
 fn keeps_serving_when_the_client_reopens_and_cleans_up_on_sigterm() {
-    let mut s = Server::start(&["--latency", "usb"]);
+    let mut s = PtyBrick::start(&["--latency", "usb"]);
     {
-        let mut f = s.open();
+        let mut f = open(&s);
         assert_eq!(&ask(&mut f, &[0x00, 0x0B])[..3], &[0x02, 0x0B, 0x00]);
     }
     std::thread::sleep(Duration::from_millis(50));
     {
-        let mut f = s.open();
+        let mut f = open(&s);
         assert_eq!(&ask(&mut f, &[0x00, 0x0B])[..3], &[0x02, 0x0B, 0x00]);
     }
     let killed = Command::new("kill")
@@ -197,7 +156,7 @@ fn exit_after_stops_the_server() {
 
 #[test]
 fn injected_faults_apply_on_the_pty_too() {
-    let s = Server::start(&[
+    let s = PtyBrick::start(&[
         "--latency",
         "none",
         "--fault",
@@ -205,7 +164,7 @@ fn injected_faults_apply_on_the_pty_too() {
         "--fault",
         "drop-reply@3",
     ]);
-    let mut f = s.open();
+    let mut f = open(&s);
     assert_eq!(&ask(&mut f, &[0x00, 0x0B])[..3], &[0x02, 0x0B, 0x00]);
     // Exchange 2: the status byte is flipped.
     assert_eq!(&ask(&mut f, &[0x00, 0x0B])[..3], &[0x02, 0x0B, 0xFF]);
