@@ -19,18 +19,10 @@ const TICK_NS: u64 = 42_622;
 /// Attempts before a NACK becomes a TX error (1 + `MAX_RETRY_TX_COUNT`).
 const TX_ATTEMPTS: u64 = 4;
 
-/// Channel state IDLE.
-pub const IDLE: u8 = 0;
-/// Channel state INIT.
-pub const INIT: u8 = 1;
-/// Channel state LOAD_BUFFER.
-pub const LOAD_BUFFER: u8 = 2;
-/// Channel state COMMUNICATING.
-pub const COMMUNICATING: u8 = 3;
-/// Channel state ERROR (sticky until the next LSWRITE).
-pub const ERROR: u8 = 4;
-/// Channel state DONE.
-pub const DONE: u8 = 5;
+// ChannelState values, shared with the host side via `nxt_protocol::iomap`.
+pub use nxt_protocol::iomap::lowspeed::channel_state::{
+    COMMUNICATING, DONE, ERROR, IDLE, INIT, LOAD_BUFFER,
+};
 
 /// Error type: channel not ready.
 const ERR_NOT_READY: u8 = 1;

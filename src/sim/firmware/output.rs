@@ -27,22 +27,12 @@ pub const REG_SPEED: u8 = 1;
 /// Regulation mode: two motors in sync.
 pub const REG_SYNC: u8 = 2;
 
-/// Update flag: (re)apply Mode.
-pub const UPDATE_MODE: u8 = 0x01;
-/// Update flag: (re)start the driver with RunState/Speed/TurnRatio.
-pub const UPDATE_SPEED: u8 = 0x02;
-/// Update flag: apply TachoLimit to the target.
-pub const UPDATE_TACHO_LIMIT: u8 = 0x04;
-/// Update flag: TachoCount and the target to 0.
-pub const UPDATE_RESET_COUNT: u8 = 0x08;
-/// Update flag: copy RegP/I/D into the driver.
-pub const UPDATE_PID_VALUES: u8 = 0x10;
-/// Update flag: BlockTachoCount to 0.
-pub const UPDATE_RESET_BLOCK_COUNT: u8 = 0x20;
-/// Update flag: RotationCount to 0.
-pub const UPDATE_RESET_ROTATION_COUNT: u8 = 0x40;
-/// Update flag: while set, RunState is not copied back from the driver.
-pub const PENDING_UPDATES: u8 = 0x80;
+// The Flags byte's update bits, shared with the host side (the IO-map layout lives in one
+// place: `nxt_protocol::iomap`).
+pub use nxt_protocol::iomap::output::flags::{
+    PENDING_UPDATES, UPDATE_MODE, UPDATE_PID_VALUES, UPDATE_RESET_BLOCK_COUNT, UPDATE_RESET_COUNT,
+    UPDATE_RESET_ROTATION_COUNT, UPDATE_SPEED, UPDATE_TACHO_LIMIT,
+};
 
 /// Size of the Output IO map.
 pub const IOMAP_SIZE: usize = 100;
