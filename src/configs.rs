@@ -108,14 +108,14 @@ pub enum FindError {
         /// The embedded names of that kind.
         known: String,
     },
-    /// The file exists but could not be read.
-    #[error("cannot read {path}")]
+    /// The file exists but could not be read. The OS error is part of the message (not a
+    /// chained source), because task loading keeps only the text.
+    #[error("cannot read {path}: {cause}")]
     Read {
         /// The file.
         path: String,
         /// Why.
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
 }
 
@@ -125,9 +125,9 @@ fn is_path(name: &str) -> bool {
 
 /// Read a file into a [`ConfigSource`].
 pub fn read_path(path: &Path) -> Result<ConfigSource, FindError> {
-    let text = std::fs::read_to_string(path).map_err(|source| FindError::Read {
+    let text = std::fs::read_to_string(path).map_err(|cause| FindError::Read {
         path: path.display().to_string(),
-        source,
+        cause,
     })?;
     Ok(ConfigSource {
         origin: path.display().to_string(),
@@ -172,6 +172,34 @@ pub fn names(kind: ConfigKind) -> Vec<&'static str> {
         .filter(|(k, n, _)| *k == kind && *n != "robot")
         .map(|(_, n, _)| *n)
         .collect()
+}
+
+/// A problem at a place in a config file, shown as `origin:line:column: message`. Task, robot
+/// and world errors all carry one.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{origin}:{line}:{column}: {message}")]
+pub struct Located {
+    /// The file (or `<embedded>/…`).
+    pub origin: String,
+    /// 1-based line.
+    pub line: usize,
+    /// 1-based column.
+    pub column: usize,
+    /// What is wrong and what to try.
+    pub message: String,
+}
+
+impl Located {
+    /// The problem `message` at byte `offset` of `text`, the contents of `origin`.
+    pub fn at(text: &str, origin: &str, offset: usize, message: impl Into<String>) -> Self {
+        let (line, column) = line_col(text, offset);
+        Self {
+            origin: origin.to_string(),
+            line,
+            column,
+            message: message.into(),
+        }
+    }
 }
 
 /// Turn a byte offset into 1-based (line, column), for `file:line:column` errors.

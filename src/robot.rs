@@ -14,7 +14,7 @@
 
 use serde::{Deserialize, Deserializer, Serialize};
 
-use crate::configs::{self, ConfigKind, FindError};
+use crate::configs::{self, ConfigKind, FindError, Located};
 
 /// Everything the simulator and the brick API need to know about the robot.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -259,17 +259,8 @@ pub enum ConfigError {
     #[error(transparent)]
     Find(#[from] FindError),
     /// The file is not valid TOML or a value is out of range.
-    #[error("{origin}:{line}:{column}: {message}")]
-    At {
-        /// The file (or `<embedded>/…`).
-        origin: String,
-        /// 1-based line.
-        line: usize,
-        /// 1-based column.
-        column: usize,
-        /// What is wrong and what to try.
-        message: String,
-    },
+    #[error(transparent)]
+    At(Located),
 }
 
 /// The embedded thesis robot; it is checked by a unit test, so parsing it cannot fail at run time.
@@ -285,24 +276,21 @@ impl RobotConfig {
     /// Parse and check a robot config; `origin` names the file in error messages.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
         let cfg: RobotConfig = toml::from_str(text).map_err(|e| {
-            let (line, column) = e
-                .span()
-                .map_or((1, 1), |s| configs::line_col(text, s.start));
-            ConfigError::At {
-                origin: origin.to_string(),
-                line,
-                column,
-                message: e.message().to_string(),
-            }
+            ConfigError::At(Located::at(
+                text,
+                origin,
+                e.span().map_or(0, |s| s.start),
+                e.message(),
+            ))
         })?;
         cfg.check().map_err(|(key, message)| {
             let (line, column) = key_position(text, key);
-            ConfigError::At {
+            ConfigError::At(Located {
                 origin: origin.to_string(),
                 line,
                 column,
                 message,
-            }
+            })
         })?;
         Ok(cfg)
     }

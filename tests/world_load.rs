@@ -1,6 +1,7 @@
 #![allow(clippy::unwrap_used)]
 //! Every shipped world loads and fits the thesis robot; a malformed world names file:line:column.
 
+use nxt_learn::configs::Located;
 use nxt_learn::robot::RobotConfig;
 use nxt_learn::sim::world::{Arena, World, WorldError};
 
@@ -56,12 +57,12 @@ fn write(dir: &tempfile::TempDir, text: &str) -> String {
 
 fn at(err: WorldError) -> (String, usize, usize, String) {
     match err {
-        WorldError::At {
+        WorldError::At(Located {
             origin,
             line,
             column,
             message,
-        } => (origin, line, column, message),
+        }) => (origin, line, column, message),
         other => panic!("expected a positioned error, got {other}"),
     }
 }

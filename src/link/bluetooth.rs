@@ -87,7 +87,7 @@ fn open_error(e: serialport::Error, path: &Path) -> LinkError {
                 "opening {} (is the brick on, paired and in range?)",
                 path.display()
             ),
-            source: std::io::Error::other(e.description),
+            cause: std::io::Error::other(e.description),
         },
     }
 }
@@ -135,7 +135,7 @@ impl BluetoothLink {
             }
             _ => LinkError::Io {
                 what: format!("{what} on {}", self.path.display()),
-                source: e,
+                cause: e,
             },
         }
     }

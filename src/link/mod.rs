@@ -79,14 +79,14 @@ pub enum LinkError {
     /// libusb failed in a way not covered above.
     #[error("usb: {0}")]
     Usb(String),
-    /// Any other I/O error, with what we were doing.
-    #[error("{what}")]
+    /// Any other I/O error, with what we were doing. The OS error is part of the message
+    /// (not a chained source), so the text alone says why, however it is printed.
+    #[error("{what}: {cause}")]
     Io {
         /// What we were doing.
         what: String,
         /// The OS error.
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
 }
 

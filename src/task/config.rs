@@ -10,7 +10,7 @@ use toml::Spanned;
 
 use super::params::{Arithmetic, Exploration, LearningParams, Schedule, UpdateRule};
 use super::{Action, ConfigError, OptimalSet, RewardSpec, StateSpec};
-use crate::configs::{line_col, ConfigSource};
+use crate::configs::{ConfigSource, Located};
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -98,13 +98,12 @@ struct Ctx<'a> {
 
 impl Ctx<'_> {
     fn err(&self, span: Range<usize>, message: impl Into<String>) -> ConfigError {
-        let (line, column) = line_col(&self.src.text, span.start);
-        ConfigError::Invalid {
-            origin: self.src.origin.clone(),
-            line,
-            column,
-            message: message.into(),
-        }
+        ConfigError::Invalid(Located::at(
+            &self.src.text,
+            &self.src.origin,
+            span.start,
+            message,
+        ))
     }
 }
 
@@ -112,13 +111,12 @@ impl Ctx<'_> {
 pub(super) fn parse(src: &ConfigSource) -> Result<Parsed, ConfigError> {
     let cx = Ctx { src };
     let raw: RawTask = toml::from_str(&src.text).map_err(|e| {
-        let (line, column) = line_col(&src.text, e.span().map_or(0, |s| s.start));
-        ConfigError::Syntax {
-            origin: src.origin.clone(),
-            line,
-            column,
-            message: e.message().trim().to_string(),
-        }
+        ConfigError::Syntax(Located::at(
+            &src.text,
+            &src.origin,
+            e.span().map_or(0, |s| s.start),
+            e.message().trim(),
+        ))
     })?;
     if raw.name.get_ref().trim().is_empty() {
         return Err(cx.err(raw.name.span(), "name must not be empty"));

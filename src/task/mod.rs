@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 
 pub use params::LearningParams;
 
-use crate::configs::{self, ConfigKind, ConfigSource, FindError};
+use crate::configs::{self, ConfigKind, ConfigSource, FindError, Located};
 
 /// What the sensors said after a step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -42,29 +42,11 @@ pub enum ConfigError {
     #[error(transparent)]
     Find(#[from] FindError),
     /// Not valid TOML, or a missing, unknown or mistyped key.
-    #[error("{origin}:{line}:{column}: {message}")]
-    Syntax {
-        /// The file (or `<embedded>/…`).
-        origin: String,
-        /// 1-based line.
-        line: usize,
-        /// 1-based column.
-        column: usize,
-        /// What toml said.
-        message: String,
-    },
+    #[error(transparent)]
+    Syntax(Located),
     /// Well-formed but out of range or inconsistent.
-    #[error("{origin}:{line}:{column}: {message}")]
-    Invalid {
-        /// The file (or `<embedded>/…`).
-        origin: String,
-        /// 1-based line.
-        line: usize,
-        /// 1-based column.
-        column: usize,
-        /// What is wrong and what is allowed.
-        message: String,
-    },
+    #[error(transparent)]
+    Invalid(Located),
 }
 
 /// The set of optimal policies: for each state, the actions that are optimal there.

@@ -266,7 +266,7 @@ impl RecordedError {
             LinkError::ReplayDiverged(m) => ("replay_diverged", m.clone(), None),
             LinkError::ReplayEnded(m) => ("replay_ended", m.clone(), None),
             LinkError::Usb(m) => ("usb", m.clone(), None),
-            LinkError::Io { what, source } => ("io", format!("{what}: {source}"), None),
+            LinkError::Io { what, cause } => ("io", format!("{what}: {cause}"), None),
         };
         Self {
             kind: kind.to_string(),
@@ -292,13 +292,13 @@ impl RecordedError {
             "replay_ended" => LinkError::ReplayEnded(m),
             "usb" => LinkError::Usb(m),
             "io" => match m.split_once(": ") {
-                Some((what, source)) => LinkError::Io {
+                Some((what, cause)) => LinkError::Io {
                     what: what.to_string(),
-                    source: std::io::Error::other(source.to_string()),
+                    cause: std::io::Error::other(cause.to_string()),
                 },
                 None => LinkError::Io {
                     what: "recorded i/o error".to_string(),
-                    source: std::io::Error::other(m),
+                    cause: std::io::Error::other(m),
                 },
             },
             _ => LinkError::Garbled(m),
@@ -521,7 +521,7 @@ mod tests {
             LinkError::Garbled("bad length 0".into()),
             LinkError::Io {
                 what: "writing /dev/rfcomm0".into(),
-                source: std::io::Error::other("broken"),
+                cause: std::io::Error::other("broken"),
             },
         ];
         for e in errors {

@@ -74,7 +74,7 @@ impl<L: Link> RecordingLink<L> {
             .exchange_record(&rec)
             .map_err(|e| LinkError::Io {
                 what: "recording the trace".to_string(),
-                source: e.into_io(),
+                cause: e.into_io(),
             })
     }
 }

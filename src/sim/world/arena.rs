@@ -31,7 +31,7 @@ use toml::Spanned;
 
 use super::geom::{point_in_polygon, Segment, Vec2};
 use super::Pose;
-use crate::configs::{self, ConfigKind, FindError};
+use crate::configs::{self, ConfigKind, FindError, Located};
 
 /// The walls and obstacles of one world and the robot's start pose.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -66,17 +66,8 @@ pub enum WorldError {
     #[error(transparent)]
     Find(#[from] FindError),
     /// Bad TOML or a bad value, at a position in the file.
-    #[error("{origin}:{line}:{column}: {message}")]
-    At {
-        /// The file (or `<embedded>/…`).
-        origin: String,
-        /// 1-based line.
-        line: usize,
-        /// 1-based column.
-        column: usize,
-        /// What is wrong and what to try.
-        message: String,
-    },
+    #[error(transparent)]
+    At(Located),
     /// The robot's body overlaps a wall at the arena's start pose.
     #[error("in world {world:?} the robot does not fit at the start pose ({:.1}, {:.1}); move [start] away from the walls or use a smaller robot", pose.x_cm, pose.y_cm)]
     StartBlocked {
@@ -128,13 +119,7 @@ impl Arena {
     /// Parse and check an arena; `origin` names the file in error messages.
     pub fn from_toml(text: &str, origin: &str) -> Result<Arena, WorldError> {
         let at = |offset: usize, message: String| {
-            let (line, column) = configs::line_col(text, offset);
-            WorldError::At {
-                origin: origin.to_string(),
-                line,
-                column,
-                message,
-            }
+            WorldError::At(Located::at(text, origin, offset, message))
         };
         let file: ArenaFile = toml::from_str(text).map_err(|e| {
             at(
