@@ -149,29 +149,19 @@ pub struct Geometry {
     pub press_tolerance_cm: f64,
     /// From the axle forward to the sonar's transducers (thesis: 13 cm behind the bumper front).
     pub sonar_forward_cm: f64,
-    /// Friction coefficient between the body and a wall: pushed into a wall at an angle
-    /// steeper than atan(this) from its normal, the body sticks instead of sliding along it.
-    #[serde(default = "default_friction", deserialize_with = "non_negative")]
-    pub wall_friction: f64,
-    /// A wall that pushes the body back within this angle of its heading (or of its
-    /// reverse) rolls it back along its heading, the wheels' motors back-driven, when the
-    /// contact slides (a turn whose leading corner sweeps into a wall it faces backs the
-    /// robot off). Pushed more from the side the tyres hold it: the contact pivots or
-    /// stalls. 0 disables backing off.
-    #[serde(default = "default_back_off", deserialize_with = "non_negative")]
-    pub back_off_max_deg: f64,
+    /// What skidding the body sideways costs against the wheels slipping along their
+    /// rolling direction, per cm² (2: both tyres slide, as when they slip; large: the body
+    /// only moves as its wheels roll).
+    #[serde(default = "default_skid_cost", deserialize_with = "positive")]
+    pub skid_cost: f64,
 }
 
-fn default_back_off() -> f64 {
-    45.0
+fn default_skid_cost() -> f64 {
+    2.0
 }
 
 fn default_bumper_depth() -> f64 {
     2.0
-}
-
-fn default_friction() -> f64 {
-    0.5
 }
 
 /// First-order motor model of one NXT servo driving a wheel directly.

@@ -49,6 +49,11 @@ fn away_beats_toward(counts: &[serde_json::Value], ratio: f64) {
             n_away >= 40 && n_toward >= 40,
             "{state}: too few samples ({n_away}, {n_toward}) to judge"
         );
+        eprintln!(
+            "{state}: away frees {:.0} % of {n_away}, toward {:.0} % of {n_toward}",
+            100.0 * p_away,
+            100.0 * p_toward
+        );
         assert!(
             p_away >= ratio * p_toward,
             "{state}: turning away frees {:.0} % of {n_away}, toward {:.0} % of {n_toward}",
@@ -58,17 +63,74 @@ fn away_beats_toward(counts: &[serde_json::Value], ratio: f64) {
     }
 }
 
+/// Total variation distance between the sim's and the robot's P(s' | s, a) for bumper state
+/// `s` ("s2".."s4") and action `a`: half the summed absolute differences, 0 (same) to 1.
+fn distance_to_robot(counts: &[serde_json::Value], s: &str, a: usize) -> f64 {
+    let robot: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/configs/models/wander1-counts.json"
+        ))
+        .unwrap(),
+    )
+    .unwrap();
+    let row = |c: &serde_json::Value| -> Vec<f64> {
+        let v: Vec<f64> = c["counts"][s][a]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        v
+    };
+    let mut sim = [0.0; 4];
+    for c in counts {
+        for (sum, v) in sim.iter_mut().zip(row(c)) {
+            *sum += v;
+        }
+    }
+    let ours = row(&robot);
+    let (n_sim, n_robot): (f64, f64) = (sim.iter().sum(), ours.iter().sum());
+    sim.iter()
+        .zip(&ours)
+        .map(|(x, y)| (x / n_sim.max(1.0) - y / n_robot).abs())
+        .sum::<f64>()
+        / 2.0
+}
+
 #[test]
 fn turning_away_from_the_pressed_bumper_frees_it_more_often_than_turning_toward_it() {
-    away_beats_toward(&[1, 2, 3].map(|seed| collect("wander1", seed, 3600)), 1.5);
+    // Robot: about 3x (67 % vs 21 %, 71 % vs 33 %); seeds 1-3 here: about 3.5x.
+    away_beats_toward(&[1, 2, 3].map(|seed| collect("wander1", seed, 3600)), 2.0);
+}
+
+#[test]
+fn bumper_state_transitions_match_the_robots_recorded_ones() {
+    // Each of the 12 rows (s2..s4 x 4 actions) against the robot's appendix B.1 counts. The
+    // robot's rows hold about 100 samples each, so a few points of difference are noise: the
+    // rows that decide the policy (single bumper, turning) must be within 0.25 and all rows
+    // within 0.15 on average (seeds 1-3: 0.03-0.19, mean 0.10; before the rolling contact
+    // model the mean was 0.27).
+    let counts = [1, 2, 3].map(|seed| collect("wander1", seed, 3600));
+    let mut total = 0.0;
+    for s in ["s2", "s3", "s4"] {
+        for a in 0..4 {
+            let d = distance_to_robot(&counts, s, a);
+            eprintln!("{s} a{}: distance {d:.3}", a + 1);
+            if s != "s4" && (a == 1 || a == 2) {
+                assert!(d <= 0.25, "{s}, action {}: distance {d:.3}", a + 1);
+            }
+            total += d;
+        }
+    }
+    assert!(total / 12.0 <= 0.15, "mean distance {:.3}", total / 12.0);
 }
 
 #[test]
 fn in_scenario_b_at_power_50_turning_away_still_frees_more_often() {
-    // Before backing off was modelled, a slow turn away jammed its leading corner against the
-    // wall and turning toward the bumper freed it more often (about 13 % vs 54 %). The margin
-    // here is smaller than in scenario A (seeds 1-3: about 85 % vs 55 %).
-    away_beats_toward(&[1, 2, 3].map(|seed| collect("wander2", seed, 3600)), 1.3);
+    // Slower turns near the centre block: a smaller margin than in scenario A (seeds 1-3:
+    // 64 % vs 36 %).
+    away_beats_toward(&[1, 2, 3].map(|seed| collect("wander2", seed, 3600)), 1.5);
 }
 
 #[test]

@@ -10,14 +10,14 @@
 //! Physics, kept simple and robust:
 //! * each wheel's shaft speed follows the applied power with a first-order lag
 //!   ([`crate::robot::MotorModel`]); braking stops it fast, floating lets it coast;
-//! * the body moves by differential-drive kinematics and never overlaps a wall. Contacts
-//!   have friction: pushed flat into a wall the body stops while the wheels keep turning (they
-//!   slip — the reason the thesis penalises bumper contacts); a corner that hits first swings
-//!   the body square against the wall; driving at a shallow angle slides it along the wall;
-//!   a turn whose leading corner sweeps into a wall the robot faces rolls the robot back
-//!   (its wheels roll, motors back-driven), while one that would have to shove it sideways
-//!   holds the contact and pivots slowly or stalls (see `World::resolve`). This is what makes
-//!   turning away from a pressed bumper free it more often than turning toward it, as the
+//! * the body moves by differential-drive kinematics and never overlaps a wall. Against a
+//!   wall it takes, each sub-step, the motion nearest to what the wheels ask for that keeps
+//!   it out (`World::roll`): the wheels slip by the difference (the reason the thesis
+//!   penalises bumper contacts), and skidding sideways costs `geometry.skid_cost` times more
+//!   than slipping along the tyres. So pushed flat into a wall the body stops while the
+//!   wheels turn; a corner that hits first makes it pivot on the other wheel and square up;
+//!   a spin whose leading corner meets a wall backs it off along the wall; turning away from
+//!   a wall that presses a bar end frees it, turning into it holds it — the asymmetry the
 //!   thesis robot's recorded transitions show (`tests/world_calibration.rs`);
 //! * the bumper is a bar, wider than the body on the thesis robot: a wall within
 //!   `press_tolerance_cm` of its half of the face or of its end on that side presses a switch;
@@ -37,9 +37,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 pub use arena::{Arena, Shape, WorldError};
-use geom::{
-    point_in_polygon, polygon_segment_overlap, ray_hit, segment_distance, Overlap, Segment, Vec2,
-};
+use geom::{point_in_polygon, polygon_segment_overlap, ray_hit, segment_distance, Segment, Vec2};
 
 use crate::robot::RobotConfig;
 
@@ -47,8 +45,11 @@ use crate::robot::RobotConfig;
 const MAX_SUBSTEP_S: f64 = 0.002;
 /// Longest `dt_s` honoured in one call (bounds the work a single call can do).
 const MAX_STEP_S: f64 = 10.0;
-/// A body corner this close to a wall is in contact with it (pivot point), cm.
-const CONTACT_CM: f64 = 0.05;
+/// Body/wall pairs closer than this limit the next sub-step's rolling motion, cm (a sub-step
+/// moves the body well under 0.1 cm).
+const ROLL_MARGIN_CM: f64 = 0.5;
+/// How close rolling may bring the body to a wall, cm (keeps the exact overlap test clear).
+const ROLL_CLEARANCE_CM: f64 = 0.001;
 /// Collision passes per sub-step before giving up and keeping the previous pose.
 const RESOLVE_PASSES: usize = 4;
 
@@ -121,8 +122,6 @@ struct Body {
     left_contact: [(Vec2, Vec2); 2],
     right_contact: [(Vec2, Vec2); 2],
     sonar: Vec2,
-    /// Ground contacts of the right and left wheel.
-    wheels: [Vec2; 2],
 }
 
 impl Body {
@@ -163,10 +162,6 @@ impl Body {
                 (Vec2::new(end_x, -hb), Vec2::new(front, -hb)),
             ],
             sonar: Vec2::new(g.sonar_forward_cm, 0.0),
-            wheels: [
-                Vec2::new(0.0, -g.track_cm / 2.0),
-                Vec2::new(0.0, g.track_cm / 2.0),
-            ],
         }
     }
 }
@@ -286,7 +281,10 @@ impl World {
             self.pose.y_cm + ds * mid.sin(),
             self.pose.heading_rad + dth,
         );
-        let (got, collided) = self.resolve(wanted);
+        let (got, collided) = match self.roll(right, left) {
+            Some(rolled) => rolled,
+            None => self.unstick(wanted),
+        };
         let asked = ds.abs() + dth.abs() * self.body.reach;
         let missed = got.position().minus(wanted.position()).len()
             + wrap_angle(got.heading_rad - wanted.heading_rad).abs() * self.body.reach;
@@ -334,80 +332,118 @@ impl World {
         turned
     }
 
-    /// Move the body to `wanted` or as near as walls allow; `true` if a wall was in the way.
+    /// Move the body by rolling its wheels `right` and `left` cm along the floor, or as near
+    /// to that as the walls allow; `true` if a wall was in the way. `None` if the body is
+    /// wedged or already in a wall, for [`World::resolve`] to sort out.
     ///
-    /// Contacts have Coulomb friction (`geometry.wall_friction`). Of the moves that respect it,
-    /// the one that makes the wheels slip least wins:
-    /// * back off: if the contact slides (below) and the wall pushes within
-    ///   `geometry.back_off_max_deg` of the heading, roll the body back along its heading until
-    ///   it clears — preferred over the rest, as rolling wheels do not skid;
-    /// * slide: push the body straight back out of the wall, keeping the motion along it —
-    ///   only if the contact point moves along the wall more than friction holds it;
-    /// * pivot: turn the body about the contact point as the wheels drive (a corner that hits
-    ///   first swings the body square against the wall, as the real bumper does) — only if
-    ///   that touches nothing else;
-    /// * stay where it is (pushed flat against a wall, the wheels just slip).
-    fn resolve(&self, wanted: Pose) -> (Pose, bool) {
-        let Some(hit) = self.deepest_overlap(wanted) else {
-            return if self.inside(wanted) {
-                (wanted, false)
-            } else {
-                (self.pose, true)
-            };
-        };
-        let stuck_in_wall = self.overlaps(self.pose);
-        let pivot_at = self.contact_near(hit.point).unwrap_or(hit.point);
-        let sliding = self.slides(wanted, pivot_at, hit.push);
-        let slid = if stuck_in_wall || sliding {
-            self.push_out(wanted)
-        } else {
-            None
-        };
-        let pivoted =
-            Some(self.pivot(wanted, pivot_at)).filter(|p| self.inside(*p) && !self.overlaps(*p));
-        let stay = (!stuck_in_wall).then_some(self.pose);
-        // A sliding contact that the robot can roll back from gives way that way: its wheels
-        // roll (motors back-driven) rather than skid.
-        let backed = if sliding && !stuck_in_wall {
-            self.back_off(wanted)
-        } else {
-            None
-        };
-        let best = backed.or_else(|| {
-            [slid, pivoted, stay]
-                .into_iter()
-                .flatten()
-                .min_by(|a, b| self.slip(*a, wanted).total_cmp(&self.slip(*b, wanted)))
-        });
-        match best {
-            Some(p) => (p, true),
-            // Set into a wall by `set_pose` and wedged: take the move as is rather than freeze.
-            None if self.inside(wanted) => (wanted, true),
-            None => (self.pose, true),
+    /// A differential drive moves without skidding sideways by any pair of wheel travels
+    /// (r, l): the body turns about a point on its axle line. Walls touching the body are
+    /// linear limits on (r, l) over one short sub-step, and the wheels slip (tacho turning,
+    /// floor not) by the least amount that keeps the body out of them: the nearest allowed
+    /// (r, l) to the wanted one. So a bumper corner pinned against a wall makes the robot
+    /// pivot about its other wheel and square up, and a spin whose leading corner meets a
+    /// wall backs the robot off along it rather than through it.
+    fn roll(&self, right: f64, left: f64) -> Option<(Pose, bool)> {
+        if self.overlaps(self.pose) {
+            return None;
         }
+        let limits = self.rolling_limits();
+        let [r, l, skid] = nearest_allowed(&limits, [right, left, 0.0])?;
+        let got = self.rolled(r, l, skid / self.skid_scale());
+        if self.overlaps(got) || !self.inside(got) {
+            return None;
+        }
+        let collided = (r - right).abs() + (l - left).abs() + skid.abs() > 1e-9;
+        Some((got, collided))
     }
 
-    /// Whether the body point at `contact` (current pose) would slide along the wall when the
-    /// body moves to `wanted`: its motion along the wall beats friction times its push into it.
-    fn slides(&self, wanted: Pose, contact: Vec2, push: Vec2) -> bool {
-        let n = push.len();
-        if n < 1e-12 {
-            return true;
-        }
-        let normal = push.scale(1.0 / n);
-        let local = self.to_local(self.pose, contact);
-        let moved = self.to_world(wanted, local).minus(contact);
-        let into = -moved.dot(normal);
-        let along = moved.minus(normal.scale(moved.dot(normal))).len();
-        along > self.robot.geometry.wall_friction * into.max(0.0)
+    /// Sideways skid is weighted by `geometry.skid_cost` against wheel slip: the motion's
+    /// third coordinate is the skid times the square root of that cost.
+    fn skid_scale(&self) -> f64 {
+        self.robot.geometry.skid_cost.max(1e-6).sqrt()
     }
 
-    /// The corner of the body (current pose) touching a wall nearest to `point`, if any.
-    fn contact_near(&self, point: Vec2) -> Option<Vec2> {
-        self.outline_at(self.pose)
-            .into_iter()
-            .filter(|v| self.near(self.pose).any(|s| s.distance(*v) <= CONTACT_CM))
-            .min_by(|a, b| a.minus(point).len().total_cmp(&b.minus(point).len()))
+    /// The pose after the wheels roll `r` and `l` cm and the body skids `side` cm to its left.
+    fn rolled(&self, r: f64, l: f64, side: f64) -> Pose {
+        let ds = (r + l) / 2.0;
+        let dth = (r - l) / self.robot.geometry.track_cm;
+        let mid = self.pose.heading_rad + dth / 2.0;
+        Pose::new(
+            self.pose.x_cm + ds * mid.cos() - side * mid.sin(),
+            self.pose.y_cm + ds * mid.sin() + side * mid.cos(),
+            self.pose.heading_rad + dth,
+        )
+    }
+
+    /// Each body/wall pair closer than [`ROLL_MARGIN_CM`] as a limit `a_r·r + a_l·l <= b` on
+    /// the wheel travels: the body point may approach the wall by at most its gap. Pairs are
+    /// body corners against wall segments and wall corners against body edges.
+    fn rolling_limits(&self) -> Vec<Limit> {
+        let poly = self.outline_at(self.pose);
+        let centre = self.pose.position();
+        let (s, c) = self.pose.heading_rad.sin_cos();
+        let ahead = Vec2::new(c, s);
+        let leftward = ahead.perp();
+        let track = self.robot.geometry.track_cm;
+        let skid_scale = self.skid_scale();
+        let mut limits = Vec::new();
+        // `body` moves; `away` is the unit direction from the wall to it, `gap` their distance.
+        let mut limit = |body: Vec2, away: Vec2, gap: f64| {
+            let swing = body.minus(centre).perp().dot(away) / track;
+            let along = ahead.dot(away) / 2.0;
+            let sideways = leftward.dot(away) / skid_scale;
+            limits.push((
+                [-(along + swing), -(along - swing), -sideways],
+                gap - ROLL_CLEARANCE_CM,
+            ));
+        };
+        for seg in self.near(self.pose) {
+            for &v in &poly {
+                let q = seg.closest(v);
+                let d = v.minus(q).len();
+                if d < ROLL_MARGIN_CM {
+                    let away = if d > 1e-9 {
+                        v.minus(q).scale(1.0 / d)
+                    } else {
+                        toward(seg.normal, centre.minus(q))
+                    };
+                    limit(v, away, d);
+                }
+            }
+            for q in [seg.a, seg.b] {
+                for (i, &a) in poly.iter().enumerate() {
+                    let Some(edge) = Segment::new(a, poly[(i + 1) % poly.len()]) else {
+                        continue;
+                    };
+                    let p = edge.closest(q);
+                    let d = p.minus(q).len();
+                    if d < ROLL_MARGIN_CM {
+                        // Touching: the body lies to the left of its counter-clockwise edges.
+                        let away = if d > 1e-9 {
+                            p.minus(q).scale(1.0 / d)
+                        } else {
+                            edge.normal
+                        };
+                        limit(p, away, d);
+                    }
+                }
+            }
+        }
+        limits
+    }
+
+    /// The way out when rolling cannot move the body: it was put into a wall (`set_pose`) or
+    /// is wedged. Push the wanted pose straight out of the walls, else keep the current pose
+    /// (the wheels just slip); `true` as a wall was in the way.
+    fn unstick(&self, wanted: Pose) -> (Pose, bool) {
+        if let Some(p) = self.push_out(wanted) {
+            return (p, true);
+        }
+        if self.overlaps(self.pose) && self.inside(wanted) {
+            // Set into a wall and wedged: take the move as is rather than freeze.
+            return (wanted, true);
+        }
+        (self.pose, true)
     }
 
     /// Push the body at `pose` out of every wall it overlaps; `None` if that does not settle.
@@ -431,75 +467,6 @@ impl World {
             }
         }
         None
-    }
-
-    /// `pose` rolled back (or forward) along its heading until it clears the walls — what a
-    /// sliding contact does to a robot whose wheels roll but do not skid sideways — if every
-    /// wall on the way pushes within `geometry.back_off_max_deg` of the heading.
-    fn back_off(&self, mut pose: Pose) -> Option<Pose> {
-        let min_cos = self.robot.geometry.back_off_max_deg.to_radians().cos();
-        if self.robot.geometry.back_off_max_deg <= 0.0 {
-            return None;
-        }
-        let (s, c) = pose.heading_rad.sin_cos();
-        let ahead = Vec2::new(c, s);
-        for _ in 0..RESOLVE_PASSES {
-            let Some(hit) = self.deepest_overlap(pose) else {
-                return self.inside(pose).then_some(pose);
-            };
-            let depth = hit.push.len();
-            let along = hit.push.dot(ahead);
-            if depth < 1e-12 || along.abs() < min_cos * depth {
-                return None;
-            }
-            // Rolling by `t` along the heading moves the body `t * along / depth` out.
-            let t = depth * depth / along;
-            pose.x_cm += ahead.x * t * 1.001;
-            pose.y_cm += ahead.y * t * 1.001;
-        }
-        None
-    }
-
-    /// The deepest overlap of the body at `pose` with any wall.
-    fn deepest_overlap(&self, pose: Pose) -> Option<Overlap> {
-        let poly = self.outline_at(pose);
-        self.near(pose)
-            .filter_map(|seg| polygon_segment_overlap(&poly, seg))
-            .max_by(|a, b| a.push.len().total_cmp(&b.push.len()))
-    }
-
-    /// The current pose turned about `contact` by the rotation that best matches how the
-    /// wheels want to move from the current pose to `wanted` (least squares over both wheels).
-    fn pivot(&self, wanted: Pose, contact: Vec2) -> Pose {
-        let mut num = 0.0;
-        let mut den = 0.0;
-        for wheel in self.body.wheels {
-            let from = self.to_world(self.pose, wheel);
-            let moved = self.to_world(wanted, wheel).minus(from);
-            // Turning by `turn` about the contact moves this wheel by `turn * swing`.
-            let swing = from.minus(contact).perp();
-            num += swing.dot(moved);
-            den += swing.dot(swing);
-        }
-        if den < 1e-12 {
-            return self.pose;
-        }
-        let turn = num / den;
-        let (s, c) = turn.sin_cos();
-        let centre = contact.plus(self.pose.position().minus(contact).rotate(c, s));
-        Pose::new(centre.x, centre.y, self.pose.heading_rad + turn)
-    }
-
-    /// How far the wheels' ground contacts at `got` are from where they wanted to be (cm²).
-    fn slip(&self, got: Pose, wanted: Pose) -> f64 {
-        self.body
-            .wheels
-            .iter()
-            .map(|&w| {
-                let d = self.to_world(got, w).minus(self.to_world(wanted, w));
-                d.dot(d)
-            })
-            .sum()
     }
 
     fn inside(&self, pose: Pose) -> bool {
@@ -528,11 +495,6 @@ impl World {
     fn to_world(&self, pose: Pose, local: Vec2) -> Vec2 {
         let (s, c) = pose.heading_rad.sin_cos();
         pose.position().plus(local.rotate(c, s))
-    }
-
-    fn to_local(&self, pose: Pose, world: Vec2) -> Vec2 {
-        let (s, c) = pose.heading_rad.sin_cos();
-        world.minus(pose.position()).rotate(c, -s)
     }
 
     fn outline_at(&self, pose: Pose) -> [Vec2; 6] {
@@ -714,5 +676,171 @@ impl World {
     /// The robot config.
     pub fn robot(&self) -> &RobotConfig {
         &self.robot
+    }
+}
+
+/// `n` or `-n`, whichever points along `d`.
+fn toward(n: Vec2, d: Vec2) -> Vec2 {
+    if n.dot(d) >= 0.0 {
+        n
+    } else {
+        n.scale(-1.0)
+    }
+}
+
+/// A limit `a·x <= b` on a sub-step's motion x = (right wheel travel, left wheel travel,
+/// scaled sideways skid).
+type Limit = ([f64; 3], f64);
+
+fn dot3(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// The point nearest to `want` that satisfies every limit. In three dimensions at most three
+/// limits are active at the answer, so it is `want` itself or its projection onto the
+/// crossing of one, two or three limit planes — whichever allowed candidate is nearest.
+/// `None` if no candidate is allowed (the limits contradict each other: wedged).
+fn nearest_allowed(limits: &[Limit], want: [f64; 3]) -> Option<[f64; 3]> {
+    let ok = |x: [f64; 3]| limits.iter().all(|&(a, b)| dot3(a, x) <= b + 1e-9);
+    if ok(want) {
+        return Some(want);
+    }
+    let dist = |x: [f64; 3]| {
+        let d = [x[0] - want[0], x[1] - want[1], x[2] - want[2]];
+        dot3(d, d)
+    };
+    let mut best: Option<[f64; 3]> = None;
+    let mut consider = |x: Option<[f64; 3]>| {
+        if let Some(x) = x {
+            if x.iter().all(|v| v.is_finite()) && ok(x) && best.map_or(true, |b| dist(x) < dist(b))
+            {
+                best = Some(x);
+            }
+        }
+    };
+    consider(Some([0.0; 3]));
+    let n = limits.len();
+    for i in 0..n {
+        consider(project(&[limits[i]], want));
+        for j in i + 1..n {
+            consider(project(&[limits[i], limits[j]], want));
+            for k in j + 1..n {
+                consider(project(&[limits[i], limits[j], limits[k]], want));
+            }
+        }
+    }
+    best
+}
+
+/// `want` projected onto the crossing of the limits' planes `a·x = b` (one to three of
+/// them): x = want − Σ λ_i a_i with the λ that put x on every plane. `None` if the planes
+/// are (nearly) dependent.
+fn project(planes: &[Limit], want: [f64; 3]) -> Option<[f64; 3]> {
+    let m = planes.len();
+    // Gram matrix G λ = A·want − b, solved by Gaussian elimination (m <= 3).
+    let mut g = [[0.0; 4]; 3];
+    for (i, &(ai, bi)) in planes.iter().enumerate() {
+        for (j, &(aj, _)) in planes.iter().enumerate() {
+            g[i][j] = dot3(ai, aj);
+        }
+        g[i][3] = dot3(ai, want) - bi;
+    }
+    for col in 0..m {
+        let pivot = (col..m).max_by(|&x, &y| g[x][col].abs().total_cmp(&g[y][col].abs()))?;
+        if g[pivot][col].abs() < 1e-12 {
+            return None;
+        }
+        g.swap(col, pivot);
+        let pivot_row = g[col];
+        for (row, r) in g.iter_mut().enumerate().take(m) {
+            if row != col {
+                let f = r[col] / pivot_row[col];
+                for (v, p) in r.iter_mut().zip(pivot_row).skip(col) {
+                    *v -= f * p;
+                }
+            }
+        }
+    }
+    let mut x = want;
+    for (i, &(a, _)) in planes.iter().enumerate() {
+        let lambda = g[i][3] / g[i][i];
+        for (v, a) in x.iter_mut().zip(a) {
+            *v -= lambda * a;
+        }
+    }
+    Some(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(a: [f64; 3], b: [f64; 3]) -> bool {
+        a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9)
+    }
+
+    #[test]
+    fn an_allowed_motion_is_kept() {
+        let limits = [([1.0, 0.0, 0.0], 1.0)];
+        assert_eq!(
+            nearest_allowed(&limits, [0.5, 2.0, 0.0]),
+            Some([0.5, 2.0, 0.0])
+        );
+    }
+
+    #[test]
+    fn one_limit_projects_onto_its_plane() {
+        // x + y <= 0 from (1, 1, 0): the nearest allowed point is the origin.
+        let limits = [([1.0, 1.0, 0.0], 0.0)];
+        let got = nearest_allowed(&limits, [1.0, 1.0, 0.0]).unwrap();
+        assert!(close(got, [0.0, 0.0, 0.0]), "{got:?}");
+        // x <= 0.25 from (1, 1, 1): only x changes.
+        let limits = [([1.0, 0.0, 0.0], 0.25)];
+        let got = nearest_allowed(&limits, [1.0, 1.0, 1.0]).unwrap();
+        assert!(close(got, [0.25, 1.0, 1.0]), "{got:?}");
+    }
+
+    #[test]
+    fn two_and_three_limits_meet_at_their_crossing() {
+        let limits = [([1.0, 0.0, 0.0], 0.5), ([0.0, 1.0, 0.0], -0.5)];
+        let got = nearest_allowed(&limits, [1.0, 1.0, 0.0]).unwrap();
+        assert!(close(got, [0.5, -0.5, 0.0]), "{got:?}");
+        let limits = [
+            ([1.0, 0.0, 0.0], 0.0),
+            ([0.0, 1.0, 0.0], 0.0),
+            ([0.0, 0.0, 1.0], 0.0),
+        ];
+        let got = nearest_allowed(&limits, [1.0, 2.0, 3.0]).unwrap();
+        assert!(close(got, [0.0, 0.0, 0.0]), "{got:?}");
+    }
+
+    #[test]
+    fn contradicting_limits_are_wedged() {
+        let limits = [([1.0, 0.0, 0.0], -1.0), ([-1.0, 0.0, 0.0], -1.0)];
+        assert_eq!(nearest_allowed(&limits, [0.0, 0.0, 0.0]), None);
+    }
+
+    #[test]
+    fn a_spin_into_a_front_wall_backs_the_robot_off() {
+        // Square against scenario A's east wall (x = 70), both bumpers touching.
+        let mut w = World::load("scenario-a", RobotConfig::default_thesis(), 1).unwrap();
+        w.set_pose(Pose::new(70.0 - 14.0 - 0.05, 35.0, 0.0));
+        let start = w.pose();
+        // A left spin (right wheel forward) drives the right bar corner into the wall.
+        let mut pwm = [0i8; 3];
+        pwm[usize::from(w.robot().ports.right_wheel)] = 80;
+        pwm[usize::from(w.robot().ports.left_wheel)] = -80;
+        for _ in 0..250 {
+            w.step(0.001, pwm, [true; 3], 8400);
+        }
+        let end = w.pose();
+        assert!(!w.body_overlaps_wall());
+        assert!(end.heading_rad > 0.2, "it turned: {end:?}");
+        assert!(end.x_cm < start.x_cm - 1.0, "it backed off: {end:?}");
+        assert_eq!(
+            w.bumpers(),
+            (false, true),
+            "the right corner slides along the wall"
+        );
     }
 }
