@@ -168,7 +168,8 @@ fn default_bumper_depth() -> f64 {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MotorModel {
-    /// Shaft speed at power 100 on a battery at `nominal_battery_mv` (thesis: about 700°/s).
+    /// Shaft speed at power 100 on a battery at `nominal_battery_mv` (thesis: "above 700
+    /// degrees" in 1 s from rest, i.e. about 730°/s with the spin-up).
     #[serde(deserialize_with = "positive")]
     pub max_speed_deg_s: f64,
     /// The battery voltage at which `max_speed_deg_s` holds; speed scales with voltage / this.

@@ -100,7 +100,7 @@ fn distance_to_robot(counts: &[serde_json::Value], s: &str, a: usize) -> f64 {
 
 #[test]
 fn turning_away_from_the_pressed_bumper_frees_it_more_often_than_turning_toward_it() {
-    // Robot: about 3x (67 % vs 21 %, 71 % vs 33 %); seeds 1-3 here: about 3.5x.
+    // Robot: about 3x (67 % vs 21 %, 71 % vs 33 %); seeds 1-3 here: about 5x (77-83 % vs 16 %).
     away_beats_toward(&[1, 2, 3].map(|seed| collect("wander1", seed, 3600)), 2.0);
 }
 
@@ -109,7 +109,7 @@ fn bumper_state_transitions_match_the_robots_recorded_ones() {
     // Each of the 12 rows (s2..s4 x 4 actions) against the robot's appendix B.1 counts. The
     // robot's rows hold about 100 samples each, so a few points of difference are noise: the
     // rows that decide the policy (single bumper, turning) must be within 0.25 and all rows
-    // within 0.15 on average (seeds 1-3: 0.03-0.19, mean 0.10; before the rolling contact
+    // within 0.15 on average (seeds 1-3: 0.06-0.20, mean 0.11; before the rolling contact
     // model the mean was 0.27).
     let counts = [1, 2, 3].map(|seed| collect("wander1", seed, 3600));
     let mut total = 0.0;
@@ -129,7 +129,7 @@ fn bumper_state_transitions_match_the_robots_recorded_ones() {
 #[test]
 fn in_scenario_b_at_power_50_turning_away_still_frees_more_often() {
     // Slower turns near the centre block: a smaller margin than in scenario A (seeds 1-3:
-    // 64 % vs 36 %).
+    // 69-70 % vs 25-29 %).
     away_beats_toward(&[1, 2, 3].map(|seed| collect("wander2", seed, 3600)), 1.5);
 }
 

@@ -6,7 +6,8 @@ use nxt_learn::robot::RobotConfig;
 use nxt_learn::sim::world::{Pose, World};
 
 const DT: f64 = 0.001;
-const FULL_MV: u16 = 9000;
+/// The virtual brick's fresh battery, the thesis's "full battery".
+const FULL_MV: u16 = 8400;
 
 fn world(name: &str, seed: u64) -> World {
     World::load(name, RobotConfig::default_thesis(), seed).unwrap()
@@ -192,6 +193,14 @@ fn braking_stops_faster_than_floating() {
 }
 
 #[test]
+fn one_second_at_power_100_from_rest_turns_a_wheel_just_over_700_degrees() {
+    // Thesis appendix C: "1 second at SPEED 100 gives above 700 degrees (full battery)".
+    let mut w = world("open", 0);
+    let turned = run(&mut w, 1000, drive(100, 100), true, FULL_MV)[2];
+    assert!((700.0..730.0).contains(&turned), "{turned}°");
+}
+
+#[test]
 fn speed_follows_power_and_battery() {
     let steady = |pwm, mv| {
         let mut w = world("open", 0);
@@ -201,14 +210,14 @@ fn speed_follows_power_and_battery() {
     };
     let full = steady(100, FULL_MV);
     assert!(
-        (full - 350.0).abs() < 5.0,
-        "about 700°/s at power 100: {full}"
+        (full - 365.0).abs() < 5.0,
+        "about 730°/s at power 100: {full}"
     );
     let half = steady(50, FULL_MV);
     assert!((half / full - 0.5).abs() < 0.01, "{half} vs {full}");
     let low = steady(100, 7000);
     assert!(
-        (low / full - 7000.0 / 9000.0).abs() < 0.01,
+        (low / full - 7000.0 / f64::from(FULL_MV)).abs() < 0.01,
         "{low} vs {full}"
     );
     assert_eq!(steady(100, 0), 0.0);
