@@ -334,15 +334,15 @@ impl World {
 
     /// Move the body by rolling its wheels `right` and `left` cm along the floor, or as near
     /// to that as the walls allow; `true` if a wall was in the way. `None` if the body is
-    /// wedged or already in a wall, for [`World::resolve`] to sort out.
+    /// wedged or already in a wall, for [`World::unstick`] to sort out.
     ///
     /// A differential drive moves without skidding sideways by any pair of wheel travels
-    /// (r, l): the body turns about a point on its axle line. Walls touching the body are
-    /// linear limits on (r, l) over one short sub-step, and the wheels slip (tacho turning,
-    /// floor not) by the least amount that keeps the body out of them: the nearest allowed
-    /// (r, l) to the wanted one. So a bumper corner pinned against a wall makes the robot
-    /// pivot about its other wheel and square up, and a spin whose leading corner meets a
-    /// wall backs the robot off along it rather than through it.
+    /// (r, l): the body turns about a point on its axle line. Walls near the body are linear
+    /// limits on (r, l, sideways skid) over one short sub-step, and the body takes the allowed
+    /// motion nearest to the wanted (right, left, 0), skid weighted by `geometry.skid_cost`;
+    /// the wheels slip (tacho turning, floor not) by the difference. So a bumper corner pinned
+    /// against a wall makes the robot pivot about its other wheel and square up, and a spin
+    /// whose leading corner meets a wall backs the robot off along it rather than through it.
     fn roll(&self, right: f64, left: f64) -> Option<(Pose, bool)> {
         if self.overlaps(self.pose) {
             return None;
@@ -375,9 +375,10 @@ impl World {
         )
     }
 
-    /// Each body/wall pair closer than [`ROLL_MARGIN_CM`] as a limit `a_r·r + a_l·l <= b` on
-    /// the wheel travels: the body point may approach the wall by at most its gap. Pairs are
-    /// body corners against wall segments and wall corners against body edges.
+    /// Each body/wall pair closer than [`ROLL_MARGIN_CM`] as a limit `a·(r, l, skid) <= b` on
+    /// the sub-step's motion: the body point may approach the wall by at most its gap (less a
+    /// hair of clearance; a point already nearer must back away). Pairs are body corners
+    /// against wall segments and wall corners against body edges.
     fn rolling_limits(&self) -> Vec<Limit> {
         let poly = self.outline_at(self.pose);
         let centre = self.pose.position();
