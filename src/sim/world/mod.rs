@@ -273,19 +273,13 @@ impl World {
             .copied()
             .unwrap_or(0.0)
             * deg_to_cm;
-        let ds = (right + left) / 2.0;
-        let dth = (right - left) / g.track_cm;
-        let mid = self.pose.heading_rad + dth / 2.0;
-        let wanted = Pose::new(
-            self.pose.x_cm + ds * mid.cos(),
-            self.pose.y_cm + ds * mid.sin(),
-            self.pose.heading_rad + dth,
-        );
+        let wanted = self.rolled(right, left, 0.0);
         let (got, collided) = match self.roll(right, left) {
             Some(rolled) => rolled,
             None => self.unstick(wanted),
         };
-        let asked = ds.abs() + dth.abs() * self.body.reach;
+        let asked = (right + left).abs() / 2.0
+            + ((right - left) / self.robot.geometry.track_cm).abs() * self.body.reach;
         let missed = got.position().minus(wanted.position()).len()
             + wrap_angle(got.heading_rad - wanted.heading_rad).abs() * self.body.reach;
         self.blocked = collided && asked > 1e-12 && missed > 0.25 * asked;
