@@ -150,14 +150,15 @@ pub struct Geometry {
     /// From the axle forward to the sonar's transducers (thesis: 13 cm behind the bumper front).
     pub sonar_forward_cm: f64,
     /// What skidding the body sideways costs against the wheels slipping along their
-    /// rolling direction, per cm² (2: both tyres slide, as when they slip; large: the body
-    /// only moves as its wheels roll).
+    /// rolling direction, per cm² (2: both tyres slide as easily sideways as along; large:
+    /// the body only moves as its wheels roll). Default 20, calibrated against the thesis
+    /// robot's recorded transitions (`scripts/calibration`).
     #[serde(default = "default_skid_cost", deserialize_with = "positive")]
     pub skid_cost: f64,
 }
 
 fn default_skid_cost() -> f64 {
-    2.0
+    20.0
 }
 
 fn default_bumper_depth() -> f64 {

@@ -28,15 +28,23 @@ fn collect(task: &str, seed: u64, steps: u32) -> serde_json::Value {
 /// ("s2" left bumper, "s3" right bumper) led to a state without contact (wander-1's s1;
 /// wander-2's s1 and s5, obstacle near or far), and out of how many.
 fn freed(counts: &[serde_json::Value], s: &str, a: usize) -> (f64, u64) {
-    let mut row = [0u64; 5];
-    for c in counts {
-        for (sum, v) in row.iter_mut().zip(c["counts"][s][a].as_array().unwrap()) {
-            *sum += v.as_u64().unwrap();
-        }
-    }
+    let row = summed_row(counts, s, a);
     let n: u64 = row.iter().sum();
     let free = row[0] + row.get(4).copied().unwrap_or(0);
     (free as f64 / n.max(1) as f64, n)
+}
+
+/// The counts of (s, a, s') for every s', summed over `counts`.
+fn summed_row(counts: &[serde_json::Value], s: &str, a: usize) -> Vec<u64> {
+    let mut row: Vec<u64> = Vec::new();
+    for c in counts {
+        let next = c["counts"][s][a].as_array().unwrap();
+        row.resize(row.len().max(next.len()), 0);
+        for (sum, v) in row.iter_mut().zip(next) {
+            *sum += v.as_u64().unwrap();
+        }
+    }
+    row
 }
 
 /// Asserts that turning away frees a single pressed bumper at least `ratio` times as often as
@@ -65,35 +73,17 @@ fn away_beats_toward(counts: &[serde_json::Value], ratio: f64) {
 
 /// Total variation distance between the sim's and the robot's P(s' | s, a) for bumper state
 /// `s` ("s2".."s4") and action `a`: half the summed absolute differences, 0 (same) to 1.
-fn distance_to_robot(counts: &[serde_json::Value], s: &str, a: usize) -> f64 {
-    let robot: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/configs/models/wander1-counts.json"
-        ))
-        .unwrap(),
-    )
-    .unwrap();
-    let row = |c: &serde_json::Value| -> Vec<f64> {
-        let v: Vec<f64> = c["counts"][s][a]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect();
-        v
-    };
-    let mut sim = [0.0; 4];
-    for c in counts {
-        for (sum, v) in sim.iter_mut().zip(row(c)) {
-            *sum += v;
-        }
-    }
-    let ours = row(&robot);
-    let (n_sim, n_robot): (f64, f64) = (sim.iter().sum(), ours.iter().sum());
-    sim.iter()
-        .zip(&ours)
-        .map(|(x, y)| (x / n_sim.max(1.0) - y / n_robot).abs())
+fn distance_to_robot(
+    counts: &[serde_json::Value],
+    robot: &serde_json::Value,
+    s: &str,
+    a: usize,
+) -> f64 {
+    let sim = summed_row(counts, s, a);
+    let ours = summed_row(std::slice::from_ref(robot), s, a);
+    let share = |row: &[u64], i: usize| row[i] as f64 / row.iter().sum::<u64>().max(1) as f64;
+    (0..ours.len())
+        .map(|i| (share(&sim, i) - share(&ours, i)).abs())
         .sum::<f64>()
         / 2.0
 }
@@ -112,10 +102,18 @@ fn bumper_state_transitions_match_the_robots_recorded_ones() {
     // within 0.15 on average (seeds 1-3: 0.06-0.20, mean 0.11; before the rolling contact
     // model the mean was 0.27).
     let counts = [1, 2, 3].map(|seed| collect("wander1", seed, 3600));
+    let robot: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/configs/models/wander1-counts.json"
+        ))
+        .unwrap(),
+    )
+    .unwrap();
     let mut total = 0.0;
     for s in ["s2", "s3", "s4"] {
         for a in 0..4 {
-            let d = distance_to_robot(&counts, s, a);
+            let d = distance_to_robot(&counts, &robot, s, a);
             eprintln!("{s} a{}: distance {d:.3}", a + 1);
             if s != "s4" && (a == 1 || a == 2) {
                 assert!(d <= 0.25, "{s}, action {}: distance {d:.3}", a + 1);
