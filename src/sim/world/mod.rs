@@ -815,6 +815,34 @@ mod tests {
         assert_eq!(nearest_allowed(&limits, [0.0, 0.0, 0.0]), None);
     }
 
+    /// Scenario A's south wall (y = 0) along the robot's right side, touching the right end
+    /// of the bar; then 250 ms of a spin at power 80, `toward` the wall or away from it.
+    fn spin_beside_a_wall(toward: bool) -> World {
+        let mut w = World::load("scenario-a", RobotConfig::default_thesis(), 1).unwrap();
+        let half_bar = w.robot().geometry.bumper_width_cm / 2.0;
+        w.set_pose(Pose::new(35.0, half_bar + 0.05, 0.0));
+        assert_eq!(w.bumpers(), (false, true));
+        let (right, left) = if toward { (-80, 80) } else { (80, -80) };
+        let mut pwm = [0i8; 3];
+        pwm[usize::from(w.robot().ports.right_wheel)] = right;
+        pwm[usize::from(w.robot().ports.left_wheel)] = left;
+        for _ in 0..250 {
+            w.step(0.001, pwm, [true; 3], 8400);
+        }
+        assert!(!w.body_overlaps_wall());
+        w
+    }
+
+    #[test]
+    fn turning_into_a_side_wall_holds_the_bumper_and_turning_away_frees_it() {
+        let held = spin_beside_a_wall(true);
+        assert_eq!(held.bumpers(), (false, true), "{:?}", held.pose());
+        let freed = spin_beside_a_wall(false);
+        assert_eq!(freed.bumpers(), (false, false), "{:?}", freed.pose());
+        // It turned away until its rear corner met the same wall (about 10°).
+        assert!(freed.pose().heading_rad > 0.1, "{:?}", freed.pose());
+    }
+
     #[test]
     fn a_spin_into_a_front_wall_backs_the_robot_off() {
         // Square against scenario A's east wall (x = 70), both bumpers touching.
