@@ -378,12 +378,20 @@ fn policy_plot(
 
 /// The trajectory of a sim run, drawn by the world's renderer (contacts highlighted).
 fn trajectory(run_dir: &Path, out_dir: &Path) -> Result<PathBuf, String> {
-    let trace_path = run_dir.join("trace.jsonl");
-    let (track, _) = crate::sim::render::read_track(&trace_path).map_err(|e| e.to_string())?;
+    // Every segment of a resumed run, in step order: the robot's whole path.
+    let segments = crate::trace::segment_files(run_dir);
+    let Some((_, trace_path)) = segments.first() else {
+        return Err("no trace.jsonl (recorded with --no-record?)".into());
+    };
+    let mut track = Vec::new();
+    for (_, file) in &segments {
+        let (part, _) = crate::sim::render::read_track(file).map_err(|e| e.to_string())?;
+        track.extend(part);
+    }
     if track.is_empty() {
         return Err("no poses in the trace (recorded on a real robot, or --no-record)".into());
     }
-    let header = crate::trace::read_header(&trace_path).map_err(|e| e.to_string())?;
+    let header = crate::trace::read_header(trace_path).map_err(|e| e.to_string())?;
     // A bare `sim` ran in the task's default world (the run loop records `sim:WORLD` now).
     let world = match header.link.parse() {
         Ok(crate::link::LinkSelector::Sim { world: Some(w) }) => w,

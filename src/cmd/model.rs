@@ -14,7 +14,7 @@ use anyhow::Context;
 use crate::configs::ConfigSource;
 use crate::model::TransitionCounts;
 use crate::task::Task;
-use crate::trace::{read_trace, Record, Trace};
+use crate::trace::{Record, Trace};
 
 /// Options of `nxt-learn model`.
 #[derive(Debug, clap::Args)]
@@ -94,8 +94,9 @@ pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode>
 }
 
 fn from_trace(mut args: FromTraceArgs) -> anyhow::Result<ExitCode> {
+    // A run directory means its whole history, every resumed segment included.
+    let trace = crate::trace::read_run(&args.trace).context("cannot build a model")?;
     args.trace = crate::trace::resolve_path(&args.trace);
-    let trace = read_trace(&args.trace).context("cannot build a model")?;
     let src = ConfigSource {
         origin: format!("{} (header)", args.trace.display()),
         path: None,
@@ -196,7 +197,7 @@ fn show(args: ShowArgs) -> anyhow::Result<ExitCode> {
 mod tests {
     use super::*;
     use crate::link::LinkKind;
-    use crate::trace::{StepRecord, TraceHeader, TraceWriter};
+    use crate::trace::{read_trace, StepRecord, TraceHeader, TraceWriter};
 
     fn step(n: u64, state: usize, action: usize) -> StepRecord {
         StepRecord {

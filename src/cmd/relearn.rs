@@ -22,7 +22,7 @@ use crate::learn::Agent;
 use crate::run::outputs::QFile;
 use crate::task::params::{Arithmetic, UpdateRule};
 use crate::task::{Sensors, Task};
-use crate::trace::{read_trace, Record, StepRecord, Trace};
+use crate::trace::{Record, StepRecord, Trace};
 
 /// Options of `nxt-learn relearn`.
 #[derive(Debug, clap::Args)]
@@ -261,8 +261,9 @@ fn default_out(trace: &Path) -> PathBuf {
 
 /// Run `nxt-learn relearn`.
 pub fn run(mut args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+    // A run directory means its whole history, every resumed segment included.
+    let trace = crate::trace::read_run(&args.trace).context("cannot relearn")?;
     args.trace = crate::trace::resolve_path(&args.trace);
-    let trace = read_trace(&args.trace).context("cannot relearn")?;
     if let Some(first) = trace.steps().next().filter(|s| s.step > 0) {
         tracing::warn!(
             "{} starts at step {} (a resumed run): relearning starts from an empty table, the run did not",
@@ -345,7 +346,7 @@ pub fn run(mut args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitC
 mod tests {
     use super::*;
     use crate::link::LinkKind;
-    use crate::trace::{TraceHeader, TraceWriter};
+    use crate::trace::{read_trace, TraceHeader, TraceWriter};
 
     fn step(n: u64, left: bool, dl: i32, action: usize) -> StepRecord {
         StepRecord {

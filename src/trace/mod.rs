@@ -98,10 +98,12 @@
 //! {"kind":"event","step":300,"event":"stop","detail":"Completed; motors commanded off"}
 //! ```
 
+mod history;
 mod reader;
 mod recording;
 mod writer;
 
+pub use history::{read_run, segment_files};
 pub use reader::{read_header, read_trace, Trace};
 pub use recording::RecordingLink;
 pub use writer::TraceWriter;
