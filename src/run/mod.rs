@@ -12,6 +12,7 @@
 pub mod checkpoint;
 pub mod controls;
 mod driver;
+pub mod lock;
 pub mod outputs;
 pub mod status;
 pub mod watch;
