@@ -132,16 +132,42 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
+    let mut tmp = temp_file_in(dir)?;
     tmp.write_all(bytes)?;
     tmp.flush()?;
     tmp.persist(path).map_err(|e| e.error)?;
     Ok(())
 }
 
+/// A temporary file that ends up with the mode any other file gets: tempfile's default is
+/// 0600, which made `q.json` and the rest unreadable to the group where `steps.csv` is not. On
+/// Unix the mode is given to open(2), so the user's umask applies.
+fn temp_file_in(dir: &Path) -> std::io::Result<tempfile::NamedTempFile> {
+    let mut builder = tempfile::Builder::new();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    builder.tempfile_in(dir)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(unix)]
+    #[test]
+    fn atomic_writes_get_the_mode_of_any_other_new_file() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        let atomic = dir.path().join("q.json");
+        write_atomic(&atomic, b"{}").unwrap();
+        let plain = dir.path().join("steps.csv");
+        std::fs::write(&plain, b"").unwrap();
+        assert_eq!(mode(&atomic), mode(&plain));
+    }
 
     fn sample(step: u64) -> Checkpoint<Vec<f64>> {
         Checkpoint {
