@@ -64,10 +64,49 @@ pub struct Args {
     /// Stop after this many seconds (default: run until SIGTERM/SIGINT).
     #[arg(long, value_name = "SECONDS")]
     pub exit_after: Option<f64>,
+    #[command(flatten)]
+    pub usb: UsbArgs,
+}
+
+/// Serving on an emulated USB bus instead of a pty (see `sim::usb_bus`).
+#[derive(Debug, clap::Args)]
+pub struct UsbArgs {
+    /// Serve on an emulated USB bus (umockdev) and run CMD on it, e.g.
+    /// `virtual-brick --usb --bricks 2 -- nxt-learn list`; exits with CMD's status.
+    #[arg(long, conflicts_with = "pty")]
+    pub usb: bool,
+    /// How many virtual NXTs on the bus (seeds --seed, --seed+1, ...: distinct serials).
+    #[arg(long, default_value_t = 1, value_name = "N", requires = "usb")]
+    pub bricks: usize,
+    /// A bus fault; repeatable: [bN:]unplug@MS[:BACK_MS], [bN:]busy, [bN:]eacces,
+    /// [bN:]stall@N (brick N, from 1; default the first).
+    #[arg(long = "usb-fault", value_name = "F", requires = "usb")]
+    pub usb_faults: Vec<crate::sim::usb_bus::UsbFault>,
+    /// How long the ioctl handler lets an empty REAPURBNDELAY wait before EAGAIN (bounds
+    /// libusb's busy polling; 0 = answer at once).
+    #[arg(long, default_value_t = 2.0, value_name = "MS", requires = "usb")]
+    pub reap_wait_ms: f64,
+    /// Write what happened on the bus (per-brick telegrams, motors, CPU) as JSON here.
+    #[arg(long, value_name = "PATH", requires = "usb")]
+    pub usb_report: Option<PathBuf>,
+    /// The python3 with `gi` (GObject introspection) for the ioctl handler.
+    #[arg(
+        long,
+        default_value = "/usr/bin/python3",
+        value_name = "PATH",
+        requires = "usb"
+    )]
+    pub python: PathBuf,
+    /// The command to run on the bus (after `--`).
+    #[arg(last = true, value_name = "CMD")]
+    pub command: Vec<std::ffi::OsString>,
 }
 
 /// Run `nxt-learn virtual-brick`.
 pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+    if args.usb.usb {
+        return run_usb(args);
+    }
     if !args.pty {
         anyhow::bail!(
             "nothing to serve on: add --pty (e.g. `nxt-learn virtual-brick --pty --link /tmp/nxt`)"
@@ -123,4 +162,54 @@ pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode>
         "virtual brick stopped"
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// `virtual-brick --usb`: N bricks on an emulated USB bus while the command runs.
+fn run_usb(args: Args) -> anyhow::Result<ExitCode> {
+    use crate::sim::usb_bus;
+    let robot = RobotConfig::load(&args.robot)
+        .with_context(|| format!("loading the robot {:?}", args.robot))?;
+    if !(args.usb.reap_wait_ms.is_finite() && (0.0..=1000.0).contains(&args.usb.reap_wait_ms)) {
+        anyhow::bail!("--reap-wait-ms {} is not 0..1000", args.usb.reap_wait_ms);
+    }
+    let mut bricks = Vec::new();
+    for i in 0..args.usb.bricks as u64 {
+        let opts = SimOptions {
+            world: args.world.clone(),
+            robot: robot.clone(),
+            seed: args.seed.wrapping_add(i),
+            sleep_timeout_min: args.sleep_timeout,
+            battery_mv: args.battery,
+            i2c_nack_probability: args.i2c_nack,
+        };
+        bricks
+            .push(VirtualBrick::new(opts).with_context(|| {
+                format!("building the virtual brick in world {:?}", args.world)
+            })?);
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing the SIGTERM/SIGINT handler")?;
+    }
+    let opts = usb_bus::UsbBusOptions {
+        faults: args.usb.usb_faults,
+        link_model: LinkModelKind::Usb,
+        seed: args.seed,
+        reap_wait: Duration::from_secs_f64(args.usb.reap_wait_ms / 1000.0),
+        python: args.usb.python,
+        report: args.usb.usb_report,
+    };
+    let report = usb_bus::run(bricks, &args.usb.command, &opts, &stop)?;
+    tracing::info!(
+        wall_s = report.wall_s,
+        handler_cpu_s = report.handler_cpu_s,
+        command_cpu_s = report.command_cpu_s,
+        reaps = report.reaps,
+        "emulated usb bus stopped"
+    );
+    // A command killed by a signal reads as 128 + signal in shells; 1 is all we know here.
+    Ok(ExitCode::from(
+        report.exit_code.map_or(1, |c| c.clamp(0, 255) as u8),
+    ))
 }

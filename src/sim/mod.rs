@@ -7,6 +7,8 @@ pub mod firmware;
 pub mod link_model;
 pub mod pty;
 pub mod render;
+#[cfg(unix)]
+pub mod usb_bus;
 pub mod world;
 
 pub use firmware::VirtualBrick;
