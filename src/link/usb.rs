@@ -118,13 +118,65 @@ fn serial_of(handle: &rusb::DeviceHandle<rusb::Context>) -> Option<String> {
         .map(|s| s.trim_end_matches('\0').to_string())
 }
 
+/// The usbfs node of a device, as libusb opens it.
+fn devnode(bus: u8, address: u8) -> String {
+    format!("/dev/bus/usb/{bus:03}/{address:03}")
+}
+
+/// The processes (other than this one) that hold the device node open, as "name (pid N)",
+/// from `/proc/*/fd` (Linux). Only the processes this user may inspect are seen, so an empty
+/// list does not prove the interface is free. Under umockdev (`UMOCKDEV_DIR` set) the node
+/// lives below the testbed root, so that path counts too.
+fn holders(bus: u8, address: u8) -> Vec<String> {
+    let node = devnode(bus, address);
+    let mut paths = vec![std::path::PathBuf::from(&node)];
+    if let Some(root) = std::env::var_os("UMOCKDEV_DIR") {
+        paths.push(std::path::Path::new(&root).join(node.trim_start_matches('/')));
+    }
+    let me = std::process::id().to_string();
+    let Ok(procs) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    let mut found = Vec::new();
+    for p in procs.flatten() {
+        let pid = p.file_name().to_string_lossy().into_owned();
+        if pid == me || !pid.bytes().all(|b| b.is_ascii_digit()) {
+            continue;
+        }
+        let Ok(fds) = std::fs::read_dir(p.path().join("fd")) else {
+            continue;
+        };
+        let holds = fds
+            .flatten()
+            .any(|fd| std::fs::read_link(fd.path()).is_ok_and(|t| paths.contains(&t)));
+        if holds {
+            let name = std::fs::read_to_string(p.path().join("comm")).unwrap_or_default();
+            found.push(format!("{} (pid {pid})", name.trim()));
+        }
+    }
+    found
+}
+
+/// The "busy" message: who holds the brick when we can see it, else who usually does.
+fn busy_message(what: &str, device: Option<(u8, u8)>) -> String {
+    let held = device.map(|(b, a)| (devnode(b, a), holders(b, a)));
+    match held {
+        Some((node, h)) if !h.is_empty() => format!(
+            "the NXT on USB is in use by another program ({what}): {node} is held by {}; close it and retry",
+            h.join(", ")
+        ),
+        _ => format!(
+            "the NXT on USB is in use by another program ({what}): another nxt-learn, nxt-python, BricxCC/NeXTTool or NXT-G may hold it (no process of this user has it open); close it and retry"
+        ),
+    }
+}
+
 /// Map a libusb error met while opening or claiming to a link error that says what to do.
-fn open_error(e: rusb::Error, what: &str) -> LinkError {
+/// `device` (bus, address) lets a busy error name the program holding the brick.
+fn open_error(e: rusb::Error, what: &str, device: Option<(u8, u8)>) -> LinkError {
     match e {
         rusb::Error::Access => LinkError::PermissionDenied(PERMISSION_HINT.to_string()),
-        rusb::Error::Busy => LinkError::Busy(format!(
-            "the NXT on USB is in use by another program ({what}); close it and retry"
-        )),
+        rusb::Error::Busy => LinkError::Busy(busy_message(what, device)),
         rusb::Error::NoDevice => LinkError::Disconnected(format!("the NXT went away ({what})")),
         e => LinkError::Usb(format!("{what}: {e}")),
     }
@@ -154,7 +206,15 @@ pub fn list() -> Result<Vec<UsbBrick>, LinkError> {
     let mut found = Vec::new();
     for device in devices.iter().filter(is_nxt) {
         let (serial, access) = match device.open() {
-            Ok(h) => (serial_of(&h), Access::Accessible),
+            // Opening works while another program has the interface; only claiming tells.
+            Ok(h) => match h.claim_interface(INTERFACE) {
+                Ok(()) => {
+                    let _ = h.release_interface(INTERFACE);
+                    (serial_of(&h), Access::Accessible)
+                }
+                Err(rusb::Error::Busy) => (serial_of(&h), Access::Busy),
+                Err(e) => (serial_of(&h), Access::Error(e.to_string())),
+            },
             Err(rusb::Error::Access) => (None, Access::PermissionDenied),
             Err(rusb::Error::Busy) => (None, Access::Busy),
             Err(e) => (None, Access::Error(e.to_string())),
@@ -179,10 +239,11 @@ pub fn open(serial: Option<&str>, opts: &OpenOptions) -> Result<Box<dyn Link>, L
     let mut first_error = None;
     let mut seen = Vec::new();
     for device in devices.iter().filter(is_nxt) {
+        let at = Some((device.bus_number(), device.address()));
         let handle = match device.open() {
             Ok(h) => h,
             Err(e) => {
-                first_error.get_or_insert(open_error(e, "opening the device"));
+                first_error.get_or_insert(open_error(e, "opening the device", at));
                 continue;
             }
         };
@@ -201,7 +262,7 @@ pub fn open(serial: Option<&str>, opts: &OpenOptions) -> Result<Box<dyn Link>, L
         }
         handle
             .claim_interface(INTERFACE)
-            .map_err(|e| open_error(e, "claiming interface 0"))?;
+            .map_err(|e| open_error(e, "claiming interface 0", at))?;
         tracing::info!(serial = ?found, "opened NXT on usb");
         return Ok(Box::new(UsbLink {
             handle,
@@ -233,6 +294,27 @@ fn same_serial(a: &str, b: &str) -> bool {
 }
 
 impl UsbLink {
+    /// A failed transfer as a link error. A stalled endpoint stays halted until the host
+    /// clears it, across reopening too, so clear it here: the reconnect that follows the
+    /// (transient) error then finds a working brick.
+    fn transfer_failed(&mut self, e: rusb::Error, ep: u8, what: &str) -> LinkError {
+        if e == rusb::Error::Pipe {
+            let cleared = self.handle.clear_halt(ep);
+            tracing::warn!(
+                ?cleared,
+                "usb endpoint 0x{ep:02X} stalled; cleared the halt"
+            );
+            return LinkError::Disconnected(format!(
+                "usb {what}: endpoint 0x{ep:02X} stalled ({})",
+                match cleared {
+                    Ok(()) => "halt cleared".to_string(),
+                    Err(c) => format!("clearing the halt failed: {c}"),
+                }
+            ));
+        }
+        transfer_error(e, self.timeout, what)
+    }
+
     fn send(&mut self, telegram: &[u8]) -> Result<(), LinkError> {
         if telegram.len() > PACKET {
             return Err(LinkError::Garbled(format!(
@@ -243,7 +325,7 @@ impl UsbLink {
         let n = self
             .handle
             .write_bulk(EP_OUT, telegram, self.timeout)
-            .map_err(|e| transfer_error(e, self.timeout, "sending"))?;
+            .map_err(|e| self.transfer_failed(e, EP_OUT, "sending"))?;
         if n != telegram.len() {
             return Err(LinkError::Garbled(format!(
                 "usb wrote {n} of {} bytes",
@@ -267,7 +349,7 @@ impl UsbLink {
                 });
             }
             let n = self.handle.read_bulk(EP_IN, &mut buf, left).map_err(|e| {
-                transfer_error(e, self.timeout, &format!("reply to opcode 0x{opcode:02X}"))
+                self.transfer_failed(e, EP_IN, &format!("reply to opcode 0x{opcode:02X}"))
             })?;
             let reply = &buf[..n];
             if reply.len() >= 2 && reply[0] == 0x02 && reply[1] == opcode {
@@ -321,9 +403,16 @@ mod tests {
 
     #[test]
     fn permission_error_points_at_the_udev_rule() {
-        let e = open_error(rusb::Error::Access, "opening");
+        let e = open_error(rusb::Error::Access, "opening", None);
         assert!(e.to_string().contains("scripts/install-udev-rule"));
         assert!(matches!(e, LinkError::PermissionDenied(_)));
+    }
+
+    #[test]
+    fn busy_error_says_who_may_hold_the_brick() {
+        let e = open_error(rusb::Error::Busy, "claiming interface 0", None);
+        assert!(matches!(e, LinkError::Busy(_)));
+        assert!(e.to_string().contains("nxt-python"), "{e}");
     }
 
     #[test]

@@ -286,6 +286,39 @@ pub fn description(i: usize, serial: &str) -> String {
     )
 }
 
+/// The bus's root hub (Linux's own 1d6b:0002, device 1): libusb refuses to start when
+/// `/dev/bus/usb` is missing, which it would be while the only brick is unplugged; a real bus
+/// always has its hub.
+fn root_hub_description() -> String {
+    let descriptors = concat!(
+        "12010002090001406b1d020006060302010109021900010100e000",
+        "0904000001090000000705810304000c"
+    );
+    format!(
+        "P: /devices/pci0000:00/0000:00:14.0/usb1\n\
+         N: bus/usb/001/001\n\
+         E: DEVNAME=/dev/bus/usb/001/001\n\
+         E: DEVTYPE=usb_device\n\
+         E: DRIVER=usb\n\
+         E: PRODUCT=1d6b/2/606\n\
+         E: BUSNUM=001\n\
+         E: DEVNUM=001\n\
+         E: MAJOR=189\n\
+         E: MINOR=0\n\
+         E: SUBSYSTEM=usb\n\
+         A: bConfigurationValue=1\n\
+         A: bDeviceClass=09\n\
+         A: bNumConfigurations=1\n\
+         A: busnum=1\n\
+         A: devnum=1\n\
+         A: dev=189:0\n\
+         A: idProduct=0002\n\
+         A: idVendor=1d6b\n\
+         A: speed=480\n\
+         H: descriptors={descriptors}\n"
+    )
+}
+
 fn brick_config(i: usize, serial: &str, faults: &[UsbFault]) -> serde_json::Value {
     let mine = || faults.iter().filter(move |f| f.brick() == i);
     let stall_at: Vec<u64> = mine()
@@ -298,6 +331,7 @@ fn brick_config(i: usize, serial: &str, faults: &[UsbFault]) -> serde_json::Valu
         "serial": serial,
         "devnode": format!("/dev/bus/usb/001/{:03}", devnum(i)),
         "devnum": devnum(i),
+        "syspath": format!("/sys/devices/pci0000:00/0000:00:14.0/usb1/1-{}", i + 1),
         "description": description(i, serial),
         "descriptors": {
             "1:0": hex::encode(DEVICE_DESCRIPTOR),
@@ -393,7 +427,7 @@ fn start_handler(
     let script = dir.path().join("usb-bus-handler.py");
     std::fs::write(&script, HANDLER).map_err(failed("writing the ioctl handler"))?;
     let config = dir.path().join("bus.json");
-    let json = serde_json::json!({ "bricks": configs });
+    let json = serde_json::json!({ "hub": root_hub_description(), "bricks": configs });
     std::fs::write(&config, json.to_string()).map_err(failed("writing the bus description"))?;
     let mut child = Command::new(&opts.python)
         .arg(&script)
