@@ -26,7 +26,7 @@ use crate::sim::pty;
 ///   python -c 'import nxt.locator; b = nxt.locator.find(backends=["devfile"], filename="/tmp/nxt"); print(b.get_battery_level())'
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Serve on a pseudo-terminal (the only way of serving so far; required).
+    /// Serve on a pseudo-terminal (this or --usb is required).
     #[arg(long)]
     pub pty: bool,
     /// Also make a symlink at PATH pointing to the pty (removed on exit).

@@ -7,7 +7,12 @@
 //! (udev rule, `--port sim`) are spelled in the errors because they are the only thing a user
 //! can act on, and `nxt-learn doctor` adds the rest.
 //!
-//! Key type: [`UsbLink`]. [`list`] feeds `nxt-learn list`.
+//! Key type: [`UsbLink`]. [`list`] feeds `nxt-learn list`; it claims and releases each brick's
+//! interface, because opening succeeds while another program holds it and only claiming tells.
+//! A busy error names the process holding the device node when `/proc` shows one. A stalled
+//! endpoint is cleared before the (transient) error goes up, since a halt outlives reopening.
+//! `tests/usb_emulated.rs` drives all of this through libusb on an emulated bus
+//! ([`crate::sim::usb_bus`]).
 //!
 //! Why a private `rusb::Context`: the global context (`rusb::devices()`) panics where libusb
 //! cannot initialise (containers without `/dev/bus/usb`); `Context::new()` returns an error we

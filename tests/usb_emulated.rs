@@ -1,0 +1,481 @@
+#![allow(clippy::unwrap_used)]
+//! The USB link end to end through libusb: `nxt-learn virtual-brick --usb` puts virtual NXTs on
+//! an emulated bus (umockdev), and the unmodified binary (`--port usb`, rusb's libusb) and
+//! nxt-python's USB backend (pyusb) drive them there. Covers a real-time wander-3 run compared
+//! with the same run on `--port sim`, `doctor`/`list`/`--port usb:SERIAL` with two bricks, and
+//! the bus faults: unplug with and without return, busy, permission denied, a stalled endpoint.
+//!
+//! Without umockdev's typelib and python3-gi (the system python3) or its preload library, each
+//! test prints a SKIPPED line on stderr and returns. The tests share one lock: each runs in
+//! real time, and running them side by side on a small machine would make the run late.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::sync::Mutex;
+
+use serde_json::Value;
+
+static BUS: Mutex<()> = Mutex::new(());
+
+const NXT: &str = env!("CARGO_BIN_EXE_nxt-learn");
+
+fn skip(why: &str) {
+    use std::io::Write;
+    // Straight to the handle: libtest captures eprintln! of passing tests.
+    let _ = std::io::stderr().write_all(format!("SKIPPED: {why}\n").as_bytes());
+}
+
+fn skip_note(text: &str) {
+    use std::io::Write;
+    let _ = std::io::stderr().write_all(format!("{text}\n").as_bytes());
+}
+
+/// True when the emulated bus can run here; prints SKIPPED otherwise.
+fn bus_available() -> bool {
+    let gi = Command::new("/usr/bin/python3")
+        .args([
+            "-c",
+            "import gi; gi.require_version('UMockdev', '1.0'); from gi.repository import UMockdev",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !gi {
+        skip("umockdev bus (python3-gi or gir1.2-umockdev-1.0 missing: apt-get install umockdev gir1.2-umockdev-1.0 python3-gi)");
+        return false;
+    }
+    let preload = Command::new("ldconfig")
+        .arg("-p")
+        .output()
+        .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).contains("libumockdev-preload.so.0"));
+    if !preload {
+        skip("umockdev bus (libumockdev-preload.so.0 not found: apt-get install umockdev)");
+    }
+    preload
+}
+
+struct BusRun {
+    out: Output,
+    report: Value,
+}
+
+impl BusRun {
+    fn stderr(&self) -> String {
+        String::from_utf8_lossy(&self.out.stderr).into_owned()
+    }
+    fn stdout(&self) -> String {
+        String::from_utf8_lossy(&self.out.stdout).into_owned()
+    }
+    fn code(&self) -> Option<i32> {
+        self.out.status.code()
+    }
+    fn brick(&self, i: usize) -> &Value {
+        &self.report["bricks"][i]
+    }
+    fn events(&self, i: usize) -> Vec<String> {
+        self.brick(i)["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| e.as_str().unwrap().to_string())
+            .collect()
+    }
+}
+
+/// Run `cmd` on an emulated bus with `bus_args` (bricks, faults).
+fn on_bus(dir: &Path, bus_args: &[&str], cmd: &[&str]) -> BusRun {
+    let report = dir.join("bus-report.json");
+    let out = Command::new(NXT)
+        .args(["virtual-brick", "--usb", "--seed", "5", "--usb-report"])
+        .arg(&report)
+        .args(bus_args)
+        .arg("--")
+        .args(cmd)
+        .env_remove("RUST_LOG")
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let report = std::fs::read(&report)
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok())
+        .unwrap_or_else(|| {
+            panic!(
+                "no bus report; virtual-brick said:\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            )
+        });
+    BusRun { out, report }
+}
+
+fn summary(run: &Path) -> Value {
+    serde_json::from_slice(&std::fs::read(run.join("summary.json")).unwrap()).unwrap()
+}
+
+/// Type and opcode of every exchange in the trace, repeats of the same request (a sensor read
+/// retried because the answer was not ready yet, which depends on timing) counted once.
+fn exchange_kinds(run: &Path) -> Vec<[u8; 2]> {
+    let trace = nxt_learn::trace::read_trace(&run.join("trace.jsonl")).unwrap();
+    let mut kinds: Vec<[u8; 2]> = Vec::new();
+    for e in trace.exchanges() {
+        let k = [e.sent[0], e.sent[1]];
+        if kinds.last() != Some(&k) {
+            kinds.push(k);
+        }
+    }
+    kinds
+}
+
+fn exchanges(run: &Path) -> usize {
+    let trace = nxt_learn::trace::read_trace(&run.join("trace.jsonl")).unwrap();
+    trace.exchanges().count()
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn wander3_runs_in_real_time_over_usb_like_on_sim() {
+    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
+    if !bus_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let usb_run = tmp.path().join("usb");
+    let common = [
+        "--task", "wander3", "--steps", "100", "--seed", "7", "--quiet",
+    ];
+    let mut cmd = vec![NXT, "--port", "usb", "--run-dir", path(&usb_run)];
+    cmd.extend(common);
+    let bus = on_bus(tmp.path(), &[], &cmd);
+    assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
+    let s = summary(&usb_run);
+    assert_eq!(s["exit"]["reason"], "completed");
+    assert_eq!(s["steps"], 100);
+    assert_eq!(s["port"], "usb");
+    // Late steps depend on the machine's load, so they are reported, not asserted (the
+    // README's table has the measured figures; `nxt-learn bench realtime` is the speed test).
+    skip_note(&format!(
+        "usb wander3: {} overruns, observe {} (wall-clock, not asserted)",
+        s["timing"]["overruns"], s["timing"]["observe"]
+    ));
+    // Every exchange went over the bus as one bulk OUT packet.
+    assert_eq!(
+        bus.brick(0)["telegrams"].as_u64().unwrap() as usize,
+        exchanges(&usb_run)
+    );
+    assert_eq!(bus.events(0).first().map(String::as_str), Some("claim"));
+    assert_eq!(bus.events(0).last().map(String::as_str), Some("release"));
+
+    let sim_run = tmp.path().join("sim");
+    let out = Command::new(NXT)
+        .args([
+            "--port",
+            "sim",
+            "--speed",
+            "max",
+            "--run-dir",
+            path(&sim_run),
+        ])
+        .args(common)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (usb, sim) = (exchange_kinds(&usb_run), exchange_kinds(&sim_run));
+    assert!(usb.len() > 300, "{} exchange kinds", usb.len());
+    if let Some(i) = (0..usb.len().min(sim.len())).find(|&i| usb[i] != sim[i]) {
+        panic!(
+            "exchange {i} differs: usb {:02x?}, sim {:02x?}",
+            &usb[i..(i + 5).min(usb.len())],
+            &sim[i..(i + 5).min(sim.len())]
+        );
+    }
+    assert_eq!(usb.len(), sim.len());
+}
+
+#[test]
+fn doctor_list_and_serial_selection_with_two_bricks() {
+    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
+    if !bus_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let list = tmp.path().join("list.json");
+    let script = format!(
+        "{NXT} list --json > {} && {NXT} doctor --port usb",
+        path(&list)
+    );
+    let bus = on_bus(tmp.path(), &["--bricks", "2"], &["sh", "-c", &script]);
+    assert_eq!(bus.code(), Some(0), "{}{}", bus.stdout(), bus.stderr());
+    assert!(bus.stdout().contains("result: ready"), "{}", bus.stdout());
+    let listed: Value = serde_json::from_slice(&std::fs::read(&list).unwrap()).unwrap();
+    let mut serials: Vec<String> = listed["usb"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| {
+            assert_eq!(b["access"]["access"], "accessible", "{b}");
+            b["serial"].as_str().unwrap().to_string()
+        })
+        .collect();
+    serials.sort();
+    let mut want: Vec<String> = (0..2)
+        .map(|i| bus.brick(i)["serial"].as_str().unwrap().to_string())
+        .collect();
+    want.sort();
+    assert_eq!(serials, want);
+
+    // The same seed gives the same serials: drive the second brick by its serial.
+    let second = bus.brick(1)["serial"].as_str().unwrap().to_string();
+    let run = tmp.path().join("run");
+    let port = format!("usb:{second}");
+    let bus = on_bus(
+        tmp.path(),
+        &["--bricks", "2"],
+        &[
+            NXT,
+            "--task",
+            "wander3",
+            "--port",
+            &port,
+            "--steps",
+            "12",
+            "--quiet",
+            "--run-dir",
+            path(&run),
+        ],
+    );
+    assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
+    assert_eq!(bus.brick(1)["serial"], second.as_str());
+    let moved = |i: usize| {
+        bus.brick(i)["tacho"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t.as_i64().unwrap().abs())
+            .sum::<i64>()
+    };
+    assert!(
+        moved(1) > 100,
+        "the second brick's motors: {}",
+        bus.brick(1)
+    );
+    assert_eq!(moved(0), 0, "the first brick's motors: {}", bus.brick(0));
+    assert_eq!(bus.brick(0)["telegrams"], 0);
+}
+
+#[test]
+fn unplugged_brick_that_returns_is_found_again() {
+    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
+    if !bus_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let bus = on_bus(
+        tmp.path(),
+        &["--usb-fault", "unplug@5000:6000"],
+        &[
+            NXT,
+            "--task",
+            "wander3",
+            "--port",
+            "usb",
+            "--steps",
+            "40",
+            "--quiet",
+            "--run-dir",
+            path(&run),
+        ],
+    );
+    assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
+    let s = summary(&run);
+    assert_eq!(s["exit"]["reason"], "completed");
+    assert!(s["reconnects"].as_u64().unwrap() >= 1, "{s}");
+    let ev = bus.events(0);
+    let at = |what: &str| ev.iter().position(|e| e == what);
+    let (gone, back) = (at("unplugged").unwrap(), at("plugged in").unwrap());
+    assert!(gone < back, "{ev:?}");
+    assert!(ev[back..].iter().any(|e| e == "claim"), "{ev:?}");
+}
+
+#[test]
+fn unplugged_brick_that_stays_away_ends_the_run_with_the_resume_hint() {
+    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
+    if !bus_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let bus = on_bus(
+        tmp.path(),
+        &["--usb-fault", "unplug@4000"],
+        &[
+            NXT,
+            "--task",
+            "wander3",
+            "--port",
+            "usb",
+            "--steps",
+            "200",
+            "--quiet",
+            "--run-dir",
+            path(&run),
+        ],
+    );
+    assert_eq!(bus.code(), Some(2), "{}", bus.stderr());
+    let err = bus.stderr();
+    assert!(
+        err.contains(&format!("nxt-learn --resume {}", path(&run))),
+        "{err}"
+    );
+    assert!(run.join("q.json").is_file() && run.join("checkpoint.json").is_file());
+    // Motors off was attempted on the way out (it fails: the brick is gone).
+    assert!(err.contains("motors off"), "{err}");
+    let s = summary(&run);
+    assert!(s["steps"].as_u64().unwrap() < 200, "{s}");
+}
+
+#[test]
+fn busy_brick_is_listed_busy_and_the_error_names_the_holder() {
+    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
+    if !bus_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let list = tmp.path().join("list.json");
+    // A `sleep` holding the device node open plays the other program.
+    let script = format!(
+        "{NXT} list --json > {}; sleep 20 3<>/dev/bus/usb/001/002 & holder=$!; sleep 0.3; \
+         {NXT} --task wander3 --port usb --steps 5 --quiet --run-dir {}; rc=$?; kill $holder; exit $rc",
+        path(&list),
+        path(&tmp.path().join("run"))
+    );
+    let bus = on_bus(tmp.path(), &["--usb-fault", "busy"], &["sh", "-c", &script]);
+    let listed: Value = serde_json::from_slice(&std::fs::read(&list).unwrap()).unwrap();
+    assert_eq!(listed["usb"][0]["access"]["access"], "busy", "{listed}");
+    assert_eq!(bus.code(), Some(2), "{}", bus.stderr());
+    let err = bus.stderr();
+    assert!(err.contains("in use by another program"), "{err}");
+    assert!(err.contains("held by sleep (pid"), "{err}");
+    assert!(bus.events(0).iter().any(|e| e == "claim refused: busy"));
+}
+
+#[test]
+fn permission_denied_points_at_the_udev_rule() {
+    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
+    if !bus_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let list = tmp.path().join("list.json");
+    let script = format!(
+        "{NXT} list --json > {}; {NXT} doctor --port usb",
+        path(&list)
+    );
+    let bus = on_bus(
+        tmp.path(),
+        &["--usb-fault", "eacces"],
+        &["sh", "-c", &script],
+    );
+    let listed: Value = serde_json::from_slice(&std::fs::read(&list).unwrap()).unwrap();
+    assert_eq!(
+        listed["usb"][0]["access"]["access"], "permission-denied",
+        "{listed}"
+    );
+    assert_ne!(bus.code(), Some(0));
+    assert!(
+        bus.stdout().contains("scripts/install-udev-rule"),
+        "{}",
+        bus.stdout()
+    );
+    assert_eq!(bus.brick(0)["telegrams"], 0);
+}
+
+#[test]
+fn stalled_endpoint_is_cleared_and_the_run_goes_on() {
+    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
+    if !bus_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let bus = on_bus(
+        tmp.path(),
+        &["--usb-fault", "stall@40"],
+        &[
+            NXT,
+            "--task",
+            "wander3",
+            "--port",
+            "usb",
+            "--steps",
+            "20",
+            "--quiet",
+            "--run-dir",
+            path(&run),
+        ],
+    );
+    assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
+    let ev = bus.events(0);
+    let stall = ev
+        .iter()
+        .position(|e| e == "stall on bulk OUT packet 40")
+        .unwrap();
+    assert_eq!(
+        ev.get(stall + 1).map(String::as_str),
+        Some("clear halt 0x01"),
+        "{ev:?}"
+    );
+    let s = summary(&run);
+    assert_eq!(s["exit"]["reason"], "completed");
+    assert!(s["reconnects"].as_u64().unwrap() >= 1, "{s}");
+}
+
+fn nxt_python_with_pyusb() -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", "import nxt, usb.core"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        skip("nxt-python's usb backend (pip install nxt-python pyusb)");
+    }
+    ok
+}
+
+#[test]
+fn nxt_python_usb_backend_passes_the_checks() {
+    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
+    if !bus_available() || !nxt_python_with_pyusb() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let script: PathBuf = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/nxt-python-check");
+    let bus = on_bus(
+        tmp.path(),
+        &[],
+        &["python3", path(&script), "--usb", "--timeout", "30"],
+    );
+    let report: Value = serde_json::from_str(bus.stdout().trim()).unwrap_or_else(|e| {
+        panic!(
+            "no JSON from the check ({e}): {}{}",
+            bus.stdout(),
+            bus.stderr()
+        )
+    });
+    assert_eq!(report["ok"], true, "{report}");
+    assert_eq!(bus.code(), Some(0));
+    assert_eq!(report["checks"]["connect"]["value"]["backend"], "usb");
+    let serial = bus.brick(0)["serial"].as_str().unwrap();
+    assert_eq!(report["checks"]["usb_serial"]["value"]["serial"], serial);
+    assert_eq!(report["checks"]["firmware"]["value"]["firmware"], "1.31");
+    // nxt-python resets the device before configuring it.
+    assert_eq!(bus.events(0).first().map(String::as_str), Some("reset"));
+}
