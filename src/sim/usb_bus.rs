@@ -533,6 +533,12 @@ pub fn run(
     opts: &UsbBusOptions,
     stop: &AtomicBool,
 ) -> Result<UsbBusReport, UsbBusError> {
+    if command.is_empty() {
+        return Err(UsbBusError::BadOption(
+            "no command to run on the bus: add -- CMD ARGS… (e.g. -- nxt-learn doctor --port usb)"
+                .into(),
+        ));
+    }
     if bricks.is_empty() || bricks.len() > 100 {
         return Err(UsbBusError::BadOption(format!(
             "{} bricks: give 1 to 100",
