@@ -142,6 +142,7 @@ fn lost_link_stops_motors_saves_and_resumes() {
     let mut cfg = config("wander1", &dir, 300, 4);
     cfg.faults = vec![Fault::DisconnectAt {
         at: Duration::from_millis(30_000),
+        every: false,
     }];
     cfg.reconnect.tries = 0;
     cfg.checkpoint_every = 10;
@@ -212,9 +213,11 @@ fn lost_link_is_reopened_and_the_run_goes_on() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
     let mut cfg = config("wander1", &dir, 200, 8);
-    // Every link opened dies 20 s (80 steps) later: two reconnections in 50 s.
+    // Every link opened dies 20 s (80 steps) later (`disconnect@20000/every`): two
+    // reconnections in 50 s.
     cfg.faults = vec![Fault::DisconnectAt {
         at: Duration::from_millis(20_000),
+        every: true,
     }];
     cfg.reconnect.tries = 2;
     cfg.reconnect.backoff = Duration::from_millis(200);

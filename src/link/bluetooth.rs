@@ -154,13 +154,14 @@ impl BluetoothLink {
         res
     }
 
-    /// Wait until the reply to `opcode` is reassembled or `deadline` passes.
-    fn receive(&mut self, opcode: u8, deadline: Instant) -> Result<Vec<u8>, LinkError> {
+    /// Wait until the reply to `request` is reassembled or `deadline` passes.
+    fn receive(&mut self, request: &[u8], deadline: Instant) -> Result<Vec<u8>, LinkError> {
+        let opcode = request.get(1).copied().unwrap_or(0);
         let mut buf = [0u8; 256];
         loop {
             while let Some(frame) = self.reassembler.poll_telegram() {
                 match frame {
-                    Ok(t) if t.len() >= 3 && t[0] == 0x02 && t[1] == opcode => return Ok(t),
+                    Ok(t) if answers(request, &t) => return Ok(t),
                     Ok(t) => tracing::warn!(
                         path = %self.path.display(),
                         got = %hex::encode(&t),
@@ -201,6 +202,23 @@ impl BluetoothLink {
     }
 }
 
+/// True when `reply` can be the answer to `request`: same opcode, and for READ/WRITE IO MAP
+/// the same module id (the reply echoes it), so that when the brick drops the reply to one of
+/// two pipelined IO map reads the other's reply is not taken for it.
+fn answers(request: &[u8], reply: &[u8]) -> bool {
+    if reply.len() < 3 || reply[0] != 0x02 || Some(&reply[1]) != request.get(1) {
+        return false;
+    }
+    match (request.first(), request.get(1)) {
+        (Some(0x01), Some(0x94 | 0x95)) => match (request.get(2..6), reply.get(3..7)) {
+            (Some(want), Some(got)) => want == got,
+            // A reply too short to echo the id is an error reply; let the decoder judge it.
+            _ => true,
+        },
+        _ => true,
+    }
+}
+
 fn looks_like_com_port(path: &Path) -> bool {
     let s = path.to_string_lossy().to_ascii_uppercase();
     s.starts_with("COM") || s.starts_with(r"\\.\COM")
@@ -214,9 +232,8 @@ impl Link for BluetoothLink {
         }
         self.discard_stale();
         self.send(telegram)?;
-        let opcode = telegram.get(1).copied().unwrap_or(0);
         let deadline = Instant::now() + self.timeout;
-        self.receive(opcode, deadline).map(Some)
+        self.receive(telegram, deadline).map(Some)
     }
 
     fn exchange_pipelined(
@@ -247,8 +264,7 @@ impl Link for BluetoothLink {
             let deadline = Instant::now() + self.timeout;
             for t in group {
                 if expects_reply(t) {
-                    let opcode = t.get(1).copied().unwrap_or(0);
-                    replies.push(Some(self.receive(opcode, deadline)?));
+                    replies.push(Some(self.receive(t, deadline)?));
                 } else {
                     replies.push(None);
                 }
@@ -303,6 +319,17 @@ mod tests {
         assert!(msg.contains("/dev/nxt-learn-no-such-port"), "{msg}");
         assert!(msg.contains("rfcomm bind"), "{msg}");
         assert!(msg.contains("COM"), "{msg}");
+    }
+
+    #[test]
+    fn io_map_replies_are_matched_by_module_id() {
+        let read_output = [0x01, 0x94, 0x01, 0x00, 0x02, 0x00, 0x20, 0x00, 0x24, 0x00];
+        let input_reply = [0x02, 0x94, 0x00, 0x01, 0x00, 0x03, 0x00, 0x1B, 0x00];
+        let output_reply = [0x02, 0x94, 0x00, 0x01, 0x00, 0x02, 0x00, 0x24, 0x00];
+        assert!(!answers(&read_output, &input_reply));
+        assert!(answers(&read_output, &output_reply));
+        assert!(answers(&[0x00, 0x0B], &[0x02, 0x0B, 0x00, 0x10, 0x20]));
+        assert!(!answers(&[0x00, 0x0B], &[0x02, 0x10, 0x00]));
     }
 
     #[test]

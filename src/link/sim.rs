@@ -14,17 +14,25 @@
 //!
 //! Faults come from [`OpenOptions::faults`]: a dropped (or too-late) reply waits the timeout and
 //! fails with [`LinkError::Timeout`]; after a disconnect every exchange fails with
-//! [`LinkError::Disconnected`]. Key type: [`SimLink`].
+//! [`LinkError::Disconnected`]. The fault state that must survive the run loop's reconnect (the
+//! exchange count, whether the once-per-run disconnect fired) lives in the shared
+//! [`OpenOptions::exchanges`] counter ([`SharedFaultState`]). Replies are matched to their
+//! telegrams by the brick's telegram id, so a reply the brick's Bluetooth UART dropped (both
+//! transmit slots busy, see [`crate::sim::firmware::bt_uart`]) is a timeout on that read and
+//! never shifts a later reply into its place. Key type: [`SimLink`].
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::AtomicU64;
 use std::sync::Arc;
 use std::time::Duration;
 
 use super::{expects_reply, Link, LinkError, LinkKind, OpenOptions};
 use crate::clock::SharedClock;
 use crate::robot::RobotConfig;
-use crate::sim::firmware::{Interface, SimError, SimOptions, VirtualBrick};
-use crate::sim::link_model::{FaultPlan, LinkModel, LinkModelKind, ReplyFate};
+use crate::sim::firmware::bt_uart::BtUart;
+use crate::sim::firmware::{Interface, Reply, SimError, SimOptions, VirtualBrick};
+use crate::sim::link_model::{
+    FaultPlan, LinkModel, ReplyFate, SharedFaultState, Transport, BACK_TO_BACK_HOLD,
+};
 
 /// The world used when `--port sim` names none.
 pub const DEFAULT_WORLD: &str = "scenario-a";
@@ -61,6 +69,8 @@ pub struct SimLink {
     opened_at: Duration,
     /// Shared with every link opened from the same options (see [`OpenOptions::exchanges`]).
     exchanges: Arc<AtomicU64>,
+    /// No once-per-run disconnect has fired before this link opened.
+    first_link: bool,
     disconnected: bool,
     world: String,
 }
@@ -74,16 +84,31 @@ impl SimLink {
     }
 
     /// Put an existing brick (e.g. one whose robot a test placed) behind a link.
-    pub fn with_brick(brick: VirtualBrick, world: &str, link_opts: &OpenOptions) -> Self {
-        let iface = match link_opts.link_model {
-            LinkModelKind::Bluetooth => Interface::Bluetooth,
+    pub fn with_brick(mut brick: VirtualBrick, world: &str, link_opts: &OpenOptions) -> Self {
+        let iface = match link_opts.link_model.transport() {
+            Transport::Bluetooth => Interface::Bluetooth,
             _ => Interface::Usb,
         };
+        let faults = FaultPlan::new(&link_opts.faults);
+        if faults.drops_back_to_back() {
+            if iface == Interface::Bluetooth {
+                brick.set_bt_uart(BtUart::held(BACK_TO_BACK_HOLD));
+            } else {
+                tracing::warn!(
+                    "fault drop-back-to-back does nothing here: it acts on the brick's Bluetooth \
+                     UART, and this sim link has {} timing (use --link-model bluetooth)",
+                    link_opts.link_model
+                );
+            }
+        }
+        // A link opened after the once-per-run disconnect fired is the reconnect's.
+        let first_link = !SharedFaultState(&link_opts.exchanges).disconnect_fired();
         Self {
             brick,
             clock: link_opts.clock.clone(),
             model: LinkModel::new(link_opts.link_model, link_opts.seed),
-            faults: FaultPlan::new(&link_opts.faults),
+            faults,
+            first_link,
             iface,
             timeout: link_opts.timeout,
             pipeline: link_opts.pipeline.unwrap_or(true),
@@ -113,11 +138,16 @@ impl SimLink {
         self.clock.sleep_until(self.opened_at + t);
     }
 
-    /// Count the exchange, fail if the link is gone, and simulate up to now.
-    fn begin(&mut self) -> Result<(u64, Duration), LinkError> {
-        let n = self.exchanges.fetch_add(1, Ordering::SeqCst) + 1;
+    /// Count `k` exchanges, fail if the link is gone, and simulate up to now. Returns the
+    /// first exchange's number.
+    fn begin(&mut self, k: u64) -> Result<(u64, Duration), LinkError> {
+        let shared = SharedFaultState(&self.exchanges);
+        let n = shared.count(k);
         let now = self.brick_now();
-        if self.disconnected || self.faults.disconnected(now) {
+        if self.disconnected || self.faults.disconnected(now, self.first_link) {
+            if !self.disconnected {
+                shared.mark_disconnected();
+            }
             self.disconnected = true;
             return Err(LinkError::Disconnected(format!(
                 "sim link to {} disconnected (injected fault); reopen the link",
@@ -132,13 +162,13 @@ impl SimLink {
     }
 
     /// Run passes until every queued telegram has been served; collect the replies.
-    fn serve_queue(&mut self) -> Vec<(Duration, Vec<u8>)> {
+    fn serve_queue(&mut self) -> Vec<Reply> {
         while self.brick.pending(self.iface) > 0 {
             self.brick.run_pass();
         }
         let mut out = Vec::new();
-        while let Some((t, _, r)) = self.brick.poll_reply() {
-            out.push((t, r));
+        while let Some(r) = self.brick.poll_reply_full() {
+            out.push(r);
         }
         out
     }
@@ -156,19 +186,19 @@ impl SimLink {
 
     /// Apply the fault plan and the return delay to one reply; `None` when it never arrives
     /// within the timeout (dropped, or delayed past it: a late reply is discarded).
-    fn deliver(
-        &mut self,
-        n: u64,
-        start: Duration,
-        produced: Duration,
-        mut reply: Vec<u8>,
-    ) -> Option<(Duration, Vec<u8>)> {
-        match self.faults.on_reply(n, &mut reply) {
+    fn deliver(&mut self, n: u64, start: Duration, reply: Reply) -> Option<(Duration, Vec<u8>)> {
+        let mut bytes = reply.bytes;
+        match self.faults.on_reply(n, &mut bytes) {
             ReplyFate::Drop => None,
             ReplyFate::Deliver { extra } => {
-                // The reply leaves at the end of the pass that produced it.
-                let at = produced + Duration::from_millis(1) + self.model.reply_delay() + extra;
-                (at <= start + self.timeout).then_some((at, reply))
+                // The reply leaves at the end of the pass that produced it, later if it waited
+                // in the UART's next slot behind an earlier reply.
+                let at = reply.produced
+                    + Duration::from_millis(1)
+                    + reply.queued
+                    + self.model.reply_delay()
+                    + extra;
+                (at <= start + self.timeout).then_some((at, bytes))
             }
         }
     }
@@ -176,22 +206,22 @@ impl SimLink {
 
 impl Link for SimLink {
     fn exchange(&mut self, telegram: &[u8]) -> Result<Option<Vec<u8>>, LinkError> {
-        let (n, start) = self.begin()?;
+        let (n, start) = self.begin(1)?;
         let sent = self.model.send_start(start);
         let arrive = self.model.arrival(sent);
-        self.brick.receive(arrive, self.iface, telegram.to_vec());
+        let id = self.brick.receive(arrive, self.iface, telegram.to_vec());
         if !expects_reply(telegram) {
+            self.faults.warn_if_inapplicable(n, telegram);
             let cost = self.model.send_cost();
             self.sleep_until_brick(sent + cost);
             return Ok(None);
         }
-        let mut replies = self.serve_queue();
-        // One reply-required telegram in flight: the only reply is ours. None means the brick
-        // ignored the telegram (too short, asleep).
-        let Some((produced, reply)) = replies.pop() else {
+        // Replies to earlier no-reply telegrams do not exist, so ours is the one with our id;
+        // none means the brick ignored the telegram (too short, asleep) or dropped the reply.
+        let Some(reply) = self.serve_queue().into_iter().find(|r| r.id == id) else {
             return Err(self.timeout_error(start, telegram));
         };
-        match self.deliver(n, start, produced, reply) {
+        match self.deliver(n, start, reply) {
             Some((at, reply)) => {
                 self.sleep_until_brick(at);
                 Ok(Some(reply))
@@ -212,26 +242,29 @@ impl Link for SimLink {
         if telegrams.is_empty() {
             return Ok(Vec::new());
         }
-        let (n0, start) = self.begin()?;
-        self.exchanges
-            .fetch_add(telegrams.len() as u64 - 1, Ordering::SeqCst);
+        let (n0, start) = self.begin(telegrams.len() as u64)?;
         let sent = self.model.send_start(start);
         let arrive = self.model.arrival(sent);
-        for t in telegrams {
-            self.brick.receive(arrive, self.iface, t.clone());
-        }
-        let mut replies = self.serve_queue().into_iter();
+        let ids: Vec<u64> = telegrams
+            .iter()
+            .map(|t| self.brick.receive(arrive, self.iface, t.clone()))
+            .collect();
+        let mut replies = self.serve_queue();
         let mut out = Vec::with_capacity(telegrams.len());
         let mut last = sent + self.model.send_cost();
         for (i, t) in telegrams.iter().enumerate() {
+            let n = n0 + i as u64;
             if !expects_reply(t) {
+                self.faults.warn_if_inapplicable(n, t);
                 out.push(None);
                 continue;
             }
-            let Some((produced, reply)) = replies.next() else {
+            // By id, not position: a dropped reply must not let the next one stand in for it.
+            let Some(pos) = replies.iter().position(|r| r.id == ids[i]) else {
                 return Err(self.timeout_error(start, t));
             };
-            match self.deliver(n0 + i as u64, start, produced, reply) {
+            let reply = replies.swap_remove(pos);
+            match self.deliver(n, start, reply) {
                 Some((at, reply)) => {
                     last = last.max(at);
                     out.push(Some(reply));

@@ -10,10 +10,9 @@ use std::fmt;
 use std::str::FromStr;
 use std::time::Duration;
 
-/// Which transport's timing to imitate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum LinkModelKind {
+/// The transport a link model imitates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Transport {
     /// No transport delay: only the firmware's 1 ms pass.
     #[default]
     None,
@@ -23,35 +22,141 @@ pub enum LinkModelKind {
     Bluetooth,
 }
 
+/// Which transport's timing to imitate, plus an optional extra one-way delay (the same on the
+/// way to the brick and back), for measuring how learning degrades with latency.
+///
+/// Spelled `none`, `usb`, `bluetooth` (or `bt`), each optionally followed by `+MSms`:
+/// `bluetooth+40ms` is the bluetooth model with 40 ms added to every request's and every
+/// reply's trip, so a round trip is 80 ms longer. The transport's own timing is unchanged.
+/// The associated constants [`LinkModelKind::None`], [`LinkModelKind::Usb`] and
+/// [`LinkModelKind::Bluetooth`] are the plain models.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct LinkModelKind {
+    transport: Transport,
+    /// Added to each one-way trip, in microseconds.
+    extra_us: u32,
+}
+
+#[allow(non_upper_case_globals)]
+impl LinkModelKind {
+    /// No transport delay.
+    pub const None: Self = Self::plain(Transport::None);
+    /// USB timing.
+    pub const Usb: Self = Self::plain(Transport::Usb);
+    /// Bluetooth timing.
+    pub const Bluetooth: Self = Self::plain(Transport::Bluetooth);
+
+    const fn plain(transport: Transport) -> Self {
+        Self {
+            transport,
+            extra_us: 0,
+        }
+    }
+
+    /// The transport imitated.
+    pub fn transport(self) -> Transport {
+        self.transport
+    }
+
+    /// The extra one-way delay.
+    pub fn extra_delay(self) -> Duration {
+        Duration::from_micros(u64::from(self.extra_us))
+    }
+
+    /// The same model with `d` added to each one-way trip (whole microseconds, at most ≈71 min).
+    pub fn with_extra_delay(self, d: Duration) -> Self {
+        Self {
+            extra_us: u32::try_from(d.as_micros()).unwrap_or(u32::MAX),
+            ..self
+        }
+    }
+}
+
 impl FromStr for LinkModelKind {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "none" => Ok(Self::None),
-            "usb" => Ok(Self::Usb),
-            "bluetooth" | "bt" => Ok(Self::Bluetooth),
-            _ => Err(format!(
-                "unknown link model {s:?}: expected none, usb or bluetooth"
-            )),
+        let bad = || {
+            format!(
+                "unknown link model {s:?}: expected none, usb or bluetooth, optionally with an \
+                 extra one-way delay such as bluetooth+40ms"
+            )
+        };
+        let (base, extra) = match s.split_once('+') {
+            Some((b, e)) => (b, Some(e)),
+            None => (s, None),
+        };
+        let transport = match base {
+            "none" => Transport::None,
+            "usb" => Transport::Usb,
+            "bluetooth" | "bt" => Transport::Bluetooth,
+            _ => return Err(bad()),
+        };
+        let kind = Self::plain(transport);
+        match extra {
+            None => Ok(kind),
+            Some(e) => {
+                let ms = e.strip_suffix("ms").ok_or_else(bad)?;
+                let ms: u32 = ms.parse().map_err(|_| bad())?;
+                if ms > 60_000 {
+                    return Err(format!(
+                        "link model {s:?}: an extra delay of more than 60000 ms is no link"
+                    ));
+                }
+                Ok(kind.with_extra_delay(Duration::from_millis(u64::from(ms))))
+            }
         }
     }
 }
 
 impl fmt::Display for LinkModelKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Self::None => "none",
-            Self::Usb => "usb",
-            Self::Bluetooth => "bluetooth",
-        })
+        f.write_str(match self.transport {
+            Transport::None => "none",
+            Transport::Usb => "usb",
+            Transport::Bluetooth => "bluetooth",
+        })?;
+        if self.extra_us > 0 {
+            let us = self.extra_us;
+            if us % 1000 == 0 {
+                write!(f, "+{}ms", us / 1000)?;
+            } else {
+                write!(f, "+{}.{:03}ms", us / 1000, us % 1000)?;
+            }
+        }
+        Ok(())
     }
 }
 
-/// A fault to inject, counted in exchanges (1-based, every telegram sent counts) or in time
-/// since the link opened.
+impl serde::Serialize for LinkModelKind {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for LinkModelKind {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+/// A fault to inject, counted in exchanges or in time since the link opened.
 ///
-/// Spelled on the command line as `drop-reply@N`, `delay@N:MS`, `corrupt@N:BYTE`,
-/// `disconnect@MS` (milliseconds since the link opened).
+/// Count semantics (the README's "Faults" section says the same):
+///
+/// * `drop-reply@N`, `delay@N:MS`, `corrupt@N:BYTE` name **exchange N**: the N-th telegram
+///   (1-based) the program sends over the run's sim links, with or without reply; each
+///   telegram of a pipelined batch counts; links reopened after a disconnect go on counting,
+///   so each fires at most once per run. On the pty server N is the N-th telegram received
+///   since it started. They act on the reply, so naming a no-reply telegram (type 0x80/0x81)
+///   does nothing and is reported with a warning when it happens.
+/// * `disconnect@MS` fires **once per run**: MS milliseconds after the first link opened the
+///   link is lost, and links reopened later stay up. `disconnect@MS/every` fires on every
+///   link, MS after each (re)open.
+/// * `drop-back-to-back` (no count): the brick's Bluetooth UART takes one reply at a time and
+///   holds each 5 ms, so every reply produced while an earlier one is still going out is
+///   dropped (see [`crate::sim::firmware::bt_uart`]). Replies to telegrams sent one at a time
+///   are untouched; only pipelined requests lose replies. Bluetooth interface only.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case", tag = "fault")]
 pub enum Fault {
@@ -78,7 +183,27 @@ pub enum Fault {
     DisconnectAt {
         /// Time since the link opened.
         at: Duration,
+        /// Fire on every reopened link too (`/every`), not only the first.
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        every: bool,
     },
+    /// Replies produced while an earlier reply is still being sent are dropped.
+    DropBackToBack,
+}
+
+/// How long the `drop-back-to-back` fault's radio holds each reply.
+pub const BACK_TO_BACK_HOLD: Duration = Duration::from_millis(5);
+
+impl Fault {
+    /// True for the faults that act on the reply of one numbered exchange.
+    pub fn reply_exchange(&self) -> Option<u64> {
+        match self {
+            Fault::DropReply { exchange }
+            | Fault::Delay { exchange, .. }
+            | Fault::Corrupt { exchange, .. } => Some(*exchange),
+            _ => None,
+        }
+    }
 }
 
 impl FromStr for Fault {
@@ -86,9 +211,13 @@ impl FromStr for Fault {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let bad = || {
             format!(
-                "bad fault {s:?}: expected drop-reply@N, delay@N:MS, corrupt@N:BYTE or disconnect@MS"
+                "bad fault {s:?}: expected drop-reply@N, delay@N:MS, corrupt@N:BYTE, \
+                 disconnect@MS, disconnect@MS/every or drop-back-to-back"
             )
         };
+        if s == "drop-back-to-back" {
+            return Ok(Fault::DropBackToBack);
+        }
         let (kind, arg) = s.split_once('@').ok_or_else(bad)?;
         let num = |t: &str| t.parse::<u64>().map_err(|_| bad());
         match kind {
@@ -106,12 +235,20 @@ impl FromStr for Fault {
                 let (n, b) = arg.split_once(':').ok_or_else(bad)?;
                 Ok(Fault::Corrupt {
                     exchange: num(n)?,
-                    byte: num(b)? as usize,
+                    byte: usize::try_from(num(b)?).map_err(|_| bad())?,
                 })
             }
-            "disconnect" => Ok(Fault::DisconnectAt {
-                at: Duration::from_millis(num(arg)?),
-            }),
+            "disconnect" => {
+                let (ms, every) = match arg.split_once('/') {
+                    Some((ms, "every")) => (ms, true),
+                    Some(_) => return Err(bad()),
+                    None => (arg, false),
+                };
+                Ok(Fault::DisconnectAt {
+                    at: Duration::from_millis(num(ms)?),
+                    every,
+                })
+            }
             _ => Err(bad()),
         }
     }
@@ -123,12 +260,56 @@ impl fmt::Display for Fault {
             Fault::DropReply { exchange } => write!(f, "drop-reply@{exchange}"),
             Fault::Delay { exchange, by } => write!(f, "delay@{exchange}:{}", by.as_millis()),
             Fault::Corrupt { exchange, byte } => write!(f, "corrupt@{exchange}:{byte}"),
-            Fault::DisconnectAt { at } => write!(f, "disconnect@{}", at.as_millis()),
+            Fault::DisconnectAt { at, every } => {
+                write!(f, "disconnect@{}", at.as_millis())?;
+                if *every {
+                    f.write_str("/every")?;
+                }
+                Ok(())
+            }
+            Fault::DropBackToBack => f.write_str("drop-back-to-back"),
         }
     }
 }
 
-/// The timing of one simulated transport, with seeded jitter (Part II §7's model table).
+/// The fault state shared by every sim link of one run, packed in the `AtomicU64` that
+/// `OpenOptions::exchanges` already shares between reopened links: the low 62 bits count
+/// exchanges, bit 63 records that a once-per-run disconnect has fired. (Packed so that the
+/// state survives a reopen without a new field in `OpenOptions`; a sim connector owning the
+/// state can make it a struct.)
+#[derive(Debug, Clone, Copy)]
+pub struct SharedFaultState<'a>(pub &'a std::sync::atomic::AtomicU64);
+
+const DISCONNECT_FIRED: u64 = 1 << 63;
+const COUNT_MASK: u64 = (1 << 62) - 1;
+
+impl SharedFaultState<'_> {
+    /// Count `n` exchanges; returns the number of the first (1-based).
+    pub fn count(&self, n: u64) -> u64 {
+        use std::sync::atomic::Ordering;
+        (self.0.fetch_add(n, Ordering::SeqCst) & COUNT_MASK) + 1
+    }
+
+    /// Exchanges counted so far.
+    pub fn exchanges(&self) -> u64 {
+        self.0.load(std::sync::atomic::Ordering::SeqCst) & COUNT_MASK
+    }
+
+    /// Record that the once-per-run disconnect fired.
+    pub fn mark_disconnected(&self) {
+        self.0
+            .fetch_or(DISCONNECT_FIRED, std::sync::atomic::Ordering::SeqCst);
+    }
+
+    /// True once the once-per-run disconnect has fired on some link of the run.
+    pub fn disconnect_fired(&self) -> bool {
+        self.0.load(std::sync::atomic::Ordering::SeqCst) & DISCONNECT_FIRED != 0
+    }
+}
+
+/// The timing of one simulated transport, with seeded jitter (Part II §7's model table), plus
+/// the kind's extra one-way delay on each request and reply (not on the send cost: the extra
+/// delay is latency in flight, not time the host spends writing).
 ///
 /// USB: 0.5–1 ms each way (RTT ≈ 1–3 ms with the 1 ms pass). Bluetooth: 10–20 ms request →
 /// brick, 15–30 ms reply → host (RTT ≈ 30–60 ms), no-reply telegrams cost 5–7 ms of send time
@@ -166,8 +347,8 @@ impl LinkModel {
     /// When a telegram written at `now` may start going out: Bluetooth keeps ≥ 5 ms between
     /// consecutive sends; the others send at once.
     pub fn send_start(&mut self, now: Duration) -> Duration {
-        let start = match (self.kind, self.last_send) {
-            (LinkModelKind::Bluetooth, Some(last)) => now.max(last + Duration::from_millis(5)),
+        let start = match (self.kind.transport(), self.last_send) {
+            (Transport::Bluetooth, Some(last)) => now.max(last + Duration::from_millis(5)),
             _ => now,
         };
         self.last_send = Some(start);
@@ -176,11 +357,12 @@ impl LinkModel {
 
     /// Time from the host writing a telegram to the brick having it.
     pub fn request_delay(&mut self) -> Duration {
-        match self.kind {
-            LinkModelKind::None => Duration::ZERO,
-            LinkModelKind::Usb => self.uniform_us(500, 1000),
-            LinkModelKind::Bluetooth => self.uniform_us(10_000, 20_000),
-        }
+        let base = match self.kind.transport() {
+            Transport::None => Duration::ZERO,
+            Transport::Usb => self.uniform_us(500, 1000),
+            Transport::Bluetooth => self.uniform_us(10_000, 20_000),
+        };
+        base + self.kind.extra_delay()
     }
 
     /// When a telegram sent at `sent` reaches the brick: `sent` + the request delay, but never
@@ -193,19 +375,20 @@ impl LinkModel {
 
     /// Time from the brick writing a reply to the host having it.
     pub fn reply_delay(&mut self) -> Duration {
-        match self.kind {
-            LinkModelKind::None => Duration::ZERO,
-            LinkModelKind::Usb => self.uniform_us(500, 1000),
-            LinkModelKind::Bluetooth => self.uniform_us(15_000, 30_000),
-        }
+        let base = match self.kind.transport() {
+            Transport::None => Duration::ZERO,
+            Transport::Usb => self.uniform_us(500, 1000),
+            Transport::Bluetooth => self.uniform_us(15_000, 30_000),
+        };
+        base + self.kind.extra_delay()
     }
 
     /// What sending a no-reply telegram costs the host.
     pub fn send_cost(&mut self) -> Duration {
-        match self.kind {
-            LinkModelKind::None => Duration::ZERO,
-            LinkModelKind::Usb => self.uniform_us(200, 500),
-            LinkModelKind::Bluetooth => self.uniform_us(5_000, 7_000),
+        match self.kind.transport() {
+            Transport::None => Duration::ZERO,
+            Transport::Usb => self.uniform_us(200, 500),
+            Transport::Bluetooth => self.uniform_us(5_000, 7_000),
         }
     }
 }
@@ -236,11 +419,43 @@ impl FaultPlan {
         }
     }
 
-    /// True when the link is gone at `since_open`.
-    pub fn disconnected(&self, since_open: Duration) -> bool {
+    /// True when the link is gone at `since_open`. `first_link` says whether this is the
+    /// run's first link or none before it was disconnected: a plain `disconnect@MS` fires
+    /// there only, `disconnect@MS/every` on every link.
+    pub fn disconnected(&self, since_open: Duration, first_link: bool) -> bool {
+        self.faults.iter().any(|f| {
+            matches!(f, Fault::DisconnectAt { at, every } if since_open >= *at && (first_link || *every))
+        })
+    }
+
+    /// True when the plan has the `drop-back-to-back` fault.
+    pub fn drops_back_to_back(&self) -> bool {
+        self.faults.contains(&Fault::DropBackToBack)
+    }
+
+    /// The reply faults naming exchange `n`, for a warning when `n` is a no-reply telegram.
+    pub fn reply_faults_on(&self, n: u64) -> Vec<&Fault> {
         self.faults
             .iter()
-            .any(|f| matches!(f, Fault::DisconnectAt { at } if since_open >= *at))
+            .filter(|f| f.reply_exchange() == Some(n))
+            .collect()
+    }
+
+    /// Warn (once per exchange) when a reply fault names exchange `n` and `telegram` asks for
+    /// no reply: the fault cannot act, and saying nothing would leave the user believing it
+    /// was tested.
+    pub fn warn_if_inapplicable(&self, n: u64, telegram: &[u8]) {
+        if matches!(telegram.first(), Some(0x00) | Some(0x01)) {
+            return;
+        }
+        for f in self.reply_faults_on(n) {
+            tracing::warn!(
+                "fault {f} does nothing: exchange {n} is a no-reply telegram (type {:#04x}, opcode {:#04x}); \
+                 pick an exchange that has a reply (see the trace's exchange records)",
+                telegram.first().copied().unwrap_or(0),
+                telegram.get(1).copied().unwrap_or(0),
+            );
+        }
     }
 
     /// Apply the faults for exchange `n` to its reply (corrupting bytes in place).
@@ -327,7 +542,83 @@ mod tests {
                 extra: Duration::from_millis(250)
             }
         );
-        assert!(!plan.disconnected(Duration::from_millis(4999)));
-        assert!(plan.disconnected(Duration::from_millis(5000)));
+        assert!(!plan.disconnected(Duration::from_millis(4999), true));
+        assert!(plan.disconnected(Duration::from_millis(5000), true));
+        // Once per run: a reopened link is not disconnected again.
+        assert!(!plan.disconnected(Duration::from_millis(9000), false));
+        let every = FaultPlan::new(&["disconnect@5000/every".parse().unwrap()]);
+        assert!(every.disconnected(Duration::from_millis(5000), false));
+    }
+
+    #[test]
+    fn link_models_with_an_extra_delay_parse_and_add_it_each_way() {
+        let k: LinkModelKind = "bluetooth+40ms".parse().unwrap();
+        assert_eq!(k.transport(), Transport::Bluetooth);
+        assert_eq!(k.extra_delay(), Duration::from_millis(40));
+        assert_eq!(k.to_string(), "bluetooth+40ms");
+        assert_eq!(LinkModelKind::Bluetooth.to_string(), "bluetooth");
+        assert_eq!(
+            "bt".parse::<LinkModelKind>().unwrap(),
+            LinkModelKind::Bluetooth
+        );
+        for bad in [
+            "bluetooth+40",
+            "bluetooth+x ms",
+            "wifi+1ms",
+            "usb+-1ms",
+            "none+70000ms",
+        ] {
+            assert!(bad.parse::<LinkModelKind>().is_err(), "{bad}");
+        }
+        let json = serde_json::to_string(&k).unwrap();
+        assert_eq!(json, "\"bluetooth+40ms\"");
+        assert_eq!(serde_json::from_str::<LinkModelKind>(&json).unwrap(), k);
+        let mut plain = LinkModel::new(LinkModelKind::Bluetooth, 3);
+        let mut slow = LinkModel::new(k, 3);
+        // Same seed, same jitter: exactly the extra delay apart, each way; sends cost the same.
+        assert_eq!(
+            slow.request_delay() - plain.request_delay(),
+            Duration::from_millis(40)
+        );
+        assert_eq!(
+            slow.reply_delay() - plain.reply_delay(),
+            Duration::from_millis(40)
+        );
+        assert_eq!(slow.send_cost(), plain.send_cost());
+        let usb: LinkModelKind = "none+10ms".parse().unwrap();
+        let mut n = LinkModel::new(usb, 1);
+        assert_eq!(
+            n.request_delay() + n.reply_delay(),
+            Duration::from_millis(20)
+        );
+    }
+
+    #[test]
+    fn new_fault_spellings_round_trip_and_say_what_they_name() {
+        for s in ["disconnect@5000/every", "drop-back-to-back"] {
+            let f: Fault = s.parse().unwrap();
+            assert_eq!(f.to_string(), s);
+        }
+        assert!("disconnect@5000/often".parse::<Fault>().is_err());
+        let plan = FaultPlan::new(&[
+            "drop-reply@3".parse().unwrap(),
+            "drop-back-to-back".parse().unwrap(),
+        ]);
+        assert!(plan.drops_back_to_back());
+        assert_eq!(plan.reply_faults_on(3).len(), 1);
+        assert!(plan.reply_faults_on(4).is_empty());
+    }
+
+    #[test]
+    fn the_shared_state_counts_and_remembers_a_disconnect() {
+        let a = std::sync::atomic::AtomicU64::new(0);
+        let s = SharedFaultState(&a);
+        assert_eq!(s.count(1), 1);
+        assert_eq!(s.count(3), 2);
+        assert!(!s.disconnect_fired());
+        s.mark_disconnected();
+        assert!(s.disconnect_fired());
+        assert_eq!(s.count(1), 5, "the flag does not disturb the count");
+        assert_eq!(s.exchanges(), 5);
     }
 }

@@ -31,8 +31,11 @@ use nix::sys::termios::{cfmakeraw, tcgetattr, tcsetattr, SetArg};
 use nxt_protocol::framing::{self, Reassembler, BT_MAX_LEN};
 
 use crate::link::expects_reply;
+use crate::sim::firmware::bt_uart::BtUart;
 use crate::sim::firmware::{Interface, VirtualBrick};
-use crate::sim::link_model::{Fault, FaultPlan, LinkModel, LinkModelKind, ReplyFate};
+use crate::sim::link_model::{
+    Fault, FaultPlan, LinkModel, LinkModelKind, ReplyFate, BACK_TO_BACK_HOLD,
+};
 
 /// Why the pty server could not start or stopped.
 #[derive(Debug, thiserror::Error)]
@@ -165,8 +168,12 @@ pub fn serve(
     let start = Instant::now();
     let mut model = LinkModel::new(opts.link_model, opts.seed);
     let faults = FaultPlan::new(&opts.faults);
+    if faults.drops_back_to_back() {
+        brick.set_bt_uart(BtUart::held(BACK_TO_BACK_HOLD));
+    }
     let mut reasm = Reassembler::with_max_len(BT_MAX_LEN);
-    let mut awaiting: VecDeque<u64> = VecDeque::new();
+    // (brick telegram id, telegram number) of the telegrams whose reply may come.
+    let mut awaiting: VecDeque<(u64, u64)> = VecDeque::new();
     let mut outgoing: VecDeque<(Duration, Vec<u8>)> = VecDeque::new();
     let mut stats = ServeStats::default();
     let mut buf = [0u8; 1024];
@@ -176,7 +183,7 @@ pub fn serve(
         if stop.load(Ordering::Relaxed) || opts.exit_after.is_some_and(|d| now >= d) {
             return Ok(stats);
         }
-        if !lost && faults.disconnected(now) {
+        if !lost && faults.disconnected(now, true) {
             tracing::warn!("injected disconnect: the virtual brick stops answering");
             lost = true;
         }
@@ -213,11 +220,16 @@ pub fn serve(
                     match item {
                         Ok(t) => {
                             stats.telegrams += 1;
-                            if expects_reply(&t) && t.len() >= 2 {
-                                awaiting.push_back(stats.telegrams);
+                            let n = stats.telegrams;
+                            let wants_reply = expects_reply(&t) && t.len() >= 2;
+                            if !wants_reply {
+                                faults.warn_if_inapplicable(n, &t);
                             }
                             let arrive = model.arrival(brick.now().max(at));
-                            brick.receive(arrive, Interface::Bluetooth, t);
+                            let id = brick.receive(arrive, Interface::Bluetooth, t);
+                            if wants_reply {
+                                awaiting.push_back((id, n));
+                            }
                         }
                         Err(e) => {
                             stats.garbage_runs += 1;
@@ -255,7 +267,7 @@ fn next_wait(
 /// Turn the brick's replies into framed writes due after the return delay, in order.
 fn collect_replies(
     brick: &mut VirtualBrick,
-    awaiting: &mut VecDeque<u64>,
+    awaiting: &mut VecDeque<(u64, u64)>,
     faults: &FaultPlan,
     model: &mut LinkModel,
     outgoing: &mut VecDeque<(Duration, Vec<u8>)>,
@@ -264,16 +276,29 @@ fn collect_replies(
     if brick.is_asleep() {
         awaiting.clear();
     }
-    while let Some((produced, _, mut reply)) = brick.poll_reply() {
-        let n = awaiting.pop_front().unwrap_or(0);
+    while let Some(r) = brick.poll_reply_full() {
+        // By id: a reply the brick's UART dropped leaves its telegram's entry behind, and the
+        // entries before this reply's are those.
+        while awaiting.front().is_some_and(|&(id, _)| id < r.id) {
+            awaiting.pop_front();
+        }
+        let n = match awaiting.front() {
+            Some(&(id, n)) if id == r.id => {
+                awaiting.pop_front();
+                n
+            }
+            _ => 0,
+        };
         if lost {
             continue;
         }
+        let mut reply = r.bytes;
         let extra = match faults.on_reply(n, &mut reply) {
             ReplyFate::Drop => continue,
             ReplyFate::Deliver { extra } => extra,
         };
-        let mut due = produced + Duration::from_millis(1) + model.reply_delay() + extra;
+        let mut due =
+            r.produced + Duration::from_millis(1) + r.queued + model.reply_delay() + extra;
         // Replies leave in order even when the jitter would reorder them.
         if let Some((last, _)) = outgoing.back() {
             due = due.max(*last);

@@ -13,6 +13,7 @@
 //! [`crate::sim::world::World`] (seen through [`Plant`]) and transport timing to
 //! [`crate::sim::link_model`]. Key type: [`VirtualBrick`].
 
+pub mod bt_uart;
 pub mod comm;
 pub mod input;
 pub mod iomap;
@@ -227,14 +228,33 @@ impl Firmware {
     }
 }
 
+/// One reply the brick sent, with the telegram it answers.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Reply {
+    /// The id [`VirtualBrick::receive`] gave the telegram this answers.
+    pub id: u64,
+    /// The pass that produced it.
+    pub produced: Duration,
+    /// How long it waited in the UART's next slot behind an earlier reply (Bluetooth only).
+    pub queued: Duration,
+    /// The interface it goes out on.
+    pub iface: Interface,
+    /// The reply telegram (no length prefix).
+    pub bytes: Vec<u8>,
+}
+
 /// The virtual brick: the firmware, the world it drives, and the queues between them and the
 /// host. Telegrams wait in a per-interface queue until their pass; replies wait until polled.
+/// Bluetooth replies go through the UART's two transmit slots ([`bt_uart`]), which drop a
+/// reply finding both busy, as `BTSendMsg` does.
 #[derive(Debug)]
 pub struct VirtualBrick {
     fw: Firmware,
     world: World,
-    queues: [VecDeque<(Duration, Vec<u8>)>; 2],
-    replies: VecDeque<(Duration, Interface, Vec<u8>)>,
+    queues: [VecDeque<(Duration, u64, Vec<u8>)>; 2],
+    replies: VecDeque<Reply>,
+    bt_uart: bt_uart::BtUart,
+    next_id: u64,
 }
 
 impl VirtualBrick {
@@ -263,20 +283,40 @@ impl VirtualBrick {
             world,
             queues: [VecDeque::new(), VecDeque::new()],
             replies: VecDeque::new(),
+            bt_uart: bt_uart::BtUart::firmware(),
+            next_id: 0,
         }
+    }
+
+    /// Replace the Bluetooth UART's transmit model (the `drop-back-to-back` fault uses
+    /// [`bt_uart::BtUart::held`]).
+    pub fn set_bt_uart(&mut self, uart: bt_uart::BtUart) {
+        self.bt_uart = uart;
+    }
+
+    /// Bluetooth replies the UART dropped so far (both transmit slots busy).
+    pub fn dropped_replies(&self) -> u64 {
+        self.bt_uart.dropped()
     }
 
     /// A telegram (no length prefix) arriving over `iface` at `at` (time since brick start);
     /// it is served in the first pass at or after `at`, after earlier queued ones. A sleeping
-    /// brick drops it.
-    pub fn receive(&mut self, at: Duration, iface: Interface, telegram: Vec<u8>) {
+    /// brick drops it. Returns the telegram's id (1, 2, … in call order), which its
+    /// [`Reply::id`] carries.
+    pub fn receive(&mut self, at: Duration, iface: Interface, telegram: Vec<u8>) -> u64 {
+        self.next_id += 1;
+        let id = self.next_id;
         if self.fw.is_off() {
-            return;
+            return id;
         }
         let q = &mut self.queues[iface.index()];
         // Keep arrival order even if a caller's delays are out of order.
-        let pos = q.iter().rposition(|(t, _)| *t <= at).map_or(0, |i| i + 1);
-        q.insert(pos, (at, telegram));
+        let pos = q
+            .iter()
+            .rposition(|(t, _, _)| *t <= at)
+            .map_or(0, |i| i + 1);
+        q.insert(pos, (at, id, telegram));
+        id
     }
 
     /// Run 1 ms passes up to and including `until`.
@@ -291,16 +331,46 @@ impl VirtualBrick {
     pub fn run_pass(&mut self) {
         let now = Duration::from_millis(self.fw.pass);
         let mut taken = Vec::with_capacity(2);
+        let mut ids = Vec::with_capacity(2);
         for iface in [Interface::Usb, Interface::Bluetooth] {
             let q = &mut self.queues[iface.index()];
-            if q.front().is_some_and(|(at, _)| *at <= now) {
-                if let Some((_, t)) = q.pop_front() {
+            // One message per interface per pass: BTReceivedData (d_bt.r 215–335) hands over
+            // the first complete message of a chunk and keeps the rest; dUsbRead (d_usb.c
+            // 283–324) reads one packet.
+            if q.front().is_some_and(|(at, _, _)| *at <= now) {
+                if let Some((_, id, t)) = q.pop_front() {
                     taken.push((iface, t));
+                    ids.push((iface, id));
                 }
             }
         }
         for (iface, reply) in self.fw.pass(&taken, &mut self.world) {
-            self.replies.push_back((now, iface, reply));
+            // Replies come back in the order of `taken`, at most one per interface.
+            let id = ids
+                .iter()
+                .find(|(i, _)| *i == iface)
+                .map_or(0, |(_, id)| *id);
+            let queued = match iface {
+                Interface::Usb => Duration::ZERO,
+                Interface::Bluetooth => match self.bt_uart.offer(now, reply.len()) {
+                    bt_uart::Offer::Sent { queued } => queued,
+                    bt_uart::Offer::Dropped => {
+                        tracing::debug!(
+                            id,
+                            opcode = reply.get(1).copied().unwrap_or(0),
+                            "bluetooth reply dropped: both UART transmit slots busy"
+                        );
+                        continue;
+                    }
+                },
+            };
+            self.replies.push_back(Reply {
+                id,
+                produced: now,
+                queued,
+                iface,
+                bytes: reply,
+            });
         }
         if self.fw.is_off() {
             for q in &mut self.queues {
@@ -311,6 +381,13 @@ impl VirtualBrick {
 
     /// Replies produced so far, with the pass time that produced them, in order.
     pub fn poll_reply(&mut self) -> Option<(Duration, Interface, Vec<u8>)> {
+        self.replies
+            .pop_front()
+            .map(|r| (r.produced, r.iface, r.bytes))
+    }
+
+    /// The next reply with the id of the telegram it answers and its UART queueing.
+    pub fn poll_reply_full(&mut self) -> Option<Reply> {
         self.replies.pop_front()
     }
 
