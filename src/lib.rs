@@ -17,6 +17,7 @@ pub mod configs;
 pub mod learn;
 pub mod link;
 pub mod model;
+pub mod pipeline;
 pub mod report;
 pub mod robot;
 pub mod run;

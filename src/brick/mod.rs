@@ -139,6 +139,10 @@ pub struct BrickOptions {
     pub sonar_polls: u32,
     /// Wait after switching the sonar port to LOWSPEED_9V before the first I²C command.
     pub sonar_warmup: Duration,
+    /// Read the sonar in each observation. A task without sonar states (wander1) can turn it
+    /// off: its observations then skip the LSWRITE/LSREAD (and a broken sonar's retries) and
+    /// report 255 with `sonar_ok` false.
+    pub read_sonar: bool,
 }
 
 impl Default for BrickOptions {
@@ -153,6 +157,7 @@ impl Default for BrickOptions {
             sonar_retries: 3,
             sonar_polls: 10,
             sonar_warmup: Duration::from_millis(100),
+            read_sonar: true,
         }
     }
 }
@@ -312,6 +317,18 @@ impl Brick {
     /// The ports in use.
     pub fn ports(&self) -> Ports {
         self.ports
+    }
+
+    /// Pipeline the observation's reads from now on (when the link can), or not: the plan a
+    /// run picked with [`crate::pipeline::choose`], or the probe switching between the two.
+    pub fn set_pipeline(&mut self, on: bool) {
+        self.opts.pipeline = on;
+    }
+
+    /// True when pipelined observations are asked for (they happen when the link can too:
+    /// [`Link::can_pipeline`]).
+    pub fn pipelining(&self) -> bool {
+        self.opts.pipeline
     }
 
     /// Send one telegram and return its reply (for reply-required telegrams).
@@ -518,8 +535,10 @@ impl Brick {
     pub fn begin_observation(&mut self) -> Result<(), BrickError> {
         let started = self.clock.now();
         let mut tally = self.pending.map(|p| p.1).unwrap_or_default();
-        let t = wire::ls_write(self.ports.sonar, &wire::SONAR_READ_DISTANCE, 1, false)?;
-        self.send(&t, Some(&mut tally))?;
+        if self.opts.read_sonar {
+            let t = wire::ls_write(self.ports.sonar, &wire::SONAR_READ_DISTANCE, 1, false)?;
+            self.send(&t, Some(&mut tally))?;
+        }
         let started = self.pending.map(|p| p.0).unwrap_or(started);
         self.pending = Some((started, tally));
         Ok(())
@@ -536,19 +555,24 @@ impl Brick {
             .unwrap_or((self.clock.now(), Tally::default()));
         let lsread = wire::ls_read(self.ports.sonar)?;
         let pipelined = self.opts.pipeline && self.link.can_pipeline();
-        let (mut datas, first_ls) = self.read_io_maps(pipelined.then_some(&lsread), &mut tally)?;
+        let batch_ls = self.opts.read_sonar.then_some(&lsread);
+        let (mut datas, first_ls) = self.read_io_maps(pipelined, batch_ls, &mut tally)?;
         if let Some(n) = self.plan.clamped_to(&datas) {
             // The link clamps READ IO MAP below what the plan assumed (a sim link with USB
             // timing, say): split the reads to fit and read again, once.
             tracing::info!("the link returns at most {n} bytes per io map read; splitting reads");
             self.plan = self.plan_for(n);
-            datas = self.read_io_maps(None, &mut tally)?.0;
+            datas = self.read_io_maps(false, None, &mut tally)?.0;
         }
         let picked = self.plan.pick(&datas)?;
         if picked.bumper_invalid {
             tracing::debug!("a bumper's data is marked invalid (just configured?)");
         }
-        let (sonar_cm, sonar_ok) = self.read_sonar(first_ls, &lsread, &mut tally)?;
+        let (sonar_cm, sonar_ok) = if self.opts.read_sonar {
+            self.read_sonar(first_ls, &lsread, &mut tally)?
+        } else {
+            (255, false)
+        };
         self.last_tacho = (picked.left_tacho, picked.right_tacho);
         Ok(Observation {
             left_bumper: picked.left_bumper,
@@ -575,10 +599,11 @@ impl Brick {
         )
     }
 
-    /// Send the plan's READ IO MAPs and return their data; with `lsread`, pipeline it behind
-    /// them and return its reply too.
+    /// Send the plan's READ IO MAPs and return their data; `pipelined`, back to back with
+    /// `lsread` (if any) behind them, whose reply is returned too.
     fn read_io_maps(
         &mut self,
+        pipelined: bool,
         lsread: Option<&Vec<u8>>,
         tally: &mut Tally,
     ) -> Result<IoMapData, BrickError> {
@@ -588,16 +613,17 @@ impl Brick {
             .iter()
             .map(|r| wire::read_io_map(r.module, r.offset, r.len))
             .collect::<Result<_, _>>()?;
-        let Some(lsread) = lsread else {
+        if !pipelined {
             let mut datas = Vec::with_capacity(reads.len());
             for t in &reads {
                 let r = self.ask(t, Some(tally))?;
                 datas.push(wire::decode_io_map(&r)?);
             }
             return Ok((datas, None));
-        };
+        }
+        let n_reads = reads.len();
         let mut batch = reads;
-        batch.push(lsread.clone());
+        batch.extend(lsread.cloned());
         let t0 = self.clock.now();
         let replies = self.link.exchange_pipelined(&batch)?;
         let n = batch.len() as u32;
@@ -607,13 +633,16 @@ impl Brick {
         tally.round_trips += 1;
         tally.busy += self.clock.now().saturating_sub(t0);
         let mut replies = replies.into_iter();
-        let mut datas = Vec::with_capacity(batch.len() - 1);
-        for _ in 1..batch.len() {
+        let mut datas = Vec::with_capacity(n_reads);
+        for _ in 0..n_reads {
             let r = replies.next().flatten().ok_or_else(missing_reply)?;
             datas.push(wire::decode_io_map(&r)?);
         }
-        let ls = replies.next().flatten().ok_or_else(missing_reply)?;
-        Ok((datas, Some(ls)))
+        let ls = match lsread {
+            Some(_) => Some(replies.next().flatten().ok_or_else(missing_reply)?),
+            None => None,
+        };
+        Ok((datas, ls))
     }
 
     /// Finish the begun sonar transaction: LSREAD straight away, poll while pending, restart

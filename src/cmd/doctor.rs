@@ -3,10 +3,14 @@
 //! Steps, each reported as a check: open the link, read the firmware/protocol version, the
 //! device info (name, Bluetooth address), the battery (warning under
 //! [`LOW_BATTERY_MV`]), the sleep timeout, the latency of N reply round trips
-//! (GETBATTERYLEVEL) and of a few full observations after configuring the sensors. The first
-//! failing step ends the run with a hint (udev rule, pairing, `rfcomm bind`, wrong path,
-//! `--port sim`) and exit code 1; bad arguments exit 2 (clap). The hints live here, not in the
-//! library (probe-rs' setup_hints habit).
+//! (GETBATTERYLEVEL) and of a few full observations after configuring the sensors, whether the
+//! sensors the task needs answer and an observation fits in its step, and the pipelining
+//! probe ([`crate::pipeline::probe`], stored per brick for Bluetooth links so that runs can
+//! pick their observation plan). The first failing step ends the run with a hint (udev rule,
+//! pairing, `rfcomm bind`, wrong path, `--port sim`, sonar cable, `--task wander1`) and exit
+//! code 1; bad arguments exit 2 (clap). A failed pipelining probe is a warning: the brick
+//! works, with the three-round-trip plan. The hints live here, not in the library (probe-rs'
+//! setup_hints habit).
 
 use std::process::ExitCode;
 use std::time::Duration;
@@ -15,7 +19,9 @@ use crate::bench::percentile;
 use crate::brick::{Brick, BrickError, BrickOptions, Observation};
 use crate::clock::{SharedClock, WallClock};
 use crate::link::{self, LinkError, LinkKind, LinkSelector, OpenOptions};
+use crate::pipeline::{self, ProbeRecord, ProbeStore};
 use crate::sim::link_model::LinkModelKind;
+use crate::task::Task;
 
 /// Battery below this (mV) gets a warning: motors weaken and the drift grows (thesis §5).
 pub const LOW_BATTERY_MV: u16 = 6500;
@@ -42,6 +48,15 @@ pub struct Args {
     /// How long to wait for each reply (e.g. 1s, 500ms).
     #[arg(long, default_value = "1s", value_parser = humantime::parse_duration, value_name = "DURATION")]
     pub timeout: Duration,
+    /// The task to check the robot for (wander1, wander2, wander3 or a task TOML): doctor
+    /// fails when a sensor it needs does not answer or an observation takes longer than its
+    /// step. Default: every sensor of configs/robot.toml and the thesis's 250 ms step.
+    #[arg(long, value_name = "NAME|PATH")]
+    pub task: Option<String>,
+    /// Pipelined observations the pipelining probe sends (0 = no probe). On a Bluetooth link
+    /// the result is stored per brick (see `--pipeline` of `nxt-learn learn`).
+    #[arg(long, default_value_t = pipeline::DEFAULT_PROBE_OBSERVATIONS, value_name = "N")]
+    pub probe: u32,
     /// Print one JSON object instead of the report.
     #[arg(long)]
     pub json: bool,
@@ -130,6 +145,9 @@ struct Report {
     observation: Option<Latency>,
     #[serde(skip_serializing_if = "Option::is_none")]
     last_observation: Option<Observation>,
+    /// The pipelining probe's result.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pipelining: Option<ProbeRecord>,
 }
 
 impl Report {
@@ -236,6 +254,8 @@ fn examine(args: &Args) -> Report {
     opts.seed = args.seed;
     opts.link_model = args.link_model;
     opts.timeout = args.timeout;
+    // Let the link pipeline so the probe can test it; observations only pipeline when asked.
+    opts.pipeline = Some(true);
     let link = match link::open(&args.port, &opts) {
         Ok(l) => {
             report.ok("open link", l.describe());
@@ -257,8 +277,24 @@ fn examine(args: &Args) -> Report {
             return report;
         }
     };
-    let mut brick = Brick::new(link, clock, ports, BrickOptions::default());
-    if let Err((step, e)) = checks(&mut brick, args, &mut report) {
+    let needs = match Needs::of(args.task.as_deref()) {
+        Ok(n) => n,
+        Err(e) => {
+            report.fail(
+                "task",
+                e,
+                Some("name a task (wander1, wander2, wander3) or a task TOML file".into()),
+            );
+            return report;
+        }
+    };
+    // Observe as the task's run would: without the sonar when the task has no sonar states.
+    let opts = BrickOptions {
+        read_sonar: needs.sonar,
+        ..BrickOptions::default()
+    };
+    let mut brick = Brick::new(link, clock, ports, opts);
+    if let Err((step, e)) = checks(&mut brick, args, &needs, &mut report) {
         report.fail(step, e.to_string(), brick_hint(kind, &e));
     }
     let _ = brick.stop();
@@ -272,7 +308,34 @@ fn step<T>(name: &'static str, r: Result<T, BrickError>) -> StepResult<T> {
     r.map_err(|e| (name, e))
 }
 
-fn checks(brick: &mut Brick, args: &Args, report: &mut Report) -> StepResult<()> {
+/// What the task asks of the robot.
+#[derive(Debug, Clone)]
+struct Needs {
+    /// "wander2", or "every sensor" when no task was named.
+    what: String,
+    sonar: bool,
+    step: Duration,
+}
+
+impl Needs {
+    fn of(task: Option<&str>) -> Result<Self, String> {
+        let Some(name) = task else {
+            return Ok(Self {
+                what: "the robot's sensors".into(),
+                sonar: true,
+                step: Duration::from_millis(250),
+            });
+        };
+        let t = Task::load(name).map_err(|e| format!("cannot load task {name:?}: {e}"))?;
+        Ok(Self {
+            what: format!("task {name}"),
+            sonar: t.uses_sonar(),
+            step: Duration::from_millis(t.step_ms()),
+        })
+    }
+}
+
+fn checks(brick: &mut Brick, args: &Args, needs: &Needs, report: &mut Report) -> StepResult<()> {
     let fw = step("firmware", brick.firmware())?;
     report.ok("firmware", fw.to_string());
     let dev = step("device info", brick.device_info())?;
@@ -355,20 +418,91 @@ fn checks(brick: &mut Brick, args: &Args, report: &mut Report) -> StepResult<()>
                 o.right_tacho
             ),
         );
-        if !o.sonar_ok {
-            report.warn(
+        let sonar_port = brick.ports().sonar + 1;
+        if !o.sonar_ok && needs.sonar {
+            report.fail(
                 "sonar",
-                "the ultrasonic sensor did not answer",
+                format!("the ultrasonic sensor did not answer, and {} needs it", needs.what),
+                Some(format!(
+                    "check the sonar's cable on input {sonar_port} (seated at both ends? the port in configs/robot.toml?); \
+                     a task without the sonar can run as is: `nxt-learn doctor --task wander1` checks for wander1, which needs no sonar"
+                )),
+            );
+        } else if !needs.sonar {
+            report.ok("sonar", format!("not read: {} does not use it", needs.what));
+        }
+        let slow = Duration::from_secs_f64(l.p50_ms / 1e3);
+        if slow > needs.step {
+            let why = if o.sonar_ok || !needs.sonar {
+                "the link is too slow for the step: use USB, or bring the brick closer to the Bluetooth adapter".to_string()
+            } else {
                 format!(
-                    "plug it into input {} (cable seated?)",
-                    brick.ports().sonar + 1
+                    "the sonar's failed reads are retried every observation: fix the sonar on input {sonar_port} first"
+                )
+            };
+            report.fail(
+                "step time",
+                format!(
+                    "an observation takes {:.0} ms (p50), longer than the {} ms step of {}",
+                    l.p50_ms,
+                    needs.step.as_millis(),
+                    needs.what
                 ),
+                Some(why),
             );
         }
         report.observation = Some(l);
         report.last_observation = Some(o);
     }
+    if report.failed() || args.probe == 0 {
+        return Ok(());
+    }
+    probe_pipelining(brick, args.probe, &dev.bt_address, report);
     Ok(())
+}
+
+/// Run the pipelining probe and, on a Bluetooth link, store its result for the brick.
+fn probe_pipelining(brick: &mut Brick, n: u32, bt_address: &str, report: &mut Report) {
+    let kind = brick.link_mut().kind();
+    if !brick.link_mut().can_pipeline() {
+        report.ok(
+            "pipelining",
+            format!(
+                "not probed: the {} link sends one telegram at a time; runs use three round trips",
+                brick.link_mut().describe()
+            ),
+        );
+        return;
+    }
+    let rec = pipeline::probe(brick, n, kind, bt_address);
+    let stored = if kind == LinkKind::Bluetooth {
+        match ProbeStore::open_default().and_then(|s| s.put(&rec).map(|()| s)) {
+            Ok(s) => format!(" (stored for {bt_address} in {})", s.path().display()),
+            Err(e) => {
+                report.warn(
+                    "probe store",
+                    format!("the probe result was not stored: {e}"),
+                    format!(
+                        "runs on this brick use three round trips unless --pipeline on; set {} to a writable directory",
+                        pipeline::CONFIG_DIR_ENV
+                    ),
+                );
+                String::new()
+            }
+        }
+    } else {
+        String::new()
+    };
+    if rec.ok {
+        report.ok("pipelining", format!("{}{stored}", rec.detail));
+    } else {
+        report.warn(
+            "pipelining",
+            format!("pipelining not reliable on this brick: {}{stored}", rec.detail),
+            "runs on this brick use the three-round-trip observation (--pipeline on forces pipelining)",
+        );
+    }
+    report.pipelining = Some(rec);
 }
 
 fn render(report: &Report) -> String {

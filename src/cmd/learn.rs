@@ -28,13 +28,20 @@ pub struct LinkArgs {
     /// the machine goes; sim and replay only).
     #[arg(long, value_enum, default_value = "realtime")]
     pub speed: Speed,
-    /// Timing the sim link imitates: none, usb or bluetooth (sim only).
+    /// Timing the sim link imitates: none, usb or bluetooth (sim only), optionally with an
+    /// extra one-way delay: bluetooth+40ms.
     #[arg(long, default_value = "none", value_name = "MODEL")]
     pub link_model: LinkModelKind,
-    /// Inject a fault on the sim link (repeatable): drop-reply@N, delay@N:MS, corrupt@N:BYTE,
-    /// disconnect@MS (ms after the link opened).
+    /// Inject a fault on the sim link (repeatable): drop-reply@N, delay@N:MS, corrupt@N:BYTE
+    /// (exchange N of the run, reply-required telegrams only), disconnect@MS (once per run,
+    /// MS after the first link opened; disconnect@MS/every: after every reopen too),
+    /// drop-back-to-back (the brick loses replies sent back to back).
     #[arg(long = "fault", value_name = "FAULT")]
     pub faults: Vec<Fault>,
+    /// Observation plan: auto (pipelined on a brick whose `nxt-learn doctor` pipelining
+    /// probe passed, and on the sim; three round trips otherwise), on, or off.
+    #[arg(long, value_enum, default_value = "auto", value_name = "MODE")]
+    pub pipeline: crate::pipeline::PipelineMode,
     /// Reconnection attempts when the link is lost (0 = stop at once; the run is saved).
     #[arg(long, default_value_t = 3, value_name = "N")]
     pub reconnect_tries: u32,
