@@ -35,8 +35,11 @@ pub const STORE_FILE: &str = "pipeline-probes.json";
 /// Observations the probe sends by default.
 pub const DEFAULT_PROBE_OBSERVATIONS: u32 = 200;
 /// Largest sonar difference (cm) between a pipelined and a one-at-a-time read of a robot
-/// standing still that still counts as agreeing: the ultrasonic sensor's own jitter.
-pub const SONAR_TOLERANCE_CM: u8 = 3;
+/// standing still that still counts as agreeing: twice the ultrasonic sensor's ±3 cm jitter
+/// (LEGO's figure; `configs/robot.toml` `noise_cm`) plus a centimetre of rounding. A reply put
+/// in the wrong place would not be a sonar reading at all (another opcode), which the decoder
+/// rejects, so the tolerance costs the probe nothing.
+pub const SONAR_TOLERANCE_CM: u8 = 7;
 
 /// `--pipeline`: how a run picks its observation plan.
 #[derive(
@@ -380,7 +383,9 @@ fn disagreement(p: &Observation, s: &Observation) -> Option<String> {
             if s.sonar_ok { "" } else { "not" }
         ));
     }
-    if p.sonar_ok && p.sonar_cm.abs_diff(s.sonar_cm) > SONAR_TOLERANCE_CM {
+    // 255 is "no echo", which the sensor reports now and then at any distance.
+    let echo = p.sonar_cm != 255 && s.sonar_cm != 255;
+    if p.sonar_ok && echo && p.sonar_cm.abs_diff(s.sonar_cm) > SONAR_TOLERANCE_CM {
         return Some(format!(
             "sonar {} cm pipelined, {} cm one at a time",
             p.sonar_cm, s.sonar_cm
@@ -398,7 +403,8 @@ fn median_ms(mut v: Vec<Duration>) -> Option<f64> {
 /// followed by the same reads one at a time (the three-round-trip plan). Passes when every
 /// pipelined observation completes (every reply came, matched to its request by opcode and
 /// module id) and agrees with its one-at-a-time twin
-/// (tachos and bumpers exactly, the sonar within [`SONAR_TOLERANCE_CM`]). Stops at the first
+/// (tachos and bumpers exactly; the sonar answering in both, within [`SONAR_TOLERANCE_CM`]
+/// unless one read has no echo). Stops at the first
 /// failure: a lost reply is a timeout on that read (bounded by the link's timeout), never a
 /// hang. Leaves the brick pipelining as it found it. The date is filled in; storing is the
 /// caller's.

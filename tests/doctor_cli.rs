@@ -121,6 +121,7 @@ fn doctor_over_the_virtual_brick_pty() {
         .unwrap();
     let port = format!("bt:{}", link.display());
     let out = nxt()
+        .env("NXT_LEARN_CONFIG_DIR", dir.path())
         .args([
             "doctor",
             "--port",
@@ -129,6 +130,8 @@ fn doctor_over_the_virtual_brick_pty() {
             "5",
             "--observations",
             "2",
+            "--probe",
+            "10",
         ])
         .output()
         .unwrap();

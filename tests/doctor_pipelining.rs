@@ -1,0 +1,290 @@
+#![allow(clippy::unwrap_used)]
+//! `nxt-learn doctor` as a user runs it against the virtual brick over its pty (real time,
+//! Bluetooth framing and timing): the pipelining probe passes and is stored per brick in the
+//! config directory (`NXT_LEARN_CONFIG_DIR`, a temporary one here); against a brick told to
+//! drop back-to-back replies it fails cleanly ("pipelining not reliable on this brick: …",
+//! within the reply timeout, no hang) and the stored result sends runs to three round trips;
+//! and doctor fails (exit 1) when the sonar a task needs does not answer, saying what to
+//! check, while `--task wander1` (no sonar) is ready. Also the sim link's fault semantics as
+//! seen from `nxt-learn learn`: a reply fault on a no-reply telegram is reported, and
+//! `disconnect@MS` fires once per run.
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use nxt_learn::link::LinkKind;
+use nxt_learn::pipeline::{self, PipelineMode, ProbeStore, Target};
+
+/// A virtual brick on a pty behind the symlink `link`, killed on drop.
+struct VirtualBrickProc(Child);
+
+impl VirtualBrickProc {
+    fn start(link: &Path, extra: &[&str]) -> Self {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+            .args([
+                "virtual-brick",
+                "--pty",
+                "--exit-after",
+                "120",
+                "--latency",
+                "bluetooth",
+            ])
+            .args(extra)
+            .arg("--link")
+            .arg(link)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert!(line.starts_with("/dev/"), "pty path, got {line:?}");
+        Self(child)
+    }
+}
+
+impl Drop for VirtualBrickProc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn doctor(config_dir: &Path, port: &str, extra: &[&str]) -> (Option<i32>, String, Duration) {
+    let t0 = Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        .env_remove("RUST_LOG")
+        .env("NXT_LEARN_CONFIG_DIR", config_dir)
+        .args([
+            "doctor",
+            "--port",
+            port,
+            "--rounds",
+            "3",
+            "--observations",
+            "3",
+        ])
+        .args(extra)
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(!text.contains("panicked"), "{text}");
+    (out.status.code(), text, t0.elapsed())
+}
+
+/// The one record in the store (the virtual brick's address depends on its seed).
+fn only_record(config_dir: &Path) -> pipeline::ProbeRecord {
+    let raw = std::fs::read_to_string(config_dir.join(pipeline::STORE_FILE)).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&raw).unwrap();
+    let bricks = v["bricks"].as_object().unwrap();
+    assert_eq!(bricks.len(), 1, "{raw}");
+    let addr = bricks.keys().next().unwrap().clone();
+    ProbeStore::in_dir(config_dir).get(&addr).unwrap().unwrap()
+}
+
+#[cfg(unix)]
+#[test]
+fn the_probe_passes_over_the_pty_and_is_stored_for_the_brick() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("nxt");
+    let _vb = VirtualBrickProc::start(&link, &[]);
+    let cfg = dir.path().join("config");
+    let port = format!("bt:{}", link.display());
+    let (code, out, _) = doctor(&cfg, &port, &["--probe", "60"]);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(
+        out.contains("60 pipelined observations, every reply in order"),
+        "{out}"
+    );
+    assert!(out.contains("result: ready"), "{out}");
+    let rec = only_record(&cfg);
+    assert!(rec.ok && rec.passed == 60, "{rec:?}");
+    assert_eq!(rec.transport, LinkKind::Bluetooth);
+    let (p, s) = (rec.pipelined_ms.unwrap(), rec.one_at_a_time_ms.unwrap());
+    assert!(p < s, "one reply wait ({p} ms) against three ({s} ms)");
+    let c = pipeline::decide(
+        PipelineMode::Auto,
+        Target::Brick {
+            transport: LinkKind::Bluetooth,
+            bt_address: &rec.bt_address,
+            probe: Some(&rec),
+        },
+    );
+    assert!(c.pipelined, "{c:?}");
+}
+
+#[cfg(unix)]
+#[test]
+fn the_probe_fails_cleanly_on_a_brick_that_drops_back_to_back_replies() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("nxt");
+    let _vb = VirtualBrickProc::start(&link, &["--fault", "drop-back-to-back"]);
+    let cfg = dir.path().join("config");
+    let port = format!("bt:{}", link.display());
+    let (code, out, took) = doctor(&cfg, &port, &["--probe", "60", "--timeout", "500ms"]);
+    // The brick works one telegram at a time, so doctor is not a failure; the probe is.
+    assert_eq!(code, Some(0), "{out}");
+    assert!(
+        out.contains("pipelining not reliable on this brick: pipelined observation 1 of 60"),
+        "{out}"
+    );
+    assert!(out.contains("three-round-trip"), "{out}");
+    assert!(took < Duration::from_secs(30), "no hang: {took:?}");
+    let rec = only_record(&cfg);
+    assert!(!rec.ok, "{rec:?}");
+    let c = pipeline::decide(
+        PipelineMode::Auto,
+        Target::Brick {
+            transport: LinkKind::Bluetooth,
+            bt_address: &rec.bt_address,
+            probe: Some(&rec),
+        },
+    );
+    assert!(
+        !c.pipelined && c.reason.contains("three round trips"),
+        "{c:?}"
+    );
+}
+
+#[cfg(unix)]
+#[test]
+fn doctor_fails_when_the_sonar_the_task_needs_is_dead_and_names_the_fixes() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("nxt");
+    let _vb = VirtualBrickProc::start(&link, &["--i2c-nack", "1"]);
+    let cfg = dir.path().join("config");
+    let port = format!("bt:{}", link.display());
+    let (code, out, _) = doctor(&cfg, &port, &["--probe", "0", "--task", "wander2"]);
+    assert_eq!(code, Some(1), "{out}");
+    assert!(
+        out.contains("the ultrasonic sensor did not answer, and task wander2 needs it"),
+        "{out}"
+    );
+    assert!(out.contains("cable on input 4"), "{out}");
+    assert!(out.contains("--task wander1"), "{out}");
+    assert!(!out.contains("result: ready"), "{out}");
+    // wander1 has no sonar states: its observations skip the sonar and fit the step.
+    let (code, out, _) = doctor(&cfg, &port, &["--probe", "0", "--task", "wander1"]);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(
+        out.contains("not read: task wander1 does not use it"),
+        "{out}"
+    );
+    assert!(out.contains("result: ready"), "{out}");
+}
+
+#[test]
+fn doctor_fails_when_an_observation_is_longer_than_the_step() {
+    // The in-process sim with bluetooth timing and a 10 ms step (a task TOML of our own):
+    // three round trips (≈ 100 ms) cannot fit.
+    let dir = tempfile::tempdir().unwrap();
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/wander1.toml");
+    let toml = std::fs::read_to_string(shipped).unwrap();
+    let fast = toml
+        .lines()
+        .map(|l| {
+            if l.trim_start().starts_with("step_ms") {
+                "step_ms = 10".to_string()
+            } else {
+                l.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    assert_ne!(fast, toml, "the shipped task must have a step_ms line");
+    let task = dir.path().join("fast.toml");
+    std::fs::write(&task, fast).unwrap();
+    let (code, out, _) = doctor(
+        &dir.path().join("config"),
+        "sim",
+        &[
+            "--link-model",
+            "bluetooth",
+            "--probe",
+            "0",
+            "--task",
+            task.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(code, Some(1), "{out}");
+    assert!(out.contains("longer than the 10 ms step"), "{out}");
+}
+
+fn learn(dir: &Path, extra: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        .env_remove("RUST_LOG")
+        .args([
+            "--task", "wander1", "--seed", "1", "--port", "sim", "--speed", "max",
+        ])
+        .args(["--no-keys", "--quiet", "--run-dir"])
+        .arg(dir)
+        .args(extra)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn a_reply_fault_on_a_no_reply_telegram_is_reported() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (ok, err) = learn(&tmp.path().join("a"), &["--steps", "10"]);
+    assert!(ok, "{err}");
+    let trace = std::fs::read_to_string(tmp.path().join("a/trace.jsonl")).unwrap();
+    // Exchange numbers count every telegram sent, in trace order (no pipelining here).
+    let sent: Vec<String> = trace
+        .lines()
+        .filter(|l| l.contains(r#""kind":"exchange""#))
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v["sent"].as_str().unwrap().to_string()
+        })
+        .collect();
+    let n = sent.iter().position(|s| s.starts_with("80")).unwrap() + 1;
+    let fault = format!("drop-reply@{n}");
+    let (ok, err) = learn(&tmp.path().join("b"), &["--steps", "10", "--fault", &fault]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains(&format!(
+            "fault {fault} does nothing: exchange {n} is a no-reply telegram"
+        )),
+        "{err}"
+    );
+    // A reply fault on a reply-required telegram says nothing of the sort.
+    let m = sent.iter().position(|s| s.starts_with("00")).unwrap() + 1;
+    let (_, err) = learn(
+        &tmp.path().join("c"),
+        &["--steps", "10", "--fault", &format!("delay@{m}:10")],
+    );
+    assert!(!err.contains("does nothing"), "{err}");
+}
+
+#[test]
+fn disconnect_fires_once_per_run_unless_asked_to_repeat() {
+    let tmp = tempfile::tempdir().unwrap();
+    let reconnects = |name: &str, fault: &str| {
+        let dir = tmp.path().join(name);
+        let (ok, err) = learn(
+            &dir,
+            &["--steps", "100", "--fault", fault, "--reconnect-tries", "3"],
+        );
+        assert!(ok, "{err}");
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+                .unwrap();
+        s["reconnects"].as_u64().unwrap()
+    };
+    // 100 steps = 25 s of run time: once means one reconnect, /every means one per 5 s.
+    assert_eq!(reconnects("once", "disconnect@5000"), 1);
+    assert!(reconnects("every", "disconnect@5000/every") >= 3);
+}
