@@ -40,14 +40,17 @@ pub struct Args {
     #[arg(long, default_value = "robot", value_name = "R")]
     pub robot: String,
     /// Transport timing to imitate: none (1 ms passes only), usb (≈1–3 ms round trips) or
-    /// bluetooth (≈30–60 ms round trips, the realistic choice for a serial client).
+    /// bluetooth (≈30–60 ms round trips, the realistic choice for a serial client); add an
+    /// extra one-way delay with +MSms (bluetooth+40ms: 80 ms more per round trip).
     #[arg(long, default_value = "bluetooth", value_name = "MODEL")]
     pub latency: LinkModelKind,
     /// Seed for world noise and link jitter (same seed, same run).
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub seed: u64,
     /// Inject a fault; repeatable. drop-reply@N, delay@N:MS, corrupt@N:BYTE (counted in
-    /// telegrams received, from 1) or disconnect@MS (ms after start).
+    /// telegrams received, from 1; reply-required ones only), disconnect@MS (ms after start,
+    /// once) or drop-back-to-back (replies produced while an earlier one is still going out
+    /// are lost: pipelined clients fail, one-at-a-time clients do not notice).
     #[arg(long = "fault", value_name = "F")]
     pub faults: Vec<Fault>,
     /// Minutes without KEEPALIVE before the brick powers off (0 = never; the LEGO menu offers
