@@ -12,6 +12,10 @@ fn ask(b: &mut VirtualBrick, t: &[u8]) -> Option<Vec<u8>> {
     while b.pending(Interface::Bluetooth) > 0 {
         b.run_pass();
     }
+    // A real host has the reply only after the UART sent it (≈2.8 ms for 128 bytes); asking
+    // again sooner would find both transmit slots busy and lose the reply, as the firmware does.
+    let drained = b.now() + Duration::from_millis(3);
+    b.run_until(drained);
     b.poll_reply().map(|(_, _, r)| r)
 }
 
