@@ -165,7 +165,7 @@ fn doctor_fails_when_the_sonar_the_task_needs_is_dead_and_names_the_fixes() {
     let (code, out, _) = doctor(&cfg, &port, &["--probe", "0", "--task", "wander2"]);
     assert_eq!(code, Some(1), "{out}");
     assert!(
-        out.contains("the ultrasonic sensor did not answer, and task wander2 needs it"),
+        out.contains("the ultrasonic sensor did not answer (needed by task wander2)"),
         "{out}"
     );
     assert!(out.contains("cable on input 4"), "{out}");

@@ -702,6 +702,15 @@ impl Brick {
         self.finish_observation()
     }
 
+    /// Observe as the run loop does: begin, wait [`SONAR_HEAD_START`] on the brick's clock so
+    /// the sonar's transfer is done, finish. (Pipelined and begun-and-finished at once, the
+    /// LSREAD would find the transfer pending and cost a second reply wait.)
+    pub fn observe_ahead(&mut self) -> Result<Observation, BrickError> {
+        self.begin_observation()?;
+        self.wait(SONAR_HEAD_START);
+        self.finish_observation()
+    }
+
     /// The reference path, one sensor at a time as most libraries do it: GETINPUTVALUES per
     /// bumper, GETOUTPUTSTATE per wheel, then LSWRITE, LSGETSTATUS polls and LSREAD, all with
     /// replies. Same values as [`Brick::observe`], many more round trips.

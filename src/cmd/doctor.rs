@@ -313,6 +313,8 @@ fn step<T>(name: &'static str, r: Result<T, BrickError>) -> StepResult<T> {
 struct Needs {
     /// "wander2", or "every sensor" when no task was named.
     what: String,
+    /// "task wander2", or "the thesis tasks".
+    step_of: String,
     sonar: bool,
     step: Duration,
 }
@@ -321,7 +323,8 @@ impl Needs {
     fn of(task: Option<&str>) -> Result<Self, String> {
         let Some(name) = task else {
             return Ok(Self {
-                what: "the robot's sensors".into(),
+                what: "wander2 and wander3; no --task given".into(),
+                step_of: "the thesis tasks".into(),
                 sonar: true,
                 step: Duration::from_millis(250),
             });
@@ -329,6 +332,7 @@ impl Needs {
         let t = Task::load(name).map_err(|e| format!("cannot load task {name:?}: {e}"))?;
         Ok(Self {
             what: format!("task {name}"),
+            step_of: format!("task {name}"),
             sonar: t.uses_sonar(),
             step: Duration::from_millis(t.step_ms()),
         })
@@ -413,7 +417,11 @@ fn checks(brick: &mut Brick, args: &Args, needs: &Needs, report: &mut Report) ->
                 o.left_bumper as u8,
                 o.right_bumper as u8,
                 o.sonar_cm,
-                if o.sonar_ok { "" } else { " (read failed)" },
+                match (o.sonar_ok, needs.sonar) {
+                    (true, _) => "",
+                    (false, true) => " (read failed)",
+                    (false, false) => " (not read)",
+                },
                 o.left_tacho,
                 o.right_tacho
             ),
@@ -422,7 +430,7 @@ fn checks(brick: &mut Brick, args: &Args, needs: &Needs, report: &mut Report) ->
         if !o.sonar_ok && needs.sonar {
             report.fail(
                 "sonar",
-                format!("the ultrasonic sensor did not answer, and {} needs it", needs.what),
+                format!("the ultrasonic sensor did not answer (needed by {})", needs.what),
                 Some(format!(
                     "check the sonar's cable on input {sonar_port} (seated at both ends? the port in configs/robot.toml?); \
                      a task without the sonar can run as is: `nxt-learn doctor --task wander1` checks for wander1, which needs no sonar"
@@ -446,7 +454,7 @@ fn checks(brick: &mut Brick, args: &Args, needs: &Needs, report: &mut Report) ->
                     "an observation takes {:.0} ms (p50), longer than the {} ms step of {}",
                     l.p50_ms,
                     needs.step.as_millis(),
-                    needs.what
+                    needs.step_of
                 ),
                 Some(why),
             );
