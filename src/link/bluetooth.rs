@@ -31,9 +31,10 @@ const BAUD: u32 = 115_200;
 /// Longest telegram we accept from the brick: a Bluetooth READ IO MAP reply (9 + 119 bytes).
 const MAX_REPLY: u16 = framing::BT_MAX_LEN;
 /// Most replies outstanding in a pipelined group. The brick has two reply slots and drops a
-/// reply finding both busy (Part II §7), but it makes one reply per 1 ms pass and a reply
-/// drains in under 1 ms at 460.8 kbaud, so three (one batched observation) should be safe
-/// unless the radio holds CTS: another reason pipelining stays off by default.
+/// reply finding both busy (`d_bt.r` `BTSendMsg`; modelled in `sim::firmware::bt_uart`); it
+/// makes one reply per 1 ms pass and a reply takes (n + 2) × 21.7 µs at 460.8 kbaud, so the
+/// observation's three (≤ 1 ms each) are safe unless the radio holds CTS, while three 119-byte
+/// replies in a row would lose the third. `nxt-learn doctor`'s probe tests the real brick.
 pub const MAX_OUTSTANDING: usize = 3;
 /// How long one `read` call may block before we check the deadline again.
 const POLL: Duration = Duration::from_millis(20);
