@@ -21,6 +21,7 @@ pub mod report;
 pub mod robot;
 pub mod run;
 pub mod sim;
+pub mod stats;
 pub mod sweep;
 pub mod task;
 pub mod trace;

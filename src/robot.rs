@@ -259,6 +259,12 @@ pub enum ConfigError {
 const THESIS_TOML: &str = include_str!("../configs/robot.toml");
 
 impl RobotConfig {
+    /// The robot every run uses: `configs/robot.toml` (or the embedded copy). The one place
+    /// that names it.
+    pub fn load_default() -> Result<Self, ConfigError> {
+        Self::load("robot")
+    }
+
     /// Load a robot by name (`robot` → `./configs/robot.toml`, then the embedded copy) or path.
     pub fn load(name_or_path: &str) -> Result<Self, ConfigError> {
         let src = configs::find(ConfigKind::Top, name_or_path)?;

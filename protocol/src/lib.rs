@@ -54,6 +54,7 @@ mod name;
 pub mod opcode;
 pub mod reply;
 pub mod request;
+mod sizes;
 pub mod status;
 pub mod ultrasonic;
 mod wire;

@@ -11,6 +11,8 @@ use crate::enums::{OutputMode, RegulationMode, RunState, SensorMode, SensorType}
 use crate::name::Name;
 use crate::opcode as op;
 use crate::request::Request;
+pub use crate::sizes::error_reply;
+use crate::sizes::success_len;
 use crate::status::Status;
 use crate::wire::{put_u16, put_u32, Reader};
 use std::fmt;
@@ -238,29 +240,6 @@ pub enum ReplyEncodeError {
         /// The room in the layout.
         max: usize,
     },
-}
-
-/// Exact length of a successful reply for a fixed-size opcode (`None` for READ IO MAP and
-/// unknown opcodes).
-pub(crate) fn success_len(opcode: u8) -> Option<usize> {
-    Some(match opcode {
-        op::GET_OUTPUT_STATE => 25,
-        op::GET_INPUT_VALUES => 16,
-        op::GET_BATTERY_LEVEL => 5,
-        op::KEEP_ALIVE => 7,
-        op::LS_GET_STATUS => 4,
-        op::LS_READ => 20,
-        op::GET_CURRENT_PROGRAM_NAME => 23,
-        op::MESSAGE_READ => 64,
-        op::GET_FIRMWARE_VERSION => 7,
-        op::GET_DEVICE_INFO => 33,
-        op::WRITE_IO_MAP => 9,
-        op::FIND_FIRST_MODULE | op::FIND_NEXT_MODULE => 34,
-        op::CLOSE_MODULE_HANDLE => 4,
-        op::READ_IO_MAP => return None,
-        o if op::name(o).is_some() => 3,
-        _ => return None,
-    })
 }
 
 /// Decodes the brick's answer to `request` (type byte first, no length prefix).
@@ -639,35 +618,6 @@ fn put_payload(reply: &Reply, buf: &mut Vec<u8>) {
         }
         Reply::HandleClosed { handle } => buf.push(*handle),
     }
-}
-
-/// The firmware's error reply for `opcode`: `02 opcode status` followed by the zeros the
-/// firmware leaves in place.
-///
-/// Sizes (whole reply): GETOUTPUTSTATE 25, GETINPUTVALUES 16, GETCURRENTPROGRAMNAME 23,
-/// MESSAGEREAD 64, FIND FIRST/NEXT MODULE 34, WRITE IO MAP 9, CLOSE MODULE HANDLE 4,
-/// READ IO MAP 9 + `requested_len_hint` (the count requested, after the brick's clamp), and 3
-/// for everything else, including LSGETSTATUS/LSREAD with port ≥ 4 and unknown opcodes.
-/// `requested_len_hint` is ignored for other opcodes. Echoed fields (module ID, local inbox)
-/// are zero here; [`error_reply_for`] fills them from the request.
-pub fn error_reply(opcode: u8, status: Status, requested_len_hint: usize) -> Vec<u8> {
-    let len = match opcode {
-        op::GET_OUTPUT_STATE
-        | op::GET_INPUT_VALUES
-        | op::GET_CURRENT_PROGRAM_NAME
-        | op::MESSAGE_READ
-        | op::FIND_FIRST_MODULE
-        | op::FIND_NEXT_MODULE
-        | op::WRITE_IO_MAP
-        | op::CLOSE_MODULE_HANDLE => success_len(opcode).unwrap_or(3),
-        op::READ_IO_MAP => 9 + requested_len_hint.min(usize::from(u16::MAX)),
-        _ => 3,
-    };
-    let mut v = vec![0u8; len];
-    v[0] = op::REPLY;
-    v[1] = opcode;
-    v[2] = status.0;
-    v
 }
 
 /// The firmware's LSREAD reply with an error status (0xDD bus error, 0xE0 not ready, or

@@ -330,7 +330,7 @@ impl Request {
     pub fn reply_len(&self) -> Option<usize> {
         match self {
             Request::ReadIoMap { .. } => None,
-            _ => Some(crate::reply::success_len(self.opcode()).unwrap_or(3)),
+            _ => Some(crate::sizes::success_len(self.opcode()).unwrap_or(3)),
         }
     }
 
@@ -624,7 +624,7 @@ impl RequestDecodeError {
 
     /// The reply bytes a firmware-like brick sends for this telegram, or `None` when it must
     /// not answer (no status, or the sender used 0x80/0x81). Sizes follow
-    /// [`crate::reply::error_reply`].
+    /// [`crate::sizes::error_reply`].
     pub fn error_reply(&self) -> Option<Vec<u8>> {
         let (opcode, reply_required) = match self {
             RequestDecodeError::UnknownOpcode {
@@ -652,7 +652,7 @@ impl RequestDecodeError {
             // The firmware's default case: status only, no payload.
             return Some(vec![op::REPLY, opcode, status.0]);
         }
-        Some(crate::reply::error_reply(opcode, status, 0))
+        Some(crate::sizes::error_reply(opcode, status, 0))
     }
 }
 

@@ -9,6 +9,9 @@ pub mod sweep;
 use std::fmt;
 use std::time::Duration;
 
+/// Re-exported: the benchmarks and `doctor` read percentiles from here.
+pub use crate::stats::percentile;
+
 /// One benchmark's result: a title, column names and rows of already formatted cells.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Table {
@@ -62,30 +65,7 @@ impl fmt::Display for Table {
     }
 }
 
-/// Percentile (0–100) of a sample, nearest-rank; `None` when empty.
-pub fn percentile(sorted: &[Duration], p: f64) -> Option<Duration> {
-    if sorted.is_empty() {
-        return None;
-    }
-    let rank = ((p / 100.0) * sorted.len() as f64).ceil() as usize;
-    Some(sorted[rank.clamp(1, sorted.len()) - 1])
-}
-
 /// Format a duration in milliseconds with two decimals.
 pub fn ms(d: Duration) -> String {
     format!("{:.2}", d.as_secs_f64() * 1e3)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn percentile_nearest_rank() {
-        let v: Vec<Duration> = (1..=100).map(Duration::from_millis).collect();
-        assert_eq!(percentile(&v, 50.0), Some(Duration::from_millis(50)));
-        assert_eq!(percentile(&v, 95.0), Some(Duration::from_millis(95)));
-        assert_eq!(percentile(&v, 100.0), Some(Duration::from_millis(100)));
-        assert_eq!(percentile(&[], 50.0), None);
-    }
 }

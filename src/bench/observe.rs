@@ -50,7 +50,7 @@ fn measure(model: LinkModelKind, method: Method, n: usize) -> anyhow::Result<Vec
     opts.pipeline = Some(method == Method::EarlyPipelined);
     let selector: LinkSelector = "sim".parse().context("the sim selector")?;
     let link = link::open(&selector, &opts).context("opening the sim link")?;
-    let ports = RobotConfig::load("robot")
+    let ports = RobotConfig::load_default()
         .context("loading the robot")?
         .ports;
     let bopts = BrickOptions {

@@ -96,7 +96,7 @@ pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode>
     opts.timeout = args.timeout;
     let link = link::open(&sel, &opts)
         .with_context(|| format!("cannot open {sel}; try `nxt-learn list`, or --port sim"))?;
-    let ports = RobotConfig::load("robot")
+    let ports = RobotConfig::load_default()
         .context("cannot load the robot config")?
         .ports;
     let mut brick = Brick::new(link, clock.clone(), ports, BrickOptions::default());

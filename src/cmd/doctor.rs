@@ -246,7 +246,7 @@ fn examine(args: &Args) -> Report {
             return report;
         }
     };
-    let ports = match crate::robot::RobotConfig::load("robot") {
+    let ports = match crate::robot::RobotConfig::load_default() {
         Ok(r) => r.ports,
         Err(e) => {
             report.fail(

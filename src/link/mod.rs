@@ -6,11 +6,15 @@
 //! (Bluetooth/serial, the pty server) add and strip it themselves.
 
 pub mod bluetooth;
+pub mod kind;
+pub mod recording;
 pub mod replay;
 pub mod selector;
 pub mod sim;
 pub mod usb;
 
+pub use kind::LinkKind;
+pub use recording::RecordingLink;
 pub use selector::LinkSelector;
 
 use std::sync::atomic::AtomicU64;
@@ -19,30 +23,6 @@ use std::time::Duration;
 
 use crate::clock::SharedClock;
 use crate::sim::link_model::{Fault, LinkModelKind};
-
-/// What kind of transport a link is; decides READ IO MAP clamps and pipelining defaults.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum LinkKind {
-    /// USB bulk transfers, 64-byte packets, no length prefix.
-    Usb,
-    /// Bluetooth SPP / serial device file with the 2-byte length prefix.
-    Bluetooth,
-    /// The in-process virtual brick.
-    Sim,
-    /// A recorded trace played back.
-    Replay,
-}
-
-impl LinkKind {
-    /// Largest READ IO MAP payload the brick returns on this transport (55 on USB, 119 on BT).
-    pub fn max_iomap_read(self) -> u16 {
-        match self {
-            LinkKind::Usb => 55,
-            _ => 119,
-        }
-    }
-}
 
 /// Why a link could not move a telegram. Messages are for people: they say what to try.
 #[derive(Debug, thiserror::Error)]

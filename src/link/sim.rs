@@ -31,7 +31,7 @@ pub const DEFAULT_WORLD: &str = "scenario-a";
 
 /// Open the sim link on a world (default `scenario-a`) with the robot of `configs/robot.toml`.
 pub fn open(world: Option<&str>, opts: &OpenOptions) -> Result<Box<dyn Link>, LinkError> {
-    let robot = RobotConfig::load("robot")
+    let robot = RobotConfig::load_default()
         .map_err(|e| LinkError::NotFound(format!("sim link: cannot load the robot: {e}")))?;
     let sim = SimOptions {
         world: world.unwrap_or(DEFAULT_WORLD).to_string(),

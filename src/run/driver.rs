@@ -45,7 +45,8 @@ use crate::learn::Agent;
 use crate::link::{self, Link, LinkError, LinkSelector, OpenOptions};
 use crate::sim::link_model::{Fault, LinkModelKind};
 use crate::task::{Sensors, Task};
-use crate::trace::{RecordingLink, StepRecord, TraceHeader, TraceWriter};
+use crate::link::RecordingLink;
+use crate::trace::{StepRecord, TraceHeader, TraceWriter};
 
 /// Battery level under which the start-up check warns (thesis robots ran on ~7.2–8.4 V).
 pub const LOW_BATTERY_MV: u16 = 6500;
@@ -356,18 +357,11 @@ fn effective_port(port: &LinkSelector, task: &Task) -> LinkSelector {
     }
 }
 
-/// The robot's port assignment (`configs/robot.toml`) in the brick layer's type.
+/// The robot's port assignment (`configs/robot.toml`).
 fn robot_ports() -> Result<crate::brick::Ports, RunError> {
-    let p = crate::robot::RobotConfig::load("robot")
+    crate::robot::RobotConfig::load_default()
         .map(|r| r.ports)
-        .map_err(|e| RunError::Task(e.to_string()))?;
-    Ok(crate::brick::Ports {
-        right_bumper: p.right_bumper,
-        left_bumper: p.left_bumper,
-        sonar: p.sonar,
-        right_wheel: p.right_wheel,
-        left_wheel: p.left_wheel,
-    })
+        .map_err(|e| RunError::Task(e.to_string()))
 }
 
 fn new_brick(link: Box<dyn Link>, clock: &SharedClock) -> Result<Brick, RunError> {

@@ -283,8 +283,8 @@ impl Timing {
             s.sort();
             let ms = |d: Option<Duration>| d.map_or(0.0, |d| d.as_secs_f64() * 1e3);
             Percentiles {
-                p50_ms: ms(crate::bench::percentile(&s, 50.0)),
-                p99_ms: ms(crate::bench::percentile(&s, 99.0)),
+                p50_ms: ms(crate::stats::percentile(&s, 50.0)),
+                p99_ms: ms(crate::stats::percentile(&s, 99.0)),
                 max_ms: ms(s.last().copied()),
             }
         };
@@ -293,7 +293,7 @@ impl Timing {
         TimingSummary {
             period: pct(&self.periods),
             observe: pct(&self.observes),
-            slack_p50_ms: crate::bench::percentile(&slack, 50.0)
+            slack_p50_ms: crate::stats::percentile(&slack, 50.0)
                 .map_or(0.0, |d| d.as_secs_f64() * 1e3),
             slack_min_ms: slack.first().map_or(0.0, |d| d.as_secs_f64() * 1e3),
             overruns: self.overruns,

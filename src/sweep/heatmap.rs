@@ -7,8 +7,7 @@ use plotters::coord::ranged1d::SegmentValue;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use super::output::OutputError;
-use super::SweepResult;
+use super::{OutputError, SweepResult};
 
 /// One heatmap: file name, title, value per cell, number format, and whether low is good.
 struct Map<'a> {

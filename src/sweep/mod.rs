@@ -20,6 +20,38 @@ use serde::{Deserialize, Serialize};
 use crate::learn::{Arithmetic, LearningParams, OptimalSet, Schedule};
 use crate::model::{run_episode, OfflineModel};
 
+/// Why a sweep directory could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    /// File system error.
+    #[error("cannot {action} {path}")]
+    Io {
+        /// "create", "write" or "read".
+        action: &'static str,
+        /// The file or directory.
+        path: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// `sweep.json` is not a sweep result.
+    #[error("{path}: not a sweep result ({message}); was it written by `nxt-learn sweep`?")]
+    Json {
+        /// The file.
+        path: String,
+        /// What serde_json said.
+        message: String,
+    },
+    /// A heatmap could not be drawn.
+    #[error("cannot draw {path}: {message}")]
+    Plot {
+        /// The file.
+        path: String,
+        /// What plotters said.
+        message: String,
+    },
+}
+
 /// One of `n` deterministic slices of the cells: cell `c` belongs to shard `c % n + 1`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Shard {

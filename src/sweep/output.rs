@@ -5,39 +5,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use super::{heatmap, SweepResult};
-
-/// Why a sweep directory could not be written or read.
-#[derive(Debug, thiserror::Error)]
-pub enum OutputError {
-    /// File system error.
-    #[error("cannot {action} {path}")]
-    Io {
-        /// "create", "write" or "read".
-        action: &'static str,
-        /// The file or directory.
-        path: String,
-        /// Why.
-        #[source]
-        source: std::io::Error,
-    },
-    /// `sweep.json` is not a sweep result.
-    #[error("{path}: not a sweep result ({message}); was it written by `nxt-learn sweep`?")]
-    Json {
-        /// The file.
-        path: String,
-        /// What serde_json said.
-        message: String,
-    },
-    /// A heatmap could not be drawn.
-    #[error("cannot draw {path}: {message}")]
-    Plot {
-        /// The file.
-        path: String,
-        /// What plotters said.
-        message: String,
-    },
-}
+use super::{heatmap, OutputError, SweepResult};
 
 fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or(String::new(), |x| format!("{x:.digits$}"))

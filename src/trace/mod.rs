@@ -3,9 +3,9 @@
 //! (`nxt-learn relearn`) or turned into a transition model (`nxt-learn model from-trace`).
 //!
 //! This module owns the format (the [`Record`] kinds and their fields), the writer
-//! ([`TraceWriter`], shared by the run loop and [`RecordingLink`]) and the reader
+//! ([`TraceWriter`], shared by the run loop and [`crate::link::RecordingLink`]) and the reader
 //! ([`read_trace`]). It does not decide *what* a step is (the run loop fills [`StepRecord`]) and
-//! it never talks to a brick itself: [`RecordingLink`] wraps any [`crate::link::Link`] and writes
+//! it never talks to a brick itself: [`crate::link::RecordingLink`] wraps any [`crate::link::Link`] and writes
 //! down each exchange as it passes through.
 //!
 //! Writes are buffered and flushed at least once per step record (and on config changes, events,
@@ -99,18 +99,16 @@
 //! ```
 
 mod reader;
-mod recording;
 mod writer;
 
 pub use reader::{read_header, read_trace, Trace};
-pub use recording::RecordingLink;
 pub use writer::TraceWriter;
 
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::link::{LinkError, LinkKind};
+use crate::link::kind::LinkKind;
 
 /// The file name the run loop records into, inside a run directory.
 pub const FILE_NAME: &str = "trace.jsonl";
@@ -240,7 +238,7 @@ pub struct ExchangeRecord {
 /// A link error written into the trace, so a replay fails (or retries) the same way.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RecordedError {
-    /// Which [`LinkError`] variant: `timeout`, `disconnected`, `garbled`, `not_found`,
+    /// Which link error variant (`crate::link::LinkError`): `timeout`, `disconnected`, `garbled`, `not_found`,
     /// `permission_denied`, `busy`, `usb`, `io`, `replay_diverged`, `replay_ended`.
     #[serde(rename = "type")]
     pub kind: String,
@@ -249,61 +247,6 @@ pub struct RecordedError {
     /// The timeout, for `timeout` only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub timeout_us: Option<u64>,
-}
-
-impl RecordedError {
-    /// Capture a link error.
-    pub fn from_link_error(e: &LinkError) -> Self {
-        let (kind, message, timeout_us) = match e {
-            LinkError::NotFound(m) => ("not_found", m.clone(), None),
-            LinkError::PermissionDenied(m) => ("permission_denied", m.clone(), None),
-            LinkError::Busy(m) => ("busy", m.clone(), None),
-            LinkError::Timeout { timeout, what } => {
-                ("timeout", what.clone(), Some(timeout.as_micros() as u64))
-            }
-            LinkError::Disconnected(m) => ("disconnected", m.clone(), None),
-            LinkError::Garbled(m) => ("garbled", m.clone(), None),
-            LinkError::ReplayDiverged(m) => ("replay_diverged", m.clone(), None),
-            LinkError::ReplayEnded(m) => ("replay_ended", m.clone(), None),
-            LinkError::Usb(m) => ("usb", m.clone(), None),
-            LinkError::Io { what, cause } => ("io", format!("{what}: {cause}"), None),
-        };
-        Self {
-            kind: kind.to_string(),
-            message,
-            timeout_us,
-        }
-    }
-
-    /// The link error to return on replay. An unknown `type` (a newer writer) becomes `Garbled`,
-    /// which callers already treat as a transient failure.
-    pub fn to_link_error(&self) -> LinkError {
-        let m = self.message.clone();
-        match self.kind.as_str() {
-            "not_found" => LinkError::NotFound(m),
-            "permission_denied" => LinkError::PermissionDenied(m),
-            "busy" => LinkError::Busy(m),
-            "timeout" => LinkError::Timeout {
-                timeout: std::time::Duration::from_micros(self.timeout_us.unwrap_or(0)),
-                what: m,
-            },
-            "disconnected" => LinkError::Disconnected(m),
-            "replay_diverged" => LinkError::ReplayDiverged(m),
-            "replay_ended" => LinkError::ReplayEnded(m),
-            "usb" => LinkError::Usb(m),
-            "io" => match m.split_once(": ") {
-                Some((what, cause)) => LinkError::Io {
-                    what: what.to_string(),
-                    cause: std::io::Error::other(cause.to_string()),
-                },
-                None => LinkError::Io {
-                    what: "recorded i/o error".to_string(),
-                    cause: std::io::Error::other(m),
-                },
-            },
-            _ => LinkError::Garbled(m),
-        }
-    }
 }
 
 /// The live config changed at a step.
@@ -480,10 +423,11 @@ mod tests {
                 sent: vec![0x80, 0x04],
                 recv: None,
                 pipelined: false,
-                error: Some(RecordedError::from_link_error(&LinkError::Timeout {
-                    timeout: std::time::Duration::from_millis(250),
-                    what: "reply to GETINPUTVALUES".into(),
-                })),
+                error: Some(RecordedError {
+                    kind: "timeout".into(),
+                    message: "reply to GETINPUTVALUES".into(),
+                    timeout_us: Some(250_000),
+                }),
             }),
             Record::Event(EventRecord {
                 step: 3,
@@ -508,27 +452,6 @@ mod tests {
         let v: serde_json::Value = serde_json::to_value(&r).unwrap();
         assert_eq!(v["kind"], "event");
         assert_eq!(v["event"], "stop");
-    }
-
-    #[test]
-    fn recorded_errors_come_back_with_the_same_message() {
-        let errors = [
-            LinkError::Timeout {
-                timeout: std::time::Duration::from_millis(100),
-                what: "reply".into(),
-            },
-            LinkError::Disconnected("pty closed".into()),
-            LinkError::Garbled("bad length 0".into()),
-            LinkError::Io {
-                what: "writing /dev/rfcomm0".into(),
-                cause: std::io::Error::other("broken"),
-            },
-        ];
-        for e in errors {
-            let back = RecordedError::from_link_error(&e).to_link_error();
-            assert_eq!(back.to_string(), e.to_string());
-            assert_eq!(back.is_transient(), e.is_transient());
-        }
     }
 
     #[test]

@@ -221,7 +221,7 @@ impl Lines {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::link::LinkKind;
+    use crate::link::kind::LinkKind;
     use crate::trace::{TraceHeader, TraceWriter};
 
     fn step(n: u64) -> StepRecord {

@@ -1,5 +1,5 @@
 //! [`TraceWriter`]: appends records to a `trace.jsonl`, shared (cheaply cloned) by the run loop
-//! and the [`super::RecordingLink`] so both write into one ordered file.
+//! and the [`crate::link::RecordingLink`] so both write into one ordered file.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};

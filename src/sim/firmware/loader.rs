@@ -5,10 +5,9 @@
 //! answer has the firmware's full reply size and loader status codes. [`super::comm`] routes
 //! the telegrams here; BTGETADR and GETDEVICEINFO stay there.
 //!
-//! Wiring today: `Firmware` has no `Loader` field, so Comm answers each telegram from a
-//! fresh, empty `Loader` and routes only the commands an empty, never-written flash answers
-//! the same way every time; the OPEN WRITE family stays an unknown command there. With a
-//! field, every path below (writes, data files, free flash going down) serves the brick.
+//! Wiring: the brick's Comm module owns one `Loader` (its `loader` field) and passes every
+//! system command it does not answer itself here, so files written over the link stay on the
+//! virtual flash for the life of the brick and free flash goes down as they are written.
 //!
 //! Semantics kept from the firmware: 16 handles shared by reads, searches and downloads (a
 //! temporary one is taken by every lookup, so its number shows up in error replies); names of

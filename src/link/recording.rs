@@ -1,11 +1,70 @@
 //! [`RecordingLink`]: a [`Link`] wrapper that writes every exchange into the trace and then hands
-//! the reply (or the error) on unchanged.
+//! the reply (or the error) on unchanged; and the mapping between a [`LinkError`] and the
+//! [`RecordedError`] the trace stores. Both live in the link layer so the trace format stays a
+//! leaf that knows nothing of links.
 
 use std::time::Duration;
 
-use super::{ExchangeRecord, RecordedError, TraceWriter};
+use super::{Link, LinkError, LinkKind};
 use crate::clock::SharedClock;
-use crate::link::{Link, LinkError, LinkKind};
+use crate::trace::{ExchangeRecord, RecordedError, TraceWriter};
+
+// An inherent impl away from the type: the trace defines the record, the link layer knows
+// the errors.
+impl RecordedError {
+    /// Capture a link error.
+    pub fn from_link_error(e: &LinkError) -> Self {
+        let (kind, message, timeout_us) = match e {
+            LinkError::NotFound(m) => ("not_found", m.clone(), None),
+            LinkError::PermissionDenied(m) => ("permission_denied", m.clone(), None),
+            LinkError::Busy(m) => ("busy", m.clone(), None),
+            LinkError::Timeout { timeout, what } => {
+                ("timeout", what.clone(), Some(timeout.as_micros() as u64))
+            }
+            LinkError::Disconnected(m) => ("disconnected", m.clone(), None),
+            LinkError::Garbled(m) => ("garbled", m.clone(), None),
+            LinkError::ReplayDiverged(m) => ("replay_diverged", m.clone(), None),
+            LinkError::ReplayEnded(m) => ("replay_ended", m.clone(), None),
+            LinkError::Usb(m) => ("usb", m.clone(), None),
+            LinkError::Io { what, cause } => ("io", format!("{what}: {cause}"), None),
+        };
+        Self {
+            kind: kind.to_string(),
+            message,
+            timeout_us,
+        }
+    }
+
+    /// The link error to return on replay. An unknown `type` (a newer writer) becomes `Garbled`,
+    /// which callers already treat as a transient failure.
+    pub fn to_link_error(&self) -> LinkError {
+        let m = self.message.clone();
+        match self.kind.as_str() {
+            "not_found" => LinkError::NotFound(m),
+            "permission_denied" => LinkError::PermissionDenied(m),
+            "busy" => LinkError::Busy(m),
+            "timeout" => LinkError::Timeout {
+                timeout: std::time::Duration::from_micros(self.timeout_us.unwrap_or(0)),
+                what: m,
+            },
+            "disconnected" => LinkError::Disconnected(m),
+            "replay_diverged" => LinkError::ReplayDiverged(m),
+            "replay_ended" => LinkError::ReplayEnded(m),
+            "usb" => LinkError::Usb(m),
+            "io" => match m.split_once(": ") {
+                Some((what, cause)) => LinkError::Io {
+                    what: what.to_string(),
+                    cause: std::io::Error::other(cause.to_string()),
+                },
+                None => LinkError::Io {
+                    what: "recorded i/o error".to_string(),
+                    cause: std::io::Error::other(m),
+                },
+            },
+            _ => LinkError::Garbled(m),
+        }
+    }
+}
 
 /// Records each exchange of the link it wraps.
 ///
@@ -214,5 +273,26 @@ mod tests {
         assert!(ex[3].pipelined && ex[4].pipelined);
         assert_eq!(ex[4].recv, Some(vec![0x02, 0x09, 0x00]));
         assert_eq!(ex[4].t_us, clock.now().as_micros() as u64);
+    }
+
+    #[test]
+    fn recorded_errors_come_back_with_the_same_message() {
+        let errors = [
+            LinkError::Timeout {
+                timeout: std::time::Duration::from_millis(100),
+                what: "reply".into(),
+            },
+            LinkError::Disconnected("pty closed".into()),
+            LinkError::Garbled("bad length 0".into()),
+            LinkError::Io {
+                what: "writing /dev/rfcomm0".into(),
+                cause: std::io::Error::other("broken"),
+            },
+        ];
+        for e in errors {
+            let back = RecordedError::from_link_error(&e).to_link_error();
+            assert_eq!(back.to_string(), e.to_string());
+            assert_eq!(back.is_transient(), e.is_transient());
+        }
     }
 }
