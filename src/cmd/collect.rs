@@ -21,6 +21,7 @@ use crate::clock::{SharedClock, VirtualClock, WallClock};
 use crate::link::{self, LinkSelector, OpenOptions};
 use crate::model::TransitionCounts;
 use crate::robot::RobotConfig;
+use crate::cmd::learn::SpeedArg;
 use crate::run::Speed;
 use crate::task::{Sensors, Task};
 
@@ -54,7 +55,7 @@ pub struct Args {
     pub seed: u64,
     /// realtime (one step per step time) or max (simulated time; sim only).
     #[arg(long, value_enum, default_value = "realtime")]
-    pub speed: Speed,
+    pub speed: SpeedArg,
     /// How long to wait for a reply from the brick (e.g. 1s).
     #[arg(long, default_value = "1s", value_parser = humantime::parse_duration, value_name = "DURATION")]
     pub timeout: Duration,
@@ -84,7 +85,7 @@ pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode>
         }
         p => p.clone(),
     };
-    let clock: SharedClock = match (args.speed, &sel) {
+    let clock: SharedClock = match (Speed::from(args.speed), &sel) {
         (Speed::Max, LinkSelector::Sim { .. }) => VirtualClock::shared(),
         (Speed::Max, p) => {
             bail!("--speed max needs --port sim, not {p}: real bricks run in real time")

@@ -16,6 +16,25 @@ use crate::run::{
 };
 use crate::sim::link_model::{Fault, LinkModelKind};
 
+/// `--speed` as the command line spells it; the library's [`Speed`] knows nothing of clap.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum SpeedArg {
+    /// Wall-clock time: one step every 250 ms.
+    #[default]
+    Realtime,
+    /// Simulated time as fast as the machine goes (sim and replay links only).
+    Max,
+}
+
+impl From<SpeedArg> for Speed {
+    fn from(s: SpeedArg) -> Self {
+        match s {
+            SpeedArg::Realtime => Speed::Realtime,
+            SpeedArg::Max => Speed::Max,
+        }
+    }
+}
+
 /// Which brick, and how to talk to it.
 #[derive(Debug, Clone, clap::Args)]
 pub struct LinkArgs {
@@ -27,7 +46,7 @@ pub struct LinkArgs {
     /// How fast time runs: realtime (one step every 250 ms) or max (simulated time as fast as
     /// the machine goes; sim and replay only).
     #[arg(long, value_enum, default_value = "realtime")]
-    pub speed: Speed,
+    pub speed: SpeedArg,
     /// Timing the sim link imitates: none, usb or bluetooth (sim only).
     #[arg(long, default_value = "none", value_name = "MODEL")]
     pub link_model: LinkModelKind,
@@ -131,7 +150,7 @@ pub fn run_config(args: &Args) -> RunConfig {
     cfg.checkpoint_every = args.checkpoint_every;
     apply_link(&mut cfg, &args.link);
     apply_output(&mut cfg, &args.out);
-    cfg.watch = if args.link.speed == Speed::Max {
+    cfg.watch = if args.link.speed == SpeedArg::Max {
         Watch::Poll
     } else {
         Watch::Notify
@@ -144,7 +163,7 @@ pub fn apply_link(cfg: &mut RunConfig, link: &LinkArgs) {
     if let Some(p) = &link.port {
         cfg.port = p.clone();
     }
-    cfg.speed = link.speed;
+    cfg.speed = link.speed.into();
     cfg.link_model = link.link_model;
     cfg.faults = link.faults.clone();
     cfg.reconnect = Reconnect {

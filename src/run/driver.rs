@@ -52,7 +52,7 @@ use crate::trace::{StepRecord, TraceHeader, TraceWriter};
 pub const LOW_BATTERY_MV: u16 = 6500;
 
 /// How fast time runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Speed {
     /// Wall-clock time: one step every 250 ms.
