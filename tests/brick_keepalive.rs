@@ -41,7 +41,9 @@ fn keep_alive_keeps_the_brick_awake() {
         b.observe().unwrap();
         clock.sleep_until(clock.now() + Duration::from_millis(250));
     }
-    assert!(!b.link_mut().virtual_brick().unwrap().is_asleep());
+    assert!(!nxt_learn::link::sim::virtual_brick(b.link_mut())
+        .unwrap()
+        .is_asleep());
 }
 
 #[test]
@@ -61,5 +63,7 @@ fn without_keep_alive_the_brick_falls_asleep() {
         failed,
         "the brick never slept: the keep-alive test above proves nothing"
     );
-    assert!(b.link_mut().virtual_brick().unwrap().is_asleep());
+    assert!(nxt_learn::link::sim::virtual_brick(b.link_mut())
+        .unwrap()
+        .is_asleep());
 }

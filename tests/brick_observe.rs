@@ -23,7 +23,7 @@ fn brick_with(model: LinkModelKind, pipeline: bool, seed: u64, nack: f64) -> (Br
     let clock = VirtualClock::shared();
     let mut opts = OpenOptions::new(clock.clone());
     opts.seed = seed;
-    opts.link_model = model;
+    opts.sim.link_model = model;
     opts.pipeline = Some(pipeline);
     let mut robot = RobotConfig::load("robot").unwrap();
     robot.sonar.noise_cm = 0.0;
@@ -167,7 +167,7 @@ fn far_apart_ports_on_a_clamping_link_split_the_reads() {
     // Wheels on A and C: their counts span 68 bytes, more than USB's 55-byte READ IO MAP.
     let clock = VirtualClock::shared();
     let mut opts = OpenOptions::new(clock.clone());
-    opts.link_model = LinkModelKind::Usb;
+    opts.sim.link_model = LinkModelKind::Usb;
     let mut robot = RobotConfig::load("robot").unwrap();
     robot.sonar.noise_cm = 0.0;
     robot.sonar.dropout_probability = 0.0;

@@ -18,14 +18,16 @@ fn brick(opts: BrickOptions) -> (Brick, SharedClock) {
     let clock = VirtualClock::shared();
     let mut o = OpenOptions::new(clock.clone());
     o.seed = 4;
-    o.link_model = LinkModelKind::Bluetooth;
+    o.sim.link_model = LinkModelKind::Bluetooth;
     let link = link::open(&"sim:open".parse::<LinkSelector>().unwrap(), &o).unwrap();
     let ports = RobotConfig::load("robot").unwrap().ports;
     (Brick::new(link, clock.clone(), ports, opts), clock)
 }
 
 fn motor(b: &mut Brick, port: u8) -> nxt_learn::sim::firmware::output::MotorSnapshot {
-    b.link_mut().virtual_brick().unwrap().motor_state(port)
+    nxt_learn::link::sim::virtual_brick(b.link_mut())
+        .unwrap()
+        .motor_state(port)
 }
 
 /// Drive `steps` steps at `power`, checking continuous motion; returns the last tacho counts.

@@ -140,7 +140,7 @@ fn lost_link_stops_motors_saves_and_resumes() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
     let mut cfg = config("wander1", &dir, 300, 4);
-    cfg.faults = vec![Fault::DisconnectAt {
+    cfg.sim.faults = vec![Fault::DisconnectAt {
         at: Duration::from_millis(30_000),
     }];
     cfg.reconnect.tries = 0;
@@ -152,7 +152,7 @@ fn lost_link_stops_motors_saves_and_resumes() {
         at_exit: Some(Box::new(move |link| {
             // The host went silent: within a second the brick's safety tacho limit must have
             // stopped both wheels.
-            let vb = link.virtual_brick().unwrap();
+            let vb = nxt_learn::link::sim::virtual_brick(link).unwrap();
             let t = vb.now() + Duration::from_millis(1500);
             vb.run_until(t);
             let (b, c) = (vb.motor_state(1), vb.motor_state(2));
@@ -213,7 +213,7 @@ fn lost_link_is_reopened_and_the_run_goes_on() {
     let dir = tmp.path().join("run");
     let mut cfg = config("wander1", &dir, 200, 8);
     // Every link opened dies 20 s (80 steps) later: two reconnections in 50 s.
-    cfg.faults = vec![Fault::DisconnectAt {
+    cfg.sim.faults = vec![Fault::DisconnectAt {
         at: Duration::from_millis(20_000),
     }];
     cfg.reconnect.tries = 2;
@@ -239,7 +239,7 @@ fn replaying_a_run_reproduces_its_q_json() {
     let tmp = tempfile::tempdir().unwrap();
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
     let mut cfg = config("wander2", &a, 200, 9);
-    cfg.link_model = nxt_learn::sim::link_model::LinkModelKind::Bluetooth;
+    cfg.sim.link_model = nxt_learn::sim::link_model::LinkModelKind::Bluetooth;
     run::learn(cfg, Hooks::default()).unwrap();
     let mut replay = config("wander2", &b, 200, 9);
     replay.port = LinkSelector::Replay {
@@ -258,9 +258,9 @@ fn steps_keep_their_deadlines_and_a_slow_reply_is_one_overrun() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
     let mut cfg = config("wander1", &dir, 120, 3);
-    cfg.link_model = nxt_learn::sim::link_model::LinkModelKind::Bluetooth;
+    cfg.sim.link_model = nxt_learn::sim::link_model::LinkModelKind::Bluetooth;
     // One reply 400 ms late, well inside the 1 s timeout, around step 50.
-    cfg.faults = vec!["delay@300:400".parse().unwrap()];
+    cfg.sim.faults = vec!["delay@300:400".parse().unwrap()];
     let s = run::learn(cfg, Hooks::default()).unwrap();
     assert_eq!(s.exit, ExitReason::Completed);
     assert_eq!(s.timing.overruns, 1, "{:?}", s.timing);
@@ -285,7 +285,7 @@ fn a_dropped_reply_fires_once_across_reconnections() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
     let mut cfg = config("wander2", &dir, 150, 2);
-    cfg.faults = vec![Fault::DropReply { exchange: 30 }];
+    cfg.sim.faults = vec![Fault::DropReply { exchange: 30 }];
     let s = run::learn(cfg, Hooks::default()).unwrap();
     assert_eq!(s.exit, ExitReason::Completed);
     assert_eq!(s.steps, 150);

@@ -16,9 +16,9 @@ use nxt_learn::sim::world::Pose;
 fn link(model: LinkModelKind, faults: &[&str]) -> (SimLink, Arc<VirtualClock>) {
     let clock = Arc::new(VirtualClock::new());
     let mut o = OpenOptions::new(clock.clone());
-    o.link_model = model;
+    o.sim.link_model = model;
     o.seed = 3;
-    o.faults = faults.iter().map(|f| f.parse().unwrap()).collect();
+    o.sim.faults = faults.iter().map(|f| f.parse().unwrap()).collect();
     (SimLink::new(SimOptions::default(), &o).unwrap(), clock)
 }
 
@@ -55,7 +55,7 @@ fn touch(l: &mut SimLink, port: u8) -> bool {
 fn facing_a_wall_sonar_then_bumpers_then_wheels_slip() {
     let (mut l, clock) = link(LinkModelKind::Bluetooth, &[]);
     let robot = SimOptions::default().robot;
-    let (p, w) = (robot.ports, l.virtual_brick().unwrap());
+    let (p, w) = (robot.ports, l.brick_mut());
     // Scenario A is a 70 × 70 cm box: face the top wall from 30 cm below it.
     w.world_mut()
         .set_pose(Pose::new(35.0, 40.0, std::f64::consts::FRAC_PI_2));
@@ -102,11 +102,11 @@ fn facing_a_wall_sonar_then_bumpers_then_wheels_slip() {
         )
     };
     clock.sleep_until(clock.now() + Duration::from_millis(300));
-    let y0 = l.virtual_brick().unwrap().world().pose().y_cm;
+    let y0 = l.brick_mut().world().pose().y_cm;
     let c0 = tacho(&mut l);
     clock.sleep_until(clock.now() + Duration::from_secs(1));
     let c1 = tacho(&mut l);
-    let y1 = l.virtual_brick().unwrap().world().pose().y_cm;
+    let y1 = l.brick_mut().world().pose().y_cm;
     assert!((y1 - y0).abs() < 0.5, "body moved {y0:.2} → {y1:.2} cm");
     assert!(c1 - c0 > 100, "wheels slip: tacho {c0} → {c1}");
 }
@@ -202,7 +202,7 @@ fn sim_open_by_selector_answers_common_commands() {
         l.exchange(&[0x01, 0x88]).unwrap().unwrap()[3..],
         [0x7C, 0x01, 0x1F, 0x01]
     );
-    assert!(l.virtual_brick().is_some());
+    assert!(nxt_learn::link::sim::virtual_brick(&mut l).is_some());
     let bad = nxt_learn::link::sim::open(
         Some("no-such-world"),
         &OpenOptions::new(VirtualClock::shared()),

@@ -46,7 +46,7 @@ fn measure(model: LinkModelKind, method: Method, n: usize) -> anyhow::Result<Vec
     let clock = WallClock::shared();
     let mut opts = OpenOptions::new(clock.clone());
     opts.seed = 1;
-    opts.link_model = model;
+    opts.sim.link_model = model;
     opts.pipeline = Some(method == Method::EarlyPipelined);
     let selector: LinkSelector = "sim".parse().context("the sim selector")?;
     let link = link::open(&selector, &opts).context("opening the sim link")?;

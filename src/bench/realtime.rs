@@ -14,7 +14,7 @@ pub fn run(quick: bool) -> anyhow::Result<Table> {
     let mut cfg = RunConfig::new("wander1", LinkSelector::Sim { world: None });
     cfg.steps = Some(steps);
     cfg.speed = Speed::Realtime;
-    cfg.link_model = LinkModelKind::Bluetooth;
+    cfg.sim.link_model = LinkModelKind::Bluetooth;
     cfg.run_dir = Some(dir.path().to_path_buf());
     cfg.status = StatusMode::Quiet;
     cfg.watch = Watch::Off;

@@ -18,10 +18,10 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::brick::{Brick, BrickOptions, Observation};
 use crate::clock::{SharedClock, VirtualClock, WallClock};
+use crate::cmd::learn::SpeedArg;
 use crate::link::{self, LinkSelector, OpenOptions};
 use crate::model::TransitionCounts;
 use crate::robot::RobotConfig;
-use crate::cmd::learn::SpeedArg;
 use crate::run::Speed;
 use crate::task::{Sensors, Task};
 

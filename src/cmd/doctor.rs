@@ -234,7 +234,7 @@ fn examine(args: &Args) -> Report {
     let clock: SharedClock = WallClock::shared();
     let mut opts = OpenOptions::new(clock.clone());
     opts.seed = args.seed;
-    opts.link_model = args.link_model;
+    opts.sim.link_model = args.link_model;
     opts.timeout = args.timeout;
     let link = match link::open(&args.port, &opts) {
         Ok(l) => {

@@ -164,8 +164,8 @@ pub fn apply_link(cfg: &mut RunConfig, link: &LinkArgs) {
         cfg.port = p.clone();
     }
     cfg.speed = link.speed.into();
-    cfg.link_model = link.link_model;
-    cfg.faults = link.faults.clone();
+    cfg.sim.link_model = link.link_model;
+    cfg.sim.faults = link.faults.clone();
     cfg.reconnect = Reconnect {
         tries: link.reconnect_tries,
         backoff: link.reconnect_backoff,

@@ -2,10 +2,15 @@
 //! parsed from the `--port` string, and one back-end per kind (`usb`, `bluetooth`, `sim`,
 //! `replay`). A link knows bytes and timing only; typed operations live in [`crate::brick`].
 //!
+//! Runs open their links through a [`Connector`] ([`connector()`]): one object per back-end
+//! that opens and reopens its link and answers capability questions, so the run loop never
+//! names a back-end. [`open`] is the one-shot form.
+//!
 //! Telegrams are passed *without* the Bluetooth length prefix: back-ends that need framing
 //! (Bluetooth/serial, the pty server) add and strip it themselves.
 
 pub mod bluetooth;
+pub mod connector;
 pub mod kind;
 pub mod recording;
 pub mod replay;
@@ -13,16 +18,15 @@ pub mod selector;
 pub mod sim;
 pub mod usb;
 
+pub use connector::{connector, Connector};
 pub use kind::LinkKind;
 pub use recording::RecordingLink;
 pub use selector::LinkSelector;
 
-use std::sync::atomic::AtomicU64;
-use std::sync::Arc;
 use std::time::Duration;
 
 use crate::clock::SharedClock;
-use crate::sim::link_model::{Fault, LinkModelKind};
+use sim::SimLinkOptions;
 
 /// Why a link could not move a telegram. Messages are for people: they say what to try.
 #[derive(Debug, thiserror::Error)]
@@ -116,8 +120,10 @@ pub trait Link: Send {
     /// A short human description ("usb 00:16:53:0a:0b:0c", "bt /dev/rfcomm0", "sim scenario-a").
     fn describe(&self) -> String;
 
-    /// The virtual brick behind this link, when there is one (tests, trajectory, fault injection).
-    fn virtual_brick(&mut self) -> Option<&mut crate::sim::VirtualBrick> {
+    /// The concrete back-end link, seen through any wrappers (a wrapper forwards to the link it
+    /// wraps), for the back-end's own accessors such as [`sim::virtual_brick`]. `None` for
+    /// back-ends that offer none.
+    fn as_any_mut(&mut self) -> Option<&mut dyn std::any::Any> {
         None
     }
 }
@@ -144,8 +150,8 @@ impl<L: Link + ?Sized> Link for Box<L> {
     fn describe(&self) -> String {
         (**self).describe()
     }
-    fn virtual_brick(&mut self) -> Option<&mut crate::sim::VirtualBrick> {
-        (**self).virtual_brick()
+    fn as_any_mut(&mut self) -> Option<&mut dyn std::any::Any> {
+        (**self).as_any_mut()
     }
 }
 
@@ -155,26 +161,20 @@ pub fn expects_reply(telegram: &[u8]) -> bool {
 }
 
 /// Everything opening a link may need beyond the selector. Real links use `timeout`; the sim
-/// link uses the clock, seed, link model and faults; the replay link uses the clock.
+/// link uses the clock, seed and its [`SimLinkOptions`]; the replay link uses the clock.
 #[derive(Debug, Clone)]
 pub struct OpenOptions {
     /// The clock the link (and the virtual brick behind a sim link) reads.
     pub clock: SharedClock,
     /// Seed for everything random behind the link (world noise, link jitter).
     pub seed: u64,
-    /// Timing imitated by the sim link.
-    pub link_model: LinkModelKind,
-    /// Faults injected by the sim link.
-    pub faults: Vec<Fault>,
+    /// The sim link's timing model and faults (ignored by the other back-ends).
+    pub sim: SimLinkOptions,
     /// How long a real link waits for a reply.
     pub timeout: Duration,
     /// Pipeline requests where the link can (see [`Link::exchange_pipelined`]); `None` = the
     /// link's default (on for sim, off for usb/bt where it is unverified on hardware).
     pub pipeline: Option<bool>,
-    /// Exchanges made so far by every link opened with these options (clones share it). The
-    /// sim link numbers its exchange-numbered faults with it, so `drop-reply@N` means exchange N
-    /// of the run and fires once, not again on every reopened link.
-    pub exchanges: Arc<AtomicU64>,
 }
 
 impl OpenOptions {
@@ -183,21 +183,14 @@ impl OpenOptions {
         Self {
             clock,
             seed: 0,
-            link_model: LinkModelKind::None,
-            faults: Vec::new(),
+            sim: SimLinkOptions::default(),
             timeout: Duration::from_secs(1),
             pipeline: None,
-            exchanges: Arc::new(AtomicU64::new(0)),
         }
     }
 }
 
-/// Open the link a selector names.
+/// Open the link a selector names, once (a run that may reopen it keeps a [`Connector`]).
 pub fn open(selector: &LinkSelector, opts: &OpenOptions) -> Result<Box<dyn Link>, LinkError> {
-    match selector {
-        LinkSelector::Usb { serial } => usb::open(serial.as_deref(), opts),
-        LinkSelector::Bluetooth { path } => bluetooth::open(path, opts),
-        LinkSelector::Sim { world } => sim::open(world.as_deref(), opts),
-        LinkSelector::Replay { file } => replay::open(file, opts),
-    }
+    connector(selector, opts).open(opts.seed)
 }

@@ -201,8 +201,8 @@ impl<L: Link> Link for RecordingLink<L> {
         )
     }
 
-    fn virtual_brick(&mut self) -> Option<&mut crate::sim::VirtualBrick> {
-        self.inner.virtual_brick()
+    fn as_any_mut(&mut self) -> Option<&mut dyn std::any::Any> {
+        self.inner.as_any_mut()
     }
 }
 

@@ -6,70 +6,71 @@
 //! It owns the matching and the clock positioning only; reading the file is
 //! [`crate::trace::read_trace`]'s job. Key type: [`ReplayLink`].
 //!
-//! Reopening continues: the run loop reconnects after a lost link by opening the link again,
-//! and the recording continues after the recorded failure, so a replay link opened on the same
-//! file with the same clock (the same run) starts where the previous one stopped. A different
-//! clock (another run, another test) starts from the first exchange.
+//! Reopening continues: the run loop reconnects after a lost link by asking its
+//! [`ReplayConnector`] for the link again, and the recording continues after the recorded
+//! failure, so every link one connector opens starts where the previous one stopped (the
+//! connector holds the position). [`ReplayLink::open`] on its own starts from the first
+//! exchange.
 //!
 //! Why the clock is moved: after each exchange the link does `clock.sleep_until(t_us)` with
 //! the recorded completion time. On the virtual clock (`--speed max`) that puts simulated time
 //! exactly where the recording had it, so timing-dependent code (step periods, timeouts) takes
 //! the same decisions; on a wall clock it replays at the recorded pace.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, OnceLock, Weak};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
-use super::{Link, LinkError, LinkKind, OpenOptions};
-use crate::clock::{Clock, SharedClock};
+use super::{Connector, Link, LinkError, LinkKind, OpenOptions};
+use crate::clock::SharedClock;
 use crate::trace::{hex_spaced, read_trace, ExchangeRecord, Record, TraceError, TraceHeader};
 
 /// How many bytes of a telegram a divergence message shows.
 const SHOW_BYTES: usize = 16;
 
-/// Open `file` (or the `trace.jsonl` in a run directory) as a link.
+/// Open `file` (or the `trace.jsonl` in a run directory) as a link, from its first exchange.
 pub fn open(file: &Path, opts: &OpenOptions) -> Result<Box<dyn Link>, LinkError> {
     let file = crate::trace::resolve_path(file);
     Ok(Box::new(ReplayLink::open(&file, opts.clock.clone())?))
 }
 
-/// Where each run's replay of a file got to, so a reopened link continues (see the module
-/// doc). Keyed by file and clock allocation; the weak clock keeps the address from being
-/// reused by another clock and tells when the run is over.
-struct Cursor {
-    clock: Weak<dyn Clock>,
-    next: usize,
+/// Opens replay links on one recording for a run; each continues where the last one stopped.
+#[derive(Debug)]
+pub struct ReplayConnector {
+    file: PathBuf,
+    clock: SharedClock,
+    /// The next exchange to answer, shared with the links this connector opened.
+    next: Arc<AtomicUsize>,
 }
 
-type CursorKey = (PathBuf, usize);
-
-fn cursors() -> &'static Mutex<HashMap<CursorKey, Cursor>> {
-    static CURSORS: OnceLock<Mutex<HashMap<CursorKey, Cursor>>> = OnceLock::new();
-    CURSORS.get_or_init(|| Mutex::new(HashMap::new()))
+impl ReplayConnector {
+    /// A connector for `file` (or the `trace.jsonl` in a run directory) on `opts`' clock.
+    pub fn new(file: &Path, opts: &OpenOptions) -> Self {
+        Self {
+            file: crate::trace::resolve_path(file),
+            clock: opts.clock.clone(),
+            next: Arc::new(AtomicUsize::new(0)),
+        }
+    }
 }
 
-fn cursor_key(file: &Path, clock: &SharedClock) -> CursorKey {
-    let path = std::fs::canonicalize(file).unwrap_or_else(|_| file.to_path_buf());
-    (path, Arc::as_ptr(clock) as *const () as usize)
-}
+impl Connector for ReplayConnector {
+    fn open(&mut self, _seed: u64) -> Result<Box<dyn Link>, LinkError> {
+        Ok(Box::new(ReplayLink::open_at(
+            &self.file,
+            self.clock.clone(),
+            self.next.clone(),
+        )?))
+    }
 
-/// The position a previous link of the same run reached, forgetting finished runs.
-fn resume_position(key: &CursorKey) -> usize {
-    let mut map = cursors().lock().unwrap_or_else(|p| p.into_inner());
-    map.retain(|_, c| c.clock.strong_count() > 0);
-    map.get(key).map_or(0, |c| c.next)
-}
+    fn kind(&self) -> LinkKind {
+        LinkKind::Replay
+    }
 
-fn save_position(key: &CursorKey, clock: &SharedClock, next: usize) {
-    let mut map = cursors().lock().unwrap_or_else(|p| p.into_inner());
-    map.insert(
-        key.clone(),
-        Cursor {
-            clock: Arc::downgrade(clock),
-            next,
-        },
-    );
+    fn supports_virtual_time(&self) -> bool {
+        true
+    }
 }
 
 /// A recording played back as a link.
@@ -82,7 +83,8 @@ pub struct ReplayLink {
     steps_before: Vec<u64>,
     next: usize,
     clock: SharedClock,
-    cursor: CursorKey,
+    /// Where `next` is published for the connector (a reopened link continues from it).
+    cursor: Arc<AtomicUsize>,
     pipelined: bool,
     /// The divergence or end met; every later exchange fails with it again, so a clean-up
     /// telegram (motors off) after the failure does not report a second, different mismatch.
@@ -90,9 +92,17 @@ pub struct ReplayLink {
 }
 
 impl ReplayLink {
-    /// Read `file` and get ready to answer from its first exchange (or, reopened by the same
-    /// run, from where the previous link of that run stopped).
+    /// Read `file` and get ready to answer from its first exchange.
     pub fn open(file: &Path, clock: SharedClock) -> Result<Self, LinkError> {
+        Self::open_at(file, clock, Arc::new(AtomicUsize::new(0)))
+    }
+
+    /// Read `file` and answer from exchange `cursor` on, publishing the position there.
+    fn open_at(
+        file: &Path,
+        clock: SharedClock,
+        cursor: Arc<AtomicUsize>,
+    ) -> Result<Self, LinkError> {
         let trace = read_trace(file).map_err(|e| trace_error(file, e))?;
         let mut exchanges = Vec::new();
         let mut steps_before = Vec::new();
@@ -108,8 +118,7 @@ impl ReplayLink {
             }
         }
         let pipelined = exchanges.iter().any(|x| x.pipelined);
-        let cursor = cursor_key(file, &clock);
-        let next = resume_position(&cursor).min(exchanges.len());
+        let next = cursor.load(Ordering::SeqCst).min(exchanges.len());
         if next > 0 {
             tracing::info!(
                 "replay of {} reopened: continuing at exchange {} of {}",
@@ -199,7 +208,7 @@ impl ReplayLink {
             )));
         }
         self.next += 1;
-        save_position(&self.cursor, &self.clock, self.next);
+        self.cursor.store(self.next, Ordering::SeqCst);
         Ok(i)
     }
 
@@ -268,6 +277,10 @@ impl Link for ReplayLink {
 
     fn max_iomap_read(&self) -> u16 {
         recorded_iomap_clamp(&self.header)
+    }
+
+    fn as_any_mut(&mut self) -> Option<&mut dyn std::any::Any> {
+        Some(self)
     }
 
     fn describe(&self) -> String {
@@ -387,18 +400,22 @@ mod tests {
     }
 
     #[test]
-    fn reopening_in_the_same_run_continues_and_another_run_starts_over() {
+    fn reopening_through_the_connector_continues_and_another_starts_over() {
         let dir = tempfile::tempdir().unwrap();
         let p = sample(dir.path());
         let clock = VirtualClock::shared();
-        let mut link = ReplayLink::open(&p, clock.clone()).unwrap();
+        let mut conn = ReplayConnector::new(&p, &OpenOptions::new(clock.clone()));
+        let mut link = conn.open(0).unwrap();
         link.exchange(&[0x00, 0x07, 0x00]).unwrap();
         drop(link);
-        let mut again = ReplayLink::open(&p, clock.clone()).unwrap();
-        assert_eq!(again.position(), 1);
+        let mut again = conn.open(0).unwrap();
+        // Exchange 2 answers only if the reopened link continued at it.
         assert_eq!(again.exchange(&[0x80, 0x04, 0x02, 0x32]).unwrap(), None);
-        let fresh = ReplayLink::open(&p, VirtualClock::shared()).unwrap();
+        let fresh = ReplayLink::open(&p, clock.clone()).unwrap();
         assert_eq!(fresh.position(), 0);
+        let mut other = ReplayConnector::new(&p, &OpenOptions::new(clock));
+        let mut first = other.open(0).unwrap();
+        assert!(first.exchange(&[0x00, 0x07, 0x00]).is_ok());
     }
 
     #[test]

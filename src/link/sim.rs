@@ -12,7 +12,12 @@
 //! otherwise, and the interface decides the READ IO MAP clamp: 119 bytes with bluetooth timing,
 //! 55 with `none`/`usb` timing (like the real transports).
 //!
-//! Faults come from [`OpenOptions::faults`]: a dropped (or too-late) reply waits the timeout and
+//! [`SimConnector`] opens these links for a run: it owns the link model, the faults and the
+//! count of exchanges made on every link it opened, so a reopened link keeps numbering its
+//! exchange-numbered faults where the lost one stopped. [`virtual_brick`] reaches the brick
+//! behind any link (tests, trajectory, fault injection).
+//!
+//! Faults come from [`SimLinkOptions::faults`]: a dropped (or too-late) reply waits the timeout and
 //! fails with [`LinkError::Timeout`]; after a disconnect every exchange fails with
 //! [`LinkError::Disconnected`]. Key type: [`SimLink`].
 
@@ -20,17 +25,92 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use super::{expects_reply, Link, LinkError, LinkKind, OpenOptions};
+use super::{expects_reply, Connector, Link, LinkError, LinkKind, OpenOptions};
 use crate::clock::SharedClock;
 use crate::robot::RobotConfig;
 use crate::sim::firmware::{Interface, SimError, SimOptions, VirtualBrick};
-use crate::sim::link_model::{FaultPlan, LinkModel, LinkModelKind, ReplyFate};
+use crate::sim::link_model::{Fault, FaultPlan, LinkModel, LinkModelKind, ReplyFate};
 
 /// The world used when `--port sim` names none.
 pub const DEFAULT_WORLD: &str = "scenario-a";
 
+/// What the sim link imitates: the transport's timing and injected faults (`--link-model`,
+/// `--fault`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SimLinkOptions {
+    /// Timing imitated by the sim link.
+    pub link_model: LinkModelKind,
+    /// Faults injected by the sim link.
+    pub faults: Vec<Fault>,
+}
+
+/// The virtual brick behind `link` (through any wrappers), when it is a sim link.
+pub fn virtual_brick(link: &mut dyn Link) -> Option<&mut VirtualBrick> {
+    link.as_any_mut()?
+        .downcast_mut::<SimLink>()
+        .map(SimLink::brick_mut)
+}
+
+/// Opens sim links on one world for a run (see the module doc).
+#[derive(Debug)]
+pub struct SimConnector {
+    world: Option<String>,
+    opts: OpenOptions,
+    exchanges: Arc<AtomicU64>,
+}
+
+impl SimConnector {
+    /// A connector for `world` (default `scenario-a`) with `opts`' clock, timeout and
+    /// [`SimLinkOptions`].
+    pub fn new(world: Option<&str>, opts: &OpenOptions) -> Self {
+        Self {
+            world: world.map(str::to_string),
+            opts: opts.clone(),
+            exchanges: Arc::new(AtomicU64::new(0)),
+        }
+    }
+
+    /// Exchanges made so far on every link this connector opened.
+    pub fn exchanges(&self) -> u64 {
+        self.exchanges.load(Ordering::SeqCst)
+    }
+}
+
+impl Connector for SimConnector {
+    fn open(&mut self, seed: u64) -> Result<Box<dyn Link>, LinkError> {
+        let mut opts = self.opts.clone();
+        opts.seed = seed;
+        let mut link = open_sim(self.world.as_deref(), &opts)?;
+        link.exchanges = self.exchanges.clone();
+        Ok(Box::new(link))
+    }
+
+    fn kind(&self) -> LinkKind {
+        LinkKind::Sim
+    }
+
+    fn supports_virtual_time(&self) -> bool {
+        true
+    }
+
+    fn link_model(&self) -> Option<String> {
+        Some(self.opts.sim.link_model.to_string())
+    }
+
+    fn true_pose(&self, link: &mut dyn Link) -> Option<[f64; 3]> {
+        virtual_brick(link).map(|vb| {
+            let p = vb.world().pose();
+            [p.x_cm, p.y_cm, p.heading_rad]
+        })
+    }
+}
+
 /// Open the sim link on a world (default `scenario-a`) with the robot of `configs/robot.toml`.
 pub fn open(world: Option<&str>, opts: &OpenOptions) -> Result<Box<dyn Link>, LinkError> {
+    Ok(Box::new(open_sim(world, opts)?))
+}
+
+fn open_sim(world: Option<&str>, opts: &OpenOptions) -> Result<SimLink, LinkError> {
     let robot = RobotConfig::load_default()
         .map_err(|e| LinkError::NotFound(format!("sim link: cannot load the robot: {e}")))?;
     let sim = SimOptions {
@@ -39,12 +119,11 @@ pub fn open(world: Option<&str>, opts: &OpenOptions) -> Result<Box<dyn Link>, Li
         seed: opts.seed,
         ..SimOptions::default()
     };
-    let link = SimLink::new(sim, opts).map_err(|e| {
+    SimLink::new(sim, opts).map_err(|e| {
         LinkError::NotFound(format!(
             "sim link: {e} (try --port sim:scenario-a, sim:scenario-b, sim:scenario-c or sim:open)"
         ))
-    })?;
-    Ok(Box::new(link))
+    })
 }
 
 /// A virtual brick reached through the link model on a shared clock.
@@ -59,7 +138,8 @@ pub struct SimLink {
     pipeline: bool,
     /// Clock time when the link opened: brick time 0.
     opened_at: Duration,
-    /// Shared with every link opened from the same options (see [`OpenOptions::exchanges`]).
+    /// Exchanges so far, numbering the exchange-numbered faults; shared with the
+    /// [`SimConnector`] that opened the link and every other link it opened.
     exchanges: Arc<AtomicU64>,
     disconnected: bool,
     world: String,
@@ -75,20 +155,20 @@ impl SimLink {
 
     /// Put an existing brick (e.g. one whose robot a test placed) behind a link.
     pub fn with_brick(brick: VirtualBrick, world: &str, link_opts: &OpenOptions) -> Self {
-        let iface = match link_opts.link_model {
+        let iface = match link_opts.sim.link_model {
             LinkModelKind::Bluetooth => Interface::Bluetooth,
             _ => Interface::Usb,
         };
         Self {
             brick,
             clock: link_opts.clock.clone(),
-            model: LinkModel::new(link_opts.link_model, link_opts.seed),
-            faults: FaultPlan::new(&link_opts.faults),
+            model: LinkModel::new(link_opts.sim.link_model, link_opts.seed),
+            faults: FaultPlan::new(&link_opts.sim.faults),
             iface,
             timeout: link_opts.timeout,
             pipeline: link_opts.pipeline.unwrap_or(true),
             opened_at: link_opts.clock.now(),
-            exchanges: link_opts.exchanges.clone(),
+            exchanges: Arc::new(AtomicU64::new(0)),
             disconnected: false,
             world: world.to_string(),
         }
@@ -102,6 +182,11 @@ impl SimLink {
     /// The brick behind the link.
     pub fn brick(&self) -> &VirtualBrick {
         &self.brick
+    }
+
+    /// The brick behind the link, mutably (tests run it, place the robot, read motor state).
+    pub fn brick_mut(&mut self) -> &mut VirtualBrick {
+        &mut self.brick
     }
 
     /// Brick time now (clock time since the link opened).
@@ -260,7 +345,7 @@ impl Link for SimLink {
         format!("sim {} ({} timing)", self.world, self.model.kind())
     }
 
-    fn virtual_brick(&mut self) -> Option<&mut VirtualBrick> {
-        Some(&mut self.brick)
+    fn as_any_mut(&mut self) -> Option<&mut dyn std::any::Any> {
+        Some(self)
     }
 }

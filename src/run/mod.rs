@@ -2,22 +2,42 @@
 //! state and reward, updates the agent, and records everything; with live tuning, keyboard
 //! controls, safety on every way out, checkpoints and resume.
 //!
-//! This module owns the loop and the run directory. It leaves bytes to [`crate::link`], typed
-//! brick operations (and the brick-side safety tacho limit) to [`crate::brick`], states, rewards
-//! and learning to [`crate::task`] and [`crate::learn`], and the trace format to
-//! [`crate::trace`]. Submodules: [`checkpoint`] (atomic `checkpoint.json`), [`outputs`]
-//! (run-directory files), [`status`] (live status and timing statistics), [`watch`] (config
-//! file watching), [`controls`] (keyboard and signals).
+//! The loop is split the sans-IO way. [`step::StepMachine`] makes every decision (the
+//! schedule of [`schedule`], learning, pause, exploit, config edits, reconnection, the end)
+//! and does no I/O; the driver carries out its actions on the brick and hands its
+//! [`events::RunEvent`]s to subscribers ([`events::RunObserver`]): the run directory
+//! ([`recorder`]), the terminal ([`console`]) and whatever a caller adds through
+//! [`learn_observed`] / [`resume_observed`]. Links are opened through a
+//! [`crate::link::Connector`], so nothing here names a back-end.
+//!
+//! It leaves bytes to [`crate::link`], typed brick operations (and the brick-side safety tacho
+//! limit) to [`crate::brick`], states, rewards and learning to [`crate::task`] and
+//! [`crate::learn`], and the trace format to [`crate::trace`]. Other submodules:
+//! [`checkpoint`] (atomic `checkpoint.json`), [`outputs`] (run-directory files), [`status`]
+//! (live status and timing statistics), [`watch`] (config file watching), [`controls`]
+//! (keyboard and signals).
 
 pub mod checkpoint;
+pub mod console;
 pub mod controls;
 mod driver;
+pub mod events;
 pub mod outputs;
+pub mod recorder;
+pub mod schedule;
+mod session;
 pub mod status;
+pub mod step;
+mod types;
 pub mod watch;
 
-pub use driver::{
-    checkpoint_port, config_versions, learn, resume, ExitReason, Hooks, Mode, Reconnect, RunConfig,
-    RunError, RunSummary, Speed, Watch, LOW_BATTERY_MV,
+pub use driver::{Hooks, Observers};
+pub use events::{RunEvent, RunObserver, StepReport};
+pub use session::{
+    checkpoint_port, config_versions, learn, learn_observed, resume, resume_observed,
 };
 pub use status::StatusMode;
+pub use step::{Action, StepMachine, StepSettings};
+pub use types::{
+    ExitReason, Mode, Reconnect, RunConfig, RunError, RunSummary, Speed, Watch, LOW_BATTERY_MV,
+};

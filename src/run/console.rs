@@ -1,0 +1,116 @@
+//! The terminal as a subscriber: [`Console`] shows the live status line (or JSON lines), the
+//! run's messages (pause, exploit, config edits, reconnections), the overrun and config
+//! warnings, and the final summary.
+
+use super::events::{RunEvent, RunObserver};
+use super::status::{policy_string, StatusMode, StatusOutput, StepStatus};
+use super::step::StepMachine;
+
+/// Writes the run's progress to the terminal (see the module doc).
+#[derive(Debug)]
+pub struct Console {
+    status: StatusOutput,
+}
+
+impl Console {
+    /// Show progress in `mode`.
+    pub fn new(mode: StatusMode) -> Self {
+        Self {
+            status: StatusOutput::new(mode),
+        }
+    }
+
+    /// A message between status lines.
+    pub fn message(&mut self, text: &str) {
+        self.status.message(text);
+    }
+}
+
+impl RunObserver for Console {
+    fn on_event(&mut self, ev: &RunEvent, _run: &StepMachine) -> Result<(), String> {
+        match ev {
+            RunEvent::Step(r) => {
+                let st = StepStatus {
+                    step: r.step,
+                    total: r.total,
+                    state: r.state,
+                    action: r.action,
+                    reward: r.reward,
+                    avg_reward: r.avg_reward,
+                    policy: policy_string(&r.policy),
+                    period_ms: r.period.as_secs_f64() * 1e3,
+                    observe_ms: r.obs.elapsed.as_secs_f64() * 1e3,
+                    overruns: r.overruns,
+                    mode: if r.learning { "learn" } else { "exploit" },
+                    config_version: r.config_version,
+                };
+                if let Err(e) = self.status.step(&st) {
+                    if e.kind() == std::io::ErrorKind::BrokenPipe {
+                        self.status = StatusOutput::new(StatusMode::Quiet);
+                    }
+                }
+            }
+            RunEvent::Overrun {
+                step,
+                late,
+                observe,
+                period,
+                overruns,
+                warn: true,
+            } => {
+                self.status.clear_line();
+                tracing::warn!(
+                    "step {step} ended {:.1} ms late: the link cannot sustain {} ms steps (observation took {:.1} ms; {overruns} overruns so far)",
+                    late.as_secs_f64() * 1e3,
+                    period.as_millis(),
+                    observe.as_secs_f64() * 1e3,
+                );
+            }
+            RunEvent::ConfigApplied {
+                step,
+                version,
+                changes,
+                ..
+            } => {
+                let msg = format!("config v{version} at step {step}: {}", changes.join(", "));
+                // Shown once: as a log line with -v, otherwise as a status message.
+                if tracing::enabled!(tracing::Level::INFO) {
+                    self.status.clear_line();
+                    tracing::info!("{msg}");
+                } else {
+                    self.status.message(&msg);
+                }
+            }
+            RunEvent::ConfigRejected { step, version, why } => {
+                self.status.clear_line();
+                tracing::warn!("config edit rejected at step {step} (keeping v{version}): {why}");
+            }
+            RunEvent::Paused { step } => self
+                .status
+                .message(&format!("step {step}: paused, motors off (space resumes)")),
+            RunEvent::Resumed { step } => self.status.message(&format!("step {step}: resumed")),
+            RunEvent::Exploit { step, on } => self.status.message(&format!(
+                "step {step}: {}",
+                if *on {
+                    "exploiting the learned policy (learning paused; e to resume)"
+                } else {
+                    "learning again"
+                }
+            )),
+            RunEvent::Reconnected { step, detail } => self
+                .status
+                .message(&format!("step {step}: link back ({detail})")),
+            RunEvent::Exit { .. } => self.status.finish(),
+            RunEvent::Summary(s) => {
+                if let Err(e) = self.status.summary(&**s) {
+                    tracing::debug!("cannot print the summary: {e}");
+                }
+            }
+            RunEvent::Overrun { .. }
+            | RunEvent::Policy { .. }
+            | RunEvent::Boundary { .. }
+            | RunEvent::CheckpointDue { .. } => {}
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,287 @@
+//! The run directory as a subscriber: [`Recorder`] turns the run's events into `steps.csv`,
+//! `policy.csv`, the trace's step and event records, `config.vN.toml` per applied edit and
+//! `checkpoint.json` every N steps, and at the end writes the checkpoint, `q.json`,
+//! `datalog.m` and the summary.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use super::checkpoint::{self, Checkpoint};
+use super::events::{RunEvent, RunObserver, StepReport};
+use super::outputs::{self, PolicyLog, QFile, RunDir, StepRow, StepsCsv};
+use super::status::policy_string;
+use super::step::StepMachine;
+use super::types::{trace_err, ExitReason, Mode, RunError, RunSummary};
+use crate::trace::{StepRecord, TraceWriter};
+
+/// What the recorder writes into files besides what the machine knows.
+#[derive(Debug, Clone)]
+pub struct RecordInfo {
+    /// The task as the run was asked for (name or path), for the checkpoint.
+    pub task: String,
+    /// The `--port` selector.
+    pub port: String,
+    /// The run's seed.
+    pub seed: u64,
+    /// The watched config file.
+    pub config_path: Option<PathBuf>,
+}
+
+/// How the run went outside the machine, for the summary.
+#[derive(Debug, Clone)]
+pub struct RunTimes {
+    /// Battery at the start, mV.
+    pub battery_mv: Option<u16>,
+    /// Start, RFC 3339 UTC.
+    pub started_utc: String,
+    /// When the run started, for its wall time.
+    pub wall: Instant,
+    /// The run's clock at the end.
+    pub clock: Duration,
+}
+
+/// Writes a run directory from the events (see the module doc).
+#[derive(Debug)]
+pub struct Recorder {
+    dir: RunDir,
+    csv: StepsCsv,
+    policy_log: PolicyLog,
+    trace: Option<TraceWriter>,
+    info: RecordInfo,
+}
+
+impl Recorder {
+    /// Record into `dir`, its open step files and (if any) the trace.
+    pub fn new(
+        dir: RunDir,
+        csv: StepsCsv,
+        policy_log: PolicyLog,
+        trace: Option<TraceWriter>,
+        info: RecordInfo,
+    ) -> Self {
+        Self {
+            dir,
+            csv,
+            policy_log,
+            trace,
+            info,
+        }
+    }
+
+    fn event(&self, step: u64, kind: &str, detail: &str) {
+        if let Some(w) = &self.trace {
+            if let Err(e) = w.event(step, kind, detail) {
+                tracing::warn!("cannot record {kind} event: {e}");
+            }
+        }
+    }
+
+    fn step(&mut self, r: &StepReport) -> Result<(), RunError> {
+        if let Some(w) = &self.trace {
+            w.step(&StepRecord {
+                step: r.step,
+                t_us: r.started.as_micros() as u64,
+                left_bumper: r.obs.left_bumper,
+                right_bumper: r.obs.right_bumper,
+                sonar_cm: r.obs.sonar_cm,
+                left_tacho: r.obs.left_tacho,
+                right_tacho: r.obs.right_tacho,
+                left_delta: r.left_delta,
+                right_delta: r.right_delta,
+                state: r.state,
+                action: r.action,
+                reward: r.reward,
+                config_version: r.config_version,
+                period_us: r.period.as_micros() as u64,
+                observe_us: r.obs.elapsed.as_micros() as u64,
+                pose: r.pose,
+            })
+            .map_err(trace_err)?;
+        }
+        self.csv.push(&StepRow {
+            step: r.step,
+            t_ms: r.ended.as_secs_f64() * 1e3,
+            state: r.state,
+            action: r.action,
+            reward: r.reward,
+            next_state: r.next_state,
+            left_bumper: r.obs.left_bumper,
+            right_bumper: r.obs.right_bumper,
+            sonar_cm: r.obs.sonar_cm,
+            left_delta: r.left_delta,
+            right_delta: r.right_delta,
+            period_ms: r.period.as_secs_f64() * 1e3,
+            observe_ms: r.obs.elapsed.as_secs_f64() * 1e3,
+            config_version: r.config_version,
+            exploit: !r.learning,
+        })?;
+        Ok(())
+    }
+
+    fn config_applied(&self, step: u64, v: u32, changes: &[String], text: &str) {
+        if let Err(e) = self.dir.write_config(v, text) {
+            tracing::warn!("cannot save config v{v}: {e}");
+        }
+        if let Some(w) = &self.trace {
+            if let Err(e) = w.config_change(step, v, changes, text) {
+                tracing::warn!("cannot record config v{v}: {e}");
+            }
+        }
+    }
+
+    /// Flush the step files and write `checkpoint.json` (learn mode only).
+    fn checkpoint(&mut self, run: &StepMachine, finished: bool) -> Result<(), RunError> {
+        self.csv.flush()?;
+        self.policy_log.flush()?;
+        if let Some(w) = &self.trace {
+            w.flush().map_err(trace_err)?;
+        }
+        let set = run.settings();
+        if !matches!(set.mode, Mode::Learn) {
+            return Ok(());
+        }
+        Checkpoint {
+            format: checkpoint::FORMAT,
+            nxt_learn: crate::VERSION.to_string(),
+            task: self.info.task.clone(),
+            config_path: self.info.config_path.clone(),
+            config_text: run.config_text().to_string(),
+            config_version: run.config_version(),
+            port: self.info.port.clone(),
+            seed: self.info.seed,
+            total_steps: set.total,
+            step: run.step(),
+            finished,
+            agent: run.agent().clone(),
+        }
+        .save(self.dir.path())?;
+        Ok(())
+    }
+
+    /// The end: the last checkpoint, `q.json` and `datalog.m` (learn mode), the summary.
+    pub fn finish(
+        &mut self,
+        run: &StepMachine,
+        exit: ExitReason,
+        times: RunTimes,
+    ) -> Result<RunSummary, RunError> {
+        let finished = matches!(exit, ExitReason::Completed | ExitReason::SaveAndStop);
+        self.checkpoint(run, finished)?;
+        let mut q = q_file(run, self.info.seed);
+        let set = run.settings();
+        let learn = matches!(set.mode, Mode::Learn);
+        if learn {
+            self.dir.write_json("q.json", &q)?;
+            let title = format!(
+                "{} States Task {} (nxt-learn, seed {})",
+                q.states.len(),
+                q.task,
+                q.seed
+            );
+            self.dir
+                .write_text("datalog.m", &outputs::datalog_m(&title, &q, 10000.0))?;
+        }
+        if let Mode::Exploit { policy } = &set.mode {
+            q.policy = policy.clone();
+            q.optimal = run.task().is_optimal(policy);
+            q.step_learned = None;
+        }
+        let summary = RunSummary {
+            run_dir: self.dir.path().to_path_buf(),
+            task: run.task().name().to_string(),
+            port: self.info.port.clone(),
+            seed: self.info.seed,
+            exit,
+            steps: run.step(),
+            total_steps: set.total,
+            started_at_step: set.start_step,
+            policy_thesis: policy_string(&q.policy),
+            policy: q.policy.clone(),
+            optimal: q.optimal,
+            step_learned: q.step_learned,
+            avg_reward: run.avg_reward(),
+            mean_reward: run.mean_reward(),
+            timing: run.timing().summary(),
+            config_version: run.config_version(),
+            config_rejected: run.config_rejected(),
+            reconnects: run.reconnects(),
+            battery_mv: times.battery_mv,
+            started_utc: times.started_utc,
+            finished_utc: super::session::utc_now(),
+            wall_s: times.wall.elapsed().as_secs_f64(),
+            clock_s: times.clock.as_secs_f64(),
+        };
+        let name = if learn {
+            "summary.json"
+        } else {
+            "exploit-summary.json"
+        };
+        self.dir.write_json(name, &summary)?;
+        Ok(summary)
+    }
+}
+
+impl RunObserver for Recorder {
+    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), String> {
+        match ev {
+            RunEvent::Step(r) => self.step(r).map_err(|e| e.to_string())?,
+            RunEvent::Policy { step, policy, .. } => {
+                self.policy_log
+                    .observe(*step, policy)
+                    .map_err(|e| e.to_string())?;
+            }
+            RunEvent::ConfigApplied {
+                step,
+                version,
+                changes,
+                text,
+            } => self.config_applied(*step, *version, changes, text),
+            RunEvent::ConfigRejected { step, why, .. } => {
+                self.event(*step, "config-rejected", why);
+            }
+            RunEvent::Paused { step } => self.event(*step, "pause", ""),
+            RunEvent::Resumed { step } => self.event(*step, "resume", ""),
+            RunEvent::Exploit { step, on } => {
+                let kind = if *on { "exploit-on" } else { "exploit-off" };
+                self.event(*step, kind, "");
+            }
+            RunEvent::Reconnected { step, detail } => self.event(*step, "reconnect", detail),
+            RunEvent::CheckpointDue { step } => {
+                if let Err(e) = self.checkpoint(run, false) {
+                    tracing::warn!("checkpoint at step {step} failed: {e}");
+                }
+            }
+            RunEvent::Exit { step, detail, .. } => self.event(*step, "stop", detail),
+            RunEvent::Overrun { .. } | RunEvent::Boundary { .. } | RunEvent::Summary(_) => {}
+        }
+        Ok(())
+    }
+}
+
+/// The agent's tables and what they mean, as `q.json` holds them.
+pub fn q_file(run: &StepMachine, seed: u64) -> QFile {
+    let (task, agent) = (run.task(), run.agent());
+    let policy = agent.policy().to_vec();
+    QFile {
+        nxt_learn: crate::VERSION.to_string(),
+        task: task.name().to_string(),
+        seed,
+        steps: agent.steps(),
+        states: (0..task.n_states())
+            .map(|s| task.state_name(s).to_string())
+            .collect(),
+        actions: (0..task.n_actions())
+            .map(|a| task.action_name(a).to_string())
+            .collect(),
+        q: agent.q(),
+        v: agent.v(),
+        optimal: task.is_optimal(&policy),
+        policy,
+        visits: agent.visits().to_vec(),
+        transitions: agent.transitions().to_vec(),
+        step_learned: agent.convergence().step_learned,
+        convergence: serde_json::to_value(agent.convergence()).unwrap_or(serde_json::Value::Null),
+        params: serde_json::to_value(agent.params()).unwrap_or(serde_json::Value::Null),
+        overflows: agent.overflows(),
+    }
+}

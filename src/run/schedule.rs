@@ -1,0 +1,173 @@
+//! The step schedule: fixed boundaries `t0 + k·period`, when to begin each observation so it
+//! completes at the boundary, what counts as an overrun and how the schedule restarts after
+//! one. Plain arithmetic on instants of the run's clock; no clock is read here.
+//!
+//! # The rules
+//! * **Lead**: an observation begins `lead` before the boundary, where lead is the slowest
+//!   of the last [`RECENT`] observations (begin to finish) plus 20 %, or
+//!   [`SONAR_HEAD_START`] before any was measured, and never more than 4/5 of the period (the
+//!   drive must come first: the sonar's transfer latches the distance, and s′ must see where
+//!   this step's action took the robot).
+//! * **Overrun**: a step whose observation finished more than 10 % of a period after its
+//!   boundary. The schedule then restarts from the moment the step closed (no burst of short
+//!   steps to catch up); otherwise the next boundary is exactly one period on.
+//! * **Warnings** about overruns come at most once per [`WARN_EVERY`] steps (10 s real time),
+//!   the first one always.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use crate::brick::SONAR_HEAD_START;
+
+/// How many recent observations decide the lead.
+pub const RECENT: usize = 16;
+
+/// Steps between two overrun warnings.
+pub const WARN_EVERY: u64 = 40;
+
+/// Where the schedule stands.
+#[derive(Debug, Clone, Default)]
+pub struct Schedule {
+    /// The current step's boundary (its start).
+    boundary: Duration,
+    /// When the previous step closed.
+    last_end: Duration,
+    /// Begin-to-finish times of the last few observations.
+    recent: VecDeque<Duration>,
+    /// Step of the last overrun warning.
+    warned_at: u64,
+}
+
+impl Schedule {
+    /// Start (or restart) from `now`: after a fresh observation (start, pause, reconnection).
+    pub fn restart(&mut self, now: Duration) {
+        self.boundary = now;
+        self.last_end = now;
+    }
+
+    /// Remember how long an observation took, for the lead of the next ones.
+    pub fn note_observe(&mut self, d: Duration) {
+        if self.recent.len() == RECENT {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(d);
+    }
+
+    /// The boundary the current step ends at.
+    pub fn end(&self, period: Duration) -> Duration {
+        self.boundary + period
+    }
+
+    /// How long before the boundary the observation begins.
+    pub fn lead(&self, period: Duration) -> Duration {
+        let slowest = self.recent.iter().max().copied();
+        slowest
+            .map_or(SONAR_HEAD_START, |d| d + d / 5)
+            .min(period * 4 / 5)
+    }
+
+    /// When the current step's observation begins.
+    pub fn begin_at(&self, period: Duration) -> Duration {
+        self.end(period).saturating_sub(self.lead(period))
+    }
+
+    /// True when an observation that finished at `done` makes the step ending at `end` an
+    /// overrun.
+    pub fn is_overrun(done: Duration, end: Duration, period: Duration) -> bool {
+        done > end + period / 10
+    }
+
+    /// Close the step ending at `end` at `now`; returns the measured period (since the
+    /// previous close). The next boundary is `end`, or `now` after an overrun.
+    pub fn close(&mut self, now: Duration, end: Duration, overrun: bool) -> Duration {
+        let measured = now.saturating_sub(self.last_end);
+        self.last_end = now;
+        self.boundary = if overrun { now } else { end };
+        measured
+    }
+
+    /// Whether the overrun at `step` (the `overruns`-th) is worth a warning; remembers it.
+    pub fn warn_due(&mut self, step: u64, overruns: u64) -> bool {
+        if overruns == 1 || step >= self.warned_at + WARN_EVERY {
+            self.warned_at = step;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const P: Duration = Duration::from_millis(250);
+
+    fn ms(n: u64) -> Duration {
+        Duration::from_millis(n)
+    }
+
+    #[test]
+    fn lead_is_the_sonar_head_start_until_something_was_measured() {
+        let s = Schedule::default();
+        assert_eq!(s.lead(P), SONAR_HEAD_START);
+        assert_eq!(s.begin_at(P), P - SONAR_HEAD_START);
+    }
+
+    #[test]
+    fn lead_is_the_slowest_of_the_last_sixteen_plus_a_fifth() {
+        let mut s = Schedule::default();
+        s.note_observe(ms(50));
+        for _ in 0..15 {
+            s.note_observe(ms(10));
+        }
+        assert_eq!(s.lead(P), ms(60));
+        // The 50 ms one falls out of the window with the 17th observation.
+        s.note_observe(ms(10));
+        assert_eq!(s.lead(P), ms(12));
+    }
+
+    #[test]
+    fn lead_is_capped_at_four_fifths_of_the_period() {
+        let mut s = Schedule::default();
+        s.note_observe(ms(400));
+        assert_eq!(s.lead(P), ms(200));
+        s.restart(ms(1000));
+        assert_eq!(s.begin_at(P), ms(1050));
+    }
+
+    #[test]
+    fn an_overrun_is_more_than_a_tenth_of_a_period_late() {
+        let end = ms(500);
+        assert!(!Schedule::is_overrun(end + ms(25), end, P));
+        assert!(Schedule::is_overrun(
+            end + ms(25) + Duration::from_micros(1),
+            end,
+            P
+        ));
+    }
+
+    #[test]
+    fn boundaries_stay_fixed_and_restart_from_now_after_an_overrun() {
+        let mut s = Schedule::default();
+        s.restart(ms(100));
+        let end = s.end(P);
+        assert_eq!(end, ms(350));
+        // Closed a little late without an overrun: the next boundary is still fixed.
+        assert_eq!(s.close(ms(352), end, false), ms(252));
+        assert_eq!(s.end(P), ms(600));
+        // An overrun: the schedule restarts from the close.
+        assert_eq!(s.close(ms(900), ms(600), true), ms(548));
+        assert_eq!(s.end(P), ms(1150));
+    }
+
+    #[test]
+    fn overrun_warnings_are_rate_limited() {
+        let mut s = Schedule::default();
+        assert!(s.warn_due(5, 1));
+        assert!(!s.warn_due(6, 2));
+        assert!(!s.warn_due(44, 3));
+        assert!(s.warn_due(45, 4));
+        assert!(!s.warn_due(84, 5));
+    }
+}

@@ -1,0 +1,310 @@
+//! Starting a run: a new one ([`learn`]) or one continued from its checkpoint ([`resume`]).
+//! Loads the task, prepares the run directory, opens the link through its connector, builds
+//! the step machine, the driver and the subscribers, and runs them to the end.
+//!
+//! # Resume
+//! `--resume RUN_DIR` restores the agent (Q, counts, RNG), the step and the config version from
+//! `checkpoint.json` and continues to the run's total steps, appending to `steps.csv` and
+//! recording into `trace.resume-<step>.jsonl`. The robot is wherever it is: on a sim link the
+//! virtual world restarts from its start pose (seeded with seed + step), so a resumed sim run
+//! equals any other resume from the same checkpoint, not the uninterrupted run.
+
+use std::path::{Path, PathBuf};
+
+use super::checkpoint::Checkpoint;
+use super::console::Console;
+use super::controls::Controls;
+use super::driver::{new_brick, open_link, Driver, DriverParts, Hooks, Observers};
+use super::outputs::{self, PolicyLog, RunDir, StepsCsv};
+use super::recorder::{RecordInfo, Recorder};
+use super::step::{StepMachine, StepSettings};
+use super::types::{trace_err, RunConfig, RunError, RunSummary, Speed, Watch};
+use super::watch::ConfigWatcher;
+use crate::clock::{SharedClock, VirtualClock, WallClock};
+use crate::configs::{self, ConfigKind, ConfigSource};
+use crate::learn::Agent;
+use crate::link::{self, Connector, LinkSelector, OpenOptions};
+use crate::task::Task;
+use crate::trace::{TraceHeader, TraceWriter};
+
+/// Now, RFC 3339 UTC.
+pub(super) fn utc_now() -> String {
+    humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
+}
+
+/// Load the task: from `config` if given, else by name/path through [`crate::configs`].
+fn load_task(task: &str, config: Option<&Path>) -> Result<(Task, ConfigSource), RunError> {
+    let src = match config {
+        Some(p) => configs::read_path(p),
+        None => configs::find(ConfigKind::Top, task),
+    }
+    .map_err(|e| RunError::Task(e.to_string()))?;
+    let t = Task::from_source(&src).map_err(|e| RunError::Task(e.to_string()))?;
+    Ok((t, src))
+}
+
+/// `sim` means the task's default world.
+fn effective_port(port: &LinkSelector, task: &Task) -> LinkSelector {
+    match port {
+        LinkSelector::Sim { world: None } => LinkSelector::Sim {
+            world: Some(task.default_world().to_string()),
+        },
+        p => p.clone(),
+    }
+}
+
+/// The connector for the link the config names.
+fn connect(cfg: &RunConfig, port: &LinkSelector, clock: &SharedClock) -> Box<dyn Connector> {
+    let mut opts = OpenOptions::new(clock.clone());
+    opts.sim = cfg.sim.clone();
+    opts.timeout = cfg.timeout;
+    link::connector(port, &opts)
+}
+
+/// A run about to start: what a new run or a checkpoint provides.
+struct Prepared {
+    task: Task,
+    agent: Agent,
+    dir: RunDir,
+    config_path: Option<PathBuf>,
+    start_step: u64,
+    total: u64,
+    config_version: u32,
+}
+
+/// Run a learning (or exploit) session to its end and save it. Returns the summary also when
+/// the run stopped early (Ctrl-C, lost link): look at [`RunSummary::exit`].
+pub fn learn(cfg: RunConfig, hooks: Hooks<'_>) -> Result<RunSummary, RunError> {
+    learn_observed(cfg, hooks, Vec::new())
+}
+
+/// [`learn`], with more subscribers to the run's events.
+pub fn learn_observed<'h>(
+    cfg: RunConfig,
+    hooks: Hooks<'h>,
+    observers: Observers<'h>,
+) -> Result<RunSummary, RunError> {
+    let (task, src) = load_task(&cfg.task, cfg.config.as_deref())?;
+    let dir_path = cfg
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| RunDir::default_path(task.name()));
+    if ["checkpoint.json", "steps.csv"]
+        .iter()
+        .any(|f| dir_path.join(f).exists())
+    {
+        return Err(RunError::Usage(format!(
+            "{} already holds a run: continue it with --resume {0}, or pick another --run-dir",
+            dir_path.display()
+        )));
+    }
+    let created = !dir_path.exists();
+    let dir = RunDir::create(&dir_path)?;
+    let total = cfg.steps.unwrap_or_else(|| task.default_steps());
+    let mut agent = Agent::new(task.n_states(), task.n_actions(), task.learning(), cfg.seed);
+    agent.set_optimal(task.optimal().cloned());
+    dir.write_config(1, task.source_text())?;
+    // Absolute, so a resume from another directory still watches the same file.
+    let config_path = src.path.map(|p| std::fs::canonicalize(&p).unwrap_or(p));
+    let p = Prepared {
+        task,
+        agent,
+        dir,
+        config_path,
+        start_step: 0,
+        total,
+        config_version: 1,
+    };
+    let result = start(cfg, hooks, observers, p);
+    // A run that never started (no brick, bad port) leaves no empty directory behind.
+    if result.is_err() && created {
+        let _ = std::fs::remove_dir_all(&dir_path);
+    }
+    result
+}
+
+/// Continue a run from its `checkpoint.json`. `cfg` supplies the port, speed, outputs and
+/// controls; task, seed, steps and config come from the checkpoint (`cfg.steps`, when given,
+/// changes the total).
+pub fn resume(run_dir: &Path, cfg: RunConfig, hooks: Hooks<'_>) -> Result<RunSummary, RunError> {
+    resume_observed(run_dir, cfg, hooks, Vec::new())
+}
+
+/// [`resume`], with more subscribers to the run's events.
+pub fn resume_observed<'h>(
+    run_dir: &Path,
+    mut cfg: RunConfig,
+    hooks: Hooks<'h>,
+    observers: Observers<'h>,
+) -> Result<RunSummary, RunError> {
+    let cp: Checkpoint<Agent> = Checkpoint::load(run_dir)?;
+    if cp.finished && cfg.steps.map_or(true, |s| s <= cp.step) {
+        return Err(RunError::Usage(format!(
+            "{} already finished at step {} of {}; pass --steps N (more than {}) to continue it",
+            run_dir.display(),
+            cp.step,
+            cp.total_steps,
+            cp.step
+        )));
+    }
+    let src = ConfigSource {
+        origin: cp.config_path.as_ref().map_or_else(
+            || format!("{}/checkpoint.json", run_dir.display()),
+            |p| p.display().to_string(),
+        ),
+        path: cp.config_path.clone(),
+        text: cp.config_text.clone(),
+    };
+    let task = Task::from_source(&src).map_err(|e| RunError::Task(e.to_string()))?;
+    cfg.task = cp.task.clone();
+    cfg.seed = cp.seed;
+    let total = cfg.steps.unwrap_or(cp.total_steps);
+    let dir = RunDir::create(run_dir)?;
+    // Rows written after the checkpoint belong to steps the agent no longer remembers.
+    outputs::truncate_after(&dir.file("steps.csv"), cp.step)?;
+    outputs::truncate_after(&dir.file("policy.csv"), cp.step)?;
+    let mut agent = cp.agent;
+    agent.set_params(task.learning());
+    let p = Prepared {
+        task,
+        agent,
+        dir,
+        config_path: cp.config_path,
+        start_step: cp.step,
+        total,
+        config_version: cp.config_version,
+    };
+    start(cfg, hooks, observers, p)
+}
+
+/// The `--port` a saved run used (for `--resume` without `--port`).
+pub fn checkpoint_port(run_dir: &Path) -> Result<LinkSelector, RunError> {
+    let cp: Checkpoint<serde_json::Value> = Checkpoint::load(run_dir)?;
+    cp.port
+        .parse()
+        .map_err(|e: crate::link::selector::SelectorError| RunError::Usage(e.to_string()))
+}
+
+fn start<'h>(
+    cfg: RunConfig,
+    hooks: Hooks<'h>,
+    observers: Observers<'h>,
+    p: Prepared,
+) -> Result<RunSummary, RunError> {
+    let started_utc = utc_now();
+    let wall = std::time::Instant::now();
+    let clock: SharedClock = match cfg.speed {
+        Speed::Max => VirtualClock::shared(),
+        Speed::Realtime => WallClock::shared(),
+    };
+    // The effective port (`sim:scenario-b`, not `sim`), so the trace names the world.
+    let port = effective_port(&cfg.port, &p.task);
+    let mut connector = connect(&cfg, &port, &clock);
+    if cfg.speed == Speed::Max && !connector.supports_virtual_time() {
+        return Err(RunError::Usage(format!(
+            "--speed max runs simulated time and needs --port sim or --port replay:FILE, not {}",
+            cfg.port
+        )));
+    }
+    let trace = if cfg.record {
+        let name = if p.start_step == 0 {
+            "trace.jsonl".to_string()
+        } else {
+            format!("trace.resume-{}.jsonl", p.start_step)
+        };
+        let mut header = TraceHeader::new(
+            p.task.name(),
+            p.task.source_text(),
+            port.to_string(),
+            connector.kind(),
+            cfg.seed,
+        );
+        header.link_model = connector.link_model();
+        Some(TraceWriter::create(&p.dir.file(&name), &header).map_err(trace_err)?)
+    } else {
+        None
+    };
+    let link_seed = cfg.seed.wrapping_add(p.start_step);
+    let link = open_link(&mut *connector, &port, &clock, link_seed, trace.as_ref())?;
+    let brick = new_brick(link, &clock)?;
+    let watcher = match (cfg.watch, &p.config_path) {
+        (Watch::Off, _) | (_, None) => None,
+        (w, Some(path)) => Some(ConfigWatcher::new(
+            path,
+            p.task.source_text(),
+            w == Watch::Notify,
+        )),
+    };
+    if p.config_path.is_none() && cfg.watch != Watch::Off {
+        tracing::info!(
+            "task {} comes from the copy built into nxt-learn: live tuning needs a file (--config FILE or ./configs/{}.toml)",
+            p.task.name(),
+            p.task.name()
+        );
+    }
+    let csv = StepsCsv::open(&p.dir.file("steps.csv"))?;
+    let policy_log = PolicyLog::open(&p.dir.file("policy.csv"))?;
+    let controls = if cfg.controls {
+        Controls::start(true)
+    } else {
+        Controls::none()
+    };
+    let info = RecordInfo {
+        task: cfg.task.clone(),
+        port: cfg.port.to_string(),
+        seed: cfg.seed,
+        config_path: p.config_path.clone(),
+    };
+    let recorder = Recorder::new(p.dir, csv, policy_log, trace.clone(), info);
+    let settings = StepSettings {
+        mode: cfg.mode.clone(),
+        seed: cfg.seed,
+        start_step: p.start_step,
+        total: p.total,
+        config_version: p.config_version,
+        config_path: p.config_path,
+        checkpoint_every: cfg.checkpoint_every,
+        sound: cfg.sound,
+        reconnect: cfg.reconnect,
+    };
+    let mut driver = Driver::new(DriverParts {
+        machine: StepMachine::new(p.task, p.agent, settings),
+        brick,
+        connector,
+        port,
+        clock,
+        trace,
+        watcher,
+        controls,
+        hooks,
+        recorder,
+        console: Console::new(cfg.status),
+        observers,
+    });
+    let battery = driver.set_up()?;
+    driver.run();
+    driver.finish(battery, started_utc, wall)
+}
+
+/// The config version files of a run directory, newest last: (version, path).
+pub fn config_versions(run_dir: &Path) -> Vec<(u32, PathBuf)> {
+    let mut v: Vec<(u32, PathBuf)> = std::fs::read_dir(run_dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().to_str()?.to_string();
+            let version = if name == "config.toml" {
+                1
+            } else {
+                name.strip_prefix("config.v")?
+                    .strip_suffix(".toml")?
+                    .parse()
+                    .ok()?
+            };
+            Some((version, e.path()))
+        })
+        .collect();
+    v.sort();
+    v
+}

@@ -1,0 +1,279 @@
+//! The machine's inputs: what the driver saw, fed back after each action or timeout.
+
+use std::time::Duration;
+
+use super::{Action, LostAt, Phase, ReconnectError, RunEvent, StepMachine, PAUSE_TICK};
+use crate::brick::{BrickError, Observation, SONAR_HEAD_START};
+use crate::run::controls::Control;
+use crate::run::types::ExitReason;
+
+impl StepMachine {
+    /// The driver slept until [`StepMachine::poll_timeout`]; `now` is its clock after the
+    /// sleep. Not compared with the deadline: a clock may keep coarser time than a
+    /// `Duration` (the virtual clock counts whole microseconds), and the old loop, whose
+    /// timing the recorded fixtures hold, went on after the sleep whatever the clock said.
+    pub fn handle_timeout(&mut self, now: Duration) {
+        if self.timer.take().is_none() {
+            return;
+        }
+        match self.phase.clone() {
+            Phase::WaitBegin(f) => self.ask(Phase::Beginning(f), Action::BeginObservation),
+            Phase::WaitFinish(f) => self.ask(Phase::Finishing(f), Action::FinishObservation),
+            Phase::WaitEnd(f, obs, done, slack) => self.close_step(now, f, &obs, done, slack),
+            Phase::Lost(l, LostAt::Wait) => {
+                let a = Action::Reconnect {
+                    attempt: l.attempt,
+                    seed: self.set.seed.wrapping_add(self.step),
+                };
+                self.ask(Phase::Lost(l, LostAt::Open), a);
+            }
+            _ => {}
+        }
+    }
+
+    /// The drive command went out between `t0` and `t1` (or failed).
+    pub fn handle_driven(&mut self, t0: Duration, t1: Duration, res: Result<(), BrickError>) {
+        let Phase::Driving(mut f) = self.phase else {
+            return;
+        };
+        if let Err(e) = res {
+            return self.step_failed(e);
+        }
+        f.started = t0;
+        f.drive_time = t1.saturating_sub(t0);
+        f.end = self.schedule.end(f.period);
+        self.timer = Some(self.schedule.begin_at(f.period));
+        self.phase = Phase::WaitBegin(f);
+    }
+
+    /// The observation was begun at `t0` (or failed).
+    pub fn handle_observation_begun(&mut self, t0: Duration, res: Result<(), BrickError>) {
+        let Phase::Beginning(mut f) = self.phase else {
+            return;
+        };
+        if let Err(e) = res {
+            return self.step_failed(e);
+        }
+        f.began = t0;
+        self.timer = Some(t0 + SONAR_HEAD_START);
+        self.phase = Phase::WaitFinish(f);
+    }
+
+    /// The observation finished at `done` (or failed).
+    pub fn handle_observation(&mut self, done: Duration, res: Result<Observation, BrickError>) {
+        let Phase::Finishing(f) = self.phase else {
+            return;
+        };
+        let obs = match res {
+            Ok(o) => o,
+            Err(e) => return self.step_failed(e),
+        };
+        self.schedule.note_observe(done.saturating_sub(f.began));
+        // Headroom: the part of the period not spent talking to the brick.
+        let slack = f.period.saturating_sub(f.drive_time + obs.elapsed);
+        self.timer = Some(f.end);
+        self.phase = Phase::WaitEnd(f, obs, done, slack);
+    }
+
+    /// A whole observation taken between `t0` and `t1` (after a pause or a reconnection).
+    pub fn handle_fresh_observation(
+        &mut self,
+        t0: Duration,
+        t1: Duration,
+        res: Result<Observation, BrickError>,
+    ) {
+        match (self.phase.clone(), res) {
+            (Phase::PauseObserve, res) => {
+                match res {
+                    Ok(obs) => self.fresh(t0, t1, &obs),
+                    Err(e) => tracing::warn!("cannot read the sensors after the pause: {e}"),
+                }
+                self.ask(Phase::ReadControls, Action::ReadControls);
+            }
+            (Phase::Lost(l, LostAt::Observe), Ok(obs)) => {
+                self.fresh(t0, t1, &obs);
+                self.reconnects += 1;
+                let detail = format!("attempt {} after: {}", l.attempt, l.err);
+                self.events.push_back(RunEvent::Reconnected {
+                    step: self.step,
+                    detail,
+                });
+                self.phase = Phase::Ready;
+            }
+            (Phase::Lost(mut l, LostAt::Observe), Err(e)) => {
+                l.last = e.to_string();
+                self.ask(Phase::Lost(l, LostAt::Disconnect), Action::Disconnect);
+            }
+            _ => {}
+        }
+    }
+
+    /// The keep-alive (if it was due) went out, or failed.
+    pub fn handle_keep_alive(&mut self, res: Result<(), BrickError>) {
+        match self.phase {
+            Phase::KeepAlive => {
+                if let Err(e) = res {
+                    tracing::warn!("keep-alive failed: {e}");
+                }
+                self.ask(Phase::CheckConfig, Action::CheckConfig);
+            }
+            Phase::PauseKeepAlive => {
+                if let Err(e) = res {
+                    tracing::warn!("keep-alive failed while paused: {e}");
+                }
+                self.ask(Phase::PauseControls, Action::ReadControls);
+            }
+            _ => {}
+        }
+    }
+
+    /// A tone was played, or failed (the rest of the tune is then skipped).
+    pub fn handle_tone(&mut self, res: Result<(), BrickError>) {
+        let Phase::Tone(then) = self.phase else {
+            return;
+        };
+        match (res, then) {
+            (Ok(()), Some((hz, ms))) => self.ask(Phase::Tone(None), Action::Tone { hz, ms }),
+            (Ok(()), None) => self.boundary(),
+            (Err(e), _) => {
+                tracing::debug!("tone failed: {e}");
+                self.boundary();
+            }
+        }
+    }
+
+    /// The motors-off command reached the brick, or why not.
+    pub fn handle_motors_off(&mut self, res: Result<(), String>) {
+        match self.phase.clone() {
+            Phase::Pausing => {
+                if let Err(e) = res {
+                    tracing::warn!("cannot stop the motors for the pause: {e}");
+                }
+                self.events.push_back(RunEvent::Paused { step: self.step });
+                self.ask(Phase::PauseIdle, Action::Idle(PAUSE_TICK));
+            }
+            Phase::Lost(l, LostAt::StopMotors) => {
+                if self.set.reconnect.tries == 0 {
+                    // Keep the dead link: the exit path still tries the motors-off command on it.
+                    let why = format!("{} (reconnecting is off: --reconnect-tries 0)", l.err);
+                    return self.exit(ExitReason::LinkLost(why));
+                }
+                self.ask(Phase::Lost(l, LostAt::Disconnect), Action::Disconnect);
+            }
+            Phase::Exiting(reason) => {
+                let detail = match &res {
+                    Ok(()) => format!("{reason:?}; motors commanded off"),
+                    Err(e) => format!("{reason:?}; motors-off command failed ({e}): the brick's safety tacho limit stops them"),
+                };
+                if let Err(e) = &res {
+                    tracing::warn!("could not command the motors off: {e}; the brick's safety tacho limit stops them within about a second");
+                }
+                self.events.push_back(RunEvent::Exit {
+                    step: self.step,
+                    reason: reason.clone(),
+                    detail,
+                });
+                self.phase = Phase::Done(reason);
+            }
+            _ => {}
+        }
+    }
+
+    /// The config file's new text, if it changed since last asked.
+    pub fn handle_config(&mut self, text: Option<String>) {
+        if !matches!(self.phase, Phase::CheckConfig) {
+            return;
+        }
+        if let Some(text) = text {
+            self.apply_config(text);
+        }
+        self.ask(Phase::ReadControls, Action::ReadControls);
+    }
+
+    /// The control read (`None`: nothing pending).
+    pub fn handle_control(&mut self, control: Option<Control>) {
+        let paused = match self.phase {
+            Phase::ReadControls => false,
+            Phase::PauseControls => true,
+            _ => return,
+        };
+        match (control, paused) {
+            (Some(Control::SaveAndStop), _) => self.exit(ExitReason::SaveAndStop),
+            (Some(Control::Stop), _) => self.exit(ExitReason::Stopped),
+            (Some(Control::ToggleExploit), false) => {
+                self.toggle_exploit();
+                self.ask(Phase::ReadControls, Action::ReadControls);
+            }
+            (Some(Control::ToggleExploit), true) => {
+                self.toggle_exploit();
+                self.ask(Phase::PauseIdle, Action::Idle(PAUSE_TICK));
+            }
+            (Some(Control::TogglePause), false) => self.ask(Phase::Pausing, Action::StopMotors),
+            (Some(Control::TogglePause), true) => {
+                self.events.push_back(RunEvent::Resumed { step: self.step });
+                self.ask(Phase::PauseObserve, Action::Observe);
+            }
+            (None, false) => self.boundary_end(),
+            (None, true) => self.ask(Phase::PauseIdle, Action::Idle(PAUSE_TICK)),
+        }
+    }
+
+    /// An idle turn of the pause is over.
+    pub fn handle_idle(&mut self) {
+        if matches!(self.phase, Phase::PauseIdle) {
+            self.ask(Phase::PauseKeepAlive, Action::KeepAlive);
+        }
+    }
+
+    /// The lost link was dropped at `now`.
+    pub fn handle_disconnected(&mut self, now: Duration) {
+        if let Phase::Lost(l, LostAt::Disconnect) = self.phase.clone() {
+            self.next_attempt(now, l);
+        }
+    }
+
+    /// Reopening finished at `now`: the new link is in place (`Ok`) or not.
+    pub fn handle_reconnect(&mut self, now: Duration, res: Result<(), ReconnectError>) {
+        let Phase::Lost(mut l, LostAt::Open) = self.phase.clone() else {
+            return;
+        };
+        let tries = self.set.reconnect.tries;
+        match res {
+            Ok(()) => self.ask(Phase::Lost(l, LostAt::Observe), Action::Observe),
+            Err(ReconnectError::Open(m)) => {
+                tracing::warn!("reconnect {}/{tries} failed: {m}", l.attempt);
+                l.last = m;
+                self.next_attempt(now, l);
+            }
+            Err(ReconnectError::Setup(m)) => {
+                tracing::warn!("reconnect {}/{tries}: set-up failed: {m}", l.attempt);
+                l.last = m;
+                self.next_attempt(now, l);
+            }
+        }
+    }
+
+    /// Stop at this boundary, as `q` would (an after-step hook said so).
+    pub fn request_stop(&mut self) {
+        if !matches!(self.phase, Phase::Exiting(_) | Phase::Done(_)) {
+            self.exit(ExitReason::Stopped);
+        }
+    }
+
+    /// A subscriber could not record the step just reported: the run stops, and that step
+    /// does not count.
+    pub fn handle_output_error(&mut self, why: String) {
+        if let Some(k) = self.uncommitted.take() {
+            self.step = k;
+        }
+        self.events.clear();
+        if !matches!(self.phase, Phase::Exiting(_) | Phase::Done(_)) {
+            self.exit(ExitReason::OutputFailed(why));
+        }
+    }
+
+    /// Make the agent's pending work final (the end of the run, before saving it).
+    pub fn flush_agent(&mut self) {
+        self.agent.flush();
+    }
+}

@@ -1,0 +1,343 @@
+//! The step state machine: everything the run loop decides, with no I/O and no clock.
+//!
+//! It owns the task, the agent, the current state and tacho baseline, the exploit flag, the
+//! counters and the [`Schedule`]. A driver feeds it what happened (`handle_*`, each with the
+//! clock time it was seen at) and carries out what it asks for:
+//!
+//! * [`StepMachine::poll_event`]: the next [`RunEvent`] for the subscribers, in order;
+//! * [`StepMachine::poll_action`]: the next [`Action`] on the brick (at most one is
+//!   outstanding: the machine asks for the next only after the result of the last one came
+//!   back through its `handle_*`);
+//! * [`StepMachine::poll_timeout`]: when to call [`StepMachine::handle_timeout`] next.
+//!
+//! Drain the events before taking the next action: events are queued in the order things
+//! happened relative to the actions, and the trace relies on that order.
+//!
+//! # One step
+//! Drive at the boundary; at the schedule's begin time begin the observation (the sonar's
+//! I²C read), [`SONAR_HEAD_START`] later finish it; at the boundary compute s′ and the reward,
+//! learn (not in exploit mode), report the step, play the policy tones, then the boundary
+//! work: keep-alive, a changed config (applied here or rejected), the keyboard (pause, exploit,
+//! stop), a checkpoint every N steps. A transient link error stops the motors, drops the link
+//! and reopens it with backoff (the failed step is not counted); every way out commands the
+//! motors off and ends with [`RunEvent::Exit`].
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use super::events::{RunEvent, StepReport};
+use super::schedule::Schedule;
+use super::status::{MovingAverage, Timing};
+use super::types::{ExitReason, Mode, Reconnect};
+use crate::brick::Observation;
+use crate::learn::Agent;
+use crate::task::Task;
+
+/// How long one idle turn of a pause lasts.
+pub const PAUSE_TICK: Duration = Duration::from_millis(50);
+
+/// What the machine is set up with besides the task and the agent.
+#[derive(Debug, Clone)]
+pub struct StepSettings {
+    /// Learn, or follow a fixed policy.
+    pub mode: Mode,
+    /// The run's seed (a reopened link is seeded with seed + step).
+    pub seed: u64,
+    /// Steps already done (a resumed run).
+    pub start_step: u64,
+    /// Steps to reach.
+    pub total: u64,
+    /// Config version in force at the start.
+    pub config_version: u32,
+    /// The watched config file (names edits in messages).
+    pub config_path: Option<PathBuf>,
+    /// A checkpoint every N steps (0: only at the end).
+    pub checkpoint_every: u64,
+    /// Play tones on policy changes and when the optimum is reached.
+    pub sound: bool,
+    /// Lost-link policy.
+    pub reconnect: Reconnect,
+}
+
+/// Something for the driver to do; report the outcome through the matching `handle_*`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Action {
+    /// Drive the wheels → [`StepMachine::handle_driven`].
+    Drive {
+        /// Left motor power.
+        left: i8,
+        /// Right motor power.
+        right: i8,
+    },
+    /// Begin the observation → [`StepMachine::handle_observation_begun`].
+    BeginObservation,
+    /// Finish it → [`StepMachine::handle_observation`].
+    FinishObservation,
+    /// A whole observation from scratch → [`StepMachine::handle_fresh_observation`].
+    Observe,
+    /// A keep-alive if one is due → [`StepMachine::handle_keep_alive`].
+    KeepAlive,
+    /// Play a tone → [`StepMachine::handle_tone`].
+    Tone {
+        /// Frequency.
+        hz: u16,
+        /// Duration, ms.
+        ms: u16,
+    },
+    /// Command the motors off → [`StepMachine::handle_motors_off`].
+    StopMotors,
+    /// Look for an edited config → [`StepMachine::handle_config`].
+    CheckConfig,
+    /// Read one control (key, signal) → [`StepMachine::handle_control`].
+    ReadControls,
+    /// Paused: wait this long, in real time as well as on the run's clock (so a virtual clock
+    /// does not spin the CPU) → [`StepMachine::handle_idle`].
+    Idle(Duration),
+    /// Drop the lost link → [`StepMachine::handle_disconnected`].
+    Disconnect,
+    /// Open the link again and set the brick up → [`StepMachine::handle_reconnect`].
+    Reconnect {
+        /// 1-based attempt.
+        attempt: u32,
+        /// Seed for the new link.
+        seed: u64,
+    },
+}
+
+/// Why reopening the link failed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ReconnectError {
+    /// The link did not open.
+    Open(String),
+    /// It opened, but the brick's set-up failed.
+    Setup(String),
+}
+
+/// A step between its drive and its close.
+#[derive(Debug, Clone, Copy)]
+struct InFlight {
+    s: usize,
+    a: usize,
+    period: Duration,
+    end: Duration,
+    started: Duration,
+    drive_time: Duration,
+    began: Duration,
+}
+
+/// Where a lost link's reconnection stands.
+#[derive(Debug, Clone)]
+struct Lost {
+    err: String,
+    attempt: u32,
+    wait: Duration,
+    last: String,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum LostAt {
+    StopMotors,
+    Disconnect,
+    Wait,
+    Open,
+    Observe,
+}
+
+#[derive(Debug, Clone)]
+enum Phase {
+    Ready,
+    Driving(InFlight),
+    WaitBegin(InFlight),
+    Beginning(InFlight),
+    WaitFinish(InFlight),
+    Finishing(InFlight),
+    WaitEnd(InFlight, Observation, Duration, Duration),
+    Tone(Option<(u16, u16)>),
+    KeepAlive,
+    CheckConfig,
+    ReadControls,
+    Pausing,
+    PauseIdle,
+    PauseKeepAlive,
+    PauseControls,
+    PauseObserve,
+    Lost(Lost, LostAt),
+    Exiting(ExitReason),
+    Done(ExitReason),
+}
+
+/// The run loop's decisions (see the module doc).
+#[derive(Debug)]
+pub struct StepMachine {
+    set: StepSettings,
+    task: Task,
+    agent: Agent,
+    config_text: String,
+    exploit: bool,
+    state: usize,
+    tacho: (i32, i32),
+    step: u64,
+    config_version: u32,
+    config_rejected: u32,
+    reconnects: u32,
+    schedule: Schedule,
+    timing: Timing,
+    avg: MovingAverage,
+    reward_sum: f64,
+    last_policy: Vec<usize>,
+    was_optimal: bool,
+    phase: Phase,
+    action: Option<Action>,
+    timer: Option<Duration>,
+    events: VecDeque<RunEvent>,
+    /// The step just reported, until its events were taken without an output failure.
+    uncommitted: Option<u64>,
+}
+
+impl StepMachine {
+    /// A machine for `task` and `agent`; call [`StepMachine::start`] with the first
+    /// observation before polling.
+    pub fn new(task: Task, agent: Agent, set: StepSettings) -> Self {
+        Self {
+            exploit: matches!(set.mode, Mode::Exploit { .. }),
+            config_text: task.source_text().to_string(),
+            step: set.start_step,
+            config_version: set.config_version,
+            set,
+            task,
+            agent,
+            state: 0,
+            tacho: (0, 0),
+            config_rejected: 0,
+            reconnects: 0,
+            schedule: Schedule::default(),
+            timing: Timing::default(),
+            avg: MovingAverage::new(100),
+            reward_sum: 0.0,
+            last_policy: Vec::new(),
+            was_optimal: false,
+            phase: Phase::Ready,
+            action: None,
+            timer: None,
+            events: VecDeque::new(),
+            uncommitted: None,
+        }
+    }
+
+    /// The first observation (taken from scratch between `t0` and `t1`): sets the state and
+    /// starts the schedule at `t1`.
+    pub fn start(&mut self, t0: Duration, t1: Duration, obs: &Observation) {
+        self.fresh(t0, t1, obs);
+    }
+
+    // ---- outputs ----
+
+    /// The next event for the subscribers.
+    pub fn poll_event(&mut self) -> Option<RunEvent> {
+        self.events.pop_front()
+    }
+
+    /// The next action; `None` while waiting for a timeout or a result, and when done.
+    pub fn poll_action(&mut self) -> Option<Action> {
+        if matches!(self.phase, Phase::Ready) {
+            self.next_step();
+        }
+        let a = self.action.take();
+        if a.is_some() {
+            self.uncommitted = None;
+        }
+        a
+    }
+
+    /// When [`StepMachine::handle_timeout`] is due.
+    pub fn poll_timeout(&self) -> Option<Duration> {
+        self.timer
+    }
+
+    /// True once the run ended and its exit event was queued.
+    pub fn is_done(&self) -> bool {
+        matches!(self.phase, Phase::Done(_))
+    }
+
+    /// How the run ended, once it did.
+    pub fn exit_reason(&self) -> Option<&ExitReason> {
+        match &self.phase {
+            Phase::Done(r) => Some(r),
+            _ => None,
+        }
+    }
+
+    /// The task in force (changes when a config edit is applied).
+    pub fn task(&self) -> &Task {
+        &self.task
+    }
+    /// The agent.
+    pub fn agent(&self) -> &Agent {
+        &self.agent
+    }
+    /// The text of the config in force.
+    pub fn config_text(&self) -> &str {
+        &self.config_text
+    }
+    /// Steps done (including earlier segments of a resumed run).
+    pub fn step(&self) -> u64 {
+        self.step
+    }
+    /// The settings the machine was built with.
+    pub fn settings(&self) -> &StepSettings {
+        &self.set
+    }
+    /// Config version in force.
+    pub fn config_version(&self) -> u32 {
+        self.config_version
+    }
+    /// Rejected config edits.
+    pub fn config_rejected(&self) -> u32 {
+        self.config_rejected
+    }
+    /// Successful reconnections.
+    pub fn reconnects(&self) -> u32 {
+        self.reconnects
+    }
+    /// Step timing so far.
+    pub fn timing(&self) -> &Timing {
+        &self.timing
+    }
+    /// Mean reward over the last 100 steps.
+    pub fn avg_reward(&self) -> f64 {
+        self.avg.mean()
+    }
+    /// Mean reward over this segment.
+    pub fn mean_reward(&self) -> f64 {
+        let segment = self.step.saturating_sub(self.set.start_step);
+        if segment > 0 {
+            self.reward_sum / segment as f64
+        } else {
+            0.0
+        }
+    }
+    /// Exploit-only is on (always in exploit mode).
+    pub fn exploiting(&self) -> bool {
+        self.exploit
+    }
+    /// Paused (motors off).
+    pub fn paused(&self) -> bool {
+        matches!(
+            self.phase,
+            Phase::Pausing
+                | Phase::PauseIdle
+                | Phase::PauseKeepAlive
+                | Phase::PauseControls
+                | Phase::PauseObserve
+        )
+    }
+}
+
+mod inputs;
+mod transitions;
+
+#[cfg(test)]
+mod tests;
+#[cfg(test)]
+mod tests_flow;

@@ -1,0 +1,290 @@
+//! The step machine driven by hand with plain `Duration`s: no clock, no brick, no files.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use super::*;
+use crate::brick::BrickError;
+use crate::configs::ConfigSource;
+use crate::link::LinkError;
+use crate::run::controls::Control;
+
+pub(super) const WANDER1: &str = include_str!("../../../configs/wander1.toml");
+
+pub(super) fn ms(n: u64) -> Duration {
+    Duration::from_millis(n)
+}
+
+pub(super) fn task(text: &str) -> Task {
+    let src = ConfigSource {
+        origin: "wander1.toml".into(),
+        path: None,
+        text: text.into(),
+    };
+    Task::from_source(&src).unwrap()
+}
+
+pub(super) fn settings(total: u64) -> StepSettings {
+    StepSettings {
+        mode: Mode::Learn,
+        seed: 1,
+        start_step: 0,
+        total,
+        config_version: 1,
+        config_path: None,
+        checkpoint_every: 0,
+        sound: false,
+        reconnect: Reconnect {
+            tries: 2,
+            backoff: ms(500),
+        },
+    }
+}
+
+pub(super) fn machine(set: StepSettings) -> StepMachine {
+    let t = task(WANDER1);
+    let agent = Agent::new(t.n_states(), t.n_actions(), t.learning(), set.seed);
+    StepMachine::new(t, agent, set)
+}
+
+pub(super) fn obs(tacho: i32, elapsed: Duration) -> Observation {
+    Observation {
+        left_bumper: false,
+        right_bumper: false,
+        sonar_cm: 255,
+        sonar_ok: true,
+        left_tacho: tacho,
+        right_tacho: tacho,
+        exchanges: 4,
+        round_trips: 2,
+        started: Duration::ZERO,
+        elapsed,
+    }
+}
+
+pub(super) fn lost() -> BrickError {
+    BrickError::Link(LinkError::Disconnected("unplugged".into()))
+}
+
+/// A pretend brick around the machine: every drive takes 1 ms, every observation's finish
+/// `observe` (4 ms, or the next of `slow`), the wheels turn 40° a step; controls and config edits
+/// come from queues at the boundaries.
+pub(super) struct Bench {
+    pub(super) m: StepMachine,
+    pub(super) now: Duration,
+    pub(super) observe: Duration,
+    pub(super) slow: VecDeque<Duration>,
+    pub(super) tacho: i32,
+    pub(super) controls: VecDeque<Option<Control>>,
+    pub(super) configs: VecDeque<Option<String>>,
+    pub(super) fail: VecDeque<(usize, BrickError)>,
+    pub(super) actions: Vec<(Duration, Action)>,
+    pub(super) events: Vec<RunEvent>,
+    pub(super) drives: usize,
+}
+
+impl Bench {
+    pub(super) fn new(m: StepMachine) -> Self {
+        let mut b = Self {
+            m,
+            now: Duration::ZERO,
+            observe: ms(4),
+            slow: VecDeque::new(),
+            tacho: 0,
+            controls: VecDeque::new(),
+            configs: VecDeque::new(),
+            fail: VecDeque::new(),
+            actions: Vec::new(),
+            events: Vec::new(),
+            drives: 0,
+        };
+        // The first observation: 4 ms, at 0..4 ms.
+        b.m.start(Duration::ZERO, ms(4), &obs(0, ms(4)));
+        b.now = ms(4);
+        b
+    }
+
+    fn fails_now(&mut self) -> Option<BrickError> {
+        if self.fail.front().is_some_and(|(d, _)| *d == self.drives) {
+            return self.fail.pop_front().map(|(_, e)| e);
+        }
+        None
+    }
+
+    /// Run until `stop` holds after an event or the machine is done.
+    pub(super) fn run(&mut self, stop: impl Fn(&RunEvent) -> bool) {
+        for _ in 0..100_000 {
+            while let Some(ev) = self.m.poll_event() {
+                let hit = stop(&ev);
+                self.events.push(ev);
+                if hit {
+                    return;
+                }
+            }
+            if self.m.is_done() {
+                return;
+            }
+            if let Some(a) = self.m.poll_action() {
+                self.actions.push((self.now, a));
+                self.perform(a);
+            } else if let Some(t) = self.m.poll_timeout() {
+                self.now = self.now.max(t);
+                self.m.handle_timeout(self.now);
+            } else {
+                panic!("stuck: no action, no timeout, not done");
+            }
+        }
+        panic!("did not stop");
+    }
+
+    pub(super) fn perform(&mut self, a: Action) {
+        let t0 = self.now;
+        match a {
+            Action::Drive { .. } => {
+                self.drives += 1;
+                self.now += ms(1);
+                let res = self.fails_now().map_or(Ok(()), Err);
+                self.m.handle_driven(t0, self.now, res);
+            }
+            Action::BeginObservation => self.m.handle_observation_begun(t0, Ok(())),
+            Action::FinishObservation => {
+                let d = self.slow.pop_front().unwrap_or(self.observe);
+                self.now += d;
+                self.tacho += 40;
+                self.m.handle_observation(self.now, Ok(obs(self.tacho, d)));
+            }
+            Action::Observe => {
+                self.now += ms(4);
+                self.m
+                    .handle_fresh_observation(t0, self.now, Ok(obs(self.tacho, ms(4))));
+            }
+            Action::KeepAlive => self.m.handle_keep_alive(Ok(())),
+            Action::Tone { .. } => self.m.handle_tone(Ok(())),
+            Action::StopMotors => self.m.handle_motors_off(Ok(())),
+            Action::CheckConfig => {
+                let c = self.configs.pop_front().flatten();
+                self.m.handle_config(c);
+            }
+            Action::ReadControls => {
+                let c = self.controls.pop_front().flatten();
+                self.m.handle_control(c);
+            }
+            Action::Idle(d) => {
+                self.now += d;
+                self.m.handle_idle();
+            }
+            Action::Disconnect => self.m.handle_disconnected(self.now),
+            Action::Reconnect { .. } => self.m.handle_reconnect(self.now, Ok(())),
+        }
+    }
+
+    pub(super) fn steps(&self) -> Vec<&StepReport> {
+        self.events
+            .iter()
+            .filter_map(|e| match e {
+                RunEvent::Step(r) => Some(&**r),
+                _ => None,
+            })
+            .collect()
+    }
+
+    pub(super) fn actions_between(&self, from: Duration, to: Duration) -> Vec<(Duration, Action)> {
+        self.actions
+            .iter()
+            .filter(|(t, _)| *t >= from && *t < to)
+            .copied()
+            .collect()
+    }
+}
+
+pub(super) fn is_exit(e: &RunEvent) -> bool {
+    matches!(e, RunEvent::Exit { .. })
+}
+
+#[test]
+fn a_step_drives_at_the_boundary_and_observes_to_end_at_the_next() {
+    let mut b = Bench::new(machine(settings(3)));
+    b.run(is_exit);
+    let steps = b.steps();
+    assert_eq!(steps.len(), 3);
+    // The schedule started at the first observation's end (4 ms): boundaries 254, 504, 754.
+    assert_eq!(steps[0].started, ms(4));
+    assert_eq!(steps[0].ended, ms(254));
+    assert_eq!(steps[1].ended, ms(504));
+    assert_eq!(steps[2].ended, ms(754));
+    assert!(steps.iter().all(|s| s.period == ms(250)));
+    // Step 0: the lead is the first observation's 4 ms + the 6 ms head start, plus 20 %:
+    // 12 ms, so the observation begins at 254 − 12 = 242 ms, finishes 6 ms later.
+    let acts = b.actions_between(ms(5), ms(254));
+    assert_eq!(
+        acts,
+        vec![
+            (ms(242), Action::BeginObservation),
+            (ms(248), Action::FinishObservation)
+        ]
+    );
+    // Step 1: its own observation took 6 + 4 ms too, so the lead stays 12 ms.
+    let acts = b.actions_between(ms(256), ms(504));
+    assert_eq!(acts[0], (ms(492), Action::BeginObservation));
+    assert_eq!(steps[0].left_delta, 40);
+    assert_eq!(steps[0].reward, 1.0);
+    assert_eq!(b.m.agent().steps(), 3);
+    assert!(matches!(
+        b.events.last(),
+        Some(RunEvent::Exit {
+            reason: ExitReason::Completed,
+            step: 3,
+            ..
+        })
+    ));
+    assert!(b.m.is_done());
+}
+
+#[test]
+fn an_overrun_restarts_the_schedule_from_now_and_warns_once() {
+    let mut b = Bench::new(machine(settings(4)));
+    // Step 1's observation takes 80 ms: begun ~12 ms before its boundary, it ends ~68 ms
+    // late, more than 10 % of 250 ms.
+    b.slow = VecDeque::from([ms(4), ms(80)]);
+    b.run(is_exit);
+    let steps = b.steps();
+    let overruns: Vec<_> = b
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            RunEvent::Overrun {
+                step, warn, late, ..
+            } => Some((*step, *warn, *late)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(overruns.len(), 1);
+    let (step, warn, late) = overruns[0];
+    assert_eq!((step, warn), (1, true));
+    assert!(late > ms(25), "{late:?}");
+    // Step 1 closed when its observation ended, not at its boundary; step 2 is a full period
+    // from there, with no short steps to catch up.
+    assert_eq!(steps[1].ended, ms(504) + late);
+    assert_eq!(steps[1].period, ms(250) + late);
+    assert_eq!(steps[2].ended, steps[1].ended + ms(250));
+    assert_eq!(steps[3].period, ms(250));
+    assert_eq!(b.m.timing().overruns, 1);
+}
+
+#[test]
+fn a_late_observation_within_a_tenth_of_a_period_is_no_overrun() {
+    let mut b = Bench::new(machine(settings(3)));
+    // Ends 20 ms after the boundary (begun 12 ms early, takes 6 + 26): late but tolerated.
+    b.slow = VecDeque::from([ms(4), ms(26)]);
+    b.run(is_exit);
+    assert!(!b
+        .events
+        .iter()
+        .any(|e| matches!(e, RunEvent::Overrun { .. })));
+    let steps = b.steps();
+    // The step closes when the observation is in, but the schedule keeps its fixed
+    // boundaries: the next step is the shorter one.
+    assert_eq!(steps[1].ended, ms(524));
+    assert_eq!(steps[2].ended, ms(754));
+    assert_eq!(steps[2].period, ms(230));
+}

@@ -1,0 +1,257 @@
+//! The machine's transitions: starting and closing steps, the boundary work, reconnection
+//! and the way out.
+
+use std::time::Duration;
+
+use super::{Action, InFlight, Lost, LostAt, Phase, RunEvent, StepMachine, StepReport};
+use crate::brick::{BrickError, Observation, SONAR_HEAD_START};
+use crate::configs::ConfigSource;
+use crate::run::schedule::Schedule;
+use crate::run::types::{ExitReason, Mode};
+use crate::task::{Sensors, Task};
+
+impl StepMachine {
+    pub(super) fn ask(&mut self, phase: Phase, action: Action) {
+        self.phase = phase;
+        self.action = Some(action);
+    }
+
+    pub(super) fn exit(&mut self, reason: ExitReason) {
+        self.timer = None;
+        self.ask(Phase::Exiting(reason), Action::StopMotors);
+    }
+
+    /// Read the current state from scratch and restart the schedule from `t1`.
+    pub(super) fn fresh(&mut self, t0: Duration, t1: Duration, obs: &Observation) {
+        // The steps' observations also wait out the sonar's head start.
+        self.schedule
+            .note_observe(t1.saturating_sub(t0) + SONAR_HEAD_START);
+        self.tacho = (obs.left_tacho, obs.right_tacho);
+        self.state = self.task.state(&sensors(obs));
+        self.schedule.restart(t1);
+    }
+
+    pub(super) fn choose(&mut self) -> usize {
+        match &self.set.mode {
+            Mode::Exploit { policy } => policy.get(self.state).copied().unwrap_or(0),
+            Mode::Learn if self.exploit => self.agent.greedy_action(self.state),
+            Mode::Learn => self.agent.select_action(self.state),
+        }
+    }
+
+    pub(super) fn next_step(&mut self) {
+        if self.step >= self.set.total {
+            return self.exit(ExitReason::Completed);
+        }
+        let s = self.state;
+        let a = self.choose();
+        let (left, right) = self.task.action_powers(a);
+        let f = InFlight {
+            s,
+            a,
+            period: Duration::from_millis(self.task.step_ms()),
+            end: Duration::ZERO,
+            started: Duration::ZERO,
+            drive_time: Duration::ZERO,
+            began: Duration::ZERO,
+        };
+        self.ask(Phase::Driving(f), Action::Drive { left, right });
+    }
+
+    pub(super) fn step_failed(&mut self, e: BrickError) {
+        if !e.is_transient() {
+            return self.exit(ExitReason::BrickFailed(e.to_string()));
+        }
+        tracing::warn!("link problem at step {}: {e}", self.step);
+        let l = Lost {
+            err: e.to_string(),
+            attempt: 0,
+            wait: self.set.reconnect.backoff,
+            last: e.to_string(),
+        };
+        self.ask(Phase::Lost(l, LostAt::StopMotors), Action::StopMotors);
+    }
+
+    pub(super) fn next_attempt(&mut self, now: Duration, mut l: Lost) {
+        let tries = self.set.reconnect.tries;
+        if l.attempt >= tries {
+            let why = format!(
+                "{}; {tries} reconnect attempts failed, last: {}",
+                l.err, l.last
+            );
+            return self.exit(ExitReason::LinkLost(why));
+        }
+        l.attempt += 1;
+        self.timer = Some(now + l.wait);
+        l.wait *= 2;
+        self.phase = Phase::Lost(l, LostAt::Wait);
+    }
+
+    /// At the boundary: s′, reward, learning, the step's events and tones.
+    pub(super) fn close_step(
+        &mut self,
+        now: Duration,
+        f: InFlight,
+        obs: &Observation,
+        done: Duration,
+        slack: Duration,
+    ) {
+        let overrun = Schedule::is_overrun(done, f.end, f.period);
+        let period = self.schedule.close(now, f.end, overrun);
+        let sens = sensors(obs);
+        let dl = obs.left_tacho.wrapping_sub(self.tacho.0);
+        let dr = obs.right_tacho.wrapping_sub(self.tacho.1);
+        self.tacho = (obs.left_tacho, obs.right_tacho);
+        let s_next = self.task.state(&sens);
+        let reward = self.task.reward(&sens, dl, dr);
+        let learning = matches!(self.set.mode, Mode::Learn) && !self.exploit;
+        if learning {
+            self.agent.learn(f.s, f.a, reward, s_next);
+        }
+        self.timing.push(period, obs.elapsed, slack, overrun);
+        if overrun {
+            let overruns = self.timing.overruns;
+            self.events.push_back(RunEvent::Overrun {
+                step: self.step,
+                late: done.saturating_sub(f.end),
+                observe: obs.elapsed,
+                period: f.period,
+                overruns,
+                warn: self.schedule.warn_due(self.step, overruns),
+            });
+        }
+        let avg_reward = self.avg.push(reward);
+        self.reward_sum += reward;
+        let policy = self.agent.policy().to_vec();
+        self.events.push_back(RunEvent::Step(Box::new(StepReport {
+            step: self.step,
+            total: self.set.total,
+            started: f.started,
+            ended: now,
+            state: f.s,
+            action: f.a,
+            next_state: s_next,
+            reward,
+            avg_reward,
+            obs: *obs,
+            left_delta: dl,
+            right_delta: dr,
+            period,
+            learning,
+            config_version: self.config_version,
+            overruns: self.timing.overruns,
+            policy: policy.clone(),
+            pose: None,
+        })));
+        let mut changed = false;
+        if policy != self.last_policy {
+            let first = self.last_policy.is_empty();
+            changed = !first;
+            self.last_policy = policy.clone();
+            self.events.push_back(RunEvent::Policy {
+                step: self.step,
+                policy: policy.clone(),
+                first,
+            });
+        }
+        self.uncommitted = Some(self.step);
+        self.state = s_next;
+        self.step += 1;
+        if self.set.sound {
+            // Two high notes on a policy change, a rising pair when the optimum is reached.
+            let optimal = self.task.is_optimal(&policy) == Some(true);
+            let tune = if optimal && !self.was_optimal {
+                Some(((1320, 100), Some((1760, 200))))
+            } else if changed {
+                Some(((1760, 40), None))
+            } else {
+                None
+            };
+            self.was_optimal = optimal;
+            if let Some(((hz, ms), then)) = tune {
+                return self.ask(Phase::Tone(then), Action::Tone { hz, ms });
+            }
+        }
+        self.boundary();
+    }
+
+    /// The step is done: hand the boundary to the hooks, then keep the link alive.
+    pub(super) fn boundary(&mut self) {
+        self.events.push_back(RunEvent::Boundary {
+            step: self.step.saturating_sub(1),
+        });
+        self.ask(Phase::KeepAlive, Action::KeepAlive);
+    }
+
+    pub(super) fn boundary_end(&mut self) {
+        let every = self.set.checkpoint_every;
+        if every > 0 && self.step % every == 0 && self.step < self.set.total {
+            self.events
+                .push_back(RunEvent::CheckpointDue { step: self.step });
+        }
+        self.phase = Phase::Ready;
+    }
+
+    pub(super) fn toggle_exploit(&mut self) {
+        if !matches!(self.set.mode, Mode::Learn) {
+            return;
+        }
+        self.exploit = !self.exploit;
+        self.events.push_back(RunEvent::Exploit {
+            step: self.step,
+            on: self.exploit,
+        });
+    }
+
+    /// Apply a changed config at this boundary, or reject it and keep the last good one.
+    pub(super) fn apply_config(&mut self, text: String) {
+        let origin = self
+            .set
+            .config_path
+            .as_ref()
+            .map_or_else(|| "config".to_string(), |p| p.display().to_string());
+        let src = ConfigSource {
+            origin,
+            path: self.set.config_path.clone(),
+            text: text.clone(),
+        };
+        let newer = match Task::from_source(&src) {
+            Ok(t) => t,
+            Err(e) => return self.reject(e.to_string()),
+        };
+        let changes = match self.task.diff(&newer) {
+            Ok(c) => c,
+            Err(e) => return self.reject(format!("{}: {e}", src.origin)),
+        };
+        if changes.is_empty() {
+            return;
+        }
+        self.config_version += 1;
+        self.agent.set_params(newer.learning());
+        self.task = newer;
+        self.config_text = text.clone();
+        self.events.push_back(RunEvent::ConfigApplied {
+            step: self.step,
+            version: self.config_version,
+            changes: changes.iter().map(|c| c.to_string()).collect(),
+            text,
+        });
+    }
+
+    pub(super) fn reject(&mut self, why: String) {
+        self.config_rejected += 1;
+        self.events.push_back(RunEvent::ConfigRejected {
+            step: self.step,
+            version: self.config_version,
+            why,
+        });
+    }
+}
+/// Sensor values the task reads.
+fn sensors(obs: &Observation) -> Sensors {
+    Sensors {
+        left_bumper: obs.left_bumper,
+        right_bumper: obs.right_bumper,
+        sonar_cm: obs.sonar_cm,
+    }
+}

@@ -1,0 +1,236 @@
+//! The run's vocabulary shared by the step machine, the driver and the subscribers: what a
+//! run is asked to do ([`RunConfig`] and its parts), how it ended ([`ExitReason`],
+//! [`RunSummary`]) and why it could not ([`RunError`]).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use serde::Serialize;
+
+use super::checkpoint::CheckpointError;
+use super::outputs::OutputError;
+use super::status::{StatusMode, TimingSummary};
+use crate::brick::BrickError;
+use crate::link::sim::SimLinkOptions;
+use crate::link::{LinkError, LinkSelector};
+
+/// Battery level under which the start-up check warns (thesis robots ran on ~7.2–8.4 V).
+pub const LOW_BATTERY_MV: u16 = 6500;
+
+/// How fast time runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Speed {
+    /// Wall-clock time: one step every 250 ms.
+    #[default]
+    Realtime,
+    /// Simulated time as fast as the machine goes (sim and replay links only).
+    Max,
+}
+
+/// Learn, or only run a fixed policy.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Mode {
+    /// Learn (the default).
+    Learn,
+    /// Follow this policy (0-based action per state), no learning, no checkpoints.
+    Exploit {
+        /// The policy to follow.
+        policy: Vec<usize>,
+    },
+}
+
+/// Reconnection policy for a lost link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Reconnect {
+    /// Attempts before giving up (0 = give up at once).
+    pub tries: u32,
+    /// Wait before the first attempt; doubled after each failure.
+    pub backoff: Duration,
+}
+
+/// How the config file is watched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Watch {
+    /// Not at all.
+    Off,
+    /// Poll (mtime, length) at step boundaries only: deterministic, for tests.
+    Poll,
+    /// notify plus the poll.
+    Notify,
+}
+
+/// Everything a run needs; built by `nxt-learn learn` from its flags, or by tests directly.
+#[derive(Debug, Clone)]
+pub struct RunConfig {
+    /// Task name (`wander1`) or path of a task TOML.
+    pub task: String,
+    /// The task config file to load and watch; `None` = the task's own file
+    /// (`configs/<task>.toml`, or the embedded copy, which is not watched).
+    pub config: Option<PathBuf>,
+    /// Which brick.
+    pub port: LinkSelector,
+    /// Steps to run; `None` = the task's default.
+    pub steps: Option<u64>,
+    /// Seed of the agent's RNG and of the sim world.
+    pub seed: u64,
+    /// Where outputs go; `None` = `runs/<UTC timestamp>-<task>/`.
+    pub run_dir: Option<PathBuf>,
+    /// Real time or as fast as possible.
+    pub speed: Speed,
+    /// Beep on policy changes and when the optimum is reached (thesis appendix A.4).
+    pub sound: bool,
+    /// What a sim link imitates (timing, faults); other links ignore it.
+    pub sim: SimLinkOptions,
+    /// Checkpoint every N steps (0 = only at exit).
+    pub checkpoint_every: u64,
+    /// Live status output.
+    pub status: StatusMode,
+    /// Write `trace.jsonl`.
+    pub record: bool,
+    /// Lost-link policy.
+    pub reconnect: Reconnect,
+    /// Read the keyboard (and signals) for controls.
+    pub controls: bool,
+    /// Config watching.
+    pub watch: Watch,
+    /// Learn or exploit.
+    pub mode: Mode,
+    /// Link reply timeout.
+    pub timeout: Duration,
+}
+
+impl RunConfig {
+    /// Defaults for a task on a port: seed 1, task's steps, real time, checkpoints every 10
+    /// steps, recording on, three reconnect tries from 500 ms, no controls, polling watch.
+    pub fn new(task: impl Into<String>, port: LinkSelector) -> Self {
+        Self {
+            task: task.into(),
+            config: None,
+            port,
+            steps: None,
+            seed: 1,
+            run_dir: None,
+            speed: Speed::Realtime,
+            sound: false,
+            sim: SimLinkOptions::default(),
+            checkpoint_every: 10,
+            status: StatusMode::Quiet,
+            record: true,
+            reconnect: Reconnect {
+                tries: 3,
+                backoff: Duration::from_millis(500),
+            },
+            controls: false,
+            watch: Watch::Poll,
+            mode: Mode::Learn,
+            timeout: Duration::from_secs(1),
+        }
+    }
+}
+
+/// Why a run ended.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case", tag = "reason", content = "detail")]
+pub enum ExitReason {
+    /// All steps done.
+    Completed,
+    /// `s` pressed: saved, counts as finished.
+    SaveAndStop,
+    /// `q`, Ctrl-C, SIGTERM or a hook: saved, resumable.
+    Stopped,
+    /// The link was lost and could not be reopened: saved, resumable.
+    LinkLost(String),
+    /// The brick answered with an error that retrying does not fix: saved, resumable.
+    BrickFailed(String),
+    /// An output file could not be written (disk full?): stopped, saved as far as possible.
+    OutputFailed(String),
+}
+
+/// The result of a run (also `summary.json`, and the last `--json` line).
+#[derive(Debug, Clone, Serialize)]
+pub struct RunSummary {
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// Task name.
+    pub task: String,
+    /// The `--port` selector.
+    pub port: String,
+    /// Seed.
+    pub seed: u64,
+    /// How it ended.
+    pub exit: ExitReason,
+    /// Steps completed (including earlier segments of a resumed run).
+    pub steps: u64,
+    /// Steps asked for.
+    pub total_steps: u64,
+    /// Step the run (or this resumed segment) started at.
+    pub started_at_step: u64,
+    /// Final greedy policy, 0-based.
+    pub policy: Vec<usize>,
+    /// Final greedy policy, 1-based like the thesis.
+    pub policy_thesis: String,
+    /// Final policy in the task's optimal set (`None`: unknown optimum).
+    pub optimal: Option<bool>,
+    /// Step the optimum was reached and kept.
+    pub step_learned: Option<u64>,
+    /// Mean reward over the last 100 steps.
+    pub avg_reward: f64,
+    /// Mean reward over the whole segment.
+    pub mean_reward: f64,
+    /// Step timing.
+    pub timing: TimingSummary,
+    /// Config version in force at the end.
+    pub config_version: u32,
+    /// Rejected config edits.
+    pub config_rejected: u32,
+    /// Successful reconnections.
+    pub reconnects: u32,
+    /// Battery at start, mV (`None` if it could not be read).
+    pub battery_mv: Option<u16>,
+    /// Start, RFC 3339 UTC.
+    pub started_utc: String,
+    /// End, RFC 3339 UTC.
+    pub finished_utc: String,
+    /// Wall time of the run, seconds.
+    pub wall_s: f64,
+    /// Simulated or real run time by the run's clock, seconds.
+    pub clock_s: f64,
+}
+
+/// Why a run could not start or continue (the run is saved first whenever it had started).
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The task config is wrong (message carries file:line:column).
+    #[error("{0}")]
+    Task(String),
+    /// Arguments that do not fit together.
+    #[error("{0}")]
+    Usage(String),
+    /// The link could not be opened.
+    #[error("cannot open {port}")]
+    Open {
+        /// The selector.
+        port: String,
+        /// Why.
+        #[source]
+        source: LinkError,
+    },
+    /// The brick failed during set-up or with a non-transient error.
+    #[error(transparent)]
+    Brick(#[from] BrickError),
+    /// An output file could not be written.
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    /// The checkpoint could not be written or read.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// The trace could not be written.
+    #[error("trace: {0}")]
+    Trace(String),
+}
+
+/// A trace write failure as a run error.
+pub(super) fn trace_err(e: impl std::fmt::Display) -> RunError {
+    RunError::Trace(e.to_string())
+}
