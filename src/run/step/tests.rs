@@ -288,3 +288,22 @@ fn a_late_observation_within_a_tenth_of_a_period_is_no_overrun() {
     assert_eq!(steps[2].ended, ms(754));
     assert_eq!(steps[2].period, ms(230));
 }
+
+#[test]
+fn a_timeout_fires_on_a_clock_coarser_than_the_deadline() {
+    // Regression: the virtual clock keeps whole microseconds, the lead has nanoseconds; a
+    // machine that waited for now ≥ deadline never began the observation.
+    let mut m = machine(settings(1));
+    m.start(
+        Duration::ZERO,
+        Duration::from_nanos(4_000_333),
+        &obs(0, ms(4)),
+    );
+    assert!(matches!(m.poll_action(), Some(Action::Drive { .. })));
+    m.handle_driven(ms(4), ms(5), Ok(()));
+    let t = m.poll_timeout().unwrap();
+    assert_ne!(t.subsec_nanos() % 1000, 0, "{t:?}");
+    let floored = Duration::from_micros(t.as_micros() as u64);
+    m.handle_timeout(floored);
+    assert_eq!(m.poll_action(), Some(Action::BeginObservation));
+}
