@@ -2,7 +2,8 @@
 //! run's messages (pause, exploit, config edits, reconnections), the overrun and config
 //! warnings, and the final summary.
 
-use super::events::{RunEvent, RunObserver};
+use super::events::RunEvent;
+use super::observer::RunObserver;
 use super::status::{policy_string, StatusMode, StatusOutput, StepStatus};
 use super::step::StepMachine;
 

@@ -10,7 +10,8 @@
 
 use super::console::Console;
 use super::controls::Controls;
-use super::events::{RunEvent, RunObserver};
+use super::events::RunEvent;
+use super::observer::RunObserver;
 use super::recorder::{Recorder, RunTimes};
 use super::step::{Action, ReconnectError, StepMachine};
 use super::types::{RunError, RunSummary, LOW_BATTERY_MV};

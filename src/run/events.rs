@@ -1,12 +1,8 @@
-//! What a run reports while it runs: the [`RunEvent`]s the step machine emits, and the
-//! [`RunObserver`] interface every subscriber implements (the run directory's files, the
-//! status line, and whatever comes later, such as a live dashboard). Subscribers see each
-//! event together with the machine, so they can read the agent's tables, the task and the
-//! counters at that moment without the events copying them.
+//! What a run reports while it runs: the [`RunEvent`]s the step machine emits, in order, for
+//! the run's subscribers ([`crate::run::RunObserver`]).
 
 use std::time::Duration;
 
-use super::step::StepMachine;
 use super::types::{ExitReason, RunSummary};
 use crate::brick::Observation;
 
@@ -148,12 +144,4 @@ pub enum RunEvent {
     },
     /// The run's outputs are saved (sent by the driver after [`RunEvent::Exit`]).
     Summary(Box<RunSummary>),
-}
-
-/// A subscriber to a run's events. Returning `Err` from a [`RunEvent::Step`] or
-/// [`RunEvent::Policy`] ends the run with [`ExitReason::OutputFailed`] (a run that cannot
-/// record stops); for other events subscribers report their own problems and return `Ok`.
-pub trait RunObserver {
-    /// Called for every event, in order, with the machine as it is after the event.
-    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), String>;
 }

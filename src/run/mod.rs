@@ -5,7 +5,7 @@
 //! The loop is split the sans-IO way. [`step::StepMachine`] makes every decision (the
 //! schedule of [`schedule`], learning, pause, exploit, config edits, reconnection, the end)
 //! and does no I/O; the driver carries out its actions on the brick and hands its
-//! [`events::RunEvent`]s to subscribers ([`events::RunObserver`]): the run directory
+//! [`events::RunEvent`]s to subscribers ([`observer::RunObserver`]): the run directory
 //! ([`recorder`]), the terminal ([`console`]) and whatever a caller adds through
 //! [`learn_observed`] / [`resume_observed`]. Links are opened through a
 //! [`crate::link::Connector`], so nothing here names a back-end.
@@ -22,6 +22,7 @@ pub mod console;
 pub mod controls;
 mod driver;
 pub mod events;
+pub mod observer;
 pub mod outputs;
 pub mod recorder;
 pub mod schedule;
@@ -32,7 +33,8 @@ mod types;
 pub mod watch;
 
 pub use driver::{Hooks, Observers};
-pub use events::{RunEvent, RunObserver, StepReport};
+pub use events::{RunEvent, StepReport};
+pub use observer::RunObserver;
 pub use session::{
     checkpoint_port, config_versions, learn, learn_observed, resume, resume_observed,
 };

@@ -7,7 +7,8 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use super::checkpoint::{self, Checkpoint};
-use super::events::{RunEvent, RunObserver, StepReport};
+use super::events::{RunEvent, StepReport};
+use super::observer::RunObserver;
 use super::outputs::{self, PolicyLog, QFile, RunDir, StepRow, StepsCsv};
 use super::status::policy_string;
 use super::step::StepMachine;
@@ -207,7 +208,7 @@ impl Recorder {
             reconnects: run.reconnects(),
             battery_mv: times.battery_mv,
             started_utc: times.started_utc,
-            finished_utc: super::session::utc_now(),
+            finished_utc: super::types::utc_now(),
             wall_s: times.wall.elapsed().as_secs_f64(),
             clock_s: times.clock.as_secs_f64(),
         };

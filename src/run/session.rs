@@ -18,7 +18,7 @@ use super::driver::{new_brick, open_link, Driver, DriverParts, Hooks, Observers}
 use super::outputs::{self, PolicyLog, RunDir, StepsCsv};
 use super::recorder::{RecordInfo, Recorder};
 use super::step::{StepMachine, StepSettings};
-use super::types::{trace_err, RunConfig, RunError, RunSummary, Speed, Watch};
+use super::types::{trace_err, utc_now, RunConfig, RunError, RunSummary, Speed, Watch};
 use super::watch::ConfigWatcher;
 use crate::clock::{SharedClock, VirtualClock, WallClock};
 use crate::configs::{self, ConfigKind, ConfigSource};
@@ -26,11 +26,6 @@ use crate::learn::Agent;
 use crate::link::{self, Connector, LinkSelector, OpenOptions};
 use crate::task::Task;
 use crate::trace::{TraceHeader, TraceWriter};
-
-/// Now, RFC 3339 UTC.
-pub(super) fn utc_now() -> String {
-    humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
-}
 
 /// Load the task: from `config` if given, else by name/path through [`crate::configs`].
 fn load_task(task: &str, config: Option<&Path>) -> Result<(Task, ConfigSource), RunError> {

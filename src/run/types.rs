@@ -234,3 +234,8 @@ pub enum RunError {
 pub(super) fn trace_err(e: impl std::fmt::Display) -> RunError {
     RunError::Trace(e.to_string())
 }
+
+/// Now, RFC 3339 UTC.
+pub(super) fn utc_now() -> String {
+    humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
+}
