@@ -22,6 +22,7 @@ pub mod report;
 pub mod robot;
 pub mod run;
 pub mod sim;
+pub mod stats;
 pub mod sweep;
 pub mod task;
 pub mod trace;

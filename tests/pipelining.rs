@@ -28,9 +28,9 @@ fn read_output(n: u16) -> Vec<u8> {
 fn sim_link(model: LinkModelKind, faults: &[&str]) -> (SimLink, Arc<VirtualClock>) {
     let clock = Arc::new(VirtualClock::new());
     let mut o = OpenOptions::new(clock.clone());
-    o.link_model = model;
+    o.sim.link_model = model;
     o.seed = 5;
-    o.faults = faults.iter().map(|f| f.parse().unwrap()).collect();
+    o.sim.faults = faults.iter().map(|f| f.parse().unwrap()).collect();
     (SimLink::new(SimOptions::default(), &o).unwrap(), clock)
 }
 
@@ -45,9 +45,9 @@ fn brick(model: LinkModelKind, faults: &[&str], pipeline: bool) -> (Brick, Share
     let clock = VirtualClock::shared();
     let mut opts = OpenOptions::new(clock.clone());
     opts.seed = 9;
-    opts.link_model = model;
+    opts.sim.link_model = model;
     opts.pipeline = Some(true);
-    opts.faults = faults.iter().map(|f| f.parse().unwrap()).collect();
+    opts.sim.faults = faults.iter().map(|f| f.parse().unwrap()).collect();
     let robot = still_robot();
     let ports = robot.ports;
     let sim = SimOptions {

@@ -252,7 +252,7 @@ fn examine(args: &Args) -> Report {
     let clock: SharedClock = WallClock::shared();
     let mut opts = OpenOptions::new(clock.clone());
     opts.seed = args.seed;
-    opts.link_model = args.link_model;
+    opts.sim.link_model = args.link_model;
     opts.timeout = args.timeout;
     // Let the link pipeline so the probe can test it; observations only pipeline when asked.
     opts.pipeline = Some(true);
@@ -266,7 +266,7 @@ fn examine(args: &Args) -> Report {
             return report;
         }
     };
-    let ports = match crate::robot::RobotConfig::load("robot") {
+    let ports = match crate::robot::RobotConfig::load_default() {
         Ok(r) => r.ports,
         Err(e) => {
             report.fail(
