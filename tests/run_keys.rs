@@ -388,7 +388,9 @@ fn pause_exploit_and_save_and_stop_by_keys() {
     }
 
     assert_eq!(summary["exit"]["reason"], "save-and-stop");
-    assert_eq!(run.json("checkpoint.json")["finished"], true);
+    // `s` saves and stops resumably, like `q`, and says how to continue (issue 17 item 3).
+    assert_eq!(run.json("checkpoint.json")["finished"], false);
+    assert!(run.log().contains("nxt-learn --resume"), "{}", run.log());
     assert!(run.json("q.json").is_object());
 }
 

@@ -137,8 +137,10 @@ pub struct Args {
     /// Beep on policy changes and when the optimal policy is reached.
     #[arg(long)]
     pub sound: bool,
-    /// Write checkpoint.json every N steps (0: only at exit).
-    #[arg(long, default_value_t = 10, value_name = "N")]
+    /// Write checkpoint.json every N steps (0: only at exit). Every step by default, so a
+    /// killed run loses at most the step in progress (`nxt-learn bench realtime` measures the
+    /// cost).
+    #[arg(long, default_value_t = 1, value_name = "N")]
     pub checkpoint_every: u64,
     /// The link.
     #[command(flatten)]
@@ -230,8 +232,8 @@ pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
         );
     }
     match &s.exit {
-        ExitReason::Completed | ExitReason::SaveAndStop => ExitCode::SUCCESS,
-        ExitReason::Stopped => {
+        ExitReason::Completed => ExitCode::SUCCESS,
+        ExitReason::Stopped | ExitReason::SaveAndStop => {
             if !json {
                 eprintln!(
                     "stopped at step {}; continue with: nxt-learn --resume {dir}",
@@ -242,7 +244,7 @@ pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
         }
         ExitReason::OutputFailed(why) => {
             eprintln!(
-                "error: cannot write the run's files at step {}: {why}",
+                "error: cannot write the run's files at step {}: {why}\nthe motors are off and everything written so far is kept in {dir}; once there is room again, continue with: nxt-learn --resume {dir}",
                 s.steps
             );
             ExitCode::from(2)

@@ -166,7 +166,8 @@ impl Recorder {
         exit: ExitReason,
         times: RunTimes,
     ) -> Result<RunSummary, RunError> {
-        let finished = matches!(exit, ExitReason::Completed | ExitReason::SaveAndStop);
+        // Finished means the planned steps were done; `s` stops resumably, like `q`.
+        let finished = matches!(exit, ExitReason::Completed);
         self.checkpoint(run, finished)?;
         let mut q = q_file(run, self.info.seed);
         let set = run.settings();

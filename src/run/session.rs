@@ -15,10 +15,11 @@ use super::checkpoint::Checkpoint;
 use super::console::Console;
 use super::controls::Controls;
 use super::driver::{new_brick, open_link, Driver, DriverParts, Hooks, Observers};
+use super::lock::RunLock;
 use super::outputs::{self, PolicyLog, RunDir, StepsCsv};
 use super::recorder::{RecordInfo, Recorder};
 use super::step::{StepMachine, StepSettings};
-use super::types::{trace_err, utc_now, RunConfig, RunError, RunSummary, Speed, Watch};
+use super::types::{trace_err, utc_now, Mode, RunConfig, RunError, RunSummary, Speed, Watch};
 use super::watch::ConfigWatcher;
 use crate::clock::{SharedClock, VirtualClock, WallClock};
 use crate::configs::{self, ConfigKind, ConfigSource};
@@ -58,6 +59,8 @@ fn connect(cfg: &RunConfig, port: &LinkSelector, clock: &SharedClock) -> Box<dyn
 
 /// A run about to start: what a new run or a checkpoint provides.
 struct Prepared {
+    /// Held until the run is over: no second process writes this directory meanwhile.
+    _lock: RunLock,
     task: Task,
     agent: Agent,
     dir: RunDir,
@@ -95,13 +98,19 @@ pub fn learn_observed<'h>(
     }
     let created = !dir_path.exists();
     let dir = RunDir::create(&dir_path)?;
+    let lock = RunLock::acquire(&dir_path).map_err(|e| RunError::Usage(e.to_string()))?;
     let total = cfg.steps.unwrap_or_else(|| task.default_steps());
     let mut agent = Agent::new(task.n_states(), task.n_actions(), task.learning(), cfg.seed);
     agent.set_optimal(task.optimal().cloned());
     dir.write_config(1, task.source_text())?;
     // Absolute, so a resume from another directory still watches the same file.
     let config_path = src.path.map(|p| std::fs::canonicalize(&p).unwrap_or(p));
+    if matches!(cfg.mode, Mode::Learn) {
+        // A checkpoint before the first step: a run that dies at any point can be resumed.
+        initial_checkpoint(&cfg, &task, &agent, config_path.clone(), total).save(&dir_path)?;
+    }
     let p = Prepared {
+        _lock: lock,
         task,
         agent,
         dir,
@@ -111,11 +120,52 @@ pub fn learn_observed<'h>(
         config_version: 1,
     };
     let result = start(cfg, hooks, observers, p);
-    // A run that never started (no brick, bad port) leaves no empty directory behind.
-    if result.is_err() && created {
-        let _ = std::fs::remove_dir_all(&dir_path);
+    // A run that never got to its first step (no brick, bad port) leaves no directory behind;
+    // one with steps is never removed, whatever failed later (a full disk, say).
+    match result {
+        Err(e) if holds_steps(&dir_path) => Err(RunError::Kept {
+            dir: dir_path,
+            cause: Box::new(e),
+        }),
+        Err(e) => {
+            if created {
+                let _ = std::fs::remove_dir_all(&dir_path);
+            }
+            Err(e)
+        }
+        ok => ok,
     }
-    result
+}
+
+/// True when a run directory records at least one step (a row after the CSV header).
+fn holds_steps(dir: &Path) -> bool {
+    std::fs::read(dir.join("steps.csv"))
+        .map(|b| b.iter().filter(|&&c| c == b'\n').count() > 1)
+        .unwrap_or(false)
+}
+
+/// The step-0 checkpoint of a new run, as the recorder would write it before any step.
+fn initial_checkpoint(
+    cfg: &RunConfig,
+    task: &Task,
+    agent: &Agent,
+    config_path: Option<PathBuf>,
+    total: u64,
+) -> Checkpoint<Agent> {
+    Checkpoint {
+        format: super::checkpoint::FORMAT,
+        nxt_learn: crate::VERSION.to_string(),
+        task: cfg.task.clone(),
+        config_path,
+        config_text: task.source_text().to_string(),
+        config_version: 1,
+        port: cfg.port.to_string(),
+        seed: cfg.seed,
+        total_steps: total,
+        step: 0,
+        finished: false,
+        agent: agent.clone(),
+    }
 }
 
 /// Continue a run from its `checkpoint.json`. `cfg` supplies the port, speed, outputs and
@@ -132,6 +182,9 @@ pub fn resume_observed<'h>(
     hooks: Hooks<'h>,
     observers: Observers<'h>,
 ) -> Result<RunSummary, RunError> {
+    // Read once before locking, so a wrong directory is named as such (not as a lock file).
+    Checkpoint::<serde_json::Value>::load(run_dir)?;
+    let lock = RunLock::acquire(run_dir).map_err(|e| RunError::Usage(e.to_string()))?;
     let cp: Checkpoint<Agent> = Checkpoint::load(run_dir)?;
     if cp.finished && cfg.steps.map_or(true, |s| s <= cp.step) {
         return Err(RunError::Usage(format!(
@@ -161,6 +214,7 @@ pub fn resume_observed<'h>(
     let mut agent = cp.agent;
     agent.set_params(task.learning());
     let p = Prepared {
+        _lock: lock,
         task,
         agent,
         dir,
@@ -169,7 +223,16 @@ pub fn resume_observed<'h>(
         total,
         config_version: cp.config_version,
     };
-    start(cfg, hooks, observers, p)
+    start(cfg, hooks, observers, p).map_err(|e| {
+        if holds_steps(run_dir) {
+            RunError::Kept {
+                dir: run_dir.to_path_buf(),
+                cause: Box::new(e),
+            }
+        } else {
+            e
+        }
+    })
 }
 
 /// The `--port` a saved run used (for `--resume` without `--port`).

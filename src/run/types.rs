@@ -114,7 +114,7 @@ impl RunConfig {
             speed: Speed::Realtime,
             sound: false,
             sim: SimLinkOptions::default(),
-            checkpoint_every: 10,
+            checkpoint_every: 1,
             status: StatusMode::Quiet,
             record: true,
             reconnect: Reconnect {
@@ -135,7 +135,7 @@ impl RunConfig {
 pub enum ExitReason {
     /// All steps done.
     Completed,
-    /// `s` pressed: saved, counts as finished.
+    /// `s` pressed: saved, resumable (like `q`).
     SaveAndStop,
     /// `q`, Ctrl-C, SIGTERM or a hook: saved, resumable.
     Stopped,
@@ -228,6 +228,14 @@ pub enum RunError {
     /// The trace could not be written.
     #[error("trace: {0}")]
     Trace(String),
+    /// The run had steps when this happened: its directory is kept and can be resumed.
+    #[error("{cause}\nthe motors are off and the run is kept in {}: once that is fixed (e.g. free disk space), continue with: nxt-learn --resume {0}", dir.display())]
+    Kept {
+        /// The run directory.
+        dir: PathBuf,
+        /// What stopped the run (in the message, not a chained source, so it is said once).
+        cause: Box<RunError>,
+    },
 }
 
 /// A trace write failure as a run error.
