@@ -82,6 +82,8 @@ pub enum Command {
     Sim(cmd::sim::Args),
     /// Measure speed and print tables.
     Bench(cmd::bench::Args),
+    /// Serve the live dashboard of a run directory (running or finished) in the browser.
+    Dashboard(cmd::dashboard::Args),
 }
 
 fn init_logging(verbose: u8) {
@@ -141,6 +143,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::VirtualBrick(a)) => cmd::virtual_brick::run(a, g),
         Some(Command::Sim(a)) => cmd::sim::run(a, g),
         Some(Command::Bench(a)) => cmd::bench::run(a, g),
+        Some(Command::Dashboard(a)) => cmd::dashboard::run(a, g),
     }
 }
 

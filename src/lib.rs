@@ -14,6 +14,7 @@ pub mod cli;
 pub mod clock;
 pub mod cmd;
 pub mod configs;
+pub mod dashboard;
 pub mod learn;
 pub mod link;
 pub mod model;

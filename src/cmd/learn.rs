@@ -67,6 +67,11 @@ pub struct OutputArgs {
     /// Ignore the keyboard (space/e/s/q); Ctrl-C still stops and saves.
     #[arg(long)]
     pub no_keys: bool,
+    /// Serve a live dashboard of the run in the browser, on ADDR (default 127.0.0.1:0, a free
+    /// loopback port); its address with the access token is printed on stderr. Any address
+    /// other than loopback lets everyone on that network watch.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::dashboard::DEFAULT_ADDR, conflicts_with = "no_record")]
+    pub dashboard: Option<std::net::SocketAddr>,
 }
 
 impl OutputArgs {
@@ -162,10 +167,59 @@ pub fn apply_output(cfg: &mut RunConfig, out: &OutputArgs) {
     cfg.controls = !out.no_keys;
 }
 
+/// With `--dashboard`: serve the run directory `dir` and wire the page's buttons into the
+/// loop's controls. The server lives as long as the returned handle.
+pub fn start_dashboard(
+    out: &OutputArgs,
+    cfg: &mut RunConfig,
+    dir: PathBuf,
+    table: crate::dashboard::TableSource,
+) -> anyhow::Result<Option<crate::dashboard::Dashboard>> {
+    let Some(addr) = out.dashboard else {
+        return Ok(None);
+    };
+    let (tx, rx) = std::sync::mpsc::channel();
+    cfg.remote_controls = Some(std::sync::Arc::new(std::sync::Mutex::new(rx)));
+    let d = crate::dashboard::Dashboard::start(crate::dashboard::Options {
+        run_dir: dir,
+        addr,
+        controls: Some(tx),
+        table,
+    })?;
+    eprintln!("dashboard: {}", d.url());
+    Ok(Some(d))
+}
+
+/// The run directory a new run will use, fixed now so the dashboard can follow it.
+fn new_run_dir(cfg: &mut RunConfig) -> anyhow::Result<PathBuf> {
+    if let Some(d) = &cfg.run_dir {
+        return Ok(d.clone());
+    }
+    let src = match &cfg.config {
+        Some(p) => crate::configs::read_path(p),
+        None => crate::configs::find(crate::configs::ConfigKind::Top, &cfg.task),
+    }
+    .with_context(|| format!("cannot load task {}", cfg.task))?;
+    let task = crate::task::Task::from_source(&src)
+        .with_context(|| format!("cannot load task {}", cfg.task))?;
+    let d = run::outputs::RunDir::default_path(task.name());
+    cfg.run_dir = Some(d.clone());
+    Ok(d)
+}
+
 /// Run `nxt-learn learn`.
 pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
     let mut cfg = run_config(&args);
     let json = args.out.json;
+    let _dashboard = if args.out.dashboard.is_some() {
+        let dir = match &args.resume {
+            Some(d) => d.clone(),
+            None => new_run_dir(&mut cfg)?,
+        };
+        start_dashboard(&args.out, &mut cfg, dir, Default::default())?
+    } else {
+        None
+    };
     let summary = match &args.resume {
         Some(dir) => {
             if args.link.port.is_none() {

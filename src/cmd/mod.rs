@@ -4,6 +4,7 @@
 
 pub mod bench;
 pub mod collect;
+pub mod dashboard;
 pub mod doctor;
 pub mod exploit;
 pub mod learn;

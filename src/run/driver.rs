@@ -136,6 +136,10 @@ pub struct RunConfig {
     /// Exchanges made on every link this run opened, so a reopened sim link keeps numbering
     /// its exchange-numbered faults from where the lost one stopped.
     pub link_exchanges: Arc<AtomicU64>,
+    /// Controls from outside the process's keyboard (the browser dashboard's buttons, issue
+    /// 16), polled right after the keyboard at the same step boundaries and handled exactly
+    /// like the keys. Shared behind a mutex only so that `RunConfig` stays `Clone`.
+    pub remote_controls: Option<Arc<std::sync::Mutex<std::sync::mpsc::Receiver<Control>>>>,
 }
 
 impl RunConfig {
@@ -165,6 +169,7 @@ impl RunConfig {
             mode: Mode::Learn,
             timeout: Duration::from_secs(1),
             link_exchanges: Arc::new(AtomicU64::new(0)),
+            remote_controls: None,
         }
     }
 }
@@ -938,13 +943,23 @@ impl Runner<'_> {
         }
     }
 
+    /// The next control: keyboard and signals first, then the remote controls (dashboard).
+    fn poll_control(&mut self) -> Option<Control> {
+        self.controls.poll().or_else(|| {
+            let remote = self.cfg.remote_controls.as_ref()?;
+            // A poisoned lock only means a sender thread panicked; the queue is still sound.
+            let rx = remote.lock().unwrap_or_else(|e| e.into_inner());
+            rx.try_recv().ok()
+        })
+    }
+
     /// Keep-alive, live tuning, controls and checkpoints, between two steps.
     fn boundary_work(&mut self) -> Option<ExitReason> {
         if let Err(e) = self.motors.get().and_then(|b| b.keep_alive_if_due()) {
             tracing::warn!("keep-alive failed: {e}");
         }
         self.check_config();
-        while let Some(c) = self.controls.poll() {
+        while let Some(c) = self.poll_control() {
             match c {
                 Control::TogglePause => {
                     if let Some(exit) = self.pause() {
@@ -1005,7 +1020,7 @@ impl Runner<'_> {
             if let Err(e) = self.motors.get().and_then(|b| b.keep_alive_if_due()) {
                 tracing::warn!("keep-alive failed while paused: {e}");
             }
-            match self.controls.poll() {
+            match self.poll_control() {
                 Some(Control::TogglePause) => break,
                 Some(Control::SaveAndStop) => return Some(ExitReason::SaveAndStop),
                 Some(Control::Stop) => return Some(ExitReason::Stopped),

@@ -1,0 +1,558 @@
+//! [`RunFollower`]: the dashboard's data source for a run directory. It tails `trace.jsonl`
+//! and then each `trace.resume-N.jsonl` (in step order) as they grow, and turns every record
+//! into [`DashUpdate`]s.
+//!
+//! The Q-table is rebuilt here ([`Rebuild`]) the way `nxt-learn relearn`
+//! ([`crate::cmd::relearn::relearn`]) does it: each step's (state, recorded action, reward and
+//! next state recomputed from the recorded sensors) goes through a fresh
+//! [`crate::learn::Agent`] with the recorded config, live config changes apply at their step,
+//! and steps between `exploit-on` and `exploit-off` are not learned. Updates are deterministic
+//! given the steps, so the table is the run's. A resumed run continues the same agent: its
+//! checkpoint is the agent after the steps before the resume point, and when the earlier
+//! segment went further than that (the run was killed between checkpoints) the table is
+//! rebuilt from the steps before the resume point.
+//!
+//! Only complete lines are read; a line still being written waits for its newline. A bad line
+//! becomes a notice on the page, never a panic.
+
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use super::{DashUpdate, Feed, RunInfo, StepUpdate, TableSource, TableView};
+use crate::configs::ConfigSource;
+use crate::learn::Agent;
+use crate::link::LinkKind;
+use crate::sim::world::Arena;
+use crate::task::{Sensors, Task};
+use crate::trace::{EventRecord, Record, StepRecord, TraceHeader, FORMAT_VERSION};
+
+/// How often the files are looked at when nothing new came.
+const POLL: Duration = Duration::from_millis(100);
+
+/// Follows one run directory.
+#[derive(Debug)]
+pub struct RunFollower {
+    dir: PathBuf,
+    table: TableSource,
+}
+
+impl RunFollower {
+    /// Follow `dir` (it may not exist yet: the run is about to create it).
+    pub fn new(dir: PathBuf, table: TableSource) -> Self {
+        Self { dir, table }
+    }
+
+    /// Read what is there, then keep following until `stop` is set or the feed is gone.
+    pub fn run(self, feed: &Feed, stop: &AtomicBool) {
+        let mut rebuild = Rebuild::new(self.table);
+        let mut current: Option<(usize, Tail)> = None;
+        let mut waiting_said = false;
+        while !stop.load(Ordering::SeqCst) {
+            let segments = segments(&self.dir);
+            let next_index = current.as_ref().map_or(0, |(i, _)| i + 1);
+            let mut got = 0;
+            if let Some((_, tail)) = current.as_mut() {
+                match tail.read_lines() {
+                    Ok(lines) => {
+                        got = lines.len();
+                        for (number, text) in lines {
+                            for u in rebuild.line(&text, &tail.name, number) {
+                                if !feed.publish(u) {
+                                    return;
+                                }
+                            }
+                        }
+                    }
+                    Err(e) => {
+                        let _ = feed.publish(DashUpdate::Notice(format!(
+                            "cannot read {}: {e}",
+                            tail.path.display()
+                        )));
+                        std::thread::sleep(POLL * 10);
+                    }
+                }
+            }
+            // A later segment exists only once this one is finished (a resume starts after the
+            // run before it ended): move on when it is drained.
+            if got == 0 {
+                if let Some((_, path)) = segments.get(next_index) {
+                    match Tail::open(path) {
+                        Ok(t) => {
+                            current = Some((next_index, t));
+                            continue;
+                        }
+                        Err(e) => tracing::debug!("dashboard: {e}"),
+                    }
+                } else if current.is_none() && !waiting_said {
+                    waiting_said = true;
+                    let _ = feed.publish(DashUpdate::Notice(format!(
+                        "waiting for {} to appear",
+                        self.dir.join(crate::trace::FILE_NAME).display()
+                    )));
+                }
+                std::thread::sleep(POLL);
+            }
+        }
+    }
+}
+
+/// The trace segments of a run directory in step order: `trace.jsonl` (step 0), then
+/// `trace.resume-N.jsonl` by N.
+pub fn segments(dir: &Path) -> Vec<(u64, PathBuf)> {
+    let mut v: Vec<(u64, PathBuf)> = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().to_str()?.to_string();
+            let start = if name == crate::trace::FILE_NAME {
+                0
+            } else {
+                name.strip_prefix("trace.resume-")?
+                    .strip_suffix(".jsonl")?
+                    .parse()
+                    .ok()?
+            };
+            Some((start, e.path()))
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// One file read as it grows, complete lines only.
+#[derive(Debug)]
+struct Tail {
+    path: PathBuf,
+    name: String,
+    file: File,
+    offset: u64,
+    partial: Vec<u8>,
+    line: usize,
+}
+
+impl Tail {
+    fn open(path: &Path) -> std::io::Result<Tail> {
+        Ok(Tail {
+            path: path.to_path_buf(),
+            name: path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            file: File::open(path)?,
+            offset: 0,
+            partial: Vec::new(),
+            line: 0,
+        })
+    }
+
+    /// The complete lines added since the last call, with their 1-based numbers.
+    fn read_lines(&mut self) -> std::io::Result<Vec<(usize, String)>> {
+        self.file.seek(SeekFrom::Start(self.offset))?;
+        let mut buf = Vec::new();
+        // At most 4 MiB at a time, so a long finished trace streams in pieces.
+        let n = (&mut self.file).take(4 << 20).read_to_end(&mut buf)?;
+        self.offset += n as u64;
+        self.partial.extend_from_slice(&buf);
+        let mut out = Vec::new();
+        let mut start = 0;
+        while let Some(i) = self.partial[start..].iter().position(|&b| b == b'\n') {
+            self.line += 1;
+            let text = String::from_utf8_lossy(&self.partial[start..start + i]).into_owned();
+            out.push((self.line, text));
+            start += i + 1;
+        }
+        self.partial.drain(..start);
+        Ok(out)
+    }
+}
+
+/// The Q-table rebuilt from the records, and the records turned into updates.
+#[derive(Debug)]
+pub struct Rebuild {
+    source: TableSource,
+    task: Option<Task>,
+    agent: Option<Agent>,
+    seed: u64,
+    exploiting: bool,
+    chained: Option<usize>,
+    /// The step the next record should have; a smaller one starts a rollback.
+    next_step: u64,
+    /// First header, config changes, events and steps so far, for a rollback.
+    history: Vec<Record>,
+    counted: Vec<Vec<u64>>,
+    rebuilding: bool,
+}
+
+impl Rebuild {
+    /// Nothing read yet.
+    pub fn new(source: TableSource) -> Self {
+        Self {
+            source,
+            task: None,
+            agent: None,
+            seed: 0,
+            exploiting: false,
+            chained: None,
+            next_step: 0,
+            history: Vec::new(),
+            counted: Vec::new(),
+            rebuilding: false,
+        }
+    }
+
+    /// One line of `file` (1-based `number`): the updates it makes.
+    pub fn line(&mut self, text: &str, file: &str, number: usize) -> Vec<DashUpdate> {
+        if text.trim().is_empty() {
+            return Vec::new();
+        }
+        let value: serde_json::Value = match serde_json::from_str(text) {
+            Ok(v) => v,
+            Err(e) => {
+                return vec![DashUpdate::Notice(format!(
+                    "{file}:{number}: not JSON, line skipped: {e}"
+                ))]
+            }
+        };
+        let sense_to_act_us = value.get("sense_to_act_us").and_then(|v| v.as_u64());
+        let record: Record = match serde_json::from_value(value) {
+            Ok(r) => r,
+            Err(e) => {
+                return vec![DashUpdate::Notice(format!(
+                    "{file}:{number}: not a trace record, line skipped: {e}"
+                ))]
+            }
+        };
+        self.record(record, file, sense_to_act_us)
+    }
+
+    /// One record: the updates it makes.
+    pub fn record(
+        &mut self,
+        rec: Record,
+        file: &str,
+        sense_to_act_us: Option<u64>,
+    ) -> Vec<DashUpdate> {
+        match rec {
+            Record::Header(h) => self.header(h, file),
+            Record::Step(s) => self.step(s, sense_to_act_us),
+            Record::Config(c) => {
+                if !self.rebuilding {
+                    self.history.push(Record::Config(c.clone()));
+                }
+                let origin = format!("{file} (config v{} at step {})", c.version, c.step);
+                let mut out = Vec::new();
+                match recorded_task(&origin, &c.text) {
+                    Ok(t) => {
+                        if let Some(a) = self.agent.as_mut() {
+                            a.set_params(t.learning());
+                        }
+                        self.task = Some(t);
+                    }
+                    Err(e) => out.push(DashUpdate::Notice(e)),
+                }
+                out.push(DashUpdate::Config(c));
+                out
+            }
+            Record::Event(e) => {
+                match e.kind.as_str() {
+                    "exploit-on" => self.exploiting = true,
+                    "exploit-off" => self.exploiting = false,
+                    "resume" | "reconnect" | "segment" => self.chained = None,
+                    _ => {}
+                }
+                if !self.rebuilding {
+                    self.history.push(Record::Event(e.clone()));
+                }
+                if e.kind == "segment" {
+                    Vec::new()
+                } else {
+                    vec![DashUpdate::Event(e)]
+                }
+            }
+            Record::Exchange(_) => Vec::new(),
+        }
+    }
+
+    fn header(&mut self, h: TraceHeader, file: &str) -> Vec<DashUpdate> {
+        if h.format > FORMAT_VERSION {
+            return vec![DashUpdate::Notice(format!(
+                "{file}: trace format {} is newer than this nxt-learn reads ({FORMAT_VERSION})",
+                h.format
+            ))];
+        }
+        let task = match recorded_task(&format!("{file} (header)"), &h.config) {
+            Ok(t) => t,
+            Err(e) => return vec![DashUpdate::Notice(e)],
+        };
+        if self.agent.is_none() {
+            self.seed = h.seed;
+            self.agent = Some(fresh_agent(&task, h.seed));
+            self.counted = vec![vec![0; task.n_actions()]; task.n_states()];
+            self.history.push(Record::Header(h.clone()));
+        } else {
+            // A resumption: its state was observed afresh, exploit-only starts off.
+            if let Some(a) = self.agent.as_mut() {
+                a.set_params(task.learning());
+            }
+            self.exploiting = false;
+            self.history.push(Record::Event(EventRecord {
+                step: self.next_step,
+                kind: "segment".into(),
+                detail: file.to_string(),
+            }));
+            self.chained = None;
+        }
+        let world = (h.link_kind == LinkKind::Sim)
+            .then(|| {
+                let name = h
+                    .link
+                    .strip_prefix("sim:")
+                    .filter(|w| !w.is_empty())
+                    .unwrap_or(task.default_world());
+                Arena::load(name)
+                    .map_err(|e| tracing::warn!("dashboard: no arena drawing: {e}"))
+                    .ok()
+            })
+            .flatten();
+        let info = RunInfo {
+            task: task.name().to_string(),
+            states: (0..task.n_states())
+                .map(|s| task.state_name(s).to_string())
+                .collect(),
+            actions: (0..task.n_actions())
+                .map(|a| task.action_name(a).to_string())
+                .collect(),
+            config_text: h.config.clone(),
+            port: h.link.clone(),
+            link_kind: h.link_kind,
+            world,
+            exploit_run: matches!(self.source, TableSource::Fixed(_)),
+            segment: file.to_string(),
+        };
+        self.task = Some(task);
+        vec![DashUpdate::Started(Box::new(info))]
+    }
+
+    fn step(&mut self, s: StepRecord, sense_to_act_us: Option<u64>) -> Vec<DashUpdate> {
+        if s.step < self.next_step && !self.rebuilding {
+            self.roll_back(s.step);
+        }
+        let (Some(task), Some(agent)) = (self.task.as_ref(), self.agent.as_mut()) else {
+            return vec![DashUpdate::Notice(format!(
+                "step {} before a readable header: skipped",
+                s.step
+            ))];
+        };
+        if s.action >= task.n_actions() || s.state >= task.n_states() {
+            return vec![DashUpdate::Notice(format!(
+                "step {}: state {} / action {} outside task {} ({} states, {} actions): skipped",
+                s.step,
+                s.state,
+                s.action,
+                task.name(),
+                task.n_states(),
+                task.n_actions()
+            ))];
+        }
+        let sensors = Sensors {
+            left_bumper: s.left_bumper,
+            right_bumper: s.right_bumper,
+            sonar_cm: s.sonar_cm,
+        };
+        let state = self.chained.unwrap_or(s.state);
+        let next = task.state(&sensors);
+        let reward = task.reward(&sensors, s.left_delta, s.right_delta);
+        let learned = !self.exploiting && matches!(self.source, TableSource::Relearn);
+        if learned {
+            agent.learn(state, s.action, reward, next);
+        }
+        self.chained = Some(next);
+        self.next_step = s.step + 1;
+        if let Some(row) = self.counted.get_mut(s.state) {
+            if let Some(c) = row.get_mut(s.action) {
+                *c += 1;
+            }
+        }
+        if !self.rebuilding {
+            self.history.push(Record::Step(s.clone()));
+        }
+        if self.rebuilding {
+            return Vec::new();
+        }
+        let table = self.table();
+        vec![DashUpdate::Step(Box::new(StepUpdate {
+            record: s,
+            sense_to_act_us,
+            learned,
+            table,
+        }))]
+    }
+
+    /// The table as it stands.
+    pub fn table(&self) -> TableView {
+        match (&self.source, &self.agent) {
+            (TableSource::Fixed(q), _) => TableView {
+                q: q.q.clone(),
+                visits: self.counted.clone(),
+                policy: q.policy.clone(),
+                updates: q.steps,
+            },
+            (TableSource::Relearn, Some(a)) => TableView {
+                q: a.q(),
+                visits: a.visits().to_vec(),
+                policy: a.policy().to_vec(),
+                updates: a.steps(),
+            },
+            (TableSource::Relearn, None) => TableView::default(),
+        }
+    }
+
+    /// A later segment starts before the steps already learned: rebuild from the records
+    /// before `step`, as the checkpoint the run resumed from held them.
+    fn roll_back(&mut self, step: u64) {
+        let keep: Vec<Record> = std::mem::take(&mut self.history)
+            .into_iter()
+            .filter(|r| match r {
+                Record::Step(s) => s.step < step,
+                Record::Config(c) => c.step < step,
+                Record::Event(e) => e.step < step,
+                Record::Header(_) | Record::Exchange(_) => true,
+            })
+            .collect();
+        self.agent = None;
+        self.task = None;
+        self.exploiting = false;
+        self.chained = None;
+        self.next_step = 0;
+        self.counted.clear();
+        self.rebuilding = true;
+        for r in keep.iter().cloned() {
+            let _ = self.record(r, "rollback", None);
+        }
+        self.rebuilding = false;
+        self.history = keep;
+        self.chained = None;
+        self.exploiting = false;
+    }
+}
+
+fn fresh_agent(task: &Task, seed: u64) -> Agent {
+    let mut agent = Agent::new(task.n_states(), task.n_actions(), task.learning(), seed);
+    agent.set_optimal(task.optimal().cloned());
+    agent
+}
+
+fn recorded_task(origin: &str, text: &str) -> Result<Task, String> {
+    let src = ConfigSource {
+        origin: origin.to_string(),
+        path: None,
+        text: text.to_string(),
+    };
+    Task::from_source(&src)
+        .map_err(|e| format!("the config recorded in {origin} does not load: {e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fixture() -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/wander1/trace.jsonl")
+    }
+
+    fn feed_file(r: &mut Rebuild, path: &Path) -> Vec<DashUpdate> {
+        let text = std::fs::read_to_string(path).unwrap();
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        text.lines()
+            .enumerate()
+            .flat_map(|(i, l)| r.line(l, &name, i + 1))
+            .collect()
+    }
+
+    #[test]
+    fn the_rebuilt_table_is_relearn_s() {
+        let path = fixture();
+        let mut r = Rebuild::new(TableSource::Relearn);
+        let updates = feed_file(&mut r, &path);
+        let trace = crate::trace::read_trace(&path).unwrap();
+        let want = crate::cmd::relearn::relearn(&trace, None, None).unwrap();
+        let got = r.table();
+        assert_eq!(got.q, want.agent.q());
+        assert_eq!(got.visits, want.agent.visits());
+        assert_eq!(got.policy, want.agent.policy());
+        let steps = updates
+            .iter()
+            .filter(|u| matches!(u, DashUpdate::Step(_)))
+            .count();
+        assert_eq!(steps as u64, want.steps);
+        assert!(matches!(updates.first(), Some(DashUpdate::Started(i)) if i.states.len() == 4));
+    }
+
+    #[test]
+    fn a_resume_from_an_earlier_checkpoint_rolls_back() {
+        let path = fixture();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        // Whole run once; then the same run as "killed after step 120, resumed at 100".
+        let mut whole = Rebuild::new(TableSource::Relearn);
+        for (i, l) in lines.iter().enumerate() {
+            whole.line(l, "trace.jsonl", i + 1);
+        }
+        let step_of = |l: &str| -> Option<u64> {
+            let v: serde_json::Value = serde_json::from_str(l).ok()?;
+            (v["kind"] == "step").then(|| v["step"].as_u64()).flatten()
+        };
+        let mut split = Rebuild::new(TableSource::Relearn);
+        for (i, l) in lines.iter().enumerate() {
+            if step_of(l).is_some_and(|s| s > 120) {
+                break;
+            }
+            split.line(l, "trace.jsonl", i + 1);
+        }
+        split.line(lines[0], "trace.resume-100.jsonl", 1);
+        for (i, l) in lines.iter().enumerate() {
+            if step_of(l).is_some_and(|s| s >= 100) {
+                split.line(l, "trace.resume-100.jsonl", i + 1);
+            }
+        }
+        // Steps 100.. are learned once, from a re-observed state at 100, as after a resume.
+        assert_eq!(split.table().updates, whole.table().updates);
+        assert_eq!(split.table().visits, whole.table().visits);
+    }
+
+    #[test]
+    fn bad_lines_become_notices() {
+        let mut r = Rebuild::new(TableSource::Relearn);
+        let u = r.line("{not json", "trace.jsonl", 3);
+        assert!(matches!(&u[..], [DashUpdate::Notice(m)] if m.starts_with("trace.jsonl:3:")));
+        let u = r.line(r#"{"kind":"step","step":0}"#, "trace.jsonl", 4);
+        assert!(matches!(&u[..], [DashUpdate::Notice(_)]));
+        let u = r.line(
+            r#"{"kind":"step","step":0,"t_us":0,"left_bumper":false,"right_bumper":false,"sonar_cm":1,"left_tacho":0,"right_tacho":0,"left_delta":0,"right_delta":0,"state":0,"action":0,"reward":0.0,"config_version":1,"period_us":1,"observe_us":1}"#,
+            "trace.jsonl",
+            5,
+        );
+        assert!(
+            matches!(&u[..], [DashUpdate::Notice(m)] if m.contains("before a readable header"))
+        );
+    }
+
+    #[test]
+    fn segments_come_in_step_order() {
+        let dir = tempfile::tempdir().unwrap();
+        for n in [
+            "trace.resume-200.jsonl",
+            "trace.jsonl",
+            "trace.resume-40.jsonl",
+            "x.jsonl",
+        ] {
+            std::fs::write(dir.path().join(n), "").unwrap();
+        }
+        let got: Vec<u64> = segments(dir.path()).into_iter().map(|(s, _)| s).collect();
+        assert_eq!(got, vec![0, 40, 200]);
+    }
+}

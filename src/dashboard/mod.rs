@@ -1,0 +1,249 @@
+//! The live dashboard: a run streamed to browsers (issue 16).
+//!
+//! Three parts, joined by a typed update stream ([`DashUpdate`]):
+//!
+//! * a **source** of updates. Today that is [`follow::RunFollower`], which tails a run
+//!   directory's `trace.jsonl` (and its `trace.resume-N.jsonl` segments) as the run loop writes
+//!   it and rebuilds the Q-table by feeding the recorded steps to the project's own
+//!   [`crate::learn::Agent`], the way `nxt-learn relearn` does. It needs nothing from the loop
+//!   but the files, so it works for running and finished runs alike. Any other source (an
+//!   in-process subscriber of the run loop's events) only has to push [`DashUpdate`]s into a
+//!   [`Feed`];
+//! * the **aggregator** ([`state::DashState`]), which folds updates into what the page shows
+//!   and renders one JSON frame at most every [`FRAME_INTERVAL`];
+//! * the **server** ([`server`]): axum on its own thread with its own single-threaded tokio
+//!   runtime. It serves the page (built into the binary), the frames as Server-Sent Events and
+//!   the control buttons.
+//!
+//! Nothing here can slow the run loop: the loop does not know the dashboard exists (the
+//! follower reads files; the buttons reach the loop through a channel it polls at step
+//! boundaries, [`crate::run::RunConfig::remote_controls`]). Clients only ever see the newest
+//! frame (a `tokio::sync::watch`), so a slow client skips frames and a client that stops
+//! reading costs one idle connection, never a growing queue.
+//!
+//! Security: loopback unless another address is given explicitly (then a warning); every
+//! data and control request needs the run's random token (403 without it); controls are
+//! refused from another origin (`Origin`, `Sec-Fetch-Site`); the page puts every string from
+//! the files into the DOM as text (`textContent`), never as HTML.
+
+pub mod follow;
+pub mod server;
+pub mod state;
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::mpsc;
+use std::time::Duration;
+
+use crate::link::LinkKind;
+use crate::run::controls::Control;
+use crate::run::outputs::QFile;
+use crate::sim::world::Arena;
+use crate::trace::{ConfigRecord, EventRecord, StepRecord};
+
+/// The address `--dashboard` binds without a value: loopback, any free port.
+pub const DEFAULT_ADDR: &str = "127.0.0.1:0";
+
+/// The shortest time between two frames sent to the browsers (coalescing).
+pub const FRAME_INTERVAL: Duration = Duration::from_millis(100);
+
+/// How many updates may wait between a source and the aggregator.
+pub const FEED_CAPACITY: usize = 4096;
+
+/// One thing that happened in the run, in the order it happened.
+#[derive(Debug, Clone)]
+pub enum DashUpdate {
+    /// A trace segment began: the run (or its resumption) and what it runs.
+    Started(Box<RunInfo>),
+    /// A step was recorded, with the table after it.
+    Step(Box<StepUpdate>),
+    /// The live config changed.
+    Config(ConfigRecord),
+    /// A control, a rejected config edit, a reconnection, the stop, …
+    Event(EventRecord),
+    /// Something the page should say (the follower cannot read a file, …).
+    Notice(String),
+}
+
+/// What a run segment runs, from its trace header.
+#[derive(Debug, Clone)]
+pub struct RunInfo {
+    /// Task name.
+    pub task: String,
+    /// State names, by index.
+    pub states: Vec<String>,
+    /// Action names, by index.
+    pub actions: Vec<String>,
+    /// The config text in force at the segment's start.
+    pub config_text: String,
+    /// The `--port` as recorded (`sim:scenario-a`, `usb`, …).
+    pub port: String,
+    /// Transport kind.
+    pub link_kind: LinkKind,
+    /// The virtual world, on a sim link.
+    pub world: Option<Arena>,
+    /// Learning or following a fixed policy.
+    pub exploit_run: bool,
+    /// The segment's file name (`trace.jsonl`, `trace.resume-40.jsonl`).
+    pub segment: String,
+}
+
+/// One recorded step and the Q-table after it.
+#[derive(Debug, Clone)]
+pub struct StepUpdate {
+    /// The step as recorded.
+    pub record: StepRecord,
+    /// Sense-to-act time (µs), when the trace records it.
+    pub sense_to_act_us: Option<u64>,
+    /// Whether this step was learned from (not during exploit-only).
+    pub learned: bool,
+    /// The table after this step.
+    pub table: TableView,
+}
+
+/// The Q-table as the page shows it.
+#[derive(Debug, Clone, Default)]
+pub struct TableView {
+    /// Q values, `[state][action]`.
+    pub q: Vec<Vec<f64>>,
+    /// Visits, `[state][action]`.
+    pub visits: Vec<Vec<u64>>,
+    /// The greedy action per state.
+    pub policy: Vec<usize>,
+    /// Updates applied so far.
+    pub updates: u64,
+}
+
+/// Where updates go: a bounded channel into the aggregator.
+#[derive(Debug, Clone)]
+pub struct Feed {
+    tx: tokio::sync::mpsc::Sender<DashUpdate>,
+}
+
+impl Feed {
+    /// Hand over an update without ever waiting; `false` when the aggregator is behind by
+    /// [`FEED_CAPACITY`] updates (the update is dropped) or gone. This is what a real-time
+    /// caller (the run loop) uses.
+    pub fn try_publish(&self, u: DashUpdate) -> bool {
+        self.tx.try_send(u).is_ok()
+    }
+
+    /// Hand over an update, waiting while the aggregator is behind; `false` when it is gone.
+    /// For sources that may wait (the file follower catching up with a long trace). Must not be
+    /// called from inside the dashboard's runtime.
+    pub fn publish(&self, u: DashUpdate) -> bool {
+        self.tx.blocking_send(u).is_ok()
+    }
+}
+
+/// How the page gets its Q-table for a run directory.
+#[derive(Debug, Clone, Default)]
+pub enum TableSource {
+    /// Rebuild it from the recorded steps (a learning run).
+    #[default]
+    Relearn,
+    /// A fixed policy's table (an `exploit` run: `RUN_DIR/q.json`); visits are counted.
+    Fixed(Box<QFile>),
+}
+
+/// What to serve.
+#[derive(Debug)]
+pub struct Options {
+    /// The run directory to follow.
+    pub run_dir: PathBuf,
+    /// Where to listen.
+    pub addr: SocketAddr,
+    /// The running loop's control queue; `None` when only following files.
+    pub controls: Option<mpsc::Sender<Control>>,
+    /// Where the table comes from.
+    pub table: TableSource,
+}
+
+/// A running dashboard. Dropping it stops the server and the follower.
+#[derive(Debug)]
+pub struct Dashboard {
+    /// The address it listens on (the real port when 0 was asked for).
+    pub addr: SocketAddr,
+    /// The run's token, needed by every data and control request.
+    pub token: String,
+    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
+    stop_follower: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl Dashboard {
+    /// Bind, start the server and the follower on their own threads, and return at once.
+    pub fn start(opts: Options) -> anyhow::Result<Dashboard> {
+        use anyhow::Context;
+        if !opts.addr.ip().is_loopback() {
+            tracing::warn!(
+                "the dashboard listens on {}: anyone who can reach that address can watch this run (the controls still need the token in the URL)",
+                opts.addr
+            );
+        }
+        let listener = std::net::TcpListener::bind(opts.addr)
+            .with_context(|| format!("dashboard: cannot listen on {}", opts.addr))?;
+        listener
+            .set_nonblocking(true)
+            .context("dashboard: cannot make the socket non-blocking")?;
+        let addr = listener
+            .local_addr()
+            .context("dashboard: no local address")?;
+        let token = new_token();
+        let (tx, rx) = tokio::sync::mpsc::channel(FEED_CAPACITY);
+        let feed = Feed { tx };
+        let (shutdown_tx, shutdown_rx) = tokio::sync::oneshot::channel();
+        let server = server::Server::new(token.clone(), opts.controls);
+        let server_thread = std::thread::Builder::new()
+            .name("nxt-learn-dashboard".into())
+            .spawn(move || server.run(listener, rx, shutdown_rx))
+            .context("dashboard: cannot start the server thread")?;
+        let stop_follower = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let follower = follow::RunFollower::new(opts.run_dir, opts.table);
+        let stop = stop_follower.clone();
+        let follower_thread = std::thread::Builder::new()
+            .name("nxt-learn-follow".into())
+            .spawn(move || follower.run(&feed, &stop))
+            .context("dashboard: cannot start the run follower")?;
+        Ok(Dashboard {
+            addr,
+            token,
+            shutdown: Some(shutdown_tx),
+            stop_follower,
+            threads: vec![server_thread, follower_thread],
+        })
+    }
+
+    /// The page's address with the token, as printed on start.
+    pub fn url(&self) -> String {
+        format!("http://{}/?token={}", self.addr, self.token)
+    }
+
+    /// Block until the server ends (it runs until the process is stopped).
+    pub fn wait(mut self) {
+        if let Some(t) = self.threads.drain(..1).next() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for Dashboard {
+    fn drop(&mut self) {
+        self.stop_follower
+            .store(true, std::sync::atomic::Ordering::SeqCst);
+        if let Some(s) = self.shutdown.take() {
+            let _ = s.send(());
+        }
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+/// 128 random bits from the OS, as hex.
+fn new_token() -> String {
+    use rand::RngCore;
+    let mut b = [0u8; 16];
+    rand::rngs::OsRng.fill_bytes(&mut b);
+    hex::encode(b)
+}

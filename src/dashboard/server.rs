@@ -1,0 +1,375 @@
+//! The dashboard's HTTP side: axum on a single-threaded tokio runtime of its own.
+//!
+//! Routes: `/` and the page's assets (built into the binary, public: they hold no run data);
+//! `GET /events?token=T` (Server-Sent Events, one JSON frame per message, newest only);
+//! `GET /api/frame?token=T` (the current frame once); `POST /api/control/ACTION?token=T`
+//! with ACTION `toggle-pause`, `toggle-exploit`, `save-and-stop` or `stop`, which sends the
+//! same [`Control`] the keys send. The token may also come in an `X-Dashboard-Token` header.
+//! Controls are refused (403) without the token or from another origin: a browser says where
+//! a request comes from in `Sec-Fetch-Site` and `Origin`, and a page on another site can
+//! neither read the token nor pass these checks.
+
+use std::convert::Infallible;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{mpsc, Arc, Mutex};
+use std::time::Instant;
+
+use axum::extract::{Path, State};
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode, Uri};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::Router;
+use tokio::sync::{mpsc as tmpsc, oneshot, watch};
+
+use super::state::DashState;
+use super::{DashUpdate, FRAME_INTERVAL};
+use crate::run::controls::Control;
+
+/// At most this many streams at once; more get 503 (each costs a task and a socket).
+const MAX_CLIENTS: usize = 32;
+
+const INDEX_HTML: &str = include_str!("assets/index.html");
+const APP_JS: &str = include_str!("assets/app.js");
+const STYLE_CSS: &str = include_str!("assets/style.css");
+const UPLOT_JS: &str = include_str!("assets/vendor/uPlot.iife.min.js");
+const UPLOT_CSS: &str = include_str!("assets/vendor/uPlot.min.css");
+
+/// The page may load only its own scripts and styles and talk only to this server, so even a
+/// string that slipped into the DOM as HTML could not run.
+const CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self' 'unsafe-inline'; \
+                   img-src 'self' data:; connect-src 'self'; frame-ancestors 'none'; base-uri 'none'; form-action 'none'";
+
+/// The server's shared state.
+#[derive(Debug)]
+pub struct Server {
+    token: String,
+    controls: Option<Mutex<mpsc::Sender<Control>>>,
+    clients: AtomicUsize,
+}
+
+type Shared = Arc<(Server, watch::Receiver<Arc<str>>)>;
+
+impl Server {
+    /// A server for one run.
+    pub fn new(token: String, controls: Option<mpsc::Sender<Control>>) -> Self {
+        Self {
+            token,
+            controls: controls.map(Mutex::new),
+            clients: AtomicUsize::new(0),
+        }
+    }
+
+    /// Serve until `shutdown` fires (or its sender is dropped). Runs the aggregator too.
+    pub fn run(
+        self,
+        listener: std::net::TcpListener,
+        updates: tmpsc::Receiver<DashUpdate>,
+        shutdown: oneshot::Receiver<()>,
+    ) {
+        let rt = match tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+        {
+            Ok(rt) => rt,
+            Err(e) => {
+                tracing::error!("dashboard: cannot start its runtime: {e}");
+                return;
+            }
+        };
+        let controls = self.controls.is_some();
+        rt.block_on(async move {
+            let first: Arc<str> = Arc::from(DashState::new(controls).frame());
+            let (frames_tx, frames_rx) = watch::channel(first);
+            tokio::spawn(aggregate(updates, frames_tx, controls));
+            let listener = match tokio::net::TcpListener::from_std(listener) {
+                Ok(l) => l,
+                Err(e) => {
+                    tracing::error!("dashboard: cannot use the socket: {e}");
+                    return;
+                }
+            };
+            let app = router(Arc::new((self, frames_rx)));
+            // Not a graceful shutdown: that would wait for every open event stream to end.
+            tokio::select! {
+                r = axum::serve(listener, app) => {
+                    if let Err(e) = r {
+                        tracing::error!("dashboard: server stopped: {e}");
+                    }
+                }
+                _ = shutdown => {}
+            }
+        });
+    }
+}
+
+/// Fold updates into the state and publish a frame at most every [`FRAME_INTERVAL`].
+async fn aggregate(
+    mut updates: tmpsc::Receiver<DashUpdate>,
+    frames: watch::Sender<Arc<str>>,
+    controls: bool,
+) {
+    let mut st = DashState::new(controls);
+    let mut last = Instant::now();
+    while let Some(u) = updates.recv().await {
+        st.apply(u);
+        let deadline = tokio::time::Instant::from_std(last + FRAME_INTERVAL);
+        let mut open = true;
+        while let Ok(next) = tokio::time::timeout_at(deadline, updates.recv()).await {
+            match next {
+                Some(u) => st.apply(u),
+                None => {
+                    open = false;
+                    break;
+                }
+            }
+        }
+        frames.send_replace(Arc::from(st.frame()));
+        last = Instant::now();
+        if !open {
+            break;
+        }
+    }
+    // The source ended: the last frame stays up for late viewers.
+}
+
+fn router(shared: Shared) -> Router {
+    Router::new()
+        .route("/", get(index))
+        .route(
+            "/app.js",
+            get(|| asset(APP_JS, "text/javascript; charset=utf-8")),
+        )
+        .route(
+            "/style.css",
+            get(|| asset(STYLE_CSS, "text/css; charset=utf-8")),
+        )
+        .route(
+            "/uplot.js",
+            get(|| asset(UPLOT_JS, "text/javascript; charset=utf-8")),
+        )
+        .route(
+            "/uplot.css",
+            get(|| asset(UPLOT_CSS, "text/css; charset=utf-8")),
+        )
+        .route("/events", get(events))
+        .route("/api/frame", get(frame))
+        .route("/api/control/{action}", post(control))
+        .with_state(shared)
+}
+
+fn with_security_headers(mut r: Response) -> Response {
+    let h = r.headers_mut();
+    h.insert(
+        header::CONTENT_SECURITY_POLICY,
+        HeaderValue::from_static(CSP),
+    );
+    h.insert(
+        header::X_CONTENT_TYPE_OPTIONS,
+        HeaderValue::from_static("nosniff"),
+    );
+    // The token is in the page's URL: never send it on as a referrer.
+    h.insert(
+        header::REFERRER_POLICY,
+        HeaderValue::from_static("no-referrer"),
+    );
+    h.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
+    r
+}
+
+async fn index() -> Response {
+    asset(INDEX_HTML, "text/html; charset=utf-8").await
+}
+
+async fn asset(body: &'static str, kind: &'static str) -> Response {
+    with_security_headers(([(header::CONTENT_TYPE, kind)], body).into_response())
+}
+
+fn refuse(code: StatusCode, why: &str) -> Response {
+    with_security_headers((code, format!("{why}\n")).into_response())
+}
+
+/// The token from `?token=` or the `X-Dashboard-Token` header matches.
+fn token_ok(server: &Server, uri: &Uri, headers: &HeaderMap) -> bool {
+    let from_query = uri.query().and_then(|q| {
+        q.split('&')
+            .find_map(|kv| kv.strip_prefix("token="))
+            .map(str::to_string)
+    });
+    let from_header = headers
+        .get("x-dashboard-token")
+        .and_then(|v| v.to_str().ok())
+        .map(str::to_string);
+    match from_query.or(from_header) {
+        Some(t) => constant_time_eq(t.as_bytes(), server.token.as_bytes()),
+        None => false,
+    }
+}
+
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+/// A browser request from this page (or typed in), not from another site. Requests without
+/// either header come from programs, which need the token all the same.
+fn same_origin(headers: &HeaderMap) -> bool {
+    if let Some(site) = headers.get("sec-fetch-site") {
+        if !matches!(site.to_str(), Ok("same-origin") | Ok("none")) {
+            return false;
+        }
+    }
+    if let Some(origin) = headers.get(header::ORIGIN) {
+        let host = headers.get(header::HOST).and_then(|h| h.to_str().ok());
+        return match (origin.to_str(), host) {
+            (Ok(o), Some(h)) => o == format!("http://{h}"),
+            _ => false,
+        };
+    }
+    true
+}
+
+async fn frame(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Response {
+    if !token_ok(&s.0, &uri, &headers) {
+        return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
+    }
+    let f = s.1.borrow().clone();
+    with_security_headers(
+        ([(header::CONTENT_TYPE, "application/json")], f.to_string()).into_response(),
+    )
+}
+
+/// Decrements the client count when a stream ends.
+struct ClientSlot(Shared);
+
+impl Drop for ClientSlot {
+    fn drop(&mut self) {
+        self.0 .0.clients.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+async fn events(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Response {
+    if !token_ok(&s.0, &uri, &headers) {
+        return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
+    }
+    if s.0.clients.fetch_add(1, Ordering::SeqCst) >= MAX_CLIENTS {
+        s.0.clients.fetch_sub(1, Ordering::SeqCst);
+        return refuse(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "too many dashboard clients",
+        );
+    }
+    let slot = ClientSlot(s.clone());
+    let rx = s.1.clone();
+    // The newest frame only: a client that reads slowly skips frames, one that stops reading
+    // holds nothing but this receiver.
+    let stream =
+        futures_util::stream::unfold((rx, slot, true), |(mut rx, slot, first)| async move {
+            if !first && rx.changed().await.is_err() {
+                return None;
+            }
+            let f = rx.borrow_and_update().clone();
+            Some((
+                Ok::<_, Infallible>(Event::default().data(&*f)),
+                (rx, slot, false),
+            ))
+        });
+    with_security_headers(
+        Sse::new(stream)
+            .keep_alive(KeepAlive::default())
+            .into_response(),
+    )
+}
+
+async fn control(
+    State(s): State<Shared>,
+    Path(action): Path<String>,
+    uri: Uri,
+    headers: HeaderMap,
+) -> Response {
+    if !token_ok(&s.0, &uri, &headers) {
+        return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
+    }
+    if !same_origin(&headers) {
+        return refuse(
+            StatusCode::FORBIDDEN,
+            "refused: the request comes from another site",
+        );
+    }
+    let c = match action.as_str() {
+        "toggle-pause" => Control::TogglePause,
+        "toggle-exploit" => Control::ToggleExploit,
+        "save-and-stop" => Control::SaveAndStop,
+        "stop" => Control::Stop,
+        _ => {
+            return refuse(
+                StatusCode::NOT_FOUND,
+                "unknown control: toggle-pause, toggle-exploit, save-and-stop or stop",
+            )
+        }
+    };
+    let Some(tx) = &s.0.controls else {
+        return refuse(
+            StatusCode::CONFLICT,
+            "this dashboard only follows the run's files; start the run with --dashboard for the controls",
+        );
+    };
+    let sent = tx.lock().map(|t| t.send(c).is_ok()).unwrap_or(false);
+    if !sent {
+        return refuse(StatusCode::GONE, "the run has ended");
+    }
+    tracing::info!("dashboard: {action}");
+    with_security_headers(
+        (
+            [(header::CONTENT_TYPE, "application/json")],
+            format!("{{\"ok\":true,\"control\":\"{action}\"}}"),
+        )
+            .into_response(),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn headers(pairs: &[(&'static str, &'static str)]) -> HeaderMap {
+        let mut h = HeaderMap::new();
+        for (k, v) in pairs {
+            h.insert(*k, HeaderValue::from_static(v));
+        }
+        h
+    }
+
+    #[test]
+    fn origin_checks() {
+        assert!(same_origin(&headers(&[])));
+        assert!(same_origin(&headers(&[
+            ("host", "127.0.0.1:8000"),
+            ("origin", "http://127.0.0.1:8000"),
+            ("sec-fetch-site", "same-origin"),
+        ])));
+        assert!(!same_origin(&headers(&[
+            ("host", "127.0.0.1:8000"),
+            ("origin", "http://evil.example"),
+        ])));
+        assert!(!same_origin(&headers(&[("sec-fetch-site", "cross-site")])));
+        assert!(!same_origin(&headers(&[(
+            "origin",
+            "http://127.0.0.1:8000"
+        )])));
+    }
+
+    #[test]
+    fn tokens_compare_whole() {
+        let s = Server::new("abcd".into(), None);
+        let h = HeaderMap::new();
+        let uri = |q: &str| q.parse::<Uri>().unwrap();
+        assert!(token_ok(&s, &uri("/x?token=abcd"), &h));
+        assert!(!token_ok(&s, &uri("/x?token=abc"), &h));
+        assert!(!token_ok(&s, &uri("/x"), &h));
+        assert!(token_ok(
+            &s,
+            &uri("/x"),
+            &headers(&[("x-dashboard-token", "abcd")])
+        ));
+    }
+}

@@ -1,0 +1,311 @@
+//! [`DashState`]: the updates folded into what the page shows, and the JSON frame the page
+//! draws from. A frame is the whole view (small: a Q-table, the last few hundred poses, a
+//! thinned reward curve, three histograms), so a client that skipped frames loses nothing.
+
+use std::collections::VecDeque;
+
+use serde_json::{json, Value};
+
+use super::{DashUpdate, RunInfo, TableView};
+use crate::trace::StepRecord;
+
+/// Poses kept for the path drawn behind the robot.
+const PATH_LEN: usize = 400;
+/// Events listed.
+const EVENTS_LEN: usize = 40;
+/// Points kept of the reward curve before it is thinned to every other one.
+const CURVE_LEN: usize = 2000;
+/// The moving average's window, as in the run's status line.
+const AVG_WINDOW: usize = 100;
+
+/// A histogram with fixed bins in ms; values past the end count in the last bin.
+#[derive(Debug, Clone)]
+struct Hist {
+    width_ms: f64,
+    counts: Vec<u64>,
+}
+
+impl Hist {
+    fn new(width_ms: f64, bins: usize) -> Self {
+        Self {
+            width_ms,
+            counts: vec![0; bins],
+        }
+    }
+
+    fn push(&mut self, us: u64) {
+        let ms = us as f64 / 1000.0;
+        let last = self.counts.len() - 1;
+        let i = ((ms / self.width_ms) as usize).min(last);
+        self.counts[i] += 1;
+    }
+
+    fn total(&self) -> u64 {
+        self.counts.iter().sum()
+    }
+
+    /// `[bin start ms…]`, `[count…]` over the bins from the first to the last non-empty one.
+    fn to_json(&self) -> Value {
+        let first = self.counts.iter().position(|&c| c > 0);
+        let last = self.counts.iter().rposition(|&c| c > 0);
+        let (Some(a), Some(b)) = (first, last) else {
+            return json!({ "x": [], "y": [], "n": 0 });
+        };
+        let (a, b) = (a.saturating_sub(1), (b + 1).min(self.counts.len() - 1));
+        let x: Vec<f64> = (a..=b).map(|i| i as f64 * self.width_ms).collect();
+        json!({ "x": x, "y": &self.counts[a..=b], "n": self.total(), "width_ms": self.width_ms })
+    }
+}
+
+/// Everything the page shows.
+#[derive(Debug)]
+pub struct DashState {
+    controls: bool,
+    info: Option<RunInfo>,
+    last: Option<StepRecord>,
+    table: TableView,
+    path: VecDeque<[f64; 2]>,
+    window: VecDeque<f64>,
+    window_sum: f64,
+    curve: Vec<[f64; 2]>,
+    stride: u64,
+    period: Hist,
+    observe: Hist,
+    sense_to_act: Hist,
+    configs: Vec<Value>,
+    config_text: String,
+    rejected: Vec<Value>,
+    events: VecDeque<Value>,
+    notices: VecDeque<String>,
+    paused: bool,
+    exploit: bool,
+    stopped: Option<String>,
+    overruns: u64,
+    steps_seen: u64,
+}
+
+impl DashState {
+    /// Nothing yet; `controls` says whether the buttons reach a running loop.
+    pub fn new(controls: bool) -> Self {
+        Self {
+            controls,
+            info: None,
+            last: None,
+            table: TableView::default(),
+            path: VecDeque::new(),
+            window: VecDeque::new(),
+            window_sum: 0.0,
+            curve: Vec::new(),
+            stride: 1,
+            period: Hist::new(1.0, 600),
+            observe: Hist::new(0.5, 400),
+            sense_to_act: Hist::new(0.5, 400),
+            configs: Vec::new(),
+            config_text: String::new(),
+            rejected: Vec::new(),
+            events: VecDeque::new(),
+            notices: VecDeque::new(),
+            paused: false,
+            exploit: false,
+            stopped: None,
+            overruns: 0,
+            steps_seen: 0,
+        }
+    }
+
+    /// Fold one update in.
+    pub fn apply(&mut self, u: DashUpdate) {
+        match u {
+            DashUpdate::Started(info) => {
+                if self.configs.is_empty() {
+                    self.configs
+                        .push(json!({ "version": 1, "step": 0, "changes": [] }));
+                }
+                self.config_text = info.config_text.clone();
+                // A resumption starts unpaused, learning, from the start pose.
+                self.paused = false;
+                self.exploit = info.exploit_run;
+                self.stopped = None;
+                self.path.clear();
+                self.info = Some(*info);
+            }
+            DashUpdate::Step(s) => {
+                let r = &s.record;
+                self.steps_seen += 1;
+                if let Some(p) = r.pose {
+                    if self.path.len() == PATH_LEN {
+                        self.path.pop_front();
+                    }
+                    self.path.push_back([p[0], p[1]]);
+                }
+                self.window.push_back(r.reward);
+                self.window_sum += r.reward;
+                if self.window.len() > AVG_WINDOW {
+                    self.window_sum -= self.window.pop_front().unwrap_or(0.0);
+                }
+                if r.step % self.stride == 0 {
+                    let avg = self.window_sum / self.window.len() as f64;
+                    self.curve.push([r.step as f64, avg]);
+                    if self.curve.len() > CURVE_LEN {
+                        let kept = self.curve.iter().step_by(2).copied().collect();
+                        self.curve = kept;
+                        self.stride *= 2;
+                    }
+                }
+                self.period.push(r.period_us);
+                self.observe.push(r.observe_us);
+                if let Some(us) = s.sense_to_act_us {
+                    self.sense_to_act.push(us);
+                }
+                // The loop's overrun rule: more than 10 % of the step late.
+                if r.period_us > 275_000 {
+                    self.overruns += 1;
+                }
+                self.table = s.table;
+                self.last = Some(s.record);
+            }
+            DashUpdate::Config(c) => {
+                self.config_text = c.text.clone();
+                self.configs.push(json!({
+                    "version": c.version,
+                    "step": c.step,
+                    "changes": c.changes,
+                }));
+            }
+            DashUpdate::Event(e) => {
+                match e.kind.as_str() {
+                    "pause" => self.paused = true,
+                    "resume" => self.paused = false,
+                    "exploit-on" => self.exploit = true,
+                    "exploit-off" => self.exploit = false,
+                    "stop" => self.stopped = Some(e.detail.clone()),
+                    "config-rejected" => self.rejected.push(json!({
+                        "step": e.step,
+                        "detail": e.detail,
+                    })),
+                    _ => {}
+                }
+                if self.events.len() == EVENTS_LEN {
+                    self.events.pop_front();
+                }
+                self.events.push_back(json!({
+                    "step": e.step,
+                    "event": e.kind,
+                    "detail": e.detail,
+                }));
+            }
+            DashUpdate::Notice(n) => {
+                if self.notices.len() == 10 {
+                    self.notices.pop_front();
+                }
+                self.notices.push_back(n);
+            }
+        }
+    }
+
+    /// The page's view, as JSON text.
+    pub fn frame(&self) -> String {
+        let info = self.info.as_ref();
+        let world = info.and_then(|i| i.world.as_ref()).map(|w| {
+            json!({
+                "name": w.name,
+                "boundary": w.boundary,
+                "obstacles": w.obstacles.iter().map(|o| &o.points).collect::<Vec<_>>(),
+                "walls": w.walls.iter().map(|o| &o.points).collect::<Vec<_>>(),
+            })
+        });
+        let last = self.last.as_ref();
+        let v = json!({
+            "started": info.is_some(),
+            "controls": self.controls,
+            "task": info.map(|i| i.task.as_str()),
+            "port": info.map(|i| i.port.as_str()),
+            "link_kind": info.map(|i| i.link_kind),
+            "segment": info.map(|i| i.segment.as_str()),
+            "exploit_run": info.is_some_and(|i| i.exploit_run),
+            "states": info.map(|i| &i.states),
+            "actions": info.map(|i| &i.actions),
+            "world": world,
+            "steps": last.map_or(0, |r| r.step + 1),
+            "steps_seen": self.steps_seen,
+            "last": last.map(|r| json!({
+                "state": r.state,
+                "action": r.action,
+                "reward": r.reward,
+                "left_bumper": r.left_bumper,
+                "right_bumper": r.right_bumper,
+                "sonar_cm": r.sonar_cm,
+                "left_delta": r.left_delta,
+                "right_delta": r.right_delta,
+                "period_ms": r.period_us as f64 / 1000.0,
+                "observe_ms": r.observe_us as f64 / 1000.0,
+                "config_version": r.config_version,
+                "pose": r.pose,
+            })),
+            "path": self.path,
+            "q": self.table.q,
+            "visits": self.table.visits,
+            "policy": self.table.policy,
+            "updates": self.table.updates,
+            "reward_avg": {
+                "x": self.curve.iter().map(|p| p[0]).collect::<Vec<_>>(),
+                "y": self.curve.iter().map(|p| p[1]).collect::<Vec<_>>(),
+                "window": AVG_WINDOW,
+            },
+            "hist": {
+                "period": self.period.to_json(),
+                "observe": self.observe.to_json(),
+                "sense_to_act": self.sense_to_act.to_json(),
+            },
+            "overruns": self.overruns,
+            "configs": self.configs,
+            "config_text": self.config_text,
+            "rejected": self.rejected,
+            "events": self.events,
+            "notices": self.notices,
+            "paused": self.paused,
+            "exploit": self.exploit,
+            "stopped": self.stopped,
+        });
+        v.to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trace::EventRecord;
+
+    #[test]
+    fn histograms_clamp_and_trim() {
+        let mut h = Hist::new(1.0, 10);
+        h.push(3_400);
+        h.push(50_000);
+        let v = h.to_json();
+        assert_eq!(v["n"], 2);
+        assert_eq!(v["x"][0], 2.0);
+        assert_eq!(v["y"].as_array().unwrap().last().unwrap(), 1);
+    }
+
+    #[test]
+    fn events_drive_the_flags() {
+        let mut st = DashState::new(false);
+        let ev = |k: &str| {
+            DashUpdate::Event(EventRecord {
+                step: 3,
+                kind: k.into(),
+                detail: "<b>x</b>".into(),
+            })
+        };
+        st.apply(ev("pause"));
+        st.apply(ev("exploit-on"));
+        st.apply(ev("config-rejected"));
+        let f: Value = serde_json::from_str(&st.frame()).unwrap();
+        assert_eq!(f["paused"], true);
+        assert_eq!(f["exploit"], true);
+        assert_eq!(f["rejected"][0]["detail"], "<b>x</b>");
+        st.apply(ev("resume"));
+        let f: Value = serde_json::from_str(&st.frame()).unwrap();
+        assert_eq!(f["paused"], false);
+    }
+}
