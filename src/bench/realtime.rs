@@ -1,14 +1,29 @@
 //! Benchmark: the real-time loop on the virtual brick under the `bluetooth` link model, on the
 //! wall clock (so the model's delays are really waited for): step period p50/p99, overruns,
 //! observation time and slack. 400 steps (100 s); quick: 40 steps (10 s).
+//!
+//! `--dashboard-client reading|stalled` runs it with the live dashboard serving the run (and
+//! recording, which the dashboard follows) and one event-stream client that reads everything,
+//! or one that connects and never reads, to show the loop does not notice either.
 
 use super::Table;
 use crate::link::LinkSelector;
 use crate::run::{self, Hooks, RunConfig, Speed, StatusMode, Watch};
 use crate::sim::link_model::LinkModelKind;
 
+/// The dashboard client connected during the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DashboardClient {
+    /// No dashboard at all (the plain loop).
+    None,
+    /// The dashboard with one client reading its event stream.
+    Reading,
+    /// The dashboard with one client that connects and never reads.
+    Stalled,
+}
+
 /// Run the realtime benchmark.
-pub fn run(quick: bool) -> anyhow::Result<Table> {
+pub fn run(quick: bool, client: DashboardClient) -> anyhow::Result<Table> {
     let steps = if quick { 40 } else { 400 };
     let dir = tempfile::tempdir()?;
     let mut cfg = RunConfig::new("wander1", LinkSelector::Sim { world: None });
@@ -19,14 +34,43 @@ pub fn run(quick: bool) -> anyhow::Result<Table> {
     cfg.status = StatusMode::Quiet;
     cfg.watch = Watch::Off;
     cfg.record = false;
+    let dash = match client {
+        DashboardClient::None => None,
+        _ => {
+            cfg.record = true;
+            let (tx, rx) = std::sync::mpsc::channel();
+            cfg.remote_controls = Some(std::sync::Arc::new(std::sync::Mutex::new(rx)));
+            let d = crate::dashboard::Dashboard::start(crate::dashboard::Options {
+                run_dir: dir.path().to_path_buf(),
+                addr: crate::dashboard::DEFAULT_ADDR.parse()?,
+                controls: Some(tx),
+                table: Default::default(),
+            })?;
+            let c = Client::connect(&d, client == DashboardClient::Reading)?;
+            Some((d, c))
+        }
+    };
     let s = run::learn(cfg, Hooks::default())?;
+    let received = dash.map(|(d, c)| {
+        let n = c.finish();
+        drop(d);
+        n
+    });
+    let dev_p99 = period_deviation_p99(&dir.path().join("steps.csv"), 250.0);
     let t = &s.timing;
     let mut table = Table::new(
         format!(
-            "realtime loop: wander1 on the virtual brick, bluetooth link model, wall clock, {steps} steps of 250 ms"
+            "realtime loop: wander1 on the virtual brick, bluetooth link model, wall clock, {steps} steps of 250 ms, dashboard client: {}",
+            match client {
+                DashboardClient::None => "none (no dashboard)",
+                DashboardClient::Reading => "one reading the event stream",
+                DashboardClient::Stalled => "one that never reads",
+            }
         ),
         &[
             "steps",
+            "p99 |period-250| ms",
+            "frames read",
             "period p50 ms",
             "period p99 ms",
             "period max ms",
@@ -39,6 +83,8 @@ pub fn run(quick: bool) -> anyhow::Result<Table> {
     );
     table.row(vec![
         t.steps.to_string(),
+        dev_p99.map_or("-".into(), |d| format!("{d:.2}")),
+        received.flatten().map_or("-".into(), |n| n.to_string()),
         format!("{:.2}", t.period.p50_ms),
         format!("{:.2}", t.period.p99_ms),
         format!("{:.2}", t.period.max_ms),
@@ -49,4 +95,74 @@ pub fn run(quick: bool) -> anyhow::Result<Table> {
         format!("{:.2}", t.slack_min_ms),
     ]);
     Ok(table)
+}
+
+/// The 99th percentile of |period − nominal| over a run's `steps.csv` (ms).
+fn period_deviation_p99(csv: &std::path::Path, nominal_ms: f64) -> Option<f64> {
+    let text = std::fs::read_to_string(csv).ok()?;
+    let mut devs: Vec<f64> = text
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').nth(11)?.parse::<f64>().ok())
+        .map(|p| (p - nominal_ms).abs())
+        .collect();
+    if devs.is_empty() {
+        return None;
+    }
+    devs.sort_by(f64::total_cmp);
+    let i = ((devs.len() as f64 * 0.99).ceil() as usize).clamp(1, devs.len()) - 1;
+    Some(devs[i])
+}
+
+/// One event-stream client of the dashboard, on its own thread.
+struct Client {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: std::thread::JoinHandle<Option<u64>>,
+}
+
+impl Client {
+    /// Connect to `/events`; a reading client counts the frames it gets, a stalled one only
+    /// holds the connection open.
+    fn connect(d: &crate::dashboard::Dashboard, read: bool) -> anyhow::Result<Client> {
+        use std::io::{Read, Write};
+        let mut s = std::net::TcpStream::connect(d.addr)?;
+        write!(
+            s,
+            "GET /events?token={} HTTP/1.1\r\nHost: {}\r\nAccept: text/event-stream\r\n\r\n",
+            d.token, d.addr
+        )?;
+        s.set_read_timeout(Some(std::time::Duration::from_millis(200)))?;
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = stop.clone();
+        let thread = std::thread::spawn(move || {
+            let mut frames = 0u64;
+            let mut buf = vec![0u8; 64 << 10];
+            while !flag.load(std::sync::atomic::Ordering::SeqCst) {
+                if !read {
+                    std::thread::sleep(std::time::Duration::from_millis(50));
+                    continue;
+                }
+                match s.read(&mut buf) {
+                    Ok(0) => break,
+                    Ok(n) => {
+                        frames += buf[..n].windows(5).filter(|w| w == b"data:").count() as u64
+                    }
+                    Err(e)
+                        if matches!(
+                            e.kind(),
+                            std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                        ) => {}
+                    Err(_) => break,
+                }
+            }
+            read.then_some(frames)
+        });
+        Ok(Client { stop, thread })
+    }
+
+    /// Stop and return the frames read (`None` for a stalled client).
+    fn finish(self) -> Option<u64> {
+        self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        self.thread.join().ok().flatten()
+    }
 }

@@ -29,6 +29,10 @@ pub struct Args {
     /// Make the run shorter (for a quick look; numbers are noisier).
     #[arg(long)]
     pub quick: bool,
+    /// realtime only: serve the live dashboard during the run with one client that reads its
+    /// event stream, or one that connects and never reads.
+    #[arg(long, value_enum, default_value = "none", value_name = "CLIENT")]
+    pub dashboard_client: crate::bench::realtime::DashboardClient,
 }
 
 /// Run the chosen benchmarks and print their tables.
@@ -46,7 +50,7 @@ pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode>
         tables.push(bench::replay::run(args.quick)?);
     }
     if all || matches!(args.which, Which::Realtime) {
-        tables.push(bench::realtime::run(args.quick)?);
+        tables.push(bench::realtime::run(args.quick, args.dashboard_client)?);
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&tables)?);

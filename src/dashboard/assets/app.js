@@ -60,9 +60,9 @@ function initCharts() {
 function heat(v, lo, hi) {
   if (!(hi > lo)) return "#ffffff";
   const t = (v - lo) / (hi - lo);
-  // white -> blue for high values, light red for the lowest.
-  const r = Math.round(255 - 180 * t + (1 - t) * 0 ), g = Math.round(255 - 120 * t), b = 255;
-  return t < 0.02 ? "#fbe9e7" : `rgb(${r},${g},${b})`;
+  // White to blue as the value rises; the lowest values light red.
+  const r = Math.round(255 - 180 * t), g = Math.round(255 - 120 * t);
+  return t < 0.02 ? "#fbe9e7" : `rgb(${r},${g},255)`;
 }
 
 function table(id, f, cell) {
