@@ -41,11 +41,11 @@ fn spawn_and_wait_for(mut cmd: Command, prefix: &str, timeout: Duration) -> (Kil
         .unwrap();
     let err = child.stderr.take().unwrap();
     let (tx, rx) = std::sync::mpsc::channel();
-    let prefix = prefix.to_string();
+    let wanted = prefix.to_string();
     std::thread::spawn(move || {
         let mut sent = false;
         for line in BufReader::new(err).lines().map_while(Result::ok) {
-            if !sent && line.contains(&prefix) {
+            if !sent && line.contains(&wanted) {
                 sent = true;
                 let _ = tx.send(line);
             } else {
@@ -73,21 +73,47 @@ fn parse_dashboard_line(line: &str) -> (String, String) {
 fn http(host: &str, method: &str, path: &str, headers: &[(&str, &str)]) -> (u16, String) {
     let mut s = TcpStream::connect(host).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    let mut req = format!("{method} {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\nContent-Length: 0\r\n");
+    let mut req = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\nContent-Length: 0\r\n"
+    );
     for (k, v) in headers {
         req.push_str(&format!("{k}: {v}\r\n"));
     }
     req.push_str("\r\n");
     s.write_all(req.as_bytes()).unwrap();
-    let mut resp = String::new();
-    s.read_to_string(&mut resp).unwrap();
-    let status = resp
+    // Read the head, then Content-Length bytes (chromium's DevTools server keeps the
+    // connection open), or to the end without one.
+    let mut r = BufReader::new(s);
+    let mut head = String::new();
+    loop {
+        let mut line = String::new();
+        if r.read_line(&mut line).unwrap() == 0 || line == "\r\n" {
+            break;
+        }
+        head.push_str(&line);
+    }
+    let status = head
         .split_whitespace()
         .nth(1)
         .and_then(|c| c.parse().ok())
         .unwrap_or(0);
-    let body = resp.split_once("\r\n\r\n").map(|b| b.1).unwrap_or("").to_string();
-    (status, body)
+    let length = head.lines().find_map(|l| {
+        let (k, v) = l.split_once(':')?;
+        k.eq_ignore_ascii_case("content-length")
+            .then(|| v.trim().parse::<usize>().ok())
+            .flatten()
+    });
+    let mut body = Vec::new();
+    match length {
+        Some(n) => {
+            body.resize(n, 0);
+            r.read_exact(&mut body).unwrap();
+        }
+        None => {
+            r.read_to_end(&mut body).unwrap();
+        }
+    }
+    (status, String::from_utf8_lossy(&body).into_owned())
 }
 
 fn trace_events(dir: &Path, kind: &str) -> usize {
@@ -109,7 +135,10 @@ fn trace_steps(dir: &Path) -> usize {
 fn wait_until(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
     let t0 = Instant::now();
     while !ok() {
-        assert!(t0.elapsed() < timeout, "timed out after {timeout:?} waiting for {what}");
+        assert!(
+            t0.elapsed() < timeout,
+            "timed out after {timeout:?} waiting for {what}"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
 }
@@ -117,12 +146,20 @@ fn wait_until(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
 /// A learning run on the virtual brick in real time, with `--dashboard`.
 fn start_run(dir: &Path, steps: u64, extra: &[&str]) -> (Killed, String, String) {
     let mut cmd = nxt_learn();
-    cmd.args(["--task", "wander1", "--port", "sim", "--quiet", "--no-keys", "--steps"])
-        .arg(steps.to_string())
-        .arg("--run-dir")
-        .arg(dir)
-        .args(extra)
-        .arg("--dashboard");
+    cmd.args([
+        "--task",
+        "wander1",
+        "--port",
+        "sim",
+        "--quiet",
+        "--no-keys",
+        "--steps",
+    ])
+    .arg(steps.to_string())
+    .arg("--run-dir")
+    .arg(dir)
+    .args(extra)
+    .arg("--dashboard");
     let (child, line) = spawn_and_wait_for(cmd, "dashboard: ", Duration::from_secs(30));
     let (host, token) = parse_dashboard_line(&line);
     (child, host, token)
@@ -134,7 +171,10 @@ fn wait_exit(child: &mut Killed, timeout: Duration) -> std::process::ExitStatus 
         if let Some(st) = child.0.try_wait().unwrap() {
             return st;
         }
-        assert!(t0.elapsed() < timeout, "the run did not end within {timeout:?}");
+        assert!(
+            t0.elapsed() < timeout,
+            "the run did not end within {timeout:?}"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
 }
@@ -144,7 +184,9 @@ fn controls_need_the_token_and_the_same_origin() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
     let (mut run, host, token) = start_run(&dir, 400, &[]);
-    wait_until("the first steps", Duration::from_secs(30), || trace_steps(&dir) >= 2);
+    wait_until("the first steps", Duration::from_secs(30), || {
+        trace_steps(&dir) >= 2
+    });
 
     let (code, _) = http(&host, "POST", "/api/control/toggle-pause", &[]);
     assert_eq!(code, 403, "no token");
@@ -158,7 +200,12 @@ fn controls_need_the_token_and_the_same_origin() {
         &[("Origin", "http://evil.example")],
     );
     assert_eq!(code, 403, "foreign origin: {body}");
-    let (code, _) = http(&host, "POST", &with_token, &[("Sec-Fetch-Site", "cross-site")]);
+    let (code, _) = http(
+        &host,
+        "POST",
+        &with_token,
+        &[("Sec-Fetch-Site", "cross-site")],
+    );
     assert_eq!(code, 403, "cross-site fetch");
     let (code, _) = http(&host, "GET", "/events", &[]);
     assert_eq!(code, 403, "event stream without the token");
@@ -167,9 +214,11 @@ fn controls_need_the_token_and_the_same_origin() {
 
     // None of them reached the loop: steps go on, no pause in the trace.
     let before = trace_steps(&dir);
-    wait_until("steps after the refused controls", Duration::from_secs(10), || {
-        trace_steps(&dir) >= before + 4
-    });
+    wait_until(
+        "steps after the refused controls",
+        Duration::from_secs(10),
+        || trace_steps(&dir) >= before + 4,
+    );
     assert_eq!(trace_events(&dir, "pause"), 0);
 
     // The same request from this origin with the token works: stop the run.
@@ -177,7 +226,10 @@ fn controls_need_the_token_and_the_same_origin() {
         &host,
         "POST",
         &format!("/api/control/stop?token={token}"),
-        &[("Origin", &format!("http://{host}")), ("Sec-Fetch-Site", "same-origin")],
+        &[
+            ("Origin", &format!("http://{host}")),
+            ("Sec-Fetch-Site", "same-origin"),
+        ],
     );
     assert_eq!(code, 200, "{body}");
     let status = wait_exit(&mut run, Duration::from_secs(20));
@@ -223,7 +275,8 @@ impl Browser {
         ])
         .arg(format!("--user-data-dir={}", profile.path().display()))
         .arg(url);
-        let (child, line) = spawn_and_wait_for(cmd, "DevTools listening on ", Duration::from_secs(60));
+        let (child, line) =
+            spawn_and_wait_for(cmd, "DevTools listening on ", Duration::from_secs(60));
         let ws_url = line.split("DevTools listening on ").nth(1).unwrap().trim();
         let host = ws_url
             .strip_prefix("ws://")
@@ -244,7 +297,9 @@ impl Browser {
         });
         let page_ws = page_ws.unwrap();
         let stream = TcpStream::connect(&host).unwrap();
-        stream.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+        stream
+            .set_read_timeout(Some(Duration::from_secs(30)))
+            .unwrap();
         let (ws, _) = tungstenite::client(page_ws.as_str(), stream).unwrap();
         Browser {
             _child: child,
@@ -282,7 +337,9 @@ impl Browser {
     }
 
     fn step(&mut self) -> u64 {
-        let v = self.eval("document.getElementById('step') ? document.getElementById('step').textContent : ''");
+        let v = self.eval(
+            "document.getElementById('step') ? document.getElementById('step').textContent : ''",
+        );
         v.as_str().and_then(|s| s.parse().ok()).unwrap_or(0)
     }
 
@@ -329,7 +386,9 @@ fn the_page_follows_the_run_and_its_buttons_pause_and_resume_it() {
     // #step shows the run's step and advances.
     wait_until("#step > 0", Duration::from_secs(30), || b.step() > 0);
     let s1 = b.step();
-    wait_until("#step to advance", Duration::from_secs(10), || b.step() >= s1 + 3);
+    wait_until("#step to advance", Duration::from_secs(10), || {
+        b.step() >= s1 + 3
+    });
 
     // The policy table, by the task's state names.
     let names = b.eval(
@@ -343,18 +402,26 @@ fn the_page_follows_the_run_and_its_buttons_pause_and_resume_it() {
     assert_eq!(greedy, json!(4), "one greedy action per state");
 
     // Pause from the page: the loop pauses (trace event, no more steps), the page says so.
-    assert_eq!(b.eval("document.getElementById('btn-pause').textContent"), json!("pause"));
+    assert_eq!(
+        b.eval("document.getElementById('btn-pause').textContent"),
+        json!("pause")
+    );
     b.eval("document.getElementById('btn-pause').click()");
-    wait_until("the pause event in the trace", Duration::from_secs(10), || {
-        trace_events(&dir, "pause") == 1
-    });
+    wait_until(
+        "the pause event in the trace",
+        Duration::from_secs(10),
+        || trace_events(&dir, "pause") == 1,
+    );
     wait_until("the page to show paused", Duration::from_secs(10), || {
         b.eval("document.getElementById('badge-run').textContent") == json!("paused")
     });
     let paused_at = trace_steps(&dir);
     std::thread::sleep(Duration::from_millis(1500));
     assert_eq!(trace_steps(&dir), paused_at, "steps went on while paused");
-    assert_eq!(b.eval("document.getElementById('btn-pause').textContent"), json!("resume"));
+    assert_eq!(
+        b.eval("document.getElementById('btn-pause').textContent"),
+        json!("resume")
+    );
 
     // Resume from the page: the trace says resume and steps go on.
     b.eval("document.getElementById('btn-pause').click()");
@@ -378,7 +445,11 @@ fn the_page_follows_the_run_and_its_buttons_pause_and_resume_it() {
     let (colours, top_share, (w, h)) = png_colours(&shot);
     assert!(w >= 800 && h >= 600, "{w}x{h}");
     assert!(colours >= 50, "only {colours} colours: a blank page?");
-    assert!(top_share < 0.9, "{:.0}% of the page is one colour", top_share * 100.0);
+    assert!(
+        top_share < 0.9,
+        "{:.0}% of the page is one colour",
+        top_share * 100.0
+    );
     let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("dashboard.png");
     std::fs::write(&out, &shot).unwrap();
     if let Some(p) = std::env::var_os("NXT_LEARN_DASHBOARD_PNG") {
@@ -403,10 +474,9 @@ fn names_from_files_are_shown_as_text() {
     };
     let tmp = tempfile::tempdir().unwrap();
     let evil = "<img src=x onerror=alert(1)>";
-    let shipped = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/wander1.toml"),
-    )
-    .unwrap();
+    let shipped =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/wander1.toml"))
+            .unwrap();
     let task = shipped.replace(
         r#"names = ["no contact", "left bumper", "right bumper", "both bumpers"]"#,
         &format!(r#"names = ["{evil}", "left bumper", "right bumper", "both bumpers"]"#),
@@ -416,14 +486,27 @@ fn names_from_files_are_shown_as_text() {
     std::fs::write(&task_file, task).unwrap();
     let dir = tmp.path().join("run");
     let out = nxt_learn()
-        .args(["--port", "sim", "--speed", "max", "--steps", "30", "--quiet", "--no-keys"])
+        .args([
+            "--port",
+            "sim",
+            "--speed",
+            "max",
+            "--steps",
+            "30",
+            "--quiet",
+            "--no-keys",
+        ])
         .arg("--task")
         .arg(&task_file)
         .arg("--run-dir")
         .arg(&dir)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 
     let mut cmd = nxt_learn();
     cmd.arg("dashboard").arg(&dir);
@@ -433,13 +516,20 @@ fn names_from_files_are_shown_as_text() {
     wait_until("#step = 30", Duration::from_secs(30), || b.step() == 30);
     let first = b.eval("document.querySelectorAll('#policy th.state')[1].textContent");
     assert_eq!(first, json!(evil));
-    assert_eq!(b.eval("document.images.length"), json!(0), "the name became an element");
+    assert_eq!(
+        b.eval("document.images.length"),
+        json!(0),
+        "the name became an element"
+    );
     assert_eq!(
         b.eval("document.querySelectorAll('#policy img, #visits img').length"),
         json!(0)
     );
     // Buttons are off: this dashboard only follows files.
-    assert_eq!(b.eval("document.getElementById('btn-pause').disabled"), json!(true));
+    assert_eq!(
+        b.eval("document.getElementById('btn-pause').disabled"),
+        json!(true)
+    );
     let (code, _) = http(
         &host,
         "POST",

@@ -144,9 +144,7 @@ impl Client {
                 }
                 match s.read(&mut buf) {
                     Ok(0) => break,
-                    Ok(n) => {
-                        frames += buf[..n].windows(5).filter(|w| w == b"data:").count() as u64
-                    }
+                    Ok(n) => frames += buf[..n].windows(5).filter(|w| w == b"data:").count() as u64,
                     Err(e)
                         if matches!(
                             e.kind(),

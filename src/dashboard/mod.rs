@@ -196,14 +196,20 @@ impl Dashboard {
         let server = server::Server::new(token.clone(), opts.controls);
         let server_thread = std::thread::Builder::new()
             .name("nxt-learn-dashboard".into())
-            .spawn(move || server.run(listener, rx, shutdown_rx))
+            .spawn(move || {
+                lower_priority();
+                server.run(listener, rx, shutdown_rx)
+            })
             .context("dashboard: cannot start the server thread")?;
         let stop_follower = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let follower = follow::RunFollower::new(opts.run_dir, opts.table);
         let stop = stop_follower.clone();
         let follower_thread = std::thread::Builder::new()
             .name("nxt-learn-follow".into())
-            .spawn(move || follower.run(&feed, &stop))
+            .spawn(move || {
+                lower_priority();
+                follower.run(&feed, &stop)
+            })
             .context("dashboard: cannot start the run follower")?;
         Ok(Dashboard {
             addr,
@@ -236,6 +242,21 @@ impl Drop for Dashboard {
         }
         for t in self.threads.drain(..) {
             let _ = t.join();
+        }
+    }
+}
+
+/// Run the calling thread at nice 10: on a busy machine the 250 ms loop gets the CPU before
+/// the dashboard does (measured: without it, one reading client on a loaded two-core machine
+/// cost the loop two overruns in 400 steps). Linux only, where nice is per thread.
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: setpriority takes plain integers and touches no memory of ours; `who` = 0
+        // is the calling thread on Linux.
+        let r = unsafe { nix::libc::setpriority(nix::libc::PRIO_PROCESS, 0, 10) };
+        if r != 0 {
+            tracing::debug!("dashboard: cannot lower the thread's priority");
         }
     }
 }
