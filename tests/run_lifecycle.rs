@@ -109,7 +109,13 @@ fn a_run_that_never_reaches_the_brick_leaves_no_directory() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
     nxt()
-        .args(["--task", "wander1", "--port", "bt:/nonexistent/nxt", "--quiet"])
+        .args([
+            "--task",
+            "wander1",
+            "--port",
+            "bt:/nonexistent/nxt",
+            "--quiet",
+        ])
         .args(["--no-keys", "--reconnect-tries", "0", "--run-dir"])
         .arg(&dir)
         .assert()
@@ -160,7 +166,10 @@ fn a_full_disk_stops_the_run_and_keeps_everything_written() {
         .stderr
         .clone();
     let err = String::from_utf8_lossy(&out);
-    assert!(dir.is_dir(), "the run directory survives a full disk: {err}");
+    assert!(
+        dir.is_dir(),
+        "the run directory survives a full disk: {err}"
+    );
     assert!(csv_rows(&dir) > 0, "steps are kept: {err}");
     let cp = json(&dir.join("checkpoint.json"));
     assert!(cp["step"].as_u64().unwrap() > 0, "{cp}");

@@ -14,7 +14,7 @@ use super::events::RunEvent;
 use super::observer::RunObserver;
 use super::recorder::{Recorder, RunTimes};
 use super::step::{Action, ReconnectError, StepMachine};
-use super::types::{RunError, RunSummary, LOW_BATTERY_MV};
+use super::types::{RemoteControls, RunError, RunSummary, LOW_BATTERY_MV};
 use super::watch::ConfigWatcher;
 use crate::brick::{Brick, BrickError, BrickOptions};
 use crate::clock::SharedClock;
@@ -116,6 +116,7 @@ pub(super) struct Driver<'h> {
     trace: Option<TraceWriter>,
     watcher: Option<ConfigWatcher>,
     controls: Controls,
+    remote_controls: Option<RemoteControls>,
     hooks: Hooks<'h>,
     recorder: Recorder,
     console: Console,
@@ -132,6 +133,7 @@ pub(super) struct DriverParts<'h> {
     pub trace: Option<TraceWriter>,
     pub watcher: Option<ConfigWatcher>,
     pub controls: Controls,
+    pub remote_controls: Option<RemoteControls>,
     pub hooks: Hooks<'h>,
     pub recorder: Recorder,
     pub console: Console,
@@ -151,6 +153,7 @@ impl<'h> Driver<'h> {
             trace: p.trace,
             watcher: p.watcher,
             controls: p.controls,
+            remote_controls: p.remote_controls,
             hooks: p.hooks,
             recorder: p.recorder,
             console: p.console,
@@ -278,7 +281,15 @@ impl<'h> Driver<'h> {
             }
             Action::StopMotors => m.handle_motors_off(self.motors.off()),
             Action::CheckConfig => m.handle_config(self.watcher.as_mut().and_then(|w| w.poll())),
-            Action::ReadControls => m.handle_control(self.controls.poll()),
+            Action::ReadControls => {
+                let c = self.controls.poll().or_else(|| {
+                    let rx = self.remote_controls.as_ref()?;
+                    // A poisoned lock only means a sender panicked; the queue is still sound.
+                    let rx = rx.lock().unwrap_or_else(|e| e.into_inner());
+                    rx.try_recv().ok()
+                });
+                m.handle_control(c);
+            }
             Action::Idle(d) => {
                 std::thread::sleep(d);
                 let now = self.clock.now();

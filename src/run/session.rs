@@ -334,6 +334,7 @@ fn start<'h>(
         trace,
         watcher,
         controls,
+        remote_controls: cfg.remote_controls.clone(),
         hooks,
         recorder,
         console: Console::new(cfg.status),

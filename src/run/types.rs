@@ -14,6 +14,10 @@ use crate::brick::BrickError;
 use crate::link::sim::SimLinkOptions;
 use crate::link::{LinkError, LinkSelector};
 
+/// The receiving end of controls sent from outside the keyboard ([`RunConfig::remote_controls`]).
+pub type RemoteControls =
+    std::sync::Arc<std::sync::Mutex<std::sync::mpsc::Receiver<super::controls::Control>>>;
+
 /// Battery level under which the start-up check warns (thesis robots ran on ~7.2–8.4 V).
 pub const LOW_BATTERY_MV: u16 = 6500;
 
@@ -98,6 +102,10 @@ pub struct RunConfig {
     pub mode: Mode,
     /// Link reply timeout.
     pub timeout: Duration,
+    /// Controls from outside the process's keyboard (the browser dashboard's buttons), read
+    /// right after the keyboard at the same points and handled exactly like the keys. Behind a
+    /// mutex only so that `RunConfig` stays `Clone`.
+    pub remote_controls: Option<RemoteControls>,
 }
 
 impl RunConfig {
@@ -125,6 +133,7 @@ impl RunConfig {
             watch: Watch::Poll,
             mode: Mode::Learn,
             timeout: Duration::from_secs(1),
+            remote_controls: None,
         }
     }
 }
