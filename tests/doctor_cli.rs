@@ -3,7 +3,9 @@
 //! virtual brick (in-process and over its pty), a clear failure and exit code 1 for a USB brick
 //! on a machine without USB and for a wrong path, exit code 2 for a bad `--port`.
 
+#[cfg(unix)]
 use std::io::{BufRead, BufReader};
+#[cfg(unix)]
 use std::process::{Command, Stdio};
 
 use assert_cmd::Command as Cmd;
@@ -97,6 +99,7 @@ fn a_bad_port_is_an_argument_error() {
 }
 
 #[test]
+#[cfg(unix)] // the pty server is Unix-only
 fn doctor_over_the_virtual_brick_pty() {
     let dir = tempfile::tempdir().unwrap();
     let link = dir.path().join("nxt");

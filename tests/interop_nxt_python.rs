@@ -1,4 +1,5 @@
 #![allow(clippy::unwrap_used)]
+#![cfg(unix)] // pseudo-terminals and Unix signals: nothing of this exists on Windows
 //! Interoperability with a third-party client: an unmodified nxt-python (3.5.x, GPL, so only
 //! ever run as a separate process) drives `nxt-learn virtual-brick --pty` through its devfile
 //! backend, by way of `scripts/nxt-python-check`, and must not be able to tell the virtual

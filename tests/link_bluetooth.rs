@@ -1,4 +1,5 @@
 #![allow(clippy::unwrap_used)]
+#![cfg(unix)] // pseudo-terminals and Unix signals: nothing of this exists on Windows
 //! The Bluetooth/serial link over a pseudo-terminal.
 //!
 //! First against a scripted brick on our own pty (the test writes the brick's bytes exactly as

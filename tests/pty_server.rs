@@ -1,4 +1,5 @@
 #![allow(clippy::unwrap_used)]
+#![cfg(unix)] // pseudo-terminals and Unix signals: nothing of this exists on Windows
 //! The pty server under `cargo test`: spawn `nxt-learn virtual-brick --pty --link <tmp>`, open
 //! the pty like a serial client, and exchange length-prefixed telegrams: common commands, a
 //! prefix split from its body, garbage before a frame, a reply body in one read, a client that

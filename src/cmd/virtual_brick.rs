@@ -1,20 +1,29 @@
 //! `nxt-learn virtual-brick`: serve the virtual brick on a pseudo-terminal so that any NXT
 //! client (nxt-python's devfile backend, `nxt-learn --port bt:PATH`) can drive it without a
 //! robot. Turns the options into a [`VirtualBrick`] and a [`pty::PtyServer`] and runs
-//! [`pty::serve`] until SIGTERM/SIGINT or `--exit-after`.
+//! [`pty::serve`] until SIGTERM/SIGINT or `--exit-after`. Unix only: on Windows there are no
+//! pseudo-terminals, so `--pty` fails with a clear error (exit 2) before anything is opened.
 
+#[cfg(unix)]
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
+#[cfg(unix)]
 use std::sync::atomic::AtomicBool;
+#[cfg(unix)]
 use std::sync::Arc;
+#[cfg(unix)]
 use std::time::Duration;
 
+#[cfg(unix)]
 use anyhow::Context;
 
+#[cfg(unix)]
 use crate::robot::RobotConfig;
+#[cfg(unix)]
 use crate::sim::firmware::{SimOptions, VirtualBrick};
 use crate::sim::link_model::{Fault, LinkModelKind};
+#[cfg(unix)]
 use crate::sim::pty;
 
 /// Serve the virtual NXT brick on a pseudo-terminal, in real time, with Bluetooth framing.
@@ -66,7 +75,19 @@ pub struct Args {
     pub exit_after: Option<f64>,
 }
 
+/// Run `nxt-learn virtual-brick` (Windows: no pseudo-terminals, so only the explanation).
+#[cfg(not(unix))]
+pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+    let _ = args;
+    anyhow::bail!(
+        "virtual-brick --pty is Unix-only (Linux, macOS): Windows has no pseudo-terminals. \
+         On Windows use the in-process virtual brick with --port sim, or run virtual-brick on a \
+         Linux/macOS machine (or WSL)"
+    )
+}
+
 /// Run `nxt-learn virtual-brick`.
+#[cfg(unix)]
 pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
     if !args.pty {
         anyhow::bail!(

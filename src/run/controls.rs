@@ -1,18 +1,28 @@
-//! Run controls: the keyboard when stdin is a terminal, signals otherwise.
+//! Run controls: the keyboard when stdin is a terminal, and the stop signals always.
 //!
 //! Keys (thesis appendix A.3 had the same three on the brick's buttons): space pause/resume,
 //! `e` exploit-only on/off, `s` save and stop, `q` or Ctrl-C stop. The keyboard is read on its
-//! own thread with the terminal in raw mode; raw mode is undone when [`Controls`] is dropped,
-//! which happens on every way out of the run (return, error, unwinding panic). SIGINT and
-//! SIGTERM set a flag (signal-hook) in both modes; a second Ctrl-C while stopping terminates
-//! the process the default way, for a loop stuck in a long link timeout.
+//! own thread with the terminal in raw mode (crossterm, on every platform); raw mode is undone
+//! when [`Controls`] is dropped, which happens on every way out of the run (return, error,
+//! unwinding panic).
+//!
+//! Signals stop a run the same way as `q`, with or without the keyboard (`--no-keys` only
+//! turns the keys off): SIGINT, SIGTERM and SIGHUP on Unix (a closed terminal or ssh session
+//! is SIGHUP), Ctrl-C, Ctrl-Break and closing the console (also log-off and shut-down) on
+//! Windows. The run then commands the motors off and saves at its next step boundary. A second
+//! signal while the stop is pending ends the process at once, the default way, for a loop
+//! stuck in a long link timeout; so does a signal when no run is going.
+//!
+//! The handlers are installed once per process and shared by every run in it (library users
+//! may run several, one after another or in parallel): a signal stops all runs going at that
+//! moment. [`Controls::none`] installs nothing, for in-process tests and benchmarks.
 //!
 //! The run loop calls [`Controls::poll`] at step boundaries only. Key type: [`Controls`].
 
 use std::io::IsTerminal;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc::{self, Receiver, TryRecvError};
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -32,7 +42,8 @@ pub enum Control {
 /// The sources of [`Control`]s for one run.
 pub struct Controls {
     keys: Option<Receiver<Control>>,
-    signal: Arc<AtomicBool>,
+    /// The process's stop signals, when this run listens to them.
+    signals: Option<&'static Signals>,
     signalled: bool,
     stop_thread: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
@@ -43,17 +54,18 @@ impl std::fmt::Debug for Controls {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Controls")
             .field("keyboard", &self.keys.is_some())
+            .field("signals", &self.signals.is_some())
             .field("raw", &self.raw)
             .finish()
     }
 }
 
 impl Controls {
-    /// No controls at all (library use, tests, benchmarks).
+    /// No controls at all: no keyboard, no signal handlers (in-process tests, benchmarks).
     pub fn none() -> Self {
         Self {
             keys: None,
-            signal: Arc::new(AtomicBool::new(false)),
+            signals: None,
             signalled: false,
             stop_thread: Arc::new(AtomicBool::new(false)),
             thread: None,
@@ -61,18 +73,13 @@ impl Controls {
         }
     }
 
-    /// Signals always; the keyboard too when stdin is a terminal and `keyboard` is true.
+    /// The stop signals always; the keyboard too when `keyboard` is true and stdin is a
+    /// terminal.
     pub fn start(keyboard: bool) -> Self {
         let mut c = Self::none();
-        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-            // The conditional default makes a second signal kill the process outright.
-            let _ = signal_hook::flag::register_conditional_default(sig, c.signal.clone());
-            if let Err(e) = signal_hook::flag::register(sig, c.signal.clone()) {
-                tracing::warn!(
-                    "cannot install the signal handler ({e}); Ctrl-C will not save the run"
-                );
-            }
-        }
+        let signals = Signals::get();
+        signals.run_started();
+        c.signals = Some(signals);
         if keyboard && std::io::stdin().is_terminal() {
             match crossterm::terminal::enable_raw_mode() {
                 Ok(()) => {
@@ -99,8 +106,8 @@ impl Controls {
 
     /// The next pending control, if any. A signal reads as [`Control::Stop`].
     pub fn poll(&mut self) -> Option<Control> {
-        // The flag stays set (a second signal then terminates); report it once.
-        if self.signal.load(Ordering::SeqCst) && !self.signalled {
+        // The request stays pending (a second signal then terminates); report it once.
+        if !self.signalled && self.signals.is_some_and(Signals::stop_requested) {
             self.signalled = true;
             return Some(Control::Stop);
         }
@@ -125,12 +132,134 @@ impl Drop for Controls {
         if self.raw {
             let _ = crossterm::terminal::disable_raw_mode();
         }
+        if let Some(s) = self.signals.take() {
+            s.run_ended();
+        }
     }
+}
+
+/// Installed by the first [`Controls::start`].
+static SIGNALS: OnceLock<Signals> = OnceLock::new();
+
+/// The process-wide state the signal handlers share with the runs.
+///
+/// `idle` and `requested` are what the handlers read (only atomics: a Unix handler may do
+/// nothing else); the run count is only touched by [`Controls`] on ordinary threads.
+struct Signals {
+    /// No run is going: a signal acts the default way (ends the process).
+    idle: Arc<AtomicBool>,
+    /// A stop was asked for during the current runs: the next signal ends the process.
+    requested: Arc<AtomicBool>,
+    /// Runs with signal controls going now.
+    runs: AtomicUsize,
+}
+
+impl Signals {
+    /// The shared state, installing the handlers on first use.
+    fn get() -> &'static Signals {
+        SIGNALS.get_or_init(|| {
+            let s = Signals {
+                idle: Arc::new(AtomicBool::new(true)),
+                requested: Arc::new(AtomicBool::new(false)),
+                runs: AtomicUsize::new(0),
+            };
+            s.install();
+            s
+        })
+    }
+
+    fn stop_requested(&self) -> bool {
+        self.requested.load(Ordering::SeqCst)
+    }
+
+    fn run_started(&self) {
+        if self.runs.fetch_add(1, Ordering::SeqCst) == 0 {
+            self.requested.store(false, Ordering::SeqCst);
+            self.idle.store(false, Ordering::SeqCst);
+        }
+    }
+
+    fn run_ended(&self) {
+        if self.runs.fetch_sub(1, Ordering::SeqCst) == 1 {
+            self.idle.store(true, Ordering::SeqCst);
+            self.requested.store(false, Ordering::SeqCst);
+        }
+    }
+
+    /// SIGINT, SIGTERM, SIGHUP. signal-hook runs a signal's actions in the order they were
+    /// registered: "no run: default", then "second signal: default", then "ask for a stop".
+    #[cfg(unix)]
+    fn install(&self) {
+        use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+        for sig in [SIGINT, SIGTERM, SIGHUP] {
+            let installed = signal_hook::flag::register_conditional_default(sig, self.idle.clone())
+                .and_then(|_| {
+                    signal_hook::flag::register_conditional_default(sig, self.requested.clone())
+                })
+                .and_then(|_| signal_hook::flag::register(sig, self.requested.clone()));
+            if let Err(e) = installed {
+                tracing::warn!(
+                    "cannot install the handler for signal {sig} ({e}); it will end a run without saving"
+                );
+            }
+        }
+    }
+
+    /// Ctrl-C, Ctrl-Break, console close, log-off and shut-down, through the console control
+    /// handler (the C runtime's SIGINT sees only Ctrl-C, and nothing of a closing console).
+    #[cfg(windows)]
+    fn install(&self) {
+        // SAFETY: `console_event` has the signature of a HANDLER_ROUTINE and, being a plain
+        // function, lives for the whole process; adding a handler has no other precondition.
+        let ok = unsafe {
+            windows_sys::Win32::System::Console::SetConsoleCtrlHandler(Some(console_event), 1)
+        };
+        if ok == 0 {
+            tracing::warn!(
+                "cannot install the console control handler ({}); Ctrl-C will end a run without saving",
+                std::io::Error::last_os_error()
+            );
+        }
+    }
+
+    #[cfg(not(any(unix, windows)))]
+    fn install(&self) {
+        tracing::warn!("no signal handling on this platform; Ctrl-C will end a run without saving");
+    }
+}
+
+/// Windows calls this on a thread of its own for each console event. Returning FALSE passes the
+/// event on to the default handler, which ends the process (exit code STATUS_CONTROL_C_EXIT).
+#[cfg(windows)]
+unsafe extern "system" fn console_event(event: u32) -> windows_sys::Win32::Foundation::BOOL {
+    use windows_sys::Win32::System::Console::{CTRL_BREAK_EVENT, CTRL_C_EVENT};
+    let Some(s) = SIGNALS.get() else {
+        return 0;
+    };
+    if s.idle.load(Ordering::SeqCst) || s.requested.swap(true, Ordering::SeqCst) {
+        return 0;
+    }
+    if event != CTRL_C_EVENT && event != CTRL_BREAK_EVENT {
+        // Close, log-off, shut-down: Windows ends the process once this returns (for a closing
+        // console at the latest about 5 s after the event), so wait here for the run to stop
+        // and save, within that limit.
+        let start = std::time::Instant::now();
+        while s.runs.load(Ordering::SeqCst) > 0 && start.elapsed() < Duration::from_millis(4500) {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    1
 }
 
 /// Raw input, but cooked output: crossterm's raw mode also turns off output processing, so a
 /// bare "\n" (log lines, the status line's end) would not return to the margin on the same
-/// terminal. Restored with the rest when raw mode is undone.
+/// terminal. Restored with the rest when raw mode is undone. (On Windows crossterm's raw mode
+/// changes only the console's input mode, so there is nothing to do.)
+#[cfg(not(unix))]
+fn keep_output_processing() {}
+
+/// See above.
+#[cfg(unix)]
 fn keep_output_processing() {
     use nix::sys::termios::{tcgetattr, tcsetattr, OutputFlags, SetArg};
     let stdin = std::io::stdin();
@@ -194,9 +323,13 @@ fn read_keys(tx: mpsc::Sender<Control>, stop: Arc<AtomicBool>) {
 /// timeout or reconnection): give the terminal back, then end the process the default way.
 fn second_ctrl_c() {
     let _ = crossterm::terminal::disable_raw_mode();
+    #[cfg(unix)]
     if let Err(e) = signal_hook::low_level::emulate_default_handler(signal_hook::consts::SIGINT) {
         tracing::warn!("cannot end the process on the second Ctrl-C: {e}");
     }
+    // What the default console handler does on Ctrl-C: end with STATUS_CONTROL_C_EXIT.
+    #[cfg(windows)]
+    std::process::exit(0xC000_013A_u32 as i32);
 }
 
 #[cfg(test)]

@@ -613,11 +613,7 @@ fn start<'h>(
     }
     let csv = StepsCsv::open(&dir.file("steps.csv"))?;
     let policy_log = PolicyLog::open(&dir.file("policy.csv"))?;
-    let controls = if cfg.controls {
-        Controls::start(true)
-    } else {
-        Controls::none()
-    };
+    let controls = Controls::start(cfg.controls);
     let exploit = matches!(cfg.mode, Mode::Exploit { .. });
     let mut r = Runner {
         status: StatusOutput::new(cfg.status),

@@ -5,6 +5,8 @@
 
 pub mod firmware;
 pub mod link_model;
+// Pseudo-terminals are a Unix facility; on Windows `virtual-brick --pty` says so and exits 2.
+#[cfg(unix)]
 pub mod pty;
 pub mod render;
 pub mod world;
