@@ -1,4 +1,5 @@
 #![allow(clippy::unwrap_used)]
+#![cfg(unix)] // pseudo-terminals and Unix signals: nothing of this exists on Windows
 //! The keyboard controls of a real-time run, through the real binary with its stdin on a
 //! pseudo-terminal: space pauses (motors commanded off, no steps) and resumes, `e` toggles
 //! exploit-only (those steps marked in steps.csv), `s` saves and stops, `q` and the Ctrl-C key
@@ -481,6 +482,121 @@ fn second_ctrl_c_ends_a_run_stuck_on_the_link() {
         "terminal given back before the process ended"
     );
     // Not saved at exit, but the last checkpoint is there to resume from.
+    let cp = run.json("checkpoint.json");
+    assert_eq!(cp["finished"], false);
+    assert!(cp["step"].as_u64().unwrap() >= 10, "{cp}");
+    assert!(!run.dir.join("summary.json").exists());
+}
+
+/// Send `sig` to the run's process.
+fn send(run: &Run, sig: nix::sys::signal::Signal) {
+    let pid = nix::unistd::Pid::from_raw(i32::try_from(run.child.id()).unwrap());
+    nix::sys::signal::kill(pid, sig).unwrap();
+}
+
+/// A signal stops a real-time run as `q` does, keyboard or not: exit 0, the `stop` event after
+/// both wheels were commanded off, q.json, summary.json and a resumable checkpoint written.
+fn signal_stops_and_saves(sig: nix::sys::signal::Signal, keyboard: bool) {
+    let extra: Vec<String> = if keyboard {
+        Vec::new()
+    } else {
+        vec!["--no-keys".into()]
+    };
+    let mut run = Run::start(false, &extra);
+    run.wait_steps(3);
+    if keyboard {
+        assert_raw_input_cooked_output(&run.slave);
+    } else {
+        assert!(canonical(&run.slave), "--no-keys leaves the terminal alone");
+    }
+    send(&run, sig);
+    let status = run.wait_exit();
+    assert!(status.success(), "{sig}: exit {status}\n{}", run.log());
+    assert!(canonical(&run.slave), "terminal in cooked mode at exit");
+
+    let trace = run.trace();
+    let stop = event_at(&trace, "stop");
+    let detail = trace[stop]["detail"].as_str().unwrap();
+    assert!(
+        detail.starts_with("Stopped") && detail.contains("motors commanded off"),
+        "{detail}"
+    );
+    let last_step = (0..stop)
+        .rev()
+        .find(|&i| trace[i]["kind"] == "step")
+        .unwrap();
+    assert!(motors_off_in(&trace[last_step..stop]), "motors off at exit");
+    let summary = run.json("summary.json");
+    assert_eq!(summary["exit"]["reason"], "stopped");
+    let steps = summary["steps"].as_u64().unwrap();
+    assert!((3..400).contains(&steps), "{steps} steps");
+    let cp = run.json("checkpoint.json");
+    assert_eq!(cp["finished"], false);
+    assert_eq!(cp["step"].as_u64().unwrap(), steps);
+    assert!(run.json("q.json").is_object());
+}
+
+#[test]
+fn sigterm_stops_and_saves_without_keys() {
+    signal_stops_and_saves(nix::sys::signal::Signal::SIGTERM, false);
+}
+
+#[test]
+fn sigint_stops_and_saves_without_keys() {
+    signal_stops_and_saves(nix::sys::signal::Signal::SIGINT, false);
+}
+
+#[test]
+fn sighup_stops_and_saves_without_keys() {
+    signal_stops_and_saves(nix::sys::signal::Signal::SIGHUP, false);
+}
+
+#[test]
+fn sighup_stops_and_saves_with_the_keyboard_on() {
+    signal_stops_and_saves(nix::sys::signal::Signal::SIGHUP, true);
+}
+
+#[test]
+fn second_signal_ends_a_no_keys_run_stuck_on_the_link() {
+    use nix::sys::signal::Signal;
+    // Stuck as in `second_ctrl_c_ends_a_run_stuck_on_the_link`, keyboard off.
+    let mut extra: Vec<String> = ["--no-keys", "--timeout", "200s"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    for n in 90..94 {
+        extra.push("--fault".into());
+        extra.push(format!("delay@{n}:100000"));
+    }
+    let mut run = Run::start(false, &extra);
+    let mut last = (0, Instant::now());
+    run.wait_for("the link to hang", |r| {
+        let n = r.count("exchange");
+        if n != last.0 {
+            last = (n, Instant::now());
+        }
+        r.steps() >= 10 && last.1.elapsed() > Duration::from_secs(2)
+    });
+    assert!(run.count("exchange") < 94, "stuck in a delayed exchange");
+
+    // The first signal asks for a stop, which the stuck loop cannot act on yet: still running
+    // (the delayed reply is 100 s away).
+    send(&run, Signal::SIGTERM);
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(
+        run.child.try_wait().unwrap().is_none(),
+        "the first signal only asks for a stop\n{}",
+        run.log()
+    );
+    // The second, of another kind, ends the process the default way for that signal.
+    send(&run, Signal::SIGHUP);
+    let status = run.wait_exit();
+    assert_eq!(
+        status.signal(),
+        Some(nix::libc::SIGHUP),
+        "{status}\n{}",
+        run.log()
+    );
     let cp = run.json("checkpoint.json");
     assert_eq!(cp["finished"], false);
     assert!(cp["step"].as_u64().unwrap() >= 10, "{cp}");
