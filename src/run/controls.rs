@@ -228,16 +228,25 @@ impl Signals {
     }
 }
 
+/// The exit code of a process ended by Ctrl-C on Windows (NTSTATUS 0xC000013A).
+#[cfg(windows)]
+const STATUS_CONTROL_C_EXIT: i32 = 0xC000_013A_u32 as i32;
+
 /// Windows calls this on a thread of its own for each console event. Returning FALSE passes the
-/// event on to the default handler, which ends the process (exit code STATUS_CONTROL_C_EXIT).
+/// event on to the default handler, which ends the process.
 #[cfg(windows)]
 unsafe extern "system" fn console_event(event: u32) -> windows_sys::Win32::Foundation::BOOL {
     use windows_sys::Win32::System::Console::{CTRL_BREAK_EVENT, CTRL_C_EVENT};
     let Some(s) = SIGNALS.get() else {
         return 0;
     };
-    if s.idle.load(Ordering::SeqCst) || s.requested.swap(true, Ordering::SeqCst) {
+    if s.idle.load(Ordering::SeqCst) {
         return 0;
+    }
+    if s.requested.swap(true, Ordering::SeqCst) {
+        // The second: end now, with the code Windows' own Ctrl-C ending gives (not every
+        // default handler does; Wine's exits 0, which would read as success).
+        std::process::exit(STATUS_CONTROL_C_EXIT);
     }
     if event != CTRL_C_EVENT && event != CTRL_BREAK_EVENT {
         // Close, log-off, shut-down: Windows ends the process once this returns (for a closing
@@ -329,7 +338,7 @@ fn second_ctrl_c() {
     }
     // What the default console handler does on Ctrl-C: end with STATUS_CONTROL_C_EXIT.
     #[cfg(windows)]
-    std::process::exit(0xC000_013A_u32 as i32);
+    std::process::exit(STATUS_CONTROL_C_EXIT);
 }
 
 #[cfg(test)]
