@@ -334,6 +334,11 @@ fn windows_doctor_reaches_the_virtual_brick_through_com5() {
     let list = wine.nxt_learn("windows-list", &["list"]);
     assert!(list.status.success(), "{}", list.log());
     assert!(list.stdout.contains("--port COM5"), "{}", list.log());
+
+    // The pty server is Unix-only: said plainly, exit 2.
+    let vb = wine.nxt_learn("windows-virtual-brick", &["virtual-brick", "--pty"]);
+    assert_eq!(vb.status.code(), Some(2), "{}", vb.log());
+    assert!(vb.stderr.contains("Unix-only"), "{}", vb.log());
     eprintln!("nxt-learn.exe list under Wine:\n{}", list.stdout);
 }
 
