@@ -302,11 +302,8 @@ fn start<'h>(
     }
     let csv = StepsCsv::open(&p.dir.file("steps.csv"))?;
     let policy_log = PolicyLog::open(&p.dir.file("policy.csv"))?;
-    let controls = if cfg.controls {
-        Controls::start(true)
-    } else {
-        Controls::none()
-    };
+    // Signals always stop and save; `controls` only decides whether the keyboard is read.
+    let controls = Controls::start(cfg.controls);
     let info = RecordInfo {
         task: cfg.task.clone(),
         port: cfg.port.to_string(),

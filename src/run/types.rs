@@ -94,7 +94,7 @@ pub struct RunConfig {
     pub record: bool,
     /// Lost-link policy.
     pub reconnect: Reconnect,
-    /// Read the keyboard (and signals) for controls.
+    /// Read the keyboard for controls (signals always stop and save the run).
     pub controls: bool,
     /// Config watching.
     pub watch: Watch,
