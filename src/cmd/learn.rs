@@ -58,8 +58,8 @@ pub struct LinkArgs {
     #[arg(long = "fault", value_name = "FAULT")]
     pub faults: Vec<Fault>,
     /// Observation plan: auto (pipelined on a brick whose `nxt-learn doctor` pipelining
-    /// probe passed, and on the sim; three round trips otherwise), on, or off. Accepted; the
-    /// run loop does not apply it yet (runs use three round trips).
+    /// probe passed, and on the sim; three round trips otherwise), on, or off. The choice and
+    /// its reason go into summary.json ("plan") and the trace (a "plan" event).
     #[arg(long, value_enum, default_value = "auto", value_name = "MODE")]
     pub pipeline: crate::pipeline::PipelineMode,
     /// Reconnection attempts when the link is lost (0 = stop at once; the run is saved).
@@ -186,6 +186,7 @@ pub fn apply_link(cfg: &mut RunConfig, link: &LinkArgs) {
         backoff: link.reconnect_backoff,
     };
     cfg.timeout = link.timeout;
+    cfg.pipeline = link.pipeline;
 }
 
 /// Copy the output flags into a run config.

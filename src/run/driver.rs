@@ -18,7 +18,8 @@ use super::types::{RemoteControls, RunError, RunSummary, LOW_BATTERY_MV};
 use super::watch::ConfigWatcher;
 use crate::brick::{Brick, BrickError, BrickOptions};
 use crate::clock::SharedClock;
-use crate::link::{Connector, Link, LinkError, LinkSelector, RecordingLink};
+use crate::link::{Connector, Link, LinkError, LinkKind, LinkSelector, RecordingLink};
+use crate::pipeline::{PipelineMode, PlanChoice, Target};
 use crate::trace::TraceWriter;
 
 /// What a test (or another caller) may do at step boundaries.
@@ -121,6 +122,18 @@ pub(super) struct Driver<'h> {
     recorder: Recorder,
     console: Console,
     observers: Observers<'h>,
+    /// What the observation plan is decided from, and what was decided.
+    plan_request: PlanRequest,
+    plan: Option<PlanChoice>,
+}
+
+/// What the run asks of the observation plan ([`crate::pipeline::decide`]'s inputs known
+/// before the brick answers).
+pub(super) struct PlanRequest {
+    /// `--pipeline`.
+    pub mode: PipelineMode,
+    /// A sim link told to drop back-to-back replies.
+    pub drops_back_to_back: bool,
 }
 
 /// What [`Driver::new`] is built from.
@@ -138,6 +151,7 @@ pub(super) struct DriverParts<'h> {
     pub recorder: Recorder,
     pub console: Console,
     pub observers: Observers<'h>,
+    pub plan_request: PlanRequest,
 }
 
 impl<'h> Driver<'h> {
@@ -158,13 +172,33 @@ impl<'h> Driver<'h> {
             recorder: p.recorder,
             console: p.console,
             observers: p.observers,
+            plan_request: p.plan_request,
+            plan: None,
         }
     }
 
     /// Battery check, sensor modes and sonar warm-up (brick.setup), the first observation.
     pub(super) fn set_up(&mut self) -> Result<Option<u16>, RunError> {
         let brick = self.motors.get()?;
-        brick.setup()?;
+        let info = brick.setup()?;
+        let choice = plan_for(&self.plan_request, brick, &info.device.bt_address);
+        brick.set_pipeline(choice.pipelined);
+        tracing::info!(
+            "observation plan: {} ({})",
+            if choice.pipelined {
+                "pipelined"
+            } else {
+                "three round trips"
+            },
+            choice.reason
+        );
+        if let Some(w) = &self.trace {
+            if let Err(e) = w.event(self.machine.step(), "plan", &plan_detail(&choice)) {
+                tracing::warn!("cannot record the observation plan: {e}");
+            }
+        }
+        self.plan = Some(choice);
+        let brick = self.motors.get()?;
         let battery = match brick.battery_mv() {
             Ok(mv) => {
                 if mv < LOW_BATTERY_MV {
@@ -346,6 +380,7 @@ impl<'h> Driver<'h> {
             .unwrap_or(super::types::ExitReason::Stopped);
         let times = RunTimes {
             battery_mv,
+            plan: self.plan.clone(),
             started_utc,
             wall,
             clock: self.clock.now(),
@@ -358,4 +393,29 @@ impl<'h> Driver<'h> {
         }
         Ok(summary)
     }
+}
+
+/// The plan for a brick that was just set up (its address is the probe store's key).
+fn plan_for(req: &PlanRequest, brick: &mut Brick, bt_address: &str) -> PlanChoice {
+    let link = brick.link_mut();
+    let kind = link.kind();
+    let target = match kind {
+        LinkKind::Replay => Target::Replay {
+            recorded_pipelined: link.can_pipeline(),
+        },
+        _ => Target::Sim {
+            drops_back_to_back: req.drops_back_to_back,
+        },
+    };
+    crate::pipeline::choose(req.mode, kind, bt_address, target)
+}
+
+/// The trace's `plan` event detail: which plan, then why.
+fn plan_detail(c: &PlanChoice) -> String {
+    let plan = if c.pipelined {
+        "pipelined"
+    } else {
+        "three-round-trip"
+    };
+    format!("{plan}: {}", c.reason)
 }

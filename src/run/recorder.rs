@@ -33,6 +33,8 @@ pub struct RecordInfo {
 pub struct RunTimes {
     /// Battery at the start, mV.
     pub battery_mv: Option<u16>,
+    /// The observation plan chosen at set-up.
+    pub plan: Option<crate::pipeline::PlanChoice>,
     /// Start, RFC 3339 UTC.
     pub started_utc: String,
     /// When the run started, for its wall time.
@@ -208,6 +210,7 @@ impl Recorder {
             config_rejected: run.config_rejected(),
             reconnects: run.reconnects(),
             battery_mv: times.battery_mv,
+            plan: times.plan,
             started_utc: times.started_utc,
             finished_utc: super::types::utc_now(),
             wall_s: times.wall.elapsed().as_secs_f64(),

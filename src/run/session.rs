@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use super::checkpoint::Checkpoint;
 use super::console::Console;
 use super::controls::Controls;
-use super::driver::{new_brick, open_link, Driver, DriverParts, Hooks, Observers};
+use super::driver::{new_brick, open_link, Driver, DriverParts, Hooks, Observers, PlanRequest};
 use super::lock::RunLock;
 use super::outputs::{self, PolicyLog, RunDir, StepsCsv};
 use super::recorder::{RecordInfo, Recorder};
@@ -25,6 +25,7 @@ use crate::clock::{SharedClock, VirtualClock, WallClock};
 use crate::configs::{self, ConfigKind, ConfigSource};
 use crate::learn::Agent;
 use crate::link::{self, Connector, LinkSelector, OpenOptions};
+use crate::sim::link_model::Fault;
 use crate::task::Task;
 use crate::trace::{TraceHeader, TraceWriter};
 
@@ -54,6 +55,9 @@ fn connect(cfg: &RunConfig, port: &LinkSelector, clock: &SharedClock) -> Box<dyn
     let mut opts = OpenOptions::new(clock.clone());
     opts.sim = cfg.sim.clone();
     opts.timeout = cfg.timeout;
+    // A link that can pipeline is opened so it may; whether observations do is decided once
+    // the brick is set up (`--pipeline`, the brick's stored probe).
+    opts.pipeline = Some(cfg.pipeline != crate::pipeline::PipelineMode::Off);
     link::connector(port, &opts)
 }
 
@@ -332,6 +336,10 @@ fn start<'h>(
         watcher,
         controls,
         remote_controls: cfg.remote_controls.clone(),
+        plan_request: PlanRequest {
+            mode: cfg.pipeline,
+            drops_back_to_back: cfg.sim.faults.contains(&Fault::DropBackToBack),
+        },
         hooks,
         recorder,
         console: Console::new(cfg.status),

@@ -106,6 +106,9 @@ pub struct RunConfig {
     /// right after the keyboard at the same points and handled exactly like the keys. Behind a
     /// mutex only so that `RunConfig` stays `Clone`.
     pub remote_controls: Option<RemoteControls>,
+    /// Observation plan: pipelined where the brick is known to keep back-to-back replies
+    /// (`auto`), always (`on`) or never (`off`); see [`crate::pipeline::decide`].
+    pub pipeline: crate::pipeline::PipelineMode,
 }
 
 impl RunConfig {
@@ -134,6 +137,7 @@ impl RunConfig {
             mode: Mode::Learn,
             timeout: Duration::from_secs(1),
             remote_controls: None,
+            pipeline: crate::pipeline::PipelineMode::Auto,
         }
     }
 }
@@ -197,6 +201,8 @@ pub struct RunSummary {
     pub reconnects: u32,
     /// Battery at start, mV (`None` if it could not be read).
     pub battery_mv: Option<u16>,
+    /// The observation plan this run used and why (`None`: the brick was never set up).
+    pub plan: Option<crate::pipeline::PlanChoice>,
     /// Start, RFC 3339 UTC.
     pub started_utc: String,
     /// End, RFC 3339 UTC.
