@@ -230,3 +230,70 @@ fn a_pipelined_observation_over_the_pty_is_one_round_trip() {
     assert_eq!(obs.round_trips, 1, "{obs:?}");
     assert!(obs.sonar_ok, "{obs:?}");
 }
+
+/// Issue 18 item 3: a second process reading the same tty (ModemManager does this to rfcomm
+/// ports) can take the reply between the link's poll and its read. The exchange must still end
+/// by its deadline (with whatever error) instead of blocking in `read` forever.
+#[test]
+fn a_competing_reader_cannot_block_the_link_past_its_timeout() {
+    if std::process::Command::new("cat")
+        .arg("--version")
+        .output()
+        .is_err()
+    {
+        println!("SKIPPED: competing reader (no `cat` on PATH)");
+        return;
+    }
+    let vb = PtyBrick::start(&["--latency", "none"]);
+    let target = std::fs::read_link(&vb.link).unwrap();
+    let mut thief = std::process::Command::new("cat")
+        .arg(&target)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Give `cat` time to open the pty and sit in its read.
+    thread::sleep(Duration::from_millis(200));
+    let (tx, rx) = std::sync::mpsc::channel();
+    let path = vb.link.clone();
+    thread::spawn(move || {
+        let mut link = match BluetoothLink::open(&path, &opts(300)) {
+            Ok(l) => l,
+            Err(e) => {
+                let _ = tx.send(Err(format!("open: {e}")));
+                return;
+            }
+        };
+        // Many exchanges: each is a fresh race between the thief and the link for the reply.
+        for _ in 0..30 {
+            let t0 = std::time::Instant::now();
+            let res = link.exchange(&[0x00, 0x0B]);
+            let _ = tx.send(Ok((t0.elapsed(), format!("{res:?}"))));
+        }
+    });
+    let mut answered = 0;
+    let mut timed_out = 0;
+    for i in 0..30 {
+        // 300 ms timeout: 5 s is far past anything but a hang.
+        match rx.recv_timeout(Duration::from_secs(5)) {
+            Ok(Ok((took, res))) => {
+                assert!(
+                    took < Duration::from_secs(3),
+                    "exchange {i} took {took:?}: {res}"
+                );
+                if res.starts_with("Ok") {
+                    answered += 1;
+                } else {
+                    timed_out += 1;
+                }
+            }
+            Ok(Err(e)) => panic!("{e}"),
+            Err(_) => {
+                let _ = thief.kill();
+                panic!("exchange {i} is still blocked 5 s after it began (timeout 300 ms)");
+            }
+        }
+    }
+    let _ = thief.kill();
+    let _ = thief.wait();
+    println!("competing reader: {answered} answered, {timed_out} failed within the timeout");
+}

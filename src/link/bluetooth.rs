@@ -15,8 +15,13 @@
 //! telegrams in order (reference Part II §7), but whether the BlueCore/RFCOMM path keeps the
 //! replies is unverified on hardware. At most [`MAX_OUTSTANDING`] replies are outstanding.
 //!
-//! Blocking: reads block the calling thread for up to the timeout. nxt-learn's loop runs on its
-//! own thread with no async runtime, so nothing else stalls. Key type: [`BluetoothLink`].
+//! Blocking: an exchange blocks the calling thread for at most the timeout, never longer. On
+//! unix the descriptor is non-blocking (`O_NONBLOCK`): serialport polls and then reads, and
+//! another process reading the same tty (ModemManager probing an rfcomm port) can take the
+//! bytes between the two, which left a blocking `read` waiting forever past `--timeout`. Now
+//! such a read returns `EAGAIN` and the loop checks the deadline again within `POLL` (20 ms). Writes
+//! are bounded the same way; on Windows the port's own COMMTIMEOUTS bound both. Key type:
+//! [`BluetoothLink`].
 
 use std::io::{ErrorKind, Read, Write};
 use std::path::{Path, PathBuf};
@@ -104,10 +109,7 @@ impl BluetoothLink {
         if !path.exists() && !looks_like_com_port(path) {
             return Err(LinkError::NotFound(not_found_hint(path)));
         }
-        let port = serialport::new(path.to_string_lossy(), BAUD)
-            .timeout(POLL)
-            .open()
-            .map_err(|e| open_error(e, path))?;
+        let port = open_port(path)?;
         let _ = port.clear(serialport::ClearBuffer::All);
         tracing::info!(path = %path.display(), "opened bluetooth/serial link");
         Ok(Self {
@@ -145,13 +147,47 @@ impl BluetoothLink {
         framing::frame(telegram, &mut self.frame_buf)
             .map_err(|e| LinkError::Garbled(e.to_string()))?;
         let bytes = std::mem::take(&mut self.frame_buf);
-        let res = self
-            .port
-            .write_all(&bytes)
-            .and_then(|()| self.port.flush())
-            .map_err(|e| self.io_error("sending", e));
+        let res = self.write_frame(&bytes, deadline_after(self.timeout));
         self.frame_buf = bytes;
         res
+    }
+
+    /// Write all of `bytes` or fail by `deadline`. No `flush`: serialport's is `tcdrain`, which
+    /// waits without bound for a peer that stopped reading, and the bytes go out without it.
+    fn write_frame(&mut self, bytes: &[u8], deadline: Instant) -> Result<(), LinkError> {
+        let mut done = 0;
+        while done < bytes.len() {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                // The frame is torn on the wire; the next exchange's `discard_stale` and the
+                // brick's own resynchronisation deal with the rest.
+                return Err(LinkError::Timeout {
+                    timeout: self.timeout,
+                    what: format!(
+                        "sending ({done} of {} bytes written) on {}",
+                        bytes.len(),
+                        self.path.display()
+                    ),
+                });
+            }
+            let _ = self.port.set_timeout(left.min(POLL));
+            match self.port.write(&bytes[done..]) {
+                Ok(0) => {
+                    return Err(LinkError::Disconnected(format!(
+                        "{} (sending): the device accepts no more bytes",
+                        self.path.display()
+                    )))
+                }
+                Ok(n) => done += n,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
+                    ) => {}
+                Err(e) => return Err(self.io_error("sending", e)),
+            }
+        }
+        Ok(())
     }
 
     /// Wait until the reply to `opcode` is reassembled or `deadline` passes.
@@ -201,6 +237,48 @@ impl BluetoothLink {
     }
 }
 
+/// `timeout` from now; a timeout too long for the platform's `Instant` waits "forever" (a year)
+/// rather than panicking on overflow.
+fn deadline_after(timeout: Duration) -> Instant {
+    let now = Instant::now();
+    now.checked_add(timeout)
+        .or_else(|| now.checked_add(Duration::from_secs(365 * 24 * 3600)))
+        .unwrap_or(now)
+}
+
+/// Open the port, on unix with `O_NONBLOCK` set again after serialport cleared it (see the
+/// module comment for why a blocking descriptor can hang past the deadline).
+#[cfg(unix)]
+fn open_port(path: &Path) -> Result<Box<dyn serialport::SerialPort>, LinkError> {
+    use std::os::fd::AsRawFd;
+
+    use nix::fcntl::{fcntl, FcntlArg, OFlag};
+
+    let port = serialport::new(path.to_string_lossy(), BAUD)
+        .timeout(POLL)
+        .open_native()
+        .map_err(|e| open_error(e, path))?;
+    let fd = port.as_raw_fd();
+    let flags = fcntl(fd, FcntlArg::F_GETFL)
+        .map(OFlag::from_bits_truncate)
+        .and_then(|f| fcntl(fd, FcntlArg::F_SETFL(f | OFlag::O_NONBLOCK)));
+    if let Err(e) = flags {
+        return Err(LinkError::Io {
+            what: format!("making {} non-blocking", path.display()),
+            cause: std::io::Error::from(e),
+        });
+    }
+    Ok(Box::new(port))
+}
+
+#[cfg(not(unix))]
+fn open_port(path: &Path) -> Result<Box<dyn serialport::SerialPort>, LinkError> {
+    serialport::new(path.to_string_lossy(), BAUD)
+        .timeout(POLL)
+        .open()
+        .map_err(|e| open_error(e, path))
+}
+
 fn looks_like_com_port(path: &Path) -> bool {
     let s = path.to_string_lossy().to_ascii_uppercase();
     s.starts_with("COM") || s.starts_with(r"\\.\COM")
@@ -215,7 +293,7 @@ impl Link for BluetoothLink {
         self.discard_stale();
         self.send(telegram)?;
         let opcode = telegram.get(1).copied().unwrap_or(0);
-        let deadline = Instant::now() + self.timeout;
+        let deadline = deadline_after(self.timeout);
         self.receive(opcode, deadline).map(Some)
     }
 
@@ -244,7 +322,7 @@ impl Link for BluetoothLink {
             for t in group {
                 self.send(t)?;
             }
-            let deadline = Instant::now() + self.timeout;
+            let deadline = deadline_after(self.timeout);
             for t in group {
                 if expects_reply(t) {
                     let opcode = t.get(1).copied().unwrap_or(0);
