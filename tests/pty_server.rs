@@ -175,3 +175,161 @@ fn injected_faults_apply_on_the_pty_too() {
         vec![0x02, 0x88, 0x00, 0x7C, 0x01, 0x1F, 0x01]
     );
 }
+
+/// Open the pty without blocking reads, so a missing reply fails the test instead of hanging it.
+fn open_nonblocking(s: &PtyBrick) -> File {
+    use std::os::unix::fs::OpenOptionsExt;
+    OpenOptions::new()
+        .read(true)
+        .write(true)
+        .custom_flags(nix::libc::O_NONBLOCK)
+        .open(&s.link)
+        .unwrap()
+}
+
+/// Everything the client can read until the line has been quiet for `quiet`.
+fn drain(f: &mut File, quiet: Duration) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut buf = [0u8; 4096];
+    let mut last = Instant::now();
+    while last.elapsed() < quiet {
+        match f.read(&mut buf) {
+            Ok(0) => std::thread::sleep(Duration::from_millis(5)),
+            Ok(n) => {
+                out.extend_from_slice(&buf[..n]);
+                last = Instant::now();
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                std::thread::sleep(Duration::from_millis(5))
+            }
+            Err(e) => panic!("{e}"),
+        }
+    }
+    out
+}
+
+/// Write all of `bytes` to a non-blocking descriptor, waiting while the tty is full.
+fn write_nonblocking(f: &mut File, bytes: &[u8]) {
+    let mut done = 0;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while done < bytes.len() {
+        match f.write(&bytes[done..]) {
+            Ok(n) => done += n,
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                assert!(Instant::now() < deadline, "the server stopped reading");
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            Err(e) => panic!("{e}"),
+        }
+    }
+}
+
+/// Split a byte stream into length-prefixed frames; Err if it does not end on a frame boundary.
+fn frames(mut bytes: &[u8]) -> Result<Vec<Vec<u8>>, String> {
+    let mut out = Vec::new();
+    while !bytes.is_empty() {
+        if bytes.len() < 2 {
+            return Err(format!("{} stray bytes at the end", bytes.len()));
+        }
+        let n = usize::from(u16::from_le_bytes([bytes[0], bytes[1]]));
+        if bytes.len() < 2 + n {
+            return Err(format!("a torn frame: {} of {n} bytes", bytes.len() - 2));
+        }
+        out.push(bytes[2..2 + n].to_vec());
+        bytes = &bytes[2 + n..];
+    }
+    Ok(out)
+}
+
+#[test]
+fn a_length_prefix_left_by_a_closed_client_does_not_swallow_the_next_request() {
+    let s = PtyBrick::start(&["--latency", "none"]);
+    {
+        // A prefix announcing 5 bytes, then the client goes away.
+        let mut a = open_nonblocking(&s);
+        a.write_all(&[0x05, 0x00]).unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_millis(100));
+    let mut b = open_nonblocking(&s);
+    write_nonblocking(&mut b, &framed(&[0x00, 0x0B]));
+    let got = drain(&mut b, Duration::from_millis(500));
+    let replies = frames(&got).unwrap();
+    assert_eq!(replies.len(), 1, "{got:02X?}");
+    assert_eq!(&replies[0][..3], &[0x02, 0x0B, 0x00]);
+}
+
+#[test]
+fn a_reply_the_last_client_did_not_read_is_not_the_next_clients() {
+    let s = PtyBrick::start(&["--latency", "none"]);
+    {
+        // Ask for the firmware version and leave without reading the answer.
+        let mut a = open_nonblocking(&s);
+        write_nonblocking(&mut a, &framed(&[0x01, 0x88]));
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_millis(100));
+    // The next client does not flush its input on open (nxt-learn's link does, others may not).
+    let mut b = open_nonblocking(&s);
+    write_nonblocking(&mut b, &framed(&[0x00, 0x0B]));
+    let got = drain(&mut b, Duration::from_millis(500));
+    let replies = frames(&got).unwrap();
+    let opcodes: Vec<u8> = replies.iter().map(|r| r[1]).collect();
+    assert_eq!(opcodes, vec![0x0B], "{got:02X?}");
+}
+
+#[test]
+fn a_client_that_never_reads_cannot_grow_the_request_queue() {
+    let s = PtyBrick::start(&["--latency", "none"]);
+    let mut f = open_nonblocking(&s);
+    // No-reply KEEPALIVEs as fast as the tty takes them, for a second.
+    let burst: Vec<u8> = framed(&[0x80, 0x0D]).repeat(1024);
+    let mut accepted = 0usize;
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(1) {
+        match f.write(&burst) {
+            Ok(n) => accepted += n,
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                std::thread::sleep(Duration::from_millis(1))
+            }
+            Err(e) => panic!("{e}"),
+        }
+    }
+    // The brick takes one telegram per 1 ms pass (4 bytes here): about 4 KB in a second, plus
+    // what the tty itself buffers (tens of KB) and the server's bounded queue. An unbounded
+    // server keeps reading at memory speed.
+    println!("accepted {accepted} bytes in 1 s");
+    assert!(
+        accepted < 512 * 1024,
+        "the server took {accepted} bytes in 1 s: its queue is not bounded"
+    );
+}
+
+#[test]
+fn a_reply_cut_short_is_finished_or_flushed_never_left_torn() {
+    let s = PtyBrick::start(&["--latency", "none"]);
+    let mut f = open_nonblocking(&s);
+    // 1000 READ IO MAP requests for 100 bytes each: about 111 KB of replies, more than the
+    // tty buffers while nobody reads.
+    let req = framed(&[0x01, 0x94, 0x01, 0x00, 0x02, 0x00, 0x00, 0x00, 0x64, 0x00]);
+    write_nonblocking(&mut f, &req.repeat(1000));
+    // Time for the brick to answer them all (1 per ms) and for a stuck reply to be given up.
+    std::thread::sleep(Duration::from_millis(3000));
+    let mut got = drain(&mut f, Duration::from_millis(300));
+    write_nonblocking(&mut f, &framed(&[0x00, 0x0B]));
+    got.extend(drain(&mut f, Duration::from_millis(500)));
+    let replies = frames(&got).unwrap_or_else(|e| panic!("{e} in {} bytes", got.len()));
+    let (last, rest) = replies.split_last().expect("at least the battery reply");
+    assert_eq!(
+        &last[..3],
+        &[0x02, 0x0B, 0x00],
+        "the stream ends on the battery reply"
+    );
+    for r in rest {
+        assert_eq!((r.len(), &r[..3]), (109, &[0x02, 0x94, 0x00][..]));
+    }
+    println!(
+        "{} whole READ IO MAP replies before the battery reply",
+        rest.len()
+    );
+}

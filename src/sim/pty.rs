@@ -155,6 +155,56 @@ pub struct ServeStats {
     pub garbage_runs: u64,
 }
 
+/// Most telegrams the server holds for the brick (in transit or waiting for their pass) before
+/// it stops reading the master. The firmware's Bluetooth receiver is a DMA ring of 2 × 128
+/// bytes (FW `src/d_bt.r` lines 35-36, `SIZE_OF_INBUF`/`NO_OF_INBUFFERS`) behind a USART in
+/// hardware-handshake mode (`AT91C_US_USMODE_HWHSH`, `d_bt.r` line 88): when it is full, RTS
+/// holds the sender and nothing is lost. Not reading the master is the pty's RTS: the client's
+/// writes block once the tty buffer is full, and memory stays bounded.
+const MAX_PENDING: usize = 64;
+/// Bytes taken from the master per read: the firmware ring's size, so one read cannot push the
+/// queue far past [`MAX_PENDING`].
+const READ_CHUNK: usize = 256;
+/// How long a reply whose write was cut short may take to finish before the client counts as
+/// lost (it stopped reading) and the tty is flushed, so no torn frame is left on the wire.
+const LOST_AFTER: Duration = Duration::from_secs(1);
+
+/// A reply partly written to the master.
+#[derive(Debug)]
+struct Partial {
+    frame: Vec<u8>,
+    written: usize,
+    since: Duration,
+}
+
+/// The per-client state of the byte stream, all of it discarded when a client opens or closes
+/// the slave: the firmware restarts its stream receiver on every new connection
+/// (`SETBtDataState` → `dBtInitReceive(.., STREAM_MODE)`, FW `src/c_comm.c` lines 68-72, which
+/// zeroes `MsgIn` and `FullRxLength` in `BTInitReceiver`, `src/d_bt.r` lines 141-150).
+#[derive(Debug)]
+struct Stream {
+    reasm: Reassembler,
+    /// Telegram numbers (1-based, counted over the whole run) waiting for their reply.
+    awaiting: VecDeque<u64>,
+    outgoing: VecDeque<(Duration, Vec<u8>)>,
+    partial: Option<Partial>,
+    /// Replies still to come from the brick for an earlier client's requests (the brick answers
+    /// in order); they are dropped.
+    stale: usize,
+}
+
+impl Stream {
+    fn new() -> Self {
+        Self {
+            reasm: Reassembler::with_max_len(BT_MAX_LEN),
+            awaiting: VecDeque::new(),
+            outgoing: VecDeque::new(),
+            partial: None,
+            stale: 0,
+        }
+    }
+}
+
 /// Serve `brick` on `server` until `stop` is raised or `opts.exit_after` passes.
 pub fn serve(
     server: &mut PtyServer,
@@ -165,12 +215,11 @@ pub fn serve(
     let start = Instant::now();
     let mut model = LinkModel::new(opts.link_model, opts.seed);
     let faults = FaultPlan::new(&opts.faults);
-    let mut reasm = Reassembler::with_max_len(BT_MAX_LEN);
-    let mut awaiting: VecDeque<u64> = VecDeque::new();
-    let mut outgoing: VecDeque<(Duration, Vec<u8>)> = VecDeque::new();
+    let mut stream = Stream::new();
     let mut stats = ServeStats::default();
-    let mut buf = [0u8; 1024];
+    let mut buf = [0u8; READ_CHUNK];
     let mut lost = false;
+    let watch = ClientWatch::new(&server.slave_path);
     loop {
         let now = start.elapsed();
         if stop.load(Ordering::Relaxed) || opts.exit_after.is_some_and(|d| now >= d) {
@@ -180,18 +229,30 @@ pub fn serve(
             tracing::warn!("injected disconnect: the virtual brick stops answering");
             lost = true;
         }
-        write_due(&mut server.master, &mut outgoing, now, &mut stats);
+        if !write_due(&mut server.master, &mut stream, now, &mut stats) {
+            tracing::warn!(
+                "pty: the client stopped reading ({} s with a reply half written); \
+                 discarding what it has not read",
+                LOST_AFTER.as_secs()
+            );
+            reset_stream(server, &mut stream);
+        }
         brick.run_until(now);
-        collect_replies(
-            &mut brick,
-            &mut awaiting,
-            &faults,
-            &mut model,
-            &mut outgoing,
-            lost,
-        );
-        let wait = next_wait(&brick, &outgoing, now);
-        let mut fds = [PollFd::new(server.master.as_fd(), PollFlags::POLLIN)];
+        collect_replies(&mut brick, &mut stream, &faults, &mut model, lost);
+        let wait = next_wait(&brick, &stream, now);
+        // While the brick's queue is full, leave the bytes in the tty (the RTS rule above).
+        let full = brick.pending(Interface::Bluetooth) >= MAX_PENDING;
+        let mut events = PollFlags::empty();
+        if !full {
+            events |= PollFlags::POLLIN;
+        }
+        if stream.partial.is_some() {
+            events |= PollFlags::POLLOUT;
+        }
+        let mut fds = vec![PollFd::new(server.master.as_fd(), events)];
+        if let Some(fd) = watch.as_ref().map(ClientWatch::fd) {
+            fds.push(PollFd::new(fd, PollFlags::POLLIN));
+        }
         let timeout = PollTimeout::try_from(wait).unwrap_or(PollTimeout::ZERO);
         match poll(&mut fds, timeout) {
             Ok(0) | Err(Errno::EINTR) => continue,
@@ -199,51 +260,198 @@ pub fn serve(
             Err(e) => return Err(os("poll on the pty master")(e)),
         }
         let revents = fds[0].revents().unwrap_or(PollFlags::empty());
-        if revents.contains(PollFlags::POLLHUP) && !revents.contains(PollFlags::POLLIN) {
+        let watched = fds
+            .get(1)
+            .and_then(|f| f.revents())
+            .is_some_and(|r| r.contains(PollFlags::POLLIN));
+        drop(fds);
+        // Open/close events before the master's bytes: what a new client writes comes after
+        // its open, so the reset must not take it.
+        if watched {
+            if let Some(change) = watch.as_ref().and_then(ClientWatch::change) {
+                if change == ClientChange::Closed {
+                    // What the leaving client wrote before it closed is still its stream:
+                    // take it (as the brick would have), then forget the stream.
+                    let mut spins = 0;
+                    while read_requests(
+                        server,
+                        &mut brick,
+                        &mut stream,
+                        &mut model,
+                        &mut stats,
+                        &mut buf,
+                        start,
+                        lost,
+                    ) && spins < 64
+                    {
+                        spins += 1;
+                    }
+                }
+                tracing::debug!("pty: a client opened or closed the slave; stream state reset");
+                reset_stream(server, &mut stream);
+                continue;
+            }
+        }
+        if revents.contains(PollFlags::POLLIN) {
+            read_requests(
+                server,
+                &mut brick,
+                &mut stream,
+                &mut model,
+                &mut stats,
+                &mut buf,
+                start,
+                lost,
+            );
+        } else if revents.contains(PollFlags::POLLHUP) {
             // No client on the slave: wait for the next one.
             std::thread::sleep(Duration::from_millis(10));
-            continue;
         }
-        match server.master.read(&mut buf) {
-            Ok(0) => std::thread::sleep(Duration::from_millis(10)),
-            Ok(n) if !lost => {
-                reasm.handle_bytes(&buf[..n]);
-                let at = start.elapsed();
-                while let Some(item) = reasm.poll_telegram() {
-                    match item {
-                        Ok(t) => {
-                            stats.telegrams += 1;
-                            if expects_reply(&t) && t.len() >= 2 {
-                                awaiting.push_back(stats.telegrams);
-                            }
-                            let arrive = model.arrival(brick.now().max(at));
-                            brick.receive(arrive, Interface::Bluetooth, t);
+    }
+}
+
+/// Take what the master has (at most one firmware ring's worth) and hand complete telegrams
+/// to the brick; true if bytes came (there may be more).
+#[allow(clippy::too_many_arguments)]
+fn read_requests(
+    server: &mut PtyServer,
+    brick: &mut VirtualBrick,
+    stream: &mut Stream,
+    model: &mut LinkModel,
+    stats: &mut ServeStats,
+    buf: &mut [u8],
+    start: Instant,
+    lost: bool,
+) -> bool {
+    match server.master.read(buf) {
+        Ok(0) => {
+            std::thread::sleep(Duration::from_millis(10));
+            false
+        }
+        Ok(n) if !lost => {
+            stream.reasm.handle_bytes(&buf[..n]);
+            let at = start.elapsed();
+            while let Some(item) = stream.reasm.poll_telegram() {
+                match item {
+                    Ok(t) => {
+                        stats.telegrams += 1;
+                        if expects_reply(&t) && t.len() >= 2 {
+                            stream.awaiting.push_back(stats.telegrams);
                         }
-                        Err(e) => {
-                            stats.garbage_runs += 1;
-                            tracing::warn!("pty: {e}");
-                        }
+                        let arrive = model.arrival(brick.now().max(at));
+                        brick.receive(arrive, Interface::Bluetooth, t);
+                    }
+                    Err(e) => {
+                        stats.garbage_runs += 1;
+                        tracing::warn!("pty: {e}");
                     }
                 }
             }
-            Ok(_) => {}
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            // EIO: the slave side is closed; a client may come back.
-            Err(_) => std::thread::sleep(Duration::from_millis(10)),
+            true
         }
+        Ok(_) => true,
+        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => false,
+        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => true,
+        // EIO: the slave side is closed; a client may come back.
+        Err(_) => {
+            std::thread::sleep(Duration::from_millis(10));
+            false
+        }
+    }
+}
+
+/// Forget the current client's stream: a partial length prefix, requests not yet answered,
+/// replies not yet written, and (flushed from the tty) replies written but not read.
+fn reset_stream(server: &PtyServer, stream: &mut Stream) {
+    let stale = stream.stale + stream.awaiting.len();
+    *stream = Stream::new();
+    stream.stale = stale;
+    if let Err(e) =
+        nix::sys::termios::tcflush(server._slave.as_fd(), nix::sys::termios::FlushArg::TCIFLUSH)
+    {
+        tracing::warn!("pty: cannot flush the slave's unread replies: {e}");
+    }
+}
+
+/// What happened on the slave last.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ClientChange {
+    Opened,
+    Closed,
+}
+
+/// Notices clients opening and closing the slave (inotify: a pty master hears nothing while
+/// the server holds its own slave descriptor). Linux only; elsewhere the stream is not reset on
+/// reopen, and a client should flush its input when it opens the port (nxt-learn's does).
+#[cfg(target_os = "linux")]
+struct ClientWatch(nix::sys::inotify::Inotify);
+
+#[cfg(target_os = "linux")]
+impl ClientWatch {
+    fn new(slave: &Path) -> Option<Self> {
+        use nix::sys::inotify::{AddWatchFlags, InitFlags, Inotify};
+        let ino = Inotify::init(InitFlags::IN_NONBLOCK | InitFlags::IN_CLOEXEC)
+            .map_err(|e| tracing::warn!("pty: no inotify ({e}); reopens are not noticed"))
+            .ok()?;
+        let mask = AddWatchFlags::IN_OPEN
+            | AddWatchFlags::IN_CLOSE_WRITE
+            | AddWatchFlags::IN_CLOSE_NOWRITE;
+        ino.add_watch(slave, mask)
+            .map_err(|e| tracing::warn!("pty: cannot watch {} ({e})", slave.display()))
+            .ok()?;
+        Some(Self(ino))
+    }
+
+    fn fd(&self) -> std::os::fd::BorrowedFd<'_> {
+        self.0.as_fd()
+    }
+
+    /// Drain the events; the last change seen, if any.
+    fn change(&self) -> Option<ClientChange> {
+        use nix::sys::inotify::AddWatchFlags;
+        let mut last = None;
+        while let Ok(events) = self.0.read_events() {
+            if events.is_empty() {
+                break;
+            }
+            for e in events {
+                if e.mask.contains(AddWatchFlags::IN_OPEN) {
+                    last = Some(ClientChange::Opened);
+                } else if e
+                    .mask
+                    .intersects(AddWatchFlags::IN_CLOSE_WRITE | AddWatchFlags::IN_CLOSE_NOWRITE)
+                {
+                    last = Some(ClientChange::Closed);
+                }
+            }
+        }
+        last
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+struct ClientWatch;
+
+#[cfg(not(target_os = "linux"))]
+impl ClientWatch {
+    fn new(_slave: &Path) -> Option<Self> {
+        None
+    }
+
+    fn fd(&self) -> std::os::fd::BorrowedFd<'_> {
+        unreachable!("no ClientWatch is made off Linux")
+    }
+
+    fn change(&self) -> Option<ClientChange> {
+        None
     }
 }
 
 /// How long poll may sleep: until the next reply is due, the next queued telegram's pass, or
 /// 20 ms (to notice the stop flag).
-fn next_wait(
-    brick: &VirtualBrick,
-    outgoing: &VecDeque<(Duration, Vec<u8>)>,
-    now: Duration,
-) -> Duration {
+fn next_wait(brick: &VirtualBrick, stream: &Stream, now: Duration) -> Duration {
     let mut wait = Duration::from_millis(20);
-    if let Some((due, _)) = outgoing.front() {
+    if let Some((due, _)) = stream.outgoing.front() {
         wait = wait.min(due.saturating_sub(now));
     }
     if brick.pending(Interface::Bluetooth) > 0 {
@@ -255,17 +463,20 @@ fn next_wait(
 /// Turn the brick's replies into framed writes due after the return delay, in order.
 fn collect_replies(
     brick: &mut VirtualBrick,
-    awaiting: &mut VecDeque<u64>,
+    stream: &mut Stream,
     faults: &FaultPlan,
     model: &mut LinkModel,
-    outgoing: &mut VecDeque<(Duration, Vec<u8>)>,
     lost: bool,
 ) {
     if brick.is_asleep() {
-        awaiting.clear();
+        stream.awaiting.clear();
     }
     while let Some((produced, _, mut reply)) = brick.poll_reply() {
-        let n = awaiting.pop_front().unwrap_or(0);
+        if stream.stale > 0 {
+            stream.stale -= 1;
+            continue;
+        }
+        let n = stream.awaiting.pop_front().unwrap_or(0);
         if lost {
             continue;
         }
@@ -275,25 +486,48 @@ fn collect_replies(
         };
         let mut due = produced + Duration::from_millis(1) + model.reply_delay() + extra;
         // Replies leave in order even when the jitter would reorder them.
-        if let Some((last, _)) = outgoing.back() {
+        if let Some((last, _)) = stream.outgoing.back() {
             due = due.max(*last);
         }
         match framing::framed(&reply) {
-            Ok(f) => outgoing.push_back((due, f)),
+            Ok(f) => stream.outgoing.push_back((due, f)),
             Err(e) => tracing::warn!("pty: cannot frame a reply: {e}"),
         }
     }
 }
 
-/// Write every reply that is due, each with a single `write()`.
+/// Write every reply that is due, each with a single `write()` when the tty has room. A reply
+/// that finds no room at all is dropped, as the firmware drops a reply finding both DMA output
+/// buffers busy (`BTSendMsg`, FW `src/d_bt.r` lines 192-212: nothing is queued when
+/// `AVAILOutBuf` is short). A reply cut short is finished on later passes; false if it has
+/// waited [`LOST_AFTER`] (the caller then treats the client as lost).
 fn write_due(
     master: &mut std::fs::File,
-    outgoing: &mut VecDeque<(Duration, Vec<u8>)>,
+    stream: &mut Stream,
     now: Duration,
     stats: &mut ServeStats,
-) {
-    while outgoing.front().is_some_and(|(due, _)| *due <= now) {
-        let Some((_, f)) = outgoing.pop_front() else {
+) -> bool {
+    if let Some(p) = &mut stream.partial {
+        match master.write(&p.frame[p.written..]) {
+            Ok(n) => p.written += n,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::Interrupted
+                ) => {}
+            Err(e) => {
+                tracing::warn!("pty: the rest of a reply is lost: {e}");
+                return false;
+            }
+        }
+        if p.written < p.frame.len() {
+            return now.saturating_sub(p.since) < LOST_AFTER;
+        }
+        stream.partial = None;
+        stats.replies += 1;
+    }
+    while stream.outgoing.front().is_some_and(|(due, _)| *due <= now) {
+        let Some((_, f)) = stream.outgoing.pop_front() else {
             break;
         };
         match master.write(&f) {
@@ -301,10 +535,15 @@ fn write_due(
             Ok(n) => {
                 // A pty takes 4 KiB at once, so this means the client stopped reading.
                 tracing::warn!("pty: short write ({n} of {} bytes); finishing it", f.len());
-                let _ = master.write_all(&f[n..]);
-                stats.replies += 1;
+                stream.partial = Some(Partial {
+                    frame: f,
+                    written: n,
+                    since: now,
+                });
+                return true;
             }
-            Err(e) => tracing::warn!("pty: reply lost: {e}"),
+            Err(e) => tracing::warn!("pty: reply dropped (the client is not reading): {e}"),
         }
     }
+    true
 }
