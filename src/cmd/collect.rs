@@ -43,8 +43,8 @@ pub struct Args {
     /// The brick: usb, usb:SERIAL, bt:PATH, sim (the task's default world), sim:WORLD.
     #[arg(long, default_value = "sim", value_name = "PORT")]
     pub port: LinkSelector,
-    /// Steps to collect (the thesis collected 7200, 30 minutes).
-    #[arg(long, default_value_t = 7200)]
+    /// Steps to collect (the thesis collected 7200, 30 minutes; 1 … 100000000).
+    #[arg(long, default_value_t = 7200, value_parser = super::ranges::steps)]
     pub steps: u64,
     /// Where to write the counts JSON.
     #[arg(long, default_value = "counts.json")]
@@ -55,8 +55,8 @@ pub struct Args {
     /// realtime (one step per step time) or max (simulated time; sim only).
     #[arg(long, value_enum, default_value = "realtime")]
     pub speed: Speed,
-    /// How long to wait for a reply from the brick (e.g. 1s).
-    #[arg(long, default_value = "1s", value_parser = humantime::parse_duration, value_name = "DURATION")]
+    /// How long to wait for a reply from the brick (e.g. 1s; 10ms … 1m).
+    #[arg(long, default_value = "1s", value_parser = super::ranges::timeout, value_name = "DURATION")]
     pub timeout: Duration,
     /// Print a JSON summary on stdout.
     #[arg(long)]

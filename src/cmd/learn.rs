@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 
+use super::ranges;
 use crate::link::LinkSelector;
 use crate::run::{
     self, ExitReason, Hooks, Reconnect, RunConfig, RunSummary, Speed, StatusMode, Watch,
@@ -33,16 +34,18 @@ pub struct LinkArgs {
     pub link_model: LinkModelKind,
     /// Inject a fault on the sim link (repeatable): drop-reply@N, delay@N:MS, corrupt@N:BYTE,
     /// disconnect@MS (ms after the link opened).
-    #[arg(long = "fault", value_name = "FAULT")]
+    /// N counts exchanges from 1.
+    #[arg(long = "fault", value_name = "FAULT", value_parser = ranges::fault)]
     pub faults: Vec<Fault>,
-    /// Reconnection attempts when the link is lost (0 = stop at once; the run is saved).
-    #[arg(long, default_value_t = 3, value_name = "N")]
+    /// Reconnection attempts when the link is lost (0 = stop at once; the run is saved; 0 … 16).
+    #[arg(long, default_value_t = 3, value_name = "N", value_parser = ranges::reconnect_tries)]
     pub reconnect_tries: u32,
-    /// Wait before the first reconnection attempt, doubled after each failure (e.g. 500ms, 2s).
-    #[arg(long, default_value = "500ms", value_parser = humantime::parse_duration, value_name = "DURATION")]
+    /// Wait before the first reconnection attempt, doubled after each failure (e.g. 500ms, 2s;
+    /// 0s … 1m).
+    #[arg(long, default_value = "500ms", value_parser = ranges::backoff, value_name = "DURATION")]
     pub reconnect_backoff: Duration,
-    /// How long to wait for a reply from the brick (e.g. 1s).
-    #[arg(long, default_value = "1s", value_parser = humantime::parse_duration, value_name = "DURATION")]
+    /// How long to wait for a reply from the brick (e.g. 1s; 10ms … 1m).
+    #[arg(long, default_value = "1s", value_parser = ranges::timeout, value_name = "DURATION")]
     pub timeout: Duration,
 }
 
@@ -58,8 +61,8 @@ pub struct OutputArgs {
     /// One JSON object per step on stdout (see --json-every) and a final summary object.
     #[arg(long)]
     pub json: bool,
-    /// With --json, print only every K-th step.
-    #[arg(long, default_value_t = 1, value_name = "K")]
+    /// With --json, print only every K-th step (at least 1).
+    #[arg(long, default_value_t = 1, value_name = "K", value_parser = ranges::positive)]
     pub json_every: u64,
     /// Do not write trace.jsonl (the recording that replay and relearn read).
     #[arg(long)]
@@ -98,8 +101,8 @@ pub struct Args {
     /// Task config file to load and watch for live tuning (default: configs/<task>.toml).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Steps to run (default: the task's, e.g. 2000 for wander1).
-    #[arg(long, value_name = "N")]
+    /// Steps to run (default: the task's, e.g. 2000 for wander1; 1 … 100000000).
+    #[arg(long, value_name = "N", value_parser = ranges::steps)]
     pub steps: Option<u64>,
     /// Seed for the agent's exploration and the virtual world.
     #[arg(long, default_value_t = 1, value_name = "N")]

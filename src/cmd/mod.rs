@@ -9,6 +9,7 @@ pub mod exploit;
 pub mod learn;
 pub mod list;
 pub mod model;
+pub mod ranges;
 pub mod relearn;
 pub mod report;
 pub mod sim;

@@ -48,7 +48,7 @@ pub struct Args {
     pub seed: u64,
     /// Inject a fault; repeatable. drop-reply@N, delay@N:MS, corrupt@N:BYTE (counted in
     /// telegrams received, from 1) or disconnect@MS (ms after start).
-    #[arg(long = "fault", value_name = "F")]
+    #[arg(long = "fault", value_name = "F", value_parser = super::ranges::fault)]
     pub faults: Vec<Fault>,
     /// Minutes without KEEPALIVE before the brick powers off (0 = never; the LEGO menu offers
     /// 2, 5, 10, 30, 60).
@@ -61,9 +61,10 @@ pub struct Args {
     /// rehearse a flaky sensor cable (the client then sees status 0xDD).
     #[arg(long, default_value_t = 0.0, value_name = "P")]
     pub i2c_nack: f64,
-    /// Stop after this many seconds (default: run until SIGTERM/SIGINT).
-    #[arg(long, value_name = "SECONDS")]
-    pub exit_after: Option<f64>,
+    /// Stop after this many seconds (0 … 2592000, i.e. 30 days; default: run until
+    /// SIGTERM/SIGINT).
+    #[arg(long, value_name = "SECONDS", value_parser = super::ranges::exit_after)]
+    pub exit_after: Option<Duration>,
 }
 
 /// Run `nxt-learn virtual-brick`.
@@ -73,11 +74,7 @@ pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode>
             "nothing to serve on: add --pty (e.g. `nxt-learn virtual-brick --pty --link /tmp/nxt`)"
         );
     }
-    let exit_after = match args.exit_after {
-        Some(s) if s.is_finite() && s >= 0.0 => Some(Duration::from_secs_f64(s)),
-        Some(s) => anyhow::bail!("--exit-after {s} is not a number of seconds ≥ 0"),
-        None => None,
-    };
+    let exit_after = args.exit_after;
     let robot = RobotConfig::load(&args.robot)
         .with_context(|| format!("loading the robot {:?}", args.robot))?;
     let opts = SimOptions {

@@ -62,7 +62,7 @@ struct RawReward {
 struct RawLearning {
     alpha: Spanned<Schedule>,
     gamma: Spanned<f64>,
-    exploration: Spanned<Exploration>,
+    exploration: Spanned<toml::Value>,
     #[serde(default)]
     rule: UpdateRule,
     #[serde(default)]
@@ -121,20 +121,40 @@ pub(super) fn parse(src: &ConfigSource) -> Result<Parsed, ConfigError> {
     if raw.name.get_ref().trim().is_empty() {
         return Err(cx.err(raw.name.span(), "name must not be empty"));
     }
-    if *raw.step_ms.get_ref() == 0 {
+    let (lo, hi) = super::STEP_MS;
+    if !(lo..=hi).contains(raw.step_ms.get_ref()) {
         return Err(cx.err(
             raw.step_ms.span(),
-            "step_ms must be at least 1 (the thesis uses 250)",
+            format!(
+                "step_ms must be {lo} … {hi} (the thesis uses 250), got {}",
+                raw.step_ms.get_ref()
+            ),
         ));
     }
-    if *raw.steps.get_ref() == 0 {
+    if !(1..=super::MAX_STEPS).contains(raw.steps.get_ref()) {
         return Err(cx.err(
             raw.steps.span(),
-            "steps must be at least 1 (the thesis uses 2000)",
+            format!(
+                "steps must be 1 … {} (the thesis uses 2000), got {}",
+                super::MAX_STEPS,
+                raw.steps.get_ref()
+            ),
         ));
     }
     let states = states(&cx, &raw.states)?;
     let actions = actions(&cx, &raw.actions)?;
+    let cells = states.names.len().saturating_mul(actions.len());
+    if cells > super::MAX_CELLS {
+        return Err(cx.err(
+            raw.actions.span(),
+            format!(
+                "{} states × {} actions = {cells} Q-table entries, more than the {} a task may have",
+                states.names.len(),
+                actions.len(),
+                super::MAX_CELLS
+            ),
+        ));
+    }
     let reward = reward(&cx, &raw.reward)?;
     let learning = learning(&cx, &raw.learning)?;
     let optimal = match &raw.optimal {
@@ -179,6 +199,15 @@ fn states(cx: &Ctx<'_>, raw: &RawStates) -> Result<StateSpec, ConfigError> {
     let n_states = raw.names.get_ref().len();
     if n_states == 0 {
         return Err(cx.err(raw.names.span(), "names must list at least one state"));
+    }
+    if n_states > super::MAX_STATES {
+        return Err(cx.err(
+            raw.names.span(),
+            format!(
+                "{n_states} states: a task may have at most {} (4 bumper states × 255 sonar ranges)",
+                super::MAX_STATES
+            ),
+        ));
     }
     let rows = raw.map.get_ref();
     if rows.len() != sonar.len() + 1 {
@@ -247,6 +276,16 @@ fn actions(cx: &Ctx<'_>, raw: &Spanned<Vec<RawAction>>) -> Result<Vec<Action>, C
     if raw.get_ref().is_empty() {
         return Err(cx.err(raw.span(), "a task needs at least one [[actions]] entry"));
     }
+    if raw.get_ref().len() > super::MAX_ACTIONS {
+        return Err(cx.err(
+            raw.span(),
+            format!(
+                "{} actions: a task may have at most {}",
+                raw.get_ref().len(),
+                super::MAX_ACTIONS
+            ),
+        ));
+    }
     raw.get_ref()
         .iter()
         .map(|a| {
@@ -299,10 +338,11 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
             .map_err(|e| cx.err(a.span(), e.to_string()))?,
         None => Arithmetic::F64,
     };
+    let exploration = exploration(cx, &raw.exploration)?;
     let params = LearningParams {
         alpha: *raw.alpha.get_ref(),
         gamma: *raw.gamma.get_ref(),
-        exploration: *raw.exploration.get_ref(),
+        exploration,
         rule: raw.rule,
         arithmetic,
         convergence_window: raw
@@ -321,6 +361,43 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
         cx.err(span, format!("learning.{field} {msg}"))
     })?;
     Ok(params)
+}
+
+/// The keys each strategy takes besides `strategy` (serde's internally tagged enums accept
+/// extra keys on a unit variant, so `greedy` with an `epsilon` slipped through).
+fn exploration(cx: &Ctx<'_>, raw: &Spanned<toml::Value>) -> Result<Exploration, ConfigError> {
+    let at = |msg: String| cx.err(raw.span(), format!("learning.exploration: {msg}"));
+    let table = raw.get_ref().as_table().ok_or_else(|| {
+        at("expected a table such as { strategy = \"epsilon-greedy\", epsilon = 0.3 }".into())
+    })?;
+    let strategy = table.get("strategy").and_then(|v| v.as_str()).ok_or_else(|| {
+        at("needs strategy = \"greedy\", \"epsilon-greedy\", \"least-explored\" or \"softmax\"".into())
+    })?;
+    let allowed: &[&str] = match strategy {
+        "greedy" => &[],
+        "epsilon-greedy" => &["epsilon"],
+        "least-explored" => &["epsilon", "least"],
+        "softmax" => &["temperature"],
+        other => {
+            return Err(at(format!(
+                "unknown strategy {other:?}: expected greedy, epsilon-greedy, least-explored or softmax"
+            )))
+        }
+    };
+    if let Some(extra) = table
+        .keys()
+        .find(|k| k.as_str() != "strategy" && !allowed.contains(&k.as_str()))
+    {
+        let takes = if allowed.is_empty() {
+            "no other keys".to_string()
+        } else {
+            allowed.join(", ")
+        };
+        return Err(at(format!(
+            "strategy {strategy:?} does not use `{extra}` (it takes {takes})"
+        )));
+    }
+    Exploration::deserialize(raw.get_ref().clone()).map_err(|e| at(e.message().trim().to_string()))
 }
 
 fn optimal(

@@ -24,6 +24,20 @@ pub use params::LearningParams;
 
 use crate::configs::{self, ConfigKind, ConfigSource, FindError, Located};
 
+/// The range of `step_ms` in a task file: at least 10 ms (a Bluetooth round trip takes 30-60)
+/// and at most 10 s (a stop request waits for the step boundary).
+pub const STEP_MS: (u64, u64) = (10, 10_000);
+/// Most steps a run may plan (`steps` in a task file, `--steps`).
+pub const MAX_STEPS: u64 = 100_000_000;
+/// Most states a task may have: 4 bumper states × 255 sonar ranges (every state must be
+/// reachable from the map).
+pub const MAX_STATES: usize = 1020;
+/// Most actions a task may have.
+pub const MAX_ACTIONS: usize = 64;
+/// Most Q-table entries (states × actions); checked before anything is allocated for them.
+/// wander-3 has 144.
+pub const MAX_CELLS: usize = 4096;
+
 /// What the sensors said after a step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct Sensors {

@@ -11,7 +11,10 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 
 /// A value that may change with the step number: α, ε or a softmax temperature.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+///
+/// Written as a number (`alpha = 0.02`) or a table: `{ start, factor, min }` (exponential) or
+/// `{ start, half_life, min }` (harmonic); any other key is an error that lists these forms.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum Schedule {
     /// The same value at every step (the thesis uses constant α and ε).
@@ -79,6 +82,69 @@ impl Schedule {
             }
             _ => Ok(()),
         }
+    }
+}
+
+/// The accepted forms, for error messages.
+const SCHEDULE_FORMS: &str = "a number (e.g. 0.02), { start, factor, min } (exponential decay) \
+     or { start, half_life, min } (harmonic decay)";
+
+impl<'de> Deserialize<'de> for Schedule {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = Schedule;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str(SCHEDULE_FORMS)
+            }
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<Schedule, E> {
+                Ok(Schedule::Constant(v))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<Schedule, E> {
+                Ok(Schedule::Constant(v as f64))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Schedule, E> {
+                Ok(Schedule::Constant(v as f64))
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                mut m: A,
+            ) -> Result<Schedule, A::Error> {
+                use serde::de::Error;
+                let (mut start, mut factor, mut half_life, mut min) = (None, None, None, None);
+                while let Some(key) = m.next_key::<String>()? {
+                    let slot = match key.as_str() {
+                        "start" => &mut start,
+                        "factor" => &mut factor,
+                        "half_life" => &mut half_life,
+                        "min" => &mut min,
+                        other => {
+                            return Err(A::Error::custom(format!(
+                                "unknown key `{other}` in a schedule: expected {SCHEDULE_FORMS}"
+                            )))
+                        }
+                    };
+                    if slot.is_some() {
+                        return Err(A::Error::custom(format!("`{key}` given twice")));
+                    }
+                    *slot = Some(m.next_value::<f64>()?);
+                }
+                match (start, factor, half_life, min) {
+                    (Some(start), Some(factor), None, Some(min)) => {
+                        Ok(Schedule::Exponential { start, factor, min })
+                    }
+                    (Some(start), None, Some(half_life), Some(min)) => Ok(Schedule::Harmonic {
+                        start,
+                        half_life,
+                        min,
+                    }),
+                    _ => Err(A::Error::custom(format!(
+                        "incomplete or mixed schedule table: expected {SCHEDULE_FORMS}"
+                    ))),
+                }
+            }
+        }
+        d.deserialize_any(V)
     }
 }
 

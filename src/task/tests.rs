@@ -165,3 +165,67 @@ fn model_reward_of_wander1_is_fig_3_4() {
     assert_eq!(w3.model_reward(4, 12), 0.1, "one wheel forward");
     assert_eq!(w3.model_reward(8, 12), 0.0, "backward");
 }
+
+/// Issue 18 items 5 and 10, issue 17's rough messages: wrong input in a task file is refused
+/// with the range or the accepted forms, at file:line:column.
+#[test]
+fn out_of_range_and_ill_formed_task_files_are_refused() {
+    let base = wander1_text();
+    let refused = |from: &str, to: &str, want: &[&str]| {
+        assert!(base.contains(from), "{from}");
+        let text = base.replacen(from, to, 1);
+        let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+        for w in want {
+            assert!(e.contains(w), "{to}: {e}");
+        }
+        assert!(e.starts_with("test.toml:"), "{e}");
+    };
+    refused(
+        "step_ms = 250",
+        "step_ms = 100000",
+        &["10 … 10000", "100000"],
+    );
+    refused(
+        "step_ms = 250",
+        "step_ms = 9223372036854775807",
+        &["10 … 10000"],
+    );
+    refused("step_ms = 250", "step_ms = 5", &["10 … 10000"]);
+    refused("steps = 2000", "steps = 0", &["1 … 100000000"]);
+    refused(
+        "alpha = 0.02",
+        "alpha = \"fast\"",
+        &["a number (e.g. 0.02)", "{ start, factor, min }"],
+    );
+    refused(
+        "alpha = 0.02",
+        "alpha = { start = 0.5, factor = 0.99, min = 0.01, minimum = 0.1 }",
+        &["unknown key `minimum`"],
+    );
+    refused(
+        "exploration = { strategy = \"epsilon-greedy\", epsilon = 0.3 }",
+        "exploration = { strategy = \"greedy\", epsilon = 0.3 }",
+        &["\"greedy\" does not use `epsilon`"],
+    );
+    // A well-formed schedule table still loads.
+    let ok = base.replacen(
+        "alpha = 0.02",
+        "alpha = { start = 0.5, half_life = 100.0, min = 0.01 }",
+        1,
+    );
+    Task::from_source(&src(&ok)).unwrap();
+}
+
+#[test]
+fn too_many_states_times_actions_is_refused_before_allocating() {
+    let mut text = wander1_text();
+    let mut extra = String::new();
+    for i in 0..70 {
+        extra.push_str(&format!(
+            "\n[[actions]]\nname = \"a{i}\"\nleft = 10\nright = 10\n"
+        ));
+    }
+    text = text.replacen("[reward]", &format!("{extra}\n[reward]"), 1);
+    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    assert!(e.contains("at most 64"), "{e}");
+}
