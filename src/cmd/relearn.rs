@@ -40,8 +40,9 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     pub trace: PathBuf,
     /// Learn with this task config (name or path) instead of the one recorded in the trace;
-    /// it must have the same actions. Its states and rewards are recomputed from the recorded
-    /// sensors. Live config changes recorded in the trace are then ignored.
+    /// it must have the same states (names, sonar thresholds, map) and actions (names, wheel
+    /// powers), or it is refused with the difference. Its rewards are recomputed from the
+    /// recorded sensors. Live config changes recorded in the trace are then ignored.
     #[arg(long, value_name = "CONFIG")]
     pub config: Option<String>,
     /// Number representation of Q: f64, or fixed:FP for the brick's fixed point scaled by FP
@@ -79,6 +80,34 @@ pub enum RelearnError {
         /// How many actions it has.
         n: usize,
     },
+    /// `--config` has other states or actions than the recording.
+    #[error("--config {config} does not fit the recording ({recorded} recorded): {difference}; relearn needs the same states and actions (change rewards or learning parameters only)")]
+    LayoutDiffers {
+        /// The config given.
+        config: String,
+        /// The recorded task's name.
+        recorded: String,
+        /// What differs.
+        difference: String,
+    },
+    /// A recorded live change alters the state/action layout (the live run refuses those).
+    #[error("{origin}: the recorded config change alters the layout ({difference}); the run would have refused it, so the trace is damaged")]
+    RecordedLayoutChange {
+        /// Where in the trace.
+        origin: String,
+        /// What differs.
+        difference: String,
+    },
+    /// A step record repeats or goes back without a resume in between.
+    #[error("{path}: step {step} recorded after step {previous} with no resume in between (a duplicated or damaged record)")]
+    StepOrder {
+        /// The trace.
+        path: String,
+        /// This record's step.
+        step: u64,
+        /// The previous record's step.
+        previous: u64,
+    },
     /// The trace has no step records.
     #[error("{0} has no step records: nothing to learn from")]
     NoSteps(String),
@@ -113,12 +142,22 @@ pub fn relearn(
     arithmetic: Option<Arithmetic>,
 ) -> Result<Relearned, RelearnError> {
     let follow_changes = config.is_none();
+    let recorded = recorded_task(
+        &format!("{} (header)", trace.path.display()),
+        &trace.header.config,
+    )?;
     let mut task = match config {
-        Some(t) => t,
-        None => recorded_task(
-            &format!("{} (header)", trace.path.display()),
-            &trace.header.config,
-        )?,
+        Some(t) => {
+            if let Some(difference) = recorded.layout_difference(&t) {
+                return Err(RelearnError::LayoutDiffers {
+                    config: t.name().to_string(),
+                    recorded: recorded.name().to_string(),
+                    difference,
+                });
+            }
+            t
+        }
+        None => recorded,
     };
     let params = |t: &Task| {
         let mut p = t.learning().clone();
@@ -142,9 +181,19 @@ pub fn relearn(
     // The state the next action was chosen in, when it follows from the previous step's
     // sensors; `None` at the start and after a re-observation (pause, reconnect).
     let mut chained: Option<usize> = None;
+    // The previous step number, cleared by a resume (a resumed segment may restart below it).
+    let mut previous: Option<u64> = None;
     for rec in &trace.records {
         match rec {
             Record::Step(s) => {
+                if let Some(p) = previous.filter(|p| s.step <= *p) {
+                    return Err(RelearnError::StepOrder {
+                        path: trace.path.display().to_string(),
+                        step: s.step,
+                        previous: p,
+                    });
+                }
+                previous = Some(s.step);
                 check_action(s, &task)?;
                 // At a chain break the start state was observed outside the step records; the
                 // recorded index is only meaningful under the recorded config.
@@ -164,7 +213,11 @@ pub fn relearn(
             Record::Event(e) => match e.kind.as_str() {
                 "exploit-on" => exploiting = true,
                 "exploit-off" => exploiting = false,
-                "resume" | "reconnect" => chained = None,
+                "resume" => {
+                    chained = None;
+                    previous = None;
+                }
+                "reconnect" => chained = None,
                 _ => {}
             },
             Record::Config(c) if follow_changes => {
@@ -174,7 +227,11 @@ pub fn relearn(
                     c.version,
                     c.step
                 );
-                task = recorded_task(&origin, &c.text)?;
+                let newer = recorded_task(&origin, &c.text)?;
+                if let Some(difference) = task.layout_difference(&newer) {
+                    return Err(RelearnError::RecordedLayoutChange { origin, difference });
+                }
+                task = newer;
                 agent.set_params(&params(&task));
                 config_changes += 1;
             }
@@ -512,5 +569,69 @@ mod tests {
         let q = q_file(&got, 4);
         assert_eq!(q.steps, 20);
         assert_eq!(q.policy.len(), wander1().n_states());
+    }
+
+    /// Issue 17 item 5: a config with other actions or states is refused, naming the
+    /// difference; one differing only in rewards is accepted.
+    #[test]
+    fn another_config_must_have_the_recorded_states_and_actions() {
+        let dir = tempfile::tempdir().unwrap();
+        let steps: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        let trace = write(dir.path(), &steps, None);
+        let e = relearn(&trace, Some(Task::load("wander3").unwrap()), None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("states differ: 4 (no contact"), "{e}");
+        assert!(e.contains("vs 16"), "{e}");
+        let w1 = wander1().source_text().to_string();
+        let faster_turns = w1.replacen("left = -80", "left = -60", 1);
+        let other = |text: &str| {
+            Task::from_source(&ConfigSource {
+                origin: "other.toml".into(),
+                path: None,
+                text: text.to_string(),
+            })
+            .unwrap()
+        };
+        let e = relearn(&trace, Some(other(&faster_turns)), None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("actions differ"), "{e}");
+        assert!(e.contains("left turn (-60, 80)"), "{e}");
+        let rewards = w1.replacen("forward = 1.0", "forward = 2.0", 1);
+        assert!(relearn(&trace, Some(other(&rewards)), None).is_ok());
+    }
+
+    /// Issue 18 item 10: a duplicated step record is refused, not learned twice.
+    #[test]
+    fn a_duplicated_step_record_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut steps: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        steps.insert(5, step(4, false, 200, 3));
+        let trace = write(dir.path(), &steps, None);
+        let e = relearn(&trace, None, None).unwrap_err().to_string();
+        assert!(e.contains("step 4 recorded after step 4"), "{e}");
+    }
+
+    /// Issue 18 item 10: a recorded live change that alters the layout is refused.
+    #[test]
+    fn a_recorded_layout_change_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        let t = wander1();
+        let h = TraceHeader::new("wander1", t.source_text(), "sim", LinkKind::Sim, 4);
+        let w = TraceWriter::create(&p, &h).unwrap();
+        let w3 = Task::load("wander3").unwrap().source_text().to_string();
+        for n in 0..6 {
+            if n == 3 {
+                w.config_change(3, 2, &["states".into()], &w3).unwrap();
+            }
+            w.step(&step(n, false, 200, 3)).unwrap();
+        }
+        drop(w);
+        let trace = read_trace(&p).unwrap();
+        let e = relearn(&trace, None, None).unwrap_err().to_string();
+        assert!(e.contains("config v2 at step 3"), "{e}");
+        assert!(e.contains("alters the layout"), "{e}");
     }
 }

@@ -333,6 +333,48 @@ impl Task {
         self.optimal.as_ref().map(|o| o.contains(policy))
     }
 
+    /// How `other`'s states or actions differ from this task's, in words (`None`: same layout,
+    /// so a Q-table of one fits the other). Compares the state names and the sensor→state map,
+    /// and the action names and wheel powers.
+    pub fn layout_difference(&self, other: &Task) -> Option<String> {
+        let list = |v: &[String]| v.join(", ");
+        if self.states.names != other.states.names {
+            return Some(format!(
+                "states differ: {} ({}) vs {} ({})",
+                self.states.names.len(),
+                list(&self.states.names),
+                other.states.names.len(),
+                list(&other.states.names)
+            ));
+        }
+        if self.states.map != other.states.map || self.states.sonar_cm != other.states.sonar_cm {
+            return Some(format!(
+                "states are reached differently: sonar_cm {:?}, map {:?} vs sonar_cm {:?}, map {:?}",
+                self.states.sonar_cm,
+                one_based(&self.states.map),
+                other.states.sonar_cm,
+                one_based(&other.states.map)
+            ));
+        }
+        let acts = |t: &Task| {
+            t.actions
+                .iter()
+                .map(|a| format!("{} ({}, {})", a.name, a.left, a.right))
+                .collect::<Vec<_>>()
+        };
+        let (a, b) = (acts(self), acts(other));
+        if a != b {
+            return Some(format!(
+                "actions differ: {} [{}] vs {} [{}]",
+                a.len(),
+                a.join(", "),
+                b.len(),
+                b.join(", ")
+            ));
+        }
+        None
+    }
+
     /// Live tuning: what changed between two versions; `Err` if the state/action layout did.
     pub fn diff(&self, newer: &Task) -> Result<Vec<ConfigChange>, LayoutChanged> {
         if self.states.names != newer.states.names || self.states.map != newer.states.map {
@@ -430,6 +472,10 @@ impl Task {
         );
         Ok(out)
     }
+}
+
+fn one_based(map: &[[usize; 4]]) -> Vec<[usize; 4]> {
+    map.iter().map(|r| r.map(|s| s + 1)).collect()
 }
 
 #[cfg(test)]
