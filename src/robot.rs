@@ -376,6 +376,31 @@ impl RobotConfig {
                 ),
             ));
         }
+        // The A/D is 10 bits, and the firmware says "pressed" at raw ≤ 460 (FW c_input.c, see
+        // `sim::firmware::input::PRESSED_THRESHOLD`): a model outside that would never (or
+        // always) press the bumper.
+        let t = &self.touch;
+        let limit = crate::sim::firmware::input::PRESSED_THRESHOLD;
+        if t.pressed_raw > limit {
+            return Err((
+                "pressed_raw",
+                format!(
+                    "touch.pressed_raw {} must be 0 … {limit} (the firmware reads \"pressed\" at raw ≤ {limit}; the A/D gives 0 … 1023)",
+                    t.pressed_raw
+                ),
+            ));
+        }
+        if t.released_raw <= limit || t.released_raw > 1023 {
+            return Err((
+                "released_raw",
+                format!(
+                    "touch.released_raw {} must be {} … 1023 (above the firmware's \"pressed\" threshold {limit}, and above pressed_raw {})",
+                    t.released_raw,
+                    limit + 1,
+                    t.pressed_raw
+                ),
+            ));
+        }
         Ok(())
     }
 }
@@ -443,6 +468,30 @@ fn at_least_one<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
         Ok(v)
     } else {
         Err(serde::de::Error::custom(format!("{v} rays: use 1..=64")))
+    }
+}
+
+#[cfg(test)]
+mod touch_range_tests {
+    use super::*;
+
+    /// Issue 18 item 10: touch readings the firmware cannot produce or tell apart are refused.
+    #[test]
+    fn touch_raw_values_outside_the_firmware_range_are_refused() {
+        for (from, to, key) in [
+            ("pressed_raw = 183", "pressed_raw = 2000", "pressed_raw"),
+            ("pressed_raw = 183", "pressed_raw = 500", "pressed_raw"),
+            ("released_raw = 1023", "released_raw = 183", "released_raw"),
+            ("released_raw = 1023", "released_raw = 1024", "released_raw"),
+        ] {
+            assert!(THESIS_TOML.contains(from), "{from}");
+            let text = THESIS_TOML.replacen(from, to, 1);
+            let e = RobotConfig::from_toml(&text, "robot.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(&format!("touch.{key}")), "{to}: {e}");
+            assert!(e.starts_with("robot.toml:"), "{e}");
+        }
     }
 }
 

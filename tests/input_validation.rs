@@ -1,5 +1,5 @@
 #![allow(clippy::unwrap_used)]
-//! Issue 18 item 5/10: durations and counts from flags have documented ranges checked when the
+//! Issue 18 items 5 and 10: durations and counts from flags have documented ranges checked when the
 //! command line is parsed (a usage error naming the range, exit 2), not a panic or a silent
 //! accept at run time.
 
@@ -46,4 +46,55 @@ fn out_of_range_flags_are_usage_errors_naming_the_range() {
     let (code, err) = nxt(&["collect", "--steps", "0", "--speed", "max"]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("1 … 100000000"), "{err}");
+}
+
+/// stderr of `nxt-learn ARGS` when it is a terminal (a pty), with `NO_COLOR` set or not.
+fn stderr_on_a_tty(args: &[&str], no_color: bool) -> String {
+    use std::io::Read;
+    let pty = nix::pty::openpty(None, None).unwrap();
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_nxt-learn"));
+    cmd.args(args)
+        .env_remove("NO_COLOR")
+        .env_remove("RUST_LOG")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::fs::File::from(pty.slave));
+    if no_color {
+        cmd.env("NO_COLOR", "1");
+    }
+    let status = cmd.status().unwrap();
+    assert!(status.success(), "{status:?}");
+    drop(cmd);
+    let mut master = std::fs::File::from(pty.master);
+    let mut out = Vec::new();
+    let mut buf = [0u8; 4096];
+    // EIO once the child's side is closed and drained.
+    while let Ok(n) = master.read(&mut buf) {
+        if n == 0 {
+            break;
+        }
+        out.extend_from_slice(&buf[..n]);
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+#[test]
+fn no_color_turns_off_ansi_in_log_lines() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("q.json");
+    let args = [
+        "relearn",
+        "--trace",
+        "tests/fixtures/damaged/truncated.jsonl",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let coloured = stderr_on_a_tty(&args, false);
+    assert!(coloured.contains("WARN"), "{coloured:?}");
+    assert!(
+        coloured.contains('\x1b'),
+        "a terminal gets colour: {coloured:?}"
+    );
+    let plain = stderr_on_a_tty(&args, true);
+    assert!(plain.contains("WARN"), "{plain:?}");
+    assert!(!plain.contains('\x1b'), "NO_COLOR: {plain:?}");
 }
