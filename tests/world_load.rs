@@ -127,3 +127,57 @@ fn unknown_world_lists_the_known_ones() {
     let err = Arena::load("scenario-z").unwrap_err().to_string();
     assert!(err.contains("scenario-a") && err.contains("open"), "{err}");
 }
+
+/// Issue 18 item 10: shapes that have no sensible inside, and points that are not 2-D.
+#[test]
+fn bowties_flat_obstacles_and_3d_points_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let head = "name = \"x\"\n";
+    let start = "[start]\nx_cm = 20.0\ny_cm = 20.0\nheading_deg = 0.0\n";
+    let square = "boundary = [[0, 0], [100, 0], [100, 100], [0, 100]]\n";
+    for (body, want, line) in [
+        (
+            "boundary = [[0, 0], [100, 100], [100, 0], [0, 100]]\n".to_string() + start,
+            "boundary crosses itself",
+            2,
+        ),
+        (
+            format!("{square}{start}[[obstacles]]\nname = \"flat\"\npoints = [[50, 50], [60, 50], [70, 50]]\n"),
+            "obstacle \"flat\" encloses no area",
+            9,
+        ),
+        (
+            format!("{square}{start}[[obstacles]]\nname = \"bow\"\npoints = [[50, 50], [70, 70], [70, 50], [50, 70]]\n"),
+            "obstacle \"bow\" crosses itself",
+            9,
+        ),
+        (
+            "boundary = [[0, 0, 5], [100, 0], [100, 100], [0, 100]]\n".to_string() + start,
+            "2 coordinates [x_cm, y_cm], got 3",
+            2,
+        ),
+    ] {
+        let path = write(&dir, &format!("{head}{body}"));
+        let (_, l, _, message) = at(Arena::load(&path).unwrap_err());
+        assert!(message.contains(want), "{body}: {message}");
+        assert_eq!(l, line, "{body}: {message}");
+    }
+}
+
+/// `sim show` runs the same checks as a run: a world whose start the robot does not fit is an
+/// error there too.
+#[test]
+fn sim_show_refuses_what_a_run_refuses() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write(
+        &dir,
+        "name = \"tiny\"\nboundary = [[0, 0], [20, 0], [20, 20], [0, 20]]\n[start]\nx_cm = 10.0\ny_cm = 10.0\nheading_deg = 0.0\n",
+    );
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        .args(["sim", "show", "--world", &path, "--json"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("does not fit"), "{err}");
+}

@@ -134,10 +134,13 @@ struct Summary<'a> {
 }
 
 fn show(args: ShowArgs) -> anyhow::Result<ExitCode> {
-    let arena = load_arena(&args.world)?;
     let robot = RobotConfig::load(&args.robot)
         .with_context(|| format!("cannot load robot config {:?}", args.robot))?;
-    let world = World::new(arena.clone(), robot, 0);
+    // The same checks as `learn --port sim:WORLD` (World::load: the file, then the robot's
+    // body at the start pose), so `show` never passes a world a run refuses.
+    let world = World::load(&args.world, robot, 0)
+        .with_context(|| format!("cannot load world {:?}", args.world))?;
+    let arena = world.arena().clone();
     let (lo, hi) = arena.bounds();
     let summary = Summary {
         arena: &arena,

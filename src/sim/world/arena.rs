@@ -29,7 +29,7 @@
 use serde::{Deserialize, Serialize};
 use toml::Spanned;
 
-use super::geom::{point_in_polygon, Segment, Vec2};
+use super::geom::{point_in_polygon, segment_distance, Segment, Vec2};
 use super::Pose;
 use crate::configs::{self, ConfigKind, FindError, Located};
 
@@ -84,7 +84,7 @@ struct ArenaFile {
     name: String,
     #[serde(default)]
     description: String,
-    boundary: Spanned<Vec<[f64; 2]>>,
+    boundary: Spanned<Vec<Point>>,
     start: Spanned<StartFile>,
     #[serde(default)]
     obstacles: Vec<ShapeFile>,
@@ -105,7 +105,47 @@ struct StartFile {
 struct ShapeFile {
     #[serde(default)]
     name: String,
-    points: Spanned<Vec<[f64; 2]>>,
+    points: Spanned<Vec<Point>>,
+}
+
+/// `[x_cm, y_cm]`, exactly two numbers: serde's `[f64; 2]` ignores a third, so a 3-D point
+/// was accepted and its z silently dropped.
+struct Point([f64; 2]);
+
+impl<'de> Deserialize<'de> for Point {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = Point;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a point [x_cm, y_cm] (two numbers)")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut a: A) -> Result<Point, A::Error> {
+                use serde::de::Error;
+                let mut xy = [0.0; 2];
+                for (i, v) in xy.iter_mut().enumerate() {
+                    *v = a
+                        .next_element::<f64>()?
+                        .ok_or_else(|| A::Error::invalid_length(i, &self))?;
+                }
+                let mut n = 2;
+                while a.next_element::<serde::de::IgnoredAny>()?.is_some() {
+                    n += 1;
+                }
+                if n > 2 {
+                    return Err(A::Error::custom(format!(
+                        "a point has 2 coordinates [x_cm, y_cm], got {n} (the arena is flat)"
+                    )));
+                }
+                Ok(Point(xy))
+            }
+        }
+        d.deserialize_seq(V)
+    }
+}
+
+fn points(v: Vec<Point>) -> Vec<[f64; 2]> {
+    v.into_iter().map(|p| p.0).collect()
 }
 
 impl Arena {
@@ -129,22 +169,18 @@ impl Arena {
         })?;
 
         let boundary_at = file.boundary.span().start;
-        let boundary = file.boundary.into_inner();
+        let boundary = points(file.boundary.into_inner());
         check_points(&boundary, 3, "boundary").map_err(|m| at(boundary_at, m))?;
-        if polygon_area(&boundary).abs() < 1.0 {
-            return Err(at(
-                boundary_at,
-                "boundary encloses no area; list the corners of the outer wall in order".into(),
-            ));
-        }
+        check_polygon(&boundary, "boundary").map_err(|m| at(boundary_at, m))?;
         let outline: Vec<Vec2> = boundary.iter().map(|p| Vec2::new(p[0], p[1])).collect();
 
         let mut obstacles = Vec::new();
         for (i, o) in file.obstacles.into_iter().enumerate() {
             let span = o.points.span().start;
             let name = label(o.name, "obstacle", i);
-            let points = o.points.into_inner();
+            let points = points(o.points.into_inner());
             check_points(&points, 3, &format!("obstacle {name:?}")).map_err(|m| at(span, m))?;
+            check_polygon(&points, &format!("obstacle {name:?}")).map_err(|m| at(span, m))?;
             check_inside(&points, &outline, &format!("obstacle {name:?}"))
                 .map_err(|m| at(span, m))?;
             obstacles.push(Shape { name, points });
@@ -153,7 +189,7 @@ impl Arena {
         for (i, w) in file.walls.into_iter().enumerate() {
             let span = w.points.span().start;
             let name = label(w.name, "wall", i);
-            let points = w.points.into_inner();
+            let points = points(w.points.into_inner());
             check_points(&points, 2, &format!("wall {name:?}")).map_err(|m| at(span, m))?;
             check_inside(&points, &outline, &format!("wall {name:?}")).map_err(|m| at(span, m))?;
             walls.push(Shape { name, points });
@@ -282,6 +318,41 @@ fn check_points(points: &[[f64; 2]], min: usize, what: &str) -> Result<(), Strin
     {
         return Err(format!(
             "{what} point {p:?} is more than 1 km away; coordinates are centimetres"
+        ));
+    }
+    Ok(())
+}
+
+/// A closed outline must enclose some area and must not cross itself (a "bowtie" has no
+/// inside the physics and the sonar could agree on).
+fn check_polygon(pts: &[[f64; 2]], what: &str) -> Result<(), String> {
+    let v = to_vecs(pts);
+    let n = v.len();
+    let edge = |i: usize| Segment::new(v[i], v[(i + 1) % n]);
+    for i in 0..n {
+        for j in i + 2..n {
+            // Edges i and j share a corner when adjacent (j = i + 1, or the last and first).
+            if i == 0 && j == n - 1 {
+                continue;
+            }
+            if let (Some(a), Some(b)) = (edge(i), edge(j)) {
+                if segment_distance(&a, &b) < 1e-9 {
+                    return Err(format!(
+                        "{what} crosses itself: edge {} ({:?} → {:?}) meets edge {} ({:?} → {:?}); list its corners in order around it",
+                        i + 1,
+                        pts[i],
+                        pts[(i + 1) % n],
+                        j + 1,
+                        pts[j],
+                        pts[(j + 1) % n]
+                    ));
+                }
+            }
+        }
+    }
+    if polygon_area(pts).abs() < 1.0 {
+        return Err(format!(
+            "{what} encloses no area (under 1 cm²); list its corners in order around it"
         ));
     }
     Ok(())
