@@ -98,3 +98,56 @@ fn no_color_turns_off_ansi_in_log_lines() {
     assert!(plain.contains("WARN"), "{plain:?}");
     assert!(!plain.contains('\x1b'), "NO_COLOR: {plain:?}");
 }
+
+/// Issue 18 item 10: `exploit` checks q.json against the run's config before driving anything.
+#[test]
+fn exploit_refuses_a_q_json_that_does_not_fit_the_config() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        .args([
+            "--task", "wander1", "--speed", "max", "--steps", "20", "--quiet",
+        ])
+        .arg("--run-dir")
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let good = std::fs::read_to_string(run.join("q.json")).unwrap();
+    let q: serde_json::Value = serde_json::from_str(&good).unwrap();
+    let mut cases = Vec::new();
+    let mut bad_policy = q.clone();
+    bad_policy["policy"][0] = serde_json::json!(9);
+    cases.push((bad_policy, "policy for state 1 is action index 9"));
+    let mut short_row = q.clone();
+    short_row["q"][2].as_array_mut().unwrap().pop();
+    cases.push((short_row, "q row 3 has 3 values for 4 actions"));
+    let mut more_states = q.clone();
+    more_states["states"]
+        .as_array_mut()
+        .unwrap()
+        .push("extra".into());
+    cases.push((more_states, "its states are 5"));
+    for (i, (bad, want)) in cases.into_iter().enumerate() {
+        std::fs::write(run.join("q.json"), serde_json::to_string(&bad).unwrap()).unwrap();
+        let ex = tmp.path().join(format!("ex{i}"));
+        let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+            .args([
+                "exploit", "--speed", "max", "--steps", "5", "--quiet", "--run",
+            ])
+            .arg(&run)
+            .arg("--run-dir")
+            .arg(&ex)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{want}: exploit accepted it");
+        assert!(err.contains(want), "{want}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    std::fs::write(run.join("q.json"), good).unwrap();
+}
