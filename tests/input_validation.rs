@@ -151,3 +151,13 @@ fn exploit_refuses_a_q_json_that_does_not_fit_the_config() {
     }
     std::fs::write(run.join("q.json"), good).unwrap();
 }
+
+/// Issue 17/18: each OS error appears once in an error message.
+#[test]
+fn an_os_error_is_printed_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nodir");
+    let (code, err) = nxt(&["--resume", missing.to_str().unwrap()]);
+    assert_ne!(code, 0, "{err}");
+    assert_eq!(err.matches("os error 2").count(), 1, "{err}");
+}
