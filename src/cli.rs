@@ -101,7 +101,7 @@ fn init_logging(verbose: u8) {
         // NO_COLOR (no-color.org): any non-empty value turns colour off.
         .with_ansi(
             std::io::IsTerminal::is_terminal(&std::io::stderr())
-                && std::env::var_os("NO_COLOR").map_or(true, |v| v.is_empty()),
+                && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty()),
         )
         .with_target(false)
         .try_init();
@@ -147,22 +147,21 @@ fn is_broken_pipe(err: &anyhow::Error) -> bool {
 
 /// Run one parsed command line.
 pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
-    let g = &cli.global;
     match cli.command {
-        None => cmd::learn::run(cli.learn, g),
-        Some(Command::Learn(a)) => cmd::learn::run(a, g),
-        Some(Command::Exploit(a)) => cmd::exploit::run(a, g),
-        Some(Command::Report(a)) => cmd::report::run(a, g),
-        Some(Command::Sweep(a)) => cmd::sweep::run(a, g),
-        Some(Command::Collect(a)) => cmd::collect::run(a, g),
-        Some(Command::Model(a)) => cmd::model::run(a, g),
-        Some(Command::Relearn(a)) => cmd::relearn::run(a, g),
-        Some(Command::Doctor(a)) => cmd::doctor::run(a, g),
-        Some(Command::List(a)) => cmd::list::run(a, g),
-        Some(Command::VirtualBrick(a)) => cmd::virtual_brick::run(a, g),
-        Some(Command::Sim(a)) => cmd::sim::run(a, g),
-        Some(Command::Bench(a)) => cmd::bench::run(a, g),
-        Some(Command::Dashboard(a)) => cmd::dashboard::run(a, g),
+        None => cmd::learn::run(cli.learn),
+        Some(Command::Learn(a)) => cmd::learn::run(a),
+        Some(Command::Exploit(a)) => cmd::exploit::run(a),
+        Some(Command::Report(a)) => cmd::report::run(a),
+        Some(Command::Sweep(a)) => cmd::sweep::run(a),
+        Some(Command::Collect(a)) => cmd::collect::run(a),
+        Some(Command::Model(a)) => cmd::model::run(a),
+        Some(Command::Relearn(a)) => cmd::relearn::run(a),
+        Some(Command::Doctor(a)) => cmd::doctor::run(a),
+        Some(Command::List(a)) => cmd::list::run(a),
+        Some(Command::VirtualBrick(a)) => cmd::virtual_brick::run(a),
+        Some(Command::Sim(a)) => cmd::sim::run(a),
+        Some(Command::Bench(a)) => cmd::bench::run(a),
+        Some(Command::Dashboard(a)) => cmd::dashboard::run(a),
     }
 }
 

@@ -36,7 +36,7 @@ pub struct Args {
 }
 
 /// Run the chosen benchmarks and print their tables.
-pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     use crate::bench;
     let all = matches!(args.which, Which::All);
     let mut tables = Vec::new();

@@ -73,7 +73,7 @@ fn sensors(o: &Observation) -> Sensors {
 }
 
 /// Run `nxt-learn collect`.
-pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let task =
         Task::load(&args.task).with_context(|| format!("cannot load task {:?}", args.task))?;
     let sel = match &args.port {
@@ -118,14 +118,12 @@ pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode>
         names(task.n_actions(), &|a| task.action_name(a).to_string()),
     );
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    let step = Duration::from_millis(task.step_ms());
     let result = collect(
         &mut brick,
         &clock,
         &task,
         &mut counts,
         &mut rng,
-        step,
         args.steps,
         &stop,
     );
@@ -171,18 +169,17 @@ pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode>
     Ok(ExitCode::SUCCESS)
 }
 
-/// The C.5 loop; returns the number of transitions counted.
-#[allow(clippy::too_many_arguments)]
+/// The C.5 loop, one task step per action; returns the number of transitions counted.
 fn collect(
     brick: &mut Brick,
     clock: &SharedClock,
     task: &Task,
     counts: &mut TransitionCounts,
     rng: &mut ChaCha8Rng,
-    step: Duration,
     steps: u64,
     stop: &AtomicBool,
 ) -> anyhow::Result<u64> {
+    let step = Duration::from_millis(task.step_ms());
     let mut s = task.state(&sensors(
         &brick.observe().context("first observation failed")?,
     ));

@@ -56,7 +56,7 @@ pub fn table_source(run_dir: &std::path::Path) -> TableSource {
 }
 
 /// Run `nxt-learn dashboard`.
-pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let d = Dashboard::start(dashboard::Options {
         table: table_source(&args.run_dir),
         run_dir: args.run_dir.clone(),

@@ -227,7 +227,7 @@ fn brick_hint(kind: LinkKind, err: &BrickError) -> Option<String> {
 }
 
 /// Run `nxt-learn doctor`.
-pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let report = examine(&args);
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);

@@ -153,7 +153,7 @@ fn windows_ports() -> (Vec<ComPort>, Option<String>) {
 }
 
 /// Run `nxt-learn list`.
-pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let (usb, usb_error) = match usb::list() {
         Ok(v) => (v, None),
         Err(e) => (Vec::new(), Some(e.to_string())),

@@ -86,7 +86,7 @@ pub fn transitions(trace: &Trace) -> Vec<(usize, usize, usize)> {
 }
 
 /// Run `nxt-learn model`.
-pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     match args.command {
         ModelCommand::FromTrace(a) => from_trace(a),
         ModelCommand::Show(a) => show(a),

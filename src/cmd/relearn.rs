@@ -317,7 +317,7 @@ fn default_out(trace: &Path) -> PathBuf {
 }
 
 /// Run `nxt-learn relearn`.
-pub fn run(mut args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     // A run directory means its whole history, every resumed segment included.
     let trace = crate::trace::read_run(&args.trace).context("cannot relearn")?;
     args.trace = crate::trace::resolve_path(&args.trace);

@@ -24,7 +24,7 @@ pub struct Args {
 }
 
 /// Run `nxt-learn report`.
-pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let out = args
         .out
         .clone()

@@ -69,7 +69,7 @@ pub struct ShowArgs {
 }
 
 /// Run `nxt-learn sim`.
-pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     match args.command {
         SimCommand::Render(a) => render_cmd(a),
         SimCommand::Show(a) => show(a),

@@ -103,7 +103,7 @@ pub struct MergeArgs {
 }
 
 /// Run `nxt-learn sweep`.
-pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     match args.command {
         Some(SweepCommand::Merge(m)) => merge(m),
         None => run_sweep(args.run),
@@ -171,7 +171,7 @@ fn run_sweep(a: RunArgs) -> anyhow::Result<ExitCode> {
     let cells = spec
         .cells()
         .iter()
-        .filter(|(c, _, _)| a.shard.map_or(true, |s| s.has(*c)))
+        .filter(|(c, _, _)| a.shard.is_none_or(|s| s.has(*c)))
         .count();
     let bar = progress_bar(cells as u64 * u64::from(spec.experiments), a.json);
     let started = std::time::Instant::now();

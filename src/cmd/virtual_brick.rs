@@ -117,7 +117,7 @@ pub struct UsbArgs {
 
 /// Run `nxt-learn virtual-brick` (Windows: no pseudo-terminals, so only the explanation).
 #[cfg(not(unix))]
-pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let _ = args;
     anyhow::bail!(
         "virtual-brick --pty is Unix-only (Linux, macOS): Windows has no pseudo-terminals. \
@@ -128,7 +128,7 @@ pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode>
 
 /// Run `nxt-learn virtual-brick`.
 #[cfg(unix)]
-pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.usb.usb {
         return run_usb(args);
     }
