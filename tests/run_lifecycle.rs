@@ -175,3 +175,39 @@ fn a_full_disk_stops_the_run_and_keeps_everything_written() {
     assert!(cp["step"].as_u64().unwrap() > 0, "{cp}");
     assert!(err.contains("--resume"), "says how to continue: {err}");
 }
+
+#[test]
+fn the_pipeline_flag_sets_the_observation_plan_and_says_why() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cases = [
+        ("on", &[][..], true),
+        ("off", &[][..], false),
+        ("auto", &[][..], true),
+        ("auto", &["--fault", "drop-back-to-back"][..], false),
+    ];
+    for (i, (mode, extra, pipelined)) in cases.into_iter().enumerate() {
+        let dir = tmp.path().join(format!("run{i}"));
+        nxt()
+            .args(["--task", "wander1", "--port", "sim", "--speed", "max"])
+            .args(["--link-model", "bluetooth", "--steps", "20", "--quiet"])
+            .args(["--no-keys", "--pipeline", mode])
+            .args(extra)
+            .arg("--run-dir")
+            .arg(&dir)
+            .assert()
+            .success();
+        let plan = &json(&dir.join("summary.json"))["plan"];
+        assert_eq!(
+            plan["pipelined"], pipelined,
+            "--pipeline {mode} {extra:?}: {plan}"
+        );
+        assert!(!plan["reason"].as_str().unwrap().is_empty());
+        let trace = std::fs::read_to_string(dir.join("trace.jsonl")).unwrap();
+        assert!(trace.contains(r#""event":"plan""#), "--pipeline {mode}");
+        assert_eq!(
+            trace.contains(r#""pipelined":true"#),
+            pipelined,
+            "--pipeline {mode} {extra:?}: pipelined exchanges in the trace"
+        );
+    }
+}

@@ -60,8 +60,10 @@ pub struct LinkArgs {
     pub faults: Vec<Fault>,
     /// Observation plan: auto (pipelined on a brick whose `nxt-learn doctor` pipelining
     /// probe passed, and on the sim; three round trips otherwise), on, or off. The choice and
-    /// its reason go into summary.json ("plan") and the trace (a "plan" event).
-    #[arg(long, value_enum, default_value = "auto", value_name = "MODE")]
+    /// its reason go into summary.json ("plan") and the trace (a "plan" event). Off by
+    /// default for now: the step schedule is still tuned for three round trips, and with
+    /// pipelining its first steps miss their deadline by up to 25 ms.
+    #[arg(long, value_enum, default_value = "off", value_name = "MODE")]
     pub pipeline: crate::pipeline::PipelineMode,
     /// Reconnection attempts when the link is lost (0 = stop at once; the run is saved; 0 … 16).
     #[arg(long, default_value_t = 3, value_name = "N", value_parser = ranges::reconnect_tries)]
@@ -240,7 +242,7 @@ fn new_run_dir(cfg: &mut RunConfig) -> anyhow::Result<PathBuf> {
 }
 
 /// Run `nxt-learn learn`.
-pub fn run(args: Args, _global: &crate::cli::Global) -> anyhow::Result<ExitCode> {
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut cfg = run_config(&args);
     let json = args.out.json;
     let _dashboard = if args.out.dashboard.is_some() {
