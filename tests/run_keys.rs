@@ -451,7 +451,7 @@ fn second_ctrl_c_ends_a_run_stuck_on_the_link() {
     // comes 100 s late and the timeout is longer: the loop hangs inside one exchange, reading no
     // keys, as on a link that answers very slowly. Of any four exchanges in a row one expects a
     // reply.
-    let mut extra = vec!["--timeout".to_string(), "200s".to_string()];
+    let mut extra = vec!["--timeout".to_string(), "60s".to_string()];
     for n in 90..94 {
         extra.push("--fault".into());
         extra.push(format!("delay@{n}:100000"));
@@ -562,7 +562,7 @@ fn sighup_stops_and_saves_with_the_keyboard_on() {
 fn second_signal_ends_a_no_keys_run_stuck_on_the_link() {
     use nix::sys::signal::Signal;
     // Stuck as in `second_ctrl_c_ends_a_run_stuck_on_the_link`, keyboard off.
-    let mut extra: Vec<String> = ["--no-keys", "--timeout", "200s"]
+    let mut extra: Vec<String> = ["--no-keys", "--timeout", "60s"]
         .iter()
         .map(|s| s.to_string())
         .collect();

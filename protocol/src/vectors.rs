@@ -16,7 +16,7 @@ use crate::Name;
 /// Hex string (spaces ignored) to bytes.
 fn h(s: &str) -> Vec<u8> {
     let digits: Vec<u8> = s.bytes().filter(|b| !b.is_ascii_whitespace()).collect();
-    assert!(digits.len() % 2 == 0, "odd hex string {s:?}");
+    assert!(digits.len().is_multiple_of(2), "odd hex string {s:?}");
     digits
         .chunks(2)
         .map(|p| u8::from_str_radix(std::str::from_utf8(p).unwrap(), 16).unwrap())

@@ -125,7 +125,7 @@ proptest! {
         let t = req.to_bytes(true).unwrap();
         let mut stream = garbage;
         frame(&t, &mut stream).unwrap();
-        stream.extend(std::iter::repeat(0u8).take(66));
+        stream.extend(std::iter::repeat_n(0u8, 66));
         frame(&t, &mut stream).unwrap();
         let mut r = Reassembler::new();
         let out = feed(&mut r, &chunks(&stream, &cuts));

@@ -167,7 +167,7 @@ impl TransitionCounts {
         if let Some(extra) = raw.counts.keys().find(|k| {
             k.strip_prefix('s')
                 .and_then(|n| n.parse::<usize>().ok())
-                .map_or(true, |n| n == 0 || n > ns)
+                .is_none_or(|n| n == 0 || n > ns)
         }) {
             return Err(shape(format!(
                 "counts has block {extra:?} but only {ns} states"

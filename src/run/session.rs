@@ -190,7 +190,7 @@ pub fn resume_observed<'h>(
     Checkpoint::<serde_json::Value>::load(run_dir)?;
     let lock = RunLock::acquire(run_dir).map_err(|e| RunError::Usage(e.to_string()))?;
     let cp: Checkpoint<Agent> = Checkpoint::load(run_dir)?;
-    if cp.finished && cfg.steps.map_or(true, |s| s <= cp.step) {
+    if cp.finished && cfg.steps.is_none_or(|s| s <= cp.step) {
         return Err(RunError::Usage(format!(
             "{} already finished at step {} of {}; pass --steps N (more than {}) to continue it",
             run_dir.display(),

@@ -149,7 +149,7 @@ impl StatusOutput {
         match self.mode {
             StatusMode::Quiet => Ok(()),
             StatusMode::Json { every } => {
-                if every <= 1 || st.step % every == 0 || st.step + 1 == st.total {
+                if every <= 1 || st.step.is_multiple_of(every) || st.step + 1 == st.total {
                     let mut out = std::io::stdout().lock();
                     let mut v = serde_json::to_value(st).map_err(std::io::Error::other)?;
                     if let Some(o) = v.as_object_mut() {
@@ -162,7 +162,7 @@ impl StatusOutput {
             StatusMode::Line if self.terminal => {
                 let due = self
                     .last_draw
-                    .map_or(true, |t| t.elapsed() >= Duration::from_millis(100));
+                    .is_none_or(|t| t.elapsed() >= Duration::from_millis(100));
                 if due || st.step + 1 == st.total {
                     self.last_draw = Some(Instant::now());
                     self.drawn = true;

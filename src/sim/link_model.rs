@@ -117,7 +117,7 @@ impl fmt::Display for LinkModelKind {
         })?;
         if self.extra_us > 0 {
             let us = self.extra_us;
-            if us % 1000 == 0 {
+            if us.is_multiple_of(1000) {
                 write!(f, "+{}ms", us / 1000)?;
             } else {
                 write!(f, "+{}.{:03}ms", us / 1000, us % 1000)?;

@@ -212,7 +212,7 @@ pub fn run(
     let cells: Vec<(usize, f64, f64)> = spec
         .cells()
         .into_iter()
-        .filter(|(c, _, _)| shard.map_or(true, |s| s.has(*c)))
+        .filter(|(c, _, _)| shard.is_none_or(|s| s.has(*c)))
         .collect();
     let jobs: Vec<(usize, u32)> = (0..cells.len())
         .flat_map(|i| (0..spec.experiments).map(move |e| (i, e)))

@@ -80,7 +80,7 @@ fn cut_at(records: &mut Vec<Record>, start: u64) {
         .rposition(|r| matches!(r, Record::Step(_)));
     let mut index = 0;
     records.retain(|r| {
-        let after_last_step = last_kept_step.map_or(true, |k| index > k);
+        let after_last_step = last_kept_step.is_none_or(|k| index > k);
         index += 1;
         match r {
             Record::Step(s) => s.step < start,

@@ -228,7 +228,7 @@ mod tests {
         StepRecord {
             step: n,
             t_us: n * 250_000,
-            left_bumper: n % 3 == 0,
+            left_bumper: n.is_multiple_of(3),
             right_bumper: false,
             sonar_cm: 42,
             left_tacho: 10 * n as i32,

@@ -185,7 +185,7 @@ impl StepMachine {
 
     pub(super) fn boundary_end(&mut self) {
         let every = self.set.checkpoint_every;
-        if every > 0 && self.step % every == 0 && self.step < self.set.total {
+        if every > 0 && self.step.is_multiple_of(every) && self.step < self.set.total {
             self.events
                 .push_back(RunEvent::CheckpointDue { step: self.step });
         }

@@ -140,7 +140,7 @@ impl Input {
     /// it is only asked on even passes.
     pub fn update(&mut self, pass: u64, mut sample: impl FnMut(u8) -> u16) {
         for (i, p) in self.ports.iter_mut().enumerate() {
-            if pass % 2 == 0 {
+            if pass.is_multiple_of(2) {
                 p.sample = sample(i as u8).min(1023);
             }
             p.update();

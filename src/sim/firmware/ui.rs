@@ -75,7 +75,7 @@ impl Ui {
         let load: f64 = pwm.iter().map(|p| f64::from(p.unsigned_abs())).sum();
         self.load_pct = load;
         self.charge_mv -= (IDLE_DRAIN_MV_PER_S + DRAIN_MV_PER_S * load / 100.0) / 1000.0;
-        if pass % BATTERY_PERIOD == 0 {
+        if pass.is_multiple_of(BATTERY_PERIOD) {
             self.sample_battery();
         }
         if self.flags & UI_RESET_SLEEP_TIMER != 0 {

@@ -707,8 +707,7 @@ fn nearest_allowed(limits: &[Limit], want: [f64; 3]) -> Option<[f64; 3]> {
     let mut best: Option<[f64; 3]> = None;
     let mut consider = |x: Option<[f64; 3]>| {
         if let Some(x) = x {
-            if x.iter().all(|v| v.is_finite()) && ok(x) && best.map_or(true, |b| dist(x) < dist(b))
-            {
+            if x.iter().all(|v| v.is_finite()) && ok(x) && best.is_none_or(|b| dist(x) < dist(b)) {
                 best = Some(x);
             }
         }
