@@ -53,6 +53,14 @@ pub struct SimLinkOptions {
     pub faults: Vec<Fault>,
 }
 
+impl SimLinkOptions {
+    /// True when the brick is told to lose replies sent back to back (`--fault
+    /// drop-back-to-back`), so a run picks the plan that survives it.
+    pub fn drops_back_to_back(&self) -> bool {
+        self.faults.contains(&Fault::DropBackToBack)
+    }
+}
+
 /// The virtual brick behind `link` (through any wrappers), when it is a sim link.
 pub fn virtual_brick(link: &mut dyn Link) -> Option<&mut VirtualBrick> {
     link.as_any_mut()?

@@ -25,7 +25,6 @@ use crate::clock::{SharedClock, VirtualClock, WallClock};
 use crate::configs::{self, ConfigKind, ConfigSource};
 use crate::learn::Agent;
 use crate::link::{self, Connector, LinkSelector, OpenOptions};
-use crate::sim::link_model::Fault;
 use crate::task::Task;
 use crate::trace::{TraceHeader, TraceWriter};
 
@@ -338,7 +337,7 @@ fn start<'h>(
         remote_controls: cfg.remote_controls.clone(),
         plan_request: PlanRequest {
             mode: cfg.pipeline,
-            drops_back_to_back: cfg.sim.faults.contains(&Fault::DropBackToBack),
+            drops_back_to_back: cfg.sim.drops_back_to_back(),
         },
         hooks,
         recorder,
