@@ -12,7 +12,6 @@ use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
 #[cfg(unix)]
 use std::sync::Arc;
-#[cfg(unix)]
 use std::time::Duration;
 
 #[cfg(unix)]
@@ -77,12 +76,14 @@ pub struct Args {
     /// SIGTERM/SIGINT).
     #[arg(long, value_name = "SECONDS", value_parser = super::ranges::exit_after)]
     pub exit_after: Option<Duration>,
+    #[cfg(unix)]
     #[command(flatten)]
     pub usb: UsbArgs,
 }
 
 /// Serving on an emulated USB bus instead of a pty (see `sim::usb_bus`).
 #[derive(Debug, clap::Args)]
+#[cfg(unix)]
 pub struct UsbArgs {
     /// Serve on an emulated USB bus (umockdev) and run CMD on it, e.g.
     /// `virtual-brick --usb --bricks 2 -- nxt-learn list`; exits with CMD's status.
@@ -186,6 +187,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 }
 
 /// `virtual-brick --usb`: N bricks on an emulated USB bus while the command runs.
+#[cfg(unix)]
 fn run_usb(args: Args) -> anyhow::Result<ExitCode> {
     use crate::sim::usb_bus;
     let robot = RobotConfig::load(&args.robot)
