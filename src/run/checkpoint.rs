@@ -143,13 +143,15 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 /// 0600, which made `q.json` and the rest unreadable to the group where `steps.csv` is not. On
 /// Unix the mode is given to open(2), so the user's umask applies.
 fn temp_file_in(dir: &Path) -> std::io::Result<tempfile::NamedTempFile> {
-    let mut builder = tempfile::Builder::new();
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
-        builder.permissions(std::fs::Permissions::from_mode(0o666));
+        tempfile::Builder::new()
+            .permissions(std::fs::Permissions::from_mode(0o666))
+            .tempfile_in(dir)
     }
-    builder.tempfile_in(dir)
+    #[cfg(not(unix))]
+    tempfile::NamedTempFile::new_in(dir)
 }
 
 #[cfg(test)]
