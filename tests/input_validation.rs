@@ -49,6 +49,7 @@ fn out_of_range_flags_are_usage_errors_naming_the_range() {
 }
 
 /// stderr of `nxt-learn ARGS` when it is a terminal (a pty), with `NO_COLOR` set or not.
+#[cfg(unix)]
 fn stderr_on_a_tty(args: &[&str], no_color: bool) -> String {
     use std::io::Read;
     let pty = nix::pty::openpty(None, None).unwrap();
@@ -77,6 +78,7 @@ fn stderr_on_a_tty(args: &[&str], no_color: bool) -> String {
     String::from_utf8_lossy(&out).into_owned()
 }
 
+#[cfg(unix)]
 #[test]
 fn no_color_turns_off_ansi_in_log_lines() {
     let dir = tempfile::tempdir().unwrap();
