@@ -14,12 +14,17 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+#[cfg(unix)]
 use nxt_learn::link::LinkKind;
-use nxt_learn::pipeline::{self, PipelineMode, ProbeStore, Target};
+use nxt_learn::pipeline::{self, ProbeStore};
+#[cfg(unix)]
+use nxt_learn::pipeline::{PipelineMode, Target};
 
 /// A virtual brick on a pty behind the symlink `link`, killed on drop.
+#[cfg(unix)]
 struct VirtualBrickProc(Child);
 
+#[cfg(unix)]
 impl VirtualBrickProc {
     fn start(link: &Path, extra: &[&str]) -> Self {
         let mut child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
@@ -81,6 +86,7 @@ fn doctor(config_dir: &Path, port: &str, extra: &[&str]) -> (Option<i32>, String
 }
 
 /// The one record in the store (the virtual brick's address depends on its seed).
+#[cfg(unix)]
 fn only_record(config_dir: &Path) -> pipeline::ProbeRecord {
     let raw = std::fs::read_to_string(config_dir.join(pipeline::STORE_FILE)).unwrap();
     let v: serde_json::Value = serde_json::from_str(&raw).unwrap();
