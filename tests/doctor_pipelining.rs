@@ -1,4 +1,6 @@
 #![allow(clippy::unwrap_used)]
+// The pty tests (most of this file) are Unix-only; on Windows their helpers go unused.
+#![cfg_attr(not(unix), allow(unused_imports, dead_code))]
 //! `nxt-learn doctor` as a user runs it against the virtual brick over its pty (real time,
 //! Bluetooth framing and timing): the pipelining probe passes and is stored per brick in the
 //! config directory (`NXT_LEARN_CONFIG_DIR`, a temporary one here); against a brick told to
@@ -52,6 +54,7 @@ impl VirtualBrickProc {
     }
 }
 
+#[cfg(unix)]
 impl Drop for VirtualBrickProc {
     fn drop(&mut self) {
         let _ = self.0.kill();
