@@ -286,30 +286,7 @@ fn sensors_of(s: &StepRecord) -> Sensors {
 
 /// The run loop's `q.json` for a relearned agent.
 pub fn q_file(r: &Relearned, seed: u64) -> QFile {
-    let (agent, task) = (&r.agent, &r.task);
-    let policy = agent.policy().to_vec();
-    QFile {
-        nxt_learn: crate::VERSION.to_string(),
-        task: task.name().to_string(),
-        seed,
-        steps: agent.steps(),
-        states: (0..task.n_states())
-            .map(|s| task.state_name(s).to_string())
-            .collect(),
-        actions: (0..task.n_actions())
-            .map(|a| task.action_name(a).to_string())
-            .collect(),
-        q: agent.q(),
-        v: agent.v(),
-        optimal: task.is_optimal(&policy),
-        policy,
-        visits: agent.visits().to_vec(),
-        transitions: agent.transitions().to_vec(),
-        step_learned: agent.convergence().step_learned,
-        convergence: serde_json::to_value(agent.convergence()).unwrap_or(serde_json::Value::Null),
-        params: serde_json::to_value(agent.params()).unwrap_or(serde_json::Value::Null),
-        overflows: agent.overflows(),
-    }
+    QFile::new(&r.task, &r.agent, seed)
 }
 
 fn default_out(trace: &Path) -> PathBuf {

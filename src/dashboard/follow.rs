@@ -102,25 +102,7 @@ impl RunFollower {
 /// The trace segments of a run directory in step order: `trace.jsonl` (step 0), then
 /// `trace.resume-N.jsonl` by N.
 pub fn segments(dir: &Path) -> Vec<(u64, PathBuf)> {
-    let mut v: Vec<(u64, PathBuf)> = std::fs::read_dir(dir)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|e| {
-            let name = e.file_name().to_str()?.to_string();
-            let start = if name == crate::trace::FILE_NAME {
-                0
-            } else {
-                name.strip_prefix("trace.resume-")?
-                    .strip_suffix(".jsonl")?
-                    .parse()
-                    .ok()?
-            };
-            Some((start, e.path()))
-        })
-        .collect();
-    v.sort();
-    v
+    crate::trace::segment_files(dir)
 }
 
 /// One file read as it grows, complete lines only.

@@ -398,6 +398,37 @@ pub struct QFile {
     pub overflows: u64,
 }
 
+impl QFile {
+    /// The agent's tables and what they mean under `task` (the live run and relearn write
+    /// the same file from the same two).
+    pub fn new(task: &crate::task::Task, agent: &crate::learn::Agent, seed: u64) -> Self {
+        let policy = agent.policy().to_vec();
+        QFile {
+            nxt_learn: crate::VERSION.to_string(),
+            task: task.name().to_string(),
+            seed,
+            steps: agent.steps(),
+            states: (0..task.n_states())
+                .map(|s| task.state_name(s).to_string())
+                .collect(),
+            actions: (0..task.n_actions())
+                .map(|a| task.action_name(a).to_string())
+                .collect(),
+            q: agent.q(),
+            v: agent.v(),
+            optimal: task.is_optimal(&policy),
+            policy,
+            visits: agent.visits().to_vec(),
+            transitions: agent.transitions().to_vec(),
+            step_learned: agent.convergence().step_learned,
+            convergence: serde_json::to_value(agent.convergence())
+                .unwrap_or(serde_json::Value::Null),
+            params: serde_json::to_value(agent.params()).unwrap_or(serde_json::Value::Null),
+            overflows: agent.overflows(),
+        }
+    }
+}
+
 /// `datalog.m` in the layout of the thesis's `NXTsaveData` (appendix A.2, Fig. A.2): task and
 /// step count, policy (1-based as in NXC/Octave), V, Q and the exploration matrix, and the step
 /// at which the optimal policy was learned. Values are written as on the brick: fixed point

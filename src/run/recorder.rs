@@ -265,28 +265,5 @@ impl RunObserver for Recorder {
 
 /// The agent's tables and what they mean, as `q.json` holds them.
 pub fn q_file(run: &StepMachine, seed: u64) -> QFile {
-    let (task, agent) = (run.task(), run.agent());
-    let policy = agent.policy().to_vec();
-    QFile {
-        nxt_learn: crate::VERSION.to_string(),
-        task: task.name().to_string(),
-        seed,
-        steps: agent.steps(),
-        states: (0..task.n_states())
-            .map(|s| task.state_name(s).to_string())
-            .collect(),
-        actions: (0..task.n_actions())
-            .map(|a| task.action_name(a).to_string())
-            .collect(),
-        q: agent.q(),
-        v: agent.v(),
-        optimal: task.is_optimal(&policy),
-        policy,
-        visits: agent.visits().to_vec(),
-        transitions: agent.transitions().to_vec(),
-        step_learned: agent.convergence().step_learned,
-        convergence: serde_json::to_value(agent.convergence()).unwrap_or(serde_json::Value::Null),
-        params: serde_json::to_value(agent.params()).unwrap_or(serde_json::Value::Null),
-        overflows: agent.overflows(),
-    }
+    QFile::new(run.task(), run.agent(), seed)
 }
