@@ -436,9 +436,9 @@ fn windows_ctrl_c_stops_and_saves_and_a_second_one_kills() {
         "no stop event with the motors off"
     );
 
-    // Stuck inside a 100 s delayed exchange (as in tests/run_keys.rs): the first Ctrl-C only
+    // Stuck inside a 100 s delayed exchange under a 60 s timeout (as in tests/run_keys.rs): the first Ctrl-C only
     // asks for a stop, the second ends the process (STATUS_CONTROL_C_EXIT), unsaved.
-    let mut extra = vec!["--timeout".to_string(), "200s".to_string()];
+    let mut extra = vec!["--timeout".to_string(), "60s".to_string()];
     for n in 90..94 {
         extra.push("--fault".into());
         extra.push(format!("delay@{n}:100000"));
