@@ -97,7 +97,7 @@ fn relearning_with_other_parameters_changes_the_table_not_the_counts() {
 }
 
 #[test]
-fn model_from_trace_counts_every_consecutive_pair() {
+fn model_from_trace_counts_every_step() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("counts.json");
     nxt_learn()
@@ -108,9 +108,9 @@ fn model_from_trace_counts_every_consecutive_pair() {
         .arg("--json")
         .assert()
         .success()
-        .stdout(predicate::str::contains("\"transitions\":299"));
+        .stdout(predicate::str::contains("\"transitions\":300"));
     let c = nxt_learn_counts(&out);
-    assert_eq!(c.total(), 299);
+    assert_eq!(c.total(), 300);
     assert_eq!(c.n_states(), read_q_states("wander2"));
 }
 

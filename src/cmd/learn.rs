@@ -128,18 +128,21 @@ impl OutputArgs {
 /// datalog.m, checkpoint.json and summary.json.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
-    /// Task name (wander1, wander2, wander3) or path of a task TOML.
-    #[arg(long, default_value = "wander1", value_name = "NAME|PATH")]
-    pub task: String,
+    /// Task name (wander1, wander2, wander3) or path of a task TOML [default: wander1; a
+    /// replay: the recording's].
+    #[arg(long, value_name = "NAME|PATH")]
+    pub task: Option<String>,
     /// Task config file to load and watch for live tuning (default: configs/<task>.toml).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Steps to run (default: the task's, e.g. 2000 for wander1; 1 … 100000000).
+    /// Steps to run (default: the task's, e.g. 2000 for wander1; a replay: the steps
+    /// recorded; 1 … 100000000).
     #[arg(long, value_name = "N", value_parser = ranges::steps)]
     pub steps: Option<u64>,
-    /// Seed for the agent's exploration and the virtual world.
-    #[arg(long, default_value_t = 1, value_name = "N")]
-    pub seed: u64,
+    /// Seed for the agent's exploration and the virtual world [default: 1; a replay: the
+    /// recording's].
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
     /// Continue the run saved in RUN_DIR from its checkpoint.json.
     #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["task", "config", "seed", "run_dir"])]
     pub resume: Option<PathBuf>,
@@ -159,12 +162,21 @@ pub struct Args {
     pub out: OutputArgs,
 }
 
+/// `--task` when none is given (and no recording says).
+const DEFAULT_TASK: &str = "wander1";
+/// `--seed` when none is given (and no recording says).
+const DEFAULT_SEED: u64 = 1;
+
 /// Build the run configuration the flags describe (no I/O).
 pub fn run_config(args: &Args) -> RunConfig {
-    let mut cfg = RunConfig::new(args.task.clone(), LinkSelector::Sim { world: None });
+    let task = args
+        .task
+        .clone()
+        .unwrap_or_else(|| DEFAULT_TASK.to_string());
+    let mut cfg = RunConfig::new(task, LinkSelector::Sim { world: None });
     cfg.config = args.config.clone();
     cfg.steps = args.steps;
-    cfg.seed = args.seed;
+    cfg.seed = args.seed.unwrap_or(DEFAULT_SEED);
     cfg.sound = args.sound;
     cfg.checkpoint_every = args.checkpoint_every;
     apply_link(&mut cfg, &args.link);
@@ -265,11 +277,63 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
         None => {
             let port = cfg.port.to_string();
-            run::learn(cfg, Hooks::default())
-                .with_context(|| format!("learning {} on {port}", args.task))?
+            if let LinkSelector::Replay { file } = &cfg.port {
+                let file = file.clone();
+                replay(&args, cfg, &file).with_context(|| format!("replaying {port}"))?
+            } else {
+                run::learn(cfg, Hooks::default())
+                    .with_context(|| format!("learning {} on {port}", cfg_task(&args)))?
+            }
         }
     };
     Ok(report_end(&summary, json))
+}
+
+fn cfg_task(args: &Args) -> &str {
+    args.task.as_deref().unwrap_or(DEFAULT_TASK)
+}
+
+/// `--port replay:RUN`: the recording says what to run; flags that say otherwise are errors.
+fn replay(args: &Args, cfg: RunConfig, path: &std::path::Path) -> anyhow::Result<RunSummary> {
+    let plan = run::replay::ReplayPlan::read(path)?;
+    check_replay_flags(args, &plan)?;
+    let recorded = plan.recorded_steps();
+    if let Some(planned) = plan.planned_steps.filter(|&p| p > recorded) {
+        eprintln!(
+            "{} holds {recorded} of the {planned} steps its run was planned for (stopped or killed before the end): replaying {recorded}",
+            path.display()
+        );
+    }
+    let steps = args.steps.unwrap_or(recorded);
+    Ok(run::replay::replay(&plan, cfg, steps)?)
+}
+
+/// A flag given with a replay must say what the recording says.
+fn check_replay_flags(args: &Args, plan: &run::replay::ReplayPlan) -> anyhow::Result<()> {
+    let from = plan.path.display();
+    if let Some(task) = args.task.as_deref().filter(|t| *t != plan.task) {
+        anyhow::bail!(
+            "--task {task} disagrees with the recording: {from} was recorded with task {}; leave --task out to replay it",
+            plan.task
+        );
+    }
+    if let Some(seed) = args.seed.filter(|s| *s != plan.seed) {
+        anyhow::bail!(
+            "--seed {seed} disagrees with the recording: {from} was recorded with seed {}; leave --seed out to replay it",
+            plan.seed
+        );
+    }
+    if let Some(path) = &args.config {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read --config {}", path.display()))?;
+        if text != plan.config {
+            anyhow::bail!(
+                "--config {} differs from the config {from} was recorded with (the text in its header); leave --config out: a replay runs the recorded config and its recorded edits",
+                path.display()
+            );
+        }
+    }
+    Ok(())
 }
 
 /// Tell the person how the run ended; the exit code follows from it.
@@ -308,6 +372,10 @@ pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
             );
             ExitCode::from(2)
         }
+        ExitReason::BrickFailed(why) if why.starts_with("replay ended") => {
+            eprintln!("error: at step {}: {why}", s.steps);
+            ExitCode::from(2)
+        }
         ExitReason::BrickFailed(why) => {
             eprintln!(
                 "error: the brick failed at step {}: {why}\n{}",
@@ -331,8 +399,9 @@ pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
 /// again, so resuming it is no advice.
 fn resume_hint(dir: &dyn std::fmt::Display, port: &str) -> String {
     if port.starts_with("replay:") {
-        "the run is saved; a replay stops where the program and the recording part, so check \
-         that --task, --seed, --steps and the config match the recording"
+        "the replay is saved; it stops where the program and the recording part: a recording \
+         made by another nxt-learn version, or a pause in the recorded run (pauses are wall \
+         time, which a replay does not repeat)"
             .to_string()
     } else {
         format!("the run is saved; continue with: nxt-learn --resume {dir} --port {port}")

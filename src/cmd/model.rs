@@ -65,24 +65,22 @@ pub struct ShowArgs {
     pub json: bool,
 }
 
-/// The (s, a, s′) transitions of a trace, from consecutive step records; a pair separated by
-/// a `resume` or `reconnect` event is left out.
-pub fn transitions(trace: &Trace) -> Vec<(usize, usize, usize)> {
-    let mut out = Vec::new();
-    let mut prev: Option<(usize, usize)> = None;
-    for rec in &trace.records {
-        match rec {
-            Record::Step(s) => {
-                if let Some((ps, pa)) = prev {
-                    out.push((ps, pa, s.state));
-                }
-                prev = Some((s.state, s.action));
-            }
-            Record::Event(e) if matches!(e.kind.as_str(), "resume" | "reconnect") => prev = None,
-            _ => {}
-        }
-    }
-    out
+/// The (s, a, s′) transitions of a trace, one per step record: s and a as recorded, s′ the
+/// task's state of the step's end sensors, which is what the agent learned from. So every step
+/// counts, the last one and those before a pause, a reconnect or a resume included.
+pub fn transitions(trace: &Trace, task: &Task) -> Vec<(usize, usize, usize)> {
+    trace
+        .records
+        .iter()
+        .filter_map(|rec| match rec {
+            Record::Step(s) => Some((
+                s.state,
+                s.action,
+                task.state(&super::relearn::sensors_of(s)),
+            )),
+            _ => None,
+        })
+        .collect()
 }
 
 /// Run `nxt-learn model`.
@@ -96,6 +94,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 fn from_trace(mut args: FromTraceArgs) -> anyhow::Result<ExitCode> {
     // A run directory means its whole history, every resumed segment included.
     let trace = crate::trace::read_run(&args.trace).context("cannot build a model")?;
+    let shown = crate::trace::describe_run(&args.trace);
     args.trace = crate::trace::resolve_path(&args.trace);
     let src = ConfigSource {
         origin: format!("{} (header)", args.trace.display()),
@@ -109,7 +108,7 @@ fn from_trace(mut args: FromTraceArgs) -> anyhow::Result<ExitCode> {
     let actions = (0..task.n_actions())
         .map(|a| task.action_name(a).to_string())
         .collect();
-    let pairs = transitions(&trace);
+    let pairs = transitions(&trace, &task);
     let (mut counts, skipped) =
         TransitionCounts::from_transitions(states, actions, pairs.iter().copied());
     if skipped > 0 {
@@ -136,7 +135,7 @@ fn from_trace(mut args: FromTraceArgs) -> anyhow::Result<ExitCode> {
         println!(
             "counted {} transitions of {} ({}) -> {}",
             counts.total(),
-            args.trace.display(),
+            shown,
             task.name(),
             out.display()
         );
@@ -221,20 +220,30 @@ mod tests {
     }
 
     #[test]
-    fn consecutive_steps_make_transitions_except_across_a_resume() {
+    fn every_step_is_a_transition_to_the_state_of_its_end_sensors() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("trace.jsonl");
         let h = TraceHeader::new("wander1", "", "sim", LinkKind::Sim, 1);
         let w = TraceWriter::create(&p, &h).unwrap();
+        let bumped = |mut s: StepRecord| {
+            s.left_bumper = true;
+            s
+        };
         w.step(&step(0, 0, 3)).unwrap();
-        w.step(&step(1, 1, 2)).unwrap();
-        w.step(&step(2, 0, 3)).unwrap();
-        w.event(3, "pause", "").unwrap();
-        w.event(3, "resume", "").unwrap();
-        w.step(&step(3, 2, 1)).unwrap();
-        w.step(&step(4, 0, 0)).unwrap();
+        w.step(&bumped(step(1, 1, 2))).unwrap();
+        w.event(2, "pause", "").unwrap();
+        w.event(2, "resume", "").unwrap();
+        w.step(&step(2, 2, 1)).unwrap();
         drop(w);
         let t = read_trace(&p).unwrap();
-        assert_eq!(transitions(&t), vec![(0, 3, 1), (1, 2, 0), (2, 1, 0)]);
+        let src = crate::configs::find(crate::configs::ConfigKind::Top, "wander1").unwrap();
+        let task = Task::from_source(&src).unwrap();
+        let free = task.state(&super::super::relearn::sensors_of(&step(0, 0, 0)));
+        let hit = task.state(&super::super::relearn::sensors_of(&bumped(step(0, 0, 0))));
+        assert_ne!(free, hit);
+        assert_eq!(
+            transitions(&t, &task),
+            vec![(0, 3, free), (1, 2, hit), (2, 1, free)]
+        );
     }
 }

@@ -276,7 +276,8 @@ fn check_action(s: &StepRecord, task: &Task) -> Result<(), RelearnError> {
     }
 }
 
-fn sensors_of(s: &StepRecord) -> Sensors {
+/// The sensors a step record holds, as the task reads them.
+pub(crate) fn sensors_of(s: &StepRecord) -> Sensors {
     Sensors {
         left_bumper: s.left_bumper,
         right_bumper: s.right_bumper,
@@ -297,6 +298,7 @@ fn default_out(trace: &Path) -> PathBuf {
 pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     // A run directory means its whole history, every resumed segment included.
     let trace = crate::trace::read_run(&args.trace).context("cannot relearn")?;
+    let shown = crate::trace::describe_run(&args.trace);
     args.trace = crate::trace::resolve_path(&args.trace);
     if let Some(first) = trace.steps().next().filter(|s| s.step > 0) {
         tracing::warn!(
@@ -353,7 +355,7 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
             "relearned {} steps ({} updates) of {} with {origin} -> {}",
             result.steps,
             q.steps,
-            args.trace.display(),
+            shown,
             out.display()
         );
         println!("policy: {}", policy.join(", "));

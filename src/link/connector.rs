@@ -38,6 +38,12 @@ pub trait Connector: Send {
         let _ = link;
         None
     }
+
+    /// The config edits and exploit toggles a recording behind this connector holds, for the
+    /// run to make again at the same steps (`None`: a live brick, changed by its user).
+    fn recorded_changes(&self) -> Option<crate::trace::RecordedChanges> {
+        None
+    }
 }
 
 /// The connector for a selector. Nothing is opened yet.

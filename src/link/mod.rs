@@ -175,6 +175,10 @@ pub struct OpenOptions {
     /// Pipeline requests where the link can (see [`Link::exchange_pipelined`]); `None` = the
     /// link's default (on for sim, off for usb/bt where it is unverified on hardware).
     pub pipeline: Option<bool>,
+    /// The step count the run will reach. A replay link answers the recording up to there;
+    /// what the recording did after it (the rest of a longer run, or its own way out) is not
+    /// the replay's business, so the replay's own way out is accepted there, not a divergence.
+    pub replay_steps: Option<u64>,
 }
 
 impl OpenOptions {
@@ -186,6 +190,7 @@ impl OpenOptions {
             sim: SimLinkOptions::default(),
             timeout: Duration::from_secs(1),
             pipeline: None,
+            replay_steps: None,
         }
     }
 }

@@ -32,7 +32,9 @@ const SHOW_BYTES: usize = 16;
 /// Open `file` (or the `trace.jsonl` in a run directory) as a link, from its first exchange.
 pub fn open(file: &Path, opts: &OpenOptions) -> Result<Box<dyn Link>, LinkError> {
     let file = crate::trace::resolve_path(file);
-    Ok(Box::new(ReplayLink::open(&file, opts.clock.clone())?))
+    Ok(Box::new(
+        ReplayLink::open(&file, opts.clock.clone())?.until_step(opts.replay_steps),
+    ))
 }
 
 /// Opens replay links on one recording for a run; each continues where the last one stopped.
@@ -42,6 +44,8 @@ pub struct ReplayConnector {
     clock: SharedClock,
     /// The next exchange to answer, shared with the links this connector opened.
     next: Arc<AtomicUsize>,
+    /// The steps the run replays ([`OpenOptions::replay_steps`]).
+    until_step: Option<u64>,
 }
 
 impl ReplayConnector {
@@ -51,17 +55,17 @@ impl ReplayConnector {
             file: crate::trace::resolve_path(file),
             clock: opts.clock.clone(),
             next: Arc::new(AtomicUsize::new(0)),
+            until_step: opts.replay_steps,
         }
     }
 }
 
 impl Connector for ReplayConnector {
     fn open(&mut self, _seed: u64) -> Result<Box<dyn Link>, LinkError> {
-        Ok(Box::new(ReplayLink::open_at(
-            &self.file,
-            self.clock.clone(),
-            self.next.clone(),
-        )?))
+        Ok(Box::new(
+            ReplayLink::open_at(&self.file, self.clock.clone(), self.next.clone())?
+                .until_step(self.until_step),
+        ))
     }
 
     fn kind(&self) -> LinkKind {
@@ -71,6 +75,13 @@ impl Connector for ReplayConnector {
     fn supports_virtual_time(&self) -> bool {
         true
     }
+
+    fn recorded_changes(&self) -> Option<crate::trace::RecordedChanges> {
+        // Unreadable here means unreadable for `open` too, which says why.
+        read_trace(&self.file)
+            .ok()
+            .map(|t| crate::trace::RecordedChanges::from_trace(&t))
+    }
 }
 
 /// A recording played back as a link.
@@ -79,13 +90,18 @@ pub struct ReplayLink {
     path: PathBuf,
     header: TraceHeader,
     exchanges: Vec<ExchangeRecord>,
-    /// For each exchange, how many step records came before it.
+    /// For each exchange, the step it belongs to (the run's numbering: one past the step
+    /// record before it).
     steps_before: Vec<u64>,
     next: usize,
     clock: SharedClock,
     /// Where `next` is published for the connector (a reopened link continues from it).
     cursor: Arc<AtomicUsize>,
     pipelined: bool,
+    /// One past the last step recorded (the run's numbering).
+    recorded_steps: u64,
+    /// The steps this replay runs (see [`Self::until_step`]).
+    until_step: Option<u64>,
     /// The divergence or end met; every later exchange fails with it again, so a clean-up
     /// telegram (motors off) after the failure does not report a second, different mismatch.
     stopped: Option<LinkError>,
@@ -106,14 +122,22 @@ impl ReplayLink {
         let trace = read_trace(file).map_err(|e| trace_error(file, e))?;
         let mut exchanges = Vec::new();
         let mut steps_before = Vec::new();
-        let mut steps = 0u64;
+        // Step numbers are the run's: a resumed segment's first step is not 0.
+        let mut steps = trace
+            .records
+            .iter()
+            .find_map(|r| match r {
+                Record::Step(s) => Some(s.step),
+                _ => None,
+            })
+            .unwrap_or(0);
         for rec in trace.records {
             match rec {
                 Record::Exchange(x) => {
                     exchanges.push(x);
                     steps_before.push(steps);
                 }
-                Record::Step(_) => steps += 1,
+                Record::Step(s) => steps = s.step.saturating_add(1),
                 _ => {}
             }
         }
@@ -143,6 +167,8 @@ impl ReplayLink {
             clock,
             cursor,
             pipelined,
+            recorded_steps: steps,
+            until_step: None,
             stopped: None,
         })
     }
@@ -167,9 +193,25 @@ impl ReplayLink {
         self.exchanges.is_empty()
     }
 
-    /// Check `telegram` against the next recorded exchange and move past it.
-    fn take(&mut self, telegram: &[u8]) -> Result<usize, LinkError> {
+    /// Answer only up to step `n`: from there on the recording's exchanges belong to a longer
+    /// run or to its own way out, and the program's way out is accepted (see [`Self::take`]).
+    pub fn until_step(mut self, n: Option<u64>) -> Self {
+        self.until_step = n;
+        self
+    }
+
+    /// Check `telegram` against the next recorded exchange and move past it. `None`: the
+    /// telegram was accepted without a recorded answer (a no-reply telegram after the steps
+    /// this replay runs, such as the closing motors-off).
+    fn take(&mut self, telegram: &[u8]) -> Result<Option<usize>, LinkError> {
         if let Some(e) = &self.stopped {
+            // Past the end, the run's way out (motors off) is accepted as after the replayed
+            // steps; after a divergence nothing is, so no second, different mismatch appears.
+            let way_out = telegram.first().is_some_and(|t| t & 0x80 != 0)
+                || status_only_reply(telegram).is_some();
+            if matches!(e, LinkError::ReplayEnded(_)) && way_out {
+                return Ok(None);
+            }
             return Err(same_error(e));
         }
         let result = self.matching(telegram);
@@ -179,48 +221,94 @@ impl ReplayLink {
         result
     }
 
-    fn matching(&mut self, telegram: &[u8]) -> Result<usize, LinkError> {
+    /// True when exchange `i` comes after the steps this replay runs.
+    fn after_replayed_steps(&self, i: usize) -> bool {
+        self.until_step.is_some_and(|n| {
+            // Past the last exchange, the step is where the recording ends.
+            let step = self.steps_before.get(i).copied();
+            step.unwrap_or(self.recorded_steps) >= n
+        })
+    }
+
+    fn matching(&mut self, telegram: &[u8]) -> Result<Option<usize>, LinkError> {
         let i = self.next;
-        let Some(rec) = self.exchanges.get(i) else {
-            let steps = self.steps_before.last().copied().unwrap_or(0);
+        let rec = self.exchanges.get(i);
+        if rec.is_some_and(|r| r.sent == telegram) {
+            self.next += 1;
+            self.cursor.store(self.next, Ordering::SeqCst);
+            return Ok(Some(i));
+        }
+        let no_reply = telegram.first().is_some_and(|t| t & 0x80 != 0);
+        if self.after_replayed_steps(i) {
+            if no_reply || status_only_reply(telegram).is_some() {
+                tracing::debug!(
+                    "replay: {} after the replayed steps, accepted",
+                    hex_spaced(telegram, SHOW_BYTES)
+                );
+                return Ok(None);
+            }
             return Err(LinkError::ReplayEnded(format!(
-                "all {} recorded exchanges of {} were used (through step {steps}) and the program sent another: {}; replay fewer steps (--steps) or record a longer run",
+                "the replay ran its {} steps and the program then asked the brick for a reply the recording does not hold: {}",
+                self.until_step.unwrap_or(0),
+                hex_spaced(telegram, SHOW_BYTES)
+            )));
+        }
+        let Some(rec) = rec else {
+            return Err(LinkError::ReplayEnded(format!(
+                "all {} recorded exchanges of {} were used (the recording holds {} whole steps) and the program sent another: {}; replay at most {2} steps (--steps) or record a longer run",
                 self.exchanges.len(),
                 self.path.display(),
+                self.recorded_steps,
                 hex_spaced(telegram, SHOW_BYTES)
             )));
         };
-        if rec.sent != telegram {
-            let at = rec
-                .sent
-                .iter()
-                .zip(telegram)
-                .position(|(a, b)| a != b)
-                .unwrap_or(rec.sent.len().min(telegram.len()));
-            return Err(LinkError::ReplayDiverged(format!(
-                "replay diverged at exchange {} (step {}): expected {}, sent {} (first difference at byte {at}); the program is not doing what the recording did: same --task, --seed and config as the recording ({}, seed {})?",
-                i + 1,
-                self.steps_before[i],
-                hex_spaced(&rec.sent, SHOW_BYTES),
-                hex_spaced(telegram, SHOW_BYTES),
-                self.header.task,
-                self.header.seed,
+        if self.steps_before[i] >= self.recorded_steps {
+            // The recording's own way out (its motors-off after its last step): the program
+            // wants more steps than were recorded.
+            return Err(LinkError::ReplayEnded(format!(
+                "{} ends at step {} and the program went on: replay at most {1} steps (--steps)",
+                self.path.display(),
+                self.recorded_steps,
             )));
         }
-        self.next += 1;
-        self.cursor.store(self.next, Ordering::SeqCst);
-        Ok(i)
+        let at = rec
+            .sent
+            .iter()
+            .zip(telegram)
+            .position(|(a, b)| a != b)
+            .unwrap_or(rec.sent.len().min(telegram.len()));
+        Err(LinkError::ReplayDiverged(format!(
+            "replay diverged at exchange {} (step {}): expected {}, sent {} (first difference at byte {at}); the program is not doing what the recording did: same --task, --seed and config as the recording ({}, seed {})?",
+            i + 1,
+            self.steps_before[i],
+            hex_spaced(&rec.sent, SHOW_BYTES),
+            hex_spaced(telegram, SHOW_BYTES),
+            self.header.task,
+            self.header.seed,
+        )))
     }
 
-    /// The recorded outcome of exchange `i`, with the clock moved to its completion time.
-    fn answer(&self, i: usize) -> Result<Option<Vec<u8>>, LinkError> {
-        let rec = &self.exchanges[i];
+    /// The recorded outcome of exchange `i`, with the clock moved to its completion time;
+    /// without one (a telegram accepted after the replayed steps) what a brick says to it.
+    fn answer(&self, i: Option<usize>, telegram: &[u8]) -> Result<Option<Vec<u8>>, LinkError> {
+        let Some(rec) = i.and_then(|i| self.exchanges.get(i)) else {
+            return Ok(status_only_reply(telegram));
+        };
         self.clock.sleep_until(Duration::from_micros(rec.t_us));
         match &rec.error {
             Some(e) => Err(e.to_link_error()),
             None => Ok(rec.recv.clone()),
         }
     }
+}
+
+/// The success reply of a reply-required command whose reply is a status alone (the
+/// closing SETOUTPUTSTATE of a run's way out, say): after the replayed steps, the replay
+/// answers it as any brick would, so the way out of a shortened replay is not a failure.
+fn status_only_reply(telegram: &[u8]) -> Option<Vec<u8>> {
+    let decoded = nxt_protocol::decode_request(telegram).ok()?;
+    let op = telegram.get(1).copied()?;
+    (decoded.reply_required && decoded.request.reply_len() == Some(3)).then(|| vec![0x02, op, 0x00])
 }
 
 /// A copy of a divergence or end error (`LinkError` is not `Clone`).
@@ -251,7 +339,7 @@ fn trace_error(file: &Path, e: TraceError) -> LinkError {
 impl Link for ReplayLink {
     fn exchange(&mut self, telegram: &[u8]) -> Result<Option<Vec<u8>>, LinkError> {
         let i = self.take(telegram)?;
-        self.answer(i)
+        self.answer(i, telegram)
     }
 
     fn exchange_pipelined(
@@ -260,11 +348,15 @@ impl Link for ReplayLink {
     ) -> Result<Vec<Option<Vec<u8>>>, LinkError> {
         // Match the whole batch first: a recorded batch failure is recorded on every telegram
         // of the batch, so the batch fails as one, as it did when recorded.
-        let taken: Vec<usize> = telegrams
+        let taken: Vec<Option<usize>> = telegrams
             .iter()
             .map(|t| self.take(t))
             .collect::<Result<_, _>>()?;
-        taken.into_iter().map(|i| self.answer(i)).collect()
+        taken
+            .into_iter()
+            .zip(telegrams)
+            .map(|(i, t)| self.answer(i, t))
+            .collect()
     }
 
     fn can_pipeline(&self) -> bool {

@@ -42,10 +42,18 @@ pub struct Checkpoint<A> {
     pub total_steps: u64,
     /// Steps completed (the next step to run has this index).
     pub step: u64,
-    /// True when the run ended by itself (all steps done or `s` pressed); resume then refuses.
+    /// True when the run did all its planned steps; resume then asks for a larger `--steps`.
     pub finished: bool,
+    /// False when the run was started with `--no-record`: a resume records no trace either.
+    /// Absent in older checkpoints, which were recording.
+    #[serde(default = "recording")]
+    pub record: bool,
     /// The agent: Q, V, policy, counts, RNG state, convergence tracker.
     pub agent: A,
+}
+
+fn recording() -> bool {
+    true
 }
 
 /// Why a checkpoint could not be written or read.
@@ -184,6 +192,7 @@ mod tests {
             total_steps: 100,
             step,
             finished: false,
+            record: true,
             agent: vec![0.5, -1.25],
         }
     }

@@ -9,7 +9,7 @@
 //! [`crate::clock::VirtualClock`]: the same code runs, sleeping jumps.
 
 use super::console::Console;
-use super::controls::Controls;
+use super::controls::{Control, Controls};
 use super::events::RunEvent;
 use super::observer::RunObserver;
 use super::recorder::{Recorder, RunTimes};
@@ -20,7 +20,7 @@ use crate::brick::{Brick, BrickError, BrickOptions};
 use crate::clock::SharedClock;
 use crate::link::{Connector, Link, LinkError, LinkKind, LinkSelector, RecordingLink};
 use crate::pipeline::{PipelineMode, PlanChoice, Target};
-use crate::trace::TraceWriter;
+use crate::trace::{RecordedChanges, TraceWriter};
 
 /// What a test (or another caller) may do at step boundaries.
 #[derive(Default)]
@@ -116,6 +116,8 @@ pub(super) struct Driver<'h> {
     clock: SharedClock,
     trace: Option<TraceWriter>,
     watcher: Option<ConfigWatcher>,
+    /// A replay's recorded edits and toggles, made again at their steps.
+    recorded: Option<RecordedChanges>,
     controls: Controls,
     remote_controls: Option<RemoteControls>,
     hooks: Hooks<'h>,
@@ -145,6 +147,7 @@ pub(super) struct DriverParts<'h> {
     pub clock: SharedClock,
     pub trace: Option<TraceWriter>,
     pub watcher: Option<ConfigWatcher>,
+    pub recorded: Option<RecordedChanges>,
     pub controls: Controls,
     pub remote_controls: Option<RemoteControls>,
     pub hooks: Hooks<'h>,
@@ -166,6 +169,7 @@ impl<'h> Driver<'h> {
             clock: p.clock,
             trace: p.trace,
             watcher: p.watcher,
+            recorded: p.recorded,
             controls: p.controls,
             remote_controls: p.remote_controls,
             hooks: p.hooks,
@@ -314,9 +318,21 @@ impl<'h> Driver<'h> {
                 m.handle_tone(self.motors.get().and_then(|b| b.play_tone(hz, ms)));
             }
             Action::StopMotors => m.handle_motors_off(self.motors.off()),
-            Action::CheckConfig => m.handle_config(self.watcher.as_mut().and_then(|w| w.poll())),
+            Action::CheckConfig => {
+                let step = m.step();
+                let text = match (&mut self.recorded, &mut self.watcher) {
+                    (Some(r), _) => r.config_at(step),
+                    (None, Some(w)) => w.poll(),
+                    (None, None) => None,
+                };
+                m.handle_config(text);
+            }
             Action::ReadControls => {
+                let step = m.step();
                 let c = self.controls.poll().or_else(|| {
+                    if let Some(r) = &mut self.recorded {
+                        return r.exploit_toggle_at(step).then_some(Control::ToggleExploit);
+                    }
                     let rx = self.remote_controls.as_ref()?;
                     // A poisoned lock only means a sender panicked; the queue is still sound.
                     let rx = rx.lock().unwrap_or_else(|e| e.into_inner());

@@ -26,6 +26,7 @@ pub mod lock;
 pub mod observer;
 pub mod outputs;
 pub mod recorder;
+pub mod replay;
 pub mod schedule;
 mod session;
 pub mod status;

@@ -26,6 +26,8 @@ pub struct RecordInfo {
     pub seed: u64,
     /// The watched config file.
     pub config_path: Option<PathBuf>,
+    /// False with `--no-record` (kept by a resume).
+    pub record: bool,
 }
 
 /// How the run went outside the machine, for the summary.
@@ -155,6 +157,7 @@ impl Recorder {
             total_steps: set.total,
             step: run.step(),
             finished,
+            record: self.info.record,
             agent: run.agent().clone(),
         }
         .save(self.dir.path())?;

@@ -50,8 +50,14 @@ fn effective_port(port: &LinkSelector, task: &Task) -> LinkSelector {
 }
 
 /// The connector for the link the config names.
-fn connect(cfg: &RunConfig, port: &LinkSelector, clock: &SharedClock) -> Box<dyn Connector> {
+fn connect(
+    cfg: &RunConfig,
+    port: &LinkSelector,
+    clock: &SharedClock,
+    total: u64,
+) -> Box<dyn Connector> {
     let mut opts = OpenOptions::new(clock.clone());
+    opts.replay_steps = Some(total);
     opts.sim = cfg.sim.clone();
     opts.timeout = cfg.timeout;
     // A link that can pipeline is opened so it may; whether observations do is decided once
@@ -86,6 +92,19 @@ pub fn learn_observed<'h>(
     observers: Observers<'h>,
 ) -> Result<RunSummary, RunError> {
     let (task, src) = load_task(&cfg.task, cfg.config.as_deref())?;
+    // Absolute, so a resume from another directory still watches the same file.
+    let config_path = src.path.map(|p| std::fs::canonicalize(&p).unwrap_or(p));
+    learn_task(cfg, task, config_path, hooks, observers)
+}
+
+/// A new run of `task`, watching `config_path` (if any) for live edits.
+pub(super) fn learn_task<'h>(
+    cfg: RunConfig,
+    task: Task,
+    config_path: Option<PathBuf>,
+    hooks: Hooks<'h>,
+    observers: Observers<'h>,
+) -> Result<RunSummary, RunError> {
     let dir_path = cfg
         .run_dir
         .clone()
@@ -106,8 +125,6 @@ pub fn learn_observed<'h>(
     let mut agent = Agent::new(task.n_states(), task.n_actions(), task.learning(), cfg.seed);
     agent.set_optimal(task.optimal().cloned());
     dir.write_config(1, task.source_text())?;
-    // Absolute, so a resume from another directory still watches the same file.
-    let config_path = src.path.map(|p| std::fs::canonicalize(&p).unwrap_or(p));
     if matches!(cfg.mode, Mode::Learn) {
         // A checkpoint before the first step: a run that dies at any point can be resumed.
         initial_checkpoint(&cfg, &task, &agent, config_path.clone(), total).save(&dir_path)?;
@@ -167,6 +184,7 @@ fn initial_checkpoint(
         total_steps: total,
         step: 0,
         finished: false,
+        record: cfg.record,
         agent: agent.clone(),
     }
 }
@@ -209,6 +227,10 @@ pub fn resume_observed<'h>(
     let task = Task::from_source(&src).map_err(|e| RunError::Task(e.to_string()))?;
     cfg.task = cp.task.clone();
     cfg.seed = cp.seed;
+    if !cp.record && cfg.record {
+        tracing::info!("the run was started with --no-record; the resume records no trace either");
+        cfg.record = false;
+    }
     let total = cfg.steps.unwrap_or(cp.total_steps);
     let dir = RunDir::create(run_dir)?;
     // Rows written after the checkpoint belong to steps the agent no longer remembers.
@@ -260,7 +282,7 @@ fn start<'h>(
     };
     // The effective port (`sim:scenario-b`, not `sim`), so the trace names the world.
     let port = effective_port(&cfg.port, &p.task);
-    let mut connector = connect(&cfg, &port, &clock);
+    let mut connector = connect(&cfg, &port, &clock, p.total);
     if cfg.speed == Speed::Max && !connector.supports_virtual_time() {
         return Err(RunError::Usage(format!(
             "--speed max runs simulated time and needs --port sim or --port replay:FILE, not {}",
@@ -281,6 +303,7 @@ fn start<'h>(
             cfg.seed,
         );
         header.link_model = connector.link_model();
+        header.steps = Some(p.total);
         Some(TraceWriter::create(&p.dir.file(&name), &header).map_err(trace_err)?)
     } else {
         None
@@ -288,15 +311,18 @@ fn start<'h>(
     let link_seed = cfg.seed.wrapping_add(p.start_step);
     let link = open_link(&mut *connector, &port, &clock, link_seed, trace.as_ref())?;
     let brick = new_brick(link, &clock)?;
+    // A recording's edits are made again at their steps; its config file is not watched.
+    let recorded = connector.recorded_changes();
     let watcher = match (cfg.watch, &p.config_path) {
         (Watch::Off, _) | (_, None) => None,
+        _ if recorded.is_some() => None,
         (w, Some(path)) => Some(ConfigWatcher::new(
             path,
             p.task.source_text(),
             w == Watch::Notify,
         )),
     };
-    if p.config_path.is_none() && cfg.watch != Watch::Off {
+    if p.config_path.is_none() && cfg.watch != Watch::Off && recorded.is_none() {
         tracing::info!(
             "task {} comes from the copy built into nxt-learn: live tuning needs a file (--config FILE or ./configs/{}.toml)",
             p.task.name(),
@@ -312,6 +338,7 @@ fn start<'h>(
         port: cfg.port.to_string(),
         seed: cfg.seed,
         config_path: p.config_path.clone(),
+        record: cfg.record,
     };
     let recorder = Recorder::new(p.dir, csv, policy_log, trace.clone(), info);
     let settings = StepSettings {
@@ -333,6 +360,7 @@ fn start<'h>(
         clock,
         trace,
         watcher,
+        recorded,
         controls,
         remote_controls: cfg.remote_controls.clone(),
         plan_request: PlanRequest {

@@ -41,6 +41,18 @@ pub fn segment_files(dir: &Path) -> Vec<(u64, PathBuf)> {
     found
 }
 
+/// How messages name what [`read_run`] read: a trace file as itself, a run directory with
+/// its segment count (`runs/r (3 segments)`).
+pub fn describe_run(path: &Path) -> String {
+    if !path.is_dir() {
+        return path.display().to_string();
+    }
+    match segment_files(path).len() {
+        1 => path.join(FILE_NAME).display().to_string(),
+        n => format!("{} ({n} segments)", path.display()),
+    }
+}
+
 /// Read a trace file, or every segment of a run directory merged in step order (see the
 /// module doc). The merged trace carries the first segment's header and path.
 pub fn read_run(path: &Path) -> Result<Trace, TraceError> {

@@ -34,6 +34,7 @@
 //! | `seed` | u64 | the run's seed |
 //! | `link_model` | string or null | sim link model (`none`, `usb`, `bluetooth`), null on hardware |
 //! | `started_utc` | string or null | RFC 3339 start time; null in deterministic recordings |
+//! | `steps` | u64 or absent | the step count the run (a resumed segment: the whole run) was planned to reach |
 //!
 //! `kind: "exchange"` — one telegram sent to the brick and what came back.
 //!
@@ -98,11 +99,13 @@
 //! {"kind":"event","step":300,"event":"stop","detail":"Completed; motors commanded off"}
 //! ```
 
+mod changes;
 mod history;
 mod reader;
 mod writer;
 
-pub use history::{read_run, segment_files};
+pub use changes::RecordedChanges;
+pub use history::{describe_run, read_run, segment_files};
 pub use reader::{read_header, read_trace, Trace};
 pub use writer::TraceWriter;
 
@@ -151,6 +154,10 @@ pub struct TraceHeader {
     /// RFC 3339 start time; `None` keeps recordings byte-identical across runs.
     #[serde(default)]
     pub started_utc: Option<String>,
+    /// The step count the run (or the resumed segment) was planned to reach; absent in
+    /// recordings made before it was written.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steps: Option<u64>,
 }
 
 impl TraceHeader {
@@ -172,6 +179,7 @@ impl TraceHeader {
             seed,
             link_model: None,
             started_utc: None,
+            steps: None,
         }
     }
 }

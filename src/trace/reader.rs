@@ -57,11 +57,13 @@ pub fn read_trace(path: &Path) -> Result<Trace, TraceError> {
             }
             Ok(rec) => records.push(rec),
             Err(TraceError::BadLine { message, .. }) if !line.terminated => {
-                tracing::warn!(
-                    "{}:{}: ignoring the unfinished last line (the recording was cut off): {message}",
-                    path.display(),
-                    line.number
-                );
+                if first_warning(path) {
+                    tracing::warn!(
+                        "{}:{}: ignoring the unfinished last line (the recording was cut off): {message}",
+                        path.display(),
+                        line.number
+                    );
+                }
                 truncated_line = Some(line.number);
             }
             Err(e) => return Err(e),
@@ -73,6 +75,18 @@ pub fn read_trace(path: &Path) -> Result<Trace, TraceError> {
         records,
         truncated_line,
     })
+}
+
+/// True the first time this process warns about `path`: a replay reads its recording more
+/// than once (its plan, then the link), and the person needs to be told once.
+fn first_warning(path: &Path) -> bool {
+    static WARNED: std::sync::Mutex<Vec<std::path::PathBuf>> = std::sync::Mutex::new(Vec::new());
+    let mut warned = WARNED.lock().unwrap_or_else(|e| e.into_inner());
+    if warned.iter().any(|p| p == path) {
+        return false;
+    }
+    warned.push(path.to_path_buf());
+    true
 }
 
 /// Read only the header line (cheap: stops after line 1).
