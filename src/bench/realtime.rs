@@ -57,6 +57,7 @@ pub fn run(quick: bool, client: DashboardClient) -> anyhow::Result<Table> {
         n
     });
     let dev_p99 = period_deviation_p99(&dir.path().join("steps.csv"), 250.0);
+    let cp = checkpoint_cost(dir.path())?;
     let t = &s.timing;
     let mut table = Table::new(
         format!(
@@ -79,6 +80,9 @@ pub fn run(quick: bool, client: DashboardClient) -> anyhow::Result<Table> {
             "observe p99 ms",
             "slack p50 ms",
             "slack min ms",
+            "checkpoint p50 ms",
+            "checkpoint p99 ms",
+            "checkpoint bytes",
         ],
     );
     table.row(vec![
@@ -93,8 +97,38 @@ pub fn run(quick: bool, client: DashboardClient) -> anyhow::Result<Table> {
         format!("{:.2}", t.observe.p99_ms),
         format!("{:.2}", t.slack_p50_ms),
         format!("{:.2}", t.slack_min_ms),
+        format!("{:.3}", cp.p50_ms),
+        format!("{:.3}", cp.p99_ms),
+        cp.bytes.to_string(),
     ]);
     Ok(table)
+}
+
+/// What one checkpoint (written after every step by default) costs.
+struct CheckpointCost {
+    p50_ms: f64,
+    p99_ms: f64,
+    bytes: u64,
+}
+
+/// Time writing the run's own last checkpoint again, as the loop writes it after each step
+/// (serialize, write a temporary file, rename over the old one), 200 times.
+fn checkpoint_cost(run_dir: &std::path::Path) -> anyhow::Result<CheckpointCost> {
+    use crate::run::checkpoint::Checkpoint;
+    let cp: Checkpoint<serde_json::Value> = Checkpoint::load(run_dir)?;
+    let mut ms: Vec<f64> = (0..200)
+        .map(|_| {
+            let t0 = std::time::Instant::now();
+            cp.save(run_dir).map(|()| t0.elapsed().as_secs_f64() * 1e3)
+        })
+        .collect::<Result<_, _>>()?;
+    ms.sort_by(f64::total_cmp);
+    let bytes = std::fs::metadata(Checkpoint::<serde_json::Value>::path_in(run_dir))?.len();
+    Ok(CheckpointCost {
+        p50_ms: ms[ms.len() / 2],
+        p99_ms: ms[(ms.len() * 99 / 100).min(ms.len() - 1)],
+        bytes,
+    })
 }
 
 /// The 99th percentile of |period − nominal| over a run's `steps.csv` (ms).
