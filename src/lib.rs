@@ -19,6 +19,7 @@ pub mod learn;
 pub mod link;
 pub mod model;
 pub mod pipeline;
+pub mod progress;
 pub mod report;
 pub mod robot;
 pub mod run;

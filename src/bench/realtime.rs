@@ -50,7 +50,17 @@ pub fn run(quick: bool, client: DashboardClient) -> anyhow::Result<Table> {
             Some((d, c))
         }
     };
-    let s = run::learn(cfg, Hooks::default())?;
+    // 400 steps are 100 s of wall time: show that something is happening.
+    let bar = crate::progress::bar(steps, false, "steps");
+    let hooks = Hooks {
+        after_step: Some(Box::new(|_, _| {
+            bar.inc(1);
+            true
+        })),
+        at_exit: None,
+    };
+    let s = run::learn(cfg, hooks)?;
+    bar.finish_and_clear();
     let received = dash.map(|(d, c)| {
         let n = c.finish();
         drop(d);

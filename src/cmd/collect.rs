@@ -118,15 +118,20 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         names(task.n_actions(), &|a| task.action_name(a).to_string()),
     );
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let bar = crate::progress::bar(args.steps, args.json, "steps");
     let result = collect(
         &mut brick,
         &clock,
         &task,
         &mut counts,
         &mut rng,
-        args.steps,
-        &stop,
+        Until {
+            steps: args.steps,
+            stop: &stop,
+            bar: &bar,
+        },
     );
+    bar.finish_and_clear();
     // Stop the wheels whatever happened; a failure here must not hide the collect error.
     if let Err(e) = brick.stop() {
         tracing::warn!("cannot stop the motors: {e}");
@@ -169,6 +174,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// How long collecting goes on, and who watches it.
+struct Until<'a> {
+    /// Steps asked for.
+    steps: u64,
+    /// Set by a signal: save what was counted and stop.
+    stop: &'a AtomicBool,
+    /// Progress for a person watching.
+    bar: &'a indicatif::ProgressBar,
+}
+
 /// The C.5 loop, one task step per action; returns the number of transitions counted.
 fn collect(
     brick: &mut Brick,
@@ -176,9 +191,9 @@ fn collect(
     task: &Task,
     counts: &mut TransitionCounts,
     rng: &mut ChaCha8Rng,
-    steps: u64,
-    stop: &AtomicBool,
+    until: Until<'_>,
 ) -> anyhow::Result<u64> {
+    let Until { steps, stop, bar } = until;
     let step = Duration::from_millis(task.step_ms());
     let mut s = task.state(&sensors(
         &brick.observe().context("first observation failed")?,
@@ -202,6 +217,7 @@ fn collect(
         let sp = task.state(&sensors(&obs));
         counts.add(s, a, sp);
         s = sp;
+        bar.inc(1);
         brick
             .keep_alive_if_due()
             .with_context(|| format!("step {k}: keep-alive failed"))?;

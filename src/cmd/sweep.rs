@@ -2,12 +2,11 @@
 //! `nxt-learn sweep merge` to join shards. Turns options into a [`SweepSpec`], runs
 //! [`crate::sweep::run`] with a progress bar, writes the directory and prints a summary.
 
-use std::io::{IsTerminal, Write};
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use crate::learn::Arithmetic;
 use crate::model::{ModelKind, ModelReward, OfflineModel};
@@ -173,7 +172,11 @@ fn run_sweep(a: RunArgs) -> anyhow::Result<ExitCode> {
         .iter()
         .filter(|(c, _, _)| a.shard.is_none_or(|s| s.has(*c)))
         .count();
-    let bar = progress_bar(cells as u64 * u64::from(spec.experiments), a.json);
+    let bar = crate::progress::bar(
+        cells as u64 * u64::from(spec.experiments),
+        a.json,
+        "experiments",
+    );
     let started = std::time::Instant::now();
     let result = sweep::run(&spec, &model, optimal, a.shard, &|| bar.inc(1));
     bar.finish_and_clear();
@@ -181,17 +184,6 @@ fn run_sweep(a: RunArgs) -> anyhow::Result<ExitCode> {
     finish(&result, &out, a.json)
 }
 
-fn progress_bar(total: u64, json: bool) -> ProgressBar {
-    if json || !std::io::stderr().is_terminal() {
-        return ProgressBar::hidden();
-    }
-    let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
-    if let Ok(style) = ProgressStyle::with_template("{bar:40} {pos}/{len} experiments ({eta} left)")
-    {
-        bar.set_style(style);
-    }
-    bar
-}
 
 fn finish(result: &SweepResult, out: &std::path::Path, json: bool) -> anyhow::Result<ExitCode> {
     let files = output::write_dir(result, out)

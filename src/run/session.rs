@@ -322,12 +322,19 @@ fn start<'h>(
             w == Watch::Notify,
         )),
     };
+    let mut console = Console::new(cfg.status);
     if p.config_path.is_none() && cfg.watch != Watch::Off && recorded.is_none() {
-        tracing::info!(
-            "task {} comes from the copy built into nxt-learn: live tuning needs a file (--config FILE or ./configs/{}.toml)",
+        let note = format!(
+            "task {} comes from the copy built into nxt-learn, so edits cannot be watched: live tuning needs a file (--config FILE or ./configs/{}.toml)",
             p.task.name(),
             p.task.name()
         );
+        // In real time a person may be about to tune live: tell them, not only the log.
+        if cfg.watch == Watch::Notify {
+            console.message(&note);
+        } else {
+            tracing::info!("{note}");
+        }
     }
     let csv = StepsCsv::open(&p.dir.file("steps.csv"))?;
     let policy_log = PolicyLog::open(&p.dir.file("policy.csv"))?;
@@ -369,7 +376,7 @@ fn start<'h>(
         },
         hooks,
         recorder,
-        console: Console::new(cfg.status),
+        console,
         observers,
     });
     let battery = driver.set_up()?;

@@ -76,7 +76,7 @@
 //! |---|---|---|
 //! | `step` | u64 | first step run under the new config |
 //! | `version` | u32 | new config version |
-//! | `changes` | string array | human-readable changes (`alpha 0.02 -> 0.05`) |
+//! | `changes` | string array | human-readable changes (`learning.alpha 0.02 → 0.05`) |
 //! | `text` | string | the complete new config, TOML text |
 //!
 //! `kind: "event"` — anything else worth knowing. The run loop writes `pause`, `resume`

@@ -221,7 +221,10 @@ impl StepMachine {
         };
         let changes = match self.task.diff(&newer) {
             Ok(c) => c,
-            Err(e) => return self.reject(format!("{}: {e}", src.origin)),
+            Err(e) => {
+                let at = first_difference(&self.config_text, &text);
+                return self.reject(format!("{}:{at}: {e}", src.origin));
+            }
         };
         if changes.is_empty() {
             return;
@@ -247,11 +250,35 @@ impl StepMachine {
         });
     }
 }
+/// `line:column` (1-based) of the first character where `new` differs from `old`: where a
+/// rejected edit that parsed but changed the layout is to be looked for.
+fn first_difference(old: &str, new: &str) -> String {
+    let at = old
+        .char_indices()
+        .zip(new.chars())
+        .find(|((_, a), b)| a != b)
+        .map_or(old.len().min(new.len()), |((i, _), _)| i);
+    let before = &new[..at.min(new.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    format!("{line}:{column}")
+}
+
 /// Sensor values the task reads.
 fn sensors(obs: &Observation) -> Sensors {
     Sensors {
         left_bumper: obs.left_bumper,
         right_bumper: obs.right_bumper,
         sonar_cm: obs.sonar_cm,
+    }
+}
+
+#[cfg(test)]
+mod diff_tests {
+    #[test]
+    fn the_first_difference_is_named_by_line_and_column() {
+        assert_eq!(super::first_difference("a = 1\nb = 2\n", "a = 1\nb = 3\n"), "2:5");
+        assert_eq!(super::first_difference("a\n", "a\nc = 1\n"), "2:1");
+        assert_eq!(super::first_difference("é = 1\n", "é = 2\n"), "1:5");
     }
 }
