@@ -8,7 +8,7 @@
 //! `HKLM\Software\Wine\Ports`).
 //!
 //! Needs the Windows binary in `NXT_LEARN_WINDOWS_EXE` (`.ci/run` builds it once with
-//! `cargo build --profile test --target x86_64-pc-windows-gnu --bin nxt-learn`), Debian's
+//! `cargo build --profile windows-test --target x86_64-pc-windows-gnu --bin nxt-learn`), Debian's
 //! Wine (`/usr/lib/wine/wine64`, or `NXT_LEARN_WINE`) and mingw-w64 (`x86_64-w64-mingw32-gcc`)
 //! for the ProcessPrng shim (`scripts/windows/processprng-shim.c`: Wine 8.0 lacks
 //! bcryptprimitives.dll, which Rust's std imports). Without any of them each test prints
@@ -89,7 +89,7 @@ impl Wine {
     fn setup() -> Result<Wine, String> {
         let exe = std::env::var_os("NXT_LEARN_WINDOWS_EXE").ok_or(
             "NXT_LEARN_WINDOWS_EXE not set (.ci/run sets it after \
-             `cargo build --profile test --target x86_64-pc-windows-gnu --bin nxt-learn`)",
+             `cargo build --profile windows-test --target x86_64-pc-windows-gnu --bin nxt-learn`)",
         )?;
         let exe = PathBuf::from(exe);
         // Set but missing is a broken set-up, not a missing tool.
