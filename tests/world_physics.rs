@@ -378,3 +378,23 @@ fn echoes_beyond_142_cm_are_often_lost() {
     let lost = (0..400).filter(|_| w.sonar_ping(port) == Some(255)).count();
     assert!(lost < 30, "{lost} of 400 lost at 100 cm");
 }
+
+#[test]
+fn jammed_wheels_stop_at_once_hold_the_body_and_turn_again_when_freed() {
+    // The `stall@MS` fault's world: a held gear train, whatever the motors get.
+    let mut w = world("scenario-a", 1);
+    let rolled = run(&mut w, 300, drive(80, 80), false, FULL_MV);
+    assert!(rolled[1] > 100.0 && rolled[2] > 100.0, "{rolled:?}");
+    let at = w.pose();
+    w.set_jammed(true);
+    assert!(w.jammed());
+    let held = run(&mut w, 500, drive(80, 80), false, FULL_MV);
+    // Only the first millisecond's half step of the old speed gets through.
+    assert!(held[1].abs() < 0.5 && held[2].abs() < 0.5, "{held:?}");
+    assert_eq!(w.shaft_speeds_deg_s(), [0.0; 3]);
+    let moved = ((w.pose().x_cm - at.x_cm).powi(2) + (w.pose().y_cm - at.y_cm).powi(2)).sqrt();
+    assert!(moved < 0.05, "the body moved {moved} cm");
+    w.set_jammed(false);
+    let freed = run(&mut w, 300, drive(80, 80), false, FULL_MV);
+    assert!(freed[1] > 100.0 && freed[2] > 100.0, "{freed:?}");
+}

@@ -55,7 +55,8 @@ pub struct LinkArgs {
     /// Inject a fault on the sim link (repeatable): drop-reply@N, delay@N:MS, corrupt@N:BYTE
     /// (exchange N of the run, reply-required telegrams only), disconnect@MS (once per run,
     /// MS after the first link opened; disconnect@MS/every: after every reopen too),
-    /// drop-back-to-back (the brick loses replies sent back to back).
+    /// stall@MS (MS after a link opened the robot's wheels are held: powered motors, still
+    /// tachos), drop-back-to-back (the brick loses replies sent back to back).
     #[arg(long = "fault", value_name = "FAULT", value_parser = ranges::fault)]
     pub faults: Vec<Fault>,
     /// Observation plan: auto (pipelined on a brick whose `nxt-learn doctor` pipelining

@@ -98,7 +98,7 @@ pub fn fault(s: &str) -> Result<Fault, String> {
         Fault::DropReply { exchange }
         | Fault::Delay { exchange, .. }
         | Fault::Corrupt { exchange, .. } => Some(*exchange),
-        Fault::DisconnectAt { .. } | Fault::DropBackToBack => None,
+        Fault::DisconnectAt { .. } | Fault::DropBackToBack | Fault::Stall { .. } => None,
     };
     if exchange == Some(0) {
         return Err(format!(
@@ -107,7 +107,7 @@ pub fn fault(s: &str) -> Result<Fault, String> {
     }
     let ms = match &f {
         Fault::Delay { by, .. } => Some(by.as_millis()),
-        Fault::DisconnectAt { at, .. } => Some(at.as_millis()),
+        Fault::DisconnectAt { at, .. } | Fault::Stall { at } => Some(at.as_millis()),
         _ => None,
     };
     if ms.is_some_and(|ms| ms > u128::from(FAULT_MS_MAX)) {

@@ -57,8 +57,9 @@ pub struct Args {
     pub seed: u64,
     /// Inject a fault; repeatable. drop-reply@N, delay@N:MS, corrupt@N:BYTE (counted in
     /// telegrams received, from 1; reply-required ones only), disconnect@MS (ms after start,
-    /// once) or drop-back-to-back (replies produced while an earlier one is still going out
-    /// are lost: pipelined clients fail, one-at-a-time clients do not notice).
+    /// once), stall@MS (ms after start the wheels are held: powered motors, still tachos) or
+    /// drop-back-to-back (replies produced while an earlier one is still going out are lost:
+    /// pipelined clients fail, one-at-a-time clients do not notice).
     #[arg(long = "fault", value_name = "F", value_parser = super::ranges::fault)]
     pub faults: Vec<Fault>,
     /// Minutes without KEEPALIVE before the brick powers off (0 = never; the LEGO menu offers

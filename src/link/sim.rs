@@ -181,6 +181,8 @@ impl SimLink {
             _ => Interface::Usb,
         };
         let faults = FaultPlan::new(&link_opts.sim.faults);
+        // Brick time 0 is when the link opened, the time the fault counts from.
+        brick.jam_wheels_at(faults.stall_at());
         if faults.drops_back_to_back() {
             if iface == Interface::Bluetooth {
                 brick.set_bt_uart(BtUart::held(BACK_TO_BACK_HOLD));

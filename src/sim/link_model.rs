@@ -153,6 +153,9 @@ impl<'de> serde::Deserialize<'de> for LinkModelKind {
 /// * `disconnect@MS` fires **once per run**: MS milliseconds after the first link opened the
 ///   link is lost, and links reopened later stay up. `disconnect@MS/every` fires on every
 ///   link, MS after each (re)open.
+/// * `stall@MS`: MS milliseconds after each link opened the wheels are held for good (a
+///   reopened sim link is a fresh brick and robot, so it stalls again MS after opening). The
+///   link itself stays up; only the world changes ([`crate::sim::world::World::set_jammed`]).
 /// * `drop-back-to-back` (no count): the brick's Bluetooth UART takes one reply at a time and
 ///   holds each 5 ms, so every reply produced while an earlier one is still going out is
 ///   dropped (see [`crate::sim::firmware::bt_uart`]). Replies to telegrams sent one at a time
@@ -189,6 +192,12 @@ pub enum Fault {
     },
     /// Replies produced while an earlier reply is still being sent are dropped.
     DropBackToBack,
+    /// From this time after a link opened the robot's wheels are held (a jammed gear train, a
+    /// robot wedged by its wheels): the motors draw their power, the tachos stop.
+    Stall {
+        /// Time since the link opened.
+        at: Duration,
+    },
 }
 
 /// How long the `drop-back-to-back` fault's radio holds each reply.
@@ -212,7 +221,7 @@ impl FromStr for Fault {
         let bad = || {
             format!(
                 "bad fault {s:?}: expected drop-reply@N, delay@N:MS, corrupt@N:BYTE, \
-                 disconnect@MS, disconnect@MS/every or drop-back-to-back"
+                 disconnect@MS, disconnect@MS/every, stall@MS or drop-back-to-back"
             )
         };
         if s == "drop-back-to-back" {
@@ -249,6 +258,9 @@ impl FromStr for Fault {
                     every,
                 })
             }
+            "stall" => Ok(Fault::Stall {
+                at: Duration::from_millis(num(arg)?),
+            }),
             _ => Err(bad()),
         }
     }
@@ -268,6 +280,7 @@ impl fmt::Display for Fault {
                 Ok(())
             }
             Fault::DropBackToBack => f.write_str("drop-back-to-back"),
+            Fault::Stall { at } => write!(f, "stall@{}", at.as_millis()),
         }
     }
 }
@@ -428,6 +441,18 @@ impl FaultPlan {
         })
     }
 
+    /// When the wheels stall (`stall@MS`, the earliest if several), as time since the link
+    /// opened.
+    pub fn stall_at(&self) -> Option<Duration> {
+        self.faults
+            .iter()
+            .filter_map(|f| match f {
+                Fault::Stall { at } => Some(*at),
+                _ => None,
+            })
+            .min()
+    }
+
     /// True when the plan has the `drop-back-to-back` fault.
     pub fn drops_back_to_back(&self) -> bool {
         self.faults.contains(&Fault::DropBackToBack)
@@ -488,6 +513,7 @@ mod tests {
             "delay@3:250",
             "corrupt@7:2",
             "disconnect@5000",
+            "stall@30000",
         ] {
             let f: Fault = s.parse().unwrap();
             assert_eq!(f.to_string(), s);
@@ -548,6 +574,9 @@ mod tests {
         assert!(!plan.disconnected(Duration::from_millis(9000), false));
         let every = FaultPlan::new(&["disconnect@5000/every".parse().unwrap()]);
         assert!(every.disconnected(Duration::from_millis(5000), false));
+        assert_eq!(plan.stall_at(), None);
+        let stalls = FaultPlan::new(&["stall@900".parse().unwrap(), "stall@300".parse().unwrap()]);
+        assert_eq!(stalls.stall_at(), Some(Duration::from_millis(300)));
     }
 
     #[test]

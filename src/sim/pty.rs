@@ -224,6 +224,8 @@ pub fn serve(
     if faults.drops_back_to_back() {
         brick.set_bt_uart(BtUart::held(BACK_TO_BACK_HOLD));
     }
+    // Brick time counts from the server's start, like the disconnect fault's time.
+    brick.jam_wheels_at(faults.stall_at());
     let mut stream = Stream::new();
     let mut stats = ServeStats::default();
     let mut buf = [0u8; READ_CHUNK];

@@ -255,6 +255,8 @@ pub struct VirtualBrick {
     replies: VecDeque<Reply>,
     bt_uart: bt_uart::BtUart,
     next_id: u64,
+    /// When the world's wheels get held (the `stall@MS` fault), in brick time.
+    jam_at: Option<Duration>,
 }
 
 impl VirtualBrick {
@@ -285,6 +287,7 @@ impl VirtualBrick {
             replies: VecDeque::new(),
             bt_uart: bt_uart::BtUart::firmware(),
             next_id: 0,
+            jam_at: None,
         }
     }
 
@@ -292,6 +295,13 @@ impl VirtualBrick {
     /// [`bt_uart::BtUart::held`]).
     pub fn set_bt_uart(&mut self, uart: bt_uart::BtUart) {
         self.bt_uart = uart;
+    }
+
+    /// Hold the world's wheels from brick time `at` on (`None`: never), for the `stall@MS`
+    /// fault; checked at every pass, so the jam starts in the pass of `at` however lazily the
+    /// brick is run.
+    pub fn jam_wheels_at(&mut self, at: Option<Duration>) {
+        self.jam_at = at;
     }
 
     /// Bluetooth replies the UART dropped so far (both transmit slots busy).
@@ -330,6 +340,9 @@ impl VirtualBrick {
     /// Run exactly one pass.
     pub fn run_pass(&mut self) {
         let now = Duration::from_millis(self.fw.pass);
+        if self.jam_at.is_some_and(|t| now >= t) && !self.world.jammed() {
+            self.world.set_jammed(true);
+        }
         let mut taken = Vec::with_capacity(2);
         let mut ids = Vec::with_capacity(2);
         for iface in [Interface::Usb, Interface::Bluetooth] {

@@ -170,7 +170,7 @@ impl Body {
 ///
 /// Methods come in three families:
 /// * input: [`World::step`] (advance time with the motors' PWM), [`World::set_pose`],
-///   [`World::reset`];
+///   [`World::reset`], [`World::set_jammed`];
 /// * sensors, as the firmware reads them: [`World::analog_raw`], [`World::sonar_ping`]
 ///   (draws from the seeded noise stream);
 /// * getters for tests, traces and drawings: [`World::pose`], [`World::bumpers`],
@@ -189,6 +189,8 @@ pub struct World {
     left_pressed: bool,
     right_pressed: bool,
     blocked: bool,
+    /// The wheels are held (the `stall@MS` fault): they neither turn nor move the body.
+    jammed: bool,
     rng: ChaCha8Rng,
 }
 
@@ -210,6 +212,7 @@ impl World {
             left_pressed: false,
             right_pressed: false,
             blocked: false,
+            jammed: false,
             rng: ChaCha8Rng::seed_from_u64(seed),
         };
         w.update_contacts();
@@ -319,7 +322,11 @@ impl World {
             };
             // A config built in code skips the TOML checks; keep even a nonsensical one finite.
             let next = target + (*w - target) * (-h / tau.max(1e-6)).exp();
-            let next = if next.is_finite() { next } else { 0.0 };
+            let next = if next.is_finite() && !self.jammed {
+                next
+            } else {
+                0.0
+            };
             turned[i] = (*w + next) / 2.0 * h;
             *w = next;
         }
@@ -596,6 +603,18 @@ impl World {
             }
         }
         best
+    }
+
+    /// Hold the wheels (or free them): a held wheel stops at once and stays still whatever
+    /// power its motor gets, so its tacho stops and the body does not move. The `stall@MS`
+    /// fault uses it; the motors still draw their PWM from the battery.
+    pub fn set_jammed(&mut self, on: bool) {
+        self.jammed = on;
+    }
+
+    /// True while the wheels are held ([`World::set_jammed`]).
+    pub fn jammed(&self) -> bool {
+        self.jammed
     }
 
     /// The robot's pose.
