@@ -23,8 +23,9 @@ use crate::pipeline::{self, ProbeRecord, ProbeStore};
 use crate::sim::link_model::LinkModelKind;
 use crate::task::Task;
 
-/// Battery below this (mV) gets a warning: motors weaken and the drift grows (thesis §5).
-pub const LOW_BATTERY_MV: u16 = 6500;
+/// Battery below this (mV) gets a warning: motors weaken and the drift grows (thesis §5). The
+/// run's own periodic readings warn under the same value.
+pub use crate::run::LOW_BATTERY_MV;
 
 /// Options of `nxt-learn doctor`.
 #[derive(Debug, clap::Args)]

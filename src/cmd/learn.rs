@@ -78,6 +78,21 @@ pub struct LinkArgs {
     pub timeout: Duration,
 }
 
+/// When the robot's health stops a run (battery and wheels; see the README's "Health").
+#[derive(Debug, Clone, clap::Args)]
+pub struct HealthArgs {
+    /// Stop the run (motors off, saved, resumable) when the battery reads under MV twice in a
+    /// row while driving (once at set-up, motors still). The battery is read every 60 s of run
+    /// time; under 6500 mV it warns. 0 = never stop for the battery (0 … 9000).
+    #[arg(long, default_value_t = crate::run::BATTERY_FLOOR_MV, value_name = "MV", value_parser = ranges::battery_floor_mv)]
+    pub battery_floor_mv: u16,
+    /// Stop the run (motors off, saved, resumable) after N steps in a row in which the wheels
+    /// were given power but did not turn (under 5°); steps with both powers 0 do not count.
+    /// 0 = never (0 … 100000).
+    #[arg(long, default_value_t = crate::run::STUCK_STEPS, value_name = "N", value_parser = ranges::stuck_steps)]
+    pub stuck_steps: u32,
+}
+
 /// Where results go and what is shown while running.
 #[derive(Debug, Clone, clap::Args)]
 pub struct OutputArgs {
@@ -155,6 +170,9 @@ pub struct Args {
     /// The link.
     #[command(flatten)]
     pub link: LinkArgs,
+    /// Battery and stuck-wheel checks.
+    #[command(flatten)]
+    pub health: HealthArgs,
     /// Outputs.
     #[command(flatten)]
     pub out: OutputArgs,
@@ -169,6 +187,7 @@ pub fn run_config(args: &Args) -> RunConfig {
     cfg.sound = args.sound;
     cfg.checkpoint_every = args.checkpoint_every;
     apply_link(&mut cfg, &args.link);
+    apply_health(&mut cfg, &args.health);
     apply_output(&mut cfg, &args.out);
     cfg.watch = if args.link.speed == SpeedArg::Max {
         Watch::Poll
@@ -192,6 +211,12 @@ pub fn apply_link(cfg: &mut RunConfig, link: &LinkArgs) {
     };
     cfg.timeout = link.timeout;
     cfg.pipeline = link.pipeline;
+}
+
+/// Copy the health flags into a run config.
+pub fn apply_health(cfg: &mut RunConfig, h: &HealthArgs) {
+    cfg.health.battery_floor_mv = h.battery_floor_mv;
+    cfg.health.stuck_steps = h.stuck_steps;
 }
 
 /// Copy the output flags into a run config.
@@ -325,7 +350,36 @@ pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
             );
             ExitCode::from(2)
         }
+        ExitReason::BatteryLow(why) => {
+            eprintln!(
+                "error: battery low at step {}: {why}; the motors are off\n{}",
+                s.steps,
+                fix_then_resume("charge or swap the batteries", &dir, &s.port)
+            );
+            ExitCode::from(2)
+        }
+        ExitReason::Stuck(why) => {
+            eprintln!(
+                "error: robot stuck at step {}: {why}; the motors are off\n{}",
+                s.steps,
+                fix_then_resume(
+                    "free the robot (wheels, gears, motor cables)",
+                    &dir,
+                    &s.port
+                )
+            );
+            ExitCode::from(2)
+        }
     }
+}
+
+/// What to do after a run the robot's health stopped: `fix`, then resume (a replay only
+/// repeats the recording, so it gets the replay advice).
+fn fix_then_resume(fix: &str, dir: &dyn std::fmt::Display, port: &str) -> String {
+    if port.starts_with("replay:") {
+        return resume_hint(dir, port);
+    }
+    format!("the run is saved; {fix}, then continue with: nxt-learn --resume {dir} --port {port}")
 }
 
 /// What to do after a failed run. A replay that diverged or ended will fail the same way

@@ -17,6 +17,10 @@ pub const RECONNECT_TRIES_MAX: u32 = 16;
 pub const STEPS: (u64, u64) = (1, crate::task::MAX_STEPS);
 /// `virtual-brick --exit-after`, in seconds: up to 30 days.
 pub const EXIT_AFTER_S: (f64, f64) = (0.0, 30.0 * 24.0 * 3600.0);
+/// `--battery-floor-mv`: up to a fresh pack's 9 V (an NXT's six AA cells).
+pub const BATTERY_FLOOR_MV_MAX: u64 = 9000;
+/// `--stuck-steps`: up to 100000 steps (seven hours at 250 ms).
+pub const STUCK_STEPS_MAX: u64 = 100_000;
 /// A fault's delay or disconnect time, in ms: up to 1 h.
 pub const FAULT_MS_MAX: u64 = 3_600_000;
 
@@ -53,6 +57,16 @@ pub fn reconnect_tries(s: &str) -> Result<u32, String> {
 /// `--steps`.
 pub fn steps(s: &str) -> Result<u64, String> {
     count_in(s, STEPS.0, STEPS.1)
+}
+
+/// `--battery-floor-mv`.
+pub fn battery_floor_mv(s: &str) -> Result<u16, String> {
+    count_in(s, 0, BATTERY_FLOOR_MV_MAX).map(|n| n as u16)
+}
+
+/// `--stuck-steps`.
+pub fn stuck_steps(s: &str) -> Result<u32, String> {
+    count_in(s, 0, STUCK_STEPS_MAX).map(|n| n as u32)
 }
 
 /// A count that must be at least 1 (`--json-every`).

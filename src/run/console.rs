@@ -28,7 +28,7 @@ impl Console {
 }
 
 impl RunObserver for Console {
-    fn on_event(&mut self, ev: &RunEvent, _run: &StepMachine) -> Result<(), String> {
+    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), String> {
         match ev {
             RunEvent::Step(r) => {
                 let st = StepStatus {
@@ -44,6 +44,8 @@ impl RunObserver for Console {
                     overruns: r.overruns,
                     mode: if r.learning { "learn" } else { "exploit" },
                     config_version: r.config_version,
+                    battery_mv: run.health().last_mv(),
+                    battery_low: run.health().low(),
                 };
                 if let Err(e) = self.status.step(&st) {
                     if e.kind() == std::io::ErrorKind::BrokenPipe {
@@ -101,6 +103,34 @@ impl RunObserver for Console {
             RunEvent::Reconnected { step, detail } => self
                 .status
                 .message(&format!("step {step}: link back ({detail})")),
+            RunEvent::Battery {
+                step,
+                mv,
+                stop: true,
+                ..
+            } => {
+                self.status.clear_line();
+                let floor = run.health().settings().battery_floor_mv;
+                tracing::warn!(
+                    "step {step}: battery at {mv} mV, under the floor of {floor} mV: stopping"
+                );
+            }
+            RunEvent::Battery {
+                step,
+                mv,
+                warn: true,
+                ..
+            } => {
+                self.status.clear_line();
+                let low = run.health().settings().battery_low_mv;
+                tracing::warn!(
+                    "step {step}: battery at {mv} mV (under {low} mV): motors will be weak and rewards lower; charge or swap the batteries"
+                );
+            }
+            RunEvent::Stuck { step, detail } => {
+                self.status.clear_line();
+                tracing::warn!("step {step}: robot stuck: {detail}; stopping");
+            }
             RunEvent::Exit { .. } => self.status.finish(),
             RunEvent::Summary(s) => {
                 if let Err(e) = self.status.summary(&**s) {
@@ -108,6 +138,7 @@ impl RunObserver for Console {
                 }
             }
             RunEvent::Overrun { .. }
+            | RunEvent::Battery { .. }
             | RunEvent::Policy { .. }
             | RunEvent::Boundary { .. }
             | RunEvent::CheckpointDue { .. } => {}

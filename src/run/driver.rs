@@ -14,7 +14,7 @@ use super::events::RunEvent;
 use super::observer::RunObserver;
 use super::recorder::{Recorder, RunTimes};
 use super::step::{Action, ReconnectError, StepMachine};
-use super::types::{RemoteControls, RunError, RunSummary, LOW_BATTERY_MV};
+use super::types::{RemoteControls, RunError, RunSummary};
 use super::watch::ConfigWatcher;
 use crate::brick::{Brick, BrickError, BrickOptions};
 use crate::clock::SharedClock;
@@ -199,20 +199,12 @@ impl<'h> Driver<'h> {
         }
         self.plan = Some(choice);
         let brick = self.motors.get()?;
-        let battery = match brick.battery_mv() {
-            Ok(mv) => {
-                if mv < LOW_BATTERY_MV {
-                    tracing::warn!(
-                        "battery at {mv} mV (under {LOW_BATTERY_MV} mV): motors will be weak and rewards lower; charge or swap the batteries"
-                    );
-                }
-                Some(mv)
-            }
-            Err(e) => {
-                tracing::warn!("cannot read the battery level: {e}");
-                None
-            }
-        };
+        // A low reading is warned about by the machine's health check, like any later one.
+        let battery = brick
+            .battery_mv()
+            .map_err(|e| tracing::warn!("cannot read the battery level: {e}"))
+            .ok();
+        self.machine.handle_setup_battery(self.clock.now(), battery);
         let t0 = self.clock.now();
         let obs = brick.observe()?;
         self.machine.start(t0, self.clock.now(), &obs);
@@ -294,6 +286,10 @@ impl<'h> Driver<'h> {
             Action::Drive { left, right } => {
                 let res = self.motors.get().and_then(|b| b.drive(left, right));
                 m.handle_driven(t0, self.clock.now(), res);
+            }
+            Action::ReadBattery => {
+                let res = self.motors.get().and_then(Brick::battery_mv);
+                m.handle_battery(t0, self.clock.now(), res);
             }
             Action::BeginObservation => {
                 let res = self.motors.get().and_then(Brick::begin_observation);

@@ -128,6 +128,29 @@ pub enum RunEvent {
         /// "attempt N after: <error>".
         detail: String,
     },
+    /// The battery was read (at set-up and every [`crate::run::step::health`] period).
+    Battery {
+        /// Steps done.
+        step: u64,
+        /// The reading, mV.
+        mv: u16,
+        /// Under the low-battery threshold.
+        low: bool,
+        /// The first low reading after good ones: warn now.
+        warn: bool,
+        /// Under the floor.
+        under_floor: bool,
+        /// Under the floor often enough: the run stops at this boundary.
+        stop: bool,
+    },
+    /// The wheels did not turn under power for the configured number of steps; the run stops
+    /// at this boundary.
+    Stuck {
+        /// Steps done.
+        step: u64,
+        /// Which steps, the last action and its powers and deltas.
+        detail: String,
+    },
     /// Time for a checkpoint (every `checkpoint_every` steps).
     CheckpointDue {
         /// Steps done.

@@ -1,6 +1,7 @@
 //! The learning run: the deadline-based 250 ms loop that drives the brick, asks the task for
 //! state and reward, updates the agent, and records everything; with live tuning, keyboard
-//! controls, safety on every way out, checkpoints and resume.
+//! controls, safety on every way out, the robot's health (battery, stuck wheels), checkpoints
+//! and resume.
 //!
 //! The loop is split the sans-IO way. [`step::StepMachine`] makes every decision (the
 //! schedule of [`schedule`], learning, pause, exploit, config edits, reconnection, the end)
@@ -42,5 +43,6 @@ pub use session::{
 pub use status::StatusMode;
 pub use step::{Action, StepMachine, StepSettings};
 pub use types::{
-    ExitReason, Mode, Reconnect, RunConfig, RunError, RunSummary, Speed, Watch, LOW_BATTERY_MV,
+    ExitReason, HealthSettings, Mode, Reconnect, RunConfig, RunError, RunSummary, Speed, Watch,
+    BATTERY_EVERY, BATTERY_FLOOR_MV, LOW_BATTERY_MV, STUCK_STEPS,
 };

@@ -210,6 +210,7 @@ impl Recorder {
             config_rejected: run.config_rejected(),
             reconnects: run.reconnects(),
             battery_mv: times.battery_mv,
+            health: run.health().summary(),
             plan: times.plan,
             started_utc: times.started_utc,
             finished_utc: super::types::utc_now(),
@@ -251,6 +252,23 @@ impl RunObserver for Recorder {
                 self.event(*step, kind, "");
             }
             RunEvent::Reconnected { step, detail } => self.event(*step, "reconnect", detail),
+            RunEvent::Battery {
+                step,
+                mv,
+                low,
+                under_floor,
+                stop,
+                ..
+            } => {
+                let note = match (*stop, *under_floor, *low) {
+                    (true, _, _) => " (under the floor: stopping)",
+                    (false, true, _) => " (under the floor)",
+                    (false, false, true) => " (low)",
+                    _ => "",
+                };
+                self.event(*step, "battery", &format!("{mv} mV{note}"));
+            }
+            RunEvent::Stuck { step, detail } => self.event(*step, "stuck", detail),
             RunEvent::CheckpointDue { step } => {
                 if let Err(e) = self.checkpoint(run, false) {
                     tracing::warn!("checkpoint at step {step} failed: {e}");

@@ -324,6 +324,7 @@ fn start<'h>(
         checkpoint_every: cfg.checkpoint_every,
         sound: cfg.sound,
         reconnect: cfg.reconnect,
+        health: cfg.health,
     };
     let mut driver = Driver::new(DriverParts {
         machine: StepMachine::new(p.task, p.agent, settings),

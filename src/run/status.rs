@@ -91,6 +91,10 @@ pub struct StepStatus {
     pub mode: &'static str,
     /// Config version in force.
     pub config_version: u32,
+    /// The last battery reading, mV.
+    pub battery_mv: Option<u16>,
+    /// That reading is under the low-battery threshold.
+    pub battery_low: bool,
 }
 
 /// Format a policy 1-based, space-separated, like the thesis's datalogs.
@@ -119,7 +123,19 @@ impl StepStatus {
             self.observe_ms,
             self.overruns,
             self.config_version,
-        )
+        ) + &self.battery()
+    }
+
+    /// " bat 8.39V", with " LOW" under the low-battery threshold; nothing before a reading.
+    fn battery(&self) -> String {
+        match self.battery_mv {
+            Some(mv) => format!(
+                " bat {:.2}V{}",
+                f64::from(mv) / 1000.0,
+                if self.battery_low { " LOW" } else { "" }
+            ),
+            None => String::new(),
+        }
     }
 }
 
@@ -330,6 +346,8 @@ mod tests {
             overruns: 0,
             mode: "learn",
             config_version: 1,
+            battery_mv: Some(8391),
+            battery_low: false,
         };
         let line = st.line();
         assert!(
@@ -337,6 +355,13 @@ mod tests {
             "{line}"
         );
         assert!(line.contains("policy [4 2 3 4]"), "{line}");
+        assert!(line.ends_with("cfg v1 bat 8.39V"), "{line}");
+        let low = StepStatus {
+            battery_mv: Some(6402),
+            battery_low: true,
+            ..st
+        };
+        assert!(low.line().ends_with("bat 6.40V LOW"), "{}", low.line());
     }
 
     #[test]

@@ -18,8 +18,46 @@ use crate::link::{LinkError, LinkSelector};
 pub type RemoteControls =
     std::sync::Arc<std::sync::Mutex<std::sync::mpsc::Receiver<super::controls::Control>>>;
 
-/// Battery level under which the start-up check warns (thesis robots ran on ~7.2–8.4 V).
+/// Battery level under which the start-up check and the run's periodic readings warn (thesis
+/// robots ran on ~7.2–8.4 V); `nxt-learn doctor` warns under it too.
 pub const LOW_BATTERY_MV: u16 = 6500;
+
+/// The default battery floor: under it a run stops (resumably). 6100 mV is where the firmware
+/// reports an alkaline pack empty (battery state 0); the motors then reach about 70 % of their
+/// full-battery speed and the robot drifts more, so rewards no longer mean what they did.
+pub const BATTERY_FLOOR_MV: u16 = 6100;
+
+/// The default number of stalled steps in a row that make the robot stuck: 20 steps, 5 s at
+/// the thesis's 250 ms step (long enough that no exploring series of steps into a wall with
+/// slipping wheels gets there: those still turn their tachos).
+pub const STUCK_STEPS: u32 = 20;
+
+/// How often the battery is read while the run goes, in run time.
+pub const BATTERY_EVERY: Duration = Duration::from_secs(60);
+
+/// The run's health checks ([`crate::run::step::health`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HealthSettings {
+    /// Read the battery this often (zero: only at set-up).
+    pub battery_every: Duration,
+    /// Warn under this, mV.
+    pub battery_low_mv: u16,
+    /// Stop under this, mV (0: never).
+    pub battery_floor_mv: u16,
+    /// Stop after this many stalled steps in a row (0: never).
+    pub stuck_steps: u32,
+}
+
+impl Default for HealthSettings {
+    fn default() -> Self {
+        Self {
+            battery_every: BATTERY_EVERY,
+            battery_low_mv: LOW_BATTERY_MV,
+            battery_floor_mv: BATTERY_FLOOR_MV,
+            stuck_steps: STUCK_STEPS,
+        }
+    }
+}
 
 /// How fast time runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
@@ -110,6 +148,8 @@ pub struct RunConfig {
     /// (`auto`), always (`on`) or never (`off`, the default for now: the step schedule is
     /// still tuned for three round trips); see [`crate::pipeline::decide`].
     pub pipeline: crate::pipeline::PipelineMode,
+    /// Battery and stuck-wheel checks.
+    pub health: HealthSettings,
 }
 
 impl RunConfig {
@@ -139,6 +179,7 @@ impl RunConfig {
             timeout: Duration::from_secs(1),
             remote_controls: None,
             pipeline: crate::pipeline::PipelineMode::Off,
+            health: HealthSettings::default(),
         }
     }
 }
@@ -159,6 +200,25 @@ pub enum ExitReason {
     BrickFailed(String),
     /// An output file could not be written (disk full?): stopped, saved as far as possible.
     OutputFailed(String),
+    /// The battery fell under the floor: stopped with the motors off, saved, resumable.
+    BatteryLow(String),
+    /// The wheels did not turn under power for too many steps: stopped, saved, resumable.
+    Stuck(String),
+}
+
+impl std::fmt::Display for ExitReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ExitReason::Completed => f.write_str("completed"),
+            ExitReason::SaveAndStop => f.write_str("saved and stopped"),
+            ExitReason::Stopped => f.write_str("stopped"),
+            ExitReason::LinkLost(d) => write!(f, "link lost: {d}"),
+            ExitReason::BrickFailed(d) => write!(f, "brick failed: {d}"),
+            ExitReason::OutputFailed(d) => write!(f, "output failed: {d}"),
+            ExitReason::BatteryLow(d) => write!(f, "battery low: {d}"),
+            ExitReason::Stuck(d) => write!(f, "robot stuck: {d}"),
+        }
+    }
 }
 
 /// The result of a run (also `summary.json`, and the last `--json` line).
@@ -202,6 +262,8 @@ pub struct RunSummary {
     pub reconnects: u32,
     /// Battery at start, mV (`None` if it could not be read).
     pub battery_mv: Option<u16>,
+    /// Battery readings during the run, stuck wheels, and whether either stopped it.
+    pub health: super::step::HealthSummary,
     /// The observation plan this run used and why (`None`: the brick was never set up).
     pub plan: Option<crate::pipeline::PlanChoice>,
     /// Start, RFC 3339 UTC.

@@ -42,8 +42,35 @@ impl StepMachine {
         f.started = t0;
         f.drive_time = t1.saturating_sub(t0);
         f.end = self.schedule.end(f.period);
+        if self.battery_fits(t1, f.period) {
+            return self.ask(Phase::ReadingBattery(f), Action::ReadBattery);
+        }
         self.timer = Some(self.schedule.begin_at(f.period));
         self.phase = Phase::WaitBegin(f);
+    }
+
+    /// The battery was read between `t0` and `t1` during a step (or the read failed, which
+    /// fails the step like any other exchange).
+    pub fn handle_battery(&mut self, t0: Duration, t1: Duration, res: Result<u16, BrickError>) {
+        let Phase::ReadingBattery(f) = self.phase else {
+            return;
+        };
+        let mv = match res {
+            Ok(mv) => mv,
+            Err(e) => return self.step_failed(e),
+        };
+        let note = self.health.battery_read(t0, t1, mv);
+        self.battery_event(note);
+        self.timer = Some(self.schedule.begin_at(f.period));
+        self.phase = Phase::WaitBegin(f);
+    }
+
+    /// The battery reading the brick's set-up took at `now` (`None`: it failed); call before
+    /// [`StepMachine::start`].
+    pub fn handle_setup_battery(&mut self, now: Duration, mv: Option<u16>) {
+        if let Some(note) = self.health.at_setup(now, mv) {
+            self.battery_event(note);
+        }
     }
 
     /// The observation was begun at `t0` (or failed).

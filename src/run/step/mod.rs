@@ -18,9 +18,13 @@
 //! I²C read), [`SONAR_HEAD_START`] later finish it; at the boundary compute s′ and the reward,
 //! learn (not in exploit mode), report the step, play the policy tones, then the boundary
 //! work: keep-alive, a changed config (applied here or rejected), the keyboard (pause, exploit,
-//! stop), a checkpoint every N steps. A transient link error stops the motors, drops the link
-//! and reopens it with backoff (the failed step is not counted); every way out commands the
-//! motors off and ends with [`RunEvent::Exit`].
+//! stop), a checkpoint every N steps. Every [`HealthSettings::battery_every`] the battery is
+//! read right after a drive, in the idle time before the observation begins (so the drive
+//! stays on the boundary and the observation on its schedule), and every closed step feeds
+//! the stuck-wheel check ([`health`]); a health verdict stops the run at the next boundary.
+//! A transient link error stops the motors, drops the link and reopens it with backoff (the
+//! failed step is not counted); every way out commands the motors off and ends with
+//! [`RunEvent::Exit`].
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -29,7 +33,7 @@ use std::time::Duration;
 use super::events::{RunEvent, StepReport};
 use super::schedule::Schedule;
 use super::status::{MovingAverage, Timing};
-use super::types::{ExitReason, Mode, Reconnect};
+use super::types::{ExitReason, HealthSettings, Mode, Reconnect};
 use crate::brick::Observation;
 use crate::learn::Agent;
 use crate::task::Task;
@@ -58,6 +62,8 @@ pub struct StepSettings {
     pub sound: bool,
     /// Lost-link policy.
     pub reconnect: Reconnect,
+    /// Battery and stuck-wheel checks.
+    pub health: HealthSettings,
 }
 
 /// Something for the driver to do; report the outcome through the matching `handle_*`.
@@ -70,6 +76,8 @@ pub enum Action {
         /// Right motor power.
         right: i8,
     },
+    /// Read the battery level → [`StepMachine::handle_battery`].
+    ReadBattery,
     /// Begin the observation → [`StepMachine::handle_observation_begun`].
     BeginObservation,
     /// Finish it → [`StepMachine::handle_observation`].
@@ -148,6 +156,7 @@ enum LostAt {
 enum Phase {
     Ready,
     Driving(InFlight),
+    ReadingBattery(InFlight),
     WaitBegin(InFlight),
     Beginning(InFlight),
     WaitFinish(InFlight),
@@ -181,6 +190,7 @@ pub struct StepMachine {
     config_version: u32,
     config_rejected: u32,
     reconnects: u32,
+    health: Health,
     schedule: Schedule,
     timing: Timing,
     avg: MovingAverage,
@@ -204,6 +214,7 @@ impl StepMachine {
             config_text: task.source_text().to_string(),
             step: set.start_step,
             config_version: set.config_version,
+            health: Health::new(set.health),
             set,
             task,
             agent,
@@ -300,6 +311,10 @@ impl StepMachine {
     pub fn reconnects(&self) -> u32 {
         self.reconnects
     }
+    /// Battery readings and the stuck-wheel check so far.
+    pub fn health(&self) -> &Health {
+        &self.health
+    }
     /// Step timing so far.
     pub fn timing(&self) -> &Timing {
         &self.timing
@@ -334,10 +349,15 @@ impl StepMachine {
     }
 }
 
+pub mod health;
 mod inputs;
 mod transitions;
+
+pub use health::{Health, HealthSummary};
 
 #[cfg(test)]
 mod tests;
 #[cfg(test)]
 mod tests_flow;
+#[cfg(test)]
+mod tests_health;

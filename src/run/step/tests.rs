@@ -38,6 +38,7 @@ pub(super) fn settings(total: u64) -> StepSettings {
             tries: 2,
             backoff: ms(500),
         },
+        health: crate::run::types::HealthSettings::default(),
     }
 }
 
@@ -75,6 +76,10 @@ pub(super) struct Bench {
     pub(super) observe: Duration,
     pub(super) slow: VecDeque<Duration>,
     pub(super) tacho: i32,
+    /// Degrees the wheels turn per step (40 unless a test jams them).
+    pub(super) turn: i32,
+    /// Battery readings to give, in order (then 8000 mV).
+    pub(super) battery: VecDeque<u16>,
     pub(super) controls: VecDeque<Option<Control>>,
     pub(super) configs: VecDeque<Option<String>>,
     pub(super) fail: VecDeque<(usize, BrickError)>,
@@ -91,6 +96,8 @@ impl Bench {
             observe: ms(4),
             slow: VecDeque::new(),
             tacho: 0,
+            turn: 40,
+            battery: VecDeque::new(),
             controls: VecDeque::new(),
             configs: VecDeque::new(),
             fail: VecDeque::new(),
@@ -146,11 +153,16 @@ impl Bench {
                 let res = self.fails_now().map_or(Ok(()), Err);
                 self.m.handle_driven(t0, self.now, res);
             }
+            Action::ReadBattery => {
+                self.now += ms(2);
+                let mv = self.battery.pop_front().unwrap_or(8000);
+                self.m.handle_battery(t0, self.now, Ok(mv));
+            }
             Action::BeginObservation => self.m.handle_observation_begun(t0, Ok(())),
             Action::FinishObservation => {
                 let d = self.slow.pop_front().unwrap_or(self.observe);
                 self.now += d;
-                self.tacho += 40;
+                self.tacho += self.turn;
                 self.m.handle_observation(self.now, Ok(obs(self.tacho, d)));
             }
             Action::Observe => {

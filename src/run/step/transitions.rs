@@ -3,6 +3,7 @@
 
 use std::time::Duration;
 
+use super::health::BatteryNote;
 use super::{Action, InFlight, Lost, LostAt, Phase, RunEvent, StepMachine, StepReport};
 use crate::brick::{BrickError, Observation, SONAR_HEAD_START};
 use crate::configs::ConfigSource;
@@ -29,6 +30,7 @@ impl StepMachine {
         self.tacho = (obs.left_tacho, obs.right_tacho);
         self.state = self.task.state(&sensors(obs));
         self.schedule.restart(t1);
+        self.health.restart_wheels();
     }
 
     pub(super) fn choose(&mut self) -> usize {
@@ -42,6 +44,9 @@ impl StepMachine {
     pub(super) fn next_step(&mut self) {
         if self.step >= self.set.total {
             return self.exit(ExitReason::Completed);
+        }
+        if let Some(why) = self.health.stop_due() {
+            return self.exit(why.clone());
         }
         let s = self.state;
         let a = self.choose();
@@ -104,6 +109,7 @@ impl StepMachine {
         self.tacho = (obs.left_tacho, obs.right_tacho);
         let s_next = self.task.state(&sens);
         let reward = self.task.reward(&sens, dl, dr);
+        let stuck = self.check_wheels(f.a, dl, dr);
         let learning = matches!(self.set.mode, Mode::Learn) && !self.exploit;
         if learning {
             self.agent.learn(f.s, f.a, reward, s_next);
@@ -143,6 +149,12 @@ impl StepMachine {
             policy: policy.clone(),
             pose: None,
         })));
+        if let Some(detail) = stuck {
+            self.events.push_back(RunEvent::Stuck {
+                step: self.step,
+                detail,
+            });
+        }
         let mut changed = false;
         if policy != self.last_policy {
             let first = self.last_policy.is_empty();
@@ -173,6 +185,36 @@ impl StepMachine {
             }
         }
         self.boundary();
+    }
+
+    /// Feed the step's wheel deltas under action `a` to the stuck check.
+    fn check_wheels(&mut self, a: usize, dl: i32, dr: i32) -> Option<String> {
+        let powers = self.task.action_powers(a);
+        let name = self.task.action_name(a).to_string();
+        self.health.step_done(self.step, &name, powers, (dl, dr))
+    }
+
+    /// True when the battery is due and its read fits the idle time between the drive (done
+    /// at `now`) and the observation's begin, or waited so long that it goes anyway.
+    pub(super) fn battery_fits(&self, now: Duration, period: Duration) -> bool {
+        if !self.health.battery_due(now) {
+            return false;
+        }
+        // Before any read was timed: one of the observation's three round trips.
+        let margin = self.health.read_margin(self.schedule.lead(period) / 3);
+        let idle = self.schedule.begin_at(period).saturating_sub(now);
+        idle >= margin || self.health.battery_overdue(now)
+    }
+
+    pub(super) fn battery_event(&mut self, n: BatteryNote) {
+        self.events.push_back(RunEvent::Battery {
+            step: self.step,
+            mv: n.mv,
+            low: n.low,
+            warn: n.warn,
+            under_floor: n.under_floor,
+            stop: n.stop,
+        });
     }
 
     /// The step is done: hand the boundary to the hooks, then keep the link alive.

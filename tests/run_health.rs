@@ -1,0 +1,264 @@
+#![allow(clippy::unwrap_used)]
+//! Issue 18 item 7, health during long runs, from the command line on the virtual brick: the
+//! battery is read while the run goes and a battery under the floor stops it resumably; wheels
+//! that do not turn under power stop it as stuck; a normal run reports its health and is
+//! never taken for stuck (its "stop" steps included).
+
+#[cfg(unix)]
+mod common;
+
+use std::path::Path;
+
+use assert_cmd::Command;
+
+fn nxt() -> Command {
+    let mut c = Command::cargo_bin("nxt-learn").unwrap();
+    c.env_remove("RUST_LOG");
+    c
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// (action, left_delta, right_delta) of every steps.csv row.
+fn rows(dir: &Path) -> Vec<(u64, i64, i64)> {
+    let text = std::fs::read_to_string(dir.join("steps.csv")).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[3].parse().unwrap(),
+                f[9].parse().unwrap(),
+                f[10].parse().unwrap(),
+            )
+        })
+        .collect()
+}
+
+fn sim_run(task: &str, steps: u32, dir: &Path, extra: &[&str]) -> (Option<i32>, String) {
+    let out = nxt()
+        .args(["--task", task, "--port", "sim", "--speed", "max", "--quiet"])
+        .args(["--no-keys", "--steps", &steps.to_string(), "--run-dir"])
+        .arg(dir)
+        .args(extra)
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+fn resume(dir: &Path, steps: u64, extra: &[&str]) -> (Option<i32>, String) {
+    let out = nxt()
+        .arg("--resume")
+        .arg(dir)
+        .args(["--speed", "max", "--quiet", "--no-keys", "--steps"])
+        .arg(steps.to_string())
+        .args(extra)
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+#[test]
+fn a_battery_under_the_floor_stops_the_run_motors_off_saved_and_resumable() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    // The virtual brick's fresh 8391 mV reads about 8270 under wander1's power 80 and drains
+    // about 0.08 mV a step: a floor of 8200 mV is met in the first thousands of steps.
+    let (code, err) = sim_run("wander1", 6000, &dir, &["--battery-floor-mv", "8200"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("error: battery low at step"), "{err}");
+    assert!(err.contains("under the floor of 8200 mV"), "{err}");
+    assert!(err.contains("the motors are off"), "{err}");
+    assert!(
+        err.contains("charge or swap the batteries, then continue with: nxt-learn --resume"),
+        "{err}"
+    );
+    let s = json(&dir.join("summary.json"));
+    assert_eq!(s["exit"]["reason"], "battery-low", "{s}");
+    let steps = s["steps"].as_u64().unwrap();
+    assert!(steps > 240 && steps < 6000, "stopped at step {steps}");
+    let h = &s["health"];
+    assert!(h["battery_mv_last"].as_u64().unwrap() < 8200, "{h}");
+    assert!(h["battery_mv_first"].as_u64().unwrap() > 8200, "{h}");
+    assert_eq!(h["battery_mv_min"], h["battery_mv_last"], "{h}");
+    assert!(h["battery_reads"].as_u64().unwrap() >= 3, "{h}");
+    assert!(h["stop_reason"]
+        .as_str()
+        .unwrap()
+        .starts_with("battery low: "));
+    // Saved where it stopped: the checkpoint, steps.csv and the trace agree.
+    let cp = json(&dir.join("checkpoint.json"));
+    assert_eq!(cp["step"].as_u64(), Some(steps));
+    assert_eq!(cp["finished"], false);
+    assert_eq!(rows(&dir).len() as u64, steps);
+    let trace = std::fs::read_to_string(dir.join("trace.jsonl")).unwrap();
+    assert!(trace.contains("(under the floor: stopping)"), "trace event");
+    assert!(trace.contains(r#""event":"stop""#));
+    // A fresh battery (the resumed virtual brick's) goes on.
+    let (code, err) = resume(&dir, steps + 40, &["--battery-floor-mv", "8200"]);
+    assert_eq!(code, Some(0), "{err}");
+    let s = json(&dir.join("summary.json"));
+    assert_eq!(s["exit"]["reason"], "completed");
+    assert_eq!(s["steps"].as_u64(), Some(steps + 40));
+}
+
+#[test]
+fn wheels_that_do_not_turn_under_power_stop_the_run_as_stuck() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    // From 30 s (step 120) on the wheels are held; wander2 also has a "stop" action, whose
+    // steps do not count.
+    let (code, err) = sim_run("wander2", 2000, &dir, &["--fault", "stall@30000"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("error: robot stuck at step"), "{err}");
+    assert!(err.contains("did not turn in 20 powered steps"), "{err}");
+    assert!(
+        err.contains("free the robot (wheels, gears, motor cables), then continue with"),
+        "{err}"
+    );
+    let s = json(&dir.join("summary.json"));
+    assert_eq!(s["exit"]["reason"], "stuck", "{s}");
+    assert_eq!(s["health"]["stuck_events"], 1);
+    assert!(s["health"]["stop_reason"]
+        .as_str()
+        .unwrap()
+        .starts_with("robot stuck: "));
+    let steps = s["steps"].as_u64().unwrap();
+    assert!((140..200).contains(&steps), "stopped at step {steps}");
+    let r = rows(&dir);
+    assert_eq!(r.len() as u64, steps);
+    let powered_tail: Vec<_> = r
+        .iter()
+        .rev()
+        .filter(|(a, _, _)| *a != 0)
+        .take(20)
+        .collect();
+    assert!(
+        powered_tail
+            .iter()
+            .all(|(_, l, rr)| l.abs() < 5 && rr.abs() < 5),
+        "{powered_tail:?}"
+    );
+    assert_eq!(
+        json(&dir.join("checkpoint.json"))["step"].as_u64(),
+        Some(steps)
+    );
+    // Freed (no fault on the resumed brick), the run goes on.
+    let (code, err) = resume(&dir, steps + 40, &[]);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(
+        json(&dir.join("summary.json"))["steps"].as_u64(),
+        Some(steps + 40)
+    );
+}
+
+#[test]
+fn a_normal_run_reports_its_health_and_its_stop_steps_are_not_stuck() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let (code, err) = sim_run("wander2", 2000, &dir, &["--seed", "1"]);
+    assert_eq!(code, Some(0), "{err}");
+    let s = json(&dir.join("summary.json"));
+    assert_eq!(s["exit"]["reason"], "completed");
+    let h = &s["health"];
+    // 2000 steps are 500 s of run time: the set-up reading and one a minute.
+    assert_eq!(h["battery_reads"], 9, "{h}");
+    let first = h["battery_mv_first"].as_u64().unwrap();
+    let min = h["battery_mv_min"].as_u64().unwrap();
+    assert!(min < first && first > 8000, "{h}");
+    assert_eq!(h["low_battery_warnings"], 0);
+    assert_eq!(h["battery_floor_mv"], 6100);
+    assert_eq!(h["stuck_steps"], 20);
+    assert_eq!(h["stuck_events"], 0);
+    assert!(h["stop_reason"].is_null());
+    assert_eq!(s["battery_mv"], h["battery_mv_first"]);
+    // The run had "stop" steps whose wheels stood still (they would be stalled steps if they
+    // counted) and powered steps with a bumper pressed; neither made it stuck.
+    let r = rows(&dir);
+    let still_stops = r
+        .iter()
+        .filter(|(a, l, rr)| *a == 0 && l.abs() < 5 && rr.abs() < 5)
+        .count();
+    assert!(
+        still_stops >= 5,
+        "{still_stops} stop steps with still wheels"
+    );
+    let text = std::fs::read_to_string(dir.join("steps.csv")).unwrap();
+    let pushing = text
+        .lines()
+        .skip(1)
+        .filter(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            f[3] != "0" && (f[6] == "1" || f[7] == "1")
+        })
+        .count();
+    assert!(
+        pushing > 50,
+        "{pushing} powered steps with a bumper pressed"
+    );
+    let trace = std::fs::read_to_string(dir.join("trace.jsonl")).unwrap();
+    assert_eq!(trace.matches(r#""event":"battery""#).count(), 9);
+    assert!(!trace.contains(r#""event":"stuck""#));
+}
+
+#[test]
+fn the_health_flags_have_ranges() {
+    for (flag, value) in [("--battery-floor-mv", "9001"), ("--stuck-steps", "100001")] {
+        nxt()
+            .args(["--task", "wander1", flag, value])
+            .assert()
+            .code(2)
+            .stderr(predicates::str::contains("out of range"));
+    }
+}
+
+/// The set-up reading through a pty brick with a given battery: under 6500 mV it warns and
+/// counts a warning, under the floor the run stops before its first step.
+#[cfg(unix)]
+#[test]
+fn the_set_up_reading_warns_under_6500_mv_and_stops_under_the_floor() {
+    let tmp = tempfile::tempdir().unwrap();
+    let brick = common::PtyBrick::start(&["--latency", "none", "--battery", "6400"]);
+    let dir = tmp.path().join("low");
+    let out = nxt()
+        .args(["--task", "wander1", "--port"])
+        .arg(format!("bt:{}", brick.link.display()))
+        .args(["--steps", "8", "--quiet", "--no-keys", "--run-dir"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("step 0: battery at 6397 mV (under 6500 mV)"),
+        "{err}"
+    );
+    let h = &json(&dir.join("summary.json"))["health"];
+    assert_eq!(h["low_battery_warnings"], 1, "{h}");
+    drop(brick);
+
+    let brick = common::PtyBrick::start(&["--latency", "none", "--battery", "6000"]);
+    let dir = tmp.path().join("flat");
+    let out = nxt()
+        .args(["--task", "wander1", "--port"])
+        .arg(format!("bt:{}", brick.link.display()))
+        .args(["--steps", "8", "--quiet", "--no-keys", "--run-dir"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("battery low at step 0"), "{err}");
+    assert!(err.contains("at set-up, motors still"), "{err}");
+    let s = json(&dir.join("summary.json"));
+    assert_eq!(s["steps"], 0);
+    assert_eq!(json(&dir.join("checkpoint.json"))["step"], 0);
+}
