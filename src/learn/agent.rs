@@ -220,6 +220,9 @@ impl TryFrom<Unchecked> for Agent {
                 return bad("the pending SARSA update is out of range".into());
             }
         }
+        if let Some(what) = non_finite(&u) {
+            return bad(what);
+        }
         if let Some(o) = &u.optimal {
             if o.allowed().len() != ns || o.allowed().iter().flatten().any(|a| *a >= na) {
                 return bad(format!("the optimal set does not fit {ns} x {na}"));
@@ -241,6 +244,31 @@ impl TryFrom<Unchecked> for Agent {
             optimal: u.optimal,
         })
     }
+}
+
+/// The first number of a deserialised agent that is not finite ("Q[2][1] is NaN"): the
+/// exact format reads `"NaN"` and `"inf"` as numbers, and one of them in Q would spread to
+/// every state it is learned from.
+fn non_finite(u: &Unchecked) -> Option<String> {
+    let bad = |what: String, x: f64| Some(format!("{what} is {x}, not a finite number"));
+    if let Table::F64 { q, v } = &u.table {
+        for (s, row) in q.iter().enumerate() {
+            if let Some((a, x)) = row.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+                return bad(format!("Q[{s}][{a}]"), *x);
+            }
+        }
+        if let Some((s, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+            return bad(format!("V[{s}]"), *x);
+        }
+    }
+    if let Some(p) = u.pending.as_ref().filter(|p| !p.reward.is_finite()) {
+        return bad("the pending SARSA update's reward".into(), p.reward);
+    }
+    let dq = &u.tracker.recent_abs_dq;
+    if let Some(x) = dq.iter().find(|x| !x.is_finite()) {
+        return bad("the convergence tracker's recent |ΔQ|".into(), *x);
+    }
+    None
 }
 
 impl Agent {
@@ -666,6 +694,16 @@ mod tests {
         let mut v = serde_json::to_value(&a).unwrap();
         v["visits"] = serde_json::json!([[1, 2, 3]]);
         assert!(serde_json::from_value::<Agent>(v).is_err());
+        for (bad, what) in [("NaN", "Q[1][2] is NaN"), ("inf", "Q[1][2] is inf")] {
+            let mut v = serde_json::to_value(&a).unwrap();
+            v["table"]["F64"]["q"][1][2] = serde_json::json!(bad);
+            let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
+            assert!(e.contains(what), "{e}");
+        }
+        let mut v = serde_json::to_value(&a).unwrap();
+        v["table"]["F64"]["v"][0] = serde_json::json!("-inf");
+        let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
+        assert!(e.contains("V[0] is -inf"), "{e}");
     }
 
     #[test]

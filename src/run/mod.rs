@@ -1,7 +1,7 @@
 //! The learning run: the deadline-based 250 ms loop that drives the brick, asks the task for
 //! state and reward, updates the agent, and records everything; with live tuning, keyboard
 //! controls, safety on every way out, the robot's health (battery, stuck wheels), checkpoints
-//! and resume.
+//! and resume (checked first by `resume_check`).
 //!
 //! The loop is split the sans-IO way. [`step::StepMachine`] makes every decision (the
 //! schedule of [`schedule`], learning, pause, exploit, config edits, reconnection, the end)
@@ -27,6 +27,7 @@ pub mod lock;
 pub mod observer;
 pub mod outputs;
 pub mod recorder;
+mod resume_check;
 pub mod schedule;
 mod session;
 pub mod status;

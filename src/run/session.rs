@@ -18,6 +18,7 @@ use super::driver::{new_brick, open_link, Driver, DriverParts, Hooks, Observers,
 use super::lock::RunLock;
 use super::outputs::{self, PolicyLog, RunDir, StepsCsv};
 use super::recorder::{RecordInfo, Recorder};
+use super::resume_check::load_checked;
 use super::step::{StepMachine, StepSettings};
 use super::types::{trace_err, utc_now, Mode, RunConfig, RunError, RunSummary, Speed, Watch};
 use super::watch::ConfigWatcher;
@@ -185,10 +186,11 @@ pub fn resume_observed<'h>(
     hooks: Hooks<'h>,
     observers: Observers<'h>,
 ) -> Result<RunSummary, RunError> {
-    // Read once before locking, so a wrong directory is named as such (not as a lock file).
-    Checkpoint::<serde_json::Value>::load(run_dir)?;
+    // Checked once before locking, so a wrong directory is named as such (not as a lock
+    // file) and a damaged checkpoint leaves the directory untouched; again once it is ours.
+    load_checked(run_dir)?;
     let lock = RunLock::acquire(run_dir).map_err(|e| RunError::Usage(e.to_string()))?;
-    let cp: Checkpoint<Agent> = Checkpoint::load(run_dir)?;
+    let (cp, task) = load_checked(run_dir)?;
     if cp.finished && cfg.steps.is_none_or(|s| s <= cp.step) {
         return Err(RunError::Usage(format!(
             "{} already finished at step {} of {}; pass --steps N (more than {}) to continue it",
@@ -198,15 +200,6 @@ pub fn resume_observed<'h>(
             cp.step
         )));
     }
-    let src = ConfigSource {
-        origin: cp.config_path.as_ref().map_or_else(
-            || format!("{}/checkpoint.json", run_dir.display()),
-            |p| p.display().to_string(),
-        ),
-        path: cp.config_path.clone(),
-        text: cp.config_text.clone(),
-    };
-    let task = Task::from_source(&src).map_err(|e| RunError::Task(e.to_string()))?;
     cfg.task = cp.task.clone();
     cfg.seed = cp.seed;
     let total = cfg.steps.unwrap_or(cp.total_steps);
