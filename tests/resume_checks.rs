@@ -1,12 +1,15 @@
 #![allow(clippy::unwrap_used)]
-//! Issue 18 item 10, from the command line: `--resume` refuses a checkpoint whose parts do not
-//! fit together, naming the field and leaving the run directory exactly as it was.
+//! Issue 18 items 9 and 10, from the command line: `--resume` applies a config edit made while
+//! the run was stopped as the next config version (and refuses one that changes the layout,
+//! touching nothing), and refuses a checkpoint whose parts do not fit together, naming the
+//! field and leaving the run directory exactly as it was.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use assert_cmd::Command;
 
+const WANDER1: &str = include_str!("../configs/wander1.toml");
 const WANDER3: &str = include_str!("../configs/wander3.toml");
 
 fn nxt() -> Command {
@@ -58,6 +61,112 @@ fn snapshot(dir: &Path, lock: bool) -> BTreeMap<PathBuf, Vec<u8>> {
             (p, bytes)
         })
         .collect()
+}
+
+/// config_version of every steps.csv row, in order.
+fn row_versions(dir: &Path) -> Vec<u32> {
+    std::fs::read_to_string(dir.join("steps.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(13).unwrap().parse().unwrap())
+        .collect()
+}
+
+#[test]
+fn an_alpha_edited_while_stopped_applies_as_config_v2_from_the_first_resumed_step() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("wander1.toml");
+    std::fs::write(&cfg, WANDER1).unwrap();
+    let dir = tmp.path().join("run");
+    run(&dir, 100, Some(&cfg));
+    std::fs::write(&cfg, WANDER1.replace("alpha = 0.02", "alpha = 0.5")).unwrap();
+    let (code, err) = resume(&dir, 200);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        err.contains("was edited while the run was stopped: config v2 applies from step 100: learning.alpha 0.02 → 0.5"),
+        "{err}"
+    );
+    let v2 = std::fs::read_to_string(dir.join("config.v2.toml")).unwrap();
+    assert!(v2.contains("alpha = 0.5"));
+    let versions = row_versions(&dir);
+    assert_eq!(versions.len(), 200);
+    assert!(versions[..100].iter().all(|v| *v == 1));
+    assert!(
+        versions[100..].iter().all(|v| *v == 2),
+        "{:?}",
+        &versions[95..105]
+    );
+    let trace = std::fs::read_to_string(dir.join("trace.resume-100.jsonl")).unwrap();
+    let config: serde_json::Value = trace
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .find(|r| r["kind"] == "config")
+        .unwrap();
+    assert_eq!(
+        (config["step"].as_u64(), config["version"].as_u64()),
+        (Some(100), Some(2))
+    );
+    let cp = json(&dir.join("checkpoint.json"));
+    assert_eq!(cp["config_version"], 2);
+    assert!(cp["config_text"].as_str().unwrap().contains("alpha = 0.5"));
+    // The agent learned with it.
+    assert!(
+        cp["agent"]["params"]
+            .as_str()
+            .unwrap()
+            .contains("alpha = 0.5"),
+        "{}",
+        cp["agent"]["params"]
+    );
+    assert_eq!(json(&dir.join("summary.json"))["config_version"], 2);
+    // Resumed again with no edit since: no new version.
+    let (code, err) = resume(&dir, 220);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(!err.contains("was edited"), "{err}");
+    assert!(!dir.join("config.v3.toml").exists());
+}
+
+#[test]
+fn an_edit_that_changes_the_layout_or_does_not_load_is_refused_and_nothing_is_lost() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("wander1.toml");
+    std::fs::write(&cfg, WANDER1).unwrap();
+    let dir = tmp.path().join("run");
+    run(&dir, 100, Some(&cfg));
+    let before = snapshot(&dir, false);
+    std::fs::write(
+        &cfg,
+        WANDER1.replace("name = \"forward\"", "name = \"ahead\""),
+    )
+    .unwrap();
+    let (code, err) = resume(&dir, 200);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("was edited while the run was stopped, and the edit changes the task's actions (actions differ:"),
+        "{err}"
+    );
+    assert!(err.contains("forward (80, 80)] vs 4 ["), "{err}");
+    assert!(err.contains("ahead (80, 80)"), "{err}");
+    assert!(err.contains("put back the run's config v1"), "{err}");
+    assert_eq!(snapshot(&dir, false), before, "nothing written");
+
+    std::fs::write(&cfg, WANDER1.replace("alpha = 0.02", "alpha = 1.5")).unwrap();
+    let (code, err) = resume(&dir, 200);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("was edited while the run was stopped and does not load"),
+        "{err}"
+    );
+    assert!(err.contains("wander1.toml:"), "file:line:column: {err}");
+    assert_eq!(snapshot(&dir, false), before, "nothing written");
+
+    // Put back, the run continues from where it was.
+    std::fs::write(&cfg, WANDER1).unwrap();
+    let (code, err) = resume(&dir, 150);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(row_versions(&dir).len(), 150);
+    assert_eq!(json(&dir.join("summary.json"))["config_version"], 1);
 }
 
 /// Doctor `dir`'s checkpoint with `edit`, resume, and expect a refusal containing `want`

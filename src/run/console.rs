@@ -73,6 +73,25 @@ impl RunObserver for Console {
                 step,
                 version,
                 changes,
+                while_stopped: true,
+                ..
+            } => {
+                // Always said: the person may not remember the edit, and it changes the run.
+                self.status.clear_line();
+                let file = run
+                    .settings()
+                    .config_path
+                    .as_ref()
+                    .map_or_else(|| "the config".to_string(), |p| p.display().to_string());
+                tracing::warn!(
+                    "{file} was edited while the run was stopped: config v{version} applies from step {step}: {}",
+                    changes.join(", ")
+                );
+            }
+            RunEvent::ConfigApplied {
+                step,
+                version,
+                changes,
                 ..
             } => {
                 let msg = format!("config v{version} at step {step}: {}", changes.join(", "));

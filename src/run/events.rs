@@ -94,6 +94,8 @@ pub enum RunEvent {
         changes: Vec<String>,
         /// The new config text.
         text: String,
+        /// The file was edited while the run was stopped, and this is the resume applying it.
+        while_stopped: bool,
     },
     /// An edited config was rejected; the last good one stays.
     ConfigRejected {

@@ -241,6 +241,7 @@ impl RunObserver for Recorder {
                 version,
                 changes,
                 text,
+                ..
             } => self.config_applied(*step, *version, changes, text),
             RunEvent::ConfigRejected { step, why, .. } => {
                 self.event(*step, "config-rejected", why);

@@ -1,13 +1,18 @@
 //! What `--resume` checks before it continues a run: that the checkpoint holds together
 //! ([`load_checked`]: its config loads, its agent's tables fit that config, its step is within
-//! its total, its numbers are finite).
+//! its total, its numbers are finite), and whether the watched config file was edited while
+//! the run was stopped ([`edit_while_stopped`]: applied as a new config version if it is a
+//! valid live edit, refused with the difference named if it changes the layout).
 //!
-//! It only reads, and runs before the run directory is locked, so a damaged checkpoint leaves
-//! the directory exactly as it was.
+//! Both only read. [`load_checked`] runs before the run directory is locked, so a damaged
+//! checkpoint leaves the directory exactly as it was; the edit check runs after the lock (a
+//! running process may still apply or reject that edit itself) and before anything is
+//! written.
 
 use std::path::Path;
 
 use super::checkpoint::{Checkpoint, CheckpointError};
+use super::outputs::config_file_name;
 use super::types::RunError;
 use crate::configs::ConfigSource;
 use crate::learn::Agent;
@@ -47,4 +52,59 @@ pub(super) fn load_checked(run_dir: &Path) -> Result<(Checkpoint<Agent>, Task), 
         return Err(invalid("config_version is 0: versions count from 1".into()).into());
     }
     Ok((cp, task))
+}
+
+/// The watched config file's text when it differs from the checkpoint's and is a valid live
+/// edit of `task` (the checkpoint's): the resumed run applies it as the next config version.
+/// `None` when the run watches no file, the file is unchanged, or it cannot be read (then the
+/// checkpoint's config goes on, with a warning). An edit that does not load, or that changes
+/// the states or actions, is refused: the Q-table would not fit it.
+pub(super) fn edit_while_stopped(
+    run_dir: &Path,
+    cp: &Checkpoint<Agent>,
+    task: &Task,
+) -> Result<Option<String>, RunError> {
+    let Some(path) = cp.config_path.as_ref() else {
+        return Ok(None);
+    };
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) => {
+            tracing::warn!(
+                "cannot read the run's config file {}: {e}; resuming with the checkpoint's config v{}",
+                path.display(),
+                cp.config_version
+            );
+            return Ok(None);
+        }
+    };
+    if text == cp.config_text {
+        return Ok(None);
+    }
+    let kept = run_dir.join(config_file_name(cp.config_version));
+    let put_back = format!(
+        "put back the run's config v{} ({}) to resume, or start a new run with the edited file",
+        cp.config_version,
+        kept.display()
+    );
+    let src = ConfigSource {
+        origin: path.display().to_string(),
+        path: Some(path.clone()),
+        text: text.clone(),
+    };
+    let newer = Task::from_source(&src).map_err(|e| {
+        RunError::Task(format!(
+            "{} was edited while the run was stopped and does not load: {e}\nfix the file or {put_back}",
+            path.display()
+        ))
+    })?;
+    task.diff(&newer).map_err(|e| {
+        RunError::Usage(format!(
+            "{} was edited while the run was stopped, and the edit changes the task's {} ({}): the checkpoint's Q-table does not fit it; {put_back}",
+            path.display(),
+            e.what,
+            e.detail
+        ))
+    })?;
+    Ok(Some(text))
 }

@@ -18,7 +18,7 @@ use super::driver::{new_brick, open_link, Driver, DriverParts, Hooks, Observers,
 use super::lock::RunLock;
 use super::outputs::{self, PolicyLog, RunDir, StepsCsv};
 use super::recorder::{RecordInfo, Recorder};
-use super::resume_check::load_checked;
+use super::resume_check::{edit_while_stopped, load_checked};
 use super::step::{StepMachine, StepSettings};
 use super::types::{trace_err, utc_now, Mode, RunConfig, RunError, RunSummary, Speed, Watch};
 use super::watch::ConfigWatcher;
@@ -72,6 +72,9 @@ struct Prepared {
     start_step: u64,
     total: u64,
     config_version: u32,
+    /// The watched file's text, edited while the run was stopped (resume only): applied as
+    /// the next config version before the first step.
+    edit: Option<String>,
 }
 
 /// Run a learning (or exploit) session to its end and save it. Returns the summary also when
@@ -122,6 +125,7 @@ pub fn learn_observed<'h>(
         start_step: 0,
         total,
         config_version: 1,
+        edit: None,
     };
     let result = start(cfg, hooks, observers, p);
     // A run that never got to its first step (no brick, bad port) leaves no directory behind;
@@ -200,6 +204,10 @@ pub fn resume_observed<'h>(
             cp.step
         )));
     }
+    let edit = match cfg.watch {
+        Watch::Off => None,
+        _ => edit_while_stopped(run_dir, &cp, &task)?,
+    };
     cfg.task = cp.task.clone();
     cfg.seed = cp.seed;
     let total = cfg.steps.unwrap_or(cp.total_steps);
@@ -218,6 +226,7 @@ pub fn resume_observed<'h>(
         start_step: cp.step,
         total,
         config_version: cp.config_version,
+        edit,
     };
     start(cfg, hooks, observers, p).map_err(|e| {
         if holds_steps(run_dir) {
@@ -281,13 +290,11 @@ fn start<'h>(
     let link_seed = cfg.seed.wrapping_add(p.start_step);
     let link = open_link(&mut *connector, &port, &clock, link_seed, trace.as_ref())?;
     let brick = new_brick(link, &clock)?;
+    // An edit made while stopped is the file's current text: only later edits are news.
+    let current = p.edit.as_deref().unwrap_or(p.task.source_text());
     let watcher = match (cfg.watch, &p.config_path) {
         (Watch::Off, _) | (_, None) => None,
-        (w, Some(path)) => Some(ConfigWatcher::new(
-            path,
-            p.task.source_text(),
-            w == Watch::Notify,
-        )),
+        (w, Some(path)) => Some(ConfigWatcher::new(path, current, w == Watch::Notify)),
     };
     if p.config_path.is_none() && cfg.watch != Watch::Off {
         tracing::info!(
@@ -319,8 +326,12 @@ fn start<'h>(
         reconnect: cfg.reconnect,
         health: cfg.health,
     };
+    let mut machine = StepMachine::new(p.task, p.agent, settings);
+    if let Some(text) = p.edit {
+        machine.apply_edit_made_while_stopped(text);
+    }
     let mut driver = Driver::new(DriverParts {
-        machine: StepMachine::new(p.task, p.agent, settings),
+        machine,
         brick,
         connector,
         port,

@@ -155,11 +155,13 @@ impl fmt::Display for ConfigChange {
 /// A live edit changed what the Q-table's rows or columns mean; restart to use it.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error(
-    "the task's {what} changed; the Q-table no longer fits: restart the run to use the new file"
+    "the task's {what} changed ({detail}); the Q-table no longer fits: restart the run to use the new file"
 )]
 pub struct LayoutChanged {
     /// Which part changed (`states`, `actions`).
     pub what: String,
+    /// How, in words ([`Task::layout_difference`]).
+    pub detail: String,
 }
 
 impl Task {
@@ -377,16 +379,18 @@ impl Task {
 
     /// Live tuning: what changed between two versions; `Err` if the state/action layout did.
     pub fn diff(&self, newer: &Task) -> Result<Vec<ConfigChange>, LayoutChanged> {
+        let changed = |what: &str| LayoutChanged {
+            what: what.into(),
+            detail: self
+                .layout_difference(newer)
+                .unwrap_or_else(|| format!("{what} differ")),
+        };
         if self.states.names != newer.states.names || self.states.map != newer.states.map {
-            return Err(LayoutChanged {
-                what: "states".into(),
-            });
+            return Err(changed("states"));
         }
         let names = |t: &Task| t.actions.iter().map(|a| a.name.clone()).collect::<Vec<_>>();
         if names(self) != names(newer) {
-            return Err(LayoutChanged {
-                what: "actions".into(),
-            });
+            return Err(changed("actions"));
         }
         let mut out = Vec::new();
         let mut cmp = |key: &str, old: String, new: String| {

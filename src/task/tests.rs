@@ -140,7 +140,16 @@ fn diff_lists_tunable_changes_and_refuses_layout_changes() {
     assert_eq!(changes.len(), 1);
     assert_eq!(changes[0].to_string(), "reward.forward 1 → 1.5");
     let c = Task::load("wander2").unwrap();
-    assert!(a.diff(&c).is_err());
+    let e = a.diff(&c).unwrap_err().to_string();
+    assert!(
+        e.contains("states changed (states differ: 4 (no contact"),
+        "{e}"
+    );
+    let text = wander1_text().replace("name = \"forward\"", "name = \"ahead\"");
+    let d = Task::from_source(&src(&text)).unwrap();
+    let e = a.diff(&d).unwrap_err().to_string();
+    assert!(e.contains("actions changed (actions differ"), "{e}");
+    assert!(e.contains("ahead (80, 80)"), "{e}");
     assert!(a.diff(&a).unwrap().is_empty());
 }
 

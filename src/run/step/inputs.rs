@@ -212,7 +212,7 @@ impl StepMachine {
             return;
         }
         if let Some(text) = text {
-            self.apply_config(text);
+            self.apply_config(text, false);
         }
         self.ask(Phase::ReadControls, Action::ReadControls);
     }
@@ -297,6 +297,13 @@ impl StepMachine {
         if !matches!(self.phase, Phase::Exiting(_) | Phase::Done(_)) {
             self.exit(ExitReason::OutputFailed(why));
         }
+    }
+
+    /// The watched config file's text differs from the checkpoint's (it was edited while the
+    /// run was stopped): apply it before the first step, as a live edit would be. Call before
+    /// the first [`StepMachine::poll_action`].
+    pub fn apply_edit_made_while_stopped(&mut self, text: String) {
+        self.apply_config(text, true);
     }
 
     /// Make the agent's pending work final (the end of the run, before saving it).

@@ -246,7 +246,8 @@ impl StepMachine {
     }
 
     /// Apply a changed config at this boundary, or reject it and keep the last good one.
-    pub(super) fn apply_config(&mut self, text: String) {
+    /// `while_stopped`: the file changed between the checkpoint and this resume.
+    pub(super) fn apply_config(&mut self, text: String, while_stopped: bool) {
         let origin = self
             .set
             .config_path
@@ -277,6 +278,7 @@ impl StepMachine {
             version: self.config_version,
             changes: changes.iter().map(|c| c.to_string()).collect(),
             text,
+            while_stopped,
         });
     }
 
