@@ -1,7 +1,7 @@
 #![allow(clippy::unwrap_used)]
 #![cfg(unix)] // the `q` key goes in through a pseudo-terminal, the kill is SIGKILL
 //! One run, many segments: a run tuned live twice, stopped with `q`, resumed, killed with
-//! SIGKILL and resumed again is one history. Replaying its directory with no flag but
+//! SIGKILL, edited while stopped and resumed again is one history. Replaying its directory with no flag but
 //! `--speed max` reproduces its final `q.json` byte for byte (the recorded edits are made
 //! again at their steps, each segment is replayed as it was made); relearn, `model
 //! from-trace` and `report` see every step of every segment; the trace, steps.csv and the
@@ -169,6 +169,9 @@ fn a_run_edited_stopped_killed_and_resumed_replays_relearns_and_reports_as_one()
     child.kill().unwrap();
     child.wait().unwrap();
 
+    // An edit made while the run was stopped: the resume applies it before its first step.
+    edit(&task, "alpha = 0.05", "alpha = 0.1");
+
     // Segment 3, simulated time, to the end.
     run_ok(
         nxt(cwd)
@@ -178,7 +181,7 @@ fn a_run_edited_stopped_killed_and_resumed_replays_relearns_and_reports_as_one()
     );
     let segments = nxt_learn::trace::segment_files(&run);
     assert_eq!(segments.len(), 3, "{segments:?}");
-    assert!(run.join("config.v3.toml").exists());
+    assert!(run.join("config.v4.toml").exists(), "the edit made while stopped is v4");
 
     // The trace, steps.csv and the checkpoint agree.
     assert_eq!(history_steps(&run), 60);

@@ -184,7 +184,6 @@ fn run_sweep(a: RunArgs) -> anyhow::Result<ExitCode> {
     finish(&result, &out, a.json)
 }
 
-
 fn finish(result: &SweepResult, out: &std::path::Path, json: bool) -> anyhow::Result<ExitCode> {
     let files = output::write_dir(result, out)
         .with_context(|| format!("cannot write the sweep to {}", out.display()))?;

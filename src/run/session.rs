@@ -18,6 +18,7 @@ use super::driver::{new_brick, open_link, Driver, DriverParts, Hooks, Observers,
 use super::lock::RunLock;
 use super::outputs::{self, PolicyLog, RunDir, StepsCsv};
 use super::recorder::{RecordInfo, Recorder};
+use super::resume_check::{edit_while_stopped, load_checked};
 use super::step::{StepMachine, StepSettings};
 use super::types::{trace_err, utc_now, Mode, RunConfig, RunError, RunSummary, Speed, Watch};
 use super::watch::ConfigWatcher;
@@ -77,6 +78,9 @@ struct Prepared {
     start_step: u64,
     total: u64,
     config_version: u32,
+    /// The watched file's text, edited while the run was stopped (resume only): applied as
+    /// the next config version before the first step.
+    edit: Option<String>,
 }
 
 /// Run a learning (or exploit) session to its end and save it. Returns the summary also when
@@ -138,6 +142,7 @@ pub(super) fn learn_task<'h>(
         start_step: 0,
         total,
         config_version: 1,
+        edit: None,
     };
     let result = start(cfg, hooks, observers, p);
     // A run that never got to its first step (no brick, bad port) leaves no directory behind;
@@ -203,10 +208,11 @@ pub fn resume_observed<'h>(
     hooks: Hooks<'h>,
     observers: Observers<'h>,
 ) -> Result<RunSummary, RunError> {
-    // Read once before locking, so a wrong directory is named as such (not as a lock file).
-    Checkpoint::<serde_json::Value>::load(run_dir)?;
+    // Checked once before locking, so a wrong directory is named as such (not as a lock
+    // file) and a damaged checkpoint leaves the directory untouched; again once it is ours.
+    load_checked(run_dir)?;
     let lock = RunLock::acquire(run_dir).map_err(|e| RunError::Usage(e.to_string()))?;
-    let cp: Checkpoint<Agent> = Checkpoint::load(run_dir)?;
+    let (cp, task) = load_checked(run_dir)?;
     if cp.finished && cfg.steps.is_none_or(|s| s <= cp.step) {
         return Err(RunError::Usage(format!(
             "{} already finished at step {} of {}; pass --steps N (more than {}) to continue it",
@@ -216,15 +222,10 @@ pub fn resume_observed<'h>(
             cp.step
         )));
     }
-    let src = ConfigSource {
-        origin: cp.config_path.as_ref().map_or_else(
-            || format!("{}/checkpoint.json", run_dir.display()),
-            |p| p.display().to_string(),
-        ),
-        path: cp.config_path.clone(),
-        text: cp.config_text.clone(),
+    let edit = match cfg.watch {
+        Watch::Off => None,
+        _ => edit_while_stopped(run_dir, &cp, &task)?,
     };
-    let task = Task::from_source(&src).map_err(|e| RunError::Task(e.to_string()))?;
     cfg.task = cp.task.clone();
     cfg.seed = cp.seed;
     if !cp.record && cfg.record {
@@ -247,6 +248,7 @@ pub fn resume_observed<'h>(
         start_step: cp.step,
         total,
         config_version: cp.config_version,
+        edit,
     };
     start(cfg, hooks, observers, p).map_err(|e| {
         if holds_steps(run_dir) {
@@ -312,15 +314,13 @@ fn start<'h>(
     let link = open_link(&mut *connector, &port, &clock, link_seed, trace.as_ref())?;
     let brick = new_brick(link, &clock)?;
     // A recording's edits are made again at their steps; its config file is not watched.
-    let recorded = connector.recorded_changes();
+    let mut recorded = connector.recorded_changes();
+    // An edit made while stopped is the file's current text: only later edits are news.
+    let current = p.edit.as_deref().unwrap_or(p.task.source_text());
     let watcher = match (cfg.watch, &p.config_path) {
         (Watch::Off, _) | (_, None) => None,
         _ if recorded.is_some() => None,
-        (w, Some(path)) => Some(ConfigWatcher::new(
-            path,
-            p.task.source_text(),
-            w == Watch::Notify,
-        )),
+        (w, Some(path)) => Some(ConfigWatcher::new(path, current, w == Watch::Notify)),
     };
     let mut console = Console::new(cfg.status);
     if p.config_path.is_none() && cfg.watch != Watch::Off && recorded.is_none() {
@@ -358,9 +358,17 @@ fn start<'h>(
         checkpoint_every: cfg.checkpoint_every,
         sound: cfg.sound,
         reconnect: cfg.reconnect,
+        health: cfg.health,
     };
+    let mut machine = StepMachine::new(p.task, p.agent, settings);
+    // A recorded config at the segment's first step is an edit made while the run was
+    // stopped: a replay makes it where the live resume did, before the first step.
+    let recorded_edit = recorded.as_mut().and_then(|r| r.config_at(p.start_step));
+    if let Some(text) = p.edit.or(recorded_edit) {
+        machine.apply_edit_made_while_stopped(text);
+    }
     let mut driver = Driver::new(DriverParts {
-        machine: StepMachine::new(p.task, p.agent, settings),
+        machine,
         brick,
         connector,
         port,
