@@ -181,7 +181,10 @@ fn a_run_edited_stopped_killed_and_resumed_replays_relearns_and_reports_as_one()
     );
     let segments = nxt_learn::trace::segment_files(&run);
     assert_eq!(segments.len(), 3, "{segments:?}");
-    assert!(run.join("config.v4.toml").exists(), "the edit made while stopped is v4");
+    assert!(
+        run.join("config.v4.toml").exists(),
+        "the edit made while stopped is v4"
+    );
 
     // The trace, steps.csv and the checkpoint agree.
     assert_eq!(history_steps(&run), 60);
