@@ -63,7 +63,9 @@ fn learn_report_exploit_round() {
     let csv = std::fs::read_to_string(ex.join("steps.csv")).unwrap();
     assert_eq!(csv.lines().count(), 41);
     assert!(
-        csv.lines().skip(1).all(|l| l.ends_with(",1")),
+        csv.lines()
+            .skip(1)
+            .all(|l| l.split(',').nth(14) == Some("1")),
         "exploit steps are marked"
     );
 

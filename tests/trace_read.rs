@@ -36,6 +36,7 @@ fn sample_bytes() -> Vec<u8> {
             config_version: 1,
             period_us: 250_000,
             observe_us: 800,
+            gap_us: None,
             pose: Some([10.0, 20.0, 0.5]),
         })
         .unwrap();

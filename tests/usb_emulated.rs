@@ -83,10 +83,17 @@ impl BusRun {
     }
 }
 
-/// Run `cmd` on an emulated bus with `bus_args` (bricks, faults).
+/// Longer than any run here takes on a loaded machine; only reached when something hangs.
+const BUS_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(150);
+
+/// Run `cmd` on an emulated bus with `bus_args` (bricks, faults). A run that does not end
+/// within [`BUS_TIMEOUT`] is killed with its whole process group (the bus, its ioctl handler,
+/// the program) and fails the test with what they printed, instead of hanging it.
 fn on_bus(dir: &Path, bus_args: &[&str], cmd: &[&str]) -> BusRun {
+    use std::os::unix::process::CommandExt;
     let report = dir.join("bus-report.json");
-    let out = Command::new(NXT)
+    let (out_path, err_path) = (dir.join("bus-stdout.txt"), dir.join("bus-stderr.txt"));
+    let mut child = Command::new(NXT)
         .args(["virtual-brick", "--usb", "--seed", "5", "--usb-report"])
         .arg(&report)
         .args(bus_args)
@@ -94,8 +101,32 @@ fn on_bus(dir: &Path, bus_args: &[&str], cmd: &[&str]) -> BusRun {
         .args(cmd)
         .env_remove("RUST_LOG")
         .stdin(Stdio::null())
-        .output()
+        .stdout(std::fs::File::create(&out_path).unwrap())
+        .stderr(std::fs::File::create(&err_path).unwrap())
+        .process_group(0)
+        .spawn()
         .unwrap();
+    let start = std::time::Instant::now();
+    let status = loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            break st;
+        }
+        if start.elapsed() > BUS_TIMEOUT {
+            let pgid = nix::unistd::Pid::from_raw(-(child.id() as i32));
+            let _ = nix::sys::signal::kill(pgid, nix::sys::signal::Signal::SIGKILL);
+            let _ = child.wait();
+            panic!(
+                "the run on the emulated bus did not end within {BUS_TIMEOUT:?}; it printed:\n{}",
+                std::fs::read_to_string(&err_path).unwrap_or_default()
+            );
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let out = Output {
+        status,
+        stdout: std::fs::read(&out_path).unwrap_or_default(),
+        stderr: std::fs::read(&err_path).unwrap_or_default(),
+    };
     let report = std::fs::read(&report)
         .ok()
         .and_then(|b| serde_json::from_slice(&b).ok())

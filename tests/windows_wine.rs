@@ -138,16 +138,41 @@ impl Wine {
             dir,
             tmp,
         };
-        let t = Instant::now();
-        let boot = run_bounded(
-            w.command(&["wineboot", "--init"]),
-            w.tmp.path(),
-            "wineboot",
-            WINEBOOT_TIMEOUT,
-        );
-        assert!(boot.status.success(), "wineboot\n{}", boot.log());
-        eprintln!("wineboot --init: {:.1} s", t.elapsed().as_secs_f64());
+        w.seed_prefix();
         Ok(w)
+    }
+
+    /// Give this test's prefix a copy of one booted prefix. `wineboot --init` takes ~10 s of
+    /// CPU; booting once for all the tests (under a lock, as they run in parallel processes)
+    /// and copying it (under a second) gives each test the same fresh prefix.
+    fn seed_prefix(&self) {
+        let template = Path::new(env!("CARGO_TARGET_TMPDIR")).join("wine-prefix-template");
+        let lock = File::create(template.with_extension("lock")).unwrap();
+        lock.lock().unwrap();
+        if !template.join("system.reg").is_file() {
+            let fresh = template.with_extension("new");
+            let _ = std::fs::remove_dir_all(&fresh);
+            let t = Instant::now();
+            let mut boot = self.command(&["wineboot", "--init"]);
+            boot.env("WINEPREFIX", &fresh);
+            let booted = run_bounded(boot, self.tmp.path(), "wineboot", WINEBOOT_TIMEOUT);
+            assert!(booted.status.success(), "wineboot\n{}", booted.log());
+            // Its wineserver writes the registry files when it exits: wait for that.
+            let mut wait = Command::new(&self.wineserver);
+            wait.arg("-w").env("WINEPREFIX", &fresh);
+            let _ = run_bounded(wait, self.tmp.path(), "wineserver-w", WINEBOOT_TIMEOUT);
+            let _ = std::fs::remove_dir_all(&template);
+            std::fs::rename(&fresh, &template).unwrap();
+            eprintln!("wineboot --init: {:.1} s", t.elapsed().as_secs_f64());
+        }
+        let mut cp = Command::new("cp");
+        cp.arg("-a").arg(&template).arg(&self.prefix);
+        let copied = run_bounded(cp, self.tmp.path(), "copy-prefix", WINEBOOT_TIMEOUT);
+        assert!(
+            copied.status.success(),
+            "copying the prefix\n{}",
+            copied.log()
+        );
     }
 
     /// `wine64 ARGS` in this prefix: no debug channels, no Mono/Gecko install prompts, no

@@ -118,3 +118,49 @@ pub fn run(quick: bool) -> anyhow::Result<Table> {
     }
     Ok(table)
 }
+
+/// The sense-to-act gap in the run loop, per link model and observation plan: a learning run
+/// of wander-1 on the virtual clock (the gap is measured on the virtual brick's own clock, so
+/// virtual time gives the same figure wall time would), p50/p99 of every step's gap.
+pub fn gap_table(quick: bool) -> anyhow::Result<Table> {
+    use crate::pipeline::PipelineMode;
+    use crate::run::{self, Hooks, RunConfig, Speed, StatusMode, Watch};
+    let steps = if quick { 100 } else { 400 };
+    let mut table = Table::new(
+        format!(
+            "sense-to-act gap in the run loop: wander1 on the virtual brick, virtual clock, {steps} steps per row (gap = earliest sensor read of the deciding observation to the drive reaching the brick, on its clock)"
+        ),
+        &["link model", "plan", "gap p50 ms", "gap p99 ms", "observe p50 ms"],
+    );
+    for model in [
+        LinkModelKind::None,
+        LinkModelKind::Usb,
+        LinkModelKind::Bluetooth,
+    ] {
+        for (plan, mode) in [
+            ("three round trips", PipelineMode::Off),
+            ("pipelined", PipelineMode::On),
+        ] {
+            let dir = tempfile::tempdir()?;
+            let mut cfg = RunConfig::new("wander1", LinkSelector::Sim { world: None });
+            cfg.steps = Some(steps);
+            cfg.speed = Speed::Max;
+            cfg.sim.link_model = model;
+            cfg.pipeline = mode;
+            cfg.run_dir = Some(dir.path().to_path_buf());
+            cfg.status = StatusMode::Quiet;
+            cfg.watch = Watch::Off;
+            cfg.record = false;
+            cfg.controls = false;
+            let s = run::learn(cfg, Hooks::default())?;
+            table.row(vec![
+                model.to_string(),
+                plan.to_string(),
+                format!("{:.1}", s.timing.gap.p50_ms),
+                format!("{:.1}", s.timing.gap.p99_ms),
+                format!("{:.1}", s.timing.observe.p50_ms),
+            ]);
+        }
+    }
+    Ok(table)
+}

@@ -42,6 +42,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut tables = Vec::new();
     if all || matches!(args.which, Which::Observe) {
         tables.push(bench::observe::run(args.quick)?);
+        tables.push(bench::observe::gap_table(args.quick)?);
     }
     if all || matches!(args.which, Which::Sweep) {
         tables.push(bench::sweep::run(args.quick)?);

@@ -401,6 +401,7 @@ mod tests {
             config_version: 1,
             period_us: 250_000,
             observe_us: 0,
+            gap_us: None,
             pose: None,
         }
     }

@@ -39,6 +39,13 @@ pub trait Connector: Send {
         None
     }
 
+    /// The latest sense-to-act gap as the brick behind `link` measured it on its own clock
+    /// (the virtual brick; `None` where only the host's estimate exists).
+    fn sense_to_act(&self, link: &mut dyn Link) -> Option<std::time::Duration> {
+        let _ = link;
+        None
+    }
+
     /// The config edits and exploit toggles a recording behind this connector holds, for the
     /// run to make again at the same steps (`None`: a live brick, changed by its user).
     fn recorded_changes(&self) -> Option<crate::trace::RecordedChanges> {

@@ -76,6 +76,12 @@ impl Connector for ReplayConnector {
         true
     }
 
+    fn sense_to_act(&self, link: &mut dyn Link) -> Option<Duration> {
+        link.as_any_mut()?
+            .downcast_mut::<ReplayLink>()?
+            .recorded_gap()
+    }
+
     fn recorded_changes(&self) -> Option<crate::trace::RecordedChanges> {
         // Unreadable here means unreadable for `open` too, which says why.
         read_trace(&self.file)
@@ -100,6 +106,8 @@ pub struct ReplayLink {
     pipelined: bool,
     /// One past the last step recorded (the run's numbering).
     recorded_steps: u64,
+    /// The sense-to-act gap each recorded step reported, µs, by step.
+    gaps: std::collections::HashMap<u64, u64>,
     /// The steps this replay runs (see [`Self::until_step`]).
     until_step: Option<u64>,
     /// The divergence or end met; every later exchange fails with it again, so a clean-up
@@ -131,13 +139,19 @@ impl ReplayLink {
                 _ => None,
             })
             .unwrap_or(0);
+        let mut gaps = std::collections::HashMap::new();
         for rec in trace.records {
             match rec {
                 Record::Exchange(x) => {
                     exchanges.push(x);
                     steps_before.push(steps);
                 }
-                Record::Step(s) => steps = s.step.saturating_add(1),
+                Record::Step(s) => {
+                    if let Some(g) = s.gap_us {
+                        gaps.insert(s.step, g);
+                    }
+                    steps = s.step.saturating_add(1);
+                }
                 _ => {}
             }
         }
@@ -168,6 +182,7 @@ impl ReplayLink {
             cursor,
             pipelined,
             recorded_steps: steps,
+            gaps,
             until_step: None,
             stopped: None,
         })
@@ -191,6 +206,14 @@ impl ReplayLink {
     /// True when the recording holds no exchange at all.
     pub fn is_empty(&self) -> bool {
         self.exchanges.is_empty()
+    }
+
+    /// The sense-to-act gap the recording reported for the step whose exchanges were just
+    /// answered: what the live run's brick measured, so the replay reports the same.
+    pub fn recorded_gap(&self) -> Option<Duration> {
+        let answered = self.next.checked_sub(1)?;
+        let step = *self.steps_before.get(answered)?;
+        self.gaps.get(&step).map(|&us| Duration::from_micros(us))
     }
 
     /// Answer only up to step `n`: from there on the recording's exchanges belong to a longer
@@ -419,6 +442,7 @@ mod tests {
             config_version: 0,
             period_us: 250_000,
             observe_us: 0,
+            gap_us: None,
             pose: None,
         }
     }

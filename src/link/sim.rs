@@ -122,6 +122,10 @@ impl Connector for SimConnector {
             [p.x_cm, p.y_cm, p.heading_rad]
         })
     }
+
+    fn sense_to_act(&self, link: &mut dyn Link) -> Option<std::time::Duration> {
+        virtual_brick(link).and_then(|vb| vb.sense_to_act())
+    }
 }
 
 /// Open the sim link on a world (default `scenario-a`) with the robot of `configs/robot.toml`.

@@ -41,6 +41,7 @@ impl RunObserver for Console {
                     policy: policy_string(&r.policy),
                     period_ms: r.period.as_secs_f64() * 1e3,
                     observe_ms: r.obs.elapsed.as_secs_f64() * 1e3,
+                    gap_ms: r.gap.map(|g| g.as_secs_f64() * 1e3),
                     overruns: r.overruns,
                     mode: if r.learning { "learn" } else { "exploit" },
                     config_version: r.config_version,

@@ -301,6 +301,13 @@ impl<'h> Driver<'h> {
             }
             Action::FinishObservation => {
                 let res = self.motors.get().and_then(Brick::finish_observation);
+                let connector = &self.connector;
+                let gap = self
+                    .motors
+                    .brick
+                    .as_mut()
+                    .and_then(|b| connector.sense_to_act(b.link_mut()));
+                m.handle_brick_gap(gap);
                 m.handle_observation(self.clock.now(), res);
             }
             Action::Observe => {

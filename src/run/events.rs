@@ -46,6 +46,11 @@ pub struct StepReport {
     /// The robot's true pose `[x_cm, y_cm, heading_rad]` at the close, when the link's
     /// back-end knows it (filled in by the driver from its connector).
     pub pose: Option<[f64; 3]>,
+    /// Sense-to-act gap of the step's drive: from the earliest sensor read of the
+    /// observation that chose the action to the drive reaching the brick (the virtual
+    /// brick's own clock; on hardware estimated from the send times). `None` before any
+    /// observation was timed.
+    pub gap: Option<Duration>,
 }
 
 /// Something that happened in the run, in the order it happened.

@@ -160,16 +160,19 @@ pub struct StepRow {
     pub config_version: u32,
     /// True when the step only exploited (no learning update).
     pub exploit: bool,
+    /// Sense-to-act gap of the step's drive, milliseconds (empty when unknown; absent in
+    /// files written before it was recorded).
+    pub gap_ms: Option<f64>,
 }
 
 /// The `steps.csv` header, in [`StepRow`] field order.
-pub const STEPS_HEADER: &str = "step,t_ms,state,action,reward,next_state,left_bumper,right_bumper,sonar_cm,left_delta,right_delta,period_ms,observe_ms,config_version,exploit";
+pub const STEPS_HEADER: &str = "step,t_ms,state,action,reward,next_state,left_bumper,right_bumper,sonar_cm,left_delta,right_delta,period_ms,observe_ms,config_version,exploit,gap_ms";
 
 impl StepRow {
     /// The CSV line (no newline). Booleans are 0/1 so Octave reads the file with `csvread`.
     pub fn to_csv(&self) -> String {
         format!(
-            "{},{:.3},{},{},{},{},{},{},{},{},{},{:.3},{:.3},{},{}",
+            "{},{:.3},{},{},{},{},{},{},{},{},{},{:.3},{:.3},{},{},{}",
             self.step,
             self.t_ms,
             self.state,
@@ -185,13 +188,15 @@ impl StepRow {
             self.observe_ms,
             self.config_version,
             u8::from(self.exploit),
+            self.gap_ms.map_or(String::new(), |g| format!("{g:.3}")),
         )
     }
 
     /// Parse one CSV line written by [`StepRow::to_csv`]; `None` for anything else.
     pub fn from_csv(line: &str) -> Option<Self> {
         let f: Vec<&str> = line.trim_end().split(',').collect();
-        if f.len() != 15 {
+        // 15 fields before the gap column was added.
+        if !(15..=16).contains(&f.len()) {
             return None;
         }
         let b = |s: &str| match s {
@@ -215,6 +220,10 @@ impl StepRow {
             observe_ms: f[12].parse().ok()?,
             config_version: f[13].parse().ok()?,
             exploit: b(f[14])?,
+            gap_ms: match f.get(15) {
+                None | Some(&"") => None,
+                Some(g) => Some(g.parse().ok()?),
+            },
         })
     }
 }

@@ -19,6 +19,7 @@ fn row(step: u64) -> StepRow {
         observe_ms: 3.5,
         config_version: 2,
         exploit: false,
+        gap_ms: None,
     }
 }
 
@@ -31,13 +32,21 @@ fn csv_rows_round_trip_and_resume_appends_without_second_header() {
     w.flush().unwrap();
     drop(w);
     let mut w = StepsCsv::open(&path).unwrap();
-    w.push(&row(1)).unwrap();
+    let gapped = StepRow {
+        gap_ms: Some(41.5),
+        ..row(1)
+    };
+    w.push(&gapped).unwrap();
     w.flush().unwrap();
     let text = std::fs::read_to_string(&path).unwrap();
     assert_eq!(text.matches("step,t_ms").count(), 1);
     let (rows, bad) = read_steps(&path).unwrap();
-    assert_eq!((rows, bad), (vec![row(0), row(1)], 0));
-    assert_eq!(STEPS_HEADER.split(',').count(), 15);
+    assert_eq!((rows, bad), (vec![row(0), gapped], 0));
+    assert_eq!(STEPS_HEADER.split(',').count(), 16);
+    // A row written before the gap column existed still reads.
+    let old = row(2).to_csv();
+    let old = &old[..old.rfind(',').unwrap()];
+    assert_eq!(StepRow::from_csv(old), Some(row(2)));
 }
 
 #[test]

@@ -99,6 +99,7 @@ impl Recorder {
                 config_version: r.config_version,
                 period_us: r.period.as_micros() as u64,
                 observe_us: r.obs.elapsed.as_micros() as u64,
+                gap_us: r.gap.map(|g| g.as_micros() as u64),
                 pose: r.pose,
             })
             .map_err(trace_err)?;
@@ -119,6 +120,7 @@ impl Recorder {
             observe_ms: r.obs.elapsed.as_secs_f64() * 1e3,
             config_version: r.config_version,
             exploit: !r.learning,
+            gap_ms: r.gap.map(|g| g.as_secs_f64() * 1e3),
         })?;
         Ok(())
     }

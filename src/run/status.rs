@@ -85,6 +85,8 @@ pub struct StepStatus {
     pub period_ms: f64,
     /// This step's observation time, ms.
     pub observe_ms: f64,
+    /// This step's sense-to-act gap, ms (see [`crate::run::StepReport::gap`]).
+    pub gap_ms: Option<f64>,
     /// Overruns so far.
     pub overruns: u64,
     /// "learn", "exploit" or "paused".
@@ -110,7 +112,7 @@ impl StepStatus {
     /// The human status line (no newline).
     pub fn line(&self) -> String {
         format!(
-            "step {}/{} [{}] s{} a{} r{:+.2} avg{:+.3} policy [{}] {:.0}ms obs {:.1}ms overruns {} cfg v{}",
+            "step {}/{} [{}] s{} a{} r{:+.2} avg{:+.3} policy [{}] {:.0}ms obs {:.1}ms gap {} overruns {} cfg v{}",
             self.step + 1,
             self.total,
             self.mode,
@@ -121,6 +123,7 @@ impl StepStatus {
             self.policy,
             self.period_ms,
             self.observe_ms,
+            self.gap_ms.map_or("-".to_string(), |g| format!("{g:.0}ms")),
             self.overruns,
             self.config_version,
         ) + &self.battery()
@@ -243,6 +246,7 @@ pub struct Timing {
     periods: Vec<Duration>,
     observes: Vec<Duration>,
     slacks: Vec<Duration>,
+    gaps: Vec<Duration>,
     /// Steps whose end came later than their deadline (plus a 10 % tolerance).
     pub overruns: u64,
 }
@@ -273,6 +277,9 @@ pub struct TimingSummary {
     pub overruns: u64,
     /// Steps measured.
     pub steps: u64,
+    /// Sense-to-act gap: from the earliest sensor read of the observation that chose an
+    /// action to that action's drive reaching the brick.
+    pub gap: Percentiles,
 }
 
 impl Timing {
@@ -282,6 +289,11 @@ impl Timing {
         self.observes.push(observe);
         self.slacks.push(slack);
         self.overruns += u64::from(overrun);
+    }
+
+    /// Record one step's sense-to-act gap (none before the first timed observation).
+    pub fn push_gap(&mut self, gap: Option<Duration>) {
+        self.gaps.extend(gap);
     }
 
     /// The median observation time of the last `n` steps (to schedule the next observation).
@@ -314,6 +326,7 @@ impl Timing {
             slack_min_ms: slack.first().map_or(0.0, |d| d.as_secs_f64() * 1e3),
             overruns: self.overruns,
             steps: self.periods.len() as u64,
+            gap: pct(&self.gaps),
         }
     }
 }
@@ -343,6 +356,7 @@ mod tests {
             policy: policy_string(&[3, 1, 2, 3]),
             period_ms: 250.0,
             observe_ms: 2.0,
+            gap_ms: Some(41.7),
             overruns: 0,
             mode: "learn",
             config_version: 1,
@@ -355,6 +369,7 @@ mod tests {
             "{line}"
         );
         assert!(line.contains("policy [4 2 3 4]"), "{line}");
+        assert!(line.contains("obs 2.0ms gap 42ms overruns 0"), "{line}");
         assert!(line.ends_with("cfg v1 bat 8.39V"), "{line}");
         let low = StepStatus {
             battery_mv: Some(6402),
@@ -377,5 +392,8 @@ mod tests {
         assert_eq!(s.overruns, 2);
         assert_eq!(s.slack_min_ms, 0.0);
         assert_eq!(t.recent_observe(10), Some(Duration::from_micros(9600)));
+        t.push_gap(None);
+        t.push_gap(Some(Duration::from_millis(40)));
+        assert_eq!(t.summary().gap.p50_ms, 40.0, "unknown gaps are left out");
     }
 }

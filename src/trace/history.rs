@@ -126,6 +126,7 @@ mod tests {
             config_version: 1,
             period_us: 0,
             observe_us: 0,
+            gap_us: None,
             pose: None,
         })
     }

@@ -64,6 +64,7 @@
 //! | `config_version` | u32 | version of the live config in force (1 = as started) |
 //! | `period_us` | u64 | measured step length (end to end) |
 //! | `observe_us` | u64 | how long reading the sensors took |
+//! | `gap_us` | u64 or absent | sense-to-act gap of the step's drive: from the earliest sensor read of the observation that chose the action to the drive reaching the brick (the virtual brick's clock; on hardware estimated from send times) |
 //! | `pose` | `[x_cm, y_cm, heading_rad]` or absent | true robot pose at the step's end, virtual brick only |
 //!
 //! The next state is not stored: it is the task's state of this step's sensors, and the
@@ -218,6 +219,9 @@ pub struct StepRecord {
     pub period_us: u64,
     /// Time spent reading the sensors, µs.
     pub observe_us: u64,
+    /// Sense-to-act gap of the step's drive, µs (see the format table).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gap_us: Option<u64>,
     /// True pose `[x_cm, y_cm, heading_rad]`, virtual brick only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pose: Option<[f64; 3]>,

@@ -255,6 +255,7 @@ mod tests {
             config_version: 0,
             period_us: 250_000,
             observe_us: 1_200,
+            gap_us: None,
             pose: Some([35.0, 35.5, 1.25]),
         }
     }

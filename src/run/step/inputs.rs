@@ -41,6 +41,9 @@ impl StepMachine {
         }
         f.started = t0;
         f.drive_time = t1.saturating_sub(t0);
+        // The first read and the drive cross the same link, so their one-way delays cancel:
+        // the gap between their sends is the gap between the read's latch and the drive.
+        f.gap = self.decided_from.map(|b| t0.saturating_sub(b));
         f.end = self.schedule.end(f.period);
         if self.battery_fits(t1, f.period) {
             return self.ask(Phase::ReadingBattery(f), Action::ReadBattery);
@@ -86,11 +89,22 @@ impl StepMachine {
         self.phase = Phase::WaitFinish(f);
     }
 
+    /// The brick's own measurement of the current step's sense-to-act gap (the virtual brick
+    /// knows it on its clock), read after the step's drive reached it; it replaces the
+    /// host's estimate.
+    pub fn handle_brick_gap(&mut self, gap: Option<Duration>) {
+        if let (Phase::Finishing(f), Some(g)) = (&mut self.phase, gap) {
+            f.gap = Some(g);
+        }
+    }
+
     /// The observation finished at `done` (or failed).
     pub fn handle_observation(&mut self, done: Duration, res: Result<Observation, BrickError>) {
         let Phase::Finishing(f) = self.phase else {
             return;
         };
+        // The next action is chosen from this observation, which began at `f.began`.
+        self.decided_from = Some(f.began);
         let obs = match res {
             Ok(o) => o,
             Err(e) => return self.step_failed(e),

@@ -132,6 +132,9 @@ struct InFlight {
     started: Duration,
     drive_time: Duration,
     began: Duration,
+    /// Sense-to-act gap of this step's drive: the host's estimate, replaced by the brick's
+    /// own measurement where it has one.
+    gap: Option<Duration>,
 }
 
 /// Where a lost link's reconnection stands.
@@ -203,6 +206,8 @@ pub struct StepMachine {
     events: VecDeque<RunEvent>,
     /// The step just reported, until its events were taken without an output failure.
     uncommitted: Option<u64>,
+    /// When the observation the next action is chosen from began (its first read went out).
+    decided_from: Option<Duration>,
 }
 
 impl StepMachine {
@@ -233,6 +238,7 @@ impl StepMachine {
             timer: None,
             events: VecDeque::new(),
             uncommitted: None,
+            decided_from: None,
         }
     }
 

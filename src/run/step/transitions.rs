@@ -29,6 +29,7 @@ impl StepMachine {
             .note_observe(t1.saturating_sub(t0) + SONAR_HEAD_START);
         self.tacho = (obs.left_tacho, obs.right_tacho);
         self.state = self.task.state(&sensors(obs));
+        self.decided_from = Some(t0);
         self.schedule.restart(t1);
         self.health.restart_wheels();
     }
@@ -59,6 +60,7 @@ impl StepMachine {
             started: Duration::ZERO,
             drive_time: Duration::ZERO,
             began: Duration::ZERO,
+            gap: None,
         };
         self.ask(Phase::Driving(f), Action::Drive { left, right });
     }
@@ -115,6 +117,7 @@ impl StepMachine {
             self.agent.learn(f.s, f.a, reward, s_next);
         }
         self.timing.push(period, obs.elapsed, slack, overrun);
+        self.timing.push_gap(f.gap);
         if overrun {
             let overruns = self.timing.overruns;
             self.events.push_back(RunEvent::Overrun {
@@ -148,6 +151,7 @@ impl StepMachine {
             overruns: self.timing.overruns,
             policy: policy.clone(),
             pose: None,
+            gap: f.gap,
         })));
         if let Some(detail) = stuck {
             self.events.push_back(RunEvent::Stuck {

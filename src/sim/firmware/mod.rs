@@ -152,6 +152,38 @@ pub struct Firmware {
     /// The flash file system.
     loader: loader::Loader,
     rng: ChaCha8Rng,
+    /// When sensors were read and motors driven, for the sense-to-act gap.
+    pub sense_act: SenseAct,
+}
+
+/// The sense-to-act gap on the brick's own clock: from the first sensor read after a drive
+/// (the earliest latch of the observation the next action is chosen from) to the next
+/// drive. The host can only estimate it from send times; the virtual brick knows it.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct SenseAct {
+    /// Pass of the first sensor read since the last drive.
+    first_read: Option<u64>,
+    /// The gap of the latest drive that followed a read, ms.
+    pub last_gap_ms: Option<u64>,
+}
+
+impl SenseAct {
+    /// Note telegram `t` served at pass `pass`.
+    fn note(&mut self, t: &[u8], pass: u64) {
+        match (t.first().map(|b| b & 0x01), t.get(1)) {
+            // GETINPUTVALUES, LSWRITE (the sonar's read), LSREAD, GETOUTPUTSTATE.
+            (Some(0), Some(0x07 | 0x0F | 0x10 | 0x06)) | (Some(1), Some(0x94)) => {
+                self.first_read.get_or_insert(pass);
+            }
+            // SETOUTPUTSTATE: the first one after a read is the drive the read decided.
+            (Some(0), Some(0x04)) => {
+                if let Some(r) = self.first_read.take() {
+                    self.last_gap_ms = Some(pass.saturating_sub(r));
+                }
+            }
+            _ => {}
+        }
+    }
 }
 
 impl Firmware {
@@ -182,6 +214,7 @@ impl Firmware {
             search: None,
             loader: loader::Loader::new(),
             rng,
+            sense_act: SenseAct::default(),
         }
     }
 
@@ -201,6 +234,7 @@ impl Firmware {
         let mut replies = Vec::new();
         if !self.ui.off {
             for (iface, t) in telegrams {
+                self.sense_act.note(t, self.pass);
                 if let Some(r) = self.interpret(*iface, t) {
                     replies.push((*iface, r));
                 }
@@ -302,6 +336,11 @@ impl VirtualBrick {
     /// brick is run.
     pub fn jam_wheels_at(&mut self, at: Option<Duration>) {
         self.jam_at = at;
+    }
+
+    /// The latest sense-to-act gap on the brick's clock ([`SenseAct`]).
+    pub fn sense_to_act(&self) -> Option<Duration> {
+        self.fw.sense_act.last_gap_ms.map(Duration::from_millis)
     }
 
     /// Bluetooth replies the UART dropped so far (both transmit slots busy).
