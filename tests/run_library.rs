@@ -270,13 +270,19 @@ fn steps_keep_their_deadlines_and_a_slow_reply_is_one_overrun() {
     let (rows, _) = nxt_learn::run::outputs::read_steps(&dir.join("steps.csv")).unwrap();
     let late: Vec<_> = rows.iter().filter(|r| r.period_ms > 275.0).collect();
     assert_eq!(late.len(), 1, "one long step");
-    // Every other step lasts one period: no burst of short steps to catch up.
-    let normal = rows
+    // Every other step lasts one period: no burst of short steps to catch up (those would be
+    // tens of ms short). The lead's margin is at most 5 ms, so an observation slower than the
+    // recent ones closes its step a few ms late now and then; p99 stays within 5 ms.
+    let mut devs: Vec<f64> = rows
         .iter()
         .skip(1)
         .filter(|r| r.period_ms <= 275.0)
-        .all(|r| (r.period_ms - 250.0).abs() < 1.0);
-    assert!(normal);
+        .map(|r| (r.period_ms - 250.0).abs())
+        .collect();
+    devs.sort_by(f64::total_cmp);
+    assert!(devs.iter().all(|d| *d < 10.0), "{devs:?}");
+    let p99 = devs[(devs.len() * 99 / 100).min(devs.len() - 1)];
+    assert!(p99 <= 5.0, "p99 |period - 250| = {p99} ms");
     // The observation under the bluetooth model takes tens of milliseconds.
     assert!(s.timing.observe.p50_ms > 30.0, "{:?}", s.timing);
 }

@@ -199,7 +199,8 @@ impl Rebuild {
                 ))]
             }
         };
-        let sense_to_act_us = value.get("sense_to_act_us").and_then(|v| v.as_u64());
+        // The step record's `gap_us` (the sense-to-act gap).
+        let sense_to_act_us = value.get("gap_us").and_then(|v| v.as_u64());
         let record: Record = match serde_json::from_value(value) {
             Ok(r) => r,
             Err(e) => {

@@ -4,7 +4,10 @@
 //!
 //! # The rules
 //! * **Lead**: an observation begins `lead` before the boundary, where lead is the slowest
-//!   of the last [`RECENT`] observations (begin to finish) plus 20 %, or
+//!   of the last [`RECENT`] observations (begin to finish) plus 20 %, at most [`MARGIN_MAX`]
+//!   (the action is chosen from what the observation latched at its begin, so every
+//!   millisecond of lead is a millisecond of sense-to-act gap: over Bluetooth a fifth of a
+//!   150 ms observation was 30 ms of gap spent waiting for the boundary), or
 //!   [`SONAR_HEAD_START`] before any was measured, and never more than 4/5 of the period (the
 //!   drive must come first: the sonar's transfer latches the distance, and s′ must see where
 //!   this step's action took the robot).
@@ -21,6 +24,9 @@ use crate::brick::SONAR_HEAD_START;
 
 /// How many recent observations decide the lead.
 pub const RECENT: usize = 16;
+
+/// The most the lead adds to the slowest recent observation.
+pub const MARGIN_MAX: Duration = Duration::from_millis(5);
 
 /// Steps between two overrun warnings.
 pub const WARN_EVERY: u64 = 40;
@@ -62,7 +68,7 @@ impl Schedule {
     pub fn lead(&self, period: Duration) -> Duration {
         let slowest = self.recent.iter().max().copied();
         slowest
-            .map_or(SONAR_HEAD_START, |d| d + d / 5)
+            .map_or(SONAR_HEAD_START, |d| d + (d / 5).min(MARGIN_MAX))
             .min(period * 4 / 5)
     }
 
@@ -117,14 +123,23 @@ mod tests {
     #[test]
     fn lead_is_the_slowest_of_the_last_sixteen_plus_a_fifth() {
         let mut s = Schedule::default();
-        s.note_observe(ms(50));
+        s.note_observe(ms(20));
         for _ in 0..15 {
             s.note_observe(ms(10));
         }
-        assert_eq!(s.lead(P), ms(60));
-        // The 50 ms one falls out of the window with the 17th observation.
+        assert_eq!(s.lead(P), ms(24));
+        // The 20 ms one falls out of the window with the 17th observation.
         s.note_observe(ms(10));
         assert_eq!(s.lead(P), ms(12));
+    }
+
+    #[test]
+    fn a_long_observation_gets_at_most_five_ms_of_margin() {
+        let mut s = Schedule::default();
+        s.note_observe(ms(20));
+        assert_eq!(s.lead(P), ms(24), "a fifth, under the cap");
+        s.note_observe(ms(150));
+        assert_eq!(s.lead(P), ms(155), "the cap, not 30 ms");
     }
 
     #[test]
