@@ -1,4 +1,5 @@
 #![allow(clippy::unwrap_used)]
+#![cfg(unix)] // umockdev, LD_PRELOAD and process groups: Linux only (Windows has no such bus)
 //! The USB link end to end through libusb: `nxt-learn virtual-brick --usb` puts virtual NXTs on
 //! an emulated bus (umockdev), and the unmodified binary (`--port usb`, rusb's libusb) and
 //! nxt-python's USB backend (pyusb) drive them there. Covers a real-time wander-3 run compared
