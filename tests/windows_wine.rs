@@ -349,6 +349,10 @@ fn windows_doctor_reaches_the_virtual_brick_through_com5() {
             "5",
             "--timeout",
             "2s",
+            // The COM port is what is checked here; the pipelining probe's default 200
+            // observations over the bluetooth latency took most of a minute under Wine.
+            "--probe",
+            "20",
         ],
     );
     assert!(doctor.status.success(), "{}", doctor.log());
