@@ -112,11 +112,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             tracing::warn!("cannot catch signal {sig}: {e}; Ctrl-C will not save the counts");
         }
     }
-    let names = |n: usize, f: &dyn Fn(usize) -> String| (0..n).map(f).collect::<Vec<_>>();
-    let mut counts = TransitionCounts::zeros(
-        names(task.n_states(), &|s| task.state_name(s).to_string()),
-        names(task.n_actions(), &|a| task.action_name(a).to_string()),
-    );
+    let mut counts = TransitionCounts::zeros(task.state_names(), task.action_names());
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let bar = crate::progress::bar(args.steps, args.json, "steps");
     let result = collect(

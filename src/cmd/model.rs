@@ -102,12 +102,7 @@ fn from_trace(mut args: FromTraceArgs) -> anyhow::Result<ExitCode> {
         text: trace.header.config.clone(),
     };
     let task = Task::from_source(&src).context("the config recorded in the trace does not load")?;
-    let states = (0..task.n_states())
-        .map(|s| task.state_name(s).to_string())
-        .collect();
-    let actions = (0..task.n_actions())
-        .map(|a| task.action_name(a).to_string())
-        .collect();
+    let (states, actions) = (task.state_names(), task.action_names());
     let pairs = transitions(&trace, &task);
     let (mut counts, skipped) =
         TransitionCounts::from_transitions(states, actions, pairs.iter().copied());

@@ -303,12 +303,8 @@ impl Rebuild {
             .flatten();
         let info = RunInfo {
             task: task.name().to_string(),
-            states: (0..task.n_states())
-                .map(|s| task.state_name(s).to_string())
-                .collect(),
-            actions: (0..task.n_actions())
-                .map(|a| task.action_name(a).to_string())
-                .collect(),
+            states: task.state_names(),
+            actions: task.action_names(),
             config_text: h.config.clone(),
             port: h.link.clone(),
             link_kind: h.link_kind,

@@ -417,12 +417,8 @@ impl QFile {
             task: task.name().to_string(),
             seed,
             steps: agent.steps(),
-            states: (0..task.n_states())
-                .map(|s| task.state_name(s).to_string())
-                .collect(),
-            actions: (0..task.n_actions())
-                .map(|a| task.action_name(a).to_string())
-                .collect(),
+            states: task.state_names(),
+            actions: task.action_names(),
             q: agent.q(),
             v: agent.v(),
             optimal: task.is_optimal(&policy),

@@ -219,6 +219,20 @@ impl Task {
         self.actions.len()
     }
 
+    /// Every state's name, in index order (the rows of a Q-table or counts file).
+    pub fn state_names(&self) -> Vec<String> {
+        (0..self.n_states())
+            .map(|s| self.state_name(s).to_string())
+            .collect()
+    }
+
+    /// Every action's name, in index order (the columns of a Q-table or counts file).
+    pub fn action_names(&self) -> Vec<String> {
+        (0..self.n_actions())
+            .map(|a| self.action_name(a).to_string())
+            .collect()
+    }
+
     /// A state's name (`"left bumper"`); `"?"` when out of range.
     pub fn state_name(&self, s: usize) -> &str {
         self.states.names.get(s).map_or("?", String::as_str)
