@@ -55,7 +55,7 @@ pub const SONAR_TOLERANCE_CM: u8 = 7;
 )]
 #[serde(rename_all = "lowercase")]
 pub enum PipelineMode {
-    /// Pipeline when the brick's stored probe passed (the in-process sim always can).
+    /// Pipeline when the brick's stored probe passed, and on the sim with Bluetooth timing.
     #[default]
     Auto,
     /// Always pipeline (on a link that can).
@@ -219,6 +219,10 @@ pub enum Target<'a> {
     Sim {
         /// The run injects `drop-back-to-back`.
         drops_back_to_back: bool,
+        /// The link imitates Bluetooth timing; with USB or no timing the sim decides as a
+        /// USB brick does (three round trips: they are 1–3 ms there, and pipelining would
+        /// gain nothing but a different telegram order from the hardware runs).
+        bluetooth_timing: bool,
     },
     /// A recording: the plan is the one recorded, whatever the mode.
     Replay {
@@ -251,9 +255,17 @@ pub fn decide(mode: PipelineMode, target: Target<'_>) -> PlanChoice {
         _ if mode == PipelineMode::On => choice(true, "--pipeline on".into()),
         Target::Sim {
             drops_back_to_back: true,
+            ..
         } => choice(
             false,
             "sim link with --fault drop-back-to-back: pipelined replies would be lost; three round trips".into(),
+        ),
+        Target::Sim {
+            bluetooth_timing: false,
+            ..
+        } => choice(
+            false,
+            "sim link without Bluetooth timing: round trips are short, as on USB; three round trips".into(),
         ),
         Target::Sim { .. } => choice(
             true,
@@ -550,7 +562,8 @@ mod tests {
             decide(
                 PipelineMode::Auto,
                 Target::Sim {
-                    drops_back_to_back: false
+                    drops_back_to_back: false,
+                    bluetooth_timing: true
                 }
             )
             .pipelined
@@ -559,7 +572,18 @@ mod tests {
             !decide(
                 PipelineMode::Auto,
                 Target::Sim {
-                    drops_back_to_back: true
+                    drops_back_to_back: false,
+                    bluetooth_timing: false
+                }
+            )
+            .pipelined
+        );
+        assert!(
+            !decide(
+                PipelineMode::Auto,
+                Target::Sim {
+                    drops_back_to_back: true,
+                    bluetooth_timing: true
                 }
             )
             .pipelined

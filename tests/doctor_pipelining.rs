@@ -5,7 +5,8 @@
 //! Bluetooth framing and timing): the pipelining probe passes and is stored per brick in the
 //! config directory (`NXT_LEARN_CONFIG_DIR`, a temporary one here); against a brick told to
 //! drop back-to-back replies it fails cleanly ("pipelining not reliable on this brick: …",
-//! within the reply timeout, no hang) and the stored result sends runs to three round trips;
+//! within the reply timeout, no hang); a following run pipelines on the brick that passed
+//! and falls back to three round trips, saying so, on the one that did not;
 //! and doctor fails (exit 1) when the sonar a task needs does not answer, saying what to
 //! check, while `--task wander1` (no sonar) is ready. Also the sim link's fault semantics as
 //! seen from `nxt-learn learn`: a reply fault on a no-reply telegram is reported, and
@@ -99,6 +100,34 @@ fn only_record(config_dir: &Path) -> pipeline::ProbeRecord {
     ProbeStore::in_dir(config_dir).get(&addr).unwrap().unwrap()
 }
 
+/// A 4-step real-time run of wander1 on `port` with the probe store in `cfg`: its console
+/// text and summary.json.
+#[cfg(unix)]
+fn short_run(dir: &Path, cfg: &Path, port: &str) -> (String, serde_json::Value) {
+    let run = dir.join("run");
+    let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        .args([
+            "--task",
+            "wander1",
+            "--port",
+            port,
+            "--steps",
+            "4",
+            "--no-keys",
+        ])
+        .arg("--run-dir")
+        .arg(&run)
+        .env(pipeline::CONFIG_DIR_ENV, cfg)
+        .output()
+        .unwrap();
+    let text =
+        String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    let summary =
+        serde_json::from_slice(&std::fs::read(run.join("summary.json")).unwrap()).unwrap();
+    (text, summary)
+}
+
 #[cfg(unix)]
 #[test]
 fn the_probe_passes_over_the_pty_and_is_stored_for_the_brick() {
@@ -128,6 +157,16 @@ fn the_probe_passes_over_the_pty_and_is_stored_for_the_brick() {
         },
     );
     assert!(c.pipelined, "{c:?}");
+    // A run on that brick pipelines, and says why in summary.json.
+    let (_, summary) = short_run(dir.path(), &cfg, &port);
+    assert_eq!(summary["plan"]["pipelined"], true, "{summary}");
+    assert!(
+        summary["plan"]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("pipelining probe of brick"),
+        "{summary}"
+    );
 }
 
 #[cfg(unix)]
@@ -160,6 +199,20 @@ fn the_probe_fails_cleanly_on_a_brick_that_drops_back_to_back_replies() {
     assert!(
         !c.pipelined && c.reason.contains("three round trips"),
         "{c:?}"
+    );
+    // A run on that brick falls back to three round trips and says so.
+    let (text, summary) = short_run(dir.path(), &cfg, &port);
+    assert!(
+        text.contains("observation plan: three round trips (pipelining not reliable on brick"),
+        "{text}"
+    );
+    assert_eq!(summary["plan"]["pipelined"], false, "{summary}");
+    assert!(
+        summary["plan"]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("pipelining not reliable"),
+        "{summary}"
     );
 }
 

@@ -31,6 +31,7 @@ fn choose_reads_the_store_in_the_config_dir() {
     assert_eq!(pipeline::config_dir().unwrap(), dir.path());
     let sim = Target::Sim {
         drops_back_to_back: false,
+        bluetooth_timing: true,
     };
     let (good, bad, unknown) = (
         "00:16:53:00:00:0A",

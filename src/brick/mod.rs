@@ -185,6 +185,10 @@ pub struct Observation {
     pub started: Duration,
     /// Time spent in the observation's exchanges (not the idle time between begin and finish).
     pub elapsed: Duration,
+    /// The first LSREAD found the sonar's transfer still running (`0x20` pending): the
+    /// observation was begun too short a time before it was finished, and it cost another
+    /// reply wait. The run loop lengthens its head start on this.
+    pub sonar_late: bool,
 }
 
 /// Firmware and protocol versions (GETFIRMWAREVERSION).
@@ -568,10 +572,10 @@ impl Brick {
         if picked.bumper_invalid {
             tracing::debug!("a bumper's data is marked invalid (just configured?)");
         }
-        let (sonar_cm, sonar_ok) = if self.opts.read_sonar {
+        let (sonar_cm, sonar_ok, sonar_late) = if self.opts.read_sonar {
             self.read_sonar(first_ls, &lsread, &mut tally)?
         } else {
-            (255, false)
+            (255, false, false)
         };
         self.last_tacho = (picked.left_tacho, picked.right_tacho);
         Ok(Observation {
@@ -585,6 +589,7 @@ impl Brick {
             round_trips: tally.round_trips,
             started,
             elapsed: tally.busy,
+            sonar_late,
         })
     }
 
@@ -646,24 +651,27 @@ impl Brick {
     }
 
     /// Finish the begun sonar transaction: LSREAD straight away, poll while pending, restart
-    /// on errors; 255 and `false` once the retries are spent.
+    /// on errors; 255 and `false` once the retries are spent. The third value: the first
+    /// LSREAD found the transfer pending.
     fn read_sonar(
         &mut self,
         mut reply: Option<Vec<u8>>,
         lsread: &[u8],
         tally: &mut Tally,
-    ) -> Result<(u8, bool), BrickError> {
+    ) -> Result<(u8, bool, bool), BrickError> {
         let mut polls = 0;
         let mut restarts = 0;
+        let mut late = None;
         loop {
             let r = match reply.take() {
                 Some(r) => r,
                 None => self.ask(lsread, Some(tally))?,
             };
             let outcome = wire::decode_ls_read(&r)?;
+            let was_late = *late.get_or_insert(matches!(outcome, wire::LsRead::Pending));
             let restart_after = match outcome {
                 wire::LsRead::Data(bytes) => match bytes.last() {
-                    Some(&cm) => return Ok((cm, true)),
+                    Some(&cm) => return Ok((cm, true, was_late)),
                     None => Duration::ZERO, // idle with nothing: our LSWRITE was not taken
                 },
                 wire::LsRead::Pending => {
@@ -685,7 +693,7 @@ impl Brick {
                     "sonar read failed after {} restarts",
                     self.opts.sonar_retries
                 );
-                return Ok((255, false));
+                return Ok((255, false, was_late));
             }
             self.wait(restart_after);
             polls = 0;
@@ -743,6 +751,7 @@ impl Brick {
             round_trips: tally.round_trips,
             started,
             elapsed: tally.busy,
+            sonar_late: false,
         })
     }
 

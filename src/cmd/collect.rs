@@ -191,9 +191,10 @@ fn collect(
 ) -> anyhow::Result<u64> {
     let Until { steps, stop, bar } = until;
     let step = Duration::from_millis(task.step_ms());
-    let mut s = task.state(&sensors(
-        &brick.observe().context("first observation failed")?,
-    ));
+    let mut s = task.state(
+        &sensors(&brick.observe().context("first observation failed")?),
+        task.rest_action(),
+    );
     let start = clock.now();
     for k in 1..=steps {
         if stop.load(Ordering::Relaxed) {
@@ -210,7 +211,7 @@ fn collect(
         let obs = brick
             .observe()
             .with_context(|| format!("step {k}: observation failed"))?;
-        let sp = task.state(&sensors(&obs));
+        let sp = task.state(&sensors(&obs), a);
         counts.add(s, a, sp);
         s = sp;
         bar.inc(1);

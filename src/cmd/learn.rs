@@ -60,11 +60,10 @@ pub struct LinkArgs {
     #[arg(long = "fault", value_name = "FAULT", value_parser = ranges::fault)]
     pub faults: Vec<Fault>,
     /// Observation plan: auto (pipelined on a brick whose `nxt-learn doctor` pipelining
-    /// probe passed, and on the sim; three round trips otherwise), on, or off. The choice and
-    /// its reason go into summary.json ("plan") and the trace (a "plan" event). Off by
-    /// default for now: the step schedule is still tuned for three round trips, and with
-    /// pipelining its first steps miss their deadline by up to 25 ms.
-    #[arg(long, value_enum, default_value = "off", value_name = "MODE")]
+    /// probe passed, and on the sim with Bluetooth timing; three round trips otherwise), on,
+    /// or off. The choice and its reason go into summary.json ("plan") and the trace (a
+    /// "plan" event).
+    #[arg(long, value_enum, default_value = "auto", value_name = "MODE")]
     pub pipeline: crate::pipeline::PipelineMode,
     /// Reconnection attempts when the link is lost (0 = stop at once; the run is saved; 0 … 16).
     #[arg(long, default_value_t = 3, value_name = "N", value_parser = ranges::reconnect_tries)]

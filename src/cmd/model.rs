@@ -76,7 +76,7 @@ pub fn transitions(trace: &Trace, task: &Task) -> Vec<(usize, usize, usize)> {
             Record::Step(s) => Some((
                 s.state,
                 s.action,
-                task.state(&super::relearn::sensors_of(s)),
+                task.state(&super::relearn::sensors_of(s), s.action),
             )),
             _ => None,
         })
@@ -234,8 +234,11 @@ mod tests {
         let t = read_trace(&p).unwrap();
         let src = crate::configs::find(crate::configs::ConfigKind::Top, "wander1").unwrap();
         let task = Task::from_source(&src).unwrap();
-        let free = task.state(&super::super::relearn::sensors_of(&step(0, 0, 0)));
-        let hit = task.state(&super::super::relearn::sensors_of(&bumped(step(0, 0, 0))));
+        let free = task.state(&super::super::relearn::sensors_of(&step(0, 0, 0)), 0);
+        let hit = task.state(
+            &super::super::relearn::sensors_of(&bumped(step(0, 0, 0))),
+            0,
+        );
         assert_ne!(free, hit);
         assert_eq!(
             transitions(&t, &task),

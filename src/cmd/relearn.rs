@@ -200,7 +200,7 @@ pub fn relearn(
                 let state =
                     chained.or((follow_changes && s.state < task.n_states()).then_some(s.state));
                 let sensors = sensors_of(s);
-                let next = task.state(&sensors);
+                let next = task.state(&sensors, s.action);
                 let reward = task.reward(&sensors, s.left_delta, s.right_delta);
                 match state {
                     Some(state) if !exploiting => agent.learn(state, s.action, reward, next),
@@ -447,7 +447,7 @@ mod tests {
         let mut s = 0;
         for r in &steps {
             let sens = sensors_of(r);
-            let next = task.state(&sens);
+            let next = task.state(&sens, r.action);
             want.learn(
                 s,
                 r.action,
@@ -530,7 +530,7 @@ mod tests {
                 want.set_params(got.agent.params());
             }
             let sens = sensors_of(&step(n, false, 200, 3));
-            let next = t.state(&sens);
+            let next = t.state(&sens, 3);
             want.learn(next, 3, t.reward(&sens, 200, 200), next);
         }
         assert_eq!(got.agent.q(), want.q(), "alpha 0.5 applies from step 3 on");

@@ -343,7 +343,7 @@ impl Rebuild {
             sonar_cm: s.sonar_cm,
         };
         let state = self.chained.unwrap_or(s.state);
-        let next = task.state(&sensors);
+        let next = task.state(&sensors, s.action);
         let reward = task.reward(&sensors, s.left_delta, s.right_delta);
         let learned = !self.exploiting && matches!(self.source, TableSource::Relearn);
         if learned {

@@ -224,7 +224,7 @@ impl TryFrom<Unchecked> for Agent {
             return bad(what);
         }
         if let Some(o) = &u.optimal {
-            if o.allowed().len() != ns || o.allowed().iter().flatten().any(|a| *a >= na) {
+            if o.n_states() != ns || o.allowed().iter().flatten().any(|a| *a >= na) {
                 return bad(format!("the optimal set does not fit {ns} x {na}"));
             }
         }

@@ -59,6 +59,12 @@ impl SimLinkOptions {
     pub fn drops_back_to_back(&self) -> bool {
         self.faults.contains(&Fault::DropBackToBack)
     }
+
+    /// True when the link imitates Bluetooth timing (round trips of tens of ms), where a run
+    /// pipelines its observation as it would on a probed Bluetooth brick.
+    pub fn imitates_bluetooth(&self) -> bool {
+        self.link_model.transport() == crate::sim::link_model::Transport::Bluetooth
+    }
 }
 
 /// The virtual brick behind `link` (through any wrappers), when it is a sim link.

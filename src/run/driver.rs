@@ -136,6 +136,8 @@ pub(super) struct PlanRequest {
     pub mode: PipelineMode,
     /// A sim link told to drop back-to-back replies.
     pub drops_back_to_back: bool,
+    /// A sim link with Bluetooth timing.
+    pub sim_bluetooth: bool,
 }
 
 /// What [`Driver::new`] is built from.
@@ -187,15 +189,12 @@ impl<'h> Driver<'h> {
         let info = brick.setup()?;
         let choice = plan_for(&self.plan_request, brick, &info.device.bt_address);
         brick.set_pipeline(choice.pipelined);
-        tracing::info!(
-            "observation plan: {} ({})",
-            if choice.pipelined {
-                "pipelined"
-            } else {
-                "three round trips"
-            },
-            choice.reason
-        );
+        if !choice.pipelined && brick.link_mut().kind() == LinkKind::Bluetooth {
+            // Over Bluetooth three round trips triple the sense-to-act gap: worth a warning.
+            tracing::warn!("observation plan: three round trips ({})", choice.reason);
+        } else {
+            tracing::info!("observation plan: {}", plan_detail(&choice));
+        }
         if let Some(w) = &self.trace {
             if let Err(e) = w.event(self.machine.step(), "plan", &plan_detail(&choice)) {
                 tracing::warn!("cannot record the observation plan: {e}");
@@ -424,6 +423,7 @@ fn plan_for(req: &PlanRequest, brick: &mut Brick, bt_address: &str) -> PlanChoic
         },
         _ => Target::Sim {
             drops_back_to_back: req.drops_back_to_back,
+            bluetooth_timing: req.sim_bluetooth,
         },
     };
     crate::pipeline::choose(req.mode, kind, bt_address, target)

@@ -7,13 +7,22 @@
 //!   of the last [`RECENT`] observations (begin to finish) plus 20 %, at most [`MARGIN_MAX`]
 //!   (the action is chosen from what the observation latched at its begin, so every
 //!   millisecond of lead is a millisecond of sense-to-act gap: over Bluetooth a fifth of a
-//!   150 ms observation was 30 ms of gap spent waiting for the boundary), or
-//!   [`SONAR_HEAD_START`] before any was measured, and never more than 4/5 of the period (the
+//!   150 ms observation was 30 ms of gap spent waiting for the boundary), or the head start
+//!   before any was measured, and never more than 4/5 of the period (the
 //!   drive must come first: the sonar's transfer latches the distance, and s′ must see where
 //!   this step's action took the robot).
 //! * **Overrun**: a step whose observation finished more than 10 % of a period after its
 //!   boundary. The schedule then restarts from the moment the step closed (no burst of short
 //!   steps to catch up); otherwise the next boundary is exactly one period on.
+//! * **Head start**: the sonar's LSWRITE goes out this long before the rest of the
+//!   observation, so that its I²C transfer is done when the LSREAD arrives. It starts at
+//!   [`HEAD_START_INITIAL`] and adapts to the link, never below [`SONAR_HEAD_START`]: every LSREAD that still found the transfer
+//!   running adds [`HEAD_START_STEP_UP`] (such a read costs a whole extra reply wait, and the
+//!   slowest observation sets the lead of the next [`RECENT`]), every [`HEAD_START_CALM`]
+//!   observations without one take a millisecond back. Over a link whose request delays
+//!   jitter by more than the transfer takes (Bluetooth: 10–20 ms), a pipelined LSREAD can
+//!   overtake the LSWRITE's transfer by that jitter; over USB, or with three round trips, the
+//!   head start stays at its floor.
 //! * **Warnings** about overruns come at most once per [`WARN_EVERY`] steps (10 s real time),
 //!   the first one always.
 
@@ -26,13 +35,29 @@ use crate::brick::SONAR_HEAD_START;
 pub const RECENT: usize = 16;
 
 /// The most the lead adds to the slowest recent observation.
-pub const MARGIN_MAX: Duration = Duration::from_millis(5);
+pub const MARGIN_MAX: Duration = Duration::from_millis(1);
 
 /// Steps between two overrun warnings.
 pub const WARN_EVERY: u64 = 40;
 
+/// What one late sonar read adds to the head start.
+pub const HEAD_START_STEP_UP: Duration = Duration::from_millis(3);
+
+/// On-time sonar reads after which the head start shrinks by a millisecond.
+pub const HEAD_START_CALM: u32 = 200;
+
+/// The head start a run begins with: the sonar's ≈5 ms transfer, plus the 10 ms that one
+/// telegram's request delay may differ from the next one's over Bluetooth (10–20 ms, protocol
+/// reference Part II §7), plus a pass. Starting short and growing on late reads would cost
+/// an overrun per late read early in every run; starting here and shrinking while calm
+/// costs nothing on links that need less.
+pub const HEAD_START_INITIAL: Duration = Duration::from_millis(16);
+
+/// The longest head start: a fifth of a thesis step.
+pub const HEAD_START_MAX: Duration = Duration::from_millis(50);
+
 /// Where the schedule stands.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct Schedule {
     /// The current step's boundary (its start).
     boundary: Duration,
@@ -42,6 +67,23 @@ pub struct Schedule {
     recent: VecDeque<Duration>,
     /// Step of the last overrun warning.
     warned_at: u64,
+    /// Head start beyond [`SONAR_HEAD_START`].
+    extra_head: Duration,
+    /// Sonar reads on time since the head start last changed.
+    calm: u32,
+}
+
+impl Default for Schedule {
+    fn default() -> Self {
+        Self {
+            boundary: Duration::ZERO,
+            last_end: Duration::ZERO,
+            recent: VecDeque::new(),
+            warned_at: 0,
+            extra_head: HEAD_START_INITIAL - SONAR_HEAD_START,
+            calm: 0,
+        }
+    }
 }
 
 impl Schedule {
@@ -59,6 +101,26 @@ impl Schedule {
         self.recent.push_back(d);
     }
 
+    /// How long before finishing an observation to begin it (see the module's rules).
+    pub fn head_start(&self) -> Duration {
+        SONAR_HEAD_START + self.extra_head
+    }
+
+    /// Whether the observation's first LSREAD found the sonar's transfer still running.
+    pub fn note_sonar(&mut self, late: bool) {
+        if late {
+            self.extra_head =
+                (self.extra_head + HEAD_START_STEP_UP).min(HEAD_START_MAX - SONAR_HEAD_START);
+            self.calm = 0;
+            return;
+        }
+        self.calm += 1;
+        if self.calm >= HEAD_START_CALM {
+            self.extra_head = self.extra_head.saturating_sub(Duration::from_millis(1));
+            self.calm = 0;
+        }
+    }
+
     /// The boundary the current step ends at.
     pub fn end(&self, period: Duration) -> Duration {
         self.boundary + period
@@ -68,7 +130,7 @@ impl Schedule {
     pub fn lead(&self, period: Duration) -> Duration {
         let slowest = self.recent.iter().max().copied();
         slowest
-            .map_or(SONAR_HEAD_START, |d| d + (d / 5).min(MARGIN_MAX))
+            .map_or(self.head_start(), |d| d + (d / 5).min(MARGIN_MAX))
             .min(period * 4 / 5)
     }
 
@@ -114,32 +176,66 @@ mod tests {
     }
 
     #[test]
-    fn lead_is_the_sonar_head_start_until_something_was_measured() {
+    fn lead_is_the_head_start_until_something_was_measured() {
         let s = Schedule::default();
-        assert_eq!(s.lead(P), SONAR_HEAD_START);
-        assert_eq!(s.begin_at(P), P - SONAR_HEAD_START);
+        assert_eq!(s.lead(P), HEAD_START_INITIAL);
+        assert_eq!(s.begin_at(P), P - HEAD_START_INITIAL);
     }
 
     #[test]
-    fn lead_is_the_slowest_of_the_last_sixteen_plus_a_fifth() {
+    fn lead_is_the_slowest_of_the_last_sixteen_plus_a_margin() {
         let mut s = Schedule::default();
         s.note_observe(ms(20));
         for _ in 0..15 {
             s.note_observe(ms(10));
         }
-        assert_eq!(s.lead(P), ms(24));
+        assert_eq!(s.lead(P), ms(20) + MARGIN_MAX);
         // The 20 ms one falls out of the window with the 17th observation.
         s.note_observe(ms(10));
-        assert_eq!(s.lead(P), ms(12));
+        assert_eq!(s.lead(P), ms(10) + MARGIN_MAX);
     }
 
     #[test]
-    fn a_long_observation_gets_at_most_five_ms_of_margin() {
+    fn the_margin_is_a_fifth_of_a_short_observation_and_at_most_the_cap() {
         let mut s = Schedule::default();
-        s.note_observe(ms(20));
-        assert_eq!(s.lead(P), ms(24), "a fifth, under the cap");
+        s.note_observe(Duration::from_micros(2500));
+        assert_eq!(
+            s.lead(P),
+            Duration::from_micros(3000),
+            "a fifth, under the cap"
+        );
         s.note_observe(ms(150));
-        assert_eq!(s.lead(P), ms(155), "the cap, not 30 ms");
+        assert_eq!(s.lead(P), ms(150) + MARGIN_MAX, "the cap, not 30 ms");
+    }
+
+    #[test]
+    fn the_head_start_grows_with_late_sonar_reads_and_shrinks_when_calm() {
+        let mut s = Schedule::default();
+        assert_eq!(s.head_start(), HEAD_START_INITIAL);
+        s.note_sonar(true);
+        s.note_sonar(true);
+        let grown = HEAD_START_INITIAL + HEAD_START_STEP_UP * 2;
+        assert_eq!(s.head_start(), grown);
+        for _ in 0..HEAD_START_CALM - 1 {
+            s.note_sonar(false);
+        }
+        assert_eq!(s.head_start(), grown, "not calm for long enough");
+        s.note_sonar(false);
+        assert_eq!(s.head_start(), grown - ms(1));
+        // A late read starts the count again.
+        s.note_sonar(true);
+        for _ in 0..HEAD_START_CALM - 1 {
+            s.note_sonar(false);
+        }
+        assert_eq!(s.head_start(), grown - ms(1) + HEAD_START_STEP_UP);
+        for _ in 0..100 {
+            s.note_sonar(true);
+        }
+        assert_eq!(s.head_start(), HEAD_START_MAX);
+        for _ in 0..HEAD_START_CALM * 100 {
+            s.note_sonar(false);
+        }
+        assert_eq!(s.head_start(), SONAR_HEAD_START, "never below the floor");
     }
 
     #[test]

@@ -381,6 +381,7 @@ fn start<'h>(
         plan_request: PlanRequest {
             mode: cfg.pipeline,
             drops_back_to_back: cfg.sim.drops_back_to_back(),
+            sim_bluetooth: cfg.sim.imitates_bluetooth(),
         },
         hooks,
         recorder,

@@ -145,8 +145,8 @@ pub struct RunConfig {
     /// mutex only so that `RunConfig` stays `Clone`.
     pub remote_controls: Option<RemoteControls>,
     /// Observation plan: pipelined where the brick is known to keep back-to-back replies
-    /// (`auto`), always (`on`) or never (`off`, the default for now: the step schedule is
-    /// still tuned for three round trips); see [`crate::pipeline::decide`].
+    /// (`auto`, the default), always (`on`) or never (`off`); see
+    /// [`crate::pipeline::decide`].
     pub pipeline: crate::pipeline::PipelineMode,
     /// Battery and stuck-wheel checks.
     pub health: HealthSettings,
@@ -178,7 +178,7 @@ impl RunConfig {
             mode: Mode::Learn,
             timeout: Duration::from_secs(1),
             remote_controls: None,
-            pipeline: crate::pipeline::PipelineMode::Off,
+            pipeline: crate::pipeline::PipelineMode::Auto,
             health: HealthSettings::default(),
         }
     }

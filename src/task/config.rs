@@ -9,7 +9,7 @@ use serde::Deserialize;
 use toml::Spanned;
 
 use super::params::{Arithmetic, Exploration, LearningParams, Schedule, UpdateRule};
-use super::{Action, ConfigError, OptimalSet, RewardSpec, StateSpec};
+use super::{Action, AfterPrevious, ConfigError, OptimalSet, RewardSpec, StateSpec};
 use crate::configs::{ConfigSource, Located};
 
 #[derive(Debug, Deserialize)]
@@ -35,6 +35,8 @@ struct RawStates {
     sonar_cm: Option<Spanned<Vec<Spanned<i64>>>>,
     map: Spanned<Vec<Spanned<Vec<Spanned<i64>>>>>,
     names: Spanned<Vec<String>>,
+    #[serde(default)]
+    previous_action: bool,
 }
 
 #[derive(Debug, Deserialize)]
@@ -141,8 +143,12 @@ pub(super) fn parse(src: &ConfigSource) -> Result<Parsed, ConfigError> {
             ),
         ));
     }
-    let states = states(&cx, &raw.states)?;
+    let mut states = states(&cx, &raw.states)?;
     let actions = actions(&cx, &raw.actions)?;
+    let sensor_states = states.names.len();
+    if states.previous_action {
+        states.names = after_previous_names(&states.names, &actions);
+    }
     let cells = states.names.len().saturating_mul(actions.len());
     if cells > super::MAX_CELLS {
         return Err(cx.err(
@@ -158,7 +164,20 @@ pub(super) fn parse(src: &ConfigSource) -> Result<Parsed, ConfigError> {
     let reward = reward(&cx, &raw.reward)?;
     let learning = learning(&cx, &raw.learning)?;
     let optimal = match &raw.optimal {
-        Some(o) => Some(optimal(&cx, o, states.names.len(), actions.len())?),
+        Some(o) => {
+            let set = optimal(&cx, o, sensor_states, actions.len())?;
+            Some(if states.previous_action {
+                set.after_previous(AfterPrevious {
+                    actions: actions.len(),
+                    rest: actions
+                        .iter()
+                        .position(|a| a.left == 0 && a.right == 0)
+                        .unwrap_or(0),
+                })
+            } else {
+                set
+            })
+        }
         None => None,
     };
     Ok(Parsed {
@@ -261,7 +280,21 @@ fn states(cx: &Ctx<'_>, raw: &RawStates) -> Result<StateSpec, ConfigError> {
         sonar_cm: sonar,
         map,
         names: raw.names.get_ref().clone(),
+        previous_action: raw.previous_action,
     })
+}
+
+/// Row names of a task with the previous action in its state: each sensor state once per
+/// action, in row order (`sensor_state · actions + previous`).
+fn after_previous_names(sensor_states: &[String], actions: &[Action]) -> Vec<String> {
+    sensor_states
+        .iter()
+        .flat_map(|s| {
+            actions
+                .iter()
+                .map(move |a| format!("{s}, after {}", a.name))
+        })
+        .collect()
 }
 
 fn power(cx: &Ctx<'_>, p: &Spanned<i64>) -> Result<i8, ConfigError> {

@@ -64,27 +64,83 @@ pub enum ConfigError {
 }
 
 /// The set of optimal policies: for each state, the actions that are optimal there.
+///
+/// For a task whose state includes the previous action (`[states] previous_action = true`)
+/// the table is the thesis's, per sensor state, and a policy counts as optimal when it
+/// behaves like the table in closed loop: started from rest, and then after every action it
+/// itself takes, each sensor state gets one of its optimal actions. States reachable only
+/// through an action the policy never takes (say "obstacle near, after stop" once stop is
+/// never chosen) do not count: the robot following the policy never is in them.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct OptimalSet {
     allowed: Vec<Vec<usize>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    after_previous: Option<AfterPrevious>,
+}
+
+/// How the rows of a task with the previous action in its state are laid out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct AfterPrevious {
+    /// Actions of the task: row `sensor_state · actions + previous`.
+    pub actions: usize,
+    /// The action in effect before the first step (motors off).
+    pub rest: usize,
 }
 
 impl OptimalSet {
     /// From per-state lists of optimal (0-based) actions.
     pub fn new(allowed: Vec<Vec<usize>>) -> Self {
-        Self { allowed }
+        Self {
+            allowed,
+            after_previous: None,
+        }
     }
 
-    /// True when every state's action is one of its optimal actions.
+    /// The same table for a task whose rows also carry the previous action.
+    pub fn after_previous(self, layout: AfterPrevious) -> Self {
+        Self {
+            after_previous: Some(layout),
+            ..self
+        }
+    }
+
+    /// Rows of the Q-table this set judges.
+    pub fn n_states(&self) -> usize {
+        self.allowed.len() * self.after_previous.map_or(1, |l| l.actions)
+    }
+
+    /// True when `policy` is optimal (see the type's description).
     pub fn contains(&self, policy: &[usize]) -> bool {
-        policy.len() == self.allowed.len()
-            && policy
+        if policy.len() != self.n_states() {
+            return false;
+        }
+        let Some(l) = self.after_previous else {
+            return policy
                 .iter()
                 .zip(&self.allowed)
-                .all(|(a, ok)| ok.contains(a))
+                .all(|(a, ok)| ok.contains(a));
+        };
+        // The previous actions the policy can be in: rest, then whatever it chooses.
+        let mut reached = vec![false; l.actions];
+        let mut todo = vec![l.rest.min(l.actions.saturating_sub(1))];
+        while let Some(prev) = todo.pop() {
+            if std::mem::replace(&mut reached[prev], true) {
+                continue;
+            }
+            for (sensor_state, ok) in self.allowed.iter().enumerate() {
+                let a = policy[sensor_state * l.actions + prev];
+                if !ok.contains(&a) {
+                    return false;
+                }
+                if a < l.actions && !reached[a] {
+                    todo.push(a);
+                }
+            }
+        }
+        true
     }
 
-    /// The optimal actions per state.
+    /// The optimal actions per sensor state.
     pub fn allowed(&self) -> &[Vec<usize>] {
         &self.allowed
     }
@@ -95,9 +151,15 @@ impl OptimalSet {
 struct StateSpec {
     /// Inclusive upper bounds of the sonar ranges (NXC `<=`); empty = no sonar.
     sonar_cm: Vec<u8>,
-    /// `map[range][bumpers]` → state (0-based); bumpers = left + 2·right.
+    /// `map[range][bumpers]` → sensor state (0-based); bumpers = left + 2·right.
     map: Vec<[usize; 4]>,
+    /// The Q-table's row names: the sensor states', or with `previous_action` each sensor
+    /// state once per action ("no contact, after forward").
     names: Vec<String>,
+    /// The state also holds the action of the step before (`[states] previous_action`): a
+    /// host-side loop acts some 60 ms after it senses, so for that long the previous
+    /// action still drives the robot, and a state without it is not Markov any more.
+    previous_action: bool,
 }
 
 /// One action: a name and the two wheel powers.
@@ -257,11 +319,42 @@ impl Task {
             .unwrap_or(self.states.sonar_cm.len())
     }
 
-    /// The state (0-based) for these sensor readings.
-    pub fn state(&self, sensors: &Sensors) -> usize {
+    /// The state (0-based) for these sensor readings, reached by action `previous` (the
+    /// step's own action for its s′; [`Task::rest_action`] after a fresh start). `previous`
+    /// only counts for a task with `previous_action`.
+    pub fn state(&self, sensors: &Sensors, previous: usize) -> usize {
         let bumpers = usize::from(sensors.left_bumper) + 2 * usize::from(sensors.right_bumper);
         let range = self.sonar_range(sensors.sonar_cm);
-        self.states.map[range][bumpers]
+        let sensor_state = self.states.map[range][bumpers];
+        if self.states.previous_action {
+            let n = self.n_actions();
+            sensor_state * n + previous.min(n.saturating_sub(1))
+        } else {
+            sensor_state
+        }
+    }
+
+    /// The action in effect before a run's first step or after a pause: the first one with
+    /// both wheels at power 0 ("stop"), else the first action.
+    pub fn rest_action(&self) -> usize {
+        self.actions
+            .iter()
+            .position(|a| a.left == 0 && a.right == 0)
+            .unwrap_or(0)
+    }
+
+    /// Whether the state includes the previous action (`[states] previous_action`).
+    pub fn has_previous_action(&self) -> bool {
+        self.states.previous_action
+    }
+
+    /// The sensor state part of a state (the state itself without `previous_action`).
+    fn sensor_state(&self, s: usize) -> usize {
+        if self.states.previous_action {
+            s / self.n_actions().max(1)
+        } else {
+            s
+        }
     }
 
     /// The reward of a step from the wheels' rotation during it (degrees, forward positive)
@@ -286,6 +379,7 @@ impl Task {
     /// The bumpers (left, right) a state stands for, from the state map; (false, false) when
     /// the state is out of range.
     pub fn state_bumpers(&self, s: usize) -> (bool, bool) {
+        let s = self.sensor_state(s);
         self.states
             .map
             .iter()
@@ -399,7 +493,10 @@ impl Task {
                 .layout_difference(newer)
                 .unwrap_or_else(|| format!("{what} differ")),
         };
-        if self.states.names != newer.states.names || self.states.map != newer.states.map {
+        if self.states.names != newer.states.names
+            || self.states.map != newer.states.map
+            || self.states.previous_action != newer.states.previous_action
+        {
             return Err(changed("states"));
         }
         let names = |t: &Task| t.actions.iter().map(|a| a.name.clone()).collect::<Vec<_>>();

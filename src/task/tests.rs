@@ -46,25 +46,25 @@ fn shipped_tasks_load_with_thesis_sizes() {
 #[test]
 fn states_follow_thesis_numbering() {
     let w1 = Task::load("wander1").unwrap();
-    assert_eq!(w1.state(&sensors(false, false, 10)), 0);
-    assert_eq!(w1.state(&sensors(true, false, 10)), 1);
-    assert_eq!(w1.state(&sensors(false, true, 10)), 2);
-    assert_eq!(w1.state(&sensors(true, true, 255)), 3);
+    assert_eq!(w1.state(&sensors(false, false, 10), 0), 0);
+    assert_eq!(w1.state(&sensors(true, false, 10), 0), 1);
+    assert_eq!(w1.state(&sensors(false, true, 10), 0), 2);
+    assert_eq!(w1.state(&sensors(true, true, 255), 0), 3);
     let w2 = Task::load("wander2").unwrap();
-    assert_eq!(w2.state(&sensors(false, false, 25)), 0);
-    assert_eq!(w2.state(&sensors(false, false, 26)), 4);
+    assert_eq!(w2.state(&sensors(false, false, 25), 0), 0);
+    assert_eq!(w2.state(&sensors(false, false, 26), 0), 4);
     assert_eq!(
-        w2.state(&sensors(false, false, 255)),
+        w2.state(&sensors(false, false, 255), 0),
         4,
         "no echo counts as far"
     );
-    assert_eq!(w2.state(&sensors(true, false, 200)), 1);
+    assert_eq!(w2.state(&sensors(true, false, 200), 0), 1);
     let w3 = Task::load("wander3").unwrap();
-    assert_eq!(w3.state(&sensors(false, false, 25)), 0);
-    assert_eq!(w3.state(&sensors(true, false, 50)), 5);
-    assert_eq!(w3.state(&sensors(false, true, 75)), 10);
-    assert_eq!(w3.state(&sensors(true, true, 76)), 15);
-    assert_eq!(w3.state(&sensors(false, false, 255)), 12);
+    assert_eq!(w3.state(&sensors(false, false, 25), 0), 0);
+    assert_eq!(w3.state(&sensors(true, false, 50), 0), 5);
+    assert_eq!(w3.state(&sensors(false, true, 75), 0), 10);
+    assert_eq!(w3.state(&sensors(true, true, 76), 0), 15);
+    assert_eq!(w3.state(&sensors(false, false, 255), 0), 12);
 }
 
 #[test]
@@ -237,4 +237,69 @@ fn too_many_states_times_actions_is_refused_before_allocating() {
     text = text.replacen("[reward]", &format!("{extra}\n[reward]"), 1);
     let e = Task::from_source(&src(&text)).unwrap_err().to_string();
     assert!(e.contains("at most 64"), "{e}");
+}
+
+/// wander-1 with `[states] previous_action = true`.
+fn wander1_after_previous() -> Task {
+    let text = Task::load("wander1")
+        .unwrap()
+        .source_text()
+        .replace("[states]\n", "[states]\nprevious_action = true\n");
+    Task::from_source(&ConfigSource {
+        origin: "test".into(),
+        path: None,
+        text,
+    })
+    .unwrap()
+}
+
+#[test]
+fn previous_action_multiplies_the_states_by_the_actions() {
+    let t = wander1_after_previous();
+    assert!(t.has_previous_action());
+    assert_eq!((t.n_states(), t.n_actions()), (16, 4));
+    assert_eq!(t.state_name(0), "no contact, after stop");
+    assert_eq!(t.state_name(7), "left bumper, after forward");
+    assert_eq!(t.rest_action(), 0);
+    // Row = sensor state · actions + previous action.
+    assert_eq!(t.state(&sensors(true, false, 255), 3), 7);
+    assert_eq!(t.state(&sensors(false, false, 255), 9), 3, "clamped");
+    assert_eq!(t.state_bumpers(7), (true, false));
+    // The plain task ignores the previous action.
+    let plain = Task::load("wander1").unwrap();
+    assert_eq!(plain.state(&sensors(true, false, 255), 3), 1);
+    // A Q-table of one does not fit the other.
+    assert!(plain.diff(&t).is_err());
+}
+
+#[test]
+fn previous_action_policies_are_judged_in_closed_loop() {
+    let t = wander1_after_previous();
+    // Table 3.3 everywhere (s4 turning right): optimal.
+    let thesis: Vec<usize> = (0..16).map(|s| [3, 2, 1, 2][s / 4]).collect();
+    assert_eq!(t.is_optimal(&thesis), Some(true));
+    // After an action it takes, a wrong choice counts: "no contact, after forward" → stop.
+    let mut used = thesis.clone();
+    used[3] = 0;
+    assert_eq!(t.is_optimal(&used), Some(false));
+    // From rest ("after stop") the policy must be right too.
+    let mut from_rest = thesis;
+    from_rest[4] = 1; // "left bumper, after stop" → left turn
+    assert_eq!(t.is_optimal(&from_rest), Some(false));
+}
+
+#[test]
+fn states_behind_an_action_the_policy_never_takes_do_not_count() {
+    // Two sensor states, three actions, rest = action 0; action 1 is optimal everywhere.
+    let set = OptimalSet::new(vec![vec![1], vec![1]]).after_previous(AfterPrevious {
+        actions: 3,
+        rest: 0,
+    });
+    assert_eq!(set.n_states(), 6);
+    // Rows: sensor state · 3 + previous. After rest (0) and after 1 it must choose 1; what
+    // it would do after 2 (rows 2 and 5) never happens.
+    assert!(set.contains(&[1, 1, 0, 1, 1, 2]));
+    assert!(!set.contains(&[1, 0, 0, 1, 1, 2]), "after its own action 1");
+    assert!(!set.contains(&[1, 1, 0, 2, 1, 2]), "from rest");
+    assert!(!set.contains(&[1, 1, 0]), "wrong length");
 }

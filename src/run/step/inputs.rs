@@ -3,7 +3,7 @@
 use std::time::Duration;
 
 use super::{Action, LostAt, Phase, ReconnectError, RunEvent, StepMachine, PAUSE_TICK};
-use crate::brick::{BrickError, Observation, SONAR_HEAD_START};
+use crate::brick::{BrickError, Observation};
 use crate::run::controls::Control;
 use crate::run::types::ExitReason;
 
@@ -85,7 +85,7 @@ impl StepMachine {
             return self.step_failed(e);
         }
         f.began = t0;
-        self.timer = Some(t0 + SONAR_HEAD_START);
+        self.timer = Some(t0 + self.schedule.head_start());
         self.phase = Phase::WaitFinish(f);
     }
 
@@ -93,6 +93,9 @@ impl StepMachine {
     /// knows it on its clock), read after the step's drive reached it; it replaces the
     /// host's estimate.
     pub fn handle_brick_gap(&mut self, gap: Option<Duration>) {
+        if self.decided_fresh {
+            return;
+        }
         if let (Phase::Finishing(f), Some(g)) = (&mut self.phase, gap) {
             f.gap = Some(g);
         }
@@ -105,11 +108,13 @@ impl StepMachine {
         };
         // The next action is chosen from this observation, which began at `f.began`.
         self.decided_from = Some(f.began);
+        self.decided_fresh = false;
         let obs = match res {
             Ok(o) => o,
             Err(e) => return self.step_failed(e),
         };
         self.schedule.note_observe(done.saturating_sub(f.began));
+        self.schedule.note_sonar(obs.sonar_late);
         // Headroom: the part of the period not spent talking to the brick.
         let slack = f.period.saturating_sub(f.drive_time + obs.elapsed);
         self.timer = Some(f.end);

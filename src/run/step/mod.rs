@@ -208,6 +208,10 @@ pub struct StepMachine {
     uncommitted: Option<u64>,
     /// When the observation the next action is chosen from began (its first read went out).
     decided_from: Option<Duration>,
+    /// The current step's action was chosen from a fresh observation (start, pause,
+    /// reconnection), not a step's: the brick's own gap would count from whatever it read
+    /// before (the set-up's sonar check), so the host's estimate stands.
+    decided_fresh: bool,
 }
 
 impl StepMachine {
@@ -239,6 +243,7 @@ impl StepMachine {
             events: VecDeque::new(),
             uncommitted: None,
             decided_from: None,
+            decided_fresh: false,
         }
     }
 

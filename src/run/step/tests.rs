@@ -60,6 +60,7 @@ pub(super) fn obs(tacho: i32, elapsed: Duration) -> Observation {
         round_trips: 2,
         started: Duration::ZERO,
         elapsed,
+        sonar_late: false,
     }
 }
 
@@ -225,19 +226,19 @@ fn a_step_drives_at_the_boundary_and_observes_to_end_at_the_next() {
     assert_eq!(steps[1].ended, ms(504));
     assert_eq!(steps[2].ended, ms(754));
     assert!(steps.iter().all(|s| s.period == ms(250)));
-    // Step 0: the lead is the first observation's 4 ms + the 6 ms head start, plus 20 %:
-    // 12 ms, so the observation begins at 254 − 12 = 242 ms, finishes 6 ms later.
+    // Step 0: the lead is the first observation's 4 ms + the 16 ms head start, plus a 1 ms
+    // margin: 21 ms, so the observation begins at 254 − 21 = 233 ms, finishes 16 ms later.
     let acts = b.actions_between(ms(5), ms(254));
     assert_eq!(
         acts,
         vec![
-            (ms(242), Action::BeginObservation),
-            (ms(248), Action::FinishObservation)
+            (ms(233), Action::BeginObservation),
+            (ms(249), Action::FinishObservation)
         ]
     );
-    // Step 1: its own observation took 6 + 4 ms too, so the lead stays 12 ms.
+    // Step 1: its own observation took 16 + 4 ms too, so the lead stays 21 ms.
     let acts = b.actions_between(ms(256), ms(504));
-    assert_eq!(acts[0], (ms(492), Action::BeginObservation));
+    assert_eq!(acts[0], (ms(483), Action::BeginObservation));
     assert_eq!(steps[0].left_delta, 40);
     assert_eq!(steps[0].reward, 1.0);
     assert_eq!(b.m.agent().steps(), 3);
@@ -255,7 +256,7 @@ fn a_step_drives_at_the_boundary_and_observes_to_end_at_the_next() {
 #[test]
 fn an_overrun_restarts_the_schedule_from_now_and_warns_once() {
     let mut b = Bench::new(machine(settings(4)));
-    // Step 1's observation takes 80 ms: begun ~12 ms before its boundary, it ends ~68 ms
+    // Step 1's observation takes 80 ms: begun ~21 ms before its boundary, it ends ~75 ms
     // late, more than 10 % of 250 ms.
     b.slow = VecDeque::from([ms(4), ms(80)]);
     b.run(is_exit);
@@ -286,8 +287,8 @@ fn an_overrun_restarts_the_schedule_from_now_and_warns_once() {
 #[test]
 fn a_late_observation_within_a_tenth_of_a_period_is_no_overrun() {
     let mut b = Bench::new(machine(settings(3)));
-    // Ends 20 ms after the boundary (begun 12 ms early, takes 6 + 26): late but tolerated.
-    b.slow = VecDeque::from([ms(4), ms(26)]);
+    // Ends 20 ms after the boundary (begun 21 ms early, takes 16 + 25): late but tolerated.
+    b.slow = VecDeque::from([ms(4), ms(25)]);
     b.run(is_exit);
     assert!(!b
         .events
@@ -307,7 +308,7 @@ fn a_timeout_fires_on_a_clock_coarser_than_the_deadline() {
     // machine that waited for now ≥ deadline never began the observation.
     let mut m = machine(settings(1));
     m.start(
-        Duration::ZERO,
+        Duration::from_nanos(777),
         Duration::from_nanos(4_000_333),
         &obs(0, ms(4)),
     );

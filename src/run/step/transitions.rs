@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use super::health::BatteryNote;
 use super::{Action, InFlight, Lost, LostAt, Phase, RunEvent, StepMachine, StepReport};
-use crate::brick::{BrickError, Observation, SONAR_HEAD_START};
+use crate::brick::{BrickError, Observation};
 use crate::configs::ConfigSource;
 use crate::run::schedule::Schedule;
 use crate::run::types::{ExitReason, Mode};
@@ -25,11 +25,13 @@ impl StepMachine {
     /// Read the current state from scratch and restart the schedule from `t1`.
     pub(super) fn fresh(&mut self, t0: Duration, t1: Duration, obs: &Observation) {
         // The steps' observations also wait out the sonar's head start.
+        let head_start = self.schedule.head_start();
         self.schedule
-            .note_observe(t1.saturating_sub(t0) + SONAR_HEAD_START);
+            .note_observe(t1.saturating_sub(t0) + head_start);
         self.tacho = (obs.left_tacho, obs.right_tacho);
-        self.state = self.task.state(&sensors(obs));
+        self.state = self.task.state(&sensors(obs), self.task.rest_action());
         self.decided_from = Some(t0);
+        self.decided_fresh = true;
         self.schedule.restart(t1);
         self.health.restart_wheels();
     }
@@ -109,7 +111,7 @@ impl StepMachine {
         let dl = obs.left_tacho.wrapping_sub(self.tacho.0);
         let dr = obs.right_tacho.wrapping_sub(self.tacho.1);
         self.tacho = (obs.left_tacho, obs.right_tacho);
-        let s_next = self.task.state(&sens);
+        let s_next = self.task.state(&sens, f.a);
         let reward = self.task.reward(&sens, dl, dr);
         let stuck = self.check_wheels(f.a, dl, dr);
         let learning = matches!(self.set.mode, Mode::Learn) && !self.exploit;

@@ -265,6 +265,9 @@ pub struct LowSpeed {
     /// Ports with an ultrasonic sensor plugged in (bit p = port p); an I²C transaction on any
     /// other port is NACKed, as on an empty socket.
     pub sonar_ports: u8,
+    /// Transactions that read bytes from an ultrasonic sensor, counted as they end: the
+    /// moment the distance is latched into the receive buffer (for the sense-to-act gap).
+    pub sonar_reads: u64,
 }
 
 /// Firmware status codes used here.
@@ -422,6 +425,7 @@ impl LowSpeed {
                             ch.inbuf.push(b);
                         }
                         ch.mode = 3;
+                        self.sonar_reads += 1;
                     }
                 }
                 ch.inbuf.bytes_to_rx = 0;

@@ -156,9 +156,15 @@ pub struct Firmware {
     pub sense_act: SenseAct,
 }
 
-/// The sense-to-act gap on the brick's own clock: from the first sensor read after a drive
+/// The sense-to-act gap on the brick's own clock: from the first sensor latch after a drive
 /// (the earliest latch of the observation the next action is chosen from) to the next
 /// drive. The host can only estimate it from send times; the virtual brick knows it.
+///
+/// A latch is the pass that serves a sensor read (GETINPUTVALUES, GETOUTPUTSTATE, READ IO
+/// MAP, LSREAD) or the pass in which a sonar's I²C transaction ends: the sensor's distance
+/// register is read on the bus then (`c_lowspeed.c` 167–181: once `dLowSpeedComRxStatus`
+/// reports the bytes received, they are copied into the IO map's InBuf and the channel goes
+/// to LOWSPEED_DONE), not when the LSWRITE that starts it is served some 5 ms earlier.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct SenseAct {
     /// Pass of the first sensor read since the last drive.
@@ -168,13 +174,16 @@ pub struct SenseAct {
 }
 
 impl SenseAct {
+    /// A sensor value was latched at pass `pass`.
+    fn latch(&mut self, pass: u64) {
+        self.first_read.get_or_insert(pass);
+    }
+
     /// Note telegram `t` served at pass `pass`.
     fn note(&mut self, t: &[u8], pass: u64) {
         match (t.first().map(|b| b & 0x01), t.get(1)) {
-            // GETINPUTVALUES, LSWRITE (the sonar's read), LSREAD, GETOUTPUTSTATE.
-            (Some(0), Some(0x07 | 0x0F | 0x10 | 0x06)) | (Some(1), Some(0x94)) => {
-                self.first_read.get_or_insert(pass);
-            }
+            // GETINPUTVALUES, LSREAD, GETOUTPUTSTATE, READ IO MAP.
+            (Some(0), Some(0x07 | 0x10 | 0x06)) | (Some(1), Some(0x94)) => self.latch(pass),
             // SETOUTPUTSTATE: the first one after a read is the drive the read decided.
             (Some(0), Some(0x04)) => {
                 if let Some(r) = self.first_read.take() {
@@ -243,10 +252,14 @@ impl Firmware {
         let pass = self.pass;
         self.input.update(pass, |p| plant.analog_raw(p));
         let rng = &mut self.rng;
+        let sonar_reads = self.lowspeed.sonar_reads;
         self.lowspeed
             .update(now, &self.input, &mut |p| plant.sonar_ping(p), &mut || {
                 rng.gen::<f64>()
             });
+        if self.lowspeed.sonar_reads != sonar_reads {
+            self.sense_act.latch(pass);
+        }
         if self.ui.off {
             self.output.power_off();
         }
