@@ -23,4 +23,15 @@ impl LinkKind {
             _ => 119,
         }
     }
+
+    /// How much one telegram's trip to the brick may differ from the next one's: USB's 1 ms
+    /// frames, Bluetooth's 10–20 ms request delays (protocol reference Part II §7). Sim and
+    /// replay links know their own (see [`crate::link::Link::request_jitter`]); this is
+    /// Bluetooth's, the worst case.
+    pub fn request_jitter(self) -> std::time::Duration {
+        match self {
+            LinkKind::Usb => std::time::Duration::from_millis(1),
+            _ => std::time::Duration::from_millis(10),
+        }
+    }
 }

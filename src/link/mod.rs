@@ -117,6 +117,13 @@ pub trait Link: Send {
         self.kind().max_iomap_read()
     }
 
+    /// How much the trip of one telegram to the brick may differ from the next one's: the run
+    /// begins the sonar's I²C read this much earlier than the transfer alone needs, so the
+    /// LSREAD sent behind it cannot overtake it.
+    fn request_jitter(&self) -> std::time::Duration {
+        self.kind().request_jitter()
+    }
+
     /// A short human description ("usb 00:16:53:0a:0b:0c", "bt /dev/rfcomm0", "sim scenario-a").
     fn describe(&self) -> String;
 
@@ -146,6 +153,9 @@ impl<L: Link + ?Sized> Link for Box<L> {
     }
     fn max_iomap_read(&self) -> u16 {
         (**self).max_iomap_read()
+    }
+    fn request_jitter(&self) -> std::time::Duration {
+        (**self).request_jitter()
     }
     fn describe(&self) -> String {
         (**self).describe()

@@ -193,6 +193,10 @@ impl<L: Link> Link for RecordingLink<L> {
         self.inner.max_iomap_read()
     }
 
+    fn request_jitter(&self) -> std::time::Duration {
+        self.inner.request_jitter()
+    }
+
     fn describe(&self) -> String {
         format!(
             "{} (recording to {})",

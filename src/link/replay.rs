@@ -394,6 +394,16 @@ impl Link for ReplayLink {
         recorded_iomap_clamp(&self.header)
     }
 
+    fn request_jitter(&self) -> Duration {
+        // The recorded link's, so the replayed run times its reads as the recorded one did.
+        match (self.header.link_kind, &self.header.link_model) {
+            (LinkKind::Sim, Some(m)) => m
+                .parse::<crate::sim::link_model::LinkModelKind>()
+                .map_or(LinkKind::Bluetooth.request_jitter(), |k| k.request_jitter()),
+            (kind, _) => kind.request_jitter(),
+        }
+    }
+
     fn as_any_mut(&mut self) -> Option<&mut dyn std::any::Any> {
         Some(self)
     }

@@ -390,6 +390,10 @@ impl Link for SimLink {
         LinkKind::Sim
     }
 
+    fn request_jitter(&self) -> std::time::Duration {
+        self.model.kind().request_jitter()
+    }
+
     fn max_iomap_read(&self) -> u16 {
         // The brick clamps by the interface it serves, which follows the link model.
         u16::try_from(self.interface().max_iomap_read()).unwrap_or(55)

@@ -15,14 +15,15 @@
 //!   boundary. The schedule then restarts from the moment the step closed (no burst of short
 //!   steps to catch up); otherwise the next boundary is exactly one period on.
 //! * **Head start**: the sonar's LSWRITE goes out this long before the rest of the
-//!   observation, so that its I²C transfer is done when the LSREAD arrives. It starts at
-//!   [`HEAD_START_INITIAL`] and adapts to the link, never below [`SONAR_HEAD_START`]: every LSREAD that still found the transfer
-//!   running adds [`HEAD_START_STEP_UP`] (such a read costs a whole extra reply wait, and the
-//!   slowest observation sets the lead of the next [`RECENT`]), every [`HEAD_START_CALM`]
-//!   observations without one take a millisecond back. Over a link whose request delays
-//!   jitter by more than the transfer takes (Bluetooth: 10–20 ms), a pipelined LSREAD can
-//!   overtake the LSWRITE's transfer by that jitter; over USB, or with three round trips, the
-//!   head start stays at its floor.
+//!   observation, so that its I²C transfer is done when the LSREAD arrives. A pipelined LSREAD
+//!   can overtake the transfer by as much as one request's delay differs from the next one's,
+//!   so the head start begins at [`SONAR_HEAD_START`] plus the link's request jitter
+//!   ([`Schedule::set_link_jitter`]; [`HEAD_START_INITIAL`], Bluetooth's, until it is known)
+//!   and then adapts, never below [`SONAR_HEAD_START`]: every LSREAD that still found the
+//!   transfer running adds [`HEAD_START_STEP_UP`] (such a read costs a whole extra reply wait,
+//!   and the slowest observation sets the lead of the next [`RECENT`]), every
+//!   [`HEAD_START_CALM`] observations without one take a millisecond back. Starting short and
+//!   growing on late reads would cost an overrun per late read early in every run.
 //! * **Warnings** about overruns come at most once per [`WARN_EVERY`] steps (10 s real time),
 //!   the first one always.
 
@@ -46,11 +47,8 @@ pub const HEAD_START_STEP_UP: Duration = Duration::from_millis(3);
 /// On-time sonar reads after which the head start shrinks by a millisecond.
 pub const HEAD_START_CALM: u32 = 200;
 
-/// The head start a run begins with: the sonar's ≈5 ms transfer, plus the 10 ms that one
-/// telegram's request delay may differ from the next one's over Bluetooth (10–20 ms, protocol
-/// reference Part II §7), plus a pass. Starting short and growing on late reads would cost
-/// an overrun per late read early in every run; starting here and shrinking while calm
-/// costs nothing on links that need less.
+/// The head start before the link is known: [`SONAR_HEAD_START`] plus Bluetooth's request
+/// jitter (10–20 ms request delays, protocol reference Part II §7).
 pub const HEAD_START_INITIAL: Duration = Duration::from_millis(16);
 
 /// The longest head start: a fifth of a thesis step.
@@ -104,6 +102,13 @@ impl Schedule {
     /// How long before finishing an observation to begin it (see the module's rules).
     pub fn head_start(&self) -> Duration {
         SONAR_HEAD_START + self.extra_head
+    }
+
+    /// Begin the head start at [`SONAR_HEAD_START`] plus `jitter`, the link's request jitter
+    /// ([`crate::link::Link::request_jitter`]).
+    pub fn set_link_jitter(&mut self, jitter: Duration) {
+        self.extra_head = jitter.min(HEAD_START_MAX - SONAR_HEAD_START);
+        self.calm = 0;
     }
 
     /// Whether the observation's first LSREAD found the sonar's transfer still running.
@@ -236,6 +241,20 @@ mod tests {
             s.note_sonar(false);
         }
         assert_eq!(s.head_start(), SONAR_HEAD_START, "never below the floor");
+    }
+
+    #[test]
+    fn the_head_start_begins_with_the_links_jitter() {
+        let mut s = Schedule::default();
+        s.set_link_jitter(Duration::from_micros(500));
+        assert_eq!(
+            s.head_start(),
+            SONAR_HEAD_START + Duration::from_micros(500)
+        );
+        s.set_link_jitter(Duration::ZERO);
+        assert_eq!(s.head_start(), SONAR_HEAD_START);
+        s.set_link_jitter(ms(500));
+        assert_eq!(s.head_start(), HEAD_START_MAX);
     }
 
     #[test]

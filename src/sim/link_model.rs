@@ -58,6 +58,16 @@ impl LinkModelKind {
         self.transport
     }
 
+    /// How much one request's delay may differ from the next one's (the spread of
+    /// [`LinkModel::request_delay`]; the extra delay is the same for every telegram).
+    pub fn request_jitter(self) -> Duration {
+        match self.transport {
+            Transport::None => Duration::ZERO,
+            Transport::Usb => Duration::from_micros(500),
+            Transport::Bluetooth => Duration::from_millis(10),
+        }
+    }
+
     /// The extra one-way delay.
     pub fn extra_delay(self) -> Duration {
         Duration::from_micros(u64::from(self.extra_us))

@@ -247,6 +247,12 @@ impl StepMachine {
         }
     }
 
+    /// The link's request jitter, for the sonar's first head start; call before
+    /// [`StepMachine::start`].
+    pub fn set_link_jitter(&mut self, jitter: Duration) {
+        self.schedule.set_link_jitter(jitter);
+    }
+
     /// The first observation (taken from scratch between `t0` and `t1`): sets the state and
     /// starts the schedule at `t1`.
     pub fn start(&mut self, t0: Duration, t1: Duration, obs: &Observation) {
