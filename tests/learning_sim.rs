@@ -86,7 +86,8 @@ fn wander1_learns_table_3_3_on_most_seeds() {
 fn wander2_learns_table_5_2_and_spends_its_time_like_the_robot() {
     let runs = seeds("wander2", 20);
     let ok = runs.iter().filter(|o| o.optimal).count();
-    // Measured 19 of 20 (35 of seeds 1–40); 12 of 20 while the sonar was read a step late.
+    // Measured 16 of 20 (30 of seeds 1–40; 19 of 20 before the sonar's head start followed the
+    // link: single seeds flip with the loop's timing); 12 of 20 while the sonar was read late.
     assert!(ok >= 14, "Table 5.2 on {ok} of seeds 1-20");
 
     let robot_visits = visits_per_state(&read_json(
@@ -105,7 +106,7 @@ fn wander2_learns_table_5_2_and_spends_its_time_like_the_robot() {
         .map(|(a, b)| (a - b).abs())
         .sum::<f64>()
         / 2.0;
-    // Robot 12.7 / 9.9 / 5.2 / 1.1 / 71.1 % in s1..s5; the sim measured 0.063 away (0.15 with
+    // Robot 12.7 / 9.9 / 5.2 / 1.1 / 71.1 % in s1..s5; the sim measured 0.064 away (0.15 with
     // the late sonar, which kept the robot in "obstacle near" after it had turned away).
     assert!(
         distance <= 0.10,

@@ -1,5 +1,5 @@
-//! Benchmark: the real-time loop on the virtual brick under the `bluetooth` link model, on the
-//! wall clock (so the model's delays are really waited for): step period p50/p99, overruns,
+//! Benchmark: the real-time loop on the virtual brick under a link model (`bluetooth` unless
+//! told otherwise), on the wall clock (so the model's delays are really waited for): step period p50/p99, overruns,
 //! observation time and slack. 400 steps (100 s); quick: 40 steps (10 s).
 //!
 //! `--dashboard-client reading|stalled` runs it with the live dashboard serving the run (and
@@ -23,13 +23,13 @@ pub enum DashboardClient {
 }
 
 /// Run the realtime benchmark.
-pub fn run(quick: bool, client: DashboardClient) -> anyhow::Result<Table> {
+pub fn run(quick: bool, client: DashboardClient, link: LinkModelKind) -> anyhow::Result<Table> {
     let steps = if quick { 40 } else { 400 };
     let dir = tempfile::tempdir()?;
     let mut cfg = RunConfig::new("wander1", LinkSelector::Sim { world: None });
     cfg.steps = Some(steps);
     cfg.speed = Speed::Realtime;
-    cfg.sim.link_model = LinkModelKind::Bluetooth;
+    cfg.sim.link_model = link;
     cfg.run_dir = Some(dir.path().to_path_buf());
     cfg.status = StatusMode::Quiet;
     cfg.watch = Watch::Off;
@@ -71,7 +71,14 @@ pub fn run(quick: bool, client: DashboardClient) -> anyhow::Result<Table> {
     let t = &s.timing;
     let mut table = Table::new(
         format!(
-            "realtime loop: wander1 on the virtual brick, bluetooth link model, wall clock, {steps} steps of 250 ms, dashboard client: {}",
+            "realtime loop: wander1 on the virtual brick, {link} link model ({}), wall clock, {steps} steps of 250 ms, dashboard client: {}",
+            s.plan
+                .as_ref()
+                .map_or("plan unknown", |p| if p.pipelined {
+                    "pipelined"
+                } else {
+                    "three round trips"
+                }),
             match client {
                 DashboardClient::None => "none (no dashboard)",
                 DashboardClient::Reading => "one reading the event stream",

@@ -11,7 +11,7 @@ pub enum Which {
     Sweep,
     /// Replay throughput of a long recording.
     Replay,
-    /// The real-time loop on the virtual brick under the bluetooth link model.
+    /// The real-time loop on the virtual brick under a link model (bluetooth by default).
     Realtime,
     /// All of the above.
     All,
@@ -33,6 +33,10 @@ pub struct Args {
     /// event stream, or one that connects and never reads.
     #[arg(long, value_enum, default_value = "none", value_name = "CLIENT")]
     pub dashboard_client: crate::bench::realtime::DashboardClient,
+    /// realtime only: the virtual brick's link model (none, usb, bluetooth; optionally with an
+    /// extra one-way delay, e.g. bluetooth+20ms). The observation plan is the automatic one.
+    #[arg(long, default_value = "bluetooth", value_name = "MODEL")]
+    pub link_model: crate::sim::link_model::LinkModelKind,
 }
 
 /// Run the chosen benchmarks and print their tables.
@@ -51,7 +55,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         tables.push(bench::replay::run(args.quick)?);
     }
     if all || matches!(args.which, Which::Realtime) {
-        tables.push(bench::realtime::run(args.quick, args.dashboard_client)?);
+        tables.push(bench::realtime::run(
+            args.quick,
+            args.dashboard_client,
+            args.link_model,
+        )?);
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&tables)?);
