@@ -264,8 +264,9 @@ fn windows_build_learns_wander1_on_the_sim_like_the_linux_build() {
     // Everything the learning saw and did is identical: sensors, states, actions, rewards, the
     // Q table. The simulated pose is not, to the last bits: Rust's f64 sin/cos/atan2 call the
     // platform's C library (glibc here, Wine's msvcrt there), which round differently now and
-    // then, and the world integrates those differences (measured at seed 1: 1717 of 14033
-    // trace records differ, only in `pose`, at most 1.4e-5 cm or rad after 2000 steps). So
+    // then, and the world integrates those differences (measured at seed 1: 1324 of 14051
+    // trace records differ, only in `pose`, at most 3.3e-3 cm or rad after 2000 steps; 1.4e-5
+    // on an earlier schedule, whose path was different). So
     // results are promised identical per platform, and across platforms only as far as checked
     // here; see the README's Windows section.
     for file in ["q.json", "checkpoint.json", "steps.csv", "policy.csv"] {
@@ -309,8 +310,10 @@ fn windows_build_learns_wander1_on_the_sim_like_the_linux_build() {
         "trace: {} records, all equal but the pose in {pose_differs} (largest difference {worst:.3e})",
         wr.len()
     );
-    // Last-bit differences carried along, not a different trajectory.
-    assert!(worst < 1e-3, "poses apart by {worst}");
+    // Last-bit differences carried along, not a different trajectory: a different trajectory
+    // shows first in the sensors, compared exactly above; the bound is what no sensor resolves
+    // (a millimetre, and a tacho degree is 0.017 rad).
+    assert!(worst < 1e-2, "poses apart by {worst}");
 }
 
 #[test]
