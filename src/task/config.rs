@@ -169,10 +169,7 @@ pub(super) fn parse(src: &ConfigSource) -> Result<Parsed, ConfigError> {
             Some(if states.previous_action {
                 set.after_previous(AfterPrevious {
                     actions: actions.len(),
-                    rest: actions
-                        .iter()
-                        .position(|a| a.left == 0 && a.right == 0)
-                        .unwrap_or(0),
+                    rest: super::rest_action(&actions),
                 })
             } else {
                 set

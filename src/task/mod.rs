@@ -337,10 +337,7 @@ impl Task {
     /// The action in effect before a run's first step or after a pause: the first one with
     /// both wheels at power 0 ("stop"), else the first action.
     pub fn rest_action(&self) -> usize {
-        self.actions
-            .iter()
-            .position(|a| a.left == 0 && a.right == 0)
-            .unwrap_or(0)
+        rest_action(&self.actions)
     }
 
     /// Whether the state includes the previous action (`[states] previous_action`).
@@ -587,6 +584,15 @@ impl Task {
         );
         Ok(out)
     }
+}
+
+/// The first action with both wheels at power 0, else the first: what drives the robot
+/// before its first step (see [`Task::rest_action`]).
+fn rest_action(actions: &[Action]) -> usize {
+    actions
+        .iter()
+        .position(|a| a.left == 0 && a.right == 0)
+        .unwrap_or(0)
 }
 
 fn one_based(map: &[[usize; 4]]) -> Vec<[usize; 4]> {
