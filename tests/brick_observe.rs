@@ -5,12 +5,13 @@
 //! The sonar's measurement noise is switched off so that two reads of a robot standing still
 //! must agree; everything else is the thesis robot in scenario A.
 
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use nxt_learn::brick::{Brick, BrickOptions, Observation};
 use nxt_learn::clock::{SharedClock, VirtualClock};
 use nxt_learn::link::sim::SimLink;
-use nxt_learn::link::OpenOptions;
+use nxt_learn::link::{Link, LinkError, LinkKind, OpenOptions};
 use nxt_learn::robot::RobotConfig;
 use nxt_learn::sim::firmware::SimOptions;
 use nxt_learn::sim::link_model::LinkModelKind;
@@ -114,8 +115,63 @@ fn pipelined_observation_is_one_round_trip_with_the_same_values() {
     same_values(&piped, &reference);
 }
 
+/// Wraps a link and notes each telegram's command byte, and a READ IO MAP's module.
+struct Noted {
+    inner: Box<dyn Link>,
+    seen: Arc<Mutex<Vec<(u8, u32)>>>,
+}
+
+impl Link for Noted {
+    fn exchange(&mut self, t: &[u8]) -> Result<Option<Vec<u8>>, LinkError> {
+        // READ IO MAP: the module id follows the command byte.
+        let module = match t.get(2..6) {
+            Some(m) if t[1] == 0x94 => u32::from_le_bytes([m[0], m[1], m[2], m[3]]),
+            _ => 0,
+        };
+        self.seen.lock().unwrap().push((t[1], module));
+        self.inner.exchange(t)
+    }
+    fn kind(&self) -> LinkKind {
+        self.inner.kind()
+    }
+    fn describe(&self) -> String {
+        self.inner.describe()
+    }
+}
+
+/// Read one at a time, the wheels go last: the bumpers' READ IO MAP (module 0x00030001) with
+/// the sonar's LSWRITE just before it, the LSREAD, then the Output module's (0x00020001).
 #[test]
-fn usb_timing_polls_the_pending_sonar_and_still_matches() {
+fn three_round_trips_read_the_bumpers_and_sonar_first_and_the_wheels_last() {
+    let (b, clock) = brick(LinkModelKind::Bluetooth, false, 7);
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let ports = RobotConfig::load("robot").unwrap().ports;
+    let noted = Noted {
+        inner: b.into_link(),
+        seen: seen.clone(),
+    };
+    let mut b = Brick::new(Box::new(noted), clock, ports, BrickOptions::default());
+    b.setup().unwrap();
+    seen.lock().unwrap().clear();
+    let o = b.observe().unwrap();
+    assert_eq!(o.round_trips, 3, "{o:?}");
+    let seen = seen.lock().unwrap().clone();
+    let (lswrite, lsread, read_io_map) = (0x0F, 0x10, 0x94);
+    let (input, output) = (0x0003_0001, 0x0002_0001);
+    assert_eq!(
+        seen,
+        [
+            (lswrite, 0),
+            (read_io_map, input),
+            (lsread, 0),
+            (read_io_map, output)
+        ],
+        "{seen:x?}"
+    );
+}
+
+#[test]
+fn usb_timing_reads_the_sonar_after_its_transfer_and_still_matches() {
     let (mut b, _clock) = brick(LinkModelKind::Usb, false, 5);
     b.setup().unwrap();
     let batched = b.observe().unwrap();

@@ -78,7 +78,7 @@ fn shares(visits: &[u64]) -> Vec<f64> {
 #[test]
 fn wander1_learns_table_3_3_on_most_seeds() {
     let ok = seeds("wander1", 10).iter().filter(|o| o.optimal).count();
-    // Measured 10 of 10 (and 40 of seeds 1–40).
+    // Measured 10 of 10 (and 39 of seeds 1–40).
     assert!(ok >= 9, "Table 3.3 on {ok} of seeds 1-10");
 }
 
@@ -86,8 +86,9 @@ fn wander1_learns_table_3_3_on_most_seeds() {
 fn wander2_learns_table_5_2_and_spends_its_time_like_the_robot() {
     let runs = seeds("wander2", 20);
     let ok = runs.iter().filter(|o| o.optimal).count();
-    // Measured 16 of 20 (30 of seeds 1–40; 19 of 20 before the sonar's head start followed the
-    // link: single seeds flip with the loop's timing); 12 of 20 while the sonar was read late.
+    // Measured 18 of 20 (31 of seeds 1–40; 16 of 20 before the three round trips read the
+    // wheels last, 19 of 20 before the sonar's head start followed the link: single seeds flip
+    // with the loop's timing); 12 of 20 while the sonar was read late.
     assert!(ok >= 14, "Table 5.2 on {ok} of seeds 1-20");
 
     let robot_visits = visits_per_state(&read_json(
@@ -106,7 +107,7 @@ fn wander2_learns_table_5_2_and_spends_its_time_like_the_robot() {
         .map(|(a, b)| (a - b).abs())
         .sum::<f64>()
         / 2.0;
-    // Robot 12.7 / 9.9 / 5.2 / 1.1 / 71.1 % in s1..s5; the sim measured 0.064 away (0.15 with
+    // Robot 12.7 / 9.9 / 5.2 / 1.1 / 71.1 % in s1..s5; the sim measured 0.065 away (0.15 with
     // the late sonar, which kept the robot in "obstacle near" after it had turned away).
     assert!(
         distance <= 0.10,
@@ -116,7 +117,8 @@ fn wander2_learns_table_5_2_and_spends_its_time_like_the_robot() {
 
 /// Over the bluetooth link model with the automatic plan (pipelined, the sonar's head start
 /// adapted to the link): what a wandering robot on Bluetooth gets. Measured at this commit:
-/// wander-1 16 of 20, wander-2 17 of 20 (three round trips: see the README). Issue 13 asks
+/// wander-1 16 of 20, wander-2 17 of 20 (three round trips, `--pipeline off`: 16 and 14; see
+/// the README). Issue 13 asks
 /// 18 and 16; wander-1's 18 is not reached yet, so these floors guard what is measured.
 #[test]
 fn over_bluetooth_the_thesis_policies_are_learned_on_most_seeds() {

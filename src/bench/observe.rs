@@ -1,9 +1,10 @@
 //! Benchmark: how long one observation (both bumpers, sonar, both wheel counts) takes and how
 //! many reply round trips it needs, for the `usb` and `bluetooth` link models of the virtual
-//! brick, comparing the batched path (READ IO MAP + sonar LSWRITE + straight LSREAD) as the
-//! run loop uses it (sonar begun [`SONAR_HEAD_START`] before the reads), the same pipelined
-//! (unverified on hardware), the batched path begun and finished at once (`observe()`: the
-//! sonar may still be busy) and the one-sensor-at-a-time reference.
+//! brick, comparing the batched path (READ IO MAP + sonar LSWRITE + straight LSREAD) read one
+//! at a time as the run loop reads it (three round trips), the same pipelined as the run loop
+//! does it (sonar begun [`SONAR_HEAD_START`] before the reads; unverified on hardware), the
+//! pipelined path begun and finished at once (`observe()`: the LSREAD may find the sonar
+//! busy) and the one-sensor-at-a-time reference.
 //! Times are the observation's own exchanges (not the wait between begin and finish).
 //!
 //! The sim link runs on the **wall clock** here so the link model's delays are really waited
@@ -24,18 +25,18 @@ use crate::sim::link_model::LinkModelKind;
 /// The ways to observe that are compared.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Method {
-    Early,
+    ThreeRoundTrips,
     EarlyPipelined,
-    Immediate,
+    PipelinedAtOnce,
     OneByOne,
 }
 
 impl Method {
     fn label(self) -> &'static str {
         match self {
-            Method::Early => "batched, sonar begun 6 ms ahead",
-            Method::EarlyPipelined => "batched + pipelined (unverified on hardware)",
-            Method::Immediate => "batched, begun and finished at once",
+            Method::ThreeRoundTrips => "batched, three round trips",
+            Method::EarlyPipelined => "batched + pipelined, sonar begun 6 ms ahead",
+            Method::PipelinedAtOnce => "batched + pipelined, begun and finished at once",
             Method::OneByOne => "one sensor at a time",
         }
     }
@@ -47,14 +48,15 @@ fn measure(model: LinkModelKind, method: Method, n: usize) -> anyhow::Result<Vec
     let mut opts = OpenOptions::new(clock.clone());
     opts.seed = 1;
     opts.sim.link_model = model;
-    opts.pipeline = Some(method == Method::EarlyPipelined);
+    let pipelined = matches!(method, Method::EarlyPipelined | Method::PipelinedAtOnce);
+    opts.pipeline = Some(pipelined);
     let selector: LinkSelector = "sim".parse().context("the sim selector")?;
     let link = link::open(&selector, &opts).context("opening the sim link")?;
     let ports = RobotConfig::load_default()
         .context("loading the robot")?
         .ports;
     let bopts = BrickOptions {
-        pipeline: method == Method::EarlyPipelined,
+        pipeline: pipelined,
         ..BrickOptions::default()
     };
     let mut brick = Brick::new(link, clock, ports, bopts);
@@ -63,8 +65,8 @@ fn measure(model: LinkModelKind, method: Method, n: usize) -> anyhow::Result<Vec
     for _ in 0..n {
         let o = match method {
             Method::OneByOne => brick.observe_one_by_one(),
-            Method::Immediate => brick.observe(),
-            Method::Early | Method::EarlyPipelined => {
+            Method::ThreeRoundTrips | Method::PipelinedAtOnce => brick.observe(),
+            Method::EarlyPipelined => {
                 brick.begin_observation().context("beginning")?;
                 // As the run loop does: the I²C transfer finishes meanwhile.
                 std::thread::sleep(SONAR_HEAD_START);
@@ -95,9 +97,9 @@ pub fn run(quick: bool) -> anyhow::Result<Table> {
     );
     for model in [LinkModelKind::Usb, LinkModelKind::Bluetooth] {
         for method in [
-            Method::Early,
+            Method::ThreeRoundTrips,
             Method::EarlyPipelined,
-            Method::Immediate,
+            Method::PipelinedAtOnce,
             Method::OneByOne,
         ] {
             let obs = measure(model, method, n)?;

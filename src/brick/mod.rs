@@ -6,10 +6,12 @@
 //! `nxt_protocol`'s and the transport is the link's. Key types: [`Brick`], [`Observation`].
 //!
 //! **One observation per step with the fewest reply round trips** (reference Part II §2.5, §5,
-//! §7): actuator commands go without reply (`0x80`); [`Brick::begin_observation`] starts the
-//! sonar's I²C transaction with a no-reply LSWRITE [`SONAR_HEAD_START`] before
+//! §7): actuator commands go without reply (`0x80`); pipelined, [`Brick::begin_observation`]
+//! starts the sonar's I²C transaction with a no-reply LSWRITE [`SONAR_HEAD_START`] before
 //! [`Brick::finish_observation`], so the measurement is waiting when the finish reads it and is
-//! no older than the begin (the transfer latches the distance); the wheels' counts come
+//! no older than the begin (the transfer latches the distance); read one at a time, the finish
+//! sends that LSWRITE itself, with the bumpers' read, and reads the wheels last
+//! ([`Brick::finish_observation`] says why); the wheels' counts come
 //! from one READ IO MAP of the Output module and both bumpers from one of the Input module
 //! ([`plan`]); LSREAD goes straight away (no LSGETSTATUS), polled again a bounded number of
 //! times while pending (0x20), and the transaction restarted (bounded) on 0xDD/0xE0. That is
@@ -532,14 +534,16 @@ impl Brick {
         self.both_wheels(wire::MODE_ON_BRAKE, wire::RUN_RUNNING, "brake")
     }
 
-    /// Start the sonar's I²C transaction (no-reply LSWRITE `[02 42]`, rx 1), so its result is
-    /// ready when [`Brick::finish_observation`] reads it. Call it [`SONAR_HEAD_START`] before
-    /// the finish: the distance is the one measured when the transfer ends, so an observation
-    /// begun with the drive command reports where the robot was when the step started.
+    /// Start the observation. Pipelined, that is the sonar's I²C transaction (no-reply
+    /// LSWRITE `[02 42]`, rx 1), so its result is ready when [`Brick::finish_observation`]
+    /// reads it: call it [`SONAR_HEAD_START`] before the finish (the distance is the one
+    /// measured when the transfer ends). Read one at a time, nothing is sent yet.
     pub fn begin_observation(&mut self) -> Result<(), BrickError> {
         let started = self.clock.now();
         let mut tally = self.pending.map(|p| p.1).unwrap_or_default();
-        if self.opts.read_sonar {
+        // Read one at a time, the finish begins the sonar itself: see
+        // [`Brick::finish_observation`].
+        if self.opts.read_sonar && self.pipelined() {
             let t = wire::ls_write(self.ports.sonar, &wire::SONAR_READ_DISTANCE, 1, false)?;
             self.send(&t, Some(&mut tally))?;
         }
@@ -548,7 +552,17 @@ impl Brick {
         Ok(())
     }
 
+    /// The sonar's no-reply LSWRITE; returns when it was sent.
+    fn begin_sonar(&mut self, tally: &mut Tally) -> Result<Duration, BrickError> {
+        let t = wire::ls_write(self.ports.sonar, &wire::SONAR_READ_DISTANCE, 1, false)?;
+        let t0 = self.clock.now();
+        self.send(&t, Some(tally))?;
+        Ok(t0)
+    }
+
     /// Read the wheels, bumpers and sonar (begins the observation first if it was not begun).
+    /// Pipelined, all in one reply wait; otherwise in three, in the order
+    /// [`Brick::finish_one_at_a_time`] gives.
     pub fn finish_observation(&mut self) -> Result<Observation, BrickError> {
         if self.pending.is_none() {
             self.begin_observation()?;
@@ -558,25 +572,16 @@ impl Brick {
             .take()
             .unwrap_or((self.clock.now(), Tally::default()));
         let lsread = wire::ls_read(self.ports.sonar)?;
-        let pipelined = self.opts.pipeline && self.link.can_pipeline();
-        let batch_ls = self.opts.read_sonar.then_some(&lsread);
-        let (mut datas, first_ls) = self.read_io_maps(pipelined, batch_ls, &mut tally)?;
-        if let Some(n) = self.plan.clamped_to(&datas) {
-            // The link clamps READ IO MAP below what the plan assumed (a sim link with USB
-            // timing, say): split the reads to fit and read again, once.
-            tracing::info!("the link returns at most {n} bytes per io map read; splitting reads");
-            self.plan = self.plan_for(n);
-            datas = self.read_io_maps(false, None, &mut tally)?.0;
-        }
+        let (datas, sonar) = if self.pipelined() {
+            self.finish_pipelined(&lsread, &mut tally)?
+        } else {
+            self.finish_one_at_a_time(&lsread, &mut tally)?
+        };
+        let (sonar_cm, sonar_ok, sonar_late) = sonar;
         let picked = self.plan.pick(&datas)?;
         if picked.bumper_invalid {
             tracing::debug!("a bumper's data is marked invalid (just configured?)");
         }
-        let (sonar_cm, sonar_ok, sonar_late) = if self.opts.read_sonar {
-            self.read_sonar(first_ls, &lsread, &mut tally)?
-        } else {
-            (255, false, false)
-        };
         self.last_tacho = (picked.left_tacho, picked.right_tacho);
         Ok(Observation {
             left_bumper: picked.left_bumper,
@@ -591,6 +596,109 @@ impl Brick {
             elapsed: tally.busy,
             sonar_late,
         })
+    }
+
+    /// True when this observation's reads go back to back.
+    fn pipelined(&self) -> bool {
+        self.opts.pipeline && self.link.can_pipeline()
+    }
+
+    /// The pipelined finish: every READ IO MAP and the LSREAD back to back, one reply wait.
+    fn finish_pipelined(
+        &mut self,
+        lsread: &Vec<u8>,
+        tally: &mut Tally,
+    ) -> Result<(Vec<Vec<u8>>, SonarRead), BrickError> {
+        let batch_ls = self.opts.read_sonar.then_some(lsread);
+        let (mut datas, first_ls) = self.read_io_maps(true, batch_ls, tally)?;
+        datas = self.fit_plan(datas, tally)?;
+        let sonar = self.read_sonar_if_used(first_ls, lsread, tally)?;
+        Ok((datas, sonar))
+    }
+
+    /// The finish read one at a time: the sonar's LSWRITE and the bumpers' read first, then
+    /// the LSREAD that collects the distance, then the wheels' counts.
+    ///
+    /// Each read is a reply round trip (about 40 ms over Bluetooth), so the order decides
+    /// how old each value is when the drive it decides reaches the brick; what changes
+    /// fastest goes last. That is the wheels' counts: the reward is the wheels' travel from
+    /// one observation to the next, so the later they are latched, the less of that 250 ms
+    /// window belongs to the previous action (its last ~50 ms here, against ~125 ms with the
+    /// wheels read first). The bumpers and sonar, which choose the action, go together
+    /// before them. Seeds 1–20 over the bluetooth model: the wheels first and the sonar
+    /// begun ahead learned the thesis policy in 9 (wander-1) and 3 (wander-2) of 20; the
+    /// bumpers and sonar first and the wheels second, 16 and 8; this order, 16 and 14.
+    fn finish_one_at_a_time(
+        &mut self,
+        lsread: &[u8],
+        tally: &mut Tally,
+    ) -> Result<(Vec<Vec<u8>>, SonarRead), BrickError> {
+        let reads = self.plan.reads.clone();
+        let mut datas = vec![Vec::new(); reads.len()];
+        let begun = match self.opts.read_sonar {
+            true => Some(self.begin_sonar(tally)?),
+            false => None,
+        };
+        let is_input = |r: &plan::IoRead| r.module == plan::Module::Input;
+        for (i, r) in reads.iter().enumerate().filter(|(_, r)| is_input(r)) {
+            datas[i] = self.read_io_map(r, tally)?;
+        }
+        let sonar = self.collect_sonar(begun, lsread, tally)?;
+        for (i, r) in reads.iter().enumerate().filter(|(_, r)| !is_input(r)) {
+            datas[i] = self.read_io_map(r, tally)?;
+        }
+        let datas = self.fit_plan(datas, tally)?;
+        Ok((datas, sonar))
+    }
+
+    /// The LSREAD of a sonar transaction begun at `begun`, once its transfer is done (over
+    /// Bluetooth the bumpers' round trip outlasts it; over USB this waits).
+    fn collect_sonar(
+        &mut self,
+        begun: Option<Duration>,
+        lsread: &[u8],
+        tally: &mut Tally,
+    ) -> Result<SonarRead, BrickError> {
+        let Some(t0) = begun else {
+            return Ok((255, false, false));
+        };
+        let ready = t0 + SONAR_HEAD_START + self.link.request_jitter();
+        self.clock.sleep_until(ready);
+        self.read_sonar(None, lsread, tally)
+    }
+
+    fn read_sonar_if_used(
+        &mut self,
+        first: Option<Vec<u8>>,
+        lsread: &[u8],
+        tally: &mut Tally,
+    ) -> Result<SonarRead, BrickError> {
+        match self.opts.read_sonar {
+            true => self.read_sonar(first, lsread, tally),
+            false => Ok((255, false, false)),
+        }
+    }
+
+    /// One READ IO MAP with its reply.
+    fn read_io_map(&mut self, r: &plan::IoRead, tally: &mut Tally) -> Result<Vec<u8>, BrickError> {
+        let t = wire::read_io_map(r.module, r.offset, r.len)?;
+        let reply = self.ask(&t, Some(tally))?;
+        wire::decode_io_map(&reply)
+    }
+
+    /// The replies, or, where the link clamps READ IO MAP below what the plan assumed (a sim
+    /// link with USB timing, say), the reads split to fit and read again, once.
+    fn fit_plan(
+        &mut self,
+        datas: Vec<Vec<u8>>,
+        tally: &mut Tally,
+    ) -> Result<Vec<Vec<u8>>, BrickError> {
+        let Some(n) = self.plan.clamped_to(&datas) else {
+            return Ok(datas);
+        };
+        tracing::info!("the link returns at most {n} bytes per io map read; splitting reads");
+        self.plan = self.plan_for(n);
+        Ok(self.read_io_maps(false, None, tally)?.0)
     }
 
     /// The observation plan for this robot on a link returning at most `max_read` bytes.
@@ -856,6 +964,10 @@ impl Brick {
         self.stats
     }
 }
+
+/// A sonar read: distance in cm, whether it is valid, whether the first LSREAD found the
+/// transfer still running.
+type SonarRead = (u8, bool, bool);
 
 fn missing_reply() -> BrickError {
     BrickError::Link(LinkError::Garbled(

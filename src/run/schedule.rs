@@ -69,6 +69,9 @@ pub struct Schedule {
     extra_head: Duration,
     /// Sonar reads on time since the head start last changed.
     calm: u32,
+    /// The observation begins with the sonar's LSWRITE and waits for its transfer (the
+    /// pipelined plan); read one at a time, the brick begins the sonar inside the finish.
+    sonar_ahead: bool,
 }
 
 impl Default for Schedule {
@@ -80,6 +83,7 @@ impl Default for Schedule {
             warned_at: 0,
             extra_head: HEAD_START_INITIAL - SONAR_HEAD_START,
             calm: 0,
+            sonar_ahead: true,
         }
     }
 }
@@ -99,9 +103,25 @@ impl Schedule {
         self.recent.push_back(d);
     }
 
-    /// How long before finishing an observation to begin it (see the module's rules).
+    /// How long before finishing an observation to begin it (see the module's rules); zero
+    /// when the sonar is not begun ahead.
     pub fn head_start(&self) -> Duration {
+        if self.sonar_ahead {
+            self.sonar_head_start()
+        } else {
+            Duration::ZERO
+        }
+    }
+
+    fn sonar_head_start(&self) -> Duration {
         SONAR_HEAD_START + self.extra_head
+    }
+
+    /// Whether observations begin with the sonar's LSWRITE ahead of the reads (the
+    /// pipelined plan) or are read one at a time from the begin ([`crate::brick::Brick`]
+    /// then begins the sonar behind the wheels' read).
+    pub fn set_sonar_ahead(&mut self, ahead: bool) {
+        self.sonar_ahead = ahead;
     }
 
     /// Begin the head start at [`SONAR_HEAD_START`] plus `jitter`, the link's request jitter
@@ -135,7 +155,7 @@ impl Schedule {
     pub fn lead(&self, period: Duration) -> Duration {
         let slowest = self.recent.iter().max().copied();
         slowest
-            .map_or(self.head_start(), |d| d + (d / 5).min(MARGIN_MAX))
+            .map_or(self.sonar_head_start(), |d| d + (d / 5).min(MARGIN_MAX))
             .min(period * 4 / 5)
     }
 
@@ -255,6 +275,16 @@ mod tests {
         assert_eq!(s.head_start(), SONAR_HEAD_START);
         s.set_link_jitter(ms(500));
         assert_eq!(s.head_start(), HEAD_START_MAX);
+    }
+
+    #[test]
+    fn read_one_at_a_time_the_finish_follows_the_begin_at_once() {
+        let mut s = Schedule::default();
+        s.set_sonar_ahead(false);
+        assert_eq!(s.head_start(), Duration::ZERO);
+        assert_eq!(s.lead(P), HEAD_START_INITIAL, "the first lead is unchanged");
+        s.set_sonar_ahead(true);
+        assert_eq!(s.head_start(), HEAD_START_INITIAL);
     }
 
     #[test]
