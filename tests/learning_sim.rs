@@ -86,7 +86,7 @@ fn wander1_learns_table_3_3_on_most_seeds() {
 fn wander2_learns_table_5_2_and_spends_its_time_like_the_robot() {
     let runs = seeds("wander2", 20);
     let ok = runs.iter().filter(|o| o.optimal).count();
-    // Measured 18 of 20 (31 of seeds 1–40; 16 of 20 before the three round trips read the
+    // Measured 18 of 20 (30 of seeds 1–40; 16 of 20 before the three round trips read the
     // wheels last, 19 of 20 before the sonar's head start followed the link: single seeds flip
     // with the loop's timing); 12 of 20 while the sonar was read late.
     assert!(ok >= 14, "Table 5.2 on {ok} of seeds 1-20");
@@ -107,7 +107,7 @@ fn wander2_learns_table_5_2_and_spends_its_time_like_the_robot() {
         .map(|(a, b)| (a - b).abs())
         .sum::<f64>()
         / 2.0;
-    // Robot 12.7 / 9.9 / 5.2 / 1.1 / 71.1 % in s1..s5; the sim measured 0.065 away (0.15 with
+    // Robot 12.7 / 9.9 / 5.2 / 1.1 / 71.1 % in s1..s5; the sim measured 0.068 away (0.15 with
     // the late sonar, which kept the robot in "obstacle near" after it had turned away).
     assert!(
         distance <= 0.10,
@@ -117,7 +117,7 @@ fn wander2_learns_table_5_2_and_spends_its_time_like_the_robot() {
 
 /// Over the bluetooth link model with the automatic plan (pipelined, the sonar's head start
 /// adapted to the link): what a wandering robot on Bluetooth gets. Measured at this commit:
-/// wander-1 16 of 20, wander-2 17 of 20 (three round trips, `--pipeline off`: 16 and 14; see
+/// wander-1 16 of 20, wander-2 17 of 20 (three round trips, `--pipeline off`: 16 and 13; see
 /// the README). Issue 13 asks
 /// 18 and 16; wander-1's 18 is not reached yet, so these floors guard what is measured.
 #[test]

@@ -2,13 +2,13 @@
 #![cfg(target_os = "linux")] // Wine drives the Windows build from a Linux host
 //! The Windows build, run under Wine: the sim learning run (`--task wander1 --port sim --speed
 //! max --steps 2000 --seed 1`) reaches the optimal policy and writes the same `q.json` (and
-//! checkpoint, steps.csv, policy.csv, trace but for last bits of the simulated pose) as the
+//! checkpoint, steps.csv, policy.csv and trace, the simulated pose included) as the
 //! Linux build, and `doctor --port COM5` passes through serialport's Win32 backend, Wine's
 //! serial driver and the Linux virtual brick's pty (COM5 mapped to the pty in Wine's registry,
 //! `HKLM\Software\Wine\Ports`).
 //!
-//! Needs the Windows binary in `NXT_LEARN_WINDOWS_EXE` (`.ci/run` builds it once with
-//! `cargo build --profile windows-test --target x86_64-pc-windows-gnu --bin nxt-learn`), Debian's
+//! Needs the Windows binary in `NXT_LEARN_WINDOWS_EXE` (`.ci/run` builds it once, as
+//! `cargo build --profile windows-test --target x86_64-pc-windows-gnu --bin nxt-learn` does), Debian's
 //! Wine (`/usr/lib/wine/wine64`, or `NXT_LEARN_WINE`) and mingw-w64 (`x86_64-w64-mingw32-gcc`)
 //! for the ProcessPrng shim (`scripts/windows/processprng-shim.c`: Wine 8.0 lacks
 //! bcryptprimitives.dll, which Rust's std imports). Without any of them each test prints
@@ -261,14 +261,11 @@ fn windows_build_learns_wander1_on_the_sim_like_the_linux_build() {
     let lin = run_bounded(linux, wine.tmp.path(), "linux-run", RUN_TIMEOUT);
     assert!(lin.status.success(), "{}", lin.log());
 
-    // Everything the learning saw and did is identical: sensors, states, actions, rewards, the
-    // Q table. The simulated pose is not, to the last bits: Rust's f64 sin/cos/atan2 call the
-    // platform's C library (glibc here, Wine's msvcrt there), which round differently now and
-    // then, and the world integrates those differences (measured at seed 1: 1324 of 14051
-    // trace records differ, only in `pose`, at most 3.3e-3 cm or rad after 2000 steps; 1.4e-5
-    // on an earlier schedule, whose path was different). So
-    // results are promised identical per platform, and across platforms only as far as checked
-    // here; see the README's Windows section.
+    // Everything is identical, the simulated pose included: the world's sin, cos and exp are
+    // the libm crate's (src/fmath.rs), the same code on both platforms. With the platforms'
+    // own (glibc here, Wine's msvcrt there) the pose drifted by up to 3.3e-3 cm over 2000
+    // steps, and after the observation order changed, one contact went the other way and the
+    // Q tables differed.
     for file in ["q.json", "checkpoint.json", "steps.csv", "policy.csv"] {
         let (w, l) = (
             std::fs::read(win_dir.join(file)).unwrap(),
@@ -289,31 +286,18 @@ fn windows_build_learns_wander1_on_the_sim_like_the_linux_build() {
     };
     let (wr, lr) = (records(&win_dir), records(&linux_dir));
     assert_eq!(wr.len(), lr.len(), "trace lengths");
-    let (mut pose_differs, mut worst) = (0usize, 0.0f64);
     for (i, (w, l)) in wr.iter().zip(&lr).enumerate() {
         let (mut w, mut l) = (w.clone(), l.clone());
-        let (wp, lp) = (w["pose"].take(), l["pose"].take());
         if w["kind"] == "header" {
             w["started_utc"].take();
             l["started_utc"].take();
         }
-        assert_eq!(w, l, "trace record {i} differs beyond the pose");
-        if wp != lp {
-            pose_differs += 1;
-            let (wp, lp) = (wp.as_array().unwrap(), lp.as_array().unwrap());
-            for (a, b) in wp.iter().zip(lp) {
-                worst = worst.max((a.as_f64().unwrap() - b.as_f64().unwrap()).abs());
-            }
-        }
+        assert_eq!(w, l, "trace record {i} differs");
     }
     eprintln!(
-        "trace: {} records, all equal but the pose in {pose_differs} (largest difference {worst:.3e})",
+        "trace: {} records, all equal, the simulated pose included",
         wr.len()
     );
-    // Last-bit differences carried along, not a different trajectory: a different trajectory
-    // shows first in the sensors, compared exactly above; the bound is what no sensor resolves
-    // (a millimetre, and a tacho degree is 0.017 rad).
-    assert!(worst < 1e-2, "poses apart by {worst}");
 }
 
 #[test]

@@ -627,7 +627,7 @@ impl Brick {
     /// wheels read first). The bumpers and sonar, which choose the action, go together
     /// before them. Seeds 1–20 over the bluetooth model: the wheels first and the sonar
     /// begun ahead learned the thesis policy in 9 (wander-1) and 3 (wander-2) of 20; the
-    /// bumpers and sonar first and the wheels second, 16 and 8; this order, 16 and 14.
+    /// bumpers and sonar first and the wheels second, 16 and 8; this order, 16 and 13-14.
     fn finish_one_at_a_time(
         &mut self,
         lsread: &[u8],

@@ -362,7 +362,7 @@ impl Agent {
                 let t = temperature.at(self.step).max(1e-9);
                 let q = self.table.q_row_f64(s);
                 let top = q.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                let w: Vec<f64> = q.iter().map(|x| ((x - top) / t).exp()).collect();
+                let w: Vec<f64> = q.iter().map(|x| crate::fmath::exp((x - top) / t)).collect();
                 let total: f64 = w.iter().sum();
                 let mut u = self.rng.gen::<f64>() * total;
                 for (i, wi) in w.iter().enumerate() {

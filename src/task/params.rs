@@ -45,7 +45,7 @@ impl Schedule {
         match *self {
             Schedule::Constant(v) => v,
             Schedule::Exponential { start, factor, min } => {
-                (start * factor.powf(step as f64)).max(min)
+                (start * crate::fmath::powf(factor, step as f64)).max(min)
             }
             Schedule::Harmonic {
                 start,

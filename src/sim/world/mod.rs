@@ -39,6 +39,7 @@ use serde::{Deserialize, Serialize};
 pub use arena::{Arena, Shape, WorldError};
 use geom::{point_in_polygon, polygon_segment_overlap, ray_hit, segment_distance, Segment, Vec2};
 
+use crate::fmath;
 use crate::robot::RobotConfig;
 
 /// Longest physics sub-step; a longer `dt_s` is split so walls cannot be tunnelled through.
@@ -321,7 +322,7 @@ impl World {
                 m.float_time_constant_s
             };
             // A config built in code skips the TOML checks; keep even a nonsensical one finite.
-            let next = target + (*w - target) * (-h / tau.max(1e-6)).exp();
+            let next = target + (*w - target) * fmath::exp(-h / tau.max(1e-6));
             let next = if next.is_finite() && !self.jammed {
                 next
             } else {
@@ -370,8 +371,8 @@ impl World {
         let dth = (r - l) / self.robot.geometry.track_cm;
         let mid = self.pose.heading_rad + dth / 2.0;
         Pose::new(
-            self.pose.x_cm + ds * mid.cos() - side * mid.sin(),
-            self.pose.y_cm + ds * mid.sin() + side * mid.cos(),
+            self.pose.x_cm + ds * fmath::cos(mid) - side * fmath::sin(mid),
+            self.pose.y_cm + ds * fmath::sin(mid) + side * fmath::cos(mid),
             self.pose.heading_rad + dth,
         )
     }
@@ -383,7 +384,7 @@ impl World {
     fn rolling_limits(&self) -> Vec<Limit> {
         let poly = self.outline_at(self.pose);
         let centre = self.pose.position();
-        let (s, c) = self.pose.heading_rad.sin_cos();
+        let (s, c) = fmath::sin_cos(self.pose.heading_rad);
         let ahead = Vec2::new(c, s);
         let leftward = ahead.perp();
         let track = self.robot.geometry.track_cm;
@@ -495,12 +496,12 @@ impl World {
     }
 
     fn to_world(&self, pose: Pose, local: Vec2) -> Vec2 {
-        let (s, c) = pose.heading_rad.sin_cos();
+        let (s, c) = fmath::sin_cos(pose.heading_rad);
         pose.position().plus(local.rotate(c, s))
     }
 
     fn outline_at(&self, pose: Pose) -> [Vec2; 6] {
-        let (s, c) = pose.heading_rad.sin_cos();
+        let (s, c) = fmath::sin_cos(pose.heading_rad);
         let at = pose.position();
         self.body.outline.map(|p| at.plus(p.rotate(c, s)))
     }
@@ -578,8 +579,8 @@ impl World {
         let s = &self.robot.sonar;
         let origin = self.to_world(self.pose, self.body.sonar);
         let axis_angle = self.pose.heading_rad;
-        let axis = Vec2::new(axis_angle.cos(), axis_angle.sin());
-        let min_dot = s.min_incidence_deg.to_radians().sin();
+        let axis = Vec2::new(fmath::cos(axis_angle), fmath::sin(axis_angle));
+        let min_dot = fmath::sin(s.min_incidence_deg.to_radians());
         let half = s.half_angle_deg.to_radians();
         let rays = s.rays.max(1);
         let mut best: Option<f64> = None;
@@ -590,7 +591,7 @@ impl World {
                 -half + 2.0 * half * f64::from(i) / f64::from(rays - 1)
             };
             let a = axis_angle + offset;
-            let dir = Vec2::new(a.cos(), a.sin());
+            let dir = Vec2::new(fmath::cos(a), fmath::sin(a));
             let hit = self
                 .segments
                 .iter()
