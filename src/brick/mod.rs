@@ -544,8 +544,7 @@ impl Brick {
         // Read one at a time, the finish begins the sonar itself: see
         // [`Brick::finish_observation`].
         if self.opts.read_sonar && self.pipelined() {
-            let t = wire::ls_write(self.ports.sonar, &wire::SONAR_READ_DISTANCE, 1, false)?;
-            self.send(&t, Some(&mut tally))?;
+            self.begin_sonar(&mut tally)?;
         }
         let started = self.pending.map(|p| p.0).unwrap_or(started);
         self.pending = Some((started, tally));
@@ -610,7 +609,7 @@ impl Brick {
         tally: &mut Tally,
     ) -> Result<(Vec<Vec<u8>>, SonarRead), BrickError> {
         let batch_ls = self.opts.read_sonar.then_some(lsread);
-        let (mut datas, first_ls) = self.read_io_maps(true, batch_ls, tally)?;
+        let (mut datas, first_ls) = self.read_io_maps_pipelined(batch_ls, tally)?;
         datas = self.fit_plan(datas, tally)?;
         let sonar = self.read_sonar_if_used(first_ls, lsread, tally)?;
         Ok((datas, sonar))
@@ -698,7 +697,8 @@ impl Brick {
         };
         tracing::info!("the link returns at most {n} bytes per io map read; splitting reads");
         self.plan = self.plan_for(n);
-        Ok(self.read_io_maps(false, None, tally)?.0)
+        let reads = self.plan.reads.clone();
+        reads.iter().map(|r| self.read_io_map(r, tally)).collect()
     }
 
     /// The observation plan for this robot on a link returning at most `max_read` bytes.
@@ -712,11 +712,10 @@ impl Brick {
         )
     }
 
-    /// Send the plan's READ IO MAPs and return their data; `pipelined`, back to back with
-    /// `lsread` (if any) behind them, whose reply is returned too.
-    fn read_io_maps(
+    /// Send the plan's READ IO MAPs back to back with `lsread` (if any) behind them, and
+    /// return their data and the LSREAD's reply.
+    fn read_io_maps_pipelined(
         &mut self,
-        pipelined: bool,
         lsread: Option<&Vec<u8>>,
         tally: &mut Tally,
     ) -> Result<IoMapData, BrickError> {
@@ -726,14 +725,6 @@ impl Brick {
             .iter()
             .map(|r| wire::read_io_map(r.module, r.offset, r.len))
             .collect::<Result<_, _>>()?;
-        if !pipelined {
-            let mut datas = Vec::with_capacity(reads.len());
-            for t in &reads {
-                let r = self.ask(t, Some(tally))?;
-                datas.push(wire::decode_io_map(&r)?);
-            }
-            return Ok((datas, None));
-        }
         let n_reads = reads.len();
         let mut batch = reads;
         batch.extend(lsread.cloned());
@@ -805,9 +796,7 @@ impl Brick {
             }
             self.wait(restart_after);
             polls = 0;
-            let t = wire::ls_write(self.ports.sonar, &wire::SONAR_READ_DISTANCE, 1, false)?;
-            let t0 = self.clock.now();
-            self.send(&t, Some(tally))?;
+            let t0 = self.begin_sonar(tally)?;
             self.clock.sleep_until(t0 + SONAR_HEAD_START);
         }
     }
