@@ -597,8 +597,9 @@ impl Brick {
         })
     }
 
-    /// True when this observation's reads go back to back.
-    fn pipelined(&self) -> bool {
+    /// True when observations are pipelined: asked for ([`Brick::pipelining`]) and the link
+    /// can ([`Link::can_pipeline`]). The sonar is then begun ahead of the finish.
+    pub fn pipelined(&self) -> bool {
         self.opts.pipeline && self.link.can_pipeline()
     }
 
@@ -659,7 +660,7 @@ impl Brick {
         tally: &mut Tally,
     ) -> Result<SonarRead, BrickError> {
         let Some(t0) = begun else {
-            return Ok((255, false, false));
+            return Ok(NO_SONAR);
         };
         let ready = t0 + SONAR_HEAD_START + self.link.request_jitter();
         self.clock.sleep_until(ready);
@@ -674,7 +675,7 @@ impl Brick {
     ) -> Result<SonarRead, BrickError> {
         match self.opts.read_sonar {
             true => self.read_sonar(first, lsread, tally),
-            false => Ok((255, false, false)),
+            false => Ok(NO_SONAR),
         }
     }
 
@@ -957,6 +958,9 @@ impl Brick {
 /// A sonar read: distance in cm, whether it is valid, whether the first LSREAD found the
 /// transfer still running.
 type SonarRead = (u8, bool, bool);
+
+/// The sonar read of an observation that does not read the sonar.
+const NO_SONAR: SonarRead = (255, false, false);
 
 fn missing_reply() -> BrickError {
     BrickError::Link(LinkError::Garbled(
