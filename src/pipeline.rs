@@ -412,8 +412,8 @@ fn median_ms(mut v: Vec<Duration>) -> Option<f64> {
 }
 
 /// The pipelining probe: `n` pipelined observations on a set-up brick standing still, each
-/// followed by the same reads one at a time (the three-round-trip plan), both begun
-/// [`crate::brick::SONAR_HEAD_START`] ahead as a run begins them ([`Brick::observe_ahead`]). Passes when every
+/// followed by the same reads one at a time (the three-round-trip plan), each as a run takes
+/// it ([`Brick::observe`]). Passes when every
 /// pipelined observation completes (every reply came, matched to its request by opcode and
 /// module id) and agrees with its one-at-a-time twin
 /// (tachos and bumpers exactly; the sonar answering in both, within [`SONAR_TOLERANCE_CM`]
@@ -434,7 +434,7 @@ pub fn probe(brick: &mut Brick, n: u32, transport: LinkKind, bt_address: &str) -
             break;
         }
         brick.set_pipeline(true);
-        let p = match brick.observe_ahead() {
+        let p = match brick.observe() {
             Ok(o) => o,
             Err(e) => {
                 failure = Some(format!("pipelined observation {i} of {n}: {e}"));
@@ -442,7 +442,7 @@ pub fn probe(brick: &mut Brick, n: u32, transport: LinkKind, bt_address: &str) -
             }
         };
         brick.set_pipeline(false);
-        let s = match brick.observe_ahead() {
+        let s = match brick.observe() {
             Ok(o) => o,
             Err(e) => {
                 failure = Some(format!("one-at-a-time observation {i} of {n}: {e}"));

@@ -131,11 +131,74 @@ impl Link for Noted {
         self.seen.lock().unwrap().push((t[1], module));
         self.inner.exchange(t)
     }
+    fn exchange_pipelined(
+        &mut self,
+        telegrams: &[Vec<u8>],
+    ) -> Result<Vec<Option<Vec<u8>>>, LinkError> {
+        // One entry per write: a batch shows as its telegrams between two (0xFF, n) marks.
+        let n = telegrams.len() as u32;
+        self.seen.lock().unwrap().push((0xFF, n));
+        for t in telegrams {
+            let module = match t.get(2..6) {
+                Some(m) if t[1] == 0x94 => u32::from_le_bytes([m[0], m[1], m[2], m[3]]),
+                _ => 0,
+            };
+            self.seen.lock().unwrap().push((t[1], module));
+        }
+        self.inner.exchange_pipelined(telegrams)
+    }
+    fn can_pipeline(&self) -> bool {
+        self.inner.can_pipeline()
+    }
     fn kind(&self) -> LinkKind {
         self.inner.kind()
     }
     fn describe(&self) -> String {
         self.inner.describe()
+    }
+}
+
+/// Pipelined, the whole observation is one write: the sonar's LSWRITE, three KEEPALIVEs that
+/// hold the LSREAD back a pass each (the brick serves one telegram per pass, and the I²C
+/// transfer needs 6), the wheels' and the bumpers' READ IO MAPs, the LSREAD. Over the bluetooth
+/// model it is one reply wait every time and the LSREAD never finds the transfer pending.
+#[test]
+fn pipelined_observation_is_one_write_whose_lsread_comes_after_the_transfer() {
+    let (b, clock) = brick(LinkModelKind::Bluetooth, true, 7);
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let ports = RobotConfig::load("robot").unwrap().ports;
+    let noted = Noted {
+        inner: b.into_link(),
+        seen: seen.clone(),
+    };
+    let opts = BrickOptions {
+        pipeline: true,
+        ..BrickOptions::default()
+    };
+    let mut b = Brick::new(Box::new(noted), clock, ports, opts);
+    b.setup().unwrap();
+    seen.lock().unwrap().clear();
+    let o = b.observe().unwrap();
+    let (lswrite, lsread, read_io_map, keepalive) = (0x0F, 0x10, 0x94, 0x0D);
+    let (input, output) = (0x0003_0001, 0x0002_0001);
+    assert_eq!(
+        seen.lock().unwrap().clone(),
+        [
+            (0xFF, 7),
+            (lswrite, 0),
+            (keepalive, 0),
+            (keepalive, 0),
+            (keepalive, 0),
+            (read_io_map, output),
+            (read_io_map, input),
+            (lsread, 0),
+        ]
+    );
+    assert_eq!((o.round_trips, o.sonar_late), (1, false), "{o:?}");
+    for _ in 0..200 {
+        let o = b.observe().unwrap();
+        assert_eq!((o.round_trips, o.sonar_late), (1, false), "{o:?}");
+        assert!(o.sonar_ok, "{o:?}");
     }
 }
 

@@ -2,10 +2,8 @@
 //! many reply round trips it needs, for the `usb` and `bluetooth` link models of the virtual
 //! brick, comparing the batched path (READ IO MAP + sonar LSWRITE + straight LSREAD) read one
 //! at a time as the run loop reads it (three round trips), the same pipelined as the run loop
-//! does it (sonar begun [`SONAR_HEAD_START`] before the reads; unverified on hardware), the
-//! pipelined path begun and finished at once (`observe()`: the LSREAD may find the sonar
-//! busy) and the one-sensor-at-a-time reference.
-//! Times are the observation's own exchanges (not the wait between begin and finish).
+//! does it (one write: LSWRITE, padding, both READ IO MAPs, LSREAD; unverified on hardware)
+//! and the one-sensor-at-a-time reference. Times are the observation's own exchanges.
 //!
 //! The sim link runs on the **wall clock** here so the link model's delays are really waited
 //! for: the numbers are wall time of the simulated transport, not of a real brick. Printed,
@@ -16,7 +14,7 @@ use std::time::Duration;
 use anyhow::Context;
 
 use super::{ms, percentile, Table};
-use crate::brick::{Brick, BrickOptions, Observation, SONAR_HEAD_START};
+use crate::brick::{Brick, BrickOptions, Observation};
 use crate::clock::WallClock;
 use crate::link::{self, LinkSelector, OpenOptions};
 use crate::robot::RobotConfig;
@@ -26,8 +24,7 @@ use crate::sim::link_model::LinkModelKind;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Method {
     ThreeRoundTrips,
-    EarlyPipelined,
-    PipelinedAtOnce,
+    Pipelined,
     OneByOne,
 }
 
@@ -35,8 +32,7 @@ impl Method {
     fn label(self) -> &'static str {
         match self {
             Method::ThreeRoundTrips => "batched, three round trips",
-            Method::EarlyPipelined => "batched + pipelined, sonar begun 6 ms ahead",
-            Method::PipelinedAtOnce => "batched + pipelined, begun and finished at once",
+            Method::Pipelined => "batched + pipelined, one write",
             Method::OneByOne => "one sensor at a time",
         }
     }
@@ -48,7 +44,7 @@ fn measure(model: LinkModelKind, method: Method, n: usize) -> anyhow::Result<Vec
     let mut opts = OpenOptions::new(clock.clone());
     opts.seed = 1;
     opts.sim.link_model = model;
-    let pipelined = matches!(method, Method::EarlyPipelined | Method::PipelinedAtOnce);
+    let pipelined = method == Method::Pipelined;
     opts.pipeline = Some(pipelined);
     let selector: LinkSelector = "sim".parse().context("the sim selector")?;
     let link = link::open(&selector, &opts).context("opening the sim link")?;
@@ -65,13 +61,7 @@ fn measure(model: LinkModelKind, method: Method, n: usize) -> anyhow::Result<Vec
     for _ in 0..n {
         let o = match method {
             Method::OneByOne => brick.observe_one_by_one(),
-            Method::ThreeRoundTrips | Method::PipelinedAtOnce => brick.observe(),
-            Method::EarlyPipelined => {
-                brick.begin_observation().context("beginning")?;
-                // As the run loop does: the I²C transfer finishes meanwhile.
-                std::thread::sleep(SONAR_HEAD_START);
-                brick.finish_observation()
-            }
+            Method::ThreeRoundTrips | Method::Pipelined => brick.observe(),
         }
         .context("observing")?;
         out.push(o);
@@ -96,12 +86,7 @@ pub fn run(quick: bool) -> anyhow::Result<Table> {
         ],
     );
     for model in [LinkModelKind::Usb, LinkModelKind::Bluetooth] {
-        for method in [
-            Method::ThreeRoundTrips,
-            Method::EarlyPipelined,
-            Method::PipelinedAtOnce,
-            Method::OneByOne,
-        ] {
+        for method in [Method::ThreeRoundTrips, Method::Pipelined, Method::OneByOne] {
             let obs = measure(model, method, n)?;
             let mut times: Vec<Duration> = obs.iter().map(|o| o.elapsed).collect();
             times.sort();

@@ -6,12 +6,13 @@
 //! `nxt_protocol`'s and the transport is the link's. Key types: [`Brick`], [`Observation`].
 //!
 //! **One observation per step with the fewest reply round trips** (reference Part II §2.5, §5,
-//! §7): actuator commands go without reply (`0x80`); pipelined, [`Brick::begin_observation`]
-//! starts the sonar's I²C transaction with a no-reply LSWRITE [`SONAR_HEAD_START`] before
-//! [`Brick::finish_observation`], so the measurement is waiting when the finish reads it and is
-//! no older than the begin (the transfer latches the distance); read one at a time, the finish
-//! sends that LSWRITE itself, with the bumpers' read, and reads the wheels last
-//! ([`Brick::finish_observation`] says why); the wheels' counts come
+//! §7): actuator commands go without reply (`0x80`); pipelined, the finish writes the sonar's
+//! no-reply LSWRITE, a few no-reply KEEPALIVEs, both READ IO MAPs and the LSREAD in one go,
+//! so the brick (one telegram per 1 ms pass) serves the LSREAD [`SONAR_TRANSFER`] after the
+//! LSWRITE, once the I²C transfer is done, and the whole observation is one reply wait
+//! (`finish_pipelined` says why this and not a head start); read one at a time,
+//! the finish sends that LSWRITE with the bumpers' read, and reads the wheels last; the
+//! wheels' counts come
 //! from one READ IO MAP of the Output module and both bumpers from one of the Input module
 //! ([`plan`]); LSREAD goes straight away (no LSGETSTATUS), polled again a bounded number of
 //! times while pending (0x20), and the transaction restarted (bounded) on 0xDD/0xE0. That is
@@ -187,9 +188,8 @@ pub struct Observation {
     pub started: Duration,
     /// Time spent in the observation's exchanges (not the idle time between begin and finish).
     pub elapsed: Duration,
-    /// The first LSREAD found the sonar's transfer still running (`0x20` pending): the
-    /// observation was begun too short a time before it was finished, and it cost another
-    /// reply wait. The run loop lengthens its head start on this.
+    /// The first LSREAD found the sonar's transfer still running (`0x20` pending), which
+    /// cost another reply wait. The pipelined plan pads its LSREAD further on this.
     pub sonar_late: bool,
 }
 
@@ -270,6 +270,8 @@ pub struct Brick {
     last_tacho: (i32, i32),
     /// The begun observation: when its LSWRITE went out and its tally so far.
     pending: Option<(Duration, Tally)>,
+    /// No-reply KEEPALIVEs between the pipelined LSWRITE and the reads ([`SONAR_TRANSFER`]).
+    sonar_pad: SonarPad,
     last_keepalive: Duration,
     sleep_timeout: Option<Duration>,
     stats: LinkStats,
@@ -288,10 +290,56 @@ impl std::fmt::Debug for Brick {
 
 const OP_STOP: &str = "stop";
 
-/// How long before [`Brick::finish_observation`] to call [`Brick::begin_observation`]: the
-/// sonar's ≈5 ms I²C transfer must be done by the LSREAD. The transfer latches the distance
-/// when it ends, so the reading is as old as the begin, not the finish.
-pub const SONAR_HEAD_START: Duration = Duration::from_millis(6);
+/// The sonar's I²C transfer, from its LSWRITE being served to the distance being in the
+/// buffer that LSREAD returns: ≈93 bus ticks of 42.6 µs (`c_lowspeed.c`, Part II §5) plus
+/// the pass it ends in; an LSREAD served sooner finds it pending and costs a reply wait.
+pub const SONAR_TRANSFER: Duration = Duration::from_millis(6);
+
+/// The no-reply KEEPALIVEs that hold a pipelined LSREAD back until the sonar's transfer is
+/// done. The brick serves one telegram of a Bluetooth chunk per 1 ms pass (`d_bt.r` 215–335,
+/// see [`crate::sim::firmware::bt_uart`]), so every telegram written between the LSWRITE and
+/// the LSREAD delays the LSREAD by a pass; a KEEPALIVE changes nothing but the sleep timer
+/// (which the run keeps resetting anyway). The count starts at what [`SONAR_TRANSFER`] needs
+/// and adapts like a margin: each LSREAD that still found the transfer running adds
+/// [`PAD_STEP_UP`], each [`PAD_CALM`] on-time ones take one back (never below the start).
+#[derive(Debug, Clone, Copy, Default)]
+struct SonarPad {
+    /// KEEPALIVEs beyond what [`SONAR_TRANSFER`] needs.
+    extra: u32,
+    /// On-time LSREADs since the count last changed.
+    calm: u32,
+}
+
+/// What one late pipelined LSREAD adds to the padding (a late read costs a whole reply wait,
+/// two passes cost 2 ms).
+const PAD_STEP_UP: u32 = 2;
+/// On-time pipelined LSREADs after which the padding shrinks by one.
+const PAD_CALM: u32 = 200;
+/// The most padding: 40 ms of passes, far beyond any transfer.
+const PAD_MAX: u32 = 40;
+
+impl SonarPad {
+    /// KEEPALIVEs to write between the LSWRITE and `reads` READ IO MAPs (the LSREAD then
+    /// follows them).
+    fn count(&self, reads: usize) -> usize {
+        let passes = SONAR_TRANSFER.as_millis() as usize;
+        // The LSWRITE's pass, the pads, the reads, then the LSREAD.
+        passes.saturating_sub(1 + reads) + self.extra as usize
+    }
+
+    fn note(&mut self, late: bool) {
+        if late {
+            self.extra = (self.extra + PAD_STEP_UP).min(PAD_MAX);
+            self.calm = 0;
+            return;
+        }
+        self.calm += 1;
+        if self.calm >= PAD_CALM {
+            self.extra = self.extra.saturating_sub(1);
+            self.calm = 0;
+        }
+    }
+}
 
 impl Brick {
     /// Wrap a link. Nothing is sent until [`Brick::setup`] (or any other operation).
@@ -314,6 +362,7 @@ impl Brick {
             right_guard: TachoGuard::reset(),
             last_tacho: (0, 0),
             pending: None,
+            sonar_pad: SonarPad::default(),
             last_keepalive: now,
             sleep_timeout: None,
             stats: LinkStats::default(),
@@ -534,26 +583,30 @@ impl Brick {
         self.both_wheels(wire::MODE_ON_BRAKE, wire::RUN_RUNNING, "brake")
     }
 
-    /// Start the observation. Pipelined, that is the sonar's I²C transaction (no-reply
-    /// LSWRITE `[02 42]`, rx 1), so its result is ready when [`Brick::finish_observation`]
-    /// reads it: call it [`SONAR_HEAD_START`] before the finish (the distance is the one
-    /// measured when the transfer ends). Read one at a time, nothing is sent yet.
+    /// Start the observation: note when it began. Nothing is sent; every plan's telegrams,
+    /// the sonar's LSWRITE included, go out in [`Brick::finish_observation`].
     pub fn begin_observation(&mut self) -> Result<(), BrickError> {
         let started = self.clock.now();
-        let mut tally = self.pending.map(|p| p.1).unwrap_or_default();
-        // Read one at a time, the finish begins the sonar itself: see
-        // [`Brick::finish_observation`].
-        if self.opts.read_sonar && self.pipelined() {
-            self.begin_sonar(&mut tally)?;
-        }
+        let tally = self.pending.map(|p| p.1).unwrap_or_default();
         let started = self.pending.map(|p| p.0).unwrap_or(started);
         self.pending = Some((started, tally));
         Ok(())
     }
 
-    /// The sonar's no-reply LSWRITE; returns when it was sent.
+    /// The sonar's no-reply LSWRITE `[02 42]`, rx 1: it starts the I²C transaction whose end
+    /// latches the distance.
+    fn sonar_lswrite(&self) -> Result<Vec<u8>, BrickError> {
+        Ok(wire::ls_write(
+            self.ports.sonar,
+            &wire::SONAR_READ_DISTANCE,
+            1,
+            false,
+        )?)
+    }
+
+    /// Send the sonar's LSWRITE on its own; returns when it was sent.
     fn begin_sonar(&mut self, tally: &mut Tally) -> Result<Duration, BrickError> {
-        let t = wire::ls_write(self.ports.sonar, &wire::SONAR_READ_DISTANCE, 1, false)?;
+        let t = self.sonar_lswrite()?;
         let t0 = self.clock.now();
         self.send(&t, Some(tally))?;
         Ok(t0)
@@ -598,12 +651,19 @@ impl Brick {
     }
 
     /// True when observations are pipelined: asked for ([`Brick::pipelining`]) and the link
-    /// can ([`Link::can_pipeline`]). The sonar is then begun ahead of the finish.
+    /// can ([`Link::can_pipeline`]).
     pub fn pipelined(&self) -> bool {
         self.opts.pipeline && self.link.can_pipeline()
     }
 
-    /// The pipelined finish: every READ IO MAP and the LSREAD back to back, one reply wait.
+    /// The pipelined finish: the sonar's LSWRITE, its padding, every READ IO MAP and the
+    /// LSREAD in one write, one reply wait.
+    ///
+    /// Why one write and not the LSWRITE a head start ahead: two writes cross a Bluetooth
+    /// link with independent 10–20 ms delays, so a head start had to cover the transfer plus
+    /// that 10 ms jitter, and the sonar latched ≈11 ms before the reads did. That wait was
+    /// sense-to-act gap (61 ms p50 over the bluetooth model, against 52 ms this way). Within
+    /// one write the brick's own passes space the telegrams, which no link jitter changes.
     fn finish_pipelined(
         &mut self,
         lsread: &Vec<u8>,
@@ -613,6 +673,9 @@ impl Brick {
         let (mut datas, first_ls) = self.read_io_maps_pipelined(batch_ls, tally)?;
         datas = self.fit_plan(datas, tally)?;
         let sonar = self.read_sonar_if_used(first_ls, lsread, tally)?;
+        if self.opts.read_sonar {
+            self.sonar_pad.note(sonar.2);
+        }
         Ok((datas, sonar))
     }
 
@@ -662,7 +725,7 @@ impl Brick {
         let Some(t0) = begun else {
             return Ok(NO_SONAR);
         };
-        let ready = t0 + SONAR_HEAD_START + self.link.request_jitter();
+        let ready = t0 + SONAR_TRANSFER + self.link.request_jitter();
         self.clock.sleep_until(ready);
         self.read_sonar(None, lsread, tally)
     }
@@ -713,8 +776,9 @@ impl Brick {
         )
     }
 
-    /// Send the plan's READ IO MAPs back to back with `lsread` (if any) behind them, and
-    /// return their data and the LSREAD's reply.
+    /// Send the plan's READ IO MAPs back to back, with the sonar's LSWRITE and padding ahead
+    /// of them and `lsread` behind them when there is one, and return their data and the
+    /// LSREAD's reply.
     fn read_io_maps_pipelined(
         &mut self,
         lsread: Option<&Vec<u8>>,
@@ -727,7 +791,14 @@ impl Brick {
             .map(|r| wire::read_io_map(r.module, r.offset, r.len))
             .collect::<Result<_, _>>()?;
         let n_reads = reads.len();
-        let mut batch = reads;
+        let mut batch = Vec::with_capacity(n_reads + 8);
+        if lsread.is_some() {
+            batch.push(self.sonar_lswrite()?);
+            let pad = self.sonar_pad.count(n_reads);
+            batch.extend(std::iter::repeat_with(|| wire::keep_alive(false)).take(pad));
+        }
+        let ahead = batch.len();
+        batch.extend(reads);
         batch.extend(lsread.cloned());
         let t0 = self.clock.now();
         let replies = self.link.exchange_pipelined(&batch)?;
@@ -737,7 +808,8 @@ impl Brick {
         tally.exchanges += n;
         tally.round_trips += 1;
         tally.busy += self.clock.now().saturating_sub(t0);
-        let mut replies = replies.into_iter();
+        // The LSWRITE and the KEEPALIVEs ahead of the reads have no reply.
+        let mut replies = replies.into_iter().skip(ahead);
         let mut datas = Vec::with_capacity(n_reads);
         for _ in 0..n_reads {
             let r = replies.next().flatten().ok_or_else(missing_reply)?;
@@ -798,22 +870,13 @@ impl Brick {
             self.wait(restart_after);
             polls = 0;
             let t0 = self.begin_sonar(tally)?;
-            self.clock.sleep_until(t0 + SONAR_HEAD_START);
+            self.clock.sleep_until(t0 + SONAR_TRANSFER);
         }
     }
 
     /// Begin and finish an observation.
     pub fn observe(&mut self) -> Result<Observation, BrickError> {
         self.begin_observation()?;
-        self.finish_observation()
-    }
-
-    /// Observe as the run loop does: begin, wait [`SONAR_HEAD_START`] on the brick's clock so
-    /// the sonar's transfer is done, finish. (Pipelined and begun-and-finished at once, the
-    /// LSREAD would find the transfer pending and cost a second reply wait.)
-    pub fn observe_ahead(&mut self) -> Result<Observation, BrickError> {
-        self.begin_observation()?;
-        self.wait(SONAR_HEAD_START);
         self.finish_observation()
     }
 
@@ -966,4 +1029,37 @@ fn missing_reply() -> BrickError {
     BrickError::Link(LinkError::Garbled(
         "a pipelined exchange returned fewer replies than requests".into(),
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_padding_starts_at_the_transfer_grows_with_late_reads_and_shrinks_when_calm() {
+        let mut p = SonarPad::default();
+        // 6 passes: the LSWRITE's, three KEEPALIVEs, two reads; the LSREAD is the 7th.
+        assert_eq!(p.count(2), 3);
+        assert_eq!(p.count(1), 4, "one read fewer, one pad more");
+        p.note(true);
+        assert_eq!(p.count(2), 3 + PAD_STEP_UP as usize);
+        for _ in 0..PAD_CALM - 1 {
+            p.note(false);
+        }
+        assert_eq!(
+            p.count(2),
+            3 + PAD_STEP_UP as usize,
+            "not calm for long enough"
+        );
+        p.note(false);
+        assert_eq!(p.count(2), 2 + PAD_STEP_UP as usize);
+        for _ in 0..100 {
+            p.note(true);
+        }
+        assert_eq!(p.count(2), 3 + PAD_MAX as usize);
+        for _ in 0..PAD_CALM * 100 {
+            p.note(false);
+        }
+        assert_eq!(p.count(2), 3, "never below what the transfer needs");
+    }
 }

@@ -208,9 +208,6 @@ impl<'h> Driver<'h> {
             .map_err(|e| tracing::warn!("cannot read the battery level: {e}"))
             .ok();
         self.machine.handle_setup_battery(self.clock.now(), battery);
-        self.machine
-            .set_link_jitter(brick.link_mut().request_jitter());
-        self.machine.set_sonar_ahead(brick.pipelined());
         let t0 = self.clock.now();
         let obs = brick.observe()?;
         self.machine.start(t0, self.clock.now(), &obs);

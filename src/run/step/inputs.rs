@@ -18,7 +18,6 @@ impl StepMachine {
         }
         match self.phase.clone() {
             Phase::WaitBegin(f) => self.ask(Phase::Beginning(f), Action::BeginObservation),
-            Phase::WaitFinish(f) => self.ask(Phase::Finishing(f), Action::FinishObservation),
             Phase::WaitEnd(f, obs, done, slack) => self.close_step(now, f, &obs, done, slack),
             Phase::Lost(l, LostAt::Wait) => {
                 let a = Action::Reconnect {
@@ -85,8 +84,7 @@ impl StepMachine {
             return self.step_failed(e);
         }
         f.began = t0;
-        self.timer = Some(t0 + self.schedule.head_start());
-        self.phase = Phase::WaitFinish(f);
+        self.ask(Phase::Finishing(f), Action::FinishObservation);
     }
 
     /// The brick's own measurement of the current step's sense-to-act gap (the virtual brick
@@ -114,7 +112,6 @@ impl StepMachine {
             Err(e) => return self.step_failed(e),
         };
         self.schedule.note_observe(done.saturating_sub(f.began));
-        self.schedule.note_sonar(obs.sonar_late);
         // Headroom: the part of the period not spent talking to the brick.
         let slack = f.period.saturating_sub(f.drive_time + obs.elapsed);
         self.timer = Some(f.end);

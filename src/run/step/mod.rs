@@ -14,9 +14,9 @@
 //! happened relative to the actions, and the trace relies on that order.
 //!
 //! # One step
-//! Drive at the boundary; at the schedule's begin time begin the observation (pipelined: the
-//! sonar's I²C read), the schedule's head start later (pipelined: [`SONAR_HEAD_START`] or
-//! more; one at a time: at once) finish it; at the boundary compute s′ and the reward,
+//! Drive at the boundary; at the schedule's begin time begin the observation and finish it
+//! at once (every plan sends the sonar's LSWRITE inside the finish); at the boundary
+//! compute s′ and the reward,
 //! learn (not in exploit mode), report the step, play the policy tones, then the boundary
 //! work: keep-alive, a changed config (applied here or rejected), the keyboard (pause, exploit,
 //! stop), a checkpoint every N steps. Every [`HealthSettings::battery_every`] the battery is
@@ -163,7 +163,6 @@ enum Phase {
     ReadingBattery(InFlight),
     WaitBegin(InFlight),
     Beginning(InFlight),
-    WaitFinish(InFlight),
     Finishing(InFlight),
     WaitEnd(InFlight, Observation, Duration, Duration),
     Tone(Option<(u16, u16)>),
@@ -246,19 +245,6 @@ impl StepMachine {
             decided_from: None,
             decided_fresh: false,
         }
-    }
-
-    /// The link's request jitter, for the sonar's first head start; call before
-    /// [`StepMachine::start`].
-    pub fn set_link_jitter(&mut self, jitter: Duration) {
-        self.schedule.set_link_jitter(jitter);
-    }
-
-    /// Whether the plan pipelines the observation (the sonar is then begun a head start
-    /// ahead of the reads; otherwise the finish follows the begin at once); call before
-    /// [`StepMachine::start`].
-    pub fn set_sonar_ahead(&mut self, pipelined: bool) {
-        self.schedule.set_sonar_ahead(pipelined);
     }
 
     /// The first observation (taken from scratch between `t0` and `t1`): sets the state and

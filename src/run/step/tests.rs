@@ -226,19 +226,20 @@ fn a_step_drives_at_the_boundary_and_observes_to_end_at_the_next() {
     assert_eq!(steps[1].ended, ms(504));
     assert_eq!(steps[2].ended, ms(754));
     assert!(steps.iter().all(|s| s.period == ms(250)));
-    // Step 0: the lead is the first observation's 4 ms + the 16 ms head start, plus a 1 ms
-    // margin: 21 ms, so the observation begins at 254 − 21 = 233 ms, finishes 16 ms later.
+    // Step 0: the lead is the first observation's 4 ms plus a fifth of it (0.8 ms, under the
+    // 1 ms cap), so the observation begins at 254 − 4.8 = 249.2 ms and is finished at once.
     let acts = b.actions_between(ms(5), ms(254));
+    let begin = Duration::from_micros(249_200);
     assert_eq!(
         acts,
         vec![
-            (ms(233), Action::BeginObservation),
-            (ms(249), Action::FinishObservation)
+            (begin, Action::BeginObservation),
+            (begin, Action::FinishObservation)
         ]
     );
-    // Step 1: its own observation took 16 + 4 ms too, so the lead stays 21 ms.
+    // Step 1: its own observation took 4 ms too, so the lead stays 4.8 ms.
     let acts = b.actions_between(ms(256), ms(504));
-    assert_eq!(acts[0], (ms(483), Action::BeginObservation));
+    assert_eq!(acts[0], (begin + ms(250), Action::BeginObservation));
     assert_eq!(steps[0].left_delta, 40);
     assert_eq!(steps[0].reward, 1.0);
     assert_eq!(b.m.agent().steps(), 3);
@@ -256,7 +257,7 @@ fn a_step_drives_at_the_boundary_and_observes_to_end_at_the_next() {
 #[test]
 fn an_overrun_restarts_the_schedule_from_now_and_warns_once() {
     let mut b = Bench::new(machine(settings(4)));
-    // Step 1's observation takes 80 ms: begun ~21 ms before its boundary, it ends ~75 ms
+    // Step 1's observation takes 80 ms: begun 4.8 ms before its boundary, it ends 75.2 ms
     // late, more than 10 % of 250 ms.
     b.slow = VecDeque::from([ms(4), ms(80)]);
     b.run(is_exit);
@@ -287,7 +288,7 @@ fn an_overrun_restarts_the_schedule_from_now_and_warns_once() {
 #[test]
 fn a_late_observation_within_a_tenth_of_a_period_is_no_overrun() {
     let mut b = Bench::new(machine(settings(3)));
-    // Ends 20 ms after the boundary (begun 21 ms early, takes 16 + 25): late but tolerated.
+    // Ends 20.2 ms after the boundary (begun 4.8 ms early, takes 25): late but tolerated.
     b.slow = VecDeque::from([ms(4), ms(25)]);
     b.run(is_exit);
     assert!(!b
@@ -297,9 +298,9 @@ fn a_late_observation_within_a_tenth_of_a_period_is_no_overrun() {
     let steps = b.steps();
     // The step closes when the observation is in, but the schedule keeps its fixed
     // boundaries: the next step is the shorter one.
-    assert_eq!(steps[1].ended, ms(524));
+    assert_eq!(steps[1].ended, Duration::from_micros(524_200));
     assert_eq!(steps[2].ended, ms(754));
-    assert_eq!(steps[2].period, ms(230));
+    assert_eq!(steps[2].period, Duration::from_micros(229_800));
 }
 
 #[test]

@@ -24,10 +24,7 @@ impl StepMachine {
 
     /// Read the current state from scratch and restart the schedule from `t1`.
     pub(super) fn fresh(&mut self, t0: Duration, t1: Duration, obs: &Observation) {
-        // The steps' observations also wait out the sonar's head start.
-        let head_start = self.schedule.head_start();
-        self.schedule
-            .note_observe(t1.saturating_sub(t0) + head_start);
+        self.schedule.note_observe(t1.saturating_sub(t0));
         self.tacho = (obs.left_tacho, obs.right_tacho);
         self.state = self.task.state(&sensors(obs), self.task.rest_action());
         self.decided_from = Some(t0);
