@@ -6,7 +6,7 @@
 //! the token or from a foreign origin get 403 and do nothing; a state name that is HTML is
 //! shown as text. Tests needing chromium print SKIPPED where it is not installed.
 //!
-//! `NXT_LEARN_DASHBOARD_PNG=docs/dashboard.png cargo test --test dashboard_browser` also
+//! `NXT_LEARN_DASHBOARD_PNG=docs/dashboard.png cargo test --test integration dashboard_browser` also
 //! writes the screenshot there (the README's picture).
 
 use std::io::{BufRead, BufReader, Read, Write};

@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-mod common;
+use crate::common;
 use common::PtyBrick;
 
 /// Longest a whole check run may take; it needs about 10 s on the bluetooth latency model.

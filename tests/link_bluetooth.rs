@@ -20,7 +20,7 @@ use nxt_learn::link::bluetooth::BluetoothLink;
 use nxt_learn::link::{Link, LinkError, OpenOptions};
 use nxt_learn::robot::RobotConfig;
 
-mod common;
+use crate::common;
 use common::PtyBrick;
 
 /// A pty whose master side the test drives; the link opens the slave path.

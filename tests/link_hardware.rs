@@ -1,7 +1,7 @@
 #![allow(clippy::unwrap_used)]
 //! Checks against a real NXT, skipped unless asked for: set `NXT_LEARN_TEST_PORT` to a port
 //! (`usb`, `bt:/dev/rfcomm0`, `COM5`) and run
-//! `NXT_LEARN_TEST_PORT=usb cargo test --test link_hardware -- --ignored --test-threads 1`.
+//! `NXT_LEARN_TEST_PORT=usb cargo test --test integration link_hardware -- --ignored --test-threads 1`.
 //! The robot must stand with its wheels off the ground: the test turns them briefly.
 
 use std::time::Duration;

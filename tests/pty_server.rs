@@ -10,7 +10,7 @@ use std::io::{Read, Write};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-mod common;
+use crate::common;
 use common::PtyBrick;
 
 /// Open the server's pty for reading and writing.

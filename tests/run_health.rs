@@ -5,7 +5,7 @@
 //! never taken for stuck (its "stop" steps included).
 
 #[cfg(unix)]
-mod common;
+use crate::common;
 
 use std::path::Path;
 

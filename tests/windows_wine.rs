@@ -15,7 +15,7 @@
 //! `SKIPPED: …`. Every step of Wine (prefix creation, each run) has a timeout, and the
 //! wineserver of the temporary prefix is stopped at the end, so nothing hangs or lingers.
 
-mod common;
+use crate::common;
 
 use std::fs::File;
 use std::path::{Path, PathBuf};

@@ -1,0 +1,48 @@
+//! The integration tests, one module per area, built as one test binary. Forty binaries each
+//! compiled the shared helpers again and linked the whole library: the test build's own part
+//! took 184 s on a 2-core machine, against 155 s as one binary.
+//! Run one area with `cargo nextest run -E 'test(/^usb_emulated::/)'` or
+//! `cargo test --test integration usb_emulated::`.
+
+mod common;
+
+mod brick_keepalive;
+mod brick_observe;
+mod brick_safety;
+mod dashboard_browser;
+mod doctor_cli;
+mod doctor_pipelining;
+mod input_validation;
+mod interop_nxt_python;
+mod learning_collect;
+mod learning_props;
+mod learning_sim;
+mod learning_sweep;
+mod learning_thesis;
+mod link_bluetooth;
+mod link_hardware;
+mod pipeline_choose;
+mod pipelining;
+mod pty_server;
+mod replay_fixtures;
+mod replay_roundtrip;
+mod resume_checks;
+mod run_cli;
+mod run_health;
+mod run_history;
+mod run_keys;
+mod run_library;
+mod run_lifecycle;
+mod trace_read;
+mod usb_emulated;
+mod virtual_brick_commands;
+mod virtual_brick_fuzz;
+mod virtual_brick_iomap_layout;
+mod virtual_brick_link;
+mod virtual_brick_loader;
+mod windows_wine;
+mod world_calibration;
+mod world_load;
+mod world_physics;
+mod world_proptest;
+mod world_render;
