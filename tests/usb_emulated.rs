@@ -373,6 +373,51 @@ fn unplugged_brick_that_stays_away_ends_the_run_with_the_resume_hint() {
     assert!(s["steps"].as_u64().unwrap() < 200, "{s}");
 }
 
+/// A bulk IN read that nothing answers is in flight when the brick leaves: like usbfs, the
+/// bus ends it with "no device" at the unplug. (When an unplug could catch a URB that was then
+/// never reapable, libusb polled it for ever: the run hung in about one unplug in 25.)
+#[test]
+fn an_unplug_ends_a_transfer_in_flight_with_no_device() {
+    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
+    if !bus_available() || !pyusb() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    // The read's own timeout (5 s) is far past the unplug (1 s): ending with ENODEV rather
+    // than a timeout is the unplug's doing.
+    let script = "import errno, usb.core\n\
+        d = usb.core.find(idVendor=0x0694, idProduct=0x0002)\n\
+        d.set_configuration()\n\
+        try:\n    d.read(0x82, 64, timeout=5000)\n    print('read returned')\n\
+        except usb.core.USBError as e:\n    print('errno', e.errno)\n";
+    let bus = on_bus(
+        tmp.path(),
+        &["--usb-fault", "unplug@1000"],
+        &["python3", "-c", script],
+    );
+    assert_eq!(bus.stdout().trim(), "errno 19", "{}", bus.stderr());
+    let events = bus.events(0);
+    assert!(
+        events
+            .iter()
+            .any(|e| e == "1 URB(s) in flight ended by the unplug"),
+        "{events:?}"
+    );
+}
+
+fn pyusb() -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", "import usb.core"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        skip("pyusb (pip install pyusb)");
+    }
+    ok
+}
+
 #[test]
 fn busy_brick_is_listed_busy_and_the_error_names_the_holder() {
     let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());

@@ -97,8 +97,8 @@ pub struct UsbArgs {
     /// [bN:]stall@N (brick N, from 1; default the first).
     #[arg(long = "usb-fault", value_name = "F", requires = "usb")]
     pub usb_faults: Vec<crate::sim::usb_bus::UsbFault>,
-    /// How long the ioctl handler lets an empty REAPURBNDELAY wait before EAGAIN (bounds
-    /// libusb's busy polling; 0 = answer at once).
+    /// How long the ioctl handler holds an empty REAPURBNDELAY before EAGAIN (bounds
+    /// libusb's busy polling; whole milliseconds, rounded up; 0 = answer at once).
     #[arg(long, default_value_t = 2.0, value_name = "MS", requires = "usb")]
     pub reap_wait_ms: f64,
     /// Write what happened on the bus (per-brick telegrams, motors, CPU) as JSON here.
