@@ -115,20 +115,46 @@ fn pipelined_observation_is_one_round_trip_with_the_same_values() {
     same_values(&piped, &reference);
 }
 
+/// What [`Noted`] saw: each telegram's command byte, and a READ IO MAP's module.
+type Seen = Arc<Mutex<Vec<(u8, u32)>>>;
+
+/// A set-up brick over the bluetooth model whose telegrams are noted from here on.
+fn noted_brick(pipeline: bool) -> (Brick, Seen) {
+    let (b, clock) = brick(LinkModelKind::Bluetooth, pipeline, 7);
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let ports = RobotConfig::load("robot").unwrap().ports;
+    let noted = Noted {
+        inner: b.into_link(),
+        seen: seen.clone(),
+    };
+    let opts = BrickOptions {
+        pipeline,
+        ..BrickOptions::default()
+    };
+    let mut b = Brick::new(Box::new(noted), clock, ports, opts);
+    b.setup().unwrap();
+    seen.lock().unwrap().clear();
+    (b, seen)
+}
+
+/// A telegram's command byte, and a READ IO MAP's module (it follows the command byte).
+fn noted(t: &[u8]) -> (u8, u32) {
+    let module = match t.get(2..6) {
+        Some(m) if t[1] == 0x94 => u32::from_le_bytes([m[0], m[1], m[2], m[3]]),
+        _ => 0,
+    };
+    (t[1], module)
+}
+
 /// Wraps a link and notes each telegram's command byte, and a READ IO MAP's module.
 struct Noted {
     inner: Box<dyn Link>,
-    seen: Arc<Mutex<Vec<(u8, u32)>>>,
+    seen: Seen,
 }
 
 impl Link for Noted {
     fn exchange(&mut self, t: &[u8]) -> Result<Option<Vec<u8>>, LinkError> {
-        // READ IO MAP: the module id follows the command byte.
-        let module = match t.get(2..6) {
-            Some(m) if t[1] == 0x94 => u32::from_le_bytes([m[0], m[1], m[2], m[3]]),
-            _ => 0,
-        };
-        self.seen.lock().unwrap().push((t[1], module));
+        self.seen.lock().unwrap().push(noted(t));
         self.inner.exchange(t)
     }
     fn exchange_pipelined(
@@ -138,13 +164,10 @@ impl Link for Noted {
         // One entry per write: a batch shows as its telegrams between two (0xFF, n) marks.
         let n = telegrams.len() as u32;
         self.seen.lock().unwrap().push((0xFF, n));
-        for t in telegrams {
-            let module = match t.get(2..6) {
-                Some(m) if t[1] == 0x94 => u32::from_le_bytes([m[0], m[1], m[2], m[3]]),
-                _ => 0,
-            };
-            self.seen.lock().unwrap().push((t[1], module));
-        }
+        self.seen
+            .lock()
+            .unwrap()
+            .extend(telegrams.iter().map(|t| noted(t)));
         self.inner.exchange_pipelined(telegrams)
     }
     fn can_pipeline(&self) -> bool {
@@ -164,20 +187,7 @@ impl Link for Noted {
 /// model it is one reply wait every time and the LSREAD never finds the transfer pending.
 #[test]
 fn pipelined_observation_is_one_write_whose_lsread_comes_after_the_transfer() {
-    let (b, clock) = brick(LinkModelKind::Bluetooth, true, 7);
-    let seen = Arc::new(Mutex::new(Vec::new()));
-    let ports = RobotConfig::load("robot").unwrap().ports;
-    let noted = Noted {
-        inner: b.into_link(),
-        seen: seen.clone(),
-    };
-    let opts = BrickOptions {
-        pipeline: true,
-        ..BrickOptions::default()
-    };
-    let mut b = Brick::new(Box::new(noted), clock, ports, opts);
-    b.setup().unwrap();
-    seen.lock().unwrap().clear();
+    let (mut b, seen) = noted_brick(true);
     let o = b.observe().unwrap();
     let (lswrite, lsread, read_io_map, keepalive) = (0x0F, 0x10, 0x94, 0x0D);
     let (input, output) = (0x0003_0001, 0x0002_0001);
@@ -206,16 +216,7 @@ fn pipelined_observation_is_one_write_whose_lsread_comes_after_the_transfer() {
 /// the sonar's LSWRITE just before it, the LSREAD, then the Output module's (0x00020001).
 #[test]
 fn three_round_trips_read_the_bumpers_and_sonar_first_and_the_wheels_last() {
-    let (b, clock) = brick(LinkModelKind::Bluetooth, false, 7);
-    let seen = Arc::new(Mutex::new(Vec::new()));
-    let ports = RobotConfig::load("robot").unwrap().ports;
-    let noted = Noted {
-        inner: b.into_link(),
-        seen: seen.clone(),
-    };
-    let mut b = Brick::new(Box::new(noted), clock, ports, BrickOptions::default());
-    b.setup().unwrap();
-    seen.lock().unwrap().clear();
+    let (mut b, seen) = noted_brick(false);
     let o = b.observe().unwrap();
     assert_eq!(o.round_trips, 3, "{o:?}");
     let seen = seen.lock().unwrap().clone();

@@ -385,7 +385,7 @@ fn an_unplug_ends_a_transfer_in_flight_with_no_device() {
     let tmp = tempfile::tempdir().unwrap();
     // The read's own timeout (5 s) is far past the unplug (1 s): ending with ENODEV rather
     // than a timeout is the unplug's doing.
-    let script = "import errno, usb.core\n\
+    let script = "import usb.core\n\
         d = usb.core.find(idVendor=0x0694, idProduct=0x0002)\n\
         d.set_configuration()\n\
         try:\n    d.read(0x82, 64, timeout=5000)\n    print('read returned')\n\
@@ -406,16 +406,7 @@ fn an_unplug_ends_a_transfer_in_flight_with_no_device() {
 }
 
 fn pyusb() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import usb.core"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    if !ok {
-        skip("pyusb (pip install pyusb)");
-    }
-    ok
+    python_imports("usb.core", "pyusb (pip install pyusb)")
 }
 
 #[test]
@@ -515,14 +506,22 @@ fn stalled_endpoint_is_cleared_and_the_run_goes_on() {
 }
 
 fn nxt_python_with_pyusb() -> bool {
+    python_imports(
+        "nxt, usb.core",
+        "nxt-python's usb backend (pip install nxt-python pyusb)",
+    )
+}
+
+/// Whether python3 can import `modules`; prints SKIPPED with `what` when it cannot.
+fn python_imports(modules: &str, what: &str) -> bool {
     let ok = Command::new("python3")
-        .args(["-c", "import nxt, usb.core"])
+        .args(["-c", &format!("import {modules}")])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .status()
         .is_ok_and(|s| s.success());
     if !ok {
-        skip("nxt-python's usb backend (pip install nxt-python pyusb)");
+        skip(what);
     }
     ok
 }
