@@ -82,9 +82,8 @@ fn values_match_when_pressed_against_a_wall() {
     let mut pressed = None;
     for _ in 0..400 {
         b.drive(60, 60).unwrap();
-        b.begin_observation().unwrap();
         wait(&clock, Duration::from_millis(250));
-        let o = b.finish_observation().unwrap();
+        let o = b.observe().unwrap();
         assert!(o.round_trips <= 3, "{o:?}");
         if o.left_bumper || o.right_bumper {
             pressed = Some(o);

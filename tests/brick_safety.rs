@@ -37,10 +37,9 @@ fn drive_steps(b: &mut Brick, clock: &SharedClock, power: i8, steps: u32) -> (i3
     let mut last = b.observe().unwrap();
     for step in 0..steps {
         b.drive(power, power).unwrap();
-        b.begin_observation().unwrap();
         start += Duration::from_millis(250);
         clock.sleep_until(start);
-        let o = b.finish_observation().unwrap();
+        let o = b.observe().unwrap();
         for port in [ports.left_wheel, ports.right_wheel] {
             let m = motor(b, port);
             assert_eq!(

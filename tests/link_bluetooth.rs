@@ -225,9 +225,7 @@ fn a_pipelined_observation_over_the_pty_is_one_round_trip() {
     };
     let mut brick = Brick::new(Box::new(link), clock, ports, opts);
     brick.setup().unwrap();
-    brick.begin_observation().unwrap();
-    thread::sleep(Duration::from_millis(60));
-    let obs = brick.finish_observation().unwrap();
+    let obs = brick.observe().unwrap();
     assert_eq!(obs.round_trips, 1, "{obs:?}");
     assert!(obs.sonar_ok, "{obs:?}");
 }

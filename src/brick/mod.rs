@@ -6,13 +6,12 @@
 //! `nxt_protocol`'s and the transport is the link's. Key types: [`Brick`], [`Observation`].
 //!
 //! **One observation per step with the fewest reply round trips** (reference Part II §2.5, §5,
-//! §7): actuator commands go without reply (`0x80`); pipelined, the finish writes the sonar's
-//! no-reply LSWRITE, a few no-reply KEEPALIVEs, both READ IO MAPs and the LSREAD in one go,
-//! so the brick (one telegram per 1 ms pass) serves the LSREAD [`SONAR_TRANSFER`] after the
-//! LSWRITE, once the I²C transfer is done, and the whole observation is one reply wait
-//! (`finish_pipelined` says why this and not a head start); read one at a time,
-//! the finish sends that LSWRITE with the bumpers' read, and reads the wheels last; the
-//! wheels' counts come
+//! §7): actuator commands go without reply (`0x80`); pipelined, [`Brick::observe`] writes
+//! the sonar's no-reply LSWRITE, a few no-reply KEEPALIVEs, both READ IO MAPs and the LSREAD
+//! in one go, so the brick (one telegram per 1 ms pass) serves the LSREAD [`SONAR_TRANSFER`]
+//! after the LSWRITE, once the I²C transfer is done, and the whole observation is one reply
+//! wait (`finish_pipelined` says why this and not a head start); read one at a time, it sends
+//! that LSWRITE with the bumpers' read, and reads the wheels last; the wheels' counts come
 //! from one READ IO MAP of the Output module and both bumpers from one of the Input module
 //! ([`plan`]); LSREAD goes straight away (no LSGETSTATUS), polled again a bounded number of
 //! times while pending (0x20), and the transaction restarted (bounded) on 0xDD/0xE0. That is
@@ -269,7 +268,6 @@ pub struct Brick {
     right_guard: TachoGuard,
     last_tacho: (i32, i32),
     /// The begun observation: when its LSWRITE went out and its tally so far.
-    pending: Option<(Duration, Tally)>,
     /// No-reply KEEPALIVEs between the pipelined LSWRITE and the reads ([`SONAR_TRANSFER`]).
     sonar_pad: SonarPad,
     last_keepalive: Duration,
@@ -361,7 +359,6 @@ impl Brick {
             left_guard: TachoGuard::reset(),
             right_guard: TachoGuard::reset(),
             last_tacho: (0, 0),
-            pending: None,
             sonar_pad: SonarPad::default(),
             last_keepalive: now,
             sleep_timeout: None,
@@ -583,16 +580,6 @@ impl Brick {
         self.both_wheels(wire::MODE_ON_BRAKE, wire::RUN_RUNNING, "brake")
     }
 
-    /// Start the observation: note when it began. Nothing is sent; every plan's telegrams,
-    /// the sonar's LSWRITE included, go out in [`Brick::finish_observation`].
-    pub fn begin_observation(&mut self) -> Result<(), BrickError> {
-        let started = self.clock.now();
-        let tally = self.pending.map(|p| p.1).unwrap_or_default();
-        let started = self.pending.map(|p| p.0).unwrap_or(started);
-        self.pending = Some((started, tally));
-        Ok(())
-    }
-
     /// The sonar's no-reply LSWRITE `[02 42]`, rx 1: it starts the I²C transaction whose end
     /// latches the distance.
     fn sonar_lswrite(&self) -> Result<Vec<u8>, BrickError> {
@@ -612,17 +599,12 @@ impl Brick {
         Ok(t0)
     }
 
-    /// Read the wheels, bumpers and sonar (begins the observation first if it was not begun).
-    /// Pipelined, all in one reply wait; otherwise in three, in the order
+    /// Read the wheels, bumpers and sonar, the sonar's LSWRITE included. Pipelined, all in
+    /// one write and one reply wait; otherwise in three, in the order
     /// [`Brick::finish_one_at_a_time`] gives.
-    pub fn finish_observation(&mut self) -> Result<Observation, BrickError> {
-        if self.pending.is_none() {
-            self.begin_observation()?;
-        }
-        let (started, mut tally) = self
-            .pending
-            .take()
-            .unwrap_or((self.clock.now(), Tally::default()));
+    pub fn observe(&mut self) -> Result<Observation, BrickError> {
+        let started = self.clock.now();
+        let mut tally = Tally::default();
         let lsread = wire::ls_read(self.ports.sonar)?;
         let (datas, sonar) = if self.pipelined() {
             self.finish_pipelined(&lsread, &mut tally)?
@@ -874,17 +856,10 @@ impl Brick {
         }
     }
 
-    /// Begin and finish an observation.
-    pub fn observe(&mut self) -> Result<Observation, BrickError> {
-        self.begin_observation()?;
-        self.finish_observation()
-    }
-
     /// The reference path, one sensor at a time as most libraries do it: GETINPUTVALUES per
     /// bumper, GETOUTPUTSTATE per wheel, then LSWRITE, LSGETSTATUS polls and LSREAD, all with
     /// replies. Same values as [`Brick::observe`], many more round trips.
     pub fn observe_one_by_one(&mut self) -> Result<Observation, BrickError> {
-        self.pending = None;
         let started = self.clock.now();
         let mut tally = Tally::default();
         let bumper = |brick: &mut Self, port: u8, tally: &mut Tally| -> Result<bool, BrickError> {

@@ -294,12 +294,8 @@ impl<'h> Driver<'h> {
                 let res = self.motors.get().and_then(Brick::battery_mv);
                 m.handle_battery(t0, self.clock.now(), res);
             }
-            Action::BeginObservation => {
-                let res = self.motors.get().and_then(Brick::begin_observation);
-                m.handle_observation_begun(t0, res);
-            }
-            Action::FinishObservation => {
-                let res = self.motors.get().and_then(Brick::finish_observation);
+            Action::ObserveStep => {
+                let res = self.motors.get().and_then(Brick::observe);
                 let connector = &self.connector;
                 let gap = self
                     .motors
@@ -307,7 +303,7 @@ impl<'h> Driver<'h> {
                     .as_mut()
                     .and_then(|b| connector.sense_to_act(b.link_mut()));
                 m.handle_brick_gap(gap);
-                m.handle_observation(self.clock.now(), res);
+                m.handle_observation(t0, self.clock.now(), res);
             }
             Action::Observe => {
                 let res = self.motors.get().and_then(Brick::observe);

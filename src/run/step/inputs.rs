@@ -17,7 +17,7 @@ impl StepMachine {
             return;
         }
         match self.phase.clone() {
-            Phase::WaitBegin(f) => self.ask(Phase::Beginning(f), Action::BeginObservation),
+            Phase::WaitBegin(f) => self.ask(Phase::Observing(f), Action::ObserveStep),
             Phase::WaitEnd(f, obs, done, slack) => self.close_step(now, f, &obs, done, slack),
             Phase::Lost(l, LostAt::Wait) => {
                 let a = Action::Reconnect {
@@ -75,18 +75,6 @@ impl StepMachine {
         }
     }
 
-    /// The observation was begun at `t0` (or failed).
-    pub fn handle_observation_begun(&mut self, t0: Duration, res: Result<(), BrickError>) {
-        let Phase::Beginning(mut f) = self.phase else {
-            return;
-        };
-        if let Err(e) = res {
-            return self.step_failed(e);
-        }
-        f.began = t0;
-        self.ask(Phase::Finishing(f), Action::FinishObservation);
-    }
-
     /// The brick's own measurement of the current step's sense-to-act gap (the virtual brick
     /// knows it on its clock), read after the step's drive reached it; it replaces the
     /// host's estimate.
@@ -94,16 +82,22 @@ impl StepMachine {
         if self.decided_fresh {
             return;
         }
-        if let (Phase::Finishing(f), Some(g)) = (&mut self.phase, gap) {
+        if let (Phase::Observing(f), Some(g)) = (&mut self.phase, gap) {
             f.gap = Some(g);
         }
     }
 
-    /// The observation finished at `done` (or failed).
-    pub fn handle_observation(&mut self, done: Duration, res: Result<Observation, BrickError>) {
-        let Phase::Finishing(f) = self.phase else {
+    /// The observation taken between `t0` and `done` (or failed).
+    pub fn handle_observation(
+        &mut self,
+        t0: Duration,
+        done: Duration,
+        res: Result<Observation, BrickError>,
+    ) {
+        let Phase::Observing(mut f) = self.phase else {
             return;
         };
+        f.began = t0;
         // The next action is chosen from this observation, which began at `f.began`.
         self.decided_from = Some(f.began);
         self.decided_fresh = false;

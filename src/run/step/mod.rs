@@ -14,9 +14,8 @@
 //! happened relative to the actions, and the trace relies on that order.
 //!
 //! # One step
-//! Drive at the boundary; at the schedule's begin time begin the observation and finish it
-//! at once (every plan sends the sonar's LSWRITE inside the finish); at the boundary
-//! compute s′ and the reward,
+//! Drive at the boundary; at the schedule's begin time take the observation (one action:
+//! every plan sends the sonar's LSWRITE inside it); at the boundary compute s′ and the reward,
 //! learn (not in exploit mode), report the step, play the policy tones, then the boundary
 //! work: keep-alive, a changed config (applied here or rejected), the keyboard (pause, exploit,
 //! stop), a checkpoint every N steps. Every [`HealthSettings::battery_every`] the battery is
@@ -79,10 +78,8 @@ pub enum Action {
     },
     /// Read the battery level → [`StepMachine::handle_battery`].
     ReadBattery,
-    /// Begin the observation → [`StepMachine::handle_observation_begun`].
-    BeginObservation,
-    /// Finish it → [`StepMachine::handle_observation`].
-    FinishObservation,
+    /// Take the step's observation → [`StepMachine::handle_observation`].
+    ObserveStep,
     /// A whole observation from scratch → [`StepMachine::handle_fresh_observation`].
     Observe,
     /// A keep-alive if one is due → [`StepMachine::handle_keep_alive`].
@@ -162,8 +159,7 @@ enum Phase {
     Driving(InFlight),
     ReadingBattery(InFlight),
     WaitBegin(InFlight),
-    Beginning(InFlight),
-    Finishing(InFlight),
+    Observing(InFlight),
     WaitEnd(InFlight, Observation, Duration, Duration),
     Tone(Option<(u16, u16)>),
     KeepAlive,

@@ -159,12 +159,12 @@ impl Bench {
                 let mv = self.battery.pop_front().unwrap_or(8000);
                 self.m.handle_battery(t0, self.now, Ok(mv));
             }
-            Action::BeginObservation => self.m.handle_observation_begun(t0, Ok(())),
-            Action::FinishObservation => {
+            Action::ObserveStep => {
                 let d = self.slow.pop_front().unwrap_or(self.observe);
                 self.now += d;
                 self.tacho += self.turn;
-                self.m.handle_observation(self.now, Ok(obs(self.tacho, d)));
+                self.m
+                    .handle_observation(t0, self.now, Ok(obs(self.tacho, d)));
             }
             Action::Observe => {
                 self.now += ms(4);
@@ -227,19 +227,13 @@ fn a_step_drives_at_the_boundary_and_observes_to_end_at_the_next() {
     assert_eq!(steps[2].ended, ms(754));
     assert!(steps.iter().all(|s| s.period == ms(250)));
     // Step 0: the lead is the first observation's 4 ms plus a fifth of it (0.8 ms, under the
-    // 1 ms cap), so the observation begins at 254 − 4.8 = 249.2 ms and is finished at once.
+    // 1 ms cap), so the observation is taken at 254 − 4.8 = 249.2 ms.
     let acts = b.actions_between(ms(5), ms(254));
     let begin = Duration::from_micros(249_200);
-    assert_eq!(
-        acts,
-        vec![
-            (begin, Action::BeginObservation),
-            (begin, Action::FinishObservation)
-        ]
-    );
+    assert_eq!(acts, vec![(begin, Action::ObserveStep)]);
     // Step 1: its own observation took 4 ms too, so the lead stays 4.8 ms.
     let acts = b.actions_between(ms(256), ms(504));
-    assert_eq!(acts[0], (begin + ms(250), Action::BeginObservation));
+    assert_eq!(acts[0], (begin + ms(250), Action::ObserveStep));
     assert_eq!(steps[0].left_delta, 40);
     assert_eq!(steps[0].reward, 1.0);
     assert_eq!(b.m.agent().steps(), 3);
@@ -319,5 +313,5 @@ fn a_timeout_fires_on_a_clock_coarser_than_the_deadline() {
     assert_ne!(t.subsec_nanos() % 1000, 0, "{t:?}");
     let floored = Duration::from_micros(t.as_micros() as u64);
     m.handle_timeout(floored);
-    assert_eq!(m.poll_action(), Some(Action::BeginObservation));
+    assert_eq!(m.poll_action(), Some(Action::ObserveStep));
 }

@@ -25,7 +25,7 @@ fn the_battery_is_read_once_a_minute_right_after_a_drive_and_the_boundaries_stay
     assert_eq!(reads.len(), 2);
     for &i in &reads {
         assert!(matches!(b.actions[i - 1].1, Action::Drive { .. }));
-        assert_eq!(b.actions[i + 1].1, Action::BeginObservation);
+        assert_eq!(b.actions[i + 1].1, Action::ObserveStep);
     }
     assert!(b.actions[reads[0]].0 >= ms(60_004));
     assert!(b.actions[reads[0]].0 < ms(60_254));
