@@ -383,16 +383,19 @@ fn an_unplug_ends_a_transfer_in_flight_with_no_device() {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();
-    // The read's own timeout (5 s) is far past the unplug (1 s): ending with ENODEV rather
-    // than a timeout is the unplug's doing.
+    // The read's own timeout (30 s) is far past the unplug (10 s): ending with ENODEV rather
+    // than a timeout is the unplug's doing. 10 s, not 1: while the learning tests ran beside
+    // it, python took over 4 s to import pyusb and found no brick left to read from. The
+    // read waits on a timer, so the 10 s cost no CPU.
     let script = "import usb.core\n\
         d = usb.core.find(idVendor=0x0694, idProduct=0x0002)\n\
+        if d is None:\n    raise SystemExit('the brick left before python was ready')\n\
         d.set_configuration()\n\
-        try:\n    d.read(0x82, 64, timeout=5000)\n    print('read returned')\n\
+        try:\n    d.read(0x82, 64, timeout=30000)\n    print('read returned')\n\
         except usb.core.USBError as e:\n    print('errno', e.errno)\n";
     let bus = on_bus(
         tmp.path(),
-        &["--usb-fault", "unplug@1000"],
+        &["--usb-fault", "unplug@10000"],
         &["python3", "-c", script],
     );
     assert_eq!(bus.stdout().trim(), "errno 19", "{}", bus.stderr());
