@@ -136,6 +136,19 @@ fn noted_brick(pipeline: bool) -> (Brick, Seen) {
     (b, seen)
 }
 
+/// The pipelined observation's telegrams as [`noted`] sees them: the LSWRITE, three
+/// KEEPALIVEs, the wheels' and the bumpers' READ IO MAPs (modules 0x00020001, 0x00030001) and
+/// the LSREAD.
+const PIPELINED_OBSERVATION: [(u8, u32); 7] = [
+    (0x0F, 0),
+    (0x0D, 0),
+    (0x0D, 0),
+    (0x0D, 0),
+    (0x94, 0x0002_0001),
+    (0x94, 0x0003_0001),
+    (0x10, 0),
+];
+
 /// A telegram's command byte, and a READ IO MAP's module (it follows the command byte).
 fn noted(t: &[u8]) -> (u8, u32) {
     let module = match t.get(2..6) {
@@ -188,26 +201,52 @@ impl Link for Noted {
 fn pipelined_observation_is_one_write_whose_lsread_comes_after_the_transfer() {
     let (mut b, seen) = noted_brick(true);
     let o = b.observe().unwrap();
-    let (lswrite, lsread, read_io_map, keepalive) = (0x0F, 0x10, 0x94, 0x0D);
-    let (input, output) = (0x0003_0001, 0x0002_0001);
-    assert_eq!(
-        seen.lock().unwrap().clone(),
-        [
-            (0xFF, 7),
-            (lswrite, 0),
-            (keepalive, 0),
-            (keepalive, 0),
-            (keepalive, 0),
-            (read_io_map, output),
-            (read_io_map, input),
-            (lsread, 0),
-        ]
-    );
+    let mut write = vec![(0xFF, 7)];
+    write.extend(PIPELINED_OBSERVATION);
+    assert_eq!(seen.lock().unwrap().clone(), write);
     assert_eq!((o.round_trips, o.sonar_late), (1, false), "{o:?}");
     for _ in 0..200 {
         let o = b.observe().unwrap();
         assert_eq!((o.round_trips, o.sonar_late), (1, false), "{o:?}");
         assert!(o.sonar_ok, "{o:?}");
+    }
+}
+
+/// Pipelined, a drive carries a reading of every sensor behind its two commands, in the same
+/// write; without pipelining it is the two commands alone and no reading.
+#[test]
+fn a_pipelined_drive_carries_a_reading_of_every_sensor_behind_its_commands() {
+    let (mut b, seen) = noted_brick(true);
+    let r = b.drive_and_sense(50, 50).unwrap().expect("a reading");
+    assert_eq!((r.round_trips, r.sonar_ok), (1, true), "{r:?}");
+    let set = 0x04;
+    let mut write = vec![(0xFF, 9), (set, 0), (set, 0)];
+    write.extend(PIPELINED_OBSERVATION);
+    assert_eq!(seen.lock().unwrap().clone(), write);
+    let (mut b, seen) = noted_brick(false);
+    assert_eq!(b.drive_and_sense(50, 50).unwrap(), None);
+    assert_eq!(seen.lock().unwrap().clone(), [(set, 0), (set, 0)]);
+}
+
+/// The reading behind a drive chose nothing: the virtual brick's sense-to-act gap still runs
+/// from the observation that chose the next drive, not from the reading 200 ms before it.
+#[test]
+fn the_reading_behind_a_drive_starts_no_sense_to_act_gap() {
+    let (mut b, clock) = brick(LinkModelKind::Bluetooth, true, 7);
+    b.setup().unwrap();
+    let gap = |b: &mut Brick| {
+        let vb = nxt_learn::link::sim::virtual_brick(b.link_mut()).unwrap();
+        vb.sense_to_act().unwrap()
+    };
+    for _ in 0..20 {
+        b.drive_and_sense(50, 50).unwrap().expect("a reading");
+        clock.sleep_until(clock.now() + Duration::from_millis(150));
+        b.observe().unwrap();
+        b.drive_and_sense(50, 50).unwrap().expect("a reading");
+        let g = gap(&mut b);
+        // One observation's round trip and the drive's trip: well under 100 ms.
+        assert!(g < Duration::from_millis(100), "{g:?}");
+        assert!(g > Duration::from_millis(20), "{g:?}");
     }
 }
 

@@ -514,6 +514,13 @@ impl Brick {
     }
 
     fn drive_one(&mut self, port: u8, power: i8, left: bool) -> Result<(), BrickError> {
+        let t = self.drive_telegram(port, power, left)?;
+        self.send(&t, None)?;
+        Ok(())
+    }
+
+    /// The no-reply SETOUTPUTSTATE for one wheel, with its safety tacho limit.
+    fn drive_telegram(&mut self, port: u8, power: i8, left: bool) -> Result<Vec<u8>, BrickError> {
         let count = if left {
             self.last_tacho.0
         } else {
@@ -531,26 +538,20 @@ impl Brick {
             }
             None => 0,
         };
-        let t = wire::set_output_state(
+        Ok(wire::set_output_state(
             port,
             power,
             wire::MODE_ON_BRAKE,
             wire::RUN_RUNNING,
             limit,
             false,
-        )?;
-        self.send(&t, None)?;
-        Ok(())
+        )?)
     }
 
     /// Set both wheels' power (−100…100) with no-reply SETOUTPUTSTATEs, each carrying the
     /// safety tacho limit (see [`safety`]). Power 0 brakes that wheel.
     pub fn drive(&mut self, left: i8, right: i8) -> Result<(), BrickError> {
-        for p in [left, right] {
-            if !(-100..=100).contains(&p) {
-                return Err(RequestError::PowerOutOfRange { power: p }.into());
-            }
-        }
+        check_powers(left, right)?;
         self.drive_one(self.ports.left_wheel, left, true)?;
         self.drive_one(self.ports.right_wheel, right, false)?;
         Ok(())
@@ -603,11 +604,51 @@ impl Brick {
     /// one write and one reply wait; otherwise in three, in the order
     /// [`Brick::finish_one_at_a_time`] gives.
     pub fn observe(&mut self) -> Result<Observation, BrickError> {
+        self.observe_behind(Vec::new())
+    }
+
+    /// Drive as [`Brick::drive`] does and, when observations are pipelined, read every
+    /// sensor right behind the two commands, in the same write: the reading as this action
+    /// takes effect. `Ok(None)` without pipelining (a reading after the drive would cost
+    /// three more round trips), and when the commands went out but the reading did not come
+    /// back (a lost reply: the write itself went out).
+    ///
+    /// Why: the observation the action is chosen from is latched a sense-to-act gap before
+    /// the drive takes effect (about 50 ms over Bluetooth), so a step measured from one
+    /// observation to the next counts the previous action's last 50 ms as this one's: its
+    /// wheel travel in the reward, its turn in s′. Read behind the drive, the step's window
+    /// is the action's own 250 ms, as on the thesis's on-brick loop. In one write the two
+    /// wheels also start one brick pass apart, not one link send (≥ 5 ms over Bluetooth).
+    pub fn drive_and_sense(
+        &mut self,
+        left: i8,
+        right: i8,
+    ) -> Result<Option<Observation>, BrickError> {
+        if !self.pipelined() {
+            self.drive(left, right)?;
+            return Ok(None);
+        }
+        check_powers(left, right)?;
+        let tl = self.drive_telegram(self.ports.left_wheel, left, true)?;
+        let tr = self.drive_telegram(self.ports.right_wheel, right, false)?;
+        match self.observe_behind(vec![tl, tr]) {
+            Ok(obs) => Ok(Some(obs)),
+            Err(e @ BrickError::Link(LinkError::Timeout { .. })) => {
+                tracing::debug!("the reading behind the drive did not come back: {e}");
+                Ok(None)
+            }
+            Err(e) => Err(e),
+        }
+    }
+
+    /// An observation whose write starts with `prefix` (a drive's commands, which have no
+    /// reply).
+    fn observe_behind(&mut self, prefix: Vec<Vec<u8>>) -> Result<Observation, BrickError> {
         let started = self.clock.now();
         let mut tally = Tally::default();
         let lsread = wire::ls_read(self.ports.sonar)?;
         let (datas, sonar) = if self.pipelined() {
-            self.finish_pipelined(&lsread, &mut tally)?
+            self.finish_pipelined(prefix, &lsread, &mut tally)?
         } else {
             self.finish_one_at_a_time(&lsread, &mut tally)?
         };
@@ -648,11 +689,12 @@ impl Brick {
     /// one write the brick's own passes space the telegrams, which no link jitter changes.
     fn finish_pipelined(
         &mut self,
+        prefix: Vec<Vec<u8>>,
         lsread: &Vec<u8>,
         tally: &mut Tally,
     ) -> Result<(Vec<Vec<u8>>, SonarRead), BrickError> {
         let batch_ls = self.opts.read_sonar.then_some(lsread);
-        let (mut datas, first_ls) = self.read_io_maps_pipelined(batch_ls, tally)?;
+        let (mut datas, first_ls) = self.read_io_maps_pipelined(prefix, batch_ls, tally)?;
         datas = self.fit_plan(datas, tally)?;
         let sonar = self.read_sonar_if_used(first_ls, lsread, tally)?;
         if self.opts.read_sonar {
@@ -763,6 +805,7 @@ impl Brick {
     /// LSREAD's reply.
     fn read_io_maps_pipelined(
         &mut self,
+        prefix: Vec<Vec<u8>>,
         lsread: Option<&Vec<u8>>,
         tally: &mut Tally,
     ) -> Result<IoMapData, BrickError> {
@@ -773,7 +816,7 @@ impl Brick {
             .map(|r| wire::read_io_map(r.module, r.offset, r.len))
             .collect::<Result<_, _>>()?;
         let n_reads = reads.len();
-        let mut batch = Vec::with_capacity(n_reads + 8);
+        let mut batch = prefix;
         if lsread.is_some() {
             batch.push(self.sonar_lswrite()?);
             let pad = self.sonar_pad.count(n_reads);
@@ -999,6 +1042,15 @@ type SonarRead = (u8, bool, bool);
 
 /// The sonar read of an observation that does not read the sonar.
 const NO_SONAR: SonarRead = (255, false, false);
+
+fn check_powers(left: i8, right: i8) -> Result<(), BrickError> {
+    for p in [left, right] {
+        if !(-100..=100).contains(&p) {
+            return Err(RequestError::PowerOutOfRange { power: p }.into());
+        }
+    }
+    Ok(())
+}
 
 fn missing_reply() -> BrickError {
     BrickError::Link(LinkError::Garbled(

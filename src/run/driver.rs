@@ -287,7 +287,10 @@ impl<'h> Driver<'h> {
         let m = &mut self.machine;
         match action {
             Action::Drive { left, right } => {
-                let res = self.motors.get().and_then(|b| b.drive(left, right));
+                let res = self
+                    .motors
+                    .get()
+                    .and_then(|b| b.drive_and_sense(left, right));
                 m.handle_driven(t0, self.clock.now(), res);
             }
             Action::ReadBattery => {

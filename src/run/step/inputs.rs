@@ -2,6 +2,7 @@
 
 use std::time::Duration;
 
+use super::transitions::sensors;
 use super::{Action, LostAt, Phase, ReconnectError, RunEvent, StepMachine, PAUSE_TICK};
 use crate::brick::{BrickError, Observation};
 use crate::run::controls::Control;
@@ -30,25 +31,53 @@ impl StepMachine {
         }
     }
 
-    /// The drive command went out between `t0` and `t1` (or failed).
-    pub fn handle_driven(&mut self, t0: Duration, t1: Duration, res: Result<(), BrickError>) {
+    /// The drive command went out between `t0` and `t1` (or failed), with the reading of
+    /// every sensor behind it when the plan gives one. That reading closes the step before
+    /// (its s′ and the end of its reward window) and starts this one; the boundary work
+    /// then runs behind the drive.
+    pub fn handle_driven(
+        &mut self,
+        t0: Duration,
+        t1: Duration,
+        res: Result<Option<Observation>, BrickError>,
+    ) {
         let Phase::Driving(mut f) = self.phase else {
             return;
         };
-        if let Err(e) = res {
-            return self.step_failed(e);
-        }
+        let reading = match res {
+            Ok(r) => r,
+            Err(e) => {
+                if let Some(c) = self.closing.take() {
+                    // The step before is complete: it closes on its observation.
+                    let _ = self.record(c, None);
+                }
+                return self.step_failed(e);
+            }
+        };
         f.started = t0;
         f.drive_time = t1.saturating_sub(t0);
         // The first read and the drive cross the same link, so their one-way delays cancel:
         // the gap between their sends is the gap between the read's latch and the drive.
         f.gap = self.decided_from.map(|b| t0.saturating_sub(b));
         f.end = self.schedule.end(f.period);
-        if self.battery_fits(t1, f.period) {
-            return self.ask(Phase::ReadingBattery(f), Action::ReadBattery);
+        self.sensing = reading.is_some();
+        let before = self.closing.as_ref().map(|c| c.f.a);
+        let closed = self
+            .closing
+            .take()
+            .map(|c| self.record(c, reading.as_ref()));
+        if let Some(e) = &reading {
+            let prev = before.unwrap_or_else(|| self.task.rest_action());
+            f.sensed = Some(self.task.state(&sensors(e), prev));
+            self.tacho = (e.left_tacho, e.right_tacho);
         }
-        self.timer = Some(self.schedule.begin_at(f.period));
-        self.phase = Phase::WaitBegin(f);
+        match closed {
+            Some(tune) => {
+                self.driven = Some((f, t1));
+                self.tune_or_boundary(tune);
+            }
+            None => self.after_drive(f, t1),
+        }
     }
 
     /// The battery was read between `t0` and `t1` during a step (or the read failed, which

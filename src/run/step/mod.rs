@@ -18,7 +18,17 @@
 //! every plan sends the sonar's LSWRITE inside it); at the boundary compute s′ and the reward,
 //! learn (not in exploit mode), report the step, play the policy tones, then the boundary
 //! work: keep-alive, a changed config (applied here or rejected), the keyboard (pause, exploit,
-//! stop), a checkpoint every N steps. Every [`HealthSettings::battery_every`] the battery is
+//! stop), a checkpoint every N steps.
+//!
+//! When the drives come back with a reading of every sensor behind them (the pipelined
+//! plan), the observation only chooses the next action, and a step closes on the reading
+//! behind the next drive: s is where the step's action took effect, s′ where the next one
+//! did, and the reward's wheel travel runs between the two, the action's own 250 ms. (From
+//! one observation to the next, a step held the previous action's last ~50 ms over
+//! Bluetooth: wander-1 learned Table 3.3 on 51 of seeds 1–60 that way, on 59 this way, 58
+//! without any delay.) The close, its tones and the boundary work then run behind the drive;
+//! a step with no drive after it (the last, or before a stop for health) closes on its
+//! observation, and so does one whose reading was lost. Every [`HealthSettings::battery_every`] the battery is
 //! read right after a drive, in the idle time before the observation begins (so the drive
 //! stays on the boundary and the observation on its schedule), and every closed step feeds
 //! the stuck-wheel check ([`health`]); a health verdict stops the run at the next boundary.
@@ -69,7 +79,8 @@ pub struct StepSettings {
 /// Something for the driver to do; report the outcome through the matching `handle_*`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Action {
-    /// Drive the wheels → [`StepMachine::handle_driven`].
+    /// Drive the wheels, with a reading of every sensor behind the commands where the plan
+    /// allows it (pipelined) → [`StepMachine::handle_driven`].
     Drive {
         /// Left motor power.
         left: i8,
@@ -133,6 +144,23 @@ struct InFlight {
     /// Sense-to-act gap of this step's drive: the host's estimate, replaced by the brick's
     /// own measurement where it has one.
     gap: Option<Duration>,
+    /// The state as the action took effect, from the reading behind the drive; `None`
+    /// without one (then the step starts at `s`, the observation it was chosen from).
+    sensed: Option<usize>,
+    /// Config version in force when the step was driven.
+    config_version: u32,
+}
+
+/// A step whose boundary has passed but whose end reading comes behind the next drive.
+#[derive(Debug, Clone)]
+struct Closing {
+    f: InFlight,
+    /// The observation at the boundary (the fallback end reading).
+    obs: Observation,
+    /// When the step's boundary was passed.
+    now: Duration,
+    /// Its measured period.
+    period: Duration,
 }
 
 /// Where a lost link's reconnection stands.
@@ -208,6 +236,13 @@ pub struct StepMachine {
     /// reconnection), not a step's: the brick's own gap would count from whatever it read
     /// before (the set-up's sonar check), so the host's estimate stands.
     decided_fresh: bool,
+    /// The last drive came back with a reading behind it: steps close on those readings.
+    sensing: bool,
+    /// The step waiting for the next drive's reading to close.
+    closing: Option<Closing>,
+    /// The step just driven, while its boundary work (done behind the drive when steps close
+    /// on drive readings) runs; `.1` is when the drive finished.
+    driven: Option<(InFlight, Duration)>,
 }
 
 impl StepMachine {
@@ -240,6 +275,9 @@ impl StepMachine {
             uncommitted: None,
             decided_from: None,
             decided_fresh: false,
+            sensing: false,
+            closing: None,
+            driven: None,
         }
     }
 
@@ -368,3 +406,5 @@ mod tests;
 mod tests_flow;
 #[cfg(test)]
 mod tests_health;
+#[cfg(test)]
+mod tests_sensed;

@@ -87,6 +87,11 @@ pub(super) struct Bench {
     pub(super) actions: Vec<(Duration, Action)>,
     pub(super) events: Vec<RunEvent>,
     pub(super) drives: usize,
+    /// Drives come back with a reading behind them (the pipelined plan): the wheels 10° per
+    /// drive further on than the last observation saw, so its deltas tell it apart.
+    pub(super) sense: bool,
+    /// The drive (1-based count) whose reading sees the left bumper pressed.
+    pub(super) bump_at: Option<usize>,
 }
 
 impl Bench {
@@ -105,6 +110,8 @@ impl Bench {
             actions: Vec::new(),
             events: Vec::new(),
             drives: 0,
+            sense: false,
+            bump_at: None,
         };
         // The first observation: 4 ms, at 0..4 ms.
         b.m.start(Duration::ZERO, ms(4), &obs(0, ms(4)));
@@ -151,7 +158,11 @@ impl Bench {
             Action::Drive { .. } => {
                 self.drives += 1;
                 self.now += ms(1);
-                let res = self.fails_now().map_or(Ok(()), Err);
+                let reading = self.sense.then(|| Observation {
+                    left_bumper: self.bump_at == Some(self.drives),
+                    ..obs(self.tacho + 10 * self.drives as i32, ms(1))
+                });
+                let res = self.fails_now().map_or(Ok(reading), Err);
                 self.m.handle_driven(t0, self.now, res);
             }
             Action::ReadBattery => {
@@ -308,7 +319,7 @@ fn a_timeout_fires_on_a_clock_coarser_than_the_deadline() {
         &obs(0, ms(4)),
     );
     assert!(matches!(m.poll_action(), Some(Action::Drive { .. })));
-    m.handle_driven(ms(4), ms(5), Ok(()));
+    m.handle_driven(ms(4), ms(5), Ok(None));
     let t = m.poll_timeout().unwrap();
     assert_ne!(t.subsec_nanos() % 1000, 0, "{t:?}");
     let floored = Duration::from_micros(t.as_micros() as u64);

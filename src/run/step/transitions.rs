@@ -4,7 +4,7 @@
 use std::time::Duration;
 
 use super::health::BatteryNote;
-use super::{Action, InFlight, Lost, LostAt, Phase, RunEvent, StepMachine, StepReport};
+use super::{Action, Closing, InFlight, Lost, LostAt, Phase, RunEvent, StepMachine, StepReport};
 use crate::brick::{BrickError, Observation};
 use crate::configs::ConfigSource;
 use crate::run::schedule::Schedule;
@@ -19,6 +19,11 @@ impl StepMachine {
 
     pub(super) fn exit(&mut self, reason: ExitReason) {
         self.timer = None;
+        self.driven = None;
+        if let Some(c) = self.closing.take() {
+            // No drive follows: the step closes on its observation (no tune on the way out).
+            let _ = self.record(c, None);
+        }
         self.ask(Phase::Exiting(reason), Action::StopMotors);
     }
 
@@ -31,6 +36,8 @@ impl StepMachine {
         self.decided_fresh = true;
         self.schedule.restart(t1);
         self.health.restart_wheels();
+        self.closing = None;
+        self.driven = None;
     }
 
     pub(super) fn choose(&mut self) -> usize {
@@ -42,11 +49,19 @@ impl StepMachine {
     }
 
     pub(super) fn next_step(&mut self) {
-        if self.step >= self.set.total {
-            return self.exit(ExitReason::Completed);
-        }
-        if let Some(why) = self.health.stop_due() {
-            return self.exit(why.clone());
+        let done = self.step + u64::from(self.closing.is_some());
+        let stop = match done >= self.set.total {
+            true => Some(ExitReason::Completed),
+            false => self.health.stop_due().cloned(),
+        };
+        if let Some(why) = stop {
+            let Some(c) = self.closing.take() else {
+                return self.exit(why);
+            };
+            // No drive follows to read the step's end: it closes on its observation, and
+            // its boundary work runs before the way out.
+            let tune = self.record(c, None);
+            return self.tune_or_boundary(tune);
         }
         let s = self.state;
         let a = self.choose();
@@ -60,6 +75,8 @@ impl StepMachine {
             drive_time: Duration::ZERO,
             began: Duration::ZERO,
             gap: None,
+            sensed: None,
+            config_version: self.config_version,
         };
         self.ask(Phase::Driving(f), Action::Drive { left, right });
     }
@@ -93,7 +110,10 @@ impl StepMachine {
         self.phase = Phase::Lost(l, LostAt::Wait);
     }
 
-    /// At the boundary: s′, reward, learning, the step's events and tones.
+    /// At the boundary: the step's timing, then s′, reward, learning, the step's events and
+    /// tones. When steps close on the readings behind the drives, only the timing: the state
+    /// the next action is chosen from is this observation's, and the rest waits for the next
+    /// drive's reading ([`StepMachine::handle_driven`]).
     pub(super) fn close_step(
         &mut self,
         now: Duration,
@@ -104,17 +124,6 @@ impl StepMachine {
     ) {
         let overrun = Schedule::is_overrun(done, f.end, f.period);
         let period = self.schedule.close(now, f.end, overrun);
-        let sens = sensors(obs);
-        let dl = obs.left_tacho.wrapping_sub(self.tacho.0);
-        let dr = obs.right_tacho.wrapping_sub(self.tacho.1);
-        self.tacho = (obs.left_tacho, obs.right_tacho);
-        let s_next = self.task.state(&sens, f.a);
-        let reward = self.task.reward(&sens, dl, dr);
-        let stuck = self.check_wheels(f.a, dl, dr);
-        let learning = matches!(self.set.mode, Mode::Learn) && !self.exploit;
-        if learning {
-            self.agent.learn(f.s, f.a, reward, s_next);
-        }
         self.timing.push(period, obs.elapsed, slack, overrun);
         self.timing.push_gap(f.gap);
         if overrun {
@@ -128,6 +137,53 @@ impl StepMachine {
                 warn: self.schedule.warn_due(self.step, overruns),
             });
         }
+        let c = Closing {
+            f,
+            obs: *obs,
+            now,
+            period,
+        };
+        if self.sensing {
+            self.state = self.task.state(&sensors(obs), f.a);
+            self.closing = Some(c);
+            self.phase = Phase::Ready;
+            return;
+        }
+        let tune = self.record(c, None);
+        self.tune_or_boundary(tune);
+    }
+
+    /// Close step `c`: s′ and the reward from `end` (the reading behind the next drive) or,
+    /// without one, from the step's own observation; learn, queue the step's events. Returns
+    /// the tune to play, if any.
+    pub(super) fn record(&mut self, c: Closing, end: Option<&Observation>) -> Option<Tune> {
+        let Closing {
+            f,
+            obs,
+            now,
+            period,
+        } = c;
+        let seen = end.copied().map_or(obs, |e| Observation {
+            // What the end reading saw; how long the step's observation took.
+            elapsed: obs.elapsed,
+            exchanges: obs.exchanges,
+            round_trips: obs.round_trips,
+            started: obs.started,
+            sonar_late: obs.sonar_late,
+            ..e
+        });
+        let sens = sensors(&seen);
+        let dl = seen.left_tacho.wrapping_sub(self.tacho.0);
+        let dr = seen.right_tacho.wrapping_sub(self.tacho.1);
+        self.tacho = (seen.left_tacho, seen.right_tacho);
+        let s = f.sensed.unwrap_or(f.s);
+        let s_next = self.task.state(&sens, f.a);
+        let reward = self.task.reward(&sens, dl, dr);
+        let stuck = self.check_wheels(f.a, dl, dr);
+        let learning = matches!(self.set.mode, Mode::Learn) && !self.exploit;
+        if learning {
+            self.agent.learn(s, f.a, reward, s_next);
+        }
         let avg_reward = self.avg.push(reward);
         self.reward_sum += reward;
         let policy = self.agent.policy().to_vec();
@@ -136,17 +192,17 @@ impl StepMachine {
             total: self.set.total,
             started: f.started,
             ended: now,
-            state: f.s,
+            state: s,
             action: f.a,
             next_state: s_next,
             reward,
             avg_reward,
-            obs: *obs,
+            obs: seen,
             left_delta: dl,
             right_delta: dr,
             period,
             learning,
-            config_version: self.config_version,
+            config_version: f.config_version,
             overruns: self.timing.overruns,
             policy: policy.clone(),
             pose: None,
@@ -170,24 +226,42 @@ impl StepMachine {
             });
         }
         self.uncommitted = Some(self.step);
-        self.state = s_next;
-        self.step += 1;
-        if self.set.sound {
-            // Two high notes on a policy change, a rising pair when the optimum is reached.
-            let optimal = self.task.is_optimal(&policy) == Some(true);
-            let tune = if optimal && !self.was_optimal {
-                Some(((1320, 100), Some((1760, 200))))
-            } else if changed {
-                Some(((1760, 40), None))
-            } else {
-                None
-            };
-            self.was_optimal = optimal;
-            if let Some(((hz, ms), then)) = tune {
-                return self.ask(Phase::Tone(then), Action::Tone { hz, ms });
-            }
+        if end.is_none() {
+            self.state = s_next;
         }
-        self.boundary();
+        self.step += 1;
+        if !self.set.sound {
+            return None;
+        }
+        // Two high notes on a policy change, a rising pair when the optimum is reached.
+        let optimal = self.task.is_optimal(&policy) == Some(true);
+        let tune = if optimal && !self.was_optimal {
+            Some(((1320, 100), Some((1760, 200))))
+        } else if changed {
+            Some(((1760, 40), None))
+        } else {
+            None
+        };
+        self.was_optimal = optimal;
+        tune
+    }
+
+    /// Play `tune`, then the boundary work; or the boundary work straight away.
+    pub(super) fn tune_or_boundary(&mut self, tune: Option<Tune>) {
+        match tune {
+            Some(((hz, ms), then)) => self.ask(Phase::Tone(then), Action::Tone { hz, ms }),
+            None => self.boundary(),
+        }
+    }
+
+    /// The drive went out at `t1`: read the battery if it is due and fits, else wait for the
+    /// observation's begin.
+    pub(super) fn after_drive(&mut self, f: InFlight, t1: Duration) {
+        if self.battery_fits(t1, f.period) {
+            return self.ask(Phase::ReadingBattery(f), Action::ReadBattery);
+        }
+        self.timer = Some(self.schedule.begin_at(f.period));
+        self.phase = Phase::WaitBegin(f);
     }
 
     /// Feed the step's wheel deltas under action `a` to the stuck check.
@@ -234,7 +308,11 @@ impl StepMachine {
             self.events
                 .push_back(RunEvent::CheckpointDue { step: self.step });
         }
-        self.phase = Phase::Ready;
+        match self.driven.take() {
+            // The boundary work ran behind the drive: the step goes on.
+            Some((f, t1)) => self.after_drive(f, t1),
+            None => self.phase = Phase::Ready,
+        }
     }
 
     pub(super) fn toggle_exploit(&mut self) {
@@ -297,6 +375,9 @@ impl StepMachine {
         });
     }
 }
+/// A tone and an optional second one: (hz, ms).
+pub(super) type Tune = ((u16, u16), Option<(u16, u16)>);
+
 /// `line:column` (1-based) of the first character where `new` differs from `old`: where a
 /// rejected edit that parsed but changed the layout is to be looked for.
 fn first_difference(old: &str, new: &str) -> String {
@@ -312,7 +393,7 @@ fn first_difference(old: &str, new: &str) -> String {
 }
 
 /// Sensor values the task reads.
-fn sensors(obs: &Observation) -> Sensors {
+pub(super) fn sensors(obs: &Observation) -> Sensors {
     Sensors {
         left_bumper: obs.left_bumper,
         right_bumper: obs.right_bumper,

@@ -160,35 +160,57 @@ pub struct Firmware {
 /// (the earliest latch of the observation the next action is chosen from) to the next
 /// drive. The host can only estimate it from send times; the virtual brick knows it.
 ///
-/// A latch is the pass that serves a sensor read (GETINPUTVALUES, GETOUTPUTSTATE, READ IO
-/// MAP, LSREAD) or the pass in which a sonar's I²C transaction ends: the sensor's distance
-/// register is read on the bus then (`c_lowspeed.c` 167–181: once `dLowSpeedComRxStatus`
-/// reports the bytes received, they are copied into the IO map's InBuf and the channel goes
-/// to LOWSPEED_DONE), not when the LSWRITE that starts it is served some 5 ms earlier.
+/// A latch is the pass that serves a read of what chooses the action, the sensors on the
+/// input ports (GETINPUTVALUES, READ IO MAP of the Input module, LSREAD), or the pass in
+/// which a sonar's I²C transaction ends: the sensor's distance register is read on the bus
+/// then (`c_lowspeed.c` 167–181: once `dLowSpeedComRxStatus` reports the bytes received,
+/// they are copied into the IO map's InBuf and the channel goes to LOWSPEED_DONE), not when
+/// the LSWRITE that starts it is served some 5 ms earlier. The wheels' counts
+/// (GETOUTPUTSTATE, READ IO MAP of the Output module) feed the reward, not the state.
+///
+/// Reads that come in the drive's own burst (served pass after pass behind its
+/// SETOUTPUTSTATE, with no idle pass between: one write, one telegram per pass) are the
+/// host's reading of the moment the action takes effect, which learns the step; they chose
+/// nothing, so they start no gap.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct SenseAct {
     /// Pass of the first sensor read since the last drive.
     first_read: Option<u64>,
     /// The gap of the latest drive that followed a read, ms.
     pub last_gap_ms: Option<u64>,
+    /// The pass that served the last telegram.
+    last_served: Option<u64>,
+    /// Telegrams are still being served in the burst a drive began.
+    in_drive_burst: bool,
 }
+
+/// The Input module's id as it stands in a READ IO MAP (little-endian, bytes 2–5).
+const INPUT_MODULE_ID: [u8; 4] = 0x0003_0001u32.to_le_bytes();
 
 impl SenseAct {
     /// A sensor value was latched at pass `pass`.
     fn latch(&mut self, pass: u64) {
-        self.first_read.get_or_insert(pass);
+        if !self.in_drive_burst {
+            self.first_read.get_or_insert(pass);
+        }
     }
 
     /// Note telegram `t` served at pass `pass`.
     fn note(&mut self, t: &[u8], pass: u64) {
+        if self.last_served.is_none_or(|p| p + 1 < pass) {
+            self.in_drive_burst = false;
+        }
+        self.last_served = Some(pass);
         match (t.first().map(|b| b & 0x01), t.get(1)) {
-            // GETINPUTVALUES, LSREAD, GETOUTPUTSTATE, READ IO MAP.
-            (Some(0), Some(0x07 | 0x10 | 0x06)) | (Some(1), Some(0x94)) => self.latch(pass),
+            // GETINPUTVALUES, LSREAD, READ IO MAP of the Input module.
+            (Some(0), Some(0x07 | 0x10)) => self.latch(pass),
+            (Some(1), Some(0x94)) if t.get(2..6) == Some(&INPUT_MODULE_ID) => self.latch(pass),
             // SETOUTPUTSTATE: the first one after a read is the drive the read decided.
             (Some(0), Some(0x04)) => {
                 if let Some(r) = self.first_read.take() {
                     self.last_gap_ms = Some(pass.saturating_sub(r));
                 }
+                self.in_drive_burst = true;
             }
             _ => {}
         }
