@@ -61,11 +61,9 @@ impl StepMachine {
         f.gap = self.decided_from.map(|b| t0.saturating_sub(b));
         f.end = self.schedule.end(f.period);
         self.sensing = reading.is_some();
-        let before = self.closing.as_ref().map(|c| c.f.a);
-        let closed = self
-            .closing
-            .take()
-            .map(|c| self.record(c, reading.as_ref()));
+        let closing = self.closing.take();
+        let before = closing.as_ref().map(|c| c.f.a);
+        let closed = closing.map(|c| self.record(c, reading.as_ref()));
         if let Some(e) = &reading {
             let prev = before.unwrap_or_else(|| self.task.rest_action());
             f.sensed = Some(self.task.state(&sensors(e), prev));

@@ -18,7 +18,13 @@
 //! every plan sends the sonar's LSWRITE inside it); at the boundary compute s′ and the reward,
 //! learn (not in exploit mode), report the step, play the policy tones, then the boundary
 //! work: keep-alive, a changed config (applied here or rejected), the keyboard (pause, exploit,
-//! stop), a checkpoint every N steps.
+//! stop), a checkpoint every N steps. Every [`HealthSettings::battery_every`] the battery is
+//! read right after a drive, in the idle time before the observation begins (so the drive
+//! stays on the boundary and the observation on its schedule), and every closed step feeds
+//! the stuck-wheel check ([`health`]); a health verdict stops the run at the next boundary.
+//! A transient link error stops the motors, drops the link and reopens it with backoff (the
+//! failed step is not counted); every way out commands the motors off and ends with
+//! [`RunEvent::Exit`].
 //!
 //! When the drives come back with a reading of every sensor behind them (the pipelined
 //! plan), the observation only chooses the next action, and a step closes on the reading
@@ -28,13 +34,7 @@
 //! Bluetooth: wander-1 learned Table 3.3 on 51 of seeds 1–60 that way, on 59 this way, 58
 //! without any delay.) The close, its tones and the boundary work then run behind the drive;
 //! a step with no drive after it (the last, or before a stop for health) closes on its
-//! observation, and so does one whose reading was lost. Every [`HealthSettings::battery_every`] the battery is
-//! read right after a drive, in the idle time before the observation begins (so the drive
-//! stays on the boundary and the observation on its schedule), and every closed step feeds
-//! the stuck-wheel check ([`health`]); a health verdict stops the run at the next boundary.
-//! A transient link error stops the motors, drops the link and reopens it with backoff (the
-//! failed step is not counted); every way out commands the motors off and ends with
-//! [`RunEvent::Exit`].
+//! observation, and so does one whose reading was lost.
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
