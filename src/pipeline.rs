@@ -25,8 +25,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crate::brick::{Brick, Observation};
-use crate::link::LinkKind;
+use crate::brick::{Brick, BrickError, Observation};
+use crate::link::{LinkError, LinkKind};
 
 /// The environment variable that overrides the config directory.
 pub const CONFIG_DIR_ENV: &str = "NXT_LEARN_CONFIG_DIR";
@@ -411,9 +411,25 @@ fn median_ms(mut v: Vec<Duration>) -> Option<f64> {
     v.get(v.len() / 2).map(|d| d.as_secs_f64() * 1e3)
 }
 
-/// The pipelining probe: `n` pipelined observations on a set-up brick standing still, each
-/// followed by the same reads one at a time (the three-round-trip plan), each as a run takes
-/// it ([`Brick::observe`]). Passes when every
+/// Pipelined observation `i` of the probe: every second one is the write a run's drive
+/// sends ([`Brick::drive_and_sense`]), with both wheels braked at power 0 so the robot stands
+/// still; the others are observations as a run takes them.
+fn pipelined_reading(brick: &mut Brick, i: u32) -> Result<Observation, BrickError> {
+    if i % 2 == 1 {
+        return brick.observe();
+    }
+    brick.drive_and_sense(0, 0)?.ok_or_else(|| {
+        BrickError::Link(LinkError::Garbled(
+            "the reading behind a drive (power 0) did not come back".into(),
+        ))
+    })
+}
+
+/// The pipelining probe: `n` pipelined readings on a set-up brick standing still, each
+/// followed by the same reads one at a time (the three-round-trip plan). The pipelined ones
+/// are what a run sends: observations ([`Brick::observe`]) and, every second one, the drive's
+/// write with its reading behind (both wheels braked at power 0; the motors are turned off
+/// afterwards). Passes when every
 /// pipelined observation completes (every reply came, matched to its request by opcode and
 /// module id) and agrees with its one-at-a-time twin
 /// (tachos and bumpers exactly; the sonar answering in both, within [`SONAR_TOLERANCE_CM`]
@@ -434,7 +450,7 @@ pub fn probe(brick: &mut Brick, n: u32, transport: LinkKind, bt_address: &str) -
             break;
         }
         brick.set_pipeline(true);
-        let p = match brick.observe() {
+        let p = match pipelined_reading(brick, i) {
             Ok(o) => o,
             Err(e) => {
                 failure = Some(format!("pipelined observation {i} of {n}: {e}"));
@@ -459,6 +475,12 @@ pub fn probe(brick: &mut Brick, n: u32, transport: LinkKind, bt_address: &str) -
         }
     }
     brick.set_pipeline(was);
+    if n >= 2 {
+        // The drives braked the wheels at power 0; leave the motors off, as set-up did.
+        if let Err(e) = brick.stop() {
+            tracing::warn!("could not turn the motors off after the probe: {e}");
+        }
+    }
     let passed = pipelined.len() as u32;
     let (pipelined_ms, one_at_a_time_ms) = (median_ms(pipelined), median_ms(single));
     let detail = match &failure {

@@ -228,6 +228,23 @@ fn a_pipelined_drive_carries_a_reading_of_every_sensor_behind_its_commands() {
     assert_eq!(seen.lock().unwrap().clone(), [(set, 0), (set, 0)]);
 }
 
+/// The probe sends what a run sends: every second pipelined reading is a drive's write (both
+/// wheels at power 0), and the motors are turned off after it.
+#[test]
+fn the_probe_pipelines_the_drive_write_too_and_leaves_the_motors_off() {
+    let (mut b, seen) = noted_brick(true);
+    let out = nxt_learn::pipeline::probe(&mut b, 4, LinkKind::Bluetooth, "00:16:53:00:00:01");
+    assert!(out.ok, "{out:?}");
+    let seen = seen.lock().unwrap().clone();
+    let set = (0x04, 0);
+    let drive_writes = seen
+        .windows(2)
+        .filter(|w| w[0] == (0xFF, 9) && w[1] == set)
+        .count();
+    assert_eq!(drive_writes, 2, "{seen:x?}");
+    assert_eq!(seen[seen.len() - 2..], [set, set], "{seen:x?}");
+}
+
 /// The reading behind a drive chose nothing: the virtual brick's sense-to-act gap still runs
 /// from the observation that chose the next drive, not from the reading 200 ms before it.
 #[test]
