@@ -15,6 +15,7 @@ mod doctor_pipelining;
 mod input_validation;
 mod interop_nxt_python;
 mod learning_collect;
+mod learning_model_based;
 mod learning_props;
 mod learning_sim;
 mod learning_sweep;

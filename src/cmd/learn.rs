@@ -158,6 +158,12 @@ pub struct Args {
     /// recording's].
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
+    /// The learner, overriding the task file's `[learning] agent`: thesis (Q-learning with
+    /// the task's α and ε, as the thesis ran it) or model-based (counts and mean rewards,
+    /// planned on every step, exploring what it knows least; see the README's "Which agent").
+    /// A resumed run keeps the agent it was learned by; a replay, the recording's.
+    #[arg(long, value_name = "AGENT")]
+    pub agent: Option<crate::learn::AgentKind>,
     /// Continue the run saved in RUN_DIR from its checkpoint.json.
     #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["task", "config", "seed", "run_dir"])]
     pub resume: Option<PathBuf>,
@@ -195,6 +201,7 @@ pub fn run_config(args: &Args) -> RunConfig {
     cfg.config = args.config.clone();
     cfg.steps = args.steps;
     cfg.seed = args.seed.unwrap_or(DEFAULT_SEED);
+    cfg.agent = args.agent;
     cfg.sound = args.sound;
     cfg.checkpoint_every = args.checkpoint_every;
     apply_link(&mut cfg, &args.link);
@@ -346,6 +353,15 @@ fn check_replay_flags(args: &Args, plan: &run::replay::ReplayPlan) -> anyhow::Re
         anyhow::bail!(
             "--seed {seed} disagrees with the recording: {from} was recorded with seed {}; leave --seed out to replay it",
             plan.seed
+        );
+    }
+    if let Some(agent) = args.agent.filter(|a| Some(*a) != plan.agent) {
+        let recorded = plan.agent.map_or_else(
+            || "the agent its config names".to_string(),
+            |a| a.to_string(),
+        );
+        anyhow::bail!(
+            "--agent {agent} disagrees with the recording: {from} was learned by {recorded}; leave --agent out to replay it"
         );
     }
     if let Some(path) = &args.config {

@@ -20,7 +20,7 @@ use anyhow::Context;
 use crate::configs::ConfigSource;
 use crate::learn::Agent;
 use crate::run::outputs::QFile;
-use crate::task::params::{Arithmetic, UpdateRule};
+use crate::task::params::{AgentKind, Arithmetic, UpdateRule};
 use crate::task::{Sensors, Task};
 use crate::trace::{Record, StepRecord, Trace};
 
@@ -49,6 +49,10 @@ pub struct Args {
     /// (fixed:10000 on the robot). Default: the config's.
     #[arg(long, value_name = "ARITH")]
     pub arithmetic: Option<Arithmetic>,
+    /// The learner: thesis (Q-learning as the thesis ran it) or model-based. Default: the one
+    /// the run was learned by.
+    #[arg(long, value_name = "AGENT")]
+    pub agent: Option<AgentKind>,
     /// Where to write the new q.json (default: q.relearn.json next to the trace).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
@@ -111,6 +115,9 @@ pub enum RelearnError {
     /// The trace has no step records.
     #[error("{0} has no step records: nothing to learn from")]
     NoSteps(String),
+    /// The learning parameters with the overrides (`--arithmetic`, `--agent`) do not fit.
+    #[error("{0}")]
+    Params(String),
 }
 
 /// What [`relearn`] produced.
@@ -141,6 +148,18 @@ pub fn relearn(
     config: Option<Task>,
     arithmetic: Option<Arithmetic>,
 ) -> Result<Relearned, RelearnError> {
+    relearn_with(trace, config, arithmetic, None)
+}
+
+/// [`relearn`] by another learner than the run's (`--agent`); `None` = the one the run was
+/// learned by (its header's `agent`, else its config's).
+pub fn relearn_with(
+    trace: &Trace,
+    config: Option<Task>,
+    arithmetic: Option<Arithmetic>,
+    agent: Option<AgentKind>,
+) -> Result<Relearned, RelearnError> {
+    let agent_kind = agent.or(trace.header.agent);
     let follow_changes = config.is_none();
     let recorded = recorded_task(
         &format!("{} (header)", trace.path.display()),
@@ -164,8 +183,14 @@ pub fn relearn(
         if let Some(a) = arithmetic {
             p.arithmetic = a;
         }
+        if let Some(k) = agent_kind {
+            p.agent = k;
+        }
         p
     };
+    if let Err((field, msg)) = params(&task).validate() {
+        return Err(RelearnError::Params(format!("learning.{field} {msg}")));
+    }
     let mut agent = Agent::new(
         task.n_states(),
         task.n_actions(),
@@ -316,7 +341,7 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
         .config
         .clone()
         .unwrap_or_else(|| "the recorded config".to_string());
-    let result = relearn(&trace, config, args.arithmetic)
+    let result = relearn_with(&trace, config, args.arithmetic, args.agent)
         .with_context(|| format!("cannot relearn from {}", args.trace.display()))?;
     if result.agent.params().rule == UpdateRule::Sarsa {
         tracing::warn!(

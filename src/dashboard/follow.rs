@@ -158,6 +158,8 @@ pub struct Rebuild {
     source: TableSource,
     task: Option<Task>,
     agent: Option<Agent>,
+    /// The learner the run was started with when not its config's (the header's `agent`).
+    agent_kind: Option<crate::learn::AgentKind>,
     seed: u64,
     exploiting: bool,
     chained: Option<usize>,
@@ -176,6 +178,7 @@ impl Rebuild {
             source,
             task: None,
             agent: None,
+            agent_kind: None,
             seed: 0,
             exploiting: false,
             chained: None,
@@ -228,7 +231,7 @@ impl Rebuild {
                 }
                 let origin = format!("{file} (config v{} at step {})", c.version, c.step);
                 let mut out = Vec::new();
-                match recorded_task(&origin, &c.text) {
+                match recorded_task(&origin, &c.text, self.agent_kind) {
                     Ok(t) => {
                         if let Some(a) = self.agent.as_mut() {
                             a.set_params(t.learning());
@@ -267,7 +270,10 @@ impl Rebuild {
                 h.format
             ))];
         }
-        let task = match recorded_task(&format!("{file} (header)"), &h.config) {
+        if self.agent.is_none() {
+            self.agent_kind = h.agent;
+        }
+        let task = match recorded_task(&format!("{file} (header)"), &h.config, self.agent_kind) {
             Ok(t) => t,
             Err(e) => return vec![DashUpdate::Notice(e)],
         };
@@ -425,13 +431,19 @@ fn fresh_agent(task: &Task, seed: u64) -> Agent {
     agent
 }
 
-fn recorded_task(origin: &str, text: &str) -> Result<Task, String> {
+fn recorded_task(
+    origin: &str,
+    text: &str,
+    agent: Option<crate::learn::AgentKind>,
+) -> Result<Task, String> {
     let src = ConfigSource {
         origin: origin.to_string(),
         path: None,
         text: text.to_string(),
     };
     Task::from_source(&src)
+        .map_err(|e| e.to_string())
+        .and_then(|t| t.with_agent(agent))
         .map_err(|e| format!("the config recorded in {origin} does not load: {e}"))
 }
 

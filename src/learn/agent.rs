@@ -13,8 +13,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::model_based::{self, Counts, Values};
 use super::{exact, fixed};
-use crate::task::params::{Arithmetic, Exploration, LearningParams, UpdateRule};
+use crate::task::params::{AgentKind, Arithmetic, Exploration, LearningParams, UpdateRule};
 use crate::task::OptimalSet;
 
 /// The Q-table in the chosen arithmetic.
@@ -148,8 +149,55 @@ macro_rules! agent_fields {
             /// Dyna-Q's model of the steps learned while planning was on; empty while it is off.
             #[serde(default, skip_serializing_if = "Model::is_empty")]
             model: Model,
+            /// The model-based agent's reward sums and optimistic values; absent for the
+            /// thesis agent.
+            #[serde(default, skip_serializing_if = "Option::is_none")]
+            mb: Option<ModelState>,
         }
     };
+}
+
+/// What the model-based agent keeps besides the counts every agent keeps: the reward sums
+/// per (s, a), the optimistic values it acts on (warm starts for the next solve, so they are
+/// part of the checkpoint) and the highest reward seen, which bounds what any pair is worth.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct ModelState {
+    #[serde(with = "exact::mat")]
+    reward_sum: Vec<Vec<f64>>,
+    #[serde(with = "exact::mat")]
+    optimistic: Vec<Vec<f64>>,
+    #[serde(with = "exact::vec")]
+    optimistic_v: Vec<f64>,
+    #[serde(with = "exact::one")]
+    reward_top: f64,
+}
+
+impl ModelState {
+    fn zeros(n_states: usize, n_actions: usize) -> Self {
+        Self {
+            reward_sum: vec![vec![0.0; n_actions]; n_states],
+            optimistic: vec![vec![0.0; n_actions]; n_states],
+            optimistic_v: vec![0.0; n_states],
+            reward_top: 0.0,
+        }
+    }
+
+    fn fits(&self, n_states: usize, n_actions: usize) -> bool {
+        dims_ok(&self.reward_sum, n_states, n_actions)
+            && dims_ok(&self.optimistic, n_states, n_actions)
+            && self.optimistic_v.len() == n_states
+    }
+
+    fn first_non_finite(&self) -> Option<f64> {
+        self.reward_sum
+            .iter()
+            .chain(&self.optimistic)
+            .flatten()
+            .chain(&self.optimistic_v)
+            .chain(std::iter::once(&self.reward_top))
+            .copied()
+            .find(|x| !x.is_finite())
+    }
 }
 
 /// A frequentist model for Dyna-Q: per (s, a, s′) how often it was seen and the sum of its
@@ -247,6 +295,23 @@ impl TryFrom<Unchecked> for Agent {
         if !u.model.fits(ns * na * ns) {
             return bad(format!("the planning model is not {ns} x {na} x {ns}"));
         }
+        match (&u.mb, u.params.agent) {
+            (Some(m), AgentKind::ModelBased) if !m.fits(ns, na) => {
+                return bad(format!(
+                    "the model-based agent's tables are not {ns} x {na}"
+                ));
+            }
+            (Some(m), AgentKind::ModelBased) if m.first_non_finite().is_some() => {
+                return bad("a model-based agent's value is not a finite number".into());
+            }
+            (Some(_), AgentKind::ModelBased) | (None, AgentKind::Thesis) => {}
+            (None, AgentKind::ModelBased) => {
+                return bad("a model-based agent without its reward sums".into());
+            }
+            (Some(_), AgentKind::Thesis) => {
+                return bad("reward sums of a model-based agent in a thesis agent".into());
+            }
+        }
         if let Some(what) = non_finite(&u) {
             return bad(what);
         }
@@ -270,6 +335,7 @@ impl TryFrom<Unchecked> for Agent {
             tracker: u.tracker,
             optimal: u.optimal,
             model: u.model,
+            mb: u.mb,
         })
     }
 }
@@ -327,6 +393,8 @@ impl Agent {
             },
             optimal: None,
             model: Model::default(),
+            mb: (params.agent == AgentKind::ModelBased)
+                .then(|| ModelState::zeros(n_states, n_actions)),
         }
     }
 
@@ -371,6 +439,14 @@ impl Agent {
     }
 
     fn explore(&mut self, s: usize) -> usize {
+        if let Some(mb) = &self.mb {
+            // A pair not yet known is worth the top, which a tried pair can equal: try it first.
+            let known = u64::from(self.params.known);
+            if let Some(a) = self.visits[s].iter().position(|n| *n < known) {
+                return a;
+            }
+            return model_based::greedy(&mb.optimistic[s], &self.visits[s], false);
+        }
         let n = self.n_actions;
         match self.params.exploration {
             Exploration::Greedy => self.policy[s],
@@ -427,6 +503,12 @@ impl Agent {
         self.step += 1;
         self.visits[s][a] += 1;
         self.transitions[s][a][s_next] += 1;
+        if let Some(mb) = &mut self.mb {
+            mb.reward_sum[s][a] += reward;
+            mb.reward_top = mb.reward_top.max(reward);
+            self.solve_model();
+            return;
+        }
         let p = Pending {
             s,
             a,
@@ -443,6 +525,47 @@ impl Agent {
             UpdateRule::QLearning => self.apply(p, None),
             UpdateRule::Sarsa => self.pending = Some(p),
         }
+    }
+
+    /// The model-based agent's update: the learned and the optimistic values solved again on
+    /// the counts, every state's greedy action from the learned ones.
+    fn solve_model(&mut self) {
+        let Some(mb) = self.mb.as_mut() else { return };
+        let Table::F64 { q, v } = &mut self.table else {
+            return;
+        };
+        let before: Vec<f64> = q.iter().flatten().copied().collect();
+        let gamma = self.params.gamma;
+        let counts = Counts {
+            visits: &self.visits,
+            transitions: &self.transitions,
+            reward_sum: &mb.reward_sum,
+            gamma,
+        };
+        model_based::solve(q, v, &counts, Values::Learned);
+        let optimism = Values::Optimistic {
+            bonus: self.params.bonus,
+            known: u64::from(self.params.known),
+            top: (mb.reward_top.max(0.0) + self.params.bonus) / (1.0 - gamma),
+        };
+        model_based::solve(&mut mb.optimistic, &mut mb.optimistic_v, &counts, optimism);
+        let dq = q
+            .iter()
+            .flatten()
+            .zip(&before)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        let mut changed = false;
+        for (s, row) in q.iter().enumerate() {
+            let best = model_based::greedy(row, &self.visits[s], true);
+            changed |= self.policy[s] != best;
+            self.policy[s] = best;
+        }
+        if changed {
+            self.tracker.last_policy_change = self.step;
+        }
+        self.track_optimal(self.step);
+        self.record_dq(dq);
     }
 
     fn cell(&self, s: usize, a: usize, s_next: usize) -> usize {
@@ -608,7 +731,42 @@ impl Agent {
         if params.planning == 0 {
             self.model = Model::default();
         }
+        match params.agent {
+            AgentKind::ModelBased if self.mb.is_none() => {
+                self.mb = Some(ModelState::zeros(self.n_states, self.n_actions));
+            }
+            AgentKind::Thesis => self.mb = None,
+            AgentKind::ModelBased => {}
+        }
         self.params = params.clone();
+    }
+
+    /// The learner this agent is.
+    pub fn kind(&self) -> AgentKind {
+        self.params.agent
+    }
+
+    /// The model-based agent's optimistic values, which choose its actions (`None` for the
+    /// thesis agent).
+    pub fn optimistic(&self) -> Option<&[Vec<f64>]> {
+        self.mb.as_ref().map(|m| m.optimistic.as_slice())
+    }
+
+    /// The model-based agent's exploration bonus per (s, a): β/√n, or `None` for a pair tried
+    /// fewer than `known` times (valued at the top). `None` for the thesis agent.
+    pub fn bonus(&self) -> Option<Vec<Vec<Option<f64>>>> {
+        self.mb.as_ref()?;
+        let (beta, known) = (self.params.bonus, u64::from(self.params.known));
+        Some(
+            self.visits
+                .iter()
+                .map(|row| {
+                    row.iter()
+                        .map(|n| (*n >= known).then(|| beta / (*n as f64).sqrt()))
+                        .collect()
+                })
+                .collect(),
+        )
     }
 
     /// Q as real numbers, `[state][action]`.
@@ -833,6 +991,121 @@ mod tests {
             .filter(|(x, y)| x != y)
             .count();
         assert!(changed <= 1, "one step, one update: {changed} values moved");
+    }
+
+    fn model_based(bonus: f64) -> LearningParams {
+        LearningParams {
+            agent: AgentKind::ModelBased,
+            bonus,
+            ..params()
+        }
+    }
+
+    #[test]
+    fn the_model_based_agent_tries_everything_once_then_keeps_the_best() {
+        // One state, three actions paying 0, 0.5 and 1: optimism tries each, and the learned
+        // policy is the best one from then on, without ε.
+        let mut a = Agent::new(1, 3, &model_based(0.5), 1);
+        let mut tried = Vec::new();
+        for _ in 0..30 {
+            let act = a.select_action(0);
+            tried.push(act);
+            a.learn(0, act, [0.0, 0.5, 1.0][act], 0);
+        }
+        assert_eq!(&tried[..3], &[0, 1, 2], "each untried action first");
+        assert_eq!(a.policy(), &[2]);
+        assert!(tried[3..].iter().all(|t| *t == 2), "{tried:?}");
+        let q = a.q();
+        assert!((q[0][2] - 1.0 / (1.0 - 0.9)).abs() < 1e-6, "{q:?}");
+        let bonus = a.bonus().unwrap();
+        assert!((bonus[0][0].unwrap() - 0.5).abs() < 1e-12);
+        assert_eq!(a.kind(), AgentKind::ModelBased);
+        assert!(a.optimistic().unwrap()[0][2] > q[0][2]);
+    }
+
+    #[test]
+    fn the_model_based_agent_carries_reward_back_along_a_chain() {
+        // s0 --a1, r 0--> s1 --a0, r 1--> s0; s0 --a0, r 0.2--> s0: the chain pays more.
+        let mut a = Agent::new(2, 2, &model_based(0.0), 1);
+        for _ in 0..5 {
+            a.learn(0, 1, 0.0, 1);
+            a.learn(1, 0, 1.0, 0);
+            a.learn(0, 0, 0.2, 0);
+        }
+        assert_eq!(a.policy()[0], 1, "{:?}", a.q());
+        assert_eq!(a.policy()[1], 0);
+    }
+
+    #[test]
+    fn a_model_based_checkpoint_resumes_bit_exactly_and_damage_is_refused() {
+        let p = model_based(1.0);
+        let mut straight = Agent::new(3, 3, &p, 9);
+        wander(&mut straight, 0, 0, 300);
+        let mut resumed = Agent::new(3, 3, &p, 9);
+        let s = wander(&mut resumed, 0, 0, 150);
+        let text = serde_json::to_string(&resumed).unwrap();
+        let mut resumed: Agent = serde_json::from_str(&text).unwrap();
+        wander(&mut resumed, s, 150, 300);
+        assert_eq!(resumed, straight);
+
+        let mut v = serde_json::to_value(&straight).unwrap();
+        v.as_object_mut().unwrap().remove("mb");
+        let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
+        assert!(e.contains("without its reward sums"), "{e}");
+        let mut v = serde_json::to_value(&straight).unwrap();
+        v["mb"]["optimistic"][1][2] = serde_json::json!("NaN");
+        let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
+        assert!(e.contains("not a finite number"), "{e}");
+        let mut v = serde_json::to_value(&straight).unwrap();
+        v["mb"]["reward_sum"] = serde_json::json!([["0"]]);
+        let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
+        assert!(e.contains("tables are not 3 x 3"), "{e}");
+    }
+
+    #[test]
+    fn the_thesis_agent_writes_nothing_of_the_model_based_one() {
+        let mut a = Agent::new(3, 3, &params(), 9);
+        wander(&mut a, 0, 0, 50);
+        let text = serde_json::to_string(&a).unwrap();
+        assert!(
+            !text.contains("\"mb\"") && !text.contains("bonus"),
+            "{text}"
+        );
+        assert!(a.bonus().is_none() && a.optimistic().is_none());
+    }
+
+    #[test]
+    fn the_model_based_agent_refuses_what_it_cannot_do() {
+        let mut p = model_based(1.0);
+        assert!(p.validate().is_ok());
+        p.rule = UpdateRule::Sarsa;
+        assert_eq!(p.validate().unwrap_err().0, "agent");
+        p.rule = UpdateRule::QLearning;
+        p.arithmetic = Arithmetic::Fixed { fp: 10000 };
+        assert_eq!(p.validate().unwrap_err().0, "agent");
+        p.arithmetic = Arithmetic::F64;
+        p.planning = 10;
+        assert_eq!(p.validate().unwrap_err().0, "agent");
+        p.planning = 0;
+        p.bonus = -1.0;
+        assert_eq!(p.validate().unwrap_err().0, "bonus");
+        p.bonus = f64::NAN;
+        assert_eq!(p.validate().unwrap_err().0, "bonus");
+        p.bonus = 1.0;
+        p.known = 0;
+        assert_eq!(p.validate().unwrap_err().0, "known");
+    }
+
+    #[test]
+    fn a_live_bonus_edit_changes_what_is_tried_next() {
+        let mut a = Agent::new(1, 2, &model_based(0.0), 1);
+        for act in [0, 1, 1, 1, 1, 1, 1, 1, 1] {
+            a.learn(0, act, [0.5, 0.6][act], 0);
+        }
+        assert_eq!(a.select_action(0), 1, "no bonus: the better mean");
+        a.set_params(&model_based(5.0));
+        a.learn(0, 1, 0.6, 0);
+        assert_eq!(a.select_action(0), 0, "a large bonus: the less tried one");
     }
 
     #[test]

@@ -8,9 +8,10 @@
 mod agent;
 mod exact;
 pub mod fixed;
+mod model_based;
 
 pub use crate::task::params::{
-    Arithmetic, ArithmeticParseError, Exploration, LearningParams, Schedule, UpdateRule,
+    AgentKind, Arithmetic, ArithmeticParseError, Exploration, LearningParams, Schedule, UpdateRule,
 };
 pub use crate::task::OptimalSet;
 pub use agent::{Agent, AgentStateError, Convergence};

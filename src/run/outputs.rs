@@ -405,6 +405,21 @@ pub struct QFile {
     pub params: serde_json::Value,
     /// Fixed-point overflows counted (0 in f64 arithmetic).
     pub overflows: u64,
+    /// The learner (absent: the thesis's).
+    #[serde(default, skip_serializing_if = "is_thesis")]
+    pub agent: crate::learn::AgentKind,
+    /// Model-based agent: the optimistic values it chooses its actions by, Q + the bonus
+    /// carried through the model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub optimistic: Option<Vec<Vec<f64>>>,
+    /// Model-based agent: how unsure it is of each (s, a), the bonus β/√visits (`null`: tried
+    /// too rarely to be used, valued at the top).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bonus: Option<Vec<Vec<Option<f64>>>>,
+}
+
+fn is_thesis(k: &crate::learn::AgentKind) -> bool {
+    *k == crate::learn::AgentKind::Thesis
 }
 
 impl QFile {
@@ -430,6 +445,9 @@ impl QFile {
                 .unwrap_or(serde_json::Value::Null),
             params: serde_json::to_value(agent.params()).unwrap_or(serde_json::Value::Null),
             overflows: agent.overflows(),
+            agent: agent.kind(),
+            optimistic: agent.optimistic().map(<[_]>::to_vec),
+            bonus: agent.bonus(),
         }
     }
 }

@@ -68,6 +68,9 @@ fn datalog_matches_thesis_layout() {
         convergence: serde_json::Value::Null,
         params: serde_json::Value::Null,
         overflows: 0,
+        agent: Default::default(),
+        optimistic: None,
+        bonus: None,
     };
     let m = datalog_m("2 States Task", &q, 10000.0);
     assert!(m.starts_with("% 2 States Task\n"));

@@ -44,6 +44,8 @@ pub struct ReplayPlan {
     pub config: String,
     /// The step count the run was planned to reach, when the header says.
     pub planned_steps: Option<u64>,
+    /// The learner the run was started with, when not its config's (`--agent`).
+    pub agent: Option<crate::learn::AgentKind>,
     /// The segments in step order.
     pub segments: Vec<Segment>,
 }
@@ -91,6 +93,7 @@ impl ReplayPlan {
             seed: h.seed,
             config: h.config,
             planned_steps: h.steps,
+            agent: h.agent,
             segments,
         };
         plan.check_joins()?;
@@ -165,6 +168,7 @@ pub fn replay(plan: &ReplayPlan, mut cfg: RunConfig, steps: u64) -> Result<RunSu
     let task = Task::from_source(&src).map_err(|e| RunError::Task(e.to_string()))?;
     cfg.task = plan.task.clone();
     cfg.seed = plan.seed;
+    cfg.agent = plan.agent;
     cfg.config = None;
     cfg.watch = Watch::Off;
     let run_dir = cfg
@@ -211,6 +215,7 @@ mod tests {
             seed: 1,
             config: String::new(),
             planned_steps: None,
+            agent: None,
             segments: segments
                 .iter()
                 .map(|&(start, end)| Segment {

@@ -63,6 +63,7 @@ pub(super) fn edit_while_stopped(
     run_dir: &Path,
     cp: &Checkpoint<Agent>,
     task: &Task,
+    agent: Option<crate::learn::AgentKind>,
 ) -> Result<Option<String>, RunError> {
     let Some(path) = cp.config_path.as_ref() else {
         return Ok(None);
@@ -92,12 +93,15 @@ pub(super) fn edit_while_stopped(
         path: Some(path.clone()),
         text: text.clone(),
     };
-    let newer = Task::from_source(&src).map_err(|e| {
-        RunError::Task(format!(
-            "{} was edited while the run was stopped and does not load: {e}\nfix the file or {put_back}",
-            path.display()
-        ))
-    })?;
+    let newer = Task::from_source(&src)
+        .map_err(|e| e.to_string())
+        .and_then(|t| t.with_agent(agent))
+        .map_err(|e| {
+            RunError::Task(format!(
+                "{} was edited while the run was stopped and does not load: {e}\nfix the file or {put_back}",
+                path.display()
+            ))
+        })?;
     task.diff(&newer).map_err(|e| {
         RunError::Usage(format!(
             "{} was edited while the run was stopped, and the edit changes the task's {} ({}): the checkpoint's Q-table does not fit it; {put_back}",

@@ -122,6 +122,7 @@ pub(super) fn learn_task<'h>(
             dir_path.display()
         )));
     }
+    let task = task.with_agent(cfg.agent).map_err(RunError::Usage)?;
     let created = !dir_path.exists();
     let dir = RunDir::create(&dir_path)?;
     let lock = RunLock::acquire(&dir_path).map_err(|e| RunError::Usage(e.to_string()))?;
@@ -222,9 +223,20 @@ pub fn resume_observed<'h>(
             cp.step
         )));
     }
+    let learned_by = cp.agent.kind();
+    if let Some(asked) = cfg.agent.filter(|k| *k != learned_by) {
+        return Err(RunError::Usage(format!(
+            "{} was learned by the {learned_by} agent; --agent {asked} cannot continue it (start a new run)",
+            run_dir.display()
+        )));
+    }
+    // The agent the run was learned by, where it is not the one its config names (`--agent`
+    // at the start): every config version of the run is run by it.
+    cfg.agent = (task.learning().agent != learned_by).then_some(learned_by);
+    let task = task.with_agent(cfg.agent).map_err(RunError::Usage)?;
     let edit = match cfg.watch {
         Watch::Off => None,
-        _ => edit_while_stopped(run_dir, &cp, &task)?,
+        _ => edit_while_stopped(run_dir, &cp, &task, cfg.agent)?,
     };
     cfg.task = cp.task.clone();
     cfg.seed = cp.seed;
@@ -305,6 +317,7 @@ fn start<'h>(
             cfg.seed,
         );
         header.link_model = connector.link_model();
+        header.agent = cfg.agent;
         header.steps = Some(p.total);
         Some(TraceWriter::create(&p.dir.file(&name), &header).map_err(trace_err)?)
     } else {
@@ -359,6 +372,7 @@ fn start<'h>(
         sound: cfg.sound,
         reconnect: cfg.reconnect,
         health: cfg.health,
+        agent: cfg.agent,
     };
     let mut machine = StepMachine::new(p.task, p.agent, settings);
     // A recorded config at the segment's first step is an edit made while the run was

@@ -150,6 +150,9 @@ pub struct RunConfig {
     pub pipeline: crate::pipeline::PipelineMode,
     /// Battery and stuck-wheel checks.
     pub health: HealthSettings,
+    /// The learner, overriding the task file's `[learning] agent` (`--agent`); `None` = the
+    /// file's. A resumed run keeps the agent it was learned by.
+    pub agent: Option<crate::learn::AgentKind>,
 }
 
 impl RunConfig {
@@ -180,6 +183,7 @@ impl RunConfig {
             remote_controls: None,
             pipeline: crate::pipeline::PipelineMode::Auto,
             health: HealthSettings::default(),
+            agent: None,
         }
     }
 }

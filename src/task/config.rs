@@ -8,7 +8,10 @@ use std::ops::Range;
 use serde::Deserialize;
 use toml::Spanned;
 
-use super::params::{Arithmetic, Exploration, LearningParams, Schedule, UpdateRule};
+use super::params::{
+    AgentKind, Arithmetic, Exploration, LearningParams, Schedule, UpdateRule, DEFAULT_BONUS,
+    DEFAULT_KNOWN,
+};
 use super::{Action, AfterPrevious, ConfigError, OptimalSet, RewardSpec, StateSpec};
 use crate::configs::{ConfigSource, Located};
 
@@ -73,6 +76,12 @@ struct RawLearning {
     convergence_window: Option<Spanned<u64>>,
     #[serde(default)]
     planning: Option<Spanned<u32>>,
+    #[serde(default)]
+    agent: Option<Spanned<String>>,
+    #[serde(default)]
+    bonus: Option<Spanned<f64>>,
+    #[serde(default)]
+    known: Option<Spanned<u32>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -371,6 +380,13 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
         None => Arithmetic::F64,
     };
     let exploration = exploration(cx, &raw.exploration)?;
+    let agent = match &raw.agent {
+        Some(a) => a
+            .get_ref()
+            .parse::<AgentKind>()
+            .map_err(|e| cx.err(a.span(), format!("learning.agent: {e}")))?,
+        None => AgentKind::Thesis,
+    };
     let params = LearningParams {
         alpha: *raw.alpha.get_ref(),
         gamma: *raw.gamma.get_ref(),
@@ -382,6 +398,9 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
             .as_ref()
             .map_or(100, |w| *w.get_ref()),
         planning: raw.planning.as_ref().map_or(0, |k| *k.get_ref()),
+        agent,
+        bonus: raw.bonus.as_ref().map_or(DEFAULT_BONUS, |b| *b.get_ref()),
+        known: raw.known.as_ref().map_or(DEFAULT_KNOWN, |k| *k.get_ref()),
     };
     params.validate().map_err(|(field, msg)| {
         let span = match field {
@@ -390,6 +409,9 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
             "convergence_window" => raw.convergence_window.as_ref().map_or(0..0, |w| w.span()),
             "arithmetic" => raw.arithmetic.as_ref().map_or(0..0, |a| a.span()),
             "planning" => raw.planning.as_ref().map_or(0..0, |k| k.span()),
+            "agent" => raw.agent.as_ref().map_or(0..0, |a| a.span()),
+            "bonus" => raw.bonus.as_ref().map_or(0..0, |b| b.span()),
+            "known" => raw.known.as_ref().map_or(0..0, |k| k.span()),
             _ => raw.exploration.span(),
         };
         cx.err(span, format!("learning.{field} {msg}"))

@@ -251,6 +251,19 @@ impl Task {
         })
     }
 
+    /// This task run by another learner (`--agent`), or unchanged for `None`. The learner's
+    /// own checks apply: the model-based agent computes in f64 with the Q-learning rule.
+    pub fn with_agent(mut self, agent: Option<params::AgentKind>) -> Result<Task, String> {
+        if let Some(kind) = agent {
+            let learning = self.learning.with_agent(kind);
+            learning
+                .validate()
+                .map_err(|(field, msg)| format!("--agent {kind}: learning.{field} {msg}"))?;
+            self.learning = learning;
+        }
+        Ok(self)
+    }
+
     /// The task's name (`wander1`).
     pub fn name(&self) -> &str {
         &self.name
@@ -582,6 +595,17 @@ impl Task {
             l.planning.to_string(),
             m.planning.to_string(),
         );
+        if l.agent != m.agent {
+            return Err(LayoutChanged {
+                what: "learning.agent".into(),
+                detail: format!(
+                    "the agent cannot change during a run ({} → {}): start a new run to use {}",
+                    l.agent, m.agent, m.agent
+                ),
+            });
+        }
+        cmp("learning.bonus", l.bonus.to_string(), m.bonus.to_string());
+        cmp("learning.known", l.known.to_string(), m.known.to_string());
         cmp(
             "optimal.policy",
             format!("{:?}", self.optimal.as_ref().map(|o| o.allowed())),

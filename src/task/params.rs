@@ -288,6 +288,68 @@ fn default_window() -> u64 {
     100
 }
 
+/// Which learner a task runs: the thesis's Q-learning or the model-based agent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AgentKind {
+    /// Q-learning (or SARSA) with the task's α and exploration, as the thesis ran it.
+    #[default]
+    Thesis,
+    /// Counts and mean rewards per (s, a), value iteration on them after every step, and
+    /// exploration by optimism under uncertainty (MBIE-EB's bonus, Strehl & Littman 2008).
+    /// α and the exploration strategy are not used.
+    ModelBased,
+}
+
+impl fmt::Display for AgentKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            AgentKind::Thesis => "thesis",
+            AgentKind::ModelBased => "model-based",
+        })
+    }
+}
+
+impl FromStr for AgentKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim() {
+            "thesis" => Ok(AgentKind::Thesis),
+            "model-based" => Ok(AgentKind::ModelBased),
+            other => Err(format!(
+                "unknown agent {other:?}: expected \"thesis\" or \"model-based\""
+            )),
+        }
+    }
+}
+
+fn is_thesis(k: &AgentKind) -> bool {
+    *k == AgentKind::Thesis
+}
+
+/// The model-based agent's default bonus scale β (see [`LearningParams::bonus`]).
+pub const DEFAULT_BONUS: f64 = 0.5;
+
+/// The model-based agent's default visits before a pair's estimate is used (MBIE-EB: 1).
+pub const DEFAULT_KNOWN: u32 = 1;
+
+fn default_bonus() -> f64 {
+    DEFAULT_BONUS
+}
+
+fn is_default_bonus(b: &f64) -> bool {
+    *b == DEFAULT_BONUS
+}
+
+fn default_known() -> u32 {
+    DEFAULT_KNOWN
+}
+
+fn is_default_known(k: &u32) -> bool {
+    *k == DEFAULT_KNOWN
+}
+
 /// Everything the agent needs besides the table sizes and the seed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -312,6 +374,18 @@ pub struct LearningParams {
     /// learned so far). 0, the thesis's, is the default and is not written out.
     #[serde(default, skip_serializing_if = "is_zero_u32")]
     pub planning: u32,
+    /// The learner. The thesis's is the default and is not written out.
+    #[serde(default, skip_serializing_if = "is_thesis")]
+    pub agent: AgentKind,
+    /// Model-based agent: the exploration bonus β. A pair tried n times is valued as if its
+    /// reward were higher by β/√n when choosing what to do (never in the learned policy).
+    #[serde(default = "default_bonus", skip_serializing_if = "is_default_bonus")]
+    pub bonus: f64,
+    /// Model-based agent: the visits after which a pair's own estimate is used. Below it the
+    /// pair is valued as the best any pair can be, (highest reward seen + β) / (1 − γ): 1 is
+    /// MBIE-EB; a larger value with `bonus = 0` is R-max (Brafman & Tennenholtz 2002).
+    #[serde(default = "default_known", skip_serializing_if = "is_default_known")]
+    pub known: u32,
 }
 
 fn is_zero_u32(x: &u32) -> bool {
@@ -321,6 +395,12 @@ fn is_zero_u32(x: &u32) -> bool {
 /// The most planning updates a step may ask for: 1000 already cost more than a 250 ms step on
 /// wander-3's 144 pairs is worth.
 pub const MAX_PLANNING: u32 = 1000;
+
+/// The largest exploration bonus β: rewards are of order 1, so 100 is exploration only.
+pub const MAX_BONUS: f64 = 100.0;
+
+/// The most visits a pair may need before it counts as known.
+pub const MAX_KNOWN: u32 = 1000;
 
 impl LearningParams {
     /// The thesis's wander-1 parameters (Table 3.4): α 0.02, γ 0.9, ε-greedy 30 %, f64.
@@ -335,6 +415,17 @@ impl LearningParams {
             arithmetic: Arithmetic::F64,
             convergence_window: default_window(),
             planning: 0,
+            agent: AgentKind::Thesis,
+            bonus: DEFAULT_BONUS,
+            known: DEFAULT_KNOWN,
+        }
+    }
+
+    /// These parameters with another learner.
+    pub fn with_agent(&self, agent: AgentKind) -> Self {
+        Self {
+            agent,
+            ..self.clone()
         }
     }
 
@@ -377,7 +468,43 @@ impl LearningParams {
         if self.convergence_window == 0 {
             return Err(("convergence_window", "must be at least 1".to_string()));
         }
-        self.check_planning().map_err(|e| ("planning", e))
+        self.check_planning().map_err(|e| ("planning", e))?;
+        self.check_model_based()
+    }
+
+    /// The model-based agent's own ranges, and what it cannot be combined with: it keeps no
+    /// Q-learning table to emulate in fixed point, has no next action for SARSA and already
+    /// plans on its whole model every step.
+    fn check_model_based(&self) -> Result<(), (&'static str, String)> {
+        if !(self.bonus.is_finite() && (0.0..=MAX_BONUS).contains(&self.bonus)) {
+            return Err((
+                "bonus",
+                format!("must be in [0, {MAX_BONUS}], got {}", self.bonus),
+            ));
+        }
+        if !(1..=MAX_KNOWN).contains(&self.known) {
+            return Err((
+                "known",
+                format!("must be in [1, {MAX_KNOWN}], got {}", self.known),
+            ));
+        }
+        if self.agent != AgentKind::ModelBased {
+            return Ok(());
+        }
+        let needs = |what: String| Err(("agent", format!("\"model-based\" {what}")));
+        if self.rule != UpdateRule::QLearning {
+            return needs(format!("does not take rule = \"{}\"", self.rule));
+        }
+        if self.arithmetic != Arithmetic::F64 {
+            return needs(format!(
+                "computes in f64, not arithmetic = \"{}\"",
+                self.arithmetic
+            ));
+        }
+        if self.planning > 0 {
+            return needs("plans on its whole model already: remove planning".to_string());
+        }
+        Ok(())
     }
 
     /// Planning updates up to [`MAX_PLANNING`], for Q-learning only (SARSA's update waits for

@@ -159,6 +159,76 @@ fn bad_values_point_at_themselves() {
 }
 
 #[test]
+fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
+    let mb = |extra: &str| {
+        wander1_text().replace(
+            "[learning]\n",
+            &format!("[learning]\nagent = \"model-based\"\n{extra}"),
+        )
+    };
+    let line_of = |text: &str, key: &str| {
+        text.lines()
+            .position(|l| l.starts_with(key))
+            .map_or(0, |i| i + 1)
+    };
+    let t = Task::from_source(&src(&mb("bonus = 2\n"))).unwrap();
+    assert_eq!(t.learning().agent, params::AgentKind::ModelBased);
+    assert_eq!(t.learning().bonus, 2.0);
+    assert_eq!(
+        Task::load("wander1").unwrap().learning().agent,
+        params::AgentKind::Thesis
+    );
+
+    let text = wander1_text().replace("[learning]\n", "[learning]\nagent = \"dqn\"\n");
+    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let line = line_of(&text, "agent");
+    assert!(
+        e.starts_with(&format!(
+            "test.toml:{line}:9: learning.agent: unknown agent \"dqn\""
+        )),
+        "{e}"
+    );
+    let text = mb("bonus = -1\n");
+    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let line = line_of(&text, "bonus");
+    assert!(
+        e.starts_with(&format!(
+            "test.toml:{line}:9: learning.bonus must be in [0, 100]"
+        )),
+        "{e}"
+    );
+    let text = mb("").replace("rule = \"q-learning\"", "rule = \"sarsa\"");
+    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    assert!(
+        e.contains("learning.agent \"model-based\" does not take rule = \"sarsa\""),
+        "{e}"
+    );
+
+    // Live: the bonus is tuned, the agent is not swapped.
+    let a = Task::from_source(&src(&mb(""))).unwrap();
+    let b = Task::from_source(&src(&mb("bonus = 1.5\n"))).unwrap();
+    let changes = a.diff(&b).unwrap();
+    assert_eq!(changes.len(), 1);
+    assert_eq!(changes[0].to_string(), "learning.bonus 0.5 → 1.5");
+    let e = a
+        .diff(&Task::load("wander1").unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("the agent cannot change during a run"), "{e}");
+
+    // --agent: the override is checked like the file.
+    let fixed = wander1_text().replace("arithmetic = \"f64\"", "arithmetic = \"fixed:10000\"");
+    let t = Task::from_source(&src(&fixed)).unwrap();
+    let e = t
+        .with_agent(Some(params::AgentKind::ModelBased))
+        .unwrap_err();
+    assert!(
+        e.contains("--agent model-based: learning.agent \"model-based\" computes in f64"),
+        "{e}"
+    );
+}
+
+#[test]
 fn diff_lists_tunable_changes_and_refuses_layout_changes() {
     let a = Task::load("wander1").unwrap();
     let text = wander1_text().replace("forward = 1.0", "forward = 1.5");

@@ -159,6 +159,10 @@ pub struct TraceHeader {
     /// recordings made before it was written.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub steps: Option<u64>,
+    /// The learner the run was started with when it was not the config's own (`--agent`);
+    /// absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub agent: Option<crate::learn::AgentKind>,
 }
 
 impl TraceHeader {
@@ -181,6 +185,7 @@ impl TraceHeader {
             link_model: None,
             started_utc: None,
             steps: None,
+            agent: None,
         }
     }
 }

@@ -74,6 +74,8 @@ pub struct StepSettings {
     pub reconnect: Reconnect,
     /// Battery and stuck-wheel checks.
     pub health: HealthSettings,
+    /// The learner every config version is run by, overriding the file's (`--agent`).
+    pub agent: Option<crate::learn::AgentKind>,
 }
 
 /// Something for the driver to do; report the outcome through the matching `handle_*`.

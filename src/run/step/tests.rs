@@ -39,6 +39,7 @@ pub(super) fn settings(total: u64) -> StepSettings {
             backoff: ms(500),
         },
         health: crate::run::types::HealthSettings::default(),
+        agent: None,
     }
 }
 

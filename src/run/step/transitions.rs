@@ -343,6 +343,10 @@ impl StepMachine {
             Ok(t) => t,
             Err(e) => return self.reject(e.to_string()),
         };
+        let newer = match newer.with_agent(self.set.agent) {
+            Ok(t) => t,
+            Err(e) => return self.reject(format!("{}: {e}", src.origin)),
+        };
         let changes = match self.task.diff(&newer) {
             Ok(c) => c,
             Err(e) => {

@@ -1,0 +1,212 @@
+#![allow(clippy::unwrap_used)]
+//! The model-based agent through everything a run does: `--agent` on the command line, a
+//! checkpoint and `--resume`, replay and relearn giving the run's own `q.json` byte for byte,
+//! live tuning of its bonus (a bad value rejected with file:line:col, a swap of agent
+//! refused), and `q.json` showing how sure it is of each pair.
+
+use std::path::Path;
+
+use assert_cmd::Command;
+use nxt_learn::link::LinkSelector;
+use nxt_learn::run::{self, ExitReason, Hooks, RunConfig, Speed, StatusMode, Watch};
+
+fn nxt_learn() -> Command {
+    let mut c = Command::cargo_bin("nxt-learn").unwrap();
+    c.env_remove("RUST_LOG");
+    c
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+const COMMON: [&str; 6] = [
+    "--speed",
+    "max",
+    "--quiet",
+    "--no-keys",
+    "--link-model",
+    "bluetooth",
+];
+
+#[test]
+fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    nxt_learn()
+        .args(["--task", "wander2", "--agent", "model-based", "--seed", "7"])
+        .args(["--steps", "80"])
+        .args(COMMON)
+        .arg("--run-dir")
+        .arg(&run)
+        .assert()
+        .success();
+    let q80 = json(&run.join("q.json"));
+    assert_eq!(q80["agent"], "model-based");
+    assert_eq!(q80["steps"], 80);
+
+    // The resume keeps the agent without being told, and refuses another one.
+    let refused = nxt_learn()
+        .arg("--resume")
+        .arg(&run)
+        .args(["--steps", "200", "--agent", "thesis"])
+        .args(COMMON)
+        .assert()
+        .code(2);
+    let err = String::from_utf8_lossy(&refused.get_output().stderr).into_owned();
+    assert!(
+        err.contains("was learned by the model-based agent"),
+        "{err}"
+    );
+    nxt_learn()
+        .arg("--resume")
+        .arg(&run)
+        .args(["--steps", "200"])
+        .args(COMMON)
+        .assert()
+        .success();
+    let q = json(&run.join("q.json"));
+    assert_eq!(q["agent"], "model-based");
+    assert_eq!(q["steps"], 200);
+    // How sure it is: β/√n per pair, null where a pair was never tried.
+    let visits = q["visits"].as_array().unwrap();
+    let bonus = q["bonus"].as_array().unwrap();
+    for (vrow, brow) in visits.iter().zip(bonus) {
+        for (v, b) in vrow
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(brow.as_array().unwrap())
+        {
+            match v.as_u64().unwrap() {
+                0 => assert!(b.is_null()),
+                n => assert!((b.as_f64().unwrap() - 0.5 / (n as f64).sqrt()).abs() < 1e-12),
+            }
+        }
+    }
+    assert!(q["optimistic"].is_array());
+
+    // Relearning the whole history feeds a fresh agent the same steps: the same table, so
+    // the resume continued the agent exactly.
+    let relearned = tmp.path().join("q.relearn.json");
+    nxt_learn()
+        .args(["relearn", "--trace"])
+        .arg(&run)
+        .arg("--out")
+        .arg(&relearned)
+        .assert()
+        .success();
+    assert_eq!(json(&relearned), q);
+
+    // A replay of both segments makes the same q.json, byte for byte.
+    let replayed = tmp.path().join("replayed");
+    nxt_learn()
+        .arg(format!("--port=replay:{}", run.display()))
+        .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
+        .arg(&replayed)
+        .assert()
+        .success();
+    assert_eq!(
+        std::fs::read_to_string(replayed.join("q.json")).unwrap(),
+        std::fs::read_to_string(run.join("q.json")).unwrap()
+    );
+
+    // relearn by the other agent, asked for: the thesis table from the same steps.
+    let thesis = tmp.path().join("q.thesis.json");
+    nxt_learn()
+        .args(["relearn", "--agent", "thesis", "--trace"])
+        .arg(&run)
+        .arg("--out")
+        .arg(&thesis)
+        .assert()
+        .success();
+    let t = json(&thesis);
+    assert!(t.get("agent").is_none() && t.get("bonus").is_none());
+    assert_eq!(t["visits"], q["visits"]);
+    assert_ne!(t["q"], q["q"]);
+}
+
+#[test]
+fn the_bonus_is_tuned_live_and_a_bad_edit_names_its_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let cfg_path = tmp.path().join("wander2.toml");
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/wander2.toml");
+    let original = std::fs::read_to_string(shipped)
+        .unwrap()
+        .replace("[learning]\n", "[learning]\nagent = \"model-based\"\n");
+    std::fs::write(&cfg_path, &original).unwrap();
+    let mut cfg = RunConfig::new("wander2", LinkSelector::Sim { world: None });
+    cfg.config = Some(cfg_path.clone());
+    cfg.steps = Some(120);
+    cfg.seed = 3;
+    cfg.speed = Speed::Max;
+    cfg.run_dir = Some(dir.clone());
+    cfg.status = StatusMode::Quiet;
+    cfg.watch = Watch::Poll;
+    let tuned = original.replace(
+        "agent = \"model-based\"\n",
+        "agent = \"model-based\"\nbonus = 2\n",
+    );
+    let bad = original.replace(
+        "agent = \"model-based\"\n",
+        "agent = \"model-based\"\nbonus = -3\n",
+    );
+    let thesis = original.replace("agent = \"model-based\"\n", "");
+    let p = cfg_path.clone();
+    let hooks = Hooks {
+        after_step: Some(Box::new(move |step, _link| {
+            match step {
+                29 => std::fs::write(&p, &tuned).unwrap(),
+                59 => std::fs::write(&p, &bad).unwrap(),
+                89 => std::fs::write(&p, &thesis).unwrap(),
+                _ => {}
+            }
+            true
+        })),
+        at_exit: None,
+    };
+    let s = run::learn(cfg, hooks).unwrap();
+    assert_eq!(s.exit, ExitReason::Completed);
+    assert_eq!((s.config_version, s.config_rejected), (2, 2));
+    let trace = nxt_learn::trace::read_trace(&dir.join("trace.jsonl")).unwrap();
+    let mut applied = Vec::new();
+    let mut rejected = Vec::new();
+    for r in &trace.records {
+        match r {
+            nxt_learn::trace::Record::Config(c) => applied.push((c.step, c.changes.clone())),
+            nxt_learn::trace::Record::Event(e) if e.kind == "config-rejected" => {
+                rejected.push((e.step, e.detail.clone()))
+            }
+            _ => {}
+        }
+    }
+    assert_eq!(
+        applied,
+        vec![(30, vec!["learning.bonus 0.5 → 2".to_string()])]
+    );
+    let line = original
+        .lines()
+        .position(|l| l.starts_with("agent"))
+        .unwrap()
+        + 2;
+    assert_eq!(rejected[0].0, 60);
+    assert!(
+        rejected[0].1.contains(&format!(
+            "wander2.toml:{line}:9: learning.bonus must be in [0, 100], got -3"
+        )),
+        "{}",
+        rejected[0].1
+    );
+    assert_eq!(rejected[1].0, 90);
+    assert!(
+        rejected[1]
+            .1
+            .contains("the agent cannot change during a run"),
+        "{}",
+        rejected[1].1
+    );
+    let q = json(&dir.join("q.json"));
+    assert_eq!(q["agent"], "model-based");
+    assert_eq!(q["params"]["bonus"], 2.0);
+}
