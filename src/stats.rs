@@ -12,9 +12,61 @@ pub fn percentile(sorted: &[Duration], p: f64) -> Option<Duration> {
     Some(sorted[rank.clamp(1, sorted.len()) - 1])
 }
 
+/// The 95 % Wilson score interval of `successes` in `n` trials, as (low, high) rates; (0, 1)
+/// for no trials. Unlike the normal approximation it stays inside [0, 1] and is honest at
+/// 0 and n successes.
+pub fn wilson(successes: u64, n: u64) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let z = 1.959_963_984_540_054_f64;
+    let (k, n) = (successes as f64, n as f64);
+    let p = k / n;
+    let denom = 1.0 + z * z / n;
+    let centre = (p + z * z / (2.0 * n)) / denom;
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / denom;
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+/// Nearest-rank percentile (0–100) of unsorted numbers; `None` when empty.
+pub fn percentile_of(values: &[u64], p: f64) -> Option<u64> {
+    let mut v = values.to_vec();
+    v.sort_unstable();
+    if v.is_empty() {
+        return None;
+    }
+    let rank = ((p / 100.0) * v.len() as f64).ceil() as usize;
+    Some(v[rank.clamp(1, v.len()) - 1])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wilson_matches_the_textbook_values() {
+        // 49 of 50: 0.895 .. 0.996; 48 of 50: 0.865 .. 0.989.
+        let (lo, hi) = wilson(49, 50);
+        assert!(
+            (lo - 0.8950).abs() < 5e-4 && (hi - 0.9965).abs() < 5e-4,
+            "{lo} {hi}"
+        );
+        let (lo, _) = wilson(48, 50);
+        assert!((lo - 0.8654).abs() < 5e-4, "{lo}");
+        assert_eq!(wilson(0, 0), (0.0, 1.0));
+        let (lo, hi) = wilson(20, 20);
+        assert!(lo > 0.83 && hi == 1.0, "{lo} {hi}");
+    }
+
+    #[test]
+    fn percentile_of_unsorted_numbers() {
+        assert_eq!(percentile_of(&[5, 1, 3], 50.0), Some(3));
+        assert_eq!(
+            percentile_of(&[5, 1, 3, 9, 7, 2, 4, 8, 6, 10], 90.0),
+            Some(9)
+        );
+        assert_eq!(percentile_of(&[], 50.0), None);
+    }
 
     #[test]
     fn percentile_nearest_rank() {

@@ -1,6 +1,7 @@
 //! Benchmarks behind `nxt-learn bench` and `scripts/bench`: each returns a [`Table`].
 //! Numbers are printed, never asserted: machines here are noisy.
 
+pub mod learning;
 pub mod observe;
 pub mod realtime;
 pub mod replay;

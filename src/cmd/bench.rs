@@ -13,7 +13,10 @@ pub enum Which {
     Replay,
     /// The real-time loop on the virtual brick under a link model (bluetooth by default).
     Realtime,
-    /// All of the above.
+    /// How well each agent learns: success rate, steps to learn and greedy reward over many
+    /// seeds (not part of `all`: it takes minutes).
+    Learning,
+    /// All of the above but `learning`.
     All,
 }
 
@@ -37,6 +40,72 @@ pub struct Args {
     /// extra one-way delay, e.g. bluetooth+20ms). The observation plan is the automatic one.
     #[arg(long, default_value = "bluetooth", value_name = "MODEL")]
     pub link_model: crate::sim::link_model::LinkModelKind,
+    /// learning: the tasks, each optionally in a world and for a step count,
+    /// TASK[:WORLD][@STEPS], comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "CASES",
+        default_value = "wander1:scenario-a,wander2:scenario-b,wander2:scenario-a"
+    )]
+    pub tasks: Vec<crate::bench::learning::Case>,
+    /// learning: the virtual brick's link models, comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "MODELS",
+        default_value = "bluetooth,none"
+    )]
+    pub links: Vec<crate::sim::link_model::LinkModelKind>,
+    /// learning: the agents, comma-separated: thesis, planning (thesis with Dyna-Q's
+    /// planning = 10), model-based; each may set more [learning] keys after a colon, joined by
+    /// `+`: model-based:bonus=2, model-based:bonus=0+known=5 (R-max).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "AGENTS",
+        default_value = "thesis,planning,model-based"
+    )]
+    pub agents: Vec<String>,
+    /// learning: the seeds, as A-B or a comma-separated list.
+    #[arg(long, value_name = "SEEDS", default_value = "1-50", value_parser = seeds)]
+    pub seeds: Seeds,
+    /// learning: steps per learning run where a task does not say (default: the task's).
+    #[arg(long, value_name = "N", value_parser = super::ranges::steps)]
+    pub steps: Option<u64>,
+    /// learning: steps of each greedy evaluation of a learned policy (0: no greedy reward,
+    /// only success and steps to learn).
+    #[arg(long, value_name = "N", default_value_t = 1000)]
+    pub eval_steps: u64,
+    /// learning: the observation plan of every run (auto, on, off), as `--pipeline` of a run.
+    #[arg(long, value_enum, default_value = "auto", value_name = "MODE")]
+    pub pipeline: crate::pipeline::PipelineMode,
+    /// learning: keep every learning run's directory under DIR (default: none is kept).
+    #[arg(long, value_name = "DIR")]
+    pub keep_runs: Option<std::path::PathBuf>,
+}
+
+/// The seeds `--seeds` names.
+#[derive(Debug, Clone)]
+pub struct Seeds(pub Vec<u64>);
+
+/// `--seeds`: `1-50` or `1,4,9`.
+fn seeds(s: &str) -> Result<Seeds, String> {
+    let bad = || format!("bad seeds {s:?}: expected A-B (e.g. 1-50) or a list (1,4,9)");
+    if let Some((a, b)) = s.split_once('-') {
+        let (a, b): (u64, u64) = (
+            a.trim().parse().map_err(|_| bad())?,
+            b.trim().parse().map_err(|_| bad())?,
+        );
+        if a > b || b - a >= 100_000 {
+            return Err(bad());
+        }
+        return Ok(Seeds((a..=b).collect()));
+    }
+    s.split(',')
+        .map(|x| x.trim().parse().map_err(|_| bad()))
+        .collect::<Result<_, _>>()
+        .map(Seeds)
 }
 
 /// Run the chosen benchmarks and print their tables.
@@ -61,12 +130,51 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             args.link_model,
         )?);
     }
+    if matches!(args.which, Which::Learning) {
+        return learning(&args);
+    }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&tables)?);
     } else {
         for t in &tables {
             println!("{t}");
         }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `nxt-learn bench learning`.
+fn learning(args: &Args) -> anyhow::Result<ExitCode> {
+    use crate::bench::learning::{self, AgentSpec, Spec};
+    let agents = args
+        .agents
+        .iter()
+        .map(|a| {
+            a.replace('+', ",")
+                .parse::<AgentSpec>()
+                .map_err(anyhow::Error::msg)
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let quick = args.quick;
+    let spec = Spec {
+        cases: args.tasks.clone(),
+        links: args.links.clone(),
+        agents,
+        seeds: if quick {
+            args.seeds.0.iter().copied().take(2).collect()
+        } else {
+            args.seeds.0.clone()
+        },
+        steps: args.steps.or(quick.then_some(300)),
+        eval_steps: if quick { 100 } else { args.eval_steps },
+        keep: args.keep_runs.clone(),
+        pipeline: args.pipeline,
+    };
+    let rows = learning::run(&spec)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    } else {
+        println!("{}", learning::table(&rows, &spec));
     }
     Ok(ExitCode::SUCCESS)
 }
