@@ -337,7 +337,22 @@ pub fn choose(
     if matches!(transport, LinkKind::Sim | LinkKind::Replay) {
         return decide(mode, sim);
     }
-    let record = match ProbeStore::open_default().and_then(|s| s.get(bt_address)) {
+    choose_with(ProbeStore::open_default(), mode, transport, bt_address, sim)
+}
+
+/// [`choose`] with the probe store given (or why it could not be opened) instead of found
+/// through the environment.
+pub fn choose_with(
+    store: Result<ProbeStore, StoreError>,
+    mode: PipelineMode,
+    transport: LinkKind,
+    bt_address: &str,
+    sim: Target<'_>,
+) -> PlanChoice {
+    if matches!(transport, LinkKind::Sim | LinkKind::Replay) {
+        return decide(mode, sim);
+    }
+    let record = match store.and_then(|s| s.get(bt_address)) {
         Ok(r) => r,
         Err(e) if mode == PipelineMode::Auto => {
             return PlanChoice {

@@ -4,7 +4,8 @@
 //! shows the task's state names, the pause button pauses the run (the trace gets `pause`) and
 //! resumes it, and a screenshot is taken and checked non-blank. Security: controls without
 //! the token or from a foreign origin get 403 and do nothing; a state name that is HTML is
-//! shown as text. Tests needing chromium print SKIPPED where it is not installed.
+//! shown as text. Tests needing chromium print SKIPPED where it is not installed (under `CI=true`
+//! they fail instead).
 //!
 //! `NXT_LEARN_DASHBOARD_PNG=docs/dashboard.png cargo test --test integration dashboard_browser` also
 //! writes the screenshot there (the README's picture).
@@ -241,12 +242,21 @@ fn controls_need_the_token_and_the_same_origin() {
 
 // ---- chromium over the DevTools protocol -------------------------------------------------
 
+/// The browser on PATH; `None` (a skip, a failure under `CI=true`) when there is none.
 fn chromium() -> Option<PathBuf> {
     let names = ["chromium", "chromium-browser", "google-chrome"];
-    let path = std::env::var_os("PATH")?;
-    std::env::split_paths(&path)
-        .flat_map(|d| names.iter().map(move |n| d.join(n)))
-        .find(|p| p.is_file())
+    let found = std::env::var_os("PATH").and_then(|path| {
+        std::env::split_paths(&path)
+            .flat_map(|d| names.iter().map(move |n| d.join(n)))
+            .find(|p| p.is_file())
+    });
+    match &found {
+        Some(p) => crate::common::tool_ran(&p.display().to_string()),
+        None => crate::common::skip(
+            "dashboard browser test (no chromium on PATH; .ci/run installs Debian's chromium)",
+        ),
+    }
+    found
 }
 
 struct Browser {
@@ -375,7 +385,6 @@ fn png_colours(bytes: &[u8]) -> (usize, f64, (u32, u32)) {
 #[test]
 fn the_page_follows_the_run_and_its_buttons_pause_and_resume_it() {
     let Some(exe) = chromium() else {
-        println!("SKIPPED: dashboard browser test (no chromium on PATH; .ci/run installs Debian's chromium)");
         return;
     };
     let tmp = tempfile::tempdir().unwrap();
@@ -469,7 +478,6 @@ fn the_page_follows_the_run_and_its_buttons_pause_and_resume_it() {
 #[test]
 fn names_from_files_are_shown_as_text() {
     let Some(exe) = chromium() else {
-        println!("SKIPPED: dashboard HTML-injection test (no chromium on PATH)");
         return;
     };
     let tmp = tempfile::tempdir().unwrap();

@@ -7,10 +7,11 @@
 //! firmware 1.31 and the thesis robot's sensors would give. nxt-python's own `nxt-test`
 //! command is run against it too, and two broken setups must make the check fail.
 //!
-//! Without nxt-python (`python3 -c "import nxt"` fails) the tests print a SKIPPED line on
-//! stderr and return: that is a skip, not a pass. `pip install nxt-python` makes them run.
+//! nxt-python runs on [`common::python`] (`$NXT_LEARN_PYTHON`, else `python3`). Without it the
+//! tests print a SKIPPED line on stderr and return: a skip, not a pass; under `CI=true` a skip
+//! fails the test. `pip install nxt-python` in a venv makes them run (README).
 
-use std::io::{Read, Write};
+use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -24,19 +25,18 @@ use common::PtyBrick;
 const CHECK_TIMEOUT: Duration = Duration::from_secs(120);
 
 fn nxt_python_available() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import nxt"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    if !ok {
-        // Straight to the stderr handle: libtest captures eprintln! of passing tests, and a
-        // skip must be visible in a plain `cargo test`.
-        let _ = std::io::stderr()
-            .write_all(b"SKIPPED: nxt-python not installed (pip install nxt-python)\n");
+    let python = common::python();
+    if common::python_imports(&python, "nxt") {
+        common::tool_ran("nxt-python");
+        true
+    } else {
+        common::skip(&format!(
+            "nxt-python not installed for {} (pip install nxt-python in a venv, and point \
+             NXT_LEARN_PYTHON at its python)",
+            python.display()
+        ));
+        false
     }
-    ok
 }
 
 fn check_script() -> PathBuf {
@@ -45,7 +45,7 @@ fn check_script() -> PathBuf {
 
 /// Run the check script on `path`; its exit status and its JSON report.
 fn run_check(path: &Path, extra: &[&str]) -> (ExitStatus, Value) {
-    let mut child = Command::new("python3")
+    let mut child = Command::new(common::python())
         .arg(check_script())
         .args(extra)
         .arg(path)
@@ -186,7 +186,7 @@ fn nxt_test_command_reports_the_virtual_brick() {
         return;
     }
     let brick = PtyBrick::start(&["--latency", "none"]);
-    let out = Command::new("python3")
+    let out = Command::new(common::python())
         .args([
             "-m",
             "nxt.command.test",

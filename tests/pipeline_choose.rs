@@ -1,7 +1,8 @@
 #![allow(clippy::unwrap_used)]
 //! `pipeline::choose`, the call a run makes once it knows the brick's address: it reads the
-//! probe store from `$NXT_LEARN_CONFIG_DIR` and turns `--pipeline auto|on|off` into a plan and
-//! a reason. One test in its own binary, because it sets the process's environment.
+//! probe store (here given explicitly to `choose_with`: the tests share one process, whose
+//! environment they must not change) and turns `--pipeline auto|on|off` into a plan and a
+//! reason.
 
 use nxt_learn::link::LinkKind;
 use nxt_learn::pipeline::{self, PipelineMode, ProbeRecord, ProbeStore, Target};
@@ -25,10 +26,17 @@ fn record(addr: &str, ok: bool) -> ProbeRecord {
 }
 
 #[test]
-fn choose_reads_the_store_in_the_config_dir() {
+fn choose_reads_the_probe_store() {
     let dir = tempfile::tempdir().unwrap();
-    std::env::set_var(pipeline::CONFIG_DIR_ENV, dir.path());
-    assert_eq!(pipeline::config_dir().unwrap(), dir.path());
+    let choose = |mode, transport, addr: &str, sim| {
+        pipeline::choose_with(
+            Ok(ProbeStore::in_dir(dir.path())),
+            mode,
+            transport,
+            addr,
+            sim,
+        )
+    };
     let sim = Target::Sim {
         drops_back_to_back: false,
         bluetooth_timing: true,
@@ -38,14 +46,14 @@ fn choose_reads_the_store_in_the_config_dir() {
         "00:16:53:00:00:0B",
         "00:16:53:00:00:0C",
     );
-    let store = ProbeStore::open_default().unwrap();
+    let store = ProbeStore::in_dir(dir.path());
     store.put(&record(good, true)).unwrap();
     store.put(&record(bad, false)).unwrap();
 
-    let c = pipeline::choose(PipelineMode::Auto, LinkKind::Bluetooth, good, sim);
+    let c = choose(PipelineMode::Auto, LinkKind::Bluetooth, good, sim);
     assert!(c.pipelined, "{c:?}");
     // Addresses compare case-blind (GETDEVICEINFO and users spell them differently).
-    let c = pipeline::choose(
+    let c = choose(
         PipelineMode::Auto,
         LinkKind::Bluetooth,
         &bad.to_lowercase(),
@@ -54,18 +62,18 @@ fn choose_reads_the_store_in_the_config_dir() {
     assert!(!c.pipelined, "{c:?}");
     assert!(c.reason.contains("pipelining not reliable"), "{c:?}");
     assert!(c.reason.contains("no reply within 1s"), "{c:?}");
-    let c = pipeline::choose(PipelineMode::Auto, LinkKind::Bluetooth, unknown, sim);
+    let c = choose(PipelineMode::Auto, LinkKind::Bluetooth, unknown, sim);
     assert!(
         !c.pipelined && c.reason.contains("no pipelining probe"),
         "{c:?}"
     );
-    assert!(pipeline::choose(PipelineMode::On, LinkKind::Bluetooth, bad, sim).pipelined);
-    assert!(!pipeline::choose(PipelineMode::Off, LinkKind::Bluetooth, good, sim).pipelined);
+    assert!(choose(PipelineMode::On, LinkKind::Bluetooth, bad, sim).pipelined);
+    assert!(!choose(PipelineMode::Off, LinkKind::Bluetooth, good, sim).pipelined);
     // The sim and replay links do not consult the store.
-    assert!(pipeline::choose(PipelineMode::Auto, LinkKind::Sim, bad, sim).pipelined);
+    assert!(choose(PipelineMode::Auto, LinkKind::Sim, bad, sim).pipelined);
 
     // An unreadable store falls back to three round trips and says why.
     std::fs::write(store.path(), "{").unwrap();
-    let c = pipeline::choose(PipelineMode::Auto, LinkKind::Bluetooth, good, sim);
+    let c = choose(PipelineMode::Auto, LinkKind::Bluetooth, good, sim);
     assert!(!c.pipelined && c.reason.contains("cannot read"), "{c:?}");
 }

@@ -209,6 +209,33 @@ fn drain(f: &mut File, quiet: Duration) -> Vec<u8> {
     out
 }
 
+/// Read a non-blocking descriptor until what came ends on a whole reply with `opcode` (the
+/// condition, not a quiet spell, ends the read); fails the test after 30 s without it.
+fn read_until_reply(f: &mut File, opcode: u8) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut buf = [0u8; 4096];
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        match f.read(&mut buf) {
+            Ok(n) if n > 0 => {
+                out.extend_from_slice(&buf[..n]);
+                if frames(&out).is_ok_and(|r| r.last().is_some_and(|l| l.get(1) == Some(&opcode))) {
+                    return out;
+                }
+                continue;
+            }
+            Ok(_) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+            Err(e) => panic!("{e}"),
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no reply with opcode {opcode:#04x} within 30 s; got {out:02X?}"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 /// Write all of `bytes` to a non-blocking descriptor, waiting while the tty is full.
 fn write_nonblocking(f: &mut File, bytes: &[u8]) {
     let mut done = 0;
@@ -254,7 +281,8 @@ fn a_length_prefix_left_by_a_closed_client_does_not_swallow_the_next_request() {
     std::thread::sleep(Duration::from_millis(100));
     let mut b = open_nonblocking(&s);
     write_nonblocking(&mut b, &framed(&[0x00, 0x0B]));
-    let got = drain(&mut b, Duration::from_millis(500));
+    // The replies come in request order: anything that is not the battery reply is before it.
+    let got = read_until_reply(&mut b, 0x0B);
     let replies = frames(&got).unwrap();
     assert_eq!(replies.len(), 1, "{got:02X?}");
     assert_eq!(&replies[0][..3], &[0x02, 0x0B, 0x00]);
@@ -273,7 +301,7 @@ fn a_reply_the_last_client_did_not_read_is_not_the_next_clients() {
     // The next client does not flush its input on open (nxt-learn's link does, others may not).
     let mut b = open_nonblocking(&s);
     write_nonblocking(&mut b, &framed(&[0x00, 0x0B]));
-    let got = drain(&mut b, Duration::from_millis(500));
+    let got = read_until_reply(&mut b, 0x0B);
     let replies = frames(&got).unwrap();
     let opcodes: Vec<u8> = replies.iter().map(|r| r[1]).collect();
     assert_eq!(opcodes, vec![0x0B], "{got:02X?}");
@@ -314,11 +342,14 @@ fn a_reply_cut_short_is_finished_or_flushed_never_left_torn() {
     // tty buffers while nobody reads.
     let req = framed(&[0x01, 0x94, 0x01, 0x00, 0x02, 0x00, 0x00, 0x00, 0x64, 0x00]);
     write_nonblocking(&mut f, &req.repeat(1000));
-    // Time for the brick to answer them all (1 per ms) and for a stuck reply to be given up.
-    std::thread::sleep(Duration::from_millis(3000));
+    // Nobody reads until the server has given up the reply the full tty cut short.
+    assert!(
+        s.wait_for_log("the client stopped reading", Duration::from_secs(60)),
+        "the server never gave up the reply cut short"
+    );
     let mut got = drain(&mut f, Duration::from_millis(300));
     write_nonblocking(&mut f, &framed(&[0x00, 0x0B]));
-    got.extend(drain(&mut f, Duration::from_millis(500)));
+    got.extend(read_until_reply(&mut f, 0x0B));
     let replies = frames(&got).unwrap_or_else(|e| panic!("{e} in {} bytes", got.len()));
     let (last, rest) = replies.split_last().expect("at least the battery reply");
     assert_eq!(

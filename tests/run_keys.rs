@@ -200,6 +200,18 @@ impl Run {
         });
     }
 
+    /// Wait until the run is inside an exchange whose reply a `delay@N` fault holds back: the
+    /// sim link says so on stderr as it happens, before it waits (stderr must be the file).
+    fn wait_stuck(&mut self) {
+        let held = |r: &Run| {
+            std::fs::read_to_string(&r.stderr)
+                .unwrap_or_default()
+                .contains("is held back")
+        };
+        self.wait_for("the link to hang in a delayed exchange", held);
+        assert!(self.count("exchange") < 94, "stuck in a delayed exchange");
+    }
+
     fn wait_exit(&mut self) -> ExitStatus {
         let start = Instant::now();
         loop {
@@ -457,16 +469,7 @@ fn second_ctrl_c_ends_a_run_stuck_on_the_link() {
         extra.push(format!("delay@{n}:100000"));
     }
     let mut run = Run::start(false, &extra);
-    // Stuck: no exchange recorded for 2 s, where a step records six every 250 ms.
-    let mut last = (0, Instant::now());
-    run.wait_for("the link to hang", |r| {
-        let n = r.count("exchange");
-        if n != last.0 {
-            last = (n, Instant::now());
-        }
-        r.steps() >= 10 && last.1.elapsed() > Duration::from_secs(2)
-    });
-    assert!(run.count("exchange") < 94, "stuck in a delayed exchange");
+    run.wait_stuck();
 
     // The first Ctrl-C asks for a stop the loop cannot see yet; the second ends the process.
     run.press(b"\x03");
@@ -571,15 +574,7 @@ fn second_signal_ends_a_no_keys_run_stuck_on_the_link() {
         extra.push(format!("delay@{n}:100000"));
     }
     let mut run = Run::start(false, &extra);
-    let mut last = (0, Instant::now());
-    run.wait_for("the link to hang", |r| {
-        let n = r.count("exchange");
-        if n != last.0 {
-            last = (n, Instant::now());
-        }
-        r.steps() >= 10 && last.1.elapsed() > Duration::from_secs(2)
-    });
-    assert!(run.count("exchange") < 94, "stuck in a delayed exchange");
+    run.wait_stuck();
 
     // The first signal asks for a stop, which the stuck loop cannot act on yet: still running
     // (the delayed reply is 100 s away).

@@ -6,9 +6,13 @@
 //! with the same run on `--port sim`, `doctor`/`list`/`--port usb:SERIAL` with two bricks, and
 //! the bus faults: unplug with and without return, busy, permission denied, a stalled endpoint.
 //!
-//! Without umockdev's typelib and python3-gi (the system python3) or its preload library, each
-//! test prints a SKIPPED line on stderr and returns. The tests share one lock: each runs in
-//! real time, and running them side by side on a small machine would make the run late.
+//! Two pythons: the bus's ioctl handler runs on the system `/usr/bin/python3` (it needs
+//! python3-gi for umockdev's typelib); pyusb and nxt-python, the clients on the bus, run on
+//! [`common::python`] (`$NXT_LEARN_PYTHON`, the venv `.ci/run` makes, else `python3`).
+//! Without umockdev's typelib and python3-gi or its preload library, each test prints a
+//! SKIPPED line on stderr and returns (under `CI=true` it fails instead). The tests share one
+//! lock: each runs in real time, and running them side by side on a small machine would make
+//! the run late. Faults are tied to the traffic (`unplug-after@N`), not to the clock.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -16,15 +20,11 @@ use std::sync::Mutex;
 
 use serde_json::Value;
 
+use crate::common;
+
 static BUS: Mutex<()> = Mutex::new(());
 
 const NXT: &str = env!("CARGO_BIN_EXE_nxt-learn");
-
-fn skip(why: &str) {
-    use std::io::Write;
-    // Straight to the handle: libtest captures eprintln! of passing tests.
-    let _ = std::io::stderr().write_all(format!("SKIPPED: {why}\n").as_bytes());
-}
 
 fn skip_note(text: &str) {
     use std::io::Write;
@@ -43,7 +43,7 @@ fn bus_available() -> bool {
         .status()
         .is_ok_and(|s| s.success());
     if !gi {
-        skip("umockdev bus (python3-gi or gir1.2-umockdev-1.0 missing: apt-get install umockdev gir1.2-umockdev-1.0 python3-gi)");
+        common::skip("umockdev bus (python3-gi or gir1.2-umockdev-1.0 missing: apt-get install umockdev gir1.2-umockdev-1.0 python3-gi)");
         return false;
     }
     let preload = Command::new("ldconfig")
@@ -51,9 +51,11 @@ fn bus_available() -> bool {
         .output()
         .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).contains("libumockdev-preload.so.0"));
     if !preload {
-        skip("umockdev bus (libumockdev-preload.so.0 not found: apt-get install umockdev)");
+        common::skip("umockdev bus (libumockdev-preload.so.0 not found: apt-get install umockdev)");
+        return false;
     }
-    preload
+    common::tool_ran("umockdev");
+    true
 }
 
 struct BusRun {
@@ -311,7 +313,7 @@ fn unplugged_brick_that_returns_is_found_again() {
     let run = tmp.path().join("run");
     let bus = on_bus(
         tmp.path(),
-        &["--usb-fault", "unplug@5000:6000"],
+        &["--usb-fault", "unplug-after@100:1000"],
         &[
             NXT,
             "--task",
@@ -346,7 +348,7 @@ fn unplugged_brick_that_stays_away_ends_the_run_with_the_resume_hint() {
     let run = tmp.path().join("run");
     let bus = on_bus(
         tmp.path(),
-        &["--usb-fault", "unplug@4000"],
+        &["--usb-fault", "unplug-after@80"],
         &[
             NXT,
             "--task",
@@ -396,7 +398,7 @@ fn an_unplug_ends_a_transfer_in_flight_with_no_device() {
     let bus = on_bus(
         tmp.path(),
         &["--usb-fault", "unplug@10000"],
-        &["python3", "-c", script],
+        &[path(&common::python()), "-c", script],
     );
     assert_eq!(bus.stdout().trim(), "errno 19", "{}", bus.stderr());
     let events = bus.events(0);
@@ -409,7 +411,7 @@ fn an_unplug_ends_a_transfer_in_flight_with_no_device() {
 }
 
 fn pyusb() -> bool {
-    python_imports("usb.core", "pyusb (pip install pyusb)")
+    python_imports("usb.core", "pyusb")
 }
 
 #[test]
@@ -420,9 +422,13 @@ fn busy_brick_is_listed_busy_and_the_error_names_the_holder() {
     }
     let tmp = tempfile::tempdir().unwrap();
     let list = tmp.path().join("list.json");
-    // A `sleep` holding the device node open plays the other program.
+    // A `sleep` holding the device node open plays the other program. The run starts once
+    // the holder is `sleep` (not the shell it forks from) with the node open (up to 30 s).
     let script = format!(
-        "{NXT} list --json > {}; sleep 20 3<>/dev/bus/usb/001/002 & holder=$!; sleep 0.3; \
+        "{NXT} list --json > {}; sleep 60 3<>/dev/bus/usb/001/002 & holder=$!; \
+         i=0; until [ -e /proc/$holder/fd/3 ] && [ \"$(cat /proc/$holder/comm)\" = sleep ]; do \
+           i=$((i+1)); [ $i -gt 600 ] && {{ echo 'the holder never opened the node' >&2; exit 9; }}; \
+           sleep 0.05; done; \
          {NXT} --task wander3 --port usb --steps 5 --quiet --run-dir {}; rc=$?; kill $holder; exit $rc",
         path(&list),
         path(&tmp.path().join("run"))
@@ -509,24 +515,23 @@ fn stalled_endpoint_is_cleared_and_the_run_goes_on() {
 }
 
 fn nxt_python_with_pyusb() -> bool {
-    python_imports(
-        "nxt, usb.core",
-        "nxt-python's usb backend (pip install nxt-python pyusb)",
-    )
+    python_imports("nxt, usb.core", "nxt-python's usb backend")
 }
 
-/// Whether python3 can import `modules`; prints SKIPPED with `what` when it cannot.
+/// Whether the clients' python can import `modules`; a skip naming `what` when it cannot.
 fn python_imports(modules: &str, what: &str) -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", &format!("import {modules}")])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    if !ok {
-        skip(what);
+    let python = common::python();
+    if common::python_imports(&python, modules) {
+        common::tool_ran(what);
+        true
+    } else {
+        common::skip(&format!(
+            "{what} ({modules} not importable by {}: pip install nxt-python pyusb in a venv, \
+             and point NXT_LEARN_PYTHON at its python)",
+            python.display()
+        ));
+        false
     }
-    ok
 }
 
 #[test]
@@ -540,7 +545,13 @@ fn nxt_python_usb_backend_passes_the_checks() {
     let bus = on_bus(
         tmp.path(),
         &[],
-        &["python3", path(&script), "--usb", "--timeout", "30"],
+        &[
+            path(&common::python()),
+            path(&script),
+            "--usb",
+            "--timeout",
+            "30",
+        ],
     );
     let report: Value = serde_json::from_str(bus.stdout().trim()).unwrap_or_else(|e| {
         panic!(

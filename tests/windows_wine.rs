@@ -12,7 +12,7 @@
 //! Wine (`/usr/lib/wine/wine64`, or `NXT_LEARN_WINE`) and mingw-w64 (`x86_64-w64-mingw32-gcc`)
 //! for the ProcessPrng shim (`scripts/windows/processprng-shim.c`: Wine 8.0 lacks
 //! bcryptprimitives.dll, which Rust's std imports). Without any of them each test prints
-//! `SKIPPED: …`. Every step of Wine (prefix creation, each run) has a timeout, and the
+//! `SKIPPED: …` (under `CI=true` it fails instead). Every step of Wine (prefix creation, each run) has a timeout, and the
 //! wineserver of the temporary prefix is stopped at the end, so nothing hangs or lingers.
 
 use crate::common;
@@ -214,11 +214,15 @@ impl Drop for Wine {
     }
 }
 
+/// The Wine set-up, or a skip (a failure under `CI=true`) saying what is missing.
 fn setup_or_skip(test: &str) -> Option<Wine> {
     match Wine::setup() {
-        Ok(w) => Some(w),
+        Ok(w) => {
+            common::tool_ran("Wine");
+            Some(w)
+        }
         Err(why) => {
-            eprintln!("SKIPPED: {test} under Wine ({why})");
+            common::skip(&format!("{test} under Wine ({why})"));
             None
         }
     }
@@ -462,17 +466,18 @@ fn windows_ctrl_c_stops_and_saves_and_a_second_one_kills() {
     let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
     let mut child = spawn("stuck", &extra);
     let dir = wine.dir.join("stuck");
-    let mut last = (0, Instant::now());
+    // Stuck once the sim link says the delayed reply is held back, which it does before it
+    // waits for it.
+    let stderr = wine.tmp.path().join("stuck.stderr");
     assert!(
         wait_until(&mut child, || {
-            let n = steps_in(&dir.join("trace.jsonl"));
-            if n != last.0 {
-                last = (n, Instant::now());
-            }
-            n >= 10 && last.1.elapsed() > Duration::from_secs(2)
+            std::fs::read_to_string(&stderr)
+                .unwrap_or_default()
+                .contains("is held back")
         }),
         "the run did not get stuck"
     );
+    assert!(steps_in(&dir.join("trace.jsonl")) >= 10);
     kill(pid(&child), Signal::SIGINT).unwrap();
     std::thread::sleep(Duration::from_millis(1000));
     assert!(

@@ -93,8 +93,8 @@ pub struct UsbArgs {
     /// How many virtual NXTs on the bus (seeds --seed, --seed+1, ...: distinct serials).
     #[arg(long, default_value_t = 1, value_name = "N", requires = "usb")]
     pub bricks: usize,
-    /// A bus fault; repeatable: [bN:]unplug@MS[:BACK_MS], [bN:]busy, [bN:]eacces,
-    /// [bN:]stall@N (brick N, from 1; default the first).
+    /// A bus fault; repeatable: [bN:]unplug@MS[:BACK_MS], [bN:]unplug-after@N[:BACK_MS],
+    /// [bN:]busy, [bN:]eacces, [bN:]stall@N (brick N, from 1; default the first).
     #[arg(long = "usb-fault", value_name = "F", requires = "usb")]
     pub usb_faults: Vec<crate::sim::usb_bus::UsbFault>,
     /// How long the ioctl handler holds an empty REAPURBNDELAY before EAGAIN (bounds

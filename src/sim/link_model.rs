@@ -499,7 +499,12 @@ impl FaultPlan {
         for f in &self.faults {
             match f {
                 Fault::DropReply { exchange } if *exchange == n => return ReplyFate::Drop,
-                Fault::Delay { exchange, by } if *exchange == n => extra += *by,
+                Fault::Delay { exchange, by } if *exchange == n => {
+                    // Said as it happens: a reply delayed past the timeout leaves the caller
+                    // waiting inside the exchange, and this line is how one can tell.
+                    tracing::warn!("injected fault {f}: the reply to exchange {n} is held back");
+                    extra += *by;
+                }
                 Fault::Corrupt { exchange, byte } if *exchange == n => {
                     if let Some(b) = reply.get_mut(*byte) {
                         *b ^= 0xFF;

@@ -52,7 +52,9 @@ pub enum UsbBusError {
 /// A fault on the emulated bus, for one brick (`bN:` prefix, 1-based; default the first).
 ///
 /// Spelled `unplug@MS[:BACK_MS]` (the device leaves the bus MS after the command starts and,
-/// with BACK_MS, returns then), `busy` (CLAIMINTERFACE answers EBUSY, as when another program
+/// with BACK_MS, returns then), `unplug-after@N[:BACK_MS]` (it leaves when bulk OUT packet N+1
+/// arrives, that packet lost with it, and with BACK_MS returns BACK_MS after it left: tied to
+/// the traffic, not the clock, so a late or loaded command meets it at the same point), `busy` (CLAIMINTERFACE answers EBUSY, as when another program
 /// holds it), `eacces` (the device node cannot be opened: mode 000, and the command runs
 /// without CAP_DAC_OVERRIDE when started as root) or `stall@N` (bulk OUT packet N halts the
 /// endpoint until the host clears it).
@@ -66,6 +68,16 @@ pub enum UsbFault {
         /// When it leaves, ms after the command starts.
         at_ms: u64,
         /// When it returns, if it does.
+        back_ms: Option<u64>,
+    },
+    /// Remove the device when bulk OUT packet `packets + 1` arrives; add it back `back_ms`
+    /// after that.
+    UnplugAfter {
+        /// Which brick (0-based).
+        brick: usize,
+        /// Packets the brick takes before it leaves.
+        packets: u64,
+        /// How long it stays away, if it returns.
         back_ms: Option<u64>,
     },
     /// Claiming the interface fails with EBUSY.
@@ -91,6 +103,7 @@ impl UsbFault {
     fn brick(&self) -> usize {
         match self {
             UsbFault::Unplug { brick, .. }
+            | UsbFault::UnplugAfter { brick, .. }
             | UsbFault::Busy { brick }
             | UsbFault::Eacces { brick }
             | UsbFault::Stall { brick, .. } => *brick,
@@ -103,7 +116,8 @@ impl FromStr for UsbFault {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let bad = || {
             format!(
-                "bad usb fault {s:?}: expected [bN:]unplug@MS[:BACK_MS], [bN:]busy, [bN:]eacces or [bN:]stall@N"
+                "bad usb fault {s:?}: expected [bN:]unplug@MS[:BACK_MS], [bN:]unplug-after@N[:BACK_MS], \
+                 [bN:]busy, [bN:]eacces or [bN:]stall@N"
             )
         };
         let (brick, rest) = match s.split_once(':') {
@@ -134,6 +148,17 @@ impl FromStr for UsbFault {
                     brick,
                     at_ms: at,
                     back_ms: back,
+                })
+            }
+            Some(("unplug-after", t)) => {
+                let (packets, back_ms) = match t.split_once(':') {
+                    Some((a, b)) => (num(a)?, Some(num(b)?)),
+                    None => (num(t)?, None),
+                };
+                Ok(UsbFault::UnplugAfter {
+                    brick,
+                    packets,
+                    back_ms,
                 })
             }
             Some(("stall", n)) => Ok(UsbFault::Stall { brick, n: num(n)? }),
@@ -621,6 +646,19 @@ pub fn run(
     }
     schedule.sort();
     let mut schedule: VecDeque<_> = schedule.into();
+    // The traffic-tied unplugs still to come: (brick, packets before it leaves, back after ms).
+    let mut after_packets: Vec<(usize, u64, Option<u64>)> = opts
+        .faults
+        .iter()
+        .filter_map(|f| match f {
+            UsbFault::UnplugAfter {
+                brick,
+                packets,
+                back_ms,
+            } => Some((*brick, *packets, *back_ms)),
+            _ => None,
+        })
+        .collect();
     let mut stats = serde_json::Value::Null;
     let start = Instant::now();
     let mut signalled = false;
@@ -688,6 +726,24 @@ pub fn run(
             Ok(FromHandler::Frame(b'O', i, packet)) if i < served.len() => {
                 let s = &mut served[i];
                 let at = start.elapsed();
+                if let Some(k) = after_packets
+                    .iter()
+                    .position(|&(b, n, _)| b == i && s.present && s.report.telegrams >= n)
+                {
+                    let (_, _, back) = after_packets.swap_remove(k);
+                    s.present = false;
+                    s.outgoing.clear();
+                    tracing::warn!(serial = %s.report.serial, "usb bus: brick unplugged after {} packets", s.report.telegrams);
+                    if !send_frame(&mut handler.stdin, b'U', i, &[]) {
+                        return Err(UsbBusError::Failed("the ioctl handler went away".into()));
+                    }
+                    if let Some(ms) = back {
+                        let due = (at + Duration::from_millis(ms)).as_millis() as u64;
+                        let pos = schedule.partition_point(|(t, _, _)| *t <= due);
+                        schedule.insert(pos, (due, i, true));
+                    }
+                    continue;
+                }
                 // The host controller splits a longer transfer into 64-byte packets, and the
                 // firmware takes each packet as one telegram.
                 for chunk in packet.chunks(PACKET) {
@@ -796,6 +852,15 @@ mod tests {
             Ok(UsbFault::Stall { brick: 0, n: 7 })
         );
         assert!("unplug@5000:3000".parse::<UsbFault>().is_err());
+        assert_eq!(
+            "b2:unplug-after@40:1500".parse::<UsbFault>(),
+            Ok(UsbFault::UnplugAfter {
+                brick: 1,
+                packets: 40,
+                back_ms: Some(1500)
+            })
+        );
+        assert!("unplug-after@x".parse::<UsbFault>().is_err());
         assert!("b0:busy".parse::<UsbFault>().is_err());
         assert!("wobble".parse::<UsbFault>().is_err());
     }

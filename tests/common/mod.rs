@@ -1,4 +1,6 @@
-//! Helpers shared by the integration tests that talk to `nxt-learn virtual-brick --pty`.
+//! Helpers shared by the integration tests: the binary, run-directory JSON, the virtual brick
+//! on a pty, and the skip rule of the tests that drive real tools (umockdev, chromium, Wine,
+//! nxt-python).
 
 #![allow(dead_code, clippy::unwrap_used)]
 
@@ -14,6 +16,8 @@ pub struct PtyBrick {
     pub child: Child,
     /// The `--link` symlink to the pty.
     pub link: PathBuf,
+    /// What the server wrote to stderr so far (also passed on to the test's stderr).
+    log: std::sync::Arc<std::sync::Mutex<String>>,
     _dir: tempfile::TempDir,
 }
 
@@ -30,9 +34,21 @@ impl PtyBrick {
             .args(["--exit-after", "60"])
             .args(extra)
             .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
+            .stderr(Stdio::piped())
             .spawn()
             .unwrap();
+        let log = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+        let (err, sink) = (child.stderr.take().unwrap(), log.clone());
+        std::thread::spawn(move || {
+            use std::io::Write as _;
+            for line in BufReader::new(err).lines() {
+                let Ok(line) = line else { break };
+                let _ = std::io::stderr().write_all(format!("{line}\n").as_bytes());
+                let mut all = sink.lock().unwrap_or_else(|e| e.into_inner());
+                all.push_str(&line);
+                all.push('\n');
+            }
+        });
         let mut line = String::new();
         BufReader::new(child.stdout.take().unwrap())
             .read_line(&mut line)
@@ -54,7 +70,27 @@ impl PtyBrick {
         Self {
             child,
             link,
+            log,
             _dir: dir,
+        }
+    }
+
+    /// Wait until the server's stderr contains `needle`; false if it has not within `timeout`.
+    pub fn wait_for_log(&self, needle: &str, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if self
+                .log
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .contains(needle)
+            {
+                return true;
+            }
+            if Instant::now() >= deadline {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(20));
         }
     }
 }
@@ -64,4 +100,91 @@ impl Drop for PtyBrick {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// `nxt-learn` (the binary under test) with `RUST_LOG` cleared, so a developer's log setting
+/// cannot change what a test reads on stderr.
+pub fn nxt() -> assert_cmd::Command {
+    let mut c = assert_cmd::Command::cargo_bin("nxt-learn").unwrap();
+    c.env_remove("RUST_LOG");
+    c
+}
+
+/// A JSON file of a run directory (summary.json, q.json, checkpoint.json …).
+pub fn json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{} is not JSON: {e}", path.display()))
+}
+
+/// The python that runs the Python tools the tests drive (nxt-python, pyusb): `$NXT_LEARN_PYTHON`
+/// when set (`.ci/run` points it at the venv it installs them into), else `python3` on PATH.
+/// The emulated bus's ioctl handler is not one of them: it needs GObject introspection (`gi`),
+/// which comes with the system python (`/usr/bin/python3`, python3-gi).
+pub fn python() -> PathBuf {
+    std::env::var_os("NXT_LEARN_PYTHON")
+        .filter(|p| !p.is_empty())
+        .map_or_else(|| PathBuf::from("python3"), PathBuf::from)
+}
+
+/// True under `CI=true` (or `CI=1`): a real-tool test must then run, not skip.
+pub fn in_ci() -> bool {
+    std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")
+}
+
+/// The running test's name (libtest names each test's thread after it).
+fn test_name() -> String {
+    std::thread::current()
+        .name()
+        .unwrap_or("an unnamed test")
+        .to_string()
+}
+
+/// Append `line` to `$NXT_LEARN_TOOL_LOG` when set: `.ci/run` prints that file at the end, so
+/// the run's last lines say which real-tool tests ran and which did not.
+fn tool_log(line: &str) {
+    use std::io::Write as _;
+    let Some(path) = std::env::var_os("NXT_LEARN_TOOL_LOG") else {
+        return;
+    };
+    if let Ok(mut f) = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+    {
+        // One write per line: the tests run in parallel processes, and O_APPEND keeps each
+        // line whole.
+        let _ = f.write_all(format!("{line}\n").as_bytes());
+    }
+}
+
+/// A real-tool test found its tool (`what`: umockdev, chromium, Wine, nxt-python …) and runs.
+pub fn tool_ran(what: &str) {
+    tool_log(&format!("ran      {} ({what})", test_name()));
+}
+
+/// A real-tool test cannot run here because `why` (a tool is missing; say how to get it).
+/// Outside CI it is a skip: `SKIPPED: why` on stderr, and the test returns. Under `CI=true` it
+/// is a failure: CI installs every tool (`.ci/run`), so a missing one means the install broke
+/// and the test would otherwise pass without having tested anything.
+pub fn skip(why: &str) {
+    use std::io::Write as _;
+    let name = test_name();
+    tool_log(&format!("SKIPPED  {name} ({why})"));
+    if in_ci() {
+        panic!("SKIPPED under CI=true, which counts as a failure: {name}: {why}");
+    }
+    // Straight to the handle: libtest captures eprintln! of passing tests, and a skip must be
+    // visible in a plain `cargo test`.
+    let _ = std::io::stderr().write_all(format!("SKIPPED: {why}\n").as_bytes());
+}
+
+/// Whether `python` can import `modules` (e.g. `"nxt, usb.core"`).
+pub fn python_imports(python: &Path, modules: &str) -> bool {
+    Command::new(python)
+        .args(["-c", &format!("import {modules}")])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
 }
