@@ -420,3 +420,163 @@ fn default_world(config: String) -> Result<String, String> {
         .map(|t| t.default_world().to_string())
         .map_err(|e| e.to_string())
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn row(step: u64, reward: f64, period_ms: f64, observe_ms: f64) -> StepRow {
+        StepRow {
+            step,
+            t_ms: 250.0 * (step + 1) as f64,
+            state: 0,
+            action: 0,
+            reward,
+            next_state: 0,
+            left_bumper: false,
+            right_bumper: false,
+            sonar_cm: 40,
+            left_delta: 0,
+            right_delta: 0,
+            period_ms,
+            observe_ms,
+            config_version: 1,
+            exploit: false,
+            gap_ms: None,
+        }
+    }
+
+    fn draw(f: impl FnOnce(&Path) -> Result<(), ReportError>) -> String {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("plot.svg");
+        f(&path).unwrap();
+        std::fs::read_to_string(&path).unwrap()
+    }
+
+    /// The text of every `<text>` element, trimmed.
+    fn texts(svg: &str) -> Vec<String> {
+        svg.split("<text")
+            .skip(1)
+            .map(|t| {
+                let body = &t[t.find('>').unwrap() + 1..];
+                body[..body.find("</text>").unwrap()].trim().to_string()
+            })
+            .collect()
+    }
+
+    /// The elements `<tag …>` whose attributes contain `attr`.
+    fn elements<'a>(svg: &'a str, tag: &str, attr: &str) -> Vec<&'a str> {
+        svg.split(&format!("<{tag} "))
+            .skip(1)
+            .map(|e| &e[..e.find('>').unwrap()])
+            .filter(|e| e.contains(attr))
+            .collect()
+    }
+
+    #[test]
+    fn reward_plot_has_a_point_per_step_and_its_axes() {
+        let rows: Vec<StepRow> = (0..7)
+            .map(|i| row(i, [0.0, 1.0, -0.5][i as usize % 3], 250.0, 5.0))
+            .collect();
+        let svg = draw(|p| reward_plot(&rows, p));
+        let t = texts(&svg);
+        for label in ["reward (moving average of 100 steps)", "step", "reward"] {
+            assert!(t.iter().any(|x| x == label), "no {label:?} in {t:?}");
+        }
+        // One faint dot per step and the blue moving average through one point per step.
+        assert_eq!(elements(&svg, "circle", "").len(), rows.len());
+        let avg = elements(&svg, "polyline", "stroke=\"#0000FF\"");
+        assert_eq!(avg.len(), 1);
+        let points = avg[0].split("points=\"").nth(1).unwrap();
+        let points = &points[..points.find('"').unwrap()];
+        assert_eq!(points.split_whitespace().count(), rows.len());
+    }
+
+    #[test]
+    fn timing_plot_has_a_bar_per_occupied_bin_of_each_series() {
+        // Periods fall in two 2 ms bins (250 and 252), observations in three (4, 10, 30).
+        let rows = [
+            row(0, 0.0, 250.0, 4.0),
+            row(1, 0.0, 250.5, 10.0),
+            row(2, 0.0, 252.0, 30.0),
+            row(3, 0.0, 251.0, 10.5),
+        ];
+        let svg = draw(|p| timing_plot(&rows, p));
+        assert_eq!(elements(&svg, "rect", "fill=\"#0000FF\"").len(), 2);
+        assert_eq!(elements(&svg, "rect", "fill=\"#E67800\"").len(), 3);
+        let t = texts(&svg);
+        for label in ["ms", "steps"] {
+            assert!(t.iter().any(|x| x == label), "no {label:?} in {t:?}");
+        }
+    }
+
+    fn qfile(visits: Vec<Vec<u64>>) -> QFile {
+        let (n_s, n_a) = (visits.len(), visits[0].len());
+        QFile {
+            nxt_learn: "test".into(),
+            task: "wander1".into(),
+            seed: 1,
+            steps: visits.iter().flatten().sum(),
+            states: (0..n_s).map(|s| format!("state {s}")).collect(),
+            actions: (0..n_a).map(|a| format!("action {a}")).collect(),
+            q: vec![vec![0.0; n_a]; n_s],
+            v: vec![0.0; n_s],
+            policy: vec![0; n_s],
+            visits,
+            transitions: vec![vec![vec![0; n_s]; n_a]; n_s],
+            step_learned: None,
+            optimal: None,
+            convergence: serde_json::Value::Null,
+            params: serde_json::Value::Null,
+            overflows: 0,
+        }
+    }
+
+    #[test]
+    fn visits_plot_labels_every_state_and_action_and_writes_every_count() {
+        let q = qfile(vec![vec![5, 0], vec![17, 3], vec![1, 42]]);
+        let svg = draw(|p| visits_plot(&q, p));
+        let t = texts(&svg);
+        for label in ["s1", "s2", "s3", "a1", "a2", "state", "action"] {
+            assert!(t.iter().any(|x| x == label), "no {label:?} in {t:?}");
+        }
+        assert!(!t.iter().any(|x| x == "s4" || x == "a3"), "{t:?}");
+        // The counts in the cells, row by row.
+        let counts: Vec<&str> = t
+            .iter()
+            .map(String::as_str)
+            .filter(|x| ["5", "0", "17", "3", "1", "42"].contains(x))
+            .collect();
+        assert_eq!(counts, ["5", "0", "17", "3", "1", "42"]);
+        // One cell per (state, action), the most visited darkest (heat(1.0)).
+        let cells = elements(&svg, "rect", "")
+            .into_iter()
+            .filter(|r| !r.contains("fill=\"#FFFFFF\""))
+            .count();
+        assert_eq!(cells + 1, 6, "the zero count is white");
+        assert_eq!(elements(&svg, "rect", "fill=\"#08306B\"").len(), 1);
+    }
+
+    #[test]
+    fn policy_plot_has_a_band_per_state_and_change_and_names_the_actions() {
+        let changes = vec![(0, vec![0, 0, 0]), (5, vec![1, 0, 1])];
+        let names = vec!["forward".to_string(), "back".to_string()];
+        let svg = draw(|p| policy_plot(&changes, &names, 10, p));
+        let t = texts(&svg);
+        for label in ["s1", "s2", "s3", "a1 forward", "a2 back", "step", "state"] {
+            assert!(t.iter().any(|x| x == label), "no {label:?} in {t:?}");
+        }
+        let colour = |c: RGBColor| format!("fill=\"#{:02X}{:02X}{:02X}\"", c.0, c.1, c.2);
+        // Bands: 3 states × 2 policies; action 0 in 4 of them, action 1 in 2, plus one legend
+        // swatch each.
+        assert_eq!(
+            elements(&svg, "rect", &colour(ACTION_COLORS[0])).len(),
+            4 + 1
+        );
+        assert_eq!(
+            elements(&svg, "rect", &colour(ACTION_COLORS[1])).len(),
+            2 + 1
+        );
+    }
+}
