@@ -6,6 +6,7 @@
 
 mod common;
 
+mod bench_cli;
 mod brick_keepalive;
 mod brick_observe;
 mod brick_safety;

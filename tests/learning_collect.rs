@@ -1,14 +1,14 @@
 #![allow(clippy::unwrap_used)]
 //! `nxt-learn collect` on the virtual brick: the random-action collector (thesis C.5) writes a
-//! counts file the model loader reads, the same seed gives the same counts, and the counts
-//! feed a sweep.
+//! counts file the model loader reads, the same seed gives the same counts, and a sweep learns
+//! from those counts (not from the built-in model).
 
-use assert_cmd::Command;
 use nxt_learn::model::TransitionCounts;
 
+use crate::common::{json, nxt};
+
 fn collect(out: &std::path::Path, seed: &str) {
-    Command::cargo_bin("nxt-learn")
-        .unwrap()
+    nxt()
         .args([
             "collect", "--task", "wander1", "--port", "sim", "--speed", "max",
         ])
@@ -33,29 +33,46 @@ fn collect_counts_are_reproducible_and_feed_a_sweep() {
     );
     // Every action was tried from the start state at least once in 300 uniform draws.
     assert!(ca.counts[0].iter().all(|row| row.iter().sum::<u64>() > 0));
-    Command::cargo_bin("nxt-learn")
-        .unwrap()
-        .args([
-            "sweep",
-            "--alphas",
-            "0.02",
-            "--gammas",
-            "0.9",
-            "--experiments",
-            "4",
-            "--model",
-        ])
-        .arg(&a)
-        .arg("--out")
-        .arg(tmp.path().join("sweep"))
-        .assert()
-        .success();
+    let sweep = |name: &str, model: Option<&std::path::Path>| {
+        let out = tmp.path().join(name);
+        let mut c = nxt();
+        c.args(["sweep", "--alphas", "0.02", "--gammas", "0.9"])
+            .args(["--experiments", "4", "--out"])
+            .arg(&out);
+        if let Some(m) = model {
+            c.arg("--model").arg(m);
+        }
+        c.assert().success();
+        json(&out.join("sweep.json"))
+    };
+    let on_counts = sweep("on-counts", Some(&a));
+    assert_eq!(on_counts["spec"]["model"], a.to_str().unwrap());
+    let cells = on_counts["cells"].as_array().unwrap();
+    assert_eq!(cells.len(), 1);
+    let cell = &cells[0];
+    assert_eq!(
+        (cell["alpha"].as_f64(), cell["gamma"].as_f64()),
+        (Some(0.02), Some(0.9))
+    );
+    assert_eq!(cell["experiments"], 4);
+    let learned = cell["steps_learned"].as_array().unwrap();
+    assert_eq!(learned.len(), 4, "{cell}");
+    let successes = learned.iter().filter(|s| s.is_u64()).count() as u64;
+    assert_eq!(cell["successes"].as_u64(), Some(successes), "{cell}");
+    // The counts are what the experiments learn from: the same cell on the built-in model,
+    // same seeds, learns at other steps; the same counts again, at the same steps.
+    let built_in = sweep("built-in", None);
+    assert_eq!(built_in["spec"]["model"], "frequentist");
+    assert_ne!(built_in["cells"][0]["steps_learned"], cell["steps_learned"]);
+    assert_eq!(
+        sweep("again", Some(&b))["cells"][0]["steps_learned"],
+        cell["steps_learned"]
+    );
 }
 
 #[test]
 fn collect_refuses_max_speed_on_a_real_brick() {
-    Command::cargo_bin("nxt-learn")
-        .unwrap()
+    nxt()
         .args(["collect", "--port", "usb", "--speed", "max", "--steps", "1"])
         .assert()
         .code(2)

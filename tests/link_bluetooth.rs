@@ -282,6 +282,8 @@ fn a_competing_reader_cannot_block_the_link_past_its_timeout() {
                 if res.starts_with("Ok") {
                     answered += 1;
                 } else {
+                    // A stolen reply is a reply that never came: a timeout, not another error.
+                    assert!(res.starts_with("Err(Timeout"), "exchange {i}: {res}");
                     timed_out += 1;
                 }
             }
@@ -295,4 +297,12 @@ fn a_competing_reader_cannot_block_the_link_past_its_timeout() {
     let _ = thief.kill();
     let _ = thief.wait();
     println!("competing reader: {answered} answered, {timed_out} failed within the timeout");
+    assert_eq!(answered + timed_out, 30);
+    // The race was run: the thief took replies, and the link gave up on each by its deadline
+    // (had it taken none, the test would not have tested anything). `cat`, sitting in its
+    // read, wins nearly every race here.
+    assert!(
+        timed_out > 0,
+        "the competing reader took no reply: all {answered} answered"
+    );
 }

@@ -1,14 +1,32 @@
 #![allow(clippy::unwrap_used)]
 //! The binary: learning as the default command, `--json` lines, clear errors for impossible
-//! combinations, `report` and `exploit` on a finished run.
+//! combinations, `report` (what each plot shows) and `exploit` (the greedy policy of the
+//! finished run, step by step) on a finished run, `--sound`'s tones on the brick, and one loose
+//! check of real-time pacing on the wall clock.
 
-use assert_cmd::Command;
+use std::io::BufRead;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
 use predicates::prelude::*;
 
-fn nxt() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
+use crate::common::{json, nxt};
+
+/// The text of every `<text>` element of an SVG, trimmed.
+fn svg_texts(svg: &str) -> Vec<String> {
+    svg.split("<text")
+        .skip(1)
+        .map(|t| {
+            let body = &t[t.find('>').unwrap() + 1..];
+            body[..body.find("</text>").unwrap()].trim().to_string()
+        })
+        .collect()
+}
+
+fn svg(run: &Path, name: &str) -> String {
+    let svg = std::fs::read_to_string(run.join("report").join(name)).unwrap();
+    assert!(svg.starts_with("<svg"), "{name}");
+    svg
 }
 
 #[test]
@@ -45,10 +63,43 @@ fn learn_report_exploit_round() {
         .assert()
         .success()
         .stdout(predicate::str::contains("reward.svg"));
-    for f in ["reward.svg", "timing.svg", "visits.svg", "policy.svg"] {
-        let svg = std::fs::read_to_string(run.join("report").join(f)).unwrap();
-        assert!(svg.starts_with("<svg") || svg.contains("<svg"), "{f}");
+    // wander1 has 4 states and 4 actions; the run made 120 steps.
+    let reward = svg(&run, "reward.svg");
+    assert_eq!(reward.matches("<circle").count(), 120, "a dot per step");
+    let texts = svg_texts(&reward);
+    assert!(["step", "reward"]
+        .iter()
+        .all(|l| texts.iter().any(|t| t == l)));
+    let visits = svg_texts(&svg(&run, "visits.svg"));
+    let policy = svg_texts(&svg(&run, "policy.svg"));
+    let q = json(&run.join("q.json"));
+    for s in 1..=4 {
+        for texts in [&visits, &policy] {
+            assert!(texts.contains(&format!("s{s}")), "no s{s} in {texts:?}");
+        }
+        assert!(visits.contains(&format!("a{s}")), "no a{s} in {visits:?}");
+        let name = q["actions"][s - 1].as_str().unwrap();
+        assert!(
+            policy.contains(&format!("a{s} {name}")),
+            "no a{s} {name} in {policy:?}"
+        );
     }
+    assert!(!visits.contains(&"s5".to_string()), "{visits:?}");
+    // The visit counts in the cells add up to the steps learned.
+    let cells: u64 = visits
+        .iter()
+        .filter_map(|t| t.parse::<u64>().ok())
+        .sum::<u64>();
+    let visited: u64 = q["visits"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|r| r.as_array().unwrap())
+        .map(|c| c.as_u64().unwrap())
+        .sum();
+    assert_eq!(visited, 120);
+    assert_eq!(cells, visited, "{visits:?}");
+    svg(&run, "timing.svg");
 
     let ex = tmp.path().join("ex");
     nxt()
@@ -68,6 +119,23 @@ fn learn_report_exploit_round() {
             .all(|l| l.split(',').nth(14) == Some("1")),
         "exploit steps are marked"
     );
+    // Every step takes the learned run's greedy action for the state it is in.
+    let greedy: Vec<u64> = q["policy"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_u64().unwrap())
+        .collect();
+    let (rows, _) = nxt_learn::run::outputs::read_steps(&ex.join("steps.csv")).unwrap();
+    let states: std::collections::BTreeSet<usize> = rows.iter().map(|r| r.state).collect();
+    for r in &rows {
+        assert_eq!(
+            r.action as u64, greedy[r.state],
+            "step {}: action {} in state {}, greedy policy {greedy:?}",
+            r.step, r.action, r.state
+        );
+    }
+    assert!(states.len() >= 2, "the exploit run saw states {states:?}");
 
     // Finished: resuming needs more steps.
     nxt()
@@ -189,5 +257,90 @@ fn killed_run_resumes_from_a_recent_checkpoint() {
     assert_eq!(
         rows.iter().map(|r| r.step).collect::<Vec<_>>(),
         (0..target).collect::<Vec<_>>()
+    );
+}
+
+/// The PLAYTONE telegrams of a run's trace, as hex.
+fn tones(run: &Path) -> Vec<String> {
+    let trace = nxt_learn::trace::read_trace(&run.join("trace.jsonl")).unwrap();
+    trace
+        .exchanges()
+        .filter(|e| e.sent.get(1) == Some(&0x03))
+        .map(|e| hex::encode(&e.sent))
+        .collect()
+}
+
+/// `--sound` plays one tune per policy change on the brick: a short 1760 Hz note, or the
+/// rising 1320 + 1760 Hz pair when the change reaches the optimum. Without it, no tone.
+#[test]
+fn sound_beeps_on_every_policy_change() {
+    let tmp = tempfile::tempdir().unwrap();
+    let learn = |dir: &Path, sound: bool| {
+        let mut c = nxt();
+        c.args(["--task", "wander1", "--port", "sim", "--speed", "max"])
+            .args(["--steps", "300", "--seed", "3", "--quiet", "--run-dir"])
+            .arg(dir);
+        if sound {
+            c.arg("--sound");
+        }
+        c.assert().success();
+    };
+    let (loud, quiet) = (tmp.path().join("loud"), tmp.path().join("quiet"));
+    learn(&loud, true);
+    learn(&quiet, false);
+    assert_eq!(tones(&quiet), Vec::<String>::new());
+
+    // PLAYTONE without reply: 0x80 0x03, frequency and duration little-endian.
+    let (short, rise, top) = ("8003e0062800", "800328056400", "8003e006c800");
+    let played = tones(&loud);
+    let count = |t: &str| played.iter().filter(|p| *p == t).count();
+    assert_eq!(
+        count(short) + count(rise) + count(top),
+        played.len(),
+        "{played:?}"
+    );
+    // policy.csv: the first policy, then one line per change.
+    let changes = std::fs::read_to_string(loud.join("policy.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 2;
+    assert!(changes > 0);
+    assert_eq!(count(short) + count(rise), changes, "{played:?}");
+    assert_eq!(count(rise), count(top), "the rising pair is played whole");
+    assert!(count(rise) >= 1, "wander1 seed 3 reaches the optimum");
+}
+
+/// Real-time pacing on the wall clock, loosely: 40 steps on the virtual brick in real time,
+/// timed by this test as the `--json` step lines arrive, have a mean period of 250 ± 25 ms.
+/// (Speed is measured by `nxt-learn bench realtime`; this only catches a loop that does not
+/// pace at all or paces at the wrong rate.)
+#[test]
+fn realtime_steps_keep_the_250_ms_period_on_the_wall_clock() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        .args(["--task", "wander1", "--port", "sim", "--speed", "realtime"])
+        .args(["--steps", "40", "--seed", "1", "--no-keys", "--json"])
+        .args(["--json-every", "1", "--run-dir"])
+        .arg(tmp.path().join("run"))
+        .env_remove("RUST_LOG")
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut seen = Vec::new();
+    for line in std::io::BufReader::new(child.stdout.take().unwrap()).lines() {
+        let line = line.unwrap();
+        let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+        if v["kind"] == "step" {
+            seen.push(Instant::now());
+        }
+    }
+    assert!(child.wait().unwrap().success());
+    assert_eq!(seen.len(), 40);
+    let mean = (seen[39] - seen[0]) / 39;
+    assert!(
+        mean >= Duration::from_millis(225) && mean <= Duration::from_millis(275),
+        "mean period {mean:?} on the wall clock"
     );
 }

@@ -138,6 +138,8 @@ fn same_seed_same_sonar_sequence() {
             .collect::<Vec<_>>()
     };
     assert_eq!(pings(7), pings(7));
+    // The seed is what makes them equal: another seed gives another sequence.
+    assert_ne!(pings(7), pings(8));
     let many = |seed| {
         let mut w = world("scenario-a", seed);
         let port = w.robot().ports.sonar;
