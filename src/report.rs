@@ -530,6 +530,9 @@ mod tests {
             convergence: serde_json::Value::Null,
             params: serde_json::Value::Null,
             overflows: 0,
+            agent: Default::default(),
+            optimistic: None,
+            bonus: None,
         }
     }
 

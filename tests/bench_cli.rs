@@ -92,3 +92,48 @@ fn bench_realtime_quick_prints_the_loop_timing() {
     assert_eq!(t.len(), 1);
     check_table("realtime", &t[0], &["steps", "period p50 ms", "overruns"]);
 }
+
+/// `bench learning`: one row per (task, world, link, agent), success within its runs and
+/// inside its Wilson interval, and no learned policy scored above the best one (the best is
+/// chosen among candidates that include every learned policy).
+#[test]
+fn bench_learning_quick_prints_a_row_per_agent_with_consistent_measures() {
+    let out = nxt()
+        .args([
+            "bench", "learning", "--quick", "--json", "--tasks", "wander1",
+        ])
+        .args(["--links", "none", "--agents", "thesis,model-based"])
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let rows: Vec<Value> = serde_json::from_slice(&out).unwrap();
+    let agents: Vec<&str> = rows.iter().map(|r| r["agent"].as_str().unwrap()).collect();
+    assert_eq!(agents, ["thesis", "model-based"]);
+    for r in &rows {
+        let (runs, k) = (
+            r["runs"].as_u64().unwrap(),
+            r["successes"].as_u64().unwrap(),
+        );
+        assert_eq!(runs, 2, "--quick runs two seeds: {r}");
+        assert!(k <= runs, "{r}");
+        let (lo, hi) = (
+            r["success_interval"][0].as_f64().unwrap(),
+            r["success_interval"][1].as_f64().unwrap(),
+        );
+        let rate = k as f64 / runs as f64;
+        assert!(lo <= rate && rate <= hi, "{r}");
+        assert!(r["steps_to_learn_median"].as_u64().unwrap() <= r["steps"].as_u64().unwrap());
+        let (mean, min) = (
+            r["greedy_fraction_mean"].as_f64().unwrap(),
+            r["greedy_fraction_min"].as_f64().unwrap(),
+        );
+        assert!(min <= mean && mean <= 1.0, "{r}");
+        assert_eq!(r["reference"]["method"], "exhaustive");
+        assert!(
+            r["reference"]["evaluated"].as_u64().unwrap() >= 256,
+            "every wander-1 policy"
+        );
+    }
+}

@@ -213,6 +213,9 @@ pub struct Row {
     pub reference: Option<Reference>,
     /// Median over runs of each run's sense-to-act gap p50, ms.
     pub gap_p50_ms: f64,
+    /// Median over runs of the mean reward per step while learning: what exploring cost
+    /// (bumps and turns instead of driving on).
+    pub learning_reward_median: f64,
     /// Wall time of this row's learning runs, seconds (they run in parallel with others).
     pub wall_s: f64,
 }
@@ -222,6 +225,7 @@ pub struct Row {
 struct Outcome {
     optimal: Option<bool>,
     gap_p50_ms: f64,
+    mean_reward: f64,
     steps_to_learn: u64,
     policy: Vec<usize>,
     wall_s: f64,
@@ -385,6 +389,7 @@ impl<'a> Bench<'a> {
         Ok(Outcome {
             optimal: s.optimal,
             gap_p50_ms: s.timing.gap.p50_ms,
+            mean_reward: s.mean_reward,
             steps_to_learn,
             policy: s.policy,
             wall_s: started.elapsed().as_secs_f64(),
@@ -585,6 +590,7 @@ impl<'a> Bench<'a> {
                 .then(|| fractions.iter().filter(|f| **f >= 0.95).count() as u64),
             reference,
             gap_p50_ms: median(os.iter().map(|o| o.gap_p50_ms).collect()),
+            learning_reward_median: median(os.iter().map(|o| o.mean_reward).collect()),
             wall_s: os.iter().map(|o| o.wall_s).sum(),
         })
     }
@@ -685,6 +691,7 @@ pub fn table(rows: &[Row], spec: &Spec) -> Table {
             "learn p90",
             "greedy % of best (mean, min)",
             "best",
+            "reward while learning",
             "gap p50 ms",
             "wall s",
         ],
@@ -720,6 +727,7 @@ pub fn table(rows: &[Row], spec: &Spec) -> Table {
             r.reference
                 .as_ref()
                 .map_or_else(|| "-".into(), |b| format!("{:.3} ({})", b.reward, b.method)),
+            format!("{:.3}", r.learning_reward_median),
             format!("{:.0}", r.gap_p50_ms),
             format!("{:.1}", r.wall_s),
         ]);

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::model_based::{self, Counts, Values};
 use super::{exact, fixed};
-use crate::task::params::{AgentKind, Arithmetic, Exploration, LearningParams, UpdateRule};
+use crate::task::params::{AgentKind, Arithmetic, Exploration, LearningParams, Replan, UpdateRule};
 use crate::task::OptimalSet;
 
 /// The Q-table in the chosen arithmetic.
@@ -170,6 +170,12 @@ struct ModelState {
     optimistic_v: Vec<f64>,
     #[serde(with = "exact::one")]
     reward_top: f64,
+    /// `replan = "doubling"`: the visits per (s, a) in the episode under way (empty before
+    /// the first), and the policy followed in it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    episode: Vec<Vec<u64>>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    acting: Vec<usize>,
 }
 
 impl ModelState {
@@ -179,6 +185,8 @@ impl ModelState {
             optimistic: vec![vec![0.0; n_actions]; n_states],
             optimistic_v: vec![0.0; n_states],
             reward_top: 0.0,
+            episode: Vec::new(),
+            acting: Vec::new(),
         }
     }
 
@@ -186,6 +194,9 @@ impl ModelState {
         dims_ok(&self.reward_sum, n_states, n_actions)
             && dims_ok(&self.optimistic, n_states, n_actions)
             && self.optimistic_v.len() == n_states
+            && (self.episode.is_empty() || dims_ok(&self.episode, n_states, n_actions))
+            && (self.acting.is_empty()
+                || (self.acting.len() == n_states && self.acting.iter().all(|a| *a < n_actions)))
     }
 
     fn first_non_finite(&self) -> Option<f64> {
@@ -440,12 +451,10 @@ impl Agent {
 
     fn explore(&mut self, s: usize) -> usize {
         if let Some(mb) = &self.mb {
-            // A pair not yet known is worth the top, which a tried pair can equal: try it first.
-            let known = u64::from(self.params.known);
-            if let Some(a) = self.visits[s].iter().position(|n| *n < known) {
-                return a;
+            if self.params.replan == Replan::Doubling && !mb.acting.is_empty() {
+                return mb.acting[s];
             }
-            return model_based::greedy(&mb.optimistic[s], &self.visits[s], false);
+            return optimistic_action(mb, &self.visits[s], u64::from(self.params.known), s);
         }
         let n = self.n_actions;
         match self.params.exploration {
@@ -506,7 +515,10 @@ impl Agent {
         if let Some(mb) = &mut self.mb {
             mb.reward_sum[s][a] += reward;
             mb.reward_top = mb.reward_top.max(reward);
-            self.solve_model();
+            if let Some(row) = mb.episode.get_mut(s) {
+                row[a] += 1;
+            }
+            self.solve_model(s, a);
             return;
         }
         let p = Pending {
@@ -529,7 +541,7 @@ impl Agent {
 
     /// The model-based agent's update: the learned and the optimistic values solved again on
     /// the counts, every state's greedy action from the learned ones.
-    fn solve_model(&mut self) {
+    fn solve_model(&mut self, s_done: usize, a_done: usize) {
         let Some(mb) = self.mb.as_mut() else { return };
         let Table::F64 { q, v } = &mut self.table else {
             return;
@@ -548,7 +560,25 @@ impl Agent {
             known: u64::from(self.params.known),
             top: (mb.reward_top.max(0.0) + self.params.bonus) / (1.0 - gamma),
         };
-        model_based::solve(&mut mb.optimistic, &mut mb.optimistic_v, &counts, optimism);
+        let doubling = self.params.replan == Replan::Doubling;
+        // An episode ends when the pair just taken has been tried in it as often as before it.
+        let episode_over = mb.episode.is_empty() || {
+            let in_episode = mb.episode[s_done][a_done];
+            in_episode >= (self.visits[s_done][a_done] - in_episode).max(1)
+        };
+        if !doubling || episode_over {
+            model_based::solve(&mut mb.optimistic, &mut mb.optimistic_v, &counts, optimism);
+        }
+        if doubling && episode_over {
+            let known = u64::from(self.params.known);
+            mb.acting = (0..self.n_states)
+                .map(|s| optimistic_action(mb, &self.visits[s], known, s))
+                .collect();
+            mb.episode = vec![vec![0; self.n_actions]; self.n_states];
+        } else if !doubling {
+            mb.episode = Vec::new();
+            mb.acting = Vec::new();
+        }
         let dq = q
             .iter()
             .flatten()
@@ -834,6 +864,15 @@ impl Agent {
     }
 }
 
+/// The model-based agent's choice in `s` on its optimistic values: a pair not yet known first
+/// (it is worth the top, which a tried pair can equal), else the highest optimistic value.
+fn optimistic_action(mb: &ModelState, visits: &[u64], known: u64, s: usize) -> usize {
+    match visits.iter().position(|n| *n < known) {
+        Some(a) => a,
+        None => model_based::greedy(&mb.optimistic[s], visits, false),
+    }
+}
+
 /// True when `m` has `rows` rows of `cols` entries.
 fn dims_ok<T>(m: &[Vec<T>], rows: usize, cols: usize) -> bool {
     m.len() == rows && m.iter().all(|r| r.len() == cols)
@@ -1060,6 +1099,42 @@ mod tests {
         v["mb"]["reward_sum"] = serde_json::json!([["0"]]);
         let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
         assert!(e.contains("tables are not 3 x 3"), "{e}");
+    }
+
+    #[test]
+    fn doubling_episodes_keep_a_policy_until_a_pair_doubles_and_resume_exactly() {
+        let p = LearningParams {
+            replan: Replan::Doubling,
+            ..model_based(1.0)
+        };
+        // One state, two actions: after both are tried, the better one is kept for as many
+        // steps as it had been taken before its episode began.
+        let mut a = Agent::new(1, 2, &p, 1);
+        let mut tried = Vec::new();
+        for _ in 0..12 {
+            let act = a.select_action(0);
+            tried.push(act);
+            a.learn(0, act, [0.2, 1.0][act], 0);
+        }
+        assert_eq!(&tried[..2], &[0, 1]);
+        assert!(tried[2..].iter().all(|t| *t == 1), "{tried:?}");
+
+        let mut straight = Agent::new(3, 3, &p, 9);
+        wander(&mut straight, 0, 0, 300);
+        let mut resumed = Agent::new(3, 3, &p, 9);
+        let s = wander(&mut resumed, 0, 0, 150);
+        let text = serde_json::to_string(&resumed).unwrap();
+        assert!(text.contains("\"acting\""), "{text}");
+        let mut resumed: Agent = serde_json::from_str(&text).unwrap();
+        wander(&mut resumed, s, 150, 300);
+        assert_eq!(resumed, straight);
+        let mut every_step = Agent::new(3, 3, &model_based(1.0), 9);
+        wander(&mut every_step, 0, 0, 300);
+        assert_ne!(
+            every_step.visits(),
+            straight.visits(),
+            "the two replan rules act apart"
+        );
     }
 
     #[test]

@@ -9,8 +9,8 @@ use serde::Deserialize;
 use toml::Spanned;
 
 use super::params::{
-    AgentKind, Arithmetic, Exploration, LearningParams, Schedule, UpdateRule, DEFAULT_BONUS,
-    DEFAULT_KNOWN,
+    AgentKind, Arithmetic, Exploration, LearningParams, Replan, Schedule, UpdateRule,
+    DEFAULT_BONUS, DEFAULT_KNOWN,
 };
 use super::{Action, AfterPrevious, ConfigError, OptimalSet, RewardSpec, StateSpec};
 use crate::configs::{ConfigSource, Located};
@@ -82,6 +82,8 @@ struct RawLearning {
     bonus: Option<Spanned<f64>>,
     #[serde(default)]
     known: Option<Spanned<u32>>,
+    #[serde(default)]
+    replan: Replan,
 }
 
 #[derive(Debug, Deserialize)]
@@ -401,6 +403,7 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
         agent,
         bonus: raw.bonus.as_ref().map_or(DEFAULT_BONUS, |b| *b.get_ref()),
         known: raw.known.as_ref().map_or(DEFAULT_KNOWN, |k| *k.get_ref()),
+        replan: raw.replan,
     };
     params.validate().map_err(|(field, msg)| {
         let span = match field {

@@ -607,6 +607,11 @@ impl Task {
         cmp("learning.bonus", l.bonus.to_string(), m.bonus.to_string());
         cmp("learning.known", l.known.to_string(), m.known.to_string());
         cmp(
+            "learning.replan",
+            l.replan.to_string(),
+            m.replan.to_string(),
+        );
+        cmp(
             "optimal.policy",
             format!("{:?}", self.optimal.as_ref().map(|o| o.allowed())),
             format!("{:?}", newer.optimal.as_ref().map(|o| o.allowed())),

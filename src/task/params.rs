@@ -328,6 +328,33 @@ fn is_thesis(k: &AgentKind) -> bool {
     *k == AgentKind::Thesis
 }
 
+/// When the model-based agent chooses again what to do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Replan {
+    /// After every step, on the optimistic values of that step.
+    #[default]
+    Step,
+    /// In episodes, as UCRL2 does (Jaksch, Ortner & Auer 2010): the policy chosen at an
+    /// episode's start is followed until some pair has been tried in the episode as often as
+    /// before it. A policy is then tried long enough to show what it leads to, which matters
+    /// where a state hides several situations (the robot's states do).
+    Doubling,
+}
+
+impl fmt::Display for Replan {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Replan::Step => "step",
+            Replan::Doubling => "doubling",
+        })
+    }
+}
+
+fn is_step(r: &Replan) -> bool {
+    *r == Replan::Step
+}
+
 /// The model-based agent's default bonus scale β (see [`LearningParams::bonus`]).
 pub const DEFAULT_BONUS: f64 = 0.5;
 
@@ -386,6 +413,9 @@ pub struct LearningParams {
     /// MBIE-EB; a larger value with `bonus = 0` is R-max (Brafman & Tennenholtz 2002).
     #[serde(default = "default_known", skip_serializing_if = "is_default_known")]
     pub known: u32,
+    /// Model-based agent: when it chooses again what to do (see [`Replan`]).
+    #[serde(default, skip_serializing_if = "is_step")]
+    pub replan: Replan,
 }
 
 fn is_zero_u32(x: &u32) -> bool {
@@ -418,6 +448,7 @@ impl LearningParams {
             agent: AgentKind::Thesis,
             bonus: DEFAULT_BONUS,
             known: DEFAULT_KNOWN,
+            replan: Replan::Step,
         }
     }
 
