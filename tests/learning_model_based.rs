@@ -80,7 +80,7 @@ fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
         {
             match v.as_u64().unwrap() {
                 0 => assert!(b.is_null()),
-                n => assert!((b.as_f64().unwrap() - 0.5 / (n as f64).sqrt()).abs() < 1e-12),
+                n => assert!((b.as_f64().unwrap() - 4.0 / (n as f64).sqrt()).abs() < 1e-12),
             }
         }
     }
@@ -183,7 +183,7 @@ fn the_bonus_is_tuned_live_and_a_bad_edit_names_its_line() {
     }
     assert_eq!(
         applied,
-        vec![(30, vec!["learning.bonus 0.5 → 2".to_string()])]
+        vec![(30, vec!["learning.bonus 4 → 2".to_string()])]
     );
     let line = original
         .lines()

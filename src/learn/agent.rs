@@ -1103,10 +1103,7 @@ mod tests {
 
     #[test]
     fn doubling_episodes_keep_a_policy_until_a_pair_doubles_and_resume_exactly() {
-        let p = LearningParams {
-            replan: Replan::Doubling,
-            ..model_based(1.0)
-        };
+        let p = model_based(1.0);
         // One state, two actions: after both are tried, the better one is kept for as many
         // steps as it had been taken before its episode began.
         let mut a = Agent::new(1, 2, &p, 1);
@@ -1128,7 +1125,11 @@ mod tests {
         let mut resumed: Agent = serde_json::from_str(&text).unwrap();
         wander(&mut resumed, s, 150, 300);
         assert_eq!(resumed, straight);
-        let mut every_step = Agent::new(3, 3, &model_based(1.0), 9);
+        let step = LearningParams {
+            replan: Replan::Step,
+            ..model_based(1.0)
+        };
+        let mut every_step = Agent::new(3, 3, &step, 9);
         wander(&mut every_step, 0, 0, 300);
         assert_ne!(
             every_step.visits(),
@@ -1173,12 +1174,18 @@ mod tests {
 
     #[test]
     fn a_live_bonus_edit_changes_what_is_tried_next() {
-        let mut a = Agent::new(1, 2, &model_based(0.0), 1);
+        // Replanning every step, so the edit shows at once (in doubling episodes it shows at
+        // the next episode).
+        let step = |bonus| LearningParams {
+            replan: Replan::Step,
+            ..model_based(bonus)
+        };
+        let mut a = Agent::new(1, 2, &step(0.0), 1);
         for act in [0, 1, 1, 1, 1, 1, 1, 1, 1] {
             a.learn(0, act, [0.5, 0.6][act], 0);
         }
         assert_eq!(a.select_action(0), 1, "no bonus: the better mean");
-        a.set_params(&model_based(5.0));
+        a.set_params(&step(5.0));
         a.learn(0, 1, 0.6, 0);
         assert_eq!(a.select_action(0), 0, "a large bonus: the less tried one");
     }

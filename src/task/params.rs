@@ -333,12 +333,12 @@ fn is_thesis(k: &AgentKind) -> bool {
 #[serde(rename_all = "kebab-case")]
 pub enum Replan {
     /// After every step, on the optimistic values of that step.
-    #[default]
     Step,
     /// In episodes, as UCRL2 does (Jaksch, Ortner & Auer 2010): the policy chosen at an
     /// episode's start is followed until some pair has been tried in the episode as often as
     /// before it. A policy is then tried long enough to show what it leads to, which matters
-    /// where a state hides several situations (the robot's states do).
+    /// where a state hides several situations (the robot's states do). The default.
+    #[default]
     Doubling,
 }
 
@@ -351,12 +351,12 @@ impl fmt::Display for Replan {
     }
 }
 
-fn is_step(r: &Replan) -> bool {
-    *r == Replan::Step
+fn is_doubling(r: &Replan) -> bool {
+    *r == Replan::Doubling
 }
 
 /// The model-based agent's default bonus scale β (see [`LearningParams::bonus`]).
-pub const DEFAULT_BONUS: f64 = 0.5;
+pub const DEFAULT_BONUS: f64 = 4.0;
 
 /// The model-based agent's default visits before a pair's estimate is used (MBIE-EB: 1).
 pub const DEFAULT_KNOWN: u32 = 1;
@@ -414,7 +414,7 @@ pub struct LearningParams {
     #[serde(default = "default_known", skip_serializing_if = "is_default_known")]
     pub known: u32,
     /// Model-based agent: when it chooses again what to do (see [`Replan`]).
-    #[serde(default, skip_serializing_if = "is_step")]
+    #[serde(default, skip_serializing_if = "is_doubling")]
     pub replan: Replan,
 }
 
@@ -448,7 +448,7 @@ impl LearningParams {
             agent: AgentKind::Thesis,
             bonus: DEFAULT_BONUS,
             known: DEFAULT_KNOWN,
-            replan: Replan::Step,
+            replan: Replan::Doubling,
         }
     }
 

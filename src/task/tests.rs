@@ -209,7 +209,7 @@ fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
     let b = Task::from_source(&src(&mb("bonus = 1.5\n"))).unwrap();
     let changes = a.diff(&b).unwrap();
     assert_eq!(changes.len(), 1);
-    assert_eq!(changes[0].to_string(), "learning.bonus 0.5 → 1.5");
+    assert_eq!(changes[0].to_string(), "learning.bonus 4 → 1.5");
     let e = a
         .diff(&Task::load("wander1").unwrap())
         .unwrap_err()
