@@ -228,3 +228,29 @@ fn a_checkpoint_whose_parts_do_not_fit_together_is_refused_naming_the_field() {
     let (code, err) = resume(&good, 60);
     assert_eq!(code, Some(0), "{err}");
 }
+
+#[test]
+fn a_resume_with_steps_not_past_the_stopped_step_is_refused_and_nothing_is_written() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    run(&dir, 40, None);
+    // As if stopped with q at step 40 of 100.
+    let path = dir.join("checkpoint.json");
+    let mut cp = json(&path);
+    cp["total_steps"] = 100.into();
+    cp["finished"] = false.into();
+    std::fs::write(&path, serde_json::to_vec(&cp).unwrap()).unwrap();
+    let before = snapshot(&dir, false);
+    for steps in [10, 40] {
+        let (code, err) = resume(&dir, steps);
+        assert_eq!(code, Some(2), "{err}");
+        assert!(
+            err.contains(&format!("stopped at step 40 of 100; --steps {steps} is not past it: pass --steps N (more than 40)")),
+            "{err}"
+        );
+        assert_eq!(snapshot(&dir, false), before, "nothing written");
+    }
+    let (code, err) = resume(&dir, 100);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(row_versions(&dir).len(), 100);
+}

@@ -222,6 +222,18 @@ pub fn resume_observed<'h>(
             cp.step
         )));
     }
+    // A total at or below the checkpoint's step would end the run before its first step and
+    // rewrite its summary and checkpoint with a total it is already past.
+    if let Some(s) = cfg.steps.filter(|&s| !cp.finished && s <= cp.step) {
+        return Err(RunError::Usage(format!(
+            "{} stopped at step {} of {}; --steps {s} is not past it: pass --steps N (more than {}) or leave --steps out to continue to {}",
+            run_dir.display(),
+            cp.step,
+            cp.total_steps,
+            cp.step,
+            cp.total_steps
+        )));
+    }
     let edit = match cfg.watch {
         Watch::Off => None,
         _ => edit_while_stopped(run_dir, &cp, &task)?,
