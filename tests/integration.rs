@@ -28,6 +28,7 @@ mod replay_fixtures;
 mod replay_roundtrip;
 mod resume_checks;
 mod run_cli;
+mod run_fixed_keys;
 mod run_health;
 mod run_history;
 mod run_keys;

@@ -98,7 +98,7 @@ pub(super) fn edit_while_stopped(
             path.display()
         ))
     })?;
-    task.diff(&newer).map_err(|e| {
+    let changes = task.diff(&newer).map_err(|e| {
         RunError::Usage(format!(
             "{} was edited while the run was stopped, and the edit changes the task's {} ({}): the checkpoint's Q-table does not fit it; {put_back}",
             path.display(),
@@ -106,5 +106,17 @@ pub(super) fn edit_while_stopped(
             e.detail
         ))
     })?;
+    let fixed: Vec<String> = changes
+        .iter()
+        .filter(|c| crate::task::FIXED_PER_RUN.contains(&c.key.as_str()))
+        .map(|c| c.to_string())
+        .collect();
+    if !fixed.is_empty() {
+        return Err(RunError::Usage(format!(
+            "{} was edited while the run was stopped, and the edit changes {}: a run keeps the name, world and steps it started with (its total changes with --steps N); {put_back}",
+            path.display(),
+            fixed.join(", ")
+        )));
+    }
     Ok(Some(text))
 }

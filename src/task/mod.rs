@@ -226,6 +226,10 @@ pub struct LayoutChanged {
     pub detail: String,
 }
 
+/// Keys a run fixes when it starts: its name and world are what its Q-table was learned for,
+/// and its total is `--steps` (on `--resume`). A live edit that changes one is refused.
+pub const FIXED_PER_RUN: [&str; 3] = ["name", "steps", "world"];
+
 impl Task {
     /// Load a task by name (`wander1`) or path, via [`configs::find`].
     pub fn load(name_or_path: &str) -> Result<Task, ConfigError> {

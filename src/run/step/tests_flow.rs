@@ -85,6 +85,57 @@ fn a_config_edit_applies_at_the_boundary_and_a_broken_one_is_rejected() {
 }
 
 #[test]
+fn a_live_edit_of_the_world_steps_or_name_is_rejected_whole() {
+    for (from, to, key) in [
+        (
+            "world = \"scenario-a\"",
+            "world = \"open\"",
+            "world scenario-a → open",
+        ),
+        ("steps = 2000", "steps = 10", "steps 2000 → 10"),
+        (
+            "name = \"wander1\"",
+            "name = \"other\"",
+            "name wander1 → other",
+        ),
+    ] {
+        assert!(WANDER1.contains(from), "{from}");
+        let mut b = Bench::new(machine(settings(3)));
+        let edited = WANDER1
+            .replace(from, to)
+            .replace("alpha = 0.02", "alpha = 0.5");
+        b.configs = VecDeque::from([Some(edited)]);
+        b.run(is_exit);
+        let why = b.events.iter().find_map(|e| match e {
+            RunEvent::ConfigRejected {
+                step: 1,
+                version: 1,
+                why,
+            } => Some(why.clone()),
+            _ => None,
+        });
+        let why = why.unwrap_or_else(|| panic!("{key}: {:?}", b.events));
+        assert!(
+            why.contains(&format!("{key} cannot change during a run")),
+            "{why}"
+        );
+        assert!(
+            !b.events
+                .iter()
+                .any(|e| matches!(e, RunEvent::ConfigApplied { .. })),
+            "{:?}",
+            b.events
+        );
+        let versions: Vec<u32> = b.steps().iter().map(|s| s.config_version).collect();
+        assert_eq!(versions, vec![1, 1, 1]);
+        assert_eq!(
+            b.m.agent().params().alpha,
+            crate::learn::Schedule::Constant(0.02)
+        );
+    }
+}
+
+#[test]
 fn exploit_steps_are_not_learned() {
     let mut b = Bench::new(machine(settings(4)));
     b.controls = VecDeque::from([None, Some(Control::ToggleExploit)]);

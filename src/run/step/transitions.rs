@@ -353,6 +353,18 @@ impl StepMachine {
         if changes.is_empty() {
             return;
         }
+        let fixed: Vec<String> = changes
+            .iter()
+            .filter(|c| crate::task::FIXED_PER_RUN.contains(&c.key.as_str()))
+            .map(|c| c.to_string())
+            .collect();
+        if !fixed.is_empty() {
+            return self.reject(format!(
+                "{}: {} cannot change during a run (a run keeps the name, world and steps it started with; the total changes with --resume RUN --steps N, another world or name needs a new run); the edit is not applied, not even its other changes",
+                src.origin,
+                fixed.join(", ")
+            ));
+        }
         self.config_version += 1;
         self.agent.set_params(newer.learning());
         self.task = newer;

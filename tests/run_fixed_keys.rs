@@ -1,0 +1,91 @@
+#![allow(clippy::unwrap_used)]
+//! A run keeps the name, world and steps it started with: an edit of one made while it was
+//! stopped is refused on `--resume` (nothing written), and `exploit --run` follows the policy
+//! in the world the run learned in, whatever a later config version names.
+
+use std::path::Path;
+
+use assert_cmd::Command;
+
+const WANDER1: &str = include_str!("../configs/wander1.toml");
+
+fn nxt() -> Command {
+    let mut c = Command::cargo_bin("nxt-learn").unwrap();
+    c.env_remove("RUST_LOG");
+    c
+}
+
+fn run(dir: &Path, cfg: &Path) {
+    nxt()
+        .args([
+            "--task",
+            "wander1",
+            "--speed",
+            "max",
+            "--quiet",
+            "--no-keys",
+        ])
+        .args(["--steps", "30", "--run-dir"])
+        .arg(dir)
+        .arg("--config")
+        .arg(cfg)
+        .assert()
+        .success();
+}
+
+#[test]
+fn a_world_edited_while_stopped_is_refused_on_resume() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("wander1.toml");
+    std::fs::write(&cfg, WANDER1).unwrap();
+    let dir = tmp.path().join("run");
+    run(&dir, &cfg);
+    let before = std::fs::read(dir.join("checkpoint.json")).unwrap();
+    std::fs::write(
+        &cfg,
+        WANDER1.replace("world = \"scenario-a\"", "world = \"open\""),
+    )
+    .unwrap();
+    let out = nxt()
+        .arg("--resume")
+        .arg(&dir)
+        .args(["--speed", "max", "--quiet", "--no-keys", "--steps", "60"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("the edit changes world scenario-a → open: a run keeps the name, world and steps it started with"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(dir.join("checkpoint.json")).unwrap(), before);
+    assert!(!dir.join("config.v2.toml").exists());
+}
+
+#[test]
+fn exploit_runs_in_the_world_the_run_learned_in() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("wander1.toml");
+    std::fs::write(&cfg, WANDER1).unwrap();
+    let dir = tmp.path().join("run");
+    run(&dir, &cfg);
+    // A newer version naming another world, as an older nxt-learn logged a live edit.
+    std::fs::write(
+        dir.join("config.v2.toml"),
+        WANDER1.replace("world = \"scenario-a\"", "world = \"open\""),
+    )
+    .unwrap();
+    let out_dir = tmp.path().join("exploit");
+    nxt()
+        .args([
+            "exploit", "--speed", "max", "--steps", "5", "--quiet", "--run",
+        ])
+        .arg(&dir)
+        .arg("--run-dir")
+        .arg(&out_dir)
+        .assert()
+        .success();
+    let trace = std::fs::read_to_string(out_dir.join("trace.jsonl")).unwrap();
+    let header: serde_json::Value = serde_json::from_str(trace.lines().next().unwrap()).unwrap();
+    assert_eq!(header["link"], "sim:scenario-a", "{header}");
+}
