@@ -215,6 +215,11 @@ fn a_checkpoint_whose_parts_do_not_fit_together_is_refused_naming_the_field() {
         "step 60 is past total_steps 50",
     );
     refused(
+        &copy("total"),
+        |cp| cp["total_steps"] = 1_000_000_000_000u64.into(),
+        "total_steps 1000000000000 is beyond the most a run may have (100000000)",
+    );
+    refused(
         &copy("nan"),
         |cp| cp["agent"]["table"]["F64"]["q"][1][2] = "NaN".into(),
         "Q[1][2] is NaN, not a finite number",

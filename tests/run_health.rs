@@ -70,15 +70,21 @@ fn resume(dir: &Path, steps: u64, extra: &[&str]) -> (Option<i32>, String) {
 fn a_battery_under_the_floor_stops_the_run_motors_off_saved_and_resumable() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
-    // The virtual brick's fresh 8391 mV reads about 8270 under wander1's power 80 and drains
-    // about 0.08 mV a step: a floor of 8200 mV is met in the first thousands of steps.
-    let (code, err) = sim_run("wander1", 6000, &dir, &["--battery-floor-mv", "8200"]);
+    // The virtual brick's fresh 8391 mV reads about 8270 under wander1's power 80 and, with
+    // the battery-drain fault, drains about 0.08 mV a step: a floor of 8200 mV is met in the
+    // first thousands of steps.
+    let (code, err) = sim_run(
+        "wander1",
+        6000,
+        &dir,
+        &["--battery-floor-mv", "8200", "--fault", "battery-drain"],
+    );
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("error: battery low at step"), "{err}");
     assert!(err.contains("under the floor of 8200 mV"), "{err}");
     assert!(err.contains("the motors are off"), "{err}");
     assert!(
-        err.contains("charge or swap the batteries, then continue with: nxt-learn --resume"),
+        err.contains("charge or swap the batteries (or pass --battery-floor-mv 0 to run on regardless), then continue with: nxt-learn --resume"),
         "{err}"
     );
     let s = json(&dir.join("summary.json"));

@@ -56,7 +56,8 @@ pub struct LinkArgs {
     /// (exchange N of the run, reply-required telegrams only), disconnect@MS (once per run,
     /// MS after the first link opened; disconnect@MS/every: after every reopen too),
     /// stall@MS (MS after a link opened the robot's wheels are held: powered motors, still
-    /// tachos), drop-back-to-back (the brick loses replies sent back to back).
+    /// tachos), drop-back-to-back (the brick loses replies sent back to back), battery-drain
+    /// (the virtual battery drains with use; without it, it never runs flat).
     #[arg(long = "fault", value_name = "FAULT", value_parser = ranges::fault)]
     pub faults: Vec<Fault>,
     /// Observation plan: auto (pipelined on a brick whose `nxt-learn doctor` pipelining
@@ -421,7 +422,11 @@ pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
             eprintln!(
                 "error: battery low at step {}: {why}; the motors are off\n{}",
                 s.steps,
-                fix_then_resume("charge or swap the batteries", &dir, &s.port)
+                fix_then_resume(
+                    "charge or swap the batteries (or pass --battery-floor-mv 0 to run on regardless)",
+                    &dir,
+                    &s.port
+                )
             );
             ExitCode::from(2)
         }

@@ -112,7 +112,10 @@ pub fn fault(s: &str) -> Result<Fault, String> {
         Fault::DropReply { exchange }
         | Fault::Delay { exchange, .. }
         | Fault::Corrupt { exchange, .. } => Some(*exchange),
-        Fault::DisconnectAt { .. } | Fault::DropBackToBack | Fault::Stall { .. } => None,
+        Fault::DisconnectAt { .. }
+        | Fault::DropBackToBack
+        | Fault::BatteryDrain
+        | Fault::Stall { .. } => None,
     };
     if exchange == Some(0) {
         return Err(format!(

@@ -193,6 +193,7 @@ impl SimLink {
         let faults = FaultPlan::new(&link_opts.sim.faults);
         // Brick time 0 is when the link opened, the time the fault counts from.
         brick.jam_wheels_at(faults.stall_at());
+        brick.set_battery_drain(faults.drains_battery());
         if faults.drops_back_to_back() {
             if iface == Interface::Bluetooth {
                 brick.set_bt_uart(BtUart::held(BACK_TO_BACK_HOLD));

@@ -48,6 +48,14 @@ pub(super) fn load_checked(run_dir: &Path) -> Result<(Checkpoint<Agent>, Task), 
         ))
         .into());
     }
+    if cp.total_steps > crate::task::MAX_STEPS {
+        return Err(invalid(format!(
+            "total_steps {} is beyond the most a run may have ({})",
+            cp.total_steps,
+            crate::task::MAX_STEPS
+        ))
+        .into());
+    }
     if cp.config_version == 0 {
         return Err(invalid("config_version is 0: versions count from 1".into()).into());
     }

@@ -166,6 +166,10 @@ impl<'de> serde::Deserialize<'de> for LinkModelKind {
 /// * `stall@MS`: MS milliseconds after each link opened the wheels are held for good (a
 ///   reopened sim link is a fresh brick and robot, so it stalls again MS after opening). The
 ///   link itself stays up; only the world changes ([`crate::sim::world::World::set_jammed`]).
+/// * `battery-drain` (no count): the virtual battery drains with use as a real one does
+///   (about 0.3 mV/s under wander power), so a long run stops for a low battery; without it
+///   the charge stays at its start. A reopened sim link or a resume is a fresh brick with a
+///   full battery.
 /// * `drop-back-to-back` (no count): the brick's Bluetooth UART takes one reply at a time and
 ///   holds each 5 ms, so every reply produced while an earlier one is still going out is
 ///   dropped (see [`crate::sim::firmware::bt_uart`]). Replies to telegrams sent one at a time
@@ -202,6 +206,8 @@ pub enum Fault {
     },
     /// Replies produced while an earlier reply is still being sent are dropped.
     DropBackToBack,
+    /// The virtual battery drains with use.
+    BatteryDrain,
     /// From this time after a link opened the robot's wheels are held (a jammed gear train, a
     /// robot wedged by its wheels): the motors draw their power, the tachos stop.
     Stall {
@@ -231,11 +237,14 @@ impl FromStr for Fault {
         let bad = || {
             format!(
                 "bad fault {s:?}: expected drop-reply@N, delay@N:MS, corrupt@N:BYTE, \
-                 disconnect@MS, disconnect@MS/every, stall@MS or drop-back-to-back"
+                 disconnect@MS, disconnect@MS/every, stall@MS, drop-back-to-back or battery-drain"
             )
         };
         if s == "drop-back-to-back" {
             return Ok(Fault::DropBackToBack);
+        }
+        if s == "battery-drain" {
+            return Ok(Fault::BatteryDrain);
         }
         let (kind, arg) = s.split_once('@').ok_or_else(bad)?;
         let num = |t: &str| t.parse::<u64>().map_err(|_| bad());
@@ -290,6 +299,7 @@ impl fmt::Display for Fault {
                 Ok(())
             }
             Fault::DropBackToBack => f.write_str("drop-back-to-back"),
+            Fault::BatteryDrain => f.write_str("battery-drain"),
             Fault::Stall { at } => write!(f, "stall@{}", at.as_millis()),
         }
     }
@@ -461,6 +471,11 @@ impl FaultPlan {
                 _ => None,
             })
             .min()
+    }
+
+    /// True when the plan has the `battery-drain` fault.
+    pub fn drains_battery(&self) -> bool {
+        self.faults.contains(&Fault::BatteryDrain)
     }
 
     /// True when the plan has the `drop-back-to-back` fault.

@@ -226,6 +226,7 @@ pub fn serve(
     }
     // Brick time counts from the server's start, like the disconnect fault's time.
     brick.jam_wheels_at(faults.stall_at());
+    brick.set_battery_drain(faults.drains_battery());
     let mut stream = Stream::new();
     let mut stats = ServeStats::default();
     let mut buf = [0u8; READ_CHUNK];

@@ -366,6 +366,12 @@ impl VirtualBrick {
         self.bt_uart = uart;
     }
 
+    /// Let the battery drain with use (the `battery-drain` fault); by default its charge
+    /// stays where it started.
+    pub fn set_battery_drain(&mut self, on: bool) {
+        self.fw.ui.drains = on;
+    }
+
     /// Hold the world's wheels from brick time `at` on (`None`: never), for the `stall@MS`
     /// fault; checked at every pass, so the jam starts in the pass of `at` however lazily the
     /// brick is run.

@@ -1,6 +1,8 @@
 //! The UI module's share of the emulation (FW `c_ui.c`): the sleep timer that powers the brick
 //! off when nobody sends KEEPALIVE, and the battery reading (13.848 mV steps, updated every
-//! 167 ms, sagging slowly with motor use and briefly under load). Key type: [`Ui`].
+//! 167 ms, briefly lower under load). The charge stays where it started unless [`Ui::drains`]
+//! is set (the `battery-drain` fault): then it sags slowly with motor use, as a real brick's
+//! does, until a run stops for a low battery. Key type: [`Ui`].
 
 /// Size of the UI IO map.
 pub const IOMAP_SIZE: usize = 40;
@@ -20,8 +22,11 @@ const SAG_MV_PER_PCT: f64 = 0.7;
 /// Battery and sleep state plus the UI IO-map bytes nobody emulates (kept so writes read back).
 #[derive(Debug, Clone)]
 pub struct Ui {
-    /// The open-circuit voltage now, in mV (drains with use).
+    /// The open-circuit voltage now, in mV (drains with use when [`Ui::drains`]).
     pub charge_mv: f64,
+    /// The charge drains with use. Off, a virtual brick's batteries never run flat: a long
+    /// simulated run is not stopped by a battery nobody can charge.
+    pub drains: bool,
     /// IO map BatteryVoltage: the last reading, in mV.
     pub battery_mv: u16,
     /// IO map SleepTimeout, in minutes (0 = never).
@@ -46,6 +51,7 @@ impl Ui {
         raw[36] = 3; // Volume
         let mut ui = Self {
             charge_mv: f64::from(battery_mv),
+            drains: false,
             battery_mv,
             sleep_timeout_min,
             sleep_timer_min: 0,
@@ -74,7 +80,9 @@ impl Ui {
     pub fn update(&mut self, pass: u64, pwm: [i8; 3]) {
         let load: f64 = pwm.iter().map(|p| f64::from(p.unsigned_abs())).sum();
         self.load_pct = load;
-        self.charge_mv -= (IDLE_DRAIN_MV_PER_S + DRAIN_MV_PER_S * load / 100.0) / 1000.0;
+        if self.drains {
+            self.charge_mv -= (IDLE_DRAIN_MV_PER_S + DRAIN_MV_PER_S * load / 100.0) / 1000.0;
+        }
         if pass.is_multiple_of(BATTERY_PERIOD) {
             self.sample_battery();
         }
@@ -132,5 +140,31 @@ impl Ui {
         self.flags = b[26];
         self.sleep_timeout_min = b[33];
         self.sleep_timer_min = b[34];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Passes of 1 ms at full power on two motors for `seconds`; the last battery reading.
+    fn drive(ui: &mut Ui, seconds: u64) -> u16 {
+        for pass in 0..seconds * 1000 {
+            ui.update(pass, [100, 100, 0]);
+        }
+        ui.battery_mv
+    }
+
+    #[test]
+    fn the_charge_stays_unless_the_battery_drains() {
+        // 40 000 steps of 250 ms: where a draining battery had long run under 6100 mV.
+        let mut ui = Ui::new(8400, 0);
+        let start = drive(&mut ui, 1);
+        assert_eq!(drive(&mut ui, 10_000), start);
+        assert_eq!(ui.charge_mv, 8400.0);
+        let mut draining = Ui::new(8400, 0);
+        draining.drains = true;
+        let first = drive(&mut draining, 1);
+        assert!(drive(&mut draining, 10_000) < first - 3000, "{draining:?}");
     }
 }
