@@ -9,6 +9,7 @@ mod common;
 mod brick_keepalive;
 mod brick_observe;
 mod brick_safety;
+mod cli_hints;
 mod dashboard_browser;
 mod doctor_cli;
 mod doctor_pipelining;

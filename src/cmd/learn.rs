@@ -402,6 +402,14 @@ pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
             eprintln!("error: at step {}: {why}", s.steps);
             ExitCode::from(2)
         }
+        ExitReason::BrickFailed(why) if s.port.starts_with("replay:") => {
+            eprintln!(
+                "error: the replay stopped at step {}: {why}\n{}",
+                s.steps,
+                replay_hint(&s.port, s.steps)
+            );
+            ExitCode::from(2)
+        }
         ExitReason::BrickFailed(why) => {
             eprintln!(
                 "error: the brick failed at step {}: {why}\n{}",
@@ -452,6 +460,32 @@ fn fix_then_resume(fix: &str, dir: &dyn std::fmt::Display, port: &str) -> String
         return resume_hint(dir, port);
     }
     format!("the run is saved; {fix}, then continue with: nxt-learn --resume {dir} --port {port}")
+}
+
+/// Why a replay parted from its recording at `step`: a pause the recording holds at or
+/// before it (the live run sent motor-off and keep-alive telegrams while paused, which a
+/// replay does not send again), else the general causes.
+fn replay_hint(port: &str, step: u64) -> String {
+    let file = port.trim_start_matches("replay:");
+    let paused = crate::trace::read_trace(std::path::Path::new(file))
+        .ok()
+        .and_then(|t| {
+            t.records
+                .iter()
+                .filter_map(|r| match r {
+                    crate::trace::Record::Event(e) if e.kind == "pause" && e.step <= step => {
+                        Some(e.step)
+                    }
+                    _ => None,
+                })
+                .last()
+        });
+    match paused {
+        Some(p) => format!(
+            "the recording was paused at step {p}, and a replay does not repeat a pause (it is wall time, and the paused run's telegrams differ); the replay is saved, and --steps {p} replays the part before the pause"
+        ),
+        None => resume_hint(&"", port),
+    }
 }
 
 /// What to do after a failed run. A replay that diverged or ended will fail the same way

@@ -263,7 +263,8 @@ pub fn resume_observed<'h>(
         edit,
     };
     start(cfg, hooks, observers, p).map_err(|e| {
-        if holds_steps(run_dir) {
+        // A refusal before the link opened changed nothing: its own message says what to do.
+        if holds_steps(run_dir) && !matches!(e, RunError::Usage(_)) {
             RunError::Kept {
                 dir: run_dir.to_path_buf(),
                 cause: Box::new(e),
@@ -298,8 +299,16 @@ fn start<'h>(
     let port = effective_port(&cfg.port, &p.task);
     let mut connector = connect(&cfg, &port, &clock, p.total);
     if cfg.speed == Speed::Max && !connector.supports_virtual_time() {
+        let instead = if p.start_step > 0 {
+            format!(
+                "; this run was on {0}: resume it there in real time (leave out --speed max), or on the virtual brick with --port sim --speed max",
+                cfg.port
+            )
+        } else {
+            String::new()
+        };
         return Err(RunError::Usage(format!(
-            "--speed max runs simulated time and needs --port sim or --port replay:FILE, not {}",
+            "--speed max runs simulated time and needs --port sim or --port replay:FILE, not {}{instead}",
             cfg.port
         )));
     }

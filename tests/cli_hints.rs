@@ -1,0 +1,142 @@
+#![allow(clippy::unwrap_used)]
+//! Hints that name what happened and a command that works: a paused recording's replay names
+//! the pause, `--resume --speed max` of a run made on a real brick says how to go on, and
+//! `exploit --run` on a run without q.json yet says why.
+
+use std::path::{Path, PathBuf};
+
+use assert_cmd::Command;
+
+fn nxt() -> Command {
+    let mut c = Command::cargo_bin("nxt-learn").unwrap();
+    c.env_remove("RUST_LOG").env("NO_COLOR", "1");
+    c
+}
+
+fn fixture(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(rel)
+}
+
+fn stderr(c: &mut Command) -> (Option<i32>, String) {
+    let out = c.output().unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+fn sim_run(dir: &Path, steps: u32) {
+    nxt()
+        .args([
+            "--task",
+            "wander1",
+            "--speed",
+            "max",
+            "--quiet",
+            "--no-keys",
+        ])
+        .args(["--steps", &steps.to_string(), "--run-dir"])
+        .arg(dir)
+        .assert()
+        .success();
+}
+
+#[test]
+fn a_replay_that_parts_after_a_recorded_pause_names_the_pause() {
+    let tmp = tempfile::tempdir().unwrap();
+    // The diverged fixture parts from the program at step 101; a pause recorded at step 100.
+    let text = std::fs::read_to_string(fixture("damaged/diverged.jsonl")).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    let at = lines
+        .iter()
+        .position(|l| l.starts_with(r#"{"kind":"step","step":100,"#))
+        .unwrap();
+    lines.insert(
+        at + 1,
+        r#"{"kind":"event","step":100,"event":"pause","detail":""}"#,
+    );
+    let trace = tmp.path().join("paused.jsonl");
+    std::fs::write(&trace, lines.join("\n") + "\n").unwrap();
+    let (code, err) = stderr(
+        nxt()
+            .args(["--task", "wander1", "--seed", "1", "--steps", "300"])
+            .arg(format!("--port=replay:{}", trace.display()))
+            .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
+            .arg(tmp.path().join("run")),
+    );
+    assert_eq!(code, Some(2), "{err}");
+    assert!(!err.contains("the brick failed"), "{err}");
+    assert!(
+        err.contains("error: the replay stopped at step 101: replay diverged"),
+        "{err}"
+    );
+    assert!(
+        err.contains("the recording was paused at step 100, and a replay does not repeat a pause"),
+        "{err}"
+    );
+    assert!(
+        err.contains("--steps 100 replays the part before the pause"),
+        "{err}"
+    );
+}
+
+#[test]
+fn resuming_a_bluetooth_run_at_max_speed_says_how_to_go_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    sim_run(&dir, 20);
+    let path = dir.join("checkpoint.json");
+    let mut cp: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    cp["port"] = "bt:/dev/rfcomm0".into();
+    cp["finished"] = false.into();
+    cp["total_steps"] = 100.into();
+    std::fs::write(&path, serde_json::to_vec(&cp).unwrap()).unwrap();
+    let (code, err) =
+        stderr(
+            nxt()
+                .arg("--resume")
+                .arg(&dir)
+                .args(["--speed", "max", "--quiet", "--no-keys"]),
+        );
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("this run was on bt:/dev/rfcomm0: resume it there in real time (leave out --speed max), or on the virtual brick with --port sim --speed max"),
+        "{err}"
+    );
+    assert!(!err.contains("free disk space"), "{err}");
+    // The suggested command works.
+    let (code, err) = stderr(nxt().arg("--resume").arg(&dir).args([
+        "--port",
+        "sim",
+        "--speed",
+        "max",
+        "--quiet",
+        "--no-keys",
+    ]));
+    assert_eq!(code, Some(0), "{err}");
+}
+
+#[test]
+fn exploit_of_a_run_without_q_json_yet_says_why() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    sim_run(&dir, 20);
+    // As a run still going, or killed, leaves it: a checkpoint, no q.json.
+    std::fs::remove_file(dir.join("q.json")).unwrap();
+    let (code, err) = stderr(
+        nxt()
+            .args([
+                "exploit", "--speed", "max", "--steps", "5", "--quiet", "--run",
+            ])
+            .arg(&dir),
+    );
+    assert_eq!(code, Some(2), "{err}");
+    assert!(!err.contains("is it a run directory"), "{err}");
+    assert!(
+        err.contains("has no q.json yet: the run is still going, or it was killed before its end"),
+        "{err}"
+    );
+}
