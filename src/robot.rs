@@ -118,19 +118,19 @@ impl TryFrom<RawPorts> for Ports {
 #[serde(deny_unknown_fields)]
 pub struct Geometry {
     /// Wheel diameter (NXT 9797 wheel: 5.6 cm).
-    #[serde(deserialize_with = "positive")]
+    #[serde(deserialize_with = "length_cm")]
     pub wheel_diameter_cm: f64,
     /// Distance between the two wheel contact points (thesis: 11 cm).
-    #[serde(deserialize_with = "positive")]
+    #[serde(deserialize_with = "length_cm")]
     pub track_cm: f64,
     /// From the axle back to the rear edge of the body (caster end).
-    #[serde(deserialize_with = "positive")]
+    #[serde(deserialize_with = "length_cm")]
     pub body_rear_cm: f64,
     /// Full width of the body including the wheels.
-    #[serde(deserialize_with = "positive")]
+    #[serde(deserialize_with = "length_cm")]
     pub body_width_cm: f64,
     /// From the axle forward to the front face of the bumper.
-    #[serde(deserialize_with = "positive")]
+    #[serde(deserialize_with = "length_cm")]
     pub bumper_front_cm: f64,
     /// Width of the bumper bar's front face. Narrower than the body, the corners between the
     /// bumper and the body sides are cut at 45°; wider (the thesis robot's bar sticks out past
@@ -142,10 +142,10 @@ pub struct Geometry {
     pub bumper_gap_cm: f64,
     /// Front-to-back depth of the bumper bar, i.e. the length of its overhanging ends (only
     /// used when the bar is wider than the body).
-    #[serde(default = "default_bumper_depth", deserialize_with = "positive")]
+    #[serde(default = "default_bumper_depth", deserialize_with = "length_cm")]
     pub bumper_depth_cm: f64,
     /// How close a wall must be to a contact's face to press it.
-    #[serde(deserialize_with = "positive")]
+    #[serde(deserialize_with = "length_cm")]
     pub press_tolerance_cm: f64,
     /// From the axle forward to the sonar's transducers (thesis: 13 cm behind the bumper front).
     pub sonar_forward_cm: f64,
@@ -171,19 +171,19 @@ fn default_bumper_depth() -> f64 {
 pub struct MotorModel {
     /// Shaft speed at power 100 on a battery at `nominal_battery_mv` (thesis: "above 700
     /// degrees" in 1 s from rest, i.e. about 730°/s with the spin-up).
-    #[serde(deserialize_with = "positive")]
+    #[serde(deserialize_with = "speed_deg_s")]
     pub max_speed_deg_s: f64,
     /// The battery voltage at which `max_speed_deg_s` holds; speed scales with voltage / this.
-    #[serde(deserialize_with = "positive")]
+    #[serde(deserialize_with = "battery_mv")]
     pub nominal_battery_mv: f64,
     /// Time constant of speeding up (and of slowing down while power is applied).
-    #[serde(deserialize_with = "positive")]
+    #[serde(deserialize_with = "seconds")]
     pub time_constant_s: f64,
     /// Time constant of slowing down when the off phase brakes (fast stop).
-    #[serde(deserialize_with = "positive")]
+    #[serde(deserialize_with = "seconds")]
     pub brake_time_constant_s: f64,
     /// Time constant of slowing down when the off phase floats (slow coast-down).
-    #[serde(deserialize_with = "positive")]
+    #[serde(deserialize_with = "seconds")]
     pub float_time_constant_s: f64,
     /// Fraction by which the right wheel is slower than the left at the nominal battery, so
     /// that "forward" curves to the right (thesis §5.2). It grows as the battery runs down.
@@ -205,10 +205,10 @@ pub struct SonarModel {
     #[serde(deserialize_with = "at_least_one")]
     pub rays: u32,
     /// Farthest distance ever measured (thesis: about 147 cm); beyond it the answer is 255.
-    #[serde(deserialize_with = "positive")]
+    #[serde(deserialize_with = "sonar_cm")]
     pub max_range_cm: f64,
     /// Beyond this distance echoes are often lost (thesis: frequently above 142 cm).
-    #[serde(deserialize_with = "positive")]
+    #[serde(deserialize_with = "sonar_cm")]
     pub unreliable_from_cm: f64,
     /// Probability of losing an echo beyond `unreliable_from_cm`.
     #[serde(deserialize_with = "fraction")]
@@ -446,6 +446,36 @@ fn positive<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     }
 }
 
+/// A value greater than 0 and at most `$max`: what a robot can physically be, so a typo of
+/// a few zeros is named rather than simulated.
+macro_rules! up_to {
+    ($name:ident, $max:expr, $unit:expr) => {
+        fn $name<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+            let v = finite(d)?;
+            if v <= 0.0 {
+                Err(serde::de::Error::custom(format!(
+                    "{v} must be greater than 0"
+                )))
+            } else if v > $max {
+                Err(serde::de::Error::custom(format!(
+                    "{v} is out of range: at most {} {}",
+                    $max, $unit
+                )))
+            } else {
+                Ok(v)
+            }
+        }
+    };
+}
+
+// An NXT motor turns about 1000°/s unloaded at most; a robot of a metre is no NXT robot.
+up_to!(speed_deg_s, 5000.0, "°/s");
+up_to!(battery_mv, 20000.0, "mV");
+up_to!(seconds, 60.0, "s");
+up_to!(length_cm, 1000.0, "cm");
+// The sonar answers in whole centimetres up to 254 (255 is "no echo").
+up_to!(sonar_cm, 254.0, "cm");
+
 fn non_negative<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     let v = finite(d)?;
     if v >= 0.0 {
@@ -480,6 +510,42 @@ fn at_least_one<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
 #[cfg(test)]
 mod touch_range_tests {
     use super::*;
+
+    #[test]
+    fn physically_impossible_motor_geometry_and_sonar_values_are_refused() {
+        for (from, to, max) in [
+            (
+                "max_speed_deg_s = 730.0",
+                "max_speed_deg_s = 1e12",
+                "at most 5000 °/s",
+            ),
+            (
+                "nominal_battery_mv = 8400.0",
+                "nominal_battery_mv = 1e9",
+                "at most 20000 mV",
+            ),
+            (
+                "time_constant_s = 0.04",
+                "time_constant_s = 1e6",
+                "at most 60 s",
+            ),
+            ("track_cm = 11.0", "track_cm = 1e7", "at most 1000 cm"),
+            (
+                "max_range_cm = 147.0",
+                "max_range_cm = 1e5",
+                "at most 254 cm",
+            ),
+        ] {
+            assert!(THESIS_TOML.contains(from), "{from}");
+            let text = THESIS_TOML.replacen(from, to, 1);
+            let e = RobotConfig::from_toml(&text, "robot.toml")
+                .unwrap_err()
+                .to_string();
+            let line = text.lines().position(|l| l.starts_with(to)).unwrap() + 1;
+            assert!(e.starts_with(&format!("robot.toml:{line}:")), "{to}: {e}");
+            assert!(e.contains(&format!("is out of range: {max}")), "{to}: {e}");
+        }
+    }
 
     /// Issue 18 item 10: touch readings the firmware cannot produce or tell apart are refused.
     #[test]

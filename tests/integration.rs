@@ -13,6 +13,7 @@ mod cli_hints;
 mod dashboard_browser;
 mod doctor_cli;
 mod doctor_pipelining;
+mod input_conflicts;
 mod input_validation;
 mod interop_nxt_python;
 mod learning_collect;

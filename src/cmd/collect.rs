@@ -47,9 +47,12 @@ pub struct Args {
     /// Steps to collect (the thesis collected 7200, 30 minutes; 1 … 100000000).
     #[arg(long, default_value_t = 7200, value_parser = super::ranges::steps)]
     pub steps: u64,
-    /// Where to write the counts JSON.
+    /// Where to write the counts JSON (an existing file only with --force).
     #[arg(long, default_value = "counts.json")]
     pub out: PathBuf,
+    /// Replace an existing --out file.
+    #[arg(long)]
+    pub force: bool,
     /// Seed of the random actions (and of the virtual world with --port sim).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -92,6 +95,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
         (Speed::Realtime, _) => WallClock::shared(),
     };
+    // Before the link opens: a collection can be half an hour of robot work.
+    if args.out.exists() && !args.force {
+        bail!(
+            "{} already exists (an earlier collection?): pass --force to replace it, or another --out",
+            args.out.display()
+        );
+    }
     let mut opts = OpenOptions::new(clock.clone());
     opts.seed = args.seed;
     opts.timeout = args.timeout;

@@ -279,8 +279,35 @@ fn new_run_dir(cfg: &mut RunConfig) -> anyhow::Result<PathBuf> {
     Ok(d)
 }
 
+/// `--task` and `--config` together must name the same task: the config file is what runs,
+/// so a `--task` that says otherwise would be ignored without a word. A name or file that does
+/// not load is left to the run to report.
+fn check_task_and_config(args: &Args) -> anyhow::Result<()> {
+    let (Some(task), Some(config)) = (&args.task, &args.config) else {
+        return Ok(());
+    };
+    if matches!(args.link.port, Some(LinkSelector::Replay { .. })) {
+        return Ok(());
+    }
+    let named = crate::task::Task::load(task).map(|t| t.name().to_string());
+    let file = crate::configs::read_path(config)
+        .ok()
+        .and_then(|src| crate::task::Task::from_source(&src).ok());
+    if let (Ok(named), Some(file)) = (named, file) {
+        if named != file.name() {
+            anyhow::bail!(
+                "--task {task} and --config {} disagree: the file is task {}; leave out --task to run it, or give the config of {named}",
+                config.display(),
+                file.name()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Run `nxt-learn learn`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    check_task_and_config(&args)?;
     let mut cfg = run_config(&args);
     let json = args.out.json;
     let _dashboard = if args.out.dashboard.is_some() {

@@ -96,10 +96,13 @@ impl RunObserver for Console {
                 ..
             } => {
                 let msg = format!("config v{version} at step {step}: {}", changes.join(", "));
-                // Shown once: as a log line with -v, otherwise as a status message.
+                // Shown once: as a log line with -v (or with --quiet, as the rejection of an edit
+                // is), otherwise as a status message.
                 if tracing::enabled!(tracing::Level::INFO) {
                     self.status.clear_line();
                     tracing::info!("{msg}");
+                } else if self.status.is_quiet() {
+                    tracing::warn!("{msg}");
                 } else {
                     self.status.message(&msg);
                 }

@@ -195,6 +195,11 @@ impl StatusOutput {
         }
     }
 
+    /// True for `--quiet`: no status line and no status messages.
+    pub fn is_quiet(&self) -> bool {
+        self.mode == StatusMode::Quiet
+    }
+
     /// Print a message on its own line without garbling the status line.
     pub fn message(&mut self, text: &str) {
         if self.mode == StatusMode::Quiet {

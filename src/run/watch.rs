@@ -22,6 +22,8 @@ pub struct ConfigWatcher {
     last_text: String,
     last_stamp: Option<(SystemTime, u64)>,
     dirty: Arc<AtomicBool>,
+    /// The file was gone at the last poll (said once, until it is back).
+    gone: bool,
     // Held only to keep the notify thread alive.
     _notify: Option<notify::RecommendedWatcher>,
 }
@@ -55,6 +57,7 @@ impl ConfigWatcher {
             last_text: current_text.to_string(),
             last_stamp: stamp(path),
             dirty,
+            gone: false,
             _notify: notify,
         }
     }
@@ -66,9 +69,23 @@ impl ConfigWatcher {
 
     /// The new text if the file changed since the last call (or since `new`); `None` when it
     /// did not, or when it cannot be read right now (an editor mid-save: try again next step).
+    /// A file that is gone is said once (a warning) until it is back: until then nobody can
+    /// tune the run live.
     pub fn poll(&mut self) -> Option<String> {
         let notified = self.dirty.swap(false, Ordering::SeqCst);
         let now = stamp(&self.path);
+        let gone = now.is_none() && !self.path.exists();
+        if gone != self.gone {
+            self.gone = gone;
+            if gone {
+                tracing::warn!(
+                    "{} is gone (deleted or renamed): the run goes on with its current config; put the file back to tune it live again",
+                    self.path.display()
+                );
+            } else {
+                tracing::warn!("{} is back: edits to it apply again", self.path.display());
+            }
+        }
         if !notified && now == self.last_stamp {
             return None;
         }
@@ -127,5 +144,9 @@ mod tests {
         assert_eq!(w.poll(), None);
         std::fs::remove_file(&p).unwrap();
         assert_eq!(w.poll(), None);
+        assert!(w.gone, "a deleted file is noticed");
+        std::fs::write(&p, "a = 22\n").unwrap();
+        assert_eq!(w.poll(), None);
+        assert!(!w.gone);
     }
 }

@@ -1,0 +1,156 @@
+#![allow(clippy::unwrap_used)]
+//! Input that says two things is not resolved silently: `--task` against a `--config` of
+//! another task is refused, `collect` keeps an existing counts file unless `--force`, and a
+//! live run says both what it accepted (also with `--quiet`) and that its config file is gone.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use assert_cmd::Command;
+
+const WANDER1: &str = include_str!("../configs/wander1.toml");
+
+fn nxt() -> Command {
+    let mut c = Command::cargo_bin("nxt-learn").unwrap();
+    c.env_remove("RUST_LOG").env("NO_COLOR", "1");
+    c
+}
+
+fn configs(name: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("configs")
+        .join(name)
+}
+
+#[test]
+fn a_task_and_a_config_of_another_task_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = nxt()
+        .args(["--task", "wander1", "--config"])
+        .arg(configs("wander2.toml"))
+        .args([
+            "--speed",
+            "max",
+            "--steps",
+            "5",
+            "--quiet",
+            "--no-keys",
+            "--run-dir",
+        ])
+        .arg(tmp.path().join("run"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--task wander1 and --config")
+            && err.contains("disagree: the file is task wander2"),
+        "{err}"
+    );
+    assert!(!tmp.path().join("run").exists());
+    // The same task by name and file is fine.
+    nxt()
+        .args(["--task", "wander2", "--config"])
+        .arg(configs("wander2.toml"))
+        .args([
+            "--speed",
+            "max",
+            "--steps",
+            "5",
+            "--quiet",
+            "--no-keys",
+            "--run-dir",
+        ])
+        .arg(tmp.path().join("run"))
+        .assert()
+        .success();
+}
+
+#[test]
+fn collect_keeps_an_existing_counts_file_unless_forced() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("counts.json");
+    std::fs::write(&out, "thirty minutes of robot work").unwrap();
+    let collect = |force: bool| {
+        let mut c = nxt();
+        c.args([
+            "collect", "--port", "sim", "--speed", "max", "--steps", "20", "--out",
+        ])
+        .arg(&out);
+        if force {
+            c.arg("--force");
+        }
+        c.output().unwrap()
+    };
+    let o = collect(false);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("already exists (an earlier collection?): pass --force"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&out).unwrap(),
+        "thirty minutes of robot work"
+    );
+    let o = collect(true);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::read_to_string(&out).unwrap().starts_with('{'));
+}
+
+/// Steps recorded so far in a run directory's trace.
+fn steps(dir: &Path) -> usize {
+    std::fs::read_to_string(dir.join("trace.jsonl"))
+        .map(|t| {
+            t.lines()
+                .filter(|l| l.starts_with(r#"{"kind":"step""#))
+                .count()
+        })
+        .unwrap_or(0)
+}
+
+fn wait_for(what: &str, mut done: impl FnMut() -> bool) {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !done() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_quiet_live_run_says_what_it_accepted_and_that_its_file_is_gone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("wander1.toml");
+    std::fs::write(&cfg, WANDER1).unwrap();
+    let dir = tmp.path().join("run");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        .env_remove("RUST_LOG")
+        .env("NO_COLOR", "1")
+        .args(["--task", "wander1", "--quiet", "--no-keys", "--steps", "40"])
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--run-dir")
+        .arg(&dir)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for("step 2", || steps(&dir) >= 2);
+    std::fs::write(&cfg, WANDER1.replace("alpha = 0.02", "alpha = 0.5")).unwrap();
+    wait_for("config v2", || {
+        std::fs::read_to_string(dir.join("trace.jsonl"))
+            .unwrap()
+            .contains(r#""kind":"config""#)
+    });
+    std::fs::remove_file(&cfg).unwrap();
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("config v2 at step"), "{err}");
+    assert!(err.contains("learning.alpha 0.02 → 0.5"), "{err}");
+    assert!(
+        err.contains(
+            "wander1.toml is gone (deleted or renamed): the run goes on with its current config"
+        ),
+        "{err}"
+    );
+}
