@@ -25,6 +25,7 @@ mod link_bluetooth;
 mod link_hardware;
 mod pipeline_choose;
 mod pipelining;
+mod pty_link_owner;
 mod pty_server;
 mod replay_fixtures;
 mod replay_roundtrip;

@@ -152,14 +152,19 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     let brick = VirtualBrick::new(opts)
         .with_context(|| format!("building the virtual brick in world {:?}", args.world))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    // A closed terminal (SIGHUP) too: the server removes its symlink on the way out.
+    for sig in [
+        signal_hook::consts::SIGTERM,
+        signal_hook::consts::SIGINT,
+        signal_hook::consts::SIGHUP,
+    ] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing the SIGTERM/SIGINT/SIGHUP handler")?;
+    }
+    // Opened once the handlers are in place: a signal from then on removes the link.
     let mut server =
         pty::PtyServer::open(args.link.as_deref()).context("opening a pseudo-terminal")?;
-
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(sig, Arc::clone(&stop))
-            .context("installing the SIGTERM/SIGINT handler")?;
-    }
     let mut out = std::io::stdout().lock();
     writeln!(out, "{}", server.slave_path().display()).context("writing the pty path")?;
     out.flush().context("writing the pty path")?;

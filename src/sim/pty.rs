@@ -49,6 +49,16 @@ pub enum PtyError {
         #[source]
         source: Errno,
     },
+    /// The `--link` symlink points at a pty that is still there: most likely another server's.
+    #[error(
+        "{path} points at {target}, which is still open (another virtual-brick serving there?): stop that server or pick another --link; if nothing serves there any more, remove {path}"
+    )]
+    LinkInUse {
+        /// The symlink path.
+        path: PathBuf,
+        /// Where it points.
+        target: PathBuf,
+    },
     /// The `--link` symlink could not be made.
     #[error("cannot make the symlink {path}: {source} (is something else at that path?)")]
     Link {
@@ -90,10 +100,20 @@ impl PtyServer {
             .map_err(os("fcntl F_SETFL O_NONBLOCK"))?;
         let link = match link {
             Some(p) => {
-                // Replace a stale symlink from an earlier run, never a real file.
+                // Replace a stale symlink from an earlier run (its pty is gone with the server
+                // that made it), never a real file, nor a link to a pty still there: a live
+                // server would stay running, unreachable.
                 if p.symlink_metadata()
                     .is_ok_and(|m| m.file_type().is_symlink())
                 {
+                    if let Ok(target) = std::fs::read_link(p) {
+                        if live_pty(&target) {
+                            return Err(PtyError::LinkInUse {
+                                path: p.to_path_buf(),
+                                target,
+                            });
+                        }
+                    }
                     let _ = std::fs::remove_file(p);
                 }
                 std::os::unix::fs::symlink(&slave_path, p).map_err(|source| PtyError::Link {
@@ -121,6 +141,13 @@ impl PtyServer {
     pub fn link_path(&self) -> Option<&Path> {
         self.link.as_deref()
     }
+}
+
+/// True when `target` is a character device that exists: a pty whose master is still held
+/// (a pty vanishes from /dev/pts when its last master closes).
+fn live_pty(target: &Path) -> bool {
+    use std::os::unix::fs::FileTypeExt;
+    std::fs::metadata(target).is_ok_and(|m| m.file_type().is_char_device())
 }
 
 impl Drop for PtyServer {
