@@ -123,7 +123,7 @@ fn a_quiet_live_run_says_what_it_accepted_and_that_its_file_is_gone() {
     let cfg = tmp.path().join("wander1.toml");
     std::fs::write(&cfg, WANDER1).unwrap();
     let dir = tmp.path().join("run");
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
         .env_remove("RUST_LOG")
         .env("NO_COLOR", "1")
         .args(["--task", "wander1", "--quiet", "--no-keys", "--steps", "40"])

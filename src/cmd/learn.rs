@@ -310,7 +310,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     check_task_and_config(&args)?;
     let mut cfg = run_config(&args);
     let json = args.out.json;
-    let _dashboard = if args.out.dashboard.is_some() {
+    let dashboard = if args.out.dashboard.is_some() {
         let dir = match &args.resume {
             Some(d) => d.clone(),
             None => new_run_dir(&mut cfg)?,
@@ -319,27 +319,31 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
-    let summary = match &args.resume {
-        Some(dir) => {
+    let result = match &args.resume {
+        Some(dir) => (|| {
             if args.link.port.is_none() {
                 cfg.port = run::checkpoint_port(dir)
                     .with_context(|| format!("cannot resume {}", dir.display()))?;
             }
             run::resume(dir, cfg, Hooks::default())
-                .with_context(|| format!("cannot resume {}", dir.display()))?
-        }
+                .with_context(|| format!("cannot resume {}", dir.display()))
+        })(),
         None => {
             let port = cfg.port.to_string();
             if let LinkSelector::Replay { file } = &cfg.port {
                 let file = file.clone();
-                replay(&args, cfg, &file).with_context(|| format!("replaying {port}"))?
+                replay(&args, cfg, &file).with_context(|| format!("replaying {port}"))
             } else {
                 run::learn(cfg, Hooks::default())
-                    .with_context(|| format!("learning {} on {port}", cfg_task(&args)))?
+                    .with_context(|| format!("learning {} on {port}", cfg_task(&args)))
             }
         }
     };
-    Ok(report_end(&summary, json))
+    // The page shows how the run ended before the server goes.
+    if let Some(d) = dashboard {
+        d.finish();
+    }
+    Ok(report_end(&result?, json))
 }
 
 fn cfg_task(args: &Args) -> &str {
@@ -505,7 +509,7 @@ fn replay_hint(port: &str, step: u64) -> String {
                     }
                     _ => None,
                 })
-                .last()
+                .next_back()
         });
     match paused {
         Some(p) => format!(

@@ -45,8 +45,10 @@ impl RunFollower {
         Self { dir, table }
     }
 
-    /// Read what is there, then keep following until `stop` is set or the feed is gone.
-    pub fn run(self, feed: &Feed, stop: &AtomicBool) {
+    /// Read what is there, then keep following until `stop` is set or the feed is gone. Once
+    /// `drain` is set (the run is over), read to the end of the last segment, say
+    /// [`DashUpdate::Ended`] and return.
+    pub fn run(self, feed: &Feed, stop: &AtomicBool, drain: &AtomicBool) {
         let mut rebuild = Rebuild::new(self.table);
         let mut current: Option<(usize, Tail)> = None;
         let mut waiting_said = false;
@@ -78,6 +80,9 @@ impl RunFollower {
             // A later segment exists only once this one is finished (a resume starts after the
             // run before it ended): move on when it is drained.
             if got == 0 {
+                // Read before the segment list: a segment made after it was listed is seen
+                // next time round.
+                let over = drain.load(Ordering::SeqCst);
                 if let Some((_, path)) = segments.get(next_index) {
                     match Tail::open(path) {
                         Ok(t) => {
@@ -86,9 +91,12 @@ impl RunFollower {
                         }
                         Err(e) => tracing::debug!("dashboard: {e}"),
                     }
+                } else if over {
+                    let _ = feed.publish(DashUpdate::Ended);
+                    return;
                 } else if current.is_none() && !waiting_said {
                     waiting_said = true;
-                    let _ = feed.publish(DashUpdate::Notice(format!(
+                    let _ = feed.publish(DashUpdate::Waiting(format!(
                         "waiting for {} to appear",
                         self.dir.join(crate::trace::FILE_NAME).display()
                     )));

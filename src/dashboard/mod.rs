@@ -47,6 +47,9 @@ pub const DEFAULT_ADDR: &str = "127.0.0.1:0";
 /// The shortest time between two frames sent to the browsers (coalescing).
 pub const FRAME_INTERVAL: Duration = Duration::from_millis(100);
 
+/// The longest [`Dashboard::finish`] waits for the last frame.
+const FINISH_WAIT: Duration = Duration::from_secs(5);
+
 /// How many updates may wait between a source and the aggregator.
 pub const FEED_CAPACITY: usize = 4096;
 
@@ -63,6 +66,10 @@ pub enum DashUpdate {
     Event(EventRecord),
     /// Something the page should say (the follower cannot read a file, …).
     Notice(String),
+    /// The run directory has no trace yet: shown until the first segment starts.
+    Waiting(String),
+    /// The run is over and every line of its trace was read: the last frame.
+    Ended,
 }
 
 /// What a run segment runs, from its trace header.
@@ -168,6 +175,9 @@ pub struct Dashboard {
     pub token: String,
     shutdown: Option<tokio::sync::oneshot::Sender<()>>,
     stop_follower: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    drain_follower: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    /// Held to be read: `shutdown` would otherwise take the last frame away unseen.
+    frames: tokio::sync::watch::Receiver<std::sync::Arc<str>>,
     threads: Vec<std::thread::JoinHandle<()>>,
 }
 
@@ -194,21 +204,26 @@ impl Dashboard {
         let feed = Feed { tx };
         let (shutdown_tx, shutdown_rx) = tokio::sync::oneshot::channel();
         let server = server::Server::new(token.clone(), opts.controls);
+        let first: std::sync::Arc<str> =
+            std::sync::Arc::from(state::DashState::new(server.has_controls()).frame());
+        let (frames_tx, frames) = tokio::sync::watch::channel(first);
+        let frames_rx = frames.clone();
         let server_thread = std::thread::Builder::new()
             .name("nxt-learn-dashboard".into())
             .spawn(move || {
                 lower_priority();
-                server.run(listener, rx, shutdown_rx)
+                server.run(listener, rx, (frames_tx, frames_rx), shutdown_rx)
             })
             .context("dashboard: cannot start the server thread")?;
         let stop_follower = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let drain_follower = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let follower = follow::RunFollower::new(opts.run_dir, opts.table);
-        let stop = stop_follower.clone();
+        let (stop, drain) = (stop_follower.clone(), drain_follower.clone());
         let follower_thread = std::thread::Builder::new()
             .name("nxt-learn-follow".into())
             .spawn(move || {
                 lower_priority();
-                follower.run(&feed, &stop)
+                follower.run(&feed, &stop, &drain)
             })
             .context("dashboard: cannot start the run follower")?;
         Ok(Dashboard {
@@ -216,6 +231,8 @@ impl Dashboard {
             token,
             shutdown: Some(shutdown_tx),
             stop_follower,
+            drain_follower,
+            frames,
             threads: vec![server_thread, follower_thread],
         })
     }
@@ -223,6 +240,31 @@ impl Dashboard {
     /// The page's address with the token, as printed on start.
     pub fn url(&self) -> String {
         format!("http://{}/?token={}", self.addr, self.token)
+    }
+
+    /// The frame the page shows now (JSON).
+    pub fn frame(&self) -> std::sync::Arc<str> {
+        self.frames.borrow().clone()
+    }
+
+    /// The run is over: read the rest of its trace (its stop event), publish the last frame
+    /// (`"ended": true`: the page shows how the run ended and disables its buttons), give the
+    /// browsers a moment to receive it, then stop. Returns that frame. Dropping the dashboard
+    /// instead stops it at once, wherever the follower was.
+    pub fn finish(mut self) -> std::sync::Arc<str> {
+        self.drain_follower
+            .store(true, std::sync::atomic::Ordering::SeqCst);
+        // The follower is the second thread; it ends once it has read every segment.
+        if let Some(t) = self.threads.pop() {
+            let _ = t.join();
+        }
+        let deadline = std::time::Instant::now() + FINISH_WAIT;
+        while !state::is_final(&self.frame()) && std::time::Instant::now() < deadline {
+            std::thread::sleep(FRAME_INTERVAL / 4);
+        }
+        // Enough for an event stream to carry the last frame out.
+        std::thread::sleep(FRAME_INTERVAL * 3);
+        self.frame()
     }
 
     /// Block until the server ends (it runs until the process is stopped).

@@ -60,11 +60,18 @@ impl Server {
         }
     }
 
-    /// Serve until `shutdown` fires (or its sender is dropped). Runs the aggregator too.
+    /// True when the buttons reach a running loop.
+    pub fn has_controls(&self) -> bool {
+        self.controls.is_some()
+    }
+
+    /// Serve until `shutdown` fires (or its sender is dropped). Runs the aggregator too,
+    /// publishing its frames on `frames`.
     pub fn run(
         self,
         listener: std::net::TcpListener,
         updates: tmpsc::Receiver<DashUpdate>,
+        frames: (watch::Sender<Arc<str>>, watch::Receiver<Arc<str>>),
         shutdown: oneshot::Receiver<()>,
     ) {
         let rt = match tokio::runtime::Builder::new_current_thread()
@@ -79,8 +86,7 @@ impl Server {
         };
         let controls = self.controls.is_some();
         rt.block_on(async move {
-            let first: Arc<str> = Arc::from(DashState::new(controls).frame());
-            let (frames_tx, frames_rx) = watch::channel(first);
+            let (frames_tx, frames_rx) = frames;
             tokio::spawn(aggregate(updates, frames_tx, controls));
             let listener = match tokio::net::TcpListener::from_std(listener) {
                 Ok(l) => l,

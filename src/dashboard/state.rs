@@ -77,6 +77,8 @@ pub struct DashState {
     rejected: Vec<Value>,
     events: VecDeque<Value>,
     notices: VecDeque<String>,
+    waiting: Option<String>,
+    ended: bool,
     paused: bool,
     exploit: bool,
     stopped: Option<String>,
@@ -105,6 +107,8 @@ impl DashState {
             rejected: Vec::new(),
             events: VecDeque::new(),
             notices: VecDeque::new(),
+            waiting: None,
+            ended: false,
             paused: false,
             exploit: false,
             stopped: None,
@@ -126,6 +130,7 @@ impl DashState {
                 self.paused = false;
                 self.exploit = info.exploit_run;
                 self.stopped = None;
+                self.waiting = None;
                 self.path.clear();
                 self.info = Some(*info);
             }
@@ -194,6 +199,8 @@ impl DashState {
                     "detail": e.detail,
                 }));
             }
+            DashUpdate::Waiting(n) => self.waiting = Some(n),
+            DashUpdate::Ended => self.ended = true,
             DashUpdate::Notice(n) => {
                 if self.notices.len() == 10 {
                     self.notices.pop_front();
@@ -262,13 +269,19 @@ impl DashState {
             "config_text": self.config_text,
             "rejected": self.rejected,
             "events": self.events,
-            "notices": self.notices,
+            "notices": self.waiting.iter().chain(&self.notices).collect::<Vec<_>>(),
+            "ended": self.ended,
             "paused": self.paused,
             "exploit": self.exploit,
             "stopped": self.stopped,
         });
         v.to_string()
     }
+}
+
+/// True for the frame published after [`DashUpdate::Ended`].
+pub fn is_final(frame: &str) -> bool {
+    serde_json::from_str::<Value>(frame).is_ok_and(|f| f["ended"] == true)
 }
 
 #[cfg(test)]

@@ -214,13 +214,13 @@ function renderHeader(f) {
   setText("step", f.steps);
   setText("updates", f.exploit_run ? "fixed policy" : f.updates);
   const run = $("badge-run");
-  const state = f.stopped !== null ? "stopped" : !f.started ? "waiting" : f.paused ? "paused" : "running";
+  const state = f.stopped !== null || f.ended ? "stopped" : !f.started ? "waiting" : f.paused ? "paused" : "running";
   setText("badge-run", state);
   run.className = "badge " + (state === "running" ? "" : state);
   run.title = f.stopped || "";
   $("badge-exploit").classList.toggle("hidden", !f.exploit);
   $("badge-exploit").classList.add("exploit");
-  const live = f.controls && f.started && f.stopped === null;
+  const live = f.controls && f.started && f.stopped === null && !f.ended;
   ["btn-pause", "btn-exploit", "btn-save-stop", "btn-stop"].forEach((b) => ($(b).disabled = !live));
   $("btn-exploit").disabled = !live || f.exploit_run;
   $("buttons").title = f.controls ? "" : "this dashboard follows the run's files; start the run with --dashboard for the controls";
@@ -266,7 +266,12 @@ function start() {
   es.onmessage = (e) => {
     try { render(JSON.parse(e.data)); } catch (err) { setText("control-reply", `bad frame: ${err}`); }
   };
-  es.onerror = () => setText("control-reply", last && last.stopped !== null ? "run ended" : "connection lost, retrying…");
+  es.onerror = () => {
+    // The server closes once the run is over and its last frame is out: nothing to retry.
+    const over = last && (last.ended || last.stopped !== null);
+    if (last && last.ended) es.close();
+    setText("control-reply", over ? "run ended" : "connection lost, retrying…");
+  };
 }
 
 start();
