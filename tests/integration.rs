@@ -11,6 +11,7 @@ mod brick_observe;
 mod brick_safety;
 mod cli_hints;
 mod dashboard_browser;
+mod dashboard_cli;
 mod dashboard_end;
 mod doctor_cli;
 mod doctor_pipelining;

@@ -57,6 +57,25 @@ pub fn table_source(run_dir: &std::path::Path) -> TableSource {
 
 /// Run `nxt-learn dashboard`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let dir = &args.run_dir;
+    if dir.exists() && !dir.is_dir() {
+        anyhow::bail!(
+            "{} is a file, not a run directory: give the directory the run writes (the one holding trace.jsonl)",
+            dir.display()
+        );
+    }
+    if !dir.exists() {
+        // A typo looks the same as a run about to start: say which one is waited for.
+        eprintln!(
+            "waiting for {} to appear (a run started with --run-dir {0} makes it; check the path if no run is starting)",
+            dir.display()
+        );
+    } else if crate::trace::segment_files(dir).is_empty() {
+        eprintln!(
+            "waiting for {} to appear",
+            dir.join(crate::trace::FILE_NAME).display()
+        );
+    }
     let d = Dashboard::start(dashboard::Options {
         table: table_source(&args.run_dir),
         run_dir: args.run_dir.clone(),
