@@ -4,6 +4,7 @@
 //! Run one area with `cargo nextest run -E 'test(/^usb_emulated::/)'` or
 //! `cargo test --test integration usb_emulated::`.
 
+mod closed_pipe;
 mod common;
 
 mod brick_keepalive;

@@ -170,12 +170,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             "out": args.out,
             "counts": counts.counts,
         });
-        println!("{v}");
+        outln!("{v}")?;
     } else {
-        println!(
+        outln!(
             "collected {done} transitions on {sel}; wrote {}",
             args.out.display()
-        );
+        )?;
     }
     Ok(ExitCode::SUCCESS)
 }

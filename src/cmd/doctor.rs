@@ -231,9 +231,9 @@ fn brick_hint(kind: LinkKind, err: &BrickError) -> Option<String> {
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let report = examine(&args);
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?)?;
     } else {
-        print!("{}", render(&report));
+        out!("{}", render(&report))?;
     }
     Ok(if report.failed() {
         ExitCode::from(1)

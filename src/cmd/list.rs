@@ -178,9 +178,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         serial_error,
     };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&listing)?);
+        outln!("{}", serde_json::to_string_pretty(&listing)?)?;
     } else {
-        print!("{}", render(&listing));
+        out!("{}", render(&listing))?;
     }
     Ok(ExitCode::SUCCESS)
 }

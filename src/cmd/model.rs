@@ -125,17 +125,17 @@ fn from_trace(mut args: FromTraceArgs) -> anyhow::Result<ExitCode> {
             "transitions": counts.total(),
             "skipped": skipped,
         });
-        println!("{summary}");
+        outln!("{summary}")?;
     } else {
-        println!(
+        outln!(
             "counted {} transitions of {} ({}) -> {}",
             counts.total(),
             shown,
             task.name(),
             out.display()
-        );
+        )?;
         if skipped > 0 {
-            println!("{skipped} transitions left out (state or action outside the task)");
+            outln!("{skipped} transitions left out (state or action outside the task)")?;
         }
     }
     Ok(ExitCode::SUCCESS)
@@ -160,28 +160,28 @@ fn show(args: ShowArgs) -> anyhow::Result<ExitCode> {
     let c = TransitionCounts::load(&args.counts)
         .with_context(|| format!("cannot show counts {:?}", args.counts))?;
     if args.json {
-        print!("{}", c.to_json());
+        out!("{}", c.to_json())?;
         return Ok(ExitCode::SUCCESS);
     }
     if !c.source.is_empty() {
-        println!("{}", c.source);
+        outln!("{}", c.source)?;
     }
-    println!(
+    outln!(
         "{} transitions, {} states, {} actions",
         c.total(),
         c.n_states(),
         c.n_actions()
-    );
+    )?;
     let p = c.probabilities();
     for (s, block) in c.counts.iter().enumerate() {
-        println!("\nfrom {:?}:", c.states[s]);
+        outln!("\nfrom {:?}:", c.states[s])?;
         for (a, row) in block.iter().enumerate() {
             let cells: Vec<String> = row
                 .iter()
                 .zip(&p[s][a])
                 .map(|(n, pr)| format!("{n:>5} ({pr:.2})"))
                 .collect();
-            println!("  {:<14} {}", c.actions[a], cells.join(" "));
+            outln!("  {:<14} {}", c.actions[a], cells.join(" "))?;
         }
     }
     Ok(ExitCode::SUCCESS)

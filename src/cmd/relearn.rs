@@ -344,35 +344,35 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
             "step_learned": q.step_learned,
             "overflows": q.overflows,
         });
-        println!("{summary}");
+        outln!("{summary}")?;
     } else {
         let policy: Vec<&str> = q
             .policy
             .iter()
             .map(|a| result.task.action_name(*a))
             .collect();
-        println!(
+        outln!(
             "relearned {} steps ({} updates) of {} with {origin} -> {}",
             result.steps,
             q.steps,
             shown,
             out.display()
-        );
-        println!("policy: {}", policy.join(", "));
+        )?;
+        outln!("policy: {}", policy.join(", "))?;
         match (q.optimal, q.step_learned) {
-            (Some(true), Some(s)) => println!("optimal: yes, learned at step {s}"),
-            (Some(true), None) => println!("optimal: yes"),
-            (Some(false), _) => println!("optimal: no"),
+            (Some(true), Some(s)) => outln!("optimal: yes, learned at step {s}")?,
+            (Some(true), None) => outln!("optimal: yes")?,
+            (Some(false), _) => outln!("optimal: no")?,
             (None, _) => {}
         }
         if q.overflows > 0 {
-            println!("fixed-point overflows: {}", q.overflows);
+            outln!("fixed-point overflows: {}", q.overflows)?;
         }
         if result.unknown_start > 0 {
-            println!(
+            outln!(
                 "{} steps not learned: their start state was observed outside the recorded steps (first step, after a pause or reconnection) and cannot be recomputed under {origin}",
                 result.unknown_start
-            );
+            )?;
         }
     }
     Ok(ExitCode::SUCCESS)

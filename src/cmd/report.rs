@@ -32,10 +32,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let r = crate::report::render(&args.run_dir, &out)
         .with_context(|| format!("cannot report on {}", args.run_dir.display()))?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        outln!("{}", serde_json::to_string_pretty(&r)?)?;
     } else {
         for f in &r.files {
-            println!("{}", f.display());
+            outln!("{}", f.display())?;
         }
         for s in &r.skipped {
             eprintln!("skipped {s}");

@@ -107,12 +107,12 @@ fn render_cmd(args: RenderArgs) -> anyhow::Result<ExitCode> {
     });
     render::render_track_svg(&arena, &track, &out)
         .with_context(|| format!("cannot draw world {world:?}"))?;
-    println!(
+    outln!(
         "wrote {} ({} poses, {} with a bumper pressed)",
         out.display(),
         track.len(),
         track.iter().filter(|t| t.contact).count()
-    );
+    )?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -152,29 +152,29 @@ fn show(args: ShowArgs) -> anyhow::Result<ExitCode> {
         robot_fits_at_start: !world.body_overlaps_wall(),
     };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?)?;
         return Ok(ExitCode::SUCCESS);
     }
-    println!("{}: {}", arena.name, arena.description);
-    println!(
+    outln!("{}: {}", arena.name, arena.description)?;
+    outln!(
         "  size        {:.0} x {:.0} cm, free floor {:.2} m²",
         summary.width_cm,
         summary.height_cm,
         summary.free_area_cm2 / 10_000.0
-    );
-    println!(
+    )?;
+    outln!(
         "  boundary    {} corners, {} wall segments in all",
         arena.boundary.len(),
         summary.wall_segments
-    );
+    )?;
     for o in &arena.obstacles {
-        println!("  obstacle    {} ({} corners)", o.name, o.points.len());
+        outln!("  obstacle    {} ({} corners)", o.name, o.points.len())?;
     }
     for w in &arena.walls {
-        println!("  wall        {} ({} points)", w.name, w.points.len());
+        outln!("  wall        {} ({} points)", w.name, w.points.len())?;
     }
     let s = arena.start;
-    println!(
+    outln!(
         "  start       ({:.1}, {:.1}) cm facing {:.0}°{}",
         s.x_cm,
         s.y_cm,
@@ -184,10 +184,10 @@ fn show(args: ShowArgs) -> anyhow::Result<ExitCode> {
         } else {
             " — the robot does not fit here!"
         }
-    );
+    )?;
     match summary.start_sonar_cm {
-        Some(d) => println!("  sonar       {d:.1} cm to the wall ahead at the start"),
-        None => println!("  sonar       no echo at the start (255)"),
+        Some(d) => outln!("  sonar       {d:.1} cm to the wall ahead at the start")?,
+        None => outln!("  sonar       no echo at the start (255)")?,
     }
     Ok(ExitCode::SUCCESS)
 }
