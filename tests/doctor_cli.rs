@@ -161,3 +161,26 @@ fn list_never_fails_and_offers_the_sim() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["usb"].is_array() && v["serial"].is_array());
 }
+
+#[test]
+fn an_unknown_task_is_a_bad_argument_found_before_the_link_opens() {
+    // A port that cannot open: the task is refused first, so the link is never tried.
+    let out = assert_cmd::Command::cargo_bin("nxt-learn")
+        .unwrap()
+        .env_remove("RUST_LOG")
+        .args([
+            "doctor",
+            "--task",
+            "wander9",
+            "--port",
+            "bt:/nonexistent/rfcomm9",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(2), "{err}{stdout}");
+    assert!(err.contains("cannot load task \"wander9\""), "{err}");
+    assert!(!stdout.contains("open link"), "{stdout}");
+    assert!(!err.contains("open link"), "{err}");
+}

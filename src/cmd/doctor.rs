@@ -229,7 +229,11 @@ fn brick_hint(kind: LinkKind, err: &BrickError) -> Option<String> {
 
 /// Run `nxt-learn doctor`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let report = examine(&args);
+    // A task that does not load is a bad argument (exit 2), found before any link is opened.
+    let needs = Needs::of(args.task.as_deref()).map_err(|e| {
+        anyhow::anyhow!("{e}\nname a task (wander1, wander2, wander3) or a task TOML file")
+    })?;
+    let report = examine(&args, needs);
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&report)?)?;
     } else {
@@ -243,7 +247,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 }
 
 /// Run every check; stops at the first failure.
-fn examine(args: &Args) -> Report {
+fn examine(args: &Args, needs: Needs) -> Report {
     let mut report = Report {
         port: args.port.to_string(),
         ..Report::default()
@@ -274,17 +278,6 @@ fn examine(args: &Args) -> Report {
                 "robot config",
                 e.to_string(),
                 Some("fix configs/robot.toml".into()),
-            );
-            return report;
-        }
-    };
-    let needs = match Needs::of(args.task.as_deref()) {
-        Ok(n) => n,
-        Err(e) => {
-            report.fail(
-                "task",
-                e,
-                Some("name a task (wander1, wander2, wander3) or a task TOML file".into()),
             );
             return report;
         }
