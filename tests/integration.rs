@@ -48,6 +48,7 @@ mod virtual_brick_iomap_layout;
 mod virtual_brick_link;
 mod virtual_brick_loader;
 mod windows_wine;
+mod wording;
 mod world_calibration;
 mod world_load;
 mod world_physics;

@@ -351,7 +351,7 @@ fn pause_exploit_and_save_and_stop_by_keys() {
     assert!(pause < resume && resume < on && on < off && off < stop);
     let detail = trace[stop]["detail"].as_str().unwrap();
     assert!(
-        detail.starts_with("SaveAndStop") && detail.contains("motors commanded off"),
+        detail.starts_with("saved and stopped") && detail.contains("motors commanded off"),
         "{detail}"
     );
 
@@ -408,7 +408,7 @@ fn q_stops_and_saves() {
     let stop = event_at(&trace, "stop");
     let detail = trace[stop]["detail"].as_str().unwrap();
     assert!(
-        detail.starts_with("Stopped") && detail.contains("motors commanded off"),
+        detail.starts_with("stopped") && detail.contains("motors commanded off"),
         "{detail}"
     );
     let summary = run.json("summary.json");
@@ -520,7 +520,7 @@ fn signal_stops_and_saves(sig: nix::sys::signal::Signal, keyboard: bool) {
     let stop = event_at(&trace, "stop");
     let detail = trace[stop]["detail"].as_str().unwrap();
     assert!(
-        detail.starts_with("Stopped") && detail.contains("motors commanded off"),
+        detail.starts_with("stopped") && detail.contains("motors commanded off"),
         "{detail}"
     );
     let last_step = (0..stop)

@@ -448,7 +448,7 @@ fn windows_ctrl_c_stops_and_saves_and_a_second_one_kills() {
     assert!(dir.join("q.json").is_file());
     let trace = std::fs::read_to_string(dir.join("trace.jsonl")).unwrap();
     assert!(
-        trace.contains(r#""event":"stop","detail":"Stopped; motors commanded off"#),
+        trace.contains(r#""event":"stop","detail":"stopped; motors commanded off"#),
         "no stop event with the motors off"
     );
 

@@ -110,6 +110,14 @@ impl BluetoothLink {
         if !path.exists() && !looks_like_com_port(path) {
             return Err(LinkError::NotFound(not_found_hint(path)));
         }
+        // The OS would say "Not a typewriter" (ENOTTY) once the file is open.
+        if std::fs::metadata(path).is_ok_and(|m| m.is_file() || m.is_dir()) {
+            return Err(LinkError::NotFound(format!(
+                "{} is a {}, not a serial port: give the Bluetooth serial device (e.g. /dev/rfcomm0, COM5) or a virtual-brick --link",
+                path.display(),
+                if path.is_dir() { "directory" } else { "regular file" }
+            )));
+        }
         let port = open_port(path)?;
         let _ = port.clear(serialport::ClearBuffer::All);
         tracing::info!(path = %path.display(), "opened bluetooth/serial link");

@@ -148,8 +148,9 @@ impl ReplayPlan {
     }
 }
 
+/// The trace's own words ("cannot read FILE: …"); the caller says it was replaying.
 fn replay_error(e: TraceError) -> RunError {
-    RunError::Usage(format!("cannot replay {e}"))
+    RunError::Usage(e.to_string())
 }
 
 /// Replay `plan` for `steps` steps into `cfg.run_dir` (a new directory; default: as for any

@@ -122,6 +122,12 @@ pub(super) fn learn_task<'h>(
             dir_path.display()
         )));
     }
+    if dir_path.exists() && !dir_path.is_dir() {
+        return Err(RunError::Usage(format!(
+            "{} is a file, not a directory: give --run-dir a new or empty directory",
+            dir_path.display()
+        )));
+    }
     let created = !dir_path.exists();
     let dir = RunDir::create(&dir_path)?;
     let lock = RunLock::acquire(&dir_path).map_err(|e| RunError::Usage(e.to_string()))?;

@@ -225,9 +225,10 @@ impl StepMachine {
                 self.ask(Phase::Lost(l, LostAt::Disconnect), Action::Disconnect);
             }
             Phase::Exiting(reason) => {
+                // The words the person sees (Display), not the type's variant names.
                 let detail = match &res {
-                    Ok(()) => format!("{reason:?}; motors commanded off"),
-                    Err(e) => format!("{reason:?}; motors-off command failed ({e}): the brick's safety tacho limit stops them"),
+                    Ok(()) => format!("{reason}; motors commanded off"),
+                    Err(e) => format!("{reason}; motors-off command failed ({e}): the brick's safety tacho limit stops them"),
                 };
                 if let Err(e) = &res {
                     tracing::warn!("could not command the motors off: {e}; the brick's safety tacho limit stops them within about a second");
