@@ -74,6 +74,8 @@ pub struct DashState {
     sense_to_act: Hist,
     configs: Vec<Value>,
     config_text: String,
+    /// The task `config_text` describes: maps the step's end sensors to the state they mean.
+    task: Option<crate::task::Task>,
     rejected: Vec<Value>,
     events: VecDeque<Value>,
     notices: VecDeque<String>,
@@ -104,6 +106,7 @@ impl DashState {
             sense_to_act: Hist::new(0.5, 400),
             configs: Vec::new(),
             config_text: String::new(),
+            task: None,
             rejected: Vec::new(),
             events: VecDeque::new(),
             notices: VecDeque::new(),
@@ -125,7 +128,7 @@ impl DashState {
                     self.configs
                         .push(json!({ "version": 1, "step": 0, "changes": [] }));
                 }
-                self.config_text = info.config_text.clone();
+                self.set_config(info.config_text.clone());
                 // A resumption starts unpaused, learning, from the start pose.
                 self.paused = false;
                 self.exploit = info.exploit_run;
@@ -170,7 +173,7 @@ impl DashState {
                 self.last = Some(s.record);
             }
             DashUpdate::Config(c) => {
-                self.config_text = c.text.clone();
+                self.set_config(c.text.clone());
                 self.configs.push(json!({
                     "version": c.version,
                     "step": c.step,
@@ -210,6 +213,27 @@ impl DashState {
         }
     }
 
+    fn set_config(&mut self, text: String) {
+        let src = crate::configs::ConfigSource {
+            origin: "the trace's config".into(),
+            path: None,
+            text: text.clone(),
+        };
+        self.task = crate::task::Task::from_source(&src).ok();
+        self.config_text = text;
+    }
+
+    /// The state the step's end sensors mean (the next step's state), when the config loads.
+    fn state_after(&self, r: &StepRecord) -> Option<usize> {
+        let sensors = crate::task::Sensors {
+            left_bumper: r.left_bumper,
+            right_bumper: r.right_bumper,
+            sonar_cm: r.sonar_cm,
+        };
+        let t = self.task.as_ref()?;
+        Some(t.state(&sensors, r.action)).filter(|&s| s < t.n_states())
+    }
+
     /// The page's view, as JSON text.
     pub fn frame(&self) -> String {
         let info = self.info.as_ref();
@@ -237,6 +261,7 @@ impl DashState {
             "steps_seen": self.steps_seen,
             "last": last.map(|r| json!({
                 "state": r.state,
+                "state_after": self.state_after(r),
                 "action": r.action,
                 "reward": r.reward,
                 "left_bumper": r.left_bumper,
@@ -298,6 +323,25 @@ mod tests {
         assert_eq!(v["n"], 2);
         assert_eq!(v["x"][0], 2.0);
         assert_eq!(v["y"].as_array().unwrap().last().unwrap(), 1);
+    }
+
+    #[test]
+    fn the_last_step_names_the_state_its_end_sensors_mean() {
+        let mut st = DashState::new(false);
+        let text = include_str!("../../configs/wander1.toml").to_string();
+        st.set_config(text);
+        let record: StepRecord = serde_json::from_value(json!({
+            "step": 7, "t_us": 0, "left_bumper": true, "right_bumper": true, "sonar_cm": 255,
+            "left_tacho": 0, "right_tacho": 0, "left_delta": 0, "right_delta": 0,
+            "state": 0, "action": 3, "reward": -0.7, "config_version": 1,
+            "period_us": 250000, "observe_us": 7000
+        }))
+        .unwrap();
+        st.last = Some(record);
+        let f: Value = serde_json::from_str(&st.frame()).unwrap();
+        // Chosen in "no contact", ended with both bumpers pressed: state 4 of wander1.
+        assert_eq!(f["last"]["state"], 0);
+        assert_eq!(f["last"]["state_after"], 3);
     }
 
     #[test]

@@ -172,8 +172,12 @@ function renderSensors(f) {
   $("g-ldelta").value = Math.abs(l.left_delta); setText("g-ldelta-v", l.left_delta);
   $("g-rdelta").value = Math.abs(l.right_delta); setText("g-rdelta-v", l.right_delta);
   const states = f.states || [], actions = f.actions || [];
-  setText("g-state", states[l.state] !== undefined ? states[l.state] : l.state);
+  const name = (s) => (states[s] !== undefined ? states[s] : s);
+  // The step chose its action in `state`; the sensors above are the step's end, which is
+  // `state_after` and what the reward is computed from.
+  setText("g-state", name(l.state));
   setText("g-action", actions[l.action] !== undefined ? actions[l.action] : l.action);
+  setText("g-state-after", l.state_after === null || l.state_after === undefined ? "–" : name(l.state_after));
   setText("g-reward", l.reward.toFixed(2));
 }
 
