@@ -89,10 +89,13 @@ pub fn render(run_dir: &Path, out_dir: &Path) -> Result<Rendered, ReportError> {
     let policy_path = run_dir.join("policy.csv");
     match outputs::read_policy_log(&policy_path) {
         Ok(changes) if !changes.is_empty() => {
-            let names = q.as_ref().map(|q| q.actions.clone()).unwrap_or_default();
+            let (states, actions) = q
+                .as_ref()
+                .map(|q| (q.states.clone(), q.actions.clone()))
+                .unwrap_or_default();
             let last = rows.last().map_or(0, |r| r.step + 1);
             let policy = out_dir.join("policy.svg");
-            policy_plot(&changes, &names, last, &policy)?;
+            policy_plot(&changes, (&states, &actions), last, &policy)?;
             out.files.push(policy);
         }
         _ => out
@@ -123,6 +126,7 @@ fn reward_plot(rows: &[StepRow], path: &Path) -> Result<(), ReportError> {
     let mut chart = ChartBuilder::on(&root)
         .caption("reward (moving average of 100 steps)", ("sans-serif", 20))
         .margin(10)
+        .margin_right(30)
         .x_label_area_size(35)
         .y_label_area_size(50)
         .build_cartesian_2d(0f64..x_max, (lo - 0.1)..(hi + 0.1))
@@ -131,6 +135,8 @@ fn reward_plot(rows: &[StepRow], path: &Path) -> Result<(), ReportError> {
         .configure_mesh()
         .x_desc("step")
         .y_desc("reward")
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
         .draw()
         .map_err(|x| e(x.to_string()))?;
     chart
@@ -184,6 +190,7 @@ fn timing_plot(rows: &[StepRow], path: &Path) -> Result<(), ReportError> {
             ("sans-serif", 20),
         )
         .margin(10)
+        .margin_right(30)
         .x_label_area_size(35)
         .y_label_area_size(50)
         .build_cartesian_2d(0f64..(n_bins as f64 * bin), 0u32..(y_max + y_max / 10 + 1))
@@ -192,6 +199,7 @@ fn timing_plot(rows: &[StepRow], path: &Path) -> Result<(), ReportError> {
         .configure_mesh()
         .x_desc("ms")
         .y_desc("steps")
+        .x_label_formatter(&tick)
         .draw()
         .map_err(|x| e(x.to_string()))?;
     for (h, color) in [
@@ -219,17 +227,23 @@ fn heat(frac: f64) -> RGBColor {
 /// Visits per (state, action), with the counts written in the cells.
 fn visits_plot(q: &QFile, path: &Path) -> Result<(), ReportError> {
     let e = draw_err(path);
+    let widest = q.visits.iter().map(Vec::len).max().unwrap_or(0);
+    check_size(path, q.visits.len(), widest)?;
     let n_s = q.visits.len().max(1) as i32;
     let n_a = q.visits.first().map_or(1, |r| r.len().max(1)) as i32;
     let max = q.visits.iter().flatten().copied().max().unwrap_or(1).max(1) as f64;
     let height = (120 + 28 * n_s) as u32;
-    let root = SVGBackend::new(path, (160 + 70 * n_a as u32, height)).into_drawing_area();
+    let (states, actions) = (label_names(&q.states), label_names(&q.actions));
+    let cell_w = 70.max(7 * longest(&actions) + 10);
+    let label_w = 60.max(7 * longest(&states) + 20);
+    let root =
+        SVGBackend::new(path, (100 + label_w + cell_w * n_a as u32, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
     let mut chart = ChartBuilder::on(&root)
         .caption("visits per state and action", ("sans-serif", 20))
         .margin(10)
         .x_label_area_size(35)
-        .y_label_area_size(60)
+        .y_label_area_size(label_w)
         .build_cartesian_2d((0..n_a - 1).into_segmented(), (0..n_s - 1).into_segmented())
         .map_err(|x| e(x.to_string()))?;
     chart
@@ -239,8 +253,8 @@ fn visits_plot(q: &QFile, path: &Path) -> Result<(), ReportError> {
         .y_desc("state")
         .x_labels(n_a as usize)
         .y_labels(n_s as usize)
-        .x_label_formatter(&|v| segment_label("a", v))
-        .y_label_formatter(&|v| segment_label("s", v))
+        .x_label_formatter(&|v| segment_name("a", &actions, v))
+        .y_label_formatter(&|v| segment_name("s", &states, v))
         .draw()
         .map_err(|x| e(x.to_string()))?;
     let cells = q.visits.iter().enumerate().flat_map(|(s, row)| {
@@ -273,12 +287,68 @@ fn visits_plot(q: &QFile, path: &Path) -> Result<(), ReportError> {
     Ok(())
 }
 
-/// "s3" for the centre of segment 2 (1-based names as in the thesis), nothing elsewhere.
-fn segment_label(prefix: &str, v: &SegmentValue<i32>) -> String {
+/// The name of segment `i` (the config's state or action name), else "s3" for segment 2
+/// (1-based, as in the thesis); nothing off the centres.
+fn segment_name(prefix: &str, names: &[String], v: &SegmentValue<i32>) -> String {
     match v {
-        SegmentValue::CenterOf(i) => format!("{prefix}{}", i + 1),
+        SegmentValue::CenterOf(i) => usize::try_from(*i)
+            .ok()
+            .and_then(|i| names.get(i))
+            .cloned()
+            .unwrap_or_else(|| format!("{prefix}{}", i + 1)),
         _ => String::new(),
     }
+}
+
+/// Names as labels: at most [`LABEL_CHARS`] characters each (they come from a file).
+fn label_names(names: &[String]) -> Vec<String> {
+    names
+        .iter()
+        .map(|n| match n.char_indices().nth(LABEL_CHARS) {
+            Some((i, _)) => format!("{}…", &n[..i]),
+            None => n.clone(),
+        })
+        .collect()
+}
+
+/// The longest name's length in characters, as pixels are reckoned from it.
+fn longest(names: &[String]) -> u32 {
+    names
+        .iter()
+        .map(|n| n.chars().count())
+        .max()
+        .unwrap_or(0)
+        .min(LABEL_CHARS + 1) as u32
+}
+
+/// A table read from a file sizes a drawing only within the task limits: a damaged file with
+/// a million rows is refused, not drawn a kilometre high.
+fn check_size(path: &Path, states: usize, actions: usize) -> Result<(), ReportError> {
+    use crate::task::{MAX_ACTIONS, MAX_STATES};
+    if states > MAX_STATES || actions > MAX_ACTIONS {
+        return Err(ReportError::Input {
+            path: path.display().to_string(),
+            message: format!(
+                "{states} states × {actions} actions is beyond any task ({MAX_STATES} × {MAX_ACTIONS} at most): a damaged file?"
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Longest label drawn for a state or action name.
+const LABEL_CHARS: usize = 24;
+
+/// An axis tick: no "-0.0" for a value that rounds to zero, no trailing "." or zeros.
+fn tick(v: &f64) -> String {
+    let v = if v.abs() < 5e-4 { 0.0 } else { *v };
+    let s = format!("{v:.3}");
+    let s = if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.')
+    } else {
+        &s
+    };
+    s.to_string()
 }
 
 /// Colours for actions (up to nine distinct, then repeating).
@@ -297,10 +367,18 @@ const ACTION_COLORS: [RGBColor; 9] = [
 /// The greedy action of every state over time: one band per state, coloured by action.
 fn policy_plot(
     changes: &[(u64, Vec<usize>)],
-    action_names: &[String],
+    names: (&[String], &[String]),
     last_step: u64,
     path: &Path,
 ) -> Result<(), ReportError> {
+    let (state_names, action_names) = (label_names(names.0), label_names(names.1));
+    let widest = changes.iter().map(|(_, p)| p.len()).max().unwrap_or(0);
+    let most = changes
+        .iter()
+        .flat_map(|(_, p)| p.iter().map(|a| a + 1))
+        .max()
+        .unwrap_or(0);
+    check_size(path, widest, most.max(action_names.len()))?;
     let e = draw_err(path);
     let n_s = changes
         .iter()
@@ -316,16 +394,23 @@ fn policy_plot(
             .unwrap_or(1),
     );
     let x_max = last_step.max(changes.last().map_or(0, |c| c.0) + 1) as f64;
-    let root =
-        SVGBackend::new(path, (1000, (140 + 26 * n_s.max(n_a as i32)) as u32)).into_drawing_area();
+    let legend_w = 60 + 7 * longest(&action_names);
+    let label_w = 60.max(7 * longest(&state_names) + 20);
+    let root = SVGBackend::new(
+        path,
+        (800 + legend_w, (140 + 26 * n_s.max(n_a as i32)) as u32),
+    )
+    .into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    // The legend has its own strip to the right: inside the plot it covered the bands.
+    let (plot, legend) = root.split_horizontally(800);
     let title = "greedy policy over time (colour = action)";
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(&plot)
         .caption(title, ("sans-serif", 18))
         .margin(10)
-        .margin_right(180)
+        .margin_right(30)
         .x_label_area_size(35)
-        .y_label_area_size(60)
+        .y_label_area_size(label_w)
         .build_cartesian_2d(0f64..x_max, (0..n_s - 1).into_segmented())
         .map_err(|x| e(x.to_string()))?;
     chart
@@ -334,7 +419,8 @@ fn policy_plot(
         .x_desc("step")
         .y_desc("state")
         .y_labels(n_s as usize)
-        .y_label_formatter(&|v| segment_label("s", v))
+        .y_label_formatter(&|v| segment_name("s", &state_names, v))
+        .x_label_formatter(&tick)
         .draw()
         .map_err(|x| e(x.to_string()))?;
     let mut bands = Vec::new();
@@ -358,20 +444,18 @@ fn policy_plot(
     for a in 0..n_a {
         let color = ACTION_COLORS[a % ACTION_COLORS.len()];
         let name = action_names.get(a).map_or("", String::as_str);
-        chart
-            .draw_series(std::iter::empty::<Rectangle<(f64, SegmentValue<i32>)>>())
-            .map_err(|x| e(x.to_string()))?
-            .label(format!("a{} {name}", a + 1))
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], color.filled()));
+        let y = 50 + 20 * a as i32;
+        legend
+            .draw(&Rectangle::new([(5, y - 5), (15, y + 5)], color.filled()))
+            .map_err(|x| e(x.to_string()))?;
+        legend
+            .draw(&Text::new(
+                format!("a{} {name}", a + 1),
+                (22, y - 7),
+                ("sans-serif", 14),
+            ))
+            .map_err(|x| e(x.to_string()))?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .margin(5)
-        .border_style(BLACK)
-        .background_style(WHITE)
-        .draw()
-        .map_err(|x| e(x.to_string()))?;
     root.present().map_err(|x| e(x.to_string()))?;
     Ok(())
 }

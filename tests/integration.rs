@@ -32,6 +32,7 @@ mod pty_link_owner;
 mod pty_server;
 mod replay_fixtures;
 mod replay_roundtrip;
+mod report_plots;
 mod resume_checks;
 mod run_cli;
 mod run_fixed_keys;

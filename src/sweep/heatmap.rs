@@ -1,5 +1,6 @@
 //! SVG heatmaps of a sweep over the (α, γ) grid, one value per cell with its number printed
-//! in it, like thesis Figs 3.9–3.12. Empty cells (no success, not run) are grey.
+//! in it, like thesis Figs 3.9–3.12, and a colour scale beside it from the lowest value to the
+//! highest. Empty cells (no success, not run) are grey.
 
 use std::path::{Path, PathBuf};
 
@@ -77,11 +78,54 @@ fn colour(t: f64) -> RGBColor {
     RGBColor((55.0 + 200.0 * r) as u8, (55.0 + 180.0 * g) as u8, 80)
 }
 
+/// Width of the colour scale's strip, in pixels.
+const SCALE_W: u32 = 110;
+
+/// The colour scale: a bar from the highest value (top) to the lowest, labelled at both
+/// ends, and which end is good.
+fn draw_scale<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    m: &Map<'_>,
+    lo: f64,
+    hi: f64,
+) -> Result<(), String> {
+    let (top, bottom, x) = (70i32, 470i32, 10i32);
+    let n = 40;
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    for i in 0..n {
+        // Band i from the top: value falling from hi to lo.
+        let value = hi - (hi - lo) * (f64::from(i) + 0.5) / f64::from(n);
+        let t = (value - lo) / span;
+        let fill = colour(if m.low_is_good { t } else { 1.0 - t });
+        let y0 = top + (bottom - top) * i / n;
+        let y1 = top + (bottom - top) * (i + 1) / n;
+        area.draw(&Rectangle::new([(x, y0), (x + 20, y1)], fill.filled()))
+            .map_err(|e| e.to_string())?;
+    }
+    area.draw(&Rectangle::new([(x, top), (x + 20, bottom)], BLACK))
+        .map_err(|e| e.to_string())?;
+    let font = ("sans-serif", 13);
+    let value = |v: f64| format!("{v:.prec$}", prec = m.digits);
+    area.draw(&Text::new(value(hi), (x + 26, top - 6), font))
+        .map_err(|e| e.to_string())?;
+    area.draw(&Text::new(value(lo), (x + 26, bottom - 8), font))
+        .map_err(|e| e.to_string())?;
+    let good = if m.low_is_good {
+        "low is good"
+    } else {
+        "high is good"
+    };
+    area.draw(&Text::new(good, (x - 4, bottom + 16), font))
+        .map_err(|e| e.to_string())?;
+    Ok(())
+}
+
 fn draw(r: &SweepResult, m: &Map<'_>, path: &Path) -> Result<(), String> {
     let (na, ng) = (r.spec.alphas.len(), r.spec.gammas.len());
-    let root = SVGBackend::new(path, (760, 560)).into_drawing_area();
+    let root = SVGBackend::new(path, (760 + SCALE_W, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let mut chart = ChartBuilder::on(&root)
+    let (plot, scale) = root.split_horizontally(760);
+    let mut chart = ChartBuilder::on(&plot)
         .caption(&m.title, ("sans-serif", 15))
         .margin(12)
         .x_label_area_size(45)
@@ -140,6 +184,9 @@ fn draw(r: &SweepResult, m: &Map<'_>, path: &Path) -> Result<(), String> {
     }
     chart.draw_series(rects).map_err(|e| e.to_string())?;
     chart.draw_series(texts).map_err(|e| e.to_string())?;
+    if !present.is_empty() {
+        draw_scale(&scale, m, lo, hi)?;
+    }
     root.present().map_err(|e| e.to_string())?;
     Ok(())
 }
