@@ -438,6 +438,18 @@ fn pipelined_reading(brick: &mut Brick, i: u32) -> Result<Observation, BrickErro
 /// hang. Leaves the brick pipelining as it found it. The date is filled in; storing is the
 /// caller's.
 pub fn probe(brick: &mut Brick, n: u32, transport: LinkKind, bt_address: &str) -> ProbeOutcome {
+    probe_with_progress(brick, n, transport, bt_address, &mut |_| {})
+}
+
+/// [`probe`], calling `progress(i)` after observation `i` of `n` (a Bluetooth probe of 200
+/// takes more than half a minute: the person is told it is going on).
+pub fn probe_with_progress(
+    brick: &mut Brick,
+    n: u32,
+    transport: LinkKind,
+    bt_address: &str,
+    progress: &mut dyn FnMut(u32),
+) -> ProbeOutcome {
     let was = brick.pipelining();
     let mut pipelined = Vec::new();
     let mut single = Vec::new();
@@ -473,6 +485,7 @@ pub fn probe(brick: &mut Brick, n: u32, transport: LinkKind, bt_address: &str) -
             pipelined.push(p.elapsed);
             single.push(s.elapsed);
         }
+        progress(i);
     }
     brick.set_pipeline(was);
     if n >= 2 {

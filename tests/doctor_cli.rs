@@ -184,3 +184,18 @@ fn an_unknown_task_is_a_bad_argument_found_before_the_link_opens() {
     assert!(!stdout.contains("open link"), "{stdout}");
     assert!(!err.contains("open link"), "{err}");
 }
+
+#[test]
+fn the_pipelining_probe_says_it_is_running() {
+    let out = assert_cmd::Command::cargo_bin("nxt-learn")
+        .unwrap()
+        .env_remove("RUST_LOG")
+        .args(["doctor", "--port", "sim", "--probe", "5"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("probing pipelining: 5 pipelined observations"),
+        "{err}"
+    );
+}

@@ -476,10 +476,45 @@ fn probe_pipelining(brick: &mut Brick, n: u32, bt_address: &str, report: &mut Re
         );
         return;
     }
-    let rec = pipeline::probe(brick, n, kind, bt_address);
+    eprintln!(
+        "probing pipelining: {n} pipelined observations, each checked against one read at a time{}…",
+        if kind == LinkKind::Bluetooth {
+            " (about 0.2 s each over Bluetooth)"
+        } else {
+            ""
+        }
+    );
+    let bar = crate::progress::bar(u64::from(n), false, "observations");
+    let rec = pipeline::probe_with_progress(brick, n, kind, bt_address, &mut |i| {
+        bar.set_position(u64::from(i))
+    });
+    bar.finish_and_clear();
     let stored = if kind == LinkKind::Bluetooth {
-        match ProbeStore::open_default().and_then(|s| s.put(&rec).map(|()| s)) {
-            Ok(s) => format!(" (stored for {bt_address} in {})", s.path().display()),
+        let store = ProbeStore::open_default();
+        let earlier = store
+            .as_ref()
+            .ok()
+            .and_then(|s| s.get(bt_address).ok().flatten());
+        match store.and_then(|s| store_probe(&s, &rec, earlier.as_ref()).map(|m| (s, m))) {
+            Ok((s, Kept::Replaced)) => {
+                format!(" (stored for {bt_address} in {})", s.path().display())
+            }
+            Ok((s, Kept::EarlierPass(date))) => {
+                report.warn(
+                    "probe store",
+                    format!(
+                        "this failure looks like interference (the probe passed {} of its observations, then a reply was missing, late or not the one asked for): the pass of {date} stays in {}",
+                        rec.passed,
+                        s.path().display()
+                    ),
+                    "close any other program using the port (a second client on a virtual-brick pty does this too) and run doctor again; a failure with nothing else on the port replaces the pass",
+                );
+                String::new()
+            }
+            Ok((s, Kept::ReplacedPass(date))) => format!(
+                " (stored for {bt_address} in {}, replacing the pass of {date})",
+                s.path().display()
+            ),
             Err(e) => {
                 report.warn(
                     "probe store",
@@ -505,6 +540,38 @@ fn probe_pipelining(brick: &mut Brick, n: u32, bt_address: &str, report: &mut Re
         );
     }
     report.pipelining = Some(rec);
+}
+
+/// What storing a probe result did.
+#[derive(Debug, PartialEq)]
+enum Kept {
+    /// The new result is stored.
+    Replaced,
+    /// The new result (a failure) replaced a pass of this date.
+    ReplacedPass(String),
+    /// A failure that looks like interference: the earlier pass of this date is kept.
+    EarlierPass(String),
+}
+
+/// Store `rec` unless it is a failure after some observations passed while the store holds
+/// a pass for this brick: a brick that pipelined reliably before and now loses a reply
+/// midway is more likely shared with another client than broken.
+fn store_probe(
+    store: &ProbeStore,
+    rec: &pipeline::ProbeRecord,
+    earlier: Option<&pipeline::ProbeRecord>,
+) -> Result<Kept, pipeline::StoreError> {
+    match earlier.filter(|e| e.ok && !rec.ok) {
+        Some(e) if rec.passed > 0 => Ok(Kept::EarlierPass(e.date.clone())),
+        Some(e) => {
+            store.put(rec)?;
+            Ok(Kept::ReplacedPass(e.date.clone()))
+        }
+        None => {
+            store.put(rec)?;
+            Ok(Kept::Replaced)
+        }
+    }
 }
 
 fn render(report: &Report) -> String {
@@ -569,5 +636,48 @@ mod tests {
         assert!(h.contains("scripts/install-udev-rule"));
         let h = link_hint(LinkKind::Bluetooth, &LinkError::NotFound("x".into())).unwrap();
         assert!(h.contains("rfcomm bind"));
+    }
+}
+
+#[cfg(test)]
+mod store_tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn record(ok: bool, passed: u32, date: &str) -> pipeline::ProbeRecord {
+        pipeline::ProbeRecord {
+            bt_address: "00:16:53:0a:0b:0c".into(),
+            transport: LinkKind::Bluetooth,
+            ok,
+            passed,
+            observations: 200,
+            pipelined_ms: Some(49.7),
+            one_at_a_time_ms: Some(125.0),
+            date: date.into(),
+            detail: String::new(),
+        }
+    }
+
+    #[test]
+    fn a_midway_failure_after_a_pass_keeps_the_pass_and_says_so() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = ProbeStore::in_dir(dir.path());
+        let pass = record(true, 200, "2026-12-01T10:00:00Z");
+        assert_eq!(store_probe(&store, &pass, None).unwrap(), Kept::Replaced);
+        let get = || store.get("00:16:53:0a:0b:0c").unwrap().unwrap();
+        // 17 observations fine, then a reply went missing: another client on the port?
+        let midway = record(false, 17, "2026-12-02T10:00:00Z");
+        assert_eq!(
+            store_probe(&store, &midway, Some(&get())).unwrap(),
+            Kept::EarlierPass("2026-12-01T10:00:00Z".into())
+        );
+        assert!(get().ok, "the pass stays");
+        // Failing from the first observation: the brick, not a neighbour; replaced, and said.
+        let at_once = record(false, 0, "2026-12-03T10:00:00Z");
+        assert_eq!(
+            store_probe(&store, &at_once, Some(&get())).unwrap(),
+            Kept::ReplacedPass("2026-12-01T10:00:00Z".into())
+        );
+        assert!(!get().ok);
     }
 }
