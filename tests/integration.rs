@@ -16,6 +16,7 @@ mod dashboard_cli;
 mod dashboard_end;
 mod doctor_cli;
 mod doctor_pipelining;
+mod hangup;
 mod input_conflicts;
 mod input_validation;
 mod interop_nxt_python;

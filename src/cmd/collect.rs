@@ -116,11 +116,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("cannot set up the brick on {sel}"))?;
 
     let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        // Without the handler Ctrl-C still stops the process; we only lose the early save.
-        if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
-            tracing::warn!("cannot catch signal {sig}: {e}; Ctrl-C will not save the counts");
-        }
+    // Without a handler Ctrl-C still stops the process; we only lose the early save.
+    for (sig, e) in super::stop_on_signals(&stop) {
+        tracing::warn!("cannot catch signal {sig}: {e}; Ctrl-C will not save the counts");
     }
     let mut counts = TransitionCounts::zeros(task.state_names(), task.action_names());
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);

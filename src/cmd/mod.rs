@@ -19,6 +19,27 @@ macro_rules! out {
     }};
 }
 
+/// Set `flag` on SIGINT, SIGTERM and (Unix) SIGHUP, so a long-running subcommand stops the
+/// way it stops for Ctrl-C, cleaning up what it made, when its terminal closes or it is
+/// killed politely. The signals that could not be caught are returned.
+pub(crate) fn stop_on_signals(
+    flag: &std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> Vec<(i32, std::io::Error)> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    #[cfg(unix)]
+    let signals = [SIGINT, SIGTERM, signal_hook::consts::SIGHUP];
+    #[cfg(not(unix))]
+    let signals = [SIGINT, SIGTERM];
+    signals
+        .into_iter()
+        .filter_map(|sig| {
+            signal_hook::flag::register(sig, std::sync::Arc::clone(flag))
+                .err()
+                .map(|e| (sig, e))
+        })
+        .collect()
+}
+
 pub mod bench;
 pub mod collect;
 pub mod dashboard;

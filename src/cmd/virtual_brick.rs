@@ -154,13 +154,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("building the virtual brick in world {:?}", args.world))?;
     let stop = Arc::new(AtomicBool::new(false));
     // A closed terminal (SIGHUP) too: the server removes its symlink on the way out.
-    for sig in [
-        signal_hook::consts::SIGTERM,
-        signal_hook::consts::SIGINT,
-        signal_hook::consts::SIGHUP,
-    ] {
-        signal_hook::flag::register(sig, Arc::clone(&stop))
-            .context("installing the SIGTERM/SIGINT/SIGHUP handler")?;
+    if let Some((sig, e)) = super::stop_on_signals(&stop).pop() {
+        anyhow::bail!("cannot catch signal {sig}: {e}");
     }
     // Opened once the handlers are in place: a signal from then on removes the link.
     let mut server =
@@ -217,9 +212,9 @@ fn run_usb(args: Args) -> anyhow::Result<ExitCode> {
             })?);
     }
     let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(sig, Arc::clone(&stop))
-            .context("installing the SIGTERM/SIGINT handler")?;
+    // The bus's temporary directory and its command go away on any of them.
+    if let Some((sig, e)) = super::stop_on_signals(&stop).pop() {
+        anyhow::bail!("cannot catch signal {sig}: {e}");
     }
     let opts = usb_bus::UsbBusOptions {
         faults: args.usb.usb_faults,
