@@ -11,7 +11,7 @@ use std::time::Duration;
 fn collect_saves_its_counts_on_a_hang_up() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("counts.json");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+    let child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
         .env_remove("RUST_LOG")
         .args(["collect", "--port", "sim", "--steps", "100000", "--out"])
         .arg(&out)
