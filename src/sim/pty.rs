@@ -143,11 +143,22 @@ impl PtyServer {
     }
 }
 
-/// True when `target` is a character device that exists: a pty whose master is still held
-/// (a pty vanishes from /dev/pts when its last master closes).
+/// True when `target` is a pty whose master is still held. On Linux a pty vanishes from
+/// /dev/pts when its last master closes; elsewhere (macOS keeps its /dev/ttys* nodes) a
+/// slave without a master cannot be opened.
 fn live_pty(target: &Path) -> bool {
     use std::os::unix::fs::FileTypeExt;
-    std::fs::metadata(target).is_ok_and(|m| m.file_type().is_char_device())
+    let exists = std::fs::metadata(target).is_ok_and(|m| m.file_type().is_char_device());
+    if cfg!(target_os = "linux") || !exists {
+        return exists;
+    }
+    use std::os::unix::fs::OpenOptionsExt;
+    std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .custom_flags(nix::libc::O_NOCTTY | nix::libc::O_NONBLOCK)
+        .open(target)
+        .is_ok()
 }
 
 impl Drop for PtyServer {
