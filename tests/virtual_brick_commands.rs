@@ -614,7 +614,15 @@ fn a_synced_pair_stops_together_at_the_limit() {
 
 #[test]
 fn battery_sags_under_load_and_drains_with_use() {
+    // Drain is the battery-drain fault's; without it the charge stays (below).
+    for drains in [true, false] {
+        battery_under_load(drains);
+    }
+}
+
+fn battery_under_load(drains: bool) {
     let mut r = Rig::new();
+    r.b.set_battery_drain(drains);
     let mv = |r: &mut Rig| {
         let b = r.ask(&[0x00, 0x0B]).unwrap();
         u16::from_le_bytes([b[3], b[4]])
@@ -635,8 +643,12 @@ fn battery_sags_under_load_and_drains_with_use() {
     }
     r.wait(Duration::from_secs(1));
     let rested = mv(&mut r);
-    assert!(
-        rested > loaded && rested < idle,
-        "drained: {idle} → {rested} mV"
-    );
+    if drains {
+        assert!(
+            rested > loaded && rested < idle,
+            "drained: {idle} → {rested} mV"
+        );
+    } else {
+        assert_eq!(rested, idle, "no drain without the fault");
+    }
 }
