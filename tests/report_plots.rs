@@ -86,3 +86,41 @@ fn sweep_heatmaps_have_a_colour_scale() {
     let svg = std::fs::read_to_string(out.join("heatmap-step-learned.svg")).unwrap();
     assert!(texts(&svg).iter().any(|(_, t)| t == "low is good"));
 }
+
+#[test]
+fn a_table_beyond_any_task_is_refused_not_drawn() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    nxt()
+        .args([
+            "--task",
+            "wander1",
+            "--speed",
+            "max",
+            "--quiet",
+            "--no-keys",
+        ])
+        .args(["--steps", "20", "--run-dir"])
+        .arg(&run)
+        .assert()
+        .success();
+    // A damaged q.json: 100 000 states of visits would size a drawing 2.8 million px high.
+    let path = run.join("q.json");
+    let mut q: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    q["visits"] = serde_json::json!(vec![vec![1u64; 4]; 100_000]);
+    std::fs::write(&path, serde_json::to_vec(&q).unwrap()).unwrap();
+    let out = nxt()
+        .arg("report")
+        .arg(&run)
+        .arg("--out")
+        .arg(tmp.path().join("plots"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("100000 states × 4 actions is beyond any task"),
+        "{err}"
+    );
+}
