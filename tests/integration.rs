@@ -4,15 +4,21 @@
 //! Run one area with `cargo nextest run -E 'test(/^usb_emulated::/)'` or
 //! `cargo test --test integration usb_emulated::`.
 
+mod closed_pipe;
 mod common;
 
 mod bench_cli;
 mod brick_keepalive;
 mod brick_observe;
 mod brick_safety;
+mod cli_hints;
 mod dashboard_browser;
+mod dashboard_cli;
+mod dashboard_end;
 mod doctor_cli;
 mod doctor_pipelining;
+mod hangup;
+mod input_conflicts;
 mod input_validation;
 mod interop_nxt_python;
 mod learning_collect;
@@ -25,11 +31,14 @@ mod link_bluetooth;
 mod link_hardware;
 mod pipeline_choose;
 mod pipelining;
+mod pty_link_owner;
 mod pty_server;
 mod replay_fixtures;
 mod replay_roundtrip;
+mod report_plots;
 mod resume_checks;
 mod run_cli;
+mod run_fixed_keys;
 mod run_health;
 mod run_history;
 mod run_keys;
@@ -43,6 +52,7 @@ mod virtual_brick_iomap_layout;
 mod virtual_brick_link;
 mod virtual_brick_loader;
 mod windows_wine;
+mod wording;
 mod world_calibration;
 mod world_load;
 mod world_physics;

@@ -47,9 +47,12 @@ pub struct Args {
     /// Steps to collect (the thesis collected 7200, 30 minutes; 1 … 100000000).
     #[arg(long, default_value_t = 7200, value_parser = super::ranges::steps)]
     pub steps: u64,
-    /// Where to write the counts JSON.
+    /// Where to write the counts JSON (an existing file only with --force).
     #[arg(long, default_value = "counts.json")]
     pub out: PathBuf,
+    /// Replace an existing --out file.
+    #[arg(long)]
+    pub force: bool,
     /// Seed of the random actions (and of the virtual world with --port sim).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -92,6 +95,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
         (Speed::Realtime, _) => WallClock::shared(),
     };
+    // Before the link opens: a collection can be half an hour of robot work.
+    if args.out.exists() && !args.force {
+        bail!(
+            "{} already exists (an earlier collection?): pass --force to replace it, or another --out",
+            args.out.display()
+        );
+    }
     let mut opts = OpenOptions::new(clock.clone());
     opts.seed = args.seed;
     opts.timeout = args.timeout;
@@ -106,11 +116,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("cannot set up the brick on {sel}"))?;
 
     let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        // Without the handler Ctrl-C still stops the process; we only lose the early save.
-        if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
-            tracing::warn!("cannot catch signal {sig}: {e}; Ctrl-C will not save the counts");
-        }
+    // Without a handler Ctrl-C still stops the process; we only lose the early save.
+    for (sig, e) in super::stop_on_signals(&stop) {
+        tracing::warn!("cannot catch signal {sig}: {e}; Ctrl-C will not save the counts");
     }
     let mut counts = TransitionCounts::zeros(task.state_names(), task.action_names());
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
@@ -160,12 +168,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             "out": args.out,
             "counts": counts.counts,
         });
-        println!("{v}");
+        outln!("{v}")?;
     } else {
-        println!(
+        outln!(
             "collected {done} transitions on {sel}; wrote {}",
             args.out.display()
-        );
+        )?;
     }
     Ok(ExitCode::SUCCESS)
 }

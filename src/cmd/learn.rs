@@ -56,7 +56,8 @@ pub struct LinkArgs {
     /// (exchange N of the run, reply-required telegrams only), disconnect@MS (once per run,
     /// MS after the first link opened; disconnect@MS/every: after every reopen too),
     /// stall@MS (MS after a link opened the robot's wheels are held: powered motors, still
-    /// tachos), drop-back-to-back (the brick loses replies sent back to back).
+    /// tachos), drop-back-to-back (the brick loses replies sent back to back), battery-drain
+    /// (the virtual battery drains with use; without it, it never runs flat).
     #[arg(long = "fault", value_name = "FAULT", value_parser = ranges::fault)]
     pub faults: Vec<Fault>,
     /// Observation plan: auto (pipelined on a brick whose `nxt-learn doctor` pipelining
@@ -285,11 +286,38 @@ fn new_run_dir(cfg: &mut RunConfig) -> anyhow::Result<PathBuf> {
     Ok(d)
 }
 
+/// `--task` and `--config` together must name the same task: the config file is what runs,
+/// so a `--task` that says otherwise would be ignored without a word. A name or file that does
+/// not load is left to the run to report.
+fn check_task_and_config(args: &Args) -> anyhow::Result<()> {
+    let (Some(task), Some(config)) = (&args.task, &args.config) else {
+        return Ok(());
+    };
+    if matches!(args.link.port, Some(LinkSelector::Replay { .. })) {
+        return Ok(());
+    }
+    let named = crate::task::Task::load(task).map(|t| t.name().to_string());
+    let file = crate::configs::read_path(config)
+        .ok()
+        .and_then(|src| crate::task::Task::from_source(&src).ok());
+    if let (Ok(named), Some(file)) = (named, file) {
+        if named != file.name() {
+            anyhow::bail!(
+                "--task {task} and --config {} disagree: the file is task {}; leave out --task to run it, or give the config of {named}",
+                config.display(),
+                file.name()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Run `nxt-learn learn`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    check_task_and_config(&args)?;
     let mut cfg = run_config(&args);
     let json = args.out.json;
-    let _dashboard = if args.out.dashboard.is_some() {
+    let dashboard = if args.out.dashboard.is_some() {
         let dir = match &args.resume {
             Some(d) => d.clone(),
             None => new_run_dir(&mut cfg)?,
@@ -298,27 +326,31 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
-    let summary = match &args.resume {
-        Some(dir) => {
+    let result = match &args.resume {
+        Some(dir) => (|| {
             if args.link.port.is_none() {
                 cfg.port = run::checkpoint_port(dir)
                     .with_context(|| format!("cannot resume {}", dir.display()))?;
             }
             run::resume(dir, cfg, Hooks::default())
-                .with_context(|| format!("cannot resume {}", dir.display()))?
-        }
+                .with_context(|| format!("cannot resume {}", dir.display()))
+        })(),
         None => {
             let port = cfg.port.to_string();
             if let LinkSelector::Replay { file } = &cfg.port {
                 let file = file.clone();
-                replay(&args, cfg, &file).with_context(|| format!("replaying {port}"))?
+                replay(&args, cfg, &file).with_context(|| format!("replaying {port}"))
             } else {
                 run::learn(cfg, Hooks::default())
-                    .with_context(|| format!("learning {} on {port}", cfg_task(&args)))?
+                    .with_context(|| format!("learning {} on {port}", cfg_task(&args)))
             }
         }
     };
-    Ok(report_end(&summary, json))
+    // The page shows how the run ended before the server goes.
+    if let Some(d) = dashboard {
+        d.finish();
+    }
+    Ok(report_end(&result?, json))
 }
 
 fn cfg_task(args: &Args) -> &str {
@@ -417,6 +449,14 @@ pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
             eprintln!("error: at step {}: {why}", s.steps);
             ExitCode::from(2)
         }
+        ExitReason::BrickFailed(why) if s.port.starts_with("replay:") => {
+            eprintln!(
+                "error: the replay stopped at step {}: {why}\n{}",
+                s.steps,
+                replay_hint(&s.port, s.steps)
+            );
+            ExitCode::from(2)
+        }
         ExitReason::BrickFailed(why) => {
             eprintln!(
                 "error: the brick failed at step {}: {why}\n{}",
@@ -437,7 +477,11 @@ pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
             eprintln!(
                 "error: battery low at step {}: {why}; the motors are off\n{}",
                 s.steps,
-                fix_then_resume("charge or swap the batteries", &dir, &s.port)
+                fix_then_resume(
+                    "charge or swap the batteries (or pass --battery-floor-mv 0 to run on regardless)",
+                    &dir,
+                    &s.port
+                )
             );
             ExitCode::from(2)
         }
@@ -463,6 +507,32 @@ fn fix_then_resume(fix: &str, dir: &dyn std::fmt::Display, port: &str) -> String
         return resume_hint(dir, port);
     }
     format!("the run is saved; {fix}, then continue with: nxt-learn --resume {dir} --port {port}")
+}
+
+/// Why a replay parted from its recording at `step`: a pause the recording holds at or
+/// before it (the live run sent motor-off and keep-alive telegrams while paused, which a
+/// replay does not send again), else the general causes.
+fn replay_hint(port: &str, step: u64) -> String {
+    let file = port.trim_start_matches("replay:");
+    let paused = crate::trace::read_trace(std::path::Path::new(file))
+        .ok()
+        .and_then(|t| {
+            t.records
+                .iter()
+                .filter_map(|r| match r {
+                    crate::trace::Record::Event(e) if e.kind == "pause" && e.step <= step => {
+                        Some(e.step)
+                    }
+                    _ => None,
+                })
+                .next_back()
+        });
+    match paused {
+        Some(p) => format!(
+            "the recording was paused at step {p}, and a replay does not repeat a pause (it is wall time, and the paused run's telegrams differ); the replay is saved, and --steps {p} replays the part before the pause"
+        ),
+        None => resume_hint(&"", port),
+    }
 }
 
 /// What to do after a failed run. A replay that diverged or ended will fail the same way

@@ -48,6 +48,14 @@ pub(super) fn load_checked(run_dir: &Path) -> Result<(Checkpoint<Agent>, Task), 
         ))
         .into());
     }
+    if cp.total_steps > crate::task::MAX_STEPS {
+        return Err(invalid(format!(
+            "total_steps {} is beyond the most a run may have ({})",
+            cp.total_steps,
+            crate::task::MAX_STEPS
+        ))
+        .into());
+    }
     if cp.config_version == 0 {
         return Err(invalid("config_version is 0: versions count from 1".into()).into());
     }
@@ -102,7 +110,7 @@ pub(super) fn edit_while_stopped(
                 path.display()
             ))
         })?;
-    task.diff(&newer).map_err(|e| {
+    let changes = task.diff(&newer).map_err(|e| {
         RunError::Usage(format!(
             "{} was edited while the run was stopped, and the edit changes the task's {} ({}): the checkpoint's Q-table does not fit it; {put_back}",
             path.display(),
@@ -110,5 +118,17 @@ pub(super) fn edit_while_stopped(
             e.detail
         ))
     })?;
+    let fixed: Vec<String> = changes
+        .iter()
+        .filter(|c| crate::task::FIXED_PER_RUN.contains(&c.key.as_str()))
+        .map(|c| c.to_string())
+        .collect();
+    if !fixed.is_empty() {
+        return Err(RunError::Usage(format!(
+            "{} was edited while the run was stopped, and the edit changes {}: a run keeps the name, world and steps it started with (its total changes with --steps N); {put_back}",
+            path.display(),
+            fixed.join(", ")
+        )));
+    }
     Ok(Some(text))
 }

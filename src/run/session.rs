@@ -122,6 +122,12 @@ pub(super) fn learn_task<'h>(
             dir_path.display()
         )));
     }
+    if dir_path.exists() && !dir_path.is_dir() {
+        return Err(RunError::Usage(format!(
+            "{} is a file, not a directory: give --run-dir a new or empty directory",
+            dir_path.display()
+        )));
+    }
     let task = task.with_agent(cfg.agent).map_err(RunError::Usage)?;
     let created = !dir_path.exists();
     let dir = RunDir::create(&dir_path)?;
@@ -223,6 +229,18 @@ pub fn resume_observed<'h>(
             cp.step
         )));
     }
+    // A total at or below the checkpoint's step would end the run before its first step and
+    // rewrite its summary and checkpoint with a total it is already past.
+    if let Some(s) = cfg.steps.filter(|&s| !cp.finished && s <= cp.step) {
+        return Err(RunError::Usage(format!(
+            "{} stopped at step {} of {}; --steps {s} is not past it: pass --steps N (more than {}) or leave --steps out to continue to {}",
+            run_dir.display(),
+            cp.step,
+            cp.total_steps,
+            cp.step,
+            cp.total_steps
+        )));
+    }
     let learned_by = cp.agent.kind();
     if let Some(asked) = cfg.agent.filter(|k| *k != learned_by) {
         return Err(RunError::Usage(format!(
@@ -263,7 +281,8 @@ pub fn resume_observed<'h>(
         edit,
     };
     start(cfg, hooks, observers, p).map_err(|e| {
-        if holds_steps(run_dir) {
+        // A refusal before the link opened changed nothing: its own message says what to do.
+        if holds_steps(run_dir) && !matches!(e, RunError::Usage(_)) {
             RunError::Kept {
                 dir: run_dir.to_path_buf(),
                 cause: Box::new(e),
@@ -298,8 +317,16 @@ fn start<'h>(
     let port = effective_port(&cfg.port, &p.task);
     let mut connector = connect(&cfg, &port, &clock, p.total);
     if cfg.speed == Speed::Max && !connector.supports_virtual_time() {
+        let instead = if p.start_step > 0 {
+            format!(
+                "; this run was on {0}: resume it there in real time (leave out --speed max), or on the virtual brick with --port sim --speed max",
+                cfg.port
+            )
+        } else {
+            String::new()
+        };
         return Err(RunError::Usage(format!(
-            "--speed max runs simulated time and needs --port sim or --port replay:FILE, not {}",
+            "--speed max runs simulated time and needs --port sim or --port replay:FILE, not {}{instead}",
             cfg.port
         )));
     }
