@@ -134,10 +134,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         return learning(&args);
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&tables)?);
+        outln!("{}", serde_json::to_string_pretty(&tables)?)?;
     } else {
         for t in &tables {
-            println!("{t}");
+            outln!("{t}")?;
         }
     }
     Ok(ExitCode::SUCCESS)
@@ -172,9 +172,9 @@ fn learning(args: &Args) -> anyhow::Result<ExitCode> {
     };
     let rows = learning::run(&spec)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&rows)?);
+        outln!("{}", serde_json::to_string_pretty(&rows)?)?;
     } else {
-        println!("{}", learning::table(&rows, &spec));
+        outln!("{}", learning::table(&rows, &spec))?;
     }
     Ok(ExitCode::SUCCESS)
 }
