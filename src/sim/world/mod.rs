@@ -101,7 +101,17 @@ fn wrap_angle(a: f64) -> f64 {
         return 0.0;
     }
     let tau = std::f64::consts::TAU;
-    let r = a.rem_euclid(tau);
+    // `rem_euclid` is `a % tau` (exact: `a` itself when |a| < tau) plus tau when negative;
+    // its `fmod` is worth skipping in the common case, with the same result.
+    let r = if a.abs() < tau {
+        if a < 0.0 {
+            a + tau
+        } else {
+            a
+        }
+    } else {
+        a.rem_euclid(tau)
+    };
     if r > std::f64::consts::PI {
         r - tau
     } else {
@@ -193,6 +203,29 @@ pub struct World {
     /// The wheels are held (the `stall@MS` fault): they neither turn nor move the body.
     jammed: bool,
     rng: ChaCha8Rng,
+    /// What the physics derives from `pose`, kept in step with it.
+    around: Around,
+    /// A second [`Around`] for the pose a sub-step moves to, swapped in when it does (its
+    /// buffer is reused, so a step allocates nothing).
+    next: Around,
+    /// The motor lag factors `exp(-h / tau)` already computed, by the bits of `-h / tau`.
+    lag: [(u64, f64); 3],
+}
+
+/// What the physics derives from one pose, computed once per pose rather than once per
+/// question: the walls near the body, the heading's sine and cosine, the outline, whether it
+/// overlaps a wall. The same functions of the same numbers give the same bits, so reusing
+/// them changes nothing but the time.
+#[derive(Debug, Clone, Default)]
+struct Around {
+    /// Indices into `World::segments` of the walls [`World::near`] yields for the pose, in
+    /// order (the order of the rolling limits depends on it).
+    near: Vec<usize>,
+    /// `fmath::sin_cos(heading)` and the body outline, when a wall is near (nothing asks for
+    /// them otherwise).
+    shape: Option<((f64, f64), [Vec2; 6])>,
+    /// Whether the body overlaps a wall at the pose.
+    overlaps: bool,
 }
 
 impl World {
@@ -215,7 +248,11 @@ impl World {
             blocked: false,
             jammed: false,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            around: Around::default(),
+            next: Around::default(),
+            lag: [(f64::NAN.to_bits(), f64::NAN); 3],
         };
+        w.refresh_around();
         w.update_contacts();
         w
     }
@@ -278,9 +315,14 @@ impl World {
             .unwrap_or(0.0)
             * deg_to_cm;
         let wanted = self.rolled(right, left, 0.0);
-        let (got, collided) = match self.roll(right, left) {
+        let mut next = std::mem::take(&mut self.next);
+        let (got, collided) = match self.roll(right, left, wanted, &mut next) {
             Some(rolled) => rolled,
-            None => self.unstick(wanted),
+            None => {
+                let (p, c) = self.unstick(wanted);
+                self.fill_around(p, &mut next);
+                (p, c)
+            }
         };
         let asked = (right + left).abs() / 2.0
             + ((right - left) / self.robot.geometry.track_cm).abs() * self.body.reach;
@@ -288,8 +330,53 @@ impl World {
             + wrap_angle(got.heading_rad - wanted.heading_rad).abs() * self.body.reach;
         self.blocked = collided && asked > 1e-12 && missed > 0.25 * asked;
         self.pose = got;
+        self.next = std::mem::replace(&mut self.around, next);
         self.update_contacts();
         turned
+    }
+
+    /// Recompute `around` for the current pose (after the pose was set from outside).
+    fn refresh_around(&mut self) {
+        let mut a = std::mem::take(&mut self.around);
+        self.fill_around(self.pose, &mut a);
+        self.around = a;
+    }
+
+    /// Fill `out` for `pose`: the near walls, and when there are any the heading's sine and
+    /// cosine, the outline and whether it overlaps one of them.
+    fn fill_around(&self, pose: Pose, out: &mut Around) {
+        self.fill_near(pose, out);
+        out.overlaps = self.overlaps_around(out);
+    }
+
+    /// [`Self::fill_around`] without the overlap test (`overlaps` is left false).
+    fn fill_near(&self, pose: Pose, out: &mut Around) {
+        out.near.clear();
+        let c = pose.position();
+        let r = self.body.reach + 0.5;
+        out.near.extend(
+            self.segments
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| s.within(c, r))
+                .map(|(i, _)| i),
+        );
+        out.shape = (!out.near.is_empty()).then(|| {
+            let (s, c) = fmath::sin_cos(pose.heading_rad);
+            let at = pose.position();
+            ((s, c), self.body.outline.map(|p| at.plus(p.rotate(c, s))))
+        });
+        out.overlaps = false;
+    }
+
+    /// [`Self::overlaps`] for the pose `a` was filled for.
+    fn overlaps_around(&self, a: &Around) -> bool {
+        let Some((_, poly)) = &a.shape else {
+            return false;
+        };
+        a.near
+            .iter()
+            .any(|&i| polygon_segment_overlap(poly, &self.segments[i]).is_some())
     }
 
     /// Update each wheel motor's speed and return its rotation over `h` seconds.
@@ -305,6 +392,8 @@ impl World {
             1.0
         };
         let mut turned = [0.0; 3];
+        let cache = &mut self.lag;
+        let mut lag = |x: f64| cached_exp(cache, x);
         for (port, gain) in [(p.right_wheel, 1.0 - drift), (p.left_wheel, 1.0)] {
             let i = usize::from(port);
             let (Some(w), Some(&power), Some(&brakes)) =
@@ -322,7 +411,7 @@ impl World {
                 m.float_time_constant_s
             };
             // A config built in code skips the TOML checks; keep even a nonsensical one finite.
-            let next = target + (*w - target) * fmath::exp(-h / tau.max(1e-6));
+            let next = target + (*w - target) * lag(-h / tau.max(1e-6));
             let next = if next.is_finite() && !self.jammed {
                 next
             } else {
@@ -345,14 +434,26 @@ impl World {
     /// the wheels slip (tacho turning, floor not) by the difference. So a bumper corner pinned
     /// against a wall makes the robot pivot about its other wheel and square up, and a spin
     /// whose leading corner meets a wall backs the robot off along it rather than through it.
-    fn roll(&self, right: f64, left: f64) -> Option<(Pose, bool)> {
-        if self.overlaps(self.pose) {
+    ///
+    /// `wanted` is `self.rolled(right, left, 0.0)`, the pose when no wall limits the motion;
+    /// `next` is filled for the pose moved to.
+    fn roll(&self, right: f64, left: f64, wanted: Pose, next: &mut Around) -> Option<(Pose, bool)> {
+        if self.around.overlaps {
             return None;
         }
         let limits = self.rolling_limits();
         let [r, l, skid] = nearest_allowed(&limits, [right, left, 0.0])?;
-        let got = self.rolled(r, l, skid / self.skid_scale());
-        if self.overlaps(got) || !self.inside(got) {
+        let unlimited = r.to_bits() == right.to_bits()
+            && l.to_bits() == left.to_bits()
+            && skid.to_bits() == 0.0f64.to_bits();
+        // The same arithmetic on the same numbers as `wanted`: skip it.
+        let got = if unlimited {
+            wanted
+        } else {
+            self.rolled(r, l, skid / self.skid_scale())
+        };
+        self.fill_around(got, next);
+        if next.overlaps || !self.inside(got) {
             return None;
         }
         let collided = (r - right).abs() + (l - left).abs() + skid.abs() > 1e-9;
@@ -382,9 +483,11 @@ impl World {
     /// hair of clearance; a point already nearer must back away). Pairs are body corners
     /// against wall segments and wall corners against body edges.
     fn rolling_limits(&self) -> Vec<Limit> {
-        let poly = self.outline_at(self.pose);
+        let Some(((s, c), poly)) = self.around.shape else {
+            // No wall near: no limit.
+            return Vec::new();
+        };
         let centre = self.pose.position();
-        let (s, c) = fmath::sin_cos(self.pose.heading_rad);
         let ahead = Vec2::new(c, s);
         let leftward = ahead.perp();
         let track = self.robot.geometry.track_cm;
@@ -400,7 +503,7 @@ impl World {
                 gap - ROLL_CLEARANCE_CM,
             ));
         };
-        for seg in self.near(self.pose) {
+        for seg in self.around.near.iter().map(|&i| &self.segments[i]) {
             for &v in &poly {
                 let q = seg.closest(v);
                 let d = v.minus(q).len();
@@ -506,17 +609,24 @@ impl World {
         self.body.outline.map(|p| at.plus(p.rotate(c, s)))
     }
 
+    /// The bumper switches at the current pose (`around` must be filled for it).
     fn update_contacts(&mut self) {
+        let Some(((s, c), _)) = self.around.shape else {
+            // No wall within reach of the body: nothing presses either switch.
+            self.left_pressed = false;
+            self.right_pressed = false;
+            return;
+        };
         let tol = self.robot.geometry.press_tolerance_cm;
+        let at = self.pose.position();
+        let near = || self.around.near.iter().map(|&i| &self.segments[i]);
         let pressed = |faces: [(Vec2, Vec2); 2]| {
             faces.into_iter().any(|(a, b)| {
-                let a = self.to_world(self.pose, a);
-                let b = self.to_world(self.pose, b);
+                let a = at.plus(a.rotate(c, s));
+                let b = at.plus(b.rotate(c, s));
                 match Segment::new(a, b) {
-                    Some(face) => self
-                        .near(self.pose)
-                        .any(|s| segment_distance(&face, s) <= tol),
-                    None => self.near(self.pose).any(|s| s.distance(a) <= tol),
+                    Some(face) => near().any(|s| segment_distance(&face, s) <= tol),
+                    None => near().any(|s| s.distance(a) <= tol),
                 }
             })
         };
@@ -650,6 +760,7 @@ impl World {
             tracing::warn!(?pose, "set_pose outside the arena boundary ignored");
         }
         self.blocked = false;
+        self.refresh_around();
         self.update_contacts();
     }
 
@@ -692,6 +803,19 @@ impl World {
     pub fn robot(&self) -> &RobotConfig {
         &self.robot
     }
+}
+
+/// `fmath::exp(x)`, remembered for the few `x` a run uses (one per motor time constant at the
+/// one sub-step length): the motors' lag is otherwise an `exp` per wheel per millisecond.
+fn cached_exp(cache: &mut [(u64, f64); 3], x: f64) -> f64 {
+    let bits = x.to_bits();
+    if let Some(&(_, v)) = cache.iter().find(|(b, _)| *b == bits) {
+        return v;
+    }
+    let v = fmath::exp(x);
+    cache.rotate_right(1);
+    cache[0] = (bits, v);
+    v
 }
 
 /// `n` or `-n`, whichever points along `d`.
