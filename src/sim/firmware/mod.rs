@@ -417,8 +417,10 @@ impl VirtualBrick {
         if self.jam_at.is_some_and(|t| now >= t) && !self.world.jammed() {
             self.world.set_jammed(true);
         }
-        let mut taken = Vec::with_capacity(2);
-        let mut ids = Vec::with_capacity(2);
+        // At most one telegram per interface: fixed slots, so an idle pass allocates nothing.
+        let mut taken = [(Interface::Usb, Vec::new()), (Interface::Usb, Vec::new())];
+        let mut ids = [(Interface::Usb, 0); 2];
+        let mut k = 0;
         for iface in [Interface::Usb, Interface::Bluetooth] {
             let q = &mut self.queues[iface.index()];
             // One message per interface per pass: BTReceivedData (d_bt.r 215–335) hands over
@@ -426,12 +428,14 @@ impl VirtualBrick {
             // 283–324) reads one packet.
             if q.front().is_some_and(|(at, _, _)| *at <= now) {
                 if let Some((_, id, t)) = q.pop_front() {
-                    taken.push((iface, t));
-                    ids.push((iface, id));
+                    taken[k] = (iface, t);
+                    ids[k] = (iface, id);
+                    k += 1;
                 }
             }
         }
-        for (iface, reply) in self.fw.pass(&taken, &mut self.world) {
+        let ids = &ids[..k];
+        for (iface, reply) in self.fw.pass(&taken[..k], &mut self.world) {
             // Replies come back in the order of `taken`, at most one per interface.
             let id = ids
                 .iter()
