@@ -148,6 +148,8 @@ fn killed_run_resumes_from_a_recent_checkpoint() {
         .args([
             "--task", "wander3", "--speed", "max", "--steps", "1000000", "--quiet",
         ])
+        // At --speed max the sim's default pace is a second or 1000 steps; ask for 10.
+        .args(["--checkpoint-every", "10"])
         .arg("--run-dir")
         .arg(&run)
         .stdin(std::process::Stdio::null())

@@ -164,11 +164,12 @@ pub struct Args {
     /// Beep on policy changes and when the optimal policy is reached.
     #[arg(long)]
     pub sound: bool,
-    /// Write checkpoint.json every N steps (0: only at exit). Every step by default, so a
-    /// killed run loses at most the step in progress (`nxt-learn bench realtime` measures the
-    /// cost).
-    #[arg(long, default_value_t = 1, value_name = "N")]
-    pub checkpoint_every: u64,
+    /// Write checkpoint.json every N steps (0: only at exit). By default after every step, so
+    /// a killed run loses at most the step in progress (`nxt-learn bench realtime` measures
+    /// the cost); at --speed max on the sim or a replay, whose lost steps a resume simulates
+    /// again, every 1000 steps or every second, whichever comes first. Always at exit.
+    #[arg(long, value_name = "N")]
+    pub checkpoint_every: Option<u64>,
     /// The link.
     #[command(flatten)]
     pub link: LinkArgs,
@@ -196,7 +197,8 @@ pub fn run_config(args: &Args) -> RunConfig {
     cfg.steps = args.steps;
     cfg.seed = args.seed.unwrap_or(DEFAULT_SEED);
     cfg.sound = args.sound;
-    cfg.checkpoint_every = args.checkpoint_every;
+    cfg.checkpoint_every = args.checkpoint_every.unwrap_or(1);
+    cfg.checkpoint_by_link = args.checkpoint_every.is_none();
     apply_link(&mut cfg, &args.link);
     apply_health(&mut cfg, &args.health);
     apply_output(&mut cfg, &args.out);

@@ -26,6 +26,15 @@ pub trait Connector: Send {
         false
     }
 
+    /// True when a step lost to a kill can be made again exactly by resuming from an earlier
+    /// checkpoint: on a virtual clock nothing behind the link happens in the real world (the
+    /// virtual brick, a replay), so at `--speed max` the run may checkpoint every so many
+    /// steps or so much wall time instead of after every step. False for a robot, whose lost
+    /// steps were driven and are gone.
+    fn remakes_lost_steps(&self) -> bool {
+        false
+    }
+
     /// The link timing the back-end imitates, for the trace header (`none`, `usb`,
     /// `bluetooth`); `None` for real transports and replays.
     fn link_model(&self) -> Option<String> {

@@ -76,6 +76,11 @@ impl Connector for ReplayConnector {
         true
     }
 
+    fn remakes_lost_steps(&self) -> bool {
+        // The recording is still there to be played again.
+        true
+    }
+
     fn sense_to_act(&self, link: &mut dyn Link) -> Option<Duration> {
         link.as_any_mut()?
             .downcast_mut::<ReplayLink>()?

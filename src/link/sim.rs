@@ -118,6 +118,11 @@ impl Connector for SimConnector {
         true
     }
 
+    fn remakes_lost_steps(&self) -> bool {
+        // Seeded world, seeded link model: a resumed run simulates the lost steps again.
+        true
+    }
+
     fn link_model(&self) -> Option<String> {
         Some(self.opts.sim.link_model.to_string())
     }

@@ -1,7 +1,7 @@
 //! The run directory as a subscriber: [`Recorder`] turns the run's events into `steps.csv`,
 //! `policy.csv`, the trace's step and event records, `config.vN.toml` per applied edit and
-//! `checkpoint.json` every N steps, and at the end writes the checkpoint, `q.json`,
-//! `datalog.m` and the summary.
+//! `checkpoint.json` when the run asks for one (at a [`CheckpointPace`], if it has one), and
+//! at the end writes the checkpoint, `q.json`, `datalog.m` and the summary.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -45,6 +45,26 @@ pub struct RunTimes {
     pub clock: Duration,
 }
 
+/// Which of the checkpoints the run asks for are written: one once `steps` steps or `wall`
+/// of wall time have passed since the last one written, whichever comes first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CheckpointPace {
+    /// Steps after which a checkpoint is written whatever the time.
+    pub steps: u64,
+    /// Wall time after which the next checkpoint asked for is written.
+    pub wall: Duration,
+}
+
+impl CheckpointPace {
+    /// The pace on a link whose lost steps can be made again (the virtual brick at `--speed
+    /// max`): a checkpoint costs about 0.3 ms, longer than a simulated step, and a kill loses
+    /// at most a second or a thousand steps of computing, not of a robot's driving.
+    pub const REMAKEABLE: CheckpointPace = CheckpointPace {
+        steps: 1000,
+        wall: Duration::from_secs(1),
+    };
+}
+
 /// Writes a run directory from the events (see the module doc).
 #[derive(Debug)]
 pub struct Recorder {
@@ -53,6 +73,10 @@ pub struct Recorder {
     policy_log: PolicyLog,
     trace: Option<TraceWriter>,
     info: RecordInfo,
+    /// `None`: every checkpoint asked for is written.
+    pace: Option<CheckpointPace>,
+    /// The step and the time of the last checkpoint written (the run's start at first).
+    last_checkpoint: (u64, Instant),
 }
 
 impl Recorder {
@@ -70,7 +94,26 @@ impl Recorder {
             policy_log,
             trace,
             info,
+            pace: None,
+            last_checkpoint: (0, Instant::now()),
         }
+    }
+
+    /// Write only some of the checkpoints asked for, at `pace`; `start_step` is the step of
+    /// the checkpoint the run started from.
+    pub fn with_pace(mut self, pace: Option<CheckpointPace>, start_step: u64) -> Self {
+        self.pace = pace;
+        self.last_checkpoint = (start_step, Instant::now());
+        self
+    }
+
+    /// Whether the checkpoint asked for at `step` is written.
+    fn checkpoint_due(&self, step: u64) -> bool {
+        let Some(p) = self.pace else {
+            return true;
+        };
+        let (at, when) = self.last_checkpoint;
+        step.saturating_sub(at) >= p.steps || when.elapsed() >= p.wall
     }
 
     fn event(&self, step: u64, kind: &str, detail: &str) {
@@ -276,8 +319,11 @@ impl RunObserver for Recorder {
             }
             RunEvent::Stuck { step, detail } => self.event(*step, "stuck", detail),
             RunEvent::CheckpointDue { step } => {
-                if let Err(e) = self.checkpoint(run, false) {
-                    tracing::warn!("checkpoint at step {step} failed: {e}");
+                if self.checkpoint_due(*step) {
+                    if let Err(e) = self.checkpoint(run, false) {
+                        tracing::warn!("checkpoint at step {step} failed: {e}");
+                    }
+                    self.last_checkpoint = (*step, Instant::now());
                 }
             }
             RunEvent::Exit { step, detail, .. } => self.event(*step, "stop", detail),
@@ -290,4 +336,66 @@ impl RunObserver for Recorder {
 /// The agent's tables and what they mean, as `q.json` holds them.
 pub fn q_file(run: &StepMachine, seed: u64) -> QFile {
     QFile::new(run.task(), run.agent(), seed)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::cell::Cell;
+    use std::path::Path;
+
+    use super::CheckpointPace;
+    use crate::link::LinkSelector;
+    use crate::run::{self, Hooks, RunConfig, Speed, StatusMode, Watch};
+
+    fn config(dir: &Path, by_link: bool) -> RunConfig {
+        let mut cfg = RunConfig::new("wander1", LinkSelector::Sim { world: None });
+        cfg.steps = Some(2500);
+        cfg.seed = 3;
+        cfg.speed = Speed::Max;
+        cfg.run_dir = Some(dir.to_path_buf());
+        cfg.status = StatusMode::Quiet;
+        cfg.watch = Watch::Off;
+        cfg.record = false;
+        cfg.checkpoint_by_link = by_link;
+        cfg
+    }
+
+    fn checkpoint_step(dir: &Path) -> u64 {
+        let cp: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join("checkpoint.json")).unwrap()).unwrap();
+        cp["step"].as_u64().unwrap()
+    }
+
+    #[test]
+    fn the_sim_at_max_speed_checkpoints_at_its_pace_and_learns_the_same() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (paced, every) = (tmp.path().join("paced"), tmp.path().join("every"));
+        let most_behind = Cell::new(0);
+        let hooks = Hooks {
+            after_step: Some(Box::new(|step, _| {
+                let behind = step + 1 - checkpoint_step(&paced);
+                most_behind.set(most_behind.get().max(behind));
+                true
+            })),
+            at_exit: None,
+        };
+        let s = run::learn(config(&paced, true), hooks).unwrap();
+        assert_eq!(s.steps, 2500);
+        // Never more than the pace's steps behind (plus the step just done), and not after
+        // every step: two steps take far less than the pace's second.
+        let behind = most_behind.get();
+        assert!(behind <= CheckpointPace::REMAKEABLE.steps + 1, "{behind}");
+        assert!(behind > 1, "a checkpoint after every step");
+        // Every way out writes the last one.
+        assert_eq!(checkpoint_step(&paced), 2500);
+
+        run::learn(config(&every, false), Hooks::default()).unwrap();
+        for f in ["q.json", "steps.csv", "policy.csv"] {
+            assert_eq!(
+                std::fs::read(paced.join(f)).unwrap(),
+                std::fs::read(every.join(f)).unwrap(),
+                "{f}"
+            );
+        }
+    }
 }

@@ -17,7 +17,7 @@ use super::controls::Controls;
 use super::driver::{new_brick, open_link, Driver, DriverParts, Hooks, Observers, PlanRequest};
 use super::lock::RunLock;
 use super::outputs::{self, PolicyLog, RunDir, StepsCsv};
-use super::recorder::{RecordInfo, Recorder};
+use super::recorder::{CheckpointPace, RecordInfo, Recorder};
 use super::resume_check::{edit_while_stopped, load_checked};
 use super::step::{StepMachine, StepSettings};
 use super::types::{trace_err, utc_now, Mode, RunConfig, RunError, RunSummary, Speed, Watch};
@@ -347,7 +347,18 @@ fn start<'h>(
         config_path: p.config_path.clone(),
         record: cfg.record,
     };
-    let recorder = Recorder::new(p.dir, csv, policy_log, trace.clone(), info);
+    // Asked of the connector, not of the port's name: a robot's lost steps are gone, a
+    // simulated run's can be simulated again.
+    let pace =
+        (cfg.checkpoint_by_link && cfg.speed == Speed::Max && connector.remakes_lost_steps())
+            .then_some(CheckpointPace::REMAKEABLE);
+    let checkpoint_every = if cfg.checkpoint_by_link {
+        1
+    } else {
+        cfg.checkpoint_every
+    };
+    let recorder =
+        Recorder::new(p.dir, csv, policy_log, trace.clone(), info).with_pace(pace, p.start_step);
     let settings = StepSettings {
         mode: cfg.mode.clone(),
         seed: cfg.seed,
@@ -355,7 +366,7 @@ fn start<'h>(
         total: p.total,
         config_version: p.config_version,
         config_path: p.config_path,
-        checkpoint_every: cfg.checkpoint_every,
+        checkpoint_every,
         sound: cfg.sound,
         reconnect: cfg.reconnect,
         health: cfg.health,

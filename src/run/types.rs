@@ -126,6 +126,11 @@ pub struct RunConfig {
     pub sim: SimLinkOptions,
     /// Checkpoint every N steps (0 = only at exit).
     pub checkpoint_every: u64,
+    /// Let the link set the checkpoint pace instead of `checkpoint_every` (what the CLI does
+    /// when `--checkpoint-every` is not given): after every step, except at `--speed max` on
+    /// a connector that remakes lost steps ([`crate::link::Connector::remakes_lost_steps`]),
+    /// where it is [`super::recorder::CheckpointPace::REMAKEABLE`]. Always also at the end.
+    pub checkpoint_by_link: bool,
     /// Live status output.
     pub status: StatusMode,
     /// Write `trace.jsonl`.
@@ -167,6 +172,7 @@ impl RunConfig {
             sound: false,
             sim: SimLinkOptions::default(),
             checkpoint_every: 1,
+            checkpoint_by_link: false,
             status: StatusMode::Quiet,
             record: true,
             reconnect: Reconnect {
