@@ -4,6 +4,7 @@
 pub mod observe;
 pub mod realtime;
 pub mod replay;
+pub mod sim;
 pub mod sweep;
 
 use std::fmt;

@@ -13,6 +13,9 @@ pub enum Which {
     Replay,
     /// The real-time loop on the virtual brick under a link model (bluetooth by default).
     Realtime,
+    /// Steps per second of wander-1/2/3 on the virtual brick at --speed max, in-process and
+    /// through the CLI.
+    Sim,
     /// All of the above.
     All,
 }
@@ -53,6 +56,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     if all || matches!(args.which, Which::Replay) {
         tables.push(bench::replay::run(args.quick)?);
+    }
+    if all || matches!(args.which, Which::Sim) {
+        tables.push(bench::sim::run(args.quick)?);
     }
     if all || matches!(args.which, Which::Realtime) {
         tables.push(bench::realtime::run(

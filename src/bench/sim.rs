@@ -1,0 +1,145 @@
+//! Benchmark: the virtual brick at `--speed max`. For wander-1, -2 and -3 (each in its own
+//! world, seed 1), a whole learning run through the run loop in this process with recording
+//! off, and the same run through the CLI (this executable spawned with its default outputs,
+//! recording on and the sim's checkpoint pace) timed from spawn to exit. 10 000 steps each;
+//! `--quick`: 1000. Wall time depends on what else the machine runs; the CPU time (user +
+//! system, of this process or of the child; Unix only) much less so.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+
+use super::Table;
+use crate::link::LinkSelector;
+use crate::run::{self, Hooks, RunConfig, Speed, StatusMode, Watch};
+
+/// The tasks measured, each on its own default world.
+const TASKS: [&str; 3] = ["wander1", "wander2", "wander3"];
+
+/// Run the sim benchmark.
+pub fn run(quick: bool) -> anyhow::Result<Table> {
+    let steps: u64 = if quick { 1000 } else { 10_000 };
+    let exe = std::env::current_exe().context("cannot find this executable to spawn it")?;
+    let dir = tempfile::tempdir().context("cannot make a temporary directory")?;
+    let mut table = Table::new(
+        format!(
+            "virtual brick at --speed max: {steps} steps per run, seed 1, link model none, one core"
+        ),
+        &[
+            "task",
+            "in-process s",
+            "in-process steps/s",
+            "steps/CPU s",
+            "CLI s",
+            "CLI steps/s",
+            "steps/CPU s",
+        ],
+    );
+    let rate = |d: Duration| format!("{:.0}", steps as f64 / d.as_secs_f64().max(1e-9));
+    let cpu_rate = |d: Option<Duration>| d.map_or_else(|| "-".to_string(), rate);
+    for task in TASKS {
+        let cpu0 = cpu_time(Who::Myself);
+        let inproc = in_process(task, steps, &dir.path().join(format!("{task}-lib")))?;
+        let inproc_cpu = cpu_since(Who::Myself, cpu0);
+        let cpu0 = cpu_time(Who::Children);
+        let cli = through_cli(&exe, task, steps, &dir.path().join(format!("{task}-cli")))?;
+        let cli_cpu = cpu_since(Who::Children, cpu0);
+        table.row(vec![
+            task.to_string(),
+            format!("{:.3}", inproc.as_secs_f64()),
+            rate(inproc),
+            cpu_rate(inproc_cpu),
+            format!("{:.3}", cli.as_secs_f64()),
+            rate(cli),
+            cpu_rate(cli_cpu),
+        ]);
+    }
+    Ok(table)
+}
+
+/// A learning run through [`run::learn`], recording off, checkpoints at the link's pace.
+fn in_process(task: &str, steps: u64, dir: &Path) -> anyhow::Result<Duration> {
+    let mut cfg = RunConfig::new(task, LinkSelector::Sim { world: None });
+    cfg.steps = Some(steps);
+    cfg.seed = 1;
+    cfg.speed = Speed::Max;
+    cfg.run_dir = Some(dir.to_path_buf());
+    cfg.status = StatusMode::Quiet;
+    cfg.watch = Watch::Off;
+    cfg.record = false;
+    cfg.checkpoint_by_link = true;
+    let t0 = Instant::now();
+    run::learn(cfg, Hooks::default()).with_context(|| format!("the {task} run failed"))?;
+    Ok(t0.elapsed())
+}
+
+/// The same run as a user starts it, recording on.
+fn through_cli(exe: &Path, task: &str, steps: u64, dir: &Path) -> anyhow::Result<Duration> {
+    let t0 = Instant::now();
+    let out = Command::new(exe)
+        .args([
+            "--task", task, "--port", "sim", "--speed", "max", "--seed", "1",
+        ])
+        .args([
+            "--steps",
+            &steps.to_string(),
+            "--no-keys",
+            "--quiet",
+            "--run-dir",
+        ])
+        .arg(dir)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .output()
+        .with_context(|| format!("cannot run {}", exe.display()))?;
+    let took = t0.elapsed();
+    anyhow::ensure!(
+        out.status.success(),
+        "{} --task {task} failed: {}",
+        exe.display(),
+        String::from_utf8_lossy(&out.stderr).trim()
+    );
+    Ok(took)
+}
+
+/// Whose CPU time: this process's, or its waited-for children's.
+#[derive(Clone, Copy)]
+enum Who {
+    Myself,
+    Children,
+}
+
+fn cpu_since(who: Who, start: Option<Duration>) -> Option<Duration> {
+    Some(cpu_time(who)?.saturating_sub(start?))
+}
+
+/// User plus system CPU time so far (`getrusage`).
+#[cfg(unix)]
+fn cpu_time(who: Who) -> Option<Duration> {
+    let who = match who {
+        Who::Myself => libc::RUSAGE_SELF,
+        Who::Children => libc::RUSAGE_CHILDREN,
+    };
+    let mut u = std::mem::MaybeUninit::<libc::rusage>::zeroed();
+    // SAFETY: getrusage writes a whole `rusage` into the pointer it is given, which points
+    // at one; on failure it writes nothing and we read nothing.
+    let ok = unsafe { libc::getrusage(who, u.as_mut_ptr()) } == 0;
+    if !ok {
+        return None;
+    }
+    // SAFETY: initialised by the successful call above (and zeroed before it).
+    let u = unsafe { u.assume_init() };
+    let tv = |t: libc::timeval| {
+        Duration::from_secs(u64::try_from(t.tv_sec).unwrap_or(0))
+            + Duration::from_micros(u64::try_from(t.tv_usec).unwrap_or(0))
+    };
+    Some(tv(u.ru_utime) + tv(u.ru_stime))
+}
+
+#[cfg(not(unix))]
+fn cpu_time(_: Who) -> Option<Duration> {
+    None
+}
