@@ -350,23 +350,45 @@ impl World {
     }
 
     /// [`Self::fill_around`] without the overlap test (`overlaps` is left false).
+    ///
+    /// A wall counts as near when its bounding box comes within [`ROLL_MARGIN_CM`] (or the
+    /// press tolerance, if larger) of the body outline's, plus a micrometre: every question
+    /// asked of the near walls (overlap, rolling limits closer than the margin, contacts
+    /// within the tolerance) has the answer "no" for any other wall, by far more than the
+    /// arithmetic's rounding, so leaving those out changes no result. Walls out of the
+    /// body's reach are dropped first, before any trigonometry.
     fn fill_near(&self, pose: Pose, out: &mut Around) {
         out.near.clear();
-        let c = pose.position();
+        out.shape = None;
+        out.overlaps = false;
+        let at = pose.position();
         let r = self.body.reach + 0.5;
+        let mut reachable = self
+            .segments
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.within(at, r))
+            .peekable();
+        if reachable.peek().is_none() {
+            return;
+        }
+        let (s, c) = fmath::sin_cos(pose.heading_rad);
+        let poly = self.body.outline.map(|p| at.plus(p.rotate(c, s)));
+        let (lo, hi) = bounding_box(&poly);
+        let m = ROLL_MARGIN_CM.max(self.robot.geometry.press_tolerance_cm) + 1e-4;
         out.near.extend(
-            self.segments
-                .iter()
-                .enumerate()
-                .filter(|(_, s)| s.within(c, r))
+            reachable
+                .filter(|(_, seg)| {
+                    seg.lo.x <= hi.x + m
+                        && seg.hi.x >= lo.x - m
+                        && seg.lo.y <= hi.y + m
+                        && seg.hi.y >= lo.y - m
+                })
                 .map(|(i, _)| i),
         );
-        out.shape = (!out.near.is_empty()).then(|| {
-            let (s, c) = fmath::sin_cos(pose.heading_rad);
-            let at = pose.position();
-            ((s, c), self.body.outline.map(|p| at.plus(p.rotate(c, s))))
-        });
-        out.overlaps = false;
+        if !out.near.is_empty() {
+            out.shape = Some(((s, c), poly));
+        }
     }
 
     /// [`Self::overlaps`] for the pose `a` was filled for.
@@ -803,6 +825,17 @@ impl World {
     pub fn robot(&self) -> &RobotConfig {
         &self.robot
     }
+}
+
+/// The smallest and largest coordinates of `pts`.
+fn bounding_box(pts: &[Vec2]) -> (Vec2, Vec2) {
+    let mut lo = Vec2::new(f64::INFINITY, f64::INFINITY);
+    let mut hi = Vec2::new(f64::NEG_INFINITY, f64::NEG_INFINITY);
+    for p in pts {
+        lo = Vec2::new(lo.x.min(p.x), lo.y.min(p.y));
+        hi = Vec2::new(hi.x.max(p.x), hi.y.max(p.y));
+    }
+    (lo, hi)
 }
 
 /// `fmath::exp(x)`, remembered for the few `x` a run uses (one per motor time constant at the
