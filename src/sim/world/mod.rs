@@ -203,11 +203,12 @@ pub struct World {
     /// The wheels are held (the `stall@MS` fault): they neither turn nor move the body.
     jammed: bool,
     rng: ChaCha8Rng,
-    /// What the physics derives from `pose`, kept in step with it.
-    around: Around,
+    /// What the physics derives from `pose`, kept in step with it (boxed: a sub-step swaps
+    /// it with `next`, and moving a pointer is cheaper than moving the outline).
+    around: Box<Around>,
     /// A second [`Around`] for the pose a sub-step moves to, swapped in when it does (its
-    /// buffer is reused, so a step allocates nothing).
-    next: Around,
+    /// buffer is reused, so a step allocates nothing). `None` only during a sub-step.
+    next: Option<Box<Around>>,
     /// The motor lag factors `exp(-h / tau)` already computed, by the bits of `-h / tau`.
     lag: [(u64, f64); 3],
 }
@@ -226,7 +227,17 @@ struct Around {
     shape: Option<((f64, f64), [Vec2; 6])>,
     /// Whether the body overlaps a wall at the pose.
     overlaps: bool,
+    /// A point and a distance every wall is at least as far from, with the pose's axle
+    /// centre well inside that wall-free disc (by the body's reach + 0.5 cm and a
+    /// micrometre). Carried from pose to pose while the robot stays in the disc, it answers
+    /// "no wall in reach" with one distance instead of a test per wall.
+    clear: Option<(Vec2, f64)>,
+    /// Whether the axle centre is inside the arena boundary, when known.
+    inside: Option<bool>,
 }
+
+/// The margin the clearance disc keeps beyond the arithmetic's rounding (1 µm), cm.
+const CLEAR_SLACK_CM: f64 = 1e-4;
 
 impl World {
     /// A world with the robot at the arena's start pose, motors at rest.
@@ -248,8 +259,8 @@ impl World {
             blocked: false,
             jammed: false,
             rng: ChaCha8Rng::seed_from_u64(seed),
-            around: Around::default(),
-            next: Around::default(),
+            around: Box::default(),
+            next: Some(Box::default()),
             lag: [(f64::NAN.to_bits(), f64::NAN); 3],
         };
         w.refresh_around();
@@ -315,7 +326,7 @@ impl World {
             .unwrap_or(0.0)
             * deg_to_cm;
         let wanted = self.rolled(right, left, 0.0);
-        let mut next = std::mem::take(&mut self.next);
+        let mut next = self.next.take().unwrap_or_default();
         let (got, collided) = match self.roll(right, left, wanted, &mut next) {
             Some(rolled) => rolled,
             None => {
@@ -330,16 +341,16 @@ impl World {
             + wrap_angle(got.heading_rad - wanted.heading_rad).abs() * self.body.reach;
         self.blocked = collided && asked > 1e-12 && missed > 0.25 * asked;
         self.pose = got;
-        self.next = std::mem::replace(&mut self.around, next);
+        self.next = Some(std::mem::replace(&mut self.around, next));
         self.update_contacts();
         turned
     }
 
     /// Recompute `around` for the current pose (after the pose was set from outside).
     fn refresh_around(&mut self) {
-        let mut a = std::mem::take(&mut self.around);
+        let mut a = self.next.take().unwrap_or_default();
         self.fill_around(self.pose, &mut a);
-        self.around = a;
+        self.next = Some(std::mem::replace(&mut self.around, a));
     }
 
     /// Fill `out` for `pose`: the near walls, and when there are any the heading's sine and
@@ -347,6 +358,25 @@ impl World {
     fn fill_around(&self, pose: Pose, out: &mut Around) {
         self.fill_near(pose, out);
         out.overlaps = self.overlaps_around(out);
+    }
+
+    /// Whether `pose` (which `next` was filled for) has its centre inside the boundary. When
+    /// both the current pose and `pose` lie in the same wall-free disc, the straight move
+    /// between them crosses no boundary edge, and each is farther from every edge than the
+    /// even-odd test's rounding could matter: the answer is the current pose's.
+    fn inside_after(&self, pose: Pose, next: &Around) -> bool {
+        let same_disc = match (self.around.clear, next.clear) {
+            (Some((a, d)), Some((b, e))) => {
+                a.x.to_bits() == b.x.to_bits()
+                    && a.y.to_bits() == b.y.to_bits()
+                    && d.to_bits() == e.to_bits()
+            }
+            _ => false,
+        };
+        match self.around.inside {
+            Some(known) if same_disc => known,
+            _ => self.inside(pose),
+        }
     }
 
     /// [`Self::fill_around`] without the overlap test (`overlaps` is left false).
@@ -361,8 +391,16 @@ impl World {
         out.near.clear();
         out.shape = None;
         out.overlaps = false;
+        out.inside = None;
         let at = pose.position();
         let r = self.body.reach + 0.5;
+        // Every wall is at least `d` from `a`, so more than `r` (by the slack) from `at`:
+        // `within(at, r)` would say no to each.
+        let in_disc = |(a, d): (Vec2, f64)| at.minus(a).len() + r + CLEAR_SLACK_CM < d;
+        out.clear = self.around.clear.filter(|&disc| in_disc(disc));
+        if out.clear.is_some() {
+            return;
+        }
         let mut reachable = self
             .segments
             .iter()
@@ -370,6 +408,13 @@ impl World {
             .filter(|(_, s)| s.within(at, r))
             .peekable();
         if reachable.peek().is_none() {
+            // Clear of every wall: a new disc around here for the poses to come.
+            let d = self
+                .segments
+                .iter()
+                .map(|s| s.distance(at))
+                .fold(f64::INFINITY, f64::min);
+            out.clear = Some((at, d)).filter(|&disc| in_disc(disc));
             return;
         }
         let (s, c) = fmath::sin_cos(pose.heading_rad);
@@ -475,7 +520,12 @@ impl World {
             self.rolled(r, l, skid / self.skid_scale())
         };
         self.fill_around(got, next);
-        if next.overlaps || !self.inside(got) {
+        if next.overlaps {
+            return None;
+        }
+        let inside = self.inside_after(got, next);
+        next.inside = Some(inside);
+        if !inside {
             return None;
         }
         let collided = (r - right).abs() + (l - left).abs() + skid.abs() > 1e-9;
@@ -493,9 +543,12 @@ impl World {
         let ds = (r + l) / 2.0;
         let dth = (r - l) / self.robot.geometry.track_cm;
         let mid = self.pose.heading_rad + dth / 2.0;
+        // One argument reduction for both: `sin_cos` gives the bits `sin` and `cos` give
+        // (the same musl kernels; checked on 60 million arguments, tiny to huge).
+        let (sin, cos) = fmath::sin_cos(mid);
         Pose::new(
-            self.pose.x_cm + ds * fmath::cos(mid) - side * fmath::sin(mid),
-            self.pose.y_cm + ds * fmath::sin(mid) + side * fmath::cos(mid),
+            self.pose.x_cm + ds * cos - side * sin,
+            self.pose.y_cm + ds * sin + side * cos,
             self.pose.heading_rad + dth,
         )
     }
@@ -711,7 +764,9 @@ impl World {
         let s = &self.robot.sonar;
         let origin = self.to_world(self.pose, self.body.sonar);
         let axis_angle = self.pose.heading_rad;
-        let axis = Vec2::new(fmath::cos(axis_angle), fmath::sin(axis_angle));
+        // `sin_cos` gives the bits of `sin` and `cos` (see `rolled`) at half the cost.
+        let (sin, cos) = fmath::sin_cos(axis_angle);
+        let axis = Vec2::new(cos, sin);
         let min_dot = fmath::sin(s.min_incidence_deg.to_radians());
         let half = s.half_angle_deg.to_radians();
         let rays = s.rays.max(1);
@@ -723,7 +778,8 @@ impl World {
                 -half + 2.0 * half * f64::from(i) / f64::from(rays - 1)
             };
             let a = axis_angle + offset;
-            let dir = Vec2::new(fmath::cos(a), fmath::sin(a));
+            let (sin, cos) = fmath::sin_cos(a);
+            let dir = Vec2::new(cos, sin);
             let hit = self
                 .segments
                 .iter()
