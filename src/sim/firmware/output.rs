@@ -294,12 +294,11 @@ impl Output {
     /// counts shifted by the turn ratio, added to one and taken from the other
     /// (`dOutputSyncMotorPosition`). Approximate for non-zero turn ratios.
     fn sync_pair(&mut self) {
-        let synced: Vec<usize> = (0..3)
-            .filter(|&i| self.motors[i].drv.is_sync() && self.motors[i].is_driving())
-            .collect();
-        let [a, b] = match synced[..] {
-            [a, b, ..] => [a, b],
-            _ => return,
+        // The first two synchronised motors that drive (no Vec: this runs every pass).
+        let mut synced =
+            (0..3).filter(|&i| self.motors[i].drv.is_sync() && self.motors[i].is_driving());
+        let (Some(a), Some(b)) = (synced.next(), synced.next()) else {
+            return;
         };
         if self.motors[a].reached_target() || self.motors[b].reached_target() {
             for i in [a, b] {
