@@ -148,7 +148,7 @@ fn killed_run_resumes_from_a_recent_checkpoint() {
         .args([
             "--task", "wander3", "--speed", "max", "--steps", "1000000", "--quiet",
         ])
-        // At --speed max the sim's default pace is a second or 1000 steps; ask for 10.
+        // At --speed max the sim's default pace is a second or 250 steps; ask for 10.
         .args(["--checkpoint-every", "10"])
         .arg("--run-dir")
         .arg(&run)

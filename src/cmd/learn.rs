@@ -167,7 +167,7 @@ pub struct Args {
     /// Write checkpoint.json every N steps (0: only at exit). By default after every step, so
     /// a killed run loses at most the step in progress (`nxt-learn bench realtime` measures
     /// the cost); at --speed max on the sim or a replay, whose lost steps a resume simulates
-    /// again, every 1000 steps or every second, whichever comes first. Always at exit.
+    /// again, every 250 steps or every second, whichever comes first. Always at exit.
     #[arg(long, value_name = "N")]
     pub checkpoint_every: Option<u64>,
     /// The link.

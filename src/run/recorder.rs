@@ -57,10 +57,12 @@ pub struct CheckpointPace {
 
 impl CheckpointPace {
     /// The pace on a link whose lost steps can be made again (the virtual brick at `--speed
-    /// max`): a checkpoint costs about 0.3 ms, longer than a simulated step, and a kill loses
-    /// at most a second or a thousand steps of computing, not of a robot's driving.
+    /// max`): a checkpoint costs about 0.3 ms, several simulated steps, and a kill loses at
+    /// most a second or 250 steps of computing, not of a robot's driving. Few enough steps
+    /// that a disk filling up (a megabyte holds some 900 recorded steps) still finds a
+    /// checkpoint past the start.
     pub const REMAKEABLE: CheckpointPace = CheckpointPace {
-        steps: 1000,
+        steps: 250,
         wall: Duration::from_secs(1),
     };
 }
