@@ -5,6 +5,7 @@ pub mod learning;
 pub mod observe;
 pub mod realtime;
 pub mod replay;
+pub mod sim;
 pub mod sweep;
 
 use std::fmt;

@@ -13,6 +13,9 @@ pub enum Which {
     Replay,
     /// The real-time loop on the virtual brick under a link model (bluetooth by default).
     Realtime,
+    /// Steps per second of wander-1/2/3 on the virtual brick at --speed max, in-process and
+    /// through the CLI.
+    Sim,
     /// How well each agent learns: success rate, steps to learn and greedy reward over many
     /// seeds (not part of `all`: it takes minutes).
     Learning,
@@ -122,6 +125,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     if all || matches!(args.which, Which::Replay) {
         tables.push(bench::replay::run(args.quick)?);
+    }
+    if all || matches!(args.which, Which::Sim) {
+        tables.push(bench::sim::run(args.quick)?);
     }
     if all || matches!(args.which, Which::Realtime) {
         tables.push(bench::realtime::run(

@@ -101,7 +101,17 @@ fn wrap_angle(a: f64) -> f64 {
         return 0.0;
     }
     let tau = std::f64::consts::TAU;
-    let r = a.rem_euclid(tau);
+    // `rem_euclid` is `a % tau` (exact: `a` itself when |a| < tau) plus tau when negative;
+    // its `fmod` is worth skipping in the common case, with the same result.
+    let r = if a.abs() < tau {
+        if a < 0.0 {
+            a + tau
+        } else {
+            a
+        }
+    } else {
+        a.rem_euclid(tau)
+    };
     if r > std::f64::consts::PI {
         r - tau
     } else {
@@ -193,7 +203,41 @@ pub struct World {
     /// The wheels are held (the `stall@MS` fault): they neither turn nor move the body.
     jammed: bool,
     rng: ChaCha8Rng,
+    /// What the physics derives from `pose`, kept in step with it (boxed: a sub-step swaps
+    /// it with `next`, and moving a pointer is cheaper than moving the outline).
+    around: Box<Around>,
+    /// A second [`Around`] for the pose a sub-step moves to, swapped in when it does (its
+    /// buffer is reused, so a step allocates nothing). `None` only during a sub-step.
+    next: Option<Box<Around>>,
+    /// The motor lag factors `exp(-h / tau)` already computed, by the bits of `-h / tau`.
+    lag: [(u64, f64); 3],
 }
+
+/// What the physics derives from one pose, computed once per pose rather than once per
+/// question: the walls near the body, the heading's sine and cosine, the outline, whether it
+/// overlaps a wall. The same functions of the same numbers give the same bits, so reusing
+/// them changes nothing but the time.
+#[derive(Debug, Clone, Default)]
+struct Around {
+    /// Indices into `World::segments` of the walls [`World::near`] yields for the pose, in
+    /// order (the order of the rolling limits depends on it).
+    near: Vec<usize>,
+    /// `fmath::sin_cos(heading)` and the body outline, when a wall is near (nothing asks for
+    /// them otherwise).
+    shape: Option<((f64, f64), [Vec2; 6])>,
+    /// Whether the body overlaps a wall at the pose.
+    overlaps: bool,
+    /// A point and a distance every wall is at least as far from, with the pose's axle
+    /// centre well inside that wall-free disc (by the body's reach + 0.5 cm and a
+    /// micrometre). Carried from pose to pose while the robot stays in the disc, it answers
+    /// "no wall in reach" with one distance instead of a test per wall.
+    clear: Option<(Vec2, f64)>,
+    /// Whether the axle centre is inside the arena boundary, when known.
+    inside: Option<bool>,
+}
+
+/// The margin the clearance disc keeps beyond the arithmetic's rounding (1 µm), cm.
+const CLEAR_SLACK_CM: f64 = 1e-4;
 
 impl World {
     /// A world with the robot at the arena's start pose, motors at rest.
@@ -215,7 +259,11 @@ impl World {
             blocked: false,
             jammed: false,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            around: Box::default(),
+            next: Some(Box::default()),
+            lag: [(f64::NAN.to_bits(), f64::NAN); 3],
         };
+        w.refresh_around();
         w.update_contacts();
         w
     }
@@ -278,9 +326,14 @@ impl World {
             .unwrap_or(0.0)
             * deg_to_cm;
         let wanted = self.rolled(right, left, 0.0);
-        let (got, collided) = match self.roll(right, left) {
+        let mut next = self.next.take().unwrap_or_default();
+        let (got, collided) = match self.roll(right, left, wanted, &mut next) {
             Some(rolled) => rolled,
-            None => self.unstick(wanted),
+            None => {
+                let (p, c) = self.unstick(wanted);
+                self.fill_around(p, &mut next);
+                (p, c)
+            }
         };
         let asked = (right + left).abs() / 2.0
             + ((right - left) / self.robot.geometry.track_cm).abs() * self.body.reach;
@@ -288,8 +341,109 @@ impl World {
             + wrap_angle(got.heading_rad - wanted.heading_rad).abs() * self.body.reach;
         self.blocked = collided && asked > 1e-12 && missed > 0.25 * asked;
         self.pose = got;
+        self.next = Some(std::mem::replace(&mut self.around, next));
         self.update_contacts();
         turned
+    }
+
+    /// Recompute `around` for the current pose (after the pose was set from outside).
+    fn refresh_around(&mut self) {
+        let mut a = self.next.take().unwrap_or_default();
+        self.fill_around(self.pose, &mut a);
+        self.next = Some(std::mem::replace(&mut self.around, a));
+    }
+
+    /// Fill `out` for `pose`: the near walls, and when there are any the heading's sine and
+    /// cosine, the outline and whether it overlaps one of them.
+    fn fill_around(&self, pose: Pose, out: &mut Around) {
+        self.fill_near(pose, out);
+        out.overlaps = self.overlaps_around(out);
+    }
+
+    /// Whether `pose` (which `next` was filled for) has its centre inside the boundary. When
+    /// both the current pose and `pose` lie in the same wall-free disc, the straight move
+    /// between them crosses no boundary edge, and each is farther from every edge than the
+    /// even-odd test's rounding could matter: the answer is the current pose's.
+    fn inside_after(&self, pose: Pose, next: &Around) -> bool {
+        let same_disc = match (self.around.clear, next.clear) {
+            (Some((a, d)), Some((b, e))) => {
+                a.x.to_bits() == b.x.to_bits()
+                    && a.y.to_bits() == b.y.to_bits()
+                    && d.to_bits() == e.to_bits()
+            }
+            _ => false,
+        };
+        match self.around.inside {
+            Some(known) if same_disc => known,
+            _ => self.inside(pose),
+        }
+    }
+
+    /// [`Self::fill_around`] without the overlap test (`overlaps` is left false).
+    ///
+    /// A wall counts as near when its bounding box comes within [`ROLL_MARGIN_CM`] (or the
+    /// press tolerance, if larger) of the body outline's, plus a micrometre: every question
+    /// asked of the near walls (overlap, rolling limits closer than the margin, contacts
+    /// within the tolerance) has the answer "no" for any other wall, by far more than the
+    /// arithmetic's rounding, so leaving those out changes no result. Walls out of the
+    /// body's reach are dropped first, before any trigonometry.
+    fn fill_near(&self, pose: Pose, out: &mut Around) {
+        out.near.clear();
+        out.shape = None;
+        out.overlaps = false;
+        out.inside = None;
+        let at = pose.position();
+        let r = self.body.reach + 0.5;
+        // Every wall is at least `d` from `a`, so more than `r` (by the slack) from `at`:
+        // `within(at, r)` would say no to each.
+        let in_disc = |(a, d): (Vec2, f64)| at.minus(a).len() + r + CLEAR_SLACK_CM < d;
+        out.clear = self.around.clear.filter(|&disc| in_disc(disc));
+        if out.clear.is_some() {
+            return;
+        }
+        let mut reachable = self
+            .segments
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.within(at, r))
+            .peekable();
+        if reachable.peek().is_none() {
+            // Clear of every wall: a new disc around here for the poses to come.
+            let d = self
+                .segments
+                .iter()
+                .map(|s| s.distance(at))
+                .fold(f64::INFINITY, f64::min);
+            out.clear = Some((at, d)).filter(|&disc| in_disc(disc));
+            return;
+        }
+        let (s, c) = fmath::sin_cos(pose.heading_rad);
+        let poly = self.body.outline.map(|p| at.plus(p.rotate(c, s)));
+        let (lo, hi) = bounding_box(&poly);
+        let m = ROLL_MARGIN_CM.max(self.robot.geometry.press_tolerance_cm) + 1e-4;
+        out.near.extend(
+            reachable
+                .filter(|(_, seg)| {
+                    seg.lo.x <= hi.x + m
+                        && seg.hi.x >= lo.x - m
+                        && seg.lo.y <= hi.y + m
+                        && seg.hi.y >= lo.y - m
+                })
+                .map(|(i, _)| i),
+        );
+        if !out.near.is_empty() {
+            out.shape = Some(((s, c), poly));
+        }
+    }
+
+    /// [`Self::overlaps`] for the pose `a` was filled for.
+    fn overlaps_around(&self, a: &Around) -> bool {
+        let Some((_, poly)) = &a.shape else {
+            return false;
+        };
+        a.near
+            .iter()
+            .any(|&i| polygon_segment_overlap(poly, &self.segments[i]).is_some())
     }
 
     /// Update each wheel motor's speed and return its rotation over `h` seconds.
@@ -305,6 +459,8 @@ impl World {
             1.0
         };
         let mut turned = [0.0; 3];
+        let cache = &mut self.lag;
+        let mut lag = |x: f64| cached_exp(cache, x);
         for (port, gain) in [(p.right_wheel, 1.0 - drift), (p.left_wheel, 1.0)] {
             let i = usize::from(port);
             let (Some(w), Some(&power), Some(&brakes)) =
@@ -322,7 +478,7 @@ impl World {
                 m.float_time_constant_s
             };
             // A config built in code skips the TOML checks; keep even a nonsensical one finite.
-            let next = target + (*w - target) * fmath::exp(-h / tau.max(1e-6));
+            let next = target + (*w - target) * lag(-h / tau.max(1e-6));
             let next = if next.is_finite() && !self.jammed {
                 next
             } else {
@@ -345,14 +501,31 @@ impl World {
     /// the wheels slip (tacho turning, floor not) by the difference. So a bumper corner pinned
     /// against a wall makes the robot pivot about its other wheel and square up, and a spin
     /// whose leading corner meets a wall backs the robot off along it rather than through it.
-    fn roll(&self, right: f64, left: f64) -> Option<(Pose, bool)> {
-        if self.overlaps(self.pose) {
+    ///
+    /// `wanted` is `self.rolled(right, left, 0.0)`, the pose when no wall limits the motion;
+    /// `next` is filled for the pose moved to.
+    fn roll(&self, right: f64, left: f64, wanted: Pose, next: &mut Around) -> Option<(Pose, bool)> {
+        if self.around.overlaps {
             return None;
         }
         let limits = self.rolling_limits();
         let [r, l, skid] = nearest_allowed(&limits, [right, left, 0.0])?;
-        let got = self.rolled(r, l, skid / self.skid_scale());
-        if self.overlaps(got) || !self.inside(got) {
+        let unlimited = r.to_bits() == right.to_bits()
+            && l.to_bits() == left.to_bits()
+            && skid.to_bits() == 0.0f64.to_bits();
+        // The same arithmetic on the same numbers as `wanted`: skip it.
+        let got = if unlimited {
+            wanted
+        } else {
+            self.rolled(r, l, skid / self.skid_scale())
+        };
+        self.fill_around(got, next);
+        if next.overlaps {
+            return None;
+        }
+        let inside = self.inside_after(got, next);
+        next.inside = Some(inside);
+        if !inside {
             return None;
         }
         let collided = (r - right).abs() + (l - left).abs() + skid.abs() > 1e-9;
@@ -370,9 +543,12 @@ impl World {
         let ds = (r + l) / 2.0;
         let dth = (r - l) / self.robot.geometry.track_cm;
         let mid = self.pose.heading_rad + dth / 2.0;
+        // One argument reduction for both: `sin_cos` gives the bits `sin` and `cos` give
+        // (the same musl kernels; checked on 60 million arguments, tiny to huge).
+        let (sin, cos) = fmath::sin_cos(mid);
         Pose::new(
-            self.pose.x_cm + ds * fmath::cos(mid) - side * fmath::sin(mid),
-            self.pose.y_cm + ds * fmath::sin(mid) + side * fmath::cos(mid),
+            self.pose.x_cm + ds * cos - side * sin,
+            self.pose.y_cm + ds * sin + side * cos,
             self.pose.heading_rad + dth,
         )
     }
@@ -382,9 +558,11 @@ impl World {
     /// hair of clearance; a point already nearer must back away). Pairs are body corners
     /// against wall segments and wall corners against body edges.
     fn rolling_limits(&self) -> Vec<Limit> {
-        let poly = self.outline_at(self.pose);
+        let Some(((s, c), poly)) = self.around.shape else {
+            // No wall near: no limit.
+            return Vec::new();
+        };
         let centre = self.pose.position();
-        let (s, c) = fmath::sin_cos(self.pose.heading_rad);
         let ahead = Vec2::new(c, s);
         let leftward = ahead.perp();
         let track = self.robot.geometry.track_cm;
@@ -400,7 +578,7 @@ impl World {
                 gap - ROLL_CLEARANCE_CM,
             ));
         };
-        for seg in self.near(self.pose) {
+        for seg in self.around.near.iter().map(|&i| &self.segments[i]) {
             for &v in &poly {
                 let q = seg.closest(v);
                 let d = v.minus(q).len();
@@ -506,17 +684,24 @@ impl World {
         self.body.outline.map(|p| at.plus(p.rotate(c, s)))
     }
 
+    /// The bumper switches at the current pose (`around` must be filled for it).
     fn update_contacts(&mut self) {
+        let Some(((s, c), _)) = self.around.shape else {
+            // No wall within reach of the body: nothing presses either switch.
+            self.left_pressed = false;
+            self.right_pressed = false;
+            return;
+        };
         let tol = self.robot.geometry.press_tolerance_cm;
+        let at = self.pose.position();
+        let near = || self.around.near.iter().map(|&i| &self.segments[i]);
         let pressed = |faces: [(Vec2, Vec2); 2]| {
             faces.into_iter().any(|(a, b)| {
-                let a = self.to_world(self.pose, a);
-                let b = self.to_world(self.pose, b);
+                let a = at.plus(a.rotate(c, s));
+                let b = at.plus(b.rotate(c, s));
                 match Segment::new(a, b) {
-                    Some(face) => self
-                        .near(self.pose)
-                        .any(|s| segment_distance(&face, s) <= tol),
-                    None => self.near(self.pose).any(|s| s.distance(a) <= tol),
+                    Some(face) => near().any(|s| segment_distance(&face, s) <= tol),
+                    None => near().any(|s| s.distance(a) <= tol),
                 }
             })
         };
@@ -579,7 +764,9 @@ impl World {
         let s = &self.robot.sonar;
         let origin = self.to_world(self.pose, self.body.sonar);
         let axis_angle = self.pose.heading_rad;
-        let axis = Vec2::new(fmath::cos(axis_angle), fmath::sin(axis_angle));
+        // `sin_cos` gives the bits of `sin` and `cos` (see `rolled`) at half the cost.
+        let (sin, cos) = fmath::sin_cos(axis_angle);
+        let axis = Vec2::new(cos, sin);
         let min_dot = fmath::sin(s.min_incidence_deg.to_radians());
         let half = s.half_angle_deg.to_radians();
         let rays = s.rays.max(1);
@@ -591,7 +778,8 @@ impl World {
                 -half + 2.0 * half * f64::from(i) / f64::from(rays - 1)
             };
             let a = axis_angle + offset;
-            let dir = Vec2::new(fmath::cos(a), fmath::sin(a));
+            let (sin, cos) = fmath::sin_cos(a);
+            let dir = Vec2::new(cos, sin);
             let hit = self
                 .segments
                 .iter()
@@ -650,6 +838,7 @@ impl World {
             tracing::warn!(?pose, "set_pose outside the arena boundary ignored");
         }
         self.blocked = false;
+        self.refresh_around();
         self.update_contacts();
     }
 
@@ -692,6 +881,30 @@ impl World {
     pub fn robot(&self) -> &RobotConfig {
         &self.robot
     }
+}
+
+/// The smallest and largest coordinates of `pts`.
+fn bounding_box(pts: &[Vec2]) -> (Vec2, Vec2) {
+    let mut lo = Vec2::new(f64::INFINITY, f64::INFINITY);
+    let mut hi = Vec2::new(f64::NEG_INFINITY, f64::NEG_INFINITY);
+    for p in pts {
+        lo = Vec2::new(lo.x.min(p.x), lo.y.min(p.y));
+        hi = Vec2::new(hi.x.max(p.x), hi.y.max(p.y));
+    }
+    (lo, hi)
+}
+
+/// `fmath::exp(x)`, remembered for the few `x` a run uses (one per motor time constant at the
+/// one sub-step length): the motors' lag is otherwise an `exp` per wheel per millisecond.
+fn cached_exp(cache: &mut [(u64, f64); 3], x: f64) -> f64 {
+    let bits = x.to_bits();
+    if let Some(&(_, v)) = cache.iter().find(|(b, _)| *b == bits) {
+        return v;
+    }
+    let v = fmath::exp(x);
+    cache.rotate_right(1);
+    cache[0] = (bits, v);
+    v
 }
 
 /// `n` or `-n`, whichever points along `d`.
