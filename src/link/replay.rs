@@ -24,7 +24,9 @@ use std::time::Duration;
 
 use super::{Connector, Link, LinkError, LinkKind, OpenOptions};
 use crate::clock::SharedClock;
-use crate::trace::{hex_spaced, read_trace, ExchangeRecord, Record, TraceError, TraceHeader};
+use crate::trace::{
+    hex_spaced, read_trace, ExchangeRecord, Record, Trace, TraceError, TraceHeader,
+};
 
 /// How many bytes of a telegram a divergence message shows.
 const SHOW_BYTES: usize = 16;
@@ -46,9 +48,20 @@ pub struct ReplayConnector {
     next: Arc<AtomicUsize>,
     /// The steps the run replays ([`OpenOptions::replay_steps`]).
     until_step: Option<u64>,
+    /// The recording, read once for every link opened and for the recorded changes.
+    parsed: std::sync::OnceLock<Arc<Trace>>,
 }
 
 impl ReplayConnector {
+    /// The recording, read on first use.
+    fn trace(&self) -> Result<Arc<Trace>, TraceError> {
+        if let Some(t) = self.parsed.get() {
+            return Ok(t.clone());
+        }
+        let t = Arc::new(read_trace(&self.file)?);
+        Ok(self.parsed.get_or_init(|| t).clone())
+    }
+
     /// A connector for `file` (or the `trace.jsonl` in a run directory) on `opts`' clock.
     pub fn new(file: &Path, opts: &OpenOptions) -> Self {
         Self {
@@ -56,14 +69,16 @@ impl ReplayConnector {
             clock: opts.clock.clone(),
             next: Arc::new(AtomicUsize::new(0)),
             until_step: opts.replay_steps,
+            parsed: std::sync::OnceLock::new(),
         }
     }
 }
 
 impl Connector for ReplayConnector {
     fn open(&mut self, _seed: u64) -> Result<Box<dyn Link>, LinkError> {
+        let trace = self.trace().map_err(|e| trace_error(&self.file, e))?;
         Ok(Box::new(
-            ReplayLink::open_at(&self.file, self.clock.clone(), self.next.clone())?
+            ReplayLink::from_trace(&self.file, &trace, self.clock.clone(), self.next.clone())
                 .until_step(self.until_step),
         ))
     }
@@ -89,7 +104,7 @@ impl Connector for ReplayConnector {
 
     fn recorded_changes(&self) -> Option<crate::trace::RecordedChanges> {
         // Unreadable here means unreadable for `open` too, which says why.
-        read_trace(&self.file)
+        self.trace()
             .ok()
             .map(|t| crate::trace::RecordedChanges::from_trace(&t))
     }
@@ -123,16 +138,23 @@ pub struct ReplayLink {
 impl ReplayLink {
     /// Read `file` and get ready to answer from its first exchange.
     pub fn open(file: &Path, clock: SharedClock) -> Result<Self, LinkError> {
-        Self::open_at(file, clock, Arc::new(AtomicUsize::new(0)))
+        let trace = read_trace(file).map_err(|e| trace_error(file, e))?;
+        Ok(Self::from_trace(
+            file,
+            &trace,
+            clock,
+            Arc::new(AtomicUsize::new(0)),
+        ))
     }
 
-    /// Read `file` and answer from exchange `cursor` on, publishing the position there.
-    fn open_at(
+    /// Answer from `trace` (read from `file`), from exchange `cursor` on, publishing the
+    /// position there.
+    fn from_trace(
         file: &Path,
+        trace: &Trace,
         clock: SharedClock,
         cursor: Arc<AtomicUsize>,
-    ) -> Result<Self, LinkError> {
-        let trace = read_trace(file).map_err(|e| trace_error(file, e))?;
+    ) -> Self {
         let mut exchanges = Vec::new();
         let mut steps_before = Vec::new();
         // Step numbers are the run's: a resumed segment's first step is not 0.
@@ -145,10 +167,10 @@ impl ReplayLink {
             })
             .unwrap_or(0);
         let mut gaps = std::collections::HashMap::new();
-        for rec in trace.records {
+        for rec in &trace.records {
             match rec {
                 Record::Exchange(x) => {
-                    exchanges.push(x);
+                    exchanges.push(x.clone());
                     steps_before.push(steps);
                 }
                 Record::Step(s) => {
@@ -177,9 +199,9 @@ impl ReplayLink {
                 trace.header.link
             );
         }
-        Ok(Self {
+        Self {
             path: file.to_path_buf(),
-            header: trace.header,
+            header: trace.header.clone(),
             exchanges,
             steps_before,
             next,
@@ -190,7 +212,7 @@ impl ReplayLink {
             gaps,
             until_step: None,
             stopped: None,
-        })
+        }
     }
 
     /// The recording's header (task, seed, config, the link it was recorded on).
