@@ -657,7 +657,15 @@ mod tests {
         let states: Vec<String> = ["near", "left", "right"].map(String::from).to_vec();
         let svg = draw(|p| policy_plot(&changes, (&states, &names), 10, p));
         let t = texts(&svg);
-        for label in ["near", "left", "right", "a1 forward", "a2 back", "step", "state"] {
+        for label in [
+            "near",
+            "left",
+            "right",
+            "a1 forward",
+            "a2 back",
+            "step",
+            "state",
+        ] {
             assert!(t.iter().any(|x| x == label), "no {label:?} in {t:?}");
         }
         let colour = |c: RGBColor| format!("fill=\"#{:02X}{:02X}{:02X}\"", c.0, c.1, c.2);

@@ -268,12 +268,14 @@ pub fn run(spec: &Spec) -> anyhow::Result<Vec<Row>> {
     for (job, o) in jobs.iter().zip(outcomes) {
         by_row.entry((job.0, job.1, job.2)).or_default().push(o?);
     }
+    // Cases of the same task and world (other step counts) share their best policy.
     let mut references = BTreeMap::new();
-    for c in (0..spec.cases.len()).filter(|_| spec.eval_steps > 0) {
+    let grounds = (0..spec.cases.len()).filter(|c| bench.ground_of(*c) == *c);
+    for c in grounds.filter(|_| spec.eval_steps > 0) {
         for l in 0..spec.links.len() {
             let learned: BTreeSet<Vec<usize>> = by_row
                 .iter()
-                .filter(|((rc, rl, _), _)| (*rc, *rl) == (c, l))
+                .filter(|((rc, rl, _), _)| (bench.ground_of(*rc), *rl) == (c, l))
                 .flat_map(|(_, os)| os.iter().map(|o| o.policy.clone()))
                 .collect();
             references.insert((c, l), bench.reference((c, l), &learned)?);
@@ -282,7 +284,7 @@ pub fn run(spec: &Spec) -> anyhow::Result<Vec<Row>> {
     bench.progress.finish_and_clear();
     let mut rows = Vec::new();
     for ((c, l, a), outcomes) in by_row {
-        let reference = references.get(&(c, l)).cloned();
+        let reference = references.get(&(bench.ground_of(c), l)).cloned();
         rows.push(bench.row((c, l, a), &outcomes, reference)?);
     }
     Ok(rows)
@@ -321,6 +323,13 @@ impl<'a> Bench<'a> {
             rewards: Mutex::new(BTreeMap::new()),
             progress,
         })
+    }
+
+    /// The first case with the same task and world as case `c`: what its policies are
+    /// scored on.
+    fn ground_of(&self, c: usize) -> usize {
+        let key = |i: usize| (self.tasks[i].name().to_string(), self.world(i));
+        (0..c).find(|i| key(*i) == key(c)).unwrap_or(c)
     }
 
     fn world(&self, c: usize) -> String {
@@ -555,7 +564,7 @@ impl<'a> Bench<'a> {
         reference: Option<Reference>,
     ) -> anyhow::Result<Row> {
         let (c, l, a) = key;
-        let g = (c, l);
+        let g = (self.ground_of(c), l);
         let runs = os.len() as u64;
         let successes = os
             .iter()
