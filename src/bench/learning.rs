@@ -369,9 +369,10 @@ impl<'a> Bench<'a> {
     fn learn(&self, c: usize, l: usize, a: usize, seed: u64) -> anyhow::Result<Outcome> {
         let file = &self.files[&(c, a)];
         let name = format!(
-            "{}-{}-{}-{}-{seed}",
+            "{}-{}-{}-{}-{}-{seed}",
             self.tasks[c].name(),
             self.world(c),
+            self.steps(c),
             self.spec.links[l],
             sanitize(&self.spec.agents[a].label)
         );
