@@ -2,7 +2,7 @@
 //! `nxt-learn bench W --quick --json`, a smoke test of each benchmark: it runs, and its JSON is
 //! a list of tables, each a non-empty title, headers and rows as wide as the headers, with the
 //! measured columns numbers. The numbers themselves are never asserted (they are the
-//! machine's; the README's tables have them).
+//! machine's; docs/measurements.md has them).
 
 use serde_json::Value;
 

@@ -9,7 +9,7 @@
 //!
 //! nxt-python runs on [`common::python`] (`$NXT_LEARN_PYTHON`, else `python3`). Without it the
 //! tests print a SKIPPED line on stderr and return: a skip, not a pass; under `CI=true` a skip
-//! fails the test. `pip install nxt-python` in a venv makes them run (README).
+//! fails the test. `pip install nxt-python` in a venv makes them run (docs/simulator.md).
 
 use std::io::Read;
 use std::path::{Path, PathBuf};

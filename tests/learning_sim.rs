@@ -123,7 +123,7 @@ fn seeds_of(setup: Setup<'_>, n: u64) -> Vec<Outcome> {
 /// Issue 27's floors for the model-based agent over the bluetooth model, seeds 1-20: each of
 /// wander-1 in scenario A, wander-2 in B and wander-2 in A learns the thesis policy on at
 /// least 19 of 20 (the issue's example floor, set before measuring; the rates with their
-/// intervals over 50 seeds are the README's `bench learning` table).
+/// intervals over 50 seeds are `bench learning`'s table in docs/measurements.md).
 #[test]
 fn acceptance_model_based_learns_the_thesis_policies_over_bluetooth() {
     let rows = [

@@ -189,7 +189,7 @@ fn wander3_runs_in_real_time_over_usb_like_on_sim() {
     assert_eq!(s["steps"], 100);
     assert_eq!(s["port"], "usb");
     // Late steps depend on the machine's load, so they are reported, not asserted (the
-    // README's table has the measured figures; `nxt-learn bench realtime` is the speed test).
+    // docs/measurements.md has the measured figures; `nxt-learn bench realtime` is the speed test).
     skip_note(&format!(
         "usb wander3: {} overruns, observe {} (wall-clock, not asserted)",
         s["timing"]["overruns"], s["timing"]["observe"]

@@ -676,7 +676,7 @@ pub fn with_learning_keys(text: &str, keys: &[(String, String)]) -> String {
     out
 }
 
-/// The rows as the README's table.
+/// The rows as a table (docs/measurements.md has them).
 pub fn table(rows: &[Row], spec: &Spec) -> Table {
     let seeds = match (spec.seeds.first(), spec.seeds.last()) {
         (Some(a), Some(b)) => format!("seeds {a}-{b} ({} runs a row)", spec.seeds.len()),

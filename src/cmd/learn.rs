@@ -78,7 +78,7 @@ pub struct LinkArgs {
     pub timeout: Duration,
 }
 
-/// When the robot's health stops a run (battery and wheels; see the README's "Health").
+/// When the robot's health stops a run (battery and wheels; see "Health" in docs/guide.md).
 #[derive(Debug, Clone, clap::Args)]
 pub struct HealthArgs {
     /// Stop the run (motors off, saved, resumable) when the battery reads under MV twice in a
@@ -161,7 +161,8 @@ pub struct Args {
     pub seed: Option<u64>,
     /// The learner, overriding the task file's `[learning] agent`: thesis (Q-learning with
     /// the task's α and ε, as the thesis ran it) or model-based (counts and mean rewards,
-    /// planned on every step, exploring what it knows least; see the README's "Which agent").
+    /// planned on after every step, exploring what it knows least; see "Which agent" in
+    /// docs/guide.md).
     /// A resumed run keeps the agent it was learned by; a replay, the recording's.
     #[arg(long, value_name = "AGENT")]
     pub agent: Option<crate::learn::AgentKind>,

@@ -152,7 +152,7 @@ impl<'de> serde::Deserialize<'de> for LinkModelKind {
 
 /// A fault to inject, counted in exchanges or in time since the link opened.
 ///
-/// Count semantics (the README's "Faults" section says the same):
+/// Count semantics (docs/simulator.md, "Faults and what each one counts", says the same):
 ///
 /// * `drop-reply@N`, `delay@N:MS`, `corrupt@N:BYTE` name **exchange N**: the N-th telegram
 ///   (1-based) the program sends over the run's sim links, with or without reply; each
