@@ -241,6 +241,9 @@ struct Bench<'a> {
     dir: PathBuf,
     tasks: Vec<Task>,
     files: BTreeMap<(usize, usize), PathBuf>,
+    /// Per case, the task file of each other state layout an agent brings (`[states]
+    /// previous_action = true`), by its number of states: its policies run on it.
+    layouts: BTreeMap<(usize, usize), PathBuf>,
     rewards: Mutex<BTreeMap<(Ground, Vec<usize>), f64>>,
     progress: indicatif::ProgressBar,
 }
@@ -294,6 +297,7 @@ impl<'a> Bench<'a> {
     fn new(spec: &'a Spec, dir: &Path) -> anyhow::Result<Self> {
         let mut tasks = Vec::new();
         let mut files = BTreeMap::new();
+        let mut layouts = BTreeMap::new();
         for (c, case) in spec.cases.iter().enumerate() {
             let src = configs::find(ConfigKind::Top, &case.task)
                 .map_err(|e| anyhow::anyhow!("cannot load task {:?}: {e}", case.task))?;
@@ -304,9 +308,12 @@ impl<'a> Bench<'a> {
                 let path = dir.join(format!("case{c}-agent{a}.toml"));
                 std::fs::write(&path, &text)?;
                 let check = configs::read_path(&path).map_err(|e| anyhow::anyhow!("{e}"))?;
-                Task::from_source(&check).map_err(|e| {
+                let own = Task::from_source(&check).map_err(|e| {
                     anyhow::anyhow!("agent {} does not fit task {}: {e}", agent.label, case.task)
                 })?;
+                if own.n_states() != task.n_states() {
+                    layouts.entry((c, own.n_states())).or_insert_with(|| path.clone());
+                }
                 files.insert((c, a), path);
             }
             tasks.push(task);
@@ -320,6 +327,7 @@ impl<'a> Bench<'a> {
             dir: dir.to_path_buf(),
             tasks,
             files,
+            layouts,
             rewards: Mutex::new(BTreeMap::new()),
             progress,
         })
@@ -415,7 +423,11 @@ impl<'a> Bench<'a> {
         steps: u64,
     ) -> anyhow::Result<f64> {
         let (c, l) = g;
-        let task = PathBuf::from(&self.spec.cases[c].task);
+        let task = self
+            .layouts
+            .get(&(c, policy.len()))
+            .cloned()
+            .unwrap_or_else(|| PathBuf::from(&self.spec.cases[c].task));
         let mut total = 0.0;
         for seed in seeds {
             let dir = tempfile::tempdir_in(&self.dir)?;
@@ -474,7 +486,13 @@ impl<'a> Bench<'a> {
         let (ns, na) = (task.n_states() as u32, task.n_actions() as u64);
         let count = na.checked_pow(ns).filter(|n| *n <= EXHAUSTIVE_LIMIT);
         let label = format!("best policy, {} {}", task.name(), self.spec.links[g.1]);
-        let mut candidates: Vec<Vec<usize>> = learned.iter().cloned().collect();
+        // The best is sought among the task's own policies; a learned policy of another
+        // state layout is scored against it, on its own layout.
+        let mut candidates: Vec<Vec<usize>> = learned
+            .iter()
+            .filter(|p| p.len() == ns as usize)
+            .cloned()
+            .collect();
         let mut evaluated = 0;
         if let Some(n) = count {
             self.progress.reset();
