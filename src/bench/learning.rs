@@ -312,7 +312,9 @@ impl<'a> Bench<'a> {
                     anyhow::anyhow!("agent {} does not fit task {}: {e}", agent.label, case.task)
                 })?;
                 if own.n_states() != task.n_states() {
-                    layouts.entry((c, own.n_states())).or_insert_with(|| path.clone());
+                    layouts
+                        .entry((c, own.n_states()))
+                        .or_insert_with(|| path.clone());
                 }
                 files.insert((c, a), path);
             }
