@@ -73,18 +73,26 @@ fn learn_report_exploit_round() {
     let visits = svg_texts(&svg(&run, "visits.svg"));
     let policy = svg_texts(&svg(&run, "policy.svg"));
     let q = json(&run.join("q.json"));
+    // The plots name the task's states and actions.
+    let states: Vec<String> = q["states"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(states.len(), 4);
     for s in 1..=4 {
+        let state = &states[s - 1];
         for texts in [&visits, &policy] {
-            assert!(texts.contains(&format!("s{s}")), "no s{s} in {texts:?}");
+            assert!(texts.contains(state), "no {state:?} in {texts:?}");
         }
-        assert!(visits.contains(&format!("a{s}")), "no a{s} in {visits:?}");
         let name = q["actions"][s - 1].as_str().unwrap();
+        assert!(visits.contains(&name.to_string()), "no {name} in {visits:?}");
         assert!(
             policy.contains(&format!("a{s} {name}")),
             "no a{s} {name} in {policy:?}"
         );
     }
-    assert!(!visits.contains(&"s5".to_string()), "{visits:?}");
     // The visit counts in the cells add up to the steps learned.
     let cells: u64 = visits
         .iter()
