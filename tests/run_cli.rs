@@ -87,7 +87,10 @@ fn learn_report_exploit_round() {
             assert!(texts.contains(state), "no {state:?} in {texts:?}");
         }
         let name = q["actions"][s - 1].as_str().unwrap();
-        assert!(visits.contains(&name.to_string()), "no {name} in {visits:?}");
+        assert!(
+            visits.contains(&name.to_string()),
+            "no {name} in {visits:?}"
+        );
         assert!(
             policy.contains(&format!("a{s} {name}")),
             "no a{s} {name} in {policy:?}"
