@@ -39,6 +39,16 @@ pub fn percentile_of(values: &[u64], p: f64) -> Option<u64> {
     Some(v[rank.clamp(1, v.len()) - 1])
 }
 
+/// The median of numbers (the mean of the two middle ones for an even count); NaN when empty.
+pub fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => (v[n / 2 - 1] + v[n / 2]) / 2.0,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -66,6 +76,9 @@ mod tests {
             Some(9)
         );
         assert_eq!(percentile_of(&[], 50.0), None);
+        assert_eq!(median(vec![3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(vec![4.0, 1.0, 2.0, 3.0]), 2.5);
+        assert!(median(Vec::new()).is_nan());
     }
 
     #[test]

@@ -29,7 +29,7 @@ use crate::configs::{self, ConfigKind};
 use crate::link::LinkSelector;
 use crate::run::{self, ExitReason, Hooks, Mode, RunConfig, Speed, StatusMode, Watch};
 use crate::sim::link_model::LinkModelKind;
-use crate::stats::{percentile_of, wilson};
+use crate::stats::{median, percentile_of, wilson};
 use crate::task::Task;
 
 /// The seeds a policy's greedy reward is measured on (apart from the learning seeds, which
@@ -623,15 +623,6 @@ impl<'a> Bench<'a> {
             learning_reward_median: median(os.iter().map(|o| o.mean_reward).collect()),
             wall_s: os.iter().map(|o| o.wall_s).sum(),
         })
-    }
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    match v.len() {
-        0 => f64::NAN,
-        n if n % 2 == 1 => v[n / 2],
-        n => (v[n / 2 - 1] + v[n / 2]) / 2.0,
     }
 }
 

@@ -108,28 +108,42 @@ pub(super) fn greedy(row: &[f64], visits: &[u64], learned: bool) -> usize {
 mod tests {
     use super::*;
 
-    /// Visits, transitions and reward sums.
-    type Tables = (Vec<Vec<u64>>, Vec<Vec<Vec<u64>>>, Vec<Vec<f64>>);
-
     /// Two states: in s0, a1 pays 1 and stays; a0 pays 0 and moves to s1, where a0 pays 2.
-    fn chain() -> Tables {
-        let visits = vec![vec![4, 4], vec![4, 0]];
-        let transitions = vec![vec![vec![0, 4], vec![4, 0]], vec![vec![4, 0], vec![0, 0]]];
-        let reward_sum = vec![vec![0.0, 4.0], vec![8.0, 0.0]];
-        (visits, transitions, reward_sum)
+    struct Chain {
+        visits: Vec<Vec<u64>>,
+        transitions: Vec<Vec<Vec<u64>>>,
+        reward_sum: Vec<Vec<f64>>,
+    }
+
+    fn chain() -> Chain {
+        Chain {
+            visits: vec![vec![4, 4], vec![4, 0]],
+            transitions: vec![vec![vec![0, 4], vec![4, 0]], vec![vec![4, 0], vec![0, 0]]],
+            reward_sum: vec![vec![0.0, 4.0], vec![8.0, 0.0]],
+        }
+    }
+
+    impl Chain {
+        fn counts(&self, gamma: f64) -> Counts<'_> {
+            Counts {
+                visits: &self.visits,
+                transitions: &self.transitions,
+                reward_sum: &self.reward_sum,
+                gamma,
+            }
+        }
+    }
+
+    /// Q and V of the chain, all 0.
+    fn zeros() -> (Vec<Vec<f64>>, Vec<f64>) {
+        (vec![vec![0.0; 2]; 2], vec![0.0; 2])
     }
 
     #[test]
     fn learned_values_are_the_fixed_point_of_the_empirical_model() {
-        let (visits, transitions, reward_sum) = chain();
-        let c = Counts {
-            visits: &visits,
-            transitions: &transitions,
-            reward_sum: &reward_sum,
-            gamma: 0.5,
-        };
-        let mut q = vec![vec![0.0; 2]; 2];
-        let mut v = vec![0.0; 2];
+        let chain = chain();
+        let (c, visits) = (chain.counts(0.5), &chain.visits);
+        let (mut q, mut v) = zeros();
         solve(&mut q, &mut v, &c, Values::Learned);
         // V0 = max(0 + 0.5 V1, 1 + 0.5 V0), V1 = 2 + 0.5 V0: staying pays 2, going 1.5.
         assert!((v[0] - 2.0).abs() < 1e-8, "{v:?}");
@@ -141,15 +155,10 @@ mod tests {
 
     #[test]
     fn optimism_values_untried_pairs_at_the_top_and_shrinks_with_visits() {
-        let (visits, transitions, reward_sum) = chain();
-        let c = Counts {
-            visits: &visits,
-            transitions: &transitions,
-            reward_sum: &reward_sum,
-            gamma: 0.5,
-        };
+        let chain = chain();
+        let (c, visits) = (chain.counts(0.5), &chain.visits);
         let top = (2.0 + 1.0) / (1.0 - 0.5);
-        let (mut q, mut v) = (vec![vec![0.0; 2]; 2], vec![0.0; 2]);
+        let (mut q, mut v) = zeros();
         let values = Values::Optimistic {
             bonus: 1.0,
             known: 1,
@@ -158,7 +167,7 @@ mod tests {
         solve(&mut q, &mut v, &c, values);
         assert_eq!(q[1][1], top);
         assert_eq!(greedy(&q[1], &visits[1], false), 1, "the untried pair");
-        let (mut learned, mut lv) = (vec![vec![0.0; 2]; 2], vec![0.0; 2]);
+        let (mut learned, mut lv) = zeros();
         solve(&mut learned, &mut lv, &c, Values::Learned);
         assert!(q[0][1] > learned[0][1] + 0.5, "β/√4 = 0.5 on the reward");
         // R-max: below `known` visits a pair is worth the top.
@@ -173,14 +182,9 @@ mod tests {
 
     #[test]
     fn a_warm_start_needs_few_sweeps() {
-        let (visits, transitions, reward_sum) = chain();
-        let c = Counts {
-            visits: &visits,
-            transitions: &transitions,
-            reward_sum: &reward_sum,
-            gamma: 0.9,
-        };
-        let (mut q, mut v) = (vec![vec![0.0; 2]; 2], vec![0.0; 2]);
+        let chain = chain();
+        let c = chain.counts(0.9);
+        let (mut q, mut v) = zeros();
         let cold = solve(&mut q, &mut v, &c, Values::Learned);
         let warm = solve(&mut q, &mut v, &c, Values::Learned);
         assert!(cold > 50 && warm <= 2, "{cold} then {warm}");
