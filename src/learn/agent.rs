@@ -13,7 +13,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::model_based::{self, Counts, Values};
+use super::model_based::{self, Counts, History, Values};
 use super::{exact, fixed};
 use crate::task::params::{AgentKind, Arithmetic, Exploration, LearningParams, Replan, UpdateRule};
 use crate::task::OptimalSet;
@@ -176,6 +176,9 @@ struct ModelState {
     episode: Vec<Vec<u64>>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     acting: Vec<usize>,
+    /// `history = 1`: what followed each step.
+    #[serde(default, skip_serializing_if = "History::is_empty")]
+    history: History,
 }
 
 impl ModelState {
@@ -187,6 +190,7 @@ impl ModelState {
             reward_top: 0.0,
             episode: Vec::new(),
             acting: Vec::new(),
+            history: History::default(),
         }
     }
 
@@ -197,6 +201,7 @@ impl ModelState {
             && (self.episode.is_empty() || dims_ok(&self.episode, n_states, n_actions))
             && (self.acting.is_empty()
                 || (self.acting.len() == n_states && self.acting.iter().all(|a| *a < n_actions)))
+            && self.history.fits(n_states, n_actions)
     }
 
     fn first_non_finite(&self) -> Option<f64> {
@@ -208,6 +213,7 @@ impl ModelState {
             .chain(std::iter::once(&self.reward_top))
             .copied()
             .find(|x| !x.is_finite())
+            .or_else(|| self.history.first_non_finite())
     }
 }
 
@@ -518,6 +524,10 @@ impl Agent {
             if let Some(row) = mb.episode.get_mut(s) {
                 row[a] += 1;
             }
+            if self.params.history > 0 {
+                let (ns, na) = (self.n_states, self.n_actions);
+                mb.history.record((s, a, reward, s_next), ns, na);
+            }
             self.solve_model(s, a);
             return;
         }
@@ -553,8 +563,27 @@ impl Agent {
             transitions: &self.transitions,
             reward_sum: &mb.reward_sum,
             gamma,
+            follow: None,
         };
-        model_based::solve(q, v, &counts, Values::Learned);
+        let mut policy = self.policy.clone();
+        if self.params.history == 0 {
+            model_based::solve(q, v, &counts, Values::Learned);
+            greedy_policy(q, &self.visits, &mut policy);
+        } else {
+            // What follows s′ depends on the policy's action there, and the policy on the
+            // values: solve for a policy, take the greedy one, and again until it holds.
+            for _ in 0..HISTORY_ROUNDS {
+                let follow = mb.history.under(&policy, self.n_states, self.n_actions);
+                let c = Counts {
+                    follow: Some(&follow),
+                    ..counts
+                };
+                model_based::solve(q, v, &c, Values::Learned);
+                if !greedy_policy(q, &self.visits, &mut policy) {
+                    break;
+                }
+            }
+        }
         let optimism = Values::Optimistic {
             bonus: self.params.bonus,
             known: u64::from(self.params.known),
@@ -585,12 +614,8 @@ impl Agent {
             .zip(&before)
             .map(|(x, y)| (x - y).abs())
             .fold(0.0, f64::max);
-        let mut changed = false;
-        for (s, row) in q.iter().enumerate() {
-            let best = model_based::greedy(row, &self.visits[s], true);
-            changed |= self.policy[s] != best;
-            self.policy[s] = best;
-        }
+        let changed = policy != self.policy;
+        self.policy = policy;
         if changed {
             self.tracker.last_policy_change = self.step;
         }
@@ -768,6 +793,11 @@ impl Agent {
             AgentKind::Thesis => self.mb = None,
             AgentKind::ModelBased => {}
         }
+        if params.history == 0 {
+            if let Some(mb) = &mut self.mb {
+                mb.history = History::default();
+            }
+        }
         self.params = params.clone();
     }
 
@@ -862,6 +892,20 @@ impl Agent {
     pub fn overflows(&self) -> u64 {
         self.overflows
     }
+}
+
+/// Rounds of solving and taking the greedy policy with `history = 1`, at most.
+const HISTORY_ROUNDS: usize = 4;
+
+/// Set `policy` to the learned values' greedy actions; true when one changed.
+fn greedy_policy(q: &[Vec<f64>], visits: &[Vec<u64>], policy: &mut [usize]) -> bool {
+    let mut changed = false;
+    for (s, row) in q.iter().enumerate() {
+        let best = model_based::greedy(row, &visits[s], true);
+        changed |= policy[s] != best;
+        policy[s] = best;
+    }
+    changed
 }
 
 /// The model-based agent's choice in `s` on its optimistic values: a pair not yet known first
@@ -1099,6 +1143,64 @@ mod tests {
         v["mb"]["reward_sum"] = serde_json::json!([["0"]]);
         let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
         assert!(e.contains("tables are not 3 x 3"), "{e}");
+    }
+
+    /// State 0 is open space, where action 0 (forward) pays; state 1 is a contact, left by
+    /// action 0 (back) or 1 (turn), both paying 0 and both leading to state 0. After backing,
+    /// forward hits the wall again; after turning, it is free: the one-step model cannot tell
+    /// the two ways out apart.
+    fn hidden_wall(agent: &mut Agent, rounds: usize) {
+        for _ in 0..rounds {
+            for _ in 0..3 {
+                agent.learn(0, 0, 1.0, 0);
+            }
+            agent.learn(0, 0, -0.2, 1);
+            agent.learn(1, 0, 0.0, 0);
+            agent.learn(0, 0, -0.2, 1);
+            agent.learn(1, 1, 0.0, 0);
+            agent.learn(0, 0, 1.0, 0);
+        }
+    }
+
+    #[test]
+    fn one_step_of_history_shows_which_way_out_leads_back_in() {
+        let with = |history| LearningParams {
+            history,
+            ..model_based(1.0)
+        };
+        let mut plain = Agent::new(2, 2, &with(0), 1);
+        hidden_wall(&mut plain, 10);
+        assert_eq!(plain.policy(), &[0, 0], "a tie: the lowest index, back");
+        let mut history = Agent::new(2, 2, &with(1), 1);
+        hidden_wall(&mut history, 10);
+        assert_eq!(history.policy(), &[0, 1], "turn: forward after it is free");
+        assert_eq!(history.visits(), plain.visits());
+
+        // A checkpoint holds what followed; a resumed run is the uninterrupted one.
+        let mut straight = Agent::new(2, 2, &with(1), 1);
+        hidden_wall(&mut straight, 20);
+        let text = serde_json::to_string(&history).unwrap();
+        assert!(text.contains("\"followed\""), "{text}");
+        let mut resumed: Agent = serde_json::from_str(&text).unwrap();
+        hidden_wall(&mut resumed, 10);
+        assert_eq!(resumed, straight);
+
+        let mut v = serde_json::to_value(&straight).unwrap();
+        v["mb"]["history"]["followed"][0]["next"] = serde_json::json!([1]);
+        let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
+        assert!(e.contains("tables are not 2 x 2"), "{e}");
+        let mut v = serde_json::to_value(&straight).unwrap();
+        v["mb"]["history"]["followed"][0]["reward_sum"] = serde_json::json!("inf");
+        let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
+        assert!(e.contains("not a finite number"), "{e}");
+
+        // Switched off live, the history is dropped and the one-step values come back.
+        history.set_params(&with(0));
+        hidden_wall(&mut history, 1);
+        assert_eq!(history.policy(), &[0, 0]);
+        assert!(!serde_json::to_string(&history)
+            .unwrap()
+            .contains("followed"));
     }
 
     #[test]

@@ -9,6 +9,102 @@
 //! waiting for ε to stumble on it. Plain arithmetic on f64 (sums, products, one square root),
 //! so the same counts give the same bits on every platform.
 
+use serde::{Deserialize, Serialize};
+
+/// What followed (s, a, s′) when b was then taken in s′: how often, the rewards of that second
+/// step and where it led.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(super) struct Followed {
+    /// `((s · actions + a) · states + s′) · actions + b`.
+    pub key: usize,
+    pub n: u64,
+    #[serde(with = "super::exact::one")]
+    pub reward_sum: f64,
+    /// Visits per state after the second step.
+    pub next: Vec<u64>,
+}
+
+/// The table of what followed, sorted by key, and the last step, whose successor it waits for.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub(super) struct History {
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub followed: Vec<Followed>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last: Option<[usize; 3]>,
+}
+
+impl History {
+    pub fn is_empty(&self) -> bool {
+        self.followed.is_empty() && self.last.is_none()
+    }
+
+    /// Record the step (s, a, r, s′). It extends the last step when it starts where that one
+    /// ended; a chain break (a reconnect, a new segment) starts afresh.
+    pub fn record(&mut self, step: (usize, usize, f64, usize), ns: usize, na: usize) {
+        let (s, a, reward, s_next) = step;
+        if let Some([ps, pa, pn]) = self.last {
+            if pn == s {
+                let key = ((ps * na + pa) * ns + s) * na + a;
+                let i = match self.followed.binary_search_by_key(&key, |f| f.key) {
+                    Ok(i) => i,
+                    Err(i) => {
+                        let entry = Followed {
+                            key,
+                            n: 0,
+                            reward_sum: 0.0,
+                            next: vec![0; ns],
+                        };
+                        self.followed.insert(i, entry);
+                        i
+                    }
+                };
+                let f = &mut self.followed[i];
+                f.n += 1;
+                f.reward_sum += reward;
+                f.next[s_next] += 1;
+            }
+        }
+        self.last = Some([s, a, s_next]);
+    }
+
+    /// True when every entry fits the sizes, is sorted and counts what it holds.
+    pub fn fits(&self, ns: usize, na: usize) -> bool {
+        let keys_sorted = self.followed.windows(2).all(|w| w[0].key < w[1].key);
+        let entries_ok = self.followed.iter().all(|f| {
+            f.key < ns * na * ns * na
+                && f.next.len() == ns
+                && f.next.iter().sum::<u64>() == f.n
+                && f.n > 0
+        });
+        let last_ok = self.last.is_none_or(|[s, a, n]| s < ns && a < na && n < ns);
+        keys_sorted && entries_ok && last_ok
+    }
+
+    pub fn first_non_finite(&self) -> Option<f64> {
+        self.followed
+            .iter()
+            .map(|f| f.reward_sum)
+            .find(|x| !x.is_finite())
+    }
+
+    /// For each (s, a, s′), the entry of what followed when `policy`'s action was taken in s′.
+    pub fn under<'a>(&'a self, policy: &[usize], ns: usize, na: usize) -> Follow<'a> {
+        let mut index = vec![None; ns * na * ns];
+        for f in &self.followed {
+            let (triple, b) = (f.key / na, f.key % na);
+            if policy.get(triple % ns) == Some(&b) {
+                index[triple] = Some(f);
+            }
+        }
+        Follow { index }
+    }
+}
+
+/// What followed each (s, a, s′) under one policy, for the backups.
+pub(super) struct Follow<'a> {
+    index: Vec<Option<&'a Followed>>,
+}
+
 /// What value iteration reads: the counts and reward sums per (s, a).
 pub(super) struct Counts<'a> {
     /// Visits per (s, a).
@@ -19,6 +115,9 @@ pub(super) struct Counts<'a> {
     pub reward_sum: &'a [Vec<f64>],
     /// Discount rate.
     pub gamma: f64,
+    /// What followed each (s, a, s′) under the policy, where the values read one step of
+    /// history (`history = 1`).
+    pub follow: Option<&'a Follow<'a>>,
 }
 
 /// How a pair with few or no visits is valued.
@@ -69,10 +168,18 @@ fn backup(q: &mut [Vec<f64>], v: &[f64], c: &Counts<'_>, values: Values, s: usiz
             Values::Optimistic { known, top, .. } if n < known => top,
             _ => {
                 let nf = n as f64;
+                let na = q_len(c, s);
                 let mut future = 0.0;
                 for (s_next, count) in c.transitions[s][a].iter().enumerate() {
                     if *count > 0 {
-                        future += *count as f64 * v[s_next];
+                        let seen = c
+                            .follow
+                            .and_then(|f| f.index[(s * na + a) * v.len() + s_next]);
+                        let w = match seen {
+                            Some(f) => followed_value(f, v, c.gamma),
+                            None => v[s_next],
+                        };
+                        future += *count as f64 * w;
                     }
                 }
                 let bonus = match values {
@@ -86,6 +193,23 @@ fn backup(q: &mut [Vec<f64>], v: &[f64], c: &Counts<'_>, values: Values, s: usiz
         best = Some(best.map_or(value, |b: f64| b.max(value)));
     }
     best.unwrap_or(0.0)
+}
+
+fn q_len(c: &Counts<'_>, s: usize) -> usize {
+    c.visits[s].len()
+}
+
+/// The value of s′ reached by (s, a) and left by the policy's action, as seen: the mean second
+/// reward plus the discounted one-step values after it.
+fn followed_value(f: &Followed, v: &[f64], gamma: f64) -> f64 {
+    let nf = f.n as f64;
+    let mut after = 0.0;
+    for (s2, k) in f.next.iter().enumerate() {
+        if *k > 0 {
+            after += *k as f64 * v[s2];
+        }
+    }
+    f.reward_sum / nf + gamma * after / nf
 }
 
 /// The greedy action of a row among the pairs that count (`visits ≥ 1` for the learned
@@ -130,6 +254,7 @@ mod tests {
                 transitions: &self.transitions,
                 reward_sum: &self.reward_sum,
                 gamma,
+                follow: None,
             }
         }
     }
@@ -178,6 +303,32 @@ mod tests {
         };
         solve(&mut q, &mut v, &c, rmax);
         assert!(q.iter().flatten().all(|x| *x == top), "{q:?}");
+    }
+
+    #[test]
+    fn history_follows_a_chain_and_starts_afresh_at_a_break() {
+        let mut h = History::default();
+        h.record((0, 1, 0.5, 1), 2, 2);
+        h.record((1, 0, 1.0, 0), 2, 2);
+        h.record((0, 1, 0.5, 1), 2, 2);
+        // A break: this step starts in 0, the last ended in 1.
+        h.record((0, 0, 2.0, 0), 2, 2);
+        assert_eq!(h.followed.len(), 2, "{h:?}");
+        let key = |s: usize, a: usize, s1: usize, b: usize| ((s * 2 + a) * 2 + s1) * 2 + b;
+        assert_eq!(h.followed[0].key, key(0, 1, 1, 0));
+        assert_eq!(
+            (h.followed[0].n, h.followed[0].next.clone()),
+            (1, vec![1, 0])
+        );
+        assert_eq!(h.followed[1].key, key(1, 0, 0, 1));
+        assert!(h.fits(2, 2));
+        assert!(!h.fits(2, 1), "a key beyond the sizes");
+        let follow = h.under(&[1, 0], 2, 2);
+        assert!(
+            follow.index[3].is_some(),
+            "(0, 1, 1) then the policy's 0 in 1"
+        );
+        assert!(h.under(&[1, 1], 2, 2).index[3].is_none());
     }
 
     #[test]

@@ -10,7 +10,7 @@ use toml::Spanned;
 
 use super::params::{
     AgentKind, Arithmetic, Exploration, LearningParams, Replan, Schedule, UpdateRule,
-    DEFAULT_BONUS, DEFAULT_KNOWN,
+    DEFAULT_BONUS, DEFAULT_HISTORY, DEFAULT_KNOWN,
 };
 use super::{Action, AfterPrevious, ConfigError, OptimalSet, RewardSpec, StateSpec};
 use crate::configs::{ConfigSource, Located};
@@ -84,6 +84,8 @@ struct RawLearning {
     known: Option<Spanned<u32>>,
     #[serde(default)]
     replan: Replan,
+    #[serde(default)]
+    history: Option<Spanned<u32>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -404,6 +406,10 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
         bonus: raw.bonus.as_ref().map_or(DEFAULT_BONUS, |b| *b.get_ref()),
         known: raw.known.as_ref().map_or(DEFAULT_KNOWN, |k| *k.get_ref()),
         replan: raw.replan,
+        history: raw
+            .history
+            .as_ref()
+            .map_or(DEFAULT_HISTORY, |h| *h.get_ref()),
     };
     params.validate().map_err(|(field, msg)| {
         let span = match field {
@@ -415,6 +421,7 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
             "agent" => raw.agent.as_ref().map_or(0..0, |a| a.span()),
             "bonus" => raw.bonus.as_ref().map_or(0..0, |b| b.span()),
             "known" => raw.known.as_ref().map_or(0..0, |k| k.span()),
+            "history" => raw.history.as_ref().map_or(0..0, |h| h.span()),
             _ => raw.exploration.span(),
         };
         cx.err(span, format!("learning.{field} {msg}"))

@@ -377,6 +377,17 @@ fn is_default_known(k: &u32) -> bool {
     *k == DEFAULT_KNOWN
 }
 
+/// The model-based agent's default history (see [`LearningParams::history`]).
+pub const DEFAULT_HISTORY: u32 = 0;
+
+fn default_history() -> u32 {
+    DEFAULT_HISTORY
+}
+
+fn is_default_history(h: &u32) -> bool {
+    *h == DEFAULT_HISTORY
+}
+
 /// Everything the agent needs besides the table sizes and the seed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -416,6 +427,16 @@ pub struct LearningParams {
     /// Model-based agent: when it chooses again what to do (see [`Replan`]).
     #[serde(default, skip_serializing_if = "is_doubling")]
     pub replan: Replan,
+    /// Model-based agent: the steps of history its learned values read. 0 plans on the
+    /// one-step counts alone. 1 also keeps what followed each (s, a, s′) when the policy's
+    /// own action was then taken in s′, and values s′ by that where it has seen it: a state
+    /// that hides several situations (a wall the sonar misses) then shows which way into it
+    /// leads back out.
+    #[serde(
+        default = "default_history",
+        skip_serializing_if = "is_default_history"
+    )]
+    pub history: u32,
 }
 
 fn is_zero_u32(x: &u32) -> bool {
@@ -431,6 +452,9 @@ pub const MAX_BONUS: f64 = 100.0;
 
 /// The most visits a pair may need before it counts as known.
 pub const MAX_KNOWN: u32 = 1000;
+
+/// The longest history the model-based agent reads.
+pub const MAX_HISTORY: u32 = 1;
 
 impl LearningParams {
     /// The thesis's wander-1 parameters (Table 3.4): α 0.02, γ 0.9, ε-greedy 30 %, f64.
@@ -449,6 +473,7 @@ impl LearningParams {
             bonus: DEFAULT_BONUS,
             known: DEFAULT_KNOWN,
             replan: Replan::Doubling,
+            history: DEFAULT_HISTORY,
         }
     }
 
@@ -517,6 +542,12 @@ impl LearningParams {
             return Err((
                 "known",
                 format!("must be in [1, {MAX_KNOWN}], got {}", self.known),
+            ));
+        }
+        if self.history > MAX_HISTORY {
+            return Err((
+                "history",
+                format!("must be in [0, {MAX_HISTORY}], got {}", self.history),
             ));
         }
         if self.agent != AgentKind::ModelBased {

@@ -197,6 +197,17 @@ fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
         )),
         "{e}"
     );
+    let text = mb("history = 2\n");
+    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let line = line_of(&text, "history");
+    assert!(
+        e.starts_with(&format!(
+            "test.toml:{line}:11: learning.history must be in [0, 1], got 2"
+        )),
+        "{e}"
+    );
+    assert_eq!(Task::load("wander3").unwrap().learning().history, 1);
+    assert_eq!(Task::load("wander2").unwrap().learning().history, 0);
     let text = mb("").replace("rule = \"q-learning\"", "rule = \"sarsa\"");
     let e = Task::from_source(&src(&text)).unwrap_err().to_string();
     assert!(
@@ -210,6 +221,10 @@ fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
     let changes = a.diff(&b).unwrap();
     assert_eq!(changes.len(), 1);
     assert_eq!(changes[0].to_string(), "learning.bonus 4 → 1.5");
+    let h = Task::from_source(&src(&mb("history = 1\n"))).unwrap();
+    let changes = a.diff(&h).unwrap();
+    assert_eq!(changes.len(), 1);
+    assert_eq!(changes[0].to_string(), "learning.history 0 → 1");
     let e = a
         .diff(&Task::load("wander1").unwrap())
         .unwrap_err()
