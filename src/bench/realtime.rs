@@ -57,7 +57,7 @@ pub fn run(quick: bool, client: DashboardClient, link: LinkModelKind) -> anyhow:
             bar.inc(1);
             true
         })),
-        at_exit: None,
+        ..Default::default()
     };
     let s = run::learn(cfg, hooks)?;
     bar.finish_and_clear();

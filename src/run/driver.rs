@@ -33,6 +33,25 @@ pub struct Hooks<'a> {
     /// written, with the link if it still exists.
     #[allow(clippy::type_complexity)]
     pub at_exit: Option<Box<dyn FnMut(&mut dyn Link) + 'a>>,
+    /// The agent outside the loop (the Python environment): given, it chooses every step's
+    /// action at the step's boundary instead of the run's agent, and the time it takes is
+    /// the step's (its sense-to-act gap, an overrun when it is late). Return `None` to stop
+    /// the run. See [`StepMachine::with_external_policy`].
+    #[allow(clippy::type_complexity)]
+    pub choose: Option<Box<dyn FnMut(&Choice) -> Option<usize> + 'a>>,
+}
+
+/// What an agent outside the loop chooses the next action from ([`Hooks::choose`]).
+#[derive(Debug, Clone)]
+pub struct Choice {
+    /// The step the action is for (0-based).
+    pub step: u64,
+    /// The task's state.
+    pub state: usize,
+    /// The reading the state was read from.
+    pub obs: Option<crate::brick::Observation>,
+    /// The robot's true pose, on a sim link: x, y (cm), heading (rad).
+    pub pose: Option<[f64; 3]>,
 }
 
 impl std::fmt::Debug for Hooks<'_> {
@@ -354,6 +373,28 @@ impl<'h> Driver<'h> {
             Action::Reconnect { seed, .. } => {
                 let res = self.reopen(seed);
                 self.machine.handle_reconnect(self.clock.now(), res);
+            }
+            Action::Choose { step, state } => {
+                let connector = &self.connector;
+                let pose = self
+                    .motors
+                    .brick
+                    .as_mut()
+                    .and_then(|b| connector.true_pose(b.link_mut()));
+                let c = Choice {
+                    step,
+                    state,
+                    obs: m.last_observation().copied(),
+                    pose,
+                };
+                let a = match self.hooks.choose.as_mut() {
+                    Some(choose) => choose(&c),
+                    None => {
+                        tracing::error!("the run asks an outside agent, but none was given");
+                        None
+                    }
+                };
+                self.machine.handle_chosen(a);
             }
         }
     }

@@ -36,7 +36,7 @@ pub mod step;
 mod types;
 pub mod watch;
 
-pub use driver::{Hooks, Observers};
+pub use driver::{Choice, Hooks, Observers};
 pub use events::{RunEvent, StepReport};
 pub use observer::RunObserver;
 pub use session::{

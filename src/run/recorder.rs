@@ -379,7 +379,7 @@ mod tests {
                 most_behind.set(most_behind.get().max(behind));
                 true
             })),
-            at_exit: None,
+            ..Default::default()
         };
         let s = run::learn(config(&paced, true), hooks).unwrap();
         assert_eq!(s.steps, 2500);

@@ -379,7 +379,13 @@ fn start<'h>(
     let csv = StepsCsv::open(&p.dir.file("steps.csv"))?;
     let policy_log = PolicyLog::open(&p.dir.file("policy.csv"))?;
     // Signals always stop and save; `controls` only decides whether the keyboard is read.
-    let controls = Controls::start(cfg.controls);
+    // An agent outside the loop lives in a process that owns its signals (Python's Ctrl-C
+    // is its KeyboardInterrupt, which closes the environment): the run installs none.
+    let external = hooks.choose.is_some();
+    let controls = match external {
+        true => Controls::none(),
+        false => Controls::start(cfg.controls),
+    };
     let info = RecordInfo {
         task: cfg.task.clone(),
         port: cfg.port.to_string(),
@@ -413,6 +419,9 @@ fn start<'h>(
         agent: cfg.agent,
     };
     let mut machine = StepMachine::new(p.task, p.agent, settings);
+    if external {
+        machine = machine.with_external_policy();
+    }
     // A recorded config at the segment's first step is an edit made while the run was
     // stopped: a replay makes it where the live resume did, before the first step.
     let recorded_edit = recorded.as_mut().and_then(|r| r.config_at(p.start_step));

@@ -60,6 +60,9 @@ impl StepMachine {
         // the gap between their sends is the gap between the read's latch and the drive.
         f.gap = self.decided_from.map(|b| t0.saturating_sub(b));
         f.end = self.schedule.end(f.period);
+        // An agent outside chose this action from the step before's s′: that step closed on
+        // its observation, and so does this one.
+        let reading = reading.filter(|_| !self.external);
         self.sensing = reading.is_some();
         let closing = self.closing.take();
         let before = closing.as_ref().map(|c| c.f.a);
@@ -75,6 +78,18 @@ impl StepMachine {
                 self.tune_or_boundary(tune);
             }
             None => self.after_drive(f, t1),
+        }
+    }
+
+    /// The action the agent outside chose for [`Action::Choose`]; `None` (it stopped, or
+    /// named no action of the task) ends the run the way a stop key does.
+    pub fn handle_chosen(&mut self, action: Option<usize>) {
+        if !matches!(self.phase, Phase::Choosing) {
+            return;
+        }
+        match action.filter(|&a| a < self.task.n_actions()) {
+            Some(a) => self.drive(a),
+            None => self.exit(ExitReason::Stopped),
         }
     }
 

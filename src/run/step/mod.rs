@@ -122,6 +122,14 @@ pub enum Action {
         /// Seed for the new link.
         seed: u64,
     },
+    /// Ask the agent outside the loop for the next step's action (a machine made
+    /// [`StepMachine::with_external_policy`]) → [`StepMachine::handle_chosen`].
+    Choose {
+        /// The step the action is for (0-based).
+        step: u64,
+        /// The state it is chosen from.
+        state: usize,
+    },
 }
 
 /// Why reopening the link failed.
@@ -201,6 +209,7 @@ enum Phase {
     PauseControls,
     PauseObserve,
     Lost(Lost, LostAt),
+    Choosing,
     Exiting(ExitReason),
     Done(ExitReason),
 }
@@ -245,6 +254,10 @@ pub struct StepMachine {
     /// The step just driven, while its boundary work (done behind the drive when steps close
     /// on drive readings) runs; `.1` is when the drive finished.
     driven: Option<(InFlight, Duration)>,
+    /// The actions come from outside ([`Action::Choose`]), not from the agent.
+    external: bool,
+    /// The reading the current state was read from.
+    last_obs: Option<Observation>,
 }
 
 impl StepMachine {
@@ -280,7 +293,30 @@ impl StepMachine {
             sensing: false,
             closing: None,
             driven: None,
+            external: false,
+            last_obs: None,
         }
+    }
+
+    /// A machine whose actions are chosen outside the loop (a Python agent): at each step
+    /// it asks with [`Action::Choose`] instead of asking its agent. Its steps close on their
+    /// own observation even when drives come back with readings, because such an agent sees
+    /// a step's s′ and reward before it chooses the next action; the agent inside still
+    /// learns from every step (off-policy), so the run directory has its Q-table.
+    pub fn with_external_policy(mut self) -> Self {
+        self.external = true;
+        self
+    }
+
+    /// True when the actions are chosen outside the loop.
+    pub fn external_policy(&self) -> bool {
+        self.external
+    }
+
+    /// The reading the current state was read from (the start's, a step's end, a fresh
+    /// observation after a pause or reconnection); `None` before the first.
+    pub fn last_observation(&self) -> Option<&Observation> {
+        self.last_obs.as_ref()
     }
 
     /// The first observation (taken from scratch between `t0` and `t1`): sets the state and
@@ -404,6 +440,8 @@ pub use health::{Health, HealthSummary};
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_external;
 #[cfg(test)]
 mod tests_flow;
 #[cfg(test)]

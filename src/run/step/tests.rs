@@ -93,6 +93,10 @@ pub(super) struct Bench {
     pub(super) sense: bool,
     /// The drive (1-based count) whose reading sees the left bumper pressed.
     pub(super) bump_at: Option<usize>,
+    /// The actions an agent outside gives at [`Action::Choose`], in order (then none: stop).
+    pub(super) choices: VecDeque<usize>,
+    /// The states it was asked to choose from.
+    pub(super) chosen_from: Vec<usize>,
 }
 
 impl Bench {
@@ -113,6 +117,8 @@ impl Bench {
             drives: 0,
             sense: false,
             bump_at: None,
+            choices: VecDeque::new(),
+            chosen_from: Vec::new(),
         };
         // The first observation: 4 ms, at 0..4 ms.
         b.m.start(Duration::ZERO, ms(4), &obs(0, ms(4)));
@@ -200,6 +206,11 @@ impl Bench {
             }
             Action::Disconnect => self.m.handle_disconnected(self.now),
             Action::Reconnect { .. } => self.m.handle_reconnect(self.now, Ok(())),
+            Action::Choose { state, .. } => {
+                self.chosen_from.push(state);
+                let a = self.choices.pop_front();
+                self.m.handle_chosen(a);
+            }
         }
     }
 

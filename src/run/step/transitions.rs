@@ -31,6 +31,7 @@ impl StepMachine {
     pub(super) fn fresh(&mut self, t0: Duration, t1: Duration, obs: &Observation) {
         self.schedule.note_observe(t1.saturating_sub(t0));
         self.tacho = (obs.left_tacho, obs.right_tacho);
+        self.last_obs = Some(*obs);
         self.state = self.task.state(&sensors(obs), self.task.rest_action());
         self.decided_from = Some(t0);
         self.decided_fresh = true;
@@ -63,8 +64,17 @@ impl StepMachine {
             let tune = self.record(c, None);
             return self.tune_or_boundary(tune);
         }
-        let s = self.state;
+        if self.external {
+            let (step, state) = (self.step, self.state);
+            return self.ask(Phase::Choosing, Action::Choose { step, state });
+        }
         let a = self.choose();
+        self.drive(a);
+    }
+
+    /// Drive action `a` from the current state: the step begins.
+    pub(super) fn drive(&mut self, a: usize) {
+        let s = self.state;
         let (left, right) = self.task.action_powers(a);
         let f = InFlight {
             s,
@@ -172,6 +182,7 @@ impl StepMachine {
             sonar_late: obs.sonar_late,
             ..e
         });
+        self.last_obs = Some(seen);
         let sens = sensors(&seen);
         let dl = seen.left_tacho.wrapping_sub(self.tacho.0);
         let dr = seen.right_tacho.wrapping_sub(self.tacho.1);
