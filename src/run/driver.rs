@@ -52,6 +52,8 @@ pub struct Choice {
     pub obs: Option<crate::brick::Observation>,
     /// The robot's true pose, on a sim link: x, y (cm), heading (rad).
     pub pose: Option<[f64; 3]>,
+    /// The last battery reading, mV.
+    pub battery_mv: Option<u16>,
 }
 
 impl std::fmt::Debug for Hooks<'_> {
@@ -386,6 +388,7 @@ impl<'h> Driver<'h> {
                     state,
                     obs: m.last_observation().copied(),
                     pose,
+                    battery_mv: m.health().last_mv(),
                 };
                 let a = match self.hooks.choose.as_mut() {
                     Some(choose) => choose(&c),
