@@ -6,9 +6,10 @@ also registered as ``gymnasium.make("nxt_learn/Wander-v0", ...)``. See docs/pyth
 """
 
 from ._core import VERSION as __version__
+from ._core import is_optimal, task_info
 from .env import NxtEnv
 
-__all__ = ["NxtEnv", "__version__"]
+__all__ = ["NxtEnv", "is_optimal", "task_info", "__version__"]
 
 
 def _register():

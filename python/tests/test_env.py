@@ -1,0 +1,207 @@
+"""The Gymnasium environment on the virtual brick, in process and over a pseudo-terminal."""
+
+import gc
+import json
+import os
+import subprocess
+import urllib.request
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import nxt_learn
+
+
+def env(tmp_path, **kw):
+    kw.setdefault("steps", 40)
+    return nxt_learn.NxtEnv(run_dir=str(tmp_path / "run"), **kw)
+
+
+@pytest.mark.parametrize("observation", ["state", "sensors"])
+def test_check_env_passes_on_the_sim(tmp_path, observation):
+    e = env(tmp_path, observation=observation)
+    check_env(e, skip_render_check=True)
+    e.close()
+
+
+def real_time_step_determinism(e):
+    """check_env's step-determinism check, as far as a robot can hold it. On a real-time link
+    a reset leaves the robot where it is (so the first step may see other sensors), and the
+    step's period and gap are wall-clock measurements (they differ by the scheduler's
+    jitter): what must still agree is the info's keys, the step numbers and the schedule."""
+    infos = []
+    for _ in range(2):
+        e.reset(seed=123)
+        obs, r, term, trunc, info = e.step(0)
+        assert e.observation_space.contains(obs)
+        assert isinstance(r, float) and term is False and trunc is False
+        infos.append(info)
+    assert infos[0].keys() == infos[1].keys()
+    assert infos[0]["step"] == infos[1]["step"] == 0
+    for i in infos:
+        assert abs(i["period"] - 0.25) <= 0.025 and not i["overran"]
+
+
+@pytest.mark.parametrize("observation", ["state", "sensors"])
+def test_check_env_passes_over_a_virtual_brick_pty(
+    tmp_path, pty_brick, observation, monkeypatch
+):
+    from gymnasium.utils import env_checker
+
+    monkeypatch.setattr(env_checker, "check_step_determinism", real_time_step_determinism)
+    e = env(tmp_path, port=pty_brick.port, observation=observation, steps=4)
+    check_env(e, skip_render_check=True)
+    e.close()
+
+
+def test_the_spaces_are_the_tasks(tmp_path):
+    e = env(tmp_path, observation="sensors")
+    assert e.action_space == gym.spaces.Discrete(4)
+    assert set(e.observation_space.spaces) == {"bumpers", "sonar_cm", "tacho_delta", "battery_mv"}
+    assert env(tmp_path).observation_space == gym.spaces.Discrete(4)
+
+
+def test_a_run_writes_the_clis_run_directory_and_report_reads_it(tmp_path, nxt_learn_bin):
+    e = env(tmp_path, steps=30)
+    s, info = e.reset(seed=4)
+    assert info["pose"] is not None
+    for i in range(30):
+        s, r, terminated, truncated, info = e.step(3)
+        assert not terminated
+        assert truncated == (i == 29)
+        assert info["step"] == i
+        assert info["period"] == pytest.approx(0.25)
+        assert not info["overran"]
+        assert info["gap"] is not None
+        assert len(info["pose"]) == 3
+    summary = info["summary"]
+    assert summary["steps"] == 30 and summary["exit"]["reason"] == "completed"
+    run = tmp_path / "run"
+    for f in ("trace.jsonl", "steps.csv", "summary.json", "checkpoint.json"):
+        assert (run / f).is_file(), f
+    rows = (run / "steps.csv").read_text().splitlines()
+    assert len(rows) == 31
+    out = subprocess.run(
+        [nxt_learn_bin, "report", str(run)], capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    e.close()
+
+
+def test_the_rewards_are_the_ones_the_run_records(tmp_path):
+    e = env(tmp_path, steps=50)
+    e.reset(seed=2)
+    rng = np.random.default_rng(0)
+    got = []
+    truncated = False
+    while not truncated:
+        _, r, _, truncated, _ = e.step(int(rng.integers(4)))
+        got.append(r)
+    header, *rows = (tmp_path / "run" / "steps.csv").read_text().splitlines()
+    col = header.split(",").index("reward")
+    assert [float(row.split(",")[col]) for row in rows] == got
+
+
+def test_a_reset_starts_a_new_world_and_the_same_seed_the_same_episode(tmp_path):
+    e = env(tmp_path, steps=20)
+
+    def poses(seed):
+        _, info = e.reset(seed=seed)
+        return [info["pose"]] + [e.step(a % 4)[4]["pose"] for a in range(20)]
+
+    first, again, other = poses(7), poses(7), poses(8)
+    assert first == again
+    # Every episode starts from the world's start pose, wherever the last one left the robot.
+    assert first[-1] != first[0]
+    assert other[0] == first[0]
+    # Each episode its own run directory.
+    assert (tmp_path / "run").is_dir() and (tmp_path / "run-3").is_dir()
+    e.close()
+
+
+def test_a_live_edit_of_the_rewards_applies_at_the_boundary(tmp_path):
+    src = (nxt_learn_config_dir() / "wander1.toml").read_text()
+    cfg = tmp_path / "wander1.toml"
+    cfg.write_text(src)
+    e = env(tmp_path, steps=30, config=str(cfg))
+    e.reset(seed=1)
+    versions = []
+    for i in range(30):
+        if i == 10:
+            cfg.write_text(src.replace("forward = 1.0 ", "forward = 10.0 "))
+        _, r, _, _, info = e.step(3)
+        versions.append(info["config_version"])
+        if info["config_version"] == 2 and r > 0:
+            assert r == 10.0
+    assert versions[0] == 1 and versions[-1] == 2
+    e.close()
+
+
+def nxt_learn_config_dir():
+    import pathlib
+
+    return pathlib.Path(__file__).resolve().parents[2] / "configs"
+
+
+def test_a_bad_task_raises_value_error_with_the_clis_message(tmp_path):
+    with pytest.raises(ValueError, match="nosuchtask"):
+        nxt_learn.NxtEnv(task="nosuchtask")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = [")
+    with pytest.raises(ValueError, match="bad.toml"):
+        nxt_learn.NxtEnv(task=str(bad))
+
+
+def test_a_missing_port_raises_connection_error_with_the_hint(tmp_path):
+    e = env(tmp_path, port="bt:/nonexistent/nxt")
+    with pytest.raises(ConnectionError, match="/nonexistent/nxt"):
+        e.reset()
+    # Nothing was run: no run directory is left behind.
+    assert not (tmp_path / "run").exists()
+
+
+def test_garbage_collection_stops_and_saves_the_run(tmp_path):
+    e = env(tmp_path, steps=100)
+    e.reset(seed=1)
+    for _ in range(5):
+        e.step(3)
+    del e
+    gc.collect()
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["steps"] == 5
+    assert summary["exit"]["reason"] == "stopped"
+
+
+def test_a_sync_vector_env_runs_several_virtual_bricks(tmp_path):
+    fns = [
+        (lambda i=i: nxt_learn.NxtEnv(steps=20, run_dir=str(tmp_path / f"b{i}")))
+        for i in range(3)
+    ]
+    v = gym.vector.SyncVectorEnv(fns)
+    obs, _ = v.reset(seed=[1, 2, 3])
+    assert obs.shape == (3,)
+    for _ in range(10):
+        obs, r, term, trunc, _ = v.step(np.array([3, 3, 3]))
+        assert r.shape == (3,) and not term.any()
+    v.close()
+    for i in range(3):
+        assert (tmp_path / f"b{i}" / "steps.csv").is_file()
+
+
+def test_registered_for_gymnasium_make(tmp_path):
+    e = gym.make("nxt_learn/Wander-v0", steps=5, run_dir=str(tmp_path / "run"))
+    e.reset(seed=1)
+    e.step(0)
+    e.close()
+
+
+def test_the_dashboard_serves_the_run(tmp_path):
+    e = env(tmp_path, steps=10, dashboard="127.0.0.1:0")
+    e.reset(seed=1)
+    url = e.dashboard_url
+    assert url.startswith("http://127.0.0.1:")
+    with urllib.request.urlopen(url, timeout=5) as page:
+        assert page.status == 200
+    e.close()
