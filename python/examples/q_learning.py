@@ -18,8 +18,8 @@ import nxt_learn
 ALPHA, GAMMA, EPSILON = 0.02, 0.9, 0.3  # thesis Table 3.4
 
 
-def learn(seed, port, steps, link_model=None):
-    env = nxt_learn.NxtEnv(task="wander1", port=port, steps=steps, link_model=link_model)
+def learn(seed, **env_args):
+    env = nxt_learn.NxtEnv(task="wander1", **env_args)
     rng = np.random.default_rng(seed)
     q = np.zeros((env.observation_space.n, env.action_space.n))
     s, _ = env.reset(seed=seed)
@@ -48,7 +48,9 @@ def main():
     seeds = range(int(lo), int(hi or lo) + 1)
     learned = 0
     for seed in seeds:
-        policy, ok, run_dir = learn(seed, args.port, args.steps, args.link_model)
+        policy, ok, run_dir = learn(
+            seed, port=args.port, steps=args.steps, link_model=args.link_model
+        )
         learned += bool(ok)
         thesis = " ".join(str(a + 1) for a in policy)  # 1-based, as the thesis prints it
         print(f"seed {seed}: policy {thesis} {'= Table 3.3' if ok else 'not Table 3.3'} ({run_dir})")
