@@ -16,6 +16,7 @@ The nxt-learn binary is $NXT_LEARN_BIN, else target/release/nxt-learn, else on P
 
 import argparse
 import csv
+import json
 import os
 import pathlib
 import shutil
@@ -60,10 +61,20 @@ def realtime(args):
         pty = brick.stdout.readline().strip()
         with tempfile.TemporaryDirectory() as tmp:
             run_dir = os.path.join(tmp, "run")
-            q_learning.learn(
-                args.seed, port=f"bt:{pty}", steps=args.steps, run_dir=run_dir,
-                pipeline=args.pipeline,
-            )
+            if args.cli:
+                # The same run from the CLI, its own agent choosing: the loop's own figure.
+                cmd = [binary(), "learn", "--port", f"bt:{pty}", "--steps", str(args.steps),
+                       "--seed", str(args.seed), "--no-keys", "--quiet", "--run-dir", run_dir]
+                if args.pipeline:
+                    cmd += ["--pipeline", args.pipeline]
+                subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+            else:
+                q_learning.learn(
+                    args.seed, port=f"bt:{pty}", steps=args.steps, run_dir=run_dir,
+                    pipeline=args.pipeline,
+                )
+            with open(os.path.join(run_dir, "summary.json")) as f:
+                overruns = json.load(f)["timing"]["overruns"]
             with open(os.path.join(run_dir, "steps.csv")) as f:
                 rows = list(csv.DictReader(f))
             with open(os.path.join(run_dir, "trace.jsonl")) as f:
@@ -75,11 +86,12 @@ def realtime(args):
     periods = [float(r["period_ms"]) for r in rows[1:]]
     gaps = [float(r["gap_ms"]) for r in rows if r["gap_ms"]]
     dev = [abs(p - 250.0) for p in periods]
-    print(f"link: virtual-brick --pty --latency {args.latency}; {plan}")
+    who = "the CLI" if args.cli else "q_learning.py"
+    print(f"{who} over virtual-brick --pty --latency {args.latency}; {plan}")
     print(
-        "| steps | p99 \\|period − 250\\| ms | max period ms | gap p50 ms | gap p99 ms |\n"
-        "|---|---|---|---|---|\n"
-        f"| {len(rows)} | {percentile(dev, 99):.2f} | {max(periods):.2f} "
+        "| steps | p99 \\|period − 250\\| ms | max period ms | overruns | gap p50 ms | gap p99 ms |\n"
+        "|---|---|---|---|---|---|\n"
+        f"| {len(rows)} | {percentile(dev, 99):.2f} | {max(periods):.2f} | {overruns} "
         f"| {percentile(gaps, 50):.0f} | {percentile(gaps, 99):.0f} |"
     )
 
@@ -115,6 +127,7 @@ def main():
     r.add_argument("--seed", type=int, default=1)
     r.add_argument("--latency", default="bluetooth")
     r.add_argument("--pipeline", default=None, help="auto (default), on or off")
+    r.add_argument("--cli", action="store_true", help="run the CLI instead, for comparison")
     o = sub.add_parser("overhead")
     o.add_argument("--steps", type=int, default=20000)
     args = p.parse_args()

@@ -205,3 +205,48 @@ def test_the_dashboard_serves_the_run(tmp_path):
     with urllib.request.urlopen(url, timeout=5) as page:
         assert page.status == 200
     e.close()
+
+
+CTRL_C_SCRIPT = """
+import sys, nxt_learn
+env = nxt_learn.NxtEnv(port=sys.argv[1], steps=1000, run_dir=sys.argv[2])
+env.reset(seed=1)
+print("stepping", flush=True)
+try:
+    while True:
+        env.step(3)
+except KeyboardInterrupt:
+    print("interrupted", flush=True)
+"""
+
+
+def test_ctrl_c_in_a_step_stops_the_run_with_the_motors_off(tmp_path, pty_brick):
+    import signal
+    import sys
+
+    run = tmp_path / "run"
+    p = subprocess.Popen(
+        [sys.executable, "-c", CTRL_C_SCRIPT, pty_brick.port, str(run)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    assert p.stdout.readline().strip() == "stepping"
+    # A few steps of real time, then Ctrl-C while step() waits for the boundary.
+    import time
+
+    steps = run / "steps.csv"
+    for _ in range(200):
+        if steps.is_file() and len(steps.read_text().splitlines()) > 4:
+            break
+        time.sleep(0.05)
+    p.send_signal(signal.SIGINT)
+    out, _ = p.communicate(timeout=30)
+    assert "interrupted" in out
+    assert p.returncode == 0
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["exit"]["reason"] == "stopped"
+    assert 4 <= summary["steps"] < 1000
+    # The run's way out, as the trace records it.
+    trace = (run / "trace.jsonl").read_text()
+    assert "motors commanded off" in trace
