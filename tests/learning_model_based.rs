@@ -164,7 +164,7 @@ fn the_bonus_is_tuned_live_and_a_bad_edit_names_its_line() {
             }
             true
         })),
-        at_exit: None,
+        ..Default::default()
     };
     let s = run::learn(cfg, hooks).unwrap();
     assert_eq!(s.exit, ExitReason::Completed);

@@ -91,7 +91,7 @@ fn config_edits_apply_at_a_step_boundary_and_bad_ones_are_rejected() {
             }
             true
         })),
-        at_exit: None,
+        ..Default::default()
     };
     let s = run::learn(cfg, hooks).unwrap();
     assert_eq!(s.exit, ExitReason::Completed);
@@ -159,6 +159,7 @@ fn lost_link_stops_motors_saves_and_resumes() {
             let (b, c) = (vb.motor_state(1), vb.motor_state(2));
             *seen.lock().unwrap() = Some((b.actual_pwm, c.actual_pwm));
         })),
+        ..Default::default()
     };
     let s = run::learn(cfg, hooks).unwrap();
     let ExitReason::LinkLost(why) = &s.exit else {

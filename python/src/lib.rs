@@ -11,8 +11,9 @@
 //! milliseconds, so Ctrl-C raises `KeyboardInterrupt` in Python; the environment then closes
 //! the run, which stops at its next boundary with the motors off.
 
-// pyo3's macros expand to unsafe calls inside unsafe fns, which the workspace's lint flags.
-#![allow(unsafe_op_in_unsafe_fn)]
+// pyo3's macros expand to unsafe calls inside unsafe fns and to `PyErr` conversions of a
+// `PyErr`, which the workspace's lints flag in code that is not ours.
+#![allow(unsafe_op_in_unsafe_fn, clippy::useless_conversion)]
 
 use std::path::PathBuf;
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
