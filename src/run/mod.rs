@@ -9,7 +9,9 @@
 //! [`events::RunEvent`]s to subscribers ([`observer::RunObserver`]): the run directory
 //! ([`recorder`]), the terminal ([`console`]) and whatever a caller adds through
 //! [`learn_observed`] / [`resume_observed`]. Links are opened through a
-//! [`crate::link::Connector`], so nothing here names a back-end.
+//! [`crate::link::Connector`], so nothing here names a back-end. An agent outside the loop
+//! (the Python environment, `python/`) chooses the actions through [`Hooks::choose`]: the
+//! machine then asks for each step's action ([`Action::Choose`]) instead of its own agent.
 //!
 //! It leaves bytes to [`crate::link`], typed brick operations (and the brick-side safety tacho
 //! limit) to [`crate::brick`], states, rewards and learning to [`crate::task`] and
