@@ -250,3 +250,18 @@ def test_ctrl_c_in_a_step_stops_the_run_with_the_motors_off(tmp_path, pty_brick)
     # The run's way out, as the trace records it.
     trace = (run / "trace.jsonl").read_text()
     assert "motors commanded off" in trace
+
+
+def test_a_lost_link_raises_connection_error_and_keeps_the_run(tmp_path, pty_brick):
+    e = env(tmp_path, port=pty_brick.port, steps=1000)
+    e.reset(seed=1)
+    for _ in range(3):
+        e.step(0)
+    pty_brick.close()
+    # The loop tries to reconnect (three times, from 500 ms doubling), then gives up.
+    with pytest.raises(ConnectionError, match="reconnect"):
+        for _ in range(100):
+            e.step(0)
+    e.close()
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["exit"]["reason"] == "link-lost"
