@@ -90,18 +90,27 @@ def test_a_run_writes_the_clis_run_directory_and_report_reads_it(tmp_path, nxt_l
     e.close()
 
 
-def test_the_rewards_are_the_ones_the_run_records(tmp_path):
-    e = env(tmp_path, steps=50)
-    e.reset(seed=2)
+# The bluetooth model's plan is pipelined: the steps still close before the next choice.
+@pytest.mark.parametrize("link_model", [None, "bluetooth"])
+def test_the_rewards_and_states_are_the_ones_the_run_records(tmp_path, link_model):
+    e = env(tmp_path, steps=50, link_model=link_model)
+    s, _ = e.reset(seed=2)
+    states = [s]
     rng = np.random.default_rng(0)
     got = []
     truncated = False
     while not truncated:
-        _, r, _, truncated, _ = e.step(int(rng.integers(4)))
+        s, r, _, truncated, _ = e.step(int(rng.integers(4)))
         got.append(r)
+        states.append(s)
     header, *rows = (tmp_path / "run" / "steps.csv").read_text().splitlines()
-    col = header.split(",").index("reward")
-    assert [float(row.split(",")[col]) for row in rows] == got
+    cols = header.split(",")
+    rows = [dict(zip(cols, row.split(","))) for row in rows]
+    assert [float(row["reward"]) for row in rows] == got
+    assert [int(row["state"]) for row in rows] == states[:-1]
+    assert [int(row["next_state"]) for row in rows] == states[1:]
+    trace = (tmp_path / "run" / "trace.jsonl").read_text()
+    assert ("pipelined:" in trace) == (link_model == "bluetooth")
 
 
 def test_a_reset_starts_a_new_world_and_the_same_seed_the_same_episode(tmp_path):
