@@ -44,6 +44,7 @@ mod run_history;
 mod run_keys;
 mod run_library;
 mod run_lifecycle;
+mod sweep_sim;
 mod trace_read;
 mod usb_emulated;
 mod virtual_brick_commands;

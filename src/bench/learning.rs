@@ -626,6 +626,55 @@ impl<'a> Bench<'a> {
     }
 }
 
+/// What one learning run measured, as [`run`] counts it in a row.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunMeasures {
+    /// The final greedy policy is in the task's optimal set (`None`: the task has none).
+    pub optimal: Option<bool>,
+    /// The step from which the greedy policy stayed optimal; the run's length when it never
+    /// learned.
+    pub steps_to_learn: u64,
+    /// Mean reward per step while learning.
+    pub learning_reward: f64,
+    /// The final greedy policy, 0-based actions.
+    pub policy: Vec<usize>,
+}
+
+/// The benchmark's runs one at a time, for studies that choose their own runs (`nxt-learn
+/// sweep --port sim`): a learning run of any (case, link, agent) of a [`Spec`] and the greedy
+/// reward of a policy, each made and measured exactly as [`run`] makes and measures them.
+/// Its seeds are not used; its temporary run directories go when it is dropped.
+pub struct Runner<'a> {
+    bench: Bench<'a>,
+    _dir: tempfile::TempDir,
+}
+
+impl<'a> Runner<'a> {
+    /// Write the task file of every (case, agent) of `spec`.
+    pub fn new(spec: &'a Spec) -> anyhow::Result<Self> {
+        let dir = tempfile::tempdir()?;
+        let bench = Bench::new(spec, dir.path())?;
+        Ok(Self { bench, _dir: dir })
+    }
+
+    /// One learning run of case `c` over link `l` by agent `a` from `seed`.
+    pub fn learn(&self, c: usize, l: usize, a: usize, seed: u64) -> anyhow::Result<RunMeasures> {
+        let o = self.bench.learn(c, l, a, seed)?;
+        Ok(RunMeasures {
+            optimal: o.optimal,
+            steps_to_learn: o.steps_to_learn,
+            learning_reward: o.mean_reward,
+            policy: o.policy,
+        })
+    }
+
+    /// The greedy reward of `policy` on case `c` over link `l`: its mean reward per step over
+    /// the spec's `eval_steps` from each of [`EVAL_SEEDS`], evaluated once per policy.
+    pub fn greedy_reward(&self, c: usize, l: usize, policy: &[usize]) -> anyhow::Result<f64> {
+        self.bench.reward((self.bench.ground_of(c), l), policy)
+    }
+}
+
 /// The `i`-th deterministic policy in base-`na` digits, state 0 the most significant.
 fn nth_policy(mut i: u64, ns: usize, na: u64) -> Vec<usize> {
     let mut p = vec![0; ns];

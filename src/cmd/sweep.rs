@@ -1,6 +1,7 @@
-//! `nxt-learn sweep`: the offline simulation study over (alpha, gamma) cells, and
-//! `nxt-learn sweep merge` to join shards. Turns options into a [`SweepSpec`], runs
-//! [`crate::sweep::run`] with a progress bar, writes the directory and prints a summary.
+//! `nxt-learn sweep`: the simulation study over (alpha, gamma) cells, on an offline model or
+//! (`--port sim`) with full learning runs on the virtual brick, and `nxt-learn sweep merge` to
+//! join shards. Turns options into a [`SweepSpec`], runs [`crate::sweep::run`] or
+//! [`crate::sweep::sim::run`] with a progress bar, writes the directory and prints a summary.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -21,12 +22,18 @@ use crate::task::Task;
 ///
 ///   nxt-learn sweep --task wander1 --model frequentist --experiments 40 --out sweep-freq
 ///
+/// With --port sim every learning process is a full learning run on the virtual brick, on
+/// every core, and the cells also get success, steps to learn, the learned policy's greedy
+/// reward and the reward while learning (as `nxt-learn bench learning` measures them):
+///
+///   nxt-learn sweep --port sim --task wander3 --experiments 20 --steps 15000 --out w3
+///
 /// Writes DIR/sweep.csv, DIR/sweep.json and heatmaps DIR/heatmap-*.svg.
 #[derive(Debug, clap::Args)]
 #[command(
     args_conflicts_with_subcommands = true,
     subcommand_negates_reqs = true,
-    after_help = "Examples:\n  nxt-learn sweep --out sweep-freq                  # thesis Figs 3.11/3.12 (frequentist model)\n  nxt-learn sweep --model conceptual --out sweep-c  # Figs 3.9/3.10\n  nxt-learn sweep --arithmetic fixed:10000 --experiments 1000 --alphas 0.02 --gammas 0.9 --out t35\n  nxt-learn sweep --shard 1/2 --out s1 && nxt-learn sweep --shard 2/2 --out s2 && nxt-learn sweep merge s1 s2 --out all\n\nWrites DIR/sweep.csv, DIR/sweep.json and DIR/heatmap-{step-learned,q-estimator,success}.svg."
+    after_help = "Examples:\n  nxt-learn sweep --out sweep-freq                  # thesis Figs 3.11/3.12 (frequentist model)\n  nxt-learn sweep --model conceptual --out sweep-c  # Figs 3.9/3.10\n  nxt-learn sweep --arithmetic fixed:10000 --experiments 1000 --alphas 0.02 --gammas 0.9 --out t35\n  nxt-learn sweep --shard 1/2 --out s1 && nxt-learn sweep --shard 2/2 --out s2 && nxt-learn sweep merge s1 s2 --out all\n  nxt-learn sweep --port sim --task wander3 --experiments 20 --steps 15000 --out w3   # on the virtual brick\n\nWrites DIR/sweep.csv, DIR/sweep.json and DIR/heatmap-{step-learned,q-estimator,success}.svg;\nwith --port sim DIR/heatmap-{step-learned,success,greedy-reward,learning-reward}.svg (step\nlearned and success only for a task with an optimal set). Threads: RAYON_NUM_THREADS (default: every core)."
 )]
 pub struct Args {
     /// `merge` joins shard directories.
@@ -52,8 +59,19 @@ pub struct RunArgs {
     pub task: String,
     /// Offline model: `frequentist` (thesis counts), `conceptual` (appendix B.2), or a counts
     /// JSON file from `nxt-learn collect` / `nxt-learn model from-trace`.
-    #[arg(long, default_value = "frequentist")]
+    #[arg(long, default_value = "frequentist", conflicts_with = "port")]
     pub model: String,
+    /// Run every learning process on the virtual brick instead of a model: `sim` (the task's
+    /// world) or `sim:WORLD`. Each is a full learning run at --speed max.
+    #[arg(long, value_name = "PORT")]
+    pub port: Option<crate::link::LinkSelector>,
+    /// --port sim: the timing the sim link imitates (none, usb, bluetooth, bluetooth+40ms).
+    #[arg(long, default_value = "none", value_name = "MODEL", requires = "port")]
+    pub link_model: crate::sim::link_model::LinkModelKind,
+    /// --port sim: steps of each greedy evaluation of a learned policy, per evaluation seed
+    /// (three seeds, as `bench learning`); 0: no greedy reward.
+    #[arg(long, default_value_t = 1000, value_name = "N", requires = "port")]
+    pub eval_steps: u64,
     /// Learning rates to try (thesis eq. 3.1).
     #[arg(
         long,
@@ -73,10 +91,12 @@ pub struct RunArgs {
     /// Master seed; each experiment's seed derives from (seed, cell, experiment).
     #[arg(long, default_value_t = 2013)]
     pub seed: u64,
-    /// `f64`, or `fixed:FP` to emulate the brick's fixed point (e.g. fixed:10000).
-    #[arg(long)]
+    /// `f64`, or `fixed:FP` to emulate the brick's fixed point (e.g. fixed:10000); offline
+    /// models only (on the brick the task file's `arithmetic` is used).
+    #[arg(long, conflicts_with = "port")]
     pub arithmetic: Option<Arithmetic>,
-    /// Run only shard i of n (1-based, e.g. 2/4); join with `nxt-learn sweep merge`.
+    /// Run only shard i of n (1-based, e.g. 2/4); join with `nxt-learn sweep merge`. On a
+    /// model a shard is every n-th cell; on the brick every n-th (cell, experiment).
     #[arg(long)]
     pub shard: Option<Shard>,
     /// Output directory (created if missing).
@@ -124,7 +144,7 @@ fn check_grid(name: &str, values: &[f64], lo: f64, hi_open: bool) -> anyhow::Res
 }
 
 fn run_sweep(a: RunArgs) -> anyhow::Result<ExitCode> {
-    let out = a.out.context("--out DIR is required")?;
+    let out = a.out.clone().context("--out DIR is required")?;
     check_grid("alphas", &a.alphas, 0.0, false)?;
     check_grid("gammas", &a.gammas, 0.0, true)?;
     if a.experiments == 0 {
@@ -134,9 +154,12 @@ fn run_sweep(a: RunArgs) -> anyhow::Result<ExitCode> {
         bail!("--steps must be at least 1 (the thesis uses 2000)");
     }
     let task = Task::load(&a.task).with_context(|| format!("cannot load task {:?}", a.task))?;
+    if let Some(port) = a.port.clone() {
+        return run_sim(a, &task, port, &out);
+    }
     let Some(optimal) = task.optimal() else {
         bail!(
-            "task {} has no [optimal] policy set, so there is no step learned to measure; use wander1 (or add an [optimal] table to the task file)",
+            "task {} has no [optimal] policy set, so there is no step learned to measure on a model; use wander1, add an [optimal] table to the task file, or sweep on the virtual brick (--port sim), which measures the learned policy's greedy reward",
             task.name()
         );
     };
@@ -184,6 +207,55 @@ fn run_sweep(a: RunArgs) -> anyhow::Result<ExitCode> {
     finish(&result, &out, a.json)
 }
 
+/// `sweep --port sim`: the same grid, each experiment a learning run on the virtual brick.
+fn run_sim(
+    a: RunArgs,
+    task: &Task,
+    port: crate::link::LinkSelector,
+    out: &std::path::Path,
+) -> anyhow::Result<ExitCode> {
+    let crate::link::LinkSelector::Sim { world } = port else {
+        bail!("sweep --port {port}: a sweep runs on the virtual brick (--port sim or sim:WORLD) or on an offline model (--model); a real brick would take days");
+    };
+    let sim = sweep::sim::SimSettings {
+        world: world.unwrap_or_else(|| task.default_world().to_string()),
+        link: a.link_model.to_string(),
+        eval_steps: a.eval_steps,
+        optimal: task.optimal().is_some(),
+    };
+    let spec = SweepSpec {
+        task: task.name().to_string(),
+        model: "virtual brick".to_string(),
+        alphas: a.alphas,
+        gammas: a.gammas,
+        experiments: a.experiments,
+        steps: a.steps.unwrap_or(task.default_steps()),
+        seed: a.seed,
+        arithmetic: task.learning().arithmetic,
+        base: task.learning().clone(),
+    };
+    let runs = sweep::sim::job_count(&spec, a.shard);
+    let bar = crate::progress::bar(runs as u64, a.json, "learning runs");
+    let started = std::time::Instant::now();
+    let result = sweep::sim::run(&spec, &a.task, &sim, a.link_model, a.shard, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    let secs = started.elapsed().as_secs_f64();
+    let steps = runs as f64 * spec.steps as f64;
+    // Wall time is not in the files: a shard's files must not depend on the machine.
+    let rate = steps / secs.max(1e-9);
+    let threads = rayon::current_num_threads();
+    let line = format!(
+        "{runs} learning runs, {steps:.0} steps in {secs:.1} s: {rate:.0} steps/s on {threads} threads ({:.0} per thread), greedy evaluations included",
+        rate / threads as f64
+    );
+    if a.json {
+        eprintln!("{line}");
+    } else {
+        outln!("{line}")?;
+    }
+    finish(&result, out, a.json)
+}
+
 fn finish(result: &SweepResult, out: &std::path::Path, json: bool) -> anyhow::Result<ExitCode> {
     let files = output::write_dir(result, out)
         .with_context(|| format!("cannot write the sweep to {}", out.display()))?;
@@ -193,17 +265,28 @@ fn finish(result: &SweepResult, out: &std::path::Path, json: bool) -> anyhow::Re
         return Ok(ExitCode::SUCCESS);
     }
     let s = &result.spec;
-    writeln!(
-        w,
-        "sweep of {} on the {} model: {} cells x {} experiments x {} steps, {}, seed {}",
-        s.task,
-        s.model,
-        result.cells.len(),
-        s.experiments,
-        s.steps,
-        s.arithmetic,
-        s.seed
-    )?;
+    if let Some(sim) = &result.sim {
+        writeln!(
+            w,
+            "sweep of {} on the virtual brick ({}, link {}): {} cells x {} experiments x {} steps, seed {}",
+            s.task, sim.world, sim.link, result.cells.len(), s.experiments, s.steps, s.seed
+        )?;
+        if !sim.optimal {
+            return finish_by_reward(result, files, w);
+        }
+    } else {
+        writeln!(
+            w,
+            "sweep of {} on the {} model: {} cells x {} experiments x {} steps, {}, seed {}",
+            s.task,
+            s.model,
+            result.cells.len(),
+            s.experiments,
+            s.steps,
+            s.arithmetic,
+            s.seed
+        )?;
+    }
     writeln!(
         w,
         "best cells (lowest mean step learned, failures counted as {} steps):",
@@ -224,19 +307,50 @@ fn finish(result: &SweepResult, out: &std::path::Path, json: bool) -> anyhow::Re
             c.mean_step_thesis
         )?;
     }
+    wrote(result, files, w)
+}
+
+/// The summary's end: what is missing, what was written.
+fn wrote(result: &SweepResult, files: Vec<PathBuf>, mut w: impl Write) -> anyhow::Result<ExitCode> {
     let missing = result.missing_cells();
     if !missing.is_empty() {
         writeln!(
             w,
             "{} of {} cells not in this result (a shard; join with `nxt-learn sweep merge`)",
             missing.len(),
-            s.cells().len()
+            result.spec.cells().len()
         )?;
     }
     for f in files {
         writeln!(w, "wrote {}", f.display())?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The best cells of a brick sweep of a task without an optimal set: by greedy reward.
+fn finish_by_reward(
+    result: &SweepResult,
+    files: Vec<PathBuf>,
+    mut w: impl Write,
+) -> anyhow::Result<ExitCode> {
+    writeln!(
+        w,
+        "best cells (highest mean greedy reward per step of the learned policy; the task has no optimal set):"
+    )?;
+    let r = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.3}"));
+    for c in result.best_cells(3) {
+        writeln!(
+            w,
+            "  alpha {:<5} gamma {:<4} greedy reward {} (lowest run {})  while learning {}  ({} runs)",
+            c.alpha,
+            c.gamma,
+            r(c.greedy_reward_mean),
+            r(c.greedy_reward_min),
+            r(c.learning_reward_mean),
+            c.experiments
+        )?;
+    }
+    wrote(result, files, w)
 }
 
 fn merge(m: MergeArgs) -> anyhow::Result<ExitCode> {

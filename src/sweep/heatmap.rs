@@ -1,6 +1,7 @@
 //! SVG heatmaps of a sweep over the (α, γ) grid, one value per cell with its number printed
 //! in it, like thesis Figs 3.9–3.12, and a colour scale beside it from the lowest value to the
-//! highest. Empty cells (no success, not run) are grey.
+//! highest. Empty cells (no success, not run) are grey. A sweep on the virtual brick draws
+//! the learning measures it has instead of the Q-estimator.
 
 use std::path::{Path, PathBuf};
 
@@ -28,6 +29,9 @@ pub fn write_all(r: &SweepResult, dir: &Path) -> Result<Vec<PathBuf>, OutputErro
             .map(|(c, _, _)| r.cells.iter().find(|x| x.cell == *c).and_then(f))
             .collect()
     };
+    if let Some(sim) = &r.sim {
+        return draw_all(r, dir, &sim_maps(r, sim, &grid));
+    }
     let what = format!(
         "{} on the {} model, {} experiments x {} steps, {}",
         r.spec.task, r.spec.model, r.spec.experiments, r.spec.steps, r.spec.arithmetic
@@ -55,8 +59,59 @@ pub fn write_all(r: &SweepResult, dir: &Path) -> Result<Vec<PathBuf>, OutputErro
             low_is_good: false,
         },
     ];
+    draw_all(r, dir, &maps)
+}
+
+/// The maps of a sweep on the brick: step learned and success where the task has an optimal
+/// set, the greedy reward where it was evaluated, and the reward while learning.
+fn sim_maps<'a>(
+    r: &SweepResult,
+    sim: &super::sim::SimSettings,
+    grid: &dyn Fn(&dyn Fn(&super::CellResult) -> Option<f64>) -> Vec<Option<f64>>,
+) -> Vec<Map<'a>> {
+    let what = format!(
+        "{} on the virtual brick ({}, link {}), {} runs x {} steps",
+        r.spec.task, sim.world, sim.link, r.spec.experiments, r.spec.steps
+    );
+    let mut maps = Vec::new();
+    if sim.optimal {
+        maps.push(Map {
+            file: "heatmap-step-learned.svg",
+            title: format!("Mean step learned (successes) - {what}"),
+            values: grid(&|c| c.mean_step),
+            digits: 0,
+            low_is_good: true,
+        });
+        maps.push(Map {
+            file: "heatmap-success.svg",
+            title: format!("Success rate - {what}"),
+            values: grid(&|c| Some(f64::from(c.successes) / f64::from(c.experiments.max(1)))),
+            digits: 2,
+            low_is_good: false,
+        });
+    }
+    if sim.eval_steps > 0 {
+        maps.push(Map {
+            file: "heatmap-greedy-reward.svg",
+            title: format!("Greedy reward per step of the learned policy - {what}"),
+            values: grid(&|c| c.greedy_reward_mean),
+            digits: 3,
+            low_is_good: false,
+        });
+    }
+    maps.push(Map {
+        file: "heatmap-learning-reward.svg",
+        title: format!("Reward per step while learning - {what}"),
+        values: grid(&|c| c.learning_reward_mean),
+        digits: 3,
+        low_is_good: false,
+    });
+    maps
+}
+
+fn draw_all(r: &SweepResult, dir: &Path, maps: &[Map<'_>]) -> Result<Vec<PathBuf>, OutputError> {
     let mut out = Vec::new();
-    for m in &maps {
+    for m in maps {
         let path = dir.join(m.file);
         draw(r, m, &path).map_err(|message| OutputError::Plot {
             path: path.display().to_string(),

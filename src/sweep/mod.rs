@@ -1,15 +1,19 @@
-//! The offline simulation study (thesis §3.4.3, Figs 3.9–3.12): for every (α, γ) cell, run
-//! many learning processes on an offline model and summarise the step at which the optimal
-//! policy was learned and the Q-estimator.
+//! The simulation study of thesis §3.4.3 (Figs 3.9–3.12): for every (α, γ) cell, run many
+//! learning processes and summarise the step at which the optimal policy was learned. On an
+//! offline model ([`run`]) each process is an episode of the model and the Q-estimator is
+//! summarised too; on the virtual brick ([`sim::run`]) each is a full learning run, and the
+//! learning measures of `nxt-learn bench learning` are summarised too.
 //!
-//! Cells run in parallel (rayon) but results never depend on scheduling: experiment `e` of cell
+//! Runs go in parallel (rayon) but results never depend on scheduling: experiment `e` of cell
 //! `c` is seeded by [`experiment_seed`]`(seed, c, e)`. A [`Shard`] selects a deterministic
-//! subset of cells, and [`merge`] joins shard results into exactly what one run gives.
+//! subset (of cells on a model, of cells × experiments on the brick), and [`merge`] joins shard
+//! results into exactly what one run gives.
 //! Writing CSV/JSON/SVG lives in [`output`]; the command line in `cmd::sweep`.
 //! Key types: [`SweepSpec`], [`SweepResult`].
 
 pub mod heatmap;
 pub mod output;
+pub mod sim;
 
 use std::fmt;
 use std::str::FromStr;
@@ -168,6 +172,25 @@ pub struct CellResult {
     pub overflows: u64,
     /// Per experiment: the step learned, or null when not learned.
     pub steps_learned: Vec<Option<u64>>,
+    /// Learning runs on the virtual brick only (absent on a model): the 95 % Wilson interval
+    /// of the success rate (absent when the task has no optimal set).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub success_interval: Option<(f64, f64)>,
+    /// Brick only: median steps to learn, a run that never learned counting as its length.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steps_to_learn_median: Option<u64>,
+    /// Brick only: the 90th percentile of the same.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steps_to_learn_p90: Option<u64>,
+    /// Brick only: mean over the runs of the final greedy policy's reward per step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub greedy_reward_mean: Option<f64>,
+    /// Brick only: the lowest run's greedy reward per step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub greedy_reward_min: Option<f64>,
+    /// Brick only: mean over the runs of the reward per step while learning.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learning_reward_mean: Option<f64>,
 }
 
 /// A whole sweep (or one shard of it).
@@ -179,6 +202,13 @@ pub struct SweepResult {
     pub shards: Vec<Shard>,
     /// Cells, sorted by index.
     pub cells: Vec<CellResult>,
+    /// Set when the processes were learning runs on the virtual brick.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sim: Option<sim::SimSettings>,
+    /// Brick only: every learning run, by (cell, experiment), from which the cells are
+    /// summarised (so shards holding parts of a cell merge exactly).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub runs: Vec<sim::RunRecord>,
 }
 
 /// The seed of experiment `e` of cell `c`: a SplitMix64 mix, so neighbouring cells and
@@ -256,6 +286,8 @@ pub fn run(
         spec: spec.clone(),
         shards: shard.into_iter().collect(),
         cells: results,
+        sim: None,
+        runs: Vec::new(),
     }
 }
 
@@ -299,6 +331,12 @@ fn summarise(cell: usize, alpha: f64, gamma: f64, steps: u64, outcomes: &[Outcom
         mean_estimator: (!est.is_empty()).then(|| est.iter().sum::<f64>() / est.len() as f64),
         overflows: outcomes.iter().map(|o| o.overflows).sum(),
         steps_learned: outcomes.iter().map(|o| o.step_learned).collect(),
+        success_interval: None,
+        steps_to_learn_median: None,
+        steps_to_learn_p90: None,
+        greedy_reward_mean: None,
+        greedy_reward_min: None,
+        learning_reward_mean: None,
     }
 }
 
@@ -315,6 +353,14 @@ pub enum MergeError {
         shard: usize,
         /// Which setting.
         what: &'static str,
+    },
+    /// The same learning run appears twice with different results.
+    #[error("experiment {experiment} of cell {cell} appears twice with different results")]
+    RunConflict {
+        /// Cell index.
+        cell: usize,
+        /// Experiment index.
+        experiment: u32,
     },
     /// The same cell appears twice with different results.
     #[error("cell {cell} (alpha {alpha}, gamma {gamma}) appears twice with different results")]
@@ -345,11 +391,33 @@ pub fn merge(parts: Vec<SweepResult>) -> Result<SweepResult, MergeError> {
             Some("learning parameters")
         } else if s.model != out.spec.model || s.task != out.spec.task {
             Some("task or model")
+        } else if p.sim != out.sim {
+            Some("world, link or greedy evaluation")
         } else {
             None
         };
         if let Some(what) = what {
             return Err(MergeError::Mismatch { shard: k + 2, what });
+        }
+        out.shards.extend(p.shards);
+        if out.sim.is_some() {
+            for r in p.runs {
+                match out
+                    .runs
+                    .iter()
+                    .find(|x| (x.cell, x.experiment) == (r.cell, r.experiment))
+                {
+                    Some(existing) if *existing != r => {
+                        return Err(MergeError::RunConflict {
+                            cell: r.cell,
+                            experiment: r.experiment,
+                        })
+                    }
+                    Some(_) => {}
+                    None => out.runs.push(r),
+                }
+            }
+            continue;
         }
         for c in p.cells {
             match out.cells.iter().find(|x| x.cell == c.cell) {
@@ -364,7 +432,10 @@ pub fn merge(parts: Vec<SweepResult>) -> Result<SweepResult, MergeError> {
                 None => out.cells.push(c),
             }
         }
-        out.shards.extend(p.shards);
+    }
+    if let Some(sim) = &out.sim {
+        out.runs.sort_by_key(|r| (r.cell, r.experiment));
+        out.cells = sim::summarise_all(&out.spec, sim, &out.runs);
     }
     out.cells.sort_by_key(|c| c.cell);
     out.shards.sort_by_key(|s| (s.count, s.index));
@@ -376,21 +447,30 @@ pub fn merge(parts: Vec<SweepResult>) -> Result<SweepResult, MergeError> {
 }
 
 impl SweepResult {
-    /// Cell indices of the grid with no result here.
+    /// Cell indices of the grid with no result here (on the brick: not all of whose
+    /// experiments are here).
     pub fn missing_cells(&self) -> Vec<usize> {
+        let whole = |x: &CellResult| self.sim.is_none() || x.experiments == self.spec.experiments;
         self.spec
             .cells()
             .into_iter()
             .map(|(c, _, _)| c)
-            .filter(|c| !self.cells.iter().any(|x| x.cell == *c))
+            .filter(|c| !self.cells.iter().any(|x| x.cell == *c && whole(x)))
             .collect()
     }
 
     /// The `n` cells with the lowest thesis-style mean step learned (failures counted as the
-    /// full run, as the thesis ranks its Figs 3.9/3.11).
+    /// full run, as the thesis ranks its Figs 3.9/3.11); on the brick for a task without an
+    /// optimal set, the `n` with the highest mean greedy reward.
     pub fn best_cells(&self, n: usize) -> Vec<&CellResult> {
         let mut v: Vec<&CellResult> = self.cells.iter().collect();
-        v.sort_by(|a, b| a.mean_step_thesis.total_cmp(&b.mean_step_thesis));
+        if self.sim.as_ref().is_some_and(|s| !s.optimal) {
+            // No optimal set, so no step learned: the highest greedy reward is best.
+            let key = |c: &CellResult| c.greedy_reward_mean.unwrap_or(f64::NEG_INFINITY);
+            v.sort_by(|a, b| key(b).total_cmp(&key(a)));
+        } else {
+            v.sort_by(|a, b| a.mean_step_thesis.total_cmp(&b.mean_step_thesis));
+        }
         v.truncate(n);
         v
     }

@@ -13,6 +13,9 @@ fn opt(v: Option<f64>, digits: usize) -> String {
 
 /// The CSV text: one row per cell.
 pub fn to_csv(r: &SweepResult) -> String {
+    if let Some(sim) = &r.sim {
+        return to_csv_sim(r, sim);
+    }
     let mut out = String::from(
         "alpha,gamma,experiments,successes,success_rate,mean_step,median_step,sd_step,sem_step,mean_step_thesis,mean_estimator,overflows\n",
     );
@@ -32,6 +35,48 @@ pub fn to_csv(r: &SweepResult) -> String {
             c.mean_step_thesis,
             opt(c.mean_estimator, 4),
             c.overflows
+        );
+    }
+    out
+}
+
+/// The CSV of a sweep on the brick: the model sweep's columns, then the learning measures.
+/// Success and step columns are empty for a task without an optimal set; the Q-estimator is
+/// not measured on the brick.
+fn to_csv_sim(r: &SweepResult, sim: &super::sim::SimSettings) -> String {
+    let mut out = String::from(
+        "alpha,gamma,experiments,successes,success_rate,mean_step,median_step,sd_step,sem_step,mean_step_thesis,mean_estimator,overflows,success_ci_low,success_ci_high,steps_to_learn_median,steps_to_learn_p90,greedy_reward_mean,greedy_reward_min,learning_reward_mean\n",
+    );
+    let int = |v: Option<u64>| v.map_or(String::new(), |x| x.to_string());
+    for c in &r.cells {
+        let rate = f64::from(c.successes) / f64::from(c.experiments.max(1));
+        let (successes, rate, thesis) = if sim.optimal {
+            (
+                c.successes.to_string(),
+                format!("{rate:.4}"),
+                format!("{:.2}", c.mean_step_thesis),
+            )
+        } else {
+            Default::default()
+        };
+        let _ = writeln!(
+            out,
+            "{},{},{},{successes},{rate},{},{},{},{},{thesis},,{},{},{},{},{},{},{},{}",
+            c.alpha,
+            c.gamma,
+            c.experiments,
+            opt(c.mean_step, 2),
+            opt(c.median_step, 1),
+            opt(c.sd_step, 2),
+            opt(c.sem_step, 2),
+            c.overflows,
+            opt(c.success_interval.map(|i| i.0), 4),
+            opt(c.success_interval.map(|i| i.1), 4),
+            int(c.steps_to_learn_median),
+            int(c.steps_to_learn_p90),
+            opt(c.greedy_reward_mean, 4),
+            opt(c.greedy_reward_min, 4),
+            opt(c.learning_reward_mean, 4),
         );
     }
     out

@@ -1,0 +1,188 @@
+#![allow(clippy::unwrap_used)]
+//! `nxt-learn sweep --port sim` end to end: learning runs on the virtual brick, sharded by
+//! (cell, experiment), merged to the same files as one unsharded run byte for byte.
+
+use std::path::{Path, PathBuf};
+
+use assert_cmd::Command;
+use predicates::prelude::*;
+
+fn nxt() -> Command {
+    let mut c = Command::cargo_bin("nxt-learn").unwrap();
+    c.env_remove("RUST_LOG");
+    c
+}
+
+/// A tiny grid: 4 cells x 2 experiments of 150 steps, so 3 shards each hold parts of cells.
+const GRID: [&str; 16] = [
+    "--port",
+    "sim",
+    "--task",
+    "wander1",
+    "--alphas",
+    "0.1,0.4",
+    "--gammas",
+    "0.6,0.9",
+    "--experiments",
+    "2",
+    "--steps",
+    "150",
+    "--eval-steps",
+    "40",
+    "--seed",
+    "7",
+];
+
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .map(|p| {
+            (
+                p.file_name().unwrap().to_string_lossy().into_owned(),
+                std::fs::read(&p).unwrap(),
+            )
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+fn shard(tmp: &Path, i: usize, extra: &[&str]) -> PathBuf {
+    let d = tmp.join(format!("shard{i}"));
+    nxt()
+        .arg("sweep")
+        .args(GRID)
+        .args(extra)
+        .args(["--shard", &format!("{i}/3"), "--out"])
+        .arg(&d)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("cells not in this result"));
+    d
+}
+
+#[test]
+fn sim_shards_merge_to_the_unsharded_files_byte_for_byte() {
+    let tmp = tempfile::tempdir().unwrap();
+    let whole = tmp.path().join("whole");
+    nxt()
+        .arg("sweep")
+        .args(GRID)
+        .arg("--out")
+        .arg(&whole)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("8 learning runs"));
+    let shards: Vec<PathBuf> = (1..=3).map(|i| shard(tmp.path(), i, &[])).collect();
+    // Each shard holds its own runs: jobs j = cell * 2 + experiment with j % 3 == i - 1.
+    for (i, d) in shards.iter().enumerate() {
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join("sweep.json")).unwrap()).unwrap();
+        let jobs: Vec<u64> = v["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r["cell"].as_u64().unwrap() * 2 + r["experiment"].as_u64().unwrap())
+            .collect();
+        let want: Vec<u64> = (0..8).filter(|j| j % 3 == i as u64).collect();
+        assert_eq!(jobs, want, "shard {}", i + 1);
+    }
+    // In another order than the shards' numbers, to show order does not matter.
+    let merged = tmp.path().join("merged");
+    nxt()
+        .args(["sweep", "merge"])
+        .args([&shards[2], &shards[0], &shards[1]])
+        .arg("--out")
+        .arg(&merged)
+        .assert()
+        .success();
+    let (a, b) = (files(&whole), files(&merged));
+    let names: Vec<&str> = a.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "heatmap-greedy-reward.svg",
+            "heatmap-learning-reward.svg",
+            "heatmap-step-learned.svg",
+            "heatmap-success.svg",
+            "sweep.csv",
+            "sweep.json"
+        ]
+    );
+    for ((na, ta), (nb, tb)) in a.iter().zip(&b) {
+        assert_eq!(na, nb);
+        assert!(
+            ta == tb,
+            "{na} differs between the unsharded run and the merge"
+        );
+    }
+    let csv = String::from_utf8(a[4].1.clone()).unwrap();
+    assert_eq!(csv.lines().count(), 5, "{csv}");
+    // Every cell has its learning measures.
+    for row in csv.lines().skip(1) {
+        let cols: Vec<&str> = row.split(',').collect();
+        assert_eq!(cols[2], "2", "{row}");
+        assert!(cols[16].parse::<f64>().is_ok(), "greedy reward in {row}");
+        assert!(cols[18].parse::<f64>().is_ok(), "learning reward in {row}");
+    }
+}
+
+#[test]
+fn merge_refuses_sim_shards_of_other_settings_and_model_shards() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = shard(tmp.path(), 1, &[]);
+    let other = tempfile::tempdir().unwrap();
+    let b = shard(other.path(), 2, &["--link-model", "usb"]);
+    nxt()
+        .args(["sweep", "merge"])
+        .arg(&a)
+        .arg(&b)
+        .arg("--out")
+        .arg(tmp.path().join("m"))
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains(
+            "world, link or greedy evaluation differs",
+        ));
+    let model = tmp.path().join("model");
+    nxt()
+        .args(["sweep", "--alphas", "0.1,0.4", "--gammas", "0.6,0.9"])
+        .args(["--experiments", "2", "--steps", "150", "--seed", "7"])
+        .args(["--shard", "2/3", "--out"])
+        .arg(&model)
+        .assert()
+        .success();
+    nxt()
+        .args(["sweep", "merge"])
+        .arg(&a)
+        .arg(&model)
+        .arg("--out")
+        .arg(tmp.path().join("m2"))
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("differs"));
+}
+
+#[test]
+fn sim_sweep_options_that_do_not_fit_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    nxt()
+        .args(["sweep", "--port", "usb", "--out"])
+        .arg(tmp.path())
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("--port sim or sim:WORLD"));
+    nxt()
+        .args(["sweep", "--port", "sim", "--model", "conceptual", "--out"])
+        .arg(tmp.path())
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("cannot be used with"));
+    nxt()
+        .args(["sweep", "--link-model", "usb", "--out"])
+        .arg(tmp.path())
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("--port"));
+}
