@@ -20,17 +20,20 @@ struct Map<'a> {
     low_is_good: bool,
 }
 
+/// One value per cell of the grid, in cell order (`None` where the cell has none here).
+fn grid(r: &SweepResult, f: &dyn Fn(&super::CellResult) -> Option<f64>) -> Vec<Option<f64>> {
+    r.spec
+        .cells()
+        .iter()
+        .map(|(c, _, _)| r.cells.iter().find(|x| x.cell == *c).and_then(f))
+        .collect()
+}
+
 /// Draw every heatmap of `r` into `dir`.
 pub fn write_all(r: &SweepResult, dir: &Path) -> Result<Vec<PathBuf>, OutputError> {
-    let grid = |f: &dyn Fn(&super::CellResult) -> Option<f64>| -> Vec<Option<f64>> {
-        r.spec
-            .cells()
-            .iter()
-            .map(|(c, _, _)| r.cells.iter().find(|x| x.cell == *c).and_then(f))
-            .collect()
-    };
+    let grid = |f: &dyn Fn(&super::CellResult) -> Option<f64>| grid(r, f);
     if let Some(sim) = &r.sim {
-        return draw_all(r, dir, &sim_maps(r, sim, &grid));
+        return draw_all(r, dir, &sim_maps(r, sim));
     }
     let what = format!(
         "{} on the {} model, {} experiments x {} steps, {}",
@@ -64,11 +67,8 @@ pub fn write_all(r: &SweepResult, dir: &Path) -> Result<Vec<PathBuf>, OutputErro
 
 /// The maps of a sweep on the brick: step learned and success where the task has an optimal
 /// set, the greedy reward where it was evaluated, and the reward while learning.
-fn sim_maps<'a>(
-    r: &SweepResult,
-    sim: &super::sim::SimSettings,
-    grid: &dyn Fn(&dyn Fn(&super::CellResult) -> Option<f64>) -> Vec<Option<f64>>,
-) -> Vec<Map<'a>> {
+fn sim_maps(r: &SweepResult, sim: &super::sim::SimSettings) -> Vec<Map<'static>> {
+    let grid = |f: &dyn Fn(&super::CellResult) -> Option<f64>| grid(r, f);
     let what = format!(
         "{} on the virtual brick ({}, link {}), {} runs x {} steps",
         r.spec.task, sim.world, sim.link, r.spec.experiments, r.spec.steps
