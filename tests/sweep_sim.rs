@@ -180,6 +180,12 @@ fn sim_sweep_options_that_do_not_fit_are_refused() {
         .code(2)
         .stderr(predicate::str::contains("cannot be used with"));
     nxt()
+        .args(["sweep", "--port", "sim:nowhere", "--out"])
+        .arg(tmp.path())
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("cannot load world \"nowhere\""));
+    nxt()
         .args(["sweep", "--link-model", "usb", "--out"])
         .arg(tmp.path())
         .assert()

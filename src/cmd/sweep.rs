@@ -217,8 +217,12 @@ fn run_sim(
     let crate::link::LinkSelector::Sim { world } = port else {
         bail!("sweep --port {port}: a sweep runs on the virtual brick (--port sim or sim:WORLD) or on an offline model (--model); a real brick would take days");
     };
+    let world = world.unwrap_or_else(|| task.default_world().to_string());
+    // Checked here once, not by every learning run, so a typo is one clear message.
+    crate::sim::world::Arena::load(&world)
+        .with_context(|| format!("cannot load world {world:?} of --port sim:{world}"))?;
     let sim = sweep::sim::SimSettings {
-        world: world.unwrap_or_else(|| task.default_world().to_string()),
+        world,
         link: a.link_model.to_string(),
         eval_steps: a.eval_steps,
         optimal: task.optimal().is_some(),
