@@ -56,7 +56,8 @@ pub enum Command {
     Exploit(cmd::exploit::Args),
     /// Render a run directory's plots to SVG.
     Report(cmd::report::Args),
-    /// Offline simulation study over (alpha, gamma) cells, in parallel.
+    /// The thesis's study over (alpha, gamma) cells, in parallel: on an offline model or
+    /// (--port sim) on the virtual brick.
     Sweep(cmd::sweep::Args),
     /// Collect random-action transition counts on any link (thesis appendix C.5).
     Collect(cmd::collect::Args),

@@ -54,7 +54,8 @@ pub enum SweepCommand {
 /// Options of a sweep run.
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
-    /// Task whose optimal set and exploration are used (name or path; needs an [optimal] set).
+    /// Task to learn (name or path). On a model it needs an [optimal] set; on the brick
+    /// (--port sim) success and steps to learn are measured where it has one.
     #[arg(long, default_value = "wander1")]
     pub task: String,
     /// Offline model: `frequentist` (thesis counts), `conceptual` (appendix B.2), or a counts
