@@ -107,18 +107,20 @@ fn through_cli(exe: &Path, task: &str, steps: u64, dir: &Path) -> anyhow::Result
 
 /// Whose CPU time: this process's, or its waited-for children's.
 #[derive(Clone, Copy)]
-enum Who {
+pub(crate) enum Who {
+    /// This process, all its threads.
     Myself,
+    /// Its children that were waited for.
     Children,
 }
 
-fn cpu_since(who: Who, start: Option<Duration>) -> Option<Duration> {
+pub(crate) fn cpu_since(who: Who, start: Option<Duration>) -> Option<Duration> {
     Some(cpu_time(who)?.saturating_sub(start?))
 }
 
 /// User plus system CPU time so far (`getrusage`).
 #[cfg(unix)]
-fn cpu_time(who: Who) -> Option<Duration> {
+pub(crate) fn cpu_time(who: Who) -> Option<Duration> {
     let who = match who {
         Who::Myself => libc::RUSAGE_SELF,
         Who::Children => libc::RUSAGE_CHILDREN,
@@ -140,6 +142,6 @@ fn cpu_time(who: Who) -> Option<Duration> {
 }
 
 #[cfg(not(unix))]
-fn cpu_time(_: Who) -> Option<Duration> {
+pub(crate) fn cpu_time(_: Who) -> Option<Duration> {
     None
 }

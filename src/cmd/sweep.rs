@@ -241,17 +241,23 @@ fn run_sim(
     };
     let runs = sweep::sim::job_count(&spec, a.shard);
     let bar = crate::progress::bar(runs as u64, a.json, "learning runs");
+    use crate::bench::sim::{cpu_since, cpu_time, Who};
     let started = std::time::Instant::now();
+    let cpu0 = cpu_time(Who::Myself);
     let result = sweep::sim::run(&spec, &a.task, &sim, a.link_model, a.shard, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let secs = started.elapsed().as_secs_f64();
     let steps = runs as f64 * spec.steps as f64;
-    // Wall time is not in the files: a shard's files must not depend on the machine.
+    // Wall and CPU time are not in the files: a shard's files must not depend on the machine.
+    // On a shared machine the wall time says more about the others; the CPU time less so.
     let rate = steps / secs.max(1e-9);
     let threads = rayon::current_num_threads();
+    let cpu = cpu_since(Who::Myself, cpu0).map_or(String::new(), |c| {
+        let c = c.as_secs_f64();
+        format!(", {c:.0} CPU s, {:.0} per CPU s", steps / c.max(1e-9))
+    });
     let line = format!(
-        "{runs} learning runs, {steps:.0} steps in {secs:.1} s: {rate:.0} steps/s on {threads} threads ({:.0} per thread), greedy evaluations included",
-        rate / threads as f64
+        "{runs} learning runs, {steps:.0} learning steps in {secs:.1} s: {rate:.0} steps/s on {threads} threads{cpu} (greedy evaluations included in the time)"
     );
     if a.json {
         eprintln!("{line}");
