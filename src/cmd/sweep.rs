@@ -254,7 +254,7 @@ fn run_sim(
     let threads = rayon::current_num_threads();
     let cpu = cpu_since(Who::Myself, cpu0).map_or(String::new(), |c| {
         let c = c.as_secs_f64();
-        format!(", {c:.0} CPU s, {:.0} per CPU s", steps / c.max(1e-9))
+        format!(", {c:.1} CPU s, {:.0} per CPU s", steps / c.max(1e-9))
     });
     let line = format!(
         "{runs} learning runs, {steps:.0} learning steps in {secs:.1} s: {rate:.0} steps/s on {threads} threads{cpu} (greedy evaluations included in the time)"
