@@ -14,6 +14,7 @@
 
 use std::path::Path;
 
+use nxt_learn::bench::learning::EVAL_SEEDS;
 use nxt_learn::learn::AgentKind;
 use nxt_learn::link::LinkSelector;
 use nxt_learn::run::{self, ExitReason, Hooks, RunConfig, Speed, StatusMode, Watch};
@@ -243,5 +244,89 @@ fn regression_guard_over_bluetooth_the_planning_opt_in_learns_the_thesis_policie
     assert!(
         ok1 >= 18 && ok2 >= 16,
         "Dyna-Q over bluetooth: Table 3.3 on {ok1} of seeds 1-20, Table 5.2 on {ok2}"
+    );
+}
+
+/// The greedy policy (0-based) a setup learns in `steps` steps from `seed`.
+fn learned_policy(setup: Setup<'_>, steps: u64, seed: u64, dir: &Path) -> Vec<usize> {
+    let run_dir = dir.join(format!("learn-{seed}"));
+    let mut cfg = RunConfig::new(setup.task, LinkSelector::Sim { world: None });
+    cfg.sim.link_model = setup.link;
+    cfg.agent = setup.agent;
+    cfg.steps = Some(steps);
+    cfg.seed = seed;
+    cfg.speed = Speed::Max;
+    cfg.run_dir = Some(run_dir.clone());
+    cfg.status = StatusMode::Quiet;
+    cfg.watch = Watch::Off;
+    let s = run::learn(cfg, Hooks::default()).unwrap();
+    assert_eq!(s.exit, ExitReason::Completed);
+    let q = read_json(&run_dir.join("q.json"));
+    let policy = q["policy"].as_array().unwrap();
+    policy.iter().map(|a| a.as_u64().unwrap() as usize).collect()
+}
+
+/// Mean reward per step of `policy` run greedily for 1000 steps from each of the benchmark's
+/// evaluation seeds (what `bench learning` calls the greedy reward).
+fn greedy_reward(task: &str, link: LinkModelKind, policy: &[usize], dir: &Path) -> f64 {
+    let mut total = 0.0;
+    for seed in EVAL_SEEDS {
+        let name: String = policy.iter().map(|a| a.to_string()).collect();
+        let mut cfg = RunConfig::new(task, LinkSelector::Sim { world: None });
+        cfg.sim.link_model = link;
+        cfg.steps = Some(1000);
+        cfg.seed = seed;
+        cfg.speed = Speed::Max;
+        cfg.run_dir = Some(dir.join(format!("greedy-{name}-{seed}")));
+        cfg.status = StatusMode::Quiet;
+        cfg.watch = Watch::Off;
+        cfg.mode = run::Mode::Exploit {
+            policy: policy.to_vec(),
+        };
+        let s = run::learn(cfg, Hooks::default()).unwrap();
+        assert_eq!(s.exit, ExitReason::Completed);
+        total += s.mean_reward;
+    }
+    total / EVAL_SEEDS.len() as f64
+}
+
+/// Issue 27's floor for wander-3 in scenario C over the bluetooth model: after 5000 steps the
+/// model-based agent's greedy policy earns at least 95 % of the task's reference policy (the
+/// best known, `[reference]` in wander3.toml), here on average over seeds 1-20. The rate over
+/// 50 seeds with the thesis agent's rows beside it is `bench learning`'s table in
+/// docs/measurements.md.
+#[test]
+fn acceptance_model_based_wander3_earns_most_of_the_best_known_reward() {
+    let task = "wander3";
+    let setup = Setup {
+        task,
+        world: None,
+        link: LinkModelKind::Bluetooth,
+        agent: Some(AgentKind::ModelBased),
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let reference = nxt_learn::task::Task::load(task)
+        .unwrap()
+        .reference()
+        .unwrap()
+        .to_vec();
+    let best = greedy_reward(task, setup.link, &reference, dir);
+    let fractions: Vec<f64> = std::thread::scope(|scope| {
+        let runs: Vec<_> = (1..=20)
+            .map(|seed| {
+                scope.spawn(move || {
+                    let policy = learned_policy(setup, 5000, seed, dir);
+                    greedy_reward(task, setup.link, &policy, dir) / best
+                })
+            })
+            .collect();
+        runs.into_iter().map(|r| r.join().unwrap()).collect()
+    });
+    let mean = fractions.iter().sum::<f64>() / fractions.len() as f64;
+    assert!(
+        mean >= 0.95,
+        "wander-3 greedy reward after 5000 steps, fraction of the reference's {best:.3} on seeds \
+         1-20: mean {mean:.3}, each {fractions:.2?}"
     );
 }

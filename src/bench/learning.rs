@@ -173,7 +173,7 @@ pub struct Reference {
     /// Its evaluated mean reward per step.
     pub reward: f64,
     /// `exhaustive` (every policy screened, the best and the learned ones evaluated) or
-    /// `best known` (a search from the learned policies).
+    /// `best known` (a search from the learned policies and the task's reference).
     pub method: String,
     /// Policies evaluated (screened ones included).
     pub evaluated: usize,
@@ -495,6 +495,13 @@ impl<'a> Bench<'a> {
             .filter(|p| p.len() == ns as usize)
             .cloned()
             .collect();
+        // The task's reference (wander-3's best known so far) keeps the search from starting
+        // below what is already known.
+        candidates.extend(
+            task.reference()
+                .filter(|p| p.len() == ns as usize)
+                .map(<[usize]>::to_vec),
+        );
         let mut evaluated = 0;
         if let Some(n) = count {
             self.progress.reset();

@@ -29,6 +29,13 @@ struct RawTask {
     reward: RawReward,
     learning: RawLearning,
     optimal: Option<RawOptimal>,
+    reference: Option<RawReference>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawReference {
+    policy: Spanned<Vec<Spanned<i64>>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -107,6 +114,7 @@ pub(super) struct Parsed {
     pub reward: RewardSpec,
     pub learning: LearningParams,
     pub optimal: Option<OptimalSet>,
+    pub reference: Option<Vec<usize>>,
 }
 
 struct Ctx<'a> {
@@ -192,6 +200,10 @@ pub(super) fn parse(src: &ConfigSource) -> Result<Parsed, ConfigError> {
         }
         None => None,
     };
+    let reference = match &raw.reference {
+        Some(r) => Some(reference(&cx, r, sensor_states, actions.len())?),
+        None => None,
+    };
     Ok(Parsed {
         name: raw.name.into_inner(),
         description: raw.description,
@@ -203,7 +215,40 @@ pub(super) fn parse(src: &ConfigSource) -> Result<Parsed, ConfigError> {
         reward,
         learning,
         optimal,
+        reference,
     })
+}
+
+/// `[reference] policy`: one 1-based action per state, read as 0-based.
+fn reference(
+    cx: &Ctx<'_>,
+    raw: &RawReference,
+    n_states: usize,
+    n_actions: usize,
+) -> Result<Vec<usize>, ConfigError> {
+    let actions = raw.policy.get_ref();
+    if actions.len() != n_states {
+        return Err(cx.err(
+            raw.policy.span(),
+            format!(
+                "reference.policy needs one action per state ({n_states}), got {}",
+                actions.len()
+            ),
+        ));
+    }
+    actions
+        .iter()
+        .map(|a| {
+            let v = *a.get_ref();
+            if v < 1 || v as usize > n_actions {
+                return Err(cx.err(
+                    a.span(),
+                    format!("action number must be 1..={n_actions}, got {v}"),
+                ));
+            }
+            Ok(v as usize - 1)
+        })
+        .collect()
 }
 
 fn states(cx: &Ctx<'_>, raw: &RawStates) -> Result<StateSpec, ConfigError> {

@@ -195,6 +195,7 @@ pub struct Task {
     reward: RewardSpec,
     learning: LearningParams,
     optimal: Option<OptimalSet>,
+    reference: Option<Vec<usize>>,
 }
 
 /// One difference between two versions of a task, e.g. `reward.forward 1 → 1.5`.
@@ -252,6 +253,7 @@ impl Task {
             reward: p.reward,
             learning: p.learning,
             optimal: p.optimal,
+            reference: p.reference,
         })
     }
 
@@ -450,6 +452,12 @@ impl Task {
     /// The known optimal policies, when the task has them (wander-1/2).
     pub fn optimal(&self) -> Option<&OptimalSet> {
         self.optimal.as_ref()
+    }
+
+    /// A good policy to measure learned ones against where no optimal set is known
+    /// (`[reference]`, wander-3's best known), 0-based, one action per sensor state.
+    pub fn reference(&self) -> Option<&[usize]> {
+        self.reference.as_deref()
     }
 
     /// Whether `policy` is optimal; `None` when the task has no optimal set.
