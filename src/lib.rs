@@ -15,6 +15,7 @@ pub mod clock;
 pub mod cmd;
 pub mod configs;
 pub mod dashboard;
+pub mod fleet;
 pub mod fmath;
 pub mod learn;
 pub mod link;

@@ -41,9 +41,10 @@ impl From<SpeedArg> for Speed {
 pub struct LinkArgs {
     /// The brick: usb, usb:SERIAL, bt:PATH (or a device path such as /dev/rfcomm0, COM5),
     /// sim (the virtual brick in the task's default world), sim:WORLD, replay:FILE.
-    /// Default: sim (with --resume: the port the run used).
-    #[arg(long, value_name = "PORT")]
-    pub port: Option<LinkSelector>,
+    /// Default: sim (with --resume: the port the run used). Repeat it to learn with several
+    /// bricks at once (a fleet; see --share).
+    #[arg(long, value_name = "PORT", action = clap::ArgAction::Append)]
+    pub port: Vec<LinkSelector>,
     /// How fast time runs: realtime (one step every 250 ms) or max (simulated time as fast as
     /// the machine goes; sim and replay only).
     #[arg(long, value_enum, default_value = "realtime")]
@@ -187,6 +188,9 @@ pub struct Args {
     /// Outputs.
     #[command(flatten)]
     pub out: OutputArgs,
+    /// Several bricks at once.
+    #[command(flatten)]
+    pub fleet: super::fleet::FleetArgs,
 }
 
 /// `--task` when none is given (and no recording says).
@@ -221,7 +225,7 @@ pub fn run_config(args: &Args) -> RunConfig {
 
 /// Copy the link flags into a run config.
 pub fn apply_link(cfg: &mut RunConfig, link: &LinkArgs) {
-    if let Some(p) = &link.port {
+    if let Some(p) = link.port.first() {
         cfg.port = p.clone();
     }
     cfg.speed = link.speed.into();
@@ -296,7 +300,7 @@ fn check_task_and_config(args: &Args) -> anyhow::Result<()> {
     let (Some(task), Some(config)) = (&args.task, &args.config) else {
         return Ok(());
     };
-    if matches!(args.link.port, Some(LinkSelector::Replay { .. })) {
+    if matches!(args.link.port.first(), Some(LinkSelector::Replay { .. })) {
         return Ok(());
     }
     let named = crate::task::Task::load(task).map(|t| t.name().to_string());
@@ -317,6 +321,9 @@ fn check_task_and_config(args: &Args) -> anyhow::Result<()> {
 
 /// Run `nxt-learn learn`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if super::fleet::is_fleet(&args) {
+        return super::fleet::run(args);
+    }
     check_task_and_config(&args)?;
     let mut cfg = run_config(&args);
     let json = args.out.json;
@@ -331,7 +338,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     let result = match &args.resume {
         Some(dir) => (|| {
-            if args.link.port.is_none() {
+            if args.link.port.is_empty() {
                 cfg.port = run::checkpoint_port(dir)
                     .with_context(|| format!("cannot resume {}", dir.display()))?;
             }

@@ -45,6 +45,7 @@ pub mod collect;
 pub mod dashboard;
 pub mod doctor;
 pub mod exploit;
+pub mod fleet;
 pub mod learn;
 pub mod list;
 pub mod model;

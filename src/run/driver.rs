@@ -245,6 +245,57 @@ impl<'h> Driver<'h> {
         }
     }
 
+    /// One turn of [`Driver::run`] for a run that shares its agent: the actions up to the
+    /// machine's next wait, whose deadline is returned (`None` once the machine is done).
+    /// Continue with [`Driver::wake_at`] that deadline.
+    pub(super) fn slice(&mut self) -> Option<std::time::Duration> {
+        let mut stuck = false;
+        loop {
+            self.deliver_events();
+            if self.machine.is_done() {
+                return None;
+            }
+            if let Some(a) = self.machine.poll_action() {
+                stuck = false;
+                self.perform(a);
+            } else if let Some(t) = self.machine.poll_timeout() {
+                return Some(t);
+            } else if stuck {
+                return None;
+            } else {
+                tracing::error!("the run loop has nothing to do and is not done; stopping");
+                stuck = true;
+                self.machine.request_stop();
+            }
+        }
+    }
+
+    /// Sleep until `t` on the run's clock and tell the machine (after a [`Driver::slice`]).
+    pub(super) fn wake_at(&mut self, t: std::time::Duration) {
+        self.clock.sleep_until(t);
+        self.machine.handle_timeout(self.clock.now());
+    }
+
+    /// Now on the run's clock.
+    pub(super) fn now(&self) -> std::time::Duration {
+        self.clock.now()
+    }
+
+    /// Sleep until `t` on the run's clock, telling the machine nothing.
+    pub(super) fn sleep_until(&self, t: std::time::Duration) {
+        self.clock.sleep_until(t);
+    }
+
+    /// Record an event in the trace, if there is one (a failure is only logged: the trace's
+    /// own writes report it at the next step).
+    pub(super) fn trace_event(&self, kind: &str, detail: &str) {
+        if let Some(w) = &self.trace {
+            if let Err(e) = w.event(self.machine.step(), kind, detail) {
+                tracing::warn!("cannot record a {kind} event: {e}");
+            }
+        }
+    }
+
     fn deliver_events(&mut self) {
         while let Some(mut ev) = self.machine.poll_event() {
             if let RunEvent::Step(r) = &mut ev {

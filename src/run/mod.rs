@@ -31,6 +31,7 @@ pub mod replay;
 mod resume_check;
 pub mod schedule;
 mod session;
+pub mod shared;
 pub mod status;
 pub mod step;
 mod types;

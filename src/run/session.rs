@@ -309,6 +309,7 @@ fn start<'h>(
 ) -> Result<RunSummary, RunError> {
     let started_utc = utc_now();
     let wall = std::time::Instant::now();
+    let seat = cfg.seat.clone();
     let clock: SharedClock = match cfg.speed {
         Speed::Max => VirtualClock::shared(),
         Speed::Realtime => WallClock::shared(),
@@ -441,6 +442,9 @@ fn start<'h>(
         observers,
     });
     let battery = driver.set_up()?;
+    if let Some(seat) = seat {
+        return super::shared::run_seated(driver, &seat, battery, started_utc, wall);
+    }
     driver.run();
     driver.finish(battery, started_utc, wall)
 }

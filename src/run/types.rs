@@ -158,6 +158,10 @@ pub struct RunConfig {
     /// The learner, overriding the task file's `[learning] agent` (`--agent`); `None` = the
     /// file's. A resumed run keeps the agent it was learned by.
     pub agent: Option<crate::learn::AgentKind>,
+    /// A seat at a fleet's shared agent (`--share experience`): the run learns into and acts
+    /// from the agent every brick of the fleet shares, taking turns with the others
+    /// ([`super::shared`]); `None` = the run's own agent.
+    pub seat: Option<super::shared::Seat>,
 }
 
 impl RunConfig {
@@ -190,6 +194,7 @@ impl RunConfig {
             pipeline: crate::pipeline::PipelineMode::Auto,
             health: HealthSettings::default(),
             agent: None,
+            seat: None,
         }
     }
 }

@@ -334,6 +334,11 @@ impl StepMachine {
     pub fn agent(&self) -> &Agent {
         &self.agent
     }
+    /// Exchange the machine's agent with `other`: a fleet sharing one agent hands it to the
+    /// machine whose turn it is.
+    pub fn swap_agent(&mut self, other: &mut Agent) {
+        std::mem::swap(&mut self.agent, other);
+    }
     /// The text of the config in force.
     pub fn config_text(&self) -> &str {
         &self.config_text

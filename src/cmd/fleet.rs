@@ -1,0 +1,212 @@
+//! `nxt-learn learn` with several bricks: `--port` repeated, `--ports all-usb`, `--share`;
+//! `--resume FLEET_DIR` and `--port replay:FLEET_DIR`. Turns the flags into
+//! [`crate::fleet`] calls and tells the person how each brick ended.
+
+use std::process::ExitCode;
+
+use anyhow::Context;
+
+use super::learn::{run_config, Args};
+use super::ranges;
+use crate::fleet::{self, FleetOptions, FleetOutcome, Share};
+use crate::link::LinkSelector;
+use crate::run::ExitReason;
+use crate::sim::link_model::Fault;
+
+/// `--share` as the command line spells it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum ShareArg {
+    /// Each brick learns alone.
+    #[default]
+    None,
+    /// One agent for the fleet: every brick's transitions update it, every brick acts from it.
+    Experience,
+}
+
+impl From<ShareArg> for Share {
+    fn from(s: ShareArg) -> Self {
+        match s {
+            ShareArg::None => Share::None,
+            ShareArg::Experience => Share::Experience,
+        }
+    }
+}
+
+/// `--ports`: a set of bricks named at once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PortSet {
+    /// Every NXT on USB that `nxt-learn list` shows as accessible.
+    AllUsb,
+}
+
+/// Options for learning with several bricks at once.
+#[derive(Debug, Clone, clap::Args)]
+pub struct FleetArgs {
+    /// Learn with every brick of a set at once: all-usb (every accessible NXT that
+    /// `nxt-learn list` shows); with --port, those bricks too.
+    #[arg(long, value_enum, value_name = "SET")]
+    pub ports: Option<PortSet>,
+    /// With several bricks: none (each learns alone, brick i seeded with --seed + i) or
+    /// experience (one agent: every brick's transitions update it and every brick acts from
+    /// it; at --speed max in a fixed order, so the fleet replays byte for byte).
+    #[arg(long, value_enum, default_value = "none", value_name = "HOW")]
+    pub share: ShareArg,
+    /// With several bricks: a sim fault (as --fault) for brick N only (1-based, in --port
+    /// order), e.g. 2:disconnect@5000 (repeatable).
+    #[arg(long = "brick-fault", value_name = "N:FAULT", value_parser = brick_fault)]
+    pub brick_faults: Vec<(usize, Fault)>,
+}
+
+fn brick_fault(s: &str) -> Result<(usize, Fault), String> {
+    let (n, f) = s
+        .split_once(':')
+        .ok_or_else(|| format!("{s:?}: expected N:FAULT, e.g. 2:disconnect@5000"))?;
+    let n: usize = n
+        .parse()
+        .ok()
+        .filter(|&n| n >= 1)
+        .ok_or_else(|| format!("{n:?}: the brick number counts from 1"))?;
+    Ok((n - 1, ranges::fault(f)?))
+}
+
+/// True when the command line asks for a fleet (or names a fleet directory).
+pub fn is_fleet(args: &Args) -> bool {
+    let f = &args.fleet;
+    args.link.port.len() > 1
+        || f.ports.is_some()
+        || f.share != ShareArg::None
+        || !f.brick_faults.is_empty()
+        || args.resume.as_deref().is_some_and(fleet::is_fleet_dir)
+        || matches!(args.link.port.first(), Some(LinkSelector::Replay { file }) if fleet::is_fleet_dir(file))
+}
+
+/// Run a fleet.
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if args.out.dashboard.is_some() {
+        anyhow::bail!("--dashboard follows one brick: with several, serve one brick's run with: nxt-learn dashboard FLEET_DIR/NAME");
+    }
+    let cfg = run_config(&args);
+    let outcome = if let Some(dir) = &args.resume {
+        if !fleet::is_fleet_dir(dir) {
+            anyhow::bail!(
+                "{} is one run, not a fleet: --resume it without --ports, --share or --brick-fault",
+                dir.display()
+            );
+        }
+        if !args.link.port.is_empty() || args.fleet.ports.is_some() {
+            anyhow::bail!("--resume FLEET_DIR continues every brick on the port it used; leave out --port and --ports");
+        }
+        fleet::resume(dir, cfg).with_context(|| format!("cannot resume {}", dir.display()))?
+    } else if let Some(LinkSelector::Replay { file }) = args.link.port.first() {
+        if args.link.port.len() > 1 || !fleet::is_fleet_dir(file) {
+            anyhow::bail!(
+                "replay:FILE replays one recording or one fleet directory, not a brick of a fleet"
+            );
+        }
+        fleet::replay(file, cfg).with_context(|| format!("replaying {}", file.display()))?
+    } else {
+        let mut ports = args.link.port.clone();
+        if args.fleet.ports == Some(PortSet::AllUsb) {
+            ports.extend(all_usb()?);
+        }
+        let opts = FleetOptions {
+            ports,
+            share: args.fleet.share.into(),
+            brick_faults: args.fleet.brick_faults.clone(),
+        };
+        fleet::learn(cfg, &opts).context("learning with a fleet")?
+    };
+    Ok(report(&outcome, args.out.json))
+}
+
+/// The `--port` of every accessible NXT on USB.
+fn all_usb() -> anyhow::Result<Vec<LinkSelector>> {
+    let bricks = crate::link::usb::list().context("cannot list the USB bricks")?;
+    let ports: Vec<LinkSelector> = bricks
+        .iter()
+        .filter(|b| matches!(b.access, crate::link::usb::Access::Accessible))
+        .filter_map(|b| b.selector().parse().ok())
+        .collect();
+    if ports.is_empty() {
+        anyhow::bail!(
+            "--ports all-usb found no NXT on USB it can open ({} seen); `nxt-learn list` says why",
+            bricks.len()
+        );
+    }
+    Ok(ports)
+}
+
+/// One line per brick, then what to do about those that did not complete.
+fn report(o: &FleetOutcome, json: bool) -> ExitCode {
+    let dir = o.dir.display();
+    let mut failed = false;
+    let mut resumable = false;
+    for b in &o.bricks {
+        let name = &b.brick.name;
+        match &b.result {
+            Ok(s) => {
+                let optimal = match s.optimal {
+                    Some(true) => " (optimal)",
+                    Some(false) => " (not optimal)",
+                    None => "",
+                };
+                let learned = s
+                    .step_learned
+                    .map(|n| format!(", learned at step {n}"))
+                    .unwrap_or_default();
+                let how = match &s.exit {
+                    ExitReason::Completed => String::new(),
+                    ExitReason::Stopped | ExitReason::SaveAndStop => {
+                        resumable = true;
+                        format!("; stopped at step {}", s.steps)
+                    }
+                    other => {
+                        failed = true;
+                        resumable = true;
+                        format!("; ended at step {}: {}", s.steps, exit_text(other))
+                    }
+                };
+                if !json {
+                    eprintln!(
+                        "{name}: {} steps on {}: policy [{}]{optimal}{learned}; avg reward {:.3}; {} overruns{how}",
+                        s.steps, s.port, s.policy_thesis, s.avg_reward, s.timing.overruns
+                    );
+                }
+            }
+            Err(e) => {
+                failed = true;
+                eprintln!("{name}: error: {}", fleet::error_chain(e));
+            }
+        }
+    }
+    if json {
+        if let Ok(text) = std::fs::read_to_string(o.dir.join("summary.json")) {
+            println!("{}", text.trim_end());
+        }
+    } else {
+        eprintln!("fleet saved in {dir}");
+    }
+    if resumable {
+        eprintln!(
+            "the bricks that did not complete are saved; bring them back with: nxt-learn --resume {dir}"
+        );
+    }
+    if failed {
+        ExitCode::from(2)
+    } else {
+        ExitCode::SUCCESS
+    }
+}
+
+fn exit_text(e: &ExitReason) -> String {
+    match e {
+        ExitReason::Completed => "completed".into(),
+        ExitReason::Stopped => "stopped".into(),
+        ExitReason::SaveAndStop => "saved and stopped".into(),
+        ExitReason::LinkLost(w) => format!("link lost: {w}"),
+        ExitReason::BrickFailed(w) => format!("the brick failed: {w}"),
+        ExitReason::BatteryLow(w) => format!("battery low: {w}; charge it before resuming"),
+        ExitReason::Stuck(w) => format!("robot stuck: {w}; free it before resuming"),
+        ExitReason::OutputFailed(w) => format!("cannot write its files: {w}"),
+    }
+}

@@ -1,0 +1,638 @@
+//! A fleet: several bricks learning at once from one process, each with its own run loop and
+//! 250 ms schedule (a thread per brick), alone or sharing one agent.
+//!
+//! Each brick's run is a normal run directory inside the fleet directory
+//! (`runs/<stamp>-<task>-fleet/<brick name>/`), so everything that reads a run (report,
+//! replay, relearn, `--resume`) reads a brick. `fleet.json` names the bricks, their ports and
+//! seeds and how they share; `summary.json` (written at the end) says how each brick ended.
+//!
+//! With [`Share::None`] the runs are independent: brick i is seeded with seed + i (its
+//! agent's exploration and its virtual world). With [`Share::Experience`] they learn into and
+//! act from one agent, seeded with the fleet's seed ([`crate::run::shared`] says how the turns
+//! at it are ordered). Either way each brick keeps its own safety: a lost link, a low battery
+//! or stuck wheels end that brick's run (saved, resumable) and the others go on.
+//! [`resume`] continues every brick that did not finish; [`replay`] replays every brick of a
+//! fleet directory (a shared fleet on virtual clocks with the same turns, so every `q.json`
+//! comes out byte for byte).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use serde::{Deserialize, Serialize};
+
+use crate::learn::Agent;
+use crate::link::LinkSelector;
+use crate::run::checkpoint::Checkpoint;
+use crate::run::shared::SharedAgent;
+use crate::run::{self, Hooks, RunConfig, RunError, RunSummary, Speed, StatusMode};
+use crate::sim::link_model::Fault;
+use crate::task::Task;
+
+/// The fleet file's name in a fleet directory.
+pub const FLEET_FILE: &str = "fleet.json";
+/// Version of `fleet.json`.
+pub const FORMAT: u32 = 1;
+
+/// How the bricks of a fleet share what they learn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Share {
+    /// Each brick learns alone (its own agent, seeded with seed + brick index).
+    #[default]
+    None,
+    /// Every brick's transitions update one agent, and every brick acts from it.
+    Experience,
+}
+
+impl std::fmt::Display for Share {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Share::None => "none",
+            Share::Experience => "experience",
+        })
+    }
+}
+
+/// One brick of a fleet, as `fleet.json` names it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FleetBrick {
+    /// The brick's name: its run directory inside the fleet directory, and how controls
+    /// address it.
+    pub name: String,
+    /// Its `--port`.
+    pub port: String,
+    /// The seed its run was started with.
+    pub seed: u64,
+}
+
+/// `fleet.json`: what a fleet directory holds.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FleetFile {
+    /// [`FORMAT`].
+    pub format: u32,
+    /// The nxt-learn version that wrote it.
+    pub nxt_learn: String,
+    /// Task name.
+    pub task: String,
+    /// The fleet's seed (brick i of an unshared fleet: seed + i; the shared agent: seed).
+    pub seed: u64,
+    /// How the bricks share.
+    pub share: Share,
+    /// The shared agent's turns were ordered by the virtual clocks (`--speed max`), so a
+    /// replay repeats them.
+    pub ordered: bool,
+    /// The bricks, in index order.
+    pub bricks: Vec<FleetBrick>,
+}
+
+impl FleetFile {
+    /// Read `dir/fleet.json`.
+    pub fn read(dir: &Path) -> anyhow::Result<Self> {
+        let path = dir.join(FLEET_FILE);
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let f: Self = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a fleet file", path.display()))?;
+        if f.format != FORMAT {
+            anyhow::bail!(
+                "{} has format {}; this nxt-learn reads format {FORMAT}",
+                path.display(),
+                f.format
+            );
+        }
+        Ok(f)
+    }
+
+    fn write(&self, dir: &Path) -> anyhow::Result<()> {
+        write_json(&dir.join(FLEET_FILE), self)
+    }
+}
+
+/// True when `dir` is a fleet directory.
+pub fn is_fleet_dir(dir: &Path) -> bool {
+    dir.join(FLEET_FILE).is_file()
+}
+
+/// What a fleet is started with besides the run config every brick starts from.
+#[derive(Debug, Clone, Default)]
+pub struct FleetOptions {
+    /// The bricks' ports, in index order.
+    pub ports: Vec<LinkSelector>,
+    /// How they share.
+    pub share: Share,
+    /// Sim faults for one brick only: (0-based brick index, fault), besides the config's
+    /// faults every brick gets.
+    pub brick_faults: Vec<(usize, Fault)>,
+}
+
+/// How one brick's run went.
+#[derive(Debug)]
+pub struct BrickOutcome {
+    /// The brick.
+    pub brick: FleetBrick,
+    /// Its run directory.
+    pub dir: PathBuf,
+    /// Its summary, or why it has none.
+    pub result: Result<RunSummary, RunError>,
+}
+
+/// How a fleet went.
+#[derive(Debug)]
+pub struct FleetOutcome {
+    /// The fleet directory.
+    pub dir: PathBuf,
+    /// Each brick that ran, in index order.
+    pub bricks: Vec<BrickOutcome>,
+}
+
+/// A name for each port, unique in the fleet and safe as a directory name: `sim`, `sim-2`,
+/// `usb-0016530AB1C2`, `bt-rfcomm1`.
+pub fn brick_names(ports: &[LinkSelector]) -> Vec<String> {
+    let mut names: Vec<String> = Vec::new();
+    for p in ports {
+        let base = match p {
+            LinkSelector::Usb { serial: None } => "usb".to_string(),
+            LinkSelector::Usb { serial: Some(s) } => format!("usb-{s}"),
+            LinkSelector::Bluetooth { path } => format!(
+                "bt-{}",
+                path.file_name().map_or_else(
+                    || path.display().to_string(),
+                    |f| f.to_string_lossy().into()
+                )
+            ),
+            LinkSelector::Sim { world: None } => "sim".to_string(),
+            LinkSelector::Sim { world: Some(w) } => format!(
+                "sim-{}",
+                Path::new(w)
+                    .file_stem()
+                    .map_or_else(|| w.clone(), |f| f.to_string_lossy().into())
+            ),
+            LinkSelector::Replay { file } => format!(
+                "replay-{}",
+                file.file_name()
+                    .map_or_else(|| "run".into(), |f| f.to_string_lossy().into_owned())
+            ),
+        };
+        let base: String = base
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' {
+                    c
+                } else {
+                    '-'
+                }
+            })
+            .collect();
+        let name = if names.contains(&base) {
+            (2..)
+                .map(|n| format!("{base}-{n}"))
+                .find(|n| !names.contains(n))
+                .unwrap_or(base)
+        } else {
+            base
+        };
+        names.push(name);
+    }
+    names
+}
+
+/// The task a run config names (`--config` or the task's name or path).
+fn load_task(cfg: &RunConfig) -> anyhow::Result<Task> {
+    let src = match &cfg.config {
+        Some(p) => crate::configs::read_path(p),
+        None => crate::configs::find(crate::configs::ConfigKind::Top, &cfg.task),
+    }
+    .with_context(|| format!("cannot load task {}", cfg.task))?;
+    Task::from_source(&src).with_context(|| format!("cannot load task {}", cfg.task))
+}
+
+/// A new fleet directory for `task`: `runs/<stamp>-<task>-fleet` (numbered when taken).
+fn default_dir(task: &str) -> PathBuf {
+    let base = run::outputs::RunDir::default_path(task);
+    let name = base
+        .file_name()
+        .map_or_else(|| task.to_string(), |n| n.to_string_lossy().into_owned());
+    let dir = base.with_file_name(format!("{name}-fleet"));
+    if !dir.exists() {
+        return dir;
+    }
+    (2..)
+        .map(|n| base.with_file_name(format!("{name}-fleet-{n}")))
+        .find(|p| !p.exists())
+        .unwrap_or(dir)
+}
+
+/// The agent a fleet shares: as a brick's run would make it, seeded with the fleet's seed.
+fn shared_agent(
+    task: &Task,
+    agent: Option<crate::learn::AgentKind>,
+    seed: u64,
+) -> anyhow::Result<Agent> {
+    let task = task.clone().with_agent(agent).map_err(anyhow::Error::msg)?;
+    let mut a = Agent::new(task.n_states(), task.n_actions(), task.learning(), seed);
+    a.set_optimal(task.optimal().cloned());
+    Ok(a)
+}
+
+/// A brick's run config: `base` with the brick's port, seed and directory; no status line
+/// and no keyboard of its own (the fleet owns the terminal).
+fn brick_config(base: &RunConfig, port: LinkSelector, seed: u64, dir: PathBuf) -> RunConfig {
+    let mut cfg = base.clone();
+    cfg.port = port;
+    cfg.seed = seed;
+    cfg.run_dir = Some(dir);
+    cfg.status = StatusMode::Quiet;
+    cfg.controls = false;
+    cfg.seat = None;
+    cfg
+}
+
+/// Start a fleet: every port of `opts` learns the task of `base` at once; `base.run_dir`
+/// is the fleet directory (default `runs/<stamp>-<task>-fleet`).
+pub fn learn(base: RunConfig, opts: &FleetOptions) -> anyhow::Result<FleetOutcome> {
+    if opts.ports.is_empty() {
+        anyhow::bail!("a fleet needs at least one --port");
+    }
+    if let Some(p) = opts
+        .ports
+        .iter()
+        .find(|p| matches!(p, LinkSelector::Replay { .. }))
+    {
+        anyhow::bail!(
+            "--port {p} cannot be one brick of a fleet: replay a whole fleet with --port replay:FLEET_DIR"
+        );
+    }
+    if let Some((i, _)) = opts
+        .brick_faults
+        .iter()
+        .find(|(i, _)| *i >= opts.ports.len())
+    {
+        anyhow::bail!(
+            "--brick-fault names brick {} but the fleet has {} bricks",
+            i + 1,
+            opts.ports.len()
+        );
+    }
+    let task = load_task(&base)?;
+    let dir = base
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| default_dir(task.name()));
+    if is_fleet_dir(&dir) {
+        anyhow::bail!(
+            "{} already holds a fleet: continue it with --resume {0}, or pick another --run-dir",
+            dir.display()
+        );
+    }
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let names = brick_names(&opts.ports);
+    let bricks: Vec<FleetBrick> = names
+        .iter()
+        .zip(&opts.ports)
+        .enumerate()
+        .map(|(i, (name, port))| FleetBrick {
+            name: name.clone(),
+            port: port.to_string(),
+            seed: match opts.share {
+                Share::None => base.seed.wrapping_add(i as u64),
+                Share::Experience => base.seed,
+            },
+        })
+        .collect();
+    let ordered = base.speed == Speed::Max;
+    let file = FleetFile {
+        format: FORMAT,
+        nxt_learn: crate::VERSION.to_string(),
+        task: task.name().to_string(),
+        seed: base.seed,
+        share: opts.share,
+        ordered,
+        bricks: bricks.clone(),
+    };
+    file.write(&dir)?;
+    let shared = match opts.share {
+        Share::None => None,
+        Share::Experience => Some(SharedAgent::new(
+            shared_agent(&task, base.agent, base.seed)?,
+            bricks.len(),
+            ordered,
+        )),
+    };
+    let configs: Vec<RunConfig> = bricks
+        .iter()
+        .zip(&opts.ports)
+        .enumerate()
+        .map(|(i, (b, port))| {
+            let mut cfg = brick_config(&base, port.clone(), b.seed, dir.join(&b.name));
+            cfg.sim.faults.extend(
+                opts.brick_faults
+                    .iter()
+                    .filter(|(n, _)| *n == i)
+                    .map(|(_, f)| f.clone()),
+            );
+            cfg.seat = shared.as_ref().map(|s| s.seat(i));
+            cfg
+        })
+        .collect();
+    let results = run_all(configs, |_, cfg| run::learn(cfg, Hooks::default()));
+    finish(dir, &file, bricks, results, shared.as_deref())
+}
+
+/// Run each config on its own thread (`go` is `learn`, `resume` or a replay); a seat's run
+/// always leaves its seat, so the others are never held up by a brick that failed.
+fn run_all<F>(configs: Vec<RunConfig>, go: F) -> Vec<Result<RunSummary, RunError>>
+where
+    F: Fn(usize, RunConfig) -> Result<RunSummary, RunError> + Sync,
+{
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = configs
+            .into_iter()
+            .enumerate()
+            .map(|(i, cfg)| {
+                let go = &go;
+                scope.spawn(move || {
+                    let seat = cfg.seat.clone();
+                    let r = go(i, cfg);
+                    if let Some(s) = seat {
+                        s.shared().leave(s.index());
+                    }
+                    r
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join().unwrap_or_else(|_| {
+                    Err(RunError::Usage(
+                        "the brick's run panicked (a bug); its run directory keeps what was saved"
+                            .into(),
+                    ))
+                })
+            })
+            .collect()
+    })
+}
+
+/// Write the fleet's `summary.json` and hand back the outcome.
+fn finish(
+    dir: PathBuf,
+    file: &FleetFile,
+    bricks: Vec<FleetBrick>,
+    results: Vec<Result<RunSummary, RunError>>,
+    shared: Option<&SharedAgent>,
+) -> anyhow::Result<FleetOutcome> {
+    let outcome = FleetOutcome {
+        bricks: bricks
+            .into_iter()
+            .zip(results)
+            .map(|(brick, result)| BrickOutcome {
+                dir: dir.join(&brick.name),
+                brick,
+                result,
+            })
+            .collect(),
+        dir,
+    };
+    write_json(
+        &outcome.dir.join("summary.json"),
+        &summary_json(file, &outcome, shared),
+    )?;
+    Ok(outcome)
+}
+
+/// The fleet's `summary.json`: the fleet, then each brick's own summary (or its error).
+fn summary_json(
+    file: &FleetFile,
+    o: &FleetOutcome,
+    shared: Option<&SharedAgent>,
+) -> serde_json::Value {
+    let bricks: Vec<serde_json::Value> = o
+        .bricks
+        .iter()
+        .map(|b| {
+            let mut v = serde_json::json!({
+                "name": b.brick.name,
+                "port": b.brick.port,
+                "dir": b.brick.name,
+            });
+            match &b.result {
+                Ok(s) => v["summary"] = serde_json::to_value(s).unwrap_or_default(),
+                Err(e) => v["error"] = serde_json::Value::String(error_chain(e)),
+            }
+            v
+        })
+        .collect();
+    let completed = o
+        .bricks
+        .iter()
+        .filter(|b| matches!(&b.result, Ok(s) if s.exit == run::ExitReason::Completed))
+        .count();
+    let mut v = serde_json::json!({
+        "task": file.task,
+        "seed": file.seed,
+        "share": file.share,
+        "bricks_completed": completed,
+        "bricks": bricks,
+    });
+    if let Some(s) = shared {
+        let a = s.agent();
+        v["shared_agent"] = serde_json::json!({
+            "steps": a.steps(),
+            "policy": a.policy(),
+        });
+    }
+    v
+}
+
+/// An error with its causes, `a: b: c`.
+pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        let t = c.to_string();
+        if !text.contains(&t) {
+            text.push_str(": ");
+            text.push_str(&t);
+        }
+        cause = c.source();
+    }
+    text
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, text + "\n").with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Continue every brick of the fleet in `dir` that did not finish, each from its checkpoint
+/// and on the port it used. `base` supplies speed, outputs and links as for one `--resume`.
+/// A shared fleet continues from the newest agent any brick saved.
+pub fn resume(dir: &Path, base: RunConfig) -> anyhow::Result<FleetOutcome> {
+    let file = FleetFile::read(dir)?;
+    let mut todo = Vec::new();
+    let mut newest: Option<Agent> = None;
+    for b in &file.bricks {
+        let bdir = dir.join(&b.name);
+        let cp: Checkpoint<Agent> = Checkpoint::load(&bdir)
+            .with_context(|| format!("cannot resume brick {} ({})", b.name, bdir.display()))?;
+        if file.share == Share::Experience
+            && newest.as_ref().is_none_or(|a| cp.agent.steps() > a.steps())
+        {
+            newest = Some(cp.agent.clone());
+        }
+        let more = base.steps.is_some_and(|s| s > cp.step);
+        if !cp.finished || more {
+            todo.push(b.clone());
+        }
+    }
+    if todo.is_empty() {
+        anyhow::bail!(
+            "every brick of {} already finished; pass --steps N to continue them further",
+            dir.display()
+        );
+    }
+    let shared = match (file.share, newest) {
+        (Share::Experience, Some(a)) => {
+            Some(SharedAgent::new(a, todo.len(), base.speed == Speed::Max))
+        }
+        _ => None,
+    };
+    let configs: Vec<RunConfig> = todo
+        .iter()
+        .enumerate()
+        .map(|(i, b)| -> anyhow::Result<RunConfig> {
+            let port: LinkSelector = b
+                .port
+                .parse()
+                .with_context(|| format!("fleet.json names a bad port for brick {}", b.name))?;
+            let mut cfg = brick_config(&base, port, b.seed, dir.join(&b.name));
+            cfg.run_dir = None;
+            cfg.seat = shared.as_ref().map(|s| s.seat(i));
+            Ok(cfg)
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let results = run_all(configs, |i, cfg| {
+        run::resume(&dir.join(&todo[i].name), cfg, Hooks::default())
+    });
+    finish(dir.to_path_buf(), &file, todo, results, shared.as_deref())
+}
+
+/// Replay every brick of the fleet directory `from` into a new fleet directory
+/// (`base.run_dir`, default `runs/<stamp>-<task>-fleet`). A shared fleet that ran on virtual
+/// clocks takes its turns in the same order again, so every brick's `q.json` is reproduced.
+pub fn replay(from: &Path, base: RunConfig) -> anyhow::Result<FleetOutcome> {
+    let file = FleetFile::read(from)?;
+    let plans: Vec<run::replay::ReplayPlan> = file
+        .bricks
+        .iter()
+        .map(|b| {
+            run::replay::ReplayPlan::read(&from.join(&b.name))
+                .with_context(|| format!("cannot replay brick {}", b.name))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let shared = if file.share == Share::Experience {
+        if !file.ordered {
+            anyhow::bail!(
+                "{} shared one agent on wall clocks (in real time): its turns came in arrival order, which a replay does not repeat yet; replay its bricks one by one with --port replay:{}/NAME",
+                from.display(),
+                from.display()
+            );
+        }
+        if let Some(p) = plans.iter().find(|p| p.segments.len() > 1) {
+            anyhow::bail!(
+                "{} was resumed; a shared fleet replays only an uninterrupted run (its bricks' turns across a resume are not on record)",
+                p.path.display()
+            );
+        }
+        let first = &plans[0];
+        let src = crate::configs::ConfigSource {
+            origin: format!("the header of {}", first.path.display()),
+            path: None,
+            text: first.config.clone(),
+        };
+        let task = Task::from_source(&src)?;
+        Some(SharedAgent::new(
+            shared_agent(&task, first.agent, file.seed)?,
+            plans.len(),
+            true,
+        ))
+    } else {
+        None
+    };
+    let dir = base
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| default_dir(&file.task));
+    if is_fleet_dir(&dir) {
+        anyhow::bail!(
+            "{} already holds a fleet: pick another --run-dir",
+            dir.display()
+        );
+    }
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let bricks: Vec<FleetBrick> = file
+        .bricks
+        .iter()
+        .map(|b| FleetBrick {
+            name: b.name.clone(),
+            port: format!("replay:{}", from.join(&b.name).display()),
+            seed: b.seed,
+        })
+        .collect();
+    let out = FleetFile {
+        bricks: bricks.clone(),
+        nxt_learn: crate::VERSION.to_string(),
+        ..file.clone()
+    };
+    out.write(&dir)?;
+    let configs: Vec<RunConfig> = bricks
+        .iter()
+        .enumerate()
+        .map(|(i, b)| {
+            let port = LinkSelector::Replay {
+                file: from.join(&b.name),
+            };
+            let mut cfg = brick_config(&base, port, b.seed, dir.join(&b.name));
+            cfg.seat = shared.as_ref().map(|s| s.seat(i));
+            cfg
+        })
+        .collect();
+    let results = run_all(configs, |i, cfg| {
+        run::replay::replay(&plans[i], cfg, plans[i].recorded_steps())
+    });
+    finish(dir, &out, bricks, results, shared.as_deref())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn brick_names_are_unique_and_safe() {
+        let ports: Vec<LinkSelector> = [
+            "usb:00165301ABCD",
+            "bt:/dev/rfcomm1",
+            "sim",
+            "sim",
+            "sim:scenario-b",
+            "usb",
+        ]
+        .iter()
+        .map(|p| p.parse().unwrap_or_else(|e| panic!("{e}")))
+        .collect();
+        assert_eq!(
+            brick_names(&ports),
+            [
+                "usb-00165301ABCD",
+                "bt-rfcomm1",
+                "sim",
+                "sim-2",
+                "sim-scenario-b",
+                "usb"
+            ]
+        );
+    }
+}

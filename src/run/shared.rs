@@ -1,0 +1,266 @@
+//! One agent shared by the runs of a fleet (`--share experience`): every brick's transitions
+//! update it and every brick acts from it.
+//!
+//! The agent lives in a [`SharedAgent`]. A run holds a [`Seat`] at it and runs its loop in
+//! turns: a turn is what its driver does between two waits on its clock (a drive and the
+//! step's close, or an observation), and for the turn the agent is swapped into the run's step
+//! machine, so learning, acting, checkpoints and `q.json` all see the one agent. No two turns
+//! overlap.
+//!
+//! On virtual clocks (`--speed max`) the turns are *ordered*: the next turn goes to the run
+//! whose clock wakes first, ties to the lower brick index, and only once every run of the
+//! fleet is waiting. All bricks share the 250 ms schedule, so the updates of a step boundary
+//! apply brick by brick and a fleet run is a pure function of its seeds: it replays byte for
+//! byte. On wall clocks a run takes its turn when its deadline comes (arrival order). Either
+//! way each turn that changed the agent records a `shared` event (`agent step N`, the agent's
+//! update count after it) in that brick's trace, so the order of the updates is on record.
+
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use super::driver::Driver;
+use super::types::{RunError, RunSummary};
+use crate::learn::Agent;
+
+/// Where one brick's run stands, as its turns see it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum SeatState {
+    /// Setting up (not yet asking for a turn): an ordered turn waits for it.
+    Starting,
+    /// Asking for the turn that starts at this time on its clock.
+    Waiting(Duration),
+    /// Taking its turn.
+    Running,
+    /// Gone (finished, failed or never started).
+    Left,
+}
+
+#[derive(Debug)]
+struct State {
+    agent: Agent,
+    seats: Vec<SeatState>,
+}
+
+/// The agent a fleet shares, and the turns at it (see the module doc).
+#[derive(Debug)]
+pub struct SharedAgent {
+    ordered: bool,
+    state: Mutex<State>,
+    turn: Condvar,
+}
+
+impl SharedAgent {
+    /// An agent shared by `bricks` runs; `ordered` for runs on virtual clocks.
+    pub fn new(agent: Agent, bricks: usize, ordered: bool) -> Arc<Self> {
+        Arc::new(Self {
+            ordered,
+            state: Mutex::new(State {
+                agent,
+                seats: vec![SeatState::Starting; bricks],
+            }),
+            turn: Condvar::new(),
+        })
+    }
+
+    /// Seat `index` (0-based brick index) at this agent.
+    pub fn seat(self: &Arc<Self>, index: usize) -> Seat {
+        Seat {
+            shared: Arc::clone(self),
+            index,
+        }
+    }
+
+    /// A copy of the agent as it is now.
+    pub fn agent(&self) -> Agent {
+        self.lock().agent.clone()
+    }
+
+    /// Brick `index` is gone: its turns no longer hold the others up. Every way out of a run
+    /// calls this (also one that failed before its first turn); calling it again is harmless.
+    pub fn leave(&self, index: usize) {
+        let mut st = self.lock();
+        if let Some(s) = st.seats.get_mut(index) {
+            *s = SeatState::Left;
+        }
+        drop(st);
+        self.turn.notify_all();
+    }
+
+    // A poisoned lock only means a brick's thread panicked; the agent was swapped back or
+    // is a whole agent either way.
+    fn lock(&self) -> MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Block until it is `index`'s turn for a wake-up at `at`; the seat is then running.
+    fn take_turn(&self, index: usize, at: Duration) {
+        let mut st = self.lock();
+        st.seats[index] = SeatState::Waiting(at);
+        self.turn.notify_all();
+        loop {
+            if self.next(&st.seats) == Some(index) {
+                st.seats[index] = SeatState::Running;
+                return;
+            }
+            st = self.turn.wait(st).unwrap_or_else(|e| e.into_inner());
+        }
+    }
+
+    /// Whose turn it is, if anyone's yet.
+    fn next(&self, seats: &[SeatState]) -> Option<usize> {
+        if seats.contains(&SeatState::Running) {
+            return None;
+        }
+        if !self.ordered {
+            return seats
+                .iter()
+                .position(|s| matches!(s, SeatState::Waiting(_)));
+        }
+        if seats.contains(&SeatState::Starting) {
+            return None;
+        }
+        seats
+            .iter()
+            .enumerate()
+            .filter_map(|(i, s)| match s {
+                SeatState::Waiting(t) => Some((*t, i)),
+                _ => None,
+            })
+            .min()
+            .map(|(_, i)| i)
+    }
+
+    /// End `index`'s turn, asking for the next at `at`.
+    fn end_turn(&self, index: usize, at: Duration) {
+        let mut st = self.lock();
+        st.seats[index] = SeatState::Waiting(at);
+        drop(st);
+        self.turn.notify_all();
+    }
+
+    /// Swap the shared agent with `machine`'s (only by the running seat).
+    fn swap(&self, driver: &mut Driver<'_>) {
+        let mut st = self.lock();
+        driver.machine.swap_agent(&mut st.agent);
+    }
+}
+
+/// One run's place at a [`SharedAgent`] (set as [`super::RunConfig::seat`]).
+#[derive(Debug, Clone)]
+pub struct Seat {
+    shared: Arc<SharedAgent>,
+    index: usize,
+}
+
+impl Seat {
+    /// The brick's index in its fleet (0-based).
+    pub fn index(&self) -> usize {
+        self.index
+    }
+
+    /// The agent this seat shares.
+    pub fn shared(&self) -> &Arc<SharedAgent> {
+        &self.shared
+    }
+}
+
+/// Leaves the seat on every way out, a panic included, so the other bricks go on.
+struct Leave<'a>(&'a Seat);
+
+impl Drop for Leave<'_> {
+    fn drop(&mut self) {
+        self.0.shared.leave(self.0.index);
+    }
+}
+
+/// The loop of a run whose driver was set up, in turns at `seat`'s agent, then its end.
+pub(super) fn run_seated(
+    mut driver: Driver<'_>,
+    seat: &Seat,
+    battery_mv: Option<u16>,
+    started_utc: String,
+    wall: Instant,
+) -> Result<RunSummary, RunError> {
+    let _leave = Leave(seat);
+    let (shared, index) = (&seat.shared, seat.index);
+    let mut wake: Option<Duration> = None;
+    loop {
+        let at = wake.unwrap_or_else(|| driver.now());
+        if shared.ordered {
+            shared.take_turn(index, at);
+        } else {
+            // On a wall clock the deadline comes first, then the turn: arrival order.
+            driver.sleep_until(at);
+            shared.take_turn(index, at);
+        }
+        shared.swap(&mut driver);
+        let before = driver.machine.agent().steps();
+        if wake.is_some() {
+            driver.wake_at(at);
+        }
+        let next = driver.slice();
+        let after = driver.machine.agent().steps();
+        if after != before {
+            driver.trace_event("shared", &format!("agent step {after}"));
+        }
+        match next {
+            Some(t) => {
+                shared.swap(&mut driver);
+                shared.end_turn(index, t);
+                wake = Some(t);
+            }
+            None => break,
+        }
+    }
+    // Still this seat's turn: the run's outputs are written from the shared agent as it is
+    // now, and the fleet keeps the agent itself (the machine's end work goes to a copy).
+    let mut copy = driver.machine.agent().clone();
+    shared.swap(&mut driver);
+    driver.machine.swap_agent(&mut copy);
+    driver.finish(battery_mv, started_utc, wall)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn agent() -> Agent {
+        let params = crate::task::Task::load("wander1")
+            .map(|t| t.learning().clone())
+            .unwrap_or_else(|e| panic!("{e}"));
+        Agent::new(4, 4, &params, 1)
+    }
+
+    #[test]
+    fn ordered_turns_go_to_the_earliest_clock_then_the_lowest_index() {
+        let s = SharedAgent::new(agent(), 3, true);
+        let mut seats = vec![
+            SeatState::Waiting(Duration::from_millis(250)),
+            SeatState::Starting,
+            SeatState::Waiting(Duration::from_millis(250)),
+        ];
+        assert_eq!(
+            s.next(&seats),
+            None,
+            "a brick still setting up holds the turns"
+        );
+        seats[1] = SeatState::Waiting(Duration::from_millis(250));
+        assert_eq!(s.next(&seats), Some(0));
+        seats[0] = SeatState::Waiting(Duration::from_millis(300));
+        assert_eq!(s.next(&seats), Some(1));
+        seats[1] = SeatState::Left;
+        assert_eq!(s.next(&seats), Some(2));
+        seats[2] = SeatState::Running;
+        assert_eq!(s.next(&seats), None);
+    }
+
+    #[test]
+    fn unordered_turns_go_to_whoever_asks() {
+        let s = SharedAgent::new(agent(), 2, false);
+        let seats = [
+            SeatState::Starting,
+            SeatState::Waiting(Duration::from_secs(9)),
+        ];
+        assert_eq!(s.next(&seats), Some(1));
+    }
+}
