@@ -17,6 +17,7 @@ mod dashboard_cli;
 mod dashboard_end;
 mod doctor_cli;
 mod doctor_pipelining;
+mod fleet;
 mod hangup;
 mod input_conflicts;
 mod input_validation;

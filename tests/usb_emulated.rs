@@ -569,3 +569,98 @@ fn nxt_python_usb_backend_passes_the_checks() {
     // nxt-python resets the device before configuring it.
     assert_eq!(bus.events(0).first().map(String::as_str), Some("reset"));
 }
+
+/// |period − 250 ms| of every step but the first (which starts the schedule), sorted.
+fn period_deviations(run: &Path) -> Vec<f64> {
+    let (rows, _) = nxt_learn::run::outputs::read_steps(&run.join("steps.csv")).unwrap();
+    let mut devs: Vec<f64> = rows
+        .iter()
+        .skip(1)
+        .map(|r| (r.period_ms - 250.0).abs())
+        .collect();
+    devs.sort_by(f64::total_cmp);
+    devs
+}
+
+/// SETOUTPUTSTATE telegrams in a run's trace: the motor commands its run sent.
+fn motor_commands(run: &Path) -> u64 {
+    let trace = nxt_learn::trace::read_trace(&run.join("trace.jsonl")).unwrap();
+    trace
+        .exchanges()
+        .filter(|e| e.sent.len() >= 2 && e.sent[0] & 0x7f == 0x00 && e.sent[1] == 0x04)
+        .count() as u64
+}
+
+#[test]
+fn two_usb_bricks_and_a_pty_brick_learn_at_once_in_real_time() {
+    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
+    if !bus_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    // 200 steps of 250 ms, with set-up: the pty brick outlives the run.
+    let pty = common::PtyBrick::start_for(&[], 150);
+    let bt = format!("bt:{}", pty.link.display());
+    let fleet = tmp.path().join("fleet");
+    let cmd = [
+        NXT,
+        "--task",
+        "wander2",
+        "--steps",
+        "200",
+        "--port",
+        &bt,
+        "--ports",
+        "all-usb",
+        "--run-dir",
+        path(&fleet),
+    ];
+    let bus = on_bus(tmp.path(), &["--bricks", "2"], &cmd);
+    assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
+    let f: Value =
+        serde_json::from_slice(&std::fs::read(fleet.join("fleet.json")).unwrap()).unwrap();
+    let bricks = f["bricks"].as_array().unwrap();
+    assert_eq!(bricks.len(), 3, "{f}");
+    let mut usb_seen = 0;
+    for b in bricks {
+        let (name, port) = (b["name"].as_str().unwrap(), b["port"].as_str().unwrap());
+        let run = fleet.join(name);
+        let s = summary(&run);
+        assert_eq!(s["exit"]["reason"], "completed", "{name}: {s}");
+        assert_eq!(s["steps"], 200, "{name}");
+        assert_eq!(s["timing"]["overruns"], 0, "{name}: {}", s["timing"]);
+        let devs = period_deviations(&run);
+        let p99 = devs[(devs.len() * 99 / 100).min(devs.len() - 1)];
+        assert!(p99 <= 5.0, "{name}: p99 |period - 250| = {p99} ms");
+        let Some(serial) = port.strip_prefix("usb:") else {
+            assert_eq!(port, bt);
+            continue;
+        };
+        usb_seen += 1;
+        // The bus brick with this serial got every telegram of this run and no other: its
+        // motor commands are this run's.
+        let i = (0..2)
+            .find(|&i| bus.brick(i)["serial"] == serial)
+            .unwrap_or_else(|| panic!("no bus brick {serial}: {}", bus.report));
+        assert_eq!(
+            bus.brick(i)["telegrams"].as_u64().unwrap() as usize,
+            exchanges(&run),
+            "{name}"
+        );
+        let commands = motor_commands(&run);
+        assert!(commands >= 200, "{name}: {commands} motor commands");
+        assert_eq!(
+            bus.brick(i)["motor_commands"].as_u64().unwrap(),
+            commands,
+            "{name}"
+        );
+        let moved: i64 = bus.brick(i)["tacho"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t.as_i64().unwrap().abs())
+            .sum();
+        assert!(moved > 100, "{name}: {}", bus.brick(i));
+    }
+    assert_eq!(usb_seen, 2);
+}

@@ -46,7 +46,7 @@ pub struct FleetArgs {
     /// `nxt-learn list` shows); with --port, those bricks too.
     #[arg(long, value_enum, value_name = "SET")]
     pub ports: Option<PortSet>,
-    /// With several bricks: none (each learns alone, brick i seeded with --seed + i) or
+    /// With several bricks (brick i seeded with --seed + i): none (each learns alone) or
     /// experience (one agent: every brick's transitions update it and every brick acts from
     /// it; at --speed max in a fixed order, so the fleet replays byte for byte).
     #[arg(long, value_enum, default_value = "none", value_name = "HOW")]
@@ -82,9 +82,6 @@ pub fn is_fleet(args: &Args) -> bool {
 
 /// Run a fleet.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    if args.out.dashboard.is_some() {
-        anyhow::bail!("--dashboard follows one brick: with several, serve one brick's run with: nxt-learn dashboard FLEET_DIR/NAME");
-    }
     let cfg = run_config(&args);
     let outcome = if let Some(dir) = &args.resume {
         if !fleet::is_fleet_dir(dir) {
@@ -96,7 +93,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         if !args.link.port.is_empty() || args.fleet.ports.is_some() {
             anyhow::bail!("--resume FLEET_DIR continues every brick on the port it used; leave out --port and --ports");
         }
-        fleet::resume(dir, cfg).with_context(|| format!("cannot resume {}", dir.display()))?
+        fleet::resume(dir, cfg, args.out.dashboard)
+            .with_context(|| format!("cannot resume {}", dir.display()))?
     } else if let Some(LinkSelector::Replay { file }) = args.link.port.first() {
         if args.link.port.len() > 1 || !fleet::is_fleet_dir(file) {
             anyhow::bail!(
@@ -113,6 +111,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             ports,
             share: args.fleet.share.into(),
             brick_faults: args.fleet.brick_faults.clone(),
+            dashboard: args.out.dashboard,
         };
         fleet::learn(cfg, &opts).context("learning with a fleet")?
     };

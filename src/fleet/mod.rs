@@ -15,6 +15,7 @@
 //! fleet directory (a shared fleet on virtual clocks with the same turns, so every `q.json`
 //! comes out byte for byte).
 
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
@@ -28,6 +29,8 @@ use crate::run::{self, Hooks, RunConfig, RunError, RunSummary, Speed, StatusMode
 use crate::sim::link_model::Fault;
 use crate::task::Task;
 
+pub mod keys;
+
 /// The fleet file's name in a fleet directory.
 pub const FLEET_FILE: &str = "fleet.json";
 /// Version of `fleet.json`.
@@ -37,7 +40,7 @@ pub const FORMAT: u32 = 1;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Share {
-    /// Each brick learns alone (its own agent, seeded with seed + brick index).
+    /// Each brick learns alone (its own agent).
     #[default]
     None,
     /// Every brick's transitions update one agent, and every brick acts from it.
@@ -74,7 +77,7 @@ pub struct FleetFile {
     pub nxt_learn: String,
     /// Task name.
     pub task: String,
-    /// The fleet's seed (brick i of an unshared fleet: seed + i; the shared agent: seed).
+    /// The fleet's seed (brick i: seed + i; the shared agent: seed).
     pub seed: u64,
     /// How the bricks share.
     pub share: Share,
@@ -123,6 +126,9 @@ pub struct FleetOptions {
     /// Sim faults for one brick only: (0-based brick index, fault), besides the config's
     /// faults every brick gets.
     pub brick_faults: Vec<(usize, Fault)>,
+    /// Serve a dashboard for each brick, from this address on (a port other than 0 counts up
+    /// by brick).
+    pub dashboard: Option<SocketAddr>,
 }
 
 /// How one brick's run went.
@@ -293,10 +299,9 @@ pub fn learn(base: RunConfig, opts: &FleetOptions) -> anyhow::Result<FleetOutcom
         .map(|(i, (name, port))| FleetBrick {
             name: name.clone(),
             port: port.to_string(),
-            seed: match opts.share {
-                Share::None => base.seed.wrapping_add(i as u64),
-                Share::Experience => base.seed,
-            },
+            // Each brick its own world and noise, shared or not: bricks that all saw the
+            // same world would bring a shared agent the same experience four times.
+            seed: base.seed.wrapping_add(i as u64),
         })
         .collect();
     let ordered = base.speed == Speed::Max;
@@ -318,7 +323,7 @@ pub fn learn(base: RunConfig, opts: &FleetOptions) -> anyhow::Result<FleetOutcom
             ordered,
         )),
     };
-    let configs: Vec<RunConfig> = bricks
+    let mut configs: Vec<RunConfig> = bricks
         .iter()
         .zip(&opts.ports)
         .enumerate()
@@ -334,8 +339,71 @@ pub fn learn(base: RunConfig, opts: &FleetOptions) -> anyhow::Result<FleetOutcom
             cfg
         })
         .collect();
+    let attached = attach(&dir, &bricks, base.controls, opts.dashboard, &mut configs)?;
     let results = run_all(configs, |_, cfg| run::learn(cfg, Hooks::default()));
+    attached.finish();
     finish(dir, &file, bricks, results, shared.as_deref())
+}
+
+/// What steers a fleet while it runs: its keys and each brick's dashboard.
+struct Attached {
+    keys: Option<keys::FleetKeys>,
+    dashboards: Vec<crate::dashboard::Dashboard>,
+}
+
+impl Attached {
+    /// The pages show how the runs ended before their servers go; the terminal leaves raw
+    /// mode before the fleet reports.
+    fn finish(self) {
+        drop(self.keys);
+        for d in self.dashboards {
+            d.finish();
+        }
+    }
+}
+
+/// With the keyboard (`base.controls`) or `dashboard`: a control queue per brick, fed by the
+/// fleet's keys and by the brick's own dashboard.
+fn attach(
+    dir: &Path,
+    bricks: &[FleetBrick],
+    keyboard: bool,
+    dashboard: Option<SocketAddr>,
+    configs: &mut [RunConfig],
+) -> anyhow::Result<Attached> {
+    let mut a = Attached {
+        keys: None,
+        dashboards: Vec::new(),
+    };
+    if !keyboard && dashboard.is_none() {
+        return Ok(a);
+    }
+    let mut queues = Vec::new();
+    for (i, (b, cfg)) in bricks.iter().zip(configs.iter_mut()).enumerate() {
+        let (tx, rx) = std::sync::mpsc::channel();
+        cfg.remote_controls = Some(std::sync::Arc::new(std::sync::Mutex::new(rx)));
+        if let Some(mut addr) = dashboard {
+            if addr.port() != 0 {
+                let port = u16::try_from(usize::from(addr.port()) + i).map_err(|_| {
+                    anyhow::anyhow!("--dashboard {addr}: no port left for brick {}", b.name)
+                })?;
+                addr.set_port(port);
+            }
+            let d = crate::dashboard::Dashboard::start(crate::dashboard::Options {
+                run_dir: dir.join(&b.name),
+                addr,
+                controls: Some(tx.clone()),
+                table: Default::default(),
+            })?;
+            eprintln!("dashboard {}: {}", b.name, d.url());
+            a.dashboards.push(d);
+        }
+        queues.push(tx);
+    }
+    if keyboard {
+        a.keys = keys::FleetKeys::start(bricks.iter().map(|b| b.name.clone()).collect(), queues);
+    }
+    Ok(a)
 }
 
 /// Run each config on its own thread (`go` is `learn`, `resume` or a replay); a seat's run
@@ -401,33 +469,44 @@ fn finish(
     Ok(outcome)
 }
 
-/// The fleet's `summary.json`: the fleet, then each brick's own summary (or its error).
+/// The fleet's `summary.json`: the fleet, then every brick's own `summary.json` (or the
+/// error that left it without one), also of the bricks this call did not run (a resume).
 fn summary_json(
     file: &FleetFile,
     o: &FleetOutcome,
     shared: Option<&SharedAgent>,
 ) -> serde_json::Value {
-    let bricks: Vec<serde_json::Value> = o
+    let mut completed = 0;
+    let bricks: Vec<serde_json::Value> = file
         .bricks
         .iter()
         .map(|b| {
             let mut v = serde_json::json!({
-                "name": b.brick.name,
-                "port": b.brick.port,
-                "dir": b.brick.name,
+                "name": b.name,
+                "port": b.port,
+                "dir": b.name,
             });
-            match &b.result {
-                Ok(s) => v["summary"] = serde_json::to_value(s).unwrap_or_default(),
-                Err(e) => v["error"] = serde_json::Value::String(error_chain(e)),
+            let failed = o
+                .bricks
+                .iter()
+                .find(|r| r.brick.name == b.name)
+                .and_then(|r| r.result.as_ref().err());
+            let own = std::fs::read_to_string(o.dir.join(&b.name).join("summary.json"))
+                .ok()
+                .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+            match (failed, own) {
+                (Some(e), _) => v["error"] = serde_json::Value::String(error_chain(e)),
+                (None, Some(s)) => {
+                    if s["exit"]["reason"] == "completed" {
+                        completed += 1;
+                    }
+                    v["summary"] = s;
+                }
+                (None, None) => v["error"] = "no summary.json".into(),
             }
             v
         })
         .collect();
-    let completed = o
-        .bricks
-        .iter()
-        .filter(|b| matches!(&b.result, Ok(s) if s.exit == run::ExitReason::Completed))
-        .count();
     let mut v = serde_json::json!({
         "task": file.task,
         "seed": file.seed,
@@ -437,9 +516,13 @@ fn summary_json(
     });
     if let Some(s) = shared {
         let a = s.agent();
+        // step_learned counts the shared agent's updates, all bricks together.
+        let c = a.convergence();
         v["shared_agent"] = serde_json::json!({
-            "steps": a.steps(),
+            "steps": c.steps,
             "policy": a.policy(),
+            "optimal": c.step_learned.is_some(),
+            "step_learned": c.step_learned,
         });
     }
     v
@@ -470,7 +553,11 @@ fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
 /// Continue every brick of the fleet in `dir` that did not finish, each from its checkpoint
 /// and on the port it used. `base` supplies speed, outputs and links as for one `--resume`.
 /// A shared fleet continues from the newest agent any brick saved.
-pub fn resume(dir: &Path, base: RunConfig) -> anyhow::Result<FleetOutcome> {
+pub fn resume(
+    dir: &Path,
+    base: RunConfig,
+    dashboard: Option<SocketAddr>,
+) -> anyhow::Result<FleetOutcome> {
     let file = FleetFile::read(dir)?;
     let mut todo = Vec::new();
     let mut newest: Option<Agent> = None;
@@ -500,7 +587,7 @@ pub fn resume(dir: &Path, base: RunConfig) -> anyhow::Result<FleetOutcome> {
         }
         _ => None,
     };
-    let configs: Vec<RunConfig> = todo
+    let mut configs: Vec<RunConfig> = todo
         .iter()
         .enumerate()
         .map(|(i, b)| -> anyhow::Result<RunConfig> {
@@ -514,9 +601,11 @@ pub fn resume(dir: &Path, base: RunConfig) -> anyhow::Result<FleetOutcome> {
             Ok(cfg)
         })
         .collect::<anyhow::Result<_>>()?;
+    let attached = attach(dir, &todo, base.controls, dashboard, &mut configs)?;
     let results = run_all(configs, |i, cfg| {
         run::resume(&dir.join(&todo[i].name), cfg, Hooks::default())
     });
+    attached.finish();
     finish(dir.to_path_buf(), &file, todo, results, shared.as_deref())
 }
 

@@ -195,6 +195,9 @@ pub struct BrickReport {
     pub telegrams: u64,
     /// Replies put on the IN endpoint.
     pub replies: u64,
+    /// The SETOUTPUTSTATE direct commands among the telegrams: this brick's motor command
+    /// log, so a test with several bricks can tell whose run drove which motors.
+    pub motor_commands: u64,
     /// Tacho counts of motors A, B, C at the end.
     pub tacho: [i32; 3],
     /// What the handler saw (claim, release, reset, stall, unplugged ...), in order.
@@ -591,6 +594,7 @@ pub fn run(
                     devnode: format!("/dev/bus/usb/001/{:03}", devnum(i)),
                     serial,
                     telegrams: 0,
+                    motor_commands: 0,
                     replies: 0,
                     tacho: [0; 3],
                     events: Vec::new(),
@@ -748,6 +752,9 @@ pub fn run(
                 // firmware takes each packet as one telegram.
                 for chunk in packet.chunks(PACKET) {
                     s.report.telegrams += 1;
+                    if chunk.len() >= 2 && chunk[0] & 0x7f == 0x00 && chunk[1] == 0x04 {
+                        s.report.motor_commands += 1;
+                    }
                     let arrive = s.model.arrival(s.brick.now().max(at));
                     s.brick.receive(arrive, Interface::Usb, chunk.to_vec());
                 }

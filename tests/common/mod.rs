@@ -25,13 +25,19 @@ impl PtyBrick {
     /// Start the server with `extra` options; returns once it printed its pty path and the
     /// symlink points there.
     pub fn start(extra: &[&str]) -> Self {
+        Self::start_for(extra, 60)
+    }
+
+    /// [`PtyBrick::start`] for a test whose run is longer than the usual minute: the server
+    /// exits by itself after `secs` seconds.
+    pub fn start_for(extra: &[&str], secs: u32) -> Self {
         let dir = tempfile::tempdir().unwrap();
         let link = dir.path().join("nxt");
         let mut child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
             .args(["virtual-brick", "--pty", "--link"])
             .arg(&link)
             // A safety net: the server goes away even if a test hangs or is killed.
-            .args(["--exit-after", "60"])
+            .args(["--exit-after", &secs.to_string()])
             .args(extra)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())

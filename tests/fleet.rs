@@ -1,0 +1,176 @@
+//! Fleets: several bricks learning at once from one process (`--port` repeated, `--share`),
+//! their fleet directory, replay, a brick leaving with its link and `--resume FLEET_DIR`.
+
+#![allow(clippy::unwrap_used)]
+
+use std::path::Path;
+
+use crate::common::{json, nxt};
+
+const SIM_B: &str = "sim:scenario-b";
+
+fn fleet(dir: &Path, extra: &[&str]) -> assert_cmd::assert::Assert {
+    nxt()
+        .args(["--task", "wander2", "--speed", "max", "--steps", "200"])
+        .args(["--port", SIM_B, "--port", SIM_B, "--port", "sim"])
+        .arg("--run-dir")
+        .arg(dir)
+        .args(extra)
+        .assert()
+}
+
+fn names(dir: &Path) -> Vec<String> {
+    json(&dir.join("fleet.json"))["bricks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b["name"].as_str().unwrap().to_string())
+        .collect()
+}
+
+fn q(dir: &Path, name: &str) -> Vec<u8> {
+    std::fs::read(dir.join(name).join("q.json")).unwrap()
+}
+
+#[test]
+fn a_sim_fleet_shared_or_not_replays_every_q_json_byte_for_byte() {
+    let tmp = tempfile::tempdir().unwrap();
+    for share in ["none", "experience"] {
+        let dir = tmp.path().join(share);
+        fleet(&dir, &["--share", share]).success();
+        let f = json(&dir.join("fleet.json"));
+        assert_eq!(f["share"], share);
+        assert_eq!(names(&dir), ["sim-scenario-b", "sim-scenario-b-2", "sim"]);
+        let seeds: Vec<u64> = f["bricks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|b| b["seed"].as_u64().unwrap())
+            .collect();
+        let s = json(&dir.join("summary.json"));
+        assert_eq!(s["bricks_completed"], 3, "{s}");
+        for (i, name) in names(&dir).iter().enumerate() {
+            let run = json(&dir.join(name).join("summary.json"));
+            assert_eq!(run["steps"], 200);
+            assert_eq!(run["exit"]["reason"], "completed");
+            assert_eq!(run["seed"].as_u64().unwrap(), seeds[i]);
+        }
+        assert_eq!(seeds, [1, 2, 3]);
+        if share == "none" {
+            // Alone, same world, other seeds: two different agents.
+            assert_ne!(q(&dir, "sim-scenario-b"), q(&dir, "sim-scenario-b-2"));
+        } else {
+            // One agent: 600 updates, every brick's last q.json taken from it.
+            assert_eq!(s["shared_agent"]["steps"], 600, "{s}");
+            let last = json(&dir.join("sim").join("checkpoint.json"));
+            assert_eq!(last["agent"]["step"].as_u64().unwrap() % 3, 0);
+        }
+
+        let again = tmp.path().join(format!("{share}-replay"));
+        nxt()
+            .args(["--speed", "max", "--port"])
+            .arg(format!("replay:{}", dir.display()))
+            .arg("--run-dir")
+            .arg(&again)
+            .assert()
+            .success();
+        assert_eq!(names(&again), names(&dir));
+        for name in names(&dir) {
+            assert!(
+                q(&dir, &name) == q(&again, &name),
+                "{share}: {name}'s q.json differs in the replay"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_shared_sim_fleet_is_the_same_every_time() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    fleet(&a, &["--share", "experience"]).success();
+    fleet(&b, &["--share", "experience"]).success();
+    for name in names(&a) {
+        assert!(q(&a, &name) == q(&b, &name), "{name}'s q.json differs");
+    }
+}
+
+#[test]
+fn a_brick_that_loses_its_link_leaves_with_the_hint_and_resume_brings_it_back() {
+    let tmp = tempfile::tempdir().unwrap();
+    for share in ["none", "experience"] {
+        let dir = tmp.path().join(share);
+        // Brick 2's link goes 20 s in (step ~80 of 200) and it may not reconnect.
+        let out = fleet(
+            &dir,
+            &[
+                "--share",
+                share,
+                "--brick-fault",
+                "2:disconnect@20000",
+                "--reconnect-tries",
+                "0",
+            ],
+        )
+        .code(2);
+        let err = String::from_utf8_lossy(&out.get_output().stderr).to_string();
+        assert!(err.contains("sim-scenario-b-2: "), "{err}");
+        assert!(err.contains("link lost"), "{err}");
+        assert!(
+            err.contains(&format!("nxt-learn --resume {}", dir.display())),
+            "{err}"
+        );
+        let lost = json(&dir.join("sim-scenario-b-2").join("summary.json"));
+        assert_eq!(lost["exit"]["reason"], "link-lost", "{lost}");
+        let at = lost["steps"].as_u64().unwrap();
+        assert!(at > 10 && at < 200, "lost at step {at}");
+        for name in ["sim-scenario-b", "sim"] {
+            let s = json(&dir.join(name).join("summary.json"));
+            assert_eq!(s["exit"]["reason"], "completed", "{name}: {s}");
+            assert_eq!(s["steps"], 200);
+        }
+        let done = q(&dir, "sim");
+
+        nxt()
+            .args(["--speed", "max", "--resume"])
+            .arg(&dir)
+            .assert()
+            .success();
+        let back = json(&dir.join("sim-scenario-b-2").join("summary.json"));
+        assert_eq!(back["exit"]["reason"], "completed", "{back}");
+        assert_eq!(back["steps"], 200);
+        assert_eq!(back["started_at_step"].as_u64().unwrap(), at);
+        // The bricks that had finished were left alone.
+        assert!(q(&dir, "sim") == done);
+        let s = json(&dir.join("summary.json"));
+        assert_eq!(s["bricks"].as_array().unwrap().len(), 3, "{s}");
+        assert_eq!(s["bricks_completed"], 3, "{s}");
+    }
+}
+
+#[test]
+fn fleet_flags_that_cannot_work_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    nxt()
+        .args([
+            "--port",
+            "sim",
+            "--port",
+            "sim",
+            "--speed",
+            "max",
+            "--brick-fault",
+        ])
+        .args(["3:disconnect@100", "--run-dir"])
+        .arg(tmp.path().join("f"))
+        .assert()
+        .code(2)
+        .stderr(predicates::str::contains(
+            "names brick 3 but the fleet has 2",
+        ));
+    nxt()
+        .args(["exploit", "--run", "x", "--port", "sim", "--port", "sim"])
+        .assert()
+        .code(2)
+        .stderr(predicates::str::contains("exploit drives one brick"));
+}
