@@ -174,3 +174,47 @@ fn fleet_flags_that_cannot_work_are_refused() {
         .code(2)
         .stderr(predicates::str::contains("exploit drives one brick"));
 }
+
+#[test]
+fn a_shared_fleet_in_real_time_takes_turns_in_arrival_order_and_records_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("rt");
+    nxt()
+        .args([
+            "--task",
+            "wander2",
+            "--steps",
+            "12",
+            "--share",
+            "experience",
+        ])
+        .args(["--port", SIM_B, "--port", SIM_B, "--port", "sim"])
+        .arg("--run-dir")
+        .arg(&dir)
+        .assert()
+        .success();
+    let s = json(&dir.join("summary.json"));
+    assert_eq!(s["bricks_completed"], 3, "{s}");
+    assert_eq!(s["shared_agent"]["steps"], 36, "{s}");
+    // Every update of the one agent is on record once, in the trace of the brick it came
+    // from: together they number the agent's updates 1 … 36.
+    let mut recorded: Vec<u64> = Vec::new();
+    for name in names(&dir) {
+        let trace = nxt_learn::trace::read_trace(&dir.join(&name).join("trace.jsonl")).unwrap();
+        let mine: Vec<u64> = trace
+            .records
+            .iter()
+            .filter_map(|r| match r {
+                nxt_learn::trace::Record::Event(e) if e.kind == "shared" => {
+                    e.detail.strip_prefix("agent step ")?.parse().ok()
+                }
+                _ => None,
+            })
+            .collect();
+        assert_eq!(mine.len(), 12, "{name}: {mine:?}");
+        assert!(mine.windows(2).all(|w| w[0] < w[1]), "{name}: {mine:?}");
+        recorded.extend(mine);
+    }
+    recorded.sort_unstable();
+    assert_eq!(recorded, (1..=36).collect::<Vec<u64>>());
+}

@@ -630,6 +630,12 @@ pub fn replay(from: &Path, base: RunConfig) -> anyhow::Result<FleetOutcome> {
                 from.display()
             );
         }
+        if base.speed != Speed::Max {
+            anyhow::bail!(
+                "{} shared one agent in turns ordered by virtual time: replay it at --speed max",
+                from.display()
+            );
+        }
         if let Some(p) = plans.iter().find(|p| p.segments.len() > 1) {
             anyhow::bail!(
                 "{} was resumed; a shared fleet replays only an uninterrupted run (its bricks' turns across a resume are not on record)",
