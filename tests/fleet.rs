@@ -5,6 +5,8 @@
 
 use std::path::Path;
 
+use predicates::prelude::PredicateBooleanExt;
+
 use crate::common::{json, nxt};
 
 const SIM_B: &str = "sim:scenario-b";
@@ -176,7 +178,7 @@ fn fleet_flags_that_cannot_work_are_refused() {
 }
 
 #[test]
-fn a_shared_fleet_in_real_time_takes_turns_in_arrival_order_and_records_it() {
+fn a_shared_fleet_in_real_time_records_its_turns_and_replays_them_in_that_order() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("rt");
     nxt()
@@ -196,25 +198,66 @@ fn a_shared_fleet_in_real_time_takes_turns_in_arrival_order_and_records_it() {
     let s = json(&dir.join("summary.json"));
     assert_eq!(s["bricks_completed"], 3, "{s}");
     assert_eq!(s["shared_agent"]["steps"], 36, "{s}");
-    // Every update of the one agent is on record once, in the trace of the brick it came
-    // from: together they number the agent's updates 1 … 36.
-    let mut recorded: Vec<u64> = Vec::new();
+    // Every turn that changed the one agent is on record once, in the trace of the brick
+    // that took it: its first (choosing the first action) and one per step (learning and
+    // choosing the next). Together they number the turns 1 … 39, and the updates 1 … 36.
+    let (mut turns, mut updates) = (Vec::new(), Vec::new());
     for name in names(&dir) {
         let trace = nxt_learn::trace::read_trace(&dir.join(&name).join("trace.jsonl")).unwrap();
-        let mine: Vec<u64> = trace
+        let mine: Vec<(u64, u64)> = trace
             .records
             .iter()
             .filter_map(|r| match r {
                 nxt_learn::trace::Record::Event(e) if e.kind == "shared" => {
-                    e.detail.strip_prefix("agent step ")?.parse().ok()
+                    let (step, turn) = e
+                        .detail
+                        .strip_prefix("agent step ")?
+                        .split_once(", turn ")?;
+                    Some((step.parse().ok()?, turn.parse().ok()?))
                 }
                 _ => None,
             })
             .collect();
-        assert_eq!(mine.len(), 12, "{name}: {mine:?}");
-        assert!(mine.windows(2).all(|w| w[0] < w[1]), "{name}: {mine:?}");
-        recorded.extend(mine);
+        assert_eq!(mine.len(), 13, "{name}: {mine:?}");
+        assert!(mine.windows(2).all(|w| w[0].1 < w[1].1), "{name}: {mine:?}");
+        turns.extend(mine.iter().map(|m| m.1));
+        updates.extend(mine.iter().skip(1).map(|m| m.0));
     }
-    recorded.sort_unstable();
-    assert_eq!(recorded, (1..=36).collect::<Vec<u64>>());
+    turns.sort_unstable();
+    updates.sort_unstable();
+    assert_eq!(turns, (1..=39).collect::<Vec<u64>>());
+    assert_eq!(updates, (1..=36).collect::<Vec<u64>>());
+
+    // A replay takes the turns in the recorded order again: every q.json byte for byte.
+    let again = tmp.path().join("rt-replay");
+    nxt()
+        .args(["--speed", "max", "--port"])
+        .arg(format!("replay:{}", dir.display()))
+        .arg("--run-dir")
+        .arg(&again)
+        .assert()
+        .success()
+        .stderr(predicates::str::contains("parts from the recording").not());
+    for name in names(&dir) {
+        assert!(
+            q(&dir, &name) == q(&again, &name),
+            "{name}'s q.json differs in the replay"
+        );
+    }
+}
+
+#[test]
+fn report_on_a_fleet_plots_every_brick() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("f");
+    fleet(&dir, &[]).success();
+    nxt().arg("report").arg(&dir).assert().success();
+    for name in names(&dir) {
+        for svg in ["reward.svg", "policy.svg", "trajectory.svg"] {
+            assert!(
+                dir.join(&name).join("report").join(svg).is_file(),
+                "{name}/{svg}"
+            );
+        }
+    }
 }

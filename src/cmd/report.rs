@@ -12,7 +12,7 @@ use anyhow::Context;
 /// time histogram) and, for runs on the virtual brick, trajectory.svg (the path in the arena).
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The run directory (made by `nxt-learn learn`).
+    /// The run directory (made by `nxt-learn learn`), or a fleet directory: every brick's.
     #[arg(value_name = "RUN_DIR")]
     pub run_dir: PathBuf,
     /// Where to write the SVGs (default: RUN_DIR/report/).
@@ -25,6 +25,9 @@ pub struct Args {
 
 /// Run `nxt-learn report`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if crate::fleet::is_fleet_dir(&args.run_dir) {
+        return fleet(&args);
+    }
     let out = args
         .out
         .clone()
@@ -39,6 +42,47 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
         for s in &r.skipped {
             eprintln!("skipped {s}");
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// A fleet directory: every brick's plots, in `BRICK/report/` (or `OUT/BRICK/`). A brick
+/// whose run cannot be reported on (it never took a step) is named and skipped.
+fn fleet(args: &Args) -> anyhow::Result<ExitCode> {
+    let file = crate::fleet::FleetFile::read(&args.run_dir)?;
+    let mut all = Vec::new();
+    for b in &file.bricks {
+        let dir = args.run_dir.join(&b.name);
+        let out = match &args.out {
+            Some(o) => o.join(&b.name),
+            None => dir.join("report"),
+        };
+        match crate::report::render(&dir, &out) {
+            Ok(r) => all.push((b.name.clone(), r)),
+            Err(e) => eprintln!("skipped brick {}: {e:#}", b.name),
+        }
+    }
+    if all.is_empty() {
+        anyhow::bail!(
+            "no brick of {} could be reported on",
+            args.run_dir.display()
+        );
+    }
+    if args.json {
+        let v: serde_json::Map<String, serde_json::Value> = all
+            .iter()
+            .map(|(n, r)| Ok((n.clone(), serde_json::to_value(r)?)))
+            .collect::<Result<_, serde_json::Error>>()?;
+        outln!("{}", serde_json::to_string_pretty(&v)?)?;
+    } else {
+        for (name, r) in &all {
+            for f in &r.files {
+                outln!("{}", f.display())?;
+            }
+            for s in &r.skipped {
+                eprintln!("{name}: skipped {s}");
+            }
         }
     }
     Ok(ExitCode::SUCCESS)

@@ -623,16 +623,9 @@ pub fn replay(from: &Path, base: RunConfig) -> anyhow::Result<FleetOutcome> {
         })
         .collect::<anyhow::Result<_>>()?;
     let shared = if file.share == Share::Experience {
-        if !file.ordered {
-            anyhow::bail!(
-                "{} shared one agent on wall clocks (in real time): its turns came in arrival order, which a replay does not repeat yet; replay its bricks one by one with --port replay:{}/NAME",
-                from.display(),
-                from.display()
-            );
-        }
         if base.speed != Speed::Max {
             anyhow::bail!(
-                "{} shared one agent in turns ordered by virtual time: replay it at --speed max",
+                "{} shared one agent: replay it at --speed max (its turns are taken again in the recorded order)",
                 from.display()
             );
         }
@@ -649,11 +642,17 @@ pub fn replay(from: &Path, base: RunConfig) -> anyhow::Result<FleetOutcome> {
             text: first.config.clone(),
         };
         let task = Task::from_source(&src)?;
-        Some(SharedAgent::new(
-            shared_agent(&task, first.agent, file.seed)?,
-            plans.len(),
-            true,
-        ))
+        let agent = shared_agent(&task, first.agent, file.seed)?;
+        if file.ordered {
+            Some(SharedAgent::new(agent, plans.len(), true))
+        } else {
+            // Arrival order: the turns as the bricks' traces numbered them.
+            let script = plans
+                .iter()
+                .map(|p| recorded_turns(&p.segments[0].file))
+                .collect::<anyhow::Result<_>>()?;
+            Some(SharedAgent::scripted(agent, script))
+        }
     } else {
         None
     };
@@ -699,6 +698,22 @@ pub fn replay(from: &Path, base: RunConfig) -> anyhow::Result<FleetOutcome> {
         run::replay::replay(&plans[i], cfg, plans[i].recorded_steps())
     });
     finish(dir, &out, bricks, results, shared.as_deref())
+}
+
+/// The numbers of the agent-changing turns a brick of a shared fleet took, from the
+/// `shared` events of its trace (`agent step N, turn T`).
+fn recorded_turns(trace: &Path) -> anyhow::Result<Vec<u64>> {
+    let t = crate::trace::read_trace(trace)?;
+    Ok(t.records
+        .iter()
+        .filter_map(|r| match r {
+            crate::trace::Record::Event(e) if e.kind == "shared" => e
+                .detail
+                .rsplit_once("turn ")
+                .and_then(|(_, n)| n.trim().parse().ok()),
+            _ => None,
+        })
+        .collect())
 }
 
 #[cfg(test)]

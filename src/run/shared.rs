@@ -15,6 +15,7 @@
 //! way each turn that changed the agent records a `shared` event (`agent step N`, the agent's
 //! update count after it) in that brick's trace, so the order of the updates is on record.
 
+use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -39,6 +40,11 @@ enum SeatState {
 struct State {
     agent: Agent,
     seats: Vec<SeatState>,
+    /// Turns so far that changed the agent (learned, or drew from its RNG to act).
+    turns: u64,
+    /// A replay of a fleet that took its turns in arrival order: per seat, the numbers of
+    /// the agent-changing turns it took, as its trace recorded them.
+    script: Option<Vec<VecDeque<u64>>>,
 }
 
 /// The agent a fleet shares, and the turns at it (see the module doc).
@@ -57,6 +63,26 @@ impl SharedAgent {
             state: Mutex::new(State {
                 agent,
                 seats: vec![SeatState::Starting; bricks],
+                turns: 0,
+                script: None,
+            }),
+            turn: Condvar::new(),
+        })
+    }
+
+    /// For a replay, on virtual clocks, of a fleet whose turns came in arrival order:
+    /// `script[i]` numbers the agent-changing turns brick i took (its trace's `shared`
+    /// events), and a brick's turn waits until every turn numbered before its next has been
+    /// taken. Its other turns (observations) do not touch the agent and go in clock order.
+    pub fn scripted(agent: Agent, script: Vec<Vec<u64>>) -> Arc<Self> {
+        let bricks = script.len();
+        Arc::new(Self {
+            ordered: true,
+            state: Mutex::new(State {
+                agent,
+                seats: vec![SeatState::Starting; bricks],
+                turns: 0,
+                script: Some(script.into_iter().map(VecDeque::from).collect()),
             }),
             turn: Condvar::new(),
         })
@@ -98,7 +124,7 @@ impl SharedAgent {
         st.seats[index] = SeatState::Waiting(at);
         self.turn.notify_all();
         loop {
-            if self.next(&st.seats) == Some(index) {
+            if self.next(&st) == Some(index) {
                 st.seats[index] = SeatState::Running;
                 return;
             }
@@ -107,7 +133,8 @@ impl SharedAgent {
     }
 
     /// Whose turn it is, if anyone's yet.
-    fn next(&self, seats: &[SeatState]) -> Option<usize> {
+    fn next(&self, st: &State) -> Option<usize> {
+        let seats = &st.seats;
         if seats.contains(&SeatState::Running) {
             return None;
         }
@@ -122,6 +149,11 @@ impl SharedAgent {
         seats
             .iter()
             .enumerate()
+            .filter(|(i, _)| match &st.script {
+                // A seat with none left may go: its remaining turns changed nothing.
+                Some(script) => script[*i].front().is_none_or(|&n| n == st.turns + 1),
+                None => true,
+            })
             .filter_map(|(i, s)| match s {
                 SeatState::Waiting(t) => Some((*t, i)),
                 _ => None,
@@ -136,6 +168,28 @@ impl SharedAgent {
         st.seats[index] = SeatState::Waiting(at);
         drop(st);
         self.turn.notify_all();
+    }
+
+    /// The running seat `index` changed the agent: the turn's number, after checking it
+    /// against the script of a replay (a replay that parts from it is warned about: from
+    /// there on its turns are in clock order).
+    fn changed(&self, index: usize) -> u64 {
+        let mut st = self.lock();
+        st.turns += 1;
+        let n = st.turns;
+        if let Some(script) = st.script.as_mut() {
+            match script[index].pop_front() {
+                Some(m) if m == n => {}
+                other => {
+                    tracing::warn!(
+                        "shared replay: brick {} changed the agent in turn {n}, recorded {other:?}; the replay parts from the recording here",
+                        index + 1
+                    );
+                    st.script = None;
+                }
+            }
+        }
+        n
     }
 
     /// Swap the shared agent with `machine`'s (only by the running seat).
@@ -194,14 +248,16 @@ pub(super) fn run_seated(
             shared.take_turn(index, at);
         }
         shared.swap(&mut driver);
-        let before = driver.machine.agent().steps();
+        // Compared whole: acting draws from the agent's RNG without learning anything.
+        let before = driver.machine.agent().clone();
         if wake.is_some() {
             driver.wake_at(at);
         }
         let next = driver.slice();
-        let after = driver.machine.agent().steps();
-        if after != before {
-            driver.trace_event("shared", &format!("agent step {after}"));
+        if driver.machine.agent() != &before {
+            let turn = shared.changed(index);
+            let steps = driver.machine.agent().steps();
+            driver.trace_event("shared", &format!("agent step {steps}, turn {turn}"));
         }
         match next {
             Some(t) => {
@@ -231,6 +287,12 @@ mod tests {
         Agent::new(4, 4, &params, 1)
     }
 
+    fn next(s: &SharedAgent, seats: &[SeatState]) -> Option<usize> {
+        let mut st = s.lock();
+        st.seats = seats.to_vec();
+        s.next(&st)
+    }
+
     #[test]
     fn ordered_turns_go_to_the_earliest_clock_then_the_lowest_index() {
         let s = SharedAgent::new(agent(), 3, true);
@@ -240,18 +302,41 @@ mod tests {
             SeatState::Waiting(Duration::from_millis(250)),
         ];
         assert_eq!(
-            s.next(&seats),
+            next(&s, &seats),
             None,
             "a brick still setting up holds the turns"
         );
         seats[1] = SeatState::Waiting(Duration::from_millis(250));
-        assert_eq!(s.next(&seats), Some(0));
+        assert_eq!(next(&s, &seats), Some(0));
         seats[0] = SeatState::Waiting(Duration::from_millis(300));
-        assert_eq!(s.next(&seats), Some(1));
+        assert_eq!(next(&s, &seats), Some(1));
         seats[1] = SeatState::Left;
-        assert_eq!(s.next(&seats), Some(2));
+        assert_eq!(next(&s, &seats), Some(2));
         seats[2] = SeatState::Running;
-        assert_eq!(s.next(&seats), None);
+        assert_eq!(next(&s, &seats), None);
+    }
+
+    #[test]
+    fn scripted_turns_follow_the_recorded_numbers() {
+        // Brick 1 took turns 1 and 3, brick 2 turn 2.
+        let s = SharedAgent::scripted(agent(), vec![vec![1, 3], vec![2]]);
+        let ms = Duration::from_millis;
+        let seats = [SeatState::Waiting(ms(250)), SeatState::Waiting(ms(0))];
+        assert_eq!(
+            next(&s, &seats),
+            Some(0),
+            "turn 1 is brick 1's, though brick 2 wakes first"
+        );
+        assert_eq!(s.changed(0), 1);
+        assert_eq!(next(&s, &seats), Some(1));
+        assert_eq!(s.changed(1), 2);
+        assert_eq!(
+            next(&s, &seats),
+            Some(1),
+            "brick 2 has no more: clock order"
+        );
+        assert_eq!(s.changed(0), 3);
+        assert!(s.lock().script.is_some(), "no divergence");
     }
 
     #[test]
@@ -261,6 +346,6 @@ mod tests {
             SeatState::Starting,
             SeatState::Waiting(Duration::from_secs(9)),
         ];
-        assert_eq!(s.next(&seats), Some(1));
+        assert_eq!(next(&s, &seats), Some(1));
     }
 }
