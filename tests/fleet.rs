@@ -261,3 +261,25 @@ fn report_on_a_fleet_plots_every_brick() {
         }
     }
 }
+
+#[test]
+fn a_shared_fleet_of_one_learns_what_the_brick_learns_alone() {
+    // The turns at a shared agent change nothing in what is learned: one brick seated at it
+    // (agent seeded with the fleet's seed, world with seed + 0) makes the run alone.
+    let tmp = tempfile::tempdir().unwrap();
+    let (alone, fleet) = (tmp.path().join("alone"), tmp.path().join("fleet"));
+    for (dir, extra) in [(&alone, None), (&fleet, Some("experience"))] {
+        let mut cmd = nxt();
+        cmd.args(["--task", "wander2", "--speed", "max", "--steps", "300"])
+            .args(["--seed", "4", "--port", SIM_B, "--run-dir"])
+            .arg(dir);
+        if let Some(share) = extra {
+            cmd.args(["--share", share]);
+        }
+        cmd.assert().success();
+    }
+    assert!(
+        std::fs::read(alone.join("q.json")).unwrap() == q(&fleet, "sim-scenario-b"),
+        "the shared fleet of one learned another q.json"
+    );
+}
