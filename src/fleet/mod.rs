@@ -30,6 +30,7 @@ use crate::sim::link_model::Fault;
 use crate::task::Task;
 
 pub mod keys;
+pub mod status;
 
 /// The fleet file's name in a fleet directory.
 pub const FLEET_FILE: &str = "fleet.json";
@@ -340,7 +341,11 @@ pub fn learn(base: RunConfig, opts: &FleetOptions) -> anyhow::Result<FleetOutcom
         })
         .collect();
     let attached = attach(&dir, &bricks, base.controls, opts.dashboard, &mut configs)?;
-    let results = run_all(configs, |_, cfg| run::learn(cfg, Hooks::default()));
+    let (line, progress) = status_line(&base, &bricks);
+    let results = run_all(configs, |i, cfg| {
+        run::learn_observed(cfg, Hooks::default(), observers(&progress, i))
+    });
+    drop(line);
     attached.finish();
     finish(dir, &file, bricks, results, shared.as_deref())
 }
@@ -404,6 +409,33 @@ fn attach(
         a.keys = keys::FleetKeys::start(bricks.iter().map(|b| b.name.clone()).collect(), queues);
     }
     Ok(a)
+}
+
+/// The fleet's status line, when the base config asks for one and stderr is a terminal.
+fn status_line(
+    base: &RunConfig,
+    bricks: &[FleetBrick],
+) -> (Option<status::StatusLine>, Vec<status::Progress>) {
+    use std::io::IsTerminal;
+    if base.status != StatusMode::Line || !std::io::stderr().is_terminal() {
+        return (None, Vec::new());
+    }
+    let progress: Vec<status::Progress> = bricks.iter().map(|_| Default::default()).collect();
+    let shown = bricks
+        .iter()
+        .map(|b| b.name.clone())
+        .zip(progress.iter().cloned())
+        .collect();
+    (Some(status::StatusLine::start(shown)), progress)
+}
+
+/// Brick `i`'s subscriber to the status line, if there is one.
+fn observers(progress: &[status::Progress], i: usize) -> run::Observers<'static> {
+    progress
+        .get(i)
+        .map(|p| Box::new(p.clone()) as Box<dyn run::RunObserver>)
+        .into_iter()
+        .collect()
 }
 
 /// Run each config on its own thread (`go` is `learn`, `resume` or a replay); a seat's run
@@ -602,9 +634,12 @@ pub fn resume(
         })
         .collect::<anyhow::Result<_>>()?;
     let attached = attach(dir, &todo, base.controls, dashboard, &mut configs)?;
+    let (line, progress) = status_line(&base, &todo);
     let results = run_all(configs, |i, cfg| {
-        run::resume(&dir.join(&todo[i].name), cfg, Hooks::default())
+        let d = dir.join(&todo[i].name);
+        run::resume_observed(&d, cfg, Hooks::default(), observers(&progress, i))
     });
+    drop(line);
     attached.finish();
     finish(dir.to_path_buf(), &file, todo, results, shared.as_deref())
 }
