@@ -105,7 +105,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         let mut ports = args.link.port.clone();
         if args.fleet.ports == Some(PortSet::AllUsb) {
-            ports.extend(all_usb()?);
+            // A brick also named by --port is driven once.
+            for p in all_usb()? {
+                if !ports.contains(&p) {
+                    ports.push(p);
+                }
+            }
         }
         let opts = FleetOptions {
             ports,

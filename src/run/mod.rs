@@ -16,7 +16,7 @@
 //! [`crate::learn`], and the trace format to [`crate::trace`]. Other submodules:
 //! [`checkpoint`] (atomic `checkpoint.json`), [`outputs`] (run-directory files), [`status`]
 //! (live status and timing statistics), [`watch`] (config file watching), [`controls`]
-//! (keyboard and signals).
+//! (keyboard and signals), [`shared`] (one agent for the runs of a fleet, taken in turns).
 
 pub mod checkpoint;
 pub mod console;
