@@ -198,6 +198,14 @@ fn a_shared_fleet_in_real_time_records_its_turns_and_replays_them_in_that_order(
     let s = json(&dir.join("summary.json"));
     assert_eq!(s["bricks_completed"], 3, "{s}");
     assert_eq!(s["shared_agent"]["steps"], 36, "{s}");
+    // No brick waits for its turn while another runs on: each keeps its own schedule (a
+    // brick passed over until another finished had a step as long as that brick's run).
+    for name in names(&dir) {
+        let longest = json(&dir.join(&name).join("summary.json"))["timing"]["period"]["max_ms"]
+            .as_f64()
+            .unwrap();
+        assert!(longest < 1000.0, "{name}: a step of {longest} ms");
+    }
     // Every turn that changed the one agent is on record once, in the trace of the brick
     // that took it: its first (choosing the first action) and one per step (learning and
     // choosing the next). Together they number the turns 1 … 39, and the updates 1 … 36.

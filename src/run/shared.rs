@@ -30,6 +30,8 @@ enum SeatState {
     Starting,
     /// Asking for the turn that starts at this time on its clock.
     Waiting(Duration),
+    /// Between turns, not asking yet (on a wall clock: sleeping until its deadline).
+    Away,
     /// Taking its turn.
     Running,
     /// Gone (finished, failed or never started).
@@ -138,12 +140,9 @@ impl SharedAgent {
         if seats.contains(&SeatState::Running) {
             return None;
         }
-        if !self.ordered {
-            return seats
-                .iter()
-                .position(|s| matches!(s, SeatState::Waiting(_)));
-        }
-        if seats.contains(&SeatState::Starting) {
+        // Ordered, every seat must be asking (or gone) before the earliest goes; in arrival
+        // order, the earliest deadline among those asking now goes, so none is passed over.
+        if self.ordered && seats.contains(&SeatState::Starting) {
             return None;
         }
         seats
@@ -162,10 +161,15 @@ impl SharedAgent {
             .map(|(_, i)| i)
     }
 
-    /// End `index`'s turn, asking for the next at `at`.
+    /// End `index`'s turn; ordered, it asks for the next at `at` at once (on a wall clock it
+    /// asks when `at` has come).
     fn end_turn(&self, index: usize, at: Duration) {
         let mut st = self.lock();
-        st.seats[index] = SeatState::Waiting(at);
+        st.seats[index] = if self.ordered {
+            SeatState::Waiting(at)
+        } else {
+            SeatState::Away
+        };
         drop(st);
         self.turn.notify_all();
     }
@@ -340,12 +344,21 @@ mod tests {
     }
 
     #[test]
-    fn unordered_turns_go_to_whoever_asks() {
-        let s = SharedAgent::new(agent(), 2, false);
+    fn unordered_turns_go_to_whoever_asks_earliest_deadline_first() {
+        let s = SharedAgent::new(agent(), 3, false);
+        let ms = Duration::from_millis;
         let seats = [
             SeatState::Starting,
-            SeatState::Waiting(Duration::from_secs(9)),
+            SeatState::Waiting(ms(9000)),
+            SeatState::Away,
         ];
         assert_eq!(next(&s, &seats), Some(1));
+        // A seat between turns is not asking: it holds nobody up.
+        let seats = [
+            SeatState::Away,
+            SeatState::Waiting(ms(500)),
+            SeatState::Waiting(ms(250)),
+        ];
+        assert_eq!(next(&s, &seats), Some(2));
     }
 }
