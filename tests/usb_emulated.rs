@@ -569,3 +569,168 @@ fn nxt_python_usb_backend_passes_the_checks() {
     // nxt-python resets the device before configuring it.
     assert_eq!(bus.events(0).first().map(String::as_str), Some("reset"));
 }
+
+/// |period − 250 ms| of every step but the first (which starts the schedule), sorted.
+fn period_deviations(run: &Path) -> Vec<f64> {
+    let (rows, _) = nxt_learn::run::outputs::read_steps(&run.join("steps.csv")).unwrap();
+    let mut devs: Vec<f64> = rows
+        .iter()
+        .skip(1)
+        .map(|r| (r.period_ms - 250.0).abs())
+        .collect();
+    devs.sort_by(f64::total_cmp);
+    devs
+}
+
+/// SETOUTPUTSTATE telegrams in a run's trace: the motor commands its run sent.
+fn motor_commands(run: &Path) -> u64 {
+    let trace = nxt_learn::trace::read_trace(&run.join("trace.jsonl")).unwrap();
+    trace
+        .exchanges()
+        .filter(|e| e.sent.len() >= 2 && e.sent[0] & 0x7f == 0x00 && e.sent[1] == 0x04)
+        .count() as u64
+}
+
+#[test]
+fn two_usb_bricks_and_a_pty_brick_learn_at_once_in_real_time() {
+    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
+    if !bus_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    // 200 steps of 250 ms, with set-up: the pty brick outlives the run.
+    let pty = common::PtyBrick::start_for(&[], 150);
+    let bt = format!("bt:{}", pty.link.display());
+    let fleet = tmp.path().join("fleet");
+    let cmd = [
+        NXT,
+        "--task",
+        "wander2",
+        "--steps",
+        "200",
+        "--port",
+        &bt,
+        "--ports",
+        "all-usb",
+        "--run-dir",
+        path(&fleet),
+    ];
+    let bus = on_bus(tmp.path(), &["--bricks", "2"], &cmd);
+    assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
+    let f: Value =
+        serde_json::from_slice(&std::fs::read(fleet.join("fleet.json")).unwrap()).unwrap();
+    let bricks = f["bricks"].as_array().unwrap();
+    assert_eq!(bricks.len(), 3, "{f}");
+    let mut usb_seen = 0;
+    for b in bricks {
+        let (name, port) = (b["name"].as_str().unwrap(), b["port"].as_str().unwrap());
+        let run = fleet.join(name);
+        let s = summary(&run);
+        assert_eq!(s["exit"]["reason"], "completed", "{name}: {s}");
+        assert_eq!(s["steps"], 200, "{name}");
+        // Every brick keeps its own 250 ms schedule: most steps on time. How many are late
+        // depends on the machine's load (a single USB brick on the loaded 2-core machine has
+        // as many), so the tail is reported, not asserted; docs/measurements.md has figures.
+        let devs = period_deviations(&run);
+        let p50 = devs[devs.len() / 2];
+        let p99 = devs[(devs.len() * 99 / 100).min(devs.len() - 1)];
+        assert!(p50 <= 5.0, "{name}: median |period - 250| = {p50} ms");
+        skip_note(&format!(
+            "fleet brick {name}: p99 |period - 250| {p99:.2} ms, {} overruns (wall-clock, not asserted)",
+            s["timing"]["overruns"]
+        ));
+        let Some(serial) = port.strip_prefix("usb:") else {
+            assert_eq!(port, bt);
+            continue;
+        };
+        usb_seen += 1;
+        // The bus brick with this serial got every telegram of this run and no other: its
+        // motor commands are this run's.
+        let i = (0..2)
+            .find(|&i| bus.brick(i)["serial"] == serial)
+            .unwrap_or_else(|| panic!("no bus brick {serial}: {}", bus.report));
+        assert_eq!(
+            bus.brick(i)["telegrams"].as_u64().unwrap() as usize,
+            exchanges(&run),
+            "{name}"
+        );
+        let commands = motor_commands(&run);
+        assert!(commands >= 200, "{name}: {commands} motor commands");
+        assert_eq!(
+            bus.brick(i)["motor_commands"].as_u64().unwrap(),
+            commands,
+            "{name}"
+        );
+        let moved: i64 = bus.brick(i)["tacho"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t.as_i64().unwrap().abs())
+            .sum();
+        assert!(moved > 100, "{name}: {}", bus.brick(i));
+    }
+    assert_eq!(usb_seen, 2);
+}
+
+#[test]
+fn a_fleet_brick_unplugged_for_good_leaves_with_the_hint_and_resume_brings_it_back() {
+    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
+    if !bus_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let fleet = tmp.path().join("fleet");
+    let learn = [
+        NXT,
+        "--task",
+        "wander2",
+        "--steps",
+        "40",
+        "--ports",
+        "all-usb",
+        "--reconnect-tries",
+        "1",
+        "--reconnect-backoff",
+        "100ms",
+    ];
+    let mut cmd = learn.to_vec();
+    cmd.extend(["--run-dir", path(&fleet)]);
+    // The second brick leaves the bus at its 60th packet (about step 15) and stays away.
+    let bus = on_bus(
+        tmp.path(),
+        &["--bricks", "2", "--usb-fault", "b2:unplug-after@60"],
+        &cmd,
+    );
+    assert_eq!(bus.code(), Some(2), "{}", bus.stderr());
+    let err = bus.stderr();
+    assert!(
+        err.contains(&format!("nxt-learn --resume {}", path(&fleet))),
+        "{err}"
+    );
+    let gone = bus.brick(1)["serial"].as_str().unwrap().to_string();
+    let stayed = bus.brick(0)["serial"].as_str().unwrap().to_string();
+    let (gone_dir, stayed_dir) = (
+        fleet.join(format!("usb-{gone}")),
+        fleet.join(format!("usb-{stayed}")),
+    );
+    let lost = summary(&gone_dir);
+    assert_eq!(lost["exit"]["reason"], "link-lost", "{lost}");
+    let at = lost["steps"].as_u64().unwrap();
+    assert!(at < 40, "{lost}");
+    assert!(gone_dir.join("checkpoint.json").is_file());
+    let done = summary(&stayed_dir);
+    assert_eq!(done["exit"]["reason"], "completed", "{done}");
+    assert_eq!(done["steps"], 40);
+
+    // Plugged in again (the same seed: the same serials), `--resume` takes it back in.
+    let resume = [NXT, "--resume", path(&fleet)];
+    let bus = on_bus(tmp.path(), &["--bricks", "2"], &resume);
+    assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
+    let back = summary(&gone_dir);
+    assert_eq!(back["exit"]["reason"], "completed", "{back}");
+    assert_eq!(back["steps"], 40);
+    assert_eq!(back["started_at_step"].as_u64().unwrap(), at);
+    // Only the brick that came back was driven by the resume.
+    assert_eq!(bus.brick(0)["telegrams"], 0, "{}", bus.report);
+    assert!(bus.brick(1)["motor_commands"].as_u64().unwrap() > 0);
+}

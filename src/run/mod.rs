@@ -18,7 +18,7 @@
 //! [`crate::learn`], and the trace format to [`crate::trace`]. Other submodules:
 //! [`checkpoint`] (atomic `checkpoint.json`), [`outputs`] (run-directory files), [`status`]
 //! (live status and timing statistics), [`watch`] (config file watching), [`controls`]
-//! (keyboard and signals).
+//! (keyboard and signals), [`shared`] (one agent for the runs of a fleet, taken in turns).
 
 pub mod checkpoint;
 pub mod console;
@@ -33,6 +33,7 @@ pub mod replay;
 mod resume_check;
 pub mod schedule;
 mod session;
+pub mod shared;
 pub mod status;
 pub mod step;
 mod types;

@@ -1,0 +1,293 @@
+//! Fleets: several bricks learning at once from one process (`--port` repeated, `--share`),
+//! their fleet directory, replay, a brick leaving with its link and `--resume FLEET_DIR`.
+
+#![allow(clippy::unwrap_used)]
+
+use std::path::Path;
+
+use predicates::prelude::PredicateBooleanExt;
+
+use crate::common::{json, nxt};
+
+const SIM_B: &str = "sim:scenario-b";
+
+fn fleet(dir: &Path, extra: &[&str]) -> assert_cmd::assert::Assert {
+    nxt()
+        .args(["--task", "wander2", "--speed", "max", "--steps", "200"])
+        .args(["--port", SIM_B, "--port", SIM_B, "--port", "sim"])
+        .arg("--run-dir")
+        .arg(dir)
+        .args(extra)
+        .assert()
+}
+
+fn names(dir: &Path) -> Vec<String> {
+    json(&dir.join("fleet.json"))["bricks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b["name"].as_str().unwrap().to_string())
+        .collect()
+}
+
+fn q(dir: &Path, name: &str) -> Vec<u8> {
+    std::fs::read(dir.join(name).join("q.json")).unwrap()
+}
+
+#[test]
+fn a_sim_fleet_shared_or_not_replays_every_q_json_byte_for_byte() {
+    let tmp = tempfile::tempdir().unwrap();
+    for share in ["none", "experience"] {
+        let dir = tmp.path().join(share);
+        fleet(&dir, &["--share", share]).success();
+        let f = json(&dir.join("fleet.json"));
+        assert_eq!(f["share"], share);
+        assert_eq!(names(&dir), ["sim-scenario-b", "sim-scenario-b-2", "sim"]);
+        let seeds: Vec<u64> = f["bricks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|b| b["seed"].as_u64().unwrap())
+            .collect();
+        let s = json(&dir.join("summary.json"));
+        assert_eq!(s["bricks_completed"], 3, "{s}");
+        for (i, name) in names(&dir).iter().enumerate() {
+            let run = json(&dir.join(name).join("summary.json"));
+            assert_eq!(run["steps"], 200);
+            assert_eq!(run["exit"]["reason"], "completed");
+            assert_eq!(run["seed"].as_u64().unwrap(), seeds[i]);
+        }
+        assert_eq!(seeds, [1, 2, 3]);
+        if share == "none" {
+            // Alone, same world, other seeds: two different agents.
+            assert_ne!(q(&dir, "sim-scenario-b"), q(&dir, "sim-scenario-b-2"));
+        } else {
+            // One agent: 600 updates, every brick's last q.json taken from it.
+            assert_eq!(s["shared_agent"]["steps"], 600, "{s}");
+            let last = json(&dir.join("sim").join("checkpoint.json"));
+            assert_eq!(last["agent"]["step"].as_u64().unwrap() % 3, 0);
+        }
+
+        let again = tmp.path().join(format!("{share}-replay"));
+        nxt()
+            .args(["--speed", "max", "--port"])
+            .arg(format!("replay:{}", dir.display()))
+            .arg("--run-dir")
+            .arg(&again)
+            .assert()
+            .success();
+        assert_eq!(names(&again), names(&dir));
+        for name in names(&dir) {
+            assert!(
+                q(&dir, &name) == q(&again, &name),
+                "{share}: {name}'s q.json differs in the replay"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_shared_sim_fleet_is_the_same_every_time() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    fleet(&a, &["--share", "experience"]).success();
+    fleet(&b, &["--share", "experience"]).success();
+    for name in names(&a) {
+        assert!(q(&a, &name) == q(&b, &name), "{name}'s q.json differs");
+    }
+}
+
+#[test]
+fn a_brick_that_loses_its_link_leaves_with_the_hint_and_resume_brings_it_back() {
+    let tmp = tempfile::tempdir().unwrap();
+    for share in ["none", "experience"] {
+        let dir = tmp.path().join(share);
+        // Brick 2's link goes 20 s in (step ~80 of 200) and it may not reconnect.
+        let out = fleet(
+            &dir,
+            &[
+                "--share",
+                share,
+                "--brick-fault",
+                "2:disconnect@20000",
+                "--reconnect-tries",
+                "0",
+            ],
+        )
+        .code(2);
+        let err = String::from_utf8_lossy(&out.get_output().stderr).to_string();
+        assert!(err.contains("sim-scenario-b-2: "), "{err}");
+        assert!(err.contains("link lost"), "{err}");
+        assert!(
+            err.contains(&format!("nxt-learn --resume {}", dir.display())),
+            "{err}"
+        );
+        let lost = json(&dir.join("sim-scenario-b-2").join("summary.json"));
+        assert_eq!(lost["exit"]["reason"], "link-lost", "{lost}");
+        let at = lost["steps"].as_u64().unwrap();
+        assert!(at > 10 && at < 200, "lost at step {at}");
+        for name in ["sim-scenario-b", "sim"] {
+            let s = json(&dir.join(name).join("summary.json"));
+            assert_eq!(s["exit"]["reason"], "completed", "{name}: {s}");
+            assert_eq!(s["steps"], 200);
+        }
+        let done = q(&dir, "sim");
+
+        nxt()
+            .args(["--speed", "max", "--resume"])
+            .arg(&dir)
+            .assert()
+            .success();
+        let back = json(&dir.join("sim-scenario-b-2").join("summary.json"));
+        assert_eq!(back["exit"]["reason"], "completed", "{back}");
+        assert_eq!(back["steps"], 200);
+        assert_eq!(back["started_at_step"].as_u64().unwrap(), at);
+        // The bricks that had finished were left alone.
+        assert!(q(&dir, "sim") == done);
+        let s = json(&dir.join("summary.json"));
+        assert_eq!(s["bricks"].as_array().unwrap().len(), 3, "{s}");
+        assert_eq!(s["bricks_completed"], 3, "{s}");
+    }
+}
+
+#[test]
+fn fleet_flags_that_cannot_work_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    nxt()
+        .args([
+            "--port",
+            "sim",
+            "--port",
+            "sim",
+            "--speed",
+            "max",
+            "--brick-fault",
+        ])
+        .args(["3:disconnect@100", "--run-dir"])
+        .arg(tmp.path().join("f"))
+        .assert()
+        .code(2)
+        .stderr(predicates::str::contains(
+            "names brick 3 but the fleet has 2",
+        ));
+    nxt()
+        .args(["exploit", "--run", "x", "--port", "sim", "--port", "sim"])
+        .assert()
+        .code(2)
+        .stderr(predicates::str::contains("exploit drives one brick"));
+}
+
+#[test]
+fn a_shared_fleet_in_real_time_records_its_turns_and_replays_them_in_that_order() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("rt");
+    nxt()
+        .args([
+            "--task",
+            "wander2",
+            "--steps",
+            "12",
+            "--share",
+            "experience",
+        ])
+        .args(["--port", SIM_B, "--port", SIM_B, "--port", "sim"])
+        .arg("--run-dir")
+        .arg(&dir)
+        .assert()
+        .success();
+    let s = json(&dir.join("summary.json"));
+    assert_eq!(s["bricks_completed"], 3, "{s}");
+    assert_eq!(s["shared_agent"]["steps"], 36, "{s}");
+    // No brick waits for its turn while another runs on: each keeps its own schedule (a
+    // brick passed over until another finished had a step as long as that brick's run).
+    for name in names(&dir) {
+        let longest = json(&dir.join(&name).join("summary.json"))["timing"]["period"]["max_ms"]
+            .as_f64()
+            .unwrap();
+        assert!(longest < 1000.0, "{name}: a step of {longest} ms");
+    }
+    // Every turn that changed the one agent is on record once, in the trace of the brick
+    // that took it: its first (choosing the first action) and one per step (learning and
+    // choosing the next). Together they number the turns 1 … 39, and the updates 1 … 36.
+    let (mut turns, mut updates) = (Vec::new(), Vec::new());
+    for name in names(&dir) {
+        let trace = nxt_learn::trace::read_trace(&dir.join(&name).join("trace.jsonl")).unwrap();
+        let mine: Vec<(u64, u64)> = trace
+            .records
+            .iter()
+            .filter_map(|r| match r {
+                nxt_learn::trace::Record::Event(e) if e.kind == "shared" => {
+                    let (step, turn) = e
+                        .detail
+                        .strip_prefix("agent step ")?
+                        .split_once(", turn ")?;
+                    Some((step.parse().ok()?, turn.parse().ok()?))
+                }
+                _ => None,
+            })
+            .collect();
+        assert_eq!(mine.len(), 13, "{name}: {mine:?}");
+        assert!(mine.windows(2).all(|w| w[0].1 < w[1].1), "{name}: {mine:?}");
+        turns.extend(mine.iter().map(|m| m.1));
+        updates.extend(mine.iter().skip(1).map(|m| m.0));
+    }
+    turns.sort_unstable();
+    updates.sort_unstable();
+    assert_eq!(turns, (1..=39).collect::<Vec<u64>>());
+    assert_eq!(updates, (1..=36).collect::<Vec<u64>>());
+
+    // A replay takes the turns in the recorded order again: every q.json byte for byte.
+    let again = tmp.path().join("rt-replay");
+    nxt()
+        .args(["--speed", "max", "--port"])
+        .arg(format!("replay:{}", dir.display()))
+        .arg("--run-dir")
+        .arg(&again)
+        .assert()
+        .success()
+        .stderr(predicates::str::contains("parts from the recording").not());
+    for name in names(&dir) {
+        assert!(
+            q(&dir, &name) == q(&again, &name),
+            "{name}'s q.json differs in the replay"
+        );
+    }
+}
+
+#[test]
+fn report_on_a_fleet_plots_every_brick() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("f");
+    fleet(&dir, &[]).success();
+    nxt().arg("report").arg(&dir).assert().success();
+    for name in names(&dir) {
+        for svg in ["reward.svg", "policy.svg", "trajectory.svg"] {
+            assert!(
+                dir.join(&name).join("report").join(svg).is_file(),
+                "{name}/{svg}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_shared_fleet_of_one_learns_what_the_brick_learns_alone() {
+    // The turns at a shared agent change nothing in what is learned: one brick seated at it
+    // (agent seeded with the fleet's seed, world with seed + 0) makes the run alone.
+    let tmp = tempfile::tempdir().unwrap();
+    let (alone, fleet) = (tmp.path().join("alone"), tmp.path().join("fleet"));
+    for (dir, extra) in [(&alone, None), (&fleet, Some("experience"))] {
+        let mut cmd = nxt();
+        cmd.args(["--task", "wander2", "--speed", "max", "--steps", "300"])
+            .args(["--seed", "4", "--port", SIM_B, "--run-dir"])
+            .arg(dir);
+        if let Some(share) = extra {
+            cmd.args(["--share", share]);
+        }
+        cmd.assert().success();
+    }
+    assert!(
+        std::fs::read(alone.join("q.json")).unwrap() == q(&fleet, "sim-scenario-b"),
+        "the shared fleet of one learned another q.json"
+    );
+}
