@@ -263,7 +263,10 @@ fn learned_policy(setup: Setup<'_>, steps: u64, seed: u64, dir: &Path) -> Vec<us
     assert_eq!(s.exit, ExitReason::Completed);
     let q = read_json(&run_dir.join("q.json"));
     let policy = q["policy"].as_array().unwrap();
-    policy.iter().map(|a| a.as_u64().unwrap() as usize).collect()
+    policy
+        .iter()
+        .map(|a| a.as_u64().unwrap() as usize)
+        .collect()
 }
 
 /// Mean reward per step of `policy` run greedily for 1000 steps from each of the benchmark's
