@@ -45,23 +45,38 @@ fn learn(task: &str, seed: u64, dir: &Path, link: LinkModelKind) -> Outcome {
     learn_as(setup, seed, dir)
 }
 
+/// A quiet run of a setup at `--speed max` for `steps` steps into `run_dir`, completed.
+fn run_sim(
+    setup: Setup<'_>,
+    steps: u64,
+    seed: u64,
+    run_dir: &Path,
+    mode: Option<run::Mode>,
+) -> run::RunSummary {
+    let world = setup.world.map(str::to_string);
+    let mut cfg = RunConfig::new(setup.task, LinkSelector::Sim { world });
+    cfg.sim.link_model = setup.link;
+    cfg.agent = setup.agent;
+    cfg.steps = Some(steps);
+    cfg.seed = seed;
+    cfg.speed = Speed::Max;
+    cfg.run_dir = Some(run_dir.to_path_buf());
+    cfg.status = StatusMode::Quiet;
+    cfg.watch = Watch::Off;
+    if let Some(mode) = mode {
+        cfg.mode = mode;
+    }
+    let s = run::learn(cfg, Hooks::default()).unwrap();
+    assert_eq!(s.exit, ExitReason::Completed);
+    s
+}
+
 fn learn_as(setup: Setup<'_>, seed: u64, dir: &Path) -> Outcome {
     let task = setup.task;
     let name = Path::new(task).file_stem().unwrap().to_string_lossy();
     let world = setup.world.unwrap_or("default");
     let run_dir = dir.join(format!("{name}-{world}-{seed}"));
-    let world = setup.world.map(str::to_string);
-    let mut cfg = RunConfig::new(task, LinkSelector::Sim { world });
-    cfg.sim.link_model = setup.link;
-    cfg.agent = setup.agent;
-    cfg.steps = Some(2000);
-    cfg.seed = seed;
-    cfg.speed = Speed::Max;
-    cfg.run_dir = Some(run_dir.clone());
-    cfg.status = StatusMode::Quiet;
-    cfg.watch = Watch::Off;
-    let s = run::learn(cfg, Hooks::default()).unwrap();
-    assert_eq!(s.exit, ExitReason::Completed);
+    run_sim(setup, 2000, seed, &run_dir, None);
     let q = read_json(&run_dir.join("q.json"));
     let visits = visits_per_state(&q);
     Outcome {
@@ -250,17 +265,7 @@ fn regression_guard_over_bluetooth_the_planning_opt_in_learns_the_thesis_policie
 /// The greedy policy (0-based) a setup learns in `steps` steps from `seed`.
 fn learned_policy(setup: Setup<'_>, steps: u64, seed: u64, dir: &Path) -> Vec<usize> {
     let run_dir = dir.join(format!("learn-{seed}"));
-    let mut cfg = RunConfig::new(setup.task, LinkSelector::Sim { world: None });
-    cfg.sim.link_model = setup.link;
-    cfg.agent = setup.agent;
-    cfg.steps = Some(steps);
-    cfg.seed = seed;
-    cfg.speed = Speed::Max;
-    cfg.run_dir = Some(run_dir.clone());
-    cfg.status = StatusMode::Quiet;
-    cfg.watch = Watch::Off;
-    let s = run::learn(cfg, Hooks::default()).unwrap();
-    assert_eq!(s.exit, ExitReason::Completed);
+    run_sim(setup, steps, seed, &run_dir, None);
     let q = read_json(&run_dir.join("q.json"));
     let policy = q["policy"].as_array().unwrap();
     policy
@@ -271,24 +276,19 @@ fn learned_policy(setup: Setup<'_>, steps: u64, seed: u64, dir: &Path) -> Vec<us
 
 /// Mean reward per step of `policy` run greedily for 1000 steps from each of the benchmark's
 /// evaluation seeds (what `bench learning` calls the greedy reward).
-fn greedy_reward(task: &str, link: LinkModelKind, policy: &[usize], dir: &Path) -> f64 {
+fn greedy_reward(setup: Setup<'_>, policy: &[usize], dir: &Path) -> f64 {
+    let name: String = policy.iter().map(|a| a.to_string()).collect();
     let mut total = 0.0;
     for seed in EVAL_SEEDS {
-        let name: String = policy.iter().map(|a| a.to_string()).collect();
-        let mut cfg = RunConfig::new(task, LinkSelector::Sim { world: None });
-        cfg.sim.link_model = link;
-        cfg.steps = Some(1000);
-        cfg.seed = seed;
-        cfg.speed = Speed::Max;
-        cfg.run_dir = Some(dir.join(format!("greedy-{name}-{seed}")));
-        cfg.status = StatusMode::Quiet;
-        cfg.watch = Watch::Off;
-        cfg.mode = run::Mode::Exploit {
+        let run_dir = dir.join(format!("greedy-{name}-{seed}"));
+        let mode = run::Mode::Exploit {
             policy: policy.to_vec(),
         };
-        let s = run::learn(cfg, Hooks::default()).unwrap();
-        assert_eq!(s.exit, ExitReason::Completed);
-        total += s.mean_reward;
+        let greedy = Setup {
+            agent: None,
+            ..setup
+        };
+        total += run_sim(greedy, 1000, seed, &run_dir, Some(mode)).mean_reward;
     }
     total / EVAL_SEEDS.len() as f64
 }
@@ -315,13 +315,13 @@ fn regression_guard_model_based_wander3_earns_most_of_the_best_known_reward() {
         .reference()
         .unwrap()
         .to_vec();
-    let best = greedy_reward(task, setup.link, &reference, dir);
+    let best = greedy_reward(setup, &reference, dir);
     let fractions: Vec<f64> = std::thread::scope(|scope| {
         let runs: Vec<_> = (1..=20)
             .map(|seed| {
                 scope.spawn(move || {
                     let policy = learned_policy(setup, 5000, seed, dir);
-                    greedy_reward(task, setup.link, &policy, dir) / best
+                    greedy_reward(setup, &policy, dir) / best
                 })
             })
             .collect();

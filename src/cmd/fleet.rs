@@ -149,15 +149,7 @@ fn report(o: &FleetOutcome, json: bool) -> ExitCode {
         let name = &b.brick.name;
         match &b.result {
             Ok(s) => {
-                let optimal = match s.optimal {
-                    Some(true) => " (optimal)",
-                    Some(false) => " (not optimal)",
-                    None => "",
-                };
-                let learned = s
-                    .step_learned
-                    .map(|n| format!(", learned at step {n}"))
-                    .unwrap_or_default();
+                let (optimal, learned) = super::learn::policy_words(s);
                 let how = match &s.exit {
                     ExitReason::Completed => String::new(),
                     ExitReason::Stopped | ExitReason::SaveAndStop => {

@@ -420,8 +420,8 @@ fn check_replay_flags(args: &Args, plan: &run::replay::ReplayPlan) -> anyhow::Re
 }
 
 /// Tell the person how the run ended; the exit code follows from it.
-pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
-    let dir = s.run_dir.display();
+/// What an end line says of the policy: " (optimal)" and ", learned at step N" where known.
+pub(crate) fn policy_words(s: &RunSummary) -> (&'static str, String) {
     let optimal = match s.optimal {
         Some(true) => " (optimal)",
         Some(false) => " (not optimal)",
@@ -431,6 +431,12 @@ pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
         .step_learned
         .map(|n| format!(", learned at step {n}"))
         .unwrap_or_default();
+    (optimal, learned)
+}
+
+pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
+    let dir = s.run_dir.display();
+    let (optimal, learned) = policy_words(s);
     if !json {
         eprintln!(
             "{} steps of {}: policy [{}]{optimal}{learned}; avg reward {:.3}; {} overruns; saved in {dir}",

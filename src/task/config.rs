@@ -238,17 +238,20 @@ fn reference(
     }
     actions
         .iter()
-        .map(|a| {
-            let v = *a.get_ref();
-            if v < 1 || v as usize > n_actions {
-                return Err(cx.err(
-                    a.span(),
-                    format!("action number must be 1..={n_actions}, got {v}"),
-                ));
-            }
-            Ok(v as usize - 1)
-        })
+        .map(|a| action_number(cx, a, n_actions))
         .collect()
+}
+
+/// A 1-based action number of a policy in the file, 0-based.
+fn action_number(cx: &Ctx<'_>, a: &Spanned<i64>, n_actions: usize) -> Result<usize, ConfigError> {
+    let v = *a.get_ref();
+    if v < 1 || v as usize > n_actions {
+        return Err(cx.err(
+            a.span(),
+            format!("action number must be 1..={n_actions}, got {v}"),
+        ));
+    }
+    Ok(v as usize - 1)
 }
 
 fn states(cx: &Ctx<'_>, raw: &RawStates) -> Result<StateSpec, ConfigError> {
@@ -532,17 +535,11 @@ fn optimal(
         if row.get_ref().is_empty() {
             return Err(cx.err(row.span(), "each state needs at least one optimal action"));
         }
-        let mut acts = Vec::new();
-        for a in row.get_ref() {
-            let v = *a.get_ref();
-            if v < 1 || v as usize > n_actions {
-                return Err(cx.err(
-                    a.span(),
-                    format!("action number must be 1..={n_actions}, got {v}"),
-                ));
-            }
-            acts.push(v as usize - 1);
-        }
+        let acts = row
+            .get_ref()
+            .iter()
+            .map(|a| action_number(cx, a, n_actions))
+            .collect::<Result<Vec<_>, _>>()?;
         allowed.push(acts);
     }
     Ok(OptimalSet::new(allowed))
