@@ -168,7 +168,7 @@ fn backup(q: &mut [Vec<f64>], v: &[f64], c: &Counts<'_>, values: Values, s: usiz
             Values::Optimistic { known, top, .. } if n < known => top,
             _ => {
                 let nf = n as f64;
-                let na = q_len(c, s);
+                let na = c.visits[s].len();
                 let mut future = 0.0;
                 for (s_next, count) in c.transitions[s][a].iter().enumerate() {
                     if *count > 0 {
@@ -193,10 +193,6 @@ fn backup(q: &mut [Vec<f64>], v: &[f64], c: &Counts<'_>, values: Values, s: usiz
         best = Some(best.map_or(value, |b: f64| b.max(value)));
     }
     best.unwrap_or(0.0)
-}
-
-fn q_len(c: &Counts<'_>, s: usize) -> usize {
-    c.visits[s].len()
 }
 
 /// The value of s′ reached by (s, a) and left by the policy's action, as seen: the mean second
