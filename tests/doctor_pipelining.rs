@@ -12,6 +12,7 @@
 //! seen from `nxt-learn learn`: a reply fault on a no-reply telegram is reported, and
 //! `disconnect@MS` fires once per run.
 
+use crate::common;
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
@@ -137,12 +138,11 @@ fn the_probe_passes_over_the_pty_and_is_stored_for_the_brick() {
     let cfg = dir.path().join("config");
     let port = format!("bt:{}", link.display());
     let (code, out, _) = doctor(&cfg, &port, &["--probe", "60"]);
-    assert_eq!(code, Some(0), "{out}");
     assert!(
         out.contains("60 pipelined observations, every reply in order"),
         "{out}"
     );
-    assert!(out.contains("result: ready"), "{out}");
+    common::assert_doctor_ready_but_for_timing(&out, code);
     let rec = only_record(&cfg);
     assert!(rec.ok && rec.passed == 60, "{rec:?}");
     assert_eq!(rec.transport, LinkKind::Bluetooth);
@@ -179,7 +179,7 @@ fn the_probe_fails_cleanly_on_a_brick_that_drops_back_to_back_replies() {
     let port = format!("bt:{}", link.display());
     let (code, out, took) = doctor(&cfg, &port, &["--probe", "60", "--timeout", "500ms"]);
     // The brick works one telegram at a time, so doctor is not a failure; the probe is.
-    assert_eq!(code, Some(0), "{out}");
+    common::assert_doctor_ready_but_for_timing(&out, code);
     assert!(
         out.contains("pipelining not reliable on this brick: pipelined observation 1 of 60"),
         "{out}"
@@ -233,14 +233,17 @@ fn doctor_fails_when_the_sonar_the_task_needs_is_dead_and_names_the_fixes() {
     assert!(out.contains("cable on input 4"), "{out}");
     assert!(out.contains("--task wander1"), "{out}");
     assert!(!out.contains("result: ready"), "{out}");
+    // The check the other doctor tests make refuses this report: only `step time` may fail.
+    let refused =
+        std::panic::catch_unwind(|| common::assert_doctor_ready_but_for_timing(&out, code));
+    assert!(refused.is_err(), "{out}");
     // wander1 has no sonar states: its observations skip the sonar and fit the step.
     let (code, out, _) = doctor(&cfg, &port, &["--probe", "0", "--task", "wander1"]);
-    assert_eq!(code, Some(0), "{out}");
     assert!(
         out.contains("not read: task wander1 does not use it"),
         "{out}"
     );
-    assert!(out.contains("result: ready"), "{out}");
+    common::assert_doctor_ready_but_for_timing(&out, code);
 }
 
 #[test]

@@ -245,8 +245,7 @@ fn doctor_list_and_serial_selection_with_two_bricks() {
         path(&list)
     );
     let bus = on_bus(tmp.path(), &["--bricks", "2"], &["sh", "-c", &script]);
-    assert_eq!(bus.code(), Some(0), "{}{}", bus.stdout(), bus.stderr());
-    assert!(bus.stdout().contains("result: ready"), "{}", bus.stdout());
+    common::assert_doctor_ready_but_for_timing(&bus.stdout(), bus.code());
     let listed: Value = serde_json::from_slice(&std::fs::read(&list).unwrap()).unwrap();
     let mut serials: Vec<String> = listed["usb"]
         .as_array()

@@ -194,3 +194,41 @@ pub fn python_imports(python: &Path, modules: &str) -> bool {
         .status()
         .is_ok_and(|s| s.success())
 }
+
+/// Assert that `nxt-learn doctor`'s text report (`stdout`, exit `code`) passed every check of the
+/// link and the brick (a warning is not a failure). The one check allowed to fail is
+/// `step time`: over a real-time link its verdict is a wall-clock measurement of this machine,
+/// and on a loaded one an observation can outlast the 250 ms step (under `stress --cpu 4` the
+/// emulated USB bus's round trips took 167 ms at p50). Its rule is tested on the in-process
+/// sim's virtual clock (`doctor_pipelining::doctor_fails_when_an_observation_is_longer_than_the_step`).
+/// When it fails, the report must say so and exit 1; otherwise it must end `result: ready` and
+/// exit 0.
+pub fn assert_doctor_ready_but_for_timing(stdout: &str, code: Option<i32>) {
+    let mut timing_failed = false;
+    let mut checks = 0;
+    for line in stdout.lines() {
+        let Some(rest) = line.trim_start().strip_prefix('[') else {
+            continue;
+        };
+        let Some((mark, check)) = rest.split_once("] ") else {
+            continue;
+        };
+        checks += 1;
+        match mark.trim() {
+            "ok" | "WARN" => {}
+            _ if check.starts_with("step time") => timing_failed = true,
+            _ => panic!("doctor check failed: {line}\n{stdout}"),
+        }
+    }
+    assert!(
+        checks >= 8,
+        "doctor's report has {checks} checks:\n{stdout}"
+    );
+    if timing_failed {
+        assert_eq!(code, Some(1), "{stdout}");
+        assert!(stdout.contains("result: a check failed"), "{stdout}");
+    } else {
+        assert_eq!(code, Some(0), "{stdout}");
+        assert!(stdout.contains("result: ready"), "{stdout}");
+    }
+}
