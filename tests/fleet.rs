@@ -291,3 +291,88 @@ fn a_shared_fleet_of_one_learns_what_the_brick_learns_alone() {
         "the shared fleet of one learned another q.json"
     );
 }
+
+/// (s, a, r, s′) of every step in a brick's `steps.csv`, in step order.
+fn transitions(dir: &Path) -> Vec<(usize, usize, f64, usize)> {
+    let text = std::fs::read_to_string(dir.join("steps.csv")).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let (s, a, r, s2) = (
+        col("state"),
+        col("action"),
+        col("reward"),
+        col("next_state"),
+    );
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[s].parse().unwrap(),
+                f[a].parse().unwrap(),
+                f[r].parse().unwrap(),
+                f[s2].parse().unwrap(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn a_shared_agent_learns_each_bricks_own_steps_at_each_boundary_brick_by_brick() {
+    // Every update of the shared agent is one brick's own (s, a, r, s′), as that brick's
+    // steps.csv has it, and the updates of a step boundary go brick by brick: the shared
+    // Q-table is wander-2's Q-learning (α 0.02, γ 0.9) applied by hand in that order. An
+    // agent that kept one brick's state, action or pending update across another's turn, or
+    // paired a brick's reward with another's action, would learn another table.
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("f");
+    nxt()
+        .args(["--task", "wander2", "--agent", "thesis", "--speed", "max"])
+        .args(["--steps", "150", "--seed", "7", "--share", "experience"])
+        .args(["--port", SIM_B, "--port", SIM_B, "--run-dir"])
+        .arg(&dir)
+        .assert()
+        .success();
+    let bricks: Vec<_> = names(&dir)
+        .iter()
+        .map(|n| transitions(&dir.join(n)))
+        .collect();
+    assert_eq!(bricks.len(), 2);
+    assert!(bricks.iter().all(|b| b.len() == 150));
+    assert_ne!(
+        bricks[0], bricks[1],
+        "two bricks, two streams of experience"
+    );
+    let (alpha, gamma) = (0.02, 0.9);
+    let mut q = vec![vec![0.0_f64; 4]; 5];
+    // The table after each brick's last update: its run's q.json is written then.
+    let mut last = Vec::new();
+    for t in 0..150 {
+        for b in &bricks {
+            let (s, a, r, s2) = b[t];
+            let v = q[s2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            q[s][a] = (1.0 - alpha) * q[s][a] + alpha * (r + gamma * v);
+            if t == 149 {
+                last.push(q.clone());
+            }
+        }
+    }
+    for (name, q) in names(&dir).iter().zip(&last) {
+        let got: Vec<Vec<f64>> = json(&dir.join(name).join("q.json"))["q"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|row| {
+                row.as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect()
+            })
+            .collect();
+        assert_eq!(
+            &got, q,
+            "{name}: the shared Q-table is not the hand-computed one"
+        );
+    }
+}
