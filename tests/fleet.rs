@@ -376,3 +376,96 @@ fn a_shared_agent_learns_each_bricks_own_steps_at_each_boundary_brick_by_brick()
         );
     }
 }
+
+/// One HTTP/1.1 request with `Connection: close`: the status and the body.
+fn http_get(addr: std::net::SocketAddr, path: &str) -> (u16, String) {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(std::time::Duration::from_secs(10)))
+        .unwrap();
+    write!(
+        s,
+        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+    )
+    .unwrap();
+    let mut text = String::new();
+    s.read_to_string(&mut text).unwrap();
+    let (head, body) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
+    let code = head
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    (code, body.to_string())
+}
+
+#[test]
+fn the_fleet_page_shows_every_brick_and_the_shared_table_once() {
+    use nxt_learn::dashboard::fleet::{FleetDashboard, FleetPageOptions};
+    let tmp = tempfile::tempdir().unwrap();
+    for share in ["experience", "none"] {
+        let dir = tmp.path().join(share);
+        nxt()
+            .args(["--task", "wander2", "--speed", "max", "--steps", "80"])
+            .args(["--seed", "3", "--share", share])
+            .args(["--port", SIM_B, "--port", SIM_B, "--run-dir"])
+            .arg(&dir)
+            .assert()
+            .success();
+        let page = FleetDashboard::start(FleetPageOptions {
+            dir: dir.clone(),
+            addr: "127.0.0.1:0".parse().unwrap(),
+        })
+        .unwrap();
+        // The token rule of every dashboard: no frame without it; the page itself is public.
+        assert_eq!(http_get(page.addr, "/api/frame").0, 403);
+        assert_eq!(http_get(page.addr, "/api/frame?token=wrong").0, 403);
+        assert_eq!(http_get(page.addr, "/events").0, 403);
+        let (code, body) = http_get(page.addr, &format!("/api/frame?token={}", page.token));
+        assert_eq!(code, 200);
+        assert!(body.contains("\"fleet\":true"), "{body}");
+        let (code, html) = http_get(page.addr, "/");
+        assert_eq!(code, 200);
+        assert!(html.contains("fleet.js"), "{html}");
+
+        let f: serde_json::Value = serde_json::from_str(&page.finish()).unwrap();
+        assert_eq!(f["ended"], true, "{f}");
+        assert_eq!(f["share"], share);
+        let bricks = f["bricks"].as_array().unwrap();
+        assert_eq!(bricks.len(), 2);
+        for (b, name) in bricks.iter().zip(names(&dir)) {
+            assert_eq!(b["name"], name.as_str());
+            let v = &b["view"];
+            assert_eq!(v["steps"], 80, "{name}");
+            assert_eq!(v["world"]["name"], "scenario-b", "{name}: its arena");
+            assert!(v["last"]["sonar_cm"].is_u64(), "{name}: its sensors");
+            assert!(v["last"]["pose"].is_array(), "{name}: its robot");
+            assert_eq!(v["hist"]["sense_to_act"]["n"], 80, "{name}: its gap");
+            let own: Vec<serde_json::Value> = json(&dir.join(&name).join("q.json"))["q"]
+                .as_array()
+                .unwrap()
+                .clone();
+            if share == "none" {
+                assert_eq!(v["q"].as_array().unwrap(), &own, "{name}: its own table");
+            } else {
+                assert!(v.get("q").is_none(), "{name}: shared, no table of its own");
+            }
+        }
+        if share == "none" {
+            assert!(f["shared"].is_null());
+            continue;
+        }
+        // Once, and the shared agent's: the q.json of the brick that saved it last (after
+        // every update).
+        let s = &f["shared"];
+        assert_eq!(s["updates"], 160, "{s}");
+        let last = names(&dir)
+            .into_iter()
+            .map(|n| json(&dir.join(n).join("q.json")))
+            .max_by_key(|q| q["steps"].as_u64().unwrap())
+            .unwrap();
+        assert_eq!(last["steps"], 160);
+        assert_eq!(s["q"], last["q"], "the shared table");
+        assert_eq!(s["policy"], last["policy"]);
+    }
+}

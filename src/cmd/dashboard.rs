@@ -1,5 +1,6 @@
 //! `nxt-learn dashboard RUN_DIR [ADDR]`: serve the live dashboard of a run directory, running
-//! or finished, by following its trace files (see [`crate::dashboard`]). The controls need the
+//! or finished, by following its trace files (see [`crate::dashboard`]); of a fleet directory,
+//! the page of the whole fleet ([`crate::dashboard::fleet`]). The controls need the
 //! run itself: start it with `--dashboard` for those.
 
 use std::net::SocketAddr;
@@ -21,7 +22,8 @@ Examples:
   nxt-learn dashboard runs/20261213T061100Z-wander1/ 127.0.0.1:8080"
 )]
 pub struct Args {
-    /// The run directory to show (it may still be running, or not exist yet).
+    /// The run directory to show (it may still be running, or not exist yet), or a fleet
+    /// directory (one page for all its bricks).
     #[arg(value_name = "RUN_DIR")]
     pub run_dir: PathBuf,
     /// Where to listen (default: loopback, a free port).
@@ -58,6 +60,16 @@ pub fn table_source(run_dir: &std::path::Path) -> TableSource {
 /// Run `nxt-learn dashboard`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let dir = &args.run_dir;
+    if crate::fleet::is_fleet_dir(dir) {
+        let d = dashboard::fleet::FleetDashboard::start(dashboard::fleet::FleetPageOptions {
+            dir: dir.clone(),
+            addr: args.addr,
+        })
+        .with_context(|| format!("cannot serve the dashboard of fleet {}", dir.display()))?;
+        eprintln!("dashboard: {}", d.url());
+        d.wait();
+        return Ok(ExitCode::SUCCESS);
+    }
     if dir.exists() && !dir.is_dir() {
         anyhow::bail!(
             "{} is a file, not a run directory: give the directory the run writes (the one holding trace.jsonl)",

@@ -325,6 +325,7 @@ impl Rebuild {
             world,
             exploit_run: matches!(self.source, TableSource::Fixed(_)),
             segment: file.to_string(),
+            agent: self.agent_kind,
         };
         self.task = Some(task);
         vec![DashUpdate::Started(Box::new(info))]
@@ -377,11 +378,13 @@ impl Rebuild {
             return Vec::new();
         }
         let table = self.table();
+        let learned_as = learned.then_some((state, s.action, reward, next));
         vec![DashUpdate::Step(Box::new(StepUpdate {
             record: s,
             sense_to_act_us,
             learned,
             table,
+            learned_as,
         }))]
     }
 
@@ -433,13 +436,13 @@ impl Rebuild {
     }
 }
 
-fn fresh_agent(task: &Task, seed: u64) -> Agent {
+pub(crate) fn fresh_agent(task: &Task, seed: u64) -> Agent {
     let mut agent = Agent::new(task.n_states(), task.n_actions(), task.learning(), seed);
     agent.set_optimal(task.optimal().cloned());
     agent
 }
 
-fn recorded_task(
+pub(crate) fn recorded_task(
     origin: &str,
     text: &str,
     agent: Option<crate::learn::AgentKind>,

@@ -26,6 +26,7 @@
 //! refused from another origin (`Origin`, `Sec-Fetch-Site`); the page puts every string from
 //! the files into the DOM as text (`textContent`), never as HTML.
 
+pub mod fleet;
 pub mod follow;
 pub mod server;
 pub mod state;
@@ -93,6 +94,8 @@ pub struct RunInfo {
     pub exploit_run: bool,
     /// The segment's file name (`trace.jsonl`, `trace.resume-40.jsonl`).
     pub segment: String,
+    /// The learner the run was started with when not its config's (`--agent`).
+    pub agent: Option<crate::learn::AgentKind>,
 }
 
 /// One recorded step and the Q-table after it.
@@ -106,6 +109,8 @@ pub struct StepUpdate {
     pub learned: bool,
     /// The table after this step.
     pub table: TableView,
+    /// What the agent learned from it, (s, a, r, s′); `None` when the step was not learned.
+    pub learned_as: Option<(usize, usize, f64, usize)>,
 }
 
 /// The Q-table as the page shows it.
@@ -291,7 +296,7 @@ impl Drop for Dashboard {
 /// Run the calling thread at nice 10: on a busy machine the 250 ms loop gets the CPU before
 /// the dashboard does (measured: without it, one reading client on a loaded two-core machine
 /// cost the loop two overruns in 400 steps). Linux only, where nice is per thread.
-fn lower_priority() {
+pub(crate) fn lower_priority() {
     #[cfg(target_os = "linux")]
     {
         // SAFETY: setpriority takes plain integers and touches no memory of ours; `who` = 0
@@ -304,7 +309,7 @@ fn lower_priority() {
 }
 
 /// 128 random bits from the OS, as hex.
-fn new_token() -> String {
+pub(crate) fn new_token() -> String {
     use rand::RngCore;
     let mut b = [0u8; 16];
     rand::rngs::OsRng.fill_bytes(&mut b);

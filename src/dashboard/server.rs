@@ -27,17 +27,17 @@ use super::{DashUpdate, FRAME_INTERVAL};
 use crate::run::controls::Control;
 
 /// At most this many streams at once; more get 503 (each costs a task and a socket).
-const MAX_CLIENTS: usize = 32;
+pub(super) const MAX_CLIENTS: usize = 32;
 
 const INDEX_HTML: &str = include_str!("assets/index.html");
 const APP_JS: &str = include_str!("assets/app.js");
-const STYLE_CSS: &str = include_str!("assets/style.css");
+pub(super) const STYLE_CSS: &str = include_str!("assets/style.css");
 const UPLOT_JS: &str = include_str!("assets/vendor/uPlot.iife.min.js");
 const UPLOT_CSS: &str = include_str!("assets/vendor/uPlot.min.css");
 
 /// The page may load only its own scripts and styles and talk only to this server, so even a
 /// string that slipped into the DOM as HTML could not run.
-const CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self' 'unsafe-inline'; \
+pub(super) const CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self' 'unsafe-inline'; \
                    img-src 'self' data:; connect-src 'self'; frame-ancestors 'none'; base-uri 'none'; form-action 'none'";
 
 /// The server's shared state.
@@ -164,7 +164,7 @@ fn router(shared: Shared) -> Router {
         .with_state(shared)
 }
 
-fn with_security_headers(mut r: Response) -> Response {
+pub(super) fn with_security_headers(mut r: Response) -> Response {
     let h = r.headers_mut();
     h.insert(
         header::CONTENT_SECURITY_POLICY,
@@ -187,16 +187,21 @@ async fn index() -> Response {
     asset(INDEX_HTML, "text/html; charset=utf-8").await
 }
 
-async fn asset(body: &'static str, kind: &'static str) -> Response {
+pub(super) async fn asset(body: &'static str, kind: &'static str) -> Response {
     with_security_headers(([(header::CONTENT_TYPE, kind)], body).into_response())
 }
 
-fn refuse(code: StatusCode, why: &str) -> Response {
+pub(super) fn refuse(code: StatusCode, why: &str) -> Response {
     with_security_headers((code, format!("{why}\n")).into_response())
 }
 
 /// The token from `?token=` or the `X-Dashboard-Token` header matches.
 fn token_ok(server: &Server, uri: &Uri, headers: &HeaderMap) -> bool {
+    token_matches(&server.token, uri, headers)
+}
+
+/// `token` came with the request, in `?token=` or the `X-Dashboard-Token` header.
+pub(super) fn token_matches(token: &str, uri: &Uri, headers: &HeaderMap) -> bool {
     let from_query = uri.query().and_then(|q| {
         q.split('&')
             .find_map(|kv| kv.strip_prefix("token="))
@@ -207,7 +212,7 @@ fn token_ok(server: &Server, uri: &Uri, headers: &HeaderMap) -> bool {
         .and_then(|v| v.to_str().ok())
         .map(str::to_string);
     match from_query.or(from_header) {
-        Some(t) => constant_time_eq(t.as_bytes(), server.token.as_bytes()),
+        Some(t) => constant_time_eq(t.as_bytes(), token.as_bytes()),
         None => false,
     }
 }

@@ -236,6 +236,11 @@ impl DashState {
 
     /// The page's view, as JSON text.
     pub fn frame(&self) -> String {
+        self.frame_value().to_string()
+    }
+
+    /// The page's view.
+    pub fn frame_value(&self) -> Value {
         let info = self.info.as_ref();
         let world = info.and_then(|i| i.world.as_ref()).map(|w| {
             json!({
@@ -300,7 +305,7 @@ impl DashState {
             "exploit": self.exploit,
             "stopped": self.stopped,
         });
-        v.to_string()
+        v
     }
 }
 

@@ -128,7 +128,7 @@ pub struct FleetOptions {
     /// faults every brick gets.
     pub brick_faults: Vec<(usize, Fault)>,
     /// Serve a dashboard for each brick, from this address on (a port other than 0 counts up
-    /// by brick).
+    /// by brick), and the fleet's page on the port after the last brick's.
     pub dashboard: Option<SocketAddr>,
 }
 
@@ -350,10 +350,11 @@ pub fn learn(base: RunConfig, opts: &FleetOptions) -> anyhow::Result<FleetOutcom
     finish(dir, &file, bricks, results, shared.as_deref())
 }
 
-/// What steers a fleet while it runs: its keys and each brick's dashboard.
+/// What steers a fleet while it runs: its keys, each brick's dashboard and the fleet page.
 struct Attached {
     keys: Option<keys::FleetKeys>,
     dashboards: Vec<crate::dashboard::Dashboard>,
+    page: Option<crate::dashboard::fleet::FleetDashboard>,
 }
 
 impl Attached {
@@ -364,11 +365,15 @@ impl Attached {
         for d in self.dashboards {
             d.finish();
         }
+        if let Some(p) = self.page {
+            p.finish();
+        }
     }
 }
 
 /// With the keyboard (`base.controls`) or `dashboard`: a control queue per brick, fed by the
-/// fleet's keys and by the brick's own dashboard.
+/// fleet's keys and by the brick's own dashboard; with `dashboard`, also the page of the whole
+/// fleet ([`crate::dashboard::fleet`]).
 fn attach(
     dir: &Path,
     bricks: &[FleetBrick],
@@ -379,6 +384,7 @@ fn attach(
     let mut a = Attached {
         keys: None,
         dashboards: Vec::new(),
+        page: None,
     };
     if !keyboard && dashboard.is_none() {
         return Ok(a);
@@ -404,6 +410,23 @@ fn attach(
             a.dashboards.push(d);
         }
         queues.push(tx);
+    }
+    if let Some(mut addr) = dashboard {
+        // The fleet page on the port after the last brick's (any free one for port 0).
+        if addr.port() != 0 {
+            let port = u16::try_from(usize::from(addr.port()) + bricks.len()).map_err(|_| {
+                anyhow::anyhow!("--dashboard {addr}: no port left for the fleet page")
+            })?;
+            addr.set_port(port);
+        }
+        let p = crate::dashboard::fleet::FleetDashboard::start(
+            crate::dashboard::fleet::FleetPageOptions {
+                dir: dir.to_path_buf(),
+                addr,
+            },
+        )?;
+        eprintln!("dashboard of the fleet: {}", p.url());
+        a.page = Some(p);
     }
     if keyboard {
         a.keys = keys::FleetKeys::start(bricks.iter().map(|b| b.name.clone()).collect(), queues);

@@ -1,0 +1,511 @@
+//! The fleet page: every brick of a fleet directory on one page (its arena, sensors and
+//! sense-to-act gap), with the Q-table once when the bricks share one agent and one per brick
+//! when they do not.
+//!
+//! Each brick is followed as a single run is ([`super::follow::RunFollower`] on its run
+//! directory, its own [`DashState`]); one aggregator folds them all into one JSON frame. The
+//! shared table is rebuilt from the bricks' traces: every step a brick learned is followed in
+//! its trace by the `shared` event of the turn it was learned in (`agent step N, turn T`), so
+//! the steps of all bricks are learned in turn order, the order the shared agent learned them.
+//! A step is applied once every other brick has recorded a later turn (or ended), so a brick
+//! whose trace is behind holds the table back rather than reordering it.
+//!
+//! The same rules as a run's page: `/` and its assets are public, the frame (`/api/frame`) and
+//! its stream (`/events`) need the fleet page's token. It has no buttons: each brick's own
+//! page (the fleet run's `--dashboard`) keeps them.
+
+use std::collections::VecDeque;
+use std::convert::Infallible;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use axum::extract::State;
+use axum::http::{header, HeaderMap, StatusCode, Uri};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use axum::Router;
+use serde_json::{json, Value};
+use tokio::sync::{mpsc as tmpsc, oneshot, watch};
+
+use super::server::{asset, refuse, token_matches, with_security_headers, MAX_CLIENTS};
+use super::state::DashState;
+use super::{DashUpdate, Feed, TableSource, FEED_CAPACITY, FRAME_INTERVAL};
+use crate::fleet::{FleetFile, Share};
+use crate::learn::Agent;
+
+const FLEET_HTML: &str = include_str!("assets/fleet.html");
+const FLEET_JS: &str = include_str!("assets/fleet.js");
+
+/// The longest [`FleetDashboard::finish`] waits for the last frame.
+const FINISH_WAIT: Duration = Duration::from_secs(10);
+
+/// What to serve.
+#[derive(Debug, Clone)]
+pub struct FleetPageOptions {
+    /// The fleet directory (it holds `fleet.json`).
+    pub dir: PathBuf,
+    /// Where to listen.
+    pub addr: SocketAddr,
+}
+
+/// A running fleet page. Dropping it stops the server and the followers.
+#[derive(Debug)]
+pub struct FleetDashboard {
+    /// The address it listens on.
+    pub addr: SocketAddr,
+    /// The page's token, needed by every data request.
+    pub token: String,
+    shutdown: Option<oneshot::Sender<()>>,
+    stop: Arc<AtomicBool>,
+    drain: Arc<AtomicBool>,
+    frames: watch::Receiver<Arc<str>>,
+    server: Option<std::thread::JoinHandle<()>>,
+    followers: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl FleetDashboard {
+    /// Read `fleet.json`, bind, start a follower per brick and the server, and return at once.
+    pub fn start(opts: FleetPageOptions) -> anyhow::Result<FleetDashboard> {
+        use anyhow::Context;
+        let file = FleetFile::read(&opts.dir)?;
+        if !opts.addr.ip().is_loopback() {
+            tracing::warn!(
+                "the fleet dashboard listens on {}: anyone who can reach that address can watch the fleet",
+                opts.addr
+            );
+        }
+        let listener = std::net::TcpListener::bind(opts.addr)
+            .with_context(|| format!("fleet dashboard: cannot listen on {}", opts.addr))?;
+        listener
+            .set_nonblocking(true)
+            .context("fleet dashboard: cannot make the socket non-blocking")?;
+        let addr = listener
+            .local_addr()
+            .context("fleet dashboard: no local address")?;
+        let token = super::new_token();
+        let stop = Arc::new(AtomicBool::new(false));
+        let drain = Arc::new(AtomicBool::new(false));
+        let mut receivers = Vec::new();
+        let mut followers = Vec::new();
+        for b in &file.bricks {
+            let (tx, rx) = tmpsc::channel(FEED_CAPACITY);
+            receivers.push(rx);
+            let feed = Feed { tx };
+            let follower =
+                super::follow::RunFollower::new(opts.dir.join(&b.name), TableSource::Relearn);
+            let (stop, drain) = (stop.clone(), drain.clone());
+            followers.push(
+                std::thread::Builder::new()
+                    .name("nxt-learn-follow".into())
+                    .spawn(move || {
+                        super::lower_priority();
+                        follower.run(&feed, &stop, &drain)
+                    })
+                    .context("fleet dashboard: cannot start a brick's follower")?,
+            );
+        }
+        let first: Arc<str> = Arc::from(FleetState::new(&file).frame().to_string());
+        let (frames_tx, frames) = watch::channel(first);
+        let frames_rx = frames.clone();
+        let (shutdown_tx, shutdown_rx) = oneshot::channel();
+        let page_token = token.clone();
+        let server = std::thread::Builder::new()
+            .name("nxt-learn-fleet-dashboard".into())
+            .spawn(move || {
+                super::lower_priority();
+                serve(
+                    listener,
+                    page_token,
+                    file,
+                    receivers,
+                    (frames_tx, frames_rx),
+                    shutdown_rx,
+                )
+            })
+            .context("fleet dashboard: cannot start the server thread")?;
+        Ok(FleetDashboard {
+            addr,
+            token,
+            shutdown: Some(shutdown_tx),
+            stop,
+            drain,
+            frames,
+            server: Some(server),
+            followers,
+        })
+    }
+
+    /// The page's address with the token.
+    pub fn url(&self) -> String {
+        format!("http://{}/?token={}", self.addr, self.token)
+    }
+
+    /// The frame the page shows now (JSON).
+    pub fn frame(&self) -> Arc<str> {
+        self.frames.borrow().clone()
+    }
+
+    /// The fleet is over: read the rest of every brick's trace, publish the last frame
+    /// (`"ended": true`), give the browsers a moment to receive it, then stop. Returns it.
+    pub fn finish(mut self) -> Arc<str> {
+        self.drain.store(true, Ordering::SeqCst);
+        for t in self.followers.drain(..) {
+            let _ = t.join();
+        }
+        let deadline = Instant::now() + FINISH_WAIT;
+        while !super::state::is_final(&self.frame()) && Instant::now() < deadline {
+            std::thread::sleep(FRAME_INTERVAL / 4);
+        }
+        std::thread::sleep(FRAME_INTERVAL * 3);
+        self.frame()
+    }
+
+    /// Block until the server ends (it runs until the process is stopped).
+    pub fn wait(mut self) {
+        if let Some(t) = self.server.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for FleetDashboard {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(s) = self.shutdown.take() {
+            let _ = s.send(());
+        }
+        for t in self.followers.drain(..).chain(self.server.take()) {
+            let _ = t.join();
+        }
+    }
+}
+
+/// A learned step: (s, a, r, s′).
+type Transition = (usize, usize, f64, usize);
+
+/// The steps of every brick learned in the order of the shared agent's turns.
+#[derive(Debug)]
+struct SharedTable {
+    seed: u64,
+    agent: Option<Agent>,
+    /// Per brick: the step learned last, until the turn it was learned in is read.
+    learned: Vec<Option<Transition>>,
+    /// Per brick: steps with their turn, not applied yet.
+    queue: Vec<VecDeque<(u64, Transition)>>,
+    /// Per brick: the last turn its trace recorded.
+    seen: Vec<u64>,
+    ended: Vec<bool>,
+    notice: Option<String>,
+}
+
+impl SharedTable {
+    fn new(bricks: usize, seed: u64) -> Self {
+        Self {
+            seed,
+            agent: None,
+            learned: vec![None; bricks],
+            queue: vec![VecDeque::new(); bricks],
+            seen: vec![0; bricks],
+            ended: vec![false; bricks],
+            notice: None,
+        }
+    }
+
+    fn observe(&mut self, i: usize, u: &DashUpdate) {
+        match u {
+            DashUpdate::Started(info) => {
+                if info.segment != crate::trace::FILE_NAME {
+                    // A resumed fleet's turns start again from 1: their order across the
+                    // resume is not on record.
+                    self.notice = Some(format!(
+                        "brick {} was resumed: the shared table shown is rebuilt only up to the resume",
+                        i + 1
+                    ));
+                }
+                if self.agent.is_none() {
+                    match super::follow::recorded_task(
+                        "the fleet's first trace",
+                        &info.config_text,
+                        info.agent,
+                    ) {
+                        Ok(task) => self.agent = Some(super::follow::fresh_agent(&task, self.seed)),
+                        Err(e) => self.notice = Some(e),
+                    }
+                }
+            }
+            DashUpdate::Step(s) => self.learned[i] = s.learned_as,
+            DashUpdate::Event(e) if e.kind == "shared" => {
+                let turn = e
+                    .detail
+                    .rsplit_once("turn ")
+                    .and_then(|(_, n)| n.trim().parse::<u64>().ok());
+                if let Some(t) = turn {
+                    if self.notice.is_none() {
+                        self.seen[i] = t;
+                        if let Some(step) = self.learned[i].take() {
+                            self.queue[i].push_back((t, step));
+                        }
+                    }
+                }
+            }
+            DashUpdate::Ended => self.ended[i] = true,
+            _ => {}
+        }
+        self.apply_ready();
+    }
+
+    /// Learn every queued step whose turn no brick can still come before.
+    fn apply_ready(&mut self) {
+        let Some(agent) = self.agent.as_mut() else {
+            return;
+        };
+        loop {
+            let next = self
+                .queue
+                .iter()
+                .enumerate()
+                .filter_map(|(i, q)| q.front().map(|(t, _)| (*t, i)))
+                .min();
+            let Some((t, i)) = next else { return };
+            let ready = (0..self.seen.len())
+                .filter(|&j| j != i)
+                .all(|j| self.ended[j] || self.seen[j] > t);
+            if !ready {
+                return;
+            }
+            if let Some((_, (s, a, r, s2))) = self.queue[i].pop_front() {
+                agent.learn(s, a, r, s2);
+            }
+        }
+    }
+
+    fn to_json(&self) -> Value {
+        match &self.agent {
+            Some(a) => json!({
+                "q": a.q(),
+                "visits": a.visits(),
+                "policy": a.policy(),
+                "updates": a.steps(),
+                "notice": self.notice,
+            }),
+            None => {
+                json!({ "q": [], "visits": [], "policy": [], "updates": 0, "notice": self.notice })
+            }
+        }
+    }
+}
+
+/// Every brick's view and, shared, the one table.
+#[derive(Debug)]
+struct FleetState {
+    file: FleetFile,
+    bricks: Vec<DashState>,
+    ended: Vec<bool>,
+    shared: Option<SharedTable>,
+}
+
+impl FleetState {
+    fn new(file: &FleetFile) -> Self {
+        let n = file.bricks.len();
+        Self {
+            file: file.clone(),
+            bricks: (0..n).map(|_| DashState::new(false)).collect(),
+            ended: vec![false; n],
+            shared: (file.share == Share::Experience).then(|| SharedTable::new(n, file.seed)),
+        }
+    }
+
+    fn apply(&mut self, i: usize, u: DashUpdate) {
+        let Some(b) = self.bricks.get_mut(i) else {
+            return;
+        };
+        if let Some(s) = self.shared.as_mut() {
+            s.observe(i, &u);
+        }
+        if matches!(u, DashUpdate::Ended) {
+            self.ended[i] = true;
+        }
+        b.apply(u);
+    }
+
+    fn frame(&self) -> Value {
+        let shared = self.shared.is_some();
+        let bricks: Vec<Value> = self
+            .file
+            .bricks
+            .iter()
+            .zip(&self.bricks)
+            .map(|(b, st)| {
+                let mut f = st.frame_value();
+                if shared {
+                    // The brick's own rebuild knows only its steps: the shared table is
+                    // shown once, below.
+                    if let Some(o) = f.as_object_mut() {
+                        for k in ["q", "visits", "policy", "updates"] {
+                            o.remove(k);
+                        }
+                    }
+                }
+                json!({ "name": b.name, "port": b.port, "seed": b.seed, "view": f })
+            })
+            .collect();
+        json!({
+            "fleet": true,
+            "task": self.file.task,
+            "share": self.file.share,
+            "bricks": bricks,
+            "shared": self.shared.as_ref().map(SharedTable::to_json),
+            "ended": self.ended.iter().all(|e| *e),
+        })
+    }
+}
+
+type Shared = Arc<(String, watch::Receiver<Arc<str>>, AtomicUsize)>;
+
+fn serve(
+    listener: std::net::TcpListener,
+    token: String,
+    file: FleetFile,
+    receivers: Vec<tmpsc::Receiver<DashUpdate>>,
+    frames: (watch::Sender<Arc<str>>, watch::Receiver<Arc<str>>),
+    shutdown: oneshot::Receiver<()>,
+) {
+    let rt = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            tracing::error!("fleet dashboard: cannot start its runtime: {e}");
+            return;
+        }
+    };
+    rt.block_on(async move {
+        let (frames_tx, frames_rx) = frames;
+        // One channel of (brick, update): a forwarder per brick tags its follower's updates.
+        let (tagged_tx, tagged_rx) = tmpsc::channel(FEED_CAPACITY);
+        for (i, mut rx) in receivers.into_iter().enumerate() {
+            let tx = tagged_tx.clone();
+            tokio::spawn(async move {
+                while let Some(u) = rx.recv().await {
+                    if tx.send((i, u)).await.is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tagged_tx);
+        tokio::spawn(aggregate(file, tagged_rx, frames_tx));
+        let listener = match tokio::net::TcpListener::from_std(listener) {
+            Ok(l) => l,
+            Err(e) => {
+                tracing::error!("fleet dashboard: cannot use the socket: {e}");
+                return;
+            }
+        };
+        let app = Router::new()
+            .route("/", get(|| asset(FLEET_HTML, "text/html; charset=utf-8")))
+            .route(
+                "/fleet.js",
+                get(|| asset(FLEET_JS, "text/javascript; charset=utf-8")),
+            )
+            .route(
+                "/style.css",
+                get(|| asset(super::server::STYLE_CSS, "text/css; charset=utf-8")),
+            )
+            .route("/api/frame", get(frame))
+            .route("/events", get(events))
+            .with_state(Arc::new((token, frames_rx, AtomicUsize::new(0))));
+        tokio::select! {
+            r = axum::serve(listener, app) => {
+                if let Err(e) = r {
+                    tracing::error!("fleet dashboard: server stopped: {e}");
+                }
+            }
+            _ = shutdown => {}
+        }
+    });
+}
+
+/// Fold the bricks' updates in and publish a frame at most every [`FRAME_INTERVAL`].
+async fn aggregate(
+    file: FleetFile,
+    mut updates: tmpsc::Receiver<(usize, DashUpdate)>,
+    frames: watch::Sender<Arc<str>>,
+) {
+    let mut st = FleetState::new(&file);
+    let mut last = Instant::now();
+    while let Some((i, u)) = updates.recv().await {
+        st.apply(i, u);
+        let deadline = tokio::time::Instant::from_std(last + FRAME_INTERVAL);
+        let mut open = true;
+        while let Ok(next) = tokio::time::timeout_at(deadline, updates.recv()).await {
+            match next {
+                Some((i, u)) => st.apply(i, u),
+                None => {
+                    open = false;
+                    break;
+                }
+            }
+        }
+        frames.send_replace(Arc::from(st.frame().to_string()));
+        last = Instant::now();
+        if !open {
+            break;
+        }
+    }
+}
+
+async fn frame(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Response {
+    if !token_matches(&s.0, &uri, &headers) {
+        return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
+    }
+    let f = s.1.borrow().clone();
+    with_security_headers(
+        ([(header::CONTENT_TYPE, "application/json")], f.to_string()).into_response(),
+    )
+}
+
+/// Decrements the client count when a stream ends.
+struct ClientSlot(Shared);
+
+impl Drop for ClientSlot {
+    fn drop(&mut self) {
+        self.0 .2.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+async fn events(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Response {
+    if !token_matches(&s.0, &uri, &headers) {
+        return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
+    }
+    if s.2.fetch_add(1, Ordering::SeqCst) >= MAX_CLIENTS {
+        s.2.fetch_sub(1, Ordering::SeqCst);
+        return refuse(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "too many dashboard clients",
+        );
+    }
+    let slot = ClientSlot(s.clone());
+    let rx = s.1.clone();
+    let stream =
+        futures_util::stream::unfold((rx, slot, true), |(mut rx, slot, first)| async move {
+            if !first && rx.changed().await.is_err() {
+                return None;
+            }
+            let f = rx.borrow_and_update().clone();
+            Some((
+                Ok::<_, Infallible>(Event::default().data(&*f)),
+                (rx, slot, false),
+            ))
+        });
+    with_security_headers(
+        Sse::new(stream)
+            .keep_alive(KeepAlive::default())
+            .into_response(),
+    )
+}
