@@ -427,6 +427,19 @@ fn the_fleet_page_shows_every_brick_and_the_shared_table_once() {
         let (code, html) = http_get(page.addr, "/");
         assert_eq!(code, 200);
         assert!(html.contains("fleet.js"), "{html}");
+        if share == "experience" {
+            // A finished fleet's table is whole before anyone says the fleet ended (as under
+            // `nxt-learn dashboard FLEET_DIR`): each brick's last turn follows its stop.
+            let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+            loop {
+                let f: serde_json::Value = serde_json::from_str(&page.frame()).unwrap();
+                if f["shared"]["updates"] == 160 {
+                    break;
+                }
+                assert!(std::time::Instant::now() < deadline, "{}", f["shared"]);
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+        }
 
         let f: serde_json::Value = serde_json::from_str(&page.finish()).unwrap();
         assert_eq!(f["ended"], true, "{f}");

@@ -198,6 +198,8 @@ struct SharedTable {
     queue: Vec<VecDeque<(u64, Transition)>>,
     /// Per brick: the last turn its trace recorded.
     seen: Vec<u64>,
+    /// Per brick: its trace recorded the run's stop (its last turn follows it).
+    stopped: Vec<bool>,
     ended: Vec<bool>,
     notice: Option<String>,
 }
@@ -210,6 +212,7 @@ impl SharedTable {
             learned: vec![None; bricks],
             queue: vec![VecDeque::new(); bricks],
             seen: vec![0; bricks],
+            stopped: vec![false; bricks],
             ended: vec![false; bricks],
             notice: None,
         }
@@ -249,9 +252,15 @@ impl SharedTable {
                         if let Some(step) = self.learned[i].take() {
                             self.queue[i].push_back((t, step));
                         }
+                        // The turn after the stop is the run's last: a finished fleet's
+                        // table is whole even when nobody tells the page that it ended.
+                        if self.stopped[i] {
+                            self.ended[i] = true;
+                        }
                     }
                 }
             }
+            DashUpdate::Event(e) if e.kind == "stop" => self.stopped[i] = true,
             DashUpdate::Ended => self.ended[i] = true,
             _ => {}
         }
