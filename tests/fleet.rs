@@ -252,6 +252,11 @@ fn a_shared_fleet_in_real_time_records_its_turns_and_replays_them_in_that_order(
             "{name}'s q.json differs in the replay"
         );
     }
+    // Relearning takes the steps in the order the turns came, too.
+    let done = relearn_fleet(&dir);
+    assert_eq!(done.len(), 1);
+    assert_eq!(done[0]["updates"], 36);
+    assert_eq!(done[0]["same"], true, "{}", done[0]);
 }
 
 #[test]
@@ -480,5 +485,45 @@ fn the_fleet_page_shows_every_brick_and_the_shared_table_once() {
         assert_eq!(last["steps"], 160);
         assert_eq!(s["q"], last["q"], "the shared table");
         assert_eq!(s["policy"], last["policy"]);
+    }
+}
+
+/// `nxt-learn relearn --trace FLEET_DIR --json`: every relearned table, and whether it is the
+/// recorded `q.json` byte for byte.
+fn relearn_fleet(dir: &Path) -> Vec<serde_json::Value> {
+    let out = nxt()
+        .args(["relearn", "--json", "--trace"])
+        .arg(dir)
+        .assert()
+        .success();
+    let text = String::from_utf8_lossy(&out.get_output().stdout).to_string();
+    serde_json::from_str::<serde_json::Value>(&text)
+        .unwrap()
+        .as_array()
+        .unwrap()
+        .clone()
+}
+
+#[test]
+fn relearn_of_a_fleet_reproduces_each_bricks_or_the_shared_q_json() {
+    let tmp = tempfile::tempdir().unwrap();
+    for share in ["none", "experience"] {
+        let dir = tmp.path().join(share);
+        fleet(&dir, &["--share", share]).success();
+        let done = relearn_fleet(&dir);
+        if share == "none" {
+            assert_eq!(done.len(), 3, "{done:?}");
+            for (r, name) in done.iter().zip(names(&dir)) {
+                assert_eq!(r["name"], name.as_str());
+                assert_eq!(r["updates"], 200);
+            }
+        } else {
+            // One shared agent: all 600 updates in the order of its turns.
+            assert_eq!(done.len(), 1, "{done:?}");
+            assert_eq!(done[0]["updates"], 600);
+        }
+        for r in &done {
+            assert_eq!(r["same"], true, "{share}: {r}");
+        }
     }
 }

@@ -321,6 +321,9 @@ fn default_out(trace: &Path) -> PathBuf {
 
 /// Run `nxt-learn relearn`.
 pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
+    if crate::fleet::is_fleet_dir(&args.trace) {
+        return run_fleet(&args);
+    }
     // A run directory means its whole history, every resumed segment included.
     let trace = crate::trace::read_run(&args.trace).context("cannot relearn")?;
     let shown = crate::trace::describe_run(&args.trace);
@@ -397,6 +400,55 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
             outln!(
                 "{} steps not learned: their start state was observed outside the recorded steps (first step, after a pause or reconnection) and cannot be recomputed under {origin}",
                 result.unknown_start
+            )?;
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `nxt-learn relearn --trace FLEET_DIR` ([`crate::fleet::relearn`]): the recorded config only.
+fn run_fleet(args: &Args) -> anyhow::Result<ExitCode> {
+    if args.config.is_some()
+        || args.arithmetic.is_some()
+        || args.agent.is_some()
+        || args.out.is_some()
+    {
+        anyhow::bail!(
+            "{} is a fleet: it relearns with the recorded config into each q.relearn.json; for --config, --arithmetic, --agent or --out relearn one brick (--trace {0}/BRICK)",
+            args.trace.display()
+        );
+    }
+    let done = crate::fleet::relearn::relearn(&args.trace)
+        .with_context(|| format!("cannot relearn fleet {}", args.trace.display()))?;
+    if args.json {
+        let v: Vec<serde_json::Value> = done
+            .iter()
+            .map(|r| {
+                serde_json::json!({
+                    "name": r.name,
+                    "out": r.out,
+                    "compared": r.compared,
+                    "same": r.same,
+                    "updates": r.q.steps,
+                    "policy": r.q.policy,
+                    "optimal": r.q.optimal,
+                })
+            })
+            .collect();
+        outln!("{}", serde_json::Value::Array(v))?;
+    } else {
+        for r in &done {
+            outln!(
+                "{}: relearned {} updates -> {} ({} {})",
+                r.name,
+                r.q.steps,
+                r.out.display(),
+                if r.same {
+                    "the same bytes as"
+                } else {
+                    "differs from"
+                },
+                r.compared.display()
             )?;
         }
     }

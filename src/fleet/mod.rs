@@ -30,6 +30,7 @@ use crate::sim::link_model::Fault;
 use crate::task::Task;
 
 pub mod keys;
+pub mod relearn;
 pub mod status;
 
 /// The fleet file's name in a fleet directory.
