@@ -36,7 +36,8 @@ Examples:
   nxt-learn relearn --trace trace.jsonl --config my-rewards.toml --json"
 )]
 pub struct Args {
-    /// The recording to learn from: a trace.jsonl, or the run directory holding one.
+    /// The recording to learn from: a trace.jsonl, the run directory holding one, or a fleet
+    /// directory (every brick, or its shared agent once).
     #[arg(long, value_name = "FILE")]
     pub trace: PathBuf,
     /// Learn with this task config (name or path) instead of the one recorded in the trace;
