@@ -252,6 +252,11 @@ fn a_shared_fleet_in_real_time_records_its_turns_and_replays_them_in_that_order(
             "{name}'s q.json differs in the replay"
         );
     }
+    // Relearning takes the steps in the order the turns came, too.
+    let done = relearn_fleet(&dir);
+    assert_eq!(done.len(), 1);
+    assert_eq!(done[0]["updates"], 36);
+    assert_eq!(done[0]["same"], true, "{}", done[0]);
 }
 
 #[test]
@@ -290,4 +295,235 @@ fn a_shared_fleet_of_one_learns_what_the_brick_learns_alone() {
         std::fs::read(alone.join("q.json")).unwrap() == q(&fleet, "sim-scenario-b"),
         "the shared fleet of one learned another q.json"
     );
+}
+
+/// (s, a, r, s′) of every step in a brick's `steps.csv`, in step order.
+fn transitions(dir: &Path) -> Vec<(usize, usize, f64, usize)> {
+    let text = std::fs::read_to_string(dir.join("steps.csv")).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let (s, a, r, s2) = (
+        col("state"),
+        col("action"),
+        col("reward"),
+        col("next_state"),
+    );
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[s].parse().unwrap(),
+                f[a].parse().unwrap(),
+                f[r].parse().unwrap(),
+                f[s2].parse().unwrap(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn a_shared_agent_learns_each_bricks_own_steps_at_each_boundary_brick_by_brick() {
+    // Every update of the shared agent is one brick's own (s, a, r, s′), as that brick's
+    // steps.csv has it, and the updates of a step boundary go brick by brick: the shared
+    // Q-table is wander-2's Q-learning (α 0.02, γ 0.9) applied by hand in that order. An
+    // agent that kept one brick's state, action or pending update across another's turn, or
+    // paired a brick's reward with another's action, would learn another table.
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("f");
+    nxt()
+        .args(["--task", "wander2", "--agent", "thesis", "--speed", "max"])
+        .args(["--steps", "150", "--seed", "7", "--share", "experience"])
+        .args(["--port", SIM_B, "--port", SIM_B, "--run-dir"])
+        .arg(&dir)
+        .assert()
+        .success();
+    let bricks: Vec<_> = names(&dir)
+        .iter()
+        .map(|n| transitions(&dir.join(n)))
+        .collect();
+    assert_eq!(bricks.len(), 2);
+    assert!(bricks.iter().all(|b| b.len() == 150));
+    assert_ne!(
+        bricks[0], bricks[1],
+        "two bricks, two streams of experience"
+    );
+    let (alpha, gamma) = (0.02, 0.9);
+    let mut q = vec![vec![0.0_f64; 4]; 5];
+    // The table after each brick's last update: its run's q.json is written then.
+    let mut last = Vec::new();
+    for t in 0..150 {
+        for b in &bricks {
+            let (s, a, r, s2) = b[t];
+            let v = q[s2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            q[s][a] = (1.0 - alpha) * q[s][a] + alpha * (r + gamma * v);
+            if t == 149 {
+                last.push(q.clone());
+            }
+        }
+    }
+    for (name, q) in names(&dir).iter().zip(&last) {
+        let got: Vec<Vec<f64>> = json(&dir.join(name).join("q.json"))["q"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|row| {
+                row.as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect()
+            })
+            .collect();
+        assert_eq!(
+            &got, q,
+            "{name}: the shared Q-table is not the hand-computed one"
+        );
+    }
+}
+
+/// One HTTP/1.1 request with `Connection: close`: the status and the body.
+fn http_get(addr: std::net::SocketAddr, path: &str) -> (u16, String) {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(std::time::Duration::from_secs(10)))
+        .unwrap();
+    write!(
+        s,
+        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+    )
+    .unwrap();
+    let mut text = String::new();
+    s.read_to_string(&mut text).unwrap();
+    let (head, body) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
+    let code = head
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    (code, body.to_string())
+}
+
+#[test]
+fn the_fleet_page_shows_every_brick_and_the_shared_table_once() {
+    use nxt_learn::dashboard::fleet::{FleetDashboard, FleetPageOptions};
+    let tmp = tempfile::tempdir().unwrap();
+    for share in ["experience", "none"] {
+        let dir = tmp.path().join(share);
+        nxt()
+            .args(["--task", "wander2", "--speed", "max", "--steps", "80"])
+            .args(["--seed", "3", "--share", share])
+            .args(["--port", SIM_B, "--port", SIM_B, "--run-dir"])
+            .arg(&dir)
+            .assert()
+            .success();
+        let page = FleetDashboard::start(FleetPageOptions {
+            dir: dir.clone(),
+            addr: "127.0.0.1:0".parse().unwrap(),
+        })
+        .unwrap();
+        // The token rule of every dashboard: no frame without it; the page itself is public.
+        assert_eq!(http_get(page.addr, "/api/frame").0, 403);
+        assert_eq!(http_get(page.addr, "/api/frame?token=wrong").0, 403);
+        assert_eq!(http_get(page.addr, "/events").0, 403);
+        let (code, body) = http_get(page.addr, &format!("/api/frame?token={}", page.token));
+        assert_eq!(code, 200);
+        assert!(body.contains("\"fleet\":true"), "{body}");
+        let (code, html) = http_get(page.addr, "/");
+        assert_eq!(code, 200);
+        assert!(html.contains("fleet.js"), "{html}");
+        if share == "experience" {
+            // A finished fleet's table is whole before anyone says the fleet ended (as under
+            // `nxt-learn dashboard FLEET_DIR`): each brick's last turn follows its stop.
+            let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+            loop {
+                let f: serde_json::Value = serde_json::from_str(&page.frame()).unwrap();
+                if f["shared"]["updates"] == 160 {
+                    break;
+                }
+                assert!(std::time::Instant::now() < deadline, "{}", f["shared"]);
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+        }
+
+        let f: serde_json::Value = serde_json::from_str(&page.finish()).unwrap();
+        assert_eq!(f["ended"], true, "{f}");
+        assert_eq!(f["share"], share);
+        let bricks = f["bricks"].as_array().unwrap();
+        assert_eq!(bricks.len(), 2);
+        for (b, name) in bricks.iter().zip(names(&dir)) {
+            assert_eq!(b["name"], name.as_str());
+            let v = &b["view"];
+            assert_eq!(v["steps"], 80, "{name}");
+            assert_eq!(v["world"]["name"], "scenario-b", "{name}: its arena");
+            assert!(v["last"]["sonar_cm"].is_u64(), "{name}: its sensors");
+            assert!(v["last"]["pose"].is_array(), "{name}: its robot");
+            assert_eq!(v["hist"]["sense_to_act"]["n"], 80, "{name}: its gap");
+            let own: Vec<serde_json::Value> = json(&dir.join(&name).join("q.json"))["q"]
+                .as_array()
+                .unwrap()
+                .clone();
+            if share == "none" {
+                assert_eq!(v["q"].as_array().unwrap(), &own, "{name}: its own table");
+            } else {
+                assert!(v.get("q").is_none(), "{name}: shared, no table of its own");
+            }
+        }
+        if share == "none" {
+            assert!(f["shared"].is_null());
+            continue;
+        }
+        // Once, and the shared agent's: the q.json of the brick that saved it last (after
+        // every update).
+        let s = &f["shared"];
+        assert_eq!(s["updates"], 160, "{s}");
+        let last = names(&dir)
+            .into_iter()
+            .map(|n| json(&dir.join(n).join("q.json")))
+            .max_by_key(|q| q["steps"].as_u64().unwrap())
+            .unwrap();
+        assert_eq!(last["steps"], 160);
+        assert_eq!(s["q"], last["q"], "the shared table");
+        assert_eq!(s["policy"], last["policy"]);
+    }
+}
+
+/// `nxt-learn relearn --trace FLEET_DIR --json`: every relearned table, and whether it is the
+/// recorded `q.json` byte for byte.
+fn relearn_fleet(dir: &Path) -> Vec<serde_json::Value> {
+    let out = nxt()
+        .args(["relearn", "--json", "--trace"])
+        .arg(dir)
+        .assert()
+        .success();
+    let text = String::from_utf8_lossy(&out.get_output().stdout).to_string();
+    serde_json::from_str::<serde_json::Value>(&text)
+        .unwrap()
+        .as_array()
+        .unwrap()
+        .clone()
+}
+
+#[test]
+fn relearn_of_a_fleet_reproduces_each_bricks_or_the_shared_q_json() {
+    let tmp = tempfile::tempdir().unwrap();
+    for share in ["none", "experience"] {
+        let dir = tmp.path().join(share);
+        fleet(&dir, &["--share", share]).success();
+        let done = relearn_fleet(&dir);
+        if share == "none" {
+            assert_eq!(done.len(), 3, "{done:?}");
+            for (r, name) in done.iter().zip(names(&dir)) {
+                assert_eq!(r["name"], name.as_str());
+                assert_eq!(r["updates"], 200);
+            }
+        } else {
+            // One shared agent: all 600 updates in the order of its turns.
+            assert_eq!(done.len(), 1, "{done:?}");
+            assert_eq!(done[0]["updates"], 600);
+        }
+        for r in &done {
+            assert_eq!(r["same"], true, "{share}: {r}");
+        }
+    }
 }
