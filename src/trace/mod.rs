@@ -107,7 +107,7 @@ mod writer;
 
 pub use changes::RecordedChanges;
 pub use history::{describe_run, read_run, segment_files};
-pub use reader::{read_header, read_trace, Trace};
+pub use reader::{read_header, read_trace, read_trace_shared, Trace};
 pub use writer::TraceWriter;
 
 use std::path::PathBuf;
@@ -375,7 +375,7 @@ mod hex_bytes {
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<u8>, D::Error> {
         let text = std::borrow::Cow::<str>::deserialize(d)?;
-        hex::decode(text.as_ref())
+        super::decode_hex(text.as_ref())
             .map_err(|e| serde::de::Error::custom(format!("bad hex {text:?}: {e}")))
     }
 }
@@ -394,11 +394,34 @@ mod opt_hex_bytes {
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<u8>>, D::Error> {
         let text = Option::<std::borrow::Cow<str>>::deserialize(d)?;
         text.map(|t| {
-            hex::decode(t.as_ref())
+            super::decode_hex(t.as_ref())
                 .map_err(|e| serde::de::Error::custom(format!("bad hex {t:?}: {e}")))
         })
         .transpose()
     }
+}
+
+/// [`hex::decode`], quicker on the telegrams of a recording (a table look-up per digit
+/// instead of its iterator chain, most of the time of parsing an exchange); text that is not
+/// hex goes to [`hex::decode`] for its error.
+fn decode_hex(text: &str) -> Result<Vec<u8>, hex::FromHexError> {
+    fn digit(c: u8) -> Option<u8> {
+        match c {
+            b'0'..=b'9' => Some(c - b'0'),
+            b'a'..=b'f' => Some(c - b'a' + 10),
+            b'A'..=b'F' => Some(c - b'A' + 10),
+            _ => None,
+        }
+    }
+    let bytes = text.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len() / 2);
+    for pair in bytes.chunks(2) {
+        match (digit(pair[0]), pair.get(1).copied().and_then(digit)) {
+            (Some(hi), Some(lo)) => out.push(hi << 4 | lo),
+            _ => return hex::decode(text),
+        }
+    }
+    Ok(out)
 }
 
 /// Bytes as spaced uppercase hex for messages, cut after `max` bytes with `…`.
@@ -471,6 +494,13 @@ mod tests {
         let v: serde_json::Value = serde_json::to_value(&r).unwrap();
         assert_eq!(v["kind"], "event");
         assert_eq!(v["event"], "stop");
+    }
+
+    #[test]
+    fn hex_is_decoded_as_the_hex_crate_does() {
+        for text in ["", "0188", "ABcd09", "0", "01x8", "zz", "0g"] {
+            assert_eq!(decode_hex(text), hex::decode(text), "{text:?}");
+        }
     }
 
     #[test]

@@ -3,6 +3,8 @@
 use std::fs::File;
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, Weak};
+use std::time::SystemTime;
 
 use super::{ExchangeRecord, Record, StepRecord, TraceError, TraceHeader, FORMAT_VERSION};
 
@@ -45,13 +47,17 @@ impl Trace {
 pub fn read_trace(path: &Path) -> Result<Trace, TraceError> {
     let mut lines = Lines::open(path)?;
     let header = read_header_line(&mut lines)?;
-    let mut records = Vec::new();
+    // Growing the record list by doubling copied it over and over (a record is as long as
+    // its line): start near its final length instead, within reason for a file that turns
+    // out not to be a recording.
+    let mut records = Vec::with_capacity((lines.size_hint() / AVERAGE_LINE_BYTES).min(1 << 19));
     let mut truncated_line = None;
-    while let Some(line) = lines.next_line()? {
-        if line.text.trim_ascii().is_empty() {
+    let mut text = Vec::new();
+    while let Some(line) = lines.next_line(&mut text)? {
+        if text.trim_ascii().is_empty() {
             continue;
         }
-        match parse_record(path, &line) {
+        match parse_record(path, &line, &text) {
             Ok(Record::Header(_)) => {
                 return Err(lines.bad(line.number, "a second header record: traces cannot be concatenated, split the file at this line".into()));
             }
@@ -77,6 +83,42 @@ pub fn read_trace(path: &Path) -> Result<Trace, TraceError> {
     })
 }
 
+/// A little under the mean line length of a recording (exchanges ~90 bytes, steps ~300).
+const AVERAGE_LINE_BYTES: usize = 128;
+
+/// [`read_trace`], with one parsed copy for every reader at a time: while any holder keeps
+/// the copy read from `path`, and the file has the length and modification time it had then,
+/// reading it again hands out that copy. A replay reads its recording for its plan, its link
+/// and the recorded changes; this way it is parsed once.
+pub fn read_trace_shared(path: &Path) -> Result<Arc<Trace>, TraceError> {
+    type Entry = (PathBuf, Option<(u64, SystemTime)>, Weak<Trace>);
+    static READ: Mutex<Vec<Entry>> = Mutex::new(Vec::new());
+    let stamp = |p: &Path| {
+        std::fs::metadata(p)
+            .ok()
+            .and_then(|m| Some((m.len(), m.modified().ok()?)))
+    };
+    let before = stamp(path);
+    {
+        let mut read = READ.lock().unwrap_or_else(|e| e.into_inner());
+        read.retain(|(_, _, t)| t.strong_count() > 0);
+        let held = read
+            .iter()
+            .filter(|(p, s, _)| p == path && s.is_some() && *s == before)
+            .find_map(|(_, _, t)| t.upgrade());
+        if let Some(t) = held {
+            return Ok(t);
+        }
+    }
+    let trace = Arc::new(read_trace(path)?);
+    // Changed while it was read: not a copy to hand out again.
+    if before.is_some() && stamp(path) == before {
+        let mut read = READ.lock().unwrap_or_else(|e| e.into_inner());
+        read.push((path.to_path_buf(), before, Arc::downgrade(&trace)));
+    }
+    Ok(trace)
+}
+
 /// True the first time this process warns about `path`: a replay reads its recording more
 /// than once (its plan, then the link), and the person needs to be told once.
 fn first_warning(path: &Path) -> bool {
@@ -97,16 +139,17 @@ pub fn read_header(path: &Path) -> Result<TraceHeader, TraceError> {
 
 fn read_header_line(lines: &mut Lines) -> Result<TraceHeader, TraceError> {
     let path = lines.path.clone();
+    let mut text = Vec::new();
     let first = loop {
-        match lines.next_line()? {
+        match lines.next_line(&mut text)? {
             None => return Err(TraceError::Empty { path }),
-            Some(l) if l.text.trim_ascii().is_empty() => continue,
+            Some(_) if text.trim_ascii().is_empty() => continue,
             Some(l) => break l,
         }
     };
     // Check the version before the fields, so a newer file says "upgrade" rather than
     // complaining about a field it does not know.
-    if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&first.text) {
+    if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&text) {
         if let Some(found) = v.get("format").and_then(serde_json::Value::as_u64) {
             if found > u64::from(FORMAT_VERSION) {
                 return Err(TraceError::NewerFormat {
@@ -116,7 +159,7 @@ fn read_header_line(lines: &mut Lines) -> Result<TraceHeader, TraceError> {
             }
         }
     }
-    match parse_record(&path, &first)? {
+    match parse_record(&path, &first, &text)? {
         Record::Header(h) => Ok(h),
         _ => Err(lines.bad(
             first.number,
@@ -126,13 +169,16 @@ fn read_header_line(lines: &mut Lines) -> Result<TraceHeader, TraceError> {
     }
 }
 
-fn parse_record(path: &Path, line: &Line) -> Result<Record, TraceError> {
+fn parse_record(path: &Path, line: &Line, text: &[u8]) -> Result<Record, TraceError> {
+    if let Some(rec) = parse_common(text) {
+        return Ok(rec);
+    }
     let bad = |message: String| TraceError::BadLine {
         path: path.to_path_buf(),
         line: line.number,
         message,
     };
-    let text = std::str::from_utf8(&line.text).map_err(|e| bad(format!("not UTF-8 text ({e})")))?;
+    let text = std::str::from_utf8(text).map_err(|e| bad(format!("not UTF-8 text ({e})")))?;
     serde_json::from_str::<Record>(text).map_err(|e| {
         // serde_json says "at line 1 column N" of the single line it saw; keep the column only.
         let what = e.to_string();
@@ -153,6 +199,33 @@ fn parse_record(path: &Path, line: &Line) -> Result<Record, TraceError> {
     })
 }
 
+/// The exchange and step lines the writer makes, parsed straight into their record.
+///
+/// A `"kind"`-tagged [`Record`] is parsed by buffering the whole object into a generic tree
+/// first (the tag could come last); that was most of the time of reading a recording. The
+/// writer puts the tag first, so a line that starts with an exchange's or a step's tag and
+/// holds no second `"kind"` (a duplicate tag is an error for the tagged parse) and no escape
+/// (which could spell one) reads the same either way: the record's own fields, the tag
+/// ignored as any unknown field is. `None`: any other line, or one that does not parse,
+/// which the tagged parse then reads or explains.
+fn parse_common(text: &[u8]) -> Option<Record> {
+    const EXCHANGE: &[u8] = br#"{"kind":"exchange","#;
+    const STEP: &[u8] = br#"{"kind":"step","#;
+    let plain = |rest: &[u8]| {
+        !rest.contains(&b'\\') && !rest.split(|&b| b == b'"').any(|part| part == b"kind")
+    };
+    if let Some(rest) = text.strip_prefix(EXCHANGE) {
+        if plain(rest) {
+            return serde_json::from_slice(text).ok().map(Record::Exchange);
+        }
+    } else if let Some(rest) = text.strip_prefix(STEP) {
+        if plain(rest) {
+            return serde_json::from_slice(text).ok().map(Record::Step);
+        }
+    }
+    None
+}
+
 /// The start of a bad line, for the error message.
 fn excerpt(text: &str) -> String {
     let cut: String = text.chars().take(60).collect();
@@ -163,9 +236,9 @@ fn excerpt(text: &str) -> String {
     }
 }
 
+/// Where a line read into the caller's buffer was.
 struct Line {
     number: usize,
-    text: Vec<u8>,
     terminated: bool,
 }
 
@@ -190,14 +263,23 @@ impl Lines {
         })
     }
 
-    fn next_line(&mut self) -> Result<Option<Line>, TraceError> {
-        let mut text = Vec::new();
+    /// The file's length, or 0 when unknown.
+    fn size_hint(&self) -> usize {
+        self.reader
+            .get_ref()
+            .metadata()
+            .map_or(0, |m| usize::try_from(m.len()).unwrap_or(0))
+    }
+
+    /// Read the next line into `text` (its end of line removed), reusing its allocation.
+    fn next_line(&mut self, text: &mut Vec<u8>) -> Result<Option<Line>, TraceError> {
+        text.clear();
         // A single line longer than this is not something the writer produces; refuse it rather
         // than reading an arbitrary file into memory.
         const MAX_LINE: u64 = 64 * 1024 * 1024;
         let n = (&mut self.reader)
             .take(MAX_LINE)
-            .read_until(b'\n', &mut text)
+            .read_until(b'\n', text)
             .map_err(|source| TraceError::Io {
                 action: "cannot read",
                 path: self.path.clone(),
@@ -218,7 +300,6 @@ impl Lines {
         }
         Ok(Some(Line {
             number: self.number,
-            text,
             terminated,
         }))
     }
