@@ -25,7 +25,8 @@ use std::time::Duration;
 use super::{Connector, Link, LinkError, LinkKind, OpenOptions};
 use crate::clock::SharedClock;
 use crate::trace::{
-    hex_spaced, read_trace, ExchangeRecord, Record, Trace, TraceError, TraceHeader,
+    hex_spaced, read_trace, read_trace_shared, ExchangeRecord, Record, Trace, TraceError,
+    TraceHeader,
 };
 
 /// How many bytes of a telegram a divergence message shows.
@@ -49,16 +50,16 @@ pub struct ReplayConnector {
     /// The steps the run replays ([`OpenOptions::replay_steps`]).
     until_step: Option<u64>,
     /// The recording, read once for every link opened and for the recorded changes.
-    parsed: std::sync::OnceLock<Arc<Trace>>,
+    parsed: std::sync::OnceLock<Arc<Script>>,
 }
 
 impl ReplayConnector {
     /// The recording, read on first use.
-    fn trace(&self) -> Result<Arc<Trace>, TraceError> {
+    fn script(&self) -> Result<Arc<Script>, TraceError> {
         if let Some(t) = self.parsed.get() {
             return Ok(t.clone());
         }
-        let t = Arc::new(read_trace(&self.file)?);
+        let t = Arc::new(Script::new(read_trace_shared(&self.file)?));
         Ok(self.parsed.get_or_init(|| t).clone())
     }
 
@@ -76,9 +77,9 @@ impl ReplayConnector {
 
 impl Connector for ReplayConnector {
     fn open(&mut self, _seed: u64) -> Result<Box<dyn Link>, LinkError> {
-        let trace = self.trace().map_err(|e| trace_error(&self.file, e))?;
+        let script = self.script().map_err(|e| trace_error(&self.file, e))?;
         Ok(Box::new(
-            ReplayLink::from_trace(&self.file, &trace, self.clock.clone(), self.next.clone())
+            ReplayLink::from_script(&self.file, script, self.clock.clone(), self.next.clone())
                 .until_step(self.until_step),
         ))
     }
@@ -104,57 +105,31 @@ impl Connector for ReplayConnector {
 
     fn recorded_changes(&self) -> Option<crate::trace::RecordedChanges> {
         // Unreadable here means unreadable for `open` too, which says why.
-        self.trace()
+        self.script()
             .ok()
-            .map(|t| crate::trace::RecordedChanges::from_trace(&t))
+            .map(|s| crate::trace::RecordedChanges::from_trace(&s.trace))
     }
 }
 
-/// A recording played back as a link.
+/// A recording arranged for answering: where its exchanges are, the step each belongs to and
+/// that step's recorded sense-to-act gap. The links one connector opens share it.
 #[derive(Debug)]
-pub struct ReplayLink {
-    path: PathBuf,
-    header: TraceHeader,
-    exchanges: Vec<ExchangeRecord>,
+struct Script {
+    trace: Arc<Trace>,
+    /// Where each exchange is in `trace.records`.
+    exchanges: Vec<usize>,
     /// For each exchange, the step it belongs to (the run's numbering: one past the step
     /// record before it).
     steps_before: Vec<u64>,
-    next: usize,
-    clock: SharedClock,
-    /// Where `next` is published for the connector (a reopened link continues from it).
-    cursor: Arc<AtomicUsize>,
-    pipelined: bool,
+    /// For each exchange, the sense-to-act gap its step reported, µs.
+    gaps: Vec<Option<u64>>,
     /// One past the last step recorded (the run's numbering).
     recorded_steps: u64,
-    /// The sense-to-act gap each recorded step reported, µs, by step.
-    gaps: std::collections::HashMap<u64, u64>,
-    /// The steps this replay runs (see [`Self::until_step`]).
-    until_step: Option<u64>,
-    /// The divergence or end met; every later exchange fails with it again, so a clean-up
-    /// telegram (motors off) after the failure does not report a second, different mismatch.
-    stopped: Option<LinkError>,
+    pipelined: bool,
 }
 
-impl ReplayLink {
-    /// Read `file` and get ready to answer from its first exchange.
-    pub fn open(file: &Path, clock: SharedClock) -> Result<Self, LinkError> {
-        let trace = read_trace(file).map_err(|e| trace_error(file, e))?;
-        Ok(Self::from_trace(
-            file,
-            &trace,
-            clock,
-            Arc::new(AtomicUsize::new(0)),
-        ))
-    }
-
-    /// Answer from `trace` (read from `file`), from exchange `cursor` on, publishing the
-    /// position there.
-    fn from_trace(
-        file: &Path,
-        trace: &Trace,
-        clock: SharedClock,
-        cursor: Arc<AtomicUsize>,
-    ) -> Self {
+impl Script {
+    fn new(trace: Arc<Trace>) -> Self {
         let mut exchanges = Vec::new();
         let mut steps_before = Vec::new();
         // Step numbers are the run's: a resumed segment's first step is not 0.
@@ -166,50 +141,111 @@ impl ReplayLink {
                 _ => None,
             })
             .unwrap_or(0);
-        let mut gaps = std::collections::HashMap::new();
-        for rec in &trace.records {
+        // A step recorded twice (remade after a lost link) reports its last gap.
+        let mut gap_of = std::collections::HashMap::new();
+        let mut pipelined = false;
+        for (at, rec) in trace.records.iter().enumerate() {
             match rec {
                 Record::Exchange(x) => {
-                    exchanges.push(x.clone());
+                    exchanges.push(at);
                     steps_before.push(steps);
+                    pipelined |= x.pipelined;
                 }
                 Record::Step(s) => {
                     if let Some(g) = s.gap_us {
-                        gaps.insert(s.step, g);
+                        gap_of.insert(s.step, g);
                     }
                     steps = s.step.saturating_add(1);
                 }
                 _ => {}
             }
         }
-        let pipelined = exchanges.iter().any(|x| x.pipelined);
-        let next = cursor.load(Ordering::SeqCst).min(exchanges.len());
+        let gaps = steps_before
+            .iter()
+            .map(|s| gap_of.get(s).copied())
+            .collect();
+        Self {
+            trace,
+            exchanges,
+            steps_before,
+            gaps,
+            recorded_steps: steps,
+            pipelined,
+        }
+    }
+
+    /// Exchange `i`, in recording order.
+    fn exchange(&self, i: usize) -> Option<&ExchangeRecord> {
+        match self.trace.records.get(*self.exchanges.get(i)?)? {
+            Record::Exchange(x) => Some(x),
+            _ => None,
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.exchanges.len()
+    }
+}
+
+/// A recording played back as a link.
+#[derive(Debug)]
+pub struct ReplayLink {
+    path: PathBuf,
+    script: Arc<Script>,
+    next: usize,
+    clock: SharedClock,
+    /// Where `next` is published for the connector (a reopened link continues from it).
+    cursor: Arc<AtomicUsize>,
+    /// The steps this replay runs (see [`Self::until_step`]).
+    until_step: Option<u64>,
+    /// The divergence or end met; every later exchange fails with it again, so a clean-up
+    /// telegram (motors off) after the failure does not report a second, different mismatch.
+    stopped: Option<LinkError>,
+}
+
+impl ReplayLink {
+    /// Read `file` and get ready to answer from its first exchange.
+    pub fn open(file: &Path, clock: SharedClock) -> Result<Self, LinkError> {
+        let trace = read_trace(file).map_err(|e| trace_error(file, e))?;
+        Ok(Self::from_script(
+            file,
+            Arc::new(Script::new(Arc::new(trace))),
+            clock,
+            Arc::new(AtomicUsize::new(0)),
+        ))
+    }
+
+    /// Answer from `script` (read from `file`), from exchange `cursor` on, publishing the
+    /// position there.
+    fn from_script(
+        file: &Path,
+        script: Arc<Script>,
+        clock: SharedClock,
+        cursor: Arc<AtomicUsize>,
+    ) -> Self {
+        let next = cursor.load(Ordering::SeqCst).min(script.len());
         if next > 0 {
             tracing::info!(
                 "replay of {} reopened: continuing at exchange {} of {}",
                 file.display(),
                 next + 1,
-                exchanges.len()
+                script.len()
             );
         } else {
             tracing::info!(
-                "replaying {}: {} exchanges, {steps} steps, recorded on {}",
+                "replaying {}: {} exchanges, {} steps, recorded on {}",
                 file.display(),
-                exchanges.len(),
-                trace.header.link
+                script.len(),
+                script.recorded_steps,
+                script.trace.header.link
             );
         }
         Self {
             path: file.to_path_buf(),
-            header: trace.header.clone(),
-            exchanges,
-            steps_before,
+            script,
             next,
             clock,
             cursor,
-            pipelined,
-            recorded_steps: steps,
-            gaps,
             until_step: None,
             stopped: None,
         }
@@ -217,7 +253,7 @@ impl ReplayLink {
 
     /// The recording's header (task, seed, config, the link it was recorded on).
     pub fn header(&self) -> &TraceHeader {
-        &self.header
+        &self.script.trace.header
     }
 
     /// Exchanges answered so far.
@@ -227,20 +263,20 @@ impl ReplayLink {
 
     /// Exchanges in the recording.
     pub fn len(&self) -> usize {
-        self.exchanges.len()
+        self.script.len()
     }
 
     /// True when the recording holds no exchange at all.
     pub fn is_empty(&self) -> bool {
-        self.exchanges.is_empty()
+        self.script.len() == 0
     }
 
     /// The sense-to-act gap the recording reported for the step whose exchanges were just
     /// answered: what the live run's brick measured, so the replay reports the same.
     pub fn recorded_gap(&self) -> Option<Duration> {
         let answered = self.next.checked_sub(1)?;
-        let step = *self.steps_before.get(answered)?;
-        self.gaps.get(&step).map(|&us| Duration::from_micros(us))
+        let us = (*self.script.gaps.get(answered)?)?;
+        Some(Duration::from_micros(us))
     }
 
     /// Answer only up to step `n`: from there on the recording's exchanges belong to a longer
@@ -275,14 +311,15 @@ impl ReplayLink {
     fn after_replayed_steps(&self, i: usize) -> bool {
         self.until_step.is_some_and(|n| {
             // Past the last exchange, the step is where the recording ends.
-            let step = self.steps_before.get(i).copied();
-            step.unwrap_or(self.recorded_steps) >= n
+            let step = self.script.steps_before.get(i).copied();
+            step.unwrap_or(self.script.recorded_steps) >= n
         })
     }
 
     fn matching(&mut self, telegram: &[u8]) -> Result<Option<usize>, LinkError> {
         let i = self.next;
-        let rec = self.exchanges.get(i);
+        let script = &*self.script;
+        let rec = script.exchange(i);
         if rec.is_some_and(|r| r.sent == telegram) {
             self.next += 1;
             self.cursor.store(self.next, Ordering::SeqCst);
@@ -306,19 +343,20 @@ impl ReplayLink {
         let Some(rec) = rec else {
             return Err(LinkError::ReplayEnded(format!(
                 "all {} recorded exchanges of {} were used (the recording holds {} whole steps) and the program sent another: {}; replay at most {2} steps (--steps) or record a longer run",
-                self.exchanges.len(),
+                script.len(),
                 self.path.display(),
-                self.recorded_steps,
+                script.recorded_steps,
                 hex_spaced(telegram, SHOW_BYTES)
             )));
         };
-        if self.steps_before[i] >= self.recorded_steps {
+        let step = script.steps_before.get(i).copied().unwrap_or(0);
+        if step >= script.recorded_steps {
             // The recording's own way out (its motors-off after its last step): the program
             // wants more steps than were recorded.
             return Err(LinkError::ReplayEnded(format!(
                 "{} ends at step {} and the program went on: replay at most {1} steps (--steps)",
                 self.path.display(),
-                self.recorded_steps,
+                script.recorded_steps,
             )));
         }
         let at = rec
@@ -330,18 +368,18 @@ impl ReplayLink {
         Err(LinkError::ReplayDiverged(format!(
             "replay diverged at exchange {} (step {}): expected {}, sent {} (first difference at byte {at}); the program is not doing what the recording did: same --task, --seed and config as the recording ({}, seed {})?",
             i + 1,
-            self.steps_before[i],
+            step,
             hex_spaced(&rec.sent, SHOW_BYTES),
             hex_spaced(telegram, SHOW_BYTES),
-            self.header.task,
-            self.header.seed,
+            script.trace.header.task,
+            script.trace.header.seed,
         )))
     }
 
     /// The recorded outcome of exchange `i`, with the clock moved to its completion time;
     /// without one (a telegram accepted after the replayed steps) what a brick says to it.
     fn answer(&self, i: Option<usize>, telegram: &[u8]) -> Result<Option<Vec<u8>>, LinkError> {
-        let Some(rec) = i.and_then(|i| self.exchanges.get(i)) else {
+        let Some(rec) = i.and_then(|i| self.script.exchange(i)) else {
             return Ok(status_only_reply(telegram));
         };
         self.clock.sleep_until(Duration::from_micros(rec.t_us));
@@ -410,7 +448,7 @@ impl Link for ReplayLink {
     }
 
     fn can_pipeline(&self) -> bool {
-        self.pipelined
+        self.script.pipelined
     }
 
     fn kind(&self) -> LinkKind {
@@ -418,12 +456,13 @@ impl Link for ReplayLink {
     }
 
     fn max_iomap_read(&self) -> u16 {
-        recorded_iomap_clamp(&self.header)
+        recorded_iomap_clamp(self.header())
     }
 
     fn request_jitter(&self) -> Duration {
         // The recorded link's, so the replayed run times its reads as the recorded one did.
-        match (self.header.link_kind, &self.header.link_model) {
+        let header = self.header();
+        match (header.link_kind, &header.link_model) {
             (LinkKind::Sim, Some(m)) => m
                 .parse::<crate::sim::link_model::LinkModelKind>()
                 .map_or(LinkKind::Bluetooth.request_jitter(), |k| k.request_jitter()),
@@ -439,7 +478,7 @@ impl Link for ReplayLink {
         format!(
             "replay {} (recorded on {})",
             self.path.display(),
-            self.header.link
+            self.header().link
         )
     }
 }

@@ -10,6 +10,7 @@
 //! reproduces its final `q.json` byte for byte. Key types: [`ReplayPlan`], [`replay`].
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use super::driver::Hooks;
 use super::outputs::RunDir;
@@ -18,7 +19,7 @@ use super::types::{ExitReason, RunConfig, RunError, RunSummary, Watch};
 use crate::configs::ConfigSource;
 use crate::link::LinkSelector;
 use crate::task::Task;
-use crate::trace::{read_trace, segment_files, Record, TraceError, FILE_NAME};
+use crate::trace::{read_trace_shared, segment_files, Record, Trace, TraceError, FILE_NAME};
 
 /// One recorded segment of a run.
 #[derive(Debug, Clone, PartialEq)]
@@ -32,7 +33,7 @@ pub struct Segment {
 }
 
 /// What a recording asks a replay to run.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct ReplayPlan {
     /// Where it was read from (a trace file or a run directory).
     pub path: PathBuf,
@@ -48,6 +49,19 @@ pub struct ReplayPlan {
     pub agent: Option<crate::learn::AgentKind>,
     /// The segments in step order.
     pub segments: Vec<Segment>,
+    /// The segments as parsed, kept so the replay's links and recorded changes use this
+    /// copy rather than parsing each file again ([`read_trace_shared`]).
+    _parsed: Parsed,
+}
+
+/// Parsed recordings held, not read (and not printed: they are large).
+#[derive(Clone)]
+struct Parsed(Vec<Arc<Trace>>);
+
+impl std::fmt::Debug for Parsed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} parsed segments", self.0.len())
+    }
 }
 
 impl ReplayPlan {
@@ -66,9 +80,10 @@ impl ReplayPlan {
             )));
         }
         let mut segments = Vec::new();
+        let mut parsed = Vec::new();
         let mut first = None;
         for (start, file) in files {
-            let trace = read_trace(&file).map_err(replay_error)?;
+            let trace = read_trace_shared(&file).map_err(replay_error)?;
             let end = trace
                 .records
                 .iter()
@@ -78,8 +93,9 @@ impl ReplayPlan {
                 })
                 .max()
                 .unwrap_or(start);
-            first.get_or_insert(trace.header);
+            first.get_or_insert_with(|| trace.header.clone());
             segments.push(Segment { start, file, end });
+            parsed.push(trace);
         }
         let Some(h) = first else {
             return Err(RunError::Usage(format!(
@@ -95,6 +111,7 @@ impl ReplayPlan {
             planned_steps: h.steps,
             agent: h.agent,
             segments,
+            _parsed: Parsed(parsed),
         };
         plan.check_joins()?;
         Ok(plan)
@@ -225,6 +242,7 @@ mod tests {
                     end,
                 })
                 .collect(),
+            _parsed: Parsed(Vec::new()),
         }
     }
 
