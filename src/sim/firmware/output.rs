@@ -569,7 +569,7 @@ impl Motor {
             return;
         }
         d.frac += deg;
-        let whole = d.frac.trunc();
+        let whole = trunc(d.frac);
         d.frac -= whole;
         let n = whole.clamp(-1e6, 1e6) as i32;
         d.count = d.count.wrapping_add(n);
@@ -590,5 +590,48 @@ impl Motor {
         if self.flags & PENDING_UPDATES == 0 {
             self.run_state = self.drv.run_state;
         }
+    }
+}
+
+/// `f64::trunc`, which without SSE4.1 is a libm call, three times a pass. Below 2⁵² the
+/// integer conversion truncates exactly (and `copysign` keeps the sign of a zero result, as
+/// `trunc(-0.3)` is -0.0); from there on every `f64` is already whole, and infinities and
+/// NaN come back as they are, as from `trunc`.
+fn trunc(x: f64) -> f64 {
+    if x.abs() < 4_503_599_627_370_496.0 {
+        (x as i64 as f64).copysign(x)
+    } else {
+        x
+    }
+}
+
+#[cfg(test)]
+mod trunc_tests {
+    #[test]
+    fn trunc_is_f64_trunc_bit_for_bit() {
+        let big = 4_503_599_627_370_496.0;
+        for x in [
+            0.0,
+            -0.0,
+            0.3,
+            -0.3,
+            0.999_999,
+            -1.0,
+            1.5,
+            -2.5,
+            123.75,
+            -1e6,
+            big - 0.5,
+            big,
+            -big,
+            1e300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MIN_POSITIVE,
+            -5e-324,
+        ] {
+            assert_eq!(super::trunc(x).to_bits(), x.trunc().to_bits(), "{x}");
+        }
+        assert!(super::trunc(f64::NAN).is_nan());
     }
 }

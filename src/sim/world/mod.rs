@@ -234,6 +234,31 @@ struct Around {
     clear: Option<(Vec2, f64)>,
     /// Whether the axle centre is inside the arena boundary, when known.
     inside: Option<bool>,
+    /// A point, and in index order the walls within the body's reach + 0.5 cm +
+    /// [`CANDIDATE_SLACK_CM`] of it. While the axle centre stays within the slack of that
+    /// point (less a micrometre), every wall in reach is among them, so the reach test runs
+    /// over these few rather than every wall, and yields the same walls in the same order.
+    /// Carried from pose to pose like `clear`.
+    candidates_at: Option<Vec2>,
+    candidates: Vec<usize>,
+}
+
+/// How far the robot may move from where its wall candidates were gathered, cm.
+const CANDIDATE_SLACK_CM: f64 = 2.0;
+
+/// The length of `v` when it is under [`ROLL_MARGIN_CM`]. Most body/wall pairs are farther
+/// apart, and for them the square root is skipped: the squared length is `v.len()`'s radicand
+/// bit for bit, and a correctly rounded square root of at least `ROLL_MARGIN_CM²` (0.25,
+/// exact) is at least `ROLL_MARGIN_CM`, so the skipped pairs are exactly those `v.len() <
+/// ROLL_MARGIN_CM` would refuse.
+fn within_margin(v: Vec2) -> Option<f64> {
+    let squared = v.x * v.x + v.y * v.y;
+    // NaN goes on to `len`, which refuses it as before.
+    if squared >= ROLL_MARGIN_CM * ROLL_MARGIN_CM {
+        return None;
+    }
+    let d = v.len();
+    (d < ROLL_MARGIN_CM).then_some(d)
 }
 
 /// The margin the clearance disc keeps beyond the arithmetic's rounding (1 µm), cm.
@@ -399,12 +424,29 @@ impl World {
         let in_disc = |(a, d): (Vec2, f64)| at.minus(a).len() + r + CLEAR_SLACK_CM < d;
         out.clear = self.around.clear.filter(|&disc| in_disc(disc));
         if out.clear.is_some() {
+            out.candidates_at = None;
             return;
         }
-        let mut reachable = self
-            .segments
+        out.candidates.clear();
+        let still = |p: Vec2| at.minus(p).len() + CLEAR_SLACK_CM < CANDIDATE_SLACK_CM;
+        match self.around.candidates_at.filter(|&p| still(p)) {
+            Some(p) => {
+                out.candidates_at = Some(p);
+                out.candidates.extend_from_slice(&self.around.candidates);
+            }
+            None => {
+                let wide = r + CANDIDATE_SLACK_CM;
+                out.candidates_at = Some(at);
+                out.candidates.extend(
+                    (0..self.segments.len()).filter(|&i| self.segments[i].within(at, wide)),
+                );
+            }
+        }
+        let segments = &self.segments;
+        let mut reachable = out
+            .candidates
             .iter()
-            .enumerate()
+            .map(|&i| (i, &segments[i]))
             .filter(|(_, s)| s.within(at, r))
             .peekable();
         if reachable.peek().is_none() {
@@ -578,27 +620,26 @@ impl World {
                 gap - ROLL_CLEARANCE_CM,
             ));
         };
+        // The body's edges, made once for every wall endpoint rather than once per endpoint.
+        let edges: [Option<Segment>; 6] =
+            std::array::from_fn(|i| Segment::new(poly[i], poly[(i + 1) % poly.len()]));
         for seg in self.around.near.iter().map(|&i| &self.segments[i]) {
             for &v in &poly {
                 let q = seg.closest(v);
-                let d = v.minus(q).len();
-                if d < ROLL_MARGIN_CM {
-                    let away = if d > 1e-9 {
-                        v.minus(q).scale(1.0 / d)
-                    } else {
-                        toward(seg.normal, centre.minus(q))
-                    };
-                    limit(v, away, d);
-                }
+                let Some(d) = within_margin(v.minus(q)) else {
+                    continue;
+                };
+                let away = if d > 1e-9 {
+                    v.minus(q).scale(1.0 / d)
+                } else {
+                    toward(seg.normal, centre.minus(q))
+                };
+                limit(v, away, d);
             }
             for q in [seg.a, seg.b] {
-                for (i, &a) in poly.iter().enumerate() {
-                    let Some(edge) = Segment::new(a, poly[(i + 1) % poly.len()]) else {
-                        continue;
-                    };
+                for edge in edges.iter().flatten() {
                     let p = edge.closest(q);
-                    let d = p.minus(q).len();
-                    if d < ROLL_MARGIN_CM {
+                    if let Some(d) = within_margin(p.minus(q)) {
                         // Touching: the body lies to the left of its counter-clockwise edges.
                         let away = if d > 1e-9 {
                             p.minus(q).scale(1.0 / d)
@@ -673,11 +714,6 @@ impl World {
         self.segments.iter().filter(move |s| s.within(c, r))
     }
 
-    fn to_world(&self, pose: Pose, local: Vec2) -> Vec2 {
-        let (s, c) = fmath::sin_cos(pose.heading_rad);
-        pose.position().plus(local.rotate(c, s))
-    }
-
     fn outline_at(&self, pose: Pose) -> [Vec2; 6] {
         let (s, c) = fmath::sin_cos(pose.heading_rad);
         let at = pose.position();
@@ -699,9 +735,24 @@ impl World {
             faces.into_iter().any(|(a, b)| {
                 let a = at.plus(a.rotate(c, s));
                 let b = at.plus(b.rotate(c, s));
+                // A wall whose bounding box is farther than `tol` from the face's cannot be
+                // within `tol` of it (by far more than the distance's rounding): skipped.
+                let (lo, hi) = (
+                    Vec2::new(a.x.min(b.x), a.y.min(b.y)),
+                    Vec2::new(a.x.max(b.x), a.y.max(b.y)),
+                );
+                let reachable = |s: &&Segment| {
+                    let m = tol + CLEAR_SLACK_CM;
+                    s.lo.x <= hi.x + m
+                        && s.hi.x >= lo.x - m
+                        && s.lo.y <= hi.y + m
+                        && s.hi.y >= lo.y - m
+                };
                 match Segment::new(a, b) {
-                    Some(face) => near().any(|s| segment_distance(&face, s) <= tol),
-                    None => near().any(|s| s.distance(a) <= tol),
+                    Some(face) => near()
+                        .filter(reachable)
+                        .any(|s| segment_distance(&face, s) <= tol),
+                    None => near().filter(reachable).any(|s| s.distance(a) <= tol),
                 }
             })
         };
@@ -762,10 +813,11 @@ impl World {
     /// no echo would come back.
     pub fn sonar_true_cm(&self) -> Option<f64> {
         let s = &self.robot.sonar;
-        let origin = self.to_world(self.pose, self.body.sonar);
         let axis_angle = self.pose.heading_rad;
-        // `sin_cos` gives the bits of `sin` and `cos` (see `rolled`) at half the cost.
+        // `sin_cos` gives the bits of `sin` and `cos` (see `rolled`) at half the cost; the
+        // axis's serves `to_world`'s placing of the sensor and a ray along the axis too.
         let (sin, cos) = fmath::sin_cos(axis_angle);
+        let origin = self.pose.position().plus(self.body.sonar.rotate(cos, sin));
         let axis = Vec2::new(cos, sin);
         let min_dot = fmath::sin(s.min_incidence_deg.to_radians());
         let half = s.half_angle_deg.to_radians();
@@ -778,7 +830,11 @@ impl World {
                 -half + 2.0 * half * f64::from(i) / f64::from(rays - 1)
             };
             let a = axis_angle + offset;
-            let (sin, cos) = fmath::sin_cos(a);
+            let (sin, cos) = if a.to_bits() == axis_angle.to_bits() {
+                (sin, cos)
+            } else {
+                fmath::sin_cos(a)
+            };
             let dir = Vec2::new(cos, sin);
             let hit = self
                 .segments
