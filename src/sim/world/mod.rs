@@ -211,6 +211,24 @@ pub struct World {
     next: Option<Box<Around>>,
     /// The motor lag factors `exp(-h / tau)` already computed, by the bits of `-h / tau`.
     lag: [(u64, f64); 3],
+    /// [`World::spin_constants`] for the inputs they were worked out from: the same pass
+    /// after pass while power, brakes, battery and blocking stay, and their divisions were
+    /// most of a sub-step's motor arithmetic.
+    spin: Option<(SpinKey, WheelConstants)>,
+}
+
+/// Each wheel's (right, left) target shaft speed and lag factor; `None` for a wheel on no
+/// output port.
+type WheelConstants = [Option<(f64, f64)>; 2];
+
+/// What [`World::spin_constants`] depend on besides the robot's fixed config.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SpinKey {
+    h: u64,
+    pwm: [i8; 3],
+    brake: [bool; 3],
+    battery_mv: u16,
+    blocked: bool,
 }
 
 /// What the physics derives from one pose, computed once per pose rather than once per
@@ -287,6 +305,7 @@ impl World {
             around: Box::default(),
             next: Some(Box::default()),
             lag: [(f64::NAN.to_bits(), f64::NAN); 3],
+            spin: None,
         };
         w.refresh_around();
         w.update_contacts();
@@ -490,6 +509,48 @@ impl World {
 
     /// Update each wheel motor's speed and return its rotation over `h` seconds.
     fn spin_motors(&mut self, h: f64, pwm: [i8; 3], brake: [bool; 3], battery_mv: u16) -> [f64; 3] {
+        let key = SpinKey {
+            h: h.to_bits(),
+            pwm,
+            brake,
+            battery_mv,
+            blocked: self.blocked,
+        };
+        let consts = match self.spin {
+            Some((k, c)) if k == key => c,
+            _ => {
+                let c = self.spin_constants(h, pwm, brake, battery_mv);
+                self.spin = Some((key, c));
+                c
+            }
+        };
+        let p = self.robot.ports;
+        let mut turned = [0.0; 3];
+        for (port, c) in [p.right_wheel, p.left_wheel].into_iter().zip(consts) {
+            let i = usize::from(port);
+            let (Some(w), Some((target, lag))) = (self.shaft_deg_s.get_mut(i), c) else {
+                continue;
+            };
+            let next = target + (*w - target) * lag;
+            let next = if next.is_finite() && !self.jammed {
+                next
+            } else {
+                0.0
+            };
+            turned[i] = (*w + next) / 2.0 * h;
+            *w = next;
+        }
+        turned
+    }
+
+    /// Each wheel's (right, left) target shaft speed and lag factor over `h` seconds.
+    fn spin_constants(
+        &mut self,
+        h: f64,
+        pwm: [i8; 3],
+        brake: [bool; 3],
+        battery_mv: u16,
+    ) -> WheelConstants {
         let m = &self.robot.motor;
         let p = self.robot.ports;
         let battery = (f64::from(battery_mv) / m.nominal_battery_mv).min(2.0);
@@ -500,15 +561,12 @@ impl World {
         } else {
             1.0
         };
-        let mut turned = [0.0; 3];
         let cache = &mut self.lag;
         let mut lag = |x: f64| cached_exp(cache, x);
-        for (port, gain) in [(p.right_wheel, 1.0 - drift), (p.left_wheel, 1.0)] {
+        [(p.right_wheel, 1.0 - drift), (p.left_wheel, 1.0)].map(|(port, gain)| {
             let i = usize::from(port);
-            let (Some(w), Some(&power), Some(&brakes)) =
-                (self.shaft_deg_s.get_mut(i), pwm.get(i), brake.get(i))
-            else {
-                continue;
+            let (Some(&power), Some(&brakes)) = (pwm.get(i), brake.get(i)) else {
+                return None;
             };
             let power = f64::from(power.clamp(-100, 100)) / 100.0;
             let target = power * m.max_speed_deg_s * battery * gain * load;
@@ -520,16 +578,8 @@ impl World {
                 m.float_time_constant_s
             };
             // A config built in code skips the TOML checks; keep even a nonsensical one finite.
-            let next = target + (*w - target) * lag(-h / tau.max(1e-6));
-            let next = if next.is_finite() && !self.jammed {
-                next
-            } else {
-                0.0
-            };
-            turned[i] = (*w + next) / 2.0 * h;
-            *w = next;
-        }
-        turned
+            Some((target, lag(-h / tau.max(1e-6))))
+        })
     }
 
     /// Move the body by rolling its wheels `right` and `left` cm along the floor, or as near
