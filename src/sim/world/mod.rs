@@ -211,6 +211,24 @@ pub struct World {
     next: Option<Box<Around>>,
     /// The motor lag factors `exp(-h / tau)` already computed, by the bits of `-h / tau`.
     lag: [(u64, f64); 3],
+    /// [`World::spin_constants`] for the inputs they were worked out from: the same pass
+    /// after pass while power, brakes, battery and blocking stay, and their divisions were
+    /// most of a sub-step's motor arithmetic.
+    spin: Option<(SpinKey, WheelConstants)>,
+}
+
+/// Each wheel's (right, left) target shaft speed and lag factor; `None` for a wheel on no
+/// output port.
+type WheelConstants = [Option<(f64, f64)>; 2];
+
+/// What [`World::spin_constants`] depend on besides the robot's fixed config.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SpinKey {
+    h: u64,
+    pwm: [i8; 3],
+    brake: [bool; 3],
+    battery_mv: u16,
+    blocked: bool,
 }
 
 /// What the physics derives from one pose, computed once per pose rather than once per
@@ -234,6 +252,31 @@ struct Around {
     clear: Option<(Vec2, f64)>,
     /// Whether the axle centre is inside the arena boundary, when known.
     inside: Option<bool>,
+    /// A point, and in index order the walls within the body's reach + 0.5 cm +
+    /// [`CANDIDATE_SLACK_CM`] of it. While the axle centre stays within the slack of that
+    /// point (less a micrometre), every wall in reach is among them, so the reach test runs
+    /// over these few rather than every wall, and yields the same walls in the same order.
+    /// Carried from pose to pose like `clear`.
+    candidates_at: Option<Vec2>,
+    candidates: Vec<usize>,
+}
+
+/// How far the robot may move from where its wall candidates were gathered, cm.
+const CANDIDATE_SLACK_CM: f64 = 2.0;
+
+/// The length of `v` when it is under [`ROLL_MARGIN_CM`]. Most body/wall pairs are farther
+/// apart, and for them the square root is skipped: the squared length is `v.len()`'s radicand
+/// bit for bit, and a correctly rounded square root of at least `ROLL_MARGIN_CM²` (0.25,
+/// exact) is at least `ROLL_MARGIN_CM`, so the skipped pairs are exactly those `v.len() <
+/// ROLL_MARGIN_CM` would refuse.
+fn within_margin(v: Vec2) -> Option<f64> {
+    let squared = v.x * v.x + v.y * v.y;
+    // NaN goes on to `len`, which refuses it as before.
+    if squared >= ROLL_MARGIN_CM * ROLL_MARGIN_CM {
+        return None;
+    }
+    let d = v.len();
+    (d < ROLL_MARGIN_CM).then_some(d)
 }
 
 /// The margin the clearance disc keeps beyond the arithmetic's rounding (1 µm), cm.
@@ -262,6 +305,7 @@ impl World {
             around: Box::default(),
             next: Some(Box::default()),
             lag: [(f64::NAN.to_bits(), f64::NAN); 3],
+            spin: None,
         };
         w.refresh_around();
         w.update_contacts();
@@ -399,12 +443,29 @@ impl World {
         let in_disc = |(a, d): (Vec2, f64)| at.minus(a).len() + r + CLEAR_SLACK_CM < d;
         out.clear = self.around.clear.filter(|&disc| in_disc(disc));
         if out.clear.is_some() {
+            out.candidates_at = None;
             return;
         }
-        let mut reachable = self
-            .segments
+        out.candidates.clear();
+        let still = |p: Vec2| at.minus(p).len() + CLEAR_SLACK_CM < CANDIDATE_SLACK_CM;
+        match self.around.candidates_at.filter(|&p| still(p)) {
+            Some(p) => {
+                out.candidates_at = Some(p);
+                out.candidates.extend_from_slice(&self.around.candidates);
+            }
+            None => {
+                let wide = r + CANDIDATE_SLACK_CM;
+                out.candidates_at = Some(at);
+                out.candidates.extend(
+                    (0..self.segments.len()).filter(|&i| self.segments[i].within(at, wide)),
+                );
+            }
+        }
+        let segments = &self.segments;
+        let mut reachable = out
+            .candidates
             .iter()
-            .enumerate()
+            .map(|&i| (i, &segments[i]))
             .filter(|(_, s)| s.within(at, r))
             .peekable();
         if reachable.peek().is_none() {
@@ -448,6 +509,48 @@ impl World {
 
     /// Update each wheel motor's speed and return its rotation over `h` seconds.
     fn spin_motors(&mut self, h: f64, pwm: [i8; 3], brake: [bool; 3], battery_mv: u16) -> [f64; 3] {
+        let key = SpinKey {
+            h: h.to_bits(),
+            pwm,
+            brake,
+            battery_mv,
+            blocked: self.blocked,
+        };
+        let consts = match self.spin {
+            Some((k, c)) if k == key => c,
+            _ => {
+                let c = self.spin_constants(h, pwm, brake, battery_mv);
+                self.spin = Some((key, c));
+                c
+            }
+        };
+        let p = self.robot.ports;
+        let mut turned = [0.0; 3];
+        for (port, c) in [p.right_wheel, p.left_wheel].into_iter().zip(consts) {
+            let i = usize::from(port);
+            let (Some(w), Some((target, lag))) = (self.shaft_deg_s.get_mut(i), c) else {
+                continue;
+            };
+            let next = target + (*w - target) * lag;
+            let next = if next.is_finite() && !self.jammed {
+                next
+            } else {
+                0.0
+            };
+            turned[i] = (*w + next) / 2.0 * h;
+            *w = next;
+        }
+        turned
+    }
+
+    /// Each wheel's (right, left) target shaft speed and lag factor over `h` seconds.
+    fn spin_constants(
+        &mut self,
+        h: f64,
+        pwm: [i8; 3],
+        brake: [bool; 3],
+        battery_mv: u16,
+    ) -> WheelConstants {
         let m = &self.robot.motor;
         let p = self.robot.ports;
         let battery = (f64::from(battery_mv) / m.nominal_battery_mv).min(2.0);
@@ -458,15 +561,12 @@ impl World {
         } else {
             1.0
         };
-        let mut turned = [0.0; 3];
         let cache = &mut self.lag;
         let mut lag = |x: f64| cached_exp(cache, x);
-        for (port, gain) in [(p.right_wheel, 1.0 - drift), (p.left_wheel, 1.0)] {
+        [(p.right_wheel, 1.0 - drift), (p.left_wheel, 1.0)].map(|(port, gain)| {
             let i = usize::from(port);
-            let (Some(w), Some(&power), Some(&brakes)) =
-                (self.shaft_deg_s.get_mut(i), pwm.get(i), brake.get(i))
-            else {
-                continue;
+            let (Some(&power), Some(&brakes)) = (pwm.get(i), brake.get(i)) else {
+                return None;
             };
             let power = f64::from(power.clamp(-100, 100)) / 100.0;
             let target = power * m.max_speed_deg_s * battery * gain * load;
@@ -478,16 +578,8 @@ impl World {
                 m.float_time_constant_s
             };
             // A config built in code skips the TOML checks; keep even a nonsensical one finite.
-            let next = target + (*w - target) * lag(-h / tau.max(1e-6));
-            let next = if next.is_finite() && !self.jammed {
-                next
-            } else {
-                0.0
-            };
-            turned[i] = (*w + next) / 2.0 * h;
-            *w = next;
-        }
-        turned
+            Some((target, lag(-h / tau.max(1e-6))))
+        })
     }
 
     /// Move the body by rolling its wheels `right` and `left` cm along the floor, or as near
@@ -578,27 +670,26 @@ impl World {
                 gap - ROLL_CLEARANCE_CM,
             ));
         };
+        // The body's edges, made once for every wall endpoint rather than once per endpoint.
+        let edges: [Option<Segment>; 6] =
+            std::array::from_fn(|i| Segment::new(poly[i], poly[(i + 1) % poly.len()]));
         for seg in self.around.near.iter().map(|&i| &self.segments[i]) {
             for &v in &poly {
                 let q = seg.closest(v);
-                let d = v.minus(q).len();
-                if d < ROLL_MARGIN_CM {
-                    let away = if d > 1e-9 {
-                        v.minus(q).scale(1.0 / d)
-                    } else {
-                        toward(seg.normal, centre.minus(q))
-                    };
-                    limit(v, away, d);
-                }
+                let Some(d) = within_margin(v.minus(q)) else {
+                    continue;
+                };
+                let away = if d > 1e-9 {
+                    v.minus(q).scale(1.0 / d)
+                } else {
+                    toward(seg.normal, centre.minus(q))
+                };
+                limit(v, away, d);
             }
             for q in [seg.a, seg.b] {
-                for (i, &a) in poly.iter().enumerate() {
-                    let Some(edge) = Segment::new(a, poly[(i + 1) % poly.len()]) else {
-                        continue;
-                    };
+                for edge in edges.iter().flatten() {
                     let p = edge.closest(q);
-                    let d = p.minus(q).len();
-                    if d < ROLL_MARGIN_CM {
+                    if let Some(d) = within_margin(p.minus(q)) {
                         // Touching: the body lies to the left of its counter-clockwise edges.
                         let away = if d > 1e-9 {
                             p.minus(q).scale(1.0 / d)
@@ -673,11 +764,6 @@ impl World {
         self.segments.iter().filter(move |s| s.within(c, r))
     }
 
-    fn to_world(&self, pose: Pose, local: Vec2) -> Vec2 {
-        let (s, c) = fmath::sin_cos(pose.heading_rad);
-        pose.position().plus(local.rotate(c, s))
-    }
-
     fn outline_at(&self, pose: Pose) -> [Vec2; 6] {
         let (s, c) = fmath::sin_cos(pose.heading_rad);
         let at = pose.position();
@@ -699,9 +785,24 @@ impl World {
             faces.into_iter().any(|(a, b)| {
                 let a = at.plus(a.rotate(c, s));
                 let b = at.plus(b.rotate(c, s));
+                // A wall whose bounding box is farther than `tol` from the face's cannot be
+                // within `tol` of it (by far more than the distance's rounding): skipped.
+                let (lo, hi) = (
+                    Vec2::new(a.x.min(b.x), a.y.min(b.y)),
+                    Vec2::new(a.x.max(b.x), a.y.max(b.y)),
+                );
+                let reachable = |s: &&Segment| {
+                    let m = tol + CLEAR_SLACK_CM;
+                    s.lo.x <= hi.x + m
+                        && s.hi.x >= lo.x - m
+                        && s.lo.y <= hi.y + m
+                        && s.hi.y >= lo.y - m
+                };
                 match Segment::new(a, b) {
-                    Some(face) => near().any(|s| segment_distance(&face, s) <= tol),
-                    None => near().any(|s| s.distance(a) <= tol),
+                    Some(face) => near()
+                        .filter(reachable)
+                        .any(|s| segment_distance(&face, s) <= tol),
+                    None => near().filter(reachable).any(|s| s.distance(a) <= tol),
                 }
             })
         };
@@ -762,10 +863,11 @@ impl World {
     /// no echo would come back.
     pub fn sonar_true_cm(&self) -> Option<f64> {
         let s = &self.robot.sonar;
-        let origin = self.to_world(self.pose, self.body.sonar);
         let axis_angle = self.pose.heading_rad;
-        // `sin_cos` gives the bits of `sin` and `cos` (see `rolled`) at half the cost.
+        // `sin_cos` gives the bits of `sin` and `cos` (see `rolled`) at half the cost; the
+        // axis's serves `to_world`'s placing of the sensor and a ray along the axis too.
         let (sin, cos) = fmath::sin_cos(axis_angle);
+        let origin = self.pose.position().plus(self.body.sonar.rotate(cos, sin));
         let axis = Vec2::new(cos, sin);
         let min_dot = fmath::sin(s.min_incidence_deg.to_radians());
         let half = s.half_angle_deg.to_radians();
@@ -778,7 +880,11 @@ impl World {
                 -half + 2.0 * half * f64::from(i) / f64::from(rays - 1)
             };
             let a = axis_angle + offset;
-            let (sin, cos) = fmath::sin_cos(a);
+            let (sin, cos) = if a.to_bits() == axis_angle.to_bits() {
+                (sin, cos)
+            } else {
+                fmath::sin_cos(a)
+            };
             let dir = Vec2::new(cos, sin);
             let hit = self
                 .segments
