@@ -4,6 +4,7 @@ Each episode is one run of the loop, as ``nxt-learn learn`` would make it, writi
 run directory; ``reset()`` ends the run going (motors off, outputs saved) and starts the next.
 """
 
+import dataclasses
 import logging
 import os
 import sys
@@ -11,6 +12,7 @@ import sys
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 
 from . import _core
 
@@ -58,6 +60,27 @@ class NxtEnv(gym.Env):
                 f"observation {observation!r}: expected 'state' or 'sensors'"
             )
         info = _core.task_info(task, None if config is None else os.fspath(config))
+        # The library's answer, not the port's name: on a virtual clock a seeded episode
+        # repeats exactly; in real time (a robot, a virtual brick behind a serial port) it
+        # cannot (see `spec`).
+        self.real_time = not _core.runs_on_virtual_time(port)
+        # Built for direct construction; gymnasium.make replaces it with its own.
+        self._spec = EnvSpec(
+            id="nxt_learn/Wander-v0",
+            entry_point="nxt_learn.env:NxtEnv",
+            kwargs=dict(
+                task=task,
+                port=port,
+                link_model=link_model,
+                steps=steps,
+                run_dir=run_dir,
+                observation=observation,
+                seed=seed,
+                dashboard=dashboard,
+                config=config,
+                pipeline=pipeline,
+            ),
+        )
         self.task = task
         self.task_info = info
         self.port = port
@@ -169,6 +192,25 @@ class NxtEnv(gym.Env):
             pass
 
     # ---- helpers ----
+
+    @property
+    def spec(self):
+        """The environment's ``EnvSpec``: ``gymnasium.make``'s, or one for these arguments.
+
+        On a real-time link it says ``nondeterministic=True``: the robot's world does not
+        reset with the seed (a reset leaves the robot where the last episode left it), and
+        what a step observes depends on when, in wall-clock time, the sensors were read. So
+        the same seed and actions need not give the same observations, and Gymnasium's
+        checks skip comparing them. On a virtual clock every check applies.
+        """
+        spec = getattr(self, "_spec", None)
+        if spec is not None and getattr(self, "real_time", False):
+            return dataclasses.replace(spec, nondeterministic=True)
+        return spec
+
+    @spec.setter
+    def spec(self, spec):
+        self._spec = spec
 
     @property
     def dashboard_url(self):

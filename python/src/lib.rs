@@ -172,11 +172,7 @@ impl Run {
         dashboard: Option<&str>,
         pipeline: Option<&str>,
     ) -> PyResult<Self> {
-        let port: LinkSelector =
-            port.parse()
-                .map_err(|e: nxt_learn::link::selector::SelectorError| {
-                    PyValueError::new_err(e.to_string())
-                })?;
+        let port = selector(port)?;
         let mut cfg = RunConfig::new(task, port.clone());
         cfg.config = config;
         if steps == 0 {
@@ -186,8 +182,11 @@ impl Run {
         cfg.seed = seed;
         // The CLI's defaults: a checkpoint at the link's pace, virtual time on the sim.
         cfg.checkpoint_by_link = true;
-        let sim = matches!(port, LinkSelector::Sim { .. });
-        cfg.speed = if sim { Speed::Max } else { Speed::Realtime };
+        cfg.speed = if virtual_time(&port) {
+            Speed::Max
+        } else {
+            Speed::Realtime
+        };
         cfg.watch = Watch::Poll;
         if let Some(m) = link_model {
             cfg.sim.link_model = m.parse().map_err(PyValueError::new_err)?;
@@ -421,6 +420,27 @@ impl Drop for Run {
     }
 }
 
+fn selector(port: &str) -> PyResult<LinkSelector> {
+    port.parse()
+        .map_err(|e: nxt_learn::link::selector::SelectorError| PyValueError::new_err(e.to_string()))
+}
+
+/// Asked of the port's connector, not of its name: whether nothing behind it runs in real
+/// time (the virtual brick, a replay), so a run on it goes on a virtual clock.
+fn virtual_time(port: &LinkSelector) -> bool {
+    let opts = nxt_learn::link::OpenOptions::new(nxt_learn::clock::VirtualClock::shared());
+    nxt_learn::link::connector(port, &opts).supports_virtual_time()
+}
+
+/// Whether a run on `port` goes on a virtual clock (the virtual brick in process, a
+/// replay): then a seeded episode repeats exactly. False for a robot or a virtual brick
+/// behind a serial port, which run in real time. A port that does not parse raises
+/// `ValueError`.
+#[pyfunction]
+fn runs_on_virtual_time(port: &str) -> PyResult<bool> {
+    Ok(virtual_time(&selector(port)?))
+}
+
 fn obs_into(d: &Bound<'_, PyDict>, o: &Observation) -> PyResult<()> {
     d.set_item("bumpers", (o.left_bumper, o.right_bumper))?;
     d.set_item("sonar_cm", o.sonar_cm)?;
@@ -515,6 +535,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Run>()?;
     m.add_function(wrap_pyfunction!(task_info, m)?)?;
     m.add_function(wrap_pyfunction!(is_optimal, m)?)?;
+    m.add_function(wrap_pyfunction!(runs_on_virtual_time, m)?)?;
     m.add_function(wrap_pyfunction!(init_logging, m)?)?;
     m.add("VERSION", nxt_learn::VERSION)?;
     Ok(())

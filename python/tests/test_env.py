@@ -26,34 +26,36 @@ def test_check_env_passes_on_the_sim(tmp_path, observation):
     e.close()
 
 
-def real_time_step_determinism(e):
-    """check_env's step-determinism check, as far as a robot can hold it. On a real-time link
-    a reset leaves the robot where it is (so the first step may see other sensors), and the
-    step's period and gap are wall-clock measurements (they differ by the scheduler's
-    jitter): what must still agree is the info's keys, the step numbers and the schedule."""
-    infos = []
-    for _ in range(2):
-        e.reset(seed=123)
-        obs, r, term, trunc, info = e.step(0)
-        assert e.observation_space.contains(obs)
-        assert isinstance(r, float) and term is False and trunc is False
-        infos.append(info)
-    assert infos[0].keys() == infos[1].keys()
-    assert infos[0]["step"] == infos[1]["step"] == 0
-    for i in infos:
-        assert abs(i["period"] - 0.25) <= 0.025 and not i["overran"]
-
-
 @pytest.mark.parametrize("observation", ["state", "sensors"])
-def test_check_env_passes_over_a_virtual_brick_pty(
-    tmp_path, pty_brick, observation, monkeypatch
-):
-    from gymnasium.utils import env_checker
-
-    monkeypatch.setattr(env_checker, "check_step_determinism", real_time_step_determinism)
+def test_check_env_passes_over_a_virtual_brick_pty(tmp_path, pty_brick, observation):
     e = env(tmp_path, port=pty_brick.port, observation=observation, steps=4)
+    # Real time: the same seed and actions need not observe the same (gymnasium's checks
+    # then skip comparing the episodes' observations, and only those).
+    assert e.spec.nondeterministic is True
     check_env(e, skip_render_check=True)
     e.close()
+
+
+def test_check_env_passes_through_gymnasium_make_over_a_virtual_brick_pty(
+    tmp_path, pty_brick
+):
+    e = gym.make(
+        "nxt_learn/Wander-v0", port=pty_brick.port, steps=4, run_dir=str(tmp_path / "run")
+    )
+    assert e.spec.nondeterministic is True
+    assert e.unwrapped.spec.kwargs["port"] == pty_brick.port
+    check_env(e.unwrapped, skip_render_check=True)
+    check_env(e, skip_render_check=True)
+    e.close()
+
+
+def test_on_the_sim_the_spec_is_deterministic_and_names_the_arguments(tmp_path):
+    e = env(tmp_path, observation="sensors")
+    assert e.spec.nondeterministic is False
+    assert e.spec.kwargs["observation"] == "sensors"
+    m = gym.make("nxt_learn/Wander-v0", steps=5, run_dir=str(tmp_path / "m"))
+    assert m.spec.nondeterministic is False and m.unwrapped.spec.kwargs["steps"] == 5
+    m.close()
 
 
 def test_the_spaces_are_the_tasks(tmp_path):
