@@ -4,6 +4,7 @@ import gc
 import json
 import os
 import subprocess
+import time
 import urllib.request
 
 import gymnasium as gym
@@ -263,16 +264,102 @@ def test_ctrl_c_in_a_step_stops_the_run_with_the_motors_off(tmp_path, pty_brick)
     assert "motors commanded off" in trace
 
 
-def test_a_lost_link_raises_connection_error_and_keeps_the_run(tmp_path, pty_brick):
+def test_a_lost_link_raises_connection_error_with_the_hint_and_keeps_the_run(
+    tmp_path, pty_brick, nxt_learn_bin
+):
     e = env(tmp_path, port=pty_brick.port, steps=1000)
     e.reset(seed=1)
     for _ in range(3):
         e.step(0)
     pty_brick.close()
     # The loop tries to reconnect (three times, from 500 ms doubling), then gives up.
-    with pytest.raises(ConnectionError, match="reconnect"):
+    with pytest.raises(ConnectionError, match="reconnect") as err:
         for _ in range(100):
             e.step(0)
     e.close()
+    # The last attempt's reason carries what the CLI says about the port now.
+    cli = subprocess.run(
+        [nxt_learn_bin, "--task", "wander1", "--port", pty_brick.port, "--steps", "1",
+         "--run-dir", str(tmp_path / "cli")],
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert cli.returncode != 0
+    hint = cannot_open_hint(cli.stderr)
+    assert hint in str(err.value)
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["exit"]["reason"] == "link-lost"
+
+
+def wait_until(cond, what, timeout=120.0):
+    """Poll `cond` until it holds; generous, as a loaded machine is slow to start a run."""
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.02)
+
+
+def csv_rows(path):
+    return len(path.read_text().splitlines()) - 1 if path.is_file() else 0
+
+
+def cannot_open_hint(message):
+    """The part of a refusal to open a port that says why and what to do."""
+    assert "cannot open" in message, message
+    return message.split("cannot open", 1)[1].strip().splitlines()[0]
+
+
+def test_a_port_busy_with_a_cli_run_raises_connection_error_with_the_clis_hint(
+    tmp_path, pty_brick, nxt_learn_bin
+):
+    cli_run = tmp_path / "cli"
+    cli = subprocess.Popen(
+        [nxt_learn_bin, "--task", "wander1", "--port", pty_brick.port, "--steps", "100000",
+         "--run-dir", str(cli_run)],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        # The CLI holds the port once it has closed a step on it.
+        wait_until(lambda: csv_rows(cli_run / "steps.csv") >= 1 or cli.poll() is not None,
+                   "the CLI run's first step")
+        assert cli.poll() is None, "the CLI run ended before the test could use its port"
+        # What the CLI itself says when the port is taken, as the reference for the hint.
+        second = subprocess.run(
+            [nxt_learn_bin, "--task", "wander1", "--port", pty_brick.port, "--steps", "1",
+             "--run-dir", str(tmp_path / "cli-2")],
+            stdin=subprocess.DEVNULL,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert second.returncode != 0
+        hint = cannot_open_hint(second.stderr)
+        assert "busy" in hint
+        e = env(tmp_path, port=pty_brick.port)
+        with pytest.raises(ConnectionError) as err:
+            e.reset()
+        assert hint in str(err.value)
+        assert cli.poll() is None, "the refused env must leave the CLI's run going"
+    finally:
+        cli.kill()
+        cli.wait()
+
+
+def test_a_port_busy_with_another_env_raises_connection_error_with_the_hint(
+    tmp_path, pty_brick
+):
+    first = env(tmp_path, port=pty_brick.port, steps=1000)
+    first.reset(seed=1)
+    first.step(0)
+    second = nxt_learn.NxtEnv(port=pty_brick.port, run_dir=str(tmp_path / "second"))
+    with pytest.raises(ConnectionError, match="close other programs using it"):
+        second.reset()
+    # The first env's run is untouched by the refusal.
+    _, _, _, _, info = first.step(0)
+    assert info["step"] == 1
+    first.close()
