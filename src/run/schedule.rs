@@ -10,6 +10,17 @@
 //!   the boundary: over Bluetooth a fifth of a 150 ms observation was 30 ms of it), zero
 //!   before any was measured, and never more than 4/5 of the period (the drive must come
 //!   first: s′ must see where this step's action took the robot).
+//! * **Lead in real time** ([`Lead::Adaptive`], on a wall clock): the slowest of the last
+//!   [`RECENT_WALL`] observations plus a margin that follows what was measured: a quarter of
+//!   their spread (slowest minus fastest) or the fixed margin above, whichever is more, plus
+//!   the most any of the last [`RECENT`] observations finished after its boundary; the margin
+//!   is at most [`ADAPTIVE_MARGIN_MAX`], the lead still at most 4/5 of the period. Why: an
+//!   observation of three round trips over Bluetooth varies by tens of milliseconds (six
+//!   independent link delays), and about one in seventeen outlasts the slowest of the sixteen
+//!   before it; finishing late moves that step's close and the next one's period by as much
+//!   (a p99 of 6–8 ms off the 250 ms period). The margin costs sense-to-act gap, a few
+//!   milliseconds where the observations vary little. A virtual clock (the sim, a replay)
+//!   keeps the fixed rule: its recorded runs and learning results were made with it.
 //! * **Overrun**: a step whose observation finished more than 10 % of a period after its
 //!   boundary. The schedule then restarts from the moment the step closed (no burst of short
 //!   steps to catch up); otherwise the next boundary is exactly one period on.
@@ -27,6 +38,24 @@ pub const RECENT: usize = 16;
 /// The most the lead adds to the slowest recent observation.
 pub const MARGIN_MAX: Duration = Duration::from_millis(1);
 
+/// How many recent observations decide the adaptive lead's slowest and spread.
+pub const RECENT_WALL: usize = 32;
+
+/// The most the adaptive lead adds to the slowest recent observation.
+pub const ADAPTIVE_MARGIN_MAX: Duration = Duration::from_millis(25);
+
+/// How the lead is set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Lead {
+    /// The slowest of the last [`RECENT`] observations plus at most [`MARGIN_MAX`]: the
+    /// virtual clock's rule, with which every recorded run and learning result was made.
+    #[default]
+    Fixed,
+    /// The slowest of the last [`RECENT_WALL`] plus a margin that follows their spread and
+    /// how late the recent ones finished (see the module's rules): a wall clock's.
+    Adaptive,
+}
+
 /// Steps between two overrun warnings.
 pub const WARN_EVERY: u64 = 40;
 
@@ -41,9 +70,27 @@ pub struct Schedule {
     recent: VecDeque<Duration>,
     /// Step of the last overrun warning.
     warned_at: u64,
+    /// How the lead is set.
+    rule: Lead,
+    /// How long after its boundary each of the last few observations finished (zero when it
+    /// was in time); only the adaptive lead keeps them.
+    late: VecDeque<Duration>,
 }
 
 impl Schedule {
+    /// A schedule whose lead is set by `rule`.
+    pub fn with_lead(rule: Lead) -> Self {
+        Self {
+            rule,
+            ..Self::default()
+        }
+    }
+
+    /// How the lead is set.
+    pub fn lead_rule(&self) -> Lead {
+        self.rule
+    }
+
     /// Start (or restart) from `now`: after a fresh observation (start, pause, reconnection).
     pub fn restart(&mut self, now: Duration) {
         self.boundary = now;
@@ -52,10 +99,26 @@ impl Schedule {
 
     /// Remember how long an observation took, for the lead of the next ones.
     pub fn note_observe(&mut self, d: Duration) {
-        if self.recent.len() == RECENT {
+        let keep = match self.rule {
+            Lead::Fixed => RECENT,
+            Lead::Adaptive => RECENT_WALL,
+        };
+        if self.recent.len() == keep {
             self.recent.pop_front();
         }
         self.recent.push_back(d);
+    }
+
+    /// Remember that a step's observation finished at `done`, its boundary being `end`, for
+    /// the adaptive lead's margin.
+    pub fn note_done(&mut self, done: Duration, end: Duration) {
+        if self.rule != Lead::Adaptive {
+            return;
+        }
+        if self.late.len() == RECENT {
+            self.late.pop_front();
+        }
+        self.late.push_back(done.saturating_sub(end));
     }
 
     /// The boundary the current step ends at.
@@ -65,10 +128,20 @@ impl Schedule {
 
     /// How long before the boundary the observation begins.
     pub fn lead(&self, period: Duration) -> Duration {
-        let slowest = self.recent.iter().max().copied();
-        slowest
-            .map_or(Duration::ZERO, |d| d + (d / 5).min(MARGIN_MAX))
-            .min(period * 4 / 5)
+        let Some(slowest) = self.recent.iter().max().copied() else {
+            return Duration::ZERO;
+        };
+        let fixed = (slowest / 5).min(MARGIN_MAX);
+        let margin = match self.rule {
+            Lead::Fixed => fixed,
+            Lead::Adaptive => {
+                let fastest = self.recent.iter().min().copied().unwrap_or(slowest);
+                let spread = (slowest - fastest) / 4;
+                let late = self.late.iter().max().copied().unwrap_or_default();
+                (fixed.max(spread) + late).min(ADAPTIVE_MARGIN_MAX)
+            }
+        };
+        (slowest + margin).min(period * 4 / 5)
     }
 
     /// When the current step's observation begins.
@@ -177,6 +250,78 @@ mod tests {
         // An overrun: the schedule restarts from the close.
         assert_eq!(s.close(ms(900), ms(600), true), ms(548));
         assert_eq!(s.end(P), ms(1150));
+    }
+
+    fn adaptive() -> Schedule {
+        Schedule::with_lead(Lead::Adaptive)
+    }
+
+    #[test]
+    fn the_adaptive_lead_adds_a_quarter_of_the_spread() {
+        let mut s = adaptive();
+        for d in [100, 140, 120] {
+            s.note_observe(ms(d));
+        }
+        // Slowest 140, fastest 100: a quarter of the 40 ms spread, more than the fixed 1 ms.
+        assert_eq!(s.lead(P), ms(150));
+        // The fixed rule, on the same observations.
+        let mut f = Schedule::default();
+        for d in [100, 140, 120] {
+            f.note_observe(ms(d));
+        }
+        assert_eq!(f.lead(P), ms(141));
+    }
+
+    #[test]
+    fn the_adaptive_lead_keeps_the_fixed_margin_where_observations_vary_little() {
+        let mut s = adaptive();
+        s.note_observe(ms(20));
+        s.note_observe(ms(21));
+        assert_eq!(s.lead(P), ms(21) + MARGIN_MAX);
+    }
+
+    #[test]
+    fn a_late_observation_raises_the_adaptive_lead_by_how_late_it_was() {
+        let mut s = adaptive();
+        s.note_observe(ms(100));
+        assert_eq!(s.lead(P), ms(101));
+        // Finished 6 ms after its boundary: the next observations begin 6 ms earlier still.
+        s.note_done(ms(506), ms(500));
+        s.note_observe(ms(100));
+        assert_eq!(s.lead(P), ms(107));
+        // In time for the next sixteen: the lateness falls out of the window.
+        for k in 0..RECENT as u64 {
+            s.note_done(ms(740 + 250 * k), ms(750 + 250 * k));
+        }
+        assert_eq!(s.lead(P), ms(101));
+        // The fixed rule ignores lateness.
+        let mut f = Schedule::default();
+        f.note_observe(ms(100));
+        f.note_done(ms(506), ms(500));
+        assert_eq!(f.lead(P), ms(101));
+    }
+
+    #[test]
+    fn the_adaptive_margin_and_lead_are_bounded() {
+        let mut s = adaptive();
+        s.note_observe(ms(60));
+        s.note_observe(ms(140));
+        s.note_done(ms(540), ms(500));
+        assert_eq!(s.lead(P), ms(140) + ADAPTIVE_MARGIN_MAX);
+        s.note_observe(ms(400));
+        assert_eq!(s.lead(P), ms(200));
+    }
+
+    #[test]
+    fn the_adaptive_lead_looks_at_the_last_thirty_two() {
+        let mut s = adaptive();
+        s.note_observe(ms(50));
+        for _ in 0..RECENT_WALL - 1 {
+            s.note_observe(ms(20));
+        }
+        assert_eq!(s.lead(P), ms(50) + ms(30) / 4);
+        s.note_observe(ms(20));
+        assert_eq!(s.lead(P), ms(20) + MARGIN_MAX);
     }
 
     #[test]

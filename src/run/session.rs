@@ -19,6 +19,7 @@ use super::lock::RunLock;
 use super::outputs::{self, PolicyLog, RunDir, StepsCsv};
 use super::recorder::{CheckpointPace, RecordInfo, Recorder};
 use super::resume_check::{edit_while_stopped, load_checked};
+use super::schedule::Lead;
 use super::step::{StepMachine, StepSettings};
 use super::types::{trace_err, utc_now, Mode, RunConfig, RunError, RunSummary, Speed, Watch};
 use super::watch::ConfigWatcher;
@@ -423,6 +424,19 @@ fn start<'h>(
     if external {
         machine = machine.with_external_policy();
     }
+    // In real time an observation's length varies with the link and the host; on a virtual
+    // clock the fixed rule stays, with which every recording and learning result was made.
+    if !clock.is_virtual() {
+        machine = machine.with_lead(Lead::Adaptive);
+    }
+    tracing::info!(
+        "observation lead: {}",
+        match clock.is_virtual() {
+            true => "fixed (slowest of the last 16 observations, +1 ms at most)",
+            false =>
+                "adaptive (slowest of the last 32, + a quarter of their spread + recent lateness, +25 ms at most)",
+        }
+    );
     // A recorded config at the segment's first step is an edit made while the run was
     // stopped: a replay makes it where the live resume did, before the first step.
     let recorded_edit = recorded.as_mut().and_then(|r| r.config_at(p.start_step));

@@ -148,6 +148,7 @@ impl StepMachine {
             Err(e) => return self.step_failed(e),
         };
         self.schedule.note_observe(done.saturating_sub(f.began));
+        self.schedule.note_done(done, f.end);
         // Headroom: the part of the period not spent talking to the brick.
         let slack = f.period.saturating_sub(f.drive_time + obs.elapsed);
         self.timer = Some(f.end);

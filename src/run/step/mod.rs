@@ -41,7 +41,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use super::events::{RunEvent, StepReport};
-use super::schedule::Schedule;
+use super::schedule::{Lead, Schedule};
 use super::status::{MovingAverage, Timing};
 use super::types::{ExitReason, HealthSettings, Mode, Reconnect};
 use crate::brick::Observation;
@@ -305,6 +305,13 @@ impl StepMachine {
     /// learns from every step (off-policy), so the run directory has its Q-table.
     pub fn with_external_policy(mut self) -> Self {
         self.external = true;
+        self
+    }
+
+    /// Set the observation's lead by `rule` ([`Lead::Adaptive`] on a wall clock; the default,
+    /// [`Lead::Fixed`], is the virtual clock's).
+    pub fn with_lead(mut self, rule: Lead) -> Self {
+        self.schedule = Schedule::with_lead(rule);
         self
     }
 

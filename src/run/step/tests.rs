@@ -338,3 +338,29 @@ fn a_timeout_fires_on_a_clock_coarser_than_the_deadline() {
     m.handle_timeout(floored);
     assert_eq!(m.poll_action(), Some(Action::ObserveStep));
 }
+
+/// Observations alternating 10 and 30 ms for 40 steps, then one of 35 ms: the periods of a
+/// run whose lead is set by `rule`.
+fn periods_with_a_slow_observation(rule: crate::run::schedule::Lead) -> Vec<Duration> {
+    let mut b = Bench::new(machine(settings(44)).with_lead(rule));
+    b.slow = (0..40)
+        .map(|k| ms(if k % 2 == 0 { 10 } else { 30 }))
+        .collect();
+    b.slow.push_back(ms(35));
+    b.run(is_exit);
+    b.steps().iter().map(|s| s.period).collect()
+}
+
+#[test]
+fn the_adaptive_lead_holds_the_boundary_when_an_observation_outlasts_the_recent_ones() {
+    use crate::run::schedule::Lead;
+    // The fixed lead is the slowest recent observation (30 ms) + 1 ms: the 35 ms one ends
+    // 4 ms after its boundary, which moves that step's close and the next one's period.
+    let fixed = periods_with_a_slow_observation(Lead::Fixed);
+    assert_eq!(fixed[40], ms(254), "{fixed:?}");
+    assert_eq!(fixed[41], ms(246), "{fixed:?}");
+    // The adaptive lead adds a quarter of the recent spread (20 ms / 4): begun 35 ms ahead,
+    // it ends at the boundary. Every step after the warm-up is one period long.
+    let adaptive = periods_with_a_slow_observation(Lead::Adaptive);
+    assert!(adaptive[8..].iter().all(|&p| p == ms(250)), "{adaptive:?}");
+}
