@@ -37,6 +37,8 @@ def test_check_env_passes_over_a_virtual_brick_pty(tmp_path, pty_brick, observat
     e.close()
 
 
+# check_env on the wrapped env warns that it is wrapped: that is the point here.
+@pytest.mark.filterwarnings("ignore:.*different from the unwrapped version")
 def test_check_env_passes_through_gymnasium_make_over_a_virtual_brick_pty(
     tmp_path, pty_brick
 ):

@@ -13,7 +13,7 @@
 //! * **Lead in real time** ([`Lead::Adaptive`], on a wall clock): the slowest of the last
 //!   [`RECENT_WALL`] observations plus a margin that follows what was measured: a quarter of
 //!   their spread (slowest minus fastest) or the fixed margin above, whichever is more, plus
-//!   the most any of the last [`RECENT`] observations finished after its boundary; the margin
+//!   the most any of the last [`RECENT`] step observations outlasted their lead; the margin
 //!   is at most [`ADAPTIVE_MARGIN_MAX`], the lead still at most 4/5 of the period. Why: an
 //!   observation of three round trips over Bluetooth varies by tens of milliseconds (six
 //!   independent link delays), and about one in seventeen outlasts the slowest of the sixteen
@@ -72,8 +72,8 @@ pub struct Schedule {
     warned_at: u64,
     /// How the lead is set.
     rule: Lead,
-    /// How long after its boundary each of the last few observations finished (zero when it
-    /// was in time); only the adaptive lead keeps them.
+    /// How far each of the last few step observations outlasted the lead it was given (zero
+    /// when it did not); only the adaptive lead keeps them.
     late: VecDeque<Duration>,
 }
 
@@ -109,16 +109,18 @@ impl Schedule {
         self.recent.push_back(d);
     }
 
-    /// Remember that a step's observation finished at `done`, its boundary being `end`, for
-    /// the adaptive lead's margin.
-    pub fn note_done(&mut self, done: Duration, end: Duration) {
-        if self.rule != Lead::Adaptive {
-            return;
+    /// Remember how long a step's observation took (`d`, begun `lead(period)` before its
+    /// boundary): for the lead of the next ones, and how far it outlasted its lead for the
+    /// adaptive margin. Only the observation's own overshoot counts: a begin delayed by the
+    /// drive or a late wake-up is not made up by beginning earlier.
+    pub fn note_step_observe(&mut self, d: Duration, period: Duration) {
+        if self.rule == Lead::Adaptive {
+            if self.late.len() == RECENT {
+                self.late.pop_front();
+            }
+            self.late.push_back(d.saturating_sub(self.lead(period)));
         }
-        if self.late.len() == RECENT {
-            self.late.pop_front();
-        }
-        self.late.push_back(done.saturating_sub(end));
+        self.note_observe(d);
     }
 
     /// The boundary the current step ends at.
@@ -281,32 +283,33 @@ mod tests {
     }
 
     #[test]
-    fn a_late_observation_raises_the_adaptive_lead_by_how_late_it_was() {
+    fn an_observation_that_outlasts_its_lead_raises_the_adaptive_margin_by_as_much() {
         let mut s = adaptive();
         s.note_observe(ms(100));
         assert_eq!(s.lead(P), ms(101));
-        // Finished 6 ms after its boundary: the next observations begin 6 ms earlier still.
-        s.note_done(ms(506), ms(500));
-        s.note_observe(ms(100));
-        assert_eq!(s.lead(P), ms(107));
-        // In time for the next sixteen: the lateness falls out of the window.
-        for k in 0..RECENT as u64 {
-            s.note_done(ms(740 + 250 * k), ms(750 + 250 * k));
+        // 107 ms against a lead of 101: 6 ms over, added to the margin on top of a quarter of
+        // the new 7 ms spread.
+        s.note_step_observe(ms(107), P);
+        let spread = ms(7) / 4;
+        assert_eq!(s.lead(P), ms(107) + spread + ms(6));
+        // Within their lead for the next sixteen: the overshoot falls out of the window.
+        for _ in 0..RECENT {
+            s.note_step_observe(ms(100), P);
         }
-        assert_eq!(s.lead(P), ms(101));
-        // The fixed rule ignores lateness.
+        assert_eq!(s.lead(P), ms(107) + spread);
+        // The fixed rule ignores overshoots.
         let mut f = Schedule::default();
         f.note_observe(ms(100));
-        f.note_done(ms(506), ms(500));
-        assert_eq!(f.lead(P), ms(101));
+        f.note_step_observe(ms(107), P);
+        assert_eq!(f.lead(P), ms(107) + MARGIN_MAX);
     }
 
     #[test]
     fn the_adaptive_margin_and_lead_are_bounded() {
         let mut s = adaptive();
         s.note_observe(ms(60));
-        s.note_observe(ms(140));
-        s.note_done(ms(540), ms(500));
+        s.note_step_observe(ms(140), P);
+        // 60 ms over a lead of 61 + a quarter of the 80 ms spread: more than the cap.
         assert_eq!(s.lead(P), ms(140) + ADAPTIVE_MARGIN_MAX);
         s.note_observe(ms(400));
         assert_eq!(s.lead(P), ms(200));

@@ -147,8 +147,8 @@ impl StepMachine {
             Ok(o) => o,
             Err(e) => return self.step_failed(e),
         };
-        self.schedule.note_observe(done.saturating_sub(f.began));
-        self.schedule.note_done(done, f.end);
+        self.schedule
+            .note_step_observe(done.saturating_sub(f.began), f.period);
         // Headroom: the part of the period not spent talking to the brick.
         let slack = f.period.saturating_sub(f.drive_time + obs.elapsed);
         self.timer = Some(f.end);
