@@ -434,7 +434,7 @@ fn start<'h>(
         match clock.is_virtual() {
             true => "fixed (slowest of the last 16 observations, +1 ms at most)",
             false =>
-                "adaptive (slowest of the last 32, + a quarter of their spread + recent lateness, +25 ms at most)",
+                "adaptive (slowest of the last 32, + a quarter of their spread + the most a recent one outlasted its lead, +25 ms at most)",
         }
     );
     // A recorded config at the segment's first step is an edit made while the run was
