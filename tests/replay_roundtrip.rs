@@ -97,3 +97,75 @@ fn a_run_with_reconnections_replays_identically() {
     let kinds = error_kinds(&round_trip(&["--fault", "disconnect@5000"]));
     assert!(kinds.iter().any(|k| k == "disconnected"), "{kinds:?}");
 }
+
+/// A run in real time sets its observations' lead by the wall clock's rule; its replay runs on
+/// a virtual clock and must begin each observation where the recorded run did, so it takes
+/// the rule from the recording's header (a battery read or a keep-alive fits the step by it).
+#[test]
+fn a_real_time_recording_replays_with_the_lead_rule_it_was_made_with() {
+    let dir = tempfile::tempdir().unwrap();
+    let (rec, rep) = (dir.path().join("recorded"), dir.path().join("replayed"));
+    nxt_learn()
+        .args(["--task", "wander2", "--seed", "11", "--steps", "24"])
+        .args([
+            "--port=sim",
+            "--link-model",
+            "bluetooth",
+            "--quiet",
+            "--no-keys",
+        ])
+        .arg("--run-dir")
+        .arg(&rec)
+        .assert()
+        .success();
+    let trace = rec.join("trace.jsonl");
+    assert_eq!(
+        read_trace(&trace).unwrap().header.lead.as_deref(),
+        Some("adaptive")
+    );
+    let at_max = |port: &str, run_dir: &Path, steps: &str| {
+        nxt_learn()
+            .args(["--task", "wander2", "--seed", "11", "--steps", steps])
+            .arg(format!("--port={port}"))
+            .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
+            .arg(run_dir)
+            .assert()
+            .success();
+    };
+    at_max(&format!("replay:{}", trace.display()), &rep, "24");
+    assert_eq!(
+        std::fs::read_to_string(rep.join("q.json")).unwrap(),
+        std::fs::read_to_string(rec.join("q.json")).unwrap()
+    );
+    let replayed = rep.join("trace.jsonl");
+    // What was sent and answered, and every step's learning; a replay's clock times come
+    // from the recorded durations, not from the recorded run's wall clock.
+    let untimed = |path: &Path| -> Vec<Record> {
+        comparable(path)
+            .into_iter()
+            .map(|r| match r {
+                Record::Exchange(mut x) => {
+                    (x.t_us, x.dur_us) = (0, 0);
+                    Record::Exchange(x)
+                }
+                Record::Step(mut s) => {
+                    (s.t_us, s.period_us, s.observe_us, s.gap_us) = (0, 0, 0, None);
+                    Record::Step(s)
+                }
+                other => other,
+            })
+            .collect()
+    };
+    assert_eq!(untimed(&trace), untimed(&replayed));
+    assert_eq!(
+        read_trace(&replayed).unwrap().header.lead.as_deref(),
+        Some("adaptive"),
+        "the replay ran by the recorded rule"
+    );
+    // A run on the virtual clock keeps the fixed rule, and its header says nothing of it, so
+    // every recording made before the rule was written reads as what it was made with.
+    let max = dir.path().join("max");
+    at_max("sim", &max, "5");
+    let text = std::fs::read_to_string(max.join("trace.jsonl")).unwrap();
+    assert!(!text.lines().next().unwrap().contains("\"lead\""), "{text}");
+}

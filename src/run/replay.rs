@@ -14,6 +14,7 @@ use std::sync::Arc;
 
 use super::driver::Hooks;
 use super::outputs::RunDir;
+use super::schedule::Lead;
 use super::session::{learn_task, resume};
 use super::types::{ExitReason, RunConfig, RunError, RunSummary, Watch};
 use crate::configs::ConfigSource;
@@ -30,6 +31,8 @@ pub struct Segment {
     pub file: PathBuf,
     /// One past the last step it recorded (`start` when it recorded none).
     pub end: u64,
+    /// The observation lead's rule the segment was recorded with (its header's `lead`).
+    pub lead: Lead,
 }
 
 /// What a recording asks a replay to run.
@@ -94,7 +97,14 @@ impl ReplayPlan {
                 .max()
                 .unwrap_or(start);
             first.get_or_insert_with(|| trace.header.clone());
-            segments.push(Segment { start, file, end });
+            let lead = Lead::from_header(trace.header.lead.as_deref())
+                .map_err(|e| RunError::Usage(format!("{}: {e}", file.display())))?;
+            segments.push(Segment {
+                start,
+                file,
+                end,
+                lead,
+            });
             parsed.push(trace);
         }
         let Some(h) = first else {
@@ -202,6 +212,7 @@ pub fn replay(plan: &ReplayPlan, mut cfg: RunConfig, steps: u64) -> Result<RunSu
             file: seg.file.clone(),
         };
         leg.steps = Some(stop);
+        leg.lead = Some(seg.lead);
         let summary = match task.take() {
             Some(t) => learn_task(leg, t, None, Hooks::default(), Vec::new())?,
             None => {
@@ -240,6 +251,7 @@ mod tests {
                     start,
                     file: format!("t{start}").into(),
                     end,
+                    lead: Lead::Fixed,
                 })
                 .collect(),
             _parsed: Parsed(Vec::new()),

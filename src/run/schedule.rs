@@ -56,6 +56,28 @@ pub enum Lead {
     Adaptive,
 }
 
+impl Lead {
+    /// The rule's name in a trace header (`lead`); the fixed rule is the absent field.
+    pub const ADAPTIVE_NAME: &'static str = "adaptive";
+
+    /// The rule a trace header's `lead` names.
+    pub fn from_header(name: Option<&str>) -> Result<Self, String> {
+        match name {
+            None => Ok(Lead::Fixed),
+            Some(Self::ADAPTIVE_NAME) => Ok(Lead::Adaptive),
+            Some(other) => Err(format!(
+                "the trace header's lead is {other:?}; this build knows \"{}\" (or no lead, the fixed rule)",
+                Self::ADAPTIVE_NAME
+            )),
+        }
+    }
+
+    /// The header's `lead` for this rule.
+    pub fn header_name(self) -> Option<String> {
+        (self == Lead::Adaptive).then(|| Self::ADAPTIVE_NAME.to_string())
+    }
+}
+
 /// Steps between two overrun warnings.
 pub const WARN_EVERY: u64 = 40;
 

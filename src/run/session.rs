@@ -332,6 +332,13 @@ fn start<'h>(
             cfg.port
         )));
     }
+    // In real time an observation's length varies with the link and the host; on a virtual
+    // clock the fixed rule stays, with which every recording and learning result was made. A
+    // replay (virtual clock) of a real-time recording takes the recorded run's rule.
+    let lead = cfg.lead.unwrap_or(match clock.is_virtual() {
+        true => Lead::Fixed,
+        false => Lead::Adaptive,
+    });
     let trace = if cfg.record {
         let name = if p.start_step == 0 {
             "trace.jsonl".to_string()
@@ -348,6 +355,7 @@ fn start<'h>(
         header.link_model = connector.link_model();
         header.agent = cfg.agent;
         header.steps = Some(p.total);
+        header.lead = lead.header_name();
         Some(TraceWriter::create(&p.dir.file(&name), &header).map_err(trace_err)?)
     } else {
         None
@@ -424,16 +432,12 @@ fn start<'h>(
     if external {
         machine = machine.with_external_policy();
     }
-    // In real time an observation's length varies with the link and the host; on a virtual
-    // clock the fixed rule stays, with which every recording and learning result was made.
-    if !clock.is_virtual() {
-        machine = machine.with_lead(Lead::Adaptive);
-    }
+    machine = machine.with_lead(lead);
     tracing::info!(
         "observation lead: {}",
-        match clock.is_virtual() {
-            true => "fixed (slowest of the last 16 observations, +1 ms at most)",
-            false =>
+        match lead {
+            Lead::Fixed => "fixed (slowest of the last 16 observations, +1 ms at most)",
+            Lead::Adaptive =>
                 "adaptive (slowest of the last 32, + a quarter of their spread + the most a recent one outlasted its lead, +25 ms at most)",
         }
     );

@@ -162,6 +162,9 @@ pub struct RunConfig {
     /// from the agent every brick of the fleet shares, taking turns with the others
     /// ([`super::shared`]); `None` = the run's own agent.
     pub seat: Option<super::shared::Seat>,
+    /// The observation lead's rule; `None` = the clock's own (the adaptive rule in real time,
+    /// the fixed one on a virtual clock). A replay sets the rule its recording was made with.
+    pub lead: Option<super::schedule::Lead>,
 }
 
 impl RunConfig {
@@ -195,6 +198,7 @@ impl RunConfig {
             health: HealthSettings::default(),
             agent: None,
             seat: None,
+            lead: None,
         }
     }
 }

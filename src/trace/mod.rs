@@ -35,6 +35,8 @@
 //! | `link_model` | string or null | sim link model (`none`, `usb`, `bluetooth`), null on hardware |
 //! | `started_utc` | string or null | RFC 3339 start time; null in deterministic recordings |
 //! | `steps` | u64 or absent | the step count the run (a resumed segment: the whole run) was planned to reach |
+//! | `agent` | string or absent | the learner (`thesis`, `model-based`) when `--agent` overrode the config's |
+//! | `lead` | string or absent | `adaptive`: the observations' lead was set by the real-time rule (a run on a wall clock); absent: the virtual clock's fixed rule. A replay uses the recorded rule |
 //!
 //! `kind: "exchange"` — one telegram sent to the brick and what came back.
 //!
@@ -163,6 +165,12 @@ pub struct TraceHeader {
     /// absent otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub agent: Option<crate::learn::AgentKind>,
+    /// `"adaptive"` when the run set each observation's lead by the real-time rule (a run on a
+    /// wall clock); absent for the fixed rule of a virtual clock. A replay runs on a virtual
+    /// clock and must begin its observations where the recorded run did, so it takes the rule
+    /// from here.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lead: Option<String>,
 }
 
 impl TraceHeader {
@@ -186,6 +194,7 @@ impl TraceHeader {
             started_utc: None,
             steps: None,
             agent: None,
+            lead: None,
         }
     }
 }
