@@ -15,7 +15,6 @@
 //! page (the fleet run's `--dashboard`) keeps them.
 
 use std::collections::VecDeque;
-use std::convert::Infallible;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -23,15 +22,16 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use axum::extract::State;
-use axum::http::{header, HeaderMap, StatusCode, Uri};
-use axum::response::sse::{Event, KeepAlive, Sse};
-use axum::response::{IntoResponse, Response};
+use axum::http::{HeaderMap, StatusCode, Uri};
+use axum::response::Response;
 use axum::routing::get;
 use axum::Router;
 use serde_json::{json, Value};
 use tokio::sync::{mpsc as tmpsc, oneshot, watch};
 
-use super::server::{asset, refuse, token_matches, with_security_headers, MAX_CLIENTS};
+use super::server::{
+    asset, fold_and_publish, frame_events, frame_response, refuse, take_client_slot, token_matches,
+};
 use super::state::DashState;
 use super::{DashUpdate, Feed, TableSource, FEED_CAPACITY, FRAME_INTERVAL};
 use crate::fleet::{FleetFile, Share};
@@ -443,40 +443,25 @@ fn serve(
 /// Fold the bricks' updates in and publish a frame at most every [`FRAME_INTERVAL`].
 async fn aggregate(
     file: FleetFile,
-    mut updates: tmpsc::Receiver<(usize, DashUpdate)>,
+    updates: tmpsc::Receiver<(usize, DashUpdate)>,
     frames: watch::Sender<Arc<str>>,
 ) {
-    let mut st = FleetState::new(&file);
-    let mut last = Instant::now();
-    while let Some((i, u)) = updates.recv().await {
-        st.apply(i, u);
-        let deadline = tokio::time::Instant::from_std(last + FRAME_INTERVAL);
-        let mut open = true;
-        while let Ok(next) = tokio::time::timeout_at(deadline, updates.recv()).await {
-            match next {
-                Some((i, u)) => st.apply(i, u),
-                None => {
-                    open = false;
-                    break;
-                }
-            }
-        }
-        frames.send_replace(Arc::from(st.frame().to_string()));
-        last = Instant::now();
-        if !open {
-            break;
-        }
-    }
+    let st = FleetState::new(&file);
+    fold_and_publish(
+        updates,
+        st,
+        |st, (i, u)| st.apply(i, u),
+        |st| Arc::from(st.frame().to_string()),
+        frames,
+    )
+    .await;
 }
 
 async fn frame(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Response {
     if !token_matches(&s.0, &uri, &headers) {
         return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
     }
-    let f = s.1.borrow().clone();
-    with_security_headers(
-        ([(header::CONTENT_TYPE, "application/json")], f.to_string()).into_response(),
-    )
+    frame_response(&s.1)
 }
 
 /// Decrements the client count when a stream ends.
@@ -492,29 +477,8 @@ async fn events(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Respon
     if !token_matches(&s.0, &uri, &headers) {
         return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
     }
-    if s.2.fetch_add(1, Ordering::SeqCst) >= MAX_CLIENTS {
-        s.2.fetch_sub(1, Ordering::SeqCst);
-        return refuse(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "too many dashboard clients",
-        );
+    if let Err(busy) = take_client_slot(&s.2) {
+        return busy;
     }
-    let slot = ClientSlot(s.clone());
-    let rx = s.1.clone();
-    let stream =
-        futures_util::stream::unfold((rx, slot, true), |(mut rx, slot, first)| async move {
-            if !first && rx.changed().await.is_err() {
-                return None;
-            }
-            let f = rx.borrow_and_update().clone();
-            Some((
-                Ok::<_, Infallible>(Event::default().data(&*f)),
-                (rx, slot, false),
-            ))
-        });
-    with_security_headers(
-        Sse::new(stream)
-            .keep_alive(KeepAlive::default())
-            .into_response(),
-    )
+    frame_events(s.1.clone(), ClientSlot(s.clone()))
 }

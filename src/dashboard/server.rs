@@ -111,32 +111,52 @@ impl Server {
 
 /// Fold updates into the state and publish a frame at most every [`FRAME_INTERVAL`].
 async fn aggregate(
-    mut updates: tmpsc::Receiver<DashUpdate>,
+    updates: tmpsc::Receiver<DashUpdate>,
     frames: watch::Sender<Arc<str>>,
     controls: bool,
 ) {
-    let mut st = DashState::new(controls);
+    let st = DashState::new(controls);
+    fold_and_publish(
+        updates,
+        st,
+        DashState::apply,
+        |st| Arc::from(st.frame()),
+        frames,
+    )
+    .await;
+    // The source ended: the last frame stays up for late viewers.
+}
+
+/// Fold every update into `st` with `apply` as it comes, and publish `frame(st)` at most every
+/// [`FRAME_INTERVAL`] (the updates that arrive in between are folded into the same frame),
+/// and once more when the updates end.
+pub(super) async fn fold_and_publish<S, U>(
+    mut updates: tmpsc::Receiver<U>,
+    mut st: S,
+    apply: impl Fn(&mut S, U),
+    frame: impl Fn(&S) -> Arc<str>,
+    frames: watch::Sender<Arc<str>>,
+) {
     let mut last = Instant::now();
     while let Some(u) = updates.recv().await {
-        st.apply(u);
+        apply(&mut st, u);
         let deadline = tokio::time::Instant::from_std(last + FRAME_INTERVAL);
         let mut open = true;
         while let Ok(next) = tokio::time::timeout_at(deadline, updates.recv()).await {
             match next {
-                Some(u) => st.apply(u),
+                Some(u) => apply(&mut st, u),
                 None => {
                     open = false;
                     break;
                 }
             }
         }
-        frames.send_replace(Arc::from(st.frame()));
+        frames.send_replace(frame(&st));
         last = Instant::now();
         if !open {
             break;
         }
     }
-    // The source ended: the last frame stays up for late viewers.
 }
 
 fn router(shared: Shared) -> Router {
@@ -243,34 +263,36 @@ async fn frame(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Respons
     if !token_ok(&s.0, &uri, &headers) {
         return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
     }
-    let f = s.1.borrow().clone();
+    frame_response(&s.1)
+}
+
+/// The current frame as one JSON response.
+pub(super) fn frame_response(frames: &watch::Receiver<Arc<str>>) -> Response {
+    let f = frames.borrow().clone();
     with_security_headers(
         ([(header::CONTENT_TYPE, "application/json")], f.to_string()).into_response(),
     )
 }
 
-/// Decrements the client count when a stream ends.
-struct ClientSlot(Shared);
-
-impl Drop for ClientSlot {
-    fn drop(&mut self) {
-        self.0 .0.clients.fetch_sub(1, Ordering::SeqCst);
-    }
-}
-
-async fn events(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Response {
-    if !token_ok(&s.0, &uri, &headers) {
-        return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
-    }
-    if s.0.clients.fetch_add(1, Ordering::SeqCst) >= MAX_CLIENTS {
-        s.0.clients.fetch_sub(1, Ordering::SeqCst);
-        return refuse(
+/// Take one of the [`MAX_CLIENTS`] stream slots counted in `clients`, or the 503 that says
+/// there is none left. The caller gives it back when its stream ends.
+pub(super) fn take_client_slot(clients: &AtomicUsize) -> Result<(), Response> {
+    if clients.fetch_add(1, Ordering::SeqCst) >= MAX_CLIENTS {
+        clients.fetch_sub(1, Ordering::SeqCst);
+        return Err(refuse(
             StatusCode::SERVICE_UNAVAILABLE,
             "too many dashboard clients",
-        );
+        ));
     }
-    let slot = ClientSlot(s.clone());
-    let rx = s.1.clone();
+    Ok(())
+}
+
+/// The frames as Server-Sent Events, the current one first. `slot` is held while the stream
+/// lives (dropping it gives the client's slot back).
+pub(super) fn frame_events(
+    rx: watch::Receiver<Arc<str>>,
+    slot: impl Send + Sync + 'static,
+) -> Response {
     // The newest frame only: a client that reads slowly skips frames, one that stops reading
     // holds nothing but this receiver.
     let stream =
@@ -289,6 +311,25 @@ async fn events(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Respon
             .keep_alive(KeepAlive::default())
             .into_response(),
     )
+}
+
+/// Decrements the client count when a stream ends.
+struct ClientSlot(Shared);
+
+impl Drop for ClientSlot {
+    fn drop(&mut self) {
+        self.0 .0.clients.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+async fn events(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Response {
+    if !token_ok(&s.0, &uri, &headers) {
+        return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
+    }
+    if let Err(busy) = take_client_slot(&s.0.clients) {
+        return busy;
+    }
+    frame_events(s.1.clone(), ClientSlot(s.clone()))
 }
 
 async fn control(
