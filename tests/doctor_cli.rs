@@ -5,6 +5,7 @@
 
 #[cfg(unix)]
 use crate::common;
+#[cfg(unix)]
 use std::io::{BufRead, BufReader};
 #[cfg(unix)]
 use std::process::{Command, Stdio};
