@@ -54,6 +54,7 @@ class NxtEnv(gym.Env):
         dashboard=None,
         config=None,
         pipeline=None,
+        timeout=None,
     ):
         if observation not in ("state", "sensors"):
             raise ValueError(
@@ -79,6 +80,7 @@ class NxtEnv(gym.Env):
                 dashboard=dashboard,
                 config=config,
                 pipeline=pipeline,
+                timeout=timeout,
             ),
         )
         self.task = task
@@ -93,6 +95,7 @@ class NxtEnv(gym.Env):
         self.dashboard = dashboard
         self.config = None if config is None else os.fspath(config)
         self.pipeline = pipeline
+        self.timeout = None if timeout is None else float(timeout)
         self._seed = seed
         self._run = None
         self._episode = 0
@@ -137,6 +140,7 @@ class NxtEnv(gym.Env):
             config=self.config,
             dashboard=self.dashboard,
             pipeline=self.pipeline,
+            timeout=self.timeout,
         )
         if self._run.dashboard_url is not None:
             # As the CLI prints it: the URL to open (the token in it lets the buttons work).

@@ -153,12 +153,27 @@ struct Run {
     dashboard: Option<nxt_learn::dashboard::Dashboard>,
 }
 
+/// The wait for each reply, in seconds, in the range the CLI's `--timeout` takes.
+fn reply_timeout(seconds: f64) -> PyResult<std::time::Duration> {
+    let (lo, hi) = nxt_learn::cmd::ranges::TIMEOUT;
+    std::time::Duration::try_from_secs_f64(seconds)
+        .ok()
+        .filter(|t| (lo..=hi).contains(t))
+        .ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "timeout {seconds} s: expected {} to {} seconds, as --timeout",
+                lo.as_secs_f64(),
+                hi.as_secs_f64()
+            ))
+        })
+}
+
 #[pymethods]
 impl Run {
     /// Start a run and wait until it asks for its first action. Returns the first choice
     /// (a dict: step, state, bumpers, sonar_cm, battery_mv, pose).
     #[new]
-    #[pyo3(signature = (task, port, steps, seed, run_dir=None, link_model=None, config=None, dashboard=None, pipeline=None))]
+    #[pyo3(signature = (task, port, steps, seed, run_dir=None, link_model=None, config=None, dashboard=None, pipeline=None, timeout=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -171,6 +186,7 @@ impl Run {
         config: Option<PathBuf>,
         dashboard: Option<&str>,
         pipeline: Option<&str>,
+        timeout: Option<f64>,
     ) -> PyResult<Self> {
         let port = selector(port)?;
         let mut cfg = RunConfig::new(task, port.clone());
@@ -190,6 +206,9 @@ impl Run {
         cfg.watch = Watch::Poll;
         if let Some(m) = link_model {
             cfg.sim.link_model = m.parse().map_err(PyValueError::new_err)?;
+        }
+        if let Some(t) = timeout {
+            cfg.timeout = reply_timeout(t)?;
         }
         if let Some(p) = pipeline {
             use nxt_learn::pipeline::PipelineMode;

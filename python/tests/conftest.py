@@ -61,6 +61,10 @@ class PtyBrick:
             self.close()
             raise RuntimeError(f"virtual-brick printed {line!r}, not a pty path")
         self.port = f"bt:{line}"
+        # The wait for each reply, for the envs on it. A real brick answers in milliseconds
+        # or not at all; this one is a process on a shared host, and under `stress --cpu 4`
+        # (scripts/suite-under-load) it answered later than the default 1 s.
+        self.timeout = 10.0
 
     def close(self):
         if self.proc.poll() is None:

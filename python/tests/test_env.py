@@ -29,7 +29,13 @@ def test_check_env_passes_on_the_sim(tmp_path, observation):
 
 @pytest.mark.parametrize("observation", ["state", "sensors"])
 def test_check_env_passes_over_a_virtual_brick_pty(tmp_path, pty_brick, observation):
-    e = env(tmp_path, port=pty_brick.port, observation=observation, steps=4)
+    e = env(
+        tmp_path,
+        port=pty_brick.port,
+        timeout=pty_brick.timeout,
+        observation=observation,
+        steps=4,
+    )
     # Real time: the same seed and actions need not observe the same (gymnasium's checks
     # then skip comparing the episodes' observations, and only those).
     assert e.spec.nondeterministic is True
@@ -43,7 +49,11 @@ def test_check_env_passes_through_gymnasium_make_over_a_virtual_brick_pty(
     tmp_path, pty_brick
 ):
     e = gym.make(
-        "nxt_learn/Wander-v0", port=pty_brick.port, steps=4, run_dir=str(tmp_path / "run")
+        "nxt_learn/Wander-v0",
+        port=pty_brick.port,
+        timeout=pty_brick.timeout,
+        steps=4,
+        run_dir=str(tmp_path / "run"),
     )
     assert e.spec.nondeterministic is True
     assert e.unwrapped.spec.kwargs["port"] == pty_brick.port
@@ -168,6 +178,13 @@ def test_a_bad_task_raises_value_error_with_the_clis_message(tmp_path):
         nxt_learn.NxtEnv(task=str(bad))
 
 
+def test_a_reply_timeout_outside_the_clis_range_raises_value_error(tmp_path):
+    e = env(tmp_path, timeout=0.001)
+    with pytest.raises(ValueError, match="timeout 0.001 s: expected 0.01 to 60 seconds"):
+        e.reset(seed=1)
+    e.close()
+
+
 def test_a_missing_port_raises_connection_error_with_the_hint(tmp_path):
     e = env(tmp_path, port="bt:/nonexistent/nxt")
     with pytest.raises(ConnectionError, match="/nonexistent/nxt"):
@@ -223,7 +240,9 @@ def test_the_dashboard_serves_the_run(tmp_path):
 
 CTRL_C_SCRIPT = """
 import sys, nxt_learn
-env = nxt_learn.NxtEnv(port=sys.argv[1], steps=1000, run_dir=sys.argv[2])
+env = nxt_learn.NxtEnv(
+    port=sys.argv[1], steps=1000, run_dir=sys.argv[2], timeout=float(sys.argv[3])
+)
 env.reset(seed=1)
 print("stepping", flush=True)
 try:
@@ -240,7 +259,14 @@ def test_ctrl_c_in_a_step_stops_the_run_with_the_motors_off(tmp_path, pty_brick)
 
     run = tmp_path / "run"
     p = subprocess.Popen(
-        [sys.executable, "-c", CTRL_C_SCRIPT, pty_brick.port, str(run)],
+        [
+            sys.executable,
+            "-c",
+            CTRL_C_SCRIPT,
+            pty_brick.port,
+            str(run),
+            str(pty_brick.timeout),
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
@@ -250,12 +276,13 @@ def test_ctrl_c_in_a_step_stops_the_run_with_the_motors_off(tmp_path, pty_brick)
     import time
 
     steps = run / "steps.csv"
-    for _ in range(200):
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
         if steps.is_file() and len(steps.read_text().splitlines()) > 4:
             break
         time.sleep(0.05)
     p.send_signal(signal.SIGINT)
-    out, _ = p.communicate(timeout=30)
+    out, _ = p.communicate(timeout=120)
     assert "interrupted" in out
     assert p.returncode == 0
     summary = json.loads((run / "summary.json").read_text())
@@ -269,7 +296,7 @@ def test_ctrl_c_in_a_step_stops_the_run_with_the_motors_off(tmp_path, pty_brick)
 def test_a_lost_link_raises_connection_error_with_the_hint_and_keeps_the_run(
     tmp_path, pty_brick, nxt_learn_bin
 ):
-    e = env(tmp_path, port=pty_brick.port, steps=1000)
+    e = env(tmp_path, port=pty_brick.port, timeout=pty_brick.timeout, steps=1000)
     e.reset(seed=1)
     for _ in range(3):
         e.step(0)
@@ -342,7 +369,7 @@ def test_a_port_busy_with_a_cli_run_raises_connection_error_with_the_clis_hint(
         assert second.returncode != 0
         hint = cannot_open_hint(second.stderr)
         assert "busy" in hint
-        e = env(tmp_path, port=pty_brick.port)
+        e = env(tmp_path, port=pty_brick.port, timeout=pty_brick.timeout)
         with pytest.raises(ConnectionError) as err:
             e.reset()
         assert hint in str(err.value)
@@ -355,10 +382,12 @@ def test_a_port_busy_with_a_cli_run_raises_connection_error_with_the_clis_hint(
 def test_a_port_busy_with_another_env_raises_connection_error_with_the_hint(
     tmp_path, pty_brick
 ):
-    first = env(tmp_path, port=pty_brick.port, steps=1000)
+    first = env(tmp_path, port=pty_brick.port, timeout=pty_brick.timeout, steps=1000)
     first.reset(seed=1)
     first.step(0)
-    second = nxt_learn.NxtEnv(port=pty_brick.port, run_dir=str(tmp_path / "second"))
+    second = nxt_learn.NxtEnv(
+        port=pty_brick.port, timeout=pty_brick.timeout, run_dir=str(tmp_path / "second")
+    )
     with pytest.raises(ConnectionError, match="close other programs using it"):
         second.reset()
     # The first env's run is untouched by the refusal.
