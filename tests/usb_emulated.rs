@@ -569,16 +569,10 @@ fn nxt_python_usb_backend_passes_the_checks() {
     assert_eq!(bus.events(0).first().map(String::as_str), Some("reset"));
 }
 
-/// |period − 250 ms| of every step but the first (which starts the schedule), sorted.
-fn period_deviations(run: &Path) -> Vec<f64> {
+/// The periods of every step but the first (which starts the schedule), in ms.
+fn periods(run: &Path) -> Vec<f64> {
     let (rows, _) = nxt_learn::run::outputs::read_steps(&run.join("steps.csv")).unwrap();
-    let mut devs: Vec<f64> = rows
-        .iter()
-        .skip(1)
-        .map(|r| (r.period_ms - 250.0).abs())
-        .collect();
-    devs.sort_by(f64::total_cmp);
-    devs
+    rows.iter().skip(1).map(|r| r.period_ms).collect()
 }
 
 /// SETOUTPUTSTATE telegrams in a run's trace: the motor commands its run sent.
@@ -627,15 +621,23 @@ fn two_usb_bricks_and_a_pty_brick_learn_at_once_in_real_time() {
         let s = summary(&run);
         assert_eq!(s["exit"]["reason"], "completed", "{name}: {s}");
         assert_eq!(s["steps"], 200, "{name}");
-        // Every brick keeps its own 250 ms schedule: most steps on time. How many are late
-        // depends on the machine's load (a single USB brick on the loaded 2-core machine has
-        // as many), so the tail is reported, not asserted; docs/measurements.md has figures.
-        let devs = period_deviations(&run);
+        // Every brick keeps its own 250 ms schedule, loosely: a mean period of 250 ± 25 ms,
+        // the wall-clock sanity check of run_cli.rs. How close each step comes is a
+        // measurement of the machine's load, so it is reported, not asserted (under
+        // `stress --cpu 4` with builds beside it a USB brick's median was 10 ms off);
+        // docs/measurements.md has the figures of an idle machine.
+        let periods = periods(&run);
+        let mean = periods.iter().sum::<f64>() / periods.len() as f64;
+        assert!(
+            (225.0..=275.0).contains(&mean),
+            "{name}: mean period {mean:.1} ms"
+        );
+        let mut devs: Vec<f64> = periods.iter().map(|p| (p - 250.0).abs()).collect();
+        devs.sort_by(f64::total_cmp);
         let p50 = devs[devs.len() / 2];
         let p99 = devs[(devs.len() * 99 / 100).min(devs.len() - 1)];
-        assert!(p50 <= 5.0, "{name}: median |period - 250| = {p50} ms");
         skip_note(&format!(
-            "fleet brick {name}: p99 |period - 250| {p99:.2} ms, {} overruns (wall-clock, not asserted)",
+            "fleet brick {name}: mean period {mean:.1} ms, |period - 250| p50 {p50:.2} p99 {p99:.2} ms, {} overruns (wall-clock, not asserted)",
             s["timing"]["overruns"]
         ));
         let Some(serial) = port.strip_prefix("usb:") else {
