@@ -22,6 +22,7 @@ mod hangup;
 mod input_conflicts;
 mod input_validation;
 mod interop_nxt_python;
+mod layers;
 mod learning_collect;
 mod learning_model_based;
 mod learning_props;

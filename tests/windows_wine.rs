@@ -266,7 +266,7 @@ fn windows_build_learns_wander1_on_the_sim_like_the_linux_build() {
     assert!(lin.status.success(), "{}", lin.log());
 
     // Everything is identical, the simulated pose included: the world's sin, cos and exp are
-    // the libm crate's (src/fmath.rs), the same code on both platforms. With the platforms'
+    // the libm crate's (crates/nxt-common/src/fmath.rs), the same code on both platforms. With the platforms'
     // own (glibc here, Wine's msvcrt there) the pose drifted by up to 3.3e-3 cm over 2000
     // steps, and after the observation order changed, one contact went the other way and the
     // Q tables differed.

@@ -1,16 +1,12 @@
-//! The virtual brick: a firmware emulation that answers direct-command telegrams like the LEGO
-//! firmware ([`firmware`]), wired to a small 2D world ([`world`]), reachable in-process as a
-//! link or over a pseudo-terminal ([`pty`]), with a latency and fault model ([`link_model`]).
-//! Time is always passed in; nothing here sleeps or reads a clock.
+//! The virtual brick as the rest of nxt-learn meets it. The brick itself (firmware emulation,
+//! 2D world, link model) is the pure crate [`nxt_sim`], re-exported here; this module adds what
+//! needs the machine: serving it on a pseudo-terminal ([`pty`]) or an emulated USB bus
+//! ([`usb_bus`]) in real time, and drawing an arena and a trajectory to SVG ([`render`]).
 
-pub mod firmware;
-pub mod link_model;
+pub use nxt_sim::{firmware, link_model, world, VirtualBrick};
 // Pseudo-terminals are a Unix facility; on Windows `virtual-brick --pty` says so and exits 2.
 #[cfg(unix)]
 pub mod pty;
 pub mod render;
 #[cfg(unix)]
 pub mod usb_bus;
-pub mod world;
-
-pub use firmware::VirtualBrick;

@@ -31,7 +31,7 @@ use toml::Spanned;
 
 use super::geom::{point_in_polygon, segment_distance, Segment, Vec2};
 use super::Pose;
-use crate::configs::{self, ConfigKind, FindError, Located};
+use nxt_common::configs::{self, ConfigKind, FindError, Located};
 
 /// The walls and obstacles of one world and the robot's start pose.
 #[derive(Debug, Clone, PartialEq, Serialize)]

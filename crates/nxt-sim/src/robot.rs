@@ -1,7 +1,7 @@
 //! The robot as configured in `configs/robot.toml`: which brick port each sensor and wheel uses,
 //! the body and bumper geometry, the motor model and the sonar model.
 //!
-//! This module owns the description only. The 2D world ([`crate::sim::world`]) turns it into
+//! This module owns the description only. The 2D world ([`crate::world`]) turns it into
 //! motion and sensor readings; the host-side brick API reads [`RobotConfig::ports`] to know
 //! where to look. The defaults reproduce the thesis robot (Martínez-Tenor 2013, §3.1 and §5.1):
 //! an NXT 9797 differential drive with 56 mm wheels 11 cm apart, a two-contact front bumper on
@@ -14,7 +14,7 @@
 
 use serde::{Deserialize, Deserializer, Serialize};
 
-use crate::configs::{self, ConfigKind, FindError, Located};
+use nxt_common::configs::{self, ConfigKind, FindError, Located};
 
 /// Everything the simulator and the brick API need to know about the robot.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -256,7 +256,7 @@ pub enum ConfigError {
 }
 
 /// The embedded thesis robot; it is checked by a unit test, so parsing it cannot fail at run time.
-const THESIS_TOML: &str = include_str!("../configs/robot.toml");
+const THESIS_TOML: &str = include_str!("../../../configs/robot.toml");
 
 impl RobotConfig {
     /// The robot every run uses: `configs/robot.toml` (or the embedded copy). The one place
@@ -386,7 +386,7 @@ impl RobotConfig {
         // `sim::firmware::input::PRESSED_THRESHOLD`): a model outside that would never (or
         // always) press the bumper.
         let t = &self.touch;
-        let limit = crate::sim::firmware::input::PRESSED_THRESHOLD;
+        let limit = crate::firmware::input::PRESSED_THRESHOLD;
         if t.pressed_raw > limit {
             return Err((
                 "pressed_raw",

@@ -165,14 +165,14 @@ impl<'de> serde::Deserialize<'de> for LinkModelKind {
 ///   link, MS after each (re)open.
 /// * `stall@MS`: MS milliseconds after each link opened the wheels are held for good (a
 ///   reopened sim link is a fresh brick and robot, so it stalls again MS after opening). The
-///   link itself stays up; only the world changes ([`crate::sim::world::World::set_jammed`]).
+///   link itself stays up; only the world changes ([`crate::world::World::set_jammed`]).
 /// * `battery-drain` (no count): the virtual battery drains with use as a real one does
 ///   (about 0.3 mV/s under wander power), so a long run stops for a low battery; without it
 ///   the charge stays at its start. A reopened sim link or a resume is a fresh brick with a
 ///   full battery.
 /// * `drop-back-to-back` (no count): the brick's Bluetooth UART takes one reply at a time and
 ///   holds each 5 ms, so every reply produced while an earlier one is still going out is
-///   dropped (see [`crate::sim::firmware::bt_uart`]). Replies to telegrams sent one at a time
+///   dropped (see [`crate::firmware::bt_uart`]). Replies to telegrams sent one at a time
 ///   are untouched; only pipelined requests lose replies. Bluetooth interface only.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case", tag = "fault")]

@@ -10,8 +10,8 @@
 //!
 //! Owns the module state machines ([`output`], [`input`], [`lowspeed`], [`ui`]), the IO maps
 //! ([`iomap`]) and the interpreter ([`comm`]). Leaves physics and sensing to
-//! [`crate::sim::world::World`] (seen through [`Plant`]) and transport timing to
-//! [`crate::sim::link_model`]. Key type: [`VirtualBrick`].
+//! [`crate::world::World`] (seen through [`Plant`]) and transport timing to
+//! [`crate::link_model`]. Key type: [`VirtualBrick`].
 
 pub mod bt_uart;
 pub mod comm;
@@ -29,7 +29,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::robot::RobotConfig;
-use crate::sim::world::{World, WorldError};
+use crate::world::{World, WorldError};
 
 pub use output::MotorSnapshot;
 

@@ -38,47 +38,47 @@ const EMBEDDED: &[(ConfigKind, &str, &str)] = &[
     (
         ConfigKind::Top,
         "wander1",
-        include_str!("../configs/wander1.toml"),
+        include_str!("../../../configs/wander1.toml"),
     ),
     (
         ConfigKind::Top,
         "wander2",
-        include_str!("../configs/wander2.toml"),
+        include_str!("../../../configs/wander2.toml"),
     ),
     (
         ConfigKind::Top,
         "wander3",
-        include_str!("../configs/wander3.toml"),
+        include_str!("../../../configs/wander3.toml"),
     ),
     (
         ConfigKind::Top,
         "robot",
-        include_str!("../configs/robot.toml"),
+        include_str!("../../../configs/robot.toml"),
     ),
     (
         ConfigKind::World,
         "scenario-a",
-        include_str!("../configs/worlds/scenario-a.toml"),
+        include_str!("../../../configs/worlds/scenario-a.toml"),
     ),
     (
         ConfigKind::World,
         "scenario-b",
-        include_str!("../configs/worlds/scenario-b.toml"),
+        include_str!("../../../configs/worlds/scenario-b.toml"),
     ),
     (
         ConfigKind::World,
         "scenario-c",
-        include_str!("../configs/worlds/scenario-c.toml"),
+        include_str!("../../../configs/worlds/scenario-c.toml"),
     ),
     (
         ConfigKind::World,
         "open",
-        include_str!("../configs/worlds/open.toml"),
+        include_str!("../../../configs/worlds/open.toml"),
     ),
     (
         ConfigKind::Model,
         "wander1-counts",
-        include_str!("../configs/models/wander1-counts.json"),
+        include_str!("../../../configs/models/wander1-counts.json"),
     ),
 ];
 

@@ -1,7 +1,7 @@
 //! The 2D world of the virtual brick: an [`Arena`] of walls and obstacles, the robot's body on
 //! two driven wheels, its two bumper contacts and its ultrasonic sensor.
 //!
-//! The firmware emulation ([`crate::sim::firmware`]) owns time and the brick's registers; it
+//! The firmware emulation ([`crate::firmware`]) owns time and the brick's registers; it
 //! calls [`World::step`] once per simulated millisecond with the applied PWM of each output and
 //! reads sensors through [`World::analog_raw`] and [`World::sonar_ping`]. This module does no
 //! I/O beyond loading TOML and reads no clock: time is the `dt_s` argument, randomness comes
@@ -39,8 +39,8 @@ use serde::{Deserialize, Serialize};
 pub use arena::{Arena, Shape, WorldError};
 use geom::{point_in_polygon, polygon_segment_overlap, ray_hit, segment_distance, Segment, Vec2};
 
-use crate::fmath;
 use crate::robot::RobotConfig;
+use nxt_common::fmath;
 
 /// Longest physics sub-step; a longer `dt_s` is split so walls cannot be tunnelled through.
 const MAX_SUBSTEP_S: f64 = 0.002;
