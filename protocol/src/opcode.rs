@@ -82,6 +82,44 @@ pub const WRITE_IO_MAP: u8 = 0x95;
 /// 0x9B GETDEVICEINFO (system).
 pub const GET_DEVICE_INFO: u8 = 0x9B;
 
+/// System commands of the firmware's loader and Bluetooth module, which nxt-learn never sends:
+/// no [`crate::Request`] variant, and [`is_system`] and [`name`] do not know them. The virtual
+/// brick answers them as the firmware does (`c_cmd.c` `cCmdHandleRemoteCommands`).
+pub mod loader {
+    /// 0x80 OPEN READ.
+    pub const OPEN_READ: u8 = 0x80;
+    /// 0x81 OPEN WRITE.
+    pub const OPEN_WRITE: u8 = 0x81;
+    /// 0x82 READ.
+    pub const READ: u8 = 0x82;
+    /// 0x83 WRITE.
+    pub const WRITE: u8 = 0x83;
+    /// 0x84 CLOSE.
+    pub const CLOSE: u8 = 0x84;
+    /// 0x85 DELETE.
+    pub const DELETE: u8 = 0x85;
+    /// 0x86 FIND FIRST.
+    pub const FIND_FIRST: u8 = 0x86;
+    /// 0x87 FIND NEXT.
+    pub const FIND_NEXT: u8 = 0x87;
+    /// 0x89 OPEN WRITE LINEAR.
+    pub const OPEN_WRITE_LINEAR: u8 = 0x89;
+    /// 0x8B OPEN WRITE DATA.
+    pub const OPEN_WRITE_DATA: u8 = 0x8B;
+    /// 0x8C OPEN APPEND DATA.
+    pub const OPEN_APPEND_DATA: u8 = 0x8C;
+    /// 0x98 SET BRICK NAME.
+    pub const SET_BRICK_NAME: u8 = 0x98;
+    /// 0x9A BT GET ADDRESS.
+    pub const BT_GET_ADDRESS: u8 = 0x9A;
+    /// 0xA0 DELETE USER FLASH.
+    pub const DELETE_USER_FLASH: u8 = 0xA0;
+    /// 0xA1 POLL COMMAND LENGTH.
+    pub const POLL_COMMAND_LENGTH: u8 = 0xA1;
+    /// 0xA2 POLL COMMAND.
+    pub const POLL_COMMAND: u8 = 0xA2;
+}
+
 /// True for the system opcodes this crate knows (sent with type 0x01/0x81).
 pub const fn is_system(op: u8) -> bool {
     matches!(

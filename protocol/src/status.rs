@@ -127,8 +127,34 @@ impl Status {
     pub const MAILBOX_EMPTY: Status = Status(0x40);
     /// 0x81 no more handles (FIND FIRST while a search is open).
     pub const NO_MORE_HANDLES: Status = Status(0x81);
+    /// 0x82 no space (the flash is full).
+    pub const NO_SPACE: Status = Status(0x82);
+    /// 0x83 no more files (a file list or handle table is full).
+    pub const NO_MORE_FILES: Status = Status(0x83);
+    /// 0x84 end of file expected.
+    pub const EOF_EXPECTED: Status = Status(0x84);
+    /// 0x85 end of file.
+    pub const END_OF_FILE: Status = Status(0x85);
+    /// 0x86 not a linear file.
+    pub const NOT_LINEAR_FILE: Status = Status(0x86);
     /// 0x87 file not found.
     pub const FILE_NOT_FOUND: Status = Status(0x87);
+    /// 0x88 handle already closed.
+    pub const HANDLE_ALREADY_CLOSED: Status = Status(0x88);
+    /// 0x89 no linear space.
+    pub const NO_LINEAR_SPACE: Status = Status(0x89);
+    /// 0x8A undefined error.
+    pub const UNDEFINED_ERROR: Status = Status(0x8A);
+    /// 0x8B file is busy.
+    pub const FILE_IS_BUSY: Status = Status(0x8B);
+    /// 0x8C no write buffers.
+    pub const NO_WRITE_BUFFERS: Status = Status(0x8C);
+    /// 0x8D append not possible.
+    pub const APPEND_NOT_POSSIBLE: Status = Status(0x8D);
+    /// 0x8E file is full.
+    pub const FILE_IS_FULL: Status = Status(0x8E);
+    /// 0x8F file exists.
+    pub const FILE_EXISTS: Status = Status(0x8F);
     /// 0x90 module not found (READ/WRITE IO MAP, FIND FIRST/NEXT MODULE).
     pub const MODULE_NOT_FOUND: Status = Status(0x90);
     /// 0x91 out of boundary (IO map offset + count beyond the map).

@@ -9,14 +9,8 @@ use super::lowspeed::LsWrite;
 use super::output::{UPDATE_MODE, UPDATE_RESET_BLOCK_COUNT, UPDATE_RESET_COUNT};
 use super::output::{UPDATE_RESET_ROTATION_COUNT, UPDATE_SPEED, UPDATE_TACHO_LIMIT};
 use super::{Firmware, Interface};
-
-/// Direct-command and loader status codes.
-mod st {
-    pub const OK: u8 = 0x00;
-    pub const UNKNOWN_CMD: u8 = 0xBE;
-    pub const ILLEGAL_VAL: u8 = 0xC0;
-    pub const NO_PROG: u8 = 0xEC;
-}
+use nxt_protocol::opcode as opc;
+use nxt_protocol::Status;
 
 /// Protocol version 1.124 and firmware 1.31, as GETFIRMWAREVERSION reports them.
 const FIRMWARE_VERSION: [u8; 4] = [0x7C, 0x01, 0x1F, 0x01];
@@ -43,23 +37,26 @@ impl Firmware {
             return None;
         }
         let ty = telegram[0];
-        if !matches!(ty, 0x00 | 0x01 | 0x80 | 0x81) {
+        if !matches!(
+            ty,
+            opc::DIRECT | opc::SYSTEM | opc::DIRECT_NO_REPLY | opc::SYSTEM_NO_REPLY
+        ) {
             // 0x02 only feeds a running program's mailbox, and no program runs.
             return None;
         }
         let mut p = Packet { b: [0; 128] };
         p.b[..telegram.len()].copy_from_slice(telegram);
         let op = telegram[1];
-        let (status, payload) = if ty & 0x01 == 0 {
+        let (status, payload) = if ty & opc::SYSTEM == 0 {
             self.direct(op, &p)
         } else {
             self.system(op, &p, telegram.len(), iface)
         };
-        if ty & 0x80 != 0 {
+        if ty & opc::NO_REPLY_FLAG != 0 {
             return None;
         }
         let mut reply = Vec::with_capacity(3 + payload.len());
-        reply.extend_from_slice(&[0x02, op, status]);
+        reply.extend_from_slice(&[opc::REPLY, op, status]);
         reply.extend_from_slice(&payload);
         Some(reply)
     }
@@ -67,70 +64,75 @@ impl Firmware {
     fn direct(&mut self, op: u8, p: &Packet) -> (u8, Vec<u8>) {
         let b = &p.b;
         match op {
-            0x00 | 0x02 => (st::ILLEGAL_VAL, vec![]), // no such file
-            0x01 => (st::NO_PROG, vec![]),
-            0x03 => {
+            opc::START_PROGRAM | opc::PLAY_SOUND_FILE => (Status::OUT_OF_RANGE.0, vec![]), // no such file
+            opc::STOP_PROGRAM => (Status::NO_PROGRAM.0, vec![]),
+            opc::PLAY_TONE => {
                 let (freq, ms) = (u16_at(b, 2), u16_at(b, 4));
                 tracing::info!(
                     freq_hz = freq.clamp(220, 14080),
                     duration_ms = ms,
                     "play tone"
                 );
-                (st::OK, vec![])
+                (Status::SUCCESS.0, vec![])
             }
-            0x04 => self.set_output_state(b),
-            0x05 => {
+            opc::SET_OUTPUT_STATE => self.set_output_state(b),
+            opc::SET_INPUT_MODE => {
                 let port = usize::from(b[2]);
                 if port >= 4 {
-                    return (st::ILLEGAL_VAL, vec![]);
+                    return (Status::OUT_OF_RANGE.0, vec![]);
                 }
                 self.input.set_mode(port, b[3], b[4]);
-                (st::OK, vec![])
+                (Status::SUCCESS.0, vec![])
             }
-            0x06 => self.get_output_state(b[2]),
-            0x07 => self.get_input_values(b[2]),
-            0x08 => {
+            opc::GET_OUTPUT_STATE => self.get_output_state(b[2]),
+            opc::GET_INPUT_VALUES => self.get_input_values(b[2]),
+            opc::RESET_INPUT_SCALED_VALUE => {
                 let port = usize::from(b[2]);
                 if port >= 4 {
-                    return (st::ILLEGAL_VAL, vec![]);
+                    return (Status::OUT_OF_RANGE.0, vec![]);
                 }
                 self.input.reset_scaled(port);
-                (st::OK, vec![])
+                (Status::SUCCESS.0, vec![])
             }
-            0x09 => (st::NO_PROG, vec![]),
-            0x0A => {
+            opc::MESSAGE_WRITE => (Status::NO_PROGRAM.0, vec![]),
+            opc::RESET_MOTOR_POSITION => {
                 let Some(m) = self.output.motors.get_mut(usize::from(b[2])) else {
-                    return (st::ILLEGAL_VAL, vec![]);
+                    return (Status::OUT_OF_RANGE.0, vec![]);
                 };
                 m.flags |= if b[3] != 0 {
                     UPDATE_RESET_BLOCK_COUNT
                 } else {
                     UPDATE_RESET_ROTATION_COUNT
                 };
-                (st::OK, vec![])
+                (Status::SUCCESS.0, vec![])
             }
-            0x0B => (st::OK, self.ui.battery_mv.to_le_bytes().to_vec()),
-            0x0C => {
+            opc::GET_BATTERY_LEVEL => {
+                (Status::SUCCESS.0, self.ui.battery_mv.to_le_bytes().to_vec())
+            }
+            opc::STOP_SOUND_PLAYBACK => {
                 tracing::info!("stop sound playback");
-                (st::OK, vec![])
+                (Status::SUCCESS.0, vec![])
             }
-            0x0D => {
+            opc::KEEP_ALIVE => {
                 self.ui.reset_sleep_timer();
-                (st::OK, self.ui.sleep_timeout_ms().to_le_bytes().to_vec())
+                (
+                    Status::SUCCESS.0,
+                    self.ui.sleep_timeout_ms().to_le_bytes().to_vec(),
+                )
             }
-            0x0E => self.ls_get_status(b[2]),
-            0x0F => self.ls_write(b),
-            0x10 => self.ls_read(b[2]),
-            0x11 => (st::NO_PROG, vec![0; 20]),
-            0x13 => (st::NO_PROG, vec![0; 61]),
-            0x21 => {
+            opc::LS_GET_STATUS => self.ls_get_status(b[2]),
+            opc::LS_WRITE => self.ls_write(b),
+            opc::LS_READ => self.ls_read(b[2]),
+            opc::GET_CURRENT_PROGRAM_NAME => (Status::NO_PROGRAM.0, vec![0; 20]),
+            opc::MESSAGE_READ => (Status::NO_PROGRAM.0, vec![0; 61]),
+            opc::UPDATE_RESET_COUNT => {
                 let Some(m) = self.output.motors.get_mut(usize::from(b[2])) else {
-                    return (st::ILLEGAL_VAL, vec![]);
+                    return (Status::OUT_OF_RANGE.0, vec![]);
                 };
                 m.flags |= UPDATE_RESET_COUNT;
-                (st::OK, vec![])
+                (Status::SUCCESS.0, vec![])
             }
-            _ => (st::UNKNOWN_CMD, vec![]),
+            _ => (Status::UNKNOWN_COMMAND.0, vec![]),
         }
     }
 
@@ -141,7 +143,7 @@ impl Firmware {
             1 => &[1],
             2 => &[2],
             0xFF => &[0, 1, 2],
-            _ => return (st::ILLEGAL_VAL, vec![]),
+            _ => return (Status::OUT_OF_RANGE.0, vec![]),
         };
         for &i in ports {
             let m = &mut self.output.motors[i];
@@ -153,12 +155,12 @@ impl Firmware {
             m.tacho_limit = u32_at(b, 8);
             m.flags |= UPDATE_MODE | UPDATE_SPEED | UPDATE_TACHO_LIMIT;
         }
-        (st::OK, vec![])
+        (Status::SUCCESS.0, vec![])
     }
 
     fn get_output_state(&self, port: u8) -> (u8, Vec<u8>) {
         let Some(m) = self.output.motors.get(usize::from(port)) else {
-            return (st::ILLEGAL_VAL, vec![0; 22]);
+            return (Status::OUT_OF_RANGE.0, vec![0; 22]);
         };
         let mut v = vec![
             port,
@@ -172,12 +174,12 @@ impl Firmware {
         v.extend_from_slice(&m.tacho_count.to_le_bytes());
         v.extend_from_slice(&m.block_count.to_le_bytes());
         v.extend_from_slice(&m.rotation_count.to_le_bytes());
-        (st::OK, v)
+        (Status::SUCCESS.0, v)
     }
 
     fn get_input_values(&self, port: u8) -> (u8, Vec<u8>) {
         let Some(p) = self.input.ports.get(usize::from(port)) else {
-            return (st::ILLEGAL_VAL, vec![0; 13]);
+            return (Status::OUT_OF_RANGE.0, vec![0; 13]);
         };
         let valid = u8::from(p.invalid_data & 1 == 0);
         let mut v = vec![port, valid, 0, p.sensor_type, p.sensor_mode];
@@ -186,13 +188,13 @@ impl Firmware {
         v.extend_from_slice(&p.sensor_value.to_le_bytes());
         // The firmware copies the normalized value into the "calibrated" field.
         v.extend_from_slice(&p.sensor_raw.to_le_bytes());
-        (st::OK, v)
+        (Status::SUCCESS.0, v)
     }
 
     fn ls_get_status(&self, port: u8) -> (u8, Vec<u8>) {
         let port = usize::from(port);
         if port >= 4 {
-            return (st::ILLEGAL_VAL, vec![]);
+            return (Status::OUT_OF_RANGE.0, vec![]);
         }
         let status = self.lowspeed.status(port, &self.input);
         (status, vec![self.lowspeed.bytes_ready(port)])
@@ -201,7 +203,7 @@ impl Firmware {
     fn ls_write(&mut self, b: &[u8]) -> (u8, Vec<u8>) {
         let port = usize::from(b[2]);
         if port >= 4 {
-            return (st::ILLEGAL_VAL, vec![]);
+            return (Status::OUT_OF_RANGE.0, vec![]);
         }
         let (tx_len, rx) = (usize::from(b[3]), b[4]);
         let tx = &b[5..(5 + tx_len).min(b.len())];
@@ -214,11 +216,11 @@ impl Firmware {
     fn ls_read(&mut self, port: u8) -> (u8, Vec<u8>) {
         let port = usize::from(port);
         if port >= 4 {
-            return (st::ILLEGAL_VAL, vec![]);
+            return (Status::OUT_OF_RANGE.0, vec![]);
         }
         let (status, count, data) = self.lowspeed.read(port, &self.input);
         let mut v = vec![count];
-        if status == st::OK {
+        if status == Status::SUCCESS.0 {
             v.extend_from_slice(&data);
             v.resize(17, 0);
         } else {
@@ -230,8 +232,8 @@ impl Firmware {
     fn system(&mut self, op: u8, p: &Packet, len: usize, iface: Interface) -> (u8, Vec<u8>) {
         let b = &p.b;
         match op {
-            0x88 => (st::OK, FIRMWARE_VERSION.to_vec()),
-            0x9B => {
+            opc::GET_FIRMWARE_VERSION => (Status::SUCCESS.0, FIRMWARE_VERSION.to_vec()),
+            opc::GET_DEVICE_INFO => {
                 let mut v = vec![0u8; 15];
                 let n = self.name.len().min(14);
                 v[..n].copy_from_slice(&self.name[..n]);
@@ -239,38 +241,38 @@ impl Firmware {
                 v.push(0);
                 v.extend_from_slice(&[0; 4]); // link quality
                 v.extend_from_slice(&self.loader.free_user_flash().to_le_bytes());
-                (st::OK, v)
+                (Status::SUCCESS.0, v)
             }
-            0x9A => {
+            opc::loader::BT_GET_ADDRESS => {
                 // BTGETADR: the 7 address bytes GETDEVICEINFO carries.
                 let mut v = self.bt_address.to_vec();
                 v.push(0);
-                (st::OK, v)
+                (Status::SUCCESS.0, v)
             }
-            0x98 => {
+            opc::loader::SET_BRICK_NAME => {
                 let raw = &b[2..17];
                 let end = raw.iter().position(|&c| c == 0).unwrap_or(raw.len());
                 self.name = raw[..end].to_vec();
-                (st::OK, vec![])
+                (Status::SUCCESS.0, vec![])
             }
-            0x90 => self.find_first(b),
-            0x91 => self.find_next(),
-            0x92 => {
+            opc::FIND_FIRST_MODULE => self.find_first(b),
+            opc::FIND_NEXT_MODULE => self.find_next(),
+            opc::CLOSE_MODULE_HANDLE => {
                 self.search = None;
-                (st::OK, vec![0])
+                (Status::SUCCESS.0, vec![0])
             }
-            0x94 => self.read_iomap(b, iface),
-            0x95 => self.write_iomap(b),
+            opc::READ_IO_MAP => self.read_iomap(b, iface),
+            opc::WRITE_IO_MAP => self.write_iomap(b),
             op => self
                 .loader
                 .answer(op, b, len, iface)
-                .unwrap_or((st::UNKNOWN_CMD, vec![])),
+                .unwrap_or((Status::UNKNOWN_COMMAND.0, vec![])),
         }
     }
 
     fn find_first(&mut self, b: &[u8]) -> (u8, Vec<u8>) {
         if self.search.is_some() {
-            return (iomap::status::NO_MORE_HANDLES, vec![0; 31]);
+            return (Status::NO_MORE_HANDLES.0, vec![0; 31]);
         }
         let raw = &b[2..22];
         let end = raw.iter().position(|&c| c == 0).unwrap_or(raw.len());
@@ -280,7 +282,7 @@ impl Firmware {
 
     fn find_next(&mut self) -> (u8, Vec<u8>) {
         let Some((pattern, from)) = self.search.clone() else {
-            return (iomap::status::ILLEGAL_HANDLE, vec![0; 31]);
+            return (Status::ILLEGAL_HANDLE.0, vec![0; 31]);
         };
         let hit = MODULES
             .iter()
@@ -289,7 +291,7 @@ impl Firmware {
             .find(|(_, m)| iomap::matches(&pattern, m.name));
         let Some((i, m)) = hit else {
             self.search = None;
-            return (iomap::status::MODULE_NOT_FOUND, vec![0; 31]);
+            return (Status::MODULE_NOT_FOUND.0, vec![0; 31]);
         };
         self.search = Some((pattern, i + 1));
         let mut v = vec![0u8]; // handle: always 0
@@ -299,7 +301,7 @@ impl Firmware {
         v.extend_from_slice(&m.id.to_le_bytes());
         v.extend_from_slice(&0u32.to_le_bytes()); // module size: always 0
         v.extend_from_slice(&m.size.to_le_bytes());
-        (st::OK, v)
+        (Status::SUCCESS.0, v)
     }
 
     /// The bytes of a module's IO map, for the modules this emulation keeps.
@@ -326,13 +328,13 @@ impl Firmware {
         let n = usize::from(u16_at(b, 8)).min(iface.max_iomap_read());
         let mut v = id.to_le_bytes().to_vec();
         let status = match iomap::module(id) {
-            None => iomap::status::MODULE_NOT_FOUND,
-            Some(m) if offset + n > usize::from(m.size) => iomap::status::OUT_OF_BOUNDARY,
+            None => Status::MODULE_NOT_FOUND.0,
+            Some(m) if offset + n > usize::from(m.size) => Status::OUT_OF_BOUNDARY.0,
             Some(m) => {
                 let bytes = self.iomap_bytes(id, usize::from(m.size));
                 v.extend_from_slice(&(n as u16).to_le_bytes());
                 v.extend_from_slice(&bytes[offset..offset + n]);
-                return (st::OK, v);
+                return (Status::SUCCESS.0, v);
             }
         };
         v.extend_from_slice(&0u16.to_le_bytes());
@@ -348,8 +350,8 @@ impl Firmware {
         let n = usize::from(u16_at(b, 8));
         let mut v = id.to_le_bytes().to_vec();
         let status = match iomap::module(id) {
-            None => iomap::status::MODULE_NOT_FOUND,
-            Some(m) if offset + n > usize::from(m.size) => iomap::status::OUT_OF_BOUNDARY,
+            None => Status::MODULE_NOT_FOUND.0,
+            Some(m) if offset + n > usize::from(m.size) => Status::OUT_OF_BOUNDARY.0,
             Some(m) => {
                 let mut bytes = self.iomap_bytes(id, usize::from(m.size));
                 for (i, byte) in bytes[offset..offset + n].iter_mut().enumerate() {
@@ -357,7 +359,7 @@ impl Firmware {
                 }
                 self.apply_iomap(id, &bytes);
                 v.extend_from_slice(&(n as u16).to_le_bytes());
-                return (st::OK, v);
+                return (Status::SUCCESS.0, v);
             }
         };
         v.extend_from_slice(&0u16.to_le_bytes());

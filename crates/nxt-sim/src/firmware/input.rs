@@ -3,37 +3,40 @@
 //! change), ADC samples every 2 ms, the touch threshold (pressed when raw ≤ 460) and the value
 //! modes. Raw values come from the world through [`super::Plant`]. Key type: [`Input`].
 
+use nxt_protocol::enums::{SensorMode, SensorType};
+
+// The sensor types and modes as bytes, for matching on the IO map's fields.
 /// Sensor type NO_SENSOR.
-pub const NO_SENSOR: u8 = 0x00;
+pub const NO_SENSOR: u8 = SensorType::NO_SENSOR.0;
 /// Sensor type SWITCH (touch).
-pub const SWITCH: u8 = 0x01;
+pub const SWITCH: u8 = SensorType::SWITCH.0;
 /// Sensor type ANGLE (RCX rotation).
-pub const ANGLE: u8 = 0x04;
+pub const ANGLE: u8 = SensorType::ANGLE.0;
 /// Sensor type SOUND_DB.
-pub const SOUND_DB: u8 = 0x07;
+pub const SOUND_DB: u8 = SensorType::SOUND_DB.0;
 /// Sensor type SOUND_DBA.
-pub const SOUND_DBA: u8 = 0x08;
+pub const SOUND_DBA: u8 = SensorType::SOUND_DBA.0;
 /// Sensor type LOWSPEED (I²C).
-pub const LOWSPEED: u8 = 0x0A;
+pub const LOWSPEED: u8 = SensorType::LOWSPEED.0;
 /// Sensor type LOWSPEED_9V (I²C with 9 V: the ultrasonic sensor).
-pub const LOWSPEED_9V: u8 = 0x0B;
+pub const LOWSPEED_9V: u8 = SensorType::LOWSPEED_9V.0;
 /// Sensor type HIGHSPEED (RS-485).
-pub const HIGHSPEED: u8 = 0x0C;
+pub const HIGHSPEED: u8 = SensorType::HIGHSPEED.0;
 /// First color sensor type.
-pub const COLORFULL: u8 = 0x0D;
+pub const COLORFULL: u8 = SensorType::COLORFULL.0;
 /// Last color sensor type.
-pub const COLOREXIT: u8 = 0x12;
+pub const COLOREXIT: u8 = SensorType::COLOREXIT.0;
 
 /// Mode RAW.
-pub const MODE_RAW: u8 = 0x00;
+pub const MODE_RAW: u8 = SensorMode::RAWMODE.0;
 /// Mode BOOLEAN.
-pub const MODE_BOOLEAN: u8 = 0x20;
+pub const MODE_BOOLEAN: u8 = SensorMode::BOOLEANMODE.0;
 /// Mode TRANSITIONCNT (edges).
-pub const MODE_TRANSITION: u8 = 0x40;
+pub const MODE_TRANSITION: u8 = SensorMode::TRANSITIONCNTMODE.0;
 /// Mode PERIODCOUNTER (press-release cycles).
-pub const MODE_PERIOD: u8 = 0x60;
+pub const MODE_PERIOD: u8 = SensorMode::PERIODCOUNTERMODE.0;
 /// Mode PCTFULLSCALE.
-pub const MODE_PCT: u8 = 0x80;
+pub const MODE_PCT: u8 = SensorMode::PCTFULLSCALEMODE.0;
 
 /// Size of the Input IO map: 4 × 20-byte input records, then 4 × 84-byte color records.
 pub const IOMAP_SIZE: usize = 416;
@@ -231,7 +234,7 @@ impl Port {
             self.debounce -= 1;
         }
         let edge = self.sensor_boolean != was;
-        self.sensor_value = match self.sensor_mode & 0xE0 {
+        self.sensor_value = match self.sensor_mode & SensorMode::MODE_MASK {
             MODE_BOOLEAN => i16::from(self.sensor_boolean),
             MODE_TRANSITION => self.count_if(edge),
             MODE_PERIOD => self.count_if(edge && self.sensor_boolean == 0),
@@ -254,7 +257,7 @@ impl Port {
     /// The touch threshold: slope 0 is one hard threshold; slope s flips on a change of more
     /// than s between consecutive samples (falling = pressed) and keeps the state otherwise.
     fn boolean(&self, raw: u16, was: u8) -> u8 {
-        let slope = u16::from(self.sensor_mode & 0x1F);
+        let slope = u16::from(self.sensor_mode & SensorMode::SLOPE_MASK);
         if slope == 0 {
             if raw <= PRESSED_THRESHOLD {
                 1

@@ -106,18 +106,6 @@ pub fn matches(pattern: &str, name: &str) -> bool {
     go(pattern.as_bytes(), name.as_bytes())
 }
 
-/// The loader's error codes used here.
-pub mod status {
-    /// No more search handles.
-    pub const NO_MORE_HANDLES: u8 = 0x81;
-    /// Module not found / no more matches.
-    pub const MODULE_NOT_FOUND: u8 = 0x90;
-    /// Offset plus count past the IO map.
-    pub const OUT_OF_BOUNDARY: u8 = 0x91;
-    /// No open search.
-    pub const ILLEGAL_HANDLE: u8 = 0x93;
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

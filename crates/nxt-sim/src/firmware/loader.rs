@@ -30,43 +30,8 @@
 
 use super::Interface;
 
-/// Loader status codes (the high byte of the firmware's loader status).
-pub mod status {
-    /// Success.
-    pub const SUCCESS: u8 = 0x00;
-    /// All 16 handles are in use.
-    pub const NO_MORE_HANDLES: u8 = 0x81;
-    /// The file is larger than the free flash.
-    pub const NO_SPACE: u8 = 0x82;
-    /// The file table is full.
-    pub const NO_MORE_FILES: u8 = 0x83;
-    /// A WRITE went past the declared file size.
-    pub const EOF_EXPECTED: u8 = 0x84;
-    /// A READ reached the end of the file.
-    pub const END_OF_FILE: u8 = 0x85;
-    /// No file of that name (or no further match).
-    pub const FILE_NOT_FOUND: u8 = 0x87;
-    /// CLOSE of a handle that is not open.
-    pub const HANDLE_ALREADY_CLOSED: u8 = 0x88;
-    /// POLL asked for more bytes than a reply can carry.
-    pub const UNDEFINED_ERROR: u8 = 0x8A;
-    /// The file is open on another handle.
-    pub const FILE_IS_BUSY: u8 = 0x8B;
-    /// All 4 write buffers are in use.
-    pub const NO_WRITE_BUFFERS: u8 = 0x8C;
-    /// OPEN APPEND DATA on a file that is not a data file.
-    pub const APPEND_NOT_POSSIBLE: u8 = 0x8D;
-    /// OPEN APPEND DATA on a data file with no room left.
-    pub const FILE_IS_FULL: u8 = 0x8E;
-    /// OPEN WRITE of a name that exists or is being written.
-    pub const FILE_EXISTS: u8 = 0x8F;
-    /// A name longer than 19 characters, or a program name for a data file.
-    pub const ILLEGAL_FILE_NAME: u8 = 0x92;
-    /// The handle is not open for this operation.
-    pub const ILLEGAL_HANDLE: u8 = 0x93;
-}
-
-use status as ls;
+use nxt_protocol::opcode::loader as op;
+use nxt_protocol::Status;
 
 /// Handles in the firmware's handle table (`MAX_HANDLES`).
 pub const MAX_HANDLES: usize = 16;
@@ -245,29 +210,29 @@ impl Loader {
         iface: Interface,
     ) -> Option<Answer> {
         let a = match op {
-            0x80 => self.open_read(name_field(b)),
-            0x81 => self.open_write(name_field(b), u32_at(b, 22), Kind::System),
-            0x82 => self.read(b[2], u16_at(b, 3), iface),
-            0x83 => self.write(b[2], &b[3..], len),
-            0x84 => self.close(b[2]),
-            0x85 => self.delete(b),
-            0x86 => self.find_first(name_field(b)),
-            0x87 => self.find_next(b[2]),
-            0x89 => self.open_write(name_field(b), u32_at(b, 22), Kind::System),
-            0x8B => {
+            op::OPEN_READ => self.open_read(name_field(b)),
+            op::OPEN_WRITE => self.open_write(name_field(b), u32_at(b, 22), Kind::System),
+            op::READ => self.read(b[2], u16_at(b, 3), iface),
+            op::WRITE => self.write(b[2], &b[3..], len),
+            op::CLOSE => self.close(b[2]),
+            op::DELETE => self.delete(b),
+            op::FIND_FIRST => self.find_first(name_field(b)),
+            op::FIND_NEXT => self.find_next(b[2]),
+            op::OPEN_WRITE_LINEAR => self.open_write(name_field(b), u32_at(b, 22), Kind::System),
+            op::OPEN_WRITE_DATA => {
                 if is_program_name(b) {
-                    (ls::ILLEGAL_FILE_NAME, vec![0])
+                    (Status::ILLEGAL_FILE_NAME.0, vec![0])
                 } else {
                     self.open_write(name_field(b), u32_at(b, 22), Kind::Data)
                 }
             }
-            0x8C => self.open_append(name_field(b)),
-            0xA0 => {
+            op::OPEN_APPEND_DATA => self.open_append(name_field(b)),
+            op::DELETE_USER_FLASH => {
                 self.delete_all();
-                (ls::SUCCESS, vec![])
+                (Status::SUCCESS.0, vec![])
             }
-            0xA1 => (ls::SUCCESS, vec![b[2], 0]),
-            0xA2 => poll(b[2], b[3], iface),
+            op::POLL_COMMAND_LENGTH => (Status::SUCCESS.0, vec![b[2], 0]),
+            op::POLL_COMMAND => poll(b[2], b[3], iface),
             _ => return None,
         };
         Some(a)
@@ -308,20 +273,20 @@ impl Loader {
     /// returned with the status so the caller can free it.
     fn find(&mut self, name: &[u8], what: Use) -> Result<(u8, usize), (u8, u8)> {
         let Some(h) = self.take_handle(what, Pattern::parse(name)) else {
-            return Err((ls::NO_MORE_HANDLES, 0));
+            return Err((Status::NO_MORE_HANDLES.0, 0));
         };
         if name.len() > MAX_NAME_LEN {
-            return Err((ls::ILLEGAL_FILE_NAME, h));
+            return Err((Status::ILLEGAL_FILE_NAME.0, h));
         }
         match self.next_match(h) {
             Some(i) => Ok((h, i)),
-            None => Err((ls::FILE_NOT_FOUND, h)),
+            None => Err((Status::FILE_NOT_FOUND.0, h)),
         }
     }
 
     /// Free a handle an error left taken (not for NO_MORE_HANDLES, which took none).
     fn drop_on_error(&mut self, st: u8, h: u8) {
-        if st != ls::NO_MORE_HANDLES {
+        if st != Status::NO_MORE_HANDLES.0 {
             self.free_handle(h);
         }
     }
@@ -330,11 +295,11 @@ impl Loader {
         match self.find(name, Use::Reading { pos: 0 }) {
             Ok((h, i)) if self.files[i].size > 0 => {
                 let n = self.files[i].data_size;
-                (ls::SUCCESS, with_u32(h, n))
+                (Status::SUCCESS.0, with_u32(h, n))
             }
             Ok((h, _)) => {
                 self.free_handle(h);
-                (ls::FILE_NOT_FOUND, with_u32(0, 0))
+                (Status::FILE_NOT_FOUND.0, with_u32(0, 0))
             }
             Err((st, h)) => {
                 self.drop_on_error(st, h);
@@ -345,7 +310,7 @@ impl Loader {
 
     fn find_first(&mut self, pattern: &[u8]) -> Answer {
         match self.find(pattern, Use::Searching) {
-            Ok((h, i)) => (ls::SUCCESS, self.found(h, i)),
+            Ok((h, i)) => (Status::SUCCESS.0, self.found(h, i)),
             Err((st, h)) => {
                 self.drop_on_error(st, h);
                 (st, not_found(h))
@@ -358,14 +323,14 @@ impl Loader {
     fn find_next(&mut self, h: u8) -> Answer {
         let Some(e) = self.handles.get(usize::from(h)) else {
             // The firmware indexes past its table here; say what that handle is.
-            return (ls::ILLEGAL_HANDLE, not_found(h));
+            return (Status::ILLEGAL_HANDLE.0, not_found(h));
         };
         if !matches!(e.what, Use::Searching) {
-            return (ls::FILE_NOT_FOUND, not_found(h));
+            return (Status::FILE_NOT_FOUND.0, not_found(h));
         }
         match self.next_match(h) {
-            Some(i) => (ls::SUCCESS, self.found(h, i)),
-            None => (ls::FILE_NOT_FOUND, not_found(h)),
+            Some(i) => (Status::SUCCESS.0, self.found(h, i)),
+            None => (Status::FILE_NOT_FOUND.0, not_found(h)),
         }
     }
 
@@ -383,7 +348,7 @@ impl Loader {
         let (st, h) = match self.create(name, size, kind) {
             Ok(h) => {
                 self.reported_free = self.live_free();
-                (ls::SUCCESS, h)
+                (Status::SUCCESS.0, h)
             }
             Err((st, h)) => {
                 self.drop_on_error(st, h);
@@ -395,8 +360,8 @@ impl Loader {
 
     fn create(&mut self, name: &[u8], size: u32, kind: Kind) -> Result<u8, (u8, u8)> {
         let h = match self.find(name, Use::Lookup) {
-            Ok((h, _)) => return Err((ls::FILE_EXISTS, h)),
-            Err((ls::FILE_NOT_FOUND, h)) => h,
+            Ok((h, _)) => return Err((Status::FILE_EXISTS.0, h)),
+            Err((status, h)) if status == Status::FILE_NOT_FOUND.0 => h,
             Err(e) => return Err(e),
         };
         let upper_name = upper(name);
@@ -416,17 +381,17 @@ impl Loader {
                     .is_some_and(|i| upper(&self.files[i].name) == upper_name)
         });
         if same_name {
-            return Err((ls::FILE_EXISTS, h));
+            return Err((Status::FILE_EXISTS.0, h));
         }
         let pending_system = downloads().filter(|d| d.kind == Kind::System).count();
         if self.files.len() + pending_system >= MAX_FILES {
-            return Err((ls::NO_MORE_FILES, h));
+            return Err((Status::NO_MORE_FILES.0, h));
         }
         if downloads().count() >= MAX_WRITE_BUFFERS {
-            return Err((ls::NO_WRITE_BUFFERS, h));
+            return Err((Status::NO_WRITE_BUFFERS.0, h));
         }
         if size > self.live_free() {
-            return Err((ls::NO_SPACE, h));
+            return Err((Status::NO_SPACE.0, h));
         }
         let file = File {
             name: name.to_vec(),
@@ -482,17 +447,17 @@ impl Loader {
             .any(|e| matches!(e.what, Use::Writing(_)) && e.file == Some(i));
         let f = &self.files[i];
         let st = if busy {
-            ls::FILE_IS_BUSY
+            Status::FILE_IS_BUSY.0
         } else if f.kind != Kind::Data {
-            ls::APPEND_NOT_POSSIBLE
+            Status::APPEND_NOT_POSSIBLE.0
         } else if f.size <= f.data_size {
-            ls::FILE_IS_FULL
+            Status::FILE_IS_FULL.0
         } else if self.download_count() >= MAX_WRITE_BUFFERS {
-            ls::NO_WRITE_BUFFERS
+            Status::NO_WRITE_BUFFERS.0
         } else {
-            ls::SUCCESS
+            Status::SUCCESS.0
         };
-        if st != ls::SUCCESS {
+        if st != Status::SUCCESS.0 {
             self.free_handle(h);
             return (st, with_u32(h, 0));
         }
@@ -505,7 +470,7 @@ impl Loader {
             overflow: false,
             pending: None,
         });
-        (ls::SUCCESS, with_u32(h, avail))
+        (Status::SUCCESS.0, with_u32(h, avail))
     }
 
     fn download_count(&self) -> usize {
@@ -524,7 +489,7 @@ impl Loader {
             ..
         }) = self.handles.get_mut(usize::from(h))
         else {
-            return (ls::ILLEGAL_HANDLE, with_u16(h, 0));
+            return (Status::ILLEGAL_HANDLE.0, with_u16(h, 0));
         };
         let mut n = want as u32;
         if n > d.remaining {
@@ -543,9 +508,9 @@ impl Loader {
             (None, None) => {}
         }
         let st = if d.overflow {
-            ls::EOF_EXPECTED
+            Status::EOF_EXPECTED.0
         } else {
-            ls::SUCCESS
+            Status::SUCCESS.0
         };
         (st, with_u16(h, n as u16))
     }
@@ -565,10 +530,10 @@ impl Loader {
             ..
         }) = self.handles.get_mut(usize::from(h))
         else {
-            return (ls::ILLEGAL_HANDLE, v);
+            return (Status::ILLEGAL_HANDLE.0, v);
         };
         let Some(f) = self.files.get(*i) else {
-            return (ls::ILLEGAL_HANDLE, v);
+            return (Status::ILLEGAL_HANDLE.0, v);
         };
         let end = (f.data_size as usize).min(f.data.len());
         let from = (*pos as usize).min(end);
@@ -576,9 +541,9 @@ impl Loader {
         v[start..start + got].copy_from_slice(&f.data[from..from + got]);
         *pos += got as u32;
         let st = if got < carried {
-            ls::END_OF_FILE
+            Status::END_OF_FILE.0
         } else {
-            ls::SUCCESS
+            Status::SUCCESS.0
         };
         (st, v)
     }
@@ -587,11 +552,11 @@ impl Loader {
     fn close(&mut self, h: u8) -> Answer {
         let Some(e) = self.handles.get_mut(usize::from(h)) else {
             // Past the table: the firmware returns the handle with no error bits.
-            return (ls::SUCCESS, vec![h]);
+            return (Status::SUCCESS.0, vec![h]);
         };
         let taken = std::mem::take(e);
         match taken.what {
-            Use::Free => return (ls::HANDLE_ALREADY_CLOSED, vec![h]),
+            Use::Free => return (Status::HANDLE_ALREADY_CLOSED.0, vec![h]),
             Use::Writing(d) => match (d.kind, d.pending) {
                 (Kind::Data, _) => {
                     if let Some(f) = taken.file.and_then(|i| self.files.get_mut(i)) {
@@ -607,7 +572,7 @@ impl Loader {
             },
             _ => {}
         }
-        (ls::SUCCESS, vec![h])
+        (Status::SUCCESS.0, vec![h])
     }
 
     /// DELETE: status · the requested name as 20 bytes.
@@ -622,10 +587,10 @@ impl Loader {
                 });
                 self.free_handle(h);
                 if busy {
-                    ls::FILE_IS_BUSY
+                    Status::FILE_IS_BUSY.0
                 } else {
                     self.remove(i);
-                    ls::SUCCESS
+                    Status::SUCCESS.0
                 }
             }
             Err((st, h)) => {
@@ -703,11 +668,11 @@ fn poll(buf: u8, n: u8, iface: Interface) -> Answer {
         Interface::Bluetooth => 121,
     };
     if n > max {
-        return (ls::UNDEFINED_ERROR, vec![buf, 0]);
+        return (Status::UNDEFINED_ERROR.0, vec![buf, 0]);
     }
     let mut v = vec![buf, 0];
     v.resize(2 + usize::from(n), 0);
-    (ls::SUCCESS, v)
+    (Status::SUCCESS.0, v)
 }
 
 /// The name field at telegram bytes 2…: up to the first NUL (it may run past 20 bytes into
@@ -804,10 +769,10 @@ mod tests {
     /// Write a whole system file and close it.
     fn put(l: &mut Loader, name: &str, data: &[u8]) {
         let r = open_write(l, 0x81, name, data.len() as u32);
-        assert_eq!(r[2], ls::SUCCESS, "open write {name}: {r:02X?}");
+        assert_eq!(r[2], Status::SUCCESS.0, "open write {name}: {r:02X?}");
         let h = r[3];
         for chunk in data.chunks(100) {
-            assert_eq!(write(l, h, chunk)[2], ls::SUCCESS);
+            assert_eq!(write(l, h, chunk)[2], Status::SUCCESS.0);
         }
         assert_eq!(ask(l, &[0x01, 0x84, h]), vec![0x02, 0x84, 0, h]);
     }
@@ -818,7 +783,7 @@ mod tests {
         let mut r = ask(l, &named(0x86, pattern, &[]));
         assert_eq!(r.len(), 28);
         let h = r[3];
-        while r[2] == ls::SUCCESS {
+        while r[2] == Status::SUCCESS.0 {
             let name = r[4..24].iter().take_while(|&&c| c != 0).map(|&c| c as char);
             let size = u32::from_le_bytes([r[24], r[25], r[26], r[27]]);
             out.push((name.collect(), size));
@@ -826,7 +791,7 @@ mod tests {
             assert_eq!(r.len(), 28);
         }
         if !out.is_empty() {
-            assert_eq!(ask(l, &[0x01, 0x84, h])[2], ls::SUCCESS);
+            assert_eq!(ask(l, &[0x01, 0x84, h])[2], Status::SUCCESS.0);
         }
         out
     }
