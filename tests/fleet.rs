@@ -527,3 +527,114 @@ fn relearn_of_a_fleet_reproduces_each_bricks_or_the_shared_q_json() {
         }
     }
 }
+
+/// `nxt-learn relearn --trace FLEET_DIR`, expected to fail: its stderr.
+fn relearn_refused(dir: &Path) -> String {
+    let out = nxt()
+        .args(["relearn", "--json", "--trace"])
+        .arg(dir)
+        .assert()
+        .failure();
+    let err = String::from_utf8_lossy(&out.get_output().stderr).to_string();
+    assert!(!err.contains("panicked"), "{err}");
+    err
+}
+
+#[test]
+fn a_resumed_shared_fleet_relearns_its_q_json_byte_for_byte() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("f");
+    // Stopped at 120 steps a brick, then resumed to 200: two sessions, every brick in both.
+    nxt()
+        .args(["--task", "wander2", "--speed", "max", "--steps", "120"])
+        .args(["--seed", "5", "--share", "experience"])
+        .args([
+            "--port",
+            SIM_B,
+            "--port",
+            SIM_B,
+            "--port",
+            "sim",
+            "--run-dir",
+        ])
+        .arg(&dir)
+        .assert()
+        .success();
+    nxt()
+        .args(["--speed", "max", "--steps", "200", "--resume"])
+        .arg(&dir)
+        .assert()
+        .success();
+    let text = std::fs::read_to_string(dir.join("sessions.jsonl")).unwrap();
+    let sessions: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(sessions.len(), 2, "{text}");
+    assert_eq!(sessions[1]["agent_steps"], 360, "{text}");
+    assert_eq!(sessions[1]["bricks"][0]["trace"], "trace.resume-120.jsonl");
+    let done = relearn_fleet(&dir);
+    assert_eq!(done.len(), 1);
+    assert_eq!(done[0]["updates"], 600);
+    assert_eq!(done[0]["same"], true, "{}", done[0]);
+
+    // Without the record, or with its last session cut off, the turns cannot be ordered:
+    // refused with what is missing, not relearned into some other table.
+    let record = dir.join("sessions.jsonl");
+    let first = format!("{}\n", text.lines().next().unwrap());
+    std::fs::write(&record, &first).unwrap();
+    let err = relearn_refused(&dir);
+    assert!(
+        err.contains("trace.resume-120.jsonl was recorded in no session"),
+        "{err}"
+    );
+    std::fs::write(&record, &text[..text.len() - 30]).unwrap();
+    let err = relearn_refused(&dir);
+    assert!(err.contains("line 2 is damaged"), "{err}");
+    std::fs::remove_file(&record).unwrap();
+    let err = relearn_refused(&dir);
+    assert!(err.contains("sessions.jsonl is missing"), "{err}");
+    // A trace whose turns were cut short does not add up.
+    std::fs::write(&record, &text).unwrap();
+    let trace = dir.join("sim").join("trace.jsonl");
+    let lines: Vec<String> = std::fs::read_to_string(&trace)
+        .unwrap()
+        .lines()
+        .map(String::from)
+        .collect();
+    std::fs::write(&trace, lines[..lines.len() / 2].join("\n") + "\n").unwrap();
+    let err = relearn_refused(&dir);
+    assert!(err.contains("a trace is"), "{err}");
+}
+
+#[test]
+fn a_shared_fleet_with_a_brick_that_left_and_came_back_relearns_byte_for_byte() {
+    // The lost brick's second session runs alone, after the others finished, from the agent
+    // the last of them saved.
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("f");
+    fleet(
+        &dir,
+        &[
+            "--share",
+            "experience",
+            "--brick-fault",
+            "2:disconnect@20000",
+            "--reconnect-tries",
+            "0",
+        ],
+    )
+    .code(2);
+    nxt()
+        .args(["--speed", "max", "--resume"])
+        .arg(&dir)
+        .assert()
+        .success();
+    let text = std::fs::read_to_string(dir.join("sessions.jsonl")).unwrap();
+    let second: serde_json::Value = serde_json::from_str(text.lines().nth(1).unwrap()).unwrap();
+    assert_eq!(second["bricks"].as_array().unwrap().len(), 1, "{text}");
+    assert_eq!(second["bricks"][0]["name"], "sim-scenario-b-2");
+    let done = relearn_fleet(&dir);
+    assert_eq!(done[0]["updates"], 600);
+    assert_eq!(done[0]["same"], true, "{}", done[0]);
+}

@@ -31,6 +31,7 @@ use crate::task::Task;
 
 pub mod keys;
 pub mod relearn;
+pub mod sessions;
 pub mod status;
 
 /// The fleet file's name in a fleet directory.
@@ -317,6 +318,7 @@ pub fn learn(base: RunConfig, opts: &FleetOptions) -> anyhow::Result<FleetOutcom
         bricks: bricks.clone(),
     };
     file.write(&dir)?;
+    sessions::append(&dir, &[], sessions::first_session(&file))?;
     let shared = match opts.share {
         Share::None => None,
         Share::Experience => Some(SharedAgent::new(
@@ -616,19 +618,23 @@ pub fn resume(
 ) -> anyhow::Result<FleetOutcome> {
     let file = FleetFile::read(dir)?;
     let mut todo = Vec::new();
-    let mut newest: Option<Agent> = None;
+    let mut starts = Vec::new();
+    let mut newest: Option<(Agent, String)> = None;
     for b in &file.bricks {
         let bdir = dir.join(&b.name);
         let cp: Checkpoint<Agent> = Checkpoint::load(&bdir)
             .with_context(|| format!("cannot resume brick {} ({})", b.name, bdir.display()))?;
         if file.share == Share::Experience
-            && newest.as_ref().is_none_or(|a| cp.agent.steps() > a.steps())
+            && newest
+                .as_ref()
+                .is_none_or(|(a, _)| cp.agent.steps() > a.steps())
         {
-            newest = Some(cp.agent.clone());
+            newest = Some((cp.agent.clone(), b.name.clone()));
         }
         let more = base.steps.is_some_and(|s| s > cp.step);
         if !cp.finished || more {
             todo.push(b.clone());
+            starts.push(cp.step);
         }
     }
     if todo.is_empty() {
@@ -637,6 +643,27 @@ pub fn resume(
             dir.display()
         );
     }
+    // Written before any brick runs: a session cut short is still on record, so the turns
+    // of every segment it left can be placed.
+    if let Some(earlier) = sessions::before_resume(dir, &file)? {
+        let next = sessions::Session {
+            session: 0,
+            ordered: base.speed == Speed::Max,
+            agent_steps: newest.as_ref().map_or(0, |(a, _)| a.steps()),
+            agent_from: newest.as_ref().map(|(_, name)| name.clone()),
+            bricks: todo
+                .iter()
+                .zip(&starts)
+                .map(|(b, &start)| sessions::SessionBrick {
+                    name: b.name.clone(),
+                    start,
+                    trace: sessions::segment_name(start),
+                })
+                .collect(),
+        };
+        sessions::append(dir, &earlier, next)?;
+    }
+    let newest = newest.map(|(a, _)| a);
     let shared = match (file.share, newest) {
         (Share::Experience, Some(a)) => {
             Some(SharedAgent::new(a, todo.len(), base.speed == Speed::Max))
