@@ -188,7 +188,8 @@ mod tests {
         assert_eq!(read(tmp.path()).unwrap_or_else(|e| panic!("{e}")), None);
         let one = append(tmp.path(), &[], session(7)).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(one.session, 1);
-        let two = append(tmp.path(), &[one.clone()], session(2)).unwrap_or_else(|e| panic!("{e}"));
+        let two = append(tmp.path(), std::slice::from_ref(&one), session(2))
+            .unwrap_or_else(|e| panic!("{e}"));
         let back = read(tmp.path()).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(back, Some(vec![one, two.clone()]));
         assert_eq!(two.bricks[0].trace, "trace.resume-5.jsonl");
