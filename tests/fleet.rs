@@ -541,7 +541,7 @@ fn relearn_refused(dir: &Path) -> String {
 }
 
 #[test]
-fn a_resumed_shared_fleet_relearns_its_q_json_byte_for_byte() {
+fn a_resumed_shared_fleet_relearns_and_replays_its_q_json_byte_for_byte() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("f");
     // Stopped at 120 steps a brick, then resumed to 200: two sessions, every brick in both.
@@ -577,6 +577,7 @@ fn a_resumed_shared_fleet_relearns_its_q_json_byte_for_byte() {
     assert_eq!(done.len(), 1);
     assert_eq!(done[0]["updates"], 600);
     assert_eq!(done[0]["same"], true, "{}", done[0]);
+    replays_byte_for_byte(&dir, &tmp.path().join("again"), &[]);
 
     // Without the record, or with its last session cut off, the turns cannot be ordered:
     // refused with what is missing, not relearned into some other table.
@@ -594,6 +595,18 @@ fn a_resumed_shared_fleet_relearns_its_q_json_byte_for_byte() {
     std::fs::remove_file(&record).unwrap();
     let err = relearn_refused(&dir);
     assert!(err.contains("sessions.jsonl is missing"), "{err}");
+    let out = nxt()
+        .args(["--speed", "max", "--port"])
+        .arg(format!("replay:{}", dir.display()))
+        .arg("--run-dir")
+        .arg(tmp.path().join("no-record"))
+        .assert()
+        .failure();
+    let err = String::from_utf8_lossy(&out.get_output().stderr).to_string();
+    assert!(
+        err.contains("sessions.jsonl is missing") && !err.contains("panicked"),
+        "{err}"
+    );
     // A trace whose turns were cut short does not add up.
     std::fs::write(&record, &text).unwrap();
     let trace = dir.join("sim").join("trace.jsonl");
@@ -608,7 +621,7 @@ fn a_resumed_shared_fleet_relearns_its_q_json_byte_for_byte() {
 }
 
 #[test]
-fn a_shared_fleet_with_a_brick_that_left_and_came_back_relearns_byte_for_byte() {
+fn a_shared_fleet_with_a_brick_that_left_and_came_back_relearns_and_replays_byte_for_byte() {
     // The lost brick's second session runs alone, after the others finished, from the agent
     // the last of them saved.
     let tmp = tempfile::tempdir().unwrap();
@@ -636,5 +649,28 @@ fn a_shared_fleet_with_a_brick_that_left_and_came_back_relearns_byte_for_byte() 
     assert_eq!(second["bricks"][0]["name"], "sim-scenario-b-2");
     let done = relearn_fleet(&dir);
     assert_eq!(done[0]["updates"], 600);
+    assert_eq!(done[0]["same"], true, "{}", done[0]);
+    replays_byte_for_byte(&dir, &tmp.path().join("again"), &["--reconnect-tries", "0"]);
+}
+
+/// `--port replay:FLEET_DIR` into `again` gives back every brick's `q.json`, and the replay
+/// keeps a sessions record of its own that relearns to the same table.
+fn replays_byte_for_byte(dir: &Path, again: &Path, extra: &[&str]) {
+    nxt()
+        .args(extra)
+        .args(["--speed", "max", "--port"])
+        .arg(format!("replay:{}", dir.display()))
+        .arg("--run-dir")
+        .arg(again)
+        .assert()
+        .success()
+        .stderr(predicates::str::contains("parts from the recording").not());
+    for name in names(dir) {
+        assert!(
+            q(dir, &name) == q(again, &name),
+            "{name}'s q.json differs in the replay"
+        );
+    }
+    let done = relearn_fleet(again);
     assert_eq!(done[0]["same"], true, "{}", done[0]);
 }

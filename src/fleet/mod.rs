@@ -715,12 +715,6 @@ pub fn replay(from: &Path, base: RunConfig) -> anyhow::Result<FleetOutcome> {
                 from.display()
             );
         }
-        if let Some(p) = plans.iter().find(|p| p.segments.len() > 1) {
-            anyhow::bail!(
-                "{} was resumed; a shared fleet replays only an uninterrupted run (its bricks' turns across a resume are not on record)",
-                p.path.display()
-            );
-        }
         let first = &plans[0];
         let src = crate::configs::ConfigSource {
             origin: format!("the header of {}", first.path.display()),
@@ -768,6 +762,14 @@ pub fn replay(from: &Path, base: RunConfig) -> anyhow::Result<FleetOutcome> {
         ..file.clone()
     };
     out.write(&dir)?;
+    if let Some(first) = shared
+        .as_ref()
+        .filter(|_| plans.iter().any(|p| p.segments.len() > 1))
+    {
+        let first = std::sync::Arc::clone(first);
+        return replay_sessions(from, &file, &plans, base, &dir, &out, bricks, first);
+    }
+    sessions::append(&dir, &[], sessions::first_session(&out))?;
     let configs: Vec<RunConfig> = bricks
         .iter()
         .enumerate()
@@ -784,6 +786,184 @@ pub fn replay(from: &Path, base: RunConfig) -> anyhow::Result<FleetOutcome> {
         run::replay::replay(&plans[i], cfg, plans[i].recorded_steps())
     });
     finish(dir, &out, bricks, results, shared.as_deref())
+}
+
+/// The replay of a shared fleet that was resumed: session by session as `sessions.jsonl`
+/// records them, each brick's segment of a session replayed to the end the recording gives
+/// it (its planned steps, or the recorded link loss that stopped it; the first segment as a
+/// new run, a later one as a resume of the replay's own run directory), and each later
+/// session from the agent its recorded brick saved in the replay, so the agent goes through
+/// the same checkpoint round trips as the live one. A brick that ended a session by a link
+/// loss replays it with the live run's `--reconnect-tries`, which the recording does not
+/// hold.
+#[allow(clippy::too_many_arguments)]
+fn replay_sessions(
+    from: &Path,
+    file: &FleetFile,
+    plans: &[run::replay::ReplayPlan],
+    base: RunConfig,
+    dir: &Path,
+    out: &FleetFile,
+    bricks: Vec<FleetBrick>,
+    first_agent: std::sync::Arc<SharedAgent>,
+) -> anyhow::Result<FleetOutcome> {
+    let record = sessions::read(from)?.with_context(|| {
+        format!(
+            "{} was resumed, but its {} is missing: the turns across a resume cannot be put in order",
+            from.display(),
+            sessions::SESSIONS_FILE
+        )
+    })?;
+    // Each brick's (segment index, step it stops at) for every session it ran in.
+    let mut legs: Vec<Vec<(usize, usize, u64)>> = vec![Vec::new(); record.len()];
+    for (bi, (b, plan)) in file.bricks.iter().zip(plans).enumerate() {
+        for (si, seg) in plan.segments.iter().enumerate() {
+            let name = seg
+                .file
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let session = record
+                .iter()
+                .position(|s| {
+                    s.bricks
+                        .iter()
+                        .any(|sb| sb.name == b.name && sb.trace == name)
+                })
+                .with_context(|| {
+                    format!(
+                        "{} was recorded in no session of {}: the record is cut short",
+                        seg.file.display(),
+                        from.join(sessions::SESSIONS_FILE).display()
+                    )
+                })?;
+            let stop = plan.segments.get(si + 1).map_or(seg.end, |next| next.start);
+            if stop < seg.end {
+                // Its steps after the checkpoint taught the shared agent in that session, yet
+                // a replay stops the brick where it resumed.
+                anyhow::bail!(
+                    "{} recorded steps {stop} to {} after the checkpoint its resume continued from; a shared fleet's replay cannot repeat those (relearn reproduces its q.json: nxt-learn relearn --trace {})",
+                    seg.file.display(),
+                    seg.end,
+                    from.display()
+                );
+            }
+            // Run to the end the segment was planned for, so the recording ends it as it
+            // ended live (its last step, or a link lost after the agent's last turn).
+            let planned = crate::trace::read_trace(&seg.file)
+                .ok()
+                .and_then(|t| t.header.steps)
+                .unwrap_or(stop)
+                .max(stop);
+            legs[session].push((bi, si, planned));
+        }
+    }
+    let mut results: Vec<Option<Result<RunSummary, RunError>>> =
+        (0..bricks.len()).map(|_| None).collect();
+    let mut done: Vec<sessions::Session> = Vec::new();
+    for (s, legs) in record.iter().zip(&legs) {
+        let shared = if s.session == 1 {
+            std::sync::Arc::clone(&first_agent)
+        } else {
+            let name = s.agent_from.as_deref().unwrap_or_default();
+            let agent = Checkpoint::<Agent>::load(&dir.join(name))
+                .with_context(|| {
+                    format!("session {}: cannot load brick {name}'s agent", s.session)
+                })?
+                .agent;
+            if agent.steps() != s.agent_steps {
+                anyhow::bail!(
+                    "session {} continued from brick {name}'s agent of {} updates, but the replay's has {}: the replay parted from the recording",
+                    s.session,
+                    s.agent_steps,
+                    agent.steps()
+                );
+            }
+            if s.ordered {
+                SharedAgent::new(agent, legs.len(), true)
+            } else {
+                let script = legs
+                    .iter()
+                    .map(|&(bi, si, _)| recorded_turns(&plans[bi].segments[si].file))
+                    .collect::<anyhow::Result<_>>()?;
+                SharedAgent::scripted(agent, script)
+            }
+        };
+        if s.session > 1
+            && legs
+                .iter()
+                .any(|&(bi, si, _)| si == 0 || bi >= bricks.len())
+        {
+            anyhow::bail!(
+                "session {} of {} names a brick's first segment: the record is damaged",
+                s.session,
+                from.display()
+            );
+        }
+        let configs: Vec<RunConfig> = legs
+            .iter()
+            .enumerate()
+            .map(|(i, &(bi, si, stop))| {
+                let b = &bricks[bi];
+                let seg = &plans[bi].segments[si];
+                let port = LinkSelector::Replay {
+                    file: seg.file.clone(),
+                };
+                let mut cfg = brick_config(&base, port, b.seed, dir.join(&b.name));
+                if si > 0 {
+                    cfg.run_dir = None;
+                    cfg.steps = Some(stop);
+                    cfg.lead = Some(seg.lead);
+                    cfg.watch = run::Watch::Off;
+                }
+                cfg.seat = Some(shared.seat(i));
+                cfg
+            })
+            .collect();
+        let this = sessions::Session {
+            bricks: legs
+                .iter()
+                .map(|&(bi, si, _)| sessions::SessionBrick {
+                    name: bricks[bi].name.clone(),
+                    start: plans[bi].segments[si].start,
+                    trace: sessions::segment_name(plans[bi].segments[si].start),
+                })
+                .collect(),
+            ..s.clone()
+        };
+        done.push(sessions::append(dir, &done, this)?);
+        let got = run_all(configs, |i, cfg| {
+            let (bi, si, stop) = legs[i];
+            if si == 0 {
+                // The first segment alone: a plan of the whole brick stops it where its next
+                // segment resumed, before a link loss that ended the session is replayed.
+                let first = run::replay::ReplayPlan::read(&plans[bi].segments[0].file)?;
+                run::replay::replay(&first, cfg, stop)
+            } else {
+                run::resume_observed(
+                    &dir.join(&bricks[bi].name),
+                    cfg,
+                    Hooks::default(),
+                    Vec::new(),
+                )
+            }
+        });
+        for (&(bi, _, _), r) in legs.iter().zip(got) {
+            results[bi] = Some(r);
+        }
+    }
+    let results = results
+        .into_iter()
+        .map(|r| r.unwrap_or_else(|| Err(RunError::Usage("the brick ran in no session".into()))))
+        .collect();
+    // The agent as the last session left it, for the fleet's summary.
+    let last = bricks
+        .iter()
+        .filter_map(|b| Checkpoint::<Agent>::load(&dir.join(&b.name)).ok())
+        .map(|cp| cp.agent)
+        .max_by_key(Agent::steps);
+    let shared = last.map(|a| SharedAgent::new(a, 0, true));
+    finish(dir.to_path_buf(), out, bricks, results, shared.as_deref())
 }
 
 /// The numbers of the agent-changing turns a brick of a shared fleet took, from the
