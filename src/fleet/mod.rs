@@ -13,7 +13,9 @@
 //! or stuck wheels end that brick's run (saved, resumable) and the others go on.
 //! [`resume`] continues every brick that did not finish; [`replay`] replays every brick of a
 //! fleet directory (a shared fleet on virtual clocks with the same turns, so every `q.json`
-//! comes out byte for byte).
+//! comes out byte for byte). `sessions.jsonl` ([`sessions`]) records which bricks each
+//! session (the start, each resume) ran and the agent it continued from, which orders a
+//! resumed shared fleet's turns for replay and relearn.
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -769,7 +771,17 @@ pub fn replay(from: &Path, base: RunConfig) -> anyhow::Result<FleetOutcome> {
         let first = std::sync::Arc::clone(first);
         return replay_sessions(from, &file, &plans, base, &dir, &out, bricks, first);
     }
-    sessions::append(&dir, &[], sessions::first_session(&out))?;
+    // Bricks that learned alone replay their segments one after another, as the sessions
+    // the source recorded ran them.
+    let record = if plans.iter().any(|p| p.segments.len() > 1) {
+        sessions::read(from)?
+    } else {
+        Some(vec![sessions::first_session(&out)])
+    };
+    let mut written: Vec<sessions::Session> = Vec::new();
+    for s in record.into_iter().flatten() {
+        written.push(sessions::append(&dir, &written, s)?);
+    }
     let configs: Vec<RunConfig> = bricks
         .iter()
         .enumerate()
