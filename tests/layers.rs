@@ -32,8 +32,12 @@ fn root() -> PathBuf {
 
 /// The normal (not dev-) dependencies of the crate in `dir`: (name, path if a workspace crate).
 fn dependencies(dir: &Path) -> Vec<(String, Option<PathBuf>)> {
-    let text = std::fs::read_to_string(dir.join("Cargo.toml")).unwrap();
-    let manifest: toml::Table = text.parse().unwrap();
+    let path = dir.join("Cargo.toml");
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    let manifest: toml::Table = text
+        .parse()
+        .unwrap_or_else(|e| panic!("{} is not TOML: {e}", path.display()));
     let mut out = Vec::new();
     let mut tables = vec![manifest.get("dependencies")];
     if let Some(targets) = manifest.get("target").and_then(|t| t.as_table()) {
