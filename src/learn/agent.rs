@@ -13,9 +13,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::model_based::{self, Counts, History, Values};
+use super::model_based::{self, Counts, History, Sampled, Values};
 use super::{exact, fixed};
-use crate::task::params::{AgentKind, Arithmetic, Exploration, LearningParams, Replan, UpdateRule};
+use crate::task::params::{
+    AgentKind, Arithmetic, Exploration, Explore, LearningParams, Replan, UpdateRule,
+};
 use crate::task::OptimalSet;
 
 /// The Q-table in the chosen arithmetic.
@@ -587,7 +589,7 @@ impl Agent {
         let optimism = Values::Optimistic {
             bonus: self.params.bonus,
             known: u64::from(self.params.known),
-            top: (mb.reward_top.max(0.0) + self.params.bonus) / (1.0 - gamma),
+            top: optimism_top(mb, &self.params),
         };
         let doubling = self.params.replan == Replan::Doubling;
         // An episode ends when the pair just taken has been tried in it as often as before it.
@@ -595,7 +597,12 @@ impl Agent {
             let in_episode = mb.episode[s_done][a_done];
             in_episode >= (self.visits[s_done][a_done] - in_episode).max(1)
         };
-        if !doubling || episode_over {
+        if (!doubling || episode_over) && self.params.explore == Explore::Posterior {
+            let drawn = Sampled::draw(&counts, &mut self.rng);
+            let (known, top) = (u64::from(self.params.known), optimism_top(mb, &self.params));
+            let (q, v) = (&mut mb.optimistic, &mut mb.optimistic_v);
+            model_based::solve_sampled(q, v, &drawn, &self.visits, known, top, gamma);
+        } else if !doubling || episode_over {
             model_based::solve(&mut mb.optimistic, &mut mb.optimistic_v, &counts, optimism);
         }
         if doubling && episode_over {
@@ -892,6 +899,11 @@ impl Agent {
     pub fn overflows(&self) -> u64 {
         self.overflows
     }
+}
+
+/// What a pair tried fewer than `known` times is worth when choosing: the most any pair can be.
+fn optimism_top(mb: &ModelState, p: &LearningParams) -> f64 {
+    (mb.reward_top.max(0.0) + p.bonus) / (1.0 - p.gamma)
 }
 
 /// Rounds of solving and taking the greedy policy with `history = 1`, at most.
@@ -1238,6 +1250,36 @@ mod tests {
             straight.visits(),
             "the two replan rules act apart"
         );
+    }
+
+    #[test]
+    fn posterior_sampling_draws_on_the_seed_and_resumes_exactly() {
+        let p = LearningParams {
+            explore: Explore::Posterior,
+            ..model_based(1.0)
+        };
+        // One state, two actions paying 0.2 and 1.0: a drawn model sometimes favours the worse
+        // one early, but the learned policy is the better one.
+        let mut a = Agent::new(1, 2, &p, 1);
+        for _ in 0..200 {
+            let act = a.select_action(0);
+            a.learn(0, act, [0.2, 1.0][act], 0);
+        }
+        assert_eq!(a.policy(), &[1]);
+        assert!(a.visits()[0][1] > a.visits()[0][0], "{:?}", a.visits());
+
+        let mut straight = Agent::new(3, 3, &p, 9);
+        wander(&mut straight, 0, 0, 300);
+        let mut resumed = Agent::new(3, 3, &p, 9);
+        let s = wander(&mut resumed, 0, 0, 150);
+        let text = serde_json::to_string(&resumed).unwrap();
+        let mut resumed: Agent = serde_json::from_str(&text).unwrap();
+        assert_eq!(resumed.params().explore, Explore::Posterior);
+        wander(&mut resumed, s, 150, 300);
+        assert_eq!(resumed, straight);
+        let mut optimism = Agent::new(3, 3, &model_based(1.0), 9);
+        wander(&mut optimism, 0, 0, 300);
+        assert_ne!(optimism.visits(), straight.visits(), "the draws steer it");
     }
 
     #[test]

@@ -9,6 +9,7 @@
 //! waiting for ε to stumble on it. Plain arithmetic on f64 (sums, products, one square root),
 //! so the same counts give the same bits on every platform.
 
+use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 /// What followed (s, a, s′) when b was then taken in s′: how often, the rewards of that second
@@ -206,6 +207,104 @@ fn followed_value(f: &Followed, v: &[f64], gamma: f64) -> f64 {
         }
     }
     f.reward_sum / nf + gamma * after / nf
+}
+
+/// One model drawn from the posterior of the counts, for posterior sampling (PSRL, Osband,
+/// Russo & Van Roy 2013, "(More) efficient reinforcement learning via posterior sampling").
+/// Per tried (s, a): the successors' probabilities from a Dirichlet over the successors seen,
+/// with the counts as its parameters, and the mean reward from a normal around the seen mean
+/// with standard deviation 1/√n (the rewards span less than 2). Pairs tried fewer than
+/// `known` times are left to the caller, as in the optimistic values.
+pub(super) struct Sampled {
+    /// P(s′ | s, a), 0 where nothing was seen.
+    pub p: Vec<Vec<Vec<f64>>>,
+    /// The drawn mean reward per (s, a).
+    pub r: Vec<Vec<f64>>,
+}
+
+impl Sampled {
+    pub fn draw(c: &Counts<'_>, rng: &mut impl Rng) -> Self {
+        let ns = c.visits.len();
+        let mut p = Vec::with_capacity(ns);
+        let mut r = Vec::with_capacity(ns);
+        for (s, row) in c.visits.iter().enumerate() {
+            let mut p_row = Vec::with_capacity(row.len());
+            let mut r_row = Vec::with_capacity(row.len());
+            for (a, n) in row.iter().enumerate() {
+                if *n == 0 {
+                    p_row.push(vec![0.0; ns]);
+                    r_row.push(0.0);
+                    continue;
+                }
+                let mut w: Vec<f64> = c.transitions[s][a]
+                    .iter()
+                    .map(|k| if *k > 0 { gamma_draw(*k, rng) } else { 0.0 })
+                    .collect();
+                let total: f64 = w.iter().sum();
+                w.iter_mut().for_each(|x| *x /= total);
+                p_row.push(w);
+                let nf = *n as f64;
+                r_row.push(c.reward_sum[s][a] / nf + normal_draw(rng) / nf.sqrt());
+            }
+            p.push(p_row);
+            r.push(r_row);
+        }
+        Self { p, r }
+    }
+}
+
+/// Value iteration on a drawn model, warm-started from `q`: a pair tried fewer than `known`
+/// times is worth `top`, as in the optimistic values. Returns the sweeps made.
+pub(super) fn solve_sampled(
+    q: &mut [Vec<f64>],
+    v: &mut [f64],
+    m: &Sampled,
+    visits: &[Vec<u64>],
+    known: u64,
+    top: f64,
+    gamma: f64,
+) -> usize {
+    for sweep in 1..=MAX_SWEEPS {
+        let mut moved = 0.0_f64;
+        for s in 0..q.len() {
+            let mut best = f64::NEG_INFINITY;
+            for (a, qa) in q[s].iter_mut().enumerate() {
+                *qa = if visits[s][a] < known {
+                    top
+                } else {
+                    let future: f64 = m.p[s][a].iter().zip(v.iter()).map(|(p, x)| p * x).sum();
+                    m.r[s][a] + gamma * future
+                };
+                best = best.max(*qa);
+            }
+            moved = moved.max((best - v[s]).abs());
+            v[s] = best;
+        }
+        if moved <= TOLERANCE {
+            return sweep;
+        }
+    }
+    MAX_SWEEPS
+}
+
+/// A Gamma(k, 1) variate for a whole k ≥ 1: the sum of k unit exponentials, or for large k
+/// the Wilson–Hilferty cube of a normal (its error is far below the posterior's spread
+/// there). `libm`'s logarithm, so a seed gives the same bits on every platform.
+fn gamma_draw(k: u64, rng: &mut impl Rng) -> f64 {
+    if k <= 32 {
+        (0..k).map(|_| -libm::log(1.0 - rng.gen::<f64>())).sum()
+    } else {
+        let kf = k as f64;
+        let c = 1.0 / (9.0 * kf);
+        let x = 1.0 - c + normal_draw(rng) * c.sqrt();
+        kf * (x * x * x).max(0.0)
+    }
+}
+
+/// A standard normal variate as the sum of 12 uniforms less 6 (Irwin–Hall): plain
+/// arithmetic, the same bits everywhere, and its tails beyond ±6 do not matter here.
+fn normal_draw(rng: &mut impl Rng) -> f64 {
+    (0..12).map(|_| rng.gen::<f64>()).sum::<f64>() - 6.0
 }
 
 /// The greedy action of a row among the pairs that count (`visits ≥ 1` for the learned

@@ -9,7 +9,7 @@ use serde::Deserialize;
 use toml::Spanned;
 
 use super::params::{
-    AgentKind, Arithmetic, Exploration, LearningParams, Replan, Schedule, UpdateRule,
+    AgentKind, Arithmetic, Exploration, Explore, LearningParams, Replan, Schedule, UpdateRule,
     DEFAULT_BONUS, DEFAULT_HISTORY, DEFAULT_KNOWN,
 };
 use super::{Action, AfterPrevious, ConfigError, OptimalSet, RewardSpec, StateSpec};
@@ -91,6 +91,8 @@ struct RawLearning {
     known: Option<Spanned<u32>>,
     #[serde(default)]
     replan: Replan,
+    #[serde(default)]
+    explore: Explore,
     #[serde(default)]
     history: Option<Spanned<u32>>,
 }
@@ -454,6 +456,7 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
         bonus: raw.bonus.as_ref().map_or(DEFAULT_BONUS, |b| *b.get_ref()),
         known: raw.known.as_ref().map_or(DEFAULT_KNOWN, |k| *k.get_ref()),
         replan: raw.replan,
+        explore: raw.explore,
         history: raw
             .history
             .as_ref()

@@ -629,6 +629,11 @@ impl Task {
             m.replan.to_string(),
         );
         cmp(
+            "learning.explore",
+            l.explore.to_string(),
+            m.explore.to_string(),
+        );
+        cmp(
             "optimal.policy",
             format!("{:?}", self.optimal.as_ref().map(|o| o.allowed())),
             format!("{:?}", newer.optimal.as_ref().map(|o| o.allowed())),

@@ -351,6 +351,31 @@ impl fmt::Display for Replan {
     }
 }
 
+/// How the model-based agent values what it has not tried enough, when it chooses what to do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Explore {
+    /// Optimism under uncertainty (MBIE-EB): the mean reward plus β/√n. The default.
+    #[default]
+    Optimism,
+    /// Posterior sampling (PSRL, Osband, Russo & Van Roy 2013): act greedily on one model
+    /// drawn from the posterior of the counts, drawn again whenever the agent replans.
+    Posterior,
+}
+
+impl fmt::Display for Explore {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Explore::Optimism => "optimism",
+            Explore::Posterior => "posterior",
+        })
+    }
+}
+
+fn is_optimism(e: &Explore) -> bool {
+    *e == Explore::Optimism
+}
+
 fn is_doubling(r: &Replan) -> bool {
     *r == Replan::Doubling
 }
@@ -427,6 +452,9 @@ pub struct LearningParams {
     /// Model-based agent: when it chooses again what to do (see [`Replan`]).
     #[serde(default, skip_serializing_if = "is_doubling")]
     pub replan: Replan,
+    /// Model-based agent: how it explores (see [`Explore`]).
+    #[serde(default, skip_serializing_if = "is_optimism")]
+    pub explore: Explore,
     /// Model-based agent: the steps of history its learned values read. 0 plans on the
     /// one-step counts alone. 1 also keeps what followed each (s, a, s′) when the policy's
     /// own action was then taken in s′, and values s′ by that where it has seen it: a state
@@ -473,6 +501,7 @@ impl LearningParams {
             bonus: DEFAULT_BONUS,
             known: DEFAULT_KNOWN,
             replan: Replan::Doubling,
+            explore: Explore::Optimism,
             history: DEFAULT_HISTORY,
         }
     }

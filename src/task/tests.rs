@@ -225,6 +225,18 @@ fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
     let changes = a.diff(&h).unwrap();
     assert_eq!(changes.len(), 1);
     assert_eq!(changes[0].to_string(), "learning.history 0 → 1");
+    let posterior = Task::from_source(&src(&mb("explore = \"posterior\"\n"))).unwrap();
+    let changes = a.diff(&posterior).unwrap();
+    assert_eq!(changes.len(), 1);
+    assert_eq!(
+        changes[0].to_string(),
+        "learning.explore optimism → posterior"
+    );
+    let text = mb("explore = \"thompson\"\n");
+    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let line = line_of(&text, "explore");
+    assert!(e.starts_with(&format!("test.toml:{line}:11: ")), "{e}");
+    assert!(e.contains("thompson"), "{e}");
     let e = a
         .diff(&Task::load("wander1").unwrap())
         .unwrap_err()
