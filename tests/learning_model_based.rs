@@ -210,3 +210,62 @@ fn the_bonus_is_tuned_live_and_a_bad_edit_names_its_line() {
     assert_eq!(q["agent"], "model-based");
     assert_eq!(q["params"]["bonus"], 2.0);
 }
+
+#[test]
+fn a_posterior_sampling_run_resumes_replays_and_relearns_to_the_same_table() {
+    // The draws come from the agent's seeded generator, in the checkpoint: a resumed run, a
+    // relearn of its whole history and a replay all make the same table.
+    let tmp = tempfile::tempdir().unwrap();
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/wander2.toml");
+    let text = std::fs::read_to_string(shipped).unwrap().replace(
+        "[learning]\n",
+        "[learning]\nagent = \"model-based\"\nexplore = \"posterior\"\n",
+    );
+    let task = tmp.path().join("wander2-posterior.toml");
+    std::fs::write(&task, text).unwrap();
+    let run = tmp.path().join("run");
+    nxt_learn()
+        .arg("--task")
+        .arg(&task)
+        .args(["--seed", "7", "--steps", "80"])
+        .args(COMMON)
+        .arg("--run-dir")
+        .arg(&run)
+        .assert()
+        .success();
+    nxt_learn()
+        .arg("--resume")
+        .arg(&run)
+        .args(["--steps", "200"])
+        .args(COMMON)
+        .assert()
+        .success();
+    let q = json(&run.join("q.json"));
+    assert_eq!(
+        (q["agent"].as_str(), q["steps"].as_u64()),
+        (Some("model-based"), Some(200))
+    );
+    assert_eq!(q["params"]["explore"], "posterior");
+
+    let relearned = tmp.path().join("q.relearn.json");
+    nxt_learn()
+        .args(["relearn", "--trace"])
+        .arg(&run)
+        .arg("--out")
+        .arg(&relearned)
+        .assert()
+        .success();
+    assert_eq!(json(&relearned), q);
+
+    let replayed = tmp.path().join("replayed");
+    nxt_learn()
+        .arg(format!("--port=replay:{}", run.display()))
+        .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
+        .arg(&replayed)
+        .assert()
+        .success();
+    assert_eq!(
+        std::fs::read_to_string(replayed.join("q.json")).unwrap(),
+        std::fs::read_to_string(run.join("q.json")).unwrap()
+    );
+}
