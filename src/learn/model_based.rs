@@ -292,7 +292,9 @@ pub(super) fn solve_sampled(
 /// there). `libm`'s logarithm, so a seed gives the same bits on every platform.
 fn gamma_draw(k: u64, rng: &mut impl Rng) -> f64 {
     if k <= 32 {
-        (0..k).map(|_| -libm::log(1.0 - rng.gen::<f64>())).sum()
+        (0..k)
+            .map(|_| -crate::fmath::ln(1.0 - rng.gen::<f64>()))
+            .sum()
     } else {
         let kf = k as f64;
         let c = 1.0 / (9.0 * kf);

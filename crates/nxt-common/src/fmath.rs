@@ -22,6 +22,11 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
     libm::sincos(x)
 }
 
+/// `x.ln()`, the same on every platform.
+pub fn ln(x: f64) -> f64 {
+    libm::log(x)
+}
+
 /// `x.exp()`, the same on every platform.
 pub fn exp(x: f64) -> f64 {
     libm::exp(x)
