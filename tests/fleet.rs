@@ -216,7 +216,9 @@ fn a_shared_fleet_in_real_time_records_its_turns_and_replays_them_in_that_order(
             .records
             .iter()
             .filter_map(|r| match r {
-                nxt_learn::trace::Record::Event(e) if e.kind == "shared" => {
+                nxt_learn::trace::Record::Event(e)
+                    if e.kind == nxt_learn::trace::TraceEvent::Shared =>
+                {
                     let (step, turn) = e
                         .detail
                         .strip_prefix("agent step ")?

@@ -175,7 +175,9 @@ fn the_bonus_is_tuned_live_and_a_bad_edit_names_its_line() {
     for r in &trace.records {
         match r {
             nxt_learn::trace::Record::Config(c) => applied.push((c.step, c.changes.clone())),
-            nxt_learn::trace::Record::Event(e) if e.kind == "config-rejected" => {
+            nxt_learn::trace::Record::Event(e)
+                if e.kind == nxt_learn::trace::TraceEvent::ConfigRejected =>
+            {
                 rejected.push((e.step, e.detail.clone()))
             }
             _ => {}

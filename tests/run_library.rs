@@ -112,7 +112,9 @@ fn config_edits_apply_at_a_step_boundary_and_bad_ones_are_rejected() {
                     c.changes
                 );
             }
-            nxt_learn::trace::Record::Event(e) if e.kind == "config-rejected" => {
+            nxt_learn::trace::Record::Event(e)
+                if e.kind == nxt_learn::trace::TraceEvent::ConfigRejected =>
+            {
                 rejected.push((e.step, e.detail.clone()))
             }
             _ => {}
@@ -173,7 +175,7 @@ fn lost_link_stops_motors_saves_and_resumes() {
     assert!(trace
         .records
         .iter()
-        .any(|r| matches!(r, nxt_learn::trace::Record::Event(e) if e.kind == "stop")));
+        .any(|r| matches!(r, nxt_learn::trace::Record::Event(e) if e.kind == nxt_learn::trace::TraceEvent::Stop)));
     let cp: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("checkpoint.json")).unwrap()).unwrap();
     let cp_step = cp["step"].as_u64().unwrap();
@@ -230,7 +232,7 @@ fn lost_link_is_reopened_and_the_run_goes_on() {
     let reconnects = trace
         .records
         .iter()
-        .filter(|r| matches!(r, nxt_learn::trace::Record::Event(e) if e.kind == "reconnect"))
+        .filter(|r| matches!(r, nxt_learn::trace::Record::Event(e) if e.kind == nxt_learn::trace::TraceEvent::Reconnect))
         .count();
     assert_eq!(reconnects, 2);
     // Steps are numbered without gaps across the reconnections.

@@ -41,7 +41,8 @@ fn sample_bytes() -> Vec<u8> {
         })
         .unwrap();
     }
-    w.event(3, "stop", "done").unwrap();
+    w.event(3, nxt_learn::trace::TraceEvent::Stop, "done")
+        .unwrap();
     drop(w);
     std::fs::read(&p).unwrap()
 }

@@ -536,7 +536,9 @@ fn replay_hint(port: &str, step: u64) -> String {
             t.records
                 .iter()
                 .filter_map(|r| match r {
-                    crate::trace::Record::Event(e) if e.kind == "pause" && e.step <= step => {
+                    crate::trace::Record::Event(e)
+                        if e.kind == crate::trace::TraceEvent::Pause && e.step <= step =>
+                    {
                         Some(e.step)
                     }
                     _ => None,

@@ -14,7 +14,7 @@ use anyhow::Context;
 use crate::configs::ConfigSource;
 use crate::model::TransitionCounts;
 use crate::task::Task;
-use crate::trace::{Record, Trace};
+use crate::trace::{Trace, Transitions, Walked};
 
 /// Options of `nxt-learn model`.
 #[derive(Debug, clap::Args)]
@@ -69,15 +69,10 @@ pub struct ShowArgs {
 /// task's state of the step's end sensors, which is what the agent learned from. So every step
 /// counts, the last one and those before a pause, a reconnect or a resume included.
 pub fn transitions(trace: &Trace, task: &Task) -> Vec<(usize, usize, usize)> {
-    trace
-        .records
-        .iter()
-        .filter_map(|rec| match rec {
-            Record::Step(s) => Some((
-                s.state,
-                s.action,
-                task.state(&super::relearn::sensors_of(s), s.action),
-            )),
+    let mut walk = Transitions::new(task.clone(), false);
+    walk.over(&trace.records, "")
+        .filter_map(|w| match w {
+            Ok(Walked::Step(t)) => Some((t.record.state, t.action, t.next)),
             _ => None,
         })
         .collect()
@@ -227,18 +222,15 @@ mod tests {
         };
         w.step(&step(0, 0, 3)).unwrap();
         w.step(&bumped(step(1, 1, 2))).unwrap();
-        w.event(2, "pause", "").unwrap();
-        w.event(2, "resume", "").unwrap();
+        w.event(2, crate::trace::TraceEvent::Pause, "").unwrap();
+        w.event(2, crate::trace::TraceEvent::Resume, "").unwrap();
         w.step(&step(2, 2, 1)).unwrap();
         drop(w);
         let t = read_trace(&p).unwrap();
         let src = crate::configs::find(crate::configs::ConfigKind::Top, "wander1").unwrap();
         let task = Task::from_source(&src).unwrap();
-        let free = task.state(&super::super::relearn::sensors_of(&step(0, 0, 0)), 0);
-        let hit = task.state(
-            &super::super::relearn::sensors_of(&bumped(step(0, 0, 0))),
-            0,
-        );
+        let free = task.state(&step(0, 0, 0).sensors(), 0);
+        let hit = task.state(&bumped(step(0, 0, 0)).sensors(), 0);
         assert_ne!(free, hit);
         assert_eq!(
             transitions(&t, &task),

@@ -17,12 +17,11 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 
-use crate::configs::ConfigSource;
 use crate::learn::Agent;
 use crate::run::outputs::QFile;
 use crate::task::params::{AgentKind, Arithmetic, UpdateRule};
-use crate::task::{Sensors, Task};
-use crate::trace::{Record, StepRecord, Trace};
+use crate::task::Task;
+use crate::trace::{recorded_task, StepRecord, Trace, TransitionError, Transitions, Walked};
 
 /// Options of `nxt-learn relearn`.
 #[derive(Debug, clap::Args)]
@@ -65,14 +64,9 @@ pub struct Args {
 /// Why a trace could not be relearned.
 #[derive(Debug, thiserror::Error)]
 pub enum RelearnError {
-    /// The config in the trace (header or a live change) does not load.
-    #[error("the config recorded in {origin} does not load: {message}")]
-    RecordedConfig {
-        /// Where in the trace.
-        origin: String,
-        /// The task loader's message.
-        message: String,
-    },
+    /// The config history in the trace cannot be followed.
+    #[error(transparent)]
+    Recorded(#[from] TransitionError),
     /// A recorded action does not exist in the task used for relearning.
     #[error("step {step}: the recording took action {action} but task {task} has {n} actions; relearn needs a config with the same actions as the recording")]
     ActionOutOfRange {
@@ -95,16 +89,8 @@ pub enum RelearnError {
         /// What differs.
         difference: String,
     },
-    /// A recorded live change alters the state/action layout (the live run refuses those).
-    #[error("{origin}: the recorded config change alters the layout ({difference}); the run would have refused it, so the trace is damaged")]
-    RecordedLayoutChange {
-        /// Where in the trace.
-        origin: String,
-        /// What differs.
-        difference: String,
-    },
-    /// A step record repeats or goes back without a resume in between.
-    #[error("{path}: step {step} recorded after step {previous} with no resume in between (a duplicated or damaged record)")]
+    /// A step record repeats or goes back within a segment.
+    #[error("{path}: step {step} recorded after step {previous} with no resumed segment in between (a duplicated or damaged record)")]
     StepOrder {
         /// The trace.
         path: String,
@@ -166,7 +152,7 @@ pub fn relearn_with(
         &format!("{} (header)", trace.path.display()),
         &trace.header.config,
     )?;
-    let mut task = match config {
+    let task = match config {
         Some(t) => {
             if let Some(difference) = recorded.layout_difference(&t) {
                 return Err(RelearnError::LayoutDiffers {
@@ -203,67 +189,36 @@ pub fn relearn_with(
     let mut steps = 0u64;
     let mut config_changes = 0usize;
     let mut unknown_start = 0u64;
-    let mut exploiting = false;
-    // The state the next action was chosen in, when it follows from the previous step's
-    // sensors; `None` at the start and after a re-observation (pause, reconnect).
-    let mut chained: Option<usize> = None;
-    // The previous step number, cleared by a resume (a resumed segment may restart below it).
-    let mut previous: Option<u64> = None;
+    let file = trace.path.display().to_string();
+    let mut walk = Transitions::new(task, follow_changes);
     for rec in &trace.records {
-        match rec {
-            Record::Step(s) => {
-                if let Some(p) = previous.filter(|p| s.step <= *p) {
+        match walk.walk(rec, &file)? {
+            Walked::Step(t) => {
+                let s = t.record;
+                if let Some(p) = t.previous.filter(|p| s.step <= *p) {
                     return Err(RelearnError::StepOrder {
-                        path: trace.path.display().to_string(),
+                        path: file,
                         step: s.step,
                         previous: p,
                     });
                 }
-                previous = Some(s.step);
-                check_action(s, &task)?;
-                // At a chain break the start state was observed outside the step records; the
-                // recorded index is only meaningful under the recorded config.
-                let state =
-                    chained.or((follow_changes && s.state < task.n_states()).then_some(s.state));
-                let sensors = sensors_of(s);
-                let next = task.state(&sensors, s.action);
-                let reward = task.reward(&sensors, s.left_delta, s.right_delta);
-                match state {
-                    Some(state) if !exploiting => agent.learn(state, s.action, reward, next),
+                check_action(s, walk.task())?;
+                match t.state {
+                    Some(state) if t.learned => agent.learn(state, t.action, t.reward, t.next),
                     Some(_) => {}
                     None => unknown_start += 1,
                 }
-                chained = Some(next);
                 steps += 1;
             }
-            Record::Event(e) => match e.kind.as_str() {
-                "exploit-on" => exploiting = true,
-                "exploit-off" => exploiting = false,
-                "resume" => {
-                    chained = None;
-                    previous = None;
-                }
-                "reconnect" => chained = None,
-                _ => {}
-            },
-            Record::Config(c) if follow_changes => {
-                let origin = format!(
-                    "{} (config v{} at step {})",
-                    trace.path.display(),
-                    c.version,
-                    c.step
-                );
-                let newer = recorded_task(&origin, &c.text)?;
-                if let Some(difference) = task.layout_difference(&newer) {
-                    return Err(RelearnError::RecordedLayoutChange { origin, difference });
-                }
-                task = newer;
-                agent.set_params(&params(&task));
+            Walked::Config(_) if follow_changes => {
+                agent.set_params(&params(walk.task()));
                 config_changes += 1;
             }
-            Record::Config(_) | Record::Exchange(_) | Record::Header(_) => {}
+            Walked::Join(_) if follow_changes => agent.set_params(&params(walk.task())),
+            Walked::Config(_) | Walked::Join(_) | Walked::Event(_) | Walked::Exchange => {}
         }
     }
+    let task = walk.into_task();
     if steps == 0 {
         return Err(RelearnError::NoSteps(trace.path.display().to_string()));
     }
@@ -277,18 +232,6 @@ pub fn relearn_with(
     })
 }
 
-fn recorded_task(origin: &str, text: &str) -> Result<Task, RelearnError> {
-    let src = ConfigSource {
-        origin: origin.to_string(),
-        path: None,
-        text: text.to_string(),
-    };
-    Task::from_source(&src).map_err(|e| RelearnError::RecordedConfig {
-        origin: origin.to_string(),
-        message: e.to_string(),
-    })
-}
-
 fn check_action(s: &StepRecord, task: &Task) -> Result<(), RelearnError> {
     if s.action < task.n_actions() {
         Ok(())
@@ -299,15 +242,6 @@ fn check_action(s: &StepRecord, task: &Task) -> Result<(), RelearnError> {
             task: task.name().to_string(),
             n: task.n_actions(),
         })
-    }
-}
-
-/// The sensors a step record holds, as the task reads them.
-pub(crate) fn sensors_of(s: &StepRecord) -> Sensors {
-    Sensors {
-        left_bumper: s.left_bumper,
-        right_bumper: s.right_bumper,
-        sonar_cm: s.sonar_cm,
     }
 }
 
@@ -459,6 +393,7 @@ fn run_fleet(args: &Args) -> anyhow::Result<ExitCode> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::configs::ConfigSource;
     use crate::link::LinkKind;
     use crate::trace::{read_trace, TraceHeader, TraceWriter};
 
@@ -495,7 +430,8 @@ mod tests {
         let w = TraceWriter::create(&p, &h).unwrap();
         for s in steps {
             if exploit_at == Some(s.step) {
-                w.event(s.step, "exploit-on", "").unwrap();
+                w.event(s.step, crate::trace::TraceEvent::ExploitOn, "")
+                    .unwrap();
             }
             w.step(s).unwrap();
         }
@@ -524,7 +460,7 @@ mod tests {
         want.set_optimal(task.optimal().cloned());
         let mut s = 0;
         for r in &steps {
-            let sens = sensors_of(r);
+            let sens = r.sensors();
             let next = task.state(&sens, r.action);
             want.learn(
                 s,
@@ -607,7 +543,7 @@ mod tests {
             if n == 3 {
                 want.set_params(got.agent.params());
             }
-            let sens = sensors_of(&step(n, false, 200, 3));
+            let sens = step(n, false, 200, 3).sensors();
             let next = t.state(&sens, 3);
             want.learn(next, 3, t.reward(&sens, 200, 200), next);
         }

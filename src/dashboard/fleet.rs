@@ -241,7 +241,7 @@ impl SharedTable {
                 }
             }
             DashUpdate::Step(s) => self.learned[i] = s.learned_as,
-            DashUpdate::Event(e) if e.kind == "shared" => {
+            DashUpdate::Event(e) if e.kind == crate::trace::TraceEvent::Shared => {
                 let turn = e
                     .detail
                     .rsplit_once("turn ")
@@ -260,7 +260,9 @@ impl SharedTable {
                     }
                 }
             }
-            DashUpdate::Event(e) if e.kind == "stop" => self.stopped[i] = true,
+            DashUpdate::Event(e) if e.kind == crate::trace::TraceEvent::Stop => {
+                self.stopped[i] = true
+            }
             DashUpdate::Ended => self.ended[i] = true,
             _ => {}
         }

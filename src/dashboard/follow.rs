@@ -26,8 +26,8 @@ use crate::configs::ConfigSource;
 use crate::learn::Agent;
 use crate::link::LinkKind;
 use crate::sim::world::Arena;
-use crate::task::{Sensors, Task};
-use crate::trace::{EventRecord, Record, StepRecord, TraceHeader, FORMAT_VERSION};
+use crate::task::Task;
+use crate::trace::{Record, TraceHeader, Transitions, Walked, FORMAT_VERSION};
 
 /// How often the files are looked at when nothing new came.
 const POLL: Duration = Duration::from_millis(100);
@@ -164,16 +164,14 @@ impl Tail {
 #[derive(Debug)]
 pub struct Rebuild {
     source: TableSource,
-    task: Option<Task>,
+    /// The walk over the records, from the first readable header on.
+    walk: Option<Transitions>,
     agent: Option<Agent>,
     /// The learner the run was started with when not its config's (the header's `agent`).
     agent_kind: Option<crate::learn::AgentKind>,
-    seed: u64,
-    exploiting: bool,
-    chained: Option<usize>,
     /// The step the next record should have; a smaller one starts a rollback.
     next_step: u64,
-    /// First header, config changes, events and steps so far, for a rollback.
+    /// Headers, config changes, events and steps so far, for a rollback.
     history: Vec<Record>,
     counted: Vec<Vec<u64>>,
     rebuilding: bool,
@@ -184,12 +182,9 @@ impl Rebuild {
     pub fn new(source: TableSource) -> Self {
         Self {
             source,
-            task: None,
+            walk: None,
             agent: None,
             agent_kind: None,
-            seed: 0,
-            exploiting: false,
-            chained: None,
             next_step: 0,
             history: Vec::new(),
             counted: Vec::new(),
@@ -230,79 +225,130 @@ impl Rebuild {
         file: &str,
         sense_to_act_us: Option<u64>,
     ) -> Vec<DashUpdate> {
-        match rec {
-            Record::Header(h) => self.header(h, file),
-            Record::Step(s) => self.step(s, sense_to_act_us),
-            Record::Config(c) => {
-                if !self.rebuilding {
-                    self.history.push(Record::Config(c.clone()));
-                }
-                let origin = format!("{file} (config v{} at step {})", c.version, c.step);
-                let mut out = Vec::new();
-                match recorded_task(&origin, &c.text, self.agent_kind) {
-                    Ok(t) => {
-                        if let Some(a) = self.agent.as_mut() {
-                            a.set_params(t.learning());
-                        }
-                        self.task = Some(t);
-                    }
-                    Err(e) => out.push(DashUpdate::Notice(e)),
-                }
-                out.push(DashUpdate::Config(c));
-                out
+        if let Record::Step(s) = &rec {
+            if s.step < self.next_step && !self.rebuilding {
+                self.roll_back(s.step);
             }
-            Record::Event(e) => {
-                match e.kind.as_str() {
-                    "exploit-on" => self.exploiting = true,
-                    "exploit-off" => self.exploiting = false,
-                    "resume" | "reconnect" | "segment" => self.chained = None,
-                    _ => {}
-                }
-                if !self.rebuilding {
-                    self.history.push(Record::Event(e.clone()));
-                }
-                if e.kind == "segment" {
-                    Vec::new()
-                } else {
-                    vec![DashUpdate::Event(e)]
-                }
-            }
-            Record::Exchange(_) => Vec::new(),
         }
+        if matches!(rec, Record::Exchange(_)) {
+            return Vec::new();
+        }
+        if let Record::Header(h) = &rec {
+            if h.format > FORMAT_VERSION {
+                return vec![DashUpdate::Notice(format!(
+                    "{file}: trace format {} is newer than this nxt-learn reads ({FORMAT_VERSION})",
+                    h.format
+                ))];
+            }
+        }
+        let Some(walk) = self.walk.as_mut() else {
+            return match rec {
+                Record::Header(h) => self.first_header(h, file),
+                Record::Step(s) => vec![DashUpdate::Notice(format!(
+                    "step {} before a readable header: skipped",
+                    s.step
+                ))],
+                Record::Config(c) => vec![DashUpdate::Config(c)],
+                Record::Event(e) => vec![DashUpdate::Event(e)],
+                Record::Exchange(_) => Vec::new(),
+            };
+        };
+        if let Record::Step(s) = &rec {
+            let task = walk.task();
+            if s.action >= task.n_actions() || s.state >= task.n_states() {
+                return vec![DashUpdate::Notice(format!(
+                    "step {}: state {} / action {} outside task {} ({} states, {} actions): skipped",
+                    s.step,
+                    s.state,
+                    s.action,
+                    task.name(),
+                    task.n_states(),
+                    task.n_actions()
+                ))];
+            }
+        }
+        let mut out = Vec::new();
+        let learned_as = match walk.walk(&rec, file) {
+            Ok(Walked::Step(t)) => {
+                // The recorded config is followed, so a chain break has the recorded state.
+                let state = t.state.unwrap_or(t.record.state);
+                let learned = t.learned && matches!(self.source, TableSource::Relearn);
+                if let (true, Some(agent)) = (learned, self.agent.as_mut()) {
+                    agent.learn(state, t.action, t.reward, t.next);
+                }
+                learned.then_some((state, t.action, t.reward, t.next))
+            }
+            Ok(Walked::Config(_) | Walked::Join(_)) => {
+                let params = learning(walk.task(), self.agent_kind);
+                if let Some(a) = self.agent.as_mut() {
+                    a.set_params(&params);
+                }
+                None
+            }
+            Ok(Walked::Event(_) | Walked::Exchange) => None,
+            Err(e) => {
+                out.push(DashUpdate::Notice(e.to_string()));
+                None
+            }
+        };
+        if !self.rebuilding {
+            self.history.push(rec.clone());
+        }
+        match rec {
+            Record::Step(s) => {
+                self.next_step = s.step + 1;
+                if let Some(c) = self
+                    .counted
+                    .get_mut(s.state)
+                    .and_then(|r| r.get_mut(s.action))
+                {
+                    *c += 1;
+                }
+                if !self.rebuilding {
+                    out.push(DashUpdate::Step(Box::new(StepUpdate {
+                        record: s,
+                        sense_to_act_us,
+                        learned: learned_as.is_some(),
+                        table: self.table(),
+                        learned_as,
+                    })));
+                }
+            }
+            Record::Header(h) => {
+                if let Some(walk) = &self.walk {
+                    out.push(self.started(&h, walk.task(), file));
+                }
+            }
+            Record::Config(c) => out.push(DashUpdate::Config(c)),
+            Record::Event(e) => out.push(DashUpdate::Event(e)),
+            Record::Exchange(_) => {}
+        }
+        if self.rebuilding {
+            out.clear();
+        }
+        out
     }
 
-    fn header(&mut self, h: TraceHeader, file: &str) -> Vec<DashUpdate> {
-        if h.format > FORMAT_VERSION {
-            return vec![DashUpdate::Notice(format!(
-                "{file}: trace format {} is newer than this nxt-learn reads ({FORMAT_VERSION})",
-                h.format
-            ))];
-        }
-        if self.agent.is_none() {
-            self.agent_kind = h.agent;
-        }
+    fn first_header(&mut self, h: TraceHeader, file: &str) -> Vec<DashUpdate> {
+        self.agent_kind = h.agent;
         let task = match recorded_task(&format!("{file} (header)"), &h.config, self.agent_kind) {
             Ok(t) => t,
             Err(e) => return vec![DashUpdate::Notice(e)],
         };
-        if self.agent.is_none() {
-            self.seed = h.seed;
-            self.agent = Some(fresh_agent(&task, h.seed));
-            self.counted = vec![vec![0; task.n_actions()]; task.n_states()];
-            self.history.push(Record::Header(h.clone()));
-        } else {
-            // A resumption: its state was observed afresh, exploit-only starts off.
-            if let Some(a) = self.agent.as_mut() {
-                a.set_params(task.learning());
-            }
-            self.exploiting = false;
-            self.history.push(Record::Event(EventRecord {
-                step: self.next_step,
-                kind: "segment".into(),
-                detail: file.to_string(),
-            }));
-            self.chained = None;
+        self.agent = Some(fresh_agent(&task, h.seed));
+        self.counted = vec![vec![0; task.n_actions()]; task.n_states()];
+        let started = self.started(&h, &task, file);
+        self.walk = Some(Transitions::new(task, true));
+        if !self.rebuilding {
+            self.history.push(Record::Header(h));
         }
+        if self.rebuilding {
+            return Vec::new();
+        }
+        vec![started]
+    }
+
+    fn started(&self, h: &TraceHeader, task: &Task, file: &str) -> DashUpdate {
         let world = (h.link_kind == LinkKind::Sim)
             .then(|| {
                 let name = h
@@ -315,7 +361,7 @@ impl Rebuild {
                     .ok()
             })
             .flatten();
-        let info = RunInfo {
+        DashUpdate::Started(Box::new(RunInfo {
             task: task.name().to_string(),
             states: task.state_names(),
             actions: task.action_names(),
@@ -326,66 +372,7 @@ impl Rebuild {
             exploit_run: matches!(self.source, TableSource::Fixed(_)),
             segment: file.to_string(),
             agent: self.agent_kind,
-        };
-        self.task = Some(task);
-        vec![DashUpdate::Started(Box::new(info))]
-    }
-
-    fn step(&mut self, s: StepRecord, sense_to_act_us: Option<u64>) -> Vec<DashUpdate> {
-        if s.step < self.next_step && !self.rebuilding {
-            self.roll_back(s.step);
-        }
-        let (Some(task), Some(agent)) = (self.task.as_ref(), self.agent.as_mut()) else {
-            return vec![DashUpdate::Notice(format!(
-                "step {} before a readable header: skipped",
-                s.step
-            ))];
-        };
-        if s.action >= task.n_actions() || s.state >= task.n_states() {
-            return vec![DashUpdate::Notice(format!(
-                "step {}: state {} / action {} outside task {} ({} states, {} actions): skipped",
-                s.step,
-                s.state,
-                s.action,
-                task.name(),
-                task.n_states(),
-                task.n_actions()
-            ))];
-        }
-        let sensors = Sensors {
-            left_bumper: s.left_bumper,
-            right_bumper: s.right_bumper,
-            sonar_cm: s.sonar_cm,
-        };
-        let state = self.chained.unwrap_or(s.state);
-        let next = task.state(&sensors, s.action);
-        let reward = task.reward(&sensors, s.left_delta, s.right_delta);
-        let learned = !self.exploiting && matches!(self.source, TableSource::Relearn);
-        if learned {
-            agent.learn(state, s.action, reward, next);
-        }
-        self.chained = Some(next);
-        self.next_step = s.step + 1;
-        if let Some(row) = self.counted.get_mut(s.state) {
-            if let Some(c) = row.get_mut(s.action) {
-                *c += 1;
-            }
-        }
-        if !self.rebuilding {
-            self.history.push(Record::Step(s.clone()));
-        }
-        if self.rebuilding {
-            return Vec::new();
-        }
-        let table = self.table();
-        let learned_as = learned.then_some((state, s.action, reward, next));
-        vec![DashUpdate::Step(Box::new(StepUpdate {
-            record: s,
-            sense_to_act_us,
-            learned,
-            table,
-            learned_as,
-        }))]
+        }))
     }
 
     /// The table as it stands.
@@ -407,22 +394,13 @@ impl Rebuild {
         }
     }
 
-    /// A later segment starts before the steps already learned: rebuild from the records
-    /// before `step`, as the checkpoint the run resumed from held them.
+    /// A later segment starts before the steps already learned: cut the history at `step` as
+    /// the history reader joins segments ([`crate::trace::read_run`]), and rebuild from it.
     fn roll_back(&mut self, step: u64) {
-        let keep: Vec<Record> = std::mem::take(&mut self.history)
-            .into_iter()
-            .filter(|r| match r {
-                Record::Step(s) => s.step < step,
-                Record::Config(c) => c.step < step,
-                Record::Event(e) => e.step < step,
-                Record::Header(_) | Record::Exchange(_) => true,
-            })
-            .collect();
+        let mut keep = std::mem::take(&mut self.history);
+        crate::trace::cut_at(&mut keep, step);
+        self.walk = None;
         self.agent = None;
-        self.task = None;
-        self.exploiting = false;
-        self.chained = None;
         self.next_step = 0;
         self.counted.clear();
         self.rebuilding = true;
@@ -431,8 +409,17 @@ impl Rebuild {
         }
         self.rebuilding = false;
         self.history = keep;
-        self.chained = None;
-        self.exploiting = false;
+    }
+}
+
+/// The learning parameters of `task` for the learner the run was started with.
+fn learning(
+    task: &Task,
+    agent: Option<crate::learn::AgentKind>,
+) -> crate::task::params::LearningParams {
+    match agent {
+        Some(k) => task.learning().with_agent(k),
+        None => task.learning().clone(),
     }
 }
 

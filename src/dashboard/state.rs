@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 use serde_json::{json, Value};
 
 use super::{DashUpdate, RunInfo, TableView};
-use crate::trace::StepRecord;
+use crate::trace::{StepRecord, TraceEvent};
 
 /// Poses kept for the path drawn behind the robot.
 const PATH_LEN: usize = 400;
@@ -181,13 +181,13 @@ impl DashState {
                 }));
             }
             DashUpdate::Event(e) => {
-                match e.kind.as_str() {
-                    "pause" => self.paused = true,
-                    "resume" => self.paused = false,
-                    "exploit-on" => self.exploit = true,
-                    "exploit-off" => self.exploit = false,
-                    "stop" => self.stopped = Some(e.detail.clone()),
-                    "config-rejected" => self.rejected.push(json!({
+                match e.kind {
+                    TraceEvent::Pause => self.paused = true,
+                    TraceEvent::Resume => self.paused = false,
+                    TraceEvent::ExploitOn => self.exploit = true,
+                    TraceEvent::ExploitOff => self.exploit = false,
+                    TraceEvent::Stop => self.stopped = Some(e.detail.clone()),
+                    TraceEvent::ConfigRejected => self.rejected.push(json!({
                         "step": e.step,
                         "detail": e.detail,
                     })),
@@ -352,21 +352,15 @@ mod tests {
     #[test]
     fn events_drive_the_flags() {
         let mut st = DashState::new(false);
-        let ev = |k: &str| {
-            DashUpdate::Event(EventRecord {
-                step: 3,
-                kind: k.into(),
-                detail: "<b>x</b>".into(),
-            })
-        };
-        st.apply(ev("pause"));
-        st.apply(ev("exploit-on"));
-        st.apply(ev("config-rejected"));
+        let ev = |k| DashUpdate::Event(EventRecord::new(3, k, "<b>x</b>"));
+        st.apply(ev(TraceEvent::Pause));
+        st.apply(ev(TraceEvent::ExploitOn));
+        st.apply(ev(TraceEvent::ConfigRejected));
         let f: Value = serde_json::from_str(&st.frame()).unwrap();
         assert_eq!(f["paused"], true);
         assert_eq!(f["exploit"], true);
         assert_eq!(f["rejected"][0]["detail"], "<b>x</b>");
-        st.apply(ev("resume"));
+        st.apply(ev(TraceEvent::Resume));
         let f: Value = serde_json::from_str(&st.frame()).unwrap();
         assert_eq!(f["paused"], false);
     }

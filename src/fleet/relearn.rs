@@ -95,7 +95,7 @@ fn shared(dir: &Path, file: &FleetFile) -> anyhow::Result<Relearned> {
             for u in rebuild.record(rec, &path.display().to_string(), None) {
                 match u {
                     DashUpdate::Step(s) => learned = s.learned_as,
-                    DashUpdate::Event(e) if e.kind == "shared" => {
+                    DashUpdate::Event(e) if e.kind == crate::trace::TraceEvent::Shared => {
                         let turn = e
                             .detail
                             .rsplit_once("turn ")

@@ -20,7 +20,7 @@ use crate::brick::{Brick, BrickError, BrickOptions};
 use crate::clock::SharedClock;
 use crate::link::{Connector, Link, LinkError, LinkKind, LinkSelector, RecordingLink};
 use crate::pipeline::{PipelineMode, PlanChoice, Target};
-use crate::trace::{RecordedChanges, TraceWriter};
+use crate::trace::{RecordedChanges, TraceEvent, TraceWriter};
 
 /// What a test (or another caller) may do at step boundaries.
 #[derive(Default)]
@@ -230,7 +230,7 @@ impl<'h> Driver<'h> {
             tracing::info!("observation plan: {}", plan_detail(&choice));
         }
         if let Some(w) = &self.trace {
-            if let Err(e) = w.event(self.machine.step(), "plan", &plan_detail(&choice)) {
+            if let Err(e) = w.event(self.machine.step(), TraceEvent::Plan, &plan_detail(&choice)) {
                 tracing::warn!("cannot record the observation plan: {e}");
             }
         }
@@ -322,9 +322,9 @@ impl<'h> Driver<'h> {
 
     /// Record an event in the trace, if there is one (a failure is only logged: the trace's
     /// own writes report it at the next step).
-    pub(super) fn trace_event(&self, kind: &str, detail: &str) {
+    pub(super) fn trace_event(&self, kind: TraceEvent, detail: &str) {
         if let Some(w) = &self.trace {
-            if let Err(e) = w.event(self.machine.step(), kind, detail) {
+            if let Err(e) = w.event(self.machine.step(), kind.clone(), detail) {
                 tracing::warn!("cannot record a {kind} event: {e}");
             }
         }

@@ -13,7 +13,7 @@ use super::outputs::{self, PolicyLog, QFile, RunDir, StepRow, StepsCsv};
 use super::status::policy_string;
 use super::step::StepMachine;
 use super::types::{trace_err, ExitReason, Mode, RunError, RunSummary};
-use crate::trace::{StepRecord, TraceWriter};
+use crate::trace::{StepRecord, TraceEvent, TraceWriter};
 
 /// What the recorder writes into files besides what the machine knows.
 #[derive(Debug, Clone)]
@@ -118,9 +118,9 @@ impl Recorder {
         step.saturating_sub(at) >= p.steps || when.elapsed() >= p.wall
     }
 
-    fn event(&self, step: u64, kind: &str, detail: &str) {
+    fn event(&self, step: u64, kind: TraceEvent, detail: &str) {
         if let Some(w) = &self.trace {
-            if let Err(e) = w.event(step, kind, detail) {
+            if let Err(e) = w.event(step, kind.clone(), detail) {
                 tracing::warn!("cannot record {kind} event: {e}");
             }
         }
@@ -294,15 +294,21 @@ impl RunObserver for Recorder {
                 ..
             } => self.config_applied(*step, *version, changes, text),
             RunEvent::ConfigRejected { step, why, .. } => {
-                self.event(*step, "config-rejected", why);
+                self.event(*step, TraceEvent::ConfigRejected, why);
             }
-            RunEvent::Paused { step } => self.event(*step, "pause", ""),
-            RunEvent::Resumed { step } => self.event(*step, "resume", ""),
+            RunEvent::Paused { step } => self.event(*step, TraceEvent::Pause, ""),
+            RunEvent::Resumed { step } => self.event(*step, TraceEvent::Resume, ""),
             RunEvent::Exploit { step, on } => {
-                let kind = if *on { "exploit-on" } else { "exploit-off" };
+                let kind = if *on {
+                    TraceEvent::ExploitOn
+                } else {
+                    TraceEvent::ExploitOff
+                };
                 self.event(*step, kind, "");
             }
-            RunEvent::Reconnected { step, detail } => self.event(*step, "reconnect", detail),
+            RunEvent::Reconnected { step, detail } => {
+                self.event(*step, TraceEvent::Reconnect, detail)
+            }
             RunEvent::Battery {
                 step,
                 mv,
@@ -317,9 +323,9 @@ impl RunObserver for Recorder {
                     (false, false, true) => " (low)",
                     _ => "",
                 };
-                self.event(*step, "battery", &format!("{mv} mV{note}"));
+                self.event(*step, TraceEvent::Battery, &format!("{mv} mV{note}"));
             }
-            RunEvent::Stuck { step, detail } => self.event(*step, "stuck", detail),
+            RunEvent::Stuck { step, detail } => self.event(*step, TraceEvent::Stuck, detail),
             RunEvent::CheckpointDue { step } => {
                 if self.checkpoint_due(*step) {
                     if let Err(e) = self.checkpoint(run, false) {
@@ -328,7 +334,7 @@ impl RunObserver for Recorder {
                     self.last_checkpoint = (*step, Instant::now());
                 }
             }
-            RunEvent::Exit { step, detail, .. } => self.event(*step, "stop", detail),
+            RunEvent::Exit { step, detail, .. } => self.event(*step, TraceEvent::Stop, detail),
             RunEvent::Overrun { .. } | RunEvent::Boundary { .. } | RunEvent::Summary(_) => {}
         }
         Ok(())

@@ -261,7 +261,10 @@ pub(super) fn run_seated(
         if driver.machine.agent() != &before {
             let turn = shared.changed(index);
             let steps = driver.machine.agent().steps();
-            driver.trace_event("shared", &format!("agent step {steps}, turn {turn}"));
+            driver.trace_event(
+                crate::trace::TraceEvent::Shared,
+                &format!("agent step {steps}, turn {turn}"),
+            );
         }
         match next {
             Some(t) => {

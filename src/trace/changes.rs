@@ -8,7 +8,7 @@
 
 use std::collections::VecDeque;
 
-use super::{Record, Trace};
+use super::{Record, Trace, TraceEvent};
 
 /// The recorded changes of one trace, handed out in step order.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -26,7 +26,9 @@ impl RecordedChanges {
         for rec in &trace.records {
             match rec {
                 Record::Config(c) => out.configs.push_back((c.step, c.text.clone())),
-                Record::Event(e) if e.kind == "exploit-on" || e.kind == "exploit-off" => {
+                Record::Event(e)
+                    if matches!(e.kind, TraceEvent::ExploitOn | TraceEvent::ExploitOff) =>
+                {
                     out.exploit_toggles.push_back(e.step)
                 }
                 _ => {}
@@ -85,17 +87,17 @@ mod tests {
             }),
             Record::Event(EventRecord {
                 step: 20,
-                kind: "exploit-on".into(),
+                kind: TraceEvent::ExploitOn,
                 detail: String::new(),
             }),
             Record::Event(EventRecord {
                 step: 20,
-                kind: "exploit-off".into(),
+                kind: TraceEvent::ExploitOff,
                 detail: String::new(),
             }),
             Record::Event(EventRecord {
                 step: 25,
-                kind: "pause".into(),
+                kind: TraceEvent::Pause,
                 detail: String::new(),
             }),
             Record::Config(ConfigRecord {

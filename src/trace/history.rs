@@ -9,13 +9,13 @@
 //! `trace.resume-k.jsonl`. Whatever the earlier segment recorded from step `k` on (the step in
 //! progress when the process was killed, or steps after a lagging checkpoint) was forgotten by
 //! the agent and is left out, so the history says what the Q-table learned from. Between
-//! segments a `resume` event (detail `segment <file>`) marks the fresh observation the resumed
-//! run started with, so readers do not pair the last step of one segment with the first of the
-//! next.
+//! segments the next segment's header stays in the records: it marks the join (the resumed run
+//! observed its state afresh, with exploit-only off, under the header's config), which a
+//! `resume` event, the end of a pause, is not. [`super::Transitions`] reads it so.
 
 use std::path::{Path, PathBuf};
 
-use super::{read_trace, EventRecord, Record, Trace, TraceError, FILE_NAME};
+use super::{read_trace, Record, Trace, TraceError, FILE_NAME};
 
 /// The segment files of a run directory in step order: `(first step, path)`, `trace.jsonl`
 /// first (step 0) when it exists. Files that do not follow the naming are not segments.
@@ -68,11 +68,7 @@ pub fn read_run(path: &Path) -> Result<Trace, TraceError> {
     for (start, file) in rest {
         let next = read_trace(file)?;
         cut_at(&mut merged.records, *start);
-        merged.records.push(Record::Event(EventRecord {
-            step: *start,
-            kind: "resume".into(),
-            detail: format!("segment {}", file.display()),
-        }));
+        merged.records.push(Record::Header(next.header));
         merged.records.extend(next.records);
         merged.truncated_line = next.truncated_line.or(merged.truncated_line);
     }
@@ -82,7 +78,7 @@ pub fn read_run(path: &Path) -> Result<Trace, TraceError> {
 /// Drop what a segment recorded from step `start` on: its step records, and the exchanges of
 /// the steps that were cut. Config changes and events up to `start` stay: the resumed run
 /// started under them.
-fn cut_at(records: &mut Vec<Record>, start: u64) {
+pub(crate) fn cut_at(records: &mut Vec<Record>, start: u64) {
     let first_cut = records
         .iter()
         .position(|r| matches!(r, Record::Step(s) if s.step >= start));

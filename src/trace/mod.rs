@@ -105,11 +105,14 @@
 mod changes;
 mod history;
 mod reader;
+mod transitions;
 mod writer;
 
 pub use changes::RecordedChanges;
+pub(crate) use history::cut_at;
 pub use history::{describe_run, read_run, segment_files};
 pub use reader::{read_header, read_trace, read_trace_shared, Trace};
+pub use transitions::{recorded_task, Transition, TransitionError, Transitions, Walked};
 pub use writer::TraceWriter;
 
 use std::path::PathBuf;
@@ -297,9 +300,63 @@ pub struct EventRecord {
     pub step: u64,
     /// What happened; written as `"event"` because `"kind"` is the record tag.
     #[serde(rename = "event")]
-    pub kind: String,
+    pub kind: TraceEvent,
     /// Free text.
     pub detail: String,
+}
+
+impl EventRecord {
+    /// An event of `kind` at `step`.
+    pub fn new(step: u64, kind: TraceEvent, detail: impl Into<String>) -> Self {
+        Self {
+            step,
+            kind,
+            detail: detail.into(),
+        }
+    }
+}
+
+/// What an `event` record says happened: the names its `"event"` field takes. Readers match
+/// on this type, so the spelling on disk lives here only.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TraceEvent {
+    /// The observation plan chosen at set-up (detail: the plan and why).
+    Plan,
+    /// Paused: motors off until resumed.
+    Pause,
+    /// The end of a pause: the state is observed afresh. (The join of two segments of a
+    /// resumed run is not an event: it is the next segment's header.)
+    Resume,
+    /// The link was lost and is back: the state is observed afresh.
+    Reconnect,
+    /// Exploit-only switched on: the steps up to `exploit-off` are not learned.
+    ExploitOn,
+    /// Exploit-only switched off.
+    ExploitOff,
+    /// An edited config was rejected (detail: why); the last good one stays.
+    ConfigRejected,
+    /// A battery reading (detail: `N mV` and a note).
+    Battery,
+    /// The wheels did not turn under power; the run stops.
+    Stuck,
+    /// A brick of a shared fleet changed the shared agent (detail: `agent step N, turn T`).
+    Shared,
+    /// The run is over (detail: why, and what became of the motors-off command).
+    Stop,
+    /// A name this build does not know (written by a later version), kept as read.
+    #[serde(untagged)]
+    Other(String),
+}
+
+impl std::fmt::Display for TraceEvent {
+    /// The name as written in the trace.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match serde_json::to_value(self) {
+            Ok(serde_json::Value::String(s)) => f.write_str(&s),
+            _ => Err(std::fmt::Error),
+        }
+    }
 }
 
 /// One line of a trace.
@@ -480,11 +537,13 @@ mod tests {
                     timeout_us: Some(250_000),
                 }),
             }),
-            Record::Event(EventRecord {
-                step: 3,
-                kind: "reconnect".into(),
-                detail: "after 2 timeouts".into(),
-            }),
+            Record::Event(EventRecord::new(
+                3,
+                TraceEvent::Reconnect,
+                "after 2 timeouts",
+            )),
+            Record::Event(EventRecord::new(4, TraceEvent::ExploitOn, "")),
+            Record::Event(EventRecord::new(5, TraceEvent::Other("later".into()), "")),
         ];
         for r in recs {
             let line = serde_json::to_string(&r).unwrap();
@@ -495,14 +554,39 @@ mod tests {
 
     #[test]
     fn event_kind_does_not_clash_with_the_tag() {
-        let r = Record::Event(EventRecord {
-            step: 1,
-            kind: "stop".into(),
-            detail: String::new(),
-        });
+        let r = Record::Event(EventRecord::new(1, TraceEvent::Stop, ""));
         let v: serde_json::Value = serde_json::to_value(&r).unwrap();
         assert_eq!(v["kind"], "event");
         assert_eq!(v["event"], "stop");
+    }
+
+    /// The event names are the ones traces have always held, in the order the fields were
+    /// always written; a name this build does not know reads back as itself.
+    #[test]
+    fn event_names_are_the_recorded_ones() {
+        let names = [
+            (TraceEvent::Plan, "plan"),
+            (TraceEvent::Pause, "pause"),
+            (TraceEvent::Resume, "resume"),
+            (TraceEvent::Reconnect, "reconnect"),
+            (TraceEvent::ExploitOn, "exploit-on"),
+            (TraceEvent::ExploitOff, "exploit-off"),
+            (TraceEvent::ConfigRejected, "config-rejected"),
+            (TraceEvent::Battery, "battery"),
+            (TraceEvent::Stuck, "stuck"),
+            (TraceEvent::Shared, "shared"),
+            (TraceEvent::Stop, "stop"),
+            (TraceEvent::Other("segment".into()), "segment"),
+        ];
+        for (kind, name) in names {
+            assert_eq!(kind.to_string(), name);
+            let line = format!(r#"{{"kind":"event","step":7,"event":"{name}","detail":"d"}}"#);
+            let r: Record = serde_json::from_str(&line).unwrap();
+            assert_eq!(r, Record::Event(EventRecord::new(7, kind, "d")));
+            assert_eq!(serde_json::to_string(&r).unwrap(), line);
+        }
+        let bad = r#"{"kind":"event","step":7,"event":3,"detail":"d"}"#;
+        assert!(serde_json::from_str::<Record>(bad).is_err());
     }
 
     #[test]

@@ -317,6 +317,7 @@ impl Lines {
 mod tests {
     use super::*;
     use crate::link::kind::LinkKind;
+    use crate::trace::TraceEvent;
     use crate::trace::{TraceHeader, TraceWriter};
 
     fn step(n: u64) -> StepRecord {
@@ -352,7 +353,7 @@ mod tests {
         }
         w.config_change(2, 1, &["alpha 0.1 -> 0.2".into()], "alpha = 0.2\n")
             .unwrap();
-        w.event(2, "stop", "ctrl-c").unwrap();
+        w.event(2, TraceEvent::Stop, "ctrl-c").unwrap();
     }
 
     #[test]
@@ -367,7 +368,7 @@ mod tests {
         assert_eq!(t.exchanges().count(), 6);
         assert_eq!(t.steps().nth(2), Some(&step(2)));
         assert_eq!(t.exchanges().nth(1).unwrap().recv, None);
-        assert!(matches!(t.records.last(), Some(Record::Event(e)) if e.kind == "stop"));
+        assert!(matches!(t.records.last(), Some(Record::Event(e)) if e.kind == TraceEvent::Stop));
         assert_eq!(t.truncated_line, None);
         assert_eq!(read_header(&p).unwrap(), t.header);
     }

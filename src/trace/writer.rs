@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use super::{
-    ConfigRecord, EventRecord, ExchangeRecord, Record, StepRecord, TraceError, TraceHeader,
+    ConfigRecord, EventRecord, ExchangeRecord, Record, StepRecord, TraceError, TraceEvent,
+    TraceHeader,
 };
 
 /// Writes a trace, one JSON object per line. Clones share the same file.
@@ -105,13 +106,8 @@ impl TraceWriter {
     }
 
     /// Record an event such as `reconnect` or `stop` (flushed).
-    pub fn event(&self, step: u64, kind: &str, detail: &str) -> Result<(), TraceError> {
-        let rec = EventRecord {
-            step,
-            kind: kind.to_string(),
-            detail: detail.to_string(),
-        };
-        self.write(&Record::Event(rec), true)
+    pub fn event(&self, step: u64, kind: TraceEvent, detail: &str) -> Result<(), TraceError> {
+        self.write(&Record::Event(EventRecord::new(step, kind, detail)), true)
     }
 
     /// Push buffered lines to the OS.
