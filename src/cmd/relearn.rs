@@ -608,6 +608,49 @@ mod tests {
         assert!(e.contains("step 4 recorded after step 4"), "{e}");
     }
 
+    /// A resumed run starts learning (exploit-only is off after a resume), so the steps of
+    /// a segment that follows one ended in exploit-only are learned. Relearn used to carry
+    /// the exploit flag over the join and left them out, unlike the run.
+    #[test]
+    fn a_resumed_segment_learns_after_an_exploit_only_end() {
+        let dir = tempfile::tempdir().unwrap();
+        let first: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        write(dir.path(), &first, Some(6));
+        let t = wander1();
+        let h = TraceHeader::new("wander1", t.source_text(), "sim", LinkKind::Sim, 4);
+        let w = TraceWriter::create(&dir.path().join("trace.resume-10.jsonl"), &h).unwrap();
+        for n in 10..20 {
+            w.step(&step(n, false, 200, 3)).unwrap();
+        }
+        drop(w);
+        let trace = crate::trace::read_run(dir.path()).unwrap();
+        let got = relearn(&trace, None, None).unwrap();
+        assert_eq!(got.steps, 20);
+        assert_eq!(got.agent.steps(), 6 + 10);
+    }
+
+    /// The end of a pause is no segment join: a step recorded again after it is refused as
+    /// any repeated step is.
+    #[test]
+    fn a_step_repeated_after_a_pause_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        let t = wander1();
+        let h = TraceHeader::new("wander1", t.source_text(), "sim", LinkKind::Sim, 4);
+        let w = TraceWriter::create(&p, &h).unwrap();
+        for n in 0..5 {
+            w.step(&step(n, false, 200, 3)).unwrap();
+        }
+        w.event(5, crate::trace::TraceEvent::Pause, "").unwrap();
+        w.event(5, crate::trace::TraceEvent::Resume, "").unwrap();
+        w.step(&step(4, false, 200, 3)).unwrap();
+        drop(w);
+        let e = relearn(&read_trace(&p).unwrap(), None, None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("step 4 recorded after step 4"), "{e}");
+    }
+
     /// Issue 18 item 10: a recorded live change that alters the layout is refused.
     #[test]
     fn a_recorded_layout_change_is_refused() {
