@@ -3,10 +3,12 @@
 //! thinned reward curve, three histograms), so a client that skipped frames loses nothing.
 
 use std::collections::VecDeque;
+use std::time::Duration;
 
 use serde_json::{json, Value};
 
 use super::{DashUpdate, RunInfo, TableView};
+use crate::run::schedule::Schedule;
 use crate::trace::{StepRecord, TraceEvent};
 
 /// Poses kept for the path drawn behind the robot.
@@ -165,9 +167,13 @@ impl DashState {
                 if let Some(us) = s.sense_to_act_us {
                     self.sense_to_act.push(us);
                 }
-                // The loop's overrun rule: more than 10 % of the step late.
-                if r.period_us > 275_000 {
-                    self.overruns += 1;
+                // The loop's overrun rule, on the recorded period: the step closed more
+                // than a tenth of the task's step after its boundary.
+                if let Some(t) = &self.task {
+                    let step = Duration::from_millis(t.step_ms());
+                    if Schedule::is_overrun(Duration::from_micros(r.period_us), step, step) {
+                        self.overruns += 1;
+                    }
                 }
                 self.table = s.table;
                 self.last = Some(s.record);
@@ -347,6 +353,41 @@ mod tests {
         // Chosen in "no contact", ended with both bumpers pressed: state 4 of wander1.
         assert_eq!(f["last"]["state"], 0);
         assert_eq!(f["last"]["state_after"], 3);
+    }
+
+    /// Overruns are counted by the loop's rule with the task's own step, not a 250 ms one.
+    #[test]
+    fn overruns_follow_the_task_s_step() {
+        let step = |period_us: u64| {
+            let record: StepRecord = serde_json::from_value(json!({
+                "step": 1, "t_us": 0, "left_bumper": false, "right_bumper": false,
+                "sonar_cm": 255, "left_tacho": 0, "right_tacho": 0, "left_delta": 0,
+                "right_delta": 0, "state": 0, "action": 0, "reward": 0.0,
+                "config_version": 1, "period_us": period_us, "observe_us": 7000
+            }))
+            .unwrap();
+            DashUpdate::Step(Box::new(crate::dashboard::StepUpdate {
+                record,
+                sense_to_act_us: None,
+                learned: false,
+                table: TableView::default(),
+                learned_as: None,
+            }))
+        };
+        let overruns = |text: &str, periods: &[u64]| {
+            let mut st = DashState::new(false);
+            st.set_config(text.to_string());
+            for &p in periods {
+                st.apply(step(p));
+            }
+            let f: Value = serde_json::from_str(&st.frame()).unwrap();
+            f["overruns"].as_u64().unwrap()
+        };
+        let w1 = include_str!("../../configs/wander1.toml");
+        assert_eq!(overruns(w1, &[250_000, 275_000, 275_001, 120_000]), 1);
+        let fast = w1.replacen("step_ms = 250", "step_ms = 100", 1);
+        assert_ne!(fast, w1, "wander1.toml changed: update this test");
+        assert_eq!(overruns(&fast, &[100_000, 110_001, 120_000, 275_000]), 3);
     }
 
     #[test]
