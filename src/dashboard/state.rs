@@ -5,6 +5,7 @@
 use std::collections::VecDeque;
 use std::time::Duration;
 
+use serde::Serialize;
 use serde_json::{json, Value};
 
 use super::{DashUpdate, RunInfo, TableView};
@@ -270,21 +271,10 @@ impl DashState {
             "world": world,
             "steps": last.map_or(0, |r| r.step + 1),
             "steps_seen": self.steps_seen,
-            "last": last.map(|r| json!({
-                "state": r.state,
-                "state_after": self.state_after(r),
-                "action": r.action,
-                "reward": r.reward,
-                "left_bumper": r.left_bumper,
-                "right_bumper": r.right_bumper,
-                "sonar_cm": r.sonar_cm,
-                "left_delta": r.left_delta,
-                "right_delta": r.right_delta,
-                "period_ms": r.period_us as f64 / 1000.0,
-                "observe_ms": r.observe_us as f64 / 1000.0,
-                "config_version": r.config_version,
-                "pose": r.pose,
-            })),
+            "last": last.map(|r| LastStep {
+                state_after: self.state_after(r),
+                ..LastStep::from(r)
+            }),
             "path": self.path,
             "q": self.table.q,
             "visits": self.table.visits,
@@ -312,6 +302,45 @@ impl DashState {
             "stopped": self.stopped,
         });
         v
+    }
+}
+
+/// The last step as the page shows it.
+#[derive(Debug, Clone, Serialize)]
+struct LastStep {
+    state: usize,
+    /// The state the step's end sensors mean, when the config loads.
+    state_after: Option<usize>,
+    action: usize,
+    reward: f64,
+    left_bumper: bool,
+    right_bumper: bool,
+    sonar_cm: u8,
+    left_delta: i32,
+    right_delta: i32,
+    period_ms: f64,
+    observe_ms: f64,
+    config_version: u32,
+    pose: Option<[f64; 3]>,
+}
+
+impl From<&StepRecord> for LastStep {
+    fn from(r: &StepRecord) -> Self {
+        LastStep {
+            state: r.state,
+            state_after: None,
+            action: r.action,
+            reward: r.reward,
+            left_bumper: r.left_bumper,
+            right_bumper: r.right_bumper,
+            sonar_cm: r.sonar_cm,
+            left_delta: r.left_delta,
+            right_delta: r.right_delta,
+            period_ms: r.period_us as f64 / 1000.0,
+            observe_ms: r.observe_us as f64 / 1000.0,
+            config_version: r.config_version,
+            pose: r.pose,
+        }
     }
 }
 

@@ -4,7 +4,7 @@
 
 use super::events::RunEvent;
 use super::observer::RunObserver;
-use super::status::{policy_string, StatusMode, StatusOutput, StepStatus};
+use super::status::{StatusMode, StatusOutput, StepStatus};
 use super::step::StepMachine;
 
 /// Writes the run's progress to the terminal (see the module doc).
@@ -32,21 +32,9 @@ impl RunObserver for Console {
         match ev {
             RunEvent::Step(r) => {
                 let st = StepStatus {
-                    step: r.step,
-                    total: r.total,
-                    state: r.state,
-                    action: r.action,
-                    reward: r.reward,
-                    avg_reward: r.avg_reward,
-                    policy: policy_string(&r.policy),
-                    period_ms: r.period.as_secs_f64() * 1e3,
-                    observe_ms: r.obs.elapsed.as_secs_f64() * 1e3,
-                    gap_ms: r.gap.map(|g| g.as_secs_f64() * 1e3),
-                    overruns: r.overruns,
-                    mode: if r.learning { "learn" } else { "exploit" },
-                    config_version: r.config_version,
                     battery_mv: run.health().last_mv(),
                     battery_low: run.health().low(),
+                    ..StepStatus::from(&**r)
                 };
                 if let Err(e) = self.status.step(&st) {
                     if e.kind() == std::io::ErrorKind::BrokenPipe {

@@ -128,45 +128,9 @@ impl Recorder {
 
     fn step(&mut self, r: &StepReport) -> Result<(), RunError> {
         if let Some(w) = &self.trace {
-            w.step(&StepRecord {
-                step: r.step,
-                t_us: r.started.as_micros() as u64,
-                left_bumper: r.obs.left_bumper,
-                right_bumper: r.obs.right_bumper,
-                sonar_cm: r.obs.sonar_cm,
-                left_tacho: r.obs.left_tacho,
-                right_tacho: r.obs.right_tacho,
-                left_delta: r.left_delta,
-                right_delta: r.right_delta,
-                state: r.state,
-                action: r.action,
-                reward: r.reward,
-                config_version: r.config_version,
-                period_us: r.period.as_micros() as u64,
-                observe_us: r.obs.elapsed.as_micros() as u64,
-                gap_us: r.gap.map(|g| g.as_micros() as u64),
-                pose: r.pose,
-            })
-            .map_err(trace_err)?;
+            w.step(&StepRecord::from(r)).map_err(trace_err)?;
         }
-        self.csv.push(&StepRow {
-            step: r.step,
-            t_ms: r.ended.as_secs_f64() * 1e3,
-            state: r.state,
-            action: r.action,
-            reward: r.reward,
-            next_state: r.next_state,
-            left_bumper: r.obs.left_bumper,
-            right_bumper: r.obs.right_bumper,
-            sonar_cm: r.obs.sonar_cm,
-            left_delta: r.left_delta,
-            right_delta: r.right_delta,
-            period_ms: r.period.as_secs_f64() * 1e3,
-            observe_ms: r.obs.elapsed.as_secs_f64() * 1e3,
-            config_version: r.config_version,
-            exploit: !r.learning,
-            gap_ms: r.gap.map(|g| g.as_secs_f64() * 1e3),
-        })?;
+        self.csv.push(&StepRow::from(r))?;
         Ok(())
     }
 
