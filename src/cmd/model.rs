@@ -190,23 +190,9 @@ mod tests {
 
     fn step(n: u64, state: usize, action: usize) -> StepRecord {
         StepRecord {
-            step: n,
-            t_us: 0,
-            left_bumper: false,
-            right_bumper: false,
-            sonar_cm: 255,
-            left_tacho: 0,
-            right_tacho: 0,
-            left_delta: 0,
-            right_delta: 0,
             state,
             action,
-            reward: 0.0,
-            config_version: 1,
-            period_us: 0,
-            observe_us: 0,
-            gap_us: None,
-            pose: None,
+            ..StepRecord::sample(n)
         }
     }
 

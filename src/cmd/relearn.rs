@@ -399,23 +399,11 @@ mod tests {
 
     fn step(n: u64, left: bool, dl: i32, action: usize) -> StepRecord {
         StepRecord {
-            step: n,
-            t_us: n * 250_000,
             left_bumper: left,
-            right_bumper: false,
-            sonar_cm: 255,
-            left_tacho: 0,
-            right_tacho: 0,
             left_delta: dl,
             right_delta: dl,
-            state: 0,
             action,
-            reward: 0.0,
-            config_version: 1,
-            period_us: 250_000,
-            observe_us: 0,
-            gap_us: None,
-            pose: None,
+            ..StepRecord::sample(n)
         }
     }
 
@@ -423,11 +411,15 @@ mod tests {
         Task::load("wander1").unwrap()
     }
 
+    /// A trace of wander1 with its own config and seed 4.
+    fn writer(path: &Path) -> TraceWriter {
+        let h = TraceHeader::new("wander1", wander1().source_text(), "sim", LinkKind::Sim, 4);
+        TraceWriter::create(path, &h).unwrap()
+    }
+
     fn write(dir: &Path, steps: &[StepRecord], exploit_at: Option<u64>) -> Trace {
         let p = dir.join("trace.jsonl");
-        let t = wander1();
-        let h = TraceHeader::new("wander1", t.source_text(), "sim", LinkKind::Sim, 4);
-        let w = TraceWriter::create(&p, &h).unwrap();
+        let w = writer(&p);
         for s in steps {
             if exploit_at == Some(s.step) {
                 w.event(s.step, crate::trace::TraceEvent::ExploitOn, "")
@@ -509,8 +501,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("trace.jsonl");
         let t = wander1();
-        let h = TraceHeader::new("wander1", t.source_text(), "sim", LinkKind::Sim, 4);
-        let w = TraceWriter::create(&p, &h).unwrap();
+        let w = writer(&p);
         let faster = t.source_text().replacen("alpha = 0.02", "alpha = 0.5", 1);
         assert_ne!(
             faster,
@@ -616,9 +607,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let first: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
         write(dir.path(), &first, Some(6));
-        let t = wander1();
-        let h = TraceHeader::new("wander1", t.source_text(), "sim", LinkKind::Sim, 4);
-        let w = TraceWriter::create(&dir.path().join("trace.resume-10.jsonl"), &h).unwrap();
+        let w = writer(&dir.path().join("trace.resume-10.jsonl"));
         for n in 10..20 {
             w.step(&step(n, false, 200, 3)).unwrap();
         }
@@ -635,9 +624,7 @@ mod tests {
     fn a_step_repeated_after_a_pause_is_refused() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("trace.jsonl");
-        let t = wander1();
-        let h = TraceHeader::new("wander1", t.source_text(), "sim", LinkKind::Sim, 4);
-        let w = TraceWriter::create(&p, &h).unwrap();
+        let w = writer(&p);
         for n in 0..5 {
             w.step(&step(n, false, 200, 3)).unwrap();
         }
@@ -656,9 +643,7 @@ mod tests {
     fn a_recorded_layout_change_is_refused() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("trace.jsonl");
-        let t = wander1();
-        let h = TraceHeader::new("wander1", t.source_text(), "sim", LinkKind::Sim, 4);
-        let w = TraceWriter::create(&p, &h).unwrap();
+        let w = writer(&p);
         let w3 = Task::load("wander3").unwrap().source_text().to_string();
         for n in 0..6 {
             if n == 3 {

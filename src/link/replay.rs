@@ -503,23 +503,8 @@ mod tests {
 
     fn step(n: u64) -> StepRecord {
         StepRecord {
-            step: n,
-            t_us: n * 250_000,
-            left_bumper: false,
-            right_bumper: false,
-            sonar_cm: 255,
-            left_tacho: 0,
-            right_tacho: 0,
-            left_delta: 0,
-            right_delta: 0,
-            state: 0,
-            action: 0,
-            reward: 0.0,
             config_version: 0,
-            period_us: 250_000,
-            observe_us: 0,
-            gap_us: None,
-            pose: None,
+            ..StepRecord::sample(n)
         }
     }
 

@@ -106,25 +106,7 @@ mod tests {
     use crate::trace::{ConfigRecord, ExchangeRecord, StepRecord};
 
     fn step(n: u64) -> Record {
-        Record::Step(StepRecord {
-            step: n,
-            t_us: 0,
-            left_bumper: false,
-            right_bumper: false,
-            sonar_cm: 255,
-            left_tacho: 0,
-            right_tacho: 0,
-            left_delta: 0,
-            right_delta: 0,
-            state: 0,
-            action: 0,
-            reward: 0.0,
-            config_version: 1,
-            period_us: 0,
-            observe_us: 0,
-            gap_us: None,
-            pose: None,
-        })
+        Record::Step(StepRecord::sample(n))
     }
 
     fn exchange() -> Record {

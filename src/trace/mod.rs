@@ -244,6 +244,33 @@ pub struct StepRecord {
     pub pose: Option<[f64; 3]>,
 }
 
+#[cfg(test)]
+impl StepRecord {
+    /// A step record for tests: step `n` of 250 ms from `n` × 250 ms, in state 0 taking
+    /// action 0, nothing touched, nothing seen, the wheels still.
+    pub(crate) fn sample(n: u64) -> Self {
+        StepRecord {
+            step: n,
+            t_us: n * 250_000,
+            left_bumper: false,
+            right_bumper: false,
+            sonar_cm: 255,
+            left_tacho: 0,
+            right_tacho: 0,
+            left_delta: 0,
+            right_delta: 0,
+            state: 0,
+            action: 0,
+            reward: 0.0,
+            config_version: 1,
+            period_us: 250_000,
+            observe_us: 0,
+            gap_us: None,
+            pose: None,
+        }
+    }
+}
+
 /// One telegram exchange as recorded.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ExchangeRecord {
