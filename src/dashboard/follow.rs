@@ -3,14 +3,12 @@
 //! into [`DashUpdate`]s.
 //!
 //! The Q-table is rebuilt here ([`Rebuild`]) the way `nxt-learn relearn`
-//! ([`crate::cmd::relearn::relearn`]) does it: each step's (state, recorded action, reward and
-//! next state recomputed from the recorded sensors) goes through a fresh
-//! [`crate::learn::Agent`] with the recorded config, live config changes apply at their step,
-//! and steps between `exploit-on` and `exploit-off` are not learned. Updates are deterministic
-//! given the steps, so the table is the run's. A resumed run continues the same agent: its
-//! checkpoint is the agent after the steps before the resume point, and when the earlier
-//! segment went further than that (the run was killed between checkpoints) the table is
-//! rebuilt from the steps before the resume point.
+//! ([`crate::cmd::relearn::relearn`]) does it: the records go through the same walk,
+//! [`crate::trace::Transitions`], into a fresh [`crate::learn::Agent`] with the recorded
+//! config, so the table is the run's. A resumed run continues the same agent from the next
+//! segment's header on; when the earlier segment went further than the resume point (the run
+//! was killed between checkpoints) the history is cut where the history reader cuts it
+//! ([`crate::trace::read_run`]) and the table rebuilt from what is left.
 //!
 //! Only complete lines are read; a line still being written waits for its newline. A bad line
 //! becomes a notice on the page, never a panic.

@@ -82,9 +82,13 @@
 //! | `changes` | string array | human-readable changes (`learning.alpha 0.02 → 0.05`) |
 //! | `text` | string | the complete new config, TOML text |
 //!
-//! `kind: "event"` — anything else worth knowing. The run loop writes `pause`, `resume`
-//! (the state is then re-observed), `reconnect` (likewise), `exploit-on`/`exploit-off`
-//! (steps between them are not learned), `config-rejected` and `stop`.
+//! `kind: "event"` — anything else worth knowing; the names are [`TraceEvent`]'s. The run loop
+//! writes `plan`, `pause`, `resume` (the end of a pause: the state is then re-observed),
+//! `reconnect` (likewise), `exploit-on`/`exploit-off` (steps between them are not learned),
+//! `config-rejected`, `battery`, `stuck`, `shared` (a fleet's shared agent) and `stop`. The
+//! join of a resumed run's segments is no event: a reader of the whole run
+//! ([`read_run`]) keeps the next segment's header in the records, and [`Transitions`] reads
+//! it as the join.
 //!
 //! | field | type | meaning |
 //! |---|---|---|
