@@ -7,7 +7,7 @@
 use std::path::Path;
 
 use assert_cmd::Command;
-use nxt_learn::trace::{read_trace, Record};
+use nxt_learn::trace::{read_trace, Record, RecordedErrorKind};
 
 fn nxt_learn() -> Command {
     let mut c = Command::cargo_bin("nxt-learn").unwrap();
@@ -73,7 +73,7 @@ fn a_bluetooth_timed_sim_run_replays_identically() {
 }
 
 /// The `error` types of the recorded exchanges.
-fn error_kinds(records: &[Record]) -> Vec<String> {
+fn error_kinds(records: &[Record]) -> Vec<RecordedErrorKind> {
     records
         .iter()
         .filter_map(|r| match r {
@@ -87,7 +87,7 @@ fn error_kinds(records: &[Record]) -> Vec<String> {
 fn a_run_with_a_lost_reply_replays_identically() {
     // The recorded timeout comes back as the same error at the same exchange.
     let kinds = error_kinds(&round_trip(&["--fault", "drop-reply@30"]));
-    assert!(kinds.iter().any(|k| k == "timeout"), "{kinds:?}");
+    assert!(kinds.contains(&RecordedErrorKind::Timeout), "{kinds:?}");
 }
 
 #[test]
@@ -95,7 +95,10 @@ fn a_run_with_reconnections_replays_identically() {
     // Disconnected every ~5 s of simulated time: the replay fails the same exchange, the run
     // loop reopens the link, and the reopened replay link continues where it stopped.
     let kinds = error_kinds(&round_trip(&["--fault", "disconnect@5000"]));
-    assert!(kinds.iter().any(|k| k == "disconnected"), "{kinds:?}");
+    assert!(
+        kinds.contains(&RecordedErrorKind::Disconnected),
+        "{kinds:?}"
+    );
 }
 
 /// A run in real time sets its observations' lead by the wall clock's rule; its replay runs on

@@ -304,7 +304,11 @@ fn a_dropped_reply_fires_once_across_reconnections() {
     let trace = nxt_learn::trace::read_trace(&dir.join("trace.jsonl")).unwrap();
     let timeouts = trace
         .exchanges()
-        .filter(|e| e.error.as_ref().is_some_and(|err| err.kind == "timeout"))
+        .filter(|e| {
+            e.error
+                .as_ref()
+                .is_some_and(|err| err.kind == nxt_learn::trace::RecordedErrorKind::Timeout)
+        })
         .count();
     assert_eq!(timeouts, 1);
 }

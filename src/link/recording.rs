@@ -7,29 +7,30 @@ use std::time::Duration;
 
 use super::{Link, LinkError, LinkKind};
 use crate::clock::SharedClock;
-use crate::trace::{ExchangeRecord, RecordedError, TraceWriter};
+use crate::trace::{ExchangeRecord, RecordedError, RecordedErrorKind, TraceWriter};
 
 // An inherent impl away from the type: the trace defines the record, the link layer knows
 // the errors.
 impl RecordedError {
     /// Capture a link error.
     pub fn from_link_error(e: &LinkError) -> Self {
+        use RecordedErrorKind as K;
         let (kind, message, timeout_us) = match e {
-            LinkError::NotFound(m) => ("not_found", m.clone(), None),
-            LinkError::PermissionDenied(m) => ("permission_denied", m.clone(), None),
-            LinkError::Busy(m) => ("busy", m.clone(), None),
+            LinkError::NotFound(m) => (K::NotFound, m.clone(), None),
+            LinkError::PermissionDenied(m) => (K::PermissionDenied, m.clone(), None),
+            LinkError::Busy(m) => (K::Busy, m.clone(), None),
             LinkError::Timeout { timeout, what } => {
-                ("timeout", what.clone(), Some(timeout.as_micros() as u64))
+                (K::Timeout, what.clone(), Some(timeout.as_micros() as u64))
             }
-            LinkError::Disconnected(m) => ("disconnected", m.clone(), None),
-            LinkError::Garbled(m) => ("garbled", m.clone(), None),
-            LinkError::ReplayDiverged(m) => ("replay_diverged", m.clone(), None),
-            LinkError::ReplayEnded(m) => ("replay_ended", m.clone(), None),
-            LinkError::Usb(m) => ("usb", m.clone(), None),
-            LinkError::Io { what, cause } => ("io", format!("{what}: {cause}"), None),
+            LinkError::Disconnected(m) => (K::Disconnected, m.clone(), None),
+            LinkError::Garbled(m) => (K::Garbled, m.clone(), None),
+            LinkError::ReplayDiverged(m) => (K::ReplayDiverged, m.clone(), None),
+            LinkError::ReplayEnded(m) => (K::ReplayEnded, m.clone(), None),
+            LinkError::Usb(m) => (K::Usb, m.clone(), None),
+            LinkError::Io { what, cause } => (K::Io, format!("{what}: {cause}"), None),
         };
         Self {
-            kind: kind.to_string(),
+            kind,
             message,
             timeout_us,
         }
@@ -38,20 +39,21 @@ impl RecordedError {
     /// The link error to return on replay. An unknown `type` (a newer writer) becomes `Garbled`,
     /// which callers already treat as a transient failure.
     pub fn to_link_error(&self) -> LinkError {
+        use RecordedErrorKind as K;
         let m = self.message.clone();
-        match self.kind.as_str() {
-            "not_found" => LinkError::NotFound(m),
-            "permission_denied" => LinkError::PermissionDenied(m),
-            "busy" => LinkError::Busy(m),
-            "timeout" => LinkError::Timeout {
+        match self.kind {
+            K::NotFound => LinkError::NotFound(m),
+            K::PermissionDenied => LinkError::PermissionDenied(m),
+            K::Busy => LinkError::Busy(m),
+            K::Timeout => LinkError::Timeout {
                 timeout: std::time::Duration::from_micros(self.timeout_us.unwrap_or(0)),
                 what: m,
             },
-            "disconnected" => LinkError::Disconnected(m),
-            "replay_diverged" => LinkError::ReplayDiverged(m),
-            "replay_ended" => LinkError::ReplayEnded(m),
-            "usb" => LinkError::Usb(m),
-            "io" => match m.split_once(": ") {
+            K::Disconnected => LinkError::Disconnected(m),
+            K::ReplayDiverged => LinkError::ReplayDiverged(m),
+            K::ReplayEnded => LinkError::ReplayEnded(m),
+            K::Usb => LinkError::Usb(m),
+            K::Io => match m.split_once(": ") {
                 Some((what, cause)) => LinkError::Io {
                     what: what.to_string(),
                     cause: std::io::Error::other(cause.to_string()),
@@ -61,7 +63,7 @@ impl RecordedError {
                     cause: std::io::Error::other(m),
                 },
             },
-            _ => LinkError::Garbled(m),
+            K::Garbled | K::Other(_) => LinkError::Garbled(m),
         }
     }
 }
@@ -273,7 +275,10 @@ mod tests {
         assert_eq!(ex[0].t_us, 2_000);
         assert_eq!(ex[0].dur_us, 2_000);
         assert_eq!(ex[1].recv, None);
-        assert_eq!(ex[2].error.as_ref().unwrap().kind, "timeout");
+        assert_eq!(
+            ex[2].error.as_ref().unwrap().kind,
+            RecordedErrorKind::Timeout
+        );
         assert!(ex[3].pipelined && ex[4].pipelined);
         assert_eq!(ex[4].recv, Some(vec![0x02, 0x09, 0x00]));
         assert_eq!(ex[4].t_us, clock.now().as_micros() as u64);

@@ -303,12 +303,42 @@ pub struct RecordedError {
     /// Which link error variant (`crate::link::LinkError`): `timeout`, `disconnected`, `garbled`, `not_found`,
     /// `permission_denied`, `busy`, `usb`, `io`, `replay_diverged`, `replay_ended`.
     #[serde(rename = "type")]
-    pub kind: String,
+    pub kind: RecordedErrorKind,
     /// The variant's text (for `timeout` the `what`, for `io` the `what: source`).
     pub message: String,
     /// The timeout, for `timeout` only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub timeout_us: Option<u64>,
+}
+
+/// Which link error an exchange failed with: the names the `type` field of a recorded error
+/// takes. The mapping to and from `crate::link::LinkError` is the link layer's.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RecordedErrorKind {
+    /// No reply in time.
+    Timeout,
+    /// The link went away.
+    Disconnected,
+    /// A reply that does not parse.
+    Garbled,
+    /// No such device.
+    NotFound,
+    /// The device cannot be opened.
+    PermissionDenied,
+    /// Another program holds the device.
+    Busy,
+    /// A USB error.
+    Usb,
+    /// An I/O error.
+    Io,
+    /// A replay parted from its recording.
+    ReplayDiverged,
+    /// A replay ran out of recording.
+    ReplayEnded,
+    /// A name this build does not know (written by a later version), kept as read.
+    #[serde(untagged)]
+    Other(String),
 }
 
 /// The live config changed at a step.
@@ -563,7 +593,7 @@ mod tests {
                 recv: None,
                 pipelined: false,
                 error: Some(RecordedError {
-                    kind: "timeout".into(),
+                    kind: RecordedErrorKind::Timeout,
                     message: "reply to GETINPUTVALUES".into(),
                     timeout_us: Some(250_000),
                 }),
@@ -618,6 +648,31 @@ mod tests {
         }
         let bad = r#"{"kind":"event","step":7,"event":3,"detail":"d"}"#;
         assert!(serde_json::from_str::<Record>(bad).is_err());
+    }
+
+    /// The recorded error types keep their names; an unknown one reads back as itself.
+    #[test]
+    fn recorded_error_names_are_the_recorded_ones() {
+        use RecordedErrorKind as K;
+        let names = [
+            (K::Timeout, "timeout"),
+            (K::Disconnected, "disconnected"),
+            (K::Garbled, "garbled"),
+            (K::NotFound, "not_found"),
+            (K::PermissionDenied, "permission_denied"),
+            (K::Busy, "busy"),
+            (K::Usb, "usb"),
+            (K::Io, "io"),
+            (K::ReplayDiverged, "replay_diverged"),
+            (K::ReplayEnded, "replay_ended"),
+            (K::Other("later".into()), "later"),
+        ];
+        for (kind, name) in names {
+            let text = format!(r#"{{"type":"{name}","message":"m"}}"#);
+            let e: RecordedError = serde_json::from_str(&text).unwrap();
+            assert_eq!(e.kind, kind);
+            assert_eq!(serde_json::to_string(&e).unwrap(), text);
+        }
     }
 
     #[test]
