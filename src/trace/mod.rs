@@ -621,40 +621,44 @@ mod tests {
         assert_eq!(v["event"], "stop");
     }
 
-    /// The event names are the ones traces have always held, in the order the fields were
-    /// always written; a name this build does not know reads back as itself.
+    /// `text` reads as `want` and `want` writes as `text`, byte for byte.
+    fn same_bytes<T>(text: &str, want: T)
+    where
+        T: Serialize + serde::de::DeserializeOwned + PartialEq + std::fmt::Debug,
+    {
+        assert_eq!(serde_json::from_str::<T>(text).unwrap(), want, "{text}");
+        assert_eq!(serde_json::to_string(&want).unwrap(), text);
+    }
+
+    /// The event names and recorded error types are the ones traces have always held, in the
+    /// order the fields were always written; a name this build does not know reads back as
+    /// itself.
     #[test]
-    fn event_names_are_the_recorded_ones() {
-        let names = [
-            (TraceEvent::Plan, "plan"),
-            (TraceEvent::Pause, "pause"),
-            (TraceEvent::Resume, "resume"),
-            (TraceEvent::Reconnect, "reconnect"),
-            (TraceEvent::ExploitOn, "exploit-on"),
-            (TraceEvent::ExploitOff, "exploit-off"),
-            (TraceEvent::ConfigRejected, "config-rejected"),
-            (TraceEvent::Battery, "battery"),
-            (TraceEvent::Stuck, "stuck"),
-            (TraceEvent::Shared, "shared"),
-            (TraceEvent::Stop, "stop"),
-            (TraceEvent::Other("segment".into()), "segment"),
+    fn names_are_the_recorded_ones() {
+        use RecordedErrorKind as K;
+        use TraceEvent as E;
+        let events = [
+            (E::Plan, "plan"),
+            (E::Pause, "pause"),
+            (E::Resume, "resume"),
+            (E::Reconnect, "reconnect"),
+            (E::ExploitOn, "exploit-on"),
+            (E::ExploitOff, "exploit-off"),
+            (E::ConfigRejected, "config-rejected"),
+            (E::Battery, "battery"),
+            (E::Stuck, "stuck"),
+            (E::Shared, "shared"),
+            (E::Stop, "stop"),
+            (E::Other("segment".into()), "segment"),
         ];
-        for (kind, name) in names {
+        for (kind, name) in events {
             assert_eq!(kind.to_string(), name);
             let line = format!(r#"{{"kind":"event","step":7,"event":"{name}","detail":"d"}}"#);
-            let r: Record = serde_json::from_str(&line).unwrap();
-            assert_eq!(r, Record::Event(EventRecord::new(7, kind, "d")));
-            assert_eq!(serde_json::to_string(&r).unwrap(), line);
+            same_bytes(&line, Record::Event(EventRecord::new(7, kind, "d")));
         }
         let bad = r#"{"kind":"event","step":7,"event":3,"detail":"d"}"#;
         assert!(serde_json::from_str::<Record>(bad).is_err());
-    }
-
-    /// The recorded error types keep their names; an unknown one reads back as itself.
-    #[test]
-    fn recorded_error_names_are_the_recorded_ones() {
-        use RecordedErrorKind as K;
-        let names = [
+        let errors = [
             (K::Timeout, "timeout"),
             (K::Disconnected, "disconnected"),
             (K::Garbled, "garbled"),
@@ -667,11 +671,13 @@ mod tests {
             (K::ReplayEnded, "replay_ended"),
             (K::Other("later".into()), "later"),
         ];
-        for (kind, name) in names {
-            let text = format!(r#"{{"type":"{name}","message":"m"}}"#);
-            let e: RecordedError = serde_json::from_str(&text).unwrap();
-            assert_eq!(e.kind, kind);
-            assert_eq!(serde_json::to_string(&e).unwrap(), text);
+        for (kind, name) in errors {
+            let error = RecordedError {
+                kind,
+                message: "m".into(),
+                timeout_us: None,
+            };
+            same_bytes(&format!(r#"{{"type":"{name}","message":"m"}}"#), error);
         }
     }
 
