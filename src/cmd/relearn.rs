@@ -17,12 +17,11 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 
-use crate::configs::ConfigSource;
 use crate::learn::Agent;
 use crate::run::outputs::QFile;
 use crate::task::params::{AgentKind, Arithmetic, UpdateRule};
-use crate::task::{Sensors, Task};
-use crate::trace::{Record, StepRecord, Trace};
+use crate::task::Task;
+use crate::trace::{recorded_task, StepRecord, Trace, TransitionError, Transitions, Walked};
 
 /// Options of `nxt-learn relearn`.
 #[derive(Debug, clap::Args)]
@@ -65,14 +64,9 @@ pub struct Args {
 /// Why a trace could not be relearned.
 #[derive(Debug, thiserror::Error)]
 pub enum RelearnError {
-    /// The config in the trace (header or a live change) does not load.
-    #[error("the config recorded in {origin} does not load: {message}")]
-    RecordedConfig {
-        /// Where in the trace.
-        origin: String,
-        /// The task loader's message.
-        message: String,
-    },
+    /// The config history in the trace cannot be followed.
+    #[error(transparent)]
+    Recorded(#[from] TransitionError),
     /// A recorded action does not exist in the task used for relearning.
     #[error("step {step}: the recording took action {action} but task {task} has {n} actions; relearn needs a config with the same actions as the recording")]
     ActionOutOfRange {
@@ -95,16 +89,8 @@ pub enum RelearnError {
         /// What differs.
         difference: String,
     },
-    /// A recorded live change alters the state/action layout (the live run refuses those).
-    #[error("{origin}: the recorded config change alters the layout ({difference}); the run would have refused it, so the trace is damaged")]
-    RecordedLayoutChange {
-        /// Where in the trace.
-        origin: String,
-        /// What differs.
-        difference: String,
-    },
-    /// A step record repeats or goes back without a resume in between.
-    #[error("{path}: step {step} recorded after step {previous} with no resume in between (a duplicated or damaged record)")]
+    /// A step record repeats or goes back within a segment.
+    #[error("{path}: step {step} recorded after step {previous} with no resumed segment in between (a duplicated or damaged record)")]
     StepOrder {
         /// The trace.
         path: String,
@@ -166,7 +152,7 @@ pub fn relearn_with(
         &format!("{} (header)", trace.path.display()),
         &trace.header.config,
     )?;
-    let mut task = match config {
+    let task = match config {
         Some(t) => {
             if let Some(difference) = recorded.layout_difference(&t) {
                 return Err(RelearnError::LayoutDiffers {
@@ -203,67 +189,36 @@ pub fn relearn_with(
     let mut steps = 0u64;
     let mut config_changes = 0usize;
     let mut unknown_start = 0u64;
-    let mut exploiting = false;
-    // The state the next action was chosen in, when it follows from the previous step's
-    // sensors; `None` at the start and after a re-observation (pause, reconnect).
-    let mut chained: Option<usize> = None;
-    // The previous step number, cleared by a resume (a resumed segment may restart below it).
-    let mut previous: Option<u64> = None;
+    let file = trace.path.display().to_string();
+    let mut walk = Transitions::new(task, follow_changes);
     for rec in &trace.records {
-        match rec {
-            Record::Step(s) => {
-                if let Some(p) = previous.filter(|p| s.step <= *p) {
+        match walk.walk(rec, &file)? {
+            Walked::Step(t) => {
+                let s = t.record;
+                if let Some(p) = t.previous.filter(|p| s.step <= *p) {
                     return Err(RelearnError::StepOrder {
-                        path: trace.path.display().to_string(),
+                        path: file,
                         step: s.step,
                         previous: p,
                     });
                 }
-                previous = Some(s.step);
-                check_action(s, &task)?;
-                // At a chain break the start state was observed outside the step records; the
-                // recorded index is only meaningful under the recorded config.
-                let state =
-                    chained.or((follow_changes && s.state < task.n_states()).then_some(s.state));
-                let sensors = sensors_of(s);
-                let next = task.state(&sensors, s.action);
-                let reward = task.reward(&sensors, s.left_delta, s.right_delta);
-                match state {
-                    Some(state) if !exploiting => agent.learn(state, s.action, reward, next),
+                check_action(s, walk.task())?;
+                match t.state {
+                    Some(state) if t.learned => agent.learn(state, t.action, t.reward, t.next),
                     Some(_) => {}
                     None => unknown_start += 1,
                 }
-                chained = Some(next);
                 steps += 1;
             }
-            Record::Event(e) => match e.kind.as_str() {
-                "exploit-on" => exploiting = true,
-                "exploit-off" => exploiting = false,
-                "resume" => {
-                    chained = None;
-                    previous = None;
-                }
-                "reconnect" => chained = None,
-                _ => {}
-            },
-            Record::Config(c) if follow_changes => {
-                let origin = format!(
-                    "{} (config v{} at step {})",
-                    trace.path.display(),
-                    c.version,
-                    c.step
-                );
-                let newer = recorded_task(&origin, &c.text)?;
-                if let Some(difference) = task.layout_difference(&newer) {
-                    return Err(RelearnError::RecordedLayoutChange { origin, difference });
-                }
-                task = newer;
-                agent.set_params(&params(&task));
+            Walked::Config(_) if follow_changes => {
+                agent.set_params(&params(walk.task()));
                 config_changes += 1;
             }
-            Record::Config(_) | Record::Exchange(_) | Record::Header(_) => {}
+            Walked::Join(_) if follow_changes => agent.set_params(&params(walk.task())),
+            Walked::Config(_) | Walked::Join(_) | Walked::Event(_) | Walked::Exchange => {}
         }
     }
+    let task = walk.into_task();
     if steps == 0 {
         return Err(RelearnError::NoSteps(trace.path.display().to_string()));
     }
@@ -277,18 +232,6 @@ pub fn relearn_with(
     })
 }
 
-fn recorded_task(origin: &str, text: &str) -> Result<Task, RelearnError> {
-    let src = ConfigSource {
-        origin: origin.to_string(),
-        path: None,
-        text: text.to_string(),
-    };
-    Task::from_source(&src).map_err(|e| RelearnError::RecordedConfig {
-        origin: origin.to_string(),
-        message: e.to_string(),
-    })
-}
-
 fn check_action(s: &StepRecord, task: &Task) -> Result<(), RelearnError> {
     if s.action < task.n_actions() {
         Ok(())
@@ -299,15 +242,6 @@ fn check_action(s: &StepRecord, task: &Task) -> Result<(), RelearnError> {
             task: task.name().to_string(),
             n: task.n_actions(),
         })
-    }
-}
-
-/// The sensors a step record holds, as the task reads them.
-pub(crate) fn sensors_of(s: &StepRecord) -> Sensors {
-    Sensors {
-        left_bumper: s.left_bumper,
-        right_bumper: s.right_bumper,
-        sonar_cm: s.sonar_cm,
     }
 }
 
@@ -459,28 +393,17 @@ fn run_fleet(args: &Args) -> anyhow::Result<ExitCode> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::configs::ConfigSource;
     use crate::link::LinkKind;
     use crate::trace::{read_trace, TraceHeader, TraceWriter};
 
     fn step(n: u64, left: bool, dl: i32, action: usize) -> StepRecord {
         StepRecord {
-            step: n,
-            t_us: n * 250_000,
             left_bumper: left,
-            right_bumper: false,
-            sonar_cm: 255,
-            left_tacho: 0,
-            right_tacho: 0,
             left_delta: dl,
             right_delta: dl,
-            state: 0,
             action,
-            reward: 0.0,
-            config_version: 1,
-            period_us: 250_000,
-            observe_us: 0,
-            gap_us: None,
-            pose: None,
+            ..StepRecord::sample(n)
         }
     }
 
@@ -488,14 +411,19 @@ mod tests {
         Task::load("wander1").unwrap()
     }
 
+    /// A trace of wander1 with its own config and seed 4.
+    fn writer(path: &Path) -> TraceWriter {
+        let h = TraceHeader::new("wander1", wander1().source_text(), "sim", LinkKind::Sim, 4);
+        TraceWriter::create(path, &h).unwrap()
+    }
+
     fn write(dir: &Path, steps: &[StepRecord], exploit_at: Option<u64>) -> Trace {
         let p = dir.join("trace.jsonl");
-        let t = wander1();
-        let h = TraceHeader::new("wander1", t.source_text(), "sim", LinkKind::Sim, 4);
-        let w = TraceWriter::create(&p, &h).unwrap();
+        let w = writer(&p);
         for s in steps {
             if exploit_at == Some(s.step) {
-                w.event(s.step, "exploit-on", "").unwrap();
+                w.event(s.step, crate::trace::TraceEvent::ExploitOn, "")
+                    .unwrap();
             }
             w.step(s).unwrap();
         }
@@ -524,7 +452,7 @@ mod tests {
         want.set_optimal(task.optimal().cloned());
         let mut s = 0;
         for r in &steps {
-            let sens = sensors_of(r);
+            let sens = r.sensors();
             let next = task.state(&sens, r.action);
             want.learn(
                 s,
@@ -573,8 +501,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("trace.jsonl");
         let t = wander1();
-        let h = TraceHeader::new("wander1", t.source_text(), "sim", LinkKind::Sim, 4);
-        let w = TraceWriter::create(&p, &h).unwrap();
+        let w = writer(&p);
         let faster = t.source_text().replacen("alpha = 0.02", "alpha = 0.5", 1);
         assert_ne!(
             faster,
@@ -607,7 +534,7 @@ mod tests {
             if n == 3 {
                 want.set_params(got.agent.params());
             }
-            let sens = sensors_of(&step(n, false, 200, 3));
+            let sens = step(n, false, 200, 3).sensors();
             let next = t.state(&sens, 3);
             want.learn(next, 3, t.reward(&sens, 200, 200), next);
         }
@@ -672,14 +599,51 @@ mod tests {
         assert!(e.contains("step 4 recorded after step 4"), "{e}");
     }
 
+    /// A resumed run starts learning (exploit-only is off after a resume), so the steps of
+    /// a segment that follows one ended in exploit-only are learned. Relearn used to carry
+    /// the exploit flag over the join and left them out, unlike the run.
+    #[test]
+    fn a_resumed_segment_learns_after_an_exploit_only_end() {
+        let dir = tempfile::tempdir().unwrap();
+        let first: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        write(dir.path(), &first, Some(6));
+        let w = writer(&dir.path().join("trace.resume-10.jsonl"));
+        for n in 10..20 {
+            w.step(&step(n, false, 200, 3)).unwrap();
+        }
+        drop(w);
+        let trace = crate::trace::read_run(dir.path()).unwrap();
+        let got = relearn(&trace, None, None).unwrap();
+        assert_eq!(got.steps, 20);
+        assert_eq!(got.agent.steps(), 6 + 10);
+    }
+
+    /// The end of a pause is no segment join: a step recorded again after it is refused as
+    /// any repeated step is.
+    #[test]
+    fn a_step_repeated_after_a_pause_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        let w = writer(&p);
+        for n in 0..5 {
+            w.step(&step(n, false, 200, 3)).unwrap();
+        }
+        w.event(5, crate::trace::TraceEvent::Pause, "").unwrap();
+        w.event(5, crate::trace::TraceEvent::Resume, "").unwrap();
+        w.step(&step(4, false, 200, 3)).unwrap();
+        drop(w);
+        let e = relearn(&read_trace(&p).unwrap(), None, None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("step 4 recorded after step 4"), "{e}");
+    }
+
     /// Issue 18 item 10: a recorded live change that alters the layout is refused.
     #[test]
     fn a_recorded_layout_change_is_refused() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("trace.jsonl");
-        let t = wander1();
-        let h = TraceHeader::new("wander1", t.source_text(), "sim", LinkKind::Sim, 4);
-        let w = TraceWriter::create(&p, &h).unwrap();
+        let w = writer(&p);
         let w3 = Task::load("wander3").unwrap().source_text().to_string();
         for n in 0..6 {
             if n == 3 {

@@ -3,11 +3,14 @@
 //! thinned reward curve, three histograms), so a client that skipped frames loses nothing.
 
 use std::collections::VecDeque;
+use std::time::Duration;
 
+use serde::Serialize;
 use serde_json::{json, Value};
 
 use super::{DashUpdate, RunInfo, TableView};
-use crate::trace::StepRecord;
+use crate::run::schedule::Schedule;
+use crate::trace::{StepRecord, TraceEvent};
 
 /// Poses kept for the path drawn behind the robot.
 const PATH_LEN: usize = 400;
@@ -165,9 +168,13 @@ impl DashState {
                 if let Some(us) = s.sense_to_act_us {
                     self.sense_to_act.push(us);
                 }
-                // The loop's overrun rule: more than 10 % of the step late.
-                if r.period_us > 275_000 {
-                    self.overruns += 1;
+                // The loop's overrun rule, on the recorded period: the step closed more
+                // than a tenth of the task's step after its boundary.
+                if let Some(t) = &self.task {
+                    let step = Duration::from_millis(t.step_ms());
+                    if Schedule::is_overrun(Duration::from_micros(r.period_us), step, step) {
+                        self.overruns += 1;
+                    }
                 }
                 self.table = s.table;
                 self.last = Some(s.record);
@@ -181,13 +188,13 @@ impl DashState {
                 }));
             }
             DashUpdate::Event(e) => {
-                match e.kind.as_str() {
-                    "pause" => self.paused = true,
-                    "resume" => self.paused = false,
-                    "exploit-on" => self.exploit = true,
-                    "exploit-off" => self.exploit = false,
-                    "stop" => self.stopped = Some(e.detail.clone()),
-                    "config-rejected" => self.rejected.push(json!({
+                match e.kind {
+                    TraceEvent::Pause => self.paused = true,
+                    TraceEvent::Resume => self.paused = false,
+                    TraceEvent::ExploitOn => self.exploit = true,
+                    TraceEvent::ExploitOff => self.exploit = false,
+                    TraceEvent::Stop => self.stopped = Some(e.detail.clone()),
+                    TraceEvent::ConfigRejected => self.rejected.push(json!({
                         "step": e.step,
                         "detail": e.detail,
                     })),
@@ -264,21 +271,10 @@ impl DashState {
             "world": world,
             "steps": last.map_or(0, |r| r.step + 1),
             "steps_seen": self.steps_seen,
-            "last": last.map(|r| json!({
-                "state": r.state,
-                "state_after": self.state_after(r),
-                "action": r.action,
-                "reward": r.reward,
-                "left_bumper": r.left_bumper,
-                "right_bumper": r.right_bumper,
-                "sonar_cm": r.sonar_cm,
-                "left_delta": r.left_delta,
-                "right_delta": r.right_delta,
-                "period_ms": r.period_us as f64 / 1000.0,
-                "observe_ms": r.observe_us as f64 / 1000.0,
-                "config_version": r.config_version,
-                "pose": r.pose,
-            })),
+            "last": last.map(|r| LastStep {
+                state_after: self.state_after(r),
+                ..LastStep::from(r)
+            }),
             "path": self.path,
             "q": self.table.q,
             "visits": self.table.visits,
@@ -306,6 +302,45 @@ impl DashState {
             "stopped": self.stopped,
         });
         v
+    }
+}
+
+/// The last step as the page shows it.
+#[derive(Debug, Clone, Serialize)]
+struct LastStep {
+    state: usize,
+    /// The state the step's end sensors mean, when the config loads.
+    state_after: Option<usize>,
+    action: usize,
+    reward: f64,
+    left_bumper: bool,
+    right_bumper: bool,
+    sonar_cm: u8,
+    left_delta: i32,
+    right_delta: i32,
+    period_ms: f64,
+    observe_ms: f64,
+    config_version: u32,
+    pose: Option<[f64; 3]>,
+}
+
+impl From<&StepRecord> for LastStep {
+    fn from(r: &StepRecord) -> Self {
+        LastStep {
+            state: r.state,
+            state_after: None,
+            action: r.action,
+            reward: r.reward,
+            left_bumper: r.left_bumper,
+            right_bumper: r.right_bumper,
+            sonar_cm: r.sonar_cm,
+            left_delta: r.left_delta,
+            right_delta: r.right_delta,
+            period_ms: r.period_us as f64 / 1000.0,
+            observe_ms: r.observe_us as f64 / 1000.0,
+            config_version: r.config_version,
+            pose: r.pose,
+        }
     }
 }
 
@@ -349,24 +384,53 @@ mod tests {
         assert_eq!(f["last"]["state_after"], 3);
     }
 
+    /// Overruns are counted by the loop's rule with the task's own step, not a 250 ms one.
+    #[test]
+    fn overruns_follow_the_task_s_step() {
+        let step = |period_us: u64| {
+            let record: StepRecord = serde_json::from_value(json!({
+                "step": 1, "t_us": 0, "left_bumper": false, "right_bumper": false,
+                "sonar_cm": 255, "left_tacho": 0, "right_tacho": 0, "left_delta": 0,
+                "right_delta": 0, "state": 0, "action": 0, "reward": 0.0,
+                "config_version": 1, "period_us": period_us, "observe_us": 7000
+            }))
+            .unwrap();
+            DashUpdate::Step(Box::new(crate::dashboard::StepUpdate {
+                record,
+                sense_to_act_us: None,
+                learned: false,
+                table: TableView::default(),
+                learned_as: None,
+            }))
+        };
+        let overruns = |text: &str, periods: &[u64]| {
+            let mut st = DashState::new(false);
+            st.set_config(text.to_string());
+            for &p in periods {
+                st.apply(step(p));
+            }
+            let f: Value = serde_json::from_str(&st.frame()).unwrap();
+            f["overruns"].as_u64().unwrap()
+        };
+        let w1 = include_str!("../../configs/wander1.toml");
+        assert_eq!(overruns(w1, &[250_000, 275_000, 275_001, 120_000]), 1);
+        let fast = w1.replacen("step_ms = 250", "step_ms = 100", 1);
+        assert_ne!(fast, w1, "wander1.toml changed: update this test");
+        assert_eq!(overruns(&fast, &[100_000, 110_001, 120_000, 275_000]), 3);
+    }
+
     #[test]
     fn events_drive_the_flags() {
         let mut st = DashState::new(false);
-        let ev = |k: &str| {
-            DashUpdate::Event(EventRecord {
-                step: 3,
-                kind: k.into(),
-                detail: "<b>x</b>".into(),
-            })
-        };
-        st.apply(ev("pause"));
-        st.apply(ev("exploit-on"));
-        st.apply(ev("config-rejected"));
+        let ev = |k| DashUpdate::Event(EventRecord::new(3, k, "<b>x</b>"));
+        st.apply(ev(TraceEvent::Pause));
+        st.apply(ev(TraceEvent::ExploitOn));
+        st.apply(ev(TraceEvent::ConfigRejected));
         let f: Value = serde_json::from_str(&st.frame()).unwrap();
         assert_eq!(f["paused"], true);
         assert_eq!(f["exploit"], true);
         assert_eq!(f["rejected"][0]["detail"], "<b>x</b>");
-        st.apply(ev("resume"));
+        st.apply(ev(TraceEvent::Resume));
         let f: Value = serde_json::from_str(&st.frame()).unwrap();
         assert_eq!(f["paused"], false);
     }

@@ -226,7 +226,7 @@ fn learned_turns(path: &Path, trace: crate::trace::Trace) -> anyhow::Result<Vec<
         for u in rebuild.record(rec, &path.display().to_string(), None) {
             match u {
                 DashUpdate::Step(s) => learned = s.learned_as,
-                DashUpdate::Event(e) if e.kind == "shared" => {
+                DashUpdate::Event(e) if e.kind == crate::trace::TraceEvent::Shared => {
                     let (agent_step, turn) = e
                         .detail
                         .strip_prefix("agent step ")

@@ -82,9 +82,13 @@
 //! | `changes` | string array | human-readable changes (`learning.alpha 0.02 → 0.05`) |
 //! | `text` | string | the complete new config, TOML text |
 //!
-//! `kind: "event"` — anything else worth knowing. The run loop writes `pause`, `resume`
-//! (the state is then re-observed), `reconnect` (likewise), `exploit-on`/`exploit-off`
-//! (steps between them are not learned), `config-rejected` and `stop`.
+//! `kind: "event"` — anything else worth knowing; the names are [`TraceEvent`]'s. The run loop
+//! writes `plan`, `pause`, `resume` (the end of a pause: the state is then re-observed),
+//! `reconnect` (likewise), `exploit-on`/`exploit-off` (steps between them are not learned),
+//! `config-rejected`, `battery`, `stuck`, `shared` (a fleet's shared agent) and `stop`. The
+//! join of a resumed run's segments is no event: a reader of the whole run
+//! ([`read_run`]) keeps the next segment's header in the records, and [`Transitions`] reads
+//! it as the join.
 //!
 //! | field | type | meaning |
 //! |---|---|---|
@@ -105,11 +109,14 @@
 mod changes;
 mod history;
 mod reader;
+mod transitions;
 mod writer;
 
 pub use changes::RecordedChanges;
+pub(crate) use history::cut_at;
 pub use history::{describe_run, read_run, segment_files};
 pub use reader::{read_header, read_trace, read_trace_shared, Trace};
+pub use transitions::{recorded_task, Transition, TransitionError, Transitions, Walked};
 pub use writer::TraceWriter;
 
 use std::path::PathBuf;
@@ -241,6 +248,33 @@ pub struct StepRecord {
     pub pose: Option<[f64; 3]>,
 }
 
+#[cfg(test)]
+impl StepRecord {
+    /// A step record for tests: step `n` of 250 ms from `n` × 250 ms, in state 0 taking
+    /// action 0, nothing touched, nothing seen, the wheels still.
+    pub(crate) fn sample(n: u64) -> Self {
+        StepRecord {
+            step: n,
+            t_us: n * 250_000,
+            left_bumper: false,
+            right_bumper: false,
+            sonar_cm: 255,
+            left_tacho: 0,
+            right_tacho: 0,
+            left_delta: 0,
+            right_delta: 0,
+            state: 0,
+            action: 0,
+            reward: 0.0,
+            config_version: 1,
+            period_us: 250_000,
+            observe_us: 0,
+            gap_us: None,
+            pose: None,
+        }
+    }
+}
+
 /// One telegram exchange as recorded.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ExchangeRecord {
@@ -269,12 +303,42 @@ pub struct RecordedError {
     /// Which link error variant (`crate::link::LinkError`): `timeout`, `disconnected`, `garbled`, `not_found`,
     /// `permission_denied`, `busy`, `usb`, `io`, `replay_diverged`, `replay_ended`.
     #[serde(rename = "type")]
-    pub kind: String,
+    pub kind: RecordedErrorKind,
     /// The variant's text (for `timeout` the `what`, for `io` the `what: source`).
     pub message: String,
     /// The timeout, for `timeout` only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub timeout_us: Option<u64>,
+}
+
+/// Which link error an exchange failed with: the names the `type` field of a recorded error
+/// takes. The mapping to and from `crate::link::LinkError` is the link layer's.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RecordedErrorKind {
+    /// No reply in time.
+    Timeout,
+    /// The link went away.
+    Disconnected,
+    /// A reply that does not parse.
+    Garbled,
+    /// No such device.
+    NotFound,
+    /// The device cannot be opened.
+    PermissionDenied,
+    /// Another program holds the device.
+    Busy,
+    /// A USB error.
+    Usb,
+    /// An I/O error.
+    Io,
+    /// A replay parted from its recording.
+    ReplayDiverged,
+    /// A replay ran out of recording.
+    ReplayEnded,
+    /// A name this build does not know (written by a later version), kept as read.
+    #[serde(untagged)]
+    Other(String),
 }
 
 /// The live config changed at a step.
@@ -297,9 +361,63 @@ pub struct EventRecord {
     pub step: u64,
     /// What happened; written as `"event"` because `"kind"` is the record tag.
     #[serde(rename = "event")]
-    pub kind: String,
+    pub kind: TraceEvent,
     /// Free text.
     pub detail: String,
+}
+
+impl EventRecord {
+    /// An event of `kind` at `step`.
+    pub fn new(step: u64, kind: TraceEvent, detail: impl Into<String>) -> Self {
+        Self {
+            step,
+            kind,
+            detail: detail.into(),
+        }
+    }
+}
+
+/// What an `event` record says happened: the names its `"event"` field takes. Readers match
+/// on this type, so the spelling on disk lives here only.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TraceEvent {
+    /// The observation plan chosen at set-up (detail: the plan and why).
+    Plan,
+    /// Paused: motors off until resumed.
+    Pause,
+    /// The end of a pause: the state is observed afresh. (The join of two segments of a
+    /// resumed run is not an event: it is the next segment's header.)
+    Resume,
+    /// The link was lost and is back: the state is observed afresh.
+    Reconnect,
+    /// Exploit-only switched on: the steps up to `exploit-off` are not learned.
+    ExploitOn,
+    /// Exploit-only switched off.
+    ExploitOff,
+    /// An edited config was rejected (detail: why); the last good one stays.
+    ConfigRejected,
+    /// A battery reading (detail: `N mV` and a note).
+    Battery,
+    /// The wheels did not turn under power; the run stops.
+    Stuck,
+    /// A brick of a shared fleet changed the shared agent (detail: `agent step N, turn T`).
+    Shared,
+    /// The run is over (detail: why, and what became of the motors-off command).
+    Stop,
+    /// A name this build does not know (written by a later version), kept as read.
+    #[serde(untagged)]
+    Other(String),
+}
+
+impl std::fmt::Display for TraceEvent {
+    /// The name as written in the trace.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match serde_json::to_value(self) {
+            Ok(serde_json::Value::String(s)) => f.write_str(&s),
+            _ => Err(std::fmt::Error),
+        }
+    }
 }
 
 /// One line of a trace.
@@ -475,16 +593,18 @@ mod tests {
                 recv: None,
                 pipelined: false,
                 error: Some(RecordedError {
-                    kind: "timeout".into(),
+                    kind: RecordedErrorKind::Timeout,
                     message: "reply to GETINPUTVALUES".into(),
                     timeout_us: Some(250_000),
                 }),
             }),
-            Record::Event(EventRecord {
-                step: 3,
-                kind: "reconnect".into(),
-                detail: "after 2 timeouts".into(),
-            }),
+            Record::Event(EventRecord::new(
+                3,
+                TraceEvent::Reconnect,
+                "after 2 timeouts",
+            )),
+            Record::Event(EventRecord::new(4, TraceEvent::ExploitOn, "")),
+            Record::Event(EventRecord::new(5, TraceEvent::Other("later".into()), "")),
         ];
         for r in recs {
             let line = serde_json::to_string(&r).unwrap();
@@ -495,14 +615,70 @@ mod tests {
 
     #[test]
     fn event_kind_does_not_clash_with_the_tag() {
-        let r = Record::Event(EventRecord {
-            step: 1,
-            kind: "stop".into(),
-            detail: String::new(),
-        });
+        let r = Record::Event(EventRecord::new(1, TraceEvent::Stop, ""));
         let v: serde_json::Value = serde_json::to_value(&r).unwrap();
         assert_eq!(v["kind"], "event");
         assert_eq!(v["event"], "stop");
+    }
+
+    /// `text` reads as `want` and `want` writes as `text`, byte for byte.
+    fn same_bytes<T>(text: &str, want: T)
+    where
+        T: Serialize + serde::de::DeserializeOwned + PartialEq + std::fmt::Debug,
+    {
+        assert_eq!(serde_json::from_str::<T>(text).unwrap(), want, "{text}");
+        assert_eq!(serde_json::to_string(&want).unwrap(), text);
+    }
+
+    /// The event names and recorded error types are the ones traces have always held, in the
+    /// order the fields were always written; a name this build does not know reads back as
+    /// itself.
+    #[test]
+    fn names_are_the_recorded_ones() {
+        use RecordedErrorKind as K;
+        use TraceEvent as E;
+        let events = [
+            (E::Plan, "plan"),
+            (E::Pause, "pause"),
+            (E::Resume, "resume"),
+            (E::Reconnect, "reconnect"),
+            (E::ExploitOn, "exploit-on"),
+            (E::ExploitOff, "exploit-off"),
+            (E::ConfigRejected, "config-rejected"),
+            (E::Battery, "battery"),
+            (E::Stuck, "stuck"),
+            (E::Shared, "shared"),
+            (E::Stop, "stop"),
+            (E::Other("segment".into()), "segment"),
+        ];
+        for (kind, name) in events {
+            assert_eq!(kind.to_string(), name);
+            let line = format!(r#"{{"kind":"event","step":7,"event":"{name}","detail":"d"}}"#);
+            same_bytes(&line, Record::Event(EventRecord::new(7, kind, "d")));
+        }
+        let bad = r#"{"kind":"event","step":7,"event":3,"detail":"d"}"#;
+        assert!(serde_json::from_str::<Record>(bad).is_err());
+        let errors = [
+            (K::Timeout, "timeout"),
+            (K::Disconnected, "disconnected"),
+            (K::Garbled, "garbled"),
+            (K::NotFound, "not_found"),
+            (K::PermissionDenied, "permission_denied"),
+            (K::Busy, "busy"),
+            (K::Usb, "usb"),
+            (K::Io, "io"),
+            (K::ReplayDiverged, "replay_diverged"),
+            (K::ReplayEnded, "replay_ended"),
+            (K::Other("later".into()), "later"),
+        ];
+        for (kind, name) in errors {
+            let error = RecordedError {
+                kind,
+                message: "m".into(),
+                timeout_us: None,
+            };
+            same_bytes(&format!(r#"{{"type":"{name}","message":"m"}}"#), error);
+        }
     }
 
     #[test]
