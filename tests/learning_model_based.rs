@@ -87,29 +87,9 @@ fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
     assert!(q["optimistic"].is_array());
 
     // Relearning the whole history feeds a fresh agent the same steps: the same table, so
-    // the resume continued the agent exactly.
-    let relearned = tmp.path().join("q.relearn.json");
-    nxt_learn()
-        .args(["relearn", "--trace"])
-        .arg(&run)
-        .arg("--out")
-        .arg(&relearned)
-        .assert()
-        .success();
-    assert_eq!(json(&relearned), q);
-
-    // A replay of both segments makes the same q.json, byte for byte.
-    let replayed = tmp.path().join("replayed");
-    nxt_learn()
-        .arg(format!("--port=replay:{}", run.display()))
-        .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
-        .arg(&replayed)
-        .assert()
-        .success();
-    assert_eq!(
-        std::fs::read_to_string(replayed.join("q.json")).unwrap(),
-        std::fs::read_to_string(run.join("q.json")).unwrap()
-    );
+    // the resume continued the agent exactly; a replay of both segments makes the same
+    // q.json, byte for byte.
+    relearns_and_replays_to_its_table(&run, tmp.path(), &q);
 
     // relearn by the other agent, asked for: the thesis table from the same steps.
     let thesis = tmp.path().join("q.thesis.json");
@@ -249,25 +229,31 @@ fn a_posterior_sampling_run_resumes_replays_and_relearns_to_the_same_table() {
     );
     assert_eq!(q["params"]["explore"], "posterior");
 
-    let relearned = tmp.path().join("q.relearn.json");
+    relearns_and_replays_to_its_table(&run, tmp.path(), &q);
+}
+
+/// `relearn` of the run's trace gives its `q.json` (`q`, parsed), and a replay of the run gives
+/// the same file byte for byte.
+fn relearns_and_replays_to_its_table(run: &Path, tmp: &Path, q: &serde_json::Value) {
+    let relearned = tmp.join("q.relearn.json");
     nxt_learn()
         .args(["relearn", "--trace"])
-        .arg(&run)
+        .arg(run)
         .arg("--out")
         .arg(&relearned)
         .assert()
         .success();
-    assert_eq!(json(&relearned), q);
+    assert_eq!(&json(&relearned), q);
 
-    let replayed = tmp.path().join("replayed");
+    let replayed = tmp.join("replayed");
     nxt_learn()
         .arg(format!("--port=replay:{}", run.display()))
         .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
         .arg(&replayed)
         .assert()
         .success();
-    assert_eq!(
-        std::fs::read_to_string(replayed.join("q.json")).unwrap(),
-        std::fs::read_to_string(run.join("q.json")).unwrap()
-    );
+    let read = |p: &Path| {
+        std::fs::read_to_string(p).unwrap_or_else(|e| panic!("cannot read {}: {e}", p.display()))
+    };
+    assert_eq!(read(&replayed.join("q.json")), read(&run.join("q.json")));
 }
