@@ -258,31 +258,45 @@ def test_ctrl_c_in_a_step_stops_the_run_with_the_motors_off(tmp_path, pty_brick)
     import sys
 
     run = tmp_path / "run"
-    p = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            CTRL_C_SCRIPT,
-            pty_brick.port,
-            str(run),
-            str(pty_brick.timeout),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
-    assert p.stdout.readline().strip() == "stepping"
-    # A few steps of real time, then Ctrl-C while step() waits for the boundary.
-    import time
+    log = tmp_path / "stderr.txt"
+    with open(log, "w") as err:
+        p = subprocess.Popen(
+            [
+                sys.executable,
+                "-c",
+                CTRL_C_SCRIPT,
+                pty_brick.port,
+                str(run),
+                str(pty_brick.timeout),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=err,
+            text=True,
+            # What the run was doing, should it not stop.
+            env={**os.environ, "RUST_LOG": "info"},
+        )
+    try:
+        assert p.stdout.readline().strip() == "stepping"
+        # A few steps of real time, then Ctrl-C while step() waits for the boundary.
+        import time
 
-    steps = run / "steps.csv"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        if steps.is_file() and len(steps.read_text().splitlines()) > 4:
-            break
-        time.sleep(0.05)
-    p.send_signal(signal.SIGINT)
-    out, _ = p.communicate(timeout=120)
+        steps = run / "steps.csv"
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if steps.is_file() and len(steps.read_text().splitlines()) > 4:
+                break
+            time.sleep(0.05)
+        p.send_signal(signal.SIGINT)
+        try:
+            out, _ = p.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            tail = log.read_text()[-3000:]
+            raise AssertionError(f"no exit 120 s after Ctrl-C; its log ends:\n{tail}")
+    finally:
+        # A run left behind would hold the pty and answer the next test's brick.
+        if p.poll() is None:
+            p.kill()
+            p.wait()
     assert "interrupted" in out
     assert p.returncode == 0
     summary = json.loads((run / "summary.json").read_text())
