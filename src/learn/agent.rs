@@ -1131,27 +1131,35 @@ mod tests {
         assert_eq!(a.policy()[1], 0);
     }
 
-    #[test]
-    fn a_model_based_checkpoint_resumes_bit_exactly_and_damage_is_refused() {
-        let p = model_based(1.0);
-        let mut straight = Agent::new(3, 3, &p, 9);
+    /// 300 steps of [`wander`] straight, and 150, saved, loaded and 150 more, give the same
+    /// agent; returns the resumed one.
+    fn resumes_bit_exactly(p: &LearningParams) -> Agent {
+        let mut straight = Agent::new(3, 3, p, 9);
         wander(&mut straight, 0, 0, 300);
-        let mut resumed = Agent::new(3, 3, &p, 9);
+        let mut resumed = Agent::new(3, 3, p, 9);
         let s = wander(&mut resumed, 0, 0, 150);
         let text = serde_json::to_string(&resumed).unwrap();
         let mut resumed: Agent = serde_json::from_str(&text).unwrap();
         wander(&mut resumed, s, 150, 300);
         assert_eq!(resumed, straight);
+        resumed
+    }
 
-        let mut v = serde_json::to_value(&straight).unwrap();
+    #[test]
+    fn a_model_based_checkpoint_resumes_bit_exactly_and_damage_is_refused() {
+        let p = model_based(1.0);
+        // Equal to the agent that ran straight through.
+        let resumed = resumes_bit_exactly(&p);
+
+        let mut v = serde_json::to_value(&resumed).unwrap();
         v.as_object_mut().unwrap().remove("mb");
         let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
         assert!(e.contains("without its reward sums"), "{e}");
-        let mut v = serde_json::to_value(&straight).unwrap();
+        let mut v = serde_json::to_value(&resumed).unwrap();
         v["mb"]["optimistic"][1][2] = serde_json::json!("NaN");
         let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
         assert!(e.contains("not a finite number"), "{e}");
-        let mut v = serde_json::to_value(&straight).unwrap();
+        let mut v = serde_json::to_value(&resumed).unwrap();
         v["mb"]["reward_sum"] = serde_json::json!([["0"]]);
         let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
         assert!(e.contains("tables are not 3 x 3"), "{e}");
@@ -1268,18 +1276,11 @@ mod tests {
         assert_eq!(a.policy(), &[1]);
         assert!(a.visits()[0][1] > a.visits()[0][0], "{:?}", a.visits());
 
-        let mut straight = Agent::new(3, 3, &p, 9);
-        wander(&mut straight, 0, 0, 300);
-        let mut resumed = Agent::new(3, 3, &p, 9);
-        let s = wander(&mut resumed, 0, 0, 150);
-        let text = serde_json::to_string(&resumed).unwrap();
-        let mut resumed: Agent = serde_json::from_str(&text).unwrap();
+        let resumed = resumes_bit_exactly(&p);
         assert_eq!(resumed.params().explore, Explore::Posterior);
-        wander(&mut resumed, s, 150, 300);
-        assert_eq!(resumed, straight);
         let mut optimism = Agent::new(3, 3, &model_based(1.0), 9);
         wander(&mut optimism, 0, 0, 300);
-        assert_ne!(optimism.visits(), straight.visits(), "the draws steer it");
+        assert_ne!(optimism.visits(), resumed.visits(), "the draws steer it");
     }
 
     #[test]
