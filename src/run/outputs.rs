@@ -171,10 +171,19 @@ pub const STEPS_HEADER: &str = "step,t_ms,state,action,reward,next_state,left_bu
 impl StepRow {
     /// The CSV line (no newline). Booleans are 0/1 so Octave reads the file with `csvread`.
     pub fn to_csv(&self) -> String {
-        format!(
-            "{},{:.3},{},{},{},{},{},{},{},{},{},{:.3},{:.3},{},{},{}",
-            self.step,
-            self.t_ms,
+        let mut line = String::with_capacity(96);
+        self.write_csv(&mut line);
+        line
+    }
+
+    /// [`StepRow::to_csv`] appended to `out`: the steps file reuses one buffer.
+    pub fn write_csv(&self, out: &mut String) {
+        // `write!` into a `String` cannot fail.
+        let _ = write!(out, "{},", self.step);
+        push_millis(out, self.t_ms);
+        let _ = write!(
+            out,
+            ",{},{},{},{},{},{},{},{},{},",
             self.state,
             self.action,
             self.reward,
@@ -184,12 +193,14 @@ impl StepRow {
             self.sonar_cm,
             self.left_delta,
             self.right_delta,
-            self.period_ms,
-            self.observe_ms,
-            self.config_version,
-            u8::from(self.exploit),
-            self.gap_ms.map_or(String::new(), |g| format!("{g:.3}")),
-        )
+        );
+        push_millis(out, self.period_ms);
+        out.push(',');
+        push_millis(out, self.observe_ms);
+        let _ = write!(out, ",{},{},", self.config_version, u8::from(self.exploit));
+        if let Some(g) = self.gap_ms {
+            push_millis(out, g);
+        }
     }
 
     /// Parse one CSV line written by [`StepRow::to_csv`]; `None` for anything else.
@@ -228,6 +239,27 @@ impl StepRow {
     }
 }
 
+/// Append `ms` as `{:.3}` would. The times are whole microseconds divided by 1000, and for
+/// those the three decimals are the microsecond count itself: the double nearest `k / 1000`
+/// is within half an ulp of it, far from the rounding boundaries at `(k ± ½) / 1000`. So
+/// when `ms` is exactly that double for an integer `k`, the digits of `k` are written; any
+/// other value goes through the float formatter, whose exact decimal expansion was most of
+/// the cost of a replayed step.
+fn push_millis(out: &mut String, ms: f64) {
+    // Under 10^12 ms an ulp is under 2^-13, so half of one stays clear of the boundaries.
+    const LIMIT: f64 = 1.0e15;
+    let k = (ms * 1000.0).round();
+    if k.abs() < LIMIT && k / 1000.0 == ms && !(ms == 0.0 && ms.is_sign_negative()) {
+        // In range by the test above, so the cast is exact.
+        let k = k as i64;
+        let sign = if k < 0 { "-" } else { "" };
+        let a = k.unsigned_abs();
+        let _ = write!(out, "{sign}{}.{:03}", a / 1000, a % 1000);
+    } else {
+        let _ = write!(out, "{ms:.3}");
+    }
+}
+
 /// Open a CSV file for appending (a resumed run continues it), writing `header` when the
 /// file is new or empty.
 fn append_with_header(path: &Path, header: &str) -> Result<BufWriter<File>, OutputError> {
@@ -250,6 +282,7 @@ fn append_with_header(path: &Path, header: &str) -> Result<BufWriter<File>, Outp
 pub struct StepsCsv {
     path: PathBuf,
     out: BufWriter<File>,
+    line: String,
 }
 
 impl StepsCsv {
@@ -258,12 +291,18 @@ impl StepsCsv {
         Ok(Self {
             path: path.to_path_buf(),
             out: append_with_header(path, STEPS_HEADER)?,
+            line: String::with_capacity(128),
         })
     }
 
     /// Append one row.
     pub fn push(&mut self, row: &StepRow) -> Result<(), OutputError> {
-        writeln!(self.out, "{}", row.to_csv()).map_err(io_err(&self.path))
+        self.line.clear();
+        row.write_csv(&mut self.line);
+        self.line.push('\n');
+        self.out
+            .write_all(self.line.as_bytes())
+            .map_err(io_err(&self.path))
     }
 
     /// Push buffered rows to the file.

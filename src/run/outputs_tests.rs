@@ -126,3 +126,41 @@ fn default_path_is_timestamped_and_safe() {
     assert!(name.ends_with("Z-my_task"), "{name}");
     assert!(!name.contains(':'));
 }
+
+proptest::proptest! {
+    #[test]
+    fn millis_are_written_as_the_float_formatter_writes_them(us in proptest::prelude::any::<i64>(), x in proptest::prelude::any::<f64>()) {
+        for ms in [us as f64 / 1000.0, (us % 10_000_000_000) as f64 / 1000.0, x, x / 1e6] {
+            let mut fast = String::new();
+            push_millis(&mut fast, ms);
+            proptest::prop_assert_eq!(fast, format!("{ms:.3}"));
+        }
+    }
+}
+
+#[test]
+fn millis_edge_values_match_the_float_formatter() {
+    for ms in [
+        0.0,
+        -0.0,
+        0.0005,
+        -0.0005,
+        0.001,
+        -0.001,
+        999.9995,
+        1e12,
+        -1e12,
+        1e12 - 0.001,
+        f64::NAN,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::MIN_POSITIVE,
+        250.0,
+        7.0,
+        41.5,
+    ] {
+        let mut fast = String::new();
+        push_millis(&mut fast, ms);
+        assert_eq!(fast, format!("{ms:.3}"), "{ms:e}");
+    }
+}
