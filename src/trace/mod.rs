@@ -494,22 +494,21 @@ fn is_zero(v: &u64) -> bool {
 
 /// Bytes as one lowercase hex string.
 mod hex_bytes {
-    use serde::{Deserialize, Deserializer, Serializer};
+    use serde::{Deserializer, Serializer};
 
     pub fn serialize<S: Serializer>(bytes: &[u8], s: S) -> Result<S::Ok, S::Error> {
         s.serialize_str(&hex::encode(bytes))
     }
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<u8>, D::Error> {
-        let text = std::borrow::Cow::<str>::deserialize(d)?;
-        super::decode_hex(text.as_ref())
-            .map_err(|e| serde::de::Error::custom(format!("bad hex {text:?}: {e}")))
+        d.deserialize_str(super::HexVisitor)
     }
 }
 
 /// Optional bytes as a hex string or null.
 mod opt_hex_bytes {
-    use serde::{Deserialize, Deserializer, Serializer};
+    use serde::de::Visitor;
+    use serde::{Deserializer, Serializer};
 
     pub fn serialize<S: Serializer>(bytes: &Option<Vec<u8>>, s: S) -> Result<S::Ok, S::Error> {
         match bytes {
@@ -519,12 +518,45 @@ mod opt_hex_bytes {
     }
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<u8>>, D::Error> {
-        let text = Option::<std::borrow::Cow<str>>::deserialize(d)?;
-        text.map(|t| {
-            super::decode_hex(t.as_ref())
-                .map_err(|e| serde::de::Error::custom(format!("bad hex {t:?}: {e}")))
-        })
-        .transpose()
+        d.deserialize_option(OptHex)
+    }
+
+    struct OptHex;
+
+    impl<'de> Visitor<'de> for OptHex {
+        type Value = Option<Vec<u8>>;
+
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a hex string or null")
+        }
+
+        fn visit_none<E: serde::de::Error>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+
+        fn visit_unit<E: serde::de::Error>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+
+        fn visit_some<D: Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+            d.deserialize_str(super::HexVisitor).map(Some)
+        }
+    }
+}
+
+/// Decodes a hex string straight from the text the deserializer holds: a recording has two
+/// telegrams a line, and a `String` for each was an allocation and a copy per telegram.
+struct HexVisitor;
+
+impl<'de> serde::de::Visitor<'de> for HexVisitor {
+    type Value = Vec<u8>;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a hex string")
+    }
+
+    fn visit_str<E: serde::de::Error>(self, text: &str) -> Result<Vec<u8>, E> {
+        decode_hex(text).map_err(|e| E::custom(format!("bad hex {text:?}: {e}")))
     }
 }
 

@@ -211,8 +211,9 @@ fn parse_record(path: &Path, line: &Line, text: &[u8]) -> Result<Record, TraceEr
 fn parse_common(text: &[u8]) -> Option<Record> {
     const EXCHANGE: &[u8] = br#"{"kind":"exchange","#;
     const STEP: &[u8] = br#"{"kind":"step","#;
+    // A part `kind` between two quotes is the text `"kind"`, which holds no quote itself.
     let plain = |rest: &[u8]| {
-        !rest.contains(&b'\\') && !rest.split(|&b| b == b'"').any(|part| part == b"kind")
+        memchr::memchr(b'\\', rest).is_none() && memchr::memmem::find(rest, br#""kind""#).is_none()
     };
     if let Some(rest) = text.strip_prefix(EXCHANGE) {
         if plain(rest) {
@@ -428,6 +429,63 @@ mod tests {
         let e = read_trace(&p).unwrap_err().to_string();
         assert!(e.contains("not a trace record"), "{e}");
         assert!(e.contains("missing field"), "{e}");
+    }
+
+    #[test]
+    fn telegram_hex_reads_the_same_on_every_path_and_bad_hex_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        write_sample(&p);
+        let head = std::fs::read_to_string(&p).unwrap();
+        let head = head.lines().next().unwrap().to_string();
+        let read = |line: &str| {
+            std::fs::write(&p, format!("{head}\n{line}\n")).unwrap();
+            read_trace(&p).map(|t| t.exchanges().next().cloned())
+        };
+        let want = Some(ExchangeRecord {
+            t_us: 5,
+            dur_us: 0,
+            sent: vec![0x00, 0x0b],
+            recv: Some(vec![0x02, 0x0b, 0x00]),
+            pipelined: false,
+            error: None,
+        });
+        // The writer's layout (the fast path), the tag last (the tagged path), an escaped
+        // digit (the tagged path, an unescaped copy of the text), and upper case.
+        for line in [
+            r#"{"kind":"exchange","t_us":5,"sent":"000b","recv":"020b00"}"#,
+            r#"{"t_us":5,"sent":"000b","recv":"020b00","kind":"exchange"}"#,
+            r#"{"kind":"exchange","t_us":5,"sent":"000\u0062","recv":"020b00"}"#,
+            r#"{"kind":"exchange","t_us":5,"sent":"000B","recv":"020B00"}"#,
+        ] {
+            assert_eq!(read(line).unwrap(), want, "{line}");
+        }
+        let none = read(r#"{"kind":"exchange","t_us":5,"sent":"000b","recv":null}"#).unwrap();
+        assert_eq!(none.unwrap().recv, None);
+        for (line, says) in [
+            (
+                r#"{"kind":"exchange","t_us":5,"sent":"0x0b","recv":null}"#,
+                "bad hex \"0x0b\"",
+            ),
+            (
+                r#"{"kind":"exchange","t_us":5,"sent":"000","recv":null}"#,
+                "bad hex \"000\"",
+            ),
+            (
+                r#"{"kind":"exchange","t_us":5,"sent":11,"recv":null}"#,
+                "expected a hex string",
+            ),
+            (
+                r#"{"kind":"exchange","t_us":5,"sent":"00","recv":7}"#,
+                "expected a hex string",
+            ),
+        ] {
+            let e = read(line).unwrap_err().to_string();
+            assert!(
+                e.contains("trace.jsonl:2: not a trace record") && e.contains(says),
+                "{e}"
+            );
+        }
     }
 
     #[test]
