@@ -218,11 +218,31 @@ pub struct Row {
     pub learning_reward_median: f64,
     /// Wall time of this row's learning runs, seconds (they run in parallel with others).
     pub wall_s: f64,
+    /// Each run, in seed order (in `--json` only): which seeds fell short.
+    pub per_run: Vec<RunRow>,
+}
+
+/// One learning run of a [`Row`].
+#[derive(Debug, Clone, Serialize)]
+pub struct RunRow {
+    /// The run's seed.
+    pub seed: u64,
+    /// Its final greedy policy, 0-based actions.
+    pub policy: Vec<usize>,
+    /// Whether that policy is in the task's optimal set.
+    pub optimal: Option<bool>,
+    /// The step from which it stayed optimal (its length when it never did).
+    pub steps_to_learn: u64,
+    /// Its greedy reward / the reference's, when evaluated.
+    pub greedy_fraction: Option<f64>,
+    /// Mean reward per step while learning.
+    pub learning_reward: f64,
 }
 
 /// One learning run's result.
 #[derive(Debug, Clone)]
 struct Outcome {
+    seed: u64,
     optimal: Option<bool>,
     gap_p50_ms: f64,
     mean_reward: f64,
@@ -407,6 +427,7 @@ impl<'a> Bench<'a> {
             _ => steps,
         };
         Ok(Outcome {
+            seed,
             optimal: s.optimal,
             gap_p50_ms: s.timing.gap.p50_ms,
             mean_reward: s.mean_reward,
@@ -629,6 +650,18 @@ impl<'a> Bench<'a> {
             gap_p50_ms: median(os.iter().map(|o| o.gap_p50_ms).collect()),
             learning_reward_median: median(os.iter().map(|o| o.mean_reward).collect()),
             wall_s: os.iter().map(|o| o.wall_s).sum(),
+            per_run: os
+                .iter()
+                .enumerate()
+                .map(|(i, o)| RunRow {
+                    seed: o.seed,
+                    policy: o.policy.clone(),
+                    optimal: o.optimal,
+                    steps_to_learn: o.steps_to_learn,
+                    greedy_fraction: fractions.get(i).copied(),
+                    learning_reward: o.mean_reward,
+                })
+                .collect(),
         })
     }
 }
