@@ -1,8 +1,8 @@
 //! The thin driver around the [`StepMachine`]: it sleeps on the run's clock until the
 //! machine's timeout, carries out each [`Action`] on the [`Brick`] (or the config watcher,
-//! the controls, the connector), feeds the result back, and hands every [`RunEvent`] to the
-//! subscribers: the run directory ([`Recorder`]), the terminal ([`Console`]) and any
-//! [`RunObserver`] the caller adds. The motors are commanded off on every way out, a panic
+//! the controls, the connector), feeds its [`Outcome`] back through [`StepMachine::handle`],
+//! and hands every [`RunEvent`] to the subscribers: the run directory ([`Recorder`]), the
+//! terminal ([`Console`]) and any [`RunObserver`] the caller adds. The motors are commanded off on every way out, a panic
 //! included ([`Motors`]).
 //!
 //! With `--speed max` on a sim or replay link the loop and the link share a
@@ -13,7 +13,7 @@ use super::controls::{Control, Controls};
 use super::events::RunEvent;
 use super::observer::RunObserver;
 use super::recorder::{Recorder, RunTimes};
-use super::step::{Action, ReconnectError, StepMachine};
+use super::step::{Action, MotorsOffError, Outcome, ReconnectError, StepMachine};
 use super::types::{RemoteControls, RunError, RunSummary};
 use super::watch::ConfigWatcher;
 use crate::brick::{Brick, BrickError, BrickOptions};
@@ -123,10 +123,10 @@ impl Motors {
     }
 
     /// Command the motors off; `Err` with the reason when that could not reach the brick.
-    fn off(&mut self) -> Result<(), String> {
+    fn off(&mut self) -> Result<(), MotorsOffError> {
         match self.brick.as_mut() {
-            Some(b) => b.stop().map_err(|e| e.to_string()),
-            None => Err("no link open".into()),
+            Some(b) => Ok(b.stop()?),
+            None => Err(MotorsOffError::NoLink),
         }
     }
 }
@@ -367,54 +367,70 @@ impl<'h> Driver<'h> {
         Ok(())
     }
 
+    /// Carry out `action` and hand its outcome to the machine.
     fn perform(&mut self, action: Action) {
-        let t0 = self.clock.now();
-        let m = &mut self.machine;
+        let outcome = self.carry_out(action);
+        let now = self.clock.now();
+        if let Err(e) = self.machine.handle(now, outcome) {
+            // The outcome of the action the machine just asked for cannot be refused: a bug.
+            // Stop the run the safe way rather than go on with the machine out of step.
+            tracing::error!("{e}; stopping");
+            self.machine.request_stop();
+        }
+    }
+
+    /// Do what `action` says on the brick (or the config watcher, the controls, the
+    /// connector, the outside agent) and say what came of it.
+    fn carry_out(&mut self, action: Action) -> Outcome {
+        let started = self.clock.now();
         match action {
-            Action::Drive { left, right } => {
-                let res = self
+            Action::Drive { left, right } => Outcome::Drive {
+                started,
+                reading: self
                     .motors
                     .get()
-                    .and_then(|b| b.drive_and_sense(left, right));
-                m.handle_driven(t0, self.clock.now(), res);
-            }
-            Action::ReadBattery => {
-                let res = self.motors.get().and_then(Brick::battery_mv);
-                m.handle_battery(t0, self.clock.now(), res);
-            }
+                    .and_then(|b| b.drive_and_sense(left, right)),
+            },
+            Action::ReadBattery => Outcome::ReadBattery {
+                started,
+                mv: self.motors.get().and_then(Brick::battery_mv),
+            },
             Action::ObserveStep => {
-                let res = self.motors.get().and_then(Brick::observe);
+                let obs = self.motors.get().and_then(Brick::observe);
                 let connector = &self.connector;
-                let gap = self
+                let brick_gap = self
                     .motors
                     .brick
                     .as_mut()
                     .and_then(|b| connector.sense_to_act(b.link_mut()));
-                m.handle_brick_gap(gap);
-                m.handle_observation(t0, self.clock.now(), res);
+                Outcome::ObserveStep {
+                    started,
+                    brick_gap,
+                    obs,
+                }
             }
-            Action::Observe => {
-                let res = self.motors.get().and_then(Brick::observe);
-                m.handle_fresh_observation(t0, self.clock.now(), res);
-            }
+            Action::Observe => Outcome::Observe {
+                started,
+                obs: self.motors.get().and_then(Brick::observe),
+            },
             Action::KeepAlive => {
-                m.handle_keep_alive(self.motors.get().and_then(Brick::keep_alive_if_due));
+                Outcome::KeepAlive(self.motors.get().and_then(Brick::keep_alive_if_due))
             }
             Action::Tone { hz, ms } => {
-                m.handle_tone(self.motors.get().and_then(|b| b.play_tone(hz, ms)));
+                Outcome::Tone(self.motors.get().and_then(|b| b.play_tone(hz, ms)))
             }
-            Action::StopMotors => m.handle_motors_off(self.motors.off()),
+            Action::StopMotors => Outcome::StopMotors(self.motors.off()),
             Action::CheckConfig => {
-                let step = m.step();
+                let step = self.machine.step();
                 let text = match (&mut self.recorded, &mut self.watcher) {
                     (Some(r), _) => r.config_at(step),
                     (None, Some(w)) => w.poll(),
                     (None, None) => None,
                 };
-                m.handle_config(text);
+                Outcome::CheckConfig(text)
             }
             Action::ReadControls => {
-                let step = m.step();
+                let step = self.machine.step();
                 let c = self.controls.poll().or_else(|| {
                     if let Some(r) = &mut self.recorded {
                         return r.exploit_toggle_at(step).then_some(Control::ToggleExploit);
@@ -424,22 +440,19 @@ impl<'h> Driver<'h> {
                     let rx = rx.lock().unwrap_or_else(|e| e.into_inner());
                     rx.try_recv().ok()
                 });
-                m.handle_control(c);
+                Outcome::ReadControls(c)
             }
             Action::Idle(d) => {
                 std::thread::sleep(d);
                 let now = self.clock.now();
                 self.clock.sleep_until(now + d);
-                m.handle_idle();
+                Outcome::Idle
             }
             Action::Disconnect => {
                 self.motors.brick = None;
-                m.handle_disconnected(self.clock.now());
+                Outcome::Disconnect
             }
-            Action::Reconnect { seed, .. } => {
-                let res = self.reopen(seed);
-                self.machine.handle_reconnect(self.clock.now(), res);
-            }
+            Action::Reconnect { seed, .. } => Outcome::Reconnect(self.reopen(seed)),
             Action::Choose { step, state } => {
                 let connector = &self.connector;
                 let pose = self
@@ -447,6 +460,7 @@ impl<'h> Driver<'h> {
                     .brick
                     .as_mut()
                     .and_then(|b| connector.true_pose(b.link_mut()));
+                let m = &self.machine;
                 let c = Choice {
                     step,
                     state,
@@ -461,7 +475,7 @@ impl<'h> Driver<'h> {
                         None
                     }
                 };
-                self.machine.handle_chosen(a);
+                Outcome::Choose(a)
             }
         }
     }
@@ -477,9 +491,7 @@ impl<'h> Driver<'h> {
         )
         .and_then(|l| new_brick(l, &self.clock))
         .map_err(|e| ReconnectError::Open(with_causes(&e)))?;
-        brick
-            .setup()
-            .map_err(|e| ReconnectError::Setup(e.to_string()))?;
+        brick.setup().map_err(ReconnectError::Setup)?;
         self.motors.brick = Some(brick);
         Ok(())
     }

@@ -3,12 +3,51 @@
 use std::time::Duration;
 
 use super::transitions::sensors;
-use super::{Action, LostAt, Phase, ReconnectError, RunEvent, StepMachine, PAUSE_TICK};
+use super::{
+    Action, LostAt, Misuse, MotorsOffError, Outcome, Phase, ReconnectError, RunEvent, StepMachine,
+    PAUSE_TICK,
+};
 use crate::brick::{BrickError, Observation};
 use crate::run::controls::Control;
 use crate::run::types::ExitReason;
 
 impl StepMachine {
+    /// What came of the last [`Action`], seen at `now` (when it finished). An outcome the
+    /// current phase waits for no such result of is refused with a [`Misuse`], and the
+    /// machine is left as it was.
+    pub fn handle(&mut self, now: Duration, outcome: Outcome) -> Result<(), Misuse> {
+        match outcome {
+            Outcome::Drive { started, reading } => self.handle_driven(started, now, reading),
+            Outcome::ReadBattery { started, mv } => self.handle_battery(started, now, mv),
+            Outcome::ObserveStep {
+                started,
+                brick_gap,
+                obs,
+            } => {
+                self.handle_brick_gap(brick_gap);
+                self.handle_observation(started, now, obs)
+            }
+            Outcome::Observe { started, obs } => self.handle_fresh_observation(started, now, obs),
+            Outcome::KeepAlive(res) => self.handle_keep_alive(res),
+            Outcome::Tone(res) => self.handle_tone(res),
+            Outcome::StopMotors(res) => self.handle_motors_off(res),
+            Outcome::CheckConfig(text) => self.handle_config(text),
+            Outcome::ReadControls(control) => self.handle_control(control),
+            Outcome::Idle => self.handle_idle(),
+            Outcome::Disconnect => self.handle_disconnected(now),
+            Outcome::Reconnect(res) => self.handle_reconnect(now, res),
+            Outcome::Choose(action) => self.handle_chosen(action),
+        }
+    }
+
+    /// `outcome` is not what the current phase waits for.
+    fn misuse(&self, outcome: &'static str) -> Result<(), Misuse> {
+        Err(Misuse {
+            phase: self.phase.name(),
+            outcome,
+        })
+    }
+
     /// The driver slept until [`StepMachine::poll_timeout`]; `now` is its clock after the
     /// sleep. Not compared with the deadline: a clock may keep coarser time than a
     /// `Duration` (the virtual clock counts whole microseconds), and the old loop, whose
@@ -35,14 +74,14 @@ impl StepMachine {
     /// every sensor behind it when the plan gives one. That reading closes the step before
     /// (its s′ and the end of its reward window) and starts this one; the boundary work
     /// then runs behind the drive.
-    pub fn handle_driven(
+    fn handle_driven(
         &mut self,
         t0: Duration,
         t1: Duration,
         res: Result<Option<Observation>, BrickError>,
-    ) {
+    ) -> Result<(), Misuse> {
         let Phase::Driving(mut f) = self.phase else {
-            return;
+            return self.misuse("Drive");
         };
         let reading = match res {
             Ok(r) => r,
@@ -51,7 +90,8 @@ impl StepMachine {
                     // The step before is complete: it closes on its observation.
                     let _ = self.record(c, None);
                 }
-                return self.step_failed(e);
+                self.step_failed(e);
+                return Ok(());
             }
         };
         f.started = t0;
@@ -79,34 +119,45 @@ impl StepMachine {
             }
             None => self.after_drive(f, t1),
         }
+        Ok(())
     }
 
     /// The action the agent outside chose for [`Action::Choose`]; `None` (it stopped, or
     /// named no action of the task) ends the run the way a stop key does.
-    pub fn handle_chosen(&mut self, action: Option<usize>) {
+    fn handle_chosen(&mut self, action: Option<usize>) -> Result<(), Misuse> {
         if !matches!(self.phase, Phase::Choosing) {
-            return;
+            return self.misuse("Choose");
         }
         match action.filter(|&a| a < self.task.n_actions()) {
             Some(a) => self.drive(a),
             None => self.exit(ExitReason::Stopped),
         }
+        Ok(())
     }
 
     /// The battery was read between `t0` and `t1` during a step (or the read failed, which
     /// fails the step like any other exchange).
-    pub fn handle_battery(&mut self, t0: Duration, t1: Duration, res: Result<u16, BrickError>) {
+    fn handle_battery(
+        &mut self,
+        t0: Duration,
+        t1: Duration,
+        res: Result<u16, BrickError>,
+    ) -> Result<(), Misuse> {
         let Phase::ReadingBattery(f) = self.phase else {
-            return;
+            return self.misuse("ReadBattery");
         };
         let mv = match res {
             Ok(mv) => mv,
-            Err(e) => return self.step_failed(e),
+            Err(e) => {
+                self.step_failed(e);
+                return Ok(());
+            }
         };
         let note = self.health.battery_read(t0, t1, mv);
         self.battery_event(note);
         self.timer = Some(self.schedule.begin_at(f.period));
         self.phase = Phase::WaitBegin(f);
+        Ok(())
     }
 
     /// The battery reading the brick's set-up took at `now` (`None`: it failed); call before
@@ -120,7 +171,7 @@ impl StepMachine {
     /// The brick's own measurement of the current step's sense-to-act gap (the virtual brick
     /// knows it on its clock), read after the step's drive reached it; it replaces the
     /// host's estimate.
-    pub fn handle_brick_gap(&mut self, gap: Option<Duration>) {
+    fn handle_brick_gap(&mut self, gap: Option<Duration>) {
         if self.decided_fresh {
             return;
         }
@@ -130,14 +181,14 @@ impl StepMachine {
     }
 
     /// The observation taken between `t0` and `done` (or failed).
-    pub fn handle_observation(
+    fn handle_observation(
         &mut self,
         t0: Duration,
         done: Duration,
         res: Result<Observation, BrickError>,
-    ) {
+    ) -> Result<(), Misuse> {
         let Phase::Observing(mut f) = self.phase else {
-            return;
+            return self.misuse("ObserveStep");
         };
         f.began = t0;
         // The next action is chosen from this observation, which began at `f.began`.
@@ -145,7 +196,10 @@ impl StepMachine {
         self.decided_fresh = false;
         let obs = match res {
             Ok(o) => o,
-            Err(e) => return self.step_failed(e),
+            Err(e) => {
+                self.step_failed(e);
+                return Ok(());
+            }
         };
         self.schedule
             .note_step_observe(done.saturating_sub(f.began), f.period);
@@ -153,15 +207,16 @@ impl StepMachine {
         let slack = f.period.saturating_sub(f.drive_time + obs.elapsed);
         self.timer = Some(f.end);
         self.phase = Phase::WaitEnd(f, obs, done, slack);
+        Ok(())
     }
 
     /// A whole observation taken between `t0` and `t1` (after a pause or a reconnection).
-    pub fn handle_fresh_observation(
+    fn handle_fresh_observation(
         &mut self,
         t0: Duration,
         t1: Duration,
         res: Result<Observation, BrickError>,
-    ) {
+    ) -> Result<(), Misuse> {
         match (self.phase.clone(), res) {
             (Phase::PauseObserve, res) => {
                 match res {
@@ -184,12 +239,13 @@ impl StepMachine {
                 l.last = e.to_string();
                 self.ask(Phase::Lost(l, LostAt::Disconnect), Action::Disconnect);
             }
-            _ => {}
+            _ => return self.misuse("Observe"),
         }
+        Ok(())
     }
 
     /// The keep-alive (if it was due) went out, or failed.
-    pub fn handle_keep_alive(&mut self, res: Result<(), BrickError>) {
+    fn handle_keep_alive(&mut self, res: Result<(), BrickError>) -> Result<(), Misuse> {
         match self.phase {
             Phase::KeepAlive => {
                 if let Err(e) = res {
@@ -203,14 +259,15 @@ impl StepMachine {
                 }
                 self.ask(Phase::PauseControls, Action::ReadControls);
             }
-            _ => {}
+            _ => return self.misuse("KeepAlive"),
         }
+        Ok(())
     }
 
     /// A tone was played, or failed (the rest of the tune is then skipped).
-    pub fn handle_tone(&mut self, res: Result<(), BrickError>) {
+    fn handle_tone(&mut self, res: Result<(), BrickError>) -> Result<(), Misuse> {
         let Phase::Tone(then) = self.phase else {
-            return;
+            return self.misuse("Tone");
         };
         match (res, then) {
             (Ok(()), Some((hz, ms))) => self.ask(Phase::Tone(None), Action::Tone { hz, ms }),
@@ -220,10 +277,11 @@ impl StepMachine {
                 self.boundary();
             }
         }
+        Ok(())
     }
 
     /// The motors-off command reached the brick, or why not.
-    pub fn handle_motors_off(&mut self, res: Result<(), String>) {
+    fn handle_motors_off(&mut self, res: Result<(), MotorsOffError>) -> Result<(), Misuse> {
         match self.phase.clone() {
             Phase::Pausing => {
                 if let Err(e) = res {
@@ -236,7 +294,8 @@ impl StepMachine {
                 if self.set.reconnect.tries == 0 {
                     // Keep the dead link: the exit path still tries the motors-off command on it.
                     let why = format!("{} (reconnecting is off: --reconnect-tries 0)", l.err);
-                    return self.exit(ExitReason::LinkLost(why));
+                    self.exit(ExitReason::LinkLost(why));
+                    return Ok(());
                 }
                 self.ask(Phase::Lost(l, LostAt::Disconnect), Action::Disconnect);
             }
@@ -256,27 +315,29 @@ impl StepMachine {
                 });
                 self.phase = Phase::Done(reason);
             }
-            _ => {}
+            _ => return self.misuse("StopMotors"),
         }
+        Ok(())
     }
 
     /// The config file's new text, if it changed since last asked.
-    pub fn handle_config(&mut self, text: Option<String>) {
+    fn handle_config(&mut self, text: Option<String>) -> Result<(), Misuse> {
         if !matches!(self.phase, Phase::CheckConfig) {
-            return;
+            return self.misuse("CheckConfig");
         }
         if let Some(text) = text {
             self.apply_config(text, false);
         }
         self.ask(Phase::ReadControls, Action::ReadControls);
+        Ok(())
     }
 
     /// The control read (`None`: nothing pending).
-    pub fn handle_control(&mut self, control: Option<Control>) {
+    fn handle_control(&mut self, control: Option<Control>) -> Result<(), Misuse> {
         let paused = match self.phase {
             Phase::ReadControls => false,
             Phase::PauseControls => true,
-            _ => return,
+            _ => return self.misuse("ReadControls"),
         };
         match (control, paused) {
             (Some(Control::SaveAndStop), _) => self.exit(ExitReason::SaveAndStop),
@@ -297,26 +358,35 @@ impl StepMachine {
             (None, false) => self.boundary_end(),
             (None, true) => self.ask(Phase::PauseIdle, Action::Idle(PAUSE_TICK)),
         }
+        Ok(())
     }
 
     /// An idle turn of the pause is over.
-    pub fn handle_idle(&mut self) {
-        if matches!(self.phase, Phase::PauseIdle) {
-            self.ask(Phase::PauseKeepAlive, Action::KeepAlive);
+    fn handle_idle(&mut self) -> Result<(), Misuse> {
+        if !matches!(self.phase, Phase::PauseIdle) {
+            return self.misuse("Idle");
         }
+        self.ask(Phase::PauseKeepAlive, Action::KeepAlive);
+        Ok(())
     }
 
     /// The lost link was dropped at `now`.
-    pub fn handle_disconnected(&mut self, now: Duration) {
-        if let Phase::Lost(l, LostAt::Disconnect) = self.phase.clone() {
-            self.next_attempt(now, l);
-        }
+    fn handle_disconnected(&mut self, now: Duration) -> Result<(), Misuse> {
+        let Phase::Lost(l, LostAt::Disconnect) = self.phase.clone() else {
+            return self.misuse("Disconnect");
+        };
+        self.next_attempt(now, l);
+        Ok(())
     }
 
     /// Reopening finished at `now`: the new link is in place (`Ok`) or not.
-    pub fn handle_reconnect(&mut self, now: Duration, res: Result<(), ReconnectError>) {
+    fn handle_reconnect(
+        &mut self,
+        now: Duration,
+        res: Result<(), ReconnectError>,
+    ) -> Result<(), Misuse> {
         let Phase::Lost(mut l, LostAt::Open) = self.phase.clone() else {
-            return;
+            return self.misuse("Reconnect");
         };
         let tries = self.set.reconnect.tries;
         match res {
@@ -326,12 +396,13 @@ impl StepMachine {
                 l.last = m;
                 self.next_attempt(now, l);
             }
-            Err(ReconnectError::Setup(m)) => {
-                tracing::warn!("reconnect {}/{tries}: set-up failed: {m}", l.attempt);
-                l.last = m;
+            Err(ReconnectError::Setup(e)) => {
+                tracing::warn!("reconnect {}/{tries}: set-up failed: {e}", l.attempt);
+                l.last = e.to_string();
                 self.next_attempt(now, l);
             }
         }
+        Ok(())
     }
 
     /// Stop at this boundary, as `q` would (an after-step hook said so).

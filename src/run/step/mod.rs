@@ -1,17 +1,18 @@
 //! The step state machine: everything the run loop decides, with no I/O and no clock.
 //!
 //! It owns the task, the agent, the current state and tacho baseline, the exploit flag, the
-//! counters and the [`Schedule`]. A driver feeds it what happened (`handle_*`, each with the
-//! clock time it was seen at) and carries out what it asks for:
+//! counters and the [`Schedule`]. A driver carries out what it asks for and feeds back what
+//! happened, each with the clock time it was seen at:
 //!
 //! * [`StepMachine::poll_event`]: the next [`RunEvent`] for the subscribers, in order;
 //! * [`StepMachine::poll_action`]: the next [`Action`] on the brick (at most one is
-//!   outstanding: the machine asks for the next only after the result of the last one came
-//!   back through its `handle_*`);
+//!   outstanding: the machine asks for the next only after the [`Outcome`] of the last one,
+//!   the variant of the same name, came back through [`StepMachine::handle`]);
 //! * [`StepMachine::poll_timeout`]: when to call [`StepMachine::handle_timeout`] next.
 //!
-//! Drain the events before taking the next action: events are queued in the order things
-//! happened relative to the actions, and the trace relies on that order.
+//! An outcome the machine is not waiting for is refused with a [`Misuse`] naming the phase
+//! and the outcome. Drain the events before taking the next action: events are queued in
+//! the order things happened relative to the actions, and the trace relies on that order.
 //!
 //! # One step
 //! Drive at the boundary; at the schedule's begin time take the observation (one action:
@@ -40,11 +41,12 @@ use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::time::Duration;
 
+use super::controls::Control;
 use super::events::{RunEvent, StepReport};
 use super::schedule::{Lead, Schedule};
 use super::status::{MovingAverage, Timing};
 use super::types::{ExitReason, HealthSettings, Mode, Reconnect};
-use crate::brick::Observation;
+use crate::brick::{BrickError, Observation};
 use crate::learn::Agent;
 use crate::task::Task;
 
@@ -78,44 +80,45 @@ pub struct StepSettings {
     pub agent: Option<crate::learn::AgentKind>,
 }
 
-/// Something for the driver to do; report the outcome through the matching `handle_*`.
+/// Something for the driver to do; hand back the matching [`Outcome`] to
+/// [`StepMachine::handle`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Action {
     /// Drive the wheels, with a reading of every sensor behind the commands where the plan
-    /// allows it (pipelined) → [`StepMachine::handle_driven`].
+    /// allows it (pipelined) → [`Outcome::Drive`].
     Drive {
         /// Left motor power.
         left: i8,
         /// Right motor power.
         right: i8,
     },
-    /// Read the battery level → [`StepMachine::handle_battery`].
+    /// Read the battery level → [`Outcome::ReadBattery`].
     ReadBattery,
-    /// Take the step's observation → [`StepMachine::handle_observation`].
+    /// Take the step's observation → [`Outcome::ObserveStep`].
     ObserveStep,
-    /// A whole observation from scratch → [`StepMachine::handle_fresh_observation`].
+    /// A whole observation from scratch → [`Outcome::Observe`].
     Observe,
-    /// A keep-alive if one is due → [`StepMachine::handle_keep_alive`].
+    /// A keep-alive if one is due → [`Outcome::KeepAlive`].
     KeepAlive,
-    /// Play a tone → [`StepMachine::handle_tone`].
+    /// Play a tone → [`Outcome::Tone`].
     Tone {
         /// Frequency.
         hz: u16,
         /// Duration, ms.
         ms: u16,
     },
-    /// Command the motors off → [`StepMachine::handle_motors_off`].
+    /// Command the motors off → [`Outcome::StopMotors`].
     StopMotors,
-    /// Look for an edited config → [`StepMachine::handle_config`].
+    /// Look for an edited config → [`Outcome::CheckConfig`].
     CheckConfig,
-    /// Read one control (key, signal) → [`StepMachine::handle_control`].
+    /// Read one control (key, signal) → [`Outcome::ReadControls`].
     ReadControls,
     /// Paused: wait this long, in real time as well as on the run's clock (so a virtual clock
-    /// does not spin the CPU) → [`StepMachine::handle_idle`].
+    /// does not spin the CPU) → [`Outcome::Idle`].
     Idle(Duration),
-    /// Drop the lost link → [`StepMachine::handle_disconnected`].
+    /// Drop the lost link → [`Outcome::Disconnect`].
     Disconnect,
-    /// Open the link again and set the brick up → [`StepMachine::handle_reconnect`].
+    /// Open the link again and set the brick up → [`Outcome::Reconnect`].
     Reconnect {
         /// 1-based attempt.
         attempt: u32,
@@ -123,7 +126,7 @@ pub enum Action {
         seed: u64,
     },
     /// Ask the agent outside the loop for the next step's action (a machine made
-    /// [`StepMachine::with_external_policy`]) → [`StepMachine::handle_chosen`].
+    /// [`StepMachine::with_external_policy`]) → [`Outcome::Choose`].
     Choose {
         /// The step the action is for (0-based).
         step: u64,
@@ -132,13 +135,143 @@ pub enum Action {
     },
 }
 
+/// What came of an [`Action`], one variant for each (same name), fed to
+/// [`StepMachine::handle`] with the clock time the action finished at. `started` is when it
+/// began (the clock before its first exchange).
+#[derive(Debug)]
+pub enum Outcome {
+    /// The drive went out (or failed), with the reading behind it when the plan gives one.
+    Drive {
+        /// When the drive began.
+        started: Duration,
+        /// The reading behind the drive (`None`: the plan gives none).
+        reading: Result<Option<Observation>, BrickError>,
+    },
+    /// The battery was read (or the read failed, which fails the step).
+    ReadBattery {
+        /// When the read began.
+        started: Duration,
+        /// The level, mV.
+        mv: Result<u16, BrickError>,
+    },
+    /// The step's observation.
+    ObserveStep {
+        /// When the observation began.
+        started: Duration,
+        /// The brick's own measurement of the step's sense-to-act gap, where it has one
+        /// (the virtual brick, on its clock): it replaces the host's estimate.
+        brick_gap: Option<Duration>,
+        /// The observation.
+        obs: Result<Observation, BrickError>,
+    },
+    /// A whole observation from scratch (after a pause or a reconnection).
+    Observe {
+        /// When the observation began.
+        started: Duration,
+        /// The observation.
+        obs: Result<Observation, BrickError>,
+    },
+    /// The keep-alive went out if it was due, or failed.
+    KeepAlive(Result<(), BrickError>),
+    /// The tone was played, or failed (the rest of the tune is then skipped).
+    Tone(Result<(), BrickError>),
+    /// The motors-off command reached the brick, or why not.
+    StopMotors(Result<(), MotorsOffError>),
+    /// The config file's new text, if it changed since last asked.
+    CheckConfig(Option<String>),
+    /// The control read (`None`: nothing pending).
+    ReadControls(Option<Control>),
+    /// The idle turn is over.
+    Idle,
+    /// The lost link was dropped.
+    Disconnect,
+    /// Reopening finished: the new link is in place (`Ok`) or not.
+    Reconnect(Result<(), ReconnectError>),
+    /// The action the agent outside chose; `None` (it stopped, or named no action of the
+    /// task) ends the run the way a stop key does.
+    Choose(Option<usize>),
+}
+
+impl Outcome {
+    /// The name of the [`Action`] this answers.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Outcome::Drive { .. } => "Drive",
+            Outcome::ReadBattery { .. } => "ReadBattery",
+            Outcome::ObserveStep { .. } => "ObserveStep",
+            Outcome::Observe { .. } => "Observe",
+            Outcome::KeepAlive(_) => "KeepAlive",
+            Outcome::Tone(_) => "Tone",
+            Outcome::StopMotors(_) => "StopMotors",
+            Outcome::CheckConfig(_) => "CheckConfig",
+            Outcome::ReadControls(_) => "ReadControls",
+            Outcome::Idle => "Idle",
+            Outcome::Disconnect => "Disconnect",
+            Outcome::Reconnect(_) => "Reconnect",
+            Outcome::Choose(_) => "Choose",
+        }
+    }
+
+    /// True when this is the outcome of `action`'s kind.
+    pub fn answers(&self, action: &Action) -> bool {
+        self.name() == action.name()
+    }
+}
+
+impl Action {
+    /// The variant's name (the matching [`Outcome`] has the same).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Action::Drive { .. } => "Drive",
+            Action::ReadBattery => "ReadBattery",
+            Action::ObserveStep => "ObserveStep",
+            Action::Observe => "Observe",
+            Action::KeepAlive => "KeepAlive",
+            Action::Tone { .. } => "Tone",
+            Action::StopMotors => "StopMotors",
+            Action::CheckConfig => "CheckConfig",
+            Action::ReadControls => "ReadControls",
+            Action::Idle(_) => "Idle",
+            Action::Disconnect => "Disconnect",
+            Action::Reconnect { .. } => "Reconnect",
+            Action::Choose { .. } => "Choose",
+        }
+    }
+}
+
+/// An [`Outcome`] the machine did not ask for: it arrived in a phase that waits for no such
+/// result (a driver bug). The machine is left as it was.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "the step machine got the outcome of {outcome} while {phase}, which waits for no such result"
+)]
+pub struct Misuse {
+    /// The machine's phase when it arrived.
+    pub phase: &'static str,
+    /// The outcome ([`Outcome::name`]).
+    pub outcome: &'static str,
+}
+
+/// Why the motors-off command did not reach the brick.
+#[derive(Debug, thiserror::Error)]
+pub enum MotorsOffError {
+    /// There is no link to send it on (it was dropped and not reopened).
+    #[error("no link open")]
+    NoLink,
+    /// The brick operation failed.
+    #[error(transparent)]
+    Brick(#[from] BrickError),
+}
+
 /// Why reopening the link failed.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, thiserror::Error)]
 pub enum ReconnectError {
-    /// The link did not open.
+    /// The link did not open (the error with its causes, `a: b: c`).
+    #[error("{0}")]
     Open(String),
     /// It opened, but the brick's set-up failed.
-    Setup(String),
+    #[error(transparent)]
+    Setup(BrickError),
 }
 
 /// A step between its drive and its close.
@@ -212,6 +345,37 @@ enum Phase {
     Choosing,
     Exiting(ExitReason),
     Done(ExitReason),
+}
+
+impl Phase {
+    /// What the machine is doing, for a [`Misuse`].
+    fn name(&self) -> &'static str {
+        match self {
+            Phase::Ready => "ready for the next step",
+            Phase::Driving(_) => "driving",
+            Phase::ReadingBattery(_) => "reading the battery",
+            Phase::WaitBegin(_) => "waiting to observe",
+            Phase::Observing(_) => "observing",
+            Phase::WaitEnd(..) => "waiting for the boundary",
+            Phase::Tone(_) => "playing a tone",
+            Phase::KeepAlive => "sending a keep-alive",
+            Phase::CheckConfig => "checking the config",
+            Phase::ReadControls => "reading the controls",
+            Phase::Pausing => "stopping the motors for a pause",
+            Phase::PauseIdle => "idling in a pause",
+            Phase::PauseKeepAlive => "sending a keep-alive in a pause",
+            Phase::PauseControls => "reading the controls in a pause",
+            Phase::PauseObserve => "observing after a pause",
+            Phase::Lost(_, LostAt::StopMotors) => "stopping the motors of a lost link",
+            Phase::Lost(_, LostAt::Disconnect) => "dropping a lost link",
+            Phase::Lost(_, LostAt::Wait) => "waiting to reconnect",
+            Phase::Lost(_, LostAt::Open) => "reconnecting",
+            Phase::Lost(_, LostAt::Observe) => "observing after reconnecting",
+            Phase::Choosing => "waiting for the outside agent's choice",
+            Phase::Exiting(_) => "stopping the motors on the way out",
+            Phase::Done(_) => "done",
+        }
+    }
 }
 
 /// The run loop's decisions (see the module doc).
@@ -335,11 +499,13 @@ impl StepMachine {
     // ---- outputs ----
 
     /// The next event for the subscribers.
+    #[must_use]
     pub fn poll_event(&mut self) -> Option<RunEvent> {
         self.events.pop_front()
     }
 
     /// The next action; `None` while waiting for a timeout or a result, and when done.
+    #[must_use]
     pub fn poll_action(&mut self) -> Option<Action> {
         if matches!(self.phase, Phase::Ready) {
             self.next_step();
@@ -352,6 +518,7 @@ impl StepMachine {
     }
 
     /// When [`StepMachine::handle_timeout`] is due.
+    #[must_use]
     pub fn poll_timeout(&self) -> Option<Duration> {
         self.timer
     }

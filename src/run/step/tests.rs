@@ -159,8 +159,18 @@ impl Bench {
         panic!("did not stop");
     }
 
+    /// Carry out `a` on the pretend brick and hand its outcome to the machine, which must
+    /// take it.
     pub(super) fn perform(&mut self, a: Action) {
-        let t0 = self.now;
+        let outcome = self.carry_out(a);
+        assert!(outcome.answers(&a), "{outcome:?} for {a:?}");
+        let now = self.now;
+        self.m.handle(now, outcome).unwrap();
+    }
+
+    /// What the pretend brick makes of `a` (the clock moved on to when it finished).
+    fn carry_out(&mut self, a: Action) -> Outcome {
+        let started = self.now;
         match a {
             Action::Drive { .. } => {
                 self.drives += 1;
@@ -169,47 +179,48 @@ impl Bench {
                     left_bumper: self.bump_at == Some(self.drives),
                     ..obs(self.tacho + 10 * self.drives as i32, ms(1))
                 });
-                let res = self.fails_now().map_or(Ok(reading), Err);
-                self.m.handle_driven(t0, self.now, res);
+                let reading = self.fails_now().map_or(Ok(reading), Err);
+                Outcome::Drive { started, reading }
             }
             Action::ReadBattery => {
                 self.now += ms(2);
                 let mv = self.battery.pop_front().unwrap_or(8000);
-                self.m.handle_battery(t0, self.now, Ok(mv));
+                Outcome::ReadBattery {
+                    started,
+                    mv: Ok(mv),
+                }
             }
             Action::ObserveStep => {
                 let d = self.slow.pop_front().unwrap_or(self.observe);
                 self.now += d;
                 self.tacho += self.turn;
-                self.m
-                    .handle_observation(t0, self.now, Ok(obs(self.tacho, d)));
+                Outcome::ObserveStep {
+                    started,
+                    brick_gap: None,
+                    obs: Ok(obs(self.tacho, d)),
+                }
             }
             Action::Observe => {
                 self.now += ms(4);
-                self.m
-                    .handle_fresh_observation(t0, self.now, Ok(obs(self.tacho, ms(4))));
+                Outcome::Observe {
+                    started,
+                    obs: Ok(obs(self.tacho, ms(4))),
+                }
             }
-            Action::KeepAlive => self.m.handle_keep_alive(Ok(())),
-            Action::Tone { .. } => self.m.handle_tone(Ok(())),
-            Action::StopMotors => self.m.handle_motors_off(Ok(())),
-            Action::CheckConfig => {
-                let c = self.configs.pop_front().flatten();
-                self.m.handle_config(c);
-            }
-            Action::ReadControls => {
-                let c = self.controls.pop_front().flatten();
-                self.m.handle_control(c);
-            }
+            Action::KeepAlive => Outcome::KeepAlive(Ok(())),
+            Action::Tone { .. } => Outcome::Tone(Ok(())),
+            Action::StopMotors => Outcome::StopMotors(Ok(())),
+            Action::CheckConfig => Outcome::CheckConfig(self.configs.pop_front().flatten()),
+            Action::ReadControls => Outcome::ReadControls(self.controls.pop_front().flatten()),
             Action::Idle(d) => {
                 self.now += d;
-                self.m.handle_idle();
+                Outcome::Idle
             }
-            Action::Disconnect => self.m.handle_disconnected(self.now),
-            Action::Reconnect { .. } => self.m.handle_reconnect(self.now, Ok(())),
+            Action::Disconnect => Outcome::Disconnect,
+            Action::Reconnect { .. } => Outcome::Reconnect(Ok(())),
             Action::Choose { state, .. } => {
                 self.chosen_from.push(state);
-                let a = self.choices.pop_front();
-                self.m.handle_chosen(a);
+                Outcome::Choose(self.choices.pop_front())
             }
         }
     }
@@ -331,7 +342,11 @@ fn a_timeout_fires_on_a_clock_coarser_than_the_deadline() {
         &obs(0, ms(4)),
     );
     assert!(matches!(m.poll_action(), Some(Action::Drive { .. })));
-    m.handle_driven(ms(4), ms(5), Ok(None));
+    let drove = Outcome::Drive {
+        started: ms(4),
+        reading: Ok(None),
+    };
+    m.handle(ms(5), drove).unwrap();
     let t = m.poll_timeout().unwrap();
     assert_ne!(t.subsec_nanos() % 1000, 0, "{t:?}");
     let floored = Duration::from_micros(t.as_micros() as u64);
@@ -363,4 +378,35 @@ fn the_adaptive_lead_holds_the_boundary_when_an_observation_outlasts_the_recent_
     // it ends at the boundary. Every step after the warm-up is one period long.
     let adaptive = periods_with_a_slow_observation(Lead::Adaptive);
     assert!(adaptive[8..].iter().all(|&p| p == ms(250)), "{adaptive:?}");
+}
+
+#[test]
+fn an_outcome_the_machine_did_not_ask_for_is_refused_and_changes_nothing() {
+    let mut m = machine(settings(1));
+    m.start(Duration::ZERO, ms(4), &obs(0, ms(4)));
+    assert!(matches!(m.poll_action(), Some(Action::Drive { .. })));
+    // A tone's outcome while the drive is outstanding.
+    let err = m.handle(ms(5), Outcome::Tone(Ok(()))).unwrap_err();
+    assert_eq!(
+        err,
+        Misuse {
+            phase: "driving",
+            outcome: "Tone"
+        }
+    );
+    assert!(err.to_string().contains("Tone while driving"), "{err}");
+    assert_eq!(m.poll_action(), None);
+    assert_eq!(m.poll_timeout(), None);
+    // The drive's own outcome is still taken, once.
+    let drove = || Outcome::Drive {
+        started: ms(4),
+        reading: Ok(None),
+    };
+    m.handle(ms(5), drove()).unwrap();
+    let timer = m.poll_timeout();
+    assert!(timer.is_some());
+    let again = m.handle(ms(6), drove()).unwrap_err();
+    assert_eq!(again.outcome, "Drive");
+    assert_eq!(again.phase, "waiting to observe");
+    assert_eq!(m.poll_timeout(), timer);
 }

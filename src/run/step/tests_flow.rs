@@ -237,7 +237,8 @@ fn reconnection_gives_up_after_its_tries_with_doubling_waits() {
         match b.m.poll_action() {
             Some(Action::Reconnect { .. }) => {
                 b.actions.push((b.now, Action::Disconnect));
-                b.m.handle_reconnect(b.now, Err(ReconnectError::Open("no brick".into())));
+                let failed = Outcome::Reconnect(Err(ReconnectError::Open("no brick".into())));
+                b.m.handle(b.now, failed).unwrap();
             }
             Some(a) => {
                 b.actions.push((b.now, a));

@@ -123,7 +123,7 @@ impl StepMachine {
     /// At the boundary: the step's timing, then s′, reward, learning, the step's events and
     /// tones. When steps close on the readings behind the drives, only the timing: the state
     /// the next action is chosen from is this observation's, and the rest waits for the next
-    /// drive's reading ([`StepMachine::handle_driven`]).
+    /// drive's reading ([`Outcome::Drive`](super::Outcome::Drive)).
     pub(super) fn close_step(
         &mut self,
         now: Duration,
