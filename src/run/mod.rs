@@ -48,6 +48,6 @@ pub use session::{
 pub use status::StatusMode;
 pub use step::{Action, StepMachine, StepSettings};
 pub use types::{
-    ExitReason, HealthSettings, Mode, Reconnect, RunConfig, RunError, RunSummary, Speed, Watch,
-    BATTERY_EVERY, BATTERY_FLOOR_MV, LOW_BATTERY_MV, STUCK_STEPS,
+    ExitReason, HealthSettings, HealthSummary, Mode, Reconnect, RunConfig, RunError, RunSummary,
+    Speed, Watch, BATTERY_EVERY, BATTERY_FLOOR_MV, LOW_BATTERY_MV, STUCK_STEPS,
 };

@@ -59,6 +59,31 @@ impl Default for HealthSettings {
     }
 }
 
+/// The health part of `summary.json` (per run segment: a resumed run starts it again).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct HealthSummary {
+    /// The reading at set-up, mV.
+    pub battery_mv_first: Option<u16>,
+    /// The last reading, mV.
+    pub battery_mv_last: Option<u16>,
+    /// The lowest reading, mV.
+    pub battery_mv_min: Option<u16>,
+    /// Readings taken (set-up included).
+    pub battery_reads: u32,
+    /// Times the battery fell under the low-battery threshold.
+    pub low_battery_warnings: u32,
+    /// The low-battery threshold in force, mV.
+    pub battery_low_mv: u16,
+    /// The floor in force, mV (0: off).
+    pub battery_floor_mv: u16,
+    /// Times the robot was found stuck.
+    pub stuck_events: u32,
+    /// Stalled steps in a row that count as stuck (0: off).
+    pub stuck_steps: u32,
+    /// Why the health checks stopped the run, if they did.
+    pub stop_reason: Option<String>,
+}
+
 /// How fast time runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -282,7 +307,7 @@ pub struct RunSummary {
     /// Battery at start, mV (`None` if it could not be read).
     pub battery_mv: Option<u16>,
     /// Battery readings during the run, stuck wheels, and whether either stopped it.
-    pub health: super::step::HealthSummary,
+    pub health: HealthSummary,
     /// The observation plan this run used and why (`None`: the brick was never set up).
     pub plan: Option<crate::pipeline::PlanChoice>,
     /// Start, RFC 3339 UTC.

@@ -22,9 +22,7 @@
 
 use std::time::Duration;
 
-use serde::Serialize;
-
-use crate::run::types::{ExitReason, HealthSettings};
+use crate::run::types::{ExitReason, HealthSettings, HealthSummary};
 
 /// A powered wheel that turned less than this many degrees in a step did not move. A free
 /// wheel turns 30° or more per 250 ms step at power 20 even on a battery at the floor; a held
@@ -44,31 +42,6 @@ pub struct BatteryNote {
     pub under_floor: bool,
     /// The run must stop (under the floor, see the module doc).
     pub stop: bool,
-}
-
-/// The health part of `summary.json` (per run segment: a resumed run starts it again).
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
-pub struct HealthSummary {
-    /// The reading at set-up, mV.
-    pub battery_mv_first: Option<u16>,
-    /// The last reading, mV.
-    pub battery_mv_last: Option<u16>,
-    /// The lowest reading, mV.
-    pub battery_mv_min: Option<u16>,
-    /// Readings taken (set-up included).
-    pub battery_reads: u32,
-    /// Times the battery fell under the low-battery threshold.
-    pub low_battery_warnings: u32,
-    /// The low-battery threshold in force, mV.
-    pub battery_low_mv: u16,
-    /// The floor in force, mV (0: off).
-    pub battery_floor_mv: u16,
-    /// Times the robot was found stuck.
-    pub stuck_events: u32,
-    /// Stalled steps in a row that count as stuck (0: off).
-    pub stuck_steps: u32,
-    /// Why the health checks stopped the run, if they did.
-    pub stop_reason: Option<String>,
 }
 
 /// The battery and wheel bookkeeping of one run segment (see the module doc).

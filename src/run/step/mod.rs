@@ -615,7 +615,7 @@ pub mod health;
 mod inputs;
 mod transitions;
 
-pub use health::{Health, HealthSummary};
+pub use health::Health;
 
 #[cfg(test)]
 mod tests;
