@@ -13,8 +13,8 @@ use crate::run::types::ExitReason;
 
 impl StepMachine {
     /// What came of the last [`Action`], seen at `now` (when it finished). An outcome the
-    /// current phase waits for no such result of is refused with a [`Misuse`], and the
-    /// machine is left as it was.
+    /// current phase is not waiting for is refused with a [`Misuse`], and the machine is
+    /// left as it was.
     pub fn handle(&mut self, now: Duration, outcome: Outcome) -> Result<(), Misuse> {
         match outcome {
             Outcome::Drive { started, reading } => self.handle_driven(started, now, reading),

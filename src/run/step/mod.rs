@@ -239,12 +239,10 @@ impl Action {
     }
 }
 
-/// An [`Outcome`] the machine did not ask for: it arrived in a phase that waits for no such
-/// result (a driver bug). The machine is left as it was.
+/// An [`Outcome`] the machine did not ask for: it arrived in a phase that is not waiting
+/// for it (a driver bug). The machine is left as it was.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error(
-    "the step machine got the outcome of {outcome} while {phase}, which waits for no such result"
-)]
+#[error("the step machine got a {outcome} outcome while {phase}, and asked for no such action")]
 pub struct Misuse {
     /// The machine's phase when it arrived.
     pub phase: &'static str,

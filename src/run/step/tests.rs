@@ -394,7 +394,10 @@ fn an_outcome_the_machine_did_not_ask_for_is_refused_and_changes_nothing() {
             outcome: "Tone"
         }
     );
-    assert!(err.to_string().contains("Tone while driving"), "{err}");
+    assert!(
+        err.to_string().contains("Tone outcome while driving"),
+        "{err}"
+    );
     assert_eq!(m.poll_action(), None);
     assert_eq!(m.poll_timeout(), None);
     // The drive's own outcome is still taken, once.
