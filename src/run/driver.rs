@@ -84,19 +84,6 @@ pub(super) fn open_link(
     })
 }
 
-/// `e` and its causes, `a: b: c`: a failed reopen's "cannot open PORT" alone would drop the
-/// link's hint (what is wrong with the port and what to do), which is the useful part.
-fn with_causes(e: &RunError) -> String {
-    let mut text = e.to_string();
-    let mut cause = std::error::Error::source(e);
-    while let Some(c) = cause {
-        text.push_str(": ");
-        text.push_str(&c.to_string());
-        cause = c.source();
-    }
-    text
-}
-
 /// A brick on `link` with the robot's port assignment (`configs/robot.toml`).
 pub(super) fn new_brick(link: Box<dyn Link>, clock: &SharedClock) -> Result<Brick, RunError> {
     let ports = crate::robot::RobotConfig::load_default()
@@ -490,7 +477,7 @@ impl<'h> Driver<'h> {
             self.trace.as_ref(),
         )
         .and_then(|l| new_brick(l, &self.clock))
-        .map_err(|e| ReconnectError::Open(with_causes(&e)))?;
+        .map_err(ReconnectError::Open)?;
         brick.setup().map_err(ReconnectError::Setup)?;
         self.motors.brick = Some(brick);
         Ok(())

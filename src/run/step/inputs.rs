@@ -391,9 +391,9 @@ impl StepMachine {
         let tries = self.set.reconnect.tries;
         match res {
             Ok(()) => self.ask(Phase::Lost(l, LostAt::Observe), Action::Observe),
-            Err(ReconnectError::Open(m)) => {
-                tracing::warn!("reconnect {}/{tries} failed: {m}", l.attempt);
-                l.last = m;
+            Err(e @ ReconnectError::Open(_)) => {
+                tracing::warn!("reconnect {}/{tries} failed: {e}", l.attempt);
+                l.last = e.to_string();
                 self.next_attempt(now, l);
             }
             Err(ReconnectError::Setup(e)) => {

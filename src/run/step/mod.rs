@@ -45,7 +45,7 @@ use super::controls::Control;
 use super::events::{RunEvent, StepReport};
 use super::schedule::{Lead, Schedule};
 use super::status::{MovingAverage, Timing};
-use super::types::{ExitReason, HealthSettings, Mode, Reconnect};
+use super::types::{ExitReason, HealthSettings, Mode, Reconnect, RunError};
 use crate::brick::{BrickError, Observation};
 use crate::learn::Agent;
 use crate::task::Task;
@@ -264,12 +264,25 @@ pub enum MotorsOffError {
 /// Why reopening the link failed.
 #[derive(Debug, thiserror::Error)]
 pub enum ReconnectError {
-    /// The link did not open (the error with its causes, `a: b: c`).
-    #[error("{0}")]
-    Open(String),
+    /// The link did not open. Said with its causes, `a: b: c`: "cannot open PORT" alone would
+    /// drop the link's hint (what is wrong with the port and what to do), the useful part.
+    #[error("{}", with_causes(.0))]
+    Open(RunError),
     /// It opened, but the brick's set-up failed.
     #[error(transparent)]
     Setup(BrickError),
+}
+
+/// `e` and its causes, `a: b: c`.
+fn with_causes(e: &RunError) -> String {
+    let mut text = e.to_string();
+    let mut cause = std::error::Error::source(e);
+    while let Some(c) = cause {
+        text.push_str(": ");
+        text.push_str(&c.to_string());
+        cause = c.source();
+    }
+    text
 }
 
 /// A step between its drive and its close.

@@ -237,7 +237,9 @@ fn reconnection_gives_up_after_its_tries_with_doubling_waits() {
         match b.m.poll_action() {
             Some(Action::Reconnect { .. }) => {
                 b.actions.push((b.now, Action::Disconnect));
-                let failed = Outcome::Reconnect(Err(ReconnectError::Open("no brick".into())));
+                let failed = Outcome::Reconnect(Err(ReconnectError::Open(RunError::Task(
+                    "no brick".into(),
+                ))));
                 b.m.handle(b.now, failed).unwrap();
             }
             Some(a) => {
