@@ -568,8 +568,11 @@ impl Agent {
             follow: None,
         };
         let mut policy = self.policy.clone();
+        let learned = Values::Learned {
+            penalty: self.params.pessimism,
+        };
         if self.params.history == 0 {
-            model_based::solve(q, v, &counts, Values::Learned);
+            model_based::solve(q, v, &counts, learned);
             greedy_policy(q, &self.visits, &mut policy);
         } else {
             // What follows s′ depends on the policy's action there, and the policy on the
@@ -580,7 +583,7 @@ impl Agent {
                     follow: Some(&follow),
                     ..counts
                 };
-                model_based::solve(q, v, &c, Values::Learned);
+                model_based::solve(q, v, &c, learned);
                 if !greedy_policy(q, &self.visits, &mut policy) {
                     break;
                 }

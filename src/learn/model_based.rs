@@ -125,11 +125,18 @@ pub(super) struct Counts<'a> {
 #[derive(Clone, Copy)]
 pub(super) enum Values {
     /// The learned values: only pairs tried at least once count; an untried pair's Q is 0 and
-    /// is never the greedy action (unless nothing in its state was tried).
-    Learned,
+    /// is never the greedy action (unless nothing in its state was tried). `penalty`/√n comes
+    /// off a pair's mean reward (the task's `pessimism`).
+    Learned { penalty: f64 },
     /// The optimistic values: β/√n on top of the mean reward, and `top` for a pair tried
     /// fewer than `known` times.
     Optimistic { bonus: f64, known: u64, top: f64 },
+}
+
+impl Values {
+    /// The learned values without a penalty.
+    #[cfg(test)]
+    pub const LEARNED: Values = Values::Learned { penalty: 0.0 };
 }
 
 /// Value iteration stops when no state's value moves by more than this.
@@ -162,7 +169,7 @@ fn backup(q: &mut [Vec<f64>], v: &[f64], c: &Counts<'_>, values: Values, s: usiz
     for (a, qa) in q[s].iter_mut().enumerate() {
         let n = c.visits[s][a];
         let value = match values {
-            Values::Learned if n == 0 => {
+            Values::Learned { .. } if n == 0 => {
                 *qa = 0.0;
                 continue;
             }
@@ -185,7 +192,7 @@ fn backup(q: &mut [Vec<f64>], v: &[f64], c: &Counts<'_>, values: Values, s: usiz
                 }
                 let bonus = match values {
                     Values::Optimistic { bonus, .. } => bonus / nf.sqrt(),
-                    Values::Learned => 0.0,
+                    Values::Learned { penalty } => -(penalty / nf.sqrt()),
                 };
                 c.reward_sum[s][a] / nf + bonus + c.gamma * future / nf
             }
@@ -366,13 +373,38 @@ mod tests {
         let chain = chain();
         let (c, visits) = (chain.counts(0.5), &chain.visits);
         let (mut q, mut v) = zeros();
-        solve(&mut q, &mut v, &c, Values::Learned);
+        solve(&mut q, &mut v, &c, Values::LEARNED);
         // V0 = max(0 + 0.5 V1, 1 + 0.5 V0), V1 = 2 + 0.5 V0: staying pays 2, going 1.5.
         assert!((v[0] - 2.0).abs() < 1e-8, "{v:?}");
         assert!((v[1] - 3.0).abs() < 1e-8, "{v:?}");
         assert_eq!(q[1][1], 0.0, "an untried pair is 0 in the learned values");
         assert_eq!(greedy(&q[0], &visits[0], true), 1);
         assert_eq!(greedy(&q[1], &visits[1], true), 0);
+    }
+
+    #[test]
+    fn pessimism_keeps_the_well_tried_action_over_a_lucky_one() {
+        // One state that stays put: a0 paid 0.5 on each of 100 tries, a1 0.6 on its one try.
+        let visits = vec![vec![100, 1]];
+        let transitions = vec![vec![vec![100], vec![1]]];
+        let reward_sum = vec![vec![50.0, 0.6]];
+        let c = Counts {
+            visits: &visits,
+            transitions: &transitions,
+            reward_sum: &reward_sum,
+            gamma: 0.5,
+            follow: None,
+        };
+        let greedy_with = |penalty: f64| {
+            let (mut q, mut v) = (vec![vec![0.0; 2]], vec![0.0]);
+            solve(&mut q, &mut v, &c, Values::Learned { penalty });
+            (greedy(&q[0], &visits[0], true), q)
+        };
+        assert_eq!(greedy_with(0.0).0, 1, "the mean alone trusts the one try");
+        let (a, q) = greedy_with(0.5);
+        assert_eq!(a, 0, "{q:?}");
+        // Q = r̂ − κ/√n + γ V: a0 = 0.5 − 0.05 + 0.5 V with V = a0's own value, 0.9.
+        assert!((q[0][0] - 0.9).abs() < 1e-8, "{q:?}");
     }
 
     #[test]
@@ -390,7 +422,7 @@ mod tests {
         assert_eq!(q[1][1], top);
         assert_eq!(greedy(&q[1], &visits[1], false), 1, "the untried pair");
         let (mut learned, mut lv) = zeros();
-        solve(&mut learned, &mut lv, &c, Values::Learned);
+        solve(&mut learned, &mut lv, &c, Values::LEARNED);
         assert!(q[0][1] > learned[0][1] + 0.5, "β/√4 = 0.5 on the reward");
         // R-max: below `known` visits a pair is worth the top.
         let rmax = Values::Optimistic {
@@ -433,8 +465,8 @@ mod tests {
         let chain = chain();
         let c = chain.counts(0.9);
         let (mut q, mut v) = zeros();
-        let cold = solve(&mut q, &mut v, &c, Values::Learned);
-        let warm = solve(&mut q, &mut v, &c, Values::Learned);
+        let cold = solve(&mut q, &mut v, &c, Values::LEARNED);
+        let warm = solve(&mut q, &mut v, &c, Values::LEARNED);
         assert!(cold > 50 && warm <= 2, "{cold} then {warm}");
     }
 }

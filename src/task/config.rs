@@ -90,6 +90,8 @@ struct RawLearning {
     #[serde(default)]
     known: Option<Spanned<u32>>,
     #[serde(default)]
+    pessimism: Option<Spanned<f64>>,
+    #[serde(default)]
     replan: Replan,
     #[serde(default)]
     explore: Explore,
@@ -455,6 +457,7 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
         agent,
         bonus: raw.bonus.as_ref().map_or(DEFAULT_BONUS, |b| *b.get_ref()),
         known: raw.known.as_ref().map_or(DEFAULT_KNOWN, |k| *k.get_ref()),
+        pessimism: raw.pessimism.as_ref().map_or(0.0, |k| *k.get_ref()),
         replan: raw.replan,
         explore: raw.explore,
         history: raw
@@ -472,6 +475,7 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
             "agent" => raw.agent.as_ref().map_or(0..0, |a| a.span()),
             "bonus" => raw.bonus.as_ref().map_or(0..0, |b| b.span()),
             "known" => raw.known.as_ref().map_or(0..0, |k| k.span()),
+            "pessimism" => raw.pessimism.as_ref().map_or(0..0, |k| k.span()),
             "history" => raw.history.as_ref().map_or(0..0, |h| h.span()),
             _ => raw.exploration.span(),
         };

@@ -619,6 +619,11 @@ impl Task {
         cmp("learning.bonus", l.bonus.to_string(), m.bonus.to_string());
         cmp("learning.known", l.known.to_string(), m.known.to_string());
         cmp(
+            "learning.pessimism",
+            l.pessimism.to_string(),
+            m.pessimism.to_string(),
+        );
+        cmp(
             "learning.history",
             l.history.to_string(),
             m.history.to_string(),

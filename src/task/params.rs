@@ -449,6 +449,12 @@ pub struct LearningParams {
     /// MBIE-EB; a larger value with `bonus = 0` is R-max (Brafman & Tennenholtz 2002).
     #[serde(default = "default_known", skip_serializing_if = "is_default_known")]
     pub known: u32,
+    /// Model-based agent: the pessimism κ of the learned policy. A pair tried n times is
+    /// valued as if its reward were lower by κ/√n in the learned values (the policy a run
+    /// keeps, never in what it tries), so a rarely tried action wins a state only by a
+    /// margin its few visits can carry: a lower confidence bound. 0 keeps the mean.
+    #[serde(default, skip_serializing_if = "is_zero_f64")]
+    pub pessimism: f64,
     /// Model-based agent: when it chooses again what to do (see [`Replan`]).
     #[serde(default, skip_serializing_if = "is_doubling")]
     pub replan: Replan,
@@ -465,6 +471,10 @@ pub struct LearningParams {
         skip_serializing_if = "is_default_history"
     )]
     pub history: u32,
+}
+
+fn is_zero_f64(x: &f64) -> bool {
+    *x == 0.0
 }
 
 fn is_zero_u32(x: &u32) -> bool {
@@ -500,6 +510,7 @@ impl LearningParams {
             agent: AgentKind::Thesis,
             bonus: DEFAULT_BONUS,
             known: DEFAULT_KNOWN,
+            pessimism: 0.0,
             replan: Replan::Doubling,
             explore: Explore::Optimism,
             history: DEFAULT_HISTORY,
@@ -565,6 +576,12 @@ impl LearningParams {
             return Err((
                 "bonus",
                 format!("must be in [0, {MAX_BONUS}], got {}", self.bonus),
+            ));
+        }
+        if !(self.pessimism.is_finite() && (0.0..=MAX_BONUS).contains(&self.pessimism)) {
+            return Err((
+                "pessimism",
+                format!("must be in [0, {MAX_BONUS}], got {}", self.pessimism),
             ));
         }
         if !(1..=MAX_KNOWN).contains(&self.known) {

@@ -197,6 +197,15 @@ fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
         )),
         "{e}"
     );
+    let text = mb("pessimism = -0.5\n");
+    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let line = line_of(&text, "pessimism");
+    assert!(
+        e.starts_with(&format!(
+            "test.toml:{line}:13: learning.pessimism must be in [0, 100], got -0.5"
+        )),
+        "{e}"
+    );
     let text = mb("history = 2\n");
     let e = Task::from_source(&src(&text)).unwrap_err().to_string();
     let line = line_of(&text, "history");
@@ -221,6 +230,11 @@ fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
     let changes = a.diff(&b).unwrap();
     assert_eq!(changes.len(), 1);
     assert_eq!(changes[0].to_string(), "learning.bonus 4 → 1.5");
+    let p = Task::from_source(&src(&mb("pessimism = 0.5\n"))).unwrap();
+    assert_eq!(p.learning().pessimism, 0.5);
+    let changes = a.diff(&p).unwrap();
+    assert_eq!(changes.len(), 1);
+    assert_eq!(changes[0].to_string(), "learning.pessimism 0 → 0.5");
     let h = Task::from_source(&src(&mb("history = 1\n"))).unwrap();
     let changes = a.diff(&h).unwrap();
     assert_eq!(changes.len(), 1);
