@@ -1153,6 +1153,11 @@ mod tests {
         let p = model_based(1.0);
         // Equal to the agent that ran straight through.
         let resumed = resumes_bit_exactly(&p);
+        let pessimist = resumes_bit_exactly(&LearningParams {
+            pessimism: 0.5,
+            ..p.clone()
+        });
+        assert_eq!(pessimist.params().pessimism, 0.5);
 
         let mut v = serde_json::to_value(&resumed).unwrap();
         v.as_object_mut().unwrap().remove("mb");
