@@ -659,7 +659,7 @@ pub fn resume(
                 .map(|(b, &start)| sessions::SessionBrick {
                     name: b.name.clone(),
                     start,
-                    trace: sessions::segment_name(start),
+                    trace: crate::trace::segment_name(start),
                 })
                 .collect(),
         };
@@ -938,7 +938,7 @@ fn replay_sessions(
                 .map(|&(bi, si, _)| sessions::SessionBrick {
                     name: bricks[bi].name.clone(),
                     start: plans[bi].segments[si].start,
-                    trace: sessions::segment_name(plans[bi].segments[si].start),
+                    trace: crate::trace::segment_name(plans[bi].segments[si].start),
                 })
                 .collect(),
             ..s.clone()

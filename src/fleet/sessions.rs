@@ -50,15 +50,7 @@ pub struct Session {
     pub bricks: Vec<SessionBrick>,
 }
 
-/// The trace segment a run started or resumed at `start` records into (the run loop's
-/// naming, which [`crate::trace::segment_files`] reads back).
-pub fn segment_name(start: u64) -> String {
-    if start == 0 {
-        crate::trace::FILE_NAME.to_string()
-    } else {
-        format!("trace.resume-{start}.jsonl")
-    }
-}
+use crate::trace::segment_name;
 
 fn path(dir: &Path) -> PathBuf {
     dir.join(SESSIONS_FILE)

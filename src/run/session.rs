@@ -340,11 +340,7 @@ fn start<'h>(
         false => Lead::Adaptive,
     });
     let trace = if cfg.record {
-        let name = if p.start_step == 0 {
-            "trace.jsonl".to_string()
-        } else {
-            format!("trace.resume-{}.jsonl", p.start_step)
-        };
+        let name = crate::trace::segment_name(p.start_step);
         let mut header = TraceHeader::new(
             p.task.name(),
             p.task.source_text(),

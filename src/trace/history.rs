@@ -17,6 +17,19 @@ use std::path::{Path, PathBuf};
 
 use super::{read_trace, Record, Trace, TraceError, FILE_NAME};
 
+/// The trace segment a run started or resumed at step `start` records into: `trace.jsonl`
+/// at 0, `trace.resume-<start>.jsonl` after. [`segment_files`] reads the same names back.
+pub fn segment_name(start: u64) -> String {
+    if start == 0 {
+        FILE_NAME.to_string()
+    } else {
+        format!("{SEGMENT_PREFIX}{start}{SEGMENT_SUFFIX}")
+    }
+}
+
+const SEGMENT_PREFIX: &str = "trace.resume-";
+const SEGMENT_SUFFIX: &str = ".jsonl";
+
 /// The segment files of a run directory in step order: `(first step, path)`, `trace.jsonl`
 /// first (step 0) when it exists. Files that do not follow the naming are not segments.
 pub fn segment_files(dir: &Path) -> Vec<(u64, PathBuf)> {
@@ -29,8 +42,8 @@ pub fn segment_files(dir: &Path) -> Vec<(u64, PathBuf)> {
             let step = if name == FILE_NAME {
                 0
             } else {
-                name.strip_prefix("trace.resume-")?
-                    .strip_suffix(".jsonl")?
+                name.strip_prefix(SEGMENT_PREFIX)?
+                    .strip_suffix(SEGMENT_SUFFIX)?
                     .parse()
                     .ok()?
             };

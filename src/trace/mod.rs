@@ -114,7 +114,7 @@ mod writer;
 
 pub use changes::RecordedChanges;
 pub(crate) use history::cut_at;
-pub use history::{describe_run, read_run, segment_files};
+pub use history::{describe_run, read_run, segment_files, segment_name};
 pub use reader::{read_header, read_trace, read_trace_shared, Trace};
 pub use transitions::{recorded_task, Transition, TransitionError, Transitions, Walked};
 pub use writer::TraceWriter;
