@@ -42,9 +42,8 @@ pub mod watch;
 pub use driver::{Choice, Hooks, Observers};
 pub use events::{RunEvent, StepReport};
 pub use observer::RunObserver;
-pub use session::{
-    checkpoint_port, config_versions, learn, learn_observed, resume, resume_observed,
-};
+pub use outputs::config_versions;
+pub use session::{checkpoint_port, learn, learn_observed, resume, resume_observed};
 pub use status::StatusMode;
 pub use step::{Action, StepMachine, StepSettings};
 pub use types::{

@@ -101,13 +101,35 @@ impl RunDir {
     }
 }
 
-/// `config.toml` for version 1, `config.vN.toml` after that.
+/// `config.toml` for version 1, `config.vN.toml` after that ([`config_versions`] reads them
+/// back).
 pub fn config_file_name(version: u32) -> String {
     if version <= 1 {
         "config.toml".to_string()
     } else {
         format!("config.v{version}.toml")
     }
+}
+
+/// The config version files of a run directory, newest last: (version, path).
+pub fn config_versions(run_dir: &Path) -> Vec<(u32, PathBuf)> {
+    let version_of = |name: &str| -> Option<u32> {
+        if name == config_file_name(1) {
+            return Some(1);
+        }
+        name.strip_prefix("config.v")?
+            .strip_suffix(".toml")?
+            .parse()
+            .ok()
+    };
+    let mut v: Vec<(u32, PathBuf)> = std::fs::read_dir(run_dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| Some((version_of(e.file_name().to_str()?)?, e.path())))
+        .collect();
+    v.sort();
+    v
 }
 
 /// Task names may be paths (`--task my/task.toml`); keep only a file-name-safe stem.

@@ -471,26 +471,3 @@ fn start<'h>(
     driver.run();
     driver.finish(battery, started_utc, wall)
 }
-
-/// The config version files of a run directory, newest last: (version, path).
-pub fn config_versions(run_dir: &Path) -> Vec<(u32, PathBuf)> {
-    let mut v: Vec<(u32, PathBuf)> = std::fs::read_dir(run_dir)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|e| {
-            let name = e.file_name().to_str()?.to_string();
-            let version = if name == "config.toml" {
-                1
-            } else {
-                name.strip_prefix("config.v")?
-                    .strip_suffix(".toml")?
-                    .parse()
-                    .ok()?
-            };
-            Some((version, e.path()))
-        })
-        .collect();
-    v.sort();
-    v
-}
