@@ -7,11 +7,7 @@ use std::path::{Path, PathBuf};
 
 use assert_cmd::Command;
 
-fn nxt() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG").env("NO_COLOR", "1");
-    c
-}
+use crate::common::nxt;
 
 fn fixture(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

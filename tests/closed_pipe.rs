@@ -4,15 +4,16 @@
 //! with exit 0, as ripgrep does, instead of a "failed printing to stdout" panic.
 
 use std::os::fd::OwnedFd;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
+
+use crate::common;
 
 /// Run `args` with stdout a pipe whose reading end is already closed.
 fn into_closed_pipe(args: &[&str]) -> (Option<i32>, String) {
     let (read, write): (OwnedFd, OwnedFd) = nix::unistd::pipe().unwrap();
     drop(read);
-    let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+    let out = common::nxt_process()
         .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .env_remove("RUST_LOG")
         .args(args)
         .stdout(Stdio::from(write))
         .stderr(Stdio::piped())

@@ -18,6 +18,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 
+use crate::common;
+
 /// Kills a child process we started when the test ends, however it ends.
 struct Killed(Child);
 
@@ -26,10 +28,6 @@ impl Drop for Killed {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
-}
-
-fn nxt_learn() -> Command {
-    Command::new(assert_cmd::cargo::cargo_bin("nxt-learn"))
 }
 
 /// Start a command and wait for the stderr line starting with `prefix`; stderr keeps being
@@ -146,7 +144,7 @@ fn wait_until(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
 
 /// A learning run on the virtual brick in real time, with `--dashboard`.
 fn start_run(dir: &Path, steps: u64, extra: &[&str]) -> (Killed, String, String) {
-    let mut cmd = nxt_learn();
+    let mut cmd = common::nxt_process();
     cmd.args([
         "--task",
         "wander1",
@@ -251,8 +249,8 @@ fn chromium() -> Option<PathBuf> {
             .find(|p| p.is_file())
     });
     match &found {
-        Some(p) => crate::common::tool_ran(&p.display().to_string()),
-        None => crate::common::skip(
+        Some(p) => common::tool_ran(&p.display().to_string()),
+        None => common::skip(
             "dashboard browser test (no chromium on PATH; .ci/run installs Debian's chromium)",
         ),
     }
@@ -493,7 +491,7 @@ fn names_from_files_are_shown_as_text() {
     let task_file = tmp.path().join("evil.toml");
     std::fs::write(&task_file, task).unwrap();
     let dir = tmp.path().join("run");
-    let out = nxt_learn()
+    let out = common::nxt_process()
         .args([
             "--port",
             "sim",
@@ -516,7 +514,7 @@ fn names_from_files_are_shown_as_text() {
         String::from_utf8_lossy(&out.stderr)
     );
 
-    let mut cmd = nxt_learn();
+    let mut cmd = common::nxt_process();
     cmd.arg("dashboard").arg(&dir);
     let (_server, line) = spawn_and_wait_for(cmd, "dashboard: ", Duration::from_secs(30));
     let (host, token) = parse_dashboard_line(&line);

@@ -3,15 +3,16 @@
 //! does not exist yet is named as what the dashboard waits for.
 
 use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
+
+use crate::common;
 
 #[test]
 fn a_file_is_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("trace.jsonl");
     std::fs::write(&file, "").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
-        .env_remove("RUST_LOG")
+    let out = common::nxt_process()
         .arg("dashboard")
         .arg(&file)
         .output()
@@ -25,8 +26,7 @@ fn a_file_is_refused() {
 fn a_missing_directory_is_named_as_waited_for() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("runs/typo");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
-        .env_remove("RUST_LOG")
+    let mut child = common::nxt_process()
         .arg("dashboard")
         .arg(&dir)
         .stdout(Stdio::null())

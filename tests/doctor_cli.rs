@@ -4,20 +4,13 @@
 //! on a machine without USB and for a wrong path, exit code 2 for a bad `--port`.
 
 #[cfg(unix)]
-use crate::common;
+use crate::common::{self, nxt};
 #[cfg(unix)]
 use std::io::{BufRead, BufReader};
 #[cfg(unix)]
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 
-use assert_cmd::Command as Cmd;
 use predicates::prelude::*;
-
-fn nxt() -> Cmd {
-    let mut c = Cmd::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
-}
 
 #[test]
 fn doctor_on_the_sim_reports_everything_and_succeeds() {
@@ -105,7 +98,7 @@ fn a_bad_port_is_an_argument_error() {
 fn doctor_over_the_virtual_brick_pty() {
     let dir = tempfile::tempdir().unwrap();
     let link = dir.path().join("nxt");
-    let mut vb = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+    let mut vb = common::nxt_process()
         .args([
             "virtual-brick",
             "--pty",
@@ -166,9 +159,7 @@ fn list_never_fails_and_offers_the_sim() {
 #[test]
 fn an_unknown_task_is_a_bad_argument_found_before_the_link_opens() {
     // A port that cannot open: the task is refused first, so the link is never tried.
-    let out = assert_cmd::Command::cargo_bin("nxt-learn")
-        .unwrap()
-        .env_remove("RUST_LOG")
+    let out = nxt()
         .args([
             "doctor",
             "--task",
@@ -188,9 +179,7 @@ fn an_unknown_task_is_a_bad_argument_found_before_the_link_opens() {
 
 #[test]
 fn the_pipelining_probe_says_it_is_running() {
-    let out = assert_cmd::Command::cargo_bin("nxt-learn")
-        .unwrap()
-        .env_remove("RUST_LOG")
+    let out = nxt()
         .args(["doctor", "--port", "sim", "--probe", "5"])
         .output()
         .unwrap();

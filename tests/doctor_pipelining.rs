@@ -12,11 +12,12 @@
 //! seen from `nxt-learn learn`: a reply fault on a no-reply telegram is reported, and
 //! `disconnect@MS` fires once per run.
 
-use crate::common;
 use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
+
+use crate::common;
 
 #[cfg(unix)]
 use nxt_learn::link::LinkKind;
@@ -31,7 +32,7 @@ struct VirtualBrickProc(Child);
 #[cfg(unix)]
 impl VirtualBrickProc {
     fn start(link: &Path, extra: &[&str]) -> Self {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        let mut child = common::nxt_process()
             .args([
                 "virtual-brick",
                 "--pty",
@@ -66,8 +67,7 @@ impl Drop for VirtualBrickProc {
 
 fn doctor(config_dir: &Path, port: &str, extra: &[&str]) -> (Option<i32>, String, Duration) {
     let t0 = Instant::now();
-    let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
-        .env_remove("RUST_LOG")
+    let out = common::nxt_process()
         .env("NXT_LEARN_CONFIG_DIR", config_dir)
         .args([
             "doctor",
@@ -106,7 +106,7 @@ fn only_record(config_dir: &Path) -> pipeline::ProbeRecord {
 #[cfg(unix)]
 fn short_run(dir: &Path, cfg: &Path, port: &str) -> (String, serde_json::Value) {
     let run = dir.join("run");
-    let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+    let out = common::nxt_process()
         .args([
             "--task",
             "wander1",
@@ -284,8 +284,7 @@ fn doctor_fails_when_an_observation_is_longer_than_the_step() {
 }
 
 fn learn(dir: &Path, extra: &[&str]) -> (bool, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
-        .env_remove("RUST_LOG")
+    let out = common::nxt_process()
         .args([
             "--task", "wander1", "--seed", "1", "--port", "sim", "--speed", "max",
         ])

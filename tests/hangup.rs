@@ -4,15 +4,16 @@
 //! Ctrl-C does, through its own clean-up, instead of killing it: `collect` saves its counts.
 
 use std::os::unix::process::ExitStatusExt;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::Duration;
+
+use crate::common;
 
 #[test]
 fn collect_saves_its_counts_on_a_hang_up() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("counts.json");
-    let child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
-        .env_remove("RUST_LOG")
+    let child = common::nxt_process()
         .args(["collect", "--port", "sim", "--steps", "100000", "--out"])
         .arg(&out)
         .stdout(Stdio::null())

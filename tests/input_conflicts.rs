@@ -6,15 +6,9 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use assert_cmd::Command;
+use crate::common::{self, nxt};
 
 const WANDER1: &str = include_str!("../configs/wander1.toml");
-
-fn nxt() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG").env("NO_COLOR", "1");
-    c
-}
 
 fn configs(name: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -123,9 +117,7 @@ fn a_quiet_live_run_says_what_it_accepted_and_that_its_file_is_gone() {
     let cfg = tmp.path().join("wander1.toml");
     std::fs::write(&cfg, WANDER1).unwrap();
     let dir = tmp.path().join("run");
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
-        .env_remove("RUST_LOG")
-        .env("NO_COLOR", "1")
+    let child = common::nxt_process()
         .args(["--task", "wander1", "--quiet", "--no-keys", "--steps", "40"])
         .arg("--config")
         .arg(&cfg)

@@ -3,19 +3,7 @@
 //! command line is parsed (a usage error naming the range, exit 2), not a panic or a silent
 //! accept at run time.
 
-use std::process::Command;
-
-fn nxt(args: &[&str]) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
-        .args(args)
-        .env("NO_COLOR", "1")
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use crate::common::{self, exit_and_stderr};
 
 #[test]
 fn out_of_range_flags_are_usage_errors_naming_the_range() {
@@ -33,18 +21,18 @@ fn out_of_range_flags_are_usage_errors_naming_the_range() {
     ] {
         let mut a = vec!["learn", "--speed", "max", "--run-dir", run];
         a.extend(args.iter().copied());
-        let (code, err) = nxt(&a);
-        assert_eq!(code, 2, "{args:?}: {err}");
+        let (code, err) = exit_and_stderr(&a);
+        assert_eq!(code, Some(2), "{args:?}: {err}");
         assert!(err.contains(want), "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
     assert!(!dir.path().join("r").exists(), "nothing was started");
-    let (code, err) = nxt(&["virtual-brick", "--pty", "--exit-after", "1e20"]);
-    assert_eq!(code, 2, "{err}");
+    let (code, err) = exit_and_stderr(&["virtual-brick", "--pty", "--exit-after", "1e20"]);
+    assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("30 days"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
-    let (code, err) = nxt(&["collect", "--steps", "0", "--speed", "max"]);
-    assert_eq!(code, 2, "{err}");
+    let (code, err) = exit_and_stderr(&["collect", "--steps", "0", "--speed", "max"]);
+    assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("1 … 100000000"), "{err}");
 }
 
@@ -53,10 +41,9 @@ fn out_of_range_flags_are_usage_errors_naming_the_range() {
 fn stderr_on_a_tty(args: &[&str], no_color: bool) -> String {
     use std::io::Read;
     let pty = nix::pty::openpty(None, None).unwrap();
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_nxt-learn"));
+    let mut cmd = common::nxt_process();
     cmd.args(args)
         .env_remove("NO_COLOR")
-        .env_remove("RUST_LOG")
         .stdout(std::process::Stdio::null())
         .stderr(std::fs::File::from(pty.slave));
     if no_color {
@@ -106,7 +93,7 @@ fn no_color_turns_off_ansi_in_log_lines() {
 fn exploit_refuses_a_q_json_that_does_not_fit_the_config() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+    let out = common::nxt_process()
         .args([
             "--task", "wander1", "--speed", "max", "--steps", "20", "--quiet",
         ])
@@ -137,7 +124,7 @@ fn exploit_refuses_a_q_json_that_does_not_fit_the_config() {
     for (i, (bad, want)) in cases.into_iter().enumerate() {
         std::fs::write(run.join("q.json"), serde_json::to_string(&bad).unwrap()).unwrap();
         let ex = tmp.path().join(format!("ex{i}"));
-        let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        let out = common::nxt_process()
             .args([
                 "exploit", "--speed", "max", "--steps", "5", "--quiet", "--run",
             ])
@@ -159,7 +146,7 @@ fn exploit_refuses_a_q_json_that_does_not_fit_the_config() {
 fn an_os_error_is_printed_once() {
     let dir = tempfile::tempdir().unwrap();
     let missing = dir.path().join("nodir");
-    let (code, err) = nxt(&["--resume", missing.to_str().unwrap()]);
-    assert_ne!(code, 0, "{err}");
+    let (code, err) = exit_and_stderr(&["--resume", missing.to_str().unwrap()]);
+    assert_ne!(code, Some(0), "{err}");
     assert_eq!(err.matches("os error 2").count(), 1, "{err}");
 }

@@ -6,19 +6,10 @@
 
 use std::path::Path;
 
-use assert_cmd::Command;
 use nxt_learn::link::LinkSelector;
 use nxt_learn::run::{self, ExitReason, Hooks, RunConfig, Speed, StatusMode, Watch};
 
-fn nxt_learn() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
-}
+use crate::common::{json, nxt};
 
 const COMMON: [&str; 6] = [
     "--speed",
@@ -33,7 +24,7 @@ const COMMON: [&str; 6] = [
 fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    nxt_learn()
+    nxt()
         .args(["--task", "wander2", "--agent", "model-based", "--seed", "7"])
         .args(["--steps", "80"])
         .args(COMMON)
@@ -46,7 +37,7 @@ fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
     assert_eq!(q80["steps"], 80);
 
     // The resume keeps the agent without being told, and refuses another one.
-    let refused = nxt_learn()
+    let refused = nxt()
         .arg("--resume")
         .arg(&run)
         .args(["--steps", "200", "--agent", "thesis"])
@@ -58,7 +49,7 @@ fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
         err.contains("was learned by the model-based agent"),
         "{err}"
     );
-    nxt_learn()
+    nxt()
         .arg("--resume")
         .arg(&run)
         .args(["--steps", "200"])
@@ -93,7 +84,7 @@ fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
 
     // relearn by the other agent, asked for: the thesis table from the same steps.
     let thesis = tmp.path().join("q.thesis.json");
-    nxt_learn()
+    nxt()
         .args(["relearn", "--agent", "thesis", "--trace"])
         .arg(&run)
         .arg("--out")
@@ -206,7 +197,7 @@ fn a_posterior_sampling_run_resumes_replays_and_relearns_to_the_same_table() {
     let task = tmp.path().join("wander2-posterior.toml");
     std::fs::write(&task, text).unwrap();
     let run = tmp.path().join("run");
-    nxt_learn()
+    nxt()
         .arg("--task")
         .arg(&task)
         .args(["--seed", "7", "--steps", "80"])
@@ -215,7 +206,7 @@ fn a_posterior_sampling_run_resumes_replays_and_relearns_to_the_same_table() {
         .arg(&run)
         .assert()
         .success();
-    nxt_learn()
+    nxt()
         .arg("--resume")
         .arg(&run)
         .args(["--steps", "200"])
@@ -236,7 +227,7 @@ fn a_posterior_sampling_run_resumes_replays_and_relearns_to_the_same_table() {
 /// the same file byte for byte.
 fn relearns_and_replays_to_its_table(run: &Path, tmp: &Path, q: &serde_json::Value) {
     let relearned = tmp.join("q.relearn.json");
-    nxt_learn()
+    nxt()
         .args(["relearn", "--trace"])
         .arg(run)
         .arg("--out")
@@ -246,7 +237,7 @@ fn relearns_and_replays_to_its_table(run: &Path, tmp: &Path, q: &serde_json::Val
     assert_eq!(&json(&relearned), q);
 
     let replayed = tmp.join("replayed");
-    nxt_learn()
+    nxt()
         .arg(format!("--port=replay:{}", run.display()))
         .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
         .arg(&replayed)

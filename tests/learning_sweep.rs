@@ -2,14 +2,9 @@
 //! `nxt-learn sweep` end to end: sharded runs merged give exactly the unsharded result, the
 //! files are written, and bad options or task files fail with a clear message.
 
-use assert_cmd::Command;
 use predicates::prelude::*;
 
-fn nxt() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
-}
+use crate::common::nxt;
 
 const GRID: [&str; 10] = [
     "--alphas",

@@ -4,17 +4,16 @@
 //! over, a stale link left by a killed server is replaced, and a hang-up (a closed terminal)
 //! removes the link like Ctrl-C does.
 
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use super::common::PtyBrick;
+use crate::common::{self, PtyBrick};
 
 #[test]
 fn a_second_server_does_not_take_over_a_live_servers_link() {
     let first = PtyBrick::start(&[]);
     let target = std::fs::read_link(&first.link).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
-        .env_remove("RUST_LOG")
+    let out = common::nxt_process()
         .args(["virtual-brick", "--pty", "--exit-after", "20", "--link"])
         .arg(&first.link)
         .output()
@@ -33,8 +32,7 @@ fn a_stale_link_is_replaced_and_a_hang_up_removes_the_link() {
     let dir = tempfile::tempdir().unwrap();
     let link = dir.path().join("nxt");
     std::os::unix::fs::symlink("/dev/pts/no-such-pty", &link).unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
-        .env_remove("RUST_LOG")
+    let mut child = common::nxt_process()
         .args(["virtual-brick", "--pty", "--exit-after", "60", "--link"])
         .arg(&link)
         .stdout(Stdio::null())

@@ -10,8 +10,9 @@ use std::io::{Read, Write};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use crate::common;
 use common::PtyBrick;
+
+use crate::common;
 
 /// Open the server's pty for reading and writing.
 fn open(s: &PtyBrick) -> File {
@@ -131,7 +132,7 @@ fn exit_after_stops_the_server() {
     let dir = tempfile::tempdir().unwrap();
     let link = dir.path().join("nxt");
     let t0 = Instant::now();
-    let out = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+    let out = common::nxt_process()
         .args(["virtual-brick", "--pty", "--exit-after", "0.3", "--link"])
         .arg(&link)
         .output()
@@ -140,7 +141,7 @@ fn exit_after_stops_the_server() {
     assert!(t0.elapsed() < Duration::from_secs(20));
     assert!(String::from_utf8_lossy(&out.stdout).starts_with("/dev/"));
     assert!(link.symlink_metadata().is_err());
-    let bad = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+    let bad = common::nxt_process()
         .args([
             "virtual-brick",
             "--pty",

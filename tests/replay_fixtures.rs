@@ -9,6 +9,8 @@ use assert_cmd::Command;
 use nxt_learn::trace::{hex_spaced, read_trace, Record};
 use predicates::prelude::*;
 
+use crate::common::nxt;
+
 const GOOD: &[&str] = &["wander1", "wander2", "wander3-bluetooth"];
 
 fn fixture(rel: &str) -> PathBuf {
@@ -17,17 +19,11 @@ fn fixture(rel: &str) -> PathBuf {
         .join(rel)
 }
 
-fn nxt_learn() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG").env("NO_COLOR", "1");
-    c
-}
-
 /// `nxt-learn --port replay:FILE` with the task, seed and step count the recording has.
 fn replay(trace: &Path, run_dir: &Path) -> Command {
     let t = read_trace(trace).unwrap();
     let steps = t.steps().count();
-    let mut c = nxt_learn();
+    let mut c = nxt();
     c.args(["--task", &t.header.task])
         .args(["--seed", &t.header.seed.to_string()])
         .args(["--steps", &steps.to_string()])
@@ -59,7 +55,7 @@ fn relearning_a_fixture_with_its_own_config_gives_its_q_json() {
     for name in GOOD {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("q.json");
-        nxt_learn()
+        nxt()
             .args(["relearn", "--trace"])
             .arg(fixture(&format!("{name}/trace.jsonl")))
             .arg("--out")
@@ -76,7 +72,7 @@ fn relearning_a_fixture_with_its_own_config_gives_its_q_json() {
 fn relearning_with_other_parameters_changes_the_table_not_the_counts() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("q.json");
-    nxt_learn()
+    nxt()
         .args(["relearn", "--arithmetic", "fixed:100", "--json", "--trace"])
         .arg(fixture("wander1/trace.jsonl"))
         .arg("--out")
@@ -100,7 +96,7 @@ fn relearning_with_other_parameters_changes_the_table_not_the_counts() {
 fn model_from_trace_counts_every_step() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("counts.json");
-    nxt_learn()
+    nxt()
         .args(["model", "from-trace"])
         .arg(fixture("wander2/trace.jsonl"))
         .arg("--out")
@@ -166,7 +162,7 @@ fn a_changed_telegram_diverges_with_its_position() {
 fn a_cut_off_recording_is_read_then_ends() {
     let dir = tempfile::tempdir().unwrap();
     let trace = fixture("damaged/truncated.jsonl");
-    let mut c = nxt_learn();
+    let mut c = nxt();
     c.args(["--task", "wander1", "--seed", "1", "--steps", "300"])
         .arg(format!("--port=replay:{}", trace.display()))
         .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
@@ -184,7 +180,7 @@ fn a_cut_off_recording_is_read_then_ends() {
 fn a_line_that_is_not_json_is_named_by_number() {
     let dir = tempfile::tempdir().unwrap();
     let trace = fixture("damaged/garbage-line.jsonl");
-    let mut c = nxt_learn();
+    let mut c = nxt();
     c.args(["--task", "wander1", "--seed", "1", "--steps", "300"])
         .arg(format!("--port=replay:{}", trace.display()))
         .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
@@ -195,7 +191,7 @@ fn a_line_that_is_not_json_is_named_by_number() {
             "garbage-line.jsonl:100: not a JSON object",
         ))
         .stderr(predicate::str::contains("panicked").not());
-    nxt_learn()
+    nxt()
         .args(["relearn", "--trace"])
         .arg(&trace)
         .arg("--out")
@@ -230,7 +226,7 @@ fn relearning_with_another_reward_recomputes_the_rewards() {
     let config = dir.path().join("double-forward.toml");
     std::fs::write(&config, base.replacen("forward = 1.0", "forward = 2.0", 1)).unwrap();
     let out = dir.path().join("q.json");
-    nxt_learn()
+    nxt()
         .args(["relearn", "--trace"])
         .arg(fixture("wander1/trace.jsonl"))
         .arg("--config")

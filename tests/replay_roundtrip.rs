@@ -6,17 +6,12 @@
 
 use std::path::Path;
 
-use assert_cmd::Command;
 use nxt_learn::trace::{read_trace, Record, RecordedErrorKind};
 
-fn nxt_learn() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
-}
+use crate::common::nxt;
 
 fn learn(port: &str, run_dir: &Path, extra: &[&str]) {
-    nxt_learn()
+    nxt()
         .args(["--task", "wander2", "--seed", "11", "--steps", "150"])
         .arg(format!("--port={port}"))
         .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
@@ -108,7 +103,7 @@ fn a_run_with_reconnections_replays_identically() {
 fn a_real_time_recording_replays_with_the_lead_rule_it_was_made_with() {
     let dir = tempfile::tempdir().unwrap();
     let (rec, rep) = (dir.path().join("recorded"), dir.path().join("replayed"));
-    nxt_learn()
+    nxt()
         .args(["--task", "wander2", "--seed", "11", "--steps", "24"])
         .args([
             "--port=sim",
@@ -127,7 +122,7 @@ fn a_real_time_recording_replays_with_the_lead_rule_it_was_made_with() {
         Some("adaptive")
     );
     let at_max = |port: &str, run_dir: &Path, steps: &str| {
-        nxt_learn()
+        nxt()
             .args(["--task", "wander2", "--seed", "11", "--steps", steps])
             .arg(format!("--port={port}"))
             .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])

@@ -3,13 +3,7 @@
 //! "2000.", the state names on the visits heatmap and the policy bands, the policy legend
 //! beside the bands (not over them), and a colour scale on the sweep heatmaps.
 
-use assert_cmd::Command;
-
-fn nxt() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
-}
+use crate::common::nxt;
 
 /// The text of every `<text …>…</text>` element with its x attribute.
 fn texts(svg: &str) -> Vec<(f64, String)> {

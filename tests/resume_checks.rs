@@ -7,20 +7,10 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use assert_cmd::Command;
+use crate::common::{json, nxt};
 
 const WANDER1: &str = include_str!("../configs/wander1.toml");
 const WANDER3: &str = include_str!("../configs/wander3.toml");
-
-fn nxt() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
 
 /// A finished `steps`-step wander1 run in `dir` watching `config` (or the task's own file).
 fn run(dir: &Path, steps: u32, config: Option<&Path>) {

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use predicates::prelude::*;
 
-use crate::common::{json, nxt};
+use crate::common::{self, json, nxt};
 
 /// The text of every `<text>` element of an SVG, trimmed.
 fn svg_texts(svg: &str) -> Vec<String> {
@@ -223,7 +223,7 @@ fn disconnect_without_reconnect_exits_2_and_resume_completes() {
 fn killed_run_resumes_from_a_recent_checkpoint() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+    let mut child = common::nxt_process()
         .args([
             "--task", "wander3", "--speed", "max", "--steps", "1000000", "--quiet",
         ])
@@ -331,12 +331,11 @@ fn sound_beeps_on_every_policy_change() {
 #[test]
 fn realtime_steps_keep_the_250_ms_period_on_the_wall_clock() {
     let tmp = tempfile::tempdir().unwrap();
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+    let mut child = common::nxt_process()
         .args(["--task", "wander1", "--port", "sim", "--speed", "realtime"])
         .args(["--steps", "40", "--seed", "1", "--no-keys", "--json"])
         .args(["--json-every", "1", "--run-dir"])
         .arg(tmp.path().join("run"))
-        .env_remove("RUST_LOG")
         .stdin(std::process::Stdio::null())
         .stdout(std::process::Stdio::piped())
         .spawn()

@@ -5,15 +5,9 @@
 
 use std::path::Path;
 
-use assert_cmd::Command;
+use crate::common::nxt;
 
 const WANDER1: &str = include_str!("../configs/wander1.toml");
-
-fn nxt() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
-}
 
 fn run(dir: &Path, cfg: &Path) {
     nxt()

@@ -5,21 +5,9 @@
 //! never taken for stuck (its "stop" steps included).
 
 #[cfg(unix)]
-use crate::common;
-
 use std::path::Path;
 
-use assert_cmd::Command;
-
-fn nxt() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
+use crate::common::{self, json, nxt};
 
 /// (action, left_delta, right_delta) of every steps.csv row.
 fn rows(dir: &Path) -> Vec<(u64, i64, i64)> {

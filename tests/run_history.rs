@@ -21,12 +21,14 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
+use crate::common::{self, json};
+
 /// Long enough for a loaded 2-core machine; only reached when something is wrong.
 const TIMEOUT: Duration = Duration::from_secs(90);
 
 fn nxt(dir: &Path) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_nxt-learn"));
-    c.current_dir(dir).env_remove("RUST_LOG");
+    let mut c = common::nxt_process();
+    c.current_dir(dir);
     c
 }
 
@@ -83,10 +85,6 @@ fn wait_for(child: &mut Child, what: &str, mut ok: impl FnMut() -> bool) {
         assert!(start.elapsed() < TIMEOUT, "timed out waiting for {what}");
         std::thread::sleep(Duration::from_millis(20));
     }
-}
-
-fn json(p: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
 
 fn csv_rows(p: &Path) -> usize {

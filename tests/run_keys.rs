@@ -19,7 +19,7 @@ use std::io::Write;
 use std::os::fd::{AsFd, AsRawFd, OwnedFd};
 use std::os::unix::process::ExitStatusExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -28,6 +28,8 @@ use std::time::{Duration, Instant};
 use nix::poll::{PollFd, PollFlags, PollTimeout};
 use nix::sys::termios::{tcgetattr, LocalFlags, OutputFlags};
 use serde_json::Value;
+
+use crate::common;
 
 /// Long enough for a loaded 2-core machine; only reached when something is wrong.
 const TIMEOUT: Duration = Duration::from_secs(60);
@@ -123,7 +125,7 @@ impl Run {
         } else {
             Stdio::from(File::create(&stderr).unwrap())
         };
-        let child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        let child = common::nxt_process()
             .args(["--task", "wander1", "--port", "sim", "--speed", "realtime"])
             .args(["--steps", "400", "--seed", "1", "--run-dir"])
             .arg(&dir)
@@ -131,7 +133,6 @@ impl Run {
             // Outside the checkout: the configs built into the binary, not ./configs/ files
             // someone may be editing.
             .current_dir(tmp.path())
-            .env_remove("RUST_LOG")
             .stdin(Stdio::from(pty.slave.try_clone().unwrap()))
             .stdout(Stdio::from(
                 File::create(tmp.path().join("stdout.txt")).unwrap(),

@@ -7,19 +7,11 @@ use std::path::Path;
 use std::process::{Child, Command as Proc, Stdio};
 use std::time::{Duration, Instant};
 
-use assert_cmd::cargo::CommandCargoExt;
-use assert_cmd::Command;
-
-fn nxt() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
-}
+use crate::common::{self, json, nxt};
 
 /// A real-time sim run in the background (killed by the caller).
 fn spawn_realtime(dir: &Path, steps: u32) -> Child {
-    Proc::cargo_bin("nxt-learn")
-        .unwrap()
+    common::nxt_process()
         .args(["--task", "wander1", "--port", "sim", "--quiet", "--no-keys"])
         .args(["--steps", &steps.to_string(), "--run-dir"])
         .arg(dir)
@@ -42,10 +34,6 @@ fn csv_rows(dir: &Path) -> usize {
     std::fs::read_to_string(dir.join("steps.csv"))
         .map(|t| t.lines().count().saturating_sub(1))
         .unwrap_or(0)
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 #[test]

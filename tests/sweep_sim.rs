@@ -4,14 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
-use assert_cmd::Command;
 use predicates::prelude::*;
 
-fn nxt() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
-}
+use crate::common::nxt;
 
 /// A tiny grid: 4 cells x 2 experiments of 150 steps, so 3 shards each hold parts of cells.
 const GRID: [&str; 16] = [

@@ -24,7 +24,7 @@ use crate::common;
 
 static BUS: Mutex<()> = Mutex::new(());
 
-const NXT: &str = env!("CARGO_BIN_EXE_nxt-learn");
+const NXT: &str = common::BIN;
 
 fn skip_note(text: &str) {
     use std::io::Write;
@@ -96,13 +96,12 @@ fn on_bus(dir: &Path, bus_args: &[&str], cmd: &[&str]) -> BusRun {
     use std::os::unix::process::CommandExt;
     let report = dir.join("bus-report.json");
     let (out_path, err_path) = (dir.join("bus-stdout.txt"), dir.join("bus-stderr.txt"));
-    let mut child = Command::new(NXT)
+    let mut child = common::nxt_process()
         .args(["virtual-brick", "--usb", "--seed", "5", "--usb-report"])
         .arg(&report)
         .args(bus_args)
         .arg("--")
         .args(cmd)
-        .env_remove("RUST_LOG")
         .stdin(Stdio::null())
         .stdout(std::fs::File::create(&out_path).unwrap())
         .stderr(std::fs::File::create(&err_path).unwrap())
@@ -203,7 +202,7 @@ fn wander3_runs_in_real_time_over_usb_like_on_sim() {
     assert_eq!(bus.events(0).last().map(String::as_str), Some("release"));
 
     let sim_run = tmp.path().join("sim");
-    let out = Command::new(NXT)
+    let out = common::nxt_process()
         .args([
             "--port",
             "sim",

@@ -256,12 +256,11 @@ fn windows_build_learns_wander1_on_the_sim_like_the_linux_build() {
     let linux_cwd = wine.tmp.path().join("linux");
     std::fs::create_dir(&linux_cwd).unwrap();
     let linux_dir = linux_cwd.join("run");
-    let mut linux = Command::new(env!("CARGO_BIN_EXE_nxt-learn"));
+    let mut linux = common::nxt_process();
     linux
         .args(RUN_ARGS)
         .args(["--quiet", "--no-keys", "--run-dir", "run"])
-        .current_dir(&linux_cwd)
-        .env_remove("RUST_LOG");
+        .current_dir(&linux_cwd);
     let lin = run_bounded(linux, wine.tmp.path(), "linux-run", RUN_TIMEOUT);
     assert!(lin.status.success(), "{}", lin.log());
 

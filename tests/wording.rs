@@ -5,21 +5,7 @@
 
 use std::path::Path;
 
-use assert_cmd::Command;
-
-fn nxt(args: &[&str]) -> (Option<i32>, String) {
-    let out = Command::cargo_bin("nxt-learn")
-        .unwrap()
-        .env_remove("RUST_LOG")
-        .env("NO_COLOR", "1")
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
-}
+use crate::common::exit_and_stderr;
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -31,16 +17,16 @@ fn files_where_a_port_or_a_directory_belongs_are_named_as_files() {
     let file = tmp.path().join("afile");
     std::fs::write(&file, "").unwrap();
     let port = format!("bt:{}", s(&file));
-    let (code, err) = nxt(&["--port", &port, "--quiet", "--no-keys", "--steps", "3"]);
+    let (code, err) = exit_and_stderr(&["--port", &port, "--quiet", "--no-keys", "--steps", "3"]);
     assert_eq!(code, Some(2), "{err}");
     assert!(!err.contains("typewriter"), "{err}");
     assert!(
         err.contains("afile is a regular file, not a serial port"),
         "{err}"
     );
-    let (code, err) = nxt(&["doctor", "--port", &port]);
+    let (code, err) = exit_and_stderr(&["doctor", "--port", &port]);
     assert_ne!(code, Some(0), "{err}");
-    let (code, err) = nxt(&[
+    let (code, err) = exit_and_stderr(&[
         "--run-dir",
         s(&file),
         "--speed",
@@ -59,7 +45,7 @@ fn files_where_a_port_or_a_directory_belongs_are_named_as_files() {
 fn a_missing_replay_file_is_said_once() {
     let tmp = tempfile::tempdir().unwrap();
     let port = format!("--port=replay:{}", s(&tmp.path().join("none.jsonl")));
-    let (code, err) = nxt(&[&port, "--speed", "max", "--quiet", "--no-keys"]);
+    let (code, err) = exit_and_stderr(&[&port, "--speed", "max", "--quiet", "--no-keys"]);
     assert_eq!(code, Some(2), "{err}");
     assert!(!err.contains("cannot replay cannot"), "{err}");
     assert!(err.contains("none.jsonl: cannot read"), "{err}");
@@ -69,7 +55,7 @@ fn a_missing_replay_file_is_said_once() {
 fn the_stop_detail_says_how_the_run_ended_in_words() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
-    let (code, err) = nxt(&[
+    let (code, err) = exit_and_stderr(&[
         "--speed",
         "max",
         "--quiet",

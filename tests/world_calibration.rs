@@ -6,15 +6,14 @@
 //! right turn 33 %). Without that, Q-learning on the sim has no reason to prefer the thesis's
 //! policy. `scripts/calibration` prints the full table and the learning outcome.
 
-use assert_cmd::Command;
+use crate::common::nxt;
 
 /// Random-action transition counts from `nxt-learn collect` on the sim: wander-1 runs in
 /// scenario A at power 80, wander-2 in scenario B at power 50.
 fn collect(task: &str, seed: u64, steps: u32) -> serde_json::Value {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("counts.json");
-    Command::cargo_bin("nxt-learn")
-        .unwrap()
+    nxt()
         .args(["collect", "--task", task, "--port", "sim", "--speed", "max"])
         .args(["--steps", &steps.to_string(), "--seed", &seed.to_string()])
         .arg("--out")

@@ -5,6 +5,8 @@ use nxt_learn::configs::Located;
 use nxt_learn::robot::RobotConfig;
 use nxt_learn::sim::world::{Arena, World, WorldError};
 
+use crate::common;
+
 #[test]
 fn all_four_worlds_load_and_the_robot_fits() {
     for (name, w, h) in [
@@ -173,7 +175,7 @@ fn sim_show_refuses_what_a_run_refuses() {
         &dir,
         "name = \"tiny\"\nboundary = [[0, 0], [20, 0], [20, 20], [0, 20]]\n[start]\nx_cm = 10.0\ny_cm = 10.0\nheading_deg = 0.0\n",
     );
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+    let out = common::nxt_process()
         .args(["sim", "show", "--world", &path, "--json"])
         .output()
         .unwrap();

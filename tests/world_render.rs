@@ -1,12 +1,9 @@
 #![allow(clippy::unwrap_used)]
 //! `nxt-learn sim render` and `sim show` run as a user would run them.
 
-use assert_cmd::Command;
 use predicates::prelude::*;
 
-fn nxt() -> Command {
-    Command::cargo_bin("nxt-learn").unwrap()
-}
+use crate::common::nxt;
 
 const TRACE: &str = r#"{"kind":"header","format":1,"nxt_learn":"0.1.0","task":"wander1","config":"","link":"sim:scenario-b","link_kind":"sim","seed":1,"link_model":"none","started_utc":null}
 {"kind":"exchange","t_us":1000,"sent":"0005010405a0","recv":null}

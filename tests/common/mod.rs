@@ -2,7 +2,7 @@
 //! on a pty, and the skip rule of the tests that drive real tools (umockdev, chromium, Wine,
 //! nxt-python).
 
-#![allow(dead_code, clippy::unwrap_used)]
+#![allow(dead_code)]
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -31,9 +31,9 @@ impl PtyBrick {
     /// [`PtyBrick::start`] for a test whose run is longer than the usual minute: the server
     /// exits by itself after `secs` seconds.
     pub fn start_for(extra: &[&str], secs: u32) -> Self {
-        let dir = tempfile::tempdir().unwrap();
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("no temporary directory: {e}"));
         let link = dir.path().join("nxt");
-        let mut child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        let mut child = nxt_process()
             .args(["virtual-brick", "--pty", "--link"])
             .arg(&link)
             // A safety net: the server goes away even if a test hangs or is killed.
@@ -42,9 +42,12 @@ impl PtyBrick {
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
-            .unwrap();
+            .unwrap_or_else(|e| panic!("cannot start nxt-learn virtual-brick: {e}"));
         let log = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
-        let (err, sink) = (child.stderr.take().unwrap(), log.clone());
+        let (Some(err), Some(out)) = (child.stderr.take(), child.stdout.take()) else {
+            panic!("the server's stdout and stderr are piped");
+        };
+        let sink = log.clone();
         std::thread::spawn(move || {
             use std::io::Write as _;
             for line in BufReader::new(err).lines() {
@@ -56,9 +59,9 @@ impl PtyBrick {
             }
         });
         let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap())
+        BufReader::new(out)
             .read_line(&mut line)
-            .unwrap();
+            .unwrap_or_else(|e| panic!("cannot read the server's stdout: {e}"));
         assert!(
             line.trim().starts_with("/dev/"),
             "first line is the pty path: {line:?}"
@@ -72,7 +75,10 @@ impl PtyBrick {
             );
             std::thread::sleep(Duration::from_millis(20));
         }
-        assert_eq!(std::fs::read_link(&link).unwrap(), Path::new(line.trim()));
+        assert_eq!(
+            std::fs::read_link(&link).ok().as_deref(),
+            Some(Path::new(line.trim()))
+        );
         Self {
             child,
             link,
@@ -108,12 +114,36 @@ impl Drop for PtyBrick {
     }
 }
 
-/// `nxt-learn` (the binary under test) with `RUST_LOG` cleared, so a developer's log setting
-/// cannot change what a test reads on stderr.
-pub fn nxt() -> assert_cmd::Command {
-    let mut c = assert_cmd::Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
+/// The binary under test, for the places that hand its path to another program (a wrapper that
+/// runs it, a python script).
+pub const BIN: &str = env!("CARGO_BIN_EXE_nxt-learn");
+
+/// `nxt-learn` (the binary under test) as a process to spawn and watch while it runs, or to
+/// run to completion: the one place the tests start the CLI. `RUST_LOG` is cleared, so a
+/// developer's log setting cannot change what a test reads on stderr, and `NO_COLOR` is set,
+/// so messages are plain text whatever the terminal settings (a test of colour removes it).
+pub fn nxt_process() -> Command {
+    let mut c = Command::new(BIN);
+    c.env_remove("RUST_LOG").env("NO_COLOR", "1");
     c
+}
+
+/// [`nxt_process`] with assert_cmd's assertions on its output, for a run to completion.
+pub fn nxt() -> assert_cmd::Command {
+    assert_cmd::Command::from_std(nxt_process())
+}
+
+/// Run `nxt-learn args` to completion: its exit code (`None` when a signal ended it) and its
+/// stderr.
+pub fn exit_and_stderr(args: &[&str]) -> (Option<i32>, String) {
+    let out = nxt_process()
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run nxt-learn {args:?}: {e}"));
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
 }
 
 /// A JSON file of a run directory (summary.json, q.json, checkpoint.json …).
