@@ -6,27 +6,21 @@
 use std::time::Duration;
 
 use nxt_learn::brick::{Brick, BrickOptions};
-use nxt_learn::clock::{SharedClock, VirtualClock};
-use nxt_learn::link::sim::SimLink;
-use nxt_learn::link::{Link, OpenOptions};
-use nxt_learn::robot::RobotConfig;
+use nxt_learn::clock::SharedClock;
 use nxt_learn::sim::firmware::SimOptions;
 
+use crate::common;
+
 fn brick() -> (Brick, SharedClock) {
-    let clock = VirtualClock::shared();
-    let mut opts = OpenOptions::new(clock.clone());
-    opts.timeout = Duration::from_millis(200);
-    let robot = RobotConfig::load("robot").unwrap();
-    let ports = robot.ports;
     let sim = SimOptions {
-        robot,
+        robot: common::robot(),
         sleep_timeout_min: 2,
         ..SimOptions::default()
     };
-    let link: Box<dyn Link> = Box::new(SimLink::new(sim, &opts).unwrap());
-    (
-        Brick::new(link, clock.clone(), ports, BrickOptions::default()),
-        clock,
+    common::sim_brick(
+        sim,
+        |o| o.timeout = Duration::from_millis(200),
+        BrickOptions::default(),
     )
 }
 

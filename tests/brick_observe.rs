@@ -9,39 +9,37 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use nxt_learn::brick::{Brick, BrickOptions, Observation};
-use nxt_learn::clock::{SharedClock, VirtualClock};
-use nxt_learn::link::sim::SimLink;
-use nxt_learn::link::{Link, LinkError, LinkKind, OpenOptions};
-use nxt_learn::robot::RobotConfig;
+use nxt_learn::clock::SharedClock;
+use nxt_learn::link::{Link, LinkError, LinkKind};
 use nxt_learn::sim::firmware::SimOptions;
 use nxt_learn::sim::link_model::LinkModelKind;
+
+use crate::common;
 
 fn brick(model: LinkModelKind, pipeline: bool, seed: u64) -> (Brick, SharedClock) {
     brick_with(model, pipeline, seed, 0.0)
 }
 
 fn brick_with(model: LinkModelKind, pipeline: bool, seed: u64, nack: f64) -> (Brick, SharedClock) {
-    let clock = VirtualClock::shared();
-    let mut opts = OpenOptions::new(clock.clone());
-    opts.seed = seed;
-    opts.sim.link_model = model;
-    opts.pipeline = Some(pipeline);
-    let mut robot = RobotConfig::load("robot").unwrap();
-    robot.sonar.noise_cm = 0.0;
-    robot.sonar.dropout_probability = 0.0;
-    let ports = robot.ports;
     let sim = SimOptions {
-        robot,
+        robot: common::still_robot(),
         seed,
         i2c_nack_probability: nack,
         ..SimOptions::default()
     };
-    let link = Box::new(SimLink::new(sim, &opts).unwrap());
     let bopts = BrickOptions {
         pipeline,
         ..BrickOptions::default()
     };
-    (Brick::new(link, clock.clone(), ports, bopts), clock)
+    common::sim_brick(
+        sim,
+        |o| {
+            o.seed = seed;
+            o.sim.link_model = model;
+            o.pipeline = Some(pipeline);
+        },
+        bopts,
+    )
 }
 
 fn same_values(a: &Observation, b: &Observation) {
@@ -121,7 +119,7 @@ type Seen = Arc<Mutex<Vec<(u8, u32)>>>;
 fn noted_brick(pipeline: bool) -> (Brick, Seen) {
     let (b, clock) = brick(LinkModelKind::Bluetooth, pipeline, 7);
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let ports = RobotConfig::load("robot").unwrap().ports;
+    let ports = common::robot().ports;
     let noted = Noted {
         inner: b.into_link(),
         seen: seen.clone(),
@@ -340,23 +338,20 @@ fn a_flaky_i2c_bus_is_retried_not_fatal() {
 #[test]
 fn far_apart_ports_on_a_clamping_link_split_the_reads() {
     // Wheels on A and C: their counts span 68 bytes, more than USB's 55-byte READ IO MAP.
-    let clock = VirtualClock::shared();
-    let mut opts = OpenOptions::new(clock.clone());
-    opts.sim.link_model = LinkModelKind::Usb;
-    let mut robot = RobotConfig::load("robot").unwrap();
-    robot.sonar.noise_cm = 0.0;
-    robot.sonar.dropout_probability = 0.0;
+    let mut robot = common::still_robot();
     robot.ports.left_wheel = 0;
     robot.ports.right_wheel = 2;
     robot.ports.left_bumper = 0;
     robot.ports.right_bumper = 1;
-    let ports = robot.ports;
     let sim = SimOptions {
         robot,
         ..SimOptions::default()
     };
-    let link = Box::new(SimLink::new(sim, &opts).unwrap());
-    let mut b = Brick::new(link, clock.clone(), ports, BrickOptions::default());
+    let (mut b, clock) = common::sim_brick(
+        sim,
+        |o| o.sim.link_model = LinkModelKind::Usb,
+        BrickOptions::default(),
+    );
     b.setup().unwrap();
     b.drive(50, 50).unwrap();
     wait(&clock, Duration::from_millis(500));

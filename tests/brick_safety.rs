@@ -9,8 +9,9 @@ use std::time::Duration;
 use nxt_learn::brick::{Brick, BrickOptions};
 use nxt_learn::clock::{SharedClock, VirtualClock};
 use nxt_learn::link::{self, LinkSelector, OpenOptions};
-use nxt_learn::robot::RobotConfig;
 use nxt_learn::sim::link_model::LinkModelKind;
+
+use crate::common;
 
 const RUNNING: u8 = 0x20;
 
@@ -20,7 +21,7 @@ fn brick(opts: BrickOptions) -> (Brick, SharedClock) {
     o.seed = 4;
     o.sim.link_model = LinkModelKind::Bluetooth;
     let link = link::open(&"sim:open".parse::<LinkSelector>().unwrap(), &o).unwrap();
-    let ports = RobotConfig::load("robot").unwrap().ports;
+    let ports = common::robot().ports;
     (Brick::new(link, clock.clone(), ports, opts), clock)
 }
 

@@ -14,9 +14,10 @@ use nxt_learn::clock::{Clock, SharedClock, VirtualClock};
 use nxt_learn::link::sim::SimLink;
 use nxt_learn::link::{Link, LinkError, LinkKind, OpenOptions};
 use nxt_learn::pipeline::{self, PipelineMode, ProbeStore, Target};
-use nxt_learn::robot::RobotConfig;
 use nxt_learn::sim::firmware::{Interface, SimOptions, VirtualBrick};
 use nxt_learn::sim::link_model::LinkModelKind;
+
+use crate::common;
 
 /// READ IO MAP of the Output module: offset 0, `n` bytes.
 fn read_output(n: u16) -> Vec<u8> {
@@ -34,33 +35,26 @@ fn sim_link(model: LinkModelKind, faults: &[&str]) -> (SimLink, Arc<VirtualClock
     (SimLink::new(SimOptions::default(), &o).unwrap(), clock)
 }
 
-fn still_robot() -> RobotConfig {
-    let mut robot = RobotConfig::load("robot").unwrap();
-    robot.sonar.noise_cm = 0.0;
-    robot.sonar.dropout_probability = 0.0;
-    robot
-}
-
 fn brick(model: LinkModelKind, faults: &[&str], pipeline: bool) -> (Brick, SharedClock) {
-    let clock = VirtualClock::shared();
-    let mut opts = OpenOptions::new(clock.clone());
-    opts.seed = 9;
-    opts.sim.link_model = model;
-    opts.pipeline = Some(true);
-    opts.sim.faults = faults.iter().map(|f| f.parse().unwrap()).collect();
-    let robot = still_robot();
-    let ports = robot.ports;
     let sim = SimOptions {
-        robot,
+        robot: common::still_robot(),
         seed: 9,
         ..SimOptions::default()
     };
-    let link = Box::new(SimLink::new(sim, &opts).unwrap());
     let bopts = BrickOptions {
         pipeline,
         ..BrickOptions::default()
     };
-    let mut b = Brick::new(link, clock.clone(), ports, bopts);
+    let (mut b, clock) = common::sim_brick(
+        sim,
+        |o| {
+            o.seed = 9;
+            o.sim.link_model = model;
+            o.pipeline = Some(true);
+            o.sim.faults = faults.iter().map(|f| f.parse().unwrap()).collect();
+        },
+        bopts,
+    );
     b.setup().unwrap();
     (b, clock)
 }

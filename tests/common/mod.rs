@@ -1,6 +1,6 @@
-//! Helpers shared by the integration tests: the binary, run-directory JSON, the virtual brick
-//! on a pty, and the skip rule of the tests that drive real tools (umockdev, chromium, Wine,
-//! nxt-python).
+//! Helpers shared by the integration tests: the binary, run-directory JSON, a brick on the
+//! in-process virtual brick, the virtual brick on a pty, and the skip rule of the tests that
+//! drive real tools (umockdev, chromium, Wine, nxt-python).
 
 #![allow(dead_code)]
 
@@ -8,6 +8,13 @@ use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+
+use nxt_learn::brick::{Brick, BrickOptions};
+use nxt_learn::clock::{SharedClock, VirtualClock};
+use nxt_learn::link::sim::SimLink;
+use nxt_learn::link::OpenOptions;
+use nxt_learn::robot::RobotConfig;
+use nxt_learn::sim::firmware::SimOptions;
 
 /// `nxt-learn virtual-brick --pty` serving on a symlink in a temporary directory; killed on
 /// drop.
@@ -112,6 +119,40 @@ impl Drop for PtyBrick {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// The robot every run uses (`configs/robot.toml`).
+pub fn robot() -> RobotConfig {
+    RobotConfig::load_default().unwrap_or_else(|e| panic!("cannot load the robot config: {e}"))
+}
+
+/// [`robot`] with a sonar that neither jitters nor drops out, so two observations of a robot
+/// that stands still read the same.
+pub fn still_robot() -> RobotConfig {
+    let mut robot = robot();
+    robot.sonar.noise_cm = 0.0;
+    robot.sonar.dropout_probability = 0.0;
+    robot
+}
+
+/// A brick on the in-process virtual brick `sim` (its robot's ports) behind a sim link, on a
+/// fresh virtual clock; `link` sets the link's options (seed, link model, pipelining, faults,
+/// timeout) before it opens. Not set up: a test that needs it calls [`Brick::setup`].
+pub fn sim_brick(
+    sim: SimOptions,
+    link: impl FnOnce(&mut OpenOptions),
+    opts: BrickOptions,
+) -> (Brick, SharedClock) {
+    let clock = VirtualClock::shared();
+    let mut link_opts = OpenOptions::new(clock.clone());
+    link(&mut link_opts);
+    let ports = sim.robot.ports;
+    let sim_link =
+        SimLink::new(sim, &link_opts).unwrap_or_else(|e| panic!("cannot open the sim link: {e}"));
+    (
+        Brick::new(Box::new(sim_link), clock.clone(), ports, opts),
+        clock,
+    )
 }
 
 /// The binary under test, for the places that hand its path to another program (a wrapper that
