@@ -124,11 +124,7 @@ fn trace_events(dir: &Path, kind: &str) -> usize {
 }
 
 fn trace_steps(dir: &Path) -> usize {
-    std::fs::read_to_string(dir.join("trace.jsonl"))
-        .unwrap_or_default()
-        .lines()
-        .filter(|l| l.starts_with("{\"kind\":\"step\""))
-        .count()
+    common::trace_records(&dir.join("trace.jsonl"), "step")
 }
 
 fn wait_until(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {

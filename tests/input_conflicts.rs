@@ -92,17 +92,6 @@ fn collect_keeps_an_existing_counts_file_unless_forced() {
     assert!(std::fs::read_to_string(&out).unwrap().starts_with('{'));
 }
 
-/// Steps recorded so far in a run directory's trace.
-fn steps(dir: &Path) -> usize {
-    std::fs::read_to_string(dir.join("trace.jsonl"))
-        .map(|t| {
-            t.lines()
-                .filter(|l| l.starts_with(r#"{"kind":"step""#))
-                .count()
-        })
-        .unwrap_or(0)
-}
-
 fn wait_for(what: &str, mut done: impl FnMut() -> bool) {
     let deadline = Instant::now() + Duration::from_secs(60);
     while !done() {
@@ -126,12 +115,12 @@ fn a_quiet_live_run_says_what_it_accepted_and_that_its_file_is_gone() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    wait_for("step 2", || steps(&dir) >= 2);
+    wait_for("step 2", || {
+        common::trace_records(&dir.join("trace.jsonl"), "step") >= 2
+    });
     std::fs::write(&cfg, WANDER1.replace("alpha = 0.02", "alpha = 0.5")).unwrap();
     wait_for("config v2", || {
-        std::fs::read_to_string(dir.join("trace.jsonl"))
-            .unwrap()
-            .contains(r#""kind":"config""#)
+        common::trace_records(&dir.join("trace.jsonl"), "config") >= 1
     });
     std::fs::remove_file(&cfg).unwrap();
     let out = child.wait_with_output().unwrap();

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use crate::common::nxt;
+use crate::common::{self, nxt};
 
 const WANDER1: &str = include_str!("../configs/wander1.toml");
 
@@ -79,7 +79,6 @@ fn exploit_runs_in_the_world_the_run_learned_in() {
         .arg(&out_dir)
         .assert()
         .success();
-    let trace = std::fs::read_to_string(out_dir.join("trace.jsonl")).unwrap();
-    let header: serde_json::Value = serde_json::from_str(trace.lines().next().unwrap()).unwrap();
+    let header = common::trace_header(&out_dir.join("trace.jsonl"));
     assert_eq!(header["link"], "sim:scenario-a", "{header}");
 }

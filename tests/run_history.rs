@@ -58,22 +58,8 @@ fn written_steps(run: &Path) -> usize {
     };
     rd.flatten()
         .filter(|e| e.file_name().to_string_lossy().starts_with("trace"))
-        .map(|e| {
-            std::fs::read_to_string(e.path())
-                .unwrap_or_default()
-                .lines()
-                .filter(|l| l.ends_with('}') && l.contains("\"kind\":\"step\""))
-                .count()
-        })
+        .map(|e| common::trace_records(&e.path(), "step"))
         .sum()
-}
-
-fn config_records(run: &Path) -> usize {
-    std::fs::read_to_string(run.join("trace.jsonl"))
-        .unwrap_or_default()
-        .lines()
-        .filter(|l| l.contains("\"kind\":\"config\""))
-        .count()
 }
 
 fn wait_for(child: &mut Child, what: &str, mut ok: impl FnMut() -> bool) {
@@ -138,11 +124,15 @@ fn a_run_edited_stopped_killed_and_resumed_replays_relearns_and_reports_as_one()
         .unwrap();
     wait_for(&mut child, "8 steps", || written_steps(&run) >= 8);
     edit(&task, "alpha = 0.02", "alpha = 0.05");
-    wait_for(&mut child, "config v2", || config_records(&run) >= 1);
+    wait_for(&mut child, "config v2", || {
+        common::trace_records(&run.join("trace.jsonl"), "config") >= 1
+    });
     let at = written_steps(&run);
     wait_for(&mut child, "8 more steps", || written_steps(&run) >= at + 8);
     edit(&task, "epsilon = 0.3", "epsilon = 0.2");
-    wait_for(&mut child, "config v3", || config_records(&run) >= 2);
+    wait_for(&mut child, "config v3", || {
+        common::trace_records(&run.join("trace.jsonl"), "config") >= 2
+    });
     let at = written_steps(&run);
     wait_for(&mut child, "4 more steps", || written_steps(&run) >= at + 4);
     let mut keys = File::from(pty.master);
@@ -274,14 +264,7 @@ fn a_replay_takes_task_seed_config_and_steps_from_the_header_and_names_a_flag_th
     let tmp = tempfile::tempdir().unwrap();
     let cwd = tmp.path();
     let rec = recorded(cwd);
-    let header: Value = serde_json::from_str(
-        std::fs::read_to_string(rec.join("trace.jsonl"))
-            .unwrap()
-            .lines()
-            .next()
-            .unwrap(),
-    )
-    .unwrap();
+    let header = common::trace_header(&rec.join("trace.jsonl"));
     assert_eq!(header["steps"], 40, "the header has the planned step count");
 
     let out = replay(cwd, &rec, "same", &[]);

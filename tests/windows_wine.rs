@@ -360,16 +360,6 @@ fn windows_doctor_reaches_the_virtual_brick_through_com5() {
     eprintln!("nxt-learn.exe list under Wine:\n{}", list.stdout);
 }
 
-/// Step records in a trace so far (complete lines only).
-fn steps_in(trace: &Path) -> usize {
-    let text = std::fs::read_to_string(trace).unwrap_or_default();
-    let complete = &text[..text.rfind('\n').map_or(0, |i| i + 1)];
-    complete
-        .lines()
-        .filter(|l| l.contains("\"kind\":\"step\""))
-        .count()
-}
-
 /// Poll `ok` for up to a minute; false if it never held or `child` exited first.
 fn wait_until(child: &mut std::process::Child, mut ok: impl FnMut() -> bool) -> bool {
     let start = Instant::now();
@@ -438,7 +428,10 @@ fn windows_ctrl_c_stops_and_saves_and_a_second_one_kills() {
     let mut child = spawn("stopped", &[]);
     let dir = wine.dir.join("stopped");
     assert!(
-        wait_until(&mut child, || steps_in(&dir.join("trace.jsonl")) >= 3),
+        wait_until(&mut child, || common::trace_records(
+            &dir.join("trace.jsonl"),
+            "step"
+        ) >= 3),
         "no steps under Wine"
     );
     kill(pid(&child), Signal::SIGINT).unwrap();
@@ -475,7 +468,7 @@ fn windows_ctrl_c_stops_and_saves_and_a_second_one_kills() {
         }),
         "the run did not get stuck"
     );
-    assert!(steps_in(&dir.join("trace.jsonl")) >= 10);
+    assert!(common::trace_records(&dir.join("trace.jsonl"), "step") >= 10);
     kill(pid(&child), Signal::SIGINT).unwrap();
     std::thread::sleep(Duration::from_millis(1000));
     assert!(

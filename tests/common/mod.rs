@@ -1,4 +1,4 @@
-//! Helpers shared by the integration tests: the binary, run-directory JSON, a brick on the
+//! Helpers shared by the integration tests: the binary, run-directory JSON and traces, a brick on the
 //! in-process virtual brick, the virtual brick on a pty, and the skip rule of the tests that
 //! drive real tools (umockdev, chromium, Wine, nxt-python).
 
@@ -192,6 +192,25 @@ pub fn json(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path)
         .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{} is not JSON: {e}", path.display()))
+}
+
+/// The header record (the first line) of the trace at `path`, as JSON.
+pub fn trace_header(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    let first = text.lines().next().unwrap_or_default();
+    serde_json::from_str(first)
+        .unwrap_or_else(|e| panic!("{}: the header is not JSON: {e}", path.display()))
+}
+
+/// How many `kind` records (`"step"`, `"config"` …) the trace at `path` holds so far: complete
+/// lines only, since a running writer may be half-way through the last one; 0 while the file is
+/// not there yet.
+pub fn trace_records(path: &Path, kind: &str) -> usize {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let complete = &text[..text.rfind('\n').map_or(0, |i| i + 1)];
+    let tag = format!("\"kind\":\"{kind}\"");
+    complete.lines().filter(|l| l.contains(&tag)).count()
 }
 
 /// The python that runs the Python tools the tests drive (nxt-python, pyusb): `$NXT_LEARN_PYTHON`
