@@ -5,49 +5,11 @@
 
 use std::time::Duration;
 
-use nxt_learn::sim::firmware::{Interface, SimOptions, VirtualBrick};
+use nxt_learn::sim::firmware::{Interface, SimOptions};
+
+use crate::common::TelegramRig as Rig;
 
 const MS: Duration = Duration::from_millis(1);
-
-/// A brick and a host-side cursor in brick time.
-struct Rig {
-    b: VirtualBrick,
-    t: Duration,
-}
-
-impl Rig {
-    fn new() -> Self {
-        Self::with(SimOptions::default())
-    }
-    fn with(opts: SimOptions) -> Self {
-        Self {
-            b: VirtualBrick::new(opts).unwrap(),
-            t: Duration::ZERO,
-        }
-    }
-    /// Send a telegram at the cursor (the next pass) and return its reply.
-    fn ask_on(&mut self, iface: Interface, t: &[u8]) -> Option<Vec<u8>> {
-        self.b.receive(self.t, iface, t.to_vec());
-        while self.b.pending(iface) > 0 {
-            self.b.run_pass();
-        }
-        self.t = self.b.now();
-        self.b.poll_reply().map(|(_, _, r)| r)
-    }
-    fn ask(&mut self, t: &[u8]) -> Option<Vec<u8>> {
-        self.ask_on(Interface::Usb, t)
-    }
-    fn send(&mut self, t: &[u8]) {
-        assert_eq!(self.ask(t), None, "no-reply telegram got a reply");
-    }
-    fn wait(&mut self, d: Duration) {
-        self.b.run_until(self.t + d - MS);
-        self.t = self.b.now();
-    }
-    fn output_state(&mut self, port: u8) -> Vec<u8> {
-        self.ask(&[0x00, 0x06, port]).unwrap()
-    }
-}
 
 fn i32_at(r: &[u8], i: usize) -> i32 {
     i32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]])

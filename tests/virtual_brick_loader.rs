@@ -4,51 +4,22 @@
 //! `c_loader.c`, `d_loader.c`). The brick's flash is empty, so nothing can be found, opened,
 //! read or deleted, and no handle is ever open.
 
-use std::time::Duration;
-
-use nxt_learn::sim::firmware::{Interface, SimOptions, VirtualBrick};
+use nxt_learn::sim::firmware::Interface;
 use nxt_protocol::{decode_reply, Reply, Request, Status};
+
+use crate::common::TelegramRig as Rig;
 
 /// Loader codes nxt-protocol has no name for.
 const HANDLE_ALREADY_CLOSED: u8 = 0x88;
 const UNDEFINED_ERROR: u8 = 0x8A;
 
-struct Rig {
-    b: VirtualBrick,
-    t: Duration,
-}
-
 impl Rig {
-    fn new() -> Self {
-        Self {
-            b: VirtualBrick::new(SimOptions::default()).unwrap(),
-            t: Duration::ZERO,
-        }
-    }
-
-    fn ask_on(&mut self, iface: Interface, t: &[u8]) -> Option<Vec<u8>> {
-        self.b.receive(self.t, iface, t.to_vec());
-        while self.b.pending(iface) > 0 {
-            self.b.run_pass();
-        }
-        self.t = self.b.now();
-        self.b.poll_reply().map(|(_, _, r)| r)
-    }
-
-    /// Ask on both interfaces; the answers must agree; return one.
-    fn ask(&mut self, t: &[u8]) -> Vec<u8> {
-        let usb = self.ask_on(Interface::Usb, t).unwrap();
-        let bt = self.ask_on(Interface::Bluetooth, t).unwrap();
-        assert_eq!(usb, bt, "usb and bluetooth answers differ for {t:02X?}");
-        usb
-    }
-
     fn device_info(&mut self) -> (String, [u8; 6], u32) {
         let req = Request::GetDeviceInfo;
         let mut buf = Vec::new();
         let sent = req.encode(true, &mut buf).unwrap();
         assert!(sent.expects_reply);
-        let r = self.ask(&buf);
+        let r = self.ask_both(&buf);
         match decode_reply(&req, &r).unwrap() {
             Reply::DeviceInfo {
                 name,
@@ -81,15 +52,15 @@ fn padded(head: &[u8], len: usize) -> Vec<u8> {
 fn find_first_on_an_empty_flash_is_file_not_found_with_a_28_byte_reply() {
     let mut r = Rig::new();
     // nxt-python's find_files("*.*") telegram, as the issue saw it answered with 0xBE.
-    let got = r.ask(&named(0x86, b"*.*", &[]));
+    let got = r.ask_both(&named(0x86, b"*.*", &[]));
     let want = padded(&[0x02, 0x86, Status::FILE_NOT_FOUND.0, 0x00], 28);
     assert_eq!(got, want);
     // Other pattern kinds search the same empty table.
     for p in [&b"*.rxe"[..], b"prog.*", b"exact.txt"] {
-        assert_eq!(r.ask(&named(0x86, p, &[])), want, "pattern {p:?}");
+        assert_eq!(r.ask_both(&named(0x86, p, &[])), want, "pattern {p:?}");
     }
     // The failed search took no handle, so none is left to go on with.
-    let next = r.ask(&[0x01, 0x87, 0x00]);
+    let next = r.ask_both(&[0x01, 0x87, 0x00]);
     assert_eq!(
         next,
         padded(&[0x02, 0x87, Status::FILE_NOT_FOUND.0, 0x00], 28)
@@ -100,35 +71,35 @@ fn find_first_on_an_empty_flash_is_file_not_found_with_a_28_byte_reply() {
 fn a_name_longer_than_19_characters_is_illegal() {
     let mut r = Rig::new();
     let long = b"abcdefghijklmnop.txt"; // 20 bytes: no NUL in the field
-    let got = r.ask(&named(0x86, long, &[]));
+    let got = r.ask_both(&named(0x86, long, &[]));
     assert_eq!(
         got,
         padded(&[0x02, 0x86, Status::ILLEGAL_FILE_NAME.0, 0x00], 28)
     );
-    let got = r.ask(&named(0x80, long, &[]));
+    let got = r.ask_both(&named(0x80, long, &[]));
     assert_eq!(
         got,
         vec![0x02, 0x80, Status::ILLEGAL_FILE_NAME.0, 0, 0, 0, 0, 0]
     );
     // 19 characters are fine: simply not there.
-    let got = r.ask(&named(0x80, b"abcdefghijklmno.txt", &[]));
+    let got = r.ask_both(&named(0x80, b"abcdefghijklmno.txt", &[]));
     assert_eq!(got[2], Status::FILE_NOT_FOUND.0);
 }
 
 #[test]
 fn open_read_and_delete_of_a_missing_file_are_file_not_found() {
     let mut r = Rig::new();
-    let got = r.ask(&named(0x80, b"thesis.rxe", &[]));
+    let got = r.ask_both(&named(0x80, b"thesis.rxe", &[]));
     assert_eq!(
         got,
         vec![0x02, 0x80, Status::FILE_NOT_FOUND.0, 0x00, 0, 0, 0, 0]
     );
     // DELETE echoes the name it was given as 20 bytes.
-    let got = r.ask(&named(0x85, b"thesis.rxe", &[]));
+    let got = r.ask_both(&named(0x85, b"thesis.rxe", &[]));
     let mut want = vec![0x02, 0x85, Status::FILE_NOT_FOUND.0];
     want.extend_from_slice(&padded(b"thesis.rxe", 20));
     assert_eq!(got, want);
-    let got = r.ask(&named(0x8C, b"log.dat", &[]));
+    let got = r.ask_both(&named(0x8C, b"log.dat", &[]));
     assert_eq!(
         got,
         vec![0x02, 0x8C, Status::FILE_NOT_FOUND.0, 0x00, 0, 0, 0, 0]
@@ -140,25 +111,25 @@ fn handles_that_are_not_open_get_the_firmware_codes() {
     let mut r = Rig::new();
     for h in [0u8, 7, 15] {
         assert_eq!(
-            r.ask(&[0x01, 0x84, h]),
+            r.ask_both(&[0x01, 0x84, h]),
             vec![0x02, 0x84, HANDLE_ALREADY_CLOSED, h]
         );
         // READ keeps its full size (status, handle, the requested count, the data).
         assert_eq!(
-            r.ask(&[0x01, 0x82, h, 5, 0]),
+            r.ask_both(&[0x01, 0x82, h, 5, 0]),
             padded(&[0x02, 0x82, Status::ILLEGAL_HANDLE.0, h, 5, 0], 11)
         );
         assert_eq!(
-            r.ask(&[0x01, 0x83, h, 1, 2, 3]),
+            r.ask_both(&[0x01, 0x83, h, 1, 2, 3]),
             vec![0x02, 0x83, Status::ILLEGAL_HANDLE.0, h, 0, 0]
         );
     }
     // Past the 16-entry table the firmware's CLOSE does not look: success.
     assert_eq!(
-        r.ask(&[0x01, 0x84, 0xFF]),
+        r.ask_both(&[0x01, 0x84, 0xFF]),
         vec![0x02, 0x84, Status::SUCCESS.0, 0xFF]
     );
-    assert_eq!(r.ask(&[0x01, 0x87, 0x40])[2], Status::ILLEGAL_HANDLE.0);
+    assert_eq!(r.ask_both(&[0x01, 0x87, 0x40])[2], Status::ILLEGAL_HANDLE.0);
 }
 
 #[test]
@@ -176,10 +147,10 @@ fn a_usb_read_answer_fits_the_64_byte_endpoint() {
 #[test]
 fn poll_length_and_poll_show_empty_buffers() {
     let mut r = Rig::new();
-    assert_eq!(r.ask(&[0x01, 0xA1, 0x00]), vec![0x02, 0xA1, 0, 0, 0]);
-    assert_eq!(r.ask(&[0x01, 0xA1, 0x01]), vec![0x02, 0xA1, 0, 1, 0]);
+    assert_eq!(r.ask_both(&[0x01, 0xA1, 0x00]), vec![0x02, 0xA1, 0, 0, 0]);
+    assert_eq!(r.ask_both(&[0x01, 0xA1, 0x01]), vec![0x02, 0xA1, 0, 1, 0]);
     assert_eq!(
-        r.ask(&[0x01, 0xA2, 0x00, 10]),
+        r.ask_both(&[0x01, 0xA2, 0x00, 10]),
         padded(&[0x02, 0xA2, 0, 0, 0], 15)
     );
     // More than a USB reply can carry: 57 is the most, 58 is refused.
@@ -198,15 +169,15 @@ fn bt_address_and_free_flash_agree_with_device_info() {
     let mut r = Rig::new();
     let (name, addr, free) = r.device_info();
     assert_eq!(name, "NXT");
-    let got = r.ask(&[0x01, 0x9A]);
+    let got = r.ask_both(&[0x01, 0x9A]);
     let mut want = vec![0x02, 0x9A, 0x00];
     want.extend_from_slice(&addr);
     want.push(0);
     assert_eq!(got, want);
     assert!(free > 0 && free < 256 * 1024, "free flash {free}");
     // Deleting everything leaves the empty flash as it was.
-    assert_eq!(r.ask(&[0x01, 0xA0]), vec![0x02, 0xA0, 0x00]);
-    r.ask(&named(0x85, b"x.txt", &[]));
+    assert_eq!(r.ask_both(&[0x01, 0xA0]), vec![0x02, 0xA0, 0x00]);
+    r.ask_both(&named(0x85, b"x.txt", &[]));
     assert_eq!(r.device_info().2, free);
 }
 
@@ -224,5 +195,5 @@ fn no_reply_loader_telegrams_get_no_reply() {
         assert_eq!(r.ask_on(Interface::Usb, &quiet), None, "{quiet:02X?}");
     }
     // And the stream stays in step.
-    assert_eq!(r.ask(&[0x01, 0x88])[2], Status::SUCCESS.0);
+    assert_eq!(r.ask_both(&[0x01, 0x88])[2], Status::SUCCESS.0);
 }

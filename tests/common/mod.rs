@@ -14,7 +14,7 @@ use nxt_learn::clock::{SharedClock, VirtualClock};
 use nxt_learn::link::sim::SimLink;
 use nxt_learn::link::OpenOptions;
 use nxt_learn::robot::RobotConfig;
-use nxt_learn::sim::firmware::SimOptions;
+use nxt_learn::sim::firmware::{Interface, SimOptions, VirtualBrick};
 
 /// `nxt-learn virtual-brick --pty` serving on a symlink in a temporary directory; killed on
 /// drop.
@@ -153,6 +153,71 @@ pub fn sim_brick(
         Brick::new(Box::new(sim_link), clock.clone(), ports, opts),
         clock,
     )
+}
+
+/// A virtual brick driven through telegram bytes alone, with a host-side cursor in brick time
+/// (the brick's own pass clock).
+pub struct TelegramRig {
+    /// The brick.
+    pub b: VirtualBrick,
+    /// Where the host is in brick time: the next telegram arrives then.
+    pub t: Duration,
+}
+
+impl TelegramRig {
+    /// A brick with the default options.
+    pub fn new() -> Self {
+        Self::with(SimOptions::default())
+    }
+
+    /// A brick with `opts`.
+    pub fn with(opts: SimOptions) -> Self {
+        Self {
+            b: VirtualBrick::new(opts)
+                .unwrap_or_else(|e| panic!("cannot build the virtual brick: {e}")),
+            t: Duration::ZERO,
+        }
+    }
+
+    /// Send telegram `t` on `iface` at the cursor (the next pass) and return its reply.
+    pub fn ask_on(&mut self, iface: Interface, t: &[u8]) -> Option<Vec<u8>> {
+        self.b.receive(self.t, iface, t.to_vec());
+        while self.b.pending(iface) > 0 {
+            self.b.run_pass();
+        }
+        self.t = self.b.now();
+        self.b.poll_reply().map(|(_, _, r)| r)
+    }
+
+    /// [`TelegramRig::ask_on`] over USB.
+    pub fn ask(&mut self, t: &[u8]) -> Option<Vec<u8>> {
+        self.ask_on(Interface::Usb, t)
+    }
+
+    /// Ask on both interfaces; the answers must agree; return one.
+    pub fn ask_both(&mut self, t: &[u8]) -> Vec<u8> {
+        let usb = self.ask_on(Interface::Usb, t);
+        let bt = self.ask_on(Interface::Bluetooth, t);
+        assert_eq!(usb, bt, "usb and bluetooth answers differ for {t:02X?}");
+        usb.unwrap_or_else(|| panic!("no reply to {t:02X?}"))
+    }
+
+    /// Send a telegram that must not be answered.
+    pub fn send(&mut self, t: &[u8]) {
+        assert_eq!(self.ask(t), None, "no-reply telegram got a reply");
+    }
+
+    /// Let `d` of brick time pass (to the last pass before it ends).
+    pub fn wait(&mut self, d: Duration) {
+        self.b.run_until(self.t + d - Duration::from_millis(1));
+        self.t = self.b.now();
+    }
+
+    /// GETOUTPUTSTATE's reply for `port`.
+    pub fn output_state(&mut self, port: u8) -> Vec<u8> {
+        self.ask(&[0x00, 0x06, port])
+            .unwrap_or_else(|| panic!("no reply to GETOUTPUTSTATE {port}"))
+    }
 }
 
 /// The binary under test, for the places that hand its path to another program (a wrapper that
