@@ -5,38 +5,12 @@
 
 use std::path::{Path, PathBuf};
 
-use assert_cmd::Command;
-
-use crate::common::nxt;
+use crate::common::{code_and_stderr, fast_run, nxt};
 
 fn fixture(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/fixtures")
         .join(rel)
-}
-
-fn stderr(c: &mut Command) -> (Option<i32>, String) {
-    let out = c.output().unwrap();
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
-}
-
-fn sim_run(dir: &Path, steps: u32) {
-    nxt()
-        .args([
-            "--task",
-            "wander1",
-            "--speed",
-            "max",
-            "--quiet",
-            "--no-keys",
-        ])
-        .args(["--steps", &steps.to_string(), "--run-dir"])
-        .arg(dir)
-        .assert()
-        .success();
 }
 
 #[test]
@@ -55,12 +29,10 @@ fn a_replay_that_parts_after_a_recorded_pause_names_the_pause() {
     );
     let trace = tmp.path().join("paused.jsonl");
     std::fs::write(&trace, lines.join("\n") + "\n").unwrap();
-    let (code, err) = stderr(
-        nxt()
-            .args(["--task", "wander1", "--seed", "1", "--steps", "300"])
-            .arg(format!("--port=replay:{}", trace.display()))
-            .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
-            .arg(tmp.path().join("run")),
+    let (code, err) = code_and_stderr(
+        fast_run("wander1", 300, &tmp.path().join("run"))
+            .args(["--seed", "1"])
+            .arg(format!("--port=replay:{}", trace.display())),
     );
     assert_eq!(code, Some(2), "{err}");
     assert!(!err.contains("the brick failed"), "{err}");
@@ -82,7 +54,7 @@ fn a_replay_that_parts_after_a_recorded_pause_names_the_pause() {
 fn resuming_a_bluetooth_run_at_max_speed_says_how_to_go_on() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
-    sim_run(&dir, 20);
+    fast_run("wander1", 20, &dir).assert().success();
     let path = dir.join("checkpoint.json");
     let mut cp: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
@@ -90,13 +62,12 @@ fn resuming_a_bluetooth_run_at_max_speed_says_how_to_go_on() {
     cp["finished"] = false.into();
     cp["total_steps"] = 100.into();
     std::fs::write(&path, serde_json::to_vec(&cp).unwrap()).unwrap();
-    let (code, err) =
-        stderr(
-            nxt()
-                .arg("--resume")
-                .arg(&dir)
-                .args(["--speed", "max", "--quiet", "--no-keys"]),
-        );
+    let (code, err) = code_and_stderr(nxt().arg("--resume").arg(&dir).args([
+        "--speed",
+        "max",
+        "--quiet",
+        "--no-keys",
+    ]));
     assert_eq!(code, Some(2), "{err}");
     assert!(
         err.contains("this run was on bt:/dev/rfcomm0: resume it there in real time (leave out --speed max), or on the virtual brick with --port sim --speed max"),
@@ -104,7 +75,7 @@ fn resuming_a_bluetooth_run_at_max_speed_says_how_to_go_on() {
     );
     assert!(!err.contains("free disk space"), "{err}");
     // The suggested command works.
-    let (code, err) = stderr(nxt().arg("--resume").arg(&dir).args([
+    let (code, err) = code_and_stderr(nxt().arg("--resume").arg(&dir).args([
         "--port",
         "sim",
         "--speed",
@@ -119,10 +90,10 @@ fn resuming_a_bluetooth_run_at_max_speed_says_how_to_go_on() {
 fn exploit_of_a_run_without_q_json_yet_says_why() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
-    sim_run(&dir, 20);
+    fast_run("wander1", 20, &dir).assert().success();
     // As a run still going, or killed, leaves it: a checkpoint, no q.json.
     std::fs::remove_file(dir.join("q.json")).unwrap();
-    let (code, err) = stderr(
+    let (code, err) = code_and_stderr(
         nxt()
             .args([
                 "exploit", "--speed", "max", "--steps", "5", "--quiet", "--run",

@@ -6,7 +6,7 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use crate::common::{self, nxt};
+use crate::common::{self, fast_run, nxt};
 
 const WANDER1: &str = include_str!("../configs/wander1.toml");
 
@@ -19,19 +19,9 @@ fn configs(name: &str) -> std::path::PathBuf {
 #[test]
 fn a_task_and_a_config_of_another_task_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
-    let out = nxt()
-        .args(["--task", "wander1", "--config"])
+    let out = fast_run("wander1", 5, &tmp.path().join("run"))
+        .arg("--config")
         .arg(configs("wander2.toml"))
-        .args([
-            "--speed",
-            "max",
-            "--steps",
-            "5",
-            "--quiet",
-            "--no-keys",
-            "--run-dir",
-        ])
-        .arg(tmp.path().join("run"))
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -43,19 +33,9 @@ fn a_task_and_a_config_of_another_task_are_refused() {
     );
     assert!(!tmp.path().join("run").exists());
     // The same task by name and file is fine.
-    nxt()
-        .args(["--task", "wander2", "--config"])
+    fast_run("wander2", 5, &tmp.path().join("run"))
+        .arg("--config")
         .arg(configs("wander2.toml"))
-        .args([
-            "--speed",
-            "max",
-            "--steps",
-            "5",
-            "--quiet",
-            "--no-keys",
-            "--run-dir",
-        ])
-        .arg(tmp.path().join("run"))
         .assert()
         .success();
 }

@@ -8,14 +8,12 @@ use std::path::Path;
 
 use nxt_learn::trace::{read_trace, Record, RecordedErrorKind};
 
-use crate::common::nxt;
+use crate::common::{fast_run, nxt};
 
 fn learn(port: &str, run_dir: &Path, extra: &[&str]) {
-    nxt()
-        .args(["--task", "wander2", "--seed", "11", "--steps", "150"])
+    fast_run("wander2", 150, run_dir)
+        .args(["--seed", "11"])
         .arg(format!("--port={port}"))
-        .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
-        .arg(run_dir)
         .args(extra)
         .assert()
         .success();
@@ -121,16 +119,14 @@ fn a_real_time_recording_replays_with_the_lead_rule_it_was_made_with() {
         read_trace(&trace).unwrap().header.lead.as_deref(),
         Some("adaptive")
     );
-    let at_max = |port: &str, run_dir: &Path, steps: &str| {
-        nxt()
-            .args(["--task", "wander2", "--seed", "11", "--steps", steps])
+    let at_max = |port: &str, run_dir: &Path, steps: u64| {
+        fast_run("wander2", steps, run_dir)
+            .args(["--seed", "11"])
             .arg(format!("--port={port}"))
-            .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
-            .arg(run_dir)
             .assert()
             .success();
     };
-    at_max(&format!("replay:{}", trace.display()), &rep, "24");
+    at_max(&format!("replay:{}", trace.display()), &rep, 24);
     assert_eq!(
         std::fs::read_to_string(rep.join("q.json")).unwrap(),
         std::fs::read_to_string(rec.join("q.json")).unwrap()
@@ -163,7 +159,7 @@ fn a_real_time_recording_replays_with_the_lead_rule_it_was_made_with() {
     // A run on the virtual clock keeps the fixed rule, and its header says nothing of it, so
     // every recording made before the rule was written reads as what it was made with.
     let max = dir.path().join("max");
-    at_max("sim", &max, "5");
+    at_max("sim", &max, 5);
     let text = std::fs::read_to_string(max.join("trace.jsonl")).unwrap();
     assert!(!text.lines().next().unwrap().contains("\"lead\""), "{text}");
 }

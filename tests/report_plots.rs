@@ -3,7 +3,7 @@
 //! "2000.", the state names on the visits heatmap and the policy bands, the policy legend
 //! beside the bands (not over them), and a colour scale on the sweep heatmaps.
 
-use crate::common::nxt;
+use crate::common::{fast_run, nxt};
 
 /// The text of every `<text …>…</text>` element with its x attribute.
 fn texts(svg: &str) -> Vec<(f64, String)> {
@@ -21,19 +21,7 @@ fn texts(svg: &str) -> Vec<(f64, String)> {
 fn report_ticks_names_and_legend_read_right() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    nxt()
-        .args([
-            "--task",
-            "wander1",
-            "--speed",
-            "max",
-            "--quiet",
-            "--no-keys",
-        ])
-        .args(["--steps", "2000", "--run-dir"])
-        .arg(&run)
-        .assert()
-        .success();
+    fast_run("wander1", 2000, &run).assert().success();
     let out = tmp.path().join("plots");
     nxt()
         .arg("report")
@@ -85,19 +73,7 @@ fn sweep_heatmaps_have_a_colour_scale() {
 fn a_table_beyond_any_task_is_refused_not_drawn() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    nxt()
-        .args([
-            "--task",
-            "wander1",
-            "--speed",
-            "max",
-            "--quiet",
-            "--no-keys",
-        ])
-        .args(["--steps", "20", "--run-dir"])
-        .arg(&run)
-        .assert()
-        .success();
+    fast_run("wander1", 20, &run).assert().success();
     // A damaged q.json: 100 000 states of visits would size a drawing 2.8 million px high.
     let path = run.join("q.json");
     let mut q: serde_json::Value =

@@ -7,19 +7,14 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use crate::common::{json, nxt};
+use crate::common::{self, json};
 
 const WANDER1: &str = include_str!("../configs/wander1.toml");
 const WANDER3: &str = include_str!("../configs/wander3.toml");
 
 /// A finished `steps`-step wander1 run in `dir` watching `config` (or the task's own file).
 fn run(dir: &Path, steps: u32, config: Option<&Path>) {
-    let mut c = nxt();
-    c.args([
-        "--task", "wander1", "--port", "sim", "--speed", "max", "--quiet",
-    ])
-    .args(["--no-keys", "--steps", &steps.to_string(), "--run-dir"])
-    .arg(dir);
+    let mut c = common::fast_run("wander1", steps.into(), dir);
     if let Some(p) = config {
         c.arg("--config").arg(p);
     }
@@ -27,17 +22,7 @@ fn run(dir: &Path, steps: u32, config: Option<&Path>) {
 }
 
 fn resume(dir: &Path, steps: u32) -> (Option<i32>, String) {
-    let out = nxt()
-        .arg("--resume")
-        .arg(dir)
-        .args(["--speed", "max", "--quiet", "--no-keys", "--steps"])
-        .arg(steps.to_string())
-        .output()
-        .unwrap();
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
+    common::code_and_stderr(&mut common::fast_resume(dir, steps.into()))
 }
 
 /// Every file of a run directory with its bytes (`.lock` too when `lock`).

@@ -10,17 +10,7 @@ use crate::common::{self, nxt};
 const WANDER1: &str = include_str!("../configs/wander1.toml");
 
 fn run(dir: &Path, cfg: &Path) {
-    nxt()
-        .args([
-            "--task",
-            "wander1",
-            "--speed",
-            "max",
-            "--quiet",
-            "--no-keys",
-        ])
-        .args(["--steps", "30", "--run-dir"])
-        .arg(dir)
+    common::fast_run("wander1", 30, dir)
         .arg("--config")
         .arg(cfg)
         .assert()

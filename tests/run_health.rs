@@ -26,32 +26,11 @@ fn rows(dir: &Path) -> Vec<(u64, i64, i64)> {
 }
 
 fn sim_run(task: &str, steps: u32, dir: &Path, extra: &[&str]) -> (Option<i32>, String) {
-    let out = nxt()
-        .args(["--task", task, "--port", "sim", "--speed", "max", "--quiet"])
-        .args(["--no-keys", "--steps", &steps.to_string(), "--run-dir"])
-        .arg(dir)
-        .args(extra)
-        .output()
-        .unwrap();
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
+    common::code_and_stderr(common::fast_run(task, steps.into(), dir).args(extra))
 }
 
 fn resume(dir: &Path, steps: u64, extra: &[&str]) -> (Option<i32>, String) {
-    let out = nxt()
-        .arg("--resume")
-        .arg(dir)
-        .args(["--speed", "max", "--quiet", "--no-keys", "--steps"])
-        .arg(steps.to_string())
-        .args(extra)
-        .output()
-        .unwrap();
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
+    common::code_and_stderr(common::fast_resume(dir, steps).args(extra))
 }
 
 #[test]

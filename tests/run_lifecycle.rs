@@ -144,10 +144,7 @@ fn a_full_disk_stops_the_run_and_keeps_everything_written() {
         return;
     };
     let dir = mnt.join("run");
-    let out = nxt()
-        .args(["--task", "wander1", "--port", "sim", "--speed", "max"])
-        .args(["--steps", "3000", "--quiet", "--no-keys", "--run-dir"])
-        .arg(&dir)
+    let out = common::fast_run("wander1", 3000, &dir)
         .assert()
         .code(2)
         .get_output()
@@ -175,13 +172,9 @@ fn the_pipeline_flag_sets_the_observation_plan_and_says_why() {
     ];
     for (i, (mode, extra, pipelined)) in cases.into_iter().enumerate() {
         let dir = tmp.path().join(format!("run{i}"));
-        nxt()
-            .args(["--task", "wander1", "--port", "sim", "--speed", "max"])
-            .args(["--link-model", "bluetooth", "--steps", "20", "--quiet"])
-            .args(["--no-keys", "--pipeline", mode])
+        common::fast_run("wander1", 20, &dir)
+            .args(["--link-model", "bluetooth", "--pipeline", mode])
             .args(extra)
-            .arg("--run-dir")
-            .arg(&dir)
             .assert()
             .success();
         let plan = &json(&dir.join("summary.json"))["plan"];

@@ -239,17 +239,41 @@ pub fn nxt() -> assert_cmd::Command {
     assert_cmd::Command::from_std(nxt_process())
 }
 
-/// Run `nxt-learn args` to completion: its exit code (`None` when a signal ended it) and its
-/// stderr.
-pub fn exit_and_stderr(args: &[&str]) -> (Option<i32>, String) {
-    let out = nxt_process()
-        .args(args)
+/// Run `cmd` to completion: its exit code (`None` when a signal ended it) and its stderr.
+pub fn code_and_stderr(cmd: &mut assert_cmd::Command) -> (Option<i32>, String) {
+    let out = cmd
         .output()
-        .unwrap_or_else(|e| panic!("cannot run nxt-learn {args:?}: {e}"));
+        .unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
     (
         out.status.code(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
+}
+
+/// Run `nxt-learn args` to completion: its exit code and its stderr.
+pub fn exit_and_stderr(args: &[&str]) -> (Option<i32>, String) {
+    code_and_stderr(nxt().args(args))
+}
+
+/// `nxt-learn --task TASK --steps STEPS --run-dir DIR` as fast as it goes, silent and without
+/// keys (`--speed max --quiet --no-keys`), on the default port, the in-process sim; a test
+/// adds its own options before running it.
+pub fn fast_run(task: &str, steps: u64, dir: &Path) -> assert_cmd::Command {
+    let mut c = nxt();
+    c.args(["--task", task, "--speed", "max", "--quiet", "--no-keys"])
+        .args(["--steps", &steps.to_string(), "--run-dir"])
+        .arg(dir);
+    c
+}
+
+/// `nxt-learn --resume DIR --steps STEPS`, as fast, silent and keyless as [`fast_run`].
+pub fn fast_resume(dir: &Path, steps: u64) -> assert_cmd::Command {
+    let mut c = nxt();
+    c.arg("--resume")
+        .arg(dir)
+        .args(["--speed", "max", "--quiet", "--no-keys", "--steps"])
+        .arg(steps.to_string());
+    c
 }
 
 /// A JSON file of a run directory (summary.json, q.json, checkpoint.json …).
