@@ -5,10 +5,6 @@
 
 #[cfg(unix)]
 use crate::common::{self, nxt};
-#[cfg(unix)]
-use std::io::{BufRead, BufReader};
-#[cfg(unix)]
-use std::process::Stdio;
 
 use predicates::prelude::*;
 
@@ -97,27 +93,8 @@ fn a_bad_port_is_an_argument_error() {
 #[cfg(unix)] // the pty server is Unix-only
 fn doctor_over_the_virtual_brick_pty() {
     let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("nxt");
-    let mut vb = common::nxt_process()
-        .args([
-            "virtual-brick",
-            "--pty",
-            "--exit-after",
-            "60",
-            "--latency",
-            "bluetooth",
-            "--link",
-        ])
-        .arg(&link)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(vb.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let port = format!("bt:{}", link.display());
+    let vb = common::PtyBrick::start(&["--latency", "bluetooth"]);
+    let port = format!("bt:{}", vb.link.display());
     let out = nxt()
         .env("NXT_LEARN_CONFIG_DIR", dir.path())
         .args([
@@ -133,8 +110,7 @@ fn doctor_over_the_virtual_brick_pty() {
         ])
         .output()
         .unwrap();
-    let _ = vb.kill();
-    let _ = vb.wait();
+    drop(vb);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         stdout.contains("firmware 1.31"),

@@ -12,9 +12,7 @@
 //! seen from `nxt-learn learn`: a reply fault on a no-reply telegram is reported, and
 //! `disconnect@MS` fires once per run.
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::common;
@@ -25,44 +23,12 @@ use nxt_learn::pipeline::{self, ProbeStore};
 #[cfg(unix)]
 use nxt_learn::pipeline::{PipelineMode, Target};
 
-/// A virtual brick on a pty behind the symlink `link`, killed on drop.
+/// A virtual brick on a pty with Bluetooth latency and `extra` options, and its `bt:` port.
 #[cfg(unix)]
-struct VirtualBrickProc(Child);
-
-#[cfg(unix)]
-impl VirtualBrickProc {
-    fn start(link: &Path, extra: &[&str]) -> Self {
-        let mut child = common::nxt_process()
-            .args([
-                "virtual-brick",
-                "--pty",
-                "--exit-after",
-                "120",
-                "--latency",
-                "bluetooth",
-            ])
-            .args(extra)
-            .arg("--link")
-            .arg(link)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        assert!(line.starts_with("/dev/"), "pty path, got {line:?}");
-        Self(child)
-    }
-}
-
-#[cfg(unix)]
-impl Drop for VirtualBrickProc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
+fn bt_brick(extra: &[&str]) -> (common::PtyBrick, String) {
+    let vb = common::PtyBrick::start_for(&[&["--latency", "bluetooth"], extra].concat(), 120);
+    let port = format!("bt:{}", vb.link.display());
+    (vb, port)
 }
 
 fn doctor(config_dir: &Path, port: &str, extra: &[&str]) -> (Option<i32>, String, Duration) {
@@ -133,10 +99,8 @@ fn short_run(dir: &Path, cfg: &Path, port: &str) -> (String, serde_json::Value) 
 #[test]
 fn the_probe_passes_over_the_pty_and_is_stored_for_the_brick() {
     let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("nxt");
-    let _vb = VirtualBrickProc::start(&link, &[]);
+    let (_vb, port) = bt_brick(&[]);
     let cfg = dir.path().join("config");
-    let port = format!("bt:{}", link.display());
     let (code, out, _) = doctor(&cfg, &port, &["--probe", "60"]);
     assert!(
         out.contains("60 pipelined observations, every reply in order"),
@@ -173,10 +137,8 @@ fn the_probe_passes_over_the_pty_and_is_stored_for_the_brick() {
 #[test]
 fn the_probe_fails_cleanly_on_a_brick_that_drops_back_to_back_replies() {
     let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("nxt");
-    let _vb = VirtualBrickProc::start(&link, &["--fault", "drop-back-to-back"]);
+    let (_vb, port) = bt_brick(&["--fault", "drop-back-to-back"]);
     let cfg = dir.path().join("config");
-    let port = format!("bt:{}", link.display());
     let (code, out, took) = doctor(&cfg, &port, &["--probe", "60", "--timeout", "500ms"]);
     // The brick works one telegram at a time, so doctor is not a failure; the probe is.
     common::assert_doctor_ready_but_for_timing(&out, code);
@@ -220,10 +182,8 @@ fn the_probe_fails_cleanly_on_a_brick_that_drops_back_to_back_replies() {
 #[test]
 fn doctor_fails_when_the_sonar_the_task_needs_is_dead_and_names_the_fixes() {
     let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("nxt");
-    let _vb = VirtualBrickProc::start(&link, &["--i2c-nack", "1"]);
+    let (_vb, port) = bt_brick(&["--i2c-nack", "1"]);
     let cfg = dir.path().join("config");
-    let port = format!("bt:{}", link.display());
     let (code, out, _) = doctor(&cfg, &port, &["--probe", "0", "--task", "wander2"]);
     assert_eq!(code, Some(1), "{out}");
     assert!(
