@@ -4,7 +4,8 @@
 //! on a machine without USB and for a wrong path, exit code 2 for a bad `--port`.
 
 #[cfg(unix)]
-use crate::common::{self, nxt};
+use crate::common;
+use crate::common::nxt;
 
 use predicates::prelude::*;
 

@@ -4,7 +4,6 @@
 //! that do not turn under power stop it as stuck; a normal run reports its health and is
 //! never taken for stuck (its "stop" steps included).
 
-#[cfg(unix)]
 use std::path::Path;
 
 use crate::common::{self, json, nxt};
