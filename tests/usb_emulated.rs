@@ -16,7 +16,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-use std::sync::Mutex;
+use std::sync::{Mutex, MutexGuard};
 
 use serde_json::Value;
 
@@ -88,6 +88,33 @@ impl BusRun {
 
 /// Longer than any run here takes on a loaded machine; only reached when something hangs.
 const BUS_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(150);
+
+/// The emulated bus for this test alone (the tests share one umockdev), or `None` when it
+/// cannot run here (SKIPPED is printed).
+fn the_bus() -> Option<MutexGuard<'static, ()>> {
+    let guard = BUS.lock().unwrap_or_else(|e| e.into_inner());
+    bus_available().then_some(guard)
+}
+
+/// A quiet `steps`-step wander-3 run into `run` on `port`, on a bus started with `bus_args`.
+fn wander3_on_usb(dir: &Path, bus_args: &[&str], port: &str, steps: &str, run: &Path) -> BusRun {
+    on_bus(
+        dir,
+        bus_args,
+        &[
+            NXT,
+            "--task",
+            "wander3",
+            "--port",
+            port,
+            "--steps",
+            steps,
+            "--quiet",
+            "--run-dir",
+            path(run),
+        ],
+    )
+}
 
 /// Run `cmd` on an emulated bus with `bus_args` (bricks, faults). A run that does not end
 /// within [`BUS_TIMEOUT`] is killed with its whole process group (the bus, its ioctl handler,
@@ -170,10 +197,9 @@ fn path(p: &Path) -> &str {
 
 #[test]
 fn wander3_runs_in_real_time_over_usb_like_on_sim() {
-    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
-    if !bus_available() {
+    let Some(_bus) = the_bus() else {
         return;
-    }
+    };
     let tmp = tempfile::tempdir().unwrap();
     let usb_run = tmp.path().join("usb");
     let common = [
@@ -233,10 +259,9 @@ fn wander3_runs_in_real_time_over_usb_like_on_sim() {
 
 #[test]
 fn doctor_list_and_serial_selection_with_two_bricks() {
-    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
-    if !bus_available() {
+    let Some(_bus) = the_bus() else {
         return;
-    }
+    };
     let tmp = tempfile::tempdir().unwrap();
     let list = tmp.path().join("list.json");
     let script = format!(
@@ -266,22 +291,7 @@ fn doctor_list_and_serial_selection_with_two_bricks() {
     let second = bus.brick(1)["serial"].as_str().unwrap().to_string();
     let run = tmp.path().join("run");
     let port = format!("usb:{second}");
-    let bus = on_bus(
-        tmp.path(),
-        &["--bricks", "2"],
-        &[
-            NXT,
-            "--task",
-            "wander3",
-            "--port",
-            &port,
-            "--steps",
-            "12",
-            "--quiet",
-            "--run-dir",
-            path(&run),
-        ],
-    );
+    let bus = wander3_on_usb(tmp.path(), &["--bricks", "2"], &port, "12", &run);
     assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
     assert_eq!(bus.brick(1)["serial"], second.as_str());
     let moved = |i: usize| {
@@ -303,27 +313,17 @@ fn doctor_list_and_serial_selection_with_two_bricks() {
 
 #[test]
 fn unplugged_brick_that_returns_is_found_again() {
-    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
-    if !bus_available() {
+    let Some(_bus) = the_bus() else {
         return;
-    }
+    };
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    let bus = on_bus(
+    let bus = wander3_on_usb(
         tmp.path(),
         &["--usb-fault", "unplug-after@100:1000"],
-        &[
-            NXT,
-            "--task",
-            "wander3",
-            "--port",
-            "usb",
-            "--steps",
-            "40",
-            "--quiet",
-            "--run-dir",
-            path(&run),
-        ],
+        "usb",
+        "40",
+        &run,
     );
     assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
     let s = summary(&run);
@@ -338,27 +338,17 @@ fn unplugged_brick_that_returns_is_found_again() {
 
 #[test]
 fn unplugged_brick_that_stays_away_ends_the_run_with_the_resume_hint() {
-    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
-    if !bus_available() {
+    let Some(_bus) = the_bus() else {
         return;
-    }
+    };
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    let bus = on_bus(
+    let bus = wander3_on_usb(
         tmp.path(),
         &["--usb-fault", "unplug-after@80"],
-        &[
-            NXT,
-            "--task",
-            "wander3",
-            "--port",
-            "usb",
-            "--steps",
-            "200",
-            "--quiet",
-            "--run-dir",
-            path(&run),
-        ],
+        "usb",
+        "200",
+        &run,
     );
     assert_eq!(bus.code(), Some(2), "{}", bus.stderr());
     let err = bus.stderr();
@@ -378,8 +368,10 @@ fn unplugged_brick_that_stays_away_ends_the_run_with_the_resume_hint() {
 /// never reapable, libusb polled it for ever: the run hung in about one unplug in 25.)
 #[test]
 fn an_unplug_ends_a_transfer_in_flight_with_no_device() {
-    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
-    if !bus_available() || !pyusb() {
+    let Some(_bus) = the_bus() else {
+        return;
+    };
+    if !pyusb() {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();
@@ -414,10 +406,9 @@ fn pyusb() -> bool {
 
 #[test]
 fn busy_brick_is_listed_busy_and_the_error_names_the_holder() {
-    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
-    if !bus_available() {
+    let Some(_bus) = the_bus() else {
         return;
-    }
+    };
     let tmp = tempfile::tempdir().unwrap();
     let list = tmp.path().join("list.json");
     // A `sleep` holding the device node open plays the other program. The run starts once
@@ -443,10 +434,9 @@ fn busy_brick_is_listed_busy_and_the_error_names_the_holder() {
 
 #[test]
 fn permission_denied_points_at_the_udev_rule() {
-    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
-    if !bus_available() {
+    let Some(_bus) = the_bus() else {
         return;
-    }
+    };
     let tmp = tempfile::tempdir().unwrap();
     let list = tmp.path().join("list.json");
     let script = format!(
@@ -474,28 +464,12 @@ fn permission_denied_points_at_the_udev_rule() {
 
 #[test]
 fn stalled_endpoint_is_cleared_and_the_run_goes_on() {
-    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
-    if !bus_available() {
+    let Some(_bus) = the_bus() else {
         return;
-    }
+    };
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    let bus = on_bus(
-        tmp.path(),
-        &["--usb-fault", "stall@40"],
-        &[
-            NXT,
-            "--task",
-            "wander3",
-            "--port",
-            "usb",
-            "--steps",
-            "20",
-            "--quiet",
-            "--run-dir",
-            path(&run),
-        ],
-    );
+    let bus = wander3_on_usb(tmp.path(), &["--usb-fault", "stall@40"], "usb", "20", &run);
     assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
     let ev = bus.events(0);
     let stall = ev
@@ -534,8 +508,10 @@ fn python_imports(modules: &str, what: &str) -> bool {
 
 #[test]
 fn nxt_python_usb_backend_passes_the_checks() {
-    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
-    if !bus_available() || !nxt_python_with_pyusb() {
+    let Some(_bus) = the_bus() else {
+        return;
+    };
+    if !nxt_python_with_pyusb() {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();
@@ -585,10 +561,9 @@ fn motor_commands(run: &Path) -> u64 {
 
 #[test]
 fn two_usb_bricks_and_a_pty_brick_learn_at_once_in_real_time() {
-    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
-    if !bus_available() {
+    let Some(_bus) = the_bus() else {
         return;
-    }
+    };
     let tmp = tempfile::tempdir().unwrap();
     // 200 steps of 250 ms, with set-up: the pty brick outlives the run.
     let pty = common::PtyBrick::start_for(&[], 150);
@@ -674,10 +649,9 @@ fn two_usb_bricks_and_a_pty_brick_learn_at_once_in_real_time() {
 
 #[test]
 fn a_fleet_brick_unplugged_for_good_leaves_with_the_hint_and_resume_brings_it_back() {
-    let _bus = BUS.lock().unwrap_or_else(|e| e.into_inner());
-    if !bus_available() {
+    let Some(_bus) = the_bus() else {
         return;
-    }
+    };
     let tmp = tempfile::tempdir().unwrap();
     let fleet = tmp.path().join("fleet");
     let learn = [
