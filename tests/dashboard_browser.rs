@@ -487,28 +487,8 @@ fn names_from_files_are_shown_as_text() {
     let task_file = tmp.path().join("evil.toml");
     std::fs::write(&task_file, task).unwrap();
     let dir = tmp.path().join("run");
-    let out = common::nxt_process()
-        .args([
-            "--port",
-            "sim",
-            "--speed",
-            "max",
-            "--steps",
-            "30",
-            "--quiet",
-            "--no-keys",
-        ])
-        .arg("--task")
-        .arg(&task_file)
-        .arg("--run-dir")
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let task_file = task_file.to_str().unwrap();
+    common::fast_run(task_file, 30, &dir).assert().success();
 
     let mut cmd = common::nxt_process();
     cmd.arg("dashboard").arg(&dir);

@@ -93,19 +93,7 @@ fn no_color_turns_off_ansi_in_log_lines() {
 fn exploit_refuses_a_q_json_that_does_not_fit_the_config() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    let out = common::nxt_process()
-        .args([
-            "--task", "wander1", "--speed", "max", "--steps", "20", "--quiet",
-        ])
-        .arg("--run-dir")
-        .arg(&run)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::fast_run("wander1", 20, &run).assert().success();
     let good = std::fs::read_to_string(run.join("q.json")).unwrap();
     let q: serde_json::Value = serde_json::from_str(&good).unwrap();
     let mut cases = Vec::new();

@@ -4,7 +4,7 @@
 
 use predicates::prelude::*;
 
-use crate::common::nxt;
+use crate::common::{self, nxt};
 
 const GRID: [&str; 10] = [
     "--alphas",
@@ -48,13 +48,7 @@ fn merged_shards_equal_one_run() {
         shards.push(d);
     }
     let merged = tmp.path().join("merged");
-    nxt()
-        .args(["sweep", "merge"])
-        .args(&shards)
-        .arg("--out")
-        .arg(&merged)
-        .assert()
-        .success();
+    common::sweep_merge(&shards, &merged).assert().success();
     assert_eq!(
         std::fs::read_to_string(whole.join("sweep.csv")).unwrap(),
         std::fs::read_to_string(merged.join("sweep.csv")).unwrap()
@@ -99,12 +93,7 @@ fn merge_refuses_shards_of_different_sweeps() {
         .arg(&b)
         .assert()
         .success();
-    nxt()
-        .args(["sweep", "merge"])
-        .arg(&a)
-        .arg(&b)
-        .arg("--out")
-        .arg(tmp.path().join("m"))
+    common::sweep_merge([&a, &b], &tmp.path().join("m"))
         .assert()
         .code(2)
         .stderr(predicate::str::contains("seed differs"));

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use predicates::prelude::*;
 
-use crate::common::nxt;
+use crate::common::{self, nxt};
 
 /// A tiny grid: 4 cells x 2 experiments of 150 steps, so 3 shards each hold parts of cells.
 const GRID: [&str; 16] = [
@@ -85,11 +85,7 @@ fn sim_shards_merge_to_the_unsharded_files_byte_for_byte() {
     }
     // In another order than the shards' numbers, to show order does not matter.
     let merged = tmp.path().join("merged");
-    nxt()
-        .args(["sweep", "merge"])
-        .args([&shards[2], &shards[0], &shards[1]])
-        .arg("--out")
-        .arg(&merged)
+    common::sweep_merge([&shards[2], &shards[0], &shards[1]], &merged)
         .assert()
         .success();
     let (a, b) = (files(&whole), files(&merged));
@@ -129,12 +125,7 @@ fn merge_refuses_sim_shards_of_other_settings_and_model_shards() {
     let a = shard(tmp.path(), 1, &[]);
     let other = tempfile::tempdir().unwrap();
     let b = shard(other.path(), 2, &["--link-model", "usb"]);
-    nxt()
-        .args(["sweep", "merge"])
-        .arg(&a)
-        .arg(&b)
-        .arg("--out")
-        .arg(tmp.path().join("m"))
+    common::sweep_merge([&a, &b], &tmp.path().join("m"))
         .assert()
         .code(2)
         .stderr(predicate::str::contains(
@@ -148,12 +139,7 @@ fn merge_refuses_sim_shards_of_other_settings_and_model_shards() {
         .arg(&model)
         .assert()
         .success();
-    nxt()
-        .args(["sweep", "merge"])
-        .arg(&a)
-        .arg(&model)
-        .arg("--out")
-        .arg(tmp.path().join("m2"))
+    common::sweep_merge([&a, &model], &tmp.path().join("m2"))
         .assert()
         .code(2)
         .stderr(predicate::str::contains("differs"));

@@ -276,6 +276,19 @@ pub fn fast_resume(dir: &Path, steps: u64) -> assert_cmd::Command {
     c
 }
 
+/// `nxt-learn sweep merge SHARDS… --out OUT`.
+pub fn sweep_merge<S: AsRef<std::ffi::OsStr>>(
+    shards: impl IntoIterator<Item = S>,
+    out: &Path,
+) -> assert_cmd::Command {
+    let mut c = nxt();
+    c.args(["sweep", "merge"])
+        .args(shards)
+        .arg("--out")
+        .arg(out);
+    c
+}
+
 /// A JSON file of a run directory (summary.json, q.json, checkpoint.json …).
 pub fn json(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path)
