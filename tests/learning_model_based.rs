@@ -6,10 +6,9 @@
 
 use std::path::Path;
 
-use nxt_learn::link::LinkSelector;
-use nxt_learn::run::{self, ExitReason, Hooks, RunConfig, Speed, StatusMode, Watch};
+use nxt_learn::run::{self, ExitReason, Hooks, Watch};
 
-use crate::common::{json, nxt};
+use crate::common::{self, json, nxt};
 
 const COMMON: [&str; 6] = [
     "--speed",
@@ -107,13 +106,8 @@ fn the_bonus_is_tuned_live_and_a_bad_edit_names_its_line() {
         .unwrap()
         .replace("[learning]\n", "[learning]\nagent = \"model-based\"\n");
     std::fs::write(&cfg_path, &original).unwrap();
-    let mut cfg = RunConfig::new("wander2", LinkSelector::Sim { world: None });
+    let mut cfg = common::fast_config("wander2", &dir, 120, 3);
     cfg.config = Some(cfg_path.clone());
-    cfg.steps = Some(120);
-    cfg.seed = 3;
-    cfg.speed = Speed::Max;
-    cfg.run_dir = Some(dir.clone());
-    cfg.status = StatusMode::Quiet;
     cfg.watch = Watch::Poll;
     let tuned = original.replace(
         "agent = \"model-based\"\n",

@@ -17,8 +17,10 @@ use std::path::Path;
 use nxt_learn::bench::learning::EVAL_SEEDS;
 use nxt_learn::learn::AgentKind;
 use nxt_learn::link::LinkSelector;
-use nxt_learn::run::{self, ExitReason, Hooks, RunConfig, Speed, StatusMode, Watch};
+use nxt_learn::run::{self, ExitReason, Hooks};
 use nxt_learn::sim::link_model::LinkModelKind;
+
+use crate::common;
 
 struct Outcome {
     optimal: bool,
@@ -53,16 +55,12 @@ fn run_sim(
     run_dir: &Path,
     mode: Option<run::Mode>,
 ) -> run::RunSummary {
-    let world = setup.world.map(str::to_string);
-    let mut cfg = RunConfig::new(setup.task, LinkSelector::Sim { world });
+    let mut cfg = common::fast_config(setup.task, run_dir, steps, seed);
+    cfg.port = LinkSelector::Sim {
+        world: setup.world.map(str::to_string),
+    };
     cfg.sim.link_model = setup.link;
     cfg.agent = setup.agent;
-    cfg.steps = Some(steps);
-    cfg.seed = seed;
-    cfg.speed = Speed::Max;
-    cfg.run_dir = Some(run_dir.to_path_buf());
-    cfg.status = StatusMode::Quiet;
-    cfg.watch = Watch::Off;
     if let Some(mode) = mode {
         cfg.mode = mode;
     }

@@ -9,7 +9,7 @@ use assert_cmd::Command;
 use nxt_learn::trace::{hex_spaced, read_trace, Record};
 use predicates::prelude::*;
 
-use crate::common::nxt;
+use crate::common::{fast_run, nxt};
 
 const GOOD: &[&str] = &["wander1", "wander2", "wander3-bluetooth"];
 
@@ -162,12 +162,10 @@ fn a_changed_telegram_diverges_with_its_position() {
 fn a_cut_off_recording_is_read_then_ends() {
     let dir = tempfile::tempdir().unwrap();
     let trace = fixture("damaged/truncated.jsonl");
-    let mut c = nxt();
-    c.args(["--task", "wander1", "--seed", "1", "--steps", "300"])
+    fast_run("wander1", 300, &dir.path().join("run"))
+        .args(["--seed", "1"])
         .arg(format!("--port=replay:{}", trace.display()))
-        .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
-        .arg(dir.path().join("run"));
-    c.assert()
+        .assert()
         .failure()
         .stderr(predicate::str::contains(
             "truncated.jsonl:1000: ignoring the unfinished last line",
@@ -180,12 +178,10 @@ fn a_cut_off_recording_is_read_then_ends() {
 fn a_line_that_is_not_json_is_named_by_number() {
     let dir = tempfile::tempdir().unwrap();
     let trace = fixture("damaged/garbage-line.jsonl");
-    let mut c = nxt();
-    c.args(["--task", "wander1", "--seed", "1", "--steps", "300"])
+    fast_run("wander1", 300, &dir.path().join("run"))
+        .args(["--seed", "1"])
         .arg(format!("--port=replay:{}", trace.display()))
-        .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
-        .arg(dir.path().join("run"));
-    c.assert()
+        .assert()
         .code(2)
         .stderr(predicate::str::contains(
             "garbage-line.jsonl:100: not a JSON object",

@@ -192,42 +192,38 @@ fn the_health_flags_have_ranges() {
     }
 }
 
+/// An 8-step wander-1 run into `dir` through a pty brick whose battery reads `mv` millivolts.
+#[cfg(unix)]
+fn on_a_battery_of(mv: &str, dir: &Path) -> (Option<i32>, String) {
+    let brick = common::PtyBrick::start(&["--latency", "none", "--battery", mv]);
+    common::code_and_stderr(
+        nxt()
+            .args(["--task", "wander1", "--port"])
+            .arg(format!("bt:{}", brick.link.display()))
+            .args(["--steps", "8", "--quiet", "--no-keys", "--run-dir"])
+            .arg(dir),
+    )
+}
+
 /// The set-up reading through a pty brick with a given battery: under 6500 mV it warns and
 /// counts a warning, under the floor the run stops before its first step.
 #[cfg(unix)]
 #[test]
 fn the_set_up_reading_warns_under_6500_mv_and_stops_under_the_floor() {
     let tmp = tempfile::tempdir().unwrap();
-    let brick = common::PtyBrick::start(&["--latency", "none", "--battery", "6400"]);
     let dir = tmp.path().join("low");
-    let out = nxt()
-        .args(["--task", "wander1", "--port"])
-        .arg(format!("bt:{}", brick.link.display()))
-        .args(["--steps", "8", "--quiet", "--no-keys", "--run-dir"])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(0), "{err}");
+    let (code, err) = on_a_battery_of("6400", &dir);
+    assert_eq!(code, Some(0), "{err}");
     assert!(
         err.contains("step 0: battery at 6397 mV (under 6500 mV)"),
         "{err}"
     );
     let h = &json(&dir.join("summary.json"))["health"];
     assert_eq!(h["low_battery_warnings"], 1, "{h}");
-    drop(brick);
 
-    let brick = common::PtyBrick::start(&["--latency", "none", "--battery", "6000"]);
     let dir = tmp.path().join("flat");
-    let out = nxt()
-        .args(["--task", "wander1", "--port"])
-        .arg(format!("bt:{}", brick.link.display()))
-        .args(["--steps", "8", "--quiet", "--no-keys", "--run-dir"])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
+    let (code, err) = on_a_battery_of("6000", &dir);
+    assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("battery low at step 0"), "{err}");
     assert!(err.contains("at set-up, motors still"), "{err}");
     let s = json(&dir.join("summary.json"));

@@ -7,19 +7,10 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use nxt_learn::link::LinkSelector;
-use nxt_learn::run::{self, ExitReason, Hooks, RunConfig, Speed, StatusMode, Watch};
+use nxt_learn::run::{self, ExitReason, Hooks, Watch};
 use nxt_learn::sim::link_model::Fault;
 
-fn config(task: &str, dir: &Path, steps: u64, seed: u64) -> RunConfig {
-    let mut cfg = RunConfig::new(task, LinkSelector::Sim { world: None });
-    cfg.steps = Some(steps);
-    cfg.seed = seed;
-    cfg.speed = Speed::Max;
-    cfg.run_dir = Some(dir.to_path_buf());
-    cfg.status = StatusMode::Quiet;
-    cfg.watch = Watch::Off;
-    cfg
-}
+use crate::common::fast_config;
 
 fn shipped_config(task: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -31,8 +22,8 @@ fn shipped_config(task: &str) -> PathBuf {
 fn same_seed_gives_byte_identical_q_json() {
     let tmp = tempfile::tempdir().unwrap();
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
-    let sa = run::learn(config("wander1", &a, 300, 5), Hooks::default()).unwrap();
-    let sb = run::learn(config("wander1", &b, 300, 5), Hooks::default()).unwrap();
+    let sa = run::learn(fast_config("wander1", &a, 300, 5), Hooks::default()).unwrap();
+    let sb = run::learn(fast_config("wander1", &b, 300, 5), Hooks::default()).unwrap();
     assert_eq!(sa.exit, ExitReason::Completed);
     assert_eq!(sa.policy, sb.policy);
     assert_eq!(sa.steps, 300);
@@ -57,7 +48,7 @@ fn same_seed_gives_byte_identical_q_json() {
     assert_eq!(csv.lines().count(), 301);
     // A different seed explores differently.
     let c = tmp.path().join("c");
-    run::learn(config("wander1", &c, 300, 6), Hooks::default()).unwrap();
+    run::learn(fast_config("wander1", &c, 300, 6), Hooks::default()).unwrap();
     assert_ne!(qa, std::fs::read(c.join("q.json")).unwrap());
     // Simulated time: 300 steps of 250 ms.
     assert!(sa.clock_s >= 75.0, "clock {}", sa.clock_s);
@@ -70,7 +61,7 @@ fn config_edits_apply_at_a_step_boundary_and_bad_ones_are_rejected() {
     let cfg_path = tmp.path().join("wander1.toml");
     let original = std::fs::read_to_string(shipped_config("wander1")).unwrap();
     std::fs::write(&cfg_path, &original).unwrap();
-    let mut cfg = config("wander1", &dir, 200, 2);
+    let mut cfg = fast_config("wander1", &dir, 200, 2);
     cfg.config = Some(cfg_path.clone());
     cfg.watch = Watch::Poll;
     let edited = original.replace("forward = 1.0 ", "forward = 1.5 ");
@@ -141,7 +132,7 @@ fn config_edits_apply_at_a_step_boundary_and_bad_ones_are_rejected() {
 fn lost_link_stops_motors_saves_and_resumes() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
-    let mut cfg = config("wander1", &dir, 300, 4);
+    let mut cfg = fast_config("wander1", &dir, 300, 4);
     cfg.sim.faults = vec![Fault::DisconnectAt {
         at: Duration::from_millis(30_000),
         every: false,
@@ -192,7 +183,7 @@ fn lost_link_stops_motors_saves_and_resumes() {
         let e = e.unwrap();
         std::fs::copy(e.path(), copy.join(e.file_name())).unwrap();
     }
-    let mut rcfg = config("wander1", &dir, 300, 4);
+    let mut rcfg = fast_config("wander1", &dir, 300, 4);
     rcfg.steps = None;
     let r1 = run::resume(&dir, rcfg.clone(), Hooks::default()).unwrap();
     assert_eq!(r1.exit, ExitReason::Completed);
@@ -215,7 +206,7 @@ fn lost_link_stops_motors_saves_and_resumes() {
 fn lost_link_is_reopened_and_the_run_goes_on() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
-    let mut cfg = config("wander1", &dir, 200, 8);
+    let mut cfg = fast_config("wander1", &dir, 200, 8);
     // Every link opened dies 20 s (80 steps) later (`disconnect@20000/every`): two
     // reconnections in 50 s.
     cfg.sim.faults = vec![Fault::DisconnectAt {
@@ -244,10 +235,10 @@ fn lost_link_is_reopened_and_the_run_goes_on() {
 fn replaying_a_run_reproduces_its_q_json() {
     let tmp = tempfile::tempdir().unwrap();
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
-    let mut cfg = config("wander2", &a, 200, 9);
+    let mut cfg = fast_config("wander2", &a, 200, 9);
     cfg.sim.link_model = nxt_learn::sim::link_model::LinkModelKind::Bluetooth;
     run::learn(cfg, Hooks::default()).unwrap();
-    let mut replay = config("wander2", &b, 200, 9);
+    let mut replay = fast_config("wander2", &b, 200, 9);
     replay.port = LinkSelector::Replay {
         file: a.join("trace.jsonl"),
     };
@@ -263,7 +254,7 @@ fn replaying_a_run_reproduces_its_q_json() {
 fn steps_keep_their_deadlines_and_a_slow_reply_is_one_overrun() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
-    let mut cfg = config("wander1", &dir, 120, 3);
+    let mut cfg = fast_config("wander1", &dir, 120, 3);
     cfg.sim.link_model = nxt_learn::sim::link_model::LinkModelKind::Bluetooth;
     // One reply 400 ms late, well inside the 1 s timeout, around step 50.
     cfg.sim.faults = vec!["delay@300:400".parse().unwrap()];
@@ -296,7 +287,7 @@ fn a_dropped_reply_fires_once_across_reconnections() {
     // link dropped its own exchange 30 again and the run timed out at nearly every step.
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
-    let mut cfg = config("wander2", &dir, 150, 2);
+    let mut cfg = fast_config("wander2", &dir, 150, 2);
     cfg.sim.faults = vec![Fault::DropReply { exchange: 30 }];
     let s = run::learn(cfg, Hooks::default()).unwrap();
     assert_eq!(s.exit, ExitReason::Completed);
@@ -345,7 +336,7 @@ fn the_sonar_reading_is_where_the_step_left_the_robot() {
     // latches the distance, so s′ paired this step's bumpers with last step's distance.
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
-    let s = run::learn(config("wander2", &dir, 400, 3), Hooks::default()).unwrap();
+    let s = run::learn(fast_config("wander2", &dir, 400, 3), Hooks::default()).unwrap();
     assert_eq!(s.exit, ExitReason::Completed);
     let (share, n) = sonar_agreement(&dir.join("trace.jsonl"), "scenario-b", 4.0);
     assert!(n > 200, "only {n} steps with an echo");
