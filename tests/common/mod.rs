@@ -1,6 +1,7 @@
-//! Helpers shared by the integration tests: the binary, run-directory JSON and traces, a brick on the
-//! in-process virtual brick, the virtual brick on a pty, and the skip rule of the tests that
-//! drive real tools (umockdev, chromium, Wine, nxt-python).
+//! Helpers shared by the integration tests: the binary and the runs most tests start with,
+//! run-directory JSON and traces, a brick on the in-process virtual brick, the virtual brick on
+//! a pty, and the skip rule of the tests that drive real tools (umockdev, chromium, Wine,
+//! nxt-python).
 
 #![allow(dead_code)]
 
