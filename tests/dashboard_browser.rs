@@ -18,6 +18,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 
+use crate::common;
+
 /// Kills a child process we started when the test ends, however it ends.
 struct Killed(Child);
 
@@ -26,10 +28,6 @@ impl Drop for Killed {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
-}
-
-fn nxt_learn() -> Command {
-    Command::new(assert_cmd::cargo::cargo_bin("nxt-learn"))
 }
 
 /// Start a command and wait for the stderr line starting with `prefix`; stderr keeps being
@@ -126,11 +124,7 @@ fn trace_events(dir: &Path, kind: &str) -> usize {
 }
 
 fn trace_steps(dir: &Path) -> usize {
-    std::fs::read_to_string(dir.join("trace.jsonl"))
-        .unwrap_or_default()
-        .lines()
-        .filter(|l| l.starts_with("{\"kind\":\"step\""))
-        .count()
+    common::trace_records(&dir.join("trace.jsonl"), "step")
 }
 
 fn wait_until(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
@@ -146,7 +140,7 @@ fn wait_until(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
 
 /// A learning run on the virtual brick in real time, with `--dashboard`.
 fn start_run(dir: &Path, steps: u64, extra: &[&str]) -> (Killed, String, String) {
-    let mut cmd = nxt_learn();
+    let mut cmd = common::nxt_process();
     cmd.args([
         "--task",
         "wander1",
@@ -251,8 +245,8 @@ fn chromium() -> Option<PathBuf> {
             .find(|p| p.is_file())
     });
     match &found {
-        Some(p) => crate::common::tool_ran(&p.display().to_string()),
-        None => crate::common::skip(
+        Some(p) => common::tool_ran(&p.display().to_string()),
+        None => common::skip(
             "dashboard browser test (no chromium on PATH; .ci/run installs Debian's chromium)",
         ),
     }
@@ -493,30 +487,10 @@ fn names_from_files_are_shown_as_text() {
     let task_file = tmp.path().join("evil.toml");
     std::fs::write(&task_file, task).unwrap();
     let dir = tmp.path().join("run");
-    let out = nxt_learn()
-        .args([
-            "--port",
-            "sim",
-            "--speed",
-            "max",
-            "--steps",
-            "30",
-            "--quiet",
-            "--no-keys",
-        ])
-        .arg("--task")
-        .arg(&task_file)
-        .arg("--run-dir")
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let task_file = task_file.to_str().unwrap();
+    common::fast_run(task_file, 30, &dir).assert().success();
 
-    let mut cmd = nxt_learn();
+    let mut cmd = common::nxt_process();
     cmd.arg("dashboard").arg(&dir);
     let (_server, line) = spawn_and_wait_for(cmd, "dashboard: ", Duration::from_secs(30));
     let (host, token) = parse_dashboard_line(&line);

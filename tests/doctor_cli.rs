@@ -5,19 +5,9 @@
 
 #[cfg(unix)]
 use crate::common;
-#[cfg(unix)]
-use std::io::{BufRead, BufReader};
-#[cfg(unix)]
-use std::process::{Command, Stdio};
+use crate::common::nxt;
 
-use assert_cmd::Command as Cmd;
 use predicates::prelude::*;
-
-fn nxt() -> Cmd {
-    let mut c = Cmd::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
-}
 
 #[test]
 fn doctor_on_the_sim_reports_everything_and_succeeds() {
@@ -104,27 +94,8 @@ fn a_bad_port_is_an_argument_error() {
 #[cfg(unix)] // the pty server is Unix-only
 fn doctor_over_the_virtual_brick_pty() {
     let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("nxt");
-    let mut vb = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
-        .args([
-            "virtual-brick",
-            "--pty",
-            "--exit-after",
-            "60",
-            "--latency",
-            "bluetooth",
-            "--link",
-        ])
-        .arg(&link)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(vb.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let port = format!("bt:{}", link.display());
+    let vb = common::PtyBrick::start(&["--latency", "bluetooth"]);
+    let port = format!("bt:{}", vb.link.display());
     let out = nxt()
         .env("NXT_LEARN_CONFIG_DIR", dir.path())
         .args([
@@ -140,8 +111,7 @@ fn doctor_over_the_virtual_brick_pty() {
         ])
         .output()
         .unwrap();
-    let _ = vb.kill();
-    let _ = vb.wait();
+    drop(vb);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         stdout.contains("firmware 1.31"),
@@ -166,9 +136,7 @@ fn list_never_fails_and_offers_the_sim() {
 #[test]
 fn an_unknown_task_is_a_bad_argument_found_before_the_link_opens() {
     // A port that cannot open: the task is refused first, so the link is never tried.
-    let out = assert_cmd::Command::cargo_bin("nxt-learn")
-        .unwrap()
-        .env_remove("RUST_LOG")
+    let out = nxt()
         .args([
             "doctor",
             "--task",
@@ -188,9 +156,7 @@ fn an_unknown_task_is_a_bad_argument_found_before_the_link_opens() {
 
 #[test]
 fn the_pipelining_probe_says_it_is_running() {
-    let out = assert_cmd::Command::cargo_bin("nxt-learn")
-        .unwrap()
-        .env_remove("RUST_LOG")
+    let out = nxt()
         .args(["doctor", "--port", "sim", "--probe", "5"])
         .output()
         .unwrap();

@@ -6,15 +6,9 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use assert_cmd::Command;
+use crate::common::{self, fast_run, nxt};
 
 const WANDER1: &str = include_str!("../configs/wander1.toml");
-
-fn nxt() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG").env("NO_COLOR", "1");
-    c
-}
 
 fn configs(name: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -25,19 +19,9 @@ fn configs(name: &str) -> std::path::PathBuf {
 #[test]
 fn a_task_and_a_config_of_another_task_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
-    let out = nxt()
-        .args(["--task", "wander1", "--config"])
+    let out = fast_run("wander1", 5, &tmp.path().join("run"))
+        .arg("--config")
         .arg(configs("wander2.toml"))
-        .args([
-            "--speed",
-            "max",
-            "--steps",
-            "5",
-            "--quiet",
-            "--no-keys",
-            "--run-dir",
-        ])
-        .arg(tmp.path().join("run"))
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -49,19 +33,9 @@ fn a_task_and_a_config_of_another_task_are_refused() {
     );
     assert!(!tmp.path().join("run").exists());
     // The same task by name and file is fine.
-    nxt()
-        .args(["--task", "wander2", "--config"])
+    fast_run("wander2", 5, &tmp.path().join("run"))
+        .arg("--config")
         .arg(configs("wander2.toml"))
-        .args([
-            "--speed",
-            "max",
-            "--steps",
-            "5",
-            "--quiet",
-            "--no-keys",
-            "--run-dir",
-        ])
-        .arg(tmp.path().join("run"))
         .assert()
         .success();
 }
@@ -98,17 +72,6 @@ fn collect_keeps_an_existing_counts_file_unless_forced() {
     assert!(std::fs::read_to_string(&out).unwrap().starts_with('{'));
 }
 
-/// Steps recorded so far in a run directory's trace.
-fn steps(dir: &Path) -> usize {
-    std::fs::read_to_string(dir.join("trace.jsonl"))
-        .map(|t| {
-            t.lines()
-                .filter(|l| l.starts_with(r#"{"kind":"step""#))
-                .count()
-        })
-        .unwrap_or(0)
-}
-
 fn wait_for(what: &str, mut done: impl FnMut() -> bool) {
     let deadline = Instant::now() + Duration::from_secs(60);
     while !done() {
@@ -123,9 +86,7 @@ fn a_quiet_live_run_says_what_it_accepted_and_that_its_file_is_gone() {
     let cfg = tmp.path().join("wander1.toml");
     std::fs::write(&cfg, WANDER1).unwrap();
     let dir = tmp.path().join("run");
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
-        .env_remove("RUST_LOG")
-        .env("NO_COLOR", "1")
+    let child = common::nxt_process()
         .args(["--task", "wander1", "--quiet", "--no-keys", "--steps", "40"])
         .arg("--config")
         .arg(&cfg)
@@ -134,12 +95,12 @@ fn a_quiet_live_run_says_what_it_accepted_and_that_its_file_is_gone() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    wait_for("step 2", || steps(&dir) >= 2);
+    wait_for("step 2", || {
+        common::trace_records(&dir.join("trace.jsonl"), "step") >= 2
+    });
     std::fs::write(&cfg, WANDER1.replace("alpha = 0.02", "alpha = 0.5")).unwrap();
     wait_for("config v2", || {
-        std::fs::read_to_string(dir.join("trace.jsonl"))
-            .unwrap()
-            .contains(r#""kind":"config""#)
+        common::trace_records(&dir.join("trace.jsonl"), "config") >= 1
     });
     std::fs::remove_file(&cfg).unwrap();
     let out = child.wait_with_output().unwrap();

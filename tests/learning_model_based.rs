@@ -6,19 +6,9 @@
 
 use std::path::Path;
 
-use assert_cmd::Command;
-use nxt_learn::link::LinkSelector;
-use nxt_learn::run::{self, ExitReason, Hooks, RunConfig, Speed, StatusMode, Watch};
+use nxt_learn::run::{self, ExitReason, Hooks, Watch};
 
-fn nxt_learn() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
-}
+use crate::common::{self, json, nxt};
 
 const COMMON: [&str; 6] = [
     "--speed",
@@ -33,7 +23,7 @@ const COMMON: [&str; 6] = [
 fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    nxt_learn()
+    nxt()
         .args(["--task", "wander2", "--agent", "model-based", "--seed", "7"])
         .args(["--steps", "80"])
         .args(COMMON)
@@ -46,7 +36,7 @@ fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
     assert_eq!(q80["steps"], 80);
 
     // The resume keeps the agent without being told, and refuses another one.
-    let refused = nxt_learn()
+    let refused = nxt()
         .arg("--resume")
         .arg(&run)
         .args(["--steps", "200", "--agent", "thesis"])
@@ -58,7 +48,7 @@ fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
         err.contains("was learned by the model-based agent"),
         "{err}"
     );
-    nxt_learn()
+    nxt()
         .arg("--resume")
         .arg(&run)
         .args(["--steps", "200"])
@@ -93,7 +83,7 @@ fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
 
     // relearn by the other agent, asked for: the thesis table from the same steps.
     let thesis = tmp.path().join("q.thesis.json");
-    nxt_learn()
+    nxt()
         .args(["relearn", "--agent", "thesis", "--trace"])
         .arg(&run)
         .arg("--out")
@@ -116,13 +106,8 @@ fn the_bonus_is_tuned_live_and_a_bad_edit_names_its_line() {
         .unwrap()
         .replace("[learning]\n", "[learning]\nagent = \"model-based\"\n");
     std::fs::write(&cfg_path, &original).unwrap();
-    let mut cfg = RunConfig::new("wander2", LinkSelector::Sim { world: None });
+    let mut cfg = common::fast_config("wander2", &dir, 120, 3);
     cfg.config = Some(cfg_path.clone());
-    cfg.steps = Some(120);
-    cfg.seed = 3;
-    cfg.speed = Speed::Max;
-    cfg.run_dir = Some(dir.clone());
-    cfg.status = StatusMode::Quiet;
     cfg.watch = Watch::Poll;
     let tuned = original.replace(
         "agent = \"model-based\"\n",
@@ -206,7 +191,7 @@ fn a_posterior_sampling_run_resumes_replays_and_relearns_to_the_same_table() {
     let task = tmp.path().join("wander2-posterior.toml");
     std::fs::write(&task, text).unwrap();
     let run = tmp.path().join("run");
-    nxt_learn()
+    nxt()
         .arg("--task")
         .arg(&task)
         .args(["--seed", "7", "--steps", "80"])
@@ -215,7 +200,7 @@ fn a_posterior_sampling_run_resumes_replays_and_relearns_to_the_same_table() {
         .arg(&run)
         .assert()
         .success();
-    nxt_learn()
+    nxt()
         .arg("--resume")
         .arg(&run)
         .args(["--steps", "200"])
@@ -236,7 +221,7 @@ fn a_posterior_sampling_run_resumes_replays_and_relearns_to_the_same_table() {
 /// the same file byte for byte.
 fn relearns_and_replays_to_its_table(run: &Path, tmp: &Path, q: &serde_json::Value) {
     let relearned = tmp.join("q.relearn.json");
-    nxt_learn()
+    nxt()
         .args(["relearn", "--trace"])
         .arg(run)
         .arg("--out")
@@ -246,7 +231,7 @@ fn relearns_and_replays_to_its_table(run: &Path, tmp: &Path, q: &serde_json::Val
     assert_eq!(&json(&relearned), q);
 
     let replayed = tmp.join("replayed");
-    nxt_learn()
+    nxt()
         .arg(format!("--port=replay:{}", run.display()))
         .args(["--speed", "max", "--quiet", "--no-keys", "--run-dir"])
         .arg(&replayed)

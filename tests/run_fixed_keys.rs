@@ -5,28 +5,12 @@
 
 use std::path::Path;
 
-use assert_cmd::Command;
+use crate::common::{self, nxt};
 
 const WANDER1: &str = include_str!("../configs/wander1.toml");
 
-fn nxt() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
-}
-
 fn run(dir: &Path, cfg: &Path) {
-    nxt()
-        .args([
-            "--task",
-            "wander1",
-            "--speed",
-            "max",
-            "--quiet",
-            "--no-keys",
-        ])
-        .args(["--steps", "30", "--run-dir"])
-        .arg(dir)
+    common::fast_run("wander1", 30, dir)
         .arg("--config")
         .arg(cfg)
         .assert()
@@ -85,7 +69,6 @@ fn exploit_runs_in_the_world_the_run_learned_in() {
         .arg(&out_dir)
         .assert()
         .success();
-    let trace = std::fs::read_to_string(out_dir.join("trace.jsonl")).unwrap();
-    let header: serde_json::Value = serde_json::from_str(trace.lines().next().unwrap()).unwrap();
+    let header = common::trace_header(&out_dir.join("trace.jsonl"));
     assert_eq!(header["link"], "sim:scenario-a", "{header}");
 }

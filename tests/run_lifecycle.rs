@@ -7,19 +7,11 @@ use std::path::Path;
 use std::process::{Child, Command as Proc, Stdio};
 use std::time::{Duration, Instant};
 
-use assert_cmd::cargo::CommandCargoExt;
-use assert_cmd::Command;
-
-fn nxt() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
-}
+use crate::common::{self, json, nxt};
 
 /// A real-time sim run in the background (killed by the caller).
 fn spawn_realtime(dir: &Path, steps: u32) -> Child {
-    Proc::cargo_bin("nxt-learn")
-        .unwrap()
+    common::nxt_process()
         .args(["--task", "wander1", "--port", "sim", "--quiet", "--no-keys"])
         .args(["--steps", &steps.to_string(), "--run-dir"])
         .arg(dir)
@@ -42,10 +34,6 @@ fn csv_rows(dir: &Path) -> usize {
     std::fs::read_to_string(dir.join("steps.csv"))
         .map(|t| t.lines().count().saturating_sub(1))
         .unwrap_or(0)
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 #[test]
@@ -156,10 +144,7 @@ fn a_full_disk_stops_the_run_and_keeps_everything_written() {
         return;
     };
     let dir = mnt.join("run");
-    let out = nxt()
-        .args(["--task", "wander1", "--port", "sim", "--speed", "max"])
-        .args(["--steps", "3000", "--quiet", "--no-keys", "--run-dir"])
-        .arg(&dir)
+    let out = common::fast_run("wander1", 3000, &dir)
         .assert()
         .code(2)
         .get_output()
@@ -187,13 +172,9 @@ fn the_pipeline_flag_sets_the_observation_plan_and_says_why() {
     ];
     for (i, (mode, extra, pipelined)) in cases.into_iter().enumerate() {
         let dir = tmp.path().join(format!("run{i}"));
-        nxt()
-            .args(["--task", "wander1", "--port", "sim", "--speed", "max"])
-            .args(["--link-model", "bluetooth", "--steps", "20", "--quiet"])
-            .args(["--no-keys", "--pipeline", mode])
+        common::fast_run("wander1", 20, &dir)
+            .args(["--link-model", "bluetooth", "--pipeline", mode])
             .args(extra)
-            .arg("--run-dir")
-            .arg(&dir)
             .assert()
             .success();
         let plan = &json(&dir.join("summary.json"))["plan"];

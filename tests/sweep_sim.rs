@@ -4,14 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
-use assert_cmd::Command;
 use predicates::prelude::*;
 
-fn nxt() -> Command {
-    let mut c = Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
-    c
-}
+use crate::common::{self, nxt};
 
 /// A tiny grid: 4 cells x 2 experiments of 150 steps, so 3 shards each hold parts of cells.
 const GRID: [&str; 16] = [
@@ -90,11 +85,7 @@ fn sim_shards_merge_to_the_unsharded_files_byte_for_byte() {
     }
     // In another order than the shards' numbers, to show order does not matter.
     let merged = tmp.path().join("merged");
-    nxt()
-        .args(["sweep", "merge"])
-        .args([&shards[2], &shards[0], &shards[1]])
-        .arg("--out")
-        .arg(&merged)
+    common::sweep_merge([&shards[2], &shards[0], &shards[1]], &merged)
         .assert()
         .success();
     let (a, b) = (files(&whole), files(&merged));
@@ -134,12 +125,7 @@ fn merge_refuses_sim_shards_of_other_settings_and_model_shards() {
     let a = shard(tmp.path(), 1, &[]);
     let other = tempfile::tempdir().unwrap();
     let b = shard(other.path(), 2, &["--link-model", "usb"]);
-    nxt()
-        .args(["sweep", "merge"])
-        .arg(&a)
-        .arg(&b)
-        .arg("--out")
-        .arg(tmp.path().join("m"))
+    common::sweep_merge([&a, &b], &tmp.path().join("m"))
         .assert()
         .code(2)
         .stderr(predicate::str::contains(
@@ -153,12 +139,7 @@ fn merge_refuses_sim_shards_of_other_settings_and_model_shards() {
         .arg(&model)
         .assert()
         .success();
-    nxt()
-        .args(["sweep", "merge"])
-        .arg(&a)
-        .arg(&model)
-        .arg("--out")
-        .arg(tmp.path().join("m2"))
+    common::sweep_merge([&a, &model], &tmp.path().join("m2"))
         .assert()
         .code(2)
         .stderr(predicate::str::contains("differs"));

@@ -1,13 +1,22 @@
-//! Helpers shared by the integration tests: the binary, run-directory JSON, the virtual brick
-//! on a pty, and the skip rule of the tests that drive real tools (umockdev, chromium, Wine,
+//! Helpers shared by the integration tests: the binary and the runs most tests start with,
+//! run-directory JSON and traces, a brick on the in-process virtual brick, the virtual brick on
+//! a pty, and the skip rule of the tests that drive real tools (umockdev, chromium, Wine,
 //! nxt-python).
 
-#![allow(dead_code, clippy::unwrap_used)]
+#![allow(dead_code)]
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+
+use nxt_learn::brick::{Brick, BrickOptions};
+use nxt_learn::clock::{SharedClock, VirtualClock};
+use nxt_learn::link::sim::SimLink;
+use nxt_learn::link::{LinkSelector, OpenOptions};
+use nxt_learn::robot::RobotConfig;
+use nxt_learn::run::{RunConfig, Speed, StatusMode, Watch};
+use nxt_learn::sim::firmware::{Interface, SimOptions, VirtualBrick};
 
 /// `nxt-learn virtual-brick --pty` serving on a symlink in a temporary directory; killed on
 /// drop.
@@ -31,9 +40,9 @@ impl PtyBrick {
     /// [`PtyBrick::start`] for a test whose run is longer than the usual minute: the server
     /// exits by itself after `secs` seconds.
     pub fn start_for(extra: &[&str], secs: u32) -> Self {
-        let dir = tempfile::tempdir().unwrap();
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("no temporary directory: {e}"));
         let link = dir.path().join("nxt");
-        let mut child = Command::new(env!("CARGO_BIN_EXE_nxt-learn"))
+        let mut child = nxt_process()
             .args(["virtual-brick", "--pty", "--link"])
             .arg(&link)
             // A safety net: the server goes away even if a test hangs or is killed.
@@ -42,9 +51,12 @@ impl PtyBrick {
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
-            .unwrap();
+            .unwrap_or_else(|e| panic!("cannot start nxt-learn virtual-brick: {e}"));
         let log = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
-        let (err, sink) = (child.stderr.take().unwrap(), log.clone());
+        let (Some(err), Some(out)) = (child.stderr.take(), child.stdout.take()) else {
+            panic!("the server's stdout and stderr are piped");
+        };
+        let sink = log.clone();
         std::thread::spawn(move || {
             use std::io::Write as _;
             for line in BufReader::new(err).lines() {
@@ -56,9 +68,9 @@ impl PtyBrick {
             }
         });
         let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap())
+        BufReader::new(out)
             .read_line(&mut line)
-            .unwrap();
+            .unwrap_or_else(|e| panic!("cannot read the server's stdout: {e}"));
         assert!(
             line.trim().starts_with("/dev/"),
             "first line is the pty path: {line:?}"
@@ -72,7 +84,10 @@ impl PtyBrick {
             );
             std::thread::sleep(Duration::from_millis(20));
         }
-        assert_eq!(std::fs::read_link(&link).unwrap(), Path::new(line.trim()));
+        assert_eq!(
+            std::fs::read_link(&link).ok().as_deref(),
+            Some(Path::new(line.trim()))
+        );
         Self {
             child,
             link,
@@ -108,11 +123,184 @@ impl Drop for PtyBrick {
     }
 }
 
-/// `nxt-learn` (the binary under test) with `RUST_LOG` cleared, so a developer's log setting
-/// cannot change what a test reads on stderr.
+/// The robot every run uses (`configs/robot.toml`).
+pub fn robot() -> RobotConfig {
+    RobotConfig::load_default().unwrap_or_else(|e| panic!("cannot load the robot config: {e}"))
+}
+
+/// [`robot`] with a sonar that neither jitters nor drops out, so two observations of a robot
+/// that stands still read the same.
+pub fn still_robot() -> RobotConfig {
+    let mut robot = robot();
+    robot.sonar.noise_cm = 0.0;
+    robot.sonar.dropout_probability = 0.0;
+    robot
+}
+
+/// A brick on the in-process virtual brick `sim` (its robot's ports) behind a sim link, on a
+/// fresh virtual clock; `link` sets the link's options (seed, link model, pipelining, faults,
+/// timeout) before it opens. Not set up: a test that needs it calls [`Brick::setup`].
+pub fn sim_brick(
+    sim: SimOptions,
+    link: impl FnOnce(&mut OpenOptions),
+    opts: BrickOptions,
+) -> (Brick, SharedClock) {
+    let clock = VirtualClock::shared();
+    let mut link_opts = OpenOptions::new(clock.clone());
+    link(&mut link_opts);
+    let ports = sim.robot.ports;
+    let sim_link =
+        SimLink::new(sim, &link_opts).unwrap_or_else(|e| panic!("cannot open the sim link: {e}"));
+    (
+        Brick::new(Box::new(sim_link), clock.clone(), ports, opts),
+        clock,
+    )
+}
+
+/// A virtual brick driven through telegram bytes alone, with a host-side cursor in brick time
+/// (the brick's own pass clock).
+pub struct TelegramRig {
+    /// The brick.
+    pub b: VirtualBrick,
+    /// Where the host is in brick time: the next telegram arrives then.
+    pub t: Duration,
+}
+
+impl TelegramRig {
+    /// A brick with the default options.
+    pub fn new() -> Self {
+        Self::with(SimOptions::default())
+    }
+
+    /// A brick with `opts`.
+    pub fn with(opts: SimOptions) -> Self {
+        Self {
+            b: VirtualBrick::new(opts)
+                .unwrap_or_else(|e| panic!("cannot build the virtual brick: {e}")),
+            t: Duration::ZERO,
+        }
+    }
+
+    /// Send telegram `t` on `iface` at the cursor (the next pass) and return its reply.
+    pub fn ask_on(&mut self, iface: Interface, t: &[u8]) -> Option<Vec<u8>> {
+        self.b.receive(self.t, iface, t.to_vec());
+        while self.b.pending(iface) > 0 {
+            self.b.run_pass();
+        }
+        self.t = self.b.now();
+        self.b.poll_reply().map(|(_, _, r)| r)
+    }
+
+    /// [`TelegramRig::ask_on`] over USB.
+    pub fn ask(&mut self, t: &[u8]) -> Option<Vec<u8>> {
+        self.ask_on(Interface::Usb, t)
+    }
+
+    /// Ask on both interfaces; the answers must agree; return one.
+    pub fn ask_both(&mut self, t: &[u8]) -> Vec<u8> {
+        let usb = self.ask_on(Interface::Usb, t);
+        let bt = self.ask_on(Interface::Bluetooth, t);
+        assert_eq!(usb, bt, "usb and bluetooth answers differ for {t:02X?}");
+        usb.unwrap_or_else(|| panic!("no reply to {t:02X?}"))
+    }
+
+    /// Send a telegram that must not be answered.
+    pub fn send(&mut self, t: &[u8]) {
+        assert_eq!(self.ask(t), None, "no-reply telegram got a reply");
+    }
+
+    /// Let `d` of brick time pass (to the last pass before it ends).
+    pub fn wait(&mut self, d: Duration) {
+        self.b.run_until(self.t + d - Duration::from_millis(1));
+        self.t = self.b.now();
+    }
+
+    /// GETOUTPUTSTATE's reply for `port`.
+    pub fn output_state(&mut self, port: u8) -> Vec<u8> {
+        self.ask(&[0x00, 0x06, port])
+            .unwrap_or_else(|| panic!("no reply to GETOUTPUTSTATE {port}"))
+    }
+}
+
+/// The binary under test, for the places that hand its path to another program (a wrapper that
+/// runs it, a python script).
+pub const BIN: &str = env!("CARGO_BIN_EXE_nxt-learn");
+
+/// `nxt-learn` (the binary under test) as a process to spawn and watch while it runs, or to
+/// run to completion: the one place the tests start the CLI. `RUST_LOG` is cleared, so a
+/// developer's log setting cannot change what a test reads on stderr, and `NO_COLOR` is set,
+/// so messages are plain text whatever the terminal settings (a test of colour removes it).
+pub fn nxt_process() -> Command {
+    let mut c = Command::new(BIN);
+    c.env_remove("RUST_LOG").env("NO_COLOR", "1");
+    c
+}
+
+/// [`nxt_process`] with assert_cmd's assertions on its output, for a run to completion.
 pub fn nxt() -> assert_cmd::Command {
-    let mut c = assert_cmd::Command::cargo_bin("nxt-learn").unwrap();
-    c.env_remove("RUST_LOG");
+    assert_cmd::Command::from_std(nxt_process())
+}
+
+/// Run `cmd` to completion: its exit code (`None` when a signal ended it) and its stderr.
+pub fn code_and_stderr(cmd: &mut assert_cmd::Command) -> (Option<i32>, String) {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Run `nxt-learn args` to completion: its exit code and its stderr.
+pub fn exit_and_stderr(args: &[&str]) -> (Option<i32>, String) {
+    code_and_stderr(nxt().args(args))
+}
+
+/// `nxt-learn --task TASK --steps STEPS --run-dir DIR` as fast as it goes, silent and without
+/// keys (`--speed max --quiet --no-keys`), on the default port, the in-process sim; a test
+/// adds its own options before running it.
+pub fn fast_run(task: &str, steps: u64, dir: &Path) -> assert_cmd::Command {
+    let mut c = nxt();
+    c.args(["--task", task, "--speed", "max", "--quiet", "--no-keys"])
+        .args(["--steps", &steps.to_string(), "--run-dir"])
+        .arg(dir);
+    c
+}
+
+/// `nxt-learn --resume DIR --steps STEPS`, as fast, silent and keyless as [`fast_run`].
+pub fn fast_resume(dir: &Path, steps: u64) -> assert_cmd::Command {
+    let mut c = nxt();
+    c.arg("--resume")
+        .arg(dir)
+        .args(["--speed", "max", "--quiet", "--no-keys", "--steps"])
+        .arg(steps.to_string());
+    c
+}
+
+/// [`fast_run`] for the library: a `steps`-step run of `task` on the in-process sim into
+/// `dir`, at full speed, quiet, its config file not watched.
+pub fn fast_config(task: &str, dir: &Path, steps: u64, seed: u64) -> RunConfig {
+    let mut cfg = RunConfig::new(task, LinkSelector::Sim { world: None });
+    cfg.steps = Some(steps);
+    cfg.seed = seed;
+    cfg.speed = Speed::Max;
+    cfg.run_dir = Some(dir.to_path_buf());
+    cfg.status = StatusMode::Quiet;
+    cfg.watch = Watch::Off;
+    cfg
+}
+
+/// `nxt-learn sweep merge SHARDS… --out OUT`.
+pub fn sweep_merge<S: AsRef<std::ffi::OsStr>>(
+    shards: impl IntoIterator<Item = S>,
+    out: &Path,
+) -> assert_cmd::Command {
+    let mut c = nxt();
+    c.args(["sweep", "merge"])
+        .args(shards)
+        .arg("--out")
+        .arg(out);
     c
 }
 
@@ -121,6 +309,25 @@ pub fn json(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path)
         .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{} is not JSON: {e}", path.display()))
+}
+
+/// The header record (the first line) of the trace at `path`, as JSON.
+pub fn trace_header(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    let first = text.lines().next().unwrap_or_default();
+    serde_json::from_str(first)
+        .unwrap_or_else(|e| panic!("{}: the header is not JSON: {e}", path.display()))
+}
+
+/// How many `kind` records (`"step"`, `"config"` …) the trace at `path` holds so far: complete
+/// lines only, since a running writer may be half-way through the last one; 0 while the file is
+/// not there yet.
+pub fn trace_records(path: &Path, kind: &str) -> usize {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let complete = &text[..text.rfind('\n').map_or(0, |i| i + 1)];
+    let tag = format!("\"kind\":\"{kind}\"");
+    complete.lines().filter(|l| l.contains(&tag)).count()
 }
 
 /// The python that runs the Python tools the tests drive (nxt-python, pyusb): `$NXT_LEARN_PYTHON`
