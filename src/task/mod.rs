@@ -525,6 +525,55 @@ impl Task {
         if names(self) != names(newer) {
             return Err(changed("actions"));
         }
+        let (l, m) = (&self.learning, &newer.learning);
+        if l.agent != m.agent {
+            return Err(LayoutChanged {
+                what: "learning.agent".into(),
+                detail: format!(
+                    "the agent cannot change during a run ({} → {}): start a new run to use {}",
+                    l.agent, m.agent, m.agent
+                ),
+            });
+        }
+        type Show = fn(&Task) -> String;
+        // Each key as either version shows it, in the order the changes are reported.
+        const BEFORE_ACTIONS: [(&str, Show); 5] = [
+            ("name", |t| t.name.clone()),
+            ("step_ms", |t| t.step_ms.to_string()),
+            ("steps", |t| t.steps.to_string()),
+            ("world", |t| t.world.clone()),
+            ("states.sonar_cm", |t| format!("{:?}", t.states.sonar_cm)),
+        ];
+        const AFTER_ACTIONS: [(&str, Show); 20] = [
+            ("reward.threshold_deg", |t| {
+                t.reward.threshold_deg.to_string()
+            }),
+            ("reward.forward", |t| t.reward.forward.to_string()),
+            ("reward.turn", |t| t.reward.turn.to_string()),
+            ("reward.still", |t| t.reward.still.to_string()),
+            ("reward.one_bumper", |t| t.reward.one_bumper.to_string()),
+            ("reward.both_bumpers", |t| t.reward.both_bumpers.to_string()),
+            ("learning.alpha", |t| t.learning.alpha.to_string()),
+            ("learning.gamma", |t| t.learning.gamma.to_string()),
+            ("learning.exploration", |t| {
+                t.learning.exploration.to_string()
+            }),
+            ("learning.rule", |t| t.learning.rule.to_string()),
+            ("learning.arithmetic", |t| t.learning.arithmetic.to_string()),
+            ("learning.convergence_window", |t| {
+                t.learning.convergence_window.to_string()
+            }),
+            ("learning.planning", |t| t.learning.planning.to_string()),
+            ("learning.bonus", |t| t.learning.bonus.to_string()),
+            ("learning.known", |t| t.learning.known.to_string()),
+            ("learning.pessimism", |t| t.learning.pessimism.to_string()),
+            ("learning.history", |t| t.learning.history.to_string()),
+            ("learning.replan", |t| t.learning.replan.to_string()),
+            ("learning.explore", |t| t.learning.explore.to_string()),
+            ("optimal.policy", |t| {
+                format!("{:?}", t.optimal.as_ref().map(|o| o.allowed()))
+            }),
+        ];
         let mut out = Vec::new();
         let mut cmp = |key: &str, old: String, new: String| {
             if old != new {
@@ -535,114 +584,17 @@ impl Task {
                 });
             }
         };
-        cmp("name", self.name.clone(), newer.name.clone());
-        cmp(
-            "step_ms",
-            self.step_ms.to_string(),
-            newer.step_ms.to_string(),
-        );
-        cmp("steps", self.steps.to_string(), newer.steps.to_string());
-        cmp("world", self.world.clone(), newer.world.clone());
-        cmp(
-            "states.sonar_cm",
-            format!("{:?}", self.states.sonar_cm),
-            format!("{:?}", newer.states.sonar_cm),
-        );
+        for (key, show) in BEFORE_ACTIONS {
+            cmp(key, show(self), show(newer));
+        }
         for (a, b) in self.actions.iter().zip(&newer.actions) {
-            cmp(
-                &format!("actions.{}.left", a.name),
-                a.left.to_string(),
-                b.left.to_string(),
-            );
-            cmp(
-                &format!("actions.{}.right", a.name),
-                a.right.to_string(),
-                b.right.to_string(),
-            );
+            let key = |wheel: &str| format!("actions.{}.{wheel}", a.name);
+            cmp(&key("left"), a.left.to_string(), b.left.to_string());
+            cmp(&key("right"), a.right.to_string(), b.right.to_string());
         }
-        let (r, n) = (&self.reward, &newer.reward);
-        cmp(
-            "reward.threshold_deg",
-            r.threshold_deg.to_string(),
-            n.threshold_deg.to_string(),
-        );
-        cmp(
-            "reward.forward",
-            r.forward.to_string(),
-            n.forward.to_string(),
-        );
-        cmp("reward.turn", r.turn.to_string(), n.turn.to_string());
-        cmp("reward.still", r.still.to_string(), n.still.to_string());
-        cmp(
-            "reward.one_bumper",
-            r.one_bumper.to_string(),
-            n.one_bumper.to_string(),
-        );
-        cmp(
-            "reward.both_bumpers",
-            r.both_bumpers.to_string(),
-            n.both_bumpers.to_string(),
-        );
-        let (l, m) = (&self.learning, &newer.learning);
-        cmp("learning.alpha", l.alpha.to_string(), m.alpha.to_string());
-        cmp("learning.gamma", l.gamma.to_string(), m.gamma.to_string());
-        cmp(
-            "learning.exploration",
-            l.exploration.to_string(),
-            m.exploration.to_string(),
-        );
-        cmp("learning.rule", l.rule.to_string(), m.rule.to_string());
-        cmp(
-            "learning.arithmetic",
-            l.arithmetic.to_string(),
-            m.arithmetic.to_string(),
-        );
-        cmp(
-            "learning.convergence_window",
-            l.convergence_window.to_string(),
-            m.convergence_window.to_string(),
-        );
-        cmp(
-            "learning.planning",
-            l.planning.to_string(),
-            m.planning.to_string(),
-        );
-        if l.agent != m.agent {
-            return Err(LayoutChanged {
-                what: "learning.agent".into(),
-                detail: format!(
-                    "the agent cannot change during a run ({} → {}): start a new run to use {}",
-                    l.agent, m.agent, m.agent
-                ),
-            });
+        for (key, show) in AFTER_ACTIONS {
+            cmp(key, show(self), show(newer));
         }
-        cmp("learning.bonus", l.bonus.to_string(), m.bonus.to_string());
-        cmp("learning.known", l.known.to_string(), m.known.to_string());
-        cmp(
-            "learning.pessimism",
-            l.pessimism.to_string(),
-            m.pessimism.to_string(),
-        );
-        cmp(
-            "learning.history",
-            l.history.to_string(),
-            m.history.to_string(),
-        );
-        cmp(
-            "learning.replan",
-            l.replan.to_string(),
-            m.replan.to_string(),
-        );
-        cmp(
-            "learning.explore",
-            l.explore.to_string(),
-            m.explore.to_string(),
-        );
-        cmp(
-            "optimal.policy",
-            format!("{:?}", self.optimal.as_ref().map(|o| o.allowed())),
-            format!("{:?}", newer.optimal.as_ref().map(|o| o.allowed())),
-        );
         Ok(out)
     }
 }
