@@ -24,8 +24,8 @@ use std::time::Duration;
 use nxt_learn::brick::Observation;
 use nxt_learn::link::LinkSelector;
 use nxt_learn::run::{
-    self, Choice, ExitReason, Hooks, RunConfig, RunError, RunEvent, RunObserver, RunSummary, Speed,
-    StepMachine, Watch,
+    self, Choice, ExitReason, Hooks, ObserverError, RunConfig, RunError, RunEvent, RunObserver,
+    RunSummary, Speed, StepMachine, Watch,
 };
 use nxt_learn::task::Task;
 use pyo3::exceptions::{PyConnectionError, PyRuntimeError, PyValueError};
@@ -68,7 +68,7 @@ struct StepsToPython {
 }
 
 impl RunObserver for StepsToPython {
-    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), String> {
+    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), ObserverError> {
         if let RunEvent::Step(r) = ev {
             let overran = r.overruns > self.overruns;
             self.overruns = r.overruns;

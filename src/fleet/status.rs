@@ -29,7 +29,11 @@ impl Progress {
 }
 
 impl RunObserver for Progress {
-    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), String> {
+    fn on_event(
+        &mut self,
+        ev: &RunEvent,
+        run: &StepMachine,
+    ) -> Result<(), crate::run::ObserverError> {
         let mut s = self.lock();
         match ev {
             RunEvent::Step(r) => {

@@ -3,7 +3,7 @@
 //! warnings, and the final summary.
 
 use super::events::RunEvent;
-use super::observer::RunObserver;
+use super::observer::{ObserverError, RunObserver};
 use super::status::{StatusMode, StatusOutput, StepStatus};
 use super::step::StepMachine;
 
@@ -28,7 +28,7 @@ impl Console {
 }
 
 impl RunObserver for Console {
-    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), String> {
+    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), ObserverError> {
         match ev {
             RunEvent::Step(r) => {
                 let st = StepStatus {

@@ -11,7 +11,7 @@
 use super::console::Console;
 use super::controls::{Control, Controls};
 use super::events::RunEvent;
-use super::observer::RunObserver;
+use super::observer::{ObserverError, RunObserver};
 use super::recorder::{Recorder, RunTimes};
 use super::step::{Action, MotorsOffError, Outcome, ReconnectError, StepMachine};
 use super::types::{RemoteControls, RunError, RunSummary};
@@ -344,7 +344,7 @@ impl<'h> Driver<'h> {
     }
 
     /// Every subscriber in order; the first that fails stops the event there.
-    fn notify(&mut self, ev: &RunEvent) -> Result<(), String> {
+    fn notify(&mut self, ev: &RunEvent) -> Result<(), ObserverError> {
         let m = &self.machine;
         self.recorder.on_event(ev, m)?;
         self.console.on_event(ev, m)?;

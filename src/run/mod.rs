@@ -41,7 +41,7 @@ pub mod watch;
 
 pub use driver::{Choice, Hooks, Observers};
 pub use events::{RunEvent, StepReport};
-pub use observer::RunObserver;
+pub use observer::{ObserverError, RunObserver};
 pub use session::{
     checkpoint_port, config_versions, learn, learn_observed, resume, resume_observed,
 };

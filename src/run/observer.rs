@@ -4,14 +4,37 @@
 //! the counters at that moment without the events copying them.
 
 use super::events::RunEvent;
+use super::outputs::OutputError;
 use super::step::StepMachine;
 #[cfg(doc)]
 use super::types::ExitReason;
+use crate::trace::TraceError;
 
 /// A subscriber to a run's events. Returning `Err` from a [`RunEvent::Step`] or
 /// [`RunEvent::Policy`] ends the run with [`ExitReason::OutputFailed`] (a run that cannot
 /// record stops); for other events subscribers report their own problems and return `Ok`.
 pub trait RunObserver {
     /// Called for every event, in order, with the machine as it is after the event.
-    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), String>;
+    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), ObserverError>;
+}
+
+/// Why a subscriber could not take an event it must record. Its message is what
+/// [`ExitReason::OutputFailed`] says.
+#[derive(Debug, thiserror::Error)]
+pub enum ObserverError {
+    /// A file of the run directory (`steps.csv`, `policy.csv`) could not be written.
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    /// The trace could not be written.
+    #[error("trace: {0}")]
+    Trace(#[source] TraceError),
+    /// Another subscriber's own failure (one outside this crate, such as a binding's).
+    #[error("{name}: {source}")]
+    Other {
+        /// The subscriber, as a user would know it.
+        name: String,
+        /// What went wrong.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
 }

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use super::checkpoint::{self, Checkpoint};
 use super::events::{RunEvent, StepReport};
-use super::observer::RunObserver;
+use super::observer::{ObserverError, RunObserver};
 use super::outputs::{self, PolicyLog, QFile, RunDir, StepRow, StepsCsv};
 use super::status::policy_string;
 use super::step::StepMachine;
@@ -126,9 +126,9 @@ impl Recorder {
         }
     }
 
-    fn step(&mut self, r: &StepReport) -> Result<(), RunError> {
+    fn step(&mut self, r: &StepReport) -> Result<(), ObserverError> {
         if let Some(w) = &self.trace {
-            w.step(&StepRecord::from(r)).map_err(trace_err)?;
+            w.step(&StepRecord::from(r)).map_err(ObserverError::Trace)?;
         }
         self.csv.push(&StepRow::from(r))?;
         Ok(())
@@ -242,13 +242,11 @@ impl Recorder {
 }
 
 impl RunObserver for Recorder {
-    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), String> {
+    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), ObserverError> {
         match ev {
-            RunEvent::Step(r) => self.step(r).map_err(|e| e.to_string())?,
+            RunEvent::Step(r) => self.step(r)?,
             RunEvent::Policy { step, policy, .. } => {
-                self.policy_log
-                    .observe(*step, policy)
-                    .map_err(|e| e.to_string())?;
+                self.policy_log.observe(*step, policy)?;
             }
             RunEvent::ConfigApplied {
                 step,

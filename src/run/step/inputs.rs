@@ -9,6 +9,7 @@ use super::{
 };
 use crate::brick::{BrickError, Observation};
 use crate::run::controls::Control;
+use crate::run::observer::ObserverError;
 use crate::run::types::ExitReason;
 
 impl StepMachine {
@@ -414,13 +415,13 @@ impl StepMachine {
 
     /// A subscriber could not record the step just reported: the run stops, and that step
     /// does not count.
-    pub fn handle_output_error(&mut self, why: String) {
+    pub fn handle_output_error(&mut self, why: ObserverError) {
         if let Some(k) = self.uncommitted.take() {
             self.step = k;
         }
         self.events.clear();
         if !matches!(self.phase, Phase::Exiting(_) | Phase::Done(_)) {
-            self.exit(ExitReason::OutputFailed(why));
+            self.exit(ExitReason::OutputFailed(why.to_string()));
         }
     }
 

@@ -6,6 +6,8 @@ use std::collections::VecDeque;
 use super::tests::{is_exit, lost, machine, ms, settings, Bench, WANDER1};
 use super::*;
 use crate::run::controls::Control;
+use crate::run::observer::ObserverError;
+use crate::run::outputs::OutputError;
 use crate::run::types::ExitReason;
 
 #[test]
@@ -293,11 +295,16 @@ fn without_reconnect_tries_a_lost_link_ends_the_run() {
 fn a_failed_recording_stops_the_run_and_the_step_does_not_count() {
     let mut b = Bench::new(machine(settings(5)));
     b.run(|e| matches!(e, RunEvent::Step(r) if r.step == 1));
-    b.m.handle_output_error("disk full".into());
+    b.m.handle_output_error(ObserverError::Output(OutputError {
+        path: "steps.csv".into(),
+        source: std::io::Error::other("disk full"),
+    }));
     b.run(is_exit);
     assert_eq!(
         b.m.exit_reason(),
-        Some(&ExitReason::OutputFailed("disk full".into()))
+        Some(&ExitReason::OutputFailed(
+            "cannot write steps.csv: disk full".into()
+        ))
     );
     assert_eq!(b.m.step(), 1);
 }
