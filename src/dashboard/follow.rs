@@ -439,7 +439,7 @@ pub(crate) fn recorded_task(
     };
     Task::from_source(&src)
         .map_err(|e| e.to_string())
-        .and_then(|t| t.with_agent(agent))
+        .and_then(|t| t.with_agent(agent).map_err(|e| e.to_string()))
         .map_err(|e| format!("the config recorded in {origin} does not load: {e}"))
 }
 

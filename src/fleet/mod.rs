@@ -239,7 +239,7 @@ fn shared_agent(
     agent: Option<crate::learn::AgentKind>,
     seed: u64,
 ) -> anyhow::Result<Agent> {
-    let task = task.clone().with_agent(agent).map_err(anyhow::Error::msg)?;
+    let task = task.clone().with_agent(agent)?;
     let mut a = Agent::new(task.n_states(), task.n_actions(), task.learning(), seed);
     a.set_optimal(task.optimal().cloned());
     Ok(a)

@@ -210,9 +210,7 @@ fn recorded_task(
         path: None,
         text: header.config.clone(),
     };
-    crate::task::Task::from_source(&src)?
-        .with_agent(header.agent)
-        .map_err(anyhow::Error::msg)
+    Ok(crate::task::Task::from_source(&src)?.with_agent(header.agent)?)
 }
 
 /// The steps one trace segment's turns taught the agent: a step is learned in the turn whose

@@ -103,7 +103,7 @@ pub(super) fn edit_while_stopped(
     };
     let newer = Task::from_source(&src)
         .map_err(|e| e.to_string())
-        .and_then(|t| t.with_agent(agent))
+        .and_then(|t| t.with_agent(agent).map_err(|e| e.to_string()))
         .map_err(|e| {
             RunError::Task(format!(
                 "{} was edited while the run was stopped and does not load: {e}\nfix the file or {put_back}",

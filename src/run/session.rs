@@ -129,7 +129,9 @@ pub(super) fn learn_task<'h>(
             dir_path.display()
         )));
     }
-    let task = task.with_agent(cfg.agent).map_err(RunError::Usage)?;
+    let task = task
+        .with_agent(cfg.agent)
+        .map_err(|e| RunError::Usage(e.to_string()))?;
     let created = !dir_path.exists();
     let dir = RunDir::create(&dir_path)?;
     let lock = RunLock::acquire(&dir_path).map_err(|e| RunError::Usage(e.to_string()))?;
@@ -252,7 +254,9 @@ pub fn resume_observed<'h>(
     // The agent the run was learned by, where it is not the one its config names (`--agent`
     // at the start): every config version of the run is run by it.
     cfg.agent = (task.learning().agent != learned_by).then_some(learned_by);
-    let task = task.with_agent(cfg.agent).map_err(RunError::Usage)?;
+    let task = task
+        .with_agent(cfg.agent)
+        .map_err(|e| RunError::Usage(e.to_string()))?;
     let edit = match cfg.watch {
         Watch::Off => None,
         _ => edit_while_stopped(run_dir, &cp, &task, cfg.agent)?,

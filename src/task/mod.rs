@@ -49,6 +49,18 @@ pub struct Sensors {
     pub sonar_cm: u8,
 }
 
+/// The task's learning parameters do not suit the learner `--agent` asks for.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("--agent {agent}: learning.{field} {message}")]
+pub struct AgentError {
+    /// The learner asked for.
+    pub agent: params::AgentKind,
+    /// The `learning` field that does not suit it.
+    pub field: &'static str,
+    /// What is wrong with it.
+    pub message: String,
+}
+
 /// Why a task file could not be used. Displays as `file:line:column: message`.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -259,12 +271,14 @@ impl Task {
 
     /// This task run by another learner (`--agent`), or unchanged for `None`. The learner's
     /// own checks apply: the model-based agent computes in f64 with the Q-learning rule.
-    pub fn with_agent(mut self, agent: Option<params::AgentKind>) -> Result<Task, String> {
+    pub fn with_agent(mut self, agent: Option<params::AgentKind>) -> Result<Task, AgentError> {
         if let Some(kind) = agent {
             let learning = self.learning.with_agent(kind);
-            learning
-                .validate()
-                .map_err(|(field, msg)| format!("--agent {kind}: learning.{field} {msg}"))?;
+            learning.validate().map_err(|(field, message)| AgentError {
+                agent: kind,
+                field,
+                message,
+            })?;
             self.learning = learning;
         }
         Ok(self)

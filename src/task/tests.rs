@@ -248,7 +248,8 @@ fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
     let t = Task::from_source(&src(&fixed)).unwrap();
     let e = t
         .with_agent(Some(params::AgentKind::ModelBased))
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
     assert!(
         e.contains("--agent model-based: learning.agent \"model-based\" computes in f64"),
         "{e}"
