@@ -95,16 +95,22 @@ impl RunObserver for StepsToPython {
     }
 }
 
-/// How a run's error reaches Python: the message the CLI prints (the whole chain), as the
-/// exception a Python caller expects for it.
-fn run_error(e: &RunError) -> PyErr {
+/// An error and its causes on one line, `what: why: why`, as the CLI says it.
+fn with_causes(e: &dyn std::error::Error) -> String {
     let mut msg = e.to_string();
-    let mut src = std::error::Error::source(e);
+    let mut src = e.source();
     while let Some(s) = src {
         msg.push_str(": ");
         msg.push_str(&s.to_string());
         src = s.source();
     }
+    msg
+}
+
+/// How a run's error reaches Python: the message the CLI prints (the whole chain), as the
+/// exception a Python caller expects for it.
+fn run_error(e: &RunError) -> PyErr {
+    let msg = with_causes(e);
     let inner = match e {
         RunError::Kept { cause, .. } => cause,
         other => other,
@@ -251,7 +257,7 @@ impl Run {
                     controls: Some(tx),
                     table: Default::default(),
                 })
-                .map_err(|e| PyRuntimeError::new_err(format!("{e:#}")))?;
+                .map_err(|e| PyRuntimeError::new_err(with_causes(&e)))?;
                 Some(d)
             }
             None => None,

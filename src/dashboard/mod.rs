@@ -171,6 +171,32 @@ pub struct Options {
     pub table: TableSource,
 }
 
+/// Why a dashboard could not start. The message says what failed; the OS error is its source.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    /// The address cannot be bound (in use, or not this machine's).
+    #[error("dashboard: cannot listen on {addr}")]
+    Listen {
+        /// The address asked for.
+        addr: SocketAddr,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The bound socket refused non-blocking mode.
+    #[error("dashboard: cannot make the socket non-blocking")]
+    NonBlocking(#[source] std::io::Error),
+    /// The bound socket has no address to report.
+    #[error("dashboard: no local address")]
+    LocalAddr(#[source] std::io::Error),
+    /// The server's thread could not be spawned.
+    #[error("dashboard: cannot start the server thread")]
+    ServerThread(#[source] std::io::Error),
+    /// The run follower's thread could not be spawned.
+    #[error("dashboard: cannot start the run follower")]
+    FollowerThread(#[source] std::io::Error),
+}
+
 /// A running dashboard. Dropping it stops the server and the follower.
 #[derive(Debug)]
 pub struct Dashboard {
@@ -188,22 +214,22 @@ pub struct Dashboard {
 
 impl Dashboard {
     /// Bind, start the server and the follower on their own threads, and return at once.
-    pub fn start(opts: Options) -> anyhow::Result<Dashboard> {
-        use anyhow::Context;
+    pub fn start(opts: Options) -> Result<Dashboard, StartError> {
         if !opts.addr.ip().is_loopback() {
             tracing::warn!(
                 "the dashboard listens on {}: anyone who can reach that address can watch this run (the controls still need the token in the URL)",
                 opts.addr
             );
         }
-        let listener = std::net::TcpListener::bind(opts.addr)
-            .with_context(|| format!("dashboard: cannot listen on {}", opts.addr))?;
+        let listener =
+            std::net::TcpListener::bind(opts.addr).map_err(|source| StartError::Listen {
+                addr: opts.addr,
+                source,
+            })?;
         listener
             .set_nonblocking(true)
-            .context("dashboard: cannot make the socket non-blocking")?;
-        let addr = listener
-            .local_addr()
-            .context("dashboard: no local address")?;
+            .map_err(StartError::NonBlocking)?;
+        let addr = listener.local_addr().map_err(StartError::LocalAddr)?;
         let token = new_token();
         let (tx, rx) = tokio::sync::mpsc::channel(FEED_CAPACITY);
         let feed = Feed { tx };
@@ -219,7 +245,7 @@ impl Dashboard {
                 lower_priority();
                 server.run(listener, rx, (frames_tx, frames_rx), shutdown_rx)
             })
-            .context("dashboard: cannot start the server thread")?;
+            .map_err(StartError::ServerThread)?;
         let stop_follower = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let drain_follower = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let follower = follow::RunFollower::new(opts.run_dir, opts.table);
@@ -230,7 +256,7 @@ impl Dashboard {
                 lower_priority();
                 follower.run(&feed, &stop, &drain)
             })
-            .context("dashboard: cannot start the run follower")?;
+            .map_err(StartError::FollowerThread)?;
         Ok(Dashboard {
             addr,
             token,
