@@ -34,7 +34,7 @@ use super::server::{
 };
 use super::state::DashState;
 use super::{DashUpdate, Feed, TableSource, FEED_CAPACITY, FRAME_INTERVAL};
-use crate::fleet::{FleetFile, Share};
+use crate::fleet::{FleetFile, FleetFileError, Share};
 use crate::learn::Agent;
 
 const FLEET_HTML: &str = include_str!("assets/fleet.html");
@@ -67,10 +67,39 @@ pub struct FleetDashboard {
     followers: Vec<std::thread::JoinHandle<()>>,
 }
 
+/// Why the fleet page could not start. The message says what failed; the OS error is its
+/// source.
+#[derive(Debug, thiserror::Error)]
+pub enum FleetStartError {
+    /// `fleet.json` could not be read.
+    #[error(transparent)]
+    File(#[from] FleetFileError),
+    /// The address cannot be bound (in use, or not this machine's).
+    #[error("fleet dashboard: cannot listen on {addr}")]
+    Listen {
+        /// The address asked for.
+        addr: SocketAddr,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The bound socket refused non-blocking mode.
+    #[error("fleet dashboard: cannot make the socket non-blocking")]
+    NonBlocking(#[source] std::io::Error),
+    /// The bound socket has no address to report.
+    #[error("fleet dashboard: no local address")]
+    LocalAddr(#[source] std::io::Error),
+    /// A brick's follower thread could not be spawned.
+    #[error("fleet dashboard: cannot start a brick's follower")]
+    FollowerThread(#[source] std::io::Error),
+    /// The server's thread could not be spawned.
+    #[error("fleet dashboard: cannot start the server thread")]
+    ServerThread(#[source] std::io::Error),
+}
+
 impl FleetDashboard {
     /// Read `fleet.json`, bind, start a follower per brick and the server, and return at once.
-    pub fn start(opts: FleetPageOptions) -> anyhow::Result<FleetDashboard> {
-        use anyhow::Context;
+    pub fn start(opts: FleetPageOptions) -> Result<FleetDashboard, FleetStartError> {
         let file = FleetFile::read(&opts.dir)?;
         if !opts.addr.ip().is_loopback() {
             tracing::warn!(
@@ -78,14 +107,15 @@ impl FleetDashboard {
                 opts.addr
             );
         }
-        let listener = std::net::TcpListener::bind(opts.addr)
-            .with_context(|| format!("fleet dashboard: cannot listen on {}", opts.addr))?;
+        let listener =
+            std::net::TcpListener::bind(opts.addr).map_err(|source| FleetStartError::Listen {
+                addr: opts.addr,
+                source,
+            })?;
         listener
             .set_nonblocking(true)
-            .context("fleet dashboard: cannot make the socket non-blocking")?;
-        let addr = listener
-            .local_addr()
-            .context("fleet dashboard: no local address")?;
+            .map_err(FleetStartError::NonBlocking)?;
+        let addr = listener.local_addr().map_err(FleetStartError::LocalAddr)?;
         let token = super::new_token();
         let stop = Arc::new(AtomicBool::new(false));
         let drain = Arc::new(AtomicBool::new(false));
@@ -105,7 +135,7 @@ impl FleetDashboard {
                         super::lower_priority();
                         follower.run(&feed, &stop, &drain)
                     })
-                    .context("fleet dashboard: cannot start a brick's follower")?,
+                    .map_err(FleetStartError::FollowerThread)?,
             );
         }
         let first: Arc<str> = Arc::from(FleetState::new(&file).frame().to_string());
@@ -126,7 +156,7 @@ impl FleetDashboard {
                     shutdown_rx,
                 )
             })
-            .context("fleet dashboard: cannot start the server thread")?;
+            .map_err(FleetStartError::ServerThread)?;
         Ok(FleetDashboard {
             addr,
             token,

@@ -93,20 +93,54 @@ pub struct FleetFile {
     pub bricks: Vec<FleetBrick>,
 }
 
+/// Why `fleet.json` could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum FleetFileError {
+    /// The file is missing or unreadable.
+    #[error("cannot read {}", path.display())]
+    Read {
+        /// `fleet.json`.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file is not JSON of a fleet file's shape.
+    #[error("{} is not a fleet file", path.display())]
+    Parse {
+        /// `fleet.json`.
+        path: PathBuf,
+        /// Where and why it does not parse.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// A format this build does not read.
+    #[error("{} has format {found}; this nxt-learn reads format {FORMAT}", path.display())]
+    Format {
+        /// `fleet.json`.
+        path: PathBuf,
+        /// The file's `format`.
+        found: u32,
+    },
+}
+
 impl FleetFile {
     /// Read `dir/fleet.json`.
-    pub fn read(dir: &Path) -> anyhow::Result<Self> {
+    pub fn read(dir: &Path) -> Result<Self, FleetFileError> {
         let path = dir.join(FLEET_FILE);
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
-        let f: Self = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not a fleet file", path.display()))?;
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(source) => return Err(FleetFileError::Read { path, source }),
+        };
+        let f: Self = match serde_json::from_str(&text) {
+            Ok(f) => f,
+            Err(source) => return Err(FleetFileError::Parse { path, source }),
+        };
         if f.format != FORMAT {
-            anyhow::bail!(
-                "{} has format {}; this nxt-learn reads format {FORMAT}",
-                path.display(),
-                f.format
-            );
+            return Err(FleetFileError::Format {
+                path,
+                found: f.format,
+            });
         }
         Ok(f)
     }
