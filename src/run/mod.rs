@@ -41,7 +41,7 @@ pub mod watch;
 
 pub use driver::{Choice, Hooks, Observers};
 pub use events::{RunEvent, StepReport};
-pub use observer::RunObserver;
+pub use observer::{ObserverError, RunObserver};
 pub use outputs::config_versions;
 pub use session::{checkpoint_port, learn, learn_observed, resume, resume_observed};
 pub use status::StatusMode;
