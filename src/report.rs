@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use crate::run::outputs::{self, QFile, StepRow};
+use crate::run::outputs::{self, QFile, RunFiles, StepRow};
 
 /// Why a report could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -56,7 +56,7 @@ pub fn render(run_dir: &Path, out_dir: &Path) -> Result<Rendered, ReportError> {
         path: out_dir.display().to_string(),
         message: e.to_string(),
     })?;
-    let steps_path = run_dir.join("steps.csv");
+    let steps_path = RunFiles(run_dir).steps();
     let (rows, bad) = outputs::read_steps(&steps_path).map_err(|e| ReportError::Input {
         path: steps_path.display().to_string(),
         message: e.source.to_string(),
@@ -72,7 +72,7 @@ pub fn render(run_dir: &Path, out_dir: &Path) -> Result<Rendered, ReportError> {
     timing_plot(&rows, &timing)?;
     out.files.push(timing);
 
-    let q_path = run_dir.join("q.json");
+    let q_path = RunFiles(run_dir).q();
     let q: Option<QFile> = std::fs::read(&q_path)
         .ok()
         .and_then(|b| serde_json::from_slice(&b).ok());
@@ -86,7 +86,7 @@ pub fn render(run_dir: &Path, out_dir: &Path) -> Result<Rendered, ReportError> {
             .skipped
             .push(format!("visits.svg: no readable {}", q_path.display())),
     }
-    let policy_path = run_dir.join("policy.csv");
+    let policy_path = RunFiles(run_dir).policy();
     match outputs::read_policy_log(&policy_path) {
         Ok(changes) if !changes.is_empty() => {
             let (states, actions) = q

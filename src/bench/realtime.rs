@@ -66,7 +66,7 @@ pub fn run(quick: bool, client: DashboardClient, link: LinkModelKind) -> anyhow:
         drop(d);
         n
     });
-    let dev_p99 = period_deviation_p99(&dir.path().join("steps.csv"), 250.0);
+    let dev_p99 = period_deviation_p99(&crate::run::outputs::RunFiles(dir.path()).steps(), 250.0);
     let cp = checkpoint_cost(dir.path())?;
     let t = &s.timing;
     let mut table = Table::new(

@@ -38,7 +38,9 @@ pub fn table_source(run_dir: &std::path::Path) -> TableSource {
         .file_name()
         .and_then(|n| n.to_str())
         .is_some_and(|n| n.starts_with("exploit-"));
-    let parent_q = run_dir.parent().map(|p| p.join("q.json"));
+    let parent_q = run_dir
+        .parent()
+        .map(|p| crate::run::outputs::RunFiles(p).q());
     match parent_q.filter(|_| is_exploit) {
         Some(q) => match std::fs::read(&q)
             .ok()

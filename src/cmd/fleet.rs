@@ -10,6 +10,7 @@ use super::learn::{run_config, Args};
 use super::ranges;
 use crate::fleet::{self, FleetOptions, FleetOutcome, Share};
 use crate::link::LinkSelector;
+use crate::run::outputs::RunFiles;
 use crate::run::ExitReason;
 use crate::sim::link_model::Fault;
 
@@ -176,7 +177,7 @@ fn report(o: &FleetOutcome, json: bool) -> ExitCode {
         }
     }
     if json {
-        if let Ok(text) = std::fs::read_to_string(o.dir.join("summary.json")) {
+        if let Ok(text) = std::fs::read_to_string(RunFiles(&o.dir).summary()) {
             println!("{}", text.trim_end());
         }
     } else {

@@ -26,6 +26,7 @@ use serde::{Deserialize, Serialize};
 use crate::learn::Agent;
 use crate::link::LinkSelector;
 use crate::run::checkpoint::Checkpoint;
+use crate::run::outputs::RunFiles;
 use crate::run::shared::SharedAgent;
 use crate::run::{self, Hooks, RunConfig, RunError, RunSummary, Speed, StatusMode};
 use crate::sim::link_model::Fault;
@@ -557,7 +558,7 @@ fn finish(
         dir,
     };
     write_json(
-        &outcome.dir.join("summary.json"),
+        &RunFiles(&outcome.dir).summary(),
         &summary_json(file, &outcome, shared),
     )?;
     Ok(outcome)
@@ -585,7 +586,7 @@ fn summary_json(
                 .iter()
                 .find(|r| r.brick.name == b.name)
                 .and_then(|r| r.result.as_ref().err());
-            let own = std::fs::read_to_string(o.dir.join(&b.name).join("summary.json"))
+            let own = std::fs::read_to_string(RunFiles(&o.dir.join(&b.name)).summary())
                 .ok()
                 .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
             match (failed, own) {

@@ -14,7 +14,7 @@ use anyhow::Context;
 use super::{sessions, FleetFile, Share};
 use crate::dashboard::follow::Rebuild;
 use crate::dashboard::{DashUpdate, TableSource};
-use crate::run::outputs::QFile;
+use crate::run::outputs::{QFile, RunFiles};
 
 /// A learned step: (s, a, r, s′).
 type Transition = (usize, usize, f64, usize);
@@ -53,7 +53,7 @@ pub fn relearn(dir: &Path) -> anyhow::Result<Vec<Relearned>> {
                 write(
                     b.name.clone(),
                     &bdir.join("q.relearn.json"),
-                    &bdir.join("q.json"),
+                    &RunFiles(&bdir).q(),
                     q,
                 )
             })
@@ -114,7 +114,7 @@ fn shared(dir: &Path, file: &FleetFile) -> anyhow::Result<Relearned> {
     let task = task.context("a fleet without bricks")?;
     let mut last_saved: Option<(u64, PathBuf)> = None;
     for b in &file.bricks {
-        let q = dir.join(&b.name).join("q.json");
+        let q = RunFiles(&dir.join(&b.name)).q();
         if let Some(saved) = std::fs::read(&q)
             .ok()
             .and_then(|t| serde_json::from_slice::<QFile>(&t).ok())
@@ -135,7 +135,7 @@ fn shared(dir: &Path, file: &FleetFile) -> anyhow::Result<Relearned> {
         agent.learn(s, a, r, s2);
     }
     agent.flush();
-    let compared = last_saved.map_or_else(|| dir.join("q.json"), |(_, p)| p);
+    let compared = last_saved.map_or_else(|| RunFiles(dir).q(), |(_, p)| p);
     // The q.json names the seed of the brick that saved it.
     let seed = std::fs::read(&compared)
         .ok()

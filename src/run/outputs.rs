@@ -35,6 +35,56 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
     }
 }
 
+/// The files of a run directory, by name: every reader and writer takes a file's path from
+/// here, so a name is spelled once. Config versions and trace segments also parse back here
+/// ([`config_versions`], [`crate::trace::segment_files`]).
+#[derive(Debug, Clone, Copy)]
+pub struct RunFiles<'a>(pub &'a Path);
+
+impl RunFiles<'_> {
+    /// The learned table and policy, written at the end and at each checkpoint.
+    pub const Q: &'static str = "q.json";
+    /// One row per step.
+    pub const STEPS: &'static str = "steps.csv";
+    /// The greedy policy at each step it changed.
+    pub const POLICY: &'static str = "policy.csv";
+    /// The run's summary, at its end.
+    pub const SUMMARY: &'static str = "summary.json";
+    /// An exploit run's summary.
+    pub const EXPLOIT_SUMMARY: &'static str = "exploit-summary.json";
+    /// The thesis's Octave data log (appendix A.2).
+    pub const DATALOG: &'static str = "datalog.m";
+
+    /// `q.json`.
+    pub fn q(self) -> PathBuf {
+        self.0.join(Self::Q)
+    }
+    /// `steps.csv`.
+    pub fn steps(self) -> PathBuf {
+        self.0.join(Self::STEPS)
+    }
+    /// `policy.csv`.
+    pub fn policy(self) -> PathBuf {
+        self.0.join(Self::POLICY)
+    }
+    /// `summary.json`.
+    pub fn summary(self) -> PathBuf {
+        self.0.join(Self::SUMMARY)
+    }
+    /// `checkpoint.json`.
+    pub fn checkpoint(self) -> PathBuf {
+        self.0.join(super::checkpoint::FILE_NAME)
+    }
+    /// The trace segment a run started or resumed at step `start` records into.
+    pub fn trace(self, start: u64) -> PathBuf {
+        self.0.join(crate::trace::segment_name(start))
+    }
+    /// Config version `version`'s file.
+    pub fn config(self, version: u32) -> PathBuf {
+        self.0.join(config_file_name(version))
+    }
+}
+
 /// A run directory (`runs/<UTC timestamp>-<task>/` by default).
 #[derive(Debug, Clone)]
 pub struct RunDir {
@@ -77,10 +127,14 @@ impl RunDir {
         self.path.join(name)
     }
 
+    /// Its files by name.
+    pub fn files(&self) -> RunFiles<'_> {
+        RunFiles(&self.path)
+    }
+
     /// Save a config version: version 1 is `config.toml`, later ones `config.vN.toml`.
     pub fn write_config(&self, version: u32, text: &str) -> Result<PathBuf, OutputError> {
-        let name = config_file_name(version);
-        let path = self.file(&name);
+        let path = self.files().config(version);
         write_atomic(&path, text.as_bytes()).map_err(io_err(&path))?;
         Ok(path)
     }

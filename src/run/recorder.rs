@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use super::checkpoint::{self, Checkpoint};
 use super::events::{RunEvent, StepReport};
 use super::observer::{ObserverError, RunObserver};
-use super::outputs::{self, PolicyLog, QFile, RunDir, StepRow, StepsCsv};
+use super::outputs::{self, PolicyLog, QFile, RunDir, RunFiles, StepRow, StepsCsv};
 use super::status::policy_string;
 use super::step::StepMachine;
 use super::types::{trace_err, ExitReason, Mode, RunError, RunSummary};
@@ -189,7 +189,7 @@ impl Recorder {
         let set = run.settings();
         let learn = matches!(set.mode, Mode::Learn);
         if learn {
-            self.dir.write_json("q.json", &q)?;
+            self.dir.write_json(RunFiles::Q, &q)?;
             let title = format!(
                 "{} States Task {} (nxt-learn, seed {})",
                 q.states.len(),
@@ -197,7 +197,7 @@ impl Recorder {
                 q.seed
             );
             self.dir
-                .write_text("datalog.m", &outputs::datalog_m(&title, &q, 10000.0))?;
+                .write_text(RunFiles::DATALOG, &outputs::datalog_m(&title, &q, 10000.0))?;
         }
         if let Mode::Exploit { policy } = &set.mode {
             q.policy = policy.clone();
@@ -232,9 +232,9 @@ impl Recorder {
             clock_s: times.clock.as_secs_f64(),
         };
         let name = if learn {
-            "summary.json"
+            RunFiles::SUMMARY
         } else {
-            "exploit-summary.json"
+            RunFiles::EXPLOIT_SUMMARY
         };
         self.dir.write_json(name, &summary)?;
         Ok(summary)

@@ -12,7 +12,7 @@
 use std::path::Path;
 
 use super::checkpoint::{Checkpoint, CheckpointError};
-use super::outputs::config_file_name;
+use super::outputs::RunFiles;
 use super::types::RunError;
 use crate::configs::ConfigSource;
 use crate::learn::Agent;
@@ -90,7 +90,7 @@ pub(super) fn edit_while_stopped(
     if text == cp.config_text {
         return Ok(None);
     }
-    let kept = run_dir.join(config_file_name(cp.config_version));
+    let kept = RunFiles(run_dir).config(cp.config_version);
     let put_back = format!(
         "put back the run's config v{} ({}) to resume, or start a new run with the edited file",
         cp.config_version,

@@ -16,7 +16,7 @@ use super::console::Console;
 use super::controls::Controls;
 use super::driver::{new_brick, open_link, Driver, DriverParts, Hooks, Observers, PlanRequest};
 use super::lock::RunLock;
-use super::outputs::{self, PolicyLog, RunDir, StepsCsv};
+use super::outputs::{self, PolicyLog, RunDir, RunFiles, StepsCsv};
 use super::recorder::{CheckpointPace, RecordInfo, Recorder};
 use super::resume_check::{edit_while_stopped, load_checked};
 use super::schedule::Lead;
@@ -114,10 +114,8 @@ pub(super) fn learn_task<'h>(
         .run_dir
         .clone()
         .unwrap_or_else(|| RunDir::default_path(task.name()));
-    if ["checkpoint.json", "steps.csv"]
-        .iter()
-        .any(|f| dir_path.join(f).exists())
-    {
+    let files = RunFiles(&dir_path);
+    if files.checkpoint().exists() || files.steps().exists() {
         return Err(RunError::Usage(format!(
             "{} already holds a run: continue it with --resume {0}, or pick another --run-dir",
             dir_path.display()
@@ -174,7 +172,7 @@ pub(super) fn learn_task<'h>(
 
 /// True when a run directory records at least one step (a row after the CSV header).
 fn holds_steps(dir: &Path) -> bool {
-    std::fs::read(dir.join("steps.csv"))
+    std::fs::read(RunFiles(dir).steps())
         .map(|b| b.iter().filter(|&&c| c == b'\n').count() > 1)
         .unwrap_or(false)
 }
@@ -270,8 +268,8 @@ pub fn resume_observed<'h>(
     let total = cfg.steps.unwrap_or(cp.total_steps);
     let dir = RunDir::create(run_dir)?;
     // Rows written after the checkpoint belong to steps the agent no longer remembers.
-    outputs::truncate_after(&dir.file("steps.csv"), cp.step)?;
-    outputs::truncate_after(&dir.file("policy.csv"), cp.step)?;
+    outputs::truncate_after(&dir.files().steps(), cp.step)?;
+    outputs::truncate_after(&dir.files().policy(), cp.step)?;
     let mut agent = cp.agent;
     agent.set_params(task.learning());
     let p = Prepared {
@@ -344,7 +342,6 @@ fn start<'h>(
         false => Lead::Adaptive,
     });
     let trace = if cfg.record {
-        let name = crate::trace::segment_name(p.start_step);
         let mut header = TraceHeader::new(
             p.task.name(),
             p.task.source_text(),
@@ -356,7 +353,7 @@ fn start<'h>(
         header.agent = cfg.agent;
         header.steps = Some(p.total);
         header.lead = lead.header_name();
-        Some(TraceWriter::create(&p.dir.file(&name), &header).map_err(trace_err)?)
+        Some(TraceWriter::create(&p.dir.files().trace(p.start_step), &header).map_err(trace_err)?)
     } else {
         None
     };
@@ -386,8 +383,8 @@ fn start<'h>(
             tracing::info!("{note}");
         }
     }
-    let csv = StepsCsv::open(&p.dir.file("steps.csv"))?;
-    let policy_log = PolicyLog::open(&p.dir.file("policy.csv"))?;
+    let csv = StepsCsv::open(&p.dir.files().steps())?;
+    let policy_log = PolicyLog::open(&p.dir.files().policy())?;
     // Signals always stop and save; `controls` only decides whether the keyboard is read.
     // An agent outside the loop lives in a process that owns its signals (Python's Ctrl-C
     // is its KeyboardInterrupt, which closes the environment): the run installs none.
