@@ -1,10 +1,8 @@
 //! Small statistics shared by the run's timing summary and the benchmarks: a leaf, so the
 //! run loop does not reach into [`crate::bench`] for them.
 
-use std::time::Duration;
-
-/// Percentile (0–100) of a sample, nearest-rank; `None` when empty.
-pub fn percentile(sorted: &[Duration], p: f64) -> Option<Duration> {
+/// Percentile (0–100) of a sorted sample, nearest-rank; `None` when empty.
+pub fn percentile<T: Copy>(sorted: &[T], p: f64) -> Option<T> {
     if sorted.is_empty() {
         return None;
     }
@@ -52,6 +50,7 @@ pub fn median(mut v: Vec<f64>) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::time::Duration;
 
     #[test]
     fn wilson_matches_the_textbook_values() {
@@ -85,8 +84,14 @@ mod tests {
     fn percentile_nearest_rank() {
         let v: Vec<Duration> = (1..=100).map(Duration::from_millis).collect();
         assert_eq!(percentile(&v, 50.0), Some(Duration::from_millis(50)));
+        let ms: Vec<f64> = (1..=200).map(f64::from).collect();
+        assert_eq!(
+            percentile(&ms, 99.0),
+            Some(198.0),
+            "the same rank for any sorted sample"
+        );
         assert_eq!(percentile(&v, 95.0), Some(Duration::from_millis(95)));
         assert_eq!(percentile(&v, 100.0), Some(Duration::from_millis(100)));
-        assert_eq!(percentile(&[], 50.0), None);
+        assert_eq!(percentile::<Duration>(&[], 50.0), None);
     }
 }

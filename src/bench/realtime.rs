@@ -10,6 +10,7 @@ use super::Table;
 use crate::link::LinkSelector;
 use crate::run::{self, Hooks, RunConfig, Speed, StatusMode, Watch};
 use crate::sim::link_model::LinkModelKind;
+use crate::stats::percentile;
 
 /// The dashboard client connected during the run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -146,8 +147,8 @@ fn checkpoint_cost(run_dir: &std::path::Path) -> anyhow::Result<CheckpointCost> 
     ms.sort_by(f64::total_cmp);
     let bytes = std::fs::metadata(Checkpoint::<serde_json::Value>::path_in(run_dir))?.len();
     Ok(CheckpointCost {
-        p50_ms: ms[ms.len() / 2],
-        p99_ms: ms[(ms.len() * 99 / 100).min(ms.len() - 1)],
+        p50_ms: percentile(&ms, 50.0).unwrap_or(f64::NAN),
+        p99_ms: percentile(&ms, 99.0).unwrap_or(f64::NAN),
         bytes,
     })
 }
@@ -161,12 +162,8 @@ fn period_deviation_p99(csv: &std::path::Path, nominal_ms: f64) -> Option<f64> {
         .filter_map(|l| l.split(',').nth(11)?.parse::<f64>().ok())
         .map(|p| (p - nominal_ms).abs())
         .collect();
-    if devs.is_empty() {
-        return None;
-    }
     devs.sort_by(f64::total_cmp);
-    let i = ((devs.len() as f64 * 0.99).ceil() as usize).clamp(1, devs.len()) - 1;
-    Some(devs[i])
+    percentile(&devs, 99.0)
 }
 
 /// One event-stream client of the dashboard, on its own thread.

@@ -302,15 +302,7 @@ fn summarise(cell: usize, alpha: f64, gamma: f64, steps: u64, outcomes: &[Outcom
     let sd = mean
         .filter(|_| n > 1)
         .map(|m| (learned.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt());
-    let mut sorted = learned.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = (n > 0).then(|| {
-        if n % 2 == 1 {
-            sorted[n / 2]
-        } else {
-            (sorted[n / 2 - 1] + sorted[n / 2]) / 2.0
-        }
-    });
+    let median = (n > 0).then(|| crate::stats::median(learned.clone()));
     let thesis = outcomes
         .iter()
         .map(|o| o.step_learned.unwrap_or(steps) as f64)
