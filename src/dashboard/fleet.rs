@@ -74,32 +74,15 @@ pub enum FleetStartError {
     /// `fleet.json` could not be read.
     #[error(transparent)]
     File(#[from] FleetFileError),
-    /// The address cannot be bound (in use, or not this machine's).
-    #[error("fleet dashboard: cannot listen on {addr}")]
-    Listen {
-        /// The address asked for.
-        addr: SocketAddr,
-        /// The OS error.
-        #[source]
-        source: std::io::Error,
-    },
-    /// The bound socket refused non-blocking mode.
-    #[error("fleet dashboard: cannot make the socket non-blocking")]
-    NonBlocking(#[source] std::io::Error),
-    /// The bound socket has no address to report.
-    #[error("fleet dashboard: no local address")]
-    LocalAddr(#[source] std::io::Error),
-    /// A brick's follower thread could not be spawned.
-    #[error("fleet dashboard: cannot start a brick's follower")]
-    FollowerThread(#[source] std::io::Error),
-    /// The server's thread could not be spawned.
-    #[error("fleet dashboard: cannot start the server thread")]
-    ServerThread(#[source] std::io::Error),
+    /// Binding or a thread, as for a run's page.
+    #[error(transparent)]
+    Start(#[from] super::StartError),
 }
 
 impl FleetDashboard {
     /// Read `fleet.json`, bind, start a follower per brick and the server, and return at once.
     pub fn start(opts: FleetPageOptions) -> Result<FleetDashboard, FleetStartError> {
+        const PAGE: &str = "fleet dashboard";
         let file = FleetFile::read(&opts.dir)?;
         if !opts.addr.ip().is_loopback() {
             tracing::warn!(
@@ -107,15 +90,7 @@ impl FleetDashboard {
                 opts.addr
             );
         }
-        let listener =
-            std::net::TcpListener::bind(opts.addr).map_err(|source| FleetStartError::Listen {
-                addr: opts.addr,
-                source,
-            })?;
-        listener
-            .set_nonblocking(true)
-            .map_err(FleetStartError::NonBlocking)?;
-        let addr = listener.local_addr().map_err(FleetStartError::LocalAddr)?;
+        let (listener, addr) = super::bind_page(PAGE, opts.addr)?;
         let token = super::new_token();
         let stop = Arc::new(AtomicBool::new(false));
         let drain = Arc::new(AtomicBool::new(false));
@@ -128,24 +103,26 @@ impl FleetDashboard {
             let follower =
                 super::follow::RunFollower::new(opts.dir.join(&b.name), TableSource::Relearn);
             let (stop, drain) = (stop.clone(), drain.clone());
-            followers.push(
-                std::thread::Builder::new()
-                    .name("nxt-learn-follow".into())
-                    .spawn(move || {
-                        super::lower_priority();
-                        follower.run(&feed, &stop, &drain)
-                    })
-                    .map_err(FleetStartError::FollowerThread)?,
-            );
+            followers.push(super::spawn_page_thread(
+                PAGE,
+                "a brick's follower",
+                "nxt-learn-follow",
+                move || {
+                    super::lower_priority();
+                    follower.run(&feed, &stop, &drain)
+                },
+            )?);
         }
         let first: Arc<str> = Arc::from(FleetState::new(&file).frame().to_string());
         let (frames_tx, frames) = watch::channel(first);
         let frames_rx = frames.clone();
         let (shutdown_tx, shutdown_rx) = oneshot::channel();
         let page_token = token.clone();
-        let server = std::thread::Builder::new()
-            .name("nxt-learn-fleet-dashboard".into())
-            .spawn(move || {
+        let server = super::spawn_page_thread(
+            PAGE,
+            "the server thread",
+            "nxt-learn-fleet-dashboard",
+            move || {
                 super::lower_priority();
                 serve(
                     listener,
@@ -155,8 +132,8 @@ impl FleetDashboard {
                     (frames_tx, frames_rx),
                     shutdown_rx,
                 )
-            })
-            .map_err(FleetStartError::ServerThread)?;
+            },
+        )?;
         Ok(FleetDashboard {
             addr,
             token,

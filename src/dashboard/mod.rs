@@ -171,12 +171,15 @@ pub struct Options {
     pub table: TableSource,
 }
 
-/// Why a dashboard could not start. The message says what failed; the OS error is its source.
+/// Why a dashboard page (a run's or a fleet's) could not start. The message names the page
+/// and what failed; the OS error is its source.
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {
     /// The address cannot be bound (in use, or not this machine's).
-    #[error("dashboard: cannot listen on {addr}")]
+    #[error("{page}: cannot listen on {addr}")]
     Listen {
+        /// `dashboard` or `fleet dashboard`.
+        page: &'static str,
         /// The address asked for.
         addr: SocketAddr,
         /// The OS error.
@@ -184,17 +187,67 @@ pub enum StartError {
         source: std::io::Error,
     },
     /// The bound socket refused non-blocking mode.
-    #[error("dashboard: cannot make the socket non-blocking")]
-    NonBlocking(#[source] std::io::Error),
+    #[error("{page}: cannot make the socket non-blocking")]
+    NonBlocking {
+        /// `dashboard` or `fleet dashboard`.
+        page: &'static str,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
     /// The bound socket has no address to report.
-    #[error("dashboard: no local address")]
-    LocalAddr(#[source] std::io::Error),
-    /// The server's thread could not be spawned.
-    #[error("dashboard: cannot start the server thread")]
-    ServerThread(#[source] std::io::Error),
-    /// The run follower's thread could not be spawned.
-    #[error("dashboard: cannot start the run follower")]
-    FollowerThread(#[source] std::io::Error),
+    #[error("{page}: no local address")]
+    LocalAddr {
+        /// `dashboard` or `fleet dashboard`.
+        page: &'static str,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// One of the page's threads (its server, a follower) could not be spawned.
+    #[error("{page}: cannot start {what}")]
+    Thread {
+        /// `dashboard` or `fleet dashboard`.
+        page: &'static str,
+        /// Which thread: `the server thread`, `the run follower`, `a brick's follower`.
+        what: &'static str,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// Bind a page's address, non-blocking as its server wants it, and the address it got (the
+/// port, when 0 was asked). `page` names it in the error.
+fn bind_page(
+    page: &'static str,
+    addr: SocketAddr,
+) -> Result<(std::net::TcpListener, SocketAddr), StartError> {
+    let listener = std::net::TcpListener::bind(addr).map_err(|source| StartError::Listen {
+        page,
+        addr,
+        source,
+    })?;
+    listener
+        .set_nonblocking(true)
+        .map_err(|source| StartError::NonBlocking { page, source })?;
+    let bound = listener
+        .local_addr()
+        .map_err(|source| StartError::LocalAddr { page, source })?;
+    Ok((listener, bound))
+}
+
+/// A thread of a page, or the error naming it.
+fn spawn_page_thread<T: Send + 'static>(
+    page: &'static str,
+    what: &'static str,
+    name: &str,
+    f: impl FnOnce() -> T + Send + 'static,
+) -> Result<std::thread::JoinHandle<T>, StartError> {
+    std::thread::Builder::new()
+        .name(name.into())
+        .spawn(f)
+        .map_err(|source| StartError::Thread { page, what, source })
 }
 
 /// A running dashboard. Dropping it stops the server and the follower.
@@ -215,21 +268,14 @@ pub struct Dashboard {
 impl Dashboard {
     /// Bind, start the server and the follower on their own threads, and return at once.
     pub fn start(opts: Options) -> Result<Dashboard, StartError> {
+        const PAGE: &str = "dashboard";
         if !opts.addr.ip().is_loopback() {
             tracing::warn!(
                 "the dashboard listens on {}: anyone who can reach that address can watch this run (the controls still need the token in the URL)",
                 opts.addr
             );
         }
-        let listener =
-            std::net::TcpListener::bind(opts.addr).map_err(|source| StartError::Listen {
-                addr: opts.addr,
-                source,
-            })?;
-        listener
-            .set_nonblocking(true)
-            .map_err(StartError::NonBlocking)?;
-        let addr = listener.local_addr().map_err(StartError::LocalAddr)?;
+        let (listener, addr) = bind_page(PAGE, opts.addr)?;
         let token = new_token();
         let (tx, rx) = tokio::sync::mpsc::channel(FEED_CAPACITY);
         let feed = Feed { tx };
@@ -239,24 +285,24 @@ impl Dashboard {
             std::sync::Arc::from(state::DashState::new(server.has_controls()).frame());
         let (frames_tx, frames) = tokio::sync::watch::channel(first);
         let frames_rx = frames.clone();
-        let server_thread = std::thread::Builder::new()
-            .name("nxt-learn-dashboard".into())
-            .spawn(move || {
+        let server_thread = spawn_page_thread(
+            PAGE,
+            "the server thread",
+            "nxt-learn-dashboard",
+            move || {
                 lower_priority();
                 server.run(listener, rx, (frames_tx, frames_rx), shutdown_rx)
-            })
-            .map_err(StartError::ServerThread)?;
+            },
+        )?;
         let stop_follower = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let drain_follower = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let follower = follow::RunFollower::new(opts.run_dir, opts.table);
         let (stop, drain) = (stop_follower.clone(), drain_follower.clone());
-        let follower_thread = std::thread::Builder::new()
-            .name("nxt-learn-follow".into())
-            .spawn(move || {
+        let follower_thread =
+            spawn_page_thread(PAGE, "the run follower", "nxt-learn-follow", move || {
                 lower_priority();
                 follower.run(&feed, &stop, &drain)
-            })
-            .map_err(StartError::FollowerThread)?;
+            })?;
         Ok(Dashboard {
             addr,
             token,
