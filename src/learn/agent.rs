@@ -178,6 +178,9 @@ struct ModelState {
     episode: Vec<Vec<u64>>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     acting: Vec<usize>,
+    /// `greedy_every > 0`: the episodes begun, which say whose turn the next one is.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    episodes: u64,
     /// `history = 1`: what followed each step.
     #[serde(default, skip_serializing_if = "History::is_empty")]
     history: History,
@@ -192,6 +195,7 @@ impl ModelState {
             reward_top: 0.0,
             episode: Vec::new(),
             acting: Vec::new(),
+            episodes: 0,
             history: History::default(),
         }
     }
@@ -610,9 +614,18 @@ impl Agent {
         }
         if doubling && episode_over {
             let known = u64::from(self.params.known);
-            mb.acting = (0..self.n_states)
-                .map(|s| optimistic_action(mb, &self.visits[s], known, s))
-                .collect();
+            let every = u64::from(self.params.greedy_every);
+            let greedy_turn = every > 0 && {
+                mb.episodes += 1;
+                mb.episodes % every == 0
+            };
+            mb.acting = if greedy_turn {
+                policy.clone()
+            } else {
+                (0..self.n_states)
+                    .map(|s| optimistic_action(mb, &self.visits[s], known, s))
+                    .collect()
+            };
             mb.episode = vec![vec![0; self.n_actions]; self.n_states];
         } else if !doubling {
             mb.episode = Vec::new();
@@ -930,6 +943,10 @@ fn optimistic_action(mb: &ModelState, visits: &[u64], known: u64, s: usize) -> u
         Some(a) => a,
         None => model_based::greedy(&mb.optimistic[s], visits, false),
     }
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 /// True when `m` has `rows` rows of `cols` entries.
@@ -1266,6 +1283,52 @@ mod tests {
             straight.visits(),
             "the two replan rules act apart"
         );
+    }
+
+    #[test]
+    fn every_kth_episode_follows_the_learned_policy_and_resumes_exactly() {
+        // One state, three actions. A large bonus keeps optimism trying the weaker actions;
+        // every second episode follows the learned policy (action 1) instead.
+        let p = LearningParams {
+            greedy_every: 2,
+            ..model_based(10.0)
+        };
+        let run = |p: &LearningParams| {
+            let mut a = Agent::new(1, 3, p, 1);
+            let (mut greedy, mut optimistic, mut seen) = (0, 0, 0);
+            for _ in 0..300 {
+                let act = a.select_action(0);
+                a.learn(0, act, [0.2, 1.0, 0.5][act], 0);
+                let mb = a.mb.as_ref().unwrap();
+                if mb.episodes != seen {
+                    seen = mb.episodes;
+                    if seen % 2 == 0 {
+                        assert_eq!(mb.acting, a.policy(), "episode {seen}");
+                        greedy += 1;
+                    } else if mb.acting != a.policy() {
+                        optimistic += 1;
+                    }
+                }
+            }
+            (a, greedy, optimistic)
+        };
+        let (turns, greedy, optimistic) = run(&p);
+        assert!(greedy >= 2 && optimistic >= 2, "{greedy} {optimistic}");
+        let (plain, _, _) = run(&model_based(10.0));
+        assert_eq!(plain.mb.as_ref().unwrap().episodes, 0, "0 counts nothing");
+        assert!(
+            turns.visits()[0][1] > plain.visits()[0][1],
+            "{:?} {:?}",
+            turns.visits(),
+            plain.visits()
+        );
+        let text = serde_json::to_string(&plain).unwrap();
+        assert!(!text.contains("\"episodes\""), "{text}");
+        let resumed = resumes_bit_exactly(&LearningParams {
+            greedy_every: 3,
+            ..model_based(1.0)
+        });
+        assert!(resumed.mb.as_ref().unwrap().episodes > 0);
     }
 
     #[test]

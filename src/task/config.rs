@@ -97,6 +97,8 @@ struct RawLearning {
     explore: Explore,
     #[serde(default)]
     history: Option<Spanned<u32>>,
+    #[serde(default)]
+    greedy_every: Option<Spanned<u32>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -464,6 +466,7 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
             .history
             .as_ref()
             .map_or(DEFAULT_HISTORY, |h| *h.get_ref()),
+        greedy_every: raw.greedy_every.as_ref().map_or(0, |k| *k.get_ref()),
     };
     params.validate().map_err(|(field, msg)| {
         let span = match field {
@@ -477,6 +480,7 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
             "known" => raw.known.as_ref().map_or(0..0, |k| k.span()),
             "pessimism" => raw.pessimism.as_ref().map_or(0..0, |k| k.span()),
             "history" => raw.history.as_ref().map_or(0..0, |h| h.span()),
+            "greedy_every" => raw.greedy_every.as_ref().map_or(0..0, |k| k.span()),
             _ => raw.exploration.span(),
         };
         cx.err(span, format!("learning.{field} {msg}"))

@@ -558,7 +558,7 @@ impl Task {
             ("world", |t| t.world.clone()),
             ("states.sonar_cm", |t| format!("{:?}", t.states.sonar_cm)),
         ];
-        const AFTER_ACTIONS: [(&str, Show); 20] = [
+        const AFTER_ACTIONS: [(&str, Show); 21] = [
             ("reward.threshold_deg", |t| {
                 t.reward.threshold_deg.to_string()
             }),
@@ -581,6 +581,7 @@ impl Task {
             ("learning.bonus", |t| t.learning.bonus.to_string()),
             ("learning.known", |t| t.learning.known.to_string()),
             ("learning.pessimism", |t| t.learning.pessimism.to_string()),
+            ("learning.greedy_every", |t| t.learning.greedy_every.to_string()),
             ("learning.history", |t| t.learning.history.to_string()),
             ("learning.replan", |t| t.learning.replan.to_string()),
             ("learning.explore", |t| t.learning.explore.to_string()),

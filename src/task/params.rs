@@ -471,6 +471,12 @@ pub struct LearningParams {
         skip_serializing_if = "is_default_history"
     )]
     pub history: u32,
+    /// Model-based agent with `replan = "doubling"`: every k-th episode follows the learned
+    /// policy instead of the optimistic one, so the policy the run would keep is tried on the
+    /// robot while it learns, and what it meets there (a loop at a wall the states hide) is in
+    /// the counts that value it. 0, the default, never does and is not written out.
+    #[serde(default, skip_serializing_if = "is_zero_u32")]
+    pub greedy_every: u32,
 }
 
 fn is_zero_f64(x: &f64) -> bool {
@@ -494,6 +500,9 @@ pub const MAX_KNOWN: u32 = 1000;
 /// The longest history the model-based agent reads.
 pub const MAX_HISTORY: u32 = 1;
 
+/// The largest `greedy_every`: beyond it a greedy episode is too rare to matter.
+pub const MAX_GREEDY_EVERY: u32 = 1000;
+
 impl LearningParams {
     /// The thesis's wander-1 parameters (Table 3.4): α 0.02, γ 0.9, ε-greedy 30 %, f64.
     pub fn thesis() -> Self {
@@ -514,6 +523,7 @@ impl LearningParams {
             replan: Replan::Doubling,
             explore: Explore::Optimism,
             history: DEFAULT_HISTORY,
+            greedy_every: 0,
         }
     }
 
@@ -596,6 +606,15 @@ impl LearningParams {
                 format!("must be in [0, {MAX_HISTORY}], got {}", self.history),
             ));
         }
+        if self.greedy_every > MAX_GREEDY_EVERY {
+            return Err((
+                "greedy_every",
+                format!(
+                    "must be in [0, {MAX_GREEDY_EVERY}], got {}",
+                    self.greedy_every
+                ),
+            ));
+        }
         if self.agent != AgentKind::ModelBased {
             return Ok(());
         }
@@ -611,6 +630,12 @@ impl LearningParams {
         }
         if self.planning > 0 {
             return needs("plans on its whole model already: remove planning".to_string());
+        }
+        if self.greedy_every > 0 && self.replan != Replan::Doubling {
+            return Err((
+                "greedy_every",
+                "takes turns by episode: it needs replan = \"doubling\"".to_string(),
+            ));
         }
         Ok(())
     }

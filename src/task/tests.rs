@@ -215,6 +215,24 @@ fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
         )),
         "{e}"
     );
+    let text = mb("greedy_every = 1001\n");
+    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let line = line_of(&text, "greedy_every");
+    assert!(
+        e.starts_with(&format!(
+            "test.toml:{line}:16: learning.greedy_every must be in [0, 1000], got 1001"
+        )),
+        "{e}"
+    );
+    let text = mb("greedy_every = 3\nreplan = \"step\"\n");
+    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let line = line_of(&text, "greedy_every");
+    assert!(
+        e.starts_with(&format!(
+            "test.toml:{line}:16: learning.greedy_every takes turns by episode"
+        )),
+        "{e}"
+    );
     assert_eq!(Task::load("wander3").unwrap().learning().history, 1);
     assert_eq!(Task::load("wander2").unwrap().learning().history, 0);
     let text = mb("").replace("rule = \"q-learning\"", "rule = \"sarsa\"");
@@ -235,6 +253,10 @@ fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
     let changes = a.diff(&p).unwrap();
     assert_eq!(changes.len(), 1);
     assert_eq!(changes[0].to_string(), "learning.pessimism 0 → 0.5");
+    let g = Task::from_source(&src(&mb("greedy_every = 3\n"))).unwrap();
+    let changes = a.diff(&g).unwrap();
+    assert_eq!(changes.len(), 1);
+    assert_eq!(changes[0].to_string(), "learning.greedy_every 0 → 3");
     let h = Task::from_source(&src(&mb("history = 1\n"))).unwrap();
     let changes = a.diff(&h).unwrap();
     assert_eq!(changes.len(), 1);
