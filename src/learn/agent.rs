@@ -816,9 +816,12 @@ impl Agent {
             AgentKind::Thesis => self.mb = None,
             AgentKind::ModelBased => {}
         }
-        if params.history == 0 {
-            if let Some(mb) = &mut self.mb {
+        if let Some(mb) = &mut self.mb {
+            if params.history == 0 {
                 mb.history = History::default();
+            }
+            if params.greedy_every == 0 {
+                mb.episodes = 0;
             }
         }
         self.params = params.clone();
