@@ -292,11 +292,11 @@ fn greedy_reward(setup: Setup<'_>, policy: &[usize], dir: &Path) -> f64 {
 }
 
 /// The model-based agent on wander-3 in scenario C over the bluetooth model: how many of seeds
-/// 1-20 learn, in 5000 steps, a greedy policy earning at least 90 % of the task's reference
-/// policy (its best known, `[reference]` in wander3.toml). Issue 27 asks 95 % of the best
-/// known on every run, which is not met (docs/measurements.md has the rate over 50 seeds); this
-/// guards what `history = 1` gained. Measured 15 of 20 (with `history = 0`, the one-step
-/// values, about half the runs hold a policy that drives back and forth at a wall).
+/// 1-20 learn, in 5000 steps, a greedy policy earning at least 80 % of the task's reference
+/// policy (its best known, `[reference]` in wander3.toml, 0.995 per step). Issue 27 asks 95 %
+/// of the best known on every run, which is not met (docs/measurements.md has the rate over 50
+/// seeds); this guards what `history = 1` and `greedy_every = 5` gained. Measured 15 of 20. 80 %
+/// of 0.995 is, per step, the bar that 90 % of the earlier reference (0.880) was.
 #[test]
 fn regression_guard_model_based_wander3_earns_most_of_the_best_known_reward() {
     let task = "wander3";
@@ -325,10 +325,10 @@ fn regression_guard_model_based_wander3_earns_most_of_the_best_known_reward() {
             .collect();
         runs.into_iter().map(|r| r.join().unwrap()).collect()
     });
-    let near = fractions.iter().filter(|f| **f >= 0.90).count();
+    let near = fractions.iter().filter(|f| **f >= 0.80).count();
     assert!(
         near >= 15,
-        "wander-3 after 5000 steps: {near} of seeds 1-20 at >= 90 % of the reference's \
+        "wander-3 after 5000 steps: {near} of seeds 1-20 at >= 80 % of the reference's \
          {best:.3} per step; each {fractions:.3?}"
     );
 }
