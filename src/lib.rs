@@ -17,7 +17,7 @@ pub use nxt_common::configs;
 pub mod dashboard;
 pub mod fleet;
 pub use nxt_common::fmath;
-pub mod learn;
+pub use nxt_core::learn;
 pub mod link;
 pub mod model;
 pub mod pipeline;
@@ -28,7 +28,7 @@ pub mod run;
 pub mod sim;
 pub mod stats;
 pub mod sweep;
-pub mod task;
+pub use nxt_core::task;
 pub mod trace;
 
 /// The version recorded in outputs (`q.json`, trace headers).

@@ -1,6 +1,6 @@
-//! The layers the compiler holds: the pure crates (the leaf vocabulary and the virtual brick)
-//! depend on no I/O crate, directly or through another crate of this workspace. Clippy holds
-//! the rest of "pure" (their clippy.toml refuses a clock read or a sleep).
+//! The layers the compiler holds: the pure crates (the leaf vocabulary, the learning core and the
+//! virtual brick) depend on no I/O crate, directly or through another crate of this workspace.
+//! Clippy holds the rest of "pure" (their clippy.toml refuses a clock read or a sleep).
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -24,7 +24,12 @@ const IO_CRATES: &[&str] = &[
 ];
 
 /// The pure crates, by manifest directory under the workspace root.
-const PURE: &[&str] = &["crates/nxt-common", "crates/nxt-sim", "protocol"];
+const PURE: &[&str] = &[
+    "crates/nxt-common",
+    "crates/nxt-core",
+    "crates/nxt-sim",
+    "protocol",
+];
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -86,5 +91,37 @@ fn the_layer_check_sees_the_io_crates_of_the_library() {
             names.contains(io),
             "nxt-learn's manifest has no {io}: {names:?}"
         );
+    }
+}
+
+/// Clippy's half of "pure": each pure crate's own clippy.toml (clippy reads the nearest one
+/// only) refuses a clock read and a sleep. Removing a line from one fails here.
+#[test]
+fn every_pure_crate_refuses_a_clock_read_and_a_sleep() {
+    for pure in PURE.iter().filter(|p| p.starts_with("crates/")) {
+        let path = root().join(pure).join("clippy.toml");
+        let text = std::fs::read_to_string(&path)
+            .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+        let config: toml::Table = text
+            .parse()
+            .unwrap_or_else(|e| panic!("{} is not TOML: {e}", path.display()));
+        let refused: BTreeSet<&str> = config
+            .get("disallowed-methods")
+            .and_then(|m| m.as_array())
+            .into_iter()
+            .flatten()
+            .filter_map(|m| m.get("path").and_then(|p| p.as_str()))
+            .collect();
+        for method in [
+            "std::time::Instant::now",
+            "std::time::SystemTime::now",
+            "std::thread::sleep",
+        ] {
+            assert!(
+                refused.contains(method),
+                "{} does not refuse {method}: {refused:?}",
+                path.display()
+            );
+        }
     }
 }

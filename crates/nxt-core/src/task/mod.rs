@@ -5,7 +5,7 @@
 //! index to a pair of wheel powers, and the step's wheel rotation plus bumpers to a reward
 //! (thesis Table 4.3 / Fig 4.3). It also carries the learning parameters, the step time, the
 //! default simulated world and, for wander-1/2, the known optimal policies (Tables 3.3, 5.2).
-//! It does not talk to the brick (that is [`crate::brick`]) and does not learn
+//! It does not talk to the brick (that is nxt-learn's `brick`) and does not learn
 //! ([`crate::learn`]). State and action numbers in config files are 1-based as in the thesis;
 //! the API is 0-based.
 //!

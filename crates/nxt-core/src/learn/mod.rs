@@ -3,7 +3,7 @@
 //!
 //! Pure: state indices and rewards in, actions out, a seeded ChaCha8 RNG, no clock and no I/O.
 //! What a state or reward *means* is the task's business ([`crate::task`]); the 250 ms loop,
-//! checkpoint files and live tuning belong to [`crate::run`]. Key type: [`Agent`].
+//! checkpoint files and live tuning belong to nxt-learn's `run`. Key type: [`Agent`].
 
 mod agent;
 mod exact;

@@ -1,0 +1,16 @@
+//! The learning core of nxt-learn, without I/O: [`task`] says what a state, an action and a
+//! reward are (read from a config file), and [`learn`] holds the tabular agents that learn a
+//! task from state indices and rewards. Everything here is plain data and arithmetic on a
+//! seeded RNG: time is passed in, nothing sleeps or reads a clock, and the only file it reads
+//! is a task config asked for by name or path.
+//!
+//! It must not depend on a runtime, a terminal, a serial port, USB or a file watcher (no tokio,
+//! crossterm, serialport, rusb, notify, axum): `tests/layers.rs` holds that, and this crate's
+//! `clippy.toml` refuses a clock read or a sleep. The brick, the links and the real-time loop
+//! around it are in the nxt-learn crate, which re-exports these modules (`nxt_learn::task`).
+
+// The modules name them `crate::configs` and `crate::fmath`, as in the nxt-learn crate.
+use nxt_common::{configs, fmath};
+
+pub mod learn;
+pub mod task;
