@@ -26,18 +26,7 @@ use std::sync::{Arc, OnceLock};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-/// What the person asked for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Control {
-    /// Toggle pause (motors off while paused).
-    TogglePause,
-    /// Toggle exploit-only (no learning, greedy actions).
-    ToggleExploit,
-    /// Save and stop (the run counts as finished).
-    SaveAndStop,
-    /// Stop (saved too; resumable).
-    Stop,
-}
+pub use nxt_core::run::controls::Control;
 
 /// The sources of [`Control`]s for one run.
 pub struct Controls {

@@ -31,7 +31,7 @@ pub mod outputs;
 pub mod recorder;
 pub mod replay;
 mod resume_check;
-pub mod schedule;
+pub use nxt_core::run::schedule;
 mod session;
 pub mod shared;
 pub mod status;

@@ -1,8 +1,9 @@
 //! The learning core of nxt-learn, without I/O: [`task`] says what a state, an action and a
-//! reward are (read from a config file), and [`learn`] holds the tabular agents that learn a
-//! task from state indices and rewards. Everything here is plain data and arithmetic on a
-//! seeded RNG: time is passed in, nothing sleeps or reads a clock, and the only file it reads
-//! is a task config asked for by name or path.
+//! reward are (read from a config file), [`learn`] holds the tabular agents that learn a task
+//! from state indices and rewards, and [`run`] the run loop's pure parts (its vocabulary, the
+//! step schedule, the health checks). Everything here is plain data and arithmetic on a seeded
+//! RNG: time is passed in, nothing sleeps or reads a clock, and the only file it reads is a
+//! task config asked for by name or path.
 //!
 //! It must not depend on a runtime, a terminal, a serial port, USB or a file watcher (no tokio,
 //! crossterm, serialport, rusb, notify, axum): `tests/layers.rs` holds that, and this crate's
@@ -13,4 +14,5 @@
 use nxt_common::{configs, fmath};
 
 pub mod learn;
+pub mod run;
 pub mod task;

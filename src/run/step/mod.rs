@@ -622,7 +622,7 @@ impl StepMachine {
     }
 }
 
-pub mod health;
+pub use nxt_core::run::step::health;
 mod inputs;
 mod transitions;
 

@@ -25,7 +25,7 @@
 //!   boundary. The schedule then restarts from the moment the step closed (no burst of short
 //!   steps to catch up); otherwise the next boundary is exactly one period on.
 //! * No head start: every plan sends the sonar's LSWRITE inside the observation itself
-//!   ([`crate::brick::Brick::observe`]), so the observation is one piece.
+//!   (nxt-learn's `Brick::observe`), so the observation is one piece.
 //! * **Warnings** about overruns come at most once per [`WARN_EVERY`] steps (10 s real time),
 //!   the first one always.
 
