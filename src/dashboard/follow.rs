@@ -3,7 +3,7 @@
 //! into [`DashUpdate`]s.
 //!
 //! The Q-table is rebuilt here ([`Rebuild`]) the way `nxt-learn relearn`
-//! ([`crate::cmd::relearn::relearn`]) does it: the records go through the same walk,
+//! ([`crate::trace::relearn::relearn`]) does it: the records go through the same walk,
 //! [`crate::trace::Transitions`], into a fresh [`crate::learn::Agent`] with the recorded
 //! config, so the table is the run's. A resumed run continues the same agent from the next
 //! segment's header on; when the earlier segment went further than the resume point (the run
@@ -466,7 +466,7 @@ mod tests {
         let mut r = Rebuild::new(TableSource::Relearn);
         let updates = feed_file(&mut r, &path);
         let trace = crate::trace::read_trace(&path).unwrap();
-        let want = crate::cmd::relearn::relearn(&trace, None, None).unwrap();
+        let want = crate::trace::relearn::relearn(&trace, None, None).unwrap();
         let got = r.table();
         assert_eq!(got.q, want.agent.q());
         assert_eq!(got.visits, want.agent.visits());

@@ -109,6 +109,7 @@
 mod changes;
 mod history;
 mod reader;
+pub mod relearn;
 mod transitions;
 mod writer;
 
