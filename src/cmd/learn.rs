@@ -253,27 +253,81 @@ pub fn apply_output(cfg: &mut RunConfig, out: &OutputArgs) {
     cfg.controls = !out.no_keys;
 }
 
-/// With `--dashboard`: serve the run directory `dir` and wire the page's buttons into the
-/// loop's controls. The server lives as long as the returned handle.
+/// A run's `--dashboard`: the page, and what feeds it.
+pub struct RunDashboard {
+    /// The page; [`crate::dashboard::Dashboard::finish`] it once the run is over.
+    pub page: crate::dashboard::Dashboard,
+    /// A live page's subscriber, for the run's observers; `None` when the page follows files.
+    pub observer: Option<crate::dashboard::LiveObserver>,
+}
+
+impl RunDashboard {
+    /// The run's extra subscribers: the live page's, if any.
+    pub fn observers(&mut self) -> run::Observers<'static> {
+        self.observer
+            .take()
+            .map(|o| Box::new(o) as Box<dyn run::RunObserver>)
+            .into_iter()
+            .collect()
+    }
+}
+
+/// The page's buttons wired into the loop's controls.
+fn dashboard_controls(
+    cfg: &mut RunConfig,
+) -> std::sync::mpsc::Sender<crate::run::controls::Control> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    cfg.remote_controls = Some(std::sync::Arc::new(std::sync::Mutex::new(rx)));
+    tx
+}
+
+/// With `--dashboard`: serve the run live, fed by the run's own events, with the page's
+/// buttons wired into the loop's controls. The server lives as long as the returned page.
 pub fn start_dashboard(
     out: &OutputArgs,
     cfg: &mut RunConfig,
-    dir: PathBuf,
     table: crate::dashboard::TableSource,
-) -> anyhow::Result<Option<crate::dashboard::Dashboard>> {
+) -> anyhow::Result<Option<RunDashboard>> {
     let Some(addr) = out.dashboard else {
         return Ok(None);
     };
-    let (tx, rx) = std::sync::mpsc::channel();
-    cfg.remote_controls = Some(std::sync::Arc::new(std::sync::Mutex::new(rx)));
-    let d = crate::dashboard::Dashboard::start(crate::dashboard::Options {
+    let controls = Some(dashboard_controls(cfg));
+    let (page, observer) = crate::dashboard::Dashboard::live(crate::dashboard::LiveOptions {
+        addr,
+        controls,
+        table,
+        port: &cfg.port,
+        agent: cfg.agent,
+    })?;
+    eprintln!("dashboard: {}", page.url());
+    Ok(Some(RunDashboard {
+        page,
+        observer: Some(observer),
+    }))
+}
+
+/// With `--dashboard` on a replay: serve the run directory `dir` from its files (a replay
+/// runs one leg per recorded segment, and the files join them), with the buttons wired in.
+fn follow_dashboard(
+    out: &OutputArgs,
+    cfg: &mut RunConfig,
+    dir: PathBuf,
+) -> anyhow::Result<Option<RunDashboard>> {
+    let Some(addr) = out.dashboard else {
+        return Ok(None);
+    };
+    let controls = Some(dashboard_controls(cfg));
+    let page = crate::dashboard::Dashboard::start(crate::dashboard::Options {
         run_dir: dir,
         addr,
-        controls: Some(tx),
-        table,
+        controls,
+        table: Default::default(),
     })?;
-    eprintln!("dashboard: {}", d.url());
-    Ok(Some(d))
+    eprintln!("dashboard: {}", page.url());
+    Ok(Some(RunDashboard {
+        page,
+        observer: None,
+    }))
 }
 
 /// The run directory a new run will use, fixed now so the dashboard can follow it.
@@ -327,38 +381,41 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     check_task_and_config(&args)?;
     let mut cfg = run_config(&args);
     let json = args.out.json;
-    let dashboard = if args.out.dashboard.is_some() {
-        let dir = match &args.resume {
-            Some(d) => d.clone(),
-            None => new_run_dir(&mut cfg)?,
-        };
-        start_dashboard(&args.out, &mut cfg, dir, Default::default())?
+    if let Some(dir) = &args.resume {
+        if args.link.port.is_empty() {
+            // Before the page starts: it shows the port the run continues on.
+            cfg.port = run::checkpoint_port(dir)
+                .with_context(|| format!("cannot resume {}", dir.display()))?;
+        }
+    }
+    let replaying = args.resume.is_none() && matches!(cfg.port, LinkSelector::Replay { .. });
+    let mut dashboard = if replaying && args.out.dashboard.is_some() {
+        let dir = new_run_dir(&mut cfg)?;
+        follow_dashboard(&args.out, &mut cfg, dir)?
     } else {
-        None
+        start_dashboard(&args.out, &mut cfg, Default::default())?
     };
+    let observers = dashboard
+        .as_mut()
+        .map(RunDashboard::observers)
+        .unwrap_or_default();
     let result = match &args.resume {
-        Some(dir) => (|| {
-            if args.link.port.is_empty() {
-                cfg.port = run::checkpoint_port(dir)
-                    .with_context(|| format!("cannot resume {}", dir.display()))?;
-            }
-            run::resume(dir, cfg, Hooks::default())
-                .with_context(|| format!("cannot resume {}", dir.display()))
-        })(),
+        Some(dir) => run::resume_observed(dir, cfg, Hooks::default(), observers)
+            .with_context(|| format!("cannot resume {}", dir.display())),
         None => {
             let port = cfg.port.to_string();
             if let LinkSelector::Replay { file } = &cfg.port {
                 let file = file.clone();
                 replay(&args, cfg, &file).with_context(|| format!("replaying {port}"))
             } else {
-                run::learn(cfg, Hooks::default())
+                run::learn_observed(cfg, Hooks::default(), observers)
                     .with_context(|| format!("learning {} on {port}", cfg_task(&args)))
             }
         }
     };
     // The page shows how the run ended before the server goes.
     if let Some(d) = dashboard {
-        d.finish();
+        d.page.finish();
     }
     Ok(report_end(&result?, json))
 }

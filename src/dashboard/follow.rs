@@ -347,47 +347,24 @@ impl Rebuild {
     }
 
     fn started(&self, h: &TraceHeader, task: &Task, file: &str) -> DashUpdate {
-        let world = (h.link_kind == LinkKind::Sim)
-            .then(|| {
-                let name = h
-                    .link
-                    .strip_prefix("sim:")
-                    .filter(|w| !w.is_empty())
-                    .unwrap_or(task.default_world());
-                Arena::load(name)
-                    .map_err(|e| tracing::warn!("dashboard: no arena drawing: {e}"))
-                    .ok()
-            })
-            .flatten();
-        DashUpdate::Started(Box::new(RunInfo {
-            task: task.name().to_string(),
-            states: task.state_names(),
-            actions: task.action_names(),
-            config_text: h.config.clone(),
-            port: h.link.clone(),
-            link_kind: h.link_kind,
-            world,
-            exploit_run: matches!(self.source, TableSource::Fixed(_)),
-            segment: file.to_string(),
-            agent: self.agent_kind,
-        }))
+        DashUpdate::Started(Box::new(run_info(
+            task,
+            Segment {
+                config_text: &h.config,
+                port: &h.link,
+                link_kind: h.link_kind,
+                file,
+                agent: self.agent_kind,
+            },
+            &self.source,
+        )))
     }
 
     /// The table as it stands.
     pub fn table(&self) -> TableView {
         match (&self.source, &self.agent) {
-            (TableSource::Fixed(q), _) => TableView {
-                q: q.q.clone(),
-                visits: self.counted.clone(),
-                policy: q.policy.clone(),
-                updates: q.steps,
-            },
-            (TableSource::Relearn, Some(a)) => TableView {
-                q: a.q(),
-                visits: a.visits().to_vec(),
-                policy: a.policy().to_vec(),
-                updates: a.steps(),
-            },
+            (TableSource::Fixed(q), _) => TableView::fixed(q, &self.counted),
+            (TableSource::Relearn, Some(a)) => TableView::of_agent(a),
             (TableSource::Relearn, None) => TableView::default(),
         }
     }
@@ -407,6 +384,50 @@ impl Rebuild {
         }
         self.rebuilding = false;
         self.history = keep;
+    }
+}
+
+/// What a trace segment's header says besides its task: the file follower reads it from the
+/// header, the live observer from the run.
+pub(super) struct Segment<'a> {
+    /// The config text in force at the segment's start.
+    pub config_text: &'a str,
+    /// The `--port` as recorded.
+    pub port: &'a str,
+    /// Transport kind.
+    pub link_kind: LinkKind,
+    /// The segment's file name.
+    pub file: &'a str,
+    /// The learner the run was started with when not its config's.
+    pub agent: Option<crate::learn::AgentKind>,
+}
+
+/// What the page says a segment runs. One function for both sources, so a live page and a
+/// followed one start alike.
+pub(super) fn run_info(task: &Task, seg: Segment<'_>, source: &TableSource) -> RunInfo {
+    let world = (seg.link_kind == LinkKind::Sim)
+        .then(|| {
+            let name = seg
+                .port
+                .strip_prefix("sim:")
+                .filter(|w| !w.is_empty())
+                .unwrap_or(task.default_world());
+            Arena::load(name)
+                .map_err(|e| tracing::warn!("dashboard: no arena drawing: {e}"))
+                .ok()
+        })
+        .flatten();
+    RunInfo {
+        task: task.name().to_string(),
+        states: task.state_names(),
+        actions: task.action_names(),
+        config_text: seg.config_text.to_string(),
+        port: seg.port.to_string(),
+        link_kind: seg.link_kind,
+        world,
+        exploit_run: matches!(source, TableSource::Fixed(_)),
+        segment: seg.file.to_string(),
+        agent: seg.agent,
     }
 }
 

@@ -2,22 +2,25 @@
 //!
 //! Three parts, joined by a typed update stream ([`DashUpdate`]):
 //!
-//! * a **source** of updates. Today that is [`follow::RunFollower`], which tails a run
-//!   directory's `trace.jsonl` (and its `trace.resume-N.jsonl` segments) as the run loop writes
-//!   it and rebuilds the Q-table by feeding the recorded steps to the project's own
-//!   [`crate::learn::Agent`], the way `nxt-learn relearn` does. It needs nothing from the loop
-//!   but the files, so it works for running and finished runs alike. Any other source (an
-//!   in-process subscriber of the run loop's events) only has to push [`DashUpdate`]s into a
-//!   [`Feed`];
+//! * a **source** of updates. A run of this process feeds its page through
+//!   [`live::LiveObserver`], one of the run's subscribers ([`crate::run::RunObserver`]): the
+//!   table is the running agent's. A run directory of another process (or a finished run, or
+//!   a replay, which runs one leg per recorded segment) is followed from its files by
+//!   [`follow::RunFollower`], which tails `trace.jsonl` (and its `trace.resume-N.jsonl`
+//!   segments) and rebuilds the Q-table by feeding the recorded steps to the project's own
+//!   [`crate::learn::Agent`], the way `nxt-learn relearn` does. Both make the same updates of
+//!   the same run, but for the observation plan, which the trace records before the run's
+//!   first event;
 //! * the **aggregator** ([`state::DashState`]), which folds updates into what the page shows
 //!   and renders one JSON frame at most every [`FRAME_INTERVAL`];
 //! * the **server** ([`server`]): axum on its own thread with its own single-threaded tokio
 //!   runtime. It serves the page (built into the binary), the frames as Server-Sent Events and
 //!   the control buttons.
 //!
-//! Nothing here can slow the run loop: the loop does not know the dashboard exists (the
-//! follower reads files; the buttons reach the loop through a channel it polls at step
-//! boundaries, [`crate::run::RunConfig::remote_controls`]). Clients only ever see the newest
+//! Nothing here can slow the run loop: the live observer never waits for the page (an update
+//! it has no room for is dropped and counted), the follower only reads files, and the buttons
+//! reach the loop through a channel it polls at step boundaries
+//! ([`crate::run::RunConfig::remote_controls`]). Clients only ever see the newest
 //! frame (a `tokio::sync::watch`), so a slow client skips frames and a client that stops
 //! reading costs one idle connection, never a growing queue.
 //!
@@ -28,13 +31,17 @@
 
 pub mod fleet;
 pub mod follow;
+pub mod live;
 pub mod server;
 pub mod state;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::mpsc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
 use std::time::Duration;
+
+pub use live::LiveObserver;
 
 use crate::link::LinkKind;
 use crate::run::controls::Control;
@@ -124,6 +131,28 @@ pub struct TableView {
     pub policy: Vec<usize>,
     /// Updates applied so far.
     pub updates: u64,
+}
+
+impl TableView {
+    /// A learning agent's tables.
+    pub fn of_agent(a: &crate::learn::Agent) -> Self {
+        TableView {
+            q: a.q(),
+            visits: a.visits().to_vec(),
+            policy: a.policy().to_vec(),
+            updates: a.steps(),
+        }
+    }
+
+    /// A fixed policy's table with the visits counted while following it.
+    pub fn fixed(q: &QFile, visits: &[Vec<u64>]) -> Self {
+        TableView {
+            q: q.q.clone(),
+            visits: visits.to_vec(),
+            policy: q.policy.clone(),
+            updates: q.steps,
+        }
+    }
 }
 
 /// Where updates go: a bounded channel into the aggregator.
@@ -258,31 +287,75 @@ pub struct Dashboard {
     /// The run's token, needed by every data and control request.
     pub token: String,
     shutdown: Option<tokio::sync::oneshot::Sender<()>>,
-    stop_follower: std::sync::Arc<std::sync::atomic::AtomicBool>,
-    drain_follower: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    stop_follower: Arc<AtomicBool>,
+    drain_follower: Arc<AtomicBool>,
     /// Held to be read: `shutdown` would otherwise take the last frame away unseen.
-    frames: tokio::sync::watch::Receiver<std::sync::Arc<str>>,
-    threads: Vec<std::thread::JoinHandle<()>>,
+    frames: tokio::sync::watch::Receiver<Arc<str>>,
+    server: Option<std::thread::JoinHandle<()>>,
+    /// The file follower; a live page has none (its [`LiveObserver`] runs in the run).
+    follower: Option<std::thread::JoinHandle<()>>,
 }
 
+/// What a live page serves: the run it is handed as a [`LiveObserver`].
+#[derive(Debug)]
+pub struct LiveOptions<'a> {
+    /// Where to listen.
+    pub addr: SocketAddr,
+    /// The running loop's control queue.
+    pub controls: Option<mpsc::Sender<Control>>,
+    /// Where the table comes from.
+    pub table: TableSource,
+    /// The run's `--port`, as its trace header says it.
+    pub port: &'a crate::link::LinkSelector,
+    /// The learner the run was started with when not its config's (`--agent`).
+    pub agent: Option<crate::learn::AgentKind>,
+}
+
+const PAGE: &str = "dashboard";
+
 impl Dashboard {
-    /// Bind, start the server and the follower on their own threads, and return at once.
+    /// Follow the run directory's files: bind, start the server and the follower on their own
+    /// threads, and return at once. For a run of another process, or one that is over.
     pub fn start(opts: Options) -> Result<Dashboard, StartError> {
-        const PAGE: &str = "dashboard";
-        if !opts.addr.ip().is_loopback() {
+        let (mut d, feed) = Self::serve(opts.addr, opts.controls)?;
+        let follower = follow::RunFollower::new(opts.run_dir, opts.table);
+        let (stop, drain) = (d.stop_follower.clone(), d.drain_follower.clone());
+        d.follower = Some(spawn_page_thread(
+            PAGE,
+            "the run follower",
+            "nxt-learn-follow",
+            move || {
+                lower_priority();
+                follower.run(&feed, &stop, &drain)
+            },
+        )?);
+        Ok(d)
+    }
+
+    /// Serve a run of this process: add the returned observer to the run's subscribers
+    /// ([`crate::run::learn_observed`]), and the page shows what it sees.
+    pub fn live(opts: LiveOptions<'_>) -> Result<(Dashboard, LiveObserver), StartError> {
+        let (d, feed) = Self::serve(opts.addr, opts.controls)?;
+        let observer = LiveObserver::new(feed, opts.table, opts.port, opts.agent);
+        Ok((d, observer))
+    }
+
+    /// Bind and start the server (and the aggregator), and the feed into it.
+    fn serve(
+        addr: SocketAddr,
+        controls: Option<mpsc::Sender<Control>>,
+    ) -> Result<(Dashboard, Feed), StartError> {
+        if !addr.ip().is_loopback() {
             tracing::warn!(
-                "the dashboard listens on {}: anyone who can reach that address can watch this run (the controls still need the token in the URL)",
-                opts.addr
+                "the dashboard listens on {addr}: anyone who can reach that address can watch this run (the controls still need the token in the URL)"
             );
         }
-        let (listener, addr) = bind_page(PAGE, opts.addr)?;
+        let (listener, addr) = bind_page(PAGE, addr)?;
         let token = new_token();
         let (tx, rx) = tokio::sync::mpsc::channel(FEED_CAPACITY);
-        let feed = Feed { tx };
         let (shutdown_tx, shutdown_rx) = tokio::sync::oneshot::channel();
-        let server = server::Server::new(token.clone(), opts.controls);
-        let first: std::sync::Arc<str> =
-            std::sync::Arc::from(state::DashState::new(server.has_controls()).frame());
+        let server = server::Server::new(token.clone(), controls);
+        let first: Arc<str> = Arc::from(state::DashState::new(server.has_controls()).frame());
         let (frames_tx, frames) = tokio::sync::watch::channel(first);
         let frames_rx = frames.clone();
         let server_thread = spawn_page_thread(
@@ -294,24 +367,17 @@ impl Dashboard {
                 server.run(listener, rx, (frames_tx, frames_rx), shutdown_rx)
             },
         )?;
-        let stop_follower = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let drain_follower = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let follower = follow::RunFollower::new(opts.run_dir, opts.table);
-        let (stop, drain) = (stop_follower.clone(), drain_follower.clone());
-        let follower_thread =
-            spawn_page_thread(PAGE, "the run follower", "nxt-learn-follow", move || {
-                lower_priority();
-                follower.run(&feed, &stop, &drain)
-            })?;
-        Ok(Dashboard {
+        let d = Dashboard {
             addr,
             token,
             shutdown: Some(shutdown_tx),
-            stop_follower,
-            drain_follower,
+            stop_follower: Arc::new(AtomicBool::new(false)),
+            drain_follower: Arc::new(AtomicBool::new(false)),
             frames,
-            threads: vec![server_thread, follower_thread],
-        })
+            server: Some(server_thread),
+            follower: None,
+        };
+        Ok((d, Feed { tx }))
     }
 
     /// The page's address with the token, as printed on start.
@@ -320,19 +386,18 @@ impl Dashboard {
     }
 
     /// The frame the page shows now (JSON).
-    pub fn frame(&self) -> std::sync::Arc<str> {
+    pub fn frame(&self) -> Arc<str> {
         self.frames.borrow().clone()
     }
 
-    /// The run is over: read the rest of its trace (its stop event), publish the last frame
-    /// (`"ended": true`: the page shows how the run ended and disables its buttons), give the
-    /// browsers a moment to receive it, then stop. Returns that frame. Dropping the dashboard
-    /// instead stops it at once, wherever the follower was.
-    pub fn finish(mut self) -> std::sync::Arc<str> {
-        self.drain_follower
-            .store(true, std::sync::atomic::Ordering::SeqCst);
-        // The follower is the second thread; it ends once it has read every segment.
-        if let Some(t) = self.threads.pop() {
+    /// The run is over: let the source say so (a follower reads the rest of the trace, its
+    /// stop event; a live page's observer says it when the run drops it), wait for the last
+    /// frame (`"ended": true`: the page shows how the run ended and disables its buttons),
+    /// give the browsers a moment to receive it, then stop. Returns that frame. Dropping the
+    /// dashboard instead stops it at once, wherever the source was.
+    pub fn finish(mut self) -> Arc<str> {
+        self.drain_follower.store(true, Ordering::SeqCst);
+        if let Some(t) = self.follower.take() {
             let _ = t.join();
         }
         let deadline = std::time::Instant::now() + FINISH_WAIT;
@@ -346,7 +411,7 @@ impl Dashboard {
 
     /// Block until the server ends (it runs until the process is stopped).
     pub fn wait(mut self) {
-        if let Some(t) = self.threads.drain(..1).next() {
+        if let Some(t) = self.server.take() {
             let _ = t.join();
         }
     }
@@ -354,12 +419,11 @@ impl Dashboard {
 
 impl Drop for Dashboard {
     fn drop(&mut self) {
-        self.stop_follower
-            .store(true, std::sync::atomic::Ordering::SeqCst);
+        self.stop_follower.store(true, Ordering::SeqCst);
         if let Some(s) = self.shutdown.take() {
             let _ = s.send(());
         }
-        for t in self.threads.drain(..) {
+        for t in self.follower.take().into_iter().chain(self.server.take()) {
             let _ = t.join();
         }
     }

@@ -255,39 +255,6 @@ impl RunObserver for Recorder {
                 text,
                 ..
             } => self.config_applied(*step, *version, changes, text),
-            RunEvent::ConfigRejected { step, why, .. } => {
-                self.event(*step, TraceEvent::ConfigRejected, why);
-            }
-            RunEvent::Paused { step } => self.event(*step, TraceEvent::Pause, ""),
-            RunEvent::Resumed { step } => self.event(*step, TraceEvent::Resume, ""),
-            RunEvent::Exploit { step, on } => {
-                let kind = if *on {
-                    TraceEvent::ExploitOn
-                } else {
-                    TraceEvent::ExploitOff
-                };
-                self.event(*step, kind, "");
-            }
-            RunEvent::Reconnected { step, detail } => {
-                self.event(*step, TraceEvent::Reconnect, detail)
-            }
-            RunEvent::Battery {
-                step,
-                mv,
-                low,
-                under_floor,
-                stop,
-                ..
-            } => {
-                let note = match (*stop, *under_floor, *low) {
-                    (true, _, _) => " (under the floor: stopping)",
-                    (false, true, _) => " (under the floor)",
-                    (false, false, true) => " (low)",
-                    _ => "",
-                };
-                self.event(*step, TraceEvent::Battery, &format!("{mv} mV{note}"));
-            }
-            RunEvent::Stuck { step, detail } => self.event(*step, TraceEvent::Stuck, detail),
             RunEvent::CheckpointDue { step } => {
                 if self.checkpoint_due(*step) {
                     if let Err(e) = self.checkpoint(run, false) {
@@ -296,11 +263,62 @@ impl RunObserver for Recorder {
                     self.last_checkpoint = (*step, Instant::now());
                 }
             }
-            RunEvent::Exit { step, detail, .. } => self.event(*step, TraceEvent::Stop, detail),
-            RunEvent::Overrun { .. } | RunEvent::Boundary { .. } | RunEvent::Summary(_) => {}
+            other => {
+                if let Some((step, kind, detail)) = trace_event(other) {
+                    self.event(step, kind, &detail);
+                }
+            }
         }
         Ok(())
     }
+}
+
+/// The trace event a run event is recorded as, with its step and detail; `None` for the
+/// events recorded otherwise (steps, policies, config changes, checkpoints) or not at all.
+/// The live dashboard lists the same events from it.
+pub fn trace_event(ev: &RunEvent) -> Option<(u64, TraceEvent, String)> {
+    let (step, kind, detail) = match ev {
+        RunEvent::ConfigRejected { step, why, .. } => {
+            (*step, TraceEvent::ConfigRejected, why.clone())
+        }
+        RunEvent::Paused { step } => (*step, TraceEvent::Pause, String::new()),
+        RunEvent::Resumed { step } => (*step, TraceEvent::Resume, String::new()),
+        RunEvent::Exploit { step, on } => {
+            let kind = if *on {
+                TraceEvent::ExploitOn
+            } else {
+                TraceEvent::ExploitOff
+            };
+            (*step, kind, String::new())
+        }
+        RunEvent::Reconnected { step, detail } => (*step, TraceEvent::Reconnect, detail.clone()),
+        RunEvent::Battery {
+            step,
+            mv,
+            low,
+            under_floor,
+            stop,
+            ..
+        } => {
+            let note = match (*stop, *under_floor, *low) {
+                (true, _, _) => " (under the floor: stopping)",
+                (false, true, _) => " (under the floor)",
+                (false, false, true) => " (low)",
+                _ => "",
+            };
+            (*step, TraceEvent::Battery, format!("{mv} mV{note}"))
+        }
+        RunEvent::Stuck { step, detail } => (*step, TraceEvent::Stuck, detail.clone()),
+        RunEvent::Exit { step, detail, .. } => (*step, TraceEvent::Stop, detail.clone()),
+        RunEvent::Step(_)
+        | RunEvent::Policy { .. }
+        | RunEvent::ConfigApplied { .. }
+        | RunEvent::CheckpointDue { .. }
+        | RunEvent::Overrun { .. }
+        | RunEvent::Boundary { .. }
+        | RunEvent::Summary(_) => return None,
+    };
+    Some((step, kind, detail))
 }
 
 /// The agent's tables and what they mean, as `q.json` holds them.
