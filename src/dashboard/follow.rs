@@ -564,3 +564,36 @@ mod tests {
         assert_eq!(got, vec![0, 40, 200]);
     }
 }
+
+/// The frames' JSON, pinned: the page's scripts read these keys and numbers.
+#[cfg(test)]
+mod frame_tests {
+    use super::*;
+    use crate::dashboard::state::DashState;
+
+    /// The frame of the wander1 fixture, followed to its end with the buttons on. The file
+    /// it is compared with was written by the frame code the page was built against.
+    fn wander1_frame() -> serde_json::Value {
+        let path =
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/wander1/trace.jsonl");
+        let text = std::fs::read_to_string(path).unwrap();
+        let mut r = Rebuild::new(TableSource::Relearn);
+        let mut st = DashState::new(true);
+        for (i, l) in text.lines().enumerate() {
+            for u in r.line(l, "trace.jsonl", i + 1) {
+                st.apply(u);
+            }
+        }
+        st.apply(DashUpdate::Notice("a notice".into()));
+        st.apply(DashUpdate::Ended);
+        serde_json::from_str(&st.frame()).unwrap()
+    }
+
+    #[test]
+    fn a_dashboard_frame_keeps_its_json() {
+        let got = wander1_frame();
+        let want: serde_json::Value =
+            serde_json::from_str(include_str!("testdata/wander1.frame.json")).unwrap();
+        assert_eq!(got, want);
+    }
+}
