@@ -26,13 +26,13 @@ use axum::http::{HeaderMap, StatusCode, Uri};
 use axum::response::Response;
 use axum::routing::get;
 use axum::Router;
-use serde_json::{json, Value};
+use serde::Serialize;
 use tokio::sync::{mpsc as tmpsc, oneshot, watch};
 
 use super::server::{
     asset, fold_and_publish, frame_events, frame_response, refuse, take_client_slot, token_matches,
 };
-use super::state::DashState;
+use super::state::{DashState, Frame};
 use super::{DashUpdate, Feed, TableSource, FEED_CAPACITY, FRAME_INTERVAL};
 use crate::fleet::{FleetFile, FleetFileError, Share};
 use crate::learn::Agent;
@@ -113,7 +113,7 @@ impl FleetDashboard {
                 },
             )?);
         }
-        let first: Arc<str> = Arc::from(FleetState::new(&file).frame().to_string());
+        let first: Arc<str> = Arc::from(FleetState::new(&file).frame());
         let (frames_tx, frames) = watch::channel(first);
         let frames_rx = frames.clone();
         let (shutdown_tx, shutdown_rx) = oneshot::channel();
@@ -301,20 +301,49 @@ impl SharedTable {
         }
     }
 
-    fn to_json(&self) -> Value {
-        match &self.agent {
-            Some(a) => json!({
-                "q": a.q(),
-                "visits": a.visits(),
-                "policy": a.policy(),
-                "updates": a.steps(),
-                "notice": self.notice,
-            }),
-            None => {
-                json!({ "q": [], "visits": [], "policy": [], "updates": 0, "notice": self.notice })
-            }
+    fn view(&self) -> SharedView<'_> {
+        let (q, visits, policy, updates) = match &self.agent {
+            Some(a) => (a.q(), a.visits(), a.policy(), a.steps()),
+            None => (Vec::new(), &[][..], &[][..], 0),
+        };
+        SharedView {
+            q,
+            visits,
+            policy,
+            updates,
+            notice: self.notice.as_deref(),
         }
     }
+}
+
+/// The shared table as the fleet page shows it.
+#[derive(Debug, Serialize)]
+struct SharedView<'a> {
+    q: Vec<Vec<f64>>,
+    visits: &'a [Vec<u64>],
+    policy: &'a [usize],
+    updates: u64,
+    notice: Option<&'a str>,
+}
+
+/// One brick on the fleet page: its name in the fleet and its run's view.
+#[derive(Debug, Serialize)]
+struct BrickView<'a> {
+    name: &'a str,
+    port: &'a str,
+    seed: u64,
+    view: Frame<'a>,
+}
+
+/// The fleet page's frame, as its scripts read it.
+#[derive(Debug, Serialize)]
+struct FleetFrame<'a> {
+    fleet: bool,
+    task: &'a str,
+    share: Share,
+    bricks: Vec<BrickView<'a>>,
+    shared: Option<SharedView<'a>>,
+    ended: bool,
 }
 
 /// Every brick's view and, shared, the one table.
@@ -350,35 +379,34 @@ impl FleetState {
         b.apply(u);
     }
 
-    fn frame(&self) -> Value {
-        let shared = self.shared.is_some();
-        let bricks: Vec<Value> = self
+    fn view(&self) -> FleetFrame<'_> {
+        // A brick's own rebuild knows only its steps: a shared table is shown once, below.
+        let own_tables = self.shared.is_none();
+        let bricks = self
             .file
             .bricks
             .iter()
             .zip(&self.bricks)
-            .map(|(b, st)| {
-                let mut f = st.frame_value();
-                if shared {
-                    // The brick's own rebuild knows only its steps: the shared table is
-                    // shown once, below.
-                    if let Some(o) = f.as_object_mut() {
-                        for k in ["q", "visits", "policy", "updates"] {
-                            o.remove(k);
-                        }
-                    }
-                }
-                json!({ "name": b.name, "port": b.port, "seed": b.seed, "view": f })
+            .map(|(b, st)| BrickView {
+                name: &b.name,
+                port: &b.port,
+                seed: b.seed,
+                view: st.view(own_tables),
             })
             .collect();
-        json!({
-            "fleet": true,
-            "task": self.file.task,
-            "share": self.file.share,
-            "bricks": bricks,
-            "shared": self.shared.as_ref().map(SharedTable::to_json),
-            "ended": self.ended.iter().all(|e| *e),
-        })
+        FleetFrame {
+            fleet: true,
+            task: &self.file.task,
+            share: self.file.share,
+            bricks,
+            shared: self.shared.as_ref().map(SharedTable::view),
+            ended: self.ended.iter().all(|e| *e),
+        }
+    }
+
+    /// The frame as JSON text (plain data: serialising it cannot fail).
+    fn frame(&self) -> String {
+        serde_json::to_string(&self.view()).unwrap_or_default()
     }
 }
 
@@ -460,7 +488,7 @@ async fn aggregate(
         updates,
         st,
         |st, (i, u)| st.apply(i, u),
-        |st| Arc::from(st.frame().to_string()),
+        |st| Arc::from(st.frame()),
         frames,
     )
     .await;

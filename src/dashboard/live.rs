@@ -187,7 +187,7 @@ mod tests {
             }
         }
         st.apply(DashUpdate::Ended);
-        st.frame_value()
+        serde_json::from_str(&st.frame()).unwrap()
     }
 
     /// A simulated run with exploit-only switched on and off, watched live, shows the frame
@@ -221,7 +221,7 @@ mod tests {
         while let Ok(u) = updates.try_recv() {
             live.apply(u);
         }
-        let live = live.frame_value();
+        let live: Value = serde_json::from_str(&live.frame()).unwrap();
         let mut files = followed(tmp.path());
         // The observation plan is written into the trace by the driver before the run's
         // first event: no subscriber sees it.

@@ -120,8 +120,8 @@ pub struct StepUpdate {
     pub learned_as: Option<(usize, usize, f64, usize)>,
 }
 
-/// The Q-table as the page shows it.
-#[derive(Debug, Clone, Default)]
+/// The Q-table as the page shows it (its fields are frame keys).
+#[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct TableView {
     /// Q values, `[state][action]`.
     pub q: Vec<Vec<f64>>,

@@ -6,10 +6,11 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use serde::Serialize;
-use serde_json::{json, Value};
+use serde_json::Value;
 
 use super::{DashUpdate, RunInfo, TableView};
 use crate::run::schedule::Schedule;
+use crate::sim::world::Arena;
 use crate::trace::{StepRecord, TraceEvent};
 
 /// Poses kept for the path drawn behind the robot.
@@ -48,16 +49,123 @@ impl Hist {
     }
 
     /// `[bin start ms…]`, `[count…]` over the bins from the first to the last non-empty one.
-    fn to_json(&self) -> Value {
+    fn view(&self) -> HistView<'_> {
         let first = self.counts.iter().position(|&c| c > 0);
         let last = self.counts.iter().rposition(|&c| c > 0);
         let (Some(a), Some(b)) = (first, last) else {
-            return json!({ "x": [], "y": [], "n": 0 });
+            return HistView::default();
         };
         let (a, b) = (a.saturating_sub(1), (b + 1).min(self.counts.len() - 1));
-        let x: Vec<f64> = (a..=b).map(|i| i as f64 * self.width_ms).collect();
-        json!({ "x": x, "y": &self.counts[a..=b], "n": self.total(), "width_ms": self.width_ms })
+        HistView {
+            x: (a..=b).map(|i| i as f64 * self.width_ms).collect(),
+            y: &self.counts[a..=b],
+            n: self.total(),
+            width_ms: Some(self.width_ms),
+        }
     }
+}
+
+/// A histogram as the page draws it; an empty one has no bin width.
+#[derive(Debug, Default, Serialize)]
+struct HistView<'a> {
+    x: Vec<f64>,
+    y: &'a [u64],
+    n: u64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    width_ms: Option<f64>,
+}
+
+/// A config version as the page lists it.
+#[derive(Debug, Clone, Serialize)]
+struct ConfigEntry {
+    version: u32,
+    step: u64,
+    changes: Vec<String>,
+}
+
+/// A rejected config edit.
+#[derive(Debug, Clone, Serialize)]
+struct Rejected {
+    step: u64,
+    detail: String,
+}
+
+/// An event as the page lists it.
+#[derive(Debug, Clone, Serialize)]
+struct EventEntry {
+    step: u64,
+    event: TraceEvent,
+    detail: String,
+}
+
+/// The arena the page draws.
+#[derive(Debug, Serialize)]
+struct WorldView<'a> {
+    name: &'a str,
+    boundary: &'a [[f64; 2]],
+    obstacles: Vec<&'a [[f64; 2]]>,
+    walls: Vec<&'a [[f64; 2]]>,
+}
+
+impl<'a> From<&'a Arena> for WorldView<'a> {
+    fn from(w: &'a Arena) -> Self {
+        WorldView {
+            name: &w.name,
+            boundary: &w.boundary,
+            obstacles: w.obstacles.iter().map(|o| &o.points[..]).collect(),
+            walls: w.walls.iter().map(|o| &o.points[..]).collect(),
+        }
+    }
+}
+
+/// The moving average of the reward, thinned.
+#[derive(Debug, Serialize)]
+struct CurveView {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    window: usize,
+}
+
+/// The step timing histograms.
+#[derive(Debug, Serialize)]
+struct Hists<'a> {
+    period: HistView<'a>,
+    observe: HistView<'a>,
+    sense_to_act: HistView<'a>,
+}
+
+/// One frame: the page's whole view, as the page's scripts read it.
+#[derive(Debug, Serialize)]
+pub struct Frame<'a> {
+    started: bool,
+    controls: bool,
+    task: Option<&'a str>,
+    port: Option<&'a str>,
+    link_kind: Option<crate::link::LinkKind>,
+    segment: Option<&'a str>,
+    exploit_run: bool,
+    states: Option<&'a [String]>,
+    actions: Option<&'a [String]>,
+    world: Option<WorldView<'a>>,
+    steps: u64,
+    steps_seen: u64,
+    last: Option<LastStep>,
+    path: &'a VecDeque<[f64; 2]>,
+    /// Left out of a fleet's brick views when the bricks share one table.
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    table: Option<&'a TableView>,
+    reward_avg: CurveView,
+    hist: Hists<'a>,
+    overruns: u64,
+    configs: &'a [ConfigEntry],
+    config_text: &'a str,
+    rejected: &'a [Rejected],
+    events: &'a VecDeque<EventEntry>,
+    notices: Vec<&'a String>,
+    ended: bool,
+    paused: bool,
+    exploit: bool,
+    stopped: Option<&'a str>,
 }
 
 /// Everything the page shows.
@@ -75,12 +183,12 @@ pub struct DashState {
     period: Hist,
     observe: Hist,
     sense_to_act: Hist,
-    configs: Vec<Value>,
+    configs: Vec<ConfigEntry>,
     config_text: String,
     /// The task `config_text` describes: maps the step's end sensors to the state they mean.
     task: Option<crate::task::Task>,
-    rejected: Vec<Value>,
-    events: VecDeque<Value>,
+    rejected: Vec<Rejected>,
+    events: VecDeque<EventEntry>,
     notices: VecDeque<String>,
     waiting: Option<String>,
     ended: bool,
@@ -128,8 +236,11 @@ impl DashState {
         match u {
             DashUpdate::Started(info) => {
                 if self.configs.is_empty() {
-                    self.configs
-                        .push(json!({ "version": 1, "step": 0, "changes": [] }));
+                    self.configs.push(ConfigEntry {
+                        version: 1,
+                        step: 0,
+                        changes: Vec::new(),
+                    });
                 }
                 self.set_config(info.config_text.clone());
                 // A resumption starts unpaused, learning, from the start pose.
@@ -181,11 +292,11 @@ impl DashState {
             }
             DashUpdate::Config(c) => {
                 self.set_config(c.text.clone());
-                self.configs.push(json!({
-                    "version": c.version,
-                    "step": c.step,
-                    "changes": c.changes,
-                }));
+                self.configs.push(ConfigEntry {
+                    version: c.version,
+                    step: c.step,
+                    changes: c.changes,
+                });
             }
             DashUpdate::Event(e) => {
                 match e.kind {
@@ -194,20 +305,20 @@ impl DashState {
                     TraceEvent::ExploitOn => self.exploit = true,
                     TraceEvent::ExploitOff => self.exploit = false,
                     TraceEvent::Stop => self.stopped = Some(e.detail.clone()),
-                    TraceEvent::ConfigRejected => self.rejected.push(json!({
-                        "step": e.step,
-                        "detail": e.detail,
-                    })),
+                    TraceEvent::ConfigRejected => self.rejected.push(Rejected {
+                        step: e.step,
+                        detail: e.detail.clone(),
+                    }),
                     _ => {}
                 }
                 if self.events.len() == EVENTS_LEN {
                     self.events.pop_front();
                 }
-                self.events.push_back(json!({
-                    "step": e.step,
-                    "event": e.kind,
-                    "detail": e.detail,
-                }));
+                self.events.push_back(EventEntry {
+                    step: e.step,
+                    event: e.kind,
+                    detail: e.detail,
+                });
             }
             DashUpdate::Waiting(n) => self.waiting = Some(n),
             DashUpdate::Ended => self.ended = true,
@@ -243,65 +354,55 @@ impl DashState {
 
     /// The page's view, as JSON text.
     pub fn frame(&self) -> String {
-        self.frame_value().to_string()
+        // A frame is plain data (strings, numbers, arrays): serialising it cannot fail.
+        serde_json::to_string(&self.view(true)).unwrap_or_default()
     }
 
-    /// The page's view.
-    pub fn frame_value(&self) -> Value {
+    /// The page's view; `with_table: false` leaves out the Q-table (a fleet that shares one
+    /// shows it once).
+    pub fn view(&self, with_table: bool) -> Frame<'_> {
         let info = self.info.as_ref();
-        let world = info.and_then(|i| i.world.as_ref()).map(|w| {
-            json!({
-                "name": w.name,
-                "boundary": w.boundary,
-                "obstacles": w.obstacles.iter().map(|o| &o.points).collect::<Vec<_>>(),
-                "walls": w.walls.iter().map(|o| &o.points).collect::<Vec<_>>(),
-            })
-        });
         let last = self.last.as_ref();
-        let v = json!({
-            "started": info.is_some(),
-            "controls": self.controls,
-            "task": info.map(|i| i.task.as_str()),
-            "port": info.map(|i| i.port.as_str()),
-            "link_kind": info.map(|i| i.link_kind),
-            "segment": info.map(|i| i.segment.as_str()),
-            "exploit_run": info.is_some_and(|i| i.exploit_run),
-            "states": info.map(|i| &i.states),
-            "actions": info.map(|i| &i.actions),
-            "world": world,
-            "steps": last.map_or(0, |r| r.step + 1),
-            "steps_seen": self.steps_seen,
-            "last": last.map(|r| LastStep {
+        Frame {
+            started: info.is_some(),
+            controls: self.controls,
+            task: info.map(|i| i.task.as_str()),
+            port: info.map(|i| i.port.as_str()),
+            link_kind: info.map(|i| i.link_kind),
+            segment: info.map(|i| i.segment.as_str()),
+            exploit_run: info.is_some_and(|i| i.exploit_run),
+            states: info.map(|i| &i.states[..]),
+            actions: info.map(|i| &i.actions[..]),
+            world: info.and_then(|i| i.world.as_ref()).map(WorldView::from),
+            steps: last.map_or(0, |r| r.step + 1),
+            steps_seen: self.steps_seen,
+            last: last.map(|r| LastStep {
                 state_after: self.state_after(r),
                 ..LastStep::from(r)
             }),
-            "path": self.path,
-            "q": self.table.q,
-            "visits": self.table.visits,
-            "policy": self.table.policy,
-            "updates": self.table.updates,
-            "reward_avg": {
-                "x": self.curve.iter().map(|p| p[0]).collect::<Vec<_>>(),
-                "y": self.curve.iter().map(|p| p[1]).collect::<Vec<_>>(),
-                "window": AVG_WINDOW,
+            path: &self.path,
+            table: with_table.then_some(&self.table),
+            reward_avg: CurveView {
+                x: self.curve.iter().map(|p| p[0]).collect(),
+                y: self.curve.iter().map(|p| p[1]).collect(),
+                window: AVG_WINDOW,
             },
-            "hist": {
-                "period": self.period.to_json(),
-                "observe": self.observe.to_json(),
-                "sense_to_act": self.sense_to_act.to_json(),
+            hist: Hists {
+                period: self.period.view(),
+                observe: self.observe.view(),
+                sense_to_act: self.sense_to_act.view(),
             },
-            "overruns": self.overruns,
-            "configs": self.configs,
-            "config_text": self.config_text,
-            "rejected": self.rejected,
-            "events": self.events,
-            "notices": self.waiting.iter().chain(&self.notices).collect::<Vec<_>>(),
-            "ended": self.ended,
-            "paused": self.paused,
-            "exploit": self.exploit,
-            "stopped": self.stopped,
-        });
-        v
+            overruns: self.overruns,
+            configs: &self.configs,
+            config_text: &self.config_text,
+            rejected: &self.rejected,
+            events: &self.events,
+            notices: self.waiting.iter().chain(&self.notices).collect(),
+            ended: self.ended,
+            paused: self.paused,
+            exploit: self.exploit,
+            stopped: self.stopped.as_deref(),
+        }
     }
 }
 
@@ -353,13 +454,14 @@ pub fn is_final(frame: &str) -> bool {
 mod tests {
     use super::*;
     use crate::trace::EventRecord;
+    use serde_json::json;
 
     #[test]
     fn histograms_clamp_and_trim() {
         let mut h = Hist::new(1.0, 10);
         h.push(3_400);
         h.push(50_000);
-        let v = h.to_json();
+        let v = serde_json::to_value(h.view()).unwrap();
         assert_eq!(v["n"], 2);
         assert_eq!(v["x"][0], 2.0);
         assert_eq!(v["y"].as_array().unwrap().last().unwrap(), 1);
