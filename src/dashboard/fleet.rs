@@ -22,7 +22,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use axum::extract::State;
-use axum::http::{HeaderMap, StatusCode, Uri};
+use axum::middleware;
 use axum::response::Response;
 use axum::routing::get;
 use axum::Router;
@@ -30,7 +30,8 @@ use serde::Serialize;
 use tokio::sync::{mpsc as tmpsc, oneshot, watch};
 
 use super::server::{
-    asset, fold_and_publish, frame_events, frame_response, refuse, take_client_slot, token_matches,
+    asset, fold_and_publish, frame_events, frame_response, require_token, security_headers,
+    take_client_slot,
 };
 use super::state::{DashState, Frame};
 use super::{DashUpdate, Feed, TableSource, FEED_CAPACITY, FRAME_INTERVAL};
@@ -410,7 +411,14 @@ impl FleetState {
     }
 }
 
-type Shared = Arc<(String, watch::Receiver<Arc<str>>, AtomicUsize)>;
+/// What the fleet page's handlers share.
+#[derive(Debug, Clone)]
+struct FleetApp {
+    /// The newest frame.
+    frames: watch::Receiver<Arc<str>>,
+    /// Open event streams.
+    clients: Arc<AtomicUsize>,
+}
 
 fn serve(
     listener: std::net::TcpListener,
@@ -453,19 +461,13 @@ fn serve(
                 return;
             }
         };
-        let app = Router::new()
-            .route("/", get(|| asset(FLEET_HTML, "text/html; charset=utf-8")))
-            .route(
-                "/fleet.js",
-                get(|| asset(FLEET_JS, "text/javascript; charset=utf-8")),
-            )
-            .route(
-                "/style.css",
-                get(|| asset(super::server::STYLE_CSS, "text/css; charset=utf-8")),
-            )
-            .route("/api/frame", get(frame))
-            .route("/events", get(events))
-            .with_state(Arc::new((token, frames_rx, AtomicUsize::new(0))));
+        let app = fleet_router(
+            FleetApp {
+                frames: frames_rx,
+                clients: Arc::new(AtomicUsize::new(0)),
+            },
+            Arc::from(token),
+        );
         tokio::select! {
             r = axum::serve(listener, app) => {
                 if let Err(e) = r {
@@ -494,28 +496,34 @@ async fn aggregate(
     .await;
 }
 
-async fn frame(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Response {
-    if !token_matches(&s.0, &uri, &headers) {
-        return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
-    }
-    frame_response(&s.1)
+/// The page and its assets are public; the fleet's data needs the page's token.
+fn fleet_router(state: FleetApp, token: Arc<str>) -> Router {
+    let data = Router::new()
+        .route("/api/frame", get(frame))
+        .route("/events", get(events))
+        .route_layer(middleware::from_fn_with_state(token, require_token))
+        .with_state(state);
+    Router::new()
+        .route("/", get(|| asset(FLEET_HTML, "text/html; charset=utf-8")))
+        .route(
+            "/fleet.js",
+            get(|| asset(FLEET_JS, "text/javascript; charset=utf-8")),
+        )
+        .route(
+            "/style.css",
+            get(|| asset(super::server::STYLE_CSS, "text/css; charset=utf-8")),
+        )
+        .merge(data)
+        .layer(middleware::map_response(security_headers))
 }
 
-/// Decrements the client count when a stream ends.
-struct ClientSlot(Shared);
-
-impl Drop for ClientSlot {
-    fn drop(&mut self) {
-        self.0 .2.fetch_sub(1, Ordering::SeqCst);
-    }
+async fn frame(State(s): State<FleetApp>) -> Response {
+    frame_response(&s.frames)
 }
 
-async fn events(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Response {
-    if !token_matches(&s.0, &uri, &headers) {
-        return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
+async fn events(State(s): State<FleetApp>) -> Response {
+    match take_client_slot(&s.clients) {
+        Ok(slot) => frame_events(s.frames.clone(), slot),
+        Err(busy) => busy,
     }
-    if let Err(busy) = take_client_slot(&s.2) {
-        return busy;
-    }
-    frame_events(s.1.clone(), ClientSlot(s.clone()))
 }

@@ -7,19 +7,24 @@
 //! same [`Control`] the keys send. The token may also come in an `X-Dashboard-Token` header.
 //! Controls are refused (403) without the token or from another origin: a browser says where
 //! a request comes from in `Sec-Fetch-Site` and `Origin`, and a page on another site can
-//! neither read the token nor pass these checks.
+//! neither read the token nor pass these checks. The token check is a layer over the data
+//! routes ([`require_token`]) and the security headers one over every response, refusals and
+//! 404s included ([`security_headers`]).
 
 use std::convert::Infallible;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::time::Instant;
 
-use axum::extract::{Path, State};
+use axum::extract::rejection::PathRejection;
+use axum::extract::{Path, Query, Request, State};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode, Uri};
+use axum::middleware::{self, Next};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::Router;
+use serde::{Deserialize, Serialize};
 use tokio::sync::{mpsc as tmpsc, oneshot, watch};
 
 use super::state::DashState;
@@ -40,15 +45,23 @@ const UPLOT_CSS: &str = include_str!("assets/vendor/uPlot.min.css");
 pub(super) const CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self' 'unsafe-inline'; \
                    img-src 'self' data:; connect-src 'self'; frame-ancestors 'none'; base-uri 'none'; form-action 'none'";
 
-/// The server's shared state.
+/// A run's page, before it serves.
 #[derive(Debug)]
 pub struct Server {
     token: String,
     controls: Option<Mutex<mpsc::Sender<Control>>>,
-    clients: AtomicUsize,
 }
 
-type Shared = Arc<(Server, watch::Receiver<Arc<str>>)>;
+/// What the run page's handlers share.
+#[derive(Debug, Clone)]
+struct AppState {
+    /// The loop's control queue; `None` when the page only follows files.
+    controls: Option<Arc<Mutex<mpsc::Sender<Control>>>>,
+    /// The newest frame.
+    frames: watch::Receiver<Arc<str>>,
+    /// Open event streams.
+    clients: Arc<AtomicUsize>,
+}
 
 impl Server {
     /// A server for one run.
@@ -56,7 +69,6 @@ impl Server {
         Self {
             token,
             controls: controls.map(Mutex::new),
-            clients: AtomicUsize::new(0),
         }
     }
 
@@ -95,7 +107,12 @@ impl Server {
                     return;
                 }
             };
-            let app = router(Arc::new((self, frames_rx)));
+            let state = AppState {
+                controls: self.controls.map(Arc::new),
+                frames: frames_rx,
+                clients: Arc::new(AtomicUsize::new(0)),
+            };
+            let app = router(state, Arc::from(self.token));
             // Not a graceful shutdown: that would wait for every open event stream to end.
             tokio::select! {
                 r = axum::serve(listener, app) => {
@@ -159,9 +176,16 @@ pub(super) async fn fold_and_publish<S, U>(
     }
 }
 
-fn router(shared: Shared) -> Router {
+fn router(state: AppState, token: Arc<str>) -> Router {
+    // The run's data and its buttons need the token; the page and its assets do not.
+    let data = Router::new()
+        .route("/events", get(events))
+        .route("/api/frame", get(frame))
+        .route("/api/control/{action}", post(control))
+        .route_layer(middleware::from_fn_with_state(token, require_token))
+        .with_state(state);
     Router::new()
-        .route("/", get(index))
+        .route("/", get(|| asset(INDEX_HTML, "text/html; charset=utf-8")))
         .route(
             "/app.js",
             get(|| asset(APP_JS, "text/javascript; charset=utf-8")),
@@ -178,13 +202,12 @@ fn router(shared: Shared) -> Router {
             "/uplot.css",
             get(|| asset(UPLOT_CSS, "text/css; charset=utf-8")),
         )
-        .route("/events", get(events))
-        .route("/api/frame", get(frame))
-        .route("/api/control/{action}", post(control))
-        .with_state(shared)
+        .merge(data)
+        .layer(middleware::map_response(security_headers))
 }
 
-pub(super) fn with_security_headers(mut r: Response) -> Response {
+/// The headers every response of a page carries, refusals and 404s included.
+pub(super) async fn security_headers(mut r: Response) -> Response {
     let h = r.headers_mut();
     h.insert(
         header::CONTENT_SECURITY_POLICY,
@@ -203,30 +226,38 @@ pub(super) fn with_security_headers(mut r: Response) -> Response {
     r
 }
 
-async fn index() -> Response {
-    asset(INDEX_HTML, "text/html; charset=utf-8").await
-}
-
 pub(super) async fn asset(body: &'static str, kind: &'static str) -> Response {
-    with_security_headers(([(header::CONTENT_TYPE, kind)], body).into_response())
+    ([(header::CONTENT_TYPE, kind)], body).into_response()
 }
 
 pub(super) fn refuse(code: StatusCode, why: &str) -> Response {
-    with_security_headers((code, format!("{why}\n")).into_response())
+    (code, format!("{why}\n")).into_response()
 }
 
-/// The token from `?token=` or the `X-Dashboard-Token` header matches.
-fn token_ok(server: &Server, uri: &Uri, headers: &HeaderMap) -> bool {
-    token_matches(&server.token, uri, headers)
+/// The page's token, as a request may carry it in its query.
+#[derive(Debug, Deserialize)]
+struct TokenQuery {
+    token: Option<String>,
 }
 
-/// `token` came with the request, in `?token=` or the `X-Dashboard-Token` header.
-pub(super) fn token_matches(token: &str, uri: &Uri, headers: &HeaderMap) -> bool {
-    let from_query = uri.query().and_then(|q| {
-        q.split('&')
-            .find_map(|kv| kv.strip_prefix("token="))
-            .map(str::to_string)
-    });
+/// Refuse (403) a request that does not carry the page's token.
+pub(super) async fn require_token(
+    State(token): State<Arc<str>>,
+    req: Request,
+    next: Next,
+) -> Response {
+    if !token_matches(&token, req.uri(), req.headers()) {
+        return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
+    }
+    next.run(req).await
+}
+
+/// `token` came with the request, in `?token=` or the `X-Dashboard-Token` header. A query
+/// that does not parse carries none.
+fn token_matches(token: &str, uri: &Uri, headers: &HeaderMap) -> bool {
+    let from_query = Query::<TokenQuery>::try_from_uri(uri)
+        .ok()
+        .and_then(|q| q.0.token);
     let from_header = headers
         .get("x-dashboard-token")
         .and_then(|v| v.to_str().ok())
@@ -259,24 +290,29 @@ fn same_origin(headers: &HeaderMap) -> bool {
     true
 }
 
-async fn frame(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Response {
-    if !token_ok(&s.0, &uri, &headers) {
-        return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
-    }
-    frame_response(&s.1)
+async fn frame(State(s): State<AppState>) -> Response {
+    frame_response(&s.frames)
 }
 
 /// The current frame as one JSON response.
 pub(super) fn frame_response(frames: &watch::Receiver<Arc<str>>) -> Response {
     let f = frames.borrow().clone();
-    with_security_headers(
-        ([(header::CONTENT_TYPE, "application/json")], f.to_string()).into_response(),
-    )
+    ([(header::CONTENT_TYPE, "application/json")], f.to_string()).into_response()
+}
+
+/// One of the [`MAX_CLIENTS`] event streams; dropping it gives the slot back.
+#[derive(Debug)]
+pub(super) struct ClientSlot(Arc<AtomicUsize>);
+
+impl Drop for ClientSlot {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::SeqCst);
+    }
 }
 
 /// Take one of the [`MAX_CLIENTS`] stream slots counted in `clients`, or the 503 that says
-/// there is none left. The caller gives it back when its stream ends.
-pub(super) fn take_client_slot(clients: &AtomicUsize) -> Result<(), Response> {
+/// there is none left.
+pub(super) fn take_client_slot(clients: &Arc<AtomicUsize>) -> Result<ClientSlot, Response> {
     if clients.fetch_add(1, Ordering::SeqCst) >= MAX_CLIENTS {
         clients.fetch_sub(1, Ordering::SeqCst);
         return Err(refuse(
@@ -284,15 +320,12 @@ pub(super) fn take_client_slot(clients: &AtomicUsize) -> Result<(), Response> {
             "too many dashboard clients",
         ));
     }
-    Ok(())
+    Ok(ClientSlot(clients.clone()))
 }
 
 /// The frames as Server-Sent Events, the current one first. `slot` is held while the stream
-/// lives (dropping it gives the client's slot back).
-pub(super) fn frame_events(
-    rx: watch::Receiver<Arc<str>>,
-    slot: impl Send + Sync + 'static,
-) -> Response {
+/// lives.
+pub(super) fn frame_events(rx: watch::Receiver<Arc<str>>, slot: ClientSlot) -> Response {
     // The newest frame only: a client that reads slowly skips frames, one that stops reading
     // holds nothing but this receiver.
     let stream =
@@ -306,77 +339,95 @@ pub(super) fn frame_events(
                 (rx, slot, false),
             ))
         });
-    with_security_headers(
-        Sse::new(stream)
-            .keep_alive(KeepAlive::default())
-            .into_response(),
-    )
+    Sse::new(stream)
+        .keep_alive(KeepAlive::default())
+        .into_response()
 }
 
-/// Decrements the client count when a stream ends.
-struct ClientSlot(Shared);
-
-impl Drop for ClientSlot {
-    fn drop(&mut self) {
-        self.0 .0.clients.fetch_sub(1, Ordering::SeqCst);
+async fn events(State(s): State<AppState>) -> Response {
+    match take_client_slot(&s.clients) {
+        Ok(slot) => frame_events(s.frames.clone(), slot),
+        Err(busy) => busy,
     }
 }
 
-async fn events(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Response {
-    if !token_ok(&s.0, &uri, &headers) {
-        return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
+/// The buttons, as the page names them in the path (serde reads them: anything else is the
+/// 404 that lists them).
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+enum ControlAction {
+    TogglePause,
+    ToggleExploit,
+    SaveAndStop,
+    Stop,
+}
+
+impl ControlAction {
+    fn control(self) -> Control {
+        match self {
+            ControlAction::TogglePause => Control::TogglePause,
+            ControlAction::ToggleExploit => Control::ToggleExploit,
+            ControlAction::SaveAndStop => Control::SaveAndStop,
+            ControlAction::Stop => Control::Stop,
+        }
     }
-    if let Err(busy) = take_client_slot(&s.0.clients) {
-        return busy;
+
+    /// The name the page knows it by (as in the path).
+    fn name(self) -> &'static str {
+        match self {
+            ControlAction::TogglePause => "toggle-pause",
+            ControlAction::ToggleExploit => "toggle-exploit",
+            ControlAction::SaveAndStop => "save-and-stop",
+            ControlAction::Stop => "stop",
+        }
     }
-    frame_events(s.1.clone(), ClientSlot(s.clone()))
+}
+
+/// A control's answer.
+#[derive(Debug, Serialize)]
+struct ControlDone<'a> {
+    ok: bool,
+    control: &'a str,
 }
 
 async fn control(
-    State(s): State<Shared>,
-    Path(action): Path<String>,
-    uri: Uri,
+    State(s): State<AppState>,
+    action: Result<Path<ControlAction>, PathRejection>,
     headers: HeaderMap,
 ) -> Response {
-    if !token_ok(&s.0, &uri, &headers) {
-        return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
-    }
     if !same_origin(&headers) {
         return refuse(
             StatusCode::FORBIDDEN,
             "refused: the request comes from another site",
         );
     }
-    let c = match action.as_str() {
-        "toggle-pause" => Control::TogglePause,
-        "toggle-exploit" => Control::ToggleExploit,
-        "save-and-stop" => Control::SaveAndStop,
-        "stop" => Control::Stop,
-        _ => {
-            return refuse(
-                StatusCode::NOT_FOUND,
-                "unknown control: toggle-pause, toggle-exploit, save-and-stop or stop",
-            )
-        }
+    let Ok(Path(action)) = action else {
+        return refuse(
+            StatusCode::NOT_FOUND,
+            "unknown control: toggle-pause, toggle-exploit, save-and-stop or stop",
+        );
     };
-    let Some(tx) = &s.0.controls else {
+    let Some(tx) = &s.controls else {
         return refuse(
             StatusCode::CONFLICT,
             "this dashboard only follows the run's files; start the run with --dashboard for the controls",
         );
     };
-    let sent = tx.lock().map(|t| t.send(c).is_ok()).unwrap_or(false);
+    let sent = tx
+        .lock()
+        .map(|t| t.send(action.control()).is_ok())
+        .unwrap_or(false);
     if !sent {
         return refuse(StatusCode::GONE, "the run has ended");
     }
-    tracing::info!("dashboard: {action}");
-    with_security_headers(
-        (
-            [(header::CONTENT_TYPE, "application/json")],
-            format!("{{\"ok\":true,\"control\":\"{action}\"}}"),
-        )
-            .into_response(),
-    )
+    let name = action.name();
+    tracing::info!("dashboard: {name}");
+    let body = serde_json::to_string(&ControlDone {
+        ok: true,
+        control: name,
+    })
+    .unwrap_or_default();
+    ([(header::CONTENT_TYPE, "application/json")], body).into_response()
 }
 
 #[cfg(test)]
@@ -412,14 +463,15 @@ mod tests {
 
     #[test]
     fn tokens_compare_whole() {
-        let s = Server::new("abcd".into(), None);
+        let s = "abcd";
         let h = HeaderMap::new();
         let uri = |q: &str| q.parse::<Uri>().unwrap();
-        assert!(token_ok(&s, &uri("/x?token=abcd"), &h));
-        assert!(!token_ok(&s, &uri("/x?token=abc"), &h));
-        assert!(!token_ok(&s, &uri("/x"), &h));
-        assert!(token_ok(
-            &s,
+        assert!(token_matches(s, &uri("/x?token=abcd"), &h));
+        assert!(token_matches(s, &uri("/x?a=1&token=abcd"), &h));
+        assert!(!token_matches(s, &uri("/x?token=abc"), &h));
+        assert!(!token_matches(s, &uri("/x"), &h));
+        assert!(token_matches(
+            s,
             &uri("/x"),
             &headers(&[("x-dashboard-token", "abcd")])
         ));
