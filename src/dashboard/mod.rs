@@ -4,8 +4,9 @@
 //!
 //! * a **source** of updates. A run of this process feeds its page through
 //!   [`live::LiveObserver`], one of the run's subscribers ([`crate::run::RunObserver`]): the
-//!   table is the running agent's. A run directory of another process (or a finished run, or
-//!   a replay, which runs one leg per recorded segment) is followed from its files by
+//!   table is the running agent's. A run directory of another process (or a finished run, a
+//!   replay, which runs one leg per recorded segment, and for now a fleet's bricks and the
+//!   Python environment's page) is followed from its files by
 //!   [`follow::RunFollower`], which tails `trace.jsonl` (and its `trace.resume-N.jsonl`
 //!   segments) and rebuilds the Q-table by feeding the recorded steps to the project's own
 //!   [`crate::learn::Agent`], the way `nxt-learn relearn` does. Both make the same updates of
