@@ -22,17 +22,18 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use axum::extract::State;
-use axum::http::{HeaderMap, StatusCode, Uri};
+use axum::middleware;
 use axum::response::Response;
 use axum::routing::get;
 use axum::Router;
-use serde_json::{json, Value};
+use serde::Serialize;
 use tokio::sync::{mpsc as tmpsc, oneshot, watch};
 
 use super::server::{
-    asset, fold_and_publish, frame_events, frame_response, refuse, take_client_slot, token_matches,
+    asset, fold_and_publish, frame_events, frame_response, require_token, security_headers,
+    take_client_slot,
 };
-use super::state::DashState;
+use super::state::{DashState, Frame};
 use super::{DashUpdate, Feed, TableSource, FEED_CAPACITY, FRAME_INTERVAL};
 use crate::fleet::{FleetFile, FleetFileError, Share};
 use crate::learn::Agent;
@@ -113,7 +114,7 @@ impl FleetDashboard {
                 },
             )?);
         }
-        let first: Arc<str> = Arc::from(FleetState::new(&file).frame().to_string());
+        let first: Arc<str> = Arc::from(FleetState::new(&file).frame());
         let (frames_tx, frames) = watch::channel(first);
         let frames_rx = frames.clone();
         let (shutdown_tx, shutdown_rx) = oneshot::channel();
@@ -301,20 +302,49 @@ impl SharedTable {
         }
     }
 
-    fn to_json(&self) -> Value {
-        match &self.agent {
-            Some(a) => json!({
-                "q": a.q(),
-                "visits": a.visits(),
-                "policy": a.policy(),
-                "updates": a.steps(),
-                "notice": self.notice,
-            }),
-            None => {
-                json!({ "q": [], "visits": [], "policy": [], "updates": 0, "notice": self.notice })
-            }
+    fn view(&self) -> SharedView<'_> {
+        let (q, visits, policy, updates) = match &self.agent {
+            Some(a) => (a.q(), a.visits(), a.policy(), a.steps()),
+            None => (Vec::new(), &[][..], &[][..], 0),
+        };
+        SharedView {
+            q,
+            visits,
+            policy,
+            updates,
+            notice: self.notice.as_deref(),
         }
     }
+}
+
+/// The shared table as the fleet page shows it.
+#[derive(Debug, Serialize)]
+struct SharedView<'a> {
+    q: Vec<Vec<f64>>,
+    visits: &'a [Vec<u64>],
+    policy: &'a [usize],
+    updates: u64,
+    notice: Option<&'a str>,
+}
+
+/// One brick on the fleet page: its name in the fleet and its run's view.
+#[derive(Debug, Serialize)]
+struct BrickView<'a> {
+    name: &'a str,
+    port: &'a str,
+    seed: u64,
+    view: Frame<'a>,
+}
+
+/// The fleet page's frame, as its scripts read it.
+#[derive(Debug, Serialize)]
+struct FleetFrame<'a> {
+    fleet: bool,
+    task: &'a str,
+    share: Share,
+    bricks: Vec<BrickView<'a>>,
+    shared: Option<SharedView<'a>>,
+    ended: bool,
 }
 
 /// Every brick's view and, shared, the one table.
@@ -350,39 +380,45 @@ impl FleetState {
         b.apply(u);
     }
 
-    fn frame(&self) -> Value {
-        let shared = self.shared.is_some();
-        let bricks: Vec<Value> = self
+    fn view(&self) -> FleetFrame<'_> {
+        // A brick's own rebuild knows only its steps: a shared table is shown once, below.
+        let own_tables = self.shared.is_none();
+        let bricks = self
             .file
             .bricks
             .iter()
             .zip(&self.bricks)
-            .map(|(b, st)| {
-                let mut f = st.frame_value();
-                if shared {
-                    // The brick's own rebuild knows only its steps: the shared table is
-                    // shown once, below.
-                    if let Some(o) = f.as_object_mut() {
-                        for k in ["q", "visits", "policy", "updates"] {
-                            o.remove(k);
-                        }
-                    }
-                }
-                json!({ "name": b.name, "port": b.port, "seed": b.seed, "view": f })
+            .map(|(b, st)| BrickView {
+                name: &b.name,
+                port: &b.port,
+                seed: b.seed,
+                view: st.view(own_tables),
             })
             .collect();
-        json!({
-            "fleet": true,
-            "task": self.file.task,
-            "share": self.file.share,
-            "bricks": bricks,
-            "shared": self.shared.as_ref().map(SharedTable::to_json),
-            "ended": self.ended.iter().all(|e| *e),
-        })
+        FleetFrame {
+            fleet: true,
+            task: &self.file.task,
+            share: self.file.share,
+            bricks,
+            shared: self.shared.as_ref().map(SharedTable::view),
+            ended: self.ended.iter().all(|e| *e),
+        }
+    }
+
+    /// The frame as JSON text (plain data: serialising it cannot fail).
+    fn frame(&self) -> String {
+        serde_json::to_string(&self.view()).unwrap_or_default()
     }
 }
 
-type Shared = Arc<(String, watch::Receiver<Arc<str>>, AtomicUsize)>;
+/// What the fleet page's handlers share.
+#[derive(Debug, Clone)]
+struct FleetApp {
+    /// The newest frame.
+    frames: watch::Receiver<Arc<str>>,
+    /// Open event streams.
+    clients: Arc<AtomicUsize>,
+}
 
 fn serve(
     listener: std::net::TcpListener,
@@ -425,19 +461,13 @@ fn serve(
                 return;
             }
         };
-        let app = Router::new()
-            .route("/", get(|| asset(FLEET_HTML, "text/html; charset=utf-8")))
-            .route(
-                "/fleet.js",
-                get(|| asset(FLEET_JS, "text/javascript; charset=utf-8")),
-            )
-            .route(
-                "/style.css",
-                get(|| asset(super::server::STYLE_CSS, "text/css; charset=utf-8")),
-            )
-            .route("/api/frame", get(frame))
-            .route("/events", get(events))
-            .with_state(Arc::new((token, frames_rx, AtomicUsize::new(0))));
+        let app = fleet_router(
+            FleetApp {
+                frames: frames_rx,
+                clients: Arc::new(AtomicUsize::new(0)),
+            },
+            Arc::from(token),
+        );
         tokio::select! {
             r = axum::serve(listener, app) => {
                 if let Err(e) = r {
@@ -460,34 +490,40 @@ async fn aggregate(
         updates,
         st,
         |st, (i, u)| st.apply(i, u),
-        |st| Arc::from(st.frame().to_string()),
+        |st| Arc::from(st.frame()),
         frames,
     )
     .await;
 }
 
-async fn frame(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Response {
-    if !token_matches(&s.0, &uri, &headers) {
-        return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
-    }
-    frame_response(&s.1)
+/// The page and its assets are public; the fleet's data needs the page's token.
+fn fleet_router(state: FleetApp, token: Arc<str>) -> Router {
+    let data = Router::new()
+        .route("/api/frame", get(frame))
+        .route("/events", get(events))
+        .route_layer(middleware::from_fn_with_state(token, require_token))
+        .with_state(state);
+    Router::new()
+        .route("/", get(|| asset(FLEET_HTML, "text/html; charset=utf-8")))
+        .route(
+            "/fleet.js",
+            get(|| asset(FLEET_JS, "text/javascript; charset=utf-8")),
+        )
+        .route(
+            "/style.css",
+            get(|| asset(super::server::STYLE_CSS, "text/css; charset=utf-8")),
+        )
+        .merge(data)
+        .layer(middleware::map_response(security_headers))
 }
 
-/// Decrements the client count when a stream ends.
-struct ClientSlot(Shared);
-
-impl Drop for ClientSlot {
-    fn drop(&mut self) {
-        self.0 .2.fetch_sub(1, Ordering::SeqCst);
-    }
+async fn frame(State(s): State<FleetApp>) -> Response {
+    frame_response(&s.frames)
 }
 
-async fn events(State(s): State<Shared>, uri: Uri, headers: HeaderMap) -> Response {
-    if !token_matches(&s.0, &uri, &headers) {
-        return refuse(StatusCode::FORBIDDEN, "missing or wrong token");
+async fn events(State(s): State<FleetApp>) -> Response {
+    match take_client_slot(&s.clients) {
+        Ok(slot) => frame_events(s.frames.clone(), slot),
+        Err(busy) => busy,
     }
-    if let Err(busy) = take_client_slot(&s.2) {
-        return busy;
-    }
-    frame_events(s.1.clone(), ClientSlot(s.clone()))
 }
