@@ -300,7 +300,7 @@ impl Firmware {
         v.extend_from_slice(&name);
         v.extend_from_slice(&m.id.to_le_bytes());
         v.extend_from_slice(&0u32.to_le_bytes()); // module size: always 0
-        v.extend_from_slice(&m.size.to_le_bytes());
+        v.extend_from_slice(&m.iomap_size.to_le_bytes());
         (Status::SUCCESS.0, v)
     }
 
@@ -329,9 +329,9 @@ impl Firmware {
         let mut v = id.to_le_bytes().to_vec();
         let status = match iomap::module(id) {
             None => Status::MODULE_NOT_FOUND.0,
-            Some(m) if offset + n > usize::from(m.size) => Status::OUT_OF_BOUNDARY.0,
+            Some(m) if offset + n > usize::from(m.iomap_size) => Status::OUT_OF_BOUNDARY.0,
             Some(m) => {
-                let bytes = self.iomap_bytes(id, usize::from(m.size));
+                let bytes = self.iomap_bytes(id, usize::from(m.iomap_size));
                 v.extend_from_slice(&(n as u16).to_le_bytes());
                 v.extend_from_slice(&bytes[offset..offset + n]);
                 return (Status::SUCCESS.0, v);
@@ -351,9 +351,9 @@ impl Firmware {
         let mut v = id.to_le_bytes().to_vec();
         let status = match iomap::module(id) {
             None => Status::MODULE_NOT_FOUND.0,
-            Some(m) if offset + n > usize::from(m.size) => Status::OUT_OF_BOUNDARY.0,
+            Some(m) if offset + n > usize::from(m.iomap_size) => Status::OUT_OF_BOUNDARY.0,
             Some(m) => {
-                let mut bytes = self.iomap_bytes(id, usize::from(m.size));
+                let mut bytes = self.iomap_bytes(id, usize::from(m.iomap_size));
                 for (i, byte) in bytes[offset..offset + n].iter_mut().enumerate() {
                     *byte = b.get(10 + i).copied().unwrap_or(0);
                 }

@@ -4,93 +4,11 @@
 //! Owns the module table (IDs, names, IO-map sizes, scheduler order) and the byte views: the
 //! Output, Input, LowSpeed and UI maps are the emulated modules' real state, the Command map
 //! carries the tick counter, and the other modules read as zeros and forget writes (nothing
-//! here emulates them). Key type: [`Module`].
+//! here emulates them). Key function: [`matches`].
 
-/// One entry of the module table.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Module {
-    /// The module ID on the wire.
-    pub id: u32,
-    /// The name FIND FIRST/NEXT reports.
-    pub name: &'static str,
-    /// The IO-map size.
-    pub size: u16,
-}
-
-/// Module ID of Output.
-pub const OUTPUT: u32 = 0x0002_0001;
-/// Module ID of Input.
-pub const INPUT: u32 = 0x0003_0001;
-/// Module ID of LowSpeed.
-pub const LOWSPEED: u32 = 0x000B_0001;
-/// Module ID of Ui.
-pub const UI: u32 = 0x000C_0001;
-/// Module ID of Command.
-pub const COMMAND: u32 = 0x0001_0001;
-
-/// The module table in scheduler order.
-pub const MODULES: &[Module] = &[
-    Module {
-        id: 0x0005_0001,
-        name: "Comm.mod",
-        size: 1896,
-    },
-    Module {
-        id: INPUT,
-        name: "Input.mod",
-        size: 416,
-    },
-    Module {
-        id: 0x0004_0001,
-        name: "Button.mod",
-        size: 36,
-    },
-    Module {
-        id: 0x000A_0001,
-        name: "Display.mod",
-        size: 1720,
-    },
-    Module {
-        id: 0x0009_0001,
-        name: "Loader.mod",
-        size: 8,
-    },
-    Module {
-        id: LOWSPEED,
-        name: "Low Speed.mod",
-        size: 167,
-    },
-    Module {
-        id: OUTPUT,
-        name: "Output.mod",
-        size: 100,
-    },
-    Module {
-        id: 0x0008_0001,
-        name: "Sound.mod",
-        size: 30,
-    },
-    Module {
-        id: 0x0006_0001,
-        name: "IOCtrl.mod",
-        size: 2,
-    },
-    Module {
-        id: COMMAND,
-        name: "Command.mod",
-        size: 32828,
-    },
-    Module {
-        id: UI,
-        name: "Ui.mod",
-        size: 40,
-    },
-];
-
-/// Look a module up by ID.
-pub fn module(id: u32) -> Option<&'static Module> {
-    MODULES.iter().find(|m| m.id == id)
-}
+// The module table (IDs, FIND names, IO-map sizes, scheduler order) is the protocol crate's:
+// host and brick read the same one.
+pub use nxt_protocol::iomap::{module, ModuleInfo, COMMAND, INPUT, LOWSPEED, MODULES, OUTPUT, UI};
 
 /// The loader's pattern match: `*` matches any run of characters, comparison ignores case.
 pub fn matches(pattern: &str, name: &str) -> bool {
@@ -122,10 +40,10 @@ mod tests {
 
     #[test]
     fn table_sizes_match_the_reference() {
-        assert_eq!(module(OUTPUT).map(|m| m.size), Some(100));
-        assert_eq!(module(INPUT).map(|m| m.size), Some(416));
-        assert_eq!(module(LOWSPEED).map(|m| m.size), Some(167));
-        assert_eq!(module(UI).map(|m| m.size), Some(40));
+        assert_eq!(module(OUTPUT).map(|m| m.iomap_size), Some(100));
+        assert_eq!(module(INPUT).map(|m| m.iomap_size), Some(416));
+        assert_eq!(module(LOWSPEED).map(|m| m.iomap_size), Some(167));
+        assert_eq!(module(UI).map(|m| m.iomap_size), Some(40));
         assert_eq!(module(0x1234), None);
     }
 }

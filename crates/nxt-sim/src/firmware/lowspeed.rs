@@ -8,6 +8,9 @@
 
 use std::time::Duration;
 
+use nxt_protocol::ultrasonic::{command, reg, NO_ECHO};
+use nxt_protocol::Status;
+
 use super::input::{Input, LOWSPEED, LOWSPEED_9V};
 
 /// Size of the LowSpeed IO map.
@@ -117,20 +120,24 @@ impl Ultrasonic {
     /// reads 0xFF (pybricks/support#8).
     fn read(&self, n: usize) -> Vec<u8> {
         let field: &[u8] = match self.pointer {
-            0x00 => b"V1.0\0\0\0\0",
-            0x08 => b"LEGO\0\0\0\0",
-            0x10 => b"Sonar\0\0\0",
-            0x11 => &[0],
-            0x12 => &[1],
-            0x13 => &[14],
-            0x14 => b"10E-2m\0",
-            0x40 => std::slice::from_ref(&self.interval),
-            0x42..=0x49 => &self.measurements[usize::from(self.pointer - 0x42)..],
-            0x50..=0x52 => &self.actual[usize::from(self.pointer - 0x50)..],
+            reg::VERSION => b"V1.0\0\0\0\0",
+            reg::PRODUCT_ID => b"LEGO\0\0\0\0",
+            reg::SENSOR_TYPE => b"Sonar\0\0\0",
+            reg::FACTORY_ZERO => &[0],
+            reg::FACTORY_SCALE_FACTOR => &[1],
+            reg::FACTORY_SCALE_DIVISOR => &[14],
+            reg::UNITS => b"10E-2m\0",
+            reg::INTERVAL => std::slice::from_ref(&self.interval),
+            reg::MEASUREMENT_0..=LAST_MEASUREMENT => {
+                &self.measurements[usize::from(self.pointer - reg::MEASUREMENT_0)..]
+            }
+            reg::ACTUAL_ZERO..=reg::ACTUAL_SCALE_DIVISOR => {
+                &self.actual[usize::from(self.pointer - reg::ACTUAL_ZERO)..]
+            }
             _ => return vec![0xFF; n],
         };
         let mode_byte = [self.mode_byte()];
-        let field = if self.pointer == 0x41 {
+        let field = if self.pointer == reg::COMMAND {
             &mode_byte[..]
         } else {
             field
@@ -140,47 +147,50 @@ impl Ultrasonic {
 
     fn mode_byte(&self) -> u8 {
         match self.mode {
-            SonarMode::Off => 0,
-            SonarMode::SingleShot => 1,
-            SonarMode::Continuous => 2,
-            SonarMode::EventCapture => 3,
+            SonarMode::Off => command::OFF,
+            SonarMode::SingleShot => command::SINGLE_SHOT,
+            SonarMode::Continuous => command::CONTINUOUS,
+            SonarMode::EventCapture => command::EVENT_CAPTURE,
         }
     }
 
     /// A write: the first byte sets the register pointer, the rest are register data.
     fn write(&mut self, data: &[u8], now_ms: u64) {
-        let Some((&reg, rest)) = data.split_first() else {
+        let Some((&register, rest)) = data.split_first() else {
             return;
         };
-        self.pointer = reg;
+        self.pointer = register;
         let Some(&v) = rest.first() else {
             return;
         };
-        match reg {
-            0x40 => self.interval = v,
-            0x41 => match v {
-                0 => {
+        match register {
+            reg::INTERVAL => self.interval = v,
+            reg::COMMAND => match v {
+                command::OFF => {
                     self.mode = SonarMode::Off;
                     self.next_ping_ms = None;
                 }
-                1 => {
+                command::SINGLE_SHOT => {
                     self.mode = SonarMode::SingleShot;
                     self.next_ping_ms = Some(now_ms + SINGLE_SHOT_MS);
                 }
-                2 | 3 => {
-                    self.mode = if v == 2 {
+                command::CONTINUOUS | command::EVENT_CAPTURE => {
+                    self.mode = if v == command::CONTINUOUS {
                         SonarMode::Continuous
                     } else {
                         SonarMode::EventCapture
                     };
                     self.next_ping_ms = Some(now_ms + CONTINUOUS_MS);
                 }
-                4 => *self = Self::power_up(now_ms),
+                command::WARM_RESET => *self = Self::power_up(now_ms),
                 _ => {}
             },
-            0x50..=0x52 => {
+            reg::ACTUAL_ZERO..=reg::ACTUAL_SCALE_DIVISOR => {
                 for (i, b) in rest.iter().enumerate() {
-                    if let Some(slot) = self.actual.get_mut(usize::from(reg - 0x50) + i) {
+                    if let Some(slot) = self
+                        .actual
+                        .get_mut(usize::from(register - reg::ACTUAL_ZERO) + i)
+                    {
                         *slot = *b;
                     }
                 }
@@ -196,11 +206,11 @@ impl Ultrasonic {
         if now_ms < at {
             return;
         }
-        let d = ping().unwrap_or(255);
+        let d = ping().unwrap_or(NO_ECHO);
         match self.mode {
             SonarMode::SingleShot => {
                 // One echo in a world of walls: the other seven slots say "no echo".
-                self.measurements = [255; 8];
+                self.measurements = [NO_ECHO; 8];
                 self.measurements[0] = d;
                 self.next_ping_ms = None;
             }
@@ -212,6 +222,8 @@ impl Ultrasonic {
     }
 }
 
+/// The last measurement register (0x49).
+const LAST_MEASUREMENT: u8 = reg::measurement(reg::MEASUREMENT_COUNT - 1);
 /// Continuous-mode measurement period.
 const CONTINUOUS_MS: u64 = 30;
 /// Single-shot: results this long after the command.
@@ -270,31 +282,17 @@ pub struct LowSpeed {
     pub sonar_reads: u64,
 }
 
-/// Firmware status codes used here.
-pub mod status {
-    /// Success.
-    pub const OK: u8 = 0x00;
-    /// Transaction in progress.
-    pub const PENDING: u8 = 0x20;
-    /// Bus error (NACK).
-    pub const BUS_ERR: u8 = 0xDD;
-    /// Channel not configured or busy.
-    pub const NOT_READY: u8 = 0xE0;
-    /// Size over 16.
-    pub const INVALID_SIZE: u8 = 0xED;
-}
-
 impl LowSpeed {
     /// `MapLStoVMStat`: the status LSGETSTATUS and LSREAD report.
     pub fn status(&self, port: usize, input: &Input) -> u8 {
         let p = &input.ports[port];
         if !matches!(p.sensor_type, LOWSPEED | LOWSPEED_9V) || p.invalid_data & 1 != 0 {
-            return status::NOT_READY;
+            return Status::CHANNEL_NOT_READY.0;
         }
         match self.channels[port].state {
-            IDLE => status::OK,
-            ERROR => status::BUS_ERR,
-            _ => status::PENDING,
+            IDLE => Status::SUCCESS.0,
+            ERROR => Status::BUS_ERROR.0,
+            _ => Status::PENDING_COMMUNICATION.0,
         }
     }
 
@@ -306,7 +304,7 @@ impl LowSpeed {
     /// LSWRITE (`cCmdLSWrite`): returns the status byte.
     pub fn write(&mut self, w: &LsWrite<'_>, input: &Input) -> u8 {
         if w.tx.len() > BUF || usize::from(w.rx) > BUF {
-            return status::INVALID_SIZE;
+            return Status::INVALID_SIZE.0;
         }
         let p = &input.ports[w.port];
         let ch = &mut self.channels[w.port];
@@ -323,9 +321,9 @@ impl LowSpeed {
             ch.state = INIT;
             ch.error_type = 0;
             self.state_bits |= 1 << w.port;
-            status::OK
+            Status::SUCCESS.0
         } else {
-            status::NOT_READY
+            Status::CHANNEL_NOT_READY.0
         }
     }
 
@@ -334,10 +332,10 @@ impl LowSpeed {
         let mut st = self.status(port, input);
         let ch = &mut self.channels[port];
         let count = ch.inbuf.ready();
-        if st == status::PENDING && count > 0 {
-            st = status::OK;
+        if st == Status::PENDING_COMMUNICATION.0 && count > 0 {
+            st = Status::SUCCESS.0;
         }
-        if st != status::OK {
+        if st != Status::SUCCESS.0 {
             return (st, count, Vec::new());
         }
         let data = (0..count).map(|_| ch.inbuf.pop()).collect();

@@ -25,6 +25,7 @@ pub mod ui;
 use std::collections::VecDeque;
 use std::time::Duration;
 
+use nxt_protocol::opcode as opc;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -185,7 +186,7 @@ pub struct SenseAct {
 }
 
 /// The Input module's id as it stands in a READ IO MAP (little-endian, bytes 2–5).
-const INPUT_MODULE_ID: [u8; 4] = 0x0003_0001u32.to_le_bytes();
+const INPUT_MODULE_ID: [u8; 4] = nxt_protocol::iomap::INPUT.to_le_bytes();
 
 impl SenseAct {
     /// A sensor value was latched at pass `pass`.
@@ -201,12 +202,16 @@ impl SenseAct {
             self.in_drive_burst = false;
         }
         self.last_served = Some(pass);
-        match (t.first().map(|b| b & 0x01), t.get(1)) {
+        match (t.first().map(|b| b & opc::SYSTEM), t.get(1).copied()) {
             // GETINPUTVALUES, LSREAD, READ IO MAP of the Input module.
-            (Some(0), Some(0x07 | 0x10)) => self.latch(pass),
-            (Some(1), Some(0x94)) if t.get(2..6) == Some(&INPUT_MODULE_ID) => self.latch(pass),
+            (Some(opc::DIRECT), Some(opc::GET_INPUT_VALUES | opc::LS_READ)) => self.latch(pass),
+            (Some(opc::SYSTEM), Some(opc::READ_IO_MAP))
+                if t.get(2..6) == Some(&INPUT_MODULE_ID) =>
+            {
+                self.latch(pass)
+            }
             // SETOUTPUTSTATE: the first one after a read is the drive the read decided.
-            (Some(0), Some(0x04)) => {
+            (Some(opc::DIRECT), Some(opc::SET_OUTPUT_STATE)) => {
                 if let Some(r) = self.first_read.take() {
                     self.last_gap_ms = Some(pass.saturating_sub(r));
                 }

@@ -4,28 +4,30 @@
 //! 100 passes and an approximate sync mode. It leaves the physics (how far a PWM turns a wheel)
 //! to the world through [`super::Plant`]. Key type: [`Output`].
 
+use nxt_protocol::enums::{OutputMode, RegulationMode, RunState};
+
 /// Mode bit: the motor is driven.
-pub const MOTORON: u8 = 0x01;
+pub const MOTORON: u8 = OutputMode::MOTORON.0;
 /// Mode bit: brake (short the windings) in the PWM off-phase instead of floating.
-pub const BRAKE: u8 = 0x02;
+pub const BRAKE: u8 = OutputMode::BRAKE.0;
 /// Mode bit: apply the regulation chosen by RegMode.
-pub const REGULATED: u8 = 0x04;
+pub const REGULATED: u8 = OutputMode::REGULATED.0;
 
 /// Run state IDLE.
-pub const RUN_IDLE: u8 = 0x00;
+pub const RUN_IDLE: u8 = RunState::IDLE.0;
 /// Run state RAMPUP.
-pub const RUN_RAMPUP: u8 = 0x10;
+pub const RUN_RAMPUP: u8 = RunState::RAMPUP.0;
 /// Run state RUNNING.
-pub const RUN_RUNNING: u8 = 0x20;
+pub const RUN_RUNNING: u8 = RunState::RUNNING.0;
 /// Run state RAMPDOWN.
-pub const RUN_RAMPDOWN: u8 = 0x40;
+pub const RUN_RAMPDOWN: u8 = RunState::RAMPDOWN.0;
 
 /// Regulation mode: none.
-pub const REG_IDLE: u8 = 0;
+pub const REG_IDLE: u8 = RegulationMode::IDLE.0;
 /// Regulation mode: motor speed.
-pub const REG_SPEED: u8 = 1;
+pub const REG_SPEED: u8 = RegulationMode::MOTOR_SPEED.0;
 /// Regulation mode: two motors in sync.
-pub const REG_SYNC: u8 = 2;
+pub const REG_SYNC: u8 = RegulationMode::MOTOR_SYNC.0;
 
 // The Flags byte's update bits, shared with the host side (the IO-map layout lives in one
 // place: `nxt_protocol::iomap`).
