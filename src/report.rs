@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 
 use crate::run::outputs::{self, QFile, RunFiles, StepRow};
+use crate::stats::{self, Bound};
 
 /// Why a report could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -165,16 +166,9 @@ fn timing_plot(rows: &[StepRow], path: &Path) -> Result<(), ReportError> {
         .fold(0.0f64, f64::max)
         .max(bin);
     let n_bins = ((max_ms / bin).ceil() as usize + 1).min(2000);
-    let count = |f: &dyn Fn(&StepRow) -> f64| {
-        let mut h = vec![0u32; n_bins];
-        for r in rows {
-            let i = ((f(r) / bin) as usize).min(n_bins - 1);
-            h[i] += 1;
-        }
-        h
-    };
-    let periods = count(&|r| r.period_ms);
-    let observes = count(&|r| r.observe_ms);
+    let upper: Vec<f64> = (1..=n_bins).map(|i| i as f64 * bin).collect();
+    let periods = stats::histogram(rows.iter().map(|r| r.period_ms), &upper, Bound::Exclusive);
+    let observes = stats::histogram(rows.iter().map(|r| r.observe_ms), &upper, Bound::Exclusive);
     let y_max = periods
         .iter()
         .chain(&observes)
@@ -193,7 +187,10 @@ fn timing_plot(rows: &[StepRow], path: &Path) -> Result<(), ReportError> {
         .margin_right(30)
         .x_label_area_size(35)
         .y_label_area_size(50)
-        .build_cartesian_2d(0f64..(n_bins as f64 * bin), 0u32..(y_max + y_max / 10 + 1))
+        .build_cartesian_2d(
+            0f64..(n_bins as f64 * bin),
+            0usize..(y_max + y_max / 10 + 1),
+        )
         .map_err(|x| e(x.to_string()))?;
     chart
         .configure_mesh()

@@ -30,11 +30,34 @@ pub fn wilson(successes: u64, n: u64) -> (f64, f64) {
 pub fn percentile_of(values: &[u64], p: f64) -> Option<u64> {
     let mut v = values.to_vec();
     v.sort_unstable();
-    if v.is_empty() {
-        return None;
+    percentile(&v, p)
+}
+
+/// Which bucket a value equal to a bucket's upper bound falls in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Bound {
+    /// Bucket `i` holds `upper[i - 1] < v <= upper[i]` ("≤ 2 ms").
+    Inclusive,
+    /// Bucket `i` holds `upper[i - 1] <= v < upper[i]` (bins `[i·w, (i+1)·w)`).
+    Exclusive,
+}
+
+/// Counts of `values` per bucket, bucket `i` ending at `upper[i]` (ascending). The first
+/// bucket also takes everything below it (and NaN), the last everything above it, so every
+/// value is counted once.
+pub fn histogram(values: impl IntoIterator<Item = f64>, upper: &[f64], bound: Bound) -> Vec<usize> {
+    let mut counts = vec![0; upper.len()];
+    let Some(last) = upper.len().checked_sub(1) else {
+        return counts;
+    };
+    for v in values {
+        let i = match bound {
+            Bound::Inclusive => upper.partition_point(|&b| b < v),
+            Bound::Exclusive => upper.partition_point(|&b| b <= v),
+        };
+        counts[i.min(last)] += 1;
     }
-    let rank = ((p / 100.0) * v.len() as f64).ceil() as usize;
-    Some(v[rank.clamp(1, v.len()) - 1])
+    counts
 }
 
 /// The median of numbers (the mean of the two middle ones for an even count); NaN when empty.
@@ -78,6 +101,24 @@ mod tests {
         assert_eq!(median(vec![3.0, 1.0, 2.0]), 2.0);
         assert_eq!(median(vec![4.0, 1.0, 2.0, 3.0]), 2.5);
         assert!(median(Vec::new()).is_nan());
+    }
+
+    #[test]
+    fn histogram_puts_a_bound_on_the_side_asked_for() {
+        let v = [0.5, 1.0, 1.5, 2.0, 9.0, -1.0];
+        assert_eq!(
+            histogram(v, &[1.0, 2.0, 4.0], Bound::Inclusive),
+            vec![3, 2, 1]
+        );
+        assert_eq!(
+            histogram(v, &[1.0, 2.0, 4.0], Bound::Exclusive),
+            vec![2, 2, 2]
+        );
+        assert_eq!(
+            histogram([f64::NAN], &[1.0, 2.0], Bound::Exclusive),
+            vec![1, 0]
+        );
+        assert!(histogram(v, &[], Bound::Inclusive).is_empty());
     }
 
     #[test]

@@ -21,6 +21,7 @@ use crate::clock::{SharedClock, WallClock};
 use crate::link::{self, LinkError, LinkKind, LinkSelector, OpenOptions};
 use crate::pipeline::{self, ProbeRecord, ProbeStore};
 use crate::sim::link_model::LinkModelKind;
+use crate::stats::{self, Bound};
 use crate::task::Task;
 
 /// Battery below this (mV) gets a warning: motors weaken and the drift grows (thesis §5). The
@@ -106,14 +107,16 @@ impl Latency {
             500.0,
             f64::INFINITY,
         ];
-        let mut histogram: Vec<(f64, usize)> = bounds.iter().map(|&b| (b, 0)).collect();
-        for d in &sample {
-            let v = d.as_secs_f64() * 1e3;
-            if let Some(slot) = histogram.iter_mut().find(|(b, _)| v <= *b) {
-                slot.1 += 1;
-            }
-        }
-        histogram.retain(|(_, n)| *n > 0);
+        let counts = stats::histogram(
+            sample.iter().map(|d| d.as_secs_f64() * 1e3),
+            &bounds,
+            Bound::Inclusive,
+        );
+        let histogram = bounds
+            .into_iter()
+            .zip(counts)
+            .filter(|&(_, n)| n > 0)
+            .collect();
         Some(Self {
             n: sample.len(),
             p50_ms: p50,
