@@ -11,6 +11,8 @@ pub mod sweep;
 use std::fmt;
 use std::time::Duration;
 
+use unicode_width::UnicodeWidthStr;
+
 /// Re-exported: the benchmarks and `doctor` read percentiles from here.
 pub use crate::stats::percentile;
 
@@ -41,27 +43,25 @@ impl Table {
     }
 }
 
+/// Columns right-aligned, two spaces apart, each as wide as its widest cell as a terminal
+/// shows it (`µ`, `±`, `≤` are one column, however many bytes); cells past the headers are
+/// written unpadded.
 impl fmt::Display for Table {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let n = self.headers.len();
-        let mut w: Vec<usize> = self.headers.iter().map(|h| h.len()).collect();
+        let mut w: Vec<usize> = self.headers.iter().map(|h| h.width()).collect();
         for r in &self.rows {
-            for (i, c) in r.iter().enumerate().take(n) {
-                w[i] = w[i].max(c.len());
+            for (slot, c) in w.iter_mut().zip(r) {
+                *slot = (*slot).max(c.width());
             }
         }
         writeln!(f, "## {}", self.title)?;
-        let line = |cells: &[String]| {
-            cells
-                .iter()
-                .enumerate()
-                .map(|(i, c)| format!("{c:>width$}", width = w.get(i).copied().unwrap_or(0)))
-                .collect::<Vec<_>>()
-                .join("  ")
-        };
-        writeln!(f, "{}", line(&self.headers))?;
-        for r in &self.rows {
-            writeln!(f, "{}", line(r))?;
+        for cells in std::iter::once(&self.headers).chain(&self.rows) {
+            for (i, c) in cells.iter().enumerate() {
+                let pad = w.get(i).map_or(0, |w| w.saturating_sub(c.width()));
+                let gap = if i == 0 { "" } else { "  " };
+                write!(f, "{gap}{:pad$}{c}", "")?;
+            }
+            writeln!(f)?;
         }
         Ok(())
     }
@@ -70,4 +70,41 @@ impl fmt::Display for Table {
 /// Format a duration in milliseconds with two decimals.
 pub fn ms(d: Duration) -> String {
     format!("{:.2}", d.as_secs_f64() * 1e3)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table(rows: &[&[&str]]) -> Table {
+        let mut t = Table::new("case", &["link", "p50 ms", "n"]);
+        for r in rows {
+            t.row(r.iter().map(|c| c.to_string()).collect());
+        }
+        t
+    }
+
+    #[test]
+    fn ascii_tables_are_right_aligned_two_spaces_apart() {
+        let t = table(&[&["usb", "1.25", "100"], &["bluetooth", "30.10", "7"]]);
+        assert_eq!(
+            t.to_string(),
+            "## case\n     link  p50 ms    n\n      usb    1.25  100\nbluetooth   30.10    7\n"
+        );
+        // A row wider than the headers keeps its extra cells, unpadded.
+        let t = table(&[&["usb", "1", "2", "extra"]]);
+        assert_eq!(
+            t.to_string(),
+            "## case\nlink  p50 ms  n\n usb       1  2  extra\n"
+        );
+    }
+
+    #[test]
+    fn columns_line_up_by_what_a_terminal_shows() {
+        let t = table(&[&["µs ± σ", "≤ 2", "—"], &["ascii!", "12345", "1"]]);
+        assert_eq!(
+            t.to_string(),
+            "## case\n  link  p50 ms  n\nµs ± σ     ≤ 2  —\nascii!   12345  1\n"
+        );
+    }
 }

@@ -176,7 +176,10 @@ fn show(args: ShowArgs) -> anyhow::Result<ExitCode> {
                 .zip(&p[s][a])
                 .map(|(n, pr)| format!("{n:>5} ({pr:.2})"))
                 .collect();
-            outln!("  {:<14} {}", c.actions[a], cells.join(" "))?;
+            // Action names come from the task file: pad by the columns they take on screen.
+            let name = &c.actions[a];
+            let pad = 14usize.saturating_sub(unicode_width::UnicodeWidthStr::width(name.as_str()));
+            outln!("  {name}{:pad$} {}", "", cells.join(" "))?;
         }
     }
     Ok(ExitCode::SUCCESS)
