@@ -14,8 +14,8 @@ fn out_of_range_flags_are_usage_errors_naming_the_range() {
         (vec!["--timeout", "18446744073709551615s"], "10ms … 1m"),
         (vec!["--timeout", "0s"], "10ms … 1m"),
         (vec!["--reconnect-backoff", "100000000h"], "0s … 1m"),
-        (vec!["--reconnect-tries", "1000"], "0 … 16"),
-        (vec!["--steps", "0"], "1 … 100000000"),
+        (vec!["--reconnect-tries", "1000"], "1000 is not in 0..=16"),
+        (vec!["--steps", "0"], "0 is not in 1..=100000000"),
         (vec!["--json", "--json-every", "0"], "at least 1"),
         (vec!["--fault", "drop-reply@0"], "counted from 1"),
     ] {
@@ -33,7 +33,7 @@ fn out_of_range_flags_are_usage_errors_naming_the_range() {
     assert!(!err.contains("panicked"), "{err}");
     let (code, err) = exit_and_stderr(&["collect", "--steps", "0", "--speed", "max"]);
     assert_eq!(code, Some(2), "{err}");
-    assert!(err.contains("1 … 100000000"), "{err}");
+    assert!(err.contains("0 is not in 1..=100000000"), "{err}");
 }
 
 /// stderr of `nxt-learn ARGS` when it is a terminal (a pty), with `NO_COLOR` set or not.

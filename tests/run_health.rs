@@ -183,12 +183,15 @@ fn a_normal_run_reports_its_health_and_its_stop_steps_are_not_stuck() {
 
 #[test]
 fn the_health_flags_have_ranges() {
-    for (flag, value) in [("--battery-floor-mv", "9001"), ("--stuck-steps", "100001")] {
+    for (flag, value, want) in [
+        ("--battery-floor-mv", "9001", "9001 is not in 0..=9000"),
+        ("--stuck-steps", "100001", "100001 is not in 0..=100000"),
+    ] {
         nxt()
             .args(["--task", "wander1", flag, value])
             .assert()
             .code(2)
-            .stderr(predicates::str::contains("out of range"));
+            .stderr(predicates::str::contains(want));
     }
 }
 

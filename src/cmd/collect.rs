@@ -45,7 +45,7 @@ pub struct Args {
     #[arg(long, default_value = "sim", value_name = "PORT")]
     pub port: LinkSelector,
     /// Steps to collect (the thesis collected 7200, 30 minutes; 1 … 100000000).
-    #[arg(long, default_value_t = 7200, value_parser = super::ranges::steps)]
+    #[arg(long, default_value_t = 7200, value_parser = clap::value_parser!(u64).range(super::ranges::STEPS.0..=super::ranges::STEPS.1))]
     pub steps: u64,
     /// Where to write the counts JSON (an existing file only with --force).
     #[arg(long, default_value = "counts.json")]

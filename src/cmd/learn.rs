@@ -68,7 +68,7 @@ pub struct LinkArgs {
     #[arg(long, value_enum, default_value = "auto", value_name = "MODE")]
     pub pipeline: crate::pipeline::PipelineMode,
     /// Reconnection attempts when the link is lost (0 = stop at once; the run is saved; 0 … 16).
-    #[arg(long, default_value_t = 3, value_name = "N", value_parser = ranges::reconnect_tries)]
+    #[arg(long, default_value_t = 3, value_name = "N", value_parser = clap::value_parser!(u32).range(0..=ranges::RECONNECT_TRIES_MAX))]
     pub reconnect_tries: u32,
     /// Wait before the first reconnection attempt, doubled after each failure (e.g. 500ms, 2s;
     /// 0s … 1m).
@@ -85,12 +85,12 @@ pub struct HealthArgs {
     /// Stop the run (motors off, saved, resumable) when the battery reads under MV twice in a
     /// row while driving (once at set-up, motors still). The battery is read every 60 s of run
     /// time; under 6500 mV it warns. 0 = never stop for the battery (0 … 9000).
-    #[arg(long, default_value_t = crate::run::BATTERY_FLOOR_MV, value_name = "MV", value_parser = ranges::battery_floor_mv)]
+    #[arg(long, default_value_t = crate::run::BATTERY_FLOOR_MV, value_name = "MV", value_parser = clap::value_parser!(u16).range(0..=ranges::BATTERY_FLOOR_MV_MAX))]
     pub battery_floor_mv: u16,
     /// Stop the run (motors off, saved, resumable) after N steps in a row in which the wheels
     /// were given power but did not turn (under 5°); steps with both powers 0 do not count.
     /// 0 = never (0 … 100000).
-    #[arg(long, default_value_t = crate::run::STUCK_STEPS, value_name = "N", value_parser = ranges::stuck_steps)]
+    #[arg(long, default_value_t = crate::run::STUCK_STEPS, value_name = "N", value_parser = clap::value_parser!(u32).range(0..=ranges::STUCK_STEPS_MAX))]
     pub stuck_steps: u32,
 }
 
@@ -154,7 +154,7 @@ pub struct Args {
     pub config: Option<PathBuf>,
     /// Steps to run (default: the task's, e.g. 2000 for wander1; a replay: the steps
     /// recorded; 1 … 100000000).
-    #[arg(long, value_name = "N", value_parser = ranges::steps)]
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(ranges::STEPS.0..=ranges::STEPS.1))]
     pub steps: Option<u64>,
     /// Seed for the agent's exploration and the virtual world [default: 1; a replay: the
     /// recording's].

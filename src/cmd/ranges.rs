@@ -1,7 +1,9 @@
-//! Range-checked clap value parsers shared by the subcommands: every duration and count taken
-//! from a flag has a documented range, checked when the command line is parsed, so nothing
-//! later can overflow (`Instant + Duration`, a doubling backoff) or wait without bound. The
-//! messages name the range.
+//! The ranges of the flags' durations and counts, and the value parsers clap has no builder
+//! for: every duration and count taken from a flag has a documented range, checked when the
+//! command line is parsed, so nothing later can overflow (`Instant + Duration`, a doubling
+//! backoff) or wait without bound. Whole numbers are checked by clap's own
+//! `value_parser!(u64).range(..)` with the bounds here; durations, seconds, `--fault` and
+//! "at least 1" by the parsers below. The messages name the range.
 
 use std::time::Duration;
 
@@ -12,15 +14,15 @@ pub const TIMEOUT: (Duration, Duration) = (Duration::from_millis(10), Duration::
 /// `--reconnect-backoff`: the first wait; doubled at most [`RECONNECT_TRIES_MAX`] times.
 pub const BACKOFF: (Duration, Duration) = (Duration::ZERO, Duration::from_secs(60));
 /// `--reconnect-tries`: 60 s doubled 16 times is 45 days, far from any overflow.
-pub const RECONNECT_TRIES_MAX: u32 = 16;
+pub const RECONNECT_TRIES_MAX: i64 = 16;
 /// `--steps` (the task files' `steps` has the same range).
 pub const STEPS: (u64, u64) = (1, crate::task::MAX_STEPS);
 /// `virtual-brick --exit-after`, in seconds: up to 30 days.
 pub const EXIT_AFTER_S: (f64, f64) = (0.0, 30.0 * 24.0 * 3600.0);
 /// `--battery-floor-mv`: up to a fresh pack's 9 V (an NXT's six AA cells).
-pub const BATTERY_FLOOR_MV_MAX: u64 = 9000;
+pub const BATTERY_FLOOR_MV_MAX: i64 = 9000;
 /// `--stuck-steps`: up to 100000 steps (seven hours at 250 ms).
-pub const STUCK_STEPS_MAX: u64 = 100_000;
+pub const STUCK_STEPS_MAX: i64 = 100_000;
 /// A fault's delay or disconnect time, in ms: up to 1 h.
 pub const FAULT_MS_MAX: u64 = 3_600_000;
 
@@ -49,44 +51,15 @@ pub fn backoff(s: &str) -> Result<Duration, String> {
     duration_in(s, BACKOFF.0, BACKOFF.1)
 }
 
-/// `--reconnect-tries`.
-pub fn reconnect_tries(s: &str) -> Result<u32, String> {
-    count_in(s, 0, u64::from(RECONNECT_TRIES_MAX)).map(|n| n as u32)
-}
-
-/// `--steps`.
-pub fn steps(s: &str) -> Result<u64, String> {
-    count_in(s, STEPS.0, STEPS.1)
-}
-
-/// `--battery-floor-mv`.
-pub fn battery_floor_mv(s: &str) -> Result<u16, String> {
-    count_in(s, 0, BATTERY_FLOOR_MV_MAX).map(|n| n as u16)
-}
-
-/// `--stuck-steps`.
-pub fn stuck_steps(s: &str) -> Result<u32, String> {
-    count_in(s, 0, STUCK_STEPS_MAX).map(|n| n as u32)
-}
-
-/// A count that must be at least 1 (`--json-every`).
+/// A count that must be at least 1 (`--json-every`). clap's `range(1..)` would name its
+/// upper end, u64::MAX, in the message.
 pub fn positive(s: &str) -> Result<u64, String> {
-    count_in(s, 1, u64::MAX)
-}
-
-/// An integer in `min..=max`.
-pub fn count_in(s: &str, min: u64, max: u64) -> Result<u64, String> {
-    let range = if max == u64::MAX {
-        format!("at least {min}")
-    } else {
-        format!("{min} … {max}")
-    };
     let n: u64 = s
         .trim()
         .parse()
-        .map_err(|_| format!("{s:?} is not a whole number ({range})"))?;
-    if n < min || n > max {
-        return Err(format!("{n} is out of range: expected {range}"));
+        .map_err(|_| format!("{s:?} is not a whole number (at least 1)"))?;
+    if n == 0 {
+        return Err("0 is out of range: expected at least 1".to_string());
     }
     Ok(n)
 }
@@ -161,9 +134,9 @@ mod tests {
 
     #[test]
     fn counts_and_faults() {
-        assert!(steps("0").unwrap_err().contains("1 …"));
         assert!(positive("0").unwrap_err().contains("at least 1"));
-        assert!(reconnect_tries("17").is_err());
+        assert!(positive("x").unwrap_err().contains("at least 1"));
+        assert_eq!(positive(" 7"), Ok(7));
         assert!(fault("drop-reply@0")
             .unwrap_err()
             .contains("counted from 1"));
