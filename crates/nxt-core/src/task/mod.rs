@@ -581,7 +581,9 @@ impl Task {
             ("learning.bonus", |t| t.learning.bonus.to_string()),
             ("learning.known", |t| t.learning.known.to_string()),
             ("learning.pessimism", |t| t.learning.pessimism.to_string()),
-            ("learning.greedy_every", |t| t.learning.greedy_every.to_string()),
+            ("learning.greedy_every", |t| {
+                t.learning.greedy_every.to_string()
+            }),
             ("learning.history", |t| t.learning.history.to_string()),
             ("learning.replan", |t| t.learning.replan.to_string()),
             ("learning.explore", |t| t.learning.explore.to_string()),
