@@ -1,6 +1,6 @@
 //! `nxt-learn relearn --trace FLEET_DIR`: relearn every brick of a fleet directory. Bricks
 //! that learned alone are relearned one by one, each as its own run
-//! ([`crate::cmd::relearn::relearn`]); a shared agent is relearned once from every brick's
+//! ([`crate::trace::relearn::relearn`]); a shared agent is relearned once from every brick's
 //! steps in the order of its turns, which each brick's trace numbers in its `shared` events
 //! (a step is learned in the turn whose event follows it). A resumed shared fleet is relearned
 //! session by session as `sessions.jsonl` ([`super::sessions`]) records them; without that
@@ -47,9 +47,9 @@ pub fn relearn(dir: &Path) -> anyhow::Result<Vec<Relearned>> {
                 let bdir = dir.join(&b.name);
                 let trace = crate::trace::read_run(&bdir)
                     .with_context(|| format!("cannot relearn brick {}", b.name))?;
-                let r = crate::cmd::relearn::relearn(&trace, None, None)
+                let r = crate::trace::relearn::relearn(&trace, None, None)
                     .with_context(|| format!("cannot relearn brick {}", b.name))?;
-                let q = crate::cmd::relearn::q_file(&r, trace.header.seed);
+                let q = QFile::new(&r.task, &r.agent, trace.header.seed);
                 write(
                     b.name.clone(),
                     &bdir.join("q.relearn.json"),
