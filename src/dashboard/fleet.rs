@@ -35,7 +35,7 @@ use super::server::{
 };
 use super::state::{DashState, Frame};
 use super::{DashUpdate, Feed, TableSource, FEED_CAPACITY, FRAME_INTERVAL};
-use crate::fleet::{FleetFile, FleetFileError, Share};
+use crate::fleet::file::{FleetFile, FleetFileError, Share};
 use crate::learn::Agent;
 
 const FLEET_HTML: &str = include_str!("assets/fleet.html");
