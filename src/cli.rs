@@ -149,8 +149,8 @@ fn is_broken_pipe(err: &anyhow::Error) -> bool {
 /// Run one parsed command line.
 pub fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
-        None => cmd::learn::run(cli.learn),
-        Some(Command::Learn(a)) => cmd::learn::run(a),
+        None => cmd::learn_or_fleet(cli.learn),
+        Some(Command::Learn(a)) => cmd::learn_or_fleet(a),
         Some(Command::Exploit(a)) => cmd::exploit::run(a),
         Some(Command::Report(a)) => cmd::report::run(a),
         Some(Command::Sweep(a)) => cmd::sweep::run(a),

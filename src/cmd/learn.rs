@@ -190,7 +190,7 @@ pub struct Args {
     pub out: OutputArgs,
     /// Several bricks at once.
     #[command(flatten)]
-    pub fleet: super::fleet::FleetArgs,
+    pub fleet: super::fleet_args::FleetArgs,
 }
 
 /// `--task` when none is given (and no recording says).
@@ -373,11 +373,8 @@ fn check_task_and_config(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Run `nxt-learn learn`.
+/// Run `nxt-learn learn` with one brick (a fleet goes to [`super::learn_or_fleet`]).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    if super::fleet::is_fleet(&args) {
-        return super::fleet::run(args);
-    }
     check_task_and_config(&args)?;
     let mut cfg = run_config(&args);
     let json = args.out.json;

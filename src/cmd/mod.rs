@@ -40,12 +40,23 @@ pub(crate) fn stop_on_signals(
         .collect()
 }
 
+/// Run `nxt-learn learn`: with one brick, or with a fleet when the flags name several bricks
+/// or a fleet directory.
+pub fn learn_or_fleet(args: learn::Args) -> anyhow::Result<std::process::ExitCode> {
+    if fleet::is_fleet(&args) {
+        fleet::run(args)
+    } else {
+        learn::run(args)
+    }
+}
+
 pub mod bench;
 pub mod collect;
 pub mod dashboard;
 pub mod doctor;
 pub mod exploit;
 pub mod fleet;
+pub mod fleet_args;
 pub mod learn;
 pub mod list;
 pub mod model;
