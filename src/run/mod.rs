@@ -32,6 +32,7 @@ pub mod recorder;
 pub mod replay;
 mod resume_check;
 pub use nxt_core::run::schedule;
+pub mod seat;
 mod session;
 pub mod shared;
 pub mod status;

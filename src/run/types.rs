@@ -93,7 +93,7 @@ pub struct RunConfig {
     /// A seat at a fleet's shared agent (`--share experience`): the run learns into and acts
     /// from the agent every brick of the fleet shares, taking turns with the others
     /// ([`super::shared`]); `None` = the run's own agent.
-    pub seat: Option<super::shared::Seat>,
+    pub seat: Option<super::seat::Seat>,
     /// The observation lead's rule; `None` = the clock's own (the adaptive rule in real time,
     /// the fixed one on a virtual clock). A replay sets the rule its recording was made with.
     pub lead: Option<super::schedule::Lead>,
