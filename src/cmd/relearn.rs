@@ -375,7 +375,7 @@ mod tests {
         assert_eq!(q.policy.len(), wander1().n_states());
     }
 
-    /// Issue 17 item 5: a config with other actions or states is refused, naming the
+    /// A config with other actions or states is refused, naming the
     /// difference; one differing only in rewards is accepted.
     #[test]
     fn another_config_must_have_the_recorded_states_and_actions() {
@@ -406,7 +406,7 @@ mod tests {
         assert!(relearn(&trace, Some(other(&rewards)), None).is_ok());
     }
 
-    /// Issue 18 item 10: a duplicated step record is refused, not learned twice.
+    /// A duplicated step record is refused, not learned twice.
     #[test]
     fn a_duplicated_step_record_is_refused() {
         let dir = tempfile::tempdir().unwrap();
@@ -456,7 +456,7 @@ mod tests {
         assert!(e.contains("step 4 recorded after step 4"), "{e}");
     }
 
-    /// Issue 18 item 10: a recorded live change that alters the layout is refused.
+    /// A recorded live change that alters the layout is refused.
     #[test]
     fn a_recorded_layout_change_is_refused() {
         let dir = tempfile::tempdir().unwrap();

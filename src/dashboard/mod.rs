@@ -1,4 +1,4 @@
-//! The live dashboard: a run streamed to browsers (issue 16).
+//! The live dashboard: a run streamed to browsers.
 //!
 //! Three parts, joined by a typed update stream ([`DashUpdate`]):
 //!

@@ -547,7 +547,7 @@ mod touch_range_tests {
         }
     }
 
-    /// Issue 18 item 10: touch readings the firmware cannot produce or tell apart are refused.
+    /// Touch readings the firmware cannot produce or tell apart are refused.
     #[test]
     fn touch_raw_values_outside_the_firmware_range_are_refused() {
         for (from, to, key) in [

@@ -336,7 +336,7 @@ fn model_reward_of_wander1_is_fig_3_4() {
     assert_eq!(w3.model_reward(8, 12), 0.0, "backward");
 }
 
-/// Issue 18 items 5 and 10, issue 17's rough messages: wrong input in a task file is refused
+/// Wrong input in a task file is refused
 /// with the range or the accepted forms, at file:line:column.
 #[test]
 fn out_of_range_and_ill_formed_task_files_are_refused() {
