@@ -146,7 +146,6 @@ impl RunObserver for LiveObserver {
                 changes: changes.clone(),
                 text: text.clone(),
             })),
-            RunEvent::Summary(_) => self.end(),
             other => {
                 if let Some((step, kind, detail)) = trace_event(other) {
                     self.send(DashUpdate::Event(EventRecord::new(step, kind, detail)));
@@ -155,10 +154,14 @@ impl RunObserver for LiveObserver {
         }
         Ok(())
     }
+
+    fn on_finish(&mut self, _summary: &crate::run::RunSummary) {
+        self.end();
+    }
 }
 
 impl Drop for LiveObserver {
-    /// A run that failed before its summary is over all the same.
+    /// A run that failed before it finished is over all the same.
     fn drop(&mut self) {
         self.end();
     }

@@ -6,6 +6,7 @@ use super::events::RunEvent;
 use super::observer::{ObserverError, RunObserver};
 use super::status::{StatusMode, StatusOutput, StepStatus};
 use super::step::StepMachine;
+use super::types::RunSummary;
 
 /// Writes the run's progress to the terminal (see the module doc).
 #[derive(Debug)]
@@ -143,11 +144,6 @@ impl RunObserver for Console {
                 tracing::warn!("step {step}: robot stuck: {detail}; stopping");
             }
             RunEvent::Exit { .. } => self.status.finish(),
-            RunEvent::Summary(s) => {
-                if let Err(e) = self.status.summary(&**s) {
-                    tracing::debug!("cannot print the summary: {e}");
-                }
-            }
             RunEvent::Overrun { .. }
             | RunEvent::Battery { .. }
             | RunEvent::Policy { .. }
@@ -155,5 +151,11 @@ impl RunObserver for Console {
             | RunEvent::CheckpointDue { .. } => {}
         }
         Ok(())
+    }
+
+    fn on_finish(&mut self, summary: &RunSummary) {
+        if let Err(e) = self.status.summary(summary) {
+            tracing::debug!("cannot print the summary: {e}");
+        }
     }
 }

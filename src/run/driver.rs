@@ -510,10 +510,9 @@ impl<'h> Driver<'h> {
             clock: self.clock.now(),
         };
         let summary = self.recorder.finish(&self.machine, exit, times)?;
-        let ev = RunEvent::Summary(Box::new(summary.clone()));
-        let _ = self.console.on_event(&ev, &self.machine);
+        self.console.on_finish(&summary);
         for o in &mut self.observers {
-            let _ = o.on_event(&ev, &self.machine);
+            o.on_finish(&summary);
         }
         Ok(summary)
     }

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use super::outputs::StepRow;
 use super::status::{policy_string, StepStatus};
-use super::types::{ExitReason, RunSummary};
+use super::types::ExitReason;
 use crate::brick::Observation;
 use crate::trace::StepRecord;
 
@@ -257,6 +257,4 @@ pub enum RunEvent {
         /// The reason and what became of the motors-off command, for the trace.
         detail: String,
     },
-    /// The run's outputs are saved (sent by the driver after [`RunEvent::Exit`]).
-    Summary(Box<RunSummary>),
 }

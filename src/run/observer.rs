@@ -8,6 +8,7 @@ use super::outputs::OutputError;
 use super::step::StepMachine;
 #[cfg(doc)]
 use super::types::ExitReason;
+use super::types::RunSummary;
 use crate::trace::TraceError;
 
 /// A subscriber to a run's events. Returning `Err` from a [`RunEvent::Step`] or
@@ -16,6 +17,11 @@ use crate::trace::TraceError;
 pub trait RunObserver {
     /// Called for every event, in order, with the machine as it is after the event.
     fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), ObserverError>;
+
+    /// Called once the run is over and its outputs are saved, with what they say. The
+    /// machine emits no event for it: the summary is the driver's, made after the machine's
+    /// last event ([`RunEvent::Exit`]).
+    fn on_finish(&mut self, _summary: &RunSummary) {}
 }
 
 /// Why a subscriber could not take an event it must record. Its message is what

@@ -315,8 +315,7 @@ pub fn trace_event(ev: &RunEvent) -> Option<(u64, TraceEvent, String)> {
         | RunEvent::ConfigApplied { .. }
         | RunEvent::CheckpointDue { .. }
         | RunEvent::Overrun { .. }
-        | RunEvent::Boundary { .. }
-        | RunEvent::Summary(_) => return None,
+        | RunEvent::Boundary { .. } => return None,
     };
     Some((step, kind, detail))
 }
