@@ -465,7 +465,8 @@ pub fn probe_with_progress(
     bt_address: &str,
     progress: &mut dyn FnMut(u32),
 ) -> ProbeOutcome {
-    let was = brick.pipelining();
+    // The loop asks for pipelining first thing; the ask found here is put back at the end.
+    let was = brick.set_pipeline(true);
     let mut pipelined = Vec::new();
     let mut single = Vec::new();
     let mut failure = None;

@@ -167,7 +167,7 @@ fn the_probe_passes_on_the_firmware_model_and_fails_with_the_fault() {
     let (p, s) = (rec.pipelined_ms.unwrap(), rec.one_at_a_time_ms.unwrap());
     assert!(p < s, "pipelined {p} ms should beat one at a time {s} ms");
     assert!(
-        !good.pipelining(),
+        !good.pipelined(),
         "the probe leaves the brick as it found it"
     );
 
