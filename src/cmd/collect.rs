@@ -45,7 +45,7 @@ pub struct Args {
     #[arg(long, default_value = "sim", value_name = "PORT")]
     pub port: LinkSelector,
     /// Steps to collect (the thesis collected 7200, 30 minutes; 1 … 100000000).
-    #[arg(long, default_value_t = 7200, value_parser = clap::value_parser!(u64).range(super::ranges::STEPS.0..=super::ranges::STEPS.1))]
+    #[arg(long, default_value_t = 7200, value_parser = super::ranges::steps())]
     pub steps: u64,
     /// Where to write the counts JSON (an existing file only with --force).
     #[arg(long, default_value = "counts.json")]
@@ -79,15 +79,10 @@ fn sensors(o: &Observation) -> Sensors {
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let task =
         Task::load(&args.task).with_context(|| format!("cannot load task {:?}", args.task))?;
-    let sel = match &args.port {
-        LinkSelector::Sim { world: None } => LinkSelector::Sim {
-            world: Some(task.default_world().to_string()),
-        },
-        LinkSelector::Replay { .. } => {
-            bail!("collect drives random actions, which a replay cannot follow; use --port sim, usb or bt:PATH")
-        }
-        p => p.clone(),
-    };
+    if let LinkSelector::Replay { .. } = &args.port {
+        bail!("collect drives random actions, which a replay cannot follow; use --port sim, usb or bt:PATH")
+    }
+    let sel = args.port.with_world(task.default_world());
     let clock: SharedClock = match (Speed::from(args.speed), &sel) {
         (Speed::Max, LinkSelector::Sim { .. }) => VirtualClock::shared(),
         (Speed::Max, p) => {

@@ -64,14 +64,7 @@ impl LiveObserver {
         let task = run.task();
         self.counted = vec![vec![0; task.n_actions()]; task.n_states()];
         let file = crate::trace::segment_name(run.settings().start_step);
-        // `sim` runs the task's world, and the trace header names it.
-        let port = match &self.port {
-            LinkSelector::Sim { world: None } => LinkSelector::Sim {
-                world: Some(task.default_world().to_string()),
-            },
-            p => p.clone(),
-        }
-        .to_string();
+        let port = self.port.with_world(task.default_world()).to_string();
         let info = run_info(
             task,
             Segment {

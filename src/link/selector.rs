@@ -100,6 +100,17 @@ impl fmt::Display for LinkSelector {
 }
 
 impl LinkSelector {
+    /// This selector with a bare `sim` naming `world`: `sim` means the task's world, and a
+    /// run's trace, page and connector all name it.
+    pub fn with_world(&self, world: &str) -> LinkSelector {
+        match self {
+            LinkSelector::Sim { world: None } => LinkSelector::Sim {
+                world: Some(world.to_string()),
+            },
+            p => p.clone(),
+        }
+    }
+
     /// The transport kind this selector opens.
     pub fn kind(&self) -> super::LinkKind {
         match self {

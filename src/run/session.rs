@@ -41,16 +41,6 @@ fn load_task(task: &str, config: Option<&Path>) -> Result<(Task, ConfigSource), 
     Ok((t, src))
 }
 
-/// `sim` means the task's default world.
-fn effective_port(port: &LinkSelector, task: &Task) -> LinkSelector {
-    match port {
-        LinkSelector::Sim { world: None } => LinkSelector::Sim {
-            world: Some(task.default_world().to_string()),
-        },
-        p => p.clone(),
-    }
-}
-
 /// The connector for the link the config names.
 fn connect(
     cfg: &RunConfig,
@@ -318,7 +308,7 @@ fn start<'h>(
         Speed::Realtime => WallClock::shared(),
     };
     // The effective port (`sim:scenario-b`, not `sim`), so the trace names the world.
-    let port = effective_port(&cfg.port, &p.task);
+    let port = cfg.port.with_world(p.task.default_world());
     let mut connector = connect(&cfg, &port, &clock, p.total);
     if cfg.speed == Speed::Max && !connector.supports_virtual_time() {
         let instead = if p.start_step > 0 {
