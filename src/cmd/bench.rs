@@ -74,7 +74,7 @@ pub struct Args {
     #[arg(long, value_name = "SEEDS", default_value = "1-50", value_parser = seeds)]
     pub seeds: Seeds,
     /// learning: steps per learning run where a task does not say (default: the task's).
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(super::ranges::STEPS.0..=super::ranges::STEPS.1))]
+    #[arg(long, value_name = "N", value_parser = super::ranges::steps())]
     pub steps: Option<u64>,
     /// learning: steps of each greedy evaluation of a learned policy (0: no greedy reward,
     /// only success and steps to learn).

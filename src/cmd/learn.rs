@@ -154,7 +154,7 @@ pub struct Args {
     pub config: Option<PathBuf>,
     /// Steps to run (default: the task's, e.g. 2000 for wander1; a replay: the steps
     /// recorded; 1 … 100000000).
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(ranges::STEPS.0..=ranges::STEPS.1))]
+    #[arg(long, value_name = "N", value_parser = ranges::steps())]
     pub steps: Option<u64>,
     /// Seed for the agent's exploration and the virtual world [default: 1; a replay: the
     /// recording's].

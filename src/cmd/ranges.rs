@@ -17,6 +17,11 @@ pub const BACKOFF: (Duration, Duration) = (Duration::ZERO, Duration::from_secs(6
 pub const RECONNECT_TRIES_MAX: i64 = 16;
 /// `--steps` (the task files' `steps` has the same range).
 pub const STEPS: (u64, u64) = (1, crate::task::MAX_STEPS);
+
+/// `--steps`: a whole number in [`STEPS`], checked by clap.
+pub fn steps() -> clap::builder::RangedU64ValueParser<u64> {
+    clap::value_parser!(u64).range(STEPS.0..=STEPS.1)
+}
 /// `virtual-brick --exit-after`, in seconds: up to 30 days.
 pub const EXIT_AFTER_S: (f64, f64) = (0.0, 30.0 * 24.0 * 3600.0);
 /// `--battery-floor-mv`: up to a fresh pack's 9 V (an NXT's six AA cells).
