@@ -26,7 +26,7 @@ pub mod report;
 pub use nxt_sim::robot;
 pub mod run;
 pub mod sim;
-pub mod stats;
+pub use nxt_common::stats;
 pub mod sweep;
 pub use nxt_core::task;
 pub mod trace;

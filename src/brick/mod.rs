@@ -42,6 +42,8 @@ use safety::{margin_for, TachoGuard};
 
 /// Which brick ports the robot uses (0-based), from `configs/robot.toml`.
 pub use crate::robot::Ports;
+pub use nxt_common::observation::Observation;
+use nxt_core::run::step::BrickFault;
 
 /// The port assignment must name existing, distinct wheel ports.
 fn validate_ports(p: &Ports) -> Result<(), BrickError> {
@@ -123,6 +125,17 @@ impl BrickError {
     }
 }
 
+/// The run's view of a failed brick operation: its message, and whether reconnecting could
+/// help.
+impl From<BrickError> for BrickFault {
+    fn from(e: BrickError) -> Self {
+        BrickFault {
+            transient: e.is_transient(),
+            message: e.to_string(),
+        }
+    }
+}
+
 /// How the brick is driven.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BrickOptions {
@@ -163,34 +176,6 @@ impl Default for BrickOptions {
             read_sonar: true,
         }
     }
-}
-
-/// What one observation saw.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-pub struct Observation {
-    /// Left bumper pressed.
-    pub left_bumper: bool,
-    /// Right bumper pressed.
-    pub right_bumper: bool,
-    /// Sonar distance in cm; 255 = no echo, or the read failed after retries (see `sonar_ok`).
-    pub sonar_cm: u8,
-    /// The sonar read succeeded (255 then means "no echo").
-    pub sonar_ok: bool,
-    /// Absolute TachoCount of the left wheel (deltas are computed by the caller).
-    pub left_tacho: i32,
-    /// Absolute TachoCount of the right wheel.
-    pub right_tacho: i32,
-    /// Telegrams sent for this observation (with or without reply).
-    pub exchanges: u32,
-    /// Reply waits for this observation (a pipelined batch counts once).
-    pub round_trips: u32,
-    /// Clock time of the observation's first telegram.
-    pub started: Duration,
-    /// Time spent in the observation's exchanges (not the idle time between begin and finish).
-    pub elapsed: Duration,
-    /// The first LSREAD found the sonar's transfer still running (`0x20` pending), which
-    /// cost another reply wait. The pipelined plan pads its LSREAD further on this.
-    pub sonar_late: bool,
 }
 
 /// Firmware and protocol versions (GETFIRMWAREVERSION).

@@ -13,7 +13,7 @@ use super::controls::{Control, Controls};
 use super::events::RunEvent;
 use super::observer::{ObserverError, RunObserver};
 use super::recorder::{Recorder, RunTimes};
-use super::step::{Action, MotorsOffError, Outcome, ReconnectError, StepMachine};
+use super::step::{Action, BrickFault, MotorsOffError, Outcome, ReconnectError, StepMachine};
 use super::types::{RemoteControls, RunError, RunSummary};
 use super::watch::ConfigWatcher;
 use crate::brick::{Brick, BrickError, BrickOptions};
@@ -112,7 +112,7 @@ impl Motors {
     /// Command the motors off; `Err` with the reason when that could not reach the brick.
     fn off(&mut self) -> Result<(), MotorsOffError> {
         match self.brick.as_mut() {
-            Some(b) => Ok(b.stop()?),
+            Some(b) => Ok(b.stop().map_err(BrickFault::from)?),
             None => Err(MotorsOffError::NoLink),
         }
     }
@@ -328,7 +328,7 @@ impl<'h> Driver<'h> {
                     .and_then(|b| connector.true_pose(b.link_mut()));
             }
             if let Err(why) = self.notify(&ev) {
-                self.machine.handle_output_error(why);
+                self.machine.handle_output_error(&why);
                 continue;
             }
             if let RunEvent::Boundary { step } = ev {
@@ -373,17 +373,18 @@ impl<'h> Driver<'h> {
         match action {
             Action::Drive { left, right } => Outcome::Drive {
                 started,
-                reading: self
-                    .motors
-                    .get()
-                    .and_then(|b| b.drive_and_sense(left, right)),
+                reading: fault(
+                    self.motors
+                        .get()
+                        .and_then(|b| b.drive_and_sense(left, right)),
+                ),
             },
             Action::ReadBattery => Outcome::ReadBattery {
                 started,
-                mv: self.motors.get().and_then(Brick::battery_mv),
+                mv: fault(self.motors.get().and_then(Brick::battery_mv)),
             },
             Action::ObserveStep => {
-                let obs = self.motors.get().and_then(Brick::observe);
+                let obs = fault(self.motors.get().and_then(Brick::observe));
                 let connector = &self.connector;
                 let brick_gap = self
                     .motors
@@ -398,13 +399,13 @@ impl<'h> Driver<'h> {
             }
             Action::Observe => Outcome::Observe {
                 started,
-                obs: self.motors.get().and_then(Brick::observe),
+                obs: fault(self.motors.get().and_then(Brick::observe)),
             },
             Action::KeepAlive => {
-                Outcome::KeepAlive(self.motors.get().and_then(Brick::keep_alive_if_due))
+                Outcome::KeepAlive(fault(self.motors.get().and_then(Brick::keep_alive_if_due)))
             }
             Action::Tone { hz, ms } => {
-                Outcome::Tone(self.motors.get().and_then(|b| b.play_tone(hz, ms)))
+                Outcome::Tone(fault(self.motors.get().and_then(|b| b.play_tone(hz, ms))))
             }
             Action::StopMotors => Outcome::StopMotors(self.motors.off()),
             Action::CheckConfig => {
@@ -477,8 +478,8 @@ impl<'h> Driver<'h> {
             self.trace.as_ref(),
         )
         .and_then(|l| new_brick(l, &self.clock))
-        .map_err(ReconnectError::Open)?;
-        brick.setup().map_err(ReconnectError::Setup)?;
+        .map_err(|e| ReconnectError::Open(with_causes(&e)))?;
+        brick.setup().map_err(|e| ReconnectError::Setup(e.into()))?;
         self.motors.brick = Some(brick);
         Ok(())
     }
@@ -542,4 +543,21 @@ fn plan_detail(c: &PlanChoice) -> String {
         "three-round-trip"
     };
     format!("{plan}: {}", c.reason)
+}
+
+/// A brick operation's result as the machine takes it.
+fn fault<T>(r: Result<T, BrickError>) -> Result<T, BrickFault> {
+    r.map_err(BrickFault::from)
+}
+
+/// `e` and its causes, `a: b: c`.
+fn with_causes(e: &RunError) -> String {
+    let mut text = e.to_string();
+    let mut cause = std::error::Error::source(e);
+    while let Some(c) = cause {
+        text.push_str(": ");
+        text.push_str(&c.to_string());
+        cause = c.source();
+    }
+    text
 }

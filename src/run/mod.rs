@@ -3,9 +3,9 @@
 //! controls, safety on every way out, the robot's health (battery, stuck wheels), checkpoints
 //! and resume (checked first by `resume_check`).
 //!
-//! The loop is split the sans-IO way. [`step::StepMachine`] makes every decision (the
-//! schedule of [`schedule`], learning, pause, exploit, config edits, reconnection, the end)
-//! and does no I/O; the driver carries out its actions on the brick and hands its
+//! The loop is split the sans-IO way. [`step::StepMachine`] (the pure core's, re-exported)
+//! makes every decision (the schedule of [`schedule`], learning, pause, exploit, config
+//! edits, reconnection, the end) and does no I/O; the driver carries out its actions on the brick and hands its
 //! [`events::RunEvent`]s to subscribers ([`observer::RunObserver`]): the run directory
 //! ([`recorder`]), the terminal ([`console`]) and whatever a caller adds through
 //! [`learn_observed`] / [`resume_observed`]. Links are opened through a
@@ -36,7 +36,7 @@ pub mod seat;
 mod session;
 pub mod shared;
 pub mod status;
-pub mod step;
+pub use nxt_core::run::step;
 mod types;
 pub mod watch;
 

@@ -4,12 +4,14 @@
 use std::time::Duration;
 
 use super::health::BatteryNote;
-use super::{Action, Closing, InFlight, Lost, LostAt, Phase, RunEvent, StepMachine, StepReport};
-use crate::brick::{BrickError, Observation};
+use super::{
+    Action, BrickFault, Closing, InFlight, Lost, LostAt, Phase, RunEvent, StepMachine, StepReport,
+};
 use crate::configs::ConfigSource;
 use crate::run::schedule::Schedule;
 use crate::run::types::{ExitReason, Mode};
 use crate::task::{Sensors, Task};
+use nxt_common::observation::Observation;
 
 impl StepMachine {
     pub(super) fn ask(&mut self, phase: Phase, action: Action) {
@@ -91,8 +93,8 @@ impl StepMachine {
         self.ask(Phase::Driving(f), Action::Drive { left, right });
     }
 
-    pub(super) fn step_failed(&mut self, e: BrickError) {
-        if !e.is_transient() {
+    pub(super) fn step_failed(&mut self, e: BrickFault) {
+        if !e.transient {
             return self.exit(ExitReason::BrickFailed(e.to_string()));
         }
         tracing::warn!("link problem at step {}: {e}", self.step);

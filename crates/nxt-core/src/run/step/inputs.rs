@@ -4,13 +4,12 @@ use std::time::Duration;
 
 use super::transitions::sensors;
 use super::{
-    Action, LostAt, Misuse, MotorsOffError, Outcome, Phase, ReconnectError, RunEvent, StepMachine,
-    PAUSE_TICK,
+    Action, BrickFault, LostAt, Misuse, MotorsOffError, Outcome, Phase, ReconnectError, RunEvent,
+    StepMachine, PAUSE_TICK,
 };
-use crate::brick::{BrickError, Observation};
 use crate::run::controls::Control;
-use crate::run::observer::ObserverError;
 use crate::run::types::ExitReason;
+use nxt_common::observation::Observation;
 
 impl StepMachine {
     /// What came of the last [`Action`], seen at `now` (when it finished). An outcome the
@@ -79,7 +78,7 @@ impl StepMachine {
         &mut self,
         t0: Duration,
         t1: Duration,
-        res: Result<Option<Observation>, BrickError>,
+        res: Result<Option<Observation>, BrickFault>,
     ) -> Result<(), Misuse> {
         let Phase::Driving(mut f) = self.phase else {
             return self.misuse("Drive");
@@ -142,7 +141,7 @@ impl StepMachine {
         &mut self,
         t0: Duration,
         t1: Duration,
-        res: Result<u16, BrickError>,
+        res: Result<u16, BrickFault>,
     ) -> Result<(), Misuse> {
         let Phase::ReadingBattery(f) = self.phase else {
             return self.misuse("ReadBattery");
@@ -186,7 +185,7 @@ impl StepMachine {
         &mut self,
         t0: Duration,
         done: Duration,
-        res: Result<Observation, BrickError>,
+        res: Result<Observation, BrickFault>,
     ) -> Result<(), Misuse> {
         let Phase::Observing(mut f) = self.phase else {
             return self.misuse("ObserveStep");
@@ -216,7 +215,7 @@ impl StepMachine {
         &mut self,
         t0: Duration,
         t1: Duration,
-        res: Result<Observation, BrickError>,
+        res: Result<Observation, BrickFault>,
     ) -> Result<(), Misuse> {
         match (self.phase.clone(), res) {
             (Phase::PauseObserve, res) => {
@@ -246,7 +245,7 @@ impl StepMachine {
     }
 
     /// The keep-alive (if it was due) went out, or failed.
-    fn handle_keep_alive(&mut self, res: Result<(), BrickError>) -> Result<(), Misuse> {
+    fn handle_keep_alive(&mut self, res: Result<(), BrickFault>) -> Result<(), Misuse> {
         match self.phase {
             Phase::KeepAlive => {
                 if let Err(e) = res {
@@ -266,7 +265,7 @@ impl StepMachine {
     }
 
     /// A tone was played, or failed (the rest of the tune is then skipped).
-    fn handle_tone(&mut self, res: Result<(), BrickError>) -> Result<(), Misuse> {
+    fn handle_tone(&mut self, res: Result<(), BrickFault>) -> Result<(), Misuse> {
         let Phase::Tone(then) = self.phase else {
             return self.misuse("Tone");
         };
@@ -415,7 +414,7 @@ impl StepMachine {
 
     /// A subscriber could not record the step just reported: the run stops, and that step
     /// does not count.
-    pub fn handle_output_error(&mut self, why: ObserverError) {
+    pub fn handle_output_error(&mut self, why: &dyn std::error::Error) {
         if let Some(k) = self.uncommitted.take() {
             self.step = k;
         }

@@ -6,8 +6,6 @@ use std::collections::VecDeque;
 use super::tests::{is_exit, lost, machine, ms, settings, Bench, WANDER1};
 use super::*;
 use crate::run::controls::Control;
-use crate::run::observer::ObserverError;
-use crate::run::outputs::OutputError;
 use crate::run::types::ExitReason;
 
 #[test]
@@ -239,9 +237,7 @@ fn reconnection_gives_up_after_its_tries_with_doubling_waits() {
         match b.m.poll_action() {
             Some(Action::Reconnect { .. }) => {
                 b.actions.push((b.now, Action::Disconnect));
-                let failed = Outcome::Reconnect(Err(ReconnectError::Open(RunError::Task(
-                    "no brick".into(),
-                ))));
+                let failed = Outcome::Reconnect(Err(ReconnectError::Open("no brick".into())));
                 b.m.handle(b.now, failed).unwrap();
             }
             Some(a) => {
@@ -295,10 +291,7 @@ fn without_reconnect_tries_a_lost_link_ends_the_run() {
 fn a_failed_recording_stops_the_run_and_the_step_does_not_count() {
     let mut b = Bench::new(machine(settings(5)));
     b.run(|e| matches!(e, RunEvent::Step(r) if r.step == 1));
-    b.m.handle_output_error(ObserverError::Output(OutputError {
-        path: "steps.csv".into(),
-        source: std::io::Error::other("disk full"),
-    }));
+    b.m.handle_output_error(&std::io::Error::other("cannot write steps.csv: disk full"));
     b.run(is_exit);
     assert_eq!(
         b.m.exit_reason(),

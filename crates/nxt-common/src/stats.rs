@@ -1,5 +1,5 @@
-//! Small statistics shared by the run's timing summary and the benchmarks: a leaf, so the
-//! run loop does not reach into [`crate::bench`] for them.
+//! Small statistics shared by the run's timing summary, the report and the benchmarks:
+//! nearest-rank percentiles, medians, histograms and the Wilson interval of a rate.
 
 /// Percentile (0–100) of a sorted sample, nearest-rank; `None` when empty.
 pub fn percentile<T: Copy>(sorted: &[T], p: f64) -> Option<T> {

@@ -4,12 +4,10 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use super::*;
-use crate::brick::BrickError;
 use crate::configs::ConfigSource;
-use crate::link::LinkError;
 use crate::run::controls::Control;
 
-pub(super) const WANDER1: &str = include_str!("../../../configs/wander1.toml");
+pub(super) const WANDER1: &str = include_str!("../../../../../configs/wander1.toml");
 
 pub(super) fn ms(n: u64) -> Duration {
     Duration::from_millis(n)
@@ -65,8 +63,12 @@ pub(super) fn obs(tacho: i32, elapsed: Duration) -> Observation {
     }
 }
 
-pub(super) fn lost() -> BrickError {
-    BrickError::Link(LinkError::Disconnected("unplugged".into()))
+/// The link went away, as a brick operation reports it.
+pub(super) fn lost() -> BrickFault {
+    BrickFault {
+        message: "link lost: unplugged".into(),
+        transient: true,
+    }
 }
 
 /// A pretend brick around the machine: every drive takes 1 ms, every observation's finish
@@ -84,7 +86,7 @@ pub(super) struct Bench {
     pub(super) battery: VecDeque<u16>,
     pub(super) controls: VecDeque<Option<Control>>,
     pub(super) configs: VecDeque<Option<String>>,
-    pub(super) fail: VecDeque<(usize, BrickError)>,
+    pub(super) fail: VecDeque<(usize, BrickFault)>,
     pub(super) actions: Vec<(Duration, Action)>,
     pub(super) events: Vec<RunEvent>,
     pub(super) drives: usize,
@@ -126,7 +128,7 @@ impl Bench {
         b
     }
 
-    fn fails_now(&mut self) -> Option<BrickError> {
+    fn fails_now(&mut self) -> Option<BrickFault> {
         if self.fail.front().is_some_and(|(d, _)| *d == self.drives) {
             return self.fail.pop_front().map(|(_, e)| e);
         }
