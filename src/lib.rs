@@ -5,14 +5,13 @@
 //! [`link`] (bytes) → [`brick`] (typed sensor/motor operations) → [`task`] (state, action,
 //! reward) → [`learn`] (the agent) → [`run`] (the 250 ms loop, recording, controls).
 //! [`sim`] is the virtual brick and its 2D world, reachable as a link; [`trace`] is the
-//! recording format and the replay link's source; [`model`] and [`sweep`] learn offline.
+//! recording format and the replay link's source; [`model`] and [`sweep`] learn offline;
+//! [`study`] measures how well an agent learns over many seeds. The command line (its
+//! parsing, the commands and the benchmarks' tables) is the binary's, not this library's.
 //! The byte-level protocol is the sans-IO crate [`nxt_protocol`].
 
-pub mod bench;
 pub mod brick;
-pub mod cli;
 pub mod clock;
-pub mod cmd;
 pub use nxt_common::configs;
 pub mod dashboard;
 pub mod fleet;
@@ -26,6 +25,7 @@ pub mod report;
 pub use nxt_sim::robot;
 pub mod run;
 pub mod sim;
+pub mod study;
 pub use nxt_common::stats;
 pub mod sweep;
 pub use nxt_core::task;

@@ -14,11 +14,11 @@
 
 use std::path::Path;
 
-use nxt_learn::bench::learning::EVAL_SEEDS;
 use nxt_learn::learn::AgentKind;
 use nxt_learn::link::LinkSelector;
 use nxt_learn::run::{self, ExitReason, Hooks};
 use nxt_learn::sim::link_model::LinkModelKind;
+use nxt_learn::study::EVAL_SEEDS;
 
 use crate::common;
 

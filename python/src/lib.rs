@@ -161,7 +161,7 @@ struct Run {
 
 /// The wait for each reply, in seconds, in the range the CLI's `--timeout` takes.
 fn reply_timeout(seconds: f64) -> PyResult<std::time::Duration> {
-    let (lo, hi) = nxt_learn::cmd::ranges::TIMEOUT;
+    let (lo, hi) = nxt_learn::link::TIMEOUT_RANGE;
     std::time::Duration::try_from_secs_f64(seconds)
         .ok()
         .filter(|t| (lo..=hi).contains(t))

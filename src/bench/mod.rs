@@ -14,7 +14,7 @@ use std::time::Duration;
 use unicode_width::UnicodeWidthStr;
 
 /// Re-exported: the benchmarks and `doctor` read percentiles from here.
-pub use crate::stats::percentile;
+pub use nxt_learn::stats::percentile;
 
 /// One benchmark's result: a title, column names and rows of already formatted cells.
 #[derive(Debug, Clone, serde::Serialize)]

@@ -14,11 +14,11 @@ use std::time::Duration;
 use anyhow::Context;
 
 use super::{ms, percentile, Table};
-use crate::brick::{Brick, BrickOptions, Observation};
-use crate::clock::WallClock;
-use crate::link::{self, LinkSelector, OpenOptions};
-use crate::robot::RobotConfig;
-use crate::sim::link_model::LinkModelKind;
+use nxt_learn::brick::{Brick, BrickOptions, Observation};
+use nxt_learn::clock::WallClock;
+use nxt_learn::link::{self, LinkSelector, OpenOptions};
+use nxt_learn::robot::RobotConfig;
+use nxt_learn::sim::link_model::LinkModelKind;
 
 /// The ways to observe that are compared.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -110,8 +110,8 @@ pub fn run(quick: bool) -> anyhow::Result<Table> {
 /// of wander-1 on the virtual clock (the gap is measured on the virtual brick's own clock, so
 /// virtual time gives the same figure wall time would), p50/p99 of every step's gap.
 pub fn gap_table(quick: bool) -> anyhow::Result<Table> {
-    use crate::pipeline::PipelineMode;
-    use crate::run::{self, Hooks, RunConfig, Speed, StatusMode, Watch};
+    use nxt_learn::pipeline::PipelineMode;
+    use nxt_learn::run::{self, Hooks, RunConfig, Speed, StatusMode, Watch};
     let steps = if quick { 100 } else { 400 };
     let mut table = Table::new(
         format!(

@@ -7,10 +7,10 @@
 //! or one that connects and never reads, to show the loop does not notice either.
 
 use super::Table;
-use crate::link::LinkSelector;
-use crate::run::{self, Hooks, RunConfig, Speed, StatusMode, Watch};
-use crate::sim::link_model::LinkModelKind;
-use crate::stats::percentile;
+use nxt_learn::link::LinkSelector;
+use nxt_learn::run::{self, Hooks, RunConfig, Speed, StatusMode, Watch};
+use nxt_learn::sim::link_model::LinkModelKind;
+use nxt_learn::stats::percentile;
 
 /// The dashboard client connected during the run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -41,9 +41,9 @@ pub fn run(quick: bool, client: DashboardClient, link: LinkModelKind) -> anyhow:
             cfg.record = true;
             let (tx, rx) = std::sync::mpsc::channel();
             cfg.remote_controls = Some(std::sync::Arc::new(std::sync::Mutex::new(rx)));
-            let d = crate::dashboard::Dashboard::start(crate::dashboard::Options {
+            let d = nxt_learn::dashboard::Dashboard::start(nxt_learn::dashboard::Options {
                 run_dir: dir.path().to_path_buf(),
-                addr: crate::dashboard::DEFAULT_ADDR.parse()?,
+                addr: nxt_learn::dashboard::DEFAULT_ADDR.parse()?,
                 controls: Some(tx),
                 table: Default::default(),
             })?;
@@ -52,7 +52,7 @@ pub fn run(quick: bool, client: DashboardClient, link: LinkModelKind) -> anyhow:
         }
     };
     // 400 steps are 100 s of wall time: show that something is happening.
-    let bar = crate::progress::bar(steps, false, "steps");
+    let bar = nxt_learn::progress::bar(steps, false, "steps");
     let hooks = Hooks {
         after_step: Some(Box::new(|_, _| {
             bar.inc(1);
@@ -67,7 +67,10 @@ pub fn run(quick: bool, client: DashboardClient, link: LinkModelKind) -> anyhow:
         drop(d);
         n
     });
-    let dev_p99 = period_deviation_p99(&crate::run::outputs::RunFiles(dir.path()).steps(), 250.0);
+    let dev_p99 = period_deviation_p99(
+        &nxt_learn::run::outputs::RunFiles(dir.path()).steps(),
+        250.0,
+    );
     let cp = checkpoint_cost(dir.path())?;
     let t = &s.timing;
     let mut table = Table::new(
@@ -136,7 +139,7 @@ struct CheckpointCost {
 /// Time writing the run's own last checkpoint again, as the loop writes it after each step
 /// (serialize, write a temporary file, rename over the old one), 200 times.
 fn checkpoint_cost(run_dir: &std::path::Path) -> anyhow::Result<CheckpointCost> {
-    use crate::run::checkpoint::Checkpoint;
+    use nxt_learn::run::checkpoint::Checkpoint;
     let cp: Checkpoint<serde_json::Value> = Checkpoint::load(run_dir)?;
     let mut ms: Vec<f64> = (0..200)
         .map(|_| {
@@ -175,7 +178,7 @@ struct Client {
 impl Client {
     /// Connect to `/events`; a reading client counts the frames it gets, a stalled one only
     /// holds the connection open.
-    fn connect(d: &crate::dashboard::Dashboard, read: bool) -> anyhow::Result<Client> {
+    fn connect(d: &nxt_learn::dashboard::Dashboard, read: bool) -> anyhow::Result<Client> {
         use std::io::{Read, Write};
         let mut s = std::net::TcpStream::connect(d.addr)?;
         write!(

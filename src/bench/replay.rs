@@ -1,6 +1,6 @@
 //! Benchmark: replay throughput. Records a long run on the virtual brick (wander2, 5000 steps;
 //! `--quick`: 500) into a temporary directory, then times three things: reading the trace
-//! ([`crate::trace::read_trace`]), the replay link alone answering every recorded exchange,
+//! ([`nxt_learn::trace::read_trace`]), the replay link alone answering every recorded exchange,
 //! and a whole learning run replayed through the run loop at `--speed max`.
 
 use std::time::{Duration, Instant};
@@ -8,10 +8,10 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 
 use super::Table;
-use crate::clock::VirtualClock;
-use crate::link::{Link, LinkSelector};
-use crate::run::{self, Hooks, RunConfig, Speed};
-use crate::trace::read_trace;
+use nxt_learn::clock::VirtualClock;
+use nxt_learn::link::{Link, LinkSelector};
+use nxt_learn::run::{self, Hooks, RunConfig, Speed};
+use nxt_learn::trace::read_trace;
 
 /// Run the replay benchmark.
 pub fn run(quick: bool) -> anyhow::Result<Table> {
@@ -40,7 +40,7 @@ pub fn run(quick: bool) -> anyhow::Result<Table> {
     let n_steps = trace.steps().count() as u64;
 
     let t0 = Instant::now();
-    let mut link = crate::link::replay::ReplayLink::open(&trace_path, VirtualClock::shared())?;
+    let mut link = nxt_learn::link::replay::ReplayLink::open(&trace_path, VirtualClock::shared())?;
     for sent in &exchanges {
         // Recorded link errors come back as errors; they are answers too.
         let _ = link.exchange(sent);

@@ -12,8 +12,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 
 use super::Table;
-use crate::link::LinkSelector;
-use crate::run::{self, Hooks, RunConfig, Speed, StatusMode, Watch};
+use nxt_learn::link::LinkSelector;
+use nxt_learn::run::{self, Hooks, RunConfig, Speed, StatusMode, Watch};
 
 /// The tasks measured, each on its own default world.
 const TASKS: [&str; 3] = ["wander1", "wander2", "wander3"];

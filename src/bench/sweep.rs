@@ -5,10 +5,10 @@
 use std::time::Instant;
 
 use super::Table;
-use crate::learn::Arithmetic;
-use crate::model::{ModelKind, OfflineModel};
-use crate::sweep::{self, SweepSpec};
-use crate::task::Task;
+use nxt_learn::learn::Arithmetic;
+use nxt_learn::model::{ModelKind, OfflineModel};
+use nxt_learn::sweep::{self, SweepSpec};
+use nxt_learn::task::Task;
 
 /// Run the sweep benchmark; `quick` uses 2 experiments per cell instead of 40.
 pub fn run(quick: bool) -> anyhow::Result<Table> {

@@ -42,7 +42,7 @@ pub struct Args {
     /// realtime only: the virtual brick's link model (none, usb, bluetooth; optionally with an
     /// extra one-way delay, e.g. bluetooth+20ms). The observation plan is the automatic one.
     #[arg(long, default_value = "bluetooth", value_name = "MODEL")]
-    pub link_model: crate::sim::link_model::LinkModelKind,
+    pub link_model: nxt_learn::sim::link_model::LinkModelKind,
     /// learning: the tasks, each optionally in a world and for a step count,
     /// TASK[:WORLD][@STEPS], comma-separated.
     #[arg(
@@ -51,7 +51,7 @@ pub struct Args {
         value_name = "CASES",
         default_value = "wander1:scenario-a,wander2:scenario-b,wander2:scenario-a"
     )]
-    pub tasks: Vec<crate::bench::learning::Case>,
+    pub tasks: Vec<nxt_learn::study::Case>,
     /// learning: the virtual brick's link models, comma-separated.
     #[arg(
         long,
@@ -59,7 +59,7 @@ pub struct Args {
         value_name = "MODELS",
         default_value = "bluetooth,none"
     )]
-    pub links: Vec<crate::sim::link_model::LinkModelKind>,
+    pub links: Vec<nxt_learn::sim::link_model::LinkModelKind>,
     /// learning: the agents, comma-separated: thesis, planning (thesis with Dyna-Q's
     /// planning = 10), model-based; each may set more [learning] keys after a colon, joined by
     /// `+`: model-based:bonus=2, model-based:bonus=0+known=5 (R-max).
@@ -82,7 +82,7 @@ pub struct Args {
     pub eval_steps: u64,
     /// learning: the observation plan of every run (auto, on, off), as `--pipeline` of a run.
     #[arg(long, value_enum, default_value = "auto", value_name = "MODE")]
-    pub pipeline: crate::pipeline::PipelineMode,
+    pub pipeline: nxt_learn::pipeline::PipelineMode,
     /// learning: keep every learning run's directory under DIR (default: none is kept).
     #[arg(long, value_name = "DIR")]
     pub keep_runs: Option<std::path::PathBuf>,
@@ -151,7 +151,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
 /// `nxt-learn bench learning`.
 fn learning(args: &Args) -> anyhow::Result<ExitCode> {
-    use crate::bench::learning::{self, AgentSpec, Spec};
+    use crate::bench::learning;
+    use nxt_learn::study::{self, AgentSpec, Spec};
     let agents = args
         .agents
         .iter()
@@ -176,7 +177,7 @@ fn learning(args: &Args) -> anyhow::Result<ExitCode> {
         keep: args.keep_runs.clone(),
         pipeline: args.pipeline,
     };
-    let rows = learning::run(&spec)?;
+    let rows = study::run(&spec)?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&rows)?)?;
     } else {

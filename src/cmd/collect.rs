@@ -4,7 +4,7 @@
 //! observes the new state and counts the transition (s, a, s′). The counts file it writes is
 //! the shape of `configs/models/wander1-counts.json`, so `nxt-learn sweep --model FILE` can
 //! learn offline on it. Ctrl-C stops early and still saves, like the NXT program's right
-//! button. The brick layer ([`crate::brick`]) does the talking; this module only loops.
+//! button. The brick layer ([`nxt_learn::brick`]) does the talking; this module only loops.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -16,14 +16,14 @@ use anyhow::{bail, Context};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::brick::{Brick, BrickOptions, Observation};
-use crate::clock::{SharedClock, VirtualClock, WallClock};
 use crate::cmd::learn::SpeedArg;
-use crate::link::{self, LinkSelector, OpenOptions};
-use crate::model::TransitionCounts;
-use crate::robot::RobotConfig;
-use crate::run::Speed;
-use crate::task::{Sensors, Task};
+use nxt_learn::brick::{Brick, BrickOptions, Observation};
+use nxt_learn::clock::{SharedClock, VirtualClock, WallClock};
+use nxt_learn::link::{self, LinkSelector, OpenOptions};
+use nxt_learn::model::TransitionCounts;
+use nxt_learn::robot::RobotConfig;
+use nxt_learn::run::Speed;
+use nxt_learn::task::{Sensors, Task};
 
 /// Options of `nxt-learn collect`.
 ///
@@ -117,7 +117,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     let mut counts = TransitionCounts::zeros(task.state_names(), task.action_names());
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    let bar = crate::progress::bar(args.steps, args.json, "steps");
+    let bar = nxt_learn::progress::bar(args.steps, args.json, "steps");
     let result = collect(
         &mut brick,
         &clock,
@@ -145,7 +145,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     counts.source = format!(
         "nxt-learn {} collect: task {}, port {}, motor powers per task, {} ms steps, {} random-action steps (seed {})",
-        crate::VERSION,
+        nxt_learn::VERSION,
         task.name(),
         sel,
         task.step_ms(),

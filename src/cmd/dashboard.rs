@@ -1,6 +1,6 @@
 //! `nxt-learn dashboard RUN_DIR [ADDR]`: serve the live dashboard of a run directory, running
-//! or finished, by following its trace files (see [`crate::dashboard`]); of a fleet directory,
-//! the page of the whole fleet ([`crate::dashboard::fleet`]). The controls need the
+//! or finished, by following its trace files (see [`nxt_learn::dashboard`]); of a fleet directory,
+//! the page of the whole fleet ([`nxt_learn::dashboard::fleet`]). The controls need the
 //! run itself: start it with `--dashboard` for those.
 
 use std::net::SocketAddr;
@@ -9,7 +9,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 
-use crate::dashboard::{self, Dashboard, TableSource};
+use nxt_learn::dashboard::{self, Dashboard, TableSource};
 
 /// Options of `nxt-learn dashboard`.
 #[derive(Debug, clap::Args)]
@@ -40,11 +40,11 @@ pub fn table_source(run_dir: &std::path::Path) -> TableSource {
         .is_some_and(|n| n.starts_with("exploit-"));
     let parent_q = run_dir
         .parent()
-        .map(|p| crate::run::outputs::RunFiles(p).q());
+        .map(|p| nxt_learn::run::outputs::RunFiles(p).q());
     match parent_q.filter(|_| is_exploit) {
         Some(q) => match std::fs::read(&q)
             .ok()
-            .and_then(|b| serde_json::from_slice::<crate::run::outputs::QFile>(&b).ok())
+            .and_then(|b| serde_json::from_slice::<nxt_learn::run::outputs::QFile>(&b).ok())
         {
             Some(qf) => TableSource::Fixed(Box::new(qf)),
             None => {
@@ -62,7 +62,7 @@ pub fn table_source(run_dir: &std::path::Path) -> TableSource {
 /// Run `nxt-learn dashboard`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let dir = &args.run_dir;
-    if crate::fleet::is_fleet_dir(dir) {
+    if nxt_learn::fleet::is_fleet_dir(dir) {
         let d = dashboard::fleet::FleetDashboard::start(dashboard::fleet::FleetPageOptions {
             dir: dir.clone(),
             addr: args.addr,
@@ -84,10 +84,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             "waiting for {} to appear (a run started with --run-dir {0} makes it; check the path if no run is starting)",
             dir.display()
         );
-    } else if crate::trace::segment_files(dir).is_empty() {
+    } else if nxt_learn::trace::segment_files(dir).is_empty() {
         eprintln!(
             "waiting for {} to appear",
-            dir.join(crate::trace::FILE_NAME).display()
+            dir.join(nxt_learn::trace::FILE_NAME).display()
         );
     }
     let d = Dashboard::start(dashboard::Options {

@@ -5,7 +5,7 @@
 //! [`LOW_BATTERY_MV`]), the sleep timeout, the latency of N reply round trips
 //! (GETBATTERYLEVEL) and of a few full observations after configuring the sensors, whether the
 //! sensors the task needs answer and an observation fits in its step, and the pipelining
-//! probe ([`crate::pipeline::probe`], stored per brick for Bluetooth links so that runs can
+//! probe ([`nxt_learn::pipeline::probe`], stored per brick for Bluetooth links so that runs can
 //! pick their observation plan). The first failing step ends the run with a hint (udev rule,
 //! pairing, `rfcomm bind`, wrong path, `--port sim`, sonar cable, `--task wander1`) and exit
 //! code 1; bad arguments exit 2 (clap). A failed pipelining probe is a warning: the brick
@@ -16,17 +16,17 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use crate::bench::percentile;
-use crate::brick::{Brick, BrickError, BrickOptions, Observation};
-use crate::clock::{SharedClock, WallClock};
-use crate::link::{self, LinkError, LinkKind, LinkSelector, OpenOptions};
-use crate::pipeline::{self, ProbeRecord, ProbeStore};
-use crate::sim::link_model::LinkModelKind;
-use crate::stats::{self, Bound};
-use crate::task::Task;
+use nxt_learn::brick::{Brick, BrickError, BrickOptions, Observation};
+use nxt_learn::clock::{SharedClock, WallClock};
+use nxt_learn::link::{self, LinkError, LinkKind, LinkSelector, OpenOptions};
+use nxt_learn::pipeline::{self, ProbeRecord, ProbeStore};
+use nxt_learn::sim::link_model::LinkModelKind;
+use nxt_learn::stats::{self, Bound};
+use nxt_learn::task::Task;
 
 /// Battery below this (mV) gets a warning: motors weaken and the drift grows (thesis §5). The
 /// run's own periodic readings warn under the same value.
-pub use crate::run::LOW_BATTERY_MV;
+pub use nxt_learn::run::LOW_BATTERY_MV;
 
 /// Options of `nxt-learn doctor`.
 #[derive(Debug, clap::Args)]
@@ -274,7 +274,7 @@ fn examine(args: &Args, needs: Needs) -> Report {
             return report;
         }
     };
-    let ports = match crate::robot::RobotConfig::load_default() {
+    let ports = match nxt_learn::robot::RobotConfig::load_default() {
         Ok(r) => r.ports,
         Err(e) => {
             report.fail(
@@ -487,7 +487,7 @@ fn probe_pipelining(brick: &mut Brick, n: u32, bt_address: &str, report: &mut Re
             ""
         }
     );
-    let bar = crate::progress::bar(u64::from(n), false, "observations");
+    let bar = nxt_learn::progress::bar(u64::from(n), false, "observations");
     let rec = pipeline::probe_with_progress(brick, n, kind, bt_address, &mut |i| {
         bar.set_position(u64::from(i))
     });

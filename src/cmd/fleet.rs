@@ -1,17 +1,17 @@
 //! `nxt-learn learn` with several bricks: `--port` repeated, `--ports all-usb`, `--share`;
 //! `--resume FLEET_DIR` and `--port replay:FLEET_DIR`. Turns the flags into
-//! [`crate::fleet`] calls and tells the person how each brick ended.
+//! [`nxt_learn::fleet`] calls and tells the person how each brick ended.
 
 use std::process::ExitCode;
 
 use anyhow::Context;
 
-pub use super::fleet_args::{FleetArgs, PortSet, ShareArg};
+pub use super::fleet_args::{PortSet, ShareArg};
 use super::learn::{run_config, Args};
-use crate::fleet::{self, FleetOptions, FleetOutcome};
-use crate::link::LinkSelector;
-use crate::run::outputs::RunFiles;
-use crate::run::ExitReason;
+use nxt_learn::fleet::{self, FleetOptions, FleetOutcome};
+use nxt_learn::link::LinkSelector;
+use nxt_learn::run::outputs::RunFiles;
+use nxt_learn::run::ExitReason;
 
 /// True when the command line asks for a fleet (or names a fleet directory).
 pub fn is_fleet(args: &Args) -> bool {
@@ -69,10 +69,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
 /// The `--port` of every accessible NXT on USB.
 fn all_usb() -> anyhow::Result<Vec<LinkSelector>> {
-    let bricks = crate::link::usb::list().context("cannot list the USB bricks")?;
+    let bricks = nxt_learn::link::usb::list().context("cannot list the USB bricks")?;
     let ports: Vec<LinkSelector> = bricks
         .iter()
-        .filter(|b| matches!(b.access, crate::link::usb::Access::Accessible))
+        .filter(|b| matches!(b.access, nxt_learn::link::usb::Access::Accessible))
         .filter_map(|b| b.selector().parse().ok())
         .collect();
     if ports.is_empty() {

@@ -3,8 +3,8 @@
 //! [`super::fleet`].
 
 use super::ranges;
-use crate::fleet::Share;
-use crate::sim::link_model::Fault;
+use nxt_learn::fleet::Share;
+use nxt_learn::sim::link_model::Fault;
 
 /// `--share` as the command line spells it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]

@@ -1,7 +1,7 @@
 //! `nxt-learn learn`: learn on a (real or virtual) robot in real time; the default command.
 //!
-//! Turns the flags into a [`crate::run::RunConfig`] and calls [`crate::run::learn`] (or
-//! [`crate::run::resume`]); prints where the run went and how it ended. The option groups here
+//! Turns the flags into a [`nxt_learn::run::RunConfig`] and calls [`nxt_learn::run::learn`] (or
+//! [`nxt_learn::run::resume`]); prints where the run went and how it ended. The option groups here
 //! ([`LinkArgs`], [`OutputArgs`]) are reused by `exploit`.
 
 use std::path::PathBuf;
@@ -11,11 +11,11 @@ use std::time::Duration;
 use anyhow::Context;
 
 use super::ranges;
-use crate::link::LinkSelector;
-use crate::run::{
+use nxt_learn::link::LinkSelector;
+use nxt_learn::run::{
     self, ExitReason, Hooks, Reconnect, RunConfig, RunSummary, Speed, StatusMode, Watch,
 };
-use crate::sim::link_model::{Fault, LinkModelKind};
+use nxt_learn::sim::link_model::{Fault, LinkModelKind};
 
 /// `--speed` as the command line spells it; the library's [`Speed`] knows nothing of clap.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
@@ -66,7 +66,7 @@ pub struct LinkArgs {
     /// or off. The choice and its reason go into summary.json ("plan") and the trace (a
     /// "plan" event).
     #[arg(long, value_enum, default_value = "auto", value_name = "MODE")]
-    pub pipeline: crate::pipeline::PipelineMode,
+    pub pipeline: nxt_learn::pipeline::PipelineMode,
     /// Reconnection attempts when the link is lost (0 = stop at once; the run is saved; 0 … 16).
     #[arg(long, default_value_t = 3, value_name = "N", value_parser = clap::value_parser!(u32).range(0..=ranges::RECONNECT_TRIES_MAX))]
     pub reconnect_tries: u32,
@@ -85,12 +85,12 @@ pub struct HealthArgs {
     /// Stop the run (motors off, saved, resumable) when the battery reads under MV twice in a
     /// row while driving (once at set-up, motors still). The battery is read every 60 s of run
     /// time; under 6500 mV it warns. 0 = never stop for the battery (0 … 9000).
-    #[arg(long, default_value_t = crate::run::BATTERY_FLOOR_MV, value_name = "MV", value_parser = clap::value_parser!(u16).range(0..=ranges::BATTERY_FLOOR_MV_MAX))]
+    #[arg(long, default_value_t = nxt_learn::run::BATTERY_FLOOR_MV, value_name = "MV", value_parser = clap::value_parser!(u16).range(0..=ranges::BATTERY_FLOOR_MV_MAX))]
     pub battery_floor_mv: u16,
     /// Stop the run (motors off, saved, resumable) after N steps in a row in which the wheels
     /// were given power but did not turn (under 5°); steps with both powers 0 do not count.
     /// 0 = never (0 … 100000).
-    #[arg(long, default_value_t = crate::run::STUCK_STEPS, value_name = "N", value_parser = clap::value_parser!(u32).range(0..=ranges::STUCK_STEPS_MAX))]
+    #[arg(long, default_value_t = nxt_learn::run::STUCK_STEPS, value_name = "N", value_parser = clap::value_parser!(u32).range(0..=ranges::STUCK_STEPS_MAX))]
     pub stuck_steps: u32,
 }
 
@@ -118,7 +118,7 @@ pub struct OutputArgs {
     /// Serve a live dashboard of the run in the browser, on ADDR (default 127.0.0.1:0, a free
     /// loopback port); its address with the access token is printed on stderr. Any address
     /// other than loopback lets everyone on that network watch.
-    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::dashboard::DEFAULT_ADDR, conflicts_with = "no_record")]
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = nxt_learn::dashboard::DEFAULT_ADDR, conflicts_with = "no_record")]
     pub dashboard: Option<std::net::SocketAddr>,
 }
 
@@ -166,7 +166,7 @@ pub struct Args {
     /// docs/guide.md).
     /// A resumed run keeps the agent it was learned by; a replay, the recording's.
     #[arg(long, value_name = "AGENT")]
-    pub agent: Option<crate::learn::AgentKind>,
+    pub agent: Option<nxt_learn::learn::AgentKind>,
     /// Continue the run saved in RUN_DIR from its checkpoint.json.
     #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["task", "config", "seed", "run_dir"])]
     pub resume: Option<PathBuf>,
@@ -255,10 +255,10 @@ pub fn apply_output(cfg: &mut RunConfig, out: &OutputArgs) {
 
 /// A run's `--dashboard`: the page, and what feeds it.
 pub struct RunDashboard {
-    /// The page; [`crate::dashboard::Dashboard::finish`] it once the run is over.
-    pub page: crate::dashboard::Dashboard,
+    /// The page; [`nxt_learn::dashboard::Dashboard::finish`] it once the run is over.
+    pub page: nxt_learn::dashboard::Dashboard,
     /// A live page's subscriber, for the run's observers; `None` when the page follows files.
-    pub observer: Option<crate::dashboard::LiveObserver>,
+    pub observer: Option<nxt_learn::dashboard::LiveObserver>,
 }
 
 impl RunDashboard {
@@ -275,7 +275,7 @@ impl RunDashboard {
 /// The page's buttons wired into the loop's controls.
 fn dashboard_controls(
     cfg: &mut RunConfig,
-) -> std::sync::mpsc::Sender<crate::run::controls::Control> {
+) -> std::sync::mpsc::Sender<nxt_learn::run::controls::Control> {
     let (tx, rx) = std::sync::mpsc::channel();
     cfg.remote_controls = Some(std::sync::Arc::new(std::sync::Mutex::new(rx)));
     tx
@@ -286,19 +286,20 @@ fn dashboard_controls(
 pub fn start_dashboard(
     out: &OutputArgs,
     cfg: &mut RunConfig,
-    table: crate::dashboard::TableSource,
+    table: nxt_learn::dashboard::TableSource,
 ) -> anyhow::Result<Option<RunDashboard>> {
     let Some(addr) = out.dashboard else {
         return Ok(None);
     };
     let controls = Some(dashboard_controls(cfg));
-    let (page, observer) = crate::dashboard::Dashboard::live(crate::dashboard::LiveOptions {
-        addr,
-        controls,
-        table,
-        port: &cfg.port,
-        agent: cfg.agent,
-    })?;
+    let (page, observer) =
+        nxt_learn::dashboard::Dashboard::live(nxt_learn::dashboard::LiveOptions {
+            addr,
+            controls,
+            table,
+            port: &cfg.port,
+            agent: cfg.agent,
+        })?;
     eprintln!("dashboard: {}", page.url());
     Ok(Some(RunDashboard {
         page,
@@ -317,7 +318,7 @@ fn follow_dashboard(
         return Ok(None);
     };
     let controls = Some(dashboard_controls(cfg));
-    let page = crate::dashboard::Dashboard::start(crate::dashboard::Options {
+    let page = nxt_learn::dashboard::Dashboard::start(nxt_learn::dashboard::Options {
         run_dir: dir,
         addr,
         controls,
@@ -336,11 +337,11 @@ fn new_run_dir(cfg: &mut RunConfig) -> anyhow::Result<PathBuf> {
         return Ok(d.clone());
     }
     let src = match &cfg.config {
-        Some(p) => crate::configs::read_path(p),
-        None => crate::configs::find(crate::configs::ConfigKind::Top, &cfg.task),
+        Some(p) => nxt_learn::configs::read_path(p),
+        None => nxt_learn::configs::find(nxt_learn::configs::ConfigKind::Top, &cfg.task),
     }
     .with_context(|| format!("cannot load task {}", cfg.task))?;
-    let task = crate::task::Task::from_source(&src)
+    let task = nxt_learn::task::Task::from_source(&src)
         .with_context(|| format!("cannot load task {}", cfg.task))?;
     let d = run::outputs::RunDir::default_path(task.name());
     cfg.run_dir = Some(d.clone());
@@ -357,10 +358,10 @@ fn check_task_and_config(args: &Args) -> anyhow::Result<()> {
     if matches!(args.link.port.first(), Some(LinkSelector::Replay { .. })) {
         return Ok(());
     }
-    let named = crate::task::Task::load(task).map(|t| t.name().to_string());
-    let file = crate::configs::read_path(config)
+    let named = nxt_learn::task::Task::load(task).map(|t| t.name().to_string());
+    let file = nxt_learn::configs::read_path(config)
         .ok()
-        .and_then(|src| crate::task::Task::from_source(&src).ok());
+        .and_then(|src| nxt_learn::task::Task::from_source(&src).ok());
     if let (Ok(named), Some(file)) = (named, file) {
         if named != file.name() {
             anyhow::bail!(
@@ -584,14 +585,14 @@ fn fix_then_resume(fix: &str, dir: &dyn std::fmt::Display, port: &str) -> String
 /// replay does not send again), else the general causes.
 fn replay_hint(port: &str, step: u64) -> String {
     let file = port.trim_start_matches("replay:");
-    let paused = crate::trace::read_trace(std::path::Path::new(file))
+    let paused = nxt_learn::trace::read_trace(std::path::Path::new(file))
         .ok()
         .and_then(|t| {
             t.records
                 .iter()
                 .filter_map(|r| match r {
-                    crate::trace::Record::Event(e)
-                        if e.kind == crate::trace::TraceEvent::Pause && e.step <= step =>
+                    nxt_learn::trace::Record::Event(e)
+                        if e.kind == nxt_learn::trace::TraceEvent::Pause && e.step <= step =>
                     {
                         Some(e.step)
                     }

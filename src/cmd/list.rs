@@ -12,7 +12,7 @@
 
 use std::process::ExitCode;
 
-use crate::link::{bluetooth, usb};
+use nxt_learn::link::{bluetooth, usb};
 
 /// Options of `nxt-learn list`.
 #[derive(Debug, clap::Args)]

@@ -1,9 +1,9 @@
 //! `nxt-learn model`: build and inspect offline transition models.
 //!
 //! `from-trace` counts the transitions (s, a, s′) of a recorded run into the shipped counts
-//! JSON shape ([`crate::model::TransitionCounts`], like `configs/models/wander1-counts.json`),
+//! JSON shape ([`nxt_learn::model::TransitionCounts`], like `configs/models/wander1-counts.json`),
 //! which `sweep`/offline learning can then sample from. `show` prints a counts file with its
-//! probabilities. Counting and the file format belong to [`crate::model`]; this module only
+//! probabilities. Counting and the file format belong to [`nxt_learn::model`]; this module only
 //! walks the trace ([`transitions`]).
 
 use std::path::{Path, PathBuf};
@@ -11,10 +11,10 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 
-use crate::configs::ConfigSource;
-use crate::model::TransitionCounts;
-use crate::task::Task;
-use crate::trace::{Trace, Transitions, Walked};
+use nxt_learn::configs::ConfigSource;
+use nxt_learn::model::{transitions_of, TransitionCounts};
+use nxt_learn::task::Task;
+use nxt_learn::trace::Trace;
 
 /// Options of `nxt-learn model`.
 #[derive(Debug, clap::Args)]
@@ -65,19 +65,6 @@ pub struct ShowArgs {
     pub json: bool,
 }
 
-/// The (s, a, s′) transitions of a trace, one per step record: s and a as recorded, s′ the
-/// task's state of the step's end sensors, which is what the agent learned from. So every step
-/// counts, the last one and those before a pause, a reconnect or a resume included.
-pub fn transitions(trace: &Trace, task: &Task) -> Vec<(usize, usize, usize)> {
-    let mut walk = Transitions::new(task.clone(), false);
-    walk.over(&trace.records, "")
-        .filter_map(|w| match w {
-            Ok(Walked::Step(t)) => Some((t.record.state, t.action, t.next)),
-            _ => None,
-        })
-        .collect()
-}
-
 /// Run `nxt-learn model`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     match args.command {
@@ -88,9 +75,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
 fn from_trace(mut args: FromTraceArgs) -> anyhow::Result<ExitCode> {
     // A run directory means its whole history, every resumed segment included.
-    let trace = crate::trace::read_run(&args.trace).context("cannot build a model")?;
-    let shown = crate::trace::describe_run(&args.trace);
-    args.trace = crate::trace::resolve_path(&args.trace);
+    let trace = nxt_learn::trace::read_run(&args.trace).context("cannot build a model")?;
+    let shown = nxt_learn::trace::describe_run(&args.trace);
+    args.trace = nxt_learn::trace::resolve_path(&args.trace);
     let src = ConfigSource {
         origin: format!("{} (header)", args.trace.display()),
         path: None,
@@ -98,7 +85,7 @@ fn from_trace(mut args: FromTraceArgs) -> anyhow::Result<ExitCode> {
     };
     let task = Task::from_source(&src).context("the config recorded in the trace does not load")?;
     let (states, actions) = (task.state_names(), task.action_names());
-    let pairs = transitions(&trace, &task);
+    let pairs = transitions_of(&trace, &task);
     let (mut counts, skipped) =
         TransitionCounts::from_transitions(states, actions, pairs.iter().copied());
     if skipped > 0 {
@@ -139,7 +126,7 @@ fn from_trace(mut args: FromTraceArgs) -> anyhow::Result<ExitCode> {
 fn source_text(path: &Path, trace: &Trace, n: usize) -> String {
     format!(
         "nxt-learn {} model from-trace {}: {n} transitions of task {} recorded on {} (seed {})",
-        crate::VERSION,
+        nxt_learn::VERSION,
         path.display(),
         trace.header.task,
         trace.header.link,
@@ -183,47 +170,4 @@ fn show(args: ShowArgs) -> anyhow::Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::link::LinkKind;
-    use crate::trace::{read_trace, StepRecord, TraceHeader, TraceWriter};
-
-    fn step(n: u64, state: usize, action: usize) -> StepRecord {
-        StepRecord {
-            state,
-            action,
-            ..StepRecord::sample(n)
-        }
-    }
-
-    #[test]
-    fn every_step_is_a_transition_to_the_state_of_its_end_sensors() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("trace.jsonl");
-        let h = TraceHeader::new("wander1", "", "sim", LinkKind::Sim, 1);
-        let w = TraceWriter::create(&p, &h).unwrap();
-        let bumped = |mut s: StepRecord| {
-            s.left_bumper = true;
-            s
-        };
-        w.step(&step(0, 0, 3)).unwrap();
-        w.step(&bumped(step(1, 1, 2))).unwrap();
-        w.event(2, crate::trace::TraceEvent::Pause, "").unwrap();
-        w.event(2, crate::trace::TraceEvent::Resume, "").unwrap();
-        w.step(&step(2, 2, 1)).unwrap();
-        drop(w);
-        let t = read_trace(&p).unwrap();
-        let src = crate::configs::find(crate::configs::ConfigKind::Top, "wander1").unwrap();
-        let task = Task::from_source(&src).unwrap();
-        let free = task.state(&step(0, 0, 0).sensors(), 0);
-        let hit = task.state(&bumped(step(0, 0, 0)).sensors(), 0);
-        assert_ne!(free, hit);
-        assert_eq!(
-            transitions(&t, &task),
-            vec![(0, 3, free), (1, 2, hit), (2, 1, free)]
-        );
-    }
 }

@@ -7,16 +7,16 @@
 
 use std::time::Duration;
 
-use crate::sim::link_model::Fault;
+use nxt_learn::sim::link_model::Fault;
 
 /// `--timeout`: how long to wait for one reply.
-pub const TIMEOUT: (Duration, Duration) = (Duration::from_millis(10), Duration::from_secs(60));
+pub const TIMEOUT: (Duration, Duration) = nxt_learn::link::TIMEOUT_RANGE;
 /// `--reconnect-backoff`: the first wait; doubled at most [`RECONNECT_TRIES_MAX`] times.
 pub const BACKOFF: (Duration, Duration) = (Duration::ZERO, Duration::from_secs(60));
 /// `--reconnect-tries`: 60 s doubled 16 times is 45 days, far from any overflow.
 pub const RECONNECT_TRIES_MAX: i64 = 16;
 /// `--steps` (the task files' `steps` has the same range).
-pub const STEPS: (u64, u64) = (1, crate::task::MAX_STEPS);
+pub const STEPS: (u64, u64) = (1, nxt_learn::task::MAX_STEPS);
 
 /// `--steps`: a whole number in [`STEPS`], checked by clap.
 pub fn steps() -> clap::builder::RangedU64ValueParser<u64> {

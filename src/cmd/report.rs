@@ -1,4 +1,4 @@
-//! `nxt-learn report`: render a run directory's SVG plots (see [`crate::report`]).
+//! `nxt-learn report`: render a run directory's SVG plots (see [`nxt_learn::report`]).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -25,14 +25,14 @@ pub struct Args {
 
 /// Run `nxt-learn report`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    if crate::fleet::is_fleet_dir(&args.run_dir) {
+    if nxt_learn::fleet::is_fleet_dir(&args.run_dir) {
         return fleet(&args);
     }
     let out = args
         .out
         .clone()
         .unwrap_or_else(|| args.run_dir.join("report"));
-    let r = crate::report::render(&args.run_dir, &out)
+    let r = nxt_learn::report::render(&args.run_dir, &out)
         .with_context(|| format!("cannot report on {}", args.run_dir.display()))?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&r)?)?;
@@ -50,7 +50,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 /// A fleet directory: every brick's plots, in `BRICK/report/` (or `OUT/BRICK/`). A brick
 /// whose run cannot be reported on (it never took a step) is named and skipped.
 fn fleet(args: &Args) -> anyhow::Result<ExitCode> {
-    let file = crate::fleet::FleetFile::read(&args.run_dir)?;
+    let file = nxt_learn::fleet::FleetFile::read(&args.run_dir)?;
     let mut all = Vec::new();
     for b in &file.bricks {
         let dir = args.run_dir.join(&b.name);
@@ -58,7 +58,7 @@ fn fleet(args: &Args) -> anyhow::Result<ExitCode> {
             Some(o) => o.join(&b.name),
             None => dir.join("report"),
         };
-        match crate::report::render(&dir, &out) {
+        match nxt_learn::report::render(&dir, &out) {
             Ok(r) => all.push((b.name.clone(), r)),
             Err(e) => eprintln!("skipped brick {}: {e:#}", b.name),
         }

@@ -1,7 +1,7 @@
 //! `nxt-learn sim`: tools for the virtual brick's worlds — print an arena's summary
 //! (`sim show`) and draw an arena with a recorded trajectory to SVG (`sim render`).
 //!
-//! The work is in [`crate::sim::world`] and [`crate::sim::render`]; this module only turns
+//! The work is in [`nxt_learn::sim::world`] and [`nxt_learn::sim::render`]; this module only turns
 //! the options into calls and adds context to errors.
 
 use std::path::PathBuf;
@@ -10,9 +10,9 @@ use std::process::ExitCode;
 use anyhow::Context;
 use serde::Serialize;
 
-use crate::robot::RobotConfig;
-use crate::sim::render;
-use crate::sim::world::{Arena, World};
+use nxt_learn::robot::RobotConfig;
+use nxt_learn::sim::render;
+use nxt_learn::sim::world::{Arena, World};
 
 /// Options of `nxt-learn sim`.
 #[derive(Debug, clap::Args)]

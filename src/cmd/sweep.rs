@@ -1,7 +1,7 @@
 //! `nxt-learn sweep`: the simulation study over (alpha, gamma) cells, on an offline model or
 //! (`--port sim`) with full learning runs on the virtual brick, and `nxt-learn sweep merge` to
-//! join shards. Turns options into a [`SweepSpec`], runs [`crate::sweep::run`] or
-//! [`crate::sweep::sim::run`] with a progress bar, writes the directory and prints a summary.
+//! join shards. Turns options into a [`SweepSpec`], runs [`nxt_learn::sweep::run`] or
+//! [`nxt_learn::sweep::sim::run`] with a progress bar, writes the directory and prints a summary.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -9,10 +9,10 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 
-use crate::learn::Arithmetic;
-use crate::model::{ModelKind, ModelReward, OfflineModel};
-use crate::sweep::{self, output, Shard, SweepResult, SweepSpec};
-use crate::task::Task;
+use nxt_learn::learn::Arithmetic;
+use nxt_learn::model::{ModelKind, ModelReward, OfflineModel};
+use nxt_learn::sweep::{self, output, Shard, SweepResult, SweepSpec};
+use nxt_learn::task::Task;
 
 /// Options of `nxt-learn sweep`.
 ///
@@ -65,10 +65,10 @@ pub struct RunArgs {
     /// Run every learning process on the virtual brick instead of a model: `sim` (the task's
     /// world) or `sim:WORLD`. Each is a full learning run at --speed max.
     #[arg(long, value_name = "PORT")]
-    pub port: Option<crate::link::LinkSelector>,
+    pub port: Option<nxt_learn::link::LinkSelector>,
     /// --port sim: the timing the sim link imitates (none, usb, bluetooth, bluetooth+40ms).
     #[arg(long, default_value = "none", value_name = "MODEL", requires = "port")]
-    pub link_model: crate::sim::link_model::LinkModelKind,
+    pub link_model: nxt_learn::sim::link_model::LinkModelKind,
     /// --port sim: steps of each greedy evaluation of a learned policy, per evaluation seed
     /// (three seeds, as `bench learning`); 0: no greedy reward.
     #[arg(long, default_value_t = 1000, value_name = "N", requires = "port")]
@@ -196,7 +196,7 @@ fn run_sweep(a: RunArgs) -> anyhow::Result<ExitCode> {
         .iter()
         .filter(|(c, _, _)| a.shard.is_none_or(|s| s.has(*c)))
         .count();
-    let bar = crate::progress::bar(
+    let bar = nxt_learn::progress::bar(
         cells as u64 * u64::from(spec.experiments),
         a.json,
         "experiments",
@@ -212,15 +212,15 @@ fn run_sweep(a: RunArgs) -> anyhow::Result<ExitCode> {
 fn run_sim(
     a: RunArgs,
     task: &Task,
-    port: crate::link::LinkSelector,
+    port: nxt_learn::link::LinkSelector,
     out: &std::path::Path,
 ) -> anyhow::Result<ExitCode> {
-    let crate::link::LinkSelector::Sim { world } = port else {
+    let nxt_learn::link::LinkSelector::Sim { world } = port else {
         bail!("sweep --port {port}: a sweep runs on the virtual brick (--port sim or sim:WORLD) or on an offline model (--model); a real brick would take days");
     };
     let world = world.unwrap_or_else(|| task.default_world().to_string());
     // Checked here once, not by every learning run, so a typo is one clear message.
-    crate::sim::world::Arena::load(&world)
+    nxt_learn::sim::world::Arena::load(&world)
         .with_context(|| format!("cannot load world {world:?} of --port sim:{world}"))?;
     let sim = sweep::sim::SimSettings {
         world,
@@ -240,7 +240,7 @@ fn run_sim(
         base: task.learning().clone(),
     };
     let runs = sweep::sim::job_count(&spec, a.shard);
-    let bar = crate::progress::bar(runs as u64, a.json, "learning runs");
+    let bar = nxt_learn::progress::bar(runs as u64, a.json, "learning runs");
     use crate::bench::sim::{cpu_since, cpu_time, Who};
     let started = std::time::Instant::now();
     let cpu0 = cpu_time(Who::Myself);

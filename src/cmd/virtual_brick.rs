@@ -18,12 +18,12 @@ use std::time::Duration;
 use anyhow::Context;
 
 #[cfg(unix)]
-use crate::robot::RobotConfig;
+use nxt_learn::robot::RobotConfig;
 #[cfg(unix)]
-use crate::sim::firmware::{SimOptions, VirtualBrick};
-use crate::sim::link_model::{Fault, LinkModelKind};
+use nxt_learn::sim::firmware::{SimOptions, VirtualBrick};
+use nxt_learn::sim::link_model::{Fault, LinkModelKind};
 #[cfg(unix)]
-use crate::sim::pty;
+use nxt_learn::sim::pty;
 
 /// Serve the virtual NXT brick on a pseudo-terminal, in real time, with Bluetooth framing.
 ///
@@ -96,7 +96,7 @@ pub struct UsbArgs {
     /// A bus fault; repeatable: [bN:]unplug@MS[:BACK_MS], [bN:]unplug-after@N[:BACK_MS],
     /// [bN:]busy, [bN:]eacces, [bN:]stall@N (brick N, from 1; default the first).
     #[arg(long = "usb-fault", value_name = "F", requires = "usb")]
-    pub usb_faults: Vec<crate::sim::usb_bus::UsbFault>,
+    pub usb_faults: Vec<nxt_learn::sim::usb_bus::UsbFault>,
     /// How long the ioctl handler holds an empty REAPURBNDELAY before EAGAIN (bounds
     /// libusb's busy polling; whole milliseconds, rounded up; 0 = answer at once).
     #[arg(long, default_value_t = 2.0, value_name = "MS", requires = "usb")]
@@ -190,7 +190,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 /// `virtual-brick --usb`: N bricks on an emulated USB bus while the command runs.
 #[cfg(unix)]
 fn run_usb(args: Args) -> anyhow::Result<ExitCode> {
-    use crate::sim::usb_bus;
+    use nxt_learn::sim::usb_bus;
     let robot = RobotConfig::load(&args.robot)
         .with_context(|| format!("loading the robot {:?}", args.robot))?;
     if !(args.usb.reap_wait_ms.is_finite() && (0.0..=1000.0).contains(&args.usb.reap_wait_ms)) {

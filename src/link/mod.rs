@@ -191,6 +191,11 @@ pub struct OpenOptions {
     pub replay_steps: Option<u64>,
 }
 
+/// The range of [`OpenOptions::timeout`] a caller may ask for (the CLI's `--timeout`, the
+/// Python environment's `timeout`): shorter misses a Bluetooth reply, longer is a hang.
+pub const TIMEOUT_RANGE: (Duration, Duration) =
+    (Duration::from_millis(10), Duration::from_secs(60));
+
 impl OpenOptions {
     /// Defaults around a clock: seed 0, no link model, no faults, 1 s timeout.
     pub fn new(clock: SharedClock) -> Self {

@@ -8,6 +8,8 @@ use std::path::Path;
 use serde::Deserialize;
 
 use crate::configs::{self, ConfigKind};
+use crate::task::Task;
+use crate::trace::{Trace, Transitions, Walked};
 
 /// Why a counts file could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -244,6 +246,19 @@ impl TransitionCounts {
     }
 }
 
+/// The (s, a, s′) transitions of a trace, one per step record: s and a as recorded, s′ the
+/// task's state of the step's end sensors, which is what the agent learned from. So every step
+/// counts, the last one and those before a pause, a reconnect or a resume included.
+pub fn transitions_of(trace: &Trace, task: &Task) -> Vec<(usize, usize, usize)> {
+    let mut walk = Transitions::new(task.clone(), false);
+    walk.over(&trace.records, "")
+        .filter_map(|w| match w {
+            Ok(Walked::Step(t)) => Some((t.record.state, t.action, t.next)),
+            _ => None,
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -285,5 +300,48 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("counts.s1 must be 1 rows"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod trace_tests {
+    use super::*;
+    use crate::link::LinkKind;
+    use crate::trace::{read_trace, StepRecord, TraceHeader, TraceWriter};
+
+    fn step(n: u64, state: usize, action: usize) -> StepRecord {
+        StepRecord {
+            state,
+            action,
+            ..StepRecord::sample(n)
+        }
+    }
+
+    #[test]
+    fn every_step_is_a_transition_to_the_state_of_its_end_sensors() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        let h = TraceHeader::new("wander1", "", "sim", LinkKind::Sim, 1);
+        let w = TraceWriter::create(&p, &h).unwrap();
+        let bumped = |mut s: StepRecord| {
+            s.left_bumper = true;
+            s
+        };
+        w.step(&step(0, 0, 3)).unwrap();
+        w.step(&bumped(step(1, 1, 2))).unwrap();
+        w.event(2, crate::trace::TraceEvent::Pause, "").unwrap();
+        w.event(2, crate::trace::TraceEvent::Resume, "").unwrap();
+        w.step(&step(2, 2, 1)).unwrap();
+        drop(w);
+        let t = read_trace(&p).unwrap();
+        let src = crate::configs::find(crate::configs::ConfigKind::Top, "wander1").unwrap();
+        let task = Task::from_source(&src).unwrap();
+        let free = task.state(&step(0, 0, 0).sensors(), 0);
+        let hit = task.state(&bumped(step(0, 0, 0)).sensors(), 0);
+        assert_ne!(free, hit);
+        assert_eq!(
+            transitions_of(&t, &task),
+            vec![(0, 3, free), (1, 2, hit), (2, 1, free)]
+        );
     }
 }

@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::task::Task;
 
-pub use counts::{ModelError, TransitionCounts};
+pub use counts::{transitions_of, ModelError, TransitionCounts};
 pub use episode::{replay_history, run_episode, EpisodeResult};
 
 /// How s′ is drawn.

@@ -9,9 +9,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::{experiment_seed, summarise, CellResult, Outcome, Shard, SweepResult, SweepSpec};
-use crate::bench::learning::{AgentSpec, Case, Runner, Spec};
 use crate::sim::link_model::LinkModelKind;
 use crate::stats::{percentile_of, wilson};
+use crate::study::{AgentSpec, Case, Runner, Spec};
 
 /// What a sweep on the virtual brick ran on, beside its [`SweepSpec`].
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]

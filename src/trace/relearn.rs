@@ -194,3 +194,275 @@ fn check_action(s: &StepRecord, task: &Task) -> Result<(), RelearnError> {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+    use crate::configs::ConfigSource;
+    use crate::learn::Agent;
+    use crate::link::LinkKind;
+    use crate::trace::{read_trace, StepRecord, Trace, TraceHeader, TraceWriter};
+
+    fn step(n: u64, left: bool, dl: i32, action: usize) -> StepRecord {
+        StepRecord {
+            left_bumper: left,
+            left_delta: dl,
+            right_delta: dl,
+            action,
+            ..StepRecord::sample(n)
+        }
+    }
+
+    fn wander1() -> Task {
+        Task::load("wander1").unwrap()
+    }
+
+    /// A trace of wander1 with its own config and seed 4.
+    fn writer(path: &Path) -> TraceWriter {
+        let h = TraceHeader::new("wander1", wander1().source_text(), "sim", LinkKind::Sim, 4);
+        TraceWriter::create(path, &h).unwrap()
+    }
+
+    fn write(dir: &Path, steps: &[StepRecord], exploit_at: Option<u64>) -> Trace {
+        let p = dir.join("trace.jsonl");
+        let w = writer(&p);
+        for s in steps {
+            if exploit_at == Some(s.step) {
+                w.event(s.step, crate::trace::TraceEvent::ExploitOn, "")
+                    .unwrap();
+            }
+            w.step(s).unwrap();
+        }
+        drop(w);
+        read_trace(&p).unwrap()
+    }
+
+    #[test]
+    fn follows_recorded_actions_with_recomputed_states_and_rewards() {
+        let dir = tempfile::tempdir().unwrap();
+        let steps: Vec<StepRecord> = (0..40)
+            .map(|n| {
+                step(
+                    n,
+                    n % 5 == 4,
+                    if n % 3 == 0 { 0 } else { 200 },
+                    (n % 4) as usize,
+                )
+            })
+            .collect();
+        let trace = write(dir.path(), &steps, None);
+        let got = relearn(&trace, None, None).unwrap();
+
+        let task = wander1();
+        let mut want = Agent::new(task.n_states(), task.n_actions(), task.learning(), 4);
+        want.set_optimal(task.optimal().cloned());
+        let mut s = 0;
+        for r in &steps {
+            let sens = r.sensors();
+            let next = task.state(&sens, r.action);
+            want.learn(
+                s,
+                r.action,
+                task.reward(&sens, r.left_delta, r.right_delta),
+                next,
+            );
+            s = next;
+        }
+        want.flush();
+        assert_eq!(got.steps, 40);
+        assert_eq!(got.agent.q(), want.q());
+        assert_eq!(got.agent.visits(), want.visits());
+    }
+
+    #[test]
+    fn exploit_steps_are_not_learned_and_bad_actions_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let steps: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        let trace = write(dir.path(), &steps, Some(6));
+        let got = relearn(&trace, None, None).unwrap();
+        assert_eq!(got.steps, 10);
+        assert_eq!(got.agent.steps(), 6);
+
+        let bad: Vec<StepRecord> = vec![step(0, false, 0, 9)];
+        let trace = write(dir.path(), &bad, None);
+        let e = relearn(&trace, None, None).unwrap_err().to_string();
+        assert!(e.contains("step 0: the recording took action 9"), "{e}");
+    }
+
+    #[test]
+    fn another_config_skips_steps_whose_start_state_is_unknown() {
+        let dir = tempfile::tempdir().unwrap();
+        let steps: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        let trace = write(dir.path(), &steps, None);
+        let got = relearn(&trace, Some(wander1()), None).unwrap();
+        assert_eq!(got.unknown_start, 1);
+        assert_eq!(got.agent.steps(), 9);
+        let same = relearn(&trace, None, None).unwrap();
+        assert_eq!(same.unknown_start, 0);
+        assert_eq!(same.agent.steps(), 10);
+    }
+
+    #[test]
+    fn recorded_config_changes_apply_from_their_step() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        let t = wander1();
+        let w = writer(&p);
+        let faster = t.source_text().replacen("alpha = 0.02", "alpha = 0.5", 1);
+        assert_ne!(
+            faster,
+            t.source_text(),
+            "wander1.toml changed: update this test"
+        );
+        for n in 0..6 {
+            if n == 3 {
+                w.config_change(3, 2, &["learning.alpha 0.02 → 0.5".into()], &faster)
+                    .unwrap();
+            }
+            w.step(&step(n, false, 200, 3)).unwrap();
+        }
+        drop(w);
+        let trace = read_trace(&p).unwrap();
+        let got = relearn(&trace, None, None).unwrap();
+        assert_eq!(got.config_changes, 1);
+        assert_eq!(
+            got.agent.params(),
+            Task::from_source(&ConfigSource {
+                origin: "x".into(),
+                path: None,
+                text: faster,
+            })
+            .unwrap()
+            .learning()
+        );
+        let mut want = Agent::new(t.n_states(), t.n_actions(), t.learning(), 4);
+        for n in 0..6 {
+            if n == 3 {
+                want.set_params(got.agent.params());
+            }
+            let sens = step(n, false, 200, 3).sensors();
+            let next = t.state(&sens, 3);
+            want.learn(next, 3, t.reward(&sens, 200, 200), next);
+        }
+        assert_eq!(got.agent.q(), want.q(), "alpha 0.5 applies from step 3 on");
+        // With an explicit config the recorded change is ignored.
+        let fixed = relearn(&trace, Some(wander1()), None).unwrap();
+        assert_eq!(fixed.config_changes, 0);
+        assert_eq!(fixed.agent.params(), wander1().learning());
+    }
+
+    #[test]
+    fn fixed_point_arithmetic_can_be_chosen() {
+        let dir = tempfile::tempdir().unwrap();
+        let steps: Vec<StepRecord> = (0..20).map(|n| step(n, false, 200, 3)).collect();
+        let trace = write(dir.path(), &steps, None);
+        let got = relearn(&trace, None, Some(Arithmetic::Fixed { fp: 10_000 })).unwrap();
+        assert!(got.agent.q_fixed().is_some());
+        let q = crate::run::outputs::QFile::new(&got.task, &got.agent, 4);
+        assert_eq!(q.steps, 20);
+        assert_eq!(q.policy.len(), wander1().n_states());
+    }
+
+    /// A config with other actions or states is refused, naming the
+    /// difference; one differing only in rewards is accepted.
+    #[test]
+    fn another_config_must_have_the_recorded_states_and_actions() {
+        let dir = tempfile::tempdir().unwrap();
+        let steps: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        let trace = write(dir.path(), &steps, None);
+        let e = relearn(&trace, Some(Task::load("wander3").unwrap()), None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("states differ: 4 (no contact"), "{e}");
+        assert!(e.contains("vs 16"), "{e}");
+        let w1 = wander1().source_text().to_string();
+        let faster_turns = w1.replacen("left = -80", "left = -60", 1);
+        let other = |text: &str| {
+            Task::from_source(&ConfigSource {
+                origin: "other.toml".into(),
+                path: None,
+                text: text.to_string(),
+            })
+            .unwrap()
+        };
+        let e = relearn(&trace, Some(other(&faster_turns)), None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("actions differ"), "{e}");
+        assert!(e.contains("left turn (-60, 80)"), "{e}");
+        let rewards = w1.replacen("forward = 1.0", "forward = 2.0", 1);
+        assert!(relearn(&trace, Some(other(&rewards)), None).is_ok());
+    }
+
+    /// A duplicated step record is refused, not learned twice.
+    #[test]
+    fn a_duplicated_step_record_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut steps: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        steps.insert(5, step(4, false, 200, 3));
+        let trace = write(dir.path(), &steps, None);
+        let e = relearn(&trace, None, None).unwrap_err().to_string();
+        assert!(e.contains("step 4 recorded after step 4"), "{e}");
+    }
+
+    /// A resumed run starts learning (exploit-only is off after a resume), so the steps of
+    /// a segment that follows one ended in exploit-only are learned. Relearn used to carry
+    /// the exploit flag over the join and left them out, unlike the run.
+    #[test]
+    fn a_resumed_segment_learns_after_an_exploit_only_end() {
+        let dir = tempfile::tempdir().unwrap();
+        let first: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        write(dir.path(), &first, Some(6));
+        let w = writer(&dir.path().join("trace.resume-10.jsonl"));
+        for n in 10..20 {
+            w.step(&step(n, false, 200, 3)).unwrap();
+        }
+        drop(w);
+        let trace = crate::trace::read_run(dir.path()).unwrap();
+        let got = relearn(&trace, None, None).unwrap();
+        assert_eq!(got.steps, 20);
+        assert_eq!(got.agent.steps(), 6 + 10);
+    }
+
+    /// The end of a pause is no segment join: a step recorded again after it is refused as
+    /// any repeated step is.
+    #[test]
+    fn a_step_repeated_after_a_pause_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        let w = writer(&p);
+        for n in 0..5 {
+            w.step(&step(n, false, 200, 3)).unwrap();
+        }
+        w.event(5, crate::trace::TraceEvent::Pause, "").unwrap();
+        w.event(5, crate::trace::TraceEvent::Resume, "").unwrap();
+        w.step(&step(4, false, 200, 3)).unwrap();
+        drop(w);
+        let e = relearn(&read_trace(&p).unwrap(), None, None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("step 4 recorded after step 4"), "{e}");
+    }
+
+    /// A recorded live change that alters the layout is refused.
+    #[test]
+    fn a_recorded_layout_change_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        let w = writer(&p);
+        let w3 = Task::load("wander3").unwrap().source_text().to_string();
+        for n in 0..6 {
+            if n == 3 {
+                w.config_change(3, 2, &["states".into()], &w3).unwrap();
+            }
+            w.step(&step(n, false, 200, 3)).unwrap();
+        }
+        drop(w);
+        let trace = read_trace(&p).unwrap();
+        let e = relearn(&trace, None, None).unwrap_err().to_string();
+        assert!(e.contains("config v2 at step 3"), "{e}");
+        assert!(e.contains("alters the layout"), "{e}");
+    }
+}
