@@ -249,8 +249,7 @@ impl Run {
                 let addr: std::net::SocketAddr = addr.parse().map_err(|e| {
                     PyValueError::new_err(format!("dashboard address {addr:?}: {e}"))
                 })?;
-                let (tx, rx) = mpsc::channel();
-                cfg.remote_controls = Some(std::sync::Arc::new(std::sync::Mutex::new(rx)));
+                let tx = cfg.control_sender();
                 let d = nxt_learn::dashboard::Dashboard::start(nxt_learn::dashboard::Options {
                     run_dir: run_dir.clone(),
                     addr,

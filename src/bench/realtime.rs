@@ -39,8 +39,7 @@ pub fn run(quick: bool, client: DashboardClient, link: LinkModelKind) -> anyhow:
         DashboardClient::None => None,
         _ => {
             cfg.record = true;
-            let (tx, rx) = std::sync::mpsc::channel();
-            cfg.remote_controls = Some(std::sync::Arc::new(std::sync::Mutex::new(rx)));
+            let tx = cfg.control_sender();
             let d = nxt_learn::dashboard::Dashboard::start(nxt_learn::dashboard::Options {
                 run_dir: dir.path().to_path_buf(),
                 addr: nxt_learn::dashboard::DEFAULT_ADDR.parse()?,

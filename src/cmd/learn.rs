@@ -276,9 +276,7 @@ impl RunDashboard {
 fn dashboard_controls(
     cfg: &mut RunConfig,
 ) -> std::sync::mpsc::Sender<nxt_learn::run::controls::Control> {
-    let (tx, rx) = std::sync::mpsc::channel();
-    cfg.remote_controls = Some(std::sync::Arc::new(std::sync::Mutex::new(rx)));
-    tx
+    cfg.control_sender()
 }
 
 /// With `--dashboard`: serve the run live, fed by the run's own events, with the page's

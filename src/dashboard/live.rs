@@ -198,8 +198,7 @@ mod tests {
         cfg.run_dir = Some(tmp.path().to_path_buf());
         cfg.status = StatusMode::Quiet;
         cfg.watch = Watch::Off;
-        let (controls, rx) = std::sync::mpsc::channel();
-        cfg.remote_controls = Some(std::sync::Arc::new(std::sync::Mutex::new(rx)));
+        let controls = cfg.control_sender();
         // Room for every update: this test compares frames, not how a full feed drops.
         let (tx, mut updates) = tokio::sync::mpsc::channel(100_000);
         let observer = LiveObserver::new(Feed { tx }, TableSource::Relearn, &cfg.port, None);

@@ -21,7 +21,7 @@
 //! Nothing here can slow the run loop: the live observer never waits for the page (an update
 //! it has no room for is dropped and counted), the follower only reads files, and the buttons
 //! reach the loop through a channel it polls at step boundaries
-//! ([`crate::run::RunConfig::remote_controls`]). Clients only ever see the newest
+//! ([`crate::run::RunConfig::control_sender`]). Clients only ever see the newest
 //! frame (a `tokio::sync::watch`), so a slow client skips frames and a client that stops
 //! reading costs one idle connection, never a growing queue.
 //!

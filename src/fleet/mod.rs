@@ -321,8 +321,9 @@ fn attach(
     }
     let mut queues = Vec::new();
     for (i, (b, cfg)) in bricks.iter().zip(configs.iter_mut()).enumerate() {
-        let (tx, rx) = std::sync::mpsc::channel();
-        cfg.remote_controls = Some(std::sync::Arc::new(std::sync::Mutex::new(rx)));
+        // Each brick its own channel, whatever the config it was cloned from had.
+        cfg.control_channel = None;
+        let tx = cfg.control_sender();
         if let Some(mut addr) = dashboard {
             if addr.port() != 0 {
                 let port = u16::try_from(usize::from(addr.port()) + i).map_err(|_| {

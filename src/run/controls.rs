@@ -1,4 +1,5 @@
-//! Run controls: the keyboard when stdin is a terminal, and the stop signals always.
+//! Run controls: the keyboard when stdin is a terminal, the stop signals always, and whatever
+//! else sends them (the dashboard's buttons, the Python environment, a fleet's keys).
 //!
 //! Keys (thesis appendix A.3 had the same three on the brick's buttons): space pause/resume,
 //! `e` exploit-only on/off, `s` save and stop, `q` or Ctrl-C stop. The keyboard is read on its
@@ -17,20 +18,63 @@
 //! may run several, one after another or in parallel): a signal stops all runs going at that
 //! moment. [`Controls::none`] installs nothing, for in-process tests and benchmarks.
 //!
-//! The run loop calls [`Controls::poll`] at step boundaries only. Key type: [`Controls`].
+//! Every source but the signals sends into one [`ControlChannel`] per run, each through its
+//! own clone of the channel's sender; the signals are atomics, since a Unix handler may touch
+//! nothing else, and are read first. The run loop calls [`Controls::poll`] at step boundaries
+//! only. Key types: [`Controls`], [`ControlChannel`].
 
 use std::io::IsTerminal;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::mpsc::{self, Receiver, TryRecvError};
-use std::sync::{Arc, OnceLock};
+use std::sync::mpsc::{self, Receiver, Sender};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
 pub use nxt_core::run::controls::Control;
 
+/// The one channel a run's controls arrive on, whoever sends them: [`ControlChannel::sender`]
+/// gives each source its own sender. A clone is the same channel (the receiver sits behind a
+/// mutex only so that [`crate::run::RunConfig`] stays `Clone`): give each run a new one.
+#[derive(Debug, Clone)]
+pub struct ControlChannel {
+    tx: Sender<Control>,
+    rx: Arc<Mutex<Receiver<Control>>>,
+}
+
+impl ControlChannel {
+    /// A new, empty channel.
+    pub fn new() -> Self {
+        let (tx, rx) = mpsc::channel();
+        Self {
+            tx,
+            rx: Arc::new(Mutex::new(rx)),
+        }
+    }
+
+    /// A sender into this channel, for one more source.
+    pub fn sender(&self) -> Sender<Control> {
+        self.tx.clone()
+    }
+
+    /// The oldest control sent and not yet read. The channel holds a sender itself, so it is
+    /// never disconnected.
+    fn try_recv(&self) -> Option<Control> {
+        // A poisoned lock only means a sender panicked; the queue is still sound.
+        let rx = self.rx.lock().unwrap_or_else(|e| e.into_inner());
+        rx.try_recv().ok()
+    }
+}
+
+impl Default for ControlChannel {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 /// The sources of [`Control`]s for one run.
 pub struct Controls {
-    keys: Option<Receiver<Control>>,
+    channel: ControlChannel,
+    keyboard: bool,
     /// The process's stop signals, when this run listens to them.
     signals: Option<&'static Signals>,
     signalled: bool,
@@ -42,7 +86,7 @@ pub struct Controls {
 impl std::fmt::Debug for Controls {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Controls")
-            .field("keyboard", &self.keys.is_some())
+            .field("keyboard", &self.keyboard)
             .field("signals", &self.signals.is_some())
             .field("raw", &self.raw)
             .finish()
@@ -50,10 +94,12 @@ impl std::fmt::Debug for Controls {
 }
 
 impl Controls {
-    /// No controls at all: no keyboard, no signal handlers (in-process tests, benchmarks).
-    pub fn none() -> Self {
+    /// No keyboard and no signal handlers (in-process tests, benchmarks, a binding that owns
+    /// its process's signals): only what is sent into `channel`.
+    pub fn none(channel: ControlChannel) -> Self {
         Self {
-            keys: None,
+            channel,
+            keyboard: false,
             signals: None,
             signalled: false,
             stop_thread: Arc::new(AtomicBool::new(false)),
@@ -62,10 +108,10 @@ impl Controls {
         }
     }
 
-    /// The stop signals always; the keyboard too when `keyboard` is true and stdin is a
-    /// terminal.
-    pub fn start(keyboard: bool) -> Self {
-        let mut c = Self::none();
+    /// The stop signals and `channel` always; the keyboard too when `keyboard` is true and
+    /// stdin is a terminal.
+    pub fn start(keyboard: bool, channel: ControlChannel) -> Self {
+        let mut c = Self::none(channel);
         let signals = Signals::get();
         signals.run_started();
         c.signals = Some(signals);
@@ -74,13 +120,13 @@ impl Controls {
                 Ok(()) => {
                     c.raw = true;
                     keep_output_processing();
-                    let (tx, rx) = mpsc::channel();
+                    let tx = c.channel.sender();
                     let stop = c.stop_thread.clone();
                     c.thread = std::thread::Builder::new()
                         .name("nxt-learn-keys".into())
                         .spawn(move || read_keys(tx, stop))
                         .ok();
-                    c.keys = Some(rx);
+                    c.keyboard = c.thread.is_some();
                 }
                 Err(e) => tracing::warn!("keyboard controls off: cannot enter raw mode ({e})"),
             }
@@ -90,7 +136,7 @@ impl Controls {
 
     /// True when the keyboard is being read (the status shows the keys then).
     pub fn has_keyboard(&self) -> bool {
-        self.keys.is_some()
+        self.keyboard
     }
 
     /// The next pending control, if any. A signal reads as [`Control::Stop`].
@@ -100,15 +146,7 @@ impl Controls {
             self.signalled = true;
             return Some(Control::Stop);
         }
-        let rx = self.keys.as_ref()?;
-        match rx.try_recv() {
-            Ok(c) => Some(c),
-            Err(TryRecvError::Empty) => None,
-            Err(TryRecvError::Disconnected) => {
-                self.keys = None;
-                None
-            }
-        }
+        self.channel.try_recv()
     }
 }
 
@@ -357,7 +395,27 @@ mod tests {
 
     #[test]
     fn no_controls_never_fire() {
-        let mut c = Controls::none();
+        let mut c = Controls::none(ControlChannel::new());
         assert_eq!(c.poll(), None);
+    }
+
+    #[test]
+    fn every_source_sends_into_the_one_channel_in_order() {
+        let channel = ControlChannel::new();
+        let (a, b) = (channel.sender(), channel.sender());
+        let mut c = Controls::none(channel);
+        a.send(Control::TogglePause).unwrap();
+        b.send(Control::ToggleExploit).unwrap();
+        a.send(Control::Stop).unwrap();
+        assert_eq!(c.poll(), Some(Control::TogglePause));
+        assert_eq!(c.poll(), Some(Control::ToggleExploit));
+        assert_eq!(c.poll(), Some(Control::Stop));
+        assert_eq!(c.poll(), None);
+        drop((a, b));
+        assert_eq!(
+            c.poll(),
+            None,
+            "with every outside sender gone the channel still reads"
+        );
     }
 }

@@ -14,7 +14,7 @@ use super::events::RunEvent;
 use super::observer::{ObserverError, RunObserver};
 use super::recorder::{Recorder, RunTimes};
 use super::step::{Action, BrickFault, MotorsOffError, Outcome, ReconnectError, StepMachine};
-use super::types::{RemoteControls, RunError, RunSummary};
+use super::types::{RunError, RunSummary};
 use super::watch::ConfigWatcher;
 use crate::brick::{Brick, BrickError, BrickOptions};
 use crate::clock::SharedClock;
@@ -140,7 +140,6 @@ pub(super) struct Driver<'h> {
     /// A replay's recorded edits and toggles, made again at their steps.
     recorded: Option<RecordedChanges>,
     controls: Controls,
-    remote_controls: Option<RemoteControls>,
     hooks: Hooks<'h>,
     recorder: Recorder,
     console: Console,
@@ -172,7 +171,6 @@ pub(super) struct DriverParts<'h> {
     pub watcher: Option<ConfigWatcher>,
     pub recorded: Option<RecordedChanges>,
     pub controls: Controls,
-    pub remote_controls: Option<RemoteControls>,
     pub hooks: Hooks<'h>,
     pub recorder: Recorder,
     pub console: Console,
@@ -194,7 +192,6 @@ impl<'h> Driver<'h> {
             watcher: p.watcher,
             recorded: p.recorded,
             controls: p.controls,
-            remote_controls: p.remote_controls,
             hooks: p.hooks,
             recorder: p.recorder,
             console: p.console,
@@ -419,14 +416,11 @@ impl<'h> Driver<'h> {
             }
             Action::ReadControls => {
                 let step = self.machine.step();
+                // A replay's recorded toggles come at their steps, not by arrival.
+                let recorded = &mut self.recorded;
                 let c = self.controls.poll().or_else(|| {
-                    if let Some(r) = &mut self.recorded {
-                        return r.exploit_toggle_at(step).then_some(Control::ToggleExploit);
-                    }
-                    let rx = self.remote_controls.as_ref()?;
-                    // A poisoned lock only means a sender panicked; the queue is still sound.
-                    let rx = rx.lock().unwrap_or_else(|e| e.into_inner());
-                    rx.try_recv().ok()
+                    let r = recorded.as_mut()?;
+                    r.exploit_toggle_at(step).then_some(Control::ToggleExploit)
                 });
                 Outcome::ReadControls(c)
             }

@@ -379,9 +379,10 @@ fn start<'h>(
     // An agent outside the loop lives in a process that owns its signals (Python's Ctrl-C
     // is its KeyboardInterrupt, which closes the environment): the run installs none.
     let external = hooks.choose.is_some();
+    let channel = cfg.control_channel.clone().unwrap_or_default();
     let controls = match external {
-        true => Controls::none(),
-        false => Controls::start(cfg.controls),
+        true => Controls::none(channel),
+        false => Controls::start(cfg.controls, channel),
     };
     let info = RecordInfo {
         task: cfg.task.clone(),
@@ -444,7 +445,6 @@ fn start<'h>(
         watcher,
         recorded,
         controls,
-        remote_controls: cfg.remote_controls.clone(),
         plan_request: PlanRequest {
             mode: cfg.pipeline,
             drops_back_to_back: cfg.sim.drops_back_to_back(),

@@ -8,6 +8,7 @@ use std::time::Duration;
 use serde::Serialize;
 
 use super::checkpoint::CheckpointError;
+use super::controls::{Control, ControlChannel};
 use super::outputs::OutputError;
 use super::status::{StatusMode, TimingSummary};
 use crate::brick::BrickError;
@@ -18,10 +19,6 @@ pub use nxt_core::run::types::{
     ExitReason, HealthSettings, HealthSummary, Mode, Reconnect, Speed, BATTERY_EVERY,
     BATTERY_FLOOR_MV, LOW_BATTERY_MV, STUCK_STEPS,
 };
-
-/// The receiving end of controls sent from outside the keyboard ([`RunConfig::remote_controls`]).
-pub type RemoteControls =
-    std::sync::Arc<std::sync::Mutex<std::sync::mpsc::Receiver<super::controls::Control>>>;
 
 /// How the config file is watched.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -77,10 +74,9 @@ pub struct RunConfig {
     pub mode: Mode,
     /// Link reply timeout.
     pub timeout: Duration,
-    /// Controls from outside the process's keyboard (the browser dashboard's buttons), read
-    /// right after the keyboard at the same points and handled exactly like the keys. Behind a
-    /// mutex only so that `RunConfig` stays `Clone`.
-    pub remote_controls: Option<RemoteControls>,
+    /// The channel the run's controls arrive on (the keyboard's, and those sent through
+    /// [`RunConfig::control_sender`]); `None` makes the run a new one.
+    pub control_channel: Option<ControlChannel>,
     /// Observation plan: pipelined where the brick is known to keep back-to-back replies
     /// (`auto`, the default), always (`on`) or never (`off`); see
     /// [`crate::pipeline::decide`].
@@ -125,13 +121,23 @@ impl RunConfig {
             watch: Watch::Poll,
             mode: Mode::Learn,
             timeout: Duration::from_secs(1),
-            remote_controls: None,
+            control_channel: None,
             pipeline: crate::pipeline::PipelineMode::Auto,
             health: HealthSettings::default(),
             agent: None,
             seat: None,
             lead: None,
         }
+    }
+
+    /// A sender of controls into this run, handled exactly like its keys (a dashboard's
+    /// buttons, a binding's calls). Every call gives a sender into the same channel, made on
+    /// the first call; a config cloned for another run must get a channel of its own
+    /// (`control_channel = None` first).
+    pub fn control_sender(&mut self) -> std::sync::mpsc::Sender<Control> {
+        self.control_channel
+            .get_or_insert_with(ControlChannel::new)
+            .sender()
     }
 }
 
