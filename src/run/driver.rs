@@ -15,7 +15,7 @@ use super::observer::{ObserverError, RunObserver};
 use super::recorder::{Recorder, RunTimes};
 use super::step::{Action, BrickFault, MotorsOffError, Outcome, ReconnectError, StepMachine};
 use super::types::{RunError, RunSummary};
-use super::watch::ConfigWatcher;
+use super::watch::ConfigFeed;
 use crate::brick::{Brick, BrickError, BrickOptions};
 use crate::clock::SharedClock;
 use crate::link::{Connector, Link, LinkError, LinkKind, LinkSelector, RecordingLink};
@@ -136,8 +136,10 @@ pub(super) struct Driver<'h> {
     port: LinkSelector,
     clock: SharedClock,
     trace: Option<TraceWriter>,
-    watcher: Option<ConfigWatcher>,
-    /// A replay's recorded edits and toggles, made again at their steps.
+    /// Where config edits come from: the watched file, or a replay's recorded edits.
+    config_feed: Option<Box<dyn ConfigFeed + 'h>>,
+    /// A replay's recorded changes, read here for their exploit toggles (the edits are the
+    /// feed's), made again at their steps.
     recorded: Option<RecordedChanges>,
     controls: Controls,
     hooks: Hooks<'h>,
@@ -168,7 +170,7 @@ pub(super) struct DriverParts<'h> {
     pub port: LinkSelector,
     pub clock: SharedClock,
     pub trace: Option<TraceWriter>,
-    pub watcher: Option<ConfigWatcher>,
+    pub config_feed: Option<Box<dyn ConfigFeed + 'h>>,
     pub recorded: Option<RecordedChanges>,
     pub controls: Controls,
     pub hooks: Hooks<'h>,
@@ -189,7 +191,7 @@ impl<'h> Driver<'h> {
             port: p.port,
             clock: p.clock,
             trace: p.trace,
-            watcher: p.watcher,
+            config_feed: p.config_feed,
             recorded: p.recorded,
             controls: p.controls,
             hooks: p.hooks,
@@ -407,11 +409,7 @@ impl<'h> Driver<'h> {
             Action::StopMotors => Outcome::StopMotors(self.motors.off()),
             Action::CheckConfig => {
                 let step = self.machine.step();
-                let text = match (&mut self.recorded, &mut self.watcher) {
-                    (Some(r), _) => r.config_at(step),
-                    (None, Some(w)) => w.poll(),
-                    (None, None) => None,
-                };
+                let text = self.config_feed.as_mut().and_then(|f| f.edit_before(step));
                 Outcome::CheckConfig(text)
             }
             Action::ReadControls => {

@@ -22,7 +22,7 @@ use super::resume_check::{edit_while_stopped, load_checked};
 use super::schedule::Lead;
 use super::step::{StepMachine, StepSettings};
 use super::types::{trace_err, utc_now, Mode, RunConfig, RunError, RunSummary, Speed, Watch};
-use super::watch::ConfigWatcher;
+use super::watch::{ConfigFeed, ConfigWatcher};
 use crate::clock::{SharedClock, VirtualClock, WallClock};
 use crate::configs::{self, ConfigKind, ConfigSource};
 use crate::learn::Agent;
@@ -351,7 +351,7 @@ fn start<'h>(
     let link = open_link(&mut *connector, &port, &clock, link_seed, trace.as_ref())?;
     let brick = new_brick(link, &clock)?;
     // A recording's edits are made again at their steps; its config file is not watched.
-    let mut recorded = connector.recorded_changes();
+    let recorded = connector.recorded_changes();
     // An edit made while stopped is the file's current text: only later edits are news.
     let current = p.edit.as_deref().unwrap_or(p.task.source_text());
     let watcher = match (cfg.watch, &p.config_path) {
@@ -429,10 +429,21 @@ fn start<'h>(
                 "adaptive (slowest of the last 32, + a quarter of their spread + the most a recent one outlasted its lead, +25 ms at most)",
         }
     );
-    // A recorded config at the segment's first step is an edit made while the run was
-    // stopped: a replay makes it where the live resume did, before the first step.
-    let recorded_edit = recorded.as_mut().and_then(|r| r.config_at(p.start_step));
-    if let Some(text) = p.edit.or(recorded_edit) {
+    // One feed of edits: a recording's, made again at their steps, or the watched file's.
+    let mut config_feed: Option<Box<dyn ConfigFeed>> = match recorded.clone() {
+        Some(r) => Some(Box::new(r)),
+        None => watcher.map(|w| Box::new(w) as Box<dyn ConfigFeed>),
+    };
+    // An edit made while the run was stopped goes in before the first step: the file's, found
+    // against the checkpoint, or the one a recording made there (a replay of a resume).
+    let stopped_edit = match p.edit {
+        Some(text) => Some(text),
+        None if recorded.is_some() => config_feed
+            .as_mut()
+            .and_then(|f| f.edit_before(p.start_step)),
+        None => None,
+    };
+    if let Some(text) = stopped_edit {
         machine.apply_edit_made_while_stopped(text);
     }
     let mut driver = Driver::new(DriverParts {
@@ -442,7 +453,7 @@ fn start<'h>(
         port,
         clock,
         trace,
-        watcher,
+        config_feed,
         recorded,
         controls,
         plan_request: PlanRequest {

@@ -1,6 +1,9 @@
-//! Watching the task config file for live tuning.
+//! Where a run's config edits come from ([`ConfigFeed`]): the task config file watched for
+//! live tuning ([`ConfigWatcher`]), or a recording's accepted edits, which a replay makes again
+//! at their steps ([`RecordedChanges`]). The run asks its one feed at every step boundary.
 //!
-//! Two sources of "the file may have changed", both checked only at step boundaries by the run
+//! The file is watched by
+//! two sources of "the file may have changed", both checked only at step boundaries by the run
 //! loop so a change is always applied between two steps:
 //! - a `notify` watcher (on the file's directory, so editors that replace the file by rename
 //!   are seen) that sets a flag from its own thread;
@@ -9,12 +12,37 @@
 //!   the very next boundary sees it) and covers file systems where notify is silent.
 //!
 //! The watcher only reports new text; parsing and validating it is the run loop's job (it
-//! knows the task). Key type: [`ConfigWatcher`].
+//! knows the task).
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::SystemTime;
+
+use crate::trace::RecordedChanges;
+
+/// A source of config edits. Asked at the boundary before `step` (and, for a resumed segment,
+/// before its first step, for an edit made while the run was stopped), it gives the complete
+/// new config text, or `None` when there is no news. The run validates what it is given.
+pub trait ConfigFeed: Send {
+    /// The config to apply before `step`, if it changed.
+    fn edit_before(&mut self, step: u64) -> Option<String>;
+}
+
+/// The file as it is now, when it changed since the last look.
+impl ConfigFeed for ConfigWatcher {
+    fn edit_before(&mut self, _step: u64) -> Option<String> {
+        self.poll()
+    }
+}
+
+/// The edit the recording applied at `step`'s boundary (the newest, when the replay did not
+/// stop at the boundaries of several).
+impl ConfigFeed for RecordedChanges {
+    fn edit_before(&mut self, step: u64) -> Option<String> {
+        self.config_at(step)
+    }
+}
 
 /// Reports new contents of one file.
 pub struct ConfigWatcher {
