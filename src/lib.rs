@@ -9,6 +9,20 @@
 //! [`study`] measures how well an agent learns over many seeds. The command line (its
 //! parsing, the commands and the benchmarks' tables) is the binary's, not this library's.
 //! The byte-level protocol is the sans-IO crate [`nxt_protocol`].
+//!
+//! The names a program needs to run the loop are re-exported here, below; the modules hold
+//! the rest of each layer. To learn on the virtual brick and read what was learned:
+//!
+//! ```no_run
+//! use nxt_learn::{learn, Hooks, LinkSelector, RunConfig, Speed};
+//!
+//! let mut cfg = RunConfig::new("wander1", LinkSelector::Sim { world: None });
+//! cfg.speed = Speed::Max;
+//! cfg.steps = Some(500);
+//! let summary = learn(cfg, Hooks::default())?;
+//! println!("{}: policy {:?}", summary.run_dir.display(), summary.policy);
+//! # Ok::<(), nxt_learn::RunError>(())
+//! ```
 
 pub mod brick;
 pub mod clock;
@@ -30,6 +44,18 @@ pub use nxt_common::stats;
 pub mod sweep;
 pub use nxt_core::task;
 pub mod trace;
+
+pub use brick::{Brick, BrickError, BrickOptions, Observation};
+pub use dashboard::Dashboard;
+pub use fleet::{FleetOptions, FleetOutcome};
+pub use learn::Agent;
+pub use link::{Connector, Link, LinkError, LinkSelector};
+pub use run::{
+    learn, learn_observed, resume, resume_observed, ExitReason, Hooks, Mode, ObserverError,
+    RunConfig, RunError, RunEvent, RunObserver, RunSummary, Speed, StepReport,
+};
+pub use task::Task;
+pub use trace::{read_run, read_trace, Trace, TraceWriter};
 
 /// The version recorded in outputs (`q.json`, trace headers).
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
