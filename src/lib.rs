@@ -57,5 +57,4 @@ pub use run::{
 pub use task::Task;
 pub use trace::{read_run, read_trace, Trace, TraceWriter};
 
-/// The version recorded in outputs (`q.json`, trace headers).
-pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+pub use trace::VERSION;

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 
 use crate::run::outputs::{self, QFile, RunFiles, StepRow};
-use crate::stats::{self, Bound};
+use nxt_common::stats::{self, Bound};
 
 /// Why a report could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -321,7 +321,7 @@ fn longest(names: &[String]) -> u32 {
 /// A table read from a file sizes a drawing only within the task limits: a damaged file with
 /// a million rows is refused, not drawn a kilometre high.
 fn check_size(path: &Path, states: usize, actions: usize) -> Result<(), ReportError> {
-    use crate::task::{MAX_ACTIONS, MAX_STATES};
+    use nxt_core::task::{MAX_ACTIONS, MAX_STATES};
     if states > MAX_STATES || actions > MAX_ACTIONS {
         return Err(ReportError::Input {
             path: path.display().to_string(),
@@ -492,12 +492,12 @@ fn trajectory(run_dir: &Path, out_dir: &Path) -> Result<PathBuf, String> {
 
 /// The default world of the task whose config a trace header carries.
 fn default_world(config: String) -> Result<String, String> {
-    let src = crate::configs::ConfigSource {
+    let src = nxt_common::configs::ConfigSource {
         origin: "trace header".into(),
         path: None,
         text: config,
     };
-    crate::task::Task::from_source(&src)
+    nxt_core::task::Task::from_source(&src)
         .map(|t| t.default_world().to_string())
         .map_err(|e| e.to_string())
 }

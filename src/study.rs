@@ -25,12 +25,12 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::configs::{self, ConfigKind};
 use crate::link::LinkSelector;
 use crate::run::{self, ExitReason, Hooks, Mode, RunConfig, Speed, StatusMode, Watch};
 use crate::sim::link_model::LinkModelKind;
-use crate::stats::{median, percentile_of, wilson};
-use crate::task::Task;
+use nxt_common::configs::{self, ConfigKind};
+use nxt_common::stats::{median, percentile_of, wilson};
+use nxt_core::task::Task;
 
 /// The seeds a policy's greedy reward is measured on (apart from the learning seeds, which
 /// start at 1).
@@ -66,7 +66,7 @@ impl FromStr for Case {
                 let n: u64 = n
                     .parse()
                     .ok()
-                    .filter(|n| (1..=crate::task::MAX_STEPS).contains(n))
+                    .filter(|n| (1..=nxt_core::task::MAX_STEPS).contains(n))
                     .ok_or_else(|| {
                         format!("bad step count in {s:?}: expected TASK[:WORLD][@STEPS]")
                     })?;

@@ -16,6 +16,12 @@ pub const SYSTEM_NO_REPLY: u8 = 0x81;
 /// Bit 7 of the type byte: "no reply".
 pub const NO_REPLY_FLAG: u8 = 0x80;
 
+/// True when a telegram's type byte asks for a reply (a command with bit 7 clear: 0x00 or
+/// 0x01); false for a reply, a no-reply command or an empty telegram.
+pub fn expects_reply(telegram: &[u8]) -> bool {
+    matches!(telegram.first(), Some(&DIRECT) | Some(&SYSTEM))
+}
+
 /// True for the five type bytes the firmware acts on (0x00, 0x01, 0x02, 0x80, 0x81).
 pub const fn is_valid_type(b: u8) -> bool {
     matches!(
@@ -167,4 +173,23 @@ pub const fn name(op: u8) -> Option<&'static str> {
         GET_DEVICE_INFO => "GETDEVICEINFO",
         _ => return None,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_commands_with_bit_7_clear_expect_a_reply() {
+        assert!(expects_reply(&[DIRECT, 0x0b]));
+        assert!(expects_reply(&[SYSTEM, 0x88]));
+        for no in [
+            &[DIRECT_NO_REPLY, 0x04][..],
+            &[SYSTEM_NO_REPLY],
+            &[REPLY, 0x0b, 0],
+            &[],
+        ] {
+            assert!(!expects_reply(no), "{no:02x?}");
+        }
+    }
 }

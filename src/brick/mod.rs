@@ -40,10 +40,10 @@ pub use wire::{ReplyError, RequestError};
 use plan::ObservationPlan;
 use safety::{margin_for, TachoGuard};
 
-/// Which brick ports the robot uses (0-based), from `configs/robot.toml`.
-pub use crate::robot::Ports;
 pub use nxt_common::observation::Observation;
 use nxt_core::run::step::BrickFault;
+/// Which brick ports the robot uses (0-based), from `configs/robot.toml`.
+pub use nxt_sim::robot::Ports;
 
 /// The port assignment must name existing, distinct wheel ports.
 fn validate_ports(p: &Ports) -> Result<(), BrickError> {

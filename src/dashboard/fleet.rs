@@ -35,8 +35,8 @@ use super::server::{
 };
 use super::state::{DashState, Frame};
 use super::{DashUpdate, Feed, TableSource, FEED_CAPACITY, FRAME_INTERVAL};
-use crate::fleet::file::{FleetFile, FleetFileError, Share};
-use crate::learn::Agent;
+use crate::run::fleet_file::{FleetFile, FleetFileError, Share};
+use nxt_core::learn::Agent;
 
 const FLEET_HTML: &str = include_str!("assets/fleet.html");
 const FLEET_JS: &str = include_str!("assets/fleet.js");

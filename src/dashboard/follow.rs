@@ -4,7 +4,7 @@
 //!
 //! The Q-table is rebuilt here ([`Rebuild`]) the way `nxt-learn relearn`
 //! ([`crate::trace::relearn::relearn`]) does it: the records go through the same walk,
-//! [`crate::trace::Transitions`], into a fresh [`crate::learn::Agent`] with the recorded
+//! [`crate::trace::Transitions`], into a fresh [`nxt_core::learn::Agent`] with the recorded
 //! config, so the table is the run's. A resumed run continues the same agent from the next
 //! segment's header on; when the earlier segment went further than the resume point (the run
 //! was killed between checkpoints) the history is cut where the history reader cuts it
@@ -20,12 +20,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use super::{DashUpdate, Feed, RunInfo, StepUpdate, TableSource, TableView};
-use crate::configs::ConfigSource;
-use crate::learn::Agent;
 use crate::link::LinkKind;
 use crate::sim::world::Arena;
-use crate::task::Task;
 use crate::trace::{Record, TraceHeader, Transitions, Walked, FORMAT_VERSION};
+use nxt_common::configs::ConfigSource;
+use nxt_core::learn::Agent;
+use nxt_core::task::Task;
 
 /// How often the files are looked at when nothing new came.
 const POLL: Duration = Duration::from_millis(100);
@@ -166,7 +166,7 @@ pub struct Rebuild {
     walk: Option<Transitions>,
     agent: Option<Agent>,
     /// The learner the run was started with when not its config's (the header's `agent`).
-    agent_kind: Option<crate::learn::AgentKind>,
+    agent_kind: Option<nxt_core::learn::AgentKind>,
     /// The step the next record should have; a smaller one starts a rollback.
     next_step: u64,
     /// Headers, config changes, events and steps so far, for a rollback.
@@ -399,7 +399,7 @@ pub(super) struct Segment<'a> {
     /// The segment's file name.
     pub file: &'a str,
     /// The learner the run was started with when not its config's.
-    pub agent: Option<crate::learn::AgentKind>,
+    pub agent: Option<nxt_core::learn::AgentKind>,
 }
 
 /// What the page says a segment runs. One function for both sources, so a live page and a
@@ -434,8 +434,8 @@ pub(super) fn run_info(task: &Task, seg: Segment<'_>, source: &TableSource) -> R
 /// The learning parameters of `task` for the learner the run was started with.
 fn learning(
     task: &Task,
-    agent: Option<crate::learn::AgentKind>,
-) -> crate::task::params::LearningParams {
+    agent: Option<nxt_core::learn::AgentKind>,
+) -> nxt_core::task::params::LearningParams {
     match agent {
         Some(k) => task.learning().with_agent(k),
         None => task.learning().clone(),
@@ -451,7 +451,7 @@ pub(crate) fn fresh_agent(task: &Task, seed: u64) -> Agent {
 pub(crate) fn recorded_task(
     origin: &str,
     text: &str,
-    agent: Option<crate::learn::AgentKind>,
+    agent: Option<nxt_core::learn::AgentKind>,
 ) -> Result<Task, String> {
     let src = ConfigSource {
         origin: origin.to_string(),

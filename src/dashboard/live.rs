@@ -24,7 +24,7 @@ pub struct LiveObserver {
     table: TableSource,
     port: LinkSelector,
     link_kind: crate::link::LinkKind,
-    agent: Option<crate::learn::AgentKind>,
+    agent: Option<nxt_core::learn::AgentKind>,
     started: bool,
     ended: bool,
     /// Visits of a fixed policy, `[state][action]` (a learning agent counts its own).
@@ -38,7 +38,7 @@ impl LiveObserver {
         feed: Feed,
         table: TableSource,
         port: &LinkSelector,
-        agent: Option<crate::learn::AgentKind>,
+        agent: Option<nxt_core::learn::AgentKind>,
     ) -> Self {
         Self {
             feed,

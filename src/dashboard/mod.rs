@@ -9,7 +9,7 @@
 //!   Python environment's page) is followed from its files by
 //!   [`follow::RunFollower`], which tails `trace.jsonl` (and its `trace.resume-N.jsonl`
 //!   segments) and rebuilds the Q-table by feeding the recorded steps to the project's own
-//!   [`crate::learn::Agent`], the way `nxt-learn relearn` does. Both make the same updates of
+//!   [`nxt_core::learn::Agent`], the way `nxt-learn relearn` does. Both make the same updates of
 //!   the same run, but for the observation plan, which the trace records before the run's
 //!   first event;
 //! * the **aggregator** ([`state::DashState`]), which folds updates into what the page shows
@@ -103,7 +103,7 @@ pub struct RunInfo {
     /// The segment's file name (`trace.jsonl`, `trace.resume-40.jsonl`).
     pub segment: String,
     /// The learner the run was started with when not its config's (`--agent`).
-    pub agent: Option<crate::learn::AgentKind>,
+    pub agent: Option<nxt_core::learn::AgentKind>,
 }
 
 /// One recorded step and the Q-table after it.
@@ -136,7 +136,7 @@ pub struct TableView {
 
 impl TableView {
     /// A learning agent's tables.
-    pub fn of_agent(a: &crate::learn::Agent) -> Self {
+    pub fn of_agent(a: &nxt_core::learn::Agent) -> Self {
         TableView {
             q: a.q(),
             visits: a.visits().to_vec(),
@@ -309,7 +309,7 @@ pub struct LiveOptions<'a> {
     /// The run's `--port`, as its trace header says it.
     pub port: &'a crate::link::LinkSelector,
     /// The learner the run was started with when not its config's (`--agent`).
-    pub agent: Option<crate::learn::AgentKind>,
+    pub agent: Option<nxt_core::learn::AgentKind>,
 }
 
 const PAGE: &str = "dashboard";

@@ -186,7 +186,7 @@ pub struct DashState {
     configs: Vec<ConfigEntry>,
     config_text: String,
     /// The task `config_text` describes: maps the step's end sensors to the state they mean.
-    task: Option<crate::task::Task>,
+    task: Option<nxt_core::task::Task>,
     rejected: Vec<Rejected>,
     events: VecDeque<EventEntry>,
     notices: VecDeque<String>,
@@ -332,18 +332,18 @@ impl DashState {
     }
 
     fn set_config(&mut self, text: String) {
-        let src = crate::configs::ConfigSource {
+        let src = nxt_common::configs::ConfigSource {
             origin: "the trace's config".into(),
             path: None,
             text: text.clone(),
         };
-        self.task = crate::task::Task::from_source(&src).ok();
+        self.task = nxt_core::task::Task::from_source(&src).ok();
         self.config_text = text;
     }
 
     /// The state the step's end sensors mean (the next step's state), when the config loads.
     fn state_after(&self, r: &StepRecord) -> Option<usize> {
-        let sensors = crate::task::Sensors {
+        let sensors = nxt_core::task::Sensors {
             left_bumper: r.left_bumper,
             right_bumper: r.right_bumper,
             sonar_cm: r.sonar_cm,

@@ -23,22 +23,23 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use serde::Serialize;
 
-use crate::learn::Agent;
 use crate::link::LinkSelector;
 use crate::run::checkpoint::Checkpoint;
 use crate::run::outputs::RunFiles;
 use crate::run::shared::SharedAgent;
 use crate::run::{self, Hooks, RunConfig, RunError, RunSummary, Speed, StatusMode};
 use crate::sim::link_model::Fault;
-use crate::task::Task;
+use nxt_core::learn::Agent;
+use nxt_core::task::Task;
 
-pub mod file;
 pub mod keys;
 pub mod relearn;
 pub mod sessions;
 pub mod status;
 
-pub use file::{is_fleet_dir, FleetBrick, FleetFile, FleetFileError, Share, FLEET_FILE, FORMAT};
+pub use crate::run::fleet_file::{
+    is_fleet_dir, FleetBrick, FleetFile, FleetFileError, Share, FLEET_FILE, FORMAT,
+};
 
 impl FleetFile {
     fn write(&self, dir: &Path) -> anyhow::Result<()> {
@@ -135,8 +136,8 @@ pub fn brick_names(ports: &[LinkSelector]) -> Vec<String> {
 /// The task a run config names (`--config` or the task's name or path).
 fn load_task(cfg: &RunConfig) -> anyhow::Result<Task> {
     let src = match &cfg.config {
-        Some(p) => crate::configs::read_path(p),
-        None => crate::configs::find(crate::configs::ConfigKind::Top, &cfg.task),
+        Some(p) => nxt_common::configs::read_path(p),
+        None => nxt_common::configs::find(nxt_common::configs::ConfigKind::Top, &cfg.task),
     }
     .with_context(|| format!("cannot load task {}", cfg.task))?;
     Task::from_source(&src).with_context(|| format!("cannot load task {}", cfg.task))
@@ -161,7 +162,7 @@ fn default_dir(task: &str) -> PathBuf {
 /// The agent a fleet shares: as a brick's run would make it, seeded with the fleet's seed.
 fn shared_agent(
     task: &Task,
-    agent: Option<crate::learn::AgentKind>,
+    agent: Option<nxt_core::learn::AgentKind>,
     seed: u64,
 ) -> anyhow::Result<Agent> {
     let task = task.clone().with_agent(agent)?;
@@ -237,7 +238,7 @@ pub fn learn(base: RunConfig, opts: &FleetOptions) -> anyhow::Result<FleetOutcom
     let ordered = base.speed == Speed::Max;
     let file = FleetFile {
         format: FORMAT,
-        nxt_learn: crate::VERSION.to_string(),
+        nxt_learn: crate::trace::VERSION.to_string(),
         task: task.name().to_string(),
         seed: base.seed,
         share: opts.share,
@@ -644,7 +645,7 @@ pub fn replay(from: &Path, base: RunConfig) -> anyhow::Result<FleetOutcome> {
             );
         }
         let first = &plans[0];
-        let src = crate::configs::ConfigSource {
+        let src = nxt_common::configs::ConfigSource {
             origin: format!("the header of {}", first.path.display()),
             path: None,
             text: first.config.clone(),
@@ -686,7 +687,7 @@ pub fn replay(from: &Path, base: RunConfig) -> anyhow::Result<FleetOutcome> {
         .collect();
     let out = FleetFile {
         bricks: bricks.clone(),
-        nxt_learn: crate::VERSION.to_string(),
+        nxt_learn: crate::trace::VERSION.to_string(),
         ..file.clone()
     };
     out.write(&dir)?;

@@ -124,7 +124,7 @@ fn shared(dir: &Path, file: &FleetFile) -> anyhow::Result<Relearned> {
             }
         }
     }
-    let mut agent = crate::learn::Agent::new(
+    let mut agent = nxt_core::learn::Agent::new(
         task.n_states(),
         task.n_actions(),
         task.learning(),
@@ -204,13 +204,13 @@ struct Turn {
 fn recorded_task(
     path: &Path,
     header: &crate::trace::TraceHeader,
-) -> anyhow::Result<crate::task::Task> {
-    let src = crate::configs::ConfigSource {
+) -> anyhow::Result<nxt_core::task::Task> {
+    let src = nxt_common::configs::ConfigSource {
         origin: format!("the header of {}", path.display()),
         path: None,
         text: header.config.clone(),
     };
-    Ok(crate::task::Task::from_source(&src)?.with_agent(header.agent)?)
+    Ok(nxt_core::task::Task::from_source(&src)?.with_agent(header.agent)?)
 }
 
 /// The steps one trace segment's turns taught the agent: a step is learned in the turn whose

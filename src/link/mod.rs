@@ -11,7 +11,6 @@
 
 pub mod bluetooth;
 pub mod connector;
-pub mod kind;
 pub mod recording;
 pub mod replay;
 pub mod selector;
@@ -19,7 +18,7 @@ pub mod sim;
 pub mod usb;
 
 pub use connector::{connector, Connector};
-pub use kind::LinkKind;
+pub use nxt_common::link_kind::LinkKind;
 pub use recording::RecordingLink;
 pub use selector::LinkSelector;
 
@@ -165,10 +164,7 @@ impl<L: Link + ?Sized> Link for Box<L> {
     }
 }
 
-/// True when a telegram's type byte asks for a reply (bit 7 clear, type 0x00 or 0x01).
-pub fn expects_reply(telegram: &[u8]) -> bool {
-    matches!(telegram.first(), Some(0x00) | Some(0x01))
-}
+pub use nxt_protocol::opcode::expects_reply;
 
 /// Everything opening a link may need beyond the selector. Real links use `timeout`; the sim
 /// link uses the clock, seed and its [`SimLinkOptions`]; the replay link uses the clock.

@@ -32,13 +32,13 @@ use std::time::Duration;
 
 use super::{expects_reply, Connector, Link, LinkError, LinkKind, OpenOptions};
 use crate::clock::SharedClock;
-use crate::robot::RobotConfig;
 use crate::sim::firmware::bt_uart::BtUart;
 use crate::sim::firmware::{Interface, Reply, SimError, SimOptions, VirtualBrick};
 use crate::sim::link_model::{
     Fault, FaultPlan, LinkModel, LinkModelKind, ReplyFate, SharedFaultState, Transport,
     BACK_TO_BACK_HOLD,
 };
+use nxt_sim::robot::RobotConfig;
 
 /// The world used when `--port sim` names none.
 pub const DEFAULT_WORLD: &str = "scenario-a";

@@ -7,9 +7,9 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use crate::configs::{self, ConfigKind};
-use crate::task::Task;
 use crate::trace::{Trace, Transitions, Walked};
+use nxt_common::configs::{self, ConfigKind};
+use nxt_core::task::Task;
 
 /// Why a counts file could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -334,7 +334,8 @@ mod trace_tests {
         w.step(&step(2, 2, 1)).unwrap();
         drop(w);
         let t = read_trace(&p).unwrap();
-        let src = crate::configs::find(crate::configs::ConfigKind::Top, "wander1").unwrap();
+        let src =
+            nxt_common::configs::find(nxt_common::configs::ConfigKind::Top, "wander1").unwrap();
         let task = Task::from_source(&src).unwrap();
         let free = task.state(&step(0, 0, 0).sensors(), 0);
         let hit = task.state(&bumped(step(0, 0, 0)).sensors(), 0);

@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use super::{ModelReward, OfflineModel};
-use crate::learn::{Agent, LearningParams, OptimalSet};
+use nxt_core::learn::{Agent, LearningParams, OptimalSet};
 
 /// What one learning process on a model produced.
 #[derive(Debug, Clone, PartialEq, Serialize)]

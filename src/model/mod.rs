@@ -15,7 +15,7 @@ use std::str::FromStr;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::task::Task;
+use nxt_core::task::Task;
 
 pub use counts::{transitions_of, ModelError, TransitionCounts};
 pub use episode::{replay_history, run_episode, EpisodeResult};

@@ -6,7 +6,7 @@
 //! renamed over the old checkpoint, so a kill at any moment leaves either the previous or the
 //! new checkpoint, never half a file. The checkpoint is generic over the agent type so this
 //! module does not depend on the learning layer; the run loop instantiates it with
-//! [`crate::learn::Agent`]. Key type: [`Checkpoint`].
+//! [`nxt_core::learn::Agent`]. Key type: [`Checkpoint`].
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -182,7 +182,7 @@ mod tests {
     fn sample(step: u64) -> Checkpoint<Vec<f64>> {
         Checkpoint {
             format: FORMAT,
-            nxt_learn: crate::VERSION.into(),
+            nxt_learn: crate::trace::VERSION.into(),
             task: "wander1".into(),
             config_path: None,
             config_text: "x = 1\n".into(),

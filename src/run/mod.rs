@@ -14,8 +14,8 @@
 //! machine then asks for each step's action ([`Action::Choose`]) instead of its own agent.
 //!
 //! It leaves bytes to [`crate::link`], typed brick operations (and the brick-side safety tacho
-//! limit) to [`crate::brick`], states, rewards and learning to [`crate::task`] and
-//! [`crate::learn`], and the trace format to [`crate::trace`]. Other submodules:
+//! limit) to [`crate::brick`], states, rewards and learning to [`nxt_core::task`] and
+//! [`nxt_core::learn`], and the trace format to [`crate::trace`]. Other submodules:
 //! [`checkpoint`] (atomic `checkpoint.json`), [`outputs`] (run-directory files), [`status`]
 //! (live status and timing statistics), [`watch`] (config file watching), [`controls`]
 //! (keyboard and signals), [`shared`] (one agent for the runs of a fleet, taken in turns).
@@ -25,6 +25,7 @@ pub mod console;
 pub mod controls;
 mod driver;
 pub mod events;
+pub mod fleet_file;
 pub mod lock;
 pub mod observer;
 pub mod outputs;

@@ -488,7 +488,7 @@ pub fn read_policy_log(path: &Path) -> Result<Vec<(u64, Vec<usize>)>, OutputErro
 /// runs give equal bytes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct QFile {
-    /// nxt-learn version ([`crate::VERSION`]).
+    /// nxt-learn version ([`crate::trace::VERSION`]).
     pub nxt_learn: String,
     /// Task name.
     pub task: String,
@@ -522,7 +522,7 @@ pub struct QFile {
     pub overflows: u64,
     /// The learner (absent: the thesis's).
     #[serde(default, skip_serializing_if = "is_thesis")]
-    pub agent: crate::learn::AgentKind,
+    pub agent: nxt_core::learn::AgentKind,
     /// Model-based agent: the optimistic values it chooses its actions by, Q + the bonus
     /// carried through the model.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -533,17 +533,17 @@ pub struct QFile {
     pub bonus: Option<Vec<Vec<Option<f64>>>>,
 }
 
-fn is_thesis(k: &crate::learn::AgentKind) -> bool {
-    *k == crate::learn::AgentKind::Thesis
+fn is_thesis(k: &nxt_core::learn::AgentKind) -> bool {
+    *k == nxt_core::learn::AgentKind::Thesis
 }
 
 impl QFile {
     /// The agent's tables and what they mean under `task` (the live run and relearn write
     /// the same file from the same two).
-    pub fn new(task: &crate::task::Task, agent: &crate::learn::Agent, seed: u64) -> Self {
+    pub fn new(task: &nxt_core::task::Task, agent: &nxt_core::learn::Agent, seed: u64) -> Self {
         let policy = agent.policy().to_vec();
         QFile {
-            nxt_learn: crate::VERSION.to_string(),
+            nxt_learn: crate::trace::VERSION.to_string(),
             task: task.name().to_string(),
             seed,
             steps: agent.steps(),

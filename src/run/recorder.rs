@@ -158,7 +158,7 @@ impl Recorder {
         }
         Checkpoint {
             format: checkpoint::FORMAT,
-            nxt_learn: crate::VERSION.to_string(),
+            nxt_learn: crate::trace::VERSION.to_string(),
             task: self.info.task.clone(),
             config_path: self.info.config_path.clone(),
             config_text: run.config_text().to_string(),

@@ -17,10 +17,10 @@ use super::outputs::RunDir;
 use super::schedule::Lead;
 use super::session::{learn_task, resume};
 use super::types::{ExitReason, RunConfig, RunError, RunSummary, Watch};
-use crate::configs::ConfigSource;
 use crate::link::LinkSelector;
-use crate::task::Task;
 use crate::trace::{read_trace_shared, segment_files, Record, Trace, TraceError, FILE_NAME};
+use nxt_common::configs::ConfigSource;
+use nxt_core::task::Task;
 
 /// One recorded segment of a run.
 #[derive(Debug, Clone, PartialEq)]
@@ -49,7 +49,7 @@ pub struct ReplayPlan {
     /// The step count the run was planned to reach, when the header says.
     pub planned_steps: Option<u64>,
     /// The learner the run was started with, when not its config's (`--agent`).
-    pub agent: Option<crate::learn::AgentKind>,
+    pub agent: Option<nxt_core::learn::AgentKind>,
     /// The segments in step order.
     pub segments: Vec<Segment>,
     /// The segments as parsed, kept so the replay's links and recorded changes use this

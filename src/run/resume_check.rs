@@ -14,9 +14,9 @@ use std::path::Path;
 use super::checkpoint::{Checkpoint, CheckpointError};
 use super::outputs::RunFiles;
 use super::types::RunError;
-use crate::configs::ConfigSource;
-use crate::learn::Agent;
-use crate::task::Task;
+use nxt_common::configs::ConfigSource;
+use nxt_core::learn::Agent;
+use nxt_core::task::Task;
 
 /// Read `run_dir/checkpoint.json` and check that its parts fit together; returns it with the
 /// task its `config_text` describes. Every refusal names the field.
@@ -48,11 +48,11 @@ pub(super) fn load_checked(run_dir: &Path) -> Result<(Checkpoint<Agent>, Task), 
         ))
         .into());
     }
-    if cp.total_steps > crate::task::MAX_STEPS {
+    if cp.total_steps > nxt_core::task::MAX_STEPS {
         return Err(invalid(format!(
             "total_steps {} is beyond the most a run may have ({})",
             cp.total_steps,
-            crate::task::MAX_STEPS
+            nxt_core::task::MAX_STEPS
         ))
         .into());
     }
@@ -71,7 +71,7 @@ pub(super) fn edit_while_stopped(
     run_dir: &Path,
     cp: &Checkpoint<Agent>,
     task: &Task,
-    agent: Option<crate::learn::AgentKind>,
+    agent: Option<nxt_core::learn::AgentKind>,
 ) -> Result<Option<String>, RunError> {
     let Some(path) = cp.config_path.as_ref() else {
         return Ok(None);
@@ -120,7 +120,7 @@ pub(super) fn edit_while_stopped(
     })?;
     let fixed: Vec<String> = changes
         .iter()
-        .filter(|c| crate::task::FIXED_PER_RUN.contains(&c.key.as_str()))
+        .filter(|c| nxt_core::task::FIXED_PER_RUN.contains(&c.key.as_str()))
         .map(|c| c.to_string())
         .collect();
     if !fixed.is_empty() {

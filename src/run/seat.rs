@@ -6,7 +6,7 @@ use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::Duration;
 
-use crate::learn::Agent;
+use nxt_core::learn::Agent;
 
 /// Where one brick's run stands, as its turns see it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -211,7 +211,7 @@ mod tests {
     use super::*;
 
     fn agent() -> Agent {
-        let params = crate::task::Task::load("wander1")
+        let params = nxt_core::task::Task::load("wander1")
             .map(|t| t.learning().clone())
             .unwrap_or_else(|e| panic!("{e}"));
         Agent::new(4, 4, &params, 1)

@@ -24,13 +24,13 @@ use super::step::{StepMachine, StepSettings};
 use super::types::{trace_err, utc_now, Mode, RunConfig, RunError, RunSummary, Speed, Watch};
 use super::watch::{ConfigFeed, ConfigWatcher};
 use crate::clock::{SharedClock, VirtualClock, WallClock};
-use crate::configs::{self, ConfigKind, ConfigSource};
-use crate::learn::Agent;
 use crate::link::{self, Connector, LinkSelector, OpenOptions};
-use crate::task::Task;
 use crate::trace::{TraceHeader, TraceWriter};
+use nxt_common::configs::{self, ConfigKind, ConfigSource};
+use nxt_core::learn::Agent;
+use nxt_core::task::Task;
 
-/// Load the task: from `config` if given, else by name/path through [`crate::configs`].
+/// Load the task: from `config` if given, else by name/path through [`nxt_common::configs`].
 fn load_task(task: &str, config: Option<&Path>) -> Result<(Task, ConfigSource), RunError> {
     let src = match config {
         Some(p) => configs::read_path(p),
@@ -177,7 +177,7 @@ fn initial_checkpoint(
 ) -> Checkpoint<Agent> {
     Checkpoint {
         format: super::checkpoint::FORMAT,
-        nxt_learn: crate::VERSION.to_string(),
+        nxt_learn: crate::trace::VERSION.to_string(),
         task: cfg.task.clone(),
         config_path,
         config_text: task.source_text().to_string(),

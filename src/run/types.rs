@@ -85,7 +85,7 @@ pub struct RunConfig {
     pub health: HealthSettings,
     /// The learner, overriding the task file's `[learning] agent` (`--agent`); `None` = the
     /// file's. A resumed run keeps the agent it was learned by.
-    pub agent: Option<crate::learn::AgentKind>,
+    pub agent: Option<nxt_core::learn::AgentKind>,
     /// A seat at a fleet's shared agent (`--share experience`): the run learns into and acts
     /// from the agent every brick of the fleet shares, taking turns with the others
     /// ([`super::shared`]); `None` = the run's own agent.

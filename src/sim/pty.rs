@@ -30,12 +30,12 @@ use nix::poll::{poll, PollFd, PollFlags, PollTimeout};
 use nix::sys::termios::{cfmakeraw, tcgetattr, tcsetattr, SetArg};
 use nxt_protocol::framing::{self, Reassembler, BT_MAX_LEN};
 
-use crate::link::expects_reply;
 use crate::sim::firmware::bt_uart::BtUart;
 use crate::sim::firmware::{Interface, VirtualBrick};
 use crate::sim::link_model::{
     Fault, FaultPlan, LinkModel, LinkModelKind, ReplyFate, BACK_TO_BACK_HOLD,
 };
+use nxt_protocol::opcode::expects_reply;
 
 /// Why the pty server could not start or stopped.
 #[derive(Debug, thiserror::Error)]

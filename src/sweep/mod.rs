@@ -21,8 +21,8 @@ use std::str::FromStr;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::learn::{Arithmetic, LearningParams, OptimalSet, Schedule};
 use crate::model::{run_episode, OfflineModel};
+use nxt_core::learn::{Arithmetic, LearningParams, OptimalSet, Schedule};
 
 /// Why a sweep directory could not be written or read.
 #[derive(Debug, thiserror::Error)]
@@ -302,7 +302,7 @@ fn summarise(cell: usize, alpha: f64, gamma: f64, steps: u64, outcomes: &[Outcom
     let sd = mean
         .filter(|_| n > 1)
         .map(|m| (learned.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt());
-    let median = (n > 0).then(|| crate::stats::median(learned.clone()));
+    let median = (n > 0).then(|| nxt_common::stats::median(learned.clone()));
     let thesis = outcomes
         .iter()
         .map(|o| o.step_learned.unwrap_or(steps) as f64)

@@ -10,8 +10,8 @@ use serde::{Deserialize, Serialize};
 
 use super::{experiment_seed, summarise, CellResult, Outcome, Shard, SweepResult, SweepSpec};
 use crate::sim::link_model::LinkModelKind;
-use crate::stats::{percentile_of, wilson};
 use crate::study::{AgentSpec, Case, Runner, Spec};
+use nxt_common::stats::{percentile_of, wilson};
 
 /// What a sweep on the virtual brick ran on, beside its [`SweepSpec`].
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -197,8 +197,8 @@ mod tests {
             experiments,
             steps: 10,
             seed: 1,
-            arithmetic: crate::learn::Arithmetic::F64,
-            base: crate::task::Task::load("wander1")
+            arithmetic: nxt_core::learn::Arithmetic::F64,
+            base: nxt_core::task::Task::load("wander1")
                 .unwrap()
                 .learning()
                 .clone(),

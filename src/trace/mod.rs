@@ -113,6 +113,9 @@ pub mod relearn;
 mod transitions;
 mod writer;
 
+/// The version recorded in outputs (`q.json`, trace headers, checkpoints).
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+
 pub use changes::RecordedChanges;
 pub(crate) use history::cut_at;
 pub use history::{describe_run, read_run, segment_files, segment_name};
@@ -124,7 +127,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::link::kind::LinkKind;
+use nxt_common::link_kind::LinkKind;
 
 /// The file name the run loop records into, inside a run directory.
 pub const FILE_NAME: &str = "trace.jsonl";
@@ -172,7 +175,7 @@ pub struct TraceHeader {
     /// The learner the run was started with when it was not the config's own (`--agent`);
     /// absent otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub agent: Option<crate::learn::AgentKind>,
+    pub agent: Option<nxt_core::learn::AgentKind>,
     /// `"adaptive"` when the run set each observation's lead by the real-time rule (a run on a
     /// wall clock); absent for the fixed rule of a virtual clock. A replay runs on a virtual
     /// clock and must begin its observations where the recorded run did, so it takes the rule
@@ -192,7 +195,7 @@ impl TraceHeader {
     ) -> Self {
         Self {
             format: FORMAT_VERSION,
-            nxt_learn: crate::VERSION.to_string(),
+            nxt_learn: VERSION.to_string(),
             task: task.into(),
             config: config.into(),
             link: link.into(),

@@ -317,9 +317,9 @@ impl Lines {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::link::kind::LinkKind;
     use crate::trace::TraceEvent;
     use crate::trace::{TraceHeader, TraceWriter};
+    use nxt_common::link_kind::LinkKind;
 
     fn step(n: u64) -> StepRecord {
         StepRecord {

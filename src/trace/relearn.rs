@@ -6,10 +6,10 @@
 //! exploiting, so the result is the run's own table. `nxt-learn relearn` and the fleet's
 //! relearning use it; the dashboard's rebuilt table is tested against it.
 
-use crate::learn::Agent;
-use crate::task::params::{AgentKind, Arithmetic};
-use crate::task::Task;
 use crate::trace::{recorded_task, StepRecord, Trace, TransitionError, Transitions, Walked};
+use nxt_core::learn::Agent;
+use nxt_core::task::params::{AgentKind, Arithmetic};
+use nxt_core::task::Task;
 
 /// Why a trace could not be relearned.
 #[derive(Debug, thiserror::Error)]
@@ -200,10 +200,10 @@ mod tests {
     use std::path::Path;
 
     use super::*;
-    use crate::configs::ConfigSource;
-    use crate::learn::Agent;
     use crate::link::LinkKind;
     use crate::trace::{read_trace, StepRecord, Trace, TraceHeader, TraceWriter};
+    use nxt_common::configs::ConfigSource;
+    use nxt_core::learn::Agent;
 
     fn step(n: u64, left: bool, dl: i32, action: usize) -> StepRecord {
         StepRecord {

@@ -20,8 +20,8 @@
 //! reads files as they grow; [`Transitions::over`] is the iterator over a whole trace.
 
 use super::{ConfigRecord, EventRecord, Record, StepRecord, TraceEvent, TraceHeader};
-use crate::configs::ConfigSource;
-use crate::task::{Sensors, Task};
+use nxt_common::configs::ConfigSource;
+use nxt_core::task::{Sensors, Task};
 
 /// What the trace's config history made impossible to follow.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -1,5 +1,5 @@
-//! [`LinkKind`], the transport a link is: a leaf, so the trace format can name the kind a run
-//! was recorded on without depending on the link layer.
+//! [`LinkKind`], the transport a link is: in the shared vocabulary, so the trace format can
+//! name the kind a run was recorded on without depending on the link layer.
 
 /// What kind of transport a link is; decides READ IO MAP clamps and pipelining defaults.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -26,7 +26,7 @@ impl LinkKind {
 
     /// How much one telegram's trip to the brick may differ from the next one's: USB's 1 ms
     /// frames, Bluetooth's 10–20 ms request delays (protocol reference Part II §7). Sim and
-    /// replay links know their own (see [`crate::link::Link::request_jitter`]); this is
+    /// replay links know their own (nxt-learn's `Link::request_jitter`); this is
     /// Bluetooth's, the worst case.
     pub fn request_jitter(self) -> std::time::Duration {
         match self {
