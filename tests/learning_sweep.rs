@@ -19,10 +19,6 @@ const GRID: [&str; 10] = [
     "99",
 ];
 
-fn read_json(dir: &std::path::Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("sweep.json")).unwrap()).unwrap()
-}
-
 #[test]
 fn merged_shards_equal_one_run() {
     let tmp = tempfile::tempdir().unwrap();
@@ -53,7 +49,10 @@ fn merged_shards_equal_one_run() {
         std::fs::read_to_string(whole.join("sweep.csv")).unwrap(),
         std::fs::read_to_string(merged.join("sweep.csv")).unwrap()
     );
-    let (a, b) = (read_json(&whole), read_json(&merged));
+    let (a, b) = (
+        common::json(&whole.join("sweep.json")),
+        common::json(&merged.join("sweep.json")),
+    );
     assert_eq!(a["cells"].as_array().unwrap().len(), 4);
     for (x, y) in a["cells"]
         .as_array()
@@ -93,10 +92,10 @@ fn merge_refuses_shards_of_different_sweeps() {
         .arg(&b)
         .assert()
         .success();
-    common::sweep_merge([&a, &b], &tmp.path().join("m"))
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("seed differs"));
+    common::assert_refused(
+        &mut common::sweep_merge([&a, &b], &tmp.path().join("m")),
+        &["seed differs"],
+    );
 }
 
 #[test]
@@ -122,32 +121,22 @@ fn fixed_point_sweep_runs_and_reports_no_overflow() {
 #[test]
 fn bad_options_and_task_files_say_what_is_wrong() {
     let tmp = tempfile::tempdir().unwrap();
-    nxt()
-        .args(["sweep", "--arithmetic", "fixed:x", "--out"])
-        .arg(tmp.path())
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("expected `f64` or `fixed:FP`"));
-    nxt()
-        .args(["sweep", "--task", "wander3", "--out"])
-        .arg(tmp.path())
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("no [optimal] policy set"));
     let bad = tmp.path().join("bad.toml");
     let text = std::fs::read_to_string("configs/wander1.toml")
         .unwrap()
         .replace("alpha = 0.02", "alpha = 1.7");
     std::fs::write(&bad, &text).unwrap();
     let line = text.lines().position(|l| l.starts_with("alpha")).unwrap() + 1;
-    nxt()
-        .args(["sweep", "--task"])
-        .arg(&bad)
-        .arg("--out")
-        .arg(tmp.path())
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains(format!(
-            "bad.toml:{line}:9: learning.alpha must stay within [0, 1]"
-        )));
+    let bad_alpha = format!("bad.toml:{line}:9: learning.alpha must stay within [0, 1]");
+    let bad = bad.to_str().unwrap();
+    for (args, want) in [
+        (["--arithmetic", "fixed:x"], "expected `f64` or `fixed:FP`"),
+        (["--task", "wander3"], "no [optimal] policy set"),
+        (["--task", bad], bad_alpha.as_str()),
+    ] {
+        common::assert_refused(
+            nxt().arg("sweep").args(args).arg("--out").arg(tmp.path()),
+            &[want],
+        );
+    }
 }

@@ -72,8 +72,7 @@ fn sim_shards_merge_to_the_unsharded_files_byte_for_byte() {
     let shards: Vec<PathBuf> = (1..=3).map(|i| shard(tmp.path(), i, &[])).collect();
     // Each shard holds its own runs: jobs j = cell * 2 + experiment with j % 3 == i - 1.
     for (i, d) in shards.iter().enumerate() {
-        let v: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(d.join("sweep.json")).unwrap()).unwrap();
+        let v = common::json(&d.join("sweep.json"));
         let jobs: Vec<u64> = v["runs"]
             .as_array()
             .unwrap()
@@ -125,12 +124,10 @@ fn merge_refuses_sim_shards_of_other_settings_and_model_shards() {
     let a = shard(tmp.path(), 1, &[]);
     let other = tempfile::tempdir().unwrap();
     let b = shard(other.path(), 2, &["--link-model", "usb"]);
-    common::sweep_merge([&a, &b], &tmp.path().join("m"))
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains(
-            "world, link or greedy evaluation differs",
-        ));
+    common::assert_refused(
+        &mut common::sweep_merge([&a, &b], &tmp.path().join("m")),
+        &["world, link or greedy evaluation differs"],
+    );
     let model = tmp.path().join("model");
     nxt()
         .args(["sweep", "--alphas", "0.1,0.4", "--gammas", "0.6,0.9"])
@@ -139,37 +136,27 @@ fn merge_refuses_sim_shards_of_other_settings_and_model_shards() {
         .arg(&model)
         .assert()
         .success();
-    common::sweep_merge([&a, &model], &tmp.path().join("m2"))
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("differs"));
+    common::assert_refused(
+        &mut common::sweep_merge([&a, &model], &tmp.path().join("m2")),
+        &["differs"],
+    );
 }
 
 #[test]
 fn sim_sweep_options_that_do_not_fit_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
-    nxt()
-        .args(["sweep", "--port", "usb", "--out"])
-        .arg(tmp.path())
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("--port sim or sim:WORLD"));
-    nxt()
-        .args(["sweep", "--port", "sim", "--model", "conceptual", "--out"])
-        .arg(tmp.path())
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("cannot be used with"));
-    nxt()
-        .args(["sweep", "--port", "sim:nowhere", "--out"])
-        .arg(tmp.path())
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("cannot load world \"nowhere\""));
-    nxt()
-        .args(["sweep", "--link-model", "usb", "--out"])
-        .arg(tmp.path())
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("--port"));
+    for (args, want) in [
+        (&["--port", "usb"][..], "--port sim or sim:WORLD"),
+        (
+            &["--port", "sim", "--model", "conceptual"],
+            "cannot be used with",
+        ),
+        (&["--port", "sim:nowhere"], "cannot load world \"nowhere\""),
+        (&["--link-model", "usb"], "--port"),
+    ] {
+        common::assert_refused(
+            nxt().arg("sweep").args(args).arg("--out").arg(tmp.path()),
+            &[want],
+        );
+    }
 }

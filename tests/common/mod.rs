@@ -257,6 +257,23 @@ pub fn exit_and_stderr(args: &[&str]) -> (Option<i32>, String) {
     code_and_stderr(nxt().args(args))
 }
 
+/// Run `cmd` to completion and assert that it exited with `code` and that its stderr holds each
+/// of `wants`; returns that stderr for the caller's further checks. A failure names the command
+/// line, so a table of cases says which case failed.
+pub fn assert_exit(cmd: &mut assert_cmd::Command, code: i32, wants: &[&str]) -> String {
+    let (got, err) = code_and_stderr(cmd);
+    assert_eq!(got, Some(code), "exit code of {cmd:?}; stderr:\n{err}");
+    for want in wants {
+        assert!(err.contains(want), "{cmd:?}: stderr lacks {want:?}:\n{err}");
+    }
+    err
+}
+
+/// [`assert_exit`] with exit code 2, the code of a refused input (a bad flag, file or state).
+pub fn assert_refused(cmd: &mut assert_cmd::Command, wants: &[&str]) -> String {
+    assert_exit(cmd, 2, wants)
+}
+
 /// `nxt-learn --task TASK --steps STEPS --run-dir DIR` as fast as it goes, silent and without
 /// keys (`--speed max --quiet --no-keys`), on the default port, the in-process sim; a test
 /// adds its own options before running it.
