@@ -464,8 +464,7 @@ fn the_page_follows_the_run_and_its_buttons_pause_and_resume_it() {
     let status = wait_exit(&mut run, Duration::from_secs(20));
     assert!(status.success(), "{status}");
     assert_eq!(trace_events(&dir, "stop"), 1);
-    let summary: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let summary = common::json(&dir.join("summary.json"));
     assert_eq!(summary["exit"]["reason"], "save-and-stop", "{summary}");
 }
 

@@ -90,8 +90,7 @@ fn short_run(dir: &Path, cfg: &Path, port: &str) -> (String, serde_json::Value) 
     let text =
         String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{text}");
-    let summary =
-        serde_json::from_slice(&std::fs::read(run.join("summary.json")).unwrap()).unwrap();
+    let summary = common::json(&run.join("summary.json"));
     (text, summary)
 }
 
@@ -303,9 +302,7 @@ fn disconnect_fires_once_per_run_unless_asked_to_repeat() {
             &["--steps", "100", "--fault", fault, "--reconnect-tries", "3"],
         );
         assert!(ok, "{err}");
-        let s: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
-                .unwrap();
+        let s = common::json(&dir.join("summary.json"));
         s["reconnects"].as_u64().unwrap()
     };
     // 100 steps = 25 s of run time: once means one reconnect, /every means one per 5 s.

@@ -75,16 +75,12 @@ fn learn_as(setup: Setup<'_>, seed: u64, dir: &Path) -> Outcome {
     let world = setup.world.unwrap_or("default");
     let run_dir = dir.join(format!("{name}-{world}-{seed}"));
     run_sim(setup, 2000, seed, &run_dir, None);
-    let q = read_json(&run_dir.join("q.json"));
+    let q = common::json(&run_dir.join("q.json"));
     let visits = visits_per_state(&q);
     Outcome {
         optimal: q["optimal"].as_bool().unwrap(),
         visits,
     }
-}
-
-fn read_json(path: &Path) -> serde_json::Value {
-    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
 }
 
 /// Row sums of a `visits` table (q.json's, or the thesis datafile's).
@@ -178,7 +174,7 @@ fn wander2_learns_table_5_2_and_spends_its_time_like_the_robot() {
     // with the loop's timing); 12 of 20 while the sonar was read late.
     assert!(ok >= 14, "Table 5.2 on {ok} of seeds 1-20");
 
-    let robot_visits = visits_per_state(&read_json(
+    let robot_visits = visits_per_state(&common::json(
         &Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/thesis-wander2-datafile.json"),
     ));
     let mut sim_visits = vec![0; robot_visits.len()];
@@ -264,7 +260,7 @@ fn regression_guard_over_bluetooth_the_planning_opt_in_learns_the_thesis_policie
 fn learned_policy(setup: Setup<'_>, steps: u64, seed: u64, dir: &Path) -> Vec<usize> {
     let run_dir = dir.join(format!("learn-{seed}"));
     run_sim(setup, steps, seed, &run_dir, None);
-    let q = read_json(&run_dir.join("q.json"));
+    let q = common::json(&run_dir.join("q.json"));
     let policy = q["policy"].as_array().unwrap();
     policy
         .iter()

@@ -3,7 +3,7 @@
 //! "2000.", the state names on the visits heatmap and the policy bands, the policy legend
 //! beside the bands (not over them), and a colour scale on the sweep heatmaps.
 
-use crate::common::{fast_run, nxt};
+use crate::common::{self, fast_run, nxt};
 
 /// The text of every `<text …>…</text>` element with its x attribute.
 fn texts(svg: &str) -> Vec<(f64, String)> {
@@ -76,8 +76,7 @@ fn a_table_beyond_any_task_is_refused_not_drawn() {
     fast_run("wander1", 20, &run).assert().success();
     // A damaged q.json: 100 000 states of visits would size a drawing 2.8 million px high.
     let path = run.join("q.json");
-    let mut q: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let mut q = common::json(&path);
     q["visits"] = serde_json::json!(vec![vec![1u64; 4]; 100_000]);
     std::fs::write(&path, serde_json::to_vec(&q).unwrap()).unwrap();
     let out = nxt()

@@ -10,7 +10,7 @@ use nxt_learn::link::LinkSelector;
 use nxt_learn::run::{self, ExitReason, Hooks, Watch};
 use nxt_learn::sim::link_model::Fault;
 
-use crate::common::fast_config;
+use crate::common::{self, fast_config};
 
 fn shipped_config(task: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -167,8 +167,7 @@ fn lost_link_stops_motors_saves_and_resumes() {
         .records
         .iter()
         .any(|r| matches!(r, nxt_learn::trace::Record::Event(e) if e.kind == nxt_learn::trace::TraceEvent::Stop)));
-    let cp: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.join("checkpoint.json")).unwrap()).unwrap();
+    let cp = common::json(&dir.join("checkpoint.json"));
     let cp_step = cp["step"].as_u64().unwrap();
     assert!(
         s.steps - cp_step <= 10,
@@ -195,8 +194,7 @@ fn lost_link_stops_motors_saves_and_resumes() {
         std::fs::read(dir.join("q.json")).unwrap(),
         std::fs::read(copy.join("q.json")).unwrap()
     );
-    let q: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.join("q.json")).unwrap()).unwrap();
+    let q = common::json(&dir.join("q.json"));
     assert_eq!(q["steps"].as_u64().unwrap(), 300);
     // A finished run does not resume again without more steps.
     assert!(run::resume(&dir, rcfg, Hooks::default()).is_err());

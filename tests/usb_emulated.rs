@@ -169,7 +169,7 @@ fn on_bus(dir: &Path, bus_args: &[&str], cmd: &[&str]) -> BusRun {
 }
 
 fn summary(run: &Path) -> Value {
-    serde_json::from_slice(&std::fs::read(run.join("summary.json")).unwrap()).unwrap()
+    common::json(&run.join("summary.json"))
 }
 
 /// Type and opcode of every exchange in the trace, repeats of the same request (a sensor read
@@ -270,7 +270,7 @@ fn doctor_list_and_serial_selection_with_two_bricks() {
     );
     let bus = on_bus(tmp.path(), &["--bricks", "2"], &["sh", "-c", &script]);
     common::assert_doctor_ready_but_for_timing(&bus.stdout(), bus.code());
-    let listed: Value = serde_json::from_slice(&std::fs::read(&list).unwrap()).unwrap();
+    let listed = common::json(&list);
     let mut serials: Vec<String> = listed["usb"]
         .as_array()
         .unwrap()
@@ -423,7 +423,7 @@ fn busy_brick_is_listed_busy_and_the_error_names_the_holder() {
         path(&tmp.path().join("run"))
     );
     let bus = on_bus(tmp.path(), &["--usb-fault", "busy"], &["sh", "-c", &script]);
-    let listed: Value = serde_json::from_slice(&std::fs::read(&list).unwrap()).unwrap();
+    let listed = common::json(&list);
     assert_eq!(listed["usb"][0]["access"]["access"], "busy", "{listed}");
     assert_eq!(bus.code(), Some(2), "{}", bus.stderr());
     let err = bus.stderr();
@@ -448,7 +448,7 @@ fn permission_denied_points_at_the_udev_rule() {
         &["--usb-fault", "eacces"],
         &["sh", "-c", &script],
     );
-    let listed: Value = serde_json::from_slice(&std::fs::read(&list).unwrap()).unwrap();
+    let listed = common::json(&list);
     assert_eq!(
         listed["usb"][0]["access"]["access"], "permission-denied",
         "{listed}"
@@ -584,8 +584,7 @@ fn two_usb_bricks_and_a_pty_brick_learn_at_once_in_real_time() {
     ];
     let bus = on_bus(tmp.path(), &["--bricks", "2"], &cmd);
     assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
-    let f: Value =
-        serde_json::from_slice(&std::fs::read(fleet.join("fleet.json")).unwrap()).unwrap();
+    let f = common::json(&fleet.join("fleet.json"));
     let bricks = f["bricks"].as_array().unwrap();
     assert_eq!(bricks.len(), 3, "{f}");
     let mut usb_seen = 0;

@@ -247,8 +247,7 @@ fn windows_build_learns_wander1_on_the_sim_like_the_linux_build() {
     let win_q = std::fs::read(win_dir.join("q.json")).unwrap();
     let q: serde_json::Value = serde_json::from_slice(&win_q).unwrap();
     assert_eq!(q["optimal"], true, "Windows build: policy not optimal");
-    let summary: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(win_dir.join("summary.json")).unwrap()).unwrap();
+    let summary = common::json(&win_dir.join("summary.json"));
     assert_eq!(summary["exit"]["reason"], "completed");
     assert_eq!(summary["steps"], 2000);
 
@@ -437,8 +436,7 @@ fn windows_ctrl_c_stops_and_saves_and_a_second_one_kills() {
     kill(pid(&child), Signal::SIGINT).unwrap();
     let status = wait_exit(&mut child);
     assert!(status.success(), "Ctrl-C: exit {status}");
-    let summary: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap();
+    let summary = common::json(&dir.join("summary.json"));
     assert_eq!(summary["exit"]["reason"], "stopped");
     assert!(dir.join("q.json").is_file());
     let trace = std::fs::read_to_string(dir.join("trace.jsonl")).unwrap();

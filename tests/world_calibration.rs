@@ -6,7 +6,7 @@
 //! right turn 33 %). Without that, Q-learning on the sim has no reason to prefer the thesis's
 //! policy. `scripts/calibration` prints the full table and the learning outcome.
 
-use crate::common::nxt;
+use crate::common::{self, nxt};
 
 /// Random-action transition counts from `nxt-learn collect` on the sim: wander-1 runs in
 /// scenario A at power 80, wander-2 in scenario B at power 50.
@@ -20,7 +20,7 @@ fn collect(task: &str, seed: u64, steps: u32) -> serde_json::Value {
         .arg(&out)
         .assert()
         .success();
-    serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap()
+    common::json(&out)
 }
 
 /// How often action `a` (0 stop, 1 left turn, 2 right turn, 3 forward) taken in state `s`
