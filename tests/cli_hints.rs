@@ -3,15 +3,7 @@
 //! the pause, `--resume --speed max` of a run made on a real brick says how to go on, and
 //! `exploit --run` on a run without q.json yet says why.
 
-use std::path::{Path, PathBuf};
-
-use crate::common::{code_and_stderr, fast_run, nxt};
-
-fn fixture(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
-        .join(rel)
-}
+use crate::common::{self, code_and_stderr, fast_run, fixture, nxt};
 
 #[test]
 fn a_replay_that_parts_after_a_recorded_pause_names_the_pause() {
@@ -56,8 +48,7 @@ fn resuming_a_bluetooth_run_at_max_speed_says_how_to_go_on() {
     let dir = tmp.path().join("run");
     fast_run("wander1", 20, &dir).assert().success();
     let path = dir.join("checkpoint.json");
-    let mut cp: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let mut cp = common::json(&path);
     cp["port"] = "bt:/dev/rfcomm0".into();
     cp["finished"] = false.into();
     cp["total_steps"] = 100.into();

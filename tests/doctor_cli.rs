@@ -83,11 +83,10 @@ fn doctor_on_a_wrong_path_says_how_to_pair() {
 
 #[test]
 fn a_bad_port_is_an_argument_error() {
-    nxt()
-        .args(["doctor", "--port", "wifi"])
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("usb, usb:SERIAL, bt:PATH"));
+    common::assert_refused(
+        nxt().args(["doctor", "--port", "wifi"]),
+        &["usb, usb:SERIAL, bt:PATH"],
+    );
 }
 
 #[test]

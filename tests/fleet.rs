@@ -7,7 +7,7 @@ use std::path::Path;
 
 use predicates::prelude::PredicateBooleanExt;
 
-use crate::common::{json, nxt};
+use crate::common::{self, json, nxt};
 
 const SIM_B: &str = "sim:scenario-b";
 
@@ -153,28 +153,17 @@ fn a_brick_that_loses_its_link_leaves_with_the_hint_and_resume_brings_it_back() 
 #[test]
 fn fleet_flags_that_cannot_work_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
-    nxt()
-        .args([
-            "--port",
-            "sim",
-            "--port",
-            "sim",
-            "--speed",
-            "max",
-            "--brick-fault",
-        ])
-        .args(["3:disconnect@100", "--run-dir"])
-        .arg(tmp.path().join("f"))
-        .assert()
-        .code(2)
-        .stderr(predicates::str::contains(
-            "names brick 3 but the fleet has 2",
-        ));
-    nxt()
-        .args(["exploit", "--run", "x", "--port", "sim", "--port", "sim"])
-        .assert()
-        .code(2)
-        .stderr(predicates::str::contains("exploit drives one brick"));
+    common::assert_refused(
+        nxt()
+            .args(["--port", "sim", "--port", "sim", "--speed", "max"])
+            .args(["--brick-fault", "3:disconnect@100", "--run-dir"])
+            .arg(tmp.path().join("f")),
+        &["names brick 3 but the fleet has 2"],
+    );
+    common::assert_refused(
+        nxt().args(["exploit", "--run", "x", "--port", "sim", "--port", "sim"]),
+        &["exploit drives one brick"],
+    );
 }
 
 #[test]

@@ -3,21 +3,15 @@
 //! binary: each good recording reproduces its `q.json` byte for byte, through the replay link
 //! and through `relearn`; each damaged copy fails with its clear error, never a panic.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use assert_cmd::Command;
 use nxt_learn::trace::{hex_spaced, read_trace, Record};
 use predicates::prelude::*;
 
-use crate::common::{fast_run, nxt};
+use crate::common::{self, fast_run, fixture, nxt};
 
 const GOOD: &[&str] = &["wander1", "wander2", "wander3-bluetooth"];
-
-fn fixture(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
-        .join(rel)
-}
 
 /// `nxt-learn --port replay:FILE` with the task, seed and step count the recording has.
 fn replay(trace: &Path, run_dir: &Path) -> Command {
@@ -80,10 +74,8 @@ fn relearning_with_other_parameters_changes_the_table_not_the_counts() {
         .assert()
         .success()
         .stdout(predicate::str::contains("\"arithmetic\":\"fixed:100\""));
-    let got: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-    let want: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(fixture("wander1/q.json")).unwrap()).unwrap();
+    let got = common::json(&out);
+    let want = common::json(&fixture("wander1/q.json"));
     assert_eq!(got["visits"], want["visits"]);
     assert_eq!(got["transitions"], want["transitions"]);
     assert_ne!(
@@ -115,9 +107,7 @@ fn nxt_learn_counts(p: &Path) -> nxt_learn::model::TransitionCounts {
 }
 
 fn read_q_states(name: &str) -> usize {
-    let q: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(fixture(&format!("{name}/q.json"))).unwrap())
-            .unwrap();
+    let q = common::json(&fixture(&format!("{name}/q.json")));
     q["states"].as_array().unwrap().len()
 }
 
@@ -158,13 +148,18 @@ fn a_changed_telegram_diverges_with_its_position() {
         .stderr(predicate::str::contains("panicked").not());
 }
 
+/// A replay of the damaged recording `trace` as wander1 seed 1, for more steps than it holds.
+fn replay_damaged(trace: &Path, run_dir: &Path) -> Command {
+    let mut c = fast_run("wander1", 300, run_dir);
+    c.args(["--seed", "1"])
+        .arg(format!("--port=replay:{}", trace.display()));
+    c
+}
+
 #[test]
 fn a_cut_off_recording_is_read_then_ends() {
     let dir = tempfile::tempdir().unwrap();
-    let trace = fixture("damaged/truncated.jsonl");
-    fast_run("wander1", 300, &dir.path().join("run"))
-        .args(["--seed", "1"])
-        .arg(format!("--port=replay:{}", trace.display()))
+    replay_damaged(&fixture("damaged/truncated.jsonl"), &dir.path().join("run"))
         .assert()
         .failure()
         .stderr(predicate::str::contains(
@@ -178,25 +173,19 @@ fn a_cut_off_recording_is_read_then_ends() {
 fn a_line_that_is_not_json_is_named_by_number() {
     let dir = tempfile::tempdir().unwrap();
     let trace = fixture("damaged/garbage-line.jsonl");
-    fast_run("wander1", 300, &dir.path().join("run"))
-        .args(["--seed", "1"])
-        .arg(format!("--port=replay:{}", trace.display()))
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains(
-            "garbage-line.jsonl:100: not a JSON object",
-        ))
-        .stderr(predicate::str::contains("panicked").not());
-    nxt()
-        .args(["relearn", "--trace"])
-        .arg(&trace)
-        .arg("--out")
-        .arg(dir.path().join("q.json"))
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains(
-            "garbage-line.jsonl:100: not a JSON object",
-        ));
+    let err = common::assert_refused(
+        &mut replay_damaged(&trace, &dir.path().join("run")),
+        &["garbage-line.jsonl:100: not a JSON object"],
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    common::assert_refused(
+        nxt()
+            .args(["relearn", "--trace"])
+            .arg(&trace)
+            .arg("--out")
+            .arg(dir.path().join("q.json")),
+        &["garbage-line.jsonl:100: not a JSON object"],
+    );
 }
 
 #[test]
@@ -235,10 +224,8 @@ fn relearning_with_another_reward_recomputes_the_rewards() {
             "relearned 300 steps (299 updates)",
         ))
         .stdout(predicate::str::contains("1 steps not learned"));
-    let got: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-    let want: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(fixture("wander1/q.json")).unwrap()).unwrap();
+    let got = common::json(&out);
+    let want = common::json(&fixture("wander1/q.json"));
     // The largest Q value comes from driving forward; doubling its reward raises it.
     let max = |v: &serde_json::Value| {
         v["q"]

@@ -149,13 +149,13 @@ fn learn_report_exploit_round() {
     assert!(states.len() >= 2, "the exploit run saw states {states:?}");
 
     // Finished: resuming needs more steps.
-    nxt()
-        .arg("--resume")
-        .arg(&run)
-        .args(["--speed", "max", "--quiet"])
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("already finished"));
+    common::assert_refused(
+        nxt()
+            .arg("--resume")
+            .arg(&run)
+            .args(["--speed", "max", "--quiet"]),
+        &["already finished"],
+    );
     nxt()
         .arg("--resume")
         .arg(&run)
@@ -167,33 +167,33 @@ fn learn_report_exploit_round() {
 #[test]
 fn speed_max_needs_an_offline_link() {
     let tmp = tempfile::tempdir().unwrap();
-    nxt()
-        .args(["--port", "usb", "--speed", "max", "--quiet", "--run-dir"])
-        .arg(tmp.path().join("r"))
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("--speed max"));
+    common::assert_refused(
+        nxt()
+            .args(["--port", "usb", "--speed", "max", "--quiet", "--run-dir"])
+            .arg(tmp.path().join("r")),
+        &["--speed max"],
+    );
 }
 
 #[test]
 fn bad_task_and_port_are_clear_errors() {
-    nxt()
-        .args(["--task", "wander9", "--speed", "max", "--quiet"])
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("wander9"));
-    nxt()
-        .args(["--port", "wifi"])
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("unknown port"));
+    for (args, want) in [
+        (
+            &["--task", "wander9", "--speed", "max", "--quiet"][..],
+            "wander9",
+        ),
+        (&["--port", "wifi"], "unknown port"),
+    ] {
+        common::assert_refused(nxt().args(args), &[want]);
+    }
 }
 
 #[test]
 fn disconnect_without_reconnect_exits_2_and_resume_completes() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    nxt()
+    let mut first = nxt();
+    first
         .args([
             "--task", "wander1", "--speed", "max", "--steps", "200", "--quiet",
         ])
@@ -204,19 +204,15 @@ fn disconnect_without_reconnect_exits_2_and_resume_completes() {
             "0",
             "--run-dir",
         ])
-        .arg(&run)
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("link lost").and(predicate::str::contains("--resume")));
+        .arg(&run);
+    common::assert_refused(&mut first, &["link lost", "--resume"]);
     nxt()
         .arg("--resume")
         .arg(&run)
         .args(["--speed", "max", "--quiet"])
         .assert()
         .success();
-    let q: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(run.join("q.json")).unwrap()).unwrap();
-    assert_eq!(q["steps"], 200);
+    assert_eq!(json(&run.join("q.json"))["steps"], 200);
 }
 
 #[test]
@@ -244,8 +240,7 @@ fn killed_run_resumes_from_a_recent_checkpoint() {
     child.kill().unwrap();
     child.wait().unwrap();
 
-    let c: serde_json::Value = serde_json::from_slice(&std::fs::read(&cp).unwrap()).unwrap();
-    let cp_step = c["step"].as_u64().unwrap();
+    let cp_step = json(&cp)["step"].as_u64().unwrap();
     assert!(cp_step >= 10);
     let trace = nxt_learn::trace::read_trace(&run.join("trace.jsonl")).unwrap();
     let recorded = trace.steps().count() as u64;
@@ -262,9 +257,7 @@ fn killed_run_resumes_from_a_recent_checkpoint() {
         .arg(target.to_string())
         .assert()
         .success();
-    let q: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(run.join("q.json")).unwrap()).unwrap();
-    assert_eq!(q["steps"].as_u64().unwrap(), target);
+    assert_eq!(json(&run.join("q.json"))["steps"].as_u64().unwrap(), target);
     // steps.csv continues from the checkpoint: no step twice, none missing.
     let (rows, _) = nxt_learn::run::outputs::read_steps(&run.join("steps.csv")).unwrap();
     assert_eq!(

@@ -3,7 +3,7 @@
 
 use predicates::prelude::*;
 
-use crate::common::nxt;
+use crate::common::{self, nxt};
 
 const TRACE: &str = r#"{"kind":"header","format":1,"nxt_learn":"0.1.0","task":"wander1","config":"","link":"sim:scenario-b","link_kind":"sim","seed":1,"link_model":"none","started_utc":null}
 {"kind":"exchange","t_us":1000,"sent":"0005010405a0","recv":null}
@@ -58,30 +58,26 @@ fn a_bad_line_in_the_middle_is_an_error_naming_it() {
         "{\"kind\":\"step\",\"pose\":[1,2,0]}\nnot json\n{\"kind\":\"step\",\"pose\":[1,2,0]}\n",
     )
     .unwrap();
-    nxt()
-        .args(["sim", "render", "--world", "scenario-a", "--trace"])
-        .arg(&trace)
-        .arg("--out")
-        .arg(dir.path().join("x.svg"))
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("trace.jsonl:2:"));
+    let render = || {
+        let mut c = nxt();
+        c.args(["sim", "render", "--world", "scenario-a", "--trace"])
+            .arg(&trace);
+        c
+    };
+    common::assert_refused(
+        render().arg("--out").arg(dir.path().join("x.svg")),
+        &["trace.jsonl:2:"],
+    );
     std::fs::write(&trace, "{\"kind\":\"step\",\"pose\":[1,\"a\",0]}\n").unwrap();
-    nxt()
-        .args(["sim", "render", "--world", "scenario-a", "--trace"])
-        .arg(&trace)
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("trace.jsonl:1:").and(predicate::str::contains("pose")));
+    common::assert_refused(&mut render(), &["trace.jsonl:1:", "pose"]);
 }
 
 #[test]
 fn unknown_world_is_a_clear_error() {
-    nxt()
-        .args(["sim", "show", "--world", "nowhere"])
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("nowhere").and(predicate::str::contains("scenario-c")));
+    common::assert_refused(
+        nxt().args(["sim", "show", "--world", "nowhere"]),
+        &["nowhere", "scenario-c"],
+    );
 }
 
 #[test]

@@ -321,6 +321,13 @@ pub fn sweep_merge<S: AsRef<std::ffi::OsStr>>(
     c
 }
 
+/// The file `rel` under tests/fixtures (recordings, damaged traces, their q.json).
+pub fn fixture(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(rel)
+}
+
 /// A JSON file of a run directory (summary.json, q.json, checkpoint.json …).
 pub fn json(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path)
