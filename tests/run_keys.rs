@@ -235,9 +235,44 @@ impl Run {
     }
 
     fn json(&self, name: &str) -> Value {
-        let text = std::fs::read_to_string(self.dir.join(name)).unwrap();
-        serde_json::from_str(&text).unwrap()
+        common::json(&self.dir.join(name))
     }
+
+    /// The run stopped resumably: summary.json says `stopped` after at least 3 of its 400
+    /// steps, the checkpoint is at its last step and not finished, and q.json is there.
+    fn assert_stopped_resumably(&self) {
+        let summary = self.json("summary.json");
+        assert_eq!(summary["exit"]["reason"], "stopped");
+        let steps = summary["steps"].as_u64().unwrap();
+        assert!((3..400).contains(&steps), "{steps} steps");
+        let cp = self.json("checkpoint.json");
+        assert_eq!(cp["finished"], false);
+        assert_eq!(cp["step"].as_u64().unwrap(), steps);
+        assert!(self.json("q.json").is_object());
+    }
+
+    /// The process was ended inside a stuck exchange: nothing saved at exit, but the last
+    /// checkpoint (at step 10 or later) is there to resume from.
+    fn assert_ended_with_a_checkpoint(&self) {
+        let cp = self.json("checkpoint.json");
+        assert_eq!(cp["finished"], false);
+        assert!(cp["step"].as_u64().unwrap() >= 10, "{cp}");
+        assert!(!self.dir.join("summary.json").exists());
+    }
+}
+
+/// `extra` and faults that hold back every reply from the sim link's exchange 90 (step 11 or
+/// so, after the step-10 checkpoint) by 100 s, with a longer timeout: the loop hangs inside one
+/// exchange, reading no keys, as on a link that answers very slowly. Of any four exchanges in
+/// a row one expects a reply.
+fn stuck_on_the_link(extra: &[&str]) -> Vec<String> {
+    let mut args: Vec<String> = extra.iter().map(|s| s.to_string()).collect();
+    args.extend(["--timeout".to_string(), "60s".to_string()]);
+    for n in 90..94 {
+        args.push("--fault".into());
+        args.push(format!("delay@{n}:100000"));
+    }
+    args
 }
 
 fn canonical(fd: &OwnedFd) -> bool {
@@ -272,6 +307,26 @@ fn read_trace(path: &Path) -> Vec<Value> {
         .filter(|l| !l.trim().is_empty())
         .map(|l| serde_json::from_str(l).unwrap())
         .collect()
+}
+
+/// Index of the one `stop` event in the trace, whose detail starts with `how` and says the
+/// motors were commanded off.
+fn stop_event(trace: &[Value], how: &str) -> usize {
+    let stop = event_at(trace, "stop");
+    let detail = trace[stop]["detail"].as_str().unwrap();
+    assert!(
+        detail.starts_with(how) && detail.contains("motors commanded off"),
+        "{detail}"
+    );
+    stop
+}
+
+/// Index of the last step record before `end`.
+fn last_step_before(trace: &[Value], end: usize) -> usize {
+    (0..end)
+        .rev()
+        .find(|&i| trace[i]["kind"] == "step")
+        .unwrap()
 }
 
 /// Index of the one event `name` in the trace.
@@ -360,22 +415,13 @@ fn pause_exploit_and_save_and_stop_by_keys() {
     let resume = event_at(&trace, "resume");
     let on = event_at(&trace, "exploit-on");
     let off = event_at(&trace, "exploit-off");
-    let stop = event_at(&trace, "stop");
+    let stop = stop_event(&trace, "saved and stopped");
     assert!(pause < resume && resume < on && on < off && off < stop);
-    let detail = trace[stop]["detail"].as_str().unwrap();
-    assert!(
-        detail.starts_with("saved and stopped") && detail.contains("motors commanded off"),
-        "{detail}"
-    );
 
     // The pause commands the motors off right before its event (after the last step), and
     // nothing drives them or runs a step until the resume.
-    let last_step = (0..pause)
-        .rev()
-        .find(|&i| trace[i]["kind"] == "step")
-        .unwrap();
     assert!(
-        motors_off_in(&trace[last_step..pause]),
+        motors_off_in(&trace[last_step_before(&trace, pause)..pause]),
         "both wheels commanded to power 0 at the pause"
     );
     for rec in &trace[pause..resume] {
@@ -384,11 +430,10 @@ fn pause_exploit_and_save_and_stop_by_keys() {
             assert_eq!(power, 0, "port {port} driven while paused: {rec}");
         }
     }
-    let last_step = (0..stop)
-        .rev()
-        .find(|&i| trace[i]["kind"] == "step")
-        .unwrap();
-    assert!(motors_off_in(&trace[last_step..stop]), "motors off at exit");
+    assert!(
+        motors_off_in(&trace[last_step_before(&trace, stop)..stop]),
+        "motors off at exit"
+    );
 
     // Steps from the exploit-on boundary up to the exploit-off boundary are marked.
     let from = trace[on]["step"].as_u64().unwrap();
@@ -417,22 +462,9 @@ fn q_stops_and_saves() {
     assert!(status.success(), "exit {status}\n{}", run.log());
     assert!(canonical(&run.slave), "raw mode undone at exit");
 
-    let trace = run.trace();
-    let stop = event_at(&trace, "stop");
-    let detail = trace[stop]["detail"].as_str().unwrap();
-    assert!(
-        detail.starts_with("stopped") && detail.contains("motors commanded off"),
-        "{detail}"
-    );
-    let summary = run.json("summary.json");
-    assert_eq!(summary["exit"]["reason"], "stopped");
-    let steps = summary["steps"].as_u64().unwrap();
-    assert!((3..400).contains(&steps), "{steps} steps");
+    stop_event(&run.trace(), "stopped");
     // Stopped, not finished: the checkpoint is at the last step and can be resumed.
-    let cp = run.json("checkpoint.json");
-    assert_eq!(cp["finished"], false);
-    assert_eq!(cp["step"].as_u64().unwrap(), steps);
-    assert!(run.json("q.json").is_object());
+    run.assert_stopped_resumably();
     let err = std::fs::read_to_string(&run.stderr).unwrap();
     assert!(err.contains("nxt-learn --resume"), "{err}");
 }
@@ -460,16 +492,7 @@ fn ctrl_c_key_stops_and_output_keeps_to_the_margin() {
 
 #[test]
 fn second_ctrl_c_ends_a_run_stuck_on_the_link() {
-    // From the sim link's exchange 90 (step 11 or so, after the step-10 checkpoint) every reply
-    // comes 100 s late and the timeout is longer: the loop hangs inside one exchange, reading no
-    // keys, as on a link that answers very slowly. Of any four exchanges in a row one expects a
-    // reply.
-    let mut extra = vec!["--timeout".to_string(), "60s".to_string()];
-    for n in 90..94 {
-        extra.push("--fault".into());
-        extra.push(format!("delay@{n}:100000"));
-    }
-    let mut run = Run::start(false, &extra);
+    let mut run = Run::start(false, &stuck_on_the_link(&[]));
     run.wait_stuck();
 
     // The first Ctrl-C asks for a stop the loop cannot see yet; the second ends the process.
@@ -487,11 +510,7 @@ fn second_ctrl_c_ends_a_run_stuck_on_the_link() {
         canonical(&run.slave),
         "terminal given back before the process ended"
     );
-    // Not saved at exit, but the last checkpoint is there to resume from.
-    let cp = run.json("checkpoint.json");
-    assert_eq!(cp["finished"], false);
-    assert!(cp["step"].as_u64().unwrap() >= 10, "{cp}");
-    assert!(!run.dir.join("summary.json").exists());
+    run.assert_ended_with_a_checkpoint();
 }
 
 /// Send `sig` to the run's process.
@@ -521,25 +540,12 @@ fn signal_stops_and_saves(sig: nix::sys::signal::Signal, keyboard: bool) {
     assert!(canonical(&run.slave), "terminal in cooked mode at exit");
 
     let trace = run.trace();
-    let stop = event_at(&trace, "stop");
-    let detail = trace[stop]["detail"].as_str().unwrap();
+    let stop = stop_event(&trace, "stopped");
     assert!(
-        detail.starts_with("stopped") && detail.contains("motors commanded off"),
-        "{detail}"
+        motors_off_in(&trace[last_step_before(&trace, stop)..stop]),
+        "motors off at exit"
     );
-    let last_step = (0..stop)
-        .rev()
-        .find(|&i| trace[i]["kind"] == "step")
-        .unwrap();
-    assert!(motors_off_in(&trace[last_step..stop]), "motors off at exit");
-    let summary = run.json("summary.json");
-    assert_eq!(summary["exit"]["reason"], "stopped");
-    let steps = summary["steps"].as_u64().unwrap();
-    assert!((3..400).contains(&steps), "{steps} steps");
-    let cp = run.json("checkpoint.json");
-    assert_eq!(cp["finished"], false);
-    assert_eq!(cp["step"].as_u64().unwrap(), steps);
-    assert!(run.json("q.json").is_object());
+    run.assert_stopped_resumably();
 }
 
 #[test]
@@ -566,15 +572,7 @@ fn sighup_stops_and_saves_with_the_keyboard_on() {
 fn second_signal_ends_a_no_keys_run_stuck_on_the_link() {
     use nix::sys::signal::Signal;
     // Stuck as in `second_ctrl_c_ends_a_run_stuck_on_the_link`, keyboard off.
-    let mut extra: Vec<String> = ["--no-keys", "--timeout", "60s"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-    for n in 90..94 {
-        extra.push("--fault".into());
-        extra.push(format!("delay@{n}:100000"));
-    }
-    let mut run = Run::start(false, &extra);
+    let mut run = Run::start(false, &stuck_on_the_link(&["--no-keys"]));
     run.wait_stuck();
 
     // The first signal asks for a stop, which the stuck loop cannot act on yet: still running
@@ -595,8 +593,5 @@ fn second_signal_ends_a_no_keys_run_stuck_on_the_link() {
         "{status}\n{}",
         run.log()
     );
-    let cp = run.json("checkpoint.json");
-    assert_eq!(cp["finished"], false);
-    assert!(cp["step"].as_u64().unwrap() >= 10, "{cp}");
-    assert!(!run.dir.join("summary.json").exists());
+    run.assert_ended_with_a_checkpoint();
 }
