@@ -73,6 +73,10 @@ impl BusRun {
     fn code(&self) -> Option<i32> {
         self.out.status.code()
     }
+    /// The command on the bus exited with `code`; its stderr otherwise.
+    fn assert_exit(&self, code: i32) {
+        assert_eq!(self.code(), Some(code), "{}", self.stderr());
+    }
     fn brick(&self, i: usize) -> &Value {
         &self.report["bricks"][i]
     }
@@ -96,9 +100,17 @@ fn the_bus() -> Option<MutexGuard<'static, ()>> {
     bus_available().then_some(guard)
 }
 
-/// A quiet `steps`-step wander-3 run into `run` on `port`, on a bus started with `bus_args`.
-fn wander3_on_usb(dir: &Path, bus_args: &[&str], port: &str, steps: &str, run: &Path) -> BusRun {
-    on_bus(
+/// A quiet `steps`-step wander-3 run into `dir`/run on `port`, on a bus started with
+/// `bus_args`, that exits with `code`; the bus's report and the run directory.
+fn wander3_on_usb(
+    dir: &Path,
+    bus_args: &[&str],
+    port: &str,
+    steps: &str,
+    code: i32,
+) -> (BusRun, PathBuf) {
+    let run = dir.join("run");
+    let bus = on_bus(
         dir,
         bus_args,
         &[
@@ -111,9 +123,26 @@ fn wander3_on_usb(dir: &Path, bus_args: &[&str], port: &str, steps: &str, run: &
             steps,
             "--quiet",
             "--run-dir",
-            path(run),
+            path(&run),
         ],
-    )
+    );
+    bus.assert_exit(code);
+    (bus, run)
+}
+
+/// The run at `run` completed after at least one reconnection.
+fn assert_completed_after_a_reconnect(run: &Path) {
+    let s = summary(run);
+    assert_eq!(s["exit"]["reason"], "completed");
+    assert!(s["reconnects"].as_u64().unwrap() >= 1, "{s}");
+}
+
+/// `err` tells how to go on: `nxt-learn --resume RUN`.
+fn assert_resume_hint(err: &str, run: &Path) {
+    assert!(
+        err.contains(&format!("nxt-learn --resume {}", path(run))),
+        "{err}"
+    );
 }
 
 /// Run `cmd` on an emulated bus with `bus_args` (bricks, faults). A run that does not end
@@ -208,7 +237,7 @@ fn wander3_runs_in_real_time_over_usb_like_on_sim() {
     let mut cmd = vec![NXT, "--port", "usb", "--run-dir", path(&usb_run)];
     cmd.extend(common);
     let bus = on_bus(tmp.path(), &[], &cmd);
-    assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
+    bus.assert_exit(0);
     let s = summary(&usb_run);
     assert_eq!(s["exit"]["reason"], "completed");
     assert_eq!(s["steps"], 100);
@@ -289,10 +318,8 @@ fn doctor_list_and_serial_selection_with_two_bricks() {
 
     // The same seed gives the same serials: drive the second brick by its serial.
     let second = bus.brick(1)["serial"].as_str().unwrap().to_string();
-    let run = tmp.path().join("run");
     let port = format!("usb:{second}");
-    let bus = wander3_on_usb(tmp.path(), &["--bricks", "2"], &port, "12", &run);
-    assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
+    let (bus, _) = wander3_on_usb(tmp.path(), &["--bricks", "2"], &port, "12", 0);
     assert_eq!(bus.brick(1)["serial"], second.as_str());
     let moved = |i: usize| {
         bus.brick(i)["tacho"]
@@ -317,18 +344,9 @@ fn unplugged_brick_that_returns_is_found_again() {
         return;
     };
     let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
-    let bus = wander3_on_usb(
-        tmp.path(),
-        &["--usb-fault", "unplug-after@100:1000"],
-        "usb",
-        "40",
-        &run,
-    );
-    assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
-    let s = summary(&run);
-    assert_eq!(s["exit"]["reason"], "completed");
-    assert!(s["reconnects"].as_u64().unwrap() >= 1, "{s}");
+    let fault = ["--usb-fault", "unplug-after@100:1000"];
+    let (bus, run) = wander3_on_usb(tmp.path(), &fault, "usb", "40", 0);
+    assert_completed_after_a_reconnect(&run);
     let ev = bus.events(0);
     let at = |what: &str| ev.iter().position(|e| e == what);
     let (gone, back) = (at("unplugged").unwrap(), at("plugged in").unwrap());
@@ -342,20 +360,10 @@ fn unplugged_brick_that_stays_away_ends_the_run_with_the_resume_hint() {
         return;
     };
     let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
-    let bus = wander3_on_usb(
-        tmp.path(),
-        &["--usb-fault", "unplug-after@80"],
-        "usb",
-        "200",
-        &run,
-    );
-    assert_eq!(bus.code(), Some(2), "{}", bus.stderr());
+    let fault = ["--usb-fault", "unplug-after@80"];
+    let (bus, run) = wander3_on_usb(tmp.path(), &fault, "usb", "200", 2);
     let err = bus.stderr();
-    assert!(
-        err.contains(&format!("nxt-learn --resume {}", path(&run))),
-        "{err}"
-    );
+    assert_resume_hint(&err, &run);
     assert!(run.join("q.json").is_file() && run.join("checkpoint.json").is_file());
     // Motors off was attempted on the way out (it fails: the brick is gone).
     assert!(err.contains("motors off"), "{err}");
@@ -425,7 +433,7 @@ fn busy_brick_is_listed_busy_and_the_error_names_the_holder() {
     let bus = on_bus(tmp.path(), &["--usb-fault", "busy"], &["sh", "-c", &script]);
     let listed = common::json(&list);
     assert_eq!(listed["usb"][0]["access"]["access"], "busy", "{listed}");
-    assert_eq!(bus.code(), Some(2), "{}", bus.stderr());
+    bus.assert_exit(2);
     let err = bus.stderr();
     assert!(err.contains("in use by another program"), "{err}");
     assert!(err.contains("held by sleep (pid"), "{err}");
@@ -468,9 +476,7 @@ fn stalled_endpoint_is_cleared_and_the_run_goes_on() {
         return;
     };
     let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
-    let bus = wander3_on_usb(tmp.path(), &["--usb-fault", "stall@40"], "usb", "20", &run);
-    assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
+    let (bus, run) = wander3_on_usb(tmp.path(), &["--usb-fault", "stall@40"], "usb", "20", 0);
     let ev = bus.events(0);
     let stall = ev
         .iter()
@@ -481,9 +487,7 @@ fn stalled_endpoint_is_cleared_and_the_run_goes_on() {
         Some("clear halt 0x01"),
         "{ev:?}"
     );
-    let s = summary(&run);
-    assert_eq!(s["exit"]["reason"], "completed");
-    assert!(s["reconnects"].as_u64().unwrap() >= 1, "{s}");
+    assert_completed_after_a_reconnect(&run);
 }
 
 fn nxt_python_with_pyusb() -> bool {
@@ -583,7 +587,7 @@ fn two_usb_bricks_and_a_pty_brick_learn_at_once_in_real_time() {
         path(&fleet),
     ];
     let bus = on_bus(tmp.path(), &["--bricks", "2"], &cmd);
-    assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
+    bus.assert_exit(0);
     let f = common::json(&fleet.join("fleet.json"));
     let bricks = f["bricks"].as_array().unwrap();
     assert_eq!(bricks.len(), 3, "{f}");
@@ -674,12 +678,9 @@ fn a_fleet_brick_unplugged_for_good_leaves_with_the_hint_and_resume_brings_it_ba
         &["--bricks", "2", "--usb-fault", "b2:unplug-after@60"],
         &cmd,
     );
-    assert_eq!(bus.code(), Some(2), "{}", bus.stderr());
+    bus.assert_exit(2);
     let err = bus.stderr();
-    assert!(
-        err.contains(&format!("nxt-learn --resume {}", path(&fleet))),
-        "{err}"
-    );
+    assert_resume_hint(&err, &fleet);
     let gone = bus.brick(1)["serial"].as_str().unwrap().to_string();
     let stayed = bus.brick(0)["serial"].as_str().unwrap().to_string();
     let (gone_dir, stayed_dir) = (
@@ -698,7 +699,7 @@ fn a_fleet_brick_unplugged_for_good_leaves_with_the_hint_and_resume_brings_it_ba
     // Plugged in again (the same seed: the same serials), `--resume` takes it back in.
     let resume = [NXT, "--resume", path(&fleet)];
     let bus = on_bus(tmp.path(), &["--bricks", "2"], &resume);
-    assert_eq!(bus.code(), Some(0), "{}", bus.stderr());
+    bus.assert_exit(0);
     let back = summary(&gone_dir);
     assert_eq!(back["exit"]["reason"], "completed", "{back}");
     assert_eq!(back["steps"], 40);
