@@ -34,6 +34,50 @@ fn q(dir: &Path, name: &str) -> Vec<u8> {
     std::fs::read(dir.join(name).join("q.json")).unwrap()
 }
 
+/// Brick `name`'s summary.json in fleet directory `dir`.
+fn brick_summary(dir: &Path, name: &str) -> serde_json::Value {
+    json(&dir.join(name).join("summary.json"))
+}
+
+/// Brick 2's link goes 20 s in (step ~80 of 200) and it may not reconnect.
+const LOSE_BRICK_2: [&str; 4] = [
+    "--brick-fault",
+    "2:disconnect@20000",
+    "--reconnect-tries",
+    "0",
+];
+
+/// `nxt-learn --speed max --resume FLEET_DIR`, completed.
+fn resume_fleet(dir: &Path) {
+    nxt()
+        .args(["--speed", "max", "--resume"])
+        .arg(dir)
+        .assert()
+        .success();
+}
+
+/// `nxt-learn EXTRA --speed max --port replay:FLEET_DIR --run-dir AGAIN`.
+fn replay_fleet(dir: &Path, again: &Path, extra: &[&str]) -> assert_cmd::assert::Assert {
+    nxt()
+        .args(extra)
+        .args(["--speed", "max", "--port"])
+        .arg(format!("replay:{}", dir.display()))
+        .arg("--run-dir")
+        .arg(again)
+        .assert()
+}
+
+/// Every brick of fleet `dir` has the same q.json, byte for byte, in its replay `again`.
+fn assert_replayed_q_jsons(dir: &Path, again: &Path) {
+    for name in names(dir) {
+        assert!(
+            q(dir, &name) == q(again, &name),
+            "{name}'s q.json differs in the replay {}",
+            again.display()
+        );
+    }
+}
+
 #[test]
 fn a_sim_fleet_shared_or_not_replays_every_q_json_byte_for_byte() {
     let tmp = tempfile::tempdir().unwrap();
@@ -52,7 +96,7 @@ fn a_sim_fleet_shared_or_not_replays_every_q_json_byte_for_byte() {
         let s = json(&dir.join("summary.json"));
         assert_eq!(s["bricks_completed"], 3, "{s}");
         for (i, name) in names(&dir).iter().enumerate() {
-            let run = json(&dir.join(name).join("summary.json"));
+            let run = brick_summary(&dir, name);
             assert_eq!(run["steps"], 200);
             assert_eq!(run["exit"]["reason"], "completed");
             assert_eq!(run["seed"].as_u64().unwrap(), seeds[i]);
@@ -69,20 +113,9 @@ fn a_sim_fleet_shared_or_not_replays_every_q_json_byte_for_byte() {
         }
 
         let again = tmp.path().join(format!("{share}-replay"));
-        nxt()
-            .args(["--speed", "max", "--port"])
-            .arg(format!("replay:{}", dir.display()))
-            .arg("--run-dir")
-            .arg(&again)
-            .assert()
-            .success();
+        replay_fleet(&dir, &again, &[]).success();
         assert_eq!(names(&again), names(&dir));
-        for name in names(&dir) {
-            assert!(
-                q(&dir, &name) == q(&again, &name),
-                "{share}: {name}'s q.json differs in the replay"
-            );
-        }
+        assert_replayed_q_jsons(&dir, &again);
     }
 }
 
@@ -102,19 +135,7 @@ fn a_brick_that_loses_its_link_leaves_with_the_hint_and_resume_brings_it_back() 
     let tmp = tempfile::tempdir().unwrap();
     for share in ["none", "experience"] {
         let dir = tmp.path().join(share);
-        // Brick 2's link goes 20 s in (step ~80 of 200) and it may not reconnect.
-        let out = fleet(
-            &dir,
-            &[
-                "--share",
-                share,
-                "--brick-fault",
-                "2:disconnect@20000",
-                "--reconnect-tries",
-                "0",
-            ],
-        )
-        .code(2);
+        let out = fleet(&dir, &[&["--share", share][..], &LOSE_BRICK_2].concat()).code(2);
         let err = String::from_utf8_lossy(&out.get_output().stderr).to_string();
         assert!(err.contains("sim-scenario-b-2: "), "{err}");
         assert!(err.contains("link lost"), "{err}");
@@ -122,23 +143,19 @@ fn a_brick_that_loses_its_link_leaves_with_the_hint_and_resume_brings_it_back() 
             err.contains(&format!("nxt-learn --resume {}", dir.display())),
             "{err}"
         );
-        let lost = json(&dir.join("sim-scenario-b-2").join("summary.json"));
+        let lost = brick_summary(&dir, "sim-scenario-b-2");
         assert_eq!(lost["exit"]["reason"], "link-lost", "{lost}");
         let at = lost["steps"].as_u64().unwrap();
         assert!(at > 10 && at < 200, "lost at step {at}");
         for name in ["sim-scenario-b", "sim"] {
-            let s = json(&dir.join(name).join("summary.json"));
+            let s = brick_summary(&dir, name);
             assert_eq!(s["exit"]["reason"], "completed", "{name}: {s}");
             assert_eq!(s["steps"], 200);
         }
         let done = q(&dir, "sim");
 
-        nxt()
-            .args(["--speed", "max", "--resume"])
-            .arg(&dir)
-            .assert()
-            .success();
-        let back = json(&dir.join("sim-scenario-b-2").join("summary.json"));
+        resume_fleet(&dir);
+        let back = brick_summary(&dir, "sim-scenario-b-2");
         assert_eq!(back["exit"]["reason"], "completed", "{back}");
         assert_eq!(back["steps"], 200);
         assert_eq!(back["started_at_step"].as_u64().unwrap(), at);
@@ -190,7 +207,7 @@ fn a_shared_fleet_in_real_time_records_its_turns_and_replays_them_in_that_order(
     // No brick waits for its turn while another runs on: each keeps its own schedule (a
     // brick passed over until another finished had a step as long as that brick's run).
     for name in names(&dir) {
-        let longest = json(&dir.join(&name).join("summary.json"))["timing"]["period"]["max_ms"]
+        let longest = brick_summary(&dir, &name)["timing"]["period"]["max_ms"]
             .as_f64()
             .unwrap();
         assert!(longest < 1000.0, "{name}: a step of {longest} ms");
@@ -229,20 +246,10 @@ fn a_shared_fleet_in_real_time_records_its_turns_and_replays_them_in_that_order(
 
     // A replay takes the turns in the recorded order again: every q.json byte for byte.
     let again = tmp.path().join("rt-replay");
-    nxt()
-        .args(["--speed", "max", "--port"])
-        .arg(format!("replay:{}", dir.display()))
-        .arg("--run-dir")
-        .arg(&again)
-        .assert()
+    replay_fleet(&dir, &again, &[])
         .success()
         .stderr(predicates::str::contains("parts from the recording").not());
-    for name in names(&dir) {
-        assert!(
-            q(&dir, &name) == q(&again, &name),
-            "{name}'s q.json differs in the replay"
-        );
-    }
+    assert_replayed_q_jsons(&dir, &again);
     // Relearning takes the steps in the order the turns came, too.
     let done = relearn_fleet(&dir);
     assert_eq!(done.len(), 1);
@@ -586,13 +593,7 @@ fn a_resumed_shared_fleet_relearns_and_replays_its_q_json_byte_for_byte() {
     std::fs::remove_file(&record).unwrap();
     let err = relearn_refused(&dir);
     assert!(err.contains("sessions.jsonl is missing"), "{err}");
-    let out = nxt()
-        .args(["--speed", "max", "--port"])
-        .arg(format!("replay:{}", dir.display()))
-        .arg("--run-dir")
-        .arg(tmp.path().join("no-record"))
-        .assert()
-        .failure();
+    let out = replay_fleet(&dir, &tmp.path().join("no-record"), &[]).failure();
     let err = String::from_utf8_lossy(&out.get_output().stderr).to_string();
     assert!(
         err.contains("sessions.jsonl is missing") && !err.contains("panicked"),
@@ -619,21 +620,10 @@ fn a_shared_fleet_with_a_brick_that_left_and_came_back_relearns_and_replays_byte
     let dir = tmp.path().join("f");
     fleet(
         &dir,
-        &[
-            "--share",
-            "experience",
-            "--brick-fault",
-            "2:disconnect@20000",
-            "--reconnect-tries",
-            "0",
-        ],
+        &[&["--share", "experience"][..], &LOSE_BRICK_2].concat(),
     )
     .code(2);
-    nxt()
-        .args(["--speed", "max", "--resume"])
-        .arg(&dir)
-        .assert()
-        .success();
+    resume_fleet(&dir);
     let text = std::fs::read_to_string(dir.join("sessions.jsonl")).unwrap();
     let second: serde_json::Value = serde_json::from_str(text.lines().nth(1).unwrap()).unwrap();
     assert_eq!(second["bricks"].as_array().unwrap().len(), 1, "{text}");
@@ -647,21 +637,10 @@ fn a_shared_fleet_with_a_brick_that_left_and_came_back_relearns_and_replays_byte
 /// `--port replay:FLEET_DIR` into `again` gives back every brick's `q.json`, and the replay
 /// keeps a sessions record of its own that relearns to the same table.
 fn replays_byte_for_byte(dir: &Path, again: &Path, extra: &[&str]) {
-    nxt()
-        .args(extra)
-        .args(["--speed", "max", "--port"])
-        .arg(format!("replay:{}", dir.display()))
-        .arg("--run-dir")
-        .arg(again)
-        .assert()
+    replay_fleet(dir, again, extra)
         .success()
         .stderr(predicates::str::contains("parts from the recording").not());
-    for name in names(dir) {
-        assert!(
-            q(dir, &name) == q(again, &name),
-            "{name}'s q.json differs in the replay"
-        );
-    }
+    assert_replayed_q_jsons(dir, again);
     let done = relearn_fleet(again);
     assert_eq!(done[0]["same"], true, "{}", done[0]);
 }
