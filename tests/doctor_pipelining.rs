@@ -94,6 +94,29 @@ fn short_run(dir: &Path, cfg: &Path, port: &str) -> (String, serde_json::Value) 
     (text, summary)
 }
 
+/// What `--pipeline auto` chooses for the Bluetooth brick of probe record `rec`.
+#[cfg(unix)]
+fn auto_plan(rec: &pipeline::ProbeRecord) -> pipeline::PlanChoice {
+    pipeline::decide(
+        PipelineMode::Auto,
+        Target::Brick {
+            transport: LinkKind::Bluetooth,
+            bt_address: &rec.bt_address,
+            probe: Some(rec),
+        },
+    )
+}
+
+/// summary.json's observation plan: pipelined or not, for a reason that contains `why`.
+#[cfg(unix)]
+fn assert_plan(summary: &serde_json::Value, pipelined: bool, why: &str) {
+    assert_eq!(summary["plan"]["pipelined"], pipelined, "{summary}");
+    assert!(
+        summary["plan"]["reason"].as_str().unwrap().contains(why),
+        "{summary}"
+    );
+}
+
 #[cfg(unix)]
 #[test]
 fn the_probe_passes_over_the_pty_and_is_stored_for_the_brick() {
@@ -111,25 +134,11 @@ fn the_probe_passes_over_the_pty_and_is_stored_for_the_brick() {
     assert_eq!(rec.transport, LinkKind::Bluetooth);
     let (p, s) = (rec.pipelined_ms.unwrap(), rec.one_at_a_time_ms.unwrap());
     assert!(p < s, "one reply wait ({p} ms) against three ({s} ms)");
-    let c = pipeline::decide(
-        PipelineMode::Auto,
-        Target::Brick {
-            transport: LinkKind::Bluetooth,
-            bt_address: &rec.bt_address,
-            probe: Some(&rec),
-        },
-    );
+    let c = auto_plan(&rec);
     assert!(c.pipelined, "{c:?}");
     // A run on that brick pipelines, and says why in summary.json.
     let (_, summary) = short_run(dir.path(), &cfg, &port);
-    assert_eq!(summary["plan"]["pipelined"], true, "{summary}");
-    assert!(
-        summary["plan"]["reason"]
-            .as_str()
-            .unwrap()
-            .contains("pipelining probe of brick"),
-        "{summary}"
-    );
+    assert_plan(&summary, true, "pipelining probe of brick");
 }
 
 #[cfg(unix)]
@@ -149,14 +158,7 @@ fn the_probe_fails_cleanly_on_a_brick_that_drops_back_to_back_replies() {
     assert!(took < Duration::from_secs(30), "no hang: {took:?}");
     let rec = only_record(&cfg);
     assert!(!rec.ok, "{rec:?}");
-    let c = pipeline::decide(
-        PipelineMode::Auto,
-        Target::Brick {
-            transport: LinkKind::Bluetooth,
-            bt_address: &rec.bt_address,
-            probe: Some(&rec),
-        },
-    );
+    let c = auto_plan(&rec);
     assert!(
         !c.pipelined && c.reason.contains("three round trips"),
         "{c:?}"
@@ -167,14 +169,7 @@ fn the_probe_fails_cleanly_on_a_brick_that_drops_back_to_back_replies() {
         text.contains("observation plan: three round trips (pipelining not reliable on brick"),
         "{text}"
     );
-    assert_eq!(summary["plan"]["pipelined"], false, "{summary}");
-    assert!(
-        summary["plan"]["reason"]
-            .as_str()
-            .unwrap()
-            .contains("pipelining not reliable"),
-        "{summary}"
-    );
+    assert_plan(&summary, false, "pipelining not reliable");
 }
 
 #[cfg(unix)]

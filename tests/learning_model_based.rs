@@ -19,6 +19,38 @@ const COMMON: [&str; 6] = [
     "bluetooth",
 ];
 
+/// `nxt-learn --resume RUN --steps 200 EXTRA` with [`COMMON`].
+fn resume_to_200(run: &Path, extra: &[&str]) -> assert_cmd::Command {
+    let mut c = nxt();
+    c.arg("--resume")
+        .arg(run)
+        .args(["--steps", "200"])
+        .args(extra)
+        .args(COMMON);
+    c
+}
+
+/// `nxt-learn relearn EXTRA --trace RUN --out OUT`, completed.
+fn relearn(run: &Path, out: &Path, extra: &[&str]) {
+    nxt()
+        .arg("relearn")
+        .args(extra)
+        .arg("--trace")
+        .arg(run)
+        .arg("--out")
+        .arg(out)
+        .assert()
+        .success();
+}
+
+/// The shipped wander2 task with `lines` at the top of its `[learning]` table.
+fn wander2_with(lines: &str) -> String {
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/wander2.toml");
+    std::fs::read_to_string(shipped)
+        .unwrap()
+        .replace("[learning]\n", &format!("[learning]\n{lines}"))
+}
+
 #[test]
 fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
     let tmp = tempfile::tempdir().unwrap();
@@ -36,25 +68,11 @@ fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
     assert_eq!(q80["steps"], 80);
 
     // The resume keeps the agent without being told, and refuses another one.
-    let refused = nxt()
-        .arg("--resume")
-        .arg(&run)
-        .args(["--steps", "200", "--agent", "thesis"])
-        .args(COMMON)
-        .assert()
-        .code(2);
-    let err = String::from_utf8_lossy(&refused.get_output().stderr).into_owned();
-    assert!(
-        err.contains("was learned by the model-based agent"),
-        "{err}"
+    common::assert_refused(
+        &mut resume_to_200(&run, &["--agent", "thesis"]),
+        &["was learned by the model-based agent"],
     );
-    nxt()
-        .arg("--resume")
-        .arg(&run)
-        .args(["--steps", "200"])
-        .args(COMMON)
-        .assert()
-        .success();
+    resume_to_200(&run, &[]).assert().success();
     let q = json(&run.join("q.json"));
     assert_eq!(q["agent"], "model-based");
     assert_eq!(q["steps"], 200);
@@ -83,13 +101,7 @@ fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
 
     // relearn by the other agent, asked for: the thesis table from the same steps.
     let thesis = tmp.path().join("q.thesis.json");
-    nxt()
-        .args(["relearn", "--agent", "thesis", "--trace"])
-        .arg(&run)
-        .arg("--out")
-        .arg(&thesis)
-        .assert()
-        .success();
+    relearn(&run, &thesis, &["--agent", "thesis"]);
     let t = json(&thesis);
     assert!(t.get("agent").is_none() && t.get("bonus").is_none());
     assert_eq!(t["visits"], q["visits"]);
@@ -101,10 +113,7 @@ fn the_bonus_is_tuned_live_and_a_bad_edit_names_its_line() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
     let cfg_path = tmp.path().join("wander2.toml");
-    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/wander2.toml");
-    let original = std::fs::read_to_string(shipped)
-        .unwrap()
-        .replace("[learning]\n", "[learning]\nagent = \"model-based\"\n");
+    let original = wander2_with("agent = \"model-based\"\n");
     std::fs::write(&cfg_path, &original).unwrap();
     let mut cfg = common::fast_config("wander2", &dir, 120, 3);
     cfg.config = Some(cfg_path.clone());
@@ -183,11 +192,7 @@ fn a_posterior_sampling_run_resumes_replays_and_relearns_to_the_same_table() {
     // The draws come from the agent's seeded generator, in the checkpoint: a resumed run, a
     // relearn of its whole history and a replay all make the same table.
     let tmp = tempfile::tempdir().unwrap();
-    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/wander2.toml");
-    let text = std::fs::read_to_string(shipped).unwrap().replace(
-        "[learning]\n",
-        "[learning]\nagent = \"model-based\"\nexplore = \"posterior\"\n",
-    );
+    let text = wander2_with("agent = \"model-based\"\nexplore = \"posterior\"\n");
     let task = tmp.path().join("wander2-posterior.toml");
     std::fs::write(&task, text).unwrap();
     let run = tmp.path().join("run");
@@ -200,13 +205,7 @@ fn a_posterior_sampling_run_resumes_replays_and_relearns_to_the_same_table() {
         .arg(&run)
         .assert()
         .success();
-    nxt()
-        .arg("--resume")
-        .arg(&run)
-        .args(["--steps", "200"])
-        .args(COMMON)
-        .assert()
-        .success();
+    resume_to_200(&run, &[]).assert().success();
     let q = json(&run.join("q.json"));
     assert_eq!(
         (q["agent"].as_str(), q["steps"].as_u64()),
@@ -221,13 +220,7 @@ fn a_posterior_sampling_run_resumes_replays_and_relearns_to_the_same_table() {
 /// the same file byte for byte.
 fn relearns_and_replays_to_its_table(run: &Path, tmp: &Path, q: &serde_json::Value) {
     let relearned = tmp.join("q.relearn.json");
-    nxt()
-        .args(["relearn", "--trace"])
-        .arg(run)
-        .arg("--out")
-        .arg(&relearned)
-        .assert()
-        .success();
+    relearn(run, &relearned, &[]);
     assert_eq!(&json(&relearned), q);
 
     let replayed = tmp.join("replayed");

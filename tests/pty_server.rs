@@ -270,21 +270,32 @@ fn frames(mut bytes: &[u8]) -> Result<Vec<Vec<u8>>, String> {
     Ok(out)
 }
 
-#[test]
-fn a_length_prefix_left_by_a_closed_client_does_not_swallow_the_next_request() {
-    let s = PtyBrick::start(&["--latency", "none"]);
+/// A first client does `first` on its own opening of the pty and goes away; a second one,
+/// which does not flush its input on open (nxt-learn's link does, others may not), asks for
+/// the battery level. What the second read up to that reply, and the same bytes as frames.
+fn after_a_client_that_left(
+    s: &PtyBrick,
+    first: impl FnOnce(&mut File),
+) -> (Vec<u8>, Vec<Vec<u8>>) {
     {
-        // A prefix announcing 5 bytes, then the client goes away.
-        let mut a = open_nonblocking(&s);
-        a.write_all(&[0x05, 0x00]).unwrap();
+        let mut a = open_nonblocking(s);
+        first(&mut a);
         std::thread::sleep(Duration::from_millis(100));
     }
     std::thread::sleep(Duration::from_millis(100));
-    let mut b = open_nonblocking(&s);
+    let mut b = open_nonblocking(s);
     write_nonblocking(&mut b, &framed(&[0x00, 0x0B]));
     // The replies come in request order: anything that is not the battery reply is before it.
     let got = read_until_reply(&mut b, 0x0B);
     let replies = frames(&got).unwrap();
+    (got, replies)
+}
+
+#[test]
+fn a_length_prefix_left_by_a_closed_client_does_not_swallow_the_next_request() {
+    let s = PtyBrick::start(&["--latency", "none"]);
+    // A prefix announcing 5 bytes, then the client goes away.
+    let (got, replies) = after_a_client_that_left(&s, |a| a.write_all(&[0x05, 0x00]).unwrap());
     assert_eq!(replies.len(), 1, "{got:02X?}");
     assert_eq!(&replies[0][..3], &[0x02, 0x0B, 0x00]);
 }
@@ -292,18 +303,10 @@ fn a_length_prefix_left_by_a_closed_client_does_not_swallow_the_next_request() {
 #[test]
 fn a_reply_the_last_client_did_not_read_is_not_the_next_clients() {
     let s = PtyBrick::start(&["--latency", "none"]);
-    {
-        // Ask for the firmware version and leave without reading the answer.
-        let mut a = open_nonblocking(&s);
-        write_nonblocking(&mut a, &framed(&[0x01, 0x88]));
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    std::thread::sleep(Duration::from_millis(100));
-    // The next client does not flush its input on open (nxt-learn's link does, others may not).
-    let mut b = open_nonblocking(&s);
-    write_nonblocking(&mut b, &framed(&[0x00, 0x0B]));
-    let got = read_until_reply(&mut b, 0x0B);
-    let replies = frames(&got).unwrap();
+    // Ask for the firmware version and leave without reading the answer.
+    let (got, replies) = after_a_client_that_left(&s, |a| {
+        write_nonblocking(a, &framed(&[0x01, 0x88]));
+    });
     let opcodes: Vec<u8> = replies.iter().map(|r| r[1]).collect();
     assert_eq!(opcodes, vec![0x0B], "{got:02X?}");
 }
