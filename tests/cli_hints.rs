@@ -47,12 +47,11 @@ fn resuming_a_bluetooth_run_at_max_speed_says_how_to_go_on() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
     fast_run("wander1", 20, &dir).assert().success();
-    let path = dir.join("checkpoint.json");
-    let mut cp = common::json(&path);
-    cp["port"] = "bt:/dev/rfcomm0".into();
-    cp["finished"] = false.into();
-    cp["total_steps"] = 100.into();
-    std::fs::write(&path, serde_json::to_vec(&cp).unwrap()).unwrap();
+    common::edit_json(&dir.join("checkpoint.json"), |cp| {
+        cp["port"] = "bt:/dev/rfcomm0".into();
+        cp["finished"] = false.into();
+        cp["total_steps"] = 100.into();
+    });
     let (code, err) = code_and_stderr(nxt().arg("--resume").arg(&dir).args([
         "--speed",
         "max",

@@ -3,39 +3,27 @@
 //! another task is refused, `collect` keeps an existing counts file unless `--force`, and a
 //! live run says both what it accepted (also with `--quiet`) and that its config file is gone.
 
-use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use crate::common::{self, fast_run, nxt};
-
-const WANDER1: &str = include_str!("../configs/wander1.toml");
-
-fn configs(name: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("configs")
-        .join(name)
-}
+use crate::common::{self, fast_run, nxt, shipped_config, WANDER1};
 
 #[test]
 fn a_task_and_a_config_of_another_task_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
-    let out = fast_run("wander1", 5, &tmp.path().join("run"))
-        .arg("--config")
-        .arg(configs("wander2.toml"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("--task wander1 and --config")
-            && err.contains("disagree: the file is task wander2"),
-        "{err}"
+    common::assert_refused(
+        fast_run("wander1", 5, &tmp.path().join("run"))
+            .arg("--config")
+            .arg(shipped_config("wander2.toml")),
+        &[
+            "--task wander1 and --config",
+            "disagree: the file is task wander2",
+        ],
     );
     assert!(!tmp.path().join("run").exists());
     // The same task by name and file is fine.
     fast_run("wander2", 5, &tmp.path().join("run"))
         .arg("--config")
-        .arg(configs("wander2.toml"))
+        .arg(shipped_config("wander2.toml"))
         .assert()
         .success();
 }
@@ -54,37 +42,28 @@ fn collect_keeps_an_existing_counts_file_unless_forced() {
         if force {
             c.arg("--force");
         }
-        c.output().unwrap()
+        c
     };
-    let o = collect(false);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("already exists (an earlier collection?): pass --force"),
-        "{err}"
+    common::assert_refused(
+        &mut collect(false),
+        &["already exists (an earlier collection?): pass --force"],
     );
     assert_eq!(
         std::fs::read_to_string(&out).unwrap(),
         "thirty minutes of robot work"
     );
-    let o = collect(true);
+    let o = collect(true).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(std::fs::read_to_string(&out).unwrap().starts_with('{'));
 }
 
-fn wait_for(what: &str, mut done: impl FnMut() -> bool) {
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while !done() {
-        assert!(Instant::now() < deadline, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
+/// Long enough for a loaded 2-core machine; only reached when something is wrong.
+const TIMEOUT: Duration = Duration::from_secs(60);
 
 #[test]
 fn a_quiet_live_run_says_what_it_accepted_and_that_its_file_is_gone() {
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = tmp.path().join("wander1.toml");
-    std::fs::write(&cfg, WANDER1).unwrap();
+    let cfg = common::wander1_copy(tmp.path());
     let dir = tmp.path().join("run");
     let child = common::nxt_process()
         .args(["--task", "wander1", "--quiet", "--no-keys", "--steps", "40"])
@@ -95,11 +74,11 @@ fn a_quiet_live_run_says_what_it_accepted_and_that_its_file_is_gone() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    wait_for("step 2", || {
+    common::wait_for("step 2", TIMEOUT, || {
         common::trace_records(&dir.join("trace.jsonl"), "step") >= 2
     });
     std::fs::write(&cfg, WANDER1.replace("alpha = 0.02", "alpha = 0.5")).unwrap();
-    wait_for("config v2", || {
+    common::wait_for("config v2", TIMEOUT, || {
         common::trace_records(&dir.join("trace.jsonl"), "config") >= 1
     });
     std::fs::remove_file(&cfg).unwrap();

@@ -75,21 +75,15 @@ fn a_table_beyond_any_task_is_refused_not_drawn() {
     let run = tmp.path().join("run");
     fast_run("wander1", 20, &run).assert().success();
     // A damaged q.json: 100 000 states of visits would size a drawing 2.8 million px high.
-    let path = run.join("q.json");
-    let mut q = common::json(&path);
-    q["visits"] = serde_json::json!(vec![vec![1u64; 4]; 100_000]);
-    std::fs::write(&path, serde_json::to_vec(&q).unwrap()).unwrap();
-    let out = nxt()
-        .arg("report")
-        .arg(&run)
-        .arg("--out")
-        .arg(tmp.path().join("plots"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("100000 states × 4 actions is beyond any task"),
-        "{err}"
+    common::edit_json(&run.join("q.json"), |q| {
+        q["visits"] = serde_json::json!(vec![vec![1u64; 4]; 100_000]);
+    });
+    common::assert_refused(
+        nxt()
+            .arg("report")
+            .arg(&run)
+            .arg("--out")
+            .arg(tmp.path().join("plots")),
+        &["100000 states × 4 actions is beyond any task"],
     );
 }

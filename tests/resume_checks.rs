@@ -7,9 +7,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use crate::common::{self, json};
-
-const WANDER1: &str = include_str!("../configs/wander1.toml");
+use crate::common::{self, json, WANDER1};
 const WANDER3: &str = include_str!("../configs/wander3.toml");
 
 /// A finished `steps`-step wander1 run in `dir` watching `config` (or the task's own file).
@@ -23,6 +21,11 @@ fn run(dir: &Path, steps: u32, config: Option<&Path>) {
 
 fn resume(dir: &Path, steps: u32) -> (Option<i32>, String) {
     common::code_and_stderr(&mut common::fast_resume(dir, steps.into()))
+}
+
+/// A resume to `steps` that is refused (exit 2) with each of `wants`: its stderr.
+fn refused_resume(dir: &Path, steps: u32, wants: &[&str]) -> String {
+    common::assert_refused(&mut common::fast_resume(dir, steps.into()), wants)
 }
 
 /// Every file of a run directory with its bytes (`.lock` too when `lock`).
@@ -51,8 +54,7 @@ fn row_versions(dir: &Path) -> Vec<u32> {
 #[test]
 fn an_alpha_edited_while_stopped_applies_as_config_v2_from_the_first_resumed_step() {
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = tmp.path().join("wander1.toml");
-    std::fs::write(&cfg, WANDER1).unwrap();
+    let cfg = common::wander1_copy(tmp.path());
     let dir = tmp.path().join("run");
     run(&dir, 100, Some(&cfg));
     std::fs::write(&cfg, WANDER1.replace("alpha = 0.02", "alpha = 0.5")).unwrap();
@@ -105,8 +107,7 @@ fn an_alpha_edited_while_stopped_applies_as_config_v2_from_the_first_resumed_ste
 #[test]
 fn an_edit_that_changes_the_layout_or_does_not_load_is_refused_and_nothing_is_lost() {
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = tmp.path().join("wander1.toml");
-    std::fs::write(&cfg, WANDER1).unwrap();
+    let cfg = common::wander1_copy(tmp.path());
     let dir = tmp.path().join("run");
     run(&dir, 100, Some(&cfg));
     let before = snapshot(&dir, false);
@@ -115,25 +116,28 @@ fn an_edit_that_changes_the_layout_or_does_not_load_is_refused_and_nothing_is_lo
         WANDER1.replace("name = \"forward\"", "name = \"ahead\""),
     )
     .unwrap();
-    let (code, err) = resume(&dir, 200);
-    assert_eq!(code, Some(2), "{err}");
-    assert!(
-        err.contains("was edited while the run was stopped, and the edit changes the task's actions (actions differ:"),
-        "{err}"
+    refused_resume(
+        &dir,
+        200,
+        &[
+            "was edited while the run was stopped, and the edit changes the task's actions (actions differ:",
+            "forward (80, 80)] vs 4 [",
+            "ahead (80, 80)",
+            "put back the run's config v1",
+        ],
     );
-    assert!(err.contains("forward (80, 80)] vs 4 ["), "{err}");
-    assert!(err.contains("ahead (80, 80)"), "{err}");
-    assert!(err.contains("put back the run's config v1"), "{err}");
     assert_eq!(snapshot(&dir, false), before, "nothing written");
 
     std::fs::write(&cfg, WANDER1.replace("alpha = 0.02", "alpha = 1.5")).unwrap();
-    let (code, err) = resume(&dir, 200);
-    assert_eq!(code, Some(2), "{err}");
-    assert!(
-        err.contains("was edited while the run was stopped and does not load"),
-        "{err}"
+    refused_resume(
+        &dir,
+        200,
+        &[
+            "was edited while the run was stopped and does not load",
+            // file:line:column
+            "wander1.toml:",
+        ],
     );
-    assert!(err.contains("wander1.toml:"), "file:line:column: {err}");
     assert_eq!(snapshot(&dir, false), before, "nothing written");
 
     // Put back, the run continues from where it was.
@@ -147,18 +151,13 @@ fn an_edit_that_changes_the_layout_or_does_not_load_is_refused_and_nothing_is_lo
 /// Doctor `dir`'s checkpoint with `edit`, resume, and expect a refusal containing `want`
 /// with the directory untouched (its lock file included).
 fn refused(dir: &Path, edit: impl FnOnce(&mut serde_json::Value), want: &str) {
-    let path = dir.join("checkpoint.json");
-    let mut cp = json(&path);
-    edit(&mut cp);
-    std::fs::write(&path, serde_json::to_vec(&cp).unwrap()).unwrap();
+    common::edit_json(&dir.join("checkpoint.json"), edit);
     let before = snapshot(dir, true);
-    let (code, err) = resume(dir, 100);
-    assert_eq!(code, Some(2), "{err}");
-    assert!(
-        err.contains("checkpoint.json: not a valid checkpoint: "),
-        "{err}"
+    let err = refused_resume(
+        dir,
+        100,
+        &["checkpoint.json: not a valid checkpoint: ", want],
     );
-    assert!(err.contains(want), "{want:?} in {err}");
     assert!(!err.contains("panicked"), "{err}");
     assert_eq!(snapshot(dir, true), before, "the directory is untouched");
 }
@@ -215,18 +214,16 @@ fn a_resume_with_steps_not_past_the_stopped_step_is_refused_and_nothing_is_writt
     let dir = tmp.path().join("run");
     run(&dir, 40, None);
     // As if stopped with q at step 40 of 100.
-    let path = dir.join("checkpoint.json");
-    let mut cp = json(&path);
-    cp["total_steps"] = 100.into();
-    cp["finished"] = false.into();
-    std::fs::write(&path, serde_json::to_vec(&cp).unwrap()).unwrap();
+    common::edit_json(&dir.join("checkpoint.json"), |cp| {
+        cp["total_steps"] = 100.into();
+        cp["finished"] = false.into();
+    });
     let before = snapshot(&dir, false);
     for steps in [10, 40] {
-        let (code, err) = resume(&dir, steps);
-        assert_eq!(code, Some(2), "{err}");
-        assert!(
-            err.contains(&format!("stopped at step 40 of 100; --steps {steps} is not past it: pass --steps N (more than 40)")),
-            "{err}"
+        refused_resume(
+            &dir,
+            steps,
+            &[&format!("stopped at step 40 of 100; --steps {steps} is not past it: pass --steps N (more than 40)")],
         );
         assert_eq!(snapshot(&dir, false), before, "nothing written");
     }

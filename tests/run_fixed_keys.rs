@@ -5,9 +5,7 @@
 
 use std::path::Path;
 
-use crate::common::{self, nxt};
-
-const WANDER1: &str = include_str!("../configs/wander1.toml");
+use crate::common::{self, nxt, WANDER1};
 
 fn run(dir: &Path, cfg: &Path) {
     common::fast_run("wander1", 30, dir)
@@ -20,8 +18,7 @@ fn run(dir: &Path, cfg: &Path) {
 #[test]
 fn a_world_edited_while_stopped_is_refused_on_resume() {
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = tmp.path().join("wander1.toml");
-    std::fs::write(&cfg, WANDER1).unwrap();
+    let cfg = common::wander1_copy(tmp.path());
     let dir = tmp.path().join("run");
     run(&dir, &cfg);
     let before = std::fs::read(dir.join("checkpoint.json")).unwrap();
@@ -30,17 +27,9 @@ fn a_world_edited_while_stopped_is_refused_on_resume() {
         WANDER1.replace("world = \"scenario-a\"", "world = \"open\""),
     )
     .unwrap();
-    let out = nxt()
-        .arg("--resume")
-        .arg(&dir)
-        .args(["--speed", "max", "--quiet", "--no-keys", "--steps", "60"])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("the edit changes world scenario-a → open: a run keeps the name, world and steps it started with"),
-        "{err}"
+    common::assert_refused(
+        &mut common::fast_resume(&dir, 60),
+        &["the edit changes world scenario-a → open: a run keeps the name, world and steps it started with"],
     );
     assert_eq!(std::fs::read(dir.join("checkpoint.json")).unwrap(), before);
     assert!(!dir.join("config.v2.toml").exists());
@@ -49,8 +38,7 @@ fn a_world_edited_while_stopped_is_refused_on_resume() {
 #[test]
 fn exploit_runs_in_the_world_the_run_learned_in() {
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = tmp.path().join("wander1.toml");
-    std::fs::write(&cfg, WANDER1).unwrap();
+    let cfg = common::wander1_copy(tmp.path());
     let dir = tmp.path().join("run");
     run(&dir, &cfg);
     // A newer version naming another world, as an older nxt-learn logged a live edit.

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 use std::process::{Child, Command as Proc, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use crate::common::{self, json, nxt};
 
@@ -22,13 +22,8 @@ fn spawn_realtime(dir: &Path, steps: u32) -> Child {
         .unwrap()
 }
 
-fn wait_for(what: &str, mut ok: impl FnMut() -> bool) {
-    let until = Instant::now() + Duration::from_secs(30);
-    while !ok() {
-        assert!(Instant::now() < until, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
+/// Long enough for a loaded 2-core machine; only reached when something is wrong.
+const TIMEOUT: Duration = Duration::from_secs(30);
 
 fn csv_rows(dir: &Path) -> usize {
     std::fs::read_to_string(dir.join("steps.csv"))
@@ -41,7 +36,7 @@ fn a_second_run_on_a_directory_in_use_is_refused_with_the_holders_pid() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
     let mut first = spawn_realtime(&dir, 400);
-    wait_for("the first run's steps", || csv_rows(&dir) >= 1);
+    common::wait_for("the first run's steps", TIMEOUT, || csv_rows(&dir) >= 1);
     let out = nxt()
         .args(["--resume"])
         .arg(&dir)
@@ -73,7 +68,7 @@ fn a_run_killed_before_its_tenth_step_resumes_and_loses_at_most_the_step_in_prog
     let dir = tmp.path().join("run");
     let mut run = spawn_realtime(&dir, 400);
     // The old loop wrote its first checkpoint at step 10: a kill before it was a dead end.
-    wait_for("three steps", || csv_rows(&dir) >= 3);
+    common::wait_for("three steps", TIMEOUT, || csv_rows(&dir) >= 3);
     run.kill().unwrap();
     run.wait().unwrap();
     let cp = json(&dir.join("checkpoint.json"));

@@ -321,6 +321,35 @@ pub fn sweep_merge<S: AsRef<std::ffi::OsStr>>(
     c
 }
 
+/// The shipped wander1 task (configs/wander1.toml), as text for a test to edit.
+pub const WANDER1: &str = include_str!("../../configs/wander1.toml");
+
+/// The shipped task or config file `name` (`"wander2.toml"`) under configs/.
+pub fn shipped_config(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("configs")
+        .join(name)
+}
+
+/// A copy of the shipped wander1 task at `dir`/wander1.toml, for a test to edit while a run
+/// uses it (or while it is stopped).
+pub fn wander1_copy(dir: &Path) -> PathBuf {
+    let path = dir.join("wander1.toml");
+    std::fs::write(&path, WANDER1)
+        .unwrap_or_else(|e| panic!("cannot write {}: {e}", path.display()));
+    path
+}
+
+/// Poll `ok` every 20 ms until it holds; fail, naming `what`, after `timeout` (generous: only
+/// reached when something is wrong).
+pub fn wait_for(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
+    let deadline = Instant::now() + timeout;
+    while !ok() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// The file `rel` under tests/fixtures (recordings, damaged traces, their q.json).
 pub fn fixture(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -333,6 +362,22 @@ pub fn json(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path)
         .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{} is not JSON: {e}", path.display()))
+}
+
+/// Change the JSON file at `path` in place (a doctored checkpoint or q.json).
+pub fn edit_json(path: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+    let mut v = json(path);
+    edit(&mut v);
+    let bytes = serde_json::to_vec(&v).unwrap_or_else(|e| panic!("cannot serialise: {e}"));
+    std::fs::write(path, bytes).unwrap_or_else(|e| panic!("cannot write {}: {e}", path.display()));
+}
+
+/// Send `sig` to the process `child` (a hang-up, a Ctrl-C's SIGINT …).
+#[cfg(unix)]
+pub fn signal(child: &Child, sig: nix::sys::signal::Signal) {
+    let pid = i32::try_from(child.id()).unwrap_or_else(|e| panic!("pid out of range: {e}"));
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), sig)
+        .unwrap_or_else(|e| panic!("cannot send {sig} to {pid}: {e}"));
 }
 
 /// The header record (the first line) of the trace at `path`, as JSON.
