@@ -22,11 +22,7 @@ fn collect_saves_its_counts_on_a_hang_up() {
         .unwrap();
     // Real time, 250 ms a step: a few steps are counted by then.
     std::thread::sleep(Duration::from_secs(3));
-    nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(child.id() as i32),
-        nix::sys::signal::Signal::SIGHUP,
-    )
-    .unwrap();
+    common::signal(&child, nix::sys::signal::Signal::SIGHUP);
     let done = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&done.stderr);
     assert_eq!(done.status.signal(), None, "killed by the signal: {err}");

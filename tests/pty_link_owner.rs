@@ -13,16 +13,11 @@ use crate::common::{self, PtyBrick};
 fn a_second_server_does_not_take_over_a_live_servers_link() {
     let first = PtyBrick::start(&[]);
     let target = std::fs::read_link(&first.link).unwrap();
-    let out = common::nxt_process()
-        .args(["virtual-brick", "--pty", "--exit-after", "20", "--link"])
-        .arg(&first.link)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("which is still open (another virtual-brick serving there?)"),
-        "{err}"
+    common::assert_refused(
+        common::nxt()
+            .args(["virtual-brick", "--pty", "--exit-after", "20", "--link"])
+            .arg(&first.link),
+        &["which is still open (another virtual-brick serving there?)"],
     );
     assert_eq!(std::fs::read_link(&first.link).unwrap(), target);
 }
@@ -44,11 +39,7 @@ fn a_stale_link_is_replaced_and_a_hang_up_removes_the_link() {
         assert!(Instant::now() < deadline, "the stale link was not replaced");
         std::thread::sleep(Duration::from_millis(20));
     }
-    nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(child.id() as i32),
-        nix::sys::signal::Signal::SIGHUP,
-    )
-    .unwrap();
+    common::signal(&child, nix::sys::signal::Signal::SIGHUP);
     let status = child.wait().unwrap();
     assert!(status.success(), "{status:?}");
     assert!(link.symlink_metadata().is_err(), "the link is removed");

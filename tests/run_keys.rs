@@ -515,8 +515,7 @@ fn second_ctrl_c_ends_a_run_stuck_on_the_link() {
 
 /// Send `sig` to the run's process.
 fn send(run: &Run, sig: nix::sys::signal::Signal) {
-    let pid = nix::unistd::Pid::from_raw(i32::try_from(run.child.id()).unwrap());
-    nix::sys::signal::kill(pid, sig).unwrap();
+    common::signal(&run.child, sig);
 }
 
 /// A signal stops a real-time run as `q` does, keyboard or not: exit 0, the `stop` event after
