@@ -5,10 +5,16 @@
 
 use std::path::Path;
 
-use crate::common::exit_and_stderr;
+use crate::common::{self, exit_and_stderr, nxt};
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
+}
+
+/// `nxt-learn args` is refused (exit 2) saying `said`, and not in the system's words `not`.
+fn refused_in_words(args: &[&str], said: &str, not: &str) {
+    let err = common::assert_refused(nxt().args(args), &[said]);
+    assert!(!err.contains(not), "{err}");
 }
 
 #[test]
@@ -17,38 +23,38 @@ fn files_where_a_port_or_a_directory_belongs_are_named_as_files() {
     let file = tmp.path().join("afile");
     std::fs::write(&file, "").unwrap();
     let port = format!("bt:{}", s(&file));
-    let (code, err) = exit_and_stderr(&["--port", &port, "--quiet", "--no-keys", "--steps", "3"]);
-    assert_eq!(code, Some(2), "{err}");
-    assert!(!err.contains("typewriter"), "{err}");
-    assert!(
-        err.contains("afile is a regular file, not a serial port"),
-        "{err}"
+    refused_in_words(
+        &["--port", &port, "--quiet", "--no-keys", "--steps", "3"],
+        "afile is a regular file, not a serial port",
+        "typewriter",
     );
     let (code, err) = exit_and_stderr(&["doctor", "--port", &port]);
     assert_ne!(code, Some(0), "{err}");
-    let (code, err) = exit_and_stderr(&[
-        "--run-dir",
-        s(&file),
-        "--speed",
-        "max",
-        "--quiet",
-        "--no-keys",
-        "--steps",
-        "3",
-    ]);
-    assert_eq!(code, Some(2), "{err}");
-    assert!(!err.contains("File exists"), "{err}");
-    assert!(err.contains("afile is a file, not a directory"), "{err}");
+    refused_in_words(
+        &[
+            "--run-dir",
+            s(&file),
+            "--speed",
+            "max",
+            "--quiet",
+            "--no-keys",
+            "--steps",
+            "3",
+        ],
+        "afile is a file, not a directory",
+        "File exists",
+    );
 }
 
 #[test]
 fn a_missing_replay_file_is_said_once() {
     let tmp = tempfile::tempdir().unwrap();
     let port = format!("--port=replay:{}", s(&tmp.path().join("none.jsonl")));
-    let (code, err) = exit_and_stderr(&[&port, "--speed", "max", "--quiet", "--no-keys"]);
-    assert_eq!(code, Some(2), "{err}");
-    assert!(!err.contains("cannot replay cannot"), "{err}");
-    assert!(err.contains("none.jsonl: cannot read"), "{err}");
+    refused_in_words(
+        &[&port, "--speed", "max", "--quiet", "--no-keys"],
+        "none.jsonl: cannot read",
+        "cannot replay cannot",
+    );
 }
 
 #[test]

@@ -88,16 +88,22 @@ fn sonar_sees_the_wall_then_bumpers_press_and_wheels_slip() {
     assert!((near - 13.0).abs() < 0.6, "{near}");
 }
 
+/// From where the robot stands the sonar has no echo: no true distance, and fifty pings all
+/// read 255.
+fn assert_no_echo(w: &mut World) {
+    let port = w.robot().ports.sonar;
+    assert_eq!(w.sonar_true_cm(), None);
+    for i in 0..50 {
+        assert_eq!(w.sonar_ping(port), Some(255), "ping {i}");
+    }
+}
+
 #[test]
 fn grazed_wall_returns_no_echo() {
     let mut w = world("open", 3);
-    let port = w.robot().ports.sonar;
     // 50 cm below the top wall (y = 400), facing 30° off the wall: grazed, below 42°.
     w.set_pose(Pose::new(200.0, 350.0, 30f64.to_radians()));
-    assert_eq!(w.sonar_true_cm(), None);
-    for _ in 0..50 {
-        assert_eq!(w.sonar_ping(port), Some(255));
-    }
+    assert_no_echo(&mut w);
     // Steeper than 42° (here 60°): an echo from the ray nearest the perpendicular.
     w.set_pose(Pose::new(200.0, 350.0, 60f64.to_radians()));
     let d = w.sonar_true_cm().unwrap();
@@ -111,11 +117,9 @@ fn grazed_wall_returns_no_echo() {
 #[test]
 fn wall_beyond_range_returns_no_echo() {
     let mut w = world("open", 4);
-    let port = w.robot().ports.sonar;
     // Facing up from the start: the nearest wall is about 159 cm away, beyond 147.
     w.set_pose(Pose::new(200.0, 120.0, 90f64.to_radians()));
-    assert_eq!(w.sonar_true_cm(), None);
-    assert!((0..50).all(|_| w.sonar_ping(port) == Some(255)));
+    assert_no_echo(&mut w);
     // 100 cm away it is seen.
     w.set_pose(Pose::new(170.0, 179.0, 90f64.to_radians()));
     assert!(w.sonar_true_cm().is_some());
