@@ -12,7 +12,7 @@ use std::time::Duration;
 use nxt_learn::brick::{Brick, BrickError, BrickOptions};
 use nxt_learn::clock::{Clock, SharedClock, VirtualClock};
 use nxt_learn::link::sim::SimLink;
-use nxt_learn::link::{Link, LinkError, LinkKind, OpenOptions};
+use nxt_learn::link::{Link, LinkError, LinkKind};
 use nxt_learn::pipeline::{self, PipelineMode, ProbeStore, Target};
 use nxt_learn::sim::firmware::{Interface, SimOptions, VirtualBrick};
 use nxt_learn::sim::link_model::LinkModelKind;
@@ -27,12 +27,7 @@ fn read_output(n: u16) -> Vec<u8> {
 }
 
 fn sim_link(model: LinkModelKind, faults: &[&str]) -> (SimLink, Arc<VirtualClock>) {
-    let clock = Arc::new(VirtualClock::new());
-    let mut o = OpenOptions::new(clock.clone());
-    o.sim.link_model = model;
-    o.seed = 5;
-    o.sim.faults = faults.iter().map(|f| f.parse().unwrap()).collect();
-    (SimLink::new(SimOptions::default(), &o).unwrap(), clock)
+    common::sim_link(model, faults, 5)
 }
 
 fn brick(model: LinkModelKind, faults: &[&str], pipeline: bool) -> (Brick, SharedClock) {

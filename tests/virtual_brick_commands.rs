@@ -7,13 +7,9 @@ use std::time::Duration;
 
 use nxt_learn::sim::firmware::{Interface, SimOptions};
 
-use crate::common::TelegramRig as Rig;
+use crate::common::{i32_at, TelegramRig as Rig};
 
 const MS: Duration = Duration::from_millis(1);
-
-fn i32_at(r: &[u8], i: usize) -> i32 {
-    i32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]])
-}
 
 fn set_output(port: u8, power: i8, mode: u8, reg: u8, run: u8, limit: u32) -> Vec<u8> {
     let mut v = vec![0x80, 0x04, port, power as u8, mode, reg, 0, run];

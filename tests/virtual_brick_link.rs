@@ -13,17 +13,10 @@ use nxt_learn::sim::firmware::SimOptions;
 use nxt_learn::sim::link_model::LinkModelKind;
 use nxt_learn::sim::world::Pose;
 
-fn link(model: LinkModelKind, faults: &[&str]) -> (SimLink, Arc<VirtualClock>) {
-    let clock = Arc::new(VirtualClock::new());
-    let mut o = OpenOptions::new(clock.clone());
-    o.sim.link_model = model;
-    o.seed = 3;
-    o.sim.faults = faults.iter().map(|f| f.parse().unwrap()).collect();
-    (SimLink::new(SimOptions::default(), &o).unwrap(), clock)
-}
+use crate::common::{self, i32_at};
 
-fn i32_at(r: &[u8], i: usize) -> i32 {
-    i32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]])
+fn link(model: LinkModelKind, faults: &[&str]) -> (SimLink, Arc<VirtualClock>) {
+    common::sim_link(model, faults, 3)
 }
 
 /// Sonar distance over I²C the nxt-python way: LSWRITE, poll LSGETSTATUS, LSREAD.

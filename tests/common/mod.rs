@@ -17,6 +17,7 @@ use nxt_learn::link::{LinkSelector, OpenOptions};
 use nxt_learn::robot::RobotConfig;
 use nxt_learn::run::{RunConfig, Speed, StatusMode, Watch};
 use nxt_learn::sim::firmware::{Interface, SimOptions, VirtualBrick};
+use nxt_learn::sim::link_model::LinkModelKind;
 
 /// `nxt-learn virtual-brick --pty` serving on a symlink in a temporary directory; killed on
 /// drop.
@@ -155,6 +156,31 @@ pub fn sim_brick(
         Brick::new(Box::new(sim_link), clock.clone(), ports, opts),
         clock,
     )
+}
+
+/// A sim link to a default virtual brick on a fresh virtual clock, with link model `model`,
+/// the link's `seed` and `faults` (`"drop@3"`, `"delay@90:100000"` …).
+pub fn sim_link(
+    model: LinkModelKind,
+    faults: &[&str],
+    seed: u64,
+) -> (SimLink, std::sync::Arc<VirtualClock>) {
+    let clock = std::sync::Arc::new(VirtualClock::new());
+    let mut o = OpenOptions::new(clock.clone());
+    o.sim.link_model = model;
+    o.seed = seed;
+    o.sim.faults = faults
+        .iter()
+        .map(|f| f.parse().unwrap_or_else(|e| panic!("bad fault {f:?}: {e}")))
+        .collect();
+    let link = SimLink::new(SimOptions::default(), &o)
+        .unwrap_or_else(|e| panic!("cannot open the sim link: {e}"));
+    (link, clock)
+}
+
+/// The little-endian i32 at `i` of a reply (a tacho count, an I/O map field).
+pub fn i32_at(r: &[u8], i: usize) -> i32 {
+    i32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]])
 }
 
 /// A virtual brick driven through telegram bytes alone, with a host-side cursor in brick time
