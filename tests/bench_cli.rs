@@ -64,6 +64,13 @@ fn check_table(which: &str, t: &Value, measured: &[&str]) {
     }
 }
 
+/// `bench which` prints one table, of the shape [`check_table`] checks.
+fn one_table(which: &str, measured: &[&str]) {
+    let t = bench(which);
+    assert_eq!(t.len(), 1, "bench {which}: {t:?}");
+    check_table(which, &t[0], measured);
+}
+
 #[test]
 fn bench_observe_quick_prints_the_observation_and_gap_tables() {
     let t = bench("observe");
@@ -74,23 +81,17 @@ fn bench_observe_quick_prints_the_observation_and_gap_tables() {
 
 #[test]
 fn bench_sweep_quick_prints_its_throughput() {
-    let t = bench("sweep");
-    assert_eq!(t.len(), 1);
-    check_table("sweep", &t[0], &["cells", "steps", "steps/s"]);
+    one_table("sweep", &["cells", "steps", "steps/s"]);
 }
 
 #[test]
 fn bench_replay_quick_prints_its_throughput() {
-    let t = bench("replay");
-    assert_eq!(t.len(), 1);
-    check_table("replay", &t[0], &["seconds", "steps/s"]);
+    one_table("replay", &["seconds", "steps/s"]);
 }
 
 #[test]
 fn bench_realtime_quick_prints_the_loop_timing() {
-    let t = bench("realtime");
-    assert_eq!(t.len(), 1);
-    check_table("realtime", &t[0], &["steps", "period p50 ms", "overruns"]);
+    one_table("realtime", &["steps", "period p50 ms", "overruns"]);
 }
 
 /// `bench learning`: one row per (task, world, link, agent), success within its runs and
