@@ -28,6 +28,33 @@ fn sim_run(task: &str, steps: u32, dir: &Path, extra: &[&str]) -> (Option<i32>, 
     common::code_and_stderr(common::fast_run(task, steps.into(), dir).args(extra))
 }
 
+/// A [`sim_run`] that a health check stops (exit 2) saying each of `wants`; its summary.json,
+/// whose exit reason is `reason` and whose health stop reason starts `stop_reason`.
+fn stopped_run(
+    task: &str,
+    steps: u32,
+    dir: &Path,
+    extra: &[&str],
+    wants: &[&str],
+    (reason, stop_reason): (&str, &str),
+) -> serde_json::Value {
+    common::assert_exit(
+        common::fast_run(task, steps.into(), dir).args(extra),
+        2,
+        wants,
+    );
+    let s = json(&dir.join("summary.json"));
+    assert_eq!(s["exit"]["reason"], reason, "{s}");
+    assert!(
+        s["health"]["stop_reason"]
+            .as_str()
+            .unwrap()
+            .starts_with(stop_reason),
+        "{s}"
+    );
+    s
+}
+
 fn resume(dir: &Path, steps: u64, extra: &[&str]) -> (Option<i32>, String) {
     common::code_and_stderr(common::fast_resume(dir, steps).args(extra))
 }
@@ -39,22 +66,19 @@ fn a_battery_under_the_floor_stops_the_run_motors_off_saved_and_resumable() {
     // The virtual brick's fresh 8391 mV reads about 8270 under wander1's power 80 and, with
     // the battery-drain fault, drains about 0.08 mV a step: a floor of 8200 mV is met in the
     // first thousands of steps.
-    let (code, err) = sim_run(
+    let s = stopped_run(
         "wander1",
         6000,
         &dir,
         &["--battery-floor-mv", "8200", "--fault", "battery-drain"],
+        &[
+            "error: battery low at step",
+            "under the floor of 8200 mV",
+            "the motors are off",
+            "charge or swap the batteries (or pass --battery-floor-mv 0 to run on regardless), then continue with: nxt-learn --resume",
+        ],
+        ("battery-low", "battery low: "),
     );
-    assert_eq!(code, Some(2), "{err}");
-    assert!(err.contains("error: battery low at step"), "{err}");
-    assert!(err.contains("under the floor of 8200 mV"), "{err}");
-    assert!(err.contains("the motors are off"), "{err}");
-    assert!(
-        err.contains("charge or swap the batteries (or pass --battery-floor-mv 0 to run on regardless), then continue with: nxt-learn --resume"),
-        "{err}"
-    );
-    let s = json(&dir.join("summary.json"));
-    assert_eq!(s["exit"]["reason"], "battery-low", "{s}");
     let steps = s["steps"].as_u64().unwrap();
     assert!(steps > 240 && steps < 6000, "stopped at step {steps}");
     let h = &s["health"];
@@ -62,10 +86,6 @@ fn a_battery_under_the_floor_stops_the_run_motors_off_saved_and_resumable() {
     assert!(h["battery_mv_first"].as_u64().unwrap() > 8200, "{h}");
     assert_eq!(h["battery_mv_min"], h["battery_mv_last"], "{h}");
     assert!(h["battery_reads"].as_u64().unwrap() >= 3, "{h}");
-    assert!(h["stop_reason"]
-        .as_str()
-        .unwrap()
-        .starts_with("battery low: "));
     // Saved where it stopped: the checkpoint, steps.csv and the trace agree.
     let cp = json(&dir.join("checkpoint.json"));
     assert_eq!(cp["step"].as_u64(), Some(steps));
@@ -88,21 +108,19 @@ fn wheels_that_do_not_turn_under_power_stop_the_run_as_stuck() {
     let dir = tmp.path().join("run");
     // From 30 s (step 120) on the wheels are held; wander2 also has a "stop" action, whose
     // steps do not count.
-    let (code, err) = sim_run("wander2", 2000, &dir, &["--fault", "stall@30000"]);
-    assert_eq!(code, Some(2), "{err}");
-    assert!(err.contains("error: robot stuck at step"), "{err}");
-    assert!(err.contains("did not turn in 20 powered steps"), "{err}");
-    assert!(
-        err.contains("free the robot (wheels, gears, motor cables), then continue with"),
-        "{err}"
+    let s = stopped_run(
+        "wander2",
+        2000,
+        &dir,
+        &["--fault", "stall@30000"],
+        &[
+            "error: robot stuck at step",
+            "did not turn in 20 powered steps",
+            "free the robot (wheels, gears, motor cables), then continue with",
+        ],
+        ("stuck", "robot stuck: "),
     );
-    let s = json(&dir.join("summary.json"));
-    assert_eq!(s["exit"]["reason"], "stuck", "{s}");
     assert_eq!(s["health"]["stuck_events"], 1);
-    assert!(s["health"]["stop_reason"]
-        .as_str()
-        .unwrap()
-        .starts_with("robot stuck: "));
     let steps = s["steps"].as_u64().unwrap();
     assert!((140..200).contains(&steps), "stopped at step {steps}");
     let r = rows(&dir);
@@ -187,11 +205,7 @@ fn the_health_flags_have_ranges() {
         ("--battery-floor-mv", "9001", "9001 is not in 0..=9000"),
         ("--stuck-steps", "100001", "100001 is not in 0..=100000"),
     ] {
-        nxt()
-            .args(["--task", "wander1", flag, value])
-            .assert()
-            .code(2)
-            .stderr(predicates::str::contains(want));
+        common::assert_refused(nxt().args(["--task", "wander1", flag, value]), &[want]);
     }
 }
 
