@@ -188,20 +188,13 @@ fn controls_need_the_token_and_the_same_origin() {
     let (code, _) = http(&host, "POST", "/api/control/toggle-pause?token=0123", &[]);
     assert_eq!(code, 403, "wrong token");
     let with_token = format!("/api/control/toggle-pause?token={token}");
-    let (code, body) = http(
-        &host,
-        "POST",
-        &with_token,
-        &[("Origin", "http://evil.example")],
-    );
-    assert_eq!(code, 403, "foreign origin: {body}");
-    let (code, _) = http(
-        &host,
-        "POST",
-        &with_token,
-        &[("Sec-Fetch-Site", "cross-site")],
-    );
-    assert_eq!(code, 403, "cross-site fetch");
+    for (header, case) in [
+        (("Origin", "http://evil.example"), "foreign origin"),
+        (("Sec-Fetch-Site", "cross-site"), "cross-site fetch"),
+    ] {
+        let (code, body) = http(&host, "POST", &with_token, &[header]);
+        assert_eq!(code, 403, "{case}: {body}");
+    }
     let (code, _) = http(&host, "GET", "/events", &[]);
     assert_eq!(code, 403, "event stream without the token");
     let (code, _) = http(&host, "GET", "/api/frame", &[]);
