@@ -149,16 +149,31 @@ fn a_missing_path_says_how_to_pair() {
     }
 }
 
+/// A brick on the wall clock over a Bluetooth link to the pty brick `vb` (2 s timeout), the
+/// link and the brick pipelining when `pipeline`. Not set up.
+fn brick_over(vb: &PtyBrick, pipeline: bool) -> Brick {
+    let clock = WallClock::shared();
+    let mut o = OpenOptions::new(clock.clone());
+    o.timeout = Duration::from_secs(2);
+    let bopts = if pipeline {
+        o.pipeline = Some(true);
+        BrickOptions {
+            pipeline: true,
+            ..BrickOptions::default()
+        }
+    } else {
+        BrickOptions::default()
+    };
+    let link = BluetoothLink::open(&vb.link, &o).unwrap();
+    let ports = RobotConfig::load("robot").unwrap().ports;
+    Brick::new(Box::new(link), clock, ports, bopts)
+}
+
 /// `nxt-learn virtual-brick --pty` in the background; killed on drop.
 #[test]
 fn typed_operations_work_over_the_virtual_brick_pty() {
     let vb = PtyBrick::start(&["--latency", "bluetooth", "--seed", "3"]);
-    let clock = WallClock::shared();
-    let mut o = OpenOptions::new(clock.clone());
-    o.timeout = Duration::from_secs(2);
-    let link = BluetoothLink::open(&vb.link, &o).unwrap();
-    let ports = RobotConfig::load("robot").unwrap().ports;
-    let mut brick = Brick::new(Box::new(link), clock, ports, BrickOptions::default());
+    let mut brick = brick_over(&vb, false);
     let info = brick.setup().unwrap();
     assert_eq!(info.firmware.protocol, (1, 124));
     assert!(info.battery_mv > 6000, "{info:?}");
@@ -213,17 +228,7 @@ fn pipelining_is_off_unless_asked_for() {
 #[test]
 fn a_pipelined_observation_over_the_pty_is_one_round_trip() {
     let vb = PtyBrick::start(&["--latency", "bluetooth", "--seed", "5"]);
-    let clock = WallClock::shared();
-    let mut o = OpenOptions::new(clock.clone());
-    o.timeout = Duration::from_secs(2);
-    o.pipeline = Some(true);
-    let link = BluetoothLink::open(&vb.link, &o).unwrap();
-    let ports = RobotConfig::load("robot").unwrap().ports;
-    let opts = BrickOptions {
-        pipeline: true,
-        ..BrickOptions::default()
-    };
-    let mut brick = Brick::new(Box::new(link), clock, ports, opts);
+    let mut brick = brick_over(&vb, true);
     brick.setup().unwrap();
     let obs = brick.observe().unwrap();
     assert_eq!(obs.round_trips, 1, "{obs:?}");

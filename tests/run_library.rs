@@ -128,16 +128,22 @@ fn config_edits_apply_at_a_step_boundary_and_bad_ones_are_rejected() {
         .all(|(st, v)| *v == if *st >= 50 { 2 } else { 1 }));
 }
 
+/// The sim link of `cfg`'s run dies `at_ms` of run time after it opens (and so does every
+/// link opened again, when `every`); the run may reconnect `tries` times.
+fn lose_link(cfg: &mut run::RunConfig, at_ms: u64, every: bool, tries: u32) {
+    cfg.sim.faults = vec![Fault::DisconnectAt {
+        at: Duration::from_millis(at_ms),
+        every,
+    }];
+    cfg.reconnect.tries = tries;
+}
+
 #[test]
 fn lost_link_stops_motors_saves_and_resumes() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
     let mut cfg = fast_config("wander1", &dir, 300, 4);
-    cfg.sim.faults = vec![Fault::DisconnectAt {
-        at: Duration::from_millis(30_000),
-        every: false,
-    }];
-    cfg.reconnect.tries = 0;
+    lose_link(&mut cfg, 30_000, false, 0);
     cfg.checkpoint_every = 10;
     let motors_idle = std::sync::Arc::new(std::sync::Mutex::new(None));
     let seen = motors_idle.clone();
@@ -207,11 +213,7 @@ fn lost_link_is_reopened_and_the_run_goes_on() {
     let mut cfg = fast_config("wander1", &dir, 200, 8);
     // Every link opened dies 20 s (80 steps) later (`disconnect@20000/every`): two
     // reconnections in 50 s.
-    cfg.sim.faults = vec![Fault::DisconnectAt {
-        at: Duration::from_millis(20_000),
-        every: true,
-    }];
-    cfg.reconnect.tries = 2;
+    lose_link(&mut cfg, 20_000, true, 2);
     cfg.reconnect.backoff = Duration::from_millis(200);
     let s = run::learn(cfg, Hooks::default()).unwrap();
     assert_eq!(s.exit, ExitReason::Completed);
