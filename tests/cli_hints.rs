@@ -44,8 +44,7 @@ fn a_replay_that_parts_after_a_recorded_pause_names_the_pause() {
 
 #[test]
 fn resuming_a_bluetooth_run_at_max_speed_says_how_to_go_on() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     fast_run("wander1", 20, &dir).assert().success();
     common::edit_json(&dir.join("checkpoint.json"), |cp| {
         cp["port"] = "bt:/dev/rfcomm0".into();
@@ -78,8 +77,7 @@ fn resuming_a_bluetooth_run_at_max_speed_says_how_to_go_on() {
 
 #[test]
 fn exploit_of_a_run_without_q_json_yet_says_why() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     fast_run("wander1", 20, &dir).assert().success();
     // As a run still going, or killed, leaves it: a checkpoint, no q.json.
     std::fs::remove_file(dir.join("q.json")).unwrap();

@@ -176,8 +176,7 @@ fn wait_exit(child: &mut Killed, timeout: Duration) -> std::process::ExitStatus 
 
 #[test]
 fn controls_need_the_token_and_the_same_origin() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let (mut run, host, token) = start_run(&dir, 400, &[]);
     wait_until("the first steps", Duration::from_secs(30), || {
         trace_steps(&dir) >= 2
@@ -374,8 +373,7 @@ fn the_page_follows_the_run_and_its_buttons_pause_and_resume_it() {
     let Some(exe) = chromium() else {
         return;
     };
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let (mut run, host, token) = start_run(&dir, 200, &[]);
     let mut b = Browser::open(&exe, &format!("http://{host}/?token={token}"));
 

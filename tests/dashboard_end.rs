@@ -9,6 +9,8 @@ use std::time::{Duration, Instant};
 use nxt_learn::dashboard::{Dashboard, Options, TableSource};
 use serde_json::Value;
 
+use crate::common;
+
 fn fixture_trace() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/wander1/trace.jsonl")
 }
@@ -26,8 +28,7 @@ fn start(dir: &Path) -> Dashboard {
 
 #[test]
 fn the_last_frame_shows_the_stop_and_the_end() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let d = start(&dir);
     // The run directory does not exist yet: the page says what it waits for.
     let deadline = Instant::now() + Duration::from_secs(30);

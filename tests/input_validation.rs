@@ -91,8 +91,7 @@ fn no_color_turns_off_ansi_in_log_lines() {
 /// Issue 18 item 10: `exploit` checks q.json against the run's config before driving anything.
 #[test]
 fn exploit_refuses_a_q_json_that_does_not_fit_the_config() {
-    let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
+    let (tmp, run) = common::run_dir();
     common::fast_run("wander1", 20, &run).assert().success();
     let good = std::fs::read_to_string(run.join("q.json")).unwrap();
     let q: serde_json::Value = serde_json::from_str(&good).unwrap();

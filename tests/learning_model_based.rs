@@ -53,8 +53,7 @@ fn wander2_with(lines: &str) -> String {
 
 #[test]
 fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
-    let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
+    let (tmp, run) = common::run_dir();
     nxt()
         .args(["--task", "wander2", "--agent", "model-based", "--seed", "7"])
         .args(["--steps", "80"])
@@ -110,8 +109,7 @@ fn a_model_based_run_resumes_replays_and_relearns_to_the_same_table() {
 
 #[test]
 fn the_bonus_is_tuned_live_and_a_bad_edit_names_its_line() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (tmp, dir) = common::run_dir();
     let cfg_path = tmp.path().join("wander2.toml");
     let original = wander2_with("agent = \"model-based\"\n");
     std::fs::write(&cfg_path, &original).unwrap();

@@ -19,8 +19,7 @@ fn texts(svg: &str) -> Vec<(f64, String)> {
 
 #[test]
 fn report_ticks_names_and_legend_read_right() {
-    let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
+    let (tmp, run) = common::run_dir();
     fast_run("wander1", 2000, &run).assert().success();
     let out = tmp.path().join("plots");
     nxt()
@@ -71,8 +70,7 @@ fn sweep_heatmaps_have_a_colour_scale() {
 
 #[test]
 fn a_table_beyond_any_task_is_refused_not_drawn() {
-    let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
+    let (tmp, run) = common::run_dir();
     fast_run("wander1", 20, &run).assert().success();
     // A damaged q.json: 100 000 states of visits would size a drawing 2.8 million px high.
     common::edit_json(&run.join("q.json"), |q| {

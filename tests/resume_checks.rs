@@ -210,8 +210,7 @@ fn a_checkpoint_whose_parts_do_not_fit_together_is_refused_naming_the_field() {
 
 #[test]
 fn a_resume_with_steps_not_past_the_stopped_step_is_refused_and_nothing_is_written() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     run(&dir, 40, None);
     // As if stopped with q at step 40 of 100.
     common::edit_json(&dir.join("checkpoint.json"), |cp| {

@@ -31,8 +31,7 @@ fn svg(run: &Path, name: &str) -> String {
 
 #[test]
 fn learn_report_exploit_round() {
-    let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
+    let (tmp, run) = common::run_dir();
     let out = nxt()
         .args([
             "--task", "wander1", "--port", "sim", "--speed", "max", "--steps", "120",
@@ -190,8 +189,7 @@ fn bad_task_and_port_are_clear_errors() {
 
 #[test]
 fn disconnect_without_reconnect_exits_2_and_resume_completes() {
-    let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
+    let (_tmp, run) = common::run_dir();
     let mut first = nxt();
     first
         .args([
@@ -217,8 +215,7 @@ fn disconnect_without_reconnect_exits_2_and_resume_completes() {
 
 #[test]
 fn killed_run_resumes_from_a_recent_checkpoint() {
-    let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
+    let (_tmp, run) = common::run_dir();
     let mut child = common::nxt_process()
         .args([
             "--task", "wander3", "--speed", "max", "--steps", "1000000", "--quiet",

@@ -61,8 +61,7 @@ fn resume(dir: &Path, steps: u64, extra: &[&str]) -> (Option<i32>, String) {
 
 #[test]
 fn a_battery_under_the_floor_stops_the_run_motors_off_saved_and_resumable() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     // The virtual brick's fresh 8391 mV reads about 8270 under wander1's power 80 and, with
     // the battery-drain fault, drains about 0.08 mV a step: a floor of 8200 mV is met in the
     // first thousands of steps.
@@ -104,8 +103,7 @@ fn a_battery_under_the_floor_stops_the_run_motors_off_saved_and_resumable() {
 
 #[test]
 fn wheels_that_do_not_turn_under_power_stop_the_run_as_stuck() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     // From 30 s (step 120) on the wheels are held; wander2 also has a "stop" action, whose
     // steps do not count.
     let s = stopped_run(
@@ -152,8 +150,7 @@ fn wheels_that_do_not_turn_under_power_stop_the_run_as_stuck() {
 
 #[test]
 fn a_normal_run_reports_its_health_and_its_stop_steps_are_not_stuck() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let (code, err) = sim_run("wander2", 2000, &dir, &["--seed", "1"]);
     assert_eq!(code, Some(0), "{err}");
     let s = json(&dir.join("summary.json"));

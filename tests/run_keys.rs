@@ -114,8 +114,7 @@ impl Run {
     /// `nxt-learn` learning wander1 in real time on the sim, stdin on a fresh pty (and stderr
     /// too when `stderr_on_pty`), with `extra` arguments.
     fn start(stderr_on_pty: bool, extra: &[String]) -> Run {
-        let tmp = tempfile::tempdir().unwrap();
-        let dir = tmp.path().join("run");
+        let (tmp, dir) = common::run_dir();
         let stderr = tmp.path().join("stderr.txt");
         let pty = nix::pty::openpty(None, None).unwrap();
         // The terminal starts in cooked mode, so "canonical again after the run" means restored.

@@ -56,8 +56,7 @@ fn same_seed_gives_byte_identical_q_json() {
 
 #[test]
 fn config_edits_apply_at_a_step_boundary_and_bad_ones_are_rejected() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (tmp, dir) = common::run_dir();
     let cfg_path = tmp.path().join("wander1.toml");
     let original = std::fs::read_to_string(shipped_config("wander1")).unwrap();
     std::fs::write(&cfg_path, &original).unwrap();
@@ -140,8 +139,7 @@ fn lose_link(cfg: &mut run::RunConfig, at_ms: u64, every: bool, tries: u32) {
 
 #[test]
 fn lost_link_stops_motors_saves_and_resumes() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (tmp, dir) = common::run_dir();
     let mut cfg = fast_config("wander1", &dir, 300, 4);
     lose_link(&mut cfg, 30_000, false, 0);
     cfg.checkpoint_every = 10;
@@ -208,8 +206,7 @@ fn lost_link_stops_motors_saves_and_resumes() {
 
 #[test]
 fn lost_link_is_reopened_and_the_run_goes_on() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let mut cfg = fast_config("wander1", &dir, 200, 8);
     // Every link opened dies 20 s (80 steps) later (`disconnect@20000/every`): two
     // reconnections in 50 s.
@@ -252,8 +249,7 @@ fn replaying_a_run_reproduces_its_q_json() {
 
 #[test]
 fn steps_keep_their_deadlines_and_a_slow_reply_is_one_overrun() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let mut cfg = fast_config("wander1", &dir, 120, 3);
     cfg.sim.link_model = nxt_learn::sim::link_model::LinkModelKind::Bluetooth;
     // One reply 400 ms late, well inside the 1 s timeout, around step 50.
@@ -285,8 +281,7 @@ fn steps_keep_their_deadlines_and_a_slow_reply_is_one_overrun() {
 fn a_dropped_reply_fires_once_across_reconnections() {
     // Regression: exchange-numbered faults were counted per link opening, so every reopened
     // link dropped its own exchange 30 again and the run timed out at nearly every step.
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let mut cfg = fast_config("wander2", &dir, 150, 2);
     cfg.sim.faults = vec![Fault::DropReply { exchange: 30 }];
     let s = run::learn(cfg, Hooks::default()).unwrap();
@@ -334,8 +329,7 @@ fn sonar_agreement(trace: &Path, world: &str, tol_cm: f64) -> (f64, usize) {
 fn the_sonar_reading_is_where_the_step_left_the_robot() {
     // Regression: the sonar's I²C read was begun with the drive command, and the transfer
     // latches the distance, so s′ paired this step's bumpers with last step's distance.
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let s = run::learn(fast_config("wander2", &dir, 400, 3), Hooks::default()).unwrap();
     assert_eq!(s.exit, ExitReason::Completed);
     let (share, n) = sonar_agreement(&dir.join("trace.jsonl"), "scenario-b", 4.0);

@@ -33,8 +33,7 @@ fn csv_rows(dir: &Path) -> usize {
 
 #[test]
 fn a_second_run_on_a_directory_in_use_is_refused_with_the_holders_pid() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let mut first = spawn_realtime(&dir, 400);
     common::wait_for("the first run's steps", TIMEOUT, || csv_rows(&dir) >= 1);
     let out = nxt()
@@ -64,8 +63,7 @@ fn a_second_run_on_a_directory_in_use_is_refused_with_the_holders_pid() {
 
 #[test]
 fn a_run_killed_before_its_tenth_step_resumes_and_loses_at_most_the_step_in_progress() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let mut run = spawn_realtime(&dir, 400);
     // The old loop wrote its first checkpoint at step 10: a kill before it was a dead end.
     common::wait_for("three steps", TIMEOUT, || csv_rows(&dir) >= 3);
@@ -89,8 +87,7 @@ fn a_run_killed_before_its_tenth_step_resumes_and_loses_at_most_the_step_in_prog
 
 #[test]
 fn a_run_that_never_reaches_the_brick_leaves_no_directory() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     nxt()
         .args([
             "--task",

@@ -59,8 +59,7 @@ fn a_missing_replay_file_is_said_once() {
 
 #[test]
 fn the_stop_detail_says_how_the_run_ended_in_words() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let (code, err) = exit_and_stderr(&[
         "--speed",
         "max",

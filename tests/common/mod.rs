@@ -300,6 +300,14 @@ pub fn assert_refused(cmd: &mut assert_cmd::Command, wants: &[&str]) -> String {
     assert_exit(cmd, 2, wants)
 }
 
+/// A fresh temporary directory and the path of a run directory `run` in it (not created: the
+/// run makes it). Keep the directory alive as long as the run directory is used.
+pub fn run_dir() -> (tempfile::TempDir, PathBuf) {
+    let tmp = tempfile::tempdir().unwrap_or_else(|e| panic!("no temporary directory: {e}"));
+    let dir = tmp.path().join("run");
+    (tmp, dir)
+}
+
 /// `nxt-learn --task TASK --steps STEPS --run-dir DIR` as fast as it goes, silent and without
 /// keys (`--speed max --quiet --no-keys`), on the default port, the in-process sim; a test
 /// adds its own options before running it.
