@@ -237,20 +237,17 @@ fn doctor_fails_when_an_observation_is_longer_than_the_step() {
     assert!(out.contains("longer than the 10 ms step"), "{out}");
 }
 
+/// A quiet wander1 run (seed 1) on the in-process sim into `dir`: whether it exited 0, and
+/// its stderr.
 fn learn(dir: &Path, extra: &[&str]) -> (bool, String) {
-    let out = common::nxt_process()
-        .args([
-            "--task", "wander1", "--seed", "1", "--port", "sim", "--speed", "max",
-        ])
-        .args(["--no-keys", "--quiet", "--run-dir"])
-        .arg(dir)
-        .args(extra)
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    let (code, err) = common::code_and_stderr(
+        common::nxt()
+            .args(["--task", "wander1", "--seed", "1", "--port", "sim"])
+            .args(["--speed", "max", "--no-keys", "--quiet", "--run-dir"])
+            .arg(dir)
+            .args(extra),
+    );
+    (code == Some(0), err)
 }
 
 #[test]

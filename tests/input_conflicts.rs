@@ -62,9 +62,8 @@ const TIMEOUT: Duration = Duration::from_secs(60);
 
 #[test]
 fn a_quiet_live_run_says_what_it_accepted_and_that_its_file_is_gone() {
-    let tmp = tempfile::tempdir().unwrap();
+    let (tmp, dir) = common::run_dir();
     let cfg = common::wander1_copy(tmp.path());
-    let dir = tmp.path().join("run");
     let child = common::nxt_process()
         .args(["--task", "wander1", "--quiet", "--no-keys", "--steps", "40"])
         .arg("--config")

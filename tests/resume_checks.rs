@@ -53,9 +53,8 @@ fn row_versions(dir: &Path) -> Vec<u32> {
 
 #[test]
 fn an_alpha_edited_while_stopped_applies_as_config_v2_from_the_first_resumed_step() {
-    let tmp = tempfile::tempdir().unwrap();
+    let (tmp, dir) = common::run_dir();
     let cfg = common::wander1_copy(tmp.path());
-    let dir = tmp.path().join("run");
     run(&dir, 100, Some(&cfg));
     std::fs::write(&cfg, WANDER1.replace("alpha = 0.02", "alpha = 0.5")).unwrap();
     let (code, err) = resume(&dir, 200);
@@ -106,9 +105,8 @@ fn an_alpha_edited_while_stopped_applies_as_config_v2_from_the_first_resumed_ste
 
 #[test]
 fn an_edit_that_changes_the_layout_or_does_not_load_is_refused_and_nothing_is_lost() {
-    let tmp = tempfile::tempdir().unwrap();
+    let (tmp, dir) = common::run_dir();
     let cfg = common::wander1_copy(tmp.path());
-    let dir = tmp.path().join("run");
     run(&dir, 100, Some(&cfg));
     let before = snapshot(&dir, false);
     std::fs::write(

@@ -17,9 +17,8 @@ fn run(dir: &Path, cfg: &Path) {
 
 #[test]
 fn a_world_edited_while_stopped_is_refused_on_resume() {
-    let tmp = tempfile::tempdir().unwrap();
+    let (tmp, dir) = common::run_dir();
     let cfg = common::wander1_copy(tmp.path());
-    let dir = tmp.path().join("run");
     run(&dir, &cfg);
     let before = std::fs::read(dir.join("checkpoint.json")).unwrap();
     std::fs::write(
@@ -37,9 +36,8 @@ fn a_world_edited_while_stopped_is_refused_on_resume() {
 
 #[test]
 fn exploit_runs_in_the_world_the_run_learned_in() {
-    let tmp = tempfile::tempdir().unwrap();
+    let (tmp, dir) = common::run_dir();
     let cfg = common::wander1_copy(tmp.path());
-    let dir = tmp.path().join("run");
     run(&dir, &cfg);
     // A newer version naming another world, as an older nxt-learn logged a live edit.
     std::fs::write(

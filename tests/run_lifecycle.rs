@@ -53,12 +53,7 @@ fn a_second_run_on_a_directory_in_use_is_refused_with_the_holders_pid() {
     first.kill().unwrap();
     first.wait().unwrap();
     // The OS dropped the lock with the process: the run resumes at once.
-    nxt()
-        .args(["--resume"])
-        .arg(&dir)
-        .args(["--steps", "20", "--speed", "max", "--quiet", "--no-keys"])
-        .assert()
-        .success();
+    common::fast_resume(&dir, 20).assert().success();
 }
 
 #[test]
@@ -73,12 +68,7 @@ fn a_run_killed_before_its_tenth_step_resumes_and_loses_at_most_the_step_in_prog
     let rows = csv_rows(&dir) as u64;
     let at = cp["step"].as_u64().unwrap();
     assert!(rows - at <= 1, "checkpoint at {at}, steps.csv has {rows}");
-    nxt()
-        .args(["--resume"])
-        .arg(&dir)
-        .args(["--steps", "30", "--speed", "max", "--quiet", "--no-keys"])
-        .assert()
-        .success();
+    common::fast_resume(&dir, 30).assert().success();
     let summary = json(&dir.join("summary.json"));
     assert_eq!(summary["steps"], 30);
     assert_eq!(csv_rows(&dir), 30, "steps.csv agrees with the checkpoint");
