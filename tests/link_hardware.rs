@@ -11,8 +11,12 @@ use nxt_learn::clock::WallClock;
 use nxt_learn::link::{self, LinkSelector, OpenOptions};
 use nxt_learn::robot::RobotConfig;
 
+/// The brick at `NXT_LEARN_TEST_PORT`, or `None` (saying the test skips) when it is not set.
 fn hardware_brick() -> Option<Brick> {
-    let port = std::env::var("NXT_LEARN_TEST_PORT").ok()?;
+    let Ok(port) = std::env::var("NXT_LEARN_TEST_PORT") else {
+        eprintln!("NXT_LEARN_TEST_PORT not set; skipping");
+        return None;
+    };
     let selector: LinkSelector = port.parse().unwrap();
     let clock = WallClock::shared();
     let link = link::open(&selector, &OpenOptions::new(clock.clone())).unwrap();
@@ -24,7 +28,6 @@ fn hardware_brick() -> Option<Brick> {
 #[ignore = "needs a real NXT: set NXT_LEARN_TEST_PORT"]
 fn real_brick_observation_matches_the_reference_path() {
     let Some(mut b) = hardware_brick() else {
-        eprintln!("NXT_LEARN_TEST_PORT not set; skipping");
         return;
     };
     let info = b.setup().unwrap();
@@ -43,7 +46,6 @@ fn real_brick_observation_matches_the_reference_path() {
 #[ignore = "needs a real NXT with its wheels off the ground: set NXT_LEARN_TEST_PORT"]
 fn real_brick_stops_after_the_host_goes_silent() {
     let Some(mut b) = hardware_brick() else {
-        eprintln!("NXT_LEARN_TEST_PORT not set; skipping");
         return;
     };
     b.setup().unwrap();
