@@ -3,9 +3,7 @@
 //! virtual brick (in-process and over its pty), a clear failure and exit code 1 for a USB brick
 //! on a machine without USB and for a wrong path, exit code 2 for a bad `--port`.
 
-#[cfg(unix)]
-use crate::common;
-use crate::common::nxt;
+use crate::common::{self, nxt};
 
 use predicates::prelude::*;
 
