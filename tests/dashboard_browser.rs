@@ -176,8 +176,7 @@ fn wait_exit(child: &mut Killed, timeout: Duration) -> std::process::ExitStatus 
 
 #[test]
 fn controls_need_the_token_and_the_same_origin() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let (mut run, host, token) = start_run(&dir, 400, &[]);
     wait_until("the first steps", Duration::from_secs(30), || {
         trace_steps(&dir) >= 2
@@ -188,20 +187,13 @@ fn controls_need_the_token_and_the_same_origin() {
     let (code, _) = http(&host, "POST", "/api/control/toggle-pause?token=0123", &[]);
     assert_eq!(code, 403, "wrong token");
     let with_token = format!("/api/control/toggle-pause?token={token}");
-    let (code, body) = http(
-        &host,
-        "POST",
-        &with_token,
-        &[("Origin", "http://evil.example")],
-    );
-    assert_eq!(code, 403, "foreign origin: {body}");
-    let (code, _) = http(
-        &host,
-        "POST",
-        &with_token,
-        &[("Sec-Fetch-Site", "cross-site")],
-    );
-    assert_eq!(code, 403, "cross-site fetch");
+    for (header, case) in [
+        (("Origin", "http://evil.example"), "foreign origin"),
+        (("Sec-Fetch-Site", "cross-site"), "cross-site fetch"),
+    ] {
+        let (code, body) = http(&host, "POST", &with_token, &[header]);
+        assert_eq!(code, 403, "{case}: {body}");
+    }
     let (code, _) = http(&host, "GET", "/events", &[]);
     assert_eq!(code, 403, "event stream without the token");
     let (code, _) = http(&host, "GET", "/api/frame", &[]);
@@ -381,8 +373,7 @@ fn the_page_follows_the_run_and_its_buttons_pause_and_resume_it() {
     let Some(exe) = chromium() else {
         return;
     };
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let (mut run, host, token) = start_run(&dir, 200, &[]);
     let mut b = Browser::open(&exe, &format!("http://{host}/?token={token}"));
 
@@ -464,8 +455,7 @@ fn the_page_follows_the_run_and_its_buttons_pause_and_resume_it() {
     let status = wait_exit(&mut run, Duration::from_secs(20));
     assert!(status.success(), "{status}");
     assert_eq!(trace_events(&dir, "stop"), 1);
-    let summary: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let summary = common::json(&dir.join("summary.json"));
     assert_eq!(summary["exit"]["reason"], "save-and-stop", "{summary}");
 }
 

@@ -3,9 +3,7 @@
 //! virtual brick (in-process and over its pty), a clear failure and exit code 1 for a USB brick
 //! on a machine without USB and for a wrong path, exit code 2 for a bad `--port`.
 
-#[cfg(unix)]
-use crate::common;
-use crate::common::nxt;
+use crate::common::{self, nxt};
 
 use predicates::prelude::*;
 
@@ -83,11 +81,10 @@ fn doctor_on_a_wrong_path_says_how_to_pair() {
 
 #[test]
 fn a_bad_port_is_an_argument_error() {
-    nxt()
-        .args(["doctor", "--port", "wifi"])
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("usb, usb:SERIAL, bt:PATH"));
+    common::assert_refused(
+        nxt().args(["doctor", "--port", "wifi"]),
+        &["usb, usb:SERIAL, bt:PATH"],
+    );
 }
 
 #[test]

@@ -90,9 +90,31 @@ fn short_run(dir: &Path, cfg: &Path, port: &str) -> (String, serde_json::Value) 
     let text =
         String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{text}");
-    let summary =
-        serde_json::from_slice(&std::fs::read(run.join("summary.json")).unwrap()).unwrap();
+    let summary = common::json(&run.join("summary.json"));
     (text, summary)
+}
+
+/// What `--pipeline auto` chooses for the Bluetooth brick of probe record `rec`.
+#[cfg(unix)]
+fn auto_plan(rec: &pipeline::ProbeRecord) -> pipeline::PlanChoice {
+    pipeline::decide(
+        PipelineMode::Auto,
+        Target::Brick {
+            transport: LinkKind::Bluetooth,
+            bt_address: &rec.bt_address,
+            probe: Some(rec),
+        },
+    )
+}
+
+/// summary.json's observation plan: pipelined or not, for a reason that contains `why`.
+#[cfg(unix)]
+fn assert_plan(summary: &serde_json::Value, pipelined: bool, why: &str) {
+    assert_eq!(summary["plan"]["pipelined"], pipelined, "{summary}");
+    assert!(
+        summary["plan"]["reason"].as_str().unwrap().contains(why),
+        "{summary}"
+    );
 }
 
 #[cfg(unix)]
@@ -112,25 +134,11 @@ fn the_probe_passes_over_the_pty_and_is_stored_for_the_brick() {
     assert_eq!(rec.transport, LinkKind::Bluetooth);
     let (p, s) = (rec.pipelined_ms.unwrap(), rec.one_at_a_time_ms.unwrap());
     assert!(p < s, "one reply wait ({p} ms) against three ({s} ms)");
-    let c = pipeline::decide(
-        PipelineMode::Auto,
-        Target::Brick {
-            transport: LinkKind::Bluetooth,
-            bt_address: &rec.bt_address,
-            probe: Some(&rec),
-        },
-    );
+    let c = auto_plan(&rec);
     assert!(c.pipelined, "{c:?}");
     // A run on that brick pipelines, and says why in summary.json.
     let (_, summary) = short_run(dir.path(), &cfg, &port);
-    assert_eq!(summary["plan"]["pipelined"], true, "{summary}");
-    assert!(
-        summary["plan"]["reason"]
-            .as_str()
-            .unwrap()
-            .contains("pipelining probe of brick"),
-        "{summary}"
-    );
+    assert_plan(&summary, true, "pipelining probe of brick");
 }
 
 #[cfg(unix)]
@@ -150,14 +158,7 @@ fn the_probe_fails_cleanly_on_a_brick_that_drops_back_to_back_replies() {
     assert!(took < Duration::from_secs(30), "no hang: {took:?}");
     let rec = only_record(&cfg);
     assert!(!rec.ok, "{rec:?}");
-    let c = pipeline::decide(
-        PipelineMode::Auto,
-        Target::Brick {
-            transport: LinkKind::Bluetooth,
-            bt_address: &rec.bt_address,
-            probe: Some(&rec),
-        },
-    );
+    let c = auto_plan(&rec);
     assert!(
         !c.pipelined && c.reason.contains("three round trips"),
         "{c:?}"
@@ -168,14 +169,7 @@ fn the_probe_fails_cleanly_on_a_brick_that_drops_back_to_back_replies() {
         text.contains("observation plan: three round trips (pipelining not reliable on brick"),
         "{text}"
     );
-    assert_eq!(summary["plan"]["pipelined"], false, "{summary}");
-    assert!(
-        summary["plan"]["reason"]
-            .as_str()
-            .unwrap()
-            .contains("pipelining not reliable"),
-        "{summary}"
-    );
+    assert_plan(&summary, false, "pipelining not reliable");
 }
 
 #[cfg(unix)]
@@ -243,20 +237,17 @@ fn doctor_fails_when_an_observation_is_longer_than_the_step() {
     assert!(out.contains("longer than the 10 ms step"), "{out}");
 }
 
+/// A quiet wander1 run (seed 1) on the in-process sim into `dir`: whether it exited 0, and
+/// its stderr.
 fn learn(dir: &Path, extra: &[&str]) -> (bool, String) {
-    let out = common::nxt_process()
-        .args([
-            "--task", "wander1", "--seed", "1", "--port", "sim", "--speed", "max",
-        ])
-        .args(["--no-keys", "--quiet", "--run-dir"])
-        .arg(dir)
-        .args(extra)
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    let (code, err) = common::code_and_stderr(
+        common::nxt()
+            .args(["--task", "wander1", "--seed", "1", "--port", "sim"])
+            .args(["--speed", "max", "--no-keys", "--quiet", "--run-dir"])
+            .arg(dir)
+            .args(extra),
+    );
+    (code == Some(0), err)
 }
 
 #[test]
@@ -303,9 +294,7 @@ fn disconnect_fires_once_per_run_unless_asked_to_repeat() {
             &["--steps", "100", "--fault", fault, "--reconnect-tries", "3"],
         );
         assert!(ok, "{err}");
-        let s: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
-                .unwrap();
+        let s = common::json(&dir.join("summary.json"));
         s["reconnects"].as_u64().unwrap()
     };
     // 100 steps = 25 s of run time: once means one reconnect, /every means one per 5 s.

@@ -3,7 +3,7 @@
 //! "2000.", the state names on the visits heatmap and the policy bands, the policy legend
 //! beside the bands (not over them), and a colour scale on the sweep heatmaps.
 
-use crate::common::{fast_run, nxt};
+use crate::common::{self, fast_run, nxt};
 
 /// The text of every `<text …>…</text>` element with its x attribute.
 fn texts(svg: &str) -> Vec<(f64, String)> {
@@ -19,8 +19,7 @@ fn texts(svg: &str) -> Vec<(f64, String)> {
 
 #[test]
 fn report_ticks_names_and_legend_read_right() {
-    let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
+    let (tmp, run) = common::run_dir();
     fast_run("wander1", 2000, &run).assert().success();
     let out = tmp.path().join("plots");
     nxt()
@@ -71,26 +70,18 @@ fn sweep_heatmaps_have_a_colour_scale() {
 
 #[test]
 fn a_table_beyond_any_task_is_refused_not_drawn() {
-    let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
+    let (tmp, run) = common::run_dir();
     fast_run("wander1", 20, &run).assert().success();
     // A damaged q.json: 100 000 states of visits would size a drawing 2.8 million px high.
-    let path = run.join("q.json");
-    let mut q: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    q["visits"] = serde_json::json!(vec![vec![1u64; 4]; 100_000]);
-    std::fs::write(&path, serde_json::to_vec(&q).unwrap()).unwrap();
-    let out = nxt()
-        .arg("report")
-        .arg(&run)
-        .arg("--out")
-        .arg(tmp.path().join("plots"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("100000 states × 4 actions is beyond any task"),
-        "{err}"
+    common::edit_json(&run.join("q.json"), |q| {
+        q["visits"] = serde_json::json!(vec![vec![1u64; 4]; 100_000]);
+    });
+    common::assert_refused(
+        nxt()
+            .arg("report")
+            .arg(&run)
+            .arg("--out")
+            .arg(tmp.path().join("plots")),
+        &["100000 states × 4 actions is beyond any task"],
     );
 }

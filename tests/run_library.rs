@@ -10,7 +10,7 @@ use nxt_learn::link::LinkSelector;
 use nxt_learn::run::{self, ExitReason, Hooks, Watch};
 use nxt_learn::sim::link_model::Fault;
 
-use crate::common::fast_config;
+use crate::common::{self, fast_config};
 
 fn shipped_config(task: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -56,8 +56,7 @@ fn same_seed_gives_byte_identical_q_json() {
 
 #[test]
 fn config_edits_apply_at_a_step_boundary_and_bad_ones_are_rejected() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (tmp, dir) = common::run_dir();
     let cfg_path = tmp.path().join("wander1.toml");
     let original = std::fs::read_to_string(shipped_config("wander1")).unwrap();
     std::fs::write(&cfg_path, &original).unwrap();
@@ -128,16 +127,21 @@ fn config_edits_apply_at_a_step_boundary_and_bad_ones_are_rejected() {
         .all(|(st, v)| *v == if *st >= 50 { 2 } else { 1 }));
 }
 
+/// The sim link of `cfg`'s run dies `at_ms` of run time after it opens (and so does every
+/// link opened again, when `every`); the run may reconnect `tries` times.
+fn lose_link(cfg: &mut run::RunConfig, at_ms: u64, every: bool, tries: u32) {
+    cfg.sim.faults = vec![Fault::DisconnectAt {
+        at: Duration::from_millis(at_ms),
+        every,
+    }];
+    cfg.reconnect.tries = tries;
+}
+
 #[test]
 fn lost_link_stops_motors_saves_and_resumes() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (tmp, dir) = common::run_dir();
     let mut cfg = fast_config("wander1", &dir, 300, 4);
-    cfg.sim.faults = vec![Fault::DisconnectAt {
-        at: Duration::from_millis(30_000),
-        every: false,
-    }];
-    cfg.reconnect.tries = 0;
+    lose_link(&mut cfg, 30_000, false, 0);
     cfg.checkpoint_every = 10;
     let motors_idle = std::sync::Arc::new(std::sync::Mutex::new(None));
     let seen = motors_idle.clone();
@@ -167,8 +171,7 @@ fn lost_link_stops_motors_saves_and_resumes() {
         .records
         .iter()
         .any(|r| matches!(r, nxt_learn::trace::Record::Event(e) if e.kind == nxt_learn::trace::TraceEvent::Stop)));
-    let cp: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.join("checkpoint.json")).unwrap()).unwrap();
+    let cp = common::json(&dir.join("checkpoint.json"));
     let cp_step = cp["step"].as_u64().unwrap();
     assert!(
         s.steps - cp_step <= 10,
@@ -195,8 +198,7 @@ fn lost_link_stops_motors_saves_and_resumes() {
         std::fs::read(dir.join("q.json")).unwrap(),
         std::fs::read(copy.join("q.json")).unwrap()
     );
-    let q: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.join("q.json")).unwrap()).unwrap();
+    let q = common::json(&dir.join("q.json"));
     assert_eq!(q["steps"].as_u64().unwrap(), 300);
     // A finished run does not resume again without more steps.
     assert!(run::resume(&dir, rcfg, Hooks::default()).is_err());
@@ -204,16 +206,11 @@ fn lost_link_stops_motors_saves_and_resumes() {
 
 #[test]
 fn lost_link_is_reopened_and_the_run_goes_on() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let mut cfg = fast_config("wander1", &dir, 200, 8);
     // Every link opened dies 20 s (80 steps) later (`disconnect@20000/every`): two
     // reconnections in 50 s.
-    cfg.sim.faults = vec![Fault::DisconnectAt {
-        at: Duration::from_millis(20_000),
-        every: true,
-    }];
-    cfg.reconnect.tries = 2;
+    lose_link(&mut cfg, 20_000, true, 2);
     cfg.reconnect.backoff = Duration::from_millis(200);
     let s = run::learn(cfg, Hooks::default()).unwrap();
     assert_eq!(s.exit, ExitReason::Completed);
@@ -252,8 +249,7 @@ fn replaying_a_run_reproduces_its_q_json() {
 
 #[test]
 fn steps_keep_their_deadlines_and_a_slow_reply_is_one_overrun() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let mut cfg = fast_config("wander1", &dir, 120, 3);
     cfg.sim.link_model = nxt_learn::sim::link_model::LinkModelKind::Bluetooth;
     // One reply 400 ms late, well inside the 1 s timeout, around step 50.
@@ -285,8 +281,7 @@ fn steps_keep_their_deadlines_and_a_slow_reply_is_one_overrun() {
 fn a_dropped_reply_fires_once_across_reconnections() {
     // Regression: exchange-numbered faults were counted per link opening, so every reopened
     // link dropped its own exchange 30 again and the run timed out at nearly every step.
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let mut cfg = fast_config("wander2", &dir, 150, 2);
     cfg.sim.faults = vec![Fault::DropReply { exchange: 30 }];
     let s = run::learn(cfg, Hooks::default()).unwrap();
@@ -334,8 +329,7 @@ fn sonar_agreement(trace: &Path, world: &str, tol_cm: f64) -> (f64, usize) {
 fn the_sonar_reading_is_where_the_step_left_the_robot() {
     // Regression: the sonar's I²C read was begun with the drive command, and the transfer
     // latches the distance, so s′ paired this step's bumpers with last step's distance.
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let s = run::learn(fast_config("wander2", &dir, 400, 3), Hooks::default()).unwrap();
     assert_eq!(s.exit, ExitReason::Completed);
     let (share, n) = sonar_agreement(&dir.join("trace.jsonl"), "scenario-b", 4.0);

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 use std::process::{Child, Command as Proc, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use crate::common::{self, json, nxt};
 
@@ -22,13 +22,8 @@ fn spawn_realtime(dir: &Path, steps: u32) -> Child {
         .unwrap()
 }
 
-fn wait_for(what: &str, mut ok: impl FnMut() -> bool) {
-    let until = Instant::now() + Duration::from_secs(30);
-    while !ok() {
-        assert!(Instant::now() < until, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
+/// Long enough for a loaded 2-core machine; only reached when something is wrong.
+const TIMEOUT: Duration = Duration::from_secs(30);
 
 fn csv_rows(dir: &Path) -> usize {
     std::fs::read_to_string(dir.join("steps.csv"))
@@ -38,10 +33,9 @@ fn csv_rows(dir: &Path) -> usize {
 
 #[test]
 fn a_second_run_on_a_directory_in_use_is_refused_with_the_holders_pid() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let mut first = spawn_realtime(&dir, 400);
-    wait_for("the first run's steps", || csv_rows(&dir) >= 1);
+    common::wait_for("the first run's steps", TIMEOUT, || csv_rows(&dir) >= 1);
     let out = nxt()
         .args(["--resume"])
         .arg(&dir)
@@ -59,33 +53,22 @@ fn a_second_run_on_a_directory_in_use_is_refused_with_the_holders_pid() {
     first.kill().unwrap();
     first.wait().unwrap();
     // The OS dropped the lock with the process: the run resumes at once.
-    nxt()
-        .args(["--resume"])
-        .arg(&dir)
-        .args(["--steps", "20", "--speed", "max", "--quiet", "--no-keys"])
-        .assert()
-        .success();
+    common::fast_resume(&dir, 20).assert().success();
 }
 
 #[test]
 fn a_run_killed_before_its_tenth_step_resumes_and_loses_at_most_the_step_in_progress() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     let mut run = spawn_realtime(&dir, 400);
     // The old loop wrote its first checkpoint at step 10: a kill before it was a dead end.
-    wait_for("three steps", || csv_rows(&dir) >= 3);
+    common::wait_for("three steps", TIMEOUT, || csv_rows(&dir) >= 3);
     run.kill().unwrap();
     run.wait().unwrap();
     let cp = json(&dir.join("checkpoint.json"));
     let rows = csv_rows(&dir) as u64;
     let at = cp["step"].as_u64().unwrap();
     assert!(rows - at <= 1, "checkpoint at {at}, steps.csv has {rows}");
-    nxt()
-        .args(["--resume"])
-        .arg(&dir)
-        .args(["--steps", "30", "--speed", "max", "--quiet", "--no-keys"])
-        .assert()
-        .success();
+    common::fast_resume(&dir, 30).assert().success();
     let summary = json(&dir.join("summary.json"));
     assert_eq!(summary["steps"], 30);
     assert_eq!(csv_rows(&dir), 30, "steps.csv agrees with the checkpoint");
@@ -94,8 +77,7 @@ fn a_run_killed_before_its_tenth_step_resumes_and_loses_at_most_the_step_in_prog
 
 #[test]
 fn a_run_that_never_reaches_the_brick_leaves_no_directory() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
+    let (_tmp, dir) = common::run_dir();
     nxt()
         .args([
             "--task",

@@ -17,6 +17,7 @@ use nxt_learn::link::{LinkSelector, OpenOptions};
 use nxt_learn::robot::RobotConfig;
 use nxt_learn::run::{RunConfig, Speed, StatusMode, Watch};
 use nxt_learn::sim::firmware::{Interface, SimOptions, VirtualBrick};
+use nxt_learn::sim::link_model::LinkModelKind;
 
 /// `nxt-learn virtual-brick --pty` serving on a symlink in a temporary directory; killed on
 /// drop.
@@ -157,6 +158,31 @@ pub fn sim_brick(
     )
 }
 
+/// A sim link to a default virtual brick on a fresh virtual clock, with link model `model`,
+/// the link's `seed` and `faults` (`"drop@3"`, `"delay@90:100000"` …).
+pub fn sim_link(
+    model: LinkModelKind,
+    faults: &[&str],
+    seed: u64,
+) -> (SimLink, std::sync::Arc<VirtualClock>) {
+    let clock = std::sync::Arc::new(VirtualClock::new());
+    let mut o = OpenOptions::new(clock.clone());
+    o.sim.link_model = model;
+    o.seed = seed;
+    o.sim.faults = faults
+        .iter()
+        .map(|f| f.parse().unwrap_or_else(|e| panic!("bad fault {f:?}: {e}")))
+        .collect();
+    let link = SimLink::new(SimOptions::default(), &o)
+        .unwrap_or_else(|e| panic!("cannot open the sim link: {e}"));
+    (link, clock)
+}
+
+/// The little-endian i32 at `i` of a reply (a tacho count, an I/O map field).
+pub fn i32_at(r: &[u8], i: usize) -> i32 {
+    i32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]])
+}
+
 /// A virtual brick driven through telegram bytes alone, with a host-side cursor in brick time
 /// (the brick's own pass clock).
 pub struct TelegramRig {
@@ -257,6 +283,31 @@ pub fn exit_and_stderr(args: &[&str]) -> (Option<i32>, String) {
     code_and_stderr(nxt().args(args))
 }
 
+/// Run `cmd` to completion and assert that it exited with `code` and that its stderr holds each
+/// of `wants`; returns that stderr for the caller's further checks. A failure names the command
+/// line, so a table of cases says which case failed.
+pub fn assert_exit(cmd: &mut assert_cmd::Command, code: i32, wants: &[&str]) -> String {
+    let (got, err) = code_and_stderr(cmd);
+    assert_eq!(got, Some(code), "exit code of {cmd:?}; stderr:\n{err}");
+    for want in wants {
+        assert!(err.contains(want), "{cmd:?}: stderr lacks {want:?}:\n{err}");
+    }
+    err
+}
+
+/// [`assert_exit`] with exit code 2, the code of a refused input (a bad flag, file or state).
+pub fn assert_refused(cmd: &mut assert_cmd::Command, wants: &[&str]) -> String {
+    assert_exit(cmd, 2, wants)
+}
+
+/// A fresh temporary directory and the path of a run directory `run` in it (not created: the
+/// run makes it). Keep the directory alive as long as the run directory is used.
+pub fn run_dir() -> (tempfile::TempDir, PathBuf) {
+    let tmp = tempfile::tempdir().unwrap_or_else(|e| panic!("no temporary directory: {e}"));
+    let dir = tmp.path().join("run");
+    (tmp, dir)
+}
+
 /// `nxt-learn --task TASK --steps STEPS --run-dir DIR` as fast as it goes, silent and without
 /// keys (`--speed max --quiet --no-keys`), on the default port, the in-process sim; a test
 /// adds its own options before running it.
@@ -304,11 +355,63 @@ pub fn sweep_merge<S: AsRef<std::ffi::OsStr>>(
     c
 }
 
+/// The shipped wander1 task (configs/wander1.toml), as text for a test to edit.
+pub const WANDER1: &str = include_str!("../../configs/wander1.toml");
+
+/// The shipped task or config file `name` (`"wander2.toml"`) under configs/.
+pub fn shipped_config(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("configs")
+        .join(name)
+}
+
+/// A copy of the shipped wander1 task at `dir`/wander1.toml, for a test to edit while a run
+/// uses it (or while it is stopped).
+pub fn wander1_copy(dir: &Path) -> PathBuf {
+    let path = dir.join("wander1.toml");
+    std::fs::write(&path, WANDER1)
+        .unwrap_or_else(|e| panic!("cannot write {}: {e}", path.display()));
+    path
+}
+
+/// Poll `ok` every 20 ms until it holds; fail, naming `what`, after `timeout` (generous: only
+/// reached when something is wrong).
+pub fn wait_for(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
+    let deadline = Instant::now() + timeout;
+    while !ok() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The file `rel` under tests/fixtures (recordings, damaged traces, their q.json).
+pub fn fixture(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(rel)
+}
+
 /// A JSON file of a run directory (summary.json, q.json, checkpoint.json …).
 pub fn json(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path)
         .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{} is not JSON: {e}", path.display()))
+}
+
+/// Change the JSON file at `path` in place (a doctored checkpoint or q.json).
+pub fn edit_json(path: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+    let mut v = json(path);
+    edit(&mut v);
+    let bytes = serde_json::to_vec(&v).unwrap_or_else(|e| panic!("cannot serialise: {e}"));
+    std::fs::write(path, bytes).unwrap_or_else(|e| panic!("cannot write {}: {e}", path.display()));
+}
+
+/// Send `sig` to the process `child` (a hang-up, a Ctrl-C's SIGINT …).
+#[cfg(unix)]
+pub fn signal(child: &Child, sig: nix::sys::signal::Signal) {
+    let pid = i32::try_from(child.id()).unwrap_or_else(|e| panic!("pid out of range: {e}"));
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), sig)
+        .unwrap_or_else(|e| panic!("cannot send {sig} to {pid}: {e}"));
 }
 
 /// The header record (the first line) of the trace at `path`, as JSON.
