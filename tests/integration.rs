@@ -3,6 +3,16 @@
 //! took 184 s on a 2-core machine, against 155 s as one binary.
 //! Run one area with `cargo nextest run -E 'test(/^usb_emulated::/)'` or
 //! `cargo test --test integration usb_emulated::`.
+//!
+//! Most tests run the binary, or the library through the names at its top (`nxt_learn::{learn,
+//! RunConfig, LinkSelector, Task, read_trace, …}`). Some reach further in, on purpose:
+//! - `sim::{firmware, world, link_model}` and `link::sim` hold the virtual brick's answers and
+//!   physics to the firmware source and the calibration directly, byte by byte;
+//! - `brick`, `clock` and `robot` build a brick on a virtual clock over a scripted or recording
+//!   link, to check the telegrams it sends;
+//! - `pipeline::probe` drives `doctor`'s pipelining probe on such a link;
+//! - `trace` and `run::outputs::read_steps` read recordings and `steps.csv` to compare runs;
+//! - `model`, `learn` and `task` check the offline model and the agents against the thesis.
 
 mod closed_pipe;
 mod common;
