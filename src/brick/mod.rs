@@ -25,8 +25,8 @@
 //! robot coasting to a stop within about a second.
 
 mod observe;
-pub mod plan;
-pub mod safety;
+pub(crate) mod plan;
+pub(crate) mod safety;
 mod wire;
 
 use std::time::Duration;

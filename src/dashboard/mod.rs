@@ -31,10 +31,10 @@
 //! the files into the DOM as text (`textContent`), never as HTML.
 
 pub mod fleet;
-pub mod follow;
-pub mod live;
-pub mod server;
-pub mod state;
+pub(crate) mod follow;
+pub(crate) mod live;
+pub(crate) mod server;
+pub(crate) mod state;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;

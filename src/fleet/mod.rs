@@ -32,10 +32,10 @@ use crate::sim::link_model::Fault;
 use nxt_core::learn::Agent;
 use nxt_core::task::Task;
 
-pub mod keys;
+pub(crate) mod keys;
 pub mod relearn;
-pub mod sessions;
-pub mod status;
+pub(crate) mod sessions;
+pub(crate) mod status;
 
 pub use crate::run::fleet_file::{
     is_fleet_dir, FleetBrick, FleetFile, FleetFileError, Share, FLEET_FILE, FORMAT,

@@ -10,8 +10,8 @@
 //! (Bluetooth/serial, the pty server) add and strip it themselves.
 
 pub mod bluetooth;
-pub mod connector;
-pub mod recording;
+pub(crate) mod connector;
+pub(crate) mod recording;
 pub mod replay;
 pub mod selector;
 pub mod sim;

@@ -6,8 +6,8 @@
 //! An [`OfflineModel`] samples s′ for (s, a) from its own seeded RNG and gives the simulation
 //! reward; [`episode`] runs the agent on it. No clock, no I/O beyond reading counts files.
 
-pub mod counts;
-pub mod episode;
+pub(crate) mod counts;
+pub(crate) mod episode;
 
 use std::fmt;
 use std::str::FromStr;

@@ -40,7 +40,6 @@ pub enum LockError {
 #[derive(Debug)]
 pub struct RunLock {
     file: File,
-    path: PathBuf,
 }
 
 impl RunLock {
@@ -84,12 +83,7 @@ impl RunLock {
             // The lock itself holds; only the pid in the message of a second run is lost.
             tracing::debug!("cannot write the pid into {}: {e}", path.display());
         }
-        Ok(Self { file, path })
-    }
-
-    /// The lock file.
-    pub fn path(&self) -> &Path {
-        &self.path
+        Ok(Self { file })
     }
 }
 

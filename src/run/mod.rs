@@ -21,25 +21,25 @@
 //! (keyboard and signals), [`shared`] (one agent for the runs of a fleet, taken in turns).
 
 pub mod checkpoint;
-pub mod console;
+pub(crate) mod console;
 pub mod controls;
 mod driver;
-pub mod events;
-pub mod fleet_file;
-pub mod lock;
-pub mod observer;
+pub(crate) mod events;
+pub(crate) mod fleet_file;
+pub(crate) mod lock;
+pub(crate) mod observer;
 pub mod outputs;
-pub mod recorder;
+pub(crate) mod recorder;
 pub mod replay;
 mod resume_check;
 pub use nxt_core::run::schedule;
-pub mod seat;
+pub(crate) mod seat;
 mod session;
-pub mod shared;
-pub mod status;
+pub(crate) mod shared;
+pub(crate) mod status;
 pub use nxt_core::run::step;
 mod types;
-pub mod watch;
+pub(crate) mod watch;
 
 pub use driver::{Choice, Hooks, Observers};
 pub use events::{RunEvent, StepReport};

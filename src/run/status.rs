@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-pub use nxt_core::run::timing::{MovingAverage, Percentiles, Timing, TimingSummary};
+pub use nxt_core::run::timing::{MovingAverage, TimingSummary};
 
 /// Where live status goes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -90,11 +90,6 @@ impl ConfigWatcher {
         }
     }
 
-    /// The watched file.
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
     /// The new text if the file changed since the last call (or since `new`); `None` when it
     /// did not, or when it cannot be read right now (an editor mid-save: try again next step).
     /// A file that is gone is said once (a warning) until it is back: until then nobody can

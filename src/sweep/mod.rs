@@ -11,7 +11,7 @@
 //! Writing CSV/JSON/SVG lives in [`output`]; the command line in `cmd::sweep`.
 //! Key types: [`SweepSpec`], [`SweepResult`].
 
-pub mod heatmap;
+pub(crate) mod heatmap;
 pub mod output;
 pub mod sim;
 
