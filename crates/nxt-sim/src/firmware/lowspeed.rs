@@ -12,6 +12,8 @@ use nxt_protocol::ultrasonic::{command, reg, NO_ECHO};
 use nxt_protocol::Status;
 
 use super::input::{Input, LOWSPEED, LOWSPEED_9V};
+use super::Plant;
+use crate::world::SonarPing;
 
 /// Size of the LowSpeed IO map.
 pub const IOMAP_SIZE: usize = 167;
@@ -92,8 +94,12 @@ pub enum SonarMode {
 pub struct Ultrasonic {
     /// Register 0x41.
     pub mode: SonarMode,
-    /// Measurement bytes 0–7 (registers 0x42–0x49); 255 = no echo.
-    pub measurements: [u8; 8],
+    /// Measurement bytes 0–7 (registers 0x42–0x49); 255 = no echo. Byte 0 is stale while
+    /// `pending` holds the ping that replaced it.
+    measurements: [u8; 8],
+    /// The latest ping, not measured yet: most are replaced by the next one before anyone
+    /// reads them, and measuring (ray casting) is the costly part, so it waits for a read.
+    pending: Option<SonarPing>,
     /// Register 0x40.
     pub interval: u8,
     /// Registers 0x50–0x52.
@@ -109,6 +115,7 @@ impl Ultrasonic {
         Self {
             mode: SonarMode::Continuous,
             measurements: [0; 8],
+            pending: None,
             interval: 1,
             actual: [0, 1, 14],
             pointer: 0,
@@ -116,9 +123,18 @@ impl Ultrasonic {
         }
     }
 
+    /// Measurement bytes 0–7, the latest ping measured (by `plant`) if it was not yet.
+    pub fn measurements(&mut self, plant: &dyn Plant) -> [u8; 8] {
+        if let Some(ping) = self.pending.take() {
+            self.measurements[0] = plant.sonar_reading(&ping);
+        }
+        self.measurements
+    }
+
     /// Read `n` bytes from the register pointer. Only a field start gives data: anything else
     /// reads 0xFF (pybricks/support#8).
-    fn read(&self, n: usize) -> Vec<u8> {
+    fn read(&mut self, n: usize, plant: &dyn Plant) -> Vec<u8> {
+        self.measurements(plant);
         let field: &[u8] = match self.pointer {
             reg::VERSION => b"V1.0\0\0\0\0",
             reg::PRODUCT_ID => b"LEGO\0\0\0\0",
@@ -199,23 +215,25 @@ impl Ultrasonic {
         }
     }
 
-    fn tick(&mut self, now_ms: u64, ping: &mut dyn FnMut() -> Option<u8>) {
+    fn tick(&mut self, now_ms: u64, port: u8, plant: &mut dyn Plant) {
         let Some(at) = self.next_ping_ms else {
             return;
         };
         if now_ms < at {
             return;
         }
-        let d = ping().unwrap_or(NO_ECHO);
+        let ping = plant.sonar_take(port);
+        if ping.is_none() {
+            self.measurements[0] = NO_ECHO;
+        }
+        self.pending = ping;
         match self.mode {
             SonarMode::SingleShot => {
                 // One echo in a world of walls: the other seven slots say "no echo".
-                self.measurements = [NO_ECHO; 8];
-                self.measurements[0] = d;
+                self.measurements[1..].fill(NO_ECHO);
                 self.next_ping_ms = None;
             }
             _ => {
-                self.measurements[0] = d;
                 self.next_ping_ms = Some(at + CONTINUOUS_MS);
             }
         }
@@ -342,13 +360,13 @@ impl LowSpeed {
         (st, count, data)
     }
 
-    /// One pass of `cLowSpeedCtrl`, plus the sensors' own clocks. `ping` asks the world for a
-    /// distance on a port; `chance` returns a uniform number in [0, 1) for the NACK fault.
+    /// One pass of `cLowSpeedCtrl`, plus the sensors' own clocks. `plant` takes and measures
+    /// the sonar's pings; `chance` returns a uniform number in [0, 1) for the NACK fault.
     pub fn update(
         &mut self,
         now: Duration,
         input: &Input,
-        ping: &mut dyn FnMut(u8) -> Option<u8>,
+        plant: &mut dyn Plant,
         chance: &mut dyn FnMut() -> f64,
     ) {
         let now_ms = now.as_millis() as u64;
@@ -356,9 +374,9 @@ impl LowSpeed {
         for port in 0..4 {
             self.power_sensor(port, input, now_ms);
             if let Some(s) = self.sonars[port].as_mut() {
-                s.tick(now_ms, &mut || ping(port as u8));
+                s.tick(now_ms, port as u8, plant);
             }
-            self.step_channel(port, input, now_ms, now_ns, chance);
+            self.step_channel(port, input, now_ms, now_ns, plant, chance);
         }
     }
 
@@ -379,6 +397,7 @@ impl LowSpeed {
         input: &Input,
         now_ms: u64,
         now_ns: u64,
+        plant: &dyn Plant,
         chance: &mut dyn FnMut() -> f64,
     ) {
         let p = &input.ports[port];
@@ -419,7 +438,7 @@ impl LowSpeed {
                     s.write(ch.tx.get(1..).unwrap_or(&[]), now_ms);
                     let n = usize::from(ch.inbuf.bytes_to_rx);
                     if n > 0 {
-                        for b in s.read(n) {
+                        for b in s.read(n, plant) {
                             ch.inbuf.push(b);
                         }
                         ch.mode = 3;

@@ -30,7 +30,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::robot::RobotConfig;
-use crate::world::{World, WorldError};
+use crate::world::{SonarPing, World, WorldError};
 
 pub use output::MotorSnapshot;
 
@@ -41,9 +41,11 @@ pub trait Plant {
     fn step(&mut self, dt_s: f64, pwm: [i8; 3], brake: [bool; 3], battery_mv: u16) -> [f64; 3];
     /// The A/D value (0–1023) on a sensor port (0-based).
     fn analog_raw(&self, port: u8) -> u16;
-    /// One ultrasonic ping on a port: the distance in cm (255 = no echo), or `None` when no
-    /// echo came back.
-    fn sonar_ping(&mut self, port: u8) -> Option<u8>;
+    /// One ultrasonic ping on a port, taken now and measured when [`Plant::sonar_reading`]
+    /// asks; `None` when there is no sonar on the port.
+    fn sonar_take(&mut self, port: u8) -> Option<SonarPing>;
+    /// What a ping measured: the distance in cm (255 = no echo).
+    fn sonar_reading(&self, ping: &SonarPing) -> u8;
 }
 
 impl Plant for World {
@@ -53,8 +55,11 @@ impl Plant for World {
     fn analog_raw(&self, port: u8) -> u16 {
         World::analog_raw(self, port)
     }
-    fn sonar_ping(&mut self, port: u8) -> Option<u8> {
-        World::sonar_ping(self, port)
+    fn sonar_take(&mut self, port: u8) -> Option<SonarPing> {
+        World::sonar_take(self, port)
+    }
+    fn sonar_reading(&self, ping: &SonarPing) -> u8 {
+        World::sonar_reading(self, ping)
     }
 }
 
@@ -281,9 +286,7 @@ impl Firmware {
         let rng = &mut self.rng;
         let sonar_reads = self.lowspeed.sonar_reads;
         self.lowspeed
-            .update(now, &self.input, &mut |p| plant.sonar_ping(p), &mut || {
-                rng.gen::<f64>()
-            });
+            .update(now, &self.input, &mut *plant, &mut || rng.gen::<f64>());
         if self.lowspeed.sonar_reads != sonar_reads {
             self.sense_act.latch(pass);
         }

@@ -231,6 +231,16 @@ struct SpinKey {
     blocked: bool,
 }
 
+/// One ultrasonic ping: its random draws and the pose it was taken at
+/// ([`World::sonar_take`]), all its reading ([`World::sonar_reading`]) depends on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SonarPing {
+    pose: Pose,
+    lost: f64,
+    far_lost: f64,
+    noise: f64,
+}
+
 /// What the physics derives from one pose, computed once per pose rather than once per
 /// question: the walls near the body, the heading's sine and cosine, the outline, whether it
 /// overlaps a wall. The same functions of the same numbers give the same bits, so reusing
@@ -837,37 +847,61 @@ impl World {
     /// or `None` if there is no sonar on that port. Each call draws from the world's seeded
     /// random stream (noise, dropouts), so the same seed and calls give the same readings.
     pub fn sonar_ping(&mut self, port: u8) -> Option<u8> {
+        let ping = self.sonar_take(port)?;
+        Some(self.sonar_reading(&ping))
+    }
+
+    /// The first half of [`World::sonar_ping`]: draw the ping's random numbers and note the
+    /// pose it is taken at, leaving the ray casting to [`World::sonar_reading`]. The reading
+    /// depends on nothing else (walls and robot never change), so a caller can skip it for a
+    /// ping nobody reads and get, for one that is read, the bits `sonar_ping` gave.
+    pub fn sonar_take(&mut self, port: u8) -> Option<SonarPing> {
         if port != self.robot.ports.sonar {
             return None;
         }
-        let s = &self.robot.sonar;
         // Always draw the same three numbers so the stream does not depend on the geometry.
         let lost: f64 = self.rng.gen();
         let far_lost: f64 = self.rng.gen();
         let noise: f64 = self.rng.gen_range(-1.0..=1.0);
-        let Some(d) = self.sonar_true_cm() else {
-            return Some(255);
+        Some(SonarPing {
+            pose: self.pose,
+            lost,
+            far_lost,
+            noise,
+        })
+    }
+
+    /// The distance in cm (255 = no echo) a ping taken by [`World::sonar_take`] measured.
+    pub fn sonar_reading(&self, ping: &SonarPing) -> u8 {
+        let s = &self.robot.sonar;
+        let Some(d) = self.sonar_true_cm_at(ping.pose) else {
+            return 255;
         };
-        if lost < s.dropout_probability
-            || (d > s.unreliable_from_cm && far_lost < s.unreliable_dropout_probability)
+        if ping.lost < s.dropout_probability
+            || (d > s.unreliable_from_cm && ping.far_lost < s.unreliable_dropout_probability)
         {
-            return Some(255);
+            return 255;
         }
-        let v = (d + noise * s.noise_cm).round().clamp(0.0, 254.0);
+        let v = (d + ping.noise * s.noise_cm).round().clamp(0.0, 254.0);
         // In 0..=254 after the clamp, so the cast is exact.
-        Some(v as u8)
+        v as u8
     }
 
     /// The noise-free distance the sonar would report: the nearest wall in its cone that
     /// faces it steeply enough and is within range, in cm from the transducers; `None` if
     /// no echo would come back.
     pub fn sonar_true_cm(&self) -> Option<f64> {
+        self.sonar_true_cm_at(self.pose)
+    }
+
+    /// [`World::sonar_true_cm`] with the robot at `pose`.
+    fn sonar_true_cm_at(&self, pose: Pose) -> Option<f64> {
         let s = &self.robot.sonar;
-        let axis_angle = self.pose.heading_rad;
+        let axis_angle = pose.heading_rad;
         // `sin_cos` gives the bits of `sin` and `cos` (see `rolled`) at half the cost; the
         // axis's serves `to_world`'s placing of the sensor and a ray along the axis too.
         let (sin, cos) = fmath::sin_cos(axis_angle);
-        let origin = self.pose.position().plus(self.body.sonar.rotate(cos, sin));
+        let origin = pose.position().plus(self.body.sonar.rotate(cos, sin));
         let axis = Vec2::new(cos, sin);
         let min_dot = fmath::sin(s.min_incidence_deg.to_radians());
         let half = s.half_angle_deg.to_radians();
