@@ -41,6 +41,7 @@ pub struct Ui {
     pub off: bool,
     /// The other IO-map bytes, as written.
     raw: [u8; IOMAP_SIZE],
+    /// The summed PWM of the latest pass that took a battery reading or drained the charge.
     load_pct: f64,
 }
 
@@ -78,12 +79,17 @@ impl Ui {
 
     /// One pass; `pwm` is what the motors drew during it.
     pub fn update(&mut self, pass: u64, pwm: [i8; 3]) {
-        let load: f64 = pwm.iter().map(|p| f64::from(p.unsigned_abs())).sum();
-        self.load_pct = load;
-        if self.drains {
-            self.charge_mv -= (IDLE_DRAIN_MV_PER_S + DRAIN_MV_PER_S * load / 100.0) / 1000.0;
+        let sample = pass.is_multiple_of(BATTERY_PERIOD);
+        // Only the drain and this pass's battery reading use the load: in the other passes
+        // (all of them, with a steady charge, but one in 167) it is not summed.
+        if self.drains || sample {
+            let load: f64 = pwm.iter().map(|p| f64::from(p.unsigned_abs())).sum();
+            self.load_pct = load;
+            if self.drains {
+                self.charge_mv -= (IDLE_DRAIN_MV_PER_S + DRAIN_MV_PER_S * load / 100.0) / 1000.0;
+            }
         }
-        if pass.is_multiple_of(BATTERY_PERIOD) {
+        if sample {
             self.sample_battery();
         }
         if self.flags & UI_RESET_SLEEP_TIMER != 0 {
