@@ -207,6 +207,10 @@ impl Output {
     /// brake bits the world sees for this millisecond.
     pub fn control(&mut self) -> ([i8; 3], [bool; 3]) {
         for m in &mut self.motors {
+            // Nothing pending (nearly every pass): applying no flag changes nothing.
+            if m.flags == 0 {
+                continue;
+            }
             let was_sync = m.drv.is_sync();
             m.apply_flags();
             if m.drv.is_sync() && !was_sync {
