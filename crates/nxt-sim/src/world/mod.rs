@@ -128,6 +128,9 @@ struct Body {
     outline: [Vec2; 6],
     /// Largest distance of the outline from the axle centre (broad-phase radius).
     reach: f64,
+    /// Smallest distance of the outline from the axle centre, inside it (0 if the centre is
+    /// not inside): a body that overlaps no wall keeps its centre this far from every wall.
+    inset: f64,
     /// Each switch's contact faces: its half of the bar's front face and, for a bar wider than
     /// the body, the bar's end on that side (a wall touching either pushes that switch).
     left_contact: [(Vec2, Vec2); 2],
@@ -158,12 +161,20 @@ impl Body {
             Vec2::new(rear, hw),
         ];
         let reach = outline.iter().map(|p| p.len()).fold(0.0, f64::max);
+        // The centre's signed distance to each edge line (positive to the left of an edge,
+        // inside a counter-clockwise outline); cut corners can make an edge vanish.
+        let inset = (0..outline.len())
+            .filter_map(|i| Segment::new(outline[i], outline[(i + 1) % outline.len()]))
+            .map(|e| e.dir.cross(Vec2::default().minus(e.a)))
+            .fold(f64::INFINITY, f64::min)
+            .max(0.0);
         let gap = (g.bumper_gap_cm / 2.0).min(hb);
         // A narrow bumper's cut corners are body, not bumper: its "end" is the face corner.
         let end_x = if hb <= hw { front } else { side_x };
         Body {
             outline,
             reach,
+            inset: if inset.is_finite() { inset } else { 0.0 },
             left_contact: [
                 (Vec2::new(front, gap), Vec2::new(front, hb)),
                 (Vec2::new(front, hb), Vec2::new(end_x, hb)),
@@ -414,10 +425,12 @@ impl World {
         out.overlaps = self.overlaps_around(out);
     }
 
-    /// Whether `pose` (which `next` was filled for) has its centre inside the boundary. When
-    /// both the current pose and `pose` lie in the same wall-free disc, the straight move
-    /// between them crosses no boundary edge, and each is farther from every edge than the
-    /// even-odd test's rounding could matter: the answer is the current pose's.
+    /// Whether `pose` (which `next` was filled for) has its centre inside the boundary; for
+    /// a move from the current pose where neither body overlaps a wall. When both poses lie
+    /// in the same wall-free disc, the straight move between them crosses no boundary edge,
+    /// and each is farther from every edge than the even-odd test's rounding could matter:
+    /// the answer is the current pose's. It is also when the move is shorter than
+    /// [`Self::short_move`]'s bound.
     fn inside_after(&self, pose: Pose, next: &Around) -> bool {
         let same_disc = match (self.around.clear, next.clear) {
             (Some((a, d)), Some((b, e))) => {
@@ -428,9 +441,20 @@ impl World {
             _ => false,
         };
         match self.around.inside {
-            Some(known) if same_disc => known,
+            Some(known) if same_disc || self.short_move(pose) => known,
             _ => self.inside(pose),
         }
+    }
+
+    /// Whether the axle centre moves from the current pose to `pose` by less than its
+    /// distance to any wall. With neither body overlapping a wall, each centre is at least
+    /// the body's inset from every wall the overlap test looked at (less its 1e-9 tolerance)
+    /// and at least [`ROLL_MARGIN_CM`] from every other: a shorter straight move crosses no
+    /// boundary edge, and both centres are too far from every edge for the even-odd test's
+    /// rounding to matter, so the boundary test would answer as for the current pose.
+    fn short_move(&self, pose: Pose) -> bool {
+        let moved = pose.position().minus(self.pose.position()).len();
+        moved + CLEAR_SLACK_CM < self.body.inset.min(ROLL_MARGIN_CM)
     }
 
     /// [`Self::fill_around`] without the overlap test (`overlaps` is left false).
