@@ -704,11 +704,23 @@ impl World {
                 gap - ROLL_CLEARANCE_CM,
             ));
         };
-        // The body's edges, made once for every wall endpoint rather than once per endpoint.
-        let edges: [Option<Segment>; 6] =
-            std::array::from_fn(|i| Segment::new(poly[i], poly[(i + 1) % poly.len()]));
+        // A point farther than this outside a box, on either axis, is farther than
+        // [`ROLL_MARGIN_CM`] from anything in the box: `within_margin` would refuse the pair
+        // (the nearest point's rounding is far below the micrometre of slack), so the pair
+        // is skipped before working it out.
+        let m = ROLL_MARGIN_CM + CLEAR_SLACK_CM;
+        let outside = |p: Vec2, lo: Vec2, hi: Vec2| {
+            p.x < lo.x - m || p.x > hi.x + m || p.y < lo.y - m || p.y > hi.y + m
+        };
+        let (body_lo, body_hi) = bounding_box(&poly);
+        // The body's edges, made once for every wall endpoint rather than once per endpoint
+        // (and only when an endpoint is near the body).
+        let mut edges: Option<[Option<Segment>; 6]> = None;
         for seg in self.around.near.iter().map(|&i| &self.segments[i]) {
             for &v in &poly {
+                if outside(v, seg.lo, seg.hi) {
+                    continue;
+                }
                 let q = seg.closest(v);
                 let Some(d) = within_margin(v.minus(q)) else {
                     continue;
@@ -721,6 +733,12 @@ impl World {
                 limit(v, away, d);
             }
             for q in [seg.a, seg.b] {
+                if outside(q, body_lo, body_hi) {
+                    continue;
+                }
+                let edges = edges.get_or_insert_with(|| {
+                    std::array::from_fn(|i| Segment::new(poly[i], poly[(i + 1) % poly.len()]))
+                });
                 for edge in edges.iter().flatten() {
                     let p = edge.closest(q);
                     if let Some(d) = within_margin(p.minus(q)) {
