@@ -480,16 +480,24 @@ impl World {
             out.candidates_at = None;
             return;
         }
-        out.candidates.clear();
         let still = |p: Vec2| at.minus(p).len() + CLEAR_SLACK_CM < CANDIDATE_SLACK_CM;
+        let same = |a: Option<Vec2>, p: Vec2| {
+            a.is_some_and(|a| a.x.to_bits() == p.x.to_bits() && a.y.to_bits() == p.y.to_bits())
+        };
         match self.around.candidates_at.filter(|&p| still(p)) {
+            // The walls gathered at a point are a function of the point: `out` (the spare,
+            // most often the pose before last) already holds this list when it holds the
+            // same point, and copying it again would change nothing.
+            Some(p) if same(out.candidates_at, p) => {}
             Some(p) => {
                 out.candidates_at = Some(p);
+                out.candidates.clear();
                 out.candidates.extend_from_slice(&self.around.candidates);
             }
             None => {
                 let wide = r + CANDIDATE_SLACK_CM;
                 out.candidates_at = Some(at);
+                out.candidates.clear();
                 out.candidates.extend(
                     (0..self.segments.len()).filter(|&i| self.segments[i].within(at, wide)),
                 );
