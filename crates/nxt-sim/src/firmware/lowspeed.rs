@@ -6,8 +6,6 @@
 //! timing (≈42.6 µs per bit-bang tick) and the status mapping of Part II §5. Distances come from
 //! the world through a callback. Key types: [`LowSpeed`], [`Ultrasonic`].
 
-use std::time::Duration;
-
 use nxt_protocol::ultrasonic::{command, reg, NO_ECHO};
 use nxt_protocol::Status;
 
@@ -360,17 +358,18 @@ impl LowSpeed {
         (st, count, data)
     }
 
-    /// One pass of `cLowSpeedCtrl`, plus the sensors' own clocks. `plant` takes and measures
-    /// the sonar's pings; `chance` returns a uniform number in [0, 1) for the NACK fault.
+    /// One pass of `cLowSpeedCtrl` at `now_ms` ms since brick start, plus the sensors' own
+    /// clocks. `plant` takes and measures the sonar's pings; `chance` returns a uniform
+    /// number in [0, 1) for the NACK fault.
     pub fn update(
         &mut self,
-        now: Duration,
+        now_ms: u64,
         input: &Input,
         plant: &mut dyn Plant,
         chance: &mut dyn FnMut() -> f64,
     ) {
-        let now_ms = now.as_millis() as u64;
-        let now_ns = now.as_nanos() as u64;
+        // What `Duration::as_nanos() as u64` gave, without its 128-bit arithmetic.
+        let now_ns = now_ms.wrapping_mul(1_000_000);
         for port in 0..4 {
             self.power_sensor(port, input, now_ms);
             if let Some(s) = self.sonars[port].as_mut() {

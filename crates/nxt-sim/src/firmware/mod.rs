@@ -271,7 +271,6 @@ impl Firmware {
         telegrams: &[(Interface, Vec<u8>)],
         plant: &mut dyn Plant,
     ) -> Vec<(Interface, Vec<u8>)> {
-        let now = Duration::from_millis(self.pass);
         let mut replies = Vec::new();
         if !self.ui.off {
             for (iface, t) in telegrams {
@@ -286,7 +285,7 @@ impl Firmware {
         let rng = &mut self.rng;
         let sonar_reads = self.lowspeed.sonar_reads;
         self.lowspeed
-            .update(now, &self.input, &mut *plant, &mut || rng.gen::<f64>());
+            .update(pass, &self.input, &mut *plant, &mut || rng.gen::<f64>());
         if self.lowspeed.sonar_reads != sonar_reads {
             self.sense_act.latch(pass);
         }
