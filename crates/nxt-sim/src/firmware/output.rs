@@ -574,10 +574,17 @@ impl Motor {
         if !deg.is_finite() {
             return;
         }
-        d.frac += deg;
-        let whole = trunc(d.frac);
-        d.frac -= whole;
-        let n = whole.clamp(-1e6, 1e6) as i32;
+        // `frac` is under 1 in size and never -0.0 (x - trunc(x) is +0.0 for a whole x), so
+        // adding a zero (a motor with no wheel, every pass) and taking out the whole part
+        // would leave it as it is and count nothing: skipped.
+        let n = if deg == 0.0 {
+            0
+        } else {
+            d.frac += deg;
+            let whole = trunc(d.frac);
+            d.frac -= whole;
+            whole.clamp(-1e6, 1e6) as i32
+        };
         d.count = d.count.wrapping_add(n);
         d.block = d.block.wrapping_add(n);
         d.rotation = d.rotation.wrapping_add(n);
