@@ -226,6 +226,8 @@ pub struct World {
     /// after pass while power, brakes, battery and blocking stay, and their divisions were
     /// most of a sub-step's motor arithmetic.
     spin: Option<(SpinKey, WheelConstants)>,
+    /// The rolling limits' buffer, reused from sub-step to sub-step.
+    limits: Vec<Limit>,
 }
 
 /// Each wheel's (right, left) target shaft speed and lag factor; `None` for a wheel on no
@@ -327,6 +329,7 @@ impl World {
             next: Some(Box::default()),
             lag: [(f64::NAN.to_bits(), f64::NAN); 3],
             spin: None,
+            limits: Vec::new(),
         };
         w.refresh_around();
         w.update_contacts();
@@ -392,7 +395,10 @@ impl World {
             * deg_to_cm;
         let wanted = self.rolled(right, left, 0.0);
         let mut next = self.next.take().unwrap_or_default();
-        let (got, collided) = match self.roll(right, left, wanted, &mut next) {
+        let mut limits = std::mem::take(&mut self.limits);
+        let rolled = self.roll(right, left, wanted, &mut next, &mut limits);
+        self.limits = limits;
+        let (got, collided) = match rolled {
             Some(rolled) => rolled,
             None => {
                 let (p, c) = self.unstick(wanted);
@@ -638,12 +644,21 @@ impl World {
     ///
     /// `wanted` is `self.rolled(right, left, 0.0)`, the pose when no wall limits the motion;
     /// `next` is filled for the pose moved to.
-    fn roll(&self, right: f64, left: f64, wanted: Pose, next: &mut Around) -> Option<(Pose, bool)> {
+    /// `limits` is a buffer for the rolling limits (kept between sub-steps, so it is not
+    /// allocated every time).
+    fn roll(
+        &self,
+        right: f64,
+        left: f64,
+        wanted: Pose,
+        next: &mut Around,
+        limits: &mut Vec<Limit>,
+    ) -> Option<(Pose, bool)> {
         if self.around.overlaps {
             return None;
         }
-        let limits = self.rolling_limits();
-        let [r, l, skid] = nearest_allowed(&limits, [right, left, 0.0])?;
+        self.rolling_limits(limits);
+        let [r, l, skid] = nearest_allowed(limits, [right, left, 0.0])?;
         let unlimited = r.to_bits() == right.to_bits()
             && l.to_bits() == left.to_bits()
             && skid.to_bits() == 0.0f64.to_bits();
@@ -691,17 +706,17 @@ impl World {
     /// the sub-step's motion: the body point may approach the wall by at most its gap (less a
     /// hair of clearance; a point already nearer must back away). Pairs are body corners
     /// against wall segments and wall corners against body edges.
-    fn rolling_limits(&self) -> Vec<Limit> {
+    fn rolling_limits(&self, limits: &mut Vec<Limit>) {
+        limits.clear();
         let Some(((s, c), poly)) = self.around.shape else {
             // No wall near: no limit.
-            return Vec::new();
+            return;
         };
         let centre = self.pose.position();
         let ahead = Vec2::new(c, s);
         let leftward = ahead.perp();
         let track = self.robot.geometry.track_cm;
         let skid_scale = self.skid_scale();
-        let mut limits = Vec::new();
         // `body` moves; `away` is the unit direction from the wall to it, `gap` their distance.
         let mut limit = |body: Vec2, away: Vec2, gap: f64| {
             let swing = body.minus(centre).perp().dot(away) / track;
@@ -761,7 +776,6 @@ impl World {
                 }
             }
         }
-        limits
     }
 
     /// The way out when rolling cannot move the body: it was put into a wall (`set_pose`) or
