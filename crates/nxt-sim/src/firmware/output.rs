@@ -513,6 +513,10 @@ impl Motor {
     fn open_loop_power(&self) -> i32 {
         let d = &self.drv;
         let set = i32::from(d.set_speed);
+        // Outside a limited ramp the ramp's progress below is not used.
+        if !matches!(d.run_state, RUN_RAMPUP | RUN_RAMPDOWN) || d.run_forever {
+            return set;
+        }
         let sign = set.signum();
         // i64: targets can sit near the i32 limits after huge tacho limits.
         let span = (i64::from(d.target) - i64::from(d.ramp_from_count))
