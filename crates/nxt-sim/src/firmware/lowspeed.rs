@@ -4,7 +4,8 @@
 //! Owns the per-port channel state machine (IDLE → INIT → LOAD_BUFFER → COMMUNICATING → DONE
 //! → IDLE, sticky ERROR), the 16-byte circular receive buffers that LSREAD drains, the bus
 //! timing (≈42.6 µs per bit-bang tick) and the status mapping of Part II §5. Distances come from
-//! the world through a callback. Key types: [`LowSpeed`], [`Ultrasonic`].
+//! the world through [`super::Plant`]: a ping is taken on the sensor's clock and measured when
+//! a read reaches it. Key types: [`LowSpeed`], [`Ultrasonic`].
 
 use nxt_protocol::ultrasonic::{command, reg, NO_ECHO};
 use nxt_protocol::Status;

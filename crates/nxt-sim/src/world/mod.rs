@@ -3,7 +3,8 @@
 //!
 //! The firmware emulation ([`crate::firmware`]) owns time and the brick's registers; it
 //! calls [`World::step`] once per simulated millisecond with the applied PWM of each output and
-//! reads sensors through [`World::analog_raw`] and [`World::sonar_ping`]. This module does no
+//! reads sensors through [`World::analog_raw`] and [`World::sonar_take`] with
+//! [`World::sonar_reading`] ([`World::sonar_ping`] in one call). This module does no
 //! I/O beyond loading TOML and reads no clock: time is the `dt_s` argument, randomness comes
 //! from the seed given to [`World::new`], so a world is deterministic.
 //!
@@ -194,7 +195,8 @@ impl Body {
 /// * input: [`World::step`] (advance time with the motors' PWM), [`World::set_pose`],
 ///   [`World::reset`], [`World::set_jammed`];
 /// * sensors, as the firmware reads them: [`World::analog_raw`], [`World::sonar_ping`]
-///   (draws from the seeded noise stream);
+///   (draws from the seeded noise stream), or split in two, [`World::sonar_take`] and
+///   [`World::sonar_reading`];
 /// * getters for tests, traces and drawings: [`World::pose`], [`World::bumpers`],
 ///   [`World::body_blocked`], [`World::sonar_true_cm`], [`World::shaft_speeds_deg_s`],
 ///   [`World::outline`], [`World::arena`], [`World::robot`].
