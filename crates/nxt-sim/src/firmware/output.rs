@@ -207,6 +207,10 @@ impl Output {
     /// brake bits the world sees for this millisecond.
     pub fn control(&mut self) -> ([i8; 3], [bool; 3]) {
         for m in &mut self.motors {
+            // Nothing pending (nearly every pass): applying no flag changes nothing.
+            if m.flags == 0 {
+                continue;
+            }
             let was_sync = m.drv.is_sync();
             m.apply_flags();
             if m.drv.is_sync() && !was_sync {
@@ -509,6 +513,10 @@ impl Motor {
     fn open_loop_power(&self) -> i32 {
         let d = &self.drv;
         let set = i32::from(d.set_speed);
+        // Outside a limited ramp the ramp's progress below is not used.
+        if !matches!(d.run_state, RUN_RAMPUP | RUN_RAMPDOWN) || d.run_forever {
+            return set;
+        }
         let sign = set.signum();
         // i64: targets can sit near the i32 limits after huge tacho limits.
         let span = (i64::from(d.target) - i64::from(d.ramp_from_count))
@@ -570,10 +578,17 @@ impl Motor {
         if !deg.is_finite() {
             return;
         }
-        d.frac += deg;
-        let whole = trunc(d.frac);
-        d.frac -= whole;
-        let n = whole.clamp(-1e6, 1e6) as i32;
+        // `frac` is under 1 in size and never -0.0 (x - trunc(x) is +0.0 for a whole x), so
+        // adding a zero (a motor with no wheel, every pass) and taking out the whole part
+        // would leave it as it is and count nothing: skipped.
+        let n = if deg == 0.0 {
+            0
+        } else {
+            d.frac += deg;
+            let whole = trunc(d.frac);
+            d.frac -= whole;
+            whole.clamp(-1e6, 1e6) as i32
+        };
         d.count = d.count.wrapping_add(n);
         d.block = d.block.wrapping_add(n);
         d.rotation = d.rotation.wrapping_add(n);

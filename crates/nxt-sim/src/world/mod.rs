@@ -3,7 +3,8 @@
 //!
 //! The firmware emulation ([`crate::firmware`]) owns time and the brick's registers; it
 //! calls [`World::step`] once per simulated millisecond with the applied PWM of each output and
-//! reads sensors through [`World::analog_raw`] and [`World::sonar_ping`]. This module does no
+//! reads sensors through [`World::analog_raw`] and [`World::sonar_take`] with
+//! [`World::sonar_reading`] ([`World::sonar_ping`] in one call). This module does no
 //! I/O beyond loading TOML and reads no clock: time is the `dt_s` argument, randomness comes
 //! from the seed given to [`World::new`], so a world is deterministic.
 //!
@@ -128,6 +129,9 @@ struct Body {
     outline: [Vec2; 6],
     /// Largest distance of the outline from the axle centre (broad-phase radius).
     reach: f64,
+    /// Smallest distance of the outline from the axle centre, inside it (0 if the centre is
+    /// not inside): a body that overlaps no wall keeps its centre this far from every wall.
+    inset: f64,
     /// Each switch's contact faces: its half of the bar's front face and, for a bar wider than
     /// the body, the bar's end on that side (a wall touching either pushes that switch).
     left_contact: [(Vec2, Vec2); 2],
@@ -158,12 +162,20 @@ impl Body {
             Vec2::new(rear, hw),
         ];
         let reach = outline.iter().map(|p| p.len()).fold(0.0, f64::max);
+        // The centre's signed distance to each edge line (positive to the left of an edge,
+        // inside a counter-clockwise outline); cut corners can make an edge vanish.
+        let inset = (0..outline.len())
+            .filter_map(|i| Segment::new(outline[i], outline[(i + 1) % outline.len()]))
+            .map(|e| e.dir.cross(Vec2::default().minus(e.a)))
+            .fold(f64::INFINITY, f64::min)
+            .max(0.0);
         let gap = (g.bumper_gap_cm / 2.0).min(hb);
         // A narrow bumper's cut corners are body, not bumper: its "end" is the face corner.
         let end_x = if hb <= hw { front } else { side_x };
         Body {
             outline,
             reach,
+            inset: if inset.is_finite() { inset } else { 0.0 },
             left_contact: [
                 (Vec2::new(front, gap), Vec2::new(front, hb)),
                 (Vec2::new(front, hb), Vec2::new(end_x, hb)),
@@ -183,7 +195,8 @@ impl Body {
 /// * input: [`World::step`] (advance time with the motors' PWM), [`World::set_pose`],
 ///   [`World::reset`], [`World::set_jammed`];
 /// * sensors, as the firmware reads them: [`World::analog_raw`], [`World::sonar_ping`]
-///   (draws from the seeded noise stream);
+///   (draws from the seeded noise stream), or split in two, [`World::sonar_take`] and
+///   [`World::sonar_reading`];
 /// * getters for tests, traces and drawings: [`World::pose`], [`World::bumpers`],
 ///   [`World::body_blocked`], [`World::sonar_true_cm`], [`World::shaft_speeds_deg_s`],
 ///   [`World::outline`], [`World::arena`], [`World::robot`].
@@ -215,6 +228,8 @@ pub struct World {
     /// after pass while power, brakes, battery and blocking stay, and their divisions were
     /// most of a sub-step's motor arithmetic.
     spin: Option<(SpinKey, WheelConstants)>,
+    /// The rolling limits' buffer, reused from sub-step to sub-step.
+    limits: Vec<Limit>,
 }
 
 /// Each wheel's (right, left) target shaft speed and lag factor; `None` for a wheel on no
@@ -229,6 +244,16 @@ struct SpinKey {
     brake: [bool; 3],
     battery_mv: u16,
     blocked: bool,
+}
+
+/// One ultrasonic ping: its random draws and the pose it was taken at
+/// ([`World::sonar_take`]), all its reading ([`World::sonar_reading`]) depends on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SonarPing {
+    pose: Pose,
+    lost: f64,
+    far_lost: f64,
+    noise: f64,
 }
 
 /// What the physics derives from one pose, computed once per pose rather than once per
@@ -306,6 +331,7 @@ impl World {
             next: Some(Box::default()),
             lag: [(f64::NAN.to_bits(), f64::NAN); 3],
             spin: None,
+            limits: Vec::new(),
         };
         w.refresh_around();
         w.update_contacts();
@@ -371,7 +397,10 @@ impl World {
             * deg_to_cm;
         let wanted = self.rolled(right, left, 0.0);
         let mut next = self.next.take().unwrap_or_default();
-        let (got, collided) = match self.roll(right, left, wanted, &mut next) {
+        let mut limits = std::mem::take(&mut self.limits);
+        let rolled = self.roll(right, left, wanted, &mut next, &mut limits);
+        self.limits = limits;
+        let (got, collided) = match rolled {
             Some(rolled) => rolled,
             None => {
                 let (p, c) = self.unstick(wanted);
@@ -404,10 +433,12 @@ impl World {
         out.overlaps = self.overlaps_around(out);
     }
 
-    /// Whether `pose` (which `next` was filled for) has its centre inside the boundary. When
-    /// both the current pose and `pose` lie in the same wall-free disc, the straight move
-    /// between them crosses no boundary edge, and each is farther from every edge than the
-    /// even-odd test's rounding could matter: the answer is the current pose's.
+    /// Whether `pose` (which `next` was filled for) has its centre inside the boundary; for
+    /// a move from the current pose where neither body overlaps a wall. When both poses lie
+    /// in the same wall-free disc, the straight move between them crosses no boundary edge,
+    /// and each is farther from every edge than the even-odd test's rounding could matter:
+    /// the answer is the current pose's. It is also when the move is shorter than
+    /// [`Self::short_move`]'s bound.
     fn inside_after(&self, pose: Pose, next: &Around) -> bool {
         let same_disc = match (self.around.clear, next.clear) {
             (Some((a, d)), Some((b, e))) => {
@@ -418,9 +449,20 @@ impl World {
             _ => false,
         };
         match self.around.inside {
-            Some(known) if same_disc => known,
+            Some(known) if same_disc || self.short_move(pose) => known,
             _ => self.inside(pose),
         }
+    }
+
+    /// Whether the axle centre moves from the current pose to `pose` by less than its
+    /// distance to any wall. With neither body overlapping a wall, each centre is at least
+    /// the body's inset from every wall the overlap test looked at (less its 1e-9 tolerance)
+    /// and at least [`ROLL_MARGIN_CM`] from every other: a shorter straight move crosses no
+    /// boundary edge, and both centres are too far from every edge for the even-odd test's
+    /// rounding to matter, so the boundary test would answer as for the current pose.
+    fn short_move(&self, pose: Pose) -> bool {
+        let moved = pose.position().minus(self.pose.position()).len();
+        moved + CLEAR_SLACK_CM < self.body.inset.min(ROLL_MARGIN_CM)
     }
 
     /// [`Self::fill_around`] without the overlap test (`overlaps` is left false).
@@ -446,16 +488,24 @@ impl World {
             out.candidates_at = None;
             return;
         }
-        out.candidates.clear();
         let still = |p: Vec2| at.minus(p).len() + CLEAR_SLACK_CM < CANDIDATE_SLACK_CM;
+        let same = |a: Option<Vec2>, p: Vec2| {
+            a.is_some_and(|a| a.x.to_bits() == p.x.to_bits() && a.y.to_bits() == p.y.to_bits())
+        };
         match self.around.candidates_at.filter(|&p| still(p)) {
+            // The walls gathered at a point are a function of the point: `out` (the spare,
+            // most often the pose before last) already holds this list when it holds the
+            // same point, and copying it again would change nothing.
+            Some(p) if same(out.candidates_at, p) => {}
             Some(p) => {
                 out.candidates_at = Some(p);
+                out.candidates.clear();
                 out.candidates.extend_from_slice(&self.around.candidates);
             }
             None => {
                 let wide = r + CANDIDATE_SLACK_CM;
                 out.candidates_at = Some(at);
+                out.candidates.clear();
                 out.candidates.extend(
                     (0..self.segments.len()).filter(|&i| self.segments[i].within(at, wide)),
                 );
@@ -596,12 +646,21 @@ impl World {
     ///
     /// `wanted` is `self.rolled(right, left, 0.0)`, the pose when no wall limits the motion;
     /// `next` is filled for the pose moved to.
-    fn roll(&self, right: f64, left: f64, wanted: Pose, next: &mut Around) -> Option<(Pose, bool)> {
+    /// `limits` is a buffer for the rolling limits (kept between sub-steps, so it is not
+    /// allocated every time).
+    fn roll(
+        &self,
+        right: f64,
+        left: f64,
+        wanted: Pose,
+        next: &mut Around,
+        limits: &mut Vec<Limit>,
+    ) -> Option<(Pose, bool)> {
         if self.around.overlaps {
             return None;
         }
-        let limits = self.rolling_limits();
-        let [r, l, skid] = nearest_allowed(&limits, [right, left, 0.0])?;
+        self.rolling_limits(limits);
+        let [r, l, skid] = nearest_allowed(limits, [right, left, 0.0])?;
         let unlimited = r.to_bits() == right.to_bits()
             && l.to_bits() == left.to_bits()
             && skid.to_bits() == 0.0f64.to_bits();
@@ -649,17 +708,17 @@ impl World {
     /// the sub-step's motion: the body point may approach the wall by at most its gap (less a
     /// hair of clearance; a point already nearer must back away). Pairs are body corners
     /// against wall segments and wall corners against body edges.
-    fn rolling_limits(&self) -> Vec<Limit> {
+    fn rolling_limits(&self, limits: &mut Vec<Limit>) {
+        limits.clear();
         let Some(((s, c), poly)) = self.around.shape else {
             // No wall near: no limit.
-            return Vec::new();
+            return;
         };
         let centre = self.pose.position();
         let ahead = Vec2::new(c, s);
         let leftward = ahead.perp();
         let track = self.robot.geometry.track_cm;
         let skid_scale = self.skid_scale();
-        let mut limits = Vec::new();
         // `body` moves; `away` is the unit direction from the wall to it, `gap` their distance.
         let mut limit = |body: Vec2, away: Vec2, gap: f64| {
             let swing = body.minus(centre).perp().dot(away) / track;
@@ -670,11 +729,23 @@ impl World {
                 gap - ROLL_CLEARANCE_CM,
             ));
         };
-        // The body's edges, made once for every wall endpoint rather than once per endpoint.
-        let edges: [Option<Segment>; 6] =
-            std::array::from_fn(|i| Segment::new(poly[i], poly[(i + 1) % poly.len()]));
+        // A point farther than this outside a box, on either axis, is farther than
+        // [`ROLL_MARGIN_CM`] from anything in the box: `within_margin` would refuse the pair
+        // (the nearest point's rounding is far below the micrometre of slack), so the pair
+        // is skipped before working it out.
+        let m = ROLL_MARGIN_CM + CLEAR_SLACK_CM;
+        let outside = |p: Vec2, lo: Vec2, hi: Vec2| {
+            p.x < lo.x - m || p.x > hi.x + m || p.y < lo.y - m || p.y > hi.y + m
+        };
+        let (body_lo, body_hi) = bounding_box(&poly);
+        // The body's edges, made once for every wall endpoint rather than once per endpoint
+        // (and only when an endpoint is near the body).
+        let mut edges: Option<[Option<Segment>; 6]> = None;
         for seg in self.around.near.iter().map(|&i| &self.segments[i]) {
             for &v in &poly {
+                if outside(v, seg.lo, seg.hi) {
+                    continue;
+                }
                 let q = seg.closest(v);
                 let Some(d) = within_margin(v.minus(q)) else {
                     continue;
@@ -687,6 +758,12 @@ impl World {
                 limit(v, away, d);
             }
             for q in [seg.a, seg.b] {
+                if outside(q, body_lo, body_hi) {
+                    continue;
+                }
+                let edges = edges.get_or_insert_with(|| {
+                    std::array::from_fn(|i| Segment::new(poly[i], poly[(i + 1) % poly.len()]))
+                });
                 for edge in edges.iter().flatten() {
                     let p = edge.closest(q);
                     if let Some(d) = within_margin(p.minus(q)) {
@@ -701,7 +778,6 @@ impl World {
                 }
             }
         }
-        limits
     }
 
     /// The way out when rolling cannot move the body: it was put into a wall (`set_pose`) or
@@ -837,37 +913,61 @@ impl World {
     /// or `None` if there is no sonar on that port. Each call draws from the world's seeded
     /// random stream (noise, dropouts), so the same seed and calls give the same readings.
     pub fn sonar_ping(&mut self, port: u8) -> Option<u8> {
+        let ping = self.sonar_take(port)?;
+        Some(self.sonar_reading(&ping))
+    }
+
+    /// The first half of [`World::sonar_ping`]: draw the ping's random numbers and note the
+    /// pose it is taken at, leaving the ray casting to [`World::sonar_reading`]. The reading
+    /// depends on nothing else (walls and robot never change), so a caller can skip it for a
+    /// ping nobody reads and get, for one that is read, the bits `sonar_ping` gave.
+    pub fn sonar_take(&mut self, port: u8) -> Option<SonarPing> {
         if port != self.robot.ports.sonar {
             return None;
         }
-        let s = &self.robot.sonar;
         // Always draw the same three numbers so the stream does not depend on the geometry.
         let lost: f64 = self.rng.gen();
         let far_lost: f64 = self.rng.gen();
         let noise: f64 = self.rng.gen_range(-1.0..=1.0);
-        let Some(d) = self.sonar_true_cm() else {
-            return Some(255);
+        Some(SonarPing {
+            pose: self.pose,
+            lost,
+            far_lost,
+            noise,
+        })
+    }
+
+    /// The distance in cm (255 = no echo) a ping taken by [`World::sonar_take`] measured.
+    pub fn sonar_reading(&self, ping: &SonarPing) -> u8 {
+        let s = &self.robot.sonar;
+        let Some(d) = self.sonar_true_cm_at(ping.pose) else {
+            return 255;
         };
-        if lost < s.dropout_probability
-            || (d > s.unreliable_from_cm && far_lost < s.unreliable_dropout_probability)
+        if ping.lost < s.dropout_probability
+            || (d > s.unreliable_from_cm && ping.far_lost < s.unreliable_dropout_probability)
         {
-            return Some(255);
+            return 255;
         }
-        let v = (d + noise * s.noise_cm).round().clamp(0.0, 254.0);
+        let v = (d + ping.noise * s.noise_cm).round().clamp(0.0, 254.0);
         // In 0..=254 after the clamp, so the cast is exact.
-        Some(v as u8)
+        v as u8
     }
 
     /// The noise-free distance the sonar would report: the nearest wall in its cone that
     /// faces it steeply enough and is within range, in cm from the transducers; `None` if
     /// no echo would come back.
     pub fn sonar_true_cm(&self) -> Option<f64> {
+        self.sonar_true_cm_at(self.pose)
+    }
+
+    /// [`World::sonar_true_cm`] with the robot at `pose`.
+    fn sonar_true_cm_at(&self, pose: Pose) -> Option<f64> {
         let s = &self.robot.sonar;
-        let axis_angle = self.pose.heading_rad;
+        let axis_angle = pose.heading_rad;
         // `sin_cos` gives the bits of `sin` and `cos` (see `rolled`) at half the cost; the
         // axis's serves `to_world`'s placing of the sensor and a ray along the axis too.
         let (sin, cos) = fmath::sin_cos(axis_angle);
-        let origin = self.pose.position().plus(self.body.sonar.rotate(cos, sin));
+        let origin = pose.position().plus(self.body.sonar.rotate(cos, sin));
         let axis = Vec2::new(cos, sin);
         let min_dot = fmath::sin(s.min_incidence_deg.to_radians());
         let half = s.half_angle_deg.to_radians();
