@@ -17,9 +17,9 @@
 use std::collections::VecDeque;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use axum::extract::State;
 use axum::middleware;
@@ -30,11 +30,11 @@ use serde::Serialize;
 use tokio::sync::{mpsc as tmpsc, oneshot, watch};
 
 use super::server::{
-    asset, fold_and_publish, frame_events, frame_response, require_token, security_headers,
-    take_client_slot,
+    asset, fold_and_publish, frame_events, frame_response, page_runtime, require_token,
+    security_headers, serve_until, take_client_slot,
 };
 use super::state::{DashState, Frame};
-use super::{DashUpdate, Feed, TableSource, FEED_CAPACITY, FRAME_INTERVAL};
+use super::{DashUpdate, Feed, TableSource, FEED_CAPACITY};
 use crate::run::fleet_file::{FleetFile, FleetFileError, Share};
 use nxt_core::learn::Agent;
 
@@ -60,12 +60,7 @@ pub struct FleetDashboard {
     pub addr: SocketAddr,
     /// The page's token, needed by every data request.
     pub token: String,
-    shutdown: Option<oneshot::Sender<()>>,
-    stop: Arc<AtomicBool>,
-    drain: Arc<AtomicBool>,
-    frames: watch::Receiver<Arc<str>>,
-    server: Option<std::thread::JoinHandle<()>>,
-    followers: Vec<std::thread::JoinHandle<()>>,
+    page: super::PageThreads,
 }
 
 /// Why the fleet page could not start. The message says what failed; the OS error is its
@@ -138,12 +133,14 @@ impl FleetDashboard {
         Ok(FleetDashboard {
             addr,
             token,
-            shutdown: Some(shutdown_tx),
-            stop,
-            drain,
-            frames,
-            server: Some(server),
-            followers,
+            page: super::PageThreads {
+                shutdown: Some(shutdown_tx),
+                stop,
+                drain,
+                frames,
+                server: Some(server),
+                followers,
+            },
         })
     }
 
@@ -154,41 +151,18 @@ impl FleetDashboard {
 
     /// The frame the page shows now (JSON).
     pub fn frame(&self) -> Arc<str> {
-        self.frames.borrow().clone()
+        self.page.frame()
     }
 
     /// The fleet is over: read the rest of every brick's trace, publish the last frame
     /// (`"ended": true`), give the browsers a moment to receive it, then stop. Returns it.
     pub fn finish(mut self) -> Arc<str> {
-        self.drain.store(true, Ordering::SeqCst);
-        for t in self.followers.drain(..) {
-            let _ = t.join();
-        }
-        let deadline = Instant::now() + FINISH_WAIT;
-        while !super::state::is_final(&self.frame()) && Instant::now() < deadline {
-            std::thread::sleep(FRAME_INTERVAL / 4);
-        }
-        std::thread::sleep(FRAME_INTERVAL * 3);
-        self.frame()
+        self.page.finish(FINISH_WAIT)
     }
 
     /// Block until the server ends (it runs until the process is stopped).
     pub fn wait(mut self) {
-        if let Some(t) = self.server.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for FleetDashboard {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::SeqCst);
-        if let Some(s) = self.shutdown.take() {
-            let _ = s.send(());
-        }
-        for t in self.followers.drain(..).chain(self.server.take()) {
-            let _ = t.join();
-        }
+        self.page.wait();
     }
 }
 
@@ -428,15 +402,8 @@ fn serve(
     frames: (watch::Sender<Arc<str>>, watch::Receiver<Arc<str>>),
     shutdown: oneshot::Receiver<()>,
 ) {
-    let rt = match tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-    {
-        Ok(rt) => rt,
-        Err(e) => {
-            tracing::error!("fleet dashboard: cannot start its runtime: {e}");
-            return;
-        }
+    let Some(rt) = page_runtime("fleet dashboard") else {
+        return;
     };
     rt.block_on(async move {
         let (frames_tx, frames_rx) = frames;
@@ -454,13 +421,6 @@ fn serve(
         }
         drop(tagged_tx);
         tokio::spawn(aggregate(file, tagged_rx, frames_tx));
-        let listener = match tokio::net::TcpListener::from_std(listener) {
-            Ok(l) => l,
-            Err(e) => {
-                tracing::error!("fleet dashboard: cannot use the socket: {e}");
-                return;
-            }
-        };
         let app = fleet_router(
             FleetApp {
                 frames: frames_rx,
@@ -468,18 +428,12 @@ fn serve(
             },
             Arc::from(token),
         );
-        tokio::select! {
-            r = axum::serve(listener, app) => {
-                if let Err(e) = r {
-                    tracing::error!("fleet dashboard: server stopped: {e}");
-                }
-            }
-            _ = shutdown => {}
-        }
+        serve_until("fleet dashboard", listener, app, shutdown).await;
     });
 }
 
-/// Fold the bricks' updates in and publish a frame at most every [`FRAME_INTERVAL`].
+/// Fold the bricks' updates in and publish a frame at most every
+/// [`FRAME_INTERVAL`](super::FRAME_INTERVAL).
 async fn aggregate(
     file: FleetFile,
     updates: tmpsc::Receiver<(usize, DashUpdate)>,

@@ -287,14 +287,7 @@ pub struct Dashboard {
     pub addr: SocketAddr,
     /// The run's token, needed by every data and control request.
     pub token: String,
-    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
-    stop_follower: Arc<AtomicBool>,
-    drain_follower: Arc<AtomicBool>,
-    /// Held to be read: `shutdown` would otherwise take the last frame away unseen.
-    frames: tokio::sync::watch::Receiver<Arc<str>>,
-    server: Option<std::thread::JoinHandle<()>>,
-    /// The file follower; a live page has none (its [`LiveObserver`] runs in the run).
-    follower: Option<std::thread::JoinHandle<()>>,
+    page: PageThreads,
 }
 
 /// What a live page serves: the run it is handed as a [`LiveObserver`].
@@ -320,8 +313,8 @@ impl Dashboard {
     pub fn start(opts: Options) -> Result<Dashboard, StartError> {
         let (mut d, feed) = Self::serve(opts.addr, opts.controls)?;
         let follower = follow::RunFollower::new(opts.run_dir, opts.table);
-        let (stop, drain) = (d.stop_follower.clone(), d.drain_follower.clone());
-        d.follower = Some(spawn_page_thread(
+        let (stop, drain) = (d.page.stop.clone(), d.page.drain.clone());
+        d.page.followers.push(spawn_page_thread(
             PAGE,
             "the run follower",
             "nxt-learn-follow",
@@ -371,12 +364,14 @@ impl Dashboard {
         let d = Dashboard {
             addr,
             token,
-            shutdown: Some(shutdown_tx),
-            stop_follower: Arc::new(AtomicBool::new(false)),
-            drain_follower: Arc::new(AtomicBool::new(false)),
-            frames,
-            server: Some(server_thread),
-            follower: None,
+            page: PageThreads {
+                shutdown: Some(shutdown_tx),
+                stop: Arc::new(AtomicBool::new(false)),
+                drain: Arc::new(AtomicBool::new(false)),
+                frames,
+                server: Some(server_thread),
+                followers: Vec::new(),
+            },
         };
         Ok((d, Feed { tx }))
     }
@@ -388,7 +383,7 @@ impl Dashboard {
 
     /// The frame the page shows now (JSON).
     pub fn frame(&self) -> Arc<str> {
-        self.frames.borrow().clone()
+        self.page.frame()
     }
 
     /// The run is over: let the source say so (a follower reads the rest of the trace, its
@@ -397,11 +392,44 @@ impl Dashboard {
     /// give the browsers a moment to receive it, then stop. Returns that frame. Dropping the
     /// dashboard instead stops it at once, wherever the source was.
     pub fn finish(mut self) -> Arc<str> {
-        self.drain_follower.store(true, Ordering::SeqCst);
-        if let Some(t) = self.follower.take() {
+        self.page.finish(FINISH_WAIT)
+    }
+
+    /// Block until the server ends (it runs until the process is stopped).
+    pub fn wait(mut self) {
+        self.page.wait();
+    }
+}
+
+/// A started page's threads and the signals that end them: the run's page and the fleet's
+/// stop the same way. Dropping it stops the followers and the server at once.
+#[derive(Debug)]
+struct PageThreads {
+    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
+    /// Tells the followers to stop where they are.
+    stop: Arc<AtomicBool>,
+    /// Tells the followers to read to the end of their files, then stop.
+    drain: Arc<AtomicBool>,
+    /// Held to be read: `shutdown` would otherwise take the last frame away unseen.
+    frames: tokio::sync::watch::Receiver<Arc<str>>,
+    server: Option<std::thread::JoinHandle<()>>,
+    /// The file followers; a live page has none (its [`LiveObserver`] runs in the run).
+    followers: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl PageThreads {
+    fn frame(&self) -> Arc<str> {
+        self.frames.borrow().clone()
+    }
+
+    /// Drain the followers, wait (at most `longest`) for the final frame and for the event
+    /// streams to carry it out; returns it. The server stops when this is dropped.
+    fn finish(&mut self, longest: Duration) -> Arc<str> {
+        self.drain.store(true, Ordering::SeqCst);
+        for t in self.followers.drain(..) {
             let _ = t.join();
         }
-        let deadline = std::time::Instant::now() + FINISH_WAIT;
+        let deadline = std::time::Instant::now() + longest;
         while !state::is_final(&self.frame()) && std::time::Instant::now() < deadline {
             std::thread::sleep(FRAME_INTERVAL / 4);
         }
@@ -410,21 +438,20 @@ impl Dashboard {
         self.frame()
     }
 
-    /// Block until the server ends (it runs until the process is stopped).
-    pub fn wait(mut self) {
+    fn wait(&mut self) {
         if let Some(t) = self.server.take() {
             let _ = t.join();
         }
     }
 }
 
-impl Drop for Dashboard {
+impl Drop for PageThreads {
     fn drop(&mut self) {
-        self.stop_follower.store(true, Ordering::SeqCst);
+        self.stop.store(true, Ordering::SeqCst);
         if let Some(s) = self.shutdown.take() {
             let _ = s.send(());
         }
-        for t in self.follower.take().into_iter().chain(self.server.take()) {
+        for t in self.followers.drain(..).chain(self.server.take()) {
             let _ = t.join();
         }
     }

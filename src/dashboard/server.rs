@@ -86,43 +86,62 @@ impl Server {
         frames: (watch::Sender<Arc<str>>, watch::Receiver<Arc<str>>),
         shutdown: oneshot::Receiver<()>,
     ) {
-        let rt = match tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-        {
-            Ok(rt) => rt,
-            Err(e) => {
-                tracing::error!("dashboard: cannot start its runtime: {e}");
-                return;
-            }
+        let Some(rt) = page_runtime("dashboard") else {
+            return;
         };
         let controls = self.controls.is_some();
         rt.block_on(async move {
             let (frames_tx, frames_rx) = frames;
             tokio::spawn(aggregate(updates, frames_tx, controls));
-            let listener = match tokio::net::TcpListener::from_std(listener) {
-                Ok(l) => l,
-                Err(e) => {
-                    tracing::error!("dashboard: cannot use the socket: {e}");
-                    return;
-                }
-            };
             let state = AppState {
                 controls: self.controls.map(Arc::new),
                 frames: frames_rx,
                 clients: Arc::new(AtomicUsize::new(0)),
             };
             let app = router(state, Arc::from(self.token));
-            // Not a graceful shutdown: that would wait for every open event stream to end.
-            tokio::select! {
-                r = axum::serve(listener, app) => {
-                    if let Err(e) = r {
-                        tracing::error!("dashboard: server stopped: {e}");
-                    }
-                }
-                _ = shutdown => {}
-            }
+            serve_until("dashboard", listener, app, shutdown).await;
         });
+    }
+}
+
+/// The single-threaded runtime a page's server runs on; `None` (logged, naming `page`) when
+/// it cannot start.
+pub(super) fn page_runtime(page: &str) -> Option<tokio::runtime::Runtime> {
+    match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => Some(rt),
+        Err(e) => {
+            tracing::error!("{page}: cannot start its runtime: {e}");
+            None
+        }
+    }
+}
+
+/// Serve `app` on `listener` until `shutdown` fires (or its sender is dropped); a failure is
+/// logged, naming `page`. Call it inside the page's runtime.
+pub(super) async fn serve_until(
+    page: &str,
+    listener: std::net::TcpListener,
+    app: Router,
+    shutdown: oneshot::Receiver<()>,
+) {
+    let listener = match tokio::net::TcpListener::from_std(listener) {
+        Ok(l) => l,
+        Err(e) => {
+            tracing::error!("{page}: cannot use the socket: {e}");
+            return;
+        }
+    };
+    // Not a graceful shutdown: that would wait for every open event stream to end.
+    tokio::select! {
+        r = axum::serve(listener, app) => {
+            if let Err(e) = r {
+                tracing::error!("{page}: server stopped: {e}");
+            }
+        }
+        _ = shutdown => {}
     }
 }
 
