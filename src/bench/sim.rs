@@ -12,8 +12,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 
 use super::Table;
-use nxt_learn::link::LinkSelector;
-use nxt_learn::run::{self, Hooks, RunConfig, Speed, StatusMode, Watch};
+use nxt_learn::run::{self, Hooks, RunConfig};
 
 /// The tasks measured, each on its own default world.
 const TASKS: [&str; 3] = ["wander1", "wander2", "wander3"];
@@ -61,13 +60,7 @@ pub fn run(quick: bool) -> anyhow::Result<Table> {
 
 /// A learning run through [`run::learn`], recording off, checkpoints at the link's pace.
 fn in_process(task: &str, steps: u64, dir: &Path) -> anyhow::Result<Duration> {
-    let mut cfg = RunConfig::new(task, LinkSelector::Sim { world: None });
-    cfg.steps = Some(steps);
-    cfg.seed = 1;
-    cfg.speed = Speed::Max;
-    cfg.run_dir = Some(dir.to_path_buf());
-    cfg.status = StatusMode::Quiet;
-    cfg.watch = Watch::Off;
+    let mut cfg = RunConfig::fast(task, dir, steps, 1);
     cfg.record = false;
     cfg.checkpoint_by_link = true;
     let t0 = Instant::now();

@@ -170,7 +170,7 @@ mod tests {
     use crate::dashboard::follow::Rebuild;
     use crate::dashboard::state::DashState;
     use crate::run::controls::Control;
-    use crate::run::{Hooks, RunConfig, Speed, StatusMode, Watch};
+    use crate::run::{Hooks, RunConfig};
 
     /// The frame the file follower makes of a run directory's trace, to its end.
     fn followed(dir: &Path) -> Value {
@@ -191,13 +191,7 @@ mod tests {
     #[test]
     fn a_live_dashboard_shows_what_the_followed_files_show() {
         let tmp = tempfile::tempdir().unwrap();
-        let mut cfg = RunConfig::new("wander1", LinkSelector::Sim { world: None });
-        cfg.steps = Some(300);
-        cfg.seed = 3;
-        cfg.speed = Speed::Max;
-        cfg.run_dir = Some(tmp.path().to_path_buf());
-        cfg.status = StatusMode::Quiet;
-        cfg.watch = Watch::Off;
+        let mut cfg = RunConfig::fast("wander1", tmp.path(), 300, 3);
         let controls = cfg.control_sender();
         // Room for every update: this test compares frames, not how a full feed drops.
         let (tx, mut updates) = tokio::sync::mpsc::channel(100_000);

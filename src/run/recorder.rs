@@ -331,17 +331,10 @@ mod tests {
     use std::path::Path;
 
     use super::CheckpointPace;
-    use crate::link::LinkSelector;
-    use crate::run::{self, Hooks, RunConfig, Speed, StatusMode, Watch};
+    use crate::run::{self, Hooks, RunConfig};
 
     fn config(dir: &Path, by_link: bool) -> RunConfig {
-        let mut cfg = RunConfig::new("wander1", LinkSelector::Sim { world: None });
-        cfg.steps = Some(2500);
-        cfg.seed = 3;
-        cfg.speed = Speed::Max;
-        cfg.run_dir = Some(dir.to_path_buf());
-        cfg.status = StatusMode::Quiet;
-        cfg.watch = Watch::Off;
+        let mut cfg = RunConfig::fast("wander1", dir, 2500, 3);
         cfg.record = false;
         cfg.checkpoint_by_link = by_link;
         cfg

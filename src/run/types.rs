@@ -130,6 +130,19 @@ impl RunConfig {
         }
     }
 
+    /// A `steps`-step run of `task` on the in-process sim into `dir`, at full speed, quiet,
+    /// its config file not watched: what the benchmarks and the loop's own tests run.
+    pub fn fast(task: impl Into<String>, dir: &std::path::Path, steps: u64, seed: u64) -> Self {
+        let mut cfg = Self::new(task, LinkSelector::Sim { world: None });
+        cfg.steps = Some(steps);
+        cfg.seed = seed;
+        cfg.speed = Speed::Max;
+        cfg.run_dir = Some(dir.to_path_buf());
+        cfg.status = StatusMode::Quiet;
+        cfg.watch = Watch::Off;
+        cfg
+    }
+
     /// A sender of controls into this run, handled exactly like its keys (a dashboard's
     /// buttons, a binding's calls). Every call gives a sender into the same channel, made on
     /// the first call; a config cloned for another run must get a channel of its own
