@@ -13,9 +13,9 @@ use std::time::{Duration, Instant};
 use nxt_learn::brick::{Brick, BrickOptions};
 use nxt_learn::clock::{SharedClock, VirtualClock};
 use nxt_learn::link::sim::SimLink;
-use nxt_learn::link::{LinkSelector, OpenOptions};
+use nxt_learn::link::OpenOptions;
 use nxt_learn::robot::RobotConfig;
-use nxt_learn::run::{RunConfig, Speed, StatusMode, Watch};
+use nxt_learn::run::RunConfig;
 use nxt_learn::sim::firmware::{Interface, SimOptions, VirtualBrick};
 use nxt_learn::sim::link_model::LinkModelKind;
 
@@ -332,14 +332,7 @@ pub fn fast_resume(dir: &Path, steps: u64) -> assert_cmd::Command {
 /// [`fast_run`] for the library: a `steps`-step run of `task` on the in-process sim into
 /// `dir`, at full speed, quiet, its config file not watched.
 pub fn fast_config(task: &str, dir: &Path, steps: u64, seed: u64) -> RunConfig {
-    let mut cfg = RunConfig::new(task, LinkSelector::Sim { world: None });
-    cfg.steps = Some(steps);
-    cfg.seed = seed;
-    cfg.speed = Speed::Max;
-    cfg.run_dir = Some(dir.to_path_buf());
-    cfg.status = StatusMode::Quiet;
-    cfg.watch = Watch::Off;
-    cfg
+    RunConfig::fast(task, dir, steps, seed)
 }
 
 /// `nxt-learn sweep merge SHARDS… --out OUT`.
