@@ -118,11 +118,7 @@ pub(super) fn edit_while_stopped(
             e.detail
         ))
     })?;
-    let fixed: Vec<String> = changes
-        .iter()
-        .filter(|c| nxt_core::task::FIXED_PER_RUN.contains(&c.key.as_str()))
-        .map(|c| c.to_string())
-        .collect();
+    let fixed = nxt_core::task::fixed_per_run(&changes);
     if !fixed.is_empty() {
         return Err(RunError::Usage(format!(
             "{} was edited while the run was stopped, and the edit changes {}: a run keeps the name, world and steps it started with (its total changes with --steps N); {put_back}",

@@ -243,6 +243,16 @@ pub struct LayoutChanged {
 /// and its total is `--steps` (on `--resume`). A live edit that changes one is refused.
 pub const FIXED_PER_RUN: [&str; 3] = ["name", "steps", "world"];
 
+/// The `changes` that touch a key in [`FIXED_PER_RUN`], each as it is shown
+/// (`steps 100 → 200`): what a live edit and an edit made while stopped are refused for.
+pub fn fixed_per_run(changes: &[ConfigChange]) -> Vec<String> {
+    changes
+        .iter()
+        .filter(|c| FIXED_PER_RUN.contains(&c.key.as_str()))
+        .map(|c| c.to_string())
+        .collect()
+}
+
 impl Task {
     /// Load a task by name (`wander1`) or path, via [`configs::find`].
     pub fn load(name_or_path: &str) -> Result<Task, ConfigError> {

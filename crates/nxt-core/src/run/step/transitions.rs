@@ -370,11 +370,7 @@ impl StepMachine {
         if changes.is_empty() {
             return;
         }
-        let fixed: Vec<String> = changes
-            .iter()
-            .filter(|c| crate::task::FIXED_PER_RUN.contains(&c.key.as_str()))
-            .map(|c| c.to_string())
-            .collect();
+        let fixed = crate::task::fixed_per_run(&changes);
         if !fixed.is_empty() {
             return self.reject(format!(
                 "{}: {} cannot change during a run (a run keeps the name, world and steps it started with; the total changes with --resume RUN --steps N, another world or name needs a new run); the edit is not applied, not even its other changes",
