@@ -464,6 +464,10 @@ fn fleet_router(state: FleetApp, token: Arc<str>) -> Router {
             get(|| asset(FLEET_JS, "text/javascript; charset=utf-8")),
         )
         .route(
+            "/arena.js",
+            get(|| asset(super::server::ARENA_JS, "text/javascript; charset=utf-8")),
+        )
+        .route(
             "/style.css",
             get(|| asset(super::server::STYLE_CSS, "text/css; charset=utf-8")),
         )

@@ -37,6 +37,8 @@ pub(super) const MAX_CLIENTS: usize = 32;
 const INDEX_HTML: &str = include_str!("assets/index.html");
 const APP_JS: &str = include_str!("assets/app.js");
 pub(super) const STYLE_CSS: &str = include_str!("assets/style.css");
+/// The arena drawing both pages use.
+pub(super) const ARENA_JS: &str = include_str!("assets/arena.js");
 const UPLOT_JS: &str = include_str!("assets/vendor/uPlot.iife.min.js");
 const UPLOT_CSS: &str = include_str!("assets/vendor/uPlot.min.css");
 
@@ -208,6 +210,10 @@ fn router(state: AppState, token: Arc<str>) -> Router {
         .route(
             "/app.js",
             get(|| asset(APP_JS, "text/javascript; charset=utf-8")),
+        )
+        .route(
+            "/arena.js",
+            get(|| asset(ARENA_JS, "text/javascript; charset=utf-8")),
         )
         .route(
             "/style.css",

@@ -124,42 +124,11 @@ function renderVisits(f) {
 
 // ---- arena ------------------------------------------------------------------------------
 function renderArena(f) {
-  const c = $("arena"), ctx = c.getContext("2d");
   const w = f.world;
   $("panel-arena").classList.toggle("hidden", !w);
   if (!w) return;
   setText("world-name", w.name);
-  const xs = w.boundary.map((p) => p[0]), ys = w.boundary.map((p) => p[1]);
-  const x0 = Math.min(...xs), x1 = Math.max(...xs), y0 = Math.min(...ys), y1 = Math.max(...ys);
-  const pad = 10;
-  const k = Math.min((c.width - 2 * pad) / (x1 - x0 || 1), (c.height - 2 * pad) / (y1 - y0 || 1));
-  const X = (x) => pad + (x - x0) * k, Y = (y) => c.height - pad - (y - y0) * k;
-  ctx.clearRect(0, 0, c.width, c.height);
-  const poly = (pts, close) => {
-    ctx.beginPath();
-    pts.forEach((p, i) => (i ? ctx.lineTo(X(p[0]), Y(p[1])) : ctx.moveTo(X(p[0]), Y(p[1]))));
-    if (close) ctx.closePath();
-  };
-  ctx.lineWidth = 3; ctx.strokeStyle = "#333"; ctx.fillStyle = "#fff";
-  poly(w.boundary, true); ctx.fill(); ctx.stroke();
-  ctx.fillStyle = "#999";
-  w.obstacles.forEach((o) => { poly(o, true); ctx.fill(); ctx.stroke(); });
-  w.walls.forEach((o) => { poly(o, false); ctx.stroke(); });
-  const path = f.path || [];
-  if (path.length > 1) {
-    ctx.lineWidth = 1.5; ctx.strokeStyle = "rgba(31,111,178,0.6)";
-    poly(path, false); ctx.stroke();
-  }
-  const pose = f.last && f.last.pose;
-  if (pose) {
-    const [x, y, h] = pose;
-    const r = 7 * k;
-    ctx.fillStyle = f.last.left_bumper || f.last.right_bumper ? "#e53935" : "#1f6fb2";
-    ctx.beginPath(); ctx.arc(X(x), Y(y), r, 0, 2 * Math.PI); ctx.fill();
-    ctx.strokeStyle = "#fff"; ctx.lineWidth = 2;
-    ctx.beginPath(); ctx.moveTo(X(x), Y(y));
-    ctx.lineTo(X(x + 9 * Math.cos(h)), Y(y + 9 * Math.sin(h))); ctx.stroke();
-  }
+  drawArena($("arena"), f, { pad: 10, wall: 3, path: 1.5 });
 }
 
 // ---- the rest ---------------------------------------------------------------------------

@@ -49,42 +49,6 @@ function qTable(t, tab, states, actions, current) {
   });
 }
 
-function drawArena(c, v) {
-  const ctx = c.getContext("2d");
-  const w = v.world;
-  ctx.clearRect(0, 0, c.width, c.height);
-  if (!w) return;
-  const xs = w.boundary.map((p) => p[0]), ys = w.boundary.map((p) => p[1]);
-  const x0 = Math.min(...xs), x1 = Math.max(...xs), y0 = Math.min(...ys), y1 = Math.max(...ys);
-  const pad = 8;
-  const k = Math.min((c.width - 2 * pad) / (x1 - x0 || 1), (c.height - 2 * pad) / (y1 - y0 || 1));
-  const X = (x) => pad + (x - x0) * k, Y = (y) => c.height - pad - (y - y0) * k;
-  const poly = (pts, close) => {
-    ctx.beginPath();
-    pts.forEach((p, i) => (i ? ctx.lineTo(X(p[0]), Y(p[1])) : ctx.moveTo(X(p[0]), Y(p[1]))));
-    if (close) ctx.closePath();
-  };
-  ctx.lineWidth = 2; ctx.strokeStyle = "#333"; ctx.fillStyle = "#fff";
-  poly(w.boundary, true); ctx.fill(); ctx.stroke();
-  ctx.fillStyle = "#999";
-  w.obstacles.forEach((o) => { poly(o, true); ctx.fill(); ctx.stroke(); });
-  w.walls.forEach((o) => { poly(o, false); ctx.stroke(); });
-  const path = v.path || [];
-  if (path.length > 1) {
-    ctx.lineWidth = 1; ctx.strokeStyle = "rgba(31,111,178,0.6)";
-    poly(path, false); ctx.stroke();
-  }
-  const pose = v.last && v.last.pose;
-  if (pose) {
-    const [x, y, h] = pose;
-    ctx.fillStyle = v.last.left_bumper || v.last.right_bumper ? "#e53935" : "#1f6fb2";
-    ctx.beginPath(); ctx.arc(X(x), Y(y), 7 * k, 0, 2 * Math.PI); ctx.fill();
-    ctx.strokeStyle = "#fff"; ctx.lineWidth = 2;
-    ctx.beginPath(); ctx.moveTo(X(x), Y(y));
-    ctx.lineTo(X(x + 9 * Math.cos(h)), Y(y + 9 * Math.sin(h))); ctx.stroke();
-  }
-}
-
 // The median of a histogram frame ({x: bin starts, y: counts, width_ms}).
 function median(h) {
   if (!h || !h.n) return null;
@@ -123,7 +87,7 @@ function renderBrick(b, shared) {
   const v = b.view, c = card(b.name);
   c.title.textContent = `${b.name}: step ${v.steps}`;
   c.port.textContent = `${b.port}${v.ended ? ", ended" : ""}${v.paused ? ", paused" : ""}`;
-  drawArena(c.canvas, v);
+  drawArena(c.canvas, v, { pad: 8, wall: 2, path: 1 });
   const l = v.last;
   const states = v.states || [], actions = v.actions || [];
   const name = (s) => (states[s] !== undefined ? states[s] : s);
