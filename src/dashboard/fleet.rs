@@ -30,8 +30,8 @@ use serde::Serialize;
 use tokio::sync::{mpsc as tmpsc, oneshot, watch};
 
 use super::server::{
-    asset, fold_and_publish, frame_events, frame_response, page_runtime, require_token,
-    security_headers, serve_until, take_client_slot,
+    fold_and_publish, frame_events, frame_response, page_router, page_runtime, require_token,
+    serve_until, take_client_slot, HTML, JS,
 };
 use super::state::{DashState, Frame};
 use super::{DashUpdate, Feed, TableSource, FEED_CAPACITY};
@@ -457,22 +457,10 @@ fn fleet_router(state: FleetApp, token: Arc<str>) -> Router {
         .route("/events", get(events))
         .route_layer(middleware::from_fn_with_state(token, require_token))
         .with_state(state);
-    Router::new()
-        .route("/", get(|| asset(FLEET_HTML, "text/html; charset=utf-8")))
-        .route(
-            "/fleet.js",
-            get(|| asset(FLEET_JS, "text/javascript; charset=utf-8")),
-        )
-        .route(
-            "/arena.js",
-            get(|| asset(super::server::ARENA_JS, "text/javascript; charset=utf-8")),
-        )
-        .route(
-            "/style.css",
-            get(|| asset(super::server::STYLE_CSS, "text/css; charset=utf-8")),
-        )
-        .merge(data)
-        .layer(middleware::map_response(security_headers))
+    page_router(
+        data,
+        &[("/", FLEET_HTML, HTML), ("/fleet.js", FLEET_JS, JS)],
+    )
 }
 
 async fn frame(State(s): State<FleetApp>) -> Response {

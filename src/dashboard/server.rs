@@ -36,9 +36,9 @@ pub(super) const MAX_CLIENTS: usize = 32;
 
 const INDEX_HTML: &str = include_str!("assets/index.html");
 const APP_JS: &str = include_str!("assets/app.js");
-pub(super) const STYLE_CSS: &str = include_str!("assets/style.css");
+const STYLE_CSS: &str = include_str!("assets/style.css");
 /// The arena drawing both pages use.
-pub(super) const ARENA_JS: &str = include_str!("assets/arena.js");
+const ARENA_JS: &str = include_str!("assets/arena.js");
 const UPLOT_JS: &str = include_str!("assets/vendor/uPlot.iife.min.js");
 const UPLOT_CSS: &str = include_str!("assets/vendor/uPlot.min.css");
 
@@ -205,28 +205,32 @@ fn router(state: AppState, token: Arc<str>) -> Router {
         .route("/api/control/{action}", post(control))
         .route_layer(middleware::from_fn_with_state(token, require_token))
         .with_state(state);
-    Router::new()
-        .route("/", get(|| asset(INDEX_HTML, "text/html; charset=utf-8")))
-        .route(
-            "/app.js",
-            get(|| asset(APP_JS, "text/javascript; charset=utf-8")),
-        )
-        .route(
-            "/arena.js",
-            get(|| asset(ARENA_JS, "text/javascript; charset=utf-8")),
-        )
-        .route(
-            "/style.css",
-            get(|| asset(STYLE_CSS, "text/css; charset=utf-8")),
-        )
-        .route(
-            "/uplot.js",
-            get(|| asset(UPLOT_JS, "text/javascript; charset=utf-8")),
-        )
-        .route(
-            "/uplot.css",
-            get(|| asset(UPLOT_CSS, "text/css; charset=utf-8")),
-        )
+    page_router(
+        data,
+        &[
+            ("/", INDEX_HTML, HTML),
+            ("/app.js", APP_JS, JS),
+            ("/uplot.js", UPLOT_JS, JS),
+            ("/uplot.css", UPLOT_CSS, CSS),
+        ],
+    )
+}
+
+pub(super) const HTML: &str = "text/html; charset=utf-8";
+pub(super) const JS: &str = "text/javascript; charset=utf-8";
+const CSS: &str = "text/css; charset=utf-8";
+
+/// A page's whole router: its `data` routes, its own `assets` (path, text, content type)
+/// and the stylesheet and arena drawing every page loads, the security headers over all.
+/// The assets are public: they hold no run data.
+pub(super) fn page_router(data: Router, assets: &[(&str, &'static str, &'static str)]) -> Router {
+    let shared = [("/style.css", STYLE_CSS, CSS), ("/arena.js", ARENA_JS, JS)];
+    assets
+        .iter()
+        .chain(&shared)
+        .fold(Router::new(), |r, &(path, body, kind)| {
+            r.route(path, get(move || asset(body, kind)))
+        })
         .merge(data)
         .layer(middleware::map_response(security_headers))
 }
@@ -251,7 +255,7 @@ pub(super) async fn security_headers(mut r: Response) -> Response {
     r
 }
 
-pub(super) async fn asset(body: &'static str, kind: &'static str) -> Response {
+async fn asset(body: &'static str, kind: &'static str) -> Response {
     ([(header::CONTENT_TYPE, kind)], body).into_response()
 }
 
