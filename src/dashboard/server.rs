@@ -37,8 +37,8 @@ pub(super) const MAX_CLIENTS: usize = 32;
 const INDEX_HTML: &str = include_str!("assets/index.html");
 const APP_JS: &str = include_str!("assets/app.js");
 const STYLE_CSS: &str = include_str!("assets/style.css");
-/// The arena drawing both pages use.
-const ARENA_JS: &str = include_str!("assets/arena.js");
+/// The helpers and the arena drawing both pages use.
+const PAGE_JS: &str = include_str!("assets/page.js");
 const UPLOT_JS: &str = include_str!("assets/vendor/uPlot.iife.min.js");
 const UPLOT_CSS: &str = include_str!("assets/vendor/uPlot.min.css");
 
@@ -221,10 +221,10 @@ pub(super) const JS: &str = "text/javascript; charset=utf-8";
 const CSS: &str = "text/css; charset=utf-8";
 
 /// A page's whole router: its `data` routes, its own `assets` (path, text, content type)
-/// and the stylesheet and arena drawing every page loads, the security headers over all.
+/// and the stylesheet and script every page loads, the security headers over all.
 /// The assets are public: they hold no run data.
 pub(super) fn page_router(data: Router, assets: &[(&str, &'static str, &'static str)]) -> Router {
-    let shared = [("/style.css", STYLE_CSS, CSS), ("/arena.js", ARENA_JS, JS)];
+    let shared = [("/style.css", STYLE_CSS, CSS), ("/page.js", PAGE_JS, JS)];
     assets
         .iter()
         .chain(&shared)

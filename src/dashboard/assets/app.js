@@ -3,16 +3,6 @@
 // HTML. Charts are uPlot (vendored, see vendor/README.md).
 "use strict";
 
-const token = new URLSearchParams(location.search).get("token") || "";
-const $ = (id) => document.getElementById(id);
-
-function el(tag, text, cls) {
-  const e = document.createElement(tag);
-  if (text !== undefined && text !== null) e.textContent = String(text);
-  if (cls) e.className = cls;
-  return e;
-}
-
 function setText(id, text) {
   const e = $(id);
   const t = String(text);
@@ -57,14 +47,6 @@ function initCharts() {
 }
 
 // ---- tables -----------------------------------------------------------------------------
-function heat(v, lo, hi) {
-  if (!(hi > lo)) return "#ffffff";
-  const t = (v - lo) / (hi - lo);
-  // White to blue as the value rises; the lowest values light red.
-  const r = Math.round(255 - 180 * t), g = Math.round(255 - 120 * t);
-  return t < 0.02 ? "#fbe9e7" : `rgb(${r},${g},255)`;
-}
-
 function table(id, f, cell) {
   const t = $(id);
   const states = f.states || [], actions = f.actions || [];

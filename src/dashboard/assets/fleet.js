@@ -3,23 +3,6 @@
 // page with textContent, never as HTML.
 "use strict";
 
-const token = new URLSearchParams(location.search).get("token") || "";
-const $ = (id) => document.getElementById(id);
-
-function el(tag, text, cls) {
-  const e = document.createElement(tag);
-  if (text !== undefined && text !== null) e.textContent = String(text);
-  if (cls) e.className = cls;
-  return e;
-}
-
-function heat(v, lo, hi) {
-  if (!(hi > lo)) return "#ffffff";
-  const t = (v - lo) / (hi - lo);
-  const r = Math.round(255 - 180 * t), g = Math.round(255 - 120 * t);
-  return t < 0.02 ? "#fbe9e7" : `rgb(${r},${g},255)`;
-}
-
 // The Q-table `t` as rows of states, greedy action outlined, plus the greedy action's name.
 function qTable(t, tab, states, actions, current) {
   const q = tab.q || [], policy = tab.policy || [];

@@ -1,9 +1,29 @@
-// The arena drawing both pages share: the world's boundary, obstacles and walls, the path the
-// robot took and its pose, scaled to fit the canvas. `v` holds `world`, `path` and `last` as
-// the frames carry them; `style` is the page's padding and line widths (the run's page is
-// larger than a fleet's tile).
+// What both pages share: the page's token, the helpers that put text into the page (with
+// textContent, never as HTML), the heat colour of the tables and the arena drawing: the
+// world's boundary, obstacles and walls, the path the robot took and its pose, scaled to fit
+// the canvas.
 "use strict";
 
+const token = new URLSearchParams(location.search).get("token") || "";
+const $ = (id) => document.getElementById(id);
+
+function el(tag, text, cls) {
+  const e = document.createElement(tag);
+  if (text !== undefined && text !== null) e.textContent = String(text);
+  if (cls) e.className = cls;
+  return e;
+}
+
+function heat(v, lo, hi) {
+  if (!(hi > lo)) return "#ffffff";
+  const t = (v - lo) / (hi - lo);
+  // White to blue as the value rises; the lowest values light red.
+  const r = Math.round(255 - 180 * t), g = Math.round(255 - 120 * t);
+  return t < 0.02 ? "#fbe9e7" : `rgb(${r},${g},255)`;
+}
+
+// `v` holds `world`, `path` and `last` as the frames carry them; `style` is the page's
+// padding and line widths (the run's page is larger than a fleet's tile).
 function drawArena(c, v, style) {
   const ctx = c.getContext("2d");
   const w = v.world;
