@@ -249,6 +249,10 @@ impl Stream {
     }
 }
 
+/// The most reads that take what a client wrote before it closed the slave, so that a client
+/// that never stops writing cannot hold the server there.
+const CLOSING_READS: usize = 65;
+
 /// Serve `brick` on `server` until `stop` is raised or `opts.exit_after` passes.
 pub fn serve(
     server: &mut PtyServer,
@@ -317,34 +321,20 @@ pub fn serve(
         drop(fds);
         // Open/close events before the master's bytes: what a new client writes comes after
         // its open, so the reset must not take it.
-        if watched {
-            if let Some(change) = watch.as_ref().and_then(ClientWatch::change) {
-                if change == ClientChange::Closed {
-                    // What the leaving client wrote before it closed is still its stream:
-                    // take it (as the brick would have), then forget the stream.
-                    let mut spins = 0;
-                    while read_requests(
-                        server,
-                        &mut brick,
-                        &mut stream,
-                        &mut model,
-                        &faults,
-                        &mut stats,
-                        &mut buf,
-                        start,
-                        lost,
-                    ) && spins < 64
-                    {
-                        spins += 1;
-                    }
-                }
-                tracing::debug!("pty: a client opened or closed the slave; stream state reset");
-                reset_stream(server, &mut stream);
-                continue;
-            }
-        }
-        if revents.contains(PollFlags::POLLIN) {
-            read_requests(
+        let change = if watched {
+            watch.as_ref().and_then(ClientWatch::change)
+        } else {
+            None
+        };
+        let reads = match change {
+            // What the leaving client wrote before it closed is still its stream: take it (as
+            // the brick would have), then forget the stream.
+            Some(ClientChange::Closed) => CLOSING_READS,
+            Some(ClientChange::Opened) => 0,
+            None => usize::from(revents.contains(PollFlags::POLLIN)),
+        };
+        for _ in 0..reads {
+            if !read_requests(
                 server,
                 &mut brick,
                 &mut stream,
@@ -354,8 +344,16 @@ pub fn serve(
                 &mut buf,
                 start,
                 lost,
-            );
-        } else if revents.contains(PollFlags::POLLHUP) {
+            ) {
+                break;
+            }
+        }
+        if change.is_some() {
+            tracing::debug!("pty: a client opened or closed the slave; stream state reset");
+            reset_stream(server, &mut stream);
+            continue;
+        }
+        if reads == 0 && revents.contains(PollFlags::POLLHUP) {
             // No client on the slave: wait for the next one.
             std::thread::sleep(Duration::from_millis(10));
         }
