@@ -11,7 +11,6 @@ use std::io::IsTerminal;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::Sender;
 use std::sync::Arc;
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crate::run::controls::Control;
@@ -65,8 +64,7 @@ pub fn effect(c: char, ctrl_c: bool, sel: Selection, n: usize) -> KeyEffect {
 
 /// The fleet's keyboard while it runs; the terminal leaves raw mode when this is dropped.
 pub struct FleetKeys {
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    reader: super::Worker,
 }
 
 impl std::fmt::Debug for FleetKeys {
@@ -86,8 +84,6 @@ impl FleetKeys {
             tracing::warn!("keyboard controls off: cannot enter raw mode ({e})");
             return None;
         }
-        let stop = Arc::new(AtomicBool::new(false));
-        let flag = Arc::clone(&stop);
         let list: Vec<String> = names
             .iter()
             .enumerate()
@@ -98,20 +94,17 @@ impl FleetKeys {
             "keys: 1-9 pick a brick ({}), a all; then space pause/resume, e exploit on/off, s save and stop, q stop",
             list.join(", ")
         ));
-        let thread = std::thread::Builder::new()
-            .name("nxt-learn-fleet-keys".into())
-            .spawn(move || read(names, queues, flag))
-            .ok();
-        Some(Self { stop, thread })
+        let reader = super::Worker::spawn("nxt-learn-fleet-keys", move |stop| {
+            read(names, queues, stop)
+        });
+        Some(Self { reader })
     }
 }
 
 impl Drop for FleetKeys {
     fn drop(&mut self) {
-        self.stop.store(true, Ordering::SeqCst);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+        // The reader is done with the terminal before it leaves raw mode.
+        self.reader.stop();
         let _ = crossterm::terminal::disable_raw_mode();
     }
 }

@@ -921,6 +921,43 @@ fn recorded_turns(trace: &Path) -> anyhow::Result<Vec<u64>> {
         .collect())
 }
 
+/// A thread of the fleet's terminal (its keys, its status line) that runs until it sees its
+/// stop flag; stopping (or dropping) raises the flag and waits for it. A thread that cannot
+/// be started leaves the fleet without that part, which then runs as if stopped.
+struct Worker {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Worker {
+    /// Run `f` with the stop flag on a thread named `name`.
+    fn spawn(
+        name: &str,
+        f: impl FnOnce(std::sync::Arc<std::sync::atomic::AtomicBool>) + Send + 'static,
+    ) -> Self {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = std::sync::Arc::clone(&stop);
+        let thread = std::thread::Builder::new()
+            .name(name.into())
+            .spawn(move || f(flag))
+            .ok();
+        Self { stop, thread }
+    }
+
+    fn stop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

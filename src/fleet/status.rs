@@ -2,9 +2,8 @@
 //! line of stderr refreshed once a second while the bricks run (off with `--quiet` and
 //! `--json`).
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crate::run::{RunEvent, RunObserver, StepMachine};
@@ -63,8 +62,8 @@ impl RunObserver for Progress {
 
 /// The line's thread; the line is finished (a newline) when this is dropped.
 pub struct StatusLine {
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    /// Held, never read: dropping it stops the thread, which then finishes the line.
+    _painter: super::Worker,
 }
 
 impl std::fmt::Debug for StatusLine {
@@ -76,39 +75,25 @@ impl std::fmt::Debug for StatusLine {
 impl StatusLine {
     /// Show `bricks` (name, progress) until dropped.
     pub fn start(bricks: Vec<(String, Progress)>) -> Self {
-        let stop = Arc::new(AtomicBool::new(false));
-        let flag = Arc::clone(&stop);
-        let thread = std::thread::Builder::new()
-            .name("nxt-learn-fleet-status".into())
-            .spawn(move || {
-                let mut shown = false;
-                while !flag.load(Ordering::SeqCst) {
-                    std::thread::sleep(Duration::from_millis(200));
-                    let text = line(&bricks);
-                    eprint!("\r{text}\x1b[K");
-                    shown = true;
-                    for _ in 0..4 {
-                        if flag.load(Ordering::SeqCst) {
-                            break;
-                        }
-                        std::thread::sleep(Duration::from_millis(200));
+        let painter = super::Worker::spawn("nxt-learn-fleet-status", move |flag| {
+            let mut shown = false;
+            while !flag.load(Ordering::SeqCst) {
+                std::thread::sleep(Duration::from_millis(200));
+                let text = line(&bricks);
+                eprint!("\r{text}\x1b[K");
+                shown = true;
+                for _ in 0..4 {
+                    if flag.load(Ordering::SeqCst) {
+                        break;
                     }
+                    std::thread::sleep(Duration::from_millis(200));
                 }
-                if shown {
-                    eprint!("\r{}\x1b[K\r\n", line(&bricks));
-                }
-            })
-            .ok();
-        Self { stop, thread }
-    }
-}
-
-impl Drop for StatusLine {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::SeqCst);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+            }
+            if shown {
+                eprint!("\r{}\x1b[K\r\n", line(&bricks));
+            }
+        });
+        Self { _painter: painter }
     }
 }
 
