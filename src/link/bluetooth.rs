@@ -188,11 +188,7 @@ impl BluetoothLink {
                     )))
                 }
                 Ok(n) => done += n,
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
-                    ) => {}
+                Err(e) if try_again(&e) => {}
                 Err(e) => return Err(self.io_error("sending", e)),
             }
         }
@@ -229,11 +225,7 @@ impl BluetoothLink {
             match self.port.read(&mut buf) {
                 Ok(0) => {}
                 Ok(n) => self.reassembler.handle_bytes(&buf[..n]),
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
-                    ) => {}
+                Err(e) if try_again(&e) => {}
                 Err(e) => return Err(self.io_error("reading", e)),
             }
         }
@@ -391,6 +383,15 @@ pub fn candidates() -> Vec<PathBuf> {
         .collect();
     found.sort();
     found
+}
+
+/// A port's read or write that timed out or was interrupted: the loop around it tries
+/// again until its own deadline.
+fn try_again(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
+    )
 }
 
 #[cfg(test)]
