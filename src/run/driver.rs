@@ -316,15 +316,20 @@ impl<'h> Driver<'h> {
         }
     }
 
+    /// Where the robot really is, when the link knows (the virtual brick's world); `None`
+    /// without a brick or on hardware.
+    fn true_pose(&mut self) -> Option<[f64; 3]> {
+        let connector = &self.connector;
+        self.motors
+            .brick
+            .as_mut()
+            .and_then(|b| connector.true_pose(b.link_mut()))
+    }
+
     fn deliver_events(&mut self) {
         while let Some(mut ev) = self.machine.poll_event() {
             if let RunEvent::Step(r) = &mut ev {
-                let connector = &self.connector;
-                r.pose = self
-                    .motors
-                    .brick
-                    .as_mut()
-                    .and_then(|b| connector.true_pose(b.link_mut()));
+                r.pose = self.true_pose();
             }
             if let Err(why) = self.notify(&ev) {
                 self.machine.handle_output_error(&why);
@@ -434,12 +439,7 @@ impl<'h> Driver<'h> {
             }
             Action::Reconnect { seed, .. } => Outcome::Reconnect(self.reopen(seed)),
             Action::Choose { step, state } => {
-                let connector = &self.connector;
-                let pose = self
-                    .motors
-                    .brick
-                    .as_mut()
-                    .and_then(|b| connector.true_pose(b.link_mut()));
+                let pose = self.true_pose();
                 let m = &self.machine;
                 let c = Choice {
                     step,
