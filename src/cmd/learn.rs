@@ -496,8 +496,8 @@ pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
             s.steps, s.task, s.policy_thesis, s.avg_reward, s.timing.overruns
         );
     }
-    match &s.exit {
-        ExitReason::Completed => ExitCode::SUCCESS,
+    let error = match &s.exit {
+        ExitReason::Completed => return ExitCode::SUCCESS,
         ExitReason::Stopped | ExitReason::SaveAndStop => {
             if !json {
                 eprintln!(
@@ -505,68 +505,52 @@ pub fn report_end(s: &RunSummary, json: bool) -> ExitCode {
                     s.steps
                 );
             }
-            ExitCode::SUCCESS
+            return ExitCode::SUCCESS;
         }
-        ExitReason::OutputFailed(why) => {
-            eprintln!(
-                "error: cannot write the run's files at step {}: {why}\nthe motors are off and everything written so far is kept in {dir}; once there is room again, continue with: nxt-learn --resume {dir}",
-                s.steps
-            );
-            ExitCode::from(2)
-        }
+        ExitReason::OutputFailed(why) => format!(
+            "cannot write the run's files at step {}: {why}\nthe motors are off and everything written so far is kept in {dir}; once there is room again, continue with: nxt-learn --resume {dir}",
+            s.steps
+        ),
         ExitReason::BrickFailed(why) if why.starts_with("replay ended") => {
-            eprintln!("error: at step {}: {why}", s.steps);
-            ExitCode::from(2)
+            format!("at step {}: {why}", s.steps)
         }
-        ExitReason::BrickFailed(why) if s.port.starts_with("replay:") => {
-            eprintln!(
-                "error: the replay stopped at step {}: {why}\n{}",
-                s.steps,
-                replay_hint(&s.port, s.steps)
-            );
-            ExitCode::from(2)
-        }
-        ExitReason::BrickFailed(why) => {
-            eprintln!(
-                "error: the brick failed at step {}: {why}\n{}",
-                s.steps,
-                resume_hint(&dir, &s.port)
-            );
-            ExitCode::from(2)
-        }
-        ExitReason::LinkLost(why) => {
-            eprintln!(
-                "error: link lost at step {}: {why}\n{}",
-                s.steps,
-                resume_hint(&dir, &s.port)
-            );
-            ExitCode::from(2)
-        }
-        ExitReason::BatteryLow(why) => {
-            eprintln!(
-                "error: battery low at step {}: {why}; the motors are off\n{}",
-                s.steps,
-                fix_then_resume(
-                    "charge or swap the batteries (or pass --battery-floor-mv 0 to run on regardless)",
-                    &dir,
-                    &s.port
-                )
-            );
-            ExitCode::from(2)
-        }
-        ExitReason::Stuck(why) => {
-            eprintln!(
-                "error: robot stuck at step {}: {why}; the motors are off\n{}",
-                s.steps,
-                fix_then_resume(
-                    "free the robot (wheels, gears, motor cables)",
-                    &dir,
-                    &s.port
-                )
-            );
-            ExitCode::from(2)
-        }
-    }
+        ExitReason::BrickFailed(why) if s.port.starts_with("replay:") => format!(
+            "the replay stopped at step {}: {why}\n{}",
+            s.steps,
+            replay_hint(&s.port, s.steps)
+        ),
+        ExitReason::BrickFailed(why) => format!(
+            "the brick failed at step {}: {why}\n{}",
+            s.steps,
+            resume_hint(&dir, &s.port)
+        ),
+        ExitReason::LinkLost(why) => format!(
+            "link lost at step {}: {why}\n{}",
+            s.steps,
+            resume_hint(&dir, &s.port)
+        ),
+        ExitReason::BatteryLow(why) => format!(
+            "battery low at step {}: {why}; the motors are off\n{}",
+            s.steps,
+            fix_then_resume(
+                "charge or swap the batteries (or pass --battery-floor-mv 0 to run on regardless)",
+                &dir,
+                &s.port
+            )
+        ),
+        ExitReason::Stuck(why) => format!(
+            "robot stuck at step {}: {why}; the motors are off\n{}",
+            s.steps,
+            fix_then_resume(
+                "free the robot (wheels, gears, motor cables)",
+                &dir,
+                &s.port
+            )
+        ),
+    };
+    // Every other end is a failure, said whatever the output format.
+    eprintln!("error: {error}");
+    ExitCode::from(2)
 }
 
 /// What to do after a run the robot's health stopped: `fix`, then resume (a replay only
