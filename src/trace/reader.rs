@@ -343,6 +343,14 @@ mod tests {
         }
     }
 
+    /// The sample trace in a directory of its own (kept while the first is held).
+    fn sample_trace() -> (tempfile::TempDir, PathBuf) {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("trace.jsonl");
+        write_sample(&p);
+        (dir, p)
+    }
+
     fn write_sample(path: &Path) {
         let h = TraceHeader::new("wander1", "x = 1\n", "sim", LinkKind::Sim, 3);
         let w = TraceWriter::create(path, &h).unwrap();
@@ -359,9 +367,7 @@ mod tests {
 
     #[test]
     fn what_is_written_is_read_back() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("trace.jsonl");
-        write_sample(&p);
+        let (_dir, p) = sample_trace();
         let t = read_trace(&p).unwrap();
         assert_eq!(t.header.task, "wander1");
         assert_eq!(t.header.format, FORMAT_VERSION);
@@ -392,9 +398,7 @@ mod tests {
 
     #[test]
     fn a_cut_off_last_line_is_tolerated() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("trace.jsonl");
-        write_sample(&p);
+        let (_dir, p) = sample_trace();
         let full = std::fs::read(&p).unwrap();
         // Cut in the middle of the last line.
         let cut = full.len() - 10;
@@ -407,9 +411,7 @@ mod tests {
 
     #[test]
     fn a_garbage_line_names_its_line_number() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("trace.jsonl");
-        write_sample(&p);
+        let (_dir, p) = sample_trace();
         let text = std::fs::read_to_string(&p).unwrap();
         let mut lines: Vec<&str> = text.lines().collect();
         lines.insert(4, "this is not json");
@@ -420,9 +422,7 @@ mod tests {
 
     #[test]
     fn a_garbage_last_line_with_newline_is_an_error() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("trace.jsonl");
-        write_sample(&p);
+        let (_dir, p) = sample_trace();
         let mut bytes = std::fs::read(&p).unwrap();
         bytes.extend_from_slice(b"{\"kind\":\"step\"}\n");
         std::fs::write(&p, &bytes).unwrap();
@@ -433,9 +433,7 @@ mod tests {
 
     #[test]
     fn telegram_hex_reads_the_same_on_every_path_and_bad_hex_is_named() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("trace.jsonl");
-        write_sample(&p);
+        let (_dir, p) = sample_trace();
         let head = std::fs::read_to_string(&p).unwrap();
         let head = head.lines().next().unwrap().to_string();
         let read = |line: &str| {
@@ -536,9 +534,7 @@ mod tests {
 
     #[test]
     fn a_second_header_is_refused() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("t.jsonl");
-        write_sample(&p);
+        let (_dir, p) = sample_trace();
         let once = std::fs::read_to_string(&p).unwrap();
         std::fs::write(&p, once.clone() + &once).unwrap();
         let e = read_trace(&p).unwrap_err().to_string();
