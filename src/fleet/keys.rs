@@ -8,7 +8,7 @@
 //! boundaries as they read the dashboard's buttons.
 
 use std::io::IsTerminal;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::sync::mpsc::Sender;
 use std::sync::Arc;
 use std::time::Duration;
@@ -116,17 +116,9 @@ fn say(text: &str) {
 }
 
 fn read(names: Vec<String>, queues: Vec<Sender<Control>>, stop: Arc<AtomicBool>) {
-    use crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
+    use crossterm::event::{KeyCode, KeyEventKind, KeyModifiers};
     let mut sel = Selection::All;
-    while !stop.load(Ordering::SeqCst) {
-        match event::poll(Duration::from_millis(50)) {
-            Ok(true) => {}
-            Ok(false) => continue,
-            Err(_) => return,
-        }
-        let Ok(Event::Key(k)) = event::read() else {
-            continue;
-        };
+    while let Some(k) = crate::run::controls::next_key(&stop, Duration::from_millis(50)) {
         if k.kind != KeyEventKind::Press {
             continue;
         }

@@ -323,19 +323,28 @@ pub fn key_control(code: crossterm::event::KeyCode, ctrl: bool) -> Option<Contro
     }
 }
 
-fn read_keys(tx: mpsc::Sender<Control>, stop: Arc<AtomicBool>) {
-    use crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
-    let mut ctrl_c_before = false;
+/// The terminal's next key event; `None` once `stop` is raised or the terminal cannot be
+/// read. It polls every `every`, so that the thread notices `stop` and raw mode can be undone
+/// promptly.
+pub(crate) fn next_key(stop: &AtomicBool, every: Duration) -> Option<crossterm::event::KeyEvent> {
+    use crossterm::event::{self, Event};
     while !stop.load(Ordering::SeqCst) {
-        // Poll with a timeout so the thread notices `stop` and raw mode can be undone promptly.
-        match event::poll(Duration::from_millis(100)) {
+        match event::poll(every) {
             Ok(true) => {}
             Ok(false) => continue,
-            Err(_) => return,
+            Err(_) => return None,
         }
-        let Ok(Event::Key(k)) = event::read() else {
-            continue;
-        };
+        if let Ok(Event::Key(k)) = event::read() {
+            return Some(k);
+        }
+    }
+    None
+}
+
+fn read_keys(tx: mpsc::Sender<Control>, stop: Arc<AtomicBool>) {
+    use crossterm::event::{KeyCode, KeyEventKind, KeyModifiers};
+    let mut ctrl_c_before = false;
+    while let Some(k) = next_key(&stop, Duration::from_millis(100)) {
         if k.kind == KeyEventKind::Release {
             continue;
         }
