@@ -22,7 +22,6 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use axum::extract::State;
-use axum::middleware;
 use axum::response::Response;
 use axum::routing::get;
 use axum::Router;
@@ -30,8 +29,8 @@ use serde::Serialize;
 use tokio::sync::{mpsc as tmpsc, oneshot, watch};
 
 use super::server::{
-    fold_and_publish, frame_events, frame_response, page_router, page_runtime, require_token,
-    serve_until, take_client_slot, HTML, JS,
+    fold_and_publish, frame_events, frame_response, page_router, page_runtime, serve_until,
+    take_client_slot, HTML, JS,
 };
 use super::state::{DashState, Frame};
 use super::{DashUpdate, Feed, TableSource, FEED_CAPACITY};
@@ -454,11 +453,11 @@ async fn aggregate(
 fn fleet_router(state: FleetApp, token: Arc<str>) -> Router {
     let data = Router::new()
         .route("/api/frame", get(frame))
-        .route("/events", get(events))
-        .route_layer(middleware::from_fn_with_state(token, require_token))
-        .with_state(state);
+        .route("/events", get(events));
     page_router(
         data,
+        state,
+        token,
         &[("/", FLEET_HTML, HTML), ("/fleet.js", FLEET_JS, JS)],
     )
 }

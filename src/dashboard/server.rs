@@ -202,11 +202,11 @@ fn router(state: AppState, token: Arc<str>) -> Router {
     let data = Router::new()
         .route("/events", get(events))
         .route("/api/frame", get(frame))
-        .route("/api/control/{action}", post(control))
-        .route_layer(middleware::from_fn_with_state(token, require_token))
-        .with_state(state);
+        .route("/api/control/{action}", post(control));
     page_router(
         data,
+        state,
+        token,
         &[
             ("/", INDEX_HTML, HTML),
             ("/app.js", APP_JS, JS),
@@ -220,10 +220,18 @@ pub(super) const HTML: &str = "text/html; charset=utf-8";
 pub(super) const JS: &str = "text/javascript; charset=utf-8";
 const CSS: &str = "text/css; charset=utf-8";
 
-/// A page's whole router: its `data` routes, its own `assets` (path, text, content type)
-/// and the stylesheet and script every page loads, the security headers over all.
-/// The assets are public: they hold no run data.
-pub(super) fn page_router(data: Router, assets: &[(&str, &'static str, &'static str)]) -> Router {
+/// A page's whole router: its `data` routes on `state`, which need `token`; its own `assets`
+/// (path, text, content type) and the stylesheet and script every page loads, which are
+/// public (they hold no run data); the security headers over all.
+pub(super) fn page_router<S: Clone + Send + Sync + 'static>(
+    data: Router<S>,
+    state: S,
+    token: Arc<str>,
+    assets: &[(&str, &'static str, &'static str)],
+) -> Router {
+    let data = data
+        .route_layer(middleware::from_fn_with_state(token, require_token))
+        .with_state(state);
     let shared = [("/style.css", STYLE_CSS, CSS), ("/page.js", PAGE_JS, JS)];
     assets
         .iter()
