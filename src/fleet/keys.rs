@@ -63,14 +63,9 @@ pub fn effect(c: char, ctrl_c: bool, sel: Selection, n: usize) -> KeyEffect {
 }
 
 /// The fleet's keyboard while it runs; the terminal leaves raw mode when this is dropped.
+#[derive(Debug)]
 pub struct FleetKeys {
     reader: super::Worker,
-}
-
-impl std::fmt::Debug for FleetKeys {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("FleetKeys").finish_non_exhaustive()
-    }
 }
 
 impl FleetKeys {

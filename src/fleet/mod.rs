@@ -924,6 +924,7 @@ fn recorded_turns(trace: &Path) -> anyhow::Result<Vec<u64>> {
 /// A thread of the fleet's terminal (its keys, its status line) that runs until it sees its
 /// stop flag; stopping (or dropping) raises the flag and waits for it. A thread that cannot
 /// be started leaves the fleet without that part, which then runs as if stopped.
+#[derive(Debug)]
 struct Worker {
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,

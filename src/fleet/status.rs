@@ -61,15 +61,10 @@ impl RunObserver for Progress {
 }
 
 /// The line's thread; the line is finished (a newline) when this is dropped.
+#[derive(Debug)]
 pub struct StatusLine {
     /// Held, never read: dropping it stops the thread, which then finishes the line.
     _painter: super::Worker,
-}
-
-impl std::fmt::Debug for StatusLine {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("StatusLine").finish_non_exhaustive()
-    }
 }
 
 impl StatusLine {
