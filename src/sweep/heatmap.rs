@@ -40,13 +40,7 @@ pub fn write_all(r: &SweepResult, dir: &Path) -> Result<Vec<PathBuf>, OutputErro
         r.spec.task, r.spec.model, r.spec.experiments, r.spec.steps, r.spec.arithmetic
     );
     let maps = [
-        Map {
-            file: "heatmap-step-learned.svg",
-            title: format!("Mean step learned (successes) - {what}"),
-            values: grid(&|c| c.mean_step),
-            digits: 0,
-            low_is_good: true,
-        },
+        step_learned_map(r, &what),
         Map {
             file: "heatmap-q-estimator.svg",
             title: format!("Mean Q-estimator of s1 - {what}"),
@@ -54,13 +48,7 @@ pub fn write_all(r: &SweepResult, dir: &Path) -> Result<Vec<PathBuf>, OutputErro
             digits: 2,
             low_is_good: false,
         },
-        Map {
-            file: "heatmap-success.svg",
-            title: format!("Success rate - {what}"),
-            values: grid(&|c| Some(f64::from(c.successes) / f64::from(c.experiments.max(1)))),
-            digits: 2,
-            low_is_good: false,
-        },
+        success_map(r, &what),
     ];
     draw_all(r, dir, &maps)
 }
@@ -75,20 +63,8 @@ fn sim_maps(r: &SweepResult, sim: &super::sim::SimSettings) -> Vec<Map<'static>>
     );
     let mut maps = Vec::new();
     if sim.optimal {
-        maps.push(Map {
-            file: "heatmap-step-learned.svg",
-            title: format!("Mean step learned (successes) - {what}"),
-            values: grid(&|c| c.mean_step),
-            digits: 0,
-            low_is_good: true,
-        });
-        maps.push(Map {
-            file: "heatmap-success.svg",
-            title: format!("Success rate - {what}"),
-            values: grid(&|c| Some(f64::from(c.successes) / f64::from(c.experiments.max(1)))),
-            digits: 2,
-            low_is_good: false,
-        });
+        maps.push(step_learned_map(r, &what));
+        maps.push(success_map(r, &what));
     }
     if sim.eval_steps > 0 {
         maps.push(Map {
@@ -107,6 +83,30 @@ fn sim_maps(r: &SweepResult, sim: &super::sim::SimSettings) -> Vec<Map<'static>>
         low_is_good: false,
     });
     maps
+}
+
+/// The mean step learned over the successes; `what` says which sweep.
+fn step_learned_map(r: &SweepResult, what: &str) -> Map<'static> {
+    Map {
+        file: "heatmap-step-learned.svg",
+        title: format!("Mean step learned (successes) - {what}"),
+        values: grid(r, &|c| c.mean_step),
+        digits: 0,
+        low_is_good: true,
+    }
+}
+
+/// The share of the experiments that learned the optimal policy; `what` says which sweep.
+fn success_map(r: &SweepResult, what: &str) -> Map<'static> {
+    Map {
+        file: "heatmap-success.svg",
+        title: format!("Success rate - {what}"),
+        values: grid(r, &|c| {
+            Some(f64::from(c.successes) / f64::from(c.experiments.max(1)))
+        }),
+        digits: 2,
+        low_is_good: false,
+    }
 }
 
 fn draw_all(r: &SweepResult, dir: &Path, maps: &[Map<'_>]) -> Result<Vec<PathBuf>, OutputError> {
