@@ -36,7 +36,9 @@ pub(super) const MAX_CLIENTS: usize = 32;
 
 const INDEX_HTML: &str = include_str!("assets/index.html");
 const APP_JS: &str = include_str!("assets/app.js");
-pub(super) const STYLE_CSS: &str = include_str!("assets/style.css");
+const STYLE_CSS: &str = include_str!("assets/style.css");
+/// The helpers and the arena drawing both pages use.
+const PAGE_JS: &str = include_str!("assets/page.js");
 const UPLOT_JS: &str = include_str!("assets/vendor/uPlot.iife.min.js");
 const UPLOT_CSS: &str = include_str!("assets/vendor/uPlot.min.css");
 
@@ -86,43 +88,62 @@ impl Server {
         frames: (watch::Sender<Arc<str>>, watch::Receiver<Arc<str>>),
         shutdown: oneshot::Receiver<()>,
     ) {
-        let rt = match tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-        {
-            Ok(rt) => rt,
-            Err(e) => {
-                tracing::error!("dashboard: cannot start its runtime: {e}");
-                return;
-            }
+        let Some(rt) = page_runtime("dashboard") else {
+            return;
         };
         let controls = self.controls.is_some();
         rt.block_on(async move {
             let (frames_tx, frames_rx) = frames;
             tokio::spawn(aggregate(updates, frames_tx, controls));
-            let listener = match tokio::net::TcpListener::from_std(listener) {
-                Ok(l) => l,
-                Err(e) => {
-                    tracing::error!("dashboard: cannot use the socket: {e}");
-                    return;
-                }
-            };
             let state = AppState {
                 controls: self.controls.map(Arc::new),
                 frames: frames_rx,
                 clients: Arc::new(AtomicUsize::new(0)),
             };
             let app = router(state, Arc::from(self.token));
-            // Not a graceful shutdown: that would wait for every open event stream to end.
-            tokio::select! {
-                r = axum::serve(listener, app) => {
-                    if let Err(e) = r {
-                        tracing::error!("dashboard: server stopped: {e}");
-                    }
-                }
-                _ = shutdown => {}
-            }
+            serve_until("dashboard", listener, app, shutdown).await;
         });
+    }
+}
+
+/// The single-threaded runtime a page's server runs on; `None` (logged, naming `page`) when
+/// it cannot start.
+pub(super) fn page_runtime(page: &str) -> Option<tokio::runtime::Runtime> {
+    match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => Some(rt),
+        Err(e) => {
+            tracing::error!("{page}: cannot start its runtime: {e}");
+            None
+        }
+    }
+}
+
+/// Serve `app` on `listener` until `shutdown` fires (or its sender is dropped); a failure is
+/// logged, naming `page`. Call it inside the page's runtime.
+pub(super) async fn serve_until(
+    page: &str,
+    listener: std::net::TcpListener,
+    app: Router,
+    shutdown: oneshot::Receiver<()>,
+) {
+    let listener = match tokio::net::TcpListener::from_std(listener) {
+        Ok(l) => l,
+        Err(e) => {
+            tracing::error!("{page}: cannot use the socket: {e}");
+            return;
+        }
+    };
+    // Not a graceful shutdown: that would wait for every open event stream to end.
+    tokio::select! {
+        r = axum::serve(listener, app) => {
+            if let Err(e) = r {
+                tracing::error!("{page}: server stopped: {e}");
+            }
+        }
+        _ = shutdown => {}
     }
 }
 
@@ -181,27 +202,43 @@ fn router(state: AppState, token: Arc<str>) -> Router {
     let data = Router::new()
         .route("/events", get(events))
         .route("/api/frame", get(frame))
-        .route("/api/control/{action}", post(control))
+        .route("/api/control/{action}", post(control));
+    page_router(
+        data,
+        state,
+        token,
+        &[
+            ("/", INDEX_HTML, HTML),
+            ("/app.js", APP_JS, JS),
+            ("/uplot.js", UPLOT_JS, JS),
+            ("/uplot.css", UPLOT_CSS, CSS),
+        ],
+    )
+}
+
+pub(super) const HTML: &str = "text/html; charset=utf-8";
+pub(super) const JS: &str = "text/javascript; charset=utf-8";
+const CSS: &str = "text/css; charset=utf-8";
+
+/// A page's whole router: its `data` routes on `state`, which need `token`; its own `assets`
+/// (path, text, content type) and the stylesheet and script every page loads, which are
+/// public (they hold no run data); the security headers over all.
+pub(super) fn page_router<S: Clone + Send + Sync + 'static>(
+    data: Router<S>,
+    state: S,
+    token: Arc<str>,
+    assets: &[(&str, &'static str, &'static str)],
+) -> Router {
+    let data = data
         .route_layer(middleware::from_fn_with_state(token, require_token))
         .with_state(state);
-    Router::new()
-        .route("/", get(|| asset(INDEX_HTML, "text/html; charset=utf-8")))
-        .route(
-            "/app.js",
-            get(|| asset(APP_JS, "text/javascript; charset=utf-8")),
-        )
-        .route(
-            "/style.css",
-            get(|| asset(STYLE_CSS, "text/css; charset=utf-8")),
-        )
-        .route(
-            "/uplot.js",
-            get(|| asset(UPLOT_JS, "text/javascript; charset=utf-8")),
-        )
-        .route(
-            "/uplot.css",
-            get(|| asset(UPLOT_CSS, "text/css; charset=utf-8")),
-        )
+    let shared = [("/style.css", STYLE_CSS, CSS), ("/page.js", PAGE_JS, JS)];
+    assets
+        .iter()
+        .chain(&shared)
+        .fold(Router::new(), |r, &(path, body, kind)| {
+            r.route(path, get(move || asset(body, kind)))
+        })
         .merge(data)
         .layer(middleware::map_response(security_headers))
 }
@@ -226,7 +263,7 @@ pub(super) async fn security_headers(mut r: Response) -> Response {
     r
 }
 
-pub(super) async fn asset(body: &'static str, kind: &'static str) -> Response {
+async fn asset(body: &'static str, kind: &'static str) -> Response {
     ([(header::CONTENT_TYPE, kind)], body).into_response()
 }
 

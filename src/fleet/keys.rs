@@ -8,10 +8,9 @@
 //! boundaries as they read the dashboard's buttons.
 
 use std::io::IsTerminal;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::sync::mpsc::Sender;
 use std::sync::Arc;
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crate::run::controls::Control;
@@ -64,15 +63,9 @@ pub fn effect(c: char, ctrl_c: bool, sel: Selection, n: usize) -> KeyEffect {
 }
 
 /// The fleet's keyboard while it runs; the terminal leaves raw mode when this is dropped.
+#[derive(Debug)]
 pub struct FleetKeys {
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
-}
-
-impl std::fmt::Debug for FleetKeys {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("FleetKeys").finish_non_exhaustive()
-    }
+    reader: super::Worker,
 }
 
 impl FleetKeys {
@@ -86,8 +79,6 @@ impl FleetKeys {
             tracing::warn!("keyboard controls off: cannot enter raw mode ({e})");
             return None;
         }
-        let stop = Arc::new(AtomicBool::new(false));
-        let flag = Arc::clone(&stop);
         let list: Vec<String> = names
             .iter()
             .enumerate()
@@ -98,20 +89,17 @@ impl FleetKeys {
             "keys: 1-9 pick a brick ({}), a all; then space pause/resume, e exploit on/off, s save and stop, q stop",
             list.join(", ")
         ));
-        let thread = std::thread::Builder::new()
-            .name("nxt-learn-fleet-keys".into())
-            .spawn(move || read(names, queues, flag))
-            .ok();
-        Some(Self { stop, thread })
+        let reader = super::Worker::spawn("nxt-learn-fleet-keys", move |stop| {
+            read(names, queues, stop)
+        });
+        Some(Self { reader })
     }
 }
 
 impl Drop for FleetKeys {
     fn drop(&mut self) {
-        self.stop.store(true, Ordering::SeqCst);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+        // The reader is done with the terminal before it leaves raw mode.
+        self.reader.stop();
         let _ = crossterm::terminal::disable_raw_mode();
     }
 }
@@ -123,17 +111,9 @@ fn say(text: &str) {
 }
 
 fn read(names: Vec<String>, queues: Vec<Sender<Control>>, stop: Arc<AtomicBool>) {
-    use crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
+    use crossterm::event::{KeyCode, KeyEventKind, KeyModifiers};
     let mut sel = Selection::All;
-    while !stop.load(Ordering::SeqCst) {
-        match event::poll(Duration::from_millis(50)) {
-            Ok(true) => {}
-            Ok(false) => continue,
-            Err(_) => return,
-        }
-        let Ok(Event::Key(k)) = event::read() else {
-            continue;
-        };
+    while let Some(k) = crate::run::controls::next_key(&stop, Duration::from_millis(50)) {
         if k.kind != KeyEventKind::Press {
             continue;
         }
