@@ -24,6 +24,9 @@
 //! # Ok::<(), nxt_learn::RunError>(())
 //! ```
 
+// What is public is the API: an item only the crate uses says so (`pub(crate)`).
+#![warn(unreachable_pub)]
+
 pub mod brick;
 pub mod clock;
 pub use nxt_common::configs;

@@ -8,23 +8,23 @@
 //! falls back to one read per port. Pure: no I/O. Key type: [`ObservationPlan`].
 
 /// Module ID of the Output module.
-pub const OUTPUT_MODULE: u32 = 0x0002_0001;
+pub(crate) const OUTPUT_MODULE: u32 = 0x0002_0001;
 /// Module ID of the Input module.
-pub const INPUT_MODULE: u32 = 0x0003_0001;
+pub(crate) const INPUT_MODULE: u32 = 0x0003_0001;
 /// Output module IO map: 3 × 32-byte motor structs.
-pub const OUTPUT_STRIDE: u16 = 32;
+pub(crate) const OUTPUT_STRIDE: u16 = 32;
 /// Offset of TachoCnt (s32) in a motor struct: the count the tacho limit works against.
-pub const OUTPUT_TACHO_COUNT: u16 = 0;
+pub(crate) const OUTPUT_TACHO_COUNT: u16 = 0;
 /// Input module IO map: 4 × 20-byte sensor structs.
-pub const INPUT_STRIDE: u16 = 20;
+pub(crate) const INPUT_STRIDE: u16 = 20;
 /// Offset of SensorBoolean (u8) in a sensor struct.
-pub const INPUT_SENSOR_BOOLEAN: u16 = 10;
+pub(crate) const INPUT_SENSOR_BOOLEAN: u16 = 10;
 /// Offset of InvalidData (u8, bit 0) in a sensor struct.
-pub const INPUT_INVALID_DATA: u16 = 16;
+pub(crate) const INPUT_INVALID_DATA: u16 = 16;
 
 /// Which IO map module a read targets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Module {
+pub(crate) enum Module {
     /// The Output module (motors).
     Output,
     /// The Input module (sensors).
@@ -33,7 +33,7 @@ pub enum Module {
 
 /// One READ IO MAP request.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct IoRead {
+pub(crate) struct IoRead {
     /// The module.
     pub module: Module,
     /// First byte.
@@ -51,7 +51,7 @@ impl IoRead {
 
 /// The reads of one batched observation and where each field is.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ObservationPlan {
+pub(crate) struct ObservationPlan {
     /// The reads, outputs first.
     pub reads: Vec<IoRead>,
     left_wheel: u8,
@@ -62,7 +62,7 @@ pub struct ObservationPlan {
 
 /// The values picked out of the replies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Picked {
+pub(crate) struct Picked {
     /// Left bumper pressed.
     pub left_bumper: bool,
     /// Right bumper pressed.
@@ -112,7 +112,7 @@ fn reads_for(module: Module, ranges: &[(u16, u16)], max: u16) -> Vec<IoRead> {
 impl ObservationPlan {
     /// The plan for these ports (0-based: wheels 0–2, bumpers 0–3) on a transport whose READ IO
     /// MAP returns at most `max_read` bytes.
-    pub fn new(
+    pub(crate) fn new(
         left_wheel: u8,
         right_wheel: u8,
         left_bumper: u8,
@@ -147,7 +147,7 @@ impl ObservationPlan {
 
     /// When some read came back shorter than asked (the link clamps READ IO MAP), the length
     /// it was clamped to; `None` when every read is complete.
-    pub fn clamped_to(&self, data: &[Vec<u8>]) -> Option<u16> {
+    pub(crate) fn clamped_to(&self, data: &[Vec<u8>]) -> Option<u16> {
         self.reads
             .iter()
             .zip(data)
@@ -158,7 +158,7 @@ impl ObservationPlan {
     }
 
     /// Pick the values out of the replies' data, given in the order of [`Self::reads`].
-    pub fn pick(&self, data: &[Vec<u8>]) -> Result<Picked, PlanError> {
+    pub(crate) fn pick(&self, data: &[Vec<u8>]) -> Result<Picked, PlanError> {
         for (read, d) in self.reads.iter().zip(data) {
             if d.len() < read.len as usize {
                 return Err(PlanError {

@@ -18,32 +18,32 @@
 
 /// Host-side mirror of one motor's tacho target.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct TachoGuard {
+pub(crate) struct TachoGuard {
     target: i64,
 }
 
 impl TachoGuard {
     /// A guard for a motor whose count and target were just reset to 0.
-    pub fn reset() -> Self {
+    pub(crate) fn reset() -> Self {
         Self { target: 0 }
     }
 
     /// A guard that assumes the target sits at `count` (used when the firmware cannot reset).
-    pub fn at(count: i32) -> Self {
+    pub(crate) fn at(count: i32) -> Self {
         Self {
             target: count as i64,
         }
     }
 
     /// The modelled target.
-    pub fn target(&self) -> i64 {
+    pub(crate) fn target(&self) -> i64 {
         self.target
     }
 
     /// The limit to send with `power` so that the new target lies `margin` degrees past
     /// `count` in the direction of travel, and record the move. Returns 0 (run forever, target
     /// unchanged) for power 0. Never returns 0 for a moving command: 0 would mean "no limit".
-    pub fn limit_for(&mut self, power: i8, count: i32, margin: u32) -> u32 {
+    pub(crate) fn limit_for(&mut self, power: i8, count: i32, margin: u32) -> u32 {
         let count = count as i64;
         let margin = margin.max(1) as i64;
         let limit = match power.signum() {
@@ -63,7 +63,7 @@ impl TachoGuard {
 
 /// The margin for `power`: `full_power_margin` degrees at |power| 100, scaled linearly, at
 /// least `min` degrees.
-pub fn margin_for(power: i8, full_power_margin: u32, min: u32) -> u32 {
+pub(crate) fn margin_for(power: i8, full_power_margin: u32, min: u32) -> u32 {
     let scaled = full_power_margin as u64 * power.unsigned_abs() as u64 / 100;
     (scaled as u32).max(min)
 }

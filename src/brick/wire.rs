@@ -15,32 +15,33 @@ use super::plan::Module;
 use super::{BrickError, DeviceInfo, FirmwareVersion};
 
 /// SWITCH (touch) sensor type.
-pub const SENSOR_SWITCH: SensorType = SensorType::SWITCH;
+pub(super) const SENSOR_SWITCH: SensorType = SensorType::SWITCH;
 /// LOWSPEED_9V (ultrasonic) sensor type.
-pub const SENSOR_LOWSPEED_9V: SensorType = SensorType::LOWSPEED_9V;
+pub(super) const SENSOR_LOWSPEED_9V: SensorType = SensorType::LOWSPEED_9V;
 /// BOOLEAN sensor mode.
-pub const MODE_BOOLEAN: SensorMode = SensorMode::BOOLEANMODE;
+pub(super) const MODE_BOOLEAN: SensorMode = SensorMode::BOOLEANMODE;
 /// RAW sensor mode.
-pub const MODE_RAW: SensorMode = SensorMode::RAWMODE;
+pub(super) const MODE_RAW: SensorMode = SensorMode::RAWMODE;
 /// Output mode 0: coast.
-pub const MODE_COAST: OutputMode = OutputMode(0);
+pub(super) const MODE_COAST: OutputMode = OutputMode(0);
 /// MOTORON | BRAKE: power with braking in the PWM off-phase (NXC's OnFwd).
-pub const MODE_ON_BRAKE: OutputMode = OutputMode(0x03);
+pub(super) const MODE_ON_BRAKE: OutputMode = OutputMode(0x03);
 /// Run state IDLE.
-pub const RUN_IDLE: RunState = RunState::IDLE;
+pub(super) const RUN_IDLE: RunState = RunState::IDLE;
 /// Run state RUNNING.
-pub const RUN_RUNNING: RunState = RunState::RUNNING;
+pub(super) const RUN_RUNNING: RunState = RunState::RUNNING;
 /// LSWRITE payload: read measurement byte 0 (`[0x02, 0x42]`).
-pub const SONAR_READ_DISTANCE: [u8; 2] = [ultrasonic::ADDRESS, reg::MEASUREMENT_0];
+pub(super) const SONAR_READ_DISTANCE: [u8; 2] = [ultrasonic::ADDRESS, reg::MEASUREMENT_0];
 /// LSWRITE payload: continuous measurement (`[0x02, 0x41, 0x02]`).
-pub const SONAR_SET_CONTINUOUS: [u8; 3] = [ultrasonic::ADDRESS, reg::COMMAND, command::CONTINUOUS];
+pub(super) const SONAR_SET_CONTINUOUS: [u8; 3] =
+    [ultrasonic::ADDRESS, reg::COMMAND, command::CONTINUOUS];
 
 fn bytes(req: Request, reply: bool) -> Result<Vec<u8>, RequestError> {
     req.to_bytes(reply)
 }
 
 /// SETOUTPUTSTATE, unregulated, turn ratio 0.
-pub fn set_output_state(
+pub(super) fn set_output_state(
     port: u8,
     power: i8,
     mode: OutputMode,
@@ -63,7 +64,7 @@ pub fn set_output_state(
 }
 
 /// SETINPUTMODE.
-pub fn set_input_mode(
+pub(super) fn set_input_mode(
     port: u8,
     sensor_type: SensorType,
     sensor_mode: SensorMode,
@@ -80,22 +81,27 @@ pub fn set_input_mode(
 }
 
 /// UPDATERESETCOUNT (0x21).
-pub fn update_reset_count(port: u8, reply: bool) -> Result<Vec<u8>, RequestError> {
+pub(super) fn update_reset_count(port: u8, reply: bool) -> Result<Vec<u8>, RequestError> {
     bytes(Request::UpdateResetCount { port }, reply)
 }
 
 /// GETOUTPUTSTATE.
-pub fn get_output_state(port: u8) -> Result<Vec<u8>, RequestError> {
+pub(super) fn get_output_state(port: u8) -> Result<Vec<u8>, RequestError> {
     bytes(Request::GetOutputState { port }, true)
 }
 
 /// GETINPUTVALUES.
-pub fn get_input_values(port: u8) -> Result<Vec<u8>, RequestError> {
+pub(super) fn get_input_values(port: u8) -> Result<Vec<u8>, RequestError> {
     bytes(Request::GetInputValues { port }, true)
 }
 
 /// LSWRITE.
-pub fn ls_write(port: u8, tx: &[u8], rx_len: u8, reply: bool) -> Result<Vec<u8>, RequestError> {
+pub(super) fn ls_write(
+    port: u8,
+    tx: &[u8],
+    rx_len: u8,
+    reply: bool,
+) -> Result<Vec<u8>, RequestError> {
     bytes(
         Request::LsWrite {
             port,
@@ -107,17 +113,21 @@ pub fn ls_write(port: u8, tx: &[u8], rx_len: u8, reply: bool) -> Result<Vec<u8>,
 }
 
 /// LSREAD.
-pub fn ls_read(port: u8) -> Result<Vec<u8>, RequestError> {
+pub(super) fn ls_read(port: u8) -> Result<Vec<u8>, RequestError> {
     bytes(Request::LsRead { port }, true)
 }
 
 /// LSGETSTATUS.
-pub fn ls_get_status(port: u8) -> Result<Vec<u8>, RequestError> {
+pub(super) fn ls_get_status(port: u8) -> Result<Vec<u8>, RequestError> {
     bytes(Request::LsGetStatus { port }, true)
 }
 
 /// READ IO MAP of the Output or Input module.
-pub fn read_io_map(module: Module, offset: u16, count: u16) -> Result<Vec<u8>, RequestError> {
+pub(super) fn read_io_map(
+    module: Module,
+    offset: u16,
+    count: u16,
+) -> Result<Vec<u8>, RequestError> {
     let module = match module {
         Module::Output => super::plan::OUTPUT_MODULE,
         Module::Input => super::plan::INPUT_MODULE,
@@ -133,18 +143,18 @@ pub fn read_io_map(module: Module, offset: u16, count: u16) -> Result<Vec<u8>, R
 }
 
 /// KEEPALIVE.
-pub fn keep_alive(reply: bool) -> Vec<u8> {
+pub(super) fn keep_alive(reply: bool) -> Vec<u8> {
     // KEEPALIVE has no fields; encoding cannot fail.
     bytes(Request::KeepAlive, reply).unwrap_or_else(|_| vec![if reply { 0x00 } else { 0x80 }, 0x0D])
 }
 
 /// GETBATTERYLEVEL.
-pub fn get_battery_level() -> Vec<u8> {
+pub(super) fn get_battery_level() -> Vec<u8> {
     bytes(Request::GetBatteryLevel, true).unwrap_or_else(|_| vec![0x00, 0x0B])
 }
 
 /// PLAYTONE.
-pub fn play_tone(frequency_hz: u16, duration_ms: u16, reply: bool) -> Vec<u8> {
+pub(super) fn play_tone(frequency_hz: u16, duration_ms: u16, reply: bool) -> Vec<u8> {
     let req = Request::PlayTone {
         frequency_hz,
         duration_ms,
@@ -153,12 +163,12 @@ pub fn play_tone(frequency_hz: u16, duration_ms: u16, reply: bool) -> Vec<u8> {
 }
 
 /// GETFIRMWAREVERSION.
-pub fn get_firmware_version() -> Vec<u8> {
+pub(super) fn get_firmware_version() -> Vec<u8> {
     bytes(Request::GetFirmwareVersion, true).unwrap_or_else(|_| vec![0x01, 0x88])
 }
 
 /// GETDEVICEINFO.
-pub fn get_device_info() -> Vec<u8> {
+pub(super) fn get_device_info() -> Vec<u8> {
     bytes(Request::GetDeviceInfo, true).unwrap_or_else(|_| vec![0x01, 0x9B])
 }
 
@@ -172,7 +182,11 @@ fn decode(op: &'static str, telegram_req: &Request, reply: &[u8]) -> Result<Repl
 
 /// A status-only reply to `telegram` (which we built): Ok, the brick's status, or what was
 /// malformed (checked with the request's exact reply layout).
-pub fn check_status(op: &'static str, telegram: &[u8], reply: &[u8]) -> Result<(), BrickError> {
+pub(super) fn check_status(
+    op: &'static str,
+    telegram: &[u8],
+    reply: &[u8],
+) -> Result<(), BrickError> {
     let req = nxt_protocol::decode_request(telegram)
         .map_err(|e| BrickError::UnexpectedReply {
             op,
@@ -187,13 +201,13 @@ pub fn check_status(op: &'static str, telegram: &[u8], reply: &[u8]) -> Result<(
 
 /// The counters of GETOUTPUTSTATE we use.
 #[derive(Debug, Clone, Copy)]
-pub struct OutputState {
+pub(super) struct OutputState {
     /// TachoCount.
     pub tacho_count: i32,
 }
 
 /// Decode a GETOUTPUTSTATE reply.
-pub fn decode_output_state(reply: &[u8]) -> Result<OutputState, BrickError> {
+pub(super) fn decode_output_state(reply: &[u8]) -> Result<OutputState, BrickError> {
     let port = reply.get(3).copied().unwrap_or(0);
     match decode("get output state", &Request::GetOutputState { port }, reply)? {
         Reply::OutputState { tacho_count, .. } => Ok(OutputState { tacho_count }),
@@ -203,13 +217,13 @@ pub fn decode_output_state(reply: &[u8]) -> Result<OutputState, BrickError> {
 
 /// The values of GETINPUTVALUES we use.
 #[derive(Debug, Clone, Copy)]
-pub struct InputValues {
+pub(super) struct InputValues {
     /// Scaled value (1 = pressed in BOOLEAN mode).
     pub scaled: i16,
 }
 
 /// Decode a GETINPUTVALUES reply.
-pub fn decode_input_values(reply: &[u8]) -> Result<InputValues, BrickError> {
+pub(super) fn decode_input_values(reply: &[u8]) -> Result<InputValues, BrickError> {
     let port = reply.get(3).copied().unwrap_or(0);
     match decode("get input values", &Request::GetInputValues { port }, reply)? {
         Reply::InputValues { scaled, .. } => Ok(InputValues { scaled }),
@@ -218,7 +232,7 @@ pub fn decode_input_values(reply: &[u8]) -> Result<InputValues, BrickError> {
 }
 
 /// Decode a READ IO MAP reply into its data bytes.
-pub fn decode_io_map(reply: &[u8]) -> Result<Vec<u8>, BrickError> {
+pub(super) fn decode_io_map(reply: &[u8]) -> Result<Vec<u8>, BrickError> {
     // The request only matters for the count bound; ask with the maximum.
     let req = Request::ReadIoMap {
         module: u32::from_le_bytes([
@@ -238,7 +252,7 @@ pub fn decode_io_map(reply: &[u8]) -> Result<Vec<u8>, BrickError> {
 
 /// What an LSREAD found.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum LsRead {
+pub(super) enum LsRead {
     /// Status 0: the bytes that were ready (possibly none).
     Data(Vec<u8>),
     /// 0x20: the transfer is still running.
@@ -248,7 +262,7 @@ pub enum LsRead {
 }
 
 /// Decode an LSREAD reply.
-pub fn decode_ls_read(reply: &[u8]) -> Result<LsRead, BrickError> {
+pub(super) fn decode_ls_read(reply: &[u8]) -> Result<LsRead, BrickError> {
     match decode("sonar lsread", &Request::LsRead { port: 0 }, reply) {
         Ok(Reply::LsRead { data }) => Ok(LsRead::Data(data)),
         Ok(other) => Err(unexpected("sonar lsread", other)),
@@ -262,7 +276,7 @@ pub fn decode_ls_read(reply: &[u8]) -> Result<LsRead, BrickError> {
 
 /// What an LSGETSTATUS found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum LsStatus {
+pub(super) enum LsStatus {
     /// Status 0 and this many bytes ready.
     Ready(u8),
     /// 0x20.
@@ -272,7 +286,7 @@ pub enum LsStatus {
 }
 
 /// Decode an LSGETSTATUS reply.
-pub fn decode_ls_status(reply: &[u8]) -> Result<LsStatus, BrickError> {
+pub(super) fn decode_ls_status(reply: &[u8]) -> Result<LsStatus, BrickError> {
     match decode(
         "sonar lsgetstatus",
         &Request::LsGetStatus { port: 0 },
@@ -289,7 +303,7 @@ pub fn decode_ls_status(reply: &[u8]) -> Result<LsStatus, BrickError> {
 }
 
 /// Decode a GETBATTERYLEVEL reply.
-pub fn decode_battery(reply: &[u8]) -> Result<u16, BrickError> {
+pub(super) fn decode_battery(reply: &[u8]) -> Result<u16, BrickError> {
     match decode("battery", &Request::GetBatteryLevel, reply)? {
         Reply::Battery { mv } => Ok(mv),
         other => Err(unexpected("battery", other)),
@@ -297,7 +311,7 @@ pub fn decode_battery(reply: &[u8]) -> Result<u16, BrickError> {
 }
 
 /// Decode a KEEPALIVE reply: the sleep timeout in ms.
-pub fn decode_keep_alive(reply: &[u8]) -> Result<u32, BrickError> {
+pub(super) fn decode_keep_alive(reply: &[u8]) -> Result<u32, BrickError> {
     match decode("keep alive", &Request::KeepAlive, reply)? {
         Reply::KeepAlive { sleep_ms } => Ok(sleep_ms),
         other => Err(unexpected("keep alive", other)),
@@ -305,7 +319,7 @@ pub fn decode_keep_alive(reply: &[u8]) -> Result<u32, BrickError> {
 }
 
 /// Decode a GETFIRMWAREVERSION reply.
-pub fn decode_firmware(reply: &[u8]) -> Result<FirmwareVersion, BrickError> {
+pub(super) fn decode_firmware(reply: &[u8]) -> Result<FirmwareVersion, BrickError> {
     match decode("firmware version", &Request::GetFirmwareVersion, reply)? {
         Reply::FirmwareVersion { protocol, firmware } => Ok(FirmwareVersion {
             protocol: (protocol.major, protocol.minor),
@@ -316,7 +330,7 @@ pub fn decode_firmware(reply: &[u8]) -> Result<FirmwareVersion, BrickError> {
 }
 
 /// Decode a GETDEVICEINFO reply.
-pub fn decode_device_info(reply: &[u8]) -> Result<DeviceInfo, BrickError> {
+pub(super) fn decode_device_info(reply: &[u8]) -> Result<DeviceInfo, BrickError> {
     match decode("device info", &Request::GetDeviceInfo, reply)? {
         Reply::DeviceInfo {
             name,

@@ -32,21 +32,21 @@ const POLL: Duration = Duration::from_millis(100);
 
 /// Follows one run directory.
 #[derive(Debug)]
-pub struct RunFollower {
+pub(crate) struct RunFollower {
     dir: PathBuf,
     table: TableSource,
 }
 
 impl RunFollower {
     /// Follow `dir` (it may not exist yet: the run is about to create it).
-    pub fn new(dir: PathBuf, table: TableSource) -> Self {
+    pub(crate) fn new(dir: PathBuf, table: TableSource) -> Self {
         Self { dir, table }
     }
 
     /// Read what is there, then keep following until `stop` is set or the feed is gone. Once
     /// `drain` is set (the run is over), read to the end of the last segment, say
     /// [`DashUpdate::Ended`] and return.
-    pub fn run(self, feed: &Feed, stop: &AtomicBool, drain: &AtomicBool) {
+    pub(crate) fn run(self, feed: &Feed, stop: &AtomicBool, drain: &AtomicBool) {
         let mut rebuild = Rebuild::new(self.table);
         let mut current: Option<(usize, Tail)> = None;
         let mut waiting_said = false;
@@ -107,7 +107,7 @@ impl RunFollower {
 
 /// The trace segments of a run directory in step order: `trace.jsonl` (step 0), then
 /// `trace.resume-N.jsonl` by N.
-pub fn segments(dir: &Path) -> Vec<(u64, PathBuf)> {
+pub(crate) fn segments(dir: &Path) -> Vec<(u64, PathBuf)> {
     crate::trace::segment_files(dir)
 }
 
@@ -160,7 +160,7 @@ impl Tail {
 
 /// The Q-table rebuilt from the records, and the records turned into updates.
 #[derive(Debug)]
-pub struct Rebuild {
+pub(crate) struct Rebuild {
     source: TableSource,
     /// The walk over the records, from the first readable header on.
     walk: Option<Transitions>,
@@ -177,7 +177,7 @@ pub struct Rebuild {
 
 impl Rebuild {
     /// Nothing read yet.
-    pub fn new(source: TableSource) -> Self {
+    pub(crate) fn new(source: TableSource) -> Self {
         Self {
             source,
             walk: None,
@@ -191,7 +191,7 @@ impl Rebuild {
     }
 
     /// One line of `file` (1-based `number`): the updates it makes.
-    pub fn line(&mut self, text: &str, file: &str, number: usize) -> Vec<DashUpdate> {
+    pub(crate) fn line(&mut self, text: &str, file: &str, number: usize) -> Vec<DashUpdate> {
         if text.trim().is_empty() {
             return Vec::new();
         }
@@ -217,7 +217,7 @@ impl Rebuild {
     }
 
     /// One record: the updates it makes.
-    pub fn record(
+    pub(crate) fn record(
         &mut self,
         rec: Record,
         file: &str,
@@ -361,7 +361,7 @@ impl Rebuild {
     }
 
     /// The table as it stands.
-    pub fn table(&self) -> TableView {
+    pub(crate) fn table(&self) -> TableView {
         match (&self.source, &self.agent) {
             (TableSource::Fixed(q), _) => TableView::fixed(q, &self.counted),
             (TableSource::Relearn, Some(a)) => TableView::of_agent(a),

@@ -49,7 +49,7 @@ pub(super) const CSP: &str = "default-src 'none'; script-src 'self'; style-src '
 
 /// A run's page, before it serves.
 #[derive(Debug)]
-pub struct Server {
+pub(crate) struct Server {
     token: String,
     controls: Option<Mutex<mpsc::Sender<Control>>>,
 }
@@ -67,7 +67,7 @@ struct AppState {
 
 impl Server {
     /// A server for one run.
-    pub fn new(token: String, controls: Option<mpsc::Sender<Control>>) -> Self {
+    pub(crate) fn new(token: String, controls: Option<mpsc::Sender<Control>>) -> Self {
         Self {
             token,
             controls: controls.map(Mutex::new),
@@ -75,13 +75,13 @@ impl Server {
     }
 
     /// True when the buttons reach a running loop.
-    pub fn has_controls(&self) -> bool {
+    pub(crate) fn has_controls(&self) -> bool {
         self.controls.is_some()
     }
 
     /// Serve until `shutdown` fires (or its sender is dropped). Runs the aggregator too,
     /// publishing its frames on `frames`.
-    pub fn run(
+    pub(crate) fn run(
         self,
         listener: std::net::TcpListener,
         updates: tmpsc::Receiver<DashUpdate>,

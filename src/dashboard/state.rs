@@ -136,7 +136,7 @@ struct Hists<'a> {
 
 /// One frame: the page's whole view, as the page's scripts read it.
 #[derive(Debug, Serialize)]
-pub struct Frame<'a> {
+pub(crate) struct Frame<'a> {
     started: bool,
     controls: bool,
     task: Option<&'a str>,
@@ -170,7 +170,7 @@ pub struct Frame<'a> {
 
 /// Everything the page shows.
 #[derive(Debug)]
-pub struct DashState {
+pub(crate) struct DashState {
     controls: bool,
     info: Option<RunInfo>,
     last: Option<StepRecord>,
@@ -201,7 +201,7 @@ pub struct DashState {
 
 impl DashState {
     /// Nothing yet; `controls` says whether the buttons reach a running loop.
-    pub fn new(controls: bool) -> Self {
+    pub(crate) fn new(controls: bool) -> Self {
         Self {
             controls,
             info: None,
@@ -232,7 +232,7 @@ impl DashState {
     }
 
     /// Fold one update in.
-    pub fn apply(&mut self, u: DashUpdate) {
+    pub(crate) fn apply(&mut self, u: DashUpdate) {
         match u {
             DashUpdate::Started(info) => {
                 if self.configs.is_empty() {
@@ -353,14 +353,14 @@ impl DashState {
     }
 
     /// The page's view, as JSON text.
-    pub fn frame(&self) -> String {
+    pub(crate) fn frame(&self) -> String {
         // A frame is plain data (strings, numbers, arrays): serialising it cannot fail.
         serde_json::to_string(&self.view(true)).unwrap_or_default()
     }
 
     /// The page's view; `with_table: false` leaves out the Q-table (a fleet that shares one
     /// shows it once).
-    pub fn view(&self, with_table: bool) -> Frame<'_> {
+    pub(crate) fn view(&self, with_table: bool) -> Frame<'_> {
         let info = self.info.as_ref();
         let last = self.last.as_ref();
         Frame {
@@ -446,7 +446,7 @@ impl From<&StepRecord> for LastStep {
 }
 
 /// True for the frame published after [`DashUpdate::Ended`].
-pub fn is_final(frame: &str) -> bool {
+pub(crate) fn is_final(frame: &str) -> bool {
     serde_json::from_str::<Value>(frame).is_ok_and(|f| f["ended"] == true)
 }
 

@@ -17,7 +17,7 @@ use crate::run::controls::Control;
 
 /// Which bricks the run keys act on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Selection {
+pub(crate) enum Selection {
     /// Every brick.
     All,
     /// One brick, by 0-based index.
@@ -26,7 +26,7 @@ pub enum Selection {
 
 /// What a key does with `n` bricks: a new selection, or controls for some bricks.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum KeyEffect {
+pub(crate) enum KeyEffect {
     /// The selection changed.
     Select(Selection),
     /// Send this control to these bricks.
@@ -36,7 +36,7 @@ pub enum KeyEffect {
 }
 
 /// The effect of key `c` (`ctrl_c`: it was Ctrl-C) with `sel` selected among `n` bricks.
-pub fn effect(c: char, ctrl_c: bool, sel: Selection, n: usize) -> KeyEffect {
+pub(crate) fn effect(c: char, ctrl_c: bool, sel: Selection, n: usize) -> KeyEffect {
     let chosen = match sel {
         Selection::All => (0..n).collect(),
         Selection::One(i) => vec![i],
@@ -64,14 +64,14 @@ pub fn effect(c: char, ctrl_c: bool, sel: Selection, n: usize) -> KeyEffect {
 
 /// The fleet's keyboard while it runs; the terminal leaves raw mode when this is dropped.
 #[derive(Debug)]
-pub struct FleetKeys {
+pub(crate) struct FleetKeys {
     reader: super::Worker,
 }
 
 impl FleetKeys {
     /// Read the keys for the bricks `names`, sending to `queues` (one per brick); `None` when
     /// stdin is not a terminal or raw mode cannot be had.
-    pub fn start(names: Vec<String>, queues: Vec<Sender<Control>>) -> Option<Self> {
+    pub(crate) fn start(names: Vec<String>, queues: Vec<Sender<Control>>) -> Option<Self> {
         if !std::io::stdin().is_terminal() {
             return None;
         }

@@ -21,11 +21,11 @@ use serde::{Deserialize, Serialize};
 use super::FleetFile;
 
 /// The sessions file's name in a fleet directory.
-pub const SESSIONS_FILE: &str = "sessions.jsonl";
+pub(crate) const SESSIONS_FILE: &str = "sessions.jsonl";
 
 /// One brick of a session.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct SessionBrick {
+pub(crate) struct SessionBrick {
     /// The brick's name (its run directory).
     pub name: String,
     /// The step its run started or resumed at.
@@ -36,7 +36,7 @@ pub struct SessionBrick {
 
 /// One session: one process that ran (some of) the fleet's bricks.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Session {
+pub(crate) struct Session {
     /// 1 for the fleet's start, then one more for each resume.
     pub session: u32,
     /// The shared agent's turns were ordered by the virtual clocks (`--speed max`).
@@ -58,7 +58,7 @@ fn path(dir: &Path) -> PathBuf {
 
 /// Read `dir/sessions.jsonl`: `None` when there is none (a fleet made before the record was
 /// kept), an error naming the line when one does not parse or the numbering has a gap.
-pub fn read(dir: &Path) -> anyhow::Result<Option<Vec<Session>>> {
+pub(crate) fn read(dir: &Path) -> anyhow::Result<Option<Vec<Session>>> {
     let path = path(dir);
     let text = match std::fs::read_to_string(&path) {
         Ok(t) => t,
@@ -95,7 +95,11 @@ pub fn read(dir: &Path) -> anyhow::Result<Option<Vec<Session>>> {
 }
 
 /// Add `next` (numbered after the sessions on record) to `dir/sessions.jsonl`.
-pub fn append(dir: &Path, earlier: &[Session], mut next: Session) -> anyhow::Result<Session> {
+pub(crate) fn append(
+    dir: &Path,
+    earlier: &[Session],
+    mut next: Session,
+) -> anyhow::Result<Session> {
     next.session = u32::try_from(earlier.len() + 1).unwrap_or(u32::MAX);
     let mut text = String::new();
     for s in earlier.iter().chain(std::iter::once(&next)) {
@@ -111,7 +115,7 @@ pub fn append(dir: &Path, earlier: &[Session], mut next: Session) -> anyhow::Res
 /// The sessions on record for a resume of the fleet in `dir`. A fleet without the record
 /// whose bricks were never resumed ran one session, which is then written down; one whose
 /// bricks were resumed without it cannot have its earlier sessions told, and keeps none.
-pub fn before_resume(dir: &Path, file: &FleetFile) -> anyhow::Result<Option<Vec<Session>>> {
+pub(crate) fn before_resume(dir: &Path, file: &FleetFile) -> anyhow::Result<Option<Vec<Session>>> {
     if let Some(s) = read(dir)? {
         return Ok(Some(s));
     }
@@ -131,7 +135,7 @@ pub fn before_resume(dir: &Path, file: &FleetFile) -> anyhow::Result<Option<Vec<
 }
 
 /// The session that starts a fleet: every brick from step 0, a new agent.
-pub fn first_session(file: &FleetFile) -> Session {
+pub(crate) fn first_session(file: &FleetFile) -> Session {
     Session {
         session: 1,
         ordered: file.ordered,

@@ -19,7 +19,7 @@ struct BrickStatus {
 
 /// One brick's view, fed by its run's events.
 #[derive(Debug, Clone, Default)]
-pub struct Progress(Arc<Mutex<BrickStatus>>);
+pub(crate) struct Progress(Arc<Mutex<BrickStatus>>);
 
 impl Progress {
     fn lock(&self) -> std::sync::MutexGuard<'_, BrickStatus> {
@@ -62,14 +62,14 @@ impl RunObserver for Progress {
 
 /// The line's thread; the line is finished (a newline) when this is dropped.
 #[derive(Debug)]
-pub struct StatusLine {
+pub(crate) struct StatusLine {
     /// Held, never read: dropping it stops the thread, which then finishes the line.
     _painter: super::Worker,
 }
 
 impl StatusLine {
     /// Show `bricks` (name, progress) until dropped.
-    pub fn start(bricks: Vec<(String, Progress)>) -> Self {
+    pub(crate) fn start(bricks: Vec<(String, Progress)>) -> Self {
         let painter = super::Worker::spawn("nxt-learn-fleet-status", move |flag| {
             let mut shown = false;
             while !flag.load(Ordering::SeqCst) {

@@ -29,7 +29,7 @@ pub struct EpisodeResult {
 }
 
 /// The thesis's Q-estimator for state `s`: best over second-best Q.
-pub fn q_estimator(q_row: &[f64]) -> Option<f64> {
+pub(crate) fn q_estimator(q_row: &[f64]) -> Option<f64> {
     let mut v = q_row.to_vec();
     v.sort_by(|a, b| b.total_cmp(a));
     match v.as_slice() {

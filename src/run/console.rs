@@ -10,20 +10,20 @@ use super::types::RunSummary;
 
 /// Writes the run's progress to the terminal (see the module doc).
 #[derive(Debug)]
-pub struct Console {
+pub(crate) struct Console {
     status: StatusOutput,
 }
 
 impl Console {
     /// Show progress in `mode`.
-    pub fn new(mode: StatusMode) -> Self {
+    pub(crate) fn new(mode: StatusMode) -> Self {
         Self {
             status: StatusOutput::new(mode),
         }
     }
 
     /// A message between status lines.
-    pub fn message(&mut self, text: &str) {
+    pub(crate) fn message(&mut self, text: &str) {
         self.status.message(text);
     }
 }

@@ -11,11 +11,11 @@ use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 /// The lock file's name inside a run directory.
-pub const LOCK_FILE: &str = ".lock";
+pub(crate) const LOCK_FILE: &str = ".lock";
 
 /// Why a run directory could not be locked.
 #[derive(Debug, thiserror::Error)]
-pub enum LockError {
+pub(crate) enum LockError {
     /// Another process holds the lock.
     #[error(
         "{dir} is in use by {holder}: wait for it to end (or stop it), or pick another --run-dir"
@@ -38,13 +38,13 @@ pub enum LockError {
 
 /// An exclusive hold on a run directory, released on drop (and by the OS at process exit).
 #[derive(Debug)]
-pub struct RunLock {
+pub(crate) struct RunLock {
     file: File,
 }
 
 impl RunLock {
     /// Lock `dir` (which must exist) for this process, or say who holds it.
-    pub fn acquire(dir: &Path) -> Result<Self, LockError> {
+    pub(crate) fn acquire(dir: &Path) -> Result<Self, LockError> {
         let path = dir.join(LOCK_FILE);
         let io = |cause| LockError::Io {
             path: path.clone(),

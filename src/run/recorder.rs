@@ -17,7 +17,7 @@ use crate::trace::{StepRecord, TraceEvent, TraceWriter};
 
 /// What the recorder writes into files besides what the machine knows.
 #[derive(Debug, Clone)]
-pub struct RecordInfo {
+pub(crate) struct RecordInfo {
     /// The task as the run was asked for (name or path), for the checkpoint.
     pub task: String,
     /// The `--port` selector.
@@ -32,7 +32,7 @@ pub struct RecordInfo {
 
 /// How the run went outside the machine, for the summary.
 #[derive(Debug, Clone)]
-pub struct RunTimes {
+pub(crate) struct RunTimes {
     /// Battery at the start, mV.
     pub battery_mv: Option<u16>,
     /// The observation plan chosen at set-up.
@@ -48,7 +48,7 @@ pub struct RunTimes {
 /// Which of the checkpoints the run asks for are written: one once `steps` steps or `wall`
 /// of wall time have passed since the last one written, whichever comes first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct CheckpointPace {
+pub(crate) struct CheckpointPace {
     /// Steps after which a checkpoint is written whatever the time.
     pub steps: u64,
     /// Wall time after which the next checkpoint asked for is written.
@@ -61,7 +61,7 @@ impl CheckpointPace {
     /// most a second or 250 steps of computing, not of a robot's driving. Few enough steps
     /// that a disk filling up (a megabyte holds some 900 recorded steps) still finds a
     /// checkpoint past the start.
-    pub const REMAKEABLE: CheckpointPace = CheckpointPace {
+    pub(crate) const REMAKEABLE: CheckpointPace = CheckpointPace {
         steps: 250,
         wall: Duration::from_secs(1),
     };
@@ -69,7 +69,7 @@ impl CheckpointPace {
 
 /// Writes a run directory from the events (see the module doc).
 #[derive(Debug)]
-pub struct Recorder {
+pub(crate) struct Recorder {
     dir: RunDir,
     csv: StepsCsv,
     policy_log: PolicyLog,
@@ -83,7 +83,7 @@ pub struct Recorder {
 
 impl Recorder {
     /// Record into `dir`, its open step files and (if any) the trace.
-    pub fn new(
+    pub(crate) fn new(
         dir: RunDir,
         csv: StepsCsv,
         policy_log: PolicyLog,
@@ -103,7 +103,7 @@ impl Recorder {
 
     /// Write only some of the checkpoints asked for, at `pace`; `start_step` is the step of
     /// the checkpoint the run started from.
-    pub fn with_pace(mut self, pace: Option<CheckpointPace>, start_step: u64) -> Self {
+    pub(crate) fn with_pace(mut self, pace: Option<CheckpointPace>, start_step: u64) -> Self {
         self.pace = pace;
         self.last_checkpoint = (start_step, Instant::now());
         self
@@ -176,7 +176,7 @@ impl Recorder {
     }
 
     /// The end: the last checkpoint, `q.json` and `datalog.m` (learn mode), the summary.
-    pub fn finish(
+    pub(crate) fn finish(
         &mut self,
         run: &StepMachine,
         exit: ExitReason,
@@ -276,7 +276,7 @@ impl RunObserver for Recorder {
 /// The trace event a run event is recorded as, with its step and detail; `None` for the
 /// events recorded otherwise (steps, policies, config changes, checkpoints) or not at all.
 /// The live dashboard lists the same events from it.
-pub fn trace_event(ev: &RunEvent) -> Option<(u64, TraceEvent, String)> {
+pub(crate) fn trace_event(ev: &RunEvent) -> Option<(u64, TraceEvent, String)> {
     let (step, kind, detail) = match ev {
         RunEvent::ConfigRejected { step, why, .. } => {
             (*step, TraceEvent::ConfigRejected, why.clone())
@@ -321,7 +321,7 @@ pub fn trace_event(ev: &RunEvent) -> Option<(u64, TraceEvent, String)> {
 }
 
 /// The agent's tables and what they mean, as `q.json` holds them.
-pub fn q_file(run: &StepMachine, seed: u64) -> QFile {
+pub(crate) fn q_file(run: &StepMachine, seed: u64) -> QFile {
     QFile::new(run.task(), run.agent(), seed)
 }
 

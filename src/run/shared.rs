@@ -18,7 +18,7 @@
 use std::time::{Duration, Instant};
 
 use super::driver::Driver;
-pub use super::seat::{Seat, SharedAgent};
+pub(crate) use super::seat::{Seat, SharedAgent};
 use super::types::{RunError, RunSummary};
 
 /// Leaves the seat on every way out, a panic included, so the other bricks go on.

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-pub use nxt_core::run::timing::{MovingAverage, TimingSummary};
+pub(crate) use nxt_core::run::timing::{MovingAverage, TimingSummary};
 
 /// Where live status goes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -26,7 +26,7 @@ pub enum StatusMode {
 
 /// One step as shown in the live status.
 #[derive(Debug, Clone, Serialize)]
-pub struct StepStatus {
+pub(crate) struct StepStatus {
     /// Step index.
     pub step: u64,
     /// Total steps of the run.
@@ -60,7 +60,7 @@ pub struct StepStatus {
 }
 
 /// Format a policy 1-based, space-separated, like the thesis's datalogs.
-pub fn policy_string(policy: &[usize]) -> String {
+pub(crate) fn policy_string(policy: &[usize]) -> String {
     policy
         .iter()
         .map(|a| (a + 1).to_string())
@@ -70,7 +70,7 @@ pub fn policy_string(policy: &[usize]) -> String {
 
 impl StepStatus {
     /// The human status line (no newline).
-    pub fn line(&self) -> String {
+    pub(crate) fn line(&self) -> String {
         format!(
             "step {}/{} [{}] s{} a{} r{:+.2} avg{:+.3} policy [{}] {:.0}ms obs {:.1}ms gap {} overruns {} cfg v{}",
             self.step + 1,
@@ -104,7 +104,7 @@ impl StepStatus {
 
 /// Writes the live status in the chosen mode.
 #[derive(Debug)]
-pub struct StatusOutput {
+pub(crate) struct StatusOutput {
     mode: StatusMode,
     terminal: bool,
     last_draw: Option<Instant>,
@@ -113,7 +113,7 @@ pub struct StatusOutput {
 
 impl StatusOutput {
     /// A status output; the line mode draws only when stderr is a terminal.
-    pub fn new(mode: StatusMode) -> Self {
+    pub(crate) fn new(mode: StatusMode) -> Self {
         Self {
             mode,
             terminal: std::io::stderr().is_terminal(),
@@ -124,7 +124,7 @@ impl StatusOutput {
 
     /// Show one step. The line is redrawn at most ten times a second (wall time), so
     /// `--speed max` is not slowed down by the terminal.
-    pub fn step(&mut self, st: &StepStatus) -> std::io::Result<()> {
+    pub(crate) fn step(&mut self, st: &StepStatus) -> std::io::Result<()> {
         match self.mode {
             StatusMode::Quiet => Ok(()),
             StatusMode::Json { every } => {
@@ -156,12 +156,12 @@ impl StatusOutput {
     }
 
     /// True for `--quiet`: no status line and no status messages.
-    pub fn is_quiet(&self) -> bool {
+    pub(crate) fn is_quiet(&self) -> bool {
         self.mode == StatusMode::Quiet
     }
 
     /// Print a message on its own line without garbling the status line.
-    pub fn message(&mut self, text: &str) {
+    pub(crate) fn message(&mut self, text: &str) {
         if self.mode == StatusMode::Quiet {
             return;
         }
@@ -177,7 +177,7 @@ impl StatusOutput {
 
     /// Erase the status line so a log line written next starts at the left margin (the
     /// line is redrawn at the next step).
-    pub fn clear_line(&mut self) {
+    pub(crate) fn clear_line(&mut self) {
         if self.drawn {
             let _ = write!(std::io::stderr().lock(), "\r\x1b[2K");
             self.last_draw = None;
@@ -185,7 +185,7 @@ impl StatusOutput {
     }
 
     /// End the status line (newline after the last redraw).
-    pub fn finish(&mut self) {
+    pub(crate) fn finish(&mut self) {
         if self.drawn {
             let _ = writeln!(std::io::stderr());
             self.drawn = false;
@@ -193,7 +193,7 @@ impl StatusOutput {
     }
 
     /// Print the final summary object with `--json`.
-    pub fn summary<T: Serialize>(&mut self, summary: &T) -> std::io::Result<()> {
+    pub(crate) fn summary<T: Serialize>(&mut self, summary: &T) -> std::io::Result<()> {
         if let StatusMode::Json { .. } = self.mode {
             let mut v = serde_json::to_value(summary).map_err(std::io::Error::other)?;
             if let Some(o) = v.as_object_mut() {

@@ -24,7 +24,7 @@ use crate::trace::RecordedChanges;
 /// A source of config edits. Asked at the boundary before `step` (and, for a resumed segment,
 /// before its first step, for an edit made while the run was stopped), it gives the complete
 /// new config text, or `None` when there is no news. The run validates what it is given.
-pub trait ConfigFeed: Send {
+pub(crate) trait ConfigFeed: Send {
     /// The config to apply before `step`, if it changed.
     fn edit_before(&mut self, step: u64) -> Option<String>;
 }
@@ -45,7 +45,7 @@ impl ConfigFeed for RecordedChanges {
 }
 
 /// Reports new contents of one file.
-pub struct ConfigWatcher {
+pub(crate) struct ConfigWatcher {
     path: PathBuf,
     last_text: String,
     last_stamp: Option<(SystemTime, u64)>,
@@ -73,7 +73,7 @@ fn stamp(path: &Path) -> Option<(SystemTime, u64)> {
 impl ConfigWatcher {
     /// Watch `path`, whose current content is `current_text` (changes are reported relative to
     /// it). `use_notify` false gives the poll alone (tests, virtual clock).
-    pub fn new(path: &Path, current_text: &str, use_notify: bool) -> Self {
+    pub(crate) fn new(path: &Path, current_text: &str, use_notify: bool) -> Self {
         let dirty = Arc::new(AtomicBool::new(false));
         let notify = if use_notify {
             start_notify(path, dirty.clone())
@@ -94,7 +94,7 @@ impl ConfigWatcher {
     /// did not, or when it cannot be read right now (an editor mid-save: try again next step).
     /// A file that is gone is said once (a warning) until it is back: until then nobody can
     /// tune the run live.
-    pub fn poll(&mut self) -> Option<String> {
+    pub(crate) fn poll(&mut self) -> Option<String> {
         let notified = self.dirty.swap(false, Ordering::SeqCst);
         let now = stamp(&self.path);
         let gone = now.is_none() && !self.path.exists();

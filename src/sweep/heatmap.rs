@@ -30,7 +30,7 @@ fn grid(r: &SweepResult, f: &dyn Fn(&super::CellResult) -> Option<f64>) -> Vec<O
 }
 
 /// Draw every heatmap of `r` into `dir`.
-pub fn write_all(r: &SweepResult, dir: &Path) -> Result<Vec<PathBuf>, OutputError> {
+pub(crate) fn write_all(r: &SweepResult, dir: &Path) -> Result<Vec<PathBuf>, OutputError> {
     let grid = |f: &dyn Fn(&super::CellResult) -> Option<f64>| grid(r, f);
     if let Some(sim) = &r.sim {
         return draw_all(r, dir, &sim_maps(r, sim));

@@ -12,6 +12,9 @@
 //! around it (the driver of the step machine) are in the nxt-learn crate, which re-exports
 //! these modules (`nxt_learn::task`, `nxt_learn::run::step`).
 
+// What is public is the API: an item only the crate uses says so (`pub(crate)`).
+#![warn(unreachable_pub)]
+
 // The modules name them `crate::configs` and `crate::fmath`, as in the nxt-learn crate.
 use nxt_common::{configs, fmath, stats};
 

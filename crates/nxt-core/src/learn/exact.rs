@@ -49,38 +49,38 @@ impl<'de> Deserialize<'de> for E {
 }
 
 /// `#[serde(with = "exact::one")]` for an `f64`.
-pub mod one {
+pub(super) mod one {
     use super::*;
-    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+    pub(crate) fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
         E(*x).serialize(s)
     }
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    pub(crate) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
         Ok(E::deserialize(d)?.0)
     }
 }
 
 /// `#[serde(with = "exact::vec")]` for a `Vec<f64>`.
-pub mod vec {
+pub(super) mod vec {
     use super::*;
-    pub fn serialize<S: Serializer>(x: &[f64], s: S) -> Result<S::Ok, S::Error> {
+    pub(crate) fn serialize<S: Serializer>(x: &[f64], s: S) -> Result<S::Ok, S::Error> {
         s.collect_seq(x.iter().map(|v| E(*v)))
     }
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+    pub(crate) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
         Ok(Vec::<E>::deserialize(d)?.into_iter().map(|e| e.0).collect())
     }
 }
 
 /// `#[serde(with = "exact::mat")]` for a `Vec<Vec<f64>>`.
-pub mod mat {
+pub(super) mod mat {
     use super::*;
-    pub fn serialize<S: Serializer>(x: &[Vec<f64>], s: S) -> Result<S::Ok, S::Error> {
+    pub(crate) fn serialize<S: Serializer>(x: &[Vec<f64>], s: S) -> Result<S::Ok, S::Error> {
         let rows: Vec<Vec<E>> = x
             .iter()
             .map(|r| r.iter().map(|v| E(*v)).collect())
             .collect();
         rows.serialize(s)
     }
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Vec<f64>>, D::Error> {
+    pub(crate) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Vec<f64>>, D::Error> {
         Ok(Vec::<Vec<E>>::deserialize(d)?
             .into_iter()
             .map(|r| r.into_iter().map(|e| e.0).collect())
@@ -89,24 +89,24 @@ pub mod mat {
 }
 
 /// `#[serde(with = "exact::deque")]` for a `VecDeque<f64>`.
-pub mod deque {
+pub(super) mod deque {
     use super::*;
-    pub fn serialize<S: Serializer>(x: &VecDeque<f64>, s: S) -> Result<S::Ok, S::Error> {
+    pub(crate) fn serialize<S: Serializer>(x: &VecDeque<f64>, s: S) -> Result<S::Ok, S::Error> {
         s.collect_seq(x.iter().map(|v| E(*v)))
     }
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<VecDeque<f64>, D::Error> {
+    pub(crate) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<VecDeque<f64>, D::Error> {
         Ok(Vec::<E>::deserialize(d)?.into_iter().map(|e| e.0).collect())
     }
 }
 
 /// `#[serde(with = "exact::params")]` for [`LearningParams`], stored as TOML text.
-pub mod params {
+pub(super) mod params {
     use super::*;
-    pub fn serialize<S: Serializer>(p: &LearningParams, s: S) -> Result<S::Ok, S::Error> {
+    pub(crate) fn serialize<S: Serializer>(p: &LearningParams, s: S) -> Result<S::Ok, S::Error> {
         let text = toml::to_string(p).map_err(serde::ser::Error::custom)?;
         s.serialize_str(&text)
     }
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<LearningParams, D::Error> {
+    pub(crate) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<LearningParams, D::Error> {
         let text = String::deserialize(d)?;
         toml::from_str(&text).map_err(de::Error::custom)
     }

@@ -35,13 +35,13 @@ pub(super) struct History {
 }
 
 impl History {
-    pub fn is_empty(&self) -> bool {
+    pub(super) fn is_empty(&self) -> bool {
         self.followed.is_empty() && self.last.is_none()
     }
 
     /// Record the step (s, a, r, s′). It extends the last step when it starts where that one
     /// ended; a chain break (a reconnect, a new segment) starts afresh.
-    pub fn record(&mut self, step: (usize, usize, f64, usize), ns: usize, na: usize) {
+    pub(super) fn record(&mut self, step: (usize, usize, f64, usize), ns: usize, na: usize) {
         let (s, a, reward, s_next) = step;
         if let Some([ps, pa, pn]) = self.last {
             if pn == s {
@@ -69,7 +69,7 @@ impl History {
     }
 
     /// True when every entry fits the sizes, is sorted and counts what it holds.
-    pub fn fits(&self, ns: usize, na: usize) -> bool {
+    pub(super) fn fits(&self, ns: usize, na: usize) -> bool {
         let keys_sorted = self.followed.windows(2).all(|w| w[0].key < w[1].key);
         let entries_ok = self.followed.iter().all(|f| {
             f.key < ns * na * ns * na
@@ -81,7 +81,7 @@ impl History {
         keys_sorted && entries_ok && last_ok
     }
 
-    pub fn first_non_finite(&self) -> Option<f64> {
+    pub(super) fn first_non_finite(&self) -> Option<f64> {
         self.followed
             .iter()
             .map(|f| f.reward_sum)
@@ -89,7 +89,7 @@ impl History {
     }
 
     /// For each (s, a, s′), the entry of what followed when `policy`'s action was taken in s′.
-    pub fn under<'a>(&'a self, policy: &[usize], ns: usize, na: usize) -> Follow<'a> {
+    pub(super) fn under<'a>(&'a self, policy: &[usize], ns: usize, na: usize) -> Follow<'a> {
         let mut index = vec![None; ns * na * ns];
         for f in &self.followed {
             let (triple, b) = (f.key / na, f.key % na);
@@ -136,7 +136,7 @@ pub(super) enum Values {
 impl Values {
     /// The learned values without a penalty.
     #[cfg(test)]
-    pub const LEARNED: Values = Values::Learned { penalty: 0.0 };
+    pub(crate) const LEARNED: Values = Values::Learned { penalty: 0.0 };
 }
 
 /// Value iteration stops when no state's value moves by more than this.
@@ -230,7 +230,7 @@ pub(super) struct Sampled {
 }
 
 impl Sampled {
-    pub fn draw(c: &Counts<'_>, rng: &mut impl Rng) -> Self {
+    pub(super) fn draw(c: &Counts<'_>, rng: &mut impl Rng) -> Self {
         let ns = c.visits.len();
         let mut p = Vec::with_capacity(ns);
         let mut r = Vec::with_capacity(ns);
