@@ -253,7 +253,7 @@ impl<'h> Driver<'h> {
             } else if let Some(t) = self.machine.poll_timeout() {
                 stuck = false;
                 self.clock.sleep_until(t);
-                self.machine.handle_timeout(self.clock.now());
+                self.timeout_now();
             } else if stuck {
                 return;
             } else {
@@ -293,6 +293,13 @@ impl<'h> Driver<'h> {
     /// Sleep until `t` on the run's clock and tell the machine (after a [`Driver::slice`]).
     pub(super) fn wake_at(&mut self, t: std::time::Duration) {
         self.clock.sleep_until(t);
+        self.timeout_now();
+    }
+
+    /// Tell the machine its timer ran out, and where the robot is.
+    fn timeout_now(&mut self) {
+        let pose = self.true_pose();
+        self.machine.see_true_pose(pose);
         self.machine.handle_timeout(self.clock.now());
     }
 
@@ -327,10 +334,7 @@ impl<'h> Driver<'h> {
     }
 
     fn deliver_events(&mut self) {
-        while let Some(mut ev) = self.machine.poll_event() {
-            if let RunEvent::Step(r) = &mut ev {
-                r.pose = self.true_pose();
-            }
+        while let Some(ev) = self.machine.poll_event() {
             if let Err(why) = self.notify(&ev) {
                 self.machine.handle_output_error(&why);
                 continue;
@@ -362,6 +366,8 @@ impl<'h> Driver<'h> {
     fn perform(&mut self, action: Action) {
         let outcome = self.carry_out(action);
         let now = self.clock.now();
+        let pose = self.true_pose();
+        self.machine.see_true_pose(pose);
         if let Err(e) = self.machine.handle(now, outcome) {
             // The outcome of the action the machine just asked for cannot be refused: a bug.
             // Stop the run the safe way rather than go on with the machine out of step.

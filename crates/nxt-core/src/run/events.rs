@@ -44,7 +44,8 @@ pub struct StepReport {
     /// The greedy policy after the step, 0-based.
     pub policy: Vec<usize>,
     /// The robot's true pose `[x_cm, y_cm, heading_rad]` at the close, when the link's
-    /// back-end knows it (filled in by the driver from its connector).
+    /// back-end knows it, as the driver said it
+    /// ([`crate::run::step::StepMachine::see_true_pose`]).
     pub pose: Option<[f64; 3]>,
     /// Sense-to-act gap of the step's drive: from the earliest sensor read of the
     /// observation that chose the action to the drive reaching the brick (the virtual

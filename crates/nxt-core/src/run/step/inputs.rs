@@ -48,6 +48,15 @@ impl StepMachine {
         })
     }
 
+    /// Where the robot really is now, `[x_cm, y_cm, heading_rad]`, when the link's back-end
+    /// knows it (the virtual brick's world), else `None`. A step that closes reports the pose
+    /// last seen, so the driver says it before each [`StepMachine::handle`] and
+    /// [`StepMachine::handle_timeout`]: the pose after the action's exchanges, which no
+    /// handling changes.
+    pub fn see_true_pose(&mut self, pose: Option<[f64; 3]>) {
+        self.pose = pose;
+    }
+
     /// The driver slept until [`StepMachine::poll_timeout`]; `now` is its clock after the
     /// sleep. Not compared with the deadline: a clock may keep coarser time than a
     /// `Duration` (the virtual clock counts whole microseconds), and the old loop, whose

@@ -433,6 +433,8 @@ pub struct StepMachine {
     external: bool,
     /// The reading the current state was read from.
     last_obs: Option<Observation>,
+    /// The robot's true pose as the driver last said it ([`StepMachine::see_true_pose`]).
+    pose: Option<[f64; 3]>,
 }
 
 impl StepMachine {
@@ -470,6 +472,7 @@ impl StepMachine {
             driven: None,
             external: false,
             last_obs: None,
+            pose: None,
         }
     }
 

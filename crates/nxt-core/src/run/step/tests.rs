@@ -415,3 +415,18 @@ fn an_outcome_the_machine_did_not_ask_for_is_refused_and_changes_nothing() {
     assert_eq!(again.phase, "waiting to observe");
     assert_eq!(m.poll_timeout(), timer);
 }
+
+#[test]
+fn a_step_reports_the_true_pose_the_driver_last_said() {
+    let mut b = Bench::new(machine(settings(3)));
+    b.run(|e| matches!(e, RunEvent::Step(r) if r.step == 0));
+    assert_eq!(b.steps()[0].pose, None, "no back-end that knows the pose");
+    let at = [12.5, 30.0, 1.25];
+    b.m.see_true_pose(Some(at));
+    b.run(is_exit);
+    let steps = b.steps();
+    assert_eq!(steps.len(), 3);
+    for s in &steps[1..] {
+        assert_eq!(s.pose, Some(at), "step {}", s.step);
+    }
+}

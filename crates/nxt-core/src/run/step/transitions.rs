@@ -218,7 +218,7 @@ impl StepMachine {
             config_version: f.config_version,
             overruns: self.timing.overruns,
             policy: policy.clone(),
-            pose: None,
+            pose: self.pose,
             gap: f.gap,
         })));
         if let Some(detail) = stuck {
