@@ -68,7 +68,7 @@ struct StepsToPython {
 }
 
 impl RunObserver for StepsToPython {
-    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), ObserverError> {
+    fn on_event(&mut self, ev: &RunEvent, _run: &StepMachine) -> Result<(), ObserverError> {
         if let RunEvent::Step(r) = ev {
             let overran = r.overruns > self.overruns;
             self.overruns = r.overruns;
@@ -85,7 +85,7 @@ impl RunObserver for StepsToPython {
                 gap: r.gap,
                 overran,
                 pose: r.pose,
-                battery_mv: run.health().last_mv(),
+                battery_mv: r.battery_mv,
                 config_version: r.config_version,
             };
             // Python gone (the environment was dropped): the chooser stops the run.

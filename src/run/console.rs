@@ -32,11 +32,7 @@ impl RunObserver for Console {
     fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), ObserverError> {
         match ev {
             RunEvent::Step(r) => {
-                let st = StepStatus {
-                    battery_mv: run.health().last_mv(),
-                    battery_low: run.health().low(),
-                    ..StepStatus::from(&**r)
-                };
+                let st = StepStatus::from(&**r);
                 if let Err(e) = self.status.step(&st) {
                     if e.kind() == std::io::ErrorKind::BrokenPipe {
                         self.status = StatusOutput::new(StatusMode::Quiet);

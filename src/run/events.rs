@@ -69,7 +69,7 @@ impl From<&StepReport> for StepRow {
     }
 }
 
-/// The live status line's step; the battery is the run's, not the step's, and left unknown.
+/// The live status line's step.
 impl From<&StepReport> for StepStatus {
     fn from(r: &StepReport) -> Self {
         StepStatus {
@@ -86,8 +86,8 @@ impl From<&StepReport> for StepStatus {
             overruns: r.overruns,
             mode: if r.learning { "learn" } else { "exploit" },
             config_version: r.config_version,
-            battery_mv: None,
-            battery_low: false,
+            battery_mv: r.battery_mv,
+            battery_low: r.battery_low,
         }
     }
 }

@@ -47,6 +47,10 @@ pub struct StepReport {
     /// back-end knows it, as the driver said it
     /// ([`crate::run::step::StepMachine::see_true_pose`]).
     pub pose: Option<[f64; 3]>,
+    /// The battery's last reading at the close, mV (`None` before the first one).
+    pub battery_mv: Option<u16>,
+    /// That reading is under the low-battery threshold.
+    pub battery_low: bool,
     /// Sense-to-act gap of the step's drive: from the earliest sensor read of the
     /// observation that chose the action to the drive reaching the brick (the virtual
     /// brick's own clock; on hardware estimated from the send times). `None` before any

@@ -219,6 +219,8 @@ impl StepMachine {
             overruns: self.timing.overruns,
             policy: policy.clone(),
             pose: self.pose,
+            battery_mv: self.health.last_mv(),
+            battery_low: self.health.low(),
             gap: f.gap,
         })));
         if let Some(detail) = stuck {
