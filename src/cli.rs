@@ -128,15 +128,7 @@ pub fn main() -> ExitCode {
 /// carries (an error type that shows its `{source}` and also returns it from `source()` would
 /// otherwise print the OS error twice).
 fn error_text(err: &anyhow::Error) -> String {
-    let mut text = err.to_string();
-    for cause in err.chain().skip(1) {
-        let c = cause.to_string();
-        if !text.contains(&c) {
-            text.push_str(": ");
-            text.push_str(&c);
-        }
-    }
-    text
+    nxt_learn::run::error_chain(err.as_ref())
 }
 
 fn is_broken_pipe(err: &anyhow::Error) -> bool {

@@ -24,8 +24,8 @@ use std::time::Duration;
 use nxt_learn::brick::Observation;
 use nxt_learn::link::LinkSelector;
 use nxt_learn::run::{
-    self, Choice, ExitReason, Hooks, ObserverError, RunConfig, RunError, RunEvent, RunObserver,
-    RunSummary, Speed, StepMachine, Watch,
+    self, with_causes, Choice, ExitReason, Hooks, ObserverError, RunConfig, RunError, RunEvent,
+    RunObserver, RunSummary, Speed, StepMachine, Watch,
 };
 use nxt_learn::task::Task;
 use pyo3::exceptions::{PyConnectionError, PyRuntimeError, PyValueError};
@@ -93,18 +93,6 @@ impl RunObserver for StepsToPython {
         }
         Ok(())
     }
-}
-
-/// An error and its causes on one line, `what: why: why`, as the CLI says it.
-fn with_causes(e: &dyn std::error::Error) -> String {
-    let mut msg = e.to_string();
-    let mut src = e.source();
-    while let Some(s) = src {
-        msg.push_str(": ");
-        msg.push_str(&s.to_string());
-        src = s.source();
-    }
-    msg
 }
 
 /// How a run's error reaches Python: the message the CLI prints (the whole chain), as the

@@ -115,7 +115,7 @@ fn report(o: &FleetOutcome, json: bool) -> ExitCode {
             }
             Err(e) => {
                 failed = true;
-                eprintln!("{name}: error: {}", fleet::error_chain(e));
+                eprintln!("{name}: error: {}", nxt_learn::run::error_chain(e));
             }
         }
     }

@@ -482,7 +482,7 @@ fn summary_json(
                 .ok()
                 .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
             match (failed, own) {
-                (Some(e), _) => v["error"] = serde_json::Value::String(error_chain(e)),
+                (Some(e), _) => v["error"] = serde_json::Value::String(crate::run::error_chain(e)),
                 (None, Some(s)) => {
                     if s["exit"]["reason"] == "completed" {
                         completed += 1;
@@ -513,21 +513,6 @@ fn summary_json(
         });
     }
     v
-}
-
-/// An error with its causes, `a: b: c`.
-pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
-    let mut text = e.to_string();
-    let mut cause = e.source();
-    while let Some(c) = cause {
-        let t = c.to_string();
-        if !text.contains(&t) {
-            text.push_str(": ");
-            text.push_str(&t);
-        }
-        cause = c.source();
-    }
-    text
 }
 
 fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {

@@ -14,7 +14,7 @@ use super::events::RunEvent;
 use super::observer::{ObserverError, RunObserver};
 use super::recorder::{Recorder, RunTimes};
 use super::step::{Action, BrickFault, MotorsOffError, Outcome, ReconnectError, StepMachine};
-use super::types::{RunError, RunSummary};
+use super::types::{with_causes, RunError, RunSummary};
 use super::watch::ConfigFeed;
 use crate::brick::{Brick, BrickError, BrickOptions};
 use crate::clock::SharedClock;
@@ -546,16 +546,4 @@ fn plan_detail(c: &PlanChoice) -> String {
 /// A brick operation's result as the machine takes it.
 fn fault<T>(r: Result<T, BrickError>) -> Result<T, BrickFault> {
     r.map_err(BrickFault::from)
-}
-
-/// `e` and its causes, `a: b: c`.
-fn with_causes(e: &RunError) -> String {
-    let mut text = e.to_string();
-    let mut cause = std::error::Error::source(e);
-    while let Some(c) = cause {
-        text.push_str(": ");
-        text.push_str(&c.to_string());
-        cause = c.source();
-    }
-    text
 }

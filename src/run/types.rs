@@ -250,6 +250,35 @@ pub enum RunError {
 }
 
 /// A trace write failure as a run error.
+/// An error and every cause on one line, `what: why: why`.
+pub fn with_causes(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        text.push_str(": ");
+        text.push_str(&c.to_string());
+        cause = c.source();
+    }
+    text
+}
+
+/// An error with its causes, `a: b: c`, leaving out a cause whose text the line already
+/// carries (an error that shows its `{source}` and also returns it from `source()` would
+/// otherwise say it twice): what the CLI prints.
+pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        let t = c.to_string();
+        if !text.contains(&t) {
+            text.push_str(": ");
+            text.push_str(&t);
+        }
+        cause = c.source();
+    }
+    text
+}
+
 pub(super) fn trace_err(e: impl std::fmt::Display) -> RunError {
     RunError::Trace(e.to_string())
 }
