@@ -74,7 +74,6 @@ impl Default for ControlChannel {
 /// The sources of [`Control`]s for one run.
 pub struct Controls {
     channel: ControlChannel,
-    keyboard: bool,
     /// The process's stop signals, when this run listens to them.
     signals: Option<&'static Signals>,
     signalled: bool,
@@ -86,7 +85,7 @@ pub struct Controls {
 impl std::fmt::Debug for Controls {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Controls")
-            .field("keyboard", &self.keyboard)
+            .field("keyboard", &self.has_keyboard())
             .field("signals", &self.signals.is_some())
             .field("raw", &self.raw)
             .finish()
@@ -99,7 +98,6 @@ impl Controls {
     pub fn none(channel: ControlChannel) -> Self {
         Self {
             channel,
-            keyboard: false,
             signals: None,
             signalled: false,
             stop_thread: Arc::new(AtomicBool::new(false)),
@@ -126,7 +124,6 @@ impl Controls {
                         .name("nxt-learn-keys".into())
                         .spawn(move || read_keys(tx, stop))
                         .ok();
-                    c.keyboard = c.thread.is_some();
                 }
                 Err(e) => tracing::warn!("keyboard controls off: cannot enter raw mode ({e})"),
             }
@@ -136,7 +133,7 @@ impl Controls {
 
     /// True when the keyboard is being read (the status shows the keys then).
     pub fn has_keyboard(&self) -> bool {
-        self.keyboard
+        self.thread.is_some()
     }
 
     /// The next pending control, if any. A signal reads as [`Control::Stop`].
