@@ -25,7 +25,7 @@ use nxt_learn::brick::Observation;
 use nxt_learn::link::LinkSelector;
 use nxt_learn::run::{
     self, with_causes, Choice, ExitReason, Hooks, ObserverError, RunConfig, RunError, RunEvent,
-    RunObserver, RunSummary, Speed, StepMachine, Watch,
+    RunObserver, RunSummary, RunView, Speed, Watch,
 };
 use nxt_learn::task::Task;
 use pyo3::exceptions::{PyConnectionError, PyRuntimeError, PyValueError};
@@ -68,7 +68,7 @@ struct StepsToPython {
 }
 
 impl RunObserver for StepsToPython {
-    fn on_event(&mut self, ev: &RunEvent, _run: &StepMachine) -> Result<(), ObserverError> {
+    fn on_event(&mut self, ev: &RunEvent, _run: RunView<'_>) -> Result<(), ObserverError> {
         if let RunEvent::Step(r) = ev {
             let overran = r.overruns > self.overruns;
             self.overruns = r.overruns;

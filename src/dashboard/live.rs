@@ -14,7 +14,7 @@ use super::{DashUpdate, Feed, StepUpdate, TableSource, TableView};
 use crate::link::LinkSelector;
 use crate::run::events::StepReport;
 use crate::run::recorder::trace_event;
-use crate::run::{ObserverError, RunEvent, RunObserver, StepMachine};
+use crate::run::{ObserverError, RunEvent, RunObserver, RunView};
 use crate::trace::{ConfigRecord, EventRecord, StepRecord};
 
 /// Feeds a dashboard from the run's events.
@@ -60,7 +60,7 @@ impl LiveObserver {
     }
 
     /// The segment's start, as its trace header would say it.
-    fn start(&mut self, run: &StepMachine) {
+    fn start(&mut self, run: RunView<'_>) {
         let task = run.task();
         self.counted = vec![vec![0; task.n_actions()]; task.n_states()];
         let file = crate::trace::segment_name(run.settings().start_step);
@@ -79,7 +79,7 @@ impl LiveObserver {
         self.send(DashUpdate::Started(Box::new(info)));
     }
 
-    fn step(&mut self, r: &StepReport, run: &StepMachine) -> DashUpdate {
+    fn step(&mut self, r: &StepReport, run: RunView<'_>) -> DashUpdate {
         if let Some(c) = self
             .counted
             .get_mut(r.state)
@@ -118,7 +118,7 @@ impl LiveObserver {
 }
 
 impl RunObserver for LiveObserver {
-    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), ObserverError> {
+    fn on_event(&mut self, ev: &RunEvent, run: RunView<'_>) -> Result<(), ObserverError> {
         if !std::mem::replace(&mut self.started, true) {
             self.start(run);
         }

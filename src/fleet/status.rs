@@ -6,7 +6,7 @@ use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use crate::run::{RunEvent, RunObserver, StepMachine};
+use crate::run::{RunEvent, RunObserver, RunView};
 
 /// What the line shows of one brick.
 #[derive(Debug, Clone, Default)]
@@ -31,7 +31,7 @@ impl RunObserver for Progress {
     fn on_event(
         &mut self,
         ev: &RunEvent,
-        run: &StepMachine,
+        run: RunView<'_>,
     ) -> Result<(), crate::run::ObserverError> {
         let mut s = self.lock();
         match ev {

@@ -5,8 +5,8 @@
 use super::events::RunEvent;
 use super::observer::{ObserverError, RunObserver};
 use super::status::{StatusMode, StatusOutput, StepStatus};
-use super::step::StepMachine;
 use super::types::RunSummary;
+use super::RunView;
 
 /// Writes the run's progress to the terminal (see the module doc).
 #[derive(Debug)]
@@ -29,7 +29,7 @@ impl Console {
 }
 
 impl RunObserver for Console {
-    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), ObserverError> {
+    fn on_event(&mut self, ev: &RunEvent, run: RunView<'_>) -> Result<(), ObserverError> {
         match ev {
             RunEvent::Step(r) => {
                 let st = StepStatus::from(&**r);
@@ -114,26 +114,23 @@ impl RunObserver for Console {
             RunEvent::Battery {
                 step,
                 mv,
-                stop: true,
+                stop,
+                warn,
                 ..
-            } => {
+            } if *stop || *warn => {
                 self.status.clear_line();
-                let floor = run.health().settings().battery_floor_mv;
-                tracing::warn!(
-                    "step {step}: battery at {mv} mV, under the floor of {floor} mV: stopping"
-                );
-            }
-            RunEvent::Battery {
-                step,
-                mv,
-                warn: true,
-                ..
-            } => {
-                self.status.clear_line();
-                let low = run.health().settings().battery_low_mv;
-                tracing::warn!(
-                    "step {step}: battery at {mv} mV (under {low} mV): motors will be weak and rewards lower; charge or swap the batteries"
-                );
+                let limits = run.health().settings();
+                if *stop {
+                    let floor = limits.battery_floor_mv;
+                    tracing::warn!(
+                        "step {step}: battery at {mv} mV, under the floor of {floor} mV: stopping"
+                    );
+                } else {
+                    let low = limits.battery_low_mv;
+                    tracing::warn!(
+                        "step {step}: battery at {mv} mV (under {low} mV): motors will be weak and rewards lower; charge or swap the batteries"
+                    );
+                }
             }
             RunEvent::Stuck { step, detail } => {
                 self.status.clear_line();

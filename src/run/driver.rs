@@ -353,7 +353,7 @@ impl<'h> Driver<'h> {
 
     /// Every subscriber in order; the first that fails stops the event there.
     fn notify(&mut self, ev: &RunEvent) -> Result<(), ObserverError> {
-        let m = &self.machine;
+        let m = self.machine.view();
         self.recorder.on_event(ev, m)?;
         self.console.on_event(ev, m)?;
         for o in &mut self.observers {
@@ -508,7 +508,7 @@ impl<'h> Driver<'h> {
             wall,
             clock: self.clock.now(),
         };
-        let summary = self.recorder.finish(&self.machine, exit, times)?;
+        let summary = self.recorder.finish(self.machine.view(), exit, times)?;
         self.console.on_finish(&summary);
         for o in &mut self.observers {
             o.on_finish(&summary);

@@ -43,6 +43,7 @@ pub(crate) mod watch;
 
 pub use driver::{Choice, Hooks, Observers};
 pub use events::{RunEvent, StepReport};
+pub use nxt_core::run::RunView;
 pub use observer::{ObserverError, RunObserver};
 pub use outputs::config_versions;
 pub use session::{checkpoint_port, learn, learn_observed, resume, resume_observed};

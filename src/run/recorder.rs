@@ -11,8 +11,8 @@ use super::events::{RunEvent, StepReport};
 use super::observer::{ObserverError, RunObserver};
 use super::outputs::{self, PolicyLog, QFile, RunDir, RunFiles, StepRow, StepsCsv};
 use super::status::policy_string;
-use super::step::StepMachine;
 use super::types::{trace_err, ExitReason, Mode, RunError, RunSummary};
+use super::RunView;
 use crate::trace::{StepRecord, TraceEvent, TraceWriter};
 
 /// What the recorder writes into files besides what the machine knows.
@@ -146,7 +146,7 @@ impl Recorder {
     }
 
     /// Flush the step files and write `checkpoint.json` (learn mode only).
-    fn checkpoint(&mut self, run: &StepMachine, finished: bool) -> Result<(), RunError> {
+    fn checkpoint(&mut self, run: RunView<'_>, finished: bool) -> Result<(), RunError> {
         self.csv.flush()?;
         self.policy_log.flush()?;
         if let Some(w) = &self.trace {
@@ -178,7 +178,7 @@ impl Recorder {
     /// The end: the last checkpoint, `q.json` and `datalog.m` (learn mode), the summary.
     pub(crate) fn finish(
         &mut self,
-        run: &StepMachine,
+        run: RunView<'_>,
         exit: ExitReason,
         times: RunTimes,
     ) -> Result<RunSummary, RunError> {
@@ -242,7 +242,7 @@ impl Recorder {
 }
 
 impl RunObserver for Recorder {
-    fn on_event(&mut self, ev: &RunEvent, run: &StepMachine) -> Result<(), ObserverError> {
+    fn on_event(&mut self, ev: &RunEvent, run: RunView<'_>) -> Result<(), ObserverError> {
         match ev {
             RunEvent::Step(r) => self.step(r)?,
             RunEvent::Policy { step, policy, .. } => {
@@ -321,7 +321,7 @@ pub(crate) fn trace_event(ev: &RunEvent) -> Option<(u64, TraceEvent, String)> {
 }
 
 /// The agent's tables and what they mean, as `q.json` holds them.
-pub(crate) fn q_file(run: &StepMachine, seed: u64) -> QFile {
+pub(crate) fn q_file(run: RunView<'_>, seed: u64) -> QFile {
     QFile::new(run.task(), run.agent(), seed)
 }
 
