@@ -404,7 +404,8 @@ fn http_get(addr: std::net::SocketAddr, path: &str) -> (u16, String) {
 
 #[test]
 fn the_fleet_page_shows_every_brick_and_the_shared_table_once() {
-    use nxt_learn::dashboard::fleet::{FleetDashboard, FleetPageOptions};
+    use nxt_learn::dashboard::fleet::FleetPageOptions;
+    use nxt_learn::dashboard::Dashboard;
     let tmp = tempfile::tempdir().unwrap();
     for share in ["experience", "none"] {
         let dir = tmp.path().join(share);
@@ -415,7 +416,7 @@ fn the_fleet_page_shows_every_brick_and_the_shared_table_once() {
             .arg(&dir)
             .assert()
             .success();
-        let page = FleetDashboard::start(FleetPageOptions {
+        let page = Dashboard::fleet(FleetPageOptions {
             dir: dir.clone(),
             addr: "127.0.0.1:0".parse().unwrap(),
         })

@@ -63,7 +63,7 @@ pub fn table_source(run_dir: &std::path::Path) -> TableSource {
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let dir = &args.run_dir;
     if nxt_learn::fleet::is_fleet_dir(dir) {
-        let d = dashboard::fleet::FleetDashboard::start(dashboard::fleet::FleetPageOptions {
+        let d = Dashboard::fleet(dashboard::fleet::FleetPageOptions {
             dir: dir.clone(),
             addr: args.addr,
         })

@@ -40,7 +40,8 @@ use nxt_core::learn::Agent;
 const FLEET_HTML: &str = include_str!("assets/fleet.html");
 const FLEET_JS: &str = include_str!("assets/fleet.js");
 
-/// The longest [`FleetDashboard::finish`] waits for the last frame.
+/// The longest [`super::Dashboard::finish`] waits for a fleet page's last frame: it has a
+/// follower per brick to drain.
 const FINISH_WAIT: Duration = Duration::from_secs(10);
 
 /// What to serve.
@@ -50,16 +51,6 @@ pub struct FleetPageOptions {
     pub dir: PathBuf,
     /// Where to listen.
     pub addr: SocketAddr,
-}
-
-/// A running fleet page. Dropping it stops the server and the followers.
-#[derive(Debug)]
-pub struct FleetDashboard {
-    /// The address it listens on.
-    pub addr: SocketAddr,
-    /// The page's token, needed by every data request.
-    pub token: String,
-    page: super::PageThreads,
 }
 
 /// Why the fleet page could not start. The message says what failed; the OS error is its
@@ -74,9 +65,10 @@ pub enum FleetStartError {
     Start(#[from] super::StartError),
 }
 
-impl FleetDashboard {
-    /// Read `fleet.json`, bind, start a follower per brick and the server, and return at once.
-    pub fn start(opts: FleetPageOptions) -> Result<FleetDashboard, FleetStartError> {
+impl super::Dashboard {
+    /// The fleet page: read `fleet.json`, bind, start a follower per brick and the server,
+    /// and return at once.
+    pub fn fleet(opts: FleetPageOptions) -> Result<Self, FleetStartError> {
         const PAGE: &str = "fleet dashboard";
         let file = FleetFile::read(&opts.dir)?;
         if !opts.addr.ip().is_loopback() {
@@ -129,7 +121,7 @@ impl FleetDashboard {
                 )
             },
         )?;
-        Ok(FleetDashboard {
+        Ok(super::Dashboard {
             addr,
             token,
             page: super::PageThreads {
@@ -139,29 +131,9 @@ impl FleetDashboard {
                 frames,
                 server: Some(server),
                 followers,
+                finish_wait: FINISH_WAIT,
             },
         })
-    }
-
-    /// The page's address with the token.
-    pub fn url(&self) -> String {
-        format!("http://{}/?token={}", self.addr, self.token)
-    }
-
-    /// The frame the page shows now (JSON).
-    pub fn frame(&self) -> Arc<str> {
-        self.page.frame()
-    }
-
-    /// The fleet is over: read the rest of every brick's trace, publish the last frame
-    /// (`"ended": true`), give the browsers a moment to receive it, then stop. Returns it.
-    pub fn finish(mut self) -> Arc<str> {
-        self.page.finish(FINISH_WAIT)
-    }
-
-    /// Block until the server ends (it runs until the process is stopped).
-    pub fn wait(mut self) {
-        self.page.wait();
     }
 }
 

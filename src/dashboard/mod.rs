@@ -56,7 +56,7 @@ pub const DEFAULT_ADDR: &str = "127.0.0.1:0";
 /// The shortest time between two frames sent to the browsers (coalescing).
 pub const FRAME_INTERVAL: Duration = Duration::from_millis(100);
 
-/// The longest [`Dashboard::finish`] waits for the last frame.
+/// The longest [`Dashboard::finish`] waits for a run page's last frame.
 const FINISH_WAIT: Duration = Duration::from_secs(5);
 
 /// How many updates may wait between a source and the aggregator.
@@ -280,7 +280,8 @@ fn spawn_page_thread<T: Send + 'static>(
         .map_err(|source| StartError::Thread { page, what, source })
 }
 
-/// A running dashboard. Dropping it stops the server and the follower.
+/// A running dashboard: a run's page ([`Dashboard::start`], [`Dashboard::live`]) or a fleet's
+/// ([`Dashboard::fleet`]). Dropping it stops the server and the followers.
 #[derive(Debug)]
 pub struct Dashboard {
     /// The address it listens on (the real port when 0 was asked for).
@@ -371,6 +372,7 @@ impl Dashboard {
                 frames,
                 server: Some(server_thread),
                 followers: Vec::new(),
+                finish_wait: FINISH_WAIT,
             },
         };
         Ok((d, Feed { tx }))
@@ -392,7 +394,7 @@ impl Dashboard {
     /// give the browsers a moment to receive it, then stop. Returns that frame. Dropping the
     /// dashboard instead stops it at once, wherever the source was.
     pub fn finish(mut self) -> Arc<str> {
-        self.page.finish(FINISH_WAIT)
+        self.page.finish()
     }
 
     /// Block until the server ends (it runs until the process is stopped).
@@ -415,6 +417,8 @@ struct PageThreads {
     server: Option<std::thread::JoinHandle<()>>,
     /// The file followers; a live page has none (its [`LiveObserver`] runs in the run).
     followers: Vec<std::thread::JoinHandle<()>>,
+    /// The longest [`PageThreads::finish`] waits for the last frame.
+    finish_wait: Duration,
 }
 
 impl PageThreads {
@@ -422,14 +426,14 @@ impl PageThreads {
         self.frames.borrow().clone()
     }
 
-    /// Drain the followers, wait (at most `longest`) for the final frame and for the event
-    /// streams to carry it out; returns it. The server stops when this is dropped.
-    fn finish(&mut self, longest: Duration) -> Arc<str> {
+    /// Drain the followers, wait (at most `finish_wait`) for the final frame and for the
+    /// event streams to carry it out; returns it. The server stops when this is dropped.
+    fn finish(&mut self) -> Arc<str> {
         self.drain.store(true, Ordering::SeqCst);
         for t in self.followers.drain(..) {
             let _ = t.join();
         }
-        let deadline = std::time::Instant::now() + longest;
+        let deadline = std::time::Instant::now() + self.finish_wait;
         while !state::is_final(&self.frame()) && std::time::Instant::now() < deadline {
             std::thread::sleep(FRAME_INTERVAL / 4);
         }

@@ -285,7 +285,7 @@ pub fn learn(base: RunConfig, opts: &FleetOptions) -> anyhow::Result<FleetOutcom
 struct Attached {
     keys: Option<keys::FleetKeys>,
     dashboards: Vec<crate::dashboard::Dashboard>,
-    page: Option<crate::dashboard::fleet::FleetDashboard>,
+    page: Option<crate::dashboard::Dashboard>,
 }
 
 impl Attached {
@@ -351,12 +351,10 @@ fn attach(
             })?;
             addr.set_port(port);
         }
-        let p = crate::dashboard::fleet::FleetDashboard::start(
-            crate::dashboard::fleet::FleetPageOptions {
-                dir: dir.to_path_buf(),
-                addr,
-            },
-        )?;
+        let p = crate::dashboard::Dashboard::fleet(crate::dashboard::fleet::FleetPageOptions {
+            dir: dir.to_path_buf(),
+            addr,
+        })?;
         eprintln!("dashboard of the fleet: {}", p.url());
         a.page = Some(p);
     }
