@@ -334,10 +334,11 @@ pub fn choose(
     bt_address: &str,
     sim: Target<'_>,
 ) -> PlanChoice {
-    if matches!(transport, LinkKind::Sim | LinkKind::Replay) {
-        return decide(mode, sim);
+    // A store is opened only where it can say something: a real link's probes.
+    match transport {
+        LinkKind::Sim | LinkKind::Replay => decide(mode, sim),
+        _ => choose_with(ProbeStore::open_default(), mode, transport, bt_address, sim),
     }
-    choose_with(ProbeStore::open_default(), mode, transport, bt_address, sim)
 }
 
 /// [`choose`] with the probe store given (or why it could not be opened) instead of found

@@ -606,14 +606,7 @@ mod tests {
             policy: vec![0; n_s],
             visits,
             transitions: vec![vec![vec![0; n_s]; n_a]; n_s],
-            step_learned: None,
-            optimal: None,
-            convergence: serde_json::Value::Null,
-            params: serde_json::Value::Null,
-            overflows: 0,
-            agent: Default::default(),
-            optimistic: None,
-            bonus: None,
+            ..QFile::default()
         }
     }
 

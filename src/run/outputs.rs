@@ -485,8 +485,8 @@ pub fn read_policy_log(path: &Path) -> Result<Vec<(u64, Vec<usize>)>, OutputErro
 }
 
 /// The content of `q.json`: the learned table and what produced it. No timestamps, so equal
-/// runs give equal bytes.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// runs give equal bytes. The default is an empty table of no task, for building one by hand.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct QFile {
     /// nxt-learn version ([`crate::trace::VERSION`]).
     pub nxt_learn: String,

@@ -62,15 +62,9 @@ fn datalog_matches_thesis_layout() {
         v: vec![2.5758, 0.0166],
         policy: vec![1, 1],
         visits: vec![vec![14, 26], vec![9, 157]],
-        transitions: vec![],
         step_learned: Some(495),
         optimal: Some(true),
-        convergence: serde_json::Value::Null,
-        params: serde_json::Value::Null,
-        overflows: 0,
-        agent: Default::default(),
-        optimistic: None,
-        bonus: None,
+        ..QFile::default()
     };
     let m = datalog_m("2 States Task", &q, 10000.0);
     assert!(m.starts_with("% 2 States Task\n"));

@@ -41,13 +41,12 @@ pub(crate) fn write_all(r: &SweepResult, dir: &Path) -> Result<Vec<PathBuf>, Out
     );
     let maps = [
         step_learned_map(r, &what),
-        Map {
-            file: "heatmap-q-estimator.svg",
-            title: format!("Mean Q-estimator of s1 - {what}"),
-            values: grid(&|c| c.mean_estimator),
-            digits: 2,
-            low_is_good: false,
-        },
+        high_is_good(
+            "heatmap-q-estimator.svg",
+            format!("Mean Q-estimator of s1 - {what}"),
+            grid(&|c| c.mean_estimator),
+            2,
+        ),
         success_map(r, &what),
     ];
     draw_all(r, dir, &maps)
@@ -67,22 +66,36 @@ fn sim_maps(r: &SweepResult, sim: &super::sim::SimSettings) -> Vec<Map<'static>>
         maps.push(success_map(r, &what));
     }
     if sim.eval_steps > 0 {
-        maps.push(Map {
-            file: "heatmap-greedy-reward.svg",
-            title: format!("Greedy reward per step of the learned policy - {what}"),
-            values: grid(&|c| c.greedy_reward_mean),
-            digits: 3,
-            low_is_good: false,
-        });
+        maps.push(high_is_good(
+            "heatmap-greedy-reward.svg",
+            format!("Greedy reward per step of the learned policy - {what}"),
+            grid(&|c| c.greedy_reward_mean),
+            3,
+        ));
     }
-    maps.push(Map {
-        file: "heatmap-learning-reward.svg",
-        title: format!("Reward per step while learning - {what}"),
-        values: grid(&|c| c.learning_reward_mean),
-        digits: 3,
-        low_is_good: false,
-    });
+    maps.push(high_is_good(
+        "heatmap-learning-reward.svg",
+        format!("Reward per step while learning - {what}"),
+        grid(&|c| c.learning_reward_mean),
+        3,
+    ));
     maps
+}
+
+/// A map whose best cells are its highest values.
+fn high_is_good(
+    file: &'static str,
+    title: String,
+    values: Vec<Option<f64>>,
+    digits: usize,
+) -> Map<'static> {
+    Map {
+        file,
+        title,
+        values,
+        digits,
+        low_is_good: false,
+    }
 }
 
 /// The mean step learned over the successes; `what` says which sweep.
@@ -98,15 +111,14 @@ fn step_learned_map(r: &SweepResult, what: &str) -> Map<'static> {
 
 /// The share of the experiments that learned the optimal policy; `what` says which sweep.
 fn success_map(r: &SweepResult, what: &str) -> Map<'static> {
-    Map {
-        file: "heatmap-success.svg",
-        title: format!("Success rate - {what}"),
-        values: grid(r, &|c| {
+    high_is_good(
+        "heatmap-success.svg",
+        format!("Success rate - {what}"),
+        grid(r, &|c| {
             Some(f64::from(c.successes) / f64::from(c.experiments.max(1)))
         }),
-        digits: 2,
-        low_is_good: false,
-    }
+        2,
+    )
 }
 
 fn draw_all(r: &SweepResult, dir: &Path, maps: &[Map<'_>]) -> Result<Vec<PathBuf>, OutputError> {
