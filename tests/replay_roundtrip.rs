@@ -117,7 +117,7 @@ fn a_real_time_recording_replays_with_the_lead_rule_it_was_made_with() {
     let trace = rec.join("trace.jsonl");
     assert_eq!(
         read_trace(&trace).unwrap().header.lead.as_deref(),
-        Some("adaptive")
+        Some("adaptive-warm-up")
     );
     let at_max = |port: &str, run_dir: &Path, steps: u64| {
         fast_run("wander2", steps, run_dir)
@@ -153,7 +153,7 @@ fn a_real_time_recording_replays_with_the_lead_rule_it_was_made_with() {
     assert_eq!(untimed(&trace), untimed(&replayed));
     assert_eq!(
         read_trace(&replayed).unwrap().header.lead.as_deref(),
-        Some("adaptive"),
+        Some("adaptive-warm-up"),
         "the replay ran by the recorded rule"
     );
     // A run on the virtual clock keeps the fixed rule, and its header says nothing of it, so

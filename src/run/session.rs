@@ -329,7 +329,7 @@ fn start<'h>(
     // replay (virtual clock) of a real-time recording takes the recorded run's rule.
     let lead = cfg.lead.unwrap_or(match clock.is_virtual() {
         true => Lead::Fixed,
-        false => Lead::Adaptive,
+        false => Lead::AdaptiveWarmUp,
     });
     let trace = if cfg.record {
         let mut header = TraceHeader::new(
@@ -427,6 +427,8 @@ fn start<'h>(
             Lead::Fixed => "fixed (slowest of the last 16 observations, +1 ms at most)",
             Lead::Adaptive =>
                 "adaptive (slowest of the last 32, + a quarter of their spread + the most a recent one outlasted its lead, +25 ms at most)",
+            Lead::AdaptiveWarmUp =>
+                "adaptive with warm-up (slowest of the last 32, + a quarter of their spread, more while fewer than 32 were measured, + the most a recent one outlasted its lead, +25 ms at most)",
         }
     );
     // One feed of edits: a recording's, made again at their steps, or the watched file's.

@@ -21,6 +21,12 @@
 //!   (a p99 of 6–8 ms off the 250 ms period). The margin costs sense-to-act gap, a few
 //!   milliseconds where the observations vary little. A virtual clock (the sim, a replay)
 //!   keeps the fixed rule: its recorded runs and learning results were made with it.
+//! * **Warm-up** ([`Lead::AdaptiveWarmUp`], what a wall clock gets): the adaptive rule, with
+//!   the spread's part of the margin scaled by [`RECENT_WALL`] / n while only n < RECENT_WALL
+//!   observations were measured. Why: the slowest of n is outlasted by the next one about
+//!   once in n + 1, so the first steps of a run were the likeliest to end late (a run's eighth
+//!   observation, 140 ms after seven of 100–131 ms, closed 5 ms late and made the run's p99).
+//!   Scaled so, the margin is the full window's once the window is full.
 //! * **Overrun**: a step whose observation finished more than 10 % of a period after its
 //!   boundary. The schedule then restarts from the moment the step closed (no burst of short
 //!   steps to catch up); otherwise the next boundary is exactly one period on.
@@ -52,29 +58,47 @@ pub enum Lead {
     #[default]
     Fixed,
     /// The slowest of the last [`RECENT_WALL`] plus a margin that follows their spread and
-    /// how late the recent ones finished (see the module's rules): a wall clock's.
+    /// how late the recent ones finished (see the module's rules). Real-time runs recorded
+    /// before [`Lead::AdaptiveWarmUp`] were made with it, and replay with it.
     Adaptive,
+    /// [`Lead::Adaptive`] with a wider margin while its window fills (the module's
+    /// warm-up rule): a wall clock's.
+    AdaptiveWarmUp,
 }
 
 impl Lead {
-    /// The rule's name in a trace header (`lead`); the fixed rule is the absent field.
+    /// The adaptive rule's name in a trace header (`lead`); the fixed rule is the absent
+    /// field.
     pub const ADAPTIVE_NAME: &'static str = "adaptive";
+    /// The warm-up rule's name in a trace header.
+    pub const WARM_UP_NAME: &'static str = "adaptive-warm-up";
 
     /// The rule a trace header's `lead` names.
     pub fn from_header(name: Option<&str>) -> Result<Self, String> {
         match name {
             None => Ok(Lead::Fixed),
             Some(Self::ADAPTIVE_NAME) => Ok(Lead::Adaptive),
+            Some(Self::WARM_UP_NAME) => Ok(Lead::AdaptiveWarmUp),
             Some(other) => Err(format!(
-                "the trace header's lead is {other:?}; this build knows \"{}\" (or no lead, the fixed rule)",
-                Self::ADAPTIVE_NAME
+                "the trace header's lead is {other:?}; this build knows \"{}\" and \"{}\" (or no lead, the fixed rule)",
+                Self::ADAPTIVE_NAME,
+                Self::WARM_UP_NAME
             )),
         }
     }
 
     /// The header's `lead` for this rule.
     pub fn header_name(self) -> Option<String> {
-        (self == Lead::Adaptive).then(|| Self::ADAPTIVE_NAME.to_string())
+        match self {
+            Lead::Fixed => None,
+            Lead::Adaptive => Some(Self::ADAPTIVE_NAME.to_string()),
+            Lead::AdaptiveWarmUp => Some(Self::WARM_UP_NAME.to_string()),
+        }
+    }
+
+    /// True for the rules of a wall clock, which follow the observations' spread.
+    fn adaptive(self) -> bool {
+        self != Lead::Fixed
     }
 }
 
@@ -121,9 +145,10 @@ impl Schedule {
 
     /// Remember how long an observation took, for the lead of the next ones.
     pub fn note_observe(&mut self, d: Duration) {
-        let keep = match self.rule {
-            Lead::Fixed => RECENT,
-            Lead::Adaptive => RECENT_WALL,
+        let keep = if self.rule.adaptive() {
+            RECENT_WALL
+        } else {
+            RECENT
         };
         if self.recent.len() == keep {
             self.recent.pop_front();
@@ -136,7 +161,7 @@ impl Schedule {
     /// adaptive margin. Only the observation's own overshoot counts: a begin delayed by the
     /// drive or a late wake-up is not made up by beginning earlier.
     pub fn note_step_observe(&mut self, d: Duration, period: Duration) {
-        if self.rule == Lead::Adaptive {
+        if self.rule.adaptive() {
             if self.late.len() == RECENT {
                 self.late.pop_front();
             }
@@ -156,15 +181,18 @@ impl Schedule {
             return Duration::ZERO;
         };
         let fixed = (slowest / 5).min(MARGIN_MAX);
-        let margin = match self.rule {
-            Lead::Fixed => fixed,
-            Lead::Adaptive => {
-                let fastest = self.recent.iter().min().copied().unwrap_or(slowest);
-                let spread = (slowest - fastest) / 4;
-                let late = self.late.iter().max().copied().unwrap_or_default();
-                (fixed.max(spread) + late).min(ADAPTIVE_MARGIN_MAX)
-            }
-        };
+        if !self.rule.adaptive() {
+            return (slowest + fixed).min(period * 4 / 5);
+        }
+        let fastest = self.recent.iter().min().copied().unwrap_or(slowest);
+        let mut spread = (slowest - fastest) / 4;
+        if self.rule == Lead::AdaptiveWarmUp {
+            // `recent` holds 1..=RECENT_WALL here, so the factor is at least 1.
+            let n = self.recent.len() as u32;
+            spread = spread * RECENT_WALL as u32 / n;
+        }
+        let late = self.late.iter().max().copied().unwrap_or_default();
+        let margin = (fixed.max(spread) + late).min(ADAPTIVE_MARGIN_MAX);
         (slowest + margin).min(period * 4 / 5)
     }
 
@@ -294,6 +322,52 @@ mod tests {
             f.note_observe(ms(d));
         }
         assert_eq!(f.lead(P), ms(141));
+    }
+
+    #[test]
+    fn the_warm_up_widens_the_spread_margin_until_the_window_is_full() {
+        // Seven observations of 100–131 ms: a quarter of the 31 ms spread is 7.75 ms, scaled
+        // by 32/7 while the window fills (35.4 ms), then capped at 25 ms.
+        let seven = [100, 131, 110, 120, 105, 125, 115];
+        let mut warm = Schedule::with_lead(Lead::AdaptiveWarmUp);
+        let mut plain = adaptive();
+        for d in seven {
+            warm.note_observe(ms(d));
+            plain.note_observe(ms(d));
+        }
+        let quarter = ms(31) / 4;
+        assert_eq!(plain.lead(P), ms(131) + quarter);
+        assert_eq!(warm.lead(P), ms(131) + ADAPTIVE_MARGIN_MAX);
+        // Sixteen of them: twice the quarter.
+        for d in [100, 131, 110, 120, 105, 125, 115, 100, 131] {
+            warm.note_observe(ms(d));
+        }
+        assert_eq!(warm.lead(P), ms(131) + quarter * 2);
+        // A full window: the plain rule's margin.
+        for _ in 0..RECENT_WALL {
+            warm.note_observe(ms(100));
+        }
+        warm.note_observe(ms(131));
+        plain = adaptive();
+        for _ in 0..RECENT_WALL {
+            plain.note_observe(ms(100));
+        }
+        plain.note_observe(ms(131));
+        assert_eq!(warm.lead(P), plain.lead(P));
+        assert_eq!(warm.lead(P), ms(131) + quarter);
+    }
+
+    #[test]
+    fn each_rule_is_read_back_from_the_name_it_records() {
+        for rule in [Lead::Fixed, Lead::Adaptive, Lead::AdaptiveWarmUp] {
+            let name = rule.header_name();
+            assert_eq!(Lead::from_header(name.as_deref()), Ok(rule), "{rule:?}");
+        }
+        let e = Lead::from_header(Some("later")).unwrap_err();
+        assert!(
+            e.contains("\"later\"") && e.contains("adaptive-warm-up"),
+            "{e}"
+        );
     }
 
     #[test]

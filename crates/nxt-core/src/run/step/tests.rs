@@ -380,6 +380,9 @@ fn the_adaptive_lead_holds_the_boundary_when_an_observation_outlasts_the_recent_
     // it ends at the boundary. Every step after the warm-up is one period long.
     let adaptive = periods_with_a_slow_observation(Lead::Adaptive);
     assert!(adaptive[8..].iter().all(|&p| p == ms(250)), "{adaptive:?}");
+    // The warm-up rule begins earlier while its window fills, and holds the same boundary.
+    let warm = periods_with_a_slow_observation(Lead::AdaptiveWarmUp);
+    assert!(warm[8..].iter().all(|&p| p == ms(250)), "{warm:?}");
 }
 
 #[test]
