@@ -10,7 +10,7 @@
 
 use std::fmt::Write as _;
 use std::fs::{File, OpenOptions};
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -203,24 +203,30 @@ fn sanitize(task: &str) -> String {
         .collect()
 }
 
-/// One row of `steps.csv`.
+/// One row of `steps.csv`, written and read by the csv crate. Times are written as `{:.3}`
+/// writes them, the reward as `{}` does, and booleans as 0/1, so Octave reads the file with
+/// `csvread` ([`cells`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StepRow {
     /// Step index (0-based).
     pub step: u64,
     /// Time of the step's end since the run started, in milliseconds.
+    #[serde(serialize_with = "cells::millis")]
     pub t_ms: f64,
     /// State before the action.
     pub state: usize,
     /// Action taken (0-based).
     pub action: usize,
     /// Reward received.
+    #[serde(serialize_with = "cells::display")]
     pub reward: f64,
     /// State after the action.
     pub next_state: usize,
     /// Left bumper pressed at the step's end.
+    #[serde(with = "cells::bit")]
     pub left_bumper: bool,
     /// Right bumper pressed at the step's end.
+    #[serde(with = "cells::bit")]
     pub right_bumper: bool,
     /// Sonar distance in cm (255 = no echo).
     pub sonar_cm: u8,
@@ -229,15 +235,19 @@ pub struct StepRow {
     /// Right wheel rotation during the step, degrees.
     pub right_delta: i32,
     /// Time since the previous step's end, milliseconds.
+    #[serde(serialize_with = "cells::millis")]
     pub period_ms: f64,
     /// Time the observation took, milliseconds.
+    #[serde(serialize_with = "cells::millis")]
     pub observe_ms: f64,
     /// Config version in force.
     pub config_version: u32,
     /// True when the step only exploited (no learning update).
+    #[serde(with = "cells::bit")]
     pub exploit: bool,
     /// Sense-to-act gap of the step's drive, milliseconds (empty when unknown; absent in
     /// files written before it was recorded).
+    #[serde(default, serialize_with = "cells::opt_millis")]
     pub gap_ms: Option<f64>,
 }
 
@@ -245,74 +255,80 @@ pub struct StepRow {
 pub const STEPS_HEADER: &str = "step,t_ms,state,action,reward,next_state,left_bumper,right_bumper,sonar_cm,left_delta,right_delta,period_ms,observe_ms,config_version,exploit,gap_ms";
 
 impl StepRow {
-    /// The CSV line (no newline). Booleans are 0/1 so Octave reads the file with `csvread`.
+    /// The CSV line (no newline).
     pub fn to_csv(&self) -> String {
-        let mut line = String::with_capacity(96);
-        self.write_csv(&mut line);
+        let mut w = csv_writer(Vec::with_capacity(128));
+        // Into memory, a row of numbers cannot fail to serialise.
+        let _ = w.serialize(self);
+        let bytes = w.into_inner().ok().unwrap_or_default();
+        let mut line = String::from_utf8(bytes).unwrap_or_default();
+        line.pop();
         line
     }
 
-    /// [`StepRow::to_csv`] appended to `out`: the steps file reuses one buffer.
-    pub fn write_csv(&self, out: &mut String) {
-        // `write!` into a `String` cannot fail.
-        let _ = write!(out, "{},", self.step);
-        push_millis(out, self.t_ms);
-        let _ = write!(
-            out,
-            ",{},{},{},{},{},{},{},{},{},",
-            self.state,
-            self.action,
-            self.reward,
-            self.next_state,
-            u8::from(self.left_bumper),
-            u8::from(self.right_bumper),
-            self.sonar_cm,
-            self.left_delta,
-            self.right_delta,
-        );
-        push_millis(out, self.period_ms);
-        out.push(',');
-        push_millis(out, self.observe_ms);
-        let _ = write!(out, ",{},{},", self.config_version, u8::from(self.exploit));
-        if let Some(g) = self.gap_ms {
-            push_millis(out, g);
+    /// Parse one CSV line written by [`StepRow::to_csv`] (with or without the gap column);
+    /// `None` for anything else.
+    pub fn from_csv(line: &str) -> Option<Self> {
+        let header = csv::StringRecord::from(STEPS_HEADER.split(',').collect::<Vec<_>>());
+        let record = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .from_reader(line.as_bytes())
+            .into_records()
+            .next()?
+            .ok()?;
+        record.deserialize(Some(&header)).ok()
+    }
+}
+
+/// The serde forms of `steps.csv`'s cells that are not the csv crate's own.
+mod cells {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    /// Milliseconds, as `{:.3}` writes them ([`super::push_millis`]).
+    pub(super) fn millis<S: Serializer>(ms: &f64, s: S) -> Result<S::Ok, S::Error> {
+        let mut text = String::with_capacity(16);
+        super::push_millis(&mut text, *ms);
+        s.serialize_str(&text)
+    }
+
+    /// [`millis`], or an empty cell.
+    pub(super) fn opt_millis<S: Serializer>(ms: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+        match ms {
+            Some(ms) => millis(ms, s),
+            None => s.serialize_none(),
         }
     }
 
-    /// Parse one CSV line written by [`StepRow::to_csv`]; `None` for anything else.
-    pub fn from_csv(line: &str) -> Option<Self> {
-        let f: Vec<&str> = line.trim_end().split(',').collect();
-        // 15 fields before the gap column was added.
-        if !(15..=16).contains(&f.len()) {
-            return None;
-        }
-        let b = |s: &str| match s {
-            "0" => Some(false),
-            "1" => Some(true),
-            _ => None,
-        };
-        Some(Self {
-            step: f[0].parse().ok()?,
-            t_ms: f[1].parse().ok()?,
-            state: f[2].parse().ok()?,
-            action: f[3].parse().ok()?,
-            reward: f[4].parse().ok()?,
-            next_state: f[5].parse().ok()?,
-            left_bumper: b(f[6])?,
-            right_bumper: b(f[7])?,
-            sonar_cm: f[8].parse().ok()?,
-            left_delta: f[9].parse().ok()?,
-            right_delta: f[10].parse().ok()?,
-            period_ms: f[11].parse().ok()?,
-            observe_ms: f[12].parse().ok()?,
-            config_version: f[13].parse().ok()?,
-            exploit: b(f[14])?,
-            gap_ms: match f.get(15) {
-                None | Some(&"") => None,
-                Some(g) => Some(g.parse().ok()?),
-            },
-        })
+    /// A number as `{}` writes it (the csv crate's own writes 1 as `1.0`).
+    pub(super) fn display<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(v)
     }
+
+    /// A boolean as 0 or 1.
+    pub(super) mod bit {
+        use super::*;
+
+        pub(crate) fn serialize<S: Serializer>(b: &bool, s: S) -> Result<S::Ok, S::Error> {
+            s.serialize_u8(u8::from(*b))
+        }
+
+        pub(crate) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<bool, D::Error> {
+            match u8::deserialize(d)? {
+                0 => Ok(false),
+                1 => Ok(true),
+                n => Err(serde::de::Error::custom(format!("{n} is not 0 or 1"))),
+            }
+        }
+    }
+}
+
+/// A writer of CSV rows without a header (the header is written once, by whoever creates the
+/// file: a resumed run appends to its file).
+fn csv_writer<W: Write>(out: W) -> csv::Writer<W> {
+    csv::WriterBuilder::new()
+        .has_headers(false)
+        .from_writer(out)
 }
 
 /// Append `ms` as `{:.3}` would. The times are whole microseconds divided by 1000, and for
@@ -338,56 +354,71 @@ fn push_millis(out: &mut String, ms: f64) {
 
 /// Open a CSV file for appending (a resumed run continues it), writing `header` when the
 /// file is new or empty.
-fn append_with_header(path: &Path, header: &str) -> Result<BufWriter<File>, OutputError> {
+fn append_with_header(path: &Path, header: &str) -> Result<csv::Writer<File>, OutputError> {
     let file = OpenOptions::new()
         .create(true)
         .append(true)
         .open(path)
         .map_err(io_err(path))?;
     let empty = file.metadata().map(|m| m.len() == 0).unwrap_or(true);
-    let mut out = BufWriter::new(file);
+    let mut out = csv_writer(file);
     if empty {
-        writeln!(out, "{header}").map_err(io_err(path))?;
+        out.write_record(header.split(','))
+            .map_err(|e| io_err(path)(e.into()))?;
     }
     Ok(out)
+}
+
+/// Appends rows to a CSV file (buffered by the csv writer; flushed at checkpoints and exit).
+#[derive(Debug)]
+struct CsvAppender {
+    path: PathBuf,
+    out: csv::Writer<File>,
+}
+
+impl CsvAppender {
+    fn open(path: &Path, header: &str) -> Result<Self, OutputError> {
+        Ok(Self {
+            path: path.to_path_buf(),
+            out: append_with_header(path, header)?,
+        })
+    }
+
+    fn push(&mut self, row: impl Serialize) -> Result<(), OutputError> {
+        self.out
+            .serialize(row)
+            .map_err(|e| io_err(&self.path)(e.into()))
+    }
+
+    fn flush(&mut self) -> Result<(), OutputError> {
+        self.out.flush().map_err(io_err(&self.path))
+    }
 }
 
 /// Appends rows to `steps.csv` (buffered; flushed by [`StepsCsv::flush`] at checkpoints and
 /// exit). A resumed run appends to the existing file.
 #[derive(Debug)]
-pub struct StepsCsv {
-    path: PathBuf,
-    out: BufWriter<File>,
-    line: String,
-}
+pub struct StepsCsv(CsvAppender);
 
 impl StepsCsv {
     /// Open `path` for appending, writing the header when the file is new or empty.
     pub fn open(path: &Path) -> Result<Self, OutputError> {
-        Ok(Self {
-            path: path.to_path_buf(),
-            out: append_with_header(path, STEPS_HEADER)?,
-            line: String::with_capacity(128),
-        })
+        CsvAppender::open(path, STEPS_HEADER).map(Self)
     }
 
     /// Append one row.
     pub fn push(&mut self, row: &StepRow) -> Result<(), OutputError> {
-        self.line.clear();
-        row.write_csv(&mut self.line);
-        self.line.push('\n');
-        self.out
-            .write_all(self.line.as_bytes())
-            .map_err(io_err(&self.path))
+        self.0.push(row)
     }
 
     /// Push buffered rows to the file.
     pub fn flush(&mut self) -> Result<(), OutputError> {
-        self.out.flush().map_err(io_err(&self.path))
+        self.0.flush()
     }
 }
 
-/// Read `steps.csv`; lines that do not parse (a line cut by a kill) are skipped and counted.
+/// Read `steps.csv` by its own header; rows that do not parse (a line cut by a kill) are
+/// skipped and counted.
 pub fn read_steps(path: &Path) -> Result<(Vec<StepRow>, usize), OutputError> {
     let text = std::fs::read_to_string(path).map_err(|source| OutputError {
         path: path.display().to_string(),
@@ -395,10 +426,13 @@ pub fn read_steps(path: &Path) -> Result<(Vec<StepRow>, usize), OutputError> {
     })?;
     let mut rows = Vec::new();
     let mut bad = 0;
-    for line in text.lines().filter(|l| !l.is_empty() && *l != STEPS_HEADER) {
-        match StepRow::from_csv(line) {
-            Some(r) => rows.push(r),
-            None => bad += 1,
+    let mut reader = csv::ReaderBuilder::new()
+        .flexible(true)
+        .from_reader(text.as_bytes());
+    for row in reader.deserialize() {
+        match row {
+            Ok(r) => rows.push(r),
+            Err(_) => bad += 1,
         }
     }
     Ok((rows, bad))
@@ -434,8 +468,7 @@ pub fn truncate_after(path: &Path, step: u64) -> Result<(), OutputError> {
 /// 0-based action indices separated by spaces), for the report's policy-over-time plot.
 #[derive(Debug)]
 pub struct PolicyLog {
-    path: PathBuf,
-    out: BufWriter<File>,
+    out: CsvAppender,
     last: Vec<usize>,
 }
 
@@ -443,8 +476,7 @@ impl PolicyLog {
     /// Open `path` for appending.
     pub fn open(path: &Path) -> Result<Self, OutputError> {
         Ok(Self {
-            path: path.to_path_buf(),
-            out: append_with_header(path, "step,policy")?,
+            out: CsvAppender::open(path, "step,policy")?,
             last: Vec::new(),
         })
     }
@@ -457,13 +489,13 @@ impl PolicyLog {
         let first = self.last.is_empty();
         self.last = policy.to_vec();
         let p: Vec<String> = policy.iter().map(|a| a.to_string()).collect();
-        writeln!(self.out, "{step},{}", p.join(" ")).map_err(io_err(&self.path))?;
+        self.out.push((step, p.join(" ")))?;
         Ok(!first)
     }
 
     /// Push buffered lines to the file.
     pub fn flush(&mut self) -> Result<(), OutputError> {
-        self.out.flush().map_err(io_err(&self.path))
+        self.out.flush()
     }
 }
 
@@ -473,13 +505,13 @@ pub fn read_policy_log(path: &Path) -> Result<Vec<(u64, Vec<usize>)>, OutputErro
         path: path.display().to_string(),
         source,
     })?;
-    Ok(text
-        .lines()
-        .skip(1)
-        .filter_map(|l| {
-            let (step, pol) = l.split_once(',')?;
+    let mut reader = csv::Reader::from_reader(text.as_bytes());
+    Ok(reader
+        .deserialize::<(u64, String)>()
+        .filter_map(|row| {
+            let (step, pol) = row.ok()?;
             let pol: Option<Vec<usize>> = pol.split(' ').map(|a| a.parse().ok()).collect();
-            Some((step.parse().ok()?, pol?))
+            Some((step, pol?))
         })
         .collect())
 }
