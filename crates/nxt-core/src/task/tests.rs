@@ -14,6 +14,17 @@ fn wander1_text() -> String {
     configs::find(ConfigKind::Top, "wander1").unwrap().text
 }
 
+/// The error `text` gives when loaded as `test.toml`.
+fn load_error(text: &str) -> String {
+    Task::from_source(&src(text)).unwrap_err().to_string()
+}
+
+/// The 1-based number of the first line of `text` that starts with `key`.
+fn line_of(text: &str, key: &str) -> usize {
+    let i = text.lines().position(|l| l.starts_with(key));
+    i.unwrap_or_else(|| panic!("no line starts with {key:?}")) + 1
+}
+
 fn sensors(l: bool, r: bool, cm: u8) -> Sensors {
     Sensors {
         left_bumper: l,
@@ -93,16 +104,16 @@ fn optimal_sets_match_tables_3_3_and_5_2() {
 #[test]
 fn syntax_error_has_line_and_column() {
     let text = wander1_text().replace("gamma = 0.9", "gamma = = 0.9");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
-    let line = text.lines().position(|l| l.starts_with("gamma")).unwrap() + 1;
+    let e = load_error(&text);
+    let line = line_of(&text, "gamma");
     assert!(e.starts_with(&format!("test.toml:{line}:")), "{e}");
 }
 
 #[test]
 fn bad_values_point_at_themselves() {
     let text = wander1_text().replace("gamma = 0.9", "gamma = 1.5");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
-    let line = text.lines().position(|l| l.starts_with("gamma")).unwrap() + 1;
+    let e = load_error(&text);
+    let line = line_of(&text, "gamma");
     assert_eq!(
         e,
         format!(
@@ -111,11 +122,11 @@ fn bad_values_point_at_themselves() {
     );
 
     let text = wander1_text().replace("left = 80\nright = 80", "left = 80\nright = 180");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let e = load_error(&text);
     assert!(e.contains("motor power must be -100..=100, got 180"), "{e}");
 
     let text = wander1_text().replace("epsilon = 0.3", "epsilon = 1.3");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let e = load_error(&text);
     assert!(
         e.contains("learning.epsilon must stay within [0, 1]"),
         "{e}"
@@ -123,7 +134,7 @@ fn bad_values_point_at_themselves() {
 
     let w3 = configs::find(ConfigKind::Top, "wander3").unwrap().text;
     let text = w3.replace("[25, 50, 75]", "[25, 75, 50]");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let e = load_error(&text);
     assert!(e.contains("ascending, got 50 after 75"), "{e}");
 
     let text = wander1_text().replace("[learning]\n", "[learning]\nplanning = 10\n");
@@ -132,12 +143,8 @@ fn bad_values_point_at_themselves() {
         10
     );
     let text = wander1_text().replace("[learning]\n", "[learning]\nplanning = 5000\n");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
-    let line = text
-        .lines()
-        .position(|l| l.starts_with("planning"))
-        .unwrap()
-        + 1;
+    let e = load_error(&text);
+    let line = line_of(&text, "planning");
     assert!(
         e.starts_with(&format!(
             "test.toml:{line}:12: learning.planning must be at most 1000, got 5000"
@@ -147,14 +154,14 @@ fn bad_values_point_at_themselves() {
     let text = wander1_text()
         .replace("[learning]\n", "[learning]\nplanning = 10\n")
         .replace("rule = \"q-learning\"", "rule = \"sarsa\"");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let e = load_error(&text);
     assert!(
         e.contains("learning.planning 10 needs rule = \"q-learning\""),
         "{e}"
     );
 
     let text = wander1_text().replace("alpha = 0.02", "alpha = 0.02\nalhpa = 3");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let e = load_error(&text);
     assert!(e.contains("alhpa"), "{e}");
 }
 
@@ -166,11 +173,6 @@ fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
             &format!("[learning]\nagent = \"model-based\"\n{extra}"),
         )
     };
-    let line_of = |text: &str, key: &str| {
-        text.lines()
-            .position(|l| l.starts_with(key))
-            .map_or(0, |i| i + 1)
-    };
     let t = Task::from_source(&src(&mb("bonus = 2\n"))).unwrap();
     assert_eq!(t.learning().agent, params::AgentKind::ModelBased);
     assert_eq!(t.learning().bonus, 2.0);
@@ -178,101 +180,83 @@ fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
         Task::load("wander1").unwrap().learning().agent,
         params::AgentKind::Thesis
     );
-
-    let text = wander1_text().replace("[learning]\n", "[learning]\nagent = \"dqn\"\n");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
-    let line = line_of(&text, "agent");
-    assert!(
-        e.starts_with(&format!(
-            "test.toml:{line}:9: learning.agent: unknown agent \"dqn\""
-        )),
-        "{e}"
-    );
-    let text = mb("bonus = -1\n");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
-    let line = line_of(&text, "bonus");
-    assert!(
-        e.starts_with(&format!(
-            "test.toml:{line}:9: learning.bonus must be in [0, 100]"
-        )),
-        "{e}"
-    );
-    let text = mb("pessimism = -0.5\n");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
-    let line = line_of(&text, "pessimism");
-    assert!(
-        e.starts_with(&format!(
-            "test.toml:{line}:13: learning.pessimism must be in [0, 100], got -0.5"
-        )),
-        "{e}"
-    );
-    let text = mb("history = 2\n");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
-    let line = line_of(&text, "history");
-    assert!(
-        e.starts_with(&format!(
-            "test.toml:{line}:11: learning.history must be in [0, 1], got 2"
-        )),
-        "{e}"
-    );
-    let text = mb("greedy_every = 1001\n");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
-    let line = line_of(&text, "greedy_every");
-    assert!(
-        e.starts_with(&format!(
-            "test.toml:{line}:16: learning.greedy_every must be in [0, 1000], got 1001"
-        )),
-        "{e}"
-    );
-    let text = mb("greedy_every = 3\nreplan = \"step\"\n");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
-    let line = line_of(&text, "greedy_every");
-    assert!(
-        e.starts_with(&format!(
-            "test.toml:{line}:16: learning.greedy_every takes turns by episode"
-        )),
-        "{e}"
-    );
     assert_eq!(Task::load("wander3").unwrap().learning().history, 1);
     assert_eq!(Task::load("wander2").unwrap().learning().history, 0);
+
+    // A bad value is reported at its key's line and column.
+    for (text, key, col, msg) in [
+        (
+            wander1_text().replace("[learning]\n", "[learning]\nagent = \"dqn\"\n"),
+            "agent",
+            9,
+            "learning.agent: unknown agent \"dqn\"",
+        ),
+        (
+            mb("bonus = -1\n"),
+            "bonus",
+            9,
+            "learning.bonus must be in [0, 100]",
+        ),
+        (
+            mb("pessimism = -0.5\n"),
+            "pessimism",
+            13,
+            "learning.pessimism must be in [0, 100], got -0.5",
+        ),
+        (
+            mb("history = 2\n"),
+            "history",
+            11,
+            "learning.history must be in [0, 1], got 2",
+        ),
+        (
+            mb("greedy_every = 1001\n"),
+            "greedy_every",
+            16,
+            "learning.greedy_every must be in [0, 1000], got 1001",
+        ),
+        (
+            mb("greedy_every = 3\nreplan = \"step\"\n"),
+            "greedy_every",
+            16,
+            "learning.greedy_every takes turns by episode",
+        ),
+        (mb("explore = \"thompson\"\n"), "explore", 11, ""),
+    ] {
+        let e = load_error(&text);
+        let line = line_of(&text, key);
+        let want = format!("test.toml:{line}:{col}: {msg}");
+        assert!(e.starts_with(&want), "{key}: want {want:?}, got {e:?}");
+    }
+    assert!(
+        load_error(&mb("explore = \"thompson\"\n")).contains("thompson"),
+        "the unknown explore value is named"
+    );
     let text = mb("").replace("rule = \"q-learning\"", "rule = \"sarsa\"");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let e = load_error(&text);
     assert!(
         e.contains("learning.agent \"model-based\" does not take rule = \"sarsa\""),
         "{e}"
     );
 
-    // Live: the bonus is tuned, the agent is not swapped.
+    // Live: the bonus and the other agent keys are tuned, the agent is not swapped.
     let a = Task::from_source(&src(&mb(""))).unwrap();
-    let b = Task::from_source(&src(&mb("bonus = 1.5\n"))).unwrap();
-    let changes = a.diff(&b).unwrap();
-    assert_eq!(changes.len(), 1);
-    assert_eq!(changes[0].to_string(), "learning.bonus 4 → 1.5");
+    for (extra, change) in [
+        ("bonus = 1.5\n", "learning.bonus 4 → 1.5"),
+        ("pessimism = 0.5\n", "learning.pessimism 0 → 0.5"),
+        ("greedy_every = 3\n", "learning.greedy_every 0 → 3"),
+        ("history = 1\n", "learning.history 0 → 1"),
+        (
+            "explore = \"posterior\"\n",
+            "learning.explore optimism → posterior",
+        ),
+    ] {
+        let b = Task::from_source(&src(&mb(extra))).unwrap();
+        let changes: Vec<String> = a.diff(&b).unwrap().iter().map(|c| c.to_string()).collect();
+        assert_eq!(changes, [change], "{extra:?}");
+    }
     let p = Task::from_source(&src(&mb("pessimism = 0.5\n"))).unwrap();
     assert_eq!(p.learning().pessimism, 0.5);
-    let changes = a.diff(&p).unwrap();
-    assert_eq!(changes.len(), 1);
-    assert_eq!(changes[0].to_string(), "learning.pessimism 0 → 0.5");
-    let g = Task::from_source(&src(&mb("greedy_every = 3\n"))).unwrap();
-    let changes = a.diff(&g).unwrap();
-    assert_eq!(changes.len(), 1);
-    assert_eq!(changes[0].to_string(), "learning.greedy_every 0 → 3");
-    let h = Task::from_source(&src(&mb("history = 1\n"))).unwrap();
-    let changes = a.diff(&h).unwrap();
-    assert_eq!(changes.len(), 1);
-    assert_eq!(changes[0].to_string(), "learning.history 0 → 1");
-    let posterior = Task::from_source(&src(&mb("explore = \"posterior\"\n"))).unwrap();
-    let changes = a.diff(&posterior).unwrap();
-    assert_eq!(changes.len(), 1);
-    assert_eq!(
-        changes[0].to_string(),
-        "learning.explore optimism → posterior"
-    );
-    let text = mb("explore = \"thompson\"\n");
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
-    let line = line_of(&text, "explore");
-    assert!(e.starts_with(&format!("test.toml:{line}:11: ")), "{e}");
-    assert!(e.contains("thompson"), "{e}");
     let e = a
         .diff(&Task::load("wander1").unwrap())
         .unwrap_err()
@@ -344,7 +328,7 @@ fn out_of_range_and_ill_formed_task_files_are_refused() {
     let refused = |from: &str, to: &str, want: &[&str]| {
         assert!(base.contains(from), "{from}");
         let text = base.replacen(from, to, 1);
-        let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+        let e = load_error(&text);
         for w in want {
             assert!(e.contains(w), "{to}: {e}");
         }
@@ -396,7 +380,7 @@ fn too_many_states_times_actions_is_refused_before_allocating() {
         ));
     }
     text = text.replacen("[reward]", &format!("{extra}\n[reward]"), 1);
-    let e = Task::from_source(&src(&text)).unwrap_err().to_string();
+    let e = load_error(&text);
     assert!(e.contains("at most 64"), "{e}");
 }
 
