@@ -435,15 +435,22 @@ fn finite<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     }
 }
 
-fn positive<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+/// A finite number that passes `ok`, or the error "`v` `why`".
+fn checked<'de, D: Deserializer<'de>>(
+    d: D,
+    ok: impl Fn(f64) -> bool,
+    why: &str,
+) -> Result<f64, D::Error> {
     let v = finite(d)?;
-    if v > 0.0 {
+    if ok(v) {
         Ok(v)
     } else {
-        Err(serde::de::Error::custom(format!(
-            "{v} must be greater than 0"
-        )))
+        Err(serde::de::Error::custom(format!("{v} {why}")))
     }
+}
+
+fn positive<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    checked(d, |v| v > 0.0, "must be greater than 0")
 }
 
 /// A value greater than 0 and at most `$max`: what a robot can physically be, so a typo of
@@ -477,25 +484,11 @@ up_to!(length_cm, 1000.0, "cm");
 up_to!(sonar_cm, 254.0, "cm");
 
 fn non_negative<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    let v = finite(d)?;
-    if v >= 0.0 {
-        Ok(v)
-    } else {
-        Err(serde::de::Error::custom(format!(
-            "{v} must not be negative"
-        )))
-    }
+    checked(d, |v| v >= 0.0, "must not be negative")
 }
 
 fn fraction<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    let v = finite(d)?;
-    if (0.0..=1.0).contains(&v) {
-        Ok(v)
-    } else {
-        Err(serde::de::Error::custom(format!(
-            "{v} must be between 0 and 1"
-        )))
-    }
+    checked(d, |v| (0.0..=1.0).contains(&v), "must be between 0 and 1")
 }
 
 fn at_least_one<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
@@ -508,8 +501,22 @@ fn at_least_one<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
 }
 
 #[cfg(test)]
-mod touch_range_tests {
+mod tests {
     use super::*;
+
+    /// `THESIS_TOML` with `from` (which must be in it) replaced once by `to`, and the error it
+    /// gives when read as `file`.
+    fn refused(from: &str, to: &str, file: &str) -> (String, String) {
+        assert!(THESIS_TOML.contains(from), "{from}");
+        let text = THESIS_TOML.replacen(from, to, 1);
+        let e = RobotConfig::from_toml(&text, file).unwrap_err().to_string();
+        (text, e)
+    }
+
+    /// The 1-based number of the first line of `text` that starts with `prefix`.
+    fn line_of(text: &str, prefix: &str) -> usize {
+        text.lines().position(|l| l.starts_with(prefix)).unwrap() + 1
+    }
 
     #[test]
     fn physically_impossible_motor_geometry_and_sonar_values_are_refused() {
@@ -536,12 +543,8 @@ mod touch_range_tests {
                 "at most 254 cm",
             ),
         ] {
-            assert!(THESIS_TOML.contains(from), "{from}");
-            let text = THESIS_TOML.replacen(from, to, 1);
-            let e = RobotConfig::from_toml(&text, "robot.toml")
-                .unwrap_err()
-                .to_string();
-            let line = text.lines().position(|l| l.starts_with(to)).unwrap() + 1;
+            let (text, e) = refused(from, to, "robot.toml");
+            let line = line_of(&text, to);
             assert!(e.starts_with(&format!("robot.toml:{line}:")), "{to}: {e}");
             assert!(e.contains(&format!("is out of range: {max}")), "{to}: {e}");
         }
@@ -556,20 +559,11 @@ mod touch_range_tests {
             ("released_raw = 1023", "released_raw = 183", "released_raw"),
             ("released_raw = 1023", "released_raw = 1024", "released_raw"),
         ] {
-            assert!(THESIS_TOML.contains(from), "{from}");
-            let text = THESIS_TOML.replacen(from, to, 1);
-            let e = RobotConfig::from_toml(&text, "robot.toml")
-                .unwrap_err()
-                .to_string();
+            let (_, e) = refused(from, to, "robot.toml");
             assert!(e.contains(&format!("touch.{key}")), "{to}: {e}");
             assert!(e.starts_with("robot.toml:"), "{e}");
         }
     }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
 
     #[test]
     fn embedded_robot_parses() {
@@ -583,52 +577,41 @@ mod tests {
         assert_eq!(r, RobotConfig::default_thesis());
     }
 
+    /// Each bad edit is refused with the reason; where the error knows the key's place, it
+    /// names the key's line (and column, where `col` is given).
     #[test]
-    fn out_of_range_value_names_line_and_column() {
-        let text = THESIS_TOML.replace("track_cm = 11.0", "track_cm = -3.0");
-        let err = RobotConfig::from_toml(&text, "r.toml")
-            .unwrap_err()
-            .to_string();
-        let line = text
-            .lines()
-            .position(|l| l.starts_with("track_cm"))
-            .unwrap()
-            + 1;
-        assert!(err.starts_with(&format!("r.toml:{line}:")), "{err}");
-        assert!(err.contains("greater than 0"), "{err}");
-    }
-
-    #[test]
-    fn clashing_ports_are_rejected() {
-        let text = THESIS_TOML.replace("left_bumper = 2", "left_bumper = 1");
-        let err = RobotConfig::from_toml(&text, "r.toml")
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("input ports must differ"), "{err}");
-        assert!(err.starts_with("r.toml:"), "{err}");
-    }
-
-    #[test]
-    fn related_fields_are_checked_at_the_key() {
-        let text = THESIS_TOML.replace("bumper_width_cm = 17.0", "bumper_width_cm = 40.0");
-        let err = RobotConfig::from_toml(&text, "r.toml")
-            .unwrap_err()
-            .to_string();
-        let line = text
-            .lines()
-            .position(|l| l.starts_with("bumper_width_cm"))
-            .unwrap()
-            + 1;
-        assert!(err.starts_with(&format!("r.toml:{line}:1: ")), "{err}");
-        assert!(err.contains("more than twice body_width_cm"), "{err}");
-    }
-
-    #[test]
-    fn unknown_key_is_an_error() {
-        let text = THESIS_TOML.replace("[motor]", "[motor]\nturbo = true");
-        let err = RobotConfig::from_toml(&text, "r.toml")
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("turbo"), "{err}");
+    fn bad_edits_are_refused_at_their_key_with_the_reason() {
+        for (from, to, at, why) in [
+            (
+                "track_cm = 11.0",
+                "track_cm = -3.0",
+                Some(""),
+                "greater than 0",
+            ),
+            (
+                "left_bumper = 2",
+                "left_bumper = 1",
+                None,
+                "input ports must differ",
+            ),
+            (
+                "bumper_width_cm = 17.0",
+                "bumper_width_cm = 40.0",
+                Some("1: "),
+                "more than twice body_width_cm",
+            ),
+            ("[motor]", "[motor]\nturbo = true", None, "turbo"),
+        ] {
+            let (text, err) = refused(from, to, "r.toml");
+            let want = match at {
+                Some(col) => {
+                    let key = to.split(" =").next().unwrap_or(to);
+                    format!("r.toml:{}:{col}", line_of(&text, key))
+                }
+                None => "r.toml:".to_string(),
+            };
+            assert!(err.starts_with(&want), "{to}: want {want:?}, got {err}");
+            assert!(err.contains(why), "{to}: want {why:?}, got {err}");
+        }
     }
 }
