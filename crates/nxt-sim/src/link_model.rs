@@ -390,12 +390,7 @@ impl LinkModel {
 
     /// Time from the host writing a telegram to the brick having it.
     pub fn request_delay(&mut self) -> Duration {
-        let base = match self.kind.transport() {
-            Transport::None => Duration::ZERO,
-            Transport::Usb => self.uniform_us(500, 1000),
-            Transport::Bluetooth => self.uniform_us(10_000, 20_000),
-        };
-        base + self.kind.extra_delay()
+        self.transit_delay(10_000, 20_000)
     }
 
     /// When a telegram sent at `sent` reaches the brick: `sent` + the request delay, but never
@@ -408,10 +403,16 @@ impl LinkModel {
 
     /// Time from the brick writing a reply to the host having it.
     pub fn reply_delay(&mut self) -> Duration {
+        self.transit_delay(15_000, 30_000)
+    }
+
+    /// One telegram's time on the wire: none in-process, 0.5–1 ms over USB, `bt_lo_us` to
+    /// `bt_hi_us` over Bluetooth, plus the link's extra delay.
+    fn transit_delay(&mut self, bt_lo_us: u64, bt_hi_us: u64) -> Duration {
         let base = match self.kind.transport() {
             Transport::None => Duration::ZERO,
             Transport::Usb => self.uniform_us(500, 1000),
-            Transport::Bluetooth => self.uniform_us(15_000, 30_000),
+            Transport::Bluetooth => self.uniform_us(bt_lo_us, bt_hi_us),
         };
         base + self.kind.extra_delay()
     }
