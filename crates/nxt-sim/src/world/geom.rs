@@ -249,14 +249,19 @@ mod tests {
         Segment::new(Vec2::new(ax, ay), Vec2::new(bx, by)).unwrap()
     }
 
-    #[test]
-    fn square_overlapping_wall_is_pushed_out() {
-        let sq = [
+    /// The square with corners (0, 0) and (2, 2), counter-clockwise.
+    fn square2() -> [Vec2; 4] {
+        [
             Vec2::new(0.0, 0.0),
             Vec2::new(2.0, 0.0),
             Vec2::new(2.0, 2.0),
             Vec2::new(0.0, 2.0),
-        ];
+        ]
+    }
+
+    #[test]
+    fn square_overlapping_wall_is_pushed_out() {
+        let sq = square2();
         let wall = seg(1.5, -5.0, 1.5, 5.0);
         let push = polygon_segment_overlap(&sq, &wall).unwrap().push;
         assert!(
@@ -279,12 +284,7 @@ mod tests {
 
     #[test]
     fn point_in_square() {
-        let sq = [
-            Vec2::new(0.0, 0.0),
-            Vec2::new(2.0, 0.0),
-            Vec2::new(2.0, 2.0),
-            Vec2::new(0.0, 2.0),
-        ];
+        let sq = square2();
         assert!(point_in_polygon(Vec2::new(1.0, 1.0), &sq));
         assert!(!point_in_polygon(Vec2::new(3.0, 1.0), &sq));
     }
