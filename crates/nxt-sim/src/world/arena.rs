@@ -174,26 +174,27 @@ impl Arena {
         check_polygon(&boundary, "boundary").map_err(|m| at(boundary_at, m))?;
         let outline: Vec<Vec2> = boundary.iter().map(|p| Vec2::new(p[0], p[1])).collect();
 
-        let mut obstacles = Vec::new();
-        for (i, o) in file.obstacles.into_iter().enumerate() {
-            let span = o.points.span().start;
-            let name = label(o.name, "obstacle", i);
-            let points = points(o.points.into_inner());
-            check_points(&points, 3, &format!("obstacle {name:?}")).map_err(|m| at(span, m))?;
-            check_polygon(&points, &format!("obstacle {name:?}")).map_err(|m| at(span, m))?;
-            check_inside(&points, &outline, &format!("obstacle {name:?}"))
-                .map_err(|m| at(span, m))?;
-            obstacles.push(Shape { name, points });
-        }
-        let mut walls = Vec::new();
-        for (i, w) in file.walls.into_iter().enumerate() {
-            let span = w.points.span().start;
-            let name = label(w.name, "wall", i);
-            let points = points(w.points.into_inner());
-            check_points(&points, 2, &format!("wall {name:?}")).map_err(|m| at(span, m))?;
-            check_inside(&points, &outline, &format!("wall {name:?}")).map_err(|m| at(span, m))?;
-            walls.push(Shape { name, points });
-        }
+        // An obstacle is a closed polygon (3 points or more, not crossing itself), a wall an
+        // open polyline (2 or more); both stand inside the boundary.
+        let shapes = |files: Vec<ShapeFile>, kind: &str, closed: bool| {
+            let mut shapes = Vec::new();
+            for (i, f) in files.into_iter().enumerate() {
+                let span = f.points.span().start;
+                let name = label(f.name, kind, i);
+                let points = points(f.points.into_inner());
+                let what = format!("{kind} {name:?}");
+                check_points(&points, if closed { 3 } else { 2 }, &what)
+                    .map_err(|m| at(span, m))?;
+                if closed {
+                    check_polygon(&points, &what).map_err(|m| at(span, m))?;
+                }
+                check_inside(&points, &outline, &what).map_err(|m| at(span, m))?;
+                shapes.push(Shape { name, points });
+            }
+            Ok::<_, WorldError>(shapes)
+        };
+        let obstacles = shapes(file.obstacles, "obstacle", true)?;
+        let walls = shapes(file.walls, "wall", false)?;
 
         let start_at = file.start.span().start;
         let s = file.start.into_inner();
