@@ -39,7 +39,7 @@ pub const MODE_PERIOD: u8 = SensorMode::PERIODCOUNTERMODE.0;
 pub const MODE_PCT: u8 = SensorMode::PCTFULLSCALEMODE.0;
 
 /// Size of the Input IO map: 4 × 20-byte input records, then 4 × 84-byte color records.
-pub const IOMAP_SIZE: usize = 416;
+pub const IOMAP_SIZE: usize = nxt_protocol::iomap::input::SIZE as usize;
 /// Passes the data stays invalid after a type change (`INVALID_RELOAD_NORMAL`).
 const INVALID_RELOAD_NORMAL: u16 = 20;
 /// Sound sensors settle longer.

@@ -15,7 +15,7 @@ use super::Plant;
 use crate::world::SonarPing;
 
 /// Size of the LowSpeed IO map.
-pub const IOMAP_SIZE: usize = 167;
+pub const IOMAP_SIZE: usize = nxt_protocol::iomap::lowspeed::SIZE as usize;
 /// Size of one I²C buffer.
 const BUF: usize = 16;
 /// One bit-bang interrupt tick (48.05 MHz / 64 / 32).

@@ -37,7 +37,7 @@ pub use nxt_protocol::iomap::output::flags::{
 };
 
 /// Size of the Output IO map.
-pub const IOMAP_SIZE: usize = 100;
+pub const IOMAP_SIZE: usize = nxt_protocol::iomap::output::SIZE as usize;
 /// Passes between two regulation runs (`REGULATION_TIME`).
 const REGULATION_TIME: u32 = 100;
 /// Lowest power a ramp uses (`MIN_MOVEMENT_POWER`).

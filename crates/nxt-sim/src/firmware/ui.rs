@@ -5,7 +5,7 @@
 //! does, until a run stops for a low battery. Key type: [`Ui`].
 
 /// Size of the UI IO map.
-pub const IOMAP_SIZE: usize = 40;
+pub const IOMAP_SIZE: usize = nxt_protocol::iomap::ui::SIZE as usize;
 /// UI Flags bit that zeroes the sleep counters (`UI_RESET_SLEEP_TIMER`).
 pub const UI_RESET_SLEEP_TIMER: u8 = 0x10;
 /// One AVR battery step.
