@@ -560,43 +560,46 @@ impl Task {
             });
         }
         type Show = fn(&Task) -> String;
+        // A key and how either version shows it: the key is the field's path, written once.
+        macro_rules! shown {
+            ($key:ident) => {
+                (stringify!($key), |t| t.$key.to_string())
+            };
+            ($section:ident . $key:ident) => {
+                (concat!(stringify!($section), ".", stringify!($key)), |t| {
+                    t.$section.$key.to_string()
+                })
+            };
+        }
         // Each key as either version shows it, in the order the changes are reported.
         const BEFORE_ACTIONS: [(&str, Show); 5] = [
-            ("name", |t| t.name.clone()),
-            ("step_ms", |t| t.step_ms.to_string()),
-            ("steps", |t| t.steps.to_string()),
-            ("world", |t| t.world.clone()),
+            shown!(name),
+            shown!(step_ms),
+            shown!(steps),
+            shown!(world),
             ("states.sonar_cm", |t| format!("{:?}", t.states.sonar_cm)),
         ];
         const AFTER_ACTIONS: [(&str, Show); 21] = [
-            ("reward.threshold_deg", |t| {
-                t.reward.threshold_deg.to_string()
-            }),
-            ("reward.forward", |t| t.reward.forward.to_string()),
-            ("reward.turn", |t| t.reward.turn.to_string()),
-            ("reward.still", |t| t.reward.still.to_string()),
-            ("reward.one_bumper", |t| t.reward.one_bumper.to_string()),
-            ("reward.both_bumpers", |t| t.reward.both_bumpers.to_string()),
-            ("learning.alpha", |t| t.learning.alpha.to_string()),
-            ("learning.gamma", |t| t.learning.gamma.to_string()),
-            ("learning.exploration", |t| {
-                t.learning.exploration.to_string()
-            }),
-            ("learning.rule", |t| t.learning.rule.to_string()),
-            ("learning.arithmetic", |t| t.learning.arithmetic.to_string()),
-            ("learning.convergence_window", |t| {
-                t.learning.convergence_window.to_string()
-            }),
-            ("learning.planning", |t| t.learning.planning.to_string()),
-            ("learning.bonus", |t| t.learning.bonus.to_string()),
-            ("learning.known", |t| t.learning.known.to_string()),
-            ("learning.pessimism", |t| t.learning.pessimism.to_string()),
-            ("learning.greedy_every", |t| {
-                t.learning.greedy_every.to_string()
-            }),
-            ("learning.history", |t| t.learning.history.to_string()),
-            ("learning.replan", |t| t.learning.replan.to_string()),
-            ("learning.explore", |t| t.learning.explore.to_string()),
+            shown!(reward.threshold_deg),
+            shown!(reward.forward),
+            shown!(reward.turn),
+            shown!(reward.still),
+            shown!(reward.one_bumper),
+            shown!(reward.both_bumpers),
+            shown!(learning.alpha),
+            shown!(learning.gamma),
+            shown!(learning.exploration),
+            shown!(learning.rule),
+            shown!(learning.arithmetic),
+            shown!(learning.convergence_window),
+            shown!(learning.planning),
+            shown!(learning.bonus),
+            shown!(learning.known),
+            shown!(learning.pessimism),
+            shown!(learning.greedy_every),
+            shown!(learning.history),
+            shown!(learning.replan),
+            shown!(learning.explore),
             ("optimal.policy", |t| {
                 format!("{:?}", t.optimal.as_ref().map(|o| o.allowed()))
             }),
