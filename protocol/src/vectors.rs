@@ -421,45 +421,29 @@ fn part2_read_io_map_recipes() {
         matches!(decode_reply(&touch, &wire), Ok(Reply::IoMapRead { data, .. }) if data.len() == 27)
     );
     // Reply bytes 9 and 29 are the SensorBooleans of ports 2 and 3, 15 and 35 InvalidData.
-    assert_eq!(
-        9 + iomap::input::field(1, iomap::input::SENSOR_BOOLEAN) - 30,
-        9
-    );
-    assert_eq!(
-        9 + iomap::input::field(2, iomap::input::SENSOR_BOOLEAN) - 30,
-        29
-    );
-    assert_eq!(
-        9 + iomap::input::field(2, iomap::input::INVALID_DATA) - 30,
-        35
-    );
+    for (port, field, at) in [
+        (1, iomap::input::SENSOR_BOOLEAN, 9),
+        (2, iomap::input::SENSOR_BOOLEAN, 29),
+        (2, iomap::input::INVALID_DATA, 35),
+    ] {
+        let byte = 9 + iomap::input::field(port, field) - 30;
+        assert_eq!(byte, at, "port index {port}, field {field}");
+    }
 
     // The other recipes of Part II §2.5.
-    let enc = |module, offset, count| {
-        Request::ReadIoMap {
+    for (module, offset, count, wire) in [
+        (iomap::OUTPUT, 32, 58, "01 94 01 00 02 00 20 00 3A 00"),
+        (iomap::OUTPUT, 36, 54, "01 94 01 00 02 00 24 00 36 00"),
+        (iomap::INPUT, 20, 40, "01 94 01 00 03 00 14 00 28 00"),
+        (iomap::OUTPUT, 0, 100, "01 94 01 00 02 00 00 00 64 00"),
+    ] {
+        let req = Request::ReadIoMap {
             module,
             offset,
             count,
-        }
-        .to_bytes(true)
-        .unwrap()
-    };
-    assert_eq!(
-        enc(iomap::OUTPUT, 32, 58),
-        h("01 94 01 00 02 00 20 00 3A 00")
-    );
-    assert_eq!(
-        enc(iomap::OUTPUT, 36, 54),
-        h("01 94 01 00 02 00 24 00 36 00")
-    );
-    assert_eq!(
-        enc(iomap::INPUT, 20, 40),
-        h("01 94 01 00 03 00 14 00 28 00")
-    );
-    assert_eq!(
-        enc(iomap::OUTPUT, 0, 100),
-        h("01 94 01 00 02 00 00 00 64 00")
-    );
+        };
+        assert_eq!(req.to_bytes(true).unwrap(), h(wire), "{req:?}");
+    }
     // One WRITE IO MAP to Output offset 44, n 49 sets B and C together (fits USB's 54).
     let both = Request::WriteIoMap {
         module: iomap::OUTPUT,
