@@ -41,7 +41,6 @@ struct RawReference {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawStates {
-    #[serde(default)]
     sonar_cm: Option<Spanned<Vec<Spanned<i64>>>>,
     map: Spanned<Vec<Spanned<Vec<Spanned<i64>>>>>,
     names: Spanned<Vec<String>>,
@@ -63,7 +62,6 @@ struct RawReward {
     threshold_deg: Spanned<i64>,
     forward: Spanned<f64>,
     turn: Spanned<f64>,
-    #[serde(default)]
     still: Option<Spanned<f64>>,
     one_bumper: Spanned<f64>,
     both_bumpers: Spanned<f64>,
@@ -77,27 +75,18 @@ struct RawLearning {
     exploration: Spanned<toml::Value>,
     #[serde(default)]
     rule: UpdateRule,
-    #[serde(default)]
     arithmetic: Option<Spanned<String>>,
-    #[serde(default)]
     convergence_window: Option<Spanned<u64>>,
-    #[serde(default)]
     planning: Option<Spanned<u32>>,
-    #[serde(default)]
     agent: Option<Spanned<String>>,
-    #[serde(default)]
     bonus: Option<Spanned<f64>>,
-    #[serde(default)]
     known: Option<Spanned<u32>>,
-    #[serde(default)]
     pessimism: Option<Spanned<f64>>,
     #[serde(default)]
     replan: Replan,
     #[serde(default)]
     explore: Explore,
-    #[serde(default)]
     history: Option<Spanned<u32>>,
-    #[serde(default)]
     greedy_every: Option<Spanned<u32>>,
 }
 
