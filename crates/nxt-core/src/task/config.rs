@@ -221,20 +221,31 @@ fn reference(
     n_states: usize,
     n_actions: usize,
 ) -> Result<Vec<usize>, ConfigError> {
-    let actions = raw.policy.get_ref();
-    if actions.len() != n_states {
-        return Err(cx.err(
-            raw.policy.span(),
-            format!(
-                "reference.policy needs one action per state ({n_states}), got {}",
-                actions.len()
-            ),
-        ));
-    }
-    actions
+    one_per_state(cx, &raw.policy, "reference.policy", "action", n_states)?
         .iter()
         .map(|a| action_number(cx, a, n_actions))
         .collect()
+}
+
+/// The entries of a policy `key` that must have one `entry` per state.
+fn one_per_state<'a, T>(
+    cx: &Ctx<'_>,
+    policy: &'a Spanned<Vec<T>>,
+    key: &str,
+    entry: &str,
+    n_states: usize,
+) -> Result<&'a [T], ConfigError> {
+    let entries = policy.get_ref();
+    if entries.len() != n_states {
+        return Err(cx.err(
+            policy.span(),
+            format!(
+                "{key} needs one {entry} per state ({n_states}), got {}",
+                entries.len()
+            ),
+        ));
+    }
+    Ok(entries)
 }
 
 /// A 1-based action number of a policy in the file, 0-based.
@@ -520,16 +531,7 @@ fn optimal(
     n_states: usize,
     n_actions: usize,
 ) -> Result<OptimalSet, ConfigError> {
-    let rows = raw.policy.get_ref();
-    if rows.len() != n_states {
-        return Err(cx.err(
-            raw.policy.span(),
-            format!(
-                "optimal.policy needs one entry per state ({n_states}), got {}",
-                rows.len()
-            ),
-        ));
-    }
+    let rows = one_per_state(cx, &raw.policy, "optimal.policy", "entry", n_states)?;
     let mut allowed = Vec::new();
     for row in rows {
         if row.get_ref().is_empty() {

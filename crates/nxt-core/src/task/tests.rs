@@ -361,6 +361,19 @@ fn out_of_range_and_ill_formed_task_files_are_refused() {
         "exploration = { strategy = \"greedy\", epsilon = 0.3 }",
         &["\"greedy\" does not use `epsilon`"],
     );
+    refused(
+        "policy = [[4], [3], [2], [2, 3]]",
+        "policy = [[4], [3], [2]]",
+        &["optimal.policy needs one entry per state (4), got 3"],
+    );
+    let w3 = configs::find(ConfigKind::Top, "wander3").unwrap().text;
+    let from = "policy = [4, 4, 2, 7, 5, 3, 2, 1, 4, 8, 6, 1, 4, 8, 6, 1]";
+    assert!(w3.contains(from));
+    let e = load_error(&w3.replacen(from, "policy = [4, 4]", 1));
+    assert!(
+        e.contains("reference.policy needs one action per state (16), got 2"),
+        "{e}"
+    );
     // A well-formed schedule table still loads.
     let ok = base.replacen(
         "alpha = 0.02",
