@@ -264,13 +264,14 @@ pub fn decode_reply(request: &Request, bytes: &[u8]) -> Result<Reply, ReplyError
     if !status.is_success() {
         return Err(ReplyError::Brick { status });
     }
+    let wrong_length = |expected| ReplyError::WrongLength {
+        opcode,
+        expected,
+        got: bytes.len(),
+    };
     let expected = match request {
         Request::ReadIoMap { count, .. } => {
-            let n = Reader::at(bytes, 7).u16().ok_or(ReplyError::WrongLength {
-                opcode,
-                expected: 9,
-                got: bytes.len(),
-            })?;
+            let n = Reader::at(bytes, 7).u16().ok_or(wrong_length(9))?;
             if n > *count {
                 return Err(ReplyError::CountTooLarge {
                     opcode,
@@ -283,17 +284,9 @@ pub fn decode_reply(request: &Request, bytes: &[u8]) -> Result<Reply, ReplyError
         _ => success_len(opcode).unwrap_or(3),
     };
     if bytes.len() != expected {
-        return Err(ReplyError::WrongLength {
-            opcode,
-            expected,
-            got: bytes.len(),
-        });
+        return Err(wrong_length(expected));
     }
-    parse_payload(opcode, &mut Reader::at(bytes, 3))?.ok_or(ReplyError::WrongLength {
-        opcode,
-        expected,
-        got: bytes.len(),
-    })
+    parse_payload(opcode, &mut Reader::at(bytes, 3))?.ok_or(wrong_length(expected))
 }
 
 fn parse_payload(opcode: u8, r: &mut Reader<'_>) -> Result<Option<Reply>, ReplyError> {

@@ -677,24 +677,18 @@ pub fn decode_request(bytes: &[u8]) -> Result<DecodedRequest, RequestDecodeError
         return Err(unknown);
     }
     let expected = request_len(opcode, bytes);
+    let wrong_length = RequestDecodeError::WrongLength {
+        opcode,
+        expected,
+        got: bytes.len(),
+        reply_required,
+    };
     if bytes.len() != expected {
-        return Err(RequestDecodeError::WrongLength {
-            opcode,
-            expected,
-            got: bytes.len(),
-            reply_required,
-        });
+        return Err(wrong_length);
     }
     let mut r = Reader::at(bytes, 2);
-    let request = parse_params(opcode, &mut r, reply_required)?.ok_or(
-        // Unreachable after the length check, but a typed error beats a panic.
-        RequestDecodeError::WrongLength {
-            opcode,
-            expected,
-            got: bytes.len(),
-            reply_required,
-        },
-    )?;
+    // Unreachable after the length check, but a typed error beats a panic.
+    let request = parse_params(opcode, &mut r, reply_required)?.ok_or(wrong_length)?;
     Ok(DecodedRequest {
         request,
         reply_required,
