@@ -144,6 +144,11 @@ impl StepMachine {
         Ok(())
     }
 
+    /// What a step's exchange gave, or `None` once its error has failed the step.
+    fn step_value<T>(&mut self, res: Result<T, BrickFault>) -> Option<T> {
+        res.map_err(|e| self.step_failed(e)).ok()
+    }
+
     /// The battery was read between `t0` and `t1` during a step (or the read failed, which
     /// fails the step like any other exchange).
     fn handle_battery(
@@ -155,12 +160,8 @@ impl StepMachine {
         let Phase::ReadingBattery(f) = self.phase else {
             return self.misuse("ReadBattery");
         };
-        let mv = match res {
-            Ok(mv) => mv,
-            Err(e) => {
-                self.step_failed(e);
-                return Ok(());
-            }
+        let Some(mv) = self.step_value(res) else {
+            return Ok(());
         };
         let note = self.health.battery_read(t0, t1, mv);
         self.battery_event(note);
@@ -203,12 +204,8 @@ impl StepMachine {
         // The next action is chosen from this observation, which began at `f.began`.
         self.decided_from = Some(f.began);
         self.decided_fresh = false;
-        let obs = match res {
-            Ok(o) => o,
-            Err(e) => {
-                self.step_failed(e);
-                return Ok(());
-            }
+        let Some(obs) = self.step_value(res) else {
+            return Ok(());
         };
         self.schedule
             .note_step_observe(done.saturating_sub(f.began), f.period);
