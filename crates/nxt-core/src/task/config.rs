@@ -41,7 +41,6 @@ struct RawReference {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawStates {
-    #[serde(default)]
     sonar_cm: Option<Spanned<Vec<Spanned<i64>>>>,
     map: Spanned<Vec<Spanned<Vec<Spanned<i64>>>>>,
     names: Spanned<Vec<String>>,
@@ -63,7 +62,6 @@ struct RawReward {
     threshold_deg: Spanned<i64>,
     forward: Spanned<f64>,
     turn: Spanned<f64>,
-    #[serde(default)]
     still: Option<Spanned<f64>>,
     one_bumper: Spanned<f64>,
     both_bumpers: Spanned<f64>,
@@ -77,27 +75,18 @@ struct RawLearning {
     exploration: Spanned<toml::Value>,
     #[serde(default)]
     rule: UpdateRule,
-    #[serde(default)]
     arithmetic: Option<Spanned<String>>,
-    #[serde(default)]
     convergence_window: Option<Spanned<u64>>,
-    #[serde(default)]
     planning: Option<Spanned<u32>>,
-    #[serde(default)]
     agent: Option<Spanned<String>>,
-    #[serde(default)]
     bonus: Option<Spanned<f64>>,
-    #[serde(default)]
     known: Option<Spanned<u32>>,
-    #[serde(default)]
     pessimism: Option<Spanned<f64>>,
     #[serde(default)]
     replan: Replan,
     #[serde(default)]
     explore: Explore,
-    #[serde(default)]
     history: Option<Spanned<u32>>,
-    #[serde(default)]
     greedy_every: Option<Spanned<u32>>,
 }
 
@@ -232,20 +221,31 @@ fn reference(
     n_states: usize,
     n_actions: usize,
 ) -> Result<Vec<usize>, ConfigError> {
-    let actions = raw.policy.get_ref();
-    if actions.len() != n_states {
-        return Err(cx.err(
-            raw.policy.span(),
-            format!(
-                "reference.policy needs one action per state ({n_states}), got {}",
-                actions.len()
-            ),
-        ));
-    }
-    actions
+    one_per_state(cx, &raw.policy, "reference.policy", "action", n_states)?
         .iter()
         .map(|a| action_number(cx, a, n_actions))
         .collect()
+}
+
+/// The entries of a policy `key` that must have one `entry` per state.
+fn one_per_state<'a, T>(
+    cx: &Ctx<'_>,
+    policy: &'a Spanned<Vec<T>>,
+    key: &str,
+    entry: &str,
+    n_states: usize,
+) -> Result<&'a [T], ConfigError> {
+    let entries = policy.get_ref();
+    if entries.len() != n_states {
+        return Err(cx.err(
+            policy.span(),
+            format!(
+                "{key} needs one {entry} per state ({n_states}), got {}",
+                entries.len()
+            ),
+        ));
+    }
+    Ok(entries)
 }
 
 /// A 1-based action number of a policy in the file, 0-based.
@@ -531,16 +531,7 @@ fn optimal(
     n_states: usize,
     n_actions: usize,
 ) -> Result<OptimalSet, ConfigError> {
-    let rows = raw.policy.get_ref();
-    if rows.len() != n_states {
-        return Err(cx.err(
-            raw.policy.span(),
-            format!(
-                "optimal.policy needs one entry per state ({n_states}), got {}",
-                rows.len()
-            ),
-        ));
-    }
+    let rows = one_per_state(cx, &raw.policy, "optimal.policy", "entry", n_states)?;
     let mut allowed = Vec::new();
     for row in rows {
         if row.get_ref().is_empty() {
