@@ -321,16 +321,7 @@ def test_a_lost_link_raises_connection_error_with_the_hint_and_keeps_the_run(
             e.step(0)
     e.close()
     # The last attempt's reason carries what the CLI says about the port now.
-    cli = subprocess.run(
-        [nxt_learn_bin, "--task", "wander1", "--port", pty_brick.port, "--steps", "1",
-         "--run-dir", str(tmp_path / "cli")],
-        stdin=subprocess.DEVNULL,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert cli.returncode != 0
-    hint = cannot_open_hint(cli.stderr)
+    hint = cli_cannot_open_hint(nxt_learn_bin, pty_brick.port, tmp_path / "cli")
     assert hint in str(err.value)
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["exit"]["reason"] == "link-lost"
@@ -355,6 +346,20 @@ def cannot_open_hint(message):
     return message.split("cannot open", 1)[1].strip().splitlines()[0]
 
 
+def cli_cannot_open_hint(nxt_learn_bin, port, run_dir):
+    """A one-step CLI run on `port`, which it must fail to open: the hint it gives."""
+    cli = subprocess.run(
+        [nxt_learn_bin, "--task", "wander1", "--port", port, "--steps", "1",
+         "--run-dir", str(run_dir)],
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert cli.returncode != 0, cli.stderr
+    return cannot_open_hint(cli.stderr)
+
+
 def test_a_port_busy_with_a_cli_run_raises_connection_error_with_the_clis_hint(
     tmp_path, pty_brick, nxt_learn_bin
 ):
@@ -372,16 +377,7 @@ def test_a_port_busy_with_a_cli_run_raises_connection_error_with_the_clis_hint(
                    "the CLI run's first step")
         assert cli.poll() is None, "the CLI run ended before the test could use its port"
         # What the CLI itself says when the port is taken, as the reference for the hint.
-        second = subprocess.run(
-            [nxt_learn_bin, "--task", "wander1", "--port", pty_brick.port, "--steps", "1",
-             "--run-dir", str(tmp_path / "cli-2")],
-            stdin=subprocess.DEVNULL,
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
-        assert second.returncode != 0
-        hint = cannot_open_hint(second.stderr)
+        hint = cli_cannot_open_hint(nxt_learn_bin, pty_brick.port, tmp_path / "cli-2")
         assert "busy" in hint
         e = env(tmp_path, port=pty_brick.port, timeout=pty_brick.timeout)
         with pytest.raises(ConnectionError) as err:
