@@ -6,25 +6,13 @@
 
 use serde_json::Value;
 
-use crate::common::nxt;
+use crate::common::{self, nxt};
 
-/// The tables `bench which --quick --json` prints.
-fn bench(which: &str) -> Vec<Value> {
-    let out = nxt()
-        .args(["bench", which, "--quick", "--json"])
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
-    let v: Value = serde_json::from_slice(&out).unwrap_or_else(|e| {
-        panic!(
-            "bench {which}: not JSON ({e}): {}",
-            String::from_utf8_lossy(&out)
-        )
-    });
+/// The list `bench ARGS --quick --json` prints: tables, or `bench learning`'s rows.
+fn bench(args: &[&str]) -> Vec<Value> {
+    let v = common::json_stdout(nxt().arg("bench").args(args).args(["--quick", "--json"]));
     v.as_array()
-        .unwrap_or_else(|| panic!("bench {which}: not a list of tables: {v}"))
+        .unwrap_or_else(|| panic!("bench {args:?}: not a list: {v}"))
         .clone()
 }
 
@@ -66,14 +54,14 @@ fn check_table(which: &str, t: &Value, measured: &[&str]) {
 
 /// `bench which` prints one table, of the shape [`check_table`] checks.
 fn one_table(which: &str, measured: &[&str]) {
-    let t = bench(which);
+    let t = bench(&[which]);
     assert_eq!(t.len(), 1, "bench {which}: {t:?}");
     check_table(which, &t[0], measured);
 }
 
 #[test]
 fn bench_observe_quick_prints_the_observation_and_gap_tables() {
-    let t = bench("observe");
+    let t = bench(&["observe"]);
     assert_eq!(t.len(), 2, "observation table and sense-to-act gap table");
     check_table("observe", &t[0], &["median ms", "round trips"]);
     check_table("observe", &t[1], &["gap p50 ms"]);
@@ -99,17 +87,15 @@ fn bench_realtime_quick_prints_the_loop_timing() {
 /// chosen among candidates that include every learned policy).
 #[test]
 fn bench_learning_quick_prints_a_row_per_agent_with_consistent_measures() {
-    let out = nxt()
-        .args([
-            "bench", "learning", "--quick", "--json", "--tasks", "wander1",
-        ])
-        .args(["--links", "none", "--agents", "thesis,model-based"])
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
-    let rows: Vec<Value> = serde_json::from_slice(&out).unwrap();
+    let rows = bench(&[
+        "learning",
+        "--tasks",
+        "wander1",
+        "--links",
+        "none",
+        "--agents",
+        "thesis,model-based",
+    ]);
     let agents: Vec<&str> = rows.iter().map(|r| r["agent"].as_str().unwrap()).collect();
     assert_eq!(agents, ["thesis", "model-based"]);
     for r in &rows {

@@ -33,21 +33,16 @@ fn doctor_on_the_sim_reports_everything_and_succeeds() {
 
 #[test]
 fn doctor_json_is_one_object_with_the_checks() {
-    let out = nxt()
-        .args([
-            "doctor",
-            "--port",
-            "sim",
-            "--json",
-            "--rounds",
-            "3",
-            "--observations",
-            "1",
-        ])
-        .output()
-        .unwrap();
-    assert!(out.status.success());
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = common::json_stdout(nxt().args([
+        "doctor",
+        "--port",
+        "sim",
+        "--json",
+        "--rounds",
+        "3",
+        "--observations",
+        "1",
+    ]));
     assert_eq!(v["ok"], true);
     assert!(v["checks"].as_array().unwrap().len() >= 7);
     assert!(v["round_trip"]["p95_ms"].as_f64().is_some());
@@ -125,8 +120,7 @@ fn list_never_fails_and_offers_the_sim() {
         .assert()
         .success()
         .stdout(predicate::str::contains("--port sim"));
-    let out = nxt().args(["list", "--json"]).output().unwrap();
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = common::json_stdout(nxt().args(["list", "--json"]));
     assert!(v["usb"].is_array() && v["serial"].is_array());
 }
 

@@ -300,6 +300,26 @@ pub fn assert_refused(cmd: &mut assert_cmd::Command, wants: &[&str]) -> String {
     assert_exit(cmd, 2, wants)
 }
 
+/// Run `cmd` to success and read its stdout as one JSON value (a `--json` report). A failure
+/// names the command line and shows what it printed.
+pub fn json_stdout(cmd: &mut assert_cmd::Command) -> serde_json::Value {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
+    assert!(
+        out.status.success(),
+        "{cmd:?}: {}; stderr:\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "{cmd:?}: stdout is not JSON ({e}):\n{}",
+            String::from_utf8_lossy(&out.stdout)
+        )
+    })
+}
+
 /// A fresh temporary directory and the path of a run directory `run` in it (not created: the
 /// run makes it). Keep the directory alive as long as the run directory is used.
 pub fn run_dir() -> (tempfile::TempDir, PathBuf) {
