@@ -7,13 +7,9 @@ use crate::common::{self, fast_run, nxt};
 
 /// The text of every `<text …>…</text>` element with its x attribute.
 fn texts(svg: &str) -> Vec<(f64, String)> {
-    svg.split("<text")
-        .skip(1)
-        .filter_map(|t| {
-            let x = t.split("x=\"").nth(1)?.split('"').next()?.parse().ok()?;
-            let body = t.split_once('>')?.1.split("</text>").next()?;
-            Some((x, body.trim().to_string()))
-        })
+    common::svg_texts(svg)
+        .into_iter()
+        .filter_map(|(x, t)| Some((x?, t)))
         .collect()
 }
 

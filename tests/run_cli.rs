@@ -12,15 +12,9 @@ use predicates::prelude::*;
 
 use crate::common::{self, json, nxt};
 
-/// The text of every `<text>` element of an SVG, trimmed.
+/// The text of every `<text>` element of an SVG.
 fn svg_texts(svg: &str) -> Vec<String> {
-    svg.split("<text")
-        .skip(1)
-        .map(|t| {
-            let body = &t[t.find('>').unwrap() + 1..];
-            body[..body.find("</text>").unwrap()].trim().to_string()
-        })
-        .collect()
+    common::svg_texts(svg).into_iter().map(|(_, t)| t).collect()
 }
 
 fn svg(run: &Path, name: &str) -> String {

@@ -1,7 +1,7 @@
 //! Helpers shared by the integration tests: the binary and the runs most tests start with,
-//! run-directory JSON and traces, a brick on the in-process virtual brick, the virtual brick on
-//! a pty, and the skip rule of the tests that drive real tools (umockdev, chromium, Wine,
-//! nxt-python).
+//! run-directory JSON, traces and the report's SVG texts, a brick on the in-process virtual
+//! brick, the virtual brick on a pty, and the skip rule of the tests that drive real tools
+//! (umockdev, chromium, Wine, nxt-python).
 
 #![allow(dead_code)]
 
@@ -554,4 +554,25 @@ pub fn assert_doctor_ready_but_for_timing(stdout: &str, code: Option<i32>) {
         assert_eq!(code, Some(0), "{stdout}");
         assert!(stdout.contains("result: ready"), "{stdout}");
     }
+}
+
+/// Every `<text>` element of an SVG the report draws: its `x` attribute (`None` without one)
+/// and its text, trimmed.
+pub fn svg_texts(svg: &str) -> Vec<(Option<f64>, String)> {
+    svg.split("<text")
+        .skip(1)
+        .map(|t| {
+            let (attrs, rest) = t
+                .split_once('>')
+                .unwrap_or_else(|| panic!("an unclosed <text tag: {t:?}"));
+            let body = rest
+                .split_once("</text>")
+                .unwrap_or_else(|| panic!("a <text> element without its end: {t:?}"))
+                .0;
+            let x = attrs
+                .split_once(" x=\"")
+                .and_then(|(_, v)| v.split('"').next()?.parse().ok());
+            (x, body.trim().to_string())
+        })
+        .collect()
 }
