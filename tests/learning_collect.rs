@@ -5,7 +5,7 @@
 
 use nxt_learn::model::TransitionCounts;
 
-use crate::common::{json, nxt};
+use crate::common::{self, json, nxt};
 
 fn collect(out: &std::path::Path, seed: &str) {
     nxt()
@@ -35,10 +35,8 @@ fn collect_counts_are_reproducible_and_feed_a_sweep() {
     assert!(ca.counts[0].iter().all(|row| row.iter().sum::<u64>() > 0));
     let sweep = |name: &str, model: Option<&std::path::Path>| {
         let out = tmp.path().join(name);
-        let mut c = nxt();
-        c.args(["sweep", "--alphas", "0.02", "--gammas", "0.9"])
-            .args(["--experiments", "4", "--out"])
-            .arg(&out);
+        let mut c = common::sweep(["--alphas", "0.02", "--gammas", "0.9"], &out);
+        c.args(["--experiments", "4"]);
         if let Some(m) = model {
             c.arg("--model").arg(m);
         }

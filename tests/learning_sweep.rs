@@ -4,7 +4,7 @@
 
 use predicates::prelude::*;
 
-use crate::common::{self, nxt};
+use crate::common;
 
 const GRID: [&str; 10] = [
     "--alphas",
@@ -23,21 +23,12 @@ const GRID: [&str; 10] = [
 fn merged_shards_equal_one_run() {
     let tmp = tempfile::tempdir().unwrap();
     let whole = tmp.path().join("whole");
-    nxt()
-        .arg("sweep")
-        .args(GRID)
-        .arg("--out")
-        .arg(&whole)
-        .assert()
-        .success();
+    common::sweep(GRID, &whole).assert().success();
     let mut shards = Vec::new();
     for i in 1..=3 {
         let d = tmp.path().join(format!("shard{i}"));
-        nxt()
-            .arg("sweep")
-            .args(GRID)
-            .args(["--shard", &format!("{i}/3"), "--json", "--out"])
-            .arg(&d)
+        common::sweep(GRID, &d)
+            .args(["--shard", &format!("{i}/3"), "--json"])
             .assert()
             .success()
             .stdout(predicate::str::contains("\"cells\""));
@@ -78,40 +69,25 @@ fn merge_refuses_shards_of_different_sweeps() {
     let tmp = tempfile::tempdir().unwrap();
     let a = tmp.path().join("a");
     let b = tmp.path().join("b");
-    nxt()
-        .arg("sweep")
-        .args(GRID)
-        .args(["--shard", "1/2", "--out"])
-        .arg(&a)
+    common::sweep(GRID, &a)
+        .args(["--shard", "1/2"])
         .assert()
         .success();
-    nxt()
-        .arg("sweep")
-        .args(&GRID[..8])
-        .args(["--shard", "2/2", "--seed", "5", "--out"])
-        .arg(&b)
+    common::sweep(&GRID[..8], &b)
+        .args(["--shard", "2/2", "--seed", "5"])
         .assert()
         .success();
-    common::assert_refused(
-        &mut common::sweep_merge([&a, &b], &tmp.path().join("m")),
-        &["seed differs"],
-    );
+    common::assert_merge_refused([&a, &b], &tmp.path().join("m"), &["seed differs"]);
 }
 
 #[test]
 fn fixed_point_sweep_runs_and_reports_no_overflow() {
     let tmp = tempfile::tempdir().unwrap();
-    let out = nxt()
-        .arg("sweep")
-        .args(GRID)
-        .args(["--arithmetic", "fixed:10000", "--json", "--out"])
-        .arg(tmp.path())
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
-    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    let v = common::json_stdout(common::sweep(GRID, tmp.path()).args([
+        "--arithmetic",
+        "fixed:10000",
+        "--json",
+    ]));
     assert_eq!(v["spec"]["arithmetic"], "fixed:10000");
     for c in v["cells"].as_array().unwrap() {
         assert_eq!(c["overflows"], 0);
@@ -134,9 +110,6 @@ fn bad_options_and_task_files_say_what_is_wrong() {
         (["--task", "wander3"], "no [optimal] policy set"),
         (["--task", bad], bad_alpha.as_str()),
     ] {
-        common::assert_refused(
-            nxt().arg("sweep").args(args).arg("--out").arg(tmp.path()),
-            &[want],
-        );
+        common::assert_refused(&mut common::sweep(args, tmp.path()), &[want]);
     }
 }

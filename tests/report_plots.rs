@@ -51,12 +51,21 @@ fn report_ticks_names_and_legend_read_right() {
 fn sweep_heatmaps_have_a_colour_scale() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("sweep");
-    nxt()
-        .args(["sweep", "--alphas", "0.02,0.1", "--gammas", "0.6,0.9"])
-        .args(["--experiments", "4", "--steps", "800", "--out"])
-        .arg(&out)
-        .assert()
-        .success();
+    common::sweep(
+        [
+            "--alphas",
+            "0.02,0.1",
+            "--gammas",
+            "0.6,0.9",
+            "--experiments",
+            "4",
+            "--steps",
+            "800",
+        ],
+        &out,
+    )
+    .assert()
+    .success();
     let svg = std::fs::read_to_string(out.join("heatmap-success.svg")).unwrap();
     let all = texts(&svg);
     assert!(all.iter().any(|(_, t)| t == "high is good"), "{all:?}");

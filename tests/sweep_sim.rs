@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use predicates::prelude::*;
 
-use crate::common::{self, nxt};
+use crate::common;
 
 /// A tiny grid: 4 cells x 2 experiments of 150 steps, so 3 shards each hold parts of cells.
 const GRID: [&str; 16] = [
@@ -45,12 +45,9 @@ fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
 
 fn shard(tmp: &Path, i: usize, extra: &[&str]) -> PathBuf {
     let d = tmp.join(format!("shard{i}"));
-    nxt()
-        .arg("sweep")
-        .args(GRID)
+    common::sweep(GRID, &d)
         .args(extra)
-        .args(["--shard", &format!("{i}/3"), "--out"])
-        .arg(&d)
+        .args(["--shard", &format!("{i}/3")])
         .assert()
         .success()
         .stdout(predicate::str::contains("cells not in this result"));
@@ -61,11 +58,7 @@ fn shard(tmp: &Path, i: usize, extra: &[&str]) -> PathBuf {
 fn sim_shards_merge_to_the_unsharded_files_byte_for_byte() {
     let tmp = tempfile::tempdir().unwrap();
     let whole = tmp.path().join("whole");
-    nxt()
-        .arg("sweep")
-        .args(GRID)
-        .arg("--out")
-        .arg(&whole)
+    common::sweep(GRID, &whole)
         .assert()
         .success()
         .stdout(predicate::str::contains("8 learning runs"));
@@ -124,22 +117,18 @@ fn merge_refuses_sim_shards_of_other_settings_and_model_shards() {
     let a = shard(tmp.path(), 1, &[]);
     let other = tempfile::tempdir().unwrap();
     let b = shard(other.path(), 2, &["--link-model", "usb"]);
-    common::assert_refused(
-        &mut common::sweep_merge([&a, &b], &tmp.path().join("m")),
+    common::assert_merge_refused(
+        [&a, &b],
+        &tmp.path().join("m"),
         &["world, link or greedy evaluation differs"],
     );
     let model = tmp.path().join("model");
-    nxt()
-        .args(["sweep", "--alphas", "0.1,0.4", "--gammas", "0.6,0.9"])
+    common::sweep(["--alphas", "0.1,0.4", "--gammas", "0.6,0.9"], &model)
         .args(["--experiments", "2", "--steps", "150", "--seed", "7"])
-        .args(["--shard", "2/3", "--out"])
-        .arg(&model)
+        .args(["--shard", "2/3"])
         .assert()
         .success();
-    common::assert_refused(
-        &mut common::sweep_merge([&a, &model], &tmp.path().join("m2")),
-        &["differs"],
-    );
+    common::assert_merge_refused([&a, &model], &tmp.path().join("m2"), &["differs"]);
 }
 
 #[test]
@@ -154,9 +143,6 @@ fn sim_sweep_options_that_do_not_fit_are_refused() {
         (&["--port", "sim:nowhere"], "cannot load world \"nowhere\""),
         (&["--link-model", "usb"], "--port"),
     ] {
-        common::assert_refused(
-            nxt().arg("sweep").args(args).arg("--out").arg(tmp.path()),
-            &[want],
-        );
+        common::assert_refused(&mut common::sweep(args, tmp.path()), &[want]);
     }
 }

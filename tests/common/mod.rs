@@ -355,6 +355,16 @@ pub fn fast_config(task: &str, dir: &Path, steps: u64, seed: u64) -> RunConfig {
     RunConfig::fast(task, dir, steps, seed)
 }
 
+/// `nxt-learn sweep ARGS --out OUT`.
+pub fn sweep<S: AsRef<std::ffi::OsStr>>(
+    args: impl IntoIterator<Item = S>,
+    out: &Path,
+) -> assert_cmd::Command {
+    let mut c = nxt();
+    c.arg("sweep").args(args).arg("--out").arg(out);
+    c
+}
+
 /// `nxt-learn sweep merge SHARDS… --out OUT`.
 pub fn sweep_merge<S: AsRef<std::ffi::OsStr>>(
     shards: impl IntoIterator<Item = S>,
@@ -366,6 +376,16 @@ pub fn sweep_merge<S: AsRef<std::ffi::OsStr>>(
         .arg("--out")
         .arg(out);
     c
+}
+
+/// `nxt-learn sweep merge SHARDS… --out OUT` is refused (exit 2) with each of `wants` on
+/// stderr.
+pub fn assert_merge_refused<S: AsRef<std::ffi::OsStr>>(
+    shards: impl IntoIterator<Item = S>,
+    out: &Path,
+    wants: &[&str],
+) {
+    assert_refused(&mut sweep_merge(shards, out), wants);
 }
 
 /// The shipped wander1 task (configs/wander1.toml), as text for a test to edit.
