@@ -51,12 +51,7 @@ fn resuming_a_bluetooth_run_at_max_speed_says_how_to_go_on() {
         cp["finished"] = false.into();
         cp["total_steps"] = 100.into();
     });
-    let (code, err) = code_and_stderr(nxt().arg("--resume").arg(&dir).args([
-        "--speed",
-        "max",
-        "--quiet",
-        "--no-keys",
-    ]));
+    let (code, err) = code_and_stderr(&mut common::fast_resume_all(&dir));
     assert_eq!(code, Some(2), "{err}");
     assert!(
         err.contains("this run was on bt:/dev/rfcomm0: resume it there in real time (leave out --speed max), or on the virtual brick with --port sim --speed max"),
@@ -64,14 +59,7 @@ fn resuming_a_bluetooth_run_at_max_speed_says_how_to_go_on() {
     );
     assert!(!err.contains("free disk space"), "{err}");
     // The suggested command works.
-    let (code, err) = code_and_stderr(nxt().arg("--resume").arg(&dir).args([
-        "--port",
-        "sim",
-        "--speed",
-        "max",
-        "--quiet",
-        "--no-keys",
-    ]));
+    let (code, err) = code_and_stderr(common::fast_resume_all(&dir).args(["--port", "sim"]));
     assert_eq!(code, Some(0), "{err}");
 }
 

@@ -36,16 +36,8 @@ fn a_second_run_on_a_directory_in_use_is_refused_with_the_holders_pid() {
     let (_tmp, dir) = common::run_dir();
     let mut first = spawn_realtime(&dir, 400);
     common::wait_for("the first run's steps", TIMEOUT, || csv_rows(&dir) >= 1);
-    let out = nxt()
-        .args(["--resume"])
-        .arg(&dir)
-        .args(["--speed", "max", "--quiet", "--no-keys"])
-        .assert()
-        .failure()
-        .get_output()
-        .stderr
-        .clone();
-    let err = String::from_utf8_lossy(&out);
+    let (code, err) = common::code_and_stderr(&mut common::fast_resume_all(&dir));
+    assert_ne!(code, Some(0), "the second run was not refused:\n{err}");
     assert!(
         err.contains(&format!("in use by pid {}", first.id())),
         "{err}"
@@ -126,13 +118,7 @@ fn a_full_disk_stops_the_run_and_keeps_everything_written() {
         return;
     };
     let dir = mnt.join("run");
-    let out = common::fast_run("wander1", 3000, &dir)
-        .assert()
-        .code(2)
-        .get_output()
-        .stderr
-        .clone();
-    let err = String::from_utf8_lossy(&out);
+    let err = common::assert_exit(&mut common::fast_run("wander1", 3000, &dir), 2, &[]);
     assert!(
         dir.is_dir(),
         "the run directory survives a full disk: {err}"

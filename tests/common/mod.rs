@@ -339,13 +339,20 @@ pub fn fast_run(task: &str, steps: u64, dir: &Path) -> assert_cmd::Command {
     c
 }
 
-/// `nxt-learn --resume DIR --steps STEPS`, as fast, silent and keyless as [`fast_run`].
-pub fn fast_resume(dir: &Path, steps: u64) -> assert_cmd::Command {
+/// `nxt-learn --resume DIR`, as fast, silent and keyless as [`fast_run`], to the step count the
+/// run has on record.
+pub fn fast_resume_all(dir: &Path) -> assert_cmd::Command {
     let mut c = nxt();
     c.arg("--resume")
         .arg(dir)
-        .args(["--speed", "max", "--quiet", "--no-keys", "--steps"])
-        .arg(steps.to_string());
+        .args(["--speed", "max", "--quiet", "--no-keys"]);
+    c
+}
+
+/// [`fast_resume_all`] to `--steps STEPS`.
+pub fn fast_resume(dir: &Path, steps: u64) -> assert_cmd::Command {
+    let mut c = fast_resume_all(dir);
+    c.arg("--steps").arg(steps.to_string());
     c
 }
 
