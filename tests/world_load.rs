@@ -51,10 +51,18 @@ fn scenario_b_has_the_thesis_obstacle_and_c_its_chamfered_corners() {
     }
 }
 
+/// A 20 cm square world: the thesis robot does not fit at its start.
+const TINY: &str = "name = \"tiny\"\nboundary = [[0, 0], [20, 0], [20, 20], [0, 20]]\n[start]\nx_cm = 10.0\ny_cm = 10.0\nheading_deg = 0.0\n";
+
 fn write(dir: &tempfile::TempDir, text: &str) -> String {
     let path = dir.path().join("bad.toml");
     std::fs::write(&path, text).unwrap();
     path.display().to_string()
+}
+
+/// The arena `text`, written to `dir`, fails to load: where and why, as [`at`] reads it.
+fn arena_error(dir: &tempfile::TempDir, text: &str) -> (String, usize, usize, String) {
+    at(Arena::load(&write(dir, text)).unwrap_err())
 }
 
 fn at(err: WorldError) -> (String, usize, usize, String) {
@@ -85,29 +93,26 @@ fn malformed_world_names_file_line_and_column() {
     assert!(shown.starts_with(&format!("{path}:3:")), "{shown}");
 
     // A boundary with two points: the error points at the value on line 2, column 12.
-    let path = write(
+    let (_, line, column, message) = arena_error(
         &dir,
         "name = \"x\"\nboundary = [[0, 0], [10, 0]]\n[start]\nx_cm = 5.0\ny_cm = 5.0\nheading_deg = 0.0\n",
     );
-    let (_, line, column, message) = at(Arena::load(&path).unwrap_err());
     assert_eq!((line, column), (2, 12), "{message}");
     assert!(message.contains("at least 3"), "{message}");
 
     // A start outside the arena points at the [start] table.
-    let path = write(
+    let (_, line, _, message) = arena_error(
         &dir,
         "name = \"x\"\nboundary = [[0, 0], [100, 0], [100, 100], [0, 100]]\n[start]\nx_cm = 500.0\ny_cm = 5.0\nheading_deg = 0.0\n",
     );
-    let (_, line, _, message) = at(Arena::load(&path).unwrap_err());
     assert!(line >= 3, "{line}: {message}");
     assert!(message.contains("outside the boundary"), "{message}");
 
     // An unknown key is named.
-    let path = write(
+    let (_, line, _, message) = arena_error(
         &dir,
         "name = \"x\"\ncolour = \"red\"\nboundary = [[0, 0], [100, 0], [100, 100], [0, 100]]\n[start]\nx_cm = 50.0\ny_cm = 50.0\nheading_deg = 0.0\n",
     );
-    let (_, line, _, message) = at(Arena::load(&path).unwrap_err());
     assert_eq!(line, 2, "{message}");
     assert!(message.contains("colour"), "{message}");
 }
@@ -115,10 +120,7 @@ fn malformed_world_names_file_line_and_column() {
 #[test]
 fn a_robot_too_big_for_the_start_is_refused() {
     let dir = tempfile::tempdir().unwrap();
-    let path = write(
-        &dir,
-        "name = \"tiny\"\nboundary = [[0, 0], [20, 0], [20, 20], [0, 20]]\n[start]\nx_cm = 10.0\ny_cm = 10.0\nheading_deg = 0.0\n",
-    );
+    let path = write(&dir, TINY);
     let err = World::load(&path, RobotConfig::default_thesis(), 0).unwrap_err();
     assert!(matches!(err, WorldError::StartBlocked { .. }), "{err}");
     assert!(err.to_string().contains("does not fit"), "{err}");
@@ -159,8 +161,7 @@ fn bowties_flat_obstacles_and_3d_points_are_refused() {
             2,
         ),
     ] {
-        let path = write(&dir, &format!("{head}{body}"));
-        let (_, l, _, message) = at(Arena::load(&path).unwrap_err());
+        let (_, l, _, message) = arena_error(&dir, &format!("{head}{body}"));
         assert!(message.contains(want), "{body}: {message}");
         assert_eq!(l, line, "{body}: {message}");
     }
@@ -171,10 +172,7 @@ fn bowties_flat_obstacles_and_3d_points_are_refused() {
 #[test]
 fn sim_show_refuses_what_a_run_refuses() {
     let dir = tempfile::tempdir().unwrap();
-    let path = write(
-        &dir,
-        "name = \"tiny\"\nboundary = [[0, 0], [20, 0], [20, 20], [0, 20]]\n[start]\nx_cm = 10.0\ny_cm = 10.0\nheading_deg = 0.0\n",
-    );
+    let path = write(&dir, TINY);
     let out = common::nxt_process()
         .args(["sim", "show", "--world", &path, "--json"])
         .output()

@@ -1,6 +1,8 @@
 #![allow(clippy::unwrap_used)]
 //! `nxt-learn sim render` and `sim show` run as a user would run them.
 
+use std::path::{Path, PathBuf};
+
 use predicates::prelude::*;
 
 use crate::common::{self, nxt};
@@ -14,15 +16,29 @@ const TRACE: &str = r#"{"kind":"header","format":1,"nxt_learn":"0.1.0","task":"w
 {"kind":"step","step":2,"t_us":500000,"left_bumper":true,"right_bumper":false,"pose":[17.9,42.0,1.50]}
 {"kind":"step","step":3,"t_us":750000,"left_bumper":false,"right_bumper":false,"po"#;
 
+/// `text` as the trace file `name` in `dir`.
+fn trace_file(dir: &tempfile::TempDir, name: &str, text: &str) -> PathBuf {
+    let path = dir.path().join(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// `nxt-learn sim render EXTRA --trace TRACE`.
+fn render(extra: &[&str], trace: &Path) -> assert_cmd::Command {
+    let mut c = nxt();
+    c.args(["sim", "render"])
+        .args(extra)
+        .arg("--trace")
+        .arg(trace);
+    c
+}
+
 #[test]
 fn render_writes_an_svg_of_the_trace_world() {
     let dir = tempfile::tempdir().unwrap();
-    let trace = dir.path().join("trace.jsonl");
-    std::fs::write(&trace, TRACE).unwrap();
+    let trace = trace_file(&dir, "trace.jsonl", TRACE);
     let out = dir.path().join("path.svg");
-    nxt()
-        .args(["sim", "render", "--trace"])
-        .arg(&trace)
+    render(&[], &trace)
         .arg("--out")
         .arg(&out)
         .assert()
@@ -52,24 +68,23 @@ fn render_without_trace_draws_the_arena_next_to_default_name() {
 #[test]
 fn a_bad_line_in_the_middle_is_an_error_naming_it() {
     let dir = tempfile::tempdir().unwrap();
-    let trace = dir.path().join("trace.jsonl");
-    std::fs::write(
-        &trace,
+    let trace = trace_file(
+        &dir,
+        "trace.jsonl",
         "{\"kind\":\"step\",\"pose\":[1,2,0]}\nnot json\n{\"kind\":\"step\",\"pose\":[1,2,0]}\n",
-    )
-    .unwrap();
-    let render = || {
-        let mut c = nxt();
-        c.args(["sim", "render", "--world", "scenario-a", "--trace"])
-            .arg(&trace);
-        c
-    };
+    );
+    let scenario_a = ["--world", "scenario-a"];
     common::assert_refused(
-        render().arg("--out").arg(dir.path().join("x.svg")),
+        render(&scenario_a, &trace)
+            .arg("--out")
+            .arg(dir.path().join("x.svg")),
         &["trace.jsonl:2:"],
     );
     std::fs::write(&trace, "{\"kind\":\"step\",\"pose\":[1,\"a\",0]}\n").unwrap();
-    common::assert_refused(&mut render(), &["trace.jsonl:1:", "pose"]);
+    common::assert_refused(
+        &mut render(&scenario_a, &trace),
+        &["trace.jsonl:1:", "pose"],
+    );
 }
 
 #[test]
@@ -89,12 +104,7 @@ fn show_prints_a_summary_and_json() {
         .stdout(
             predicate::str::contains("105 x 70 cm").and(predicate::str::contains("centre block")),
         );
-    let out = nxt()
-        .args(["sim", "show", "--world", "scenario-a", "--json"])
-        .output()
-        .unwrap();
-    assert!(out.status.success());
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = common::json_stdout(nxt().args(["sim", "show", "--world", "scenario-a", "--json"]));
     assert_eq!(v["width_cm"], 70.0);
     assert_eq!(v["arena"]["name"], "scenario-a");
     assert_eq!(v["robot_fits_at_start"], true);
@@ -103,15 +113,12 @@ fn show_prints_a_summary_and_json() {
 #[test]
 fn a_trace_without_poses_draws_the_arena_only() {
     let dir = tempfile::tempdir().unwrap();
-    let trace = dir.path().join("real.jsonl");
-    std::fs::write(
-        &trace,
+    let trace = trace_file(
+        &dir,
+        "real.jsonl",
         "{\"kind\":\"header\",\"link\":\"usb\"}\n{\"kind\":\"step\",\"step\":0,\"left_bumper\":false}\n",
-    )
-    .unwrap();
-    nxt()
-        .args(["sim", "render", "--trace"])
-        .arg(&trace)
+    );
+    render(&[], &trace)
         .assert()
         .success()
         .stdout(predicate::str::contains("0 poses"));
@@ -121,11 +128,8 @@ fn a_trace_without_poses_draws_the_arena_only() {
 #[test]
 fn last_keeps_only_the_end_of_the_path() {
     let dir = tempfile::tempdir().unwrap();
-    let trace = dir.path().join("trace.jsonl");
-    std::fs::write(&trace, TRACE).unwrap();
-    nxt()
-        .args(["sim", "render", "--last", "2", "--trace"])
-        .arg(&trace)
+    let trace = trace_file(&dir, "trace.jsonl", TRACE);
+    render(&["--last", "2"], &trace)
         .assert()
         .success()
         .stdout(predicate::str::contains("2 poses, 1 with a bumper pressed"));
