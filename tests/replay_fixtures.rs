@@ -28,6 +28,18 @@ fn replay(trace: &Path, run_dir: &Path) -> Command {
     c
 }
 
+/// `nxt-learn relearn EXTRA --trace TRACE --out OUT`.
+fn relearn(extra: &[&str], trace: &Path, out: &Path) -> Command {
+    let mut c = nxt();
+    c.arg("relearn")
+        .args(extra)
+        .arg("--trace")
+        .arg(trace)
+        .arg("--out")
+        .arg(out);
+    c
+}
+
 #[test]
 fn every_fixture_replays_to_its_recorded_q_json() {
     for name in GOOD {
@@ -49,11 +61,7 @@ fn relearning_a_fixture_with_its_own_config_gives_its_q_json() {
     for name in GOOD {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("q.json");
-        nxt()
-            .args(["relearn", "--trace"])
-            .arg(fixture(&format!("{name}/trace.jsonl")))
-            .arg("--out")
-            .arg(&out)
+        relearn(&[], &fixture(&format!("{name}/trace.jsonl")), &out)
             .assert()
             .success()
             .stdout(predicate::str::contains("relearned 300 steps"));
@@ -66,14 +74,14 @@ fn relearning_a_fixture_with_its_own_config_gives_its_q_json() {
 fn relearning_with_other_parameters_changes_the_table_not_the_counts() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("q.json");
-    nxt()
-        .args(["relearn", "--arithmetic", "fixed:100", "--json", "--trace"])
-        .arg(fixture("wander1/trace.jsonl"))
-        .arg("--out")
-        .arg(&out)
-        .assert()
-        .success()
-        .stdout(predicate::str::contains("\"arithmetic\":\"fixed:100\""));
+    relearn(
+        &["--arithmetic", "fixed:100", "--json"],
+        &fixture("wander1/trace.jsonl"),
+        &out,
+    )
+    .assert()
+    .success()
+    .stdout(predicate::str::contains("\"arithmetic\":\"fixed:100\""));
     let got = common::json(&out);
     let want = common::json(&fixture("wander1/q.json"));
     assert_eq!(got["visits"], want["visits"]);
@@ -179,11 +187,7 @@ fn a_line_that_is_not_json_is_named_by_number() {
     );
     assert!(!err.contains("panicked"), "{err}");
     common::assert_refused(
-        nxt()
-            .args(["relearn", "--trace"])
-            .arg(&trace)
-            .arg("--out")
-            .arg(dir.path().join("q.json")),
+        &mut relearn(&[], &trace, &dir.path().join("q.json")),
         &["garbage-line.jsonl:100: not a JSON object"],
     );
 }
@@ -211,13 +215,9 @@ fn relearning_with_another_reward_recomputes_the_rewards() {
     let config = dir.path().join("double-forward.toml");
     std::fs::write(&config, base.replacen("forward = 1.0", "forward = 2.0", 1)).unwrap();
     let out = dir.path().join("q.json");
-    nxt()
-        .args(["relearn", "--trace"])
-        .arg(fixture("wander1/trace.jsonl"))
+    relearn(&[], &fixture("wander1/trace.jsonl"), &out)
         .arg("--config")
         .arg(&config)
-        .arg("--out")
-        .arg(&out)
         .assert()
         .success()
         .stdout(predicate::str::contains(
