@@ -23,12 +23,41 @@ use nxt_learn::pipeline::{self, ProbeStore};
 #[cfg(unix)]
 use nxt_learn::pipeline::{PipelineMode, Target};
 
-/// A virtual brick on a pty with Bluetooth latency and `extra` options, and its `bt:` port.
+/// A virtual brick on a pty with Bluetooth latency, its `bt:` port, and a temporary directory
+/// with the probe store (`config`) that doctor and the runs on it share.
 #[cfg(unix)]
-fn bt_brick(extra: &[&str]) -> (common::PtyBrick, String) {
-    let vb = common::PtyBrick::start_for(&[&["--latency", "bluetooth"], extra].concat(), 120);
-    let port = format!("bt:{}", vb.link.display());
-    (vb, port)
+struct BtBrick {
+    dir: tempfile::TempDir,
+    _vb: common::PtyBrick,
+    port: String,
+    cfg: std::path::PathBuf,
+}
+
+#[cfg(unix)]
+impl BtBrick {
+    /// The brick with `extra` virtual-brick options.
+    fn start(extra: &[&str]) -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        let vb = common::PtyBrick::start_for(&[&["--latency", "bluetooth"], extra].concat(), 120);
+        let port = format!("bt:{}", vb.link.display());
+        let cfg = dir.path().join("config");
+        Self {
+            dir,
+            _vb: vb,
+            port,
+            cfg,
+        }
+    }
+
+    /// [`doctor`] on this brick.
+    fn doctor(&self, extra: &[&str]) -> (Option<i32>, String, Duration) {
+        doctor(&self.cfg, &self.port, extra)
+    }
+
+    /// [`short_run`] on this brick.
+    fn short_run(&self) -> (String, serde_json::Value) {
+        short_run(self.dir.path(), &self.cfg, &self.port)
+    }
 }
 
 fn doctor(config_dir: &Path, port: &str, extra: &[&str]) -> (Option<i32>, String, Duration) {
@@ -120,16 +149,14 @@ fn assert_plan(summary: &serde_json::Value, pipelined: bool, why: &str) {
 #[cfg(unix)]
 #[test]
 fn the_probe_passes_over_the_pty_and_is_stored_for_the_brick() {
-    let dir = tempfile::tempdir().unwrap();
-    let (_vb, port) = bt_brick(&[]);
-    let cfg = dir.path().join("config");
-    let (code, out, _) = doctor(&cfg, &port, &["--probe", "60"]);
+    let brick = BtBrick::start(&[]);
+    let (code, out, _) = brick.doctor(&["--probe", "60"]);
     assert!(
         out.contains("60 pipelined observations, every reply in order"),
         "{out}"
     );
     common::assert_doctor_ready_but_for_timing(&out, code);
-    let rec = only_record(&cfg);
+    let rec = only_record(&brick.cfg);
     assert!(rec.ok && rec.passed == 60, "{rec:?}");
     assert_eq!(rec.transport, LinkKind::Bluetooth);
     let (p, s) = (rec.pipelined_ms.unwrap(), rec.one_at_a_time_ms.unwrap());
@@ -137,17 +164,15 @@ fn the_probe_passes_over_the_pty_and_is_stored_for_the_brick() {
     let c = auto_plan(&rec);
     assert!(c.pipelined, "{c:?}");
     // A run on that brick pipelines, and says why in summary.json.
-    let (_, summary) = short_run(dir.path(), &cfg, &port);
+    let (_, summary) = brick.short_run();
     assert_plan(&summary, true, "pipelining probe of brick");
 }
 
 #[cfg(unix)]
 #[test]
 fn the_probe_fails_cleanly_on_a_brick_that_drops_back_to_back_replies() {
-    let dir = tempfile::tempdir().unwrap();
-    let (_vb, port) = bt_brick(&["--fault", "drop-back-to-back"]);
-    let cfg = dir.path().join("config");
-    let (code, out, took) = doctor(&cfg, &port, &["--probe", "60", "--timeout", "500ms"]);
+    let brick = BtBrick::start(&["--fault", "drop-back-to-back"]);
+    let (code, out, took) = brick.doctor(&["--probe", "60", "--timeout", "500ms"]);
     // The brick works one telegram at a time, so doctor is not a failure; the probe is.
     common::assert_doctor_ready_but_for_timing(&out, code);
     assert!(
@@ -156,7 +181,7 @@ fn the_probe_fails_cleanly_on_a_brick_that_drops_back_to_back_replies() {
     );
     assert!(out.contains("three-round-trip"), "{out}");
     assert!(took < Duration::from_secs(30), "no hang: {took:?}");
-    let rec = only_record(&cfg);
+    let rec = only_record(&brick.cfg);
     assert!(!rec.ok, "{rec:?}");
     let c = auto_plan(&rec);
     assert!(
@@ -164,7 +189,7 @@ fn the_probe_fails_cleanly_on_a_brick_that_drops_back_to_back_replies() {
         "{c:?}"
     );
     // A run on that brick falls back to three round trips and says so.
-    let (text, summary) = short_run(dir.path(), &cfg, &port);
+    let (text, summary) = brick.short_run();
     assert!(
         text.contains("observation plan: three round trips (pipelining not reliable on brick"),
         "{text}"
@@ -175,10 +200,8 @@ fn the_probe_fails_cleanly_on_a_brick_that_drops_back_to_back_replies() {
 #[cfg(unix)]
 #[test]
 fn doctor_fails_when_the_sonar_the_task_needs_is_dead_and_names_the_fixes() {
-    let dir = tempfile::tempdir().unwrap();
-    let (_vb, port) = bt_brick(&["--i2c-nack", "1"]);
-    let cfg = dir.path().join("config");
-    let (code, out, _) = doctor(&cfg, &port, &["--probe", "0", "--task", "wander2"]);
+    let brick = BtBrick::start(&["--i2c-nack", "1"]);
+    let (code, out, _) = brick.doctor(&["--probe", "0", "--task", "wander2"]);
     assert_eq!(code, Some(1), "{out}");
     assert!(
         out.contains("the ultrasonic sensor did not answer (needed by task wander2)"),
@@ -192,7 +215,7 @@ fn doctor_fails_when_the_sonar_the_task_needs_is_dead_and_names_the_fixes() {
         std::panic::catch_unwind(|| common::assert_doctor_ready_but_for_timing(&out, code));
     assert!(refused.is_err(), "{out}");
     // wander1 has no sonar states: its observations skip the sonar and fit the step.
-    let (code, out, _) = doctor(&cfg, &port, &["--probe", "0", "--task", "wander1"]);
+    let (code, out, _) = brick.doctor(&["--probe", "0", "--task", "wander1"]);
     assert!(
         out.contains("not read: task wander1 does not use it"),
         "{out}"
