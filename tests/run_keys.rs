@@ -225,6 +225,13 @@ impl Run {
         }
     }
 
+    /// Wait for the process to end by signal `sig`, the default way (what a second Ctrl-C or
+    /// signal does to a run that cannot stop by itself).
+    fn wait_ended_by(&mut self, sig: i32) {
+        let status = self.wait_exit();
+        assert_eq!(status.signal(), Some(sig), "{status}\n{}", self.log());
+    }
+
     fn log(&self) -> String {
         let err = match &self.screen {
             Some(s) => String::from_utf8_lossy(&s.bytes.lock().unwrap()).into_owned(),
@@ -498,13 +505,7 @@ fn second_ctrl_c_ends_a_run_stuck_on_the_link() {
     run.press(b"\x03");
     std::thread::sleep(Duration::from_millis(200));
     run.press(b"\x03");
-    let status = run.wait_exit();
-    assert_eq!(
-        status.signal(),
-        Some(nix::libc::SIGINT),
-        "{status}\n{}",
-        run.log()
-    );
+    run.wait_ended_by(nix::libc::SIGINT);
     assert!(
         canonical(&run.slave),
         "terminal given back before the process ended"
@@ -584,12 +585,6 @@ fn second_signal_ends_a_no_keys_run_stuck_on_the_link() {
     );
     // The second, of another kind, ends the process the default way for that signal.
     send(&run, Signal::SIGHUP);
-    let status = run.wait_exit();
-    assert_eq!(
-        status.signal(),
-        Some(nix::libc::SIGHUP),
-        "{status}\n{}",
-        run.log()
-    );
+    run.wait_ended_by(nix::libc::SIGHUP);
     run.assert_ended_with_a_checkpoint();
 }
