@@ -11,12 +11,22 @@ use crate::common::{self, json, nxt};
 
 const SIM_B: &str = "sim:scenario-b";
 
+/// `nxt-learn --task wander2 --speed max --steps STEPS --port P… --run-dir DIR`: bricks on
+/// `ports` as fast as they go; a test adds its own options (seed, share, agent, faults).
+fn wander2_fast(ports: &[&str], steps: u32, dir: &Path) -> assert_cmd::Command {
+    let mut c = nxt();
+    c.args(["--task", "wander2", "--speed", "max", "--steps"])
+        .arg(steps.to_string());
+    for port in ports {
+        c.args(["--port", port]);
+    }
+    c.arg("--run-dir").arg(dir);
+    c
+}
+
+/// The fleet most tests run: 200 steps on two scenario-b bricks and the default sim.
 fn fleet(dir: &Path, extra: &[&str]) -> assert_cmd::assert::Assert {
-    nxt()
-        .args(["--task", "wander2", "--speed", "max", "--steps", "200"])
-        .args(["--port", SIM_B, "--port", SIM_B, "--port", "sim"])
-        .arg("--run-dir")
-        .arg(dir)
+    wander2_fast(&[SIM_B, SIM_B, "sim"], 200, dir)
         .args(extra)
         .assert()
 }
@@ -251,10 +261,7 @@ fn a_shared_fleet_in_real_time_records_its_turns_and_replays_them_in_that_order(
         .stderr(predicates::str::contains("parts from the recording").not());
     assert_replayed_q_jsons(&dir, &again);
     // Relearning takes the steps in the order the turns came, too.
-    let done = relearn_fleet(&dir);
-    assert_eq!(done.len(), 1);
-    assert_eq!(done[0]["updates"], 36);
-    assert_eq!(done[0]["same"], true, "{}", done[0]);
+    assert_relearns_the_shared_q_json(&dir, 36);
 }
 
 #[test]
@@ -280,10 +287,8 @@ fn a_shared_fleet_of_one_learns_what_the_brick_learns_alone() {
     let tmp = tempfile::tempdir().unwrap();
     let (alone, fleet) = (tmp.path().join("alone"), tmp.path().join("fleet"));
     for (dir, extra) in [(&alone, None), (&fleet, Some("experience"))] {
-        let mut cmd = nxt();
-        cmd.args(["--task", "wander2", "--speed", "max", "--steps", "300"])
-            .args(["--seed", "4", "--port", SIM_B, "--run-dir"])
-            .arg(dir);
+        let mut cmd = wander2_fast(&[SIM_B], 300, dir);
+        cmd.args(["--seed", "4"]);
         if let Some(share) = extra {
             cmd.args(["--share", share]);
         }
@@ -329,11 +334,8 @@ fn a_shared_agent_learns_each_bricks_own_steps_at_each_boundary_brick_by_brick()
     // paired a brick's reward with another's action, would learn another table.
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("f");
-    nxt()
-        .args(["--task", "wander2", "--agent", "thesis", "--speed", "max"])
-        .args(["--steps", "150", "--seed", "7", "--share", "experience"])
-        .args(["--port", SIM_B, "--port", SIM_B, "--run-dir"])
-        .arg(&dir)
+    wander2_fast(&[SIM_B, SIM_B], 150, &dir)
+        .args(["--agent", "thesis", "--seed", "7", "--share", "experience"])
         .assert()
         .success();
     let bricks: Vec<_> = names(&dir)
@@ -408,11 +410,8 @@ fn the_fleet_page_shows_every_brick_and_the_shared_table_once() {
     let tmp = tempfile::tempdir().unwrap();
     for share in ["experience", "none"] {
         let dir = tmp.path().join(share);
-        nxt()
-            .args(["--task", "wander2", "--speed", "max", "--steps", "80"])
+        wander2_fast(&[SIM_B, SIM_B], 80, &dir)
             .args(["--seed", "3", "--share", share])
-            .args(["--port", SIM_B, "--port", SIM_B, "--run-dir"])
-            .arg(&dir)
             .assert()
             .success();
         let page = FleetDashboard::start(FleetPageOptions {
@@ -486,14 +485,27 @@ fn the_fleet_page_shows_every_brick_and_the_shared_table_once() {
     }
 }
 
-/// `nxt-learn relearn --trace FLEET_DIR --json`: every relearned table, and whether it is the
-/// recorded `q.json` byte for byte.
-fn relearn_fleet(dir: &Path) -> Vec<serde_json::Value> {
-    let out = nxt()
+/// `nxt-learn relearn --json --trace FLEET_DIR`, run.
+fn relearn(dir: &Path) -> assert_cmd::assert::Assert {
+    nxt()
         .args(["relearn", "--json", "--trace"])
         .arg(dir)
         .assert()
-        .success();
+}
+
+/// A shared fleet at `dir` relearns to one table, of `updates` updates, that is its recorded
+/// `q.json` byte for byte.
+fn assert_relearns_the_shared_q_json(dir: &Path, updates: u64) {
+    let done = relearn_fleet(dir);
+    assert_eq!(done.len(), 1, "{done:?}");
+    assert_eq!(done[0]["updates"], updates, "{}", done[0]);
+    assert_eq!(done[0]["same"], true, "{}", done[0]);
+}
+
+/// `nxt-learn relearn --trace FLEET_DIR --json`: every relearned table, and whether it is the
+/// recorded `q.json` byte for byte.
+fn relearn_fleet(dir: &Path) -> Vec<serde_json::Value> {
+    let out = relearn(dir).success();
     let text = String::from_utf8_lossy(&out.get_output().stdout).to_string();
     serde_json::from_str::<serde_json::Value>(&text)
         .unwrap()
@@ -528,11 +540,7 @@ fn relearn_of_a_fleet_reproduces_each_bricks_or_the_shared_q_json() {
 
 /// `nxt-learn relearn --trace FLEET_DIR`, expected to fail: its stderr.
 fn relearn_refused(dir: &Path) -> String {
-    let out = nxt()
-        .args(["relearn", "--json", "--trace"])
-        .arg(dir)
-        .assert()
-        .failure();
+    let out = relearn(dir).failure();
     let err = String::from_utf8_lossy(&out.get_output().stderr).to_string();
     assert!(!err.contains("panicked"), "{err}");
     err
@@ -543,19 +551,8 @@ fn a_resumed_shared_fleet_relearns_and_replays_its_q_json_byte_for_byte() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("f");
     // Stopped at 120 steps a brick, then resumed to 200: two sessions, every brick in both.
-    nxt()
-        .args(["--task", "wander2", "--speed", "max", "--steps", "120"])
+    wander2_fast(&[SIM_B, SIM_B, "sim"], 120, &dir)
         .args(["--seed", "5", "--share", "experience"])
-        .args([
-            "--port",
-            SIM_B,
-            "--port",
-            SIM_B,
-            "--port",
-            "sim",
-            "--run-dir",
-        ])
-        .arg(&dir)
         .assert()
         .success();
     nxt()
@@ -571,10 +568,7 @@ fn a_resumed_shared_fleet_relearns_and_replays_its_q_json_byte_for_byte() {
     assert_eq!(sessions.len(), 2, "{text}");
     assert_eq!(sessions[1]["agent_steps"], 360, "{text}");
     assert_eq!(sessions[1]["bricks"][0]["trace"], "trace.resume-120.jsonl");
-    let done = relearn_fleet(&dir);
-    assert_eq!(done.len(), 1);
-    assert_eq!(done[0]["updates"], 600);
-    assert_eq!(done[0]["same"], true, "{}", done[0]);
+    assert_relearns_the_shared_q_json(&dir, 600);
     replays_byte_for_byte(&dir, &tmp.path().join("again"), &[]);
 
     // Without the record, or with its last session cut off, the turns cannot be ordered:
@@ -628,9 +622,7 @@ fn a_shared_fleet_with_a_brick_that_left_and_came_back_relearns_and_replays_byte
     let second: serde_json::Value = serde_json::from_str(text.lines().nth(1).unwrap()).unwrap();
     assert_eq!(second["bricks"].as_array().unwrap().len(), 1, "{text}");
     assert_eq!(second["bricks"][0]["name"], "sim-scenario-b-2");
-    let done = relearn_fleet(&dir);
-    assert_eq!(done[0]["updates"], 600);
-    assert_eq!(done[0]["same"], true, "{}", done[0]);
+    assert_relearns_the_shared_q_json(&dir, 600);
     replays_byte_for_byte(&dir, &tmp.path().join("again"), &["--reconnect-tries", "0"]);
 }
 
