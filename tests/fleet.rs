@@ -89,7 +89,7 @@ fn assert_replayed_q_jsons(dir: &Path, again: &Path) {
 }
 
 #[test]
-fn a_sim_fleet_shared_or_not_replays_every_q_json_byte_for_byte() {
+fn a_sim_fleet_shared_or_not_replays_and_relearns_every_q_json_byte_for_byte() {
     let tmp = tempfile::tempdir().unwrap();
     for share in ["none", "experience"] {
         let dir = tmp.path().join(share);
@@ -126,6 +126,23 @@ fn a_sim_fleet_shared_or_not_replays_every_q_json_byte_for_byte() {
         replay_fleet(&dir, &again, &[]).success();
         assert_eq!(names(&again), names(&dir));
         assert_replayed_q_jsons(&dir, &again);
+
+        // Relearning the recording gives each brick's table, or the one shared table.
+        let done = relearn_fleet(&dir);
+        if share == "none" {
+            assert_eq!(done.len(), 3, "{done:?}");
+            for (r, name) in done.iter().zip(names(&dir)) {
+                assert_eq!(r["name"], name.as_str());
+                assert_eq!(r["updates"], 200);
+            }
+        } else {
+            // One shared agent: all 600 updates in the order of its turns.
+            assert_eq!(done.len(), 1, "{done:?}");
+            assert_eq!(done[0]["updates"], 600);
+        }
+        for r in &done {
+            assert_eq!(r["same"], true, "{share}: {r}");
+        }
     }
 }
 
@@ -512,30 +529,6 @@ fn relearn_fleet(dir: &Path) -> Vec<serde_json::Value> {
         .as_array()
         .unwrap()
         .clone()
-}
-
-#[test]
-fn relearn_of_a_fleet_reproduces_each_bricks_or_the_shared_q_json() {
-    let tmp = tempfile::tempdir().unwrap();
-    for share in ["none", "experience"] {
-        let dir = tmp.path().join(share);
-        fleet(&dir, &["--share", share]).success();
-        let done = relearn_fleet(&dir);
-        if share == "none" {
-            assert_eq!(done.len(), 3, "{done:?}");
-            for (r, name) in done.iter().zip(names(&dir)) {
-                assert_eq!(r["name"], name.as_str());
-                assert_eq!(r["updates"], 200);
-            }
-        } else {
-            // One shared agent: all 600 updates in the order of its turns.
-            assert_eq!(done.len(), 1, "{done:?}");
-            assert_eq!(done[0]["updates"], 600);
-        }
-        for r in &done {
-            assert_eq!(r["same"], true, "{share}: {r}");
-        }
-    }
 }
 
 /// `nxt-learn relearn --trace FLEET_DIR`, expected to fail: its stderr.
