@@ -80,10 +80,21 @@ impl BusRun {
     fn brick(&self, i: usize) -> &Value {
         &self.report["bricks"][i]
     }
-    fn events(&self, i: usize) -> Vec<String> {
-        self.brick(i)["events"]
+    /// The list `key` of brick `i`'s report.
+    fn list(&self, i: usize, key: &str) -> &[Value] {
+        self.brick(i)[key]
             .as_array()
-            .unwrap()
+            .unwrap_or_else(|| panic!("brick {i} has no list {key:?}: {}", self.brick(i)))
+    }
+    /// How far brick `i`'s motors turned, in degrees, whichever the direction.
+    fn moved(&self, i: usize) -> i64 {
+        self.list(i, "tacho")
+            .iter()
+            .map(|t| t.as_i64().unwrap().abs())
+            .sum()
+    }
+    fn events(&self, i: usize) -> Vec<String> {
+        self.list(i, "events")
             .iter()
             .map(|e| e.as_str().unwrap().to_string())
             .collect()
@@ -93,11 +104,11 @@ impl BusRun {
 /// Longer than any run here takes on a loaded machine; only reached when something hangs.
 const BUS_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(150);
 
-/// The emulated bus for this test alone (the tests share one umockdev), or `None` when it
-/// cannot run here (SKIPPED is printed).
-fn the_bus() -> Option<MutexGuard<'static, ()>> {
+/// The emulated bus for this test alone (the tests share one umockdev) and a temporary
+/// directory for the test's files, or `None` when the bus cannot run here (SKIPPED is printed).
+fn the_bus() -> Option<(MutexGuard<'static, ()>, tempfile::TempDir)> {
     let guard = BUS.lock().unwrap_or_else(|e| e.into_inner());
-    bus_available().then_some(guard)
+    bus_available().then(|| (guard, tempfile::tempdir().unwrap()))
 }
 
 /// A quiet `steps`-step wander-3 run into `dir`/run on `port`, on a bus started with
@@ -197,6 +208,15 @@ fn on_bus(dir: &Path, bus_args: &[&str], cmd: &[&str]) -> BusRun {
     BusRun { out, report }
 }
 
+/// `nxt-learn list --json` on a bus started with `bus_args`, then the shell commands `then`:
+/// the bus's run and what list printed.
+fn list_then(dir: &Path, bus_args: &[&str], then: &str) -> (BusRun, Value) {
+    let list = dir.join("list.json");
+    let script = format!("{NXT} list --json > {}; {then}", path(&list));
+    let bus = on_bus(dir, bus_args, &["sh", "-c", &script]);
+    (bus, common::json(&list))
+}
+
 fn summary(run: &Path) -> Value {
     common::json(&run.join("summary.json"))
 }
@@ -226,10 +246,9 @@ fn path(p: &Path) -> &str {
 
 #[test]
 fn wander3_runs_in_real_time_over_usb_like_on_sim() {
-    let Some(_bus) = the_bus() else {
+    let Some((_bus, tmp)) = the_bus() else {
         return;
     };
-    let tmp = tempfile::tempdir().unwrap();
     let usb_run = tmp.path().join("usb");
     let common = [
         "--task", "wander3", "--steps", "100", "--seed", "7", "--quiet",
@@ -288,18 +307,15 @@ fn wander3_runs_in_real_time_over_usb_like_on_sim() {
 
 #[test]
 fn doctor_list_and_serial_selection_with_two_bricks() {
-    let Some(_bus) = the_bus() else {
+    let Some((_bus, tmp)) = the_bus() else {
         return;
     };
-    let tmp = tempfile::tempdir().unwrap();
-    let list = tmp.path().join("list.json");
-    let script = format!(
-        "{NXT} list --json > {} && {NXT} doctor --port usb",
-        path(&list)
+    let (bus, listed) = list_then(
+        tmp.path(),
+        &["--bricks", "2"],
+        &format!("{NXT} doctor --port usb"),
     );
-    let bus = on_bus(tmp.path(), &["--bricks", "2"], &["sh", "-c", &script]);
     common::assert_doctor_ready_but_for_timing(&bus.stdout(), bus.code());
-    let listed = common::json(&list);
     let mut serials: Vec<String> = listed["usb"]
         .as_array()
         .unwrap()
@@ -321,29 +337,25 @@ fn doctor_list_and_serial_selection_with_two_bricks() {
     let port = format!("usb:{second}");
     let (bus, _) = wander3_on_usb(tmp.path(), &["--bricks", "2"], &port, "12", 0);
     assert_eq!(bus.brick(1)["serial"], second.as_str());
-    let moved = |i: usize| {
-        bus.brick(i)["tacho"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|t| t.as_i64().unwrap().abs())
-            .sum::<i64>()
-    };
     assert!(
-        moved(1) > 100,
+        bus.moved(1) > 100,
         "the second brick's motors: {}",
         bus.brick(1)
     );
-    assert_eq!(moved(0), 0, "the first brick's motors: {}", bus.brick(0));
+    assert_eq!(
+        bus.moved(0),
+        0,
+        "the first brick's motors: {}",
+        bus.brick(0)
+    );
     assert_eq!(bus.brick(0)["telegrams"], 0);
 }
 
 #[test]
 fn unplugged_brick_that_returns_is_found_again() {
-    let Some(_bus) = the_bus() else {
+    let Some((_bus, tmp)) = the_bus() else {
         return;
     };
-    let tmp = tempfile::tempdir().unwrap();
     let fault = ["--usb-fault", "unplug-after@100:1000"];
     let (bus, run) = wander3_on_usb(tmp.path(), &fault, "usb", "40", 0);
     assert_completed_after_a_reconnect(&run);
@@ -356,10 +368,9 @@ fn unplugged_brick_that_returns_is_found_again() {
 
 #[test]
 fn unplugged_brick_that_stays_away_ends_the_run_with_the_resume_hint() {
-    let Some(_bus) = the_bus() else {
+    let Some((_bus, tmp)) = the_bus() else {
         return;
     };
-    let tmp = tempfile::tempdir().unwrap();
     let fault = ["--usb-fault", "unplug-after@80"];
     let (bus, run) = wander3_on_usb(tmp.path(), &fault, "usb", "200", 2);
     let err = bus.stderr();
@@ -376,13 +387,12 @@ fn unplugged_brick_that_stays_away_ends_the_run_with_the_resume_hint() {
 /// never reapable, libusb polled it for ever: the run hung in about one unplug in 25.)
 #[test]
 fn an_unplug_ends_a_transfer_in_flight_with_no_device() {
-    let Some(_bus) = the_bus() else {
+    let Some((_bus, tmp)) = the_bus() else {
         return;
     };
     if !pyusb() {
         return;
     }
-    let tmp = tempfile::tempdir().unwrap();
     // The read's own timeout (30 s) is far past the unplug (10 s): ending with ENODEV rather
     // than a timeout is the unplug's doing. 10 s, not 1: while the learning tests ran beside
     // it, python took over 4 s to import pyusb and found no brick left to read from. The
@@ -414,24 +424,20 @@ fn pyusb() -> bool {
 
 #[test]
 fn busy_brick_is_listed_busy_and_the_error_names_the_holder() {
-    let Some(_bus) = the_bus() else {
+    let Some((_bus, tmp)) = the_bus() else {
         return;
     };
-    let tmp = tempfile::tempdir().unwrap();
-    let list = tmp.path().join("list.json");
     // A `sleep` holding the device node open plays the other program. The run starts once
     // the holder is `sleep` (not the shell it forks from) with the node open (up to 30 s).
-    let script = format!(
-        "{NXT} list --json > {}; sleep 60 3<>/dev/bus/usb/001/002 & holder=$!; \
+    let hold_and_run = format!(
+        "sleep 60 3<>/dev/bus/usb/001/002 & holder=$!; \
          i=0; until [ -e /proc/$holder/fd/3 ] && [ \"$(cat /proc/$holder/comm)\" = sleep ]; do \
            i=$((i+1)); [ $i -gt 600 ] && {{ echo 'the holder never opened the node' >&2; exit 9; }}; \
            sleep 0.05; done; \
          {NXT} --task wander3 --port usb --steps 5 --quiet --run-dir {}; rc=$?; kill $holder; exit $rc",
-        path(&list),
         path(&tmp.path().join("run"))
     );
-    let bus = on_bus(tmp.path(), &["--usb-fault", "busy"], &["sh", "-c", &script]);
-    let listed = common::json(&list);
+    let (bus, listed) = list_then(tmp.path(), &["--usb-fault", "busy"], &hold_and_run);
     assert_eq!(listed["usb"][0]["access"]["access"], "busy", "{listed}");
     bus.assert_exit(2);
     let err = bus.stderr();
@@ -442,21 +448,14 @@ fn busy_brick_is_listed_busy_and_the_error_names_the_holder() {
 
 #[test]
 fn permission_denied_points_at_the_udev_rule() {
-    let Some(_bus) = the_bus() else {
+    let Some((_bus, tmp)) = the_bus() else {
         return;
     };
-    let tmp = tempfile::tempdir().unwrap();
-    let list = tmp.path().join("list.json");
-    let script = format!(
-        "{NXT} list --json > {}; {NXT} doctor --port usb",
-        path(&list)
-    );
-    let bus = on_bus(
+    let (bus, listed) = list_then(
         tmp.path(),
         &["--usb-fault", "eacces"],
-        &["sh", "-c", &script],
+        &format!("{NXT} doctor --port usb"),
     );
-    let listed = common::json(&list);
     assert_eq!(
         listed["usb"][0]["access"]["access"], "permission-denied",
         "{listed}"
@@ -472,10 +471,9 @@ fn permission_denied_points_at_the_udev_rule() {
 
 #[test]
 fn stalled_endpoint_is_cleared_and_the_run_goes_on() {
-    let Some(_bus) = the_bus() else {
+    let Some((_bus, tmp)) = the_bus() else {
         return;
     };
-    let tmp = tempfile::tempdir().unwrap();
     let (bus, run) = wander3_on_usb(tmp.path(), &["--usb-fault", "stall@40"], "usb", "20", 0);
     let ev = bus.events(0);
     let stall = ev
@@ -512,13 +510,12 @@ fn python_imports(modules: &str, what: &str) -> bool {
 
 #[test]
 fn nxt_python_usb_backend_passes_the_checks() {
-    let Some(_bus) = the_bus() else {
+    let Some((_bus, tmp)) = the_bus() else {
         return;
     };
     if !nxt_python_with_pyusb() {
         return;
     }
-    let tmp = tempfile::tempdir().unwrap();
     let script: PathBuf = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/nxt-python-check");
     let bus = on_bus(
         tmp.path(),
@@ -565,10 +562,9 @@ fn motor_commands(run: &Path) -> u64 {
 
 #[test]
 fn two_usb_bricks_and_a_pty_brick_learn_at_once_in_real_time() {
-    let Some(_bus) = the_bus() else {
+    let Some((_bus, tmp)) = the_bus() else {
         return;
     };
-    let tmp = tempfile::tempdir().unwrap();
     // 200 steps of 250 ms, with set-up: the pty brick outlives the run.
     let pty = common::PtyBrick::start_for(&[], 150);
     let bt = format!("bt:{}", pty.link.display());
@@ -639,23 +635,16 @@ fn two_usb_bricks_and_a_pty_brick_learn_at_once_in_real_time() {
             commands,
             "{name}"
         );
-        let moved: i64 = bus.brick(i)["tacho"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|t| t.as_i64().unwrap().abs())
-            .sum();
-        assert!(moved > 100, "{name}: {}", bus.brick(i));
+        assert!(bus.moved(i) > 100, "{name}: {}", bus.brick(i));
     }
     assert_eq!(usb_seen, 2);
 }
 
 #[test]
 fn a_fleet_brick_unplugged_for_good_leaves_with_the_hint_and_resume_brings_it_back() {
-    let Some(_bus) = the_bus() else {
+    let Some((_bus, tmp)) = the_bus() else {
         return;
     };
-    let tmp = tempfile::tempdir().unwrap();
     let fleet = tmp.path().join("fleet");
     let learn = [
         NXT,
