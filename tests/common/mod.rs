@@ -1,7 +1,7 @@
 //! Helpers shared by the integration tests: the binary and the runs most tests start with,
-//! run-directory JSON and traces, a brick on the in-process virtual brick, the virtual brick on
-//! a pty, and the skip rule of the tests that drive real tools (umockdev, chromium, Wine,
-//! nxt-python).
+//! run-directory JSON, traces and the report's SVG texts, a brick on the in-process virtual
+//! brick, the virtual brick on a pty, and the skip rule of the tests that drive real tools
+//! (umockdev, chromium, Wine, nxt-python).
 
 #![allow(dead_code)]
 
@@ -300,6 +300,26 @@ pub fn assert_refused(cmd: &mut assert_cmd::Command, wants: &[&str]) -> String {
     assert_exit(cmd, 2, wants)
 }
 
+/// Run `cmd` to success and read its stdout as one JSON value (a `--json` report). A failure
+/// names the command line and shows what it printed.
+pub fn json_stdout(cmd: &mut assert_cmd::Command) -> serde_json::Value {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
+    assert!(
+        out.status.success(),
+        "{cmd:?}: {}; stderr:\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "{cmd:?}: stdout is not JSON ({e}):\n{}",
+            String::from_utf8_lossy(&out.stdout)
+        )
+    })
+}
+
 /// A fresh temporary directory and the path of a run directory `run` in it (not created: the
 /// run makes it). Keep the directory alive as long as the run directory is used.
 pub fn run_dir() -> (tempfile::TempDir, PathBuf) {
@@ -319,13 +339,20 @@ pub fn fast_run(task: &str, steps: u64, dir: &Path) -> assert_cmd::Command {
     c
 }
 
-/// `nxt-learn --resume DIR --steps STEPS`, as fast, silent and keyless as [`fast_run`].
-pub fn fast_resume(dir: &Path, steps: u64) -> assert_cmd::Command {
+/// `nxt-learn --resume DIR`, as fast, silent and keyless as [`fast_run`], to the step count the
+/// run has on record.
+pub fn fast_resume_all(dir: &Path) -> assert_cmd::Command {
     let mut c = nxt();
     c.arg("--resume")
         .arg(dir)
-        .args(["--speed", "max", "--quiet", "--no-keys", "--steps"])
-        .arg(steps.to_string());
+        .args(["--speed", "max", "--quiet", "--no-keys"]);
+    c
+}
+
+/// [`fast_resume_all`] to `--steps STEPS`.
+pub fn fast_resume(dir: &Path, steps: u64) -> assert_cmd::Command {
+    let mut c = fast_resume_all(dir);
+    c.arg("--steps").arg(steps.to_string());
     c
 }
 
@@ -333,6 +360,16 @@ pub fn fast_resume(dir: &Path, steps: u64) -> assert_cmd::Command {
 /// `dir`, at full speed, quiet, its config file not watched.
 pub fn fast_config(task: &str, dir: &Path, steps: u64, seed: u64) -> RunConfig {
     RunConfig::fast(task, dir, steps, seed)
+}
+
+/// `nxt-learn sweep ARGS --out OUT`.
+pub fn sweep<S: AsRef<std::ffi::OsStr>>(
+    args: impl IntoIterator<Item = S>,
+    out: &Path,
+) -> assert_cmd::Command {
+    let mut c = nxt();
+    c.arg("sweep").args(args).arg("--out").arg(out);
+    c
 }
 
 /// `nxt-learn sweep merge SHARDS… --out OUT`.
@@ -346,6 +383,16 @@ pub fn sweep_merge<S: AsRef<std::ffi::OsStr>>(
         .arg("--out")
         .arg(out);
     c
+}
+
+/// `nxt-learn sweep merge SHARDS… --out OUT` is refused (exit 2) with each of `wants` on
+/// stderr.
+pub fn assert_merge_refused<S: AsRef<std::ffi::OsStr>>(
+    shards: impl IntoIterator<Item = S>,
+    out: &Path,
+    wants: &[&str],
+) {
+    assert_refused(&mut sweep_merge(shards, out), wants);
 }
 
 /// The shipped wander1 task (configs/wander1.toml), as text for a test to edit.
@@ -534,4 +581,25 @@ pub fn assert_doctor_ready_but_for_timing(stdout: &str, code: Option<i32>) {
         assert_eq!(code, Some(0), "{stdout}");
         assert!(stdout.contains("result: ready"), "{stdout}");
     }
+}
+
+/// Every `<text>` element of an SVG the report draws: its `x` attribute (`None` without one)
+/// and its text, trimmed.
+pub fn svg_texts(svg: &str) -> Vec<(Option<f64>, String)> {
+    svg.split("<text")
+        .skip(1)
+        .map(|t| {
+            let (attrs, rest) = t
+                .split_once('>')
+                .unwrap_or_else(|| panic!("an unclosed <text tag: {t:?}"));
+            let body = rest
+                .split_once("</text>")
+                .unwrap_or_else(|| panic!("a <text> element without its end: {t:?}"))
+                .0;
+            let x = attrs
+                .split_once(" x=\"")
+                .and_then(|(_, v)| v.split('"').next()?.parse().ok());
+            (x, body.trim().to_string())
+        })
+        .collect()
 }
