@@ -216,7 +216,7 @@ impl<L: Link> Link for RecordingLink<L> {
 mod tests {
     use super::*;
     use crate::clock::{Clock, VirtualClock};
-    use crate::trace::{read_trace, TraceHeader};
+    use crate::trace::read_trace;
     use std::sync::Arc;
 
     /// Answers a reply-telegram with its opcode echoed and takes 2 ms per exchange.
@@ -247,11 +247,9 @@ mod tests {
     #[test]
     fn exchanges_and_errors_are_recorded_and_passed_on() {
         let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("trace.jsonl");
         let clock = Arc::new(VirtualClock::new());
         let shared: SharedClock = clock.clone();
-        let h = TraceHeader::new("wander1", "", "sim", LinkKind::Sim, 1);
-        let w = TraceWriter::create(&p, &h).unwrap();
+        let (p, w) = TraceWriter::sample(dir.path(), 1);
         let inner = Echo {
             clock: clock.clone(),
             fail_on: Some(0x0b),

@@ -509,9 +509,7 @@ mod tests {
     }
 
     fn sample(dir: &Path) -> PathBuf {
-        let p = dir.join("trace.jsonl");
-        let h = TraceHeader::new("wander1", "", "sim", LinkKind::Sim, 5);
-        let w = TraceWriter::create(&p, &h).unwrap();
+        let (p, w) = TraceWriter::sample(dir, 5);
         w.exchange(1_000, &[0x00, 0x07, 0x00], Some(&[0x02, 0x07, 0x00, 0x01]))
             .unwrap();
         w.step(&step(0)).unwrap();

@@ -306,8 +306,7 @@ mod tests {
 #[cfg(test)]
 mod trace_tests {
     use super::*;
-    use crate::link::LinkKind;
-    use crate::trace::{read_trace, StepRecord, TraceHeader, TraceWriter};
+    use crate::trace::{read_trace, StepRecord, TraceWriter};
 
     fn step(n: u64, state: usize, action: usize) -> StepRecord {
         StepRecord {
@@ -320,9 +319,7 @@ mod trace_tests {
     #[test]
     fn every_step_is_a_transition_to_the_state_of_its_end_sensors() {
         let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("trace.jsonl");
-        let h = TraceHeader::new("wander1", "", "sim", LinkKind::Sim, 1);
-        let w = TraceWriter::create(&p, &h).unwrap();
+        let (p, w) = TraceWriter::sample(dir.path(), 1);
         let bumped = |mut s: StepRecord| {
             s.left_bumper = true;
             s

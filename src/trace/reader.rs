@@ -383,9 +383,7 @@ mod tests {
     #[test]
     fn step_is_on_disk_before_the_writer_is_dropped() {
         let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("trace.jsonl");
-        let h = TraceHeader::new("wander1", "", "sim", LinkKind::Sim, 3);
-        let w = TraceWriter::create(&p, &h).unwrap();
+        let (p, w) = TraceWriter::sample(dir.path(), 3);
         w.exchange(1, &[0x00, 0x0b], Some(&[0x02, 0x0b, 0x00, 0x40, 0x1f]))
             .unwrap();
         w.step(&step(0)).unwrap();

@@ -219,6 +219,11 @@ mod tests {
         Task::load("wander1").unwrap()
     }
 
+    /// Steps 0..n driving on in the open (the same step over and over).
+    fn driving(n: u64) -> Vec<StepRecord> {
+        (0..n).map(|n| step(n, false, 200, 3)).collect()
+    }
+
     /// A trace of wander1 with its own config and seed 4.
     fn writer(path: &Path) -> TraceWriter {
         let h = TraceHeader::new("wander1", wander1().source_text(), "sim", LinkKind::Sim, 4);
@@ -279,7 +284,7 @@ mod tests {
     #[test]
     fn exploit_steps_are_not_learned_and_bad_actions_are_refused() {
         let dir = tempfile::tempdir().unwrap();
-        let steps: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        let steps = driving(10);
         let trace = write(dir.path(), &steps, Some(6));
         let got = relearn(&trace, None, None).unwrap();
         assert_eq!(got.steps, 10);
@@ -294,7 +299,7 @@ mod tests {
     #[test]
     fn another_config_skips_steps_whose_start_state_is_unknown() {
         let dir = tempfile::tempdir().unwrap();
-        let steps: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        let steps = driving(10);
         let trace = write(dir.path(), &steps, None);
         let got = relearn(&trace, Some(wander1()), None).unwrap();
         assert_eq!(got.unknown_start, 1);
@@ -356,7 +361,7 @@ mod tests {
     #[test]
     fn fixed_point_arithmetic_can_be_chosen() {
         let dir = tempfile::tempdir().unwrap();
-        let steps: Vec<StepRecord> = (0..20).map(|n| step(n, false, 200, 3)).collect();
+        let steps = driving(20);
         let trace = write(dir.path(), &steps, None);
         let got = relearn(&trace, None, Some(Arithmetic::Fixed { fp: 10_000 })).unwrap();
         assert!(got.agent.q_fixed().is_some());
@@ -370,7 +375,7 @@ mod tests {
     #[test]
     fn another_config_must_have_the_recorded_states_and_actions() {
         let dir = tempfile::tempdir().unwrap();
-        let steps: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        let steps = driving(10);
         let trace = write(dir.path(), &steps, None);
         let e = relearn(&trace, Some(Task::load("wander3").unwrap()), None)
             .unwrap_err()
@@ -400,7 +405,7 @@ mod tests {
     #[test]
     fn a_duplicated_step_record_is_refused() {
         let dir = tempfile::tempdir().unwrap();
-        let mut steps: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        let mut steps = driving(10);
         steps.insert(5, step(4, false, 200, 3));
         let trace = write(dir.path(), &steps, None);
         let e = relearn(&trace, None, None).unwrap_err().to_string();
@@ -413,7 +418,7 @@ mod tests {
     #[test]
     fn a_resumed_segment_learns_after_an_exploit_only_end() {
         let dir = tempfile::tempdir().unwrap();
-        let first: Vec<StepRecord> = (0..10).map(|n| step(n, false, 200, 3)).collect();
+        let first = driving(10);
         write(dir.path(), &first, Some(6));
         let w = writer(&dir.path().join("trace.resume-10.jsonl"));
         for n in 10..20 {

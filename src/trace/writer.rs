@@ -154,3 +154,14 @@ impl TraceWriter {
         self.inner.lock().unwrap_or_else(|p| p.into_inner())
     }
 }
+
+#[cfg(test)]
+impl TraceWriter {
+    /// A trace for tests: `dir/trace.jsonl`, headed as a wander1 run on the sim with `seed`.
+    pub(crate) fn sample(dir: &Path, seed: u64) -> (PathBuf, Self) {
+        let p = dir.join("trace.jsonl");
+        let h = TraceHeader::new("wander1", "", "sim", crate::link::LinkKind::Sim, seed);
+        let w = Self::create(&p, &h).unwrap();
+        (p, w)
+    }
+}
