@@ -219,6 +219,13 @@ mod tests {
         Task::load("wander1").unwrap()
     }
 
+    /// Why relearn refuses a trace of `steps`.
+    fn refusal(steps: &[StepRecord]) -> String {
+        let dir = tempfile::tempdir().unwrap();
+        let trace = write(dir.path(), steps, None);
+        relearn(&trace, None, None).unwrap_err().to_string()
+    }
+
     /// Steps 0..n driving on in the open (the same step over and over).
     fn driving(n: u64) -> Vec<StepRecord> {
         (0..n).map(|n| step(n, false, 200, 3)).collect()
@@ -290,9 +297,7 @@ mod tests {
         assert_eq!(got.steps, 10);
         assert_eq!(got.agent.steps(), 6);
 
-        let bad: Vec<StepRecord> = vec![step(0, false, 0, 9)];
-        let trace = write(dir.path(), &bad, None);
-        let e = relearn(&trace, None, None).unwrap_err().to_string();
+        let e = refusal(&[step(0, false, 0, 9)]);
         assert!(e.contains("step 0: the recording took action 9"), "{e}");
     }
 
@@ -404,11 +409,9 @@ mod tests {
     /// A duplicated step record is refused, not learned twice.
     #[test]
     fn a_duplicated_step_record_is_refused() {
-        let dir = tempfile::tempdir().unwrap();
         let mut steps = driving(10);
         steps.insert(5, step(4, false, 200, 3));
-        let trace = write(dir.path(), &steps, None);
-        let e = relearn(&trace, None, None).unwrap_err().to_string();
+        let e = refusal(&steps);
         assert!(e.contains("step 4 recorded after step 4"), "{e}");
     }
 
