@@ -104,7 +104,10 @@ fn run_error(e: &RunError) -> PyErr {
         other => other,
     };
     match inner {
-        RunError::Task(_) | RunError::Usage(_) => PyValueError::new_err(msg),
+        RunError::Task(_)
+        | RunError::Robot(_)
+        | RunError::EditedConfig { .. }
+        | RunError::Usage(_) => PyValueError::new_err(msg),
         RunError::Open { .. } | RunError::Brick(_) => PyConnectionError::new_err(msg),
         _ => PyRuntimeError::new_err(msg),
     }

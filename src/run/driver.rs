@@ -86,9 +86,7 @@ pub(super) fn open_link(
 
 /// A brick on `link` with the robot's port assignment (`configs/robot.toml`).
 pub(super) fn new_brick(link: Box<dyn Link>, clock: &SharedClock) -> Result<Brick, RunError> {
-    let ports = nxt_sim::robot::RobotConfig::load_default()
-        .map(|r| r.ports)
-        .map_err(|e| RunError::Task(e.to_string()))?;
+    let ports = nxt_sim::robot::RobotConfig::load_default().map(|r| r.ports)?;
     Ok(Brick::new(
         link,
         clock.clone(),

@@ -51,6 +51,6 @@ pub use status::StatusMode;
 pub use step::{Action, StepMachine, StepSettings};
 pub use types::{error_chain, with_causes};
 pub use types::{
-    ExitReason, HealthSettings, HealthSummary, Mode, Reconnect, RunConfig, RunError, RunSummary,
-    Speed, Watch, BATTERY_EVERY, BATTERY_FLOOR_MV, LOW_BATTERY_MV, STUCK_STEPS,
+    EditError, ExitReason, HealthSettings, HealthSummary, Mode, Reconnect, RunConfig, RunError,
+    RunSummary, Speed, Watch, BATTERY_EVERY, BATTERY_FLOOR_MV, LOW_BATTERY_MV, STUCK_STEPS,
 };

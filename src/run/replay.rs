@@ -193,7 +193,7 @@ pub fn replay(plan: &ReplayPlan, mut cfg: RunConfig, steps: u64) -> Result<RunSu
         path: None,
         text: plan.config.clone(),
     };
-    let task = Task::from_source(&src).map_err(|e| RunError::Task(e.to_string()))?;
+    let task = Task::from_source(&src)?;
     cfg.task = plan.task.clone();
     cfg.seed = plan.seed;
     cfg.agent = plan.agent;

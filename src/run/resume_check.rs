@@ -13,7 +13,7 @@ use std::path::Path;
 
 use super::checkpoint::{Checkpoint, CheckpointError};
 use super::outputs::RunFiles;
-use super::types::RunError;
+use super::types::{EditError, RunError};
 use nxt_common::configs::ConfigSource;
 use nxt_core::learn::Agent;
 use nxt_core::task::Task;
@@ -102,13 +102,12 @@ pub(super) fn edit_while_stopped(
         text: text.clone(),
     };
     let newer = Task::from_source(&src)
-        .map_err(|e| e.to_string())
-        .and_then(|t| t.with_agent(agent).map_err(|e| e.to_string()))
-        .map_err(|e| {
-            RunError::Task(format!(
-                "{} was edited while the run was stopped and does not load: {e}\nfix the file or {put_back}",
-                path.display()
-            ))
+        .map_err(EditError::from)
+        .and_then(|t| Ok(t.with_agent(agent)?))
+        .map_err(|why| RunError::EditedConfig {
+            path: path.clone(),
+            why: Box::new(why),
+            put_back: put_back.clone(),
         })?;
     let changes = task.diff(&newer).map_err(|e| {
         RunError::Usage(format!(

@@ -36,8 +36,8 @@ fn load_task(task: &str, config: Option<&Path>) -> Result<(Task, ConfigSource), 
         Some(p) => configs::read_path(p),
         None => configs::find(ConfigKind::Top, task),
     }
-    .map_err(|e| RunError::Task(e.to_string()))?;
-    let t = Task::from_source(&src).map_err(|e| RunError::Task(e.to_string()))?;
+    .map_err(nxt_core::task::ConfigError::from)?;
+    let t = Task::from_source(&src)?;
     Ok((t, src))
 }
 

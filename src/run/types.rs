@@ -212,9 +212,22 @@ pub struct RunSummary {
 /// Why a run could not start or continue (the run is saved first whenever it had started).
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    /// The task config is wrong (message carries file:line:column).
-    #[error("{0}")]
-    Task(String),
+    /// The task config cannot be found or is wrong (its message carries file:line:column).
+    #[error(transparent)]
+    Task(Box<nxt_core::task::ConfigError>),
+    /// The robot config (`configs/robot.toml`) cannot be found or is wrong.
+    #[error(transparent)]
+    Robot(Box<nxt_sim::robot::ConfigError>),
+    /// The task file was edited while the run was stopped, and the edit does not load.
+    #[error("{} was edited while the run was stopped and does not load: {why}\nfix the file or {put_back}", path.display())]
+    EditedConfig {
+        /// The task file.
+        path: PathBuf,
+        /// Why it does not load (its message carries file:line:column).
+        why: Box<EditError>,
+        /// How to go on without the edit.
+        put_back: String,
+    },
     /// Arguments that do not fit together.
     #[error("{0}")]
     Usage(String),
@@ -238,7 +251,7 @@ pub enum RunError {
     Checkpoint(#[from] CheckpointError),
     /// The trace could not be written.
     #[error("trace: {0}")]
-    Trace(String),
+    Trace(#[source] crate::trace::TraceError),
     /// The run had steps when this happened: its directory is kept and can be resumed.
     #[error("{cause}\nthe motors are off and the run is kept in {}: once that is fixed (e.g. free disk space), continue with: nxt-learn --resume {0}", dir.display())]
     Kept {
@@ -249,7 +262,6 @@ pub enum RunError {
     },
 }
 
-/// A trace write failure as a run error.
 /// An error and every cause on one line, `what: why: why`.
 pub fn with_causes(e: &dyn std::error::Error) -> String {
     let mut text = e.to_string();
@@ -279,8 +291,32 @@ pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
     text
 }
 
-pub(super) fn trace_err(e: impl std::fmt::Display) -> RunError {
-    RunError::Trace(e.to_string())
+/// A trace write failure as a run error.
+pub(super) fn trace_err(e: crate::trace::TraceError) -> RunError {
+    RunError::Trace(e)
+}
+
+impl From<nxt_core::task::ConfigError> for RunError {
+    fn from(e: nxt_core::task::ConfigError) -> Self {
+        RunError::Task(Box::new(e))
+    }
+}
+
+impl From<nxt_sim::robot::ConfigError> for RunError {
+    fn from(e: nxt_sim::robot::ConfigError) -> Self {
+        RunError::Robot(Box::new(e))
+    }
+}
+
+/// Why an edited task file does not load: as a task, or with the run's agent.
+#[derive(Debug, thiserror::Error)]
+pub enum EditError {
+    /// Not a task.
+    #[error(transparent)]
+    Task(#[from] nxt_core::task::ConfigError),
+    /// A task the run's agent cannot learn.
+    #[error(transparent)]
+    Agent(#[from] nxt_core::task::AgentError),
 }
 
 /// Now, RFC 3339 UTC.
