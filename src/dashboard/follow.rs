@@ -510,9 +510,9 @@ mod tests {
         for (i, l) in lines.iter().enumerate() {
             whole.line(l, "trace.jsonl", i + 1);
         }
-        let step_of = |l: &str| -> Option<u64> {
-            let v: serde_json::Value = serde_json::from_str(l).ok()?;
-            (v["kind"] == "step").then(|| v["step"].as_u64()).flatten()
+        let step_of = |l: &str| match serde_json::from_str(l) {
+            Ok(crate::trace::Record::Step(s)) => Some(s.step),
+            _ => None,
         };
         let mut split = Rebuild::new(TableSource::Relearn);
         for (i, l) in lines.iter().enumerate() {
