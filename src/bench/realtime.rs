@@ -157,12 +157,10 @@ fn checkpoint_cost(run_dir: &std::path::Path) -> anyhow::Result<CheckpointCost> 
 
 /// The 99th percentile of |period − nominal| over a run's `steps.csv` (ms).
 fn period_deviation_p99(csv: &std::path::Path, nominal_ms: f64) -> Option<f64> {
-    let text = std::fs::read_to_string(csv).ok()?;
-    let mut devs: Vec<f64> = text
-        .lines()
-        .skip(1)
-        .filter_map(|l| l.split(',').nth(11)?.parse::<f64>().ok())
-        .map(|p| (p - nominal_ms).abs())
+    let (rows, _) = nxt_learn::run::outputs::read_steps(csv).ok()?;
+    let mut devs: Vec<f64> = rows
+        .iter()
+        .map(|r| (r.period_ms - nominal_ms).abs())
         .collect();
     devs.sort_by(f64::total_cmp);
     percentile(&devs, 99.0)

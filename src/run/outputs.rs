@@ -269,7 +269,6 @@ impl StepRow {
     /// Parse one CSV line written by [`StepRow::to_csv`] (with or without the gap column);
     /// `None` for anything else.
     pub fn from_csv(line: &str) -> Option<Self> {
-        let header = csv::StringRecord::from(STEPS_HEADER.split(',').collect::<Vec<_>>());
         let record = csv::ReaderBuilder::new()
             .has_headers(false)
             .flexible(true)
@@ -277,8 +276,22 @@ impl StepRow {
             .into_records()
             .next()?
             .ok()?;
-        record.deserialize(Some(&header)).ok()
+        Self::from_record(&record, &steps_header())
     }
+
+    /// A record of `steps.csv` read by `header`'s names: 16 fields, or 15 before the gap
+    /// column was added; anything else is not a row.
+    fn from_record(record: &csv::StringRecord, header: &csv::StringRecord) -> Option<Self> {
+        if !(15..=16).contains(&record.len()) {
+            return None;
+        }
+        record.deserialize(Some(header)).ok()
+    }
+}
+
+/// [`STEPS_HEADER`] as a record.
+fn steps_header() -> csv::StringRecord {
+    csv::StringRecord::from(STEPS_HEADER.split(',').collect::<Vec<_>>())
 }
 
 /// The serde forms of `steps.csv`'s cells that are not the csv crate's own.
@@ -417,22 +430,25 @@ impl StepsCsv {
     }
 }
 
-/// Read `steps.csv` by its own header; rows that do not parse (a line cut by a kill) are
-/// skipped and counted.
+/// Read `steps.csv`; rows that do not parse (a line cut by a kill) are skipped and counted.
 pub fn read_steps(path: &Path) -> Result<(Vec<StepRow>, usize), OutputError> {
     let text = std::fs::read_to_string(path).map_err(|source| OutputError {
         path: path.display().to_string(),
         source,
     })?;
+    let header = steps_header();
     let mut rows = Vec::new();
     let mut bad = 0;
-    let mut reader = csv::ReaderBuilder::new()
+    let records = csv::ReaderBuilder::new()
+        .has_headers(false)
         .flexible(true)
-        .from_reader(text.as_bytes());
-    for row in reader.deserialize() {
-        match row {
-            Ok(r) => rows.push(r),
-            Err(_) => bad += 1,
+        .from_reader(text.as_bytes())
+        .into_records();
+    for record in records {
+        match record.map(|r| (r != header).then(|| StepRow::from_record(&r, &header))) {
+            Ok(None) => {}
+            Ok(Some(Some(r))) => rows.push(r),
+            Ok(Some(None)) | Err(_) => bad += 1,
         }
     }
     Ok((rows, bad))

@@ -50,6 +50,43 @@ fn csv_rows_round_trip_and_resume_appends_without_second_header() {
 }
 
 #[test]
+fn a_steps_line_is_written_as_before_and_anything_else_is_refused() {
+    // The bytes the hand-written writer gave: times as {:.3}, the reward as {}, 0/1 flags.
+    let gapped = StepRow {
+        reward: 1.0,
+        gap_ms: Some(41.5),
+        ..row(3)
+    };
+    let line = "3,1000.000,1,3,1,0,1,0,255,170,-12,250.000,3.500,2,0,41.500";
+    assert_eq!(gapped.to_csv(), line);
+    assert_eq!(StepRow::from_csv(line), Some(gapped));
+    let fields: Vec<&str> = line.split(',').collect();
+    let refused = [
+        ("a cut line", fields[..9].join(",")),
+        ("too many fields", format!("{line},7")),
+        (
+            "a flag other than 0/1",
+            line.replacen(",1,0,255,", ",2,0,255,", 1),
+        ),
+        ("a word for a number", line.replacen("1000.000", "soon", 1)),
+        ("the header", STEPS_HEADER.to_string()),
+        ("nothing", String::new()),
+    ];
+    for (what, text) in refused {
+        assert_eq!(StepRow::from_csv(&text), None, "{what}: {text:?}");
+    }
+    // In a file, a line cut by a kill is counted and the rest is read.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("steps.csv");
+    let cut = &line[..line.len() - 12];
+    std::fs::write(&path, format!("{STEPS_HEADER}\n{line}\n\n{cut}")).unwrap();
+    assert_eq!(
+        read_steps(&path).unwrap(),
+        (vec![StepRow::from_csv(line).unwrap()], 1)
+    );
+}
+
+#[test]
 fn datalog_matches_thesis_layout() {
     let q = QFile {
         nxt_learn: "0.1.0".into(),
