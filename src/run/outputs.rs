@@ -294,8 +294,9 @@ fn steps_header() -> csv::StringRecord {
     csv::StringRecord::from(STEPS_HEADER.split(',').collect::<Vec<_>>())
 }
 
-/// The serde forms of `steps.csv`'s cells that are not the csv crate's own.
-mod cells {
+/// The serde forms of `steps.csv`'s (and `sweep.csv`'s) cells that are not the csv crate's
+/// own.
+pub(crate) mod cells {
     use serde::{Deserialize, Deserializer, Serializer};
 
     /// Milliseconds, as `{:.3}` writes them ([`super::push_millis`]).
@@ -314,7 +315,7 @@ mod cells {
     }
 
     /// A number as `{}` writes it (the csv crate's own writes 1 as `1.0`).
-    pub(super) fn display<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+    pub(crate) fn display<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
         s.collect_str(v)
     }
 

@@ -2,84 +2,103 @@
 //! spec and every cell, read back by `sweep merge`) and SVG heatmaps of mean step learned,
 //! mean Q-estimator and success rate (thesis Figs 3.9–3.12).
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use super::{heatmap, OutputError, SweepResult};
+use serde::Serialize;
+
+use super::{heatmap, CellResult, OutputError, SweepResult};
+use crate::run::outputs::cells;
 
 fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or(String::new(), |x| format!("{x:.digits$}"))
 }
 
-/// The CSV text: one row per cell.
-pub fn to_csv(r: &SweepResult) -> String {
-    if let Some(sim) = &r.sim {
-        return to_csv_sim(r, sim);
-    }
-    let mut out = String::from(
-        "alpha,gamma,experiments,successes,success_rate,mean_step,median_step,sd_step,sem_step,mean_step_thesis,mean_estimator,overflows\n",
-    );
-    for c in &r.cells {
-        let _ = writeln!(
-            out,
-            "{},{},{},{},{:.4},{},{},{},{},{:.2},{},{}",
-            c.alpha,
-            c.gamma,
-            c.experiments,
-            c.successes,
-            f64::from(c.successes) / f64::from(c.experiments.max(1)),
-            opt(c.mean_step, 2),
-            opt(c.median_step, 1),
-            opt(c.sd_step, 2),
-            opt(c.sem_step, 2),
-            c.mean_step_thesis,
-            opt(c.mean_estimator, 4),
-            c.overflows
-        );
-    }
-    out
+/// The columns of a cell every sweep writes: the thesis's measures (Figs 3.9–3.12).
+#[derive(Serialize)]
+struct CellColumns {
+    #[serde(serialize_with = "cells::display")]
+    alpha: f64,
+    #[serde(serialize_with = "cells::display")]
+    gamma: f64,
+    experiments: u32,
+    successes: Option<u32>,
+    success_rate: String,
+    mean_step: String,
+    median_step: String,
+    sd_step: String,
+    sem_step: String,
+    mean_step_thesis: String,
+    mean_estimator: String,
+    overflows: u64,
 }
 
-/// The CSV of a sweep on the brick: the model sweep's columns, then the learning measures.
-/// Success and step columns are empty for a task without an optimal set; the Q-estimator is
-/// not measured on the brick.
-fn to_csv_sim(r: &SweepResult, sim: &super::sim::SimSettings) -> String {
-    let mut out = String::from(
-        "alpha,gamma,experiments,successes,success_rate,mean_step,median_step,sd_step,sem_step,mean_step_thesis,mean_estimator,overflows,success_ci_low,success_ci_high,steps_to_learn_median,steps_to_learn_p90,greedy_reward_mean,greedy_reward_min,learning_reward_mean\n",
-    );
-    let int = |v: Option<u64>| v.map_or(String::new(), |x| x.to_string());
-    for c in &r.cells {
+/// The learning measures a sweep on the brick adds after [`CellColumns`].
+#[derive(Serialize)]
+struct LearningColumns {
+    success_ci_low: String,
+    success_ci_high: String,
+    steps_to_learn_median: Option<u64>,
+    steps_to_learn_p90: Option<u64>,
+    greedy_reward_mean: String,
+    greedy_reward_min: String,
+    learning_reward_mean: String,
+}
+
+impl CellColumns {
+    /// A cell's columns; `optimal`: the task has an optimal set, so success and the steps
+    /// to learn it mean something (on the model they always do).
+    fn of(c: &CellResult, optimal: bool) -> Self {
         let rate = f64::from(c.successes) / f64::from(c.experiments.max(1));
-        let (successes, rate, thesis) = if sim.optimal {
-            (
-                c.successes.to_string(),
-                format!("{rate:.4}"),
-                format!("{:.2}", c.mean_step_thesis),
-            )
-        } else {
-            Default::default()
-        };
-        let _ = writeln!(
-            out,
-            "{},{},{},{successes},{rate},{},{},{},{},{thesis},,{},{},{},{},{},{},{},{}",
-            c.alpha,
-            c.gamma,
-            c.experiments,
-            opt(c.mean_step, 2),
-            opt(c.median_step, 1),
-            opt(c.sd_step, 2),
-            opt(c.sem_step, 2),
-            c.overflows,
-            opt(c.success_interval.map(|i| i.0), 4),
-            opt(c.success_interval.map(|i| i.1), 4),
-            int(c.steps_to_learn_median),
-            int(c.steps_to_learn_p90),
-            opt(c.greedy_reward_mean, 4),
-            opt(c.greedy_reward_min, 4),
-            opt(c.learning_reward_mean, 4),
-        );
+        let when = |text: String| if optimal { text } else { String::new() };
+        Self {
+            alpha: c.alpha,
+            gamma: c.gamma,
+            experiments: c.experiments,
+            successes: optimal.then_some(c.successes),
+            success_rate: when(format!("{rate:.4}")),
+            mean_step: opt(c.mean_step, 2),
+            median_step: opt(c.median_step, 1),
+            sd_step: opt(c.sd_step, 2),
+            sem_step: opt(c.sem_step, 2),
+            mean_step_thesis: when(format!("{:.2}", c.mean_step_thesis)),
+            mean_estimator: opt(c.mean_estimator, 4),
+            overflows: c.overflows,
+        }
     }
-    out
+}
+
+impl LearningColumns {
+    fn of(c: &CellResult) -> Self {
+        Self {
+            success_ci_low: opt(c.success_interval.map(|i| i.0), 4),
+            success_ci_high: opt(c.success_interval.map(|i| i.1), 4),
+            steps_to_learn_median: c.steps_to_learn_median,
+            steps_to_learn_p90: c.steps_to_learn_p90,
+            greedy_reward_mean: opt(c.greedy_reward_mean, 4),
+            greedy_reward_min: opt(c.greedy_reward_min, 4),
+            learning_reward_mean: opt(c.learning_reward_mean, 4),
+        }
+    }
+}
+
+/// The CSV text: one row per cell, through the csv crate from the rows above. A sweep on
+/// the brick adds the learning measures; there, success and step columns are empty for a
+/// task without an optimal set, and the Q-estimator is not measured.
+pub fn to_csv(r: &SweepResult) -> String {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    for c in &r.cells {
+        // Into memory, rows of numbers and digits cannot fail to serialise.
+        let _ = match &r.sim {
+            None => w.serialize(CellColumns::of(c, true)),
+            Some(sim) => {
+                let mut columns = CellColumns::of(c, sim.optimal);
+                columns.mean_estimator.clear();
+                w.serialize((columns, LearningColumns::of(c)))
+            }
+        };
+    }
+    let bytes = w.into_inner().ok().unwrap_or_default();
+    String::from_utf8(bytes).unwrap_or_default()
 }
 
 fn write(path: &Path, text: &str) -> Result<(), OutputError> {
