@@ -52,6 +52,7 @@ pub mod framing;
 pub mod iomap;
 mod name;
 pub mod opcode;
+mod output;
 pub mod reply;
 pub mod request;
 mod sizes;
@@ -64,6 +65,7 @@ pub use enums::{
 };
 pub use framing::{frame, framed, FramingError, Reassembler};
 pub use name::Name;
+pub use output::OutputSettings;
 pub use reply::{
     decode_reply, encode_reply, error_reply, error_reply_for, ls_read_error_reply, Reply,
     ReplyEncodeError, ReplyError, Version,

@@ -7,9 +7,10 @@
 //! non-zero status the payload is not checked, because the firmware sends short or
 //! zero-filled error replies.
 
-use crate::enums::{OutputMode, RegulationMode, RunState, SensorMode, SensorType};
+use crate::enums::{SensorMode, SensorType};
 use crate::name::Name;
 use crate::opcode as op;
+use crate::output::OutputSettings;
 use crate::request::Request;
 pub use crate::sizes::error_reply;
 use crate::sizes::success_len;
@@ -41,18 +42,8 @@ pub enum Reply {
     OutputState {
         /// Port byte echoed.
         port: u8,
-        /// Commanded power.
-        power: i8,
-        /// Mode bits.
-        mode: OutputMode,
-        /// Regulation mode.
-        regulation: RegulationMode,
-        /// Turn ratio.
-        turn_ratio: i8,
-        /// The driver's real run state.
-        run_state: RunState,
-        /// Tacho limit, 0 = forever.
-        tacho_limit: u32,
+        /// The output's current settings (the run state is the driver's real one).
+        settings: OutputSettings,
         /// TachoCount (reset by UPDATERESETCOUNT and program start/stop).
         tacho_count: i32,
         /// BlockTachoCount (reset by RESETMOTORPOSITION relative).
@@ -299,12 +290,7 @@ fn parse_payload(opcode: u8, r: &mut Reader<'_>) -> Result<Option<Reply>, ReplyE
         op::GET_OUTPUT_STATE => (|| {
             Some(Reply::OutputState {
                 port: r.u8()?,
-                power: r.i8()?,
-                mode: OutputMode(r.u8()?),
-                regulation: RegulationMode(r.u8()?),
-                turn_ratio: r.i8()?,
-                run_state: RunState(r.u8()?),
-                tacho_limit: r.u32()?,
+                settings: OutputSettings::read(r)?,
                 tacho_count: r.i32()?,
                 block_tacho_count: r.i32()?,
                 rotation_count: r.i32()?,
@@ -507,25 +493,13 @@ fn put_payload(reply: &Reply, buf: &mut Vec<u8>) {
         Reply::Ok => {}
         Reply::OutputState {
             port,
-            power,
-            mode,
-            regulation,
-            turn_ratio,
-            run_state,
-            tacho_limit,
+            settings,
             tacho_count,
             block_tacho_count,
             rotation_count,
         } => {
-            buf.extend_from_slice(&[
-                *port,
-                *power as u8,
-                mode.0,
-                regulation.0,
-                *turn_ratio as u8,
-                run_state.0,
-            ]);
-            put_u32(buf, *tacho_limit);
+            buf.push(*port);
+            settings.put(buf);
             put_u32(buf, *tacho_count as u32);
             put_u32(buf, *block_tacho_count as u32);
             put_u32(buf, *rotation_count as u32);

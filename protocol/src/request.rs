@@ -7,9 +7,10 @@
 //! 0xC0) and reports a telegram it cannot represent as a typed [`RequestDecodeError`].
 //! Replies live in [`crate::reply`].
 
-use crate::enums::{OutputMode, RegulationMode, RunState, SensorMode, SensorType};
+use crate::enums::{SensorMode, SensorType};
 use crate::name::Name;
 use crate::opcode as op;
+use crate::output::OutputSettings;
 use crate::status::Status;
 use crate::wire::{put_u16, put_u32, Reader};
 
@@ -57,18 +58,8 @@ pub enum Request {
     SetOutputState {
         /// Output port byte: 0–2, or 0xFF for all three.
         port: u8,
-        /// Power −100..=100 (checked by the encoder).
-        power: i8,
-        /// Mode bits.
-        mode: OutputMode,
-        /// Regulation mode.
-        regulation: RegulationMode,
-        /// Turn ratio −100..=100 (checked by the encoder).
-        turn_ratio: i8,
-        /// Run state.
-        run_state: RunState,
-        /// Degrees to run, 0 = forever.
-        tacho_limit: u32,
+        /// What the output is told to do.
+        settings: OutputSettings,
     },
     /// 0x05 SETINPUTMODE.
     SetInputMode {
@@ -350,19 +341,7 @@ impl Request {
                 check_name(name, MAX_FILE_NAME)
             }
             Request::FindFirstModule { pattern } => check_name(pattern, MAX_FILE_NAME),
-            Request::SetOutputState {
-                power, turn_ratio, ..
-            } => {
-                if !(-100..=100).contains(power) {
-                    return Err(RequestError::PowerOutOfRange { power: *power });
-                }
-                if !(-100..=100).contains(turn_ratio) {
-                    return Err(RequestError::TurnRatioOutOfRange {
-                        turn_ratio: *turn_ratio,
-                    });
-                }
-                Ok(())
-            }
+            Request::SetOutputState { settings, .. } => settings.validate(),
             Request::MessageWrite { message, .. } => {
                 if message.is_empty() || message.len() > MAX_MESSAGE {
                     return Err(RequestError::MessageSize {
@@ -438,24 +417,9 @@ impl Request {
                 put_u16(buf, *frequency_hz);
                 put_u16(buf, *duration_ms);
             }
-            Request::SetOutputState {
-                port,
-                power,
-                mode,
-                regulation,
-                turn_ratio,
-                run_state,
-                tacho_limit,
-            } => {
-                buf.extend_from_slice(&[
-                    *port,
-                    *power as u8,
-                    mode.0,
-                    regulation.0,
-                    *turn_ratio as u8,
-                    run_state.0,
-                ]);
-                put_u32(buf, *tacho_limit);
+            Request::SetOutputState { port, settings } => {
+                buf.push(*port);
+                settings.put(buf);
             }
             Request::SetInputMode {
                 port,
@@ -748,12 +712,7 @@ fn parse_params(
         op::SET_OUTPUT_STATE => (|| {
             Some(Request::SetOutputState {
                 port: r.u8()?,
-                power: r.i8()?,
-                mode: OutputMode(r.u8()?),
-                regulation: RegulationMode(r.u8()?),
-                turn_ratio: r.i8()?,
-                run_state: RunState(r.u8()?),
-                tacho_limit: r.u32()?,
+                settings: OutputSettings::read(r)?,
             })
         })(),
         op::SET_INPUT_MODE => (|| {

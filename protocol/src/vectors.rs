@@ -11,7 +11,7 @@ use crate::reply::*;
 use crate::request::*;
 use crate::status::Status;
 use crate::ultrasonic;
-use crate::Name;
+use crate::{Name, OutputSettings};
 
 /// Hex string (spaces ignored) to bytes.
 fn h(s: &str) -> Vec<u8> {
@@ -66,6 +66,17 @@ fn check_reply(req: &Request, wire: &str, reply: &Reply) {
     }
 }
 
+/// One settings block for SETOUTPUTSTATE and the GETOUTPUTSTATE reply, so that both vectors
+/// show the same nine bytes: `9C 01 00 FB 20 01 02 03 04`.
+const FULL_REVERSE: OutputSettings = OutputSettings {
+    power: -100,
+    mode: OutputMode::MOTORON,
+    regulation: RegulationMode::IDLE,
+    turn_ratio: -5,
+    run_state: RunState::RUNNING,
+    tacho_limit: 0x0403_0201,
+};
+
 #[test]
 fn part1_play_tone_set_output_set_input() {
     check_request(
@@ -79,12 +90,7 @@ fn part1_play_tone_set_output_set_input() {
     check_request(
         &Request::SetOutputState {
             port: OutputPort::B.into(),
-            power: -100,
-            mode: OutputMode::MOTORON,
-            regulation: RegulationMode::IDLE,
-            turn_ratio: -5,
-            run_state: RunState::RUNNING,
-            tacho_limit: 0x0403_0201,
+            settings: FULL_REVERSE,
         },
         false,
         "80 04 01 9C 01 00 FB 20 01 02 03 04",
@@ -102,12 +108,14 @@ fn part1_play_tone_set_output_set_input() {
     check_request(
         &Request::SetOutputState {
             port: 0,
-            power: 75,
-            mode: OutputMode::MOTORON,
-            regulation: RegulationMode::MOTOR_SPEED,
-            turn_ratio: 0,
-            run_state: RunState::RUNNING,
-            tacho_limit: 0,
+            settings: OutputSettings {
+                power: 75,
+                mode: OutputMode::MOTORON,
+                regulation: RegulationMode::MOTOR_SPEED,
+                turn_ratio: 0,
+                run_state: RunState::RUNNING,
+                tacho_limit: 0,
+            },
         },
         false,
         "80 04 00 4B 01 01 00 20 00 00 00 00",
@@ -123,12 +131,7 @@ fn part1_get_output_state() {
         "02 06 00 01 9C 01 00 FB 20 01020304 11121314 21222324 31323334",
         &Reply::OutputState {
             port: 1,
-            power: -100,
-            mode: OutputMode::MOTORON,
-            regulation: RegulationMode::IDLE,
-            turn_ratio: -5,
-            run_state: RunState::RUNNING,
-            tacho_limit: 0x0403_0201,
+            settings: FULL_REVERSE,
             tacho_count: 0x1413_1211,
             block_tacho_count: 0x2423_2221,
             rotation_count: 0x3433_3231,
@@ -746,12 +749,14 @@ fn malformed_replies_are_typed_errors_with_values() {
 fn invalid_requests_are_rejected_before_sending_and_leave_the_buffer() {
     let set = |power, turn_ratio| Request::SetOutputState {
         port: 0,
-        power,
-        mode: OutputMode::MOTORON,
-        regulation: RegulationMode::IDLE,
-        turn_ratio,
-        run_state: RunState::RUNNING,
-        tacho_limit: 0,
+        settings: OutputSettings {
+            power,
+            mode: OutputMode::MOTORON,
+            regulation: RegulationMode::IDLE,
+            turn_ratio,
+            run_state: RunState::RUNNING,
+            tacho_limit: 0,
+        },
     };
     let cases: Vec<(Request, RequestError)> = vec![
         (set(101, 0), RequestError::PowerOutOfRange { power: 101 }),
@@ -858,7 +863,10 @@ fn brick_side_decodes_bad_values_and_answers_like_the_firmware() {
         decode_request(&h("80 04 00 80 01 00 00 20 00 00 00 00"))
             .unwrap()
             .request,
-        Request::SetOutputState { power: -128, .. }
+        Request::SetOutputState {
+            settings: OutputSettings { power: -128, .. },
+            ..
+        }
     ));
     let mut ls = h("00 0F 00 11 00");
     ls.extend([0u8; 17]);

@@ -3,8 +3,8 @@
 //! policy code in `mod.rs` free of byte handling.
 
 use nxt_protocol::{
-    decode_reply, ultrasonic, OutputMode, RegulationMode, Reply, Request, RunState, SensorMode,
-    SensorType, Status,
+    decode_reply, ultrasonic, OutputMode, OutputSettings, RegulationMode, Reply, Request, RunState,
+    SensorMode, SensorType, Status,
 };
 
 use ultrasonic::{command, reg};
@@ -52,12 +52,14 @@ pub(super) fn set_output_state(
     bytes(
         Request::SetOutputState {
             port,
-            power,
-            mode,
-            regulation: RegulationMode::IDLE,
-            turn_ratio: 0,
-            run_state,
-            tacho_limit,
+            settings: OutputSettings {
+                power,
+                mode,
+                regulation: RegulationMode::IDLE,
+                turn_ratio: 0,
+                run_state,
+                tacho_limit,
+            },
         },
         reply,
     )

@@ -36,12 +36,14 @@ pub fn request() -> impl Strategy<Value = Request> {
                 |(port, power, mode, regulation, turn_ratio, run_state, tacho_limit)| {
                     Request::SetOutputState {
                         port,
-                        power,
-                        mode: OutputMode(mode),
-                        regulation: RegulationMode(regulation),
-                        turn_ratio,
-                        run_state: RunState(run_state),
-                        tacho_limit,
+                        settings: OutputSettings {
+                            power,
+                            mode: OutputMode(mode),
+                            regulation: RegulationMode(regulation),
+                            turn_ratio,
+                            run_state: RunState(run_state),
+                            tacho_limit,
+                        },
                     }
                 }
             ),
@@ -123,12 +125,14 @@ pub fn request_and_reply() -> impl Strategy<Value = (Request, Reply)> {
                     Request::GetOutputState { port },
                     Reply::OutputState {
                         port,
-                        power,
-                        mode: OutputMode(mode),
-                        regulation: RegulationMode(reg),
-                        turn_ratio,
-                        run_state: RunState(rs),
-                        tacho_limit,
+                        settings: OutputSettings {
+                            power,
+                            mode: OutputMode(mode),
+                            regulation: RegulationMode(reg),
+                            turn_ratio,
+                            run_state: RunState(rs),
+                            tacho_limit,
+                        },
                         tacho_count: t,
                         block_tacho_count: b,
                         rotation_count: r,
