@@ -888,4 +888,64 @@ mod tests {
         assert!(d.contains("A: devnum=3\n"));
         assert!(d.contains("H: descriptors=12010002000000089406020000000000010109022000"));
     }
+
+    /// Today's text, byte for byte: libusb and umockdev read these records, so a change here
+    /// is a change of what the host sees on the bus.
+    #[test]
+    fn both_descriptions_keep_their_exact_text() {
+        let brick = "P: /devices/pci0000:00/0000:00:14.0/usb1/1-2\n\
+         N: bus/usb/001/003\n\
+         E: DEVNAME=/dev/bus/usb/001/003\n\
+         E: DEVTYPE=usb_device\n\
+         E: DRIVER=usb\n\
+         E: PRODUCT=694/2/0\n\
+         E: TYPE=0/0/0\n\
+         E: BUSNUM=001\n\
+         E: DEVNUM=003\n\
+         E: MAJOR=189\n\
+         E: MINOR=2\n\
+         E: SUBSYSTEM=usb\n\
+         E: ID_SERIAL_SHORT=001653000001\n\
+         A: bConfigurationValue=1\n\
+         A: bDeviceClass=00\n\
+         A: bDeviceProtocol=00\n\
+         A: bDeviceSubClass=00\n\
+         A: bMaxPacketSize0=8\n\
+         A: bNumConfigurations=1\n\
+         A: bNumInterfaces= 1\n\
+         A: bcdDevice=0000\n\
+         A: bmAttributes=c0\n\
+         A: busnum=1\n\
+         A: devnum=3\n\
+         A: dev=189:2\n\
+         A: idProduct=0002\n\
+         A: idVendor=0694\n\
+         A: serial=001653000001\n\
+         A: speed=12\n\
+         A: version= 2.00\n\
+         H: descriptors=12010002000000089406020000000000010109022000010100c0000904000002ffffff000705010240000007058202400000\n";
+        assert_eq!(description(1, "001653000001"), brick);
+        let hub = "P: /devices/pci0000:00/0000:00:14.0/usb1\n\
+         N: bus/usb/001/001\n\
+         E: DEVNAME=/dev/bus/usb/001/001\n\
+         E: DEVTYPE=usb_device\n\
+         E: DRIVER=usb\n\
+         E: PRODUCT=1d6b/2/606\n\
+         E: BUSNUM=001\n\
+         E: DEVNUM=001\n\
+         E: MAJOR=189\n\
+         E: MINOR=0\n\
+         E: SUBSYSTEM=usb\n\
+         A: bConfigurationValue=1\n\
+         A: bDeviceClass=09\n\
+         A: bNumConfigurations=1\n\
+         A: busnum=1\n\
+         A: devnum=1\n\
+         A: dev=189:0\n\
+         A: idProduct=0002\n\
+         A: idVendor=1d6b\n\
+         A: speed=480\n\
+         H: descriptors=12010002090001406b1d020006060302010109021900010100e0000904000001090000000705810304000c\n";
+        assert_eq!(root_hub_description(), hub);
+    }
 }
