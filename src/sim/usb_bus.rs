@@ -17,6 +17,7 @@
 
 use std::collections::VecDeque;
 use std::ffi::OsString;
+use std::fmt::Display;
 use std::io::{Read, Write};
 use std::path::PathBuf;
 use std::process::{Child, ChildStdin, Command, Stdio};
@@ -267,83 +268,118 @@ fn devnum(i: usize) -> usize {
     i + 2
 }
 
+/// One device in umockdev's record format: `P:` its sysfs path, `N:` its device node under
+/// /dev, one `E:` line per udev property, one `A:` line per sysfs attribute (a value is the
+/// attribute file's text, leading spaces included), and `H:` the binary `descriptors`
+/// attribute in hex. Lines keep the order given.
+fn umockdev_description(
+    sysfs_path: &str,
+    node: &str,
+    properties: &[(&str, &dyn Display)],
+    attributes: &[(&str, &dyn Display)],
+    descriptors: &[u8],
+) -> String {
+    let mut out = format!("P: {sysfs_path}\nN: {node}\n");
+    for (key, value) in properties {
+        out.push_str(&format!("E: {key}={value}\n"));
+    }
+    for (key, value) in attributes {
+        out.push_str(&format!("A: {key}={value}\n"));
+    }
+    out.push_str(&format!("H: descriptors={}\n", hex::encode(descriptors)));
+    out
+}
+
 /// The umockdev description of brick `i`: the sysfs attributes libusb reads when it scans
 /// (`busnum`, `devnum`, `speed`, `bConfigurationValue` and the binary `descriptors`, which
 /// holds the device descriptor then the configuration) and the device node. `speed` is 12
 /// (full speed, as the AT91SAM7S's UDP is); `bConfigurationValue=1` because the host
 /// configured the device when it enumerated, so libusb does not send SETCONFIGURATION.
 pub fn description(i: usize, serial: &str) -> String {
-    let port = i + 1;
     let dev = devnum(i);
+    let minor = dev - 1;
+    let node = format!("bus/usb/001/{dev:03}");
     let mut descriptors = DEVICE_DESCRIPTOR.to_vec();
     descriptors.extend_from_slice(&CONFIG_DESCRIPTOR);
-    format!(
-        "P: /devices/pci0000:00/0000:00:14.0/usb1/1-{port}\n\
-         N: bus/usb/001/{dev:03}\n\
-         E: DEVNAME=/dev/bus/usb/001/{dev:03}\n\
-         E: DEVTYPE=usb_device\n\
-         E: DRIVER=usb\n\
-         E: PRODUCT=694/2/0\n\
-         E: TYPE=0/0/0\n\
-         E: BUSNUM=001\n\
-         E: DEVNUM={dev:03}\n\
-         E: MAJOR=189\n\
-         E: MINOR={minor}\n\
-         E: SUBSYSTEM=usb\n\
-         E: ID_SERIAL_SHORT={serial}\n\
-         A: bConfigurationValue=1\n\
-         A: bDeviceClass=00\n\
-         A: bDeviceProtocol=00\n\
-         A: bDeviceSubClass=00\n\
-         A: bMaxPacketSize0=8\n\
-         A: bNumConfigurations=1\n\
-         A: bNumInterfaces= 1\n\
-         A: bcdDevice=0000\n\
-         A: bmAttributes=c0\n\
-         A: busnum=1\n\
-         A: devnum={dev}\n\
-         A: dev=189:{minor}\n\
-         A: idProduct=0002\n\
-         A: idVendor=0694\n\
-         A: serial={serial}\n\
-         A: speed=12\n\
-         A: version= 2.00\n\
-         H: descriptors={hex}\n",
-        minor = dev - 1,
-        hex = hex::encode(descriptors),
+    umockdev_description(
+        &format!("/devices/pci0000:00/0000:00:14.0/usb1/1-{}", i + 1),
+        &node,
+        &[
+            ("DEVNAME", &format!("/dev/{node}")),
+            ("DEVTYPE", &"usb_device"),
+            ("DRIVER", &"usb"),
+            ("PRODUCT", &"694/2/0"),
+            ("TYPE", &"0/0/0"),
+            ("BUSNUM", &"001"),
+            ("DEVNUM", &format!("{dev:03}")),
+            ("MAJOR", &189),
+            ("MINOR", &minor),
+            ("SUBSYSTEM", &"usb"),
+            ("ID_SERIAL_SHORT", &serial),
+        ],
+        &[
+            ("bConfigurationValue", &1),
+            ("bDeviceClass", &"00"),
+            ("bDeviceProtocol", &"00"),
+            ("bDeviceSubClass", &"00"),
+            ("bMaxPacketSize0", &8),
+            ("bNumConfigurations", &1),
+            ("bNumInterfaces", &" 1"),
+            ("bcdDevice", &"0000"),
+            ("bmAttributes", &"c0"),
+            ("busnum", &1),
+            ("devnum", &dev),
+            ("dev", &format!("189:{minor}")),
+            ("idProduct", &"0002"),
+            ("idVendor", &"0694"),
+            ("serial", &serial),
+            ("speed", &12),
+            ("version", &" 2.00"),
+        ],
+        &descriptors,
     )
 }
+
+/// The root hub's device descriptor (USB 2.0 hub class, 1d6b:0002, bcdDevice 6.06) and its
+/// configuration: one hub interface with the interrupt IN status endpoint 0x81.
+const ROOT_HUB_DESCRIPTORS: [u8; 43] = [
+    0x12, 0x01, 0x00, 0x02, 0x09, 0x00, 0x01, 0x40, 0x6B, 0x1D, 0x02, 0x00, 0x06, 0x06, 0x03, 0x02,
+    0x01, 0x01, // device
+    0x09, 0x02, 0x19, 0x00, 0x01, 0x01, 0x00, 0xE0, 0x00, // configuration
+    0x09, 0x04, 0x00, 0x00, 0x01, 0x09, 0x00, 0x00, 0x00, // interface 0
+    0x07, 0x05, 0x81, 0x03, 0x04, 0x00, 0x0C, // EP 1 IN interrupt, 4 bytes
+];
 
 /// The bus's root hub (Linux's own 1d6b:0002, device 1): libusb refuses to start when
 /// `/dev/bus/usb` is missing, which it would be while the only brick is unplugged; a real bus
 /// always has its hub.
 fn root_hub_description() -> String {
-    let descriptors = concat!(
-        "12010002090001406b1d020006060302010109021900010100e000",
-        "0904000001090000000705810304000c"
-    );
-    format!(
-        "P: /devices/pci0000:00/0000:00:14.0/usb1\n\
-         N: bus/usb/001/001\n\
-         E: DEVNAME=/dev/bus/usb/001/001\n\
-         E: DEVTYPE=usb_device\n\
-         E: DRIVER=usb\n\
-         E: PRODUCT=1d6b/2/606\n\
-         E: BUSNUM=001\n\
-         E: DEVNUM=001\n\
-         E: MAJOR=189\n\
-         E: MINOR=0\n\
-         E: SUBSYSTEM=usb\n\
-         A: bConfigurationValue=1\n\
-         A: bDeviceClass=09\n\
-         A: bNumConfigurations=1\n\
-         A: busnum=1\n\
-         A: devnum=1\n\
-         A: dev=189:0\n\
-         A: idProduct=0002\n\
-         A: idVendor=1d6b\n\
-         A: speed=480\n\
-         H: descriptors={descriptors}\n"
+    umockdev_description(
+        "/devices/pci0000:00/0000:00:14.0/usb1",
+        "bus/usb/001/001",
+        &[
+            ("DEVNAME", &"/dev/bus/usb/001/001"),
+            ("DEVTYPE", &"usb_device"),
+            ("DRIVER", &"usb"),
+            ("PRODUCT", &"1d6b/2/606"),
+            ("BUSNUM", &"001"),
+            ("DEVNUM", &"001"),
+            ("MAJOR", &189),
+            ("MINOR", &0),
+            ("SUBSYSTEM", &"usb"),
+        ],
+        &[
+            ("bConfigurationValue", &1),
+            ("bDeviceClass", &"09"),
+            ("bNumConfigurations", &1),
+            ("busnum", &1),
+            ("devnum", &1),
+            ("dev", &"189:0"),
+            ("idProduct", &"0002"),
+            ("idVendor", &"1d6b"),
+            ("speed", &480),
+        ],
+        &ROOT_HUB_DESCRIPTORS,
     )
 }
 
@@ -889,63 +925,17 @@ mod tests {
         assert!(d.contains("H: descriptors=12010002000000089406020000000000010109022000"));
     }
 
-    /// Today's text, byte for byte: libusb and umockdev read these records, so a change here
-    /// is a change of what the host sees on the bus.
+    /// The records as umockdev files, byte for byte: libusb and umockdev read exactly this
+    /// text, so a change here is a change of what the host sees on the bus.
     #[test]
     fn both_descriptions_keep_their_exact_text() {
-        let brick = "P: /devices/pci0000:00/0000:00:14.0/usb1/1-2\n\
-         N: bus/usb/001/003\n\
-         E: DEVNAME=/dev/bus/usb/001/003\n\
-         E: DEVTYPE=usb_device\n\
-         E: DRIVER=usb\n\
-         E: PRODUCT=694/2/0\n\
-         E: TYPE=0/0/0\n\
-         E: BUSNUM=001\n\
-         E: DEVNUM=003\n\
-         E: MAJOR=189\n\
-         E: MINOR=2\n\
-         E: SUBSYSTEM=usb\n\
-         E: ID_SERIAL_SHORT=001653000001\n\
-         A: bConfigurationValue=1\n\
-         A: bDeviceClass=00\n\
-         A: bDeviceProtocol=00\n\
-         A: bDeviceSubClass=00\n\
-         A: bMaxPacketSize0=8\n\
-         A: bNumConfigurations=1\n\
-         A: bNumInterfaces= 1\n\
-         A: bcdDevice=0000\n\
-         A: bmAttributes=c0\n\
-         A: busnum=1\n\
-         A: devnum=3\n\
-         A: dev=189:2\n\
-         A: idProduct=0002\n\
-         A: idVendor=0694\n\
-         A: serial=001653000001\n\
-         A: speed=12\n\
-         A: version= 2.00\n\
-         H: descriptors=12010002000000089406020000000000010109022000010100c0000904000002ffffff000705010240000007058202400000\n";
-        assert_eq!(description(1, "001653000001"), brick);
-        let hub = "P: /devices/pci0000:00/0000:00:14.0/usb1\n\
-         N: bus/usb/001/001\n\
-         E: DEVNAME=/dev/bus/usb/001/001\n\
-         E: DEVTYPE=usb_device\n\
-         E: DRIVER=usb\n\
-         E: PRODUCT=1d6b/2/606\n\
-         E: BUSNUM=001\n\
-         E: DEVNUM=001\n\
-         E: MAJOR=189\n\
-         E: MINOR=0\n\
-         E: SUBSYSTEM=usb\n\
-         A: bConfigurationValue=1\n\
-         A: bDeviceClass=09\n\
-         A: bNumConfigurations=1\n\
-         A: busnum=1\n\
-         A: devnum=1\n\
-         A: dev=189:0\n\
-         A: idProduct=0002\n\
-         A: idVendor=1d6b\n\
-         A: speed=480\n\
-         H: descriptors=12010002090001406b1d020006060302010109021900010100e0000904000001090000000705810304000c\n";
-        assert_eq!(root_hub_description(), hub);
+        assert_eq!(
+            description(1, "001653000001"),
+            include_str!("testdata/brick-2.umockdev")
+        );
+        assert_eq!(
+            root_hub_description(),
+            include_str!("testdata/root-hub.umockdev")
+        );
     }
 }
