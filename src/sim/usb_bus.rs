@@ -917,16 +917,9 @@ mod tests {
         assert_eq!(&d[..4], &[0x1A, 0x03, b'0', 0]);
     }
 
-    #[test]
-    fn the_description_carries_the_descriptors_libusb_reads() {
-        let d = description(1, "001653000001");
-        assert!(d.contains("N: bus/usb/001/003\n"));
-        assert!(d.contains("A: devnum=3\n"));
-        assert!(d.contains("H: descriptors=12010002000000089406020000000000010109022000"));
-    }
-
     /// The records as umockdev files, byte for byte: libusb and umockdev read exactly this
-    /// text, so a change here is a change of what the host sees on the bus.
+    /// text (brick 1 is node 003, devnum 3, and its `descriptors` start with the LEGO device
+    /// descriptor), so a change here is a change of what the host sees on the bus.
     #[test]
     fn both_descriptions_keep_their_exact_text() {
         assert_eq!(
