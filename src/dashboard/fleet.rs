@@ -17,21 +17,15 @@
 use std::collections::VecDeque;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicUsize};
+use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
 
-use axum::extract::State;
-use axum::response::Response;
-use axum::routing::get;
 use axum::Router;
 use serde::Serialize;
 use tokio::sync::{mpsc as tmpsc, oneshot, watch};
 
-use super::server::{
-    fold_and_publish, frame_events, frame_response, page_router, page_runtime, serve_until,
-    take_client_slot, HTML, JS,
-};
+use super::server::{fold_and_publish, page_router, page_runtime, serve_until, Frames, HTML, JS};
 use super::state::{DashState, Frame};
 use super::{DashUpdate, Feed, TableSource, FEED_CAPACITY};
 use crate::run::fleet_file::{FleetFile, FleetFileError, Share};
@@ -356,15 +350,6 @@ impl FleetState {
     }
 }
 
-/// What the fleet page's handlers share.
-#[derive(Debug, Clone)]
-struct FleetApp {
-    /// The newest frame.
-    frames: watch::Receiver<Arc<str>>,
-    /// Open event streams.
-    clients: Arc<AtomicUsize>,
-}
-
 fn serve(
     listener: std::net::TcpListener,
     token: String,
@@ -392,13 +377,7 @@ fn serve(
         }
         drop(tagged_tx);
         tokio::spawn(aggregate(file, tagged_rx, frames_tx));
-        let app = fleet_router(
-            FleetApp {
-                frames: frames_rx,
-                clients: Arc::new(AtomicUsize::new(0)),
-            },
-            Arc::from(token),
-        );
+        let app = fleet_router(Frames::new(frames_rx), Arc::from(token));
         serve_until("fleet dashboard", listener, app, shutdown).await;
     });
 }
@@ -422,25 +401,11 @@ async fn aggregate(
 }
 
 /// The page and its assets are public; the fleet's data needs the page's token.
-fn fleet_router(state: FleetApp, token: Arc<str>) -> Router {
-    let data = Router::new()
-        .route("/api/frame", get(frame))
-        .route("/events", get(events));
+fn fleet_router(frames: Frames, token: Arc<str>) -> Router {
     page_router(
-        data,
-        state,
+        Router::new(),
+        frames,
         token,
         &[("/", FLEET_HTML, HTML), ("/fleet.js", FLEET_JS, JS)],
     )
-}
-
-async fn frame(State(s): State<FleetApp>) -> Response {
-    frame_response(&s.frames)
-}
-
-async fn events(State(s): State<FleetApp>) -> Response {
-    match take_client_slot(&s.clients) {
-        Ok(slot) => frame_events(s.frames.clone(), slot),
-        Err(busy) => busy,
-    }
 }

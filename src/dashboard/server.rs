@@ -17,7 +17,7 @@ use std::sync::{mpsc, Arc, Mutex};
 use std::time::Instant;
 
 use axum::extract::rejection::PathRejection;
-use axum::extract::{Path, Query, Request, State};
+use axum::extract::{FromRef, Path, Query, Request, State};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode, Uri};
 use axum::middleware::{self, Next};
 use axum::response::sse::{Event, KeepAlive, Sse};
@@ -54,15 +54,39 @@ pub(crate) struct Server {
     controls: Option<Mutex<mpsc::Sender<Control>>>,
 }
 
+/// What every page's frame and event-stream handlers share: the run's page and the fleet's
+/// serve their frames the same way.
+#[derive(Debug, Clone)]
+pub(super) struct Frames {
+    /// The newest frame.
+    frames: watch::Receiver<Arc<str>>,
+    /// Open event streams.
+    clients: Arc<AtomicUsize>,
+}
+
+impl Frames {
+    /// The frames of a page, with no event stream open yet.
+    pub(super) fn new(frames: watch::Receiver<Arc<str>>) -> Self {
+        Self {
+            frames,
+            clients: Arc::new(AtomicUsize::new(0)),
+        }
+    }
+}
+
 /// What the run page's handlers share.
 #[derive(Debug, Clone)]
 struct AppState {
     /// The loop's control queue; `None` when the page only follows files.
     controls: Option<Arc<Mutex<mpsc::Sender<Control>>>>,
-    /// The newest frame.
-    frames: watch::Receiver<Arc<str>>,
-    /// Open event streams.
-    clients: Arc<AtomicUsize>,
+    /// The page's frames.
+    frames: Frames,
+}
+
+impl FromRef<AppState> for Frames {
+    fn from_ref(s: &AppState) -> Self {
+        s.frames.clone()
+    }
 }
 
 impl Server {
@@ -97,8 +121,7 @@ impl Server {
             tokio::spawn(aggregate(updates, frames_tx, controls));
             let state = AppState {
                 controls: self.controls.map(Arc::new),
-                frames: frames_rx,
-                clients: Arc::new(AtomicUsize::new(0)),
+                frames: Frames::new(frames_rx),
             };
             let app = router(state, Arc::from(self.token));
             serve_until("dashboard", listener, app, shutdown).await;
@@ -198,11 +221,8 @@ pub(super) async fn fold_and_publish<S, U>(
 }
 
 fn router(state: AppState, token: Arc<str>) -> Router {
-    // The run's data and its buttons need the token; the page and its assets do not.
-    let data = Router::new()
-        .route("/events", get(events))
-        .route("/api/frame", get(frame))
-        .route("/api/control/{action}", post(control));
+    // The run's buttons, like its data, need the token; the page and its assets do not.
+    let data = Router::new().route("/api/control/{action}", post(control));
     page_router(
         data,
         state,
@@ -220,16 +240,23 @@ pub(super) const HTML: &str = "text/html; charset=utf-8";
 pub(super) const JS: &str = "text/javascript; charset=utf-8";
 const CSS: &str = "text/css; charset=utf-8";
 
-/// A page's whole router: its `data` routes on `state`, which need `token`; its own `assets`
-/// (path, text, content type) and the stylesheet and script every page loads, which are
-/// public (they hold no run data); the security headers over all.
-pub(super) fn page_router<S: Clone + Send + Sync + 'static>(
+/// A page's whole router: its frame (`/api/frame`), its event stream (`/events`) and its
+/// other `data` routes on `state`, which need `token`; its own `assets` (path, text, content
+/// type) and the stylesheet and script every page loads, which are public (they hold no run
+/// data); the security headers over all.
+pub(super) fn page_router<S>(
     data: Router<S>,
     state: S,
     token: Arc<str>,
     assets: &[(&str, &'static str, &'static str)],
-) -> Router {
+) -> Router
+where
+    S: Clone + Send + Sync + 'static,
+    Frames: FromRef<S>,
+{
     let data = data
+        .route("/events", get(events))
+        .route("/api/frame", get(frame))
         .route_layer(middleware::from_fn_with_state(token, require_token))
         .with_state(state);
     let shared = [("/style.css", STYLE_CSS, CSS), ("/page.js", PAGE_JS, JS)];
@@ -327,12 +354,12 @@ fn same_origin(headers: &HeaderMap) -> bool {
     true
 }
 
-async fn frame(State(s): State<AppState>) -> Response {
+async fn frame(State(s): State<Frames>) -> Response {
     frame_response(&s.frames)
 }
 
 /// The current frame as one JSON response.
-pub(super) fn frame_response(frames: &watch::Receiver<Arc<str>>) -> Response {
+fn frame_response(frames: &watch::Receiver<Arc<str>>) -> Response {
     let f = frames.borrow().clone();
     ([(header::CONTENT_TYPE, "application/json")], f.to_string()).into_response()
 }
@@ -349,7 +376,7 @@ impl Drop for ClientSlot {
 
 /// Take one of the [`MAX_CLIENTS`] stream slots counted in `clients`, or the 503 that says
 /// there is none left.
-pub(super) fn take_client_slot(clients: &Arc<AtomicUsize>) -> Result<ClientSlot, Response> {
+fn take_client_slot(clients: &Arc<AtomicUsize>) -> Result<ClientSlot, Response> {
     if clients.fetch_add(1, Ordering::SeqCst) >= MAX_CLIENTS {
         clients.fetch_sub(1, Ordering::SeqCst);
         return Err(refuse(
@@ -362,7 +389,7 @@ pub(super) fn take_client_slot(clients: &Arc<AtomicUsize>) -> Result<ClientSlot,
 
 /// The frames as Server-Sent Events, the current one first. `slot` is held while the stream
 /// lives.
-pub(super) fn frame_events(rx: watch::Receiver<Arc<str>>, slot: ClientSlot) -> Response {
+fn frame_events(rx: watch::Receiver<Arc<str>>, slot: ClientSlot) -> Response {
     // The newest frame only: a client that reads slowly skips frames, one that stops reading
     // holds nothing but this receiver.
     let stream =
@@ -381,7 +408,7 @@ pub(super) fn frame_events(rx: watch::Receiver<Arc<str>>, slot: ClientSlot) -> R
         .into_response()
 }
 
-async fn events(State(s): State<AppState>) -> Response {
+async fn events(State(s): State<Frames>) -> Response {
     match take_client_slot(&s.clients) {
         Ok(slot) => frame_events(s.frames.clone(), slot),
         Err(busy) => busy,
