@@ -184,6 +184,34 @@ struct ModelState {
     /// `history = 1`: what followed each step.
     #[serde(default, skip_serializing_if = "History::is_empty")]
     history: History,
+    /// `select_min_steps > 0`: the return measured for each policy a greedy episode followed,
+    /// in the order they were first followed.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    measured: Vec<Measured>,
+    /// `select_min_steps > 0`: the episode under way is a greedy one, measured in `measured`.
+    #[serde(default, skip_serializing_if = "is_false")]
+    measuring: bool,
+    /// `select_min_steps > 0`: the policy the agent reports and exploits when its measured
+    /// return beats the learned policy's (empty: the learned policy).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    selected: Vec<usize>,
+}
+
+/// What the robot earned while following one policy in greedy episodes: an unbiased sample
+/// of the policy's reward per step in the real (non-Markov) world, where the learned model's
+/// value of it is not.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Measured {
+    policy: Vec<usize>,
+    steps: u64,
+    #[serde(with = "exact::one")]
+    reward_sum: f64,
+}
+
+impl Measured {
+    fn mean(&self) -> f64 {
+        self.reward_sum / self.steps.max(1) as f64
+    }
 }
 
 impl ModelState {
@@ -197,6 +225,9 @@ impl ModelState {
             acting: Vec::new(),
             episodes: 0,
             history: History::default(),
+            measured: Vec::new(),
+            measuring: false,
+            selected: Vec::new(),
         }
     }
 
@@ -208,6 +239,11 @@ impl ModelState {
             && (self.acting.is_empty()
                 || (self.acting.len() == n_states && self.acting.iter().all(|a| *a < n_actions)))
             && self.history.fits(n_states, n_actions)
+            && self
+                .measured
+                .iter()
+                .all(|m| policy_fits(&m.policy, n_states, n_actions))
+            && (self.selected.is_empty() || policy_fits(&self.selected, n_states, n_actions))
     }
 
     fn first_non_finite(&self) -> Option<f64> {
@@ -217,6 +253,7 @@ impl ModelState {
             .flatten()
             .chain(&self.optimistic_v)
             .chain(std::iter::once(&self.reward_top))
+            .chain(self.measured.iter().map(|m| &m.reward_sum))
             .copied()
             .find(|x| !x.is_finite())
             .or_else(|| self.history.first_non_finite())
@@ -425,7 +462,7 @@ impl Agent {
     pub fn set_optimal(&mut self, optimal: Option<OptimalSet>) {
         self.optimal = optimal;
         self.tracker.step_learned = match &self.optimal {
-            Some(set) if set.contains(&self.policy) => Some(self.step),
+            Some(set) if set.contains(self.policy()) => Some(self.step),
             _ => None,
         };
     }
@@ -505,9 +542,9 @@ impl Agent {
         }
     }
 
-    /// The current policy's action for `state` (no exploration, no RNG use).
+    /// The kept policy's action for `state` ([`Agent::policy`]; no exploration, no RNG use).
     pub fn greedy_action(&self, state: usize) -> usize {
-        self.policy[state.min(self.n_states - 1)]
+        self.policy()[state.min(self.n_states - 1)]
     }
 
     /// Record the transition (s, a) → s′ with `reward` and update Q (Q-learning at once;
@@ -529,6 +566,13 @@ impl Agent {
             mb.reward_top = mb.reward_top.max(reward);
             if let Some(row) = mb.episode.get_mut(s) {
                 row[a] += 1;
+            }
+            if mb.measuring {
+                let acting = &mb.acting;
+                if let Some(m) = mb.measured.iter_mut().find(|m| m.policy == *acting) {
+                    m.steps += 1;
+                    m.reward_sum += reward;
+                }
             }
             if self.params.history > 0 {
                 let (ns, na) = (self.n_states, self.n_actions);
@@ -619,6 +663,14 @@ impl Agent {
                 mb.episodes += 1;
                 mb.episodes % every == 0
             };
+            mb.measuring = greedy_turn && self.params.select_min_steps > 0;
+            if mb.measuring && !mb.measured.iter().any(|m| m.policy == policy) {
+                mb.measured.push(Measured {
+                    policy: policy.clone(),
+                    steps: 0,
+                    reward_sum: 0.0,
+                });
+            }
             mb.acting = if greedy_turn {
                 policy.clone()
             } else {
@@ -637,9 +689,19 @@ impl Agent {
             .zip(&before)
             .map(|(x, y)| (x - y).abs())
             .fold(0.0, f64::max);
-        let changed = policy != self.policy;
+        let reported = if mb.selected.is_empty() {
+            self.policy.clone()
+        } else {
+            mb.selected.clone()
+        };
+        if self.params.select_min_steps > 0 {
+            let min_steps = u64::from(self.params.select_min_steps);
+            mb.selected = selected(&mb.measured, &policy, min_steps)
+                .map(<[usize]>::to_vec)
+                .unwrap_or_default();
+        }
         self.policy = policy;
-        if changed {
+        if self.policy() != reported {
             self.tracker.last_policy_change = self.step;
         }
         self.track_optimal(self.step);
@@ -790,7 +852,7 @@ impl Agent {
     /// Whether the policy is in the optimal set now, and since which step.
     fn track_optimal(&mut self, step: u64) {
         if let Some(set) = &self.optimal {
-            if set.contains(&self.policy) {
+            if set.contains(self.policy()) {
                 if self.tracker.step_learned.is_none() {
                     self.tracker.step_learned = Some(step);
                 }
@@ -822,6 +884,11 @@ impl Agent {
             }
             if params.greedy_every == 0 {
                 mb.episodes = 0;
+            }
+            if params.select_min_steps == 0 {
+                mb.measured = Vec::new();
+                mb.measuring = false;
+                mb.selected = Vec::new();
             }
         }
         self.params = params.clone();
@@ -873,9 +940,33 @@ impl Agent {
         }
     }
 
-    /// The greedy action per state.
+    /// The policy the agent keeps, one action per state: the greedy one of what it learned,
+    /// or with `select_min_steps` the one its greedy episodes measured best when that beats
+    /// it (see [`Agent::learned_policy`]). It is what `q.json`, `policy.csv` and exploit-only
+    /// follow.
     pub fn policy(&self) -> &[usize] {
+        match &self.mb {
+            Some(mb) if !mb.selected.is_empty() => &mb.selected,
+            _ => &self.policy,
+        }
+    }
+
+    /// The greedy action per state of the learned values (the model-based agent's greedy
+    /// episodes follow it); [`Agent::policy`] unless a measured policy was selected.
+    pub fn learned_policy(&self) -> &[usize] {
         &self.policy
+    }
+
+    /// Model-based agent with `select_min_steps`: each policy its greedy episodes followed,
+    /// with the steps it was followed and the mean reward per step it earned, in the order
+    /// first followed. Empty otherwise.
+    pub fn measured(&self) -> Vec<(Vec<usize>, u64, f64)> {
+        self.mb.as_ref().map_or_else(Vec::new, |mb| {
+            mb.measured
+                .iter()
+                .map(|m| (m.policy.clone(), m.steps, m.mean()))
+                .collect()
+        })
     }
 
     /// Exploration matrix: how often each (s, a) was taken.
@@ -950,6 +1041,46 @@ fn optimistic_action(mb: &ModelState, visits: &[u64], known: u64, s: usize) -> u
 
 fn is_zero(n: &u64) -> bool {
     *n == 0
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
+/// True when `policy` is one action below `n_actions` for each of `n_states` states.
+fn policy_fits(policy: &[usize], n_states: usize, n_actions: usize) -> bool {
+    policy.len() == n_states && policy.iter().all(|a| *a < n_actions)
+}
+
+/// The measured policy to keep instead of the `learned` one, if any. Each policy followed
+/// for at least `min_steps` steps is scored by a lower confidence bound on its reward per
+/// step, mean − 1/√n after n steps (Hoeffding's bound for rewards of range about 1, as
+/// MBIE-EB's β/√n; Strehl & Littman 2008), and the highest score is kept, the learned policy
+/// winning ties. A greedy episode's mean is the policy's return in the real world, which the
+/// learned model of an aggregated, delayed world can overrate, so a learned policy that no
+/// greedy episode followed long enough does not compete: it is kept only while no policy
+/// was measured long enough.
+fn selected<'a>(
+    measured: &'a [Measured],
+    learned: &[usize],
+    min_steps: u64,
+) -> Option<&'a [usize]> {
+    let score = |m: &Measured| m.mean() - 1.0 / (m.steps as f64).sqrt();
+    let long = measured.iter().filter(|m| m.steps >= min_steps.max(1));
+    // Later policies win ties among themselves (the fold keeps the last of equal scores).
+    let best = long.fold(None::<&Measured>, |best, m| match best {
+        Some(b) if score(b) > score(m) => Some(b),
+        _ => Some(m),
+    })?;
+    let learned_score = measured
+        .iter()
+        .find(|m| m.policy == learned && m.steps >= min_steps.max(1))
+        .map(score);
+    match learned_score {
+        Some(own) if own >= score(best) => None,
+        _ if best.policy == learned => None,
+        _ => Some(&best.policy),
+    }
 }
 
 /// True when `m` has `rows` rows of `cols` entries.
@@ -1332,6 +1463,110 @@ mod tests {
             ..model_based(1.0)
         });
         assert!(resumed.mb.as_ref().unwrap().episodes > 0);
+    }
+
+    fn measured(policy: &[usize], steps: u64, mean: f64) -> Measured {
+        Measured {
+            policy: policy.to_vec(),
+            steps,
+            reward_sum: mean * steps as f64,
+        }
+    }
+
+    #[test]
+    fn the_kept_policy_is_the_best_measured_by_its_lower_bound() {
+        let learned = [0, 0];
+        // Too short to count: nothing replaces the learned policy.
+        let short = [measured(&[1, 1], 9, 1.0)];
+        assert_eq!(selected(&short, &learned, 10), None);
+        // The lower bound, mean − 1/√n, prefers 0.80 over 400 steps (0.75) to 0.90 over 16
+        // (0.65); an unmeasured learned policy does not compete.
+        let two = [measured(&[1, 1], 16, 0.9), measured(&[2, 2], 400, 0.8)];
+        assert_eq!(selected(&two, &learned, 10), Some(&[2, 2][..]));
+        // Measured long enough itself, the learned policy stays unless beaten.
+        let own = [measured(&[0, 0], 400, 0.8), measured(&[2, 2], 400, 0.8)];
+        assert_eq!(selected(&own, &learned, 10), None);
+        let beaten = [measured(&[0, 0], 400, 0.7), measured(&[2, 2], 400, 0.8)];
+        assert_eq!(selected(&beaten, &learned, 10), Some(&[2, 2][..]));
+        // Measured too briefly, its own measure does not count.
+        let brief = [measured(&[0, 0], 4, 0.99), measured(&[2, 2], 400, 0.8)];
+        assert_eq!(selected(&brief, &learned, 10), Some(&[2, 2][..]));
+        assert_eq!(selected(&[measured(&[0, 0], 400, 0.1)], &learned, 10), None);
+    }
+
+    #[test]
+    fn greedy_episodes_measure_their_policy_and_the_best_measured_is_kept() {
+        let p = LearningParams {
+            greedy_every: 2,
+            select_min_steps: 5,
+            ..model_based(1.0)
+        };
+        let mut a = Agent::new(3, 3, &p, 9);
+        let mut s = wander(&mut a, 0, 0, 300);
+        let mb = a.mb.as_ref().unwrap();
+        let steps: u64 = mb.measured.iter().map(|m| m.steps).sum();
+        assert!(steps > 0 && mb.measured.len() > 1, "{:?}", mb.measured);
+        let kept = a.policy().to_vec();
+        let candidates: Vec<&[usize]> = mb.measured.iter().map(|m| &m.policy[..]).collect();
+        assert!(
+            kept == a.learned_policy() || candidates.contains(&&kept[..]),
+            "{kept:?} is the learned or a measured policy"
+        );
+        // A policy measured better than any other, and not the learned one, is what the agent
+        // reports and what exploit-only follows; its greedy episodes still follow the learned.
+        let other: Vec<usize> = a.learned_policy().iter().map(|x| (x + 1) % 3).collect();
+        a.mb.as_mut()
+            .unwrap()
+            .measured
+            .push(measured(&other, 10_000, 5.0));
+        s = wander(&mut a, s, 300, 301);
+        assert_eq!(a.policy(), other);
+        assert_ne!(a.learned_policy(), other);
+        assert_eq!(a.greedy_action(s), other[s]);
+        // A live edit to 0 reports the learned policy again and forgets the measures.
+        a.set_params(&LearningParams {
+            select_min_steps: 0,
+            ..p.clone()
+        });
+        wander(&mut a, s, 301, 302);
+        assert_eq!(a.policy(), a.learned_policy());
+        let text = serde_json::to_string(&a).unwrap();
+        assert!(!text.contains("\"measured\""), "{text}");
+        // Selecting changes what is reported, never what is learned or tried.
+        let mut on = Agent::new(3, 3, &p, 9);
+        let mut plain = Agent::new(
+            3,
+            3,
+            &LearningParams {
+                select_min_steps: 0,
+                ..p.clone()
+            },
+            9,
+        );
+        wander(&mut on, 0, 0, 300);
+        wander(&mut plain, 0, 0, 300);
+        assert_eq!(
+            (on.visits(), on.transitions(), on.q(), on.learned_policy()),
+            (
+                plain.visits(),
+                plain.transitions(),
+                plain.q(),
+                plain.learned_policy()
+            )
+        );
+        assert!(plain.mb.as_ref().unwrap().measured.is_empty());
+        // A checkpoint holds the measures; a resumed run is the uninterrupted one, and a
+        // damaged measure is refused.
+        let resumed = resumes_bit_exactly(&p);
+        assert!(!resumed.measured().is_empty());
+        let mut v = serde_json::to_value(&resumed).unwrap();
+        v["mb"]["measured"][0]["policy"] = serde_json::json!([0, 7, 0]);
+        let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
+        assert!(e.contains("tables are not 3 x 3"), "{e}");
+        let mut v = serde_json::to_value(&resumed).unwrap();
+        v["mb"]["measured"][0]["reward_sum"] = serde_json::json!("NaN");
+        let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
+        assert!(e.contains("not a finite number"), "{e}");
     }
 
     #[test]

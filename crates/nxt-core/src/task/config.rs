@@ -88,6 +88,7 @@ struct RawLearning {
     explore: Explore,
     history: Option<Spanned<u32>>,
     greedy_every: Option<Spanned<u32>>,
+    select_min_steps: Option<Spanned<u32>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -467,6 +468,7 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
             .as_ref()
             .map_or(DEFAULT_HISTORY, |h| *h.get_ref()),
         greedy_every: raw.greedy_every.as_ref().map_or(0, |k| *k.get_ref()),
+        select_min_steps: raw.select_min_steps.as_ref().map_or(0, |k| *k.get_ref()),
     };
     params.validate().map_err(|(field, msg)| {
         let span = match field {
@@ -481,6 +483,7 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
             "pessimism" => raw.pessimism.as_ref().map_or(0..0, |k| k.span()),
             "history" => raw.history.as_ref().map_or(0..0, |h| h.span()),
             "greedy_every" => raw.greedy_every.as_ref().map_or(0..0, |k| k.span()),
+            "select_min_steps" => raw.select_min_steps.as_ref().map_or(0..0, |k| k.span()),
             _ => raw.exploration.span(),
         };
         cx.err(span, format!("learning.{field} {msg}"))

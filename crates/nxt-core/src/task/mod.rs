@@ -579,7 +579,7 @@ impl Task {
             shown!(world),
             ("states.sonar_cm", |t| format!("{:?}", t.states.sonar_cm)),
         ];
-        const AFTER_ACTIONS: [(&str, Show); 21] = [
+        const AFTER_ACTIONS: [(&str, Show); 22] = [
             shown!(reward.threshold_deg),
             shown!(reward.forward),
             shown!(reward.turn),
@@ -597,6 +597,7 @@ impl Task {
             shown!(learning.known),
             shown!(learning.pessimism),
             shown!(learning.greedy_every),
+            shown!(learning.select_min_steps),
             shown!(learning.history),
             shown!(learning.replan),
             shown!(learning.explore),

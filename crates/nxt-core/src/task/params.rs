@@ -477,6 +477,14 @@ pub struct LearningParams {
     /// the counts that value it. 0, the default, never does and is not written out.
     #[serde(default, skip_serializing_if = "is_zero_u32")]
     pub greedy_every: u32,
+    /// Model-based agent with `greedy_every > 0`: choose the policy it reports and exploits
+    /// by the return its greedy episodes measured on the robot. Each policy such an episode
+    /// followed keeps its steps and reward; one measured over at least this many steps
+    /// replaces the learned policy when its lower confidence bound beats what the learned
+    /// policy is measured or modelled to earn (see the agent's `selected`). 0, the default,
+    /// reports the learned policy and is not written out.
+    #[serde(default, skip_serializing_if = "is_zero_u32")]
+    pub select_min_steps: u32,
 }
 
 fn is_zero_f64(x: &f64) -> bool {
@@ -503,6 +511,10 @@ pub const MAX_HISTORY: u32 = 1;
 /// The largest `greedy_every`: beyond it a greedy episode is too rare to matter.
 pub const MAX_GREEDY_EVERY: u32 = 1000;
 
+/// The largest `select_min_steps`: a greedy episode longer than this is rare in a run a
+/// person waits for.
+pub const MAX_SELECT_MIN_STEPS: u32 = 100_000;
+
 impl LearningParams {
     /// The thesis's wander-1 parameters (Table 3.4): α 0.02, γ 0.9, ε-greedy 30 %, f64.
     pub fn thesis() -> Self {
@@ -524,6 +536,7 @@ impl LearningParams {
             explore: Explore::Optimism,
             history: DEFAULT_HISTORY,
             greedy_every: 0,
+            select_min_steps: 0,
         }
     }
 
@@ -615,6 +628,15 @@ impl LearningParams {
                 ),
             ));
         }
+        if self.select_min_steps > MAX_SELECT_MIN_STEPS {
+            return Err((
+                "select_min_steps",
+                format!(
+                    "must be in [0, {MAX_SELECT_MIN_STEPS}], got {}",
+                    self.select_min_steps
+                ),
+            ));
+        }
         if self.agent != AgentKind::ModelBased {
             return Ok(());
         }
@@ -635,6 +657,12 @@ impl LearningParams {
             return Err((
                 "greedy_every",
                 "takes turns by episode: it needs replan = \"doubling\"".to_string(),
+            ));
+        }
+        if self.select_min_steps > 0 && self.greedy_every == 0 {
+            return Err((
+                "select_min_steps",
+                "measures the greedy episodes: it needs greedy_every > 0".to_string(),
             ));
         }
         Ok(())

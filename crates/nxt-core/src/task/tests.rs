@@ -221,6 +221,18 @@ fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
             16,
             "learning.greedy_every takes turns by episode",
         ),
+        (
+            mb("greedy_every = 5\nselect_min_steps = 100001\n"),
+            "select_min_steps",
+            20,
+            "learning.select_min_steps must be in [0, 100000], got 100001",
+        ),
+        (
+            mb("select_min_steps = 100\n"),
+            "select_min_steps",
+            20,
+            "learning.select_min_steps measures the greedy episodes: it needs greedy_every > 0",
+        ),
         (mb("explore = \"thompson\"\n"), "explore", 11, ""),
     ] {
         let e = load_error(&text);
@@ -257,6 +269,11 @@ fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
     }
     let p = Task::from_source(&src(&mb("pessimism = 0.5\n"))).unwrap();
     assert_eq!(p.learning().pessimism, 0.5);
+    let g = Task::from_source(&src(&mb("greedy_every = 3\n"))).unwrap();
+    let m = Task::from_source(&src(&mb("greedy_every = 3\nselect_min_steps = 100\n"))).unwrap();
+    assert_eq!(m.learning().select_min_steps, 100);
+    let changes: Vec<String> = g.diff(&m).unwrap().iter().map(|c| c.to_string()).collect();
+    assert_eq!(changes, ["learning.select_min_steps 0 → 100"]);
     let e = a
         .diff(&Task::load("wander1").unwrap())
         .unwrap_err()
