@@ -197,9 +197,10 @@ struct ModelState {
     selected: Vec<usize>,
 }
 
-/// What the robot earned while following one policy in greedy episodes: an unbiased sample
-/// of the policy's reward per step in the real (non-Markov) world, where the learned model's
-/// value of it is not.
+/// What the robot earned while following one policy in greedy episodes: the policy's reward
+/// per step in the real (non-Markov) world rather than in the learned model. An episode ends at
+/// its first doubling pair, which comes soonest where the policy loops, so the measure leaves
+/// out some of what makes a policy poor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct Measured {
     policy: Vec<usize>,
@@ -1056,8 +1057,8 @@ fn policy_fits(policy: &[usize], n_states: usize, n_actions: usize) -> bool {
 /// for at least `min_steps` steps is scored by a lower confidence bound on its reward per
 /// step, mean − 1/√n after n steps (Hoeffding's bound for rewards of range about 1, as
 /// MBIE-EB's β/√n; Strehl & Littman 2008), and the highest score is kept, the learned policy
-/// winning ties. A greedy episode's mean is the policy's return in the real world, which the
-/// learned model of an aggregated, delayed world can overrate, so a learned policy that no
+/// winning ties. A greedy episode's mean is measured in the real world, where the learned
+/// model of an aggregated, delayed world can overrate a policy, so a learned policy that no
 /// greedy episode followed long enough does not compete: it is kept only while no policy
 /// was measured long enough.
 fn selected<'a>(
