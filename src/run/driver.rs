@@ -331,7 +331,7 @@ impl<'h> Driver<'h> {
             .and_then(|b| connector.true_pose(b.link_mut()))
     }
 
-    fn deliver_events(&mut self) {
+    pub(super) fn deliver_events(&mut self) {
         while let Some(ev) = self.machine.poll_event() {
             if let Err(why) = self.notify(&ev) {
                 self.machine.handle_output_error(&why);
@@ -361,7 +361,7 @@ impl<'h> Driver<'h> {
     }
 
     /// Carry out `action` and hand its outcome to the machine.
-    fn perform(&mut self, action: Action) {
+    pub(super) fn perform(&mut self, action: Action) {
         let outcome = self.carry_out(action);
         let now = self.clock.now();
         let pose = self.true_pose();

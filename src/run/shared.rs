@@ -11,9 +11,12 @@
 //! whose clock wakes first, ties to the lower brick index, and only once every run of the
 //! fleet is waiting. All bricks share the 250 ms schedule, so the updates of a step boundary
 //! apply brick by brick and a fleet run is a pure function of its seeds: it replays byte for
-//! byte. On wall clocks a run takes its turn when its deadline comes (arrival order). Either
-//! way each turn that changed the agent records a `shared` event (`agent step N`, the agent's
-//! update count after it) in that brick's trace, so the order of the updates is on record.
+//! byte. On wall clocks a run takes its turn when its deadline comes (arrival order), and a
+//! step's observation goes without one: it only reads the sensors, and over Bluetooth it
+//! takes 100–150 ms that would otherwise hold every other brick's turn (and its schedule).
+//! Either way each turn that changed the agent records a `shared` event (`agent step N`, the
+//! agent's update count after it) in that brick's trace, so the order of the updates is on
+//! record.
 
 use std::time::{Duration, Instant};
 
@@ -43,6 +46,30 @@ pub(super) fn run_seated(
     let mut wake: Option<Duration> = None;
     loop {
         let at = wake.unwrap_or_else(|| driver.now());
+        if !shared.ordered && wake.is_some() && driver.machine.awaits_observation() {
+            if let Some(boundary) = observe_alone(&mut driver, at) {
+                wake = Some(boundary);
+                continue;
+            }
+            // Anything but a plain observation (a failed one, a reconnection) goes on in
+            // the turn, from where the machine is.
+            shared.take_turn(index, driver.now());
+            shared.with_agent(|a| driver.machine.swap_agent(a));
+            let before = driver.machine.agent().clone();
+            let next = driver.slice();
+            if driver.machine.agent() != &before {
+                note_change(&driver, shared, index);
+            }
+            match next {
+                Some(t) => {
+                    shared.with_agent(|a| driver.machine.swap_agent(a));
+                    shared.end_turn(index, t);
+                    wake = Some(t);
+                    continue;
+                }
+                None => break,
+            }
+        }
         if shared.ordered {
             shared.take_turn(index, at);
         } else {
@@ -58,12 +85,7 @@ pub(super) fn run_seated(
         }
         let next = driver.slice();
         if driver.machine.agent() != &before {
-            let turn = shared.changed(index);
-            let steps = driver.machine.agent().steps();
-            driver.trace_event(
-                crate::trace::TraceEvent::Shared,
-                &format!("agent step {steps}, turn {turn}"),
-            );
+            note_change(&driver, shared, index);
         }
         match next {
             Some(t) => {
@@ -79,5 +101,32 @@ pub(super) fn run_seated(
     let mut copy = driver.machine.agent().clone();
     shared.with_agent(|a| driver.machine.swap_agent(a));
     driver.machine.swap_agent(&mut copy);
+    // The seat is left before the files are written: writing them (q.json, the summary,
+    // the last checkpoint) held the other bricks' turns for tens of milliseconds.
+    shared.leave(index);
     driver.finish(battery_mv, started_utc, wall)
+}
+
+/// Wake at `at` and take the step's observation without the agent; its boundary, or `None`
+/// when the machine went anywhere else than to wait for it (the rest then needs the turn).
+/// Events wait for the next turn's slice, which delivers them first, in order.
+fn observe_alone(driver: &mut Driver<'_>, at: Duration) -> Option<Duration> {
+    driver.wake_at(at);
+    let action = driver.machine.poll_action()?;
+    driver.perform(action);
+    if driver.machine.awaits_boundary() {
+        driver.machine.poll_timeout()
+    } else {
+        None
+    }
+}
+
+/// The running seat changed the agent: number the turn and record it in the brick's trace.
+fn note_change(driver: &Driver<'_>, shared: &SharedAgent, index: usize) {
+    let turn = shared.changed(index);
+    let steps = driver.machine.agent().steps();
+    driver.trace_event(
+        crate::trace::TraceEvent::Shared,
+        &format!("agent step {steps}, turn {turn}"),
+    );
 }

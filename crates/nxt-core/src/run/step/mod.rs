@@ -612,6 +612,16 @@ impl StepMachine {
     pub fn exploiting(&self) -> bool {
         self.exploit
     }
+    /// Waiting to begin a step's observation: what the timer starts next only reads the
+    /// sensors and does not touch the agent ([`StepMachine::awaits_boundary`] after it).
+    pub fn awaits_observation(&self) -> bool {
+        matches!(self.phase, Phase::WaitBegin(_))
+    }
+    /// Holding a step's observation until the boundary, where the step closes and the next
+    /// action is chosen.
+    pub fn awaits_boundary(&self) -> bool {
+        matches!(self.phase, Phase::WaitEnd(..))
+    }
     /// Paused (motors off).
     pub fn paused(&self) -> bool {
         matches!(
