@@ -46,46 +46,35 @@ pub(super) fn run_seated(
     let mut wake: Option<Duration> = None;
     loop {
         let at = wake.unwrap_or_else(|| driver.now());
+        // Woken already: by an observation that led anywhere but to its boundary (a failed
+        // read, a reconnection), which goes on in the turn from where the machine is.
+        let mut woken = false;
         if !shared.ordered && wake.is_some() && driver.machine.awaits_observation() {
             if let Some(boundary) = observe_alone(&mut driver, at) {
                 wake = Some(boundary);
                 continue;
             }
-            // Anything but a plain observation (a failed one, a reconnection) goes on in
-            // the turn, from where the machine is.
-            shared.take_turn(index, driver.now());
-            shared.with_agent(|a| driver.machine.swap_agent(a));
-            let before = driver.machine.agent().clone();
-            let next = driver.slice();
-            if driver.machine.agent() != &before {
-                note_change(&driver, shared, index);
-            }
-            match next {
-                Some(t) => {
-                    shared.with_agent(|a| driver.machine.swap_agent(a));
-                    shared.end_turn(index, t);
-                    wake = Some(t);
-                    continue;
-                }
-                None => break,
-            }
+            woken = true;
         }
-        if shared.ordered {
-            shared.take_turn(index, at);
-        } else {
+        if !shared.ordered && !woken {
             // On a wall clock the deadline comes first, then the turn: arrival order.
             driver.sleep_until(at);
-            shared.take_turn(index, at);
         }
+        shared.take_turn(index, at);
         shared.with_agent(|a| driver.machine.swap_agent(a));
         // Compared whole: acting draws from the agent's RNG without learning anything.
         let before = driver.machine.agent().clone();
-        if wake.is_some() {
+        if wake.is_some() && !woken {
             driver.wake_at(at);
         }
         let next = driver.slice();
         if driver.machine.agent() != &before {
-            note_change(&driver, shared, index);
+            let turn = shared.changed(index);
+            let steps = driver.machine.agent().steps();
+            driver.trace_event(
+                crate::trace::TraceEvent::Shared,
+                &format!("agent step {steps}, turn {turn}"),
+            );
         }
         match next {
             Some(t) => {
@@ -119,14 +108,4 @@ fn observe_alone(driver: &mut Driver<'_>, at: Duration) -> Option<Duration> {
     } else {
         None
     }
-}
-
-/// The running seat changed the agent: number the turn and record it in the brick's trace.
-fn note_change(driver: &Driver<'_>, shared: &SharedAgent, index: usize) {
-    let turn = shared.changed(index);
-    let steps = driver.machine.agent().steps();
-    driver.trace_event(
-        crate::trace::TraceEvent::Shared,
-        &format!("agent step {steps}, turn {turn}"),
-    );
 }
