@@ -446,10 +446,14 @@ pub fn read_steps(path: &Path) -> Result<(Vec<StepRow>, usize), OutputError> {
         .from_reader(text.as_bytes())
         .into_records();
     for record in records {
-        match record.map(|r| (r != header).then(|| StepRow::from_record(&r, &header))) {
-            Ok(None) => {}
-            Ok(Some(Some(r))) => rows.push(r),
-            Ok(Some(None)) | Err(_) => bad += 1,
+        let row = match record {
+            Ok(r) if r == header => continue,
+            Ok(r) => StepRow::from_record(&r, &header),
+            Err(_) => None,
+        };
+        match row {
+            Some(r) => rows.push(r),
+            None => bad += 1,
         }
     }
     Ok((rows, bad))

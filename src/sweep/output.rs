@@ -90,11 +90,7 @@ pub fn to_csv(r: &SweepResult) -> String {
         // Into memory, rows of numbers and digits cannot fail to serialise.
         let _ = match &r.sim {
             None => w.serialize(CellColumns::of(c, true)),
-            Some(sim) => {
-                let mut columns = CellColumns::of(c, sim.optimal);
-                columns.mean_estimator.clear();
-                w.serialize((columns, LearningColumns::of(c)))
-            }
+            Some(sim) => w.serialize((CellColumns::of(c, sim.optimal), LearningColumns::of(c))),
         };
     }
     let bytes = w.into_inner().ok().unwrap_or_default();
