@@ -264,26 +264,45 @@ impl<'h> Driver<'h> {
     }
 
     /// One turn of [`Driver::run`] for a run that shares its agent: the actions up to the
-    /// machine's next wait, whose deadline is returned (`None` once the machine is done).
-    /// Continue with [`Driver::wake_at`] that deadline.
-    pub(super) fn slice(&mut self) -> Option<std::time::Duration> {
+    /// machine's next wait or the start of its way out. Continue with [`Driver::wake_at`] a
+    /// [`SliceEnd::Wait`]'s deadline.
+    pub(super) fn slice(&mut self) -> SliceEnd {
         let mut stuck = false;
         loop {
             self.deliver_events();
             if self.machine.is_done() {
-                return None;
+                return SliceEnd::Done;
             }
             if let Some(a) = self.machine.poll_action() {
+                if self.machine.is_leaving() {
+                    return SliceEnd::Leaving(a);
+                }
                 stuck = false;
                 self.perform(a);
             } else if let Some(t) = self.machine.poll_timeout() {
-                return Some(t);
+                return SliceEnd::Wait(t);
             } else if stuck {
-                return None;
+                return SliceEnd::Done;
             } else {
                 tracing::error!("the run loop has nothing to do and is not done; stopping");
                 stuck = true;
                 self.machine.request_stop();
+            }
+        }
+    }
+
+    /// The way out of a shared run, from the first action that [`Driver::slice`] left to
+    /// its caller: outside any turn, since it needs no agent.
+    pub(super) fn run_out(&mut self, first: Action) {
+        let mut next = Some(first);
+        loop {
+            if let Some(a) = next.take() {
+                self.perform(a);
+            }
+            match self.slice() {
+                SliceEnd::Wait(t) => self.wake_at(t),
+                SliceEnd::Leaving(a) => next = Some(a),
+                SliceEnd::Done => return,
             }
         }
     }
@@ -513,6 +532,18 @@ impl<'h> Driver<'h> {
         }
         Ok(summary)
     }
+}
+
+/// Where a [`Driver::slice`] stopped.
+pub(super) enum SliceEnd {
+    /// At a wait until this time on the run's clock.
+    Wait(std::time::Duration),
+    /// At the first action of the way out (stopping the motors), not yet carried out: it
+    /// and what follows need no agent, so a shared run does them after leaving its seat,
+    /// and the motors-off command's link time holds no other brick's turn.
+    Leaving(Action),
+    /// The machine is done.
+    Done,
 }
 
 /// The plan for a brick that was just set up (its address is the probe store's key).

@@ -16,13 +16,15 @@
 //! takes 100–150 ms that would otherwise hold every other brick's turn (and its schedule).
 //! Either way each turn that changed the agent records a `shared` event (`agent step N`, the
 //! agent's update count after it) in that brick's trace, so the order of the updates is on
-//! record.
+//! record. A run's way out (stopping the motors, writing its files) needs no agent and goes
+//! after the seat is left, so it holds no other brick's turn.
 
 use std::time::{Duration, Instant};
 
-use super::driver::Driver;
+use super::driver::{Driver, SliceEnd};
 pub(crate) use super::seat::{Seat, SharedAgent};
 use super::types::{RunError, RunSummary};
+use crate::trace::TraceEvent;
 
 /// Leaves the seat on every way out, a panic included, so the other bricks go on.
 struct Leave<'a>(&'a Seat);
@@ -44,7 +46,7 @@ pub(super) fn run_seated(
     let _leave = Leave(seat);
     let (shared, index) = (&seat.shared, seat.index);
     let mut wake: Option<Duration> = None;
-    loop {
+    let (way_out, last_turn) = loop {
         let at = wake.unwrap_or_else(|| driver.now());
         // Woken already: by an observation that led anywhere but to its boundary (a failed
         // read, a reconnection), which goes on in the turn from where the machine is.
@@ -68,31 +70,41 @@ pub(super) fn run_seated(
             driver.wake_at(at);
         }
         let next = driver.slice();
-        if driver.machine.agent() != &before {
+        let turn = (driver.machine.agent() != &before).then(|| {
             let turn = shared.changed(index);
-            let steps = driver.machine.agent().steps();
-            driver.trace_event(
-                crate::trace::TraceEvent::Shared,
-                &format!("agent step {steps}, turn {turn}"),
-            );
-        }
+            format!("agent step {}, turn {turn}", driver.machine.agent().steps())
+        });
         match next {
-            Some(t) => {
+            SliceEnd::Wait(t) => {
+                if let Some(detail) = turn {
+                    driver.trace_event(TraceEvent::Shared, &detail);
+                }
                 shared.with_agent(|a| driver.machine.swap_agent(a));
                 shared.end_turn(index, t);
                 wake = Some(t);
             }
-            None => break,
+            SliceEnd::Leaving(a) => break (Some(a), turn),
+            SliceEnd::Done => break (None, turn),
         }
-    }
+    };
     // Still this seat's turn: the run's outputs are written from the shared agent as it is
     // now, and the fleet keeps the agent itself (the machine's end work goes to a copy).
     let mut copy = driver.machine.agent().clone();
     shared.with_agent(|a| driver.machine.swap_agent(a));
     driver.machine.swap_agent(&mut copy);
-    // The seat is left before the files are written: writing them (q.json, the summary,
-    // the last checkpoint) held the other bricks' turns for tens of milliseconds.
+    // The seat is left before the motors are stopped and the files written: the motors-off
+    // command is link time (two exchanges, 7 ms over USB), and the files (q.json, the
+    // summary, the last checkpoint) took tens of milliseconds; either held the other
+    // bricks' turns.
     shared.leave(index);
+    if let Some(a) = way_out {
+        driver.run_out(a);
+    }
+    // The last turn's event follows the stop in the trace, as it always has: the fleet page
+    // takes the turn after a brick's stop as that brick's last.
+    if let Some(detail) = last_turn {
+        driver.trace_event(TraceEvent::Shared, &detail);
+    }
     driver.finish(battery_mv, started_utc, wall)
 }
 

@@ -413,7 +413,7 @@ impl StepMachine {
 
     /// Stop at this boundary, as `q` would (an after-step hook said so).
     pub fn request_stop(&mut self) {
-        if !matches!(self.phase, Phase::Exiting(_) | Phase::Done(_)) {
+        if !self.is_leaving() {
             self.exit(ExitReason::Stopped);
         }
     }
@@ -425,7 +425,7 @@ impl StepMachine {
             self.step = k;
         }
         self.events.clear();
-        if !matches!(self.phase, Phase::Exiting(_) | Phase::Done(_)) {
+        if !self.is_leaving() {
             self.exit(ExitReason::OutputFailed(why.to_string()));
         }
     }

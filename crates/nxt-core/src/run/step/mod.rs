@@ -542,6 +542,11 @@ impl StepMachine {
         matches!(self.phase, Phase::Done(_))
     }
 
+    /// On the way out (stopping the motors) or done: nothing from here on touches the agent.
+    pub fn is_leaving(&self) -> bool {
+        matches!(self.phase, Phase::Exiting(_) | Phase::Done(_))
+    }
+
     /// How the run ended, once it did.
     pub fn exit_reason(&self) -> Option<&ExitReason> {
         match &self.phase {
