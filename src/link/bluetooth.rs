@@ -315,13 +315,10 @@ impl Link for BluetoothLink {
         self.receive(telegram, deadline).map(Some)
     }
 
-    fn exchange_pipelined(
+    fn exchange_overlapped(
         &mut self,
         telegrams: &[Vec<u8>],
     ) -> Result<Vec<Option<Vec<u8>>>, LinkError> {
-        if !self.pipeline {
-            return telegrams.iter().map(|t| self.exchange(t)).collect();
-        }
         self.discard_stale();
         let mut replies = Vec::with_capacity(telegrams.len());
         // Send in groups holding at most MAX_OUTSTANDING reply-required telegrams, then read

@@ -93,9 +93,23 @@ pub trait Link: Send {
     fn exchange(&mut self, telegram: &[u8]) -> Result<Option<Vec<u8>>, LinkError>;
 
     /// Send several telegrams before reading any reply, then read the replies in order
-    /// (Part II §7 of the protocol reference). Back-ends that cannot pipeline keep this default,
-    /// which exchanges one at a time.
+    /// (Part II §7 of the protocol reference): [`Link::exchange_overlapped`] while the
+    /// back-end can pipeline ([`Link::can_pipeline`]), else one at a time.
     fn exchange_pipelined(
+        &mut self,
+        telegrams: &[Vec<u8>],
+    ) -> Result<Vec<Option<Vec<u8>>>, LinkError> {
+        if self.can_pipeline() {
+            self.exchange_overlapped(telegrams)
+        } else {
+            telegrams.iter().map(|t| self.exchange(t)).collect()
+        }
+    }
+
+    /// The overlapped exchange of a back-end that can pipeline; the default
+    /// [`Link::exchange_pipelined`] calls it only while [`Link::can_pipeline`] holds. Back-ends
+    /// that never pipeline keep this default, which exchanges one at a time.
+    fn exchange_overlapped(
         &mut self,
         telegrams: &[Vec<u8>],
     ) -> Result<Vec<Option<Vec<u8>>>, LinkError> {

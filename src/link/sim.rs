@@ -344,13 +344,10 @@ impl Link for SimLink {
 
     /// All telegrams go out back to back and arrive together; the brick serves one per pass,
     /// so the cost is about one round trip plus (k − 1) ms.
-    fn exchange_pipelined(
+    fn exchange_overlapped(
         &mut self,
         telegrams: &[Vec<u8>],
     ) -> Result<Vec<Option<Vec<u8>>>, LinkError> {
-        if !self.pipeline {
-            return telegrams.iter().map(|t| self.exchange(t)).collect();
-        }
         if telegrams.is_empty() {
             return Ok(Vec::new());
         }
