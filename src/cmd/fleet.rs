@@ -16,12 +16,12 @@ use nxt_learn::run::ExitReason;
 /// True when the command line asks for a fleet (or names a fleet directory).
 pub fn is_fleet(args: &Args) -> bool {
     let f = &args.fleet;
-    args.link.port.len() > 1
+    args.drive.link.port.len() > 1
         || f.ports.is_some()
         || f.share != ShareArg::None
         || !f.brick_faults.is_empty()
         || args.resume.as_deref().is_some_and(fleet::is_fleet_dir)
-        || matches!(args.link.port.first(), Some(LinkSelector::Replay { file }) if fleet::is_fleet_dir(file))
+        || matches!(args.drive.link.port.first(), Some(LinkSelector::Replay { file }) if fleet::is_fleet_dir(file))
 }
 
 /// Run a fleet.
@@ -34,20 +34,20 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 dir.display()
             );
         }
-        if !args.link.port.is_empty() || args.fleet.ports.is_some() {
+        if !args.drive.link.port.is_empty() || args.fleet.ports.is_some() {
             anyhow::bail!("--resume FLEET_DIR continues every brick on the port it used; leave out --port and --ports");
         }
-        fleet::resume(dir, cfg, args.out.dashboard)
+        fleet::resume(dir, cfg, args.drive.out.dashboard)
             .with_context(|| format!("cannot resume {}", dir.display()))?
-    } else if let Some(LinkSelector::Replay { file }) = args.link.port.first() {
-        if args.link.port.len() > 1 || !fleet::is_fleet_dir(file) {
+    } else if let Some(LinkSelector::Replay { file }) = args.drive.link.port.first() {
+        if args.drive.link.port.len() > 1 || !fleet::is_fleet_dir(file) {
             anyhow::bail!(
                 "replay:FILE replays one recording or one fleet directory, not a brick of a fleet"
             );
         }
         fleet::replay(file, cfg).with_context(|| format!("replaying {}", file.display()))?
     } else {
-        let mut ports = args.link.port.clone();
+        let mut ports = args.drive.link.port.clone();
         if args.fleet.ports == Some(PortSet::AllUsb) {
             // A brick also named by --port is driven once.
             for p in all_usb()? {
@@ -60,11 +60,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             ports,
             share: args.fleet.share.into(),
             brick_faults: args.fleet.brick_faults.clone(),
-            dashboard: args.out.dashboard,
+            dashboard: args.drive.out.dashboard,
         };
         fleet::learn(cfg, &opts).context("learning with a fleet")?
     };
-    Ok(report(&outcome, args.out.json))
+    Ok(report(&outcome, args.drive.out.json))
 }
 
 /// The `--port` of every accessible NXT on USB.

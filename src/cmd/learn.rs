@@ -2,7 +2,7 @@
 //!
 //! Turns the flags into a [`nxt_learn::run::RunConfig`] and calls [`nxt_learn::run::learn`] (or
 //! [`nxt_learn::run::resume`]); prints where the run went and how it ended. The option groups here
-//! ([`LinkArgs`], [`OutputArgs`]) are reused by `exploit`.
+//! ([`DriveArgs`]) are reused by `exploit`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -94,6 +94,21 @@ pub struct HealthArgs {
     pub stuck_steps: u32,
 }
 
+/// What every command that drives a brick takes: the link, the brick's health checks and
+/// the run's outputs (`learn` and `exploit`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct DriveArgs {
+    /// The link.
+    #[command(flatten)]
+    pub link: LinkArgs,
+    /// Battery and stuck-wheel checks.
+    #[command(flatten)]
+    pub health: HealthArgs,
+    /// Outputs.
+    #[command(flatten)]
+    pub out: OutputArgs,
+}
+
 /// Where results go and what is shown while running.
 #[derive(Debug, Clone, clap::Args)]
 pub struct OutputArgs {
@@ -179,15 +194,9 @@ pub struct Args {
     /// again, every 250 steps or every second, whichever comes first. Always at exit.
     #[arg(long, value_name = "N")]
     pub checkpoint_every: Option<u64>,
-    /// The link.
+    /// The brick, its checks and the outputs.
     #[command(flatten)]
-    pub link: LinkArgs,
-    /// Battery and stuck-wheel checks.
-    #[command(flatten)]
-    pub health: HealthArgs,
-    /// Outputs.
-    #[command(flatten)]
-    pub out: OutputArgs,
+    pub drive: DriveArgs,
     /// Several bricks at once.
     #[command(flatten)]
     pub fleet: super::fleet_args::FleetArgs,
@@ -212,10 +221,10 @@ pub fn run_config(args: &Args) -> RunConfig {
     cfg.sound = args.sound;
     cfg.checkpoint_every = args.checkpoint_every.unwrap_or(1);
     cfg.checkpoint_by_link = args.checkpoint_every.is_none();
-    apply_link(&mut cfg, &args.link);
-    apply_health(&mut cfg, &args.health);
-    apply_output(&mut cfg, &args.out);
-    cfg.watch = if args.link.speed == SpeedArg::Max {
+    apply_link(&mut cfg, &args.drive.link);
+    apply_health(&mut cfg, &args.drive.health);
+    apply_output(&mut cfg, &args.drive.out);
+    cfg.watch = if args.drive.link.speed == SpeedArg::Max {
         Watch::Poll
     } else {
         Watch::Notify
@@ -353,7 +362,10 @@ fn check_task_and_config(args: &Args) -> anyhow::Result<()> {
     let (Some(task), Some(config)) = (&args.task, &args.config) else {
         return Ok(());
     };
-    if matches!(args.link.port.first(), Some(LinkSelector::Replay { .. })) {
+    if matches!(
+        args.drive.link.port.first(),
+        Some(LinkSelector::Replay { .. })
+    ) {
         return Ok(());
     }
     let named = nxt_learn::task::Task::load(task).map(|t| t.name().to_string());
@@ -376,20 +388,20 @@ fn check_task_and_config(args: &Args) -> anyhow::Result<()> {
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     check_task_and_config(&args)?;
     let mut cfg = run_config(&args);
-    let json = args.out.json;
+    let json = args.drive.out.json;
     if let Some(dir) = &args.resume {
-        if args.link.port.is_empty() {
+        if args.drive.link.port.is_empty() {
             // Before the page starts: it shows the port the run continues on.
             cfg.port = run::checkpoint_port(dir)
                 .with_context(|| format!("cannot resume {}", dir.display()))?;
         }
     }
     let replaying = args.resume.is_none() && matches!(cfg.port, LinkSelector::Replay { .. });
-    let mut dashboard = if replaying && args.out.dashboard.is_some() {
+    let mut dashboard = if replaying && args.drive.out.dashboard.is_some() {
         let dir = new_run_dir(&mut cfg)?;
-        follow_dashboard(&args.out, &mut cfg, dir)?
+        follow_dashboard(&args.drive.out, &mut cfg, dir)?
     } else {
-        start_dashboard(&args.out, &mut cfg, Default::default())?
+        start_dashboard(&args.drive.out, &mut cfg, Default::default())?
     };
     let observers = dashboard
         .as_mut()
