@@ -13,18 +13,12 @@ use std::fmt;
 pub struct Status(pub u8);
 
 /// (value, firmware name, meaning) for every status code the reference lists.
+// One entry a line, so the table reads as a table.
+#[rustfmt::skip]
 const TABLE: &[(u8, &str, &str)] = &[
     (0x00, "NO_ERR", "success"),
-    (
-        0x20,
-        "STAT_COMM_PENDING",
-        "pending communication transaction in progress",
-    ),
-    (
-        0x40,
-        "STAT_MSG_EMPTY_MAILBOX",
-        "specified mailbox queue is empty",
-    ),
+    (0x20, "STAT_COMM_PENDING", "pending communication transaction in progress"),
+    (0x40, "STAT_MSG_EMPTY_MAILBOX", "specified mailbox queue is empty"),
     (0x81, "LDR_NOMOREHANDLES", "no more handles"),
     (0x82, "LDR_NOSPACE", "no space"),
     (0x83, "LDR_NOMOREFILES", "no more files"),
@@ -48,58 +42,22 @@ const TABLE: &[(u8, &str, &str)] = &[
     (0x95, "LDR_BTCONNECTFAIL", "bluetooth connect failed"),
     (0x96, "LDR_BTTIMEOUT", "bluetooth timeout"),
     (0x97, "LDR_FILETX_TIMEOUT", "file transfer timeout"),
-    (
-        0x98,
-        "LDR_FILETX_DSTEXISTS",
-        "file transfer destination exists",
-    ),
-    (
-        0x99,
-        "LDR_FILETX_SRCMISSING",
-        "file transfer source missing",
-    ),
+    (0x98, "LDR_FILETX_DSTEXISTS", "file transfer destination exists"),
+    (0x99, "LDR_FILETX_SRCMISSING", "file transfer source missing"),
     (0x9A, "LDR_FILETX_STREAMERROR", "file transfer stream error"),
     (0x9B, "LDR_FILETX_CLOSEERROR", "file transfer close error"),
-    (
-        0xBD,
-        "ERR_RC_FAILED",
-        "request failed (i.e. specified file not found)",
-    ),
+    (0xBD, "ERR_RC_FAILED", "request failed (i.e. specified file not found)"),
     (0xBE, "ERR_RC_UNKNOWN_CMD", "unknown command opcode"),
     (0xBF, "ERR_RC_BAD_PACKET", "insane packet"),
-    (
-        0xC0,
-        "ERR_RC_ILLEGAL_VAL",
-        "data contains out-of-range values",
-    ),
+    (0xC0, "ERR_RC_ILLEGAL_VAL", "data contains out-of-range values"),
     (0xDD, "ERR_COMM_BUS_ERR", "communication bus error"),
-    (
-        0xDE,
-        "ERR_COMM_BUFFER_FULL",
-        "no free memory in communication buffer",
-    ),
-    (
-        0xDF,
-        "ERR_COMM_CHAN_INVALID",
-        "specified channel/connection is not valid",
-    ),
-    (
-        0xE0,
-        "ERR_COMM_CHAN_NOT_READY",
-        "specified channel/connection not configured or busy",
-    ),
+    (0xDE, "ERR_COMM_BUFFER_FULL", "no free memory in communication buffer"),
+    (0xDF, "ERR_COMM_CHAN_INVALID", "specified channel/connection is not valid"),
+    (0xE0, "ERR_COMM_CHAN_NOT_READY", "specified channel/connection not configured or busy"),
     (0xEC, "ERR_NO_PROG", "no active program"),
     (0xED, "ERR_INVALID_SIZE", "illegal size specified"),
-    (
-        0xEE,
-        "ERR_INVALID_QUEUE",
-        "illegal mailbox queue id specified",
-    ),
-    (
-        0xEF,
-        "ERR_INVALID_FIELD",
-        "attempted to access invalid field of a structure",
-    ),
+    (0xEE, "ERR_INVALID_QUEUE", "illegal mailbox queue id specified"),
+    (0xEF, "ERR_INVALID_FIELD", "attempted to access invalid field of a structure"),
     (0xF0, "ERR_INVALID_PORT", "bad input or output specified"),
     (0xF1, "ERR_MEMMGR_FAIL", "vm: memory manager failure"),
     (0xF2, "ERR_DEFAULT_OFFSETS", "vm: bad default offsets"),
