@@ -42,6 +42,7 @@ use safety::{margin_for, TachoGuard};
 
 pub use nxt_common::observation::Observation;
 use nxt_core::run::step::BrickFault;
+use nxt_protocol::Request;
 /// Which brick ports the robot uses (0-based), from `configs/robot.toml`.
 pub use nxt_sim::robot::Ports;
 
@@ -449,8 +450,8 @@ impl Brick {
                     tracing::warn!(
                         "firmware has no UPDATERESETCOUNT: the safety limit assumes the wheel's target is its current count"
                     );
-                    let r = self.ask(&wire::get_output_state(p)?, None)?;
-                    TachoGuard::at(wire::decode_output_state(&r)?.tacho_count)
+                    let r = self.ask(&wire::query(Request::GetOutputState { port: p })?, None)?;
+                    TachoGuard::at(wire::decode_tacho_count(&r)?)
                 }
                 Err(e) => return Err(e),
             };
@@ -485,7 +486,12 @@ impl Brick {
         }
         // The write with rx 0 takes a few ms; then read once to empty the buffer.
         self.wait(Duration::from_millis(10));
-        let r = self.ask(&wire::ls_read(self.ports.sonar)?, None)?;
+        let r = self.ask(
+            &wire::query(Request::LsRead {
+                port: self.ports.sonar,
+            })?,
+            None,
+        )?;
         let _ = wire::decode_ls_read(&r);
         Ok(())
     }

@@ -9,6 +9,7 @@ use super::{
     check_powers, missing_reply, Brick, BrickError, IoMapData, Observation, Tally, SONAR_TRANSFER,
 };
 use crate::link::LinkError;
+use nxt_protocol::Request;
 
 impl Brick {
     /// The sonar's no-reply LSWRITE `[02 42]`, rx 1: it starts the I²C transaction whose end
@@ -76,7 +77,9 @@ impl Brick {
     fn observe_behind(&mut self, prefix: Vec<Vec<u8>>) -> Result<Observation, BrickError> {
         let started = self.clock.now();
         let mut tally = Tally::default();
-        let lsread = wire::ls_read(self.ports.sonar)?;
+        let lsread = wire::query(Request::LsRead {
+            port: self.ports.sonar,
+        })?;
         let (datas, sonar) = if self.pipelined() {
             self.finish_pipelined(prefix, &lsread, &mut tally)?
         } else {
@@ -295,13 +298,13 @@ impl Brick {
                 None => self.ask(lsread, Some(tally))?,
             };
             let outcome = wire::decode_ls_read(&r)?;
-            let was_late = *late.get_or_insert(matches!(outcome, wire::LsRead::Pending));
+            let was_late = *late.get_or_insert(matches!(outcome, wire::Lowspeed::Pending));
             let restart_after = match outcome {
-                wire::LsRead::Data(bytes) => match bytes.last() {
+                wire::Lowspeed::Done(bytes) => match bytes.last() {
                     Some(&cm) => return Ok((cm, true, was_late)),
                     None => Duration::ZERO, // idle with nothing: our LSWRITE was not taken
                 },
-                wire::LsRead::Pending => {
+                wire::Lowspeed::Pending => {
                     polls += 1;
                     if polls <= self.opts.sonar_polls {
                         self.wait(Duration::from_millis(1));
@@ -309,7 +312,7 @@ impl Brick {
                     }
                     Duration::ZERO
                 }
-                wire::LsRead::Failed(status) => {
+                wire::Lowspeed::Failed(status) => {
                     tracing::debug!(%status, "sonar transaction failed, restarting");
                     Duration::from_millis(5)
                 }
@@ -336,14 +339,14 @@ impl Brick {
         let started = self.clock.now();
         let mut tally = Tally::default();
         let bumper = |brick: &mut Self, port: u8, tally: &mut Tally| -> Result<bool, BrickError> {
-            let r = brick.ask(&wire::get_input_values(port)?, Some(tally))?;
-            Ok(wire::decode_input_values(&r)?.scaled != 0)
+            let r = brick.ask(&wire::query(Request::GetInputValues { port })?, Some(tally))?;
+            Ok(wire::decode_scaled_value(&r)? != 0)
         };
         let left_bumper = bumper(self, self.ports.left_bumper, &mut tally)?;
         let right_bumper = bumper(self, self.ports.right_bumper, &mut tally)?;
         let wheel = |brick: &mut Self, port: u8, tally: &mut Tally| -> Result<i32, BrickError> {
-            let r = brick.ask(&wire::get_output_state(port)?, Some(tally))?;
-            Ok(wire::decode_output_state(&r)?.tacho_count)
+            let r = brick.ask(&wire::query(Request::GetOutputState { port })?, Some(tally))?;
+            wire::decode_tacho_count(&r)
         };
         let left_tacho = wheel(self, self.ports.left_wheel, &mut tally)?;
         let right_tacho = wheel(self, self.ports.right_wheel, &mut tally)?;
@@ -377,21 +380,21 @@ impl Brick {
             }
             let mut ready = false;
             for _ in 0..30 {
-                let r = self.ask(&wire::ls_get_status(port)?, Some(tally))?;
+                let r = self.ask(&wire::query(Request::LsGetStatus { port })?, Some(tally))?;
                 match wire::decode_ls_status(&r)? {
-                    wire::LsStatus::Ready(n) if n >= 1 => {
+                    wire::Lowspeed::Done(n) if n >= 1 => {
                         ready = true;
                         break;
                     }
-                    wire::LsStatus::Ready(_) | wire::LsStatus::Pending => {}
-                    wire::LsStatus::Failed(_) => continue 'attempt,
+                    wire::Lowspeed::Done(_) | wire::Lowspeed::Pending => {}
+                    wire::Lowspeed::Failed(_) => continue 'attempt,
                 }
             }
             if !ready {
                 continue;
             }
-            let r = self.ask(&wire::ls_read(port)?, Some(tally))?;
-            if let wire::LsRead::Data(bytes) = wire::decode_ls_read(&r)? {
+            let r = self.ask(&wire::query(Request::LsRead { port })?, Some(tally))?;
+            if let wire::Lowspeed::Done(bytes) = wire::decode_ls_read(&r)? {
                 if let Some(&cm) = bytes.last() {
                     return Ok((cm, true));
                 }

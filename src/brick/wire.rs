@@ -40,6 +40,11 @@ fn bytes(req: Request, reply: bool) -> Result<Vec<u8>, RequestError> {
     req.to_bytes(reply)
 }
 
+/// A read (GETOUTPUTSTATE, GETINPUTVALUES, LSREAD, LSGETSTATUS): `req`, asking for its reply.
+pub(super) fn query(req: Request) -> Result<Vec<u8>, RequestError> {
+    bytes(req, true)
+}
+
 /// SETOUTPUTSTATE, unregulated, turn ratio 0.
 pub(super) fn set_output_state(
     port: u8,
@@ -87,16 +92,6 @@ pub(super) fn update_reset_count(port: u8, reply: bool) -> Result<Vec<u8>, Reque
     bytes(Request::UpdateResetCount { port }, reply)
 }
 
-/// GETOUTPUTSTATE.
-pub(super) fn get_output_state(port: u8) -> Result<Vec<u8>, RequestError> {
-    bytes(Request::GetOutputState { port }, true)
-}
-
-/// GETINPUTVALUES.
-pub(super) fn get_input_values(port: u8) -> Result<Vec<u8>, RequestError> {
-    bytes(Request::GetInputValues { port }, true)
-}
-
 /// LSWRITE.
 pub(super) fn ls_write(
     port: u8,
@@ -112,16 +107,6 @@ pub(super) fn ls_write(
         },
         reply,
     )
-}
-
-/// LSREAD.
-pub(super) fn ls_read(port: u8) -> Result<Vec<u8>, RequestError> {
-    bytes(Request::LsRead { port }, true)
-}
-
-/// LSGETSTATUS.
-pub(super) fn ls_get_status(port: u8) -> Result<Vec<u8>, RequestError> {
-    bytes(Request::LsGetStatus { port }, true)
 }
 
 /// READ IO MAP of the Output or Input module.
@@ -201,34 +186,20 @@ pub(super) fn check_status(
     }
 }
 
-/// The counters of GETOUTPUTSTATE we use.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct OutputState {
-    /// TachoCount.
-    pub tacho_count: i32,
-}
-
-/// Decode a GETOUTPUTSTATE reply.
-pub(super) fn decode_output_state(reply: &[u8]) -> Result<OutputState, BrickError> {
+/// The TachoCount of a GETOUTPUTSTATE reply (the one counter the run reads).
+pub(super) fn decode_tacho_count(reply: &[u8]) -> Result<i32, BrickError> {
     let port = reply.get(3).copied().unwrap_or(0);
     match decode("get output state", &Request::GetOutputState { port }, reply)? {
-        Reply::OutputState { tacho_count, .. } => Ok(OutputState { tacho_count }),
+        Reply::OutputState { tacho_count, .. } => Ok(tacho_count),
         other => Err(unexpected("get output state", other)),
     }
 }
 
-/// The values of GETINPUTVALUES we use.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct InputValues {
-    /// Scaled value (1 = pressed in BOOLEAN mode).
-    pub scaled: i16,
-}
-
-/// Decode a GETINPUTVALUES reply.
-pub(super) fn decode_input_values(reply: &[u8]) -> Result<InputValues, BrickError> {
+/// The scaled value of a GETINPUTVALUES reply (1 = pressed in BOOLEAN mode).
+pub(super) fn decode_scaled_value(reply: &[u8]) -> Result<i16, BrickError> {
     let port = reply.get(3).copied().unwrap_or(0);
     match decode("get input values", &Request::GetInputValues { port }, reply)? {
-        Reply::InputValues { scaled, .. } => Ok(InputValues { scaled }),
+        Reply::InputValues { scaled, .. } => Ok(scaled),
         other => Err(unexpected("get input values", other)),
     }
 }
@@ -252,56 +223,58 @@ pub(super) fn decode_io_map(reply: &[u8]) -> Result<Vec<u8>, BrickError> {
     }
 }
 
-/// What an LSREAD found.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub(super) enum LsRead {
-    /// Status 0: the bytes that were ready (possibly none).
-    Data(Vec<u8>),
+/// What an I²C (lowspeed) query found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Lowspeed<T> {
+    /// Status 0: LSREAD's bytes that were ready (possibly none), or LSGETSTATUS's count of
+    /// bytes ready.
+    Done(T),
     /// 0x20: the transfer is still running.
     Pending,
     /// 0xDD (bus error) / 0xE0 (not ready) or another status: restart the transaction.
     Failed(Status),
 }
 
+/// Decode a lowspeed reply: its status sorted as [`Lowspeed`], its content by `pick` (which
+/// hands back a reply of another kind).
+fn decode_lowspeed<T>(
+    op: &'static str,
+    req: &Request,
+    reply: &[u8],
+    pick: fn(Reply) -> Result<T, Reply>,
+) -> Result<Lowspeed<T>, BrickError> {
+    match decode(op, req, reply) {
+        Ok(r) => pick(r)
+            .map(Lowspeed::Done)
+            .map_err(|other| unexpected(op, other)),
+        Err(BrickError::Status { status, .. }) if status == Status::PENDING_COMMUNICATION => {
+            Ok(Lowspeed::Pending)
+        }
+        Err(BrickError::Status { status, .. }) => Ok(Lowspeed::Failed(status)),
+        Err(e) => Err(e),
+    }
+}
+
 /// Decode an LSREAD reply.
-pub(super) fn decode_ls_read(reply: &[u8]) -> Result<LsRead, BrickError> {
-    match decode("sonar lsread", &Request::LsRead { port: 0 }, reply) {
-        Ok(Reply::LsRead { data }) => Ok(LsRead::Data(data)),
-        Ok(other) => Err(unexpected("sonar lsread", other)),
-        Err(BrickError::Status { status, .. }) if status == Status::PENDING_COMMUNICATION => {
-            Ok(LsRead::Pending)
-        }
-        Err(BrickError::Status { status, .. }) => Ok(LsRead::Failed(status)),
-        Err(e) => Err(e),
-    }
-}
-
-/// What an LSGETSTATUS found.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum LsStatus {
-    /// Status 0 and this many bytes ready.
-    Ready(u8),
-    /// 0x20.
-    Pending,
-    /// Any other status.
-    Failed(Status),
-}
-
-/// Decode an LSGETSTATUS reply.
-pub(super) fn decode_ls_status(reply: &[u8]) -> Result<LsStatus, BrickError> {
-    match decode(
-        "sonar lsgetstatus",
-        &Request::LsGetStatus { port: 0 },
+pub(super) fn decode_ls_read(reply: &[u8]) -> Result<Lowspeed<Vec<u8>>, BrickError> {
+    decode_lowspeed(
+        "sonar lsread",
+        &Request::LsRead { port: 0 },
         reply,
-    ) {
-        Ok(Reply::LsStatus { bytes_ready }) => Ok(LsStatus::Ready(bytes_ready)),
-        Ok(other) => Err(unexpected("sonar lsgetstatus", other)),
-        Err(BrickError::Status { status, .. }) if status == Status::PENDING_COMMUNICATION => {
-            Ok(LsStatus::Pending)
-        }
-        Err(BrickError::Status { status, .. }) => Ok(LsStatus::Failed(status)),
-        Err(e) => Err(e),
-    }
+        |r| match r {
+            Reply::LsRead { data } => Ok(data),
+            other => Err(other),
+        },
+    )
+}
+
+/// Decode an LSGETSTATUS reply: the bytes ready.
+pub(super) fn decode_ls_status(reply: &[u8]) -> Result<Lowspeed<u8>, BrickError> {
+    let req = Request::LsGetStatus { port: 0 };
+    decode_lowspeed("sonar lsgetstatus", &req, reply, |r| match r {
+        Reply::LsStatus { bytes_ready } => Ok(bytes_ready),
+        other => Err(other),
+    })
 }
 
 /// Decode a GETBATTERYLEVEL reply.
