@@ -217,6 +217,11 @@ fn list_then(dir: &Path, bus_args: &[&str], then: &str) -> (BusRun, Value) {
     (bus, common::json(&list))
 }
 
+/// `list` then `doctor --port usb` on a bus started with `bus_args`.
+fn list_then_doctor(dir: &Path, bus_args: &[&str]) -> (BusRun, Value) {
+    list_then(dir, bus_args, &format!("{NXT} doctor --port usb"))
+}
+
 fn summary(run: &Path) -> Value {
     common::json(&run.join("summary.json"))
 }
@@ -310,11 +315,7 @@ fn doctor_list_and_serial_selection_with_two_bricks() {
     let Some((_bus, tmp)) = the_bus() else {
         return;
     };
-    let (bus, listed) = list_then(
-        tmp.path(),
-        &["--bricks", "2"],
-        &format!("{NXT} doctor --port usb"),
-    );
+    let (bus, listed) = list_then_doctor(tmp.path(), &["--bricks", "2"]);
     common::assert_doctor_ready_but_for_timing(&bus.stdout(), bus.code());
     let mut serials: Vec<String> = listed["usb"]
         .as_array()
@@ -451,11 +452,7 @@ fn permission_denied_points_at_the_udev_rule() {
     let Some((_bus, tmp)) = the_bus() else {
         return;
     };
-    let (bus, listed) = list_then(
-        tmp.path(),
-        &["--usb-fault", "eacces"],
-        &format!("{NXT} doctor --port usb"),
-    );
+    let (bus, listed) = list_then_doctor(tmp.path(), &["--usb-fault", "eacces"]);
     assert_eq!(
         listed["usb"][0]["access"]["access"], "permission-denied",
         "{listed}"
