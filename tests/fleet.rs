@@ -520,6 +520,32 @@ fn assert_relearns_the_shared_q_json(dir: &Path, updates: u64) {
     assert_eq!(done[0]["same"], true, "{}", done[0]);
 }
 
+/// The fleet page on a finished (and resumed) shared fleet rebuilds, session by session, the
+/// table relearn wrote (`q.relearn.json`, the recorded `q.json` byte for byte).
+fn assert_the_fleet_page_shows_the_relearned_table(dir: &Path, updates: u64) {
+    use nxt_learn::dashboard::fleet::FleetPageOptions;
+    use nxt_learn::dashboard::Dashboard;
+    let page = Dashboard::fleet(FleetPageOptions {
+        dir: dir.to_path_buf(),
+        addr: "127.0.0.1:0".parse().unwrap(),
+    })
+    .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    let shared = loop {
+        let f: serde_json::Value = serde_json::from_str(&page.frame()).unwrap();
+        if f["shared"]["updates"] == updates {
+            break f["shared"].clone();
+        }
+        assert!(std::time::Instant::now() < deadline, "{}", f["shared"]);
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let _ = page.finish();
+    assert!(shared["notice"].is_null(), "{shared}");
+    let relearned = common::json(&dir.join("q.relearn.json"));
+    assert_eq!(shared["q"], relearned["q"]);
+    assert_eq!(shared["policy"], relearned["policy"]);
+}
+
 /// `nxt-learn relearn --trace FLEET_DIR --json`: every relearned table, and whether it is the
 /// recorded `q.json` byte for byte.
 fn relearn_fleet(dir: &Path) -> Vec<serde_json::Value> {
@@ -563,6 +589,7 @@ fn a_resumed_shared_fleet_relearns_and_replays_its_q_json_byte_for_byte() {
     assert_eq!(sessions[1]["agent_steps"], 360, "{text}");
     assert_eq!(sessions[1]["bricks"][0]["trace"], "trace.resume-120.jsonl");
     assert_relearns_the_shared_q_json(&dir, 600);
+    assert_the_fleet_page_shows_the_relearned_table(&dir, 600);
     replays_byte_for_byte(&dir, &tmp.path().join("again"), &[]);
 
     // Without the record, or with its last session cut off, the turns cannot be ordered:
@@ -617,6 +644,7 @@ fn a_shared_fleet_with_a_brick_that_left_and_came_back_relearns_and_replays_byte
     assert_eq!(second["bricks"].as_array().unwrap().len(), 1, "{text}");
     assert_eq!(second["bricks"][0]["name"], "sim-scenario-b-2");
     assert_relearns_the_shared_q_json(&dir, 600);
+    assert_the_fleet_page_shows_the_relearned_table(&dir, 600);
     replays_byte_for_byte(&dir, &tmp.path().join("again"), &["--reconnect-tries", "0"]);
 }
 

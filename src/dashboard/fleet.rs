@@ -8,7 +8,10 @@
 //! its trace by the `shared` event of the turn it was learned in (`agent step N, turn T`), so
 //! the steps of all bricks are learned in turn order, the order the shared agent learned them.
 //! A step is applied once every other brick has recorded a later turn (or ended), so a brick
-//! whose trace is behind holds the table back rather than reordering it.
+//! whose trace is behind holds the table back rather than reordering it. A resumed fleet's
+//! turns are numbered again from 1 in each session; `sessions.jsonl` says which trace segment
+//! belongs to which session and how many updates the agent a session continued from had, so
+//! the table is rebuilt session by session as relearn does.
 //!
 //! The same rules as a run's page: `/` and its assets are public, the frame (`/api/frame`) and
 //! its stream (`/events`) need the fleet page's token. It has no buttons: each brick's own
@@ -29,6 +32,7 @@ use super::server::{fold_and_publish, page_router, page_runtime, serve_until, Fr
 use super::state::{DashState, Frame};
 use super::{DashUpdate, Feed, TableSource, FEED_CAPACITY};
 use crate::run::fleet_file::{FleetFile, FleetFileError, Share};
+use crate::run::fleet_sessions::Session;
 use nxt_core::learn::Agent;
 
 const FLEET_HTML: &str = include_str!("assets/fleet.html");
@@ -94,11 +98,12 @@ impl super::Dashboard {
                 },
             )?);
         }
-        let first: Arc<str> = Arc::from(FleetState::new(&file).frame());
+        let first: Arc<str> = Arc::from(FleetState::new(&file, &opts.dir).frame());
         let (frames_tx, frames) = watch::channel(first);
         let frames_rx = frames.clone();
         let (shutdown_tx, shutdown_rx) = oneshot::channel();
         let page_token = token.clone();
+        let dir = opts.dir.clone();
         let server = super::spawn_page_thread(
             PAGE,
             "the server thread",
@@ -108,7 +113,7 @@ impl super::Dashboard {
                 serve(
                     listener,
                     page_token,
-                    file,
+                    (file, dir),
                     receivers,
                     (frames_tx, frames_rx),
                     shutdown_rx,
@@ -134,59 +139,66 @@ impl super::Dashboard {
 /// A learned step: (s, a, r, s′).
 type Transition = (usize, usize, f64, usize);
 
-/// The steps of every brick learned in the order of the shared agent's turns.
+/// Where a turn stands in the shared agent's order: (session, turn). Every turn of a session
+/// comes after every turn of the session before (`sessions.jsonl`).
+type TurnKey = (u32, u64);
+
+/// The steps of every brick learned in the order of the shared agent's turns, session by
+/// session as the fleet's `sessions.jsonl` records them.
 #[derive(Debug)]
 struct SharedTable {
+    dir: PathBuf,
+    names: Vec<String>,
     seed: u64,
+    task: Option<nxt_core::task::Task>,
     agent: Option<Agent>,
+    /// Every update applied, in order; a session that continued from an earlier agent keeps
+    /// only as many as that agent had.
+    updates: Vec<Transition>,
+    /// The record as last read (`None`: a fleet made before it was kept).
+    sessions: Option<Vec<Session>>,
+    /// The session of the updates applied last (0: none yet).
+    session: u32,
+    /// Per brick: the session of the trace segment being read (0: none yet).
+    current: Vec<u32>,
     /// Per brick: the step learned last, until the turn it was learned in is read.
     learned: Vec<Option<Transition>>,
     /// Per brick: steps with their turn, not applied yet.
-    queue: Vec<VecDeque<(u64, Transition)>>,
+    queue: Vec<VecDeque<(TurnKey, Transition)>>,
     /// Per brick: the last turn its trace recorded.
-    seen: Vec<u64>,
-    /// Per brick: its trace recorded the run's stop (its last turn follows it).
+    seen: Vec<TurnKey>,
+    /// Per brick: its segment recorded the run's stop (its last turn follows it).
     stopped: Vec<bool>,
+    /// Per brick: its segment (or its whole run) is over.
     ended: Vec<bool>,
     notice: Option<String>,
 }
 
 impl SharedTable {
-    fn new(bricks: usize, seed: u64) -> Self {
+    fn new(dir: PathBuf, file: &FleetFile) -> Self {
+        let n = file.bricks.len();
         Self {
-            seed,
+            dir,
+            names: file.bricks.iter().map(|b| b.name.clone()).collect(),
+            seed: file.seed,
+            task: None,
             agent: None,
-            learned: vec![None; bricks],
-            queue: vec![VecDeque::new(); bricks],
-            seen: vec![0; bricks],
-            stopped: vec![false; bricks],
-            ended: vec![false; bricks],
+            updates: Vec::new(),
+            sessions: None,
+            session: 0,
+            current: vec![0; n],
+            learned: vec![None; n],
+            queue: vec![VecDeque::new(); n],
+            seen: vec![(0, 0); n],
+            stopped: vec![false; n],
+            ended: vec![false; n],
             notice: None,
         }
     }
 
     fn observe(&mut self, i: usize, u: &DashUpdate) {
         match u {
-            DashUpdate::Started(info) => {
-                if info.segment != crate::trace::FILE_NAME {
-                    // A resumed fleet's turns start again from 1: their order across the
-                    // resume is not on record.
-                    self.notice = Some(format!(
-                        "brick {} was resumed: the shared table shown is rebuilt only up to the resume",
-                        i + 1
-                    ));
-                }
-                if self.agent.is_none() {
-                    match super::follow::recorded_task(
-                        "the fleet's first trace",
-                        &info.config_text,
-                        info.agent,
-                    ) {
-                        Ok(task) => self.agent = Some(super::follow::fresh_agent(&task, self.seed)),
-                        Err(e) => self.notice = Some(e),
-                    }
-                }
-            }
+            DashUpdate::Started(info) => self.segment_started(i, info),
             DashUpdate::Step(s) => self.learned[i] = s.learned_as,
             DashUpdate::Event(e) if e.kind == crate::trace::TraceEvent::Shared => {
                 let turn = e
@@ -195,11 +207,12 @@ impl SharedTable {
                     .and_then(|(_, n)| n.trim().parse::<u64>().ok());
                 if let Some(t) = turn {
                     if self.notice.is_none() {
-                        self.seen[i] = t;
+                        let key = (self.current[i], t);
+                        self.seen[i] = key;
                         if let Some(step) = self.learned[i].take() {
-                            self.queue[i].push_back((t, step));
+                            self.queue[i].push_back((key, step));
                         }
-                        // The turn after the stop is the run's last: a finished fleet's
+                        // The turn after the stop is the segment's last: a finished fleet's
                         // table is whole even when nobody tells the page that it ended.
                         if self.stopped[i] {
                             self.ended[i] = true;
@@ -216,29 +229,132 @@ impl SharedTable {
         self.apply_ready();
     }
 
+    /// Brick `i` began reading a trace segment: place it in its session.
+    fn segment_started(&mut self, i: usize, info: &super::RunInfo) {
+        if self.task.is_none() {
+            match super::follow::recorded_task(
+                "the fleet's first trace",
+                &info.config_text,
+                info.agent,
+            ) {
+                Ok(task) => {
+                    self.agent = Some(super::follow::fresh_agent(&task, self.seed));
+                    self.task = Some(task);
+                }
+                Err(e) => self.notice = Some(e),
+            }
+        }
+        // A session's line is written before its traces, so the record read now holds it.
+        match crate::run::fleet_sessions::read(&self.dir) {
+            Ok(record) => self.sessions = record,
+            Err(e) => self.notice = Some(format!("{e:#}")),
+        }
+        let session = match &self.sessions {
+            Some(list) => session_of(list, &self.names[i], &info.segment),
+            // Without the record only the first session can be placed.
+            None => (info.segment == crate::trace::FILE_NAME).then_some(1),
+        };
+        match session {
+            Some(s) => {
+                self.current[i] = s;
+                self.seen[i] = (s, 0);
+                self.stopped[i] = false;
+                self.ended[i] = false;
+            }
+            None if self.notice.is_none() => {
+                self.notice = Some(format!(
+                    "brick {} was resumed into {}, which {} does not place: the shared table shown is rebuilt only up to the resume",
+                    i + 1,
+                    info.segment,
+                    crate::run::fleet_sessions::SESSIONS_FILE
+                ));
+            }
+            None => {}
+        }
+    }
+
+    /// Brick `j` can take no turn before `key` any more.
+    fn past(&self, j: usize, key: TurnKey) -> bool {
+        if self.seen[j] > key {
+            return true;
+        }
+        let now = self.current[j];
+        if now != 0 && !self.ended[j] {
+            return false;
+        }
+        // Between segments (or before its first): what matters is the next session it runs.
+        let next = self.sessions.as_ref().and_then(|list| {
+            list.iter()
+                .filter(|s| s.session > now)
+                .find(|s| s.bricks.iter().any(|b| b.name == self.names[j]))
+                .map(|s| s.session)
+        });
+        match next {
+            Some(s) => s > key.0,
+            // No later session on record: done once it read a segment or its run ended.
+            None => now != 0 || self.ended[j],
+        }
+    }
+
     /// Learn every queued step whose turn no brick can still come before.
     fn apply_ready(&mut self) {
-        let Some(agent) = self.agent.as_mut() else {
+        if self.agent.is_none() {
             return;
-        };
+        }
         loop {
             let next = self
                 .queue
                 .iter()
                 .enumerate()
-                .filter_map(|(i, q)| q.front().map(|(t, _)| (*t, i)))
+                .filter_map(|(i, q)| q.front().map(|(k, _)| (*k, i)))
                 .min();
-            let Some((t, i)) = next else { return };
-            let ready = (0..self.seen.len())
+            let Some((key, i)) = next else { return };
+            if !(0..self.seen.len())
                 .filter(|&j| j != i)
-                .all(|j| self.ended[j] || self.seen[j] > t);
-            if !ready {
+                .all(|j| self.past(j, key))
+            {
                 return;
             }
-            if let Some((_, (s, a, r, s2))) = self.queue[i].pop_front() {
-                agent.learn(s, a, r, s2);
+            if key.0 != self.session && !self.enter_session(key.0) {
+                return;
+            }
+            if let (Some(agent), Some((_, t))) = (self.agent.as_mut(), self.queue[i].pop_front()) {
+                agent.learn(t.0, t.1, t.2, t.3);
+                self.updates.push(t);
             }
         }
+    }
+
+    /// The first update of `session`: the agent it continued from had only the first
+    /// `agent_steps` updates, so the table is rebuilt from those.
+    fn enter_session(&mut self, session: u32) -> bool {
+        self.session = session;
+        let kept = self
+            .sessions
+            .as_ref()
+            .and_then(|list| list.iter().find(|s| s.session == session))
+            .map_or(self.updates.len() as u64, |s| s.agent_steps);
+        let Ok(kept) = usize::try_from(kept) else {
+            return false;
+        };
+        if kept > self.updates.len() {
+            self.notice = Some(format!(
+                "session {session} continued from an agent of {kept} updates, but the traces before it record {}: the shared table shown stops there",
+                self.updates.len()
+            ));
+            return false;
+        }
+        if kept < self.updates.len() {
+            self.updates.truncate(kept);
+            if let Some(task) = &self.task {
+                let mut agent = super::follow::fresh_agent(task, self.seed);
+                for &(s, a, r, s2) in &self.updates {
+                    agent.learn(s, a, r, s2);
+                }
+                self.agent = Some(agent);
+            }
+        }
+        true
     }
 
     fn view(&self) -> SharedView<'_> {
@@ -254,6 +370,17 @@ impl SharedTable {
             notice: self.notice.as_deref(),
         }
     }
+}
+
+/// The session that recorded brick `name`'s trace segment `segment`.
+fn session_of(list: &[Session], name: &str, segment: &str) -> Option<u32> {
+    list.iter()
+        .find(|s| {
+            s.bricks
+                .iter()
+                .any(|b| b.name == name && b.trace == segment)
+        })
+        .map(|s| s.session)
 }
 
 /// The shared table as the fleet page shows it.
@@ -296,13 +423,14 @@ struct FleetState {
 }
 
 impl FleetState {
-    fn new(file: &FleetFile) -> Self {
+    fn new(file: &FleetFile, dir: &std::path::Path) -> Self {
         let n = file.bricks.len();
         Self {
             file: file.clone(),
             bricks: (0..n).map(|_| DashState::new(false)).collect(),
             ended: vec![false; n],
-            shared: (file.share == Share::Experience).then(|| SharedTable::new(n, file.seed)),
+            shared: (file.share == Share::Experience)
+                .then(|| SharedTable::new(dir.to_path_buf(), file)),
         }
     }
 
@@ -353,7 +481,7 @@ impl FleetState {
 fn serve(
     listener: std::net::TcpListener,
     token: String,
-    file: FleetFile,
+    (file, dir): (FleetFile, PathBuf),
     receivers: Vec<tmpsc::Receiver<DashUpdate>>,
     frames: (watch::Sender<Arc<str>>, watch::Receiver<Arc<str>>),
     shutdown: oneshot::Receiver<()>,
@@ -376,7 +504,11 @@ fn serve(
             });
         }
         drop(tagged_tx);
-        tokio::spawn(aggregate(file, tagged_rx, frames_tx));
+        tokio::spawn(aggregate(
+            FleetState::new(&file, &dir),
+            tagged_rx,
+            frames_tx,
+        ));
         let app = fleet_router(Frames::new(frames_rx), Arc::from(token));
         serve_until("fleet dashboard", listener, app, shutdown).await;
     });
@@ -385,11 +517,10 @@ fn serve(
 /// Fold the bricks' updates in and publish a frame at most every
 /// [`FRAME_INTERVAL`](super::FRAME_INTERVAL).
 async fn aggregate(
-    file: FleetFile,
+    st: FleetState,
     updates: tmpsc::Receiver<(usize, DashUpdate)>,
     frames: watch::Sender<Arc<str>>,
 ) {
-    let st = FleetState::new(&file);
     fold_and_publish(
         updates,
         st,

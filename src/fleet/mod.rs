@@ -34,7 +34,7 @@ use nxt_core::task::Task;
 
 pub(crate) mod keys;
 pub mod relearn;
-pub(crate) mod sessions;
+pub(crate) use crate::run::fleet_sessions as sessions;
 pub(crate) mod status;
 
 pub use crate::run::fleet_file::{

@@ -26,6 +26,7 @@ pub mod controls;
 mod driver;
 pub(crate) mod events;
 pub(crate) mod fleet_file;
+pub(crate) mod fleet_sessions;
 pub(crate) mod lock;
 pub(crate) mod observer;
 pub mod outputs;

@@ -7,7 +7,7 @@
 //! had learned. A session line says it: which bricks ran in it (in seat order, each with the
 //! trace segment it recorded into) and the update count of the agent it continued from.
 //! Every turn of a session comes after every turn of the one before, so with this record
-//! [`super::relearn`] lays out every update of a resumed shared fleet in the order the agent
+//! the fleet's relearn lays out every update of a resumed shared fleet in the order the agent
 //! took them.
 //!
 //! The file is rewritten whole (atomically) at the start of each session, so a line is never
@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 
-use super::FleetFile;
+use super::fleet_file::FleetFile;
 
 /// The sessions file's name in a fleet directory.
 pub(crate) const SESSIONS_FILE: &str = "sessions.jsonl";
