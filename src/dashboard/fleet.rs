@@ -540,3 +540,165 @@ fn fleet_router(frames: Frames, token: Arc<str>) -> Router {
         &[("/", FLEET_HTML, HTML), ("/fleet.js", FLEET_JS, JS)],
     )
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::run::fleet_file::FleetBrick;
+    use crate::run::fleet_sessions::SessionBrick;
+    use crate::trace::{EventRecord, TraceEvent};
+
+    const RESUMED: &str = "trace.resume-2.jsonl";
+
+    /// A shared fleet of bricks `a` and `b` whose `sessions.jsonl` holds `sessions`, each
+    /// (agent steps it continued from, [(brick, segment)]).
+    fn table(dir: &std::path::Path, sessions: &[(u64, &[(&str, &str)])]) -> SharedTable {
+        let lines: Vec<String> = sessions
+            .iter()
+            .enumerate()
+            .map(|(i, (agent_steps, bricks))| {
+                let s = Session {
+                    session: i as u32 + 1,
+                    ordered: false,
+                    agent_steps: *agent_steps,
+                    agent_from: None,
+                    bricks: bricks
+                        .iter()
+                        .map(|(name, trace)| SessionBrick {
+                            name: (*name).into(),
+                            start: 0,
+                            trace: (*trace).into(),
+                        })
+                        .collect(),
+                };
+                serde_json::to_string(&s).unwrap() + "\n"
+            })
+            .collect();
+        std::fs::write(dir.join("sessions.jsonl"), lines.concat()).unwrap();
+        let bricks = ["a", "b"].map(|name| FleetBrick {
+            name: name.into(),
+            port: "sim".into(),
+            seed: 1,
+        });
+        let file = FleetFile {
+            format: 1,
+            nxt_learn: String::new(),
+            task: "wander1".into(),
+            seed: 1,
+            share: Share::Experience,
+            ordered: false,
+            bricks: bricks.to_vec(),
+        };
+        SharedTable::new(dir.to_path_buf(), &file)
+    }
+
+    fn started(t: &mut SharedTable, i: usize, segment: &str) {
+        let task = nxt_core::task::Task::load("wander1").unwrap();
+        let info = crate::dashboard::RunInfo {
+            task: "wander1".into(),
+            states: Vec::new(),
+            actions: Vec::new(),
+            config_text: task.source_text().to_string(),
+            port: "sim".into(),
+            link_kind: crate::link::LinkKind::Sim,
+            world: None,
+            exploit_run: false,
+            segment: segment.into(),
+            agent: None,
+        };
+        t.observe(i, &DashUpdate::Started(Box::new(info)));
+    }
+
+    /// Brick `i` learned `step` in turn `turn` of its session.
+    fn turn(t: &mut SharedTable, i: usize, step: Transition, turn: u64) {
+        t.learned[i] = Some(step);
+        let detail = format!("agent step 0, turn {turn}");
+        t.observe(
+            i,
+            &DashUpdate::Event(EventRecord::new(0, TraceEvent::Shared, detail)),
+        );
+    }
+
+    fn stop(t: &mut SharedTable, i: usize) {
+        t.observe(
+            i,
+            &DashUpdate::Event(EventRecord::new(0, TraceEvent::Stop, "")),
+        );
+    }
+
+    const T: [Transition; 5] = [
+        (0, 1, 0.5, 2),
+        (1, 2, -0.1, 3),
+        (2, 3, 1.0, 0),
+        (3, 0, 0.2, 1),
+        (0, 2, 0.7, 1),
+    ];
+
+    #[test]
+    fn a_session_continued_from_an_earlier_agent_forgets_what_that_agent_had_not_learned() {
+        let dir = tempfile::tempdir().unwrap();
+        // Brick a's checkpoint held 3 updates: b's last turn came after it.
+        let both: &[(&str, &str)] = &[
+            ("a", crate::trace::FILE_NAME),
+            ("b", crate::trace::FILE_NAME),
+        ];
+        let mut t = table(dir.path(), &[(0, both), (3, &[("a", RESUMED)])]);
+        started(&mut t, 0, crate::trace::FILE_NAME);
+        started(&mut t, 1, crate::trace::FILE_NAME);
+        turn(&mut t, 0, T[0], 1);
+        turn(&mut t, 1, T[1], 2);
+        stop(&mut t, 0);
+        turn(&mut t, 0, T[2], 3);
+        stop(&mut t, 1);
+        turn(&mut t, 1, T[3], 4);
+        assert_eq!(t.updates, T[..4].to_vec());
+        started(&mut t, 0, RESUMED);
+        turn(&mut t, 0, T[4], 1);
+        assert!(t.notice.is_none(), "{:?}", t.notice);
+        assert_eq!(t.updates, vec![T[0], T[1], T[2], T[4]]);
+        let task = nxt_core::task::Task::load("wander1").unwrap();
+        let mut want = super::super::follow::fresh_agent(&task, 1);
+        for (s, a, r, s2) in [T[0], T[1], T[2], T[4]] {
+            want.learn(s, a, r, s2);
+        }
+        assert_eq!(t.agent.as_ref().unwrap().q(), want.q());
+        assert_eq!(t.agent.as_ref().unwrap().steps(), 4);
+    }
+
+    #[test]
+    fn a_later_session_waits_for_every_turn_of_the_one_before() {
+        let dir = tempfile::tempdir().unwrap();
+        let both: &[(&str, &str)] = &[
+            ("a", crate::trace::FILE_NAME),
+            ("b", crate::trace::FILE_NAME),
+        ];
+        let mut t = table(
+            dir.path(),
+            &[(0, both), (2, &[("a", RESUMED), ("b", RESUMED)])],
+        );
+        // Brick a's follower reads both its segments before b's reads anything.
+        started(&mut t, 0, crate::trace::FILE_NAME);
+        turn(&mut t, 0, T[0], 1);
+        stop(&mut t, 0);
+        started(&mut t, 0, RESUMED);
+        turn(&mut t, 0, T[2], 1);
+        assert!(t.updates.is_empty(), "b has not been read: {:?}", t.updates);
+        started(&mut t, 1, crate::trace::FILE_NAME);
+        turn(&mut t, 1, T[1], 2);
+        assert_eq!(t.updates, vec![T[0], T[1]]);
+        stop(&mut t, 1);
+        turn(&mut t, 1, T[3], 3);
+        assert_eq!(
+            t.updates,
+            vec![T[0], T[1], T[3]],
+            "a's session 2 waits: b runs in it too"
+        );
+        started(&mut t, 1, RESUMED);
+        turn(&mut t, 1, T[4], 2);
+        // Session 2 continued from an agent of 2 updates (T[3] came after its checkpoint);
+        // a's turn 1 comes before b's turn 2, which waits for a's next.
+        assert_eq!(t.updates, vec![T[0], T[1], T[2]]);
+        assert!(t.notice.is_none(), "{:?}", t.notice);
+    }
+}
