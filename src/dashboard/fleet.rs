@@ -551,10 +551,12 @@ mod tests {
 
     const RESUMED: &str = "trace.resume-2.jsonl";
 
-    /// A shared fleet of bricks `a` and `b` whose `sessions.jsonl` holds `sessions`, each
-    /// (agent steps it continued from, [(brick, segment)]).
-    fn table(dir: &std::path::Path, sessions: &[(u64, &[(&str, &str)])]) -> SharedTable {
-        let lines: Vec<String> = sessions
+    /// A shared fleet of bricks `a` and `b`, both in session 1 (`trace.jsonl`), then the
+    /// bricks `resumed` in session 2 ([`RESUMED`]), continued from an agent of `agent_steps`.
+    fn table(dir: &std::path::Path, agent_steps: u64, resumed: &[&str]) -> SharedTable {
+        let first: Vec<(&str, &str)> = ["a", "b"].map(|b| (b, crate::trace::FILE_NAME)).to_vec();
+        let second: Vec<(&str, &str)> = resumed.iter().map(|b| (*b, RESUMED)).collect();
+        let lines: Vec<String> = [(0, first), (agent_steps, second)]
             .iter()
             .enumerate()
             .map(|(i, (agent_steps, bricks))| {
@@ -639,11 +641,7 @@ mod tests {
     fn a_session_continued_from_an_earlier_agent_forgets_what_that_agent_had_not_learned() {
         let dir = tempfile::tempdir().unwrap();
         // Brick a's checkpoint held 3 updates: b's last turn came after it.
-        let both: &[(&str, &str)] = &[
-            ("a", crate::trace::FILE_NAME),
-            ("b", crate::trace::FILE_NAME),
-        ];
-        let mut t = table(dir.path(), &[(0, both), (3, &[("a", RESUMED)])]);
+        let mut t = table(dir.path(), 3, &["a"]);
         started(&mut t, 0, crate::trace::FILE_NAME);
         started(&mut t, 1, crate::trace::FILE_NAME);
         turn(&mut t, 0, T[0], 1);
@@ -669,14 +667,7 @@ mod tests {
     #[test]
     fn a_later_session_waits_for_every_turn_of_the_one_before() {
         let dir = tempfile::tempdir().unwrap();
-        let both: &[(&str, &str)] = &[
-            ("a", crate::trace::FILE_NAME),
-            ("b", crate::trace::FILE_NAME),
-        ];
-        let mut t = table(
-            dir.path(),
-            &[(0, both), (2, &[("a", RESUMED), ("b", RESUMED)])],
-        );
+        let mut t = table(dir.path(), 2, &["a", "b"]);
         // Brick a's follower reads both its segments before b's reads anything.
         started(&mut t, 0, crate::trace::FILE_NAME);
         turn(&mut t, 0, T[0], 1);
