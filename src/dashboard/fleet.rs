@@ -98,12 +98,12 @@ impl super::Dashboard {
                 },
             )?);
         }
-        let first: Arc<str> = Arc::from(FleetState::new(&file, &opts.dir).frame());
+        let state = FleetState::new(&file, &opts.dir);
+        let first: Arc<str> = Arc::from(state.frame());
         let (frames_tx, frames) = watch::channel(first);
         let frames_rx = frames.clone();
         let (shutdown_tx, shutdown_rx) = oneshot::channel();
         let page_token = token.clone();
-        let dir = opts.dir.clone();
         let server = super::spawn_page_thread(
             PAGE,
             "the server thread",
@@ -113,7 +113,7 @@ impl super::Dashboard {
                 serve(
                     listener,
                     page_token,
-                    (file, dir),
+                    state,
                     receivers,
                     (frames_tx, frames_rx),
                     shutdown_rx,
@@ -328,7 +328,6 @@ impl SharedTable {
     /// The first update of `session`: the agent it continued from had only the first
     /// `agent_steps` updates, so the table is rebuilt from those.
     fn enter_session(&mut self, session: u32) -> bool {
-        self.session = session;
         let kept = self
             .sessions
             .as_ref()
@@ -354,6 +353,7 @@ impl SharedTable {
                 self.agent = Some(agent);
             }
         }
+        self.session = session;
         true
     }
 
@@ -481,7 +481,7 @@ impl FleetState {
 fn serve(
     listener: std::net::TcpListener,
     token: String,
-    (file, dir): (FleetFile, PathBuf),
+    state: FleetState,
     receivers: Vec<tmpsc::Receiver<DashUpdate>>,
     frames: (watch::Sender<Arc<str>>, watch::Receiver<Arc<str>>),
     shutdown: oneshot::Receiver<()>,
@@ -504,11 +504,7 @@ fn serve(
             });
         }
         drop(tagged_tx);
-        tokio::spawn(aggregate(
-            FleetState::new(&file, &dir),
-            tagged_rx,
-            frames_tx,
-        ));
+        tokio::spawn(aggregate(state, tagged_rx, frames_tx));
         let app = fleet_router(Frames::new(frames_rx), Arc::from(token));
         serve_until("fleet dashboard", listener, app, shutdown).await;
     });
