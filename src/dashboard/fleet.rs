@@ -201,11 +201,7 @@ impl SharedTable {
             DashUpdate::Started(info) => self.segment_started(i, info),
             DashUpdate::Step(s) => self.learned[i] = s.learned_as,
             DashUpdate::Event(e) if e.kind == crate::trace::TraceEvent::Shared => {
-                let turn = e
-                    .detail
-                    .rsplit_once("turn ")
-                    .and_then(|(_, n)| n.trim().parse::<u64>().ok());
-                if let Some(t) = turn {
+                if let Some(t) = crate::trace::shared_turn(&e.detail) {
                     if self.notice.is_none() {
                         let key = (self.current[i], t);
                         self.seen[i] = key;

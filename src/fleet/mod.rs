@@ -895,10 +895,9 @@ fn recorded_turns(trace: &Path) -> anyhow::Result<Vec<u64>> {
     Ok(t.records
         .iter()
         .filter_map(|r| match r {
-            crate::trace::Record::Event(e) if e.kind == crate::trace::TraceEvent::Shared => e
-                .detail
-                .rsplit_once("turn ")
-                .and_then(|(_, n)| n.trim().parse().ok()),
+            crate::trace::Record::Event(e) if e.kind == crate::trace::TraceEvent::Shared => {
+                crate::trace::shared_turn(&e.detail)
+            }
             _ => None,
         })
         .collect())

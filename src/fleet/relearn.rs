@@ -124,13 +124,7 @@ fn shared(dir: &Path, file: &FleetFile) -> anyhow::Result<Relearned> {
             }
         }
     }
-    let mut agent = nxt_core::learn::Agent::new(
-        task.n_states(),
-        task.n_actions(),
-        task.learning(),
-        file.seed,
-    );
-    agent.set_optimal(task.optimal().cloned());
+    let mut agent = crate::dashboard::follow::fresh_agent(&task, file.seed);
     for (s, a, r, s2) in updates {
         agent.learn(s, a, r, s2);
     }

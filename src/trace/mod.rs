@@ -592,6 +592,14 @@ fn decode_hex(text: &str) -> Result<Vec<u8>, hex::FromHexError> {
     Ok(out)
 }
 
+/// The turn number a [`TraceEvent::Shared`] event's detail (`agent step N, turn T`) ends
+/// with.
+pub(crate) fn shared_turn(detail: &str) -> Option<u64> {
+    detail
+        .rsplit_once("turn ")
+        .and_then(|(_, n)| n.trim().parse().ok())
+}
+
 /// Bytes as spaced uppercase hex for messages, cut after `max` bytes with `…`.
 pub fn hex_spaced(bytes: &[u8], max: usize) -> String {
     let mut s: Vec<String> = bytes.iter().take(max).map(|b| format!("{b:02X}")).collect();
