@@ -629,21 +629,33 @@ mod tests {
         (0, 2, 0.7, 1),
     ];
 
+    /// Session 1 of both bricks: a, b, then each stops and takes its last turn (T[0..4]).
+    fn session_one(t: &mut SharedTable) {
+        started(t, 0, crate::trace::FILE_NAME);
+        started(t, 1, crate::trace::FILE_NAME);
+        turn(t, 0, T[0], 1);
+        turn(t, 1, T[1], 2);
+        stop(t, 0);
+        turn(t, 0, T[2], 3);
+        stop(t, 1);
+        turn(t, 1, T[3], 4);
+        assert_eq!(t.updates, T[..4].to_vec());
+    }
+
+    /// [`session_one`], then brick a alone resumed into session 2 from an agent of
+    /// `agent_steps` updates.
+    fn a_resumed_alone(dir: &std::path::Path, agent_steps: u64) -> SharedTable {
+        let mut t = table(dir, agent_steps, &["a"]);
+        session_one(&mut t);
+        started(&mut t, 0, RESUMED);
+        t
+    }
+
     #[test]
     fn a_session_continued_from_an_earlier_agent_forgets_what_that_agent_had_not_learned() {
         let dir = tempfile::tempdir().unwrap();
         // Brick a's checkpoint held 3 updates: b's last turn came after it.
-        let mut t = table(dir.path(), 3, &["a"]);
-        started(&mut t, 0, crate::trace::FILE_NAME);
-        started(&mut t, 1, crate::trace::FILE_NAME);
-        turn(&mut t, 0, T[0], 1);
-        turn(&mut t, 1, T[1], 2);
-        stop(&mut t, 0);
-        turn(&mut t, 0, T[2], 3);
-        stop(&mut t, 1);
-        turn(&mut t, 1, T[3], 4);
-        assert_eq!(t.updates, T[..4].to_vec());
-        started(&mut t, 0, RESUMED);
+        let mut t = a_resumed_alone(dir.path(), 3);
         turn(&mut t, 0, T[4], 1);
         assert!(t.notice.is_none(), "{:?}", t.notice);
         assert_eq!(t.updates, vec![T[0], T[1], T[2], T[4]]);
@@ -653,6 +665,19 @@ mod tests {
             want.learn(s, a, r, s2);
         }
         assert_eq!(t.agent.as_ref().unwrap().q(), want.q());
+        assert_eq!(t.agent.as_ref().unwrap().steps(), 4);
+    }
+
+    #[test]
+    fn a_session_continued_from_more_updates_than_the_traces_hold_stops_the_table() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut t = a_resumed_alone(dir.path(), 5);
+        turn(&mut t, 0, T[4], 1);
+        turn(&mut t, 0, T[0], 2);
+        let notice = t.notice.clone().unwrap_or_default();
+        assert!(notice.contains("agent of 5 updates"), "{notice}");
+        let nothing_of_session_2 = T[..4].to_vec();
+        assert_eq!(t.updates, nothing_of_session_2);
         assert_eq!(t.agent.as_ref().unwrap().steps(), 4);
     }
 
