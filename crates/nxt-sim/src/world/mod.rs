@@ -33,6 +33,8 @@
 mod arena;
 pub mod geom;
 
+use std::cell::Cell;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -210,8 +212,9 @@ pub struct World {
     pose: Pose,
     /// Shaft speed of each output port (A, B, C), degrees per second.
     shaft_deg_s: [f64; 3],
-    left_pressed: bool,
-    right_pressed: bool,
+    /// The (left, right) bumper switches at `pose`, worked out when first asked: the input
+    /// module samples them every other millisecond, and a sub-step changes the pose every one.
+    contacts: Cell<Option<(bool, bool)>>,
     blocked: bool,
     /// The wheels are held (the `stall@MS` fault): they neither turn nor move the body.
     jammed: bool,
@@ -322,8 +325,7 @@ impl World {
             outline,
             pose,
             shaft_deg_s: [0.0; 3],
-            left_pressed: false,
-            right_pressed: false,
+            contacts: Cell::new(None),
             blocked: false,
             jammed: false,
             rng: ChaCha8Rng::seed_from_u64(seed),
@@ -334,7 +336,6 @@ impl World {
             limits: Vec::new(),
         };
         w.refresh_around();
-        w.update_contacts();
         w
     }
 
@@ -365,6 +366,11 @@ impl World {
     pub fn step(&mut self, dt_s: f64, pwm: [i8; 3], brake: [bool; 3], battery_mv: u16) -> [f64; 3] {
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return [0.0; 3];
+        }
+        if dt_s <= MAX_SUBSTEP_S {
+            // One sub-step of `dt_s` (what the division below gives: n = 1, h = dt_s), and
+            // what the firmware asks every millisecond.
+            return self.substep(dt_s, pwm, brake, battery_mv).map(|d| 0.0 + d);
         }
         let dt = dt_s.min(MAX_STEP_S);
         let n = (dt / MAX_SUBSTEP_S).ceil().max(1.0);
@@ -415,7 +421,7 @@ impl World {
         self.blocked = collided && asked > 1e-12 && missed > 0.25 * asked;
         self.pose = got;
         self.next = Some(std::mem::replace(&mut self.around, next));
-        self.update_contacts();
+        self.contacts.set(None);
         turned
     }
 
@@ -424,6 +430,7 @@ impl World {
         let mut a = self.next.take().unwrap_or_default();
         self.fill_around(self.pose, &mut a);
         self.next = Some(std::mem::replace(&mut self.around, a));
+        self.contacts.set(None);
     }
 
     /// Fill `out` for `pose`: the near walls, and when there are any the heading's sine and
@@ -846,13 +853,21 @@ impl World {
         self.body.outline.map(|p| at.plus(p.rotate(c, s)))
     }
 
+    /// The (left, right) bumper switches at the current pose, worked out once per pose.
+    fn contacts(&self) -> (bool, bool) {
+        if let Some(known) = self.contacts.get() {
+            return known;
+        }
+        let now = self.work_out_contacts();
+        self.contacts.set(Some(now));
+        now
+    }
+
     /// The bumper switches at the current pose (`around` must be filled for it).
-    fn update_contacts(&mut self) {
+    fn work_out_contacts(&self) -> (bool, bool) {
         let Some(((s, c), _)) = self.around.shape else {
             // No wall within reach of the body: nothing presses either switch.
-            self.left_pressed = false;
-            self.right_pressed = false;
-            return;
+            return (false, false);
         };
         let tol = self.robot.geometry.press_tolerance_cm;
         let at = self.pose.position();
@@ -882,12 +897,10 @@ impl World {
                 }
             })
         };
-        let (left, right) = (
+        (
             pressed(self.body.left_contact),
             pressed(self.body.right_contact),
-        );
-        self.left_pressed = left;
-        self.right_pressed = right;
+        )
     }
 
     /// Raw A/D reading 0..=1023 of input port p: touch sensors about 183 pressed and 1023
@@ -896,9 +909,9 @@ impl World {
         let p = self.robot.ports;
         let t = self.robot.touch;
         let pressed = if port == p.left_bumper {
-            self.left_pressed
+            self.contacts().0
         } else if port == p.right_bumper {
-            self.right_pressed
+            self.contacts().1
         } else {
             return 1023;
         };
@@ -1045,7 +1058,6 @@ impl World {
         }
         self.blocked = false;
         self.refresh_around();
-        self.update_contacts();
     }
 
     /// Back to the arena's start pose with the motors at rest.
@@ -1056,7 +1068,7 @@ impl World {
 
     /// Whether the (left, right) bumper contacts are pressed.
     pub fn bumpers(&self) -> (bool, bool) {
-        (self.left_pressed, self.right_pressed)
+        self.contacts()
     }
 
     /// Whether, in the last step, a wall kept the body from moving as the wheels turned
