@@ -123,7 +123,7 @@ impl Ultrasonic {
     }
 
     /// Measurement bytes 0–7, the latest ping measured (by `plant`) if it was not yet.
-    pub fn measurements(&mut self, plant: &dyn Plant) -> [u8; 8] {
+    pub fn measurements(&mut self, plant: &impl Plant) -> [u8; 8] {
         if let Some(ping) = self.pending.take() {
             self.measurements[0] = plant.sonar_reading(&ping);
         }
@@ -132,7 +132,7 @@ impl Ultrasonic {
 
     /// Read `n` bytes from the register pointer. Only a field start gives data: anything else
     /// reads 0xFF (pybricks/support#8).
-    fn read(&mut self, n: usize, plant: &dyn Plant) -> Vec<u8> {
+    fn read(&mut self, n: usize, plant: &impl Plant) -> Vec<u8> {
         self.measurements(plant);
         let field: &[u8] = match self.pointer {
             reg::VERSION => b"V1.0\0\0\0\0",
@@ -214,7 +214,7 @@ impl Ultrasonic {
         }
     }
 
-    fn tick(&mut self, now_ms: u64, port: u8, plant: &mut dyn Plant) {
+    fn tick(&mut self, now_ms: u64, port: u8, plant: &mut impl Plant) {
         let Some(at) = self.next_ping_ms else {
             return;
         };
@@ -366,7 +366,7 @@ impl LowSpeed {
         &mut self,
         now_ms: u64,
         input: &Input,
-        plant: &mut dyn Plant,
+        plant: &mut impl Plant,
         chance: &mut dyn FnMut() -> f64,
     ) {
         // What `Duration::as_nanos() as u64` gave, without its 128-bit arithmetic.
@@ -397,7 +397,7 @@ impl LowSpeed {
         input: &Input,
         now_ms: u64,
         now_ns: u64,
-        plant: &dyn Plant,
+        plant: &impl Plant,
         chance: &mut dyn FnMut() -> f64,
     ) {
         let p = &input.ports[port];

@@ -269,7 +269,7 @@ impl Firmware {
     pub fn pass(
         &mut self,
         telegrams: &[(Interface, Vec<u8>)],
-        plant: &mut dyn Plant,
+        plant: &mut impl Plant,
     ) -> Vec<(Interface, Vec<u8>)> {
         let mut replies = Vec::new();
         if !self.ui.off {
