@@ -369,7 +369,8 @@ impl World {
         }
         if dt_s <= MAX_SUBSTEP_S {
             // One sub-step of `dt_s` (what the division below gives: n = 1, h = dt_s), and
-            // what the firmware asks every millisecond.
+            // what the firmware asks every millisecond. `0.0 + d` is the loop's sum from
+            // zero, kept so a -0.0 turn still comes out as +0.0.
             return self.substep(dt_s, pwm, brake, battery_mv).map(|d| 0.0 + d);
         }
         let dt = dt_s.min(MAX_STEP_S);
