@@ -15,6 +15,11 @@
 //! Each policy is scored by the same evaluation: its mean reward per step over
 //! `eval_steps` steps from each of [`EVAL_SEEDS`] (the seeds move the world's noise), averaged.
 //! A policy is evaluated once per (task, world, link) however many runs learned it.
+//!
+//! A row may also be a fleet ([`Spec::bricks`]): that many virtual bricks learning at once
+//! into one shared agent ([`crate::fleet`], `--share experience`), each for the row's steps.
+//! Its greedy policy is the shared agent's, and its steps to learn are counted per brick: the
+//! shared agent's updates when it learned, over the number of bricks.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -25,6 +30,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::fleet::{FleetOptions, Share};
 use crate::link::LinkSelector;
 use crate::run::{self, ExitReason, Hooks, Mode, RunConfig, Speed, StatusMode, Watch};
 use crate::sim::link_model::LinkModelKind;
@@ -153,6 +159,8 @@ pub struct Spec {
     pub links: Vec<LinkModelKind>,
     /// Agents.
     pub agents: Vec<AgentSpec>,
+    /// Fleet sizes: 1 is one brick alone; more is that many bricks sharing one agent.
+    pub bricks: Vec<usize>,
     /// Learning seeds.
     pub seeds: Vec<u64>,
     /// Steps per learning run where a case does not say (default: the task's).
@@ -190,7 +198,9 @@ pub struct Row {
     pub link: String,
     /// Agent as named.
     pub agent: String,
-    /// Steps per learning run.
+    /// Bricks learning at once into one shared agent (1: one brick alone).
+    pub bricks: usize,
+    /// Steps per learning run (per brick, for a fleet).
     pub steps: u64,
     /// Learning runs.
     pub runs: u64,
@@ -231,7 +241,8 @@ pub struct RunRow {
     pub policy: Vec<usize>,
     /// Whether that policy is in the task's optimal set.
     pub optimal: Option<bool>,
-    /// The step from which it stayed optimal (its length when it never did).
+    /// The step from which it stayed optimal (its length when it never did); per brick for a
+    /// fleet.
     pub steps_to_learn: u64,
     /// Its greedy reward / the reference's, when evaluated.
     pub greedy_fraction: Option<f64>,
@@ -254,6 +265,9 @@ struct Outcome {
 /// A (case, link) pair: what a policy's reward is measured on.
 type Ground = (usize, usize);
 
+/// A row: (case, link, agent, bricks).
+type Key = (usize, usize, usize, usize);
+
 /// The benchmark's state: task files per (case, agent), and the reward of each policy
 /// evaluated so far per ground.
 struct Bench<'a> {
@@ -272,24 +286,25 @@ struct Bench<'a> {
 pub fn run(spec: &Spec) -> anyhow::Result<Vec<Row>> {
     let tmp = tempfile::tempdir()?;
     let bench = Bench::new(spec, tmp.path())?;
-    let jobs: Vec<(usize, usize, usize, u64)> = (0..spec.cases.len())
+    let jobs: Vec<(Key, u64)> = (0..spec.cases.len())
         .flat_map(|c| (0..spec.links.len()).map(move |l| (c, l)))
         .flat_map(|(c, l)| (0..spec.agents.len()).map(move |a| (c, l, a)))
-        .flat_map(|(c, l, a)| spec.seeds.iter().map(move |s| (c, l, a, *s)))
+        .flat_map(|(c, l, a)| spec.bricks.iter().map(move |b| (c, l, a, *b)))
+        .flat_map(|key| spec.seeds.iter().map(move |s| (key, *s)))
         .collect();
     bench.progress.set_length(jobs.len() as u64);
     bench.progress.set_message("learning runs");
     let outcomes: Vec<anyhow::Result<Outcome>> = jobs
         .par_iter()
-        .map(|&(c, l, a, seed)| {
-            let o = bench.learn(c, l, a, seed);
+        .map(|&(key, seed)| {
+            let o = bench.learn(key, seed);
             bench.progress.inc(1);
             o
         })
         .collect();
-    let mut by_row: BTreeMap<(usize, usize, usize), Vec<Outcome>> = BTreeMap::new();
+    let mut by_row: BTreeMap<Key, Vec<Outcome>> = BTreeMap::new();
     for (job, o) in jobs.iter().zip(outcomes) {
-        by_row.entry((job.0, job.1, job.2)).or_default().push(o?);
+        by_row.entry(job.0).or_default().push(o?);
     }
     // Cases of the same task and world (other step counts) share their best policy.
     let mut references = BTreeMap::new();
@@ -298,7 +313,7 @@ pub fn run(spec: &Spec) -> anyhow::Result<Vec<Row>> {
         for l in 0..spec.links.len() {
             let learned: BTreeSet<Vec<usize>> = by_row
                 .iter()
-                .filter(|((rc, rl, _), _)| (bench.ground_of(*rc), *rl) == (c, l))
+                .filter(|((rc, rl, _, _), _)| (bench.ground_of(*rc), *rl) == (c, l))
                 .flat_map(|(_, os)| os.iter().map(|o| o.policy.clone()))
                 .collect();
             references.insert((c, l), bench.reference((c, l), &learned)?);
@@ -306,9 +321,9 @@ pub fn run(spec: &Spec) -> anyhow::Result<Vec<Row>> {
     }
     bench.progress.finish_and_clear();
     let mut rows = Vec::new();
-    for ((c, l, a), outcomes) in by_row {
-        let reference = references.get(&(bench.ground_of(c), l)).cloned();
-        rows.push(bench.row((c, l, a), &outcomes, reference)?);
+    for (key, outcomes) in by_row {
+        let reference = references.get(&(bench.ground_of(key.0), key.1)).cloned();
+        rows.push(bench.row(key, &outcomes, reference)?);
     }
     Ok(rows)
 }
@@ -396,20 +411,13 @@ impl<'a> Bench<'a> {
         cfg
     }
 
-    fn learn(&self, c: usize, l: usize, a: usize, seed: u64) -> anyhow::Result<Outcome> {
+    fn learn(&self, key: Key, seed: u64) -> anyhow::Result<Outcome> {
+        let (c, l, a, bricks) = key;
+        if bricks > 1 {
+            return self.learn_fleet(key, seed);
+        }
         let file = &self.files[&(c, a)];
-        let name = format!(
-            "{}-{}-{}-{}-{}-{seed}",
-            self.tasks[c].name(),
-            self.world(c),
-            self.steps(c),
-            self.spec.links[l],
-            sanitize(&self.spec.agents[a].label)
-        );
-        let run_dir = match &self.spec.keep {
-            Some(k) => k.join(name),
-            None => self.dir.join("runs").join(name),
-        };
+        let run_dir = self.run_dir(key, seed);
         let mut cfg = self.config(file, c, l, seed, run_dir.clone());
         let steps = self.steps(c);
         cfg.steps = Some(steps);
@@ -433,6 +441,80 @@ impl<'a> Bench<'a> {
             mean_reward: s.mean_reward,
             steps_to_learn,
             policy: s.policy,
+            wall_s: started.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// Where the learning run of `key` from `seed` writes (kept only with `--keep-runs`).
+    fn run_dir(&self, key: Key, seed: u64) -> PathBuf {
+        let (c, l, a, bricks) = key;
+        let fleet = if bricks > 1 {
+            format!("-x{bricks}")
+        } else {
+            String::new()
+        };
+        let name = format!(
+            "{}-{}-{}-{}-{}{fleet}-{seed}",
+            self.tasks[c].name(),
+            self.world(c),
+            self.steps(c),
+            self.spec.links[l],
+            sanitize(&self.spec.agents[a].label)
+        );
+        match &self.spec.keep {
+            Some(k) => k.join(name),
+            None => self.dir.join("runs").join(name),
+        }
+    }
+
+    /// `bricks` virtual bricks learning at once into one shared agent, each for the case's
+    /// steps: the outcome of the shared agent, its steps to learn per brick.
+    fn learn_fleet(&self, key: Key, seed: u64) -> anyhow::Result<Outcome> {
+        let (c, l, a, bricks) = key;
+        let file = &self.files[&(c, a)];
+        // The agent's own task file: its keys may change the states the policy is over.
+        let task = configs::read_path(file)
+            .map_err(anyhow::Error::msg)
+            .and_then(|src| Task::from_source(&src).map_err(anyhow::Error::msg))?;
+        let run_dir = self.run_dir(key, seed);
+        let mut cfg = self.config(file, c, l, seed, run_dir.clone());
+        let steps = self.steps(c);
+        cfg.steps = Some(steps);
+        let opts = FleetOptions {
+            ports: vec![cfg.port.clone(); bricks],
+            share: Share::Experience,
+            ..FleetOptions::default()
+        };
+        let started = Instant::now();
+        let fleet = crate::fleet::learn(cfg, &opts)
+            .map_err(|e| anyhow::anyhow!("fleet {}: {e:#}", run_dir.display()))?;
+        let mut summaries = Vec::new();
+        for b in &fleet.bricks {
+            match &b.result {
+                Ok(s) if s.exit == ExitReason::Completed => summaries.push(s),
+                Ok(s) => anyhow::bail!("fleet brick {} ended: {}", b.dir.display(), s.exit),
+                Err(e) => anyhow::bail!("fleet brick {}: {e}", b.dir.display()),
+            }
+        }
+        let shared = fleet
+            .shared
+            .ok_or_else(|| anyhow::anyhow!("fleet {} shared no agent", run_dir.display()))?;
+        if self.spec.keep.is_none() {
+            let _ = std::fs::remove_dir_all(&run_dir);
+        }
+        let optimal = task.is_optimal(&shared.policy);
+        let steps_to_learn = match (optimal, shared.step_learned) {
+            (Some(true), Some(updates)) => updates.div_ceil(bricks as u64),
+            _ => steps,
+        };
+        let n = summaries.len().max(1) as f64;
+        Ok(Outcome {
+            seed,
+            optimal,
+            gap_p50_ms: median(summaries.iter().map(|s| s.timing.gap.p50_ms).collect()),
+            mean_reward: summaries.iter().map(|s| s.mean_reward).sum::<f64>() / n,
+            steps_to_learn,
+            policy: shared.policy,
             wall_s: started.elapsed().as_secs_f64(),
         })
     }
@@ -606,13 +688,8 @@ impl<'a> Bench<'a> {
         })
     }
 
-    fn row(
-        &self,
-        key: (usize, usize, usize),
-        os: &[Outcome],
-        reference: Option<Reference>,
-    ) -> anyhow::Result<Row> {
-        let (c, l, a) = key;
+    fn row(&self, key: Key, os: &[Outcome], reference: Option<Reference>) -> anyhow::Result<Row> {
+        let (c, l, a, bricks) = key;
         let g = (self.ground_of(c), l);
         let runs = os.len() as u64;
         let successes = os
@@ -636,6 +713,7 @@ impl<'a> Bench<'a> {
             world: self.world(c),
             link: self.spec.links[l].to_string(),
             agent: self.spec.agents[a].label.clone(),
+            bricks,
             steps: self.steps(c),
             runs,
             successes,
@@ -699,7 +777,7 @@ impl<'a> Runner<'a> {
 
     /// One learning run of case `c` over link `l` by agent `a` from `seed`.
     pub fn learn(&self, c: usize, l: usize, a: usize, seed: u64) -> anyhow::Result<RunMeasures> {
-        let o = self.bench.learn(c, l, a, seed)?;
+        let o = self.bench.learn((c, l, a, 1), seed)?;
         Ok(RunMeasures {
             optimal: o.optimal,
             steps_to_learn: o.steps_to_learn,

@@ -124,3 +124,74 @@ fn bench_learning_quick_prints_a_row_per_agent_with_consistent_measures() {
         );
     }
 }
+
+/// What a run directory's `summary.json` says its final greedy policy is, and the step it
+/// learned at: a brick's own summary, or a fleet's shared agent.
+fn learned(summary: &Value) -> (Value, Value) {
+    let s = summary.get("shared_agent").unwrap_or(summary);
+    (s["policy"].clone(), s["step_learned"].clone())
+}
+
+/// `bench learning --bricks 1,2`: the one-brick row is the run `nxt-learn` makes alone, and
+/// the two-brick row the fleet `--share experience` makes, its steps to learn the shared
+/// agent's updates per brick.
+#[test]
+fn bench_learning_fleet_rows_are_the_cli_fleets_counted_per_brick() {
+    let (seed, steps) = (3u64, 400u64);
+    let v = common::json_stdout(nxt().args([
+        "bench",
+        "learning",
+        "--tasks",
+        "wander2",
+        "--links",
+        "none",
+        "--agents",
+        "thesis",
+        "--bricks",
+        "1,2",
+        "--seeds",
+        &seed.to_string(),
+        "--steps",
+        &steps.to_string(),
+        "--eval-steps",
+        "0",
+        "--json",
+    ]));
+    let rows = v.as_array().unwrap();
+    let bricks: Vec<u64> = rows.iter().map(|r| r["bricks"].as_u64().unwrap()).collect();
+    assert_eq!(bricks, [1, 2]);
+    for r in rows {
+        let n = r["bricks"].as_u64().unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("run");
+        let mut cli = nxt();
+        for _ in 0..n {
+            cli.args(["--port", "sim:scenario-b"]);
+        }
+        if n > 1 {
+            cli.args(["--share", "experience"]);
+        }
+        cli.args([
+            "--task",
+            "wander2",
+            "--agent",
+            "thesis",
+            "--link-model",
+            "none",
+        ])
+        .args(["--speed", "max", "--no-record", "--quiet"])
+        .args(["--seed", &seed.to_string(), "--steps", &steps.to_string()])
+        .arg("--run-dir")
+        .arg(&dir)
+        .assert()
+        .success();
+        let (policy, step_learned) = learned(&common::json(&dir.join("summary.json")));
+        let run = &r["per_run"][0];
+        assert_eq!(run["policy"], policy, "{r}");
+        let want = match (run["optimal"].as_bool().unwrap(), step_learned.as_u64()) {
+            (true, Some(at)) => at.div_ceil(n),
+            _ => steps,
+        };
+        assert_eq!(run["steps_to_learn"].as_u64(), Some(want), "{r}");
+    }
+}

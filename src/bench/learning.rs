@@ -51,7 +51,11 @@ pub fn table(rows: &[Row], spec: &Spec) -> Table {
             r.task.clone(),
             r.world.clone(),
             r.link.clone(),
-            r.agent.clone(),
+            if r.bricks > 1 {
+                format!("{}, {} bricks sharing", r.agent, r.bricks)
+            } else {
+                r.agent.clone()
+            },
             r.steps.to_string(),
             success,
             rate,

@@ -70,6 +70,18 @@ pub struct Args {
         default_value = "thesis,planning,model-based"
     )]
     pub agents: Vec<String>,
+    /// learning: fleet sizes, comma-separated: 1 is one brick alone; N > 1 runs each row as N
+    /// virtual bricks learning at once into one shared agent (`--share experience`), each for
+    /// the row's steps, and counts its steps to learn per brick (the shared agent's updates
+    /// over N).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "SIZES",
+        default_value = "1",
+        value_parser = clap::value_parser!(u8).range(1..=16)
+    )]
+    pub bricks: Vec<u8>,
     /// learning: the seeds, as A-B or a comma-separated list.
     #[arg(long, value_name = "SEEDS", default_value = "1-50", value_parser = seeds)]
     pub seeds: Seeds,
@@ -167,6 +179,7 @@ fn learning(args: &Args) -> anyhow::Result<ExitCode> {
         cases: args.tasks.clone(),
         links: args.links.clone(),
         agents,
+        bricks: args.bricks.iter().map(|b| usize::from(*b)).collect(),
         seeds: if quick {
             args.seeds.0.iter().copied().take(2).collect()
         } else {

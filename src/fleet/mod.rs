@@ -80,6 +80,20 @@ pub struct FleetOutcome {
     pub dir: PathBuf,
     /// Each brick that ran, in index order.
     pub bricks: Vec<BrickOutcome>,
+    /// The agent the bricks shared, as it ended (`None`: they shared none).
+    pub shared: Option<SharedOutcome>,
+}
+
+/// How the agent a fleet shared ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SharedOutcome {
+    /// Updates applied, all bricks together.
+    pub updates: u64,
+    /// Its greedy policy, 0-based actions.
+    pub policy: Vec<usize>,
+    /// The update from which that policy stayed optimal (`None`: it did not, or the task has
+    /// no optimal set).
+    pub step_learned: Option<u64>,
 }
 
 /// A name for each port, unique in the fleet and safe as a directory name: `sim`, `sim-2`,
@@ -435,7 +449,17 @@ fn finish(
     results: Vec<Result<RunSummary, RunError>>,
     shared: Option<&SharedAgent>,
 ) -> anyhow::Result<FleetOutcome> {
+    let shared = shared.map(|s| {
+        let a = s.agent();
+        let c = a.convergence();
+        SharedOutcome {
+            updates: c.steps,
+            policy: a.policy().to_vec(),
+            step_learned: c.step_learned,
+        }
+    });
     let outcome = FleetOutcome {
+        shared,
         bricks: bricks
             .into_iter()
             .zip(results)
@@ -449,18 +473,14 @@ fn finish(
     };
     write_json(
         &RunFiles(&outcome.dir).summary(),
-        &summary_json(file, &outcome, shared),
+        &summary_json(file, &outcome),
     )?;
     Ok(outcome)
 }
 
 /// The fleet's `summary.json`: the fleet, then every brick's own `summary.json` (or the
 /// error that left it without one), also of the bricks this call did not run (a resume).
-fn summary_json(
-    file: &FleetFile,
-    o: &FleetOutcome,
-    shared: Option<&SharedAgent>,
-) -> serde_json::Value {
+fn summary_json(file: &FleetFile, o: &FleetOutcome) -> serde_json::Value {
     let mut completed = 0;
     let bricks: Vec<serde_json::Value> = file
         .bricks
@@ -499,15 +519,13 @@ fn summary_json(
         "bricks_completed": completed,
         "bricks": bricks,
     });
-    if let Some(s) = shared {
-        let a = s.agent();
+    if let Some(s) = &o.shared {
         // step_learned counts the shared agent's updates, all bricks together.
-        let c = a.convergence();
         v["shared_agent"] = serde_json::json!({
-            "steps": c.steps,
-            "policy": a.policy(),
-            "optimal": c.step_learned.is_some(),
-            "step_learned": c.step_learned,
+            "steps": s.updates,
+            "policy": s.policy,
+            "optimal": s.step_learned.is_some(),
+            "step_learned": s.step_learned,
         });
     }
     v

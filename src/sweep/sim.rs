@@ -95,6 +95,7 @@ pub fn run(
                 ],
             })
             .collect(),
+        bricks: vec![1],
         seeds: Vec::new(),
         steps: None,
         eval_steps: sim.eval_steps,
