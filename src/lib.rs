@@ -50,7 +50,7 @@ pub mod trace;
 
 pub use brick::{Brick, BrickError, BrickOptions, Observation};
 pub use dashboard::Dashboard;
-pub use fleet::{FleetOptions, FleetOutcome, SharedOutcome};
+pub use fleet::{FleetOptions, FleetOutcome};
 pub use learn::Agent;
 pub use link::{Connector, Link, LinkError, LinkSelector};
 pub use run::{

@@ -502,8 +502,9 @@ impl<'a> Bench<'a> {
         if self.spec.keep.is_none() {
             let _ = std::fs::remove_dir_all(&run_dir);
         }
-        let optimal = task.is_optimal(&shared.policy);
-        let steps_to_learn = match (optimal, shared.step_learned) {
+        let policy = shared.policy().to_vec();
+        let optimal = task.is_optimal(&policy);
+        let steps_to_learn = match (optimal, shared.convergence().step_learned) {
             (Some(true), Some(updates)) => updates.div_ceil(bricks as u64),
             _ => steps,
         };
@@ -514,7 +515,7 @@ impl<'a> Bench<'a> {
             gap_p50_ms: median(summaries.iter().map(|s| s.timing.gap.p50_ms).collect()),
             mean_reward: summaries.iter().map(|s| s.mean_reward).sum::<f64>() / n,
             steps_to_learn,
-            policy: shared.policy,
+            policy,
             wall_s: started.elapsed().as_secs_f64(),
         })
     }

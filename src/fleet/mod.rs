@@ -80,20 +80,9 @@ pub struct FleetOutcome {
     pub dir: PathBuf,
     /// Each brick that ran, in index order.
     pub bricks: Vec<BrickOutcome>,
-    /// The agent the bricks shared, as it ended (`None`: they shared none).
-    pub shared: Option<SharedOutcome>,
-}
-
-/// How the agent a fleet shared ended.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SharedOutcome {
-    /// Updates applied, all bricks together.
-    pub updates: u64,
-    /// Its greedy policy, 0-based actions.
-    pub policy: Vec<usize>,
-    /// The update from which that policy stayed optimal (`None`: it did not, or the task has
-    /// no optimal set).
-    pub step_learned: Option<u64>,
+    /// The agent the bricks shared, as it ended (`None`: they shared none). Its
+    /// convergence counts the updates of all bricks together.
+    pub shared: Option<Agent>,
 }
 
 /// A name for each port, unique in the fleet and safe as a directory name: `sim`, `sim-2`,
@@ -449,17 +438,8 @@ fn finish(
     results: Vec<Result<RunSummary, RunError>>,
     shared: Option<&SharedAgent>,
 ) -> anyhow::Result<FleetOutcome> {
-    let shared = shared.map(|s| {
-        let a = s.agent();
-        let c = a.convergence();
-        SharedOutcome {
-            updates: c.steps,
-            policy: a.policy().to_vec(),
-            step_learned: c.step_learned,
-        }
-    });
     let outcome = FleetOutcome {
-        shared,
+        shared: shared.map(SharedAgent::agent),
         bricks: bricks
             .into_iter()
             .zip(results)
@@ -519,13 +499,14 @@ fn summary_json(file: &FleetFile, o: &FleetOutcome) -> serde_json::Value {
         "bricks_completed": completed,
         "bricks": bricks,
     });
-    if let Some(s) = &o.shared {
+    if let Some(a) = &o.shared {
         // step_learned counts the shared agent's updates, all bricks together.
+        let c = a.convergence();
         v["shared_agent"] = serde_json::json!({
-            "steps": s.updates,
-            "policy": s.policy,
-            "optimal": s.step_learned.is_some(),
-            "step_learned": s.step_learned,
+            "steps": c.steps,
+            "policy": a.policy(),
+            "optimal": c.step_learned.is_some(),
+            "step_learned": c.step_learned,
         });
     }
     v
