@@ -161,7 +161,8 @@ fn acceptance_model_based_learns_the_thesis_policies_over_bluetooth() {
 #[test]
 fn wander1_learns_table_3_3_on_most_seeds() {
     let ok = seeds("wander1", 10).iter().filter(|o| o.optimal).count();
-    // Measured 10 of 10 (and 39 of seeds 1–40).
+    // Measured 9 of 10 (seed 7 keeps a left turn after the left bumper); 10 of 10, and 39
+    // of seeds 1–40, before the bumper's dead zone was closed.
     assert!(ok >= 9, "Table 3.3 on {ok} of seeds 1-10");
 }
 
@@ -169,7 +170,7 @@ fn wander1_learns_table_3_3_on_most_seeds() {
 fn wander2_learns_table_5_2_and_spends_its_time_like_the_robot() {
     let runs = seeds("wander2", 20);
     let ok = runs.iter().filter(|o| o.optimal).count();
-    // Measured 18 of 20 (30 of seeds 1–40; 16 of 20 before the three round trips read the
+    // Measured 18 of 20, before and after the bumper's dead zone was closed (30 of seeds 1–40; 16 of 20 before the three round trips read the
     // wheels last, 19 of 20 before the sonar's head start followed the link: single seeds flip
     // with the loop's timing); 12 of 20 while the sonar was read late.
     assert!(ok >= 14, "Table 5.2 on {ok} of seeds 1-20");
@@ -201,8 +202,9 @@ fn wander2_learns_table_5_2_and_spends_its_time_like_the_robot() {
 /// Regression guard (see the module doc): the counts below are measurements, not floors an
 /// issue set. Over the bluetooth link model with the automatic plan (pipelined: the observation in one
 /// write, and every drive with a reading of every sensor behind it, on which the steps
-/// close): what a wandering robot on Bluetooth gets. Measured at this commit: wander-1 20 of
-/// seeds 1-20, wander-2 12 of 20. Issue 13 asks 18 and 16.
+/// close): what a wandering robot on Bluetooth gets. Measured: wander-1 18 of seeds 1-20,
+/// wander-2 16 of 20 (20 and 12 before the bumper's dead zone was closed). Issue 13 asks 18
+/// and 16.
 ///
 /// wander-2's 12 is not the link: over seeds 1-60 it learns Table 5.2 in 43, exactly what it
 /// learns without any link delay (`--link-model none`, gap 10 ms: 43 of 60, of which 18 of
@@ -239,8 +241,9 @@ fn with_planning(task: &str, dir: &Path) -> String {
 ///
 /// How 10 was chosen: on seeds 101-160 over bluetooth, before seeds 1-20 were run, as the
 /// count with the best worse task (5: 60 and 46 of 60; 10: 60 and 48; 20: 60 and 47; the
-/// thesis agent: 56 and 46). Seeds 1-20 then gave 20 and 16: wander-2 sits on the floor, a
-/// rate of about 80 % (64 of seeds 1-20 and 101-160).
+/// thesis agent: 56 and 46). Seeds 1-20 then gave 20 and 16: wander-2 sat on the floor, a
+/// rate of about 80 % (64 of seeds 1-20 and 101-160). Since the bumper's dead zone was
+/// closed they give 20 and 19.
 #[test]
 fn regression_guard_over_bluetooth_the_planning_opt_in_learns_the_thesis_policies() {
     let tmp = tempfile::tempdir().unwrap();
@@ -288,11 +291,12 @@ fn greedy_reward(setup: Setup<'_>, policy: &[usize], dir: &Path) -> f64 {
 }
 
 /// The model-based agent on wander-3 in scenario C over the bluetooth model: how many of seeds
-/// 1-20 learn, in 5000 steps, a greedy policy earning at least 80 % of the task's reference
-/// policy (its best known, `[reference]` in wander3.toml, 0.995 per step). Issue 27 asks 95 %
-/// of the best known on every run, which is not met (docs/measurements.md has the rate over 50
-/// seeds); this guards what `history = 1` and `greedy_every = 5` gained. Measured 15 of 20. 80 %
-/// of 0.995 is, per step, the bar that 90 % of the earlier reference (0.880) was.
+/// 1-20 learn, in 5000 steps, a greedy policy earning at least 90 % of the task's reference
+/// policy (its best known, `[reference]` in wander3.toml, 0.888 per step). Issue 27 asks 95 %
+/// of the best known, which is not met on every run (docs/measurements.md has the rate over 50
+/// seeds); this guards what `history = 1` and `greedy_every = 5` gained. Measured 17 of 20.
+/// (Before the bumper's dead zone was closed the reference was a robot held still at 0.995 per
+/// step and the guard asked 15 of 20 at 80 % of it; on today's world that policy earns 0.61.)
 #[test]
 fn regression_guard_model_based_wander3_earns_most_of_the_best_known_reward() {
     let task = "wander3";
@@ -321,10 +325,10 @@ fn regression_guard_model_based_wander3_earns_most_of_the_best_known_reward() {
             .collect();
         runs.into_iter().map(|r| r.join().unwrap()).collect()
     });
-    let near = fractions.iter().filter(|f| **f >= 0.80).count();
+    let near = fractions.iter().filter(|f| **f >= 0.90).count();
     assert!(
-        near >= 15,
-        "wander-3 after 5000 steps: {near} of seeds 1-20 at >= 80 % of the reference's \
+        near >= 17,
+        "wander-3 after 5000 steps: {near} of seeds 1-20 at >= 90 % of the reference's \
          {best:.3} per step; each {fractions:.3?}"
     );
 }
