@@ -274,7 +274,8 @@ struct Bench<'a> {
     spec: &'a Spec,
     dir: PathBuf,
     tasks: Vec<Task>,
-    files: BTreeMap<(usize, usize), PathBuf>,
+    /// Per (case, agent), the task file the agent's runs load and the task it holds.
+    files: BTreeMap<(usize, usize), (PathBuf, Task)>,
     /// Per case, the task file of each other state layout an agent brings (`[states]
     /// previous_action = true`), by its number of states: its policies run on it.
     layouts: BTreeMap<(usize, usize), PathBuf>,
@@ -351,7 +352,7 @@ impl<'a> Bench<'a> {
                         .entry((c, own.n_states()))
                         .or_insert_with(|| path.clone());
                 }
-                files.insert((c, a), path);
+                files.insert((c, a), (path, own));
             }
             tasks.push(task);
         }
@@ -412,15 +413,11 @@ impl<'a> Bench<'a> {
     }
 
     fn learn(&self, key: Key, seed: u64) -> anyhow::Result<Outcome> {
-        let (c, l, a, bricks) = key;
+        let (_, _, _, bricks) = key;
         if bricks > 1 {
             return self.learn_fleet(key, seed);
         }
-        let file = &self.files[&(c, a)];
-        let run_dir = self.run_dir(key, seed);
-        let mut cfg = self.config(file, c, l, seed, run_dir.clone());
-        let steps = self.steps(c);
-        cfg.steps = Some(steps);
+        let (cfg, run_dir, steps) = self.learning_config(key, seed);
         let started = Instant::now();
         let s = run::learn(cfg, Hooks::default())
             .map_err(|e| anyhow::anyhow!("learning run {}: {e}", run_dir.display()))?;
@@ -430,19 +427,26 @@ impl<'a> Bench<'a> {
         if self.spec.keep.is_none() {
             let _ = std::fs::remove_dir_all(&run_dir);
         }
-        let steps_to_learn = match (s.optimal, s.step_learned) {
-            (Some(true), Some(at)) => at,
-            _ => steps,
-        };
         Ok(Outcome {
             seed,
+            steps_to_learn: steps_to_learn(s.optimal, s.step_learned, steps),
             optimal: s.optimal,
             gap_p50_ms: s.timing.gap.p50_ms,
             mean_reward: s.mean_reward,
-            steps_to_learn,
             policy: s.policy,
             wall_s: started.elapsed().as_secs_f64(),
         })
+    }
+
+    /// The run configuration of the learning run of `key` from `seed`, with its directory and
+    /// its steps (per brick for a fleet).
+    fn learning_config(&self, key: Key, seed: u64) -> (RunConfig, PathBuf, u64) {
+        let (c, l, a, _) = key;
+        let run_dir = self.run_dir(key, seed);
+        let mut cfg = self.config(&self.files[&(c, a)].0, c, l, seed, run_dir.clone());
+        let steps = self.steps(c);
+        cfg.steps = Some(steps);
+        (cfg, run_dir, steps)
     }
 
     /// Where the learning run of `key` from `seed` writes (kept only with `--keep-runs`).
@@ -470,16 +474,10 @@ impl<'a> Bench<'a> {
     /// `bricks` virtual bricks learning at once into one shared agent, each for the case's
     /// steps: the outcome of the shared agent, its steps to learn per brick.
     fn learn_fleet(&self, key: Key, seed: u64) -> anyhow::Result<Outcome> {
-        let (c, l, a, bricks) = key;
-        let file = &self.files[&(c, a)];
-        // The agent's own task file: its keys may change the states the policy is over.
-        let task = configs::read_path(file)
-            .map_err(anyhow::Error::msg)
-            .and_then(|src| Task::from_source(&src).map_err(anyhow::Error::msg))?;
-        let run_dir = self.run_dir(key, seed);
-        let mut cfg = self.config(file, c, l, seed, run_dir.clone());
-        let steps = self.steps(c);
-        cfg.steps = Some(steps);
+        let (c, _, a, bricks) = key;
+        // The agent's own task: its keys may change the states the policy is over.
+        let task = &self.files[&(c, a)].1;
+        let (cfg, run_dir, steps) = self.learning_config(key, seed);
         let opts = FleetOptions {
             ports: vec![cfg.port.clone(); bricks],
             share: Share::Experience,
@@ -504,17 +502,18 @@ impl<'a> Bench<'a> {
         }
         let policy = shared.policy().to_vec();
         let optimal = task.is_optimal(&policy);
-        let steps_to_learn = match (optimal, shared.convergence().step_learned) {
-            (Some(true), Some(updates)) => updates.div_ceil(bricks as u64),
-            _ => steps,
-        };
+        // The shared agent's updates, all bricks together, per brick.
+        let learned_at = shared
+            .convergence()
+            .step_learned
+            .map(|updates| updates.div_ceil(bricks as u64));
         let n = summaries.len().max(1) as f64;
         Ok(Outcome {
             seed,
             optimal,
             gap_p50_ms: median(summaries.iter().map(|s| s.timing.gap.p50_ms).collect()),
             mean_reward: summaries.iter().map(|s| s.mean_reward).sum::<f64>() / n,
-            steps_to_learn,
+            steps_to_learn: steps_to_learn(optimal, learned_at, steps),
             policy,
             wall_s: started.elapsed().as_secs_f64(),
         })
@@ -791,6 +790,15 @@ impl<'a> Runner<'a> {
     /// the spec's `eval_steps` from each of [`EVAL_SEEDS`], evaluated once per policy.
     pub fn greedy_reward(&self, c: usize, l: usize, policy: &[usize]) -> anyhow::Result<f64> {
         self.bench.reward((self.bench.ground_of(c), l), policy)
+    }
+}
+
+/// A run's steps to learn: the step from which its final greedy policy stayed optimal, or
+/// its length when that policy is not optimal.
+fn steps_to_learn(optimal: Option<bool>, learned_at: Option<u64>, steps: u64) -> u64 {
+    match (optimal, learned_at) {
+        (Some(true), Some(at)) => at,
+        _ => steps,
     }
 }
 
