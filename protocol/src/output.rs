@@ -2,7 +2,6 @@
 //! order both telegrams carry them after the port byte.
 
 use crate::enums::{OutputMode, RegulationMode, RunState};
-use crate::request::RequestError;
 use crate::wire::{put_u32, Reader};
 
 /// What an output is told to do: the block after the port byte in SETOUTPUTSTATE and in the
@@ -27,19 +26,6 @@ pub struct OutputSettings {
 }
 
 impl OutputSettings {
-    /// The values SETOUTPUTSTATE cannot send: power or turn ratio outside −100..=100.
-    pub(crate) fn validate(&self) -> Result<(), RequestError> {
-        if !(-100..=100).contains(&self.power) {
-            return Err(RequestError::PowerOutOfRange { power: self.power });
-        }
-        if !(-100..=100).contains(&self.turn_ratio) {
-            return Err(RequestError::TurnRatioOutOfRange {
-                turn_ratio: self.turn_ratio,
-            });
-        }
-        Ok(())
-    }
-
     /// Appends the 9-byte block.
     pub(crate) fn put(&self, buf: &mut Vec<u8>) {
         buf.extend_from_slice(&[

@@ -341,7 +341,7 @@ impl Request {
                 check_name(name, MAX_FILE_NAME)
             }
             Request::FindFirstModule { pattern } => check_name(pattern, MAX_FILE_NAME),
-            Request::SetOutputState { settings, .. } => settings.validate(),
+            Request::SetOutputState { settings, .. } => check_output(settings),
             Request::MessageWrite { message, .. } => {
                 if message.is_empty() || message.len() > MAX_MESSAGE {
                     return Err(RequestError::MessageSize {
@@ -488,6 +488,21 @@ impl Request {
             | Request::GetDeviceInfo => {}
         }
     }
+}
+
+/// The values SETOUTPUTSTATE cannot send: power or turn ratio outside −100..=100.
+fn check_output(settings: &OutputSettings) -> Result<(), RequestError> {
+    if !(-100..=100).contains(&settings.power) {
+        return Err(RequestError::PowerOutOfRange {
+            power: settings.power,
+        });
+    }
+    if !(-100..=100).contains(&settings.turn_ratio) {
+        return Err(RequestError::TurnRatioOutOfRange {
+            turn_ratio: settings.turn_ratio,
+        });
+    }
+    Ok(())
 }
 
 fn check_name(name: &Name, max: usize) -> Result<(), RequestError> {
