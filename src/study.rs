@@ -293,6 +293,7 @@ pub fn run(spec: &Spec) -> anyhow::Result<Vec<Row>> {
         .flat_map(|(c, l, a)| spec.bricks.iter().map(move |b| (c, l, a, *b)))
         .flat_map(|key| spec.seeds.iter().map(move |s| (key, *s)))
         .collect();
+    bench.check_runs(&jobs)?;
     bench.progress.set_length(jobs.len() as u64);
     bench.progress.set_message("learning runs");
     let outcomes: Vec<anyhow::Result<Outcome>> = jobs
@@ -447,6 +448,35 @@ impl<'a> Bench<'a> {
         let steps = self.steps(c);
         cfg.steps = Some(steps);
         (cfg, run_dir, steps)
+    }
+
+    /// Refuse, before anything runs, a benchmark whose lists name one run twice (its second
+    /// copy would find the first's directory) or whose `--keep-runs` directory already holds
+    /// one of its runs (kept runs are never written over).
+    fn check_runs(&self, jobs: &[(Key, u64)]) -> anyhow::Result<()> {
+        let mut seen = BTreeSet::new();
+        for &(key, seed) in jobs {
+            let dir = self.run_dir(key, seed);
+            let name = dir
+                .file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .into_owned();
+            if !seen.insert(name.clone()) {
+                anyhow::bail!(
+                    "the benchmark would run {name} twice: a task (with its world and steps), \
+                     link, agent, fleet size or seed is listed twice; name each once"
+                );
+            }
+            if let Some(keep) = self.spec.keep.as_ref().filter(|_| dir.exists()) {
+                anyhow::bail!(
+                    "--keep-runs {} already holds {name}, a run of an earlier benchmark; \
+                     nothing was run: give a new or empty directory, or move that one away",
+                    keep.display()
+                );
+            }
+        }
+        Ok(())
     }
 
     /// Where the learning run of `key` from `seed` writes (kept only with `--keep-runs`).

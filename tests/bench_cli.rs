@@ -195,3 +195,48 @@ fn bench_learning_fleet_rows_are_the_cli_fleets_counted_per_brick() {
         assert_eq!(run["steps_to_learn"].as_u64(), Some(want), "{r}");
     }
 }
+
+/// One run named twice in the lists (here a task with and without its own world), or a
+/// `--keep-runs` directory that already holds one of the runs, is refused before anything
+/// runs, and the kept run is left as it was.
+#[test]
+fn bench_learning_refuses_a_run_named_twice_or_already_kept() {
+    let learning = |extra: &[&str]| {
+        let mut cmd = nxt();
+        cmd.args(["bench", "learning", "--quick", "--links", "none"])
+            .args(["--agents", "thesis", "--seeds", "1", "--eval-steps", "0"])
+            .args(extra);
+        common::code_and_stderr(&mut cmd)
+    };
+    let (code, err) = learning(&["--tasks", "wander1,wander1:scenario-a"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("would run wander1-scenario-a-300-none-thesis-1 twice"),
+        "{err}"
+    );
+
+    let tmp = tempfile::tempdir().unwrap();
+    let keep = tmp.path().join("kept");
+    let keep_arg = keep.to_str().unwrap();
+    let (code, err) = learning(&["--tasks", "wander1", "--keep-runs", keep_arg]);
+    assert_eq!(code, Some(0), "{err}");
+    let kept = keep
+        .join("wander1-scenario-a-300-none-thesis-1")
+        .join("q.json");
+    let before = std::fs::read(&kept).unwrap();
+    let (code, err) = learning(&["--tasks", "wander1,wander2", "--keep-runs", keep_arg]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("already holds wander1-scenario-a-300-none-thesis-1"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read(&kept).unwrap(),
+        before,
+        "the kept run is untouched"
+    );
+    assert!(
+        !keep.join("wander2-scenario-b-300-none-thesis-1").exists(),
+        "nothing else ran"
+    );
+}
