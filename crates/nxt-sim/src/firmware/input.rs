@@ -199,6 +199,7 @@ impl Input {
 
 impl Port {
     /// `cInputCtrl` for one port.
+    #[inline]
     fn update(&mut self) {
         if self.invalid_data & 1 != 0 {
             if self.sensor_type != self.old_type {

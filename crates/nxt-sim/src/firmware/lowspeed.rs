@@ -383,7 +383,8 @@ impl LowSpeed {
     /// The sensor lives while its port's 9 V supply is on; a fresh supply means a fresh
     /// sensor in continuous mode.
     fn power_sensor(&mut self, port: usize, input: &Input, now_ms: u64) {
-        let powered = input.has_9v(port) && self.sonar_ports & (1 << port) != 0;
+        // The port's bit first: the supply is only looked at on the sonar's port.
+        let powered = self.sonar_ports & (1 << port) != 0 && input.has_9v(port);
         match (&self.sonars[port], powered) {
             (None, true) => self.sonars[port] = Some(Ultrasonic::power_up(now_ms)),
             (Some(_), false) => self.sonars[port] = None,
@@ -400,10 +401,14 @@ impl LowSpeed {
         plant: &impl Plant,
         chance: &mut dyn FnMut() -> f64,
     ) {
+        let ch = &mut self.channels[port];
+        // A channel at rest (nearly every port, nearly every pass) has nothing to do.
+        if !matches!(ch.state, INIT | LOAD_BUFFER | COMMUNICATING | DONE) {
+            return;
+        }
         let p = &input.ports[port];
         let typed = matches!(p.sensor_type, LOWSPEED | LOWSPEED_9V);
         let nack_p = self.nack_probability;
-        let ch = &mut self.channels[port];
         match ch.state {
             INIT => {
                 if typed {

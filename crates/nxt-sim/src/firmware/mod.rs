@@ -52,6 +52,7 @@ impl Plant for World {
     fn step(&mut self, dt_s: f64, pwm: [i8; 3], brake: [bool; 3], battery_mv: u16) -> [f64; 3] {
         World::step(self, dt_s, pwm, brake, battery_mv)
     }
+    #[inline]
     fn analog_raw(&self, port: u8) -> u16 {
         World::analog_raw(self, port)
     }
@@ -280,6 +281,13 @@ impl Firmware {
                 }
             }
         }
+        self.run_modules(plant);
+        replies
+    }
+
+    /// The pass after Comm: Input, LowSpeed, Output (stepping the world) and Ui, as
+    /// [`Firmware::pass`] runs them after the telegrams; alone, a pass with none.
+    fn run_modules(&mut self, plant: &mut impl Plant) {
         let pass = self.pass;
         self.input.update(pass, |p| plant.analog_raw(p));
         let rng = &mut self.rng;
@@ -300,7 +308,6 @@ impl Firmware {
             self.output.power_off();
         }
         self.pass += 1;
-        replies
     }
 }
 
@@ -429,6 +436,19 @@ impl VirtualBrick {
         let now = Duration::from_millis(self.fw.pass);
         if self.jam_at.is_some_and(|t| now >= t) && !self.world.jammed() {
             self.world.set_jammed(true);
+        }
+        let due =
+            |q: &VecDeque<(Duration, u64, Vec<u8>)>| q.front().is_some_and(|(at, _, _)| *at <= now);
+        if !self.queues.iter().any(due) {
+            // No telegram this pass (nearly every pass): Comm takes none and answers none,
+            // and the modules run as they do after it.
+            self.fw.run_modules(&mut self.world);
+            if self.fw.is_off() {
+                for q in &mut self.queues {
+                    q.clear();
+                }
+            }
+            return;
         }
         // At most one telegram per interface: fixed slots, so an idle pass allocates nothing.
         let mut taken = [(Interface::Usb, Vec::new()), (Interface::Usb, Vec::new())];

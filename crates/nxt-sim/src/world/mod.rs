@@ -415,11 +415,15 @@ impl World {
                 (p, c)
             }
         };
-        let asked = (right + left).abs() / 2.0
-            + ((right - left) / self.robot.geometry.track_cm).abs() * self.body.reach;
-        let missed = got.position().minus(wanted.position()).len()
-            + wrap_angle(got.heading_rad - wanted.heading_rad).abs() * self.body.reach;
-        self.blocked = collided && asked > 1e-12 && missed > 0.25 * asked;
+        // How far the walls held the body back, worked out only when one was in the way (the
+        // same pure arithmetic as before; without a collision the body is not blocked).
+        self.blocked = collided && {
+            let asked = (right + left).abs() / 2.0
+                + ((right - left) / self.robot.geometry.track_cm).abs() * self.body.reach;
+            let missed = got.position().minus(wanted.position()).len()
+                + wrap_angle(got.heading_rad - wanted.heading_rad).abs() * self.body.reach;
+            asked > 1e-12 && missed > 0.25 * asked
+        };
         self.pose = got;
         self.next = Some(std::mem::replace(&mut self.around, next));
         self.contacts.set(None);
@@ -906,6 +910,7 @@ impl World {
 
     /// Raw A/D reading 0..=1023 of input port p: touch sensors about 183 pressed and 1023
     /// released; 1023 when nothing analog is attached (including the sonar's port).
+    #[inline]
     pub fn analog_raw(&self, port: u8) -> u16 {
         let p = self.robot.ports;
         let t = self.robot.touch;
@@ -1156,11 +1161,17 @@ fn nearest_allowed(limits: &[Limit], want: [f64; 3]) -> Option<[f64; 3]> {
         let d = [x[0] - want[0], x[1] - want[1], x[2] - want[2]];
         dot3(d, d)
     };
-    let mut best: Option<[f64; 3]> = None;
+    // The best candidate so far with its distance (what `dist` of it gives again). A
+    // candidate no nearer cannot replace it, allowed or not, so the limits (a dot product
+    // each) are checked only for nearer ones: the tests are pure, their order changes nothing.
+    let mut best: Option<([f64; 3], f64)> = None;
     let mut consider = |x: Option<[f64; 3]>| {
         if let Some(x) = x {
-            if x.iter().all(|v| v.is_finite()) && ok(x) && best.is_none_or(|b| dist(x) < dist(b)) {
-                best = Some(x);
+            if x.iter().all(|v| v.is_finite()) {
+                let d = dist(x);
+                if best.is_none_or(|(_, b)| d < b) && ok(x) {
+                    best = Some((x, d));
+                }
             }
         }
     };
@@ -1175,16 +1186,20 @@ fn nearest_allowed(limits: &[Limit], want: [f64; 3]) -> Option<[f64; 3]> {
             }
         }
     }
-    best
+    best.map(|(x, _)| x)
 }
 
 /// `want` projected onto the crossing of the limits' planes `a·x = b` (one to three of
 /// them): x = want − Σ λ_i a_i with the λ that put x on every plane. `None` if the planes
 /// are (nearly) dependent.
-fn project(planes: &[Limit], want: [f64; 3]) -> Option<[f64; 3]> {
-    let m = planes.len();
+///
+/// The count is a constant so that each of the three sizes is compiled with its loops laid
+/// out: the same operations in the same order, without the loop bookkeeping (this runs up to
+/// 25 times in a sub-step pressed against a wall).
+fn project<const M: usize>(planes: &[Limit; M], want: [f64; 3]) -> Option<[f64; 3]> {
+    let m = M;
     // Gram matrix G λ = A·want − b, solved by Gaussian elimination (m <= 3).
-    let mut g = [[0.0; 4]; 3];
+    let mut g = [[0.0; 4]; M];
     for (i, &(ai, bi)) in planes.iter().enumerate() {
         for (j, &(aj, _)) in planes.iter().enumerate() {
             g[i][j] = dot3(ai, aj);
