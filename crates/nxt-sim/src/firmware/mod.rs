@@ -311,6 +311,11 @@ impl Firmware {
     }
 }
 
+/// The first pass `p` whose time `Duration::from_millis(p)` is at or after `at`.
+fn first_pass_at(at: Duration) -> u64 {
+    u64::try_from(at.as_nanos().div_ceil(1_000_000)).unwrap_or(u64::MAX)
+}
+
 /// One reply the brick sent, with the telegram it answers.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Reply {
@@ -340,6 +345,11 @@ pub struct VirtualBrick {
     next_id: u64,
     /// When the world's wheels get held (the `stall@MS` fault), in brick time.
     jam_at: Option<Duration>,
+    /// Passes before this one find no telegram due: every queue's first telegram arrives
+    /// later (0: not known, look again). Set when a pass finds none due, cleared by
+    /// [`VirtualBrick::receive`]; it spares the idle passes between telegrams comparing
+    /// arrival times.
+    idle_until: u64,
 }
 
 impl VirtualBrick {
@@ -371,6 +381,7 @@ impl VirtualBrick {
             bt_uart: bt_uart::BtUart::firmware(),
             next_id: 0,
             jam_at: None,
+            idle_until: 0,
         }
     }
 
@@ -420,6 +431,7 @@ impl VirtualBrick {
             .rposition(|(t, _, _)| *t <= at)
             .map_or(0, |i| i + 1);
         q.insert(pos, (at, id, telegram));
+        self.idle_until = 0;
         id
     }
 
@@ -439,7 +451,18 @@ impl VirtualBrick {
         }
         let due =
             |q: &VecDeque<(Duration, u64, Vec<u8>)>| q.front().is_some_and(|(at, _, _)| *at <= now);
-        if !self.queues.iter().any(due) {
+        if self.fw.pass < self.idle_until || !self.queues.iter().any(due) {
+            if self.fw.pass >= self.idle_until {
+                // The first pass each waiting telegram is due in: the first whole
+                // millisecond at or after its arrival.
+                self.idle_until = self
+                    .queues
+                    .iter()
+                    .filter_map(|q| q.front())
+                    .map(|(at, _, _)| first_pass_at(*at))
+                    .min()
+                    .unwrap_or(u64::MAX);
+            }
             // No telegram this pass (nearly every pass): Comm takes none and answers none,
             // and the modules run as they do after it.
             self.fw.run_modules(&mut self.world);

@@ -894,6 +894,10 @@ impl World {
                         && s.lo.y <= hi.y + m
                         && s.hi.y >= lo.y - m
                 };
+                // With no wall in the face's box the face itself is not needed.
+                if !near().any(|s| reachable(&s)) {
+                    return false;
+                }
                 match Segment::new(a, b) {
                     Some(face) => near()
                         .filter(reachable)
