@@ -445,32 +445,47 @@ impl VirtualBrick {
 
     /// Run exactly one pass.
     pub fn run_pass(&mut self) {
-        let now = Duration::from_millis(self.fw.pass);
-        if self.jam_at.is_some_and(|t| now >= t) && !self.world.jammed() {
-            self.world.set_jammed(true);
+        if let Some(t) = self.jam_at {
+            if Duration::from_millis(self.fw.pass) >= t && !self.world.jammed() {
+                self.world.set_jammed(true);
+            }
         }
+        if self.fw.pass < self.idle_until {
+            self.idle_pass();
+        } else {
+            self.busy_pass();
+        }
+    }
+
+    /// A pass in which Comm takes no telegram (nearly every pass): the modules run as they
+    /// do after it.
+    fn idle_pass(&mut self) {
+        self.fw.run_modules(&mut self.world);
+        if self.fw.is_off() {
+            for q in &mut self.queues {
+                q.clear();
+            }
+        }
+    }
+
+    /// A pass that may find a telegram due. Kept out of [`VirtualBrick::run_pass`], so the
+    /// idle passes do not pay for its registers.
+    #[inline(never)]
+    fn busy_pass(&mut self) {
+        let now = Duration::from_millis(self.fw.pass);
         let due =
             |q: &VecDeque<(Duration, u64, Vec<u8>)>| q.front().is_some_and(|(at, _, _)| *at <= now);
-        if self.fw.pass < self.idle_until || !self.queues.iter().any(due) {
-            if self.fw.pass >= self.idle_until {
-                // The first pass each waiting telegram is due in: the first whole
-                // millisecond at or after its arrival.
-                self.idle_until = self
-                    .queues
-                    .iter()
-                    .filter_map(|q| q.front())
-                    .map(|(at, _, _)| first_pass_at(*at))
-                    .min()
-                    .unwrap_or(u64::MAX);
-            }
-            // No telegram this pass (nearly every pass): Comm takes none and answers none,
-            // and the modules run as they do after it.
-            self.fw.run_modules(&mut self.world);
-            if self.fw.is_off() {
-                for q in &mut self.queues {
-                    q.clear();
-                }
-            }
+        if !self.queues.iter().any(due) {
+            // The first pass each waiting telegram is due in: the first whole millisecond at
+            // or after its arrival.
+            self.idle_until = self
+                .queues
+                .iter()
+                .filter_map(|q| q.front())
+                .map(|(at, _, _)| first_pass_at(*at))
+                .min()
+                .unwrap_or(u64::MAX);
+            self.idle_pass();
             return;
         }
         // At most one telegram per interface: fixed slots, so an idle pass allocates nothing.
