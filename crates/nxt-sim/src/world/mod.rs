@@ -726,6 +726,12 @@ impl World {
             // No wall near: no limit.
             return;
         };
+        self.near_limits((s, c), poly, limits);
+    }
+
+    /// [`Self::rolling_limits`] with a wall near the body (sine and cosine of the heading,
+    /// outline).
+    fn near_limits(&self, (s, c): (f64, f64), poly: [Vec2; 6], limits: &mut Vec<Limit>) {
         let centre = self.pose.position();
         let ahead = Vec2::new(c, s);
         let leftward = ahead.perp();
@@ -750,9 +756,9 @@ impl World {
             p.x < lo.x - m || p.x > hi.x + m || p.y < lo.y - m || p.y > hi.y + m
         };
         let (body_lo, body_hi) = bounding_box(&poly);
-        // The body's edges, made once for every wall endpoint rather than once per endpoint
-        // (and only when an endpoint is near the body).
-        let mut edges: Option<[Option<Segment>; 6]> = None;
+        // The body's edges, each made once for every wall endpoint rather than once per
+        // endpoint, and only when an endpoint is near its box.
+        let mut edges: [Option<Option<Segment>>; 6] = [None; 6];
         for seg in self.around.near.iter().map(|&i| &self.segments[i]) {
             for &v in &poly {
                 if outside(v, seg.lo, seg.hi) {
@@ -773,10 +779,20 @@ impl World {
                 if outside(q, body_lo, body_hi) {
                     continue;
                 }
-                let edges = edges.get_or_insert_with(|| {
-                    std::array::from_fn(|i| Segment::new(poly[i], poly[(i + 1) % poly.len()]))
-                });
-                for edge in edges.iter().flatten() {
+                for (i, edge) in edges.iter_mut().enumerate() {
+                    let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+                    // An endpoint this far outside the edge's box is farther than the margin
+                    // from the edge, as a corner is from a wall above: the pair is skipped.
+                    let (lo, hi) = (
+                        Vec2::new(a.x.min(b.x), a.y.min(b.y)),
+                        Vec2::new(a.x.max(b.x), a.y.max(b.y)),
+                    );
+                    if outside(q, lo, hi) {
+                        continue;
+                    }
+                    let Some(edge) = edge.get_or_insert_with(|| Segment::new(a, b)) else {
+                        continue;
+                    };
                     let p = edge.closest(q);
                     if let Some(d) = within_margin(p.minus(q)) {
                         // Touching: the body lies to the left of its counter-clockwise edges.
@@ -1157,10 +1173,20 @@ fn dot3(a: [f64; 3], b: [f64; 3]) -> f64 {
 /// crossing of one, two or three limit planes — whichever allowed candidate is nearest.
 /// `None` if no candidate is allowed (the limits contradict each other: wedged).
 fn nearest_allowed(limits: &[Limit], want: [f64; 3]) -> Option<[f64; 3]> {
-    let ok = |x: [f64; 3]| limits.iter().all(|&(a, b)| dot3(a, x) <= b + 1e-9);
-    if ok(want) {
+    if allows(limits, want) {
         return Some(want);
     }
+    nearest_limited(limits, want)
+}
+
+/// Whether `x` keeps every limit (to 1e-9).
+fn allows(limits: &[Limit], x: [f64; 3]) -> bool {
+    limits.iter().all(|&(a, b)| dot3(a, x) <= b + 1e-9)
+}
+
+/// [`nearest_allowed`] when `want` itself breaks a limit.
+fn nearest_limited(limits: &[Limit], want: [f64; 3]) -> Option<[f64; 3]> {
+    let ok = |x: [f64; 3]| allows(limits, x);
     let dist = |x: [f64; 3]| {
         let d = [x[0] - want[0], x[1] - want[1], x[2] - want[2]];
         dot3(d, d)
@@ -1181,16 +1207,74 @@ fn nearest_allowed(limits: &[Limit], want: [f64; 3]) -> Option<[f64; 3]> {
     };
     consider(Some([0.0; 3]));
     let n = limits.len();
+    if n > GRAM_MAX {
+        for i in 0..n {
+            consider(project(&[limits[i]], want));
+            for j in i + 1..n {
+                consider(project(&[limits[i], limits[j]], want));
+                for k in j + 1..n {
+                    consider(project(&[limits[i], limits[j], limits[k]], want));
+                }
+            }
+        }
+        return best.map(|(x, _)| x);
+    }
+    // The numbers each projection starts from, `dot3(a_i, a_j)` and `dot3(a_i, want) - b_i`,
+    // worked out once per limit and pair rather than once per subset that holds them: the
+    // same products summed in the same order (and each product, so `dot3`, is symmetric bit
+    // for bit), so the projections are those `project` gives.
+    let mut gram = Gram {
+        dots: [[0.0; GRAM_MAX]; GRAM_MAX],
+        rhs: [0.0; GRAM_MAX],
+    };
     for i in 0..n {
-        consider(project(&[limits[i]], want));
+        for j in i..n {
+            let d = dot3(limits[i].0, limits[j].0);
+            gram.dots[i][j] = d;
+            gram.dots[j][i] = d;
+        }
+        gram.rhs[i] = dot3(limits[i].0, want) - limits[i].1;
+    }
+    for i in 0..n {
+        consider(gram.project(limits, [i], want));
         for j in i + 1..n {
-            consider(project(&[limits[i], limits[j]], want));
+            consider(gram.project(limits, [i, j], want));
             for k in j + 1..n {
-                consider(project(&[limits[i], limits[j], limits[k]], want));
+                consider(gram.project(limits, [i, j, k], want));
             }
         }
     }
     best.map(|(x, _)| x)
+}
+
+/// Most limits [`nearest_limited`] tabulates the products of; more (a body wedged among many
+/// walls) are multiplied out subset by subset.
+const GRAM_MAX: usize = 8;
+
+/// The dot products of the limits' normals with each other and the right-hand sides
+/// `dot3(a_i, want) - b_i`, for [`Gram::project`].
+struct Gram {
+    dots: [[f64; GRAM_MAX]; GRAM_MAX],
+    rhs: [f64; GRAM_MAX],
+}
+
+impl Gram {
+    /// [`project`] onto the limits with these indices, from the tabulated numbers.
+    fn project<const M: usize>(
+        &self,
+        limits: &[Limit],
+        idx: [usize; M],
+        want: [f64; 3],
+    ) -> Option<[f64; 3]> {
+        let mut g = [[0.0; 4]; M];
+        for (row, &i) in g.iter_mut().zip(&idx) {
+            for (v, &j) in row.iter_mut().zip(&idx) {
+                *v = self.dots[i][j];
+            }
+            row[3] = self.rhs[i];
+        }
+        solve(&idx.map(|i| limits[i]), want, g)
+    }
 }
 
 /// `want` projected onto the crossing of the limits' planes `a·x = b` (one to three of
@@ -1201,7 +1285,6 @@ fn nearest_allowed(limits: &[Limit], want: [f64; 3]) -> Option<[f64; 3]> {
 /// out: the same operations in the same order, without the loop bookkeeping (this runs up to
 /// 25 times in a sub-step pressed against a wall).
 fn project<const M: usize>(planes: &[Limit; M], want: [f64; 3]) -> Option<[f64; 3]> {
-    let m = M;
     // Gram matrix G λ = A·want − b, solved by Gaussian elimination (m <= 3).
     let mut g = [[0.0; 4]; M];
     for (i, &(ai, bi)) in planes.iter().enumerate() {
@@ -1210,6 +1293,19 @@ fn project<const M: usize>(planes: &[Limit; M], want: [f64; 3]) -> Option<[f64; 
         }
         g[i][3] = dot3(ai, want) - bi;
     }
+    solve(planes, want, g)
+}
+
+/// [`project`] from its Gram matrix `g` (the planes' normals' dot products, then the
+/// right-hand side in the last column). Inlined: laid out for its size, it is a few dozen
+/// operations, and a call costs a good part of that.
+#[inline(always)]
+fn solve<const M: usize>(
+    planes: &[Limit; M],
+    want: [f64; 3],
+    mut g: [[f64; 4]; M],
+) -> Option<[f64; 3]> {
+    let m = M;
     for col in 0..m {
         let pivot = (col..m).max_by(|&x, &y| g[x][col].abs().total_cmp(&g[y][col].abs()))?;
         if g[pivot][col].abs() < 1e-12 {
