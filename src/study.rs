@@ -27,6 +27,7 @@ use std::str::FromStr;
 use std::sync::Mutex;
 use std::time::Instant;
 
+use anyhow::Context;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -338,6 +339,15 @@ impl<'a> Bench<'a> {
         for (c, case) in spec.cases.iter().enumerate() {
             let src = configs::find(ConfigKind::Top, &case.task)
                 .map_err(|e| anyhow::anyhow!("cannot load task {:?}: {e}", case.task))?;
+            // A world that does not load would fail every run of the case, after all of them.
+            if let Some(world) = &case.world {
+                crate::sim::world::Arena::load(world).with_context(|| {
+                    format!(
+                        "cannot load world {world:?} of --tasks {}:{world}",
+                        case.task
+                    )
+                })?;
+            }
             let task = Task::from_source(&src)
                 .map_err(|e| anyhow::anyhow!("cannot load task {:?}: {e}", case.task))?;
             for (a, agent) in spec.agents.iter().enumerate() {
@@ -421,7 +431,7 @@ impl<'a> Bench<'a> {
         let (cfg, run_dir, steps) = self.learning_config(key, seed);
         let started = Instant::now();
         let s = run::learn(cfg, Hooks::default())
-            .map_err(|e| anyhow::anyhow!("learning run {}: {e}", run_dir.display()))?;
+            .with_context(|| format!("learning run {}", run_dir.display()))?;
         if s.exit != ExitReason::Completed {
             anyhow::bail!("learning run {} ended: {}", run_dir.display(), s.exit);
         }

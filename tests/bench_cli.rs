@@ -196,11 +196,11 @@ fn bench_learning_fleet_rows_are_the_cli_fleets_counted_per_brick() {
     }
 }
 
-/// One run named twice in the lists (here a task with and without its own world), or a
-/// `--keep-runs` directory that already holds one of the runs, is refused before anything
-/// runs, and the kept run is left as it was.
+/// One run named twice in the lists (here a task with and without its own world), a world
+/// that does not load, or a `--keep-runs` directory that already holds one of the runs, is
+/// refused before anything runs, and the kept run is left as it was.
 #[test]
-fn bench_learning_refuses_a_run_named_twice_or_already_kept() {
+fn bench_learning_refuses_a_run_named_twice_a_missing_world_or_a_kept_run() {
     let learning = |extra: &[&str]| {
         let mut cmd = nxt();
         cmd.args(["bench", "learning", "--quick", "--links", "none"])
@@ -212,6 +212,13 @@ fn bench_learning_refuses_a_run_named_twice_or_already_kept() {
     assert_eq!(code, Some(2), "{err}");
     assert!(
         err.contains("would run wander1-scenario-a-300-none-thesis-1 twice"),
+        "{err}"
+    );
+
+    let (code, err) = learning(&["--tasks", "wander1,wander1:moon"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("cannot load world \"moon\" of --tasks wander1:moon: no world named"),
         "{err}"
     );
 
