@@ -461,6 +461,11 @@ impl VirtualBrick {
     /// do after it.
     fn idle_pass(&mut self) {
         self.fw.run_modules(&mut self.world);
+        self.drop_queued_if_off();
+    }
+
+    /// A brick that powered off in this pass answers nothing more: its queued telegrams go.
+    fn drop_queued_if_off(&mut self) {
         if self.fw.is_off() {
             for q in &mut self.queues {
                 q.clear();
@@ -497,7 +502,7 @@ impl VirtualBrick {
             // One message per interface per pass: BTReceivedData (d_bt.r 215–335) hands over
             // the first complete message of a chunk and keeps the rest; dUsbRead (d_usb.c
             // 283–324) reads one packet.
-            if q.front().is_some_and(|(at, _, _)| *at <= now) {
+            if due(q) {
                 if let Some((_, id, t)) = q.pop_front() {
                     taken[k] = (iface, t);
                     ids[k] = (iface, id);
@@ -534,11 +539,7 @@ impl VirtualBrick {
                 bytes: reply,
             });
         }
-        if self.fw.is_off() {
-            for q in &mut self.queues {
-                q.clear();
-            }
-        }
+        self.drop_queued_if_off();
     }
 
     /// Replies produced so far, with the pass time that produced them, in order.
