@@ -783,10 +783,7 @@ impl World {
                     let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
                     // An endpoint this far outside the edge's box is farther than the margin
                     // from the edge, as a corner is from a wall above: the pair is skipped.
-                    let (lo, hi) = (
-                        Vec2::new(a.x.min(b.x), a.y.min(b.y)),
-                        Vec2::new(a.x.max(b.x), a.y.max(b.y)),
-                    );
+                    let (lo, hi) = bounding_box(&[a, b]);
                     if outside(q, lo, hi) {
                         continue;
                     }
@@ -899,10 +896,7 @@ impl World {
                 let b = at.plus(b.rotate(c, s));
                 // A wall whose bounding box is farther than `tol` from the face's cannot be
                 // within `tol` of it (by far more than the distance's rounding): skipped.
-                let (lo, hi) = (
-                    Vec2::new(a.x.min(b.x), a.y.min(b.y)),
-                    Vec2::new(a.x.max(b.x), a.y.max(b.y)),
-                );
+                let (lo, hi) = bounding_box(&[a, b]);
                 let reachable = |s: &&Segment| {
                     let m = tol + CLEAR_SLACK_CM;
                     s.lo.x <= hi.x + m
