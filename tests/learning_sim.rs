@@ -170,9 +170,10 @@ fn wander1_learns_table_3_3_on_most_seeds() {
 fn wander2_learns_table_5_2_and_spends_its_time_like_the_robot() {
     let runs = seeds("wander2", 20);
     let ok = runs.iter().filter(|o| o.optimal).count();
-    // Measured 18 of 20, before and after the bumper's dead zone was closed (30 of seeds 1–40; 16 of 20 before the three round trips read the
-    // wheels last, 19 of 20 before the sonar's head start followed the link: single seeds flip
-    // with the loop's timing); 12 of 20 while the sonar was read late.
+    // Measured 18 of 20, before and after the bumper's dead zone was closed (34 of seeds 1–40,
+    // 30 before it was; 16 of 20 before the three round trips read the wheels last, 19 of 20
+    // before the sonar's head start followed the link: single seeds flip with the loop's
+    // timing); 12 of 20 while the sonar was read late.
     assert!(ok >= 14, "Table 5.2 on {ok} of seeds 1-20");
 
     let robot_visits = visits_per_state(&common::json(
