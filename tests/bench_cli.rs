@@ -77,6 +77,39 @@ fn bench_replay_quick_prints_its_throughput() {
     one_table("replay", &["seconds", "steps/s"]);
 }
 
+/// `bench sim --repeat 2`: every task in process and through the CLI twice, each measure a
+/// number and its range from the slowest round to the fastest, the median between them.
+#[test]
+fn bench_sim_repeated_prints_medians_inside_their_ranges() {
+    let t = bench(&["sim", "--repeat", "2"]);
+    assert_eq!(t.len(), 1, "bench sim: {t:?}");
+    let measured = ["in-process steps/s", "CLI steps/s"];
+    check_table("sim", &t[0], &measured);
+    let title = t[0]["title"].as_str().unwrap_or_default();
+    assert!(title.contains("median of 2 interleaved rounds"), "{title}");
+    let headers: Vec<&str> = t[0]["headers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|h| h.as_str().unwrap())
+        .collect();
+    let col = |name: &str| headers.iter().position(|h| *h == name).unwrap();
+    for row in t[0]["rows"].as_array().unwrap() {
+        let cell = |name: &str| row[col(name)].as_str().unwrap().to_string();
+        for (rate, range) in measured.iter().zip(["in-process range", "CLI range"]) {
+            let median: f64 = cell(rate).parse().unwrap();
+            let range = cell(range);
+            let (slowest, fastest) = range.split_once('–').unwrap_or_else(|| panic!("{range}"));
+            let (slowest, fastest): (f64, f64) =
+                (slowest.parse().unwrap(), fastest.parse().unwrap());
+            assert!(
+                slowest <= median + 1.0 && median <= fastest + 1.0,
+                "{row}: {rate} {median} outside {range}"
+            );
+        }
+    }
+}
+
 #[test]
 fn bench_realtime_quick_prints_the_loop_timing() {
     one_table("realtime", &["steps", "period p50 ms", "overruns"]);

@@ -13,49 +13,102 @@ use anyhow::Context;
 
 use super::Table;
 use nxt_learn::run::{self, Hooks, RunConfig};
+use nxt_learn::stats::median;
 
 /// The tasks measured, each on its own default world.
 const TASKS: [&str; 3] = ["wander1", "wander2", "wander3"];
 
-/// Run the sim benchmark.
-pub fn run(quick: bool) -> anyhow::Result<Table> {
+/// Run the sim benchmark: each task `repeat` times, the rounds interleaved (every task in
+/// process and through the CLI, then again), so a slow spell of the host falls on all of
+/// them. With more than one round each cell is the median, and the range columns give the
+/// slowest and the fastest round.
+pub fn run(quick: bool, repeat: u32) -> anyhow::Result<Table> {
     let steps: u64 = if quick { 1000 } else { 10_000 };
+    let repeat = repeat.max(1);
     let exe = std::env::current_exe().context("cannot find this executable to spawn it")?;
     let dir = tempfile::tempdir().context("cannot make a temporary directory")?;
-    let mut table = Table::new(
-        format!(
-            "virtual brick at --speed max: {steps} steps per run, seed 1, link model none, one core"
-        ),
-        &[
-            "task",
-            "in-process s",
-            "in-process steps/s",
-            "steps/CPU s",
-            "CLI s",
-            "CLI steps/s",
-            "steps/CPU s",
-        ],
-    );
-    let rate = |d: Duration| format!("{:.0}", steps as f64 / d.as_secs_f64().max(1e-9));
-    let cpu_rate = |d: Option<Duration>| d.map_or_else(|| "-".to_string(), rate);
-    for task in TASKS {
-        let cpu0 = cpu_time(Who::Myself);
-        let inproc = in_process(task, steps, &dir.path().join(format!("{task}-lib")))?;
-        let inproc_cpu = cpu_since(Who::Myself, cpu0);
-        let cpu0 = cpu_time(Who::Children);
-        let cli = through_cli(&exe, task, steps, &dir.path().join(format!("{task}-cli")))?;
-        let cli_cpu = cpu_since(Who::Children, cpu0);
-        table.row(vec![
-            task.to_string(),
-            format!("{:.3}", inproc.as_secs_f64()),
-            rate(inproc),
-            cpu_rate(inproc_cpu),
-            format!("{:.3}", cli.as_secs_f64()),
-            rate(cli),
-            cpu_rate(cli_cpu),
-        ]);
+    let mut timed: Vec<[Timings; 2]> = TASKS.iter().map(|_| Default::default()).collect();
+    for round in 0..repeat {
+        for (task, t) in TASKS.iter().zip(&mut timed) {
+            let run_dir = |how: &str| dir.path().join(format!("{task}-{how}-{round}"));
+            let cpu0 = cpu_time(Who::Myself);
+            let wall = in_process(task, steps, &run_dir("lib"))?;
+            t[0].push(wall, cpu_since(Who::Myself, cpu0));
+            let cpu0 = cpu_time(Who::Children);
+            let wall = through_cli(&exe, task, steps, &run_dir("cli"))?;
+            t[1].push(wall, cpu_since(Who::Children, cpu0));
+        }
+    }
+    let mut table = Table::new(title(steps, repeat), &headers(repeat));
+    for (task, [inproc, cli]) in TASKS.iter().zip(&timed) {
+        let mut row = vec![task.to_string()];
+        row.extend(inproc.cells(steps, repeat));
+        row.extend(cli.cells(steps, repeat));
+        table.row(row);
     }
     Ok(table)
+}
+
+fn title(steps: u64, repeat: u32) -> String {
+    let rounds = if repeat == 1 {
+        String::new()
+    } else {
+        format!(", median of {repeat} interleaved rounds")
+    };
+    format!(
+        "virtual brick at --speed max: {steps} steps per run, seed 1, link model none, one core{rounds}"
+    )
+}
+
+fn headers(repeat: u32) -> Vec<&'static str> {
+    let mut h = vec!["task", "in-process s", "in-process steps/s", "steps/CPU s"];
+    if repeat > 1 {
+        h.push("in-process range");
+    }
+    h.extend(["CLI s", "CLI steps/s", "steps/CPU s"]);
+    if repeat > 1 {
+        h.push("CLI range");
+    }
+    h
+}
+
+/// One way of running a task, every round's wall and CPU time.
+#[derive(Default)]
+struct Timings {
+    wall: Vec<Duration>,
+    /// `None` where the platform gives no CPU time.
+    cpu: Vec<Option<Duration>>,
+}
+
+impl Timings {
+    fn push(&mut self, wall: Duration, cpu: Option<Duration>) {
+        self.wall.push(wall);
+        self.cpu.push(cpu);
+    }
+
+    /// Seconds, steps/s and steps per CPU second (medians), then with more than one round
+    /// the slowest and fastest steps/s.
+    fn cells(&self, steps: u64, repeat: u32) -> Vec<String> {
+        let secs: Vec<f64> = self.wall.iter().map(Duration::as_secs_f64).collect();
+        let rate = |s: f64| steps as f64 / s.max(1e-9);
+        let cpu: Option<Vec<f64>> = self
+            .cpu
+            .iter()
+            .map(|c| c.map(|c| c.as_secs_f64()))
+            .collect();
+        let mid = median(secs.clone());
+        let mut cells = vec![
+            format!("{mid:.3}"),
+            format!("{:.0}", rate(mid)),
+            cpu.map_or_else(|| "-".to_string(), |c| format!("{:.0}", rate(median(c)))),
+        ];
+        if repeat > 1 {
+            let slowest = secs.iter().copied().fold(0.0, f64::max);
+            let fastest = secs.iter().copied().fold(f64::INFINITY, f64::min);
+            cells.push(format!("{:.0}–{:.0}", rate(slowest), rate(fastest)));
+        }
+        cells
+    }
 }
 
 /// A learning run through [`run::learn`], recording off, checkpoints at the link's pace.

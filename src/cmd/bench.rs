@@ -35,6 +35,10 @@ pub struct Args {
     /// Make the run shorter (for a quick look; numbers are noisier).
     #[arg(long)]
     pub quick: bool,
+    /// sim only: run every case this many times, the rounds interleaved, and print the median
+    /// with the slowest and fastest round (the host's speed wanders; one round can mislead).
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100))]
+    pub repeat: u32,
     /// realtime only: serve the live dashboard during the run with one client that reads its
     /// event stream, or one that connects and never reads.
     #[arg(long, value_enum, default_value = "none", value_name = "CLIENT")]
@@ -139,7 +143,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         tables.push(bench::replay::run(args.quick)?);
     }
     if all || matches!(args.which, Which::Sim) {
-        tables.push(bench::sim::run(args.quick)?);
+        tables.push(bench::sim::run(args.quick, args.repeat)?);
     }
     if all || matches!(args.which, Which::Realtime) {
         tables.push(bench::realtime::run(
