@@ -31,6 +31,8 @@ impl Console {
 impl RunObserver for Console {
     fn on_event(&mut self, ev: &RunEvent, run: RunView<'_>) -> Result<(), ObserverError> {
         match ev {
+            // The status is built only for a step that shows: at max speed most do not.
+            RunEvent::Step(r) if !self.status.wants(r.step, r.total) => {}
             RunEvent::Step(r) => {
                 let st = StepStatus::from(&**r);
                 if let Err(e) = self.status.step(&st) {

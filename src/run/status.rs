@@ -61,11 +61,14 @@ pub(crate) struct StepStatus {
 
 /// Format a policy 1-based, space-separated, like the thesis's datalogs.
 pub(crate) fn policy_string(policy: &[usize]) -> String {
-    policy
-        .iter()
-        .map(|a| (a + 1).to_string())
-        .collect::<Vec<_>>()
-        .join(" ")
+    use std::fmt::Write as _;
+    let mut s = String::with_capacity(policy.len() * 2);
+    for (i, a) in policy.iter().enumerate() {
+        let sep = if i == 0 { "" } else { " " };
+        // Writing to a String cannot fail.
+        let _ = write!(s, "{sep}{}", a + 1);
+    }
+    s
 }
 
 impl StepStatus {
@@ -125,33 +128,43 @@ impl StatusOutput {
     /// Show one step. The line is redrawn at most ten times a second (wall time), so
     /// `--speed max` is not slowed down by the terminal.
     pub(crate) fn step(&mut self, st: &StepStatus) -> std::io::Result<()> {
+        if !self.wants(st.step, st.total) {
+            return Ok(());
+        }
         match self.mode {
+            StatusMode::Json { .. } => {
+                let mut out = std::io::stdout().lock();
+                let mut v = serde_json::to_value(st).map_err(std::io::Error::other)?;
+                if let Some(o) = v.as_object_mut() {
+                    o.insert("kind".into(), "step".into());
+                }
+                writeln!(out, "{v}")
+            }
+            StatusMode::Line => {
+                self.last_draw = Some(Instant::now());
+                self.drawn = true;
+                let mut err = std::io::stderr().lock();
+                write!(err, "\r\x1b[2K{}", st.line())?;
+                err.flush()
+            }
             StatusMode::Quiet => Ok(()),
-            StatusMode::Json { every } => {
-                if every <= 1 || st.step.is_multiple_of(every) || st.step + 1 == st.total {
-                    let mut out = std::io::stdout().lock();
-                    let mut v = serde_json::to_value(st).map_err(std::io::Error::other)?;
-                    if let Some(o) = v.as_object_mut() {
-                        o.insert("kind".into(), "step".into());
-                    }
-                    writeln!(out, "{v}")?;
-                }
-                Ok(())
-            }
+        }
+    }
+
+    /// Whether [`Self::step`] would show this step: every k-th step and the last in JSON, the
+    /// line at most every 100 ms on a terminal. The caller builds the status only then, since
+    /// a max-speed run makes thousands of steps a second.
+    pub(crate) fn wants(&self, step: u64, total: u64) -> bool {
+        let last = step + 1 == total;
+        match self.mode {
+            StatusMode::Quiet => false,
+            StatusMode::Json { every } => every <= 1 || step.is_multiple_of(every) || last,
             StatusMode::Line if self.terminal => {
-                let due = self
+                last || self
                     .last_draw
-                    .is_none_or(|t| t.elapsed() >= Duration::from_millis(100));
-                if due || st.step + 1 == st.total {
-                    self.last_draw = Some(Instant::now());
-                    self.drawn = true;
-                    let mut err = std::io::stderr().lock();
-                    write!(err, "\r\x1b[2K{}", st.line())?;
-                    err.flush()?;
-                }
-                Ok(())
+                    .is_none_or(|t| t.elapsed() >= Duration::from_millis(100))
             }
-            StatusMode::Line => Ok(()),
+            StatusMode::Line => false,
         }
     }
 
