@@ -85,6 +85,12 @@ pub struct Port {
     debounce: u16,
     last_raw: u16,
     sample: u16,
+    /// The sample at which another [`Port::update`] would change nothing (`None`: not known).
+    /// Set when an update leaves the port as it found it (the values are then a function of
+    /// the same state and sample, so the next one would too); cleared by every write from
+    /// outside. It spares a touch sensor that nobody presses recomputing the same values
+    /// every pass.
+    settled: Option<u16>,
 }
 
 /// The four sensor ports.
@@ -122,6 +128,7 @@ impl Input {
             p.sensor_type = sensor_type;
             p.sensor_mode = mode;
             p.invalid_data = 1;
+            p.settled = None;
         }
     }
 
@@ -129,6 +136,7 @@ impl Input {
     pub fn reset_scaled(&mut self, port: usize) {
         if let Some(p) = self.ports.get_mut(port) {
             p.sensor_value = 0;
+            p.settled = None;
         }
     }
 
@@ -190,6 +198,7 @@ impl Input {
             p.custom_active_status = r[15];
             p.invalid_data = r[16];
             p.spare = [r[17], r[18], r[19]];
+            p.settled = None;
         }
         for (i, c) in self.color.iter_mut().enumerate() {
             c.copy_from_slice(&b[80 + 84 * i..80 + 84 * (i + 1)]);
@@ -201,6 +210,9 @@ impl Port {
     /// `cInputCtrl` for one port.
     #[inline]
     fn update(&mut self) {
+        if self.settled == Some(self.sample) {
+            return;
+        }
         if self.invalid_data & 1 != 0 {
             if self.sensor_type != self.old_type {
                 self.old_type = self.sensor_type;
@@ -219,9 +231,29 @@ impl Port {
             // Values are not recomputed while invalid: they keep their stale numbers.
             return;
         }
-        if is_analog(self.sensor_type) {
-            self.compute();
+        if !is_analog(self.sensor_type) || self.compute_changes_nothing() {
+            // Nothing to compute, or the values already are what this sample gives.
+            self.settled = Some(self.sample);
         }
+    }
+
+    /// [`Port::compute`]; true when it left every field it writes as it was.
+    fn compute_changes_nothing(&mut self) -> bool {
+        let before = self.computed();
+        self.compute();
+        self.computed() == before
+    }
+
+    /// The fields [`Port::compute`] writes.
+    fn computed(&self) -> (u16, u16, u16, u16, u8, i16) {
+        (
+            self.ad_raw,
+            self.sensor_raw,
+            self.last_raw,
+            self.debounce,
+            self.sensor_boolean,
+            self.sensor_value,
+        )
     }
 
     fn compute(&mut self) {
