@@ -297,9 +297,24 @@ pub struct LowSpeed {
     /// Transactions that read bytes from an ultrasonic sensor, counted as they end: the
     /// moment the distance is latched into the receive buffer (for the sense-to-act gap).
     pub sonar_reads: u64,
+    /// Ports whose sensor is powered (bit p: `sonars[p]` is `Some`).
+    live: u8,
+    /// Channels that may be in a transaction (bit p: set whenever channel p may have left
+    /// IDLE or ERROR, cleared once it is back at rest). Every other port's channel is at rest.
+    busy: u8,
 }
 
 impl LowSpeed {
+    /// A fresh module: ultrasonic sensors on the `sonar_ports` (bit p = port p), I²C
+    /// transactions NACKed with `nack_probability`.
+    pub fn new(nack_probability: f64, sonar_ports: u8) -> Self {
+        Self {
+            nack_probability,
+            sonar_ports,
+            ..Self::default()
+        }
+    }
+
     /// `MapLStoVMStat`: the status LSGETSTATUS and LSREAD report.
     pub fn status(&self, port: usize, input: &Input) -> u8 {
         let p = &input.ports[port];
@@ -338,6 +353,7 @@ impl LowSpeed {
             ch.state = INIT;
             ch.error_type = 0;
             self.state_bits |= 1 << w.port;
+            self.busy |= 1 << w.port;
             Status::SUCCESS.0
         } else {
             Status::CHANNEL_NOT_READY.0
@@ -371,7 +387,13 @@ impl LowSpeed {
     ) {
         // What `Duration::as_nanos() as u64` gave, without its 128-bit arithmetic.
         let now_ns = now_ms.wrapping_mul(1_000_000);
-        for port in 0..4 {
+        // Only a sonar's port and a channel in a transaction have anything to do; any other
+        // port has no sensor to power or tick and its channel is at rest. The rest are taken
+        // in port order, as a loop over all four takes them.
+        let mut todo = (self.sonar_ports | self.live | self.busy) & 0x0F;
+        while todo != 0 {
+            let port = todo.trailing_zeros() as usize;
+            todo &= todo - 1;
             self.power_sensor(port, input, now_ms);
             if let Some(s) = self.sonars[port].as_mut() {
                 s.tick(now_ms, port as u8, plant);
@@ -386,8 +408,14 @@ impl LowSpeed {
         // The port's bit first: the supply is only looked at on the sonar's port.
         let powered = self.sonar_ports & (1 << port) != 0 && input.has_9v(port);
         match (&self.sonars[port], powered) {
-            (None, true) => self.sonars[port] = Some(Ultrasonic::power_up(now_ms)),
-            (Some(_), false) => self.sonars[port] = None,
+            (None, true) => {
+                self.sonars[port] = Some(Ultrasonic::power_up(now_ms));
+                self.live |= 1 << port;
+            }
+            (Some(_), false) => {
+                self.sonars[port] = None;
+                self.live &= !(1 << port);
+            }
             _ => {}
         }
     }
@@ -404,6 +432,7 @@ impl LowSpeed {
         let ch = &mut self.channels[port];
         // A channel at rest (nearly every port, nearly every pass) has nothing to do.
         if !matches!(ch.state, INIT | LOAD_BUFFER | COMMUNICATING | DONE) {
+            self.busy &= !(1 << port);
             return;
         }
         let p = &input.ports[port];
@@ -494,6 +523,8 @@ impl LowSpeed {
         }
         self.state_bits = b[164];
         self.speed_spare = [b[165], b[166]];
+        // Any channel may have been started: each is looked at in the next pass.
+        self.busy = 0x0F;
     }
 }
 

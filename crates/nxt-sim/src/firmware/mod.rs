@@ -240,11 +240,10 @@ impl Firmware {
     ) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x4e58_545f_4649_524d);
         let tail: [u8; 3] = rng.gen();
-        let lowspeed = lowspeed::LowSpeed {
+        let lowspeed = lowspeed::LowSpeed::new(
             nack_probability,
-            sonar_ports: sonar_port.filter(|&p| p < 4).map_or(0, |p| 1 << p),
-            ..Default::default()
-        };
+            sonar_port.filter(|&p| p < 4).map_or(0, |p| 1 << p),
+        );
         Self {
             pass: 0,
             output: output::Output::default(),
