@@ -206,22 +206,26 @@ impl Output {
     /// Phase one of the pass: apply the update flags, then decide each PWM. Returns the PWM and
     /// brake bits the world sees for this millisecond.
     pub fn control(&mut self) -> ([i8; 3], [bool; 3]) {
-        for m in &mut self.motors {
+        // One motor's flags and drive touch no other motor (only the shared sync state, which
+        // nothing reads before `sync_pair`), so each motor is driven right after its flags are
+        // applied: the same as applying all the flags first.
+        let mut synced = 0u8;
+        for (i, m) in self.motors.iter_mut().enumerate() {
             // Nothing pending (nearly every pass): applying no flag changes nothing.
-            if m.flags == 0 {
-                continue;
+            if m.flags != 0 {
+                let was_sync = m.drv.is_sync();
+                m.apply_flags();
+                if m.drv.is_sync() && !was_sync {
+                    // `dOutputEnableRegulation`: a new synchronised movement starts clean.
+                    self.sync = SyncData::default();
+                }
             }
-            let was_sync = m.drv.is_sync();
-            m.apply_flags();
-            if m.drv.is_sync() && !was_sync {
-                // `dOutputEnableRegulation`: a new synchronised movement starts clean.
-                self.sync = SyncData::default();
-            }
-        }
-        for m in &mut self.motors {
             m.drive();
+            if m.drv.is_sync() && m.is_driving() {
+                synced |= 1 << i;
+            }
         }
-        self.sync_pair();
+        self.sync_pair(synced);
         let mut pwm = [0i8; 3];
         let mut brake = [false; 3];
         for (i, m) in self.motors.iter().enumerate() {
@@ -299,13 +303,14 @@ impl Output {
     /// stops both) and, once per regulation period, a PID on the difference of their block
     /// counts shifted by the turn ratio, added to one and taken from the other
     /// (`dOutputSyncMotorPosition`). Approximate for non-zero turn ratios.
-    fn sync_pair(&mut self) {
-        // The first two synchronised motors that drive (no Vec: this runs every pass).
-        let mut synced =
-            (0..3).filter(|&i| self.motors[i].drv.is_sync() && self.motors[i].is_driving());
-        let (Some(a), Some(b)) = (synced.next(), synced.next()) else {
+    /// `synced` has bit i set when motor i is synchronised and driving.
+    fn sync_pair(&mut self, synced: u8) {
+        // The first two synchronised motors that drive.
+        if synced.count_ones() < 2 {
             return;
-        };
+        }
+        let a = synced.trailing_zeros() as usize;
+        let b = (synced & (synced - 1)).trailing_zeros() as usize;
         if self.motors[a].reached_target() || self.motors[b].reached_target() {
             for i in [a, b] {
                 self.motors[i].stop_at_limit();
@@ -580,18 +585,23 @@ impl Motor {
         }
         // `frac` is under 1 in size and never -0.0 (x - trunc(x) is +0.0 for a whole x), so
         // adding a zero (a motor with no wheel, every pass) and taking out the whole part
-        // would leave it as it is and count nothing: skipped.
-        let n = if deg == 0.0 {
-            0
-        } else {
-            d.frac += deg;
-            let whole = trunc(d.frac);
-            d.frac -= whole;
-            whole.clamp(-1e6, 1e6) as i32
-        };
-        d.count = d.count.wrapping_add(n);
-        d.block = d.block.wrapping_add(n);
-        d.rotation = d.rotation.wrapping_add(n);
+        // would leave it as it is and count nothing: skipped. Under a whole degree (most
+        // passes) the whole part is ±0, taking it out leaves the sum as it is (a sum of two
+        // non-zero numbers is +0.0 when they cancel, so `frac` stays off -0.0) and nothing is
+        // counted.
+        if deg != 0.0 {
+            let sum = d.frac + deg;
+            if sum.abs() < 1.0 {
+                d.frac = sum;
+            } else {
+                let whole = trunc(sum);
+                d.frac = sum - whole;
+                let n = whole.clamp(-1e6, 1e6) as i32;
+                d.count = d.count.wrapping_add(n);
+                d.block = d.block.wrapping_add(n);
+                d.rotation = d.rotation.wrapping_add(n);
+            }
+        }
         if d.run_forever && d.count.abs() > MAX_COUNT_TO_RUN {
             d.count = 0;
             d.target = 0;
