@@ -302,6 +302,9 @@ pub struct LowSpeed {
     /// Channels that may be in a transaction (bit p: set whenever channel p may have left
     /// IDLE or ERROR, cleared once it is back at rest). Every other port's channel is at rest.
     busy: u8,
+    /// No sensor's clock has anything to do before this time (ms): the earliest measurement
+    /// due, as the last full pass left the sensors (0: look).
+    quiet_until_ms: u64,
 }
 
 impl LowSpeed {
@@ -385,6 +388,9 @@ impl LowSpeed {
         plant: &mut impl Plant,
         chance: &mut dyn FnMut() -> f64,
     ) {
+        if self.is_quiet(now_ms, input) {
+            return;
+        }
         // What `Duration::as_nanos() as u64` gave, without its 128-bit arithmetic.
         let now_ns = now_ms.wrapping_mul(1_000_000);
         // Only a sonar's port and a channel in a transaction have anything to do; any other
@@ -400,6 +406,32 @@ impl LowSpeed {
             }
             self.step_channel(port, input, now_ms, now_ns, plant, chance);
         }
+        self.quiet_until_ms = self
+            .sonars
+            .iter()
+            .filter_map(|s| s.as_ref().and_then(|s| s.next_ping_ms))
+            .min()
+            .unwrap_or(u64::MAX);
+    }
+
+    /// True when a pass at `now_ms` would change nothing (nearly every pass): every channel
+    /// at rest, no sensor to power up or down, and no measurement due.
+    fn is_quiet(&self, now_ms: u64, input: &Input) -> bool {
+        self.busy == 0 && now_ms < self.quiet_until_ms && self.powered_ports(input) == self.live
+    }
+
+    /// The ports whose sensor should be powered: a sonar's port with its 9 V supply on.
+    fn powered_ports(&self, input: &Input) -> u8 {
+        let mut powered = 0;
+        let mut todo = self.sonar_ports & 0x0F;
+        while todo != 0 {
+            let port = todo.trailing_zeros() as usize;
+            todo &= todo - 1;
+            if input.has_9v(port) {
+                powered |= 1 << port;
+            }
+        }
+        powered
     }
 
     /// The sensor lives while its port's 9 V supply is on; a fresh supply means a fresh
