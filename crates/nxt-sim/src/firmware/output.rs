@@ -226,12 +226,11 @@ impl Output {
             }
         }
         self.sync_pair(synced);
-        let mut pwm = [0i8; 3];
-        let mut brake = [false; 3];
-        for (i, m) in self.motors.iter().enumerate() {
-            pwm[i] = m.drv.actual;
-            brake[i] = m.drv.brake && m.drv.run_state != RUN_IDLE;
-        }
+        let pwm = self.motors.each_ref().map(|m| m.drv.actual);
+        let brake = self
+            .motors
+            .each_ref()
+            .map(|m| m.drv.brake && m.drv.run_state != RUN_IDLE);
         (pwm, brake)
     }
 
@@ -580,7 +579,8 @@ impl Motor {
 
     fn add_degrees(&mut self, deg: f64) {
         let d = &mut self.drv;
-        if !deg.is_finite() {
+        // A zero (every pass of a motor with no wheel) is finite: tested first.
+        if deg != 0.0 && !deg.is_finite() {
             return;
         }
         // `frac` is under 1 in size and never -0.0 (x - trunc(x) is +0.0 for a whole x), so
