@@ -422,8 +422,14 @@ impl LowSpeed {
 
     /// The ports whose sensor should be powered: a sonar's port with its 9 V supply on.
     fn powered_ports(&self, input: &Input) -> u8 {
+        let sonars = self.sonar_ports & 0x0F;
+        // One sonar, the robot's, is the usual case: its supply alone, without the loop.
+        if sonars.is_power_of_two() {
+            let port = sonars.trailing_zeros() as usize;
+            return if input.has_9v(port) { sonars } else { 0 };
+        }
         let mut powered = 0;
-        let mut todo = self.sonar_ports & 0x0F;
+        let mut todo = sonars;
         while todo != 0 {
             let port = todo.trailing_zeros() as usize;
             todo &= todo - 1;

@@ -88,9 +88,9 @@ impl Ui {
             if self.drains {
                 self.charge_mv -= (IDLE_DRAIN_MV_PER_S + DRAIN_MV_PER_S * load / 100.0) / 1000.0;
             }
-        }
-        if sample {
-            self.sample_battery();
+            if sample {
+                self.sample_battery();
+            }
         }
         if self.flags & UI_RESET_SLEEP_TIMER != 0 {
             self.flags &= !UI_RESET_SLEEP_TIMER;
