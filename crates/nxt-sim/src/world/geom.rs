@@ -162,24 +162,13 @@ pub fn polygon_segment_overlap(poly: &[Vec2], seg: &Segment) -> Option<Overlap> 
     let mut best_depth = f64::INFINITY;
     let mut best_axis = Vec2::default();
     let mut best_is_wall_normal = false;
-    let n = poly.len();
-    for i in 0..=n {
+    for i in 0..=poly.len() {
         // Axes: the segment's normal first (it separates in most near misses, so testing it
         // first is cheapest), then every polygon edge normal.
-        let axis = if i == 0 {
-            seg.normal
-        } else {
-            let e = poly[i % n].minus(poly[i - 1]);
-            let l = e.len();
-            if l < 1e-12 {
-                continue;
-            }
-            e.perp().scale(1.0 / l)
+        let Some(axis) = overlap_axis(poly, seg, i) else {
+            continue;
         };
-        let (pmin, pmax) = project(poly, axis);
-        let (sa, sb) = (seg.a.dot(axis), seg.b.dot(axis));
-        let (smin, smax) = (sa.min(sb), sa.max(sb));
-        let depth = (pmax - smin).min(smax - pmin);
+        let depth = overlap_depth(poly, seg, axis);
         if depth <= 1e-9 {
             return None;
         }
@@ -212,6 +201,45 @@ pub fn polygon_segment_overlap(poly: &[Vec2], seg: &Segment) -> Option<Overlap> 
         seg.b
     };
     Some(Overlap { push, point })
+}
+
+/// Which of [`polygon_segment_overlap`]'s axes separates `poly` from `seg` (so that it
+/// returns `None`), trying axis `first` before the others in their order; `None` when none
+/// does (it returns `Some`). Each axis and depth is worked out as there, so it finds a
+/// separating axis exactly when `polygon_segment_overlap` does — only sooner, when `first`
+/// is the one that separated the last time (a body a millisecond on is separated from a wall
+/// by the same axis, and the wall normal rarely is that axis near a wall's end).
+pub fn separating_axis(poly: &[Vec2], seg: &Segment, first: usize) -> Option<usize> {
+    let separates = |i: usize| {
+        overlap_axis(poly, seg, i).is_some_and(|axis| overlap_depth(poly, seg, axis) <= 1e-9)
+    };
+    if first <= poly.len() && separates(first) {
+        return Some(first);
+    }
+    (0..=poly.len()).find(|&i| i != first && separates(i))
+}
+
+/// Axis `i` of the separating-axis test: 0 the segment's normal, `i` the unit normal of the
+/// polygon edge ending at corner `i % n`; `None` for an edge too short to have one.
+fn overlap_axis(poly: &[Vec2], seg: &Segment, i: usize) -> Option<Vec2> {
+    if i == 0 {
+        return Some(seg.normal);
+    }
+    let n = poly.len();
+    let e = poly[i % n].minus(poly[i - 1]);
+    let l = e.len();
+    if l < 1e-12 {
+        return None;
+    }
+    Some(e.perp().scale(1.0 / l))
+}
+
+/// How deep `poly` and `seg` overlap along `axis` (not positive: separated).
+fn overlap_depth(poly: &[Vec2], seg: &Segment, axis: Vec2) -> f64 {
+    let (pmin, pmax) = project(poly, axis);
+    let (sa, sb) = (seg.a.dot(axis), seg.b.dot(axis));
+    let (smin, smax) = (sa.min(sb), sa.max(sb));
+    (pmax - smin).min(smax - pmin)
 }
 
 fn project(poly: &[Vec2], axis: Vec2) -> (f64, f64) {

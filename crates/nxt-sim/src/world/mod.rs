@@ -40,7 +40,10 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 pub use arena::{Arena, Shape, WorldError};
-use geom::{point_in_polygon, polygon_segment_overlap, ray_hit, segment_distance, Segment, Vec2};
+use geom::{
+    point_in_polygon, polygon_segment_overlap, ray_hit, segment_distance, separating_axis, Segment,
+    Vec2,
+};
 
 use crate::robot::RobotConfig;
 use nxt_common::fmath;
@@ -233,6 +236,10 @@ pub struct World {
     spin: Option<(SpinKey, WheelConstants)>,
     /// The rolling limits' buffer, reused from sub-step to sub-step.
     limits: Vec<Limit>,
+    /// For each wall, the separating axis ([`separating_axis`]) that last kept the body off
+    /// it, tried first the next time: only a hint, it changes how soon the answer comes, not
+    /// the answer.
+    separated_by: Vec<Cell<usize>>,
 }
 
 /// Each wheel's (right, left) target shaft speed and lag factor; `None` for a wheel on no
@@ -315,6 +322,7 @@ impl World {
     pub fn new(arena: Arena, robot: RobotConfig, seed: u64) -> World {
         let body = Body::new(&robot);
         let segments = arena.segments();
+        let segments_len = segments.len();
         let outline = arena.outline();
         let pose = arena.start;
         let mut w = World {
@@ -334,6 +342,7 @@ impl World {
             lag: [(f64::NAN.to_bits(), f64::NAN); 3],
             spin: None,
             limits: Vec::new(),
+            separated_by: vec![Cell::new(0); segments_len],
         };
         w.refresh_around();
         w
@@ -559,14 +568,22 @@ impl World {
         }
     }
 
-    /// [`Self::overlaps`] for the pose `a` was filled for.
+    /// [`Self::overlaps`] for the pose `a` was filled for: `polygon_segment_overlap` is
+    /// `Some` exactly when no axis separates, and the hints only reorder the axes tried.
     fn overlaps_around(&self, a: &Around) -> bool {
         let Some((_, poly)) = &a.shape else {
             return false;
         };
-        a.near
-            .iter()
-            .any(|&i| polygon_segment_overlap(poly, &self.segments[i]).is_some())
+        a.near.iter().any(|&i| {
+            let hint = &self.separated_by[i];
+            match separating_axis(poly, &self.segments[i], hint.get()) {
+                Some(axis) => {
+                    hint.set(axis);
+                    false
+                }
+                None => true,
+            }
+        })
     }
 
     /// Update each wheel motor's speed and return its rotation over `h` seconds.
