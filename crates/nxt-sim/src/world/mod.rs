@@ -294,6 +294,13 @@ struct Around {
     /// Carried from pose to pose like `clear`.
     candidates_at: Option<Vec2>,
     candidates: Vec<usize>,
+    /// A heading and the bounding box, about the axle centre, of the body outline turned to
+    /// it (`lo`, `hi`). Turned to any other heading `h` the outline stays within that box
+    /// grown by the body's reach times `|h - heading|` (no point of it moves farther than
+    /// its arc), which can show that no wall is near without `h`'s sine and cosine. Not
+    /// tied to a pose: carried from pose to pose, renewed whenever the sine and cosine are
+    /// worked out.
+    turned: Option<(f64, Vec2, Vec2)>,
 }
 
 /// How far the robot may move from where its wall candidates were gathered, cm.
@@ -493,7 +500,8 @@ impl World {
     /// asked of the near walls (overlap, rolling limits closer than the margin, contacts
     /// within the tolerance) has the answer "no" for any other wall, by far more than the
     /// arithmetic's rounding, so leaving those out changes no result. Walls out of the
-    /// body's reach are dropped first, before any trigonometry.
+    /// body's reach are dropped first, before any trigonometry, and when a box known to hold
+    /// the outline's ([`Self::turned_box`]) is clear of the rest there is none.
     fn fill_near(&self, pose: Pose, out: &mut Around) {
         out.near.clear();
         out.shape = None;
@@ -504,6 +512,7 @@ impl World {
         // Every wall is at least `d` from `a`, so more than `r` (by the slack) from `at`:
         // `within(at, r)` would say no to each.
         let in_disc = |(a, d): (Vec2, f64)| at.minus(a).len() + r + CLEAR_SLACK_CM < d;
+        out.turned = self.around.turned;
         out.clear = self.around.clear.filter(|&disc| in_disc(disc));
         if out.clear.is_some() {
             out.candidates_at = None;
@@ -532,14 +541,15 @@ impl World {
                 );
             }
         }
+        // The walls in reach, gathered in `near` (in order) and narrowed to the near ones.
         let segments = &self.segments;
-        let mut reachable = out
-            .candidates
-            .iter()
-            .map(|&i| (i, &segments[i]))
-            .filter(|(_, s)| s.within(at, r))
-            .peekable();
-        if reachable.peek().is_none() {
+        out.near.extend(
+            out.candidates
+                .iter()
+                .copied()
+                .filter(|&i| segments[i].within(at, r)),
+        );
+        if out.near.is_empty() {
             // Clear of every wall: a new disc around here for the poses to come.
             let d = self
                 .segments
@@ -549,23 +559,46 @@ impl World {
             out.clear = Some((at, d)).filter(|&disc| in_disc(disc));
             return;
         }
-        let (s, c) = fmath::sin_cos(pose.heading_rad);
-        let poly = self.body.outline.map(|p| at.plus(p.rotate(c, s)));
-        let (lo, hi) = bounding_box(&poly);
         let m = ROLL_MARGIN_CM.max(self.robot.geometry.press_tolerance_cm) + 1e-4;
-        out.near.extend(
-            reachable
-                .filter(|(_, seg)| {
-                    seg.lo.x <= hi.x + m
-                        && seg.hi.x >= lo.x - m
-                        && seg.lo.y <= hi.y + m
-                        && seg.hi.y >= lo.y - m
-                })
-                .map(|(i, _)| i),
-        );
+        let near_box = |seg: &Segment, lo: Vec2, hi: Vec2| {
+            seg.lo.x <= hi.x + m
+                && seg.hi.x >= lo.x - m
+                && seg.lo.y <= hi.y + m
+                && seg.hi.y >= lo.y - m
+        };
+        if let Some((lo, hi)) = self.turned_box(pose, out.turned) {
+            if !out.near.iter().any(|&i| near_box(&segments[i], lo, hi)) {
+                out.near.clear();
+                return;
+            }
+        }
+        let (s, c) = fmath::sin_cos(pose.heading_rad);
+        let turned = self.body.outline.map(|p| p.rotate(c, s));
+        let (turned_lo, turned_hi) = bounding_box(&turned);
+        out.turned = Some((pose.heading_rad, turned_lo, turned_hi));
+        let poly = turned.map(|p| at.plus(p));
+        let (lo, hi) = bounding_box(&poly);
+        out.near.retain(|&i| near_box(&segments[i], lo, hi));
         if !out.near.is_empty() {
             out.shape = Some(((s, c), poly));
         }
+    }
+
+    /// A box the body outline's bounding box at `pose` lies in, by more than a micrometre on
+    /// every side, from `turned` ([`Around::turned`]); `None` without one. Each outline
+    /// point turned to the pose's heading is within the reach times the heading change of
+    /// where it is turned to `turned`'s (an arc is no shorter than its chord); the rounding
+    /// of the turned points, their box and this sum is far below the micrometre. So a wall
+    /// whose box is more than the margin away from this box is more than the margin away
+    /// from the outline's: not near. A non-finite heading gives a NaN box, near every wall.
+    fn turned_box(&self, pose: Pose, turned: Option<(f64, Vec2, Vec2)>) -> Option<(Vec2, Vec2)> {
+        let (heading, lo, hi) = turned?;
+        let grow = self.body.reach * (pose.heading_rad - heading).abs() + CLEAR_SLACK_CM;
+        let at = pose.position();
+        Some((
+            at.plus(lo).minus(Vec2::new(grow, grow)),
+            at.plus(hi).plus(Vec2::new(grow, grow)),
+        ))
     }
 
     /// [`Self::overlaps`] for the pose `a` was filled for: `polygon_segment_overlap` is
