@@ -210,9 +210,8 @@ pub fn polygon_segment_overlap(poly: &[Vec2], seg: &Segment) -> Option<Overlap> 
 /// is the one that separated the last time (a body a millisecond on is separated from a wall
 /// by the same axis, and the wall normal rarely is that axis near a wall's end).
 pub fn separating_axis(poly: &[Vec2], seg: &Segment, first: usize) -> Option<usize> {
-    let separates = |i: usize| {
-        overlap_axis(poly, seg, i).is_some_and(|axis| overlap_depth(poly, seg, axis) <= 1e-9)
-    };
+    let separates =
+        |i: usize| overlap_axis(poly, seg, i).is_some_and(|axis| separated_along(poly, seg, axis));
     if first <= poly.len() && separates(first) {
         return Some(first);
     }
@@ -232,6 +231,28 @@ fn overlap_axis(poly: &[Vec2], seg: &Segment, i: usize) -> Option<Vec2> {
         return None;
     }
     Some(e.perp().scale(1.0 / l))
+}
+
+/// Whether [`overlap_depth`] along `axis` is at most 1e-9, with the projection's ends found
+/// by comparisons rather than `f64::min` and `max` (whose NaN care costs several
+/// instructions a point): they pick the same projections, NaN ones skipped alike, but for
+/// the sign of a zero. That sign can change only the sign of a zero difference, so not
+/// whether the smaller difference is at most 1e-9.
+fn separated_along(poly: &[Vec2], seg: &Segment, axis: Vec2) -> bool {
+    let mut pmin = f64::INFINITY;
+    let mut pmax = f64::NEG_INFINITY;
+    for p in poly {
+        let d = p.dot(axis);
+        if d < pmin {
+            pmin = d;
+        }
+        if d > pmax {
+            pmax = d;
+        }
+    }
+    let (sa, sb) = (seg.a.dot(axis), seg.b.dot(axis));
+    let (smin, smax) = (sa.min(sb), sa.max(sb));
+    (pmax - smin).min(smax - pmin) <= 1e-9
 }
 
 /// How deep `poly` and `seg` overlap along `axis` (not positive: separated).

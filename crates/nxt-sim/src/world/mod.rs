@@ -577,7 +577,10 @@ impl World {
         let (turned_lo, turned_hi) = bounding_box(&turned);
         out.turned = Some((pose.heading_rad, turned_lo, turned_hi));
         let poly = turned.map(|p| at.plus(p));
-        let (lo, hi) = bounding_box(&poly);
+        // The outline's box, from the turned one: rounding is monotone, so the smallest of
+        // `at.x + q.x` is `at.x` plus the smallest `q.x` (and so on), but perhaps for a zero's
+        // sign, which no comparison below sees; a NaN position leaves every wall out either way.
+        let (lo, hi) = (at.plus(turned_lo), at.plus(turned_hi));
         out.near.retain(|&i| near_box(&segments[i], lo, hi));
         if !out.near.is_empty() {
             out.shape = Some(((s, c), poly));
