@@ -247,13 +247,32 @@ pub struct World {
 type WheelConstants = [Option<(f64, f64)>; 2];
 
 /// What [`World::spin_constants`] depend on besides the robot's fixed config.
+///
+/// Packed in two words, the bits of `h` and then the PWMs, brakes, battery and blocking each
+/// in bits of their own: every millisecond compares them, and two words compare in two
+/// instructions where the fields took some thirty.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct SpinKey {
     h: u64,
-    pwm: [i8; 3],
-    brake: [bool; 3],
-    battery_mv: u16,
-    blocked: bool,
+    inputs: u64,
+}
+
+impl SpinKey {
+    fn new(h: f64, pwm: [i8; 3], brake: [bool; 3], battery_mv: u16, blocked: bool) -> SpinKey {
+        let [a, b, c] = pwm.map(|p| u64::from(p.to_le_bytes()[0]));
+        let [x, y, z] = brake.map(u64::from);
+        SpinKey {
+            h: h.to_bits(),
+            inputs: a
+                | b << 8
+                | c << 16
+                | x << 24
+                | y << 25
+                | z << 26
+                | u64::from(battery_mv) << 32
+                | u64::from(blocked) << 48,
+        }
+    }
 }
 
 /// One ultrasonic ping: its random draws and the pose it was taken at
@@ -624,13 +643,7 @@ impl World {
 
     /// Update each wheel motor's speed and return its rotation over `h` seconds.
     fn spin_motors(&mut self, h: f64, pwm: [i8; 3], brake: [bool; 3], battery_mv: u16) -> [f64; 3] {
-        let key = SpinKey {
-            h: h.to_bits(),
-            pwm,
-            brake,
-            battery_mv,
-            blocked: self.blocked,
-        };
+        let key = SpinKey::new(h, pwm, brake, battery_mv, self.blocked);
         let consts = match self.spin {
             Some((k, c)) if k == key => c,
             _ => {
