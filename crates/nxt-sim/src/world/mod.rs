@@ -141,6 +141,10 @@ struct Body {
     /// the body, the bar's end on that side (a wall touching either pushes that switch).
     left_contact: [(Vec2, Vec2); 2],
     right_contact: [(Vec2, Vec2); 2],
+    /// Whether every end of those faces is one of outline corners 1 to 4 or lies on the
+    /// front face between corners 2 and 3 (the bar's gap ends, when the gap is no wider than
+    /// the bar): then, turned and placed anywhere, the faces lie in those corners' box.
+    faces_in_front: bool,
     sonar: Vec2,
 }
 
@@ -181,6 +185,9 @@ impl Body {
             outline,
             reach,
             inset: if inset.is_finite() { inset } else { 0.0 },
+            // The ends (end_x, ±hb) are corners 2 and 3 of a narrow bumper, 1 and 4 of a
+            // wide one; (front, ±hb) are corners 2 and 3.
+            faces_in_front: gap.abs() <= hb,
             left_contact: [
                 (Vec2::new(front, gap), Vec2::new(front, hb)),
                 (Vec2::new(front, hb), Vec2::new(end_x, hb)),
@@ -949,11 +956,15 @@ impl World {
 
     /// The bumper switches at the current pose (`around` must be filled for it).
     fn work_out_contacts(&self) -> (bool, bool) {
-        let Some(((s, c), _)) = self.around.shape else {
+        let Some(((s, c), poly)) = &self.around.shape else {
             // No wall within reach of the body: nothing presses either switch.
             return (false, false);
         };
+        let (s, c) = (*s, *c);
         let tol = self.robot.geometry.press_tolerance_cm;
+        if self.body.faces_in_front && self.front_clear(poly, tol) {
+            return (false, false);
+        }
         let at = self.pose.position();
         let near = || self.around.near.iter().map(|&i| &self.segments[i]);
         let pressed = |faces: [(Vec2, Vec2); 2]| {
@@ -986,6 +997,24 @@ impl World {
             pressed(self.body.left_contact),
             pressed(self.body.right_contact),
         )
+    }
+
+    /// Whether no near wall's box comes within `tol` and two micrometres of the box of
+    /// outline corners 1 to 4 (`poly` at the current pose). With `Body::faces_in_front` that
+    /// box holds every contact face, to far less than a micrometre of the turning's
+    /// rounding, so no wall would pass a face's own box test (`tol` and one micrometre):
+    /// neither switch is pressed.
+    fn front_clear(&self, poly: &[Vec2; 6], tol: f64) -> bool {
+        let (lo, hi) = bounding_box(&poly[1..5]);
+        let m = tol + 2.0 * CLEAR_SLACK_CM;
+        !self
+            .around
+            .near
+            .iter()
+            .map(|&i| &self.segments[i])
+            .any(|s| {
+                s.lo.x <= hi.x + m && s.hi.x >= lo.x - m && s.lo.y <= hi.y + m && s.hi.y >= lo.y - m
+            })
     }
 
     /// Raw A/D reading 0..=1023 of input port p: touch sensors about 183 pressed and 1023
