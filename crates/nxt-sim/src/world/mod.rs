@@ -413,7 +413,9 @@ impl World {
             // One sub-step of `dt_s` (what the division below gives: n = 1, h = dt_s), and
             // what the firmware asks every millisecond. `0.0 + d` is the loop's sum from
             // zero, kept so a -0.0 turn still comes out as +0.0.
-            return self.substep(dt_s, pwm, brake, battery_mv).map(|d| 0.0 + d);
+            // Written out: `array::map` here cost more than the sub-step's own bookkeeping.
+            let [a, b, c] = self.substep(dt_s, pwm, brake, battery_mv);
+            return [0.0 + a, 0.0 + b, 0.0 + c];
         }
         let dt = dt_s.min(MAX_STEP_S);
         let n = (dt / MAX_SUBSTEP_S).ceil().max(1.0);
@@ -619,7 +621,8 @@ impl World {
     /// where it is turned to `turned`'s (an arc is no shorter than its chord); the rounding
     /// of the turned points, their box and this sum is far below the micrometre. So a wall
     /// whose box is more than the margin away from this box is more than the margin away
-    /// from the outline's: not near. A non-finite heading gives a NaN box, near every wall.
+    /// from the outline's: not near. A non-finite heading gives a NaN box, near no wall, as
+    /// the exact test finds for the NaN outline that heading gives.
     fn turned_box(&self, pose: Pose, turned: Option<(f64, Vec2, Vec2)>) -> Option<(Vec2, Vec2)> {
         let (heading, lo, hi) = turned?;
         let grow = self.body.reach * (pose.heading_rad - heading).abs() + CLEAR_SLACK_CM;
