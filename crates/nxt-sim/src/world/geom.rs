@@ -91,6 +91,16 @@ impl Segment {
         })
     }
 
+    /// Whether the segment's bounding box comes within `m` of the box `lo`..`hi` (on each
+    /// axis, edges `m` apart or closer count): the cheap test before any distance.
+    #[inline]
+    pub fn box_near(&self, lo: Vec2, hi: Vec2, m: f64) -> bool {
+        self.lo.x <= hi.x + m
+            && self.hi.x >= lo.x - m
+            && self.lo.y <= hi.y + m
+            && self.hi.y >= lo.y - m
+    }
+
     /// Whether `p` is within `r` of the segment (a bounding-box test first, as most walls are
     /// far from the robot).
     pub fn within(&self, p: Vec2, r: f64) -> bool {

@@ -588,14 +588,8 @@ impl World {
             return;
         }
         let m = ROLL_MARGIN_CM.max(self.robot.geometry.press_tolerance_cm) + 1e-4;
-        let near_box = |seg: &Segment, lo: Vec2, hi: Vec2| {
-            seg.lo.x <= hi.x + m
-                && seg.hi.x >= lo.x - m
-                && seg.lo.y <= hi.y + m
-                && seg.hi.y >= lo.y - m
-        };
         if let Some((lo, hi)) = self.turned_box(pose, out.turned) {
-            if !out.near.iter().any(|&i| near_box(&segments[i], lo, hi)) {
+            if !out.near.iter().any(|&i| segments[i].box_near(lo, hi, m)) {
                 out.near.clear();
                 return;
             }
@@ -609,7 +603,7 @@ impl World {
         // `at.x + q.x` is `at.x` plus the smallest `q.x` (and so on), but perhaps for a zero's
         // sign, which no comparison below sees; a NaN position leaves every wall out either way.
         let (lo, hi) = (at.plus(turned_lo), at.plus(turned_hi));
-        out.near.retain(|&i| near_box(&segments[i], lo, hi));
+        out.near.retain(|&i| segments[i].box_near(lo, hi, m));
         if !out.near.is_empty() {
             out.shape = Some(((s, c), poly));
         }
@@ -977,13 +971,7 @@ impl World {
                 // A wall whose bounding box is farther than `tol` from the face's cannot be
                 // within `tol` of it (by far more than the distance's rounding): skipped.
                 let (lo, hi) = bounding_box(&[a, b]);
-                let reachable = |s: &&Segment| {
-                    let m = tol + CLEAR_SLACK_CM;
-                    s.lo.x <= hi.x + m
-                        && s.hi.x >= lo.x - m
-                        && s.lo.y <= hi.y + m
-                        && s.hi.y >= lo.y - m
-                };
+                let reachable = |s: &&Segment| s.box_near(lo, hi, tol + CLEAR_SLACK_CM);
                 // With no wall in the face's box the face itself is not needed.
                 if !near().any(|s| reachable(&s)) {
                     return false;
@@ -1015,9 +1003,7 @@ impl World {
             .near
             .iter()
             .map(|&i| &self.segments[i])
-            .any(|s| {
-                s.lo.x <= hi.x + m && s.hi.x >= lo.x - m && s.lo.y <= hi.y + m && s.hi.y >= lo.y - m
-            })
+            .any(|s| s.box_near(lo, hi, m))
     }
 
     /// Raw A/D reading 0..=1023 of input port p: touch sensors about 183 pressed and 1023
