@@ -42,8 +42,8 @@ pub fn run(quick: bool, repeat: u32) -> anyhow::Result<Table> {
     let mut table = Table::new(title(steps, repeat), &headers(repeat));
     for (task, [inproc, cli]) in TASKS.iter().zip(&timed) {
         let mut row = vec![task.to_string()];
-        row.extend(inproc.cells(steps, repeat));
-        row.extend(cli.cells(steps, repeat));
+        row.extend(inproc.cells(steps));
+        row.extend(cli.cells(steps));
         table.row(row);
     }
     Ok(table)
@@ -88,7 +88,7 @@ impl Timings {
 
     /// Seconds, steps/s and steps per CPU second (medians), then with more than one round
     /// the slowest and fastest steps/s.
-    fn cells(&self, steps: u64, repeat: u32) -> Vec<String> {
+    fn cells(&self, steps: u64) -> Vec<String> {
         let secs: Vec<f64> = self.wall.iter().map(Duration::as_secs_f64).collect();
         let rate = |s: f64| steps as f64 / s.max(1e-9);
         let cpu: Option<Vec<f64>> = self
@@ -102,7 +102,7 @@ impl Timings {
             format!("{:.0}", rate(mid)),
             cpu.map_or_else(|| "-".to_string(), |c| format!("{:.0}", rate(median(c)))),
         ];
-        if repeat > 1 {
+        if secs.len() > 1 {
             let slowest = secs.iter().copied().fold(0.0, f64::max);
             let fastest = secs.iter().copied().fold(f64::INFINITY, f64::min);
             cells.push(format!("{:.0}–{:.0}", rate(slowest), rate(fastest)));
