@@ -16,6 +16,11 @@
 //! `eval_steps` steps from each of [`EVAL_SEEDS`] (the seeds move the world's noise), averaged.
 //! A policy is evaluated once per (task, world, link) however many runs learned it.
 //!
+//! Each row of another agent than the first is also compared with the first agent's row of
+//! the same task, world and link seed by seed ([`Paired`]): which seeds only one of them
+//! learned, which learned sooner, and the mean difference in greedy reward with its standard
+//! error.
+//!
 //! A row may also be a fleet ([`Spec::bricks`]): that many virtual bricks learning at once
 //! into one shared agent ([`crate::fleet`], `--share experience`), each for the row's steps.
 //! Its greedy policy is the shared agent's, and its steps to learn are counted per brick: the
@@ -231,6 +236,101 @@ pub struct Row {
     pub wall_s: f64,
     /// Each run, in seed order (in `--json` only): which seeds fell short.
     pub per_run: Vec<RunRow>,
+    /// Seed by seed against the first agent's row of the same task, world, link and fleet
+    /// size (absent on that row itself).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub paired: Option<Paired>,
+}
+
+/// A row against another of the same task, world, link and fleet size, seed by seed: each
+/// seed gives both agents the same world noise and link jitter, so what differs is the
+/// agents', and a difference can stand out where the two rows' intervals overlap. Every count
+/// and difference is this row's less the other's.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Paired {
+    /// The agent of the row compared against.
+    pub against: String,
+    /// Seeds both rows ran.
+    pub seeds: u64,
+    /// Seeds whose run ended optimal here and not there (`None`: the task has no optimal set).
+    pub optimal_only_here: Option<u64>,
+    /// Seeds whose run ended optimal there and not here.
+    pub optimal_only_there: Option<u64>,
+    /// Seeds that learned in fewer steps here.
+    pub learned_sooner: Option<u64>,
+    /// Seeds that learned in more steps here.
+    pub learned_later: Option<u64>,
+    /// Median over the seeds of the steps to learn here less there.
+    pub steps_difference_median: Option<f64>,
+    /// Mean over the seeds of the greedy reward here less there, in points of the best
+    /// policy's (percent of it; `None`: not evaluated).
+    pub greedy_points_mean: Option<f64>,
+    /// The standard error of that mean (`None` below two seeds).
+    pub greedy_points_se: Option<f64>,
+    /// Seeds whose greedy reward is higher here by more than one point.
+    pub greedy_better: Option<u64>,
+    /// Seeds whose greedy reward is lower here by more than one point.
+    pub greedy_worse: Option<u64>,
+}
+
+impl Paired {
+    /// `row` against `base`, over the seeds both ran.
+    pub fn of(row: &Row, base: &Row) -> Paired {
+        let pairs: Vec<(&RunRow, &RunRow)> = row
+            .per_run
+            .iter()
+            .filter_map(|r| {
+                base.per_run
+                    .iter()
+                    .find(|b| b.seed == r.seed)
+                    .map(|b| (r, b))
+            })
+            .collect();
+        let count = |f: &dyn Fn(&RunRow, &RunRow) -> bool| {
+            pairs.iter().filter(|(r, b)| f(r, b)).count() as u64
+        };
+        let optimal = pairs
+            .iter()
+            .all(|(r, b)| r.optimal.is_some() && b.optimal.is_some());
+        let steps: Vec<f64> = pairs
+            .iter()
+            .map(|(r, b)| r.steps_to_learn as f64 - b.steps_to_learn as f64)
+            .collect();
+        let points: Vec<f64> = pairs
+            .iter()
+            .filter_map(|(r, b)| Some(100.0 * (r.greedy_fraction? - b.greedy_fraction?)))
+            .filter(|d| d.is_finite())
+            .collect();
+        let evaluated = !points.is_empty();
+        let (mean, se) = mean_and_se(&points);
+        let by = |f: fn(f64) -> bool| points.iter().filter(|d| f(**d)).count() as u64;
+        Paired {
+            against: base.agent.clone(),
+            seeds: pairs.len() as u64,
+            optimal_only_here: optimal
+                .then(|| count(&|r, b| r.optimal == Some(true) && b.optimal == Some(false))),
+            optimal_only_there: optimal
+                .then(|| count(&|r, b| r.optimal == Some(false) && b.optimal == Some(true))),
+            learned_sooner: optimal.then(|| count(&|r, b| r.steps_to_learn < b.steps_to_learn)),
+            learned_later: optimal.then(|| count(&|r, b| r.steps_to_learn > b.steps_to_learn)),
+            steps_difference_median: (optimal && !steps.is_empty()).then(|| median(steps)),
+            greedy_points_mean: evaluated.then_some(mean),
+            greedy_points_se: se.filter(|_| evaluated),
+            greedy_better: evaluated.then(|| by(|d| d > 1.0)),
+            greedy_worse: evaluated.then(|| by(|d| d < -1.0)),
+        }
+    }
+}
+
+/// The mean of `xs` and its standard error (the sample deviation over √n; `None` below two).
+fn mean_and_se(xs: &[f64]) -> (f64, Option<f64>) {
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n.max(1.0);
+    let se = (xs.len() >= 2).then(|| {
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+        (var / n).sqrt()
+    });
+    (mean, se)
 }
 
 /// One learning run of a [`Row`].
@@ -323,11 +423,25 @@ pub fn run(spec: &Spec) -> anyhow::Result<Vec<Row>> {
         }
     }
     bench.progress.finish_and_clear();
-    let mut rows = Vec::new();
+    let mut rows = BTreeMap::new();
     for (key, outcomes) in by_row {
         let reference = references.get(&(bench.ground_of(key.0), key.1)).cloned();
-        rows.push(bench.row(key, &outcomes, reference)?);
+        rows.insert(key, bench.row(key, &outcomes, reference)?);
     }
+    let paired: Vec<(Key, Paired)> = rows
+        .iter()
+        .filter(|((_, _, a, _), _)| *a > 0)
+        .filter_map(|(&(c, l, a, b), row)| {
+            let base = rows.get(&(c, l, 0, b))?;
+            Some(((c, l, a, b), Paired::of(row, base)))
+        })
+        .collect();
+    for (key, p) in paired {
+        if let Some(row) = rows.get_mut(&key) {
+            row.paired = Some(p);
+        }
+    }
+    let rows: Vec<Row> = rows.into_values().collect();
     Ok(rows)
 }
 
@@ -780,6 +894,7 @@ impl<'a> Bench<'a> {
                     learning_reward: o.mean_reward,
                 })
                 .collect(),
+            paired: None,
         })
     }
 }
@@ -906,6 +1021,81 @@ pub fn with_learning_keys(text: &str, keys: &[(String, String)]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A row of `agent` whose runs are (seed, optimal, steps to learn, greedy fraction).
+    fn row_of(agent: &str, runs: &[(u64, bool, u64, f64)]) -> Row {
+        Row {
+            task: "wander1".into(),
+            world: "scenario-a".into(),
+            link: "bluetooth".into(),
+            agent: agent.into(),
+            bricks: 1,
+            steps: 2000,
+            runs: runs.len() as u64,
+            successes: None,
+            success_interval: None,
+            steps_to_learn_median: None,
+            steps_to_learn_p90: None,
+            greedy_fraction_mean: None,
+            greedy_fraction_min: None,
+            greedy_at_95: None,
+            reference: None,
+            gap_p50_ms: 0.0,
+            learning_reward_median: 0.0,
+            wall_s: 0.0,
+            per_run: runs
+                .iter()
+                .map(|&(seed, optimal, steps, fraction)| RunRow {
+                    seed,
+                    policy: vec![0],
+                    optimal: Some(optimal),
+                    steps_to_learn: steps,
+                    greedy_fraction: Some(fraction),
+                    learning_reward: 0.0,
+                })
+                .collect(),
+            paired: None,
+        }
+    }
+
+    #[test]
+    fn paired_differences_match_seed_by_seed_and_skip_unshared_seeds() {
+        let base = row_of(
+            "thesis",
+            &[
+                (1, false, 2000, 0.90),
+                (2, true, 100, 0.95),
+                (3, true, 80, 1.00),
+                (9, true, 10, 0.10),
+            ],
+        );
+        // Seed 4 is not in the base: left out. Seeds 1-3, here less there: steps -1900,
+        // -60, +20; greedy points +10, +0.5, -3.
+        let row = row_of(
+            "model-based",
+            &[
+                (3, true, 100, 0.97),
+                (2, true, 40, 0.955),
+                (1, true, 100, 1.00),
+                (4, false, 2000, 0.0),
+            ],
+        );
+        let p = Paired::of(&row, &base);
+        assert_eq!(p.against, "thesis");
+        assert_eq!(p.seeds, 3);
+        assert_eq!(
+            (p.optimal_only_here, p.optimal_only_there),
+            (Some(1), Some(0))
+        );
+        assert_eq!((p.learned_sooner, p.learned_later), (Some(2), Some(1)));
+        assert_eq!(p.steps_difference_median, Some(-60.0));
+        let mean = p.greedy_points_mean.unwrap();
+        assert!((mean - 7.5 / 3.0).abs() < 1e-9, "{mean}");
+        // Deviations 7.5, -2, -5.5: variance 90.5 / 2, so SE = sqrt(45.25 / 3).
+        let se = p.greedy_points_se.unwrap();
+        assert!((se - (45.25f64 / 3.0).sqrt()).abs() < 1e-9, "{se}");
+        assert_eq!((p.greedy_better, p.greedy_worse), (Some(1), Some(1)));
+    }
 
     #[test]
     fn cases_and_agents_parse() {

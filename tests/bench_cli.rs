@@ -156,6 +156,52 @@ fn bench_learning_quick_prints_a_row_per_agent_with_consistent_measures() {
             "every wander-1 policy"
         );
     }
+    // The second agent is paired with the first seed by seed: the differences of its counts
+    // are the differences of the rows' counts, and the mean difference of the means.
+    assert!(rows[0].get("paired").is_none(), "{}", rows[0]);
+    let (base, row, p) = (&rows[0], &rows[1], &rows[1]["paired"]);
+    assert_eq!(p["against"], "thesis", "{p}");
+    assert_eq!(p["seeds"], 2, "{p}");
+    let n = |v: &Value, k: &str| v[k].as_u64().unwrap() as i64;
+    assert_eq!(
+        n(p, "optimal_only_here") - n(p, "optimal_only_there"),
+        n(row, "successes") - n(base, "successes"),
+        "{p}"
+    );
+    assert!(n(p, "learned_sooner") + n(p, "learned_later") <= 2, "{p}");
+    let f = |v: &Value, k: &str| v[k].as_f64().unwrap();
+    let means = 100.0 * (f(row, "greedy_fraction_mean") - f(base, "greedy_fraction_mean"));
+    assert!((f(p, "greedy_points_mean") - means).abs() < 1e-9, "{p}");
+    assert!(f(p, "greedy_points_se") >= 0.0, "{p}");
+}
+
+/// `bench learning` as a table: the paired table follows the rows, one line per agent after
+/// the first, and none with one agent.
+#[test]
+fn bench_learning_prints_the_paired_table_after_the_rows() {
+    let table = |agents: &str| {
+        let out = nxt()
+            .args(["bench", "learning", "--quick", "--tasks", "wander1"])
+            .args(["--links", "none", "--agents", agents])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{out:?}");
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let two = table("thesis,model-based");
+    let (_, paired) = two
+        .split_once("## paired by seed with thesis")
+        .unwrap_or_else(|| panic!("no paired table:\n{two}"));
+    let lines: Vec<&str> = paired
+        .lines()
+        .filter(|l| l.starts_with("wander1"))
+        .collect();
+    assert_eq!(lines.len(), 1, "{paired}");
+    assert!(lines[0].contains("model-based"), "{paired}");
+    assert!(
+        !table("model-based").contains("paired"),
+        "one agent: nothing to pair"
+    );
 }
 
 /// What a run directory's `summary.json` says its final greedy policy is, and the step it

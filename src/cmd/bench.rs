@@ -199,6 +199,9 @@ fn learning(args: &Args) -> anyhow::Result<ExitCode> {
         outln!("{}", serde_json::to_string_pretty(&rows)?)?;
     } else {
         outln!("{}", learning::table(&rows, &spec))?;
+        if let Some(t) = learning::paired_table(&rows) {
+            outln!("{t}")?;
+        }
     }
     Ok(ExitCode::SUCCESS)
 }
