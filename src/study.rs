@@ -252,25 +252,34 @@ pub struct Paired {
     pub against: String,
     /// Seeds both rows ran.
     pub seeds: u64,
-    /// Seeds whose run ended optimal here and not there (`None`: the task has no optimal set).
-    pub optimal_only_here: Option<u64>,
+    /// Success and steps to learn (`None`: the task has no optimal set).
+    pub learning: Option<PairedLearning>,
+    /// Greedy reward (`None`: not evaluated).
+    pub greedy: Option<PairedGreedy>,
+}
+
+/// [`Paired`]'s success and steps to learn.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PairedLearning {
+    /// Seeds whose run ended optimal here and not there.
+    pub only_here: u64,
     /// Seeds whose run ended optimal there and not here.
-    pub optimal_only_there: Option<u64>,
-    /// Seeds that learned in fewer steps here.
-    pub learned_sooner: Option<u64>,
-    /// Seeds that learned in more steps here.
-    pub learned_later: Option<u64>,
+    pub only_there: u64,
+    /// Seeds that learned in fewer steps here, and in more.
+    pub sooner_later: (u64, u64),
     /// Median over the seeds of the steps to learn here less there.
-    pub steps_difference_median: Option<f64>,
-    /// Mean over the seeds of the greedy reward here less there, in points of the best
-    /// policy's (percent of it; `None`: not evaluated).
-    pub greedy_points_mean: Option<f64>,
+    pub steps_median_difference: f64,
+}
+
+/// [`Paired`]'s greedy reward, in points of the best policy's (percent of its reward).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PairedGreedy {
+    /// Mean over the seeds of the greedy reward here less there.
+    pub points_mean: f64,
     /// The standard error of that mean (`None` below two seeds).
-    pub greedy_points_se: Option<f64>,
-    /// Seeds whose greedy reward is higher here by more than one point.
-    pub greedy_better: Option<u64>,
-    /// Seeds whose greedy reward is lower here by more than one point.
-    pub greedy_worse: Option<u64>,
+    pub points_se: Option<f64>,
+    /// Seeds higher here by more than one point, and lower by more than one.
+    pub better_worse: (u64, u64),
 }
 
 impl Paired {
@@ -286,39 +295,60 @@ impl Paired {
                     .map(|b| (r, b))
             })
             .collect();
+        Paired {
+            against: base.agent.clone(),
+            seeds: pairs.len() as u64,
+            learning: PairedLearning::of(&pairs),
+            greedy: PairedGreedy::of(&pairs),
+        }
+    }
+}
+
+impl PairedLearning {
+    fn of(pairs: &[(&RunRow, &RunRow)]) -> Option<Self> {
+        let known = !pairs.is_empty()
+            && pairs
+                .iter()
+                .all(|(r, b)| r.optimal.is_some() && b.optimal.is_some());
+        if !known {
+            return None;
+        }
         let count = |f: &dyn Fn(&RunRow, &RunRow) -> bool| {
             pairs.iter().filter(|(r, b)| f(r, b)).count() as u64
         };
-        let optimal = pairs
-            .iter()
-            .all(|(r, b)| r.optimal.is_some() && b.optimal.is_some());
-        let steps: Vec<f64> = pairs
+        let steps = pairs
             .iter()
             .map(|(r, b)| r.steps_to_learn as f64 - b.steps_to_learn as f64)
             .collect();
+        Some(PairedLearning {
+            only_here: count(&|r, b| r.optimal == Some(true) && b.optimal == Some(false)),
+            only_there: count(&|r, b| r.optimal == Some(false) && b.optimal == Some(true)),
+            sooner_later: (
+                count(&|r, b| r.steps_to_learn < b.steps_to_learn),
+                count(&|r, b| r.steps_to_learn > b.steps_to_learn),
+            ),
+            steps_median_difference: median(steps),
+        })
+    }
+}
+
+impl PairedGreedy {
+    fn of(pairs: &[(&RunRow, &RunRow)]) -> Option<Self> {
         let points: Vec<f64> = pairs
             .iter()
             .filter_map(|(r, b)| Some(100.0 * (r.greedy_fraction? - b.greedy_fraction?)))
             .filter(|d| d.is_finite())
             .collect();
-        let evaluated = !points.is_empty();
-        let (mean, se) = mean_and_se(&points);
-        let by = |f: fn(f64) -> bool| points.iter().filter(|d| f(**d)).count() as u64;
-        Paired {
-            against: base.agent.clone(),
-            seeds: pairs.len() as u64,
-            optimal_only_here: optimal
-                .then(|| count(&|r, b| r.optimal == Some(true) && b.optimal == Some(false))),
-            optimal_only_there: optimal
-                .then(|| count(&|r, b| r.optimal == Some(false) && b.optimal == Some(true))),
-            learned_sooner: optimal.then(|| count(&|r, b| r.steps_to_learn < b.steps_to_learn)),
-            learned_later: optimal.then(|| count(&|r, b| r.steps_to_learn > b.steps_to_learn)),
-            steps_difference_median: (optimal && !steps.is_empty()).then(|| median(steps)),
-            greedy_points_mean: evaluated.then_some(mean),
-            greedy_points_se: se.filter(|_| evaluated),
-            greedy_better: evaluated.then(|| by(|d| d > 1.0)),
-            greedy_worse: evaluated.then(|| by(|d| d < -1.0)),
+        if points.is_empty() {
+            return None;
         }
+        let (points_mean, points_se) = mean_and_se(&points);
+        let by = |f: fn(f64) -> bool| points.iter().filter(|d| f(**d)).count() as u64;
+        Some(PairedGreedy {
+            points_mean,
+            points_se,
+            better_worse: (by(|d| d > 1.0), by(|d| d < -1.0)),
+        })
     }
 }
 
@@ -1083,18 +1113,19 @@ mod tests {
         let p = Paired::of(&row, &base);
         assert_eq!(p.against, "thesis");
         assert_eq!(p.seeds, 3);
-        assert_eq!(
-            (p.optimal_only_here, p.optimal_only_there),
-            (Some(1), Some(0))
-        );
-        assert_eq!((p.learned_sooner, p.learned_later), (Some(2), Some(1)));
-        assert_eq!(p.steps_difference_median, Some(-60.0));
-        let mean = p.greedy_points_mean.unwrap();
-        assert!((mean - 7.5 / 3.0).abs() < 1e-9, "{mean}");
+        let l = p.learning.unwrap();
+        assert_eq!((l.only_here, l.only_there), (1, 0));
+        assert_eq!(l.sooner_later, (2, 1));
+        assert_eq!(l.steps_median_difference, -60.0);
+        let g = p.greedy.unwrap();
+        assert!((g.points_mean - 7.5 / 3.0).abs() < 1e-9, "{g:?}");
         // Deviations 7.5, -2, -5.5: variance 90.5 / 2, so SE = sqrt(45.25 / 3).
-        let se = p.greedy_points_se.unwrap();
+        let se = g.points_se.unwrap();
         assert!((se - (45.25f64 / 3.0).sqrt()).abs() < 1e-9, "{se}");
-        assert_eq!((p.greedy_better, p.greedy_worse), (Some(1), Some(1)));
+        assert_eq!(g.better_worse, (1, 1));
+        // Nothing shared: no difference to report.
+        let none = Paired::of(&row_of("model-based", &[(7, true, 5, 1.0)]), &base);
+        assert_eq!((none.seeds, none.learning, none.greedy), (0, None, None));
     }
 
     #[test]

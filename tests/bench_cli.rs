@@ -162,17 +162,21 @@ fn bench_learning_quick_prints_a_row_per_agent_with_consistent_measures() {
     let (base, row, p) = (&rows[0], &rows[1], &rows[1]["paired"]);
     assert_eq!(p["against"], "thesis", "{p}");
     assert_eq!(p["seeds"], 2, "{p}");
-    let n = |v: &Value, k: &str| v[k].as_u64().unwrap() as i64;
+    let n = |v: &Value| v.as_u64().unwrap() as i64;
+    let (l, g) = (&p["learning"], &p["greedy"]);
     assert_eq!(
-        n(p, "optimal_only_here") - n(p, "optimal_only_there"),
-        n(row, "successes") - n(base, "successes"),
+        n(&l["only_here"]) - n(&l["only_there"]),
+        n(&row["successes"]) - n(&base["successes"]),
         "{p}"
     );
-    assert!(n(p, "learned_sooner") + n(p, "learned_later") <= 2, "{p}");
-    let f = |v: &Value, k: &str| v[k].as_f64().unwrap();
-    let means = 100.0 * (f(row, "greedy_fraction_mean") - f(base, "greedy_fraction_mean"));
-    assert!((f(p, "greedy_points_mean") - means).abs() < 1e-9, "{p}");
-    assert!(f(p, "greedy_points_se") >= 0.0, "{p}");
+    assert!(
+        n(&l["sooner_later"][0]) + n(&l["sooner_later"][1]) <= 2,
+        "{p}"
+    );
+    let f = |v: &Value| v.as_f64().unwrap();
+    let means = 100.0 * (f(&row["greedy_fraction_mean"]) - f(&base["greedy_fraction_mean"]));
+    assert!((f(&g["points_mean"]) - means).abs() < 1e-9, "{p}");
+    assert!(f(&g["points_se"]) >= 0.0, "{p}");
 }
 
 /// `bench learning` as a table: the paired table follows the rows, one line per agent after

@@ -47,15 +47,8 @@ pub fn table(rows: &[Row], spec: &Spec) -> Table {
             _ => ("-".into(), "-".into()),
         };
         let opt = |x: Option<u64>| x.map_or_else(|| "-".into(), |v| v.to_string());
-        t.row(vec![
-            r.task.clone(),
-            r.world.clone(),
-            r.link.clone(),
-            if r.bricks > 1 {
-                format!("{}, {} bricks sharing", r.agent, r.bricks)
-            } else {
-                r.agent.clone()
-            },
+        let mut cells = names(r);
+        cells.extend([
             r.steps.to_string(),
             success,
             rate,
@@ -72,8 +65,19 @@ pub fn table(rows: &[Row], spec: &Spec) -> Table {
             format!("{:.0}", r.gap_p50_ms),
             format!("{:.1}", r.wall_s),
         ]);
+        t.row(cells);
     }
     t
+}
+
+/// The cells that name a row: task, world, link, and the agent (with its fleet size).
+fn names(r: &Row) -> Vec<String> {
+    let agent = if r.bricks > 1 {
+        format!("{}, {} bricks sharing", r.agent, r.bricks)
+    } else {
+        r.agent.clone()
+    };
+    vec![r.task.clone(), r.world.clone(), r.link.clone(), agent]
 }
 
 /// The rows that name another agent than the first, each seed by seed against the first
@@ -105,29 +109,27 @@ pub fn paired_table(rows: &[Row]) -> Option<Table> {
 }
 
 fn paired_cells(r: &Row, p: &Paired) -> Vec<String> {
-    let pair = |a: Option<u64>, b: Option<u64>| match (a, b) {
-        (Some(a), Some(b)) => format!("{a} / {b}"),
-        _ => "-".into(),
-    };
-    vec![
-        r.task.clone(),
-        r.world.clone(),
-        r.link.clone(),
-        if r.bricks > 1 {
-            format!("{}, {} bricks sharing", r.agent, r.bricks)
-        } else {
-            r.agent.clone()
-        },
-        p.seeds.to_string(),
-        pair(p.optimal_only_here, p.optimal_only_there),
-        pair(p.learned_sooner, p.learned_later),
-        p.steps_difference_median
-            .map_or_else(|| "-".into(), |d| format!("{d:+}")),
-        match (p.greedy_points_mean, p.greedy_points_se) {
-            (Some(m), Some(se)) => format!("{m:+.1} ± {se:.1}"),
-            (Some(m), None) => format!("{m:+.1}"),
-            _ => "-".into(),
-        },
-        pair(p.greedy_better, p.greedy_worse),
-    ]
+    let pair = |(a, b): (u64, u64)| format!("{a} / {b}");
+    let (mut learning, mut greedy) = (vec!["-".to_string(); 3], vec!["-".to_string(); 2]);
+    if let Some(l) = &p.learning {
+        learning = vec![
+            pair((l.only_here, l.only_there)),
+            pair(l.sooner_later),
+            format!("{:+}", l.steps_median_difference),
+        ];
+    }
+    if let Some(g) = &p.greedy {
+        greedy = vec![
+            match g.points_se {
+                Some(se) => format!("{:+.1} ± {se:.1}", g.points_mean),
+                None => format!("{:+.1}", g.points_mean),
+            },
+            pair(g.better_worse),
+        ];
+    }
+    let mut cells = names(r);
+    cells.push(p.seeds.to_string());
+    cells.extend(learning);
+    cells.extend(greedy);
+    cells
 }
