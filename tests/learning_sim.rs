@@ -295,7 +295,9 @@ fn greedy_reward(setup: Setup<'_>, policy: &[usize], dir: &Path) -> f64 {
 /// 1-20 learn, in 5000 steps, a greedy policy earning at least 90 % of the task's reference
 /// policy (its best known, `[reference]` in wander3.toml, 0.888 per step). Issue 27 asks 95 %
 /// of the best known, which is not met on every run (docs/measurements.md has the rate over 50
-/// seeds); this guards what `history = 1` and `greedy_every = 5` gained. Measured 17 of 20.
+/// seeds); this guards what `history = 1` and `greedy_every = 5` gained. Measured 17 of 20,
+/// and 18 since the agent reports the most valued policy when its history rounds do not
+/// settle (seed 9).
 /// (Before the bumper's dead zone was closed the reference was a robot held still at 0.995 per
 /// step and the guard asked 15 of 20 at 80 % of it; on today's world that policy earns 0.61.)
 #[test]

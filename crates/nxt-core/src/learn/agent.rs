@@ -191,8 +191,10 @@ struct ModelState {
     /// `select_min_steps > 0`: the episode under way is a greedy one, measured in `measured`.
     #[serde(default, skip_serializing_if = "is_false")]
     measuring: bool,
-    /// `select_min_steps > 0`: the policy the agent reports and exploits when its measured
-    /// return beats the learned policy's (empty: the learned policy).
+    /// The policy the agent reports and exploits instead of the learned one (empty: the
+    /// learned policy). With `select_min_steps > 0`, the measured policy whose return beats
+    /// the learned policy's; else, with `history = 1`, the policy the model values most when
+    /// the rounds of solving did not settle on one.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     selected: Vec<usize>,
 }
@@ -620,12 +622,16 @@ impl Agent {
         let learned = Values::Learned {
             penalty: self.params.pessimism,
         };
+        // With `history = 1`, the policy to report when the rounds do not settle.
+        let mut most_valued_instead = None;
         if self.params.history == 0 {
             model_based::solve(q, v, &counts, learned);
             greedy_policy(q, &self.visits, &mut policy);
         } else {
             // What follows s′ depends on the policy's action there, and the policy on the
             // values: solve for a policy, take the greedy one, and again until it holds.
+            let mut solved_under = Vec::new();
+            let mut holds = false;
             for _ in 0..HISTORY_ROUNDS {
                 let follow = mb.history.under(&policy, self.n_states, self.n_actions);
                 let c = Counts {
@@ -633,9 +639,19 @@ impl Agent {
                     ..counts
                 };
                 model_based::solve(q, v, &c, learned);
+                solved_under.push(policy.clone());
                 if !greedy_policy(q, &self.visits, &mut policy) {
+                    holds = true;
                     break;
                 }
+            }
+            if !holds {
+                // Each round's greedy policy is another: the rounds may end on one that its
+                // own follow-ups value far lower than the others (a loop at a wall that the
+                // history shows). The run goes on learning with that one, as ever; the policy
+                // it reports and exploits is the one the model values most when followed.
+                let kept = most_valued(&mb.history, &counts, v, &policy, &solved_under, learned);
+                most_valued_instead = Some(kept).filter(|k| *k != policy);
             }
         }
         let optimism = Values::Optimistic {
@@ -700,6 +716,8 @@ impl Agent {
             mb.selected = selected(&mb.measured, &policy, min_steps)
                 .map(<[usize]>::to_vec)
                 .unwrap_or_default();
+        } else if self.params.history > 0 {
+            mb.selected = most_valued_instead.unwrap_or_default();
         }
         self.policy = policy;
         if self.policy() != reported {
@@ -943,8 +961,9 @@ impl Agent {
 
     /// The policy the agent keeps, one action per state: the greedy one of what it learned,
     /// or with `select_min_steps` the one its greedy episodes measured best when that beats
-    /// it (see [`Agent::learned_policy`]). It is what `q.json`, `policy.csv` and exploit-only
-    /// follow.
+    /// it, or with `history = 1` the one its model values most when the rounds of solving
+    /// did not settle (see [`Agent::learned_policy`]). It is what `q.json`, `policy.csv` and
+    /// exploit-only follow.
     pub fn policy(&self) -> &[usize] {
         match &self.mb {
             Some(mb) if !mb.selected.is_empty() => &mb.selected,
@@ -953,7 +972,8 @@ impl Agent {
     }
 
     /// The greedy action per state of the learned values (the model-based agent's greedy
-    /// episodes follow it); [`Agent::policy`] unless a measured policy was selected.
+    /// episodes follow it); [`Agent::policy`] unless another policy was selected (a measured
+    /// one, or the most valued when the `history = 1` rounds did not settle).
     pub fn learned_policy(&self) -> &[usize] {
         &self.policy
     }
@@ -1019,6 +1039,46 @@ fn optimism_top(mb: &ModelState, p: &LearningParams) -> f64 {
 
 /// Rounds of solving and taking the greedy policy with `history = 1`, at most.
 const HISTORY_ROUNDS: usize = 4;
+
+/// Of `last` (the greedy policy the rounds ended on) and the policies they solved under, the
+/// one whose own learned values, followed with its own follow-ups, are highest over the
+/// states weighted by how often the robot was in them; the first on ties, `last` first.
+fn most_valued(
+    history: &History,
+    counts: &Counts<'_>,
+    v: &[f64],
+    last: &[usize],
+    solved_under: &[Vec<usize>],
+    learned: Values,
+) -> Vec<usize> {
+    let Values::Learned { penalty } = learned else {
+        return last.to_vec();
+    };
+    let (ns, na) = (v.len(), counts.visits.first().map_or(0, Vec::len));
+    let weights: Vec<f64> = counts
+        .visits
+        .iter()
+        .map(|row| row.iter().sum::<u64>() as f64)
+        .collect();
+    let score = |policy: &[usize]| {
+        let follow = history.under(policy, ns, na);
+        let c = Counts {
+            follow: Some(&follow),
+            ..*counts
+        };
+        let mut values = v.to_vec();
+        model_based::evaluate(&mut values, &c, policy, penalty);
+        values.iter().zip(&weights).map(|(x, w)| x * w).sum::<f64>()
+    };
+    let mut best = (last.to_vec(), score(last));
+    for p in solved_under {
+        let s = score(p);
+        if s > best.1 {
+            best = (p.clone(), s);
+        }
+    }
+    best.0
+}
 
 /// Set `policy` to the learned values' greedy actions; true when one changed.
 fn greedy_policy(q: &[Vec<f64>], visits: &[Vec<u64>], policy: &mut [usize]) -> bool {
@@ -1120,6 +1180,42 @@ mod tests {
 
     fn params() -> LearningParams {
         LearningParams::thesis()
+    }
+
+    /// One state, two actions that both stay. By the one-step counts a0 (mean 1) beats a1
+    /// (0.8), but what followed a0 when a0 was taken again paid −1, and a1 again paid 0.8:
+    /// followed, a0 is worth 1 + γ(−1 + γV) = 2/3 at γ = 0.5, a1 0.8 / (1 − γ) = 1.6.
+    #[test]
+    fn most_valued_keeps_the_policy_its_own_follow_ups_value_most() {
+        let mut history = History::default();
+        for step in [
+            (0, 0, 1.0, 0),
+            (0, 0, -1.0, 0),
+            (0, 1, 0.8, 0),
+            (0, 1, 0.8, 0),
+        ] {
+            history.record(step, 1, 2);
+        }
+        let (visits, transitions) = (vec![vec![2, 2]], vec![vec![vec![2], vec![2]]]);
+        let reward_sum = vec![vec![2.0, 1.6]];
+        let counts = Counts {
+            visits: &visits,
+            transitions: &transitions,
+            reward_sum: &reward_sum,
+            gamma: 0.5,
+            follow: None,
+        };
+        let learned = Values::Learned { penalty: 0.0 };
+        let pick = |last: &[usize], others: &[Vec<usize>]| {
+            most_valued(&history, &counts, &[0.0], last, others, learned)
+        };
+        assert_eq!(
+            pick(&[0], &[vec![1]]),
+            [1],
+            "the loop's own follow-up ranks it last"
+        );
+        assert_eq!(pick(&[1], &[vec![0]]), [1]);
+        assert_eq!(pick(&[0], &[]), [0], "nothing else to keep");
     }
 
     #[test]

@@ -174,33 +174,58 @@ fn backup(q: &mut [Vec<f64>], v: &[f64], c: &Counts<'_>, values: Values, s: usiz
                 continue;
             }
             Values::Optimistic { known, top, .. } if n < known => top,
-            _ => {
-                let nf = n as f64;
-                let na = c.visits[s].len();
-                let mut future = 0.0;
-                for (s_next, count) in c.transitions[s][a].iter().enumerate() {
-                    if *count > 0 {
-                        let seen = c
-                            .follow
-                            .and_then(|f| f.index[(s * na + a) * v.len() + s_next]);
-                        let w = match seen {
-                            Some(f) => followed_value(f, v, c.gamma),
-                            None => v[s_next],
-                        };
-                        future += *count as f64 * w;
-                    }
-                }
-                let bonus = match values {
-                    Values::Optimistic { bonus, .. } => bonus / nf.sqrt(),
-                    Values::Learned { penalty } => -(penalty / nf.sqrt()),
-                };
-                c.reward_sum[s][a] / nf + bonus + c.gamma * future / nf
-            }
+            Values::Optimistic { bonus, .. } => pair_value(c, v, s, a, bonus),
+            Values::Learned { penalty } => pair_value(c, v, s, a, -penalty),
         };
         *qa = value;
         best = Some(best.map_or(value, |b: f64| b.max(value)));
     }
     best.unwrap_or(0.0)
+}
+
+/// A tried pair's value from the counts and V: its mean reward, `extra`/√n (the bonus, or
+/// less the penalty), and the discounted values of where it led, each successor valued by
+/// what followed it under the policy where that was seen.
+fn pair_value(c: &Counts<'_>, v: &[f64], s: usize, a: usize, extra: f64) -> f64 {
+    let nf = c.visits[s][a] as f64;
+    let na = c.visits[s].len();
+    let mut future = 0.0;
+    for (s_next, count) in c.transitions[s][a].iter().enumerate() {
+        if *count > 0 {
+            let seen = c
+                .follow
+                .and_then(|f| f.index[(s * na + a) * v.len() + s_next]);
+            let w = match seen {
+                Some(f) => followed_value(f, v, c.gamma),
+                None => v[s_next],
+            };
+            future += *count as f64 * w;
+        }
+    }
+    c.reward_sum[s][a] / nf + extra / nf.sqrt() + c.gamma * future / nf
+}
+
+/// The learned values of following `policy` (no maximum): V(s) is the value of the pair
+/// (s, π(s)) as [`solve`] values it, 0 where that pair was never tried. Gauss–Seidel sweeps
+/// from `v`'s values, in place; returns the sweeps made.
+pub(super) fn evaluate(v: &mut [f64], c: &Counts<'_>, policy: &[usize], penalty: f64) -> usize {
+    for sweep in 1..=MAX_SWEEPS {
+        let mut moved = 0.0_f64;
+        for (s, &a) in policy.iter().enumerate().take(v.len()) {
+            let tried = c.visits[s].get(a).is_some_and(|n| *n > 0);
+            let new_v = if tried {
+                pair_value(c, v, s, a, -penalty)
+            } else {
+                0.0
+            };
+            moved = moved.max((new_v - v[s]).abs());
+            v[s] = new_v;
+        }
+        if moved <= TOLERANCE {
+            return sweep;
+        }
+    }
+    MAX_SWEEPS
 }
 
 /// The value of s′ reached by (s, a) and left by the policy's action, as seen: the mean second
@@ -380,6 +405,22 @@ mod tests {
         assert_eq!(q[1][1], 0.0, "an untried pair is 0 in the learned values");
         assert_eq!(greedy(&q[0], &visits[0], true), 1);
         assert_eq!(greedy(&q[1], &visits[1], true), 0);
+    }
+
+    #[test]
+    fn evaluating_a_policy_follows_it_where_solving_takes_the_best() {
+        let chain = chain();
+        let c = chain.counts(0.5);
+        // Going (a0 in s0) then staying in s1: V0 = 0 + 0.5 V1, V1 = 2 + 0.5 V0, so V0 = 4/3
+        // and V1 = 8/3, below the best policy's 2 and 3.
+        let mut v = vec![0.0; 2];
+        evaluate(&mut v, &c, &[0, 0], 0.0);
+        assert!((v[0] - 4.0 / 3.0).abs() < 1e-8, "{v:?}");
+        assert!((v[1] - 8.0 / 3.0).abs() < 1e-8, "{v:?}");
+        // An untried pair is worth 0, as in the learned values.
+        let mut v = vec![0.0; 2];
+        evaluate(&mut v, &c, &[1, 1], 0.0);
+        assert!((v[0] - 2.0).abs() < 1e-8 && v[1] == 0.0, "{v:?}");
     }
 
     #[test]
