@@ -650,7 +650,8 @@ impl Agent {
                 // own follow-ups value far lower than the others (a loop at a wall that the
                 // history shows). The run goes on learning with that one, as ever; the policy
                 // it reports and exploits is the one the model values most when followed.
-                let kept = most_valued(&mb.history, &counts, v, &policy, &solved_under, learned);
+                let penalty = self.params.pessimism;
+                let kept = most_valued(&mb.history, &counts, v, &policy, &solved_under, penalty);
                 most_valued_instead = Some(kept).filter(|k| *k != policy);
             }
         }
@@ -907,6 +908,8 @@ impl Agent {
             if params.select_min_steps == 0 {
                 mb.measured = Vec::new();
                 mb.measuring = false;
+            }
+            if params.select_min_steps == 0 && params.history == 0 {
                 mb.selected = Vec::new();
             }
         }
@@ -1049,11 +1052,8 @@ fn most_valued(
     v: &[f64],
     last: &[usize],
     solved_under: &[Vec<usize>],
-    learned: Values,
+    penalty: f64,
 ) -> Vec<usize> {
-    let Values::Learned { penalty } = learned else {
-        return last.to_vec();
-    };
     let (ns, na) = (v.len(), counts.visits.first().map_or(0, Vec::len));
     let weights: Vec<f64> = counts
         .visits
@@ -1205,9 +1205,8 @@ mod tests {
             gamma: 0.5,
             follow: None,
         };
-        let learned = Values::Learned { penalty: 0.0 };
         let pick = |last: &[usize], others: &[Vec<usize>]| {
-            most_valued(&history, &counts, &[0.0], last, others, learned)
+            most_valued(&history, &counts, &[0.0], last, others, 0.0)
         };
         assert_eq!(
             pick(&[0], &[vec![1]]),
