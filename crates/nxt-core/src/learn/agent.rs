@@ -611,13 +611,7 @@ impl Agent {
         };
         let before: Vec<f64> = q.iter().flatten().copied().collect();
         let gamma = self.params.gamma;
-        let counts = Counts {
-            visits: &self.visits,
-            transitions: &self.transitions,
-            reward_sum: &mb.reward_sum,
-            gamma,
-            follow: None,
-        };
+        let counts = Counts::new(&self.visits, &self.transitions, &mb.reward_sum, gamma);
         let mut policy = self.policy.clone();
         let learned = Values::Learned {
             penalty: self.params.pessimism,
@@ -1198,13 +1192,7 @@ mod tests {
         }
         let (visits, transitions) = (vec![vec![2, 2]], vec![vec![vec![2], vec![2]]]);
         let reward_sum = vec![vec![2.0, 1.6]];
-        let counts = Counts {
-            visits: &visits,
-            transitions: &transitions,
-            reward_sum: &reward_sum,
-            gamma: 0.5,
-            follow: None,
-        };
+        let counts = Counts::new(&visits, &transitions, &reward_sum, 0.5);
         let pick = |last: &[usize], others: &[Vec<usize>]| {
             most_valued(&history, &counts, &[0.0], last, others, 0.0)
         };

@@ -121,6 +121,24 @@ pub(super) struct Counts<'a> {
     pub follow: Option<&'a Follow<'a>>,
 }
 
+impl<'a> Counts<'a> {
+    /// The one-step counts, with no history read.
+    pub(super) fn new(
+        visits: &'a [Vec<u64>],
+        transitions: &'a [Vec<Vec<u64>>],
+        reward_sum: &'a [Vec<f64>],
+        gamma: f64,
+    ) -> Self {
+        Counts {
+            visits,
+            transitions,
+            reward_sum,
+            gamma,
+            follow: None,
+        }
+    }
+}
+
 /// How a pair with few or no visits is valued.
 #[derive(Clone, Copy)]
 pub(super) enum Values {
@@ -378,13 +396,7 @@ mod tests {
 
     impl Chain {
         fn counts(&self, gamma: f64) -> Counts<'_> {
-            Counts {
-                visits: &self.visits,
-                transitions: &self.transitions,
-                reward_sum: &self.reward_sum,
-                gamma,
-                follow: None,
-            }
+            Counts::new(&self.visits, &self.transitions, &self.reward_sum, gamma)
         }
     }
 
@@ -429,13 +441,7 @@ mod tests {
         let visits = vec![vec![100, 1]];
         let transitions = vec![vec![vec![100], vec![1]]];
         let reward_sum = vec![vec![50.0, 0.6]];
-        let c = Counts {
-            visits: &visits,
-            transitions: &transitions,
-            reward_sum: &reward_sum,
-            gamma: 0.5,
-            follow: None,
-        };
+        let c = Counts::new(&visits, &transitions, &reward_sum, 0.5);
         let greedy_with = |penalty: f64| {
             let (mut q, mut v) = (vec![vec![0.0; 2]], vec![0.0]);
             solve(&mut q, &mut v, &c, Values::Learned { penalty });
