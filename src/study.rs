@@ -13,7 +13,8 @@
 //!   policy's on the same world and link (see [`Reference`] for how the best is found).
 //!
 //! Each policy is scored by the same evaluation: its mean reward per step over
-//! `eval_steps` steps from each of [`EVAL_SEEDS`] (the seeds move the world's noise), averaged.
+//! `eval_episodes` greedy episodes of `eval_steps` steps, each from its own seed
+//! ([`eval_seeds`]; the seeds move the world's noise), averaged.
 //! A policy is evaluated once per (task, world, link) however many runs learned it.
 //!
 //! Each row of another agent than the first is also compared with the first agent's row of
@@ -44,9 +45,19 @@ use nxt_common::configs::{self, ConfigKind};
 use nxt_common::stats::{median, percentile_of, wilson};
 use nxt_core::task::Task;
 
-/// The seeds a policy's greedy reward is measured on (apart from the learning seeds, which
-/// start at 1).
-pub const EVAL_SEEDS: [u64; 3] = [1_000_001, 1_000_002, 1_000_003];
+/// The first seed a policy's greedy reward is measured on: episode i of an evaluation runs
+/// from seed `EVAL_SEED_BASE + i` (apart from the learning seeds, which start at 1).
+pub const EVAL_SEED_BASE: u64 = 1_000_001;
+/// Greedy episodes a policy is evaluated over in `bench learning`. A policy that now and then
+/// ends at a wall earns 0.85 per step in one episode and nothing in the next, so a few
+/// episodes rank it by luck, and the best of hundreds of searched policies by the luck of its
+/// few (docs/measurements.md has the numbers).
+pub const EVAL_EPISODES: usize = 20;
+
+/// The seeds of an evaluation over `episodes` greedy episodes.
+pub fn eval_seeds(episodes: usize) -> Vec<u64> {
+    (EVAL_SEED_BASE..).take(episodes).collect()
+}
 
 /// Policies of a task with at most this many are all screened for the best one.
 const EXHAUSTIVE_LIMIT: u64 = 4096;
@@ -171,8 +182,10 @@ pub struct Spec {
     pub seeds: Vec<u64>,
     /// Steps per learning run where a case does not say (default: the task's).
     pub steps: Option<u64>,
-    /// Steps of each greedy evaluation.
+    /// Steps of each greedy episode of an evaluation.
     pub eval_steps: u64,
+    /// Greedy episodes of an evaluation, each from its own seed ([`eval_seeds`]).
+    pub eval_episodes: usize,
     /// Keep every learning run's directory under this one (default: none is kept).
     pub keep: Option<PathBuf>,
     /// The observation plan of every run.
@@ -191,6 +204,10 @@ pub struct Reference {
     pub method: String,
     /// Policies evaluated (screened ones included).
     pub evaluated: usize,
+    /// Greedy episodes each policy's reward (this one's and the learned ones') is the mean of.
+    pub episodes: usize,
+    /// Steps of each of those episodes.
+    pub episode_steps: u64,
 }
 
 /// One row of the benchmark.
@@ -741,7 +758,8 @@ impl<'a> Bench<'a> {
         if let Some(r) = self.lock_rewards().get(&key) {
             return Ok(*r);
         }
-        let r = self.evaluate(g, policy, &EVAL_SEEDS, self.spec.eval_steps)?;
+        let seeds = eval_seeds(self.spec.eval_episodes.max(1));
+        let r = self.evaluate(g, policy, &seeds, self.spec.eval_steps)?;
         self.lock_rewards().insert(key, r);
         Ok(r)
     }
@@ -802,7 +820,7 @@ impl<'a> Bench<'a> {
                     let r = self.evaluate(
                         g,
                         p,
-                        &EVAL_SEEDS[..1],
+                        &[EVAL_SEED_BASE],
                         SCREEN_STEPS.min(self.spec.eval_steps),
                     );
                     self.progress.inc(1);
@@ -833,6 +851,8 @@ impl<'a> Bench<'a> {
                 reward: best_r,
                 method: "exhaustive".into(),
                 evaluated: evaluated + scored.len(),
+                episodes: self.spec.eval_episodes.max(1),
+                episode_steps: self.spec.eval_steps,
             });
         }
         // One state at a time: every other action there, the rest kept, the best kept.
@@ -869,6 +889,8 @@ impl<'a> Bench<'a> {
             reward: best_r,
             method: "best known".into(),
             evaluated: self.lock_rewards().keys().filter(|(k, _)| *k == g).count(),
+            episodes: self.spec.eval_episodes.max(1),
+            episode_steps: self.spec.eval_steps,
         })
     }
 
@@ -972,7 +994,8 @@ impl<'a> Runner<'a> {
     }
 
     /// The greedy reward of `policy` on case `c` over link `l`: its mean reward per step over
-    /// the spec's `eval_steps` from each of [`EVAL_SEEDS`], evaluated once per policy.
+    /// the spec's `eval_episodes` of `eval_steps` each ([`eval_seeds`]), evaluated once per
+    /// policy.
     pub fn greedy_reward(&self, c: usize, l: usize, policy: &[usize]) -> anyhow::Result<f64> {
         self.bench.reward((self.bench.ground_of(c), l), policy)
     }

@@ -179,6 +179,60 @@ fn bench_learning_quick_prints_a_row_per_agent_with_consistent_measures() {
     assert!(f(&g["points_se"]) >= 0.0, "{p}");
 }
 
+/// `bench learning --eval-episodes N`: a policy's greedy reward is its mean reward per step
+/// over N greedy runs of `--eval-steps` steps, from seeds 1000001, 1000002, …, each what
+/// `nxt-learn exploit` of the kept run earns from that seed; the best policy's is measured
+/// the same way, so the run's fraction of it is the ratio of the two.
+#[test]
+fn bench_learning_greedy_reward_is_the_mean_of_its_episodes_as_exploit_runs_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let keep = tmp.path().join("runs");
+    let v = common::json_stdout(
+        nxt()
+            .args(["bench", "learning", "--tasks", "wander1", "--links", "none"])
+            .args(["--agents", "thesis", "--seeds", "4", "--steps", "120"])
+            .args(["--eval-steps", "60", "--eval-episodes", "2", "--json"])
+            .arg("--keep-runs")
+            .arg(&keep),
+    );
+    let row = &v[0];
+    let reference = &row["reference"];
+    assert_eq!(reference["episodes"], 2, "{reference}");
+    assert_eq!(reference["episode_steps"], 60, "{reference}");
+    let run = std::fs::read_dir(&keep)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let exploit = |seed: &str| {
+        let out = tmp.path().join(format!("exploit-{seed}"));
+        let got = nxt()
+            .args(["exploit", "--port", "sim", "--link-model", "none"])
+            .args(["--speed", "max", "--steps", "60", "--seed", seed])
+            .args(["--no-record", "--json", "--json-every", "100000"])
+            .arg("--run")
+            .arg(&run)
+            .arg("--run-dir")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(got.status.success(), "{got:?}");
+        // The status lines come first; the summary is the last line.
+        let text = String::from_utf8(got.stdout).unwrap();
+        let summary: Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+        assert_eq!(summary["kind"], "summary", "{summary}");
+        summary["mean_reward"].as_f64().unwrap()
+    };
+    let mean = (exploit("1000001") + exploit("1000002")) / 2.0;
+    let best = reference["reward"].as_f64().unwrap();
+    let fraction = row["per_run"][0]["greedy_fraction"].as_f64().unwrap();
+    assert!(
+        (mean / best - fraction).abs() < 1e-9,
+        "exploit's mean {mean} over the best {best} against the row's {fraction}"
+    );
+}
+
 /// `bench learning` as a table: the paired table follows the rows, one line per agent after
 /// the first, and none with one agent.
 #[test]

@@ -1,7 +1,7 @@
 //! `nxt-learn bench learning`: the table of [`nxt_learn::study`]'s rows.
 
 use super::Table;
-use nxt_learn::study::{Paired, Row, Spec, EVAL_SEEDS};
+use nxt_learn::study::{Paired, Row, Spec};
 
 /// The rows as a table (docs/measurements.md has them).
 pub fn table(rows: &[Row], spec: &Spec) -> Table {
@@ -11,8 +11,8 @@ pub fn table(rows: &[Row], spec: &Spec) -> Table {
     };
     let mut t = Table::new(
         format!(
-            "learning: {seeds}, greedy reward over {} x {} steps, {} threads",
-            EVAL_SEEDS.len(),
+            "learning: {seeds}, greedy reward over {} episodes x {} steps, {} threads",
+            spec.eval_episodes,
             spec.eval_steps,
             rayon::current_num_threads()
         ),

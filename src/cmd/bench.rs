@@ -96,6 +96,12 @@ pub struct Args {
     /// only success and steps to learn).
     #[arg(long, value_name = "N", default_value_t = 1000)]
     pub eval_steps: u64,
+    /// learning: greedy episodes each policy's reward is the mean of, each from its own seed
+    /// (1000001, 1000002, …). A policy that now and then ends at a wall scores by luck over a
+    /// few; the best of many searched policies, by the luck of its few.
+    #[arg(long, value_name = "N", default_value_t = nxt_learn::study::EVAL_EPISODES as u16,
+          value_parser = clap::value_parser!(u16).range(1..=1000))]
+    pub eval_episodes: u16,
     /// learning: the observation plan of every run (auto, on, off), as `--pipeline` of a run.
     #[arg(long, value_enum, default_value = "auto", value_name = "MODE")]
     pub pipeline: nxt_learn::pipeline::PipelineMode,
@@ -191,6 +197,11 @@ fn learning(args: &Args) -> anyhow::Result<ExitCode> {
         },
         steps: args.steps.or(quick.then_some(300)),
         eval_steps: if quick { 100 } else { args.eval_steps },
+        eval_episodes: if quick {
+            3
+        } else {
+            usize::from(args.eval_episodes)
+        },
         keep: args.keep_runs.clone(),
         pipeline: args.pipeline,
     };

@@ -70,7 +70,7 @@ pub struct RunArgs {
     #[arg(long, default_value = "none", value_name = "MODEL", requires = "port")]
     pub link_model: nxt_learn::sim::link_model::LinkModelKind,
     /// --port sim: steps of each greedy evaluation of a learned policy, per evaluation seed
-    /// (three seeds, as `bench learning`); 0: no greedy reward.
+    /// (three seeds; `bench learning` uses twenty); 0: no greedy reward.
     #[arg(long, default_value_t = 1000, value_name = "N", requires = "port")]
     pub eval_steps: u64,
     /// Learning rates to try (thesis eq. 3.1).

@@ -13,6 +13,11 @@ use crate::sim::link_model::LinkModelKind;
 use crate::study::{AgentSpec, Case, Runner, Spec};
 use nxt_common::stats::{percentile_of, wilson};
 
+/// Greedy episodes a sweep cell's policies are evaluated over: fewer than `bench learning`'s
+/// [`crate::study::EVAL_EPISODES`], since a sweep evaluates every run's policy (720 in the
+/// wander-3 study) and compares cells by their mean over many runs, not single policies.
+const SWEEP_EVAL_EPISODES: usize = 3;
+
 /// What a sweep on the virtual brick ran on, beside its [`SweepSpec`].
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SimSettings {
@@ -99,6 +104,7 @@ pub fn run(
         seeds: Vec::new(),
         steps: None,
         eval_steps: sim.eval_steps,
+        eval_episodes: SWEEP_EVAL_EPISODES,
         keep: None,
         pipeline: crate::pipeline::PipelineMode::Auto,
     };
