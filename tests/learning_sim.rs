@@ -18,7 +18,7 @@ use nxt_learn::learn::AgentKind;
 use nxt_learn::link::LinkSelector;
 use nxt_learn::run::{self, ExitReason, Hooks};
 use nxt_learn::sim::link_model::LinkModelKind;
-use nxt_learn::study::EVAL_SEEDS;
+use nxt_learn::study::{eval_seeds, EVAL_EPISODES};
 
 use crate::common;
 
@@ -277,7 +277,8 @@ fn learned_policy(setup: Setup<'_>, steps: u64, seed: u64, dir: &Path) -> Vec<us
 fn greedy_reward(setup: Setup<'_>, policy: &[usize], dir: &Path) -> f64 {
     let name: String = policy.iter().map(|a| a.to_string()).collect();
     let mut total = 0.0;
-    for seed in EVAL_SEEDS {
+    let seeds = eval_seeds(EVAL_EPISODES);
+    for seed in &seeds {
         let run_dir = dir.join(format!("greedy-{name}-{seed}"));
         let mode = run::Mode::Exploit {
             policy: policy.to_vec(),
@@ -286,20 +287,21 @@ fn greedy_reward(setup: Setup<'_>, policy: &[usize], dir: &Path) -> f64 {
             agent: None,
             ..setup
         };
-        total += run_sim(greedy, 1000, seed, &run_dir, Some(mode)).mean_reward;
+        total += run_sim(greedy, 1000, *seed, &run_dir, Some(mode)).mean_reward;
     }
-    total / EVAL_SEEDS.len() as f64
+    total / seeds.len() as f64
 }
 
 /// The model-based agent on wander-3 in scenario C over the bluetooth model: how many of seeds
 /// 1-20 learn, in 5000 steps, a greedy policy earning at least 90 % of the task's reference
-/// policy (its best known, `[reference]` in wander3.toml, 0.888 per step). Issue 27 asks 95 %
-/// of the best known, which is not met on every run (docs/measurements.md has the rate over 50
-/// seeds); this guards what `history = 1` and `greedy_every = 5` gained. Measured 17 of 20,
-/// and 18 since the agent reports the most valued policy when its history rounds do not
-/// settle (seed 9).
-/// (Before the bumper's dead zone was closed the reference was a robot held still at 0.995 per
-/// step and the guard asked 15 of 20 at 80 % of it; on today's world that policy earns 0.61.)
+/// policy (its best known, `[reference]` in wander3.toml, 0.885 per step), each measured as
+/// `bench learning` measures it (20 greedy episodes of 1000 steps). Issue 27 asks 95 % of the
+/// best known, which is not met on every run (docs/measurements.md has the rate over 50
+/// seeds); this guards what `history = 1` and `greedy_every = 5` gained. Measured 17 of 20;
+/// seeds 5, 18 and 19 are at 87-89 %.
+/// (Over 3 greedy episodes and against the best known before, 0.888 on its 3, it measured 18;
+/// before the bumper's dead zone was closed the guard asked 15 of 20 at 80 % of a robot held
+/// still at 0.995 per step.)
 #[test]
 fn regression_guard_model_based_wander3_earns_most_of_the_best_known_reward() {
     let task = "wander3";

@@ -384,7 +384,7 @@ fn out_of_range_and_ill_formed_task_files_are_refused() {
         &["optimal.policy needs one entry per state (4), got 3"],
     );
     let w3 = configs::find(ConfigKind::Top, "wander3").unwrap().text;
-    let from = "policy = [2, 3, 2, 3, 4, 2, 6, 1, 4, 4, 6, 1, 4, 4, 7, 5]";
+    let from = "policy = [2, 7, 6, 9, 4, 3, 7, 1, 4, 6, 7, 1, 4, 8, 7, 6]";
     assert!(w3.contains(from));
     let e = load_error(&w3.replacen(from, "policy = [4, 4]", 1));
     assert!(
