@@ -752,13 +752,18 @@ impl<'a> Bench<'a> {
         Ok(total / seeds.len() as f64)
     }
 
+    /// Greedy episodes of a full evaluation: the spec's, at least one.
+    fn episodes(&self) -> usize {
+        self.spec.eval_episodes.max(1)
+    }
+
     /// The full evaluation, once per (ground, policy).
     fn reward(&self, g: Ground, policy: &[usize]) -> anyhow::Result<f64> {
         let key = (g, policy.to_vec());
         if let Some(r) = self.lock_rewards().get(&key) {
             return Ok(*r);
         }
-        let seeds = eval_seeds(self.spec.eval_episodes.max(1));
+        let seeds = eval_seeds(self.episodes());
         let r = self.evaluate(g, policy, &seeds, self.spec.eval_steps)?;
         self.lock_rewards().insert(key, r);
         Ok(r)
@@ -851,7 +856,7 @@ impl<'a> Bench<'a> {
                 reward: best_r,
                 method: "exhaustive".into(),
                 evaluated: evaluated + scored.len(),
-                episodes: self.spec.eval_episodes.max(1),
+                episodes: self.episodes(),
                 episode_steps: self.spec.eval_steps,
             });
         }
@@ -889,7 +894,7 @@ impl<'a> Bench<'a> {
             reward: best_r,
             method: "best known".into(),
             evaluated: self.lock_rewards().keys().filter(|(k, _)| *k == g).count(),
-            episodes: self.spec.eval_episodes.max(1),
+            episodes: self.episodes(),
             episode_steps: self.spec.eval_steps,
         })
     }
