@@ -43,7 +43,7 @@ use crate::run::{self, ExitReason, Hooks, Mode, RunConfig, Speed, StatusMode, Wa
 use crate::sim::link_model::LinkModelKind;
 use nxt_common::configs::{self, ConfigKind};
 use nxt_common::stats::{median, percentile_of, wilson};
-use nxt_core::task::Task;
+use nxt_core::task::{ConfigError, Task};
 
 /// The first seed a policy's greedy reward is measured on: episode i of an evaluation runs
 /// from seed `EVAL_SEED_BASE + i` (apart from the learning seeds, which start at 1).
@@ -156,6 +156,14 @@ impl FromStr for AgentSpec {
                     .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '.');
             if !ok_key || v.is_empty() || v.contains(['\n', '[', ']']) {
                 return Err(format!("bad setting {kv:?} in {s:?}: expected key=value"));
+            }
+            // Caught here, where the setting is still the user's text: in the task file
+            // written from it, TOML's complaint would be about a line they never wrote.
+            if toml::from_str::<toml::Table>(&format!("v = {v}")).is_err() {
+                return Err(format!(
+                    "bad setting {kv:?} in {s:?}: {v} is not a TOML value (a number, true \
+                     or false, or a string in quotes, as in model-based:replan='\"step\"')"
+                ));
             }
             keys.retain(|(old, _)| old != k);
             keys.push((k.to_string(), v.to_string()));
@@ -431,6 +439,16 @@ struct Bench<'a> {
     progress: indicatif::ProgressBar,
 }
 
+/// What is wrong with a task file this benchmark wrote for an agent, without its place: the
+/// file is a temporary one, gone when the benchmark ends, so `file:line:col` in it would send
+/// the user nowhere; the agent's label already says which key it came from.
+fn without_place(e: &ConfigError) -> String {
+    match e {
+        ConfigError::Syntax(at) | ConfigError::Invalid(at) => at.message.trim().replace('\n', "; "),
+        ConfigError::Find(_) => e.to_string(),
+    }
+}
+
 /// Run the benchmark; returns its rows in (case, link, agent) order.
 pub fn run(spec: &Spec) -> anyhow::Result<Vec<Row>> {
     let tmp = tempfile::tempdir()?;
@@ -517,7 +535,12 @@ impl<'a> Bench<'a> {
                 std::fs::write(&path, &text)?;
                 let check = configs::read_path(&path).map_err(|e| anyhow::anyhow!("{e}"))?;
                 let own = Task::from_source(&check).map_err(|e| {
-                    anyhow::anyhow!("agent {} does not fit task {}: {e}", agent.label, case.task)
+                    anyhow::anyhow!(
+                        "agent {} does not fit task {}: {}",
+                        agent.label,
+                        case.task,
+                        without_place(&e)
+                    )
                 })?;
                 if own.n_states() != task.n_states() {
                     layouts
@@ -1171,6 +1194,10 @@ mod tests {
         assert!(p.keys.contains(&("planning".into(), "10".into())));
         assert!("sarsa".parse::<AgentSpec>().is_err());
         assert!("thesis:alpha".parse::<AgentSpec>().is_err());
+        let bare = "model-based:replan=step".parse::<AgentSpec>().unwrap_err();
+        assert!(bare.contains("step is not a TOML value"), "{bare}");
+        let quoted: AgentSpec = "model-based:replan=\"step\"".parse().unwrap();
+        assert!(quoted.keys.contains(&("replan".into(), "\"step\"".into())));
     }
 
     #[test]

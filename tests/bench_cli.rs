@@ -384,3 +384,31 @@ fn bench_learning_refuses_a_run_named_twice_a_missing_world_or_a_kept_run() {
         "nothing else ran"
     );
 }
+
+/// An agent setting the task does not take is refused with what is wrong with the setting,
+/// not with a place in the temporary task file the benchmark wrote from it.
+#[test]
+fn bench_learning_refuses_a_bad_agent_setting_in_the_users_words() {
+    let learning = |agent: &str| {
+        let mut cmd = nxt();
+        cmd.args(["bench", "learning", "--quick", "--tasks", "wander1"])
+            .args(["--links", "none", "--seeds", "1", "--agents", agent]);
+        common::code_and_stderr(&mut cmd)
+    };
+    let (code, err) = learning("model-based:bonus=-1");
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains(
+            "agent model-based:bonus=-1 does not fit task wander1: learning.bonus must be in [0, 100], got -1"
+        ),
+        "{err}"
+    );
+    assert!(
+        !err.contains(".toml:"),
+        "no place in a file the user never saw: {err}"
+    );
+
+    let (code, err) = learning("model-based:replan=step");
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("step is not a TOML value"), "{err}");
+}
