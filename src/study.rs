@@ -42,7 +42,7 @@ use crate::link::LinkSelector;
 use crate::run::{self, ExitReason, Hooks, Mode, RunConfig, Speed, StatusMode, Watch};
 use crate::sim::link_model::LinkModelKind;
 use nxt_common::configs::{self, ConfigKind};
-use nxt_common::stats::{median, percentile_of, wilson};
+use nxt_common::stats::{median, percentile, percentile_of, wilson};
 use nxt_core::task::{ConfigError, Task};
 
 /// The first seed a policy's greedy reward is measured on: episode i of an evaluation runs
@@ -246,6 +246,8 @@ pub struct Row {
     /// Mean over runs of the learned greedy policy's reward / the best policy's (`None`:
     /// not evaluated, `--eval-steps 0`).
     pub greedy_fraction_mean: Option<f64>,
+    /// The 95 % interval of that mean ([`mean_interval`]; `None` for fewer than two runs).
+    pub greedy_fraction_interval: Option<(f64, f64)>,
     /// The lowest run's fraction.
     pub greedy_fraction_min: Option<f64>,
     /// Runs whose fraction is at least 0.95.
@@ -438,6 +440,32 @@ struct Bench<'a> {
     rewards: Mutex<BTreeMap<(Ground, Vec<usize>), f64>>,
     progress: indicatif::ProgressBar,
 }
+
+/// Resamples behind [`mean_interval`].
+const BOOTSTRAP_RESAMPLES: usize = 10_000;
+
+/// The 95 % interval of the mean of `values`: the 2.5th and 97.5th percentiles of the means
+/// of resamples drawn with replacement (the percentile bootstrap; Efron & Tibshirani 1993,
+/// "An introduction to the bootstrap", ch. 13), from a fixed seed, so the same runs give the
+/// same interval. Not mean ± 1.96 SE: a few runs ending near 0 skew the greedy fractions,
+/// and the interval should lean the way they do. `None` for fewer than two values or any
+/// that is not finite.
+fn mean_interval(values: &[f64]) -> Option<(f64, f64)> {
+    use rand::{Rng, SeedableRng};
+    let n = values.len();
+    if n < 2 || values.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(BOOTSTRAP_SEED);
+    let mut means: Vec<f64> = (0..BOOTSTRAP_RESAMPLES)
+        .map(|_| (0..n).map(|_| values[rng.gen_range(0..n)]).sum::<f64>() / n as f64)
+        .collect();
+    means.sort_by(f64::total_cmp);
+    Some((percentile(&means, 2.5)?, percentile(&means, 97.5)?))
+}
+
+/// The resampling seed of [`mean_interval`] (any fixed one: it only has to be the same).
+const BOOTSTRAP_SEED: u64 = 2013;
 
 /// What is wrong with a task file this benchmark wrote for an agent, without its place: the
 /// file is a temporary one, gone when the benchmark ends, so `file:line:col` in it would send
@@ -955,6 +983,7 @@ impl<'a> Bench<'a> {
             steps_to_learn_median: known.then(|| percentile_of(&steps, 50.0)).flatten(),
             steps_to_learn_p90: known.then(|| percentile_of(&steps, 90.0)).flatten(),
             greedy_fraction_mean: evaluated.then_some(mean),
+            greedy_fraction_interval: mean_interval(&fractions),
             greedy_fraction_min: evaluated.then_some(min),
             greedy_at_95: evaluated
                 .then(|| fractions.iter().filter(|f| **f >= 0.95).count() as u64),
@@ -1118,6 +1147,7 @@ mod tests {
             steps_to_learn_median: None,
             steps_to_learn_p90: None,
             greedy_fraction_mean: None,
+            greedy_fraction_interval: None,
             greedy_fraction_min: None,
             greedy_at_95: None,
             reference: None,
@@ -1177,6 +1207,35 @@ mod tests {
         // Nothing shared: no difference to report.
         let none = Paired::of(&row_of("model-based", &[(7, true, 5, 1.0)]), &base);
         assert_eq!((none.seeds, none.learning, none.greedy), (0, None, None));
+    }
+
+    #[test]
+    fn the_mean_interval_holds_the_mean_leans_with_the_tail_and_repeats() {
+        assert_eq!(mean_interval(&[0.9]), None);
+        assert_eq!(mean_interval(&[0.9, f64::NAN]), None);
+        // 45 runs at 0.97 and 5 near 0.2: the mean 0.893 sits nearer the top of its
+        // interval, as resampled means fall far only when they draw the low runs.
+        let mut v = vec![0.97; 45];
+        v.extend([0.15, 0.2, 0.2, 0.25, 0.3]);
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        let (lo, hi) = mean_interval(&v).unwrap();
+        assert!(lo < mean && mean < hi, "{lo} {mean} {hi}");
+        assert!(
+            mean - lo > hi - mean,
+            "leans toward the tail: {lo} {mean} {hi}"
+        );
+        assert_eq!(
+            mean_interval(&v),
+            Some((lo, hi)),
+            "the same runs, the same interval"
+        );
+        let (lo4, hi4) = mean_interval(&v.repeat(4)).unwrap();
+        assert!(
+            hi4 - lo4 < hi - lo,
+            "four times the runs, a narrower interval"
+        );
+        let same = mean_interval(&[0.5; 10]).unwrap();
+        assert_eq!(same, (0.5, 0.5));
     }
 
     #[test]

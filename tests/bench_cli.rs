@@ -150,6 +150,11 @@ fn bench_learning_quick_prints_a_row_per_agent_with_consistent_measures() {
             r["greedy_fraction_min"].as_f64().unwrap(),
         );
         assert!(min <= mean && mean <= 1.0, "{r}");
+        let (lo, hi) = (
+            r["greedy_fraction_interval"][0].as_f64().unwrap(),
+            r["greedy_fraction_interval"][1].as_f64().unwrap(),
+        );
+        assert!(min <= lo && lo <= mean && mean <= hi, "{r}");
         assert_eq!(r["reference"]["method"], "exhaustive");
         assert!(
             r["reference"]["evaluated"].as_u64().unwrap() >= 256,

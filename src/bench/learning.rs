@@ -26,7 +26,7 @@ pub fn table(rows: &[Row], spec: &Spec) -> Table {
             "rate % [95% CI]",
             "learn p50",
             "learn p90",
-            "greedy % of best (mean, min)",
+            "greedy % of best (mean [95% CI], min)",
             "best",
             "reward while learning",
             "gap p50 ms",
@@ -54,10 +54,7 @@ pub fn table(rows: &[Row], spec: &Spec) -> Table {
             rate,
             opt(r.steps_to_learn_median),
             opt(r.steps_to_learn_p90),
-            match (r.greedy_fraction_mean, r.greedy_fraction_min) {
-                (Some(mean), Some(min)) => format!("{:.1}, {:.1}", 100.0 * mean, 100.0 * min),
-                _ => "-".into(),
-            },
+            greedy_cell(r),
             r.reference
                 .as_ref()
                 .map_or_else(|| "-".into(), |b| format!("{:.3} ({})", b.reward, b.method)),
@@ -68,6 +65,23 @@ pub fn table(rows: &[Row], spec: &Spec) -> Table {
         t.row(cells);
     }
     t
+}
+
+/// The greedy column: the mean with its interval (when there is one), then the lowest run.
+fn greedy_cell(r: &Row) -> String {
+    let (Some(mean), Some(min)) = (r.greedy_fraction_mean, r.greedy_fraction_min) else {
+        return "-".into();
+    };
+    match r.greedy_fraction_interval {
+        Some((lo, hi)) => format!(
+            "{:.1} [{:.1}, {:.1}], {:.1}",
+            100.0 * mean,
+            100.0 * lo,
+            100.0 * hi,
+            100.0 * min
+        ),
+        None => format!("{:.1}, {:.1}", 100.0 * mean, 100.0 * min),
+    }
 }
 
 /// The cells that name a row: task, world, link, and the agent (with its fleet size).
