@@ -484,9 +484,42 @@ impl World {
 
     /// Fill `out` for `pose`: the near walls, and when there are any the heading's sine and
     /// cosine, the outline and whether it overlaps one of them.
+    ///
+    /// Kept small enough to be compiled in place: most poses lie in the wall-free disc
+    /// (`Around::clear`) of the pose before, and for them the answer is that disc and
+    /// nothing near, without the call into the rest.
+    #[inline]
     fn fill_around(&self, pose: Pose, out: &mut Around) {
+        out.near.clear();
+        out.shape = None;
+        out.overlaps = false;
+        out.inside = None;
+        out.turned = self.around.turned;
+        out.clear = self
+            .around
+            .clear
+            .filter(|&disc| self.in_clear_disc(pose, disc));
+        if out.clear.is_some() {
+            out.candidates_at = None;
+            return;
+        }
+        self.fill_walls(pose, out);
+    }
+
+    /// The rest of [`Self::fill_around`], for a pose outside the disc carried from the pose
+    /// before: the near walls and whether the body overlaps one.
+    #[inline(never)]
+    fn fill_walls(&self, pose: Pose, out: &mut Around) {
         self.fill_near(pose, out);
         out.overlaps = self.overlaps_around(out);
+    }
+
+    /// Whether every wall is more than the body's reach + 0.5 cm (by the slack) from `pose`'s
+    /// axle centre, by a wall-free disc: every wall is at least `d` from `a`, so `within(at,
+    /// r)` would say no to each.
+    fn in_clear_disc(&self, pose: Pose, (a, d): (Vec2, f64)) -> bool {
+        let r = self.body.reach + 0.5;
+        pose.position().minus(a).len() + r + CLEAR_SLACK_CM < d
     }
 
     /// Whether `pose` (which `next` was filled for) has its centre inside the boundary; for
@@ -521,7 +554,8 @@ impl World {
         moved + CLEAR_SLACK_CM < self.body.inset.min(ROLL_MARGIN_CM)
     }
 
-    /// [`Self::fill_around`] without the overlap test (`overlaps` is left false).
+    /// [`Self::fill_around`] for a pose outside the disc carried from the pose before, without
+    /// the overlap test (`overlaps` is left false).
     ///
     /// A wall counts as near when its bounding box comes within [`ROLL_MARGIN_CM`] (or the
     /// press tolerance, if larger) of the body outline's, plus a micrometre: every question
@@ -531,21 +565,8 @@ impl World {
     /// body's reach are dropped first, before any trigonometry, and when a box known to hold
     /// the outline's ([`Self::turned_box`]) is clear of the rest there is none.
     fn fill_near(&self, pose: Pose, out: &mut Around) {
-        out.near.clear();
-        out.shape = None;
-        out.overlaps = false;
-        out.inside = None;
         let at = pose.position();
         let r = self.body.reach + 0.5;
-        // Every wall is at least `d` from `a`, so more than `r` (by the slack) from `at`:
-        // `within(at, r)` would say no to each.
-        let in_disc = |(a, d): (Vec2, f64)| at.minus(a).len() + r + CLEAR_SLACK_CM < d;
-        out.turned = self.around.turned;
-        out.clear = self.around.clear.filter(|&disc| in_disc(disc));
-        if out.clear.is_some() {
-            out.candidates_at = None;
-            return;
-        }
         let still = |p: Vec2| at.minus(p).len() + CLEAR_SLACK_CM < CANDIDATE_SLACK_CM;
         let same = |a: Option<Vec2>, p: Vec2| {
             a.is_some_and(|a| a.x.to_bits() == p.x.to_bits() && a.y.to_bits() == p.y.to_bits())
@@ -584,7 +605,7 @@ impl World {
                 .iter()
                 .map(|s| s.distance(at))
                 .fold(f64::INFINITY, f64::min);
-            out.clear = Some((at, d)).filter(|&disc| in_disc(disc));
+            out.clear = Some((at, d)).filter(|&disc| self.in_clear_disc(pose, disc));
             return;
         }
         let m = ROLL_MARGIN_CM.max(self.robot.geometry.press_tolerance_cm) + 1e-4;
@@ -742,15 +763,14 @@ impl World {
             return None;
         }
         self.rolling_limits(limits);
-        let [r, l, skid] = nearest_allowed(limits, [right, left, 0.0])?;
-        let unlimited = r.to_bits() == right.to_bits()
-            && l.to_bits() == left.to_bits()
-            && skid.to_bits() == 0.0f64.to_bits();
-        // The same arithmetic on the same numbers as `wanted`: skip it.
-        let got = if unlimited {
-            wanted
+        let (got, collided) = if limits.is_empty() {
+            // No wall near (most sub-steps): every limit of none holds, so `nearest_allowed`
+            // would give the wanted motion itself, bit for bit, that is `wanted` and no
+            // collision (each difference below is a zero, or NaN for a non-finite travel,
+            // and neither sum is above 1e-9).
+            (wanted, false)
         } else {
-            self.rolled(r, l, skid / self.skid_scale())
+            self.limited(right, left, wanted, limits)?
         };
         self.fill_around(got, next);
         if next.overlaps {
@@ -761,6 +781,28 @@ impl World {
         if !inside {
             return None;
         }
+        Some((got, collided))
+    }
+
+    /// The pose [`Self::roll`] moves to under `limits`, and whether they held the motion
+    /// back; `None` if they contradict each other (wedged).
+    fn limited(
+        &self,
+        right: f64,
+        left: f64,
+        wanted: Pose,
+        limits: &[Limit],
+    ) -> Option<(Pose, bool)> {
+        let [r, l, skid] = nearest_allowed(limits, [right, left, 0.0])?;
+        let unlimited = r.to_bits() == right.to_bits()
+            && l.to_bits() == left.to_bits()
+            && skid.to_bits() == 0.0f64.to_bits();
+        // The same arithmetic on the same numbers as `wanted`: skip it.
+        let got = if unlimited {
+            wanted
+        } else {
+            self.rolled(r, l, skid / self.skid_scale())
+        };
         let collided = (r - right).abs() + (l - left).abs() + skid.abs() > 1e-9;
         Some((got, collided))
     }
