@@ -213,6 +213,13 @@ impl Port {
         if self.settled == Some(self.sample) {
             return;
         }
+        self.update_unsettled();
+    }
+
+    /// [`Port::update`] for a port not known to be settled (now and then: kept out of the
+    /// pass's line, which mostly finds every port settled).
+    #[inline(never)]
+    fn update_unsettled(&mut self) {
         if self.invalid_data & 1 != 0 {
             if self.sensor_type != self.old_type {
                 self.old_type = self.sensor_type;

@@ -391,6 +391,19 @@ impl LowSpeed {
         if self.is_quiet(now_ms, input) {
             return;
         }
+        self.update_busy(now_ms, input, plant, chance);
+    }
+
+    /// [`LowSpeed::update`] in a pass that is not quiet (one in some thirty: kept out of the
+    /// pass's line).
+    #[inline(never)]
+    fn update_busy(
+        &mut self,
+        now_ms: u64,
+        input: &Input,
+        plant: &mut impl Plant,
+        chance: &mut dyn FnMut() -> f64,
+    ) {
         // What `Duration::as_nanos() as u64` gave, without its 128-bit arithmetic.
         let now_ns = now_ms.wrapping_mul(1_000_000);
         // Only a sonar's port and a channel in a transaction have anything to do; any other

@@ -225,7 +225,10 @@ impl Output {
                 synced |= 1 << i;
             }
         }
-        self.sync_pair(synced);
+        // Fewer than two synchronised motors (every pass but in sync mode): no pair.
+        if synced & synced.wrapping_sub(1) != 0 {
+            self.sync_pair(synced);
+        }
         let pwm = self.motors.each_ref().map(|m| m.drv.actual);
         let brake = self
             .motors
@@ -303,6 +306,7 @@ impl Output {
     /// counts shifted by the turn ratio, added to one and taken from the other
     /// (`dOutputSyncMotorPosition`). Approximate for non-zero turn ratios.
     /// `synced` has bit i set when motor i is synchronised and driving.
+    #[inline(never)]
     fn sync_pair(&mut self, synced: u8) {
         // The first two synchronised motors that drive.
         if synced.count_ones() < 2 {
@@ -364,6 +368,7 @@ impl Motor {
     }
 
     /// The update flags, each cleared as handled, in the firmware's order (Part II §3.1).
+    #[inline(never)]
     fn apply_flags(&mut self) {
         if self.flags & UPDATE_RESET_ROTATION_COUNT != 0 {
             self.flags &= !UPDATE_RESET_ROTATION_COUNT;
@@ -553,6 +558,7 @@ impl Motor {
     /// `REGULATION_TIME` passes: power P means P counts per period. The position error is
     /// carried over between periods; P, I and D are the IO-map gains ÷ 32 (integer, so the
     /// defaults 96/32/32 give 3/1/1); P and I are bounded at ±100 and the sum is halved.
+    #[inline(never)]
     fn regulate(&mut self, base: i32) {
         let d = &mut self.drv;
         let moved = d.count.wrapping_sub(d.count_at_reg);

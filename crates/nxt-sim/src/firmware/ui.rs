@@ -111,6 +111,7 @@ impl Ui {
     }
 
     /// The AVR's reading: the loaded voltage in whole 13.848 mV steps.
+    #[inline(never)]
     fn sample_battery(&mut self) {
         let v = (self.charge_mv - SAG_MV_PER_PCT * self.load_pct).max(0.0);
         let steps = (v / MV_PER_STEP).floor();

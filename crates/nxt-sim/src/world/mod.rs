@@ -697,6 +697,7 @@ impl World {
     }
 
     /// Each wheel's (right, left) target shaft speed and lag factor over `h` seconds.
+    #[inline(never)]
     fn spin_constants(
         &mut self,
         h: f64,
@@ -843,6 +844,7 @@ impl World {
 
     /// [`Self::rolling_limits`] with a wall near the body (sine and cosine of the heading,
     /// outline).
+    #[inline(never)]
     fn near_limits(&self, (s, c): (f64, f64), poly: [Vec2; 6], limits: &mut Vec<Limit>) {
         let centre = self.pose.position();
         let ahead = Vec2::new(c, s);
@@ -920,6 +922,7 @@ impl World {
     /// The way out when rolling cannot move the body: it was put into a wall (`set_pose`) or
     /// is wedged. Push the wanted pose straight out of the walls, else keep the current pose
     /// (the wheels just slip); `true` as a wall was in the way.
+    #[inline(never)]
     fn unstick(&self, wanted: Pose) -> (Pose, bool) {
         if let Some(p) = self.push_out(wanted) {
             return (p, true);
@@ -1305,6 +1308,7 @@ fn allows(limits: &[Limit], x: [f64; 3]) -> bool {
 }
 
 /// [`nearest_allowed`] when `want` itself breaks a limit.
+#[inline(never)]
 fn nearest_limited(limits: &[Limit], want: [f64; 3]) -> Option<[f64; 3]> {
     let ok = |x: [f64; 3]| allows(limits, x);
     let dist = |x: [f64; 3]| {
