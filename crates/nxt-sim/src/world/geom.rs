@@ -135,6 +135,16 @@ pub fn segment_distance(s: &Segment, t: &Segment) -> f64 {
         .min(t.distance(s.b))
 }
 
+/// Whether [`segment_distance`] of `s` and `t` is at most `r`, the four end distances worked
+/// out one at a time until one is. Their `f64::min` (which skips a NaN) is one of the non-NaN
+/// ones, so it is at most `r` exactly when one of them is: the answer the distance gives.
+pub fn segment_within(s: &Segment, t: &Segment, r: f64) -> bool {
+    if segments_cross(s, t) {
+        return 0.0 <= r;
+    }
+    s.distance(t.a) <= r || s.distance(t.b) <= r || t.distance(s.a) <= r || t.distance(s.b) <= r
+}
+
 fn segments_cross(s: &Segment, t: &Segment) -> bool {
     let d1 = s.dir.cross(t.a.minus(s.a));
     let d2 = s.dir.cross(t.b.minus(s.a));
@@ -339,6 +349,29 @@ mod tests {
         assert!(ray_hit(Vec2::default(), Vec2::new(-1.0, 0.0), &wall).is_none());
         assert!((segment_distance(&wall, &seg(8.0, 0.0, 9.0, 0.0)) - 1.0).abs() < 1e-9);
         assert_eq!(segment_distance(&wall, &seg(9.0, 0.0, 11.0, 0.0)), 0.0);
+    }
+
+    #[test]
+    fn segment_within_is_the_distance_against_a_bound() {
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 4.0 - 2.0
+        };
+        for _ in 0..200_000 {
+            let (Some(s), Some(t)) = (
+                Segment::new(Vec2::new(next(), next()), Vec2::new(next(), next())),
+                Segment::new(Vec2::new(next(), next()), Vec2::new(next(), next())),
+            ) else {
+                continue;
+            };
+            let d = segment_distance(&s, &t);
+            for r in [d, d - 1e-12, d + 1e-12, next().abs(), -1.0, 0.0, f64::NAN] {
+                assert_eq!(segment_within(&s, &t, r), d <= r, "{s:?} {t:?} {r}");
+            }
+        }
     }
 
     #[test]

@@ -41,7 +41,7 @@ use serde::{Deserialize, Serialize};
 
 pub use arena::{Arena, Shape, WorldError};
 use geom::{
-    point_in_polygon, polygon_segment_overlap, ray_hit, segment_distance, separating_axis, Segment,
+    point_in_polygon, polygon_segment_overlap, ray_hit, segment_within, separating_axis, Segment,
     Vec2,
 };
 
@@ -1024,7 +1024,7 @@ impl World {
                 match Segment::new(a, b) {
                     Some(face) => near()
                         .filter(reachable)
-                        .any(|s| segment_distance(&face, s) <= tol),
+                        .any(|s| segment_within(&face, s, tol)),
                     None => near().filter(reachable).any(|s| s.distance(a) <= tol),
                 }
             })
