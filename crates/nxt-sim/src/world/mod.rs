@@ -41,8 +41,8 @@ use serde::{Deserialize, Serialize};
 
 pub use arena::{Arena, Shape, WorldError};
 use geom::{
-    point_in_polygon, polygon_segment_overlap, ray_hit, segment_within, separating_axis, Segment,
-    Vec2,
+    point_in_polygon, polygon_segment_overlap, ray_hit, segment_distance, segment_within,
+    separating_axis, Segment, Vec2,
 };
 
 use crate::robot::RobotConfig;
@@ -145,6 +145,15 @@ struct Body {
     /// front face between corners 2 and 3 (the bar's gap ends, when the gap is no wider than
     /// the bar): then, turned and placed anywhere, the faces lie in those corners' box.
     faces_in_front: bool,
+    /// Whether a switch found pressed can be carried to a nearby pose
+    /// ([`World::still_pressed`]): a wall within the press tolerance (and a micrometre) of
+    /// a contact face is then among the walls `World::fill_near` keeps for any pose, as the
+    /// faces lie in the outline's box (`faces_in_front`) and such a wall is within the disc
+    /// of the body's reach + 0.5 cm about the axle.
+    holds_contacts: bool,
+    /// The largest distance of a contact face's end from the axle centre: no point of a face
+    /// is farther (a face is a straight piece between its ends).
+    face_reach: f64,
     sonar: Vec2,
 }
 
@@ -181,6 +190,20 @@ impl Body {
         let gap = (g.bumper_gap_cm / 2.0).min(hb);
         // A narrow bumper's cut corners are body, not bumper: its "end" is the face corner.
         let end_x = if hb <= hw { front } else { side_x };
+        let left_contact = [
+            (Vec2::new(front, gap), Vec2::new(front, hb)),
+            (Vec2::new(front, hb), Vec2::new(end_x, hb)),
+        ];
+        let right_contact = [
+            (Vec2::new(front, -hb), Vec2::new(front, -gap)),
+            (Vec2::new(end_x, -hb), Vec2::new(front, -hb)),
+        ];
+        let face_reach = left_contact
+            .iter()
+            .chain(&right_contact)
+            .flat_map(|&(a, b)| [a.len(), b.len()])
+            .fold(0.0, f64::max);
+        let tol = g.press_tolerance_cm;
         Body {
             outline,
             reach,
@@ -188,14 +211,11 @@ impl Body {
             // The ends (end_x, ±hb) are corners 2 and 3 of a narrow bumper, 1 and 4 of a
             // wide one; (front, ±hb) are corners 2 and 3.
             faces_in_front: gap.abs() <= hb,
-            left_contact: [
-                (Vec2::new(front, gap), Vec2::new(front, hb)),
-                (Vec2::new(front, hb), Vec2::new(end_x, hb)),
-            ],
-            right_contact: [
-                (Vec2::new(front, -hb), Vec2::new(front, -gap)),
-                (Vec2::new(end_x, -hb), Vec2::new(front, -hb)),
-            ],
+            left_contact,
+            right_contact,
+            holds_contacts: gap.abs() <= hb
+                && face_reach + tol + CLEAR_SLACK_CM < reach + ROLL_MARGIN_CM,
+            face_reach,
             sonar: Vec2::new(g.sonar_forward_cm, 0.0),
         }
     }
@@ -225,6 +245,9 @@ pub struct World {
     /// The (left, right) bumper switches at `pose`, worked out when first asked: the input
     /// module samples them every other millisecond, and a sub-step changes the pose every one.
     contacts: Cell<Option<(bool, bool)>>,
+    /// For each switch (left, right), the pose its faces were last worked out at and found
+    /// pressed, with the distance of the pressing wall ([`World::still_pressed`]).
+    pressed_at: Cell<[Option<(Pose, f64)>; 2]>,
     blocked: bool,
     /// The wheels are held (the `stall@MS` fault): they neither turn nor move the body.
     jammed: bool,
@@ -367,6 +390,7 @@ impl World {
             pose,
             shaft_deg_s: [0.0; 3],
             contacts: Cell::new(None),
+            pressed_at: Cell::new([None; 2]),
             blocked: false,
             jammed: false,
             rng: ChaCha8Rng::seed_from_u64(seed),
@@ -1009,8 +1033,9 @@ impl World {
         }
         let at = self.pose.position();
         let near = || self.around.near.iter().map(|&i| &self.segments[i]);
-        let pressed = |faces: [(Vec2, Vec2); 2]| {
-            faces.into_iter().any(|(a, b)| {
+        // The distance of a wall within `tol` of one of the faces, if there is one.
+        let pressing = |faces: [(Vec2, Vec2); 2]| {
+            faces.into_iter().find_map(|(a, b)| {
                 let a = at.plus(a.rotate(c, s));
                 let b = at.plus(b.rotate(c, s));
                 // A wall whose bounding box is farther than `tol` from the face's cannot be
@@ -1019,20 +1044,54 @@ impl World {
                 let reachable = |s: &&Segment| s.box_near(lo, hi, tol + CLEAR_SLACK_CM);
                 // With no wall in the face's box the face itself is not needed.
                 if !near().any(|s| reachable(&s)) {
-                    return false;
+                    return None;
                 }
                 match Segment::new(a, b) {
                     Some(face) => near()
                         .filter(reachable)
-                        .any(|s| segment_within(&face, s, tol)),
-                    None => near().filter(reachable).any(|s| s.distance(a) <= tol),
+                        .find(|s| segment_within(&face, s, tol))
+                        .map(|s| segment_distance(&face, s)),
+                    None => near()
+                        .filter(reachable)
+                        .map(|s| s.distance(a))
+                        .find(|&d| d <= tol),
                 }
             })
         };
-        (
-            pressed(self.body.left_contact),
-            pressed(self.body.right_contact),
-        )
+        let mut pressed_at = self.pressed_at.get();
+        let mut pressed = |side: usize, faces: [(Vec2, Vec2); 2]| {
+            if pressed_at[side].is_some_and(|(p, d)| self.still_pressed(p, d, tol)) {
+                return true;
+            }
+            pressed_at[side] = pressing(faces).map(|d| (self.pose, d));
+            pressed_at[side].is_some()
+        };
+        let now = (
+            pressed(0, self.body.left_contact),
+            pressed(1, self.body.right_contact),
+        );
+        self.pressed_at.set(pressed_at);
+        now
+    }
+
+    /// Whether a switch whose faces, at pose `at`, had a wall `d` from them (`d` within
+    /// `tol`) is pressed at the current pose for sure, without working its faces out again.
+    ///
+    /// From `at` to here no point of a face moves farther than the axle centre's move plus
+    /// [`Body::face_reach`] times the heading change (an arc is no shorter than its chord),
+    /// so that wall is still within `d` plus that of the face. With that short of `tol` by
+    /// more than a micrometre (far beyond the rounding of the distances and the face's
+    /// placing), the face as worked out here is within `tol` of the wall; the wall passes the
+    /// face's box test, and it is among the near walls ([`Body::holds_contacts`]): the
+    /// faces' test would find it, and the switch pressed. (Walls never move.) A NaN anywhere
+    /// says no, and the faces are worked out.
+    fn still_pressed(&self, at: Pose, d: f64, tol: f64) -> bool {
+        if !self.body.holds_contacts {
+            return false;
+        }
+        let moved = self.pose.position().minus(at.position()).len()
+            + self.body.face_reach * (self.pose.heading_rad - at.heading_rad).abs();
+        d + moved + CLEAR_SLACK_CM < tol
     }
 
     /// Whether no near wall's box comes within `tol` and two micrometres of the box of
@@ -1531,6 +1590,42 @@ mod tests {
         assert_eq!(freed.bumpers(), (false, false), "{:?}", freed.pose());
         // It turned away until its rear corner met the same wall (about 10°).
         assert!(freed.pose().heading_rad > 0.1, "{:?}", freed.pose());
+    }
+
+    /// A switch carried from an earlier pose (`still_pressed`) reads as working the faces
+    /// out afresh would: the robot pushed into walls and turned against them, millisecond
+    /// by millisecond, each reading against a copy that forgot every carried switch.
+    #[test]
+    fn a_carried_switch_reads_as_a_fresh_one() {
+        let mut w = World::load("scenario-a", RobotConfig::default_thesis(), 1).unwrap();
+        w.set_pose(Pose::new(70.0 - 14.0 - 1.0, 35.0, 0.3));
+        let (r, l) = (
+            usize::from(w.robot().ports.right_wheel),
+            usize::from(w.robot().ports.left_wheel),
+        );
+        let mut carried = 0;
+        for (right, left) in [(60, 60), (80, -20), (-10, 70), (50, 50), (70, -70)] {
+            let mut pwm = [0i8; 3];
+            pwm[r] = right;
+            pwm[l] = left;
+            for _ in 0..400 {
+                w.step(0.001, pwm, [true; 3], 8400);
+                let before = w.pressed_at.get();
+                let got = w.bumpers();
+                let fresh = w.clone();
+                fresh.pressed_at.set([None; 2]);
+                fresh.contacts.set(None);
+                assert_eq!(got, fresh.bumpers(), "{:?}", w.pose());
+                if before
+                    .iter()
+                    .zip(w.pressed_at.get())
+                    .any(|(b, a)| b.is_some() && *b == a)
+                {
+                    carried += 1;
+                }
+            }
+        }
+        assert!(carried > 0, "no switch was carried");
     }
 
     #[test]
