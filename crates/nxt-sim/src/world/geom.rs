@@ -118,6 +118,21 @@ impl Segment {
         self.a.plus(self.dir.scale(t))
     }
 
+    /// How far the segment's bounding box is from the box `lo`..`hi` along the axis that
+    /// parts them most (at most any distance between the two; NaN if a coordinate is).
+    pub fn box_gap(&self, lo: Vec2, hi: Vec2) -> f64 {
+        let gaps = [
+            self.lo.x - hi.x,
+            lo.x - self.hi.x,
+            self.lo.y - hi.y,
+            lo.y - self.hi.y,
+        ];
+        if gaps.iter().any(|g| g.is_nan()) {
+            return f64::NAN;
+        }
+        gaps.into_iter().fold(f64::NEG_INFINITY, f64::max)
+    }
+
     /// Distance from `p` to the segment.
     pub fn distance(&self, p: Vec2) -> f64 {
         p.minus(self.closest(p)).len()
@@ -135,14 +150,37 @@ pub fn segment_distance(s: &Segment, t: &Segment) -> f64 {
         .min(t.distance(s.b))
 }
 
-/// Whether [`segment_distance`] of `s` and `t` is at most `r`, the four end distances worked
-/// out one at a time until one is. Their `f64::min` (which skips a NaN) is one of the non-NaN
-/// ones, so it is at most `r` exactly when one of them is: the answer the distance gives.
-pub fn segment_within(s: &Segment, t: &Segment, r: f64) -> bool {
+/// [`segment_distance`] of `s` and `t` against `r`, the four end distances worked out one at
+/// a time until one is within `r`. Their `f64::min` (which skips a NaN) is one of the non-NaN
+/// ones, so it is at most `r` exactly when one of them is. `Ok` with that end distance (0
+/// where the two cross) when the distance is at most `r`, else `Err` with the distance.
+pub fn segment_near(s: &Segment, t: &Segment, r: f64) -> Result<f64, f64> {
     if segments_cross(s, t) {
-        return 0.0 <= r;
+        return if 0.0 <= r { Ok(0.0) } else { Err(0.0) };
     }
-    s.distance(t.a) <= r || s.distance(t.b) <= r || t.distance(s.a) <= r || t.distance(s.b) <= r
+    let d1 = s.distance(t.a);
+    if d1 <= r {
+        return Ok(d1);
+    }
+    let d2 = s.distance(t.b);
+    if d2 <= r {
+        return Ok(d2);
+    }
+    let d3 = t.distance(s.a);
+    if d3 <= r {
+        return Ok(d3);
+    }
+    let d4 = t.distance(s.b);
+    if d4 <= r {
+        return Ok(d4);
+    }
+    Err(d1.min(d2).min(d3).min(d4))
+}
+
+/// Whether [`segment_distance`] of `s` and `t` is at most `r` ([`segment_near`]).
+#[cfg(test)]
+fn segment_within(s: &Segment, t: &Segment, r: f64) -> bool {
+    segment_near(s, t, r).is_ok()
 }
 
 fn segments_cross(s: &Segment, t: &Segment) -> bool {
@@ -370,6 +408,10 @@ mod tests {
             let d = segment_distance(&s, &t);
             for r in [d, d - 1e-12, d + 1e-12, next().abs(), -1.0, 0.0, f64::NAN] {
                 assert_eq!(segment_within(&s, &t, r), d <= r, "{s:?} {t:?} {r}");
+                match segment_near(&s, &t, r) {
+                    Ok(e) => assert!(e <= r && e >= d, "{s:?} {t:?} {r}"),
+                    Err(e) => assert_eq!(e.to_bits(), d.to_bits(), "{s:?} {t:?} {r}"),
+                }
             }
         }
     }

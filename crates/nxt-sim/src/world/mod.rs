@@ -41,8 +41,8 @@ use serde::{Deserialize, Serialize};
 
 pub use arena::{Arena, Shape, WorldError};
 use geom::{
-    point_in_polygon, polygon_segment_overlap, ray_hit, segment_distance, segment_within,
-    separating_axis, Segment, Vec2,
+    point_in_polygon, polygon_segment_overlap, ray_hit, segment_near, separating_axis, Segment,
+    Vec2,
 };
 
 use crate::robot::RobotConfig;
@@ -145,8 +145,8 @@ struct Body {
     /// front face between corners 2 and 3 (the bar's gap ends, when the gap is no wider than
     /// the bar): then, turned and placed anywhere, the faces lie in those corners' box.
     faces_in_front: bool,
-    /// Whether a switch found pressed can be carried to a nearby pose
-    /// ([`World::still_pressed`]): a wall within the press tolerance (and a micrometre) of
+    /// Whether a switch's state can be carried to a nearby pose
+    /// ([`World::carried`]): a wall within the press tolerance (and a micrometre) of
     /// a contact face is then among the walls `World::fill_near` keeps for any pose, as the
     /// faces lie in the outline's box (`faces_in_front`) and such a wall is within the disc
     /// of the body's reach + 0.5 cm about the axle.
@@ -245,9 +245,9 @@ pub struct World {
     /// The (left, right) bumper switches at `pose`, worked out when first asked: the input
     /// module samples them every other millisecond, and a sub-step changes the pose every one.
     contacts: Cell<Option<(bool, bool)>>,
-    /// For each switch (left, right), the pose its faces were last worked out at and found
-    /// pressed, with the distance of the pressing wall ([`World::still_pressed`]).
-    pressed_at: Cell<[Option<(Pose, f64)>; 2]>,
+    /// For each switch (left, right), the pose its faces were last worked out at and what
+    /// they showed there ([`World::carried`]).
+    switches: Cell<[Option<(Pose, Switch)>; 2]>,
     blocked: bool,
     /// The wheels are held (the `stall@MS` fault): they neither turn nor move the body.
     jammed: bool,
@@ -302,6 +302,25 @@ impl SpinKey {
                 | u64::from(battery_mv) << 32
                 | u64::from(blocked) << 48,
         }
+    }
+}
+
+/// What working out a switch's faces at one pose found ([`World::carried`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Switch {
+    /// Pressed, by a wall this far (at most) from a face.
+    Pressed(f64),
+    /// Not pressed: every wall is at least this far from both faces.
+    Clear(f64),
+}
+
+/// `low` lowered to `d`: the smaller, and NaN from either on (so that a NaN distance is
+/// never passed over as `f64::min` would).
+fn at_most(low: f64, d: f64) -> f64 {
+    if d < low || d.is_nan() {
+        d
+    } else {
+        low
     }
 }
 
@@ -390,7 +409,7 @@ impl World {
             pose,
             shaft_deg_s: [0.0; 3],
             contacts: Cell::new(None),
-            pressed_at: Cell::new([None; 2]),
+            switches: Cell::new([None; 2]),
             blocked: false,
             jammed: false,
             rng: ChaCha8Rng::seed_from_u64(seed),
@@ -1032,66 +1051,94 @@ impl World {
             return (false, false);
         }
         let at = self.pose.position();
-        let near = || self.around.near.iter().map(|&i| &self.segments[i]);
-        // The distance of a wall within `tol` of one of the faces, if there is one.
-        let pressing = |faces: [(Vec2, Vec2); 2]| {
-            faces.into_iter().find_map(|(a, b)| {
-                let a = at.plus(a.rotate(c, s));
-                let b = at.plus(b.rotate(c, s));
-                // A wall whose bounding box is farther than `tol` from the face's cannot be
-                // within `tol` of it (by far more than the distance's rounding): skipped.
-                let (lo, hi) = bounding_box(&[a, b]);
-                let reachable = |s: &&Segment| s.box_near(lo, hi, tol + CLEAR_SLACK_CM);
-                // With no wall in the face's box the face itself is not needed.
-                if !near().any(|s| reachable(&s)) {
-                    return None;
-                }
-                match Segment::new(a, b) {
-                    Some(face) => near()
-                        .filter(reachable)
-                        .find(|s| segment_within(&face, s, tol))
-                        .map(|s| segment_distance(&face, s)),
-                    None => near()
-                        .filter(reachable)
-                        .map(|s| s.distance(a))
-                        .find(|&d| d <= tol),
-                }
-            })
-        };
-        let mut pressed_at = self.pressed_at.get();
+        let mut switches = self.switches.get();
         let mut pressed = |side: usize, faces: [(Vec2, Vec2); 2]| {
-            if pressed_at[side].is_some_and(|(p, d)| self.still_pressed(p, d, tol)) {
-                return true;
+            if let Some(known) = switches[side].and_then(|(p, sw)| self.carried(p, sw, tol)) {
+                return known;
             }
-            pressed_at[side] = pressing(faces).map(|d| (self.pose, d));
-            pressed_at[side].is_some()
+            let sw = self.work_out_switch(faces, at, (s, c), tol);
+            switches[side] = Some((self.pose, sw));
+            matches!(sw, Switch::Pressed(_))
         };
         let now = (
             pressed(0, self.body.left_contact),
             pressed(1, self.body.right_contact),
         );
-        self.pressed_at.set(pressed_at);
+        self.switches.set(switches);
         now
     }
 
-    /// Whether a switch whose faces, at pose `at`, had a wall `d` from them (`d` within
-    /// `tol`) is pressed at the current pose for sure, without working its faces out again.
+    /// One switch's faces at the current pose (placed by `at` and the heading's sine and
+    /// cosine): pressed when a near wall that passes a face's box test is within `tol` of
+    /// it, with how far, else how far at least every wall is from both faces.
+    fn work_out_switch(
+        &self,
+        faces: [(Vec2, Vec2); 2],
+        at: Vec2,
+        (s, c): (f64, f64),
+        tol: f64,
+    ) -> Switch {
+        // A wall not near is outside the disc of the body's reach + 0.5 cm about the axle,
+        // or its box is more than the margin from the outline's, which holds the faces
+        // (`Body::holds_contacts`): farther than this from every face.
+        let mut clear = (self.body.reach + ROLL_MARGIN_CM - self.body.face_reach)
+            .min(ROLL_MARGIN_CM.max(tol) + 1e-4);
+        for (a, b) in faces {
+            let a = at.plus(a.rotate(c, s));
+            let b = at.plus(b.rotate(c, s));
+            let (lo, hi) = bounding_box(&[a, b]);
+            // Made only when a wall passes the box test.
+            let mut face = None;
+            for wall in self.around.near.iter().map(|&i| &self.segments[i]) {
+                // A wall whose bounding box is farther than `tol` from the face's cannot be
+                // within `tol` of it (by far more than the distance's rounding): skipped,
+                // but for the boxes' distance, which it is at least as far.
+                if !wall.box_near(lo, hi, tol + CLEAR_SLACK_CM) {
+                    clear = at_most(clear, wall.box_gap(lo, hi));
+                    continue;
+                }
+                let near = match face.get_or_insert_with(|| Segment::new(a, b)) {
+                    Some(face) => segment_near(face, wall, tol),
+                    None => {
+                        let d = wall.distance(a);
+                        if d <= tol {
+                            Ok(d)
+                        } else {
+                            Err(d)
+                        }
+                    }
+                };
+                match near {
+                    Ok(d) => return Switch::Pressed(d),
+                    Err(d) => clear = at_most(clear, d),
+                }
+            }
+        }
+        Switch::Clear(clear)
+    }
+
+    /// What a switch worked out at pose `at` ([`Self::work_out_switch`]) is at the current
+    /// pose for sure, without working its faces out again; `None` when that is not sure.
     ///
     /// From `at` to here no point of a face moves farther than the axle centre's move plus
     /// [`Body::face_reach`] times the heading change (an arc is no shorter than its chord),
-    /// so that wall is still within `d` plus that of the face. With that short of `tol` by
-    /// more than a micrometre (far beyond the rounding of the distances and the face's
-    /// placing), the face as worked out here is within `tol` of the wall; the wall passes the
-    /// face's box test, and it is among the near walls ([`Body::holds_contacts`]): the
-    /// faces' test would find it, and the switch pressed. (Walls never move.) A NaN anywhere
-    /// says no, and the faces are worked out.
-    fn still_pressed(&self, at: Pose, d: f64, tol: f64) -> bool {
+    /// so each wall's distance from the faces changed by no more (walls never move). A wall
+    /// that pressed the switch, still short of `tol` by a micrometre after that (far beyond
+    /// the rounding of the distances and the faces' placing), is within `tol` of a face as
+    /// worked out here, passes its box test and is among the near walls
+    /// ([`Body::holds_contacts`]): working the faces out would find the switch pressed. With
+    /// every wall that far beyond `tol` instead, none is within it: not pressed. A NaN
+    /// anywhere says neither, and the faces are worked out.
+    fn carried(&self, at: Pose, sw: Switch, tol: f64) -> Option<bool> {
         if !self.body.holds_contacts {
-            return false;
+            return None;
         }
         let moved = self.pose.position().minus(at.position()).len()
             + self.body.face_reach * (self.pose.heading_rad - at.heading_rad).abs();
-        d + moved + CLEAR_SLACK_CM < tol
+        match sw {
+            Switch::Pressed(d) => (d + moved + CLEAR_SLACK_CM < tol).then_some(true),
+            Switch::Clear(d) => (tol + moved + CLEAR_SLACK_CM < d).then_some(false),
+        }
     }
 
     /// Whether no near wall's box comes within `tol` and two micrometres of the box of
@@ -1592,7 +1639,7 @@ mod tests {
         assert!(freed.pose().heading_rad > 0.1, "{:?}", freed.pose());
     }
 
-    /// A switch carried from an earlier pose (`still_pressed`) reads as working the faces
+    /// A switch carried from an earlier pose (`carried`) reads as working the faces
     /// out afresh would: the robot pushed into walls and turned against them, millisecond
     /// by millisecond, each reading against a copy that forgot every carried switch.
     #[test]
@@ -1603,29 +1650,29 @@ mod tests {
             usize::from(w.robot().ports.right_wheel),
             usize::from(w.robot().ports.left_wheel),
         );
-        let mut carried = 0;
+        let mut carried = (0, 0);
         for (right, left) in [(60, 60), (80, -20), (-10, 70), (50, 50), (70, -70)] {
             let mut pwm = [0i8; 3];
             pwm[r] = right;
             pwm[l] = left;
             for _ in 0..400 {
                 w.step(0.001, pwm, [true; 3], 8400);
-                let before = w.pressed_at.get();
+                let before = w.switches.get();
                 let got = w.bumpers();
                 let fresh = w.clone();
-                fresh.pressed_at.set([None; 2]);
+                fresh.switches.set([None; 2]);
                 fresh.contacts.set(None);
                 assert_eq!(got, fresh.bumpers(), "{:?}", w.pose());
-                if before
-                    .iter()
-                    .zip(w.pressed_at.get())
-                    .any(|(b, a)| b.is_some() && *b == a)
-                {
-                    carried += 1;
+                for (b, a) in before.iter().zip(w.switches.get()) {
+                    match (b, a) {
+                        (Some((_, Switch::Pressed(_))), Some(_)) if *b == a => carried.0 += 1,
+                        (Some((_, Switch::Clear(_))), Some(_)) if *b == a => carried.1 += 1,
+                        _ => {}
+                    }
                 }
             }
         }
-        assert!(carried > 0, "no switch was carried");
+        assert!(carried.0 > 0 && carried.1 > 0, "{carried:?}");
     }
 
     #[test]
