@@ -369,6 +369,11 @@ struct Around {
     /// tied to a pose: carried from pose to pose, renewed whenever the sine and cosine are
     /// worked out.
     turned: Option<(f64, Vec2, Vec2)>,
+    /// When `turned`'s box showed no wall near: the candidates' point, the pose's axle
+    /// centre and heading, and how much farther than the margin every candidate wall's box
+    /// was from that box (moved and grown to the pose). Carried from pose to pose with the
+    /// same candidates and `turned` (`World::box_still_clear`).
+    box_clear: Option<(Vec2, Vec2, f64, f64)>,
 }
 
 /// How far the robot may move from where its wall candidates were gathered, cm.
@@ -544,6 +549,7 @@ impl World {
             .filter(|&disc| self.in_clear_disc(pose, disc));
         if out.clear.is_some() {
             out.candidates_at = None;
+            out.box_clear = None;
             return;
         }
         self.fill_walls(pose, out);
@@ -633,6 +639,13 @@ impl World {
                 );
             }
         }
+        if let Some(clear) = self.around.box_clear {
+            if same(out.candidates_at, clear.0) && self.box_still_clear(pose, clear) {
+                out.box_clear = Some(clear);
+                return;
+            }
+        }
+        out.box_clear = None;
         // The walls in reach, gathered in `near` (in order) and narrowed to the near ones.
         let segments = &self.segments;
         out.near.extend(
@@ -655,6 +668,12 @@ impl World {
         if let Some((lo, hi)) = self.turned_box(pose, out.turned) {
             if !out.near.iter().any(|&i| segments[i].box_near(lo, hi, m)) {
                 out.near.clear();
+                let room = out
+                    .candidates
+                    .iter()
+                    .map(|&i| segments[i].box_gap(lo, hi) - m)
+                    .fold(f64::INFINITY, at_most);
+                out.box_clear = out.candidates_at.map(|p| (p, at, pose.heading_rad, room));
                 return;
             }
         }
@@ -671,6 +690,25 @@ impl World {
         if !out.near.is_empty() {
             out.shape = Some(((s, c), poly));
         }
+    }
+
+    /// Whether `turned`'s box, moved and grown to `pose`, is still more than the margin from
+    /// every candidate wall's box, as it was by `room` at the centre `from` and heading
+    /// `heading` ([`Around::box_clear`]): then no near wall passes the box test, and
+    /// `fill_near` would find none near. Moved and grown, that box's sides move by no more
+    /// than the larger of the centre's moves along the axes plus the reach times the heading
+    /// change (the growth is the reach times the change from `turned`'s heading), which a
+    /// micrometre short of `room` keeps every box farther than the margin (the near walls are
+    /// among the candidates, gathered at the same point). A NaN says no.
+    fn box_still_clear(
+        &self,
+        pose: Pose,
+        (_, from, heading, room): (Vec2, Vec2, f64, f64),
+    ) -> bool {
+        let d = pose.position().minus(from);
+        // Both moves rather than the larger: no smaller, and a NaN stays NaN.
+        let shift = d.x.abs() + d.y.abs();
+        shift + self.body.reach * (pose.heading_rad - heading).abs() + CLEAR_SLACK_CM < room
     }
 
     /// A box the body outline's bounding box at `pose` lies in, by more than a micrometre on
@@ -1673,6 +1711,44 @@ mod tests {
             }
         }
         assert!(carried.0 > 0 && carried.1 > 0, "{carried:?}");
+    }
+
+    /// A box clearance carried from pose to pose (`box_still_clear`) moves the robot as
+    /// finding the near walls afresh would: a world in step with one that forgets every
+    /// carried clearance before each millisecond, driven along and into walls.
+    #[test]
+    fn a_carried_box_clearance_moves_the_robot_as_a_fresh_one() {
+        let mut w = World::load("scenario-c", RobotConfig::default_thesis(), 1).unwrap();
+        let start = w.pose();
+        w.set_pose(Pose::new(start.x_cm, start.y_cm, start.heading_rad + 0.7));
+        let mut fresh = w.clone();
+        let (r, l) = (
+            usize::from(w.robot().ports.right_wheel),
+            usize::from(w.robot().ports.left_wheel),
+        );
+        let mut carried = 0;
+        for (right, left) in [(50, 50), (60, 20), (50, -50), (70, 70), (-40, 60), (80, 75)] {
+            let mut pwm = [0i8; 3];
+            pwm[r] = right;
+            pwm[l] = left;
+            for _ in 0..1500 {
+                let before = w.around.box_clear;
+                w.step(0.001, pwm, [true; 3], 8400);
+                fresh.around.box_clear = None;
+                fresh.step(0.001, pwm, [true; 3], 8400);
+                assert_eq!(
+                    w.pose().to_array().map(f64::to_bits),
+                    fresh.pose().to_array().map(f64::to_bits)
+                );
+                assert_eq!(w.around.near, fresh.around.near, "{:?}", w.pose());
+                assert_eq!(w.around.shape, fresh.around.shape, "{:?}", w.pose());
+                assert_eq!(w.bumpers(), fresh.bumpers(), "{:?}", w.pose());
+                if before.is_some() && w.around.box_clear == before {
+                    carried += 1;
+                }
+            }
+        }
+        assert!(carried > 100, "only {carried} carried");
     }
 
     #[test]
