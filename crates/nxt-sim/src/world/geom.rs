@@ -158,23 +158,17 @@ pub fn segment_near(s: &Segment, t: &Segment, r: f64) -> Result<f64, f64> {
     if segments_cross(s, t) {
         return if 0.0 <= r { Ok(0.0) } else { Err(0.0) };
     }
-    let d1 = s.distance(t.a);
-    if d1 <= r {
-        return Ok(d1);
+    // The smallest so far, folded from the first as `segment_distance`'s chain is (so all
+    // four NaN give NaN, as there).
+    let mut nearest: Option<f64> = None;
+    for (seg, end) in [(s, t.a), (s, t.b), (t, s.a), (t, s.b)] {
+        let d = seg.distance(end);
+        if d <= r {
+            return Ok(d);
+        }
+        nearest = Some(nearest.map_or(d, |n| n.min(d)));
     }
-    let d2 = s.distance(t.b);
-    if d2 <= r {
-        return Ok(d2);
-    }
-    let d3 = t.distance(s.a);
-    if d3 <= r {
-        return Ok(d3);
-    }
-    let d4 = t.distance(s.b);
-    if d4 <= r {
-        return Ok(d4);
-    }
-    Err(d1.min(d2).min(d3).min(d4))
+    Err(nearest.unwrap_or(f64::NAN))
 }
 
 /// Whether [`segment_distance`] of `s` and `t` is at most `r` ([`segment_near`]).
