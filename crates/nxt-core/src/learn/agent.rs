@@ -197,6 +197,14 @@ struct ModelState {
     /// the rounds of solving did not settle on one.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     selected: Vec<usize>,
+    /// `report_pessimism > 0`: the values of the kept policy's own solve, the warm start of
+    /// the next one, and the policy its rounds last ended on (empty until the first solve).
+    #[serde(default, skip_serializing_if = "Vec::is_empty", with = "exact::mat")]
+    kept_q: Vec<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty", with = "exact::vec")]
+    kept_v: Vec<f64>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    kept_rounds: Vec<usize>,
 }
 
 /// What the robot earned while following one policy in greedy episodes: the policy's reward
@@ -231,7 +239,17 @@ impl ModelState {
             measured: Vec::new(),
             measuring: false,
             selected: Vec::new(),
+            kept_q: Vec::new(),
+            kept_v: Vec::new(),
+            kept_rounds: Vec::new(),
         }
+    }
+
+    /// Forget the kept policy's own solve (its key was set to 0).
+    fn clear_kept(&mut self) {
+        self.kept_q = Vec::new();
+        self.kept_v = Vec::new();
+        self.kept_rounds = Vec::new();
     }
 
     fn fits(&self, n_states: usize, n_actions: usize) -> bool {
@@ -247,6 +265,9 @@ impl ModelState {
                 .iter()
                 .all(|m| policy_fits(&m.policy, n_states, n_actions))
             && (self.selected.is_empty() || policy_fits(&self.selected, n_states, n_actions))
+            && (self.kept_q.is_empty() || dims_ok(&self.kept_q, n_states, n_actions))
+            && (self.kept_v.is_empty() || self.kept_v.len() == n_states)
+            && (self.kept_rounds.is_empty() || policy_fits(&self.kept_rounds, n_states, n_actions))
     }
 
     fn first_non_finite(&self) -> Option<f64> {
@@ -255,6 +276,8 @@ impl ModelState {
             .chain(&self.optimistic)
             .flatten()
             .chain(&self.optimistic_v)
+            .chain(self.kept_q.iter().flatten())
+            .chain(&self.kept_v)
             .chain(std::iter::once(&self.reward_top))
             .chain(self.measured.iter().map(|m| &m.reward_sum))
             .copied()
@@ -612,43 +635,23 @@ impl Agent {
         let before: Vec<f64> = q.iter().flatten().copied().collect();
         let gamma = self.params.gamma;
         let counts = Counts::new(&self.visits, &self.transitions, &mb.reward_sum, gamma);
+        let history = (self.params.history > 0).then_some(&mb.history);
         let mut policy = self.policy.clone();
-        let learned = Values::Learned {
-            penalty: self.params.pessimism,
-        };
+        let penalty = self.params.pessimism;
         // With `history = 1`, the policy to report when the rounds do not settle.
-        let mut most_valued_instead = None;
-        if self.params.history == 0 {
-            model_based::solve(q, v, &counts, learned);
-            greedy_policy(q, &self.visits, &mut policy);
-        } else {
-            // What follows s′ depends on the policy's action there, and the policy on the
-            // values: solve for a policy, take the greedy one, and again until it holds.
-            let mut solved_under = Vec::new();
-            let mut holds = false;
-            for _ in 0..HISTORY_ROUNDS {
-                let follow = mb.history.under(&policy, self.n_states, self.n_actions);
-                let c = Counts {
-                    follow: Some(&follow),
-                    ..counts
-                };
-                model_based::solve(q, v, &c, learned);
-                solved_under.push(policy.clone());
-                if !greedy_policy(q, &self.visits, &mut policy) {
-                    holds = true;
-                    break;
-                }
+        let most_valued_instead = settle(q, v, &counts, history, penalty, &mut policy);
+        let kept = (self.params.report_pessimism > 0.0).then(|| {
+            let (ns, na) = (self.n_states, self.n_actions);
+            if mb.kept_q.is_empty() {
+                mb.kept_q = vec![vec![0.0; na]; ns];
+                mb.kept_v = vec![0.0; ns];
+                mb.kept_rounds = policy.clone();
             }
-            if !holds {
-                // Each round's greedy policy is another: the rounds may end on one that its
-                // own follow-ups value far lower than the others (a loop at a wall that the
-                // history shows). The run goes on learning with that one, as ever; the policy
-                // it reports and exploits is the one the model values most when followed.
-                let penalty = self.params.pessimism;
-                let kept = most_valued(&mb.history, &counts, v, &policy, &solved_under, penalty);
-                most_valued_instead = Some(kept).filter(|k| *k != policy);
-            }
-        }
+            let (q, v) = (&mut mb.kept_q, &mut mb.kept_v);
+            let kappa = self.params.report_pessimism;
+            let instead = settle(q, v, &counts, history, kappa, &mut mb.kept_rounds);
+            instead.unwrap_or_else(|| mb.kept_rounds.clone())
+        });
         let optimism = Values::Optimistic {
             bonus: self.params.bonus,
             known: u64::from(self.params.known),
@@ -711,6 +714,8 @@ impl Agent {
             mb.selected = selected(&mb.measured, &policy, min_steps)
                 .map(<[usize]>::to_vec)
                 .unwrap_or_default();
+        } else if let Some(kept) = kept {
+            mb.selected = if kept == policy { Vec::new() } else { kept };
         } else if self.params.history > 0 {
             mb.selected = most_valued_instead.unwrap_or_default();
         }
@@ -903,7 +908,11 @@ impl Agent {
                 mb.measured = Vec::new();
                 mb.measuring = false;
             }
-            if params.select_min_steps == 0 && params.history == 0 {
+            if params.report_pessimism == 0.0 {
+                mb.clear_kept();
+            }
+            if params.select_min_steps == 0 && params.history == 0 && params.report_pessimism == 0.0
+            {
                 mb.selected = Vec::new();
             }
         }
@@ -959,8 +968,9 @@ impl Agent {
     /// The policy the agent keeps, one action per state: the greedy one of what it learned,
     /// or with `select_min_steps` the one its greedy episodes measured best when that beats
     /// it, or with `history = 1` the one its model values most when the rounds of solving
-    /// did not settle (see [`Agent::learned_policy`]). It is what `q.json`, `policy.csv` and
-    /// exploit-only follow.
+    /// did not settle, or with `report_pessimism` the greedy one of values that count each
+    /// pair's reward less κ/√n (see [`Agent::learned_policy`]). It is what `q.json`,
+    /// `policy.csv` and exploit-only follow.
     pub fn policy(&self) -> &[usize] {
         match &self.mb {
             Some(mb) if !mb.selected.is_empty() => &mb.selected,
@@ -1036,6 +1046,45 @@ fn optimism_top(mb: &ModelState, p: &LearningParams) -> f64 {
 
 /// Rounds of solving and taking the greedy policy with `history = 1`, at most.
 const HISTORY_ROUNDS: usize = 4;
+
+/// Solve the learned values with `penalty` (warm-started from `q` and `v`) and set `policy` to
+/// their greedy one. With `history`, what follows s′ depends on the policy's action there,
+/// and the policy on the values: solve under the policy, take the greedy one, and again until
+/// it holds. Each round's greedy policy may be another: the rounds may end on one that its own
+/// follow-ups value far lower than the others (a loop at a wall that the history shows). Then
+/// `policy` is still the last, which the run goes on learning with, and the return is the one
+/// the model values most when followed, if that is another.
+fn settle(
+    q: &mut [Vec<f64>],
+    v: &mut [f64],
+    counts: &Counts<'_>,
+    history: Option<&History>,
+    penalty: f64,
+    policy: &mut Vec<usize>,
+) -> Option<Vec<usize>> {
+    let values = Values::Learned { penalty };
+    let Some(history) = history else {
+        model_based::solve(q, v, counts, values);
+        greedy_policy(q, counts.visits, policy);
+        return None;
+    };
+    let (ns, na) = (v.len(), counts.visits.first().map_or(0, Vec::len));
+    let mut solved_under = Vec::new();
+    for _ in 0..HISTORY_ROUNDS {
+        let follow = history.under(policy, ns, na);
+        let c = Counts {
+            follow: Some(&follow),
+            ..*counts
+        };
+        model_based::solve(q, v, &c, values);
+        solved_under.push(policy.clone());
+        if !greedy_policy(q, counts.visits, policy) {
+            return None;
+        }
+    }
+    let kept = most_valued(history, counts, v, policy, &solved_under, penalty);
+    Some(kept).filter(|k| k != policy)
+}
 
 /// Of `last` (the greedy policy the rounds ended on) and the policies they solved under, the
 /// one whose own learned values, followed with its own follow-ups, are highest over the
@@ -1393,6 +1442,13 @@ mod tests {
             ..p.clone()
         });
         assert_eq!(pessimist.params().pessimism, 0.5);
+        let keeper = resumes_bit_exactly(&LearningParams {
+            report_pessimism: 1.0,
+            history: 1,
+            ..p.clone()
+        });
+        let v = serde_json::to_value(&keeper).unwrap();
+        assert_eq!(v["mb"]["kept_q"].as_array().map(Vec::len), Some(3));
 
         let mut v = serde_json::to_value(&resumed).unwrap();
         v.as_object_mut().unwrap().remove("mb");
@@ -1406,6 +1462,35 @@ mod tests {
         v["mb"]["reward_sum"] = serde_json::json!([["0"]]);
         let e = serde_json::from_value::<Agent>(v).unwrap_err().to_string();
         assert!(e.contains("tables are not 3 x 3"), "{e}");
+    }
+
+    #[test]
+    fn report_pessimism_keeps_the_well_tried_action_and_learns_as_before() {
+        // Action 0 pays 0.5 on each of 20 tries, action 1 paid 1.0 on its one: the learned
+        // policy takes the lucky one, the kept policy the one its visits carry.
+        let keeping = |kappa| LearningParams {
+            report_pessimism: kappa,
+            ..model_based(0.0)
+        };
+        let run = |p: &LearningParams| {
+            let mut a = Agent::new(1, 2, p, 1);
+            for _ in 0..20 {
+                a.learn(0, 0, 0.5, 0);
+            }
+            a.learn(0, 1, 1.0, 0);
+            a
+        };
+        let plain = run(&keeping(0.0));
+        let mut kept = run(&keeping(1.0));
+        assert_eq!(plain.policy(), &[1]);
+        assert_eq!(kept.learned_policy(), &[1], "what it learns is unchanged");
+        assert_eq!(kept.q(), plain.q());
+        assert_eq!(kept.policy(), &[0]);
+        // Set back to 0 live: the learned policy is kept again, and the solve forgotten.
+        kept.set_params(&keeping(0.0));
+        assert_eq!(kept.policy(), &[1]);
+        let v = serde_json::to_value(&kept).unwrap();
+        assert!(v["mb"].get("kept_q").is_none(), "{v}");
     }
 
     /// State 0 is open space, where action 0 (forward) pays; state 1 is a contact, left by

@@ -82,6 +82,7 @@ struct RawLearning {
     bonus: Option<Spanned<f64>>,
     known: Option<Spanned<u32>>,
     pessimism: Option<Spanned<f64>>,
+    report_pessimism: Option<Spanned<f64>>,
     #[serde(default)]
     replan: Replan,
     #[serde(default)]
@@ -461,6 +462,7 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
         bonus: raw.bonus.as_ref().map_or(DEFAULT_BONUS, |b| *b.get_ref()),
         known: raw.known.as_ref().map_or(DEFAULT_KNOWN, |k| *k.get_ref()),
         pessimism: raw.pessimism.as_ref().map_or(0.0, |k| *k.get_ref()),
+        report_pessimism: raw.report_pessimism.as_ref().map_or(0.0, |k| *k.get_ref()),
         replan: raw.replan,
         explore: raw.explore,
         history: raw
@@ -481,6 +483,7 @@ fn learning(cx: &Ctx<'_>, raw: &RawLearning) -> Result<LearningParams, ConfigErr
             "bonus" => raw.bonus.as_ref().map_or(0..0, |b| b.span()),
             "known" => raw.known.as_ref().map_or(0..0, |k| k.span()),
             "pessimism" => raw.pessimism.as_ref().map_or(0..0, |k| k.span()),
+            "report_pessimism" => raw.report_pessimism.as_ref().map_or(0..0, |k| k.span()),
             "history" => raw.history.as_ref().map_or(0..0, |h| h.span()),
             "greedy_every" => raw.greedy_every.as_ref().map_or(0..0, |k| k.span()),
             "select_min_steps" => raw.select_min_steps.as_ref().map_or(0..0, |k| k.span()),

@@ -579,7 +579,7 @@ impl Task {
             shown!(world),
             ("states.sonar_cm", |t| format!("{:?}", t.states.sonar_cm)),
         ];
-        const AFTER_ACTIONS: [(&str, Show); 22] = [
+        const AFTER_ACTIONS: [(&str, Show); 23] = [
             shown!(reward.threshold_deg),
             shown!(reward.forward),
             shown!(reward.turn),
@@ -596,6 +596,7 @@ impl Task {
             shown!(learning.bonus),
             shown!(learning.known),
             shown!(learning.pessimism),
+            shown!(learning.report_pessimism),
             shown!(learning.greedy_every),
             shown!(learning.select_min_steps),
             shown!(learning.history),

@@ -455,6 +455,15 @@ pub struct LearningParams {
     /// margin its few visits can carry: a lower confidence bound. 0 keeps the mean.
     #[serde(default, skip_serializing_if = "is_zero_f64")]
     pub pessimism: f64,
+    /// Model-based agent: the pessimism κ of the policy a run keeps (what `q.json`,
+    /// `policy.csv`, `nxt-learn exploit` and the benchmark's greedy evaluation follow), apart
+    /// from the learned policy it follows in its greedy episodes. The kept policy is the
+    /// greedy one of the learned values solved again with each pair's reward lower by κ/√n,
+    /// so an action tried a few times holds a state only by a margin its visits carry. What
+    /// the run tries and learns is unchanged. 0, the default, keeps the learned policy and
+    /// is not written out.
+    #[serde(default, skip_serializing_if = "is_zero_f64")]
+    pub report_pessimism: f64,
     /// Model-based agent: when it chooses again what to do (see [`Replan`]).
     #[serde(default, skip_serializing_if = "is_doubling")]
     pub replan: Replan,
@@ -532,6 +541,7 @@ impl LearningParams {
             bonus: DEFAULT_BONUS,
             known: DEFAULT_KNOWN,
             pessimism: 0.0,
+            report_pessimism: 0.0,
             replan: Replan::Doubling,
             explore: Explore::Optimism,
             history: DEFAULT_HISTORY,
@@ -607,6 +617,13 @@ impl LearningParams {
                 format!("must be in [0, {MAX_BONUS}], got {}", self.pessimism),
             ));
         }
+        let kept = self.report_pessimism;
+        if !(kept.is_finite() && (0.0..=MAX_BONUS).contains(&kept)) {
+            return Err((
+                "report_pessimism",
+                format!("must be in [0, {MAX_BONUS}], got {kept}"),
+            ));
+        }
         if !(1..=MAX_KNOWN).contains(&self.known) {
             return Err((
                 "known",
@@ -663,6 +680,13 @@ impl LearningParams {
             return Err((
                 "select_min_steps",
                 "measures the greedy episodes: it needs greedy_every > 0".to_string(),
+            ));
+        }
+        if self.select_min_steps > 0 && self.report_pessimism > 0.0 {
+            return Err((
+                "report_pessimism",
+                "and select_min_steps both choose the policy a run keeps: set one of them"
+                    .to_string(),
             ));
         }
         Ok(())

@@ -233,6 +233,18 @@ fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
             20,
             "learning.select_min_steps measures the greedy episodes: it needs greedy_every > 0",
         ),
+        (
+            mb("report_pessimism = inf\n"),
+            "report_pessimism",
+            20,
+            "learning.report_pessimism must be in [0, 100], got inf",
+        ),
+        (
+            mb("greedy_every = 5\nselect_min_steps = 100\nreport_pessimism = 1\n"),
+            "report_pessimism",
+            20,
+            "learning.report_pessimism and select_min_steps both choose the policy a run keeps",
+        ),
         (mb("explore = \"thompson\"\n"), "explore", 11, ""),
     ] {
         let e = load_error(&text);
@@ -256,6 +268,7 @@ fn the_agent_and_its_keys_are_read_checked_and_tuned_live() {
     for (extra, change) in [
         ("bonus = 1.5\n", "learning.bonus 4 → 1.5"),
         ("pessimism = 0.5\n", "learning.pessimism 0 → 0.5"),
+        ("report_pessimism = 1\n", "learning.report_pessimism 0 → 1"),
         ("greedy_every = 3\n", "learning.greedy_every 0 → 3"),
         ("history = 1\n", "learning.history 0 → 1"),
         (
