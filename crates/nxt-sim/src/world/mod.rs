@@ -155,6 +155,12 @@ struct Body {
     /// is farther (a face is a straight piece between its ends).
     face_reach: f64,
     sonar: Vec2,
+    /// Centimetres of floor per degree of wheel rotation, and the skid weight
+    /// ([`World::skid_scale`]): fixed by the config, so worked out once rather than (the
+    /// latter with a square root) in every sub-step that needs them; the same expressions,
+    /// so the same bits.
+    deg_to_cm: f64,
+    skid_scale: f64,
 }
 
 impl Body {
@@ -217,6 +223,8 @@ impl Body {
                 && face_reach + tol + CLEAR_SLACK_CM < reach + ROLL_MARGIN_CM,
             face_reach,
             sonar: Vec2::new(g.sonar_forward_cm, 0.0),
+            deg_to_cm: std::f64::consts::PI / 180.0 * g.wheel_diameter_cm / 2.0,
+            skid_scale: g.skid_cost.max(1e-6).sqrt(),
         }
     }
 }
@@ -482,8 +490,7 @@ impl World {
     fn substep(&mut self, h: f64, pwm: [i8; 3], brake: [bool; 3], battery_mv: u16) -> [f64; 3] {
         let turned = self.spin_motors(h, pwm, brake, battery_mv);
         let p = self.robot.ports;
-        let g = &self.robot.geometry;
-        let deg_to_cm = std::f64::consts::PI / 180.0 * g.wheel_diameter_cm / 2.0;
+        let deg_to_cm = self.body.deg_to_cm;
         let right = turned
             .get(usize::from(p.right_wheel))
             .copied()
@@ -892,7 +899,7 @@ impl World {
     /// Sideways skid is weighted by `geometry.skid_cost` against wheel slip: the motion's
     /// third coordinate is the skid times the square root of that cost.
     fn skid_scale(&self) -> f64 {
-        self.robot.geometry.skid_cost.max(1e-6).sqrt()
+        self.body.skid_scale
     }
 
     /// The pose after the wheels roll `r` and `l` cm and the body skids `side` cm to its left.
