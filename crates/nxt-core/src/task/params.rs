@@ -605,24 +605,14 @@ impl LearningParams {
     /// Q-learning table to emulate in fixed point, has no next action for SARSA and already
     /// plans on its whole model every step.
     fn check_model_based(&self) -> Result<(), (&'static str, String)> {
-        if !(self.bonus.is_finite() && (0.0..=MAX_BONUS).contains(&self.bonus)) {
-            return Err((
-                "bonus",
-                format!("must be in [0, {MAX_BONUS}], got {}", self.bonus),
-            ));
-        }
-        if !(self.pessimism.is_finite() && (0.0..=MAX_BONUS).contains(&self.pessimism)) {
-            return Err((
-                "pessimism",
-                format!("must be in [0, {MAX_BONUS}], got {}", self.pessimism),
-            ));
-        }
-        let kept = self.report_pessimism;
-        if !(kept.is_finite() && (0.0..=MAX_BONUS).contains(&kept)) {
-            return Err((
-                "report_pessimism",
-                format!("must be in [0, {MAX_BONUS}], got {kept}"),
-            ));
+        for (key, x) in [
+            ("bonus", self.bonus),
+            ("pessimism", self.pessimism),
+            ("report_pessimism", self.report_pessimism),
+        ] {
+            if !(x.is_finite() && (0.0..=MAX_BONUS).contains(&x)) {
+                return Err((key, format!("must be in [0, {MAX_BONUS}], got {x}")));
+            }
         }
         if !(1..=MAX_KNOWN).contains(&self.known) {
             return Err((
